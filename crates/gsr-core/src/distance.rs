@@ -1,0 +1,217 @@
+//! Vertex feature rows and the two distances computed on them.
+//!
+//! * The **exact** squared distance `d2(u, v) = sum_k (f_u[k] - f_v[k])^2`,
+//!   evaluated in f64 on the caller's values with a fixed summation order (eight
+//!   interleaved partial sums, then a fixed reduction). Every decision of the
+//!   algorithm (neighbour ranks, edges, the `dist` inside `S(u, v)`) uses this
+//!   value, so results never depend on float32 rounding or on thread count.
+//! * A fast **screening** value from an f32 GEMM, `|x|^2 + |y|^2 - 2 x.y`, on rows
+//!   that are centred (distances do not change) and scaled by a power of two
+//!   (exact). [`Screening::slack`] bounds how far it can be from the exact value;
+//!   the search uses it to prove which pairs can be skipped.
+
+use crate::input::Features;
+
+/// Vertex rows in the caller's precision, used for exact distances.
+#[derive(Debug, Clone)]
+pub enum ExactRows {
+    /// f32 input rows, row-major `V x D`.
+    F32(Vec<f32>),
+    /// f64 input rows, row-major `V x D`.
+    F64(Vec<f64>),
+}
+
+/// Sum of squared differences with a fixed, vectorisable order.
+fn exact_d2_slices<T: Copy + Into<f64>>(a: &[T], b: &[T]) -> f64 {
+    const LANES: usize = 8;
+    let mut acc = [0.0f64; LANES];
+    let chunks = a.len() / LANES;
+    for c in 0..chunks {
+        for l in 0..LANES {
+            let d = a[c * LANES + l].into() - b[c * LANES + l].into();
+            acc[l] += d * d;
+        }
+    }
+    let mut tail = 0.0;
+    for k in chunks * LANES..a.len() {
+        let d = a[k].into() - b[k].into();
+        tail += d * d;
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
+}
+
+impl ExactRows {
+    /// Gathers the rows `frames` of `features`.
+    pub fn gather(features: &Features<'_>, frames: &[usize]) -> Self {
+        fn rows<T: Copy>(a: &ndarray::ArrayView2<'_, T>, frames: &[usize]) -> Vec<T> {
+            let mut out = Vec::with_capacity(frames.len() * a.ncols());
+            for &f in frames {
+                out.extend(a.row(f).iter().copied());
+            }
+            out
+        }
+        match features {
+            Features::F32(a) => ExactRows::F32(rows(a, frames)),
+            Features::F64(a) => ExactRows::F64(rows(a, frames)),
+        }
+    }
+
+    /// Exact squared distance between vertices `u` and `v` of dimension `dim`.
+    #[inline]
+    pub fn d2(&self, dim: usize, u: usize, v: usize) -> f64 {
+        match self {
+            ExactRows::F32(x) => {
+                exact_d2_slices(&x[u * dim..(u + 1) * dim], &x[v * dim..(v + 1) * dim])
+            }
+            ExactRows::F64(x) => {
+                exact_d2_slices(&x[u * dim..(u + 1) * dim], &x[v * dim..(v + 1) * dim])
+            }
+        }
+    }
+
+    fn row_f64(&self, dim: usize, v: usize) -> impl Iterator<Item = f64> + '_ {
+        let (a, b): (Option<&[f32]>, Option<&[f64]>) = match self {
+            ExactRows::F32(x) => (Some(&x[v * dim..(v + 1) * dim]), None),
+            ExactRows::F64(x) => (None, Some(&x[v * dim..(v + 1) * dim])),
+        };
+        a.into_iter()
+            .flat_map(|s| s.iter().map(|&x| x as f64))
+            .chain(b.into_iter().flat_map(|s| s.iter().copied()))
+    }
+}
+
+/// The f32 screening copy of the vertex rows, with its error bound.
+#[derive(Debug, Clone)]
+pub struct Screening {
+    /// Centred, scaled rows, row-major `V x D`, f32.
+    pub rows: Vec<f32>,
+    /// `|row|^2` of each f32 row (scaled units).
+    pub sq_norms: Vec<f32>,
+    /// `|row|` of each centred row in scaled units, for the error bound.
+    pub norms: Vec<f64>,
+    /// The largest of `norms`.
+    pub max_norm: f64,
+    /// Multiply an exact squared distance by this to get scaled units (a power of 2).
+    pub scale2: f64,
+    /// Relative error constant `tau` of [`Screening::slack`].
+    tau: f64,
+}
+
+impl Screening {
+    /// Builds the screening rows from the exact rows (`V x dim`).
+    pub fn new(exact: &ExactRows, vertices: usize, dim: usize) -> Self {
+        let mut mean = vec![0.0f64; dim];
+        for v in 0..vertices {
+            for (m, x) in mean.iter_mut().zip(exact.row_f64(dim, v)) {
+                *m += x;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= vertices.max(1) as f64);
+        let mut max_abs = 0.0f64;
+        for v in 0..vertices {
+            for (m, x) in mean.iter().zip(exact.row_f64(dim, v)) {
+                max_abs = max_abs.max((x - m).abs());
+            }
+        }
+        // A power of two puts the largest centred value near 1 without rounding.
+        let scale = if max_abs > 0.0 {
+            2f64.powi(-(max_abs.log2().ceil() as i32))
+        } else {
+            1.0
+        };
+        let mut rows = Vec::with_capacity(vertices * dim);
+        let mut sq_norms = Vec::with_capacity(vertices);
+        let mut norms = Vec::with_capacity(vertices);
+        for v in 0..vertices {
+            let start = rows.len();
+            rows.extend(
+                mean.iter()
+                    .zip(exact.row_f64(dim, v))
+                    .map(|(m, x)| ((x - m) * scale) as f32),
+            );
+            let sq: f64 = rows[start..].iter().map(|&x| (x as f64) * (x as f64)).sum();
+            sq_norms.push(sq as f32);
+            norms.push(sq.sqrt());
+        }
+        let max_norm = norms.iter().copied().fold(0.0, f64::max);
+        // |screen - exact| <= tau * (|x| + |y|)^2: f32 rounding of the rows
+        // (2u relative in the distance), the f32 dot product (gamma_D |x||y|),
+        // and the f32 combination |x|^2 + |y|^2 - 2 x.y (a few u each), with u =
+        // 2^-24, taken with a wide safety factor.
+        let u = f64::powi(2.0, -24);
+        let tau = 2.0 * (dim as f64 + 24.0) * u;
+        Self {
+            rows,
+            sq_norms,
+            norms,
+            max_norm,
+            scale2: scale * scale,
+            tau,
+        }
+    }
+
+    /// Upper bound on `|screening value - exact d2 * scale2|` for a pair of
+    /// vertices with centred norms `norm_u`, `norm_v` (scaled units).
+    #[inline]
+    pub fn slack(&self, norm_u: f64, norm_v: f64) -> f64 {
+        let s = norm_u + norm_v;
+        self.tau * s * s + 1e-30
+    }
+
+    /// The slack bound for `u` against any vertex (uses the largest norm).
+    #[inline]
+    pub fn slack_any(&self, u: usize) -> f64 {
+        self.slack(self.norms[u], self.max_norm)
+    }
+
+    /// Lower bound on `exact d2 * scale2` from a screening value of the pair `u, v`.
+    #[inline]
+    pub fn lower_bound(&self, screen: f32, u: usize, v: usize) -> f64 {
+        screen as f64 - self.slack(self.norms[u], self.norms[v])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn exact_distance_matches_naive_sum() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        for dim in [1usize, 3, 8, 13, 64] {
+            let x: Vec<f32> = (0..2 * dim).map(|_| rng.random_range(-5.0..5.0)).collect();
+            let rows = ExactRows::F32(x.clone());
+            let naive: f64 = (0..dim)
+                .map(|k| (x[k] as f64 - x[dim + k] as f64).powi(2))
+                .sum();
+            assert!((rows.d2(dim, 0, 1) - naive).abs() <= 1e-12 * naive.max(1.0));
+            assert_eq!(rows.d2(dim, 1, 1), 0.0);
+        }
+    }
+
+    #[test]
+    fn screening_error_stays_within_slack() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let (v, dim) = (40, 37);
+        // A large common offset is the hard case for |x|^2 + |y|^2 - 2xy.
+        let x: Vec<f64> = (0..v * dim)
+            .map(|_| 1e4 + rng.random_range(-1.0..1.0))
+            .collect();
+        let exact = ExactRows::F64(x);
+        let s = Screening::new(&exact, v, dim);
+        for a in 0..v {
+            for b in 0..v {
+                let ra = &s.rows[a * dim..(a + 1) * dim];
+                let rb = &s.rows[b * dim..(b + 1) * dim];
+                let dot: f32 = ra.iter().zip(rb).map(|(p, q)| p * q).sum();
+                let screen = s.sq_norms[a] + s.sq_norms[b] - 2.0 * dot;
+                let truth = exact.d2(dim, a, b) * s.scale2;
+                assert!(
+                    (screen as f64 - truth).abs() <= s.slack(s.norms[a], s.norms[b]),
+                    "pair {a},{b}"
+                );
+            }
+        }
+    }
+}

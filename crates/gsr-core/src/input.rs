@@ -1,0 +1,225 @@
+//! Validated input: the feature matrix and the episode layout (GSR_SPEC.md "Input").
+
+use ndarray::ArrayView2;
+
+use crate::error::GsrError;
+
+/// Per-frame features, `frames x D`, in the caller's precision and memory layout
+/// (any strides: C order, Fortran order or a slice of a larger array).
+///
+/// Distances are computed in f64 from these values, so f64 input keeps its
+/// precision; the fast screening pass works on an f32 copy of the vertex rows.
+#[derive(Debug, Clone, Copy)]
+pub enum Features<'a> {
+    /// Single-precision features.
+    F32(ArrayView2<'a, f32>),
+    /// Double-precision features.
+    F64(ArrayView2<'a, f64>),
+}
+
+impl Features<'_> {
+    /// Number of frames (rows).
+    pub fn frames(&self) -> usize {
+        match self {
+            Features::F32(a) => a.nrows(),
+            Features::F64(a) => a.nrows(),
+        }
+    }
+
+    /// Feature dimension `D` (columns).
+    pub fn dim(&self) -> usize {
+        match self {
+            Features::F32(a) => a.ncols(),
+            Features::F64(a) => a.ncols(),
+        }
+    }
+
+    /// Rejects NaN or infinite values, naming the first one in frame order.
+    pub fn check_finite(&self) -> Result<(), GsrError> {
+        fn scan<T: Copy + Into<f64>>(a: &ArrayView2<'_, T>) -> Result<(), GsrError> {
+            for (frame, row) in a.outer_iter().enumerate() {
+                if let Some((column, value)) = row
+                    .iter()
+                    .map(|&x| x.into())
+                    .enumerate()
+                    .find(|(_, x): &(usize, f64)| !x.is_finite())
+                {
+                    return Err(GsrError::NonFiniteFeature {
+                        frame,
+                        column,
+                        value: value.to_string(),
+                    });
+                }
+            }
+            Ok(())
+        }
+        match self {
+            Features::F32(a) => scan(a),
+            Features::F64(a) => scan(a),
+        }
+    }
+}
+
+/// Episode boundaries and outcomes, checked against the frame count.
+///
+/// Built from diffusion_policy-style cumulative `episode_ends` (exclusive end
+/// index of each episode in the concatenated frame order).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Episodes {
+    ends: Vec<usize>,
+    success: Vec<bool>,
+}
+
+impl Episodes {
+    /// Checks `episode_ends` and `success` for `frames` frames.
+    ///
+    /// Errors name the episode at fault: ends not strictly increasing, the last
+    /// end differing from `frames`, an episode with fewer than 2 frames, or a
+    /// `success` array of the wrong length. `success = None` means every episode
+    /// succeeded, as the paper assumes.
+    pub fn new(
+        episode_ends: &[i64],
+        frames: usize,
+        success: Option<&[bool]>,
+    ) -> Result<Self, GsrError> {
+        if episode_ends.is_empty() {
+            return Err(GsrError::NoEpisodes);
+        }
+        let mut ends = Vec::with_capacity(episode_ends.len());
+        let mut previous = 0i64;
+        for (episode, &end) in episode_ends.iter().enumerate() {
+            if end <= previous {
+                return Err(GsrError::EpisodeEndsNotIncreasing {
+                    episode,
+                    end,
+                    previous,
+                });
+            }
+            previous = end;
+            ends.push(end as usize);
+        }
+        if previous as u64 != frames as u64 {
+            return Err(GsrError::EpisodeEndsMismatch {
+                last: previous,
+                frames,
+            });
+        }
+        let episodes = Self {
+            success: match success {
+                Some(s) if s.len() != ends.len() => {
+                    return Err(GsrError::SuccessLength {
+                        expected: ends.len(),
+                        got: s.len(),
+                    });
+                }
+                Some(s) => s.to_vec(),
+                None => vec![true; ends.len()],
+            },
+            ends,
+        };
+        for episode in 0..episodes.len() {
+            let frames = episodes.frame_range(episode).len();
+            if frames < 2 {
+                return Err(GsrError::EpisodeTooShort { episode, frames });
+            }
+        }
+        Ok(episodes)
+    }
+
+    /// Number of episodes.
+    pub fn len(&self) -> usize {
+        self.ends.len()
+    }
+
+    /// Always false: a valid layout has at least one episode.
+    pub fn is_empty(&self) -> bool {
+        self.ends.is_empty()
+    }
+
+    /// Total number of frames.
+    pub fn frames(&self) -> usize {
+        *self.ends.last().expect("validated: at least one episode")
+    }
+
+    /// Global frame indices of episode `e`.
+    pub fn frame_range(&self, e: usize) -> std::ops::Range<usize> {
+        let start = if e == 0 { 0 } else { self.ends[e - 1] };
+        start..self.ends[e]
+    }
+
+    /// Whether episode `e` ended in task success.
+    pub fn success(&self, e: usize) -> bool {
+        self.success[e]
+    }
+
+    /// The episode of every frame, in frame order.
+    pub fn episode_of_frames(&self) -> Vec<u32> {
+        let mut out = Vec::with_capacity(self.frames());
+        for e in 0..self.len() {
+            out.extend(std::iter::repeat_n(e as u32, self.frame_range(e).len()));
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rejects_each_bad_layout_by_name() {
+        assert_eq!(
+            Episodes::new(&[3, 3, 6], 6, None),
+            Err(GsrError::EpisodeEndsNotIncreasing {
+                episode: 1,
+                end: 3,
+                previous: 3
+            })
+        );
+        assert_eq!(
+            Episodes::new(&[3, 5], 6, None),
+            Err(GsrError::EpisodeEndsMismatch { last: 5, frames: 6 })
+        );
+        assert_eq!(
+            Episodes::new(&[3, 4, 6], 6, None),
+            Err(GsrError::EpisodeTooShort {
+                episode: 1,
+                frames: 1
+            })
+        );
+        assert_eq!(
+            Episodes::new(&[3, 6], 6, Some(&[true])),
+            Err(GsrError::SuccessLength {
+                expected: 2,
+                got: 1
+            })
+        );
+        assert_eq!(Episodes::new(&[], 0, None), Err(GsrError::NoEpisodes));
+        assert!(matches!(
+            Episodes::new(&[0, 6], 6, None),
+            Err(GsrError::EpisodeEndsNotIncreasing { episode: 0, .. })
+        ));
+    }
+
+    #[test]
+    fn frames_map_to_their_episodes() {
+        let ep = Episodes::new(&[2, 5], 5, Some(&[true, false])).unwrap();
+        assert_eq!(ep.episode_of_frames(), vec![0, 0, 1, 1, 1]);
+        assert_eq!(ep.frame_range(1), 2..5);
+        assert!(!ep.success(1));
+    }
+
+    #[test]
+    fn finds_first_non_finite_feature() {
+        let a = ndarray::arr2(&[[0.0f32, 1.0], [2.0, f32::NAN]]);
+        let err = Features::F32(a.view()).check_finite().unwrap_err();
+        assert_eq!(
+            err,
+            GsrError::NonFiniteFeature {
+                frame: 1,
+                column: 1,
+                value: "NaN".into()
+            }
+        );
+    }
+}

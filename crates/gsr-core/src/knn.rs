@@ -1,0 +1,535 @@
+//! Exact k-nearest-neighbour search by blocked f32 GEMM with exact f64 re-check
+//! (the `N_M` of GSR_SPEC.md §3 and the `N_K` of §7).
+//!
+//! # How it stays exact
+//! Pass 1 visits every unordered pair of vertices once: tiles `(I, J)` with
+//! `I <= J` of the Gram matrix are computed with faer's GEMM and turned into
+//! screening values ([`Screening`]), and each vertex keeps its `L` smallest
+//! screening values in a bounded heap (`L >= k`). No `V x V` matrix is held.
+//! Resolution then computes exact f64 distances for the candidates that can
+//! matter and *proves* the result: every vertex outside the list has a screening
+//! value `>= a_L`, so its exact squared distance is at least `a_L - slack`; if
+//! that exceeds the `k`-th exact distance found, the exact top-`k` (ordered by
+//! distance, ties by smaller index) is inside the list. Vertices where the proof
+//! fails (near-duplicates, heavy ties) are rescanned against all vertices with
+//! the exact check on every pair whose lower bound is small enough.
+//!
+//! Complexity: `V^2 D / 2` GEMM multiply-adds and `O(V (L + k) D)` exact work;
+//! memory `O(V L)` beyond the rows.
+
+use std::cmp::Ordering;
+use std::sync::Mutex;
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+use rayon::prelude::*;
+
+use crate::distance::{ExactRows, Screening};
+use crate::progress::Progress;
+
+/// Rows per GEMM tile.
+pub(crate) const BLOCK: usize = 256;
+
+/// Candidates each vertex keeps from pass 1. Larger lists cover more of the
+/// augmented-edge search (see `edges`), smaller ones cost less memory.
+pub(crate) const CANDIDATES: usize = 64;
+
+/// A screening candidate: screening value and vertex index.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Cand {
+    pub key: f32,
+    pub idx: u32,
+}
+
+impl Cand {
+    #[inline]
+    fn cmp(&self, other: &Self) -> Ordering {
+        self.key
+            .total_cmp(&other.key)
+            .then(self.idx.cmp(&other.idx))
+    }
+}
+
+/// Bounded max-heap of the `cap` smallest candidates, kept in a slice.
+fn heap_push(heap: &mut [Cand], len: &mut usize, c: Cand) {
+    let cap = heap.len();
+    if *len < cap {
+        let mut i = *len;
+        heap[i] = c;
+        *len += 1;
+        while i > 0 {
+            let p = (i - 1) / 2;
+            if heap[p].cmp(&heap[i]) == Ordering::Less {
+                heap.swap(p, i);
+                i = p;
+            } else {
+                break;
+            }
+        }
+    } else if c.cmp(&heap[0]) == Ordering::Less {
+        heap[0] = c;
+        let mut i = 0;
+        loop {
+            let (l, r) = (2 * i + 1, 2 * i + 2);
+            let mut m = i;
+            if l < cap && heap[l].cmp(&heap[m]) == Ordering::Greater {
+                m = l;
+            }
+            if r < cap && heap[r].cmp(&heap[m]) == Ordering::Greater {
+                m = r;
+            }
+            if m == i {
+                break;
+            }
+            heap.swap(i, m);
+            i = m;
+        }
+    }
+}
+
+/// Per-vertex candidate lists of one block of rows.
+struct BlockHeaps {
+    heaps: Vec<Cand>,
+    lens: Vec<usize>,
+    /// Push threshold of each row: the heap maximum once full, else +inf.
+    thr: Vec<f32>,
+}
+
+impl BlockHeaps {
+    fn new(rows: usize, cap: usize) -> Self {
+        Self {
+            heaps: vec![
+                Cand {
+                    key: f32::INFINITY,
+                    idx: u32::MAX
+                };
+                rows * cap
+            ],
+            lens: vec![0; rows],
+            thr: vec![f32::INFINITY; rows],
+        }
+    }
+
+    #[inline]
+    fn push(&mut self, row: usize, cap: usize, c: Cand) {
+        let heap = &mut self.heaps[row * cap..(row + 1) * cap];
+        heap_push(heap, &mut self.lens[row], c);
+        if self.lens[row] == cap {
+            self.thr[row] = heap[0].key;
+        }
+    }
+}
+
+/// A read-only view of some screening rows: all vertices, or a gathered subset.
+pub(crate) struct RowView<'a> {
+    /// Global vertex index of each local row; `None` means local == global.
+    pub ids: Option<&'a [u32]>,
+    pub rows: &'a [f32],
+    pub sq: &'a [f32],
+}
+
+impl RowView<'_> {
+    pub fn len(&self) -> usize {
+        self.sq.len()
+    }
+
+    #[inline]
+    pub fn global(&self, local: usize) -> usize {
+        self.ids.map_or(local, |ids| ids[local] as usize)
+    }
+
+    fn block(&self, start: usize, end: usize, dim: usize) -> MatRef<'_, f32> {
+        MatRef::from_row_major_slice(&self.rows[start * dim..end * dim], end - start, dim)
+    }
+}
+
+/// Gathered screening rows of a subset of vertices (see [`RowView`]).
+pub(crate) struct Gathered {
+    pub ids: Vec<u32>,
+    rows: Vec<f32>,
+    sq: Vec<f32>,
+}
+
+impl Gathered {
+    pub fn new(screen: &Screening, dim: usize, ids: Vec<u32>) -> Self {
+        let mut rows = Vec::with_capacity(ids.len() * dim);
+        let mut sq = Vec::with_capacity(ids.len());
+        for &v in &ids {
+            let v = v as usize;
+            rows.extend_from_slice(&screen.rows[v * dim..(v + 1) * dim]);
+            sq.push(screen.sq_norms[v]);
+        }
+        Self { ids, rows, sq }
+    }
+
+    pub fn view(&self) -> RowView<'_> {
+        RowView {
+            ids: Some(&self.ids),
+            rows: &self.rows,
+            sq: &self.sq,
+        }
+    }
+}
+
+/// The view of all vertices.
+pub(crate) fn all_rows(screen: &Screening) -> RowView<'_> {
+    RowView {
+        ids: None,
+        rows: &screen.rows,
+        sq: &screen.sq_norms,
+    }
+}
+
+/// Fills `tile` (column-major, `a.nrows() x b.nrows()`) with screening values
+/// `|a_i|^2 + |b_j|^2 - 2 a_i . b_j`.
+fn screening_tile(a: MatRef<'_, f32>, a_sq: &[f32], b: MatRef<'_, f32>, b_sq: &[f32], tile: &mut [f32]) {
+    let (m, n) = (a.nrows(), b.nrows());
+    let dst = MatMut::from_column_major_slice_mut(&mut tile[..m * n], m, n);
+    // Sequential inside a tile: tiles are the unit of parallelism.
+    matmul(dst, Accum::Replace, a, b.transpose(), -2.0f32, Par::Seq);
+    for (j, col) in tile[..m * n].chunks_exact_mut(m).enumerate() {
+        let bj = b_sq[j];
+        for (x, &ai) in col.iter_mut().zip(a_sq) {
+            *x += ai + bj;
+        }
+    }
+}
+
+/// Whether any `keys[i] < thr[i]`, written so it vectorises.
+#[inline]
+fn any_below(keys: &[f32], thr: &[f32]) -> bool {
+    keys.iter().zip(thr).fold(false, |acc, (k, t)| acc | (k < t))
+}
+
+/// Pass 1: the `cap` smallest screening values of every vertex, over all pairs,
+/// each unordered pair computed once. Returns row-sorted flat lists and lengths.
+pub(crate) fn screen_all_pairs(
+    screen: &Screening,
+    dim: usize,
+    cap: usize,
+    progress: &dyn Progress,
+) -> (Vec<Cand>, Vec<usize>) {
+    let v = screen.sq_norms.len();
+    let blocks = v.div_ceil(BLOCK);
+    let span = |b: usize| (b * BLOCK, ((b + 1) * BLOCK).min(v));
+    let store: Vec<Mutex<BlockHeaps>> = (0..blocks)
+        .map(|b| {
+            let (s, e) = span(b);
+            Mutex::new(BlockHeaps::new(e - s, cap))
+        })
+        .collect();
+    let tiles: Vec<(usize, usize)> = (0..blocks)
+        .flat_map(|i| (i..blocks).map(move |j| (i, j)))
+        .collect();
+    progress.begin("neighbour search", tiles.len() as u64);
+    let all = all_rows(screen);
+    tiles.par_iter().for_each_init(
+        || vec![0.0f32; BLOCK * BLOCK],
+        |tile, &(bi, bj)| {
+            let (si, ei) = span(bi);
+            let (sj, ej) = span(bj);
+            let m = ei - si;
+            screening_tile(
+                all.block(si, ei, dim),
+                &all.sq[si..ei],
+                all.block(sj, ej, dim),
+                &all.sq[sj..ej],
+                tile,
+            );
+            let keys = &tile[..m * (ej - sj)];
+            {
+                let mut rows = store[bi].lock().expect("no panics while locked");
+                for (j, col) in keys.chunks_exact(m).enumerate() {
+                    let idx = (sj + j) as u32;
+                    for (c0, chunk) in col.chunks(16).enumerate() {
+                        let base = c0 * 16;
+                        if !any_below(chunk, &rows.thr[base..base + chunk.len()]) {
+                            continue;
+                        }
+                        for (o, &key) in chunk.iter().enumerate() {
+                            if key < rows.thr[base + o] {
+                                rows.push(base + o, cap, Cand { key, idx });
+                            }
+                        }
+                    }
+                }
+            }
+            if bi != bj {
+                let mut cols = store[bj].lock().expect("no panics while locked");
+                for (j, col) in keys.chunks_exact(m).enumerate() {
+                    let thr = cols.thr[j];
+                    if !col.iter().fold(false, |acc, &k| acc | (k < thr)) {
+                        continue;
+                    }
+                    for (i, &key) in col.iter().enumerate() {
+                        if key < cols.thr[j] {
+                            cols.push(j, cap, Cand { key, idx: (si + i) as u32 });
+                        }
+                    }
+                }
+            }
+            progress.advance(1);
+        },
+    );
+    progress.end();
+    let mut flat = Vec::with_capacity(v * cap);
+    let mut lens = Vec::with_capacity(v);
+    for block in store {
+        let block = block.into_inner().expect("no panics while locked");
+        for (r, &len) in block.lens.iter().enumerate() {
+            let mut list = block.heaps[r * cap..r * cap + len].to_vec();
+            list.sort_unstable_by(Cand::cmp);
+            list.resize(
+                cap,
+                Cand {
+                    key: f32::INFINITY,
+                    idx: u32::MAX,
+                },
+            );
+            flat.extend_from_slice(&list);
+            lens.push(len);
+        }
+    }
+    (flat, lens)
+}
+
+/// Visits every pair (row of `rows`, row of `cols`) with its screening value,
+/// rows in parallel blocks. `state[r]` belongs to local row `r` of `rows`;
+/// `visit(state, global_row, global_col, screening_value)`.
+pub(crate) fn scan_pairs<S: Send>(
+    rows: &RowView<'_>,
+    cols: &RowView<'_>,
+    dim: usize,
+    state: &mut [S],
+    visit: impl Fn(&mut S, usize, usize, f32) + Sync,
+) {
+    state
+        .par_chunks_mut(BLOCK)
+        .enumerate()
+        .for_each_init(
+            || vec![0.0f32; BLOCK * BLOCK],
+            |tile, (b, st)| {
+                let (si, ei) = (b * BLOCK, b * BLOCK + st.len());
+                let m = ei - si;
+                for sj in (0..cols.len()).step_by(BLOCK) {
+                    let ej = (sj + BLOCK).min(cols.len());
+                    screening_tile(
+                        rows.block(si, ei, dim),
+                        &rows.sq[si..ei],
+                        cols.block(sj, ej, dim),
+                        &cols.sq[sj..ej],
+                        tile,
+                    );
+                    for (j, col) in tile[..m * (ej - sj)].chunks_exact(m).enumerate() {
+                        let gj = cols.global(sj + j);
+                        for (i, &key) in col.iter().enumerate() {
+                            visit(&mut st[i], rows.global(si + i), gj, key);
+                        }
+                    }
+                }
+            },
+        );
+}
+
+/// Exact nearest neighbours of every vertex, `k` per row (fewer only when
+/// there are fewer than `k` vertices), self included, ordered by exact
+/// distance with ties broken by the smaller index.
+#[derive(Debug, Clone)]
+pub struct Knn {
+    /// Neighbours per row.
+    pub k: usize,
+    /// `V x k` neighbour indices.
+    pub idx: Vec<u32>,
+    /// `V x k` exact squared distances, matching `idx`.
+    pub d2: Vec<f64>,
+    /// Vertices whose list needed the exhaustive rescan (reported).
+    pub rescanned: usize,
+}
+
+impl Knn {
+    /// Neighbours of `v` (self included), nearest first.
+    pub fn row(&self, v: usize) -> (&[u32], &[f64]) {
+        (
+            &self.idx[v * self.k..(v + 1) * self.k],
+            &self.d2[v * self.k..(v + 1) * self.k],
+        )
+    }
+}
+
+/// The `k` smallest exact `(d2, idx)` pairs seen so far, sorted.
+#[derive(Debug, Clone)]
+struct ExactTopK {
+    k: usize,
+    items: Vec<(f64, u32)>,
+}
+
+impl ExactTopK {
+    fn new(k: usize) -> Self {
+        Self {
+            k,
+            items: Vec::with_capacity(k + 1),
+        }
+    }
+
+    /// The current `k`-th value (an upper bound on the true `k`-th), +inf if short.
+    fn bound(&self) -> f64 {
+        if self.items.len() < self.k {
+            f64::INFINITY
+        } else {
+            self.items[self.k - 1].0
+        }
+    }
+
+    fn offer(&mut self, d2: f64, idx: u32) {
+        let key = (d2, idx);
+        let less = |a: &(f64, u32), b: &(f64, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+        if self.items.len() == self.k && less(&key, &self.items[self.k - 1]) != Ordering::Less {
+            return;
+        }
+        let pos = self
+            .items
+            .partition_point(|x| less(x, &key) == Ordering::Less);
+        if self.items.get(pos).is_some_and(|x| x.1 == idx) {
+            return;
+        }
+        self.items.insert(pos, key);
+        self.items.truncate(self.k);
+    }
+}
+
+/// Pass-1 candidate lists, sorted per row by screening value.
+pub(crate) struct Candidates {
+    pub cap: usize,
+    pub lists: Vec<Cand>,
+    pub lens: Vec<usize>,
+    /// Whether each list holds every vertex (small datasets).
+    pub complete: bool,
+}
+
+impl Candidates {
+    pub fn row(&self, v: usize) -> &[Cand] {
+        &self.lists[v * self.cap..v * self.cap + self.lens[v]]
+    }
+
+    /// Lower bound (scaled units) on the exact squared distance from `v` to any
+    /// vertex *not* in its list; +inf when the list is complete.
+    pub fn excluded_bound(&self, screen: &Screening, v: usize) -> f64 {
+        if self.complete {
+            f64::INFINITY
+        } else {
+            let a_l = self.row(v).last().map_or(f64::INFINITY, |c| c.key as f64);
+            a_l - screen.slack_any(v)
+        }
+    }
+}
+
+/// Pass 1 plus resolution and rescans: the exact `k`-NN of every vertex, and the
+/// candidate lists for the edge search.
+pub(crate) fn exact_knn(
+    exact: &ExactRows,
+    screen: &Screening,
+    dim: usize,
+    k: usize,
+    progress: &dyn Progress,
+) -> (Knn, Candidates) {
+    let v = screen.sq_norms.len();
+    let cap = CANDIDATES.max(k).min(v);
+    let k = k.min(v);
+    let (lists, lens) = screen_all_pairs(screen, dim, cap, progress);
+    let cands = Candidates {
+        cap,
+        lists,
+        lens,
+        complete: cap == v,
+    };
+    let scale2 = screen.scale2;
+    // Resolution: exact distances for the candidates that can be in the top k.
+    let resolved: Vec<(ExactTopK, bool)> = (0..v)
+        .into_par_iter()
+        .map(|u| {
+            let list = cands.row(u);
+            let mut top = ExactTopK::new(k);
+            let slack_u = screen.slack_any(u);
+            for (n, c) in list.iter().enumerate() {
+                let bound = top.bound() * scale2;
+                if n >= k && c.key as f64 - slack_u > bound {
+                    break;
+                }
+                if n >= k && screen.lower_bound(c.key, u, c.idx as usize) > bound {
+                    continue;
+                }
+                top.offer(exact.d2(dim, u, c.idx as usize), c.idx);
+            }
+            let proven = cands.excluded_bound(screen, u) > top.bound() * scale2;
+            (top, proven)
+        })
+        .collect();
+    let mut tops: Vec<ExactTopK> = Vec::with_capacity(v);
+    let mut unresolved = Vec::new();
+    for (u, (top, proven)) in resolved.into_iter().enumerate() {
+        if !proven {
+            unresolved.push(u as u32);
+        }
+        tops.push(top);
+    }
+    let rescanned = unresolved.len();
+    if rescanned > 0 {
+        tracing::debug!(rescanned, "exact rescan of vertices with unproven neighbour lists");
+        let sub = Gathered::new(screen, dim, unresolved);
+        let mut state: Vec<ExactTopK> = sub.ids.iter().map(|&u| tops[u as usize].clone()).collect();
+        scan_pairs(&sub.view(), &all_rows(screen), dim, &mut state, |top, u, j, key| {
+            if screen.lower_bound(key, u, j) <= top.bound() * scale2 {
+                top.offer(exact.d2(dim, u, j), j as u32);
+            }
+        });
+        for (&u, top) in sub.ids.iter().zip(state) {
+            tops[u as usize] = top;
+        }
+    }
+    let mut idx = Vec::with_capacity(v * k);
+    let mut d2 = Vec::with_capacity(v * k);
+    for top in &tops {
+        debug_assert_eq!(top.items.len(), k);
+        for &(d, i) in &top.items {
+            idx.push(i);
+            d2.push(d);
+        }
+    }
+    (
+        Knn {
+            k,
+            idx,
+            d2,
+            rescanned,
+        },
+        cands,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn heap_keeps_the_smallest() {
+        let mut heap = vec![Cand { key: 0.0, idx: 0 }; 3];
+        let mut len = 0;
+        for (i, key) in [5.0, 1.0, 4.0, 3.0, 2.0, 6.0, 1.0].into_iter().enumerate() {
+            heap_push(&mut heap, &mut len, Cand { key, idx: i as u32 });
+        }
+        let mut got: Vec<(f32, u32)> = heap.iter().map(|c| (c.key, c.idx)).collect();
+        got.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        assert_eq!(got, vec![(1.0, 1), (1.0, 6), (2.0, 4)]);
+    }
+
+    #[test]
+    fn exact_top_k_orders_ties_by_index() {
+        let mut t = ExactTopK::new(2);
+        t.offer(1.0, 5);
+        t.offer(1.0, 2);
+        t.offer(1.0, 3);
+        t.offer(1.0, 2);
+        assert_eq!(t.items, vec![(1.0, 2), (1.0, 3)]);
+        assert_eq!(t.bound(), 1.0);
+    }
+}

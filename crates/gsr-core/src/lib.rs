@@ -1,0 +1,269 @@
+//! # gsr-core: GSR demonstration weights
+//!
+//! GSR (Graph Search and Retrieval) weights every frame of a set of
+//! demonstrations for weighted behaviour cloning, `E[w(o, a) log pi(a | o)]`
+//! (paper Eq. 1). It picks every `n`-th frame as a graph vertex, joins vertices
+//! of similar features with augmented edges, measures each vertex's graph
+//! distance to the goal, and lets every vertex pass its unit of weight to the
+//! nearest vertices that reach the goal faster. `GSR_SPEC.md` (shared docs)
+//! defines every step exactly; each module here implements one step:
+//!
+//! | step | module |
+//! |---|---|
+//! | input checks | [`input`] |
+//! | §1 vertices, frame owners | [`vertices`] |
+//! | exact distances, screening | [`distance`] |
+//! | §3/§7 exact k-NN | [`knn`] |
+//! | §3 tolerance | [`tolerance`] |
+//! | §4 augmented edges | [`edges`] |
+//! | §5 graph search | [`search`] (on [`graph::Adjacency`]) |
+//! | §6-7 Q and retrieval | [`retrieval`] |
+//! | report | [`report`] |
+//!
+//! The neighbour search is exact (an f32 GEMM screens pairs, f64 re-checks
+//! every decision), uses `O(V (K + M) + edges)` memory and gives bit-identical
+//! results for any thread count.
+//!
+//! ```
+//! use gsr_core::{compute_weights, Episodes, Features, GsrParams, NoProgress};
+//! // Two episodes of a 1-D task moving from 0 to 1; the second one dawdles.
+//! let mut x: Vec<f32> = (0..=10).map(|t| t as f32 / 10.0).collect();
+//! x.extend((0..=20).map(|t| t as f32 / 20.0));
+//! let features = ndarray::Array2::from_shape_vec((x.len(), 1), x).unwrap();
+//! let episodes = Episodes::new(&[11, 32], 32, None).unwrap();
+//! let params = GsrParams { stride: 2, ..GsrParams::default() };
+//! let out = compute_weights(Features::F32(features.view()), &episodes, &params, &NoProgress).unwrap();
+//! assert_eq!(out.frame_weights.len(), 32);
+//! let mean = |r: std::ops::Range<usize>| out.frame_weights[r.clone()].iter().sum::<f64>() / r.len() as f64;
+//! assert!(mean(0..11) > mean(11..32), "the quick demo gains weight");
+//! ```
+
+pub mod distance;
+pub mod edges;
+pub mod error;
+pub mod graph;
+pub mod input;
+pub mod knn;
+pub mod params;
+pub mod progress;
+pub mod report;
+pub mod retrieval;
+pub mod search;
+pub mod synthetic;
+pub mod tolerance;
+pub mod vertices;
+
+use std::time::Instant;
+
+pub use crate::edges::AugmentedEdges;
+pub use crate::error::GsrError;
+pub use crate::input::{Episodes, Features};
+pub use crate::knn::Knn;
+pub use crate::params::{GsrParams, TOL_EPS};
+pub use crate::progress::{NoProgress, Progress};
+pub use crate::report::{Report, StageTimes, Summary};
+pub use crate::vertices::Vertices;
+
+use crate::distance::{ExactRows, Screening};
+use crate::graph::Adjacency;
+use crate::search::UNREACHABLE;
+
+/// Output normalisation of the per-frame weights (GSR_SPEC.md §8).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Normalize {
+    /// The raw weights (default).
+    #[default]
+    None,
+    /// Rescale so the frame weights have mean 1.
+    Mean1,
+}
+
+impl Normalize {
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Normalize::None => "none",
+            Normalize::Mean1 => "mean1",
+        }
+    }
+}
+
+/// Everything a GSR run computes, for inspection and plotting.
+#[derive(Debug, Clone)]
+pub struct GsrOutput {
+    /// The weight of every frame, in frame order (§8).
+    pub frame_weights: Vec<f64>,
+    /// The weight `w[v]` of every vertex (§7).
+    pub vertex_weights: Vec<f64>,
+    /// The vertices and their frames (§1).
+    pub vertices: Vertices,
+    /// `Tol_raw(v)` (§3).
+    pub raw_tolerance: Vec<f64>,
+    /// `Tol(v)` (§3).
+    pub tolerance: Vec<f64>,
+    /// Exact neighbours of every vertex, self included (§3, §7).
+    pub knn: Knn,
+    /// The augmented edges (§4).
+    pub edges: AugmentedEdges,
+    /// `d(v)`, [`search::UNREACHABLE`] for `+inf` (§5).
+    pub distance_to_goal: Vec<u32>,
+    /// `Q(v)` (§6), `-inf` where the transition leads nowhere.
+    pub q: Vec<f64>,
+    /// What the run reports.
+    pub report: Report,
+}
+
+impl GsrOutput {
+    /// Applies an output normalisation to the frame weights and updates the report.
+    pub fn normalize(&mut self, mode: Normalize) {
+        if mode == Normalize::Mean1 {
+            let mean = self.frame_weights.iter().sum::<f64>() / self.frame_weights.len() as f64;
+            if mean > 0.0 {
+                self.frame_weights.iter_mut().for_each(|w| *w /= mean);
+            }
+        }
+        self.report.normalize = mode.name().to_string();
+        summarise_frames(&mut self.report, &self.frame_weights);
+    }
+
+    /// The frame weights as f32, as written to `.npy` and parquet.
+    pub fn frame_weights_f32(&self) -> Vec<f32> {
+        self.frame_weights.iter().map(|&w| w as f32).collect()
+    }
+}
+
+fn summarise_frames(report: &mut Report, w: &[f64]) {
+    report.frame_weight = Summary::of(w.iter().copied());
+    report.rejected_fraction = w.iter().filter(|&&x| x < 0.1).count() as f64 / w.len() as f64;
+}
+
+/// Computes GSR weights (Algorithm 1, lines 2-9) exactly as GSR_SPEC.md defines them.
+///
+/// # Arguments
+/// * `features`: `frames x D`, finite, f32 or f64, any layout.
+/// * `episodes`: episode boundaries and success flags for the same frames.
+/// * `params`: the GSR parameters (defaults from the spec).
+/// * `progress`: receives progress of the neighbour search.
+///
+/// Runs on the current rayon pool; results are identical for any pool size.
+///
+/// # Complexity
+/// `O(V^2 D)` GEMM flops (each vertex pair once), `O(V (K + M) D)` exact work,
+/// `O(V (K + M) + E)` memory beyond the input.
+pub fn compute_weights(
+    features: Features<'_>,
+    episodes: &Episodes,
+    params: &GsrParams,
+    progress: &dyn Progress,
+) -> Result<GsrOutput, GsrError> {
+    let t0 = Instant::now();
+    params.validate()?;
+    if features.frames() == 0 {
+        return Err(GsrError::NoFrames);
+    }
+    if features.dim() == 0 {
+        return Err(GsrError::NoFeatureColumns);
+    }
+    if episodes.frames() != features.frames() {
+        return Err(GsrError::EpisodeEndsMismatch {
+            last: episodes.frames() as i64,
+            frames: features.frames(),
+        });
+    }
+    features.check_finite()?;
+    let dim = features.dim();
+    let vertices = Vertices::new(episodes, params.stride);
+    let exact = ExactRows::gather(&features, &vertices.frame);
+    let screen = Screening::new(&exact, vertices.len(), dim);
+    let mut seconds = StageTimes {
+        vertices: t0.elapsed().as_secs_f64(),
+        ..StageTimes::default()
+    };
+
+    let t = Instant::now();
+    let (knn, candidates) = knn::exact_knn(&exact, &screen, dim, params.knn_size(), progress);
+    seconds.knn = t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let raw_tolerance = tolerance::raw_tolerances(&vertices, &exact, dim);
+    let tol = tolerance::tolerances(&raw_tolerance, &knn, params.tol_neighbors);
+    seconds.tolerance = t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let mut edges =
+        edges::augmented_edges(&exact, &screen, dim, &candidates, &tol, params.alpha);
+    drop(candidates);
+    if let Some(cap) = params.max_aug_degree {
+        edges = edges.capped(vertices.len(), cap);
+    }
+    seconds.edges = t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let adjacency = Adjacency::from_pairs(vertices.len(), &edges.pairs);
+    let distance_to_goal = search::distances_to_goal(&vertices, episodes, &adjacency);
+    seconds.search = t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let q = retrieval::transition_values(&vertices, episodes, &distance_to_goal);
+    let vw = retrieval::retrieval_weights(&knn, &tol, &q, params);
+    let frame_weights: Vec<f64> = vertices
+        .owner_of_frames(features.frames())
+        .into_iter()
+        .map(|v| vw.weights[v as usize])
+        .collect();
+    seconds.retrieval = t.elapsed().as_secs_f64();
+    seconds.total = t0.elapsed().as_secs_f64();
+
+    let cross = edges
+        .pairs
+        .iter()
+        .filter(|&&(u, v)| vertices.episode[u as usize] != vertices.episode[v as usize])
+        .count();
+    let failed = (0..episodes.len()).filter(|&e| !episodes.success(e)).count();
+    let mut report = Report {
+        frames: features.frames(),
+        episodes: episodes.len(),
+        failed_episodes: failed,
+        feature_dim: dim,
+        vertices: vertices.len(),
+        dataset_edges: vertices.len() - episodes.len() + (episodes.len() - failed),
+        augmented_edges: edges.pairs.len(),
+        augmented_edges_cross_episode: cross,
+        augmented_degree_cap: params.max_aug_degree,
+        reachable_vertices: distance_to_goal.iter().filter(|&&d| d != UNREACHABLE).count(),
+        dropped_units: vw.dropped,
+        tolerance: Summary::of(tol.iter().copied()),
+        distance_to_goal: Summary::of(
+            distance_to_goal
+                .iter()
+                .filter(|&&d| d != UNREACHABLE)
+                .map(|&d| d as f64),
+        ),
+        frame_weight: Summary::default(),
+        rejected_fraction: 0.0,
+        normalize: Normalize::None.name().to_string(),
+        knn_rescanned: knn.rescanned,
+        edge_rescanned: edges.rescanned,
+        threads: rayon::current_num_threads(),
+        seconds,
+    };
+    summarise_frames(&mut report, &frame_weights);
+    tracing::info!(
+        vertices = report.vertices,
+        augmented_edges = report.augmented_edges,
+        seconds = seconds.total,
+        "GSR weights computed"
+    );
+    Ok(GsrOutput {
+        frame_weights,
+        vertex_weights: vw.weights,
+        vertices,
+        raw_tolerance,
+        tolerance: tol,
+        knn,
+        edges,
+        distance_to_goal,
+        q,
+        report,
+    })
+}

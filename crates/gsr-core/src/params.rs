@@ -1,0 +1,99 @@
+//! The parameters of a GSR run, with the defaults of `GSR_SPEC.md`.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::GsrError;
+
+/// Floor on `|Tol(v)|` in the similarity normaliser (GSR_SPEC.md §3).
+pub const TOL_EPS: f64 = 1e-8;
+
+/// Every parameter of the GSR weighting (GSR_SPEC.md; paper §IV, Algorithm 1).
+///
+/// The defaults are those of the spec and of the paper's Can task (Table III).
+/// They are written once, here: the CLI, the weights sidecar and the report
+/// all take them from [`GsrParams::default`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GsrParams {
+    /// Vertex stride `n`: frames `0, n, 2n, ...` of each episode (and its final
+    /// frame) become graph vertices (§1). Default 5.
+    pub stride: usize,
+    /// `M`: how many nearest vertices (the vertex itself included) average
+    /// their raw tolerances into `Tol(v)` (§3). Default 10.
+    pub tol_neighbors: usize,
+    /// `K`: how many nearest other vertices take part in each vertex's
+    /// retrieval reweighting (§7). Default 16.
+    pub neighbors: usize,
+    /// `alpha`: augmented edges join `u, v` iff
+    /// `dist(u, v) < alpha * min(|Tol(u)|, |Tol(v)|)` (§4, paper Eq. 4). Default 1.0.
+    pub alpha: f64,
+    /// `beta1`: temperature of the similarity term `S(u, v)` (§7, paper Eq. 5).
+    /// Large values keep each vertex's weight on itself (the BC limit). Default 2.0.
+    pub beta1: f64,
+    /// `beta2`: temperature of the value term `Q(u)` (§7, paper Eq. 5). Default 1.0.
+    pub beta2: f64,
+    /// Optional cap on augmented edges per vertex (§4): each vertex keeps only its
+    /// `max_aug_degree` nearest qualifying partners, and an edge stays when either
+    /// end keeps it. `None` (the default) keeps the exact all-pairs edge set.
+    pub max_aug_degree: Option<usize>,
+}
+
+impl Default for GsrParams {
+    fn default() -> Self {
+        Self {
+            stride: 5,
+            tol_neighbors: 10,
+            neighbors: 16,
+            alpha: 1.0,
+            beta1: 2.0,
+            beta2: 1.0,
+            max_aug_degree: None,
+        }
+    }
+}
+
+impl GsrParams {
+    /// Checks every parameter, naming the first one out of range.
+    pub fn validate(&self) -> Result<(), GsrError> {
+        let bad = |name: &'static str, value: String, reason: &'static str| {
+            Err(GsrError::InvalidParameter {
+                name,
+                value,
+                reason,
+            })
+        };
+        if self.stride == 0 {
+            return bad("stride", self.stride.to_string(), "must be at least 1");
+        }
+        if self.tol_neighbors == 0 {
+            return bad(
+                "tol_neighbors",
+                self.tol_neighbors.to_string(),
+                "must be at least 1 (the vertex itself)",
+            );
+        }
+        for (name, value) in [
+            ("alpha", self.alpha),
+            ("beta1", self.beta1),
+            ("beta2", self.beta2),
+        ] {
+            if !value.is_finite() || value < 0.0 {
+                return bad(name, value.to_string(), "must be a finite number >= 0");
+            }
+        }
+        if self.max_aug_degree == Some(0) {
+            return bad(
+                "max_aug_degree",
+                "0".to_string(),
+                "must be at least 1 when set (leave it unset for no cap)",
+            );
+        }
+        Ok(())
+    }
+
+    /// How many nearest vertices (self included) the neighbour search must find
+    /// per vertex: enough for both `N_M` (self included) and `N_K` (self excluded).
+    pub(crate) fn knn_size(&self) -> usize {
+        self.tol_neighbors.max(self.neighbors + 1)
+    }
+}

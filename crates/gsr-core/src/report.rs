@@ -1,0 +1,162 @@
+//! What a run reports (GSR_SPEC.md, "What a run reports").
+
+use serde::{Deserialize, Serialize};
+
+/// Minimum, median and maximum of a set of values (`None` fields when empty).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct Summary {
+    /// Smallest value.
+    pub min: Option<f64>,
+    /// Median (mean of the two middle values for an even count).
+    pub median: Option<f64>,
+    /// Largest value.
+    pub max: Option<f64>,
+}
+
+impl Summary {
+    /// Summarises `values` (ignores NaN; sorts a copy).
+    pub fn of(values: impl IntoIterator<Item = f64>) -> Self {
+        let mut v: Vec<f64> = values.into_iter().filter(|x| !x.is_nan()).collect();
+        if v.is_empty() {
+            return Self::default();
+        }
+        v.sort_unstable_by(f64::total_cmp);
+        let n = v.len();
+        let median = if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        };
+        Self {
+            min: Some(v[0]),
+            median: Some(median),
+            max: Some(v[n - 1]),
+        }
+    }
+}
+
+/// Wall-clock seconds of each stage.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct StageTimes {
+    /// Input checks, vertex selection and gathering of vertex rows.
+    pub vertices: f64,
+    /// Exact k-nearest-neighbour search (screening GEMM, exact re-check, rescans).
+    pub knn: f64,
+    /// `Tol_raw` and `Tol`.
+    pub tolerance: f64,
+    /// Augmented edge search.
+    pub edges: f64,
+    /// Breadth-first search to the goal.
+    pub search: f64,
+    /// `Q`, retrieval reweighting and per-frame weights.
+    pub retrieval: f64,
+    /// Sum of the above.
+    pub total: f64,
+}
+
+/// Everything a run reports; serialises to JSON for `--report`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// Frames in the dataset.
+    pub frames: usize,
+    /// Episodes in the dataset.
+    pub episodes: usize,
+    /// Episodes flagged `success = false`.
+    pub failed_episodes: usize,
+    /// Feature dimension `D`.
+    pub feature_dim: usize,
+    /// Graph vertices (the goal vertex excluded).
+    pub vertices: usize,
+    /// Directed dataset edges, the edges into the goal included.
+    pub dataset_edges: usize,
+    /// Augmented edges, counted once per unordered pair (each is used both ways).
+    pub augmented_edges: usize,
+    /// Augmented edges joining two different episodes.
+    pub augmented_edges_cross_episode: usize,
+    /// Whether the `max_aug_degree` cap was on.
+    pub augmented_degree_cap: Option<usize>,
+    /// Vertices with a path to the goal.
+    pub reachable_vertices: usize,
+    /// Vertices whose retrieval set had `Q = -inf` everywhere (weight lost).
+    pub dropped_units: usize,
+    /// `Tol(v)` over vertices (all values are `<= 0`).
+    pub tolerance: Summary,
+    /// `d(v)` over the vertices that reach the goal.
+    pub distance_to_goal: Summary,
+    /// Per-frame weights as written (after any normalisation).
+    pub frame_weight: Summary,
+    /// Fraction of frames with weight below 0.1 ("rejected").
+    pub rejected_fraction: f64,
+    /// Output normalisation applied to the frame weights.
+    pub normalize: String,
+    /// Vertices whose neighbour list needed the exact exhaustive rescan.
+    pub knn_rescanned: usize,
+    /// Vertices whose edge ball overflowed the candidate list (rescanned exactly).
+    pub edge_rescanned: usize,
+    /// Worker threads used.
+    pub threads: usize,
+    /// Time of each stage.
+    pub seconds: StageTimes,
+}
+
+impl Report {
+    /// A short human-readable summary, a few lines.
+    pub fn summary_text(&self) -> String {
+        let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.4}"));
+        let s = &self.seconds;
+        format!(
+            "frames {} in {} episodes ({} failed), D = {}\n\
+             graph: {} vertices, {} dataset edges, {} augmented edges ({} across episodes){}\n\
+             reach goal: {} of {} vertices; dropped units: {}\n\
+             Tol  min/median/max: {} / {} / {}\n\
+             d    min/median/max: {} / {} / {}\n\
+             weight min/median/max: {} / {} / {} ({}); rejected (< 0.1): {:.1}% of frames\n\
+             time: total {:.3}s = vertices {:.3} + knn {:.3} + tolerance {:.3} + edges {:.3} + search {:.3} + retrieval {:.3} ({} threads)",
+            self.frames,
+            self.episodes,
+            self.failed_episodes,
+            self.feature_dim,
+            self.vertices,
+            self.dataset_edges,
+            self.augmented_edges,
+            self.augmented_edges_cross_episode,
+            self.augmented_degree_cap
+                .map_or(String::new(), |c| format!(", degree cap {c}")),
+            self.reachable_vertices,
+            self.vertices,
+            self.dropped_units,
+            f(self.tolerance.min),
+            f(self.tolerance.median),
+            f(self.tolerance.max),
+            f(self.distance_to_goal.min),
+            f(self.distance_to_goal.median),
+            f(self.distance_to_goal.max),
+            f(self.frame_weight.min),
+            f(self.frame_weight.median),
+            f(self.frame_weight.max),
+            self.normalize,
+            100.0 * self.rejected_fraction,
+            s.total,
+            s.vertices,
+            s.knn,
+            s.tolerance,
+            s.edges,
+            s.search,
+            s.retrieval,
+            self.threads,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summary_of_even_and_odd_counts() {
+        let s = Summary::of([3.0, 1.0, 2.0]);
+        assert_eq!((s.min, s.median, s.max), (Some(1.0), Some(2.0), Some(3.0)));
+        assert_eq!(Summary::of([4.0, 1.0]).median, Some(2.5));
+        assert_eq!(Summary::of([]), Summary::default());
+    }
+}

@@ -1,0 +1,94 @@
+//! Transition values and retrieval reweighting (GSR_SPEC.md §6-7; paper
+//! §IV-C, `Q~(v_i) = -1 - d(v_{i+1})` and Eq. 5-6).
+
+use rayon::prelude::*;
+
+use crate::input::Episodes;
+use crate::knn::Knn;
+use crate::params::{GsrParams, TOL_EPS};
+use crate::search::UNREACHABLE;
+use crate::vertices::Vertices;
+
+/// `Q(v_i) = -1 - d(v_{i+1})`; `-1` for the final vertex of a successful
+/// episode (its next is `g`), `-inf` for the final vertex of a failed one and
+/// wherever `d(v_{i+1})` is infinite.
+pub fn transition_values(vertices: &Vertices, episodes: &Episodes, d: &[u32]) -> Vec<f64> {
+    (0..vertices.len())
+        .map(|v| {
+            if vertices.is_last(v) {
+                if episodes.success(vertices.episode[v] as usize) {
+                    -1.0
+                } else {
+                    f64::NEG_INFINITY
+                }
+            } else if d[v + 1] == UNREACHABLE {
+                f64::NEG_INFINITY
+            } else {
+                -1.0 - d[v + 1] as f64
+            }
+        })
+        .collect()
+}
+
+/// Result of the retrieval step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VertexWeights {
+    /// `w[v]` for every vertex; sums to `V - dropped`.
+    pub weights: Vec<f64>,
+    /// Vertices whose whole retrieval set had `Q = -inf`, so their unit of
+    /// weight went to nobody.
+    pub dropped: usize,
+}
+
+/// Algorithm 1, lines 3-8: every vertex `v` shares its unit of weight over
+/// `N(v) = {v} ∪ N_K(v)` in proportion to `exp(beta1 S(u, v) + beta2 Q(u))`,
+/// with `S(u, v) = -0.5 (1/|Tol(u)| + 1/|Tol(v)|) dist(u, v)` (floored at
+/// [`TOL_EPS`]), by log-sum-exp; terms with `Q = -inf` get nothing.
+///
+/// The shares are computed in parallel and summed in vertex order, so the
+/// result does not depend on the thread count. Complexity: O(V K).
+pub fn retrieval_weights(knn: &Knn, tol: &[f64], q: &[f64], params: &GsrParams) -> VertexWeights {
+    let n = tol.len();
+    let inv_tol: Vec<f64> = tol.iter().map(|t| 1.0 / t.abs().max(TOL_EPS)).collect();
+    let k = params.neighbors;
+    let shares: Vec<Vec<(u32, f64)>> = (0..n)
+        .into_par_iter()
+        .map(|v| {
+            let (idx, d2) = knn.row(v);
+            let set = std::iter::once((v as u32, 0.0)).chain(
+                idx.iter()
+                    .zip(d2)
+                    .filter(|&(&u, _)| u as usize != v)
+                    .take(k)
+                    .map(|(&u, &d2)| (u, d2.sqrt())),
+            );
+            let logits: Vec<(u32, f64)> = set
+                .filter(|&(u, _)| q[u as usize] != f64::NEG_INFINITY)
+                .map(|(u, dist)| {
+                    let s = -0.5 * (inv_tol[u as usize] + inv_tol[v]) * dist;
+                    (u, params.beta1 * s + params.beta2 * q[u as usize])
+                })
+                .collect();
+            let Some(max) = logits.iter().map(|l| l.1).reduce(f64::max) else {
+                return Vec::new();
+            };
+            let total: f64 = logits.iter().map(|l| (l.1 - max).exp()).sum();
+            let log_z = max + total.ln();
+            logits
+                .into_iter()
+                .map(|(u, l)| (u, (l - log_z).exp()))
+                .collect()
+        })
+        .collect();
+    let mut weights = vec![0.0; n];
+    let mut dropped = 0;
+    for list in &shares {
+        if list.is_empty() {
+            dropped += 1;
+        }
+        for &(u, share) in list {
+            weights[u as usize] += share;
+        }
+    }
+    VertexWeights { weights, dropped }
+}

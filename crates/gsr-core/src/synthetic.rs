@@ -1,0 +1,144 @@
+//! Synthetic demonstrations of mixed skill, for benchmarks and tests.
+//!
+//! A point moves in a 2-D workspace from a random start to a goal region while a
+//! third latent coordinate plays the gripper. Three operators share the task:
+//! `Better` goes straight and quickly, `Okay` is slower and noisy, `Worse` is
+//! slow, noisy, pauses and first takes a detour (a failed attempt it backs out
+//! of). The latent path is lifted to `D` dimensions with fixed random Fourier
+//! features, so nearby states have nearby features as with a learned encoder.
+
+use ndarray::Array2;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+/// Skill level of a synthetic operator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Skill {
+    /// Clean and quick.
+    Better,
+    /// Slower, small noise.
+    Okay,
+    /// Slow, noisy, hesitations and a detour.
+    Worse,
+}
+
+/// A synthetic dataset: features, episode ends and each episode's operator.
+#[derive(Debug, Clone)]
+pub struct SyntheticDemos {
+    /// `frames x dim` features.
+    pub features: Array2<f32>,
+    /// Cumulative episode ends, as in diffusion_policy's `meta/episode_ends`.
+    pub episode_ends: Vec<i64>,
+    /// Operator of each episode.
+    pub skill: Vec<Skill>,
+}
+
+const GOAL: [f64; 2] = [1.0, 1.0];
+
+fn latent_episode(skill: Skill, rng: &mut ChaCha8Rng) -> Vec<[f64; 3]> {
+    let noise = Normal::new(0.0, 1.0).expect("valid normal");
+    let (speed, jitter, pause_prob) = match skill {
+        Skill::Better => (0.045, 0.002, 0.0),
+        Skill::Okay => (0.028, 0.006, 0.02),
+        Skill::Worse => (0.018, 0.012, 0.06),
+    };
+    let mut p = [rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2)];
+    let mut waypoints = Vec::new();
+    if skill == Skill::Worse {
+        // A failed attempt: head somewhere off the path first, then recover.
+        waypoints.push([rng.random_range(0.2..1.2), rng.random_range(-0.6..0.2)]);
+    }
+    waypoints.push(GOAL);
+    let mut out = Vec::new();
+    let mut grip = 0.0;
+    for target in waypoints {
+        loop {
+            let (dx, dy) = (target[0] - p[0], target[1] - p[1]);
+            let dist = (dx * dx + dy * dy).sqrt();
+            if dist < speed {
+                break;
+            }
+            if rng.random::<f64>() < pause_prob {
+                for _ in 0..rng.random_range(3..12) {
+                    out.push([p[0], p[1], grip]);
+                }
+            }
+            p[0] += speed * dx / dist + jitter * noise.sample(rng);
+            p[1] += speed * dy / dist + jitter * noise.sample(rng);
+            grip = (1.0 - dist).clamp(0.0, 1.0);
+            out.push([p[0], p[1], grip]);
+        }
+    }
+    out.push([GOAL[0], GOAL[1], 1.0]);
+    out
+}
+
+/// Generates exactly `frames` frames of `dim`-D features, skills in rotation
+/// better, okay, worse (the last episode absorbs the remainder as a final pause).
+/// Deterministic for a given `seed`.
+///
+/// # Panics
+/// If `frames < 2` or `dim == 0`.
+pub fn mixed_skill_demos(frames: usize, dim: usize, seed: u64) -> SyntheticDemos {
+    assert!(frames >= 2 && dim > 0, "need at least 2 frames and 1 dimension");
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let skills = [Skill::Better, Skill::Okay, Skill::Worse];
+    let mut latent: Vec<[f64; 3]> = Vec::with_capacity(frames);
+    let mut ends = Vec::new();
+    let mut skill = Vec::new();
+    loop {
+        let s = skills[skill.len() % 3];
+        let ep = latent_episode(s, &mut rng);
+        if latent.len() + ep.len() > frames {
+            break;
+        }
+        latent.extend(ep);
+        ends.push(latent.len() as i64);
+        skill.push(s);
+    }
+    let pad = frames - latent.len();
+    if ends.is_empty() {
+        let s = Skill::Better;
+        let ep = latent_episode(s, &mut rng);
+        latent.extend(ep.iter().cycle().take(frames));
+        ends.push(frames as i64);
+        skill.push(s);
+    } else if pad > 0 {
+        let last = *latent.last().expect("non-empty");
+        latent.extend(std::iter::repeat_n(last, pad));
+        *ends.last_mut().expect("non-empty") = frames as i64;
+    }
+    let normal = Normal::new(0.0, 1.0).expect("valid normal");
+    let freq: Vec<[f64; 3]> = (0..dim)
+        .map(|_| [0.0; 3].map(|_: f64| 2.5 * normal.sample(&mut rng)))
+        .collect();
+    let phase: Vec<f64> = (0..dim)
+        .map(|_| rng.random_range(0.0..std::f64::consts::TAU))
+        .collect();
+    let features = Array2::from_shape_fn((frames, dim), |(t, k)| {
+        let z = latent[t];
+        let a = freq[k][0] * z[0] + freq[k][1] * z[1] + freq[k][2] * z[2];
+        (a + phase[k]).sin() as f32
+    });
+    SyntheticDemos {
+        features,
+        episode_ends: ends,
+        skill,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exact_frame_count_and_deterministic() {
+        let a = mixed_skill_demos(5000, 8, 3);
+        let b = mixed_skill_demos(5000, 8, 3);
+        assert_eq!(a.features.nrows(), 5000);
+        assert_eq!(*a.episode_ends.last().unwrap(), 5000);
+        assert_eq!(a.features, b.features);
+        assert!(a.skill.contains(&Skill::Worse));
+    }
+}

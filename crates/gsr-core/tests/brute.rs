@@ -1,0 +1,202 @@
+//! A direct O(V^2) transcription of GSR_SPEC.md, sharing no code with the
+//! library, to compare against.
+
+pub struct Brute {
+    pub vertex_frames: Vec<usize>,
+    pub tol: Vec<f64>,
+    pub edges: Vec<(u32, u32)>,
+    pub d: Vec<Option<u32>>,
+    pub q: Vec<f64>,
+    pub vertex_weights: Vec<f64>,
+    pub frame_weights: Vec<f64>,
+    pub dropped: usize,
+}
+
+pub struct BruteParams {
+    pub stride: usize,
+    pub m: usize,
+    pub k: usize,
+    pub alpha: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub cap: Option<usize>,
+}
+
+fn dist(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+}
+
+/// Vertices sorted by (distance to `v`, index).
+fn ranked(x: &[Vec<f64>], v: usize) -> Vec<(f64, usize)> {
+    let mut r: Vec<(f64, usize)> = (0..x.len()).map(|u| (dist(&x[v], &x[u]), u)).collect();
+    r.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap().then(a.1.cmp(&b.1)));
+    r
+}
+
+pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteParams) -> Brute {
+    // §1 vertices.
+    let mut vf = Vec::new();
+    let mut ep = Vec::new();
+    let mut start = 0;
+    for (e, &end) in ends.iter().enumerate() {
+        let last = end - 1;
+        let mut t = start;
+        while t <= last {
+            vf.push(t);
+            ep.push(e);
+            t += p.stride;
+        }
+        if *vf.last().unwrap() != last {
+            vf.push(last);
+            ep.push(e);
+        }
+        start = end;
+    }
+    let n = vf.len();
+    let x: Vec<Vec<f64>> = vf.iter().map(|&f| features[f].clone()).collect();
+    let is_last = |v: usize| v + 1 == n || ep[v + 1] != ep[v];
+    let is_first = |v: usize| v == 0 || ep[v - 1] != ep[v];
+    // §3 tolerance.
+    let raw: Vec<f64> = (0..n)
+        .map(|v| {
+            let mut worst: f64 = 0.0;
+            if !is_first(v) {
+                worst = worst.max(dist(&x[v], &x[v - 1]));
+            }
+            if !is_last(v) {
+                worst = worst.max(dist(&x[v], &x[v + 1]));
+            }
+            -worst
+        })
+        .collect();
+    let tol: Vec<f64> = (0..n)
+        .map(|v| {
+            let r = ranked(&x, v);
+            let take = &r[..p.m.min(n)];
+            take.iter().map(|&(_, u)| raw[u]).sum::<f64>() / take.len() as f64
+        })
+        .collect();
+    // §4 edges.
+    let mut edges = Vec::new();
+    let mut edge_d = Vec::new();
+    for u in 0..n {
+        for v in u + 1..n {
+            let d = dist(&x[u], &x[v]);
+            if -d > p.alpha * tol[u].max(tol[v]) {
+                edges.push((u as u32, v as u32));
+                edge_d.push(d);
+            }
+        }
+    }
+    if let Some(cap) = p.cap {
+        let mut keep = vec![false; edges.len()];
+        for v in 0..n as u32 {
+            let mut inc: Vec<(f64, u32, usize)> = edges
+                .iter()
+                .enumerate()
+                .filter_map(|(e, &(a, b))| {
+                    (a == v).then_some((edge_d[e], b, e)).or((b == v).then_some((edge_d[e], a, e)))
+                })
+                .collect();
+            inc.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap().then(a.1.cmp(&b.1)));
+            for &(_, _, e) in inc.iter().take(cap) {
+                keep[e] = true;
+            }
+        }
+        edges = edges.into_iter().zip(keep).filter(|p| p.1).map(|p| p.0).collect();
+    }
+    // §5 shortest paths by Bellman-Ford relaxation (not BFS).
+    let mut d: Vec<Option<u32>> = vec![None; n];
+    loop {
+        let mut changed = false;
+        for v in 0..n {
+            let mut best = d[v];
+            let mut offer = |c: Option<u32>| {
+                if let Some(c) = c {
+                    if best.is_none_or(|b| c + 1 < b) {
+                        best = Some(c + 1);
+                    }
+                }
+            };
+            if is_last(v) && success[ep[v]] {
+                offer(Some(0));
+            }
+            if !is_last(v) {
+                offer(d[v + 1]);
+            }
+            for &(a, b) in &edges {
+                if a as usize == v {
+                    offer(d[b as usize]);
+                }
+                if b as usize == v {
+                    offer(d[a as usize]);
+                }
+            }
+            if best != d[v] {
+                d[v] = best;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    // §6 Q.
+    let q: Vec<f64> = (0..n)
+        .map(|v| {
+            if is_last(v) {
+                if success[ep[v]] { -1.0 } else { f64::NEG_INFINITY }
+            } else {
+                d[v + 1].map_or(f64::NEG_INFINITY, |dd| -1.0 - dd as f64)
+            }
+        })
+        .collect();
+    // §7 retrieval.
+    let mut w = vec![0.0; n];
+    let mut dropped = 0;
+    let abs_tol = |v: usize| tol[v].abs().max(1e-8);
+    for v in 0..n {
+        let r = ranked(&x, v);
+        let mut set = vec![(0.0, v)];
+        set.extend(r.into_iter().filter(|&(_, u)| u != v).take(p.k));
+        let logit: Vec<f64> = set
+            .iter()
+            .map(|&(dd, u)| {
+                if q[u] == f64::NEG_INFINITY {
+                    f64::NEG_INFINITY
+                } else {
+                    let s = -0.5 * (1.0 / abs_tol(u) + 1.0 / abs_tol(v)) * dd;
+                    p.beta1 * s + p.beta2 * q[u]
+                }
+            })
+            .collect();
+        let mx = logit.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        if mx == f64::NEG_INFINITY {
+            dropped += 1;
+            continue;
+        }
+        let z: f64 = logit.iter().map(|l| (l - mx).exp()).sum();
+        for (&(_, u), l) in set.iter().zip(&logit) {
+            w[u] += (l - mx).exp() / z;
+        }
+    }
+    // §8 frames.
+    let frames = *ends.last().unwrap();
+    let mut fw = vec![0.0; frames];
+    for v in 0..n {
+        let end = if is_last(v) { vf[v] + 1 } else { vf[v + 1] };
+        for f in vf[v]..end {
+            fw[f] = w[v];
+        }
+    }
+    Brute {
+        vertex_frames: vf,
+        tol,
+        edges,
+        d,
+        q,
+        vertex_weights: w,
+        frame_weights: fw,
+        dropped,
+    }
+}

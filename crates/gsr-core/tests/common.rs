@@ -1,0 +1,80 @@
+//! Shared helpers: random trajectory-like datasets and a run wrapper.
+
+use gsr_core::{compute_weights, Episodes, Features, GsrOutput, GsrParams, NoProgress};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A dataset as plain vectors.
+pub struct Data {
+    pub x: Vec<Vec<f64>>,
+    pub ends: Vec<usize>,
+    pub success: Vec<bool>,
+}
+
+impl Data {
+    pub fn dim(&self) -> usize {
+        self.x[0].len()
+    }
+
+    pub fn array_f64(&self) -> ndarray::Array2<f64> {
+        ndarray::Array2::from_shape_fn((self.x.len(), self.dim()), |(i, j)| self.x[i][j])
+    }
+
+    pub fn array_f32(&self) -> ndarray::Array2<f32> {
+        ndarray::Array2::from_shape_fn((self.x.len(), self.dim()), |(i, j)| self.x[i][j] as f32)
+    }
+
+    pub fn ends_i64(&self) -> Vec<i64> {
+        self.ends.iter().map(|&e| e as i64).collect()
+    }
+
+    /// Runs the library on f64 features.
+    pub fn run(&self, params: &GsrParams) -> GsrOutput {
+        let a = self.array_f64();
+        let ep = Episodes::new(&self.ends_i64(), self.x.len(), Some(&self.success)).unwrap();
+        compute_weights(Features::F64(a.view()), &ep, params, &NoProgress).unwrap()
+    }
+}
+
+/// Random walks from a shared start region towards a shared goal, with step
+/// size varying per episode; `grid > 0` rounds coordinates to multiples of
+/// `1 / grid` (creating exact ties and duplicate frames).
+pub fn random_walks(
+    seed: u64,
+    episodes: usize,
+    len: std::ops::Range<usize>,
+    dim: usize,
+    grid: f64,
+    fail_every: usize,
+) -> Data {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut x = Vec::new();
+    let mut ends = Vec::new();
+    let mut success = Vec::new();
+    for e in 0..episodes {
+        let t_len = rng.random_range(len.clone());
+        let step = rng.random_range(0.02..0.1);
+        let mut p: Vec<f64> = (0..dim).map(|_| rng.random_range(-0.1..0.1)).collect();
+        for _ in 0..t_len {
+            let mut q = p.clone();
+            if grid > 0.0 {
+                q.iter_mut().for_each(|c| *c = (*c * grid).round() / grid);
+            }
+            x.push(q);
+            for c in p.iter_mut() {
+                *c += step * (1.0 + rng.random_range(-1.5..1.5));
+            }
+        }
+        ends.push(x.len());
+        success.push(fail_every == 0 || e % fail_every != fail_every - 1);
+    }
+    Data { x, ends, success }
+}
+
+pub fn assert_close(a: &[f64], b: &[f64], tol: f64, what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: lengths");
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        let ok = (x == y) || (x - y).abs() <= tol * (1.0 + x.abs().max(y.abs()));
+        assert!(ok, "{what}[{i}]: {x} vs {y}");
+    }
+}

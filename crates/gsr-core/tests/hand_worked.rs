@@ -1,0 +1,154 @@
+//! Small graphs worked out by hand from GSR_SPEC.md.
+
+use gsr_core::search::UNREACHABLE;
+use gsr_core::GsrParams;
+
+use crate::common::Data;
+
+/// Episode 0 moves 0, 2, 4 (steps of 2); episode 1 moves 0.25 ... 4.25 (steps of 1).
+fn two_speeds(success1: bool) -> Data {
+    let xs: [&[f64]; 2] = [&[0.0, 2.0, 4.0], &[0.25, 1.25, 2.25, 3.25, 4.25]];
+    Data {
+        x: xs.iter().flat_map(|e| e.iter().map(|&v| vec![v])).collect(),
+        ends: vec![3, 8],
+        success: vec![true, success1],
+    }
+}
+
+fn params() -> GsrParams {
+    GsrParams {
+        stride: 1,
+        tol_neighbors: 1,
+        neighbors: 1,
+        alpha: 1.0,
+        beta1: 2.0,
+        beta2: 1.0,
+        max_aug_degree: None,
+    }
+}
+
+/// `e^a / (e^a + e^b)`.
+fn share(a: f64, b: f64) -> f64 {
+    1.0 / (1.0 + (b - a).exp())
+}
+
+#[test]
+fn tolerance_edges_distances_q_and_weights() {
+    let out = two_speeds(true).run(&params());
+    // Tol_raw: steps of 2 in episode 0, 1 in episode 1; M = 1 keeps it.
+    assert_eq!(out.tolerance, vec![-2.0, -2.0, -2.0, -1.0, -1.0, -1.0, -1.0, -1.0]);
+    // Edges need dist < min(|Tol|): < 1 across episodes, none inside
+    // (inside distances equal the tolerance; the inequality is strict).
+    assert_eq!(out.edges.pairs, vec![(0, 3), (1, 4), (1, 5), (2, 6), (2, 7)]);
+    assert_eq!(out.report.augmented_edges_cross_episode, 5);
+    assert_eq!(out.distance_to_goal, vec![3, 2, 1, 4, 3, 3, 2, 1]);
+    assert_eq!(out.q, vec![-3.0, -2.0, -1.0, -4.0, -4.0, -3.0, -2.0, -1.0]);
+    // N_1 of each vertex and the logits beta1*S + beta2*Q, with
+    // S = -0.5 (1/2 + 1) d = -0.75 d across episodes.
+    let (near, far) = (-0.75 * 0.25 * 2.0, -0.75 * 0.75 * 2.0);
+    let mut w = [0.0; 8];
+    let mut give = |v: usize, u: usize, self_logit: f64, other_logit: f64| {
+        w[v] += share(self_logit, other_logit);
+        w[u] += share(other_logit, self_logit);
+    };
+    give(0, 3, -3.0, near - 4.0);
+    give(1, 5, -2.0, near - 3.0);
+    give(2, 7, -1.0, near - 1.0);
+    give(3, 0, -4.0, near - 3.0);
+    give(4, 1, -4.0, far - 2.0); // 1.25: nearest other is 2.0 (0.75), before 0.25 and 2.25 (1.0)
+    give(5, 1, -3.0, near - 2.0);
+    give(6, 2, -2.0, far - 1.0);
+    give(7, 2, -1.0, near - 1.0);
+    for (v, (got, want)) in out.vertex_weights.iter().zip(w).enumerate() {
+        assert!((got - want).abs() < 1e-12, "w[{v}] = {got}, want {want}");
+    }
+    assert!((out.vertex_weights.iter().sum::<f64>() - 8.0).abs() < 1e-12);
+    // stride 1: frame weights are the vertex weights.
+    assert_eq!(out.frame_weights, out.vertex_weights);
+    assert_eq!(out.report.dataset_edges, 6 + 2);
+    assert_eq!(out.report.reachable_vertices, 8);
+}
+
+#[test]
+fn failed_episode_reaches_goal_only_through_augmented_edges() {
+    let out = two_speeds(false).run(&params());
+    // Vertex 7 has no edge to g, but an augmented edge to 2 (d = 1): d(7) = 2.
+    assert_eq!(out.distance_to_goal, vec![3, 2, 1, 4, 3, 3, 2, 2]);
+    // Its own transition leads nowhere.
+    assert_eq!(out.q[7], f64::NEG_INFINITY);
+    assert_eq!(out.q[6], -3.0);
+    assert_eq!(out.report.failed_episodes, 1);
+    assert_eq!(out.report.dataset_edges, 7);
+    // Vertex 7's retrieval set {7, 2}: 7 gets nothing, 2 gets the whole unit.
+    assert_eq!(out.report.dropped_units, 0);
+}
+
+#[test]
+fn unreachable_episode_gets_zero_weight_and_drops_units() {
+    // A failed episode far from everything: no augmented edge reaches it.
+    let data = Data {
+        x: [0.0, 1.0, 2.0, 100.0, 101.0, 102.0].iter().map(|&v| vec![v]).collect(),
+        ends: vec![3, 6],
+        success: vec![true, false],
+    };
+    let out = data.run(&params());
+    assert!(out.edges.pairs.is_empty());
+    assert_eq!(&out.distance_to_goal[3..], &[UNREACHABLE; 3]);
+    assert_eq!(&out.vertex_weights[3..], &[0.0; 3]);
+    // Each of the failed vertices retrieves only failed vertices: 3 units lost.
+    assert_eq!(out.report.dropped_units, 3);
+    let total: f64 = out.vertex_weights.iter().sum();
+    assert!((total - 3.0).abs() < 1e-12);
+    assert_eq!(out.report.reachable_vertices, 3);
+}
+
+#[test]
+fn stride_owner_frames_share_their_vertex_weight() {
+    // Episode of 7 frames with stride 3: vertices at 0, 3, 6.
+    let data = Data {
+        x: (0..7).map(|t| vec![t as f64]).chain((0..7).map(|t| vec![t as f64 * 0.5 + 0.1])).collect(),
+        ends: vec![7, 14],
+        success: vec![true, true],
+    };
+    let out = data.run(&GsrParams {
+        stride: 3,
+        ..GsrParams::default()
+    });
+    assert_eq!(out.vertices.frame, vec![0, 3, 6, 7, 10, 13]);
+    let w = &out.vertex_weights;
+    let fw = &out.frame_weights;
+    assert_eq!(&fw[0..3], &[w[0]; 3]);
+    assert_eq!(&fw[3..6], &[w[1]; 3]);
+    assert_eq!(fw[6], w[2]);
+    assert_eq!(&fw[7..10], &[w[3]; 3]);
+    assert_eq!(&fw[10..13], &[w[4]; 3]);
+    assert_eq!(fw[13], w[5]);
+}
+
+#[test]
+fn self_is_in_the_tolerance_neighbourhood() {
+    // M = 2: each vertex averages its own Tol_raw and its nearest other's.
+    let out = two_speeds(true).run(&GsrParams {
+        tol_neighbors: 2,
+        ..params()
+    });
+    // Vertex 0 (x = 0): self (-2) and vertex 3 (x = 0.25, -1): mean -1.5.
+    assert_eq!(out.tolerance[0], -1.5);
+    // Vertex 4 (x = 1.25): self (-1) and vertex 1 (x = 2.0 at 0.75, -2).
+    assert_eq!(out.tolerance[4], -1.5);
+}
+
+#[test]
+fn stationary_frames_have_zero_tolerance_and_no_edges() {
+    let data = Data {
+        x: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0].iter().map(|&v| vec![v]).collect(),
+        ends: vec![3, 6],
+        success: vec![true, true],
+    };
+    let out = data.run(&GsrParams::default());
+    assert!(out.tolerance.iter().all(|&t| t == 0.0));
+    assert!(out.edges.pairs.is_empty());
+    let total: f64 = out.vertex_weights.iter().sum();
+    assert!((total - out.vertices.len() as f64).abs() < 1e-9);
+    assert!(out.vertex_weights.iter().all(|w| w.is_finite()));
+}

@@ -1,0 +1,8 @@
+//! Integration tests of gsr-core against the spec: hand-worked graphs, a
+//! brute-force transcription, limits and invariances.
+
+mod brute;
+mod common;
+mod hand_worked;
+mod invariance;
+mod versus_brute_force;

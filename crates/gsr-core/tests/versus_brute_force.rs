@@ -1,0 +1,147 @@
+//! The library against the brute-force transcription on random data of many
+//! shapes: small and large (several GEMM tiles, candidate lists that are not
+//! complete), ties and duplicate frames, failed episodes, f32 and f64, caps.
+
+use gsr_core::search::UNREACHABLE;
+use gsr_core::{compute_weights, Episodes, Features, GsrParams, NoProgress};
+
+use crate::brute::{brute, BruteParams};
+use crate::common::{assert_close, random_walks, Data};
+
+fn check(data: &Data, params: &GsrParams, label: &str) {
+    let out = data.run(params);
+    let b = brute(
+        &data.x,
+        &data.ends,
+        &data.success,
+        &BruteParams {
+            stride: params.stride,
+            m: params.tol_neighbors,
+            k: params.neighbors,
+            alpha: params.alpha,
+            beta1: params.beta1,
+            beta2: params.beta2,
+            cap: params.max_aug_degree,
+        },
+    );
+    assert_eq!(out.vertices.frame, b.vertex_frames, "{label}: vertices");
+    assert_close(&out.tolerance, &b.tol, 1e-12, &format!("{label}: Tol"));
+    assert_eq!(out.edges.pairs, b.edges, "{label}: edges");
+    let d: Vec<Option<u32>> = out
+        .distance_to_goal
+        .iter()
+        .map(|&d| (d != UNREACHABLE).then_some(d))
+        .collect();
+    assert_eq!(d, b.d, "{label}: d");
+    assert_eq!(out.q, b.q, "{label}: Q");
+    assert_close(&out.vertex_weights, &b.vertex_weights, 1e-9, &format!("{label}: w"));
+    assert_close(&out.frame_weights, &b.frame_weights, 1e-9, &format!("{label}: frames"));
+    assert_eq!(out.report.dropped_units, b.dropped, "{label}: dropped");
+    let expected_total = (b.vertex_frames.len() - b.dropped) as f64;
+    let total: f64 = out.vertex_weights.iter().sum();
+    assert!((total - expected_total).abs() < 1e-8, "{label}: weight sum");
+}
+
+#[test]
+fn small_datasets_all_parameters() {
+    let mut case = 0;
+    for seed in 0..6u64 {
+        for (stride, m, k, alpha) in [(1, 1, 1, 1.0), (2, 3, 4, 1.0), (3, 10, 16, 1.5), (5, 2, 30, 0.5)] {
+            let data = random_walks(seed, 4, 4..15, 1 + (seed as usize % 3), 0.0, 0);
+            let params = GsrParams {
+                stride,
+                tol_neighbors: m,
+                neighbors: k,
+                alpha,
+                beta1: 0.5 + seed as f64,
+                beta2: 0.25 * seed as f64,
+                max_aug_degree: None,
+            };
+            check(&data, &params, &format!("small case {case}"));
+            case += 1;
+        }
+    }
+}
+
+#[test]
+fn many_vertices_cross_tiles_and_candidate_lists() {
+    // ~700 vertices: several 256-row tiles, lists of 64 that must be proven.
+    for (seed, dim) in [(10u64, 3usize), (11, 16), (12, 37)] {
+        let data = random_walks(seed, 25, 60..140, dim, 0.0, 0);
+        check(&data, &GsrParams::default(), &format!("large seed {seed}"));
+    }
+}
+
+#[test]
+fn dense_balls_overflow_candidate_lists() {
+    // Wide tolerance in low dimension: each ball holds far more than 64 vertices.
+    let data = random_walks(20, 30, 80..120, 2, 0.0, 0);
+    let params = GsrParams {
+        stride: 2,
+        alpha: 3.0,
+        ..GsrParams::default()
+    };
+    let out = data.run(&params);
+    assert!(out.report.edge_rescanned > 0, "the overflow path must be exercised");
+    check(&data, &params, "dense balls");
+}
+
+#[test]
+fn exact_ties_and_duplicate_frames() {
+    // Coordinates on a coarse grid: many equal distances and identical vertices,
+    // so neighbour ranks hinge on the index tie rule and the exact rescans.
+    for seed in [30u64, 31, 32] {
+        let data = random_walks(seed, 30, 30..90, 2, 8.0, 0);
+        let params = GsrParams {
+            stride: 1,
+            ..GsrParams::default()
+        };
+        let out = data.run(&params);
+        assert!(out.report.knn_rescanned > 0, "ties must force rescans");
+        check(&data, &params, &format!("ties seed {seed}"));
+    }
+}
+
+#[test]
+fn failed_episodes() {
+    for seed in [40u64, 41] {
+        let data = random_walks(seed, 12, 10..40, 3, 0.0, 3);
+        assert!(data.success.contains(&false));
+        check(&data, &GsrParams { stride: 2, ..GsrParams::default() }, "failed");
+    }
+}
+
+#[test]
+fn degree_cap() {
+    let data = random_walks(50, 20, 40..80, 2, 0.0, 0);
+    for cap in [1usize, 3, 8] {
+        let params = GsrParams {
+            stride: 2,
+            alpha: 2.0,
+            max_aug_degree: Some(cap),
+            ..GsrParams::default()
+        };
+        check(&data, &params, &format!("cap {cap}"));
+    }
+}
+
+#[test]
+fn fewer_vertices_than_neighbours() {
+    let data = random_walks(60, 2, 2..4, 2, 0.0, 0);
+    check(&data, &GsrParams::default(), "tiny");
+}
+
+#[test]
+fn f32_input_matches_f64_of_the_same_values() {
+    let mut data = random_walks(70, 10, 20..50, 5, 0.0, 0);
+    // Round to f32 so both precisions hold the same numbers.
+    data.x.iter_mut().flatten().for_each(|v| *v = *v as f32 as f64);
+    let ep = Episodes::new(&data.ends_i64(), data.x.len(), None).unwrap();
+    let a32 = data.array_f32();
+    let a64 = data.array_f64();
+    let p = GsrParams::default();
+    let o32 = compute_weights(Features::F32(a32.view()), &ep, &p, &NoProgress).unwrap();
+    let o64 = compute_weights(Features::F64(a64.view()), &ep, &p, &NoProgress).unwrap();
+    assert_eq!(o32.frame_weights, o64.frame_weights);
+    assert_eq!(o32.edges, o64.edges);
+}
