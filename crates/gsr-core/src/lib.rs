@@ -180,15 +180,18 @@ pub fn compute_weights(
         ..StageTimes::default()
     };
 
+    progress.stage_done("vertices");
     let t = Instant::now();
     let (knn, candidates) = knn::exact_knn(&exact, &screen, dim, params.knn_size(), progress);
     seconds.knn = t.elapsed().as_secs_f64();
 
+    progress.stage_done("knn");
     let t = Instant::now();
     let raw_tolerance = tolerance::raw_tolerances(&vertices, &exact, dim);
     let tol = tolerance::tolerances(&raw_tolerance, &knn, params.tol_neighbors);
     seconds.tolerance = t.elapsed().as_secs_f64();
 
+    progress.stage_done("tolerance");
     let t = Instant::now();
     let mut edges =
         edges::augmented_edges(&exact, &screen, dim, &candidates, &tol, params.alpha);
@@ -198,11 +201,13 @@ pub fn compute_weights(
     }
     seconds.edges = t.elapsed().as_secs_f64();
 
+    progress.stage_done("edges");
     let t = Instant::now();
     let adjacency = Adjacency::from_pairs(vertices.len(), &edges.pairs);
     let distance_to_goal = search::distances_to_goal(&vertices, episodes, &adjacency);
     seconds.search = t.elapsed().as_secs_f64();
 
+    progress.stage_done("search");
     let t = Instant::now();
     let q = retrieval::transition_values(&vertices, episodes, &distance_to_goal);
     let vw = retrieval::retrieval_weights(&knn, &tol, &q, params);
@@ -213,6 +218,7 @@ pub fn compute_weights(
         .collect();
     seconds.retrieval = t.elapsed().as_secs_f64();
     seconds.total = t0.elapsed().as_secs_f64();
+    progress.stage_done("retrieval");
 
     let cross = edges
         .pairs

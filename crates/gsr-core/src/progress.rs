@@ -11,6 +11,9 @@ pub trait Progress: Sync {
     fn advance(&self, _units: u64) {}
     /// The current stage is finished.
     fn end(&self) {}
+    /// A named stage of the pipeline (see [`crate::StageTimes`]) has finished;
+    /// lets benchmarks sample memory between stages.
+    fn stage_done(&self, _stage: &'static str) {}
 }
 
 /// A [`Progress`] that shows nothing.

@@ -1,0 +1,146 @@
+//! Command-line flags. Defaults come from the library types (never restated).
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use gsr_core::{GsrParams, Normalize};
+
+/// GSR (Graph Search and Retrieval): weight imperfect robot demonstrations for
+/// weighted behaviour cloning.
+#[derive(Debug, Parser)]
+#[command(name = "gsr", version, about, long_about = None)]
+pub struct Cli {
+    /// More log output on stderr (-v info, -vv debug); RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Compute GSR weights for a dataset and write them as a sidecar.
+    Weight(WeightArgs),
+    /// Benchmarks on synthetic data the command makes itself.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+/// The GSR parameters (GSR_SPEC.md), as flags.
+#[derive(Debug, Clone, Args)]
+pub struct GsrArgs {
+    /// Vertex stride n: every n-th frame of an episode (and its last) is a graph vertex.
+    #[arg(long, default_value_t = GsrParams::default().stride)]
+    pub stride: usize,
+    /// M: nearest vertices (self included) whose raw tolerances average into Tol(v).
+    #[arg(long, default_value_t = GsrParams::default().tol_neighbors)]
+    pub tol_neighbors: usize,
+    /// K: nearest other vertices that share each vertex's weight in the retrieval step.
+    #[arg(long, default_value_t = GsrParams::default().neighbors)]
+    pub neighbors: usize,
+    /// alpha: join u, v when dist(u, v) < alpha * min(|Tol(u)|, |Tol(v)|).
+    #[arg(long, default_value_t = GsrParams::default().alpha)]
+    pub alpha: f64,
+    /// beta1: similarity temperature; large values approach plain BC.
+    #[arg(long, default_value_t = GsrParams::default().beta1)]
+    pub beta1: f64,
+    /// beta2: value temperature; larger values favour vertices closer to the goal.
+    #[arg(long, default_value_t = GsrParams::default().beta2)]
+    pub beta2: f64,
+    /// Keep only each vertex's N nearest augmented edges (default: no cap, exact all pairs).
+    #[arg(long, value_name = "N")]
+    pub max_aug_degree: Option<usize>,
+}
+
+impl GsrArgs {
+    /// The library parameters.
+    pub fn params(&self) -> GsrParams {
+        GsrParams {
+            stride: self.stride,
+            tol_neighbors: self.tol_neighbors,
+            neighbors: self.neighbors,
+            alpha: self.alpha,
+            beta1: self.beta1,
+            beta2: self.beta2,
+            max_aug_degree: self.max_aug_degree,
+        }
+    }
+}
+
+/// Output normalisation of the frame weights.
+#[derive(Debug, Clone, Copy, ValueEnum, Default)]
+pub enum NormalizeArg {
+    /// The raw GSR weights.
+    #[default]
+    None,
+    /// Rescaled to mean 1 over frames.
+    Mean1,
+}
+
+impl From<NormalizeArg> for Normalize {
+    fn from(n: NormalizeArg) -> Self {
+        match n {
+            NormalizeArg::None => Normalize::None,
+            NormalizeArg::Mean1 => Normalize::Mean1,
+        }
+    }
+}
+
+/// Flags of `gsr weight`.
+#[derive(Debug, Args)]
+pub struct WeightArgs {
+    /// The dataset: an .npz with `features` (frames x D, float32/float64),
+    /// `episode_ends` (int64 cumulative ends) and optional `success` (bool per episode).
+    pub dataset: PathBuf,
+    /// Output weights: .npy (float32 per frame) or .parquet (index, episode_index, frame_index, weight).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write the run report as JSON here.
+    #[arg(long, value_name = "FILE.json")]
+    pub report: Option<PathBuf>,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Output normalisation of the frame weights.
+    #[arg(long, value_enum, default_value_t = NormalizeArg::default())]
+    pub normalize: NormalizeArg,
+    /// GSR parameters.
+    #[command(flatten)]
+    pub gsr: GsrArgs,
+}
+
+/// `gsr bench ...`
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Time each stage of the weighting, with peak heap memory, on synthetic
+    /// mixed-skill demonstrations, next to one raw f32 GEMM of the vertex matrix.
+    Weights(BenchWeightsArgs),
+}
+
+/// Flags of `gsr bench weights`.
+#[derive(Debug, Args)]
+pub struct BenchWeightsArgs {
+    /// Frames of synthetic data.
+    #[arg(long, default_value_t = 200_000)]
+    pub frames: usize,
+    /// Feature dimension D.
+    #[arg(long, default_value_t = 512)]
+    pub dim: usize,
+    /// Seed of the synthetic data.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Skip the raw GEMM comparison.
+    #[arg(long)]
+    pub no_gemm: bool,
+    /// Write the report as JSON here.
+    #[arg(long, value_name = "FILE.json")]
+    pub report: Option<PathBuf>,
+    /// GSR parameters.
+    #[command(flatten)]
+    pub gsr: GsrArgs,
+}

@@ -1,0 +1,107 @@
+//! `gsr bench weights`: stage times and peak memory on synthetic demos, next
+//! to one raw f32 GEMM of the vertex matrix with itself.
+
+use std::time::Instant;
+
+use anyhow::Result;
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatRef, Par};
+use gsr_core::synthetic::mixed_skill_demos;
+use gsr_core::{compute_weights, Episodes, Features, Vertices};
+
+use super::{thread_pool, write_report};
+use crate::args::BenchWeightsArgs;
+use crate::progress::CliProgress;
+
+/// Rows of the output computed per GEMM call, so the `V x V` result is never held.
+const GEMM_ROWS: usize = 4096;
+
+/// Runs the weighting benchmark and prints a table.
+pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
+    let params = args.gsr.params();
+    params.validate()?;
+    anyhow::ensure!(args.frames >= 2, "--frames must be at least 2");
+    anyhow::ensure!(args.dim >= 1, "--dim must be at least 1");
+    let pool = thread_pool(args.threads)?;
+    let t = Instant::now();
+    let demos = mixed_skill_demos(args.frames, args.dim, args.seed);
+    let gen_s = t.elapsed().as_secs_f64();
+    let episodes = Episodes::new(&demos.episode_ends, args.frames, None)?;
+    println!(
+        "synthetic demos: {} frames x {} dims, {} episodes (better/okay/worse), generated in {:.2}s",
+        args.frames,
+        args.dim,
+        episodes.len(),
+        gen_s
+    );
+    let progress = CliProgress::new();
+    let out = pool.install(|| {
+        compute_weights(
+            Features::F32(demos.features.view()),
+            &episodes,
+            &params,
+            &progress,
+        )
+    })?;
+    let s = out.report.seconds;
+    let peaks = progress.stage_peaks();
+    let times = [
+        s.vertices,
+        s.knn,
+        s.tolerance,
+        s.edges,
+        s.search,
+        s.retrieval,
+    ];
+    let mib = |p: Option<f64>| p.map_or("-".to_string(), |m| format!("{m:.1}"));
+    println!("\n{:<12} {:>10} {:>16}", "stage", "seconds", "peak RSS (MiB)");
+    for ((stage, peak), secs) in peaks.iter().zip(times) {
+        println!("{stage:<12} {secs:>10.3} {:>16}", mib(*peak));
+    }
+    let overall = peaks.iter().filter_map(|p| p.1).reduce(f64::max);
+    println!("{:<12} {:>10.3} {:>16}", "total", s.total, mib(overall));
+    println!("\n{}", out.report.summary_text());
+    if !args.no_gemm {
+        let gemm = pool.install(|| raw_gemm_seconds(&demos.features, &out.vertices, args.dim));
+        println!(
+            "\nraw f32 GEMM of the {} x {} vertex matrix with itself: {:.3}s\n\
+             GSR total / GEMM = {:.2}; neighbour search / GEMM = {:.2}",
+            out.vertices.len(),
+            args.dim,
+            gemm,
+            s.total / gemm,
+            s.knn / gemm
+        );
+    }
+    if let Some(path) = &args.report {
+        write_report(path, &out.report)?;
+    }
+    Ok(())
+}
+
+/// Seconds for `X X^T` with `X` the `V x D` vertex rows, in row blocks.
+fn raw_gemm_seconds(features: &ndarray::Array2<f32>, vertices: &Vertices, dim: usize) -> f64 {
+    let v = vertices.len();
+    let mut x = Vec::with_capacity(v * dim);
+    for &f in &vertices.frame {
+        x.extend(features.row(f).iter().copied());
+    }
+    let all = MatRef::from_row_major_slice(&x, v, dim);
+    let mut dst = Mat::<f32>::zeros(GEMM_ROWS.min(v), v);
+    let par = Par::rayon(rayon::current_num_threads());
+    let t = Instant::now();
+    for start in (0..v).step_by(GEMM_ROWS) {
+        let end = (start + GEMM_ROWS).min(v);
+        let rows = all.subrows(start, end - start);
+        matmul(
+            dst.as_mut().subrows_mut(0, end - start),
+            Accum::Replace,
+            rows,
+            all.transpose(),
+            1.0f32,
+            par,
+        );
+    }
+    std::hint::black_box(&dst);
+    t.elapsed().as_secs_f64()
+}

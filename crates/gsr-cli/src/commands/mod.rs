@@ -1,0 +1,36 @@
+//! One module per subcommand.
+
+mod bench;
+mod weight;
+
+use anyhow::{Context, Result};
+
+use crate::args::{BenchCommand, Command};
+
+/// Runs a parsed command.
+pub fn run(command: Command) -> Result<()> {
+    match command {
+        Command::Weight(args) => weight::run(&args),
+        Command::Bench(BenchCommand::Weights(args)) => bench::weights(&args),
+    }
+}
+
+/// A rayon pool of `threads` workers (all cores when `None`).
+pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
+    if threads == Some(0) {
+        anyhow::bail!("--threads must be at least 1");
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .context("cannot start worker threads")
+}
+
+/// Writes the report JSON atomically.
+pub(crate) fn write_report(path: &std::path::Path, report: &gsr_core::Report) -> Result<()> {
+    let json = serde_json::to_string_pretty(report).context("serialising the report")?;
+    gsr_data::atomic::write_atomically(path, |f| {
+        std::io::Write::write_all(f, json.as_bytes()).map_err(|e| e.to_string())
+    })?;
+    Ok(())
+}

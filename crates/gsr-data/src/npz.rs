@@ -1,0 +1,189 @@
+//! `.npz` feature files: `features` (frames x D, f32 or f64), `episode_ends`
+//! (cumulative exclusive ends, integers, as diffusion_policy's
+//! `meta/episode_ends`) and optional `success` (one bool per episode).
+
+use std::fs::File;
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+
+use ndarray::{Array1, Array2, ArrayD, Ix1, Ix2};
+use ndarray_npy::{NpzReader, ReadNpyError, ReadNpzError, ReadableElement};
+
+use crate::error::DataError;
+
+/// A feature matrix in the precision it was stored in.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FeatureArray {
+    /// float32 features.
+    F32(Array2<f32>),
+    /// float64 features.
+    F64(Array2<f64>),
+}
+
+impl FeatureArray {
+    /// A borrowed view for [`gsr_core::compute_weights`].
+    pub fn view(&self) -> gsr_core::Features<'_> {
+        match self {
+            FeatureArray::F32(a) => gsr_core::Features::F32(a.view()),
+            FeatureArray::F64(a) => gsr_core::Features::F64(a.view()),
+        }
+    }
+
+    /// Number of frames.
+    pub fn frames(&self) -> usize {
+        self.view().frames()
+    }
+}
+
+/// The arrays of a feature `.npz`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NpzFeatures {
+    /// `frames x D` features, used exactly as given (no normalisation).
+    pub features: FeatureArray,
+    /// Cumulative episode ends.
+    pub episode_ends: Vec<i64>,
+    /// Success flag per episode, if the file has one.
+    pub success: Option<Vec<bool>>,
+}
+
+struct Archive {
+    path: PathBuf,
+    npz: NpzReader<BufReader<File>>,
+    names: Vec<String>,
+}
+
+/// Outcome of reading one array with one element type.
+enum Typed<T> {
+    Got(T),
+    OtherType,
+}
+
+impl Archive {
+    fn open(path: &Path) -> Result<Self, DataError> {
+        let file = File::open(path).map_err(|source| DataError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let corrupt = |e: ReadNpzError| DataError::Corrupt {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        };
+        let mut npz = NpzReader::new(BufReader::new(file)).map_err(corrupt)?;
+        let names = npz.names().map_err(corrupt)?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            npz,
+            names,
+        })
+    }
+
+    fn has(&self, key: &str) -> bool {
+        self.names.iter().any(|n| n == key)
+    }
+
+    fn bad(&self, key: &str, problem: String) -> DataError {
+        DataError::BadArray {
+            path: self.path.clone(),
+            key: key.to_string(),
+            problem,
+        }
+    }
+
+    fn require(&self, key: &str) -> Result<(), DataError> {
+        if self.has(key) {
+            Ok(())
+        } else {
+            Err(DataError::MissingKey {
+                path: self.path.clone(),
+                key: key.to_string(),
+                found: if self.names.is_empty() {
+                    "no arrays".to_string()
+                } else {
+                    self.names.join(", ")
+                },
+            })
+        }
+    }
+
+    /// Reads `key` as element type `T` of any rank; `OtherType` if stored otherwise.
+    fn read<T: ReadableElement>(&mut self, key: &str) -> Result<Typed<ArrayD<T>>, DataError> {
+        match self.npz.by_name::<ndarray::OwnedRepr<T>, ndarray::IxDyn>(key) {
+            Ok(a) => Ok(Typed::Got(a)),
+            Err(ReadNpzError::Npy(ReadNpyError::WrongDescriptor(_))) => Ok(Typed::OtherType),
+            Err(e) => Err(self.bad(key, format!("cannot be read: {e}"))),
+        }
+    }
+
+    fn rank<T, D: ndarray::Dimension>(&self, key: &str, a: ArrayD<T>) -> Result<ndarray::Array<T, D>, DataError> {
+        let shape = a.shape().to_vec();
+        a.into_dimensionality::<D>().map_err(|_| {
+            self.bad(
+                key,
+                format!(
+                    "has shape {shape:?} ({}-D); expected {}-D",
+                    shape.len(),
+                    D::NDIM.unwrap_or(0)
+                ),
+            )
+        })
+    }
+}
+
+macro_rules! first_type {
+    ($archive:expr, $key:expr, $expect:expr, $($t:ty => $conv:expr),+ $(,)?) => {{
+        let mut found = None;
+        $(
+            if found.is_none() {
+                if let Typed::Got(a) = $archive.read::<$t>($key)? {
+                    found = Some(a.mapv($conv));
+                }
+            }
+        )+
+        found.ok_or_else(|| $archive.bad($key, format!("has an unsupported element type (expected {})", $expect)))
+    }};
+}
+
+/// Reads a feature `.npz`.
+///
+/// Errors name the file and the array: missing `features` or `episode_ends`,
+/// a feature array that is not 2-D or not float32/float64, non-integer or
+/// non-1-D `episode_ends`, a `success` that is not 1-D bool (or 0/1 integers),
+/// or a file that is not an `.npz` at all. Values are checked later by
+/// [`gsr_core::Episodes::new`] and [`gsr_core::Features::check_finite`].
+pub fn read_npz(path: &Path) -> Result<NpzFeatures, DataError> {
+    let mut ar = Archive::open(path)?;
+    ar.require("features")?;
+    ar.require("episode_ends")?;
+    let features = match ar.read::<f32>("features")? {
+        Typed::Got(a) => FeatureArray::F32(ar.rank::<_, Ix2>("features", a)?),
+        Typed::OtherType => match ar.read::<f64>("features")? {
+            Typed::Got(a) => FeatureArray::F64(ar.rank::<_, Ix2>("features", a)?),
+            Typed::OtherType => {
+                return Err(ar.bad(
+                    "features",
+                    "has an unsupported element type (expected float32 or float64)".into(),
+                ));
+            }
+        },
+    };
+    let ends: ArrayD<i64> = first_type!(ar, "episode_ends", "an integer type",
+        i64 => |x| x, i32 => i64::from, u32 => i64::from,
+        u64 => |x| i64::try_from(x).unwrap_or(i64::MAX))?;
+    let ends: Array1<i64> = ar.rank::<_, Ix1>("episode_ends", ends)?;
+    let success = if ar.has("success") {
+        let s: ArrayD<i64> = first_type!(ar, "success", "bool or 0/1 integers",
+            bool => i64::from, u8 => i64::from, i64 => |x| x, i32 => i64::from)?;
+        let s: Array1<i64> = ar.rank::<_, Ix1>("success", s)?;
+        if let Some((e, v)) = s.iter().enumerate().find(|(_, v)| **v != 0 && **v != 1) {
+            return Err(ar.bad("success", format!("has value {v} at episode {e} (expected 0 or 1)")));
+        }
+        Some(s.iter().map(|&v| v == 1).collect())
+    } else {
+        None
+    };
+    Ok(NpzFeatures {
+        features,
+        episode_ends: ends.to_vec(),
+        success,
+    })
+}

@@ -1,0 +1,112 @@
+//! The weights sidecar (DESIGN.md "Weights on disk"): per-frame weights as
+//! `.npy` (float32, frame order) or as a parquet table with columns `index`
+//! (global frame index, like LeRobot's `index`), `episode_index`,
+//! `frame_index` and `weight` (float32), the run's parameters and report
+//! stored as JSON in the file's key-value metadata (`gsr.params`, `gsr.report`).
+
+use std::path::Path;
+use std::sync::Arc;
+
+use arrow_array::{ArrayRef, Float32Array, Int64Array, RecordBatch};
+use arrow_schema::{DataType, Field, Schema};
+use parquet::arrow::ArrowWriter;
+use parquet::basic::{Compression, ZstdLevel};
+use parquet::file::metadata::KeyValue;
+use parquet::file::properties::WriterProperties;
+
+use crate::atomic::write_atomically;
+use crate::error::DataError;
+
+/// Metadata key holding the GSR parameters as JSON.
+pub const PARAMS_KEY: &str = "gsr.params";
+/// Metadata key holding the run report as JSON.
+pub const REPORT_KEY: &str = "gsr.report";
+
+/// Output file kinds, chosen by extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WeightsFormat {
+    /// `.npy`: float32 weights in frame order.
+    Npy,
+    /// `.parquet`: the sidecar table.
+    Parquet,
+}
+
+impl WeightsFormat {
+    /// The format for `path`, by its extension.
+    pub fn from_path(path: &Path) -> Result<Self, DataError> {
+        match path.extension().and_then(|e| e.to_str()) {
+            Some("npy") => Ok(Self::Npy),
+            Some("parquet") => Ok(Self::Parquet),
+            _ => Err(DataError::Write {
+                path: path.to_path_buf(),
+                reason: "the output must end in .npy or .parquet".into(),
+            }),
+        }
+    }
+}
+
+/// Writes float32 `weights` to `path` as a 1-D `.npy`, atomically.
+pub fn write_npy(path: &Path, weights: &[f32]) -> Result<(), DataError> {
+    use ndarray_npy::WriteNpyExt;
+    let array = ndarray::ArrayView1::from(weights);
+    write_atomically(path, |f| {
+        array
+            .write_npy(std::io::BufWriter::new(f))
+            .map_err(|e| e.to_string())
+    })
+}
+
+/// Writes the sidecar parquet table, atomically.
+///
+/// `episode_of_frame[i]` is the episode of global frame `i`; frame indices
+/// restart at 0 in each episode. `metadata` pairs go into the file footer.
+pub fn write_parquet(
+    path: &Path,
+    weights: &[f32],
+    episode_of_frame: &[u32],
+    metadata: Vec<(String, String)>,
+) -> Result<(), DataError> {
+    let n = weights.len();
+    let mut frame_index = Vec::with_capacity(n);
+    let mut count = 0i64;
+    for (i, &e) in episode_of_frame.iter().enumerate() {
+        if i > 0 && episode_of_frame[i - 1] != e {
+            count = 0;
+        }
+        frame_index.push(count);
+        count += 1;
+    }
+    let schema = Arc::new(Schema::new(vec![
+        Field::new("index", DataType::Int64, false),
+        Field::new("episode_index", DataType::Int64, false),
+        Field::new("frame_index", DataType::Int64, false),
+        Field::new("weight", DataType::Float32, false),
+    ]));
+    let columns: Vec<ArrayRef> = vec![
+        Arc::new(Int64Array::from_iter_values(0..n as i64)),
+        Arc::new(Int64Array::from_iter_values(
+            episode_of_frame.iter().map(|&e| e as i64),
+        )),
+        Arc::new(Int64Array::from(frame_index)),
+        Arc::new(Float32Array::from(weights.to_vec())),
+    ];
+    let batch = RecordBatch::try_new(schema.clone(), columns).map_err(|e| DataError::Write {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    let props = WriterProperties::builder()
+        .set_compression(Compression::ZSTD(ZstdLevel::default()))
+        .set_key_value_metadata(Some(
+            metadata
+                .into_iter()
+                .map(|(k, v)| KeyValue::new(k, v))
+                .collect(),
+        ))
+        .build();
+    write_atomically(path, |f| {
+        let mut writer =
+            ArrowWriter::try_new(f, schema, Some(props)).map_err(|e| e.to_string())?;
+        writer.write(&batch).map_err(|e| e.to_string())?;
+        writer.close().map(|_| ()).map_err(|e| e.to_string())
+    })
+}
