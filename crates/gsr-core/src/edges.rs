@@ -12,19 +12,17 @@
 use rayon::prelude::*;
 
 use crate::distance::{ExactRows, Screening};
-use crate::knn::{Candidates, Gathered, scan_pairs};
+use crate::knn::{Candidates, Gathered, concat, scan_unordered_pairs};
 
-/// Relative margin that keeps squared-distance pruning safe against the rounding
-/// of `sqrt` and of `r * r`.
-const SQ_MARGIN: f64 = 1.0 + 1e-9;
+/// Relative margin that keeps squared-distance decisions made on bounds safe
+/// against the rounding of `sqrt` and of `r * r`.
+const SQ_MARGIN: f64 = 1e-9;
 
 /// The augmented edge set.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct AugmentedEdges {
     /// Unordered pairs `(u, v)` with `u < v`, sorted.
     pub pairs: Vec<(u32, u32)>,
-    /// Exact squared distance of each pair.
-    pub d2: Vec<f64>,
     /// Vertices whose ball overflowed their candidate list (rescanned exactly).
     pub rescanned: usize,
 }
@@ -42,20 +40,29 @@ pub(crate) fn augmented_edges(
     let radius: Vec<f64> = tol.iter().map(|t| alpha * t.abs()).collect();
     let scale2 = screen.scale2;
     // Pruning threshold in screening units for a pair with radius `r`.
-    let limit = |r: f64| r * r * scale2 * SQ_MARGIN;
+    let limit = |r: f64| r * r * scale2 * (1.0 + SQ_MARGIN);
     let covered: Vec<bool> = (0..n)
         .into_par_iter()
         .map(|v| radius[v] == 0.0 || cands.excluded_bound(screen, v) > limit(radius[v]))
         .collect();
-    let accept = |u: usize, v: usize, key: f32| -> Option<f64> {
+    // The edge test: decided by the screening bounds when they are conclusive,
+    // by the exact distance otherwise.
+    let accept = |u: usize, v: usize, key: f32| -> bool {
         let r = radius[u].min(radius[v]);
-        if r == 0.0 || screen.lower_bound(key, u, v) > limit(r) {
-            return None;
+        if r == 0.0 {
+            return false;
         }
-        let d2 = exact.d2(dim, u, v);
-        (d2.sqrt() < r).then_some(d2)
+        let slack = screen.slack(screen.norms[u], screen.norms[v]);
+        let r2 = r * r * scale2;
+        if key as f64 - slack > r2 * (1.0 + SQ_MARGIN) {
+            false
+        } else if key as f64 + slack < r2 * (1.0 - SQ_MARGIN) {
+            true
+        } else {
+            exact.d2(dim, u, v).sqrt() < r
+        }
     };
-    let from_lists: Vec<Vec<(u32, u32, f64)>> = (0..n)
+    let from_lists: Vec<Vec<(u32, u32)>> = (0..n)
         .into_par_iter()
         .map(|v| {
             let mut out = Vec::new();
@@ -72,45 +79,58 @@ pub(crate) fn augmented_edges(
                 if u == v || (covered[u] && u < v) {
                     continue;
                 }
-                if let Some(d2) = accept(v, u, c.key) {
-                    out.push((v.min(u) as u32, v.max(u) as u32, d2));
+                if accept(v, u, c.key) {
+                    out.push((v.min(u) as u32, v.max(u) as u32));
                 }
             }
             out
         })
         .collect();
-    let mut found: Vec<(u32, u32, f64)> = from_lists.into_iter().flatten().collect();
+    let mut pairs = concat(from_lists);
     let overflow: Vec<u32> = (0..n as u32).filter(|&v| !covered[v as usize]).collect();
     let rescanned = overflow.len();
     if rescanned > 1 {
-        tracing::debug!(rescanned, "exact edge scan of vertices whose ball overflowed");
+        tracing::debug!(
+            rescanned,
+            "exact edge scan of vertices whose ball overflowed"
+        );
+        // Largest screening value an edge at `v` can have, rounded up to f32.
+        let key_limit: Vec<f32> = overflow
+            .iter()
+            .map(|&v| {
+                let v = v as usize;
+                let t = limit(radius[v]) + screen.slack_any(v);
+                (t as f32).next_up()
+            })
+            .collect();
         let sub = Gathered::new(screen, dim, overflow);
-        let view = sub.view();
-        let mut state: Vec<Vec<(u32, u32, f64)>> = vec![Vec::new(); sub.ids.len()];
-        scan_pairs(&view, &view, dim, &mut state, |out, u, v, key| {
-            if u < v
-                && let Some(d2) = accept(u, v, key)
-            {
-                out.push((u as u32, v as u32, d2));
-            }
-        });
-        found.extend(state.into_iter().flatten());
+        pairs.extend(scan_unordered_pairs(
+            &sub.view(),
+            &key_limit,
+            dim,
+            |u, v, key, out| {
+                if accept(u, v, key) {
+                    out.push((u as u32, v as u32));
+                }
+            },
+        ));
     }
-    found.sort_unstable_by_key(|&(u, v, _)| (u, v));
-    AugmentedEdges {
-        pairs: found.iter().map(|&(u, v, _)| (u, v)).collect(),
-        d2: found.iter().map(|&(_, _, d2)| d2).collect(),
-        rescanned,
-    }
+    pairs.sort_unstable();
+    AugmentedEdges { pairs, rescanned }
 }
 
 impl AugmentedEdges {
     /// Applies the optional degree cap (GSR_SPEC.md §4): every vertex keeps its
-    /// `cap` nearest qualifying partners (ties by smaller index), and an edge
-    /// stays when either of its ends keeps it.
-    pub fn capped(self, vertices: usize, cap: usize) -> Self {
+    /// `cap` nearest qualifying partners by exact distance (ties by smaller
+    /// index), and an edge stays when either of its ends keeps it.
+    pub(crate) fn capped(self, exact: &ExactRows, dim: usize, vertices: usize, cap: usize) -> Self {
+        let d2: Vec<f64> = self
+            .pairs
+            .par_iter()
+            .map(|&(u, v)| exact.d2(dim, u as usize, v as usize))
+            .collect();
         let mut incident: Vec<Vec<(f64, u32, usize)>> = vec![Vec::new(); vertices];
-        for (e, (&(u, v), &d2)) in self.pairs.iter().zip(&self.d2).enumerate() {
+        for (e, (&(u, v), &d2)) in self.pairs.iter().zip(&d2).enumerate() {
             incident[u as usize].push((d2, v, e));
             incident[v as usize].push((d2, u, e));
         }
@@ -121,17 +141,14 @@ impl AugmentedEdges {
                 keep[e] = true;
             }
         }
-        let mut pairs = Vec::new();
-        let mut d2 = Vec::new();
-        for (e, kept) in keep.into_iter().enumerate() {
-            if kept {
-                pairs.push(self.pairs[e]);
-                d2.push(self.d2[e]);
-            }
-        }
+        let pairs = self
+            .pairs
+            .into_iter()
+            .zip(keep)
+            .filter_map(|(p, kept)| kept.then_some(p))
+            .collect();
         Self {
             pairs,
-            d2,
             rescanned: self.rescanned,
         }
     }

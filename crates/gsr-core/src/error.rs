@@ -39,7 +39,9 @@ pub enum GsrError {
         previous: i64,
     },
     /// The last episode end is not the number of frames.
-    #[error("episode_ends ends at {last}, but there are {frames} frames (the last end must equal the frame count)")]
+    #[error(
+        "episode_ends ends at {last}, but there are {frames} frames (the last end must equal the frame count)"
+    )]
     EpisodeEndsMismatch {
         /// The last value of `episode_ends`.
         last: i64,

@@ -182,7 +182,13 @@ pub(crate) fn all_rows(screen: &Screening) -> RowView<'_> {
 
 /// Fills `tile` (column-major, `a.nrows() x b.nrows()`) with screening values
 /// `|a_i|^2 + |b_j|^2 - 2 a_i . b_j`.
-fn screening_tile(a: MatRef<'_, f32>, a_sq: &[f32], b: MatRef<'_, f32>, b_sq: &[f32], tile: &mut [f32]) {
+fn screening_tile(
+    a: MatRef<'_, f32>,
+    a_sq: &[f32],
+    b: MatRef<'_, f32>,
+    b_sq: &[f32],
+    tile: &mut [f32],
+) {
     let (m, n) = (a.nrows(), b.nrows());
     let dst = MatMut::from_column_major_slice_mut(&mut tile[..m * n], m, n);
     // Sequential inside a tile: tiles are the unit of parallelism.
@@ -195,10 +201,85 @@ fn screening_tile(a: MatRef<'_, f32>, a_sq: &[f32], b: MatRef<'_, f32>, b_sq: &[
     }
 }
 
+/// Tiles `(I, J)` with `I <= J` of a `blocks x blocks` grid: each unordered
+/// pair of rows falls in exactly one.
+fn upper_tiles(blocks: usize) -> Vec<(usize, usize)> {
+    (0..blocks)
+        .flat_map(|i| (i..blocks).map(move |j| (i, j)))
+        .collect()
+}
+
+/// Visits every unordered pair `u < v` (global indices) of the rows of `view`
+/// once whose screening value is below both rows' `limit` (indexed like the
+/// rows of `view`); `visit` may push results into the tile's output. Tiles run
+/// in parallel; the outputs are concatenated in tile order.
+pub(crate) fn scan_unordered_pairs<T: Send>(
+    view: &RowView<'_>,
+    limit: &[f32],
+    dim: usize,
+    visit: impl Fn(usize, usize, f32, &mut Vec<T>) + Sync,
+) -> Vec<T> {
+    let n = view.len();
+    let span = |b: usize| (b * BLOCK, ((b + 1) * BLOCK).min(n));
+    let per_tile: Vec<Vec<T>> = upper_tiles(n.div_ceil(BLOCK))
+        .into_par_iter()
+        .map_init(
+            || vec![0.0f32; BLOCK * BLOCK],
+            |tile, (bi, bj)| {
+                let (si, ei) = span(bi);
+                let (sj, ej) = span(bj);
+                let m = ei - si;
+                screening_tile(
+                    view.block(si, ei, dim),
+                    &view.sq[si..ei],
+                    view.block(sj, ej, dim),
+                    &view.sq[sj..ej],
+                    tile,
+                );
+                let mut out = Vec::new();
+                let row_limit = &limit[si..ei];
+                for (j, col) in tile[..m * (ej - sj)].chunks_exact(m).enumerate() {
+                    let col_limit = limit[sj + j];
+                    let rows = if bi == bj { &col[..j] } else { col };
+                    if !rows.iter().fold(false, |acc, &k| acc | (k < col_limit)) {
+                        continue;
+                    }
+                    let gj = view.global(sj + j);
+                    for (c0, chunk) in rows.chunks(16).enumerate() {
+                        let base = c0 * 16;
+                        if !any_below(chunk, &row_limit[base..base + chunk.len()]) {
+                            continue;
+                        }
+                        for (o, &key) in chunk.iter().enumerate() {
+                            if key < row_limit[base + o] && key < col_limit {
+                                visit(view.global(si + base + o), gj, key, &mut out);
+                            }
+                        }
+                    }
+                }
+                out
+            },
+        )
+        .collect();
+    concat(per_tile)
+}
+
+/// Concatenates `parts` into one vector allocated once, freeing each part as
+/// it is moved (keeps the peak near one copy of the data).
+pub(crate) fn concat<T>(parts: Vec<Vec<T>>) -> Vec<T> {
+    let mut out = Vec::with_capacity(parts.iter().map(Vec::len).sum());
+    for part in parts {
+        out.extend(part);
+    }
+    out
+}
+
 /// Whether any `keys[i] < thr[i]`, written so it vectorises.
 #[inline]
 fn any_below(keys: &[f32], thr: &[f32]) -> bool {
-    keys.iter().zip(thr).fold(false, |acc, (k, t)| acc | (k < t))
+    keys.iter()
+        .zip(thr)
+        .fold(false, |acc, (k, t)| acc | (k < t))
 }
 
 /// Pass 1: the `cap` smallest screening values of every vertex, over all pairs,
@@ -218,9 +299,7 @@ pub(crate) fn screen_all_pairs(
             Mutex::new(BlockHeaps::new(e - s, cap))
         })
         .collect();
-    let tiles: Vec<(usize, usize)> = (0..blocks)
-        .flat_map(|i| (i..blocks).map(move |j| (i, j)))
-        .collect();
+    let tiles = upper_tiles(blocks);
     progress.begin("neighbour search", tiles.len() as u64);
     let all = all_rows(screen);
     tiles.par_iter().for_each_init(
@@ -263,7 +342,14 @@ pub(crate) fn screen_all_pairs(
                     }
                     for (i, &key) in col.iter().enumerate() {
                         if key < cols.thr[j] {
-                            cols.push(j, cap, Cand { key, idx: (si + i) as u32 });
+                            cols.push(
+                                j,
+                                cap,
+                                Cand {
+                                    key,
+                                    idx: (si + i) as u32,
+                                },
+                            );
                         }
                     }
                 }
@@ -303,32 +389,29 @@ pub(crate) fn scan_pairs<S: Send>(
     state: &mut [S],
     visit: impl Fn(&mut S, usize, usize, f32) + Sync,
 ) {
-    state
-        .par_chunks_mut(BLOCK)
-        .enumerate()
-        .for_each_init(
-            || vec![0.0f32; BLOCK * BLOCK],
-            |tile, (b, st)| {
-                let (si, ei) = (b * BLOCK, b * BLOCK + st.len());
-                let m = ei - si;
-                for sj in (0..cols.len()).step_by(BLOCK) {
-                    let ej = (sj + BLOCK).min(cols.len());
-                    screening_tile(
-                        rows.block(si, ei, dim),
-                        &rows.sq[si..ei],
-                        cols.block(sj, ej, dim),
-                        &cols.sq[sj..ej],
-                        tile,
-                    );
-                    for (j, col) in tile[..m * (ej - sj)].chunks_exact(m).enumerate() {
-                        let gj = cols.global(sj + j);
-                        for (i, &key) in col.iter().enumerate() {
-                            visit(&mut st[i], rows.global(si + i), gj, key);
-                        }
+    state.par_chunks_mut(BLOCK).enumerate().for_each_init(
+        || vec![0.0f32; BLOCK * BLOCK],
+        |tile, (b, st)| {
+            let (si, ei) = (b * BLOCK, b * BLOCK + st.len());
+            let m = ei - si;
+            for sj in (0..cols.len()).step_by(BLOCK) {
+                let ej = (sj + BLOCK).min(cols.len());
+                screening_tile(
+                    rows.block(si, ei, dim),
+                    &rows.sq[si..ei],
+                    cols.block(sj, ej, dim),
+                    &cols.sq[sj..ej],
+                    tile,
+                );
+                for (j, col) in tile[..m * (ej - sj)].chunks_exact(m).enumerate() {
+                    let gj = cols.global(sj + j);
+                    for (i, &key) in col.iter().enumerate() {
+                        visit(&mut st[i], rows.global(si + i), gj, key);
                     }
                 }
-            },
-        );
+            }
+        },
+    );
 }
 
 /// Exact nearest neighbours of every vertex, `k` per row (fewer only when
@@ -474,14 +557,23 @@ pub(crate) fn exact_knn(
     }
     let rescanned = unresolved.len();
     if rescanned > 0 {
-        tracing::debug!(rescanned, "exact rescan of vertices with unproven neighbour lists");
+        tracing::debug!(
+            rescanned,
+            "exact rescan of vertices with unproven neighbour lists"
+        );
         let sub = Gathered::new(screen, dim, unresolved);
         let mut state: Vec<ExactTopK> = sub.ids.iter().map(|&u| tops[u as usize].clone()).collect();
-        scan_pairs(&sub.view(), &all_rows(screen), dim, &mut state, |top, u, j, key| {
-            if screen.lower_bound(key, u, j) <= top.bound() * scale2 {
-                top.offer(exact.d2(dim, u, j), j as u32);
-            }
-        });
+        scan_pairs(
+            &sub.view(),
+            &all_rows(screen),
+            dim,
+            &mut state,
+            |top, u, j, key| {
+                if screen.lower_bound(key, u, j) <= top.bound() * scale2 {
+                    top.offer(exact.d2(dim, u, j), j as u32);
+                }
+            },
+        );
         for (&u, top) in sub.ids.iter().zip(state) {
             tops[u as usize] = top;
         }

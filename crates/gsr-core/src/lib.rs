@@ -193,11 +193,10 @@ pub fn compute_weights(
 
     progress.stage_done("tolerance");
     let t = Instant::now();
-    let mut edges =
-        edges::augmented_edges(&exact, &screen, dim, &candidates, &tol, params.alpha);
+    let mut edges = edges::augmented_edges(&exact, &screen, dim, &candidates, &tol, params.alpha);
     drop(candidates);
     if let Some(cap) = params.max_aug_degree {
-        edges = edges.capped(vertices.len(), cap);
+        edges = edges.capped(&exact, dim, vertices.len(), cap);
     }
     seconds.edges = t.elapsed().as_secs_f64();
 
@@ -225,7 +224,9 @@ pub fn compute_weights(
         .iter()
         .filter(|&&(u, v)| vertices.episode[u as usize] != vertices.episode[v as usize])
         .count();
-    let failed = (0..episodes.len()).filter(|&e| !episodes.success(e)).count();
+    let failed = (0..episodes.len())
+        .filter(|&e| !episodes.success(e))
+        .count();
     let mut report = Report {
         frames: features.frames(),
         episodes: episodes.len(),
@@ -236,7 +237,10 @@ pub fn compute_weights(
         augmented_edges: edges.pairs.len(),
         augmented_edges_cross_episode: cross,
         augmented_degree_cap: params.max_aug_degree,
-        reachable_vertices: distance_to_goal.iter().filter(|&&d| d != UNREACHABLE).count(),
+        reachable_vertices: distance_to_goal
+            .iter()
+            .filter(|&&d| d != UNREACHABLE)
+            .count(),
         dropped_units: vw.dropped,
         tolerance: Summary::of(tol.iter().copied()),
         distance_to_goal: Summary::of(

@@ -108,6 +108,7 @@ impl Report {
             "frames {} in {} episodes ({} failed), D = {}\n\
              graph: {} vertices, {} dataset edges, {} augmented edges ({} across episodes){}\n\
              reach goal: {} of {} vertices; dropped units: {}\n\
+             exact rescans: {} neighbour lists, {} edge balls beyond the candidate lists\n\
              Tol  min/median/max: {} / {} / {}\n\
              d    min/median/max: {} / {} / {}\n\
              weight min/median/max: {} / {} / {} ({}); rejected (< 0.1): {:.1}% of frames\n\
@@ -125,6 +126,8 @@ impl Report {
             self.reachable_vertices,
             self.vertices,
             self.dropped_units,
+            self.knn_rescanned,
+            self.edge_rescanned,
             f(self.tolerance.min),
             f(self.tolerance.median),
             f(self.tolerance.max),

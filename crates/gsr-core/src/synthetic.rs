@@ -1,7 +1,8 @@
 //! Synthetic demonstrations of mixed skill, for benchmarks and tests.
 //!
-//! A point moves in a 2-D workspace from a random start to a goal region while a
-//! third latent coordinate plays the gripper. Three operators share the task:
+//! A point moves in a 2-D workspace from a random start to an object placed at
+//! random for each episode, while a further latent coordinate plays the
+//! gripper; the object's placement is part of the state, as in robomimic tasks. Three operators share the task:
 //! `Better` goes straight and quickly, `Okay` is slower and noisy, `Worse` is
 //! slow, noisy, pauses and first takes a detour (a failed attempt it backs out
 //! of). The latent path is lifted to `D` dimensions with fixed random Fourier
@@ -11,6 +12,9 @@ use ndarray::Array2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
+
+/// Dimension of the latent state.
+const LATENT: usize = 5;
 
 /// Skill level of a synthetic operator.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -34,22 +38,25 @@ pub struct SyntheticDemos {
     pub skill: Vec<Skill>,
 }
 
-const GOAL: [f64; 2] = [1.0, 1.0];
-
-fn latent_episode(skill: Skill, rng: &mut ChaCha8Rng) -> Vec<[f64; 3]> {
+/// Latent state per frame: `[x, y, grip, object_x, object_y]`.
+fn latent_episode(skill: Skill, rng: &mut ChaCha8Rng) -> Vec<[f64; LATENT]> {
     let noise = Normal::new(0.0, 1.0).expect("valid normal");
     let (speed, jitter, pause_prob) = match skill {
         Skill::Better => (0.045, 0.002, 0.0),
         Skill::Okay => (0.028, 0.006, 0.02),
         Skill::Worse => (0.018, 0.012, 0.06),
     };
-    let mut p = [rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2)];
+    let mut p: [f64; 2] = [rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2)];
+    let object: [f64; 2] = [rng.random_range(0.5..1.5), rng.random_range(0.5..1.5)];
     let mut waypoints = Vec::new();
     if skill == Skill::Worse {
-        // A failed attempt: head somewhere off the path first, then recover.
-        waypoints.push([rng.random_range(0.2..1.2), rng.random_range(-0.6..0.2)]);
+        // A failed attempt: overshoot beside the object, then back out and retry.
+        waypoints.push([
+            object[0] + rng.random_range(-0.4..0.4),
+            object[1] + rng.random_range(-0.4..0.4),
+        ]);
     }
-    waypoints.push(GOAL);
+    waypoints.push(object);
     let mut out = Vec::new();
     let mut grip = 0.0;
     for target in waypoints {
@@ -61,16 +68,16 @@ fn latent_episode(skill: Skill, rng: &mut ChaCha8Rng) -> Vec<[f64; 3]> {
             }
             if rng.random::<f64>() < pause_prob {
                 for _ in 0..rng.random_range(3..12) {
-                    out.push([p[0], p[1], grip]);
+                    out.push([p[0], p[1], grip, object[0], object[1]]);
                 }
             }
             p[0] += speed * dx / dist + jitter * noise.sample(rng);
             p[1] += speed * dy / dist + jitter * noise.sample(rng);
             grip = (1.0 - dist).clamp(0.0, 1.0);
-            out.push([p[0], p[1], grip]);
+            out.push([p[0], p[1], grip, object[0], object[1]]);
         }
     }
-    out.push([GOAL[0], GOAL[1], 1.0]);
+    out.push([object[0], object[1], 1.0, object[0], object[1]]);
     out
 }
 
@@ -81,10 +88,13 @@ fn latent_episode(skill: Skill, rng: &mut ChaCha8Rng) -> Vec<[f64; 3]> {
 /// # Panics
 /// If `frames < 2` or `dim == 0`.
 pub fn mixed_skill_demos(frames: usize, dim: usize, seed: u64) -> SyntheticDemos {
-    assert!(frames >= 2 && dim > 0, "need at least 2 frames and 1 dimension");
+    assert!(
+        frames >= 2 && dim > 0,
+        "need at least 2 frames and 1 dimension"
+    );
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let skills = [Skill::Better, Skill::Okay, Skill::Worse];
-    let mut latent: Vec<[f64; 3]> = Vec::with_capacity(frames);
+    let mut latent: Vec<[f64; LATENT]> = Vec::with_capacity(frames);
     let mut ends = Vec::new();
     let mut skill = Vec::new();
     loop {
@@ -110,15 +120,15 @@ pub fn mixed_skill_demos(frames: usize, dim: usize, seed: u64) -> SyntheticDemos
         *ends.last_mut().expect("non-empty") = frames as i64;
     }
     let normal = Normal::new(0.0, 1.0).expect("valid normal");
-    let freq: Vec<[f64; 3]> = (0..dim)
-        .map(|_| [0.0; 3].map(|_: f64| 2.5 * normal.sample(&mut rng)))
+    let freq: Vec<[f64; LATENT]> = (0..dim)
+        .map(|_| [0.0; LATENT].map(|_: f64| 2.5 * normal.sample(&mut rng)))
         .collect();
     let phase: Vec<f64> = (0..dim)
         .map(|_| rng.random_range(0.0..std::f64::consts::TAU))
         .collect();
     let features = Array2::from_shape_fn((frames, dim), |(t, k)| {
         let z = latent[t];
-        let a = freq[k][0] * z[0] + freq[k][1] * z[1] + freq[k][2] * z[2];
+        let a: f64 = freq[k].iter().zip(z).map(|(f, x)| f * x).sum();
         (a + phase[k]).sin() as f32
     });
     SyntheticDemos {

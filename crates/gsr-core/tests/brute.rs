@@ -23,7 +23,11 @@ pub struct BruteParams {
 }
 
 fn dist(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f64>()
+        .sqrt()
 }
 
 /// Vertices sorted by (distance to `v`, index).
@@ -95,7 +99,9 @@ pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteP
                 .iter()
                 .enumerate()
                 .filter_map(|(e, &(a, b))| {
-                    (a == v).then_some((edge_d[e], b, e)).or((b == v).then_some((edge_d[e], a, e)))
+                    (a == v)
+                        .then_some((edge_d[e], b, e))
+                        .or((b == v).then_some((edge_d[e], a, e)))
                 })
                 .collect();
             inc.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap().then(a.1.cmp(&b.1)));
@@ -103,7 +109,12 @@ pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteP
                 keep[e] = true;
             }
         }
-        edges = edges.into_iter().zip(keep).filter(|p| p.1).map(|p| p.0).collect();
+        edges = edges
+            .into_iter()
+            .zip(keep)
+            .filter(|p| p.1)
+            .map(|p| p.0)
+            .collect();
     }
     // §5 shortest paths by Bellman-Ford relaxation (not BFS).
     let mut d: Vec<Option<u32>> = vec![None; n];
@@ -112,10 +123,10 @@ pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteP
         for v in 0..n {
             let mut best = d[v];
             let mut offer = |c: Option<u32>| {
-                if let Some(c) = c {
-                    if best.is_none_or(|b| c + 1 < b) {
-                        best = Some(c + 1);
-                    }
+                if let Some(c) = c
+                    && best.is_none_or(|b| c + 1 < b)
+                {
+                    best = Some(c + 1);
                 }
             };
             if is_last(v) && success[ep[v]] {
@@ -145,7 +156,11 @@ pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteP
     let q: Vec<f64> = (0..n)
         .map(|v| {
             if is_last(v) {
-                if success[ep[v]] { -1.0 } else { f64::NEG_INFINITY }
+                if success[ep[v]] {
+                    -1.0
+                } else {
+                    f64::NEG_INFINITY
+                }
             } else {
                 d[v + 1].map_or(f64::NEG_INFINITY, |dd| -1.0 - dd as f64)
             }
@@ -185,9 +200,7 @@ pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteP
     let mut fw = vec![0.0; frames];
     for v in 0..n {
         let end = if is_last(v) { vf[v] + 1 } else { vf[v + 1] };
-        for f in vf[v]..end {
-            fw[f] = w[v];
-        }
+        fw[vf[v]..end].fill(w[v]);
     }
     Brute {
         vertex_frames: vf,

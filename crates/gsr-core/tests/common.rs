@@ -1,6 +1,6 @@
 //! Shared helpers: random trajectory-like datasets and a run wrapper.
 
-use gsr_core::{compute_weights, Episodes, Features, GsrOutput, GsrParams, NoProgress};
+use gsr_core::{Episodes, Features, GsrOutput, GsrParams, NoProgress, compute_weights};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

@@ -1,7 +1,7 @@
 //! Small graphs worked out by hand from GSR_SPEC.md.
 
-use gsr_core::search::UNREACHABLE;
 use gsr_core::GsrParams;
+use gsr_core::search::UNREACHABLE;
 
 use crate::common::Data;
 
@@ -36,10 +36,16 @@ fn share(a: f64, b: f64) -> f64 {
 fn tolerance_edges_distances_q_and_weights() {
     let out = two_speeds(true).run(&params());
     // Tol_raw: steps of 2 in episode 0, 1 in episode 1; M = 1 keeps it.
-    assert_eq!(out.tolerance, vec![-2.0, -2.0, -2.0, -1.0, -1.0, -1.0, -1.0, -1.0]);
+    assert_eq!(
+        out.tolerance,
+        vec![-2.0, -2.0, -2.0, -1.0, -1.0, -1.0, -1.0, -1.0]
+    );
     // Edges need dist < min(|Tol|): < 1 across episodes, none inside
     // (inside distances equal the tolerance; the inequality is strict).
-    assert_eq!(out.edges.pairs, vec![(0, 3), (1, 4), (1, 5), (2, 6), (2, 7)]);
+    assert_eq!(
+        out.edges.pairs,
+        vec![(0, 3), (1, 4), (1, 5), (2, 6), (2, 7)]
+    );
     assert_eq!(out.report.augmented_edges_cross_episode, 5);
     assert_eq!(out.distance_to_goal, vec![3, 2, 1, 4, 3, 3, 2, 1]);
     assert_eq!(out.q, vec![-3.0, -2.0, -1.0, -4.0, -4.0, -3.0, -2.0, -1.0]);
@@ -87,7 +93,10 @@ fn failed_episode_reaches_goal_only_through_augmented_edges() {
 fn unreachable_episode_gets_zero_weight_and_drops_units() {
     // A failed episode far from everything: no augmented edge reaches it.
     let data = Data {
-        x: [0.0, 1.0, 2.0, 100.0, 101.0, 102.0].iter().map(|&v| vec![v]).collect(),
+        x: [0.0, 1.0, 2.0, 100.0, 101.0, 102.0]
+            .iter()
+            .map(|&v| vec![v])
+            .collect(),
         ends: vec![3, 6],
         success: vec![true, false],
     };
@@ -106,7 +115,10 @@ fn unreachable_episode_gets_zero_weight_and_drops_units() {
 fn stride_owner_frames_share_their_vertex_weight() {
     // Episode of 7 frames with stride 3: vertices at 0, 3, 6.
     let data = Data {
-        x: (0..7).map(|t| vec![t as f64]).chain((0..7).map(|t| vec![t as f64 * 0.5 + 0.1])).collect(),
+        x: (0..7)
+            .map(|t| vec![t as f64])
+            .chain((0..7).map(|t| vec![t as f64 * 0.5 + 0.1]))
+            .collect(),
         ends: vec![7, 14],
         success: vec![true, true],
     };
@@ -141,7 +153,10 @@ fn self_is_in_the_tolerance_neighbourhood() {
 #[test]
 fn stationary_frames_have_zero_tolerance_and_no_edges() {
     let data = Data {
-        x: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0].iter().map(|&v| vec![v]).collect(),
+        x: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            .iter()
+            .map(|&v| vec![v])
+            .collect(),
         ends: vec![3, 6],
         success: vec![true, true],
     };

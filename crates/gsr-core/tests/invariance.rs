@@ -1,8 +1,8 @@
 //! Limits and invariances: BC limit, thread count, episode order, memory layout.
 
-use gsr_core::{compute_weights, Episodes, Features, GsrParams, NoProgress};
+use gsr_core::{Episodes, Features, GsrParams, NoProgress, compute_weights};
 
-use crate::common::{assert_close, random_walks, Data};
+use crate::common::{Data, assert_close, random_walks};
 
 #[test]
 fn bc_limit_gives_every_frame_weight_one() {
@@ -26,7 +26,10 @@ fn identical_for_any_thread_count() {
     let runs: Vec<_> = [1usize, 2, 3]
         .iter()
         .map(|&t| {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap();
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(t)
+                .build()
+                .unwrap();
             pool.install(|| data.run(&GsrParams::default()))
         })
         .collect();
@@ -42,14 +45,18 @@ fn episode_order_does_not_change_episode_weights() {
     let data = random_walks(3, 12, 20..70, 3, 0.0, 4);
     let out = data.run(&GsrParams::default());
     let order: Vec<usize> = (0..data.ends.len()).rev().collect();
-    let starts: Vec<usize> = std::iter::once(0).chain(data.ends.iter().copied()).collect();
+    let starts: Vec<usize> = std::iter::once(0)
+        .chain(data.ends.iter().copied())
+        .collect();
     let mut permuted = Data {
         x: Vec::new(),
         ends: Vec::new(),
         success: Vec::new(),
     };
     for &e in &order {
-        permuted.x.extend_from_slice(&data.x[starts[e]..starts[e + 1]]);
+        permuted
+            .x
+            .extend_from_slice(&data.x[starts[e]..starts[e + 1]]);
         permuted.ends.push(permuted.x.len());
         permuted.success.push(data.success[e]);
     }
@@ -85,7 +92,11 @@ fn translation_and_large_offsets_do_not_change_weights() {
     // Centring makes the f32 screening robust to a large common offset.
     let data = random_walks(5, 10, 20..60, 4, 0.0, 0);
     let mut shifted = Data {
-        x: data.x.iter().map(|r| r.iter().map(|v| v + 1e5).collect()).collect(),
+        x: data
+            .x
+            .iter()
+            .map(|r| r.iter().map(|v| v + 1e5).collect())
+            .collect(),
         ends: data.ends.clone(),
         success: data.success.clone(),
     };

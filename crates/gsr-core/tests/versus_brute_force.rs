@@ -3,10 +3,10 @@
 //! complete), ties and duplicate frames, failed episodes, f32 and f64, caps.
 
 use gsr_core::search::UNREACHABLE;
-use gsr_core::{compute_weights, Episodes, Features, GsrParams, NoProgress};
+use gsr_core::{Episodes, Features, GsrParams, NoProgress, compute_weights};
 
-use crate::brute::{brute, BruteParams};
-use crate::common::{assert_close, random_walks, Data};
+use crate::brute::{BruteParams, brute};
+use crate::common::{Data, assert_close, random_walks};
 
 fn check(data: &Data, params: &GsrParams, label: &str) {
     let out = data.run(params);
@@ -34,8 +34,18 @@ fn check(data: &Data, params: &GsrParams, label: &str) {
         .collect();
     assert_eq!(d, b.d, "{label}: d");
     assert_eq!(out.q, b.q, "{label}: Q");
-    assert_close(&out.vertex_weights, &b.vertex_weights, 1e-9, &format!("{label}: w"));
-    assert_close(&out.frame_weights, &b.frame_weights, 1e-9, &format!("{label}: frames"));
+    assert_close(
+        &out.vertex_weights,
+        &b.vertex_weights,
+        1e-9,
+        &format!("{label}: w"),
+    );
+    assert_close(
+        &out.frame_weights,
+        &b.frame_weights,
+        1e-9,
+        &format!("{label}: frames"),
+    );
     assert_eq!(out.report.dropped_units, b.dropped, "{label}: dropped");
     let expected_total = (b.vertex_frames.len() - b.dropped) as f64;
     let total: f64 = out.vertex_weights.iter().sum();
@@ -46,7 +56,12 @@ fn check(data: &Data, params: &GsrParams, label: &str) {
 fn small_datasets_all_parameters() {
     let mut case = 0;
     for seed in 0..6u64 {
-        for (stride, m, k, alpha) in [(1, 1, 1, 1.0), (2, 3, 4, 1.0), (3, 10, 16, 1.5), (5, 2, 30, 0.5)] {
+        for (stride, m, k, alpha) in [
+            (1, 1, 1, 1.0),
+            (2, 3, 4, 1.0),
+            (3, 10, 16, 1.5),
+            (5, 2, 30, 0.5),
+        ] {
             let data = random_walks(seed, 4, 4..15, 1 + (seed as usize % 3), 0.0, 0);
             let params = GsrParams {
                 stride,
@@ -82,7 +97,10 @@ fn dense_balls_overflow_candidate_lists() {
         ..GsrParams::default()
     };
     let out = data.run(&params);
-    assert!(out.report.edge_rescanned > 0, "the overflow path must be exercised");
+    assert!(
+        out.report.edge_rescanned > 0,
+        "the overflow path must be exercised"
+    );
     check(&data, &params, "dense balls");
 }
 
@@ -107,7 +125,14 @@ fn failed_episodes() {
     for seed in [40u64, 41] {
         let data = random_walks(seed, 12, 10..40, 3, 0.0, 3);
         assert!(data.success.contains(&false));
-        check(&data, &GsrParams { stride: 2, ..GsrParams::default() }, "failed");
+        check(
+            &data,
+            &GsrParams {
+                stride: 2,
+                ..GsrParams::default()
+            },
+            "failed",
+        );
     }
 }
 
@@ -135,7 +160,10 @@ fn fewer_vertices_than_neighbours() {
 fn f32_input_matches_f64_of_the_same_values() {
     let mut data = random_walks(70, 10, 20..50, 5, 0.0, 0);
     // Round to f32 so both precisions hold the same numbers.
-    data.x.iter_mut().flatten().for_each(|v| *v = *v as f32 as f64);
+    data.x
+        .iter_mut()
+        .flatten()
+        .for_each(|v| *v = *v as f32 as f64);
     let ep = Episodes::new(&data.ends_i64(), data.x.len(), None).unwrap();
     let a32 = data.array_f32();
     let a64 = data.array_f64();

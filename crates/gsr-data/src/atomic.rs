@@ -22,7 +22,12 @@ pub fn write_atomically(
     let mut tmp = tempfile::Builder::new()
         .prefix(".gsr-tmp-")
         .tempfile_in(dir)
-        .map_err(|e| fail(format!("cannot create a temporary file in {}: {e}", dir.display())))?;
+        .map_err(|e| {
+            fail(format!(
+                "cannot create a temporary file in {}: {e}",
+                dir.display()
+            ))
+        })?;
     fill(tmp.as_file_mut()).map_err(&fail)?;
     tmp.as_file_mut()
         .flush()

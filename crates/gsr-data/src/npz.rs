@@ -107,14 +107,21 @@ impl Archive {
 
     /// Reads `key` as element type `T` of any rank; `OtherType` if stored otherwise.
     fn read<T: ReadableElement>(&mut self, key: &str) -> Result<Typed<ArrayD<T>>, DataError> {
-        match self.npz.by_name::<ndarray::OwnedRepr<T>, ndarray::IxDyn>(key) {
+        match self
+            .npz
+            .by_name::<ndarray::OwnedRepr<T>, ndarray::IxDyn>(key)
+        {
             Ok(a) => Ok(Typed::Got(a)),
             Err(ReadNpzError::Npy(ReadNpyError::WrongDescriptor(_))) => Ok(Typed::OtherType),
             Err(e) => Err(self.bad(key, format!("cannot be read: {e}"))),
         }
     }
 
-    fn rank<T, D: ndarray::Dimension>(&self, key: &str, a: ArrayD<T>) -> Result<ndarray::Array<T, D>, DataError> {
+    fn rank<T, D: ndarray::Dimension>(
+        &self,
+        key: &str,
+        a: ArrayD<T>,
+    ) -> Result<ndarray::Array<T, D>, DataError> {
         let shape = a.shape().to_vec();
         a.into_dimensionality::<D>().map_err(|_| {
             self.bad(
@@ -175,7 +182,10 @@ pub fn read_npz(path: &Path) -> Result<NpzFeatures, DataError> {
             bool => i64::from, u8 => i64::from, i64 => |x| x, i32 => i64::from)?;
         let s: Array1<i64> = ar.rank::<_, Ix1>("success", s)?;
         if let Some((e, v)) = s.iter().enumerate().find(|(_, v)| **v != 0 && **v != 1) {
-            return Err(ar.bad("success", format!("has value {v} at episode {e} (expected 0 or 1)")));
+            return Err(ar.bad(
+                "success",
+                format!("has value {v} at episode {e} (expected 0 or 1)"),
+            ));
         }
         Some(s.iter().map(|&v| v == 1).collect())
     } else {

@@ -104,8 +104,7 @@ pub fn write_parquet(
         ))
         .build();
     write_atomically(path, |f| {
-        let mut writer =
-            ArrowWriter::try_new(f, schema, Some(props)).map_err(|e| e.to_string())?;
+        let mut writer = ArrowWriter::try_new(f, schema, Some(props)).map_err(|e| e.to_string())?;
         writer.write(&batch).map_err(|e| e.to_string())?;
         writer.close().map(|_| ()).map_err(|e| e.to_string())
     })

@@ -7,7 +7,7 @@ use anyhow::Result;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 use gsr_core::synthetic::mixed_skill_demos;
-use gsr_core::{compute_weights, Episodes, Features, Vertices};
+use gsr_core::{Episodes, Features, Vertices, compute_weights};
 
 use super::{thread_pool, write_report};
 use crate::args::BenchWeightsArgs;
@@ -54,7 +54,10 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
         s.retrieval,
     ];
     let mib = |p: Option<f64>| p.map_or("-".to_string(), |m| format!("{m:.1}"));
-    println!("\n{:<12} {:>10} {:>16}", "stage", "seconds", "peak RSS (MiB)");
+    println!(
+        "\n{:<12} {:>10} {:>16}",
+        "stage", "seconds", "peak RSS (MiB)"
+    );
     for ((stage, peak), secs) in peaks.iter().zip(times) {
         println!("{stage:<12} {secs:>10.3} {:>16}", mib(*peak));
     }

@@ -1,7 +1,7 @@
 //! `gsr weight DATASET --out OUT`.
 
 use anyhow::{Context, Result};
-use gsr_core::{compute_weights, Episodes};
+use gsr_core::{Episodes, compute_weights};
 use gsr_data::npz::read_npz;
 use gsr_data::weights::{self, WeightsFormat};
 

@@ -1,0 +1,353 @@
+//! End-to-end tests of the `gsr` binary on files the tests write themselves.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use gsr_core::synthetic::mixed_skill_demos;
+use gsr_core::{Episodes, Features, GsrParams, NoProgress, compute_weights};
+use ndarray::{Array1, Array2};
+use ndarray_npy::{NpzWriter, ReadNpyExt};
+
+fn gsr(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gsr"))
+        .args(args)
+        .output()
+        .expect("run gsr")
+}
+
+/// Writes an npz with the given arrays (features f32 2-D unless overridden).
+struct Npz {
+    features: Option<Array2<f32>>,
+    features_1d: Option<Array1<f32>>,
+    ends: Option<Array1<i64>>,
+    success: Option<Array1<bool>>,
+}
+
+impl Npz {
+    fn demo() -> Self {
+        let d = mixed_skill_demos(1200, 6, 7);
+        Self {
+            features: Some(d.features),
+            features_1d: None,
+            ends: Some(Array1::from(d.episode_ends)),
+            success: None,
+        }
+    }
+
+    fn write(&self, path: &Path) {
+        let mut w = NpzWriter::new(File::create(path).unwrap());
+        if let Some(f) = &self.features {
+            w.add_array("features", f).unwrap();
+        }
+        if let Some(f) = &self.features_1d {
+            w.add_array("features", f).unwrap();
+        }
+        if let Some(e) = &self.ends {
+            w.add_array("episode_ends", e).unwrap();
+        }
+        if let Some(s) = &self.success {
+            w.add_array("success", s).unwrap();
+        }
+        w.finish().unwrap();
+    }
+}
+
+fn tmp() -> tempfile::TempDir {
+    tempfile::tempdir().unwrap()
+}
+
+fn path(dir: &tempfile::TempDir, name: &str) -> PathBuf {
+    dir.path().join(name)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn npy_output_matches_the_library() {
+    let dir = tmp();
+    let data = Npz::demo();
+    let input = path(&dir, "d.npz");
+    data.write(&input);
+    let out = path(&dir, "w.npy");
+    let report = path(&dir, "r.json");
+    let res = gsr(&[
+        "weight",
+        s(&input),
+        "--out",
+        s(&out),
+        "--report",
+        s(&report),
+    ]);
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&res.stdout);
+    assert!(stdout.contains("augmented edges"), "{stdout}");
+    let got = Array1::<f32>::read_npy(File::open(&out).unwrap()).unwrap();
+    let f = data.features.unwrap();
+    let ends = data.ends.unwrap().to_vec();
+    let ep = Episodes::new(&ends, f.nrows(), None).unwrap();
+    let want = compute_weights(
+        Features::F32(f.view()),
+        &ep,
+        &GsrParams::default(),
+        &NoProgress,
+    )
+    .unwrap()
+    .frame_weights_f32();
+    assert_eq!(got.to_vec(), want);
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(json["frames"], 1200);
+    assert!(json["seconds"]["total"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn parquet_sidecar_has_columns_and_metadata() {
+    use arrow_array::{Float32Array, Int64Array};
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let dir = tmp();
+    let input = path(&dir, "d.npz");
+    Npz::demo().write(&input);
+    let out = path(&dir, "w.parquet");
+    let npy = path(&dir, "w.npy");
+    let res = gsr(&["weight", s(&input), "--out", s(&out), "--beta2", "0.5"]);
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    assert!(
+        gsr(&["weight", s(&input), "--out", s(&npy), "--beta2", "0.5"])
+            .status
+            .success()
+    );
+    let builder = ParquetRecordBatchReaderBuilder::try_new(File::open(&out).unwrap()).unwrap();
+    let kv = builder
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .unwrap()
+        .clone();
+    let params = kv.iter().find(|k| k.key == "gsr.params").unwrap();
+    let params: GsrParams = serde_json::from_str(params.value.as_ref().unwrap()).unwrap();
+    assert_eq!(params.beta2, 0.5);
+    assert!(kv.iter().any(|k| k.key == "gsr.report"));
+    let batch = builder.with_batch_size(1 << 20).build().unwrap().next().unwrap().unwrap();
+    let col = |name: &str| batch.column_by_name(name).unwrap().clone();
+    let index = col("index");
+    let index = index.as_any().downcast_ref::<Int64Array>().unwrap();
+    assert_eq!(index.len(), 1200);
+    assert_eq!(index.value(1199), 1199);
+    let ep = col("episode_index");
+    let ep = ep.as_any().downcast_ref::<Int64Array>().unwrap();
+    let fi = col("frame_index");
+    let fi = fi.as_any().downcast_ref::<Int64Array>().unwrap();
+    assert_eq!((ep.value(0), fi.value(0)), (0, 0));
+    let first_of_ep1 = (0..1200).find(|&i| ep.value(i) == 1).unwrap();
+    assert_eq!(fi.value(first_of_ep1), 0);
+    assert_eq!(fi.value(first_of_ep1 - 1) as usize, first_of_ep1 - 1);
+    let w = col("weight");
+    let w = w.as_any().downcast_ref::<Float32Array>().unwrap();
+    let from_npy = Array1::<f32>::read_npy(File::open(&npy).unwrap()).unwrap();
+    assert_eq!(w.values().to_vec(), from_npy.to_vec());
+}
+
+#[test]
+fn thread_count_and_normalisation() {
+    let dir = tmp();
+    let input = path(&dir, "d.npz");
+    Npz::demo().write(&input);
+    let (a, b, m) = (
+        path(&dir, "a.npy"),
+        path(&dir, "b.npy"),
+        path(&dir, "m.npy"),
+    );
+    assert!(
+        gsr(&["weight", s(&input), "--out", s(&a), "--threads", "1"])
+            .status
+            .success()
+    );
+    assert!(
+        gsr(&["weight", s(&input), "--out", s(&b), "--threads", "2"])
+            .status
+            .success()
+    );
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    assert!(
+        gsr(&["weight", s(&input), "--out", s(&m), "--normalize", "mean1"])
+            .status
+            .success()
+    );
+    let w = Array1::<f32>::read_npy(File::open(&m).unwrap()).unwrap();
+    let mean = w.iter().map(|&x| x as f64).sum::<f64>() / w.len() as f64;
+    assert!((mean - 1.0).abs() < 1e-5, "{mean}");
+}
+
+#[test]
+fn help_lists_every_option_with_defaults() {
+    let res = gsr(&["weight", "--help"]);
+    let help = String::from_utf8_lossy(&res.stdout);
+    for flag in [
+        "--stride",
+        "--tol-neighbors",
+        "--neighbors",
+        "--alpha",
+        "--beta1",
+        "--beta2",
+        "--report",
+        "--threads",
+        "--normalize",
+        "--max-aug-degree",
+        "--out",
+    ] {
+        assert!(help.contains(flag), "{flag} missing from help");
+    }
+    for default in [
+        "[default: 5]",
+        "[default: 10]",
+        "[default: 16]",
+        "[default: 2]",
+        "[default: none]",
+    ] {
+        assert!(help.contains(default), "{default} missing from help");
+    }
+}
+
+/// Runs `gsr weight` on a bad input: exit 1, one line naming `needle`, no output.
+fn rejects(setup: impl FnOnce(&Path), needle: &str) {
+    let dir = tmp();
+    let input = path(&dir, "bad.npz");
+    setup(&input);
+    let out = path(&dir, "w.npy");
+    let res = gsr(&["weight", s(&input), "--out", s(&out)]);
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert_eq!(res.status.code(), Some(1), "stderr: {err}");
+    assert!(err.contains(needle), "expected '{needle}' in: {err}");
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(!out.exists(), "no output may be left behind");
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+    assert_eq!(
+        leftovers.len(),
+        1 - usize::from(!input.exists()),
+        "temp files left"
+    );
+}
+
+#[test]
+fn bad_inputs_are_named_and_leave_nothing() {
+    rejects(
+        |p| {
+            let mut d = Npz::demo();
+            d.features.as_mut().unwrap()[[17, 3]] = f32::NAN;
+            d.write(p)
+        },
+        "frame 17, column 3 is NaN",
+    );
+    rejects(
+        |p| {
+            let mut d = Npz::demo();
+            d.features.as_mut().unwrap()[[5, 0]] = f32::INFINITY;
+            d.write(p)
+        },
+        "frame 5, column 0 is inf",
+    );
+    rejects(
+        |p| {
+            let mut d = Npz::demo();
+            d.ends = Some(Array1::from(vec![600, 500, 1200]));
+            d.write(p)
+        },
+        "episode 1 ends at 500",
+    );
+    rejects(
+        |p| {
+            let mut d = Npz::demo();
+            d.ends = Some(Array1::from(vec![600, 1100]));
+            d.write(p)
+        },
+        "ends at 1100, but there are 1200 frames",
+    );
+    rejects(
+        |p| {
+            let mut d = Npz::demo();
+            d.ends = Some(Array1::from(vec![600, 601, 1200]));
+            d.write(p)
+        },
+        "episode 1 has 1 frame",
+    );
+    rejects(
+        |p| {
+            let mut d = Npz::demo();
+            d.success = Some(Array1::from(vec![true, false]));
+            d.write(p)
+        },
+        "success has 2 entries",
+    );
+    rejects(
+        |p| {
+            let mut d = Npz::demo();
+            d.ends = None;
+            d.write(p)
+        },
+        "missing array 'episode_ends'",
+    );
+    rejects(
+        |p| {
+            let mut d = Npz::demo();
+            d.features = None;
+            d.features_1d = Some(Array1::zeros(1200));
+            d.write(p)
+        },
+        "array 'features' has shape [1200] (1-D); expected 2-D",
+    );
+    rejects(
+        |p| std::fs::write(p, b"this is not a zip archive").unwrap(),
+        "not a valid .npz",
+    );
+    rejects(|p| std::fs::write(p, b"").unwrap(), "not a valid .npz");
+    rejects(|_| {}, "bad.npz");
+}
+
+#[test]
+fn bad_parameters_and_outputs_are_refused() {
+    let dir = tmp();
+    let input = path(&dir, "d.npz");
+    Npz::demo().write(&input);
+    let out = path(&dir, "w.npy");
+    let res = gsr(&["weight", s(&input), "--out", s(&out), "--stride", "0"]);
+    assert_eq!(res.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("stride"));
+    let res = gsr(&["weight", s(&input), "--out", s(&path(&dir, "w.csv"))]);
+    assert_eq!(res.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&res.stderr).contains(".npy or .parquet"));
+    let res = gsr(&["weight", s(&input)]);
+    assert_eq!(res.status.code(), Some(2), "usage errors exit 2");
+    assert!(!out.exists());
+}
+
+#[test]
+fn bench_prints_stages_and_gemm_ratio() {
+    let res = gsr(&["bench", "weights", "--frames", "3000", "--dim", "16"]);
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let out = String::from_utf8_lossy(&res.stdout);
+    for needle in [
+        "knn",
+        "edges",
+        "retrieval",
+        "peak RSS",
+        "raw f32 GEMM",
+        "GSR total / GEMM",
+    ] {
+        assert!(out.contains(needle), "{needle} missing in: {out}");
+    }
+}
