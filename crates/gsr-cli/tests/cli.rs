@@ -137,7 +137,13 @@ fn parquet_sidecar_has_columns_and_metadata() {
     let params: GsrParams = serde_json::from_str(params.value.as_ref().unwrap()).unwrap();
     assert_eq!(params.beta2, 0.5);
     assert!(kv.iter().any(|k| k.key == "gsr.report"));
-    let batch = builder.with_batch_size(1 << 20).build().unwrap().next().unwrap().unwrap();
+    let batch = builder
+        .with_batch_size(1 << 20)
+        .build()
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap();
     let col = |name: &str| batch.column_by_name(name).unwrap().clone();
     let index = col("index");
     let index = index.as_any().downcast_ref::<Int64Array>().unwrap();

@@ -69,14 +69,16 @@ impl ExactRows {
         }
     }
 
-    fn row_f64(&self, dim: usize, v: usize) -> impl Iterator<Item = f64> + '_ {
-        let (a, b): (Option<&[f32]>, Option<&[f64]>) = match self {
-            ExactRows::F32(x) => (Some(&x[v * dim..(v + 1) * dim]), None),
-            ExactRows::F64(x) => (None, Some(&x[v * dim..(v + 1) * dim])),
-        };
-        a.into_iter()
-            .flat_map(|s| s.iter().map(|&x| x as f64))
-            .chain(b.into_iter().flat_map(|s| s.iter().copied()))
+    /// Copies row `v` into `out` (length `dim`) as f64.
+    fn row_into(&self, dim: usize, v: usize, out: &mut [f64]) {
+        match self {
+            ExactRows::F32(x) => {
+                for (o, &x) in out.iter_mut().zip(&x[v * dim..(v + 1) * dim]) {
+                    *o = x as f64;
+                }
+            }
+            ExactRows::F64(x) => out.copy_from_slice(&x[v * dim..(v + 1) * dim]),
+        }
     }
 }
 
@@ -100,16 +102,17 @@ pub struct Screening {
 impl Screening {
     /// Builds the screening rows from the exact rows (`V x dim`).
     pub fn new(exact: &ExactRows, vertices: usize, dim: usize) -> Self {
+        let mut row = vec![0.0f64; dim];
         let mut mean = vec![0.0f64; dim];
         for v in 0..vertices {
-            for (m, x) in mean.iter_mut().zip(exact.row_f64(dim, v)) {
-                *m += x;
-            }
+            exact.row_into(dim, v, &mut row);
+            mean.iter_mut().zip(&row).for_each(|(m, x)| *m += x);
         }
         mean.iter_mut().for_each(|m| *m /= vertices.max(1) as f64);
         let mut max_abs = 0.0f64;
         for v in 0..vertices {
-            for (m, x) in mean.iter().zip(exact.row_f64(dim, v)) {
+            exact.row_into(dim, v, &mut row);
+            for (m, x) in mean.iter().zip(&row) {
                 max_abs = max_abs.max((x - m).abs());
             }
         }
@@ -124,11 +127,8 @@ impl Screening {
         let mut norms = Vec::with_capacity(vertices);
         for v in 0..vertices {
             let start = rows.len();
-            rows.extend(
-                mean.iter()
-                    .zip(exact.row_f64(dim, v))
-                    .map(|(m, x)| ((x - m) * scale) as f32),
-            );
+            exact.row_into(dim, v, &mut row);
+            rows.extend(mean.iter().zip(&row).map(|(m, x)| ((x - m) * scale) as f32));
             let sq: f64 = rows[start..].iter().map(|&x| (x as f64) * (x as f64)).sum();
             sq_norms.push(sq as f32);
             norms.push(sq.sqrt());

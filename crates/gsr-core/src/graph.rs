@@ -36,9 +36,4 @@ impl Adjacency {
     pub fn neighbors(&self, v: usize) -> &[u32] {
         &self.targets[self.offsets[v]..self.offsets[v + 1]]
     }
-
-    /// Number of augmented neighbours of `v`.
-    pub fn degree(&self, v: usize) -> usize {
-        self.offsets[v + 1] - self.offsets[v]
-    }
 }

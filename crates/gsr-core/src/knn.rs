@@ -209,58 +209,106 @@ fn upper_tiles(blocks: usize) -> Vec<(usize, usize)> {
         .collect()
 }
 
+/// One computed tile of screening values: rows `rows` of a view against its
+/// rows `cols`, column-major (`keys[j * rows.len() + i]`).
+struct Tile<'a> {
+    diagonal: bool,
+    rows: std::ops::Range<usize>,
+    cols: std::ops::Range<usize>,
+    keys: &'a [f32],
+}
+
+impl Tile<'_> {
+    /// Column `j` of the tile: the values of column vertex `j` against every row.
+    fn full_column(&self, j: usize) -> &[f32] {
+        let m = self.rows.len();
+        &self.keys[j * m..(j + 1) * m]
+    }
+
+    /// Column `j` restricted to rows `i < j` on diagonal tiles, so that every
+    /// unordered pair of distinct vertices is seen once.
+    fn column(&self, j: usize) -> &[f32] {
+        let col = self.full_column(j);
+        if self.diagonal { &col[..j] } else { col }
+    }
+}
+
+/// Computes every tile `(I, J)`, `I <= J`, of the screening matrix of `view`
+/// with itself in parallel (each unordered pair of rows once) and returns
+/// `on_tile` of each, in tile order.
+fn map_upper_tiles<R: Send>(
+    view: &RowView<'_>,
+    dim: usize,
+    progress: &dyn Progress,
+    on_tile: impl Fn(&Tile<'_>) -> R + Sync,
+) -> Vec<R> {
+    let n = view.len();
+    let span = |b: usize| b * BLOCK..((b + 1) * BLOCK).min(n);
+    let tiles = upper_tiles(n.div_ceil(BLOCK));
+    progress.begin("neighbour search", tiles.len() as u64);
+    let out = tiles
+        .into_par_iter()
+        .map_init(
+            || vec![0.0f32; BLOCK * BLOCK],
+            |buf, (bi, bj)| {
+                let (rows, cols) = (span(bi), span(bj));
+                let len = rows.len() * cols.len();
+                screening_tile(
+                    view.block(rows.start, rows.end, dim),
+                    &view.sq[rows.clone()],
+                    view.block(cols.start, cols.end, dim),
+                    &view.sq[cols.clone()],
+                    buf,
+                );
+                let r = on_tile(&Tile {
+                    diagonal: bi == bj,
+                    rows,
+                    cols,
+                    keys: &buf[..len],
+                });
+                progress.advance(1);
+                r
+            },
+        )
+        .collect();
+    progress.end();
+    out
+}
+
 /// Visits every unordered pair `u < v` (global indices) of the rows of `view`
 /// once whose screening value is below both rows' `limit` (indexed like the
-/// rows of `view`); `visit` may push results into the tile's output. Tiles run
-/// in parallel; the outputs are concatenated in tile order.
+/// rows of `view`); `visit` may push results into the tile's output. The
+/// outputs are concatenated in tile order.
 pub(crate) fn scan_unordered_pairs<T: Send>(
     view: &RowView<'_>,
     limit: &[f32],
     dim: usize,
     visit: impl Fn(usize, usize, f32, &mut Vec<T>) + Sync,
 ) -> Vec<T> {
-    let n = view.len();
-    let span = |b: usize| (b * BLOCK, ((b + 1) * BLOCK).min(n));
-    let per_tile: Vec<Vec<T>> = upper_tiles(n.div_ceil(BLOCK))
-        .into_par_iter()
-        .map_init(
-            || vec![0.0f32; BLOCK * BLOCK],
-            |tile, (bi, bj)| {
-                let (si, ei) = span(bi);
-                let (sj, ej) = span(bj);
-                let m = ei - si;
-                screening_tile(
-                    view.block(si, ei, dim),
-                    &view.sq[si..ei],
-                    view.block(sj, ej, dim),
-                    &view.sq[sj..ej],
-                    tile,
-                );
-                let mut out = Vec::new();
-                let row_limit = &limit[si..ei];
-                for (j, col) in tile[..m * (ej - sj)].chunks_exact(m).enumerate() {
-                    let col_limit = limit[sj + j];
-                    let rows = if bi == bj { &col[..j] } else { col };
-                    if !rows.iter().fold(false, |acc, &k| acc | (k < col_limit)) {
-                        continue;
-                    }
-                    let gj = view.global(sj + j);
-                    for (c0, chunk) in rows.chunks(16).enumerate() {
-                        let base = c0 * 16;
-                        if !any_below(chunk, &row_limit[base..base + chunk.len()]) {
-                            continue;
-                        }
-                        for (o, &key) in chunk.iter().enumerate() {
-                            if key < row_limit[base + o] && key < col_limit {
-                                visit(view.global(si + base + o), gj, key, &mut out);
-                            }
-                        }
+    let per_tile = map_upper_tiles(view, dim, &crate::progress::NoProgress, |tile| {
+        let mut out = Vec::new();
+        let row_limit = &limit[tile.rows.clone()];
+        for j in 0..tile.cols.len() {
+            let col_limit = limit[tile.cols.start + j];
+            let col = tile.column(j);
+            if !col.iter().fold(false, |acc, &k| acc | (k < col_limit)) {
+                continue;
+            }
+            let gj = view.global(tile.cols.start + j);
+            for (c0, chunk) in col.chunks(16).enumerate() {
+                let base = c0 * 16;
+                if !any_below(chunk, &row_limit[base..base + chunk.len()]) {
+                    continue;
+                }
+                for (o, &key) in chunk.iter().enumerate() {
+                    if key < row_limit[base + o] && key < col_limit {
+                        visit(view.global(tile.rows.start + base + o), gj, key, &mut out);
                     }
                 }
-                out
-            },
-        )
-        .collect();
+            }
+        }
+        out
+    });
     concat(per_tile)
 }
 
@@ -291,73 +339,49 @@ pub(crate) fn screen_all_pairs(
     progress: &dyn Progress,
 ) -> (Vec<Cand>, Vec<usize>) {
     let v = screen.sq_norms.len();
-    let blocks = v.div_ceil(BLOCK);
-    let span = |b: usize| (b * BLOCK, ((b + 1) * BLOCK).min(v));
-    let store: Vec<Mutex<BlockHeaps>> = (0..blocks)
-        .map(|b| {
-            let (s, e) = span(b);
-            Mutex::new(BlockHeaps::new(e - s, cap))
-        })
+    let store: Vec<Mutex<BlockHeaps>> = (0..v)
+        .step_by(BLOCK)
+        .map(|s| Mutex::new(BlockHeaps::new((v - s).min(BLOCK), cap)))
         .collect();
-    let tiles = upper_tiles(blocks);
-    progress.begin("neighbour search", tiles.len() as u64);
-    let all = all_rows(screen);
-    tiles.par_iter().for_each_init(
-        || vec![0.0f32; BLOCK * BLOCK],
-        |tile, &(bi, bj)| {
-            let (si, ei) = span(bi);
-            let (sj, ej) = span(bj);
-            let m = ei - si;
-            screening_tile(
-                all.block(si, ei, dim),
-                &all.sq[si..ei],
-                all.block(sj, ej, dim),
-                &all.sq[sj..ej],
-                tile,
-            );
-            let keys = &tile[..m * (ej - sj)];
-            {
-                let mut rows = store[bi].lock().expect("no panics while locked");
-                for (j, col) in keys.chunks_exact(m).enumerate() {
-                    let idx = (sj + j) as u32;
-                    for (c0, chunk) in col.chunks(16).enumerate() {
-                        let base = c0 * 16;
-                        if !any_below(chunk, &rows.thr[base..base + chunk.len()]) {
-                            continue;
-                        }
-                        for (o, &key) in chunk.iter().enumerate() {
-                            if key < rows.thr[base + o] {
-                                rows.push(base + o, cap, Cand { key, idx });
-                            }
-                        }
-                    }
-                }
-            }
-            if bi != bj {
-                let mut cols = store[bj].lock().expect("no panics while locked");
-                for (j, col) in keys.chunks_exact(m).enumerate() {
-                    let thr = cols.thr[j];
-                    if !col.iter().fold(false, |acc, &k| acc | (k < thr)) {
+    map_upper_tiles(&all_rows(screen), dim, progress, |tile| {
+        let (bi, bj) = (tile.rows.start / BLOCK, tile.cols.start / BLOCK);
+        {
+            // Row side: rows of block I against the tile's columns (on a
+            // diagonal tile that is every pair of the block, self included).
+            let mut rows = store[bi].lock().expect("no panics while locked");
+            for j in 0..tile.cols.len() {
+                let idx = (tile.cols.start + j) as u32;
+                for (c0, chunk) in tile.full_column(j).chunks(16).enumerate() {
+                    let base = c0 * 16;
+                    if !any_below(chunk, &rows.thr[base..base + chunk.len()]) {
                         continue;
                     }
-                    for (i, &key) in col.iter().enumerate() {
-                        if key < cols.thr[j] {
-                            cols.push(
-                                j,
-                                cap,
-                                Cand {
-                                    key,
-                                    idx: (si + i) as u32,
-                                },
-                            );
+                    for (o, &key) in chunk.iter().enumerate() {
+                        if key < rows.thr[base + o] {
+                            rows.push(base + o, cap, Cand { key, idx });
                         }
                     }
                 }
             }
-            progress.advance(1);
-        },
-    );
-    progress.end();
+        }
+        if !tile.diagonal {
+            // Column side: the same values seen from the rows of block J.
+            let mut cols = store[bj].lock().expect("no panics while locked");
+            for j in 0..tile.cols.len() {
+                let col = tile.column(j);
+                let thr = cols.thr[j];
+                if !col.iter().fold(false, |acc, &k| acc | (k < thr)) {
+                    continue;
+                }
+                for (i, &key) in col.iter().enumerate() {
+                    if key < cols.thr[j] {
+                        let idx = (tile.rows.start + i) as u32;
+                        cols.push(j, cap, Cand { key, idx });
+                    }
+                }
+            }
+        }
+    });
     let mut flat = Vec::with_capacity(v * cap);
     let mut lens = Vec::with_capacity(v);
     for block in store {
