@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use gsr_core::{GsrParams, Normalize};
+use gsr_data::{FeatureNorm, Format};
 
 /// GSR (Graph Search and Retrieval): weight imperfect robot demonstrations for
 /// weighted behaviour cloning.
@@ -88,18 +89,94 @@ impl From<NormalizeArg> for Normalize {
     }
 }
 
+/// Dataset formats, as flags.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum FormatArg {
+    /// robomimic HDF5 (.hdf5, .h5).
+    Robomimic,
+    /// LeRobot v2.1 / v3.0 directory (meta/info.json).
+    Lerobot,
+    /// diffusion_policy zarr replay buffer directory.
+    Zarr,
+    /// .npz with a ready feature matrix.
+    Npz,
+}
+
+impl From<FormatArg> for Format {
+    fn from(f: FormatArg) -> Self {
+        match f {
+            FormatArg::Robomimic => Format::Robomimic,
+            FormatArg::Lerobot => Format::Lerobot,
+            FormatArg::Zarr => Format::Zarr,
+            FormatArg::Npz => Format::Npz,
+        }
+    }
+}
+
+/// Feature normalisation, as flags.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum FeatureNormArg {
+    /// (x - mean) / std per column.
+    Zscore,
+    /// (x - min) / (max - min) per column.
+    Minmax,
+    /// As stored.
+    None,
+}
+
+impl From<FeatureNormArg> for FeatureNorm {
+    fn from(n: FeatureNormArg) -> Self {
+        match n {
+            FeatureNormArg::Zscore => FeatureNorm::Zscore,
+            FeatureNormArg::Minmax => FeatureNorm::Minmax,
+            FeatureNormArg::None => FeatureNorm::None,
+        }
+    }
+}
+
+/// How to read a dataset and make features from it.
+#[derive(Debug, Clone, Args)]
+pub struct DatasetArgs {
+    /// The dataset: robomimic .hdf5, a LeRobot directory, a diffusion_policy .zarr
+    /// directory, or an .npz with `features` (frames x D), `episode_ends` and optional `success`.
+    pub dataset: PathBuf,
+    /// Dataset format [default: detected from the path].
+    #[arg(long, value_enum)]
+    pub format: Option<FormatArg>,
+    /// Observation keys to concatenate into features, comma-separated
+    /// [default: every non-image key]. Not for .npz (its features are used as given).
+    #[arg(long, value_delimiter = ',', value_name = "KEY,KEY")]
+    pub obs_keys: Option<Vec<String>>,
+    /// Per-column feature normalisation [default: zscore, so keys in different
+    /// units weigh alike]. Not for .npz.
+    #[arg(long, value_enum)]
+    pub feature_norm: Option<FeatureNormArg>,
+    /// Keep quaternion keys (names ending in `quat`) as stored instead of flipping
+    /// q and -q (the same rotation) into one hemisphere.
+    #[arg(long)]
+    pub keep_quat_sign: bool,
+    /// Use only the demos listed in `mask/<KEY>` (robomimic).
+    #[arg(long, value_name = "KEY")]
+    pub filter_key: Option<String>,
+}
+
 /// Flags of `gsr weight`.
 #[derive(Debug, Args)]
 pub struct WeightArgs {
-    /// The dataset: an .npz with `features` (frames x D, float32/float64),
-    /// `episode_ends` (int64 cumulative ends) and optional `success` (bool per episode).
-    pub dataset: PathBuf,
+    /// Dataset and features.
+    #[command(flatten)]
+    pub data: DatasetArgs,
     /// Output weights: .npy (float32 per frame) or .parquet (index, episode_index, frame_index, weight).
     #[arg(long)]
     pub out: PathBuf,
     /// Also write the run report as JSON here.
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,
+    /// Also write a copy of the dataset carrying the weights: a robomimic file with
+    /// `data/<demo>/weights`, or a LeRobot directory with a `weight` column. The input
+    /// is never modified.
+    #[arg(long, value_name = "PATH")]
+    pub write_copy: Option<PathBuf>,
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,

@@ -37,6 +37,58 @@ pub fn write_atomically(
     Ok(())
 }
 
+/// Like [`write_atomically`] for writers that need a path (HDF5): `fill` gets
+/// a temporary path beside `path`, which becomes `path` only if `fill` succeeds.
+pub fn write_atomically_at(
+    path: &Path,
+    fill: impl FnOnce(&Path) -> Result<(), String>,
+) -> Result<(), DataError> {
+    let fail = |reason: String| DataError::Write {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let tmp = tempfile::Builder::new()
+        .prefix(".gsr-tmp-")
+        .tempfile_in(parent_dir(path))
+        .map_err(|e| fail(format!("cannot create a temporary file: {e}")))?
+        .into_temp_path();
+    fill(&tmp).map_err(&fail)?;
+    tmp.persist(path).map_err(|e| fail(e.error.to_string()))?;
+    Ok(())
+}
+
+/// Creates the directory `path` atomically: `fill` populates a temporary
+/// directory beside it, which is renamed to `path` only if `fill` succeeds.
+/// Refuses an existing `path`, so nothing of the user's is replaced.
+pub fn create_dir_atomically(
+    path: &Path,
+    fill: impl FnOnce(&Path) -> Result<(), String>,
+) -> Result<(), DataError> {
+    let fail = |reason: String| DataError::Write {
+        path: path.to_path_buf(),
+        reason,
+    };
+    if path.exists() {
+        return Err(fail("it already exists; choose a new directory".into()));
+    }
+    let tmp = tempfile::Builder::new()
+        .prefix(".gsr-tmp-")
+        .tempdir_in(parent_dir(path))
+        .map_err(|e| fail(format!("cannot create a temporary directory: {e}")))?;
+    fill(tmp.path()).map_err(&fail)?;
+    std::fs::rename(tmp.path(), path).map_err(|e| fail(e.to_string()))?;
+    // The directory now lives at `path`; nothing is left for the guard to remove.
+    let _ = tmp.keep();
+    Ok(())
+}
+
+fn parent_dir(path: &Path) -> &Path {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -44,6 +44,42 @@ pub enum DataError {
         /// What is wrong with it.
         problem: String,
     },
+    /// The path is none of the formats gsr reads.
+    #[error("{path}: cannot tell the dataset format (expected .hdf5, .npz, a .zarr directory or a LeRobot directory with meta/info.json); name it with --format")]
+    Unrecognised {
+        /// The path.
+        path: PathBuf,
+    },
+    /// An array of an episode has the wrong number of frames.
+    #[error("{path}: key '{key}' of {episode} has {got} frames, expected {expected}")]
+    FrameCount {
+        /// The file.
+        path: PathBuf,
+        /// The key.
+        key: String,
+        /// The episode's name.
+        episode: String,
+        /// Frames the episode has.
+        expected: usize,
+        /// Frames the array has.
+        got: usize,
+    },
+    /// The dataset's structure is not what its format requires.
+    #[error("{path}: {problem}")]
+    Malformed {
+        /// The file or directory (or the part of it at fault).
+        path: PathBuf,
+        /// What is wrong, naming the key or episode.
+        problem: String,
+    },
+    /// A requested key, filter key or option does not fit the dataset.
+    #[error("{path}: {problem}")]
+    Selection {
+        /// The dataset.
+        path: PathBuf,
+        /// What was asked for and what exists.
+        problem: String,
+    },
     /// Writing an output failed.
     #[error("cannot write {path}: {reason}")]
     Write {

@@ -1,15 +1,55 @@
 //! # gsr-data: datasets in, weights out
 //!
-//! Reads the feature matrices GSR works on and writes the weights back in the
-//! forms trainers load. Today: `.npz` feature files ([`npz`]) and the weights
-//! sidecar as `.npy` or parquet ([`weights`]). Every writer is atomic: it
-//! writes a temporary file beside the target and renames it, so a failed run
-//! leaves no partial output and never touches the input.
+//! Reads demonstration datasets as users have them and writes the weights back
+//! in the forms their trainers load.
+//!
+//! * One dataset model ([`dataset::DatasetSource`]: episodes of named
+//!   per-frame arrays, actions, success flags) with adapters for robomimic
+//!   HDF5 ([`robomimic`]), LeRobot v2.1/v3.0 ([`lerobot`]) and
+//!   diffusion_policy zarr replay buffers ([`zarr`]); each reads only the keys
+//!   asked for, so image arrays are never loaded for low-dim features.
+//! * [`features`] turns selected keys into the feature matrix GSR needs
+//!   (quaternion signs made consistent, columns normalised). `.npz` files
+//!   ([`npz`]) carry a ready feature matrix used exactly as given.
+//! * [`weights`] writes the sidecar (`.npy` or parquet) and [`copy`] writes a
+//!   copy of a robomimic file or LeRobot dataset carrying the weights.
+//!
+//! Every writer is atomic (temporary file or directory beside the target, then
+//! a rename): a failed run leaves no partial output and never touches the input.
 
 pub mod atomic;
+mod cache;
+pub mod copy;
+pub mod dataset;
 pub mod error;
+pub mod features;
+pub mod lerobot;
 pub mod npz;
+pub mod robomimic;
 pub mod weights;
+pub mod zarr;
 
+pub use crate::dataset::{DatasetSource, EpisodeInfo, Format, KeyInfo};
 pub use crate::error::DataError;
+pub use crate::features::{BuiltFeatures, FeatureNorm, FeatureOptions, build_features};
 pub use crate::npz::{FeatureArray, NpzFeatures};
+
+/// Opens a robomimic, LeRobot or zarr dataset (`.npz` feature files are read
+/// with [`npz::read_npz`] instead: they hold features, not observations).
+pub fn open_source(
+    path: &std::path::Path,
+    format: Format,
+) -> Result<Box<dyn DatasetSource>, DataError> {
+    Ok(match format {
+        Format::Robomimic => Box::new(robomimic::Robomimic::open(path)?),
+        Format::Lerobot => Box::new(lerobot::Lerobot::open(path)?),
+        Format::Zarr => Box::new(zarr::ZarrReplay::open(path)?),
+        Format::Npz => {
+            return Err(DataError::Selection {
+                path: path.to_path_buf(),
+                problem: "an .npz holds a feature matrix, not observations; read it with read_npz"
+                    .into(),
+            });
+        }
+    })
+}

@@ -15,12 +15,15 @@ use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 
 use crate::atomic::write_atomically;
+use crate::dataset::FrameIds;
 use crate::error::DataError;
 
 /// Metadata key holding the GSR parameters as JSON.
 pub const PARAMS_KEY: &str = "gsr.params";
 /// Metadata key holding the run report as JSON.
 pub const REPORT_KEY: &str = "gsr.report";
+/// Metadata key describing the features the weights were computed from.
+pub const FEATURES_KEY: &str = "gsr.features";
 
 /// Output file kinds, chosen by extension.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -56,26 +59,15 @@ pub fn write_npy(path: &Path, weights: &[f32]) -> Result<(), DataError> {
     })
 }
 
-/// Writes the sidecar parquet table, atomically.
-///
-/// `episode_of_frame[i]` is the episode of global frame `i`; frame indices
-/// restart at 0 in each episode. `metadata` pairs go into the file footer.
+/// Writes the sidecar parquet table, atomically: one row per weighted frame
+/// with its identities `ids`; `metadata` pairs go into the file footer.
 pub fn write_parquet(
     path: &Path,
     weights: &[f32],
-    episode_of_frame: &[u32],
+    ids: &FrameIds,
     metadata: Vec<(String, String)>,
 ) -> Result<(), DataError> {
-    let n = weights.len();
-    let mut frame_index = Vec::with_capacity(n);
-    let mut count = 0i64;
-    for (i, &e) in episode_of_frame.iter().enumerate() {
-        if i > 0 && episode_of_frame[i - 1] != e {
-            count = 0;
-        }
-        frame_index.push(count);
-        count += 1;
-    }
+    assert_eq!(ids.index.len(), weights.len(), "one identity per weight");
     let schema = Arc::new(Schema::new(vec![
         Field::new("index", DataType::Int64, false),
         Field::new("episode_index", DataType::Int64, false),
@@ -83,11 +75,9 @@ pub fn write_parquet(
         Field::new("weight", DataType::Float32, false),
     ]));
     let columns: Vec<ArrayRef> = vec![
-        Arc::new(Int64Array::from_iter_values(0..n as i64)),
-        Arc::new(Int64Array::from_iter_values(
-            episode_of_frame.iter().map(|&e| e as i64),
-        )),
-        Arc::new(Int64Array::from(frame_index)),
+        Arc::new(Int64Array::from(ids.index.clone())),
+        Arc::new(Int64Array::from(ids.episode_index.clone())),
+        Arc::new(Int64Array::from(ids.frame_index.clone())),
         Arc::new(Float32Array::from(weights.to_vec())),
     ];
     let batch = RecordBatch::try_new(schema.clone(), columns).map_err(|e| DataError::Write {

@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 mod bench;
+mod load;
 mod weight;
 
 use anyhow::{Context, Result};

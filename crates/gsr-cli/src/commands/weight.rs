@@ -1,49 +1,51 @@
 //! `gsr weight DATASET --out OUT`.
 
-use anyhow::{Context, Result};
-use gsr_core::{Episodes, compute_weights};
-use gsr_data::npz::read_npz;
+use anyhow::{Context, Result, bail};
+use gsr_core::compute_weights;
+use gsr_data::copy::{lerobot_copy, robomimic_copy};
 use gsr_data::weights::{self, WeightsFormat};
 
+use super::load::{Opened, load};
 use super::{thread_pool, write_report};
 use crate::args::WeightArgs;
 use crate::progress::CliProgress;
 
-/// Reads the dataset, computes the weights, writes them (and the report).
+/// Reads the dataset, computes the weights, writes them (and the report, and
+/// the dataset copy when asked).
 pub fn run(args: &WeightArgs) -> Result<()> {
     let format = WeightsFormat::from_path(&args.out)?;
     let params = args.gsr.params();
     params.validate()?;
     let pool = thread_pool(args.threads)?;
-    let data = read_npz(&args.dataset)?;
-    let in_file = || format!("{}", args.dataset.display());
-    let episodes = Episodes::new(
-        &data.episode_ends,
-        data.features.frames(),
-        data.success.as_deref(),
-    )
-    .with_context(in_file)?;
+    let data = load(&args.data)?;
+    if args.write_copy.is_some() && !matches!(data.opened, Opened::Robomimic(_) | Opened::Lerobot(_)) {
+        bail!("--write-copy writes robomimic and LeRobot datasets; for this input use the sidecar (--out)");
+    }
+    println!("{}", data.description);
     let progress = CliProgress::new();
     let mut out = pool
-        .install(|| compute_weights(data.features.view(), &episodes, &params, &progress))
-        .with_context(in_file)?;
+        .install(|| compute_weights(data.features.view(), &data.episodes, &params, &progress))
+        .with_context(|| args.data.dataset.display().to_string())?;
     out.normalize(args.normalize.into());
     let w = out.frame_weights_f32();
     match format {
         WeightsFormat::Npy => weights::write_npy(&args.out, &w)?,
         WeightsFormat::Parquet => {
             let metadata = vec![
-                (
-                    weights::PARAMS_KEY.to_string(),
-                    serde_json::to_string(&params)?,
-                ),
-                (
-                    weights::REPORT_KEY.to_string(),
-                    serde_json::to_string(&out.report)?,
-                ),
+                (weights::PARAMS_KEY.to_string(), serde_json::to_string(&params)?),
+                (weights::REPORT_KEY.to_string(), serde_json::to_string(&out.report)?),
+                (weights::FEATURES_KEY.to_string(), data.description.clone()),
             ];
-            weights::write_parquet(&args.out, &w, &episodes.episode_of_frames(), metadata)?
+            weights::write_parquet(&args.out, &w, &data.frame_ids, metadata)?
         }
+    }
+    if let Some(dest) = &args.write_copy {
+        match &data.opened {
+            Opened::Robomimic(r) => robomimic_copy(r, &data.episode_ids, &w, dest)?,
+            Opened::Lerobot(l) => lerobot_copy(l, &data.frame_ids, &w, dest)?,
+            _ => unreachable!("checked above"),
+        }
+        println!("wrote a copy with weights: {}", dest.display());
     }
     if let Some(path) = &args.report {
         write_report(path, &out.report)?;

@@ -1,0 +1,198 @@
+//! The one dataset model every adapter produces: episodes of named per-frame
+//! arrays, actions, optional success flags and metadata, read lazily key by key.
+
+use std::path::Path;
+
+use ndarray::Array2;
+
+use crate::error::DataError;
+
+/// Element type of a stored array, as far as gsr cares.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum DType {
+    /// Floating point (any width).
+    Float,
+    /// Signed or unsigned integers wider than 8 bits.
+    Int,
+    /// 8-bit unsigned integers (camera images).
+    U8,
+    /// Booleans.
+    Bool,
+    /// Anything else, with the format's own name for it.
+    Other(String),
+}
+
+/// One per-frame observation key.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KeyInfo {
+    /// Name in the dataset (`robot0_eef_pos`, `observation.state`, ...).
+    pub name: String,
+    /// Shape of one frame's value (`[3]`, `[84, 84, 3]`, `[]` for scalars).
+    pub frame_shape: Vec<usize>,
+    /// Element type.
+    pub dtype: DType,
+}
+
+impl KeyInfo {
+    /// Whether the key holds camera images (uint8 `H x W x C` or `C x H x W`,
+    /// or a video / image key of a LeRobot dataset).
+    pub fn is_image(&self) -> bool {
+        self.frame_shape.len() == 3
+            || self.dtype == DType::U8 && self.frame_shape.len() >= 2
+            || matches!(&self.dtype, DType::Other(t) if t == "video" || t == "image")
+    }
+
+    /// Values per frame (product of the frame shape).
+    pub fn width(&self) -> usize {
+        self.frame_shape.iter().product()
+    }
+}
+
+/// One episode (a robomimic demo, a LeRobot episode, a replay-buffer segment).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeInfo {
+    /// Name in the dataset (`demo_12`, `episode 3`).
+    pub name: String,
+    /// Number of frames.
+    pub frames: usize,
+    /// Success flag where the dataset records one.
+    pub success: Option<bool>,
+    /// Free-form label, e.g. the operator of a generated demo.
+    pub operator: Option<String>,
+}
+
+/// The dataset formats gsr reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    /// robomimic HDF5 (`data/demo_*/obs/<key>`, `mask/<filter_key>`).
+    Robomimic,
+    /// LeRobot v2.1 / v3.0 directory (`meta/info.json`, `data/chunk-*/*.parquet`).
+    Lerobot,
+    /// diffusion_policy zarr replay buffer (`data/<key>`, `meta/episode_ends`).
+    Zarr,
+    /// `.npz` feature file (`features`, `episode_ends`, `success`).
+    Npz,
+}
+
+impl Format {
+    /// Guesses the format from the path: `.hdf5`/`.h5` files, `.npz` files,
+    /// `.zarr` directories (or any with `meta/episode_ends`), directories with
+    /// `meta/info.json`.
+    pub fn detect(path: &Path) -> Result<Self, DataError> {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
+        match ext.as_deref() {
+            Some("hdf5" | "h5") => return Ok(Format::Robomimic),
+            Some("npz") => return Ok(Format::Npz),
+            Some("zarr") => return Ok(Format::Zarr),
+            _ => {}
+        }
+        if path.join("meta").join("info.json").is_file() {
+            return Ok(Format::Lerobot);
+        }
+        if path.join("meta").join("episode_ends").exists() {
+            return Ok(Format::Zarr);
+        }
+        if !path.exists() {
+            return Err(DataError::Io {
+                path: path.to_path_buf(),
+                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or directory"),
+            });
+        }
+        Err(DataError::Unrecognised {
+            path: path.to_path_buf(),
+        })
+    }
+}
+
+/// What every adapter provides: episode list, keys, and lazy reads.
+///
+/// Reads return `frames x width` f64 matrices for one key of one episode, so a
+/// caller that selects low-dim keys never touches the image arrays.
+pub trait DatasetSource: Send + Sync {
+    /// The file or directory read.
+    fn path(&self) -> &Path;
+    /// Which format it is.
+    fn format(&self) -> Format;
+    /// Episodes in dataset order (robomimic: by demo number).
+    fn episodes(&self) -> &[EpisodeInfo];
+    /// Per-frame observation keys, in dataset order.
+    fn obs_keys(&self) -> &[KeyInfo];
+    /// Reads one observation key of one episode as `frames x width` f64.
+    fn read_obs(&self, key: &str, episode: usize) -> Result<Array2<f64>, DataError>;
+    /// Reads the actions of one episode as `frames x action_dim` f64.
+    fn read_actions(&self, episode: usize) -> Result<Array2<f64>, DataError>;
+
+    /// The episode's index and the global index of its first frame, as the
+    /// sidecar's `episode_index` and `index` columns record them. The default
+    /// numbers episodes and frames consecutively in dataset order.
+    fn frame_origin(&self, episode: usize) -> (i64, i64) {
+        let first: usize = self.episodes()[..episode].iter().map(|e| e.frames).sum();
+        (episode as i64, first as i64)
+    }
+}
+
+/// Sidecar row identities of the frames of some episodes.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FrameIds {
+    /// Global frame index in the whole dataset.
+    pub index: Vec<i64>,
+    /// The dataset's episode index of each frame.
+    pub episode_index: Vec<i64>,
+    /// Frame number within its episode.
+    pub frame_index: Vec<i64>,
+}
+
+impl FrameIds {
+    /// The identities of every frame of `episodes` of `source`, in order.
+    pub fn of(source: &dyn DatasetSource, episodes: &[usize]) -> Self {
+        let mut ids = Self::default();
+        for &e in episodes {
+            let (ep, first) = source.frame_origin(e);
+            for f in 0..source.episodes()[e].frames as i64 {
+                ids.index.push(first + f);
+                ids.episode_index.push(ep);
+                ids.frame_index.push(f);
+            }
+        }
+        ids
+    }
+
+    /// Consecutive identities for a plain episode layout (`.npz` input).
+    pub fn consecutive(episode_ends: &[i64]) -> Self {
+        let mut ids = Self::default();
+        let mut start = 0;
+        for (e, &end) in episode_ends.iter().enumerate() {
+            for f in start..end {
+                ids.index.push(f);
+                ids.episode_index.push(e as i64);
+                ids.frame_index.push(f - start);
+            }
+            start = end;
+        }
+        ids
+    }
+}
+
+/// Checks that a read array has the episode's frame count, naming the key and episode.
+pub(crate) fn check_frames(
+    path: &Path,
+    key: &str,
+    episode: &EpisodeInfo,
+    got: usize,
+) -> Result<(), DataError> {
+    if got == episode.frames {
+        Ok(())
+    } else {
+        Err(DataError::FrameCount {
+            path: path.to_path_buf(),
+            key: key.to_string(),
+            episode: episode.name.clone(),
+            expected: episode.frames,
+            got,
+        })
+    }
+}

@@ -1,0 +1,372 @@
+//! LeRobot datasets, v2.1 and v3.0: `meta/info.json` describes the features,
+//! `data/chunk-*/*.parquet` hold the frames (one file per episode in v2.1,
+//! several episodes per file in v3.0) with `episode_index`, `frame_index`,
+//! `index`, the observation columns, `action`, and `next.success` /
+//! `next.done` where present. Both layouts are read the same way: every data
+//! file, only the columns asked for, rows grouped by `episode_index` and
+//! ordered by `frame_index`.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Float32Type, Float64Type, Int32Type, Int64Type};
+use arrow_array::{Array, RecordBatch};
+use arrow_schema::DataType;
+use ndarray::Array2;
+use parquet::arrow::ProjectionMask;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+
+use crate::cache::{Column, ColumnCache};
+use crate::dataset::{DType, DatasetSource, EpisodeInfo, Format, KeyInfo};
+use crate::error::DataError;
+
+/// Columns that describe frames rather than observe the world.
+const BOOKKEEPING: &[&str] = &["timestamp", "frame_index", "episode_index", "index", "task_index"];
+
+/// An open LeRobot dataset directory.
+pub struct Lerobot {
+    root: PathBuf,
+    files: Vec<PathBuf>,
+    /// `codebase_version` from `info.json`.
+    pub version: String,
+    episodes: Vec<EpisodeInfo>,
+    /// `episode_index` of each episode in [`DatasetSource::episodes`] order.
+    episode_index: Vec<i64>,
+    keys: Vec<KeyInfo>,
+    /// `index` column value of each episode's first frame.
+    first_index: Vec<i64>,
+    /// Row of every frame in the concatenated file order, grouped by episode
+    /// then frame: `order[e]` lists `(file row offset)` for episode `e`.
+    order: Vec<Vec<usize>>,
+    cache: ColumnCache,
+}
+
+fn malformed(path: &Path, problem: String) -> DataError {
+    DataError::Malformed {
+        path: path.to_path_buf(),
+        problem,
+    }
+}
+
+/// Parquet data files under `data/`, sorted by path.
+fn data_files(root: &Path) -> Result<Vec<PathBuf>, DataError> {
+    let mut files = Vec::new();
+    let mut stack = vec![root.join("data")];
+    while let Some(dir) = stack.pop() {
+        let entries = std::fs::read_dir(&dir).map_err(|source| DataError::Io {
+            path: dir.clone(),
+            source,
+        })?;
+        for entry in entries {
+            let p = entry
+                .map_err(|source| DataError::Io {
+                    path: dir.clone(),
+                    source,
+                })?
+                .path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|e| e == "parquet") {
+                files.push(p);
+            }
+        }
+    }
+    files.sort();
+    Ok(files)
+}
+
+/// Reads columns `names` of one parquet file as record batches (columns keep
+/// the file's order: look them up with [`named`]).
+fn read_columns(file: &Path, names: &[&str]) -> Result<Vec<RecordBatch>, DataError> {
+    let corrupt = |reason: String| DataError::Corrupt {
+        path: file.to_path_buf(),
+        reason,
+    };
+    let f = File::open(file).map_err(|source| DataError::Io {
+        path: file.to_path_buf(),
+        source,
+    })?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| corrupt(e.to_string()))?;
+    let schema = builder.schema().clone();
+    let mut roots = Vec::with_capacity(names.len());
+    for name in names {
+        let i = schema.index_of(name).map_err(|_| {
+            malformed(file, format!("has no column '{name}'"))
+        })?;
+        roots.push(i);
+    }
+    let mask = ProjectionMask::roots(builder.parquet_schema(), roots);
+    builder
+        .with_projection(mask)
+        .build()
+        .map_err(|e| corrupt(e.to_string()))?
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| corrupt(e.to_string()))
+}
+
+/// Column `name` of a batch read by [`read_columns`].
+fn named<'a>(batch: &'a RecordBatch, name: &str) -> &'a dyn Array {
+    batch
+        .column_by_name(name)
+        .expect("read_columns selected it")
+        .as_ref()
+}
+
+/// Flattens a numeric column (scalars or fixed-width lists) into rows of `width`.
+fn numeric_rows(file: &Path, key: &str, col: &dyn Array, out: &mut Vec<f64>) -> Result<usize, DataError> {
+    fn scalars(col: &dyn Array, out: &mut Vec<f64>) -> Option<()> {
+        match col.data_type() {
+            DataType::Float32 => out.extend(col.as_primitive::<Float32Type>().values().iter().map(|&v| v as f64)),
+            DataType::Float64 => out.extend(col.as_primitive::<Float64Type>().values().iter().copied()),
+            DataType::Int64 => out.extend(col.as_primitive::<Int64Type>().values().iter().map(|&v| v as f64)),
+            DataType::Int32 => out.extend(col.as_primitive::<Int32Type>().values().iter().map(|&v| v as f64)),
+            DataType::Boolean => out.extend(col.as_boolean().iter().map(|v| f64::from(u8::from(v.unwrap_or(false))))),
+            _ => return None,
+        }
+        Some(())
+    }
+    let bad = |what: String| malformed(file, format!("column '{key}' {what}"));
+    if col.null_count() > 0 {
+        return Err(bad("has missing values".into()));
+    }
+    let (values, widths): (&dyn Array, Vec<usize>) = match col.data_type() {
+        DataType::FixedSizeList(_, n) => {
+            let l = col.as_fixed_size_list();
+            (l.values().as_ref(), vec![*n as usize; l.len()])
+        }
+        DataType::List(_) => {
+            let l = col.as_list::<i32>();
+            let w = l.offsets().windows(2).map(|o| (o[1] - o[0]) as usize).collect();
+            (l.values().as_ref(), w)
+        }
+        DataType::LargeList(_) => {
+            let l = col.as_list::<i64>();
+            let w = l.offsets().windows(2).map(|o| (o[1] - o[0]) as usize).collect();
+            (l.values().as_ref(), w)
+        }
+        _ => {
+            scalars(col, out).ok_or_else(|| bad(format!("has unsupported type {}", col.data_type())))?;
+            return Ok(1);
+        }
+    };
+    let width = widths.first().copied().unwrap_or(0);
+    if let Some(row) = widths.iter().position(|&w| w != width) {
+        return Err(bad(format!("has {} values in row {row}, {width} in row 0", widths[row])));
+    }
+    let start = out.len();
+    scalars(values, out).ok_or_else(|| bad(format!("has unsupported element type {}", values.data_type())))?;
+    // Sliced list arrays may carry values outside the rows; keep the rows' values.
+    let expected = width * widths.len();
+    if out.len() - start != expected {
+        return Err(bad("has list values that do not match its rows".into()));
+    }
+    Ok(width)
+}
+
+impl Lerobot {
+    /// Opens a LeRobot dataset directory: reads `meta/info.json` and the
+    /// bookkeeping columns, and checks them against each other.
+    pub fn open(root: &Path) -> Result<Self, DataError> {
+        let info_path = root.join("meta").join("info.json");
+        let text = std::fs::read_to_string(&info_path).map_err(|source| DataError::Io {
+            path: info_path.clone(),
+            source,
+        })?;
+        let info: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| malformed(&info_path, format!("not valid JSON: {e}")))?;
+        let version = info["codebase_version"].as_str().unwrap_or("unknown").to_string();
+        if !matches!(version.as_str(), "v2.0" | "v2.1" | "v3.0") {
+            return Err(malformed(&info_path, format!("codebase_version '{version}' is not v2.1 or v3.0")));
+        }
+        let features = info["features"]
+            .as_object()
+            .ok_or_else(|| malformed(&info_path, "has no 'features' object".into()))?;
+        let mut keys = Vec::new();
+        for (name, f) in features {
+            if BOOKKEEPING.contains(&name.as_str()) || name == "action" || name.starts_with("next.") {
+                continue;
+            }
+            let shape: Vec<usize> = f["shape"]
+                .as_array()
+                .map(|s| s.iter().filter_map(|d| d.as_u64()).map(|d| d as usize).collect())
+                .unwrap_or_default();
+            let dtype = match f["dtype"].as_str().unwrap_or("") {
+                "float32" | "float64" => DType::Float,
+                "int64" | "int32" => DType::Int,
+                "bool" => DType::Bool,
+                "uint8" => DType::U8,
+                other => DType::Other(other.to_string()),
+            };
+            keys.push(KeyInfo {
+                name: name.clone(),
+                frame_shape: if shape == [1] { vec![1] } else { shape },
+                dtype,
+            });
+        }
+        let files = data_files(root)?;
+        if files.is_empty() {
+            return Err(malformed(root, "no parquet files under data/".into()));
+        }
+        let has_success = features.contains_key("next.success");
+        let mut rows: Vec<(i64, i64, usize)> = Vec::new();
+        let mut global: Vec<i64> = Vec::new();
+        let mut success: BTreeMap<i64, bool> = BTreeMap::new();
+        for file in &files {
+            let mut cols = vec!["episode_index", "frame_index", "index"];
+            if has_success {
+                cols.push("next.success");
+            }
+            for batch in read_columns(file, &cols)? {
+                let mut ep = Vec::new();
+                let mut fr = Vec::new();
+                numeric_rows(file, "episode_index", named(&batch, "episode_index"), &mut ep)?;
+                numeric_rows(file, "frame_index", named(&batch, "frame_index"), &mut fr)?;
+                let mut idx = Vec::new();
+                numeric_rows(file, "index", named(&batch, "index"), &mut idx)?;
+                let mut ok = Vec::new();
+                if has_success {
+                    numeric_rows(file, "next.success", named(&batch, "next.success"), &mut ok)?;
+                }
+                for i in 0..ep.len() {
+                    let e = ep[i] as i64;
+                    rows.push((e, fr[i] as i64, rows.len()));
+                    global.push(idx[i] as i64);
+                    if has_success {
+                        *success.entry(e).or_insert(false) |= ok[i] != 0.0;
+                    }
+                }
+            }
+        }
+        let total_frames = info["total_frames"].as_u64();
+        if let Some(t) = total_frames
+            && t as usize != rows.len()
+        {
+            return Err(malformed(
+                &info_path,
+                format!("says total_frames = {t}, but the data files hold {} frames", rows.len()),
+            ));
+        }
+        rows.sort_unstable();
+        let mut order: Vec<Vec<usize>> = Vec::new();
+        let mut episode_index = Vec::new();
+        let mut episodes = Vec::new();
+        let mut first_index = Vec::new();
+        for &(e, f, row) in &rows {
+            if episode_index.last() != Some(&e) {
+                episode_index.push(e);
+                first_index.push(global[row]);
+                order.push(Vec::new());
+                episodes.push(EpisodeInfo {
+                    name: format!("episode {e}"),
+                    frames: 0,
+                    success: success.get(&e).copied(),
+                    operator: None,
+                });
+            }
+            let k = order.len() - 1;
+            if f != order[k].len() as i64 {
+                return Err(malformed(
+                    root,
+                    format!("episode {e}: frame_index {f} where {} was expected (missing or repeated frames)", order[k].len()),
+                ));
+            }
+            order[k].push(row);
+            episodes[k].frames += 1;
+        }
+        if let Some(t) = info["total_episodes"].as_u64()
+            && t as usize != episodes.len()
+        {
+            return Err(malformed(
+                &info_path,
+                format!("says total_episodes = {t}, but the data files hold {} episodes", episodes.len()),
+            ));
+        }
+        Ok(Self {
+            root: root.to_path_buf(),
+            files,
+            version,
+            episodes,
+            episode_index,
+            keys,
+            first_index,
+            order,
+            cache: ColumnCache::default(),
+        })
+    }
+
+    /// The `episode_index` values, in episode order.
+    pub fn episode_indices(&self) -> &[i64] {
+        &self.episode_index
+    }
+
+    /// The parquet data files, sorted.
+    pub fn data_files(&self) -> &[PathBuf] {
+        &self.files
+    }
+
+    /// One column over all frames in file order.
+    fn load_column(&self, key: &str) -> Result<Column, DataError> {
+        let mut values = Vec::new();
+        let mut width = None;
+        for file in &self.files {
+            for batch in read_columns(file, &[key])? {
+                let w = numeric_rows(file, key, named(&batch, key), &mut values)?;
+                let first = *width.get_or_insert(w);
+                if first != w {
+                    return Err(malformed(
+                        file,
+                        format!("column '{key}' has width {w}, earlier files {first}"),
+                    ));
+                }
+            }
+        }
+        Ok(Column {
+            values,
+            width: width.unwrap_or(0),
+        })
+    }
+
+    fn episode_rows(&self, key: &str, episode: usize) -> Result<Array2<f64>, DataError> {
+        let column = self.cache.get(key, || self.load_column(key))?;
+        let rows = &self.order[episode];
+        let mut out = Array2::zeros((rows.len(), column.width));
+        for (r, &src) in rows.iter().enumerate() {
+            out.row_mut(r)
+                .assign(&ndarray::ArrayView1::from(column.row(src)));
+        }
+        Ok(out)
+    }
+}
+
+impl DatasetSource for Lerobot {
+    fn path(&self) -> &Path {
+        &self.root
+    }
+
+    fn format(&self) -> Format {
+        Format::Lerobot
+    }
+
+    fn episodes(&self) -> &[EpisodeInfo] {
+        &self.episodes
+    }
+
+    fn obs_keys(&self) -> &[KeyInfo] {
+        &self.keys
+    }
+
+    fn read_obs(&self, key: &str, episode: usize) -> Result<Array2<f64>, DataError> {
+        self.episode_rows(key, episode)
+    }
+
+    fn read_actions(&self, episode: usize) -> Result<Array2<f64>, DataError> {
+        self.episode_rows("action", episode)
+    }
+
+    /// LeRobot's own `episode_index` and the `index` of the episode's first frame.
+    fn frame_origin(&self, episode: usize) -> (i64, i64) {
+        (self.episode_index[episode], self.first_index[episode])
+    }
+}

@@ -1,0 +1,252 @@
+//! robomimic HDF5: `data/demo_<i>/{obs/<key>, actions, rewards, dones}`, demo
+//! attribute `num_samples`, `data` attribute `env_args` (JSON), and
+//! `mask/<filter_key>` lists of demo names. Demos are ordered by number.
+
+use std::path::{Path, PathBuf};
+
+use hdf5::types::{FixedAscii, TypeDescriptor, VarLenUnicode};
+use ndarray::{Array2, ArrayD};
+
+use crate::dataset::{DType, DatasetSource, EpisodeInfo, Format, KeyInfo, check_frames};
+use crate::error::DataError;
+
+/// An open robomimic file, with its demo list and observation keys.
+pub struct Robomimic {
+    path: PathBuf,
+    file: hdf5::File,
+    demos: Vec<String>,
+    episodes: Vec<EpisodeInfo>,
+    keys: Vec<KeyInfo>,
+    /// `env_args` of the `data` group, if present (JSON text).
+    pub env_args: Option<String>,
+}
+
+fn dtype_of(td: &TypeDescriptor) -> DType {
+    match td {
+        TypeDescriptor::Float(_) => DType::Float,
+        TypeDescriptor::Integer(_) => DType::Int,
+        TypeDescriptor::Unsigned(hdf5::types::IntSize::U1) => DType::U8,
+        TypeDescriptor::Unsigned(_) => DType::Int,
+        TypeDescriptor::Boolean => DType::Bool,
+        other => DType::Other(format!("{other:?}")),
+    }
+}
+
+/// Sort key of a demo name: its number, then the name.
+fn demo_order(name: &str) -> (u64, String) {
+    let n = name
+        .rsplit('_')
+        .next()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(u64::MAX);
+    (n, name.to_string())
+}
+
+/// Reads a string attribute written by h5py (variable-length or fixed).
+fn string_attr(loc: &hdf5::Location, name: &str) -> Option<String> {
+    let attr = loc.attr(name).ok()?;
+    if let Ok(s) = attr.read_scalar::<VarLenUnicode>() {
+        return Some(s.as_str().to_string());
+    }
+    attr.read_scalar::<FixedAscii<1024>>()
+        .ok()
+        .map(|s| s.as_str().to_string())
+}
+
+/// Reads a 1-D array of strings (robomimic `mask/<key>`: fixed-length bytes).
+fn string_list(ds: &hdf5::Dataset) -> hdf5::Result<Vec<String>> {
+    match ds.dtype()?.to_descriptor()? {
+        TypeDescriptor::VarLenUnicode | TypeDescriptor::VarLenAscii => Ok(ds
+            .read_raw::<VarLenUnicode>()?
+            .iter()
+            .map(|s| s.as_str().to_string())
+            .collect()),
+        _ => Ok(ds
+            .read_raw::<FixedAscii<256>>()?
+            .iter()
+            .map(|s| s.as_str().to_string())
+            .collect()),
+    }
+}
+
+impl Robomimic {
+    /// Opens `path` and lists its demos and keys (no array data is read).
+    pub fn open(path: &Path) -> Result<Self, DataError> {
+        let bad = |problem: String| DataError::Malformed {
+            path: path.to_path_buf(),
+            problem,
+        };
+        if !path.exists() {
+            return Err(DataError::Io {
+                path: path.to_path_buf(),
+                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+            });
+        }
+        let file = hdf5::File::open(path).map_err(|e| DataError::Corrupt {
+            path: path.to_path_buf(),
+            reason: format!("not a readable HDF5 file: {e}"),
+        })?;
+        let data = file
+            .group("data")
+            .map_err(|_| bad("no group 'data' (not a robomimic file)".into()))?;
+        let mut demos = data
+            .member_names()
+            .map_err(|e| bad(format!("cannot list 'data': {e}")))?;
+        demos.sort_by_key(|n| demo_order(n));
+        if demos.is_empty() {
+            return Err(bad("group 'data' has no demos".into()));
+        }
+        let mut episodes = Vec::with_capacity(demos.len());
+        for name in &demos {
+            let demo = data
+                .group(name)
+                .map_err(|_| bad(format!("data/{name} is not a group")))?;
+            let actions = demo
+                .dataset("actions")
+                .map_err(|_| bad(format!("data/{name} has no 'actions'")))?;
+            let frames = actions.shape().first().copied().unwrap_or(0);
+            if let Ok(n) = demo.attr("num_samples").and_then(|a| a.read_scalar::<i64>())
+                && n as usize != frames
+            {
+                return Err(bad(format!(
+                    "data/{name}: attribute num_samples = {n} but 'actions' has {frames} frames"
+                )));
+            }
+            if !demo.link_exists("obs") {
+                return Err(bad(format!("data/{name} has no 'obs' group")));
+            }
+            let success = demo
+                .attr("success")
+                .and_then(|a| a.read_scalar::<bool>())
+                .ok();
+            episodes.push(EpisodeInfo {
+                name: name.clone(),
+                frames,
+                success,
+                operator: string_attr(&demo, "operator"),
+            });
+        }
+        let obs = data
+            .group(&format!("{}/obs", demos[0]))
+            .map_err(|e| bad(format!("data/{}/obs: {e}", demos[0])))?;
+        let mut keys = Vec::new();
+        for key in obs.member_names().map_err(|e| bad(e.to_string()))? {
+            let ds = obs
+                .dataset(&key)
+                .map_err(|_| bad(format!("data/{}/obs/{key} is not a dataset", demos[0])))?;
+            let td = ds
+                .dtype()
+                .and_then(|t| t.to_descriptor())
+                .map_err(|e| bad(format!("obs/{key}: {e}")))?;
+            keys.push(KeyInfo {
+                name: key,
+                frame_shape: ds.shape().into_iter().skip(1).collect(),
+                dtype: dtype_of(&td),
+            });
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            env_args: string_attr(&data, "env_args"),
+            file,
+            demos,
+            episodes,
+            keys,
+        })
+    }
+
+    /// Names of the filter keys under `mask/`.
+    pub fn filter_keys(&self) -> Vec<String> {
+        self.file
+            .group("mask")
+            .and_then(|m| m.member_names())
+            .unwrap_or_default()
+    }
+
+    /// Episode indices listed by `mask/<filter_key>`, in demo order.
+    pub fn filter(&self, filter_key: &str) -> Result<Vec<usize>, DataError> {
+        let available = self.filter_keys();
+        if !available.iter().any(|k| k == filter_key) {
+            return Err(DataError::Selection {
+                path: self.path.clone(),
+                problem: format!(
+                    "no filter key '{filter_key}' under mask/ (available: {})",
+                    if available.is_empty() {
+                        "none".to_string()
+                    } else {
+                        available.join(", ")
+                    }
+                ),
+            });
+        }
+        let names = self
+            .file
+            .dataset(&format!("mask/{filter_key}"))
+            .and_then(|ds| string_list(&ds))
+            .map_err(|e| DataError::Malformed {
+                path: self.path.clone(),
+                problem: format!("mask/{filter_key}: {e}"),
+            })?;
+        let mut picked = Vec::with_capacity(names.len());
+        for name in &names {
+            let e = self.demos.iter().position(|d| d == name).ok_or_else(|| {
+                DataError::Malformed {
+                    path: self.path.clone(),
+                    problem: format!("mask/{filter_key} lists '{name}', which is not a demo"),
+                }
+            })?;
+            picked.push(e);
+        }
+        picked.sort_unstable();
+        picked.dedup();
+        Ok(picked)
+    }
+
+    fn read_2d(&self, episode: usize, rel: &str, label: &str) -> Result<Array2<f64>, DataError> {
+        let info = &self.episodes[episode];
+        let full = format!("data/{}/{rel}", info.name);
+        let ds = self.file.dataset(&full).map_err(|_| DataError::Malformed {
+            path: self.path.clone(),
+            problem: format!("{} has no '{rel}'", info.name),
+        })?;
+        let a: ArrayD<f64> = ds.read_dyn::<f64>().map_err(|e| DataError::Malformed {
+            path: self.path.clone(),
+            problem: format!("{full}: cannot read as numbers: {e}"),
+        })?;
+        let frames = a.shape().first().copied().unwrap_or(0);
+        check_frames(&self.path, label, info, frames)?;
+        let width = a.len() / frames.max(1);
+        Ok(a.into_shape_with_order((frames, width))
+            .expect("row-major array reshapes"))
+    }
+
+    /// Demo names in dataset order.
+    pub fn demo_names(&self) -> &[String] {
+        &self.demos
+    }
+}
+
+impl DatasetSource for Robomimic {
+    fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn format(&self) -> Format {
+        Format::Robomimic
+    }
+
+    fn episodes(&self) -> &[EpisodeInfo] {
+        &self.episodes
+    }
+
+    fn obs_keys(&self) -> &[KeyInfo] {
+        &self.keys
+    }
+
+    fn read_obs(&self, key: &str, episode: usize) -> Result<Array2<f64>, DataError> {
+        self.read_2d(episode, &format!("obs/{key}"), key)
+    }
+
+    fn read_actions(&self, episode: usize) -> Result<Array2<f64>, DataError> {
+        self.read_2d(episode, "actions", "actions")
+    }
+}

@@ -1,0 +1,202 @@
+//! diffusion_policy zarr replay buffers (zarr v2 or v3 directory stores):
+//! `data/<key>` arrays of shape `(frames, ...)`, `data/action`, and
+//! `meta/episode_ends` (cumulative exclusive ends).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use ndarray::{Array2, ArrayD};
+use zarrs::array::Array;
+use zarrs::filesystem::FilesystemStore;
+
+use crate::cache::{Column, ColumnCache};
+use crate::dataset::{DType, DatasetSource, EpisodeInfo, Format, KeyInfo};
+use crate::error::DataError;
+
+/// An open replay buffer.
+pub struct ZarrReplay {
+    root: PathBuf,
+    store: Arc<FilesystemStore>,
+    episodes: Vec<EpisodeInfo>,
+    /// First frame of each episode.
+    starts: Vec<usize>,
+    keys: Vec<KeyInfo>,
+    action_key: Option<String>,
+    cache: ColumnCache,
+}
+
+fn malformed(path: &Path, problem: String) -> DataError {
+    DataError::Malformed {
+        path: path.to_path_buf(),
+        problem,
+    }
+}
+
+/// Reads a whole array as f64, whatever numeric type it stores.
+fn read_f64(array: &Array<FilesystemStore>, path: &Path, name: &str) -> Result<ArrayD<f64>, DataError> {
+    let all = array.subset_all();
+    macro_rules! attempt {
+        ($($t:ty),+) => {$(
+            if let Ok(a) = array.retrieve_array_subset::<ArrayD<$t>>(&all) {
+                return Ok(a.mapv(|x| x as f64));
+            }
+        )+};
+    }
+    attempt!(f32, f64, i64, i32, i16, u32, u16, u8, i8);
+    if let Ok(a) = array.retrieve_array_subset::<ArrayD<bool>>(&all) {
+        return Ok(a.mapv(|x| f64::from(u8::from(x))));
+    }
+    match array.retrieve_array_subset::<ArrayD<f64>>(&all) {
+        Ok(_) => unreachable!("tried above"),
+        Err(e) => Err(malformed(path, format!("{name}: cannot read as numbers: {e}"))),
+    }
+}
+
+/// Whether `dir` is a zarr array (v2 `.zarray` or v3 `zarr.json` of an array).
+fn is_array_dir(dir: &Path) -> bool {
+    dir.join(".zarray").is_file()
+        || std::fs::read_to_string(dir.join("zarr.json"))
+            .is_ok_and(|t| t.contains("\"node_type\"") && t.contains("\"array\""))
+}
+
+impl ZarrReplay {
+    /// Opens a replay buffer and reads `meta/episode_ends`.
+    pub fn open(root: &Path) -> Result<Self, DataError> {
+        if !root.is_dir() {
+            return Err(DataError::Io {
+                path: root.to_path_buf(),
+                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such zarr directory"),
+            });
+        }
+        let store = Arc::new(FilesystemStore::new(root).map_err(|e| malformed(root, e.to_string()))?);
+        let open = |p: &str| {
+            Array::open(store.clone(), p)
+                .map_err(|e| malformed(root, format!("cannot open array {p}: {e}")))
+        };
+        let ends_array = open("/meta/episode_ends")?;
+        let ends = read_f64(&ends_array, root, "meta/episode_ends")?;
+        if ends.ndim() != 1 {
+            return Err(malformed(root, format!("meta/episode_ends has shape {:?}, expected 1-D", ends.shape())));
+        }
+        let mut entries: Vec<String> = std::fs::read_dir(root.join("data"))
+            .map_err(|source| DataError::Io {
+                path: root.join("data"),
+                source,
+            })?
+            .filter_map(|e| e.ok())
+            .filter(|e| is_array_dir(&e.path()))
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        entries.sort();
+        let total = ends.iter().last().copied().unwrap_or(0.0) as usize;
+        let mut keys = Vec::new();
+        let mut action_key = None;
+        for name in entries {
+            let array = open(&format!("/data/{name}"))?;
+            let shape: Vec<usize> = array.shape().iter().map(|&d| d as usize).collect();
+            if shape.first() != Some(&total) {
+                return Err(malformed(
+                    root,
+                    format!("data/{name} has {} frames, meta/episode_ends says {total}", shape.first().copied().unwrap_or(0)),
+                ));
+            }
+            if name == "action" || name == "actions" {
+                action_key = Some(name);
+                continue;
+            }
+            let dt = format!("{:?}", array.data_type()).to_ascii_lowercase();
+            let dtype = if dt.contains("uint8") {
+                DType::U8
+            } else if dt.contains("float") {
+                DType::Float
+            } else if dt.contains("bool") {
+                DType::Bool
+            } else if dt.contains("int") {
+                DType::Int
+            } else {
+                DType::Other(dt)
+            };
+            keys.push(KeyInfo {
+                name,
+                frame_shape: shape[1..].to_vec(),
+                dtype,
+            });
+        }
+        let mut starts = Vec::with_capacity(ends.len());
+        let mut episodes = Vec::with_capacity(ends.len());
+        let mut previous = 0usize;
+        for (e, &end) in ends.iter().enumerate() {
+            let end = end as usize;
+            if end <= previous && e > 0 || end == 0 {
+                return Err(malformed(
+                    root,
+                    format!("meta/episode_ends is not strictly increasing at episode {e} ({end} after {previous})"),
+                ));
+            }
+            starts.push(previous);
+            episodes.push(EpisodeInfo {
+                name: format!("episode {e}"),
+                frames: end - previous,
+                success: None,
+                operator: None,
+            });
+            previous = end;
+        }
+        Ok(Self {
+            root: root.to_path_buf(),
+            store,
+            episodes,
+            starts,
+            keys,
+            action_key,
+            cache: ColumnCache::default(),
+        })
+    }
+
+    fn load_column(&self, key: &str) -> Result<Column, DataError> {
+        let array = Array::open(self.store.clone(), &format!("/data/{key}"))
+            .map_err(|_| malformed(&self.root, format!("no array data/{key}")))?;
+        let a = read_f64(&array, &self.root, &format!("data/{key}"))?;
+        let frames = a.shape().first().copied().unwrap_or(0);
+        let width = a.len() / frames.max(1);
+        let values = a.as_standard_layout().iter().copied().collect();
+        Ok(Column { values, width })
+    }
+
+    fn episode_rows(&self, key: &str, episode: usize) -> Result<Array2<f64>, DataError> {
+        let column = self.cache.get(key, || self.load_column(key))?;
+        let (start, n) = (self.starts[episode], self.episodes[episode].frames);
+        let w = column.width;
+        Ok(Array2::from_shape_vec((n, w), column.values[start * w..(start + n) * w].to_vec())
+            .expect("slice has n * w values"))
+    }
+}
+
+impl DatasetSource for ZarrReplay {
+    fn path(&self) -> &Path {
+        &self.root
+    }
+
+    fn format(&self) -> Format {
+        Format::Zarr
+    }
+
+    fn episodes(&self) -> &[EpisodeInfo] {
+        &self.episodes
+    }
+
+    fn obs_keys(&self) -> &[KeyInfo] {
+        &self.keys
+    }
+
+    fn read_obs(&self, key: &str, episode: usize) -> Result<Array2<f64>, DataError> {
+        self.episode_rows(key, episode)
+    }
+
+    fn read_actions(&self, episode: usize) -> Result<Array2<f64>, DataError> {
+        let key = self.action_key.as_deref().ok_or_else(|| {
+            malformed(&self.root, "has no data/action array".into())
+        })?;
+        self.episode_rows(key, episode)
+    }
+}
