@@ -90,8 +90,10 @@ pub fn lerobot_copy(
         .collect();
     let root = source.path();
     create_dir_atomically(dest, |tmp| {
-        copy_tree(root, tmp, &|rel| rel.starts_with("data") && rel.extension().is_some_and(|x| x == "parquet"))
-            .map_err(|e| format!("copying the input: {e}"))?;
+        copy_tree(root, tmp, &|rel| {
+            rel.starts_with("data") && rel.extension().is_some_and(|x| x == "parquet")
+        })
+        .map_err(|e| format!("copying the input: {e}"))?;
         for file in source.data_files() {
             let rel = file.strip_prefix(root).map_err(|e| e.to_string())?;
             add_weight_column(file, &tmp.join(rel), &by_frame)?;
@@ -99,9 +101,13 @@ pub fn lerobot_copy(
         let info_path = tmp.join("meta").join("info.json");
         let text = std::fs::read_to_string(&info_path).map_err(|e| e.to_string())?;
         let mut info: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
-        info["features"]["weight"] = serde_json::json!({"dtype": "float32", "shape": [1], "names": null});
-        std::fs::write(&info_path, serde_json::to_string_pretty(&info).map_err(|e| e.to_string())?)
-            .map_err(|e| e.to_string())
+        info["features"]["weight"] =
+            serde_json::json!({"dtype": "float32", "shape": [1], "names": null});
+        std::fs::write(
+            &info_path,
+            serde_json::to_string_pretty(&info).map_err(|e| e.to_string())?,
+        )
+        .map_err(|e| e.to_string())
     })
 }
 
@@ -124,7 +130,11 @@ fn copy_tree(from: &Path, to: &Path, skip: &dyn Fn(&Path) -> bool) -> std::io::R
 }
 
 /// Rewrites one parquet data file with a `weight` column appended.
-fn add_weight_column(src: &Path, dst: &Path, by_frame: &HashMap<(i64, i64), f32>) -> Result<(), String> {
+fn add_weight_column(
+    src: &Path,
+    dst: &Path,
+    by_frame: &HashMap<(i64, i64), f32>,
+) -> Result<(), String> {
     let f = File::open(src).map_err(|e| format!("{}: {e}", src.display()))?;
     let reader = ParquetRecordBatchReaderBuilder::try_new(f)
         .map_err(|e| format!("{}: {e}", src.display()))?
@@ -133,7 +143,10 @@ fn add_weight_column(src: &Path, dst: &Path, by_frame: &HashMap<(i64, i64), f32>
     let in_schema = reader.schema();
     let mut fields: Vec<Arc<Field>> = in_schema.fields().iter().cloned().collect();
     fields.push(Arc::new(Field::new("weight", DataType::Float32, false)));
-    let schema = Arc::new(Schema::new_with_metadata(fields, in_schema.metadata().clone()));
+    let schema = Arc::new(Schema::new_with_metadata(
+        fields,
+        in_schema.metadata().clone(),
+    ));
     let out = File::create(dst).map_err(|e| format!("{}: {e}", dst.display()))?;
     let mut writer = ArrowWriter::try_new(out, schema.clone(), None).map_err(|e| e.to_string())?;
     for batch in reader {
@@ -142,7 +155,8 @@ fn add_weight_column(src: &Path, dst: &Path, by_frame: &HashMap<(i64, i64), f32>
             let c = batch
                 .column_by_name(name)
                 .ok_or_else(|| format!("{}: no column '{name}'", src.display()))?;
-            let c = arrow_cast_i64(c.as_ref()).ok_or_else(|| format!("{}: column '{name}' is not integer", src.display()))?;
+            let c = arrow_cast_i64(c.as_ref())
+                .ok_or_else(|| format!("{}: column '{name}' is not integer", src.display()))?;
             Ok(c)
         };
         let (ep, fr) = (column("episode_index")?, column("frame_index")?);
@@ -150,10 +164,9 @@ fn add_weight_column(src: &Path, dst: &Path, by_frame: &HashMap<(i64, i64), f32>
             .iter()
             .zip(&fr)
             .map(|(&e, &f)| {
-                by_frame
-                    .get(&(e, f))
-                    .copied()
-                    .ok_or_else(|| format!("{}: episode {e} frame {f} has no weight", src.display()))
+                by_frame.get(&(e, f)).copied().ok_or_else(|| {
+                    format!("{}: episode {e} frame {f} has no weight", src.display())
+                })
             })
             .collect::<Result<_, _>>()?;
         let mut columns: Vec<ArrayRef> = batch.columns().to_vec();

@@ -99,7 +99,10 @@ impl Format {
         if !path.exists() {
             return Err(DataError::Io {
                 path: path.to_path_buf(),
-                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or directory"),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    "no such file or directory",
+                ),
             });
         }
         Err(DataError::Unrecognised {

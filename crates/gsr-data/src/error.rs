@@ -16,8 +16,8 @@ pub enum DataError {
         /// The I/O error.
         source: std::io::Error,
     },
-    /// The file is not a readable archive of arrays.
-    #[error("{path}: not a valid .npz file ({reason})")]
+    /// The file is damaged or not of the format it claims.
+    #[error("{path}: {reason}")]
     Corrupt {
         /// The file.
         path: PathBuf,
@@ -45,7 +45,9 @@ pub enum DataError {
         problem: String,
     },
     /// The path is none of the formats gsr reads.
-    #[error("{path}: cannot tell the dataset format (expected .hdf5, .npz, a .zarr directory or a LeRobot directory with meta/info.json); name it with --format")]
+    #[error(
+        "{path}: cannot tell the dataset format (expected .hdf5, .npz, a .zarr directory or a LeRobot directory with meta/info.json); name it with --format"
+    )]
     Unrecognised {
         /// The path.
         path: PathBuf,

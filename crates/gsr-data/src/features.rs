@@ -67,7 +67,11 @@ pub fn select_keys(
             .join(", ")
     };
     let chosen: Vec<KeyInfo> = match requested {
-        None => available.iter().filter(|k| !k.is_image()).cloned().collect(),
+        None => available
+            .iter()
+            .filter(|k| !k.is_image())
+            .cloned()
+            .collect(),
         Some(req) => req
             .iter()
             .map(|name| {
@@ -95,7 +99,10 @@ pub fn select_keys(
     if chosen.is_empty() {
         return Err(DataError::Selection {
             path: path.to_path_buf(),
-            problem: format!("no low-dim observation keys to use (available: {})", names()),
+            problem: format!(
+                "no low-dim observation keys to use (available: {})",
+                names()
+            ),
         });
     }
     Ok(chosen)
@@ -176,7 +183,10 @@ pub fn build_features(
         quat_keys: if options.keep_quat_sign {
             Vec::new()
         } else {
-            keys.iter().filter(|k| is_quat(k)).map(|k| k.name.clone()).collect()
+            keys.iter()
+                .filter(|k| is_quat(k))
+                .map(|k| k.name.clone())
+                .collect()
         },
         keys: keys.iter().map(|k| (k.name.clone(), k.width())).collect(),
     })
@@ -191,7 +201,11 @@ fn normalise_columns(x: &mut Array2<f64>, norm: FeatureNorm) {
         let (shift, scale) = match norm {
             FeatureNorm::Zscore => {
                 let mean = col.mean().unwrap_or(0.0);
-                let std = col.mapv(|v| (v - mean) * (v - mean)).mean().unwrap_or(0.0).sqrt();
+                let std = col
+                    .mapv(|v| (v - mean) * (v - mean))
+                    .mean()
+                    .unwrap_or(0.0)
+                    .sqrt();
                 (mean, std)
             }
             FeatureNorm::Minmax => {

@@ -23,7 +23,13 @@ use crate::dataset::{DType, DatasetSource, EpisodeInfo, Format, KeyInfo};
 use crate::error::DataError;
 
 /// Columns that describe frames rather than observe the world.
-const BOOKKEEPING: &[&str] = &["timestamp", "frame_index", "episode_index", "index", "task_index"];
+const BOOKKEEPING: &[&str] = &[
+    "timestamp",
+    "frame_index",
+    "episode_index",
+    "index",
+    "task_index",
+];
 
 /// An open LeRobot dataset directory.
 pub struct Lerobot {
@@ -82,19 +88,20 @@ fn data_files(root: &Path) -> Result<Vec<PathBuf>, DataError> {
 fn read_columns(file: &Path, names: &[&str]) -> Result<Vec<RecordBatch>, DataError> {
     let corrupt = |reason: String| DataError::Corrupt {
         path: file.to_path_buf(),
-        reason,
+        reason: format!("not a readable parquet file ({reason})"),
     };
     let f = File::open(file).map_err(|source| DataError::Io {
         path: file.to_path_buf(),
         source,
     })?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| corrupt(e.to_string()))?;
+    let builder =
+        ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| corrupt(e.to_string()))?;
     let schema = builder.schema().clone();
     let mut roots = Vec::with_capacity(names.len());
     for name in names {
-        let i = schema.index_of(name).map_err(|_| {
-            malformed(file, format!("has no column '{name}'"))
-        })?;
+        let i = schema
+            .index_of(name)
+            .map_err(|_| malformed(file, format!("has no column '{name}'")))?;
         roots.push(i);
     }
     let mask = ProjectionMask::roots(builder.parquet_schema(), roots);
@@ -115,14 +122,40 @@ fn named<'a>(batch: &'a RecordBatch, name: &str) -> &'a dyn Array {
 }
 
 /// Flattens a numeric column (scalars or fixed-width lists) into rows of `width`.
-fn numeric_rows(file: &Path, key: &str, col: &dyn Array, out: &mut Vec<f64>) -> Result<usize, DataError> {
+fn numeric_rows(
+    file: &Path,
+    key: &str,
+    col: &dyn Array,
+    out: &mut Vec<f64>,
+) -> Result<usize, DataError> {
     fn scalars(col: &dyn Array, out: &mut Vec<f64>) -> Option<()> {
         match col.data_type() {
-            DataType::Float32 => out.extend(col.as_primitive::<Float32Type>().values().iter().map(|&v| v as f64)),
-            DataType::Float64 => out.extend(col.as_primitive::<Float64Type>().values().iter().copied()),
-            DataType::Int64 => out.extend(col.as_primitive::<Int64Type>().values().iter().map(|&v| v as f64)),
-            DataType::Int32 => out.extend(col.as_primitive::<Int32Type>().values().iter().map(|&v| v as f64)),
-            DataType::Boolean => out.extend(col.as_boolean().iter().map(|v| f64::from(u8::from(v.unwrap_or(false))))),
+            DataType::Float32 => out.extend(
+                col.as_primitive::<Float32Type>()
+                    .values()
+                    .iter()
+                    .map(|&v| v as f64),
+            ),
+            DataType::Float64 => {
+                out.extend(col.as_primitive::<Float64Type>().values().iter().copied())
+            }
+            DataType::Int64 => out.extend(
+                col.as_primitive::<Int64Type>()
+                    .values()
+                    .iter()
+                    .map(|&v| v as f64),
+            ),
+            DataType::Int32 => out.extend(
+                col.as_primitive::<Int32Type>()
+                    .values()
+                    .iter()
+                    .map(|&v| v as f64),
+            ),
+            DataType::Boolean => out.extend(
+                col.as_boolean()
+                    .iter()
+                    .map(|v| f64::from(u8::from(v.unwrap_or(false)))),
+            ),
             _ => return None,
         }
         Some(())
@@ -138,25 +171,42 @@ fn numeric_rows(file: &Path, key: &str, col: &dyn Array, out: &mut Vec<f64>) -> 
         }
         DataType::List(_) => {
             let l = col.as_list::<i32>();
-            let w = l.offsets().windows(2).map(|o| (o[1] - o[0]) as usize).collect();
+            let w = l
+                .offsets()
+                .windows(2)
+                .map(|o| (o[1] - o[0]) as usize)
+                .collect();
             (l.values().as_ref(), w)
         }
         DataType::LargeList(_) => {
             let l = col.as_list::<i64>();
-            let w = l.offsets().windows(2).map(|o| (o[1] - o[0]) as usize).collect();
+            let w = l
+                .offsets()
+                .windows(2)
+                .map(|o| (o[1] - o[0]) as usize)
+                .collect();
             (l.values().as_ref(), w)
         }
         _ => {
-            scalars(col, out).ok_or_else(|| bad(format!("has unsupported type {}", col.data_type())))?;
+            scalars(col, out)
+                .ok_or_else(|| bad(format!("has unsupported type {}", col.data_type())))?;
             return Ok(1);
         }
     };
     let width = widths.first().copied().unwrap_or(0);
     if let Some(row) = widths.iter().position(|&w| w != width) {
-        return Err(bad(format!("has {} values in row {row}, {width} in row 0", widths[row])));
+        return Err(bad(format!(
+            "has {} values in row {row}, {width} in row 0",
+            widths[row]
+        )));
     }
     let start = out.len();
-    scalars(values, out).ok_or_else(|| bad(format!("has unsupported element type {}", values.data_type())))?;
+    scalars(values, out).ok_or_else(|| {
+        bad(format!(
+            "has unsupported element type {}",
+            values.data_type()
+        ))
+    })?;
     // Sliced list arrays may carry values outside the rows; keep the rows' values.
     let expected = width * widths.len();
     if out.len() - start != expected {
@@ -176,21 +226,33 @@ impl Lerobot {
         })?;
         let info: serde_json::Value = serde_json::from_str(&text)
             .map_err(|e| malformed(&info_path, format!("not valid JSON: {e}")))?;
-        let version = info["codebase_version"].as_str().unwrap_or("unknown").to_string();
+        let version = info["codebase_version"]
+            .as_str()
+            .unwrap_or("unknown")
+            .to_string();
         if !matches!(version.as_str(), "v2.0" | "v2.1" | "v3.0") {
-            return Err(malformed(&info_path, format!("codebase_version '{version}' is not v2.1 or v3.0")));
+            return Err(malformed(
+                &info_path,
+                format!("codebase_version '{version}' is not v2.1 or v3.0"),
+            ));
         }
         let features = info["features"]
             .as_object()
             .ok_or_else(|| malformed(&info_path, "has no 'features' object".into()))?;
         let mut keys = Vec::new();
         for (name, f) in features {
-            if BOOKKEEPING.contains(&name.as_str()) || name == "action" || name.starts_with("next.") {
+            if BOOKKEEPING.contains(&name.as_str()) || name == "action" || name.starts_with("next.")
+            {
                 continue;
             }
             let shape: Vec<usize> = f["shape"]
                 .as_array()
-                .map(|s| s.iter().filter_map(|d| d.as_u64()).map(|d| d as usize).collect())
+                .map(|s| {
+                    s.iter()
+                        .filter_map(|d| d.as_u64())
+                        .map(|d| d as usize)
+                        .collect()
+                })
                 .unwrap_or_default();
             let dtype = match f["dtype"].as_str().unwrap_or("") {
                 "float32" | "float64" => DType::Float,
@@ -221,7 +283,12 @@ impl Lerobot {
             for batch in read_columns(file, &cols)? {
                 let mut ep = Vec::new();
                 let mut fr = Vec::new();
-                numeric_rows(file, "episode_index", named(&batch, "episode_index"), &mut ep)?;
+                numeric_rows(
+                    file,
+                    "episode_index",
+                    named(&batch, "episode_index"),
+                    &mut ep,
+                )?;
                 numeric_rows(file, "frame_index", named(&batch, "frame_index"), &mut fr)?;
                 let mut idx = Vec::new();
                 numeric_rows(file, "index", named(&batch, "index"), &mut idx)?;
@@ -245,7 +312,10 @@ impl Lerobot {
         {
             return Err(malformed(
                 &info_path,
-                format!("says total_frames = {t}, but the data files hold {} frames", rows.len()),
+                format!(
+                    "says total_frames = {t}, but the data files hold {} frames",
+                    rows.len()
+                ),
             ));
         }
         rows.sort_unstable();
@@ -269,7 +339,10 @@ impl Lerobot {
             if f != order[k].len() as i64 {
                 return Err(malformed(
                     root,
-                    format!("episode {e}: frame_index {f} where {} was expected (missing or repeated frames)", order[k].len()),
+                    format!(
+                        "episode {e}: frame_index {f} where {} was expected (missing or repeated frames)",
+                        order[k].len()
+                    ),
                 ));
             }
             order[k].push(row);
@@ -280,7 +353,10 @@ impl Lerobot {
         {
             return Err(malformed(
                 &info_path,
-                format!("says total_episodes = {t}, but the data files hold {} episodes", episodes.len()),
+                format!(
+                    "says total_episodes = {t}, but the data files hold {} episodes",
+                    episodes.len()
+                ),
             ));
         }
         Ok(Self {

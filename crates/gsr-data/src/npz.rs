@@ -66,7 +66,7 @@ impl Archive {
         })?;
         let corrupt = |e: ReadNpzError| DataError::Corrupt {
             path: path.to_path_buf(),
-            reason: e.to_string(),
+            reason: format!("not a valid .npz file ({e})"),
         };
         let mut npz = NpzReader::new(BufReader::new(file)).map_err(corrupt)?;
         let names = npz.names().map_err(corrupt)?;

@@ -105,7 +105,9 @@ impl Robomimic {
                 .dataset("actions")
                 .map_err(|_| bad(format!("data/{name} has no 'actions'")))?;
             let frames = actions.shape().first().copied().unwrap_or(0);
-            if let Ok(n) = demo.attr("num_samples").and_then(|a| a.read_scalar::<i64>())
+            if let Ok(n) = demo
+                .attr("num_samples")
+                .and_then(|a| a.read_scalar::<i64>())
                 && n as usize != frames
             {
                 return Err(bad(format!(
@@ -188,12 +190,14 @@ impl Robomimic {
             })?;
         let mut picked = Vec::with_capacity(names.len());
         for name in &names {
-            let e = self.demos.iter().position(|d| d == name).ok_or_else(|| {
-                DataError::Malformed {
-                    path: self.path.clone(),
-                    problem: format!("mask/{filter_key} lists '{name}', which is not a demo"),
-                }
-            })?;
+            let e =
+                self.demos
+                    .iter()
+                    .position(|d| d == name)
+                    .ok_or_else(|| DataError::Malformed {
+                        path: self.path.clone(),
+                        problem: format!("mask/{filter_key} lists '{name}', which is not a demo"),
+                    })?;
             picked.push(e);
         }
         picked.sort_unstable();

@@ -33,7 +33,11 @@ fn malformed(path: &Path, problem: String) -> DataError {
 }
 
 /// Reads a whole array as f64, whatever numeric type it stores.
-fn read_f64(array: &Array<FilesystemStore>, path: &Path, name: &str) -> Result<ArrayD<f64>, DataError> {
+fn read_f64(
+    array: &Array<FilesystemStore>,
+    path: &Path,
+    name: &str,
+) -> Result<ArrayD<f64>, DataError> {
     let all = array.subset_all();
     macro_rules! attempt {
         ($($t:ty),+) => {$(
@@ -48,7 +52,10 @@ fn read_f64(array: &Array<FilesystemStore>, path: &Path, name: &str) -> Result<A
     }
     match array.retrieve_array_subset::<ArrayD<f64>>(&all) {
         Ok(_) => unreachable!("tried above"),
-        Err(e) => Err(malformed(path, format!("{name}: cannot read as numbers: {e}"))),
+        Err(e) => Err(malformed(
+            path,
+            format!("{name}: cannot read as numbers: {e}"),
+        )),
     }
 }
 
@@ -68,7 +75,8 @@ impl ZarrReplay {
                 source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such zarr directory"),
             });
         }
-        let store = Arc::new(FilesystemStore::new(root).map_err(|e| malformed(root, e.to_string()))?);
+        let store =
+            Arc::new(FilesystemStore::new(root).map_err(|e| malformed(root, e.to_string()))?);
         let open = |p: &str| {
             Array::open(store.clone(), p)
                 .map_err(|e| malformed(root, format!("cannot open array {p}: {e}")))
@@ -76,7 +84,13 @@ impl ZarrReplay {
         let ends_array = open("/meta/episode_ends")?;
         let ends = read_f64(&ends_array, root, "meta/episode_ends")?;
         if ends.ndim() != 1 {
-            return Err(malformed(root, format!("meta/episode_ends has shape {:?}, expected 1-D", ends.shape())));
+            return Err(malformed(
+                root,
+                format!(
+                    "meta/episode_ends has shape {:?}, expected 1-D",
+                    ends.shape()
+                ),
+            ));
         }
         let mut entries: Vec<String> = std::fs::read_dir(root.join("data"))
             .map_err(|source| DataError::Io {
@@ -97,7 +111,10 @@ impl ZarrReplay {
             if shape.first() != Some(&total) {
                 return Err(malformed(
                     root,
-                    format!("data/{name} has {} frames, meta/episode_ends says {total}", shape.first().copied().unwrap_or(0)),
+                    format!(
+                        "data/{name} has {} frames, meta/episode_ends says {total}",
+                        shape.first().copied().unwrap_or(0)
+                    ),
                 ));
             }
             if name == "action" || name == "actions" {
@@ -130,7 +147,9 @@ impl ZarrReplay {
             if end <= previous && e > 0 || end == 0 {
                 return Err(malformed(
                     root,
-                    format!("meta/episode_ends is not strictly increasing at episode {e} ({end} after {previous})"),
+                    format!(
+                        "meta/episode_ends is not strictly increasing at episode {e} ({end} after {previous})"
+                    ),
                 ));
             }
             starts.push(previous);
@@ -167,8 +186,10 @@ impl ZarrReplay {
         let column = self.cache.get(key, || self.load_column(key))?;
         let (start, n) = (self.starts[episode], self.episodes[episode].frames);
         let w = column.width;
-        Ok(Array2::from_shape_vec((n, w), column.values[start * w..(start + n) * w].to_vec())
-            .expect("slice has n * w values"))
+        Ok(
+            Array2::from_shape_vec((n, w), column.values[start * w..(start + n) * w].to_vec())
+                .expect("slice has n * w values"),
+        )
     }
 }
 
@@ -194,9 +215,10 @@ impl DatasetSource for ZarrReplay {
     }
 
     fn read_actions(&self, episode: usize) -> Result<Array2<f64>, DataError> {
-        let key = self.action_key.as_deref().ok_or_else(|| {
-            malformed(&self.root, "has no data/action array".into())
-        })?;
+        let key = self
+            .action_key
+            .as_deref()
+            .ok_or_else(|| malformed(&self.root, "has no data/action array".into()))?;
         self.episode_rows(key, episode)
     }
 }

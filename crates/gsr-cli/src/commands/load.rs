@@ -68,13 +68,20 @@ pub fn load(args: &DatasetArgs) -> Result<Loaded> {
             );
         }
         let data = read_npz(path)?;
-        let episodes = Episodes::new(&data.episode_ends, data.features.frames(), data.success.as_deref())
-            .with_context(at)?;
+        let episodes = Episodes::new(
+            &data.episode_ends,
+            data.features.frames(),
+            data.success.as_deref(),
+        )
+        .with_context(at)?;
         return Ok(Loaded {
             opened: Opened::Npz,
             frame_ids: FrameIds::consecutive(&data.episode_ends),
             episode_ids: (0..episodes.len()).collect(),
-            description: format!("features: the npz array `features` ({} columns), as given", data.features.view().dim()),
+            description: format!(
+                "features: the npz array `features` ({} columns), as given",
+                data.features.view().dim()
+            ),
             features: data.features,
             episodes,
         });
@@ -100,9 +107,17 @@ pub fn load(args: &DatasetArgs) -> Result<Loaded> {
         keep_quat_sign: args.keep_quat_sign,
     };
     let built = build_features(source, &episode_ids, &options)?;
-    let episodes = Episodes::new(&built.episode_ends, built.features.nrows(), built.success.as_deref())
-        .with_context(at)?;
-    let keys: Vec<String> = built.keys.iter().map(|(k, w)| format!("{k}[{w}]")).collect();
+    let episodes = Episodes::new(
+        &built.episode_ends,
+        built.features.nrows(),
+        built.success.as_deref(),
+    )
+    .with_context(at)?;
+    let keys: Vec<String> = built
+        .keys
+        .iter()
+        .map(|(k, w)| format!("{k}[{w}]"))
+        .collect();
     let description = format!(
         "features: {} ({} columns, {:?} normalised{}) from {} of {} episodes",
         keys.join(", "),
@@ -111,7 +126,10 @@ pub fn load(args: &DatasetArgs) -> Result<Loaded> {
         if built.quat_keys.is_empty() {
             String::new()
         } else {
-            format!(", quaternion signs canonicalised: {}", built.quat_keys.join(", "))
+            format!(
+                ", quaternion signs canonicalised: {}",
+                built.quat_keys.join(", ")
+            )
         },
         episode_ids.len(),
         source.episodes().len(),

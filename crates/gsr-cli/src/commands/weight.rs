@@ -17,11 +17,17 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     let params = args.gsr.params();
     params.validate()?;
     let pool = thread_pool(args.threads)?;
+    let t = std::time::Instant::now();
     let data = load(&args.data)?;
-    if args.write_copy.is_some() && !matches!(data.opened, Opened::Robomimic(_) | Opened::Lerobot(_)) {
-        bail!("--write-copy writes robomimic and LeRobot datasets; for this input use the sidecar (--out)");
+    let read_s = t.elapsed().as_secs_f64();
+    if args.write_copy.is_some()
+        && !matches!(data.opened, Opened::Robomimic(_) | Opened::Lerobot(_))
+    {
+        bail!(
+            "--write-copy writes robomimic and LeRobot datasets; for this input use the sidecar (--out)"
+        );
     }
-    println!("{}", data.description);
+    println!("{} (read in {read_s:.3}s)", data.description);
     let progress = CliProgress::new();
     let mut out = pool
         .install(|| compute_weights(data.features.view(), &data.episodes, &params, &progress))
@@ -32,8 +38,14 @@ pub fn run(args: &WeightArgs) -> Result<()> {
         WeightsFormat::Npy => weights::write_npy(&args.out, &w)?,
         WeightsFormat::Parquet => {
             let metadata = vec![
-                (weights::PARAMS_KEY.to_string(), serde_json::to_string(&params)?),
-                (weights::REPORT_KEY.to_string(), serde_json::to_string(&out.report)?),
+                (
+                    weights::PARAMS_KEY.to_string(),
+                    serde_json::to_string(&params)?,
+                ),
+                (
+                    weights::REPORT_KEY.to_string(),
+                    serde_json::to_string(&out.report)?,
+                ),
                 (weights::FEATURES_KEY.to_string(), data.description.clone()),
             ];
             weights::write_parquet(&args.out, &w, &data.frame_ids, metadata)?
@@ -51,6 +63,10 @@ pub fn run(args: &WeightArgs) -> Result<()> {
         write_report(path, &out.report)?;
     }
     println!("{}", out.report.summary_text());
-    println!("wrote {}", args.out.display());
+    println!(
+        "wrote {} (total {:.3}s)",
+        args.out.display(),
+        t.elapsed().as_secs_f64()
+    );
     Ok(())
 }
