@@ -86,7 +86,7 @@ pub(crate) fn augmented_edges(
             out
         })
         .collect();
-    let mut pairs = concat(from_lists);
+    let mut parts = from_lists;
     let overflow: Vec<u32> = (0..n as u32).filter(|&v| !covered[v as usize]).collect();
     let rescanned = overflow.len();
     if rescanned > 1 {
@@ -104,7 +104,7 @@ pub(crate) fn augmented_edges(
             })
             .collect();
         let sub = Gathered::new(screen, dim, overflow);
-        pairs.extend(scan_unordered_pairs(
+        parts.extend(scan_unordered_pairs(
             &sub.view(),
             &key_limit,
             dim,
@@ -115,6 +115,9 @@ pub(crate) fn augmented_edges(
             },
         ));
     }
+    // One allocation of the exact size: the pair list can be the largest
+    // structure of a run.
+    let mut pairs = concat(parts);
     pairs.sort_unstable();
     AugmentedEdges { pairs, rescanned }
 }

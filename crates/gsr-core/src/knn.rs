@@ -277,15 +277,15 @@ fn map_upper_tiles<R: Send>(
 
 /// Visits every unordered pair `u < v` (global indices) of the rows of `view`
 /// once whose screening value is below both rows' `limit` (indexed like the
-/// rows of `view`); `visit` may push results into the tile's output. The
-/// outputs are concatenated in tile order.
+/// rows of `view`); `visit` may push results into the tile's output. Returns
+/// the outputs of the tiles in tile order (see [`concat`]).
 pub(crate) fn scan_unordered_pairs<T: Send>(
     view: &RowView<'_>,
     limit: &[f32],
     dim: usize,
     visit: impl Fn(usize, usize, f32, &mut Vec<T>) + Sync,
-) -> Vec<T> {
-    let per_tile = map_upper_tiles(view, dim, &crate::progress::NoProgress, |tile| {
+) -> Vec<Vec<T>> {
+    map_upper_tiles(view, dim, &crate::progress::NoProgress, |tile| {
         let mut out = Vec::new();
         let row_limit = &limit[tile.rows.clone()];
         for j in 0..tile.cols.len() {
@@ -308,8 +308,7 @@ pub(crate) fn scan_unordered_pairs<T: Send>(
             }
         }
         out
-    });
-    concat(per_tile)
+    })
 }
 
 /// Concatenates `parts` into one vector allocated once, freeing each part as
