@@ -24,9 +24,121 @@ pub struct Cli {
 pub enum Command {
     /// Compute GSR weights for a dataset and write them as a sidecar.
     Weight(WeightArgs),
+    /// Record demonstrations of a built-in task by scripted operators of several
+    /// skill levels, as a robomimic HDF5 file with filter keys.
+    Gen(GenArgs),
+    /// Score a scripted operator on a built-in task: success rate, time to success
+    /// and (with --dataset) normalised proficiency, over fixed evaluation seeds.
+    Eval(EvalArgs),
     /// Benchmarks on synthetic data the command makes itself.
     #[command(subcommand)]
     Bench(BenchCommand),
+}
+
+/// The built-in tasks, as flags.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum TaskArg {
+    /// A point in a 2-D maze with two routes and dead ends.
+    Maze,
+    /// A two-finger gripper that must grasp a box and put it on a target (rapier2d).
+    PickPlace,
+}
+
+impl From<TaskArg> for gsr_sim::TaskKind {
+    fn from(t: TaskArg) -> Self {
+        match t {
+            TaskArg::Maze => gsr_sim::TaskKind::Maze,
+            TaskArg::PickPlace => gsr_sim::TaskKind::PickPlace,
+        }
+    }
+}
+
+/// Operator skill levels, as flags.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum SkillArg {
+    /// Clean and quick.
+    Better,
+    /// Slower, small noise.
+    Okay,
+    /// Slow, noisy, hesitations, detours, failed attempts and retries.
+    Worse,
+}
+
+impl From<SkillArg> for gsr_sim::Skill {
+    fn from(s: SkillArg) -> Self {
+        match s {
+            SkillArg::Better => gsr_sim::Skill::Better,
+            SkillArg::Okay => gsr_sim::Skill::Okay,
+            SkillArg::Worse => gsr_sim::Skill::Worse,
+        }
+    }
+}
+
+/// Parses `better=50,okay=50,worse=50`.
+fn parse_operators(s: &str) -> Result<Vec<(gsr_sim::Skill, usize)>, String> {
+    s.split(',')
+        .map(|part| {
+            let (name, count) = part
+                .split_once('=')
+                .ok_or_else(|| format!("'{part}' is not NAME=COUNT"))?;
+            let skill = gsr_sim::Skill::from_name(name.trim())
+                .ok_or_else(|| format!("unknown operator '{name}' (better, okay, worse)"))?;
+            let count = count
+                .trim()
+                .parse()
+                .map_err(|_| format!("'{count}' is not a count"))?;
+            Ok((skill, count))
+        })
+        .collect()
+}
+
+/// Flags of `gsr gen`.
+#[derive(Debug, Args)]
+pub struct GenArgs {
+    /// The task.
+    #[arg(long, value_enum, default_value = "pick-place")]
+    pub task: TaskArg,
+    /// Successful demonstrations per operator, NAME=COUNT,...
+    #[arg(long, default_value = "better=50,okay=50,worse=50", value_parser = parse_operators)]
+    pub operators: std::vec::Vec<(gsr_sim::Skill, usize)>,
+    /// Seed of the demonstrations' initial states and operator quirks.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Also keep failed attempts, flagged `success = false` (mask `failed`).
+    #[arg(long)]
+    pub keep_failed: bool,
+    /// Output robomimic HDF5 file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Worker threads (default: all cores). The file does not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// Flags of `gsr eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// The task.
+    #[arg(long, value_enum, default_value = "pick-place")]
+    pub task: TaskArg,
+    /// The scripted operator to score.
+    #[arg(long, value_enum)]
+    pub operator: SkillArg,
+    /// Rollouts, one per fixed evaluation seed.
+    #[arg(long, default_value_t = 50)]
+    pub rollouts: usize,
+    /// Base of the evaluation seeds (a stream separate from `gsr gen`'s).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// A `gsr gen` dataset whose worse and better demos give the reference times for NP.
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Write the scores as JSON here.
+    #[arg(long, value_name = "FILE.json")]
+    pub report: Option<PathBuf>,
+    /// Worker threads (default: all cores). Scores do not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 /// The GSR parameters (GSR_SPEC.md), as flags.
@@ -194,6 +306,17 @@ pub enum BenchCommand {
     /// Time each stage of the weighting, with peak heap memory, on synthetic
     /// mixed-skill demonstrations, next to one raw f32 GEMM of the vertex matrix.
     Weights(BenchWeightsArgs),
+    /// Single-threaded steps per second of each built-in task, and the time to
+    /// generate and evaluate with the scripted operators.
+    Sim(BenchSimArgs),
+}
+
+/// Flags of `gsr bench sim`.
+#[derive(Debug, Args)]
+pub struct BenchSimArgs {
+    /// Steps to time per task.
+    #[arg(long, default_value_t = 200_000)]
+    pub steps: usize,
 }
 
 /// Flags of `gsr bench weights`.

@@ -342,3 +342,82 @@ fn broken_datasets_are_named() {
     assert!(err.contains("cut.hdf5: not a readable HDF5 file"), "{err}");
     assert!(!Path::new(out).exists());
 }
+
+#[test]
+fn generated_demos_are_robomimic_files_and_score() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("pp.hdf5");
+    let f = file.to_str().unwrap();
+    let res = gsr(&[
+        "gen",
+        "--task",
+        "pick-place",
+        "--operators",
+        "better=10,okay=4,worse=10",
+        "--seed",
+        "3",
+        "--keep-failed",
+        "--out",
+        f,
+    ]);
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let script = format!(
+        "import h5py, json\n\
+         f = h5py.File('{f}', 'r')\n\
+         masks = {{k: [n.decode() for n in f['mask'][k][()]] for k in f['mask']}}\n\
+         assert len(masks['worse_better20']) == 12 and len(masks['better']) == 10, masks\n\
+         ops = [f['data'][d].attrs['operator'] for d in masks['worse']]\n\
+         assert set(ops) == {{'worse'}}, ops\n\
+         assert all(not f['data'][d].attrs['success'] for d in masks['failed'])\n\
+         d = f['data/demo_0']\n\
+         assert d.attrs['num_samples'] == d['actions'].shape[0] == d['obs/gripper'].shape[0]\n\
+         assert d['rewards'][-1] == 1.0 and d['dones'][-1] == 1\n\
+         assert json.loads(f['data'].attrs['env_args'])['env_name'] == 'pick-place'\n\
+         print('ok')"
+    );
+    let out = Command::new(python())
+        .args(["-c", &script])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let w = dir.path().join("w.npy");
+    let res = gsr(&[
+        "weight",
+        f,
+        "--filter-key",
+        "worse_better20",
+        "--out",
+        w.to_str().unwrap(),
+    ]);
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let res = gsr(&[
+        "eval",
+        "--task",
+        "pick-place",
+        "--operator",
+        "better",
+        "--rollouts",
+        "10",
+        "--dataset",
+        f,
+    ]);
+    let text = String::from_utf8_lossy(&res.stdout);
+    assert!(
+        res.status.success()
+            && text.contains("SR 1.000")
+            && (text.contains("NP 0.9") || text.contains("NP 1.0")),
+        "{text}"
+    );
+}

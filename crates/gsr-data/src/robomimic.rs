@@ -254,3 +254,113 @@ impl DatasetSource for Robomimic {
         self.read_2d(episode, "actions", "actions")
     }
 }
+
+/// One demo to write with [`write_robomimic`].
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct DemoRecord {
+    /// Observation keys, each `frames x width`.
+    pub obs: Vec<(String, Array2<f32>)>,
+    /// `frames x action_dim`.
+    pub actions: Array2<f32>,
+    /// Per-frame reward (robomimic's sparse success reward).
+    pub rewards: Vec<f32>,
+    /// Per-frame done flag.
+    pub dones: Vec<i64>,
+    /// Whether the demo ended in success (attribute `success`).
+    pub success: bool,
+    /// Who made it (attribute `operator`).
+    pub operator: String,
+    /// The seed of its initial state (attribute `seed`).
+    pub seed: u64,
+}
+
+/// Writes a robomimic HDF5 file atomically: `data/demo_<i>` for each record
+/// (`obs/<key>`, `actions`, `rewards`, `dones`, attributes `num_samples`,
+/// `success`, `operator`, `seed`), `data` attributes `total` and `env_args`,
+/// and `mask/<name>` lists of demo names as fixed-length byte strings, as
+/// robomimic's own scripts write them.
+pub fn write_robomimic(
+    path: &Path,
+    demos: &[DemoRecord],
+    masks: &[(String, Vec<usize>)],
+    env_args: &str,
+) -> Result<(), DataError> {
+    crate::atomic::write_atomically_at(path, |tmp| {
+        let e = |err: hdf5::Error| err.to_string();
+        let file = hdf5::File::create(tmp).map_err(e)?;
+        let data = file.create_group("data").map_err(e)?;
+        let total: i64 = demos.iter().map(|d| d.actions.nrows() as i64).sum();
+        data.new_attr::<i64>()
+            .create("total")
+            .map_err(e)?
+            .write_scalar(&total)
+            .map_err(e)?;
+        let args: VarLenUnicode = env_args
+            .parse()
+            .map_err(|err| format!("env_args: {err:?}"))?;
+        data.new_attr::<VarLenUnicode>()
+            .create("env_args")
+            .map_err(e)?
+            .write_scalar(&args)
+            .map_err(e)?;
+        for (i, demo) in demos.iter().enumerate() {
+            let g = data.create_group(&format!("demo_{i}")).map_err(e)?;
+            let obs = g.create_group("obs").map_err(e)?;
+            for (key, values) in &demo.obs {
+                obs.new_dataset_builder()
+                    .with_data(values)
+                    .create(key.as_str())
+                    .map_err(e)?;
+            }
+            g.new_dataset_builder()
+                .with_data(&demo.actions)
+                .create("actions")
+                .map_err(e)?;
+            g.new_dataset_builder()
+                .with_data(&demo.rewards)
+                .create("rewards")
+                .map_err(e)?;
+            g.new_dataset_builder()
+                .with_data(&demo.dones)
+                .create("dones")
+                .map_err(e)?;
+            let n = demo.actions.nrows() as i64;
+            g.new_attr::<i64>()
+                .create("num_samples")
+                .map_err(e)?
+                .write_scalar(&n)
+                .map_err(e)?;
+            g.new_attr::<bool>()
+                .create("success")
+                .map_err(e)?
+                .write_scalar(&demo.success)
+                .map_err(e)?;
+            g.new_attr::<u64>()
+                .create("seed")
+                .map_err(e)?
+                .write_scalar(&demo.seed)
+                .map_err(e)?;
+            let op: VarLenUnicode = demo
+                .operator
+                .parse()
+                .map_err(|err| format!("operator: {err:?}"))?;
+            g.new_attr::<VarLenUnicode>()
+                .create("operator")
+                .map_err(e)?
+                .write_scalar(&op)
+                .map_err(e)?;
+        }
+        let mask = file.create_group("mask").map_err(e)?;
+        for (name, members) in masks {
+            let names: Vec<FixedAscii<32>> = members
+                .iter()
+                .map(|&i| FixedAscii::from_ascii(&format!("demo_{i}")).expect("short ascii name"))
+                .collect();
+            mask.new_dataset_builder()
+                .with_data(&names)
+                .create(name.as_str())
+                .map_err(e)?;
+        }
+        file.close().map_err(e)
+    })
+}

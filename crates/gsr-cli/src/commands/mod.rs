@@ -1,6 +1,8 @@
 //! One module per subcommand.
 
 mod bench;
+mod eval;
+mod generate;
 mod load;
 mod weight;
 
@@ -12,7 +14,10 @@ use crate::args::{BenchCommand, Command};
 pub fn run(command: Command) -> Result<()> {
     match command {
         Command::Weight(args) => weight::run(&args),
+        Command::Gen(args) => generate::run(&args),
+        Command::Eval(args) => eval::run(&args),
         Command::Bench(BenchCommand::Weights(args)) => bench::weights(&args),
+        Command::Bench(BenchCommand::Sim(args)) => bench::sim(&args),
     }
 }
 
@@ -27,8 +32,8 @@ pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
         .context("cannot start worker threads")
 }
 
-/// Writes the report JSON atomically.
-pub(crate) fn write_report(path: &std::path::Path, report: &gsr_core::Report) -> Result<()> {
+/// Writes a report as JSON, atomically.
+pub(crate) fn write_report(path: &std::path::Path, report: &impl serde::Serialize) -> Result<()> {
     let json = serde_json::to_string_pretty(report).context("serialising the report")?;
     gsr_data::atomic::write_atomically(path, |f| {
         std::io::Write::write_all(f, json.as_bytes()).map_err(|e| e.to_string())

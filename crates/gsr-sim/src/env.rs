@@ -1,0 +1,103 @@
+//! The environment and policy interfaces shared by tasks, operators and
+//! learned policies.
+
+/// Named per-step observation arrays (low-dim state), in a fixed key order.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Observation {
+    /// `(key, values)` pairs; every step of a task has the same keys and widths.
+    pub keys: Vec<(&'static str, Vec<f32>)>,
+}
+
+impl Observation {
+    /// Values of `key`.
+    ///
+    /// # Panics
+    /// If the task has no such key (a programming error in a task or operator).
+    pub fn get(&self, key: &str) -> &[f32] {
+        &self
+            .keys
+            .iter()
+            .find(|(k, _)| *k == key)
+            .unwrap_or_else(|| panic!("observation has no key {key}"))
+            .1
+    }
+
+    /// All values concatenated in key order.
+    pub fn flat(&self) -> Vec<f32> {
+        self.keys
+            .iter()
+            .flat_map(|(_, v)| v.iter().copied())
+            .collect()
+    }
+}
+
+/// What one step returns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepResult {
+    /// Observation after the step.
+    pub obs: Observation,
+    /// Whether the task is solved in the new state.
+    pub success: bool,
+}
+
+/// A task instance. `reset` draws the initial state from the seed, so a
+/// rollout is a deterministic function of the seed and the policy.
+pub trait Env: Send {
+    /// Starts a new episode from the initial state drawn from `seed`.
+    fn reset(&mut self, seed: u64) -> Observation;
+    /// Applies `action` (each component clipped to [-1, 1]) for one step.
+    fn step(&mut self, action: &[f32]) -> StepResult;
+    /// Number of action components.
+    fn action_dim(&self) -> usize;
+    /// Step limit of an episode.
+    fn horizon(&self) -> usize;
+    /// A small RGB rendering (`size x size x 3`, row-major) of the current state.
+    fn render(&self, size: usize) -> Vec<u8>;
+}
+
+/// Anything that acts: scripted operators and learned policies alike.
+pub trait Policy: Send {
+    /// Prepares for a new episode (operators draw their quirks from `seed`).
+    fn reset(&mut self, seed: u64);
+    /// The action for `obs`, one value per action component in [-1, 1].
+    fn act(&mut self, obs: &Observation) -> Vec<f32>;
+}
+
+/// Skill level of a scripted operator (robomimic's multi-human categories).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Skill {
+    /// Clean and quick.
+    Better,
+    /// Slower, small noise.
+    Okay,
+    /// Slow, noisy, hesitations, detours, failed attempts followed by retries.
+    Worse,
+}
+
+impl Skill {
+    /// All skill levels, best first.
+    pub const ALL: [Skill; 3] = [Skill::Better, Skill::Okay, Skill::Worse];
+
+    /// The lowercase name used in datasets and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Skill::Better => "better",
+            Skill::Okay => "okay",
+            Skill::Worse => "worse",
+        }
+    }
+
+    /// Parses a name given by [`Skill::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.name() == name)
+    }
+}
+
+/// Clips an action to [-1, 1] component-wise (NaN becomes 0).
+pub fn clip_action(action: &[f32]) -> Vec<f32> {
+    action
+        .iter()
+        .map(|&a| if a.is_nan() { 0.0 } else { a.clamp(-1.0, 1.0) })
+        .collect()
+}

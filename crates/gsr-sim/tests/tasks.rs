@@ -1,0 +1,187 @@
+//! Behaviour of the built-in tasks and their operators.
+
+use gsr_sim::generate::{demo_seed, eval_seeds, filter_keys, generate};
+use gsr_sim::tasks::pick_place::{PickPlace, PickPlaceOperator};
+use gsr_sim::{Env, EvalSummary, Policy, Skill, Task, TaskKind, evaluate, rollout};
+
+fn scores(kind: TaskKind, skill: Skill, n: usize) -> EvalSummary {
+    let seeds = eval_seeds(7, n);
+    EvalSummary::of(&evaluate(
+        &seeds,
+        || Task(kind).env(),
+        || Task(kind).operator(skill),
+        false,
+    ))
+}
+
+#[test]
+fn rollouts_are_deterministic_per_seed() {
+    for kind in TaskKind::ALL {
+        let run = |seed| {
+            let mut env = Task(kind).env();
+            let mut op = Task(kind).operator(Skill::Worse);
+            rollout(&mut env, &mut op, seed, true)
+        };
+        let (a, b, c) = (run(11), run(11), run(12));
+        assert_eq!(a, b, "{}: same seed, same episode", kind.name());
+        assert_ne!(
+            a.observations[0],
+            c.observations[0],
+            "{}: seeds randomise the start",
+            kind.name()
+        );
+    }
+}
+
+#[test]
+fn better_operators_are_quicker_and_succeed() {
+    for kind in TaskKind::ALL {
+        let [better, okay, worse] = Skill::ALL.map(|s| scores(kind, s, 30));
+        assert!(
+            better.success_rate >= 0.95,
+            "{}: better SR {}",
+            kind.name(),
+            better.success_rate
+        );
+        assert!(
+            okay.success_rate >= 0.9,
+            "{}: okay SR {}",
+            kind.name(),
+            okay.success_rate
+        );
+        assert!(
+            worse.success_rate >= 0.5,
+            "{}: worse SR {}",
+            kind.name(),
+            worse.success_rate
+        );
+        let (b, o, w) = (
+            better.time_to_success.unwrap(),
+            okay.time_to_success.unwrap(),
+            worse.time_to_success.unwrap(),
+        );
+        assert!(
+            b * 1.3 < o && o * 1.3 < w,
+            "{}: TTS {b} {o} {w} must grow with worse skill",
+            kind.name()
+        );
+    }
+}
+
+#[test]
+fn worse_operator_fails_grasps_and_retries() {
+    let mut failed_then_succeeded = 0;
+    let mut better_failures = 0;
+    for seed in 0..20 {
+        let mut env = PickPlace::new();
+        let mut op = PickPlaceOperator::new(Skill::Worse);
+        let ep = rollout(&mut env, &mut op, seed, true);
+        if op.failed_grasps > 0 && ep.success {
+            failed_then_succeeded += 1;
+            // The retry is visible in the data: the box was lifted only after
+            // the gripper had risen without it at least once.
+            let heights: Vec<f32> = ep.observations.iter().map(|o| o.get("object")[1]).collect();
+            assert!(
+                heights.iter().any(|&h| h > 0.1),
+                "seed {seed}: box lifted eventually"
+            );
+        }
+        let mut env = PickPlace::new();
+        let mut good = PickPlaceOperator::new(Skill::Better);
+        rollout(&mut env, &mut good, seed, false);
+        better_failures += good.failed_grasps;
+    }
+    assert!(
+        failed_then_succeeded >= 5,
+        "only {failed_then_succeeded} worse demos recovered from a failed grasp"
+    );
+    assert!(
+        better_failures <= 3,
+        "better operator failed {better_failures} grasps"
+    );
+}
+
+#[test]
+fn physics_keeps_the_box_on_the_table_and_inside_the_walls() {
+    for seed in 0..40 {
+        for skill in Skill::ALL {
+            let mut env = PickPlace::new();
+            let mut op = PickPlaceOperator::new(skill);
+            let ep = rollout(&mut env, &mut op, seed, true);
+            for (t, o) in ep.observations.iter().enumerate() {
+                let b = o.get("object");
+                assert!(
+                    b[1] > 0.02,
+                    "seed {seed} {skill:?} step {t}: box sank to y = {}",
+                    b[1]
+                );
+                assert!(
+                    b[0].abs() < 0.58,
+                    "seed {seed} {skill:?} step {t}: box left the table at x = {}",
+                    b[0]
+                );
+                assert!(b.iter().all(|v| v.is_finite()));
+            }
+        }
+    }
+}
+
+#[test]
+fn an_untouched_box_stays_put() {
+    let mut env = PickPlace::new();
+    let start = env.reset(3).get("object").to_vec();
+    for _ in 0..300 {
+        env.step(&[0.0, 1.0, -1.0]);
+    }
+    let mut op = PickPlaceOperator::new(Skill::Better);
+    op.reset(3);
+    let obs = env.step(&[0.0, 0.0, -1.0]).obs;
+    let end = obs.get("object");
+    assert!(
+        (end[0] - start[0]).abs() < 1e-3 && (end[1] - start[1]).abs() < 1e-3,
+        "{start:?} -> {end:?}"
+    );
+}
+
+#[test]
+fn generation_keeps_successes_and_builds_filter_keys() {
+    let ops = [(Skill::Better, 5), (Skill::Okay, 3), (Skill::Worse, 6)];
+    let demos = generate(Task(TaskKind::PickPlace), &ops, 1, true).unwrap();
+    let ok = demos.iter().filter(|d| d.episode.success).count();
+    assert_eq!(ok, 14);
+    let keys = filter_keys(&demos);
+    let get = |n: &str| keys.iter().find(|k| k.0 == n).unwrap().1.clone();
+    assert_eq!(get("better").len(), 5);
+    assert_eq!(get("worse_better20").len(), 6 + 1);
+    assert_eq!(get("worse_okay").len(), 9);
+    assert_eq!(get("failed").len(), demos.len() - 14);
+    assert!(get("failed").iter().all(|&i| !demos[i].episode.success));
+    // Training and evaluation seeds never meet.
+    let train: Vec<u64> = (0..1000).map(|i| demo_seed(0, Skill::Worse, i)).collect();
+    assert!(eval_seeds(0, 1000).iter().all(|s| !train.contains(s)));
+    // Deterministic.
+    let again = generate(Task(TaskKind::PickPlace), &ops, 1, true).unwrap();
+    assert_eq!(again.len(), demos.len());
+    assert!(
+        again
+            .iter()
+            .zip(&demos)
+            .all(|(a, b)| a.episode == b.episode)
+    );
+}
+
+#[test]
+fn renders_are_images() {
+    for kind in TaskKind::ALL {
+        let mut env = Task(kind).env();
+        env.reset(0);
+        let img = env.render(32);
+        assert_eq!(img.len(), 32 * 32 * 3);
+        let distinct: std::collections::HashSet<&[u8]> = img.chunks(3).collect();
+        assert!(
+            distinct.len() >= 3,
+            "{}: render shows the scene",
+            kind.name()
+        );
+    }
+}
