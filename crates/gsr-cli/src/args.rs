@@ -27,9 +27,15 @@ pub enum Command {
     /// Record demonstrations of a built-in task by scripted operators of several
     /// skill levels, as a robomimic HDF5 file with filter keys.
     Gen(GenArgs),
-    /// Score a scripted operator on a built-in task: success rate, time to success
-    /// and (with --dataset) normalised proficiency, over fixed evaluation seeds.
+    /// Train a policy by weighted behaviour cloning (BC, or BC with GSR weights).
+    Train(TrainArgs),
+    /// Score a scripted operator or a trained checkpoint on a built-in task: success
+    /// rate, time to success and (with --dataset) normalised proficiency, over
+    /// fixed evaluation seeds.
     Eval(EvalArgs),
+    /// The main job: on a built-in task, generate mixed-quality demos, train BC and
+    /// GSR-weighted policies over several seeds, evaluate them, print the table.
+    Demo(DemoArgs),
     /// Benchmarks on synthetic data the command makes itself.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -118,12 +124,21 @@ pub struct GenArgs {
 /// Flags of `gsr eval`.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// The task.
-    #[arg(long, value_enum, default_value = "pick-place")]
-    pub task: TaskArg,
-    /// The scripted operator to score.
+    /// The task [default: the checkpoint's task, else pick-place].
     #[arg(long, value_enum)]
-    pub operator: SkillArg,
+    pub task: Option<TaskArg>,
+    /// The scripted operator to score.
+    #[arg(
+        long,
+        value_enum,
+        required_unless_present = "checkpoint",
+        conflicts_with = "checkpoint"
+    )]
+    pub operator: Option<SkillArg>,
+    /// A checkpoint directory written by `gsr train` to score (its task is used
+    /// unless --task is given).
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
     /// Rollouts, one per fixed evaluation seed.
     #[arg(long, default_value_t = 50)]
     pub rollouts: usize,
@@ -340,6 +355,153 @@ pub struct BenchWeightsArgs {
     /// Write the report as JSON here.
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,
+    /// GSR parameters.
+    #[command(flatten)]
+    pub gsr: GsrArgs,
+}
+
+/// Which weights a policy trains with.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum WeightsArg {
+    /// Plain BC: every frame weight 1.
+    None,
+    /// GSR weights computed from the training demos (GSR flags apply).
+    Gsr,
+    /// A weights sidecar (.parquet) written by `gsr weight`.
+    File(PathBuf),
+}
+
+fn parse_weights(s: &str) -> Result<WeightsArg, String> {
+    match s {
+        "none" => Ok(WeightsArg::None),
+        "gsr" => Ok(WeightsArg::Gsr),
+        "iql" => {
+            Err("IQL weights are not implemented yet (use none, gsr or a .parquet sidecar)".into())
+        }
+        f if f.ends_with(".parquet") => Ok(WeightsArg::File(PathBuf::from(f))),
+        other => Err(format!("'{other}' is not none, gsr or a .parquet file")),
+    }
+}
+
+/// Training-loop flags (defaults from `gsr_learn::TrainConfig`).
+#[derive(Debug, Clone, Args)]
+pub struct TrainLoopArgs {
+    /// Gradient steps.
+    #[arg(long, default_value_t = gsr_learn::TrainConfig::default().steps)]
+    pub steps: usize,
+    /// Minibatch size.
+    #[arg(long, default_value_t = gsr_learn::TrainConfig::default().batch_size)]
+    pub batch_size: usize,
+    /// Peak learning rate (AdamW, warm-up then cosine decay).
+    #[arg(long, default_value_t = gsr_learn::TrainConfig::default().lr)]
+    pub lr: f64,
+    /// How weights enter training: `loss` (sum(w*l)/sum(w)) or `sampling` (draw frames
+    /// in proportion to w).
+    #[arg(long, value_enum, default_value = "loss")]
+    pub weighting: WeightingArg,
+    /// Hidden width of the MLP policy.
+    #[arg(long, default_value_t = gsr_learn::MlpConfig::default().hidden)]
+    pub hidden: usize,
+    /// Hidden layers of the MLP policy.
+    #[arg(long, default_value_t = gsr_learn::MlpConfig::default().layers)]
+    pub layers: usize,
+}
+
+/// Weighting modes, as flags.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum WeightingArg {
+    /// Weighted loss.
+    Loss,
+    /// Weighted sampling.
+    Sampling,
+}
+
+impl TrainLoopArgs {
+    /// The training settings for `seed`.
+    pub fn config(&self, seed: u64) -> gsr_learn::TrainConfig {
+        gsr_learn::TrainConfig {
+            steps: self.steps,
+            batch_size: self.batch_size,
+            lr: self.lr,
+            seed,
+            weighting: match self.weighting {
+                WeightingArg::Loss => gsr_learn::Weighting::Loss,
+                WeightingArg::Sampling => gsr_learn::Weighting::Sampling,
+            },
+            ..gsr_learn::TrainConfig::default()
+        }
+    }
+
+    /// The policy network settings.
+    pub fn policy(&self) -> gsr_learn::MlpConfig {
+        gsr_learn::MlpConfig {
+            hidden: self.hidden,
+            layers: self.layers,
+            ..gsr_learn::MlpConfig::default()
+        }
+    }
+}
+
+/// Flags of `gsr train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Training demos: a robomimic HDF5 file (e.g. from `gsr gen`), LeRobot or zarr.
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Use only the demos listed in `mask/<KEY>` (robomimic).
+    #[arg(long, value_name = "KEY")]
+    pub filter_key: Option<String>,
+    /// Observation keys the policy sees [default: every non-image key].
+    #[arg(long, value_delimiter = ',', value_name = "KEY,KEY")]
+    pub obs_keys: Option<Vec<String>>,
+    /// Policy network (only `mlp` so far).
+    #[arg(long, default_value = "mlp", value_parser = ["mlp"])]
+    pub policy: String,
+    /// Frame weights: `none` (BC), `gsr`, or a `.parquet` sidecar from `gsr weight`.
+    #[arg(long, default_value = "none", value_parser = parse_weights)]
+    pub weights: WeightsArg,
+    /// Seed of initialisation and minibatches.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Checkpoint directory to create.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Training loop.
+    #[command(flatten)]
+    pub train: TrainLoopArgs,
+    /// GSR parameters (for --weights gsr).
+    #[command(flatten)]
+    pub gsr: GsrArgs,
+}
+
+/// Flags of `gsr demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// The built-in task.
+    #[arg(long, value_enum, default_value = "pick-place")]
+    pub task: TaskArg,
+    /// Output directory to create (dataset, weights, checkpoints, results).
+    #[arg(long, default_value = "gsr-demo")]
+    pub out: PathBuf,
+    /// Worse and better demos generated; training uses all worse and 20% of better
+    /// (`worse_better20`), as in the paper.
+    #[arg(long, default_value_t = 50)]
+    pub demos: usize,
+    /// Training seeds per method.
+    #[arg(long, default_value_t = 3)]
+    pub seeds: u64,
+    /// Evaluation rollouts per trained policy.
+    #[arg(long, default_value_t = 50)]
+    pub rollouts: usize,
+    /// A small, fast run for smoke tests (fewer steps, demos and rollouts).
+    #[arg(long)]
+    pub quick: bool,
+    /// Seed of the generated demos.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Training loop.
+    #[command(flatten)]
+    pub train: TrainLoopArgs,
     /// GSR parameters.
     #[command(flatten)]
     pub gsr: GsrArgs,

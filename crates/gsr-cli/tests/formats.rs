@@ -421,3 +421,125 @@ fn generated_demos_are_robomimic_files_and_score() {
         "{text}"
     );
 }
+
+#[test]
+fn train_eval_and_quick_demo_run_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("maze.hdf5");
+    let d = data.to_str().unwrap();
+    assert!(
+        gsr(&[
+            "gen",
+            "--task",
+            "maze",
+            "--operators",
+            "better=6,worse=6",
+            "--out",
+            d
+        ])
+        .status
+        .success()
+    );
+    let side = dir.path().join("w.parquet");
+    assert!(
+        gsr(&[
+            "weight",
+            d,
+            "--filter-key",
+            "worse_better",
+            "--out",
+            side.to_str().unwrap()
+        ])
+        .status
+        .success()
+    );
+    for (weights, name) in [
+        ("none", "bc"),
+        ("gsr", "gsr"),
+        (side.to_str().unwrap(), "file"),
+    ] {
+        let ck = dir.path().join(name);
+        let res = gsr(&[
+            "train",
+            "--dataset",
+            d,
+            "--filter-key",
+            "worse_better",
+            "--weights",
+            weights,
+            "--steps",
+            "60",
+            "--hidden",
+            "32",
+            "--layers",
+            "1",
+            "--out",
+            ck.to_str().unwrap(),
+        ]);
+        assert!(
+            res.status.success(),
+            "{weights}: {}",
+            String::from_utf8_lossy(&res.stderr)
+        );
+        let cfg: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(ck.join("config.json")).unwrap())
+                .unwrap();
+        assert_eq!(cfg["task"], "maze");
+        assert_eq!(cfg["obs_keys"], serde_json::json!(["pos", "vel"]));
+        assert!(ck.join("model.safetensors").exists());
+        let res = gsr(&[
+            "eval",
+            "--checkpoint",
+            ck.to_str().unwrap(),
+            "--rollouts",
+            "4",
+            "--dataset",
+            d,
+        ]);
+        let out = String::from_utf8_lossy(&res.stdout);
+        assert!(
+            res.status.success() && out.contains("maze / checkpoint"),
+            "{out}"
+        );
+    }
+    // The sidecar holds the weights `--weights gsr` computes: the same training run.
+    let log = |name: &str| std::fs::read_to_string(dir.path().join(name).join("train_log.json")).unwrap();
+    let loss = |name: &str| serde_json::from_str::<serde_json::Value>(&log(name)).unwrap()["loss"].clone();
+    assert_eq!(loss("gsr"), loss("file"));
+    assert_ne!(loss("gsr"), loss("bc"));
+    let res = gsr(&[
+        "train",
+        "--dataset",
+        d,
+        "--weights",
+        "iql",
+        "--out",
+        "/tmp/never",
+    ]);
+    assert_eq!(res.status.code(), Some(2), "a usage error");
+    assert!(String::from_utf8_lossy(&res.stderr).contains("IQL weights are not implemented yet"));
+    let demo = dir.path().join("demo");
+    let res = gsr(&[
+        "demo",
+        "--quick",
+        "--task",
+        "maze",
+        "--demos",
+        "8",
+        "--out",
+        demo.to_str().unwrap(),
+    ]);
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let table = std::fs::read_to_string(demo.join("results.md")).unwrap();
+    assert!(
+        table.contains("| BC |") && table.contains("| GSR |"),
+        "{table}"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(demo.join("results.json")).unwrap()).unwrap();
+    assert_eq!(json["runs"].as_array().unwrap().len(), 4);
+}

@@ -99,3 +99,49 @@ pub fn write_parquet(
         writer.close().map(|_| ()).map_err(|e| e.to_string())
     })
 }
+
+/// Reads a weights sidecar written by [`write_parquet`]: `(episode_index,
+/// frame_index) -> weight`.
+pub fn read_parquet(path: &Path) -> Result<std::collections::HashMap<(i64, i64), f32>, DataError> {
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::{Float32Type, Int64Type};
+    let bad = |problem: String| DataError::Malformed {
+        path: path.to_path_buf(),
+        problem,
+    };
+    let file = std::fs::File::open(path).map_err(|source| DataError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
+        .and_then(|b| b.build())
+        .map_err(|e| DataError::Corrupt {
+            path: path.to_path_buf(),
+            reason: format!("not a readable parquet file ({e})"),
+        })?;
+    let mut out = std::collections::HashMap::new();
+    for batch in reader {
+        let batch = batch.map_err(|e| bad(e.to_string()))?;
+        let col = |name: &str| {
+            batch.column_by_name(name).ok_or_else(|| {
+                bad(format!(
+                    "no column '{name}' (is this a gsr weights sidecar?)"
+                ))
+            })
+        };
+        let (ep, fr, w) = (col("episode_index")?, col("frame_index")?, col("weight")?);
+        let (Some(ep), Some(fr), Some(w)) = (
+            ep.as_primitive_opt::<Int64Type>(),
+            fr.as_primitive_opt::<Int64Type>(),
+            w.as_primitive_opt::<Float32Type>(),
+        ) else {
+            return Err(bad(
+                "episode_index/frame_index must be int64 and weight float32".into(),
+            ));
+        };
+        for i in 0..w.len() {
+            out.insert((ep.value(i), fr.value(i)), w.value(i));
+        }
+    }
+    Ok(out)
+}

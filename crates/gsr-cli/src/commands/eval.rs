@@ -1,10 +1,11 @@
 //! `gsr eval`: score a scripted operator on a built-in task.
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use gsr_data::DatasetSource;
 use gsr_data::robomimic::Robomimic;
+use gsr_learn::{Agent, Checkpoint};
 use gsr_sim::generate::eval_seeds;
-use gsr_sim::{EvalSummary, Skill, Task, TaskKind, evaluate, normalised_proficiency};
+use gsr_sim::{EvalSummary, Policy, Skill, Task, TaskKind, evaluate, normalised_proficiency};
 use serde::Serialize;
 
 use super::{thread_pool, write_report};
@@ -38,8 +39,20 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     if args.rollouts == 0 {
         bail!("--rollouts must be at least 1");
     }
-    let kind: TaskKind = args.task.into();
-    let skill: Skill = args.operator.into();
+    let checkpoint = args
+        .checkpoint
+        .as_deref()
+        .map(Checkpoint::load)
+        .transpose()?;
+    let kind: TaskKind = match (
+        args.task,
+        checkpoint.as_ref().and_then(|c| c.config.task.as_deref()),
+    ) {
+        (Some(t), _) => t.into(),
+        (None, Some(name)) => TaskKind::from_name(name)
+            .with_context(|| format!("the checkpoint's task '{name}' is not a built-in task"))?,
+        (None, None) => TaskKind::PickPlace,
+    };
     let pool = thread_pool(args.threads)?;
     let (worst, best) = match &args.dataset {
         Some(path) => {
@@ -60,14 +73,25 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     };
     let seeds = eval_seeds(args.seed, args.rollouts);
     let t = std::time::Instant::now();
-    let episodes = pool.install(|| {
-        evaluate(
-            &seeds,
-            || Task(kind).env(),
-            || Task(kind).operator(skill),
-            false,
-        )
-    });
+    let (label, make): (String, Box<dyn Fn() -> Box<dyn Policy> + Sync + '_>) =
+        match (&checkpoint, args.operator) {
+            (Some(c), _) => (
+                format!(
+                    "checkpoint {}",
+                    args.checkpoint.as_ref().expect("given").display()
+                ),
+                Box::new(move || Box::new(Agent::new(c.clone())) as Box<dyn Policy>),
+            ),
+            (None, Some(op)) => {
+                let skill: Skill = op.into();
+                (
+                    format!("{} operator", skill.name()),
+                    Box::new(move || Task(kind).operator(skill)),
+                )
+            }
+            (None, None) => bail!("give --operator or --checkpoint"),
+        };
+    let episodes = pool.install(|| evaluate(&seeds, || Task(kind).env(), &make, false));
     let secs = t.elapsed().as_secs_f64();
     let summary = EvalSummary::of(&episodes);
     let np = match (worst, best) {
@@ -76,9 +100,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     };
     let fmt = |x: Option<f64>, p: usize| x.map_or("-".to_string(), |v| format!("{v:.p$}"));
     println!(
-        "{} / {} operator: SR {:.3} ({} of {}), TTS {}, NP {} ({} rollouts in {secs:.2}s)",
+        "{} / {label}: SR {:.3} ({} of {}), TTS {}, NP {} ({} rollouts in {secs:.2}s)",
         kind.name(),
-        skill.name(),
         summary.success_rate,
         (summary.success_rate * summary.rollouts as f64).round() as usize,
         summary.rollouts,
@@ -91,7 +114,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             path,
             &Scores {
                 task: kind.name(),
-                policy: format!("operator:{}", skill.name()),
+                policy: label,
                 summary,
                 normalised_proficiency: np,
                 reference_tts_worse: worst,

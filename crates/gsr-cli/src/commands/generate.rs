@@ -10,7 +10,7 @@ use super::thread_pool;
 use crate::args::GenArgs;
 
 /// Converts a recorded rollout into a robomimic demo (one frame per action).
-fn record(demo: &Demo) -> DemoRecord {
+pub(crate) fn record(demo: &Demo) -> DemoRecord {
     let ep = &demo.episode;
     let frames = ep.actions.len();
     let keys = &ep.observations[0].keys;
@@ -42,6 +42,16 @@ fn record(demo: &Demo) -> DemoRecord {
     }
 }
 
+/// The `env_args` attribute of a generated file: names the built-in task.
+pub(crate) fn env_args(kind: TaskKind, seed: u64) -> String {
+    serde_json::json!({
+        "env_name": kind.name(),
+        "type": "gsr-sim",
+        "env_kwargs": {"seed": seed},
+    })
+    .to_string()
+}
+
 /// Generates the demos and writes the file.
 pub fn run(args: &GenArgs) -> Result<()> {
     if args.out.extension().and_then(|e| e.to_str()) != Some("hdf5") {
@@ -59,13 +69,7 @@ pub fn run(args: &GenArgs) -> Result<()> {
     let gen_s = t.elapsed().as_secs_f64();
     let records: Vec<DemoRecord> = demos.iter().map(record).collect();
     let masks = filter_keys(&demos);
-    let env_args = serde_json::json!({
-        "env_name": kind.name(),
-        "type": "gsr-sim",
-        "env_kwargs": {"seed": args.seed},
-    })
-    .to_string();
-    write_robomimic(&args.out, &records, &masks, &env_args)?;
+    write_robomimic(&args.out, &records, &masks, &env_args(kind, args.seed))?;
     println!(
         "{:<8} {:>6} {:>10} {:>10}",
         "operator", "demos", "mean len", "failed"

@@ -1,9 +1,11 @@
 //! One module per subcommand.
 
 mod bench;
+mod demo;
 mod eval;
 mod generate;
 mod load;
+mod train;
 mod weight;
 
 use anyhow::{Context, Result};
@@ -16,6 +18,8 @@ pub fn run(command: Command) -> Result<()> {
         Command::Weight(args) => weight::run(&args),
         Command::Gen(args) => generate::run(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Train(args) => train::run(&args),
+        Command::Demo(args) => demo::run(&args),
         Command::Bench(BenchCommand::Weights(args)) => bench::weights(&args),
         Command::Bench(BenchCommand::Sim(args)) => bench::sim(&args),
     }

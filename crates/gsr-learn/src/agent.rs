@@ -1,0 +1,97 @@
+//! A trained policy acting in a task: it keeps the last `obs_horizon`
+//! observations, predicts `pred_horizon` actions and executes the first
+//! `action_horizon` of them before predicting again (receding horizon).
+
+use std::collections::VecDeque;
+
+use burn::prelude::*;
+use gsr_sim::{Observation, Policy};
+
+use crate::checkpoint::Checkpoint;
+
+/// A [`Checkpoint`] as a [`gsr_sim::Policy`].
+#[derive(Debug, Clone)]
+pub struct Agent {
+    checkpoint: Checkpoint,
+    device: Device,
+    history: VecDeque<Vec<f32>>,
+    queue: VecDeque<Vec<f32>>,
+}
+
+impl Agent {
+    /// An agent running `checkpoint` on the CPU.
+    pub fn new(checkpoint: Checkpoint) -> Self {
+        Self {
+            checkpoint,
+            device: Device::flex(),
+            history: VecDeque::new(),
+            queue: VecDeque::new(),
+        }
+    }
+
+    /// The checkpoint's observation keys, concatenated in its order.
+    fn features(&self, obs: &Observation) -> Vec<f32> {
+        let mut x: Vec<f32> = self
+            .checkpoint
+            .config
+            .obs_keys
+            .iter()
+            .flat_map(|k| obs.get(k).iter().copied())
+            .collect();
+        self.checkpoint.config.obs_norm.apply(&mut x);
+        x
+    }
+
+    /// Predicts the next action chunk (de-normalised) from the history.
+    pub fn predict(&self) -> Vec<Vec<f32>> {
+        let c = &self.checkpoint.config;
+        let flat: Vec<f32> = self.history.iter().flatten().copied().collect();
+        let x = Tensor::<2>::from_data(
+            TensorData::new(flat, [1, c.obs_dim * c.policy.obs_horizon]),
+            &self.device,
+        );
+        let out = self
+            .checkpoint
+            .model
+            .forward(x)
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32 output");
+        out.chunks(c.action_dim)
+            .map(|a| {
+                let mut a = a.to_vec();
+                c.action_norm.invert(&mut a);
+                a
+            })
+            .collect()
+    }
+}
+
+impl Policy for Agent {
+    fn reset(&mut self, _seed: u64) {
+        self.history.clear();
+        self.queue.clear();
+    }
+
+    fn act(&mut self, obs: &Observation) -> Vec<f32> {
+        let horizon = self.checkpoint.config.policy.obs_horizon;
+        let x = self.features(obs);
+        if self.history.is_empty() {
+            self.history.extend(std::iter::repeat_n(x, horizon));
+        } else {
+            self.history.pop_front();
+            self.history.push_back(x);
+        }
+        if self.queue.is_empty() {
+            let chunk = self.predict();
+            let n = self
+                .checkpoint
+                .config
+                .policy
+                .action_horizon
+                .clamp(1, chunk.len());
+            self.queue.extend(chunk.into_iter().take(n));
+        }
+        self.queue.pop_front().expect("queue refilled")
+    }
+}

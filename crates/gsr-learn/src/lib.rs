@@ -1,0 +1,31 @@
+//! # gsr-learn: weighted behaviour cloning
+//!
+//! Trains policies by the weighted BC objective of the paper, Eq. (1):
+//! `E[w(o, a) log pi(a | o)]`, here as the per-batch loss
+//! `sum_i w_i l_i / sum_i w_i` (a frame of weight 0 never moves the gradient),
+//! or by sampling frames in proportion to their weight. `w = 1` is plain BC;
+//! GSR weights come from `gsr-core`.
+//!
+//! * [`data`]: demonstrations as training samples (observation history,
+//!   action chunk), [`normalize`] scales both to [-1, 1].
+//! * [`policies`]: the policy networks (an MLP on the observation history
+//!   predicting an action chunk).
+//! * [`train`]: the training loop (AdamW, cosine decay, seeded).
+//! * [`checkpoint`]: weights (safetensors) + JSON config + normalisers.
+//! * [`agent`]: a trained policy as a [`gsr_sim::Policy`], keeping the
+//!   observation history and executing action chunks.
+
+pub mod agent;
+pub mod checkpoint;
+pub mod data;
+pub mod error;
+pub mod normalize;
+pub mod policies;
+pub mod train;
+
+pub use crate::agent::Agent;
+pub use crate::checkpoint::Checkpoint;
+pub use crate::data::{DemoSet, Samples};
+pub use crate::error::LearnError;
+pub use crate::policies::mlp::{MlpConfig, MlpPolicy};
+pub use crate::train::{TrainConfig, TrainLog, Weighting, train};

@@ -1,0 +1,4 @@
+//! Policy networks. Each has a config (sizes, horizons; serialised into
+//! checkpoints) and a burn module.
+
+pub mod mlp;

@@ -1,0 +1,201 @@
+//! The weighted BC training loop.
+
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::data::Samples;
+use crate::error::LearnError;
+use crate::policies::mlp::{MlpConfig, MlpPolicy};
+
+/// How sample weights enter training.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Weighting {
+    /// Uniform minibatches, loss `sum(w * l) / sum(w)` (paper Eq. 1).
+    #[default]
+    Loss,
+    /// Minibatches drawn with probability proportional to `w`, plain mean loss.
+    Sampling,
+}
+
+/// Optimisation settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Gradient steps.
+    pub steps: usize,
+    /// Samples per minibatch.
+    pub batch_size: usize,
+    /// Peak learning rate (AdamW), reached after `warmup` steps, then cosine decay to 0.
+    pub lr: f64,
+    /// Linear warm-up steps.
+    pub warmup: usize,
+    /// AdamW weight decay.
+    pub weight_decay: f32,
+    /// Seed of the initialisation and the minibatch order.
+    pub seed: u64,
+    /// How the weights are used.
+    pub weighting: Weighting,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            steps: 4000,
+            batch_size: 256,
+            lr: 1e-3,
+            warmup: 100,
+            weight_decay: 1e-4,
+            seed: 0,
+            weighting: Weighting::Loss,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The learning rate at `step` (warm-up, then cosine decay).
+    pub fn lr_at(&self, step: usize) -> f64 {
+        if step < self.warmup {
+            return self.lr * (step + 1) as f64 / self.warmup as f64;
+        }
+        let progress = (step - self.warmup) as f64 / (self.steps - self.warmup).max(1) as f64;
+        self.lr * 0.5 * (1.0 + (std::f64::consts::PI * progress.min(1.0)).cos())
+    }
+}
+
+/// The training curve.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TrainLog {
+    /// `(step, weighted minibatch loss)` every few steps.
+    pub loss: Vec<(usize, f32)>,
+    /// Seconds spent.
+    pub seconds: f64,
+}
+
+/// Weighted MSE of a minibatch: `sum_i w_i mean_k (p_ik - t_ik)^2 / sum_i w_i`.
+pub fn weighted_mse(pred: Tensor<2>, target: Tensor<2>, weight: Tensor<1>) -> Tensor<1> {
+    let per_sample = (pred - target)
+        .powi_scalar(2)
+        .mean_dim(1)
+        .squeeze_dim::<1>(1);
+    (per_sample * weight.clone()).sum() / weight.sum()
+}
+
+/// Picks minibatch rows: uniform, or proportional to the weights (a
+/// cumulative table and binary search).
+struct Sampler {
+    cumulative: Option<Vec<f64>>,
+    n: usize,
+}
+
+impl Sampler {
+    fn new(weights: &[f32], mode: Weighting) -> Self {
+        let cumulative = (mode == Weighting::Sampling).then(|| {
+            let mut acc = 0.0;
+            weights
+                .iter()
+                .map(|&w| {
+                    acc += w.max(0.0) as f64;
+                    acc
+                })
+                .collect()
+        });
+        Self {
+            cumulative,
+            n: weights.len(),
+        }
+    }
+
+    fn draw(&self, rng: &mut ChaCha8Rng) -> usize {
+        match &self.cumulative {
+            None => rng.random_range(0..self.n),
+            Some(c) => {
+                let total = *c.last().expect("non-empty");
+                let x = rng.random::<f64>() * total;
+                c.partition_point(|&v| v <= x).min(self.n - 1)
+            }
+        }
+    }
+}
+
+/// Trains an MLP policy on `samples` with per-sample `weights` (one per
+/// sample; all 1 for BC). Deterministic for a given seed. Returns the network
+/// ready for inference (without autodiff) and the loss curve.
+pub fn train(
+    policy: &MlpConfig,
+    samples: &Samples,
+    weights: &[f32],
+    obs_dim: usize,
+    action_dim: usize,
+    config: &TrainConfig,
+    mut on_step: impl FnMut(usize, f32),
+) -> Result<(MlpPolicy, TrainLog), LearnError> {
+    if weights.len() != samples.len() {
+        return Err(LearnError::Data(format!(
+            "{} weights for {} samples",
+            weights.len(),
+            samples.len()
+        )));
+    }
+    if let Some(i) = weights.iter().position(|w| !w.is_finite() || *w < 0.0) {
+        return Err(LearnError::Data(format!(
+            "weight of frame {i} is {} (must be finite and >= 0)",
+            weights[i]
+        )));
+    }
+    if weights.iter().all(|&w| w == 0.0) {
+        return Err(LearnError::Data(
+            "every weight is 0: nothing to learn from".into(),
+        ));
+    }
+    let t0 = std::time::Instant::now();
+    let device = Device::flex().autodiff();
+    let mut model = policy.init_seeded(obs_dim, action_dim, &device, config.seed);
+    let mut optim = AdamWConfig::new()
+        .with_weight_decay(config.weight_decay)
+        .init();
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x0062_6174_6368);
+    let sampler = Sampler::new(weights, config.weighting);
+    let (ow, aw) = (samples.obs_width, samples.action_width);
+    let b = config.batch_size.min(samples.len()).max(1);
+    let mut log = TrainLog::default();
+    let mut obs = vec![0.0f32; b * ow];
+    let mut act = vec![0.0f32; b * aw];
+    let mut w = vec![0.0f32; b];
+    for step in 0..config.steps {
+        for r in 0..b {
+            let i = sampler.draw(&mut rng);
+            obs[r * ow..(r + 1) * ow].copy_from_slice(&samples.obs[i * ow..(i + 1) * ow]);
+            act[r * aw..(r + 1) * aw].copy_from_slice(&samples.actions[i * aw..(i + 1) * aw]);
+            w[r] = if config.weighting == Weighting::Loss {
+                weights[i]
+            } else {
+                1.0
+            };
+        }
+        if w.iter().all(|&x| x == 0.0) {
+            // A minibatch of zero-weight frames carries no gradient.
+            continue;
+        }
+        let x = Tensor::<2>::from_data(TensorData::new(obs.clone(), [b, ow]), &device);
+        let y = Tensor::<2>::from_data(TensorData::new(act.clone(), [b, aw]), &device);
+        let wt = Tensor::<1>::from_data(TensorData::new(w.clone(), [b]), &device);
+        let loss = weighted_mse(model.forward(x), y, wt);
+        let value = loss
+            .clone()
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| LearnError::Data(format!("{e:?}")))?[0];
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = optim.step(config.lr_at(step), model, grads);
+        if step % 50 == 0 || step + 1 == config.steps {
+            log.loss.push((step, value));
+        }
+        on_step(step, value);
+    }
+    log.seconds = t0.elapsed().as_secs_f64();
+    Ok((model.valid(), log))
+}

@@ -1,0 +1,184 @@
+//! Weighted BC: the loss, what zero weights mean, learning, checkpoints.
+
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
+use gsr_learn::checkpoint::{CheckpointConfig, FORMAT};
+use gsr_learn::normalize::MinMax;
+use gsr_learn::train::weighted_mse;
+use gsr_learn::{Agent, Checkpoint, DemoSet, MlpConfig, Samples, TrainConfig, Weighting, train};
+use gsr_sim::{Observation, Policy};
+
+/// One episode per row pattern: obs = (sin t, cos t), action = 0.5 x0 - 0.3 x1.
+fn mapping_demos() -> DemoSet {
+    let episodes = (0..4)
+        .map(|e| {
+            let obs: Vec<Vec<f32>> = (0..60)
+                .map(|t| {
+                    let a = (t as f32 * 0.1) + e as f32;
+                    vec![a.sin(), a.cos()]
+                })
+                .collect();
+            let act = obs.iter().map(|o| vec![0.5 * o[0] - 0.3 * o[1]]).collect();
+            (obs, act)
+        })
+        .collect();
+    DemoSet { episodes }
+}
+
+fn small_policy() -> MlpConfig {
+    MlpConfig {
+        hidden: 64,
+        layers: 2,
+        obs_horizon: 1,
+        pred_horizon: 1,
+        action_horizon: 1,
+    }
+}
+
+fn norms(d: &DemoSet) -> (MinMax, MinMax) {
+    let obs = MinMax::fit(
+        d.episodes
+            .iter()
+            .flat_map(|e| e.0.iter().map(|r| r.as_slice())),
+        d.obs_dim(),
+    );
+    let act = MinMax::fit(
+        d.episodes
+            .iter()
+            .flat_map(|e| e.1.iter().map(|r| r.as_slice())),
+        d.action_dim(),
+    );
+    (obs, act)
+}
+
+#[test]
+fn learns_a_deterministic_mapping_and_loss_decreases() {
+    let demos = mapping_demos();
+    let (on, an) = norms(&demos);
+    let policy = small_policy();
+    let samples = Samples::build(&demos, 1, 1, &on, &an);
+    let weights = vec![1.0; samples.len()];
+    let config = TrainConfig {
+        steps: 600,
+        batch_size: 64,
+        lr: 3e-3,
+        ..TrainConfig::default()
+    };
+    let (model, log) = train(&policy, &samples, &weights, 2, 1, &config, |_, _| {}).unwrap();
+    let first = log.loss.first().unwrap().1;
+    let last = log.loss.last().unwrap().1;
+    assert!(last < first / 20.0, "loss {first} -> {last}");
+    let ckpt = Checkpoint {
+        config: CheckpointConfig {
+            format: FORMAT.into(),
+            policy,
+            obs_keys: vec!["x".into()],
+            obs_dim: 2,
+            action_dim: 1,
+            obs_norm: on,
+            action_norm: an,
+            train: config,
+            weights: "none".into(),
+            task: None,
+        },
+        model,
+    };
+    let mut agent = Agent::new(ckpt.clone());
+    let mut worst = 0.0f32;
+    for t in 0..50 {
+        let a = t as f32 * 0.37;
+        let obs = Observation {
+            keys: vec![("x", vec![a.sin(), a.cos()])],
+        };
+        agent.reset(0);
+        let got = agent.act(&obs)[0];
+        worst = worst.max((got - (0.5 * a.sin() - 0.3 * a.cos())).abs());
+    }
+    assert!(worst < 0.05, "max error {worst}");
+    // Checkpoints round-trip to identical actions.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ckpt");
+    ckpt.save(&path, &log).unwrap();
+    let loaded = Checkpoint::load(&path).unwrap();
+    assert_eq!(loaded.config, ckpt.config);
+    let (mut a, mut b) = (Agent::new(ckpt), Agent::new(loaded));
+    for t in 0..10 {
+        let obs = Observation {
+            keys: vec![("x", vec![t as f32 * 0.1, 1.0 - t as f32 * 0.05])],
+        };
+        assert_eq!(a.act(&obs), b.act(&obs));
+    }
+    let again = Checkpoint::load(&path).unwrap();
+    assert!(
+        again.save(&path, &log).is_err(),
+        "existing directories are refused"
+    );
+}
+
+#[test]
+fn zero_weight_frames_do_not_move_the_gradient() {
+    // One AdamW step on 4 samples weighted (1, 2, 0, 0) equals one step on
+    // the first 2 samples alone with weights (1, 2).
+    let device = Device::flex().autodiff();
+    let policy = small_policy();
+    let step = |obs: Vec<f32>, act: Vec<f32>, w: Vec<f32>| {
+        let model = policy.init_seeded(2, 1, &device, 5);
+        let n = w.len();
+        let x = Tensor::<2>::from_data(TensorData::new(obs, [n, 2]), &device);
+        let y = Tensor::<2>::from_data(TensorData::new(act, [n, 1]), &device);
+        let wt = Tensor::<1>::from_data(TensorData::new(w, [n]), &device);
+        let loss = weighted_mse(model.forward(x), y, wt);
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let mut optim = AdamWConfig::new().init();
+        let model = optim.step(1e-2, model, grads);
+        let probe = Tensor::<2>::from_data(TensorData::new(vec![0.3f32, -0.7], [1, 2]), &device);
+        model
+            .forward(probe)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap()
+    };
+    let four = step(
+        vec![0.1, 0.2, -0.4, 0.9, 5.0, 5.0, -3.0, 2.0],
+        vec![0.3, -0.2, 9.0, -9.0],
+        vec![1.0, 2.0, 0.0, 0.0],
+    );
+    let two = step(vec![0.1, 0.2, -0.4, 0.9], vec![0.3, -0.2], vec![1.0, 2.0]);
+    let other = step(
+        vec![0.1, 0.2, -0.4, 0.9, 5.0, 5.0, -3.0, 2.0],
+        vec![0.3, -0.2, 9.0, -9.0],
+        vec![1.0, 2.0, 0.5, 0.0],
+    );
+    assert!((four[0] - two[0]).abs() < 1e-6, "{four:?} vs {two:?}");
+    assert!(
+        (four[0] - other[0]).abs() > 1e-4,
+        "a nonzero weight must matter"
+    );
+}
+
+#[test]
+fn training_is_deterministic_and_rejects_bad_weights() {
+    let demos = mapping_demos();
+    let (on, an) = norms(&demos);
+    let samples = Samples::build(&demos, 1, 1, &on, &an);
+    let w: Vec<f32> = (0..samples.len()).map(|i| (i % 3) as f32).collect();
+    let config = TrainConfig {
+        steps: 30,
+        batch_size: 16,
+        weighting: Weighting::Sampling,
+        ..TrainConfig::default()
+    };
+    let run = || {
+        train(&small_policy(), &samples, &w, 2, 1, &config, |_, _| {})
+            .unwrap()
+            .1
+            .loss
+    };
+    assert_eq!(run(), run());
+    let zeros = vec![0.0; samples.len()];
+    assert!(train(&small_policy(), &samples, &zeros, 2, 1, &config, |_, _| {}).is_err());
+    let mut nan = vec![1.0; samples.len()];
+    nan[7] = f32::NAN;
+    let err = train(&small_policy(), &samples, &nan, 2, 1, &config, |_, _| {}).unwrap_err();
+    assert!(err.to_string().contains("frame 7"), "{err}");
+}
