@@ -503,8 +503,10 @@ fn train_eval_and_quick_demo_run_end_to_end() {
         );
     }
     // The sidecar holds the weights `--weights gsr` computes: the same training run.
-    let log = |name: &str| std::fs::read_to_string(dir.path().join(name).join("train_log.json")).unwrap();
-    let loss = |name: &str| serde_json::from_str::<serde_json::Value>(&log(name)).unwrap()["loss"].clone();
+    let log =
+        |name: &str| std::fs::read_to_string(dir.path().join(name).join("train_log.json")).unwrap();
+    let loss =
+        |name: &str| serde_json::from_str::<serde_json::Value>(&log(name)).unwrap()["loss"].clone();
     assert_eq!(loss("gsr"), loss("file"));
     assert_ne!(loss("gsr"), loss("bc"));
     let res = gsr(&[
