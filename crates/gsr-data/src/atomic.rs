@@ -5,36 +5,34 @@ use std::path::Path;
 
 use crate::error::DataError;
 
+/// The error for a failed write of `path`.
+fn write_error(path: &Path) -> impl Fn(String) -> DataError + '_ {
+    move |reason| DataError::Write {
+        path: path.to_path_buf(),
+        reason,
+    }
+}
+
+/// Temporary names beside the target, recognisable if a crash leaves one.
+fn temp_builder() -> tempfile::Builder<'static, 'static> {
+    let mut b = tempfile::Builder::new();
+    b.prefix(".gsr-tmp-");
+    b
+}
+
 /// Writes `path` through `fill`, atomically: on any error nothing is left
 /// behind and an existing file at `path` is untouched.
 pub fn write_atomically(
     path: &Path,
     fill: impl FnOnce(&mut std::fs::File) -> Result<(), String>,
 ) -> Result<(), DataError> {
-    let fail = |reason: String| DataError::Write {
-        path: path.to_path_buf(),
-        reason,
-    };
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
-    let mut tmp = tempfile::Builder::new()
-        .prefix(".gsr-tmp-")
-        .tempfile_in(dir)
-        .map_err(|e| {
-            fail(format!(
-                "cannot create a temporary file in {}: {e}",
-                dir.display()
-            ))
-        })?;
-    fill(tmp.as_file_mut()).map_err(&fail)?;
-    tmp.as_file_mut()
-        .flush()
-        .and_then(|()| tmp.as_file().sync_all())
-        .map_err(|e| fail(e.to_string()))?;
-    tmp.persist(path).map_err(|e| fail(e.error.to_string()))?;
-    Ok(())
+    write_atomically_at(path, |tmp| {
+        let mut file = std::fs::File::create(tmp).map_err(|e| e.to_string())?;
+        fill(&mut file)?;
+        file.flush()
+            .and_then(|()| file.sync_all())
+            .map_err(|e| e.to_string())
+    })
 }
 
 /// Like [`write_atomically`] for writers that need a path (HDF5): `fill` gets
@@ -43,14 +41,16 @@ pub fn write_atomically_at(
     path: &Path,
     fill: impl FnOnce(&Path) -> Result<(), String>,
 ) -> Result<(), DataError> {
-    let fail = |reason: String| DataError::Write {
-        path: path.to_path_buf(),
-        reason,
-    };
-    let tmp = tempfile::Builder::new()
-        .prefix(".gsr-tmp-")
-        .tempfile_in(parent_dir(path))
-        .map_err(|e| fail(format!("cannot create a temporary file: {e}")))?
+    let fail = write_error(path);
+    let dir = parent_dir(path);
+    let tmp = temp_builder()
+        .tempfile_in(dir)
+        .map_err(|e| {
+            fail(format!(
+                "cannot create a temporary file in {}: {e}",
+                dir.display()
+            ))
+        })?
         .into_temp_path();
     fill(&tmp).map_err(&fail)?;
     tmp.persist(path).map_err(|e| fail(e.error.to_string()))?;
@@ -64,17 +64,17 @@ pub fn create_dir_atomically(
     path: &Path,
     fill: impl FnOnce(&Path) -> Result<(), String>,
 ) -> Result<(), DataError> {
-    let fail = |reason: String| DataError::Write {
-        path: path.to_path_buf(),
-        reason,
-    };
+    let fail = write_error(path);
     if path.exists() {
         return Err(fail("it already exists; choose a new directory".into()));
     }
-    let tmp = tempfile::Builder::new()
-        .prefix(".gsr-tmp-")
-        .tempdir_in(parent_dir(path))
-        .map_err(|e| fail(format!("cannot create a temporary directory: {e}")))?;
+    let dir = parent_dir(path);
+    let tmp = temp_builder().tempdir_in(dir).map_err(|e| {
+        fail(format!(
+            "cannot create a temporary directory in {}: {e}",
+            dir.display()
+        ))
+    })?;
     fill(tmp.path()).map_err(&fail)?;
     std::fs::rename(tmp.path(), path).map_err(|e| fail(e.to_string()))?;
     // The directory now lives at `path`; nothing is left for the guard to remove.

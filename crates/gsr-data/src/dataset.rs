@@ -111,19 +111,42 @@ impl Format {
     }
 }
 
+/// What an adapter learns when it opens a dataset, before reading any array.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SourceMeta {
+    /// The file or directory read.
+    pub path: std::path::PathBuf,
+    /// Which format it is.
+    pub format: Format,
+    /// Episodes in dataset order (robomimic: by demo number).
+    pub episodes: Vec<EpisodeInfo>,
+    /// Per-frame observation keys, in dataset order.
+    pub keys: Vec<KeyInfo>,
+}
+
 /// What every adapter provides: episode list, keys, and lazy reads.
 ///
 /// Reads return `frames x width` f64 matrices for one key of one episode, so a
 /// caller that selects low-dim keys never touches the image arrays.
 pub trait DatasetSource: Send + Sync {
+    /// The dataset's description.
+    fn meta(&self) -> &SourceMeta;
     /// The file or directory read.
-    fn path(&self) -> &Path;
+    fn path(&self) -> &Path {
+        &self.meta().path
+    }
     /// Which format it is.
-    fn format(&self) -> Format;
+    fn format(&self) -> Format {
+        self.meta().format
+    }
     /// Episodes in dataset order (robomimic: by demo number).
-    fn episodes(&self) -> &[EpisodeInfo];
+    fn episodes(&self) -> &[EpisodeInfo] {
+        &self.meta().episodes
+    }
     /// Per-frame observation keys, in dataset order.
-    fn obs_keys(&self) -> &[KeyInfo];
+    fn obs_keys(&self) -> &[KeyInfo] {
+        &self.meta().keys
+    }
     /// Reads one observation key of one episode as `frames x width` f64.
     fn read_obs(&self, key: &str, episode: usize) -> Result<Array2<f64>, DataError>;
     /// Reads the actions of one episode as `frames x action_dim` f64.

@@ -19,7 +19,7 @@ use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use crate::cache::{Column, ColumnCache};
-use crate::dataset::{DType, DatasetSource, EpisodeInfo, Format, KeyInfo};
+use crate::dataset::{DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta};
 use crate::error::DataError;
 
 /// Columns that describe frames rather than observe the world.
@@ -33,14 +33,12 @@ const BOOKKEEPING: &[&str] = &[
 
 /// An open LeRobot dataset directory.
 pub struct Lerobot {
-    root: PathBuf,
+    meta: SourceMeta,
     files: Vec<PathBuf>,
     /// `codebase_version` from `info.json`.
     pub version: String,
-    episodes: Vec<EpisodeInfo>,
     /// `episode_index` of each episode in [`DatasetSource::episodes`] order.
     episode_index: Vec<i64>,
-    keys: Vec<KeyInfo>,
     /// `index` column value of each episode's first frame.
     first_index: Vec<i64>,
     /// Row of every frame in the concatenated file order, grouped by episode
@@ -121,6 +119,14 @@ fn named<'a>(batch: &'a RecordBatch, name: &str) -> &'a dyn Array {
         .as_ref()
 }
 
+/// Lengths of the rows of a list column from its offsets.
+fn row_lengths<O: Copy + Into<i64>>(offsets: &[O]) -> Vec<usize> {
+    offsets
+        .windows(2)
+        .map(|o| (o[1].into() - o[0].into()) as usize)
+        .collect()
+}
+
 /// Flattens a numeric column (scalars or fixed-width lists) into rows of `width`.
 fn numeric_rows(
     file: &Path,
@@ -171,21 +177,11 @@ fn numeric_rows(
         }
         DataType::List(_) => {
             let l = col.as_list::<i32>();
-            let w = l
-                .offsets()
-                .windows(2)
-                .map(|o| (o[1] - o[0]) as usize)
-                .collect();
-            (l.values().as_ref(), w)
+            (l.values().as_ref(), row_lengths(l.offsets()))
         }
         DataType::LargeList(_) => {
             let l = col.as_list::<i64>();
-            let w = l
-                .offsets()
-                .windows(2)
-                .map(|o| (o[1] - o[0]) as usize)
-                .collect();
-            (l.values().as_ref(), w)
+            (l.values().as_ref(), row_lengths(l.offsets()))
         }
         _ => {
             scalars(col, out)
@@ -360,12 +356,15 @@ impl Lerobot {
             ));
         }
         Ok(Self {
-            root: root.to_path_buf(),
+            meta: SourceMeta {
+                path: root.to_path_buf(),
+                format: Format::Lerobot,
+                episodes,
+                keys,
+            },
             files,
             version,
-            episodes,
             episode_index,
-            keys,
             first_index,
             order,
             cache: ColumnCache::default(),
@@ -417,20 +416,8 @@ impl Lerobot {
 }
 
 impl DatasetSource for Lerobot {
-    fn path(&self) -> &Path {
-        &self.root
-    }
-
-    fn format(&self) -> Format {
-        Format::Lerobot
-    }
-
-    fn episodes(&self) -> &[EpisodeInfo] {
-        &self.episodes
-    }
-
-    fn obs_keys(&self) -> &[KeyInfo] {
-        &self.keys
+    fn meta(&self) -> &SourceMeta {
+        &self.meta
     }
 
     fn read_obs(&self, key: &str, episode: usize) -> Result<Array2<f64>, DataError> {

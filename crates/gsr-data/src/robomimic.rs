@@ -2,21 +2,21 @@
 //! attribute `num_samples`, `data` attribute `env_args` (JSON), and
 //! `mask/<filter_key>` lists of demo names. Demos are ordered by number.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use hdf5::types::{FixedAscii, TypeDescriptor, VarLenUnicode};
 use ndarray::{Array2, ArrayD};
 
-use crate::dataset::{DType, DatasetSource, EpisodeInfo, Format, KeyInfo, check_frames};
+use crate::dataset::{
+    DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta, check_frames,
+};
 use crate::error::DataError;
 
 /// An open robomimic file, with its demo list and observation keys.
 pub struct Robomimic {
-    path: PathBuf,
+    meta: SourceMeta,
     file: hdf5::File,
     demos: Vec<String>,
-    episodes: Vec<EpisodeInfo>,
-    keys: Vec<KeyInfo>,
     /// `env_args` of the `data` group, if present (JSON text).
     pub env_args: Option<String>,
 }
@@ -147,12 +147,15 @@ impl Robomimic {
             });
         }
         Ok(Self {
-            path: path.to_path_buf(),
+            meta: SourceMeta {
+                path: path.to_path_buf(),
+                format: Format::Robomimic,
+                episodes,
+                keys,
+            },
             env_args: string_attr(&data, "env_args"),
             file,
             demos,
-            episodes,
-            keys,
         })
     }
 
@@ -169,7 +172,7 @@ impl Robomimic {
         let available = self.filter_keys();
         if !available.iter().any(|k| k == filter_key) {
             return Err(DataError::Selection {
-                path: self.path.clone(),
+                path: self.meta.path.clone(),
                 problem: format!(
                     "no filter key '{filter_key}' under mask/ (available: {})",
                     if available.is_empty() {
@@ -185,7 +188,7 @@ impl Robomimic {
             .dataset(&format!("mask/{filter_key}"))
             .and_then(|ds| string_list(&ds))
             .map_err(|e| DataError::Malformed {
-                path: self.path.clone(),
+                path: self.meta.path.clone(),
                 problem: format!("mask/{filter_key}: {e}"),
             })?;
         let mut picked = Vec::with_capacity(names.len());
@@ -195,7 +198,7 @@ impl Robomimic {
                     .iter()
                     .position(|d| d == name)
                     .ok_or_else(|| DataError::Malformed {
-                        path: self.path.clone(),
+                        path: self.meta.path.clone(),
                         problem: format!("mask/{filter_key} lists '{name}', which is not a demo"),
                     })?;
             picked.push(e);
@@ -206,18 +209,18 @@ impl Robomimic {
     }
 
     fn read_2d(&self, episode: usize, rel: &str, label: &str) -> Result<Array2<f64>, DataError> {
-        let info = &self.episodes[episode];
+        let info = &self.meta.episodes[episode];
         let full = format!("data/{}/{rel}", info.name);
         let ds = self.file.dataset(&full).map_err(|_| DataError::Malformed {
-            path: self.path.clone(),
+            path: self.meta.path.clone(),
             problem: format!("{} has no '{rel}'", info.name),
         })?;
         let a: ArrayD<f64> = ds.read_dyn::<f64>().map_err(|e| DataError::Malformed {
-            path: self.path.clone(),
+            path: self.meta.path.clone(),
             problem: format!("{full}: cannot read as numbers: {e}"),
         })?;
         let frames = a.shape().first().copied().unwrap_or(0);
-        check_frames(&self.path, label, info, frames)?;
+        check_frames(&self.meta.path, label, info, frames)?;
         let width = a.len() / frames.max(1);
         Ok(a.into_shape_with_order((frames, width))
             .expect("row-major array reshapes"))
@@ -230,20 +233,8 @@ impl Robomimic {
 }
 
 impl DatasetSource for Robomimic {
-    fn path(&self) -> &Path {
-        &self.path
-    }
-
-    fn format(&self) -> Format {
-        Format::Robomimic
-    }
-
-    fn episodes(&self) -> &[EpisodeInfo] {
-        &self.episodes
-    }
-
-    fn obs_keys(&self) -> &[KeyInfo] {
-        &self.keys
+    fn meta(&self) -> &SourceMeta {
+        &self.meta
     }
 
     fn read_obs(&self, key: &str, episode: usize) -> Result<Array2<f64>, DataError> {

@@ -2,7 +2,7 @@
 //! `data/<key>` arrays of shape `(frames, ...)`, `data/action`, and
 //! `meta/episode_ends` (cumulative exclusive ends).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 
 use ndarray::{Array2, ArrayD};
@@ -10,17 +10,15 @@ use zarrs::array::Array;
 use zarrs::filesystem::FilesystemStore;
 
 use crate::cache::{Column, ColumnCache};
-use crate::dataset::{DType, DatasetSource, EpisodeInfo, Format, KeyInfo};
+use crate::dataset::{DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta};
 use crate::error::DataError;
 
 /// An open replay buffer.
 pub struct ZarrReplay {
-    root: PathBuf,
+    meta: SourceMeta,
     store: Arc<FilesystemStore>,
-    episodes: Vec<EpisodeInfo>,
     /// First frame of each episode.
     starts: Vec<usize>,
-    keys: Vec<KeyInfo>,
     action_key: Option<String>,
     cache: ColumnCache,
 }
@@ -162,11 +160,14 @@ impl ZarrReplay {
             previous = end;
         }
         Ok(Self {
-            root: root.to_path_buf(),
+            meta: SourceMeta {
+                path: root.to_path_buf(),
+                format: Format::Zarr,
+                episodes,
+                keys,
+            },
             store,
-            episodes,
             starts,
-            keys,
             action_key,
             cache: ColumnCache::default(),
         })
@@ -174,8 +175,8 @@ impl ZarrReplay {
 
     fn load_column(&self, key: &str) -> Result<Column, DataError> {
         let array = Array::open(self.store.clone(), &format!("/data/{key}"))
-            .map_err(|_| malformed(&self.root, format!("no array data/{key}")))?;
-        let a = read_f64(&array, &self.root, &format!("data/{key}"))?;
+            .map_err(|_| malformed(&self.meta.path, format!("no array data/{key}")))?;
+        let a = read_f64(&array, &self.meta.path, &format!("data/{key}"))?;
         let frames = a.shape().first().copied().unwrap_or(0);
         let width = a.len() / frames.max(1);
         let values = a.as_standard_layout().iter().copied().collect();
@@ -184,7 +185,7 @@ impl ZarrReplay {
 
     fn episode_rows(&self, key: &str, episode: usize) -> Result<Array2<f64>, DataError> {
         let column = self.cache.get(key, || self.load_column(key))?;
-        let (start, n) = (self.starts[episode], self.episodes[episode].frames);
+        let (start, n) = (self.starts[episode], self.meta.episodes[episode].frames);
         let w = column.width;
         Ok(
             Array2::from_shape_vec((n, w), column.values[start * w..(start + n) * w].to_vec())
@@ -194,20 +195,8 @@ impl ZarrReplay {
 }
 
 impl DatasetSource for ZarrReplay {
-    fn path(&self) -> &Path {
-        &self.root
-    }
-
-    fn format(&self) -> Format {
-        Format::Zarr
-    }
-
-    fn episodes(&self) -> &[EpisodeInfo] {
-        &self.episodes
-    }
-
-    fn obs_keys(&self) -> &[KeyInfo] {
-        &self.keys
+    fn meta(&self) -> &SourceMeta {
+        &self.meta
     }
 
     fn read_obs(&self, key: &str, episode: usize) -> Result<Array2<f64>, DataError> {
@@ -218,7 +207,7 @@ impl DatasetSource for ZarrReplay {
         let key = self
             .action_key
             .as_deref()
-            .ok_or_else(|| malformed(&self.root, "has no data/action array".into()))?;
+            .ok_or_else(|| malformed(&self.meta.path, "has no data/action array".into()))?;
         self.episode_rows(key, episode)
     }
 }
