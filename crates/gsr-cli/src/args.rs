@@ -318,7 +318,7 @@ pub struct WeightArgs {
 /// `gsr bench ...`
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
-    /// Time each stage of the weighting, with peak heap memory, on synthetic
+    /// Time each stage of the weighting, with peak resident memory, on synthetic
     /// mixed-skill demonstrations, next to one raw f32 GEMM of the vertex matrix.
     Weights(BenchWeightsArgs),
     /// Single-threaded steps per second of each built-in task, and the time to

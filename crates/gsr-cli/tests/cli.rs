@@ -4,8 +4,8 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use gsr_core::synthetic::mixed_skill_demos;
 use gsr_core::{Episodes, Features, GsrParams, NoProgress, compute_weights};
+use gsr_sim::synthetic::mixed_skill_demos;
 use ndarray::{Array1, Array2};
 use ndarray_npy::{NpzWriter, ReadNpyExt};
 

@@ -49,7 +49,6 @@ pub mod progress;
 pub mod report;
 pub mod retrieval;
 pub mod search;
-pub mod synthetic;
 pub mod tolerance;
 pub mod vertices;
 

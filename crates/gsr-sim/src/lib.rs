@@ -19,6 +19,7 @@ pub mod env;
 pub mod generate;
 pub mod metrics;
 pub mod rollout;
+pub mod synthetic;
 pub mod tasks;
 
 pub use crate::env::{Env, Observation, Policy, Skill, StepResult};

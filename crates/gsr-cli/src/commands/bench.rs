@@ -6,8 +6,8 @@ use std::time::Instant;
 use anyhow::Result;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
-use gsr_core::synthetic::mixed_skill_demos;
 use gsr_core::{Episodes, Features, Vertices, compute_weights};
+use gsr_sim::synthetic::mixed_skill_demos;
 
 use super::{thread_pool, write_report};
 use crate::args::{BenchSimArgs, BenchWeightsArgs};

@@ -1,4 +1,5 @@
-//! Synthetic demonstrations of mixed skill, for benchmarks and tests.
+//! Synthetic feature matrices of mixed-skill demonstrations, for benchmarks and
+//! tests of the weighting engine (no simulation: latent paths lifted to `D` dims).
 //!
 //! A point moves in a 2-D workspace from a random start to an object placed at
 //! random for each episode, while a further latent coordinate plays the
@@ -9,23 +10,14 @@
 //! features, so nearby states have nearby features as with a learned encoder.
 
 use ndarray::Array2;
+
+use crate::env::Skill;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
 /// Dimension of the latent state.
 const LATENT: usize = 5;
-
-/// Skill level of a synthetic operator.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Skill {
-    /// Clean and quick.
-    Better,
-    /// Slower, small noise.
-    Okay,
-    /// Slow, noisy, hesitations and a detour.
-    Worse,
-}
 
 /// A synthetic dataset: features, episode ends and each episode's operator.
 #[derive(Debug, Clone)]
