@@ -324,6 +324,20 @@ pub enum BenchCommand {
     /// Single-threaded steps per second of each built-in task, and the time to
     /// generate and evaluate with the scripted operators.
     Sim(BenchSimArgs),
+    /// Training steps per second and inference latency of the default policy on
+    /// pick-place demos.
+    Train(BenchTrainArgs),
+}
+
+/// Flags of `gsr bench train`.
+#[derive(Debug, Args)]
+pub struct BenchTrainArgs {
+    /// Training steps to time.
+    #[arg(long, default_value_t = 500)]
+    pub steps: usize,
+    /// Inference calls to time.
+    #[arg(long, default_value_t = 2000)]
+    pub calls: usize,
 }
 
 /// Flags of `gsr bench sim`.

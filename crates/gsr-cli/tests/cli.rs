@@ -357,3 +357,24 @@ fn bench_prints_stages_and_gemm_ratio() {
         assert!(out.contains(needle), "{needle} missing in: {out}");
     }
 }
+
+#[test]
+fn bench_train_and_sim_print_rates() {
+    let res = gsr(&["bench", "train", "--steps", "5", "--calls", "10"]);
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let out = String::from_utf8_lossy(&res.stdout);
+    assert!(
+        out.contains("steps/s") && out.contains("ms per executed action"),
+        "{out}"
+    );
+    let res = gsr(&["bench", "sim", "--steps", "2000"]);
+    let out = String::from_utf8_lossy(&res.stdout);
+    assert!(
+        res.status.success() && out.contains("pick-place") && out.contains("maze"),
+        "{out}"
+    );
+}
