@@ -381,6 +381,8 @@ pub enum WeightsArg {
     None,
     /// GSR weights computed from the training demos (GSR flags apply).
     Gsr,
+    /// IQL advantage weights (the paper's IQL baseline; IQL flags apply).
+    Iql,
     /// A weights sidecar (.parquet) written by `gsr weight`.
     File(PathBuf),
 }
@@ -389,11 +391,11 @@ fn parse_weights(s: &str) -> Result<WeightsArg, String> {
     match s {
         "none" => Ok(WeightsArg::None),
         "gsr" => Ok(WeightsArg::Gsr),
-        "iql" => {
-            Err("IQL weights are not implemented yet (use none, gsr or a .parquet sidecar)".into())
-        }
+        "iql" => Ok(WeightsArg::Iql),
         f if f.ends_with(".parquet") => Ok(WeightsArg::File(PathBuf::from(f))),
-        other => Err(format!("'{other}' is not none, gsr or a .parquet file")),
+        other => Err(format!(
+            "'{other}' is not none, gsr, iql or a .parquet file"
+        )),
     }
 }
 
@@ -471,7 +473,7 @@ pub struct TrainArgs {
     /// Policy network (only `mlp` so far).
     #[arg(long, default_value = "mlp", value_parser = ["mlp"])]
     pub policy: String,
-    /// Frame weights: `none` (BC), `gsr`, or a `.parquet` sidecar from `gsr weight`.
+    /// Frame weights: `none` (BC), `gsr`, `iql`, or a `.parquet` sidecar from `gsr weight`.
     #[arg(long, default_value = "none", value_parser = parse_weights)]
     pub weights: WeightsArg,
     /// Seed of initialisation and minibatches.
@@ -486,6 +488,36 @@ pub struct TrainArgs {
     /// GSR parameters (for --weights gsr).
     #[command(flatten)]
     pub gsr: GsrArgs,
+    /// IQL parameters (for --weights iql).
+    #[command(flatten)]
+    pub iql: IqlArgs,
+}
+
+/// IQL baseline flags (defaults from `gsr_learn::iql::IqlConfig`).
+#[derive(Debug, Clone, Args)]
+pub struct IqlArgs {
+    /// Expectile tau of IQL's V regression.
+    #[arg(long, default_value_t = gsr_learn::iql::IqlConfig::default().expectile)]
+    pub iql_expectile: f32,
+    /// IQL weights exp(beta * A): beta (multiplied, as in the IQL paper).
+    #[arg(long, default_value_t = gsr_learn::iql::IqlConfig::default().beta)]
+    pub iql_beta: f32,
+    /// Gradient steps of the IQL critics.
+    #[arg(long, default_value_t = gsr_learn::iql::IqlConfig::default().steps)]
+    pub iql_steps: usize,
+}
+
+impl IqlArgs {
+    /// The IQL settings for `seed`.
+    pub fn config(&self, seed: u64) -> gsr_learn::iql::IqlConfig {
+        gsr_learn::iql::IqlConfig {
+            expectile: self.iql_expectile,
+            beta: self.iql_beta,
+            steps: self.iql_steps,
+            seed,
+            ..gsr_learn::iql::IqlConfig::default()
+        }
+    }
 }
 
 /// Flags of `gsr demo`.
@@ -519,4 +551,7 @@ pub struct DemoArgs {
     /// GSR parameters.
     #[command(flatten)]
     pub gsr: GsrArgs,
+    /// IQL baseline parameters.
+    #[command(flatten)]
+    pub iql: IqlArgs,
 }

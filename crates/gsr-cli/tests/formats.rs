@@ -456,6 +456,7 @@ fn train_eval_and_quick_demo_run_end_to_end() {
     for (weights, name) in [
         ("none", "bc"),
         ("gsr", "gsr"),
+        ("iql", "iql"),
         (side.to_str().unwrap(), "file"),
     ] {
         let ck = dir.path().join(name);
@@ -473,6 +474,8 @@ fn train_eval_and_quick_demo_run_end_to_end() {
             "32",
             "--layers",
             "1",
+            "--iql-steps",
+            "50",
             "--out",
             ck.to_str().unwrap(),
         ]);
@@ -514,12 +517,14 @@ fn train_eval_and_quick_demo_run_end_to_end() {
         "--dataset",
         d,
         "--weights",
-        "iql",
+        "bogus",
         "--out",
         "/tmp/never",
     ]);
     assert_eq!(res.status.code(), Some(2), "a usage error");
-    assert!(String::from_utf8_lossy(&res.stderr).contains("IQL weights are not implemented yet"));
+    assert!(
+        String::from_utf8_lossy(&res.stderr).contains("is not none, gsr, iql or a .parquet file")
+    );
     let demo = dir.path().join("demo");
     let res = gsr(&[
         "demo",
@@ -543,5 +548,6 @@ fn train_eval_and_quick_demo_run_end_to_end() {
     );
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(demo.join("results.json")).unwrap()).unwrap();
-    assert_eq!(json["runs"].as_array().unwrap().len(), 4);
+    assert_eq!(json["runs"].as_array().unwrap().len(), 6);
+    assert!(table.contains("| IQL |"), "{table}");
 }

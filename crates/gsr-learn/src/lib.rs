@@ -12,6 +12,7 @@
 //!   predicting an action chunk).
 //! * [`train`]: the training loop (AdamW, cosine decay, seeded).
 //! * [`checkpoint`]: weights (safetensors) + JSON config + normalisers.
+//! * [`iql`]: the IQL baseline's advantage weights.
 //! * [`agent`]: a trained policy as a [`gsr_sim::Policy`], keeping the
 //!   observation history and executing action chunks.
 
@@ -19,6 +20,7 @@ pub mod agent;
 pub mod checkpoint;
 pub mod data;
 pub mod error;
+pub mod iql;
 pub mod normalize;
 pub mod policies;
 pub mod train;

@@ -182,3 +182,51 @@ fn training_is_deterministic_and_rejects_bad_weights() {
     let err = train(&small_policy(), &samples, &nan, 2, 1, &config, |_, _| {}).unwrap_err();
     assert!(err.to_string().contains("frame 7"), "{err}");
 }
+
+#[test]
+fn expectile_loss_weights_the_two_sides() {
+    use gsr_learn::iql::expectile_loss;
+    let device = Device::flex();
+    let u = Tensor::<1>::from_data(TensorData::new(vec![1.0f32, -1.0, 2.0], [3]), &device);
+    let got = expectile_loss(u, 0.7)
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap()[0];
+    assert!((got - (0.7 + 0.3 + 0.7 * 4.0) / 3.0).abs() < 1e-6, "{got}");
+}
+
+#[test]
+fn iql_prefers_the_direct_action_on_a_tiny_mdp() {
+    use gsr_learn::iql::{IqlConfig, Transitions, iql_weights};
+    // A line from 0 to the goal at 3. The good demo steps +1 every time; the
+    // bad one first steps back to -1 and returns. Both succeed.
+    let episode = |states: &[f32], actions: &[f32]| {
+        (
+            states.iter().map(|&s| vec![s / 3.0]).collect::<Vec<_>>(),
+            actions.iter().map(|&a| vec![a]).collect::<Vec<_>>(),
+            true,
+        )
+    };
+    let good = episode(&[0.0, 1.0, 2.0, 3.0], &[1.0, 1.0, 1.0, 0.0]);
+    let bad = episode(
+        &[0.0, -1.0, 0.0, 1.0, 2.0, 3.0],
+        &[-1.0, 1.0, 1.0, 1.0, 1.0, 0.0],
+    );
+    let t = Transitions::new(&[good, bad]);
+    assert_eq!(t.len(), 10);
+    assert_eq!(t.reward.iter().sum::<f32>(), 2.0);
+    assert_eq!(t.done, vec![0., 0., 0., 1., 0., 0., 0., 0., 0., 1.]);
+    let cfg = IqlConfig {
+        hidden: 32,
+        steps: 1500,
+        batch_size: 10,
+        lr: 3e-3,
+        discount: 0.9,
+        beta: 10.0,
+        ..IqlConfig::default()
+    };
+    let (w, _) = iql_weights(&t, &cfg).unwrap();
+    // From state 0: stepping +1 (good demo, frame 0) beats stepping -1 (bad demo, frame 0).
+    assert!(w[0] > w[4], "direct {} vs detour {}", w[0], w[4]);
+    assert!(w.iter().all(|&x| x > 0.0 && x <= cfg.max_weight));
+}

@@ -110,7 +110,12 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         dataset_tts(&source, Skill::Better).unwrap_or(f64::NAN),
     );
     // 2. GSR weights.
-    let gsr = frame_weights(&data, &WeightsArg::Gsr, &params)?;
+    let mut iql_config = args.iql.config(args.seed);
+    if args.quick {
+        iql_config.steps = iql_config.steps.min(300);
+    }
+    let gsr = frame_weights(&data, &WeightsArg::Gsr, &params, &iql_config)?;
+    let iql = frame_weights(&data, &WeightsArg::Iql, &params, &iql_config)?;
     gsr_data::weights::write_parquet(
         &args.out.join("gsr_weights.parquet"),
         &gsr,
@@ -121,12 +126,13 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         )],
     )?;
     let by_operator = weight_by_operator(&data, &gsr, &source);
+    let iql_by_operator = weight_by_operator(&data, &iql, &source);
     // 3. Train and evaluate each method over the seeds.
     let eval = eval_seeds(1_000 + args.seed, rollouts);
     std::fs::create_dir_all(args.out.join("checkpoints"))?;
     let mut runs = Vec::new();
     let ones = vec![1.0; data.demos.frames()];
-    for (method, weights) in [("BC", &ones), ("GSR", &gsr)] {
+    for (method, weights) in [("BC", &ones), ("IQL", &iql), ("GSR", &gsr)] {
         for seed in 0..seeds {
             let dir = args
                 .out
@@ -186,7 +192,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         "Reference TTS (dataset means): worse {tts_worse:.0}, better {tts_better:.0} steps.\n"
     )?;
     writeln!(md, "| method | SR | NP |\n|---|---|---|")?;
-    for method in ["BC", "GSR"] {
+    for method in ["BC", "IQL", "GSR"] {
         let mine: Vec<&Run> = runs.iter().filter(|r| r.method == method).collect();
         let sr: Vec<f64> = mine.iter().map(|r| r.success_rate).collect();
         // A seed without any success counts as NP 0 (no proficiency shown).
@@ -202,6 +208,13 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         "\nGSR mean frame weight by operator:\n\n| operator | mean weight | frames < 0.1 |\n|---|---|---|"
     )?;
     for (op, mean, low) in &by_operator {
+        writeln!(md, "| {op} | {mean:.2} | {:.1}% |", 100.0 * low)?;
+    }
+    writeln!(
+        md,
+        "\nIQL mean frame weight by operator (exp(beta A), clipped at 100):\n\n| operator | mean weight | frames < 0.1 |\n|---|---|---|"
+    )?;
+    for (op, mean, low) in &iql_by_operator {
         writeln!(md, "| {op} | {mean:.2} | {:.1}% |", 100.0 * low)?;
     }
     writeln!(md, "\nTotal time {:.0}s.", t0.elapsed().as_secs_f64())?;

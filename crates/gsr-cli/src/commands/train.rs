@@ -79,18 +79,25 @@ pub fn read_demos(args: &DatasetArgs) -> Result<TrainData> {
     })
 }
 
-/// Per-frame weights for `data`: 1, GSR (from the dataset's default features),
-/// or a sidecar file matched by `(episode_index, frame_index)`.
-pub fn frame_weights(data: &TrainData, weights: &WeightsArg, gsr: &GsrParams) -> Result<Vec<f32>> {
+/// Per-frame weights for `data`: 1, GSR or IQL (both on the dataset's default
+/// features), or a sidecar file matched by `(episode_index, frame_index)`.
+pub fn frame_weights(
+    data: &TrainData,
+    weights: &WeightsArg,
+    gsr: &GsrParams,
+    iql: &gsr_learn::iql::IqlConfig,
+) -> Result<Vec<f32>> {
+    let features = || {
+        load(&DatasetArgs {
+            obs_keys: None,
+            feature_norm: None,
+            ..data.args.clone()
+        })
+    };
     Ok(match weights {
         WeightsArg::None => vec![1.0; data.demos.frames()],
         WeightsArg::Gsr => {
-            let features = DatasetArgs {
-                obs_keys: None,
-                feature_norm: None,
-                ..data.args.clone()
-            };
-            let loaded = load(&features)?;
+            let loaded = features()?;
             let out = compute_weights(
                 loaded.features.view(),
                 &loaded.episodes,
@@ -98,6 +105,42 @@ pub fn frame_weights(data: &TrainData, weights: &WeightsArg, gsr: &GsrParams) ->
                 &CliProgress::new(),
             )?;
             out.frame_weights_f32()
+        }
+        WeightsArg::Iql => {
+            let loaded = features()?;
+            let x = loaded.features.view();
+            let cols = x.dim();
+            let row = |f: usize| -> Vec<f32> {
+                match &loaded.features {
+                    gsr_data::FeatureArray::F32(a) => a.row(f).to_vec(),
+                    gsr_data::FeatureArray::F64(a) => a.row(f).iter().map(|&v| v as f32).collect(),
+                }
+            };
+            let rows = || data.demos.episodes.iter();
+            let act_norm = MinMax::fit(
+                rows().flat_map(|e| e.1.iter().map(Vec::as_slice)),
+                data.demos.action_dim(),
+            );
+            let episodes: Vec<_> = rows()
+                .enumerate()
+                .map(|(e, (_, act))| {
+                    let obs: Vec<Vec<f32>> = loaded.episodes.frame_range(e).map(row).collect();
+                    let act = act
+                        .iter()
+                        .map(|a| {
+                            let mut a = a.clone();
+                            act_norm.apply(&mut a);
+                            a
+                        })
+                        .collect();
+                    (obs, act, loaded.episodes.success(e))
+                })
+                .collect();
+            debug_assert!(episodes.iter().all(|e| e.0[0].len() == cols));
+            let t = gsr_learn::iql::Transitions::new(&episodes);
+            let (w, (v_loss, q_loss)) = gsr_learn::iql::iql_weights(&t, iql)?;
+            tracing::info!(v_loss, q_loss, "IQL critics trained");
+            w
         }
         WeightsArg::File(path) => {
             let table = gsr_data::weights::read_parquet(path)?;
@@ -192,10 +235,11 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         keep_quat_sign: false,
         filter_key: args.filter_key.clone(),
     })?;
-    let weights = frame_weights(&data, &args.weights, &params)?;
+    let weights = frame_weights(&data, &args.weights, &params, &args.iql.config(args.seed))?;
     let label = match &args.weights {
         WeightsArg::None => "none".to_string(),
         WeightsArg::Gsr => "gsr".to_string(),
+        WeightsArg::Iql => "iql".to_string(),
         WeightsArg::File(p) => p.display().to_string(),
     };
     let config = args.train.config(args.seed);

@@ -37,6 +37,11 @@ impl Default for MlpConfig {
 /// so two trainings in one process must not interleave them.
 static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// Holds the initialisation lock (see [`MlpConfig::init_seeded`]).
+pub(crate) fn init_lock() -> std::sync::MutexGuard<'static, ()> {
+    INIT.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 impl MlpConfig {
     /// Builds the network with initial weights determined by `seed`.
     pub fn init_seeded(
@@ -46,7 +51,7 @@ impl MlpConfig {
         device: &Device,
         seed: u64,
     ) -> MlpPolicy {
-        let _guard = INIT.lock().unwrap_or_else(|e| e.into_inner());
+        let _guard = init_lock();
         device.seed(seed);
         let model = self.init(obs_dim, action_dim, device);
         // Parameters are created lazily: touch them all while the seed holds.
