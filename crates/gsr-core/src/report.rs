@@ -54,6 +54,21 @@ pub struct StageTimes {
     pub total: f64,
 }
 
+impl StageTimes {
+    /// `(stage name, seconds)` of each stage, in pipeline order (names as the
+    /// [`crate::Progress::stage_done`] hook reports them).
+    pub fn stages(&self) -> [(&'static str, f64); 6] {
+        [
+            ("vertices", self.vertices),
+            ("knn", self.knn),
+            ("tolerance", self.tolerance),
+            ("edges", self.edges),
+            ("search", self.search),
+            ("retrieval", self.retrieval),
+        ]
+    }
+}
+
 /// Everything a run reports; serialises to JSON for `--report`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Report {
@@ -112,7 +127,7 @@ impl Report {
              Tol  min/median/max: {} / {} / {}\n\
              d    min/median/max: {} / {} / {}\n\
              weight min/median/max: {} / {} / {} ({}); rejected (< 0.1): {:.1}% of frames\n\
-             time: total {:.3}s = vertices {:.3} + knn {:.3} + tolerance {:.3} + edges {:.3} + search {:.3} + retrieval {:.3} ({} threads)",
+             time: total {:.3}s = {} ({} threads)",
             self.frames,
             self.episodes,
             self.failed_episodes,
@@ -140,12 +155,11 @@ impl Report {
             self.normalize,
             100.0 * self.rejected_fraction,
             s.total,
-            s.vertices,
-            s.knn,
-            s.tolerance,
-            s.edges,
-            s.search,
-            s.retrieval,
+            s.stages()
+                .iter()
+                .map(|(name, secs)| format!("{name} {secs:.3}"))
+                .collect::<Vec<_>>()
+                .join(" + "),
             self.threads,
         )
     }

@@ -246,6 +246,20 @@ impl DatasetSource for Robomimic {
     }
 }
 
+/// Writes a scalar attribute `name` on `loc`.
+fn write_attr<T: hdf5::H5Type>(loc: &hdf5::Location, name: &str, value: &T) -> Result<(), String> {
+    loc.new_attr::<T>()
+        .create(name)
+        .and_then(|a| a.write_scalar(value))
+        .map_err(|err| format!("attribute {name}: {err}"))
+}
+
+/// A string as HDF5 variable-length UTF-8 (what h5py writes for `str`).
+fn text(s: &str) -> Result<VarLenUnicode, String> {
+    s.parse()
+        .map_err(|err| format!("{s:?} is not valid HDF5 text: {err:?}"))
+}
+
 /// One demo to write with [`write_robomimic`].
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct DemoRecord {
@@ -281,19 +295,8 @@ pub fn write_robomimic(
         let file = hdf5::File::create(tmp).map_err(e)?;
         let data = file.create_group("data").map_err(e)?;
         let total: i64 = demos.iter().map(|d| d.actions.nrows() as i64).sum();
-        data.new_attr::<i64>()
-            .create("total")
-            .map_err(e)?
-            .write_scalar(&total)
-            .map_err(e)?;
-        let args: VarLenUnicode = env_args
-            .parse()
-            .map_err(|err| format!("env_args: {err:?}"))?;
-        data.new_attr::<VarLenUnicode>()
-            .create("env_args")
-            .map_err(e)?
-            .write_scalar(&args)
-            .map_err(e)?;
+        write_attr(&data, "total", &total)?;
+        write_attr(&data, "env_args", &text(env_args)?)?;
         for (i, demo) in demos.iter().enumerate() {
             let g = data.create_group(&format!("demo_{i}")).map_err(e)?;
             let obs = g.create_group("obs").map_err(e)?;
@@ -315,31 +318,10 @@ pub fn write_robomimic(
                 .with_data(&demo.dones)
                 .create("dones")
                 .map_err(e)?;
-            let n = demo.actions.nrows() as i64;
-            g.new_attr::<i64>()
-                .create("num_samples")
-                .map_err(e)?
-                .write_scalar(&n)
-                .map_err(e)?;
-            g.new_attr::<bool>()
-                .create("success")
-                .map_err(e)?
-                .write_scalar(&demo.success)
-                .map_err(e)?;
-            g.new_attr::<u64>()
-                .create("seed")
-                .map_err(e)?
-                .write_scalar(&demo.seed)
-                .map_err(e)?;
-            let op: VarLenUnicode = demo
-                .operator
-                .parse()
-                .map_err(|err| format!("operator: {err:?}"))?;
-            g.new_attr::<VarLenUnicode>()
-                .create("operator")
-                .map_err(e)?
-                .write_scalar(&op)
-                .map_err(e)?;
+            write_attr(&g, "num_samples", &(demo.actions.nrows() as i64))?;
+            write_attr(&g, "success", &demo.success)?;
+            write_attr(&g, "seed", &demo.seed)?;
+            write_attr(&g, "operator", &text(&demo.operator)?)?;
         }
         let mask = file.create_group("mask").map_err(e)?;
         for (name, members) in masks {

@@ -45,20 +45,12 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
     })?;
     let s = out.report.seconds;
     let peaks = progress.stage_peaks();
-    let times = [
-        s.vertices,
-        s.knn,
-        s.tolerance,
-        s.edges,
-        s.search,
-        s.retrieval,
-    ];
     let mib = |p: Option<f64>| p.map_or("-".to_string(), |m| format!("{m:.1}"));
     println!(
         "\n{:<12} {:>10} {:>16}",
         "stage", "seconds", "peak RSS (MiB)"
     );
-    for ((stage, peak), secs) in peaks.iter().zip(times) {
+    for ((stage, peak), (_, secs)) in peaks.iter().zip(s.stages()) {
         println!("{stage:<12} {secs:>10.3} {:>16}", mib(*peak));
     }
     let overall = peaks.iter().filter_map(|p| p.1).reduce(f64::max);

@@ -203,19 +203,17 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         let ((sm, ss), (nm, ns)) = (mean_std(&sr), mean_std(&np));
         writeln!(md, "| {method} | {sm:.2} ± {ss:.2} | {nm:.2} ± {ns:.2} |")?;
     }
-    writeln!(
-        md,
-        "\nGSR mean frame weight by operator:\n\n| operator | mean weight | frames < 0.1 |\n|---|---|---|"
-    )?;
-    for (op, mean, low) in &by_operator {
-        writeln!(md, "| {op} | {mean:.2} | {:.1}% |", 100.0 * low)?;
-    }
-    writeln!(
-        md,
-        "\nIQL mean frame weight by operator (exp(beta A), clipped at 100):\n\n| operator | mean weight | frames < 0.1 |\n|---|---|---|"
-    )?;
-    for (op, mean, low) in &iql_by_operator {
-        writeln!(md, "| {op} | {mean:.2} | {:.1}% |", 100.0 * low)?;
+    for (title, rows) in [
+        ("GSR", &by_operator),
+        ("IQL (exp(beta A), clipped at 100)", &iql_by_operator),
+    ] {
+        writeln!(
+            md,
+            "\n{title} mean frame weight by operator:\n\n| operator | mean weight | frames < 0.1 |\n|---|---|---|"
+        )?;
+        for (op, mean, low) in rows {
+            writeln!(md, "| {op} | {mean:.2} | {:.1}% |", 100.0 * low)?;
+        }
     }
     writeln!(md, "\nTotal time {:.0}s.", t0.elapsed().as_secs_f64())?;
     std::fs::write(args.out.join("results.md"), &md)?;

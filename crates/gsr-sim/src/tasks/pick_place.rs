@@ -419,6 +419,13 @@ impl PickPlaceOperator {
         self.attempts += 1;
     }
 
+    /// Counts a failed grasp and starts a new attempt from above the box.
+    fn retry_after_failed_grasp(&mut self) {
+        self.failed_grasps += 1;
+        self.phase = Phase::Approach;
+        self.plan_attempt();
+    }
+
     fn speed(&self) -> f32 {
         match self.skill {
             Skill::Better => 1.0,
@@ -496,9 +503,7 @@ impl Policy for PickPlaceOperator {
                     self.phase = Phase::Close;
                     self.timer = 0;
                 } else if self.timer > 8 {
-                    self.failed_grasps += 1;
-                    self.phase = Phase::Approach;
-                    self.plan_attempt();
+                    self.retry_after_failed_grasp();
                 }
                 [
                     toward(gx, ox + self.aim, 0.3 * speed),
@@ -519,9 +524,7 @@ impl Policy for PickPlaceOperator {
                         self.phase = Phase::Carry;
                     } else {
                         // The box did not come along: open, and try again.
-                        self.failed_grasps += 1;
-                        self.phase = Phase::Approach;
-                        self.plan_attempt();
+                        self.retry_after_failed_grasp();
                     }
                 }
                 [0.0, toward(gy, CLEAR_Y, 0.7 * speed), close]
@@ -529,9 +532,7 @@ impl Policy for PickPlaceOperator {
             Phase::Carry => {
                 if oy < 0.5 * CLEAR_Y {
                     // Slipped out on the way.
-                    self.failed_grasps += 1;
-                    self.phase = Phase::Approach;
-                    self.plan_attempt();
+                    self.retry_after_failed_grasp();
                 }
                 if near(gx, target, 0.003) {
                     self.phase = Phase::Lower;
