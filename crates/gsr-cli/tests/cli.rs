@@ -16,6 +16,17 @@ fn gsr(args: &[&str]) -> Output {
         .expect("run gsr")
 }
 
+/// Runs `gsr` and asserts that it succeeded, showing its stderr otherwise.
+fn ok(args: &[&str]) -> Output {
+    let res = gsr(args);
+    assert!(
+        res.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    res
+}
+
 /// Writes an npz with the given arrays (features f32 2-D unless overridden).
 struct Npz {
     features: Option<Array2<f32>>,
@@ -73,7 +84,7 @@ fn npy_output_matches_the_library() {
     data.write(&input);
     let out = path(&dir, "w.npy");
     let report = path(&dir, "r.json");
-    let res = gsr(&[
+    let res = ok(&[
         "weight",
         s(&input),
         "--out",
@@ -81,11 +92,6 @@ fn npy_output_matches_the_library() {
         "--report",
         s(&report),
     ]);
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
-    );
     let stdout = String::from_utf8_lossy(&res.stdout);
     assert!(stdout.contains("augmented edges"), "{stdout}");
     let got = Array1::<f32>::read_npy(File::open(&out).unwrap()).unwrap();
@@ -115,12 +121,7 @@ fn parquet_sidecar_has_columns_and_metadata() {
     Npz::demo().write(&input);
     let out = path(&dir, "w.parquet");
     let npy = path(&dir, "w.npy");
-    let res = gsr(&["weight", s(&input), "--out", s(&out), "--beta2", "0.5"]);
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
-    );
+    ok(&["weight", s(&input), "--out", s(&out), "--beta2", "0.5"]);
     assert!(
         gsr(&["weight", s(&input), "--out", s(&npy), "--beta2", "0.5"])
             .status
@@ -339,12 +340,7 @@ fn bad_parameters_and_outputs_are_refused() {
 
 #[test]
 fn bench_prints_stages_and_gemm_ratio() {
-    let res = gsr(&["bench", "weights", "--frames", "3000", "--dim", "16"]);
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
-    );
+    let res = ok(&["bench", "weights", "--frames", "3000", "--dim", "16"]);
     let out = String::from_utf8_lossy(&res.stdout);
     for needle in [
         "knn",
@@ -360,12 +356,7 @@ fn bench_prints_stages_and_gemm_ratio() {
 
 #[test]
 fn bench_train_and_sim_print_rates() {
-    let res = gsr(&["bench", "train", "--steps", "5", "--calls", "10"]);
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
-    );
+    let res = ok(&["bench", "train", "--steps", "5", "--calls", "10"]);
     let out = String::from_utf8_lossy(&res.stdout);
     assert!(
         out.contains("steps/s") && out.contains("ms per executed action"),

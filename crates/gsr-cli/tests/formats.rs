@@ -51,6 +51,17 @@ fn gsr(args: &[&str]) -> Output {
         .unwrap()
 }
 
+/// Runs `gsr` and asserts that it succeeded, showing its stderr otherwise.
+fn ok(args: &[&str]) -> Output {
+    let res = gsr(args);
+    assert!(
+        res.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    res
+}
+
 /// Runs `gsr weight` with `extra` flags into a fresh `.npy` and returns its bytes.
 fn weights(input: &str, extra: &[&str]) -> Vec<u8> {
     let dir = tempfile::tempdir().unwrap();
@@ -225,7 +236,7 @@ fn robomimic_copy_carries_weights_and_input_is_untouched() {
     let before = std::fs::read(&input).unwrap();
     let copy = dir.path().join("copy.hdf5");
     let npy = dir.path().join("w.npy");
-    let res = gsr(&[
+    ok(&[
         "weight",
         &input,
         "--out",
@@ -233,11 +244,6 @@ fn robomimic_copy_carries_weights_and_input_is_untouched() {
         "--write-copy",
         copy.to_str().unwrap(),
     ]);
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
-    );
     assert_eq!(
         std::fs::read(&input).unwrap(),
         before,
@@ -281,7 +287,7 @@ fn lerobot_copy_has_a_weight_column() {
     let dir = tempfile::tempdir().unwrap();
     let copy = dir.path().join("copy");
     let side = dir.path().join("w.parquet");
-    let res = gsr(&[
+    ok(&[
         "weight",
         &ds("lerobot_v3.0"),
         "--out",
@@ -289,11 +295,6 @@ fn lerobot_copy_has_a_weight_column() {
         "--write-copy",
         copy.to_str().unwrap(),
     ]);
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
-    );
     let script = format!(
         "import pyarrow.parquet as pq, pyarrow as pa, json, glob\n\
          t = pa.concat_tables([pq.read_table(p) for p in sorted(glob.glob('{0}/data/*/*.parquet'))])\n\
@@ -348,7 +349,7 @@ fn generated_demos_are_robomimic_files_and_score() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("pp.hdf5");
     let f = file.to_str().unwrap();
-    let res = gsr(&[
+    ok(&[
         "gen",
         "--task",
         "pick-place",
@@ -360,11 +361,6 @@ fn generated_demos_are_robomimic_files_and_score() {
         "--out",
         f,
     ]);
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
-    );
     let script = format!(
         "import h5py, json\n\
          f = h5py.File('{f}', 'r')\n\
@@ -389,7 +385,7 @@ fn generated_demos_are_robomimic_files_and_score() {
         String::from_utf8_lossy(&out.stderr)
     );
     let w = dir.path().join("w.npy");
-    let res = gsr(&[
+    ok(&[
         "weight",
         f,
         "--filter-key",
@@ -397,11 +393,6 @@ fn generated_demos_are_robomimic_files_and_score() {
         "--out",
         w.to_str().unwrap(),
     ]);
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
-    );
     let res = gsr(&[
         "eval",
         "--task",
@@ -526,7 +517,7 @@ fn train_eval_and_quick_demo_run_end_to_end() {
         String::from_utf8_lossy(&res.stderr).contains("is not none, gsr, iql or a .parquet file")
     );
     let demo = dir.path().join("demo");
-    let res = gsr(&[
+    ok(&[
         "demo",
         "--quick",
         "--task",
@@ -536,11 +527,6 @@ fn train_eval_and_quick_demo_run_end_to_end() {
         "--out",
         demo.to_str().unwrap(),
     ]);
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
-    );
     let table = std::fs::read_to_string(demo.join("results.md")).unwrap();
     assert!(
         table.contains("| BC |") && table.contains("| GSR |"),

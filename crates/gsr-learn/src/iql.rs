@@ -10,7 +10,6 @@
 use std::collections::HashMap;
 
 use burn::module::{ModuleMapper, ModuleVisitor, Param, ParamId};
-use burn::nn::{Linear, LinearConfig, Relu};
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -18,6 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::LearnError;
+use crate::policies::mlp::Mlp;
 
 /// IQL settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -65,53 +65,26 @@ impl Default for IqlConfig {
     }
 }
 
-/// A scalar-valued MLP.
-#[derive(Module, Debug)]
-pub struct Critic {
-    layers: Vec<Linear>,
-    activation: Relu,
+/// A scalar-valued network (V or one Q).
+fn critic(input: usize, cfg: &IqlConfig, device: &Device) -> Mlp {
+    Mlp::new(input, cfg.hidden, cfg.layers, 1, device)
 }
 
-impl Critic {
-    fn new(input: usize, cfg: &IqlConfig, device: &Device) -> Self {
-        let mut layers = Vec::new();
-        let mut width = input;
-        for _ in 0..cfg.layers {
-            layers.push(LinearConfig::new(width, cfg.hidden).init(device));
-            width = cfg.hidden;
-        }
-        layers.push(LinearConfig::new(width, 1).init(device));
-        Self {
-            layers,
-            activation: Relu::new(),
-        }
-    }
-
-    /// # Shapes
-    /// `[batch, input] -> [batch]`
-    fn forward(&self, x: Tensor<2>) -> Tensor<1> {
-        let last = self.layers.len() - 1;
-        let mut x = x;
-        for (i, layer) in self.layers.iter().enumerate() {
-            x = layer.forward(x);
-            if i < last {
-                x = self.activation.forward(x);
-            }
-        }
-        x.squeeze_dim::<1>(1)
-    }
+/// `[batch, input] -> [batch]` values of a critic.
+fn value(net: &Mlp, x: Tensor<2>) -> Tensor<1> {
+    net.forward(x).squeeze_dim::<1>(1)
 }
 
 /// Twin Q networks on `[obs, action]`.
 #[derive(Module, Debug)]
 pub struct TwinQ {
-    q1: Critic,
-    q2: Critic,
+    q1: Mlp,
+    q2: Mlp,
 }
 
 impl TwinQ {
     fn min(&self, x: Tensor<2>) -> Tensor<1> {
-        self.q1.forward(x.clone()).min_pair(self.q2.forward(x))
+        value(&self.q1, x.clone()).min_pair(value(&self.q2, x))
     }
 }
 
@@ -225,10 +198,10 @@ pub fn iql_weights(t: &Transitions, cfg: &IqlConfig) -> Result<(Vec<f32>, (f32, 
     let (mut v, mut q) = {
         let _guard = crate::policies::mlp::init_lock();
         device.seed(cfg.seed);
-        let v = Critic::new(od, cfg, &device);
+        let v = critic(od, cfg, &device);
         let q = TwinQ {
-            q1: Critic::new(od + ad, cfg, &device),
-            q2: Critic::new(od + ad, cfg, &device),
+            q1: critic(od + ad, cfg, &device),
+            q2: critic(od + ad, cfg, &device),
         };
         // Parameters are created lazily: touch them while the seed holds.
         let _ = v.forward(Tensor::zeros([1, od], &device));
@@ -261,15 +234,15 @@ pub fn iql_weights(t: &Transitions, cfg: &IqlConfig) -> Result<(Vec<f32>, (f32, 
         let x = sa(&idx, &device);
         // V: expectile regression towards the target twin minimum.
         let q_target = target.min(x.clone()).detach();
-        let v_loss = expectile_loss(q_target - v.forward(s), cfg.expectile);
+        let v_loss = expectile_loss(q_target - value(&v, s), cfg.expectile);
         losses.0 = scalar(v_loss.clone());
         let grads = GradientsParams::from_grads(v_loss.backward(), &v);
         v = v_opt.step(cfg.lr, v, grads);
         // Q: one-step TD towards r + gamma (1 - done) V(s').
-        let y = (r + d.neg().add_scalar(1.0) * v.forward(s2).detach().mul_scalar(cfg.discount))
+        let y = (r + d.neg().add_scalar(1.0) * value(&v, s2).detach().mul_scalar(cfg.discount))
             .detach();
-        let q_loss = (q.q1.forward(x.clone()) - y.clone()).powi_scalar(2).mean()
-            + (q.q2.forward(x) - y).powi_scalar(2).mean();
+        let q_loss = (value(&q.q1, x.clone()) - y.clone()).powi_scalar(2).mean()
+            + (value(&q.q2, x) - y).powi_scalar(2).mean();
         losses.1 = scalar(q_loss.clone());
         let grads = GradientsParams::from_grads(q_loss.backward(), &q);
         q = q_opt.step(cfg.lr, q, grads);
@@ -289,7 +262,7 @@ pub fn iql_weights(t: &Transitions, cfg: &IqlConfig) -> Result<(Vec<f32>, (f32, 
             TensorData::new(rows(&t.obs, od, &idx), [idx.len(), od]),
             &plain,
         );
-        let adv = q.min(sa(&idx, &plain)) - v.forward(s);
+        let adv = q.min(sa(&idx, &plain)) - value(&v, s);
         let adv = adv
             .into_data()
             .try_to_vec::<f32>()

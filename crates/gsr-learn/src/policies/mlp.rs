@@ -61,33 +61,46 @@ impl MlpConfig {
 
     /// Builds the network for observations of `obs_dim` and actions of `action_dim`.
     pub fn init(&self, obs_dim: usize, action_dim: usize, device: &Device) -> MlpPolicy {
-        let mut layers = Vec::with_capacity(self.layers + 1);
-        let mut width = obs_dim * self.obs_horizon;
-        for _ in 0..self.layers {
-            layers.push(LinearConfig::new(width, self.hidden).init(device));
-            width = self.hidden;
-        }
-        layers.push(LinearConfig::new(width, action_dim * self.pred_horizon).init(device));
-        MlpPolicy {
-            layers,
-            activation: Relu::new(),
-        }
+        Mlp::new(
+            obs_dim * self.obs_horizon,
+            self.hidden,
+            self.layers,
+            action_dim * self.pred_horizon,
+            device,
+        )
     }
 }
 
-/// The MLP policy network.
+/// The MLP policy network: `[batch, obs_horizon * obs_dim]` (normalised to
+/// [-1, 1]) to `[batch, pred_horizon * action_dim]` normalised action chunks.
+pub type MlpPolicy = Mlp;
+
+/// A ReLU multilayer perceptron: `layers` hidden layers of width `hidden`, then
+/// a linear output layer. Shared by the policy and the IQL critics.
 #[derive(Module, Debug)]
-pub struct MlpPolicy {
+pub struct Mlp {
     layers: Vec<Linear>,
     activation: Relu,
 }
 
-impl MlpPolicy {
-    /// Predicts normalised action chunks.
-    ///
+impl Mlp {
+    /// A network from `input` to `output` values.
+    pub fn new(input: usize, hidden: usize, layers: usize, output: usize, device: &Device) -> Self {
+        let mut linear = Vec::with_capacity(layers + 1);
+        let mut width = input;
+        for _ in 0..layers {
+            linear.push(LinearConfig::new(width, hidden).init(device));
+            width = hidden;
+        }
+        linear.push(LinearConfig::new(width, output).init(device));
+        Self {
+            layers: linear,
+            activation: Relu::new(),
+        }
+    }
+
     /// # Shapes
-    /// - `obs`: `[batch, obs_horizon * obs_dim]`, normalised to [-1, 1]
-    /// - output: `[batch, pred_horizon * action_dim]`
+    /// `[batch, input] -> [batch, output]`
     pub fn forward(&self, obs: Tensor<2>) -> Tensor<2> {
         let last = self.layers.len() - 1;
         let mut x = obs;
