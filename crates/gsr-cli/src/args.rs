@@ -332,12 +332,15 @@ pub enum BenchCommand {
 /// Flags of `gsr bench train`.
 #[derive(Debug, Args)]
 pub struct BenchTrainArgs {
-    /// Training steps to time.
-    #[arg(long, default_value_t = 500)]
+    /// Training steps to time per policy.
+    #[arg(long, default_value_t = 200)]
     pub steps: usize,
-    /// Inference calls to time.
-    #[arg(long, default_value_t = 2000)]
+    /// Inference calls to time per policy.
+    #[arg(long, default_value_t = 200)]
     pub calls: usize,
+    /// Time only this policy [default: both].
+    #[arg(long, value_enum)]
+    pub policy: Option<PolicyArg>,
 }
 
 /// Flags of `gsr bench sim`.
@@ -399,28 +402,73 @@ fn parse_weights(s: &str) -> Result<WeightsArg, String> {
     }
 }
 
-/// Training-loop flags (defaults from `gsr_learn::TrainConfig`).
+/// Policy networks, as flags.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PolicyArg {
+    /// MLP on the observation history regressing the action chunk (MSE).
+    Mlp,
+    /// Diffusion Policy: transformer denoiser, DDIM sampling, EMA weights.
+    Diffusion,
+}
+
+impl std::fmt::Display for PolicyArg {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Mlp => "mlp",
+            Self::Diffusion => "diffusion",
+        })
+    }
+}
+
+/// Policy and training-loop flags (defaults from `gsr_learn::TrainConfig`,
+/// `MlpConfig` and `DiffusionConfig`; some depend on the policy).
 #[derive(Debug, Clone, Args)]
 pub struct TrainLoopArgs {
+    /// Policy network.
+    #[arg(long, value_enum, default_value_t = PolicyArg::Mlp)]
+    pub policy: PolicyArg,
     /// Gradient steps.
     #[arg(long, default_value_t = gsr_learn::TrainConfig::default().steps)]
     pub steps: usize,
-    /// Minibatch size.
-    #[arg(long, default_value_t = gsr_learn::TrainConfig::default().batch_size)]
-    pub batch_size: usize,
-    /// Peak learning rate (AdamW, warm-up then cosine decay).
-    #[arg(long, default_value_t = gsr_learn::TrainConfig::default().lr)]
-    pub lr: f64,
+    /// Minibatch size [default: 256 for mlp, 64 for diffusion].
+    #[arg(long)]
+    pub batch_size: Option<usize>,
+    /// Peak learning rate (AdamW, warm-up then cosine decay) [default: 1e-3 for
+    /// mlp, 1e-4 for diffusion as in the paper].
+    #[arg(long)]
+    pub lr: Option<f64>,
     /// How weights enter training: `loss` (sum(w*l)/sum(w)) or `sampling` (draw frames
     /// in proportion to w).
     #[arg(long, value_enum, default_value = "loss")]
     pub weighting: WeightingArg,
-    /// Hidden width of the MLP policy.
+    /// Observations the policy sees [default: 2].
+    #[arg(long)]
+    pub obs_horizon: Option<usize>,
+    /// Actions predicted per call [default: 8 for mlp, 16 for diffusion].
+    #[arg(long)]
+    pub pred_horizon: Option<usize>,
+    /// Actions executed per prediction [default: 4 for mlp, 8 for diffusion].
+    #[arg(long)]
+    pub action_horizon: Option<usize>,
+    /// Layers: hidden layers of the MLP, decoder layers of the diffusion
+    /// transformer [default: 3 for mlp, 2 for diffusion; the paper's transformer has 8].
+    #[arg(long)]
+    pub layers: Option<usize>,
+    /// Hidden width of the MLP.
     #[arg(long, default_value_t = gsr_learn::MlpConfig::default().hidden)]
     pub hidden: usize,
-    /// Hidden layers of the MLP policy.
-    #[arg(long, default_value_t = gsr_learn::MlpConfig::default().layers)]
-    pub layers: usize,
+    /// Token width of the diffusion transformer (the paper: 256; a smaller CPU default).
+    #[arg(long, default_value_t = gsr_learn::DiffusionConfig::default().embed)]
+    pub embed: usize,
+    /// Attention heads of the diffusion transformer (must divide --embed).
+    #[arg(long, default_value_t = gsr_learn::DiffusionConfig::default().heads)]
+    pub heads: usize,
+    /// Diffusion timesteps of training.
+    #[arg(long, default_value_t = gsr_learn::DiffusionConfig::default().train_steps)]
+    pub diffusion_steps: usize,
+    /// DDIM steps when acting.
+    #[arg(long, default_value_t = gsr_learn::DiffusionConfig::default().inference_steps)]
+    pub ddim_steps: usize,
 }
 
 /// Weighting modes, as flags.
@@ -433,27 +481,48 @@ pub enum WeightingArg {
 }
 
 impl TrainLoopArgs {
-    /// The training settings for `seed`.
-    pub fn config(&self, seed: u64) -> gsr_learn::TrainConfig {
+    /// The policy: its kind's defaults, overridden by the flags given.
+    pub fn policy(&self) -> gsr_learn::PolicyConfig {
+        let mut policy = match self.policy {
+            PolicyArg::Mlp => gsr_learn::PolicyConfig::mlp(gsr_learn::MlpConfig {
+                hidden: self.hidden,
+                layers: self
+                    .layers
+                    .unwrap_or(gsr_learn::MlpConfig::default().layers),
+            }),
+            PolicyArg::Diffusion => {
+                gsr_learn::PolicyConfig::diffusion(gsr_learn::DiffusionConfig {
+                    embed: self.embed,
+                    heads: self.heads,
+                    layers: self
+                        .layers
+                        .unwrap_or(gsr_learn::DiffusionConfig::default().layers),
+                    train_steps: self.diffusion_steps,
+                    inference_steps: self.ddim_steps,
+                    ..gsr_learn::DiffusionConfig::default()
+                })
+            }
+        };
+        let h = &mut policy.horizons;
+        h.obs = self.obs_horizon.unwrap_or(h.obs);
+        h.pred = self.pred_horizon.unwrap_or(h.pred);
+        h.action = self.action_horizon.unwrap_or(h.action);
+        policy
+    }
+
+    /// The training settings of `policy` for `seed`.
+    pub fn config(&self, policy: &gsr_learn::PolicyConfig, seed: u64) -> gsr_learn::TrainConfig {
+        let defaults = gsr_learn::TrainConfig::for_policy(policy);
         gsr_learn::TrainConfig {
             steps: self.steps,
-            batch_size: self.batch_size,
-            lr: self.lr,
+            batch_size: self.batch_size.unwrap_or(defaults.batch_size),
+            lr: self.lr.unwrap_or(defaults.lr),
             seed,
             weighting: match self.weighting {
                 WeightingArg::Loss => gsr_learn::Weighting::Loss,
                 WeightingArg::Sampling => gsr_learn::Weighting::Sampling,
             },
-            ..gsr_learn::TrainConfig::default()
-        }
-    }
-
-    /// The policy network settings.
-    pub fn policy(&self) -> gsr_learn::MlpConfig {
-        gsr_learn::MlpConfig {
-            hidden: self.hidden,
-            layers: self.layers,
-            ..gsr_learn::MlpConfig::default()
+            ..defaults
         }
     }
 }
@@ -470,9 +539,6 @@ pub struct TrainArgs {
     /// Observation keys the policy sees [default: every non-image key].
     #[arg(long, value_delimiter = ',', value_name = "KEY,KEY")]
     pub obs_keys: Option<Vec<String>>,
-    /// Policy network (only `mlp` so far).
-    #[arg(long, default_value = "mlp", value_parser = ["mlp"])]
-    pub policy: String,
     /// Frame weights: `none` (BC), `gsr`, `iql`, or a `.parquet` sidecar from `gsr weight`.
     #[arg(long, default_value = "none", value_parser = parse_weights)]
     pub weights: WeightsArg,

@@ -356,12 +356,13 @@ fn bench_prints_stages_and_gemm_ratio() {
 
 #[test]
 fn bench_train_and_sim_print_rates() {
-    let res = ok(&["bench", "train", "--steps", "5", "--calls", "10"]);
+    let res = ok(&["bench", "train", "--steps", "3", "--calls", "3"]);
     let out = String::from_utf8_lossy(&res.stdout);
     assert!(
         out.contains("steps/s") && out.contains("ms per executed action"),
         "{out}"
     );
+    assert!(out.contains("mlp:") && out.contains("diffusion:"), "{out}");
     let res = gsr(&["bench", "sim", "--steps", "2000"]);
     let out = String::from_utf8_lossy(&res.stdout);
     assert!(

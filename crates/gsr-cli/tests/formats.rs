@@ -503,6 +503,58 @@ fn train_eval_and_quick_demo_run_end_to_end() {
         |name: &str| serde_json::from_str::<serde_json::Value>(&log(name)).unwrap()["loss"].clone();
     assert_eq!(loss("gsr"), loss("file"));
     assert_ne!(loss("gsr"), loss("bc"));
+    // The Diffusion Policy trains, saves and acts through the same commands.
+    let dp = dir.path().join("dp");
+    let diffusion = |extra: &[&str], out: &Path| {
+        let mut args = vec![
+            "train",
+            "--dataset",
+            d,
+            "--policy",
+            "diffusion",
+            "--weights",
+            "gsr",
+            "--steps",
+            "20",
+            "--layers",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        gsr(&args)
+    };
+    let res = diffusion(&["--embed", "16", "--heads", "2"], &dp);
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dp.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["policy"]["net"]["kind"], "diffusion");
+    assert_eq!(cfg["policy"]["horizons"]["pred"], 16);
+    assert_eq!(cfg["policy"]["horizons"]["action"], 8);
+    assert_eq!(cfg["train"]["ema"], true);
+    assert_eq!(cfg["train"]["lr"], 1e-4);
+    let res = ok(&[
+        "eval",
+        "--checkpoint",
+        dp.to_str().unwrap(),
+        "--rollouts",
+        "2",
+    ]);
+    assert!(String::from_utf8_lossy(&res.stdout).contains("maze / checkpoint"));
+    let bad = dir.path().join("bad");
+    let res = diffusion(&["--embed", "30", "--heads", "4"], &bad);
+    assert_eq!(res.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&res.stderr)
+            .contains("embedding 30 must be a multiple of the 4 heads"),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    assert!(!bad.exists());
     let res = gsr(&[
         "train",
         "--dataset",

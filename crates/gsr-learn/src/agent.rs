@@ -6,6 +6,8 @@ use std::collections::VecDeque;
 
 use burn::prelude::*;
 use gsr_sim::{Observation, Policy};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 use crate::checkpoint::Checkpoint;
 
@@ -16,6 +18,8 @@ pub struct Agent {
     device: Device,
     history: VecDeque<Vec<f32>>,
     queue: VecDeque<Vec<f32>>,
+    /// Sampling noise (Diffusion Policy), reseeded by `reset`.
+    rng: ChaCha8Rng,
 }
 
 impl Agent {
@@ -26,6 +30,7 @@ impl Agent {
             device: Device::flex(),
             history: VecDeque::new(),
             queue: VecDeque::new(),
+            rng: ChaCha8Rng::seed_from_u64(0),
         }
     }
 
@@ -43,17 +48,17 @@ impl Agent {
     }
 
     /// Predicts the next action chunk (de-normalised) from the history.
-    pub fn predict(&self) -> Vec<Vec<f32>> {
+    pub fn predict(&mut self) -> Vec<Vec<f32>> {
         let c = &self.checkpoint.config;
         let flat: Vec<f32> = self.history.iter().flatten().copied().collect();
         let x = Tensor::<2>::from_data(
-            TensorData::new(flat, [1, c.obs_dim * c.policy.obs_horizon]),
+            TensorData::new(flat, [1, c.obs_dim * c.policy.horizons.obs]),
             &self.device,
         );
         let out = self
             .checkpoint
             .model
-            .forward(x)
+            .predict(x, &mut self.rng)
             .into_data()
             .try_to_vec::<f32>()
             .expect("f32 output");
@@ -68,13 +73,14 @@ impl Agent {
 }
 
 impl Policy for Agent {
-    fn reset(&mut self, _seed: u64) {
+    fn reset(&mut self, seed: u64) {
         self.history.clear();
         self.queue.clear();
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
 
     fn act(&mut self, obs: &Observation) -> Vec<f32> {
-        let horizon = self.checkpoint.config.policy.obs_horizon;
+        let horizon = self.checkpoint.config.policy.horizons.obs;
         let x = self.features(obs);
         if self.history.is_empty() {
             self.history.extend(std::iter::repeat_n(x, horizon));
@@ -88,7 +94,8 @@ impl Policy for Agent {
                 .checkpoint
                 .config
                 .policy
-                .action_horizon
+                .horizons
+                .action
                 .clamp(1, chunk.len());
             self.queue.extend(chunk.into_iter().take(n));
         }

@@ -6,24 +6,24 @@
 use std::path::Path;
 
 use burn::prelude::*;
-use burn::store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
 
+use crate::data::{DemoSet, Samples};
 use crate::error::LearnError;
 use crate::normalize::MinMax;
-use crate::policies::mlp::{MlpConfig, MlpPolicy};
-use crate::train::{TrainConfig, TrainLog};
+use crate::policies::{PolicyConfig, PolicyNet};
+use crate::train::{TrainConfig, TrainLog, train};
 
 /// Format tag written into every `config.json`.
-pub const FORMAT: &str = "gsr-checkpoint/1";
+pub const FORMAT: &str = "gsr-checkpoint/2";
 
 /// Everything needed to rebuild and run a trained policy.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointConfig {
     /// [`FORMAT`].
     pub format: String,
-    /// The policy network.
-    pub policy: MlpConfig,
+    /// The policy: horizons and network.
+    pub policy: PolicyConfig,
     /// Observation keys, in the order they are concatenated.
     pub obs_keys: Vec<String>,
     /// Width of the concatenated observation.
@@ -48,7 +48,18 @@ pub struct Checkpoint {
     /// Configuration.
     pub config: CheckpointConfig,
     /// The network (on the inference device).
-    pub model: MlpPolicy,
+    pub model: PolicyNet,
+}
+
+/// Where a policy's training data came from, recorded in its checkpoint.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Provenance {
+    /// Observation keys, in the order they are concatenated.
+    pub obs_keys: Vec<String>,
+    /// Which weights (`none`, `gsr`, `iql` or a file).
+    pub weights: String,
+    /// The built-in task, if any.
+    pub task: Option<String>,
 }
 
 fn fail(path: &Path, reason: impl ToString) -> LearnError {
@@ -59,13 +70,54 @@ fn fail(path: &Path, reason: impl ToString) -> LearnError {
 }
 
 impl Checkpoint {
+    /// Trains `policy` on `demos` with one weight per frame: fits the
+    /// [-1, 1] normalisers of observations and actions, builds the samples,
+    /// runs [`train`] and bundles the result with everything `load` needs.
+    pub fn train(
+        demos: &DemoSet,
+        weights: &[f32],
+        policy: &PolicyConfig,
+        config: &TrainConfig,
+        about: Provenance,
+        on_step: impl FnMut(usize, f32),
+    ) -> Result<(Self, TrainLog), LearnError> {
+        demos.validate()?;
+        let rows = || demos.episodes.iter();
+        let (obs_dim, action_dim) = (demos.obs_dim(), demos.action_dim());
+        let obs_norm = MinMax::fit(rows().flat_map(|e| e.0.iter().map(Vec::as_slice)), obs_dim);
+        let action_norm = MinMax::fit(
+            rows().flat_map(|e| e.1.iter().map(Vec::as_slice)),
+            action_dim,
+        );
+        let samples = Samples::build(
+            demos,
+            policy.horizons.obs,
+            policy.horizons.pred,
+            &obs_norm,
+            &action_norm,
+        );
+        let (model, log) = train(
+            policy, &samples, weights, obs_dim, action_dim, config, on_step,
+        )?;
+        let config = CheckpointConfig {
+            format: FORMAT.into(),
+            policy: policy.clone(),
+            obs_keys: about.obs_keys,
+            obs_dim,
+            action_dim,
+            obs_norm,
+            action_norm,
+            train: config.clone(),
+            weights: about.weights,
+            task: about.task,
+        };
+        Ok((Self { config, model }, log))
+    }
+
     /// Writes the checkpoint directory `dir` (atomically; `dir` must not exist).
     pub fn save(&self, dir: &Path, log: &TrainLog) -> Result<(), LearnError> {
         gsr_data::atomic::create_dir_atomically(dir, |tmp| {
-            let mut store = SafetensorsStore::from_file(tmp.join("model.safetensors"));
-            self.model
-                .save_into(&mut store)
-                .map_err(|e| format!("{e:?}"))?;
+            self.model.save(&tmp.join("model.safetensors"))?;
             let config = serde_json::to_string_pretty(&self.config).map_err(|e| e.to_string())?;
             std::fs::write(tmp.join("config.json"), config).map_err(|e| e.to_string())?;
             let log = serde_json::to_string(log).map_err(|e| e.to_string())?;
@@ -86,14 +138,17 @@ impl Checkpoint {
                 format!("format '{}' is not {FORMAT}", config.format),
             ));
         }
+        config
+            .policy
+            .validate()
+            .map_err(|e| fail(dir, format!("config.json: {e}")))?;
         let device = Device::flex();
         let mut model = config
             .policy
             .init(config.obs_dim, config.action_dim, &device);
-        let mut store = SafetensorsStore::from_file(dir.join("model.safetensors"));
         model
-            .load_from(&mut store)
-            .map_err(|e| fail(dir, format!("model.safetensors: {e:?}")))?;
+            .load(&dir.join("model.safetensors"))
+            .map_err(|e| fail(dir, format!("model.safetensors: {e}")))?;
         Ok(Self { config, model })
     }
 }

@@ -7,15 +7,13 @@
 //! Note: this is the multiplying form of the IQL paper (Kostrikov et al.);
 //! robomimic's IQL divides by beta instead (`exp(A / beta)`).
 
-use std::collections::HashMap;
-
-use burn::module::{ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::ema::soft_update;
 use crate::error::LearnError;
 use crate::policies::mlp::Mlp;
 
@@ -148,35 +146,6 @@ pub fn expectile_loss(u: Tensor<1>, tau: f32) -> Tensor<1> {
     (weight * u.powi_scalar(2)).mean()
 }
 
-/// Collects the float parameters of a module by id.
-struct Collect(HashMap<ParamId, TensorData>);
-
-impl ModuleVisitor for Collect {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        self.0.insert(param.id, param.val().into_data());
-    }
-}
-
-/// Moves every float parameter towards the collected values: `p <- (1 - rate) p + rate q`.
-struct Blend<'a> {
-    towards: &'a HashMap<ParamId, TensorData>,
-    rate: f32,
-}
-
-impl ModuleMapper for Blend<'_> {
-    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
-        let Some(data) = self.towards.get(&param.id) else {
-            return param;
-        };
-        let rate = self.rate;
-        param.map(|p| {
-            let q = Tensor::<D>::from_data(data.clone(), &p.device());
-            // Detached: the target is a constant, and its graph must not grow.
-            (p.mul_scalar(1.0 - rate) + q.mul_scalar(rate)).detach()
-        })
-    }
-}
-
 fn rows(data: &[f32], width: usize, idx: &[usize]) -> Vec<f32> {
     idx.iter()
         .flat_map(|&i| data[i * width..(i + 1) * width].iter().copied())
@@ -196,7 +165,7 @@ pub fn iql_weights(t: &Transitions, cfg: &IqlConfig) -> Result<(Vec<f32>, (f32, 
     let device = Device::flex().autodiff();
     let (od, ad) = (t.obs_dim, t.action_dim);
     let (mut v, mut q) = {
-        let _guard = crate::policies::mlp::init_lock();
+        let _guard = crate::policies::init_lock();
         device.seed(cfg.seed);
         let v = critic(od, cfg, &device);
         let q = TwinQ {
@@ -246,12 +215,7 @@ pub fn iql_weights(t: &Transitions, cfg: &IqlConfig) -> Result<(Vec<f32>, (f32, 
         losses.1 = scalar(q_loss.clone());
         let grads = GradientsParams::from_grads(q_loss.backward(), &q);
         q = q_opt.step(cfg.lr, q, grads);
-        let mut online = Collect(HashMap::new());
-        q.visit(&mut online);
-        target = target.map(&mut Blend {
-            towards: &online.0,
-            rate: cfg.polyak,
-        });
+        target = soft_update(target, &q, cfg.polyak);
     }
     let (q, v) = (q.valid(), v.valid());
     let plain = Device::flex();

@@ -8,9 +8,11 @@
 //!
 //! * [`data`]: demonstrations as training samples (observation history,
 //!   action chunk), [`normalize`] scales both to [-1, 1].
-//! * [`policies`]: the policy networks (an MLP on the observation history
-//!   predicting an action chunk).
-//! * [`train`]: the training loop (AdamW, cosine decay, seeded).
+//! * [`policies`]: the policy networks: an MLP on the observation history
+//!   regressing an action chunk, and the Diffusion Policy (transformer
+//!   denoiser, DDIM sampling).
+//! * [`train`]: the training loop (AdamW, cosine decay, EMA, seeded);
+//!   [`ema`] the parameter averages it and IQL use.
 //! * [`checkpoint`]: weights (safetensors) + JSON config + normalisers.
 //! * [`iql`]: the IQL baseline's advantage weights.
 //! * [`agent`]: a trained policy as a [`gsr_sim::Policy`], keeping the
@@ -19,6 +21,7 @@
 pub mod agent;
 pub mod checkpoint;
 pub mod data;
+pub mod ema;
 pub mod error;
 pub mod iql;
 pub mod normalize;
@@ -26,8 +29,10 @@ pub mod policies;
 pub mod train;
 
 pub use crate::agent::Agent;
-pub use crate::checkpoint::Checkpoint;
+pub use crate::checkpoint::{Checkpoint, Provenance};
 pub use crate::data::{DemoSet, Samples};
 pub use crate::error::LearnError;
+pub use crate::policies::diffusion::{DiffusionConfig, DiffusionPolicy};
 pub use crate::policies::mlp::{MlpConfig, MlpPolicy};
+pub use crate::policies::{Horizons, NetConfig, PolicyConfig, PolicyNet};
 pub use crate::train::{TrainConfig, TrainLog, Weighting, train};

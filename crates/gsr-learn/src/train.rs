@@ -7,8 +7,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::data::Samples;
+use crate::ema::{ema_decay, soft_update};
 use crate::error::LearnError;
-use crate::policies::mlp::{MlpConfig, MlpPolicy};
+use crate::policies::{NetConfig, Objective, PolicyConfig, PolicyNet};
 
 /// How sample weights enter training.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -39,6 +40,10 @@ pub struct TrainConfig {
     pub seed: u64,
     /// How the weights are used.
     pub weighting: Weighting,
+    /// Keep an exponential moving average of the weights (decay
+    /// `1 - (1 + step)^-0.75`, as Diffusion Policy) and return it instead of
+    /// the last iterate.
+    pub ema: bool,
 }
 
 impl Default for TrainConfig {
@@ -51,11 +56,28 @@ impl Default for TrainConfig {
             weight_decay: 1e-4,
             seed: 0,
             weighting: Weighting::Loss,
+            ema: false,
         }
     }
 }
 
 impl TrainConfig {
+    /// The defaults for a policy kind: the MLP's above; for the Diffusion
+    /// Policy the paper's AdamW learning rate 1e-4, weight decay 1e-3 and
+    /// EMA, with minibatches of 64 (its denoiser costs far more per sample).
+    pub fn for_policy(policy: &PolicyConfig) -> Self {
+        match policy.net {
+            NetConfig::Mlp(_) => Self::default(),
+            NetConfig::Diffusion(_) => Self {
+                lr: 1e-4,
+                batch_size: 64,
+                weight_decay: 1e-3,
+                ema: true,
+                ..Self::default()
+            },
+        }
+    }
+
     /// The learning rate at `step` (warm-up, then cosine decay).
     pub fn lr_at(&self, step: usize) -> f64 {
         if step < self.warmup {
@@ -75,12 +97,8 @@ pub struct TrainLog {
     pub seconds: f64,
 }
 
-/// Weighted MSE of a minibatch: `sum_i w_i mean_k (p_ik - t_ik)^2 / sum_i w_i`.
-pub fn weighted_mse(pred: Tensor<2>, target: Tensor<2>, weight: Tensor<1>) -> Tensor<1> {
-    let per_sample = (pred - target)
-        .powi_scalar(2)
-        .mean_dim(1)
-        .squeeze_dim::<1>(1);
+/// The weighted minibatch loss of paper Eq. (1): `sum_i w_i l_i / sum_i w_i`.
+pub fn weighted_mean(per_sample: Tensor<1>, weight: Tensor<1>) -> Tensor<1> {
     (per_sample * weight.clone()).sum() / weight.sum()
 }
 
@@ -121,23 +139,40 @@ impl Sampler {
     }
 }
 
-/// Trains an MLP policy on `samples` with per-sample `weights` (one per
-/// sample; all 1 for BC). Deterministic for a given seed. Returns the network
-/// ready for inference (without autodiff) and the loss curve.
+/// Trains a policy on `samples` with per-sample `weights` (one per sample;
+/// all 1 for BC). Deterministic for a given seed. Returns the network ready
+/// for inference (without autodiff) and the loss curve.
 pub fn train(
-    policy: &MlpConfig,
+    policy: &PolicyConfig,
     samples: &Samples,
     weights: &[f32],
     obs_dim: usize,
     action_dim: usize,
     config: &TrainConfig,
-    mut on_step: impl FnMut(usize, f32),
-) -> Result<(MlpPolicy, TrainLog), LearnError> {
-    if weights.len() != samples.len() {
+    on_step: impl FnMut(usize, f32),
+) -> Result<(PolicyNet, TrainLog), LearnError> {
+    policy.validate().map_err(LearnError::Data)?;
+    check_weights(weights, samples.len())?;
+    let device = Device::flex().autodiff();
+    Ok(
+        match policy.init_seeded(obs_dim, action_dim, &device, config.seed) {
+            PolicyNet::Mlp(m) => {
+                let (m, log) = fit(m, samples, weights, config, on_step)?;
+                (PolicyNet::Mlp(m), log)
+            }
+            PolicyNet::Diffusion(d) => {
+                let (d, log) = fit(*d, samples, weights, config, on_step)?;
+                (PolicyNet::Diffusion(Box::new(d)), log)
+            }
+        },
+    )
+}
+
+fn check_weights(weights: &[f32], samples: usize) -> Result<(), LearnError> {
+    if weights.len() != samples {
         return Err(LearnError::Data(format!(
-            "{} weights for {} samples",
-            weights.len(),
-            samples.len()
+            "{} weights for {samples} samples",
+            weights.len()
         )));
     }
     if let Some(i) = weights.iter().position(|w| !w.is_finite() || *w < 0.0) {
@@ -151,13 +186,26 @@ pub fn train(
             "every weight is 0: nothing to learn from".into(),
         ));
     }
+    Ok(())
+}
+
+/// The loop: minibatches from [`Sampler`], [`weighted_mean`] of the model's
+/// per-sample losses, AdamW with [`TrainConfig::lr_at`], optional EMA.
+fn fit<M: Objective>(
+    mut model: M,
+    samples: &Samples,
+    weights: &[f32],
+    config: &TrainConfig,
+    mut on_step: impl FnMut(usize, f32),
+) -> Result<(M, TrainLog), LearnError> {
     let t0 = std::time::Instant::now();
     let device = Device::flex().autodiff();
-    let mut model = policy.init_seeded(obs_dim, action_dim, &device, config.seed);
     let mut optim = AdamWConfig::new()
         .with_weight_decay(config.weight_decay)
         .init();
+    let mut average = config.ema.then(|| model.clone().no_grad());
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x0062_6174_6368);
+    let mut noise_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x006e_6f69_7365);
     let sampler = Sampler::new(weights, config.weighting);
     let (ow, aw) = (samples.obs_width, samples.action_width);
     let b = config.batch_size.min(samples.len()).max(1);
@@ -183,7 +231,7 @@ pub fn train(
         let x = Tensor::<2>::from_data(TensorData::new(obs.clone(), [b, ow]), &device);
         let y = Tensor::<2>::from_data(TensorData::new(act.clone(), [b, aw]), &device);
         let wt = Tensor::<1>::from_data(TensorData::new(w.clone(), [b]), &device);
-        let loss = weighted_mse(model.forward(x), y, wt);
+        let loss = weighted_mean(model.sample_losses(x, y, &mut noise_rng), wt);
         let value = loss
             .clone()
             .into_data()
@@ -191,11 +239,14 @@ pub fn train(
             .map_err(|e| LearnError::Data(format!("{e:?}")))?[0];
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(config.lr_at(step), model, grads);
+        if let Some(avg) = average.take() {
+            average = Some(soft_update(avg, &model, 1.0 - ema_decay(step)));
+        }
         if step % 50 == 0 || step + 1 == config.steps {
             log.loss.push((step, value));
         }
         on_step(step, value);
     }
     log.seconds = t0.elapsed().as_secs_f64();
-    Ok((model.valid(), log))
+    Ok((average.unwrap_or(model).valid(), log))
 }

@@ -4,9 +4,14 @@ use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use gsr_learn::checkpoint::{CheckpointConfig, FORMAT};
 use gsr_learn::normalize::MinMax;
-use gsr_learn::train::weighted_mse;
-use gsr_learn::{Agent, Checkpoint, DemoSet, MlpConfig, Samples, TrainConfig, Weighting, train};
+use gsr_learn::policies::Objective;
+use gsr_learn::train::weighted_mean;
+use gsr_learn::{
+    Agent, Checkpoint, DemoSet, DiffusionConfig, Horizons, MlpConfig, NetConfig, PolicyConfig,
+    PolicyNet, Samples, TrainConfig, Weighting, train,
+};
 use gsr_sim::{Observation, Policy};
+use rand::SeedableRng;
 
 /// One episode per row pattern: obs = (sin t, cos t), action = 0.5 x0 - 0.3 x1.
 fn mapping_demos() -> DemoSet {
@@ -25,14 +30,97 @@ fn mapping_demos() -> DemoSet {
     DemoSet { episodes }
 }
 
-fn small_policy() -> MlpConfig {
-    MlpConfig {
-        hidden: 64,
-        layers: 2,
-        obs_horizon: 1,
-        pred_horizon: 1,
-        action_horizon: 1,
+fn small_policy() -> PolicyConfig {
+    PolicyConfig {
+        horizons: Horizons {
+            obs: 1,
+            pred: 1,
+            action: 1,
+        },
+        net: NetConfig::Mlp(MlpConfig {
+            hidden: 64,
+            layers: 2,
+        }),
     }
+}
+
+fn small_diffusion() -> PolicyConfig {
+    PolicyConfig {
+        horizons: Horizons {
+            obs: 2,
+            pred: 4,
+            action: 2,
+        },
+        net: NetConfig::Diffusion(DiffusionConfig {
+            embed: 32,
+            layers: 2,
+            heads: 2,
+            ..DiffusionConfig::default()
+        }),
+    }
+}
+
+fn checkpoint(
+    policy: PolicyConfig,
+    model: PolicyNet,
+    d: &DemoSet,
+    train: TrainConfig,
+) -> Checkpoint {
+    let (obs_norm, action_norm) = norms(d);
+    Checkpoint {
+        config: CheckpointConfig {
+            format: FORMAT.into(),
+            policy,
+            obs_keys: vec!["x".into()],
+            obs_dim: d.obs_dim(),
+            action_dim: d.action_dim(),
+            obs_norm,
+            action_norm,
+            train,
+            weights: "none".into(),
+            task: None,
+        },
+        model,
+    }
+}
+
+/// The agent's first action for each of `n` observations on the mapping's circle,
+/// against the mapping's value, after a reset with `seed`.
+fn worst_error(agent: &mut Agent, n: usize) -> f32 {
+    let mut worst = 0.0f32;
+    for t in 0..n {
+        let a = t as f32 * 0.37;
+        let obs = Observation {
+            keys: vec![("x", vec![a.sin(), a.cos()])],
+        };
+        agent.reset(t as u64);
+        let got = agent.act(&obs)[0];
+        worst = worst.max((got - (0.5 * a.sin() - 0.3 * a.cos())).abs());
+    }
+    worst
+}
+
+/// Saves `ckpt`, loads it back and checks both act alike.
+fn assert_round_trip(ckpt: Checkpoint, log: &gsr_learn::TrainLog) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ckpt");
+    ckpt.save(&path, log).unwrap();
+    let loaded = Checkpoint::load(&path).unwrap();
+    assert_eq!(loaded.config, ckpt.config);
+    let (mut a, mut b) = (Agent::new(ckpt), Agent::new(loaded));
+    a.reset(3);
+    b.reset(3);
+    for t in 0..10 {
+        let obs = Observation {
+            keys: vec![("x", vec![t as f32 * 0.1, 1.0 - t as f32 * 0.05])],
+        };
+        assert_eq!(a.act(&obs), b.act(&obs));
+    }
+    let again = Checkpoint::load(&path).unwrap();
+    assert!(
+        again.save(&path, log).is_err(),
+        "existing directories are refused"
+    );
 }
 
 fn norms(d: &DemoSet) -> (MinMax, MinMax) {
@@ -68,51 +156,76 @@ fn learns_a_deterministic_mapping_and_loss_decreases() {
     let first = log.loss.first().unwrap().1;
     let last = log.loss.last().unwrap().1;
     assert!(last < first / 20.0, "loss {first} -> {last}");
-    let ckpt = Checkpoint {
-        config: CheckpointConfig {
-            format: FORMAT.into(),
-            policy,
-            obs_keys: vec!["x".into()],
-            obs_dim: 2,
-            action_dim: 1,
-            obs_norm: on,
-            action_norm: an,
-            train: config,
-            weights: "none".into(),
-            task: None,
-        },
-        model,
-    };
-    let mut agent = Agent::new(ckpt.clone());
-    let mut worst = 0.0f32;
-    for t in 0..50 {
-        let a = t as f32 * 0.37;
-        let obs = Observation {
-            keys: vec![("x", vec![a.sin(), a.cos()])],
-        };
-        agent.reset(0);
-        let got = agent.act(&obs)[0];
-        worst = worst.max((got - (0.5 * a.sin() - 0.3 * a.cos())).abs());
-    }
+    let ckpt = checkpoint(policy, model, &demos, config);
+    let worst = worst_error(&mut Agent::new(ckpt.clone()), 50);
     assert!(worst < 0.05, "max error {worst}");
-    // Checkpoints round-trip to identical actions.
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("ckpt");
-    ckpt.save(&path, &log).unwrap();
-    let loaded = Checkpoint::load(&path).unwrap();
-    assert_eq!(loaded.config, ckpt.config);
-    let (mut a, mut b) = (Agent::new(ckpt), Agent::new(loaded));
-    for t in 0..10 {
-        let obs = Observation {
-            keys: vec![("x", vec![t as f32 * 0.1, 1.0 - t as f32 * 0.05])],
-        };
-        assert_eq!(a.act(&obs), b.act(&obs));
-    }
-    let again = Checkpoint::load(&path).unwrap();
-    assert!(
-        again.save(&path, &log).is_err(),
-        "existing directories are refused"
+    assert_round_trip(ckpt, &log);
+}
+
+#[test]
+fn diffusion_policy_learns_the_mapping_and_round_trips() {
+    let demos = mapping_demos();
+    let (on, an) = norms(&demos);
+    let policy = small_diffusion();
+    let samples = Samples::build(&demos, 2, 4, &on, &an);
+    let weights = vec![1.0; samples.len()];
+    let config = TrainConfig {
+        steps: 1600,
+        batch_size: 64,
+        lr: 2e-3,
+        ..TrainConfig::for_policy(&policy)
+    };
+    assert!(config.ema);
+    let (model, log) = train(&policy, &samples, &weights, 2, 1, &config, |_, _| {}).unwrap();
+    let first = log.loss.first().unwrap().1;
+    let last = log.loss.last().unwrap().1;
+    assert!(last < first / 4.0, "loss {first} -> {last}");
+    let ckpt = checkpoint(policy, model, &demos, config);
+    let worst = worst_error(&mut Agent::new(ckpt.clone()), 30);
+    assert!(worst < 0.1, "max error {worst}");
+    assert_round_trip(ckpt, &log);
+}
+
+#[test]
+fn ddim_sampling_is_deterministic_given_a_seed() {
+    let demos = mapping_demos();
+    let policy = small_diffusion();
+    let model = policy.init_seeded(2, 1, &Device::flex(), 9);
+    let PolicyNet::Diffusion(net) = &model else {
+        panic!("a diffusion policy")
+    };
+    let obs = Tensor::<2>::from_data(
+        TensorData::new(vec![0.1f32, 0.2, 0.3, 0.4], [1, 4]),
+        &Device::flex(),
     );
+    let draw = |seed: u64| {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        net.sample(obs.clone(), &mut rng)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap()
+    };
+    assert_eq!(draw(4), draw(4));
+    assert_ne!(draw(4), draw(5), "different noise, different actions");
+    assert!(
+        draw(4).iter().all(|a| a.abs() <= 1.0),
+        "clipped to the normalised range"
+    );
+    // Through the agent: the same reset seed, the same actions.
+    let mut agent = Agent::new(checkpoint(policy, model, &demos, TrainConfig::default()));
+    let run = |agent: &mut Agent, seed| {
+        agent.reset(seed);
+        (0..6)
+            .map(|t| {
+                agent.act(&Observation {
+                    keys: vec![("x", vec![t as f32 * 0.1, 0.5])],
+                })
+            })
+            .collect::<Vec<_>>()
+    };
+    let a = run(&mut agent, 1);
+    assert_eq!(a, run(&mut agent, 1));
+    assert_ne!(a, run(&mut agent, 2));
 }
 
 #[test]
@@ -122,12 +235,15 @@ fn zero_weight_frames_do_not_move_the_gradient() {
     let device = Device::flex().autodiff();
     let policy = small_policy();
     let step = |obs: Vec<f32>, act: Vec<f32>, w: Vec<f32>| {
-        let model = policy.init_seeded(2, 1, &device, 5);
+        let PolicyNet::Mlp(model) = policy.init_seeded(2, 1, &device, 5) else {
+            panic!("an MLP")
+        };
         let n = w.len();
         let x = Tensor::<2>::from_data(TensorData::new(obs, [n, 2]), &device);
         let y = Tensor::<2>::from_data(TensorData::new(act, [n, 1]), &device);
         let wt = Tensor::<1>::from_data(TensorData::new(w, [n]), &device);
-        let loss = weighted_mse(model.forward(x), y, wt);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let loss = weighted_mean(model.sample_losses(x, y, &mut rng), wt);
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         let mut optim = AdamWConfig::new().init();
         let model = optim.step(1e-2, model, grads);

@@ -10,7 +10,7 @@ use gsr_core::{Episodes, Features, Vertices, compute_weights};
 use gsr_sim::synthetic::mixed_skill_demos;
 
 use super::{thread_pool, write_report};
-use crate::args::{BenchSimArgs, BenchTrainArgs, BenchWeightsArgs};
+use crate::args::{BenchSimArgs, BenchTrainArgs, BenchWeightsArgs, PolicyArg};
 use crate::progress::CliProgress;
 
 /// Rows of the output computed per GEMM call, so the `V x V` result is never held.
@@ -150,14 +150,15 @@ pub fn sim(args: &BenchSimArgs) -> Result<()> {
     Ok(())
 }
 
-/// Times training and inference of the default MLP policy on pick-place demos
-/// (20 better and 20 worse, recorded in memory).
+/// Times training and inference of the default MLP and Diffusion policies
+/// on pick-place demos (20 better and 20 worse, recorded in memory).
 pub fn train(args: &BenchTrainArgs) -> Result<()> {
-    use gsr_learn::checkpoint::{CheckpointConfig, FORMAT};
-    use gsr_learn::normalize::MinMax;
-    use gsr_learn::{Agent, Checkpoint, DemoSet, MlpConfig, Samples, TrainConfig};
+    use gsr_learn::{
+        Agent, Checkpoint, DemoSet, DiffusionConfig, MlpConfig, PolicyConfig, Provenance,
+        TrainConfig,
+    };
     use gsr_sim::generate::generate;
-    use gsr_sim::{Skill, Task, TaskKind};
+    use gsr_sim::{Policy, Skill, Task, TaskKind};
     anyhow::ensure!(
         args.steps > 0 && args.calls > 0,
         "--steps and --calls must be at least 1"
@@ -184,79 +185,53 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
             })
             .collect(),
     };
-    let policy = MlpConfig::default();
-    let rows = || set.episodes.iter();
-    let obs_norm = MinMax::fit(
-        rows().flat_map(|e| e.0.iter().map(Vec::as_slice)),
-        set.obs_dim(),
-    );
-    let action_norm = MinMax::fit(
-        rows().flat_map(|e| e.1.iter().map(Vec::as_slice)),
-        set.action_dim(),
-    );
-    let samples = Samples::build(
-        &set,
-        policy.obs_horizon,
-        policy.pred_horizon,
-        &obs_norm,
-        &action_norm,
-    );
-    let config = TrainConfig {
-        steps: args.steps,
-        ..TrainConfig::default()
-    };
-    let weights = vec![1.0; samples.len()];
-    let (model, log) = gsr_learn::train(
-        &policy,
-        &samples,
-        &weights,
-        set.obs_dim(),
-        set.action_dim(),
-        &config,
-        |_, _| {},
-    )?;
     let first = demos[0].episode.observations[0].clone();
-    let mut agent = Agent::new(Checkpoint {
-        config: CheckpointConfig {
-            format: FORMAT.into(),
-            policy: policy.clone(),
-            obs_keys: first.keys.iter().map(|(k, _)| k.to_string()).collect(),
-            obs_dim: set.obs_dim(),
-            action_dim: set.action_dim(),
-            obs_norm,
-            action_norm,
-            train: config.clone(),
-            weights: "none".into(),
-            task: None,
-        },
-        model,
-    });
-    use gsr_sim::Policy;
-    agent.act(&first);
-    let t = Instant::now();
-    for _ in 0..args.calls {
-        std::hint::black_box(agent.predict());
+    let about = Provenance {
+        obs_keys: first.keys.iter().map(|(k, _)| k.to_string()).collect(),
+        weights: "none".into(),
+        task: None,
+    };
+    let weights = vec![1.0; set.frames()];
+    let policies = [
+        (PolicyArg::Mlp, PolicyConfig::mlp(MlpConfig::default())),
+        (
+            PolicyArg::Diffusion,
+            PolicyConfig::diffusion(DiffusionConfig::default()),
+        ),
+    ];
+    println!("{} frames of pick-place demos, one process:", set.frames());
+    for (kind, policy) in policies {
+        if args.policy.is_some_and(|p| p != kind) {
+            continue;
+        }
+        let config = TrainConfig {
+            steps: args.steps,
+            ..TrainConfig::for_policy(&policy)
+        };
+        let (ckpt, log) =
+            Checkpoint::train(&set, &weights, &policy, &config, about.clone(), |_, _| {})?;
+        let mut agent = Agent::new(ckpt);
+        agent.act(&first);
+        let t = Instant::now();
+        for _ in 0..args.calls {
+            std::hint::black_box(agent.predict());
+        }
+        let per_call = t.elapsed().as_secs_f64() / args.calls as f64;
+        let h = policy.horizons;
+        println!(
+            "{kind}: {:?} (sees {} observations, predicts {} actions, executes {}), batch {}",
+            policy.net, h.obs, h.pred, h.action, config.batch_size
+        );
+        println!(
+            "  training: {:.1} steps/s ({:.1} ms/step)",
+            args.steps as f64 / log.seconds,
+            1e3 * log.seconds / args.steps as f64
+        );
+        println!(
+            "  inference: {:.2} ms per prediction, {:.3} ms per executed action",
+            1e3 * per_call,
+            1e3 * per_call / h.action as f64
+        );
     }
-    let per_call = t.elapsed().as_secs_f64() / args.calls as f64;
-    println!(
-        "mlp {}x{} (obs horizon {}, predicts {} actions, executes {}), batch {}, {} frames:",
-        policy.layers,
-        policy.hidden,
-        policy.obs_horizon,
-        policy.pred_horizon,
-        policy.action_horizon,
-        config.batch_size,
-        set.frames()
-    );
-    println!(
-        "  training: {:.0} steps/s ({:.2} ms/step)",
-        args.steps as f64 / log.seconds,
-        1e3 * log.seconds / args.steps as f64
-    );
-    println!(
-        "  inference: {:.3} ms per prediction, {:.3} ms per executed action",
-        1e3 * per_call,
-        1e3 * per_call / policy.action_horizon as f64
-    );
     Ok(())
 }

@@ -130,6 +130,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     // 3. Train and evaluate each method over the seeds.
     let eval = eval_seeds(1_000 + args.seed, rollouts);
     std::fs::create_dir_all(args.out.join("checkpoints"))?;
+    let policy = train.policy();
+    policy.validate().map_err(anyhow::Error::msg)?;
     let mut runs = Vec::new();
     let ones = vec![1.0; data.demos.frames()];
     for (method, weights) in [("BC", &ones), ("IQL", &iql), ("GSR", &gsr)] {
@@ -142,8 +144,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                 &data,
                 weights,
                 &method.to_lowercase(),
-                &train.policy(),
-                &train.config(seed),
+                &policy,
+                &train.config(&policy, seed),
                 &dir,
             )?;
             let episodes = evaluate(

@@ -6,9 +6,8 @@ use anyhow::{Context, Result, bail};
 use gsr_core::{GsrParams, compute_weights};
 use gsr_data::dataset::FrameIds;
 use gsr_data::features::select_keys;
-use gsr_learn::checkpoint::{CheckpointConfig, FORMAT};
 use gsr_learn::normalize::MinMax;
-use gsr_learn::{Checkpoint, DemoSet, MlpConfig, Samples, TrainConfig, TrainLog, train};
+use gsr_learn::{Checkpoint, DemoSet, PolicyConfig, Provenance, TrainConfig, TrainLog};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::load::{Opened, load};
@@ -158,67 +157,35 @@ pub fn frame_weights(
     })
 }
 
-/// Trains one policy and writes its checkpoint to `out`.
+/// Trains one policy (with a progress bar) and writes its checkpoint to `out`.
 pub fn train_one(
     data: &TrainData,
     weights: &[f32],
     label: &str,
-    policy: &MlpConfig,
+    policy: &PolicyConfig,
     config: &TrainConfig,
     out: &Path,
 ) -> Result<(Checkpoint, TrainLog)> {
-    let rows = || data.demos.episodes.iter();
-    let obs_norm = MinMax::fit(
-        rows().flat_map(|e| e.0.iter().map(Vec::as_slice)),
-        data.demos.obs_dim(),
-    );
-    let action_norm = MinMax::fit(
-        rows().flat_map(|e| e.1.iter().map(Vec::as_slice)),
-        data.demos.action_dim(),
-    );
-    let samples = Samples::build(
-        &data.demos,
-        policy.obs_horizon,
-        policy.pred_horizon,
-        &obs_norm,
-        &action_norm,
-    );
-    let bar = ProgressBar::new(config.steps as u64).with_message(format!("train {label}"));
+    let bar = ProgressBar::new(config.steps as u64)
+        .with_message(format!("train {label} ({})", policy.kind()));
     bar.set_style(
         ProgressStyle::with_template(
-            "{msg:>18} [{bar:40}] {pos}/{len} loss {prefix} {elapsed}/{duration}",
+            "{msg:>24} [{bar:40}] {pos}/{len} loss {prefix} {elapsed}/{duration}",
         )
         .expect("valid template")
         .progress_chars("=> "),
     );
-    let (model, log) = train(
-        policy,
-        &samples,
-        weights,
-        data.demos.obs_dim(),
-        data.demos.action_dim(),
-        config,
-        |_, loss| {
+    let about = Provenance {
+        obs_keys: data.obs_keys.clone(),
+        weights: label.to_string(),
+        task: data.task.clone(),
+    };
+    let (checkpoint, log) =
+        Checkpoint::train(&data.demos, weights, policy, config, about, |_, loss| {
             bar.inc(1);
             bar.set_prefix(format!("{loss:.4}"));
-        },
-    )?;
+        })?;
     bar.finish_and_clear();
-    let checkpoint = Checkpoint {
-        config: CheckpointConfig {
-            format: FORMAT.into(),
-            policy: policy.clone(),
-            obs_keys: data.obs_keys.clone(),
-            obs_dim: data.demos.obs_dim(),
-            action_dim: data.demos.action_dim(),
-            obs_norm,
-            action_norm,
-            train: config.clone(),
-            weights: label.to_string(),
-            task: data.task.clone(),
-        },
-        model,
-    };
     checkpoint.save(out, &log)?;
     Ok((checkpoint, log))
 }
@@ -227,6 +194,8 @@ pub fn train_one(
 pub fn run(args: &TrainArgs) -> Result<()> {
     let params = args.gsr.params();
     params.validate()?;
+    let policy = args.train.policy();
+    policy.validate().map_err(anyhow::Error::msg)?;
     let data = read_demos(&DatasetArgs {
         dataset: args.dataset.clone(),
         format: None,
@@ -242,19 +211,12 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         WeightsArg::Iql => "iql".to_string(),
         WeightsArg::File(p) => p.display().to_string(),
     };
-    let config = args.train.config(args.seed);
-    let (_, log) = train_one(
-        &data,
-        &weights,
-        &label,
-        &args.train.policy(),
-        &config,
-        &args.out,
-    )?;
+    let config = args.train.config(&policy, args.seed);
+    let (_, log) = train_one(&data, &weights, &label, &policy, &config, &args.out)?;
     let last = log.loss.last().map_or(f32::NAN, |l| l.1);
     println!(
         "trained {} ({} frames, {} episodes, weights {label}) for {} steps in {:.1}s, final loss {last:.4}; wrote {}",
-        args.policy,
+        policy.kind(),
         data.demos.frames(),
         data.demos.episodes.len(),
         config.steps,

@@ -3,9 +3,12 @@
 
 use burn::nn::{Linear, LinearConfig, Relu};
 use burn::prelude::*;
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-/// Sizes and horizons of [`MlpPolicy`].
+use super::{Horizons, Objective};
+
+/// Sizes of [`MlpPolicy`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MlpConfig {
@@ -13,12 +16,6 @@ pub struct MlpConfig {
     pub hidden: usize,
     /// Number of hidden layers.
     pub layers: usize,
-    /// Observations the policy sees (the current one and the ones before it).
-    pub obs_horizon: usize,
-    /// Actions predicted per call.
-    pub pred_horizon: usize,
-    /// Actions executed from each prediction before predicting again.
-    pub action_horizon: usize,
 }
 
 impl Default for MlpConfig {
@@ -26,46 +23,24 @@ impl Default for MlpConfig {
         Self {
             hidden: 256,
             layers: 3,
-            obs_horizon: 2,
-            pred_horizon: 8,
-            action_horizon: 4,
         }
     }
 }
 
-/// Serialises seeding and initialisation: burn's device seed may be global,
-/// so two trainings in one process must not interleave them.
-static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// Holds the initialisation lock (see [`MlpConfig::init_seeded`]).
-pub(crate) fn init_lock() -> std::sync::MutexGuard<'static, ()> {
-    INIT.lock().unwrap_or_else(|e| e.into_inner())
-}
-
 impl MlpConfig {
-    /// Builds the network with initial weights determined by `seed`.
-    pub fn init_seeded(
+    /// Builds the network for observations of `obs_dim` and actions of `action_dim`.
+    pub fn init(
         &self,
+        horizons: &Horizons,
         obs_dim: usize,
         action_dim: usize,
         device: &Device,
-        seed: u64,
     ) -> MlpPolicy {
-        let _guard = init_lock();
-        device.seed(seed);
-        let model = self.init(obs_dim, action_dim, device);
-        // Parameters are created lazily: touch them all while the seed holds.
-        let _ = model.forward(Tensor::zeros([1, obs_dim * self.obs_horizon], device));
-        model
-    }
-
-    /// Builds the network for observations of `obs_dim` and actions of `action_dim`.
-    pub fn init(&self, obs_dim: usize, action_dim: usize, device: &Device) -> MlpPolicy {
         Mlp::new(
-            obs_dim * self.obs_horizon,
+            obs_dim * horizons.obs,
             self.hidden,
             self.layers,
-            action_dim * self.pred_horizon,
+            action_dim * horizons.pred,
             device,
         )
     }
@@ -111,5 +86,19 @@ impl Mlp {
             }
         }
         x
+    }
+}
+
+impl Objective for Mlp {
+    /// Mean squared error of the predicted chunk.
+    fn sample_losses(&self, obs: Tensor<2>, actions: Tensor<2>, _: &mut ChaCha8Rng) -> Tensor<1> {
+        (self.forward(obs) - actions)
+            .powi_scalar(2)
+            .mean_dim(1)
+            .squeeze_dim::<1>(1)
+    }
+
+    fn predict(&self, obs: Tensor<2>, _: &mut ChaCha8Rng) -> Tensor<2> {
+        self.forward(obs)
     }
 }
