@@ -36,6 +36,13 @@ pub enum Command {
     /// The main job: on a built-in task, generate mixed-quality demos, train BC and
     /// GSR-weighted policies over several seeds, evaluate them, print the table.
     Demo(DemoArgs),
+    /// Compute GSR weights and write an HTML report with figures: weight strips per
+    /// episode, the weight distribution, mean weight per operator or filter key, and
+    /// graph views for choosing alpha.
+    Report(ReportArgs),
+    /// Compute GSR weights for every combination of alpha, beta1 and beta2, reusing one
+    /// neighbour search, and write a table and the overlaid weight distributions.
+    Sweep(SweepArgs),
     /// Benchmarks on synthetic data the command makes itself.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -156,9 +163,9 @@ pub struct EvalArgs {
     pub threads: Option<usize>,
 }
 
-/// The GSR parameters (GSR_SPEC.md), as flags.
+/// The GSR parameters that fix the neighbour search (GSR_SPEC.md §1, §3, §7).
 #[derive(Debug, Clone, Args)]
-pub struct GsrArgs {
+pub struct SearchArgs {
     /// Vertex stride n: every n-th frame of an episode (and its last) is a graph vertex.
     #[arg(long, default_value_t = GsrParams::default().stride)]
     pub stride: usize,
@@ -168,6 +175,32 @@ pub struct GsrArgs {
     /// K: nearest other vertices that share each vertex's weight in the retrieval step.
     #[arg(long, default_value_t = GsrParams::default().neighbors)]
     pub neighbors: usize,
+    /// Keep only each vertex's N nearest augmented edges (default: no cap, exact all pairs).
+    #[arg(long, value_name = "N")]
+    pub max_aug_degree: Option<usize>,
+}
+
+impl SearchArgs {
+    /// The library parameters with these search settings and the given alpha and betas.
+    pub fn params(&self, alpha: f64, beta1: f64, beta2: f64) -> GsrParams {
+        GsrParams {
+            stride: self.stride,
+            tol_neighbors: self.tol_neighbors,
+            neighbors: self.neighbors,
+            alpha,
+            beta1,
+            beta2,
+            max_aug_degree: self.max_aug_degree,
+        }
+    }
+}
+
+/// The GSR parameters (GSR_SPEC.md), as flags.
+#[derive(Debug, Clone, Args)]
+pub struct GsrArgs {
+    /// Neighbour-search settings.
+    #[command(flatten)]
+    pub search: SearchArgs,
     /// alpha: join u, v when dist(u, v) < alpha * min(|Tol(u)|, |Tol(v)|).
     #[arg(long, default_value_t = GsrParams::default().alpha)]
     pub alpha: f64,
@@ -177,23 +210,12 @@ pub struct GsrArgs {
     /// beta2: value temperature; larger values favour vertices closer to the goal.
     #[arg(long, default_value_t = GsrParams::default().beta2)]
     pub beta2: f64,
-    /// Keep only each vertex's N nearest augmented edges (default: no cap, exact all pairs).
-    #[arg(long, value_name = "N")]
-    pub max_aug_degree: Option<usize>,
 }
 
 impl GsrArgs {
     /// The library parameters.
     pub fn params(&self) -> GsrParams {
-        GsrParams {
-            stride: self.stride,
-            tol_neighbors: self.tol_neighbors,
-            neighbors: self.neighbors,
-            alpha: self.alpha,
-            beta1: self.beta1,
-            beta2: self.beta2,
-            max_aug_degree: self.max_aug_degree,
-        }
+        self.search.params(self.alpha, self.beta1, self.beta2)
     }
 }
 
@@ -299,6 +321,9 @@ pub struct WeightArgs {
     /// Also write the run report as JSON here.
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,
+    /// Also write the HTML report with its figures into this new directory (as `gsr report`).
+    #[arg(long, value_name = "DIR")]
+    pub report_dir: Option<PathBuf>,
     /// Also write a copy of the dataset carrying the weights: a robomimic file with
     /// `data/<demo>/weights`, or a LeRobot directory with a `weight` column. The input
     /// is never modified.
@@ -313,6 +338,52 @@ pub struct WeightArgs {
     /// GSR parameters.
     #[command(flatten)]
     pub gsr: GsrArgs,
+}
+
+/// Flags of `gsr report`.
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// Dataset and features.
+    #[command(flatten)]
+    pub data: DatasetArgs,
+    /// Directory to create: `report.html` (self-contained) and the figures as PNG.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Output normalisation of the frame weights.
+    #[arg(long, value_enum, default_value_t = NormalizeArg::default())]
+    pub normalize: NormalizeArg,
+    /// GSR parameters.
+    #[command(flatten)]
+    pub gsr: GsrArgs,
+}
+
+/// Flags of `gsr sweep`.
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// Dataset and features.
+    #[command(flatten)]
+    pub data: DatasetArgs,
+    /// Directory to create: `sweep.md`, `sweep.json`, `sweep.html` and `weight_cdf.png`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// alpha values to try, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [GsrParams::default().alpha])]
+    pub alpha: Vec<f64>,
+    /// beta1 values to try, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.5, 1.0, 2.0, 4.0, 8.0])]
+    pub beta1: Vec<f64>,
+    /// beta2 values to try, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [GsrParams::default().beta2])]
+    pub beta2: Vec<f64>,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Neighbour-search settings, shared by every setting of the sweep.
+    #[command(flatten)]
+    pub search: SearchArgs,
 }
 
 /// `gsr bench ...`

@@ -370,3 +370,98 @@ fn bench_train_and_sim_print_rates() {
         "{out}"
     );
 }
+
+#[test]
+fn sweep_reuses_one_search_and_matches_single_runs() {
+    let dir = tmp();
+    let npz = path(&dir, "d.npz");
+    Npz::demo().write(&npz);
+    let out = path(&dir, "sweep");
+    let res = ok(&[
+        "sweep",
+        s(&npz),
+        "--alpha",
+        "0.5,1",
+        "--beta1",
+        "1,2,8",
+        "--out",
+        s(&out),
+    ]);
+    let stdout = String::from_utf8_lossy(&res.stdout);
+    assert!(stdout.contains("One neighbour search"), "{stdout}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    let runs = json["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 6);
+    // The default setting's row equals what `gsr weight` reports for it.
+    let report = path(&dir, "r.json");
+    ok(&[
+        "weight",
+        s(&npz),
+        "--out",
+        s(&path(&dir, "w.npy")),
+        "--report",
+        s(&report),
+    ]);
+    let single: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let row = runs
+        .iter()
+        .find(|r| r["alpha"] == 1.0 && r["beta1"] == 2.0)
+        .unwrap();
+    assert_eq!(row["augmented_edges"], single["augmented_edges"]);
+    assert_eq!(row["weight_median"], single["frame_weight"]["median"]);
+    assert_ne!(
+        runs[0]["augmented_edges"], row["augmented_edges"],
+        "alpha matters"
+    );
+    let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();
+    assert_eq!(
+        md.lines()
+            .filter(|l| l.starts_with("| 0.5") || l.starts_with("| 1 "))
+            .count(),
+        6,
+        "{md}"
+    );
+    let png = std::fs::read(out.join("weight_cdf.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let html = std::fs::read_to_string(out.join("sweep.html")).unwrap();
+    assert!(html.contains("data:image/png;base64,") && !html.contains("http"));
+    // An existing directory is refused before any work.
+    let again = gsr(&["sweep", s(&npz), "--out", s(&out)]);
+    assert_eq!(again.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already exists"));
+}
+
+#[test]
+fn weight_report_dir_writes_the_page_and_figures() {
+    let dir = tmp();
+    let npz = path(&dir, "d.npz");
+    Npz::demo().write(&npz);
+    let pages = path(&dir, "pages");
+    ok(&[
+        "weight",
+        s(&npz),
+        "--out",
+        s(&path(&dir, "w.npy")),
+        "--report-dir",
+        s(&pages),
+    ]);
+    for f in [
+        "report.html",
+        "weight_strips.png",
+        "weight_cdf.png",
+        "edge_lengths.png",
+        "degrees.png",
+        "distance_to_goal.png",
+    ] {
+        assert!(pages.join(f).exists(), "{f}");
+    }
+    assert!(
+        !pages.join("group_means.png").exists(),
+        "an npz has no groups"
+    );
+    let html = std::fs::read_to_string(pages.join("report.html")).unwrap();
+    assert_eq!(html.matches("data:image/png;base64,").count(), 5);
+    assert!(html.contains("episode 5"), "episodes are listed");
+}

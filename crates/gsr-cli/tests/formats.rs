@@ -496,6 +496,14 @@ fn train_eval_and_quick_demo_run_end_to_end() {
             "{out}"
         );
     }
+    // A report of a generated file groups the episodes by operator.
+    let pages = dir.path().join("report");
+    ok(&["report", d, "--out", pages.to_str().unwrap()]);
+    let html = std::fs::read_to_string(pages.join("report.html")).unwrap();
+    assert!(pages.join("group_means.png").exists());
+    for op in ["better", "worse"] {
+        assert!(html.contains(&format!("<td>{op}</td>")), "{op}");
+    }
     // The sidecar holds the weights `--weights gsr` computes: the same training run.
     let log =
         |name: &str| std::fs::read_to_string(dir.path().join(name).join("train_log.json")).unwrap();

@@ -34,6 +34,26 @@ impl Features<'_> {
         }
     }
 
+    /// The Euclidean distance `dist(f_i, f_j)` of two frames, accumulated in
+    /// f64 (for diagnostics such as the lengths of augmented edges).
+    pub fn distance(&self, i: usize, j: usize) -> f64 {
+        fn d<T: Copy + Into<f64>>(a: &ArrayView2<'_, T>, i: usize, j: usize) -> f64 {
+            a.row(i)
+                .iter()
+                .zip(a.row(j))
+                .map(|(&x, &y)| {
+                    let t = x.into() - y.into();
+                    t * t
+                })
+                .sum::<f64>()
+                .sqrt()
+        }
+        match self {
+            Features::F32(a) => d(a, i, j),
+            Features::F64(a) => d(a, i, j),
+        }
+    }
+
     /// Rejects NaN or infinite values, naming the first one in frame order.
     pub fn check_finite(&self) -> Result<(), GsrError> {
         fn scan<T: Copy + Into<f64>>(a: &ArrayView2<'_, T>) -> Result<(), GsrError> {

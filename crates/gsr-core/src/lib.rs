@@ -155,124 +155,209 @@ pub fn compute_weights(
     params: &GsrParams,
     progress: &dyn Progress,
 ) -> Result<GsrOutput, GsrError> {
-    let t0 = Instant::now();
-    params.validate()?;
-    if features.frames() == 0 {
-        return Err(GsrError::NoFrames);
-    }
-    if features.dim() == 0 {
-        return Err(GsrError::NoFeatureColumns);
-    }
-    if episodes.frames() != features.frames() {
-        return Err(GsrError::EpisodeEndsMismatch {
-            last: episodes.frames() as i64,
+    NeighbourSearch::new(features, episodes, params, progress)?.weights(params, progress)
+}
+
+/// The part of a GSR run that depends only on the vertices and the feature
+/// space (stride, `K`, `M`): vertices (§1), exact neighbours (§3, §7) and
+/// tolerances (§3). Several settings of `alpha`, `beta1`, `beta2` and the
+/// degree cap then reuse it ([`NeighbourSearch::weights`]), which is what
+/// `gsr sweep` does: the neighbour search is the expensive step.
+pub struct NeighbourSearch<'a> {
+    episodes: &'a Episodes,
+    frames: usize,
+    dim: usize,
+    searched: GsrParams,
+    vertices: Vertices,
+    exact: ExactRows,
+    screen: Screening,
+    knn: Knn,
+    candidates: knn::Candidates,
+    raw_tolerance: Vec<f64>,
+    tolerance: Vec<f64>,
+    seconds: StageTimes,
+}
+
+impl<'a> NeighbourSearch<'a> {
+    /// Checks the input and runs the neighbour search for `params`'s stride,
+    /// `K` and `M` (the other parameters are not used here).
+    pub fn new(
+        features: Features<'_>,
+        episodes: &'a Episodes,
+        params: &GsrParams,
+        progress: &dyn Progress,
+    ) -> Result<Self, GsrError> {
+        let t0 = Instant::now();
+        params.validate()?;
+        if features.frames() == 0 {
+            return Err(GsrError::NoFrames);
+        }
+        if features.dim() == 0 {
+            return Err(GsrError::NoFeatureColumns);
+        }
+        if episodes.frames() != features.frames() {
+            return Err(GsrError::EpisodeEndsMismatch {
+                last: episodes.frames() as i64,
+                frames: features.frames(),
+            });
+        }
+        features.check_finite()?;
+        let dim = features.dim();
+        let vertices = Vertices::new(episodes, params.stride);
+        let exact = ExactRows::gather(&features, &vertices.frame);
+        let screen = Screening::new(&exact, vertices.len(), dim);
+        let mut seconds = StageTimes {
+            vertices: t0.elapsed().as_secs_f64(),
+            ..StageTimes::default()
+        };
+
+        progress.stage_done("vertices");
+        let t = Instant::now();
+        let (knn, candidates) = knn::exact_knn(&exact, &screen, dim, params.knn_size(), progress);
+        seconds.knn = t.elapsed().as_secs_f64();
+
+        progress.stage_done("knn");
+        let t = Instant::now();
+        let raw_tolerance = tolerance::raw_tolerances(&vertices, &exact, dim);
+        let tol = tolerance::tolerances(&raw_tolerance, &knn, params.tol_neighbors);
+        seconds.tolerance = t.elapsed().as_secs_f64();
+        progress.stage_done("tolerance");
+        Ok(Self {
+            episodes,
             frames: features.frames(),
-        });
+            dim,
+            searched: params.clone(),
+            vertices,
+            exact,
+            screen,
+            knn,
+            candidates,
+            raw_tolerance,
+            tolerance: tol,
+            seconds,
+        })
     }
-    features.check_finite()?;
-    let dim = features.dim();
-    let vertices = Vertices::new(episodes, params.stride);
-    let exact = ExactRows::gather(&features, &vertices.frame);
-    let screen = Screening::new(&exact, vertices.len(), dim);
-    let mut seconds = StageTimes {
-        vertices: t0.elapsed().as_secs_f64(),
-        ..StageTimes::default()
-    };
 
-    progress.stage_done("vertices");
-    let t = Instant::now();
-    let (knn, candidates) = knn::exact_knn(&exact, &screen, dim, params.knn_size(), progress);
-    seconds.knn = t.elapsed().as_secs_f64();
-
-    progress.stage_done("knn");
-    let t = Instant::now();
-    let raw_tolerance = tolerance::raw_tolerances(&vertices, &exact, dim);
-    let tol = tolerance::tolerances(&raw_tolerance, &knn, params.tol_neighbors);
-    seconds.tolerance = t.elapsed().as_secs_f64();
-
-    progress.stage_done("tolerance");
-    let t = Instant::now();
-    let mut edges = edges::augmented_edges(&exact, &screen, dim, &candidates, &tol, params.alpha);
-    drop(candidates);
-    if let Some(cap) = params.max_aug_degree {
-        edges = edges.capped(&exact, dim, vertices.len(), cap);
+    /// The parameters the search was run for.
+    pub fn params(&self) -> &GsrParams {
+        &self.searched
     }
-    seconds.edges = t.elapsed().as_secs_f64();
 
-    progress.stage_done("edges");
-    let t = Instant::now();
-    let adjacency = Adjacency::from_pairs(vertices.len(), &edges.pairs);
-    let distance_to_goal = search::distances_to_goal(&vertices, episodes, &adjacency);
-    seconds.search = t.elapsed().as_secs_f64();
+    /// Edges (§4), graph search (§5), Q and retrieval (§6-7) for `params`,
+    /// which must share the search's stride, `K` and `M`. Gives exactly what
+    /// [`compute_weights`] gives for `params`.
+    pub fn weights(
+        &self,
+        params: &GsrParams,
+        progress: &dyn Progress,
+    ) -> Result<GsrOutput, GsrError> {
+        params.validate()?;
+        let s = &self.searched;
+        if (params.stride, params.neighbors, params.tol_neighbors)
+            != (s.stride, s.neighbors, s.tol_neighbors)
+        {
+            return Err(GsrError::InvalidParameter {
+                name: "stride/neighbors/tol_neighbors",
+                value: format!(
+                    "{}/{}/{}",
+                    params.stride, params.neighbors, params.tol_neighbors
+                ),
+                reason: "a reused neighbour search fixes them",
+            });
+        }
+        let (vertices, episodes, dim) = (&self.vertices, self.episodes, self.dim);
+        let mut seconds = self.seconds;
+        let t0 = Instant::now();
+        let t = Instant::now();
+        let mut edges = edges::augmented_edges(
+            &self.exact,
+            &self.screen,
+            dim,
+            &self.candidates,
+            &self.tolerance,
+            params.alpha,
+        );
+        if let Some(cap) = params.max_aug_degree {
+            edges = edges.capped(&self.exact, dim, vertices.len(), cap);
+        }
+        seconds.edges = t.elapsed().as_secs_f64();
 
-    progress.stage_done("search");
-    let t = Instant::now();
-    let q = retrieval::transition_values(&vertices, episodes, &distance_to_goal);
-    let vw = retrieval::retrieval_weights(&knn, &tol, &q, params);
-    let frame_weights: Vec<f64> = vertices
-        .owner_of_frames(features.frames())
-        .into_iter()
-        .map(|v| vw.weights[v as usize])
-        .collect();
-    seconds.retrieval = t.elapsed().as_secs_f64();
-    seconds.total = t0.elapsed().as_secs_f64();
-    progress.stage_done("retrieval");
+        progress.stage_done("edges");
+        let t = Instant::now();
+        let adjacency = Adjacency::from_pairs(vertices.len(), &edges.pairs);
+        let distance_to_goal = search::distances_to_goal(vertices, episodes, &adjacency);
+        seconds.search = t.elapsed().as_secs_f64();
 
-    let cross = edges
-        .pairs
-        .iter()
-        .filter(|&&(u, v)| vertices.episode[u as usize] != vertices.episode[v as usize])
-        .count();
-    let failed = (0..episodes.len())
-        .filter(|&e| !episodes.success(e))
-        .count();
-    let mut report = Report {
-        frames: features.frames(),
-        episodes: episodes.len(),
-        failed_episodes: failed,
-        feature_dim: dim,
-        vertices: vertices.len(),
-        dataset_edges: vertices.len() - episodes.len() + (episodes.len() - failed),
-        augmented_edges: edges.pairs.len(),
-        augmented_edges_cross_episode: cross,
-        augmented_degree_cap: params.max_aug_degree,
-        reachable_vertices: distance_to_goal
+        progress.stage_done("search");
+        let t = Instant::now();
+        let q = retrieval::transition_values(vertices, episodes, &distance_to_goal);
+        let vw = retrieval::retrieval_weights(&self.knn, &self.tolerance, &q, params);
+        let frame_weights: Vec<f64> = vertices
+            .owner_of_frames(self.frames)
+            .into_iter()
+            .map(|v| vw.weights[v as usize])
+            .collect();
+        seconds.retrieval = t.elapsed().as_secs_f64();
+        seconds.total =
+            seconds.vertices + seconds.knn + seconds.tolerance + t0.elapsed().as_secs_f64();
+        progress.stage_done("retrieval");
+
+        let cross = edges
+            .pairs
             .iter()
-            .filter(|&&d| d != UNREACHABLE)
-            .count(),
-        dropped_units: vw.dropped,
-        tolerance: Summary::of(tol.iter().copied()),
-        distance_to_goal: Summary::of(
-            distance_to_goal
+            .filter(|&&(u, v)| vertices.episode[u as usize] != vertices.episode[v as usize])
+            .count();
+        let failed = (0..episodes.len())
+            .filter(|&e| !episodes.success(e))
+            .count();
+        let mut report = Report {
+            frames: self.frames,
+            episodes: episodes.len(),
+            failed_episodes: failed,
+            feature_dim: dim,
+            vertices: vertices.len(),
+            dataset_edges: vertices.len() - episodes.len() + (episodes.len() - failed),
+            augmented_edges: edges.pairs.len(),
+            augmented_edges_cross_episode: cross,
+            augmented_degree_cap: params.max_aug_degree,
+            reachable_vertices: distance_to_goal
                 .iter()
                 .filter(|&&d| d != UNREACHABLE)
-                .map(|&d| d as f64),
-        ),
-        frame_weight: Summary::default(),
-        rejected_fraction: 0.0,
-        normalize: Normalize::None.name().to_string(),
-        knn_rescanned: knn.rescanned,
-        edge_rescanned: edges.rescanned,
-        threads: rayon::current_num_threads(),
-        seconds,
-    };
-    summarise_frames(&mut report, &frame_weights);
-    tracing::info!(
-        vertices = report.vertices,
-        augmented_edges = report.augmented_edges,
-        seconds = seconds.total,
-        "GSR weights computed"
-    );
-    Ok(GsrOutput {
-        frame_weights,
-        vertex_weights: vw.weights,
-        vertices,
-        raw_tolerance,
-        tolerance: tol,
-        knn,
-        edges,
-        distance_to_goal,
-        q,
-        report,
-    })
+                .count(),
+            dropped_units: vw.dropped,
+            tolerance: Summary::of(self.tolerance.iter().copied()),
+            distance_to_goal: Summary::of(
+                distance_to_goal
+                    .iter()
+                    .filter(|&&d| d != UNREACHABLE)
+                    .map(|&d| d as f64),
+            ),
+            frame_weight: Summary::default(),
+            rejected_fraction: 0.0,
+            normalize: Normalize::None.name().to_string(),
+            knn_rescanned: self.knn.rescanned,
+            edge_rescanned: edges.rescanned,
+            threads: rayon::current_num_threads(),
+            seconds,
+        };
+        summarise_frames(&mut report, &frame_weights);
+        tracing::info!(
+            vertices = report.vertices,
+            augmented_edges = report.augmented_edges,
+            seconds = seconds.total,
+            "GSR weights computed"
+        );
+        Ok(GsrOutput {
+            frame_weights,
+            vertex_weights: vw.weights,
+            vertices: vertices.clone(),
+            raw_tolerance: self.raw_tolerance.clone(),
+            tolerance: self.tolerance.clone(),
+            knn: self.knn.clone(),
+            edges,
+            distance_to_goal,
+            q,
+            report,
+        })
+    }
 }

@@ -14,6 +14,12 @@ pub struct Summary {
 }
 
 impl Summary {
+    /// `min / median / max` with 4 decimals (`-` for missing values).
+    pub fn text(&self) -> String {
+        let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.4}"));
+        format!("{} / {} / {}", f(self.min), f(self.median), f(self.max))
+    }
+
     /// Summarises `values` (ignores NaN; sorts a copy).
     pub fn of(values: impl IntoIterator<Item = f64>) -> Self {
         let mut v: Vec<f64> = values.into_iter().filter(|x| !x.is_nan()).collect();

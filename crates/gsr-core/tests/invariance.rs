@@ -106,3 +106,44 @@ fn translation_and_large_offsets_do_not_change_weights() {
     assert_close(&a.frame_weights, &b.frame_weights, 1e-6, "shifted");
     shifted.x.clear();
 }
+
+#[test]
+fn a_reused_neighbour_search_gives_the_weights_of_fresh_runs() {
+    use gsr_core::NeighbourSearch;
+    let data = random_walks(8, 20, 30..90, 4, 0.0, 5);
+    let a = data.array_f64();
+    let ep = Episodes::new(&data.ends_i64(), data.x.len(), Some(&data.success)).unwrap();
+    let base = GsrParams::default();
+    let search = NeighbourSearch::new(Features::F64(a.view()), &ep, &base, &NoProgress).unwrap();
+    let mut distinct = Vec::new();
+    for (alpha, beta1, beta2, cap) in [
+        (1.0, 2.0, 1.0, None),
+        (0.5, 2.0, 1.0, None),
+        (2.0, 0.5, 3.0, None),
+        (1.0, 8.0, 0.25, Some(3)),
+    ] {
+        let params = GsrParams {
+            alpha,
+            beta1,
+            beta2,
+            max_aug_degree: cap,
+            ..base.clone()
+        };
+        let reused = search.weights(&params, &NoProgress).unwrap();
+        let fresh = data.run(&params);
+        assert_eq!(
+            reused.frame_weights, fresh.frame_weights,
+            "alpha {alpha} beta {beta1}/{beta2}"
+        );
+        assert_eq!(reused.edges, fresh.edges);
+        assert_eq!(reused.distance_to_goal, fresh.distance_to_goal);
+        distinct.push(reused.frame_weights);
+    }
+    assert_ne!(distinct[0], distinct[1], "alpha changes the weights");
+    let other = GsrParams {
+        neighbors: 8,
+        ..base
+    };
+    let err = search.weights(&other, &NoProgress).unwrap_err().to_string();
+    assert!(err.contains("stride/neighbors/tol_neighbors"), "{err}");
+}

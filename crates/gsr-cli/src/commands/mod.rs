@@ -5,6 +5,8 @@ mod demo;
 mod eval;
 mod generate;
 mod load;
+mod report;
+mod sweep;
 mod train;
 mod weight;
 
@@ -20,6 +22,8 @@ pub fn run(command: Command) -> Result<()> {
         Command::Eval(args) => eval::run(&args),
         Command::Train(args) => train::run(&args),
         Command::Demo(args) => demo::run(&args),
+        Command::Report(args) => report::run(&args),
+        Command::Sweep(args) => sweep::run(&args),
         Command::Bench(BenchCommand::Weights(args)) => bench::weights(&args),
         Command::Bench(BenchCommand::Sim(args)) => bench::sim(&args),
         Command::Bench(BenchCommand::Train(args)) => bench::train(&args),

@@ -6,6 +6,7 @@ use gsr_data::copy::{lerobot_copy, robomimic_copy};
 use gsr_data::weights::{self, WeightsFormat};
 
 use super::load::{Opened, load};
+use super::report::write_report_dir;
 use super::{thread_pool, write_report};
 use crate::args::WeightArgs;
 use crate::progress::CliProgress;
@@ -14,6 +15,9 @@ use crate::progress::CliProgress;
 /// the dataset copy when asked).
 pub fn run(args: &WeightArgs) -> Result<()> {
     let format = WeightsFormat::from_path(&args.out)?;
+    if let Some(dir) = args.report_dir.as_ref().filter(|d| d.exists()) {
+        bail!("{}: already exists; choose a new directory", dir.display());
+    }
     let params = args.gsr.params();
     params.validate()?;
     let pool = thread_pool(args.threads)?;
@@ -61,6 +65,9 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     }
     if let Some(path) = &args.report {
         write_report(path, &out.report)?;
+    }
+    if let Some(dir) = &args.report_dir {
+        write_report_dir(dir, &args.data.dataset, &data, &params, &out)?;
     }
     println!("{}", out.report.summary_text());
     println!(

@@ -1,0 +1,192 @@
+//! `gsr sweep`: GSR weights for a grid of alpha, beta1 and beta2 from one
+//! neighbour search, as a table and overlaid weight distributions.
+
+use std::fmt::Write as _;
+
+use anyhow::{Context, Result, bail};
+use gsr_core::NeighbourSearch;
+use gsr_report::analysis::group_stats;
+use gsr_report::figures::weight_cdf;
+use gsr_report::html::Page;
+use serde::Serialize;
+
+use super::load::load;
+use super::report::{episode_groups, write_page_dir};
+use super::thread_pool;
+use crate::args::SweepArgs;
+use crate::progress::CliProgress;
+
+/// One setting's outcome.
+#[derive(Debug, Serialize)]
+struct Row {
+    alpha: f64,
+    beta1: f64,
+    beta2: f64,
+    augmented_edges: usize,
+    cross_episode_share: f64,
+    reachable_share: f64,
+    weight_min: Option<f64>,
+    weight_median: Option<f64>,
+    weight_max: Option<f64>,
+    rejected_fraction: f64,
+    /// Mean frame weight per group (operator or skill filter key), in group order.
+    group_means: Vec<(String, f64)>,
+    seconds: f64,
+}
+
+fn label(r: &Row) -> String {
+    format!("α {} β1 {} β2 {}", r.alpha, r.beta1, r.beta2)
+}
+
+/// Runs `gsr sweep`.
+pub fn run(args: &SweepArgs) -> Result<()> {
+    if args.out.exists() {
+        bail!(
+            "{}: already exists; choose a new directory",
+            args.out.display()
+        );
+    }
+    if args.alpha.is_empty() || args.beta1.is_empty() || args.beta2.is_empty() {
+        bail!("--alpha, --beta1 and --beta2 need at least one value each");
+    }
+    let grid: Vec<_> = args
+        .alpha
+        .iter()
+        .flat_map(|&a| {
+            args.beta1.iter().flat_map(move |&b1| {
+                args.beta2
+                    .iter()
+                    .map(move |&b2| args.search.params(a, b1, b2))
+            })
+        })
+        .collect();
+    for p in &grid {
+        p.validate()?;
+    }
+    let pool = thread_pool(args.threads)?;
+    let data = load(&args.data)?;
+    println!("{}", data.description);
+    let groups = episode_groups(&data)?;
+    let at = || args.data.dataset.display().to_string();
+    let progress = CliProgress::new();
+    let t = std::time::Instant::now();
+    let search = pool
+        .install(|| NeighbourSearch::new(data.features.view(), &data.episodes, &grid[0], &progress))
+        .with_context(at)?;
+    let search_s = t.elapsed().as_secs_f64();
+    let mut rows = Vec::with_capacity(grid.len());
+    let mut weights = Vec::with_capacity(grid.len());
+    for params in &grid {
+        let t = std::time::Instant::now();
+        let out = pool
+            .install(|| search.weights(params, &gsr_core::NoProgress))
+            .with_context(at)?;
+        let r = &out.report;
+        rows.push(Row {
+            alpha: params.alpha,
+            beta1: params.beta1,
+            beta2: params.beta2,
+            augmented_edges: r.augmented_edges,
+            cross_episode_share: r.augmented_edges_cross_episode as f64
+                / r.augmented_edges.max(1) as f64,
+            reachable_share: r.reachable_vertices as f64 / r.vertices as f64,
+            weight_min: r.frame_weight.min,
+            weight_median: r.frame_weight.median,
+            weight_max: r.frame_weight.max,
+            rejected_fraction: r.rejected_fraction,
+            group_means: groups
+                .as_deref()
+                .map(|g| {
+                    group_stats(&out.frame_weights, &data.episodes, g)
+                        .into_iter()
+                        .map(|s| (s.name, s.mean))
+                        .collect()
+                })
+                .unwrap_or_default(),
+            seconds: t.elapsed().as_secs_f64(),
+        });
+        weights.push(out.frame_weights);
+    }
+    let series: Vec<(String, Vec<f64>)> = rows.iter().map(label).zip(weights).collect();
+    let cdf = weight_cdf("weight_cdf.png", &series)?;
+
+    let group_names: Vec<String> = rows[0].group_means.iter().map(|g| g.0.clone()).collect();
+    let mut header: Vec<String> = [
+        "alpha",
+        "beta1",
+        "beta2",
+        "aug. edges",
+        "cross-episode",
+        "reach goal",
+        "weight min / median / max",
+        "frames < 0.1",
+    ]
+    .map(String::from)
+    .to_vec();
+    header.extend(group_names.iter().map(|g| format!("mean {g}")));
+    header.push("seconds".into());
+    let f = |x: Option<f64>| x.map_or("-".into(), |v| format!("{v:.3}"));
+    let cells: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            let mut c = vec![
+                r.alpha.to_string(),
+                r.beta1.to_string(),
+                r.beta2.to_string(),
+                r.augmented_edges.to_string(),
+                format!("{:.1}%", 100.0 * r.cross_episode_share),
+                format!("{:.1}%", 100.0 * r.reachable_share),
+                format!(
+                    "{} / {} / {}",
+                    f(r.weight_min),
+                    f(r.weight_median),
+                    f(r.weight_max)
+                ),
+                format!("{:.1}%", 100.0 * r.rejected_fraction),
+            ];
+            c.extend(r.group_means.iter().map(|g| format!("{:.3}", g.1)));
+            c.push(format!("{:.3}", r.seconds));
+            c
+        })
+        .collect();
+    let mut md = format!(
+        "# gsr sweep: {}\n\n{}\n\nOne neighbour search ({search_s:.2}s: stride {}, K {}, M {}) for {} settings.\n\n",
+        at(),
+        data.description,
+        args.search.stride,
+        args.search.neighbors,
+        args.search.tol_neighbors,
+        grid.len()
+    );
+    writeln!(md, "| {} |", header.join(" | "))?;
+    writeln!(md, "|{}", "---|".repeat(header.len()))?;
+    for c in &cells {
+        writeln!(md, "| {} |", c.join(" | "))?;
+    }
+    writeln!(md, "\n![weight CDF](weight_cdf.png)")?;
+    let mut page = Page::new(&format!("GSR sweep: {}", at()));
+    page.paragraph(&data.description)
+        .paragraph(&format!(
+            "One neighbour search ({search_s:.2}s) reused for {} settings.",
+            grid.len()
+        ))
+        .figure(&cdf);
+    let header_refs: Vec<&str> = header.iter().map(String::as_str).collect();
+    page.table(&header_refs, &cells, true);
+    let json = serde_json::to_string_pretty(&serde_json::json!({
+        "dataset": at(), "search_seconds": search_s, "search": search.params(), "runs": rows,
+    }))?;
+    let html = page.finish();
+    write_page_dir(
+        &args.out,
+        &[cdf],
+        &[
+            ("sweep.md", md.as_bytes()),
+            ("sweep.json", json.as_bytes()),
+            ("sweep.html", html.as_bytes()),
+        ],
+    )?;
+    println!("{md}");
+    println!("wrote {}", args.out.display());
+    Ok(())
+}

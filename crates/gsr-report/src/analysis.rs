@@ -1,0 +1,236 @@
+//! The numbers behind the graph views: how long the augmented edges are
+//! compared with the demos' own steps, how many each vertex has, which ones
+//! look suspicious, and the mean weight of each group of episodes.
+
+use gsr_core::search::UNREACHABLE;
+use gsr_core::{Episodes, Features, GsrOutput};
+use serde::Serialize;
+
+/// An augmented edge worth a look when choosing alpha.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SuspiciousEdge {
+    /// Episode (position in the input) and frame within it of one end.
+    pub from: (usize, usize),
+    /// The same for the other end.
+    pub to: (usize, usize),
+    /// `dist(u, v)`.
+    pub distance: f64,
+    /// `dist(u, v) / max(|Tol_raw(u)|, |Tol_raw(v)|)`: how many of its ends'
+    /// own steps the edge spans (infinite when both ends are stationary).
+    /// Above 1 the edge jumps further than either demo moves in a step and
+    /// exists only because the neighbours' tolerances are larger (the ranking key).
+    pub step_ratio: f64,
+    /// `dist(u, v) / min(|Tol(u)|, |Tol(v)|)`: the edge exists while this is
+    /// below alpha, so values near alpha are the first to go when it shrinks.
+    pub tolerance_ratio: f64,
+    /// How many steps the edge shortens the path to the goal, `|d(u) - d(v)|`
+    /// (`None` where an end cannot reach it).
+    pub shortcut: Option<u32>,
+}
+
+/// What the graph looks like.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraphStats {
+    /// Length of every augmented edge.
+    pub edge_lengths: Vec<f64>,
+    /// Distance between consecutive vertices of each episode (the temporal edges).
+    pub step_lengths: Vec<f64>,
+    /// Augmented edges per vertex.
+    pub degrees: Vec<u64>,
+    /// Share of augmented edges joining different episodes.
+    pub cross_episode_share: f64,
+    /// `d(v)` of every vertex that reaches the goal.
+    pub distances_to_goal: Vec<u64>,
+    /// Vertices that do not.
+    pub unreachable: usize,
+    /// The augmented edges longest compared with their ends' own steps,
+    /// most suspicious first (step ratio, then shortcut).
+    pub suspicious: Vec<SuspiciousEdge>,
+}
+
+/// Measures the graph of `out` on the `features` it was computed from,
+/// keeping the `top` most suspicious edges.
+pub fn graph_stats(
+    out: &GsrOutput,
+    features: Features<'_>,
+    episodes: &Episodes,
+    top: usize,
+) -> GraphStats {
+    let v = &out.vertices;
+    let pairs = &out.edges.pairs;
+    let edge_lengths: Vec<f64> = pairs
+        .iter()
+        .map(|&(a, b)| features.distance(v.frame[a as usize], v.frame[b as usize]))
+        .collect();
+    let step_lengths: Vec<f64> = (1..v.frame.len())
+        .filter(|&i| v.episode[i] == v.episode[i - 1])
+        .map(|i| features.distance(v.frame[i - 1], v.frame[i]))
+        .collect();
+    let mut degrees = vec![0u64; v.frame.len()];
+    for &(a, b) in pairs {
+        degrees[a as usize] += 1;
+        degrees[b as usize] += 1;
+    }
+    let cross = pairs
+        .iter()
+        .filter(|&&(a, b)| v.episode[a as usize] != v.episode[b as usize])
+        .count();
+    let d = &out.distance_to_goal;
+    let local = |i: usize| {
+        let e = v.episode[i] as usize;
+        (e, v.frame[i] - episodes.frame_range(e).start)
+    };
+    let mut suspicious: Vec<SuspiciousEdge> = pairs
+        .iter()
+        .zip(&edge_lengths)
+        .map(|(&(a, b), &distance)| {
+            let (a, b) = (a as usize, b as usize);
+            let raw = &out.raw_tolerance;
+            let tol = &out.tolerance;
+            SuspiciousEdge {
+                from: local(a),
+                to: local(b),
+                distance,
+                step_ratio: distance / raw[a].abs().max(raw[b].abs()),
+                tolerance_ratio: distance / tol[a].abs().min(tol[b].abs()).max(gsr_core::TOL_EPS),
+                shortcut: (d[a] != UNREACHABLE && d[b] != UNREACHABLE).then(|| d[a].abs_diff(d[b])),
+            }
+        })
+        .collect();
+    suspicious.sort_by(|x, y| {
+        y.step_ratio
+            .total_cmp(&x.step_ratio)
+            .then(y.shortcut.cmp(&x.shortcut))
+    });
+    suspicious.truncate(top);
+    GraphStats {
+        edge_lengths,
+        step_lengths,
+        degrees,
+        cross_episode_share: if pairs.is_empty() {
+            0.0
+        } else {
+            cross as f64 / pairs.len() as f64
+        },
+        distances_to_goal: d
+            .iter()
+            .filter(|&&x| x != UNREACHABLE)
+            .map(|&x| x as u64)
+            .collect(),
+        unreachable: d.iter().filter(|&&x| x == UNREACHABLE).count(),
+        suspicious,
+    }
+}
+
+/// Frame-weight statistics of one group of episodes.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GroupStat {
+    /// Group name.
+    pub name: String,
+    /// Episodes in the group.
+    pub episodes: usize,
+    /// Frames in the group.
+    pub frames: usize,
+    /// Mean frame weight.
+    pub mean: f64,
+    /// Standard deviation of the frame weights.
+    pub std: f64,
+    /// Share of frames below 0.1 (effectively dropped).
+    pub rejected: f64,
+}
+
+/// Statistics per group; `group[e]` names episode `e`'s group. Groups come
+/// out in order of first appearance.
+pub fn group_stats(weights: &[f64], episodes: &Episodes, group: &[String]) -> Vec<GroupStat> {
+    let mut order: Vec<&String> = Vec::new();
+    for g in group {
+        if !order.contains(&g) {
+            order.push(g);
+        }
+    }
+    order
+        .into_iter()
+        .map(|name| {
+            let members: Vec<usize> = (0..episodes.len()).filter(|&e| &group[e] == name).collect();
+            let w: Vec<f64> = members
+                .iter()
+                .flat_map(|&e| weights[episodes.frame_range(e)].iter().copied())
+                .collect();
+            let n = w.len().max(1) as f64;
+            let mean = w.iter().sum::<f64>() / n;
+            let var = w.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
+            GroupStat {
+                name: name.clone(),
+                episodes: members.len(),
+                frames: w.len(),
+                mean,
+                std: var.sqrt(),
+                rejected: w.iter().filter(|&&x| x < 0.1).count() as f64 / n,
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gsr_core::{GsrParams, NoProgress, compute_weights};
+
+    /// Two 1-D episodes from 0 to 1, one twice as slow: every frame of the
+    /// slow one lies on the quick one's path.
+    fn two_speeds() -> (ndarray::Array2<f64>, Episodes) {
+        let mut x: Vec<f64> = (0..=10).map(|t| t as f64 / 10.0).collect();
+        x.extend((0..=20).map(|t| t as f64 / 20.0));
+        let n = x.len();
+        let features = ndarray::Array2::from_shape_vec((n, 1), x).unwrap();
+        (features, Episodes::new(&[11, 32], 32, None).unwrap())
+    }
+
+    #[test]
+    fn graph_stats_measure_the_edges_by_hand() {
+        let (x, episodes) = two_speeds();
+        let params = GsrParams {
+            stride: 1,
+            ..GsrParams::default()
+        };
+        let out =
+            compute_weights(Features::F64(x.view()), &episodes, &params, &NoProgress).unwrap();
+        let s = graph_stats(&out, Features::F64(x.view()), &episodes, 5);
+        assert_eq!(s.edge_lengths.len(), out.edges.pairs.len());
+        assert_eq!(s.step_lengths.len(), 10 + 20);
+        assert!((s.step_lengths[0] - 0.1).abs() < 1e-12);
+        assert!((s.step_lengths[10] - 0.05).abs() < 1e-12);
+        assert_eq!(
+            s.degrees.iter().sum::<u64>(),
+            2 * out.edges.pairs.len() as u64
+        );
+        assert!(s.cross_episode_share > 0.0 && s.cross_episode_share <= 1.0);
+        assert_eq!(s.unreachable, 0);
+        assert_eq!(s.distances_to_goal.len(), 32);
+        assert!(s.suspicious.len() <= 5);
+        assert!(
+            s.suspicious
+                .windows(2)
+                .all(|w| w[0].tolerance_ratio >= w[1].tolerance_ratio)
+        );
+        assert!(
+            s.suspicious
+                .iter()
+                .all(|e| e.tolerance_ratio < params.alpha)
+        );
+        // Ends are reported as (episode, frame within the episode).
+        assert!(s.suspicious.iter().all(|e| e.from.1 <= 20 && e.to.1 <= 20));
+    }
+
+    #[test]
+    fn group_stats_by_hand() {
+        let episodes = Episodes::new(&[2, 5], 5, None).unwrap();
+        let w = [1.0, 3.0, 0.0, 0.05, 2.0];
+        let g = group_stats(&w, &episodes, &["b".into(), "a".into()]);
+        assert_eq!(g[0].name, "b");
+        assert_eq!((g[0].mean, g[0].std, g[0].rejected), (2.0, 1.0, 0.0));
+        assert_eq!(g[1].frames, 3);
+        assert!((g[1].mean - 2.05 / 3.0).abs() < 1e-12);
+        assert!((g[1].rejected - 2.0 / 3.0).abs() < 1e-12);
+    }
+}

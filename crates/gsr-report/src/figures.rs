@@ -1,0 +1,558 @@
+//! The figures: each function draws one kind and returns it as a [`Figure`].
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::canvas::{Figure, ReportError, err, render, text};
+use crate::colors::weight_color;
+
+/// Series colours, in order; after the first twelve they repeat darker.
+fn series_color(i: usize) -> RGBColor {
+    const COLORS: [RGBColor; 12] = [
+        RGBColor(31, 119, 180),
+        RGBColor(214, 39, 40),
+        RGBColor(44, 160, 44),
+        RGBColor(255, 127, 14),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(23, 190, 207),
+        RGBColor(127, 127, 127),
+        RGBColor(188, 189, 34),
+        RGBColor(0, 0, 128),
+        RGBColor(128, 0, 64),
+    ];
+    let c = COLORS[i % COLORS.len()];
+    let dim = 1.0 / (1 + i / COLORS.len()) as f64;
+    let f = |x: u8| (x as f64 * dim) as u8;
+    RGBColor(f(c.0), f(c.1), f(c.2))
+}
+
+/// One episode's row of weights.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Strip {
+    /// Shown at the left when rows are tall enough (the episode's name).
+    pub label: String,
+    /// Frame weights in time order.
+    pub weights: Vec<f64>,
+}
+
+/// Episodes drawn together under one heading (an operator or filter key).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StripGroup {
+    /// Heading.
+    pub name: String,
+    /// Rows, top to bottom.
+    pub strips: Vec<Strip>,
+}
+
+/// The largest weight the strip colours resolve: the 99th percentile of all
+/// weights, at least 2 (so a uniform set does not look saturated).
+pub fn strip_scale_max(groups: &[StripGroup]) -> f64 {
+    let mut all: Vec<f64> = groups
+        .iter()
+        .flat_map(|g| g.strips.iter().flat_map(|s| s.weights.iter().copied()))
+        .filter(|w| w.is_finite())
+        .collect();
+    all.sort_by(f64::total_cmp);
+    let p99 = all.get(all.len() * 99 / 100).copied().unwrap_or(1.0);
+    p99.max(2.0)
+}
+
+/// Every episode as a horizontal bar over time (frame index), each frame
+/// coloured blue (weakened) - white (1) - red (strengthened), grouped under
+/// headings, with a colour bar (the paper's Fig. 5 for a whole dataset).
+pub fn weight_strips(name: &str, groups: &[StripGroup]) -> Result<Figure, ReportError> {
+    let rows: usize = groups.iter().map(|g| g.strips.len()).sum();
+    if rows == 0 {
+        return Err(ReportError::Input("no episodes to draw".into()));
+    }
+    let longest = groups
+        .iter()
+        .flat_map(|g| g.strips.iter().map(|s| s.weights.len()))
+        .max()
+        .unwrap_or(1)
+        .max(1);
+    let row_h: i32 = (900 / rows as i32).clamp(2, 14);
+    let header_h = 22;
+    let (left, right, top, bar_h) = (150i32, 20i32, 40i32, 70i32);
+    let width = 1200u32;
+    let height = (top + rows as i32 * row_h + groups.len() as i32 * header_h + bar_h) as u32;
+    let max = strip_scale_max(groups);
+    let caption = format!(
+        "Frame weights of every episode over time (blue < 1 < red, colour scale up to {max:.1})"
+    );
+    render(name, &caption, (width, height), |root| {
+        root.draw(&Text::new(
+            "Frame weights per episode (time →)",
+            (left, 12),
+            text(18),
+        ))
+        .map_err(err)?;
+        let plot_w = (width as i32 - left - right) as f64;
+        let px = |t: usize| left + (t as f64 / longest as f64 * plot_w).round() as i32;
+        let mut y = top;
+        for group in groups {
+            root.draw(&Text::new(
+                format!("{} ({} episodes)", group.name, group.strips.len()),
+                (8, y + 4),
+                text(14),
+            ))
+            .map_err(err)?;
+            y += header_h;
+            for strip in &group.strips {
+                for (t, &w) in strip.weights.iter().enumerate() {
+                    let (x0, x1) = (px(t), px(t + 1).max(px(t) + 1));
+                    let c = weight_color(w, max);
+                    root.draw(&Rectangle::new([(x0, y), (x1, y + row_h - 1)], c.filled()))
+                        .map_err(err)?;
+                }
+                if row_h >= 10 {
+                    root.draw(&Text::new(strip.label.clone(), (16, y), text(10)))
+                        .map_err(err)?;
+                }
+                y += row_h;
+            }
+        }
+        colour_bar(root, (left, y + 20), (width as i32 - left - right) / 2, max)
+    })
+}
+
+/// The colour bar under the strips, with ticks at 0, 0.5, 1, 2, max.
+fn colour_bar(
+    root: &DrawingArea<BitMapBackend<'_>, Shift>,
+    (x, y): (i32, i32),
+    w: i32,
+    max: f64,
+) -> Result<(), String> {
+    // Left half: 0..1 linear; right half: 1..max logarithmic (as the colours).
+    let half = w / 2;
+    let value = |i: i32| {
+        if i <= half {
+            i as f64 / half as f64
+        } else {
+            max.powf((i - half) as f64 / half as f64)
+        }
+    };
+    for i in 0..w {
+        root.draw(&Rectangle::new(
+            [(x + i, y), (x + i + 1, y + 14)],
+            weight_color(value(i), max).filled(),
+        ))
+        .map_err(err)?;
+    }
+    root.draw(&Rectangle::new([(x, y), (x + w, y + 14)], BLACK))
+        .map_err(err)?;
+    let position = |v: f64| {
+        if v <= 1.0 {
+            (v * half as f64) as i32
+        } else {
+            half + (v.ln() / max.ln() * half as f64) as i32
+        }
+    };
+    for v in [0.0, 0.5, 1.0, 2.0, max] {
+        let px = x + position(v);
+        root.draw(&PathElement::new(vec![(px, y + 14), (px, y + 19)], BLACK))
+            .map_err(err)?;
+        root.draw(&Text::new(format!("{v:.1}"), (px - 8, y + 22), text(12)))
+            .map_err(err)?;
+    }
+    root.draw(&Text::new("frame weight", (x + w + 12, y), text(13)))
+        .map_err(err)
+}
+
+/// Cumulative distribution of frame weights, one line per setting (the
+/// paper's Fig. 6 when the settings differ in beta).
+pub fn weight_cdf(name: &str, series: &[(String, Vec<f64>)]) -> Result<Figure, ReportError> {
+    let mut sorted: Vec<(String, Vec<f64>)> = series
+        .iter()
+        .map(|(l, v)| {
+            let mut v: Vec<f64> = v.iter().copied().filter(|w| w.is_finite()).collect();
+            v.sort_by(f64::total_cmp);
+            (l.clone(), v)
+        })
+        .filter(|(_, v)| !v.is_empty())
+        .collect();
+    if sorted.is_empty() {
+        return Err(ReportError::Input("no weights to draw".into()));
+    }
+    // The x range covers the 99.5th percentile of every series (and 0..2).
+    let x_max = sorted
+        .iter()
+        .map(|(_, v)| v[(v.len() * 995 / 1000).min(v.len() - 1)])
+        .fold(2.0f64, f64::max);
+    let caption = "Cumulative distribution of frame weights".to_string();
+    render(name, &caption, (900, 560), |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption("Cumulative distribution of frame weights", text(20))
+            .margin(12)
+            .x_label_area_size(44)
+            .y_label_area_size(56)
+            .build_cartesian_2d(0.0..x_max, 0.0..1.0)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("frame weight")
+            .y_desc("fraction of frames ≤ weight")
+            .label_style(text(13))
+            .axis_desc_style(text(14))
+            .draw()
+            .map_err(err)?;
+        for (i, (label, v)) in sorted.iter_mut().enumerate() {
+            let color = series_color(i);
+            let n = v.len();
+            let steps = 400.min(n);
+            let points: Vec<(f64, f64)> = (0..=steps)
+                .map(|k| {
+                    let idx = (k * (n - 1)) / steps.max(1);
+                    (v[idx].min(x_max), (idx + 1) as f64 / n as f64)
+                })
+                .collect();
+            chart
+                .draw_series(LineSeries::new(points, color.stroke_width(2)))
+                .map_err(err)?
+                .label(label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(text(13))
+            .draw()
+            .map_err(err)
+    })
+}
+
+/// One bar with an error bar.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bar {
+    /// Category name under the bar.
+    pub label: String,
+    /// Bar height.
+    pub value: f64,
+    /// Half-length of the error bar (e.g. a standard deviation); 0 for none.
+    pub error: f64,
+}
+
+/// Bars with error bars on one panel; `reference` draws a dashed level (1
+/// for mean weights).
+fn bar_panel(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    title: &str,
+    y_desc: &str,
+    bars: &[Bar],
+    reference: Option<f64>,
+) -> Result<(), String> {
+    let top = bars
+        .iter()
+        .map(|b| b.value + b.error)
+        .chain(reference)
+        .fold(0.0f64, f64::max)
+        .max(1e-9)
+        * 1.15;
+    let n = bars.len();
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, text(18))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(56)
+        .build_cartesian_2d((0..n - 1).into_segmented(), 0.0..top)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .y_desc(y_desc)
+        .x_label_formatter(&|v| match v {
+            SegmentValue::CenterOf(i) if *i < n => bars[*i].label.clone(),
+            _ => String::new(),
+        })
+        .label_style(text(13))
+        .axis_desc_style(text(14))
+        .draw()
+        .map_err(err)?;
+    chart
+        .draw_series(bars.iter().enumerate().map(|(i, b)| {
+            let color = series_color(i);
+            let mut rect = Rectangle::new(
+                [
+                    (SegmentValue::Exact(i), 0.0),
+                    (SegmentValue::Exact(i + 1), b.value),
+                ],
+                color.mix(0.8).filled(),
+            );
+            rect.set_margin(0, 0, 18, 18);
+            rect
+        }))
+        .map_err(err)?;
+    chart
+        .draw_series(
+            bars.iter()
+                .enumerate()
+                .filter(|(_, b)| b.error > 0.0)
+                .map(|(i, b)| {
+                    ErrorBar::new_vertical(
+                        SegmentValue::CenterOf(i),
+                        (b.value - b.error).max(0.0),
+                        b.value,
+                        b.value + b.error,
+                        BLACK.stroke_width(2),
+                        12,
+                    )
+                }),
+        )
+        .map_err(err)?;
+    if let Some(r) = reference {
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(SegmentValue::Exact(0), r), (SegmentValue::Exact(n), r)],
+                6,
+                4,
+                BLACK.mix(0.6).stroke_width(1),
+            ))
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+/// Mean frame weight per group (operator skill or filter key), with the
+/// standard deviation: did GSR find the good data?
+pub fn group_means(name: &str, bars: &[Bar]) -> Result<Figure, ReportError> {
+    if bars.is_empty() {
+        return Err(ReportError::Input("no groups to draw".into()));
+    }
+    let caption = "Mean frame weight per group (± standard deviation; dashed: 1)";
+    render(name, caption, (720, 460), |root| {
+        bar_panel(
+            root,
+            "Mean frame weight per group",
+            "mean weight",
+            bars,
+            Some(1.0),
+        )
+    })
+}
+
+/// Success rate and normalised proficiency per method, mean ± std over seeds.
+pub fn method_results(
+    name: &str,
+    success: &[Bar],
+    proficiency: &[Bar],
+) -> Result<Figure, ReportError> {
+    if success.is_empty() {
+        return Err(ReportError::Input("no methods to draw".into()));
+    }
+    let caption = "Success rate and normalised proficiency per method (mean ± std over seeds)";
+    render(name, caption, (1000, 440), |root| {
+        let panels = root.split_evenly((1, 2));
+        bar_panel(&panels[0], "Success rate (SR)", "SR", success, None)?;
+        bar_panel(
+            &panels[1],
+            "Normalised proficiency (NP)",
+            "NP",
+            proficiency,
+            None,
+        )
+    })
+}
+
+/// Density histograms of several samples on one axis (e.g. augmented-edge
+/// lengths against temporal one-step distances), drawn as step lines.
+pub fn overlaid_histograms(
+    name: &str,
+    title: &str,
+    x_desc: &str,
+    series: &[(String, Vec<f64>)],
+) -> Result<Figure, ReportError> {
+    const BINS: usize = 60;
+    let finite = |v: &[f64]| -> Vec<f64> { v.iter().copied().filter(|x| x.is_finite()).collect() };
+    let all: Vec<f64> = series.iter().flat_map(|(_, v)| finite(v)).collect();
+    if all.is_empty() {
+        return Err(ReportError::Input(format!("{title}: nothing to draw")));
+    }
+    let mut sorted = all.clone();
+    sorted.sort_by(f64::total_cmp);
+    let x_max = sorted[(sorted.len() * 995 / 1000).min(sorted.len() - 1)].max(1e-12);
+    let width = x_max / BINS as f64;
+    let densities: Vec<(String, Vec<f64>)> = series
+        .iter()
+        .map(|(label, v)| {
+            let v = finite(v);
+            let mut counts = vec![0.0; BINS];
+            // Values beyond the axis (the top 0.5% of all) are left out, not piled up.
+            for x in v.iter().filter(|&&x| x <= x_max) {
+                counts[((x / width) as usize).min(BINS - 1)] += 1.0;
+            }
+            let total = (v.len().max(1) as f64) * width;
+            (label.clone(), counts.iter().map(|c| c / total).collect())
+        })
+        .collect();
+    let y_max = densities
+        .iter()
+        .flat_map(|(_, d)| d.iter().copied())
+        .fold(0.0f64, f64::max)
+        .max(1e-12)
+        * 1.1;
+    let caption = format!("{title} (density; the axis ends at the 99.5th percentile)");
+    render(name, &caption, (900, 480), |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, text(18))
+            .margin(12)
+            .x_label_area_size(44)
+            .y_label_area_size(64)
+            .build_cartesian_2d(0.0..x_max, 0.0..y_max)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc("density")
+            .label_style(text(13))
+            .axis_desc_style(text(14))
+            .draw()
+            .map_err(err)?;
+        for (i, (label, d)) in densities.iter().enumerate() {
+            let color = series_color(i);
+            let points: Vec<(f64, f64)> = d
+                .iter()
+                .enumerate()
+                .flat_map(|(b, &y)| [(b as f64 * width, y), ((b + 1) as f64 * width, y)])
+                .collect();
+            chart
+                .draw_series(LineSeries::new(points, color.stroke_width(2)))
+                .map_err(err)?
+                .label(label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(text(13))
+            .draw()
+            .map_err(err)
+    })
+}
+
+/// A histogram of counts (degrees, graph distances), integer bins merged
+/// into at most 80 bars.
+pub fn count_histogram(
+    name: &str,
+    title: &str,
+    x_desc: &str,
+    values: &[u64],
+) -> Result<Figure, ReportError> {
+    let Some(&max) = values.iter().max() else {
+        return Err(ReportError::Input(format!("{title}: nothing to draw")));
+    };
+    let bin = (max / 80 + 1).max(1);
+    let bins = (max / bin + 1) as usize;
+    let mut counts = vec![0u64; bins];
+    for &v in values {
+        counts[(v / bin) as usize] += 1;
+    }
+    let y_max = (*counts.iter().max().unwrap_or(&1) as f64 * 1.1).max(1.0);
+    render(name, title, (900, 440), |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, text(18))
+            .margin(12)
+            .x_label_area_size(44)
+            .y_label_area_size(64)
+            .build_cartesian_2d(0.0..(bins as f64 * bin as f64), 0.0..y_max)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc("vertices")
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .y_label_formatter(&|y| format!("{y:.0}"))
+            .label_style(text(13))
+            .axis_desc_style(text(14))
+            .draw()
+            .map_err(err)?;
+        chart
+            .draw_series(counts.iter().enumerate().map(|(i, &c)| {
+                let x0 = (i as u64 * bin) as f64;
+                Rectangle::new(
+                    [(x0, 0.0), (x0 + bin as f64 * 0.9, c as f64)],
+                    series_color(0).mix(0.8).filled(),
+                )
+            }))
+            .map_err(err)?;
+        Ok(())
+    })
+}
+
+/// One training run's loss curve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LossCurve {
+    /// The method (legend entry, once per method).
+    pub method: String,
+    /// Index of the method: runs of one method share a colour.
+    pub method_index: usize,
+    /// `(step, loss)` points.
+    pub points: Vec<(usize, f32)>,
+}
+
+/// Training-loss curves (log scale), one line per run, coloured by method.
+pub fn loss_curves(name: &str, runs: &[LossCurve]) -> Result<Figure, ReportError> {
+    let points = || {
+        runs.iter()
+            .flat_map(|r| r.points.iter())
+            .filter(|p| p.1.is_finite() && p.1 > 0.0)
+    };
+    let (Some(lo), Some(hi)) = (
+        points().map(|p| p.1 as f64).reduce(f64::min),
+        points().map(|p| p.1 as f64).reduce(f64::max),
+    ) else {
+        return Err(ReportError::Input("no losses to draw".into()));
+    };
+    let last = points().map(|p| p.0).max().unwrap_or(1).max(1) as f64;
+    let caption = "Training loss (weighted minibatch loss, log scale) of every run";
+    render(name, caption, (900, 500), |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption("Training loss", text(18))
+            .margin(12)
+            .x_label_area_size(44)
+            .y_label_area_size(72)
+            .build_cartesian_2d(0.0..last, (lo * 0.9..hi * 1.1).log_scale())
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("step")
+            .y_desc("loss")
+            .label_style(text(13))
+            .axis_desc_style(text(14))
+            .draw()
+            .map_err(err)?;
+        let mut labelled = std::collections::HashSet::new();
+        for run in runs {
+            let color = series_color(run.method_index);
+            let line = chart
+                .draw_series(LineSeries::new(
+                    run.points
+                        .iter()
+                        .filter(|p| p.1.is_finite() && p.1 > 0.0)
+                        .map(|&(s, l)| (s as f64, l as f64)),
+                    color.mix(0.8).stroke_width(1),
+                ))
+                .map_err(err)?;
+            if labelled.insert(run.method_index) {
+                line.label(run.method.clone()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+            }
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(text(13))
+            .draw()
+            .map_err(err)
+    })
+}

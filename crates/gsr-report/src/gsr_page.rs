@@ -1,0 +1,325 @@
+//! The report of one GSR run: weight strips, the weight distribution, mean
+//! weight per group, the graph views for choosing alpha, the most suspicious
+//! augmented edges, and the run's numbers and parameters.
+
+use gsr_core::{Episodes, Features, GsrOutput, GsrParams};
+
+use crate::analysis::{GroupStat, graph_stats, group_stats};
+use crate::canvas::{Figure, ReportError};
+use crate::figures::{
+    Bar, Strip, StripGroup, count_histogram, group_means, overlaid_histograms, weight_cdf,
+    weight_strips,
+};
+use crate::html::Page;
+
+/// Suspicious edges listed on the page.
+const SUSPICIOUS_SHOWN: usize = 20;
+
+/// What the page is about.
+pub struct GsrPageInput<'a> {
+    /// Page title (e.g. the dataset's path).
+    pub title: String,
+    /// One paragraph on the data (format, episodes, feature keys).
+    pub description: String,
+    /// The parameters of the run.
+    pub params: &'a GsrParams,
+    /// The run.
+    pub output: &'a GsrOutput,
+    /// The features it was computed from.
+    pub features: Features<'a>,
+    /// Its episodes.
+    pub episodes: &'a Episodes,
+    /// A name per episode (e.g. `demo_7`).
+    pub episode_names: &'a [String],
+    /// A group per episode (operator or filter key), if the dataset has them.
+    pub groups: Option<&'a [String]>,
+}
+
+/// The page and its figures.
+#[derive(Debug, Clone)]
+pub struct Rendered {
+    /// The figures, also embedded in `html`.
+    pub figures: Vec<Figure>,
+    /// The self-contained page.
+    pub html: String,
+    /// Mean weights per group (empty without groups).
+    pub groups: Vec<GroupStat>,
+}
+
+fn fmt(x: f64) -> String {
+    format!("{x:.3}")
+}
+
+/// The strips of every episode, grouped and sorted by mean weight (highest first).
+fn strips(input: &GsrPageInput<'_>) -> Vec<StripGroup> {
+    let w = &input.output.frame_weights;
+    let eps = input.episodes;
+    let all = vec![String::from("all episodes"); eps.len()];
+    let groups = input.groups.unwrap_or(&all);
+    let mut out: Vec<StripGroup> = Vec::new();
+    for e in 0..eps.len() {
+        let strip = Strip {
+            label: input.episode_names[e].clone(),
+            weights: w[eps.frame_range(e)].to_vec(),
+        };
+        match out.iter_mut().find(|g| g.name == groups[e]) {
+            Some(g) => g.strips.push(strip),
+            None => out.push(StripGroup {
+                name: groups[e].clone(),
+                strips: vec![strip],
+            }),
+        }
+    }
+    let mean = |s: &Strip| s.weights.iter().sum::<f64>() / s.weights.len().max(1) as f64;
+    for g in &mut out {
+        g.strips.sort_by(|a, b| mean(b).total_cmp(&mean(a)));
+    }
+    out
+}
+
+/// Renders the report of one run.
+pub fn gsr_page(input: &GsrPageInput<'_>) -> Result<Rendered, ReportError> {
+    let out = input.output;
+    let eps = input.episodes;
+    if input.episode_names.len() != eps.len() || input.groups.is_some_and(|g| g.len() != eps.len())
+    {
+        return Err(ReportError::Input(
+            "one episode name (and group) per episode is needed".into(),
+        ));
+    }
+    let graph = graph_stats(out, input.features, eps, SUSPICIOUS_SHOWN);
+    let groups = input
+        .groups
+        .map(|g| group_stats(&out.frame_weights, eps, g))
+        .unwrap_or_default();
+
+    let mut figures = vec![
+        weight_strips("weight_strips.png", &strips(input))?,
+        weight_cdf(
+            "weight_cdf.png",
+            &[(
+                format!("beta1 {} beta2 {}", input.params.beta1, input.params.beta2),
+                out.frame_weights.clone(),
+            )],
+        )?,
+    ];
+    if !groups.is_empty() {
+        let bars: Vec<Bar> = groups
+            .iter()
+            .map(|g| Bar {
+                label: g.name.clone(),
+                value: g.mean,
+                error: g.std,
+            })
+            .collect();
+        figures.push(group_means("group_means.png", &bars)?);
+    }
+    let graph_figures = [
+        (!graph.edge_lengths.is_empty() || !graph.step_lengths.is_empty()).then(|| {
+            overlaid_histograms(
+                "edge_lengths.png",
+                "Lengths of augmented edges and of the demos' own steps",
+                "feature distance",
+                &[
+                    ("augmented edges".into(), graph.edge_lengths.clone()),
+                    ("temporal one-step".into(), graph.step_lengths.clone()),
+                ],
+            )
+        }),
+        Some(count_histogram(
+            "degrees.png",
+            "Augmented edges per vertex",
+            "degree",
+            &graph.degrees,
+        )),
+        (!graph.distances_to_goal.is_empty()).then(|| {
+            count_histogram(
+                "distance_to_goal.png",
+                "Graph distance to the goal d(v) (reachable vertices)",
+                "d(v) in vertex steps",
+                &graph.distances_to_goal,
+            )
+        }),
+    ];
+    for f in graph_figures.into_iter().flatten() {
+        figures.push(f?);
+    }
+    let by_name = |name: &str| figures.iter().find(|f| f.name == name);
+
+    let r = &out.report;
+    let mut page = Page::new(&format!("GSR report: {}", input.title));
+    page.paragraph(&input.description);
+    page.heading("Weights");
+    for name in ["weight_strips.png", "weight_cdf.png", "group_means.png"] {
+        if let Some(f) = by_name(name) {
+            page.figure(f);
+        }
+    }
+    if !groups.is_empty() {
+        let rows: Vec<Vec<String>> = groups
+            .iter()
+            .map(|g| {
+                vec![
+                    g.name.clone(),
+                    g.episodes.to_string(),
+                    g.frames.to_string(),
+                    fmt(g.mean),
+                    fmt(g.std),
+                    format!("{:.1}%", 100.0 * g.rejected),
+                ]
+            })
+            .collect();
+        page.table(
+            &[
+                "group",
+                "episodes",
+                "frames",
+                "mean weight",
+                "std",
+                "frames < 0.1",
+            ],
+            &rows,
+            false,
+        );
+    }
+    page.heading("Graph (choosing alpha)");
+    page.paragraph(&format!(
+        "{} vertices, {} augmented edges ({:.1}% join different episodes), {} of {} vertices reach the goal. An augmented edge joins u and v when dist(u, v) < alpha · min(|Tol(u)|, |Tol(v)|) (alpha = {}); edges much longer than the demos' own steps, or many with a ratio near alpha, suggest a smaller alpha.",
+        r.vertices,
+        r.augmented_edges,
+        100.0 * graph.cross_episode_share,
+        r.reachable_vertices,
+        r.vertices,
+        input.params.alpha
+    ));
+    for name in ["edge_lengths.png", "degrees.png", "distance_to_goal.png"] {
+        if let Some(f) = by_name(name) {
+            page.figure(f);
+        }
+    }
+    if !graph.suspicious.is_empty() {
+        page.paragraph(&format!(
+            "The {} augmented edges longest compared with their ends' own steps (dist / max |Tol_raw|, infinite for two stationary frames; such an edge exists only because the neighbourhood's tolerance is larger), with their ratio to the threshold (an edge exists while dist / min |Tol| < alpha) and how many steps each shortens the path to the goal:",
+            graph.suspicious.len()
+        ));
+        let name = |(e, f): (usize, usize)| format!("{} frame {f}", input.episode_names[e]);
+        let rows: Vec<Vec<String>> = graph
+            .suspicious
+            .iter()
+            .map(|s| {
+                vec![
+                    name(s.from),
+                    name(s.to),
+                    format!("{:.4}", s.distance),
+                    fmt(s.step_ratio),
+                    fmt(s.tolerance_ratio),
+                    s.shortcut.map_or("-".into(), |d| d.to_string()),
+                ]
+            })
+            .collect();
+        page.table(
+            &[
+                "from",
+                "to",
+                "distance",
+                "dist / max |Tol_raw|",
+                "dist / min |Tol|",
+                "shortcut (steps)",
+            ],
+            &rows,
+            true,
+        );
+    }
+    page.heading("Episodes");
+    let rows: Vec<Vec<String>> = (0..eps.len())
+        .map(|e| {
+            let w = &out.frame_weights[eps.frame_range(e)];
+            let n = w.len().max(1) as f64;
+            vec![
+                input.episode_names[e].clone(),
+                input.groups.map_or(String::new(), |g| g[e].clone()),
+                w.len().to_string(),
+                fmt(w.iter().sum::<f64>() / n),
+                fmt(w.iter().copied().fold(f64::INFINITY, f64::min)),
+                fmt(w.iter().copied().fold(f64::NEG_INFINITY, f64::max)),
+                format!(
+                    "{:.1}%",
+                    100.0 * w.iter().filter(|&&x| x < 0.1).count() as f64 / n
+                ),
+                if eps.success(e) { "yes" } else { "no" }.to_string(),
+            ]
+        })
+        .collect();
+    page.paragraph("Click a column header to sort.");
+    page.table(
+        &[
+            "episode",
+            "group",
+            "frames",
+            "mean weight",
+            "min",
+            "max",
+            "frames < 0.1",
+            "success",
+        ],
+        &rows,
+        true,
+    );
+    page.heading("Run");
+    let mut numbers = vec![
+        vec!["frames".into(), r.frames.to_string()],
+        vec![
+            "episodes (failed)".into(),
+            format!("{} ({})", r.episodes, r.failed_episodes),
+        ],
+        vec!["feature dimension".into(), r.feature_dim.to_string()],
+        vec!["vertices".into(), r.vertices.to_string()],
+        vec!["dataset edges".into(), r.dataset_edges.to_string()],
+        vec![
+            "augmented edges (cross-episode)".into(),
+            format!(
+                "{} ({})",
+                r.augmented_edges, r.augmented_edges_cross_episode
+            ),
+        ],
+        vec![
+            "reachable vertices".into(),
+            r.reachable_vertices.to_string(),
+        ],
+        vec![
+            "dropped retrieval units".into(),
+            r.dropped_units.to_string(),
+        ],
+        vec!["Tol min / median / max".into(), r.tolerance.text()],
+        vec![
+            "frame weight min / median / max".into(),
+            r.frame_weight.text(),
+        ],
+        vec![
+            "frames with weight < 0.1".into(),
+            format!("{:.1}%", 100.0 * r.rejected_fraction),
+        ],
+        vec!["threads".into(), r.threads.to_string()],
+    ];
+    numbers.extend(
+        r.seconds
+            .stages()
+            .iter()
+            .map(|(stage, s)| vec![format!("seconds: {stage}"), format!("{s:.3}")]),
+    );
+    page.table(&["quantity", "value"], &numbers, false);
+    let params = serde_json::to_value(input.params).unwrap_or_default();
+    let rows: Vec<Vec<String>> = params
+        .as_object()
+        .into_iter()
+        .flatten()
+        .map(|(k, v)| vec![k.clone(), v.to_string()])
+        .collect();
+    page.heading("Parameters");
+    page.table(&["parameter", "value"], &rows, false);
+    Ok(Rendered {
+        html: page.finish(),
+        figures,
+        groups,
+    })
+}
