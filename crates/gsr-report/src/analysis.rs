@@ -211,7 +211,7 @@ mod tests {
         assert!(
             s.suspicious
                 .windows(2)
-                .all(|w| w[0].tolerance_ratio >= w[1].tolerance_ratio)
+                .all(|w| w[0].step_ratio >= w[1].step_ratio)
         );
         assert!(
             s.suspicious
