@@ -595,5 +595,13 @@ fn train_eval_and_quick_demo_run_end_to_end() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(demo.join("results.json")).unwrap()).unwrap();
     assert_eq!(json["runs"].as_array().unwrap().len(), 6);
+    for figure in ["results.png", "loss.png"] {
+        let png = std::fs::read(demo.join(figure)).unwrap();
+        assert_eq!(&png[1..4], b"PNG", "{figure}");
+        assert!(
+            table.contains(&format!("]({figure})")),
+            "{figure} is linked"
+        );
+    }
     assert!(table.contains("| IQL |"), "{table}");
 }

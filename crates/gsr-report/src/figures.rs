@@ -247,6 +247,13 @@ fn bar_panel(
     bars: &[Bar],
     reference: Option<f64>,
 ) -> Result<(), String> {
+    // Data that are all >= 0 (weights, success rates) keep a floor of 0;
+    // negative values (a proficiency below the worse operator's) extend the axis.
+    let non_negative = bars.iter().all(|b| b.value >= 0.0);
+    let low = |b: &Bar| {
+        let l = b.value - b.error;
+        if non_negative { l.max(0.0) } else { l }
+    };
     let top = bars
         .iter()
         .map(|b| b.value + b.error)
@@ -254,13 +261,14 @@ fn bar_panel(
         .fold(0.0f64, f64::max)
         .max(1e-9)
         * 1.15;
+    let bottom = bars.iter().map(low).fold(0.0f64, f64::min) * 1.15;
     let n = bars.len();
     let mut chart = ChartBuilder::on(area)
         .caption(title, text(18))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(56)
-        .build_cartesian_2d((0..n - 1).into_segmented(), 0.0..top)
+        .build_cartesian_2d((0..n - 1).into_segmented(), bottom..top)
         .map_err(err)?;
     chart
         .configure_mesh()
@@ -487,6 +495,18 @@ pub fn count_histogram(
     })
 }
 
+/// A tick label with about three significant digits.
+fn short(v: f64) -> String {
+    if v == 0.0 || (1e-2..1e4).contains(&v.abs()) {
+        format!("{v:.3}")
+            .trim_end_matches('0')
+            .trim_end_matches('.')
+            .to_string()
+    } else {
+        format!("{v:.1e}")
+    }
+}
+
 /// One training run's loss curve.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LossCurve {
@@ -525,6 +545,8 @@ pub fn loss_curves(name: &str, runs: &[LossCurve]) -> Result<Figure, ReportError
             .configure_mesh()
             .x_desc("step")
             .y_desc("loss")
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .y_label_formatter(&|y| short(*y))
             .label_style(text(13))
             .axis_desc_style(text(14))
             .draw()

@@ -6,6 +6,7 @@ use anyhow::{Result, bail};
 use gsr_data::dataset::DatasetSource;
 use gsr_data::robomimic::{Robomimic, write_robomimic};
 use gsr_learn::Agent;
+use gsr_report::figures::{Bar, LossCurve, loss_curves, method_results};
 use gsr_sim::generate::{eval_seeds, filter_keys, generate};
 use gsr_sim::{EvalSummary, Policy, Skill, Task, TaskKind, evaluate, normalised_proficiency};
 use serde::Serialize;
@@ -133,8 +134,12 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let policy = train.policy();
     policy.validate().map_err(anyhow::Error::msg)?;
     let mut runs = Vec::new();
+    let mut curves = Vec::new();
     let ones = vec![1.0; data.demos.frames()];
-    for (method, weights) in [("BC", &ones), ("IQL", &iql), ("GSR", &gsr)] {
+    for (index, (method, weights)) in [("BC", &ones), ("IQL", &iql), ("GSR", &gsr)]
+        .into_iter()
+        .enumerate()
+    {
         for seed in 0..seeds {
             let dir = args
                 .out
@@ -163,6 +168,11 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                 np.map_or("-".into(), |v| format!("{v:.2}")),
                 log.seconds
             );
+            curves.push(LossCurve {
+                method: method.into(),
+                method_index: index,
+                points: log.loss.clone(),
+            });
             runs.push(Run {
                 method: method.into(),
                 seed,
@@ -178,8 +188,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let mut md = String::new();
     writeln!(
         md,
-        "# gsr demo: {} ({} rollouts per policy, {} seeds)\n",
+        "# gsr demo: {}, {} policy ({} rollouts per policy, {} seeds)\n",
         kind.name(),
+        policy.kind(),
         rollouts,
         seeds
     )?;
@@ -194,6 +205,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         "Reference TTS (dataset means): worse {tts_worse:.0}, better {tts_better:.0} steps.\n"
     )?;
     writeln!(md, "| method | SR | NP |\n|---|---|---|")?;
+    let (mut sr_bars, mut np_bars) = (Vec::new(), Vec::new());
     for method in ["BC", "IQL", "GSR"] {
         let mine: Vec<&Run> = runs.iter().filter(|r| r.method == method).collect();
         let sr: Vec<f64> = mine.iter().map(|r| r.success_rate).collect();
@@ -204,7 +216,22 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             .collect();
         let ((sm, ss), (nm, ns)) = (mean_std(&sr), mean_std(&np));
         writeln!(md, "| {method} | {sm:.2} ± {ss:.2} | {nm:.2} ± {ns:.2} |")?;
+        let bar = |value, error| Bar {
+            label: method.into(),
+            value,
+            error,
+        };
+        sr_bars.push(bar(sm, ss));
+        np_bars.push(bar(nm, ns));
     }
+    let figures = [
+        method_results("results.png", &sr_bars, &np_bars)?,
+        loss_curves("loss.png", &curves)?,
+    ];
+    writeln!(
+        md,
+        "\n![SR and NP per method](results.png)\n\n![training loss](loss.png)"
+    )?;
     for (title, rows) in [
         ("GSR", &by_operator),
         ("IQL (exp(beta A), clipped at 100)", &iql_by_operator),
@@ -218,6 +245,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         }
     }
     writeln!(md, "\nTotal time {:.0}s.", t0.elapsed().as_secs_f64())?;
+    for f in &figures {
+        std::fs::write(args.out.join(&f.name), &f.png)?;
+    }
     std::fs::write(args.out.join("results.md"), &md)?;
     std::fs::write(
         args.out.join("results.json"),
