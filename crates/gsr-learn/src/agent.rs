@@ -27,7 +27,7 @@ impl Agent {
     pub fn new(checkpoint: Checkpoint) -> Self {
         Self {
             checkpoint,
-            device: Device::flex(),
+            device: crate::device::compute_device(),
             history: VecDeque::new(),
             queue: VecDeque::new(),
             rng: ChaCha8Rng::seed_from_u64(0),

@@ -5,7 +5,6 @@
 
 use std::path::Path;
 
-use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::data::{DemoSet, Samples};
@@ -142,7 +141,7 @@ impl Checkpoint {
             .policy
             .validate()
             .map_err(|e| fail(dir, format!("config.json: {e}")))?;
-        let device = Device::flex();
+        let device = crate::device::compute_device();
         let mut model = config
             .policy
             .init(config.obs_dim, config.action_dim, &device);

@@ -162,7 +162,7 @@ pub fn iql_weights(t: &Transitions, cfg: &IqlConfig) -> Result<(Vec<f32>, (f32, 
     if t.is_empty() {
         return Err(LearnError::Data("no transitions for IQL".into()));
     }
-    let device = Device::flex().autodiff();
+    let device = crate::device::compute_device().autodiff();
     let (od, ad) = (t.obs_dim, t.action_dim);
     let (mut v, mut q) = {
         let _guard = crate::policies::init_lock();
@@ -218,7 +218,7 @@ pub fn iql_weights(t: &Transitions, cfg: &IqlConfig) -> Result<(Vec<f32>, (f32, 
         target = soft_update(target, &q, cfg.polyak);
     }
     let (q, v) = (q.valid(), v.valid());
-    let plain = Device::flex();
+    let plain = crate::device::compute_device();
     let mut weights = Vec::with_capacity(t.len());
     for start in (0..t.len()).step_by(4096) {
         let idx: Vec<usize> = (start..(start + 4096).min(t.len())).collect();

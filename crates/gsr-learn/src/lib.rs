@@ -15,12 +15,14 @@
 //!   [`ema`] the parameter averages it and IQL use.
 //! * [`checkpoint`]: weights (safetensors) + JSON config + normalisers.
 //! * [`iql`]: the IQL baseline's advantage weights.
+//! * [`device`]: the CPU backend, or a GPU one with `--features cuda|wgpu`.
 //! * [`agent`]: a trained policy as a [`gsr_sim::Policy`], keeping the
 //!   observation history and executing action chunks.
 
 pub mod agent;
 pub mod checkpoint;
 pub mod data;
+pub mod device;
 pub mod ema;
 pub mod error;
 pub mod iql;

@@ -153,7 +153,7 @@ pub fn train(
 ) -> Result<(PolicyNet, TrainLog), LearnError> {
     policy.validate().map_err(LearnError::Data)?;
     check_weights(weights, samples.len())?;
-    let device = Device::flex().autodiff();
+    let device = crate::device::compute_device().autodiff();
     Ok(
         match policy.init_seeded(obs_dim, action_dim, &device, config.seed) {
             PolicyNet::Mlp(m) => {
@@ -199,7 +199,7 @@ fn fit<M: Objective>(
     mut on_step: impl FnMut(usize, f32),
 ) -> Result<(M, TrainLog), LearnError> {
     let t0 = std::time::Instant::now();
-    let device = Device::flex().autodiff();
+    let device = crate::device::compute_device().autodiff();
     let mut optim = AdamWConfig::new()
         .with_weight_decay(config.weight_decay)
         .init();

@@ -16,6 +16,7 @@ use crate::args::{BenchCommand, Command};
 
 /// Runs a parsed command.
 pub fn run(command: Command) -> Result<()> {
+    gsr_learn::device::check_device_env()?;
     match command {
         Command::Weight(args) => weight::run(&args),
         Command::Gen(args) => generate::run(&args),
