@@ -309,6 +309,20 @@ pub struct DatasetArgs {
     pub filter_key: Option<String>,
 }
 
+impl DatasetArgs {
+    /// The reader's options.
+    pub fn options(&self) -> gsr_data::open::LoadOptions {
+        gsr_data::open::LoadOptions {
+            dataset: self.dataset.clone(),
+            format: self.format.map(Into::into),
+            obs_keys: self.obs_keys.clone(),
+            feature_norm: self.feature_norm.map(Into::into),
+            keep_quat_sign: self.keep_quat_sign,
+            filter_key: self.filter_key.clone(),
+        }
+    }
+}
+
 /// Flags of `gsr weight`.
 #[derive(Debug, Args)]
 pub struct WeightArgs {

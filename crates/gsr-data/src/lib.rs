@@ -11,6 +11,9 @@
 //! * [`features`] turns selected keys into the feature matrix GSR needs
 //!   (quaternion signs made consistent, columns normalised). `.npz` files
 //!   ([`npz`]) carry a ready feature matrix used exactly as given.
+//! * [`open`] opens any of them by path and options and returns the GSR
+//!   input (features, episodes, frame identities): one entry point for the
+//!   command line and the Python module.
 //! * [`weights`] writes the sidecar (`.npy` or parquet) and [`copy`] writes a
 //!   copy of a robomimic file or LeRobot dataset carrying the weights.
 //!
@@ -25,6 +28,7 @@ pub mod error;
 pub mod features;
 pub mod lerobot;
 pub mod npz;
+pub mod open;
 pub mod robomimic;
 pub mod weights;
 pub mod zarr;

@@ -34,17 +34,36 @@ impl Agent {
         }
     }
 
-    /// The checkpoint's observation keys, concatenated in its order.
-    fn features(&self, obs: &Observation) -> Vec<f32> {
-        let mut x: Vec<f32> = self
-            .checkpoint
-            .config
-            .obs_keys
-            .iter()
-            .flat_map(|k| obs.get(k).iter().copied())
-            .collect();
+    /// The checkpoint.
+    pub fn checkpoint(&self) -> &Checkpoint {
+        &self.checkpoint
+    }
+
+    /// The next action for one observation given as the checkpoint's keys
+    /// concatenated in its order (`obs_dim` raw values): keeps the history
+    /// (the first observation after a reset fills it), and predicts a new
+    /// chunk whenever the executed part of the last one is used up.
+    pub fn act_flat(&mut self, mut x: Vec<f32>) -> Vec<f32> {
         self.checkpoint.config.obs_norm.apply(&mut x);
-        x
+        let horizon = self.checkpoint.config.policy.horizons.obs;
+        if self.history.is_empty() {
+            self.history.extend(std::iter::repeat_n(x, horizon));
+        } else {
+            self.history.pop_front();
+            self.history.push_back(x);
+        }
+        if self.queue.is_empty() {
+            let chunk = self.predict();
+            let n = self
+                .checkpoint
+                .config
+                .policy
+                .horizons
+                .action
+                .clamp(1, chunk.len());
+            self.queue.extend(chunk.into_iter().take(n));
+        }
+        self.queue.pop_front().expect("queue refilled")
     }
 
     /// Predicts the next action chunk (de-normalised) from the history.
@@ -80,25 +99,13 @@ impl Policy for Agent {
     }
 
     fn act(&mut self, obs: &Observation) -> Vec<f32> {
-        let horizon = self.checkpoint.config.policy.horizons.obs;
-        let x = self.features(obs);
-        if self.history.is_empty() {
-            self.history.extend(std::iter::repeat_n(x, horizon));
-        } else {
-            self.history.pop_front();
-            self.history.push_back(x);
-        }
-        if self.queue.is_empty() {
-            let chunk = self.predict();
-            let n = self
-                .checkpoint
-                .config
-                .policy
-                .horizons
-                .action
-                .clamp(1, chunk.len());
-            self.queue.extend(chunk.into_iter().take(n));
-        }
-        self.queue.pop_front().expect("queue refilled")
+        let x = self
+            .checkpoint
+            .config
+            .obs_keys
+            .iter()
+            .flat_map(|k| obs.get(k).iter().copied())
+            .collect();
+        self.act_flat(x)
     }
 }

@@ -4,7 +4,6 @@ mod bench;
 mod demo;
 mod eval;
 mod generate;
-mod load;
 mod report;
 mod sweep;
 mod train;
@@ -29,6 +28,11 @@ pub fn run(command: Command) -> Result<()> {
         Command::Bench(BenchCommand::Sim(args)) => bench::sim(&args),
         Command::Bench(BenchCommand::Train(args)) => bench::train(&args),
     }
+}
+
+/// Opens the dataset the flags name (see [`gsr_data::open::load`]).
+pub(crate) fn load(args: &crate::args::DatasetArgs) -> Result<gsr_data::open::Loaded> {
+    Ok(gsr_data::open::load(&args.options())?)
 }
 
 /// A rayon pool of `threads` workers (all cores when `None`).

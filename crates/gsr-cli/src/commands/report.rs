@@ -6,7 +6,9 @@ use anyhow::{Context, Result, bail};
 use gsr_core::{GsrOutput, GsrParams, compute_weights};
 use gsr_report::{Figure, GsrPageInput, gsr_page};
 
-use super::load::{Loaded, Opened, load};
+use gsr_data::open::{Loaded, Opened};
+
+use super::load;
 use super::thread_pool;
 use crate::args::ReportArgs;
 use crate::progress::CliProgress;

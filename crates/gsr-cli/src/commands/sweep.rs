@@ -10,7 +10,7 @@ use gsr_report::figures::weight_cdf;
 use gsr_report::html::Page;
 use serde::Serialize;
 
-use super::load::load;
+use super::load;
 use super::report::{episode_groups, write_page_dir};
 use super::thread_pool;
 use crate::args::SweepArgs;

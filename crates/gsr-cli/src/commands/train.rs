@@ -10,7 +10,9 @@ use gsr_learn::normalize::MinMax;
 use gsr_learn::{Checkpoint, DemoSet, PolicyConfig, Provenance, TrainConfig, TrainLog};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::load::{Opened, load};
+use gsr_data::open::Opened;
+
+use super::load;
 use crate::args::{DatasetArgs, TrainArgs, WeightsArg};
 use crate::progress::CliProgress;
 

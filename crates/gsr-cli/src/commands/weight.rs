@@ -5,7 +5,9 @@ use gsr_core::compute_weights;
 use gsr_data::copy::{lerobot_copy, robomimic_copy};
 use gsr_data::weights::{self, WeightsFormat};
 
-use super::load::{Opened, load};
+use gsr_data::open::Opened;
+
+use super::load;
 use super::report::write_report_dir;
 use super::{thread_pool, write_report};
 use crate::args::WeightArgs;

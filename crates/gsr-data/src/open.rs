@@ -1,15 +1,54 @@
-//! Opening a dataset as the flags describe and turning it into GSR input.
+//! Opening a dataset of any format and turning it into GSR input: the one
+//! entry point the command line and the Python module share.
 
-use anyhow::{Context, Result, bail};
+use std::path::{Path, PathBuf};
+
 use gsr_core::Episodes;
-use gsr_data::dataset::FrameIds;
-use gsr_data::lerobot::Lerobot;
-use gsr_data::npz::read_npz;
-use gsr_data::robomimic::Robomimic;
-use gsr_data::zarr::ZarrReplay;
-use gsr_data::{DatasetSource, FeatureArray, FeatureOptions, Format, build_features};
 
-use crate::args::DatasetArgs;
+use crate::dataset::FrameIds;
+use crate::error::DataError;
+use crate::features::FeatureNorm;
+use crate::lerobot::Lerobot;
+use crate::npz::read_npz;
+use crate::robomimic::Robomimic;
+use crate::zarr::ZarrReplay;
+use crate::{DatasetSource, FeatureArray, FeatureOptions, Format, build_features};
+
+/// What to read and how to make features of it.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LoadOptions {
+    /// The dataset: robomimic `.hdf5`, LeRobot directory, `.zarr` directory or `.npz`.
+    pub dataset: PathBuf,
+    /// Its format (default: detected from the path).
+    pub format: Option<Format>,
+    /// Observation keys to concatenate (default: every non-image key). Not for `.npz`.
+    pub obs_keys: Option<Vec<String>>,
+    /// Column normalisation (default z-score). Not for `.npz`.
+    pub feature_norm: Option<FeatureNorm>,
+    /// Keep quaternion signs as stored.
+    pub keep_quat_sign: bool,
+    /// Only the demos of robomimic's `mask/<key>`.
+    pub filter_key: Option<String>,
+}
+
+fn selection(path: &Path, problem: impl Into<String>) -> DataError {
+    DataError::Selection {
+        path: path.to_path_buf(),
+        problem: problem.into(),
+    }
+}
+
+fn episodes(
+    path: &Path,
+    ends: &[i64],
+    frames: usize,
+    success: Option<&[bool]>,
+) -> Result<Episodes, DataError> {
+    Episodes::new(ends, frames, success).map_err(|e| DataError::Malformed {
+        path: path.to_path_buf(),
+        problem: e.to_string(),
+    })
+}
 
 /// An opened dataset of any format.
 pub enum Opened {
@@ -52,28 +91,27 @@ pub struct Loaded {
 }
 
 /// Reads the dataset named by `args` and builds its features.
-pub fn load(args: &DatasetArgs) -> Result<Loaded> {
+pub fn load(args: &LoadOptions) -> Result<Loaded, DataError> {
     let path = &args.dataset;
     let format = match args.format {
-        Some(f) => f.into(),
+        Some(f) => f,
         None => Format::detect(path)?,
     };
-    let at = || path.display().to_string();
     if format == Format::Npz {
         if args.obs_keys.is_some() || args.feature_norm.is_some() || args.filter_key.is_some() {
-            bail!(
-                "{}: --obs-keys, --feature-norm and --filter-key do not apply to .npz input \
+            return Err(selection(
+                path,
+                "obs keys, feature normalisation and filter keys do not apply to .npz input \
                  (its `features` are used exactly as given)",
-                at()
-            );
+            ));
         }
         let data = read_npz(path)?;
-        let episodes = Episodes::new(
+        let episodes = episodes(
+            path,
             &data.episode_ends,
             data.features.frames(),
             data.success.as_deref(),
-        )
-        .with_context(at)?;
+        )?;
         return Ok(Loaded {
             opened: Opened::Npz,
             frame_ids: FrameIds::consecutive(&data.episode_ends),
@@ -94,25 +132,25 @@ pub fn load(args: &DatasetArgs) -> Result<Loaded> {
     };
     let episode_ids = match (&opened, &args.filter_key) {
         (Opened::Robomimic(r), Some(key)) => r.filter(key)?,
-        (_, Some(_)) => bail!("{}: --filter-key applies to robomimic files only", at()),
+        (_, Some(_)) => return Err(selection(path, "filter keys apply to robomimic files only")),
         (o, None) => (0..o.source().expect("not npz").episodes().len()).collect(),
     };
     if episode_ids.is_empty() {
-        bail!("{}: the selection has no episodes", at());
+        return Err(selection(path, "the selection has no episodes"));
     }
     let source = opened.source().expect("not npz");
     let options = FeatureOptions {
         obs_keys: args.obs_keys.clone(),
-        norm: args.feature_norm.map(Into::into).unwrap_or_default(),
+        norm: args.feature_norm.unwrap_or_default(),
         keep_quat_sign: args.keep_quat_sign,
     };
     let built = build_features(source, &episode_ids, &options)?;
-    let episodes = Episodes::new(
+    let episodes = episodes(
+        path,
         &built.episode_ends,
         built.features.nrows(),
         built.success.as_deref(),
-    )
-    .with_context(at)?;
+    )?;
     let keys: Vec<String> = built
         .keys
         .iter()

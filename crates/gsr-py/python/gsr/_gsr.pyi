@@ -1,0 +1,88 @@
+"""Type stubs of the compiled module (see ``gsr/__init__.py``)."""
+
+import os
+from typing import Any, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+PathLike = Union[str, os.PathLike[str]]
+
+def compute_weights(
+    features: Union[npt.NDArray[np.float32], npt.NDArray[np.float64]],
+    episode_ends: Union[npt.NDArray[np.int64], Sequence[int]],
+    success: Optional[Sequence[bool]] = None,
+    *,
+    stride: int = 5,
+    tol_neighbors: int = 10,
+    neighbors: int = 16,
+    alpha: float = 1.0,
+    beta1: float = 2.0,
+    beta2: float = 1.0,
+    max_aug_degree: Optional[int] = None,
+    normalize: str = "none",
+    threads: Optional[int] = None,
+) -> Tuple[npt.NDArray[np.float32], dict[str, Any]]:
+    """GSR weights of every frame and the run report.
+
+    ``features`` is ``frames x D`` (float32 or float64, C or Fortran order,
+    not copied); ``episode_ends`` are cumulative exclusive ends (as
+    diffusion_policy's ``meta/episode_ends``); ``success`` flags each episode.
+    ``normalize="mean1"`` rescales the weights to mean 1. The GIL is released
+    while the weights are computed; ``threads`` limits the worker threads.
+    Raises ``ValueError`` with the command line's message on bad input.
+    """
+
+def load_dataset(
+    path: PathLike,
+    obs_keys: Optional[Sequence[str]] = None,
+    filter_key: Optional[str] = None,
+    *,
+    feature_norm: Optional[str] = None,
+    format: Optional[str] = None,
+    keep_quat_sign: bool = False,
+) -> dict[str, Any]:
+    """Reads a dataset as ``gsr weight`` does.
+
+    Returns ``features``, ``episode_ends``, ``success``, the frame identities
+    ``index``, ``episode_index``, ``frame_index``, ``episode_names`` and a
+    ``description`` of the features.
+    """
+
+def write_weights(
+    path: PathLike,
+    weights: Union[npt.NDArray[np.float32], Sequence[float]],
+    dataset: Optional[Mapping[str, Any]] = None,
+    *,
+    episode_ends: Optional[Union[npt.NDArray[np.int64], Sequence[int]]] = None,
+    report: Optional[Mapping[str, Any]] = None,
+    params: Optional[Mapping[str, Any]] = None,
+) -> None:
+    """Writes ``.npy`` (float32) or the ``.parquet`` sidecar atomically.
+
+    The sidecar needs frame identities: ``dataset`` (from :func:`load_dataset`)
+    or ``episode_ends``.
+    """
+
+class Policy:
+    """A ``gsr train`` checkpoint acting as ``gsr eval`` runs it."""
+
+    @staticmethod
+    def load(path: PathLike) -> "Policy":
+        """Loads a checkpoint directory."""
+    def reset(self, seed: int = 0) -> None:
+        """Starts an episode (clears history and queued actions, reseeds noise)."""
+    def act(
+        self, obs: Union[Mapping[str, npt.ArrayLike], npt.ArrayLike]
+    ) -> npt.NDArray[np.float32]:
+        """The next action for a dict of the policy's ``obs_keys`` or a flat array."""
+    @property
+    def obs_keys(self) -> list[str]: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def action_dim(self) -> int: ...
+    @property
+    def config(self) -> dict[str, Any]: ...

@@ -1,0 +1,403 @@
+//! The `gsr` Python module: GSR weights from a numpy array in one call,
+//! datasets read as the command line reads them, weights written as
+//! sidecars, and `gsr train` checkpoints acting inside any Python simulator.
+//!
+//! Every function raises `ValueError` with the message the command line
+//! prints for the same problem; the weighting releases the GIL.
+
+use std::path::PathBuf;
+
+use gsr_core::{Episodes, Features, GsrParams, NoProgress, Normalize, compute_weights};
+use gsr_data::dataset::FrameIds;
+use gsr_data::open::{LoadOptions, load};
+use gsr_data::{FeatureArray, FeatureNorm, Format};
+use gsr_learn::{Agent, Checkpoint};
+use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+/// Turns any displayable error into a Python `ValueError`.
+fn value_error(e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+/// Parses JSON text into Python objects (report dictionaries).
+fn json_to_py<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyAny>> {
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+/// The features as a zero-copy view: float32 or float64, any memory order.
+enum FeatureInput<'py> {
+    F32(PyReadonlyArray2<'py, f32>),
+    F64(PyReadonlyArray2<'py, f64>),
+}
+
+impl<'py> FeatureInput<'py> {
+    fn extract(obj: &Bound<'py, PyAny>) -> PyResult<Self> {
+        if let Ok(a) = obj.extract::<PyReadonlyArray2<'py, f32>>() {
+            return Ok(Self::F32(a));
+        }
+        if let Ok(a) = obj.extract::<PyReadonlyArray2<'py, f64>>() {
+            return Ok(Self::F64(a));
+        }
+        Err(PyTypeError::new_err(
+            "features must be a 2-D numpy array of float32 or float64 (frames x D)",
+        ))
+    }
+
+    fn view(&self) -> Features<'_> {
+        match self {
+            Self::F32(a) => Features::F32(a.as_array()),
+            Self::F64(a) => Features::F64(a.as_array()),
+        }
+    }
+}
+
+/// Episode ends from a 1-D integer array or any sequence of ints.
+fn episode_ends(obj: &Bound<'_, PyAny>) -> PyResult<Vec<i64>> {
+    if let Ok(a) = obj.extract::<PyReadonlyArray1<'_, i64>>() {
+        return Ok(a.as_array().to_vec());
+    }
+    obj.extract::<Vec<i64>>()
+        .map_err(|_| PyTypeError::new_err("episode_ends must be a 1-D array or list of integers"))
+}
+
+fn normalize_mode(name: &str) -> PyResult<Normalize> {
+    match name {
+        "none" => Ok(Normalize::None),
+        "mean1" => Ok(Normalize::Mean1),
+        other => Err(value_error(format!(
+            "normalize '{other}' is not 'none' or 'mean1'"
+        ))),
+    }
+}
+
+/// Runs `work` on `threads` worker threads (all cores when `None`).
+fn on_threads<T: Send>(threads: Option<usize>, work: impl FnOnce() -> T + Send) -> PyResult<T> {
+    match threads {
+        None => Ok(work()),
+        Some(0) => Err(value_error("threads must be at least 1")),
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .map(|pool| pool.install(work))
+            .map_err(value_error),
+    }
+}
+
+/// GSR weights of every frame (GSR_SPEC.md; paper Algorithm 1).
+///
+/// Returns `(weights, report)`: float32 weights in frame order and the run
+/// report as a dict. `features` is `frames x D` (float32 or float64, C or
+/// Fortran order, used without copying); `episode_ends` are cumulative
+/// exclusive ends; `success` flags each episode (default: all succeeded).
+#[pyfunction(name = "compute_weights")]
+#[pyo3(signature = (
+    features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
+    alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, normalize="none", threads=None
+))]
+#[allow(clippy::too_many_arguments)]
+fn compute_weights_py<'py>(
+    py: Python<'py>,
+    features: &Bound<'py, PyAny>,
+    episode_ends: &Bound<'py, PyAny>,
+    success: Option<Vec<bool>>,
+    stride: usize,
+    tol_neighbors: usize,
+    neighbors: usize,
+    alpha: f64,
+    beta1: f64,
+    beta2: f64,
+    max_aug_degree: Option<usize>,
+    normalize: &str,
+    threads: Option<usize>,
+) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyAny>)> {
+    let input = FeatureInput::extract(features)?;
+    let ends = self::episode_ends(episode_ends)?;
+    let mode = normalize_mode(normalize)?;
+    let params = GsrParams {
+        stride,
+        tol_neighbors,
+        neighbors,
+        alpha,
+        beta1,
+        beta2,
+        max_aug_degree,
+    };
+    let view = input.view();
+    let episodes = Episodes::new(&ends, view.frames(), success.as_deref()).map_err(value_error)?;
+    let out = py
+        .detach(|| {
+            on_threads(threads, || {
+                compute_weights(view, &episodes, &params, &NoProgress)
+            })
+        })?
+        .map(|mut out| {
+            out.normalize(mode);
+            out
+        })
+        .map_err(value_error)?;
+    let report = serde_json::to_string(&out.report).map_err(value_error)?;
+    Ok((
+        out.frame_weights_f32().into_pyarray(py),
+        json_to_py(py, &report)?,
+    ))
+}
+
+/// Reads a dataset as `gsr weight` does and returns a dict: `features`
+/// (frames x D), `episode_ends`, `success`, the frame identities `index`,
+/// `episode_index`, `frame_index` (for `write_weights`), `episode_names`
+/// and `description`.
+#[pyfunction]
+#[pyo3(signature = (path, obs_keys=None, filter_key=None, *, feature_norm=None, format=None, keep_quat_sign=false))]
+fn load_dataset<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    obs_keys: Option<Vec<String>>,
+    filter_key: Option<String>,
+    feature_norm: Option<&str>,
+    format: Option<&str>,
+    keep_quat_sign: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let feature_norm = feature_norm
+        .map(|n| match n {
+            "zscore" => Ok(FeatureNorm::Zscore),
+            "minmax" => Ok(FeatureNorm::Minmax),
+            "none" => Ok(FeatureNorm::None),
+            other => Err(value_error(format!(
+                "feature_norm '{other}' is not zscore, minmax or none"
+            ))),
+        })
+        .transpose()?;
+    let format = format
+        .map(|f| match f {
+            "robomimic" => Ok(Format::Robomimic),
+            "lerobot" => Ok(Format::Lerobot),
+            "zarr" => Ok(Format::Zarr),
+            "npz" => Ok(Format::Npz),
+            other => Err(value_error(format!(
+                "format '{other}' is not robomimic, lerobot, zarr or npz"
+            ))),
+        })
+        .transpose()?;
+    let options = LoadOptions {
+        dataset: path,
+        format,
+        obs_keys,
+        feature_norm,
+        keep_quat_sign,
+        filter_key,
+    };
+    let data = py.detach(|| load(&options)).map_err(value_error)?;
+    let eps = &data.episodes;
+    let out = PyDict::new(py);
+    match data.features {
+        FeatureArray::F32(a) => out.set_item("features", a.into_pyarray(py))?,
+        FeatureArray::F64(a) => out.set_item("features", a.into_pyarray(py))?,
+    }
+    let ends: Vec<i64> = (0..eps.len())
+        .map(|e| eps.frame_range(e).end as i64)
+        .collect();
+    out.set_item("episode_ends", ends.into_pyarray(py))?;
+    let success: Vec<bool> = (0..eps.len()).map(|e| eps.success(e)).collect();
+    out.set_item("success", success.into_pyarray(py))?;
+    let ids = data.frame_ids;
+    out.set_item("index", ids.index.into_pyarray(py))?;
+    out.set_item("episode_index", ids.episode_index.into_pyarray(py))?;
+    out.set_item("frame_index", ids.frame_index.into_pyarray(py))?;
+    let names: Vec<String> = match data.opened.source() {
+        Some(s) => data
+            .episode_ids
+            .iter()
+            .map(|&e| s.episodes()[e].name.clone())
+            .collect(),
+        None => (0..eps.len()).map(|e| format!("episode {e}")).collect(),
+    };
+    out.set_item("episode_names", PyList::new(py, names)?)?;
+    out.set_item("description", data.description)?;
+    Ok(out)
+}
+
+/// A 1-D int64 entry of a `load_dataset` dict.
+fn id_column(dataset: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<i64>> {
+    let item = dataset
+        .get_item(key)?
+        .ok_or_else(|| value_error(format!("dataset has no '{key}' (pass load_dataset's dict)")))?;
+    episode_ends(&item)
+}
+
+/// Writes weights atomically: `.npy` (float32, frame order) or the
+/// `.parquet` sidecar (`index, episode_index, frame_index, weight`). The
+/// parquet form needs the frames' identities: `dataset` (the dict from
+/// `load_dataset`) or `episode_ends` (consecutive frames). `report` and
+/// `params` (dicts) are stored in the parquet metadata as `gsr weight` does.
+#[pyfunction]
+#[pyo3(signature = (path, weights, dataset=None, *, episode_ends=None, report=None, params=None))]
+fn write_weights(
+    py: Python<'_>,
+    path: PathBuf,
+    weights: Vec<f32>,
+    dataset: Option<&Bound<'_, PyDict>>,
+    episode_ends: Option<&Bound<'_, PyAny>>,
+    report: Option<&Bound<'_, PyAny>>,
+    params: Option<&Bound<'_, PyAny>>,
+) -> PyResult<()> {
+    use gsr_data::weights::{self, WeightsFormat};
+    let format = WeightsFormat::from_path(&path).map_err(value_error)?;
+    if format == WeightsFormat::Npy {
+        return py
+            .detach(|| weights::write_npy(&path, &weights))
+            .map_err(value_error);
+    }
+    let ids = match (dataset, episode_ends) {
+        (Some(d), _) => FrameIds {
+            index: id_column(d, "index")?,
+            episode_index: id_column(d, "episode_index")?,
+            frame_index: id_column(d, "frame_index")?,
+        },
+        (None, Some(ends)) => FrameIds::consecutive(&self::episode_ends(ends)?),
+        (None, None) => {
+            return Err(value_error(
+                "a .parquet sidecar needs the frames' identities: pass dataset= (from load_dataset) or episode_ends=",
+            ));
+        }
+    };
+    if ids.index.len() != weights.len() {
+        return Err(value_error(format!(
+            "{} weights for {} frames",
+            weights.len(),
+            ids.index.len()
+        )));
+    }
+    let json = py.import("json")?;
+    let mut metadata = Vec::new();
+    for (key, value) in [(weights::PARAMS_KEY, params), (weights::REPORT_KEY, report)] {
+        if let Some(v) = value {
+            let text: String = json.call_method1("dumps", (v,))?.extract()?;
+            metadata.push((key.to_string(), text));
+        }
+    }
+    py.detach(|| weights::write_parquet(&path, &weights, &ids, metadata))
+        .map_err(value_error)
+}
+
+/// A policy trained by `gsr train`, acting as `gsr eval` runs it: it keeps
+/// the observation history and executes action chunks.
+#[pyclass(module = "gsr._gsr")]
+struct Policy {
+    agent: Agent,
+}
+
+#[pymethods]
+impl Policy {
+    /// Loads a checkpoint directory written by `gsr train`.
+    #[staticmethod]
+    fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
+        let checkpoint = py.detach(|| Checkpoint::load(&path)).map_err(value_error)?;
+        Ok(Self {
+            agent: Agent::new(checkpoint),
+        })
+    }
+
+    /// Starts an episode: clears the history and the queued actions and
+    /// reseeds the sampling noise (Diffusion Policy).
+    #[pyo3(signature = (seed=0))]
+    fn reset(&mut self, seed: u64) {
+        gsr_sim::Policy::reset(&mut self.agent, seed);
+    }
+
+    /// The next action (float32, `action_dim`) for one observation: a dict
+    /// with every key of `obs_keys` (arrays, flattened and concatenated in
+    /// that order), or one flat array of `obs_dim` values.
+    fn act<'py>(
+        &mut self,
+        py: Python<'py>,
+        obs: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let config = &self.agent.checkpoint().config;
+        let flat = |v: &Bound<'py, PyAny>, what: &str| -> PyResult<Vec<f32>> {
+            let np = py.import("numpy")?;
+            let arr = np.call_method1("asarray", (v, "float32"))?;
+            let arr = arr.call_method0("ravel")?;
+            arr.extract::<PyReadonlyArray1<'py, f32>>()
+                .map(|a| a.as_array().to_vec())
+                .map_err(|_| value_error(format!("{what} is not numeric")))
+        };
+        let x = if let Ok(dict) = obs.cast::<PyDict>() {
+            let mut x = Vec::with_capacity(config.obs_dim);
+            for key in &config.obs_keys {
+                let v = dict.get_item(key)?.ok_or_else(|| {
+                    value_error(format!(
+                        "observation has no key '{key}' (the policy needs {})",
+                        config.obs_keys.join(", ")
+                    ))
+                })?;
+                x.extend(flat(&v, &format!("observation '{key}'"))?);
+            }
+            x
+        } else {
+            flat(obs, "observation")?
+        };
+        if x.len() != config.obs_dim {
+            return Err(value_error(format!(
+                "observation has {} values, the policy takes {} ({})",
+                x.len(),
+                config.obs_dim,
+                config.obs_keys.join(", ")
+            )));
+        }
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(value_error(format!("observation value {i} is not finite")));
+        }
+        let agent = &mut self.agent;
+        Ok(py.detach(|| agent.act_flat(x)).into_pyarray(py))
+    }
+
+    /// Observation keys, in the order they are concatenated.
+    #[getter]
+    fn obs_keys(&self) -> Vec<String> {
+        self.agent.checkpoint().config.obs_keys.clone()
+    }
+
+    /// Width of the concatenated observation.
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.agent.checkpoint().config.obs_dim
+    }
+
+    /// Action width.
+    #[getter]
+    fn action_dim(&self) -> usize {
+        self.agent.checkpoint().config.action_dim
+    }
+
+    /// The checkpoint's `config.json` as a dict.
+    #[getter]
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let text = serde_json::to_string(&self.agent.checkpoint().config).map_err(value_error)?;
+        json_to_py(py, &text)
+    }
+
+    fn __repr__(&self) -> String {
+        let c = &self.agent.checkpoint().config;
+        format!(
+            "Policy({}, obs {} -> action {}, weights {})",
+            c.policy.kind(),
+            c.obs_dim,
+            c.action_dim,
+            c.weights
+        )
+    }
+}
+
+/// The compiled part of the `gsr` package.
+#[pymodule]
+fn _gsr(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(compute_weights_py, m)?)?;
+    m.add_function(wrap_pyfunction!(load_dataset, m)?)?;
+    m.add_function(wrap_pyfunction!(write_weights, m)?)?;
+    m.add_class::<Policy>()?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

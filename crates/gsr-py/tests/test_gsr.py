@@ -1,0 +1,206 @@
+"""Tests of the gsr Python module against the gsr command line.
+
+Run by scripts/test after `maturin develop`; GSR_BIN names the gsr binary
+(default: the shared build directory's release binary).
+"""
+
+import json
+import os
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+import gsr
+
+GSR_BIN = os.environ.get("GSR_BIN", "/var/tmp/gsr-target/release/gsr")
+
+
+def cli(*args, check=True):
+    res = subprocess.run([GSR_BIN, *map(str, args)], capture_output=True, text=True)
+    if check:
+        assert res.returncode == 0, res.stderr
+    return res
+
+
+def walks(frames=1200, episodes=6, dim=5, seed=0):
+    """Random walks of different speeds towards a common goal region."""
+    rng = np.random.default_rng(seed)
+    ends = np.linspace(0, frames, episodes + 1).astype(np.int64)[1:]
+    x = np.empty((frames, dim))
+    start = 0
+    for e, end in enumerate(ends):
+        n = end - start
+        speed = 0.5 + e % 3
+        t = np.linspace(0, 1, n)[:, None] ** (1 / speed)
+        x[start:end] = t + 0.05 * rng.normal(size=(n, dim)).cumsum(0) / np.sqrt(n)
+        start = end
+    return x, ends
+
+
+@pytest.fixture(scope="module")
+def npz(tmp_path_factory):
+    x, ends = walks()
+    path = tmp_path_factory.mktemp("npz") / "walks.npz"
+    np.savez(path, features=x, episode_ends=ends)
+    return path, x, ends
+
+
+@pytest.fixture(scope="module")
+def maze(tmp_path_factory):
+    d = tmp_path_factory.mktemp("maze")
+    path = d / "maze.hdf5"
+    cli("gen", "--task", "maze", "--operators", "better=5,worse=5", "--out", path)
+    return path
+
+
+def test_weights_equal_the_command_line(npz, tmp_path):
+    path, x, ends = npz
+    out = tmp_path / "w.npy"
+    cli("weight", path, "--out", out, "--beta1", "1.5")
+    w, report = gsr.compute_weights(x, ends, beta1=1.5)
+    assert w.dtype == np.float32 and w.shape == (len(x),)
+    np.testing.assert_array_equal(w, np.load(out))
+    assert report["frames"] == len(x) and report["episodes"] == len(ends)
+    assert report["vertices"] > 0 and "seconds" in report
+
+
+def test_layouts_and_precisions(npz):
+    _, x, ends = npz
+    w64, _ = gsr.compute_weights(x, ends)
+    np.testing.assert_array_equal(w64, gsr.compute_weights(np.asfortranarray(x), ends)[0])
+    x32 = x.astype(np.float32)
+    w32, _ = gsr.compute_weights(x32, list(ends))
+    np.testing.assert_array_equal(w32, gsr.compute_weights(np.asfortranarray(x32), ends)[0])
+    # A strided view (every column of a wider array) is read in place.
+    wide = np.zeros((len(x), 2 * x.shape[1]))
+    wide[:, ::2] = x
+    np.testing.assert_array_equal(w64, gsr.compute_weights(wide[:, ::2], ends)[0])
+    np.testing.assert_allclose(w32, w64, atol=1e-4)
+
+
+def test_options(npz, tmp_path):
+    _, x, ends = npz
+    w, _ = gsr.compute_weights(x, ends, normalize="mean1")
+    assert abs(w.mean() - 1) < 1e-5
+    a, _ = gsr.compute_weights(x, ends, threads=1)
+    b, _ = gsr.compute_weights(x, ends, threads=2)
+    np.testing.assert_array_equal(a, b)
+    bc, _ = gsr.compute_weights(x, ends, beta1=1e9)
+    np.testing.assert_allclose(bc, 1.0, atol=1e-6)
+    success = [True] * 5 + [False]
+    failed, report = gsr.compute_weights(x, ends, success=success)
+    assert report["failed_episodes"] == 1
+    path = tmp_path / "failed.npz"
+    np.savez(path, features=x, episode_ends=ends, success=np.array(success))
+    cli("weight", path, "--out", tmp_path / "f.npy")
+    np.testing.assert_array_equal(failed, np.load(tmp_path / "f.npy"))
+    assert not np.array_equal(failed, gsr.compute_weights(x, ends)[0])
+
+
+def test_errors_are_value_errors_with_the_cli_message(npz, tmp_path):
+    _, x, ends = npz
+    bad = x.copy()
+    bad[17, 2] = np.nan
+    path = tmp_path / "bad.npz"
+    np.savez(path, features=bad, episode_ends=ends)
+    res = cli("weight", path, "--out", tmp_path / "w.npy", check=False)
+    assert res.returncode == 1
+    with pytest.raises(ValueError) as e:
+        gsr.compute_weights(bad, ends)
+    assert str(e.value) in res.stderr and "17" in str(e.value)
+    with pytest.raises(ValueError, match="beta1"):
+        gsr.compute_weights(x, ends, beta1=-1.0)
+    with pytest.raises(ValueError, match="ends at"):
+        gsr.compute_weights(x, [10, 20])
+    with pytest.raises(ValueError, match="threads"):
+        gsr.compute_weights(x, ends, threads=0)
+    with pytest.raises(TypeError, match="float32 or float64"):
+        gsr.compute_weights(x.astype(np.int64), ends)
+    with pytest.raises(ValueError, match="normalize"):
+        gsr.compute_weights(x, ends, normalize="max")
+
+
+def test_the_gil_is_released():
+    x, ends = walks(frames=40_000, episodes=20, dim=32, seed=1)
+    done = threading.Event()
+    result = {}
+
+    def work():
+        result["w"] = gsr.compute_weights(x, ends)[0]
+        done.set()
+
+    ticks = 0
+    t0 = time.perf_counter()
+    thread = threading.Thread(target=work)
+    thread.start()
+    while not done.is_set():
+        ticks += 1
+        time.sleep(0.001)
+    thread.join()
+    elapsed = time.perf_counter() - t0
+    # While the weights are computed this thread keeps running Python code.
+    assert elapsed > 0.05 and ticks > 10, (elapsed, ticks)
+    assert result["w"].shape == (len(x),)
+
+
+def test_load_dataset_and_sidecars_match_the_cli(maze, tmp_path):
+    d = gsr.load_dataset(maze, filter_key="worse")
+    assert d["features"].shape[0] == d["episode_ends"][-1] == len(d["index"])
+    assert len(d["episode_names"]) == len(d["episode_ends"]) == 5
+    assert "pos" in d["description"]
+    w, report = gsr.compute_weights(d["features"], d["episode_ends"], d["success"])
+    side = tmp_path / "cli.parquet"
+    cli("weight", maze, "--filter-key", "worse", "--out", side)
+    ours = tmp_path / "py.parquet"
+    gsr.write_weights(ours, w, d, report=report, params={"beta1": 2.0})
+    a, b = pq.read_table(side), pq.read_table(ours)
+    for column in ["index", "episode_index", "frame_index", "weight"]:
+        np.testing.assert_array_equal(a[column].to_numpy(), b[column].to_numpy())
+    meta = pq.ParquetFile(ours).metadata.metadata
+    assert json.loads(meta[b"gsr.report"])["frames"] == len(w)
+    assert json.loads(meta[b"gsr.params"]) == {"beta1": 2.0}
+    gsr.write_weights(tmp_path / "w.npy", w)
+    np.testing.assert_array_equal(np.load(tmp_path / "w.npy"), w)
+    with pytest.raises(ValueError, match="identities"):
+        gsr.write_weights(tmp_path / "x.parquet", w)
+    with pytest.raises(ValueError, match="weights for"):
+        gsr.write_weights(tmp_path / "x.parquet", w[:-1], d)
+    with pytest.raises(ValueError, match="mask"):
+        gsr.load_dataset(maze, filter_key="nope")
+    assert not (tmp_path / "x.parquet").exists()
+
+
+def test_policy_acts_like_gsr_eval(maze, tmp_path):
+    ckpt = tmp_path / "ckpt"
+    cli("train", "--dataset", maze, "--steps", "30", "--hidden", "32", "--layers", "1",
+        "--out", ckpt)
+    policy = gsr.Policy.load(ckpt)
+    assert policy.obs_keys == ["pos", "vel"] and policy.obs_dim == 4
+    assert policy.action_dim == 2 and policy.config["policy"]["net"]["kind"] == "mlp"
+    obs = [{"pos": np.array([0.1 * t, 0.2]), "vel": np.zeros(2)} for t in range(10)]
+
+    def run(seed):
+        policy.reset(seed)
+        return np.stack([policy.act(o) for o in obs])
+
+    first = run(0)
+    assert first.shape == (10, 2) and first.dtype == np.float32
+    np.testing.assert_array_equal(first, run(0))
+    flat = [np.concatenate([o["pos"], o["vel"]]) for o in obs]
+    policy.reset(0)
+    np.testing.assert_array_equal(first, np.stack([policy.act(f) for f in flat]))
+    # Actions come in chunks: 4 of each 8-action prediction are executed, so
+    # the same observation gives the next planned action, not a repeat.
+    policy.reset(0)
+    same = np.stack([policy.act(obs[0]) for _ in range(4)])
+    assert not np.all(same == same[0])
+    with pytest.raises(ValueError, match="no key 'vel'"):
+        policy.act({"pos": np.zeros(2)})
+    with pytest.raises(ValueError, match="takes 4"):
+        policy.act(np.zeros(3))
+    with pytest.raises(ValueError, match="config.json"):
+        gsr.Policy.load(tmp_path)
