@@ -1,0 +1,64 @@
+"""Writing demonstrations as a robomimic HDF5 file, the layout `gsr gen`
+writes and `gsr` reads: `data/demo_<i>/{obs/<key>, actions, rewards, dones}`
+with attributes `num_samples`, `success`, `operator`, `seed`; `data`
+attributes `total` and `env_args` (JSON); `mask/<filter key>` lists.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+
+import h5py
+import numpy as np
+
+#: Filter keys like robomimic's multi-human datasets (and `gsr gen`).
+def filter_keys(operators: list[str], seed: int = 0) -> dict[str, list[int]]:
+    by = {s: [i for i, o in enumerate(operators) if o == s] for s in ("better", "okay", "worse")}
+    rng = np.random.default_rng(seed)
+    better20 = sorted(rng.choice(by["better"], size=round(0.2 * len(by["better"])), replace=False).tolist()) if by["better"] else []
+    return {
+        "better": by["better"],
+        "okay": by["okay"],
+        "worse": by["worse"],
+        "worse_okay": sorted(by["worse"] + by["okay"]),
+        "worse_better": sorted(by["worse"] + by["better"]),
+        "worse_better20": sorted(by["worse"] + better20),
+    }
+
+
+def write(path: str, demos: list[dict], env_args: dict) -> None:
+    """Writes `demos` (dicts with `obs` {key: frames x ...}, `actions`,
+    `rewards`, `success`, `operator`, `seed`) atomically to `path`."""
+    directory = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(suffix=".hdf5.tmp", dir=directory)
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as f:
+            data = f.create_group("data")
+            data.attrs["env_args"] = json.dumps(env_args)
+            data.attrs["total"] = int(sum(len(d["actions"]) for d in demos))
+            for i, d in enumerate(demos):
+                g = data.create_group(f"demo_{i}")
+                n = len(d["actions"])
+                g.attrs["num_samples"] = n
+                g.attrs["success"] = bool(d["success"])
+                g.attrs["operator"] = d["operator"]
+                g.attrs["seed"] = int(d["seed"])
+                g.create_dataset("actions", data=np.asarray(d["actions"], dtype=np.float32))
+                g.create_dataset("rewards", data=np.asarray(d["rewards"], dtype=np.float32))
+                dones = np.zeros(n, dtype=np.int64)
+                dones[-1] = 1
+                g.create_dataset("dones", data=dones)
+                obs = g.create_group("obs")
+                for key, value in d["obs"].items():
+                    obs.create_dataset(key, data=np.asarray(value, dtype=np.float32))
+            mask = f.create_group("mask")
+            for key, ids in filter_keys([d["operator"] for d in demos]).items():
+                mask.create_dataset(key, data=np.array([f"demo_{i}".encode() for i in ids], dtype="S"))
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise

@@ -1,0 +1,60 @@
+"""robosuite tasks as gsr uses them: low-dim observations under robomimic's
+key names, OSC_POSE delta actions, success from `env._check_success()`, and
+initial states drawn from a per-episode seed."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+#: name -> (robosuite environment, steps before an episode counts as failed)
+TASKS = {"lift": ("Lift", 400), "can": ("PickPlaceCan", 800)}
+
+#: robomimic's low-dim keys: robosuite's `object-state` is robomimic's `object`.
+OBS_KEYS = ("object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+
+
+def make(task: str):
+    """One environment for `task` (reused across episodes; see `reset`)."""
+    logging.getLogger("robosuite").setLevel(logging.ERROR)
+    import robosuite as suite
+    from robosuite import load_composite_controller_config
+
+    name, horizon = TASKS[task]
+    env = suite.make(
+        name,
+        robots="Panda",
+        controller_configs=load_composite_controller_config(controller="BASIC", robot="Panda"),
+        has_renderer=False,
+        has_offscreen_renderer=False,
+        use_camera_obs=False,
+        control_freq=20,
+        horizon=horizon,
+        ignore_done=True,
+        seed=0,
+    )
+    return env
+
+
+def reset(env, seed: int) -> dict:
+    """Resets `env` to the initial state of `seed` (the object placement is
+    drawn from the environment's generator, reseeded in place)."""
+    env.rng.bit_generator.state = np.random.default_rng(seed).bit_generator.state
+    return env.reset()
+
+
+def observation(obs: dict) -> dict:
+    """The recorded keys of a robosuite observation."""
+    return {
+        "object": np.asarray(obs["object-state"], dtype=np.float32),
+        "robot0_eef_pos": np.asarray(obs["robot0_eef_pos"], dtype=np.float32),
+        "robot0_eef_quat": np.asarray(obs["robot0_eef_quat"], dtype=np.float32),
+        "robot0_gripper_qpos": np.asarray(obs["robot0_gripper_qpos"], dtype=np.float32),
+    }
+
+
+def env_args(task: str) -> dict:
+    """The `env_args` attribute of the recorded file."""
+    name, horizon = TASKS[task]
+    return {"type": "robosuite", "env_name": name, "env_kwargs": {"robots": "Panda", "controller": "BASIC (OSC_POSE)", "control_freq": 20, "horizon": horizon}}
