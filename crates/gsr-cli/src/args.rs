@@ -343,6 +343,14 @@ pub struct WeightArgs {
     /// is never modified.
     #[arg(long, value_name = "PATH")]
     pub write_copy: Option<PathBuf>,
+    /// How the weights are computed.
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+/// How a run computes weights: threads, output normalisation, GSR parameters.
+#[derive(Debug, Args)]
+pub struct RunArgs {
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -363,15 +371,9 @@ pub struct ReportArgs {
     /// Directory to create: `report.html` (self-contained) and the figures as PNG.
     #[arg(long)]
     pub out: PathBuf,
-    /// Worker threads (default: all cores). Results do not depend on it.
-    #[arg(long)]
-    pub threads: Option<usize>,
-    /// Output normalisation of the frame weights.
-    #[arg(long, value_enum, default_value_t = NormalizeArg::default())]
-    pub normalize: NormalizeArg,
-    /// GSR parameters.
+    /// How the weights are computed.
     #[command(flatten)]
-    pub gsr: GsrArgs,
+    pub run: RunArgs,
 }
 
 /// Flags of `gsr sweep`.

@@ -1,6 +1,7 @@
 //! The figures: each function draws one kind and returns it as a [`Figure`].
 
-use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::{CoordTranslate, Shift};
 use plotters::prelude::*;
 
 use crate::canvas::{Figure, ReportError, err, render, text};
@@ -26,6 +27,46 @@ fn series_color(i: usize) -> RGBColor {
     let dim = 1.0 / (1 + i / COLORS.len()) as f64;
     let f = |x: u8| (x as f64 * dim) as u8;
     RGBColor(f(c.0), f(c.1), f(c.2))
+}
+
+/// The legend entry of a line of `color`.
+fn legend_mark(color: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+    move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+}
+
+/// Draws the legend box of `chart`'s labelled series at `position`.
+fn draw_legend<'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, CT>,
+    position: SeriesLabelPosition,
+) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(text(13))
+        .draw()
+        .map_err(err)
+}
+
+/// A chart with two linear f64 axes.
+type LinearChart<'a> =
+    ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Draws `points` as a line of series colour `i` with a legend entry.
+fn labelled_line(
+    chart: &mut LinearChart<'_>,
+    points: Vec<(f64, f64)>,
+    i: usize,
+    label: &str,
+) -> Result<(), String> {
+    let color = series_color(i);
+    chart
+        .draw_series(LineSeries::new(points, color.stroke_width(2)))
+        .map_err(err)?
+        .label(label)
+        .legend(legend_mark(color));
+    Ok(())
 }
 
 /// One episode's row of weights.
@@ -199,7 +240,6 @@ pub fn weight_cdf(name: &str, series: &[(String, Vec<f64>)]) -> Result<Figure, R
             .draw()
             .map_err(err)?;
         for (i, (label, v)) in sorted.iter_mut().enumerate() {
-            let color = series_color(i);
             let n = v.len();
             let steps = 400.min(n);
             let points: Vec<(f64, f64)> = (0..=steps)
@@ -208,22 +248,9 @@ pub fn weight_cdf(name: &str, series: &[(String, Vec<f64>)]) -> Result<Figure, R
                     (v[idx].min(x_max), (idx + 1) as f64 / n as f64)
                 })
                 .collect();
-            chart
-                .draw_series(LineSeries::new(points, color.stroke_width(2)))
-                .map_err(err)?
-                .label(label.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+            labelled_line(&mut chart, points, i, label)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(text(13))
-            .draw()
-            .map_err(err)
+        draw_legend(&mut chart, SeriesLabelPosition::LowerRight)
     })
 }
 
@@ -422,27 +449,14 @@ pub fn overlaid_histograms(
             .draw()
             .map_err(err)?;
         for (i, (label, d)) in densities.iter().enumerate() {
-            let color = series_color(i);
             let points: Vec<(f64, f64)> = d
                 .iter()
                 .enumerate()
                 .flat_map(|(b, &y)| [(b as f64 * width, y), ((b + 1) as f64 * width, y)])
                 .collect();
-            chart
-                .draw_series(LineSeries::new(points, color.stroke_width(2)))
-                .map_err(err)?
-                .label(label.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+            labelled_line(&mut chart, points, i, label)?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(text(13))
-            .draw()
-            .map_err(err)
+        draw_legend(&mut chart, SeriesLabelPosition::UpperRight)
     })
 }
 
@@ -564,17 +578,9 @@ pub fn loss_curves(name: &str, runs: &[LossCurve]) -> Result<Figure, ReportError
                 ))
                 .map_err(err)?;
             if labelled.insert(run.method_index) {
-                line.label(run.method.clone()).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+                line.label(run.method.clone()).legend(legend_mark(color));
             }
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(text(13))
-            .draw()
-            .map_err(err)
+        draw_legend(&mut chart, SeriesLabelPosition::UpperRight)
     })
 }

@@ -124,9 +124,9 @@ pub fn run(args: &ReportArgs) -> Result<()> {
             args.out.display()
         );
     }
-    let params = args.gsr.params();
+    let params = args.run.gsr.params();
     params.validate()?;
-    let pool = thread_pool(args.threads)?;
+    let pool = thread_pool(args.run.threads)?;
     let data = load(&args.data)?;
     println!("{}", data.description);
     let mut out = pool
@@ -139,7 +139,7 @@ pub fn run(args: &ReportArgs) -> Result<()> {
             )
         })
         .with_context(|| args.data.dataset.display().to_string())?;
-    out.normalize(args.normalize.into());
+    out.normalize(args.run.normalize.into());
     println!("{}", out.report.summary_text());
     write_report_dir(&args.out, &args.data.dataset, &data, &params, &out)
 }

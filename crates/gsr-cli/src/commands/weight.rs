@@ -20,9 +20,9 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     if let Some(dir) = args.report_dir.as_ref().filter(|d| d.exists()) {
         bail!("{}: already exists; choose a new directory", dir.display());
     }
-    let params = args.gsr.params();
+    let params = args.run.gsr.params();
     params.validate()?;
-    let pool = thread_pool(args.threads)?;
+    let pool = thread_pool(args.run.threads)?;
     let t = std::time::Instant::now();
     let data = load(&args.data)?;
     let read_s = t.elapsed().as_secs_f64();
@@ -38,7 +38,7 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     let mut out = pool
         .install(|| compute_weights(data.features.view(), &data.episodes, &params, &progress))
         .with_context(|| args.data.dataset.display().to_string())?;
-    out.normalize(args.normalize.into());
+    out.normalize(args.run.normalize.into());
     let w = out.frame_weights_f32();
     match format {
         WeightsFormat::Npy => weights::write_npy(&args.out, &w)?,
