@@ -19,7 +19,7 @@ import dataclasses
 
 import numpy as np
 
-SKILLS = ("better", "okay", "worse")
+from .protocol import SKILLS
 
 
 @dataclasses.dataclass
