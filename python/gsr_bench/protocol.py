@@ -130,8 +130,12 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
             (nm, ns) = mean_std([r["normalised_proficiency"] for r in mine])
             lines.append(f"| {method} | {sm:.2f} ± {ss:.2f} | {nm:.2f} ± {ns:.2f} |")
         lines.append("")
-    with open(os.path.join(a.out, "results.md"), "w") as f:
-        f.write("\n".join(lines))
     with open(os.path.join(a.out, "results.json"), "w") as f:
         json.dump({"task": a.task, "lengths": length, "runs": runs, "commit": commit}, f, indent=1)
+    # SR and NP per method with error bars, one figure per training subset.
+    subprocess.run([gsr, "plot-results", os.path.join(a.out, "results.json")], check=True,
+                   stdout=subprocess.DEVNULL)
+    lines += [f"![{key}](results-{key}.png)" for key in keys]
+    with open(os.path.join(a.out, "results.md"), "w") as f:
+        f.write("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -43,6 +43,9 @@ pub enum Command {
     /// Compute GSR weights for every combination of alpha, beta1 and beta2, reusing one
     /// neighbour search, and write a table and the overlaid weight distributions.
     Sweep(SweepArgs),
+    /// Draw the success rate and normalised proficiency per method (mean ± std over
+    /// seeds) of a `results.json` from `gsr demo` or the simulator benchmarks.
+    PlotResults(PlotArgs),
     /// Benchmarks on synthetic data the command makes itself.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -374,6 +377,18 @@ pub struct ReportArgs {
     /// How the weights are computed.
     #[command(flatten)]
     pub run: RunArgs,
+}
+
+/// Flags of `gsr plot-results`.
+#[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// A `results.json` with a `runs` list (method, success_rate, normalised_proficiency,
+    /// optional filter_key).
+    pub results: PathBuf,
+    /// Directory for `results.png` (or `results-<filter key>.png` per training subset)
+    /// [default: the directory of RESULTS].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 /// Flags of `gsr sweep`.

@@ -595,6 +595,21 @@ fn train_eval_and_quick_demo_run_end_to_end() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(demo.join("results.json")).unwrap()).unwrap();
     assert_eq!(json["runs"].as_array().unwrap().len(), 6);
+    let plots = dir.path().join("plots");
+    std::fs::create_dir(&plots).unwrap();
+    ok(&[
+        "plot-results",
+        demo.join("results.json").to_str().unwrap(),
+        "--out",
+        plots.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        &std::fs::read(plots.join("results.png")).unwrap()[1..4],
+        b"PNG"
+    );
+    let bad = gsr(&["plot-results", demo.join("results.md").to_str().unwrap()]);
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("not a results file"));
     for figure in ["results.png", "loss.png"] {
         let png = std::fs::read(demo.join(figure)).unwrap();
         assert_eq!(&png[1..4], b"PNG", "{figure}");

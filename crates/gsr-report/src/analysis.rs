@@ -6,6 +6,8 @@ use gsr_core::search::UNREACHABLE;
 use gsr_core::{Episodes, Features, GsrOutput};
 use serde::Serialize;
 
+use crate::figures::Bar;
+
 /// An augmented edge worth a look when choosing alpha.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SuspiciousEdge {
@@ -122,6 +124,57 @@ pub fn graph_stats(
     }
 }
 
+/// Mean and (population) standard deviation; `(0, 0)` for no values.
+pub fn mean_std(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len().max(1) as f64;
+    let m = xs.iter().sum::<f64>() / n;
+    let v = xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n;
+    (m, v.sqrt())
+}
+
+/// One trained and evaluated policy, as `gsr demo` and the simulator
+/// benchmarks write them in `results.json`.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+pub struct RunResult {
+    /// Method (`BC`, `IQL`, `GSR`).
+    pub method: String,
+    /// Success rate over the evaluation rollouts.
+    pub success_rate: f64,
+    /// Normalised proficiency; `None` (no success) counts as 0.
+    pub normalised_proficiency: Option<f64>,
+    /// The training subset, when a benchmark has several.
+    #[serde(default)]
+    pub filter_key: Option<String>,
+}
+
+/// Per method, in order of first appearance: the SR and NP bars (mean ±
+/// std over the runs, i.e. over training seeds).
+pub fn method_bars(runs: &[&RunResult]) -> (Vec<Bar>, Vec<Bar>) {
+    let mut methods: Vec<&str> = Vec::new();
+    for r in runs {
+        if !methods.contains(&r.method.as_str()) {
+            methods.push(&r.method);
+        }
+    }
+    let bar = |label: &str, (value, error): (f64, f64)| Bar {
+        label: label.to_string(),
+        value,
+        error,
+    };
+    methods
+        .iter()
+        .map(|&m| {
+            let mine: Vec<&&RunResult> = runs.iter().filter(|r| r.method == m).collect();
+            let sr: Vec<f64> = mine.iter().map(|r| r.success_rate).collect();
+            let np: Vec<f64> = mine
+                .iter()
+                .map(|r| r.normalised_proficiency.unwrap_or(0.0))
+                .collect();
+            (bar(m, mean_std(&sr)), bar(m, mean_std(&np)))
+        })
+        .unzip()
+}
+
 /// Frame-weight statistics of one group of episodes.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct GroupStat {
@@ -220,6 +273,34 @@ mod tests {
         );
         // Ends are reported as (episode, frame within the episode).
         assert!(s.suspicious.iter().all(|e| e.from.1 <= 20 && e.to.1 <= 20));
+    }
+
+    #[test]
+    fn method_bars_average_over_seeds() {
+        let run = |method: &str, sr, np| RunResult {
+            method: method.into(),
+            success_rate: sr,
+            normalised_proficiency: np,
+            filter_key: None,
+        };
+        let runs = [
+            run("BC", 0.4, Some(0.2)),
+            run("GSR", 0.8, None),
+            run("BC", 0.6, Some(0.4)),
+        ];
+        let refs: Vec<&RunResult> = runs.iter().collect();
+        let (sr, np) = method_bars(&refs);
+        assert_eq!(
+            sr.iter().map(|b| b.label.as_str()).collect::<Vec<_>>(),
+            ["BC", "GSR"]
+        );
+        assert!((sr[0].value - 0.5).abs() < 1e-12 && (sr[0].error - 0.1).abs() < 1e-12);
+        assert!((np[0].value - 0.3).abs() < 1e-12);
+        assert_eq!(
+            (np[1].value, np[1].error),
+            (0.0, 0.0),
+            "no success counts as NP 0"
+        );
     }
 
     #[test]

@@ -301,6 +301,7 @@ fn bar_panel(
         .configure_mesh()
         .disable_x_mesh()
         .y_desc(y_desc)
+        .y_label_formatter(&|y| short(*y))
         .x_label_formatter(&|v| match v {
             SegmentValue::CenterOf(i) if *i < n => bars[*i].label.clone(),
             _ => String::new(),
@@ -331,7 +332,7 @@ fn bar_panel(
                 .map(|(i, b)| {
                     ErrorBar::new_vertical(
                         SegmentValue::CenterOf(i),
-                        (b.value - b.error).max(0.0),
+                        low(b),
                         b.value,
                         b.value + b.error,
                         BLACK.stroke_width(2),
@@ -372,21 +373,32 @@ pub fn group_means(name: &str, bars: &[Bar]) -> Result<Figure, ReportError> {
 }
 
 /// Success rate and normalised proficiency per method, mean ± std over seeds.
+/// `subset` (e.g. a filter key) prefixes the panel titles.
 pub fn method_results(
     name: &str,
+    subset: Option<&str>,
     success: &[Bar],
     proficiency: &[Bar],
 ) -> Result<Figure, ReportError> {
     if success.is_empty() {
         return Err(ReportError::Input("no methods to draw".into()));
     }
-    let caption = "Success rate and normalised proficiency per method (mean ± std over seeds)";
-    render(name, caption, (1000, 440), |root| {
+    let prefix = subset.map_or(String::new(), |s| format!("{s}: "));
+    let caption = format!(
+        "{prefix}success rate and normalised proficiency per method (mean ± std over seeds)"
+    );
+    render(name, &caption, (1000, 440), |root| {
         let panels = root.split_evenly((1, 2));
-        bar_panel(&panels[0], "Success rate (SR)", "SR", success, None)?;
+        bar_panel(
+            &panels[0],
+            &format!("{prefix}success rate (SR)"),
+            "SR",
+            success,
+            None,
+        )?;
         bar_panel(
             &panels[1],
-            "Normalised proficiency (NP)",
+            &format!("{prefix}normalised proficiency (NP)"),
             "NP",
             proficiency,
             None,
@@ -511,7 +523,9 @@ pub fn count_histogram(
 
 /// A tick label with about three significant digits.
 fn short(v: f64) -> String {
-    if v == 0.0 || (1e-2..1e4).contains(&v.abs()) {
+    if v.abs() < 1e-9 {
+        "0".to_string()
+    } else if (1e-2..1e4).contains(&v.abs()) {
         format!("{v:.3}")
             .trim_end_matches('0')
             .trim_end_matches('.')

@@ -143,6 +143,7 @@ fn sweep_demo_and_loss_figures_render() {
     };
     let results = method_results(
         "results.png",
+        None,
         &bars([0.5, 0.55, 0.8]),
         &bars([0.2, 0.25, 0.3]),
     )

@@ -6,6 +6,7 @@ use anyhow::{Result, bail};
 use gsr_data::dataset::DatasetSource;
 use gsr_data::robomimic::{Robomimic, write_robomimic};
 use gsr_learn::Agent;
+use gsr_report::analysis::mean_std;
 use gsr_report::figures::{Bar, LossCurve, loss_curves, method_results};
 use gsr_sim::generate::{eval_seeds, filter_keys, generate};
 use gsr_sim::{EvalSummary, Policy, Skill, Task, TaskKind, evaluate, normalised_proficiency};
@@ -26,13 +27,6 @@ struct Run {
     normalised_proficiency: Option<f64>,
     train_seconds: f64,
     final_loss: f32,
-}
-
-fn mean_std(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len().max(1) as f64;
-    let m = xs.iter().sum::<f64>() / n;
-    let v = xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n;
-    (m, v.sqrt())
 }
 
 /// Mean weight of the frames of each operator's demos.
@@ -225,7 +219,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         np_bars.push(bar(nm, ns));
     }
     let figures = [
-        method_results("results.png", &sr_bars, &np_bars)?,
+        method_results("results.png", None, &sr_bars, &np_bars)?,
         loss_curves("loss.png", &curves)?,
     ];
     writeln!(

@@ -4,6 +4,7 @@ mod bench;
 mod demo;
 mod eval;
 mod generate;
+mod plot;
 mod report;
 mod sweep;
 mod train;
@@ -24,6 +25,7 @@ pub fn run(command: Command) -> Result<()> {
         Command::Demo(args) => demo::run(&args),
         Command::Report(args) => report::run(&args),
         Command::Sweep(args) => sweep::run(&args),
+        Command::PlotResults(args) => plot::run(&args),
         Command::Bench(BenchCommand::Weights(args)) => bench::weights(&args),
         Command::Bench(BenchCommand::Sim(args)) => bench::sim(&args),
         Command::Bench(BenchCommand::Train(args)) => bench::train(&args),
