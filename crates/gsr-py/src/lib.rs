@@ -54,13 +54,14 @@ impl<'py> FeatureInput<'py> {
     }
 }
 
-/// Episode ends from a 1-D integer array or any sequence of ints.
-fn episode_ends(obj: &Bound<'_, PyAny>) -> PyResult<Vec<i64>> {
+/// A 1-D int64 array or any sequence of ints (`what` names it in errors).
+fn int_vector(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<i64>> {
     if let Ok(a) = obj.extract::<PyReadonlyArray1<'_, i64>>() {
         return Ok(a.as_array().to_vec());
     }
-    obj.extract::<Vec<i64>>()
-        .map_err(|_| PyTypeError::new_err("episode_ends must be a 1-D array or list of integers"))
+    obj.extract::<Vec<i64>>().map_err(|_| {
+        PyTypeError::new_err(format!("{what} must be a 1-D array or list of integers"))
+    })
 }
 
 fn normalize_mode(name: &str) -> PyResult<Normalize> {
@@ -114,7 +115,7 @@ fn compute_weights_py<'py>(
     threads: Option<usize>,
 ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyAny>)> {
     let input = FeatureInput::extract(features)?;
-    let ends = self::episode_ends(episode_ends)?;
+    let ends = int_vector(episode_ends, "episode_ends")?;
     let mode = normalize_mode(normalize)?;
     let params = GsrParams {
         stride,
@@ -224,7 +225,7 @@ fn id_column(dataset: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<i64>> {
     let item = dataset
         .get_item(key)?
         .ok_or_else(|| value_error(format!("dataset has no '{key}' (pass load_dataset's dict)")))?;
-    episode_ends(&item)
+    int_vector(&item, &format!("dataset['{key}']"))
 }
 
 /// Writes weights atomically: `.npy` (float32, frame order) or the
@@ -256,7 +257,7 @@ fn write_weights(
             episode_index: id_column(d, "episode_index")?,
             frame_index: id_column(d, "frame_index")?,
         },
-        (None, Some(ends)) => FrameIds::consecutive(&self::episode_ends(ends)?),
+        (None, Some(ends)) => FrameIds::consecutive(&int_vector(ends, "episode_ends")?),
         (None, None) => {
             return Err(value_error(
                 "a .parquet sidecar needs the frames' identities: pass dataset= (from load_dataset) or episode_ends=",
