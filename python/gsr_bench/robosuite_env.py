@@ -9,7 +9,7 @@ import logging
 import numpy as np
 
 #: name -> (robosuite environment, steps before an episode counts as failed)
-TASKS = {"lift": ("Lift", 400), "can": ("PickPlaceCan", 800)}
+TASKS = {"lift": ("Lift", 400), "can": ("PickPlaceCan", 800), "square": ("NutAssemblySquare", 800)}
 
 #: robomimic's low-dim keys: robosuite's `object-state` is robomimic's `object`.
 OBS_KEYS = ("object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")

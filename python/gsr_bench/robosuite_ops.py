@@ -34,6 +34,17 @@ class Style:
     miss_offset: float  # how far beside the object a failed attempt descends (m)
 
 
+def _wrap(angle: float, period: float) -> float:
+    """`angle` folded into (-period/2, period/2]."""
+    return (angle + period / 2) % period - period / 2
+
+
+def _yaw(quat_xyzw) -> float:
+    """Heading of a body's x axis in the world, from robosuite's (x, y, z, w) quaternion."""
+    x, y, z, w = quat_xyzw
+    return float(np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z)))
+
+
 STYLES = {
     "better": Style(gain=1.0, noise=0.0, pause_prob=0.0, pause_len=(0, 1), misses=0, miss_offset=0.0),
     "okay": Style(gain=0.55, noise=0.08, pause_prob=0.0, pause_len=(0, 1), misses=0, miss_offset=0.0),
@@ -79,11 +90,14 @@ class Operator:
         return None  # Lift: just lift
 
     # -- control ------------------------------------------------------------
-    def _move(self, eef: np.ndarray, target: np.ndarray, grip: float) -> np.ndarray:
+    def _move(self, eef: np.ndarray, target: np.ndarray, grip: float, yaw_error: float = 0.0) -> np.ndarray:
+        """Proportional position action (scaled by the style's speed, plus its
+        noise) and a yaw rotation that removes `yaw_error` (radians)."""
         delta = self.style.gain * np.clip(20.0 * (target - eef), -1.0, 1.0)
         if self.style.noise:
             delta = delta + self.rng.normal(0.0, self.style.noise, 3)
-        return np.concatenate([np.clip(delta, -1, 1), np.zeros(3), [grip]])
+        rotation = [0.0, 0.0, float(np.clip(-3.0 * yaw_error, -1.0, 1.0))]
+        return np.concatenate([np.clip(delta, -1, 1), rotation, [grip]])
 
     def act(self, env, obs: dict) -> np.ndarray:
         if self.pause > 0:
@@ -93,6 +107,8 @@ class Operator:
         if self.style.pause_prob and self.rng.random() < self.style.pause_prob:
             self.pause = int(self.rng.integers(*self.style.pause_len))
         eef = np.asarray(obs["robot0_eef_pos"])
+        if self.task == "NutAssemblySquare":
+            return self._square(env, obs, eef)
         obj = self._object(env)
         near = lambda target, tol=0.01: np.linalg.norm(target - eef) < tol  # noqa: E731
         self.timer += 1
@@ -150,6 +166,68 @@ class Operator:
             return self._move(eef, eef + np.array([0, 0, 0.1]), -1.0)
         # done (Lift): hold up.
         return self._move(eef, np.array([eef[0], eef[1], self._lift_height(env)]), 1.0)
+
+    def _square(self, env, obs: dict, eef: np.ndarray) -> np.ndarray:
+        """NutAssemblySquare: turn the gripper across the nut's handle, grasp
+        it, lift, turn the nut square to the peg, carry its centre over the
+        peg, lower it down the peg and let go."""
+        nut = env.nuts[0]
+        handle = env.sim.data.site_xpos[env.sim.model.site_name2id(nut.important_sites["handle"])].copy()
+        centre = env.sim.data.body_xpos[env.obj_body_id[nut.name]].copy()
+        peg = env.sim.data.body_xpos[env.peg1_body_id].copy()
+        nut_yaw = _yaw(obs["SquareNut_quat"])
+        # The gripper is symmetric under a half turn, the square nut under a quarter turn.
+        across = _wrap(_yaw(obs["robot0_eef_quat"]) - nut_yaw, np.pi)
+        square = _wrap(nut_yaw, np.pi / 2)
+        grasp = handle + self.offset
+        high = 1.05
+        self.timer += 1
+        if self.phase == "above":
+            target = np.r_[grasp[:2], grasp[2] + 0.08]
+            if abs(across) < 0.05 and np.linalg.norm(target - eef) < 0.015:
+                self.phase, self.timer = "descend", 0
+            return self._move(eef, target, -1.0, across)
+        if self.phase == "descend":
+            if np.linalg.norm(grasp - eef) < 0.008 or self.timer > 60:
+                self.phase, self.timer = "close", 0
+            return self._move(eef, grasp, -1.0, across)
+        if self.phase == "close":
+            if self.timer > 12:
+                self.phase, self.timer = "lift", 0
+            return np.r_[np.zeros(6), 1.0]
+        if self.phase == "lift":
+            if self.timer > 10 and np.linalg.norm(handle - eef) > 0.04:
+                # The handle slipped out (or was never between the fingers): retry.
+                self.misses_left = max(0, self.misses_left - 1)
+                self.offset = np.zeros(3) if self.misses_left == 0 else self.offset
+                self.phase, self.timer = "retry", 0
+                self.retries += 1
+            elif eef[2] > high - 0.02:
+                self.phase, self.timer = "turn", 0
+            return self._move(eef, np.r_[eef[:2], high], 1.0)
+        if self.phase == "retry":
+            if self.timer > 15:
+                self.phase, self.timer = "above", 0
+            return self._move(eef, np.r_[eef[:2], high], -1.0)
+        if self.phase == "turn":
+            if abs(square) < 0.03:
+                self.phase, self.timer = "carry", 0
+            return self._move(eef, np.r_[eef[:2], high], 1.0, square)
+        over = peg[:2] + (eef[:2] - centre[:2])
+        if self.phase == "carry":
+            target = np.r_[over, high]
+            if np.linalg.norm(target - eef) < 0.006:
+                self.phase, self.timer = "lower", 0
+            return self._move(eef, target, 1.0, square)
+        if self.phase == "lower":
+            if centre[2] < 0.90 or self.timer > 80:
+                self.phase, self.timer = "release", 0
+            return self._move(eef, np.r_[over, 0.87], 1.0, square)
+        if self.phase == "release":
+            if self.timer > 10:
+                self.phase, self.timer = "retreat", 0
+            return np.r_[np.zeros(6), -1.0]
+        return self._move(eef, np.r_[eef[:2], high], -1.0)
 
     def _lift_height(self, env) -> float:
         table = env.model.mujoco_arena.table_offset[2] if hasattr(env.model.mujoco_arena, "table_offset") else 0.8

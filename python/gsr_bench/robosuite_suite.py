@@ -1,4 +1,4 @@
-"""The Table I protocol on robosuite (Lift, PickPlaceCan):
+"""The Table I protocol on robosuite (Lift, PickPlaceCan, NutAssemblySquare):
 
     python -m gsr_bench.robosuite_suite --task can --out results/can [--quick]
 """
