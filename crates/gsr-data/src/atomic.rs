@@ -43,7 +43,12 @@ pub fn write_atomically_at(
 ) -> Result<(), DataError> {
     let fail = write_error(path);
     let dir = parent_dir(path);
-    let tmp = temp_builder()
+    let mut builder = temp_builder();
+    // Temporary files are private (0600) by default; an output gets the
+    // permissions a plainly created file would (0666 less the umask).
+    #[cfg(unix)]
+    builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666));
+    let tmp = builder
         .tempfile_in(dir)
         .map_err(|e| {
             fail(format!(
@@ -107,5 +112,16 @@ mod tests {
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
         write_atomically(&path, |f| f.write_all(b"new").map_err(|e| e.to_string())).unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), b"new");
+        #[cfg(unix)]
+        {
+            // Outputs get the permissions of a plainly created file, not 0600.
+            use std::os::unix::fs::PermissionsExt;
+            let plain = dir.path().join("plain");
+            std::fs::File::create(&plain).unwrap();
+            let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+            let fresh = dir.path().join("fresh.bin");
+            write_atomically(&fresh, |f| f.write_all(b"x").map_err(|e| e.to_string())).unwrap();
+            assert_eq!(mode(&fresh), mode(&plain));
+        }
     }
 }
