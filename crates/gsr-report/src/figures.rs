@@ -391,14 +391,14 @@ pub fn method_results(
         let panels = root.split_evenly((1, 2));
         bar_panel(
             &panels[0],
-            &format!("{prefix}success rate (SR)"),
+            &format!("{prefix}Success rate (SR)"),
             "SR",
             success,
             None,
         )?;
         bar_panel(
             &panels[1],
-            &format!("{prefix}normalised proficiency (NP)"),
+            &format!("{prefix}Normalised proficiency (NP)"),
             "NP",
             proficiency,
             None,
