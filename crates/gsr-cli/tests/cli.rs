@@ -1,31 +1,15 @@
 //! End-to-end tests of the `gsr` binary on files the tests write themselves.
 
+mod common;
+use common::{gsr, ok};
+
 use std::fs::File;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use gsr_core::{Episodes, Features, GsrParams, NoProgress, compute_weights};
 use gsr_sim::synthetic::mixed_skill_demos;
 use ndarray::{Array1, Array2};
 use ndarray_npy::{NpzWriter, ReadNpyExt};
-
-fn gsr(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gsr"))
-        .args(args)
-        .output()
-        .expect("run gsr")
-}
-
-/// Runs `gsr` and asserts that it succeeded, showing its stderr otherwise.
-fn ok(args: &[&str]) -> Output {
-    let res = gsr(args);
-    assert!(
-        res.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&res.stderr)
-    );
-    res
-}
 
 /// Writes an npz with the given arrays (features f32 2-D unless overridden).
 struct Npz {

@@ -4,8 +4,11 @@
 //! Needs the Python writers that `scripts/setup` installs into
 //! `/var/tmp/gsr-venv` (or the interpreter named by `GSR_PYTHON`).
 
+mod common;
+use common::{gsr, ok};
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::sync::OnceLock;
 
 fn python() -> PathBuf {
@@ -42,24 +45,6 @@ fn datasets() -> &'static Path {
 
 fn ds(name: &str) -> String {
     datasets().join(name).to_str().unwrap().to_string()
-}
-
-fn gsr(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gsr"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-/// Runs `gsr` and asserts that it succeeded, showing its stderr otherwise.
-fn ok(args: &[&str]) -> Output {
-    let res = gsr(args);
-    assert!(
-        res.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&res.stderr)
-    );
-    res
 }
 
 /// Runs `gsr weight` with `extra` flags into a fresh `.npy` and returns its bytes.

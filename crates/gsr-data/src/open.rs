@@ -90,6 +90,22 @@ pub struct Loaded {
     pub description: String,
 }
 
+impl Loaded {
+    /// Names of the loaded episodes: the dataset's own, or `episode N` for `.npz`.
+    pub fn episode_names(&self) -> Vec<String> {
+        match self.opened.source() {
+            Some(s) => self
+                .episode_ids
+                .iter()
+                .map(|&e| s.episodes()[e].name.clone())
+                .collect(),
+            None => (0..self.episodes.len())
+                .map(|e| format!("episode {e}"))
+                .collect(),
+        }
+    }
+}
+
 /// Reads the dataset named by `args` and builds its features.
 pub fn load(args: &LoadOptions) -> Result<Loaded, DataError> {
     let path = &args.dataset;

@@ -191,6 +191,7 @@ fn load_dataset<'py>(
         filter_key,
     };
     let data = py.detach(|| load(&options)).map_err(value_error)?;
+    let names = data.episode_names();
     let eps = &data.episodes;
     let out = PyDict::new(py);
     match data.features {
@@ -207,14 +208,6 @@ fn load_dataset<'py>(
     out.set_item("index", ids.index.into_pyarray(py))?;
     out.set_item("episode_index", ids.episode_index.into_pyarray(py))?;
     out.set_item("frame_index", ids.frame_index.into_pyarray(py))?;
-    let names: Vec<String> = match data.opened.source() {
-        Some(s) => data
-            .episode_ids
-            .iter()
-            .map(|&e| s.episodes()[e].name.clone())
-            .collect(),
-        None => (0..eps.len()).map(|e| format!("episode {e}")).collect(),
-    };
     out.set_item("episode_names", PyList::new(py, names)?)?;
     out.set_item("description", data.description)?;
     Ok(out)

@@ -17,20 +17,6 @@ use crate::progress::CliProgress;
 /// group episodes when they carry no operator attribute.
 const SKILL_KEYS: [&str; 3] = ["better", "okay", "worse"];
 
-/// Names of the loaded episodes (the dataset's own, or `episode N`).
-pub fn episode_names(data: &Loaded) -> Vec<String> {
-    match data.opened.source() {
-        Some(s) => data
-            .episode_ids
-            .iter()
-            .map(|&e| s.episodes()[e].name.clone())
-            .collect(),
-        None => (0..data.episodes.len())
-            .map(|e| format!("episode {e}"))
-            .collect(),
-    }
-}
-
 /// A group per loaded episode: its operator when every episode names one,
 /// else its robomimic skill filter key (`better` / `okay` / `worse`, others
 /// `other`) when the file has those keys; `None` when neither exists.
@@ -95,7 +81,7 @@ pub fn write_report_dir(
     params: &GsrParams,
     out: &GsrOutput,
 ) -> Result<()> {
-    let names = episode_names(data);
+    let names = data.episode_names();
     let groups = episode_groups(data)?;
     let page = gsr_page(&GsrPageInput {
         title: dataset.display().to_string(),
