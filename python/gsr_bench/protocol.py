@@ -1,8 +1,10 @@
 """The paper's Table I protocol, shared by the simulator suites: record
 scripted demos of three skill levels, train BC, IQL-weighted and
-GSR-weighted policies with `gsr train` (same policy and budget), evaluate each
-with `gsr.Policy` on fixed evaluation seeds, and write a markdown table of SR
-and NP (mean ± std over training seeds).
+GSR-weighted policies in process with :func:`gsr.train` (the same code path
+as ``gsr train`` and ``gsr demo``; same policy and budget), evaluate each
+with :class:`gsr.Policy` on fixed evaluation seeds, and write
+``results.json`` in the schema ``gsr demo`` writes (checked by
+:func:`gsr.write_results`), a markdown table and the SR / NP figures.
 
 A backend module provides `TASKS` (name -> (simulator name, horizon)),
 `record(task, skill, seed)` (a demo dict or None when the operator failed),
@@ -13,14 +15,13 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import multiprocessing
 import os
-import shutil
 import subprocess
 import sys
 import time
 
+import gsr
 import numpy as np
 
 from . import robomimic_file
@@ -28,13 +29,6 @@ from . import robomimic_file
 SKILLS = ("better", "okay", "worse")
 #: Evaluation seeds are far from the demo seeds.
 EVAL_SEED0 = 1_000_000
-
-
-def gsr_bin() -> str:
-    found = os.environ.get("GSR_BIN") or shutil.which("gsr") or "/var/tmp/gsr-target/release/gsr"
-    if not os.path.exists(found):
-        sys.exit(f"gsr binary not found ({found}); build it (cargo build --release) or set GSR_BIN")
-    return found
 
 
 def generate(backend, task: str, per_skill: int, pool) -> list[dict]:
@@ -58,10 +52,6 @@ def generate(backend, task: str, per_skill: int, pool) -> list[dict]:
     return demos
 
 
-def mean_std(xs) -> tuple[float, float]:
-    return float(np.mean(xs)), float(np.std(xs))
-
-
 def parser(doc: str, tasks, default_task: str, default_keys: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", choices=sorted(tasks), default=default_task, help=f"task (default: {default_task})")
@@ -76,14 +66,18 @@ def parser(doc: str, tasks, default_task: str, default_keys: str) -> argparse.Ar
     return p
 
 
+#: The methods of Table I and the weights each trains with.
+METHODS = (("BC", "none"), ("IQL", "iql"), ("GSR", "gsr"))
+
+
 def run(backend, title: str, a: argparse.Namespace) -> None:
-    """Runs the protocol with the parsed flags `a` and writes `results.md` and `results.json`."""
+    """Runs the protocol with the parsed flags `a` and writes `results.md`,
+    `results.json` and `results-<subset>.png`."""
     if a.quick:
         a.demos, a.seeds, a.rollouts, a.steps = 6, 2, 6, 300
     if os.path.exists(a.out):
         sys.exit(f"{a.out}: already exists; choose a new directory")
     os.makedirs(os.path.join(a.out, "checkpoints"))
-    gsr = gsr_bin()
     t0 = time.time()
     keys = a.filter_keys.split(",")
     with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
@@ -96,45 +90,46 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
         runs = []
         eval_seeds = [EVAL_SEED0 + i for i in range(a.rollouts)]
         for key in keys:
-            for method, weights in (("BC", "none"), ("IQL", "iql"), ("GSR", "gsr")):
+            for method, weights in METHODS:
                 for seed in range(a.seeds):
-                    ckpt = os.path.join(a.out, "checkpoints", f"{key}-{method.lower()}-{seed}")
+                    name = f"{key}-{method.lower()}-{seed}"
+                    ckpt = os.path.join(a.out, "checkpoints", name)
                     t = time.time()
-                    subprocess.run([gsr, "train", "--dataset", data, "--filter-key", key, "--weights", weights,
-                                    "--steps", str(a.steps), "--seed", str(seed), "--out", ckpt],
-                                   check=True, stdout=subprocess.DEVNULL)
+                    job = gsr.TrainJob(data, filter_key=key, weights=weights, steps=a.steps, seed=seed)
+                    gsr.train(job, ckpt, progress=False)
                     train_s = time.time() - t
                     results = pool.starmap(backend.rollout, [(a.task, ckpt, s) for s in eval_seeds])
                     ok = [steps for success, steps in results if success]
                     sr = len(ok) / len(results)
                     tts = float(np.mean(ok)) if ok else None
-                    # A seed without any success counts as NP 0, as in `gsr demo`.
-                    np_ = (length["worse"] - tts) / (length["worse"] - length["better"]) if tts else 0.0
-                    runs.append({"filter_key": key, "method": method, "seed": seed, "success_rate": sr,
+                    np_ = (length["worse"] - tts) / (length["worse"] - length["better"]) if tts else None
+                    runs.append({"subset": key, "method": method, "seed": seed, "success_rate": sr,
                                  "time_to_success": tts, "normalised_proficiency": np_,
-                                 "train_seconds": train_s})
-                    print(f"  {key} {method} seed {seed}: SR {sr:.2f}, TTS {tts if tts else '-'}, NP {np_:.2f}",
-                          flush=True)
+                                 "rollouts": len(results), "train_seconds": train_s,
+                                 "checkpoint": f"checkpoints/{name}"})
+                    print(f"  {key} {method} seed {seed}: SR {sr:.2f}, TTS {tts if tts else '-'}, "
+                          f"NP {np_ if np_ is not None else '-'}", flush=True)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                             cwd=os.path.dirname(__file__)).stdout.strip()
+    results = {
+        "schema": gsr.RESULTS_SCHEMA,
+        "task": a.task,
+        "policy": "mlp",
+        "reference_tts": {"worse": length["worse"], "better": length["better"]},
+        "runs": runs,
+        "notes": {"commit": commit, "date": str(datetime.date.today()), "lengths": length,
+                  "seconds": round(time.time() - t0), "record_seconds": round(record_s), "workers": a.workers},
+    }
+    path = os.path.join(a.out, "results.json")
+    gsr.write_results(path, results)
+    gsr.plot_results(path)
     lines = [f"# {title}: BC vs IQL- vs GSR-weighted BC", "",
              f"Commit {commit or '?'}, {datetime.date.today()}; {a.demos} demos per skill, {a.seeds} seeds x "
-             f"{a.rollouts} rollouts, `gsr train` MLP policy, {a.steps} steps; {time.time() - t0:.0f} s in all "
+             f"{a.rollouts} rollouts, MLP policy, {a.steps} steps; {time.time() - t0:.0f} s in all "
              f"(recording {record_s:.0f} s) with {a.workers} workers. Mean demo length: "
              + ", ".join(f"{s} {length[s]:.0f}" for s in SKILLS) + " steps.", ""]
     for key in keys:
-        lines += [f"## {key}", "", "| method | SR | NP |", "|---|---|---|"]
-        for method in ("BC", "IQL", "GSR"):
-            mine = [r for r in runs if r["filter_key"] == key and r["method"] == method]
-            (sm, ss) = mean_std([r["success_rate"] for r in mine])
-            (nm, ns) = mean_std([r["normalised_proficiency"] for r in mine])
-            lines.append(f"| {method} | {sm:.2f} ± {ss:.2f} | {nm:.2f} ± {ns:.2f} |")
-        lines.append("")
-    with open(os.path.join(a.out, "results.json"), "w") as f:
-        json.dump({"task": a.task, "lengths": length, "runs": runs, "commit": commit}, f, indent=1)
-    # SR and NP per method with error bars, one figure per training subset.
-    subprocess.run([gsr, "plot-results", os.path.join(a.out, "results.json")], check=True,
-                   stdout=subprocess.DEVNULL)
+        lines += [f"## {key}", "", gsr.results_table(results, key).rstrip(), ""]
     lines += [f"![{key}](results-{key}.png)" for key in keys]
     with open(os.path.join(a.out, "results.md"), "w") as f:
         f.write("\n".join(lines) + "\n")

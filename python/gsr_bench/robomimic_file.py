@@ -10,22 +10,14 @@ import json
 import os
 import tempfile
 
+import gsr
 import h5py
 import numpy as np
 
-#: Filter keys like robomimic's multi-human datasets (and `gsr gen`).
-def filter_keys(operators: list[str], seed: int = 0) -> dict[str, list[int]]:
-    by = {s: [i for i, o in enumerate(operators) if o == s] for s in ("better", "okay", "worse")}
-    rng = np.random.default_rng(seed)
-    better20 = sorted(rng.choice(by["better"], size=round(0.2 * len(by["better"])), replace=False).tolist()) if by["better"] else []
-    return {
-        "better": by["better"],
-        "okay": by["okay"],
-        "worse": by["worse"],
-        "worse_okay": sorted(by["worse"] + by["okay"]),
-        "worse_better": sorted(by["worse"] + by["better"]),
-        "worse_better20": sorted(by["worse"] + better20),
-    }
+def filter_keys(operators: list[str]) -> dict[str, list[int]]:
+    """The training subsets of demos by operator, as ``gsr gen`` defines
+    them (:func:`gsr.subsets`; all demos here are successful)."""
+    return dict(gsr.subsets(operators))
 
 
 def write(path: str, demos: list[dict], env_args: dict) -> None:

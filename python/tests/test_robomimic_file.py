@@ -36,7 +36,9 @@ def test_written_files_read_back_with_filter_keys(tmp_path):
         assert f["data"].attrs["total"] == sum(len(d["actions"]) for d in demos)
     assert masks["worse"] == ["demo_7", "demo_8", "demo_9"]
     assert masks["worse_okay"] == ["demo_5", "demo_6", "demo_7", "demo_8", "demo_9"]
-    assert len(masks["worse_better20"]) == 3 + 1, "all worse demos and 20% of the better ones"
+    # All worse demos and the first 20% of the better ones, as `gsr gen` picks them.
+    assert masks["worse_better20"] == ["demo_0", "demo_7", "demo_8", "demo_9"]
+    assert dict(gsr.subsets(skills))["worse_better20"] == [0, 7, 8, 9]
     data = gsr.load_dataset(path, filter_key="worse_better20")
     assert len(data["episode_ends"]) == 4
     assert data["features"].shape == (sum(len(demos[int(n[5:])]["actions"]) for n in masks["worse_better20"]), 6)

@@ -134,8 +134,8 @@ pub struct GenArgs {
 /// Flags of `gsr eval`.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// The task [default: the checkpoint's task, else pick-place].
-    #[arg(long, value_enum)]
+    /// The task [default: the checkpoint's task; required for an operator].
+    #[arg(long, value_enum, required_unless_present = "checkpoint")]
     pub task: Option<TaskArg>,
     /// The scripted operator to score.
     #[arg(
@@ -156,7 +156,6 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// A `gsr gen` dataset whose worse and better demos give the reference times for NP.
-    #[arg(long)]
     pub dataset: Option<PathBuf>,
     /// Write the scores as JSON here.
     #[arg(long, value_name = "FILE.json")]
@@ -632,24 +631,35 @@ impl TrainLoopArgs {
 /// Flags of `gsr train`.
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// Training demos: a robomimic HDF5 file (e.g. from `gsr gen`), LeRobot or zarr.
+    /// Training demos: a robomimic HDF5 file (e.g. from `gsr gen`), a LeRobot
+    /// directory or a diffusion_policy .zarr (not with --config).
+    #[arg(required_unless_present = "config")]
+    pub dataset: Option<PathBuf>,
+    /// A job file (.toml, or .json) as `--print-config` writes it: every setting
+    /// of the run comes from it, so no other job flag may be given with it.
+    #[arg(long, value_name = "JOB.toml", conflicts_with_all = JOB_FLAGS)]
+    pub config: Option<PathBuf>,
+    /// Print the job (TOML) that these flags make and exit without training.
     #[arg(long)]
-    pub dataset: PathBuf,
+    pub print_config: bool,
+    /// Dataset format [default: detected from the path].
+    #[arg(long, value_enum)]
+    pub format: Option<FormatArg>,
     /// Use only the demos listed in `mask/<KEY>` (robomimic).
     #[arg(long, value_name = "KEY")]
     pub filter_key: Option<String>,
-    /// Observation keys the policy sees [default: every non-image key].
+    /// Observation keys the policy sees, in this order [default: every non-image key].
     #[arg(long, value_delimiter = ',', value_name = "KEY,KEY")]
     pub obs_keys: Option<Vec<String>>,
     /// Frame weights: `none` (BC), `gsr`, `iql`, or a `.parquet` sidecar from `gsr weight`.
     #[arg(long, default_value = "none", value_parser = parse_weights)]
     pub weights: WeightsArg,
-    /// Seed of initialisation and minibatches.
+    /// Seed of initialisation and minibatches (and of the IQL critics).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Checkpoint directory to create.
-    #[arg(long)]
-    pub out: PathBuf,
+    /// Checkpoint directory to create (required unless --print-config).
+    #[arg(long, required_unless_present = "print_config")]
+    pub out: Option<PathBuf>,
     /// Training loop.
     #[command(flatten)]
     pub train: TrainLoopArgs,
@@ -659,6 +669,74 @@ pub struct TrainArgs {
     /// IQL parameters (for --weights iql).
     #[command(flatten)]
     pub iql: IqlArgs,
+}
+
+/// The flags of `gsr train` that a job file replaces.
+const JOB_FLAGS: [&str; 30] = [
+    "dataset",
+    "format",
+    "filter_key",
+    "obs_keys",
+    "weights",
+    "seed",
+    "policy",
+    "steps",
+    "batch_size",
+    "lr",
+    "weighting",
+    "obs_horizon",
+    "pred_horizon",
+    "action_horizon",
+    "layers",
+    "hidden",
+    "embed",
+    "heads",
+    "diffusion_steps",
+    "ddim_steps",
+    "stride",
+    "tol_neighbors",
+    "neighbors",
+    "max_aug_degree",
+    "alpha",
+    "beta1",
+    "beta2",
+    "iql_expectile",
+    "iql_beta",
+    "iql_steps",
+];
+
+impl TrainArgs {
+    /// The job: read from --config, or made from the flags.
+    pub fn job(&self) -> anyhow::Result<gsr_pipeline::TrainJob> {
+        use gsr_pipeline::{DataSpec, FeatureSpec, TrainJob, WeightSource};
+        if let Some(path) = &self.config {
+            return Ok(TrainJob::from_file(path)?);
+        }
+        let Some(dataset) = &self.dataset else {
+            anyhow::bail!("give a DATASET or --config");
+        };
+        let policy = self.train.policy();
+        let weights = match &self.weights {
+            WeightsArg::None => WeightSource::None,
+            WeightsArg::Gsr => WeightSource::Gsr {
+                params: self.gsr.params(),
+                features: FeatureSpec::default(),
+            },
+            WeightsArg::Iql => WeightSource::iql(self.iql.config(self.seed)),
+            WeightsArg::File(path) => WeightSource::Sidecar { path: path.clone() },
+        };
+        Ok(TrainJob {
+            data: DataSpec {
+                path: dataset.clone(),
+                format: self.format.map(Into::into),
+                filter_key: self.filter_key.clone(),
+                obs_keys: self.obs_keys.clone(),
+            },
+            weights,
+            train: self.train.config(&policy, self.seed),
+            policy,
+        })
+    }
 }
 
 /// IQL baseline flags (defaults from `gsr_learn::iql::IqlConfig`).

@@ -4,7 +4,6 @@
 
 mod args;
 mod commands;
-mod progress;
 
 use std::process::ExitCode;
 
@@ -33,10 +32,14 @@ fn main() -> ExitCode {
     }
 }
 
-/// The error and its causes on one line.
+/// The error and its causes on one line (messages from libraries such as
+/// HDF5 may hold line breaks; they become spaces).
 fn error_chain(err: &anyhow::Error) -> String {
     err.chain()
         .map(|e| e.to_string())
         .collect::<Vec<_>>()
         .join(": ")
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .join(" ")
 }

@@ -7,7 +7,7 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use gsr_core::{Episodes, Features, GsrParams, NoProgress, compute_weights};
-use gsr_sim::synthetic::mixed_skill_demos;
+use gsr_env::synthetic::mixed_skill_demos;
 use ndarray::{Array1, Array2};
 use ndarray_npy::{NpzWriter, ReadNpyExt};
 
@@ -21,7 +21,7 @@ struct Npz {
 
 impl Npz {
     fn demo() -> Self {
-        let d = mixed_skill_demos(1200, 6, 7);
+        let d = mixed_skill_demos(1200, 6, 7).unwrap();
         Self {
             features: Some(d.features),
             features_1d: None,

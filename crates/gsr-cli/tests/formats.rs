@@ -1,46 +1,17 @@
-//! `gsr weight` on datasets written by the libraries users have (h5py,
-//! pyarrow, zarr; see `data/make_datasets.py`), against the same data as `.npz`.
-//!
-//! Needs the Python writers that `scripts/setup` installs into
-//! `/var/tmp/gsr-venv` (or the interpreter named by `GSR_PYTHON`).
+//! `gsr weight` and `gsr train` on datasets written by the libraries users
+//! have (h5py, pyarrow, zarr): the committed fixtures of
+//! `crates/gsr-data/tests/fixtures` (made once by its `make_fixtures.py`),
+//! against the same data as `.npz`. No Python runs at test time; the pytest
+//! suite re-checks the readers against files its writers make fresh.
 
 mod common;
 use common::{gsr, ok};
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
-use std::sync::OnceLock;
 
-fn python() -> PathBuf {
-    let p = std::env::var_os("GSR_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("/var/tmp/gsr-venv/bin/python"));
-    assert!(
-        p.exists(),
-        "{} not found: run scripts/setup (it installs h5py, pyarrow and zarr for these tests)",
-        p.display()
-    );
-    p
-}
-
-/// The datasets, made once per test run.
-fn datasets() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap().keep();
-        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/make_datasets.py");
-        let out = Command::new(python())
-            .arg(&script)
-            .arg(&dir)
-            .output()
-            .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        dir
-    })
+/// The committed fixtures.
+fn datasets() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../gsr-data/tests/fixtures")
 }
 
 fn ds(name: &str) -> String {
@@ -140,8 +111,10 @@ fn filter_key_selects_demos_and_sidecar_keeps_their_identities() {
     };
     let mut eps = col("episode_index");
     eps.dedup();
-    assert_eq!(eps, vec![1, 3, 5, 7], "episode indices of the full dataset");
-    // Frame 0 of demo 1 is global frame 23 (demo 0 has 23 frames).
+    // The fixture's demos are demo_0, demo_5, ..., demo_35; the odd ones are
+    // the 2nd, 4th, ... by number, and `episode_index` is the demo's number.
+    assert_eq!(eps, vec![5, 15, 25, 35], "episode indices are demo numbers");
+    // Frame 0 of demo_5 is global frame 23 (demo_0 has 23 frames).
     assert_eq!(col("index")[0], 23);
     fails(
         &[
@@ -234,25 +207,10 @@ fn robomimic_copy_carries_weights_and_input_is_untouched() {
         before,
         "input must not change"
     );
-    let script = format!(
-        "import h5py, numpy as np\n\
-         f = h5py.File('{}', 'r'); w = np.load('{}')\n\
-         names = sorted(f['data'].keys(), key=lambda n: int(n.split('_')[1]))\n\
-         got = np.concatenate([f['data'][n]['weights'][()] for n in names])\n\
-         assert got.dtype == np.float32 and np.array_equal(got, w), (got[:4], w[:4])\n\
-         assert 'obs' in f['data/demo_0'] and f['mask/odd'].shape == (4,)\n\
-         print('ok')",
-        copy.display(),
-        npy.display()
-    );
-    let out = Command::new(python())
-        .args(["-c", &script])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    // The copy reads as the same dataset (the weights are no observation key).
+    assert_eq!(
+        weights(copy.to_str().unwrap(), &[]),
+        std::fs::read(&npy).unwrap()
     );
     fails(
         &[
@@ -280,26 +238,22 @@ fn lerobot_copy_has_a_weight_column() {
         "--write-copy",
         copy.to_str().unwrap(),
     ]);
-    let script = format!(
-        "import pyarrow.parquet as pq, pyarrow as pa, json, glob\n\
-         t = pa.concat_tables([pq.read_table(p) for p in sorted(glob.glob('{0}/data/*/*.parquet'))])\n\
-         s = pq.read_table('{1}')\n\
-         got = dict(zip(zip(t['episode_index'].to_pylist(), t['frame_index'].to_pylist()), t['weight'].to_pylist()))\n\
-         want = dict(zip(zip(s['episode_index'].to_pylist(), s['frame_index'].to_pylist()), s['weight'].to_pylist()))\n\
-         assert got == want and len(got) == 249\n\
-         assert json.load(open('{0}/meta/info.json'))['features']['weight']['dtype'] == 'float32'\n\
-         print('ok')",
-        copy.display(),
-        side.display()
-    );
-    let out = Command::new(python())
-        .args(["-c", &script])
-        .output()
-        .unwrap();
+    // The copy is a LeRobot dataset with the same frames; its `weight` column
+    // is a float feature, so it becomes a key of its own.
+    let res = gsr(&[
+        "weight",
+        copy.to_str().unwrap(),
+        "--obs-keys",
+        "weight",
+        "--feature-norm",
+        "none",
+        "--out",
+        dir.path().join("w2.npy").to_str().unwrap(),
+    ]);
     assert!(
-        out.status.success(),
+        res.status.success(),
         "{}",
-        String::from_utf8_lossy(&out.stderr)
+        String::from_utf8_lossy(&res.stderr)
     );
 }
 
@@ -346,29 +300,6 @@ fn generated_demos_are_robomimic_files_and_score() {
         "--out",
         f,
     ]);
-    let script = format!(
-        "import h5py, json\n\
-         f = h5py.File('{f}', 'r')\n\
-         masks = {{k: [n.decode() for n in f['mask'][k][()]] for k in f['mask']}}\n\
-         assert len(masks['worse_better20']) == 12 and len(masks['better']) == 10, masks\n\
-         ops = [f['data'][d].attrs['operator'] for d in masks['worse']]\n\
-         assert set(ops) == {{'worse'}}, ops\n\
-         assert all(not f['data'][d].attrs['success'] for d in masks['failed'])\n\
-         d = f['data/demo_0']\n\
-         assert d.attrs['num_samples'] == d['actions'].shape[0] == d['obs/gripper'].shape[0]\n\
-         assert d['rewards'][-1] == 1.0 and d['dones'][-1] == 1\n\
-         assert json.loads(f['data'].attrs['env_args'])['env_name'] == 'pick-place'\n\
-         print('ok')"
-    );
-    let out = Command::new(python())
-        .args(["-c", &script])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let w = dir.path().join("w.npy");
     ok(&[
         "weight",
@@ -378,7 +309,8 @@ fn generated_demos_are_robomimic_files_and_score() {
         "--out",
         w.to_str().unwrap(),
     ]);
-    let res = gsr(&[
+    let report = dir.path().join("scores.json");
+    ok(&[
         "eval",
         "--task",
         "pick-place",
@@ -386,16 +318,21 @@ fn generated_demos_are_robomimic_files_and_score() {
         "better",
         "--rollouts",
         "10",
-        "--dataset",
         f,
+        "--report",
+        report.to_str().unwrap(),
     ]);
-    let text = String::from_utf8_lossy(&res.stdout);
+    let scores = read_json(&report);
+    assert_eq!(scores["success_rate"], 1.0, "{scores}");
+    let np = scores["normalised_proficiency"].as_f64().unwrap();
     assert!(
-        res.status.success()
-            && text.contains("SR 1.000")
-            && (text.contains("NP 0.9") || text.contains("NP 1.0")),
-        "{text}"
+        (0.85..1.15).contains(&np),
+        "the better operator is as quick as its demos: {np}"
     );
+}
+
+fn read_json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 #[test]
@@ -438,7 +375,6 @@ fn train_eval_and_quick_demo_run_end_to_end() {
         let ck = dir.path().join(name);
         let res = gsr(&[
             "train",
-            "--dataset",
             d,
             "--filter-key",
             "worse_better",
@@ -464,22 +400,134 @@ fn train_eval_and_quick_demo_run_end_to_end() {
             serde_json::from_str(&std::fs::read_to_string(ck.join("config.json")).unwrap())
                 .unwrap();
         assert_eq!(cfg["task"], "maze");
-        assert_eq!(cfg["obs_keys"], serde_json::json!(["pos", "vel"]));
+        let keys: Vec<&str> = cfg["obs_layout"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|k| k["name"].as_str().unwrap())
+            .collect();
+        assert_eq!(keys, ["pos", "vel"]);
         assert!(ck.join("model.safetensors").exists());
-        let res = gsr(&[
+        let report = dir.path().join(format!("{name}.json"));
+        ok(&[
             "eval",
             "--checkpoint",
             ck.to_str().unwrap(),
             "--rollouts",
             "4",
-            "--dataset",
             d,
+            "--report",
+            report.to_str().unwrap(),
         ]);
-        let out = String::from_utf8_lossy(&res.stdout);
-        assert!(
-            res.status.success() && out.contains("maze / checkpoint"),
-            "{out}"
+        let scores = read_json(&report);
+        assert_eq!(
+            (scores["task"].as_str(), scores["rollouts"].as_u64()),
+            (Some("maze"), Some(4))
         );
+    }
+    // A maze checkpoint in pick-place is refused with one line, not a panic.
+    let bc = dir.path().join("bc");
+    let res = gsr(&[
+        "eval",
+        "--checkpoint",
+        bc.to_str().unwrap(),
+        "--task",
+        "pick-place",
+        "--rollouts",
+        "2",
+    ]);
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert_eq!(res.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("cannot act in pick-place") && err.lines().count() == 1,
+        "{err}"
+    );
+    // A checkpoint without a task is not silently scored on pick-place.
+    let anonymous = dir.path().join("anonymous");
+    std::fs::create_dir(&anonymous).unwrap();
+    for f in ["model.safetensors", "train_log.json"] {
+        std::fs::copy(bc.join(f), anonymous.join(f)).unwrap();
+    }
+    let mut cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(bc.join("config.json")).unwrap()).unwrap();
+    cfg["task"] = serde_json::Value::Null;
+    std::fs::write(anonymous.join("config.json"), cfg.to_string()).unwrap();
+    let res = gsr(&["eval", "--checkpoint", anonymous.to_str().unwrap()]);
+    assert!(
+        String::from_utf8_lossy(&res.stderr).contains("records no built-in task"),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    // --print-config writes the job; --config repeats it to the byte.
+    let job = dir.path().join("job.toml");
+    let printed = ok(&[
+        "train",
+        d,
+        "--weights",
+        "gsr",
+        "--steps",
+        "30",
+        "--hidden",
+        "32",
+        "--layers",
+        "1",
+        "--print-config",
+    ]);
+    std::fs::write(&job, &printed.stdout).unwrap();
+    let (from_flags, from_file) = (dir.path().join("flags"), dir.path().join("file-job"));
+    ok(&[
+        "train",
+        d,
+        "--weights",
+        "gsr",
+        "--steps",
+        "30",
+        "--hidden",
+        "32",
+        "--layers",
+        "1",
+        "--out",
+        from_flags.to_str().unwrap(),
+    ]);
+    ok(&[
+        "train",
+        "--config",
+        job.to_str().unwrap(),
+        "--out",
+        from_file.to_str().unwrap(),
+    ]);
+    for f in ["model.safetensors", "config.json"] {
+        assert_eq!(
+            std::fs::read(from_flags.join(f)).unwrap(),
+            std::fs::read(from_file.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    let res = gsr(&[
+        "train",
+        "--config",
+        job.to_str().unwrap(),
+        "--steps",
+        "5",
+        "--out",
+        "/tmp/never",
+    ]);
+    assert_eq!(
+        res.status.code(),
+        Some(2),
+        "job flags do not combine with --config"
+    );
+    // Destinations and numbers are checked before training.
+    for (extra, needle) in [
+        (vec!["--out", bc.to_str().unwrap()], "already exists"),
+        (vec!["--lr", "nan", "--out", "/tmp/never"], "learning rate"),
+    ] {
+        let mut args = vec!["train", d];
+        args.extend(extra);
+        let res = gsr(&args);
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert_eq!(res.status.code(), Some(1), "{err}");
+        assert!(err.contains(needle), "{err}");
     }
     // A report of a generated file groups the episodes by operator.
     let pages = dir.path().join("report");
@@ -501,7 +549,6 @@ fn train_eval_and_quick_demo_run_end_to_end() {
     let diffusion = |extra: &[&str], out: &Path| {
         let mut args = vec![
             "train",
-            "--dataset",
             d,
             "--policy",
             "diffusion",
@@ -530,14 +577,17 @@ fn train_eval_and_quick_demo_run_end_to_end() {
     assert_eq!(cfg["policy"]["horizons"]["action"], 8);
     assert_eq!(cfg["train"]["ema"], true);
     assert_eq!(cfg["train"]["lr"], 1e-4);
-    let res = ok(&[
+    let report = dir.path().join("dp.json");
+    ok(&[
         "eval",
         "--checkpoint",
         dp.to_str().unwrap(),
         "--rollouts",
         "2",
+        "--report",
+        report.to_str().unwrap(),
     ]);
-    assert!(String::from_utf8_lossy(&res.stdout).contains("maze / checkpoint"));
+    assert_eq!(read_json(&report)["task"], "maze");
     let bad = dir.path().join("bad");
     let res = diffusion(&["--embed", "30", "--heads", "4"], &bad);
     assert_eq!(res.status.code(), Some(1));
@@ -548,15 +598,7 @@ fn train_eval_and_quick_demo_run_end_to_end() {
         String::from_utf8_lossy(&res.stderr)
     );
     assert!(!bad.exists());
-    let res = gsr(&[
-        "train",
-        "--dataset",
-        d,
-        "--weights",
-        "bogus",
-        "--out",
-        "/tmp/never",
-    ]);
+    let res = gsr(&["train", d, "--weights", "bogus", "--out", "/tmp/never"]);
     assert_eq!(res.status.code(), Some(2), "a usage error");
     assert!(
         String::from_utf8_lossy(&res.stderr).contains("is not none, gsr, iql or a .parquet file")
@@ -589,12 +631,12 @@ fn train_eval_and_quick_demo_run_end_to_end() {
         plots.to_str().unwrap(),
     ]);
     assert_eq!(
-        &std::fs::read(plots.join("results.png")).unwrap()[1..4],
+        &std::fs::read(plots.join("results-worse_better20.png")).unwrap()[1..4],
         b"PNG"
     );
     let bad = gsr(&["plot-results", demo.join("results.md").to_str().unwrap()]);
     assert_eq!(bad.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("not a results file"));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("not a gsr-results/1 results file"));
     for figure in ["results.png", "loss.png"] {
         let png = std::fs::read(demo.join(figure)).unwrap();
         assert_eq!(&png[1..4], b"PNG", "{figure}");

@@ -34,6 +34,15 @@ impl Features<'_> {
         }
     }
 
+    /// Frame `i`'s features in single precision (inputs of other models,
+    /// such as the IQL critics, that train in f32).
+    pub fn row_f32(&self, i: usize) -> Vec<f32> {
+        match self {
+            Features::F32(a) => a.row(i).to_vec(),
+            Features::F64(a) => a.row(i).iter().map(|&v| v as f32).collect(),
+        }
+    }
+
     /// The Euclidean distance `dist(f_i, f_j)` of two frames, accumulated in
     /// f64 (for diagnostics such as the lengths of augmented edges).
     pub fn distance(&self, i: usize, j: usize) -> f64 {

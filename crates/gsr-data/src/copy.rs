@@ -14,11 +14,11 @@ use arrow_schema::{DataType, Field, Schema};
 use parquet::arrow::ArrowWriter;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
-use crate::atomic::{create_dir_atomically, write_atomically_at};
 use crate::dataset::{DatasetSource, FrameIds};
 use crate::error::DataError;
 use crate::lerobot::Lerobot;
 use crate::robomimic::Robomimic;
+use gsr_atomic::{create_dir_atomically, write_atomically_at};
 
 /// Refuses a destination that is the input itself.
 fn refuse_same(input: &Path, dest: &Path) -> Result<(), DataError> {
@@ -67,6 +67,7 @@ pub fn robomimic_copy(
         }
         file.close().map_err(|e| e.to_string())
     })
+    .map_err(DataError::from)
 }
 
 /// Writes a copy of a LeRobot dataset whose data files carry a float32
@@ -109,6 +110,7 @@ pub fn lerobot_copy(
         )
         .map_err(|e| e.to_string())
     })
+    .map_err(DataError::from)
 }
 
 /// Copies the tree `from` into `to`, skipping files for which `skip(relative path)` holds.

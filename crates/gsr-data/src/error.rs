@@ -91,3 +91,12 @@ pub enum DataError {
         reason: String,
     },
 }
+
+impl From<gsr_atomic::WriteError> for DataError {
+    fn from(e: gsr_atomic::WriteError) -> Self {
+        DataError::Write {
+            path: e.path,
+            reason: e.reason,
+        }
+    }
+}

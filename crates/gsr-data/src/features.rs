@@ -147,10 +147,26 @@ pub fn build_features(
     let mut references: Vec<Option<[f64; 4]>> = vec![None; keys.len()];
     for &e in episodes {
         let n = infos[e].frames;
+        if n == 0 {
+            return Err(DataError::Malformed {
+                path: path.to_path_buf(),
+                problem: format!("episode {} has no frames", infos[e].name),
+            });
+        }
         let mut col = 0;
         for (k, key) in keys.iter().enumerate() {
             let block = source.read_obs(&key.name, e)?;
             let w = key.width();
+            if block.dim() != (n, w) {
+                return Err(DataError::BadArray {
+                    path: path.to_path_buf(),
+                    key: format!("{} of {}", key.name, infos[e].name),
+                    problem: format!(
+                        "has shape {:?}, expected {n} frames x {w} values (as the key's other episodes)",
+                        block.dim()
+                    ),
+                });
+            }
             let mut dst = features.slice_mut(ndarray::s![row..row + n, col..col + w]);
             dst.assign(&block);
             if is_quat(key) && !options.keep_quat_sign {

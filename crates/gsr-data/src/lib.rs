@@ -20,7 +20,6 @@
 //! Every writer is atomic (temporary file or directory beside the target, then
 //! a rename): a failed run leaves no partial output and never touches the input.
 
-pub mod atomic;
 mod cache;
 pub mod copy;
 pub mod dataset;

@@ -86,6 +86,8 @@ pub struct Loaded {
     pub episode_ids: Vec<usize>,
     /// Sidecar identities of the weighted frames.
     pub frame_ids: FrameIds,
+    /// The observation keys and their widths, in column order (empty for `.npz`).
+    pub keys: Vec<(String, usize)>,
     /// One line on where the features came from.
     pub description: String,
 }
@@ -130,6 +132,7 @@ pub fn load(args: &LoadOptions) -> Result<Loaded, DataError> {
         )?;
         return Ok(Loaded {
             opened: Opened::Npz,
+            keys: Vec::new(),
             frame_ids: FrameIds::consecutive(&data.episode_ends),
             episode_ids: (0..episodes.len()).collect(),
             description: format!(
@@ -144,17 +147,19 @@ pub fn load(args: &LoadOptions) -> Result<Loaded, DataError> {
         Format::Robomimic => Opened::Robomimic(Robomimic::open(path)?),
         Format::Lerobot => Opened::Lerobot(Lerobot::open(path)?),
         Format::Zarr => Opened::Zarr(ZarrReplay::open(path)?),
-        Format::Npz => unreachable!("handled above"),
+        Format::Npz => return Err(selection(path, "an .npz is read as features")),
     };
     let episode_ids = match (&opened, &args.filter_key) {
         (Opened::Robomimic(r), Some(key)) => r.filter(key)?,
         (_, Some(_)) => return Err(selection(path, "filter keys apply to robomimic files only")),
-        (o, None) => (0..o.source().expect("not npz").episodes().len()).collect(),
+        (o, None) => (0..o.source().map_or(0, |s| s.episodes().len())).collect(),
     };
     if episode_ids.is_empty() {
         return Err(selection(path, "the selection has no episodes"));
     }
-    let source = opened.source().expect("not npz");
+    let Some(source) = opened.source() else {
+        return Err(selection(path, "an .npz is read as features"));
+    };
     let options = FeatureOptions {
         obs_keys: args.obs_keys.clone(),
         norm: args.feature_norm.unwrap_or_default(),
@@ -189,6 +194,7 @@ pub fn load(args: &LoadOptions) -> Result<Loaded, DataError> {
         source.episodes().len(),
     );
     Ok(Loaded {
+        keys: built.keys,
         frame_ids: FrameIds::of(source, &episode_ids),
         features: FeatureArray::F64(built.features),
         episodes,

@@ -17,6 +17,8 @@ pub struct Robomimic {
     meta: SourceMeta,
     file: hdf5::File,
     demos: Vec<String>,
+    /// Each demo's number `N` of `demo_N`, when every demo is named so.
+    numbers: Option<Vec<i64>>,
     /// `env_args` of the `data` group, if present (JSON text).
     pub env_args: Option<String>,
 }
@@ -40,6 +42,19 @@ fn demo_order(name: &str) -> (u64, String) {
         .and_then(|s| s.parse().ok())
         .unwrap_or(u64::MAX);
     (n, name.to_string())
+}
+
+/// The numbers `N` of demos named `demo_N`, if every demo is named so and
+/// no two share a number.
+fn demo_numbers(demos: &[String]) -> Option<Vec<i64>> {
+    let numbers: Vec<i64> = demos
+        .iter()
+        .map(|n| n.strip_prefix("demo_").and_then(|d| d.parse::<i64>().ok()))
+        .collect::<Option<_>>()?;
+    let mut unique = numbers.clone();
+    unique.sort_unstable();
+    unique.dedup();
+    (unique.len() == numbers.len()).then_some(numbers)
 }
 
 /// Reads a string attribute written by h5py (variable-length or fixed).
@@ -154,6 +169,7 @@ impl Robomimic {
                 keys,
             },
             env_args: string_attr(&data, "env_args"),
+            numbers: demo_numbers(&demos),
             file,
             demos,
         })
@@ -244,6 +260,16 @@ impl DatasetSource for Robomimic {
     fn read_actions(&self, episode: usize) -> Result<Array2<f64>, DataError> {
         self.read_2d(episode, "actions", "actions")
     }
+
+    /// The sidecar's `episode_index` of a demo is its number `N` (`demo_N`),
+    /// so a weight pairs with the demo robomimic names, whatever the mask's
+    /// order; files whose demos are not all named `demo_<N>` number them by
+    /// position instead.
+    fn frame_origin(&self, episode: usize) -> (i64, i64) {
+        let first: usize = self.episodes()[..episode].iter().map(|e| e.frames).sum();
+        let index = self.numbers.as_ref().map_or(episode as i64, |n| n[episode]);
+        (index, first as i64)
+    }
 }
 
 /// Writes a scalar attribute `name` on `loc`.
@@ -290,7 +316,7 @@ pub fn write_robomimic(
     masks: &[(String, Vec<usize>)],
     env_args: &str,
 ) -> Result<(), DataError> {
-    crate::atomic::write_atomically_at(path, |tmp| {
+    gsr_atomic::write_atomically_at(path, |tmp| {
         let e = |err: hdf5::Error| err.to_string();
         let file = hdf5::File::create(tmp).map_err(e)?;
         let data = file.create_group("data").map_err(e)?;
@@ -336,4 +362,5 @@ pub fn write_robomimic(
         }
         file.close().map_err(e)
     })
+    .map_err(DataError::from)
 }

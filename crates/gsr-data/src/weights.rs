@@ -14,9 +14,9 @@ use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 
-use crate::atomic::write_atomically;
 use crate::dataset::FrameIds;
 use crate::error::DataError;
+use gsr_atomic::write_atomically;
 
 /// Metadata key holding the GSR parameters as JSON.
 pub const PARAMS_KEY: &str = "gsr.params";
@@ -57,6 +57,7 @@ pub fn write_npy(path: &Path, weights: &[f32]) -> Result<(), DataError> {
             .write_npy(std::io::BufWriter::new(f))
             .map_err(|e| e.to_string())
     })
+    .map_err(DataError::from)
 }
 
 /// Writes the sidecar parquet table, atomically: one row per weighted frame
@@ -98,6 +99,7 @@ pub fn write_parquet(
         writer.write(&batch).map_err(|e| e.to_string())?;
         writer.close().map(|_| ()).map_err(|e| e.to_string())
     })
+    .map_err(DataError::from)
 }
 
 /// Reads a weights sidecar written by [`write_parquet`]: `(episode_index,

@@ -5,13 +5,13 @@
 use std::collections::VecDeque;
 
 use burn::prelude::*;
-use gsr_sim::{Observation, Policy};
+use gsr_env::{LayoutError, Observation, Policy};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::checkpoint::Checkpoint;
 
-/// A [`Checkpoint`] as a [`gsr_sim::Policy`].
+/// A [`Checkpoint`] as a [`gsr_env::Policy`].
 #[derive(Debug, Clone)]
 pub struct Agent {
     checkpoint: Checkpoint,
@@ -39,11 +39,28 @@ impl Agent {
         &self.checkpoint
     }
 
+    /// Checks that a task's observations carry every key of the checkpoint's
+    /// layout with its width (call before a rollout: [`Policy::act`] cannot
+    /// report an error).
+    pub fn check(&self, obs: &Observation) -> Result<(), LayoutError> {
+        self.checkpoint
+            .config
+            .obs_layout
+            .assemble_obs(obs)
+            .map(|_| ())
+    }
+
     /// The next action for one observation given as the checkpoint's keys
-    /// concatenated in its order (`obs_dim` raw values): keeps the history
-    /// (the first observation after a reset fills it), and predicts a new
-    /// chunk whenever the executed part of the last one is used up.
-    pub fn act_flat(&mut self, mut x: Vec<f32>) -> Vec<f32> {
+    /// concatenated in its order (`obs_dim` raw values, checked): keeps the
+    /// history (the first observation after a reset fills it), and predicts a
+    /// new chunk whenever the executed part of the last one is used up.
+    /// Actions are clipped to the range of the training actions.
+    pub fn act_flat(&mut self, x: Vec<f32>) -> Result<Vec<f32>, LayoutError> {
+        self.checkpoint.config.obs_layout.check_flat(&x)?;
+        Ok(self.act_checked(x))
+    }
+
+    fn act_checked(&mut self, mut x: Vec<f32>) -> Vec<f32> {
         self.checkpoint.config.obs_norm.apply(&mut x);
         let horizon = self.checkpoint.config.policy.horizons.obs;
         if self.history.is_empty() {
@@ -98,14 +115,16 @@ impl Policy for Agent {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
 
+    /// # Panics
+    /// If `obs` does not fit the checkpoint's layout: check the task's
+    /// observations with [`Agent::check`] before a rollout.
     fn act(&mut self, obs: &Observation) -> Vec<f32> {
         let x = self
             .checkpoint
             .config
-            .obs_keys
-            .iter()
-            .flat_map(|k| obs.get(k).iter().copied())
-            .collect();
-        self.act_flat(x)
+            .obs_layout
+            .assemble_obs(obs)
+            .unwrap_or_else(|e| panic!("unchecked observation: {e}"));
+        self.act_checked(x)
     }
 }

@@ -1,10 +1,15 @@
 //! Checkpoints: a directory with `model.safetensors` (the network),
-//! `config.json` (policy sizes, observation keys, normalisers, training
-//! settings) and `train_log.json`, enough to rebuild the policy for
-//! `gsr eval` and the Python module.
+//! `config.json` (policy sizes, observation layout, normalisers, training
+//! settings and the job that made it) and `train_log.json` (the loss curve),
+//! enough to rebuild the policy for `gsr eval` and the Python module.
+//!
+//! The same training writes the same bytes: the safetensors header carries
+//! one fixed metadata entry, JSON maps are ordered, and wall-clock times are
+//! reported but not stored. Files get a plain file's permissions.
 
 use std::path::Path;
 
+use gsr_env::ObsLayout;
 use serde::{Deserialize, Serialize};
 
 use crate::data::{DemoSet, Samples};
@@ -14,7 +19,7 @@ use crate::policies::{PolicyConfig, PolicyNet};
 use crate::train::{TrainConfig, TrainLog, train};
 
 /// Format tag written into every `config.json`.
-pub const FORMAT: &str = "gsr-checkpoint/2";
+pub const FORMAT: &str = "gsr-checkpoint/3";
 
 /// Everything needed to rebuild and run a trained policy.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -23,15 +28,16 @@ pub struct CheckpointConfig {
     pub format: String,
     /// The policy: horizons and network.
     pub policy: PolicyConfig,
-    /// Observation keys, in the order they are concatenated.
-    pub obs_keys: Vec<String>,
-    /// Width of the concatenated observation.
+    /// Observation keys and widths, in the order they are concatenated.
+    pub obs_layout: ObsLayout,
+    /// Width of the concatenated observation (the layout's width).
     pub obs_dim: usize,
     /// Action width.
     pub action_dim: usize,
     /// Observation scaling.
     pub obs_norm: MinMax,
-    /// Action scaling.
+    /// Action scaling; its range is also where actions are clipped when
+    /// acting (the range seen in training, as robomimic clips).
     pub action_norm: MinMax,
     /// How it was trained.
     pub train: TrainConfig,
@@ -39,6 +45,34 @@ pub struct CheckpointConfig {
     pub weights: String,
     /// The built-in task it was trained for, if any.
     pub task: Option<String>,
+    /// The job that made it (`gsr train --config` repeats it), when known.
+    #[serde(default)]
+    pub job: Option<serde_json::Value>,
+}
+
+impl CheckpointConfig {
+    /// Checks that the sizes agree with each other, so that a hand-edited or
+    /// damaged `config.json` is refused by name instead of failing later.
+    pub fn check(&self) -> Result<(), String> {
+        if self.obs_layout.width() != self.obs_dim {
+            return Err(format!(
+                "obs_dim {} is not the width {} of obs_layout ({})",
+                self.obs_dim,
+                self.obs_layout.width(),
+                self.obs_layout.describe()
+            ));
+        }
+        if self.obs_dim == 0 || self.action_dim == 0 {
+            return Err("obs_dim and action_dim must be at least 1".into());
+        }
+        for (what, norm, dim) in [
+            ("obs_norm", &self.obs_norm, self.obs_dim),
+            ("action_norm", &self.action_norm, self.action_dim),
+        ] {
+            norm.check(dim).map_err(|e| format!("{what}: {e}"))?;
+        }
+        Ok(())
+    }
 }
 
 /// A trained policy and its configuration.
@@ -53,12 +87,14 @@ pub struct Checkpoint {
 /// Where a policy's training data came from, recorded in its checkpoint.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Provenance {
-    /// Observation keys, in the order they are concatenated.
-    pub obs_keys: Vec<String>,
+    /// Observation keys and widths, in the order they are concatenated.
+    pub obs_layout: ObsLayout,
     /// Which weights (`none`, `gsr`, `iql` or a file).
     pub weights: String,
     /// The built-in task, if any.
     pub task: Option<String>,
+    /// The job that made it, as JSON.
+    pub job: Option<serde_json::Value>,
 }
 
 fn fail(path: &Path, reason: impl ToString) -> LearnError {
@@ -81,8 +117,16 @@ impl Checkpoint {
         on_step: impl FnMut(usize, f32),
     ) -> Result<(Self, TrainLog), LearnError> {
         demos.validate()?;
+        config.validate()?;
         let rows = || demos.episodes.iter();
         let (obs_dim, action_dim) = (demos.obs_dim(), demos.action_dim());
+        if about.obs_layout.width() != obs_dim {
+            return Err(LearnError::Data(format!(
+                "observations have {obs_dim} values but the layout {} has {}",
+                about.obs_layout.describe(),
+                about.obs_layout.width()
+            )));
+        }
         let obs_norm = MinMax::fit(rows().flat_map(|e| e.0.iter().map(Vec::as_slice)), obs_dim);
         let action_norm = MinMax::fit(
             rows().flat_map(|e| e.1.iter().map(Vec::as_slice)),
@@ -101,7 +145,7 @@ impl Checkpoint {
         let config = CheckpointConfig {
             format: FORMAT.into(),
             policy: policy.clone(),
-            obs_keys: about.obs_keys,
+            obs_layout: about.obs_layout,
             obs_dim,
             action_dim,
             obs_norm,
@@ -109,20 +153,24 @@ impl Checkpoint {
             train: config.clone(),
             weights: about.weights,
             task: about.task,
+            job: about.job,
         };
         Ok((Self { config, model }, log))
     }
 
     /// Writes the checkpoint directory `dir` (atomically; `dir` must not exist).
     pub fn save(&self, dir: &Path, log: &TrainLog) -> Result<(), LearnError> {
-        gsr_data::atomic::create_dir_atomically(dir, |tmp| {
-            self.model.save(&tmp.join("model.safetensors"))?;
+        gsr_atomic::create_dir_atomically(dir, |tmp| {
+            let write = |name: &str, bytes: &[u8]| {
+                std::fs::write(tmp.join(name), bytes).map_err(|e| format!("{name}: {e}"))
+            };
+            write("model.safetensors", &self.model.to_safetensors()?)?;
             let config = serde_json::to_string_pretty(&self.config).map_err(|e| e.to_string())?;
-            std::fs::write(tmp.join("config.json"), config).map_err(|e| e.to_string())?;
+            write("config.json", config.as_bytes())?;
             let log = serde_json::to_string(log).map_err(|e| e.to_string())?;
-            std::fs::write(tmp.join("train_log.json"), log).map_err(|e| e.to_string())
+            write("train_log.json", log.as_bytes())
         })
-        .map_err(|e| fail(dir, e))
+        .map_err(|e| fail(dir, e.reason))
     }
 
     /// Reads a checkpoint directory.
@@ -140,6 +188,9 @@ impl Checkpoint {
         config
             .policy
             .validate()
+            .map_err(|e| fail(dir, format!("config.json: {e}")))?;
+        config
+            .check()
             .map_err(|e| fail(dir, format!("config.json: {e}")))?;
         let device = crate::device::compute_device();
         let mut model = config

@@ -63,6 +63,63 @@ impl Default for IqlConfig {
     }
 }
 
+impl IqlConfig {
+    /// Checks every setting, naming the one at fault.
+    pub fn validate(&self) -> Result<(), LearnError> {
+        let checks: [(&str, f64, bool, &str); 8] = [
+            (
+                "IQL expectile",
+                self.expectile as f64,
+                self.expectile > 0.0 && self.expectile < 1.0,
+                "in (0, 1)",
+            ),
+            (
+                "IQL discount",
+                self.discount as f64,
+                (0.0..=1.0).contains(&self.discount),
+                "in [0, 1]",
+            ),
+            (
+                "IQL beta",
+                self.beta as f64,
+                self.beta.is_finite() && self.beta >= 0.0,
+                "finite and >= 0",
+            ),
+            (
+                "IQL polyak rate",
+                self.polyak as f64,
+                self.polyak > 0.0 && self.polyak <= 1.0,
+                "in (0, 1]",
+            ),
+            (
+                "IQL learning rate",
+                self.lr,
+                self.lr.is_finite() && self.lr > 0.0,
+                "finite and > 0",
+            ),
+            (
+                "IQL max weight",
+                self.max_weight as f64,
+                self.max_weight.is_finite() && self.max_weight > 0.0,
+                "finite and > 0",
+            ),
+            ("IQL steps", self.steps as f64, self.steps > 0, "at least 1"),
+            (
+                "IQL batch size / width",
+                self.batch_size.min(self.hidden) as f64,
+                self.batch_size > 0 && self.hidden > 0,
+                "at least 1",
+            ),
+        ];
+        match checks.iter().find(|c| !c.2) {
+            Some((what, value, _, need)) => Err(LearnError::Data(format!(
+                "{what} is {value}; it must be {need}"
+            ))),
+            None => Ok(()),
+        }
+    }
+}
+
 /// A scalar-valued network (V or one Q).
 fn critic(input: usize, cfg: &IqlConfig, device: &Device) -> Mlp {
     Mlp::new(input, cfg.hidden, cfg.layers, 1, device)
@@ -159,6 +216,7 @@ fn scalar(t: Tensor<1>) -> f32 {
 /// Trains the IQL critics on `t` and returns one weight per transition,
 /// `min(exp(beta * A), max_weight)`, and the final (V, Q) losses.
 pub fn iql_weights(t: &Transitions, cfg: &IqlConfig) -> Result<(Vec<f32>, (f32, f32)), LearnError> {
+    cfg.validate()?;
     if t.is_empty() {
         return Err(LearnError::Data("no transitions for IQL".into()));
     }

@@ -16,7 +16,7 @@
 //! * [`checkpoint`]: weights (safetensors) + JSON config + normalisers.
 //! * [`iql`]: the IQL baseline's advantage weights.
 //! * [`device`]: the CPU backend, or a GPU one with `--features cuda|wgpu`.
-//! * [`agent`]: a trained policy as a [`gsr_sim::Policy`], keeping the
+//! * [`agent`]: a trained policy as a [`gsr_env::Policy`], keeping the
 //!   observation history and executing action chunks.
 
 pub mod agent;

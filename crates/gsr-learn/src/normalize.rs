@@ -42,15 +42,40 @@ impl MinMax {
         }
     }
 
-    /// Undoes [`MinMax::apply`] in place.
+    /// Undoes [`MinMax::apply`] in place, clipping to the fitted range
+    /// first: a policy's actions stay within the range of the actions it was
+    /// trained on (as robomimic clips), however far its output strays.
     pub fn invert(&self, x: &mut [f32]) {
         for (k, v) in x.iter_mut().enumerate() {
             let span = self.hi[k] - self.lo[k];
+            let clipped = if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) };
             *v = if span > 0.0 {
-                (*v + 1.0) / 2.0 * span + self.lo[k]
+                (clipped + 1.0) / 2.0 * span + self.lo[k]
             } else {
                 self.lo[k]
             };
+        }
+    }
+}
+
+impl MinMax {
+    /// Checks a normaliser read from a file: `dim` finite ranges with `lo <= hi`.
+    pub fn check(&self, dim: usize) -> Result<(), String> {
+        if self.lo.len() != dim || self.hi.len() != dim {
+            return Err(format!(
+                "{} lo and {} hi values for {dim} dimensions",
+                self.lo.len(),
+                self.hi.len()
+            ));
+        }
+        match (0..dim).find(|&k| {
+            !(self.lo[k].is_finite() && self.hi[k].is_finite() && self.lo[k] <= self.hi[k])
+        }) {
+            Some(k) => Err(format!(
+                "dimension {k} has the range [{}, {}]",
+                self.lo[k], self.hi[k]
+            )),
+            None => Ok(()),
         }
     }
 }
@@ -68,5 +93,16 @@ mod tests {
         assert_eq!(x, [1.0, 0.0]);
         n.invert(&mut x);
         assert_eq!(x, [2.0, 5.0]);
+        // Outputs beyond the normalised range are clipped to the fitted range.
+        let mut far = [-2.9f32, 7.0];
+        n.invert(&mut far);
+        assert_eq!(far, [0.0, 5.0]);
+        assert!(n.check(2).is_ok());
+        assert!(n.check(3).is_err());
+        let bad = MinMax {
+            lo: vec![1.0],
+            hi: vec![0.0],
+        };
+        assert!(bad.check(1).is_err());
     }
 }

@@ -78,6 +78,33 @@ impl TrainConfig {
         }
     }
 
+    /// Checks every setting up front (a NaN learning rate would otherwise
+    /// train to NaN and write a checkpoint nothing can use).
+    pub fn validate(&self) -> Result<(), LearnError> {
+        let bad = |what: &str, value: String, need: &str| {
+            Err(LearnError::Data(format!(
+                "{what} is {value}; it must be {need}"
+            )))
+        };
+        if self.steps == 0 {
+            return bad("the number of training steps", "0".into(), "at least 1");
+        }
+        if self.batch_size == 0 {
+            return bad("the batch size", "0".into(), "at least 1");
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return bad("the learning rate", self.lr.to_string(), "finite and > 0");
+        }
+        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
+            return bad(
+                "the weight decay",
+                self.weight_decay.to_string(),
+                "finite and >= 0",
+            );
+        }
+        Ok(())
+    }
+
     /// The learning rate at `step` (warm-up, then cosine decay).
     pub fn lr_at(&self, step: usize) -> f64 {
         if step < self.warmup {
@@ -93,7 +120,9 @@ impl TrainConfig {
 pub struct TrainLog {
     /// `(step, weighted minibatch loss)` every few steps.
     pub loss: Vec<(usize, f32)>,
-    /// Seconds spent.
+    /// Seconds spent (reported, not stored: a checkpoint's bytes depend
+    /// only on its job).
+    #[serde(skip)]
     pub seconds: f64,
 }
 
@@ -152,6 +181,7 @@ pub fn train(
     on_step: impl FnMut(usize, f32),
 ) -> Result<(PolicyNet, TrainLog), LearnError> {
     policy.validate().map_err(LearnError::Data)?;
+    config.validate()?;
     check_weights(weights, samples.len())?;
     let device = crate::device::compute_device().autodiff();
     Ok(
@@ -237,6 +267,11 @@ fn fit<M: Objective>(
             .into_data()
             .try_to_vec::<f32>()
             .map_err(|e| LearnError::Data(format!("{e:?}")))?[0];
+        if !value.is_finite() {
+            return Err(LearnError::Data(format!(
+                "training diverged: the loss is {value} at step {step} (try a lower learning rate)"
+            )));
+        }
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(config.lr_at(step), model, grads);
         if let Some(avg) = average.take() {

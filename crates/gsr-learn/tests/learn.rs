@@ -2,15 +2,15 @@
 
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
+use gsr_env::{ObsLayout, Observation, Policy};
 use gsr_learn::checkpoint::{CheckpointConfig, FORMAT};
 use gsr_learn::normalize::MinMax;
 use gsr_learn::policies::Objective;
 use gsr_learn::train::weighted_mean;
 use gsr_learn::{
     Agent, Checkpoint, DemoSet, DiffusionConfig, Horizons, MlpConfig, NetConfig, PolicyConfig,
-    PolicyNet, Samples, TrainConfig, Weighting, train,
+    PolicyNet, Provenance, Samples, TrainConfig, Weighting, train,
 };
-use gsr_sim::{Observation, Policy};
 use rand::SeedableRng;
 
 /// One episode per row pattern: obs = (sin t, cos t), action = 0.5 x0 - 0.3 x1.
@@ -71,7 +71,7 @@ fn checkpoint(
         config: CheckpointConfig {
             format: FORMAT.into(),
             policy,
-            obs_keys: vec!["x".into()],
+            obs_layout: ObsLayout::new([("x".to_string(), d.obs_dim())]),
             obs_dim: d.obs_dim(),
             action_dim: d.action_dim(),
             obs_norm,
@@ -79,6 +79,7 @@ fn checkpoint(
             train,
             weights: "none".into(),
             task: None,
+            job: None,
         },
         model,
     }
@@ -345,4 +346,116 @@ fn iql_prefers_the_direct_action_on_a_tiny_mdp() {
     // From state 0: stepping +1 (good demo, frame 0) beats stepping -1 (bad demo, frame 0).
     assert!(w[0] > w[4], "direct {} vs detour {}", w[0], w[4]);
     assert!(w.iter().all(|&x| x > 0.0 && x <= cfg.max_weight));
+}
+
+#[test]
+fn the_same_training_writes_the_same_bytes_with_plain_permissions() {
+    let demos = mapping_demos();
+    let policy = small_policy();
+    let config = TrainConfig {
+        steps: 20,
+        batch_size: 16,
+        ..TrainConfig::default()
+    };
+    let about = || Provenance {
+        obs_layout: ObsLayout::new([("x".to_string(), 2)]),
+        weights: "none".into(),
+        task: None,
+        job: None,
+    };
+    let weights = vec![1.0; demos.frames()];
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["a", "b"] {
+        let (c, log) =
+            Checkpoint::train(&demos, &weights, &policy, &config, about(), |_, _| {}).unwrap();
+        c.save(&dir.path().join(name), &log).unwrap();
+    }
+    for file in ["model.safetensors", "config.json", "train_log.json"] {
+        let read = |d: &str| std::fs::read(dir.path().join(d).join(file)).unwrap();
+        assert_eq!(
+            read("a"),
+            read("b"),
+            "{file} differs between equal trainings"
+        );
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = |p: &std::path::Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        let plain = dir.path().join("plain");
+        std::fs::write(&plain, b"").unwrap();
+        let model = dir.path().join("a/model.safetensors");
+        assert_eq!(mode(&model), mode(&plain));
+    }
+    // Settings that cannot train are refused before any step.
+    for (bad, needle) in [
+        (
+            TrainConfig {
+                lr: f64::NAN,
+                ..config.clone()
+            },
+            "learning rate",
+        ),
+        (
+            TrainConfig {
+                steps: 0,
+                ..config.clone()
+            },
+            "training steps",
+        ),
+        (
+            TrainConfig {
+                batch_size: 0,
+                ..config.clone()
+            },
+            "batch size",
+        ),
+    ] {
+        let err = Checkpoint::train(&demos, &weights, &policy, &bad, about(), |_, _| {})
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(needle), "{err}");
+    }
+    // A config.json whose normalisers do not fit is refused by name.
+    let cfg_path = dir.path().join("a/config.json");
+    let mut cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&cfg_path).unwrap()).unwrap();
+    cfg["obs_norm"]["lo"] = serde_json::json!([0.0]);
+    std::fs::write(&cfg_path, cfg.to_string()).unwrap();
+    let err = Checkpoint::load(&dir.path().join("a"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("obs_norm"), "{err}");
+}
+
+#[test]
+fn actions_stay_within_the_training_range() {
+    // A policy whose output is far outside [-1, 1] still acts within the range of
+    // its training actions.
+    let demos = mapping_demos();
+    let policy = small_policy();
+    let model = policy.init_seeded(2, 1, &Device::flex(), 1);
+    let mut ckpt = checkpoint(policy, model, &demos, TrainConfig::default());
+    // Squeeze the observation range so that inputs map far outside [-1, 1].
+    ckpt.config.obs_norm = MinMax {
+        lo: vec![0.0, 0.0],
+        hi: vec![1e-4, 1e-4],
+    };
+    let (lo, hi) = (ckpt.config.action_norm.lo[0], ckpt.config.action_norm.hi[0]);
+    let mut agent = Agent::new(ckpt);
+    for t in 0..20 {
+        agent.reset(t);
+        let a = agent
+            .act_flat(vec![t as f32 * 50.0, -(t as f32) * 70.0])
+            .unwrap()[0];
+        assert!((lo..=hi).contains(&a), "{a} outside [{lo}, {hi}]");
+    }
+    assert!(
+        agent.act_flat(vec![1.0]).is_err(),
+        "a short observation is refused"
+    );
+    assert!(
+        agent.act_flat(vec![f32::NAN, 0.0]).is_err(),
+        "NaN is refused"
+    );
 }

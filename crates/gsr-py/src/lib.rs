@@ -4,6 +4,12 @@
 //!
 //! Every function raises `ValueError` with the message the command line
 //! prints for the same problem; the weighting releases the GIL.
+//!
+//! [`policy`] holds the checkpoint's Python face, [`pipeline`] the training
+//! jobs, evaluations, subsets and results shared with the command line.
+
+mod pipeline;
+mod policy;
 
 use std::path::PathBuf;
 
@@ -11,19 +17,26 @@ use gsr_core::{Episodes, Features, GsrParams, NoProgress, Normalize, compute_wei
 use gsr_data::dataset::FrameIds;
 use gsr_data::open::{LoadOptions, load};
 use gsr_data::{FeatureArray, FeatureNorm, Format};
-use gsr_learn::{Agent, Checkpoint};
 use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
+/// The GSR parameters' defaults (`GsrParams::default()`, the one place
+/// they are written), as a dict.
+#[pyfunction]
+fn default_params(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
+    let text = serde_json::to_string(&GsrParams::default()).map_err(value_error)?;
+    json_to_py(py, &text)
+}
+
 /// Turns any displayable error into a Python `ValueError`.
-fn value_error(e: impl std::fmt::Display) -> PyErr {
+pub(crate) fn value_error(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
 }
 
 /// Parses JSON text into Python objects (report dictionaries).
-fn json_to_py<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyAny>> {
+pub(crate) fn json_to_py<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyAny>> {
     py.import("json")?.call_method1("loads", (text,))
 }
 
@@ -55,7 +68,7 @@ impl<'py> FeatureInput<'py> {
 }
 
 /// A 1-D int64 array or any sequence of ints (`what` names it in errors).
-fn int_vector(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<i64>> {
+pub(crate) fn int_vector(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<i64>> {
     if let Ok(a) = obj.extract::<PyReadonlyArray1<'_, i64>>() {
         return Ok(a.as_array().to_vec());
     }
@@ -75,7 +88,10 @@ fn normalize_mode(name: &str) -> PyResult<Normalize> {
 }
 
 /// Runs `work` on `threads` worker threads (all cores when `None`).
-fn on_threads<T: Send>(threads: Option<usize>, work: impl FnOnce() -> T + Send) -> PyResult<T> {
+pub(crate) fn on_threads<T: Send>(
+    threads: Option<usize>,
+    work: impl FnOnce() -> T + Send,
+) -> PyResult<T> {
     match threads {
         None => Ok(work()),
         Some(0) => Err(value_error("threads must be at least 1")),
@@ -276,122 +292,15 @@ fn write_weights(
         .map_err(value_error)
 }
 
-/// A policy trained by `gsr train`, acting as `gsr eval` runs it: it keeps
-/// the observation history and executes action chunks.
-#[pyclass(module = "gsr._gsr")]
-struct Policy {
-    agent: Agent,
-}
-
-#[pymethods]
-impl Policy {
-    /// Loads a checkpoint directory written by `gsr train`.
-    #[staticmethod]
-    fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
-        let checkpoint = py.detach(|| Checkpoint::load(&path)).map_err(value_error)?;
-        Ok(Self {
-            agent: Agent::new(checkpoint),
-        })
-    }
-
-    /// Starts an episode: clears the history and the queued actions and
-    /// reseeds the sampling noise (Diffusion Policy).
-    #[pyo3(signature = (seed=0))]
-    fn reset(&mut self, seed: u64) {
-        gsr_sim::Policy::reset(&mut self.agent, seed);
-    }
-
-    /// The next action (float32, `action_dim`) for one observation: a dict
-    /// with every key of `obs_keys` (arrays, flattened and concatenated in
-    /// that order), or one flat array of `obs_dim` values.
-    fn act<'py>(
-        &mut self,
-        py: Python<'py>,
-        obs: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        let config = &self.agent.checkpoint().config;
-        let flat = |v: &Bound<'py, PyAny>, what: &str| -> PyResult<Vec<f32>> {
-            let np = py.import("numpy")?;
-            let arr = np.call_method1("asarray", (v, "float32"))?;
-            let arr = arr.call_method0("ravel")?;
-            arr.extract::<PyReadonlyArray1<'py, f32>>()
-                .map(|a| a.as_array().to_vec())
-                .map_err(|_| value_error(format!("{what} is not numeric")))
-        };
-        let x = if let Ok(dict) = obs.cast::<PyDict>() {
-            let mut x = Vec::with_capacity(config.obs_dim);
-            for key in &config.obs_keys {
-                let v = dict.get_item(key)?.ok_or_else(|| {
-                    value_error(format!(
-                        "observation has no key '{key}' (the policy needs {})",
-                        config.obs_keys.join(", ")
-                    ))
-                })?;
-                x.extend(flat(&v, &format!("observation '{key}'"))?);
-            }
-            x
-        } else {
-            flat(obs, "observation")?
-        };
-        if x.len() != config.obs_dim {
-            return Err(value_error(format!(
-                "observation has {} values, the policy takes {} ({})",
-                x.len(),
-                config.obs_dim,
-                config.obs_keys.join(", ")
-            )));
-        }
-        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-            return Err(value_error(format!("observation value {i} is not finite")));
-        }
-        let agent = &mut self.agent;
-        Ok(py.detach(|| agent.act_flat(x)).into_pyarray(py))
-    }
-
-    /// Observation keys, in the order they are concatenated.
-    #[getter]
-    fn obs_keys(&self) -> Vec<String> {
-        self.agent.checkpoint().config.obs_keys.clone()
-    }
-
-    /// Width of the concatenated observation.
-    #[getter]
-    fn obs_dim(&self) -> usize {
-        self.agent.checkpoint().config.obs_dim
-    }
-
-    /// Action width.
-    #[getter]
-    fn action_dim(&self) -> usize {
-        self.agent.checkpoint().config.action_dim
-    }
-
-    /// The checkpoint's `config.json` as a dict.
-    #[getter]
-    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let text = serde_json::to_string(&self.agent.checkpoint().config).map_err(value_error)?;
-        json_to_py(py, &text)
-    }
-
-    fn __repr__(&self) -> String {
-        let c = &self.agent.checkpoint().config;
-        format!(
-            "Policy({}, obs {} -> action {}, weights {})",
-            c.policy.kind(),
-            c.obs_dim,
-            c.action_dim,
-            c.weights
-        )
-    }
-}
-
 /// The compiled part of the `gsr` package.
 #[pymodule]
 fn _gsr(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(compute_weights_py, m)?)?;
     m.add_function(wrap_pyfunction!(load_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(write_weights, m)?)?;
-    m.add_class::<Policy>()?;
+    m.add_function(wrap_pyfunction!(default_params, m)?)?;
+    m.add_class::<policy::Policy>()?;
+    pipeline::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -176,7 +176,7 @@ def test_load_dataset_and_sidecars_match_the_cli(maze, tmp_path):
 
 def test_policy_acts_like_gsr_eval(maze, tmp_path):
     ckpt = tmp_path / "ckpt"
-    cli("train", "--dataset", maze, "--steps", "30", "--hidden", "32", "--layers", "1",
+    cli("train", maze, "--steps", "30", "--hidden", "32", "--layers", "1",
         "--out", ckpt)
     policy = gsr.Policy.load(ckpt)
     assert policy.obs_keys == ["pos", "vel"] and policy.obs_dim == 4

@@ -4,6 +4,7 @@
 
 use gsr_core::search::UNREACHABLE;
 use gsr_core::{Episodes, Features, GsrOutput};
+use gsr_env::MethodSummary;
 use serde::Serialize;
 
 use crate::figures::Bar;
@@ -124,53 +125,21 @@ pub fn graph_stats(
     }
 }
 
-/// Mean and (population) standard deviation; `(0, 0)` for no values.
-pub fn mean_std(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len().max(1) as f64;
-    let m = xs.iter().sum::<f64>() / n;
-    let v = xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n;
-    (m, v.sqrt())
-}
-
-/// One trained and evaluated policy, as `gsr demo` and the simulator
-/// benchmarks write them in `results.json`.
-#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
-pub struct RunResult {
-    /// Method (`BC`, `IQL`, `GSR`).
-    pub method: String,
-    /// Success rate over the evaluation rollouts.
-    pub success_rate: f64,
-    /// Normalised proficiency; `None` (no success) counts as 0.
-    pub normalised_proficiency: Option<f64>,
-    /// The training subset, when a benchmark has several.
-    #[serde(default)]
-    pub filter_key: Option<String>,
-}
-
-/// Per method, in order of first appearance: the SR and NP bars (mean ±
-/// std over the runs, i.e. over training seeds).
-pub fn method_bars(runs: &[&RunResult]) -> (Vec<Bar>, Vec<Bar>) {
-    let mut methods: Vec<&str> = Vec::new();
-    for r in runs {
-        if !methods.contains(&r.method.as_str()) {
-            methods.push(&r.method);
-        }
-    }
+/// The SR and NP bars (mean ± std over seeds) of per-method summaries
+/// ([`gsr_env::Results::summary`]), in their order.
+pub fn method_bars(summary: &[MethodSummary]) -> (Vec<Bar>, Vec<Bar>) {
     let bar = |label: &str, (value, error): (f64, f64)| Bar {
         label: label.to_string(),
         value,
         error,
     };
-    methods
+    summary
         .iter()
-        .map(|&m| {
-            let mine: Vec<&&RunResult> = runs.iter().filter(|r| r.method == m).collect();
-            let sr: Vec<f64> = mine.iter().map(|r| r.success_rate).collect();
-            let np: Vec<f64> = mine
-                .iter()
-                .map(|r| r.normalised_proficiency.unwrap_or(0.0))
-                .collect();
-            (bar(m, mean_std(&sr)), bar(m, mean_std(&np)))
+        .map(|s| {
+            (
+                bar(&s.method, s.success_rate),
+                bar(&s.method, s.normalised_proficiency),
+            )
         })
         .unzip()
 }
@@ -209,16 +178,14 @@ pub fn group_stats(weights: &[f64], episodes: &Episodes, group: &[String]) -> Ve
                 .iter()
                 .flat_map(|&e| weights[episodes.frame_range(e)].iter().copied())
                 .collect();
-            let n = w.len().max(1) as f64;
-            let mean = w.iter().sum::<f64>() / n;
-            let var = w.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
+            let (mean, std) = gsr_env::mean_std(&w);
             GroupStat {
                 name: name.clone(),
                 episodes: members.len(),
                 frames: w.len(),
                 mean,
-                std: var.sqrt(),
-                rejected: w.iter().filter(|&&x| x < 0.1).count() as f64 / n,
+                std,
+                rejected: w.iter().filter(|&&x| x < 0.1).count() as f64 / w.len().max(1) as f64,
             }
         })
         .collect()
@@ -276,31 +243,19 @@ mod tests {
     }
 
     #[test]
-    fn method_bars_average_over_seeds() {
-        let run = |method: &str, sr, np| RunResult {
-            method: method.into(),
-            success_rate: sr,
-            normalised_proficiency: np,
-            filter_key: None,
-        };
-        let runs = [
-            run("BC", 0.4, Some(0.2)),
-            run("GSR", 0.8, None),
-            run("BC", 0.6, Some(0.4)),
-        ];
-        let refs: Vec<&RunResult> = runs.iter().collect();
-        let (sr, np) = method_bars(&refs);
+    fn method_bars_follow_the_summary() {
+        let summary = [MethodSummary {
+            method: "GSR".into(),
+            runs: 3,
+            success_rate: (0.8, 0.1),
+            normalised_proficiency: (0.3, 0.05),
+        }];
+        let (sr, np) = method_bars(&summary);
         assert_eq!(
-            sr.iter().map(|b| b.label.as_str()).collect::<Vec<_>>(),
-            ["BC", "GSR"]
+            (sr[0].label.as_str(), sr[0].value, sr[0].error),
+            ("GSR", 0.8, 0.1)
         );
-        assert!((sr[0].value - 0.5).abs() < 1e-12 && (sr[0].error - 0.1).abs() < 1e-12);
-        assert!((np[0].value - 0.3).abs() < 1e-12);
-        assert_eq!(
-            (np[1].value, np[1].error),
-            (0.0, 0.0),
-            "no success counts as NP 0"
-        );
+        assert_eq!((np[0].value, np[0].error), (0.3, 0.05));
     }
 
     #[test]

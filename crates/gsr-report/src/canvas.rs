@@ -5,8 +5,8 @@ use plotters::prelude::*;
 use plotters::style::FontStyle;
 
 /// DejaVu Sans cut down to the characters the figures use (see
-/// `assets/fonts/README.md`).
-static FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans-subset.ttf");
+/// `crates/gsr-report/assets/README.md`).
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans-subset.ttf");
 
 /// The font family every figure uses.
 pub const FAMILY: &str = "sans-serif";

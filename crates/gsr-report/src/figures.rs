@@ -598,3 +598,22 @@ pub fn loss_curves(name: &str, runs: &[LossCurve]) -> Result<Figure, ReportError
         draw_legend(&mut chart, SeriesLabelPosition::UpperRight)
     })
 }
+
+/// The SR / NP figure of every training subset of a results file:
+/// `results.png` for runs without a subset, `results-<subset>.png` otherwise.
+pub fn results_figures(results: &gsr_env::Results) -> Result<Vec<Figure>, ReportError> {
+    if results.runs.is_empty() {
+        return Err(ReportError::Input("the results have no runs".into()));
+    }
+    results
+        .subsets()
+        .iter()
+        .map(|subset| {
+            let (sr, np) = crate::analysis::method_bars(&results.summary(subset.as_deref()));
+            let name = subset
+                .as_deref()
+                .map_or("results.png".to_string(), |s| format!("results-{s}.png"));
+            method_results(&name, subset.as_deref(), &sr, &np)
+        })
+        .collect()
+}

@@ -3,9 +3,9 @@
 
 use rayon::prelude::*;
 
-use crate::env::Skill;
 use crate::rollout::{Episode, rollout};
 use crate::tasks::Task;
+use gsr_env::Skill;
 
 /// SplitMix64: decorrelates seeds derived from one base seed.
 fn mix(mut z: u64) -> u64 {
@@ -99,34 +99,8 @@ pub fn generate(
     Ok(demos)
 }
 
-/// The robomimic-style filter keys of a generated set (successful demos only,
-/// plus `failed`): `better`, `okay`, `worse`, `worse_okay`, `worse_better`,
-/// `worse_better20` (all worse and the first 20% of better, as in the paper).
+/// The robomimic-style filter keys of a generated set ([`gsr_env::subsets`]).
 pub fn filter_keys(demos: &[Demo]) -> Vec<(String, Vec<usize>)> {
-    let of = |s: Skill| -> Vec<usize> {
-        (0..demos.len())
-            .filter(|&i| demos[i].skill == s && demos[i].episode.success)
-            .collect()
-    };
-    let (better, okay, worse) = (of(Skill::Better), of(Skill::Okay), of(Skill::Worse));
-    let join = |a: &[usize], b: &[usize]| {
-        let mut v = [a, b].concat();
-        v.sort_unstable();
-        v
-    };
-    let better20 = &better[..(better.len() as f64 * 0.2).round() as usize];
-    vec![
-        ("better".into(), better.clone()),
-        ("okay".into(), okay.clone()),
-        ("worse".into(), worse.clone()),
-        ("worse_okay".into(), join(&worse, &okay)),
-        ("worse_better".into(), join(&worse, &better)),
-        ("worse_better20".into(), join(&worse, better20)),
-        (
-            "failed".into(),
-            (0..demos.len())
-                .filter(|&i| !demos[i].episode.success)
-                .collect(),
-        ),
-    ]
+    let episodes: Vec<(Skill, bool)> = demos.iter().map(|d| (d.skill, d.episode.success)).collect();
+    gsr_env::subsets(&episodes)
 }

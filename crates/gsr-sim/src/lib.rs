@@ -10,19 +10,17 @@
 //!   contact physics that must grasp a box and put it on a target; a sloppy
 //!   approach makes the grasp miss or the box slip, and the operator retries.
 //!
-//! Every task implements [`Env`]; scripted operators and learned policies
+//! Every task implements [`Env`] (the interfaces live in `gsr-env`); scripted operators and learned policies
 //! implement [`Policy`], and [`rollout`] / [`evaluate`] score them the same way:
 //! success rate (SR), time to success (TTS) and normalised proficiency (NP,
 //! paper §V).
 
-pub mod env;
 pub mod generate;
 pub mod metrics;
 pub mod rollout;
-pub mod synthetic;
 pub mod tasks;
 
-pub use crate::env::{Env, Observation, Policy, Skill, StepResult};
 pub use crate::metrics::{EvalSummary, normalised_proficiency};
 pub use crate::rollout::{Episode, evaluate, rollout};
 pub use crate::tasks::{Task, TaskKind};
+pub use gsr_env::{Env, Observation, Policy, Skill, StepResult};

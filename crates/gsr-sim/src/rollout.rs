@@ -2,7 +2,7 @@
 
 use rayon::prelude::*;
 
-use crate::env::{Env, Observation, Policy, clip_action};
+use gsr_env::{Env, Observation, Policy, clip_action};
 
 /// One recorded episode.
 #[derive(Debug, Clone, PartialEq, Default)]

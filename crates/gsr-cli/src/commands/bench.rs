@@ -7,11 +7,11 @@ use anyhow::Result;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 use gsr_core::{Episodes, Features, Vertices, compute_weights};
-use gsr_sim::synthetic::mixed_skill_demos;
+use gsr_env::synthetic::mixed_skill_demos;
+use gsr_pipeline::Bars;
 
 use super::{thread_pool, write_report};
 use crate::args::{BenchSimArgs, BenchTrainArgs, BenchWeightsArgs, PolicyArg};
-use crate::progress::CliProgress;
 
 /// Rows of the output computed per GEMM call, so the `V x V` result is never held.
 const GEMM_ROWS: usize = 4096;
@@ -20,11 +20,9 @@ const GEMM_ROWS: usize = 4096;
 pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
     let params = args.gsr.params();
     params.validate()?;
-    anyhow::ensure!(args.frames >= 2, "--frames must be at least 2");
-    anyhow::ensure!(args.dim >= 1, "--dim must be at least 1");
     let pool = thread_pool(args.threads)?;
     let t = Instant::now();
-    let demos = mixed_skill_demos(args.frames, args.dim, args.seed);
+    let demos = mixed_skill_demos(args.frames, args.dim, args.seed).map_err(anyhow::Error::msg)?;
     let gen_s = t.elapsed().as_secs_f64();
     let episodes = Episodes::new(&demos.episode_ends, args.frames, None)?;
     println!(
@@ -34,7 +32,7 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
         episodes.len(),
         gen_s
     );
-    let progress = CliProgress::new();
+    let progress = Bars::new();
     let out = pool.install(|| {
         compute_weights(
             Features::F32(demos.features.view()),
@@ -187,9 +185,10 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
     };
     let first = demos[0].episode.observations[0].clone();
     let about = Provenance {
-        obs_keys: first.keys.iter().map(|(k, _)| k.to_string()).collect(),
+        obs_layout: gsr_env::ObsLayout::of(&first),
         weights: "none".into(),
         task: None,
+        job: None,
     };
     let weights = vec![1.0; set.frames()];
     let policies = [

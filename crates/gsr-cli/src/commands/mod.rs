@@ -16,7 +16,16 @@ use crate::args::{BenchCommand, Command};
 
 /// Runs a parsed command.
 pub fn run(command: Command) -> Result<()> {
-    gsr_learn::device::check_device_env()?;
+    // Only the commands that run burn read its device setting.
+    if matches!(
+        command,
+        Command::Train(_)
+            | Command::Eval(_)
+            | Command::Demo(_)
+            | Command::Bench(BenchCommand::Train(_))
+    ) {
+        gsr_learn::device::check_device_env()?;
+    }
     match command {
         Command::Weight(args) => weight::run(&args),
         Command::Gen(args) => generate::run(&args),
@@ -51,7 +60,7 @@ pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
 /// Writes a report as JSON, atomically.
 pub(crate) fn write_report(path: &std::path::Path, report: &impl serde::Serialize) -> Result<()> {
     let json = serde_json::to_string_pretty(report).context("serialising the report")?;
-    gsr_data::atomic::write_atomically(path, |f| {
+    gsr_atomic::write_atomically(path, |f| {
         std::io::Write::write_all(f, json.as_bytes()).map_err(|e| e.to_string())
     })?;
     Ok(())

@@ -11,7 +11,7 @@ use gsr_data::open::{Loaded, Opened};
 use super::load;
 use super::thread_pool;
 use crate::args::ReportArgs;
-use crate::progress::CliProgress;
+use gsr_pipeline::Bars;
 
 /// The skill-level filter keys of robomimic's multi-human datasets, used to
 /// group episodes when they carry no operator attribute.
@@ -64,7 +64,7 @@ pub fn episode_groups(data: &Loaded) -> Result<Option<Vec<String>>> {
 pub fn write_page_dir(dir: &Path, figures: &[Figure], files: &[(&str, &[u8])]) -> Result<()> {
     let figures = figures.iter().map(|f| (f.name.as_str(), f.png.as_slice()));
     let all: Vec<(&str, &[u8])> = figures.chain(files.iter().copied()).collect();
-    gsr_data::atomic::create_dir_atomically(dir, |tmp| {
+    gsr_atomic::create_dir_atomically(dir, |tmp| {
         all.iter().try_for_each(|(name, bytes)| {
             std::fs::write(tmp.join(name), bytes).map_err(|e| format!("{name}: {e}"))
         })
@@ -116,14 +116,7 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     let data = load(&args.data)?;
     println!("{}", data.description);
     let mut out = pool
-        .install(|| {
-            compute_weights(
-                data.features.view(),
-                &data.episodes,
-                &params,
-                &CliProgress::new(),
-            )
-        })
+        .install(|| compute_weights(data.features.view(), &data.episodes, &params, &Bars::new()))
         .with_context(|| args.data.dataset.display().to_string())?;
     out.normalize(args.run.normalize.into());
     println!("{}", out.report.summary_text());

@@ -14,7 +14,7 @@ use super::load;
 use super::report::{episode_groups, write_page_dir};
 use super::thread_pool;
 use crate::args::SweepArgs;
-use crate::progress::CliProgress;
+use gsr_pipeline::Bars;
 
 /// One setting's outcome.
 #[derive(Debug, Serialize)]
@@ -68,7 +68,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
     println!("{}", data.description);
     let groups = episode_groups(&data)?;
     let at = || args.data.dataset.display().to_string();
-    let progress = CliProgress::new();
+    let progress = Bars::new();
     let t = std::time::Instant::now();
     let search = pool
         .install(|| NeighbourSearch::new(data.features.view(), &data.episodes, &grid[0], &progress))

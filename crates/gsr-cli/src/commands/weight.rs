@@ -11,7 +11,7 @@ use super::load;
 use super::report::write_report_dir;
 use super::{thread_pool, write_report};
 use crate::args::WeightArgs;
-use crate::progress::CliProgress;
+use gsr_pipeline::Bars;
 
 /// Reads the dataset, computes the weights, writes them (and the report, and
 /// the dataset copy when asked).
@@ -34,7 +34,7 @@ pub fn run(args: &WeightArgs) -> Result<()> {
         );
     }
     println!("{} (read in {read_s:.3}s)", data.description);
-    let progress = CliProgress::new();
+    let progress = Bars::new();
     let mut out = pool
         .install(|| compute_weights(data.features.view(), &data.episodes, &params, &progress))
         .with_context(|| args.data.dataset.display().to_string())?;

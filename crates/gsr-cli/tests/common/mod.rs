@@ -11,6 +11,7 @@ pub fn gsr(args: &[&str]) -> Output {
 }
 
 /// Runs `gsr` and asserts that it succeeded, showing its stderr otherwise.
+#[allow(dead_code)] // each test file compiles this module; not all use it
 pub fn ok(args: &[&str]) -> Output {
     let res = gsr(args);
     assert!(

@@ -190,17 +190,22 @@ impl PolicyNet {
         let _ = self.predict(Tensor::zeros([1, obs_width], device), &mut rng);
     }
 
-    /// Writes the parameters as safetensors.
-    pub fn save(&self, path: &std::path::Path) -> Result<(), String> {
-        let mut store = SafetensorsStore::from_file(path);
+    /// The parameters as safetensors bytes, with one fixed metadata entry
+    /// (burn's default metadata is a hash map written in random order), so
+    /// equal parameters give equal bytes.
+    pub fn to_safetensors(&self) -> Result<Vec<u8>, String> {
+        let mut store = SafetensorsStore::from_bytes(None)
+            .clear_metadata()
+            .metadata("format", "safetensors");
         match self {
             Self::Mlp(m) => m.save_into(&mut store),
             Self::Diffusion(d) => d.save_into(&mut store),
         }
-        .map_err(|e| format!("{e:?}"))
+        .map_err(|e| format!("{e:?}"))?;
+        store.get_bytes().map_err(|e| format!("{e:?}"))
     }
 
-    /// Reads the parameters from safetensors written by [`PolicyNet::save`].
+    /// Reads the parameters from safetensors written by [`PolicyNet::to_safetensors`].
     pub fn load(&mut self, path: &std::path::Path) -> Result<(), String> {
         let mut store = SafetensorsStore::from_file(path);
         match self {

@@ -8,9 +8,45 @@ the goal quickly and drops hesitations, failed grasps and detours.
 * :func:`load_dataset` -- robomimic HDF5, LeRobot, diffusion_policy zarr or
   ``.npz`` read exactly as the ``gsr`` command line reads them.
 * :func:`write_weights` -- ``.npy`` or the ``.parquet`` sidecar, atomically.
-* :class:`Policy` -- a checkpoint from ``gsr train`` acting in any simulator.
+* :class:`TrainJob`, :func:`train` -- weighted behaviour cloning in process,
+  the same code path (and the same checkpoint bytes) as ``gsr train``.
+* :class:`Policy` -- a checkpoint acting in any simulator;
+  :func:`evaluate` -- its scores on a built-in task, as ``gsr eval``.
+* :func:`subsets`, :func:`write_results`, :func:`results_table`,
+  :func:`plot_results` -- the
+  training subsets and the ``results.json`` schema shared with ``gsr demo``.
 """
 
-from ._gsr import Policy, __version__, compute_weights, load_dataset, write_weights
+from ._gsr import (
+    RESULTS_SCHEMA,
+    Policy,
+    TrainJob,
+    __version__,
+    compute_weights,
+    default_params,
+    evaluate,
+    load_dataset,
+    plot_results,
+    results_table,
+    subsets,
+    train,
+    write_results,
+    write_weights,
+)
 
-__all__ = ["Policy", "__version__", "compute_weights", "load_dataset", "write_weights"]
+__all__ = [
+    "RESULTS_SCHEMA",
+    "Policy",
+    "TrainJob",
+    "__version__",
+    "compute_weights",
+    "default_params",
+    "evaluate",
+    "load_dataset",
+    "plot_results",
+    "results_table",
+    "subsets",
+    "train",
+    "write_results",
+    "write_weights",
+]

@@ -7,6 +7,7 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+RESULTS_SCHEMA: str
 
 PathLike = Union[str, os.PathLike[str]]
 
@@ -66,6 +67,75 @@ def write_weights(
     or ``episode_ends``.
     """
 
+def default_params() -> dict[str, Any]:
+    """The GSR parameters' defaults (the single source of the defaults above)."""
+
+class TrainJob:
+    """A training job, exactly as ``gsr train`` takes it."""
+
+    def __init__(
+        self,
+        dataset: PathLike,
+        *,
+        filter_key: Optional[str] = None,
+        obs_keys: Optional[Sequence[str]] = None,
+        format: Optional[str] = None,
+        weights: str = "none",
+        policy: Optional[Union[str, Mapping[str, Any]]] = None,
+        seed: int = 0,
+        steps: Optional[int] = None,
+        batch_size: Optional[int] = None,
+        lr: Optional[float] = None,
+        gsr: Optional[Mapping[str, Any]] = None,
+        iql: Optional[Mapping[str, Any]] = None,
+        train: Optional[Mapping[str, Any]] = None,
+    ) -> None:
+        """``weights``: ``"none"``, ``"gsr"``, ``"iql"`` or a ``.parquet``
+        sidecar; ``policy``: ``"mlp"``, ``"diffusion"`` or a dict of policy
+        settings; ``gsr``/``iql``/``train``: dicts over the defaults."""
+    @staticmethod
+    def from_dict(job: Mapping[str, Any]) -> "TrainJob": ...
+    @staticmethod
+    def load(path: PathLike) -> "TrainJob":
+        """A job file (``.toml`` or ``.json``) as ``gsr train --print-config`` writes it."""
+    def to_dict(self) -> dict[str, Any]: ...
+    def to_toml(self) -> str: ...
+
+def train(
+    job: Union[TrainJob, Mapping[str, Any], PathLike],
+    out: PathLike,
+    *,
+    progress: bool = True,
+    threads: Optional[int] = None,
+) -> os.PathLike[str]:
+    """Trains ``job`` and writes the checkpoint directory ``out`` (new)."""
+
+def evaluate(
+    checkpoint: Optional[PathLike] = None,
+    *,
+    operator: Optional[str] = None,
+    task: Optional[str] = None,
+    rollouts: int = 50,
+    seed: int = 0,
+    dataset: Optional[PathLike] = None,
+    threads: Optional[int] = None,
+) -> dict[str, Any]:
+    """SR, TTS and (with ``dataset``) NP on a built-in task, as ``gsr eval``."""
+
+def subsets(
+    operators: Sequence[str], success: Optional[Sequence[bool]] = None
+) -> list[Tuple[str, list[int]]]:
+    """The training subsets (filter keys) of episodes by operator, as ``gsr gen``."""
+
+def write_results(path: PathLike, results: Mapping[str, Any]) -> None:
+    """Checks a results dict against the shared schema and writes it atomically."""
+
+def results_table(results: Mapping[str, Any], subset: Optional[str] = None) -> str:
+    """The markdown SR / NP table of a results dict."""
+
+def plot_results(path: PathLike, out: Optional[PathLike] = None) -> list[os.PathLike[str]]:
+    """The SR / NP figure per training subset of a results file, as ``gsr plot-results``."""
+
 class Policy:
     """A ``gsr train`` checkpoint acting as ``gsr eval`` runs it."""
 
@@ -77,7 +147,8 @@ class Policy:
     def act(
         self, obs: Union[Mapping[str, npt.ArrayLike], npt.ArrayLike]
     ) -> npt.NDArray[np.float32]:
-        """The next action for a dict of the policy's ``obs_keys`` or a flat array."""
+        """The next action for a dict of the policy's ``obs_keys`` or a flat
+        array, clipped to the range of the training actions."""
     @property
     def obs_keys(self) -> list[str]: ...
     @property

@@ -11,7 +11,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::env::{Env, Observation, Policy, Skill, StepResult};
+use gsr_env::{Env, Observation, Policy, Skill, StepResult};
 
 const LAYOUT: [&str; 9] = [
     "#########",

@@ -3,7 +3,7 @@
 pub mod maze;
 pub mod pick_place;
 
-use crate::env::{Env, Policy, Skill};
+use gsr_env::{Env, Policy, Skill};
 
 /// The built-in tasks, by name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -52,32 +52,5 @@ impl Task {
             TaskKind::Maze => Box::new(maze::MazeOperator::new(skill)),
             TaskKind::PickPlace => Box::new(pick_place::PickPlaceOperator::new(skill)),
         }
-    }
-}
-
-impl Env for Box<dyn Env> {
-    fn reset(&mut self, seed: u64) -> crate::Observation {
-        (**self).reset(seed)
-    }
-    fn step(&mut self, action: &[f32]) -> crate::StepResult {
-        (**self).step(action)
-    }
-    fn action_dim(&self) -> usize {
-        (**self).action_dim()
-    }
-    fn horizon(&self) -> usize {
-        (**self).horizon()
-    }
-    fn render(&self, size: usize) -> Vec<u8> {
-        (**self).render(size)
-    }
-}
-
-impl Policy for Box<dyn Policy> {
-    fn reset(&mut self, seed: u64) {
-        (**self).reset(seed)
-    }
-    fn act(&mut self, obs: &crate::Observation) -> Vec<f32> {
-        (**self).act(obs)
     }
 }

@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rapier2d::prelude::*;
 
-use crate::env::{Env, Observation, Policy, Skill, StepResult};
+use gsr_env::{Env, Observation, Policy, Skill, StepResult};
 
 const HALF_BOX: f32 = 0.03;
 const FINGER_HALF: [f32; 2] = [0.008, 0.035];

@@ -9,17 +9,22 @@ pub struct Observation {
 }
 
 impl Observation {
-    /// Values of `key`.
-    ///
-    /// # Panics
-    /// If the task has no such key (a programming error in a task or operator).
-    pub fn get(&self, key: &str) -> &[f32] {
-        &self
-            .keys
+    /// Values of `key`, if the observation has it.
+    pub fn try_get(&self, key: &str) -> Option<&[f32]> {
+        self.keys
             .iter()
             .find(|(k, _)| *k == key)
+            .map(|(_, v)| v.as_slice())
+    }
+
+    /// Values of `key`, for a task's own operators, which know its keys.
+    ///
+    /// # Panics
+    /// If the task has no such key (a programming error in a task or operator;
+    /// inputs from users go through [`crate::ObsLayout`], which reports it).
+    pub fn get(&self, key: &str) -> &[f32] {
+        self.try_get(key)
             .unwrap_or_else(|| panic!("observation has no key {key}"))
-            .1
     }
 
     /// All values concatenated in key order.
@@ -100,4 +105,31 @@ pub fn clip_action(action: &[f32]) -> Vec<f32> {
         .iter()
         .map(|&a| if a.is_nan() { 0.0 } else { a.clamp(-1.0, 1.0) })
         .collect()
+}
+
+impl Env for Box<dyn Env> {
+    fn reset(&mut self, seed: u64) -> Observation {
+        (**self).reset(seed)
+    }
+    fn step(&mut self, action: &[f32]) -> StepResult {
+        (**self).step(action)
+    }
+    fn action_dim(&self) -> usize {
+        (**self).action_dim()
+    }
+    fn horizon(&self) -> usize {
+        (**self).horizon()
+    }
+    fn render(&self, size: usize) -> Vec<u8> {
+        (**self).render(size)
+    }
+}
+
+impl Policy for Box<dyn Policy> {
+    fn reset(&mut self, seed: u64) {
+        (**self).reset(seed)
+    }
+    fn act(&mut self, obs: &Observation) -> Vec<f32> {
+        (**self).act(obs)
+    }
 }

@@ -77,13 +77,14 @@ fn latent_episode(skill: Skill, rng: &mut ChaCha8Rng) -> Vec<[f64; LATENT]> {
 /// better, okay, worse (the last episode absorbs the remainder as a final pause).
 /// Deterministic for a given `seed`.
 ///
-/// # Panics
+/// # Errors
 /// If `frames < 2` or `dim == 0`.
-pub fn mixed_skill_demos(frames: usize, dim: usize, seed: u64) -> SyntheticDemos {
-    assert!(
-        frames >= 2 && dim > 0,
-        "need at least 2 frames and 1 dimension"
-    );
+pub fn mixed_skill_demos(frames: usize, dim: usize, seed: u64) -> Result<SyntheticDemos, String> {
+    if frames < 2 || dim == 0 {
+        return Err(format!(
+            "synthetic demos need at least 2 frames and 1 dimension (asked for {frames} x {dim})"
+        ));
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let skills = [Skill::Better, Skill::Okay, Skill::Worse];
     let mut latent: Vec<[f64; LATENT]> = Vec::with_capacity(frames);
@@ -123,11 +124,11 @@ pub fn mixed_skill_demos(frames: usize, dim: usize, seed: u64) -> SyntheticDemos
         let a: f64 = freq[k].iter().zip(z).map(|(f, x)| f * x).sum();
         (a + phase[k]).sin() as f32
     });
-    SyntheticDemos {
+    Ok(SyntheticDemos {
         features,
         episode_ends: ends,
         skill,
-    }
+    })
 }
 
 #[cfg(test)]
@@ -136,11 +137,13 @@ mod tests {
 
     #[test]
     fn exact_frame_count_and_deterministic() {
-        let a = mixed_skill_demos(5000, 8, 3);
-        let b = mixed_skill_demos(5000, 8, 3);
+        let a = mixed_skill_demos(5000, 8, 3).unwrap();
+        let b = mixed_skill_demos(5000, 8, 3).unwrap();
         assert_eq!(a.features.nrows(), 5000);
         assert_eq!(*a.episode_ends.last().unwrap(), 5000);
         assert_eq!(a.features, b.features);
         assert!(a.skill.contains(&Skill::Worse));
+        assert!(mixed_skill_demos(1, 8, 0).is_err());
+        assert!(mixed_skill_demos(10, 0, 0).is_err());
     }
 }

@@ -1,13 +1,28 @@
-//! Atomic file output: write a temporary file beside the target, then rename.
+//! # gsr-atomic: outputs that appear whole or not at all
+//!
+//! Every file or directory gsr writes is filled under a temporary name
+//! beside its target and renamed into place only when complete, so a failed
+//! or killed run leaves no partial output and never replaces anything of the
+//! user's by accident. Outputs get the permissions a plainly created file or
+//! directory would have (the umask applies), not the private 0600 / 0700 of
+//! temporary files.
 
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use crate::error::DataError;
+/// A write that failed, naming the output.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("cannot write {}: {reason}", path.display())]
+pub struct WriteError {
+    /// The output file or directory.
+    pub path: PathBuf,
+    /// What failed.
+    pub reason: String,
+}
 
 /// The error for a failed write of `path`.
-fn write_error(path: &Path) -> impl Fn(String) -> DataError + '_ {
-    move |reason| DataError::Write {
+fn write_error(path: &Path) -> impl Fn(String) -> WriteError + '_ {
+    move |reason| WriteError {
         path: path.to_path_buf(),
         reason,
     }
@@ -25,7 +40,7 @@ fn temp_builder() -> tempfile::Builder<'static, 'static> {
 pub fn write_atomically(
     path: &Path,
     fill: impl FnOnce(&mut std::fs::File) -> Result<(), String>,
-) -> Result<(), DataError> {
+) -> Result<(), WriteError> {
     write_atomically_at(path, |tmp| {
         let mut file = std::fs::File::create(tmp).map_err(|e| e.to_string())?;
         fill(&mut file)?;
@@ -40,7 +55,7 @@ pub fn write_atomically(
 pub fn write_atomically_at(
     path: &Path,
     fill: impl FnOnce(&Path) -> Result<(), String>,
-) -> Result<(), DataError> {
+) -> Result<(), WriteError> {
     let fail = write_error(path);
     let dir = parent_dir(path);
     let mut builder = temp_builder();
@@ -68,7 +83,7 @@ pub fn write_atomically_at(
 pub fn create_dir_atomically(
     path: &Path,
     fill: impl FnOnce(&Path) -> Result<(), String>,
-) -> Result<(), DataError> {
+) -> Result<(), WriteError> {
     let fail = write_error(path);
     if path.exists() {
         return Err(fail("it already exists; choose a new directory".into()));
@@ -122,6 +137,11 @@ mod tests {
             let fresh = dir.path().join("fresh.bin");
             write_atomically(&fresh, |f| f.write_all(b"x").map_err(|e| e.to_string())).unwrap();
             assert_eq!(mode(&fresh), mode(&plain));
+            let plain_dir = dir.path().join("plain-dir");
+            std::fs::create_dir(&plain_dir).unwrap();
+            let fresh_dir = dir.path().join("fresh-dir");
+            create_dir_atomically(&fresh_dir, |_| Ok(())).unwrap();
+            assert_eq!(mode(&fresh_dir), mode(&plain_dir));
         }
     }
 }

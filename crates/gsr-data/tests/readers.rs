@@ -1,0 +1,159 @@
+//! Every reader on the committed fixtures (`tests/fixtures`, written once by
+//! h5py, pyarrow and zarr with `make_fixtures.py`): the features built from
+//! each format equal the `.npz` the script computed with numpy, and broken
+//! files are refused by name. No Python at test time.
+
+use std::path::{Path, PathBuf};
+
+use gsr_data::npz::read_npz;
+use gsr_data::open::{LoadOptions, load};
+use gsr_data::robomimic::{DemoRecord, write_robomimic};
+use gsr_data::{FeatureArray, FeatureNorm};
+use ndarray::Array2;
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+fn features(options: LoadOptions) -> (Array2<f64>, Vec<usize>) {
+    let loaded = load(&options).unwrap_or_else(|e| panic!("{}: {e}", options.dataset.display()));
+    let FeatureArray::F64(x) = loaded.features else {
+        panic!("observations are read as float64")
+    };
+    let ends = (0..loaded.episodes.len())
+        .map(|e| loaded.episodes.frame_range(e).end)
+        .collect();
+    (x, ends)
+}
+
+fn npz(name: &str) -> (Array2<f64>, Vec<usize>) {
+    let data = read_npz(&fixture(name)).unwrap();
+    let FeatureArray::F64(x) = data.features else {
+        panic!("{name}: float64 features")
+    };
+    (x, data.episode_ends.iter().map(|&e| e as usize).collect())
+}
+
+fn raw(dataset: &str) -> LoadOptions {
+    LoadOptions {
+        dataset: fixture(dataset),
+        feature_norm: Some(FeatureNorm::None),
+        ..LoadOptions::default()
+    }
+}
+
+#[test]
+fn every_format_builds_the_features_numpy_built() {
+    for (dataset, want) in [
+        ("robomimic.hdf5", "robomimic_raw.npz"),
+        ("lerobot_v2.1", "lerobot_raw.npz"),
+        ("lerobot_v3.0", "lerobot_raw.npz"),
+        ("replay.zarr", "zarr_raw.npz"),
+    ] {
+        assert_eq!(features(raw(dataset)), npz(want), "{dataset}");
+    }
+    let odd = LoadOptions {
+        filter_key: Some("odd".into()),
+        ..raw("robomimic.hdf5")
+    };
+    assert_eq!(features(odd), npz("robomimic_odd_raw.npz"));
+}
+
+#[test]
+fn zscore_matches_numpy_and_quaternion_signs_are_canonical() {
+    let (x, _) = features(LoadOptions {
+        dataset: fixture("robomimic.hdf5"),
+        ..LoadOptions::default()
+    });
+    let (want, _) = npz("robomimic_zscore.npz");
+    let worst = (&x - &want).iter().fold(0.0f64, |m, d| m.max(d.abs()));
+    assert!(worst < 1e-9, "z-score differs from numpy's by {worst}");
+    // Flipped quaternion signs (the same rotations) give the same features.
+    let flipped = features(LoadOptions {
+        dataset: fixture("robomimic_flipped.hdf5"),
+        ..LoadOptions::default()
+    });
+    assert_eq!(flipped.0, x);
+    let kept = features(LoadOptions {
+        dataset: fixture("robomimic_flipped.hdf5"),
+        keep_quat_sign: true,
+        ..LoadOptions::default()
+    });
+    assert_ne!(kept.0, x);
+}
+
+#[test]
+fn broken_files_are_named() {
+    let err = |options: LoadOptions| match load(&options) {
+        Ok(_) => panic!("{} loaded", options.dataset.display()),
+        Err(e) => e.to_string(),
+    };
+    let msg = err(raw("bad_frames.hdf5"));
+    assert!(
+        msg.contains("key 'robot0_eef_pos' of demo_0 has 22 frames, expected 23"),
+        "{msg}"
+    );
+    let msg = err(raw("lerobot_bad_info"));
+    assert!(
+        msg.contains("total_frames = 252, but the data files hold 249 frames"),
+        "{msg}"
+    );
+    let msg = err(LoadOptions {
+        obs_keys: Some(vec!["nope".into()]),
+        ..raw("robomimic.hdf5")
+    });
+    assert!(msg.contains("no observation key 'nope'"), "{msg}");
+}
+
+fn record(obs: Vec<(&str, Array2<f32>)>) -> DemoRecord {
+    let frames = obs[0].1.nrows();
+    DemoRecord {
+        obs: obs.into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
+        actions: Array2::zeros((frames, 2)),
+        rewards: vec![0.0; frames],
+        dones: vec![0; frames],
+        success: true,
+        operator: "worse".into(),
+        seed: 0,
+    }
+}
+
+#[test]
+fn empty_demos_and_widths_that_change_are_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let quat = |n: usize| Array2::from_elem((n, 4), 0.5f32);
+    // A zero-frame demo with a quaternion key.
+    let empty = dir.path().join("empty.hdf5");
+    write_robomimic(
+        &empty,
+        &[
+            record(vec![("object_quat", quat(5))]),
+            record(vec![("object_quat", quat(0))]),
+        ],
+        &[],
+        "{}",
+    )
+    .unwrap();
+    let options = |p: &Path| LoadOptions {
+        dataset: p.to_path_buf(),
+        ..LoadOptions::default()
+    };
+    let msg = load(&options(&empty)).err().expect("refused").to_string();
+    assert!(msg.contains("demo_1") && msg.contains("no frames"), "{msg}");
+    // A key whose width differs between demos.
+    let wide = dir.path().join("wide.hdf5");
+    write_robomimic(
+        &wide,
+        &[
+            record(vec![("pos", Array2::zeros((6, 3)))]),
+            record(vec![("pos", Array2::zeros((6, 2)))]),
+        ],
+        &[],
+        "{}",
+    )
+    .unwrap();
+    let msg = load(&options(&wide)).err().expect("refused").to_string();
+    assert!(msg.contains("pos") && msg.contains("demo_1"), "{msg}");
+}

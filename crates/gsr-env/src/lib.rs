@@ -1,0 +1,27 @@
+//! # gsr-env: what tasks, operators and policies share
+//!
+//! The small vocabulary every other gsr crate speaks, with no physics, no
+//! neural network and no file format behind it:
+//!
+//! * [`env`]: the [`Env`] and [`Policy`] traits, [`Observation`] (named
+//!   per-step arrays) and operator [`Skill`] levels.
+//! * [`layout`]: [`ObsLayout`], the observation keys and widths in the order
+//!   a policy concatenates them, checked on every observation it assembles.
+//! * [`subsets`]: the training subsets (`worse_better20`, `worse_okay`, ...)
+//!   of a mixed-skill dataset, defined once for `gsr gen`, the demo and the
+//!   simulator suites.
+//! * [`results`]: the one `results.json` schema of trained-and-evaluated
+//!   policies, with the per-method summary every table and figure uses.
+//! * [`synthetic`]: feature matrices of synthetic mixed-skill demonstrations
+//!   for benchmarks and tests of the weighting engine.
+
+pub mod env;
+pub mod layout;
+pub mod results;
+pub mod subsets;
+pub mod synthetic;
+
+pub use crate::env::{Env, Observation, Policy, Skill, StepResult, clip_action};
+pub use crate::layout::{KeyWidth, LayoutError, ObsLayout};
+pub use crate::results::{MethodSummary, ReferenceTts, Results, RunResult, mean_std};
+pub use crate::subsets::subsets;

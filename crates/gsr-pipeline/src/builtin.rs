@@ -1,0 +1,120 @@
+//! Datasets of the built-in tasks: recording scripted operators into a
+//! robomimic file (with the subsets of [`gsr_env::subsets`]), the
+//! `env_args` that name the task inside the file, and the NP reference
+//! times read back from it. `gsr gen`, `gsr demo` and `gsr eval` share it.
+
+use std::path::Path;
+
+use gsr_data::DatasetSource;
+use gsr_data::open::Opened;
+use gsr_data::robomimic::{DemoRecord, Robomimic, write_robomimic};
+use gsr_env::{ReferenceTts, Skill};
+use gsr_sim::generate::{Demo, filter_keys, generate};
+use gsr_sim::{Task, TaskKind};
+use ndarray::Array2;
+
+use crate::error::{PipelineError, invalid};
+
+/// The `type` in `env_args` that marks a file of a built-in task.
+const ENV_TYPE: &str = "gsr-sim";
+
+/// The `env_args` attribute of a generated file: names the built-in task.
+pub fn env_args(kind: TaskKind, seed: u64) -> String {
+    serde_json::json!({
+        "env_name": kind.name(),
+        "type": ENV_TYPE,
+        "env_kwargs": {"seed": seed},
+    })
+    .to_string()
+}
+
+/// The built-in task a dataset was generated for (from its `env_args`), if any.
+pub fn task_of(opened: &Opened) -> Option<String> {
+    let Opened::Robomimic(r) = opened else {
+        return None;
+    };
+    let args: serde_json::Value = serde_json::from_str(r.env_args.as_deref()?).ok()?;
+    (args["type"] == ENV_TYPE)
+        .then(|| args["env_name"].as_str().map(str::to_string))
+        .flatten()
+}
+
+/// Converts a recorded rollout into a robomimic demo (one frame per action).
+pub fn record(demo: &Demo) -> DemoRecord {
+    let ep = &demo.episode;
+    let frames = ep.actions.len();
+    let obs = ep.observations[0]
+        .keys
+        .iter()
+        .enumerate()
+        .map(|(k, (name, first))| {
+            let values = Array2::from_shape_fn((frames, first.len()), |(t, j)| {
+                ep.observations[t].keys[k].1[j]
+            });
+            (name.to_string(), values)
+        })
+        .collect();
+    let dim = ep.actions[0].len();
+    let mut rewards = vec![0.0; frames];
+    let mut dones = vec![0; frames];
+    if ep.success {
+        rewards[frames - 1] = 1.0;
+    }
+    dones[frames - 1] = 1;
+    DemoRecord {
+        obs,
+        actions: Array2::from_shape_fn((frames, dim), |(t, j)| ep.actions[t][j]),
+        rewards,
+        dones,
+        success: ep.success,
+        operator: demo.skill.name().to_string(),
+        seed: demo.seed,
+    }
+}
+
+/// Records `operators` (skill, successful demos) on `kind` from `seed` and
+/// writes the robomimic file `out` (atomically) with the subsets as filter
+/// keys. Returns the demos.
+pub fn generate_dataset(
+    kind: TaskKind,
+    operators: &[(Skill, usize)],
+    seed: u64,
+    keep_failed: bool,
+    out: &Path,
+) -> Result<Vec<Demo>, PipelineError> {
+    if operators.iter().all(|&(_, n)| n == 0) {
+        return invalid("the operators are asked for no demonstrations");
+    }
+    let demos =
+        generate(Task(kind), operators, seed, keep_failed).map_err(PipelineError::Invalid)?;
+    let records: Vec<DemoRecord> = demos.iter().map(record).collect();
+    write_robomimic(out, &records, &filter_keys(&demos), &env_args(kind, seed))?;
+    Ok(demos)
+}
+
+/// Mean length of the successful demos of `skill` in a robomimic file
+/// whose demos carry an `operator` attribute.
+pub fn dataset_tts(data: &Robomimic, skill: Skill) -> Option<f64> {
+    let lens: Vec<f64> = data
+        .episodes()
+        .iter()
+        .filter(|e| e.operator.as_deref() == Some(skill.name()) && e.success != Some(false))
+        .map(|e| e.frames as f64)
+        .collect();
+    (!lens.is_empty()).then(|| lens.iter().sum::<f64>() / lens.len() as f64)
+}
+
+/// The NP reference times of a dataset with worse and better operators.
+pub fn reference_tts(path: &Path) -> Result<ReferenceTts, PipelineError> {
+    let data = Robomimic::open(path)?;
+    match (
+        dataset_tts(&data, Skill::Worse),
+        dataset_tts(&data, Skill::Better),
+    ) {
+        (Some(worse), Some(better)) => Ok(ReferenceTts { worse, better }),
+        _ => invalid(format!(
+            "{}: needs successful demos of both the worse and the better operator (attribute `operator`) for NP",
+            path.display()
+        )),
+    }
+}

@@ -1,0 +1,128 @@
+//! Scoring a checkpoint or a scripted operator on a built-in task: SR, TTS
+//! and NP over fixed evaluation seeds (paper §V), with every mismatch
+//! between checkpoint and task refused before the first step.
+
+use gsr_env::{ReferenceTts, Skill};
+use gsr_learn::{Agent, Checkpoint};
+use gsr_sim::generate::eval_seeds;
+use gsr_sim::{EvalSummary, Policy, Task, TaskKind, evaluate, normalised_proficiency};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{PipelineError, invalid};
+
+/// What acts.
+#[derive(Debug, Clone)]
+pub enum Actor {
+    /// A trained policy.
+    Checkpoint(Box<Checkpoint>),
+    /// A task's scripted operator.
+    Operator(Skill),
+}
+
+/// How to score: on which task, how many rollouts, from which seeds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Evaluation {
+    /// The task (default: the checkpoint's).
+    pub task: Option<TaskKind>,
+    /// Rollouts, one per evaluation seed.
+    pub rollouts: usize,
+    /// Base of the evaluation seeds (a stream apart from the demos' seeds).
+    pub seed: u64,
+    /// NP reference times (none: no NP).
+    pub reference: Option<ReferenceTts>,
+}
+
+/// The scores of one actor.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Scores {
+    /// The task.
+    pub task: &'static str,
+    /// SR, TTS and rollouts.
+    #[serde(flatten)]
+    pub summary: EvalSummary,
+    /// NP, when there is a reference and a success.
+    pub normalised_proficiency: Option<f64>,
+    /// The reference it was computed with.
+    pub reference_tts: Option<ReferenceTts>,
+}
+
+impl Evaluation {
+    /// The task `actor` is scored on: the one asked for, else the
+    /// checkpoint's. A checkpoint that names no built-in task needs one.
+    pub fn task_for(&self, actor: &Actor) -> Result<TaskKind, PipelineError> {
+        let recorded = match actor {
+            Actor::Checkpoint(c) => c.config.task.as_deref(),
+            Actor::Operator(_) => None,
+        };
+        match (self.task, recorded) {
+            (Some(t), _) => Ok(t),
+            (None, Some(name)) => TaskKind::from_name(name).ok_or_else(|| {
+                PipelineError::Invalid(format!(
+                    "the checkpoint's task '{name}' is not a built-in task; name one"
+                ))
+            }),
+            (None, None) => match actor {
+                Actor::Checkpoint(_) => invalid(
+                    "the checkpoint records no built-in task (it was not trained on a `gsr gen` dataset); name the task",
+                ),
+                Actor::Operator(_) => invalid("name the task whose operator to score"),
+            },
+        }
+    }
+
+    /// Rolls `actor` out on the evaluation seeds (in parallel on the current
+    /// rayon pool; the scores do not depend on the thread count).
+    pub fn run(&self, actor: &Actor) -> Result<Scores, PipelineError> {
+        if self.rollouts == 0 {
+            return invalid("the number of rollouts must be at least 1");
+        }
+        let kind = self.task_for(actor)?;
+        let seeds = eval_seeds(self.seed, self.rollouts);
+        let make: Box<dyn Fn() -> Box<dyn Policy> + Sync + '_> = match actor {
+            Actor::Checkpoint(c) => {
+                check_fits(c, kind, seeds[0])?;
+                Box::new(move || Box::new(Agent::new((**c).clone())) as Box<dyn Policy>)
+            }
+            Actor::Operator(skill) => Box::new(move || Task(kind).operator(*skill)),
+        };
+        let episodes = evaluate(&seeds, || Task(kind).env(), &make, false);
+        let summary = EvalSummary::of(&episodes);
+        let np = self
+            .reference
+            .and_then(|r| normalised_proficiency(summary.time_to_success, r.worse, r.better));
+        Ok(Scores {
+            task: kind.name(),
+            summary,
+            normalised_proficiency: np,
+            reference_tts: self.reference,
+        })
+    }
+}
+
+/// Refuses a checkpoint whose observations or actions do not fit `kind`.
+fn check_fits(c: &Checkpoint, kind: TaskKind, seed: u64) -> Result<(), PipelineError> {
+    let mut env = Task(kind).env();
+    let obs = env.reset(seed);
+    let trained_on = c
+        .config
+        .task
+        .as_deref()
+        .unwrap_or("a dataset of no built-in task");
+    let agent = Agent::new(c.clone());
+    agent.check(&obs).map_err(|e| {
+        PipelineError::Invalid(format!(
+            "the checkpoint (trained on {trained_on}) cannot act in {}: {e}",
+            kind.name()
+        ))
+    })?;
+    if env.action_dim() != c.config.action_dim {
+        return invalid(format!(
+            "the checkpoint (trained on {trained_on}) outputs {} action values; {} takes {}",
+            c.config.action_dim,
+            kind.name(),
+            env.action_dim()
+        ));
+    }
+    Ok(())
+}

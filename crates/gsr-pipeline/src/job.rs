@@ -1,0 +1,258 @@
+//! A training job: everything that decides a checkpoint, as one serde
+//! value. `gsr train` builds one from its flags or reads it from a file
+//! (`--config job.toml`), `gsr.train` builds one from keyword arguments, the
+//! protocol builds one per subset, method and seed; every checkpoint stores
+//! the job that made it, so a run can be repeated exactly.
+
+use std::path::{Path, PathBuf};
+
+use gsr_core::GsrParams;
+use gsr_data::{FeatureNorm, Format};
+use gsr_learn::iql::IqlConfig;
+use gsr_learn::{MlpConfig, PolicyConfig, TrainConfig};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{PipelineError, invalid};
+
+/// The training demonstrations.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataSpec {
+    /// A robomimic `.hdf5`, LeRobot directory or diffusion_policy `.zarr`.
+    pub path: PathBuf,
+    /// Its format (default: detected from the path).
+    #[serde(default)]
+    pub format: Option<Format>,
+    /// Only the demos of robomimic's `mask/<filter_key>`.
+    #[serde(default)]
+    pub filter_key: Option<String>,
+    /// Observation keys the policy sees, in this order (default: every
+    /// non-image key, sorted by name as the readers list them).
+    #[serde(default)]
+    pub obs_keys: Option<Vec<String>>,
+}
+
+impl DataSpec {
+    /// All demos of `path`, every non-image key.
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        Self {
+            path: path.into(),
+            format: None,
+            filter_key: None,
+            obs_keys: None,
+        }
+    }
+
+    /// The same data restricted to `mask/<key>`.
+    pub fn with_filter_key(&self, key: &str) -> Self {
+        Self {
+            filter_key: Some(key.to_string()),
+            ..self.clone()
+        }
+    }
+}
+
+/// The features GSR (or the IQL critics) see: may differ from the policy's
+/// observation keys.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FeatureSpec {
+    /// Keys to concatenate (default: every non-image key).
+    pub obs_keys: Option<Vec<String>>,
+    /// Column normalisation (default: z-score).
+    pub norm: Option<FeatureNorm>,
+    /// Keep quaternion signs as stored.
+    pub keep_quat_sign: bool,
+}
+
+/// Where the per-frame training weights come from.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum WeightSource {
+    /// Plain behaviour cloning: every weight 1.
+    #[default]
+    None,
+    /// GSR weights of the training demos (GSR_SPEC.md).
+    Gsr {
+        /// The GSR parameters.
+        #[serde(default)]
+        params: GsrParams,
+        /// The features of the graph.
+        #[serde(default)]
+        features: FeatureSpec,
+    },
+    /// The IQL baseline's advantage weights `exp(beta A)`.
+    Iql {
+        /// The IQL settings.
+        #[serde(default)]
+        params: IqlConfig,
+        /// The features of the critics.
+        #[serde(default)]
+        features: FeatureSpec,
+    },
+    /// A weights sidecar (`.parquet`) written by `gsr weight`, matched to
+    /// the training frames by `(episode_index, frame_index)`.
+    Sidecar {
+        /// The sidecar file.
+        path: PathBuf,
+    },
+}
+
+impl WeightSource {
+    /// GSR weights with the default parameters and features.
+    pub fn gsr() -> Self {
+        Self::Gsr {
+            params: GsrParams::default(),
+            features: FeatureSpec::default(),
+        }
+    }
+
+    /// IQL weights with `params` on the default features.
+    pub fn iql(params: IqlConfig) -> Self {
+        Self::Iql {
+            params,
+            features: FeatureSpec::default(),
+        }
+    }
+
+    /// A short label: `none`, `gsr`, `iql` or the sidecar's path.
+    pub fn label(&self) -> String {
+        match self {
+            Self::None => "none".into(),
+            Self::Gsr { .. } => "gsr".into(),
+            Self::Iql { .. } => "iql".into(),
+            Self::Sidecar { path } => path.display().to_string(),
+        }
+    }
+}
+
+fn default_policy() -> PolicyConfig {
+    PolicyConfig::mlp(MlpConfig::default())
+}
+
+/// One training run: data, weights, policy and optimisation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainJob {
+    /// The demonstrations.
+    pub data: DataSpec,
+    /// The frame weights.
+    #[serde(default)]
+    pub weights: WeightSource,
+    /// The policy (default: the MLP).
+    #[serde(default = "default_policy")]
+    pub policy: PolicyConfig,
+    /// Optimisation, including the seed (default: the MLP's settings).
+    #[serde(default)]
+    pub train: TrainConfig,
+}
+
+impl TrainJob {
+    /// A job with the policy's default training settings.
+    pub fn new(data: DataSpec, weights: WeightSource, policy: PolicyConfig) -> Self {
+        let train = TrainConfig::for_policy(&policy);
+        Self {
+            data,
+            weights,
+            policy,
+            train,
+        }
+    }
+
+    /// Checks every setting before any work (numbers finite and in range,
+    /// sizes consistent), naming the field at fault.
+    pub fn validate(&self) -> Result<(), PipelineError> {
+        self.policy.validate().map_err(PipelineError::Invalid)?;
+        self.train.validate()?;
+        match &self.weights {
+            WeightSource::Gsr { params, .. } => params.validate()?,
+            WeightSource::Iql { params, .. } => params.validate()?,
+            WeightSource::Sidecar { path } => {
+                if path.extension().and_then(|e| e.to_str()) != Some("parquet") {
+                    return invalid(format!(
+                        "{}: a weights sidecar must be a .parquet file from `gsr weight`",
+                        path.display()
+                    ));
+                }
+            }
+            WeightSource::None => {}
+        }
+        Ok(())
+    }
+
+    /// Reads a job file: TOML (`.toml`) or JSON (anything else).
+    pub fn from_file(path: &Path) -> Result<Self, PipelineError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| PipelineError::Invalid(format!("{}: {e}", path.display())))?;
+        let job: Self = if path.extension().and_then(|e| e.to_str()) == Some("toml") {
+            toml::from_str(&text).map_err(|e| {
+                PipelineError::Invalid(format!(
+                    "{}: {}",
+                    path.display(),
+                    e.to_string().replace('\n', " ").trim_end()
+                ))
+            })?
+        } else {
+            serde_json::from_str(&text)
+                .map_err(|e| PipelineError::Invalid(format!("{}: {e}", path.display())))?
+        };
+        job.validate()?;
+        Ok(job)
+    }
+
+    /// The job as TOML (what `--print-config` prints and `--config` reads).
+    pub fn to_toml(&self) -> Result<String, PipelineError> {
+        toml::to_string(self).map_err(|e| PipelineError::Invalid(format!("job as TOML: {e}")))
+    }
+
+    /// The job as JSON (what checkpoints store).
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).expect("a job serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_minimal_file_gets_the_defaults_and_round_trips() {
+        let text = "[data]\npath = \"pp.hdf5\"\nfilter_key = \"worse_better20\"\n\n[weights]\nkind = \"gsr\"\n";
+        let job: TrainJob = toml::from_str(text).unwrap();
+        assert_eq!(job.weights, WeightSource::gsr());
+        assert_eq!(job.policy, default_policy());
+        assert_eq!(job.train, TrainConfig::default());
+        let back: TrainJob = toml::from_str(&job.to_toml().unwrap()).unwrap();
+        assert_eq!(back, job);
+        let json: TrainJob = serde_json::from_value(job.to_json()).unwrap();
+        assert_eq!(json, job);
+    }
+
+    #[test]
+    fn unknown_fields_and_bad_numbers_are_refused() {
+        let typo =
+            "[data]\npath = \"pp.hdf5\"\n[weights]\nkind = \"gsr\"\nparams = { beta3 = 1.0 }\n";
+        assert!(toml::from_str::<TrainJob>(typo).is_err());
+        let mut job = TrainJob::new(
+            DataSpec::new("pp.hdf5"),
+            WeightSource::None,
+            default_policy(),
+        );
+        job.train.lr = f64::NAN;
+        assert!(
+            job.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("learning rate")
+        );
+        job.train.lr = 1e-3;
+        job.weights = WeightSource::Gsr {
+            params: GsrParams {
+                beta1: -1.0,
+                ..GsrParams::default()
+            },
+            features: FeatureSpec::default(),
+        };
+        assert!(job.validate().unwrap_err().to_string().contains("beta1"));
+    }
+}

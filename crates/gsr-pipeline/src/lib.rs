@@ -1,0 +1,39 @@
+//! # gsr-pipeline: the gsr pipeline as a library
+//!
+//! One code path under both doors, the command line and the Python module:
+//!
+//! * [`job`]: [`TrainJob`], a serde value holding everything that decides a
+//!   checkpoint (data, [`WeightSource`], policy, optimisation and seed),
+//!   read from and printed as TOML or JSON; [`TrainJob::run`] trains it.
+//! * [`demos`]: training demonstrations read through the one feature
+//!   builder, with the [`gsr_env::ObsLayout`] the checkpoint keeps.
+//! * [`weights`]: per-frame weights from a [`WeightSource`] (none, GSR,
+//!   IQL, a sidecar).
+//! * [`evaluate`]: SR / TTS / NP of a checkpoint or operator on a built-in
+//!   task, refusing a checkpoint that does not fit the task.
+//! * [`protocol`]: the paper's Table I protocol (subsets x methods x seeds x
+//!   rollouts) producing the shared [`gsr_env::Results`].
+//! * [`builtin`]: datasets of the built-in tasks (`gsr gen`) and their NP
+//!   reference times.
+//! * [`observer`] and [`progress`]: what a long run reports, and the
+//!   indicatif bars that show it.
+
+pub mod builtin;
+pub mod demos;
+pub mod error;
+pub mod evaluate;
+pub mod job;
+pub mod observer;
+pub mod progress;
+pub mod protocol;
+pub mod train;
+pub mod weights;
+
+pub use crate::demos::{TrainData, read_demos};
+pub use crate::error::PipelineError;
+pub use crate::evaluate::{Actor, Evaluation, Scores};
+pub use crate::job::{DataSpec, FeatureSpec, TrainJob, WeightSource};
+pub use crate::observer::{Observer, Quiet};
+pub use crate::progress::Bars;
+pub use crate::protocol::{Method, Protocol, ProtocolRun};
+pub use crate::train::{Trained, check_new_dir, train_resolved};

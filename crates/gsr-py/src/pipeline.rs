@@ -1,0 +1,388 @@
+//! Training, evaluation, subsets and results from Python, through the same
+//! `gsr-pipeline` code as the command line: `gsr.TrainJob`, `gsr.train`,
+//! `gsr.evaluate`, `gsr.subsets`, `gsr.write_results`, `gsr.results_table`, `gsr.plot_results`.
+
+use std::path::PathBuf;
+
+use gsr_core::GsrParams;
+use gsr_env::{Results, Skill};
+use gsr_learn::iql::IqlConfig;
+use gsr_learn::{Checkpoint, DiffusionConfig, MlpConfig, PolicyConfig, TrainConfig};
+use gsr_pipeline::builtin::reference_tts;
+use gsr_pipeline::{Actor, Bars, DataSpec, Evaluation, FeatureSpec, Observer, Quiet, WeightSource};
+use gsr_sim::TaskKind;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::{json_to_py, on_threads, value_error};
+
+/// A Python value (dict, list, number, string) as JSON.
+fn py_to_json(v: &Bound<'_, PyAny>) -> PyResult<serde_json::Value> {
+    let text: String = v
+        .py()
+        .import("json")?
+        .call_method1("dumps", (v,))?
+        .extract()?;
+    serde_json::from_str(&text).map_err(value_error)
+}
+
+/// Copies every field of `over` onto `base`, recursing into objects.
+fn merge(base: &mut serde_json::Value, over: serde_json::Value) {
+    match (base, over) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                merge(b.entry(k).or_insert(serde_json::Value::Null), v);
+            }
+        }
+        (b, o) => *b = o,
+    }
+}
+
+/// `base` with the fields of the dict `over` (if any) replaced; unknown
+/// fields are refused by name (`what` names the argument).
+fn overlay<T: Serialize + DeserializeOwned>(
+    base: T,
+    over: Option<&Bound<'_, PyAny>>,
+    what: &str,
+) -> PyResult<T> {
+    let Some(over) = over else {
+        return Ok(base);
+    };
+    let mut value = serde_json::to_value(base).map_err(value_error)?;
+    merge(&mut value, py_to_json(over)?);
+    serde_json::from_value(value).map_err(|e| value_error(format!("{what}: {e}")))
+}
+
+/// A training job: the dataset, the frame weights, the policy and the
+/// optimisation, exactly as `gsr train` takes them (the same job gives the
+/// same checkpoint bytes through either door).
+#[pyclass(module = "gsr._gsr", name = "TrainJob")]
+pub struct PyTrainJob {
+    job: gsr_pipeline::TrainJob,
+}
+
+#[pymethods]
+impl PyTrainJob {
+    /// `weights` is `"none"`, `"gsr"`, `"iql"` or a `.parquet` sidecar;
+    /// `policy` is `"mlp"`, `"diffusion"` or a dict of policy settings
+    /// (`{"net": {"kind": "mlp", "hidden": 128}}`); `gsr` and `iql` are dicts
+    /// of GSR / IQL settings over their defaults; `steps`, `batch_size`, `lr`
+    /// override the policy's default training settings; `train` is a dict of
+    /// any further training settings.
+    #[new]
+    #[pyo3(signature = (
+        dataset, *, filter_key=None, obs_keys=None, format=None, weights="none", policy=None,
+        seed=0, steps=None, batch_size=None, lr=None, gsr=None, iql=None, train=None
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        dataset: PathBuf,
+        filter_key: Option<String>,
+        obs_keys: Option<Vec<String>>,
+        format: Option<&Bound<'_, PyAny>>,
+        weights: &str,
+        policy: Option<&Bound<'_, PyAny>>,
+        seed: u64,
+        steps: Option<usize>,
+        batch_size: Option<usize>,
+        lr: Option<f64>,
+        gsr: Option<&Bound<'_, PyAny>>,
+        iql: Option<&Bound<'_, PyAny>>,
+        train: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let policy = match policy {
+            None => PolicyConfig::mlp(MlpConfig::default()),
+            Some(p) => match p.extract::<String>() {
+                Ok(name) => match name.as_str() {
+                    "mlp" => PolicyConfig::mlp(MlpConfig::default()),
+                    "diffusion" => PolicyConfig::diffusion(DiffusionConfig::default()),
+                    other => {
+                        return Err(value_error(format!(
+                            "policy '{other}' is not mlp or diffusion (or a dict)"
+                        )));
+                    }
+                },
+                Err(_) => {
+                    let value = py_to_json(p)?;
+                    let diffusion = value["net"]["kind"] == "diffusion";
+                    let base = if diffusion {
+                        PolicyConfig::diffusion(DiffusionConfig::default())
+                    } else {
+                        PolicyConfig::mlp(MlpConfig::default())
+                    };
+                    overlay(base, Some(p), "policy")?
+                }
+            },
+        };
+        let weights = match weights {
+            "none" => WeightSource::None,
+            "gsr" => WeightSource::Gsr {
+                params: overlay(GsrParams::default(), gsr, "gsr")?,
+                features: FeatureSpec::default(),
+            },
+            "iql" => WeightSource::iql(overlay(
+                IqlConfig {
+                    seed,
+                    ..IqlConfig::default()
+                },
+                iql,
+                "iql",
+            )?),
+            f if f.ends_with(".parquet") => WeightSource::Sidecar { path: f.into() },
+            other => {
+                return Err(value_error(format!(
+                    "weights '{other}' is not none, gsr, iql or a .parquet file"
+                )));
+            }
+        };
+        let defaults = TrainConfig::for_policy(&policy);
+        let train_config = overlay(
+            TrainConfig {
+                steps: steps.unwrap_or(defaults.steps),
+                batch_size: batch_size.unwrap_or(defaults.batch_size),
+                lr: lr.unwrap_or(defaults.lr),
+                seed,
+                ..defaults
+            },
+            train,
+            "train",
+        )?;
+        let job = gsr_pipeline::TrainJob {
+            data: DataSpec {
+                path: dataset,
+                format: format
+                    .map(|f| overlay(None, Some(f), "format"))
+                    .transpose()?
+                    .flatten(),
+                filter_key,
+                obs_keys,
+            },
+            weights,
+            policy,
+            train: train_config,
+        };
+        job.validate().map_err(value_error)?;
+        Ok(Self { job })
+    }
+
+    /// A job from a dict as `to_dict` returns it.
+    #[staticmethod]
+    fn from_dict(job: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let job: gsr_pipeline::TrainJob = serde_json::from_value(py_to_json(job)?)
+            .map_err(|e| value_error(format!("job: {e}")))?;
+        job.validate().map_err(value_error)?;
+        Ok(Self { job })
+    }
+
+    /// A job file (`.toml` or `.json`) as `gsr train --print-config` writes it.
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        let job = gsr_pipeline::TrainJob::from_file(&path).map_err(value_error)?;
+        Ok(Self { job })
+    }
+
+    /// The job as a dict.
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        json_to_py(py, &self.job.to_json().to_string())
+    }
+
+    /// The job as TOML (`gsr train --config` reads it).
+    fn to_toml(&self) -> PyResult<String> {
+        self.job.to_toml().map_err(value_error)
+    }
+
+    fn __eq__(&self, other: &Self) -> bool {
+        self.job == other.job
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "TrainJob({}, weights {}, {} policy, {} steps, seed {})",
+            self.job.data.path.display(),
+            self.job.weights.label(),
+            self.job.policy.kind(),
+            self.job.train.steps,
+            self.job.train.seed
+        )
+    }
+}
+
+/// A `TrainJob`, a dict of one, or a job file's path.
+fn job_of(job: &Bound<'_, PyAny>) -> PyResult<gsr_pipeline::TrainJob> {
+    if let Ok(j) = job.cast::<PyTrainJob>() {
+        return Ok(j.borrow().job.clone());
+    }
+    if job.cast::<PyDict>().is_ok() {
+        return PyTrainJob::from_dict(job).map(|j| j.job);
+    }
+    let path: PathBuf = job
+        .extract()
+        .map_err(|_| value_error("job must be a TrainJob, a dict or a job file's path"))?;
+    PyTrainJob::load(path).map(|j| j.job)
+}
+
+/// Trains `job` (a `TrainJob`, its dict, or a job file) and writes the
+/// checkpoint directory `out` (which must not exist; checked before any
+/// work). Shows a progress bar on a terminal, else a line every tenth of the
+/// steps, unless `progress=False`. Releases the GIL. Returns `out`.
+#[pyfunction]
+#[pyo3(signature = (job, out, *, progress=true, threads=None))]
+fn train(
+    py: Python<'_>,
+    job: &Bound<'_, PyAny>,
+    out: PathBuf,
+    progress: bool,
+    threads: Option<usize>,
+) -> PyResult<PathBuf> {
+    let job = job_of(job)?;
+    let observer: Box<dyn Observer> = if progress {
+        Box::new(Bars::new())
+    } else {
+        Box::new(Quiet)
+    };
+    py.detach(|| on_threads(threads, || job.run(Some(&out), observer.as_ref())))?
+        .map_err(value_error)?;
+    Ok(out)
+}
+
+/// Scores a checkpoint directory or a scripted operator (`"better"`,
+/// `"okay"`, `"worse"`) on a built-in task, as `gsr eval`: `rollouts` fixed
+/// evaluation seeds from `seed`; `dataset` (a `gsr gen` file) gives the NP
+/// reference. Returns the scores as a dict. Releases the GIL.
+#[pyfunction]
+#[pyo3(signature = (checkpoint=None, *, operator=None, task=None, rollouts=50, seed=0, dataset=None, threads=None))]
+#[allow(clippy::too_many_arguments)]
+fn evaluate<'py>(
+    py: Python<'py>,
+    checkpoint: Option<PathBuf>,
+    operator: Option<&str>,
+    task: Option<&str>,
+    rollouts: usize,
+    seed: u64,
+    dataset: Option<PathBuf>,
+    threads: Option<usize>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let task = task
+        .map(|t| {
+            TaskKind::from_name(t)
+                .ok_or_else(|| value_error(format!("task '{t}' is not maze or pick-place")))
+        })
+        .transpose()?;
+    let actor = match (checkpoint, operator) {
+        (Some(path), None) => Actor::Checkpoint(Box::new(
+            py.detach(|| Checkpoint::load(&path)).map_err(value_error)?,
+        )),
+        (None, Some(name)) => Actor::Operator(Skill::from_name(name).ok_or_else(|| {
+            value_error(format!("operator '{name}' is not better, okay or worse"))
+        })?),
+        _ => return Err(value_error("give a checkpoint or an operator (not both)")),
+    };
+    let scores = py
+        .detach(|| {
+            let reference = dataset.as_deref().map(reference_tts).transpose()?;
+            let evaluation = Evaluation {
+                task,
+                rollouts,
+                seed,
+                reference,
+            };
+            on_threads(threads, || evaluation.run(&actor))
+                .map_err(|e| gsr_pipeline::PipelineError::Invalid(e.to_string()))?
+        })
+        .map_err(value_error)?;
+    json_to_py(py, &serde_json::to_string(&scores).map_err(value_error)?)
+}
+
+/// The training subsets (`better`, `okay`, `worse`, `worse_okay`,
+/// `worse_better`, `worse_better20`, `failed`) of episodes recorded by
+/// `operators` (skill names) that succeeded where `success` says so
+/// (default: all), as `gsr gen` writes them.
+#[pyfunction]
+#[pyo3(signature = (operators, success=None))]
+fn subsets(
+    operators: Vec<String>,
+    success: Option<Vec<bool>>,
+) -> PyResult<Vec<(String, Vec<usize>)>> {
+    let success = success.unwrap_or_else(|| vec![true; operators.len()]);
+    if success.len() != operators.len() {
+        return Err(value_error(format!(
+            "{} success flags for {} operators",
+            success.len(),
+            operators.len()
+        )));
+    }
+    let episodes = operators
+        .iter()
+        .zip(success)
+        .map(|(name, ok)| {
+            Skill::from_name(name).map(|s| (s, ok)).ok_or_else(|| {
+                value_error(format!("operator '{name}' is not better, okay or worse"))
+            })
+        })
+        .collect::<PyResult<Vec<_>>>()?;
+    Ok(gsr_env::subsets(&episodes))
+}
+
+/// A results dict checked against the shared schema.
+fn results_of(results: &Bound<'_, PyAny>) -> PyResult<Results> {
+    Results::from_json(&py_to_json(results)?.to_string()).map_err(value_error)
+}
+
+/// Writes a results dict (the `gsr-results/1` schema of `gsr demo`, which
+/// `gsr plot-results` reads) atomically after checking it.
+#[pyfunction]
+fn write_results(path: PathBuf, results: &Bound<'_, PyAny>) -> PyResult<()> {
+    let results = results_of(results)?;
+    gsr_atomic::write_atomically(&path, |f| {
+        std::io::Write::write_all(f, results.to_json().as_bytes()).map_err(|e| e.to_string())
+    })
+    .map_err(value_error)
+}
+
+/// The markdown table (SR and NP, mean ± std over seeds, per method) of a
+/// results dict's runs on `subset`.
+#[pyfunction]
+#[pyo3(signature = (results, subset=None))]
+fn results_table(results: &Bound<'_, PyAny>, subset: Option<&str>) -> PyResult<String> {
+    Ok(results_of(results)?.table(subset))
+}
+
+/// Draws the SR / NP figure of each training subset of the results file
+/// `path` into `out` (default: beside it), as `gsr plot-results`; returns
+/// the files written.
+#[pyfunction]
+#[pyo3(signature = (path, out=None))]
+fn plot_results(path: PathBuf, out: Option<PathBuf>) -> PyResult<Vec<PathBuf>> {
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| value_error(format!("{}: {e}", path.display())))?;
+    let results =
+        Results::from_json(&text).map_err(|e| value_error(format!("{}: {e}", path.display())))?;
+    let figures = gsr_report::figures::results_figures(&results).map_err(value_error)?;
+    let dir = out.unwrap_or_else(|| path.parent().map(PathBuf::from).unwrap_or_default());
+    figures
+        .into_iter()
+        .map(|figure| {
+            let file = dir.join(&figure.name);
+            gsr_atomic::write_atomically(&file, |f| {
+                std::io::Write::write_all(f, &figure.png).map_err(|e| e.to_string())
+            })
+            .map_err(value_error)?;
+            Ok(file)
+        })
+        .collect()
+}
+
+/// Adds this module's functions and classes.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyTrainJob>()?;
+    m.add_function(wrap_pyfunction!(train, m)?)?;
+    m.add_function(wrap_pyfunction!(evaluate, m)?)?;
+    m.add_function(wrap_pyfunction!(subsets, m)?)?;
+    m.add_function(wrap_pyfunction!(write_results, m)?)?;
+    m.add_function(wrap_pyfunction!(results_table, m)?)?;
+    m.add_function(wrap_pyfunction!(plot_results, m)?)?;
+    m.add("RESULTS_SCHEMA", gsr_env::results::RESULTS_SCHEMA)?;
+    Ok(())
+}

@@ -1,0 +1,115 @@
+"""Training, evaluation, subsets and results from Python: the same code path
+as the command line (the same job gives the same checkpoint bytes), and one
+source of the GSR defaults."""
+
+import inspect
+import os
+import re
+
+import numpy as np
+import pytest
+
+import gsr
+from test_gsr import cli
+
+STUBS = os.path.join(os.path.dirname(gsr.__file__), "_gsr.pyi")
+
+
+@pytest.fixture(scope="module")
+def maze(tmp_path_factory):
+    path = tmp_path_factory.mktemp("maze") / "maze.hdf5"
+    cli("gen", "--task", "maze", "--operators", "better=5,worse=5", "--out", path)
+    return path
+
+
+def files(d):
+    return {f: open(os.path.join(d, f), "rb").read() for f in ("model.safetensors", "config.json", "train_log.json")}
+
+
+@pytest.mark.parametrize("weights", ["none", "gsr", "iql"])
+def test_the_same_job_gives_the_same_checkpoint_through_both_doors(maze, tmp_path, weights):
+    flags = ["--weights", weights, "--steps", "30", "--seed", "3", "--filter-key", "worse_better20",
+             "--iql-steps", "20", "--hidden", "32", "--layers", "1"]
+    cli("train", maze, *flags, "--out", tmp_path / "cli")
+    job = gsr.TrainJob(maze, weights=weights, steps=30, seed=3, filter_key="worse_better20",
+                       iql={"steps": 20}, policy={"net": {"kind": "mlp", "hidden": 32, "layers": 1}})
+    out = gsr.train(job, tmp_path / "py", progress=False)
+    assert os.path.isdir(out)
+    assert files(tmp_path / "cli") == files(tmp_path / "py")
+    # The job a checkpoint stores, and the TOML the CLI prints, are this job.
+    assert gsr.TrainJob.from_dict(gsr.Policy.load(out).config["job"]) == job
+    printed = cli("train", maze, *flags, "--print-config").stdout
+    (tmp_path / "job.toml").write_text(printed)
+    assert gsr.TrainJob.load(tmp_path / "job.toml") == job
+    assert job.to_toml() == printed
+
+
+def test_jobs_refuse_bad_settings_by_name(maze, tmp_path):
+    with pytest.raises(ValueError, match="learning rate"):
+        gsr.TrainJob(maze, lr=float("nan"))
+    with pytest.raises(ValueError, match="beta3"):
+        gsr.TrainJob(maze, weights="gsr", gsr={"beta3": 1.0})
+    with pytest.raises(ValueError, match="not none, gsr, iql"):
+        gsr.TrainJob(maze, weights="bogus")
+    (tmp_path / "taken").mkdir()
+    with pytest.raises(ValueError, match="already exists"):
+        gsr.train(gsr.TrainJob(maze, steps=5), tmp_path / "taken", progress=False)
+    with pytest.raises(ValueError, match="TrainJob, a dict or a job file"):
+        gsr.train(3, tmp_path / "x")
+
+
+def test_evaluate_scores_as_gsr_eval(maze, tmp_path):
+    ckpt = gsr.train(gsr.TrainJob(maze, steps=30), tmp_path / "ckpt", progress=False)
+    scores = gsr.evaluate(ckpt, rollouts=4, dataset=maze)
+    out = cli("eval", "--checkpoint", ckpt, "--rollouts", "4", maze, "--report", tmp_path / "r.json").stdout
+    assert scores["task"] == "maze" and scores["rollouts"] == 4
+    assert f"SR {scores['success_rate']:.3f}" in out
+    op = gsr.evaluate(operator="better", task="maze", rollouts=3)
+    assert op["success_rate"] == 1.0
+    with pytest.raises(ValueError, match="cannot act in pick-place"):
+        gsr.evaluate(ckpt, task="pick-place", rollouts=2)
+
+
+def test_policy_actions_stay_in_the_training_range(maze, tmp_path):
+    ckpt = gsr.train(gsr.TrainJob(maze, steps=30), tmp_path / "ckpt", progress=False)
+    policy = gsr.Policy.load(ckpt)
+    norm = policy.config["action_norm"]
+    lo, hi = np.array(norm["lo"]), np.array(norm["hi"])
+    for t in range(8):
+        policy.reset(t)
+        a = policy.act({"pos": np.array([1e3 * t, -1e3]), "vel": np.array([50.0, -50.0 * t])})
+        assert np.all(a >= lo - 1e-6) and np.all(a <= hi + 1e-6), (a, lo, hi)
+    with pytest.raises(ValueError, match="trained on 2"):
+        policy.act({"pos": np.zeros(3), "vel": np.zeros(2)})
+    with pytest.raises(ValueError, match="not finite"):
+        policy.act({"pos": np.array([np.nan, 0.0]), "vel": np.zeros(2)})
+
+
+def test_subsets_and_results_are_the_shared_ones(tmp_path):
+    keys = dict(gsr.subsets(["better"] * 5 + ["worse"] * 2, [True] * 6 + [False]))
+    assert keys["worse_better20"] == [0, 5] and keys["failed"] == [6]
+    run = {"subset": "worse_better20", "method": "BC", "seed": 0, "success_rate": 0.5,
+           "time_to_success": 100.0, "normalised_proficiency": 0.25, "rollouts": 10}
+    results = {"schema": gsr.RESULTS_SCHEMA, "task": "can", "policy": "mlp",
+               "reference_tts": {"worse": 300.0, "better": 100.0}, "runs": [run, {**run, "seed": 1}]}
+    gsr.write_results(tmp_path / "results.json", results)
+    cli("plot-results", tmp_path / "results.json")
+    assert (tmp_path / "results-worse_better20.png").exists()
+    assert gsr.plot_results(tmp_path / "results.json") == [tmp_path / "results-worse_better20.png"]
+    assert "| BC | 0.50 ± 0.00 | 0.25 ± 0.00 |" in gsr.results_table(results, "worse_better20")
+    with pytest.raises(ValueError, match="success_rate"):
+        gsr.write_results(tmp_path / "bad.json", {**results, "runs": [{**run, "success_rate": 2.0}]})
+    with pytest.raises(ValueError, match="gsr-results/1"):
+        gsr.write_results(tmp_path / "bad.json", {"task": "can", "runs": []})
+    assert not (tmp_path / "bad.json").exists()
+
+
+def test_the_gsr_defaults_have_one_source():
+    defaults = gsr.default_params()
+    signature = inspect.signature(gsr.compute_weights).parameters
+    stubs = open(STUBS).read()
+    block = stubs[stubs.index("def compute_weights("):stubs.index("def load_dataset(")]
+    for name, value in defaults.items():
+        assert signature[name].default == value, name
+        shown = "None" if value is None else repr(value)
+        assert re.search(rf"\b{name}: [^=]+= {re.escape(shown)},", block), f"{name} in _gsr.pyi"

@@ -1,0 +1,93 @@
+"""Files the gsr command line writes, read back with the libraries users
+read them with (h5py, pyarrow), and the readers checked against files those
+libraries write fresh (the Rust tests use committed copies of them)."""
+
+import glob
+import json
+import os
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+import gsr
+
+GSR_BIN = os.environ.get("GSR_BIN", "target/release/gsr")
+HERE = os.path.dirname(os.path.abspath(__file__))
+MAKE = os.path.join(HERE, "..", "..", "crates", "gsr-data", "tests", "fixtures", "make_fixtures.py")
+
+
+def cli(*args):
+    res = subprocess.run([GSR_BIN, *map(str, args)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    return res
+
+
+def fixtures(tmp_path):
+    out = tmp_path / "fixtures"
+    out.mkdir()
+    subprocess.run([sys.executable, MAKE, str(out)], check=True, capture_output=True)
+    return out
+
+
+def test_readers_match_fresh_files_of_the_writers(tmp_path):
+    d = fixtures(tmp_path)
+    cases = [
+        ("robomimic.hdf5", "robomimic_raw.npz", {}),
+        ("robomimic.hdf5", "robomimic_odd_raw.npz", {"filter_key": "odd"}),
+        ("lerobot_v2.1", "lerobot_raw.npz", {}),
+        ("lerobot_v3.0", "lerobot_raw.npz", {}),
+        ("replay.zarr", "zarr_raw.npz", {}),
+    ]
+    for data, want, options in cases:
+        got = gsr.load_dataset(d / data, feature_norm="none", **options)
+        ref = np.load(d / want)
+        np.testing.assert_array_equal(got["features"], ref["features"], err_msg=data)
+        np.testing.assert_array_equal(got["episode_ends"], ref["episode_ends"], err_msg=data)
+
+
+def test_robomimic_copy_carries_the_weights(tmp_path):
+    d = fixtures(tmp_path)
+    copy, npy = tmp_path / "copy.hdf5", tmp_path / "w.npy"
+    cli("weight", d / "robomimic.hdf5", "--out", npy, "--write-copy", copy)
+    w = np.load(npy)
+    with h5py.File(copy, "r") as f:
+        names = sorted(f["data"].keys(), key=lambda n: int(n.split("_")[1]))
+        got = np.concatenate([f["data"][n]["weights"][()] for n in names])
+        assert got.dtype == np.float32 and np.array_equal(got, w)
+        assert "obs" in f["data/demo_0"] and f["mask/odd"].shape == (4,)
+
+
+def test_lerobot_copy_has_a_weight_column(tmp_path):
+    d = fixtures(tmp_path)
+    copy, side = tmp_path / "copy", tmp_path / "w.parquet"
+    cli("weight", d / "lerobot_v3.0", "--out", side, "--write-copy", copy)
+    t = pa.concat_tables([pq.read_table(p) for p in sorted(glob.glob(f"{copy}/data/*/*.parquet"))])
+    s = pq.read_table(side)
+    got = dict(zip(zip(t["episode_index"].to_pylist(), t["frame_index"].to_pylist()), t["weight"].to_pylist()))
+    want = dict(zip(zip(s["episode_index"].to_pylist(), s["frame_index"].to_pylist()), s["weight"].to_pylist()))
+    assert got == want and len(got) == 249
+    assert json.load(open(f"{copy}/meta/info.json"))["features"]["weight"]["dtype"] == "float32"
+
+
+def test_generated_demos_are_robomimic_files(tmp_path):
+    f = tmp_path / "pp.hdf5"
+    cli("gen", "--task", "pick-place", "--operators", "better=10,okay=4,worse=10", "--seed", "3",
+        "--keep-failed", "--out", f)
+    with h5py.File(f, "r") as h:
+        masks = {k: [n.decode() for n in h["mask"][k][()]] for k in h["mask"]}
+        assert len(masks["worse_better20"]) == 12 and len(masks["better"]) == 10, masks
+        assert {h["data"][d].attrs["operator"] for d in masks["worse"]} == {"worse"}
+        assert all(not h["data"][d].attrs["success"] for d in masks["failed"])
+        demo = h["data/demo_0"]
+        assert demo.attrs["num_samples"] == demo["actions"].shape[0] == demo["obs/gripper"].shape[0]
+        assert demo["rewards"][-1] == 1.0 and demo["dones"][-1] == 1
+        assert json.loads(h["data"].attrs["env_args"])["env_name"] == "pick-place"
+        operators = [h["data"][f"demo_{i}"].attrs["operator"] for i in range(len(h["data"]))]
+        success = [bool(h["data"][f"demo_{i}"].attrs["success"]) for i in range(len(h["data"]))]
+    # The masks are the one definition of the subsets, as the Python side gets it.
+    for key, ids in gsr.subsets(operators, success):
+        assert masks[key] == [f"demo_{i}" for i in ids], key
