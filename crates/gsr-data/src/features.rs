@@ -141,6 +141,7 @@ pub fn build_features(
     let width: usize = keys.iter().map(KeyInfo::width).sum();
     let infos = source.episodes();
     let frames: usize = episodes.iter().map(|&e| infos[e].frames).sum();
+    crate::memory::check_fits(path, "features", &[frames, width], 8)?;
     let mut features = Array2::<f64>::zeros((frames, width));
     let mut row = 0;
     let mut episode_ends = Vec::with_capacity(episodes.len());

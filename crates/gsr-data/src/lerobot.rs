@@ -235,138 +235,34 @@ impl Lerobot {
         let features = info["features"]
             .as_object()
             .ok_or_else(|| malformed(&info_path, "has no 'features' object".into()))?;
-        let mut keys = Vec::new();
-        for (name, f) in features {
-            if BOOKKEEPING.contains(&name.as_str()) || name == "action" || name.starts_with("next.")
-            {
-                continue;
-            }
-            let shape: Vec<usize> = f["shape"]
-                .as_array()
-                .map(|s| {
-                    s.iter()
-                        .filter_map(|d| d.as_u64())
-                        .map(|d| d as usize)
-                        .collect()
-                })
-                .unwrap_or_default();
-            let dtype = match f["dtype"].as_str().unwrap_or("") {
-                "float32" | "float64" => DType::Float,
-                "int64" | "int32" => DType::Int,
-                "bool" => DType::Bool,
-                "uint8" => DType::U8,
-                other => DType::Other(other.to_string()),
-            };
-            keys.push(KeyInfo {
-                name: name.clone(),
-                frame_shape: if shape == [1] { vec![1] } else { shape },
-                dtype,
-            });
-        }
+        let keys = observation_keys(features);
         let files = data_files(root)?;
         if files.is_empty() {
             return Err(malformed(root, "no parquet files under data/".into()));
         }
-        let has_success = features.contains_key("next.success");
-        let mut rows: Vec<(i64, i64, usize)> = Vec::new();
-        let mut global: Vec<i64> = Vec::new();
-        let mut success: BTreeMap<i64, bool> = BTreeMap::new();
-        for file in &files {
-            let mut cols = vec!["episode_index", "frame_index", "index"];
-            if has_success {
-                cols.push("next.success");
-            }
-            for batch in read_columns(file, &cols)? {
-                let mut ep = Vec::new();
-                let mut fr = Vec::new();
-                numeric_rows(
-                    file,
-                    "episode_index",
-                    named(&batch, "episode_index"),
-                    &mut ep,
-                )?;
-                numeric_rows(file, "frame_index", named(&batch, "frame_index"), &mut fr)?;
-                let mut idx = Vec::new();
-                numeric_rows(file, "index", named(&batch, "index"), &mut idx)?;
-                let mut ok = Vec::new();
-                if has_success {
-                    numeric_rows(file, "next.success", named(&batch, "next.success"), &mut ok)?;
-                }
-                for i in 0..ep.len() {
-                    let e = ep[i] as i64;
-                    rows.push((e, fr[i] as i64, rows.len()));
-                    global.push(idx[i] as i64);
-                    if has_success {
-                        *success.entry(e).or_insert(false) |= ok[i] != 0.0;
-                    }
-                }
-            }
-        }
-        let total_frames = info["total_frames"].as_u64();
-        if let Some(t) = total_frames
-            && t as usize != rows.len()
-        {
-            return Err(malformed(
+        let rows = FrameRows::scan(&files, features.contains_key("next.success"))?;
+        let total = |key: &str, found: usize, what: &str| match info[key].as_u64() {
+            Some(t) if t as usize != found => Err(malformed(
                 &info_path,
-                format!(
-                    "says total_frames = {t}, but the data files hold {} frames",
-                    rows.len()
-                ),
-            ));
-        }
-        rows.sort_unstable();
-        let mut order: Vec<Vec<usize>> = Vec::new();
-        let mut episode_index = Vec::new();
-        let mut episodes = Vec::new();
-        let mut first_index = Vec::new();
-        for &(e, f, row) in &rows {
-            if episode_index.last() != Some(&e) {
-                episode_index.push(e);
-                first_index.push(global[row]);
-                order.push(Vec::new());
-                episodes.push(EpisodeInfo {
-                    name: format!("episode {e}"),
-                    frames: 0,
-                    success: success.get(&e).copied(),
-                    operator: None,
-                });
-            }
-            let k = order.len() - 1;
-            if f != order[k].len() as i64 {
-                return Err(malformed(
-                    root,
-                    format!(
-                        "episode {e}: frame_index {f} where {} was expected (missing or repeated frames)",
-                        order[k].len()
-                    ),
-                ));
-            }
-            order[k].push(row);
-            episodes[k].frames += 1;
-        }
-        if let Some(t) = info["total_episodes"].as_u64()
-            && t as usize != episodes.len()
-        {
-            return Err(malformed(
-                &info_path,
-                format!(
-                    "says total_episodes = {t}, but the data files hold {} episodes",
-                    episodes.len()
-                ),
-            ));
-        }
+                format!("says {key} = {t}, but the data files hold {found} {what}"),
+            )),
+            _ => Ok(()),
+        };
+        total("total_frames", rows.rows.len(), "frames")?;
+        let grouped = rows.into_episodes(root)?;
+        total("total_episodes", grouped.episodes.len(), "episodes")?;
         Ok(Self {
             meta: SourceMeta {
                 path: root.to_path_buf(),
                 format: Format::Lerobot,
-                episodes,
+                episodes: grouped.episodes,
                 keys,
             },
             files,
             version,
-            episode_index,
-            first_index,
-            order,
+            episode_index: grouped.episode_index,
+            first_index: grouped.first_index,
+            order: grouped.order,
             cache: ColumnCache::default(),
         })
     }
@@ -412,6 +308,146 @@ impl Lerobot {
                 .assign(&ndarray::ArrayView1::from(column.row(src)));
         }
         Ok(out)
+    }
+}
+
+/// The observation keys that `info.json`'s `features` declare (everything
+/// but LeRobot's bookkeeping columns, `action` and `next.*`).
+fn observation_keys(features: &serde_json::Map<String, serde_json::Value>) -> Vec<KeyInfo> {
+    let mut keys = Vec::new();
+    for (name, f) in features {
+        if BOOKKEEPING.contains(&name.as_str()) || name == "action" || name.starts_with("next.") {
+            continue;
+        }
+        let shape: Vec<usize> = f["shape"]
+            .as_array()
+            .map(|s| {
+                s.iter()
+                    .filter_map(|d| d.as_u64())
+                    .map(|d| d as usize)
+                    .collect()
+            })
+            .unwrap_or_default();
+        let dtype = match f["dtype"].as_str().unwrap_or("") {
+            "float32" | "float64" => DType::Float,
+            "int64" | "int32" => DType::Int,
+            "bool" => DType::Bool,
+            "uint8" => DType::U8,
+            other => DType::Other(other.to_string()),
+        };
+        keys.push(KeyInfo {
+            name: name.clone(),
+            frame_shape: if shape == [1] { vec![1] } else { shape },
+            dtype,
+        });
+    }
+    keys
+}
+
+/// Every frame's `(episode_index, frame_index, row)` in file order, with its
+/// global `index`, and each episode's success flag.
+struct FrameRows {
+    rows: Vec<(i64, i64, usize)>,
+    global: Vec<i64>,
+    success: BTreeMap<i64, bool>,
+}
+
+/// The frames grouped into episodes.
+struct Grouped {
+    order: Vec<Vec<usize>>,
+    episode_index: Vec<i64>,
+    first_index: Vec<i64>,
+    episodes: Vec<EpisodeInfo>,
+}
+
+impl FrameRows {
+    /// Reads the identity columns of every data file.
+    fn scan(files: &[PathBuf], has_success: bool) -> Result<Self, DataError> {
+        let mut rows: Vec<(i64, i64, usize)> = Vec::new();
+        let mut global: Vec<i64> = Vec::new();
+        let mut success: BTreeMap<i64, bool> = BTreeMap::new();
+        for file in files {
+            let mut cols = vec!["episode_index", "frame_index", "index"];
+            if has_success {
+                cols.push("next.success");
+            }
+            for batch in read_columns(file, &cols)? {
+                let mut ep = Vec::new();
+                let mut fr = Vec::new();
+                numeric_rows(
+                    file,
+                    "episode_index",
+                    named(&batch, "episode_index"),
+                    &mut ep,
+                )?;
+                numeric_rows(file, "frame_index", named(&batch, "frame_index"), &mut fr)?;
+                let mut idx = Vec::new();
+                numeric_rows(file, "index", named(&batch, "index"), &mut idx)?;
+                let mut ok = Vec::new();
+                if has_success {
+                    numeric_rows(file, "next.success", named(&batch, "next.success"), &mut ok)?;
+                }
+                for i in 0..ep.len() {
+                    let e = ep[i] as i64;
+                    rows.push((e, fr[i] as i64, rows.len()));
+                    global.push(idx[i] as i64);
+                    if has_success {
+                        *success.entry(e).or_insert(false) |= ok[i] != 0.0;
+                    }
+                }
+            }
+        }
+        Ok(Self {
+            rows,
+            global,
+            success,
+        })
+    }
+
+    /// Groups the rows by episode, ordered by `frame_index`, refusing
+    /// missing or repeated frames.
+    fn into_episodes(self, root: &Path) -> Result<Grouped, DataError> {
+        let Self {
+            mut rows,
+            global,
+            success,
+        } = self;
+        rows.sort_unstable();
+        let mut order: Vec<Vec<usize>> = Vec::new();
+        let mut episode_index = Vec::new();
+        let mut episodes = Vec::new();
+        let mut first_index = Vec::new();
+        for &(e, f, row) in &rows {
+            if episode_index.last() != Some(&e) {
+                episode_index.push(e);
+                first_index.push(global[row]);
+                order.push(Vec::new());
+                episodes.push(EpisodeInfo {
+                    name: format!("episode {e}"),
+                    frames: 0,
+                    success: success.get(&e).copied(),
+                    operator: None,
+                });
+            }
+            let k = order.len() - 1;
+            if f != order[k].len() as i64 {
+                return Err(malformed(
+                    root,
+                    format!(
+                        "episode {e}: frame_index {f} where {} was expected (missing or repeated frames)",
+                        order[k].len()
+                    ),
+                ));
+            }
+            order[k].push(row);
+            episodes[k].frames += 1;
+        }
+        Ok(Grouped {
+            order,
+            episode_index,
+            first_index,
+            episodes,
+        })
     }
 }
 

@@ -26,6 +26,7 @@ pub mod dataset;
 pub mod error;
 pub mod features;
 pub mod lerobot;
+pub mod memory;
 pub mod npz;
 pub mod open;
 pub mod robomimic;

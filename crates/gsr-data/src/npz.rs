@@ -49,6 +49,8 @@ pub struct NpzFeatures {
 struct Archive {
     path: PathBuf,
     npz: NpzReader<BufReader<File>>,
+    /// The same file as a plain zip, to size entries before reading them.
+    zip: zip::ZipArchive<BufReader<File>>,
     names: Vec<String>,
 }
 
@@ -56,6 +58,15 @@ struct Archive {
 enum Typed<T> {
     Got(T),
     OtherType,
+}
+
+/// An error of array `key` of `path`.
+fn self_bad(path: &Path, key: &str, problem: String) -> DataError {
+    DataError::BadArray {
+        path: path.to_path_buf(),
+        key: key.to_string(),
+        problem,
+    }
 }
 
 impl Archive {
@@ -70,9 +81,18 @@ impl Archive {
         };
         let mut npz = NpzReader::new(BufReader::new(file)).map_err(corrupt)?;
         let names = npz.names().map_err(corrupt)?;
+        let again = File::open(path).map_err(|source| DataError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let zip = zip::ZipArchive::new(BufReader::new(again)).map_err(|e| DataError::Corrupt {
+            path: path.to_path_buf(),
+            reason: format!("not a valid .npz file ({e})"),
+        })?;
         Ok(Self {
             path: path.to_path_buf(),
             npz,
+            zip,
             names,
         })
     }
@@ -82,11 +102,7 @@ impl Archive {
     }
 
     fn bad(&self, key: &str, problem: String) -> DataError {
-        DataError::BadArray {
-            path: self.path.clone(),
-            key: key.to_string(),
-            problem,
-        }
+        self_bad(&self.path, key, problem)
     }
 
     fn require(&self, key: &str) -> Result<(), DataError> {
@@ -106,7 +122,43 @@ impl Archive {
     }
 
     /// Reads `key` as element type `T` of any rank; `OtherType` if stored otherwise.
+    /// Refuses an entry whose header declares more data than the entry holds
+    /// or than memory allows (numpy's `.npy` header: shape and dtype).
+    fn check_declared(&mut self, key: &str) -> Result<(), DataError> {
+        let name = if self.zip.index_for_name(key).is_some() {
+            key.to_string()
+        } else {
+            format!("{key}.npy")
+        };
+        let mut entry = self
+            .zip
+            .by_name(&name)
+            .map_err(|e| self_bad(&self.path, key, format!("cannot be read: {e}")))?;
+        let stored = entry.size();
+        let header = ndarray_npy::npy::header::Header::from_reader(&mut entry)
+            .map_err(|e| self_bad(&self.path, key, format!("has no valid .npy header: {e}")))?;
+        drop(entry);
+        // A simple dtype such as '<f8' ends in its item size; others count 1.
+        let descr = header.type_descriptor.to_string();
+        let itemsize = descr
+            .trim_matches(|c: char| !c.is_ascii_digit())
+            .parse::<usize>()
+            .unwrap_or(1);
+        let declared = crate::memory::declared_bytes(&header.shape, itemsize);
+        if declared.is_none_or(|b| b > stored) {
+            return Err(self.bad(
+                key,
+                format!(
+                    "declares shape {:?} but its entry holds only {stored} bytes (a damaged header)",
+                    header.shape
+                ),
+            ));
+        }
+        crate::memory::check_fits(&self.path, key, &header.shape, itemsize.max(8))
+    }
+
     fn read<T: ReadableElement>(&mut self, key: &str) -> Result<Typed<ArrayD<T>>, DataError> {
+        self.check_declared(key)?;
         match self
             .npz
             .by_name::<ndarray::OwnedRepr<T>, ndarray::IxDyn>(key)

@@ -231,6 +231,14 @@ impl Robomimic {
             path: self.meta.path.clone(),
             problem: format!("{} has no '{rel}'", info.name),
         })?;
+        let shape = ds.shape();
+        check_frames(
+            &self.meta.path,
+            label,
+            info,
+            shape.first().copied().unwrap_or(0),
+        )?;
+        crate::memory::check_fits(&self.meta.path, &full, &shape, 8)?;
         let a: ArrayD<f64> = ds.read_dyn::<f64>().map_err(|e| DataError::Malformed {
             path: self.meta.path.clone(),
             problem: format!("{full}: cannot read as numbers: {e}"),

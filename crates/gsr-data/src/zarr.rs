@@ -36,6 +36,8 @@ fn read_f64(
     path: &Path,
     name: &str,
 ) -> Result<ArrayD<f64>, DataError> {
+    let shape: Vec<usize> = array.shape().iter().map(|&d| d as usize).collect();
+    crate::memory::check_fits(path, name, &shape, 16)?;
     let all = array.subset_all();
     macro_rules! attempt {
         ($($t:ty),+) => {$(
@@ -178,6 +180,13 @@ impl ZarrReplay {
             .map_err(|_| malformed(&self.meta.path, format!("no array data/{key}")))?;
         let a = read_f64(&array, &self.meta.path, &format!("data/{key}"))?;
         let frames = a.shape().first().copied().unwrap_or(0);
+        let total: usize = self.meta.episodes.iter().map(|e| e.frames).sum();
+        if frames != total {
+            return Err(malformed(
+                &self.meta.path,
+                format!("data/{key} has {frames} frames, but meta/episode_ends counts {total}"),
+            ));
+        }
         let width = a.len() / frames.max(1);
         let values = a.as_standard_layout().iter().copied().collect();
         Ok(Column { values, width })

@@ -36,5 +36,5 @@ pub use crate::data::{DemoSet, Samples};
 pub use crate::error::LearnError;
 pub use crate::policies::diffusion::{DiffusionConfig, DiffusionPolicy};
 pub use crate::policies::mlp::{MlpConfig, MlpPolicy};
-pub use crate::policies::{Horizons, NetConfig, PolicyConfig, PolicyNet};
+pub use crate::policies::{Horizons, NetConfig, PolicyConfig, PolicyModel, PolicyNet};
 pub use crate::train::{TrainConfig, TrainLog, Weighting, train};

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::data::Samples;
 use crate::ema::{ema_decay, soft_update};
 use crate::error::LearnError;
-use crate::policies::{NetConfig, Objective, PolicyConfig, PolicyNet};
+use crate::policies::{Fit, Objective, PolicyConfig, PolicyNet};
 
 /// How sample weights enter training.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -62,20 +62,12 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
-    /// The defaults for a policy kind: the MLP's above; for the Diffusion
-    /// Policy the paper's AdamW learning rate 1e-4, weight decay 1e-3 and
-    /// EMA, with minibatches of 64 (its denoiser costs far more per sample).
+    /// The defaults for a policy: its folder's [`PolicyModel::train_defaults`]
+    /// (the MLP's are [`TrainConfig::default`]).
+    ///
+    /// [`PolicyModel::train_defaults`]: crate::policies::PolicyModel::train_defaults
     pub fn for_policy(policy: &PolicyConfig) -> Self {
-        match policy.net {
-            NetConfig::Mlp(_) => Self::default(),
-            NetConfig::Diffusion(_) => Self {
-                lr: 1e-4,
-                batch_size: 64,
-                weight_decay: 1e-3,
-                ema: true,
-                ..Self::default()
-            },
-        }
+        policy.net.train_defaults()
     }
 
     /// Checks every setting up front (a NaN learning rate would otherwise
@@ -184,18 +176,33 @@ pub fn train(
     config.validate()?;
     check_weights(weights, samples.len())?;
     let device = crate::device::compute_device().autodiff();
-    Ok(
-        match policy.init_seeded(obs_dim, action_dim, &device, config.seed) {
-            PolicyNet::Mlp(m) => {
-                let (m, log) = fit(m, samples, weights, config, on_step)?;
-                (PolicyNet::Mlp(m), log)
-            }
-            PolicyNet::Diffusion(d) => {
-                let (d, log) = fit(*d, samples, weights, config, on_step)?;
-                (PolicyNet::Diffusion(Box::new(d)), log)
-            }
-        },
-    )
+    let net = policy.init_seeded(obs_dim, action_dim, &device, config.seed);
+    net.fit(&mut Loop {
+        samples,
+        weights,
+        config,
+        on_step,
+    })
+}
+
+/// The weighted BC loop's inputs, handed to [`PolicyNet::fit`].
+struct Loop<'a, F> {
+    samples: &'a Samples,
+    weights: &'a [f32],
+    config: &'a TrainConfig,
+    on_step: F,
+}
+
+impl<F: FnMut(usize, f32)> Fit for Loop<'_, F> {
+    fn fit<M: Objective>(&mut self, model: M) -> Result<(M, TrainLog), LearnError> {
+        fit(
+            model,
+            self.samples,
+            self.weights,
+            self.config,
+            &mut self.on_step,
+        )
+    }
 }
 
 fn check_weights(weights: &[f32], samples: usize) -> Result<(), LearnError> {

@@ -239,6 +239,7 @@ fn zero_weight_frames_do_not_move_the_gradient() {
         let PolicyNet::Mlp(model) = policy.init_seeded(2, 1, &device, 5) else {
             panic!("an MLP")
         };
+        let model = *model;
         let n = w.len();
         let x = Tensor::<2>::from_data(TensorData::new(obs, [n, 2]), &device);
         let y = Tensor::<2>::from_data(TensorData::new(act, [n, 1]), &device);

@@ -14,7 +14,7 @@ use crate::observer::Observer;
 /// (Linux; `None` elsewhere).
 ///
 /// Where stderr is not a terminal (logs, notebooks) a training still reports:
-/// one line every tenth of its steps, with the loss and the rate.
+/// one line every quarter of its steps, with the loss and the rate.
 #[derive(Default)]
 pub struct Bars {
     bar: Mutex<Option<ProgressBar>>,
@@ -109,7 +109,7 @@ impl Observer for Bars {
         }
         if let Some(t) = self.training.lock().expect("not poisoned").as_ref() {
             let done = step + 1;
-            if done.is_multiple_of((t.steps / 10).max(1)) || done == t.steps {
+            if done.is_multiple_of((t.steps / 4).max(1)) || done == t.steps {
                 let rate = done as f64 / t.start.elapsed().as_secs_f64().max(1e-9);
                 eprintln!(
                     "train {}: step {done}/{}, loss {loss:.4}, {rate:.0} steps/s",

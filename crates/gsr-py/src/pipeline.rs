@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use gsr_core::GsrParams;
 use gsr_env::{Results, Skill};
 use gsr_learn::iql::IqlConfig;
-use gsr_learn::{Checkpoint, DiffusionConfig, MlpConfig, PolicyConfig, TrainConfig};
+use gsr_learn::{Checkpoint, MlpConfig, PolicyConfig, PolicyModel, TrainConfig};
 use gsr_pipeline::builtin::reference_tts;
 use gsr_pipeline::{Actor, Bars, DataSpec, Evaluation, FeatureSpec, Observer, Quiet, WeightSource};
 use gsr_sim::TaskKind;
@@ -93,26 +93,17 @@ impl PyTrainJob {
         train: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let policy = match policy {
-            None => PolicyConfig::mlp(MlpConfig::default()),
+            None => PolicyConfig::named(MlpConfig::NAME).map_err(value_error)?,
             Some(p) => match p.extract::<String>() {
-                Ok(name) => match name.as_str() {
-                    "mlp" => PolicyConfig::mlp(MlpConfig::default()),
-                    "diffusion" => PolicyConfig::diffusion(DiffusionConfig::default()),
-                    other => {
-                        return Err(value_error(format!(
-                            "policy '{other}' is not mlp or diffusion (or a dict)"
-                        )));
-                    }
-                },
+                Ok(name) => PolicyConfig::named(&name).map_err(value_error)?,
                 Err(_) => {
                     let value = py_to_json(p)?;
-                    let diffusion = value["net"]["kind"] == "diffusion";
-                    let base = if diffusion {
-                        PolicyConfig::diffusion(DiffusionConfig::default())
-                    } else {
-                        PolicyConfig::mlp(MlpConfig::default())
-                    };
-                    overlay(base, Some(p), "policy")?
+                    let kind = value["net"]["kind"].as_str().unwrap_or(MlpConfig::NAME);
+                    overlay(
+                        PolicyConfig::named(kind).map_err(value_error)?,
+                        Some(p),
+                        "policy",
+                    )?
                 }
             },
         };
@@ -225,7 +216,7 @@ fn job_of(job: &Bound<'_, PyAny>) -> PyResult<gsr_pipeline::TrainJob> {
 
 /// Trains `job` (a `TrainJob`, its dict, or a job file) and writes the
 /// checkpoint directory `out` (which must not exist; checked before any
-/// work). Shows a progress bar on a terminal, else a line every tenth of the
+/// work). Shows a progress bar on a terminal, else a line every quarter of the
 /// steps, unless `progress=False`. Releases the GIL. Returns `out`.
 #[pyfunction]
 #[pyo3(signature = (job, out, *, progress=true, threads=None))]

@@ -4,7 +4,7 @@
 
 use gsr_core::{Episodes, Features, GsrOutput, GsrParams};
 
-use crate::analysis::{GroupStat, graph_stats, group_stats};
+use crate::analysis::{GraphStats, GroupStat, graph_stats, group_stats};
 use crate::canvas::{Figure, ReportError};
 use crate::figures::{
     Bar, Strip, StripGroup, count_histogram, group_means, overlaid_histograms, weight_cdf,
@@ -92,7 +92,28 @@ pub fn gsr_page(input: &GsrPageInput<'_>) -> Result<Rendered, ReportError> {
         .groups
         .map(|g| group_stats(&out.frame_weights, eps, g))
         .unwrap_or_default();
+    let figures = draw_figures(input, &graph, &groups)?;
+    let by_name = |name: &str| figures.iter().find(|f| f.name == name);
+    let mut page = Page::new(&format!("GSR report: {}", input.title));
+    page.paragraph(&input.description);
+    weights_section(&mut page, &by_name, &groups);
+    graph_section(&mut page, input, &graph, &by_name);
+    episodes_section(&mut page, input);
+    run_section(&mut page, input);
+    Ok(Rendered {
+        html: page.finish(),
+        figures,
+        groups,
+    })
+}
 
+/// Every figure of the page.
+fn draw_figures(
+    input: &GsrPageInput<'_>,
+    graph: &GraphStats,
+    groups: &[GroupStat],
+) -> Result<Vec<Figure>, ReportError> {
+    let out = input.output;
     let mut figures = vec![
         weight_strips("weight_strips.png", &strips(input))?,
         weight_cdf(
@@ -144,11 +165,15 @@ pub fn gsr_page(input: &GsrPageInput<'_>) -> Result<Rendered, ReportError> {
     for f in graph_figures.into_iter().flatten() {
         figures.push(f?);
     }
-    let by_name = |name: &str| figures.iter().find(|f| f.name == name);
+    Ok(figures)
+}
 
-    let r = &out.report;
-    let mut page = Page::new(&format!("GSR report: {}", input.title));
-    page.paragraph(&input.description);
+/// The weight strips, distribution and per-group means.
+fn weights_section<'f>(
+    page: &mut Page,
+    by_name: &impl Fn(&str) -> Option<&'f Figure>,
+    groups: &[GroupStat],
+) {
     page.heading("Weights");
     for name in ["weight_strips.png", "weight_cdf.png", "group_means.png"] {
         if let Some(f) = by_name(name) {
@@ -182,6 +207,16 @@ pub fn gsr_page(input: &GsrPageInput<'_>) -> Result<Rendered, ReportError> {
             false,
         );
     }
+}
+
+/// The graph views for choosing alpha and the most suspicious edges.
+fn graph_section<'f>(
+    page: &mut Page,
+    input: &GsrPageInput<'_>,
+    graph: &GraphStats,
+    by_name: &impl Fn(&str) -> Option<&'f Figure>,
+) {
+    let r = &input.output.report;
     page.heading("Graph (choosing alpha)");
     page.paragraph(&format!(
         "{} vertices, {} augmented edges ({:.1}% join different episodes), {} of {} vertices reach the goal. An augmented edge joins u and v when dist(u, v) < alpha · min(|Tol(u)|, |Tol(v)|) (alpha = {}); edges much longer than the demos' own steps, or many with a ratio near alpha, suggest a smaller alpha.",
@@ -230,6 +265,11 @@ pub fn gsr_page(input: &GsrPageInput<'_>) -> Result<Rendered, ReportError> {
             true,
         );
     }
+}
+
+/// The sortable table of episodes.
+fn episodes_section(page: &mut Page, input: &GsrPageInput<'_>) {
+    let (out, eps) = (input.output, input.episodes);
     page.heading("Episodes");
     let rows: Vec<Vec<String>> = (0..eps.len())
         .map(|e| {
@@ -265,6 +305,11 @@ pub fn gsr_page(input: &GsrPageInput<'_>) -> Result<Rendered, ReportError> {
         &rows,
         true,
     );
+}
+
+/// The run's numbers and parameters.
+fn run_section(page: &mut Page, input: &GsrPageInput<'_>) {
+    let r = &input.output.report;
     page.heading("Run");
     let mut numbers = vec![
         vec!["frames".into(), r.frames.to_string()],
@@ -317,9 +362,4 @@ pub fn gsr_page(input: &GsrPageInput<'_>) -> Result<Rendered, ReportError> {
         .collect();
     page.heading("Parameters");
     page.table(&["parameter", "value"], &rows, false);
-    Ok(Rendered {
-        html: page.finish(),
-        figures,
-        groups,
-    })
 }

@@ -11,7 +11,7 @@ use gsr_env::synthetic::mixed_skill_demos;
 use gsr_pipeline::Bars;
 
 use super::{thread_pool, write_report};
-use crate::args::{BenchSimArgs, BenchTrainArgs, BenchWeightsArgs, PolicyArg};
+use crate::args::{BenchSimArgs, BenchTrainArgs, BenchWeightsArgs};
 
 /// Rows of the output computed per GEMM call, so the `V x V` result is never held.
 const GEMM_ROWS: usize = 4096;
@@ -151,10 +151,7 @@ pub fn sim(args: &BenchSimArgs) -> Result<()> {
 /// Times training and inference of the default MLP and Diffusion policies
 /// on pick-place demos (20 better and 20 worse, recorded in memory).
 pub fn train(args: &BenchTrainArgs) -> Result<()> {
-    use gsr_learn::{
-        Agent, Checkpoint, DemoSet, DiffusionConfig, MlpConfig, PolicyConfig, Provenance,
-        TrainConfig,
-    };
+    use gsr_learn::{Agent, Checkpoint, DemoSet, NetConfig, PolicyConfig, Provenance, TrainConfig};
     use gsr_sim::generate::generate;
     use gsr_sim::{Policy, Skill, Task, TaskKind};
     anyhow::ensure!(
@@ -191,18 +188,12 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
         job: None,
     };
     let weights = vec![1.0; set.frames()];
-    let policies = [
-        (PolicyArg::Mlp, PolicyConfig::mlp(MlpConfig::default())),
-        (
-            PolicyArg::Diffusion,
-            PolicyConfig::diffusion(DiffusionConfig::default()),
-        ),
-    ];
     println!("{} frames of pick-place demos, one process:", set.frames());
-    for (kind, policy) in policies {
-        if args.policy.is_some_and(|p| p != kind) {
+    for &kind in NetConfig::NAMES {
+        if args.policy.is_some_and(|p| p.to_string() != kind) {
             continue;
         }
+        let policy = PolicyConfig::named(kind).map_err(anyhow::Error::msg)?;
         let config = TrainConfig {
             steps: args.steps,
             ..TrainConfig::for_policy(&policy)

@@ -49,17 +49,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
     if args.alpha.is_empty() || args.beta1.is_empty() || args.beta2.is_empty() {
         bail!("--alpha, --beta1 and --beta2 need at least one value each");
     }
-    let grid: Vec<_> = args
-        .alpha
-        .iter()
-        .flat_map(|&a| {
-            args.beta1.iter().flat_map(move |&b1| {
-                args.beta2
-                    .iter()
-                    .map(move |&b2| args.search.params(a, b1, b2))
-            })
-        })
-        .collect();
+    let grid = grid(args);
     for p in &grid {
         p.validate()?;
     }
@@ -81,74 +71,19 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         let out = pool
             .install(|| search.weights(params, &gsr_core::NoProgress))
             .with_context(at)?;
-        let r = &out.report;
-        rows.push(Row {
-            alpha: params.alpha,
-            beta1: params.beta1,
-            beta2: params.beta2,
-            augmented_edges: r.augmented_edges,
-            cross_episode_share: r.augmented_edges_cross_episode as f64
-                / r.augmented_edges.max(1) as f64,
-            reachable_share: r.reachable_vertices as f64 / r.vertices as f64,
-            weight_min: r.frame_weight.min,
-            weight_median: r.frame_weight.median,
-            weight_max: r.frame_weight.max,
-            rejected_fraction: r.rejected_fraction,
-            group_means: groups
-                .as_deref()
-                .map(|g| {
-                    group_stats(&out.frame_weights, &data.episodes, g)
-                        .into_iter()
-                        .map(|s| (s.name, s.mean))
-                        .collect()
-                })
-                .unwrap_or_default(),
-            seconds: t.elapsed().as_secs_f64(),
-        });
+        rows.push(Row::of(
+            params,
+            &out,
+            &data.episodes,
+            groups.as_deref(),
+            t.elapsed().as_secs_f64(),
+        ));
         weights.push(out.frame_weights);
     }
     let series: Vec<(String, Vec<f64>)> = rows.iter().map(label).zip(weights).collect();
     let cdf = weight_cdf("weight_cdf.png", &series)?;
 
-    let group_names: Vec<String> = rows[0].group_means.iter().map(|g| g.0.clone()).collect();
-    let mut header: Vec<String> = [
-        "alpha",
-        "beta1",
-        "beta2",
-        "aug. edges",
-        "cross-episode",
-        "reach goal",
-        "weight min / median / max",
-        "frames < 0.1",
-    ]
-    .map(String::from)
-    .to_vec();
-    header.extend(group_names.iter().map(|g| format!("mean {g}")));
-    header.push("seconds".into());
-    let f = |x: Option<f64>| x.map_or("-".into(), |v| format!("{v:.3}"));
-    let cells: Vec<Vec<String>> = rows
-        .iter()
-        .map(|r| {
-            let mut c = vec![
-                r.alpha.to_string(),
-                r.beta1.to_string(),
-                r.beta2.to_string(),
-                r.augmented_edges.to_string(),
-                format!("{:.1}%", 100.0 * r.cross_episode_share),
-                format!("{:.1}%", 100.0 * r.reachable_share),
-                format!(
-                    "{} / {} / {}",
-                    f(r.weight_min),
-                    f(r.weight_median),
-                    f(r.weight_max)
-                ),
-                format!("{:.1}%", 100.0 * r.rejected_fraction),
-            ];
-            c.extend(r.group_means.iter().map(|g| format!("{:.3}", g.1)));
-            c.push(format!("{:.3}", r.seconds));
-            c
-        })
-        .collect();
+    let (header, cells) = table(&rows);
     let mut md = format!(
         "# gsr sweep: {}\n\n{}\n\nOne neighbour search ({search_s:.2}s: stride {}, K {}, M {}) for {} settings.\n\n",
         at(),
@@ -189,4 +124,97 @@ pub fn run(args: &SweepArgs) -> Result<()> {
     println!("{md}");
     println!("wrote {}", args.out.display());
     Ok(())
+}
+
+/// Every combination of the listed alpha, beta1 and beta2.
+fn grid(args: &SweepArgs) -> Vec<gsr_core::GsrParams> {
+    args.alpha
+        .iter()
+        .flat_map(|&a| {
+            args.beta1.iter().flat_map(move |&b1| {
+                args.beta2
+                    .iter()
+                    .map(move |&b2| args.search.params(a, b1, b2))
+            })
+        })
+        .collect()
+}
+
+impl Row {
+    /// The row of one setting's weights.
+    fn of(
+        params: &gsr_core::GsrParams,
+        out: &gsr_core::GsrOutput,
+        episodes: &gsr_core::Episodes,
+        groups: Option<&[String]>,
+        seconds: f64,
+    ) -> Self {
+        let r = &out.report;
+        Row {
+            alpha: params.alpha,
+            beta1: params.beta1,
+            beta2: params.beta2,
+            augmented_edges: r.augmented_edges,
+            cross_episode_share: r.augmented_edges_cross_episode as f64
+                / r.augmented_edges.max(1) as f64,
+            reachable_share: r.reachable_vertices as f64 / r.vertices as f64,
+            weight_min: r.frame_weight.min,
+            weight_median: r.frame_weight.median,
+            weight_max: r.frame_weight.max,
+            rejected_fraction: r.rejected_fraction,
+            group_means: groups
+                .map(|g| {
+                    group_stats(&out.frame_weights, episodes, g)
+                        .into_iter()
+                        .map(|s| (s.name, s.mean))
+                        .collect()
+                })
+                .unwrap_or_default(),
+            seconds,
+        }
+    }
+}
+
+/// The table's header and cells.
+fn table(rows: &[Row]) -> (Vec<String>, Vec<Vec<String>>) {
+    let group_names: Vec<String> = rows[0].group_means.iter().map(|g| g.0.clone()).collect();
+    let mut header: Vec<String> = [
+        "alpha",
+        "beta1",
+        "beta2",
+        "aug. edges",
+        "cross-episode",
+        "reach goal",
+        "weight min / median / max",
+        "frames < 0.1",
+    ]
+    .map(String::from)
+    .to_vec();
+    header.extend(group_names.iter().map(|g| format!("mean {g}")));
+    header.push("seconds".into());
+    let f = |x: Option<f64>| x.map_or("-".into(), |v| format!("{v:.3}"));
+    let cells: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            let mut c = vec![
+                r.alpha.to_string(),
+                r.beta1.to_string(),
+                r.beta2.to_string(),
+                r.augmented_edges.to_string(),
+                format!("{:.1}%", 100.0 * r.cross_episode_share),
+                format!("{:.1}%", 100.0 * r.reachable_share),
+                format!(
+                    "{} / {} / {}",
+                    f(r.weight_min),
+                    f(r.weight_median),
+                    f(r.weight_max)
+                ),
+                format!("{:.1}%", 100.0 * r.rejected_fraction),
+            ];
+            c.extend(r.group_means.iter().map(|g| format!("{:.3}", g.1)));
+            c.push(format!("{:.3}", r.seconds));
+            c
+        })
+        .collect();
+    (header, cells)
 }

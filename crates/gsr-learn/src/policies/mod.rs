@@ -1,18 +1,56 @@
-//! Policy networks. Each has a config (sizes; serialised into checkpoints)
-//! and a burn module implementing [`Objective`]: the per-sample loss the
-//! weighted BC loop minimises and the action chunks it predicts.
+//! Policy networks, one folder each (`mlp/`, `diffusion/`). A folder
+//! provides a config type implementing [`PolicyModel`] (its name, sizes,
+//! defaults and network) and a burn module implementing [`Objective`] (the
+//! per-sample loss the weighted BC loop minimises and the action chunks it
+//! predicts). [`registry!`] lists the folders once; it generates
+//! [`NetConfig`] (serialised into jobs and checkpoints, tagged by the
+//! policy's name) and [`PolicyNet`], and every dispatch between them, so a
+//! new policy is a new folder and one line there.
 
-pub mod ddim;
 pub mod diffusion;
 pub mod mlp;
 
 use burn::prelude::*;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use rand_chacha::ChaCha8Rng;
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use self::diffusion::{DiffusionConfig, DiffusionPolicy};
-use self::mlp::{MlpConfig, MlpPolicy};
+use crate::error::LearnError;
+use crate::train::{TrainConfig, TrainLog};
+
+/// What a policy folder provides.
+pub trait PolicyModel:
+    std::fmt::Debug + Clone + PartialEq + Default + Serialize + DeserializeOwned
+{
+    /// Its name in job files, checkpoints and on the command line.
+    const NAME: &'static str;
+    /// Its network.
+    type Net: Objective + Clone + std::fmt::Debug;
+    /// The horizons it uses unless told otherwise.
+    fn default_horizons() -> Horizons;
+    /// Its training defaults.
+    fn train_defaults() -> TrainConfig {
+        TrainConfig::default()
+    }
+    /// Checks sizes that would otherwise fail deep inside the network.
+    fn validate(&self) -> Result<(), String>;
+    /// Builds the network (random weights; burn creates parameters lazily).
+    fn init(
+        &self,
+        horizons: &Horizons,
+        obs_dim: usize,
+        action_dim: usize,
+        device: &Device,
+    ) -> Self::Net;
+}
+
+/// Trains one network of any policy (the weighted BC loop, generic over
+/// the network type, is handed in by [`PolicyNet::fit`]'s caller).
+pub(crate) trait Fit {
+    /// Trains `model` and returns it with its log.
+    fn fit<M: Objective>(&mut self, model: M) -> Result<(M, TrainLog), LearnError>;
+}
 
 /// What a trainable policy network provides. Inputs are normalised to
 /// [-1, 1]: observation rows `[batch, obs_horizon * obs_dim]` (oldest
@@ -40,16 +78,6 @@ pub struct Horizons {
     pub action: usize,
 }
 
-/// Which network, with its sizes.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase")]
-pub enum NetConfig {
-    /// MLP regressing the action chunk.
-    Mlp(MlpConfig),
-    /// Diffusion Policy with a transformer denoiser.
-    Diffusion(DiffusionConfig),
-}
-
 /// A policy: horizons and network.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -61,37 +89,37 @@ pub struct PolicyConfig {
 }
 
 impl PolicyConfig {
-    /// An MLP policy: sees 2 observations, predicts 8 actions, executes 4.
-    pub fn mlp(net: MlpConfig) -> Self {
+    /// A policy with `net` and that network's default horizons.
+    pub fn of(net: NetConfig) -> Self {
         Self {
-            horizons: Horizons {
-                obs: 2,
-                pred: 8,
-                action: 4,
-            },
-            net: NetConfig::Mlp(net),
+            horizons: net.default_horizons(),
+            net,
         }
     }
 
-    /// A Diffusion Policy with the paper's horizons: sees 2 observations,
-    /// predicts 16 actions, executes 8.
-    pub fn diffusion(net: DiffusionConfig) -> Self {
-        Self {
-            horizons: Horizons {
-                obs: 2,
-                pred: 16,
-                action: 8,
-            },
-            net: NetConfig::Diffusion(net),
-        }
+    /// An MLP policy with its default horizons.
+    pub fn mlp(net: mlp::MlpConfig) -> Self {
+        Self::of(NetConfig::Mlp(net))
     }
 
-    /// The network's name (`mlp` or `diffusion`).
+    /// A Diffusion Policy with the paper's horizons.
+    pub fn diffusion(net: diffusion::DiffusionConfig) -> Self {
+        Self::of(NetConfig::Diffusion(net))
+    }
+
+    /// The default policy of the registered name `name`.
+    pub fn named(name: &str) -> Result<Self, String> {
+        NetConfig::named(name).map(Self::of).ok_or_else(|| {
+            format!(
+                "'{name}' is not a policy (known: {})",
+                NetConfig::NAMES.join(", ")
+            )
+        })
+    }
+
+    /// The network's name.
     pub fn kind(&self) -> &'static str {
-        match self.net {
-            NetConfig::Mlp(_) => "mlp",
-            NetConfig::Diffusion(_) => "diffusion",
-        }
+        self.net.kind()
     }
 
     /// Checks sizes that would otherwise fail deep inside the network.
@@ -103,40 +131,13 @@ impl PolicyConfig {
                 h.obs, h.pred, h.action
             ));
         }
-        match &self.net {
-            NetConfig::Mlp(m) if m.hidden == 0 => Err("MLP width must be at least 1".into()),
-            NetConfig::Diffusion(d) if d.heads == 0 || d.embed % d.heads != 0 || d.embed < 2 => {
-                Err(format!(
-                    "diffusion embedding {} must be a multiple of the {} heads",
-                    d.embed, d.heads
-                ))
-            }
-            NetConfig::Diffusion(d)
-                if d.inference_steps == 0 || d.inference_steps > d.train_steps =>
-            {
-                Err(format!(
-                    "DDIM steps ({}) must be between 1 and the training steps ({})",
-                    d.inference_steps, d.train_steps
-                ))
-            }
-            _ => Ok(()),
-        }
+        self.net.validate()
     }
 
     /// Builds the network (random weights, not yet created: burn makes
     /// parameters lazily).
     pub fn init(&self, obs_dim: usize, action_dim: usize, device: &Device) -> PolicyNet {
-        match &self.net {
-            NetConfig::Mlp(m) => {
-                PolicyNet::Mlp(m.init(&self.horizons, obs_dim, action_dim, device))
-            }
-            NetConfig::Diffusion(d) => PolicyNet::Diffusion(Box::new(d.init(
-                &self.horizons,
-                obs_dim,
-                action_dim,
-                device,
-            ))),
-        }
+        self.net.init(&self.horizons, obs_dim, action_dim, device)
     }
 
     /// Builds the network with initial weights determined by `seed`, and
@@ -166,52 +167,152 @@ pub(crate) fn init_lock() -> std::sync::MutexGuard<'static, ()> {
     INIT.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// A policy network of either kind.
-#[derive(Debug, Clone)]
-pub enum PolicyNet {
-    /// See [`MlpPolicy`].
-    Mlp(MlpPolicy),
-    /// See [`DiffusionPolicy`] (boxed: it is much larger than an MLP handle).
-    Diffusion(Box<DiffusionPolicy>),
+/// Lists the policy folders: `Variant => config type`. Generates
+/// [`NetConfig`], [`PolicyNet`] and their dispatch.
+macro_rules! registry {
+    ($($variant:ident => $config:ty),+ $(,)?) => {
+        /// Which network, with its sizes: one variant per policy folder,
+        /// tagged `kind` with the policy's name.
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[serde(tag = "kind", rename_all = "lowercase")]
+        pub enum NetConfig {
+            $(
+                #[doc = concat!("Sizes of the `", stringify!($variant), "` policy.")]
+                $variant($config),
+            )+
+        }
+
+        /// A policy network of any registered kind.
+        #[derive(Debug, Clone)]
+        pub enum PolicyNet {
+            $(
+                #[doc = concat!("The `", stringify!($variant), "` network.")]
+                $variant(Box<<$config as PolicyModel>::Net>),
+            )+
+        }
+
+        impl NetConfig {
+            /// Every registered policy's name.
+            pub const NAMES: &'static [&'static str] = &[$(<$config as PolicyModel>::NAME),+];
+
+            /// The default sizes of the policy called `name`.
+            pub fn named(name: &str) -> Option<Self> {
+                $(
+                    if name == <$config as PolicyModel>::NAME {
+                        return Some(Self::$variant(<$config>::default()));
+                    }
+                )+
+                None
+            }
+
+            /// The policy's name.
+            pub fn kind(&self) -> &'static str {
+                match self {
+                    $(Self::$variant(_) => <$config as PolicyModel>::NAME,)+
+                }
+            }
+
+            /// The network's default horizons.
+            pub fn default_horizons(&self) -> Horizons {
+                match self {
+                    $(Self::$variant(_) => <$config as PolicyModel>::default_horizons(),)+
+                }
+            }
+
+            /// The network's training defaults.
+            pub fn train_defaults(&self) -> TrainConfig {
+                match self {
+                    $(Self::$variant(_) => <$config as PolicyModel>::train_defaults(),)+
+                }
+            }
+
+            fn validate(&self) -> Result<(), String> {
+                match self {
+                    $(Self::$variant(c) => c.validate(),)+
+                }
+            }
+
+            fn init(&self, h: &Horizons, obs_dim: usize, action_dim: usize, device: &Device) -> PolicyNet {
+                match self {
+                    $(Self::$variant(c) => PolicyNet::$variant(Box::new(c.init(h, obs_dim, action_dim, device))),)+
+                }
+            }
+        }
+
+        impl PolicyNet {
+            /// Action chunks for observation rows (see [`Objective::predict`]).
+            pub fn predict(&self, obs: Tensor<2>, rng: &mut ChaCha8Rng) -> Tensor<2> {
+                match self {
+                    $(Self::$variant(m) => m.predict(obs, rng),)+
+                }
+            }
+
+            /// Trains the network with `fit` (the weighted BC loop).
+            pub(crate) fn fit(self, fit: &mut impl Fit) -> Result<(Self, TrainLog), LearnError> {
+                Ok(match self {
+                    $(Self::$variant(m) => {
+                        let (m, log) = fit.fit(*m)?;
+                        (Self::$variant(Box::new(m)), log)
+                    })+
+                })
+            }
+
+            /// The parameters as safetensors bytes, with one fixed metadata
+            /// entry (burn's default metadata is a hash map written in random
+            /// order), so equal parameters give equal bytes.
+            pub fn to_safetensors(&self) -> Result<Vec<u8>, String> {
+                let mut store = SafetensorsStore::from_bytes(None)
+                    .clear_metadata()
+                    .metadata("format", "safetensors");
+                match self {
+                    $(Self::$variant(m) => m.save_into(&mut store),)+
+                }
+                .map_err(|e| format!("{e:?}"))?;
+                store.get_bytes().map_err(|e| format!("{e:?}"))
+            }
+
+            /// Reads the parameters from safetensors written by [`PolicyNet::to_safetensors`].
+            pub fn load(&mut self, path: &std::path::Path) -> Result<(), String> {
+                let mut store = SafetensorsStore::from_file(path);
+                match self {
+                    $(Self::$variant(m) => m.load_from(&mut store).map(|_| ()),)+
+                }
+                .map_err(|e| format!("{e:?}"))
+            }
+        }
+    };
+}
+
+registry! {
+    Mlp => mlp::MlpConfig,
+    Diffusion => diffusion::DiffusionConfig,
 }
 
 impl PolicyNet {
-    /// Action chunks for observation rows (see [`Objective::predict`]).
-    pub fn predict(&self, obs: Tensor<2>, rng: &mut ChaCha8Rng) -> Tensor<2> {
-        match self {
-            Self::Mlp(m) => m.predict(obs, rng),
-            Self::Diffusion(d) => d.predict(obs, rng),
-        }
-    }
-
     /// Runs one prediction so that every lazily created parameter exists.
     fn touch(&self, obs_width: usize, device: &Device) {
         let mut rng = rand::SeedableRng::seed_from_u64(0);
         let _ = self.predict(Tensor::zeros([1, obs_width], device), &mut rng);
     }
+}
 
-    /// The parameters as safetensors bytes, with one fixed metadata entry
-    /// (burn's default metadata is a hash map written in random order), so
-    /// equal parameters give equal bytes.
-    pub fn to_safetensors(&self) -> Result<Vec<u8>, String> {
-        let mut store = SafetensorsStore::from_bytes(None)
-            .clear_metadata()
-            .metadata("format", "safetensors");
-        match self {
-            Self::Mlp(m) => m.save_into(&mut store),
-            Self::Diffusion(d) => d.save_into(&mut store),
-        }
-        .map_err(|e| format!("{e:?}"))?;
-        store.get_bytes().map_err(|e| format!("{e:?}"))
-    }
+#[cfg(test)]
+mod tests {
+    use super::*;
 
-    /// Reads the parameters from safetensors written by [`PolicyNet::to_safetensors`].
-    pub fn load(&mut self, path: &std::path::Path) -> Result<(), String> {
-        let mut store = SafetensorsStore::from_file(path);
-        match self {
-            Self::Mlp(m) => m.load_from(&mut store).map(|_| ()),
-            Self::Diffusion(d) => d.load_from(&mut store).map(|_| ()),
+    #[test]
+    fn every_policy_is_named_as_its_serde_tag() {
+        for &name in NetConfig::NAMES {
+            let policy = PolicyConfig::named(name).unwrap();
+            assert_eq!(policy.kind(), name);
+            let json = serde_json::to_value(&policy.net).unwrap();
+            assert_eq!(json["kind"], name);
+            assert!(policy.validate().is_ok(), "{name} defaults are valid");
         }
-        .map_err(|e| format!("{e:?}"))
+        assert!(
+            PolicyConfig::named("transformer")
+                .unwrap_err()
+                .contains("mlp, diffusion")
+        );
     }
 }

@@ -6,7 +6,7 @@ use burn::prelude::*;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::{Horizons, Objective};
+use super::{Horizons, Objective, PolicyModel};
 
 /// Sizes of [`MlpPolicy`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -27,9 +27,28 @@ impl Default for MlpConfig {
     }
 }
 
-impl MlpConfig {
+impl PolicyModel for MlpConfig {
+    const NAME: &'static str = "mlp";
+    type Net = MlpPolicy;
+
+    /// Sees 2 observations, predicts 8 actions, executes 4.
+    fn default_horizons() -> Horizons {
+        Horizons {
+            obs: 2,
+            pred: 8,
+            action: 4,
+        }
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        if self.hidden == 0 {
+            return Err("MLP width must be at least 1".into());
+        }
+        Ok(())
+    }
+
     /// Builds the network for observations of `obs_dim` and actions of `action_dim`.
-    pub fn init(
+    fn init(
         &self,
         horizons: &Horizons,
         obs_dim: usize,

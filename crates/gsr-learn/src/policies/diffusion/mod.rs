@@ -15,6 +15,8 @@
 //! of the concatenated low-dimensional keys; a per-camera encoder would add
 //! its features to that vector.
 
+pub mod ddim;
+
 use burn::module::Param;
 use burn::nn::activation::Mish;
 use burn::nn::attention::generate_autoregressive_mask;
@@ -28,8 +30,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use super::ddim::NoiseSchedule;
-use super::{Horizons, Objective};
+use self::ddim::NoiseSchedule;
+use super::{Horizons, Objective, PolicyModel};
+use crate::train::TrainConfig;
 
 /// Sizes of the denoiser and of the diffusion process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -97,9 +100,52 @@ pub struct DiffusionPolicy {
     inference_steps: usize,
 }
 
-impl DiffusionConfig {
+impl PolicyModel for DiffusionConfig {
+    const NAME: &'static str = "diffusion";
+    type Net = DiffusionPolicy;
+
+    /// The paper's horizons: sees 2 observations, predicts 16 actions, executes 8.
+    fn default_horizons() -> Horizons {
+        Horizons {
+            obs: 2,
+            pred: 16,
+            action: 8,
+        }
+    }
+
+    /// The paper's AdamW learning rate 1e-4, weight decay 1e-3 and EMA, with
+    /// minibatches of 64 (the denoiser costs far more per sample than an MLP).
+    fn train_defaults() -> TrainConfig {
+        TrainConfig {
+            lr: 1e-4,
+            batch_size: 64,
+            weight_decay: 1e-3,
+            ema: true,
+            ..TrainConfig::default()
+        }
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        if self.heads == 0 || !self.embed.is_multiple_of(self.heads) || self.embed < 2 {
+            return Err(format!(
+                "diffusion embedding {} must be a multiple of the {} heads",
+                self.embed, self.heads
+            ));
+        }
+        if self.inference_steps == 0 || self.inference_steps > self.train_steps {
+            return Err(format!(
+                "DDIM steps ({}) must be between 1 and the training steps ({})",
+                self.inference_steps, self.train_steps
+            ));
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return Err(format!("dropout {} must be in [0, 1)", self.dropout));
+        }
+        Ok(())
+    }
+
     /// Builds the denoiser for observations of `obs_dim` and actions of `action_dim`.
-    pub fn init(
+    fn init(
         &self,
         horizons: &Horizons,
         obs_dim: usize,

@@ -1,0 +1,73 @@
+//! Sizes declared by a file are checked before anything is allocated for
+//! them: a damaged header that declares an enormous array becomes an error
+//! naming the file and the array, never an out-of-memory abort.
+
+use std::path::Path;
+
+use crate::error::DataError;
+
+/// Memory the process may still use: Linux's `MemAvailable`, or 1 TiB where
+/// it is not known.
+fn available_bytes() -> u64 {
+    std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|text| {
+            let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+            let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+            Some(kib.saturating_mul(1024))
+        })
+        .unwrap_or(1 << 40)
+}
+
+/// `shape`'s element count times `bytes_per_value`, if it does not overflow.
+pub fn declared_bytes(shape: &[usize], bytes_per_value: usize) -> Option<u64> {
+    shape
+        .iter()
+        .try_fold(bytes_per_value as u64, |acc, &d| acc.checked_mul(d as u64))
+}
+
+/// Refuses to read `key` of `path`, declared with `shape`, when holding it
+/// (as `bytes_per_value` per value) would not fit in the memory available.
+pub fn check_fits(
+    path: &Path,
+    key: &str,
+    shape: &[usize],
+    bytes_per_value: usize,
+) -> Result<(), DataError> {
+    let available = available_bytes();
+    match declared_bytes(shape, bytes_per_value) {
+        Some(bytes) if bytes <= available => Ok(()),
+        bytes => Err(DataError::BadArray {
+            path: path.to_path_buf(),
+            key: key.to_string(),
+            problem: format!(
+                "declares shape {shape:?} ({}), more than the {:.1} GB of memory available; the file is damaged or too large to read whole",
+                bytes.map_or("more bytes than can be counted".to_string(), |b| format!(
+                    "{:.1} GB",
+                    b as f64 / 1e9
+                )),
+                available as f64 / 1e9
+            ),
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn enormous_declarations_are_refused_by_name() {
+        let path = Path::new("x.hdf5");
+        assert!(check_fits(path, "obs", &[1000, 8], 8).is_ok());
+        let err = check_fits(path, "data/demo_0/actions", &[1 << 40, 1 << 20], 8)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("data/demo_0/actions") && err.contains("x.hdf5"),
+            "{err}"
+        );
+        assert_eq!(declared_bytes(&[usize::MAX, 4], 8), None);
+        assert!(check_fits(path, "k", &[usize::MAX, 4], 8).is_err());
+    }
+}
