@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import h5py
+import pytest
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -91,3 +92,54 @@ def test_generated_demos_are_robomimic_files(tmp_path):
     # The masks are the one definition of the subsets, as the Python side gets it.
     for key, ids in gsr.subsets(operators, success):
         assert masks[key] == [f"demo_{i}" for i in ids], key
+
+
+def test_lerobot_sidecar_keeps_each_frames_own_index(tmp_path):
+    d = fixtures(tmp_path)
+    root = d / "lerobot_v2.1"
+    # Renumber `index` with gaps inside episodes, as merged datasets have it.
+    for path in sorted(glob.glob(f"{root}/data/*/*.parquet")):
+        t = pq.read_table(path)
+        index = (t["index"].to_numpy() * 3 + 7).astype(np.int64)
+        pq.write_table(t.set_column(t.schema.get_field_index("index"), "index", pa.array(index)), path)
+    side = tmp_path / "w.parquet"
+    cli("weight", root, "--out", side)
+    t = pa.concat_tables([pq.read_table(p) for p in sorted(glob.glob(f"{root}/data/*/*.parquet"))])
+    want = dict(zip(zip(t["episode_index"].to_pylist(), t["frame_index"].to_pylist()), t["index"].to_pylist()))
+    s = pq.read_table(side)
+    got = dict(zip(zip(s["episode_index"].to_pylist(), s["frame_index"].to_pylist()), s["index"].to_pylist()))
+    assert got == want
+
+
+def test_fractional_episode_ends_and_indices_are_refused(tmp_path):
+    import zarr
+
+    d = fixtures(tmp_path)
+    root = zarr.open(str(d / "replay.zarr"), mode="r+")
+    ends = root["meta/episode_ends"][:].astype(np.float64)
+    ends[2] += 0.5
+    del root["meta/episode_ends"]
+    root["meta"].array("episode_ends", ends)
+    res = subprocess.run([GSR_BIN, "weight", d / "replay.zarr", "--out", tmp_path / "w.npy"],
+                         capture_output=True, text=True)
+    assert res.returncode == 1 and "episode_ends" in res.stderr and "whole number" in res.stderr, res.stderr
+    with pytest.raises(ValueError, match="whole number"):
+        gsr.load_dataset(d / "replay.zarr")
+
+
+def test_python_errors_are_ordinary_exceptions(tmp_path):
+    d = fixtures(tmp_path)
+    # A robomimic demo with no frames and a quaternion key (a panic before).
+    path = tmp_path / "empty.hdf5"
+    with h5py.File(path, "w") as f:
+        for i, n in enumerate([5, 0]):
+            g = f.create_group(f"data/demo_{i}")
+            g.create_dataset("actions", data=np.zeros((n, 2)))
+            g.create_dataset("obs/object_quat", data=np.full((n, 4), 0.5))
+    with pytest.raises(ValueError, match="no frames"):
+        gsr.load_dataset(path)
+    with pytest.raises(ValueError, match="no frames"):
+        gsr.train(gsr.TrainJob(path, steps=5), tmp_path / "ckpt", progress=False)
+    assert not (tmp_path / "ckpt").exists()
+    with pytest.raises(ValueError, match="inside an input"):
+        gsr.train(gsr.TrainJob(d / "lerobot_v3.0", steps=5), d / "lerobot_v3.0" / "ckpt", progress=False)

@@ -102,6 +102,139 @@ pub fn create_dir_atomically(
     Ok(())
 }
 
+/// Several outputs of one command that appear together or not at all: each
+/// is written (by any atomic writer) to a staged name beside its target, and
+/// [`Staging::commit`] renames them all into place once every one is
+/// complete. Dropped without a commit, the staged files and directories are
+/// removed, so a command that fails halfway leaves none of its outputs.
+#[derive(Debug, Default)]
+pub struct Staging {
+    staged: Vec<(PathBuf, PathBuf)>,
+}
+
+impl Staging {
+    /// Nothing staged yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The name to write `target` under until the commit.
+    pub fn path_for(&mut self, target: &Path) -> PathBuf {
+        let name = target
+            .file_name()
+            .map_or_else(|| "output".into(), |n| n.to_string_lossy().into_owned());
+        let staged = parent_dir(target).join(format!(
+            ".gsr-staged-{}-{}-{name}",
+            std::process::id(),
+            self.staged.len()
+        ));
+        self.staged.push((staged.clone(), target.to_path_buf()));
+        staged
+    }
+
+    /// Renames every staged output to its target. A directory target must
+    /// not exist (nothing of the user's is replaced); a file target is
+    /// replaced, as a single atomic write would.
+    pub fn commit(mut self) -> Result<(), WriteError> {
+        for (staged, target) in &self.staged {
+            if staged.is_dir() && target.exists() {
+                return Err(WriteError {
+                    path: target.clone(),
+                    reason: "it already exists; choose a new directory".into(),
+                });
+            }
+        }
+        for (staged, target) in std::mem::take(&mut self.staged) {
+            std::fs::rename(&staged, &target).map_err(|e| WriteError {
+                path: target.clone(),
+                reason: e.to_string(),
+            })?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Staging {
+    fn drop(&mut self) {
+        for (staged, _) in &self.staged {
+            let _ = if staged.is_dir() {
+                std::fs::remove_dir_all(staged)
+            } else {
+                std::fs::remove_file(staged)
+            };
+        }
+    }
+}
+
+/// Where `path` leads: the canonical path if it exists, else its existing
+/// parent's canonical path joined with its name (`None` if neither resolves).
+fn resolved(path: &Path) -> Option<PathBuf> {
+    if let Ok(p) = path.canonicalize() {
+        return Some(p);
+    }
+    let name = path.file_name()?;
+    parent_dir(path).canonicalize().ok().map(|p| p.join(name))
+}
+
+/// Whether two existing paths are the same file (also through hard links).
+fn same_file(a: &Path, b: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        if let (Ok(x), Ok(y)) = (std::fs::metadata(a), std::fs::metadata(b)) {
+            return x.dev() == y.dev() && x.ino() == y.ino();
+        }
+    }
+    false
+}
+
+/// Refuses, before any work, outputs that would destroy an input or each
+/// other: an output that is an input (through symlinks, `..` or hard
+/// links), lies inside an input directory, or holds an input; and two
+/// outputs on one path.
+pub fn refuse_clashes(inputs: &[&Path], outputs: &[&Path]) -> Result<(), WriteError> {
+    let ins: Vec<(&Path, Option<PathBuf>)> = inputs.iter().map(|p| (*p, resolved(p))).collect();
+    let mut seen: Vec<(PathBuf, &Path)> = Vec::new();
+    for &out in outputs {
+        let Some(target) = resolved(out) else {
+            continue;
+        };
+        for (input, resolved_in) in &ins {
+            let clash = match resolved_in {
+                Some(i) => {
+                    if &target == i || same_file(out, input) {
+                        Some("it is an input of this command")
+                    } else if target.starts_with(i) {
+                        Some("it lies inside an input of this command")
+                    } else if i.starts_with(&target) {
+                        Some("an input of this command lies inside it")
+                    } else {
+                        None
+                    }
+                }
+                None => None,
+            };
+            if let Some(why) = clash {
+                return Err(WriteError {
+                    path: out.to_path_buf(),
+                    reason: format!("{why} ({}); choose another output", input.display()),
+                });
+            }
+        }
+        if let Some((_, first)) = seen.iter().find(|(t, _)| *t == target) {
+            return Err(WriteError {
+                path: out.to_path_buf(),
+                reason: format!(
+                    "it is also the output {}; give each output its own path",
+                    first.display()
+                ),
+            });
+        }
+        seen.push((target, out));
+    }
+    Ok(())
+}
+
 fn parent_dir(path: &Path) -> &Path {
     match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
@@ -112,6 +245,74 @@ fn parent_dir(path: &Path) -> &Path {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn staged_outputs_appear_together_or_not_at_all() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("a.npy"), dir.path().join("report"));
+        {
+            let mut staging = Staging::new();
+            write_atomically(&staging.path_for(&a), |f| {
+                f.write_all(b"a").map_err(|e| e.to_string())
+            })
+            .unwrap();
+            // The second output fails: the first must not appear.
+            let failed = create_dir_atomically(&staging.path_for(&b), |_| Err("boom".into()));
+            assert!(failed.is_err());
+        }
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            0,
+            "nothing left"
+        );
+        let mut staging = Staging::new();
+        write_atomically(&staging.path_for(&a), |f| {
+            f.write_all(b"a").map_err(|e| e.to_string())
+        })
+        .unwrap();
+        create_dir_atomically(&staging.path_for(&b), |_| Ok(())).unwrap();
+        assert!(!a.exists());
+        staging.commit().unwrap();
+        assert!(a.exists() && b.is_dir());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+    }
+
+    #[test]
+    fn outputs_that_would_destroy_inputs_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let input = dir.path().join("in.npz");
+        std::fs::write(&input, b"data").unwrap();
+        let data_dir = dir.path().join("lerobot");
+        std::fs::create_dir(&data_dir).unwrap();
+        let out = dir.path().join("w.npy");
+        let ok = refuse_clashes(&[&input, &data_dir], &[&out, &dir.path().join("r.json")]);
+        assert!(ok.is_ok());
+        let via_dots = dir.path().join("lerobot/../in.npz");
+        let err = refuse_clashes(&[&input], &[&via_dots]).unwrap_err();
+        assert!(err.reason.contains("is an input"), "{err}");
+        let inside = data_dir.join("meta.json");
+        assert!(
+            refuse_clashes(&[&data_dir], &[&inside])
+                .unwrap_err()
+                .reason
+                .contains("inside an input")
+        );
+        assert!(
+            refuse_clashes(&[&input], &[&out, &out])
+                .unwrap_err()
+                .reason
+                .contains("also the output")
+        );
+        #[cfg(unix)]
+        {
+            let link = dir.path().join("link.npz");
+            std::os::unix::fs::symlink(&input, &link).unwrap();
+            assert!(refuse_clashes(&[&input], &[&link]).is_err(), "symlink");
+            let hard = dir.path().join("hard.npz");
+            std::fs::hard_link(&input, &hard).unwrap();
+            assert!(refuse_clashes(&[&input], &[&hard]).is_err(), "hard link");
+        }
+    }
 
     #[test]
     fn failed_write_leaves_nothing_and_keeps_the_old_file() {

@@ -331,7 +331,11 @@ pub struct WeightArgs {
     /// Dataset and features.
     #[command(flatten)]
     pub data: DatasetArgs,
-    /// Output weights: .npy (float32 per frame) or .parquet (index, episode_index, frame_index, weight).
+    /// Output weights. `.parquet` (recommended): one row per frame keyed by the dataset's
+    /// own identities, `index, episode_index, frame_index, weight` (robomimic: episode_index
+    /// is N of demo_N). `.npy`: bare float32 weights in gsr's frame order: robomimic demos
+    /// sorted by number (not a mask's order), LeRobot by episode_index then frame_index,
+    /// zarr and .npz in storage order.
     #[arg(long)]
     pub out: PathBuf,
     /// Also write the run report as JSON here.

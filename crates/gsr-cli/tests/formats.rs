@@ -221,7 +221,7 @@ fn robomimic_copy_carries_weights_and_input_is_untouched() {
             "--write-copy",
             &input,
         ],
-        "this is the input dataset",
+        "is an input of this command",
     );
 }
 

@@ -194,15 +194,21 @@ proptest! {
 
     #[test]
     fn corrupted_fixtures_never_panic(
-        which in prop::sample::select(vec!["robomimic.hdf5", "robomimic_raw.npz", "lerobot_v3.0/meta/info.json"]),
+        which in prop::sample::select(vec![
+            "robomimic.hdf5",
+            "robomimic_raw.npz",
+            "lerobot_v3.0/meta/info.json",
+            "replay.zarr/data/state/.zarray",
+            "replay.zarr/meta/episode_ends/.zarray",
+        ]),
         cut in 0.0f64..1.0,
         flips in prop::collection::vec((0.0f64..1.0, any::<u8>()), 0..8),
     ) {
         let dir = tempfile::tempdir().unwrap();
-        let (input, target) = if which.starts_with("lerobot") {
-            let root = dir.path().join("lerobot");
-            copy_dir(&fixture("lerobot_v3.0"), &root);
-            (root.clone(), root.join("meta/info.json"))
+        let (input, target) = if let Some((root, inner)) = which.split_once('/') {
+            let copy = dir.path().join(root);
+            copy_dir(&fixture(root), &copy);
+            (copy.clone(), copy.join(inner))
         } else {
             let p = dir.path().join(which);
             std::fs::copy(fixture(which), &p).unwrap();

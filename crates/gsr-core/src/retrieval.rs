@@ -30,6 +30,39 @@ pub fn transition_values(vertices: &Vertices, episodes: &Episodes, d: &[u32]) ->
         .collect()
 }
 
+/// The softmax shares of `exp(beta1 S + beta2 Q)` over `terms` `(u, S, Q)`
+/// (all `Q` finite), by log-sum-exp. Where huge temperatures overflow a
+/// logit, the exact softmax is one-hot on the largest logit (distinct logits
+/// then differ by far more than `exp` can resolve): the largest is found on
+/// the logits divided by the larger temperature, and exact ties share.
+fn shares_of(terms: &[(u32, f64, f64)], beta1: f64, beta2: f64) -> Vec<(u32, f64)> {
+    let logits: Vec<f64> = terms.iter().map(|t| beta1 * t.1 + beta2 * t.2).collect();
+    let Some(max) = logits.iter().copied().reduce(f64::max) else {
+        return Vec::new();
+    };
+    if logits.iter().all(|l| l.is_finite()) {
+        let total: f64 = logits.iter().map(|l| (l - max).exp()).sum();
+        let log_z = max + total.ln();
+        return terms
+            .iter()
+            .zip(&logits)
+            .map(|(t, l)| (t.0, (l - log_z).exp()))
+            .collect();
+    }
+    let c = beta1.max(beta2);
+    let scaled: Vec<f64> = terms
+        .iter()
+        .map(|t| (beta1 / c) * t.1 + (beta2 / c) * t.2)
+        .collect();
+    let top = scaled.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let winners = scaled.iter().filter(|&&l| l == top).count() as f64;
+    terms
+        .iter()
+        .zip(&scaled)
+        .map(|(t, &l)| (t.0, if l == top { 1.0 / winners } else { 0.0 }))
+        .collect()
+}
+
 /// Result of the retrieval step.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VertexWeights {
@@ -62,22 +95,14 @@ pub fn retrieval_weights(knn: &Knn, tol: &[f64], q: &[f64], params: &GsrParams) 
                     .take(k)
                     .map(|(&u, &d2)| (u, d2.sqrt())),
             );
-            let logits: Vec<(u32, f64)> = set
+            let terms: Vec<(u32, f64, f64)> = set
                 .filter(|&(u, _)| q[u as usize] != f64::NEG_INFINITY)
                 .map(|(u, dist)| {
                     let s = -0.5 * (inv_tol[u as usize] + inv_tol[v]) * dist;
-                    (u, params.beta1 * s + params.beta2 * q[u as usize])
+                    (u, s, q[u as usize])
                 })
                 .collect();
-            let Some(max) = logits.iter().map(|l| l.1).reduce(f64::max) else {
-                return Vec::new();
-            };
-            let total: f64 = logits.iter().map(|l| (l.1 - max).exp()).sum();
-            let log_z = max + total.ln();
-            logits
-                .into_iter()
-                .map(|(u, l)| (u, (l - log_z).exp()))
-                .collect()
+            shares_of(&terms, params.beta1, params.beta2)
         })
         .collect();
     let mut weights = vec![0.0; n];

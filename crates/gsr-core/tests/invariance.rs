@@ -21,6 +21,35 @@ fn bc_limit_gives_every_frame_weight_one() {
 }
 
 #[test]
+fn temperatures_that_overflow_keep_the_exact_limits() {
+    let data = random_walks(3, 12, 20..50, 4, 0.0, 0);
+    // beta1 so large that every other neighbour's logit overflows: the BC limit.
+    let bc = data.run(&GsrParams {
+        beta1: 1e308,
+        beta2: 0.0,
+        ..GsrParams::default()
+    });
+    assert!(bc.frame_weights.iter().all(|&w| w == 1.0));
+    // Both huge: the weights stay finite, non-negative, and each vertex's
+    // unit goes whole to its best neighbour (or is shared by exact ties).
+    let failing = random_walks(3, 12, 20..50, 4, 0.0, 3);
+    let sharp = failing.run(&GsrParams {
+        beta1: 1e308,
+        beta2: 1e308,
+        ..GsrParams::default()
+    });
+    assert!(
+        sharp
+            .frame_weights
+            .iter()
+            .all(|w| w.is_finite() && *w >= 0.0)
+    );
+    let total: f64 = sharp.vertex_weights.iter().sum();
+    let expected = (sharp.vertices.len() - sharp.report.dropped_units) as f64;
+    assert!((total - expected).abs() < 1e-9, "{total} vs {expected}");
+}
+
+#[test]
 fn identical_for_any_thread_count() {
     let data = random_walks(2, 30, 50..120, 8, 0.0, 4);
     let runs: Vec<_> = [1usize, 2, 3]

@@ -159,6 +159,16 @@ pub trait DatasetSource: Send + Sync {
         let first: usize = self.episodes()[..episode].iter().map(|e| e.frames).sum();
         (episode as i64, first as i64)
     }
+
+    /// The global index of each of the episode's frames, in frame order (the
+    /// sidecar's `index`). The default counts on from [`DatasetSource::frame_origin`];
+    /// formats that store each frame's own index return it.
+    fn frame_indices(&self, episode: usize) -> Vec<i64> {
+        let first = self.frame_origin(episode).1;
+        (0..self.episodes()[episode].frames as i64)
+            .map(|f| first + f)
+            .collect()
+    }
 }
 
 /// Sidecar row identities of the frames of some episodes.
@@ -177,11 +187,11 @@ impl FrameIds {
     pub fn of(source: &dyn DatasetSource, episodes: &[usize]) -> Self {
         let mut ids = Self::default();
         for &e in episodes {
-            let (ep, first) = source.frame_origin(e);
-            for f in 0..source.episodes()[e].frames as i64 {
-                ids.index.push(first + f);
+            let ep = source.frame_origin(e).0;
+            for (f, index) in source.frame_indices(e).into_iter().enumerate() {
+                ids.index.push(index);
                 ids.episode_index.push(ep);
-                ids.frame_index.push(f);
+                ids.frame_index.push(f as i64);
             }
         }
         ids
@@ -220,5 +230,25 @@ pub(crate) fn check_frames(
             expected: episode.frames,
             got,
         })
+    }
+}
+
+/// Refuses identity values (episode ends, episode and frame indices) that are
+/// not whole, non-negative, exactly representable numbers, instead of
+/// truncating them silently.
+pub(crate) fn whole_numbers(path: &Path, key: &str, values: &[f64]) -> Result<(), DataError> {
+    match values
+        .iter()
+        .position(|&v| !(v.is_finite() && v >= 0.0 && v.fract() == 0.0 && v < 9.0e15))
+    {
+        Some(i) => Err(DataError::BadArray {
+            path: path.to_path_buf(),
+            key: key.to_string(),
+            problem: format!(
+                "value {i} is {}, not a whole number of frames or an index",
+                values[i]
+            ),
+        }),
+        None => Ok(()),
     }
 }

@@ -168,6 +168,17 @@ pub fn build_features(
                     ),
                 });
             }
+            if let Some((t, v)) = block
+                .outer_iter()
+                .enumerate()
+                .find_map(|(t, r)| r.iter().find(|v| !v.is_finite()).map(|&v| (t, v)))
+            {
+                return Err(DataError::BadArray {
+                    path: path.to_path_buf(),
+                    key: format!("{} of {}", key.name, infos[e].name),
+                    problem: format!("frame {t} holds {v} (every value must be finite)"),
+                });
+            }
             let mut dst = features.slice_mut(ndarray::s![row..row + n, col..col + w]);
             dst.assign(&block);
             if is_quat(key) && !options.keep_quat_sign {

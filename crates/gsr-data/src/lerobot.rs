@@ -41,6 +41,8 @@ pub struct Lerobot {
     episode_index: Vec<i64>,
     /// `index` column value of each episode's first frame.
     first_index: Vec<i64>,
+    /// Each episode's frames' own `index` values, in frame order.
+    frame_index_values: Vec<Vec<i64>>,
     /// Row of every frame in the concatenated file order, grouped by episode
     /// then frame: `order[e]` lists `(file row offset)` for episode `e`.
     order: Vec<Vec<usize>>,
@@ -262,6 +264,7 @@ impl Lerobot {
             version,
             episode_index: grouped.episode_index,
             first_index: grouped.first_index,
+            frame_index_values: grouped.indices,
             order: grouped.order,
             cache: ColumnCache::default(),
         })
@@ -357,6 +360,7 @@ struct Grouped {
     order: Vec<Vec<usize>>,
     episode_index: Vec<i64>,
     first_index: Vec<i64>,
+    indices: Vec<Vec<i64>>,
     episodes: Vec<EpisodeInfo>,
 }
 
@@ -386,6 +390,13 @@ impl FrameRows {
                 let mut ok = Vec::new();
                 if has_success {
                     numeric_rows(file, "next.success", named(&batch, "next.success"), &mut ok)?;
+                }
+                for (key, values) in [
+                    ("episode_index", &ep),
+                    ("frame_index", &fr),
+                    ("index", &idx),
+                ] {
+                    crate::dataset::whole_numbers(file, key, values)?;
                 }
                 for i in 0..ep.len() {
                     let e = ep[i] as i64;
@@ -442,10 +453,15 @@ impl FrameRows {
             order[k].push(row);
             episodes[k].frames += 1;
         }
+        let indices = order
+            .iter()
+            .map(|rows| rows.iter().map(|&r| global[r]).collect())
+            .collect();
         Ok(Grouped {
             order,
             episode_index,
             first_index,
+            indices,
             episodes,
         })
     }
@@ -467,5 +483,11 @@ impl DatasetSource for Lerobot {
     /// LeRobot's own `episode_index` and the `index` of the episode's first frame.
     fn frame_origin(&self, episode: usize) -> (i64, i64) {
         (self.episode_index[episode], self.first_index[episode])
+    }
+
+    /// Each frame's own `index` (LeRobot's static weighter keys on it; it need
+    /// not run consecutively within an episode).
+    fn frame_indices(&self, episode: usize) -> Vec<i64> {
+        self.frame_index_values[episode].clone()
     }
 }

@@ -68,6 +68,44 @@ fn string_attr(loc: &hdf5::Location, name: &str) -> Option<String> {
         .map(|s| s.as_str().to_string())
 }
 
+/// A demo's `success` attribute in the encodings writers use: a bool, an
+/// integer 0 / 1, a float 0.0 / 1.0, or the strings `true` / `false` (any
+/// case, also `0` / `1`); absent gives `None`; anything else is refused.
+fn success_attr(demo: &hdf5::Group) -> Result<Option<bool>, String> {
+    let Ok(attr) = demo.attr("success") else {
+        return Ok(None);
+    };
+    let unknown = |v: String| {
+        Err(format!(
+            "attribute success = {v} is not a boolean (true/false, 1/0)"
+        ))
+    };
+    if let Ok(b) = attr.read_scalar::<bool>() {
+        return Ok(Some(b));
+    }
+    if let Ok(i) = attr.read_scalar::<i64>() {
+        return match i {
+            0 | 1 => Ok(Some(i == 1)),
+            other => unknown(other.to_string()),
+        };
+    }
+    if let Ok(x) = attr.read_scalar::<f64>() {
+        return if x == 0.0 || x == 1.0 {
+            Ok(Some(x == 1.0))
+        } else {
+            unknown(x.to_string())
+        };
+    }
+    match string_attr(demo, "success") {
+        Some(text) => match text.trim().to_ascii_lowercase().as_str() {
+            "true" | "1" => Ok(Some(true)),
+            "false" | "0" => Ok(Some(false)),
+            _ => unknown(format!("'{text}'")),
+        },
+        None => unknown("of an unreadable type".into()),
+    }
+}
+
 /// Reads a 1-D array of strings (robomimic `mask/<key>`: fixed-length bytes).
 fn string_list(ds: &hdf5::Dataset) -> hdf5::Result<Vec<String>> {
     match ds.dtype()?.to_descriptor()? {
@@ -132,10 +170,7 @@ impl Robomimic {
             if !demo.link_exists("obs") {
                 return Err(bad(format!("data/{name} has no 'obs' group")));
             }
-            let success = demo
-                .attr("success")
-                .and_then(|a| a.read_scalar::<bool>())
-                .ok();
+            let success = success_attr(&demo).map_err(|e| bad(format!("data/{name}: {e}")))?;
             episodes.push(EpisodeInfo {
                 name: name.clone(),
                 frames,
@@ -239,6 +274,7 @@ impl Robomimic {
             shape.first().copied().unwrap_or(0),
         )?;
         crate::memory::check_fits(&self.meta.path, &full, &shape, 8)?;
+        self.check_storage(&ds, &full, &shape)?;
         let a: ArrayD<f64> = ds.read_dyn::<f64>().map_err(|e| DataError::Malformed {
             path: self.meta.path.clone(),
             problem: format!("{full}: cannot read as numbers: {e}"),
@@ -248,6 +284,45 @@ impl Robomimic {
         let width = a.len() / frames.max(1);
         Ok(a.into_shape_with_order((frames, width))
             .expect("row-major array reshapes"))
+    }
+
+    /// Refuses a dataset whose datatype is no number, or (contiguous) whose
+    /// declared data does not lie inside the file: libhdf5 would read past
+    /// its buffers on such a damaged file instead of reporting it.
+    fn check_storage(
+        &self,
+        ds: &hdf5::Dataset,
+        full: &str,
+        shape: &[usize],
+    ) -> Result<(), DataError> {
+        let corrupt = |why: String| DataError::Corrupt {
+            path: self.meta.path.clone(),
+            reason: format!("{full}: {why} (the file is damaged)"),
+        };
+        // Numbers are 1 to 16 bytes; a larger element is a damaged datatype
+        // (which libhdf5 1.10 reads past its buffers instead of refusing).
+        let elem = ds
+            .dtype()
+            .map_err(|e| corrupt(format!("unreadable datatype: {e}")))?
+            .size();
+        if !(1..=16).contains(&elem) {
+            return Err(corrupt(format!("its values are {elem} bytes each")));
+        }
+        let Some(offset) = ds.offset() else {
+            return Ok(());
+        };
+        let declared = crate::memory::declared_bytes(shape, elem);
+        let file_len = std::fs::metadata(&self.meta.path).map_or(u64::MAX, |m| m.len());
+        let fits = declared.is_some_and(|d| {
+            d <= ds.storage_size() && offset.checked_add(d).is_some_and(|end| end <= file_len)
+        });
+        if fits {
+            Ok(())
+        } else {
+            Err(corrupt(format!(
+                "its shape {shape:?} does not match its stored data"
+            )))
+        }
     }
 
     /// Demo names in dataset order.

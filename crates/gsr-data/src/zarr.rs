@@ -139,6 +139,12 @@ impl ZarrReplay {
                 dtype,
             });
         }
+        crate::dataset::whole_numbers(
+            root,
+            "meta/episode_ends",
+            ends.as_slice()
+                .unwrap_or(&ends.iter().copied().collect::<Vec<_>>()),
+        )?;
         let mut starts = Vec::with_capacity(ends.len());
         let mut episodes = Vec::with_capacity(ends.len());
         let mut previous = 0usize;

@@ -157,3 +157,103 @@ fn empty_demos_and_widths_that_change_are_refused_by_name() {
     let msg = load(&options(&wide)).err().expect("refused").to_string();
     assert!(msg.contains("pos") && msg.contains("demo_1"), "{msg}");
 }
+
+#[test]
+fn success_attributes_in_every_common_encoding() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("flags.hdf5");
+    let demos: Vec<DemoRecord> = (0..6)
+        .map(|_| {
+            record(vec![(
+                "pos",
+                Array2::from_shape_fn((8, 2), |(t, j)| (t * 2 + j) as f32),
+            )])
+        })
+        .collect();
+    write_robomimic(&path, &demos, &[], "{}").unwrap();
+    {
+        let file = hdf5::File::open_rw(&path).unwrap();
+        let set_int = |demo: &str, v: i64| {
+            let g = file.group(&format!("data/{demo}")).unwrap();
+            g.delete_attr("success").unwrap();
+            g.new_attr::<i64>()
+                .create("success")
+                .unwrap()
+                .write_scalar(&v)
+                .unwrap();
+        };
+        let set_text = |demo: &str, v: &str| {
+            let g = file.group(&format!("data/{demo}")).unwrap();
+            g.delete_attr("success").unwrap();
+            let text: hdf5::types::VarLenUnicode = v.parse().unwrap();
+            g.new_attr::<hdf5::types::VarLenUnicode>()
+                .create("success")
+                .unwrap()
+                .write_scalar(&text)
+                .unwrap();
+        };
+        set_int("demo_0", 0);
+        set_int("demo_1", 1);
+        set_text("demo_2", "False");
+        set_text("demo_3", "true");
+    }
+    let loaded = load(&LoadOptions {
+        dataset: path.clone(),
+        ..LoadOptions::default()
+    })
+    .unwrap();
+    let flags: Vec<bool> = (0..6).map(|e| loaded.episodes.success(e)).collect();
+    assert_eq!(flags, [false, true, false, true, true, true]);
+    drop(loaded);
+    {
+        let file = hdf5::File::open_rw(&path).unwrap();
+        let g = file.group("data/demo_4").unwrap();
+        g.delete_attr("success").unwrap();
+        let text: hdf5::types::VarLenUnicode = "maybe".parse().unwrap();
+        g.new_attr::<hdf5::types::VarLenUnicode>()
+            .create("success")
+            .unwrap()
+            .write_scalar(&text)
+            .unwrap();
+    }
+    let msg = load(&LoadOptions {
+        dataset: path,
+        ..LoadOptions::default()
+    })
+    .err()
+    .expect("refused")
+    .to_string();
+    assert!(msg.contains("demo_4") && msg.contains("'maybe'"), "{msg}");
+}
+
+#[test]
+fn non_finite_observations_are_named_whatever_the_normalisation() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("nan.hdf5");
+    let mut bad = Array2::from_elem((9, 3), 0.5f32);
+    bad[(4, 1)] = f32::NAN;
+    write_robomimic(
+        &path,
+        &[
+            record(vec![("pos", Array2::zeros((7, 3)))]),
+            record(vec![("pos", bad)]),
+        ],
+        &[],
+        "{}",
+    )
+    .unwrap();
+    for norm in [FeatureNorm::Zscore, FeatureNorm::Minmax, FeatureNorm::None] {
+        let msg = load(&LoadOptions {
+            dataset: path.clone(),
+            feature_norm: Some(norm),
+            ..LoadOptions::default()
+        })
+        .err()
+        .expect("refused")
+        .to_string();
+        assert!(
+            msg.contains("pos of demo_1") && msg.contains("frame 4"),
+            "{norm:?}: {msg}"
+        );
+    }
+}

@@ -2,6 +2,7 @@
 //! stages and for training (steps, loss, rate), and the peak resident
 //! memory of each weighting stage; shared by the CLI and the Python module.
 
+use std::io::Write;
 use std::sync::Mutex;
 
 use gsr_core::Progress;
@@ -127,7 +128,10 @@ impl Observer for Bars {
     fn line(&self, text: &str) {
         match self.bar.lock().expect("not poisoned").as_ref() {
             Some(bar) => bar.println(text),
-            None => println!("{text}"),
+            // A closed pipe must not end a long run; the line is only news.
+            None => {
+                let _ = writeln!(std::io::stdout(), "{text}");
+            }
         }
     }
 }

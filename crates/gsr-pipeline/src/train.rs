@@ -110,6 +110,11 @@ impl TrainJob {
         self.validate()?;
         if let Some(out) = out {
             check_new_dir(out)?;
+            let mut inputs = vec![self.data.path.as_path()];
+            if let crate::job::WeightSource::Sidecar { path } = &self.weights {
+                inputs.push(path);
+            }
+            gsr_atomic::refuse_clashes(&inputs, &[out])?;
         }
         let data = read_demos(&self.data)?;
         let weights = frame_weights(&self.data, &data, &self.weights, observer)?;

@@ -13,6 +13,8 @@ use gsr_pipeline::Bars;
 use super::{thread_pool, write_report};
 use crate::args::{BenchSimArgs, BenchTrainArgs, BenchWeightsArgs};
 
+use crate::output::say;
+
 /// Rows of the output computed per GEMM call, so the `V x V` result is never held.
 const GEMM_ROWS: usize = 4096;
 
@@ -25,7 +27,7 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
     let demos = mixed_skill_demos(args.frames, args.dim, args.seed).map_err(anyhow::Error::msg)?;
     let gen_s = t.elapsed().as_secs_f64();
     let episodes = Episodes::new(&demos.episode_ends, args.frames, None)?;
-    println!(
+    say!(
         "synthetic demos: {} frames x {} dims, {} episodes (better/okay/worse), generated in {:.2}s",
         args.frames,
         args.dim,
@@ -44,19 +46,21 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
     let s = out.report.seconds;
     let peaks = progress.stage_peaks();
     let mib = |p: Option<f64>| p.map_or("-".to_string(), |m| format!("{m:.1}"));
-    println!(
+    say!(
         "\n{:<12} {:>10} {:>16}",
-        "stage", "seconds", "peak RSS (MiB)"
+        "stage",
+        "seconds",
+        "peak RSS (MiB)"
     );
     for ((stage, peak), (_, secs)) in peaks.iter().zip(s.stages()) {
-        println!("{stage:<12} {secs:>10.3} {:>16}", mib(*peak));
+        say!("{stage:<12} {secs:>10.3} {:>16}", mib(*peak));
     }
     let overall = peaks.iter().filter_map(|p| p.1).reduce(f64::max);
-    println!("{:<12} {:>10.3} {:>16}", "total", s.total, mib(overall));
-    println!("\n{}", out.report.summary_text());
+    say!("{:<12} {:>10.3} {:>16}", "total", s.total, mib(overall));
+    say!("\n{}", out.report.summary_text());
     if !args.no_gemm {
         let gemm = pool.install(|| raw_gemm_seconds(&demos.features, &out.vertices, args.dim));
-        println!(
+        say!(
             "\nraw f32 GEMM of the {} x {} vertex matrix with itself: {:.3}s\n\
              GSR total / GEMM = {:.2}; neighbour search / GEMM = {:.2}",
             out.vertices.len(),
@@ -105,9 +109,12 @@ pub fn sim(args: &BenchSimArgs) -> Result<()> {
     use gsr_sim::generate::{eval_seeds, generate};
     use gsr_sim::{Env, Skill, Task, TaskKind, evaluate};
     anyhow::ensure!(args.steps > 0, "--steps must be at least 1");
-    println!(
+    say!(
         "{:<11} {:>14} {:>18} {:>22}",
-        "task", "steps/s (1 thr)", "gen 150 demos (s)", "eval 3x50 rollouts (s)"
+        "task",
+        "steps/s (1 thr)",
+        "gen 150 demos (s)",
+        "eval 3x50 rollouts (s)"
     );
     for kind in TaskKind::ALL {
         let mut env = Task(kind).env();
@@ -137,7 +144,7 @@ pub fn sim(args: &BenchSimArgs) -> Result<()> {
                 false,
             );
         }
-        println!(
+        say!(
             "{:<11} {:>14.0} {:>18.2} {:>22.2}",
             kind.name(),
             rate,
@@ -188,7 +195,7 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
         job: None,
     };
     let weights = vec![1.0; set.frames()];
-    println!("{} frames of pick-place demos, one process:", set.frames());
+    say!("{} frames of pick-place demos, one process:", set.frames());
     for &kind in NetConfig::NAMES {
         if args.policy.is_some_and(|p| p.to_string() != kind) {
             continue;
@@ -208,16 +215,20 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
         }
         let per_call = t.elapsed().as_secs_f64() / args.calls as f64;
         let h = policy.horizons;
-        println!(
+        say!(
             "{kind}: {:?} (sees {} observations, predicts {} actions, executes {}), batch {}",
-            policy.net, h.obs, h.pred, h.action, config.batch_size
+            policy.net,
+            h.obs,
+            h.pred,
+            h.action,
+            config.batch_size
         );
-        println!(
+        say!(
             "  training: {:.1} steps/s ({:.1} ms/step)",
             args.steps as f64 / log.seconds,
             1e3 * log.seconds / args.steps as f64
         );
-        println!(
+        say!(
             "  inference: {:.2} ms per prediction, {:.3} ms per executed action",
             1e3 * per_call,
             1e3 * per_call / h.action as f64

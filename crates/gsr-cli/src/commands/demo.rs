@@ -14,6 +14,8 @@ use gsr_sim::{Skill, TaskKind};
 
 use crate::args::DemoArgs;
 
+use crate::output::say;
+
 /// The training subset of the demo (the paper's hardest mix).
 const SUBSET: &str = "worse_better20";
 
@@ -126,8 +128,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         &args.out.join("results.json"),
         run.results.to_json().as_bytes(),
     )?;
-    println!("\n{md}");
-    println!("wrote {}", args.out.display());
+    say!("\n{md}");
+    say!("wrote {}", args.out.display());
     Ok(())
 }
 

@@ -8,8 +8,18 @@ use gsr_pipeline::{Actor, Evaluation};
 use super::{thread_pool, write_report};
 use crate::args::EvalArgs;
 
+use crate::output::say;
+
 /// Rolls the actor out on the evaluation seeds and prints its scores.
 pub fn run(args: &EvalArgs) -> Result<()> {
+    if let Some(report) = &args.report {
+        let inputs: Vec<&std::path::Path> = [args.dataset.as_ref(), args.checkpoint.as_ref()]
+            .into_iter()
+            .flatten()
+            .map(|p| p.as_path())
+            .collect();
+        gsr_atomic::refuse_clashes(&inputs, &[report])?;
+    }
     let evaluation = Evaluation {
         task: args.task.map(Into::into),
         rollouts: args.rollouts,
@@ -33,7 +43,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     let secs = t.elapsed().as_secs_f64();
     let s = &scores.summary;
     let fmt = |x: Option<f64>, p: usize| x.map_or("-".to_string(), |v| format!("{v:.p$}"));
-    println!(
+    say!(
         "{} / {label}: SR {:.3} ({} of {}), TTS {}, NP {} ({} rollouts in {secs:.2}s)",
         scores.task,
         s.success_rate,

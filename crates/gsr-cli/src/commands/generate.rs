@@ -8,6 +8,8 @@ use gsr_sim::generate::Demo;
 use super::thread_pool;
 use crate::args::GenArgs;
 
+use crate::output::say;
+
 /// Generates the demos and writes the file.
 pub fn run(args: &GenArgs) -> Result<()> {
     if args.out.extension().and_then(|e| e.to_str()) != Some("hdf5") {
@@ -26,9 +28,12 @@ pub fn run(args: &GenArgs) -> Result<()> {
         )
     })?;
     let secs = t.elapsed().as_secs_f64();
-    println!(
+    say!(
         "{:<8} {:>6} {:>10} {:>10}",
-        "operator", "demos", "mean len", "failed"
+        "operator",
+        "demos",
+        "mean len",
+        "failed"
     );
     for skill in gsr_sim::Skill::ALL {
         let mine: Vec<&Demo> = demos.iter().filter(|d| d.skill == skill).collect();
@@ -37,7 +42,7 @@ pub fn run(args: &GenArgs) -> Result<()> {
         }
         let ok: Vec<&&Demo> = mine.iter().filter(|d| d.episode.success).collect();
         let mean = ok.iter().map(|d| d.episode.steps as f64).sum::<f64>() / ok.len().max(1) as f64;
-        println!(
+        say!(
             "{:<8} {:>6} {:>10.1} {:>10}",
             skill.name(),
             ok.len(),
@@ -46,7 +51,7 @@ pub fn run(args: &GenArgs) -> Result<()> {
         );
     }
     let frames: usize = demos.iter().map(|d| d.episode.actions.len()).sum();
-    println!(
+    say!(
         "wrote {} ({} demos, {frames} frames, task {}) in {secs:.2}s; filter keys: {}",
         args.out.display(),
         demos.len(),

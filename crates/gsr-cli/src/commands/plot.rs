@@ -7,6 +7,8 @@ use gsr_report::figures::results_figures;
 
 use crate::args::PlotArgs;
 
+use crate::output::say;
+
 /// Runs `gsr plot-results`.
 pub fn run(args: &PlotArgs) -> Result<()> {
     let at = || args.results.display().to_string();
@@ -26,7 +28,7 @@ pub fn run(args: &PlotArgs) -> Result<()> {
         gsr_atomic::write_atomically(&path, |f| {
             std::io::Write::write_all(f, &figure.png).map_err(|e| e.to_string())
         })?;
-        println!("wrote {}", path.display());
+        say!("wrote {}", path.display());
     }
     Ok(())
 }

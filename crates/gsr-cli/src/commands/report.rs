@@ -13,6 +13,8 @@ use super::thread_pool;
 use crate::args::ReportArgs;
 use gsr_pipeline::Bars;
 
+use crate::output::say;
+
 /// The skill-level filter keys of robomimic's multi-human datasets, used to
 /// group episodes when they carry no operator attribute.
 const SKILL_KEYS: [&str; 3] = ["better", "okay", "worse"];
@@ -94,7 +96,7 @@ pub fn write_report_dir(
         groups: groups.as_deref(),
     })?;
     write_page_dir(dir, &page.figures, &[("report.html", page.html.as_bytes())])?;
-    println!(
+    say!(
         "wrote {} ({} figures)",
         dir.join("report.html").display(),
         page.figures.len()
@@ -110,15 +112,16 @@ pub fn run(args: &ReportArgs) -> Result<()> {
             args.out.display()
         );
     }
+    gsr_atomic::refuse_clashes(&[&args.data.dataset], &[&args.out])?;
     let params = args.run.gsr.params();
     params.validate()?;
     let pool = thread_pool(args.run.threads)?;
     let data = load(&args.data)?;
-    println!("{}", data.description);
+    say!("{}", data.description);
     let mut out = pool
         .install(|| compute_weights(data.features.view(), &data.episodes, &params, &Bars::new()))
         .with_context(|| args.data.dataset.display().to_string())?;
     out.normalize(args.run.normalize.into());
-    println!("{}", out.report.summary_text());
+    say!("{}", out.report.summary_text());
     write_report_dir(&args.out, &args.data.dataset, &data, &params, &out)
 }

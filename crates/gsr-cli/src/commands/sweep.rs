@@ -16,6 +16,8 @@ use super::thread_pool;
 use crate::args::SweepArgs;
 use gsr_pipeline::Bars;
 
+use crate::output::say;
+
 /// One setting's outcome.
 #[derive(Debug, Serialize)]
 struct Row {
@@ -46,6 +48,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
             args.out.display()
         );
     }
+    gsr_atomic::refuse_clashes(&[&args.data.dataset], &[&args.out])?;
     if args.alpha.is_empty() || args.beta1.is_empty() || args.beta2.is_empty() {
         bail!("--alpha, --beta1 and --beta2 need at least one value each");
     }
@@ -55,7 +58,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
     }
     let pool = thread_pool(args.threads)?;
     let data = load(&args.data)?;
-    println!("{}", data.description);
+    say!("{}", data.description);
     let groups = episode_groups(&data)?;
     let at = || args.data.dataset.display().to_string();
     let progress = Bars::new();
@@ -121,8 +124,8 @@ pub fn run(args: &SweepArgs) -> Result<()> {
             ("sweep.html", html.as_bytes()),
         ],
     )?;
-    println!("{md}");
-    println!("wrote {}", args.out.display());
+    say!("{md}");
+    say!("wrote {}", args.out.display());
     Ok(())
 }
 

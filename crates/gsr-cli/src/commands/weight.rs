@@ -1,5 +1,7 @@
 //! `gsr weight DATASET --out OUT`.
 
+use std::path::{Path, PathBuf};
+
 use anyhow::{Context, Result, bail};
 use gsr_core::compute_weights;
 use gsr_data::copy::{lerobot_copy, robomimic_copy};
@@ -13,6 +15,8 @@ use super::{thread_pool, write_report};
 use crate::args::WeightArgs;
 use gsr_pipeline::Bars;
 
+use crate::output::say;
+
 /// Reads the dataset, computes the weights, writes them (and the report, and
 /// the dataset copy when asked).
 pub fn run(args: &WeightArgs) -> Result<()> {
@@ -20,6 +24,17 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     if let Some(dir) = args.report_dir.as_ref().filter(|d| d.exists()) {
         bail!("{}: already exists; choose a new directory", dir.display());
     }
+    let outputs: Vec<&Path> = [
+        Some(&args.out),
+        args.report.as_ref(),
+        args.report_dir.as_ref(),
+        args.write_copy.as_ref(),
+    ]
+    .into_iter()
+    .flatten()
+    .map(PathBuf::as_path)
+    .collect();
+    gsr_atomic::refuse_clashes(&[&args.data.dataset], &outputs)?;
     let params = args.run.gsr.params();
     params.validate()?;
     let pool = thread_pool(args.run.threads)?;
@@ -33,15 +48,18 @@ pub fn run(args: &WeightArgs) -> Result<()> {
             "--write-copy writes robomimic and LeRobot datasets; for this input use the sidecar (--out)"
         );
     }
-    println!("{} (read in {read_s:.3}s)", data.description);
+    say!("{} (read in {read_s:.3}s)", data.description);
     let progress = Bars::new();
     let mut out = pool
         .install(|| compute_weights(data.features.view(), &data.episodes, &params, &progress))
         .with_context(|| args.data.dataset.display().to_string())?;
     out.normalize(args.run.normalize.into());
     let w = out.frame_weights_f32();
+    // Every output is staged and appears only when all are written.
+    let mut staging = gsr_atomic::Staging::new();
+    let out_path = staging.path_for(&args.out);
     match format {
-        WeightsFormat::Npy => weights::write_npy(&args.out, &w)?,
+        WeightsFormat::Npy => weights::write_npy(&out_path, &w)?,
         WeightsFormat::Parquet => {
             let metadata = vec![
                 (
@@ -54,25 +72,35 @@ pub fn run(args: &WeightArgs) -> Result<()> {
                 ),
                 (weights::FEATURES_KEY.to_string(), data.description.clone()),
             ];
-            weights::write_parquet(&args.out, &w, &data.frame_ids, metadata)?
+            weights::write_parquet(&out_path, &w, &data.frame_ids, metadata)?
         }
     }
     if let Some(dest) = &args.write_copy {
+        let staged = staging.path_for(dest);
         match &data.opened {
-            Opened::Robomimic(r) => robomimic_copy(r, &data.episode_ids, &w, dest)?,
-            Opened::Lerobot(l) => lerobot_copy(l, &data.frame_ids, &w, dest)?,
-            _ => unreachable!("checked above"),
+            Opened::Robomimic(r) => robomimic_copy(r, &data.episode_ids, &w, &staged)?,
+            Opened::Lerobot(l) => lerobot_copy(l, &data.frame_ids, &w, &staged)?,
+            _ => bail!("--write-copy writes robomimic and LeRobot datasets"),
         }
-        println!("wrote a copy with weights: {}", dest.display());
     }
     if let Some(path) = &args.report {
-        write_report(path, &out.report)?;
+        write_report(&staging.path_for(path), &out.report)?;
     }
     if let Some(dir) = &args.report_dir {
-        write_report_dir(dir, &args.data.dataset, &data, &params, &out)?;
+        write_report_dir(
+            &staging.path_for(dir),
+            &args.data.dataset,
+            &data,
+            &params,
+            &out,
+        )?;
     }
-    println!("{}", out.report.summary_text());
-    println!(
+    staging.commit()?;
+    if let Some(dest) = &args.write_copy {
+        say!("wrote a copy with weights: {}", dest.display());
+    }
+    say!("{}", out.report.summary_text());
+    say!(
         "wrote {} (total {:.3}s)",
         args.out.display(),
         t.elapsed().as_secs_f64()
