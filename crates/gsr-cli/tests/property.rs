@@ -6,8 +6,11 @@
 //! input) or 2 (bad usage) and a single line on stderr; never a panic, an
 //! abort or a partial output.
 //!
-//! CI runs the default number of cases; `PROPTEST_CASES=10000 cargo test
-//! --release -p gsr-cli --test property` is the long run.
+//! CI runs the default 256 cases of each property from a fixed seed;
+//! `PROPTEST_CASES=10000 PROPTEST_RNG_SEED=$RANDOM cargo test --release -p
+//! gsr-cli --test property` is the long run. Known limit: the system libhdf5
+//! (1.10) can crash on some damaged files inside its own metadata reads (a
+//! corrupted global heap under a string attribute); see the closing notes.
 
 mod common;
 use common::gsr;
@@ -178,8 +181,24 @@ fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// A fixed seed unless `PROPTEST_RNG_SEED` names one, so CI runs the same
+/// cases every time (a random seed is for the long runs).
+fn config() -> ProptestConfig {
+    let defaults = ProptestConfig::default();
+    let rng_seed = if std::env::var_os("PROPTEST_RNG_SEED").is_some() {
+        defaults.rng_seed
+    } else {
+        proptest::test_runner::RngSeed::Fixed(0x0067_7372)
+    };
+    ProptestConfig {
+        failure_persistence: None,
+        rng_seed,
+        ..defaults
+    }
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig { failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(config())]
 
     #[test]
     fn random_datasets_and_flags_never_panic(data in dataset(), extra in flags()) {
