@@ -460,7 +460,7 @@ fn train_eval_and_quick_demo_run_end_to_end() {
     );
     // --print-config writes the job; --config repeats it to the byte.
     let job = dir.path().join("job.toml");
-    let printed = ok(&[
+    let job_flags = [
         "train",
         d,
         "--weights",
@@ -471,24 +471,11 @@ fn train_eval_and_quick_demo_run_end_to_end() {
         "32",
         "--layers",
         "1",
-        "--print-config",
-    ]);
+    ];
+    let printed = ok(&[&job_flags[..], &["--print-config"]].concat());
     std::fs::write(&job, &printed.stdout).unwrap();
     let (from_flags, from_file) = (dir.path().join("flags"), dir.path().join("file-job"));
-    ok(&[
-        "train",
-        d,
-        "--weights",
-        "gsr",
-        "--steps",
-        "30",
-        "--hidden",
-        "32",
-        "--layers",
-        "1",
-        "--out",
-        from_flags.to_str().unwrap(),
-    ]);
+    ok(&[&job_flags[..], &["--out", from_flags.to_str().unwrap()]].concat());
     ok(&[
         "train",
         "--config",
