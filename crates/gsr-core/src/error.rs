@@ -6,6 +6,9 @@ use thiserror::Error;
 #[derive(Debug, Error, Clone, PartialEq)]
 #[non_exhaustive]
 pub enum GsrError {
+    /// The caller stopped the run (see [`crate::Progress::cancelled`]).
+    #[error("interrupted")]
+    Cancelled,
     /// The feature matrix has no frames.
     #[error("the dataset has no frames")]
     NoFrames,

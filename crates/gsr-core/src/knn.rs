@@ -235,8 +235,9 @@ impl Tile<'_> {
 
 /// Computes every tile `(I, J)`, `I <= J`, of the screening matrix of `view`
 /// with itself in parallel (each unordered pair of rows once) and returns
-/// `on_tile` of each, in tile order.
-fn map_upper_tiles<R: Send>(
+/// `on_tile` of each, in tile order (`R::default()` for the tiles skipped once
+/// `progress` is cancelled).
+fn map_upper_tiles<R: Send + Default>(
     view: &RowView<'_>,
     dim: usize,
     progress: &dyn Progress,
@@ -251,6 +252,11 @@ fn map_upper_tiles<R: Send>(
         .map_init(
             || vec![0.0f32; BLOCK * BLOCK],
             |buf, (bi, bj)| {
+                // A cancelled run skips the remaining tiles; the caller
+                // returns `Cancelled` and never reads their results.
+                if progress.cancelled() {
+                    return R::default();
+                }
                 let (rows, cols) = (span(bi), span(bj));
                 let len = rows.len() * cols.len();
                 screening_tile(
@@ -548,6 +554,16 @@ pub(crate) fn exact_knn(
         lens,
         complete: cap == v,
     };
+    if progress.cancelled() {
+        // The caller returns `Cancelled`; nothing below would be used.
+        let empty = Knn {
+            k,
+            idx: Vec::new(),
+            d2: Vec::new(),
+            rescanned: 0,
+        };
+        return (empty, cands);
+    }
     let scale2 = screen.scale2;
     // Resolution: exact distances for the candidates that can be in the top k.
     let resolved: Vec<(ExactTopK, bool)> = (0..v)

@@ -214,6 +214,9 @@ impl<'a> NeighbourSearch<'a> {
         progress.stage_done("vertices");
         let t = Instant::now();
         let (knn, candidates) = knn::exact_knn(&exact, &screen, dim, params.knn_size(), progress);
+        if progress.cancelled() {
+            return Err(GsrError::Cancelled);
+        }
         seconds.knn = t.elapsed().as_secs_f64();
 
         progress.stage_done("knn");
@@ -264,6 +267,9 @@ impl<'a> NeighbourSearch<'a> {
                 ),
                 reason: "a reused neighbour search fixes them",
             });
+        }
+        if progress.cancelled() {
+            return Err(GsrError::Cancelled);
         }
         let (vertices, episodes, dim) = (&self.vertices, self.episodes, self.dim);
         let mut seconds = self.seconds;

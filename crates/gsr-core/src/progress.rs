@@ -14,6 +14,11 @@ pub trait Progress: Sync {
     /// A named stage of the pipeline (see [`crate::StageTimes`]) has finished;
     /// lets benchmarks sample memory between stages.
     fn stage_done(&self, _stage: &'static str) {}
+    /// Whether the caller wants the run stopped (an interrupt): the engine
+    /// looks between blocks of work and then returns [`crate::GsrError::Cancelled`].
+    fn cancelled(&self) -> bool {
+        false
+    }
 }
 
 /// A [`Progress`] that shows nothing.

@@ -13,7 +13,7 @@ mod policy;
 
 use std::path::PathBuf;
 
-use gsr_core::{Episodes, Features, GsrParams, NoProgress, Normalize, compute_weights};
+use gsr_core::{Episodes, Features, GsrParams, Normalize, compute_weights};
 use gsr_data::dataset::FrameIds;
 use gsr_data::open::{LoadOptions, load};
 use gsr_data::{FeatureArray, FeatureNorm, Format};
@@ -87,6 +87,45 @@ fn normalize_mode(name: &str) -> PyResult<Normalize> {
     }
 }
 
+/// A [`gsr_core::Progress`] that reports a cancellation request.
+struct Interrupt(std::sync::atomic::AtomicBool);
+
+impl gsr_core::Progress for Interrupt {
+    fn cancelled(&self) -> bool {
+        self.0.load(std::sync::atomic::Ordering::Relaxed)
+    }
+}
+
+/// Runs `work` with the GIL released on a thread of its own, while this
+/// (the interpreter's) thread looks for signals every 50 ms: Ctrl-C cancels
+/// the work between blocks and raises `KeyboardInterrupt` within a second.
+fn interruptible<T: Send>(
+    py: Python<'_>,
+    work: impl FnOnce(&dyn gsr_core::Progress) -> PyResult<T> + Send,
+) -> PyResult<T> {
+    let flag = Interrupt(std::sync::atomic::AtomicBool::new(false));
+    let (result, signal) = py.detach(|| {
+        std::thread::scope(|scope| {
+            let worker = scope.spawn(|| work(&flag));
+            let mut signal = None;
+            while !worker.is_finished() {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+                if signal.is_none()
+                    && let Err(e) = Python::attach(|py| py.check_signals())
+                {
+                    flag.0.store(true, std::sync::atomic::Ordering::Relaxed);
+                    signal = Some(e);
+                }
+            }
+            (worker.join(), signal)
+        })
+    });
+    if let Some(e) = signal {
+        return Err(e);
+    }
+    result.unwrap_or_else(|_| Err(value_error("the weighting thread failed")))
+}
+
 /// Runs `work` on `threads` worker threads (all cores when `None`).
 pub(crate) fn on_threads<T: Send>(
     threads: Option<usize>,
@@ -144,17 +183,16 @@ fn compute_weights_py<'py>(
     };
     let view = input.view();
     let episodes = Episodes::new(&ends, view.frames(), success.as_deref()).map_err(value_error)?;
-    let out = py
-        .detach(|| {
-            on_threads(threads, || {
-                compute_weights(view, &episodes, &params, &NoProgress)
-            })
-        })?
-        .map(|mut out| {
-            out.normalize(mode);
-            out
+    let out = interruptible(py, |progress| {
+        on_threads(threads, || {
+            compute_weights(view, &episodes, &params, progress)
         })
-        .map_err(value_error)?;
+    })?
+    .map(|mut out| {
+        out.normalize(mode);
+        out
+    })
+    .map_err(value_error)?;
     let report = serde_json::to_string(&out.report).map_err(value_error)?;
     Ok((
         out.frame_weights_f32().into_pyarray(py),

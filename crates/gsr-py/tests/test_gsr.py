@@ -204,3 +204,17 @@ def test_policy_acts_like_gsr_eval(maze, tmp_path):
         policy.act(np.zeros(3))
     with pytest.raises(ValueError, match="config.json"):
         gsr.Policy.load(tmp_path)
+
+
+def test_ctrl_c_interrupts_the_weighting_within_a_second():
+    import signal
+
+    x, ends = walks(frames=300_000, episodes=30, dim=64, seed=2)
+    timer = threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
+    t0 = time.perf_counter()
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        gsr.compute_weights(x, ends)
+    waited = time.perf_counter() - t0
+    timer.join()
+    assert waited < 0.5 + 1.0, f"the interrupt took {waited - 0.5:.2f} s to act"
