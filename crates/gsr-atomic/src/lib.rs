@@ -50,6 +50,11 @@ pub fn write_atomically(
     })
 }
 
+/// Writes `bytes` to `path` atomically (see [`write_atomically`]).
+pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
+    write_atomically(path, |f| f.write_all(bytes).map_err(|e| e.to_string()))
+}
+
 /// Like [`write_atomically`] for writers that need a path (HDF5): `fill` gets
 /// a temporary path beside `path`, which becomes `path` only if `fill` succeeds.
 pub fn write_atomically_at(

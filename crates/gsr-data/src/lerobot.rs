@@ -40,7 +40,6 @@ pub struct Lerobot {
     /// `episode_index` of each episode in [`DatasetSource::episodes`] order.
     episode_index: Vec<i64>,
     /// `index` column value of each episode's first frame.
-    first_index: Vec<i64>,
     /// Each episode's frames' own `index` values, in frame order.
     frame_index_values: Vec<Vec<i64>>,
     /// Row of every frame in the concatenated file order, grouped by episode
@@ -263,7 +262,6 @@ impl Lerobot {
             files,
             version,
             episode_index: grouped.episode_index,
-            first_index: grouped.first_index,
             frame_index_values: grouped.indices,
             order: grouped.order,
             cache: ColumnCache::default(),
@@ -359,7 +357,6 @@ struct FrameRows {
 struct Grouped {
     order: Vec<Vec<usize>>,
     episode_index: Vec<i64>,
-    first_index: Vec<i64>,
     indices: Vec<Vec<i64>>,
     episodes: Vec<EpisodeInfo>,
 }
@@ -427,11 +424,9 @@ impl FrameRows {
         let mut order: Vec<Vec<usize>> = Vec::new();
         let mut episode_index = Vec::new();
         let mut episodes = Vec::new();
-        let mut first_index = Vec::new();
         for &(e, f, row) in &rows {
             if episode_index.last() != Some(&e) {
                 episode_index.push(e);
-                first_index.push(global[row]);
                 order.push(Vec::new());
                 episodes.push(EpisodeInfo {
                     name: format!("episode {e}"),
@@ -460,7 +455,6 @@ impl FrameRows {
         Ok(Grouped {
             order,
             episode_index,
-            first_index,
             indices,
             episodes,
         })
@@ -482,7 +476,10 @@ impl DatasetSource for Lerobot {
 
     /// LeRobot's own `episode_index` and the `index` of the episode's first frame.
     fn frame_origin(&self, episode: usize) -> (i64, i64) {
-        (self.episode_index[episode], self.first_index[episode])
+        (
+            self.episode_index[episode],
+            self.frame_index_values[episode][0],
+        )
     }
 
     /// Each frame's own `index` (LeRobot's static weighter keys on it; it need

@@ -19,6 +19,8 @@ pub struct Robomimic {
     demos: Vec<String>,
     /// Each demo's number `N` of `demo_N`, when every demo is named so.
     numbers: Option<Vec<i64>>,
+    /// The file's length, which contiguous data must lie within.
+    file_len: u64,
     /// `env_args` of the `data` group, if present (JSON text).
     pub env_args: Option<String>,
 }
@@ -205,6 +207,7 @@ impl Robomimic {
             },
             env_args: string_attr(&data, "env_args"),
             numbers: demo_numbers(&demos),
+            file_len: std::fs::metadata(path).map_or(u64::MAX, |m| m.len()),
             file,
             demos,
         })
@@ -279,8 +282,7 @@ impl Robomimic {
             path: self.meta.path.clone(),
             problem: format!("{full}: cannot read as numbers: {e}"),
         })?;
-        let frames = a.shape().first().copied().unwrap_or(0);
-        check_frames(&self.meta.path, label, info, frames)?;
+        let frames = info.frames;
         let width = a.len() / frames.max(1);
         Ok(a.into_shape_with_order((frames, width))
             .expect("row-major array reshapes"))
@@ -312,9 +314,11 @@ impl Robomimic {
             return Ok(());
         };
         let declared = crate::memory::declared_bytes(shape, elem);
-        let file_len = std::fs::metadata(&self.meta.path).map_or(u64::MAX, |m| m.len());
         let fits = declared.is_some_and(|d| {
-            d <= ds.storage_size() && offset.checked_add(d).is_some_and(|end| end <= file_len)
+            d <= ds.storage_size()
+                && offset
+                    .checked_add(d)
+                    .is_some_and(|end| end <= self.file_len)
         });
         if fits {
             Ok(())

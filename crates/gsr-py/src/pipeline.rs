@@ -326,10 +326,7 @@ fn results_of(results: &Bound<'_, PyAny>) -> PyResult<Results> {
 #[pyfunction]
 fn write_results(path: PathBuf, results: &Bound<'_, PyAny>) -> PyResult<()> {
     let results = results_of(results)?;
-    gsr_atomic::write_atomically(&path, |f| {
-        std::io::Write::write_all(f, results.to_json().as_bytes()).map_err(|e| e.to_string())
-    })
-    .map_err(value_error)
+    gsr_atomic::write_bytes(&path, results.to_json().as_bytes()).map_err(value_error)
 }
 
 /// The markdown table (SR and NP, mean ± std over seeds, per method) of a
@@ -356,10 +353,7 @@ fn plot_results(path: PathBuf, out: Option<PathBuf>) -> PyResult<Vec<PathBuf>> {
         .into_iter()
         .map(|figure| {
             let file = dir.join(&figure.name);
-            gsr_atomic::write_atomically(&file, |f| {
-                std::io::Write::write_all(f, &figure.png).map_err(|e| e.to_string())
-            })
-            .map_err(value_error)?;
+            gsr_atomic::write_bytes(&file, &figure.png).map_err(value_error)?;
             Ok(file)
         })
         .collect()

@@ -121,10 +121,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         method_results("results.png", None, &sr_bars, &np_bars)?,
         loss_curves("loss.png", &curves)?,
     ] {
-        write(&args.out.join(&f.name), &f.png)?;
+        gsr_atomic::write_bytes(&args.out.join(&f.name), &f.png)?;
     }
-    write(&args.out.join("results.md"), md.as_bytes())?;
-    write(
+    gsr_atomic::write_bytes(&args.out.join("results.md"), md.as_bytes())?;
+    gsr_atomic::write_bytes(
         &args.out.join("results.json"),
         run.results.to_json().as_bytes(),
     )?;
@@ -133,26 +133,23 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     Ok(())
 }
 
-/// Writes one output file atomically.
-fn write(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    gsr_atomic::write_atomically(path, |f| {
-        std::io::Write::write_all(f, bytes).map_err(|e| e.to_string())
-    })?;
-    Ok(())
-}
-
 /// Mean weight and share of frames below 0.1 of each operator's frames.
 fn weight_by_operator(subset: &SubsetRun, weights: &[f32]) -> Vec<(String, f64, f64)> {
     let data = &subset.data;
+    // Each frame's operator, in frame order (the weights' order).
+    let operator_of_frames = || {
+        data.demos
+            .episodes
+            .iter()
+            .zip(&data.operators)
+            .flat_map(|(ep, op)| std::iter::repeat_n(op.as_deref(), ep.1.len()))
+    };
     let mut rows = Vec::new();
     for skill in Skill::ALL {
-        let ws: Vec<f64> = (0..data.operators.len())
-            .filter(|&e| data.operators[e].as_deref() == Some(skill.name()))
-            .flat_map(|e| {
-                let start: usize = data.demos.episodes[..e].iter().map(|x| x.1.len()).sum();
-                let n = data.demos.episodes[e].1.len();
-                weights[start..start + n].iter().map(|&w| w as f64)
-            })
+        let ws: Vec<f64> = operator_of_frames()
+            .zip(weights)
+            .filter(|(op, _)| *op == Some(skill.name()))
+            .map(|(_, &w)| w as f64)
             .collect();
         if !ws.is_empty() {
             let low = ws.iter().filter(|&&w| w < 0.1).count() as f64 / ws.len() as f64;

@@ -60,8 +60,6 @@ pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
 /// Writes a report as JSON, atomically.
 pub(crate) fn write_report(path: &std::path::Path, report: &impl serde::Serialize) -> Result<()> {
     let json = serde_json::to_string_pretty(report).context("serialising the report")?;
-    gsr_atomic::write_atomically(path, |f| {
-        std::io::Write::write_all(f, json.as_bytes()).map_err(|e| e.to_string())
-    })?;
+    gsr_atomic::write_bytes(path, json.as_bytes())?;
     Ok(())
 }

@@ -25,9 +25,7 @@ pub fn run(args: &PlotArgs) -> Result<()> {
     };
     for figure in figures {
         let path = out.join(&figure.name);
-        gsr_atomic::write_atomically(&path, |f| {
-            std::io::Write::write_all(f, &figure.png).map_err(|e| e.to_string())
-        })?;
+        gsr_atomic::write_bytes(&path, &figure.png)?;
         say!("wrote {}", path.display());
     }
     Ok(())
