@@ -36,11 +36,10 @@ fn main() -> ExitCode {
 /// The error and its causes on one line (messages from libraries such as
 /// HDF5 may hold line breaks; they become spaces).
 fn error_chain(err: &anyhow::Error) -> String {
-    err.chain()
-        .map(|e| e.to_string())
-        .collect::<Vec<_>>()
-        .join(": ")
-        .split_whitespace()
-        .collect::<Vec<_>>()
-        .join(" ")
+    gsr_core::error::one_line(
+        &err.chain()
+            .map(|e| e.to_string())
+            .collect::<Vec<_>>()
+            .join(": "),
+    )
 }

@@ -2,6 +2,13 @@
 
 use thiserror::Error;
 
+/// `text` on one line: runs of whitespace (line breaks in messages of
+/// libraries such as HDF5 or a parser's diagram) become one space. Every
+/// error a user sees goes through it, at the command line and in Python.
+pub fn one_line(text: &str) -> String {
+    text.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
 /// What can go wrong when computing GSR weights.
 #[derive(Debug, Error, Clone, PartialEq)]
 #[non_exhaustive]

@@ -137,6 +137,19 @@ fn add_weight_column(
     dst: &Path,
     by_frame: &HashMap<(i64, i64), f32>,
 ) -> Result<(), String> {
+    crate::contain::contained(|| rewrite_with_weights(src, dst, by_frame)).unwrap_or_else(|panic| {
+        Err(format!(
+            "{}: the parquet decoder failed: {panic}",
+            src.display()
+        ))
+    })
+}
+
+fn rewrite_with_weights(
+    src: &Path,
+    dst: &Path,
+    by_frame: &HashMap<(i64, i64), f32>,
+) -> Result<(), String> {
     let f = File::open(src).map_err(|e| format!("{}: {e}", src.display()))?;
     let reader = ParquetRecordBatchReaderBuilder::try_new(f)
         .map_err(|e| format!("{}: {e}", src.display()))?

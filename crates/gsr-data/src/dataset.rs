@@ -42,9 +42,10 @@ impl KeyInfo {
             || matches!(&self.dtype, DType::Other(t) if t == "video" || t == "image")
     }
 
-    /// Values per frame (product of the frame shape).
+    /// Values per frame (product of the frame shape; saturates, so a damaged
+    /// declaration is refused by the size checks instead of wrapping round).
     pub fn width(&self) -> usize {
-        self.frame_shape.iter().product()
+        self.frame_shape.iter().fold(1, |a, &d| a.saturating_mul(d))
     }
 }
 

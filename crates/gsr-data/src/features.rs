@@ -138,7 +138,7 @@ pub fn build_features(
 ) -> Result<BuiltFeatures, DataError> {
     let path = source.path();
     let keys = select_keys(path, source.obs_keys(), options.obs_keys.as_deref())?;
-    let width: usize = keys.iter().map(KeyInfo::width).sum();
+    let width = keys.iter().fold(0usize, |a, k| a.saturating_add(k.width()));
     let infos = source.episodes();
     let frames: usize = episodes.iter().map(|&e| infos[e].frames).sum();
     crate::memory::check_fits(path, "features", &[frames, width], 8)?;

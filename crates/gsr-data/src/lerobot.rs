@@ -93,23 +93,26 @@ fn read_columns(file: &Path, names: &[&str]) -> Result<Vec<RecordBatch>, DataErr
         path: file.to_path_buf(),
         source,
     })?;
-    let builder =
-        ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| corrupt(e.to_string()))?;
-    let schema = builder.schema().clone();
-    let mut roots = Vec::with_capacity(names.len());
-    for name in names {
-        let i = schema
-            .index_of(name)
-            .map_err(|_| malformed(file, format!("has no column '{name}'")))?;
-        roots.push(i);
-    }
-    let mask = ProjectionMask::roots(builder.parquet_schema(), roots);
-    builder
-        .with_projection(mask)
-        .build()
-        .map_err(|e| corrupt(e.to_string()))?
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| corrupt(e.to_string()))
+    crate::contain::contained(|| {
+        let builder =
+            ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| corrupt(e.to_string()))?;
+        let schema = builder.schema().clone();
+        let mut roots = Vec::with_capacity(names.len());
+        for name in names {
+            let i = schema
+                .index_of(name)
+                .map_err(|_| malformed(file, format!("has no column '{name}'")))?;
+            roots.push(i);
+        }
+        let mask = ProjectionMask::roots(builder.parquet_schema(), roots);
+        builder
+            .with_projection(mask)
+            .build()
+            .map_err(|e| corrupt(e.to_string()))?
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| corrupt(e.to_string()))
+    })
+    .unwrap_or_else(|panic| Err(corrupt(format!("the parquet decoder failed: {panic}"))))
 }
 
 /// Column `name` of a batch read by [`read_columns`].

@@ -21,6 +21,7 @@
 //! a rename): a failed run leaves no partial output and never touches the input.
 
 mod cache;
+mod contain;
 pub mod copy;
 pub mod dataset;
 pub mod error;

@@ -135,8 +135,16 @@ impl Archive {
             .by_name(&name)
             .map_err(|e| self_bad(&self.path, key, format!("cannot be read: {e}")))?;
         let stored = entry.size();
-        let header = ndarray_npy::npy::header::Header::from_reader(&mut entry)
-            .map_err(|e| self_bad(&self.path, key, format!("has no valid .npy header: {e}")))?;
+        let header = ndarray_npy::npy::header::Header::from_reader(&mut entry).map_err(|e| {
+            self_bad(
+                &self.path,
+                key,
+                format!(
+                    "has no valid .npy header: {}",
+                    gsr_core::error::one_line(&e.to_string())
+                ),
+            )
+        })?;
         drop(entry);
         // A simple dtype such as '<f8' ends in its item size; others count 1.
         let descr = header.type_descriptor.to_string();

@@ -105,6 +105,15 @@ pub fn write_parquet(
 /// Reads a weights sidecar written by [`write_parquet`]: `(episode_index,
 /// frame_index) -> weight`.
 pub fn read_parquet(path: &Path) -> Result<std::collections::HashMap<(i64, i64), f32>, DataError> {
+    crate::contain::contained(|| read_sidecar(path)).unwrap_or_else(|panic| {
+        Err(DataError::Corrupt {
+            path: path.to_path_buf(),
+            reason: format!("the parquet decoder failed: {panic}"),
+        })
+    })
+}
+
+fn read_sidecar(path: &Path) -> Result<std::collections::HashMap<(i64, i64), f32>, DataError> {
     use arrow_array::cast::AsArray;
     use arrow_array::types::{Float32Type, Int64Type};
     let bad = |problem: String| DataError::Malformed {

@@ -38,25 +38,34 @@ fn read_f64(
 ) -> Result<ArrayD<f64>, DataError> {
     let shape: Vec<usize> = array.shape().iter().map(|&d| d as usize).collect();
     crate::memory::check_fits(path, name, &shape, 16)?;
+    // zarrs decodes whole chunks: a damaged `chunks` entry declaring one of
+    // more bytes than can be counted must be refused before it decodes.
+    let origin = vec![0; shape.len()];
+    if let Ok(chunk) = array.chunk_shape(&origin) {
+        let chunk: Vec<usize> = chunk.iter().map(|d| d.get() as usize).collect();
+        crate::memory::check_fits(path, &format!("{name} (one chunk)"), &chunk, 16)?;
+    }
     let all = array.subset_all();
-    macro_rules! attempt {
-        ($($t:ty),+) => {$(
-            if let Ok(a) = array.retrieve_array_subset::<ArrayD<$t>>(&all) {
-                return Ok(a.mapv(|x| x as f64));
-            }
-        )+};
-    }
-    attempt!(f32, f64, i64, i32, i16, u32, u16, u8, i8);
-    if let Ok(a) = array.retrieve_array_subset::<ArrayD<bool>>(&all) {
-        return Ok(a.mapv(|x| f64::from(u8::from(x))));
-    }
-    match array.retrieve_array_subset::<ArrayD<f64>>(&all) {
-        Ok(_) => unreachable!("tried above"),
-        Err(e) => Err(malformed(
-            path,
-            format!("{name}: cannot read as numbers: {e}"),
-        )),
-    }
+    let decoded = crate::contain::contained(|| {
+        macro_rules! attempt {
+            ($($t:ty),+) => {$(
+                if let Ok(a) = array.retrieve_array_subset::<ArrayD<$t>>(&all) {
+                    return Ok(a.mapv(|x| x as f64));
+                }
+            )+};
+        }
+        attempt!(f32, f64, i64, i32, i16, u32, u16, u8, i8);
+        if let Ok(a) = array.retrieve_array_subset::<ArrayD<bool>>(&all) {
+            return Ok(a.mapv(|x| f64::from(u8::from(x))));
+        }
+        match array.retrieve_array_subset::<ArrayD<f64>>(&all) {
+            Ok(_) => unreachable!("tried above"),
+            Err(e) => Err(format!("cannot read as numbers: {e}")),
+        }
+    });
+    decoded
+        .unwrap_or_else(|panic| Err(format!("the zarr decoder failed: {panic}")))
+        .map_err(|problem| malformed(path, format!("{name}: {problem}")))
 }
 
 /// Whether `dir` is a zarr array (v2 `.zarray` or v3 `zarr.json` of an array).

@@ -114,7 +114,7 @@ impl Checkpoint {
         policy: &PolicyConfig,
         config: &TrainConfig,
         about: Provenance,
-        on_step: impl FnMut(usize, f32),
+        on_step: impl FnMut(usize, f32) -> std::ops::ControlFlow<()>,
     ) -> Result<(Self, TrainLog), LearnError> {
         demos.validate()?;
         config.validate()?;

@@ -11,6 +11,9 @@ pub enum LearnError {
     /// The demonstrations cannot be trained on.
     #[error("{0}")]
     Data(String),
+    /// The caller stopped the training (an interrupt).
+    #[error("training cancelled")]
+    Cancelled,
     /// A checkpoint could not be written or read.
     #[error("checkpoint {path}: {reason}")]
     Checkpoint {

@@ -29,6 +29,7 @@ pub mod iql;
 pub mod normalize;
 pub mod policies;
 pub mod train;
+pub mod vision;
 
 pub use crate::agent::Agent;
 pub use crate::checkpoint::{Checkpoint, Provenance};

@@ -1,5 +1,7 @@
 //! The weighted BC training loop.
 
+use std::ops::ControlFlow;
+
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -162,7 +164,9 @@ impl Sampler {
 
 /// Trains a policy on `samples` with per-sample `weights` (one per sample;
 /// all 1 for BC). Deterministic for a given seed. Returns the network ready
-/// for inference (without autodiff) and the loss curve.
+/// for inference (without autodiff) and the loss curve. `on_step` sees
+/// each step's loss; returning `ControlFlow::Break` stops the training with
+/// [`LearnError::Cancelled`].
 pub fn train(
     policy: &PolicyConfig,
     samples: &Samples,
@@ -170,7 +174,7 @@ pub fn train(
     obs_dim: usize,
     action_dim: usize,
     config: &TrainConfig,
-    on_step: impl FnMut(usize, f32),
+    on_step: impl FnMut(usize, f32) -> ControlFlow<()>,
 ) -> Result<(PolicyNet, TrainLog), LearnError> {
     policy.validate().map_err(LearnError::Data)?;
     config.validate()?;
@@ -193,7 +197,7 @@ struct Loop<'a, F> {
     on_step: F,
 }
 
-impl<F: FnMut(usize, f32)> Fit for Loop<'_, F> {
+impl<F: FnMut(usize, f32) -> ControlFlow<()>> Fit for Loop<'_, F> {
     fn fit<M: Objective>(&mut self, model: M) -> Result<(M, TrainLog), LearnError> {
         fit(
             model,
@@ -233,7 +237,7 @@ fn fit<M: Objective>(
     samples: &Samples,
     weights: &[f32],
     config: &TrainConfig,
-    mut on_step: impl FnMut(usize, f32),
+    mut on_step: impl FnMut(usize, f32) -> ControlFlow<()>,
 ) -> Result<(M, TrainLog), LearnError> {
     let t0 = std::time::Instant::now();
     let device = crate::device::compute_device().autodiff();
@@ -287,7 +291,9 @@ fn fit<M: Objective>(
         if step % 50 == 0 || step + 1 == config.steps {
             log.loss.push((step, value));
         }
-        on_step(step, value);
+        if on_step(step, value).is_break() {
+            return Err(LearnError::Cancelled);
+        }
     }
     log.seconds = t0.elapsed().as_secs_f64();
     Ok((average.unwrap_or(model).valid(), log))

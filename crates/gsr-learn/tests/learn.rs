@@ -1,5 +1,7 @@
 //! Weighted BC: the loss, what zero weights mean, learning, checkpoints.
 
+use std::ops::ControlFlow;
+
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use gsr_env::{ObsLayout, Observation, Policy};
@@ -153,7 +155,10 @@ fn learns_a_deterministic_mapping_and_loss_decreases() {
         lr: 3e-3,
         ..TrainConfig::default()
     };
-    let (model, log) = train(&policy, &samples, &weights, 2, 1, &config, |_, _| {}).unwrap();
+    let (model, log) = train(&policy, &samples, &weights, 2, 1, &config, |_, _| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
     let first = log.loss.first().unwrap().1;
     let last = log.loss.last().unwrap().1;
     assert!(last < first / 20.0, "loss {first} -> {last}");
@@ -177,7 +182,10 @@ fn diffusion_policy_learns_the_mapping_and_round_trips() {
         ..TrainConfig::for_policy(&policy)
     };
     assert!(config.ema);
-    let (model, log) = train(&policy, &samples, &weights, 2, 1, &config, |_, _| {}).unwrap();
+    let (model, log) = train(&policy, &samples, &weights, 2, 1, &config, |_, _| {
+        ControlFlow::Continue(())
+    })
+    .unwrap();
     let first = log.loss.first().unwrap().1;
     let last = log.loss.last().unwrap().1;
     assert!(last < first / 4.0, "loss {first} -> {last}");
@@ -287,17 +295,27 @@ fn training_is_deterministic_and_rejects_bad_weights() {
         ..TrainConfig::default()
     };
     let run = || {
-        train(&small_policy(), &samples, &w, 2, 1, &config, |_, _| {})
-            .unwrap()
-            .1
-            .loss
+        train(&small_policy(), &samples, &w, 2, 1, &config, |_, _| {
+            ControlFlow::Continue(())
+        })
+        .unwrap()
+        .1
+        .loss
     };
     assert_eq!(run(), run());
     let zeros = vec![0.0; samples.len()];
-    assert!(train(&small_policy(), &samples, &zeros, 2, 1, &config, |_, _| {}).is_err());
+    assert!(
+        train(&small_policy(), &samples, &zeros, 2, 1, &config, |_, _| {
+            ControlFlow::Continue(())
+        })
+        .is_err()
+    );
     let mut nan = vec![1.0; samples.len()];
     nan[7] = f32::NAN;
-    let err = train(&small_policy(), &samples, &nan, 2, 1, &config, |_, _| {}).unwrap_err();
+    let err = train(&small_policy(), &samples, &nan, 2, 1, &config, |_, _| {
+        ControlFlow::Continue(())
+    })
+    .unwrap_err();
     assert!(err.to_string().contains("frame 7"), "{err}");
 }
 
@@ -367,8 +385,10 @@ fn the_same_training_writes_the_same_bytes_with_plain_permissions() {
     let weights = vec![1.0; demos.frames()];
     let dir = tempfile::tempdir().unwrap();
     for name in ["a", "b"] {
-        let (c, log) =
-            Checkpoint::train(&demos, &weights, &policy, &config, about(), |_, _| {}).unwrap();
+        let (c, log) = Checkpoint::train(&demos, &weights, &policy, &config, about(), |_, _| {
+            ControlFlow::Continue(())
+        })
+        .unwrap();
         c.save(&dir.path().join(name), &log).unwrap();
     }
     for file in ["model.safetensors", "config.json", "train_log.json"] {
@@ -412,9 +432,11 @@ fn the_same_training_writes_the_same_bytes_with_plain_permissions() {
             "batch size",
         ),
     ] {
-        let err = Checkpoint::train(&demos, &weights, &policy, &bad, about(), |_, _| {})
-            .unwrap_err()
-            .to_string();
+        let err = Checkpoint::train(&demos, &weights, &policy, &bad, about(), |_, _| {
+            ControlFlow::Continue(())
+        })
+        .unwrap_err()
+        .to_string();
         assert!(err.contains(needle), "{err}");
     }
     // A config.json whose normalisers do not fit is refused by name.

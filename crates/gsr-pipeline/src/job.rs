@@ -189,7 +189,7 @@ impl TrainJob {
                 PipelineError::Invalid(format!(
                     "{}: {}",
                     path.display(),
-                    e.to_string().replace('\n', " ").trim_end()
+                    gsr_core::error::one_line(&e.to_string())
                 ))
             })?
         } else {

@@ -33,7 +33,7 @@ pub use crate::demos::{TrainData, read_demos};
 pub use crate::error::PipelineError;
 pub use crate::evaluate::{Actor, Evaluation, Scores};
 pub use crate::job::{DataSpec, FeatureSpec, TrainJob, WeightSource};
-pub use crate::observer::{Observer, Quiet};
+pub use crate::observer::{Observer, Quiet, Stoppable};
 pub use crate::progress::Bars;
 pub use crate::protocol::{Method, Protocol, ProtocolRun};
 pub use crate::train::{Trained, check_new_dir, train_resolved};

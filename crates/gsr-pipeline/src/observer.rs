@@ -17,6 +17,58 @@ pub trait Observer: Sync {
     fn trained(&self) {}
     /// A line worth printing (a finished run's scores).
     fn line(&self, _text: &str) {}
+    /// Whether the caller wants the run stopped: the weighting and the
+    /// training look between blocks of work and steps, and stop with a
+    /// cancellation error.
+    fn cancelled(&self) -> bool {
+        self.weights_progress().cancelled()
+    }
+}
+
+/// An [`Observer`] that shows what `inner` shows and stops when `stop`
+/// says so (the Python module's Ctrl-C flag), in the weighting's stages as
+/// in the training steps.
+pub struct Stoppable<'a> {
+    /// Shows the progress.
+    pub inner: &'a dyn Observer,
+    /// Says when to stop (only its [`gsr_core::Progress::cancelled`] is asked).
+    pub stop: &'a dyn gsr_core::Progress,
+}
+
+impl gsr_core::Progress for Stoppable<'_> {
+    fn begin(&self, stage: &'static str, total: u64) {
+        self.inner.weights_progress().begin(stage, total);
+    }
+    fn advance(&self, units: u64) {
+        self.inner.weights_progress().advance(units);
+    }
+    fn end(&self) {
+        self.inner.weights_progress().end();
+    }
+    fn stage_done(&self, stage: &'static str) {
+        self.inner.weights_progress().stage_done(stage);
+    }
+    fn cancelled(&self) -> bool {
+        self.stop.cancelled()
+    }
+}
+
+impl Observer for Stoppable<'_> {
+    fn weights_progress(&self) -> &dyn gsr_core::Progress {
+        self
+    }
+    fn training(&self, label: &str, steps: usize) {
+        self.inner.training(label, steps);
+    }
+    fn step(&self, step: usize, loss: f32) {
+        self.inner.step(step, loss);
+    }
+    fn trained(&self) {
+        self.inner.trained();
+    }
+    fn line(&self, text: &str) {
+        self.inner.line(text);
+    }
 }
 
 /// An [`Observer`] that shows nothing.

@@ -87,7 +87,14 @@ pub fn train_resolved(
         &job.policy,
         &job.train,
         about,
-        |step, loss| observer.step(step, loss),
+        |step, loss| {
+            observer.step(step, loss);
+            if observer.cancelled() {
+                std::ops::ControlFlow::Break(())
+            } else {
+                std::ops::ControlFlow::Continue(())
+            }
+        },
     );
     observer.trained();
     let (checkpoint, log) = result?;

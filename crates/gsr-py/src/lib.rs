@@ -32,7 +32,7 @@ fn default_params(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
 
 /// Turns any displayable error into a Python `ValueError`.
 pub(crate) fn value_error(e: impl std::fmt::Display) -> PyErr {
-    PyValueError::new_err(e.to_string())
+    PyValueError::new_err(gsr_core::error::one_line(&e.to_string()))
 }
 
 /// Parses JSON text into Python objects (report dictionaries).
@@ -99,7 +99,7 @@ impl gsr_core::Progress for Interrupt {
 /// Runs `work` with the GIL released on a thread of its own, while this
 /// (the interpreter's) thread looks for signals every 50 ms: Ctrl-C cancels
 /// the work between blocks and raises `KeyboardInterrupt` within a second.
-fn interruptible<T: Send>(
+pub(crate) fn interruptible<T: Send>(
     py: Python<'_>,
     work: impl FnOnce(&dyn gsr_core::Progress) -> PyResult<T> + Send,
 ) -> PyResult<T> {
@@ -123,7 +123,7 @@ fn interruptible<T: Send>(
     if let Some(e) = signal {
         return Err(e);
     }
-    result.unwrap_or_else(|_| Err(value_error("the weighting thread failed")))
+    result.unwrap_or_else(|_| Err(value_error("the worker thread failed")))
 }
 
 /// Runs `work` on `threads` worker threads (all cores when `None`).

@@ -9,14 +9,16 @@ use gsr_env::{Results, Skill};
 use gsr_learn::iql::IqlConfig;
 use gsr_learn::{Checkpoint, MlpConfig, PolicyConfig, PolicyModel, TrainConfig};
 use gsr_pipeline::builtin::reference_tts;
-use gsr_pipeline::{Actor, Bars, DataSpec, Evaluation, FeatureSpec, Observer, Quiet, WeightSource};
+use gsr_pipeline::{
+    Actor, Bars, DataSpec, Evaluation, FeatureSpec, Observer, Quiet, Stoppable, WeightSource,
+};
 use gsr_sim::TaskKind;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-use crate::{json_to_py, on_threads, value_error};
+use crate::{interruptible, json_to_py, on_threads, value_error};
 
 /// A Python value (dict, list, number, string) as JSON.
 fn py_to_json(v: &Bound<'_, PyAny>) -> PyResult<serde_json::Value> {
@@ -217,7 +219,9 @@ fn job_of(job: &Bound<'_, PyAny>) -> PyResult<gsr_pipeline::TrainJob> {
 /// Trains `job` (a `TrainJob`, its dict, or a job file) and writes the
 /// checkpoint directory `out` (which must not exist; checked before any
 /// work). Shows a progress bar on a terminal, else a line every quarter of the
-/// steps, unless `progress=False`. Releases the GIL. Returns `out`.
+/// steps, unless `progress=False`. Releases the GIL; Ctrl-C stops the
+/// weighting or the training within a second (`KeyboardInterrupt`, nothing
+/// written). Returns `out`.
 #[pyfunction]
 #[pyo3(signature = (job, out, *, progress=true, threads=None))]
 fn train(
@@ -233,8 +237,13 @@ fn train(
     } else {
         Box::new(Quiet)
     };
-    py.detach(|| on_threads(threads, || job.run(Some(&out), observer.as_ref())))?
-        .map_err(value_error)?;
+    interruptible(py, |stop| {
+        let observer = Stoppable {
+            inner: observer.as_ref(),
+            stop,
+        };
+        on_threads(threads, || job.run(Some(&out), &observer))?.map_err(value_error)
+    })?;
     Ok(out)
 }
 

@@ -1,6 +1,7 @@
 //! `gsr bench weights`: stage times and peak memory on synthetic demos, next
 //! to one raw f32 GEMM of the vertex matrix with itself.
 
+use std::ops::ControlFlow;
 use std::time::Instant;
 
 use anyhow::Result;
@@ -206,7 +207,9 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
             ..TrainConfig::for_policy(&policy)
         };
         let (ckpt, log) =
-            Checkpoint::train(&set, &weights, &policy, &config, about.clone(), |_, _| {})?;
+            Checkpoint::train(&set, &weights, &policy, &config, about.clone(), |_, _| {
+                ControlFlow::Continue(())
+            })?;
         let mut agent = Agent::new(ckpt);
         agent.act(&first);
         let t = Instant::now();

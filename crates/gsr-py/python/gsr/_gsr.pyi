@@ -108,7 +108,8 @@ def train(
     progress: bool = True,
     threads: Optional[int] = None,
 ) -> os.PathLike[str]:
-    """Trains ``job`` and writes the checkpoint directory ``out`` (new)."""
+    """Trains ``job`` and writes the checkpoint directory ``out`` (new).
+    Ctrl-C stops it within a second (``KeyboardInterrupt``, nothing written)."""
 
 def evaluate(
     checkpoint: Optional[PathLike] = None,

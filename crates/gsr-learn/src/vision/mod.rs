@@ -1,0 +1,9 @@
+//! Vision models for camera frames, written once for the weights (frames ->
+//! features -> GSR) and for image policies: frame preparation
+//! ([`preprocess`]), pretrained ResNets read from weight files ([`resnet`]),
+//! a small convolutional encoder trained on the dataset itself
+//! ([`conv`]), and the time-contrastive objective that trains it and the
+//! paper's adapter ([`contrastive`]).
+
+pub mod preprocess;
+pub mod resnet;

@@ -1,0 +1,406 @@
+//! ResNet-18/34/50 in torchvision's layout (He et al. 2016; torchvision's
+//! "v1.5", the stride on the 3x3 convolution), without the classifier: a
+//! frame becomes the global average of the last stage (512 values for
+//! ResNet-18/34, 2048 for ResNet-50), the embedding R3M and the paper use.
+//!
+//! Weights come from a file the user gives: `.safetensors`, or a PyTorch
+//! `.pt` / `.pth` state dict read without Python (burn-store). torchvision
+//! checkpoints and R3M's (`module.convnet.` prefix, maybe under the `r3m`
+//! key) load alike; the layout (depth, width) is read from the file.
+
+use std::path::Path;
+
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
+use burn::prelude::*;
+use burn::store::{
+    ModuleSnapshot, ModuleStore, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
+};
+use burn::tensor::activation::relu;
+use burn::tensor::module::max_pool2d;
+use burn::tensor::ops::MaxPoolOptions;
+
+/// Blocks per stage of each depth torchvision builds.
+fn stages(depth: usize) -> Option<[usize; 4]> {
+    match depth {
+        18 => Some([2, 2, 2, 2]),
+        34 | 50 => Some([3, 4, 6, 3]),
+        _ => None,
+    }
+}
+
+/// The shape of a ResNet: its depth and the width of its first stage (64 in
+/// torchvision; smaller in tests).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ResNetLayout {
+    /// 18, 34 or 50.
+    pub depth: usize,
+    /// Channels of the stem and the first stage.
+    pub width: usize,
+}
+
+impl ResNetLayout {
+    /// Whether the blocks are bottlenecks (ResNet-50) rather than basic blocks.
+    pub fn bottleneck(&self) -> bool {
+        self.depth >= 50
+    }
+
+    /// Values per embedding.
+    pub fn embedding_dim(&self) -> usize {
+        self.width * 8 * if self.bottleneck() { 4 } else { 1 }
+    }
+
+    /// A network of this layout with fresh (untrained) weights.
+    pub fn init(&self, device: &Device) -> Result<ResNet, String> {
+        let blocks = stages(self.depth)
+            .ok_or_else(|| format!("ResNet-{} is not 18, 34 or 50", self.depth))?;
+        if self.width == 0 {
+            return Err("a ResNet needs at least 1 channel".into());
+        }
+        let expansion = if self.bottleneck() { 4 } else { 1 };
+        let mut inputs = self.width;
+        let mut layers: Vec<Vec<Block>> = Vec::new();
+        for (stage, &count) in blocks.iter().enumerate() {
+            let planes = self.width << stage;
+            let mut layer = Vec::new();
+            for b in 0..count {
+                let stride = if stage > 0 && b == 0 { 2 } else { 1 };
+                layer.push(Block::new(inputs, planes, expansion, stride, device));
+                inputs = planes * expansion;
+            }
+            layers.push(layer);
+        }
+        let [layer1, layer2, layer3, layer4]: [Vec<Block>; 4] =
+            layers.try_into().expect("four stages");
+        Ok(ResNet {
+            conv1: conv(3, self.width, 7, 2, device),
+            bn1: BatchNormConfig::new(self.width).init(device),
+            layer1,
+            layer2,
+            layer3,
+            layer4,
+        })
+    }
+}
+
+fn conv(inputs: usize, outputs: usize, kernel: usize, stride: usize, device: &Device) -> Conv2d {
+    Conv2dConfig::new([inputs, outputs], [kernel, kernel])
+        .with_stride([stride, stride])
+        .with_padding(PaddingConfig2d::Explicit(
+            kernel / 2,
+            kernel / 2,
+            kernel / 2,
+            kernel / 2,
+        ))
+        .with_bias(false)
+        .init(device)
+}
+
+/// The 1x1 convolution and batch norm that match a block's shortcut to its output.
+#[derive(Module, Debug)]
+pub struct Downsample {
+    conv: Conv2d,
+    bn: BatchNorm,
+}
+
+/// A basic block (two 3x3 convolutions) or, with `conv3`, a bottleneck
+/// (1x1, 3x3, 1x1), each convolution followed by batch norm, plus the shortcut.
+#[derive(Module, Debug)]
+pub struct Block {
+    conv1: Conv2d,
+    bn1: BatchNorm,
+    conv2: Conv2d,
+    bn2: BatchNorm,
+    conv3: Option<Conv2d>,
+    bn3: Option<BatchNorm>,
+    downsample: Option<Downsample>,
+}
+
+impl Block {
+    fn new(inputs: usize, planes: usize, expansion: usize, stride: usize, device: &Device) -> Self {
+        let outputs = planes * expansion;
+        let downsample = (stride != 1 || inputs != outputs).then(|| Downsample {
+            conv: conv(inputs, outputs, 1, stride, device),
+            bn: BatchNormConfig::new(outputs).init(device),
+        });
+        if expansion == 1 {
+            Self {
+                conv1: conv(inputs, planes, 3, stride, device),
+                bn1: BatchNormConfig::new(planes).init(device),
+                conv2: conv(planes, planes, 3, 1, device),
+                bn2: BatchNormConfig::new(planes).init(device),
+                conv3: None,
+                bn3: None,
+                downsample,
+            }
+        } else {
+            Self {
+                conv1: conv(inputs, planes, 1, 1, device),
+                bn1: BatchNormConfig::new(planes).init(device),
+                conv2: conv(planes, planes, 3, stride, device),
+                bn2: BatchNormConfig::new(planes).init(device),
+                conv3: Some(conv(planes, outputs, 1, 1, device)),
+                bn3: Some(BatchNormConfig::new(outputs).init(device)),
+                downsample,
+            }
+        }
+    }
+
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let shortcut = match &self.downsample {
+            Some(d) => d.bn.forward(d.conv.forward(x.clone())),
+            None => x.clone(),
+        };
+        let mut y = relu(self.bn1.forward(self.conv1.forward(x)));
+        y = self.bn2.forward(self.conv2.forward(y));
+        if let (Some(conv3), Some(bn3)) = (&self.conv3, &self.bn3) {
+            y = bn3.forward(conv3.forward(relu(y)));
+        }
+        relu(y + shortcut)
+    }
+}
+
+/// A ResNet without its classifier (see the module docs).
+#[derive(Module, Debug)]
+pub struct ResNet {
+    conv1: Conv2d,
+    bn1: BatchNorm,
+    layer1: Vec<Block>,
+    layer2: Vec<Block>,
+    layer3: Vec<Block>,
+    layer4: Vec<Block>,
+}
+
+impl ResNet {
+    /// `[batch, 3, H, W]` normalised frames to `[batch, embedding_dim]`.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
+        let x = relu(self.bn1.forward(self.conv1.forward(x)));
+        let mut x = max_pool2d(
+            x,
+            MaxPoolOptions::new([3, 3])
+                .with_stride([2, 2])
+                .with_padding([1, 1]),
+        );
+        for layer in [&self.layer1, &self.layer2, &self.layer3, &self.layer4] {
+            for block in layer {
+                x = block.forward(x);
+            }
+        }
+        let [b, c, _, _] = x.dims();
+        x.mean_dim(3).mean_dim(2).reshape([b, c])
+    }
+}
+
+/// A ResNet read from a weights file, with what was found in it.
+#[derive(Debug)]
+pub struct LoadedResNet {
+    /// The network, in inference mode (batch norm uses its running statistics).
+    pub net: ResNet,
+    /// Depth and width read from the file.
+    pub layout: ResNetLayout,
+    /// The prefix stripped from the file's tensor names (`""` for
+    /// torchvision, `module.convnet.` for R3M).
+    pub prefix: String,
+}
+
+/// Opens `path` as a burn store of the right kind, its tensors under `top` (a
+/// key of the pickled dict, for `.pt` files that wrap the state dict).
+enum Store {
+    Safetensors(Box<SafetensorsStore>),
+    Pytorch(Box<PytorchStore>),
+}
+
+impl Store {
+    fn open(path: &Path, top: Option<&str>) -> Result<Self, String> {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
+        match ext.as_deref() {
+            Some("safetensors") => Ok(Store::Safetensors(Box::new(
+                SafetensorsStore::from_file(path).with_from_adapter(PyTorchToBurnAdapter),
+            ))),
+            Some("pt" | "pth" | "bin") => {
+                let mut store = PytorchStore::from_file(path);
+                if let Some(key) = top {
+                    store = store.with_top_level_key(key);
+                }
+                Ok(Store::Pytorch(Box::new(store)))
+            }
+            _ => Err("an encoder's weights must be a .safetensors, .pt or .pth file".into()),
+        }
+    }
+
+    /// Tensor names and shapes in the file.
+    fn shapes(&mut self) -> Result<Vec<(String, Vec<usize>)>, String> {
+        fn collect<S: ModuleStore>(s: &mut S) -> Result<Vec<(String, Vec<usize>)>, String>
+        where
+            S::Error: std::fmt::Display,
+        {
+            Ok(s.get_all_tensors()
+                .map_err(|e| e.to_string())?
+                .iter()
+                .map(|(k, t)| (k.clone(), t.shape.iter().map(|&d| d as usize).collect()))
+                .collect())
+        }
+        match self {
+            Store::Safetensors(s) => collect(s.as_mut()),
+            Store::Pytorch(s) => collect(s.as_mut()),
+        }
+    }
+}
+
+/// Reads the layout from tensor names (prefix already stripped): stem width
+/// from `conv1.weight`, blocks per stage from `layerK.I.` and bottlenecks
+/// from `conv3`.
+fn layout_of(shapes: &[(String, Vec<usize>)]) -> Result<ResNetLayout, String> {
+    let width = shapes
+        .iter()
+        .find(|(k, _)| k == "conv1.weight")
+        .map(|(_, s)| s.first().copied().unwrap_or(0))
+        .ok_or("no tensor conv1.weight (not a torchvision or R3M ResNet)")?;
+    let mut counts = [0usize; 4];
+    for (k, _) in shapes {
+        for (stage, count) in counts.iter_mut().enumerate() {
+            if let Some(rest) = k.strip_prefix(&format!("layer{}.", stage + 1))
+                && let Some(i) = rest.split('.').next().and_then(|i| i.parse::<usize>().ok())
+            {
+                *count = (*count).max(i + 1);
+            }
+        }
+    }
+    let bottleneck = shapes.iter().any(|(k, _)| k.starts_with("layer1.0.conv3."));
+    let depth = match (counts, bottleneck) {
+        ([2, 2, 2, 2], false) => 18,
+        ([3, 4, 6, 3], false) => 34,
+        ([3, 4, 6, 3], true) => 50,
+        _ => {
+            return Err(format!(
+                "blocks per stage {counts:?}{} are not ResNet-18, 34 or 50",
+                if bottleneck { " (bottleneck)" } else { "" }
+            ));
+        }
+    };
+    Ok(ResNetLayout { depth, width })
+}
+
+/// Loads a ResNet from `path`. `depth`, when given, must match the file.
+/// Every tensor the network needs must be in the file with its shape; the
+/// classifier (`fc.*`) and anything else are ignored. Errors name the tensor.
+pub fn load_resnet(
+    path: &Path,
+    depth: Option<usize>,
+    device: &Device,
+) -> Result<LoadedResNet, String> {
+    let at = |e: String| format!("{}: {e}", path.display());
+    let mut found = None;
+    for top in [None, Some("r3m"), Some("state_dict"), Some("model")] {
+        let Ok(mut store) = Store::open(path, top) else {
+            return Err(at(Store::open(path, top).err().unwrap_or_default()));
+        };
+        let Ok(shapes) = store.shapes() else {
+            if top.is_none() && !path.extension().is_some_and(|e| e == "safetensors") {
+                continue;
+            }
+            return Err(at(store.shapes().err().unwrap_or_default()));
+        };
+        let prefix = ["module.convnet.", "convnet.", "module.", ""]
+            .into_iter()
+            .find(|p| shapes.iter().any(|(k, _)| *k == format!("{p}conv1.weight")));
+        if let Some(prefix) = prefix {
+            found = Some((top, prefix.to_string(), shapes));
+            break;
+        }
+        if path.extension().is_some_and(|e| e == "safetensors") {
+            break;
+        }
+    }
+    let (top, prefix, shapes) = found
+        .ok_or_else(|| at("no tensor conv1.weight (not a torchvision or R3M ResNet)".into()))?;
+    let stripped: Vec<(String, Vec<usize>)> = shapes
+        .iter()
+        .filter_map(|(k, s)| {
+            k.strip_prefix(prefix.as_str())
+                .map(|k| (k.to_string(), s.clone()))
+        })
+        .collect();
+    let layout = layout_of(&stripped).map_err(at)?;
+    if let Some(d) = depth
+        && d != layout.depth
+    {
+        return Err(at(format!(
+            "holds a ResNet-{}, not a ResNet-{d}",
+            layout.depth
+        )));
+    }
+    let mut net = layout.init(device).map_err(at)?;
+    let escaped = regex_escape(&prefix);
+    let remaps = [
+        (
+            format!("^{escaped}(.*)\\.downsample\\.0\\.(.*)$"),
+            "$1.downsample.conv.$2".to_string(),
+        ),
+        (
+            format!("^{escaped}(.*)\\.downsample\\.1\\.(.*)$"),
+            "$1.downsample.bn.$2".to_string(),
+        ),
+        (format!("^{escaped}(.*)$"), "$1".to_string()),
+    ];
+    let result = match Store::open(path, top).map_err(at)? {
+        Store::Safetensors(s) => {
+            let mut s = remaps
+                .iter()
+                .fold(*s, |s, (from, to)| s.with_key_remapping(from, to.clone()))
+                .allow_partial(true);
+            net.load_from(&mut s).map_err(|e| at(e.to_string()))?
+        }
+        Store::Pytorch(s) => {
+            let mut s = remaps
+                .iter()
+                .fold(*s, |s, (from, to)| s.with_key_remapping(from, to.clone()))
+                .allow_partial(true);
+            net.load_from(&mut s).map_err(|e| at(e.to_string()))?
+        }
+    };
+    if let Some(e) = result.errors.first() {
+        return Err(at(format!("tensor {e}")));
+    }
+    if let Some((name, _)) = result
+        .missing
+        .iter()
+        .find(|(name, _)| !name.ends_with("num_batches_tracked"))
+    {
+        return Err(at(format!(
+            "has no tensor {prefix}{} (a ResNet-{} of width {} needs it)",
+            torchvision_name(name),
+            layout.depth,
+            layout.width
+        )));
+    }
+    Ok(LoadedResNet {
+        net,
+        layout,
+        prefix,
+    })
+}
+
+/// The name torchvision gives a parameter of this module (for error messages).
+fn torchvision_name(burn_name: &str) -> String {
+    burn_name
+        .replace("downsample.conv.", "downsample.0.")
+        .replace("downsample.bn.", "downsample.1.")
+        .replace(".gamma", ".weight")
+        .replace(".beta", ".bias")
+}
+
+fn regex_escape(text: &str) -> String {
+    text.chars()
+        .flat_map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' {
+                vec![c]
+            } else {
+                vec!['\\', c]
+            }
+        })
+        .collect()
+}
