@@ -116,10 +116,10 @@ impl Preprocess {
             };
             let (h, w, _) = resized.dim();
             let (top, left) = match self.crop {
-                // torchvision rounds the offsets of a centre crop.
+                // torchvision rounds the offsets of a centre crop half to even (Python's round).
                 Some(c) => (
-                    ((h - c) as f64 / 2.0).round() as usize,
-                    ((w - c) as f64 / 2.0).round() as usize,
+                    ((h - c) as f64 / 2.0).round_ties_even() as usize,
+                    ((w - c) as f64 / 2.0).round_ties_even() as usize,
                 ),
                 None => (0, 0),
             };

@@ -1,0 +1,113 @@
+//! The vision models against PyTorch: outputs of torchvision-layout
+//! networks with random weights, and torchvision's frame preparation,
+//! computed once by `tests/fixtures/make_vision_fixtures.py` and committed.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use burn::prelude::*;
+use gsr_learn::vision::preprocess::Preprocess;
+use gsr_learn::vision::resnet::load_resnet;
+use ndarray::{Array2, Array3, Array4, ArrayD};
+use ndarray_npy::NpzReader;
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+fn reference<D: ndarray::Dimension>(key: &str) -> ndarray::Array<f32, D> {
+    let mut npz = NpzReader::new(File::open(fixture("vision_io.npz")).unwrap()).unwrap();
+    let a: ArrayD<f32> = npz.by_name(key).unwrap();
+    a.into_dimensionality().unwrap()
+}
+
+fn max_diff(a: impl IntoIterator<Item = f32>, b: impl IntoIterator<Item = f32>) -> f32 {
+    a.into_iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+fn run(file: &str, depth: usize) -> (Array2<f32>, String) {
+    let device = Device::flex();
+    let loaded = load_resnet(&fixture(file), Some(depth), &device).unwrap();
+    let x: Array4<f32> = reference("x");
+    let shape = x.shape().to_vec();
+    let input = Tensor::<4>::from_data(
+        TensorData::new(x.iter().copied().collect::<Vec<_>>(), [shape[0], shape[1], shape[2], shape[3]]),
+        &device,
+    );
+    let y = loaded.net.forward(input);
+    let [b, d] = y.dims();
+    assert_eq!(d, loaded.layout.embedding_dim());
+    let values = y.into_data().try_to_vec::<f32>().unwrap();
+    (Array2::from_shape_vec((b, d), values).unwrap(), loaded.prefix)
+}
+
+#[test]
+fn resnet18_from_safetensors_matches_torchvision() {
+    let (ours, prefix) = run("resnet18_w4.safetensors", 18);
+    let theirs: Array2<f32> = reference("resnet18");
+    assert_eq!(prefix, "");
+    let diff = max_diff(ours.iter().copied(), theirs.iter().copied());
+    assert!(diff < 1e-4, "max abs difference {diff}");
+}
+
+#[test]
+fn resnet50_from_an_r3m_pt_file_matches_torchvision() {
+    let (ours, prefix) = run("r3m50_w2.pt", 50);
+    let theirs: Array2<f32> = reference("resnet50");
+    assert_eq!(prefix, "module.convnet.");
+    let diff = max_diff(ours.iter().copied(), theirs.iter().copied());
+    assert!(diff < 1e-4, "max abs difference {diff}");
+}
+
+#[test]
+fn wrong_depths_and_missing_tensors_are_named() {
+    let device = Device::flex();
+    let err = load_resnet(&fixture("resnet18_w4.safetensors"), Some(50), &device).unwrap_err();
+    assert!(err.contains("ResNet-18, not a ResNet-50"), "{err}");
+    // Rename one tensor in a copy of the file: the error names the missing one.
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = std::fs::read(fixture("resnet18_w4.safetensors")).unwrap();
+    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + header_len]).unwrap();
+    let map = header.as_object_mut().unwrap();
+    let entry = map.remove("layer3.1.bn2.running_var").unwrap();
+    map.insert("layer3.1.bn2.running_vax".into(), entry);
+    let text = serde_json::to_vec(&header).unwrap();
+    let mut out = (text.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[8 + header_len..]);
+    let cut = dir.path().join("cut.safetensors");
+    std::fs::write(&cut, out).unwrap();
+    let err = load_resnet(&cut, None, &device).unwrap_err();
+    assert!(err.contains("layer3.1.bn2.running_var"), "{err}");
+    let err = load_resnet(&fixture("vision_io.npz"), None, &device).unwrap_err();
+    assert!(err.contains(".safetensors, .pt or .pth"), "{err}");
+}
+
+#[test]
+fn frames_are_prepared_as_torchvision_prepares_them() {
+    let mut npz = NpzReader::new(File::open(fixture("vision_io.npz")).unwrap()).unwrap();
+    let frame: Array3<u8> = npz.by_name("frame").unwrap();
+    let frames = frame.insert_axis(ndarray::Axis(0));
+    let ours = Preprocess::imagenet().apply(frames.view()).unwrap();
+    let theirs: Array3<f32> = reference("imagenet_every7");
+    let strided = ours.slice(ndarray::s![0, .., ..;7, ..;7]);
+    let diff = max_diff(strided.iter().copied(), theirs.iter().copied());
+    assert!(diff < 1e-4, "Resize(256) + CenterCrop(224) + Normalize: {diff}");
+    let down = Preprocess {
+        resize: Some(24),
+        crop: None,
+        mean: vec![0.0],
+        std: vec![1.0],
+    }
+    .apply(frames.view())
+    .unwrap();
+    let theirs: Array3<f32> = reference("down24");
+    let diff = max_diff(down.iter().copied(), theirs.iter().copied());
+    assert!(diff < 1e-4, "antialiased Resize(24): {diff}");
+}
