@@ -46,6 +46,9 @@ pub enum Command {
     /// Draw the success rate and normalised proficiency per method (mean ± std over
     /// seeds) of a `results.json` from `gsr demo` or the simulator benchmarks.
     PlotResults(PlotArgs),
+    /// Embed the camera frames of a dataset with an image encoder and write the
+    /// features as the .npz that `gsr weight` reads (weights from pixels).
+    Embed(EmbedArgs),
     /// Benchmarks on synthetic data the command makes itself.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -123,10 +126,61 @@ pub struct GenArgs {
     /// Also keep failed attempts, flagged `success = false` (mask `failed`).
     #[arg(long)]
     pub keep_failed: bool,
+    /// Also record a camera, `obs/agentview_image`: every frame rendered at
+    /// SIZE x SIZE pixels (uint8 RGB, one HDF5 chunk per frame) [default: no images].
+    #[arg(long, value_name = "SIZE", num_args = 0..=1, default_missing_value = "84")]
+    pub images: Option<usize>,
     /// Output robomimic HDF5 file.
     #[arg(long)]
     pub out: PathBuf,
     /// Worker threads (default: all cores). The file does not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// Flags of `gsr embed`.
+#[derive(Debug, Args)]
+pub struct EmbedArgs {
+    /// The dataset: a robomimic .hdf5 file, a LeRobot directory (image features)
+    /// or a diffusion_policy .zarr replay buffer.
+    pub dataset: PathBuf,
+    /// The encoder: `tcn` (a small convolutional encoder trained here on the
+    /// dataset's frames with the time-contrastive objective; no weights needed),
+    /// or `resnet18=PATH`, `resnet34=PATH`, `resnet50=PATH`, `resnet=PATH` (a
+    /// torchvision or R3M checkpoint, .safetensors or PyTorch .pt/.pth; frames
+    /// resized to 256, centre-cropped to 224, ImageNet mean/std).
+    #[arg(long, default_value = "tcn")]
+    pub encoder: String,
+    /// Cameras to embed, comma-separated, concatenated in this order [default:
+    /// every image key].
+    #[arg(long, value_delimiter = ',')]
+    pub image_keys: Option<Vec<String>>,
+    /// Low-dim keys appended after the embeddings, as stored [default: none].
+    #[arg(long, value_delimiter = ',')]
+    pub obs_keys: Vec<String>,
+    /// Train the paper's adapter (MLP [512, 256] to 128, time-contrastive, tau
+    /// 0.1, batch 128, lr 3e-4) on the embeddings and write its outputs.
+    #[arg(long)]
+    pub adapter: bool,
+    /// Training steps of the adapter.
+    #[arg(long, default_value_t = 2000, requires = "adapter")]
+    pub adapter_steps: usize,
+    /// Training steps of the `tcn` encoder.
+    #[arg(long, default_value_t = 1000)]
+    pub tcn_steps: usize,
+    /// Seed of the `tcn` encoder's and the adapter's training.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Only the demos of robomimic's mask/<KEY>.
+    #[arg(long)]
+    pub filter_key: Option<String>,
+    /// Frames per encoder batch.
+    #[arg(long, default_value_t = 64)]
+    pub batch_size: usize,
+    /// Output .npz (features, episode_ends, success, provenance).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Worker threads (default: all cores). The features do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
 }

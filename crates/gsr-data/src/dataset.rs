@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use ndarray::Array2;
+use ndarray::{Array2, Array4, ArrayView4};
 
 use crate::error::DataError;
 
@@ -152,6 +152,14 @@ pub trait DatasetSource: Send + Sync {
     fn read_obs(&self, key: &str, episode: usize) -> Result<Array2<f64>, DataError>;
     /// Reads the actions of one episode as `frames x action_dim` f64.
     fn read_actions(&self, episode: usize) -> Result<Array2<f64>, DataError>;
+    /// Reads camera frames `frames` (indices within the episode) of image
+    /// key `key` as `frames.len() x H x W x C` uint8 RGB, decoding only those.
+    fn read_images(
+        &self,
+        key: &str,
+        episode: usize,
+        frames: &[usize],
+    ) -> Result<Array4<u8>, DataError>;
 
     /// The episode's index and the global index of its first frame, as the
     /// sidecar's `episode_index` and `index` columns record them. The default
@@ -248,6 +256,65 @@ pub(crate) fn whole_numbers(path: &Path, key: &str, values: &[f64]) -> Result<()
             problem: format!(
                 "value {i} is {}, not a whole number of frames or an index",
                 values[i]
+            ),
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Checks image frames as read (`N x A x B x C`) and returns them as
+/// `N x H x W x C`: channel-last frames stay, channel-first ones (`C` of 1,
+/// 3 or 4 first, not last) are transposed; float frames must hold whole or
+/// fractional values in 0..=255 (diffusion_policy stores float 0-255).
+pub(crate) fn image_frames(
+    path: &Path,
+    key: &str,
+    values: ArrayView4<'_, f32>,
+) -> Result<Array4<u8>, DataError> {
+    let bad = |problem: String| DataError::BadArray {
+        path: path.to_path_buf(),
+        key: key.to_string(),
+        problem,
+    };
+    let (_, a, _, c) = values.dim();
+    let channel_first = matches!(a, 1 | 3 | 4) && !matches!(c, 1 | 3 | 4);
+    let hwc = if channel_first {
+        values.permuted_axes([0, 2, 3, 1])
+    } else {
+        values
+    };
+    if !matches!(hwc.dim().3, 1 | 3) {
+        return Err(bad(format!(
+            "frames of shape {:?} have {} channels (gsr reads RGB or grey frames, channel first or last)",
+            &values.shape()[1..],
+            hwc.dim().3
+        )));
+    }
+    if let Some(v) = hwc
+        .iter()
+        .find(|v| !(v.is_finite() && (0.0..=255.0).contains(*v)))
+    {
+        return Err(bad(format!(
+            "holds pixel value {v} (frames must be uint8, or floats in 0..=255)"
+        )));
+    }
+    Ok(hwc.mapv(|v| v.round() as u8))
+}
+
+/// Refuses frame indices outside an episode of `frames` frames.
+pub(crate) fn check_frame_indices(
+    path: &Path,
+    key: &str,
+    episode: &EpisodeInfo,
+    wanted: &[usize],
+) -> Result<(), DataError> {
+    match wanted.iter().find(|&&f| f >= episode.frames) {
+        Some(f) => Err(DataError::BadArray {
+            path: path.to_path_buf(),
+            key: key.to_string(),
+            problem: format!(
+                "has no frame {f} in {} ({} frames)",
+                episode.name, episode.frames
             ),
         }),
         None => Ok(()),

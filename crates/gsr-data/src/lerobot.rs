@@ -14,12 +14,14 @@ use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, Float64Type, Int32Type, Int64Type};
 use arrow_array::{Array, RecordBatch};
 use arrow_schema::DataType;
-use ndarray::Array2;
+use ndarray::{Array2, Array4};
 use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use crate::cache::{Column, ColumnCache};
-use crate::dataset::{DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta};
+use crate::dataset::{
+    DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta, check_frame_indices,
+};
 use crate::error::DataError;
 
 /// Columns that describe frames rather than observe the world.
@@ -113,6 +115,65 @@ fn read_columns(file: &Path, names: &[&str]) -> Result<Vec<RecordBatch>, DataErr
             .map_err(|e| corrupt(e.to_string()))
     })
     .unwrap_or_else(|panic| Err(corrupt(format!("the parquet decoder failed: {panic}"))))
+}
+
+/// Rows of a parquet file, from its footer.
+fn parquet_rows(file: &Path) -> Result<usize, DataError> {
+    let f = File::open(file).map_err(|source| DataError::Io {
+        path: file.to_path_buf(),
+        source,
+    })?;
+    ParquetRecordBatchReaderBuilder::try_new(f)
+        .map(|b| b.metadata().file_metadata().num_rows().max(0) as usize)
+        .map_err(|e| DataError::Corrupt {
+            path: file.to_path_buf(),
+            reason: format!("not a readable parquet file ({e})"),
+        })
+}
+
+/// Appends the encoded image of each row of an image column: LeRobot's
+/// struct `{bytes, path}` or a plain binary column.
+fn image_bytes(
+    file: &Path,
+    key: &str,
+    col: &dyn Array,
+    out: &mut Vec<Option<Vec<u8>>>,
+) -> Result<(), DataError> {
+    let binary = match col.data_type() {
+        DataType::Struct(_) => col
+            .as_struct()
+            .column_by_name("bytes")
+            .cloned()
+            .ok_or_else(|| malformed(file, format!("image column '{key}' has no 'bytes' field")))?,
+        DataType::Binary | DataType::LargeBinary => arrow_array::make_array(col.to_data()),
+        other => {
+            return Err(malformed(
+                file,
+                format!("column '{key}' is {other}, not encoded images"),
+            ));
+        }
+    };
+    match binary.data_type() {
+        DataType::Binary => out.extend(
+            binary
+                .as_binary::<i32>()
+                .iter()
+                .map(|b| b.map(<[u8]>::to_vec)),
+        ),
+        DataType::LargeBinary => out.extend(
+            binary
+                .as_binary::<i64>()
+                .iter()
+                .map(|b| b.map(<[u8]>::to_vec)),
+        ),
+        other => {
+            return Err(malformed(
+                file,
+                format!("image column '{key}' holds {other} bytes, not binary"),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Column `name` of a batch read by [`read_columns`].
@@ -475,6 +536,89 @@ impl DatasetSource for Lerobot {
 
     fn read_actions(&self, episode: usize) -> Result<Array2<f64>, DataError> {
         self.episode_rows("action", episode)
+    }
+
+    /// Decodes the wanted frames of an `image` feature (PNG or JPEG bytes in
+    /// the parquet column), reading the column only from the data files that
+    /// hold them. `video` features are refused by name: decoding them needs
+    /// ffmpeg, which this build does not include.
+    fn read_images(
+        &self,
+        key: &str,
+        episode: usize,
+        frames: &[usize],
+    ) -> Result<Array4<u8>, DataError> {
+        let info = &self.meta.episodes[episode];
+        check_frame_indices(&self.meta.path, key, info, frames)?;
+        let declared = self.meta.keys.iter().find(|k| k.name == key);
+        if declared.is_some_and(|k| k.dtype == DType::Other("video".into())) {
+            return Err(DataError::Selection {
+                path: self.meta.path.clone(),
+                problem: format!(
+                    "'{key}' is a video feature; gsr decodes LeRobot image features (PNG/JPEG in parquet) but not mp4 videos yet"
+                ),
+            });
+        }
+        let rows: Vec<usize> = frames.iter().map(|&f| self.order[episode][f]).collect();
+        let mut decoded: Vec<Option<image::DynamicImage>> = vec![None; rows.len()];
+        let mut offset = 0usize;
+        for file in &self.files {
+            let count = parquet_rows(file)?;
+            let here: Vec<(usize, usize)> = rows
+                .iter()
+                .enumerate()
+                .filter(|(_, r)| (offset..offset + count).contains(*r))
+                .map(|(i, &r)| (i, r - offset))
+                .collect();
+            if !here.is_empty() {
+                let mut bytes: Vec<Option<Vec<u8>>> = Vec::with_capacity(count);
+                for batch in read_columns(file, &[key])? {
+                    image_bytes(file, key, named(&batch, key), &mut bytes)?;
+                }
+                for (i, r) in here {
+                    let data = bytes.get(r).and_then(|b| b.as_deref()).ok_or_else(|| {
+                        malformed(file, format!("'{key}' has no image bytes in row {r}"))
+                    })?;
+                    decoded[i] = Some(image::load_from_memory(data).map_err(|e| {
+                        malformed(
+                            file,
+                            format!("'{key}' row {r}: not a PNG or JPEG image ({e})"),
+                        )
+                    })?);
+                }
+            }
+            offset += count;
+        }
+        let images: Vec<image::RgbImage> = decoded
+            .into_iter()
+            .map(|d| d.expect("every row lies in one file").to_rgb8())
+            .collect();
+        let (w, h) = images.first().map_or((0, 0), |i| i.dimensions());
+        if let Some((i, img)) = images
+            .iter()
+            .enumerate()
+            .find(|(_, i)| i.dimensions() != (w, h))
+        {
+            return Err(malformed(
+                &self.meta.path,
+                format!(
+                    "'{key}' of {}: frame {} is {:?}, frame {} is {w} x {h}",
+                    info.name,
+                    frames[i],
+                    img.dimensions(),
+                    frames[0]
+                ),
+            ));
+        }
+        let mut out = Array4::<u8>::zeros((images.len(), h as usize, w as usize, 3));
+        for (i, img) in images.iter().enumerate() {
+            for (x, y, p) in img.enumerate_pixels() {
+                for c in 0..3 {
+                    out[(i, y as usize, x as usize, c)] = p.0[c];
+                }
+            }
+        }
+        Ok(out)
     }
 
     /// LeRobot's own `episode_index` and the `index` of the episode's first frame.

@@ -257,3 +257,29 @@ pub fn read_npz(path: &Path) -> Result<NpzFeatures, DataError> {
         success,
     })
 }
+
+/// Writes a feature file `gsr weight` reads (atomically): `features`,
+/// `episode_ends`, `success`, and `provenance`, a uint8 array holding UTF-8
+/// JSON that says how the features were made (read it in numpy with
+/// `bytes(np.load(path)["provenance"]).decode()`).
+pub fn write_npz(
+    path: &Path,
+    features: &Array2<f32>,
+    episode_ends: &[i64],
+    success: &[bool],
+    provenance: &str,
+) -> Result<(), DataError> {
+    gsr_atomic::write_atomically(path, |file| {
+        let mut npz = ndarray_npy::NpzWriter::new(file);
+        let e = |err: ndarray_npy::WriteNpzError| err.to_string();
+        npz.add_array("features", features).map_err(e)?;
+        npz.add_array("episode_ends", &Array1::from(episode_ends.to_vec()))
+            .map_err(e)?;
+        npz.add_array("success", &Array1::from(success.to_vec()))
+            .map_err(e)?;
+        npz.add_array("provenance", &Array1::from(provenance.as_bytes().to_vec()))
+            .map_err(e)?;
+        npz.finish().map(|_| ()).map_err(e)
+    })
+    .map_err(DataError::from)
+}

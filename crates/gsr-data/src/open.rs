@@ -108,6 +108,30 @@ impl Loaded {
     }
 }
 
+/// Opens an observation dataset (robomimic, LeRobot, zarr) and picks its
+/// episodes: those of robomimic's `mask/<filter_key>`, or all.
+pub fn select(
+    path: &Path,
+    format: Format,
+    filter_key: Option<&str>,
+) -> Result<(Opened, Vec<usize>), DataError> {
+    let opened = match format {
+        Format::Robomimic => Opened::Robomimic(Robomimic::open(path)?),
+        Format::Lerobot => Opened::Lerobot(Lerobot::open(path)?),
+        Format::Zarr => Opened::Zarr(ZarrReplay::open(path)?),
+        Format::Npz => return Err(selection(path, "an .npz is read as features")),
+    };
+    let episode_ids = match (&opened, filter_key) {
+        (Opened::Robomimic(r), Some(key)) => r.filter(key)?,
+        (_, Some(_)) => return Err(selection(path, "filter keys apply to robomimic files only")),
+        (o, None) => (0..o.source().map_or(0, |s| s.episodes().len())).collect(),
+    };
+    if episode_ids.is_empty() {
+        return Err(selection(path, "the selection has no episodes"));
+    }
+    Ok((opened, episode_ids))
+}
+
 /// Reads the dataset named by `args` and builds its features.
 pub fn load(args: &LoadOptions) -> Result<Loaded, DataError> {
     let path = &args.dataset;
@@ -143,20 +167,7 @@ pub fn load(args: &LoadOptions) -> Result<Loaded, DataError> {
             episodes,
         });
     }
-    let opened = match format {
-        Format::Robomimic => Opened::Robomimic(Robomimic::open(path)?),
-        Format::Lerobot => Opened::Lerobot(Lerobot::open(path)?),
-        Format::Zarr => Opened::Zarr(ZarrReplay::open(path)?),
-        Format::Npz => return Err(selection(path, "an .npz is read as features")),
-    };
-    let episode_ids = match (&opened, &args.filter_key) {
-        (Opened::Robomimic(r), Some(key)) => r.filter(key)?,
-        (_, Some(_)) => return Err(selection(path, "filter keys apply to robomimic files only")),
-        (o, None) => (0..o.source().map_or(0, |s| s.episodes().len())).collect(),
-    };
-    if episode_ids.is_empty() {
-        return Err(selection(path, "the selection has no episodes"));
-    }
+    let (opened, episode_ids) = select(path, format, args.filter_key.as_deref())?;
     let Some(source) = opened.source() else {
         return Err(selection(path, "an .npz is read as features"));
     };

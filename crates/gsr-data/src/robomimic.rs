@@ -5,10 +5,11 @@
 use std::path::Path;
 
 use hdf5::types::{FixedAscii, TypeDescriptor, VarLenUnicode};
-use ndarray::{Array2, ArrayD};
+use ndarray::{Array2, Array4, ArrayD};
 
 use crate::dataset::{
-    DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta, check_frames,
+    DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta, check_frame_indices,
+    check_frames, image_frames,
 };
 use crate::error::DataError;
 
@@ -348,6 +349,50 @@ impl DatasetSource for Robomimic {
         self.read_2d(episode, "actions", "actions")
     }
 
+    /// Reads `obs/<key>` frame by frame (hyperslabs): only the wanted frames
+    /// leave the file, whatever its chunking.
+    fn read_images(
+        &self,
+        key: &str,
+        episode: usize,
+        frames: &[usize],
+    ) -> Result<Array4<u8>, DataError> {
+        let info = &self.meta.episodes[episode];
+        let full = format!("data/{}/obs/{key}", info.name);
+        let ds = self.file.dataset(&full).map_err(|_| DataError::Malformed {
+            path: self.meta.path.clone(),
+            problem: format!("{} has no 'obs/{key}'", info.name),
+        })?;
+        let shape = ds.shape();
+        if shape.len() != 4 {
+            return Err(DataError::BadArray {
+                path: self.meta.path.clone(),
+                key: full,
+                problem: format!("has shape {shape:?}, not frames x H x W x C"),
+            });
+        }
+        check_frames(&self.meta.path, key, info, shape[0])?;
+        self.check_storage(&ds, &full, &shape)?;
+        check_frame_indices(&self.meta.path, &full, info, frames)?;
+        crate::memory::check_fits(
+            &self.meta.path,
+            &full,
+            &[frames.len(), shape[1], shape[2], shape[3]],
+            12,
+        )?;
+        let mut out = Array4::<f32>::zeros((frames.len(), shape[1], shape[2], shape[3]));
+        for (i, &f) in frames.iter().enumerate() {
+            let one: ndarray::Array3<f32> =
+                ds.read_slice(ndarray::s![f, .., .., ..])
+                    .map_err(|e| DataError::Malformed {
+                        path: self.meta.path.clone(),
+                        problem: format!("{full}: cannot read frame {f}: {e}"),
+                    })?;
+            out.slice_mut(ndarray::s![i, .., .., ..]).assign(&one);
+        }
+        image_frames(&self.meta.path, &full, out.view())
+    }
+
     /// The sidecar's `episode_index` of a demo is its number `N` (`demo_N`),
     /// so a weight pairs with the demo robomimic names, whatever the mask's
     /// order; files whose demos are not all named `demo_<N>` number them by
@@ -378,6 +423,8 @@ fn text(s: &str) -> Result<VarLenUnicode, String> {
 pub struct DemoRecord {
     /// Observation keys, each `frames x width`.
     pub obs: Vec<(String, Array2<f32>)>,
+    /// Camera frames, `obs/<key>`: `frames x H x W x 3` uint8, one frame per HDF5 chunk.
+    pub images: Vec<(String, Array4<u8>)>,
     /// `frames x action_dim`.
     pub actions: Array2<f32>,
     /// Per-frame reward (robomimic's sparse success reward).
@@ -416,6 +463,14 @@ pub fn write_robomimic(
             for (key, values) in &demo.obs {
                 obs.new_dataset_builder()
                     .with_data(values)
+                    .create(key.as_str())
+                    .map_err(e)?;
+            }
+            for (key, frames) in &demo.images {
+                let (_, h, w, c) = frames.dim();
+                obs.new_dataset_builder()
+                    .chunk((1, h.max(1), w.max(1), c.max(1)))
+                    .with_data(frames)
                     .create(key.as_str())
                     .map_err(e)?;
             }

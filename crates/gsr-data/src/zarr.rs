@@ -5,12 +5,15 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use ndarray::{Array2, ArrayD};
-use zarrs::array::Array;
+use ndarray::{Array2, Array4, ArrayD};
+use zarrs::array::{Array, ArraySubset};
 use zarrs::filesystem::FilesystemStore;
 
 use crate::cache::{Column, ColumnCache};
-use crate::dataset::{DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta};
+use crate::dataset::{
+    DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta, check_frame_indices,
+    image_frames,
+};
 use crate::error::DataError;
 
 /// An open replay buffer.
@@ -38,27 +41,36 @@ fn read_f64(
 ) -> Result<ArrayD<f64>, DataError> {
     let shape: Vec<usize> = array.shape().iter().map(|&d| d as usize).collect();
     crate::memory::check_fits(path, name, &shape, 16)?;
+    read_subset(array, &array.subset_all(), path, name)
+}
+
+/// Reads `subset` of an array as f64, whatever numeric type it stores.
+fn read_subset(
+    array: &Array<FilesystemStore>,
+    subset: &ArraySubset,
+    path: &Path,
+    name: &str,
+) -> Result<ArrayD<f64>, DataError> {
     // zarrs decodes whole chunks: a damaged `chunks` entry declaring one of
     // more bytes than can be counted must be refused before it decodes.
-    let origin = vec![0; shape.len()];
+    let origin = vec![0; array.shape().len()];
     if let Ok(chunk) = array.chunk_shape(&origin) {
         let chunk: Vec<usize> = chunk.iter().map(|d| d.get() as usize).collect();
         crate::memory::check_fits(path, &format!("{name} (one chunk)"), &chunk, 16)?;
     }
-    let all = array.subset_all();
     let decoded = crate::contain::contained(|| {
         macro_rules! attempt {
             ($($t:ty),+) => {$(
-                if let Ok(a) = array.retrieve_array_subset::<ArrayD<$t>>(&all) {
+                if let Ok(a) = array.retrieve_array_subset::<ArrayD<$t>>(subset) {
                     return Ok(a.mapv(|x| x as f64));
                 }
             )+};
         }
         attempt!(f32, f64, i64, i32, i16, u32, u16, u8, i8);
-        if let Ok(a) = array.retrieve_array_subset::<ArrayD<bool>>(&all) {
+        if let Ok(a) = array.retrieve_array_subset::<ArrayD<bool>>(subset) {
             return Ok(a.mapv(|x| f64::from(u8::from(x))));
         }
-        match array.retrieve_array_subset::<ArrayD<f64>>(&all) {
+        match array.retrieve_array_subset::<ArrayD<f64>>(subset) {
             Ok(_) => unreachable!("tried above"),
             Err(e) => Err(format!("cannot read as numbers: {e}")),
         }
@@ -233,5 +245,48 @@ impl DatasetSource for ZarrReplay {
             .as_deref()
             .ok_or_else(|| malformed(&self.meta.path, "has no data/action array".into()))?;
         self.episode_rows(key, episode)
+    }
+
+    /// Reads only the chunks that hold the wanted frames of `data/<key>`.
+    fn read_images(
+        &self,
+        key: &str,
+        episode: usize,
+        frames: &[usize],
+    ) -> Result<Array4<u8>, DataError> {
+        let name = format!("data/{key}");
+        let info = &self.meta.episodes[episode];
+        check_frame_indices(&self.meta.path, &name, info, frames)?;
+        let array = Array::open(self.store.clone(), &format!("/{name}"))
+            .map_err(|_| malformed(&self.meta.path, format!("no array {name}")))?;
+        let shape: Vec<u64> = array.shape().to_vec();
+        if shape.len() != 4 {
+            return Err(DataError::BadArray {
+                path: self.meta.path.clone(),
+                key: name,
+                problem: format!("has shape {shape:?}, not frames x H x W x C"),
+            });
+        }
+        let frame: Vec<usize> = shape[1..].iter().map(|&d| d as usize).collect();
+        crate::memory::check_fits(
+            &self.meta.path,
+            &name,
+            &[frames.len(), frame[0], frame[1], frame[2]],
+            12,
+        )?;
+        let mut out = Array4::<f32>::zeros((frames.len(), frame[0], frame[1], frame[2]));
+        for (i, &f) in frames.iter().enumerate() {
+            let row = (self.starts[episode] + f) as u64;
+            let subset = ArraySubset::new_with_ranges(&[
+                row..row + 1,
+                0..shape[1],
+                0..shape[2],
+                0..shape[3],
+            ]);
+            let one = read_subset(&array, &subset, &self.meta.path, &name)?;
+            out.slice_mut(ndarray::s![i, .., .., ..])
+                .assign(&one.mapv(|v| v as f32).index_axis(ndarray::Axis(0), 0));
+        }
+        image_frames(&self.meta.path, &name, out.view())
     }
 }

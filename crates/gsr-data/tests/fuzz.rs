@@ -391,6 +391,7 @@ fn robomimic_file(path: &Path) {
             "robot0_eef_pos".into(),
             Array2::from_shape_fn((frames, 3), |(r, c)| (r * 3 + c) as f32 * 0.1),
         )],
+        images: Vec::new(),
         actions: Array2::from_elem((frames, 2), 0.5),
         rewards: vec![0.0; frames],
         dones: vec![0; frames],

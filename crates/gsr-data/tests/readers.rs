@@ -111,6 +111,7 @@ fn record(obs: Vec<(&str, Array2<f32>)>) -> DemoRecord {
     let frames = obs[0].1.nrows();
     DemoRecord {
         obs: obs.into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
+        images: Vec::new(),
         actions: Array2::zeros((frames, 2)),
         rewards: vec![0.0; frames],
         dones: vec![0; frames],
@@ -256,4 +257,160 @@ fn non_finite_observations_are_named_whatever_the_normalisation() {
             "{norm:?}: {msg}"
         );
     }
+}
+
+#[test]
+fn camera_frames_read_alike_from_hdf5_and_zarr() {
+    // make_fixtures.py wrote the same uint8 frames into both files.
+    use gsr_data::DatasetSource;
+    let h5 = gsr_data::robomimic::Robomimic::open(&fixture("robomimic.hdf5")).unwrap();
+    let zarr = gsr_data::zarr::ZarrReplay::open(&fixture("replay.zarr")).unwrap();
+    assert_eq!(h5.episodes().len(), zarr.episodes().len());
+    for e in 0..h5.episodes().len() {
+        let n = h5.episodes()[e].frames;
+        let wanted = [n - 1, 0, n / 2];
+        let a = h5.read_images("agentview_image", e, &wanted).unwrap();
+        let b = zarr.read_images("img", e, &wanted).unwrap();
+        assert_eq!(a.dim(), (3, 8, 8, 3));
+        assert_eq!(a, b, "episode {e}");
+        let all = h5
+            .read_images("agentview_image", e, &(0..n).collect::<Vec<_>>())
+            .unwrap();
+        assert_eq!(
+            all.index_axis(ndarray::Axis(0), n - 1),
+            a.index_axis(ndarray::Axis(0), 0)
+        );
+    }
+    let err = h5
+        .read_images("agentview_image", 0, &[10_000])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("no frame 10000"), "{err}");
+    let err = h5
+        .read_images("robot0_eef_pos", 0, &[0])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("not frames x H x W x C"), "{err}");
+    let lerobot = gsr_data::lerobot::Lerobot::open(&fixture("lerobot_v2.1")).unwrap();
+    let err = lerobot
+        .read_images("observation.images.front", 0, &[0])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("video feature") && err.contains("observation.images.front"),
+        "{err}"
+    );
+}
+
+/// A copy of the LeRobot v2.1 fixture with an image feature
+/// `observation.images.cam`: per frame a PNG (as LeRobot's `{bytes, path}`
+/// struct) whose pixels encode the frame's global index.
+fn lerobot_with_png_frames(dir: &Path) -> PathBuf {
+    use arrow_array::{ArrayRef, BinaryArray, Int64Array, RecordBatch, StringArray, StructArray};
+    use arrow_schema::{DataType, Field, Fields};
+    use std::sync::Arc;
+    let root = dir.join("lerobot");
+    std::fs::create_dir_all(root.join("meta")).unwrap();
+    std::fs::create_dir_all(root.join("data/chunk-000")).unwrap();
+    std::fs::copy(
+        fixture("lerobot_v2.1/meta/episodes.jsonl"),
+        root.join("meta/episodes.jsonl"),
+    )
+    .unwrap();
+    let mut info: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(fixture("lerobot_v2.1/meta/info.json")).unwrap(),
+    )
+    .unwrap();
+    info["features"]["observation.images.cam"] = serde_json::json!({"dtype": "image", "shape": [6, 5, 3], "names": ["height", "width", "channel"]});
+    std::fs::write(root.join("meta/info.json"), info.to_string()).unwrap();
+    for entry in std::fs::read_dir(fixture("lerobot_v2.1/data/chunk-000")).unwrap() {
+        let src = entry.unwrap().path();
+        let file = std::fs::File::open(&src).unwrap();
+        let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
+            .unwrap()
+            .build()
+            .unwrap();
+        let batches: Vec<RecordBatch> = reader.map(Result::unwrap).collect();
+        let schema = batches[0].schema();
+        let fields = Fields::from(vec![
+            Field::new("bytes", DataType::Binary, true),
+            Field::new("path", DataType::Utf8, true),
+        ]);
+        let mut out_fields: Vec<Field> =
+            schema.fields().iter().map(|f| f.as_ref().clone()).collect();
+        out_fields.push(Field::new(
+            "observation.images.cam",
+            DataType::Struct(fields.clone()),
+            true,
+        ));
+        let out_schema = Arc::new(arrow_schema::Schema::new(out_fields));
+        let dst = std::fs::File::create(root.join("data/chunk-000").join(src.file_name().unwrap()))
+            .unwrap();
+        let mut writer =
+            parquet::arrow::ArrowWriter::try_new(dst, out_schema.clone(), None).unwrap();
+        for batch in batches {
+            let index = batch
+                .column_by_name("index")
+                .unwrap()
+                .as_any()
+                .downcast_ref::<Int64Array>()
+                .unwrap()
+                .clone();
+            let pngs: Vec<Vec<u8>> = index
+                .iter()
+                .map(|i| {
+                    let i = i.unwrap() as u8;
+                    let img = image::RgbImage::from_fn(5, 6, |x, y| {
+                        image::Rgb([i, x as u8 * 40, y as u8 * 40])
+                    });
+                    let mut bytes = Vec::new();
+                    img.write_to(
+                        &mut std::io::Cursor::new(&mut bytes),
+                        image::ImageFormat::Png,
+                    )
+                    .unwrap();
+                    bytes
+                })
+                .collect();
+            let bytes: ArrayRef = Arc::new(BinaryArray::from_iter_values(pngs.iter()));
+            let paths: ArrayRef = Arc::new(StringArray::from(vec![None::<&str>; index.len()]));
+            let images: ArrayRef =
+                Arc::new(StructArray::new(fields.clone(), vec![bytes, paths], None));
+            let mut columns = batch.columns().to_vec();
+            columns.push(images);
+            writer
+                .write(&RecordBatch::try_new(out_schema.clone(), columns).unwrap())
+                .unwrap();
+        }
+        writer.close().unwrap();
+    }
+    root
+}
+
+#[test]
+fn lerobot_png_frames_decode_in_frame_order() {
+    use gsr_data::DatasetSource;
+    let dir = tempfile::tempdir().unwrap();
+    let root = lerobot_with_png_frames(dir.path());
+    let data = gsr_data::lerobot::Lerobot::open(&root).unwrap();
+    for e in 0..data.episodes().len() {
+        let n = data.episodes()[e].frames;
+        let frames = data
+            .read_images("observation.images.cam", e, &[n - 1, 0])
+            .unwrap();
+        assert_eq!(frames.dim(), (2, 6, 5, 3));
+        let index = data.frame_indices(e);
+        assert_eq!(frames[(0, 0, 0, 0)], index[n - 1] as u8, "episode {e}");
+        assert_eq!(frames[(1, 0, 0, 0)], index[0] as u8);
+        assert_eq!(frames[(1, 5, 4, 1)], 160);
+        assert_eq!(frames[(1, 5, 4, 2)], 200);
+    }
+    // Low-dim features still skip the image column.
+    let loaded = load(&raw(root.to_str().unwrap())).unwrap();
+    assert!(
+        loaded
+            .keys
+            .iter()
+            .all(|(k, _)| k != "observation.images.cam")
+    );
 }

@@ -36,14 +36,20 @@ fn run(file: &str, depth: usize) -> (Array2<f32>, String) {
     let x: Array4<f32> = reference("x");
     let shape = x.shape().to_vec();
     let input = Tensor::<4>::from_data(
-        TensorData::new(x.iter().copied().collect::<Vec<_>>(), [shape[0], shape[1], shape[2], shape[3]]),
+        TensorData::new(
+            x.iter().copied().collect::<Vec<_>>(),
+            [shape[0], shape[1], shape[2], shape[3]],
+        ),
         &device,
     );
     let y = loaded.net.forward(input);
     let [b, d] = y.dims();
     assert_eq!(d, loaded.layout.embedding_dim());
     let values = y.into_data().try_to_vec::<f32>().unwrap();
-    (Array2::from_shape_vec((b, d), values).unwrap(), loaded.prefix)
+    (
+        Array2::from_shape_vec((b, d), values).unwrap(),
+        loaded.prefix,
+    )
 }
 
 #[test]
@@ -98,7 +104,10 @@ fn frames_are_prepared_as_torchvision_prepares_them() {
     let theirs: Array3<f32> = reference("imagenet_every7");
     let strided = ours.slice(ndarray::s![0, .., ..;7, ..;7]);
     let diff = max_diff(strided.iter().copied(), theirs.iter().copied());
-    assert!(diff < 1e-4, "Resize(256) + CenterCrop(224) + Normalize: {diff}");
+    assert!(
+        diff < 1e-4,
+        "Resize(256) + CenterCrop(224) + Normalize: {diff}"
+    );
     let down = Preprocess {
         resize: Some(24),
         crop: None,

@@ -12,6 +12,7 @@ use gsr_env::{ReferenceTts, Skill};
 use gsr_sim::generate::{Demo, filter_keys, generate};
 use gsr_sim::{Task, TaskKind};
 use ndarray::Array2;
+use rayon::prelude::*;
 
 use crate::error::{PipelineError, invalid};
 
@@ -39,6 +40,40 @@ pub fn task_of(opened: &Opened) -> Option<String> {
         .flatten()
 }
 
+/// The camera key of generated image datasets (robomimic's name for its
+/// front view).
+pub const CAMERA_KEY: &str = "agentview_image";
+
+/// Renders each frame of a recorded demo (`frames x size x size x 3`) by
+/// replaying its actions from its seed; the replay must reproduce the
+/// recorded observations exactly (the tasks are deterministic), so the
+/// frames show the states the low-dim keys describe.
+pub fn render_demo(
+    kind: TaskKind,
+    demo: &Demo,
+    size: usize,
+) -> Result<ndarray::Array4<u8>, PipelineError> {
+    let mut env = Task(kind).env();
+    let mut obs = env.reset(demo.seed);
+    let ep = &demo.episode;
+    let mut frames = ndarray::Array4::<u8>::zeros((ep.actions.len(), size, size, 3));
+    for (t, action) in ep.actions.iter().enumerate() {
+        if obs != ep.observations[t] {
+            return invalid(format!(
+                "replaying the {} demo of seed {} left its recording at frame {t}",
+                demo.skill.name(),
+                demo.seed
+            ));
+        }
+        let image = env.render(size);
+        frames.slice_mut(ndarray::s![t, .., .., ..]).assign(
+            &ndarray::ArrayView3::from_shape((size, size, 3), &image).expect("size x size x 3"),
+        );
+        obs = env.step(action).obs;
+    }
+    Ok(frames)
+}
+
 /// Converts a recorded rollout into a robomimic demo (one frame per action).
 pub fn record(demo: &Demo) -> DemoRecord {
     let ep = &demo.episode;
@@ -63,6 +98,7 @@ pub fn record(demo: &Demo) -> DemoRecord {
     dones[frames - 1] = 1;
     DemoRecord {
         obs,
+        images: Vec::new(),
         actions: Array2::from_shape_fn((frames, dim), |(t, j)| ep.actions[t][j]),
         rewards,
         dones,
@@ -74,20 +110,35 @@ pub fn record(demo: &Demo) -> DemoRecord {
 
 /// Records `operators` (skill, successful demos) on `kind` from `seed` and
 /// writes the robomimic file `out` (atomically) with the subsets as filter
-/// keys. Returns the demos.
+/// keys; with `images`, also a `size x size` camera (`obs/agentview_image`).
+/// Returns the demos.
 pub fn generate_dataset(
     kind: TaskKind,
     operators: &[(Skill, usize)],
     seed: u64,
     keep_failed: bool,
+    images: Option<usize>,
     out: &Path,
 ) -> Result<Vec<Demo>, PipelineError> {
     if operators.iter().all(|&(_, n)| n == 0) {
         return invalid("the operators are asked for no demonstrations");
     }
+    if images.is_some_and(|s| !(8..=512).contains(&s)) {
+        return invalid("image size must be 8..=512 pixels");
+    }
     let demos =
         generate(Task(kind), operators, seed, keep_failed).map_err(PipelineError::Invalid)?;
-    let records: Vec<DemoRecord> = demos.iter().map(record).collect();
+    let records = demos
+        .par_iter()
+        .map(|demo| {
+            let mut r = record(demo);
+            if let Some(size) = images {
+                r.images
+                    .push((CAMERA_KEY.to_string(), render_demo(kind, demo, size)?));
+            }
+            Ok(r)
+        })
+        .collect::<Result<Vec<DemoRecord>, PipelineError>>()?;
     write_robomimic(out, &records, &filter_keys(&demos), &env_args(kind, seed))?;
     Ok(demos)
 }

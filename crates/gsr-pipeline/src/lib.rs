@@ -20,6 +20,7 @@
 
 pub mod builtin;
 pub mod demos;
+pub mod embed;
 pub mod error;
 pub mod evaluate;
 pub mod job;

@@ -25,6 +25,21 @@ pub trait Observer: Sync {
     }
 }
 
+impl dyn Observer + '_ {
+    /// The per-step callback of a training loop: reports the step and
+    /// stops the loop when the observer is cancelled.
+    pub fn step_hook(&self) -> impl FnMut(usize, f32) -> std::ops::ControlFlow<()> + '_ {
+        move |step, loss| {
+            self.step(step, loss);
+            if self.cancelled() {
+                std::ops::ControlFlow::Break(())
+            } else {
+                std::ops::ControlFlow::Continue(())
+            }
+        }
+    }
+}
+
 /// An [`Observer`] that shows what `inner` shows and stops when `stop`
 /// says so (the Python module's Ctrl-C flag), in the weighting's stages as
 /// in the training steps.

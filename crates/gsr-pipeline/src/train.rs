@@ -87,14 +87,7 @@ pub fn train_resolved(
         &job.policy,
         &job.train,
         about,
-        |step, loss| {
-            observer.step(step, loss);
-            if observer.cancelled() {
-                std::ops::ControlFlow::Break(())
-            } else {
-                std::ops::ControlFlow::Continue(())
-            }
-        },
+        observer.step_hook(),
     );
     observer.trained();
     let (checkpoint, log) = result?;

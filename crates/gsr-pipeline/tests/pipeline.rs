@@ -18,6 +18,7 @@ fn maze(dir: &Path) -> std::path::PathBuf {
         &[(Skill::Better, 6), (Skill::Worse, 6)],
         1,
         false,
+        None,
         &path,
     )
     .unwrap();
@@ -195,4 +196,153 @@ fn the_protocol_fills_the_results_schema() {
         Checkpoint::load(&fresh).unwrap().config.job
     );
     assert_eq!(bytes(&checkpoints.join("worse-gsr-1")), bytes(&fresh));
+}
+
+/// Spearman rank correlation (no ties expected).
+fn spearman(a: &[f64], b: &[f64]) -> f64 {
+    let ranks = |v: &[f64]| {
+        let mut order: Vec<usize> = (0..v.len()).collect();
+        order.sort_by(|&i, &j| v[i].total_cmp(&v[j]));
+        let mut r = vec![0.0; v.len()];
+        for (rank, &i) in order.iter().enumerate() {
+            r[i] = rank as f64;
+        }
+        r
+    };
+    let (ra, rb) = (ranks(a), ranks(b));
+    let mean = (a.len() as f64 - 1.0) / 2.0;
+    let cov: f64 = ra
+        .iter()
+        .zip(&rb)
+        .map(|(x, y)| (x - mean) * (y - mean))
+        .sum();
+    let var: f64 = ra.iter().map(|x| (x - mean).powi(2)).sum();
+    cov / var
+}
+
+#[test]
+fn the_self_trained_encoder_orders_frames_in_time() {
+    use gsr_pipeline::embed::{EmbedJob, EncoderSpec, embed};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("maze.hdf5");
+    generate_dataset(
+        TaskKind::Maze,
+        &[(Skill::Better, 4), (Skill::Worse, 4)],
+        3,
+        false,
+        Some(32),
+        &path,
+    )
+    .unwrap();
+    let mut encoder = EncoderSpec::tcn();
+    if let EncoderSpec::Tcn { train, .. } = &mut encoder {
+        train.steps = 300;
+    }
+    let job = EmbedJob::new(&path, encoder);
+    let a = embed(&job, &Quiet).unwrap();
+    let b = embed(&job, &Quiet).unwrap();
+    assert_eq!(a.features, b.features, "deterministic for a seed");
+    assert_eq!(a.features.nrows() as i64, *a.episode_ends.last().unwrap());
+    assert_eq!(a.provenance["encoder"]["kind"], "tcn");
+    // Within each demo of the better operator (who heads straight for the
+    // goal), embeddings of frames further apart in time lie further apart:
+    // Spearman correlation of time separation and distance over frame pairs.
+    let rho = |x: &ndarray::Array2<f32>, range: std::ops::Range<usize>| {
+        let (mut gap, mut dist) = (Vec::new(), Vec::new());
+        for i in range.clone().step_by(3) {
+            for j in (i + 1..range.end).step_by(3) {
+                gap.push((j - i) as f64 + 1e-9 * i as f64);
+                let d: f32 = x
+                    .row(i)
+                    .iter()
+                    .zip(x.row(j).iter())
+                    .map(|(p, q)| (p - q).powi(2))
+                    .sum();
+                dist.push(d as f64);
+            }
+        }
+        spearman(&gap, &dist)
+    };
+    let state = gsr_data::open::load(&gsr_data::open::LoadOptions {
+        dataset: path.clone(),
+        obs_keys: Some(vec!["pos".into()]),
+        ..Default::default()
+    })
+    .unwrap();
+    let gsr_data::FeatureArray::F64(pos) = state.features else {
+        panic!("float64 features")
+    };
+    let pos = pos.mapv(|v| v as f32);
+    let mut start = 0usize;
+    let (mut pixels, mut states) = (Vec::new(), Vec::new());
+    for &end in &a.episode_ends[..4] {
+        let end = end as usize;
+        pixels.push(rho(&a.features, start..end));
+        states.push(rho(&pos, start..end));
+        start = end;
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    assert!(
+        mean(&pixels) > 0.8,
+        "Spearman of time gap and distance: pixels {pixels:?}, state {states:?}"
+    );
+    // The npz is what `gsr weight` reads.
+    let npz = dir.path().join("f.npz");
+    a.write(&npz).unwrap();
+    let back = gsr_data::npz::read_npz(&npz).unwrap();
+    assert_eq!(back.episode_ends, a.episode_ends);
+    // Bad requests are refused by name.
+    let err = embed(
+        &EmbedJob {
+            image_keys: Some(vec!["pos".into()]),
+            ..job.clone()
+        },
+        &Quiet,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("'pos' is not an image key"), "{err}");
+}
+
+#[test]
+fn a_pretrained_encoder_and_the_adapter_embed_from_a_weights_file() {
+    use gsr_learn::vision::contrastive::ContrastiveConfig;
+    use gsr_pipeline::embed::{EmbedJob, EncoderSpec, embed};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("maze.hdf5");
+    generate_dataset(
+        TaskKind::Maze,
+        &[(Skill::Better, 2), (Skill::Worse, 2)],
+        4,
+        false,
+        Some(16),
+        &path,
+    )
+    .unwrap();
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../gsr-learn/tests/fixtures/resnet18_w4.safetensors");
+    let mut encoder = EncoderSpec::parse(&format!("resnet18={}", weights.display())).unwrap();
+    if let EncoderSpec::Resnet { preprocess, .. } = &mut encoder {
+        preprocess.resize = Some(32);
+        preprocess.crop = Some(32);
+    }
+    let job = EmbedJob {
+        adapter: Some(ContrastiveConfig {
+            steps: 20,
+            ..ContrastiveConfig::default()
+        }),
+        obs_keys: vec!["pos".into()],
+        ..EmbedJob::new(&path, encoder)
+    };
+    let out = embed(&job, &Quiet).unwrap();
+    assert_eq!(out.features.ncols(), 128 + 2, "adapter output, then pos");
+    assert_eq!(out.provenance["encoder"]["layout"], "torchvision");
+    assert_eq!(
+        out.provenance["encoder"]["sha256"].as_str().unwrap().len(),
+        64
+    );
+    let err = EncoderSpec::parse("resnet18").unwrap_err().to_string();
+    assert!(err.contains("resnet18=PATH"), "{err}");
+    let missing = EmbedJob::new(&path, EncoderSpec::parse("resnet=/no/such.pt").unwrap());
+    assert!(embed(&missing, &Quiet).is_err());
 }

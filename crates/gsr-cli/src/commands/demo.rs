@@ -51,6 +51,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         &[(Skill::Better, demos), (Skill::Worse, demos)],
         args.seed,
         false,
+        None,
         &dataset,
     )?;
     // 2-3. Weights, training and evaluation of each method over the seeds.

@@ -24,6 +24,7 @@ pub fn run(args: &GenArgs) -> Result<()> {
             &args.operators,
             args.seed,
             args.keep_failed,
+            args.images,
             &args.out,
         )
     })?;

@@ -2,6 +2,7 @@
 
 mod bench;
 mod demo;
+mod embed;
 mod eval;
 mod generate;
 mod plot;
@@ -22,6 +23,7 @@ pub fn run(command: Command) -> Result<()> {
         Command::Train(_)
             | Command::Eval(_)
             | Command::Demo(_)
+            | Command::Embed(_)
             | Command::Bench(BenchCommand::Train(_))
     ) {
         gsr_learn::device::check_device_env()?;
@@ -35,6 +37,7 @@ pub fn run(command: Command) -> Result<()> {
         Command::Report(args) => report::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::PlotResults(args) => plot::run(&args),
+        Command::Embed(args) => embed::run(&args),
         Command::Bench(BenchCommand::Weights(args)) => bench::weights(&args),
         Command::Bench(BenchCommand::Sim(args)) => bench::sim(&args),
         Command::Bench(BenchCommand::Train(args)) => bench::train(&args),

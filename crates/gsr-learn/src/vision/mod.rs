@@ -5,5 +5,7 @@
 //! ([`conv`]), and the time-contrastive objective that trains it and the
 //! paper's adapter ([`contrastive`]).
 
+pub mod contrastive;
+pub mod conv;
 pub mod preprocess;
 pub mod resnet;

@@ -80,15 +80,20 @@ pub struct Mlp {
 impl Mlp {
     /// A network from `input` to `output` values.
     pub fn new(input: usize, hidden: usize, layers: usize, output: usize, device: &Device) -> Self {
-        let mut linear = Vec::with_capacity(layers + 1);
-        let mut width = input;
-        for _ in 0..layers {
-            linear.push(LinearConfig::new(width, hidden).init(device));
-            width = hidden;
-        }
-        linear.push(LinearConfig::new(width, output).init(device));
+        let mut widths = vec![input];
+        widths.extend(std::iter::repeat_n(hidden, layers));
+        widths.push(output);
+        Self::with_widths(&widths, device)
+    }
+
+    /// A network through layers of `widths` (input first, output last; the
+    /// paper's adapter is `[D, 512, 256, 128]`).
+    pub fn with_widths(widths: &[usize], device: &Device) -> Self {
         Self {
-            layers: linear,
+            layers: widths
+                .windows(2)
+                .map(|w| LinearConfig::new(w[0], w[1]).init(device))
+                .collect(),
             activation: Relu::new(),
         }
     }

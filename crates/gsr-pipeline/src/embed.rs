@@ -1,0 +1,561 @@
+//! Features from camera frames: every frame of the chosen cameras through an
+//! encoder (a pretrained ResNet from a weights file, or a small encoder
+//! trained here on the dataset's own frames), one embedding per camera
+//! concatenated (paper §IV-A), optionally the paper's time-contrastive
+//! adapter on top and low-dim keys appended. The result is the `.npz` that
+//! `gsr weight` reads, with a record of how it was made.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::prelude::*;
+use gsr_data::dataset::{DatasetSource, Format};
+use gsr_data::features::{FeatureNorm, FeatureOptions, build_features};
+use gsr_learn::vision::contrastive::{ContrastiveConfig, Embed, adapter_seeded, train_contrastive};
+use gsr_learn::vision::conv::{ConvEncoder, ConvEncoderConfig};
+use gsr_learn::vision::preprocess::Preprocess;
+use gsr_learn::vision::resnet::{LoadedResNet, load_resnet};
+use ndarray::{Array2, Array4, Axis, s};
+use serde::{Deserialize, Serialize};
+
+use crate::error::PipelineError;
+use crate::observer::Observer;
+
+fn invalid(message: impl Into<String>) -> PipelineError {
+    PipelineError::Invalid(message.into())
+}
+
+/// Which encoder turns frames into embeddings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum EncoderSpec {
+    /// A small convolutional encoder trained on this dataset's frames with
+    /// the time-contrastive objective (needs no weights file).
+    Tcn {
+        /// Its sizes.
+        #[serde(default)]
+        net: ConvEncoderConfig,
+        /// Its training (default 1000 steps of 32 triplets).
+        #[serde(default = "tcn_training")]
+        train: ContrastiveConfig,
+    },
+    /// A torchvision-layout ResNet-18/34/50 (or R3M) from a weights file.
+    Resnet {
+        /// `.safetensors`, `.pt` or `.pth`.
+        weights: PathBuf,
+        /// 18, 34 or 50; checked against the file when given.
+        #[serde(default)]
+        depth: Option<usize>,
+        /// Frame preparation (default: torchvision's ImageNet transform).
+        #[serde(default = "Preprocess::imagenet")]
+        preprocess: Preprocess,
+    },
+}
+
+/// The self-trained encoder's default training: shorter and smaller than
+/// the adapter's (frames cost more than feature rows).
+fn tcn_training() -> ContrastiveConfig {
+    ContrastiveConfig {
+        steps: 1000,
+        batch_size: 32,
+        ..ContrastiveConfig::default()
+    }
+}
+
+impl EncoderSpec {
+    /// The self-trained encoder with its defaults.
+    pub fn tcn() -> Self {
+        EncoderSpec::Tcn {
+            net: ConvEncoderConfig::default(),
+            train: tcn_training(),
+        }
+    }
+
+    /// Parses the command line's `--encoder`: `tcn`, or `resnet18|resnet34|
+    /// resnet50|resnet=PATH` (R3M files load as ResNets).
+    pub fn parse(text: &str) -> Result<Self, PipelineError> {
+        if text == "tcn" {
+            return Ok(Self::tcn());
+        }
+        let (name, path) = text.split_once('=').ok_or_else(|| {
+            invalid(format!(
+                "encoder '{text}' is not 'tcn' or 'resnet18=PATH' (resnet34, resnet50, resnet)"
+            ))
+        })?;
+        let depth = match name {
+            "resnet" | "r3m" => None,
+            "resnet18" | "r3m18" => Some(18),
+            "resnet34" | "r3m34" => Some(34),
+            "resnet50" | "r3m50" => Some(50),
+            other => {
+                return Err(invalid(format!(
+                    "encoder '{other}' is not tcn, resnet18, resnet34, resnet50 or resnet"
+                )));
+            }
+        };
+        Ok(EncoderSpec::Resnet {
+            weights: PathBuf::from(path),
+            depth,
+            preprocess: Preprocess::imagenet(),
+        })
+    }
+}
+
+/// What to embed and how.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EmbedJob {
+    /// The dataset (robomimic HDF5, LeRobot directory, zarr replay buffer).
+    pub dataset: PathBuf,
+    /// Its format (default: detected).
+    #[serde(default)]
+    pub format: Option<Format>,
+    /// Only the demos of robomimic's `mask/<key>`.
+    #[serde(default)]
+    pub filter_key: Option<String>,
+    /// Cameras to embed, concatenated in this order (default: every image key).
+    #[serde(default)]
+    pub image_keys: Option<Vec<String>>,
+    /// Low-dim keys appended after the embeddings, as stored (default: none).
+    #[serde(default)]
+    pub obs_keys: Vec<String>,
+    /// The encoder.
+    pub encoder: EncoderSpec,
+    /// The paper's adapter on the concatenated embeddings (MLP [512, 256]
+    /// to 128, time-contrastive), when set.
+    #[serde(default)]
+    pub adapter: Option<ContrastiveConfig>,
+    /// Frames per encoder batch.
+    #[serde(default = "default_batch")]
+    pub batch_size: usize,
+}
+
+fn default_batch() -> usize {
+    64
+}
+
+impl EmbedJob {
+    /// A job with the defaults for `dataset` and `encoder`.
+    pub fn new(dataset: impl Into<PathBuf>, encoder: EncoderSpec) -> Self {
+        Self {
+            dataset: dataset.into(),
+            format: None,
+            filter_key: None,
+            image_keys: None,
+            obs_keys: Vec::new(),
+            encoder,
+            adapter: None,
+            batch_size: default_batch(),
+        }
+    }
+}
+
+/// Embedded frames, in the layout of an `.npz` feature file.
+#[derive(Debug, Clone)]
+pub struct Embedded {
+    /// `frames x D`: the cameras' embeddings, then the low-dim keys.
+    pub features: Array2<f32>,
+    /// Cumulative exclusive episode ends.
+    pub episode_ends: Vec<i64>,
+    /// One flag per episode (true where the dataset records none).
+    pub success: Vec<bool>,
+    /// How the features were made (encoder, its file and hash,
+    /// preparation, cameras, training losses, seconds per stage).
+    pub provenance: serde_json::Value,
+}
+
+impl Embedded {
+    /// Writes the `.npz` that `gsr weight` reads (atomically).
+    pub fn write(&self, path: &Path) -> Result<(), PipelineError> {
+        let text = serde_json::to_string(&self.provenance).map_err(|e| invalid(e.to_string()))?;
+        gsr_data::npz::write_npz(
+            path,
+            &self.features,
+            &self.episode_ends,
+            &self.success,
+            &text,
+        )?;
+        Ok(())
+    }
+}
+
+/// A frame encoder ready to embed batches.
+enum Encoder {
+    Resnet(Box<LoadedResNet>, Preprocess),
+    Tcn(ConvEncoder, Preprocess),
+}
+
+impl Encoder {
+    fn preprocess(&self) -> &Preprocess {
+        match self {
+            Encoder::Resnet(_, p) | Encoder::Tcn(_, p) => p,
+        }
+    }
+
+    fn embed(&self, frames: &Array4<u8>, device: &Device) -> Result<Array2<f32>, String> {
+        let mut prepared = self.preprocess().apply(frames.view())?;
+        if let Encoder::Resnet(..) = self
+            && prepared.dim().1 == 1
+        {
+            // Grey frames feed all three input channels of a pretrained network.
+            prepared = ndarray::concatenate(
+                Axis(1),
+                &[prepared.view(), prepared.view(), prepared.view()],
+            )
+            .expect("same shapes");
+        }
+        let x = tensor4(&prepared, device);
+        let z = match self {
+            Encoder::Resnet(r, _) => r.net.forward(x),
+            Encoder::Tcn(net, _) => net.embed(x),
+        };
+        to_array(z)
+    }
+}
+
+fn tensor4(a: &Array4<f32>, device: &Device) -> Tensor<4> {
+    let (n, c, h, w) = a.dim();
+    let values: Vec<f32> = a.as_standard_layout().iter().copied().collect();
+    Tensor::from_data(TensorData::new(values, [n, c, h, w]), device)
+}
+
+fn to_array(z: Tensor<2>) -> Result<Array2<f32>, String> {
+    let [b, d] = z.dims();
+    let values = z
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| format!("{e:?}"))?;
+    Ok(Array2::from_shape_vec((b, d), values).expect("b x d values"))
+}
+
+/// SHA-256 of a file, hex.
+fn sha256(path: &Path) -> Result<String, PipelineError> {
+    use sha2::Digest;
+    let mut file =
+        std::fs::File::open(path).map_err(|e| invalid(format!("{}: {e}", path.display())))?;
+    let mut hasher = sha2::Sha256::new();
+    std::io::copy(&mut file, &mut hasher)
+        .map_err(|e| invalid(format!("{}: {e}", path.display())))?;
+    Ok(format!("{:x}", hasher.finalize()))
+}
+
+/// The cameras to embed: the ones asked for (each must be an image key) or all.
+fn camera_keys(
+    source: &dyn DatasetSource,
+    asked: Option<&[String]>,
+) -> Result<Vec<String>, PipelineError> {
+    let images: Vec<&str> = source
+        .obs_keys()
+        .iter()
+        .filter(|k| k.is_image())
+        .map(|k| k.name.as_str())
+        .collect();
+    let keys: Vec<String> = match asked {
+        Some(keys) => keys.to_vec(),
+        None => images.iter().map(|k| k.to_string()).collect(),
+    };
+    if keys.is_empty() {
+        return Err(invalid(format!(
+            "{}: no image keys to embed (keys: {})",
+            source.path().display(),
+            source
+                .obs_keys()
+                .iter()
+                .map(|k| k.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    if let Some(k) = keys.iter().find(|k| !images.contains(&k.as_str())) {
+        return Err(invalid(format!(
+            "{}: '{k}' is not an image key (image keys: {})",
+            source.path().display(),
+            if images.is_empty() {
+                "none".into()
+            } else {
+                images.join(", ")
+            }
+        )));
+    }
+    Ok(keys)
+}
+
+/// Every frame of `key` in the chosen episodes, prepared for the
+/// self-trained encoder and stored as uint8 (`N x C x h x w`), so that the
+/// training can draw batches of them without reading the file again.
+fn small_frames(
+    source: &dyn DatasetSource,
+    key: &str,
+    episodes: &[usize],
+    size: usize,
+    observer: &dyn Observer,
+) -> Result<Array4<u8>, PipelineError> {
+    let store = Preprocess {
+        resize: Some(size),
+        crop: None,
+        mean: vec![0.0],
+        std: vec![1.0 / 255.0],
+    };
+    let progress = observer.weights_progress();
+    let total: usize = episodes.iter().map(|&e| source.episodes()[e].frames).sum();
+    progress.begin("read frames", total as u64);
+    let mut parts = Vec::new();
+    for &e in episodes {
+        let n = source.episodes()[e].frames;
+        let frames = source.read_images(key, e, &(0..n).collect::<Vec<_>>())?;
+        let prepared = store
+            .apply(frames.view())
+            .map_err(|m| invalid(format!("{key}: {m}")))?;
+        parts.push(prepared.mapv(|v| v.round().clamp(0.0, 255.0) as u8));
+        progress.advance(n as u64);
+        if progress.cancelled() {
+            return Err(gsr_core::GsrError::Cancelled.into());
+        }
+    }
+    progress.end();
+    let views: Vec<_> = parts.iter().map(|p| p.view()).collect();
+    ndarray::concatenate(Axis(0), &views).map_err(|e| invalid(e.to_string()))
+}
+
+/// Trains the self-trained encoder on one camera's frames.
+fn train_tcn(
+    frames: &Array4<u8>,
+    ends: &[usize],
+    net: &ConvEncoderConfig,
+    train: &ContrastiveConfig,
+    observer: &dyn Observer,
+    label: &str,
+) -> Result<(ConvEncoder, Vec<(usize, f32)>), PipelineError> {
+    let device = gsr_learn::device::compute_device();
+    let (_, c, h, w) = frames.dim();
+    let model = net.init_seeded((c, h, w), &device.autodiff(), train.seed);
+    let prep = Preprocess::centred(None);
+    let (mean, std) = (prep.mean[0], prep.std[0]);
+    let input = |rows: &[usize], device: &Device| {
+        let (_, c, h, w) = frames.dim();
+        let mut values = Vec::with_capacity(rows.len() * c * h * w);
+        for &r in rows {
+            values.extend(
+                frames
+                    .slice(s![r, .., .., ..])
+                    .iter()
+                    .map(|&v| (f32::from(v) / 255.0 - mean) / std),
+            );
+        }
+        Tensor::<4>::from_data(TensorData::new(values, [rows.len(), c, h, w]), device)
+    };
+    observer.training(label, train.steps);
+    let out = train_contrastive(model, ends, input, train, observer.step_hook());
+    observer.trained();
+    Ok(out?)
+}
+
+/// Embeds the frames of every chosen camera, then the adapter, then the
+/// low-dim keys. Deterministic for the job's seeds.
+pub fn embed(job: &EmbedJob, observer: &dyn Observer) -> Result<Embedded, PipelineError> {
+    if job.batch_size == 0 {
+        return Err(invalid("batch_size must be at least 1"));
+    }
+    let format = match job.format {
+        Some(f) => f,
+        None => Format::detect(&job.dataset)?,
+    };
+    let (opened, episodes) =
+        gsr_data::open::select(&job.dataset, format, job.filter_key.as_deref())?;
+    let source = opened
+        .source()
+        .ok_or_else(|| invalid("an .npz holds features already; embed the dataset it came from"))?;
+    let cameras = camera_keys(source, job.image_keys.as_deref())?;
+    let infos = source.episodes();
+    let mut ends = Vec::with_capacity(episodes.len());
+    let mut total = 0usize;
+    for &e in &episodes {
+        total += infos[e].frames;
+        ends.push(total);
+    }
+    let device = gsr_learn::device::compute_device();
+    let mut timings = serde_json::Map::new();
+    let mut per_camera = Vec::new();
+    let mut blocks: Vec<Array2<f32>> = Vec::new();
+    let pretrained = match &job.encoder {
+        EncoderSpec::Resnet {
+            weights,
+            depth,
+            preprocess,
+        } => {
+            let t0 = Instant::now();
+            let loaded = load_resnet(weights, *depth, &device).map_err(invalid)?;
+            timings.insert("load encoder".into(), t0.elapsed().as_secs_f64().into());
+            let about = serde_json::json!({
+                "kind": "resnet",
+                "depth": loaded.layout.depth,
+                "width": loaded.layout.width,
+                "layout": if loaded.prefix.is_empty() { "torchvision" } else { "r3m" },
+                "prefix": loaded.prefix,
+                "weights": weights,
+                "sha256": sha256(weights)?,
+                "preprocess": preprocess,
+            });
+            Some((Encoder::Resnet(Box::new(loaded), preprocess.clone()), about))
+        }
+        EncoderSpec::Tcn { net, .. } => {
+            net.validate().map_err(invalid)?;
+            None
+        }
+    };
+    for key in &cameras {
+        let mut about = serde_json::Map::new();
+        about.insert("key".into(), key.clone().into());
+        let trained;
+        let encoder = match (&job.encoder, &pretrained) {
+            (_, Some((encoder, _))) => encoder,
+            (EncoderSpec::Tcn { net, train }, None) => {
+                let t0 = Instant::now();
+                let frames = small_frames(source, key, &episodes, net.image_size, observer)?;
+                timings.insert(format!("read {key}"), t0.elapsed().as_secs_f64().into());
+                let t0 = Instant::now();
+                let (model, curve) = train_tcn(
+                    &frames,
+                    &ends,
+                    net,
+                    train,
+                    observer,
+                    &format!("tcn encoder ({key})"),
+                )?;
+                timings.insert(
+                    format!("train encoder {key}"),
+                    t0.elapsed().as_secs_f64().into(),
+                );
+                about.insert(
+                    "loss".into(),
+                    serde_json::to_value(&curve).unwrap_or_default(),
+                );
+                trained = Encoder::Tcn(model, Preprocess::centred(Some(net.image_size)));
+                &trained
+            }
+            (EncoderSpec::Resnet { .. }, None) => unreachable!("loaded above"),
+        };
+        let t0 = Instant::now();
+        let progress = observer.weights_progress();
+        progress.begin("embed frames", total as u64);
+        let mut rows = Vec::with_capacity(episodes.len());
+        for &e in &episodes {
+            let n = infos[e].frames;
+            let all: Vec<usize> = (0..n).collect();
+            for chunk in all.chunks(job.batch_size) {
+                let frames = source.read_images(key, e, chunk)?;
+                let z = encoder.embed(&frames, &device).map_err(|m| {
+                    invalid(format!(
+                        "{}: {key} of {}: {m}",
+                        source.path().display(),
+                        infos[e].name
+                    ))
+                })?;
+                rows.push(z);
+                progress.advance(chunk.len() as u64);
+                if progress.cancelled() {
+                    return Err(gsr_core::GsrError::Cancelled.into());
+                }
+            }
+        }
+        progress.end();
+        let views: Vec<_> = rows.iter().map(|r| r.view()).collect();
+        let block = ndarray::concatenate(Axis(0), &views).map_err(|e| invalid(e.to_string()))?;
+        timings.insert(format!("embed {key}"), t0.elapsed().as_secs_f64().into());
+        about.insert("dim".into(), block.ncols().into());
+        per_camera.push(serde_json::Value::Object(about));
+        blocks.push(block);
+    }
+    let views: Vec<_> = blocks.iter().map(|b| b.view()).collect();
+    let mut features = ndarray::concatenate(Axis(1), &views).map_err(|e| invalid(e.to_string()))?;
+    let mut adapter_about = serde_json::Value::Null;
+    if let Some(config) = &job.adapter {
+        let t0 = Instant::now();
+        let (adapted, curve) = adapt(&features, &ends, config, observer)?;
+        features = adapted;
+        timings.insert("adapter".into(), t0.elapsed().as_secs_f64().into());
+        adapter_about =
+            serde_json::json!({"widths": [512, 256, 128], "config": config, "loss": curve});
+    }
+    if !job.obs_keys.is_empty() {
+        let built = build_features(
+            source,
+            &episodes,
+            &FeatureOptions {
+                obs_keys: Some(job.obs_keys.clone()),
+                norm: FeatureNorm::None,
+                keep_quat_sign: false,
+            },
+        )?;
+        let low = built.features.mapv(|v| v as f32);
+        features = ndarray::concatenate(Axis(1), &[features.view(), low.view()])
+            .map_err(|e| invalid(e.to_string()))?;
+    }
+    if let Some(v) = features.iter().find(|v| !v.is_finite()) {
+        return Err(invalid(format!(
+            "the encoder produced {v}; the frames or the weights are broken"
+        )));
+    }
+    let encoder_about = match (&job.encoder, pretrained) {
+        (_, Some((_, about))) => about,
+        (EncoderSpec::Tcn { net, train }, None) => serde_json::json!({
+            "kind": "tcn",
+            "net": net,
+            "train": train,
+            "preprocess": Preprocess::centred(Some(net.image_size)),
+        }),
+        (EncoderSpec::Resnet { .. }, None) => unreachable!("loaded above"),
+    };
+    let success = episodes
+        .iter()
+        .map(|&e| infos[e].success.unwrap_or(true))
+        .collect();
+    Ok(Embedded {
+        provenance: serde_json::json!({
+            "format": "gsr-embedding/1",
+            "dataset": job.dataset,
+            "episodes": episodes.len(),
+            "frames": total,
+            "encoder": encoder_about,
+            "cameras": per_camera,
+            "adapter": adapter_about,
+            "obs_keys": job.obs_keys,
+            "seconds": timings,
+        }),
+        features,
+        episode_ends: ends.iter().map(|&e| e as i64).collect(),
+        success,
+    })
+}
+
+/// The paper's adapter: an MLP `[D, 512, 256, 128]` on frozen features,
+/// trained with the time-contrastive objective; returns the adapted features.
+pub fn adapt(
+    features: &Array2<f32>,
+    ends: &[usize],
+    config: &ContrastiveConfig,
+    observer: &dyn Observer,
+) -> Result<(Array2<f32>, Vec<(usize, f32)>), PipelineError> {
+    let device = gsr_learn::device::compute_device();
+    let d = features.ncols();
+    let model = adapter_seeded(d, &device.clone().autodiff(), config.seed);
+    let input = |rows: &[usize], device: &Device| {
+        let mut values = Vec::with_capacity(rows.len() * d);
+        for &r in rows {
+            values.extend(features.row(r).iter().copied());
+        }
+        Tensor::<2>::from_data(TensorData::new(values, [rows.len(), d]), device)
+    };
+    observer.training("adapter", config.steps);
+    let out = train_contrastive(model, ends, input, config, observer.step_hook());
+    observer.trained();
+    let (net, curve) = out?;
+    let mut parts = Vec::new();
+    for start in (0..features.nrows()).step_by(4096) {
+        let rows: Vec<usize> = (start..(start + 4096).min(features.nrows())).collect();
+        parts.push(to_array(net.forward(input(&rows, &device))).map_err(invalid)?);
+    }
+    let views: Vec<_> = parts.iter().map(|p| p.view()).collect();
+    let adapted = ndarray::concatenate(Axis(0), &views).map_err(|e| invalid(e.to_string()))?;
+    Ok((adapted, curve))
+}
