@@ -208,12 +208,19 @@ impl FrameIds {
 
     /// Consecutive identities for a plain episode layout (`.npz` input).
     pub fn consecutive(episode_ends: &[i64]) -> Self {
+        Self::numbered(episode_ends, None)
+    }
+
+    /// Identities for an episode layout whose episodes carry the dataset's
+    /// own indices (`.npz` written by `gsr embed`), or count from 0.
+    pub fn numbered(episode_ends: &[i64], episode_index: Option<&[i64]>) -> Self {
         let mut ids = Self::default();
         let mut start = 0;
         for (e, &end) in episode_ends.iter().enumerate() {
+            let number = episode_index.map_or(e as i64, |i| i[e]);
             for f in start..end {
                 ids.index.push(f);
-                ids.episode_index.push(e as i64);
+                ids.episode_index.push(number);
                 ids.frame_index.push(f - start);
             }
             start = end;

@@ -44,6 +44,10 @@ pub struct NpzFeatures {
     pub episode_ends: Vec<i64>,
     /// Success flag per episode, if the file has one.
     pub success: Option<Vec<bool>>,
+    /// The dataset's own index of each episode (`gsr embed` records it, so a
+    /// `.parquet` sidecar made from the features pairs with the dataset's
+    /// frames); episodes count from 0 when absent.
+    pub episode_index: Option<Vec<i64>>,
 }
 
 struct Archive {
@@ -251,22 +255,42 @@ pub fn read_npz(path: &Path) -> Result<NpzFeatures, DataError> {
     } else {
         None
     };
+    let episode_index = if ar.has("episode_index") {
+        let i: ArrayD<i64> = first_type!(ar, "episode_index", "an integer type",
+            i64 => |x| x, i32 => i64::from, u32 => i64::from)?;
+        let i: Array1<i64> = ar.rank::<_, Ix1>("episode_index", i)?;
+        if i.len() != ends.len() {
+            return Err(ar.bad(
+                "episode_index",
+                format!("has {} values for {} episodes", i.len(), ends.len()),
+            ));
+        }
+        if let Some((e, v)) = i.iter().enumerate().find(|(_, v)| **v < 0) {
+            return Err(ar.bad("episode_index", format!("has value {v} at episode {e}")));
+        }
+        Some(i.to_vec())
+    } else {
+        None
+    };
     Ok(NpzFeatures {
         features,
         episode_ends: ends.to_vec(),
         success,
+        episode_index,
     })
 }
 
 /// Writes a feature file `gsr weight` reads (atomically): `features`,
-/// `episode_ends`, `success`, and `provenance`, a uint8 array holding UTF-8
-/// JSON that says how the features were made (read it in numpy with
+/// `episode_ends`, `success`, `episode_index` (the dataset's index of each
+/// episode) and `provenance`, a uint8 array holding UTF-8 JSON that says
+/// how the features were made (read it in numpy with
 /// `bytes(np.load(path)["provenance"]).decode()`).
 pub fn write_npz(
     path: &Path,
     features: &Array2<f32>,
     episode_ends: &[i64],
     success: &[bool],
+    episode_index: &[i64],
     provenance: &str,
 ) -> Result<(), DataError> {
     gsr_atomic::write_atomically(path, |file| {
@@ -276,6 +300,8 @@ pub fn write_npz(
         npz.add_array("episode_ends", &Array1::from(episode_ends.to_vec()))
             .map_err(e)?;
         npz.add_array("success", &Array1::from(success.to_vec()))
+            .map_err(e)?;
+        npz.add_array("episode_index", &Array1::from(episode_index.to_vec()))
             .map_err(e)?;
         npz.add_array("provenance", &Array1::from(provenance.as_bytes().to_vec()))
             .map_err(e)?;

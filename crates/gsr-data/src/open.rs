@@ -157,7 +157,7 @@ pub fn load(args: &LoadOptions) -> Result<Loaded, DataError> {
         return Ok(Loaded {
             opened: Opened::Npz,
             keys: Vec::new(),
-            frame_ids: FrameIds::consecutive(&data.episode_ends),
+            frame_ids: FrameIds::numbered(&data.episode_ends, data.episode_index.as_deref()),
             episode_ids: (0..episodes.len()).collect(),
             description: format!(
                 "features: the npz array `features` ({} columns), as given",

@@ -159,6 +159,8 @@ pub struct Embedded {
     pub episode_ends: Vec<i64>,
     /// One flag per episode (true where the dataset records none).
     pub success: Vec<bool>,
+    /// The dataset's index of each episode (the sidecar's `episode_index`).
+    pub episode_index: Vec<i64>,
     /// How the features were made (encoder, its file and hash,
     /// preparation, cameras, training losses, seconds per stage).
     pub provenance: serde_json::Value,
@@ -173,6 +175,7 @@ impl Embedded {
             &self.features,
             &self.episode_ends,
             &self.success,
+            &self.episode_index,
             &text,
         )?;
         Ok(())
@@ -524,6 +527,7 @@ pub fn embed(job: &EmbedJob, observer: &dyn Observer) -> Result<Embedded, Pipeli
         }),
         features,
         episode_ends: ends.iter().map(|&e| e as i64).collect(),
+        episode_index: episodes.iter().map(|&e| source.frame_origin(e).0).collect(),
         success,
     })
 }

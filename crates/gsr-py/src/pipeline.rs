@@ -368,6 +368,87 @@ fn plot_results(path: PathBuf, out: Option<PathBuf>) -> PyResult<Vec<PathBuf>> {
         .collect()
 }
 
+/// Embeds the camera frames of `dataset` with `encoder` (`"tcn"`, trained
+/// here on the frames; or `"resnet18=PATH"`, `"resnet34=PATH"`,
+/// `"resnet50=PATH"`, `"resnet=PATH"` for a torchvision or R3M checkpoint),
+/// as `gsr embed`. Returns a dict of numpy arrays (`features` float32,
+/// `episode_ends`, `success`, `episode_index`) and `provenance` (a dict);
+/// with `out`, also writes the `.npz` that `gsr weight` reads. Releases the
+/// GIL; Ctrl-C stops it within a second.
+#[pyfunction]
+#[pyo3(signature = (
+    dataset, encoder="tcn", *, image_keys=None, obs_keys=None, filter_key=None,
+    adapter=false, adapter_steps=2000, tcn_steps=1000, seed=0, batch_size=64,
+    out=None, progress=true, threads=None
+))]
+#[allow(clippy::too_many_arguments)]
+fn embed<'py>(
+    py: Python<'py>,
+    dataset: PathBuf,
+    encoder: &str,
+    image_keys: Option<Vec<String>>,
+    obs_keys: Option<Vec<String>>,
+    filter_key: Option<String>,
+    adapter: bool,
+    adapter_steps: usize,
+    tcn_steps: usize,
+    seed: u64,
+    batch_size: usize,
+    out: Option<PathBuf>,
+    progress: bool,
+    threads: Option<usize>,
+) -> PyResult<Bound<'py, PyDict>> {
+    use gsr_learn::vision::contrastive::ContrastiveConfig;
+    use gsr_pipeline::embed::{EmbedJob, EncoderSpec};
+    use numpy::IntoPyArray;
+    let mut encoder = EncoderSpec::parse(encoder).map_err(value_error)?;
+    if let EncoderSpec::Tcn { train, .. } = &mut encoder {
+        train.steps = tcn_steps;
+        train.seed = seed;
+    }
+    let job = EmbedJob {
+        image_keys,
+        obs_keys: obs_keys.unwrap_or_default(),
+        filter_key,
+        adapter: adapter.then(|| ContrastiveConfig {
+            steps: adapter_steps,
+            seed,
+            ..ContrastiveConfig::default()
+        }),
+        batch_size,
+        ..EmbedJob::new(dataset, encoder)
+    };
+    if let Some(path) = &out {
+        gsr_atomic::refuse_clashes(&[job.dataset.as_path()], &[path.as_path()])
+            .map_err(value_error)?;
+    }
+    let observer: Box<dyn Observer> = if progress {
+        Box::new(Bars::new())
+    } else {
+        Box::new(Quiet)
+    };
+    let embedded = interruptible(py, |stop| {
+        let observer = Stoppable {
+            inner: observer.as_ref(),
+            stop,
+        };
+        let embedded = on_threads(threads, || gsr_pipeline::embed::embed(&job, &observer))?
+            .map_err(value_error)?;
+        if let Some(path) = &out {
+            embedded.write(path).map_err(value_error)?;
+        }
+        Ok(embedded)
+    })?;
+    let dict = PyDict::new(py);
+    dict.set_item("features", embedded.features.into_pyarray(py))?;
+    dict.set_item("episode_ends", embedded.episode_ends.into_pyarray(py))?;
+    dict.set_item("success", embedded.success.into_pyarray(py))?;
+    dict.set_item("episode_index", embedded.episode_index.into_pyarray(py))?;
+    let text = serde_json::to_string(&embedded.provenance).map_err(value_error)?;
+    dict.set_item("provenance", json_to_py(py, &text)?)?;
+    Ok(dict)
+}
+
 /// Adds this module's functions and classes.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyTrainJob>()?;
@@ -377,6 +458,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(write_results, m)?)?;
     m.add_function(wrap_pyfunction!(results_table, m)?)?;
     m.add_function(wrap_pyfunction!(plot_results, m)?)?;
+    m.add_function(wrap_pyfunction!(embed, m)?)?;
     m.add("RESULTS_SCHEMA", gsr_env::results::RESULTS_SCHEMA)?;
     Ok(())
 }

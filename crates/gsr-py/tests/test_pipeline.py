@@ -113,3 +113,25 @@ def test_the_gsr_defaults_have_one_source():
         assert signature[name].default == value, name
         shown = "None" if value is None else repr(value)
         assert re.search(rf"\b{name}: [^=]+= {re.escape(shown)},", block), f"{name} in _gsr.pyi"
+
+
+def test_embed_equals_the_command_line(tmp_path):
+    import json
+
+    path = tmp_path / "img.hdf5"
+    cli("gen", "--task", "maze", "--operators", "better=2,worse=2", "--images", "16", "--out", path)
+    cli("embed", path, "--tcn-steps", "20", "--out", tmp_path / "cli.npz")
+    d = gsr.embed(path, tcn_steps=20, progress=False, out=tmp_path / "py.npz")
+    c = np.load(tmp_path / "cli.npz")
+    np.testing.assert_array_equal(c["features"], d["features"])
+    np.testing.assert_array_equal(c["episode_ends"], d["episode_ends"])
+    assert d["provenance"]["encoder"]["kind"] == "tcn"
+    assert json.loads(bytes(c["provenance"]).decode())["frames"] == d["features"].shape[0]
+    # The npz is a feature file for the weights, with the dataset's episode numbers.
+    w, _ = gsr.compute_weights(d["features"], d["episode_ends"], d["success"])
+    assert len(w) == d["features"].shape[0]
+    assert list(d["episode_index"]) == [0, 1, 2, 3]
+    with pytest.raises(ValueError, match="not an image key"):
+        gsr.embed(path, image_keys=["pos"], progress=False)
+    with pytest.raises(ValueError, match="resnet18=PATH"):
+        gsr.embed(path, encoder="resnet18", progress=False)

@@ -8,6 +8,8 @@ the goal quickly and drops hesitations, failed grasps and detours.
 * :func:`load_dataset` -- robomimic HDF5, LeRobot, diffusion_policy zarr or
   ``.npz`` read exactly as the ``gsr`` command line reads them.
 * :func:`write_weights` -- ``.npy`` or the ``.parquet`` sidecar, atomically.
+* :func:`embed` -- features from camera frames (self-trained encoder, or a
+  ResNet / R3M checkpoint), as ``gsr embed``.
 * :class:`TrainJob`, :func:`train` -- weighted behaviour cloning in process,
   the same code path (and the same checkpoint bytes) as ``gsr train``.
 * :class:`Policy` -- a checkpoint acting in any simulator;
@@ -24,6 +26,7 @@ from ._gsr import (
     __version__,
     compute_weights,
     default_params,
+    embed,
     evaluate,
     load_dataset,
     plot_results,
@@ -41,6 +44,7 @@ __all__ = [
     "__version__",
     "compute_weights",
     "default_params",
+    "embed",
     "evaluate",
     "load_dataset",
     "plot_results",

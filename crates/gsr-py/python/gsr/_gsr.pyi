@@ -111,6 +111,28 @@ def train(
     """Trains ``job`` and writes the checkpoint directory ``out`` (new).
     Ctrl-C stops it within a second (``KeyboardInterrupt``, nothing written)."""
 
+def embed(
+    dataset: PathLike,
+    encoder: str = "tcn",
+    *,
+    image_keys: Optional[Sequence[str]] = None,
+    obs_keys: Optional[Sequence[str]] = None,
+    filter_key: Optional[str] = None,
+    adapter: bool = False,
+    adapter_steps: int = 2000,
+    tcn_steps: int = 1000,
+    seed: int = 0,
+    batch_size: int = 64,
+    out: Optional[PathLike] = None,
+    progress: bool = True,
+    threads: Optional[int] = None,
+) -> dict[str, Any]:
+    """Embeds the camera frames of ``dataset`` as ``gsr embed``: ``encoder``
+    is ``"tcn"`` (trained here) or ``"resnet18=PATH"`` (``resnet34``,
+    ``resnet50``, ``resnet``; torchvision or R3M checkpoints). Returns
+    ``features``, ``episode_ends``, ``success``, ``episode_index`` (numpy)
+    and ``provenance`` (dict); ``out`` also writes the ``.npz``."""
+
 def evaluate(
     checkpoint: Optional[PathLike] = None,
     *,
