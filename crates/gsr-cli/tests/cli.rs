@@ -449,3 +449,73 @@ fn weight_report_dir_writes_the_page_and_figures() {
     assert_eq!(html.matches("data:image/png;base64,").count(), 5);
     assert!(html.contains("episode 5"), "episodes are listed");
 }
+
+#[test]
+fn embed_writes_features_gsr_weight_reads_and_refuses_bad_requests() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("img.hdf5");
+    let d = data.to_str().unwrap();
+    ok(&[
+        "gen",
+        "--task",
+        "maze",
+        "--operators",
+        "better=2,worse=2",
+        "--images",
+        "16",
+        "--out",
+        d,
+    ]);
+    let npz = dir.path().join("f.npz");
+    ok(&[
+        "embed",
+        d,
+        "--tcn-steps",
+        "10",
+        "--out",
+        npz.to_str().unwrap(),
+    ]);
+    let w = dir.path().join("w.parquet");
+    ok(&[
+        "weight",
+        npz.to_str().unwrap(),
+        "--out",
+        w.to_str().unwrap(),
+    ]);
+    for (args, needle) in [
+        (vec!["embed", d, "--out", "f.txt"], "must be an .npz"),
+        (vec!["embed", d, "--out", d], "must be an .npz"),
+        (
+            vec!["embed", d, "--image-keys", "pos", "--out", "x.npz"],
+            "'pos' is not an image key",
+        ),
+        (
+            vec!["embed", d, "--encoder", "vit", "--out", "x.npz"],
+            "resnet18=PATH",
+        ),
+        (
+            vec![
+                "embed",
+                d,
+                "--encoder",
+                "resnet18=/no/such.pt",
+                "--out",
+                "x.npz",
+            ],
+            "/no/such.pt",
+        ),
+        (
+            vec!["embed", d, "--out", "/no/such/dir/x.npz"],
+            "no such directory",
+        ),
+    ] {
+        let res = gsr(&args);
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert_eq!(res.status.code(), Some(1), "{args:?}: {err}");
+        assert!(
+            err.contains(needle) && err.lines().count() == 1,
+            "{args:?}: {err}"
+        );
+    }
+    assert!(!Path::new("x.npz").exists());
+}

@@ -11,7 +11,9 @@ use std::time::Instant;
 use burn::prelude::*;
 use gsr_data::dataset::{DatasetSource, Format};
 use gsr_data::features::{FeatureNorm, FeatureOptions, build_features};
-use gsr_learn::vision::contrastive::{ContrastiveConfig, Embed, adapter_seeded, train_contrastive};
+use gsr_learn::vision::contrastive::{
+    ContrastiveConfig, Embed, LossPoints, adapter_seeded, train_contrastive,
+};
 use gsr_learn::vision::conv::{ConvEncoder, ConvEncoderConfig};
 use gsr_learn::vision::preprocess::Preprocess;
 use gsr_learn::vision::resnet::{LoadedResNet, load_resnet};
@@ -328,7 +330,7 @@ fn train_tcn(
     train: &ContrastiveConfig,
     observer: &dyn Observer,
     label: &str,
-) -> Result<(ConvEncoder, Vec<(usize, f32)>), PipelineError> {
+) -> Result<(ConvEncoder, LossPoints), PipelineError> {
     let device = gsr_learn::device::compute_device();
     let (_, c, h, w) = frames.dim();
     let model = net.init_seeded((c, h, w), &device.autodiff(), train.seed);
@@ -539,7 +541,7 @@ pub fn adapt(
     ends: &[usize],
     config: &ContrastiveConfig,
     observer: &dyn Observer,
-) -> Result<(Array2<f32>, Vec<(usize, f32)>), PipelineError> {
+) -> Result<(Array2<f32>, LossPoints), PipelineError> {
     let device = gsr_learn::device::compute_device();
     let d = features.ncols();
     let model = adapter_seeded(d, &device.clone().autodiff(), config.seed);

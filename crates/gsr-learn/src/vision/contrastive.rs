@@ -20,6 +20,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::LearnError;
 
+/// A training's loss every 50 steps (and at the last): `(step, loss)`.
+pub type LossPoints = Vec<(usize, f32)>;
+
 /// Settings of a time-contrastive training (defaults: the paper's adapter).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -179,7 +182,7 @@ pub fn train_contrastive<M: Embed<N>, const N: usize>(
     input: impl Fn(&[usize], &Device) -> Tensor<N>,
     config: &ContrastiveConfig,
     mut on_step: impl FnMut(usize, f32) -> ControlFlow<()>,
-) -> Result<(M, Vec<(usize, f32)>), LearnError> {
+) -> Result<(M, LossPoints), LearnError> {
     config.validate()?;
     let sampler = TripletSampler::new(ends)?;
     let device = crate::device::compute_device().autodiff();

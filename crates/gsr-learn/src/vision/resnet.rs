@@ -240,7 +240,7 @@ impl Store {
             Ok(s.get_all_tensors()
                 .map_err(|e| e.to_string())?
                 .iter()
-                .map(|(k, t)| (k.clone(), t.shape.iter().map(|&d| d as usize).collect()))
+                .map(|(k, t)| (k.clone(), t.shape.to_vec()))
                 .collect())
         }
         match self {
@@ -293,16 +293,21 @@ pub fn load_resnet(
     device: &Device,
 ) -> Result<LoadedResNet, String> {
     let at = |e: String| format!("{}: {e}", path.display());
+    // A `.pt` may wrap the state dict in a dict (R3M: under `r3m`).
+    let tops: &[Option<&str>] = if path.extension().is_some_and(|e| e == "safetensors") {
+        &[None]
+    } else {
+        &[None, Some("r3m"), Some("state_dict"), Some("model")]
+    };
     let mut found = None;
-    for top in [None, Some("r3m"), Some("state_dict"), Some("model")] {
-        let Ok(mut store) = Store::open(path, top) else {
-            return Err(at(Store::open(path, top).err().unwrap_or_default()));
-        };
-        let Ok(shapes) = store.shapes() else {
-            if top.is_none() && !path.extension().is_some_and(|e| e == "safetensors") {
+    let mut unreadable = None;
+    for &top in tops {
+        let shapes = match Store::open(path, top).map_err(&at)?.shapes() {
+            Ok(shapes) => shapes,
+            Err(e) => {
+                unreadable.get_or_insert(e);
                 continue;
             }
-            return Err(at(store.shapes().err().unwrap_or_default()));
         };
         let prefix = ["module.convnet.", "convnet.", "module.", ""]
             .into_iter()
@@ -311,12 +316,11 @@ pub fn load_resnet(
             found = Some((top, prefix.to_string(), shapes));
             break;
         }
-        if path.extension().is_some_and(|e| e == "safetensors") {
-            break;
-        }
     }
-    let (top, prefix, shapes) = found
-        .ok_or_else(|| at("no tensor conv1.weight (not a torchvision or R3M ResNet)".into()))?;
+    let (top, prefix, shapes) = found.ok_or_else(|| {
+        at(unreadable
+            .unwrap_or_else(|| "no tensor conv1.weight (not a torchvision or R3M ResNet)".into()))
+    })?;
     let stripped: Vec<(String, Vec<usize>)> = shapes
         .iter()
         .filter_map(|(k, s)| {
