@@ -6,7 +6,8 @@
 //! fails the test, and an abort or a hang stops it.
 //!
 //! CI runs 256 cases per property from a fixed seed. The long run, one
-//! million inputs per reader (about 10-40 minutes each on 2 cores):
+//! million inputs per reader (20,000 cases took 1-2 minutes per property
+//! on 2 cores, so about an hour each):
 //!
 //! ```text
 //! PROPTEST_CASES=1000000 PROPTEST_RNG_SEED=$RANDOM \
