@@ -180,7 +180,8 @@ pub struct EmbedArgs {
     /// Output .npz (features, episode_ends, success, provenance).
     #[arg(long)]
     pub out: PathBuf,
-    /// Worker threads (default: all cores). The features do not depend on it.
+    /// Worker threads for reading frames (default: all cores; burn's CPU
+    /// convolutions run on one thread). The features do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
 }
@@ -354,15 +355,29 @@ pub struct DatasetArgs {
     pub obs_keys: Option<Vec<String>>,
     /// Per-column feature normalisation [default: zscore, so keys in different
     /// units weigh alike]. Not for .npz.
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, conflicts_with = "encoder")]
     pub feature_norm: Option<FeatureNormArg>,
     /// Keep quaternion keys (names ending in `quat`) as stored instead of flipping
     /// q and -q (the same rotation) into one hemisphere.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "encoder")]
     pub keep_quat_sign: bool,
     /// Use only the demos listed in `mask/<KEY>` (robomimic).
     #[arg(long, value_name = "KEY")]
     pub filter_key: Option<String>,
+    /// Features from camera frames instead of low-dim keys, as `gsr embed`
+    /// makes them: `tcn` (trained here on the frames) or `resnet18=PATH`
+    /// (`resnet34`, `resnet50`, `resnet`; torchvision or R3M checkpoints);
+    /// --obs-keys are then appended as stored [default: low-dim keys].
+    #[arg(long, value_name = "ENCODER")]
+    pub encoder: Option<String>,
+    /// Cameras for --encoder, concatenated in this order [default: every image key].
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "KEY,KEY",
+        requires = "encoder"
+    )]
+    pub image_keys: Option<Vec<String>>,
 }
 
 impl DatasetArgs {

@@ -460,7 +460,7 @@ fn embed_writes_features_gsr_weight_reads_and_refuses_bad_requests() {
         "--task",
         "maze",
         "--operators",
-        "better=2,worse=2",
+        "better=1,worse=1",
         "--images",
         "16",
         "--out",
@@ -482,6 +482,39 @@ fn embed_writes_features_gsr_weight_reads_and_refuses_bad_requests() {
         "--out",
         w.to_str().unwrap(),
     ]);
+    // One command (`--encoder` on weight) gives the weights of the two-step path.
+    let resnet = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../gsr-learn/tests/fixtures/resnet18_w4.safetensors");
+    let encoder = format!("resnet18={}", resnet.display());
+    let (rnpz, one, two) = (
+        dir.path().join("r.npz"),
+        dir.path().join("one.npy"),
+        dir.path().join("two.npy"),
+    );
+    ok(&[
+        "embed",
+        d,
+        "--encoder",
+        &encoder,
+        "--out",
+        rnpz.to_str().unwrap(),
+    ]);
+    ok(&[
+        "weight",
+        rnpz.to_str().unwrap(),
+        "--out",
+        two.to_str().unwrap(),
+    ]);
+    ok(&[
+        "weight",
+        d,
+        "--encoder",
+        &encoder,
+        "--out",
+        one.to_str().unwrap(),
+    ]);
+    let read = |p: &Path| Array1::<f32>::read_npy(File::open(p).unwrap()).unwrap();
+    assert_eq!(read(&one), read(&two));
     for (args, needle) in [
         (vec!["embed", d, "--out", "f.txt"], "must be an .npz"),
         (vec!["embed", d, "--out", d], "must be an .npz"),
@@ -507,6 +540,19 @@ fn embed_writes_features_gsr_weight_reads_and_refuses_bad_requests() {
         (
             vec!["embed", d, "--out", "/no/such/dir/x.npz"],
             "no such directory",
+        ),
+        (
+            vec![
+                "weight",
+                d,
+                "--encoder",
+                "tcn",
+                "--image-keys",
+                "pos",
+                "--out",
+                "x.npy",
+            ],
+            "'pos' is not an image key",
         ),
     ] {
         let res = gsr(&args);

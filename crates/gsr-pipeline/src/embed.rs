@@ -9,8 +9,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::prelude::*;
-use gsr_data::dataset::{DatasetSource, Format};
+use gsr_data::FeatureArray;
+use gsr_data::dataset::{DatasetSource, Format, FrameIds};
 use gsr_data::features::{FeatureNorm, FeatureOptions, build_features};
+use gsr_data::open::{Loaded, Opened};
 use gsr_learn::vision::contrastive::{
     ContrastiveConfig, Embed, LossPoints, adapter_seeded, train_contrastive,
 };
@@ -358,6 +360,69 @@ fn train_tcn(
 /// Embeds the frames of every chosen camera, then the adapter, then the
 /// low-dim keys. Deterministic for the job's seeds.
 pub fn embed(job: &EmbedJob, observer: &dyn Observer) -> Result<Embedded, PipelineError> {
+    let (opened, episodes) = open_job(job)?;
+    embed_selected(&opened, &episodes, job, observer)
+}
+
+/// GSR input made from camera frames: the dataset opened and its episodes
+/// chosen as `gsr weight` does, the embeddings as features, the frames'
+/// own identities for the sidecar. The one-command path of `gsr weight`,
+/// `report` and `sweep` with `--encoder`.
+pub fn load_embedded(job: &EmbedJob, observer: &dyn Observer) -> Result<Loaded, PipelineError> {
+    let (opened, episode_ids) = open_job(job)?;
+    let embedded = embed_selected(&opened, &episode_ids, job, observer)?;
+    let source = opened
+        .source()
+        .ok_or_else(|| invalid("no observation dataset"))?;
+    let (frames, dim) = embedded.features.dim();
+    let episodes =
+        gsr_core::Episodes::new(&embedded.episode_ends, frames, Some(&embedded.success))?;
+    let keys: Vec<(String, usize)> = embedded.provenance["cameras"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|c| {
+            (
+                c["key"].as_str().unwrap_or_default().to_string(),
+                c["dim"].as_u64().unwrap_or(0) as usize,
+            )
+        })
+        .collect();
+    let description = format!(
+        "features: {} embeddings of {} ({dim} columns{}{}) from {} of {} episodes",
+        embedded.provenance["encoder"]["kind"]
+            .as_str()
+            .unwrap_or("?"),
+        keys.iter()
+            .map(|k| k.0.as_str())
+            .collect::<Vec<_>>()
+            .join(", "),
+        if job.adapter.is_some() {
+            ", through the adapter"
+        } else {
+            ""
+        },
+        if job.obs_keys.is_empty() {
+            String::new()
+        } else {
+            format!(", then {}", job.obs_keys.join(", "))
+        },
+        episode_ids.len(),
+        source.episodes().len(),
+    );
+    Ok(Loaded {
+        frame_ids: FrameIds::of(source, &episode_ids),
+        features: FeatureArray::F32(embedded.features),
+        episodes,
+        episode_ids,
+        keys,
+        description,
+        opened,
+    })
+}
+
+/// Opens the job's dataset and picks its episodes.
+fn open_job(job: &EmbedJob) -> Result<(Opened, Vec<usize>), PipelineError> {
     if job.batch_size == 0 {
         return Err(invalid("batch_size must be at least 1"));
     }
@@ -365,8 +430,20 @@ pub fn embed(job: &EmbedJob, observer: &dyn Observer) -> Result<Embedded, Pipeli
         Some(f) => f,
         None => Format::detect(&job.dataset)?,
     };
-    let (opened, episodes) =
-        gsr_data::open::select(&job.dataset, format, job.filter_key.as_deref())?;
+    Ok(gsr_data::open::select(
+        &job.dataset,
+        format,
+        job.filter_key.as_deref(),
+    )?)
+}
+
+/// [`embed`] on an opened dataset's episodes `episodes`.
+fn embed_selected(
+    opened: &Opened,
+    episodes: &[usize],
+    job: &EmbedJob,
+    observer: &dyn Observer,
+) -> Result<Embedded, PipelineError> {
     let source = opened
         .source()
         .ok_or_else(|| invalid("an .npz holds features already; embed the dataset it came from"))?;
@@ -374,7 +451,7 @@ pub fn embed(job: &EmbedJob, observer: &dyn Observer) -> Result<Embedded, Pipeli
     let infos = source.episodes();
     let mut ends = Vec::with_capacity(episodes.len());
     let mut total = 0usize;
-    for &e in &episodes {
+    for &e in episodes {
         total += infos[e].frames;
         ends.push(total);
     }
@@ -416,7 +493,7 @@ pub fn embed(job: &EmbedJob, observer: &dyn Observer) -> Result<Embedded, Pipeli
             (_, Some((encoder, _))) => encoder,
             (EncoderSpec::Tcn { net, train }, None) => {
                 let t0 = Instant::now();
-                let frames = small_frames(source, key, &episodes, net.image_size, observer)?;
+                let frames = small_frames(source, key, episodes, net.image_size, observer)?;
                 timings.insert(format!("read {key}"), t0.elapsed().as_secs_f64().into());
                 let t0 = Instant::now();
                 let (model, curve) = train_tcn(
@@ -444,7 +521,7 @@ pub fn embed(job: &EmbedJob, observer: &dyn Observer) -> Result<Embedded, Pipeli
         let progress = observer.weights_progress();
         progress.begin("embed frames", total as u64);
         let mut rows = Vec::with_capacity(episodes.len());
-        for &e in &episodes {
+        for &e in episodes {
             let n = infos[e].frames;
             let all: Vec<usize> = (0..n).collect();
             for chunk in all.chunks(job.batch_size) {
@@ -485,7 +562,7 @@ pub fn embed(job: &EmbedJob, observer: &dyn Observer) -> Result<Embedded, Pipeli
     if !job.obs_keys.is_empty() {
         let built = build_features(
             source,
-            &episodes,
+            episodes,
             &FeatureOptions {
                 obs_keys: Some(job.obs_keys.clone()),
                 norm: FeatureNorm::None,

@@ -44,9 +44,23 @@ pub fn run(command: Command) -> Result<()> {
     }
 }
 
-/// Opens the dataset the flags name (see [`gsr_data::open::load`]).
+/// Opens the dataset the flags name (see [`gsr_data::open::load`]), with
+/// embeddings of its camera frames as features under `--encoder`
+/// ([`gsr_pipeline::embed::load_embedded`]).
 pub(crate) fn load(args: &crate::args::DatasetArgs) -> Result<gsr_data::open::Loaded> {
-    Ok(gsr_data::open::load(&args.options())?)
+    use gsr_pipeline::embed::{EmbedJob, EncoderSpec, load_embedded};
+    let Some(encoder) = &args.encoder else {
+        return Ok(gsr_data::open::load(&args.options())?);
+    };
+    let job = EmbedJob {
+        format: args.format.map(Into::into),
+        filter_key: args.filter_key.clone(),
+        image_keys: args.image_keys.clone(),
+        obs_keys: args.obs_keys.clone().unwrap_or_default(),
+        ..EmbedJob::new(&args.dataset, EncoderSpec::parse(encoder)?)
+    };
+    gsr_learn::device::check_device_env()?;
+    Ok(load_embedded(&job, &gsr_pipeline::Bars::new())?)
 }
 
 /// A rayon pool of `threads` workers (all cores when `None`).
