@@ -308,6 +308,26 @@ pub(crate) fn image_frames(
     Ok(hwc.mapv(|v| v.round() as u8))
 }
 
+/// The buffer for `count` frames of an image array of `shape` (`N x A x B x
+/// C`), refused when the array is not 4-D or the frames would not fit in
+/// memory.
+pub(crate) fn image_buffer(
+    path: &Path,
+    key: &str,
+    shape: &[usize],
+    count: usize,
+) -> Result<ndarray::Array4<f32>, DataError> {
+    let &[_, a, b, c] = shape else {
+        return Err(DataError::BadArray {
+            path: path.to_path_buf(),
+            key: key.to_string(),
+            problem: format!("has shape {shape:?}, not frames x H x W x C"),
+        });
+    };
+    crate::memory::check_fits(path, key, &[count, a, b, c], 12)?;
+    Ok(ndarray::Array4::zeros((count, a, b, c)))
+}
+
 /// Refuses frame indices outside an episode of `frames` frames.
 pub(crate) fn check_frame_indices(
     path: &Path,

@@ -9,7 +9,7 @@ use ndarray::{Array2, Array4, ArrayD};
 
 use crate::dataset::{
     DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta, check_frame_indices,
-    check_frames, image_frames,
+    check_frames, image_buffer, image_frames,
 };
 use crate::error::DataError;
 
@@ -364,23 +364,10 @@ impl DatasetSource for Robomimic {
             problem: format!("{} has no 'obs/{key}'", info.name),
         })?;
         let shape = ds.shape();
-        if shape.len() != 4 {
-            return Err(DataError::BadArray {
-                path: self.meta.path.clone(),
-                key: full,
-                problem: format!("has shape {shape:?}, not frames x H x W x C"),
-            });
-        }
+        let mut out = image_buffer(&self.meta.path, &full, &shape, frames.len())?;
         check_frames(&self.meta.path, key, info, shape[0])?;
         self.check_storage(&ds, &full, &shape)?;
         check_frame_indices(&self.meta.path, &full, info, frames)?;
-        crate::memory::check_fits(
-            &self.meta.path,
-            &full,
-            &[frames.len(), shape[1], shape[2], shape[3]],
-            12,
-        )?;
-        let mut out = Array4::<f32>::zeros((frames.len(), shape[1], shape[2], shape[3]));
         for (i, &f) in frames.iter().enumerate() {
             let one: ndarray::Array3<f32> =
                 ds.read_slice(ndarray::s![f, .., .., ..])

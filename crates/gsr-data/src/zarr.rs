@@ -12,7 +12,7 @@ use zarrs::filesystem::FilesystemStore;
 use crate::cache::{Column, ColumnCache};
 use crate::dataset::{
     DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta, check_frame_indices,
-    image_frames,
+    image_buffer, image_frames,
 };
 use crate::error::DataError;
 
@@ -260,21 +260,8 @@ impl DatasetSource for ZarrReplay {
         let array = Array::open(self.store.clone(), &format!("/{name}"))
             .map_err(|_| malformed(&self.meta.path, format!("no array {name}")))?;
         let shape: Vec<u64> = array.shape().to_vec();
-        if shape.len() != 4 {
-            return Err(DataError::BadArray {
-                path: self.meta.path.clone(),
-                key: name,
-                problem: format!("has shape {shape:?}, not frames x H x W x C"),
-            });
-        }
-        let frame: Vec<usize> = shape[1..].iter().map(|&d| d as usize).collect();
-        crate::memory::check_fits(
-            &self.meta.path,
-            &name,
-            &[frames.len(), frame[0], frame[1], frame[2]],
-            12,
-        )?;
-        let mut out = Array4::<f32>::zeros((frames.len(), frame[0], frame[1], frame[2]));
+        let dims: Vec<usize> = shape.iter().map(|&d| d as usize).collect();
+        let mut out = image_buffer(&self.meta.path, &name, &dims, frames.len())?;
         for (i, &f) in frames.iter().enumerate() {
             let row = (self.starts[episode] + f) as u64;
             let subset = ArraySubset::new_with_ranges(&[

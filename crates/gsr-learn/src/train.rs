@@ -230,6 +230,23 @@ fn check_weights(weights: &[f32], samples: usize) -> Result<(), LearnError> {
     Ok(())
 }
 
+/// The value of a step's loss; a non-finite one stops the training with an
+/// error instead of writing a network nothing can use.
+pub(crate) fn finite_loss(loss: &Tensor<1>, step: usize) -> Result<f32, LearnError> {
+    let value = loss
+        .clone()
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| LearnError::Data(format!("{e:?}")))?[0];
+    if value.is_finite() {
+        Ok(value)
+    } else {
+        Err(LearnError::Data(format!(
+            "training diverged: the loss is {value} at step {step} (try a lower learning rate)"
+        )))
+    }
+}
+
 /// The loop: minibatches from [`Sampler`], [`weighted_mean`] of the model's
 /// per-sample losses, AdamW with [`TrainConfig::lr_at`], optional EMA.
 fn fit<M: Objective>(
@@ -273,16 +290,7 @@ fn fit<M: Objective>(
         let y = Tensor::<2>::from_data(TensorData::new(act.clone(), [b, aw]), &device);
         let wt = Tensor::<1>::from_data(TensorData::new(w.clone(), [b]), &device);
         let loss = weighted_mean(model.sample_losses(x, y, &mut noise_rng), wt);
-        let value = loss
-            .clone()
-            .into_data()
-            .try_to_vec::<f32>()
-            .map_err(|e| LearnError::Data(format!("{e:?}")))?[0];
-        if !value.is_finite() {
-            return Err(LearnError::Data(format!(
-                "training diverged: the loss is {value} at step {step} (try a lower learning rate)"
-            )));
-        }
+        let value = finite_loss(&loss, step)?;
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(config.lr_at(step), model, grads);
         if let Some(avg) = average.take() {

@@ -200,16 +200,7 @@ pub fn train_contrastive<M: Embed<N>, const N: usize>(
             z.slice(2 * n..3 * n),
             config.tau,
         );
-        let value = loss
-            .clone()
-            .into_data()
-            .try_to_vec::<f32>()
-            .map_err(|e| LearnError::Data(format!("{e:?}")))?[0];
-        if !value.is_finite() {
-            return Err(LearnError::Data(format!(
-                "contrastive training diverged: the loss is {value} at step {step} (try a lower lr)"
-            )));
-        }
+        let value = crate::train::finite_loss(&loss, step)?;
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(config.lr, model, grads);
         if step % 50 == 0 || step + 1 == config.steps {
