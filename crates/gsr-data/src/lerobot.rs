@@ -41,13 +41,14 @@ pub struct Lerobot {
     pub version: String,
     /// `episode_index` of each episode in [`DatasetSource::episodes`] order.
     episode_index: Vec<i64>,
-    /// `index` column value of each episode's first frame.
     /// Each episode's frames' own `index` values, in frame order.
     frame_index_values: Vec<Vec<i64>>,
     /// Row of every frame in the concatenated file order, grouped by episode
     /// then frame: `order[e]` lists `(file row offset)` for episode `e`.
     order: Vec<Vec<usize>>,
     cache: ColumnCache,
+    /// Rows of each data file (from the footers), read once when frames are first read.
+    file_rows: std::sync::OnceLock<Vec<usize>>,
 }
 
 fn malformed(path: &Path, problem: String) -> DataError {
@@ -329,6 +330,7 @@ impl Lerobot {
             frame_index_values: grouped.indices,
             order: grouped.order,
             cache: ColumnCache::default(),
+            file_rows: std::sync::OnceLock::new(),
         })
     }
 
@@ -340,6 +342,19 @@ impl Lerobot {
     /// The parquet data files, sorted.
     pub fn data_files(&self) -> &[PathBuf] {
         &self.files
+    }
+
+    /// Rows of each data file, read from the footers on first use.
+    fn file_rows(&self) -> Result<&[usize], DataError> {
+        if let Some(rows) = self.file_rows.get() {
+            return Ok(rows);
+        }
+        let rows = self
+            .files
+            .iter()
+            .map(|f| parquet_rows(f))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(self.file_rows.get_or_init(|| rows))
     }
 
     /// One column over all frames in file order.
@@ -562,8 +577,7 @@ impl DatasetSource for Lerobot {
         let rows: Vec<usize> = frames.iter().map(|&f| self.order[episode][f]).collect();
         let mut decoded: Vec<Option<image::DynamicImage>> = vec![None; rows.len()];
         let mut offset = 0usize;
-        for file in &self.files {
-            let count = parquet_rows(file)?;
+        for (file, &count) in self.files.iter().zip(self.file_rows()?) {
             let here: Vec<(usize, usize)> = rows
                 .iter()
                 .enumerate()

@@ -186,24 +186,16 @@ impl Embedded {
     }
 }
 
-/// A frame encoder ready to embed batches.
-enum Encoder {
-    Resnet(Box<LoadedResNet>, Preprocess),
-    Tcn(ConvEncoder, Preprocess),
+/// A pretrained encoder with its frame preparation.
+struct Pretrained {
+    net: Box<LoadedResNet>,
+    preprocess: Preprocess,
 }
 
-impl Encoder {
-    fn preprocess(&self) -> &Preprocess {
-        match self {
-            Encoder::Resnet(_, p) | Encoder::Tcn(_, p) => p,
-        }
-    }
-
+impl Pretrained {
     fn embed(&self, frames: &Array4<u8>, device: &Device) -> Result<Array2<f32>, String> {
-        let mut prepared = self.preprocess().apply(frames.view())?;
-        if let Encoder::Resnet(..) = self
-            && prepared.dim().1 == 1
-        {
+        let mut prepared = self.preprocess.apply(frames.view())?;
+        if prepared.dim().1 == 1 {
             // Grey frames feed all three input channels of a pretrained network.
             prepared = ndarray::concatenate(
                 Axis(1),
@@ -211,12 +203,7 @@ impl Encoder {
             )
             .expect("same shapes");
         }
-        let x = tensor4(&prepared, device);
-        let z = match self {
-            Encoder::Resnet(r, _) => r.net.forward(x),
-            Encoder::Tcn(net, _) => net.embed(x),
-        };
-        to_array(z)
+        to_array(self.net.net.forward(tensor4(&prepared, device)))
     }
 }
 
@@ -324,6 +311,24 @@ fn small_frames(
     ndarray::concatenate(Axis(0), &views).map_err(|e| invalid(e.to_string()))
 }
 
+/// Rows of the stored small frames as the self-trained encoder's input
+/// (centred on 0.5, [`Preprocess::centred`]), for training and embedding alike.
+fn tcn_batch(frames: &Array4<u8>, rows: &[usize], device: &Device) -> Tensor<4> {
+    let prep = Preprocess::centred(None);
+    let (mean, std) = (prep.mean[0], prep.std[0]);
+    let (_, c, h, w) = frames.dim();
+    let mut values = Vec::with_capacity(rows.len() * c * h * w);
+    for &r in rows {
+        values.extend(
+            frames
+                .slice(s![r, .., .., ..])
+                .iter()
+                .map(|&v| (f32::from(v) / 255.0 - mean) / std),
+        );
+    }
+    Tensor::<4>::from_data(TensorData::new(values, [rows.len(), c, h, w]), device)
+}
+
 /// Trains the self-trained encoder on one camera's frames.
 fn train_tcn(
     frames: &Array4<u8>,
@@ -336,21 +341,7 @@ fn train_tcn(
     let device = gsr_learn::device::compute_device();
     let (_, c, h, w) = frames.dim();
     let model = net.init_seeded((c, h, w), &device.autodiff(), train.seed);
-    let prep = Preprocess::centred(None);
-    let (mean, std) = (prep.mean[0], prep.std[0]);
-    let input = |rows: &[usize], device: &Device| {
-        let (_, c, h, w) = frames.dim();
-        let mut values = Vec::with_capacity(rows.len() * c * h * w);
-        for &r in rows {
-            values.extend(
-                frames
-                    .slice(s![r, .., .., ..])
-                    .iter()
-                    .map(|&v| (f32::from(v) / 255.0 - mean) / std),
-            );
-        }
-        Tensor::<4>::from_data(TensorData::new(values, [rows.len(), c, h, w]), device)
-    };
+    let input = |rows: &[usize], device: &Device| tcn_batch(frames, rows, device);
     observer.training(label, train.steps);
     let out = train_contrastive(model, ends, input, train, observer.step_hook());
     observer.trained();
@@ -478,7 +469,13 @@ fn embed_selected(
                 "sha256": sha256(weights)?,
                 "preprocess": preprocess,
             });
-            Some((Encoder::Resnet(Box::new(loaded), preprocess.clone()), about))
+            Some((
+                Pretrained {
+                    net: Box::new(loaded),
+                    preprocess: preprocess.clone(),
+                },
+                about,
+            ))
         }
         EncoderSpec::Tcn { net, .. } => {
             net.validate().map_err(invalid)?;
@@ -488,14 +485,36 @@ fn embed_selected(
     for key in &cameras {
         let mut about = serde_json::Map::new();
         about.insert("key".into(), key.clone().into());
-        let trained;
-        let encoder = match (&job.encoder, &pretrained) {
-            (_, Some((encoder, _))) => encoder,
+        let mut t0 = Instant::now();
+        let progress = observer.weights_progress();
+        let mut rows = Vec::with_capacity(episodes.len());
+        match (&job.encoder, &pretrained) {
+            (_, Some((encoder, _))) => {
+                progress.begin("embed frames", total as u64);
+                for &e in episodes {
+                    let all: Vec<usize> = (0..infos[e].frames).collect();
+                    for chunk in all.chunks(job.batch_size) {
+                        let frames = source.read_images(key, e, chunk)?;
+                        let z = encoder.embed(&frames, &device).map_err(|m| {
+                            invalid(format!(
+                                "{}: {key} of {}: {m}",
+                                source.path().display(),
+                                infos[e].name
+                            ))
+                        })?;
+                        rows.push(z);
+                        progress.advance(chunk.len() as u64);
+                        if progress.cancelled() {
+                            return Err(gsr_core::GsrError::Cancelled.into());
+                        }
+                    }
+                }
+                progress.end();
+            }
             (EncoderSpec::Tcn { net, train }, None) => {
-                let t0 = Instant::now();
                 let frames = small_frames(source, key, episodes, net.image_size, observer)?;
                 timings.insert(format!("read {key}"), t0.elapsed().as_secs_f64().into());
-                let t0 = Instant::now();
+                let t1 = Instant::now();
                 let (model, curve) = train_tcn(
                     &frames,
                     &ends,
@@ -506,41 +525,24 @@ fn embed_selected(
                 )?;
                 timings.insert(
                     format!("train encoder {key}"),
-                    t0.elapsed().as_secs_f64().into(),
+                    t1.elapsed().as_secs_f64().into(),
                 );
                 about.insert(
                     "loss".into(),
                     serde_json::to_value(&curve).unwrap_or_default(),
                 );
-                trained = Encoder::Tcn(model, Preprocess::centred(Some(net.image_size)));
-                &trained
-            }
-            (EncoderSpec::Resnet { .. }, None) => unreachable!("loaded above"),
-        };
-        let t0 = Instant::now();
-        let progress = observer.weights_progress();
-        progress.begin("embed frames", total as u64);
-        let mut rows = Vec::with_capacity(episodes.len());
-        for &e in episodes {
-            let n = infos[e].frames;
-            let all: Vec<usize> = (0..n).collect();
-            for chunk in all.chunks(job.batch_size) {
-                let frames = source.read_images(key, e, chunk)?;
-                let z = encoder.embed(&frames, &device).map_err(|m| {
-                    invalid(format!(
-                        "{}: {key} of {}: {m}",
-                        source.path().display(),
-                        infos[e].name
-                    ))
-                })?;
-                rows.push(z);
-                progress.advance(chunk.len() as u64);
-                if progress.cancelled() {
-                    return Err(gsr_core::GsrError::Cancelled.into());
+                // The frames the encoder trained on, already in memory.
+                t0 = Instant::now();
+                let all: Vec<usize> = (0..total).collect();
+                for chunk in all.chunks(job.batch_size) {
+                    rows.push(
+                        to_array(model.embed(tcn_batch(&frames, chunk, &device)))
+                            .map_err(invalid)?,
+                    );
                 }
             }
+            (EncoderSpec::Resnet { .. }, None) => unreachable!("loaded above"),
         }
-        progress.end();
         let views: Vec<_> = rows.iter().map(|r| r.view()).collect();
         let block = ndarray::concatenate(Axis(0), &views).map_err(|e| invalid(e.to_string()))?;
         timings.insert(format!("embed {key}"), t0.elapsed().as_secs_f64().into());
