@@ -43,6 +43,15 @@ pub enum Command {
     /// Compute GSR weights for every combination of alpha, beta1 and beta2, reusing one
     /// neighbour search, and write a table and the overlaid weight distributions.
     Sweep(SweepArgs),
+    /// The paper's studies of the learned policy: train BC and GSR-weighted
+    /// policies for a grid of beta1 / beta2 / alpha and for demo-count subsets over
+    /// several seeds, score them on a built-in task, and draw SR and NP against
+    /// each parameter (the paper's Figs 7-9, Table IV). Resumable.
+    Study(StudyArgs),
+    /// Rank the demos of a dataset by their GSR weights (mean weight, frames
+    /// rejected, how far they lag the best route to the goal) and optionally write
+    /// the demos worth keeping as a robomimic filter key or an episode list.
+    Rank(RankArgs),
     /// Draw the success rate and normalised proficiency per method (mean ± std over
     /// seeds) of a `results.json` from `gsr demo` or the simulator benchmarks.
     PlotResults(PlotArgs),
@@ -487,6 +496,110 @@ pub struct SweepArgs {
     /// Neighbour-search settings, shared by every setting of the sweep.
     #[command(flatten)]
     pub search: SearchArgs,
+}
+
+/// Which GSR settings `gsr study` trains.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum DesignArg {
+    /// Every beta1 x beta2 at --at-alpha, and every alpha at --at-beta1 / --at-beta2
+    /// (the paper's figures).
+    Axes,
+    /// Every alpha x beta1 x beta2.
+    Grid,
+}
+
+impl From<DesignArg> for gsr_pipeline::study::Design {
+    fn from(d: DesignArg) -> Self {
+        match d {
+            DesignArg::Axes => Self::Axes,
+            DesignArg::Grid => Self::Grid,
+        }
+    }
+}
+
+/// Flags of `gsr study`.
+#[derive(Debug, Args)]
+pub struct StudyArgs {
+    /// The built-in task: demos are generated on it and every policy is scored on it.
+    #[arg(long, value_enum, default_value = "pick-place")]
+    pub task: TaskArg,
+    /// Study directory: created, or continued when it holds a study made with the
+    /// same flags (finished runs are read back, not redone). Holds demos.hdf5,
+    /// study.json, runs/, results.json, study.md, study.html and the figures.
+    #[arg(long, default_value = "gsr-study")]
+    pub out: PathBuf,
+    /// Demos generated per operator (worse and better; okay too when a subset uses it).
+    #[arg(long, default_value_t = 50)]
+    pub demos: usize,
+    /// Seed of the generated demos.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Training subsets, comma-separated: filter keys of the generated dataset
+    /// (worse_better20, worse_okay, worse_better, ...) or demo counts WORSE+BETTER
+    /// (50+10: the first 50 worse and 10 better demos, the paper's Table IV).
+    #[arg(long, value_delimiter = ',', default_value = "worse_better20")]
+    pub subsets: Vec<String>,
+    /// beta1 values, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.5, 1.0, 2.0, 4.0, 8.0])]
+    pub beta1: Vec<f64>,
+    /// beta2 values, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.25, 1.0, 4.0])]
+    pub beta2: Vec<f64>,
+    /// alpha values, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.5, 0.75, 1.0, 1.25, 1.5])]
+    pub alpha: Vec<f64>,
+    /// How the values combine.
+    #[arg(long, value_enum, default_value = "axes")]
+    pub design: DesignArg,
+    /// alpha of the beta grid (axes design).
+    #[arg(long, default_value_t = GsrParams::default().alpha)]
+    pub at_alpha: f64,
+    /// beta1 of the alpha axis (axes design).
+    #[arg(long, default_value_t = GsrParams::default().beta1)]
+    pub at_beta1: f64,
+    /// beta2 of the alpha axis (axes design).
+    #[arg(long, default_value_t = GsrParams::default().beta2)]
+    pub at_beta2: f64,
+    /// Leave out the plain-BC baseline.
+    #[arg(long)]
+    pub no_bc: bool,
+    /// Training seeds per setting.
+    #[arg(long, default_value_t = 3)]
+    pub seeds: u64,
+    /// Evaluation rollouts per trained policy.
+    #[arg(long, default_value_t = 50)]
+    pub rollouts: usize,
+    /// Training loop.
+    #[command(flatten)]
+    pub train: TrainLoopArgs,
+    /// Neighbour-search settings, shared by every setting.
+    #[command(flatten)]
+    pub search: SearchArgs,
+}
+
+/// Flags of `gsr rank`.
+#[derive(Debug, Args)]
+pub struct RankArgs {
+    /// Dataset and features.
+    #[command(flatten)]
+    pub data: DatasetArgs,
+    /// The ranking to write: `.csv` or `.parquet`, one row per demo, best first.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Write the demos to keep: into the robomimic file as filter key mask/NAME
+    /// (the file is rewritten through a copy; an existing key is refused), or for
+    /// other formats as NAME.json (episode indices) beside --out.
+    #[arg(long, value_name = "NAME")]
+    pub write_mask: Option<String>,
+    /// Share of the ranked demos the mask keeps, best first (0 < share <= 1).
+    #[arg(long, default_value_t = 0.8)]
+    pub keep: f64,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// GSR parameters.
+    #[command(flatten)]
+    pub gsr: GsrArgs,
 }
 
 /// `gsr bench ...`

@@ -46,6 +46,7 @@ pub mod input;
 pub mod knn;
 pub mod params;
 pub mod progress;
+pub mod rank;
 pub mod report;
 pub mod retrieval;
 pub mod search;
@@ -60,6 +61,7 @@ pub use crate::input::{Episodes, Features};
 pub use crate::knn::Knn;
 pub use crate::params::{GsrParams, TOL_EPS};
 pub use crate::progress::{NoProgress, Progress};
+pub use crate::rank::{DemoRank, rank_demos};
 pub use crate::report::{Report, StageTimes, Summary};
 pub use crate::vertices::Vertices;
 

@@ -30,6 +30,7 @@ pub mod lerobot;
 pub mod memory;
 pub mod npz;
 pub mod open;
+pub mod ranking;
 pub mod robomimic;
 pub mod weights;
 pub mod zarr;

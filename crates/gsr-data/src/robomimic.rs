@@ -480,16 +480,71 @@ pub fn write_robomimic(
         }
         let mask = file.create_group("mask").map_err(e)?;
         for (name, members) in masks {
-            let names: Vec<FixedAscii<32>> = members
-                .iter()
-                .map(|&i| FixedAscii::from_ascii(&format!("demo_{i}")).expect("short ascii name"))
-                .collect();
-            mask.new_dataset_builder()
-                .with_data(&names)
-                .create(name.as_str())
-                .map_err(e)?;
+            let names: Vec<String> = members.iter().map(|i| format!("demo_{i}")).collect();
+            write_mask(&mask, name, &names)?;
         }
         file.close().map_err(e)
+    })
+    .map_err(DataError::from)
+}
+
+/// Writes `mask/<name>`: demo names as fixed-length byte strings, as
+/// robomimic's scripts write them.
+fn write_mask(mask: &hdf5::Group, name: &str, demos: &[String]) -> Result<(), String> {
+    let names = demos
+        .iter()
+        .map(|d| FixedAscii::<64>::from_ascii(d).map_err(|e| format!("demo name {d:?}: {e}")))
+        .collect::<Result<Vec<_>, _>>()?;
+    mask.new_dataset_builder()
+        .with_data(&names)
+        .create(name)
+        .map(|_| ())
+        .map_err(|e| format!("mask/{name}: {e}"))
+}
+
+/// Adds filter keys `mask/<name>` listing demos by name to the robomimic
+/// file at `path`, without risking it: the keys are written into a copy,
+/// which replaces the file only when all are written. A key that exists
+/// already, or a demo the file does not have, is refused before anything
+/// is written.
+pub fn add_filter_keys(path: &Path, keys: &[(String, Vec<String>)]) -> Result<(), DataError> {
+    let existing = Robomimic::open(path)?;
+    let refuse = |problem: String| DataError::Selection {
+        path: path.to_path_buf(),
+        problem,
+    };
+    for (name, demos) in keys {
+        if name.is_empty() || name.contains('/') || name == "." || name == ".." {
+            return Err(refuse(format!("{name:?} is not a filter key name")));
+        }
+        if existing.filter_keys().contains(name) {
+            return Err(refuse(format!(
+                "filter key mask/{name} exists already; choose another name"
+            )));
+        }
+        if let Some(d) = demos.iter().find(|d| !existing.demos.contains(d)) {
+            return Err(refuse(format!(
+                "mask/{name} would list {d}, which is not a demo"
+            )));
+        }
+    }
+    drop(existing);
+    // A link is followed: the file it names gets the keys.
+    let path = &std::fs::canonicalize(path).map_err(|source| DataError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    gsr_atomic::write_atomically_at(path, |tmp| {
+        std::fs::copy(path, tmp).map_err(|e| format!("copying the file: {e}"))?;
+        let file = hdf5::File::open_rw(tmp).map_err(|e| e.to_string())?;
+        let mask = match file.group("mask") {
+            Ok(m) => m,
+            Err(_) => file.create_group("mask").map_err(|e| e.to_string())?,
+        };
+        for (name, demos) in keys {
+            write_mask(&mask, name, demos)?;
+        }
+        file.close().map_err(|e| e.to_string())
     })
     .map_err(DataError::from)
 }

@@ -81,6 +81,17 @@ pub fn write_parquet(
         Arc::new(Int64Array::from(ids.frame_index.clone())),
         Arc::new(Float32Array::from(weights.to_vec())),
     ];
+    write_table_parquet(path, schema, columns, metadata)
+}
+
+/// Writes one record batch of `columns` as a zstd-compressed parquet file,
+/// atomically, with `metadata` as key-value pairs.
+pub(crate) fn write_table_parquet(
+    path: &Path,
+    schema: Arc<Schema>,
+    columns: Vec<ArrayRef>,
+    metadata: Vec<(String, String)>,
+) -> Result<(), DataError> {
     let batch = RecordBatch::try_new(schema.clone(), columns).map_err(|e| DataError::Write {
         path: path.to_path_buf(),
         reason: e.to_string(),

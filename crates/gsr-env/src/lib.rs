@@ -24,4 +24,4 @@ pub mod synthetic;
 pub use crate::env::{Env, Observation, Policy, Skill, StepResult, clip_action};
 pub use crate::layout::{KeyWidth, LayoutError, ObsLayout};
 pub use crate::results::{MethodSummary, ReferenceTts, Results, RunResult, mean_std};
-pub use crate::subsets::subsets;
+pub use crate::subsets::{count_subset, count_subset_name, subsets};

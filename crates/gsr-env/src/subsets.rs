@@ -43,6 +43,40 @@ pub fn subsets(episodes: &[(Skill, bool)]) -> Vec<(String, Vec<usize>)> {
     ]
 }
 
+/// The name of the demo-count subset with `worse` worse and `better`
+/// better demos (the paper's Table IV): `worse50_better10`.
+pub fn count_subset_name(worse: usize, better: usize) -> String {
+    format!("worse{worse}_better{better}")
+}
+
+/// The demo-count subset of [`count_subset_name`]: the first `worse`
+/// successful worse demos and the first `better` successful better ones,
+/// in dataset order (so a smaller subset is part of a larger one); an
+/// error naming the operator when the dataset has fewer.
+pub fn count_subset(
+    episodes: &[(Skill, bool)],
+    worse: usize,
+    better: usize,
+) -> Result<(String, Vec<usize>), String> {
+    let mut picked = Vec::with_capacity(worse + better);
+    for (skill, n) in [(Skill::Worse, worse), (Skill::Better, better)] {
+        let of: Vec<usize> = (0..episodes.len())
+            .filter(|&i| episodes[i] == (skill, true))
+            .take(n)
+            .collect();
+        if of.len() < n {
+            return Err(format!(
+                "{n} successful {} demos asked for, the dataset has {}",
+                skill.name(),
+                of.len()
+            ));
+        }
+        picked.extend(of);
+    }
+    picked.sort_unstable();
+    Ok((count_subset_name(worse, better), picked))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -70,5 +104,28 @@ mod tests {
         assert_eq!(keys["worse_okay"], vec![1, 3, 8]);
         assert_eq!(keys["failed"], vec![6]);
         assert_eq!(keys.len(), 7);
+    }
+
+    #[test]
+    fn count_subsets_take_the_first_successful_demos_of_each_operator() {
+        use Skill::*;
+        let eps = [
+            (Worse, false),
+            (Better, true),
+            (Worse, true),
+            (Worse, true),
+            (Better, true),
+            (Worse, true),
+        ];
+        assert_eq!(
+            count_subset(&eps, 2, 1).unwrap(),
+            ("worse2_better1".to_string(), vec![1, 2, 3])
+        );
+        assert_eq!(count_subset(&eps, 0, 2).unwrap().1, vec![1, 4]);
+        let err = count_subset(&eps, 1, 3).unwrap_err();
+        assert!(
+            err.contains("3 successful better") && err.contains("has 2"),
+            "{err}"
+        );
     }
 }

@@ -13,6 +13,8 @@
 //!   task, refusing a checkpoint that does not fit the task.
 //! * [`protocol`]: the paper's Table I protocol (subsets x methods x seeds x
 //!   rollouts) producing the shared [`gsr_env::Results`].
+//! * [`study`]: the paper's hyperparameter and demo-count studies (GSR
+//!   settings x subsets x seeds beside BC), resumable.
 //! * [`builtin`]: datasets of the built-in tasks (`gsr gen`) and their NP
 //!   reference times.
 //! * [`observer`] and [`progress`]: what a long run reports, and the
@@ -27,6 +29,7 @@ pub mod job;
 pub mod observer;
 pub mod progress;
 pub mod protocol;
+pub mod study;
 pub mod train;
 pub mod weights;
 

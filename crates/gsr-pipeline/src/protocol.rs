@@ -3,9 +3,13 @@
 //! per seed with the same network and budget, score each on the same
 //! evaluation seeds, and collect the runs in the shared results schema.
 //! The weights of a subset and method are resolved once and reused by
-//! every seed (they do not depend on the training seed).
+//! every seed (they do not depend on the training seed), and the GSR
+//! methods of a subset that differ only in alpha / beta share one
+//! neighbour search. With a runs directory, every finished run is recorded
+//! as it ends and a rerun reads it back instead of training again, so a
+//! killed protocol continues where it stopped.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use gsr_env::{Results, RunResult};
 use gsr_learn::{PolicyConfig, TrainConfig};
@@ -17,7 +21,7 @@ use crate::evaluate::{Actor, Evaluation};
 use crate::job::{DataSpec, TrainJob, WeightSource};
 use crate::observer::Observer;
 use crate::train::train_resolved;
-use crate::weights::frame_weights;
+use crate::weights::frame_weights_shared;
 
 /// A named way of weighting the training frames.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -49,6 +53,63 @@ pub struct Protocol {
     pub evaluation: Evaluation,
     /// Where the checkpoints go (`<subset>-<method>-<seed>` below it); none: not kept.
     pub checkpoints: Option<PathBuf>,
+    /// Where each finished run is recorded (`<subset>-<method>-<seed>.json`
+    /// below it); a run recorded there with the same job and evaluation is
+    /// read back instead of trained again. None: nothing is recorded.
+    #[serde(default)]
+    pub runs: Option<PathBuf>,
+}
+
+/// A finished run as the runs directory keeps it: what made it and what it
+/// scored.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RunRecord {
+    /// The training job (data, weights, policy, optimisation, seed).
+    job: TrainJob,
+    /// How it was scored.
+    evaluation: Evaluation,
+    /// Its scores.
+    result: RunResult,
+    /// Its loss curve.
+    loss: Vec<(usize, f32)>,
+}
+
+impl RunRecord {
+    /// The record at `path` if there is one; an error if it was made by
+    /// other settings (a directory of one protocol is not reused by another).
+    fn read(
+        path: &Path,
+        job: &TrainJob,
+        evaluation: &Evaluation,
+    ) -> Result<Option<Self>, PipelineError> {
+        let text = match std::fs::read_to_string(path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return invalid(format!("{}: {e}", path.display())),
+        };
+        let record: Self = serde_json::from_str(&text).map_err(|e| {
+            PipelineError::Invalid(format!("{}: not a run record: {e}", path.display()))
+        })?;
+        if record.job != *job || record.evaluation != *evaluation {
+            return invalid(format!(
+                "{}: recorded with other settings than this run's; use a new directory",
+                path.display()
+            ));
+        }
+        Ok(Some(record))
+    }
+}
+
+/// A file-name-safe form of a run's name: lower case, anything but
+/// letters, digits, `.` and `-` becomes `_`.
+pub fn run_slug(name: &str) -> String {
+    name.chars()
+        .map(|c| match c.to_ascii_lowercase() {
+            c @ ('a'..='z' | '0'..='9' | '.' | '-') => c,
+            _ => '_',
+        })
+        .collect()
 }
 
 /// The weights one method gave one subset.
@@ -68,6 +129,20 @@ pub struct SubsetRun {
     pub data: TrainData,
     /// Each method's weights, in method order.
     pub weights: Vec<MethodWeights>,
+}
+
+impl SubsetRun {
+    /// Each training frame's operator (where the demos name one), in frame
+    /// order: the order of every method's weights.
+    pub fn frame_operators(&self) -> Vec<Option<&str>> {
+        self.data
+            .demos
+            .episodes
+            .iter()
+            .zip(&self.data.operators)
+            .flat_map(|(ep, op)| std::iter::repeat_n(op.as_deref(), ep.1.len()))
+            .collect()
+    }
 }
 
 /// Everything the protocol produced.
@@ -107,6 +182,14 @@ impl Protocol {
             job.validate()
                 .map_err(|e| PipelineError::Invalid(format!("method {}: {e}", m.name)))?;
         }
+        for (i, m) in self.methods.iter().enumerate() {
+            if self.methods[..i]
+                .iter()
+                .any(|o| run_slug(&o.name) == run_slug(&m.name))
+            {
+                return invalid(format!("two methods are named {:?}", m.name));
+            }
+        }
         if self.evaluation.rollouts == 0 {
             return invalid("the number of rollouts must be at least 1");
         }
@@ -125,9 +208,10 @@ impl Protocol {
         for subset in &self.subsets {
             let data_spec = self.data.with_filter_key(subset);
             let data = read_demos(&data_spec)?;
+            let sources: Vec<&WeightSource> = self.methods.iter().map(|m| &m.weights).collect();
+            let resolved = frame_weights_shared(&data_spec, &data, &sources, observer)?;
             let mut weights = Vec::new();
-            for method in &self.methods {
-                let w = frame_weights(&data_spec, &data, &method.weights, observer)?;
+            for (method, w) in self.methods.iter().zip(resolved) {
                 for &seed in &self.seeds {
                     let job = TrainJob {
                         data: data_spec.clone(),
@@ -138,45 +222,27 @@ impl Protocol {
                             ..self.train.clone()
                         },
                     };
-                    let trained = train_resolved(&job, &data, &w, observer)?;
-                    let name = format!("{subset}-{}-{seed}", method.name.to_lowercase());
-                    let checkpoint = match &self.checkpoints {
-                        Some(dir) => {
-                            trained.checkpoint.save(&dir.join(&name), &trained.log)?;
-                            Some(format!("checkpoints/{name}"))
-                        }
-                        None => None,
-                    };
-                    let scores = self
-                        .evaluation
-                        .run(&Actor::Checkpoint(Box::new(trained.checkpoint)))?;
-                    let s = &scores.summary;
+                    let name = run_slug(&format!("{subset}-{}-{seed}", method.name));
+                    let record = self.run_one(&job, &name, &data, &w, observer)?;
+                    let r = &record.result;
                     observer.line(&format!(
                         "{subset} {} seed {seed}: SR {:.2}, TTS {}, NP {} (trained in {:.1}s)",
                         method.name,
-                        s.success_rate,
-                        s.time_to_success.map_or("-".into(), |t| format!("{t:.0}")),
-                        scores
-                            .normalised_proficiency
+                        r.success_rate,
+                        r.time_to_success.map_or("-".into(), |t| format!("{t:.0}")),
+                        r.normalised_proficiency
                             .map_or("-".into(), |v| format!("{v:.2}")),
-                        trained.log.seconds
+                        r.train_seconds.unwrap_or(0.0)
                     ));
                     results.runs.push(RunResult {
                         subset: Some(subset.clone()),
                         method: method.name.clone(),
-                        seed,
-                        success_rate: s.success_rate,
-                        time_to_success: s.time_to_success,
-                        normalised_proficiency: scores.normalised_proficiency,
-                        rollouts: s.rollouts,
-                        train_seconds: Some(trained.log.seconds),
-                        final_loss: trained.log.loss.last().map(|l| l.1 as f64),
-                        checkpoint,
+                        ..record.result
                     });
                     curves.push(LossCurve {
                         subset: subset.clone(),
                         method: method.name.clone(),
-                        points: trained.log.loss,
+                        points: record.loss,
                     });
                 }
                 weights.push(MethodWeights {
@@ -195,5 +261,65 @@ impl Protocol {
             subsets,
             curves,
         })
+    }
+
+    /// Trains and scores one run, or reads it back from the runs directory
+    /// when it was recorded there before.
+    fn run_one(
+        &self,
+        job: &TrainJob,
+        name: &str,
+        data: &TrainData,
+        weights: &[f32],
+        observer: &dyn Observer,
+    ) -> Result<RunRecord, PipelineError> {
+        let record_path = self.runs.as_ref().map(|d| d.join(format!("{name}.json")));
+        if let Some(path) = &record_path
+            && let Some(record) = RunRecord::read(path, job, &self.evaluation)?
+        {
+            return Ok(record);
+        }
+        let trained = train_resolved(job, data, weights, observer)?;
+        let checkpoint = match &self.checkpoints {
+            Some(dir) => {
+                let at = dir.join(name);
+                if record_path.is_some() && at.is_dir() {
+                    // Left by a run killed before its record was written:
+                    // the same job writes the same bytes again.
+                    std::fs::remove_dir_all(&at)
+                        .map_err(|e| PipelineError::Invalid(format!("{}: {e}", at.display())))?;
+                }
+                trained.checkpoint.save(&at, &trained.log)?;
+                Some(format!("checkpoints/{name}"))
+            }
+            None => None,
+        };
+        let scores = self
+            .evaluation
+            .run(&Actor::Checkpoint(Box::new(trained.checkpoint)))?;
+        let s = &scores.summary;
+        let record = RunRecord {
+            job: job.clone(),
+            evaluation: self.evaluation.clone(),
+            result: RunResult {
+                subset: job.data.filter_key.clone(),
+                method: job.weights.label(),
+                seed: job.train.seed,
+                success_rate: s.success_rate,
+                time_to_success: s.time_to_success,
+                normalised_proficiency: scores.normalised_proficiency,
+                rollouts: s.rollouts,
+                train_seconds: Some(trained.log.seconds),
+                final_loss: trained.log.loss.last().map(|l| l.1 as f64),
+                checkpoint,
+            },
+            loss: trained.log.loss,
+        };
+        if let Some(path) = &record_path {
+            let text = serde_json::to_string_pretty(&record)
+                .map_err(|e| PipelineError::Invalid(format!("run record: {e}")))?;
+            gsr_atomic::write_bytes(path, text.as_bytes())?;
+        }
+        Ok(record)
     }
 }

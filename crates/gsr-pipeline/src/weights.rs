@@ -1,13 +1,13 @@
 //! Per-frame training weights from a [`WeightSource`], in the frame order
 //! of [`TrainData`].
 
-use gsr_core::compute_weights;
+use gsr_core::{GsrParams, NeighbourSearch};
 use gsr_learn::iql::{Transitions, iql_weights};
 use gsr_learn::normalize::MinMax;
 
 use crate::demos::{TrainData, load_features};
 use crate::error::{PipelineError, invalid};
-use crate::job::{DataSpec, WeightSource};
+use crate::job::{DataSpec, FeatureSpec, WeightSource};
 use crate::observer::Observer;
 
 /// One weight per training frame of `train` (read from `data`).
@@ -17,19 +17,83 @@ pub fn frame_weights(
     source: &WeightSource,
     observer: &dyn Observer,
 ) -> Result<Vec<f32>, PipelineError> {
-    let frames = train.demos.frames();
-    let weights = match source {
-        WeightSource::None => vec![1.0; frames],
-        WeightSource::Gsr { params, features } => {
-            let loaded = load_features(data, features)?;
-            let out = compute_weights(
-                loaded.features.view(),
-                &loaded.episodes,
-                params,
-                observer.weights_progress(),
-            )?;
-            out.frame_weights_f32()
+    let mut all = frame_weights_shared(data, train, &[source], observer)?;
+    Ok(all.remove(0))
+}
+
+/// One weight vector per source, in `sources` order. GSR sources with the
+/// same features, stride, `K` and `M` share one neighbour search (the
+/// expensive step; `gsr sweep` does the same), so a grid of alpha / beta
+/// settings costs one search; each result equals [`frame_weights`] of its
+/// source alone.
+pub fn frame_weights_shared(
+    data: &DataSpec,
+    train: &TrainData,
+    sources: &[&WeightSource],
+    observer: &dyn Observer,
+) -> Result<Vec<Vec<f32>>, PipelineError> {
+    let mut out: Vec<Option<Vec<f32>>> = vec![None; sources.len()];
+    for (i, source) in sources.iter().enumerate() {
+        if out[i].is_some() {
+            continue;
         }
+        let WeightSource::Gsr { params, features } = source else {
+            out[i] = Some(single_source(data, train, source)?);
+            continue;
+        };
+        let loaded = load_features(data, features)?;
+        let progress = observer.weights_progress();
+        let search =
+            NeighbourSearch::new(loaded.features.view(), &loaded.episodes, params, progress)?;
+        for (j, other) in sources.iter().enumerate().skip(i) {
+            if let Some(p) = same_search(other, params, features) {
+                out[j] = Some(search.weights(p, progress)?.frame_weights_f32());
+            }
+        }
+    }
+    let frames = train.demos.frames();
+    out.into_iter()
+        .map(|w| {
+            let w = w.expect("every source was resolved");
+            if w.len() != frames {
+                return invalid(format!("{} weights for {frames} training frames", w.len()));
+            }
+            Ok(w)
+        })
+        .collect()
+}
+
+/// `source`'s GSR parameters when it can reuse a neighbour search made for
+/// `params` on `features`.
+fn same_search<'a>(
+    source: &'a WeightSource,
+    params: &GsrParams,
+    features: &FeatureSpec,
+) -> Option<&'a GsrParams> {
+    match source {
+        WeightSource::Gsr {
+            params: p,
+            features: f,
+        } if f == features
+            && (p.stride, p.neighbors, p.tol_neighbors)
+                == (params.stride, params.neighbors, params.tol_neighbors) =>
+        {
+            Some(p)
+        }
+        _ => None,
+    }
+}
+
+/// The weights of a source that needs no neighbour search.
+fn single_source(
+    data: &DataSpec,
+    train: &TrainData,
+    source: &WeightSource,
+) -> Result<Vec<f32>, PipelineError> {
+    let frames = train.demos.frames();
+    Ok(match source {
+        WeightSource::None => vec![1.0; frames],
+        WeightSource::Gsr { .. } => unreachable!("GSR sources share a neighbour search"),
         WeightSource::Iql { params, features } => {
             let loaded = load_features(data, features)?;
             let x = loaded.features.view();
@@ -84,12 +148,5 @@ pub fn frame_weights(
                 })
                 .collect::<Result<_, _>>()?
         }
-    };
-    if weights.len() != frames {
-        return invalid(format!(
-            "{} weights for {frames} training frames",
-            weights.len()
-        ));
-    }
-    Ok(weights)
+    })
 }

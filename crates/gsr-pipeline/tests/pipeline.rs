@@ -177,6 +177,7 @@ fn the_protocol_fills_the_results_schema() {
             reference: Some(reference_tts(&data).unwrap()),
         },
         checkpoints: Some(checkpoints.clone()),
+        runs: None,
     };
     let run = protocol.run(&Quiet).unwrap();
     assert_eq!(run.results.runs.len(), 2 * 2 * 2);
@@ -196,6 +197,128 @@ fn the_protocol_fills_the_results_schema() {
         Checkpoint::load(&fresh).unwrap().config.job
     );
     assert_eq!(bytes(&checkpoints.join("worse-gsr-1")), bytes(&fresh));
+}
+
+fn gsr_with(alpha: f64, beta1: f64, beta2: f64) -> WeightSource {
+    WeightSource::Gsr {
+        params: gsr_core::GsrParams {
+            alpha,
+            beta1,
+            beta2,
+            ..Default::default()
+        },
+        features: Default::default(),
+    }
+}
+
+#[test]
+fn shared_neighbour_searches_give_each_sources_own_weights() {
+    use gsr_pipeline::weights::{frame_weights, frame_weights_shared};
+    let dir = tempfile::tempdir().unwrap();
+    let data = maze(dir.path());
+    let spec = DataSpec::new(&data).with_filter_key("worse_better20");
+    let train = gsr_pipeline::read_demos(&spec).unwrap();
+    let mut other_stride = gsr_with(1.0, 2.0, 1.0);
+    if let WeightSource::Gsr { params, .. } = &mut other_stride {
+        params.stride = 3;
+    }
+    let sources = [
+        gsr_with(1.0, 2.0, 1.0),
+        WeightSource::None,
+        gsr_with(0.5, 0.5, 4.0),
+        other_stride,
+        gsr_with(1.5, 8.0, 0.25),
+    ];
+    let refs: Vec<&WeightSource> = sources.iter().collect();
+    let shared = frame_weights_shared(&spec, &train, &refs, &Quiet).unwrap();
+    for (source, w) in sources.iter().zip(&shared) {
+        assert_eq!(*w, frame_weights(&spec, &train, source, &Quiet).unwrap());
+    }
+    assert_ne!(
+        shared[0], shared[2],
+        "different settings, different weights"
+    );
+}
+
+#[test]
+fn a_protocol_with_a_runs_directory_continues_where_it_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = maze(dir.path());
+    let job = small_job(&data, WeightSource::None);
+    let (runs, checkpoints) = (dir.path().join("runs"), dir.path().join("checkpoints"));
+    std::fs::create_dir(&runs).unwrap();
+    std::fs::create_dir(&checkpoints).unwrap();
+    let protocol = Protocol {
+        data: DataSpec::new(&data),
+        subsets: vec!["worse_better20".into()],
+        methods: vec![
+            Method {
+                name: "BC".into(),
+                weights: WeightSource::None,
+            },
+            Method {
+                name: "GSR b1=0.5".into(),
+                weights: gsr_with(1.0, 0.5, 1.0),
+            },
+        ],
+        seeds: vec![0, 1],
+        policy: job.policy.clone(),
+        train: job.train.clone(),
+        evaluation: Evaluation {
+            task: Some(TaskKind::Maze),
+            rollouts: 2,
+            seed: 5,
+            reference: Some(reference_tts(&data).unwrap()),
+        },
+        checkpoints: Some(checkpoints.clone()),
+        runs: Some(runs.clone()),
+    };
+    let first = protocol.run(&Quiet).unwrap();
+    let record = runs.join("worse_better20-gsr_b1_0.5-1.json");
+    assert!(record.is_file() && checkpoints.join("worse_better20-gsr_b1_0.5-1").is_dir());
+    // A run recorded before is read back, not trained again: a marked
+    // record comes back as it is.
+    let marked = runs.join("worse_better20-bc-0.json");
+    let text = std::fs::read_to_string(&marked).unwrap();
+    let sr = first.results.runs[0].success_rate;
+    let marked_text = text.replacen(
+        &format!("\"success_rate\": {sr:?}"),
+        "\"success_rate\": 0.125",
+        1,
+    );
+    assert_ne!(marked_text, text);
+    std::fs::write(&marked, marked_text).unwrap();
+    // A run killed before its record was written is done again (its
+    // checkpoint directory may be there already).
+    std::fs::remove_file(&record).unwrap();
+    let again = protocol.run(&Quiet).unwrap();
+    assert_eq!(again.results.runs[0].success_rate, 0.125);
+    // Everything but the training time of the redone run is the same.
+    let untimed = |runs: &[gsr_env::RunResult]| -> Vec<gsr_env::RunResult> {
+        runs.iter()
+            .map(|r| gsr_env::RunResult {
+                train_seconds: None,
+                ..r.clone()
+            })
+            .collect()
+    };
+    assert_eq!(
+        untimed(&again.results.runs[1..]),
+        untimed(&first.results.runs[1..])
+    );
+    assert_eq!(again.results.runs[1..3], first.results.runs[1..3]);
+    assert!(record.is_file());
+    // Other settings on the same directory are refused, naming the record.
+    let mut changed = protocol.clone();
+    changed.train.steps += 1;
+    let Err(err) = changed.run(&Quiet) else {
+        panic!("a changed protocol reused the runs directory")
+    };
+    let err = err.to_string();
+    assert!(
+        err.contains("worse_better20-bc-0.json") && err.contains("other settings"),
+        "{err}"
+    );
 }
 
 /// Spearman rank correlation (no ties expected).

@@ -617,3 +617,129 @@ pub fn results_figures(results: &gsr_env::Results) -> Result<Vec<Figure>, Report
         })
         .collect()
 }
+
+/// One line of a study figure: `(x, mean, std)` per point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Curve {
+    /// Legend entry.
+    pub label: String,
+    /// `(x, mean, std)`, in x order.
+    pub points: Vec<(f64, f64, f64)>,
+}
+
+/// How a study figure's x axis is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum XScale {
+    /// Linear (alpha).
+    Linear,
+    /// Base-2 logarithmic (beta: 0.5, 1, 2, 4, 8 evenly apart).
+    Log2,
+}
+
+/// A policy-side study figure in the style of the paper's Figs 7-9: success
+/// rate and normalised proficiency (mean ± std over seeds) against one GSR
+/// parameter, one line per value of another, with the BC baseline dashed.
+pub fn study_curves(
+    name: &str,
+    x_desc: &str,
+    scale: XScale,
+    panels: [&[Curve]; 2],
+    baseline: Option<[f64; 2]>,
+) -> Result<Figure, ReportError> {
+    let to_x = |x: f64| match scale {
+        XScale::Linear => x,
+        XScale::Log2 => x.log2(),
+    };
+    let xs: Vec<f64> = panels
+        .iter()
+        .flat_map(|p| p.iter().flat_map(|c| c.points.iter().map(|q| to_x(q.0))))
+        .filter(|x| x.is_finite())
+        .collect();
+    let (Some(lo), Some(hi)) = (
+        xs.iter().copied().reduce(f64::min),
+        xs.iter().copied().reduce(f64::max),
+    ) else {
+        return Err(ReportError::Input("no study points to draw".into()));
+    };
+    let pad = ((hi - lo) * 0.08).max(0.1);
+    let caption = format!(
+        "Success rate and normalised proficiency against {x_desc} (mean ± std over seeds; dashed: BC)"
+    );
+    render(name, &caption, (1200, 480), |root| {
+        let halves = root.split_evenly((1, 2));
+        for (k, (area, curves)) in halves.iter().zip(panels).enumerate() {
+            let title = ["success rate", "normalised proficiency"][k];
+            let level = baseline.map(|b| b[k]);
+            let values = curves
+                .iter()
+                .flat_map(|c| c.points.iter().flat_map(|p| [p.1 - p.2, p.1 + p.2]))
+                .chain(level);
+            let (mut y_lo, mut y_hi) = (0.0f64, 1.0f64);
+            for v in values.filter(|v| v.is_finite()) {
+                y_lo = y_lo.min(v);
+                y_hi = y_hi.max(v);
+            }
+            let mut chart = ChartBuilder::on(area)
+                .caption(title, text(18))
+                .margin(12)
+                .x_label_area_size(44)
+                .y_label_area_size(56)
+                .build_cartesian_2d(lo - pad..hi + pad, y_lo..y_hi * 1.05)
+                .map_err(err)?;
+            // On a log2 axis the labels fall on powers of two.
+            let x_labels = match scale {
+                XScale::Linear => 10,
+                XScale::Log2 => ((hi - lo).round() as usize + 1).max(2),
+            };
+            chart
+                .configure_mesh()
+                .x_desc(x_desc)
+                .y_desc(title)
+                .x_labels(x_labels)
+                .x_label_formatter(&|x| match scale {
+                    XScale::Linear => short(*x),
+                    XScale::Log2 => short(2f64.powf(*x)),
+                })
+                .label_style(text(13))
+                .axis_desc_style(text(14))
+                .draw()
+                .map_err(err)?;
+            if let Some(level) = level {
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        [(lo - pad, level), (hi + pad, level)],
+                        8,
+                        6,
+                        BLACK.stroke_width(1),
+                    ))
+                    .map_err(err)?
+                    .label("BC")
+                    .legend(legend_mark(BLACK));
+            }
+            for (i, c) in curves.iter().enumerate() {
+                let color = series_color(i);
+                let pts: Vec<(f64, f64, f64)> =
+                    c.points.iter().map(|&(x, m, s)| (to_x(x), m, s)).collect();
+                chart
+                    .draw_series(pts.iter().map(|&(x, m, s)| {
+                        PathElement::new(vec![(x, m - s), (x, m + s)], color.stroke_width(1))
+                    }))
+                    .map_err(err)?;
+                chart
+                    .draw_series(
+                        pts.iter()
+                            .map(|&(x, m, _)| Circle::new((x, m), 3, color.filled())),
+                    )
+                    .map_err(err)?;
+                labelled_line(
+                    &mut chart,
+                    pts.iter().map(|p| (p.0, p.1)).collect(),
+                    i,
+                    &c.label,
+                )?;
+            }
+            draw_legend(&mut chart, SeriesLabelPosition::LowerRight)?;
+        }
+        Ok(())
+    })
+}

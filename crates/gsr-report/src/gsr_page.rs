@@ -267,32 +267,44 @@ fn graph_section<'f>(
     }
 }
 
-/// The sortable table of episodes.
+/// The sortable table of episodes, ranked by mean weight (`gsr rank`'s
+/// ranking): what each demo keeps and where it lost time against the best
+/// route to the goal.
 fn episodes_section(page: &mut Page, input: &GsrPageInput<'_>) {
     let (out, eps) = (input.output, input.episodes);
-    page.heading("Episodes");
-    let rows: Vec<Vec<String>> = (0..eps.len())
-        .map(|e| {
+    page.heading("Episodes, ranked");
+    let rows: Vec<Vec<String>> = gsr_core::rank_demos(out, eps)
+        .iter()
+        .enumerate()
+        .map(|(k, r)| {
+            let e = r.episode;
             let w = &out.frame_weights[eps.frame_range(e)];
-            let n = w.len().max(1) as f64;
+            let stalls: Vec<String> = r.stalls.iter().map(|(a, b)| format!("{a}-{b}")).collect();
             vec![
+                (k + 1).to_string(),
                 input.episode_names[e].clone(),
                 input.groups.map_or(String::new(), |g| g[e].clone()),
-                w.len().to_string(),
-                fmt(w.iter().sum::<f64>() / n),
+                r.frames.to_string(),
+                fmt(r.mean_weight),
                 fmt(w.iter().copied().fold(f64::INFINITY, f64::min)),
                 fmt(w.iter().copied().fold(f64::NEG_INFINITY, f64::max)),
-                format!(
-                    "{:.1}%",
-                    100.0 * w.iter().filter(|&&x| x < 0.1).count() as f64 / n
-                ),
-                if eps.success(e) { "yes" } else { "no" }.to_string(),
+                format!("{:.1}%", 100.0 * r.rejected_share),
+                r.lag_share
+                    .map_or("-".into(), |l| format!("{:.0}%", 100.0 * l)),
+                format!("{:.0}%", 100.0 * r.stalled_share),
+                stalls.join(" "),
+                if r.success { "yes" } else { "no" }.to_string(),
             ]
         })
         .collect();
-    page.paragraph("Click a column header to sort.");
+    page.paragraph(
+        "Lag: the share of a demo's vertex steps that the best route from its start does without. \
+         Stalled: the share of its steps that bring it no closer to the goal along the best route, \
+         and the frames where that happened (others overtook it there). Click a column header to sort.",
+    );
     page.table(
         &[
+            "rank",
             "episode",
             "group",
             "frames",
@@ -300,6 +312,9 @@ fn episodes_section(page: &mut Page, input: &GsrPageInput<'_>) {
             "min",
             "max",
             "frames < 0.1",
+            "lag",
+            "stalled",
+            "stalled frames",
             "success",
         ],
         &rows,

@@ -85,6 +85,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             reference: Some(reference_tts(&dataset)?),
         },
         checkpoints: Some(args.out.join("checkpoints")),
+        runs: None,
     };
     let mut run = protocol.run(&Bars::new())?;
     let subset = &run.subsets[0];
@@ -136,20 +137,13 @@ pub fn run(args: &DemoArgs) -> Result<()> {
 
 /// Mean weight and share of frames below 0.1 of each operator's frames.
 fn weight_by_operator(subset: &SubsetRun, weights: &[f32]) -> Vec<(String, f64, f64)> {
-    let data = &subset.data;
-    // Each frame's operator, in frame order (the weights' order).
-    let operator_of_frames = || {
-        data.demos
-            .episodes
-            .iter()
-            .zip(&data.operators)
-            .flat_map(|(ep, op)| std::iter::repeat_n(op.as_deref(), ep.1.len()))
-    };
+    let operators = subset.frame_operators();
     let mut rows = Vec::new();
     for skill in Skill::ALL {
-        let ws: Vec<f64> = operator_of_frames()
+        let ws: Vec<f64> = operators
+            .iter()
             .zip(weights)
-            .filter(|(op, _)| *op == Some(skill.name()))
+            .filter(|(op, _)| **op == Some(skill.name()))
             .map(|(_, &w)| w as f64)
             .collect();
         if !ws.is_empty() {

@@ -6,7 +6,9 @@ mod embed;
 mod eval;
 mod generate;
 mod plot;
+mod rank;
 mod report;
+mod study;
 mod sweep;
 mod train;
 mod weight;
@@ -23,6 +25,7 @@ pub fn run(command: Command) -> Result<()> {
         Command::Train(_)
             | Command::Eval(_)
             | Command::Demo(_)
+            | Command::Study(_)
             | Command::Embed(_)
             | Command::Bench(BenchCommand::Train(_))
     ) {
@@ -36,6 +39,8 @@ pub fn run(command: Command) -> Result<()> {
         Command::Demo(args) => demo::run(&args),
         Command::Report(args) => report::run(&args),
         Command::Sweep(args) => sweep::run(&args),
+        Command::Study(args) => study::run(&args),
+        Command::Rank(args) => rank::run(&args),
         Command::PlotResults(args) => plot::run(&args),
         Command::Embed(args) => embed::run(&args),
         Command::Bench(BenchCommand::Weights(args)) => bench::weights(&args),

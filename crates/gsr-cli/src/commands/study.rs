@@ -1,0 +1,431 @@
+//! `gsr study`: the paper's policy-side studies on a built-in task. BC and
+//! one GSR-weighted policy per setting (beta1 x beta2, alpha) and training
+//! subset (filter keys or demo counts) over several seeds, scored on the
+//! task; SR and NP against each parameter as in the paper's Figs 7-9, the
+//! demo-count table of its Table IV. Every finished run is recorded, so a
+//! killed study continues where it stopped.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use gsr_core::GsrParams;
+use gsr_pipeline::builtin::{generate_dataset, reference_tts};
+use gsr_pipeline::protocol::SubsetRun;
+use gsr_pipeline::study::{BC, SettingResult, Study, StudyRun, setting_name};
+use gsr_pipeline::{Bars, DataSpec, Evaluation};
+use gsr_report::Figure;
+use gsr_report::figures::{Curve, XScale, study_curves, weight_cdf};
+use gsr_report::html::Page;
+use gsr_sim::{Skill, TaskKind};
+
+use crate::args::StudyArgs;
+use crate::output::say;
+
+/// The generated dataset inside the study directory.
+const DATASET: &str = "demos.hdf5";
+
+/// A training subset as the flags name it.
+enum SubsetArg {
+    /// A filter key of the generated dataset.
+    Key(String),
+    /// The first `worse` worse and `better` better demos.
+    Counts { worse: usize, better: usize },
+}
+
+impl SubsetArg {
+    fn parse(s: &str) -> Result<Self> {
+        let Some((w, b)) = s.split_once('+') else {
+            return Ok(Self::Key(s.to_string()));
+        };
+        let count = |v: &str| {
+            v.trim()
+                .parse::<usize>()
+                .with_context(|| format!("--subsets {s}: {v:?} is not a number of demos"))
+        };
+        Ok(Self::Counts {
+            worse: count(w)?,
+            better: count(b)?,
+        })
+    }
+
+    fn name(&self) -> String {
+        match self {
+            Self::Key(k) => k.clone(),
+            Self::Counts { worse, better } => gsr_env::count_subset_name(*worse, *better),
+        }
+    }
+}
+
+/// Runs `gsr study`.
+pub fn run(args: &StudyArgs) -> Result<()> {
+    let t0 = std::time::Instant::now();
+    let subsets = args
+        .subsets
+        .iter()
+        .map(|s| SubsetArg::parse(s))
+        .collect::<Result<Vec<_>>>()?;
+    if subsets.is_empty() || args.seeds == 0 || args.demos == 0 {
+        bail!("--subsets, --seeds and --demos need at least one each");
+    }
+    let kind: TaskKind = args.task.into();
+    let with_okay = subsets.iter().any(|s| s.name().contains("okay"));
+    let dataset = args.out.join(DATASET);
+    let policy = args.train.policy();
+    let mut study = Study {
+        data: DataSpec::new(&dataset),
+        subsets: subsets.iter().map(SubsetArg::name).collect(),
+        base: args
+            .search
+            .params(args.at_alpha, args.at_beta1, args.at_beta2),
+        features: Default::default(),
+        beta1: args.beta1.clone(),
+        beta2: args.beta2.clone(),
+        alpha: args.alpha.clone(),
+        design: args.design.into(),
+        bc: !args.no_bc,
+        seeds: (0..args.seeds).collect(),
+        train: args.train.config(&policy, 0),
+        policy,
+        evaluation: Evaluation {
+            task: Some(kind),
+            rollouts: args.rollouts,
+            seed: 1_000 + args.seed,
+            reference: None,
+        },
+        origin: serde_json::json!({
+            "task": kind.name(), "demos": args.demos, "seed": args.seed, "okay": with_okay,
+        }),
+    };
+    study.validate()?;
+    if !args.out.join("study.json").is_file() {
+        study.check_dir(&args.out)?;
+        make_dataset(args, kind, with_okay, &subsets)?;
+    }
+    study.evaluation.reference = Some(reference_tts(&dataset)?);
+    let run = study.run(&args.out, &Bars::new())?;
+    write_outputs(&study, &run, &args.out, t0.elapsed().as_secs_f64())?;
+    say!("wrote {}", args.out.display());
+    Ok(())
+}
+
+/// Generates the study's dataset with the count subsets as filter keys.
+fn make_dataset(
+    args: &StudyArgs,
+    kind: TaskKind,
+    with_okay: bool,
+    subsets: &[SubsetArg],
+) -> Result<()> {
+    std::fs::create_dir_all(&args.out).with_context(|| args.out.display().to_string())?;
+    let mut operators = vec![(Skill::Better, args.demos), (Skill::Worse, args.demos)];
+    if with_okay {
+        operators.push((Skill::Okay, args.demos));
+    }
+    let dataset = args.out.join(DATASET);
+    let demos = generate_dataset(kind, &operators, args.seed, false, None, &dataset)?;
+    let episodes: Vec<(Skill, bool)> = demos.iter().map(|d| (d.skill, d.episode.success)).collect();
+    let keys = subsets
+        .iter()
+        .filter_map(|s| match s {
+            SubsetArg::Counts { worse, better } => Some((*worse, *better)),
+            SubsetArg::Key(_) => None,
+        })
+        .map(|(w, b)| {
+            let (name, members) = gsr_env::count_subset(&episodes, w, b)
+                .map_err(|e| anyhow::anyhow!("--subsets {w}+{b}: {e} (raise --demos)"))?;
+            Ok((name, members.iter().map(|i| format!("demo_{i}")).collect()))
+        })
+        .collect::<Result<Vec<(String, Vec<String>)>>>()?;
+    if !keys.is_empty() {
+        gsr_data::robomimic::add_filter_keys(&dataset, &keys)?;
+    }
+    Ok(())
+}
+
+/// Share of the total weight on the better operator's frames.
+fn better_share(subset: &SubsetRun, weights: &[f32]) -> Option<f64> {
+    let operators = subset.frame_operators();
+    let total: f64 = weights.iter().map(|&w| w as f64).sum();
+    let better: f64 = operators
+        .iter()
+        .zip(weights)
+        .filter(|(op, _)| **op == Some(Skill::Better.name()))
+        .map(|(_, &w)| w as f64)
+        .sum();
+    (total > 0.0 && operators.iter().any(|op| op.is_some())).then(|| better / total)
+}
+
+/// The table of one subset: one row per method.
+fn subset_table(rows: &[&SettingResult], subset: &SubsetRun) -> (Vec<String>, Vec<Vec<String>>) {
+    let header = [
+        "method",
+        "alpha",
+        "beta1",
+        "beta2",
+        "SR",
+        "NP",
+        "weight share of better demos",
+        "frames < 0.1",
+    ]
+    .map(String::from)
+    .to_vec();
+    let cells = rows
+        .iter()
+        .map(|r| {
+            let w = subset
+                .weights
+                .iter()
+                .find(|w| w.method == r.summary.method)
+                .map(|w| w.weights.as_slice())
+                .unwrap_or_default();
+            let low = w.iter().filter(|&&x| x < 0.1).count() as f64 / w.len().max(1) as f64;
+            let p = |f: Param| r.params.as_ref().map_or("-".into(), |p| f(p).to_string());
+            let (sr, np) = (r.summary.success_rate, r.summary.normalised_proficiency);
+            vec![
+                r.summary.method.clone(),
+                p(|p| p.alpha),
+                p(|p| p.beta1),
+                p(|p| p.beta2),
+                format!("{:.2} ± {:.2}", sr.0, sr.1),
+                format!("{:.2} ± {:.2}", np.0, np.1),
+                better_share(subset, w).map_or("-".into(), |s| format!("{:.1}%", 100.0 * s)),
+                format!("{:.1}%", 100.0 * low),
+            ]
+        })
+        .collect();
+    (header, cells)
+}
+
+/// One GSR parameter read from a setting.
+type Param = fn(&GsrParams) -> f64;
+
+/// SR and NP curves of the settings that vary `x` with the others fixed:
+/// one curve per value of `by` (the beta figure), or one curve (alpha).
+fn curves(
+    rows: &[&SettingResult],
+    keep: impl Fn(&GsrParams) -> bool,
+    x: Param,
+    by: Option<(&str, Param)>,
+) -> [Vec<Curve>; 2] {
+    let mut groups: Vec<(f64, Vec<&SettingResult>)> = Vec::new();
+    for r in rows {
+        let Some(p) = r.params.as_ref().filter(|p| keep(p)) else {
+            continue;
+        };
+        let g = by.map_or(0.0, |(_, f)| f(p));
+        match groups.iter_mut().find(|(v, _)| *v == g) {
+            Some((_, members)) => members.push(r),
+            None => groups.push((g, vec![r])),
+        }
+    }
+    let curve = |k: usize| -> Vec<Curve> {
+        groups
+            .iter()
+            .filter(|(_, m)| m.len() >= 2)
+            .map(|(g, members)| {
+                let mut points: Vec<(f64, f64, f64)> = members
+                    .iter()
+                    .map(|r| {
+                        let p = r.params.as_ref().expect("kept rows have params");
+                        let (m, s) = [r.summary.success_rate, r.summary.normalised_proficiency][k];
+                        (x(p), m, s)
+                    })
+                    .collect();
+                points.sort_by(|a, b| a.0.total_cmp(&b.0));
+                Curve {
+                    label: by.map_or("GSR".into(), |(name, _)| format!("{name} = {g}")),
+                    points,
+                }
+            })
+            .collect()
+    };
+    [curve(0), curve(1)]
+}
+
+/// Writes results.json, settings.json, study.md, study.html and the figures.
+fn write_outputs(study: &Study, run: &StudyRun, dir: &Path, seconds: f64) -> Result<()> {
+    let mut results = run.run.results.clone();
+    results
+        .notes
+        .insert("study_seconds".into(), seconds.round().into());
+    let b = &study.base;
+    let mut md = format!(
+        "# gsr study: {}, {} policy\n\n{} seeds x {} rollouts per setting; stride {}, K {}, M {}. Total time {seconds:.0}s.\n",
+        results.task,
+        results.policy,
+        study.seeds.len(),
+        study.evaluation.rollouts,
+        b.stride,
+        b.neighbors,
+        b.tol_neighbors
+    );
+    let mut page = Page::new(&format!("gsr study: {}", results.task));
+    page.paragraph(&format!(
+        "{} seeds × {} rollouts per setting; stride {}, K {}, M {}; {seconds:.0}s in all.",
+        study.seeds.len(),
+        study.evaluation.rollouts,
+        b.stride,
+        b.neighbors,
+        b.tol_neighbors
+    ));
+    let mut figures: Vec<Figure> = Vec::new();
+    let mut count_rows = Vec::new();
+    for subset in &run.run.subsets {
+        let rows: Vec<&SettingResult> = run
+            .settings
+            .iter()
+            .filter(|r| r.subset == subset.subset)
+            .collect();
+        let bc = rows
+            .iter()
+            .find(|r| r.params.is_none())
+            .map(|r| [r.summary.success_rate.0, r.summary.normalised_proficiency.0]);
+        let name = &subset.subset;
+        let frames = subset.data.demos.frames();
+        writeln!(
+            md,
+            "\n## {name} ({frames} frames, {} demos)\n",
+            subset.data.demos.episodes.len()
+        )?;
+        page.heading(&format!("{name} ({frames} frames)"));
+        let (header, cells) = subset_table(&rows, subset);
+        writeln!(
+            md,
+            "| {} |\n|{}",
+            header.join(" | "),
+            "---|".repeat(header.len())
+        )?;
+        for c in &cells {
+            writeln!(md, "| {} |", c.join(" | "))?;
+        }
+        let header_refs: Vec<&str> = header.iter().map(String::as_str).collect();
+        let mut subset_figures = Vec::new();
+        let beta = curves(
+            &rows,
+            |p| p.alpha == b.alpha,
+            |p| p.beta1,
+            Some(("β2", |p| p.beta2)),
+        );
+        if !beta[0].is_empty() {
+            subset_figures.push(study_curves(
+                &format!("beta-{name}.png"),
+                "β1",
+                XScale::Log2,
+                [&beta[0], &beta[1]],
+                bc,
+            )?);
+        }
+        let alpha = curves(
+            &rows,
+            |p| p.beta1 == b.beta1 && p.beta2 == b.beta2,
+            |p| p.alpha,
+            None,
+        );
+        if !alpha[0].is_empty() {
+            subset_figures.push(study_curves(
+                &format!("alpha-{name}.png"),
+                "α",
+                XScale::Linear,
+                [&alpha[0], &alpha[1]],
+                bc,
+            )?);
+        }
+        let series: Vec<(String, Vec<f64>)> = rows
+            .iter()
+            .filter(|r| {
+                r.params
+                    .as_ref()
+                    .is_some_and(|p| p.alpha == b.alpha && p.beta2 == b.beta2)
+            })
+            .filter_map(|r| {
+                let w = subset
+                    .weights
+                    .iter()
+                    .find(|w| w.method == r.summary.method)?;
+                let p = r.params.as_ref()?;
+                Some((
+                    format!("β1 {}", p.beta1),
+                    w.weights.iter().map(|&x| x as f64).collect(),
+                ))
+            })
+            .collect();
+        if !series.is_empty() {
+            subset_figures.push(weight_cdf(&format!("weights-{name}.png"), &series)?);
+        }
+        for f in &subset_figures {
+            page.figure(f);
+            writeln!(md, "\n![{}]({})", f.caption, f.name)?;
+        }
+        page.table(&header_refs, &cells, true);
+        count_rows.push(count_row(name, &rows, b));
+        figures.extend(subset_figures);
+    }
+    if run.run.subsets.len() > 1 {
+        let header = [
+            "subset",
+            "BC SR",
+            "BC NP",
+            "best GSR (by SR)",
+            "SR",
+            "NP",
+            "base setting SR",
+            "NP",
+        ];
+        writeln!(
+            md,
+            "\n## By subset\n\n| {} |\n|{}",
+            header.join(" | "),
+            "---|".repeat(header.len())
+        )?;
+        for c in &count_rows {
+            writeln!(md, "| {} |", c.join(" | "))?;
+        }
+        page.heading("By subset").table(&header, &count_rows, true);
+    }
+    for f in &figures {
+        gsr_atomic::write_bytes(&dir.join(&f.name), &f.png)?;
+    }
+    let settings = serde_json::to_string_pretty(&run.settings)?;
+    for (file, bytes) in [
+        ("results.json", results.to_json().into_bytes()),
+        ("settings.json", settings.into_bytes()),
+        ("study.md", md.clone().into_bytes()),
+        ("study.html", page.finish().into_bytes()),
+    ] {
+        gsr_atomic::write_bytes(&dir.join(file), &bytes)?;
+    }
+    say!("\n{md}");
+    Ok(())
+}
+
+/// One line of the by-subset table: BC, the best setting by SR and the base
+/// setting.
+fn count_row(subset: &str, rows: &[&SettingResult], base: &GsrParams) -> Vec<String> {
+    let sr_np = |r: Option<&&SettingResult>| match r {
+        Some(r) => [
+            format!("{:.2}", r.summary.success_rate.0),
+            format!("{:.2}", r.summary.normalised_proficiency.0),
+        ],
+        None => ["-".into(), "-".into()],
+    };
+    let [bc_sr, bc_np] = sr_np(rows.iter().find(|r| r.summary.method == BC));
+    let best = rows.iter().filter(|r| r.params.is_some()).max_by(|a, b| {
+        a.summary
+            .success_rate
+            .0
+            .total_cmp(&b.summary.success_rate.0)
+    });
+    let [best_sr, best_np] = sr_np(best);
+    let base_name = setting_name(base);
+    let [base_sr, base_np] = sr_np(rows.iter().find(|r| r.summary.method == base_name));
+    vec![
+        subset.to_string(),
+        bc_sr,
+        bc_np,
+        best.map_or("-".into(), |r| r.summary.method.clone()),
+        best_sr,
+        best_np,
+        base_sr,
+        base_np,
+    ]
+}

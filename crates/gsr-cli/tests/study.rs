@@ -1,0 +1,238 @@
+//! `gsr study` and `gsr rank` end to end on small maze datasets: a study
+//! writes the shared results schema and its figures, continues without
+//! redoing finished runs and refuses other settings in its directory; a
+//! ranking puts the better operator's demos first and writes the mask of
+//! the demos to keep without touching anything else.
+
+mod common;
+use common::{gsr, ok};
+
+use std::path::Path;
+
+use gsr_data::DatasetSource;
+use gsr_data::robomimic::Robomimic;
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn study_flags(out: &Path) -> Vec<String> {
+    [
+        "study",
+        "--task",
+        "maze",
+        "--out",
+        s(out),
+        "--demos",
+        "6",
+        "--seeds",
+        "1",
+        "--rollouts",
+        "2",
+        "--steps",
+        "30",
+        "--beta1",
+        "0.5,2",
+        "--beta2",
+        "1",
+        "--alpha",
+        "1,1.5",
+        "--subsets",
+        "worse_better20,4+1",
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+fn run(flags: &[String]) -> std::process::Output {
+    ok(&flags.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+fn records(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir.join("runs"))
+        .unwrap()
+        .map(|e| {
+            let p = e.unwrap().path();
+            (
+                p.file_name().unwrap().to_string_lossy().into_owned(),
+                std::fs::read(&p).unwrap(),
+            )
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn a_study_writes_results_and_figures_and_continues_where_it_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("study");
+    let flags = study_flags(&out);
+    run(&flags);
+    // BC and three settings (beta1 0.5 and 2 at alpha 1; alpha 1.5 at the
+    // base betas; alpha 1 at the base betas is not repeated) on two subsets.
+    let text = std::fs::read_to_string(out.join("results.json")).unwrap();
+    let results = gsr_env::Results::from_json(&text).unwrap();
+    assert_eq!(results.runs.len(), 2 * 4);
+    let methods: Vec<&str> = results.runs[..4]
+        .iter()
+        .map(|r| r.method.as_str())
+        .collect();
+    assert_eq!(
+        methods,
+        [
+            "BC",
+            "GSR a=1 b1=0.5 b2=1",
+            "GSR a=1 b1=2 b2=1",
+            "GSR a=1.5 b1=2 b2=1"
+        ]
+    );
+    assert_eq!(results.runs[4].subset.as_deref(), Some("worse4_better1"));
+    for f in [
+        "study.md",
+        "study.html",
+        "settings.json",
+        "beta-worse_better20.png",
+        "alpha-worse4_better1.png",
+        "weights-worse_better20.png",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    // The count subset is a filter key of the study's dataset: the first 4
+    // worse and the first better demo.
+    let data = Robomimic::open(&out.join("demos.hdf5")).unwrap();
+    let picked = data.filter("worse4_better1").unwrap();
+    let operators: Vec<_> = picked
+        .iter()
+        .map(|&e| data.episodes()[e].operator.clone().unwrap())
+        .collect();
+    assert_eq!(operators.iter().filter(|o| *o == "worse").count(), 4);
+    assert_eq!(operators.iter().filter(|o| *o == "better").count(), 1);
+    drop(data);
+    // Run again with the same flags: every run is read back (a retrained
+    // run would record a new training time), the outputs are written again.
+    let before = records(&out);
+    assert_eq!(before.len(), 8);
+    std::fs::remove_file(out.join("study.md")).unwrap();
+    run(&flags);
+    assert_eq!(records(&out), before);
+    assert!(out.join("study.md").is_file());
+    // Other settings in the same directory, or a directory of other files,
+    // are refused before any work.
+    let mut other = flags.clone();
+    let steps = other.iter().position(|f| f == "--steps").unwrap();
+    other[steps + 1] = "31".into();
+    let res = gsr(&other.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(res.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("other settings"));
+    std::fs::write(dir.path().join("notes.txt"), "mine").unwrap();
+    let res = gsr(&study_flags(dir.path())
+        .iter()
+        .map(String::as_str)
+        .collect::<Vec<_>>());
+    assert_eq!(res.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("holds no study"));
+    // A count subset larger than the generated demos is named.
+    let mut big = study_flags(&dir.path().join("big"));
+    let subsets = big.iter().position(|f| f == "--subsets").unwrap();
+    big[subsets + 1] = "9+1".into();
+    let res = gsr(&big.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(res.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(err.contains("9 successful worse demos"), "{err}");
+}
+
+#[test]
+fn rank_puts_better_demos_first_and_writes_the_mask_to_keep() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("maze.hdf5");
+    ok(&[
+        "gen",
+        "--task",
+        "maze",
+        "--operators",
+        "better=6,worse=6",
+        "--out",
+        s(&data),
+    ]);
+    let csv = dir.path().join("rank.csv");
+    ok(&[
+        "rank",
+        s(&data),
+        "--out",
+        s(&csv),
+        "--write-mask",
+        "keep",
+        "--keep",
+        "0.5",
+    ]);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(&header[..4], ["rank", "episode_index", "name", "operator"]);
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 12);
+    // Best first by mean weight; the better operator fills the top half
+    // more than the bottom one.
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let means: Vec<f64> = rows
+        .iter()
+        .map(|r| r[col("mean_weight")].parse().unwrap())
+        .collect();
+    assert!(means.windows(2).all(|w| w[0] >= w[1]), "{means:?}");
+    let better_top = rows[..6]
+        .iter()
+        .filter(|r| r[col("operator")] == "better")
+        .count();
+    assert!(better_top >= 4, "{better_top} better demos in the top half");
+    // The mask lists the top half by name.
+    let file = Robomimic::open(&data).unwrap();
+    let kept = file.filter("keep").unwrap();
+    let mut top: Vec<usize> = rows[..6]
+        .iter()
+        .map(|r| r[col("episode_index")].parse().unwrap())
+        .collect();
+    top.sort_unstable();
+    assert_eq!(kept, top);
+    drop(file);
+    // The same name again is refused and changes nothing.
+    let before = std::fs::read(&data).unwrap();
+    let res = gsr(&[
+        "rank",
+        s(&data),
+        "--out",
+        s(&dir.path().join("again.csv")),
+        "--write-mask",
+        "keep",
+    ]);
+    assert_eq!(res.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("mask/keep exists"));
+    assert_eq!(std::fs::read(&data).unwrap(), before);
+    assert!(!dir.path().join("again.csv").exists());
+    // Other formats get an episode list beside the ranking; parquet works.
+    let npz = dir.path().join("f.npz");
+    let demos = gsr_env::synthetic::mixed_skill_demos(1200, 12, 7).unwrap();
+    let episodes = demos.episode_ends.len();
+    let mut w = ndarray_npy::NpzWriter::new(std::fs::File::create(&npz).unwrap());
+    w.add_array("features", &demos.features).unwrap();
+    w.add_array("episode_ends", &ndarray::Array1::from(demos.episode_ends))
+        .unwrap();
+    w.finish().unwrap();
+    let pq = dir.path().join("rank.parquet");
+    ok(&[
+        "rank",
+        s(&npz),
+        "--out",
+        s(&pq),
+        "--write-mask",
+        "best",
+        "--keep",
+        "0.25",
+    ]);
+    let list: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("best.json")).unwrap())
+            .unwrap();
+    let expected = (episodes as f64 * 0.25).ceil() as usize;
+    assert_eq!(list["episodes"].as_array().unwrap().len(), expected);
+    assert!(pq.is_file());
+}
