@@ -236,3 +236,24 @@ fn rank_puts_better_demos_first_and_writes_the_mask_to_keep() {
     assert_eq!(list["episodes"].as_array().unwrap().len(), expected);
     assert!(pq.is_file());
 }
+
+#[test]
+fn study_and_rank_help_name_every_option_with_its_default() {
+    let help = String::from_utf8_lossy(&ok(&["study", "--help"]).stdout).into_owned();
+    for text in [
+        "--subsets",
+        "[default: worse_better20]",
+        "[default: 0.5 1 2 4 8]",
+        "[default: 0.25 1 4]",
+        "[default: 0.5 0.75 1 1.25 1.5]",
+        "[default: axes]",
+        "--no-bc",
+        "[default: gsr-study]",
+    ] {
+        assert!(help.contains(text), "{text} missing from gsr study --help");
+    }
+    let help = String::from_utf8_lossy(&ok(&["rank", "--help"]).stdout).into_owned();
+    for text in ["--write-mask", "--keep", "[default: 0.8]", "--beta1"] {
+        assert!(help.contains(text), "{text} missing from gsr rank --help");
+    }
+}

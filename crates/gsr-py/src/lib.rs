@@ -142,6 +142,68 @@ pub(crate) fn on_threads<T: Send>(
     }
 }
 
+/// One GSR run on Python input, interruptible, with its episodes.
+fn gsr_run(
+    py: Python<'_>,
+    features: &Bound<'_, PyAny>,
+    episode_ends: &Bound<'_, PyAny>,
+    success: Option<Vec<bool>>,
+    params: &GsrParams,
+    threads: Option<usize>,
+) -> PyResult<(gsr_core::GsrOutput, Episodes)> {
+    let input = FeatureInput::extract(features)?;
+    let ends = int_vector(episode_ends, "episode_ends")?;
+    let view = input.view();
+    let episodes = Episodes::new(&ends, view.frames(), success.as_deref()).map_err(value_error)?;
+    let out = interruptible(py, |progress| {
+        on_threads(threads, || {
+            compute_weights(view, &episodes, params, progress)
+        })
+    })?
+    .map_err(value_error)?;
+    Ok((out, episodes))
+}
+
+/// The episodes ranked by their GSR weights, best first (`gsr rank`): one
+/// dict per episode with `episode`, `frames`, `success`, `mean_weight`,
+/// `rejected_share` (frames below 0.1), `own_steps`, `start_distance`
+/// (fewest vertex steps to a successful demo's end from its start; None:
+/// unreachable), `lag_share`, `stalled_share` and `stalls` (frame ranges
+/// within the episode where it made no progress toward the goal).
+#[pyfunction]
+#[pyo3(signature = (
+    features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
+    alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, threads=None
+))]
+#[allow(clippy::too_many_arguments)]
+fn rank_demos<'py>(
+    py: Python<'py>,
+    features: &Bound<'py, PyAny>,
+    episode_ends: &Bound<'py, PyAny>,
+    success: Option<Vec<bool>>,
+    stride: usize,
+    tol_neighbors: usize,
+    neighbors: usize,
+    alpha: f64,
+    beta1: f64,
+    beta2: f64,
+    max_aug_degree: Option<usize>,
+    threads: Option<usize>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let params = GsrParams {
+        stride,
+        tol_neighbors,
+        neighbors,
+        alpha,
+        beta1,
+        beta2,
+        max_aug_degree,
+    };
+    let (out, episodes) = gsr_run(py, features, episode_ends, success, &params, threads)?;
+    let ranks = gsr_core::rank_demos(&out, &episodes);
+    json_to_py(py, &serde_json::to_string(&ranks).map_err(value_error)?)
+}
+
 /// GSR weights of every frame (GSR_SPEC.md; paper Algorithm 1).
 ///
 /// Returns `(weights, report)`: float32 weights in frame order and the run
@@ -169,8 +231,6 @@ fn compute_weights_py<'py>(
     normalize: &str,
     threads: Option<usize>,
 ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyAny>)> {
-    let input = FeatureInput::extract(features)?;
-    let ends = int_vector(episode_ends, "episode_ends")?;
     let mode = normalize_mode(normalize)?;
     let params = GsrParams {
         stride,
@@ -181,18 +241,8 @@ fn compute_weights_py<'py>(
         beta2,
         max_aug_degree,
     };
-    let view = input.view();
-    let episodes = Episodes::new(&ends, view.frames(), success.as_deref()).map_err(value_error)?;
-    let out = interruptible(py, |progress| {
-        on_threads(threads, || {
-            compute_weights(view, &episodes, &params, progress)
-        })
-    })?
-    .map(|mut out| {
-        out.normalize(mode);
-        out
-    })
-    .map_err(value_error)?;
+    let (mut out, _) = gsr_run(py, features, episode_ends, success, &params, threads)?;
+    out.normalize(mode);
     let report = serde_json::to_string(&out.report).map_err(value_error)?;
     Ok((
         out.frame_weights_f32().into_pyarray(py),
@@ -334,6 +384,7 @@ fn write_weights(
 #[pymodule]
 fn _gsr(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(compute_weights_py, m)?)?;
+    m.add_function(wrap_pyfunction!(rank_demos, m)?)?;
     m.add_function(wrap_pyfunction!(load_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(write_weights, m)?)?;
     m.add_function(wrap_pyfunction!(default_params, m)?)?;

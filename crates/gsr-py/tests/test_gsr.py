@@ -218,3 +218,21 @@ def test_ctrl_c_interrupts_the_weighting_within_a_second():
     waited = time.perf_counter() - t0
     timer.join()
     assert waited < 0.5 + 1.0, f"the interrupt took {waited - 0.5:.2f} s to act"
+
+
+def test_rank_demos_puts_the_direct_demo_first_and_finds_its_pause():
+    # A direct demo along a line and one that stands still at 3 for 20 frames.
+    direct = np.arange(11.0)
+    hesitant = np.concatenate([np.arange(4.0), np.full(20, 3.0), np.arange(4.0, 11.0)])
+    x = np.concatenate([direct, hesitant])[:, None]
+    ends = [11, len(x)]
+    params = dict(stride=1, tol_neighbors=2, neighbors=2)
+    ranks = gsr.rank_demos(x, ends, **params)
+    assert [r["episode"] for r in ranks] == [0, 1]
+    weights, _ = gsr.compute_weights(x, ends, **params)
+    assert ranks[0]["mean_weight"] == pytest.approx(float(weights[:11].mean()), rel=1e-6)
+    assert ranks[0]["lag_share"] == 0.0 and ranks[0]["stalls"] == []
+    assert ranks[1]["own_steps"] == 30 and ranks[1]["start_distance"] == 11
+    assert ranks[1]["stalls"] == [[3, 22]]
+    with pytest.raises(ValueError, match="episode"):
+        gsr.rank_demos(x, [11, len(x) + 5])

@@ -5,6 +5,7 @@ behaviour cloning, ``sum(w * loss) / sum(w)``, learns from the parts that reach
 the goal quickly and drops hesitations, failed grasps and detours.
 
 * :func:`compute_weights` -- weights from a feature matrix, in one call.
+* :func:`rank_demos` -- the episodes ranked by their weights (``gsr rank``).
 * :func:`load_dataset` -- robomimic HDF5, LeRobot, diffusion_policy zarr or
   ``.npz`` read exactly as the ``gsr`` command line reads them.
 * :func:`write_weights` -- ``.npy`` or the ``.parquet`` sidecar, atomically.
@@ -30,6 +31,7 @@ from ._gsr import (
     evaluate,
     load_dataset,
     plot_results,
+    rank_demos,
     results_table,
     subsets,
     train,
@@ -48,6 +50,7 @@ __all__ = [
     "evaluate",
     "load_dataset",
     "plot_results",
+    "rank_demos",
     "results_table",
     "subsets",
     "train",

@@ -36,6 +36,30 @@ def compute_weights(
     Raises ``ValueError`` with the command line's message on bad input.
     """
 
+def rank_demos(
+    features: Union[npt.NDArray[np.float32], npt.NDArray[np.float64]],
+    episode_ends: Union[npt.NDArray[np.int64], Sequence[int]],
+    success: Optional[Sequence[bool]] = None,
+    *,
+    stride: int = 5,
+    tol_neighbors: int = 10,
+    neighbors: int = 16,
+    alpha: float = 1.0,
+    beta1: float = 2.0,
+    beta2: float = 1.0,
+    max_aug_degree: Optional[int] = None,
+    threads: Optional[int] = None,
+) -> list[dict[str, Any]]:
+    """The episodes ranked by their GSR weights, best first (``gsr rank``).
+
+    One dict per episode: ``episode``, ``frames``, ``success``,
+    ``mean_weight``, ``rejected_share`` (frames weighted below 0.1),
+    ``own_steps``, ``start_distance`` (fewest vertex steps from its start to
+    a successful demo's end; None if unreachable), ``lag_share``,
+    ``stalled_share`` and ``stalls`` (frame ranges within the episode where
+    it made no progress toward the goal while others did).
+    """
+
 def load_dataset(
     path: PathLike,
     obs_keys: Optional[Sequence[str]] = None,
