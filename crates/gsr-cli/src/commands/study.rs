@@ -245,12 +245,18 @@ fn curves(
 /// Writes results.json, settings.json, study.md, study.html and the figures.
 fn write_outputs(study: &Study, run: &StudyRun, dir: &Path, seconds: f64) -> Result<()> {
     let mut results = run.run.results.clone();
+    // Training time of every run (read back ones included) stays the same
+    // when a study is continued; this invocation's time does not.
+    let trained: f64 = results.runs.iter().filter_map(|r| r.train_seconds).sum();
     results
         .notes
-        .insert("study_seconds".into(), seconds.round().into());
+        .insert("train_seconds_all_runs".into(), trained.round().into());
+    results
+        .notes
+        .insert("seconds_this_invocation".into(), seconds.round().into());
     let b = &study.base;
     let mut md = format!(
-        "# gsr study: {}, {} policy\n\n{} seeds x {} rollouts per setting; stride {}, K {}, M {}. Total time {seconds:.0}s.\n",
+        "# gsr study: {}, {} policy\n\n{} seeds x {} rollouts per setting; stride {}, K {}, M {}. Training time of all runs {trained:.0}s; this invocation {seconds:.0}s.\n",
         results.task,
         results.policy,
         study.seeds.len(),
@@ -261,7 +267,7 @@ fn write_outputs(study: &Study, run: &StudyRun, dir: &Path, seconds: f64) -> Res
     );
     let mut page = Page::new(&format!("gsr study: {}", results.task));
     page.paragraph(&format!(
-        "{} seeds × {} rollouts per setting; stride {}, K {}, M {}; {seconds:.0}s in all.",
+        "{} seeds × {} rollouts per setting; stride {}, K {}, M {}; training time of all runs {trained:.0}s.",
         study.seeds.len(),
         study.evaluation.rollouts,
         b.stride,
