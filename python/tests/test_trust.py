@@ -141,13 +141,19 @@ def test_a_failed_write_leaves_nothing(tmp_path):
 
 def test_ctrl_c_stops_a_training_within_a_second(maze, tmp_path):
     # Class 8: the training loop looks for the interrupt between steps.
-    out = tmp_path / "ckpt"
-    timer = threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT))
-    t0 = time.perf_counter()
-    timer.start()
-    with pytest.raises(KeyboardInterrupt):
-        gsr.train(gsr.TrainJob(maze, steps=1_000_000), out, progress=False)
-    waited = time.perf_counter() - t0
-    timer.join()
-    assert waited < 1.0 + 1.0, f"the interrupt took {waited - 1.0:.2f} s to act"
-    assert not out.exists()
+    # A background job of a non-interactive shell starts with SIGINT
+    # ignored, and Python then raises nothing on it: act as a terminal does.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        out = tmp_path / "ckpt"
+        timer = threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT))
+        t0 = time.perf_counter()
+        timer.start()
+        with pytest.raises(KeyboardInterrupt):
+            gsr.train(gsr.TrainJob(maze, steps=1_000_000), out, progress=False)
+        waited = time.perf_counter() - t0
+        timer.join()
+        assert waited < 1.0 + 1.0, f"the interrupt took {waited - 1.0:.2f} s to act"
+        assert not out.exists()
+    finally:
+        signal.signal(signal.SIGINT, previous)

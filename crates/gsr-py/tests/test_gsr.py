@@ -209,15 +209,21 @@ def test_policy_acts_like_gsr_eval(maze, tmp_path):
 def test_ctrl_c_interrupts_the_weighting_within_a_second():
     import signal
 
-    x, ends = walks(frames=300_000, episodes=30, dim=64, seed=2)
-    timer = threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
-    t0 = time.perf_counter()
-    timer.start()
-    with pytest.raises(KeyboardInterrupt):
-        gsr.compute_weights(x, ends)
-    waited = time.perf_counter() - t0
-    timer.join()
-    assert waited < 0.5 + 1.0, f"the interrupt took {waited - 0.5:.2f} s to act"
+    # A background job of a non-interactive shell starts with SIGINT
+    # ignored, and Python then raises nothing on it: act as a terminal does.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        x, ends = walks(frames=300_000, episodes=30, dim=64, seed=2)
+        timer = threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
+        t0 = time.perf_counter()
+        timer.start()
+        with pytest.raises(KeyboardInterrupt):
+            gsr.compute_weights(x, ends)
+        waited = time.perf_counter() - t0
+        timer.join()
+        assert waited < 0.5 + 1.0, f"the interrupt took {waited - 0.5:.2f} s to act"
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_rank_demos_puts_the_direct_demo_first_and_finds_its_pause():
