@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use gsr_core::{GsrParams, Normalize};
+use gsr_core::{Alpha, DEFAULT_ALPHA, GsrParams, Normalize};
 use gsr_data::{FeatureNorm, Format};
 
 /// GSR (Graph Search and Retrieval): weight imperfect robot demonstrations for
@@ -248,7 +248,7 @@ pub struct SearchArgs {
 
 impl SearchArgs {
     /// The library parameters with these search settings and the given alpha and betas.
-    pub fn params(&self, alpha: f64, beta1: f64, beta2: f64) -> GsrParams {
+    pub fn params(&self, alpha: Alpha, beta1: f64, beta2: f64) -> GsrParams {
         GsrParams {
             stride: self.stride,
             tol_neighbors: self.tol_neighbors,
@@ -267,9 +267,12 @@ pub struct GsrArgs {
     /// Neighbour-search settings.
     #[command(flatten)]
     pub search: SearchArgs,
-    /// alpha: join u, v when dist(u, v) < alpha * min(|Tol(u)|, |Tol(v)|).
+    /// alpha: join u, v when dist(u, v) < alpha * min(|Tol(u)|, |Tol(v)|). Or `auto`: the
+    /// largest alpha of 0.25, 0.375, ..., 2 before more than 10% of the augmented edges
+    /// over-reach (are longer than the one-step motion of both their ends); the report
+    /// records the choice and the curve.
     #[arg(long, default_value_t = GsrParams::default().alpha)]
-    pub alpha: f64,
+    pub alpha: Alpha,
     /// beta1: similarity temperature; large values approach plain BC.
     #[arg(long, default_value_t = GsrParams::default().beta1)]
     pub beta1: f64,
@@ -482,7 +485,7 @@ pub struct SweepArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// alpha values to try, comma-separated.
-    #[arg(long, value_delimiter = ',', default_values_t = [GsrParams::default().alpha])]
+    #[arg(long, value_delimiter = ',', default_values_t = [DEFAULT_ALPHA])]
     pub alpha: Vec<f64>,
     /// beta1 values to try, comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = [0.5, 1.0, 2.0, 4.0, 8.0])]
@@ -552,7 +555,7 @@ pub struct StudyArgs {
     #[arg(long, value_enum, default_value = "axes")]
     pub design: DesignArg,
     /// alpha of the beta grid (axes design).
-    #[arg(long, default_value_t = GsrParams::default().alpha)]
+    #[arg(long, default_value_t = DEFAULT_ALPHA)]
     pub at_alpha: f64,
     /// beta1 of the alpha axis (axes design).
     #[arg(long, default_value_t = GsrParams::default().beta1)]

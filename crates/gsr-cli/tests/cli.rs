@@ -323,6 +323,48 @@ fn bad_parameters_and_outputs_are_refused() {
 }
 
 #[test]
+fn alpha_auto_reports_its_choice_and_equals_the_chosen_value() {
+    let dir = tmp();
+    let data = Npz::demo();
+    let input = path(&dir, "d.npz");
+    data.write(&input);
+    let (auto, report) = (path(&dir, "auto.npy"), path(&dir, "auto.json"));
+    let res = ok(&[
+        "weight",
+        s(&input),
+        "--out",
+        s(&auto),
+        "--report",
+        s(&report),
+        "--alpha",
+        "auto",
+    ]);
+    let stdout = String::from_utf8_lossy(&res.stdout);
+    assert!(stdout.contains("alpha auto chose"), "{stdout}");
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let chosen = json["alpha"].as_f64().unwrap();
+    assert_eq!(json["alpha_choice"]["alpha"].as_f64(), Some(chosen));
+    let curve = json["alpha_choice"]["curve"].as_array().unwrap();
+    assert!(curve.iter().any(|p| p["alpha"].as_f64() == Some(chosen)));
+    let fixed = path(&dir, "fixed.npy");
+    ok(&[
+        "weight",
+        s(&input),
+        "--out",
+        s(&fixed),
+        "--alpha",
+        &chosen.to_string(),
+    ]);
+    assert_eq!(
+        std::fs::read(&auto).unwrap(),
+        std::fs::read(&fixed).unwrap()
+    );
+    let res = gsr(&["weight", s(&input), "--out", s(&fixed), "--alpha", "fast"]);
+    assert_eq!(res.status.code(), Some(2), "a bad alpha is a usage error");
+    assert!(String::from_utf8_lossy(&res.stderr).contains("neither a number nor \"auto\""));
+}
+
+#[test]
 fn bench_prints_stages_and_gemm_ratio() {
     let res = ok(&["bench", "weights", "--frames", "3000", "--dim", "16"]);
     let out = String::from_utf8_lossy(&res.stdout);

@@ -15,7 +15,7 @@
 //! | exact distances, screening | [`distance`] |
 //! | §3/§7 exact k-NN | [`knn`] |
 //! | §3 tolerance | [`tolerance`] |
-//! | §4 augmented edges | [`edges`] |
+//! | §4 augmented edges | [`edges`] (alpha, automatic alpha: [`alpha`]) |
 //! | §5 graph search | [`search`] (on [`graph::Adjacency`]) |
 //! | §6-7 Q and retrieval | [`retrieval`] |
 //! | report | [`report`] |
@@ -38,6 +38,7 @@
 //! assert!(mean(0..11) > mean(11..32), "the quick demo gains weight");
 //! ```
 
+pub mod alpha;
 pub mod distance;
 pub mod edges;
 pub mod error;
@@ -55,11 +56,12 @@ pub mod vertices;
 
 use std::time::Instant;
 
+pub use crate::alpha::{Alpha, AlphaChoice, AlphaPoint};
 pub use crate::edges::AugmentedEdges;
 pub use crate::error::GsrError;
 pub use crate::input::{Episodes, Features};
 pub use crate::knn::Knn;
-pub use crate::params::{GsrParams, TOL_EPS};
+pub use crate::params::{DEFAULT_ALPHA, GsrParams, TOL_EPS};
 pub use crate::progress::{NoProgress, Progress};
 pub use crate::rank::{DemoRank, rank_demos};
 pub use crate::report::{Report, StageTimes, Summary};
@@ -135,7 +137,7 @@ impl GsrOutput {
 
 fn summarise_frames(report: &mut Report, w: &[f64]) {
     report.frame_weight = Summary::of(w.iter().copied());
-    report.rejected_fraction = w.iter().filter(|&&x| x < 0.1).count() as f64 / w.len() as f64;
+    report.rejected_fraction = rank::rejected_share(w.iter().copied());
 }
 
 /// Computes GSR weights (Algorithm 1, lines 2-9) exactly as GSR_SPEC.md defines them.
@@ -248,6 +250,55 @@ impl<'a> NeighbourSearch<'a> {
         &self.searched
     }
 
+    /// The augmented edges (§4) at `alpha`, with the optional degree cap.
+    fn edges_at(&self, alpha: f64, cap: Option<usize>) -> AugmentedEdges {
+        let edges = edges::augmented_edges(
+            &self.exact,
+            &self.screen,
+            self.dim,
+            &self.candidates,
+            &self.tolerance,
+            alpha,
+        );
+        match cap {
+            Some(cap) => edges.capped(&self.exact, self.dim, self.vertices.len(), cap),
+            None => edges,
+        }
+    }
+
+    /// The over-reach curve of the edges along [`alpha::AUTO_ALPHA_GRID`]
+    /// and the automatic alpha it gives ([`alpha`] module docs), for the
+    /// edge set with the degree cap `cap`.
+    pub fn auto_alpha(
+        &self,
+        cap: Option<usize>,
+        progress: &dyn Progress,
+    ) -> Result<AlphaChoice, GsrError> {
+        Ok(self.auto_alpha_edges(cap, progress)?.0)
+    }
+
+    /// [`NeighbourSearch::auto_alpha`] and the edge set at the chosen alpha.
+    fn auto_alpha_edges(
+        &self,
+        cap: Option<usize>,
+        progress: &dyn Progress,
+    ) -> Result<(AlphaChoice, AugmentedEdges), GsrError> {
+        let (choice, edges) = alpha::choose(alpha::OVER_REACH_LIMIT, |a| {
+            if progress.cancelled() {
+                return Err(GsrError::Cancelled);
+            }
+            let edges = self.edges_at(a, cap);
+            let point = alpha::over_reach(&edges, &self.exact, self.dim, &self.raw_tolerance, a);
+            Ok((point, edges))
+        })?;
+        tracing::info!(
+            alpha = choice.alpha,
+            within_limit = choice.within_limit,
+            "automatic alpha chosen"
+        );
+        Ok((choice, edges))
+    }
+
     /// Edges (§4), graph search (§5), Q and retrieval (§6-7) for `params`,
     /// which must share the search's stride, `K` and `M`. Gives exactly what
     /// [`compute_weights`] gives for `params`.
@@ -277,17 +328,13 @@ impl<'a> NeighbourSearch<'a> {
         let mut seconds = self.seconds;
         let t0 = Instant::now();
         let t = Instant::now();
-        let mut edges = edges::augmented_edges(
-            &self.exact,
-            &self.screen,
-            dim,
-            &self.candidates,
-            &self.tolerance,
-            params.alpha,
-        );
-        if let Some(cap) = params.max_aug_degree {
-            edges = edges.capped(&self.exact, dim, vertices.len(), cap);
-        }
+        let (alpha, alpha_choice, edges) = match params.alpha {
+            Alpha::Value(a) => (a, None, self.edges_at(a, params.max_aug_degree)),
+            Alpha::Auto => {
+                let (choice, edges) = self.auto_alpha_edges(params.max_aug_degree, progress)?;
+                (choice.alpha, Some(choice), edges)
+            }
+        };
         seconds.edges = t.elapsed().as_secs_f64();
 
         progress.stage_done("edges");
@@ -328,6 +375,8 @@ impl<'a> NeighbourSearch<'a> {
             augmented_edges: edges.pairs.len(),
             augmented_edges_cross_episode: cross,
             augmented_degree_cap: params.max_aug_degree,
+            alpha,
+            alpha_choice,
             reachable_vertices: distance_to_goal
                 .iter()
                 .filter(|&&d| d != UNREACHABLE)

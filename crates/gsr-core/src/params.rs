@@ -2,7 +2,11 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::alpha::Alpha;
 use crate::error::GsrError;
+
+/// The default alpha (GSR_SPEC.md §4).
+pub const DEFAULT_ALPHA: f64 = 1.0;
 
 /// Floor on `|Tol(v)|` in the similarity normaliser (GSR_SPEC.md §3).
 pub const TOL_EPS: f64 = 1e-8;
@@ -25,8 +29,9 @@ pub struct GsrParams {
     /// retrieval reweighting (§7). Default 16.
     pub neighbors: usize,
     /// `alpha`: augmented edges join `u, v` iff
-    /// `dist(u, v) < alpha * min(|Tol(u)|, |Tol(v)|)` (§4, paper Eq. 4). Default 1.0.
-    pub alpha: f64,
+    /// `dist(u, v) < alpha * min(|Tol(u)|, |Tol(v)|)` (§4, paper Eq. 4); or
+    /// [`Alpha::Auto`], chosen from the graph ([`crate::alpha`]). Default 1.0.
+    pub alpha: Alpha,
     /// `beta1`: temperature of the similarity term `S(u, v)` (§7, paper Eq. 5).
     /// Large values keep each vertex's weight on itself (the BC limit). Default 2.0.
     pub beta1: f64,
@@ -44,7 +49,7 @@ impl Default for GsrParams {
             stride: 5,
             tol_neighbors: 10,
             neighbors: 16,
-            alpha: 1.0,
+            alpha: Alpha::Value(DEFAULT_ALPHA),
             beta1: 2.0,
             beta2: 1.0,
             max_aug_degree: None,
@@ -73,7 +78,7 @@ impl GsrParams {
             );
         }
         for (name, value) in [
-            ("alpha", self.alpha),
+            ("alpha", self.alpha.value().unwrap_or(0.0)),
             ("beta1", self.beta1),
             ("beta2", self.beta2),
         ] {

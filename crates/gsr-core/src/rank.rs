@@ -12,6 +12,17 @@ use crate::search::UNREACHABLE;
 /// Frames weighted below this count as rejected (as the report counts them).
 pub const REJECTED_BELOW: f64 = 0.1;
 
+/// Share of `weights` below [`REJECTED_BELOW`] (0 for none): the "rejected
+/// frames" of the report, the ranking and the study tables.
+pub fn rejected_share(weights: impl IntoIterator<Item = f64>) -> f64 {
+    let (mut low, mut all) = (0usize, 0usize);
+    for w in weights {
+        all += 1;
+        low += usize::from(w < REJECTED_BELOW);
+    }
+    low as f64 / all.max(1) as f64
+}
+
 /// One demo's place in the ranking.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct DemoRank {
@@ -78,8 +89,7 @@ pub fn rank_demos(out: &GsrOutput, episodes: &Episodes) -> Vec<DemoRank> {
                 frames: w.len(),
                 success: episodes.success(e),
                 mean_weight: w.iter().sum::<f64>() / w.len() as f64,
-                rejected_share: w.iter().filter(|&&x| x < REJECTED_BELOW).count() as f64
-                    / w.len() as f64,
+                rejected_share: rejected_share(w.iter().copied()),
                 own_steps,
                 start_distance,
                 lag_share: start_distance

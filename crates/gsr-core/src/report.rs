@@ -96,6 +96,12 @@ pub struct Report {
     pub augmented_edges_cross_episode: usize,
     /// Whether the `max_aug_degree` cap was on.
     pub augmented_degree_cap: Option<usize>,
+    /// The alpha the edges were built with (the chosen one under `auto`).
+    #[serde(default)]
+    pub alpha: f64,
+    /// What the automatic alpha chose, and the curve it chose from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alpha_choice: Option<crate::AlphaChoice>,
     /// Vertices with a path to the goal.
     pub reachable_vertices: usize,
     /// Vertices whose retrieval set had `Q = -inf` everywhere (weight lost).
@@ -106,7 +112,7 @@ pub struct Report {
     pub distance_to_goal: Summary,
     /// Per-frame weights as written (after any normalisation).
     pub frame_weight: Summary,
-    /// Fraction of frames with weight below 0.1 ("rejected").
+    /// Fraction of frames with weight below [`crate::rank::REJECTED_BELOW`] ("rejected").
     pub rejected_fraction: f64,
     /// Output normalisation applied to the frame weights.
     pub normalize: String,
@@ -127,7 +133,7 @@ impl Report {
         let s = &self.seconds;
         format!(
             "frames {} in {} episodes ({} failed), D = {}\n\
-             graph: {} vertices, {} dataset edges, {} augmented edges ({} across episodes){}\n\
+             graph: {} vertices, {} dataset edges, {} augmented edges ({} across episodes) at alpha {}{}{}\n\
              reach goal: {} of {} vertices; dropped units: {}\n\
              exact rescans: {} neighbour lists, {} edge balls beyond the candidate lists\n\
              Tol  min/median/max: {} / {} / {}\n\
@@ -142,6 +148,10 @@ impl Report {
             self.dataset_edges,
             self.augmented_edges,
             self.augmented_edges_cross_episode,
+            self.alpha,
+            self.alpha_choice
+                .as_ref()
+                .map_or(String::new(), |c| format!(" ({})", c.describe())),
             self.augmented_degree_cap
                 .map_or(String::new(), |c| format!(", degree cap {c}")),
             self.reachable_vertices,

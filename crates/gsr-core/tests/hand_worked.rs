@@ -1,7 +1,7 @@
 //! Small graphs worked out by hand from GSR_SPEC.md.
 
-use gsr_core::GsrParams;
 use gsr_core::search::UNREACHABLE;
+use gsr_core::{Alpha, GsrParams};
 
 use crate::common::Data;
 
@@ -20,7 +20,7 @@ fn params() -> GsrParams {
         stride: 1,
         tol_neighbors: 1,
         neighbors: 1,
-        alpha: 1.0,
+        alpha: Alpha::Value(1.0),
         beta1: 2.0,
         beta2: 1.0,
         max_aug_degree: None,

@@ -1,6 +1,6 @@
 //! Limits and invariances: BC limit, thread count, episode order, memory layout.
 
-use gsr_core::{Episodes, Features, GsrParams, NoProgress, compute_weights};
+use gsr_core::{Alpha, Episodes, Features, GsrParams, NoProgress, compute_weights};
 
 use crate::common::{Data, assert_close, random_walks};
 
@@ -152,7 +152,7 @@ fn a_reused_neighbour_search_gives_the_weights_of_fresh_runs() {
         (1.0, 8.0, 0.25, Some(3)),
     ] {
         let params = GsrParams {
-            alpha,
+            alpha: Alpha::Value(alpha),
             beta1,
             beta2,
             max_aug_degree: cap,

@@ -3,7 +3,7 @@
 //! complete), ties and duplicate frames, failed episodes, f32 and f64, caps.
 
 use gsr_core::search::UNREACHABLE;
-use gsr_core::{Episodes, Features, GsrParams, NoProgress, compute_weights};
+use gsr_core::{Alpha, Episodes, Features, GsrParams, NoProgress, compute_weights};
 
 use crate::brute::{BruteParams, brute};
 use crate::common::{Data, assert_close, random_walks};
@@ -18,7 +18,7 @@ fn check(data: &Data, params: &GsrParams, label: &str) {
             stride: params.stride,
             m: params.tol_neighbors,
             k: params.neighbors,
-            alpha: params.alpha,
+            alpha: params.alpha.value().expect("a fixed alpha"),
             beta1: params.beta1,
             beta2: params.beta2,
             cap: params.max_aug_degree,
@@ -67,7 +67,7 @@ fn small_datasets_all_parameters() {
                 stride,
                 tol_neighbors: m,
                 neighbors: k,
-                alpha,
+                alpha: Alpha::Value(alpha),
                 beta1: 0.5 + seed as f64,
                 beta2: 0.25 * seed as f64,
                 max_aug_degree: None,
@@ -93,7 +93,7 @@ fn dense_balls_overflow_candidate_lists() {
     let data = random_walks(20, 30, 80..120, 2, 0.0, 0);
     let params = GsrParams {
         stride: 2,
-        alpha: 3.0,
+        alpha: Alpha::Value(3.0),
         ..GsrParams::default()
     };
     let out = data.run(&params);
@@ -142,7 +142,7 @@ fn degree_cap() {
     for cap in [1usize, 3, 8] {
         let params = GsrParams {
             stride: 2,
-            alpha: 2.0,
+            alpha: Alpha::Value(2.0),
             max_aug_degree: Some(cap),
             ..GsrParams::default()
         };

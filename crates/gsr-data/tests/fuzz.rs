@@ -14,11 +14,13 @@
 //!     cargo test --release -p gsr-data --test fuzz -- --test-threads 2
 //! ```
 //!
-//! Known limit: the system libhdf5 (1.10) can crash inside its own metadata
-//! reads on some damaged files (a corrupted global heap under a string
-//! attribute; about one in 6,000 random byte corruptions). That case lives
-//! in `damaged_hdf5_files_never_panic` alone, so `--skip damaged_hdf5` runs
-//! the others to the end.
+//! `damaged_hdf5_files_never_panic` is the slowest property (each case
+//! writes and reopens an HDF5 file), so it is its own target: a long run can
+//! take it alone, or `--skip damaged_hdf5` leave it out. It is why gsr links
+//! HDF5 2.x built from source: Debian 12's libhdf5 1.10 crashed inside its
+//! own reads on about one in 6,000 of these files (a corrupted global heap
+//! under a string attribute, `H5HG_read`), which no check in our code could
+//! guard.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};

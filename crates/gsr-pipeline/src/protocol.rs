@@ -223,7 +223,7 @@ impl Protocol {
                         },
                     };
                     let name = run_slug(&format!("{subset}-{}-{seed}", method.name));
-                    let record = self.run_one(&job, &name, &data, &w, observer)?;
+                    let record = self.run_one(&job, &method.name, &name, &data, &w, observer)?;
                     let r = &record.result;
                     observer.line(&format!(
                         "{subset} {} seed {seed}: SR {:.2}, TTS {}, NP {} (trained in {:.1}s)",
@@ -234,11 +234,7 @@ impl Protocol {
                             .map_or("-".into(), |v| format!("{v:.2}")),
                         r.train_seconds.unwrap_or(0.0)
                     ));
-                    results.runs.push(RunResult {
-                        subset: Some(subset.clone()),
-                        method: method.name.clone(),
-                        ..record.result
-                    });
+                    results.runs.push(record.result);
                     curves.push(LossCurve {
                         subset: subset.clone(),
                         method: method.name.clone(),
@@ -268,6 +264,7 @@ impl Protocol {
     fn run_one(
         &self,
         job: &TrainJob,
+        method: &str,
         name: &str,
         data: &TrainData,
         weights: &[f32],
@@ -275,8 +272,10 @@ impl Protocol {
     ) -> Result<RunRecord, PipelineError> {
         let record_path = self.runs.as_ref().map(|d| d.join(format!("{name}.json")));
         if let Some(path) = &record_path
-            && let Some(record) = RunRecord::read(path, job, &self.evaluation)?
+            && let Some(mut record) = RunRecord::read(path, job, &self.evaluation)?
         {
+            // Records of earlier versions carry the weight source's label.
+            record.result.method = method.to_string();
             return Ok(record);
         }
         let trained = train_resolved(job, data, weights, observer)?;
@@ -303,7 +302,7 @@ impl Protocol {
             evaluation: self.evaluation.clone(),
             result: RunResult {
                 subset: job.data.filter_key.clone(),
-                method: job.weights.label(),
+                method: method.to_string(),
                 seed: job.train.seed,
                 success_rate: s.success_rate,
                 time_to_success: s.time_to_success,

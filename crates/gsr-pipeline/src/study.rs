@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use gsr_core::GsrParams;
+use gsr_core::{Alpha, GsrParams};
 use gsr_env::MethodSummary;
 use gsr_learn::{PolicyConfig, TrainConfig};
 use serde::{Deserialize, Serialize};
@@ -95,7 +95,7 @@ pub const BC: &str = "BC";
 impl Study {
     /// The GSR settings in the order they are trained, without repeats.
     pub fn settings(&self) -> Vec<GsrParams> {
-        let with = |alpha: f64, beta1: f64, beta2: f64| GsrParams {
+        let with = |alpha: Alpha, beta1: f64, beta2: f64| GsrParams {
             alpha,
             beta1,
             beta2,
@@ -113,7 +113,7 @@ impl Study {
                 for &a in &self.alpha {
                     for &b1 in &self.beta1 {
                         for &b2 in &self.beta2 {
-                            push(with(a, b1, b2));
+                            push(with(Alpha::Value(a), b1, b2));
                         }
                     }
                 }
@@ -125,7 +125,7 @@ impl Study {
                     }
                 }
                 for &a in &self.alpha {
-                    push(with(a, b.beta1, b.beta2));
+                    push(with(Alpha::Value(a), b.beta1, b.beta2));
                 }
             }
         }

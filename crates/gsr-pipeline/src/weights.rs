@@ -47,7 +47,11 @@ pub fn frame_weights_shared(
             NeighbourSearch::new(loaded.features.view(), &loaded.episodes, params, progress)?;
         for (j, other) in sources.iter().enumerate().skip(i) {
             if let Some(p) = same_search(other, params, features) {
-                out[j] = Some(search.weights(p, progress)?.frame_weights_f32());
+                let weighed = search.weights(p, progress)?;
+                if let Some(choice) = &weighed.report.alpha_choice {
+                    observer.line(&choice.describe());
+                }
+                out[j] = Some(weighed.frame_weights_f32());
             }
         }
     }

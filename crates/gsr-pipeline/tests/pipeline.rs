@@ -202,7 +202,7 @@ fn the_protocol_fills_the_results_schema() {
 fn gsr_with(alpha: f64, beta1: f64, beta2: f64) -> WeightSource {
     WeightSource::Gsr {
         params: gsr_core::GsrParams {
-            alpha,
+            alpha: gsr_core::Alpha::Value(alpha),
             beta1,
             beta2,
             ..Default::default()

@@ -13,7 +13,7 @@ mod policy;
 
 use std::path::PathBuf;
 
-use gsr_core::{Episodes, Features, GsrParams, Normalize, compute_weights};
+use gsr_core::{Alpha, Episodes, Features, GsrParams, Normalize, compute_weights};
 use gsr_data::dataset::FrameIds;
 use gsr_data::open::{LoadOptions, load};
 use gsr_data::{FeatureArray, FeatureNorm, Format};
@@ -142,6 +142,26 @@ pub(crate) fn on_threads<T: Send>(
     }
 }
 
+/// `alpha` as Python gives it: a number, or the string `"auto"`.
+#[derive(FromPyObject)]
+enum AlphaArg {
+    Number(f64),
+    Word(String),
+}
+
+impl AlphaArg {
+    const DEFAULT: AlphaArg = AlphaArg::Number(gsr_core::DEFAULT_ALPHA);
+
+    fn alpha(&self) -> PyResult<Alpha> {
+        match self {
+            AlphaArg::Number(a) => Ok(Alpha::Value(*a)),
+            AlphaArg::Word(w) => w
+                .parse()
+                .map_err(|e: String| PyValueError::new_err(format!("alpha: {e}"))),
+        }
+    }
+}
+
 /// One GSR run on Python input, interruptible, with its episodes.
 fn gsr_run(
     py: Python<'_>,
@@ -171,10 +191,17 @@ fn gsr_run(
 /// unreachable), `lag_share`, `stalled_share` and `stalls` (frame ranges
 /// within the episode where it made no progress toward the goal).
 #[pyfunction]
-#[pyo3(signature = (
-    features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
-    alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, threads=None
-))]
+// The text signature spells alpha's default (a number or "auto" takes an
+// enum, whose default Python would show as `...`); a test checks it against
+// `default_params()`.
+#[pyo3(
+    signature = (
+        features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
+        alpha=AlphaArg::DEFAULT, beta1=2.0, beta2=1.0, max_aug_degree=None, threads=None
+    ),
+    text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
+        neighbors=16, alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, threads=None)"
+)]
 #[allow(clippy::too_many_arguments)]
 fn rank_demos<'py>(
     py: Python<'py>,
@@ -184,7 +211,7 @@ fn rank_demos<'py>(
     stride: usize,
     tol_neighbors: usize,
     neighbors: usize,
-    alpha: f64,
+    alpha: AlphaArg,
     beta1: f64,
     beta2: f64,
     max_aug_degree: Option<usize>,
@@ -194,7 +221,7 @@ fn rank_demos<'py>(
         stride,
         tol_neighbors,
         neighbors,
-        alpha,
+        alpha: alpha.alpha()?,
         beta1,
         beta2,
         max_aug_degree,
@@ -211,10 +238,16 @@ fn rank_demos<'py>(
 /// Fortran order, used without copying); `episode_ends` are cumulative
 /// exclusive ends; `success` flags each episode (default: all succeeded).
 #[pyfunction(name = "compute_weights")]
-#[pyo3(signature = (
-    features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
-    alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, normalize="none", threads=None
-))]
+#[pyo3(
+    signature = (
+        features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
+        alpha=AlphaArg::DEFAULT, beta1=2.0, beta2=1.0, max_aug_degree=None, normalize="none",
+        threads=None
+    ),
+    text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
+        neighbors=16, alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, normalize='none', \
+        threads=None)"
+)]
 #[allow(clippy::too_many_arguments)]
 fn compute_weights_py<'py>(
     py: Python<'py>,
@@ -224,7 +257,7 @@ fn compute_weights_py<'py>(
     stride: usize,
     tol_neighbors: usize,
     neighbors: usize,
-    alpha: f64,
+    alpha: AlphaArg,
     beta1: f64,
     beta2: f64,
     max_aug_degree: Option<usize>,
@@ -236,7 +269,7 @@ fn compute_weights_py<'py>(
         stride,
         tol_neighbors,
         neighbors,
-        alpha,
+        alpha: alpha.alpha()?,
         beta1,
         beta2,
         max_aug_degree,

@@ -101,6 +101,21 @@ def test_options(npz, tmp_path):
     assert not np.array_equal(failed, gsr.compute_weights(x, ends)[0])
 
 
+def test_alpha_auto_matches_the_command_line(npz, tmp_path):
+    path, x, ends = npz
+    out, report_path = tmp_path / "w.npy", tmp_path / "r.json"
+    cli("weight", path, "--out", out, "--alpha", "auto", "--report", report_path)
+    w, report = gsr.compute_weights(x, ends, alpha="auto")
+    np.testing.assert_array_equal(w, np.load(out))
+    assert report["alpha_choice"] == json.loads(report_path.read_text())["alpha_choice"]
+    chosen = report["alpha"]
+    assert report["alpha_choice"]["alpha"] == chosen
+    np.testing.assert_array_equal(w, gsr.compute_weights(x, ends, alpha=chosen)[0])
+    assert "alpha_choice" not in gsr.compute_weights(x, ends, alpha=1)[1]
+    with pytest.raises(ValueError, match="auto"):
+        gsr.compute_weights(x, ends, alpha="largest")
+
+
 def test_errors_are_value_errors_with_the_cli_message(npz, tmp_path):
     _, x, ends = npz
     bad = x.copy()

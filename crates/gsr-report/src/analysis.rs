@@ -2,6 +2,8 @@
 //! compared with the demos' own steps, how many each vertex has, which ones
 //! look suspicious, and the mean weight of each group of episodes.
 
+use gsr_core::alpha::step_ratio;
+use gsr_core::rank::rejected_share;
 use gsr_core::search::UNREACHABLE;
 use gsr_core::{Episodes, Features, GsrOutput};
 use gsr_env::MethodSummary;
@@ -18,10 +20,11 @@ pub struct SuspiciousEdge {
     pub to: (usize, usize),
     /// `dist(u, v)`.
     pub distance: f64,
-    /// `dist(u, v) / max(|Tol_raw(u)|, |Tol_raw(v)|)`: how many of its ends'
-    /// own steps the edge spans (infinite when both ends are stationary).
-    /// Above 1 the edge jumps further than either demo moves in a step and
-    /// exists only because the neighbours' tolerances are larger (the ranking key).
+    /// [`gsr_core::alpha::step_ratio`]: how many of its ends' own steps the
+    /// edge spans (infinite when both ends are stationary). Above 1 the edge
+    /// over-reaches: it jumps further than either demo moves in a step and
+    /// exists only because the neighbours' tolerances are larger (the
+    /// ranking key, and the error proxy of `--alpha auto`).
     pub step_ratio: f64,
     /// `dist(u, v) / min(|Tol(u)|, |Tol(v)|)`: the edge exists while this is
     /// below alpha, so values near alpha are the first to go when it shrinks.
@@ -94,7 +97,7 @@ pub fn graph_stats(
                 from: local(a),
                 to: local(b),
                 distance,
-                step_ratio: distance / raw[a].abs().max(raw[b].abs()),
+                step_ratio: step_ratio(distance, raw[a], raw[b]),
                 tolerance_ratio: distance / tol[a].abs().min(tol[b].abs()).max(gsr_core::TOL_EPS),
                 shortcut: (d[a] != UNREACHABLE && d[b] != UNREACHABLE).then(|| d[a].abs_diff(d[b])),
             }
@@ -157,7 +160,7 @@ pub struct GroupStat {
     pub mean: f64,
     /// Standard deviation of the frame weights.
     pub std: f64,
-    /// Share of frames below 0.1 (effectively dropped).
+    /// Share of frames below [`gsr_core::rank::REJECTED_BELOW`] (effectively dropped).
     pub rejected: f64,
 }
 
@@ -185,7 +188,7 @@ pub fn group_stats(weights: &[f64], episodes: &Episodes, group: &[String]) -> Ve
                 frames: w.len(),
                 mean,
                 std,
-                rejected: w.iter().filter(|&&x| x < 0.1).count() as f64 / w.len().max(1) as f64,
+                rejected: rejected_share(w.iter().copied()),
             }
         })
         .collect()
@@ -236,7 +239,7 @@ mod tests {
         assert!(
             s.suspicious
                 .iter()
-                .all(|e| e.tolerance_ratio < params.alpha)
+                .all(|e| e.tolerance_ratio < out.report.alpha)
         );
         // Ends are reported as (episode, frame within the episode).
         assert!(s.suspicious.iter().all(|e| e.from.1 <= 20 && e.to.1 <= 20));

@@ -225,8 +225,40 @@ fn graph_section<'f>(
         100.0 * graph.cross_episode_share,
         r.reachable_vertices,
         r.vertices,
-        input.params.alpha
+        r.alpha
     ));
+    if let Some(choice) = &r.alpha_choice {
+        page.paragraph(&format!(
+            "alpha was chosen automatically (--alpha auto): the largest alpha tried before more than {:.0}% of the augmented edges over-reach, i.e. are longer than the one-step motion of both their ends (dist / max |Tol_raw| > 1, the ranking of the table below){}. The alphas tried:",
+            100.0 * choice.limit,
+            if choice.within_limit {
+                ""
+            } else {
+                "; even the smallest alpha tried exceeded the limit, so it was used"
+            }
+        ));
+        let rows: Vec<Vec<String>> = choice
+            .curve
+            .iter()
+            .map(|p| {
+                vec![
+                    format!(
+                        "{}{}",
+                        p.alpha,
+                        if p.alpha == r.alpha { " (chosen)" } else { "" }
+                    ),
+                    p.edges.to_string(),
+                    p.over_reaching.to_string(),
+                    format!("{:.1}%", 100.0 * p.over_reach_share),
+                ]
+            })
+            .collect();
+        page.table(
+            &["alpha", "augmented edges", "over-reaching", "share"],
+            &rows,
+            false,
+        );
+    }
     for name in ["edge_lengths.png", "degrees.png", "distance_to_goal.png"] {
         if let Some(f) = by_name(name) {
             page.figure(f);

@@ -10,6 +10,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use gsr_core::GsrParams;
+use gsr_core::rank::{REJECTED_BELOW, rejected_share};
 use gsr_pipeline::builtin::{generate_dataset, reference_tts};
 use gsr_pipeline::protocol::SubsetRun;
 use gsr_pipeline::study::{BC, SettingResult, Study, StudyRun, setting_name};
@@ -77,7 +78,7 @@ pub fn run(args: &StudyArgs) -> Result<()> {
         subsets: subsets.iter().map(SubsetArg::name).collect(),
         base: args
             .search
-            .params(args.at_alpha, args.at_beta1, args.at_beta2),
+            .params(args.at_alpha.into(), args.at_beta1, args.at_beta2),
         features: Default::default(),
         beta1: args.beta1.clone(),
         beta2: args.beta2.clone(),
@@ -157,6 +158,7 @@ fn better_share(subset: &SubsetRun, weights: &[f32]) -> Option<f64> {
 
 /// The table of one subset: one row per method.
 fn subset_table(rows: &[&SettingResult], subset: &SubsetRun) -> (Vec<String>, Vec<Vec<String>>) {
+    let rejected_column = format!("frames < {REJECTED_BELOW}");
     let header = [
         "method",
         "alpha",
@@ -165,7 +167,7 @@ fn subset_table(rows: &[&SettingResult], subset: &SubsetRun) -> (Vec<String>, Ve
         "SR",
         "NP",
         "weight share of better demos",
-        "frames < 0.1",
+        rejected_column.as_str(),
     ]
     .map(String::from)
     .to_vec();
@@ -178,12 +180,12 @@ fn subset_table(rows: &[&SettingResult], subset: &SubsetRun) -> (Vec<String>, Ve
                 .find(|w| w.method == r.summary.method)
                 .map(|w| w.weights.as_slice())
                 .unwrap_or_default();
-            let low = w.iter().filter(|&&x| x < 0.1).count() as f64 / w.len().max(1) as f64;
+            let low = rejected_share(w.iter().map(|&x| f64::from(x)));
             let p = |f: Param| r.params.as_ref().map_or("-".into(), |p| f(p).to_string());
             let (sr, np) = (r.summary.success_rate, r.summary.normalised_proficiency);
             vec![
                 r.summary.method.clone(),
-                p(|p| p.alpha),
+                p(alpha_of),
                 p(|p| p.beta1),
                 p(|p| p.beta2),
                 format!("{:.2} ± {:.2}", sr.0, sr.1),
@@ -198,6 +200,11 @@ fn subset_table(rows: &[&SettingResult], subset: &SubsetRun) -> (Vec<String>, Ve
 
 /// One GSR parameter read from a setting.
 type Param = fn(&GsrParams) -> f64;
+
+/// A study setting's alpha (the settings are built from numbers).
+fn alpha_of(p: &GsrParams) -> f64 {
+    p.alpha.value().expect("study settings have numeric alphas")
+}
 
 /// SR and NP curves of the settings that vary `x` with the others fixed:
 /// one curve per value of `by` (the beta figure), or one curve (alpha).
@@ -324,7 +331,7 @@ fn write_outputs(study: &Study, run: &StudyRun, dir: &Path, seconds: f64) -> Res
         let alpha = curves(
             &rows,
             |p| p.beta1 == b.beta1 && p.beta2 == b.beta2,
-            |p| p.alpha,
+            alpha_of,
             None,
         );
         if !alpha[0].is_empty() {

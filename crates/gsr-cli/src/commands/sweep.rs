@@ -137,7 +137,7 @@ fn grid(args: &SweepArgs) -> Vec<gsr_core::GsrParams> {
             args.beta1.iter().flat_map(move |&b1| {
                 args.beta2
                     .iter()
-                    .map(move |&b2| args.search.params(a, b1, b2))
+                    .map(move |&b2| args.search.params(a.into(), b1, b2))
             })
         })
         .collect()
@@ -154,7 +154,7 @@ impl Row {
     ) -> Self {
         let r = &out.report;
         Row {
-            alpha: params.alpha,
+            alpha: r.alpha,
             beta1: params.beta1,
             beta2: params.beta2,
             augmented_edges: r.augmented_edges,

@@ -1,7 +1,7 @@
 """Type stubs of the compiled module (see ``gsr/__init__.py``)."""
 
 import os
-from typing import Any, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Literal, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -19,7 +19,7 @@ def compute_weights(
     stride: int = 5,
     tol_neighbors: int = 10,
     neighbors: int = 16,
-    alpha: float = 1.0,
+    alpha: Union[float, Literal["auto"]] = 1.0,
     beta1: float = 2.0,
     beta2: float = 1.0,
     max_aug_degree: Optional[int] = None,
@@ -31,6 +31,9 @@ def compute_weights(
     ``features`` is ``frames x D`` (float32 or float64, C or Fortran order,
     not copied); ``episode_ends`` are cumulative exclusive ends (as
     diffusion_policy's ``meta/episode_ends``); ``success`` flags each episode.
+    ``alpha="auto"`` chooses alpha from the graph (``gsr weight --alpha
+    auto``); ``report["alpha"]`` is the alpha used and
+    ``report["alpha_choice"]`` the curve it was chosen from.
     ``normalize="mean1"`` rescales the weights to mean 1. The GIL is released
     while the weights are computed; ``threads`` limits the worker threads.
     Raises ``ValueError`` with the command line's message on bad input.
@@ -44,7 +47,7 @@ def rank_demos(
     stride: int = 5,
     tol_neighbors: int = 10,
     neighbors: int = 16,
-    alpha: float = 1.0,
+    alpha: Union[float, Literal["auto"]] = 1.0,
     beta1: float = 2.0,
     beta2: float = 1.0,
     max_aug_degree: Optional[int] = None,
