@@ -13,6 +13,7 @@ use rayon::prelude::*;
 
 use crate::distance::{ExactRows, Screening};
 use crate::knn::{Candidates, Gathered, concat, scan_unordered_pairs};
+use crate::progress::Progress;
 
 /// Relative margin that keeps squared-distance decisions made on bounds safe
 /// against the rounding of `sqrt` and of `r * r`.
@@ -28,6 +29,9 @@ pub struct AugmentedEdges {
 }
 
 /// Finds every augmented edge for tolerances `tol` (all `<= 0`) and `alpha`.
+/// The exact scan of overflowing balls (the long part on dense data) stops
+/// early once `progress` is cancelled; the edge set is then incomplete and
+/// the caller must check.
 pub(crate) fn augmented_edges(
     exact: &ExactRows,
     screen: &Screening,
@@ -35,6 +39,7 @@ pub(crate) fn augmented_edges(
     cands: &Candidates,
     tol: &[f64],
     alpha: f64,
+    progress: &dyn Progress,
 ) -> AugmentedEdges {
     let n = tol.len();
     let radius: Vec<f64> = tol.iter().map(|t| alpha * t.abs()).collect();
@@ -108,6 +113,8 @@ pub(crate) fn augmented_edges(
             &sub.view(),
             &key_limit,
             dim,
+            "edge rescan",
+            progress,
             |u, v, key, out| {
                 if accept(u, v, key) {
                     out.push((u as u32, v as u32));

@@ -236,17 +236,18 @@ impl Tile<'_> {
 /// Computes every tile `(I, J)`, `I <= J`, of the screening matrix of `view`
 /// with itself in parallel (each unordered pair of rows once) and returns
 /// `on_tile` of each, in tile order (`R::default()` for the tiles skipped once
-/// `progress` is cancelled).
+/// `progress` is cancelled). `stage` names the pass for the progress bar.
 fn map_upper_tiles<R: Send + Default>(
     view: &RowView<'_>,
     dim: usize,
+    stage: &'static str,
     progress: &dyn Progress,
     on_tile: impl Fn(&Tile<'_>) -> R + Sync,
 ) -> Vec<R> {
     let n = view.len();
     let span = |b: usize| b * BLOCK..((b + 1) * BLOCK).min(n);
     let tiles = upper_tiles(n.div_ceil(BLOCK));
-    progress.begin("neighbour search", tiles.len() as u64);
+    progress.begin(stage, tiles.len() as u64);
     let out = tiles
         .into_par_iter()
         .map_init(
@@ -284,14 +285,17 @@ fn map_upper_tiles<R: Send + Default>(
 /// Visits every unordered pair `u < v` (global indices) of the rows of `view`
 /// once whose screening value is below both rows' `limit` (indexed like the
 /// rows of `view`); `visit` may push results into the tile's output. Returns
-/// the outputs of the tiles in tile order (see [`concat`]).
+/// the outputs of the tiles in tile order (see [`concat`]); incomplete once
+/// `progress` is cancelled (the caller must check).
 pub(crate) fn scan_unordered_pairs<T: Send>(
     view: &RowView<'_>,
     limit: &[f32],
     dim: usize,
+    stage: &'static str,
+    progress: &dyn Progress,
     visit: impl Fn(usize, usize, f32, &mut Vec<T>) + Sync,
 ) -> Vec<Vec<T>> {
-    map_upper_tiles(view, dim, &crate::progress::NoProgress, |tile| {
+    map_upper_tiles(view, dim, stage, progress, |tile| {
         let mut out = Vec::new();
         let row_limit = &limit[tile.rows.clone()];
         for j in 0..tile.cols.len() {
@@ -348,45 +352,51 @@ pub(crate) fn screen_all_pairs(
         .step_by(BLOCK)
         .map(|s| Mutex::new(BlockHeaps::new((v - s).min(BLOCK), cap)))
         .collect();
-    map_upper_tiles(&all_rows(screen), dim, progress, |tile| {
-        let (bi, bj) = (tile.rows.start / BLOCK, tile.cols.start / BLOCK);
-        {
-            // Row side: rows of block I against the tile's columns (on a
-            // diagonal tile that is every pair of the block, self included).
-            let mut rows = store[bi].lock().expect("no panics while locked");
-            for j in 0..tile.cols.len() {
-                let idx = (tile.cols.start + j) as u32;
-                for (c0, chunk) in tile.full_column(j).chunks(16).enumerate() {
-                    let base = c0 * 16;
-                    if !any_below(chunk, &rows.thr[base..base + chunk.len()]) {
-                        continue;
-                    }
-                    for (o, &key) in chunk.iter().enumerate() {
-                        if key < rows.thr[base + o] {
-                            rows.push(base + o, cap, Cand { key, idx });
+    map_upper_tiles(
+        &all_rows(screen),
+        dim,
+        "neighbour search",
+        progress,
+        |tile| {
+            let (bi, bj) = (tile.rows.start / BLOCK, tile.cols.start / BLOCK);
+            {
+                // Row side: rows of block I against the tile's columns (on a
+                // diagonal tile that is every pair of the block, self included).
+                let mut rows = store[bi].lock().expect("no panics while locked");
+                for j in 0..tile.cols.len() {
+                    let idx = (tile.cols.start + j) as u32;
+                    for (c0, chunk) in tile.full_column(j).chunks(16).enumerate() {
+                        let base = c0 * 16;
+                        if !any_below(chunk, &rows.thr[base..base + chunk.len()]) {
+                            continue;
+                        }
+                        for (o, &key) in chunk.iter().enumerate() {
+                            if key < rows.thr[base + o] {
+                                rows.push(base + o, cap, Cand { key, idx });
+                            }
                         }
                     }
                 }
             }
-        }
-        if !tile.diagonal {
-            // Column side: the same values seen from the rows of block J.
-            let mut cols = store[bj].lock().expect("no panics while locked");
-            for j in 0..tile.cols.len() {
-                let col = tile.column(j);
-                let thr = cols.thr[j];
-                if !col.iter().fold(false, |acc, &k| acc | (k < thr)) {
-                    continue;
-                }
-                for (i, &key) in col.iter().enumerate() {
-                    if key < cols.thr[j] {
-                        let idx = (tile.rows.start + i) as u32;
-                        cols.push(j, cap, Cand { key, idx });
+            if !tile.diagonal {
+                // Column side: the same values seen from the rows of block J.
+                let mut cols = store[bj].lock().expect("no panics while locked");
+                for j in 0..tile.cols.len() {
+                    let col = tile.column(j);
+                    let thr = cols.thr[j];
+                    if !col.iter().fold(false, |acc, &k| acc | (k < thr)) {
+                        continue;
+                    }
+                    for (i, &key) in col.iter().enumerate() {
+                        if key < cols.thr[j] {
+                            let idx = (tile.rows.start + i) as u32;
+                            cols.push(j, cap, Cand { key, idx });
+                        }
                     }
                 }
             }
-        }
-    });
+        },
+    );
     let mut flat = Vec::with_capacity(v * cap);
     let mut lens = Vec::with_capacity(v);
     for block in store {

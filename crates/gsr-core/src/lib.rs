@@ -250,8 +250,14 @@ impl<'a> NeighbourSearch<'a> {
         &self.searched
     }
 
-    /// The augmented edges (§4) at `alpha`, with the optional degree cap.
-    fn edges_at(&self, alpha: f64, cap: Option<usize>) -> AugmentedEdges {
+    /// The augmented edges (§4) at `alpha`, with the optional degree cap;
+    /// [`GsrError::Cancelled`] when `progress` asks to stop.
+    fn edges_at(
+        &self,
+        alpha: f64,
+        cap: Option<usize>,
+        progress: &dyn Progress,
+    ) -> Result<AugmentedEdges, GsrError> {
         let edges = edges::augmented_edges(
             &self.exact,
             &self.screen,
@@ -259,11 +265,15 @@ impl<'a> NeighbourSearch<'a> {
             &self.candidates,
             &self.tolerance,
             alpha,
+            progress,
         );
-        match cap {
+        if progress.cancelled() {
+            return Err(GsrError::Cancelled);
+        }
+        Ok(match cap {
             Some(cap) => edges.capped(&self.exact, self.dim, self.vertices.len(), cap),
             None => edges,
-        }
+        })
     }
 
     /// The over-reach curve of the edges along [`alpha::AUTO_ALPHA_GRID`]
@@ -284,10 +294,7 @@ impl<'a> NeighbourSearch<'a> {
         progress: &dyn Progress,
     ) -> Result<(AlphaChoice, AugmentedEdges), GsrError> {
         let (choice, edges) = alpha::choose(alpha::OVER_REACH_LIMIT, |a| {
-            if progress.cancelled() {
-                return Err(GsrError::Cancelled);
-            }
-            let edges = self.edges_at(a, cap);
+            let edges = self.edges_at(a, cap, progress)?;
             let point = alpha::over_reach(&edges, &self.exact, self.dim, &self.raw_tolerance, a);
             Ok((point, edges))
         })?;
@@ -329,7 +336,7 @@ impl<'a> NeighbourSearch<'a> {
         let t0 = Instant::now();
         let t = Instant::now();
         let (alpha, alpha_choice, edges) = match params.alpha {
-            Alpha::Value(a) => (a, None, self.edges_at(a, params.max_aug_degree)),
+            Alpha::Value(a) => (a, None, self.edges_at(a, params.max_aug_degree, progress)?),
             Alpha::Auto => {
                 let (choice, edges) = self.auto_alpha_edges(params.max_aug_degree, progress)?;
                 (choice.alpha, Some(choice), edges)

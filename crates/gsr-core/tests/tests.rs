@@ -3,6 +3,7 @@
 
 mod auto_alpha;
 mod brute;
+mod cancellation;
 mod common;
 mod hand_worked;
 mod invariance;

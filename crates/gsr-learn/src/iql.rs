@@ -215,7 +215,13 @@ fn scalar(t: Tensor<1>) -> f32 {
 
 /// Trains the IQL critics on `t` and returns one weight per transition,
 /// `min(exp(beta * A), max_weight)`, and the final (V, Q) losses.
-pub fn iql_weights(t: &Transitions, cfg: &IqlConfig) -> Result<(Vec<f32>, (f32, f32)), LearnError> {
+/// `cancelled` is asked before every step; `true` stops the training with
+/// [`LearnError::Cancelled`].
+pub fn iql_weights(
+    t: &Transitions,
+    cfg: &IqlConfig,
+    cancelled: &dyn Fn() -> bool,
+) -> Result<(Vec<f32>, (f32, f32)), LearnError> {
     cfg.validate()?;
     if t.is_empty() {
         return Err(LearnError::Data("no transitions for IQL".into()));
@@ -250,6 +256,9 @@ pub fn iql_weights(t: &Transitions, cfg: &IqlConfig) -> Result<(Vec<f32>, (f32, 
     };
     let mut losses = (f32::NAN, f32::NAN);
     for _ in 0..cfg.steps {
+        if cancelled() {
+            return Err(LearnError::Cancelled);
+        }
         let idx: Vec<usize> = (0..b).map(|_| rng.random_range(0..t.len())).collect();
         let s = Tensor::<2>::from_data(TensorData::new(rows(&t.obs, od, &idx), [b, od]), &device);
         let s2 = Tensor::<2>::from_data(

@@ -361,10 +361,18 @@ fn iql_prefers_the_direct_action_on_a_tiny_mdp() {
         beta: 10.0,
         ..IqlConfig::default()
     };
-    let (w, _) = iql_weights(&t, &cfg).unwrap();
+    let (w, _) = iql_weights(&t, &cfg, &|| false).unwrap();
     // From state 0: stepping +1 (good demo, frame 0) beats stepping -1 (bad demo, frame 0).
     assert!(w[0] > w[4], "direct {} vs detour {}", w[0], w[4]);
     assert!(w.iter().all(|&x| x > 0.0 && x <= cfg.max_weight));
+    // Asked to stop at the sixth step, the critic training stops there.
+    let asked = std::sync::atomic::AtomicUsize::new(0);
+    let stop = || asked.fetch_add(1, std::sync::atomic::Ordering::SeqCst) >= 5;
+    assert!(matches!(
+        iql_weights(&t, &cfg, &stop),
+        Err(gsr_learn::LearnError::Cancelled)
+    ));
+    assert_eq!(asked.load(std::sync::atomic::Ordering::SeqCst), 6);
 }
 
 #[test]

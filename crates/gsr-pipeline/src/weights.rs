@@ -38,7 +38,7 @@ pub fn frame_weights_shared(
             continue;
         }
         let WeightSource::Gsr { params, features } = source else {
-            out[i] = Some(single_source(data, train, source)?);
+            out[i] = Some(single_source(data, train, source, observer)?);
             continue;
         };
         let loaded = load_features(data, features)?;
@@ -93,6 +93,7 @@ fn single_source(
     data: &DataSpec,
     train: &TrainData,
     source: &WeightSource,
+    observer: &dyn Observer,
 ) -> Result<Vec<f32>, PipelineError> {
     let frames = train.demos.frames();
     Ok(match source {
@@ -131,7 +132,9 @@ fn single_source(
                     (obs, act, loaded.episodes.success(e))
                 })
                 .collect();
-            let (w, (v_loss, q_loss)) = iql_weights(&Transitions::new(&episodes), params)?;
+            let (w, (v_loss, q_loss)) = iql_weights(&Transitions::new(&episodes), params, &|| {
+                observer.cancelled()
+            })?;
             tracing::info!(v_loss, q_loss, "IQL critics trained");
             w
         }
