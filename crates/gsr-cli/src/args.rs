@@ -390,6 +390,15 @@ pub struct DatasetArgs {
         requires = "encoder"
     )]
     pub image_keys: Option<Vec<String>>,
+    /// Where --encoder keeps its embeddings, so a second command on the same dataset
+    /// files and settings reads them back instead of embedding again [default:
+    /// $GSR_CACHE_DIR/embeddings, else $XDG_CACHE_HOME/gsr/embeddings, else
+    /// ~/.cache/gsr/embeddings].
+    #[arg(long, value_name = "DIR", requires = "encoder")]
+    pub embed_cache: Option<PathBuf>,
+    /// Embed again and keep nothing (no embedding cache).
+    #[arg(long, requires = "encoder", conflicts_with = "embed_cache")]
+    pub no_embed_cache: bool,
 }
 
 impl DatasetArgs {

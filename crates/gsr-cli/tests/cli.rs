@@ -493,6 +493,74 @@ fn weight_report_dir_writes_the_page_and_figures() {
 }
 
 #[test]
+fn encoder_embeddings_are_cached_until_the_dataset_changes() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("img.hdf5");
+    let d = data.to_str().unwrap();
+    ok(&[
+        "gen",
+        "--task",
+        "maze",
+        "--operators",
+        "better=1,worse=1",
+        "--images",
+        "16",
+        "--out",
+        d,
+    ]);
+    let resnet = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../gsr-learn/tests/fixtures/resnet18_w4.safetensors");
+    let encoder = format!("resnet18={}", resnet.display());
+    let cache = dir.path().join("cache");
+    let c = cache.to_str().unwrap();
+    let weigh = |out: &str, extra: &[&str]| {
+        let out = dir.path().join(out);
+        let mut args = vec![
+            "weight",
+            d,
+            "--encoder",
+            &encoder,
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let res = gsr(&args);
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&res.stdout),
+            String::from_utf8_lossy(&res.stderr)
+        );
+        (res.status.code(), text, std::fs::read(&out).ok())
+    };
+    let entries = || std::fs::read_dir(&cache).map_or(0, |d| d.count());
+    let (code, text, first) = weigh("a.npy", &["--embed-cache", c]);
+    assert_eq!(code, Some(0), "{text}");
+    assert!(text.contains("embeddings cached"), "{text}");
+    assert_eq!(entries(), 1);
+    let (_, text, again) = weigh("b.npy", &["--embed-cache", c]);
+    assert!(text.contains("embeddings read from the cache"), "{text}");
+    assert_eq!(first, again, "the cached embeddings give the same weights");
+    let (_, text, fresh) = weigh("c.npy", &["--no-embed-cache"]);
+    assert!(!text.contains("cache"), "{text}");
+    assert_eq!(first, fresh);
+    // A changed dataset file is another key: embedded and cached again.
+    let file = std::fs::OpenOptions::new().write(true).open(&data).unwrap();
+    file.set_modified(std::time::SystemTime::now() + std::time::Duration::from_secs(5))
+        .unwrap();
+    drop(file);
+    let (_, text, _) = weigh("d.npy", &["--embed-cache", c]);
+    assert!(text.contains("embeddings cached"), "{text}");
+    assert_eq!(entries(), 2);
+    // A damaged entry is named, not silently used or replaced.
+    for entry in std::fs::read_dir(&cache).unwrap() {
+        std::fs::write(entry.unwrap().path(), b"not an npz").unwrap();
+    }
+    let (code, text, _) = weigh("e.npy", &["--embed-cache", c]);
+    assert_eq!(code, Some(1));
+    assert!(text.contains("damaged embedding cache entry"), "{text}");
+}
+
+#[test]
 fn embed_writes_features_gsr_weight_reads_and_refuses_bad_requests() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("img.hdf5");

@@ -48,6 +48,8 @@ pub struct NpzFeatures {
     /// `.parquet` sidecar made from the features pairs with the dataset's
     /// frames); episodes count from 0 when absent.
     pub episode_index: Option<Vec<i64>>,
+    /// How the features were made (`gsr embed`'s UTF-8 JSON), if recorded.
+    pub provenance: Option<String>,
 }
 
 struct Archive {
@@ -272,11 +274,20 @@ pub fn read_npz(path: &Path) -> Result<NpzFeatures, DataError> {
     } else {
         None
     };
+    let provenance = if ar.has("provenance") {
+        let bytes: ArrayD<u8> = first_type!(ar, "provenance", "uint8 (UTF-8 JSON)", u8 => |x| x)?;
+        let text = String::from_utf8(bytes.iter().copied().collect())
+            .map_err(|_| ar.bad("provenance", "is not UTF-8 text".into()))?;
+        Some(text)
+    } else {
+        None
+    };
     Ok(NpzFeatures {
         features,
         episode_ends: ends.to_vec(),
         success,
         episode_index,
+        provenance,
     })
 }
 

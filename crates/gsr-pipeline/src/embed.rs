@@ -22,6 +22,7 @@ use gsr_learn::vision::resnet::{LoadedResNet, load_resnet};
 use ndarray::{Array2, Array4, Axis, s};
 use serde::{Deserialize, Serialize};
 
+use crate::embed_cache::EmbedCache;
 use crate::error::PipelineError;
 use crate::observer::Observer;
 
@@ -223,7 +224,7 @@ fn to_array(z: Tensor<2>) -> Result<Array2<f32>, String> {
 }
 
 /// SHA-256 of a file, hex.
-fn sha256(path: &Path) -> Result<String, PipelineError> {
+pub(crate) fn sha256(path: &Path) -> Result<String, PipelineError> {
     use sha2::Digest;
     let mut file =
         std::fs::File::open(path).map_err(|e| invalid(format!("{}: {e}", path.display())))?;
@@ -358,13 +359,52 @@ pub fn embed(job: &EmbedJob, observer: &dyn Observer) -> Result<Embedded, Pipeli
 /// GSR input made from camera frames: the dataset opened and its episodes
 /// chosen as `gsr weight` does, the embeddings as features, the frames'
 /// own identities for the sidecar. The one-command path of `gsr weight`,
-/// `report` and `sweep` with `--encoder`.
-pub fn load_embedded(job: &EmbedJob, observer: &dyn Observer) -> Result<Loaded, PipelineError> {
+/// `report` and `sweep` with `--encoder`; with a `cache`, embeddings made
+/// before for the same job and files are read back ([`EmbedCache`]).
+pub fn load_embedded(
+    job: &EmbedJob,
+    cache: Option<&EmbedCache>,
+    observer: &dyn Observer,
+) -> Result<Loaded, PipelineError> {
     let (opened, episode_ids) = open_job(job)?;
-    let embedded = embed_selected(&opened, &episode_ids, job, observer)?;
     let source = opened
         .source()
-        .ok_or_else(|| invalid("no observation dataset"))?;
+        .ok_or_else(|| invalid("an .npz holds features already; embed the dataset it came from"))?;
+    let embedded = match cache {
+        None => embed_selected(&opened, &episode_ids, job, observer)?,
+        Some(cache) => {
+            let key = EmbedCache::key(job)?;
+            let origins: Vec<i64> = episode_ids
+                .iter()
+                .map(|&e| source.frame_origin(e).0)
+                .collect();
+            match cache.read(&key)? {
+                Some(hit) if hit.episode_index == origins => {
+                    observer.line(&format!(
+                        "embeddings read from the cache: {}",
+                        cache.entry(&key).display()
+                    ));
+                    hit
+                }
+                Some(_) => {
+                    return Err(invalid(format!(
+                        "{}: a cache entry for other episodes; delete it to embed again",
+                        cache.entry(&key).display()
+                    )));
+                }
+                None => {
+                    let made = embed_selected(&opened, &episode_ids, job, observer)?;
+                    match cache.write(&key, &made) {
+                        Ok(path) => {
+                            observer.line(&format!("embeddings cached: {}", path.display()))
+                        }
+                        Err(e) => tracing::warn!(error = %e, "the embedding cache was not written"),
+                    }
+                    made
+                }
+            }
+        }
+    };
     let (frames, dim) = embedded.features.dim();
     let episodes =
         gsr_core::Episodes::new(&embedded.episode_ends, frames, Some(&embedded.success))?;

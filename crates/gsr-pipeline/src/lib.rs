@@ -23,6 +23,7 @@
 pub mod builtin;
 pub mod demos;
 pub mod embed;
+pub mod embed_cache;
 pub mod error;
 pub mod evaluate;
 pub mod job;

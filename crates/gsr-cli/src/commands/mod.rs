@@ -54,6 +54,7 @@ pub fn run(command: Command) -> Result<()> {
 /// ([`gsr_pipeline::embed::load_embedded`]).
 pub(crate) fn load(args: &crate::args::DatasetArgs) -> Result<gsr_data::open::Loaded> {
     use gsr_pipeline::embed::{EmbedJob, EncoderSpec, load_embedded};
+    use gsr_pipeline::embed_cache::EmbedCache;
     let Some(encoder) = &args.encoder else {
         return Ok(gsr_data::open::load(&args.options())?);
     };
@@ -65,7 +66,19 @@ pub(crate) fn load(args: &crate::args::DatasetArgs) -> Result<gsr_data::open::Lo
         ..EmbedJob::new(&args.dataset, EncoderSpec::parse(encoder)?)
     };
     gsr_learn::device::check_device_env()?;
-    Ok(load_embedded(&job, &gsr_pipeline::Bars::new())?)
+    let cache = if args.no_embed_cache {
+        None
+    } else {
+        args.embed_cache
+            .clone()
+            .or_else(EmbedCache::default_dir)
+            .map(EmbedCache::at)
+    };
+    Ok(load_embedded(
+        &job,
+        cache.as_ref(),
+        &gsr_pipeline::Bars::new(),
+    )?)
 }
 
 /// A rayon pool of `threads` workers (all cores when `None`).

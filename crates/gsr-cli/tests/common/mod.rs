@@ -2,10 +2,19 @@
 
 use std::process::{Command, Output};
 
+/// A cache directory of this test process's own, so the tests never write
+/// into the user's cache.
+fn cache_dir() -> &'static std::path::Path {
+    static DIR: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| tempfile::tempdir().expect("a temp dir"))
+        .path()
+}
+
 /// Runs `gsr` with `args`.
 pub fn gsr(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_gsr"))
         .args(args)
+        .env("GSR_CACHE_DIR", cache_dir())
         .output()
         .expect("run gsr")
 }

@@ -1,0 +1,150 @@
+//! A cache of embedded features, so that a second `gsr weight`, `report` or
+//! `sweep` with `--encoder` on the same dataset and settings reads the
+//! embeddings back instead of computing them (and training the `tcn`
+//! encoder or the adapter) again.
+//!
+//! An entry is the `.npz` that `gsr embed` writes, named by the SHA-256 of:
+//! the whole [`EmbedJob`] (encoder and its settings, cameras, low-dim keys,
+//! adapter, filter key, batch size) with the dataset's canonical path, the
+//! SHA-256 of the encoder's weights file, and a fingerprint of the dataset:
+//! the relative path, size and modification time of each of its files
+//! (every file below a directory dataset). A dataset or a weights file
+//! changed in any way gives another key, so a stale entry is never read.
+//! Entries are written atomically; an entry that cannot be read is an error
+//! naming it (delete it to embed again).
+
+use std::path::{Path, PathBuf};
+use std::time::UNIX_EPOCH;
+
+use gsr_data::FeatureArray;
+use serde_json::json;
+
+use crate::embed::{EmbedJob, Embedded, EncoderSpec, sha256};
+use crate::error::PipelineError;
+
+fn invalid(message: impl Into<String>) -> PipelineError {
+    PipelineError::Invalid(message.into())
+}
+
+/// Bumped when the entries' meaning changes, so old entries are not read.
+const CACHE_VERSION: u32 = 1;
+
+/// A directory of cached embeddings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EmbedCache {
+    dir: PathBuf,
+}
+
+impl EmbedCache {
+    /// A cache in `dir` (created when the first entry is written).
+    pub fn at(dir: impl Into<PathBuf>) -> Self {
+        Self { dir: dir.into() }
+    }
+
+    /// The default place: `$GSR_CACHE_DIR/embeddings`, else
+    /// `$XDG_CACHE_HOME/gsr/embeddings`, else `~/.cache/gsr/embeddings`;
+    /// none when no such variable is set.
+    pub fn default_dir() -> Option<PathBuf> {
+        let var = |name: &str| std::env::var_os(name).filter(|v| !v.is_empty());
+        let root = var("GSR_CACHE_DIR")
+            .map(PathBuf::from)
+            .or_else(|| var("XDG_CACHE_HOME").map(|d| PathBuf::from(d).join("gsr")))
+            .or_else(|| var("HOME").map(|h| PathBuf::from(h).join(".cache").join("gsr")))?;
+        Some(root.join("embeddings"))
+    }
+
+    /// Where the entry for `key` lives.
+    pub fn entry(&self, key: &str) -> PathBuf {
+        self.dir.join(format!("{key}.npz"))
+    }
+
+    /// The key of `job`'s embeddings (module docs).
+    pub fn key(job: &EmbedJob) -> Result<String, PipelineError> {
+        use sha2::Digest;
+        let dataset = std::fs::canonicalize(&job.dataset)
+            .map_err(|e| invalid(format!("{}: {e}", job.dataset.display())))?;
+        let weights = match &job.encoder {
+            EncoderSpec::Resnet { weights, .. } => Some(sha256(weights)?),
+            EncoderSpec::Tcn { .. } => None,
+        };
+        let material = json!({
+            "version": CACHE_VERSION,
+            "job": EmbedJob {
+                dataset: dataset.clone(),
+                ..job.clone()
+            },
+            "weights_sha256": weights,
+            "files": fingerprint(&dataset)?,
+        });
+        let text = serde_json::to_string(&material).map_err(|e| invalid(e.to_string()))?;
+        Ok(format!("{:x}", sha2::Sha256::digest(text.as_bytes())))
+    }
+
+    /// The entry for `key`, if there is one.
+    pub fn read(&self, key: &str) -> Result<Option<Embedded>, PipelineError> {
+        let path = self.entry(key);
+        if !path.is_file() {
+            return Ok(None);
+        }
+        let damaged = |what: &str| {
+            invalid(format!(
+                "{}: a damaged embedding cache entry ({what}); delete it to embed again",
+                path.display()
+            ))
+        };
+        let npz = gsr_data::npz::read_npz(&path).map_err(|e| damaged(&e.to_string()))?;
+        let FeatureArray::F32(features) = npz.features else {
+            return Err(damaged("features are not float32"));
+        };
+        let provenance = npz
+            .provenance
+            .as_deref()
+            .and_then(|p| serde_json::from_str(p).ok())
+            .ok_or_else(|| damaged("no provenance"))?;
+        let episodes = npz.episode_ends.len();
+        Ok(Some(Embedded {
+            features,
+            success: npz.success.unwrap_or_else(|| vec![true; episodes]),
+            episode_index: npz
+                .episode_index
+                .ok_or_else(|| damaged("no episode_index"))?,
+            episode_ends: npz.episode_ends,
+            provenance,
+        }))
+    }
+
+    /// Stores `embedded` as the entry for `key` (atomically).
+    pub fn write(&self, key: &str, embedded: &Embedded) -> Result<PathBuf, PipelineError> {
+        std::fs::create_dir_all(&self.dir)
+            .map_err(|e| invalid(format!("{}: {e}", self.dir.display())))?;
+        let path = self.entry(key);
+        embedded.write(&path)?;
+        Ok(path)
+    }
+}
+
+/// `(relative path, size, modification time in ns)` of `path` (a file) or of
+/// every file below it (a directory), sorted.
+fn fingerprint(path: &Path) -> Result<Vec<(String, u64, u128)>, PipelineError> {
+    let mut out = Vec::new();
+    let mut pending = vec![path.to_path_buf()];
+    while let Some(p) = pending.pop() {
+        let io = |e: std::io::Error| invalid(format!("{}: {e}", p.display()));
+        let meta = std::fs::metadata(&p).map_err(io)?;
+        if meta.is_dir() {
+            for entry in std::fs::read_dir(&p).map_err(io)? {
+                pending.push(entry.map_err(io)?.path());
+            }
+            continue;
+        }
+        let modified = meta
+            .modified()
+            .ok()
+            .and_then(|t| t.duration_since(UNIX_EPOCH).ok())
+            .map_or(0, |d| d.as_nanos());
+        let relative = p.strip_prefix(path).unwrap_or(&p).display().to_string();
+        out.push((relative, meta.len(), modified));
+    }
+    out.sort();
+    Ok(out)
+}
