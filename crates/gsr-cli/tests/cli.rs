@@ -492,11 +492,9 @@ fn weight_report_dir_writes_the_page_and_figures() {
     assert!(html.contains("episode 5"), "episodes are listed");
 }
 
-#[test]
-fn encoder_embeddings_are_cached_until_the_dataset_changes() {
-    let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("img.hdf5");
-    let d = data.to_str().unwrap();
+/// Two maze demos with 16-pixel camera frames, in `dir/img.hdf5`.
+fn image_demos(dir: &Path) -> PathBuf {
+    let data = dir.join("img.hdf5");
     ok(&[
         "gen",
         "--task",
@@ -506,11 +504,24 @@ fn encoder_embeddings_are_cached_until_the_dataset_changes() {
         "--images",
         "16",
         "--out",
-        d,
+        data.to_str().unwrap(),
     ]);
-    let resnet = Path::new(env!("CARGO_MANIFEST_DIR"))
+    data
+}
+
+/// `--encoder` for the small ResNet-18 fixture.
+fn small_resnet() -> String {
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../gsr-learn/tests/fixtures/resnet18_w4.safetensors");
-    let encoder = format!("resnet18={}", resnet.display());
+    format!("resnet18={}", weights.display())
+}
+
+#[test]
+fn encoder_embeddings_are_cached_until_the_dataset_changes() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = image_demos(dir.path());
+    let d = data.to_str().unwrap();
+    let encoder = small_resnet();
     let cache = dir.path().join("cache");
     let c = cache.to_str().unwrap();
     let weigh = |out: &str, extra: &[&str]| {
@@ -563,19 +574,8 @@ fn encoder_embeddings_are_cached_until_the_dataset_changes() {
 #[test]
 fn embed_writes_features_gsr_weight_reads_and_refuses_bad_requests() {
     let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("img.hdf5");
+    let data = image_demos(dir.path());
     let d = data.to_str().unwrap();
-    ok(&[
-        "gen",
-        "--task",
-        "maze",
-        "--operators",
-        "better=1,worse=1",
-        "--images",
-        "16",
-        "--out",
-        d,
-    ]);
     let npz = dir.path().join("f.npz");
     ok(&[
         "embed",
@@ -593,9 +593,7 @@ fn embed_writes_features_gsr_weight_reads_and_refuses_bad_requests() {
         w.to_str().unwrap(),
     ]);
     // One command (`--encoder` on weight) gives the weights of the two-step path.
-    let resnet = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../gsr-learn/tests/fixtures/resnet18_w4.safetensors");
-    let encoder = format!("resnet18={}", resnet.display());
+    let encoder = small_resnet();
     let (rnpz, one, two) = (
         dir.path().join("r.npz"),
         dir.path().join("one.npy"),

@@ -4,16 +4,8 @@
 use gsr_core::alpha::{AUTO_ALPHA_GRID, OVER_REACH_LIMIT};
 use gsr_core::{Alpha, Episodes, Features, GsrParams, NoProgress, compute_weights};
 
-use crate::brute::{BruteParams, brute};
+use crate::brute::{BruteParams, brute, dist};
 use crate::common::{Data, random_walks};
-
-fn dist(a: &[f64], b: &[f64]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y) * (x - y))
-        .sum::<f64>()
-        .sqrt()
-}
 
 #[test]
 fn two_interleaved_lines_choose_the_alpha_before_the_long_edges() {
@@ -118,15 +110,7 @@ fn every_curve_point_matches_brute_force_edges() {
                 &data.x,
                 &data.ends,
                 &data.success,
-                &BruteParams {
-                    stride: params.stride,
-                    m: params.tol_neighbors,
-                    k: params.neighbors,
-                    alpha: p.alpha,
-                    beta1: params.beta1,
-                    beta2: params.beta2,
-                    cap,
-                },
+                &BruteParams::of(&params, p.alpha),
             );
             let over = b
                 .edges

@@ -22,7 +22,22 @@ pub struct BruteParams {
     pub cap: Option<usize>,
 }
 
-fn dist(a: &[f64], b: &[f64]) -> f64 {
+impl BruteParams {
+    /// The library's parameters, with `alpha` as a number.
+    pub fn of(p: &gsr_core::GsrParams, alpha: f64) -> Self {
+        Self {
+            stride: p.stride,
+            m: p.tol_neighbors,
+            k: p.neighbors,
+            alpha,
+            beta1: p.beta1,
+            beta2: p.beta2,
+            cap: p.max_aug_degree,
+        }
+    }
+}
+
+pub fn dist(a: &[f64], b: &[f64]) -> f64 {
     a.iter()
         .zip(b)
         .map(|(x, y)| (x - y) * (x - y))

@@ -14,15 +14,7 @@ fn check(data: &Data, params: &GsrParams, label: &str) {
         &data.x,
         &data.ends,
         &data.success,
-        &BruteParams {
-            stride: params.stride,
-            m: params.tol_neighbors,
-            k: params.neighbors,
-            alpha: params.alpha.value().expect("a fixed alpha"),
-            beta1: params.beta1,
-            beta2: params.beta2,
-            cap: params.max_aug_degree,
-        },
+        &BruteParams::of(params, params.alpha.value().expect("a fixed alpha")),
     );
     assert_eq!(out.vertices.frame, b.vertex_frames, "{label}: vertices");
     assert_close(&out.tolerance, &b.tol, 1e-12, &format!("{label}: Tol"));
