@@ -223,8 +223,13 @@ fn to_array(z: Tensor<2>) -> Result<Array2<f32>, String> {
     Ok(Array2::from_shape_vec((b, d), values).expect("b x d values"))
 }
 
+/// The dataset's index of each chosen episode (the sidecar's `episode_index`).
+fn episode_origins(source: &dyn DatasetSource, episodes: &[usize]) -> Vec<i64> {
+    episodes.iter().map(|&e| source.frame_origin(e).0).collect()
+}
+
 /// SHA-256 of a file, hex.
-pub(crate) fn sha256(path: &Path) -> Result<String, PipelineError> {
+fn sha256(path: &Path) -> Result<String, PipelineError> {
     use sha2::Digest;
     let mut file =
         std::fs::File::open(path).map_err(|e| invalid(format!("{}: {e}", path.display())))?;
@@ -374,10 +379,7 @@ pub fn load_embedded(
         None => embed_selected(&opened, &episode_ids, job, observer)?,
         Some(cache) => {
             let key = EmbedCache::key(job)?;
-            let origins: Vec<i64> = episode_ids
-                .iter()
-                .map(|&e| source.frame_origin(e).0)
-                .collect();
+            let origins = episode_origins(source, &episode_ids);
             match cache.read(&key)? {
                 Some(hit) if hit.episode_index == origins => {
                     observer.line(&format!(
@@ -648,7 +650,7 @@ fn embed_selected(
         }),
         features,
         episode_ends: ends.iter().map(|&e| e as i64).collect(),
-        episode_index: episodes.iter().map(|&e| source.frame_origin(e).0).collect(),
+        episode_index: episode_origins(source, episodes),
         success,
     })
 }

@@ -5,11 +5,12 @@
 //!
 //! An entry is the `.npz` that `gsr embed` writes, named by the SHA-256 of:
 //! the whole [`EmbedJob`] (encoder and its settings, cameras, low-dim keys,
-//! adapter, filter key, batch size) with the dataset's canonical path, the
-//! SHA-256 of the encoder's weights file, and a fingerprint of the dataset:
-//! the relative path, size and modification time of each of its files
-//! (every file below a directory dataset). A dataset or a weights file
-//! changed in any way gives another key, so a stale entry is never read.
+//! adapter, filter key, batch size) with the dataset's canonical path, and
+//! a fingerprint of the dataset and of the encoder's weights file: the
+//! relative path, size and modification time of each of their files (every
+//! file below a directory dataset). A dataset or a weights file written
+//! again gives another key, so a stale entry is never read; nothing is
+//! hashed whole, so a hit costs no pass over the data.
 //! Entries are written atomically; an entry that cannot be read is an error
 //! naming it (delete it to embed again).
 
@@ -19,7 +20,7 @@ use std::time::UNIX_EPOCH;
 use gsr_data::FeatureArray;
 use serde_json::json;
 
-use crate::embed::{EmbedJob, Embedded, EncoderSpec, sha256};
+use crate::embed::{EmbedJob, Embedded, EncoderSpec};
 use crate::error::PipelineError;
 
 fn invalid(message: impl Into<String>) -> PipelineError {
@@ -27,7 +28,7 @@ fn invalid(message: impl Into<String>) -> PipelineError {
 }
 
 /// Bumped when the entries' meaning changes, so old entries are not read.
-const CACHE_VERSION: u32 = 1;
+const CACHE_VERSION: u32 = 2;
 
 /// A directory of cached embeddings.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,7 +65,7 @@ impl EmbedCache {
         let dataset = std::fs::canonicalize(&job.dataset)
             .map_err(|e| invalid(format!("{}: {e}", job.dataset.display())))?;
         let weights = match &job.encoder {
-            EncoderSpec::Resnet { weights, .. } => Some(sha256(weights)?),
+            EncoderSpec::Resnet { weights, .. } => Some(fingerprint(weights)?),
             EncoderSpec::Tcn { .. } => None,
         };
         let material = json!({
@@ -73,7 +74,7 @@ impl EmbedCache {
                 dataset: dataset.clone(),
                 ..job.clone()
             },
-            "weights_sha256": weights,
+            "weights_files": weights,
             "files": fingerprint(&dataset)?,
         });
         let text = serde_json::to_string(&material).map_err(|e| invalid(e.to_string()))?;

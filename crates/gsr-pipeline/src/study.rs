@@ -89,6 +89,11 @@ pub fn setting_name(p: &GsrParams) -> String {
     format!("GSR a={} b1={} b2={}", p.alpha, p.beta1, p.beta2)
 }
 
+/// An I/O error naming its path.
+fn io(path: &Path, e: std::io::Error) -> PipelineError {
+    PipelineError::Invalid(format!("{}: {e}", path.display()))
+}
+
 /// The name of the BC baseline in a study.
 pub const BC: &str = "BC";
 
@@ -212,8 +217,6 @@ impl Study {
     /// settings (the study is continued). Anything else is refused.
     pub fn check_dir(&self, dir: &Path) -> Result<(), PipelineError> {
         let file = dir.join("study.json");
-        let io =
-            |p: &Path, e: std::io::Error| PipelineError::Invalid(format!("{}: {e}", p.display()));
         match std::fs::read_to_string(&file) {
             Ok(stored) => {
                 let stored: Study = serde_json::from_str(&stored).map_err(|e| {
@@ -253,8 +256,6 @@ impl Study {
     /// `study.json` unless there is one, and creates `runs/`.
     fn claim(&self, dir: &Path) -> Result<(), PipelineError> {
         self.check_dir(dir)?;
-        let io =
-            |p: &Path, e: std::io::Error| PipelineError::Invalid(format!("{}: {e}", p.display()));
         let file = dir.join("study.json");
         if !file.is_file() {
             let text = serde_json::to_string_pretty(self)

@@ -147,37 +147,48 @@ fn evaluations_refuse_checkpoints_that_do_not_fit_the_task() {
     assert!(err.contains("records no built-in task"), "{err}");
 }
 
-#[test]
-fn the_protocol_fills_the_results_schema() {
-    let dir = tempfile::tempdir().unwrap();
-    let data = maze(dir.path());
-    let job = small_job(&data, WeightSource::None);
-    let checkpoints = dir.path().join("checkpoints");
-    std::fs::create_dir(&checkpoints).unwrap();
-    let protocol = Protocol {
-        data: DataSpec::new(&data),
-        subsets: vec!["worse_better20".into(), "worse".into()],
+/// A protocol on `worse_better20` of `data` with BC and one other method,
+/// two seeds of [`small_job`]'s training, two maze rollouts each; keeps
+/// neither checkpoints nor records.
+fn bc_and(data: &Path, name: &str, weights: WeightSource) -> Protocol {
+    let job = small_job(data, WeightSource::None);
+    Protocol {
+        data: DataSpec::new(data),
+        subsets: vec!["worse_better20".into()],
         methods: vec![
             Method {
                 name: "BC".into(),
                 weights: WeightSource::None,
             },
             Method {
-                name: "GSR".into(),
-                weights: WeightSource::gsr(),
+                name: name.into(),
+                weights,
             },
         ],
         seeds: vec![0, 1],
-        policy: job.policy.clone(),
-        train: job.train.clone(),
+        policy: job.policy,
+        train: job.train,
         evaluation: Evaluation {
             task: Some(TaskKind::Maze),
             rollouts: 2,
             seed: 5,
-            reference: Some(reference_tts(&data).unwrap()),
+            reference: Some(reference_tts(data).unwrap()),
         },
-        checkpoints: Some(checkpoints.clone()),
+        checkpoints: None,
         runs: None,
+    }
+}
+
+#[test]
+fn the_protocol_fills_the_results_schema() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = maze(dir.path());
+    let checkpoints = dir.path().join("checkpoints");
+    std::fs::create_dir(&checkpoints).unwrap();
+    let protocol = Protocol {
+        subsets: vec!["worse_better20".into(), "worse".into()],
+        checkpoints: Some(checkpoints.clone()),
+        ..bc_and(&data, "GSR", WeightSource::gsr())
     };
     let run = protocol.run(&Quiet).unwrap();
     assert_eq!(run.results.runs.len(), 2 * 2 * 2);
@@ -244,34 +255,13 @@ fn shared_neighbour_searches_give_each_sources_own_weights() {
 fn a_protocol_with_a_runs_directory_continues_where_it_stopped() {
     let dir = tempfile::tempdir().unwrap();
     let data = maze(dir.path());
-    let job = small_job(&data, WeightSource::None);
     let (runs, checkpoints) = (dir.path().join("runs"), dir.path().join("checkpoints"));
     std::fs::create_dir(&runs).unwrap();
     std::fs::create_dir(&checkpoints).unwrap();
     let protocol = Protocol {
-        data: DataSpec::new(&data),
-        subsets: vec!["worse_better20".into()],
-        methods: vec![
-            Method {
-                name: "BC".into(),
-                weights: WeightSource::None,
-            },
-            Method {
-                name: "GSR b1=0.5".into(),
-                weights: gsr_with(1.0, 0.5, 1.0),
-            },
-        ],
-        seeds: vec![0, 1],
-        policy: job.policy.clone(),
-        train: job.train.clone(),
-        evaluation: Evaluation {
-            task: Some(TaskKind::Maze),
-            rollouts: 2,
-            seed: 5,
-            reference: Some(reference_tts(&data).unwrap()),
-        },
         checkpoints: Some(checkpoints.clone()),
         runs: Some(runs.clone()),
+        ..bc_and(&data, "GSR b1=0.5", gsr_with(1.0, 0.5, 1.0))
     };
     let first = protocol.run(&Quiet).unwrap();
     let record = runs.join("worse_better20-gsr_b1_0.5-1.json");

@@ -162,6 +162,27 @@ impl AlphaArg {
     }
 }
 
+/// The GSR parameters from the keywords `compute_weights` and `rank_demos` share.
+fn gsr_params(
+    stride: usize,
+    tol_neighbors: usize,
+    neighbors: usize,
+    alpha: &AlphaArg,
+    beta1: f64,
+    beta2: f64,
+    max_aug_degree: Option<usize>,
+) -> PyResult<GsrParams> {
+    Ok(GsrParams {
+        stride,
+        tol_neighbors,
+        neighbors,
+        alpha: alpha.alpha()?,
+        beta1,
+        beta2,
+        max_aug_degree,
+    })
+}
+
 /// One GSR run on Python input, interruptible, with its episodes.
 fn gsr_run(
     py: Python<'_>,
@@ -217,15 +238,15 @@ fn rank_demos<'py>(
     max_aug_degree: Option<usize>,
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let params = GsrParams {
+    let params = gsr_params(
         stride,
         tol_neighbors,
         neighbors,
-        alpha: alpha.alpha()?,
+        &alpha,
         beta1,
         beta2,
         max_aug_degree,
-    };
+    )?;
     let (out, episodes) = gsr_run(py, features, episode_ends, success, &params, threads)?;
     let ranks = gsr_core::rank_demos(&out, &episodes);
     json_to_py(py, &serde_json::to_string(&ranks).map_err(value_error)?)
@@ -265,15 +286,15 @@ fn compute_weights_py<'py>(
     threads: Option<usize>,
 ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyAny>)> {
     let mode = normalize_mode(normalize)?;
-    let params = GsrParams {
+    let params = gsr_params(
         stride,
         tol_neighbors,
         neighbors,
-        alpha: alpha.alpha()?,
+        &alpha,
         beta1,
         beta2,
         max_aug_degree,
-    };
+    )?;
     let (mut out, _) = gsr_run(py, features, episode_ends, success, &params, threads)?;
     out.normalize(mode);
     let report = serde_json::to_string(&out.report).map_err(value_error)?;

@@ -115,9 +115,27 @@ impl Page {
     }
 }
 
+/// The rows of a table as markdown (for the `.md` beside a page): a header
+/// line, the separator, one line per row.
+pub fn markdown_table<H: AsRef<str>>(header: &[H], rows: &[Vec<String>]) -> String {
+    let line = |cells: Vec<&str>| format!("| {} |\n", cells.join(" | "));
+    let mut md = line(header.iter().map(AsRef::as_ref).collect());
+    md.push_str(&format!("|{}\n", "---|".repeat(header.len())));
+    for row in rows {
+        md.push_str(&line(row.iter().map(String::as_str).collect()));
+    }
+    md
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn markdown_tables_have_a_header_separator_and_rows() {
+        let md = markdown_table(&["k", "v"], &[vec!["a".into(), "1".into()]]);
+        assert_eq!(md, "| k | v |\n|---|---|\n| a | 1 |\n");
+    }
 
     #[test]
     fn text_is_escaped_and_the_page_is_self_contained() {

@@ -17,7 +17,7 @@ use gsr_pipeline::study::{BC, SettingResult, Study, StudyRun, setting_name};
 use gsr_pipeline::{Bars, DataSpec, Evaluation};
 use gsr_report::Figure;
 use gsr_report::figures::{Curve, XScale, study_curves, weight_cdf};
-use gsr_report::html::Page;
+use gsr_report::html::{Page, markdown_table};
 use gsr_sim::{Skill, TaskKind};
 
 use crate::args::StudyArgs;
@@ -302,15 +302,7 @@ fn write_outputs(study: &Study, run: &StudyRun, dir: &Path, seconds: f64) -> Res
         )?;
         page.heading(&format!("{name} ({frames} frames)"));
         let (header, cells) = subset_table(&rows, subset);
-        writeln!(
-            md,
-            "| {} |\n|{}",
-            header.join(" | "),
-            "---|".repeat(header.len())
-        )?;
-        for c in &cells {
-            writeln!(md, "| {} |", c.join(" | "))?;
-        }
+        md.push_str(&markdown_table(&header, &cells));
         let header_refs: Vec<&str> = header.iter().map(String::as_str).collect();
         let mut subset_figures = Vec::new();
         let beta = curves(
@@ -384,15 +376,11 @@ fn write_outputs(study: &Study, run: &StudyRun, dir: &Path, seconds: f64) -> Res
             "base setting SR",
             "NP",
         ];
-        writeln!(
+        write!(
             md,
-            "\n## By subset\n\n| {} |\n|{}",
-            header.join(" | "),
-            "---|".repeat(header.len())
+            "\n## By subset\n\n{}",
+            markdown_table(&header, &count_rows)
         )?;
-        for c in &count_rows {
-            writeln!(md, "| {} |", c.join(" | "))?;
-        }
         page.heading("By subset").table(&header, &count_rows, true);
     }
     for f in &figures {

@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use gsr_core::NeighbourSearch;
 use gsr_report::analysis::group_stats;
 use gsr_report::figures::weight_cdf;
-use gsr_report::html::Page;
+use gsr_report::html::{Page, markdown_table};
 use serde::Serialize;
 
 use super::load;
@@ -96,11 +96,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         args.search.tol_neighbors,
         grid.len()
     );
-    writeln!(md, "| {} |", header.join(" | "))?;
-    writeln!(md, "|{}", "---|".repeat(header.len()))?;
-    for c in &cells {
-        writeln!(md, "| {} |", c.join(" | "))?;
-    }
+    md.push_str(&markdown_table(&header, &cells));
     writeln!(md, "\n![weight CDF](weight_cdf.png)")?;
     let mut page = Page::new(&format!("GSR sweep: {}", at()));
     page.paragraph(&data.description)
