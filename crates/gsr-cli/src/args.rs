@@ -150,7 +150,7 @@ pub struct GenArgs {
 /// Flags of `gsr embed`.
 #[derive(Debug, Args)]
 pub struct EmbedArgs {
-    /// The dataset: a robomimic .hdf5 file, a LeRobot directory (image features)
+    /// The dataset: a robomimic .hdf5 file, a LeRobot directory (image or video features)
     /// or a diffusion_policy .zarr replay buffer.
     pub dataset: PathBuf,
     /// The encoder: `tcn` (a small convolutional encoder trained here on the

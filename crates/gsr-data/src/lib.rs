@@ -8,6 +8,8 @@
 //!   HDF5 ([`robomimic`]), LeRobot v2.1/v3.0 ([`lerobot`]) and
 //!   diffusion_policy zarr replay buffers ([`zarr`]); each reads only the keys
 //!   asked for, so image arrays are never loaded for low-dim features.
+//!   Camera frames are read on demand: arrays of the file, PNG/JPEG bytes in
+//!   parquet, or LeRobot's mp4 videos through [`video`] (ffmpeg libraries).
 //! * [`features`] turns selected keys into the feature matrix GSR needs
 //!   (quaternion signs made consistent, columns normalised). `.npz` files
 //!   ([`npz`]) carry a ready feature matrix used exactly as given.
@@ -32,6 +34,7 @@ pub mod npz;
 pub mod open;
 pub mod ranking;
 pub mod robomimic;
+pub mod video;
 pub mod weights;
 pub mod zarr;
 

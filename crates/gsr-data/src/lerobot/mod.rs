@@ -4,11 +4,16 @@
 //! `index`, the observation columns, `action`, and `next.success` /
 //! `next.done` where present. Both layouts are read the same way: every data
 //! file, only the columns asked for, rows grouped by `episode_index` and
-//! ordered by `frame_index`.
+//! ordered by `frame_index`. Image features are PNG/JPEG bytes in the data
+//! files; video features are mp4 files ([`video_files`] finds them, the
+//! [`crate::video`] decoder reads them).
+
+mod video_files;
 
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, Float64Type, Int32Type, Int64Type};
@@ -23,6 +28,8 @@ use crate::dataset::{
     DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta, check_frame_indices,
 };
 use crate::error::DataError;
+use crate::video::{LEROBOT_TOLERANCE_S, VideoError, frames_at};
+use video_files::{VideoLayout, VideoSpan};
 
 /// Columns that describe frames rather than observe the world.
 const BOOKKEEPING: &[&str] = &[
@@ -49,6 +56,10 @@ pub struct Lerobot {
     cache: ColumnCache,
     /// Rows of each data file (from the footers), read once when frames are first read.
     file_rows: std::sync::OnceLock<Vec<usize>>,
+    /// Where video features live (from `info.json`).
+    video: VideoLayout,
+    /// Each video feature's per-episode spans, found on its first read.
+    spans: Mutex<BTreeMap<String, Arc<Vec<VideoSpan>>>>,
 }
 
 fn malformed(path: &Path, problem: String) -> DataError {
@@ -58,10 +69,10 @@ fn malformed(path: &Path, problem: String) -> DataError {
     }
 }
 
-/// Parquet data files under `data/`, sorted by path.
-fn data_files(root: &Path) -> Result<Vec<PathBuf>, DataError> {
+/// Parquet files anywhere under `dir`, sorted by path.
+fn parquet_files(dir: PathBuf) -> Result<Vec<PathBuf>, DataError> {
     let mut files = Vec::new();
-    let mut stack = vec![root.join("data")];
+    let mut stack = vec![dir];
     while let Some(dir) = stack.pop() {
         let entries = std::fs::read_dir(&dir).map_err(|source| DataError::Io {
             path: dir.clone(),
@@ -302,7 +313,7 @@ impl Lerobot {
             .as_object()
             .ok_or_else(|| malformed(&info_path, "has no 'features' object".into()))?;
         let keys = observation_keys(features);
-        let files = data_files(root)?;
+        let files = parquet_files(root.join("data"))?;
         if files.is_empty() {
             return Err(malformed(root, "no parquet files under data/".into()));
         }
@@ -317,6 +328,7 @@ impl Lerobot {
         total("total_frames", rows.rows.len(), "frames")?;
         let grouped = rows.into_episodes(root)?;
         total("total_episodes", grouped.episodes.len(), "episodes")?;
+        let video = VideoLayout::from_info(&info, &version);
         Ok(Self {
             meta: SourceMeta {
                 path: root.to_path_buf(),
@@ -331,6 +343,8 @@ impl Lerobot {
             order: grouped.order,
             cache: ColumnCache::default(),
             file_rows: std::sync::OnceLock::new(),
+            video,
+            spans: Mutex::new(BTreeMap::new()),
         })
     }
 
@@ -388,6 +402,98 @@ impl Lerobot {
                 .assign(&ndarray::ArrayView1::from(column.row(src)));
         }
         Ok(out)
+    }
+}
+
+impl Lerobot {
+    /// Every episode's span of video feature `key`, in episode order (found
+    /// on the key's first read).
+    fn video_spans(&self, key: &str) -> Result<Arc<Vec<VideoSpan>>, DataError> {
+        let mut spans = self.spans.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(found) = spans.get(key) {
+            return Ok(found.clone());
+        }
+        let found = Arc::new(
+            self.video
+                .spans(&self.meta.path, key, &self.episode_index)?,
+        );
+        spans.insert(key.to_string(), found.clone());
+        Ok(found)
+    }
+
+    /// Decodes frames `frames` of episode `episode` of video feature `key`:
+    /// each frame's time in its file is the episode's start plus its
+    /// `timestamp`, and the decoded frame must lie within LeRobot's
+    /// tolerance of it. The timestamps must step by `1 / fps` within that
+    /// tolerance, as LeRobot checks them.
+    fn read_video(
+        &self,
+        key: &str,
+        episode: usize,
+        frames: &[usize],
+    ) -> Result<Array4<u8>, DataError> {
+        let spans = self.video_spans(key)?;
+        let span = &spans[episode];
+        let name = &self.meta.episodes[episode].name;
+        let stamps = self.episode_rows("timestamp", episode)?;
+        if stamps.ncols() != 1 {
+            return Err(malformed(
+                &self.meta.path,
+                format!("'timestamp' has {} values per frame, not 1", stamps.ncols()),
+            ));
+        }
+        let stamps = stamps.column(0);
+        let tolerance = LEROBOT_TOLERANCE_S;
+        if let Some(fps) = self.video.fps
+            && let Some(f) = (1..stamps.len())
+                .find(|&f| ((stamps[f] - stamps[f - 1]) - 1.0 / fps).abs() > tolerance)
+        {
+            return Err(malformed(
+                &self.meta.path,
+                format!(
+                    "{name}: 'timestamp' goes from {} to {} between frames {} and {f}, not by 1 / fps = {} (tolerance {tolerance} s)",
+                    stamps[f - 1],
+                    stamps[f],
+                    f - 1,
+                    1.0 / fps
+                ),
+            ));
+        }
+        let times: Vec<f64> = frames.iter().map(|&f| span.from + stamps[f]).collect();
+        if let Some(to) = span.to
+            && let Some(i) = times.iter().position(|&t| t > to + tolerance)
+        {
+            return Err(malformed(
+                &span.file,
+                format!(
+                    "'{key}' of {name}: frame {} is at {:.4} s, after the episode's end at {to:.4} s in this file",
+                    frames[i], times[i]
+                ),
+            ));
+        }
+        if !span.file.is_file() {
+            return Err(malformed(
+                &span.file,
+                format!("the video file of '{key}' of {name} does not exist"),
+            ));
+        }
+        frames_at(&span.file, &times, tolerance).map_err(|e| match e {
+            VideoError::Unreadable(why) => DataError::Corrupt {
+                path: span.file.clone(),
+                reason: format!("'{key}' of {name}: not a readable video ({why})"),
+            },
+            VideoError::NoFrameAt { query, nearest } => malformed(
+                &span.file,
+                format!(
+                    "'{key}' of {name}: no frame within {tolerance} s of frame {}'s time {:.4} s ({})",
+                    frames[query],
+                    times[query],
+                    nearest.map_or("no frame decoded".into(), |t| format!(
+                        "the nearest is at {t:.4} s"
+                    ))
+                ),
+            ),
+        })
     }
 }
 
@@ -555,8 +661,8 @@ impl DatasetSource for Lerobot {
 
     /// Decodes the wanted frames of an `image` feature (PNG or JPEG bytes in
     /// the parquet column), reading the column only from the data files that
-    /// hold them. `video` features are refused by name: decoding them needs
-    /// ffmpeg, which this build does not include.
+    /// hold them, or of a `video` feature (its mp4 file, from the key frame
+    /// before the first wanted frame to the last).
     fn read_images(
         &self,
         key: &str,
@@ -567,12 +673,7 @@ impl DatasetSource for Lerobot {
         check_frame_indices(&self.meta.path, key, info, frames)?;
         let declared = self.meta.keys.iter().find(|k| k.name == key);
         if declared.is_some_and(|k| k.dtype == DType::Other("video".into())) {
-            return Err(DataError::Selection {
-                path: self.meta.path.clone(),
-                problem: format!(
-                    "'{key}' is a video feature; gsr decodes LeRobot image features (PNG/JPEG in parquet) but not mp4 videos yet"
-                ),
-            });
+            return self.read_video(key, episode, frames);
         }
         let rows: Vec<usize> = frames.iter().map(|&f| self.order[episode][f]).collect();
         let mut decoded: Vec<Option<image::DynamicImage>> = vec![None; rows.len()];
