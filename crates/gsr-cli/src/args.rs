@@ -155,9 +155,11 @@ pub struct EmbedArgs {
     pub dataset: PathBuf,
     /// The encoder: `tcn` (a small convolutional encoder trained here on the
     /// dataset's frames with the time-contrastive objective; no weights needed),
-    /// or `resnet18=PATH`, `resnet34=PATH`, `resnet50=PATH`, `resnet=PATH` (a
+    /// `resnet18=PATH`, `resnet34=PATH`, `resnet50=PATH`, `resnet=PATH` (a
     /// torchvision or R3M checkpoint, .safetensors or PyTorch .pt/.pth; frames
-    /// resized to 256, centre-cropped to 224, ImageNet mean/std).
+    /// resized to 256, centre-cropped to 224, ImageNet mean/std), or
+    /// `dinov2=PATH` (a DINOv2 ViT-S/B/L/14 checkpoint, official or timm layout,
+    /// with or without registers; the class token; bicubic resize to 256, crop 224).
     #[arg(long, default_value = "tcn")]
     pub encoder: String,
     /// Cameras to embed, comma-separated, concatenated in this order [default:
@@ -377,8 +379,9 @@ pub struct DatasetArgs {
     #[arg(long, value_name = "KEY")]
     pub filter_key: Option<String>,
     /// Features from camera frames instead of low-dim keys, as `gsr embed`
-    /// makes them: `tcn` (trained here on the frames) or `resnet18=PATH`
-    /// (`resnet34`, `resnet50`, `resnet`; torchvision or R3M checkpoints);
+    /// makes them: `tcn` (trained here on the frames), `resnet18=PATH`
+    /// (`resnet34`, `resnet50`, `resnet`; torchvision or R3M checkpoints) or
+    /// `dinov2=PATH` (a DINOv2 ViT checkpoint, official or timm layout);
     /// --obs-keys are then appended as stored [default: low-dim keys].
     #[arg(long, value_name = "ENCODER")]
     pub encoder: Option<String>,
@@ -626,6 +629,57 @@ pub enum BenchCommand {
     /// Training steps per second and inference latency of the default policy on
     /// pick-place demos.
     Train(BenchTrainArgs),
+    /// Frames per second of the pretrained encoders' networks (full size,
+    /// random weights) on 1 and 2 threads (`python/bench_embed.py` runs it
+    /// beside PyTorch).
+    Embed(BenchEmbedArgs),
+}
+
+/// Flags of `gsr bench embed`.
+#[derive(Debug, Args)]
+pub struct BenchEmbedArgs {
+    /// Networks to time, comma-separated: `resnet18` (torchvision's ResNet-18,
+    /// 512 values), `vit-s14` (DINOv2 ViT-S/14, 384 values).
+    #[arg(long, value_delimiter = ',', default_value = "resnet18,vit-s14")]
+    pub models: Vec<EmbedModelArg>,
+    /// Sides of the network's input in pixels, comma-separated (84: robomimic
+    /// frames as they are; 224: R3M's and DINOv2's preparation).
+    #[arg(long, value_delimiter = ',', default_value = "84,224")]
+    pub sizes: Vec<usize>,
+    /// Thread counts to time, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub threads: Vec<usize>,
+    /// Frames per batch.
+    #[arg(long, default_value_t = 32)]
+    pub batch: usize,
+    /// Batches timed per setting, after one untimed warm-up batch.
+    #[arg(long, default_value_t = 2)]
+    pub batches: usize,
+    /// Write the results as JSON here.
+    #[arg(long, value_name = "FILE.json")]
+    pub report: Option<PathBuf>,
+}
+
+/// A network of `gsr bench embed`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Serialize)]
+pub enum EmbedModelArg {
+    /// torchvision's ResNet-18.
+    #[value(name = "resnet18")]
+    #[serde(rename = "resnet18")]
+    Resnet18,
+    /// DINOv2 ViT-S/14.
+    #[value(name = "vit-s14")]
+    #[serde(rename = "vit-s14")]
+    VitS14,
+}
+
+impl std::fmt::Display for EmbedModelArg {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            EmbedModelArg::Resnet18 => "resnet18",
+            EmbedModelArg::VitS14 => "vit-s14",
+        })
+    }
 }
 
 /// Flags of `gsr bench train`.

@@ -623,6 +623,13 @@ fn embed_writes_features_gsr_weight_reads_and_refuses_bad_requests() {
     ]);
     let read = |p: &Path| Array1::<f32>::read_npy(File::open(p).unwrap()).unwrap();
     assert_eq!(read(&one), read(&two));
+    // The reduced ViT fixture's 32-wide tokens cannot split into DINOv2's heads.
+    let small_vit = format!(
+        "dinov2={}",
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../gsr-learn/tests/fixtures/dinov2_w32_reg.safetensors")
+            .display()
+    );
     for (args, needle) in [
         (vec!["embed", d, "--out", "f.txt"], "must be an .npz"),
         (vec!["embed", d, "--out", d], "must be an .npz"),
@@ -632,7 +639,7 @@ fn embed_writes_features_gsr_weight_reads_and_refuses_bad_requests() {
         ),
         (
             vec!["embed", d, "--encoder", "vit", "--out", "x.npz"],
-            "resnet18=PATH",
+            "dinov2=PATH",
         ),
         (
             vec![
@@ -648,6 +655,10 @@ fn embed_writes_features_gsr_weight_reads_and_refuses_bad_requests() {
         (
             vec!["embed", d, "--out", "/no/such/dir/x.npz"],
             "no such directory",
+        ),
+        (
+            vec!["embed", d, "--encoder", &small_vit, "--out", "x.npz"],
+            "not a multiple of DINOv2's 64-wide heads",
         ),
         (
             vec![

@@ -1,13 +1,15 @@
-//! The vision models against PyTorch: outputs of torchvision-layout
-//! networks with random weights, and torchvision's frame preparation,
-//! computed once by `tests/fixtures/make_vision_fixtures.py` and committed.
+//! The vision models against PyTorch: outputs of torchvision-layout ResNets
+//! and DINOv2-layout ViTs with random weights, and torchvision's frame
+//! preparation, computed once by `tests/fixtures/make_vision_fixtures.py`
+//! and `make_vit_fixtures.py` and committed.
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
-use gsr_learn::vision::preprocess::Preprocess;
+use gsr_learn::vision::preprocess::{Preprocess, ResizeFilter};
 use gsr_learn::vision::resnet::load_resnet;
+use gsr_learn::vision::vit::{VitLayout, load_vit};
 use ndarray::{Array2, Array3, Array4, ArrayD};
 use ndarray_npy::NpzReader;
 
@@ -110,6 +112,7 @@ fn frames_are_prepared_as_torchvision_prepares_them() {
     );
     let down = Preprocess {
         resize: Some(24),
+        filter: ResizeFilter::Bilinear,
         crop: None,
         mean: vec![0.0],
         std: vec![1.0],
@@ -119,4 +122,102 @@ fn frames_are_prepared_as_torchvision_prepares_them() {
     let theirs: Array3<f32> = reference("down24");
     let diff = max_diff(down.iter().copied(), theirs.iter().copied());
     assert!(diff < 1e-4, "antialiased Resize(24): {diff}");
+}
+
+fn vit_reference<D: ndarray::Dimension>(key: &str) -> ndarray::Array<f32, D> {
+    let mut npz = NpzReader::new(File::open(fixture("vit_io.npz")).unwrap()).unwrap();
+    let a: ArrayD<f32> = npz.by_name(key).unwrap();
+    a.into_dimensionality().unwrap()
+}
+
+/// The class tokens of `file`'s ViT for the inputs of 42, 56 and 84 px
+/// (patch grids 3, 4, 6 against the learnt 4: position embeddings resampled
+/// down, kept as learnt, resampled up) against PyTorch's.
+fn vit_matches(file: &str, outputs: &str, registers: usize, prefix: &str) {
+    let device = Device::flex();
+    let loaded = load_vit(&fixture(file), Some(4), &device).unwrap();
+    assert_eq!(loaded.prefix, prefix);
+    assert_eq!(
+        loaded.layout,
+        VitLayout {
+            width: 32,
+            depth: 2,
+            heads: 4,
+            patch: 14,
+            grid: 4,
+            registers
+        }
+    );
+    for side in [42, 56, 84] {
+        let x: Array4<f32> = vit_reference(&format!("x{side}"));
+        let input = Tensor::<4>::from_data(
+            TensorData::new(x.iter().copied().collect::<Vec<_>>(), [2, 3, side, side]),
+            &device,
+        );
+        let ours = loaded
+            .net
+            .forward(input)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let theirs: Array2<f32> = vit_reference(&format!("{outputs}{side}"));
+        let diff = max_diff(ours, theirs.iter().copied());
+        assert!(
+            diff < 1e-4,
+            "{file} at {side} px: max abs difference {diff}"
+        );
+    }
+}
+
+#[test]
+fn dinov2_with_registers_from_safetensors_matches_pytorch() {
+    vit_matches("dinov2_w32_reg.safetensors", "reg", 2, "");
+}
+
+#[test]
+fn dinov2_from_a_training_checkpoint_pth_matches_pytorch() {
+    vit_matches("dinov2_w32.pth", "plain", 0, "backbone.");
+}
+
+#[test]
+fn dinov2_files_with_missing_tensors_or_odd_widths_are_named() {
+    let device = Device::flex();
+    // Width 32 is not a multiple of DINOv2's 64-wide heads unless told.
+    let err = load_vit(&fixture("dinov2_w32_reg.safetensors"), None, &device).unwrap_err();
+    assert!(
+        err.contains("not a multiple of DINOv2's 64-wide heads"),
+        "{err}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = std::fs::read(fixture("dinov2_w32_reg.safetensors")).unwrap();
+    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + header_len]).unwrap();
+    let map = header.as_object_mut().unwrap();
+    let entry = map.remove("blocks.1.ls2.gamma").unwrap();
+    map.insert("blocks.1.ls2.gamm".into(), entry);
+    let text = serde_json::to_vec(&header).unwrap();
+    let mut out = (text.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[8 + header_len..]);
+    let cut = dir.path().join("cut.safetensors");
+    std::fs::write(&cut, out).unwrap();
+    let err = load_vit(&cut, Some(4), &device).unwrap_err();
+    assert!(err.contains("has no tensor blocks.1.ls2.gamma"), "{err}");
+    let err = load_vit(&fixture("resnet18_w4.safetensors"), None, &device).unwrap_err();
+    assert!(err.contains("not a DINOv2 ViT"), "{err}");
+}
+
+#[test]
+fn frames_are_prepared_as_dinov2_prepares_them() {
+    let mut npz = NpzReader::new(File::open(fixture("vit_io.npz")).unwrap()).unwrap();
+    let frame: Array3<u8> = npz.by_name("frame").unwrap();
+    let frames = frame.insert_axis(ndarray::Axis(0));
+    let ours = Preprocess::dinov2().apply(frames.view()).unwrap();
+    let theirs: Array3<f32> = vit_reference("dinov2_every7");
+    let strided = ours.slice(ndarray::s![0, .., ..;7, ..;7]);
+    let diff = max_diff(strided.iter().copied(), theirs.iter().copied());
+    assert!(
+        diff < 1e-4,
+        "Resize(256, BICUBIC) + CenterCrop(224) + Normalize: {diff}"
+    );
 }

@@ -17,8 +17,9 @@ use gsr_learn::vision::contrastive::{
     ContrastiveConfig, Embed, LossPoints, adapter_seeded, train_contrastive,
 };
 use gsr_learn::vision::conv::{ConvEncoder, ConvEncoderConfig};
-use gsr_learn::vision::preprocess::Preprocess;
+use gsr_learn::vision::preprocess::{Preprocess, ResizeFilter};
 use gsr_learn::vision::resnet::{LoadedResNet, load_resnet};
+use gsr_learn::vision::vit::{LoadedVit, load_vit};
 use ndarray::{Array2, Array4, Axis, s};
 use serde::{Deserialize, Serialize};
 
@@ -55,6 +56,16 @@ pub enum EncoderSpec {
         #[serde(default = "Preprocess::imagenet")]
         preprocess: Preprocess,
     },
+    /// A DINOv2 ViT (S/B/L with 14 px patches, with or without registers)
+    /// from a weights file in the official / timm layout.
+    Dinov2 {
+        /// `.safetensors`, `.pt` or `.pth`.
+        weights: PathBuf,
+        /// Frame preparation (default: DINOv2's bicubic `Resize(256)`,
+        /// `CenterCrop(224)`, ImageNet mean / std).
+        #[serde(default = "Preprocess::dinov2")]
+        preprocess: Preprocess,
+    },
 }
 
 /// The self-trained encoder's default training: shorter and smaller than
@@ -76,17 +87,23 @@ impl EncoderSpec {
         }
     }
 
-    /// Parses the command line's `--encoder`: `tcn`, or `resnet18|resnet34|
-    /// resnet50|resnet=PATH` (R3M files load as ResNets).
+    /// Parses the command line's `--encoder`: `tcn`, `resnet18|resnet34|
+    /// resnet50|resnet=PATH` (R3M files load as ResNets) or `dinov2=PATH`.
     pub fn parse(text: &str) -> Result<Self, PipelineError> {
         if text == "tcn" {
             return Ok(Self::tcn());
         }
         let (name, path) = text.split_once('=').ok_or_else(|| {
             invalid(format!(
-                "encoder '{text}' is not 'tcn' or 'resnet18=PATH' (resnet34, resnet50, resnet)"
+                "encoder '{text}' is not 'tcn', 'resnet18=PATH' (resnet34, resnet50, resnet) or 'dinov2=PATH'"
             ))
         })?;
+        if name == "dinov2" {
+            return Ok(EncoderSpec::Dinov2 {
+                weights: PathBuf::from(path),
+                preprocess: Preprocess::dinov2(),
+            });
+        }
         let depth = match name {
             "resnet" | "r3m" => None,
             "resnet18" | "r3m18" => Some(18),
@@ -94,7 +111,7 @@ impl EncoderSpec {
             "resnet50" | "r3m50" => Some(50),
             other => {
                 return Err(invalid(format!(
-                    "encoder '{other}' is not tcn, resnet18, resnet34, resnet50 or resnet"
+                    "encoder '{other}' is not tcn, resnet18, resnet34, resnet50, resnet or dinov2"
                 )));
             }
         };
@@ -103,6 +120,18 @@ impl EncoderSpec {
             depth,
             preprocess: Preprocess::imagenet(),
         })
+    }
+}
+
+impl EncoderSpec {
+    /// The weights file of a pretrained encoder (none for `tcn`).
+    pub fn weights_file(&self) -> Option<&Path> {
+        match self {
+            EncoderSpec::Tcn { .. } => None,
+            EncoderSpec::Resnet { weights, .. } | EncoderSpec::Dinov2 { weights, .. } => {
+                Some(weights)
+            }
+        }
     }
 }
 
@@ -187,9 +216,15 @@ impl Embedded {
     }
 }
 
+/// A pretrained network.
+enum PretrainedNet {
+    Resnet(Box<LoadedResNet>),
+    Vit(Box<LoadedVit>),
+}
+
 /// A pretrained encoder with its frame preparation.
 struct Pretrained {
-    net: Box<LoadedResNet>,
+    net: PretrainedNet,
     preprocess: Preprocess,
 }
 
@@ -204,7 +239,11 @@ impl Pretrained {
             )
             .expect("same shapes");
         }
-        to_array(self.net.net.forward(tensor4(&prepared, device)))
+        let input = tensor4(&prepared, device);
+        to_array(match &self.net {
+            PretrainedNet::Resnet(loaded) => loaded.net.forward(input),
+            PretrainedNet::Vit(loaded) => loaded.net.forward(input),
+        })
     }
 }
 
@@ -292,6 +331,7 @@ fn small_frames(
 ) -> Result<Array4<u8>, PipelineError> {
     let store = Preprocess {
         resize: Some(size),
+        filter: ResizeFilter::Bilinear,
         crop: None,
         mean: vec![0.0],
         std: vec![1.0 / 255.0],
@@ -513,7 +553,30 @@ fn embed_selected(
             });
             Some((
                 Pretrained {
-                    net: Box::new(loaded),
+                    net: PretrainedNet::Resnet(Box::new(loaded)),
+                    preprocess: preprocess.clone(),
+                },
+                about,
+            ))
+        }
+        EncoderSpec::Dinov2 {
+            weights,
+            preprocess,
+        } => {
+            let t0 = Instant::now();
+            let loaded = load_vit(weights, None, &device).map_err(invalid)?;
+            timings.insert("load encoder".into(), t0.elapsed().as_secs_f64().into());
+            let about = serde_json::json!({
+                "kind": "dinov2",
+                "layout": loaded.layout,
+                "prefix": loaded.prefix,
+                "weights": weights,
+                "sha256": sha256(weights)?,
+                "preprocess": preprocess,
+            });
+            Some((
+                Pretrained {
+                    net: PretrainedNet::Vit(Box::new(loaded)),
                     preprocess: preprocess.clone(),
                 },
                 about,
@@ -583,7 +646,9 @@ fn embed_selected(
                     );
                 }
             }
-            (EncoderSpec::Resnet { .. }, None) => unreachable!("loaded above"),
+            (EncoderSpec::Resnet { .. } | EncoderSpec::Dinov2 { .. }, None) => {
+                unreachable!("loaded above")
+            }
         }
         let views: Vec<_> = rows.iter().map(|r| r.view()).collect();
         let block = ndarray::concatenate(Axis(0), &views).map_err(|e| invalid(e.to_string()))?;
@@ -630,7 +695,9 @@ fn embed_selected(
             "train": train,
             "preprocess": Preprocess::centred(Some(net.image_size)),
         }),
-        (EncoderSpec::Resnet { .. }, None) => unreachable!("loaded above"),
+        (EncoderSpec::Resnet { .. } | EncoderSpec::Dinov2 { .. }, None) => {
+            unreachable!("loaded above")
+        }
     };
     let success = episodes
         .iter()

@@ -20,7 +20,7 @@ use std::time::UNIX_EPOCH;
 use gsr_data::FeatureArray;
 use serde_json::json;
 
-use crate::embed::{EmbedJob, Embedded, EncoderSpec};
+use crate::embed::{EmbedJob, Embedded};
 use crate::error::PipelineError;
 
 fn invalid(message: impl Into<String>) -> PipelineError {
@@ -64,10 +64,7 @@ impl EmbedCache {
         use sha2::Digest;
         let dataset = std::fs::canonicalize(&job.dataset)
             .map_err(|e| invalid(format!("{}: {e}", job.dataset.display())))?;
-        let weights = match &job.encoder {
-            EncoderSpec::Resnet { weights, .. } => Some(fingerprint(weights)?),
-            EncoderSpec::Tcn { .. } => None,
-        };
+        let weights = job.encoder.weights_file().map(fingerprint).transpose()?;
         let material = json!({
             "version": CACHE_VERSION,
             "job": EmbedJob {

@@ -369,8 +369,9 @@ fn plot_results(path: PathBuf, out: Option<PathBuf>) -> PyResult<Vec<PathBuf>> {
 }
 
 /// Embeds the camera frames of `dataset` with `encoder` (`"tcn"`, trained
-/// here on the frames; or `"resnet18=PATH"`, `"resnet34=PATH"`,
-/// `"resnet50=PATH"`, `"resnet=PATH"` for a torchvision or R3M checkpoint),
+/// here on the frames; `"resnet18=PATH"`, `"resnet34=PATH"`,
+/// `"resnet50=PATH"`, `"resnet=PATH"` for a torchvision or R3M checkpoint;
+/// or `"dinov2=PATH"` for a DINOv2 ViT checkpoint),
 /// as `gsr embed`. Returns a dict of numpy arrays (`features` float32,
 /// `episode_ends`, `success`, `episode_index`) and `provenance` (a dict);
 /// with `out`, also writes the `.npz` that `gsr weight` reads. Releases the

@@ -1,5 +1,7 @@
 //! `gsr bench weights`: stage times and peak memory on synthetic demos, next
-//! to one raw f32 GEMM of the vertex matrix with itself.
+//! to one raw f32 GEMM of the vertex matrix with itself; `gsr bench sim`,
+//! `train` and `embed`: the simulators, the policies and the pretrained
+//! encoders' networks.
 
 use std::ops::ControlFlow;
 use std::time::Instant;
@@ -12,7 +14,7 @@ use gsr_env::synthetic::mixed_skill_demos;
 use gsr_pipeline::Bars;
 
 use super::{thread_pool, write_report};
-use crate::args::{BenchSimArgs, BenchTrainArgs, BenchWeightsArgs};
+use crate::args::{BenchEmbedArgs, BenchSimArgs, BenchTrainArgs, BenchWeightsArgs, EmbedModelArg};
 
 use crate::output::say;
 
@@ -236,6 +238,93 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
             1e3 * per_call,
             1e3 * per_call / h.action as f64
         );
+    }
+    Ok(())
+}
+
+/// One timed setting of `gsr bench embed`.
+#[derive(serde::Serialize)]
+struct EmbedTiming {
+    model: EmbedModelArg,
+    size: usize,
+    threads: usize,
+    batch: usize,
+    frames_per_s: f64,
+}
+
+/// Times the pretrained encoders' networks at full size with fresh weights
+/// (the arithmetic does not depend on the values) on random inputs.
+pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
+    use burn::prelude::*;
+    use gsr_learn::vision::resnet::ResNetLayout;
+    use gsr_learn::vision::vit::VitLayout;
+    anyhow::ensure!(
+        args.batch > 0 && args.batches > 0,
+        "--batch and --batches must be at least 1"
+    );
+    let device = gsr_learn::device::compute_device();
+    let mut results = Vec::new();
+    for &model in &args.models {
+        for &size in &args.sizes {
+            anyhow::ensure!(size >= 32, "--sizes: {size} px is too small for {model}");
+            for &threads in &args.threads {
+                let pool = thread_pool(Some(threads))?;
+                let seconds = pool.install(|| -> Result<f64> {
+                    let input = || {
+                        Tensor::<4>::random(
+                            [args.batch, 3, size, size],
+                            burn::tensor::Distribution::Normal(0.0, 1.0),
+                            &device,
+                        )
+                    };
+                    let run: Box<dyn Fn() -> Tensor<2>> = match model {
+                        EmbedModelArg::Resnet18 => {
+                            let net = ResNetLayout {
+                                depth: 18,
+                                width: 64,
+                            }
+                            .init(&device)
+                            .map_err(anyhow::Error::msg)?;
+                            Box::new(move || net.forward(input()))
+                        }
+                        EmbedModelArg::VitS14 => {
+                            let net = VitLayout {
+                                width: 384,
+                                depth: 12,
+                                heads: 6,
+                                patch: 14,
+                                grid: 37,
+                                registers: 0,
+                            }
+                            .init(&device)
+                            .map_err(anyhow::Error::msg)?;
+                            Box::new(move || net.forward(input()))
+                        }
+                    };
+                    std::hint::black_box(run().into_data());
+                    let t = Instant::now();
+                    for _ in 0..args.batches {
+                        std::hint::black_box(run().into_data());
+                    }
+                    Ok(t.elapsed().as_secs_f64())
+                })?;
+                let frames_per_s = (args.batch * args.batches) as f64 / seconds;
+                say!(
+                    "{model} {size} px, {threads} thread(s), batch {}: {frames_per_s:.1} frames/s",
+                    args.batch
+                );
+                results.push(EmbedTiming {
+                    model,
+                    size,
+                    threads,
+                    batch: args.batch,
+                    frames_per_s,
+                });
+            }
+        }
+    }
+    if let Some(path) = &args.report {
+        write_report(path, &results)?;
     }
     Ok(())
 }

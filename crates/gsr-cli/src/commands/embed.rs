@@ -37,9 +37,7 @@ pub fn run(args: &EmbedArgs) -> Result<()> {
     }
     let job = job(args)?;
     let mut inputs = vec![args.dataset.as_path()];
-    if let EncoderSpec::Resnet { weights, .. } = &job.encoder {
-        inputs.push(weights.as_path());
-    }
+    inputs.extend(job.encoder.weights_file());
     gsr_atomic::refuse_clashes(&inputs, &[args.out.as_path()])?;
     let parent = args
         .out

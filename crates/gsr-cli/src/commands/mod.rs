@@ -27,7 +27,7 @@ pub fn run(command: Command) -> Result<()> {
             | Command::Demo(_)
             | Command::Study(_)
             | Command::Embed(_)
-            | Command::Bench(BenchCommand::Train(_))
+            | Command::Bench(BenchCommand::Train(_) | BenchCommand::Embed(_))
     ) {
         gsr_learn::device::check_device_env()?;
     }
@@ -46,6 +46,7 @@ pub fn run(command: Command) -> Result<()> {
         Command::Bench(BenchCommand::Weights(args)) => bench::weights(&args),
         Command::Bench(BenchCommand::Sim(args)) => bench::sim(&args),
         Command::Bench(BenchCommand::Train(args)) => bench::train(&args),
+        Command::Bench(BenchCommand::Embed(args)) => bench::embed(&args),
     }
 }
 

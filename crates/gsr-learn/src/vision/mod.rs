@@ -1,6 +1,7 @@
 //! Vision models for camera frames, written once for the weights (frames ->
 //! features -> GSR) and for image policies: frame preparation
-//! ([`preprocess`]), pretrained ResNets read from weight files ([`resnet`]),
+//! ([`preprocess`]), pretrained ResNets and DINOv2 ViTs read from weight
+//! files ([`resnet`], [`vit`]),
 //! a small convolutional encoder trained on the dataset itself
 //! ([`conv`]), and the time-contrastive objective that trains it and the
 //! paper's adapter ([`contrastive`]).
@@ -9,3 +10,4 @@ pub mod contrastive;
 pub mod conv;
 pub mod preprocess;
 pub mod resnet;
+pub mod vit;

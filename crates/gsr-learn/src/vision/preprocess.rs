@@ -1,7 +1,7 @@
 //! Camera frames to network input: scaling to [0, 1], torchvision's
-//! antialiased bilinear `Resize` of the shorter side, `CenterCrop`, and
-//! per-channel mean / std, in that order (as torchvision and R3M prepare
-//! frames for a ResNet).
+//! antialiased `Resize` of the shorter side (bilinear as torchvision and R3M
+//! prepare frames for a ResNet, or bicubic as DINOv2 does), `CenterCrop`, and
+//! per-channel mean / std, in that order.
 
 use ndarray::{Array4, ArrayView3, ArrayView4};
 use serde::{Deserialize, Serialize};
@@ -11,13 +11,55 @@ pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 /// ImageNet channel standard deviations.
 pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 
+/// The filter of an antialiased resize (PyTorch's `antialias=True`, PIL's filters).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ResizeFilter {
+    /// The triangle filter (`InterpolationMode.BILINEAR`).
+    #[default]
+    Bilinear,
+    /// The cubic filter with a = -0.5 (`InterpolationMode.BICUBIC`).
+    Bicubic,
+}
+
+impl ResizeFilter {
+    /// Half-width of the filter at unit scale.
+    fn support(self) -> f64 {
+        match self {
+            ResizeFilter::Bilinear => 1.0,
+            ResizeFilter::Bicubic => 2.0,
+        }
+    }
+
+    /// The filter's weight at distance `x` (in input pixels at unit scale).
+    fn weight(self, x: f64) -> f64 {
+        let x = x.abs();
+        match self {
+            ResizeFilter::Bilinear => (1.0 - x).max(0.0),
+            ResizeFilter::Bicubic => {
+                const A: f64 = -0.5;
+                if x < 1.0 {
+                    ((A + 2.0) * x - (A + 3.0)) * x * x + 1.0
+                } else if x < 2.0 {
+                    (((x - 5.0) * x + 8.0) * x - 4.0) * A
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
 /// How frames become an encoder's input.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Preprocess {
-    /// Resize so that the shorter side has this many pixels (antialiased
-    /// bilinear, torchvision's `Resize(size)`); `None` keeps the size.
+    /// Resize so that the shorter side has this many pixels (antialiased,
+    /// torchvision's `Resize(size)`); `None` keeps the size.
     pub resize: Option<usize>,
+    /// The resize's filter (default bilinear).
+    #[serde(default)]
+    pub filter: ResizeFilter,
     /// Centre-crop to a square of this side (torchvision's `CenterCrop`); `None` keeps the frame.
     pub crop: Option<usize>,
     /// Per-channel mean subtracted after scaling to [0, 1] (one value for every channel if shorter).
@@ -31,9 +73,19 @@ impl Preprocess {
     pub fn imagenet() -> Self {
         Self {
             resize: Some(256),
+            filter: ResizeFilter::Bilinear,
             crop: Some(224),
             mean: IMAGENET_MEAN.to_vec(),
             std: IMAGENET_STD.to_vec(),
+        }
+    }
+
+    /// DINOv2's evaluation transform: `Resize(256, BICUBIC)`,
+    /// `CenterCrop(224)`, ImageNet mean / std.
+    pub fn dinov2() -> Self {
+        Self {
+            filter: ResizeFilter::Bicubic,
+            ..Self::imagenet()
         }
     }
 
@@ -41,6 +93,7 @@ impl Preprocess {
     pub fn centred(resize: Option<usize>) -> Self {
         Self {
             resize,
+            filter: ResizeFilter::Bilinear,
             crop: None,
             mean: vec![0.5],
             std: vec![0.25],
@@ -110,7 +163,7 @@ impl Preprocess {
             let resized = match self.resize {
                 Some(side) => {
                     let (h, w) = resized(height, width, side);
-                    resize_antialiased(scaled.view(), h, w)
+                    resize_antialiased(scaled.view(), h, w, self.filter)
                 }
                 None => scaled,
             };
@@ -147,20 +200,21 @@ fn resized(height: usize, width: usize, side: usize) -> (usize, usize) {
     }
 }
 
-/// The taps of one output coordinate of an antialiased bilinear resize
-/// (PyTorch's `antialias=True` / PIL's triangle filter): the first input
-/// index and the normalised weights.
-fn taps(input: usize, output: usize) -> Vec<(usize, Vec<f32>)> {
+/// The taps of each output coordinate of an antialiased resize (PyTorch's
+/// `antialias=True`, PIL's filters): the first input index and the
+/// normalised weights.
+fn taps(input: usize, output: usize, filter: ResizeFilter) -> Vec<(usize, Vec<f32>)> {
     let scale = input as f64 / output as f64;
-    let support = scale.max(1.0);
-    let inv = 1.0 / support;
+    let stretch = scale.max(1.0);
+    let support = filter.support() * stretch;
+    let inv = 1.0 / stretch;
     (0..output)
         .map(|i| {
             let center = scale * (i as f64 + 0.5);
             let lo = ((center - support + 0.5).floor().max(0.0)) as usize;
             let hi = ((center + support + 0.5).floor() as usize).min(input);
             let raw: Vec<f64> = (lo..hi)
-                .map(|j| (1.0 - ((j as f64 - center + 0.5) * inv).abs()).max(0.0))
+                .map(|j| filter.weight((j as f64 - center + 0.5) * inv))
                 .collect();
             let total: f64 = raw.iter().sum();
             (lo, raw.iter().map(|w| (w / total) as f32).collect())
@@ -168,15 +222,16 @@ fn taps(input: usize, output: usize) -> Vec<(usize, Vec<f32>)> {
         .collect()
 }
 
-/// Resizes an `H x W x C` image to `height x width` with the antialiased
-/// bilinear filter, rows then columns (separable).
+/// Resizes an `H x W x C` image to `height x width` with an antialiased
+/// filter, rows then columns (separable).
 fn resize_antialiased(
     image: ArrayView3<'_, f32>,
     height: usize,
     width: usize,
+    filter: ResizeFilter,
 ) -> ndarray::Array3<f32> {
     let (h, w, c) = image.dim();
-    let across = taps(w, width);
+    let across = taps(w, width, filter);
     let mut wide = ndarray::Array3::<f32>::zeros((h, width, c));
     for y in 0..h {
         for (x, (lo, weights)) in across.iter().enumerate() {
@@ -189,7 +244,7 @@ fn resize_antialiased(
             }
         }
     }
-    let down = taps(h, height);
+    let down = taps(h, height, filter);
     let mut out = ndarray::Array3::<f32>::zeros((height, width, c));
     for (y, (lo, weights)) in down.iter().enumerate() {
         for x in 0..width {
@@ -212,14 +267,17 @@ mod tests {
     #[test]
     fn resizing_to_the_same_size_is_the_identity() {
         let img = ndarray::Array3::from_shape_fn((5, 7, 3), |(y, x, c)| (y * 7 + x + c) as f32);
-        assert_eq!(resize_antialiased(img.view(), 5, 7), img);
+        assert_eq!(
+            resize_antialiased(img.view(), 5, 7, ResizeFilter::Bilinear),
+            img
+        );
     }
 
     #[test]
     fn halving_averages_pixel_pairs() {
         // A factor-2 antialiased reduction weights the 4 nearest inputs 1:3:3:1.
         let img = ndarray::Array3::from_shape_fn((1, 8, 1), |(_, x, _)| x as f32);
-        let out = resize_antialiased(img.view(), 1, 4);
+        let out = resize_antialiased(img.view(), 1, 4, ResizeFilter::Bilinear);
         let want = [
             (0.0 * 3.0 + 1.0 * 3.0 + 2.0) / 7.0,
             2.5,

@@ -14,7 +14,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 use burn::prelude::*;
 use burn::store::{
-    ModuleSnapshot, ModuleStore, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
+    ApplyResult, ModuleSnapshot, ModuleStore, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
 };
 use burn::tensor::activation::relu;
 use burn::tensor::module::max_pool2d;
@@ -205,13 +205,13 @@ pub struct LoadedResNet {
 
 /// Opens `path` as a burn store of the right kind, its tensors under `top` (a
 /// key of the pickled dict, for `.pt` files that wrap the state dict).
-enum Store {
+pub(super) enum Store {
     Safetensors(Box<SafetensorsStore>),
     Pytorch(Box<PytorchStore>),
 }
 
 impl Store {
-    fn open(path: &Path, top: Option<&str>) -> Result<Self, String> {
+    pub(super) fn open(path: &Path, top: Option<&str>) -> Result<Self, String> {
         let ext = path
             .extension()
             .and_then(|e| e.to_str())
@@ -232,7 +232,7 @@ impl Store {
     }
 
     /// Tensor names and shapes in the file.
-    fn shapes(&mut self) -> Result<Vec<(String, Vec<usize>)>, String> {
+    pub(super) fn shapes(&mut self) -> Result<Vec<(String, Vec<usize>)>, String> {
         fn collect<S: ModuleStore>(s: &mut S) -> Result<Vec<(String, Vec<usize>)>, String>
         where
             S::Error: std::fmt::Display,
@@ -246,6 +246,32 @@ impl Store {
         match self {
             Store::Safetensors(s) => collect(s.as_mut()),
             Store::Pytorch(s) => collect(s.as_mut()),
+        }
+    }
+
+    /// Loads the file's tensors into `module`, renaming them by the regex
+    /// `remaps` (pattern, replacement) in order. Tensors the module lacks are
+    /// ignored; what it needs but the file lacks is listed in the result.
+    pub(super) fn load_into<M: ModuleSnapshot>(
+        self,
+        module: &mut M,
+        remaps: &[(String, String)],
+    ) -> Result<ApplyResult, String> {
+        match self {
+            Store::Safetensors(s) => {
+                let mut s = remaps
+                    .iter()
+                    .fold(*s, |s, (from, to)| s.with_key_remapping(from, to.clone()))
+                    .allow_partial(true);
+                module.load_from(&mut s).map_err(|e| e.to_string())
+            }
+            Store::Pytorch(s) => {
+                let mut s = remaps
+                    .iter()
+                    .fold(*s, |s, (from, to)| s.with_key_remapping(from, to.clone()))
+                    .allow_partial(true);
+                module.load_from(&mut s).map_err(|e| e.to_string())
+            }
         }
     }
 }
@@ -350,22 +376,10 @@ pub fn load_resnet(
         ),
         (format!("^{escaped}(.*)$"), "$1".to_string()),
     ];
-    let result = match Store::open(path, top).map_err(at)? {
-        Store::Safetensors(s) => {
-            let mut s = remaps
-                .iter()
-                .fold(*s, |s, (from, to)| s.with_key_remapping(from, to.clone()))
-                .allow_partial(true);
-            net.load_from(&mut s).map_err(|e| at(e.to_string()))?
-        }
-        Store::Pytorch(s) => {
-            let mut s = remaps
-                .iter()
-                .fold(*s, |s, (from, to)| s.with_key_remapping(from, to.clone()))
-                .allow_partial(true);
-            net.load_from(&mut s).map_err(|e| at(e.to_string()))?
-        }
-    };
+    let result = Store::open(path, top)
+        .map_err(at)?
+        .load_into(&mut net, &remaps)
+        .map_err(at)?;
     if let Some(e) = result.errors.first() {
         return Err(at(format!("tensor {e}")));
     }
@@ -397,7 +411,8 @@ fn torchvision_name(burn_name: &str) -> String {
         .replace(".beta", ".bias")
 }
 
-fn regex_escape(text: &str) -> String {
+/// `text` with every character but letters, digits and `_` escaped for a regex.
+pub(super) fn regex_escape(text: &str) -> String {
     text.chars()
         .flat_map(|c| {
             if c.is_ascii_alphanumeric() || c == '_' {

@@ -155,8 +155,9 @@ def embed(
     threads: Optional[int] = None,
 ) -> dict[str, Any]:
     """Embeds the camera frames of ``dataset`` as ``gsr embed``: ``encoder``
-    is ``"tcn"`` (trained here) or ``"resnet18=PATH"`` (``resnet34``,
-    ``resnet50``, ``resnet``; torchvision or R3M checkpoints). Returns
+    is ``"tcn"`` (trained here), ``"resnet18=PATH"`` (``resnet34``,
+    ``resnet50``, ``resnet``; torchvision or R3M checkpoints) or
+    ``"dinov2=PATH"`` (a DINOv2 ViT checkpoint). Returns
     ``features``, ``episode_ends``, ``success``, ``episode_index`` (numpy)
     and ``provenance`` (dict); ``out`` also writes the ``.npz``."""
 

@@ -1,0 +1,452 @@
+//! DINOv2 vision transformers (Oquab et al. 2023; ViT-S/14, B/14, L/14, with
+//! or without register tokens), without a head: a frame becomes the class
+//! token after the final layer norm (384 values for ViT-S/14), the output of
+//! the DINOv2 backbones' `forward`.
+//!
+//! Weights come from a file the user gives, in the layout of the official
+//! checkpoints (`dinov2_vits14_pretrain.pth`, a PyTorch state dict) and of
+//! timm's `vit_*_patch14_dinov2` `.safetensors` (the same tensor names):
+//! `patch_embed.proj`, `cls_token`, `pos_embed`, `register_tokens`,
+//! `blocks.N.{norm1, attn.qkv, attn.proj, ls1.gamma, norm2, mlp.fc1,
+//! mlp.fc2, ls2.gamma}`, `norm`. Width, depth, patch size and registers are
+//! read from the file; heads are width / 64, as in every DINOv2 model.
+//!
+//! The position embeddings, learnt on a square grid, are resampled to the
+//! input's grid as the official code does: bicubic (PyTorch's, A = -0.75,
+//! no antialiasing) with the scale factor `(grid + 0.1) / learnt grid`.
+
+use std::path::Path;
+
+use burn::module::Param;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::prelude::*;
+use burn::tensor::activation::{gelu, softmax};
+
+use super::resnet::{Store, regex_escape};
+
+/// DINOv2's attention heads are this wide.
+const HEAD_DIM: usize = 64;
+/// DINOv2's layer-norm epsilon.
+const EPSILON: f64 = 1e-6;
+/// The official code's offset on the resampled grid (`interpolate_offset`).
+const INTERPOLATE_OFFSET: f64 = 0.1;
+
+/// The shape of a DINOv2 ViT, as read from its weights file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct VitLayout {
+    /// Token width (384 for ViT-S, 768 for B, 1024 for L).
+    pub width: usize,
+    /// Transformer blocks.
+    pub depth: usize,
+    /// Attention heads.
+    pub heads: usize,
+    /// Pixels per patch side (14).
+    pub patch: usize,
+    /// Side of the learnt position-embedding grid (37 for 518 px pretraining).
+    pub grid: usize,
+    /// Register tokens (0, or 4 for the `_reg` models).
+    pub registers: usize,
+}
+
+impl VitLayout {
+    /// Values per embedding (the class token).
+    pub fn embedding_dim(&self) -> usize {
+        self.width
+    }
+
+    /// A network of this layout with fresh (untrained) weights.
+    pub fn init(&self, device: &Device) -> Result<Vit, String> {
+        if self.width == 0 || self.heads == 0 || self.width % self.heads != 0 {
+            return Err(format!(
+                "a width of {} does not split into {} heads",
+                self.width, self.heads
+            ));
+        }
+        if self.patch == 0 || self.grid == 0 {
+            return Err("patch and grid sizes must be at least 1".into());
+        }
+        let d = self.width;
+        let linear = |i: usize, o: usize| LinearConfig::new(i, o).init(device);
+        let norm = || LayerNormConfig::new(d).with_epsilon(EPSILON).init(device);
+        let scale = || LayerScale {
+            gamma: Param::from_tensor(Tensor::ones([d], device)),
+        };
+        Ok(Vit {
+            patch_embed: PatchEmbed {
+                proj: Conv2dConfig::new([3, d], [self.patch, self.patch])
+                    .with_stride([self.patch, self.patch])
+                    .init(device),
+            },
+            cls_token: Param::from_tensor(Tensor::zeros([1, 1, d], device)),
+            pos_embed: Param::from_tensor(Tensor::zeros([1, 1 + self.grid * self.grid, d], device)),
+            register_tokens: (self.registers > 0)
+                .then(|| Param::from_tensor(Tensor::zeros([1, self.registers, d], device))),
+            blocks: (0..self.depth)
+                .map(|_| VitBlock {
+                    norm1: norm(),
+                    attn: Attention {
+                        qkv: linear(d, 3 * d),
+                        proj: linear(d, d),
+                    },
+                    ls1: scale(),
+                    norm2: norm(),
+                    mlp: Mlp {
+                        fc1: linear(d, 4 * d),
+                        fc2: linear(4 * d, d),
+                    },
+                    ls2: scale(),
+                })
+                .collect(),
+            norm: norm(),
+            heads: self.heads,
+            grid: self.grid,
+        })
+    }
+}
+
+/// The patch embedding: a convolution with the patch as kernel and stride.
+#[derive(Module, Debug)]
+pub struct PatchEmbed {
+    proj: Conv2d,
+}
+
+/// Multi-head self-attention with one fused query / key / value projection.
+#[derive(Module, Debug)]
+pub struct Attention {
+    qkv: Linear,
+    proj: Linear,
+}
+
+/// The block's two-layer perceptron (GELU).
+#[derive(Module, Debug)]
+pub struct Mlp {
+    fc1: Linear,
+    fc2: Linear,
+}
+
+/// A learnt per-channel scale on each residual branch.
+#[derive(Module, Debug)]
+pub struct LayerScale {
+    gamma: Param<Tensor<1>>,
+}
+
+/// A pre-norm transformer block with layer scale.
+#[derive(Module, Debug)]
+pub struct VitBlock {
+    norm1: LayerNorm,
+    attn: Attention,
+    ls1: LayerScale,
+    norm2: LayerNorm,
+    mlp: Mlp,
+    ls2: LayerScale,
+}
+
+/// A DINOv2 ViT without its head (see the module docs).
+#[derive(Module, Debug)]
+pub struct Vit {
+    patch_embed: PatchEmbed,
+    cls_token: Param<Tensor<3>>,
+    pos_embed: Param<Tensor<3>>,
+    register_tokens: Option<Param<Tensor<3>>>,
+    blocks: Vec<VitBlock>,
+    norm: LayerNorm,
+    heads: usize,
+    grid: usize,
+}
+
+impl LayerScale {
+    fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let d = self.gamma.dims()[0];
+        x * self.gamma.val().reshape([1, 1, d])
+    }
+}
+
+impl Attention {
+    fn forward(&self, x: Tensor<3>, heads: usize) -> Tensor<3> {
+        let [b, n, d] = x.dims();
+        let head = d / heads;
+        // [b, n, 3, heads, head] -> [3, b, heads, n, head]
+        let qkv = self
+            .qkv
+            .forward(x)
+            .reshape([b, n, 3, heads, head])
+            .permute([2, 0, 3, 1, 4]);
+        let part = |i: usize| qkv.clone().slice(s![i..i + 1]).reshape([b, heads, n, head]);
+        let (q, k, v) = (part(0), part(1), part(2));
+        let scores = q.matmul(k.swap_dims(2, 3)) * (head as f64).powf(-0.5);
+        let out = softmax(scores, 3).matmul(v);
+        self.proj.forward(out.swap_dims(1, 2).reshape([b, n, d]))
+    }
+}
+
+impl VitBlock {
+    fn forward(&self, x: Tensor<3>, heads: usize) -> Tensor<3> {
+        let x = x.clone()
+            + self
+                .ls1
+                .forward(self.attn.forward(self.norm1.forward(x), heads));
+        let y = self
+            .mlp
+            .fc2
+            .forward(gelu(self.mlp.fc1.forward(self.norm2.forward(x.clone()))));
+        x + self.ls2.forward(y)
+    }
+}
+
+impl Vit {
+    /// `[batch, 3, H, W]` normalised frames (H and W multiples of the patch,
+    /// or cut down to one) to `[batch, width]` class tokens.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
+        let [b, _, _, _] = x.dims();
+        let patches = self.patch_embed.proj.forward(x);
+        let [_, d, gh, gw] = patches.dims();
+        let tokens = patches.reshape([b, d, gh * gw]).swap_dims(1, 2);
+        let cls = self.cls_token.val().expand([b, 1, d]);
+        let mut x = Tensor::cat(vec![cls, tokens], 1) + self.positions(gh, gw);
+        if let Some(registers) = &self.register_tokens {
+            let r = registers.dims()[1];
+            let rest = x.clone().slice(s![.., 1..]);
+            x = Tensor::cat(
+                vec![
+                    x.slice(s![.., 0..1]),
+                    registers.val().expand([b, r, d]),
+                    rest,
+                ],
+                1,
+            );
+        }
+        for block in &self.blocks {
+            x = block.forward(x, self.heads);
+        }
+        self.norm.forward(x.slice(s![.., 0..1])).reshape([b, d])
+    }
+
+    /// The position embeddings for a `gh x gw` patch grid: the learnt ones
+    /// when the grid is the learnt one, else resampled (module docs).
+    fn positions(&self, gh: usize, gw: usize) -> Tensor<3> {
+        let pos = self.pos_embed.val();
+        if gh == self.grid && gw == self.grid {
+            return pos;
+        }
+        let [_, _, d] = pos.dims();
+        let device = pos.device();
+        let m = self.grid;
+        let rows = bicubic_matrix(m, gh, (gh as f64 + INTERPOLATE_OFFSET) / m as f64);
+        let cols = bicubic_matrix(m, gw, (gw as f64 + INTERPOLATE_OFFSET) / m as f64);
+        // out[y, x] = sum_{i, j} rows[y, i] cols[x, j] grid[i, j]: one matrix
+        // of (gh * gw) x (m * m) weights applied to the learnt grid.
+        let mut weights = vec![0f32; gh * gw * m * m];
+        for y in 0..gh {
+            for x in 0..gw {
+                for i in 0..m {
+                    for j in 0..m {
+                        weights[((y * gw + x) * m + i) * m + j] =
+                            (rows[y * m + i] * cols[x * m + j]) as f32;
+                    }
+                }
+            }
+        }
+        let w: Tensor<2> = Tensor::from_data(TensorData::new(weights, [gh * gw, m * m]), &device);
+        let grid = pos.clone().slice(s![.., 1..]).reshape([m * m, d]);
+        let resampled = w.matmul(grid).reshape([1, gh * gw, d]);
+        Tensor::cat(vec![pos.slice(s![.., 0..1]), resampled], 1)
+    }
+}
+
+/// PyTorch's bicubic interpolation (`mode="bicubic"`, `align_corners=False`,
+/// no antialiasing, A = -0.75) from `input` samples to `output` with the
+/// given scale factor, as an `output x input` row-major weight matrix
+/// (borders clamped, as PyTorch reads outside samples from the edge).
+fn bicubic_matrix(input: usize, output: usize, scale_factor: f64) -> Vec<f64> {
+    const A: f64 = -0.75;
+    let near = |t: f64| ((A + 2.0) * t - (A + 3.0)) * t * t + 1.0;
+    let far = |t: f64| ((A * t - 5.0 * A) * t + 8.0 * A) * t - 4.0 * A;
+    let mut m = vec![0.0; output * input];
+    for o in 0..output {
+        let real = (o as f64 + 0.5) / scale_factor - 0.5;
+        let base = real.floor();
+        let t = real - base;
+        let taps = [far(t + 1.0), near(t), near(1.0 - t), far(2.0 - t)];
+        for (k, w) in taps.iter().enumerate() {
+            let i = (base as i64 - 1 + k as i64).clamp(0, input as i64 - 1) as usize;
+            m[o * input + i] += w;
+        }
+    }
+    m
+}
+
+/// A DINOv2 ViT read from a weights file, with what was found in it.
+#[derive(Debug)]
+pub struct LoadedVit {
+    /// The network.
+    pub net: Vit,
+    /// Its shape, read from the file.
+    pub layout: VitLayout,
+    /// The prefix stripped from the file's tensor names (`""`, or e.g.
+    /// `backbone.` / `module.` for checkpoints that wrap the backbone).
+    pub prefix: String,
+}
+
+/// Reads the layout from tensor names and shapes (prefix already stripped).
+fn layout_of(shapes: &[(String, Vec<usize>)], heads: Option<usize>) -> Result<VitLayout, String> {
+    let shape = |name: &str| {
+        shapes
+            .iter()
+            .find(|(k, _)| k == name)
+            .map(|(_, s)| s.clone())
+    };
+    let proj = shape("patch_embed.proj.weight")
+        .ok_or("no tensor patch_embed.proj.weight (not a DINOv2 ViT)")?;
+    let pos = shape("pos_embed").ok_or("no tensor pos_embed")?;
+    let &[width, _, patch, patch_w] = proj.as_slice() else {
+        return Err(format!(
+            "patch_embed.proj.weight is {proj:?}, not [width, 3, p, p]"
+        ));
+    };
+    if patch != patch_w {
+        return Err(format!(
+            "patch_embed.proj.weight is {proj:?}: patches are not square"
+        ));
+    }
+    let positions = match pos.as_slice() {
+        &[1, n, w] if w == width && n >= 2 => n - 1,
+        other => {
+            return Err(format!(
+                "pos_embed is {other:?}, not [1, 1 + grid^2, {width}]"
+            ));
+        }
+    };
+    let grid = positions.isqrt();
+    if grid * grid != positions {
+        return Err(format!(
+            "pos_embed holds {positions} patch positions, not a square grid"
+        ));
+    }
+    let depth = shapes
+        .iter()
+        .filter_map(|(k, _)| k.strip_prefix("blocks."))
+        .filter_map(|rest| rest.split('.').next()?.parse::<usize>().ok())
+        .map(|i| i + 1)
+        .max()
+        .unwrap_or(0);
+    if depth == 0 {
+        return Err("no tensors blocks.N.* (not a DINOv2 ViT)".into());
+    }
+    if shapes.iter().any(|(k, _)| k.contains(".mlp.w12.")) {
+        return Err("SwiGLU blocks (ViT-g/14) are not supported".into());
+    }
+    let registers = match shape("register_tokens").as_deref() {
+        None => 0,
+        Some(&[1, r, w]) if w == width => r,
+        Some(other) => return Err(format!("register_tokens is {other:?}, not [1, r, {width}]")),
+    };
+    let heads = match heads {
+        Some(h) => h,
+        None if width % HEAD_DIM == 0 => width / HEAD_DIM,
+        None => {
+            return Err(format!(
+                "a width of {width} is not a multiple of DINOv2's 64-wide heads"
+            ));
+        }
+    };
+    Ok(VitLayout {
+        width,
+        depth,
+        heads,
+        patch,
+        grid,
+        registers,
+    })
+}
+
+/// Loads a DINOv2 ViT from `path` (`.safetensors`, `.pt` or `.pth`).
+/// `heads` overrides width / 64 (for small test networks). Every tensor the
+/// network needs must be in the file with its shape; `mask_token`, heads
+/// and anything else are ignored. Errors name the tensor.
+pub fn load_vit(path: &Path, heads: Option<usize>, device: &Device) -> Result<LoadedVit, String> {
+    let at = |e: String| format!("{}: {e}", path.display());
+    let tops: &[Option<&str>] = if path.extension().is_some_and(|e| e == "safetensors") {
+        &[None]
+    } else {
+        &[None, Some("model"), Some("state_dict"), Some("teacher")]
+    };
+    let mut found = None;
+    let mut unreadable = None;
+    for &top in tops {
+        let shapes = match Store::open(path, top).map_err(&at)?.shapes() {
+            Ok(shapes) => shapes,
+            Err(e) => {
+                unreadable.get_or_insert(e);
+                continue;
+            }
+        };
+        let prefix = ["", "backbone.", "module.", "module.backbone."]
+            .into_iter()
+            .find(|p| shapes.iter().any(|(k, _)| *k == format!("{p}pos_embed")));
+        if let Some(prefix) = prefix {
+            found = Some((top, prefix.to_string(), shapes));
+            break;
+        }
+    }
+    let (top, prefix, shapes) = found.ok_or_else(|| {
+        at(unreadable.unwrap_or_else(|| "no tensor pos_embed (not a DINOv2 ViT)".into()))
+    })?;
+    let stripped: Vec<(String, Vec<usize>)> = shapes
+        .iter()
+        .filter_map(|(k, s)| {
+            k.strip_prefix(prefix.as_str())
+                .map(|k| (k.to_string(), s.clone()))
+        })
+        .collect();
+    let layout = layout_of(&stripped, heads).map_err(at)?;
+    let mut net = layout.init(device).map_err(at)?;
+    let remap = (format!("^{}(.*)$", regex_escape(&prefix)), "$1".to_string());
+    let result = Store::open(path, top)
+        .map_err(at)?
+        .load_into(&mut net, &[remap])
+        .map_err(at)?;
+    if let Some(e) = result.errors.first() {
+        return Err(at(format!("tensor {e}")));
+    }
+    if let Some((name, _)) = result.missing.first() {
+        return Err(at(format!(
+            "has no tensor {prefix}{} (a DINOv2 ViT of width {} and depth {} needs it)",
+            name.replace(".gamma", ".weight")
+                .replace(".beta", ".bias")
+                .replace("ls1.weight", "ls1.gamma")
+                .replace("ls2.weight", "ls2.gamma"),
+            layout.width,
+            layout.depth
+        )));
+    }
+    Ok(LoadedVit {
+        net,
+        layout,
+        prefix,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bicubic_weights_sum_to_one_and_keep_a_grid_of_the_same_size() {
+        for (input, output, factor) in [(37, 16, 16.1 / 37.0), (4, 6, 6.1 / 4.0), (4, 3, 3.1 / 4.0)]
+        {
+            let m = bicubic_matrix(input, output, factor);
+            for o in 0..output {
+                let total: f64 = m[o * input..(o + 1) * input].iter().sum();
+                assert!((total - 1.0).abs() < 1e-12, "row {o}: {total}");
+            }
+        }
+        // Scale factor 1: each output sample is its input sample.
+        let m = bicubic_matrix(5, 5, 1.0);
+        for o in 0..5 {
+            for i in 0..5 {
+                assert!((m[o * 5 + i] - f64::from(u8::from(o == i))).abs() < 1e-12);
+            }
+        }
+    }
+}
