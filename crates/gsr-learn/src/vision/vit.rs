@@ -57,7 +57,7 @@ impl VitLayout {
 
     /// A network of this layout with fresh (untrained) weights.
     pub fn init(&self, device: &Device) -> Result<Vit, String> {
-        if self.width == 0 || self.heads == 0 || self.width % self.heads != 0 {
+        if self.width == 0 || self.heads == 0 || !self.width.is_multiple_of(self.heads) {
             return Err(format!(
                 "a width of {} does not split into {} heads",
                 self.width, self.heads
@@ -343,7 +343,7 @@ fn layout_of(shapes: &[(String, Vec<usize>)], heads: Option<usize>) -> Result<Vi
     };
     let heads = match heads {
         Some(h) => h,
-        None if width % HEAD_DIM == 0 => width / HEAD_DIM,
+        None if width.is_multiple_of(HEAD_DIM) => width / HEAD_DIM,
         None => {
             return Err(format!(
                 "a width of {width} is not a multiple of DINOv2's 64-wide heads"
