@@ -54,6 +54,24 @@ fn run(file: &str, depth: usize) -> (Array2<f32>, String) {
     )
 }
 
+/// A copy of the `.safetensors` fixture `file` in `dir` whose tensor `name`
+/// is renamed (an `x` appended), so the file lacks it.
+fn renamed(file: &str, name: &str, dir: &Path) -> PathBuf {
+    let bytes = std::fs::read(fixture(file)).unwrap();
+    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + header_len]).unwrap();
+    let map = header.as_object_mut().unwrap();
+    let entry = map.remove(name).unwrap();
+    map.insert(format!("{name}x"), entry);
+    let text = serde_json::to_vec(&header).unwrap();
+    let mut out = (text.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[8 + header_len..]);
+    let cut = dir.join("cut.safetensors");
+    std::fs::write(&cut, out).unwrap();
+    cut
+}
+
 #[test]
 fn resnet18_from_safetensors_matches_torchvision() {
     let (ours, prefix) = run("resnet18_w4.safetensors", 18);
@@ -79,18 +97,11 @@ fn wrong_depths_and_missing_tensors_are_named() {
     assert!(err.contains("ResNet-18, not a ResNet-50"), "{err}");
     // Rename one tensor in a copy of the file: the error names the missing one.
     let dir = tempfile::tempdir().unwrap();
-    let bytes = std::fs::read(fixture("resnet18_w4.safetensors")).unwrap();
-    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + header_len]).unwrap();
-    let map = header.as_object_mut().unwrap();
-    let entry = map.remove("layer3.1.bn2.running_var").unwrap();
-    map.insert("layer3.1.bn2.running_vax".into(), entry);
-    let text = serde_json::to_vec(&header).unwrap();
-    let mut out = (text.len() as u64).to_le_bytes().to_vec();
-    out.extend_from_slice(&text);
-    out.extend_from_slice(&bytes[8 + header_len..]);
-    let cut = dir.path().join("cut.safetensors");
-    std::fs::write(&cut, out).unwrap();
+    let cut = renamed(
+        "resnet18_w4.safetensors",
+        "layer3.1.bn2.running_var",
+        dir.path(),
+    );
     let err = load_resnet(&cut, None, &device).unwrap_err();
     assert!(err.contains("layer3.1.bn2.running_var"), "{err}");
     let err = load_resnet(&fixture("vision_io.npz"), None, &device).unwrap_err();
@@ -189,18 +200,11 @@ fn dinov2_files_with_missing_tensors_or_odd_widths_are_named() {
         "{err}"
     );
     let dir = tempfile::tempdir().unwrap();
-    let bytes = std::fs::read(fixture("dinov2_w32_reg.safetensors")).unwrap();
-    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + header_len]).unwrap();
-    let map = header.as_object_mut().unwrap();
-    let entry = map.remove("blocks.1.ls2.gamma").unwrap();
-    map.insert("blocks.1.ls2.gamm".into(), entry);
-    let text = serde_json::to_vec(&header).unwrap();
-    let mut out = (text.len() as u64).to_le_bytes().to_vec();
-    out.extend_from_slice(&text);
-    out.extend_from_slice(&bytes[8 + header_len..]);
-    let cut = dir.path().join("cut.safetensors");
-    std::fs::write(&cut, out).unwrap();
+    let cut = renamed(
+        "dinov2_w32_reg.safetensors",
+        "blocks.1.ls2.gamma",
+        dir.path(),
+    );
     let err = load_vit(&cut, Some(4), &device).unwrap_err();
     assert!(err.contains("has no tensor blocks.1.ls2.gamma"), "{err}");
     let err = load_vit(&fixture("resnet18_w4.safetensors"), None, &device).unwrap_err();

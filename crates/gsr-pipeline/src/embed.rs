@@ -247,6 +247,65 @@ impl Pretrained {
     }
 }
 
+/// Loads the pretrained encoder of `encoder` (none for `tcn`) with what the
+/// provenance records of it: kind, layout, weights file and its SHA-256,
+/// frame preparation.
+fn load_pretrained(
+    encoder: &EncoderSpec,
+    device: &Device,
+) -> Result<Option<(Pretrained, serde_json::Value)>, PipelineError> {
+    let (net, mut about, weights, preprocess) = match encoder {
+        EncoderSpec::Tcn { .. } => return Ok(None),
+        EncoderSpec::Resnet {
+            weights,
+            depth,
+            preprocess,
+        } => {
+            let loaded = load_resnet(weights, *depth, device).map_err(invalid)?;
+            let about = serde_json::json!({
+                "kind": "resnet",
+                "depth": loaded.layout.depth,
+                "width": loaded.layout.width,
+                "layout": if loaded.prefix.is_empty() { "torchvision" } else { "r3m" },
+                "prefix": loaded.prefix,
+            });
+            (
+                PretrainedNet::Resnet(Box::new(loaded)),
+                about,
+                weights,
+                preprocess,
+            )
+        }
+        EncoderSpec::Dinov2 {
+            weights,
+            preprocess,
+        } => {
+            let loaded = load_vit(weights, None, device).map_err(invalid)?;
+            let about = serde_json::json!({
+                "kind": "dinov2",
+                "layout": loaded.layout,
+                "prefix": loaded.prefix,
+            });
+            (
+                PretrainedNet::Vit(Box::new(loaded)),
+                about,
+                weights,
+                preprocess,
+            )
+        }
+    };
+    about["weights"] = serde_json::json!(weights);
+    about["sha256"] = sha256(weights)?.into();
+    about["preprocess"] = serde_json::json!(preprocess);
+    Ok(Some((
+        Pretrained {
+            net,
+            preprocess: preprocess.clone(),
+        },
+        about,
+    )))
+}
+
 fn tensor4(a: &Array4<f32>, device: &Device) -> Tensor<4> {
     let (n, c, h, w) = a.dim();
     let values: Vec<f32> = a.as_standard_layout().iter().copied().collect();
@@ -532,61 +591,15 @@ fn embed_selected(
     let mut timings = serde_json::Map::new();
     let mut per_camera = Vec::new();
     let mut blocks: Vec<Array2<f32>> = Vec::new();
-    let pretrained = match &job.encoder {
-        EncoderSpec::Resnet {
-            weights,
-            depth,
-            preprocess,
-        } => {
-            let t0 = Instant::now();
-            let loaded = load_resnet(weights, *depth, &device).map_err(invalid)?;
+    let t0 = Instant::now();
+    let pretrained = load_pretrained(&job.encoder, &device)?;
+    match &job.encoder {
+        EncoderSpec::Tcn { net, .. } => net.validate().map_err(invalid)?,
+        _ => {
             timings.insert("load encoder".into(), t0.elapsed().as_secs_f64().into());
-            let about = serde_json::json!({
-                "kind": "resnet",
-                "depth": loaded.layout.depth,
-                "width": loaded.layout.width,
-                "layout": if loaded.prefix.is_empty() { "torchvision" } else { "r3m" },
-                "prefix": loaded.prefix,
-                "weights": weights,
-                "sha256": sha256(weights)?,
-                "preprocess": preprocess,
-            });
-            Some((
-                Pretrained {
-                    net: PretrainedNet::Resnet(Box::new(loaded)),
-                    preprocess: preprocess.clone(),
-                },
-                about,
-            ))
         }
-        EncoderSpec::Dinov2 {
-            weights,
-            preprocess,
-        } => {
-            let t0 = Instant::now();
-            let loaded = load_vit(weights, None, &device).map_err(invalid)?;
-            timings.insert("load encoder".into(), t0.elapsed().as_secs_f64().into());
-            let about = serde_json::json!({
-                "kind": "dinov2",
-                "layout": loaded.layout,
-                "prefix": loaded.prefix,
-                "weights": weights,
-                "sha256": sha256(weights)?,
-                "preprocess": preprocess,
-            });
-            Some((
-                Pretrained {
-                    net: PretrainedNet::Vit(Box::new(loaded)),
-                    preprocess: preprocess.clone(),
-                },
-                about,
-            ))
-        }
-        EncoderSpec::Tcn { net, .. } => {
-            net.validate().map_err(invalid)?;
-            None
-        }
-    };
+    }
+
     for key in &cameras {
         let mut about = serde_json::Map::new();
         about.insert("key".into(), key.clone().into());

@@ -276,6 +276,49 @@ impl Store {
     }
 }
 
+/// Tensors found in a weights file: the wrapping key of the `.pt` dict they
+/// are under (if any), the prefix of their names, and their names (prefix
+/// stripped) and shapes.
+pub(super) type Located = (Option<&'static str>, String, Vec<(String, Vec<usize>)>);
+
+/// Finds a network's tensors in `path`: at the top of the file or, for a
+/// `.pt` / `.pth`, under one of the keys `wrappers`, named with the first
+/// of `prefixes` under which the tensor `anchor` exists. `what` says what
+/// the file is not when none is found.
+pub(super) fn locate(
+    path: &Path,
+    wrappers: &[Option<&'static str>],
+    prefixes: &[&str],
+    anchor: &str,
+    what: &str,
+) -> Result<Located, String> {
+    let mut tops = vec![None];
+    if path.extension().is_none_or(|e| e != "safetensors") {
+        tops.extend_from_slice(wrappers);
+    }
+    let mut unreadable = None;
+    for top in tops {
+        let shapes = match Store::open(path, top)?.shapes() {
+            Ok(shapes) => shapes,
+            Err(e) => {
+                unreadable.get_or_insert(e);
+                continue;
+            }
+        };
+        let prefix = prefixes
+            .iter()
+            .find(|p| shapes.iter().any(|(k, _)| *k == format!("{p}{anchor}")));
+        if let Some(prefix) = prefix {
+            let stripped = shapes
+                .iter()
+                .filter_map(|(k, s)| k.strip_prefix(prefix).map(|k| (k.to_string(), s.clone())))
+                .collect();
+            return Ok((top, prefix.to_string(), stripped));
+        }
+    }
+    Err(unreadable.unwrap_or_else(|| format!("no tensor {anchor} ({what})")))
+}
+
 /// Reads the layout from tensor names (prefix already stripped): stem width
 /// from `conv1.weight`, blocks per stage from `layerK.I.` and bottlenecks
 /// from `conv3`.
@@ -320,40 +363,14 @@ pub fn load_resnet(
 ) -> Result<LoadedResNet, String> {
     let at = |e: String| format!("{}: {e}", path.display());
     // A `.pt` may wrap the state dict in a dict (R3M: under `r3m`).
-    let tops: &[Option<&str>] = if path.extension().is_some_and(|e| e == "safetensors") {
-        &[None]
-    } else {
-        &[None, Some("r3m"), Some("state_dict"), Some("model")]
-    };
-    let mut found = None;
-    let mut unreadable = None;
-    for &top in tops {
-        let shapes = match Store::open(path, top).map_err(&at)?.shapes() {
-            Ok(shapes) => shapes,
-            Err(e) => {
-                unreadable.get_or_insert(e);
-                continue;
-            }
-        };
-        let prefix = ["module.convnet.", "convnet.", "module.", ""]
-            .into_iter()
-            .find(|p| shapes.iter().any(|(k, _)| *k == format!("{p}conv1.weight")));
-        if let Some(prefix) = prefix {
-            found = Some((top, prefix.to_string(), shapes));
-            break;
-        }
-    }
-    let (top, prefix, shapes) = found.ok_or_else(|| {
-        at(unreadable
-            .unwrap_or_else(|| "no tensor conv1.weight (not a torchvision or R3M ResNet)".into()))
-    })?;
-    let stripped: Vec<(String, Vec<usize>)> = shapes
-        .iter()
-        .filter_map(|(k, s)| {
-            k.strip_prefix(prefix.as_str())
-                .map(|k| (k.to_string(), s.clone()))
-        })
-        .collect();
+    let (top, prefix, stripped) = locate(
+        path,
+        &[Some("r3m"), Some("state_dict"), Some("model")],
+        &["module.convnet.", "convnet.", "module.", ""],
+        "conv1.weight",
+        "not a torchvision or R3M ResNet",
+    )
+    .map_err(at)?;
     let layout = layout_of(&stripped).map_err(at)?;
     if let Some(d) = depth
         && d != layout.depth

@@ -23,7 +23,7 @@ use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::{gelu, softmax};
 
-use super::resnet::{Store, regex_escape};
+use super::resnet::{Store, locate, regex_escape};
 
 /// DINOv2's attention heads are this wide.
 const HEAD_DIM: usize = 64;
@@ -366,39 +366,14 @@ fn layout_of(shapes: &[(String, Vec<usize>)], heads: Option<usize>) -> Result<Vi
 /// and anything else are ignored. Errors name the tensor.
 pub fn load_vit(path: &Path, heads: Option<usize>, device: &Device) -> Result<LoadedVit, String> {
     let at = |e: String| format!("{}: {e}", path.display());
-    let tops: &[Option<&str>] = if path.extension().is_some_and(|e| e == "safetensors") {
-        &[None]
-    } else {
-        &[None, Some("model"), Some("state_dict"), Some("teacher")]
-    };
-    let mut found = None;
-    let mut unreadable = None;
-    for &top in tops {
-        let shapes = match Store::open(path, top).map_err(&at)?.shapes() {
-            Ok(shapes) => shapes,
-            Err(e) => {
-                unreadable.get_or_insert(e);
-                continue;
-            }
-        };
-        let prefix = ["", "backbone.", "module.", "module.backbone."]
-            .into_iter()
-            .find(|p| shapes.iter().any(|(k, _)| *k == format!("{p}pos_embed")));
-        if let Some(prefix) = prefix {
-            found = Some((top, prefix.to_string(), shapes));
-            break;
-        }
-    }
-    let (top, prefix, shapes) = found.ok_or_else(|| {
-        at(unreadable.unwrap_or_else(|| "no tensor pos_embed (not a DINOv2 ViT)".into()))
-    })?;
-    let stripped: Vec<(String, Vec<usize>)> = shapes
-        .iter()
-        .filter_map(|(k, s)| {
-            k.strip_prefix(prefix.as_str())
-                .map(|k| (k.to_string(), s.clone()))
-        })
-        .collect();
+    let (top, prefix, stripped) = locate(
+        path,
+        &[Some("model"), Some("state_dict"), Some("teacher")],
+        &["", "backbone.", "module.", "module.backbone."],
+        "pos_embed",
+        "not a DINOv2 ViT",
+    )
+    .map_err(at)?;
     let layout = layout_of(&stripped, heads).map_err(at)?;
     let mut net = layout.init(device).map_err(at)?;
     let remap = (format!("^{}(.*)$", regex_escape(&prefix)), "$1".to_string());
