@@ -906,6 +906,20 @@ pub struct TrainArgs {
     /// Frame weights: `none` (BC), `gsr`, `iql`, or a `.parquet` sidecar from `gsr weight`.
     #[arg(long, default_value = "none", value_parser = parse_weights)]
     pub weights: WeightsArg,
+    /// For --weights gsr or iql: features from camera frames, embedded as
+    /// `gsr embed --encoder ENCODER` does (`tcn`, `resnet18=PATH`, ...,
+    /// `dinov2=PATH`; through the embedding cache) instead of the low-dim keys
+    /// [default: low-dim keys]. The policy still sees --obs-keys.
+    #[arg(long, value_name = "ENCODER")]
+    pub encoder: Option<String>,
+    /// Cameras for --encoder, concatenated in this order [default: every image key].
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "KEY,KEY",
+        requires = "encoder"
+    )]
+    pub image_keys: Option<Vec<String>>,
     /// Seed of initialisation and minibatches (and of the IQL critics).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -924,12 +938,14 @@ pub struct TrainArgs {
 }
 
 /// The flags of `gsr train` that a job file replaces.
-const JOB_FLAGS: [&str; 30] = [
+const JOB_FLAGS: [&str; 32] = [
     "dataset",
     "format",
     "filter_key",
     "obs_keys",
     "weights",
+    "encoder",
+    "image_keys",
     "seed",
     "policy",
     "steps",
@@ -968,13 +984,29 @@ impl TrainArgs {
             anyhow::bail!("give a DATASET or --config");
         };
         let policy = self.train.policy();
+        let features = FeatureSpec {
+            encoder: self
+                .encoder
+                .as_deref()
+                .map(gsr_pipeline::embed::EncoderSpec::parse)
+                .transpose()?,
+            image_keys: self.image_keys.clone(),
+            ..FeatureSpec::default()
+        };
+        if features.encoder.is_some() && !matches!(self.weights, WeightsArg::Gsr | WeightsArg::Iql)
+        {
+            anyhow::bail!("--encoder makes the features of --weights gsr or iql");
+        }
         let weights = match &self.weights {
             WeightsArg::None => WeightSource::None,
             WeightsArg::Gsr => WeightSource::Gsr {
                 params: self.gsr.params(),
-                features: FeatureSpec::default(),
+                features: features.clone(),
             },
-            WeightsArg::Iql => WeightSource::iql(self.iql.config(self.seed)),
+            WeightsArg::Iql => WeightSource::Iql {
+                params: self.iql.config(self.seed),
+                features,
+            },
             WeightsArg::File(path) => WeightSource::Sidecar { path: path.clone() },
         };
         Ok(TrainJob {

@@ -516,6 +516,59 @@ fn small_resnet() -> String {
     format!("resnet18={}", weights.display())
 }
 
+/// `gsr train --weights gsr --encoder E` trains exactly what `gsr weight
+/// --encoder E` and `gsr train --weights SIDECAR` train in two steps.
+#[test]
+fn train_weights_gsr_from_camera_frames_in_one_command() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = image_demos(dir.path());
+    let d = data.to_str().unwrap();
+    let encoder = small_resnet();
+    let path = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let (side, one, two) = (path("w.parquet"), path("one"), path("two"));
+    ok(&["weight", d, "--encoder", &encoder, "--out", &side]);
+    let steps = ["--steps", "5"];
+    let mut args = vec![
+        "train",
+        d,
+        "--weights",
+        "gsr",
+        "--encoder",
+        &encoder,
+        "--out",
+        &one,
+    ];
+    args.extend(steps);
+    ok(&args);
+    let mut args = vec!["train", d, "--weights", &side, "--out", &two];
+    args.extend(steps);
+    ok(&args);
+    let model = |dir: &str| std::fs::read(Path::new(dir).join("model.safetensors")).unwrap();
+    assert_eq!(
+        model(&one),
+        model(&two),
+        "the same weights train the same policy"
+    );
+    let printed = ok(&[
+        "train",
+        d,
+        "--weights",
+        "gsr",
+        "--encoder",
+        &encoder,
+        "--print-config",
+    ]);
+    let job = String::from_utf8_lossy(&printed.stdout);
+    assert!(
+        job.contains("[weights.features.encoder]") && job.contains("kind = \"resnet\""),
+        "{job}"
+    );
+    let res = gsr(&["train", d, "--encoder", "tcn", "--out", &path("three")]);
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert_eq!(res.status.code(), Some(1), "{err}");
+    assert!(err.contains("--weights gsr or iql"), "{err}");
+}
+
 #[test]
 fn encoder_embeddings_are_cached_until_the_dataset_changes() {
     let dir = tempfile::tempdir().unwrap();

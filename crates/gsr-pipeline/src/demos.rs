@@ -10,8 +10,11 @@ use gsr_env::ObsLayout;
 use gsr_learn::DemoSet;
 
 use crate::builtin::task_of;
+use crate::embed::{EmbedJob, load_embedded};
+use crate::embed_cache::EmbedCache;
 use crate::error::{PipelineError, invalid};
 use crate::job::{DataSpec, FeatureSpec};
+use crate::observer::{Observer, Quiet};
 
 /// Demonstrations ready for training, with the identities of their frames.
 pub struct TrainData {
@@ -31,8 +34,25 @@ pub struct TrainData {
     pub success: Vec<bool>,
 }
 
-/// Opens `data` with the feature options `features` (for GSR and IQL).
-pub fn load_features(data: &DataSpec, features: &FeatureSpec) -> Result<Loaded, PipelineError> {
+/// Opens `data` with the feature options `features` (for GSR and IQL): its
+/// low-dim keys, or with an encoder the embeddings of its camera frames
+/// (read back from the embedding cache where they were made before).
+pub fn load_features(
+    data: &DataSpec,
+    features: &FeatureSpec,
+    observer: &dyn Observer,
+) -> Result<Loaded, PipelineError> {
+    if let Some(encoder) = &features.encoder {
+        let job = EmbedJob {
+            format: data.format,
+            filter_key: data.filter_key.clone(),
+            image_keys: features.image_keys.clone(),
+            obs_keys: features.obs_keys.clone().unwrap_or_default(),
+            ..EmbedJob::new(&data.path, encoder.clone())
+        };
+        let cache = EmbedCache::default_dir().map(EmbedCache::at);
+        return load_embedded(&job, cache.as_ref(), observer);
+    }
     Ok(load(&LoadOptions {
         dataset: data.path.clone(),
         format: data.format,
@@ -50,8 +70,9 @@ pub fn read_demos(data: &DataSpec) -> Result<TrainData, PipelineError> {
         obs_keys: data.obs_keys.clone(),
         norm: Some(FeatureNorm::None),
         keep_quat_sign: true,
+        ..FeatureSpec::default()
     };
-    let loaded = load_features(data, &raw)?;
+    let loaded = load_features(data, &raw, &Quiet)?;
     let Some(source) = loaded.opened.source() else {
         return invalid(format!(
             "{}: training needs observations and actions; an .npz holds features only",

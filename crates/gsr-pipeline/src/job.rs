@@ -12,6 +12,7 @@ use gsr_learn::iql::IqlConfig;
 use gsr_learn::{MlpConfig, PolicyConfig, TrainConfig};
 use serde::{Deserialize, Serialize};
 
+use crate::embed::EncoderSpec;
 use crate::error::{PipelineError, invalid};
 
 /// The training demonstrations.
@@ -63,6 +64,27 @@ pub struct FeatureSpec {
     pub norm: Option<FeatureNorm>,
     /// Keep quaternion signs as stored.
     pub keep_quat_sign: bool,
+    /// Features from camera frames, embedded as `gsr embed` does with this
+    /// encoder (through the embedding cache in its default place), instead
+    /// of low-dim keys; `obs_keys` are then appended as stored.
+    pub encoder: Option<EncoderSpec>,
+    /// Cameras for `encoder`, concatenated in this order (default: every image key).
+    pub image_keys: Option<Vec<String>>,
+}
+
+impl FeatureSpec {
+    /// Refuses settings that do not go together, naming them.
+    pub fn validate(&self) -> Result<(), PipelineError> {
+        if self.encoder.is_some() && (self.norm.is_some() || self.keep_quat_sign) {
+            return invalid(
+                "norm and keep_quat_sign apply to low-dim keys, not to encoder features",
+            );
+        }
+        if self.encoder.is_none() && self.image_keys.is_some() {
+            return invalid("image_keys need an encoder");
+        }
+        Ok(())
+    }
 }
 
 /// Where the per-frame training weights come from.
@@ -165,8 +187,14 @@ impl TrainJob {
         self.policy.validate().map_err(PipelineError::Invalid)?;
         self.train.validate()?;
         match &self.weights {
-            WeightSource::Gsr { params, .. } => params.validate()?,
-            WeightSource::Iql { params, .. } => params.validate()?,
+            WeightSource::Gsr { params, features } => {
+                params.validate()?;
+                features.validate()?;
+            }
+            WeightSource::Iql { params, features } => {
+                params.validate()?;
+                features.validate()?;
+            }
             WeightSource::Sidecar { path } => {
                 if path.extension().and_then(|e| e.to_str()) != Some("parquet") {
                     return invalid(format!(
