@@ -354,6 +354,37 @@ impl From<FeatureNormArg> for FeatureNorm {
     }
 }
 
+/// Features from camera frames: the encoder and the cameras.
+#[derive(Debug, Clone, Args)]
+pub struct FrameFeatureArgs {
+    /// Features from camera frames instead of low-dim keys, as `gsr embed`
+    /// makes them: `tcn` (trained here on the frames), `resnet18=PATH`
+    /// (`resnet34`, `resnet50`, `resnet`; torchvision or R3M checkpoints) or
+    /// `dinov2=PATH` (a DINOv2 ViT checkpoint, official or timm layout)
+    /// [default: low-dim keys].
+    #[arg(long, value_name = "ENCODER")]
+    pub encoder: Option<String>,
+    /// Cameras for --encoder, concatenated in this order [default: every image key].
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "KEY,KEY",
+        requires = "encoder"
+    )]
+    pub image_keys: Option<Vec<String>>,
+}
+
+impl FrameFeatureArgs {
+    /// The encoder --encoder names, if any.
+    pub fn encoder_spec(&self) -> anyhow::Result<Option<gsr_pipeline::embed::EncoderSpec>> {
+        Ok(self
+            .encoder
+            .as_deref()
+            .map(gsr_pipeline::embed::EncoderSpec::parse)
+            .transpose()?)
+    }
+}
+
 /// How to read a dataset and make features from it.
 #[derive(Debug, Clone, Args)]
 pub struct DatasetArgs {
@@ -365,6 +396,7 @@ pub struct DatasetArgs {
     pub format: Option<FormatArg>,
     /// Observation keys to concatenate into features, comma-separated
     /// [default: every non-image key]. Not for .npz (its features are used as given).
+    /// With --encoder, appended after the embeddings as stored [default: none].
     #[arg(long, value_delimiter = ',', value_name = "KEY,KEY")]
     pub obs_keys: Option<Vec<String>>,
     /// Per-column feature normalisation [default: zscore, so keys in different
@@ -378,21 +410,9 @@ pub struct DatasetArgs {
     /// Use only the demos listed in `mask/<KEY>` (robomimic).
     #[arg(long, value_name = "KEY")]
     pub filter_key: Option<String>,
-    /// Features from camera frames instead of low-dim keys, as `gsr embed`
-    /// makes them: `tcn` (trained here on the frames), `resnet18=PATH`
-    /// (`resnet34`, `resnet50`, `resnet`; torchvision or R3M checkpoints) or
-    /// `dinov2=PATH` (a DINOv2 ViT checkpoint, official or timm layout);
-    /// --obs-keys are then appended as stored [default: low-dim keys].
-    #[arg(long, value_name = "ENCODER")]
-    pub encoder: Option<String>,
-    /// Cameras for --encoder, concatenated in this order [default: every image key].
-    #[arg(
-        long,
-        value_delimiter = ',',
-        value_name = "KEY,KEY",
-        requires = "encoder"
-    )]
-    pub image_keys: Option<Vec<String>>,
+    // --encoder, --image-keys: with them, --obs-keys are appended as stored.
+    #[command(flatten)]
+    pub frames: FrameFeatureArgs,
     /// Where --encoder keeps its embeddings, so a second command on the same dataset
     /// files and settings reads them back instead of embedding again [default:
     /// $GSR_CACHE_DIR/embeddings, else $XDG_CACHE_HOME/gsr/embeddings, else
@@ -904,22 +924,13 @@ pub struct TrainArgs {
     #[arg(long, value_delimiter = ',', value_name = "KEY,KEY")]
     pub obs_keys: Option<Vec<String>>,
     /// Frame weights: `none` (BC), `gsr`, `iql`, or a `.parquet` sidecar from `gsr weight`.
+    /// With --encoder, `gsr` and `iql` weigh by camera-frame embeddings (through the
+    /// embedding cache); the policy still sees --obs-keys.
     #[arg(long, default_value = "none", value_parser = parse_weights)]
     pub weights: WeightsArg,
-    /// For --weights gsr or iql: features from camera frames, embedded as
-    /// `gsr embed --encoder ENCODER` does (`tcn`, `resnet18=PATH`, ...,
-    /// `dinov2=PATH`; through the embedding cache) instead of the low-dim keys
-    /// [default: low-dim keys]. The policy still sees --obs-keys.
-    #[arg(long, value_name = "ENCODER")]
-    pub encoder: Option<String>,
-    /// Cameras for --encoder, concatenated in this order [default: every image key].
-    #[arg(
-        long,
-        value_delimiter = ',',
-        value_name = "KEY,KEY",
-        requires = "encoder"
-    )]
-    pub image_keys: Option<Vec<String>>,
+    // --encoder, --image-keys: the features of --weights gsr or iql.
+    #[command(flatten)]
+    pub frames: FrameFeatureArgs,
     /// Seed of initialisation and minibatches (and of the IQL critics).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -985,12 +996,8 @@ impl TrainArgs {
         };
         let policy = self.train.policy();
         let features = FeatureSpec {
-            encoder: self
-                .encoder
-                .as_deref()
-                .map(gsr_pipeline::embed::EncoderSpec::parse)
-                .transpose()?,
-            image_keys: self.image_keys.clone(),
+            encoder: self.frames.encoder_spec()?,
+            image_keys: self.frames.image_keys.clone(),
             ..FeatureSpec::default()
         };
         if features.encoder.is_some() && !matches!(self.weights, WeightsArg::Gsr | WeightsArg::Iql)

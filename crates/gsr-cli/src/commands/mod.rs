@@ -54,17 +54,17 @@ pub fn run(command: Command) -> Result<()> {
 /// embeddings of its camera frames as features under `--encoder`
 /// ([`gsr_pipeline::embed::load_embedded`]).
 pub(crate) fn load(args: &crate::args::DatasetArgs) -> Result<gsr_data::open::Loaded> {
-    use gsr_pipeline::embed::{EmbedJob, EncoderSpec, load_embedded};
+    use gsr_pipeline::embed::{EmbedJob, load_embedded};
     use gsr_pipeline::embed_cache::EmbedCache;
-    let Some(encoder) = &args.encoder else {
+    let Some(encoder) = args.frames.encoder_spec()? else {
         return Ok(gsr_data::open::load(&args.options())?);
     };
     let job = EmbedJob {
         format: args.format.map(Into::into),
         filter_key: args.filter_key.clone(),
-        image_keys: args.image_keys.clone(),
+        image_keys: args.frames.image_keys.clone(),
         obs_keys: args.obs_keys.clone().unwrap_or_default(),
-        ..EmbedJob::new(&args.dataset, EncoderSpec::parse(encoder)?)
+        ..EmbedJob::new(&args.dataset, encoder)
     };
     gsr_learn::device::check_device_env()?;
     let cache = if args.no_embed_cache {

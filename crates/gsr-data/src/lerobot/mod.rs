@@ -129,18 +129,30 @@ fn read_columns(file: &Path, names: &[&str]) -> Result<Vec<RecordBatch>, DataErr
     .unwrap_or_else(|panic| Err(corrupt(format!("the parquet decoder failed: {panic}"))))
 }
 
-/// Rows of a parquet file, from its footer.
-fn parquet_rows(file: &Path) -> Result<usize, DataError> {
+/// The reader of a parquet file's footer.
+fn parquet_footer(file: &Path) -> Result<ParquetRecordBatchReaderBuilder<File>, DataError> {
     let f = File::open(file).map_err(|source| DataError::Io {
         path: file.to_path_buf(),
         source,
     })?;
-    ParquetRecordBatchReaderBuilder::try_new(f)
-        .map(|b| b.metadata().file_metadata().num_rows().max(0) as usize)
-        .map_err(|e| DataError::Corrupt {
-            path: file.to_path_buf(),
-            reason: format!("not a readable parquet file ({e})"),
-        })
+    ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| DataError::Corrupt {
+        path: file.to_path_buf(),
+        reason: format!("not a readable parquet file ({e})"),
+    })
+}
+
+/// Rows of a parquet file, from its footer.
+fn parquet_rows(file: &Path) -> Result<usize, DataError> {
+    Ok(parquet_footer(file)?
+        .metadata()
+        .file_metadata()
+        .num_rows()
+        .max(0) as usize)
+}
+
+/// Whether a parquet file has a column `name`, from its footer.
+fn has_column(file: &Path, name: &str) -> Result<bool, DataError> {
+    Ok(parquet_footer(file)?.schema().index_of(name).is_ok())
 }
 
 /// Appends the encoded image of each row of an image column: LeRobot's

@@ -17,7 +17,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use super::{malformed, named, numeric_rows, parquet_files, read_columns};
+use super::{has_column, malformed, named, numeric_rows, parquet_files, read_columns};
 use crate::error::DataError;
 
 /// LeRobot's default `chunks_size` (episodes per chunk directory).
@@ -142,7 +142,7 @@ fn episode_rows(root: &Path, key: &str) -> Result<BTreeMap<i64, EpisodeRow>, Dat
     let to = format!("videos/{key}/to_timestamp");
     let mut rows = BTreeMap::new();
     for file in &files {
-        let has_to = read_columns(file, &[to.as_str()]).is_ok();
+        let has_to = has_column(file, &to)?;
         let mut names = vec!["episode_index", &chunk, &file_index, &from];
         if has_to {
             names.push(&to);
