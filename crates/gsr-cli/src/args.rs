@@ -81,6 +81,25 @@ impl From<TaskArg> for gsr_sim::TaskKind {
     }
 }
 
+/// The built-in tasks' cameras, as flags.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CameraArg {
+    /// The fixed front view of the whole scene.
+    Agentview,
+    /// The close-up view that follows the gripper.
+    #[value(name = "eye_in_hand")]
+    EyeInHand,
+}
+
+impl From<CameraArg> for gsr_env::Camera {
+    fn from(c: CameraArg) -> Self {
+        match c {
+            CameraArg::Agentview => gsr_env::Camera::Agentview,
+            CameraArg::EyeInHand => gsr_env::Camera::EyeInHand,
+        }
+    }
+}
+
 /// Operator skill levels, as flags.
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum SkillArg {
@@ -135,10 +154,22 @@ pub struct GenArgs {
     /// Also keep failed attempts, flagged `success = false` (mask `failed`).
     #[arg(long)]
     pub keep_failed: bool,
-    /// Also record a camera, `obs/agentview_image`: every frame rendered at
-    /// SIZE x SIZE pixels (uint8 RGB, one HDF5 chunk per frame) [default: no images].
+    /// Also record camera frames: every frame rendered at SIZE x SIZE pixels
+    /// (uint8 RGB, one HDF5 chunk per frame) by each of --cameras [default: no
+    /// images; SIZE 84 when given without a value].
     #[arg(long, value_name = "SIZE", num_args = 0..=1, default_missing_value = "84")]
     pub images: Option<usize>,
+    /// The cameras of --images, comma-separated: `agentview` (the whole scene,
+    /// `obs/agentview_image`) and `eye_in_hand` (a close-up that follows the
+    /// gripper, `obs/robot0_eye_in_hand_image`).
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "agentview",
+        requires = "images"
+    )]
+    pub cameras: Vec<CameraArg>,
     /// Output robomimic HDF5 file.
     #[arg(long)]
     pub out: PathBuf,
@@ -191,6 +222,8 @@ pub struct EmbedArgs {
     /// Output .npz (features, episode_ends, success, provenance).
     #[arg(long)]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub cache: EmbedCacheArgs,
     /// Worker threads for reading frames (default: all cores; burn's CPU
     /// convolutions run on one thread). The features do not depend on it.
     #[arg(long)]
@@ -413,15 +446,41 @@ pub struct DatasetArgs {
     // --encoder, --image-keys: with them, --obs-keys are appended as stored.
     #[command(flatten)]
     pub frames: FrameFeatureArgs,
+    #[command(flatten)]
+    pub cache: EmbedCacheArgs,
+}
+
+/// Where embeddings are kept between commands.
+#[derive(Debug, Clone, Args)]
+pub struct EmbedCacheArgs {
     /// Where --encoder keeps its embeddings, so a second command on the same dataset
     /// files and settings reads them back instead of embedding again [default:
     /// $GSR_CACHE_DIR/embeddings, else $XDG_CACHE_HOME/gsr/embeddings, else
     /// ~/.cache/gsr/embeddings].
-    #[arg(long, value_name = "DIR", requires = "encoder")]
+    #[arg(long, value_name = "DIR")]
     pub embed_cache: Option<PathBuf>,
     /// Embed again and keep nothing (no embedding cache).
-    #[arg(long, requires = "encoder", conflicts_with = "embed_cache")]
+    #[arg(long, conflicts_with = "embed_cache")]
     pub no_embed_cache: bool,
+}
+
+impl EmbedCacheArgs {
+    /// Whether either flag was given.
+    pub fn given(&self) -> bool {
+        self.embed_cache.is_some() || self.no_embed_cache
+    }
+
+    /// The cache the flags choose (none with --no-embed-cache, or when no
+    /// default place is known).
+    pub fn cache(&self) -> Option<gsr_pipeline::embed_cache::EmbedCache> {
+        if self.no_embed_cache {
+            return None;
+        }
+        self.embed_cache
+            .clone()
+            .or_else(gsr_pipeline::embed_cache::EmbedCache::default_dir)
+            .map(gsr_pipeline::embed_cache::EmbedCache::at)
+    }
 }
 
 impl DatasetArgs {

@@ -622,6 +622,18 @@ fn encoder_embeddings_are_cached_until_the_dataset_changes() {
     let (code, text, _) = weigh("e.npy", &["--embed-cache", c]);
     assert_eq!(code, Some(1));
     assert!(text.contains("damaged embedding cache entry"), "{text}");
+    // The cache flags are for --encoder only.
+    let out = dir.path().join("f.npy");
+    let res = gsr(&[
+        "weight",
+        d,
+        "--embed-cache",
+        c,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(res.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("are for --encoder"));
 }
 
 #[test]
@@ -736,4 +748,71 @@ fn embed_writes_features_gsr_weight_reads_and_refuses_bad_requests() {
         );
     }
     assert!(!Path::new("x.npz").exists());
+}
+
+/// `gsr gen --cameras agentview,eye_in_hand` records both views; `gsr embed`
+/// concatenates one embedding per camera in --image-keys order (paper).
+#[test]
+fn two_cameras_are_recorded_and_embedded_one_after_the_other() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("two.hdf5");
+    let d = data.to_str().unwrap();
+    ok(&[
+        "gen",
+        "--task",
+        "maze",
+        "--operators",
+        "better=1,worse=1",
+        "--images",
+        "16",
+        "--cameras",
+        "agentview,eye_in_hand",
+        "--out",
+        d,
+    ]);
+    let encoder = small_resnet();
+    let embed = |name: &str, keys: &str| {
+        let out = dir.path().join(name);
+        ok(&[
+            "embed",
+            d,
+            "--encoder",
+            &encoder,
+            "--image-keys",
+            keys,
+            "--no-embed-cache",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        gsr_data::npz::read_npz(&out).unwrap()
+    };
+    let both = embed("both.npz", "robot0_eye_in_hand_image,agentview_image");
+    let front = embed("front.npz", "agentview_image");
+    let (gsr_data::FeatureArray::F32(both), gsr_data::FeatureArray::F32(front)) =
+        (both.features, front.features)
+    else {
+        panic!("float32 features")
+    };
+    let dim = front.ncols();
+    assert_eq!(both.ncols(), 2 * dim);
+    assert_eq!(both.slice(ndarray::s![.., dim..]), front);
+    assert_ne!(
+        both.slice(ndarray::s![.., ..dim]),
+        front,
+        "the two cameras see different pictures"
+    );
+    // The cameras need --images, and each is named once.
+    let res = gsr(&["gen", "--cameras", "eye_in_hand", "--out", d]);
+    assert_eq!(res.status.code(), Some(2));
+    let res = gsr(&[
+        "gen",
+        "--images",
+        "16",
+        "--cameras",
+        "agentview,agentview",
+        "--out",
+        dir.path().join("x.hdf5").to_str().unwrap(),
+    ]);
+    assert_eq!(res.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("each camera once"));
 }

@@ -56,8 +56,42 @@ pub trait Env: Send {
     fn action_dim(&self) -> usize;
     /// Step limit of an episode.
     fn horizon(&self) -> usize;
-    /// A small RGB rendering (`size x size x 3`, row-major) of the current state.
-    fn render(&self, size: usize) -> Vec<u8>;
+    /// A small RGB rendering (`size x size x 3`, row-major) of the current
+    /// state, seen by `camera`.
+    fn render(&self, camera: Camera, size: usize) -> Vec<u8>;
+}
+
+/// The cameras of the built-in tasks, named as robomimic's image datasets
+/// name theirs: a fixed view of the whole scene, and one that moves with the
+/// gripper (or the point, in the maze) and shows its surroundings close up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Camera {
+    /// The fixed front view of the whole scene.
+    Agentview,
+    /// The close-up view that follows the gripper.
+    EyeInHand,
+}
+
+impl Camera {
+    /// Both cameras, the fixed view first.
+    pub const ALL: [Camera; 2] = [Camera::Agentview, Camera::EyeInHand];
+
+    /// The short name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Camera::Agentview => "agentview",
+            Camera::EyeInHand => "eye_in_hand",
+        }
+    }
+
+    /// The observation key of its frames (robomimic's names).
+    pub fn image_key(self) -> &'static str {
+        match self {
+            Camera::Agentview => "agentview_image",
+            Camera::EyeInHand => "robot0_eye_in_hand_image",
+        }
+    }
 }
 
 /// Anything that acts: scripted operators and learned policies alike.
@@ -120,8 +154,8 @@ impl Env for Box<dyn Env> {
     fn horizon(&self) -> usize {
         (**self).horizon()
     }
-    fn render(&self, size: usize) -> Vec<u8> {
-        (**self).render(size)
+    fn render(&self, camera: Camera, size: usize) -> Vec<u8> {
+        (**self).render(camera, size)
     }
 }
 

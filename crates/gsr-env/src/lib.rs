@@ -4,7 +4,8 @@
 //! neural network and no file format behind it:
 //!
 //! * [`env`]: the [`Env`] and [`Policy`] traits, [`Observation`] (named
-//!   per-step arrays) and operator [`Skill`] levels.
+//!   per-step arrays), operator [`Skill`] levels and the built-in tasks'
+//!   [`Camera`]s.
 //! * [`layout`]: [`ObsLayout`], the observation keys and widths in the order
 //!   a policy concatenates them, checked on every observation it assembles.
 //! * [`subsets`]: the training subsets (`worse_better20`, `worse_okay`, ...)
@@ -21,7 +22,7 @@ pub mod results;
 pub mod subsets;
 pub mod synthetic;
 
-pub use crate::env::{Env, Observation, Policy, Skill, StepResult, clip_action};
+pub use crate::env::{Camera, Env, Observation, Policy, Skill, StepResult, clip_action};
 pub use crate::layout::{KeyWidth, LayoutError, ObsLayout};
 pub use crate::results::{MethodSummary, ReferenceTts, Results, RunResult, mean_std};
 pub use crate::subsets::{count_subset, count_subset_name, subsets};

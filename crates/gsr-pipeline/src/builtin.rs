@@ -8,7 +8,7 @@ use std::path::Path;
 use gsr_data::DatasetSource;
 use gsr_data::open::Opened;
 use gsr_data::robomimic::{DemoRecord, Robomimic, write_robomimic};
-use gsr_env::{ReferenceTts, Skill};
+use gsr_env::{Camera, ReferenceTts, Skill};
 use gsr_sim::generate::{Demo, filter_keys, generate};
 use gsr_sim::{Task, TaskKind};
 use ndarray::Array2;
@@ -40,23 +40,41 @@ pub fn task_of(opened: &Opened) -> Option<String> {
         .flatten()
 }
 
-/// The camera key of generated image datasets (robomimic's name for its
-/// front view).
-pub const CAMERA_KEY: &str = "agentview_image";
+/// The camera frames `gsr gen --images` records.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ImageSpec {
+    /// Side of the square frames, in pixels.
+    pub size: usize,
+    /// The cameras, each stored under its [`Camera::image_key`].
+    pub cameras: Vec<Camera>,
+}
 
-/// Renders each frame of a recorded demo (`frames x size x size x 3`) by
-/// replaying its actions from its seed; the replay must reproduce the
-/// recorded observations exactly (the tasks are deterministic), so the
-/// frames show the states the low-dim keys describe.
+impl ImageSpec {
+    /// The front view alone at `size` pixels (robomimic's `agentview_image`).
+    pub fn agentview(size: usize) -> Self {
+        Self {
+            size,
+            cameras: vec![Camera::Agentview],
+        }
+    }
+}
+
+/// Renders each frame of a recorded demo by every camera of `images` (one
+/// `frames x size x size x 3` array per camera) by replaying its actions
+/// from its seed; the replay must reproduce the recorded observations
+/// exactly (the tasks are deterministic), so the frames show the states the
+/// low-dim keys describe.
 pub fn render_demo(
     kind: TaskKind,
     demo: &Demo,
-    size: usize,
-) -> Result<ndarray::Array4<u8>, PipelineError> {
+    images: &ImageSpec,
+) -> Result<Vec<ndarray::Array4<u8>>, PipelineError> {
+    let size = images.size;
     let mut env = Task(kind).env();
     let mut obs = env.reset(demo.seed);
     let ep = &demo.episode;
-    let mut frames = ndarray::Array4::<u8>::zeros((ep.actions.len(), size, size, 3));
+    let mut frames =
+        vec![ndarray::Array4::<u8>::zeros((ep.actions.len(), size, size, 3)); images.cameras.len()];
     for (t, action) in ep.actions.iter().enumerate() {
         if obs != ep.observations[t] {
             return invalid(format!(
@@ -65,10 +83,12 @@ pub fn render_demo(
                 demo.seed
             ));
         }
-        let image = env.render(size);
-        frames.slice_mut(ndarray::s![t, .., .., ..]).assign(
-            &ndarray::ArrayView3::from_shape((size, size, 3), &image).expect("size x size x 3"),
-        );
+        for (camera, frames) in images.cameras.iter().zip(&mut frames) {
+            let image = env.render(*camera, size);
+            frames.slice_mut(ndarray::s![t, .., .., ..]).assign(
+                &ndarray::ArrayView3::from_shape((size, size, 3), &image).expect("size x size x 3"),
+            );
+        }
         obs = env.step(action).obs;
     }
     Ok(frames)
@@ -110,21 +130,28 @@ pub fn record(demo: &Demo) -> DemoRecord {
 
 /// Records `operators` (skill, successful demos) on `kind` from `seed` and
 /// writes the robomimic file `out` (atomically) with the subsets as filter
-/// keys; with `images`, also a `size x size` camera (`obs/agentview_image`).
-/// Returns the demos.
+/// keys; with `images`, also the frames of its cameras
+/// (`obs/agentview_image`, `obs/robot0_eye_in_hand_image`). Returns the
+/// demos.
 pub fn generate_dataset(
     kind: TaskKind,
     operators: &[(Skill, usize)],
     seed: u64,
     keep_failed: bool,
-    images: Option<usize>,
+    images: Option<&ImageSpec>,
     out: &Path,
 ) -> Result<Vec<Demo>, PipelineError> {
     if operators.iter().all(|&(_, n)| n == 0) {
         return invalid("the operators are asked for no demonstrations");
     }
-    if images.is_some_and(|s| !(8..=512).contains(&s)) {
-        return invalid("image size must be 8..=512 pixels");
+    if let Some(images) = images {
+        if !(8..=512).contains(&images.size) {
+            return invalid("image size must be 8..=512 pixels");
+        }
+        let distinct: std::collections::HashSet<_> = images.cameras.iter().collect();
+        if images.cameras.is_empty() || distinct.len() < images.cameras.len() {
+            return invalid("name each camera once, and at least one");
+        }
     }
     let demos =
         generate(Task(kind), operators, seed, keep_failed).map_err(PipelineError::Invalid)?;
@@ -132,9 +159,14 @@ pub fn generate_dataset(
         .par_iter()
         .map(|demo| {
             let mut r = record(demo);
-            if let Some(size) = images {
-                r.images
-                    .push((CAMERA_KEY.to_string(), render_demo(kind, demo, size)?));
+            if let Some(images) = images {
+                let frames = render_demo(kind, demo, images)?;
+                r.images = images
+                    .cameras
+                    .iter()
+                    .map(|c| c.image_key().to_string())
+                    .zip(frames)
+                    .collect();
             }
             Ok(r)
         })

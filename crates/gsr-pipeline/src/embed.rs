@@ -454,58 +454,30 @@ fn train_tcn(
 }
 
 /// Embeds the frames of every chosen camera, then the adapter, then the
-/// low-dim keys. Deterministic for the job's seeds.
-pub fn embed(job: &EmbedJob, observer: &dyn Observer) -> Result<Embedded, PipelineError> {
+/// low-dim keys. Deterministic for the job's seeds. With a `cache`,
+/// embeddings made before for the same job and files are read back
+/// ([`EmbedCache`]) and new ones are kept there.
+pub fn embed(
+    job: &EmbedJob,
+    cache: Option<&EmbedCache>,
+    observer: &dyn Observer,
+) -> Result<Embedded, PipelineError> {
     let (opened, episodes) = open_job(job)?;
-    embed_selected(&opened, &episodes, job, observer)
+    embed_opened(&opened, &episodes, job, cache, observer)
 }
 
 /// GSR input made from camera frames: the dataset opened and its episodes
-/// chosen as `gsr weight` does, the embeddings as features, the frames'
-/// own identities for the sidecar. The one-command path of `gsr weight`,
-/// `report` and `sweep` with `--encoder`; with a `cache`, embeddings made
-/// before for the same job and files are read back ([`EmbedCache`]).
+/// chosen as `gsr weight` does, the embeddings as features (through the
+/// `cache`, as [`embed`]), the frames' own identities for the sidecar. The
+/// one-command path of `gsr weight`, `report` and `sweep` with `--encoder`.
 pub fn load_embedded(
     job: &EmbedJob,
     cache: Option<&EmbedCache>,
     observer: &dyn Observer,
 ) -> Result<Loaded, PipelineError> {
     let (opened, episode_ids) = open_job(job)?;
-    let source = opened
-        .source()
-        .ok_or_else(|| invalid("an .npz holds features already; embed the dataset it came from"))?;
-    let embedded = match cache {
-        None => embed_selected(&opened, &episode_ids, job, observer)?,
-        Some(cache) => {
-            let key = EmbedCache::key(job)?;
-            let origins = episode_origins(source, &episode_ids);
-            match cache.read(&key)? {
-                Some(hit) if hit.episode_index == origins => {
-                    observer.line(&format!(
-                        "embeddings read from the cache: {}",
-                        cache.entry(&key).display()
-                    ));
-                    hit
-                }
-                Some(_) => {
-                    return Err(invalid(format!(
-                        "{}: a cache entry for other episodes; delete it to embed again",
-                        cache.entry(&key).display()
-                    )));
-                }
-                None => {
-                    let made = embed_selected(&opened, &episode_ids, job, observer)?;
-                    match cache.write(&key, &made) {
-                        Ok(path) => {
-                            observer.line(&format!("embeddings cached: {}", path.display()))
-                        }
-                        Err(e) => tracing::warn!(error = %e, "the embedding cache was not written"),
-                    }
-                    made
-                }
-            }
-        }
-    };
+    let embedded = embed_opened(&opened, &episode_ids, job, cache, observer)?;
+    let source = source_of(&opened)?;
     let (frames, dim) = embedded.features.dim();
     let episodes =
         gsr_core::Episodes::new(&embedded.episode_ends, frames, Some(&embedded.success))?;
@@ -553,6 +525,51 @@ pub fn load_embedded(
     })
 }
 
+/// [`embed_selected`] through the `cache`, if any: an entry for the same
+/// key and episodes is read back; a miss is embedded and stored (a cache
+/// that cannot be written is a warning, not an error).
+fn embed_opened(
+    opened: &Opened,
+    episode_ids: &[usize],
+    job: &EmbedJob,
+    cache: Option<&EmbedCache>,
+    observer: &dyn Observer,
+) -> Result<Embedded, PipelineError> {
+    let Some(cache) = cache else {
+        return embed_selected(opened, episode_ids, job, observer);
+    };
+    let source = source_of(opened)?;
+    let key = EmbedCache::key(job)?;
+    match cache.read(&key)? {
+        Some(hit) if hit.episode_index == episode_origins(source, episode_ids) => {
+            observer.line(&format!(
+                "embeddings read from the cache: {}",
+                cache.entry(&key).display()
+            ));
+            Ok(hit)
+        }
+        Some(_) => Err(invalid(format!(
+            "{}: a cache entry for other episodes; delete it to embed again",
+            cache.entry(&key).display()
+        ))),
+        None => {
+            let made = embed_selected(opened, episode_ids, job, observer)?;
+            match cache.write(&key, &made) {
+                Ok(path) => observer.line(&format!("embeddings cached: {}", path.display())),
+                Err(e) => tracing::warn!(error = %e, "the embedding cache was not written"),
+            }
+            Ok(made)
+        }
+    }
+}
+
+/// The frames' dataset behind `opened` (an `.npz` has none).
+fn source_of(opened: &Opened) -> Result<&dyn DatasetSource, PipelineError> {
+    opened
+        .source()
+        .ok_or_else(|| invalid("an .npz holds features already; embed the dataset it came from"))
+}
+
 /// Opens the job's dataset and picks its episodes.
 fn open_job(job: &EmbedJob) -> Result<(Opened, Vec<usize>), PipelineError> {
     if job.batch_size == 0 {
@@ -576,9 +593,7 @@ fn embed_selected(
     job: &EmbedJob,
     observer: &dyn Observer,
 ) -> Result<Embedded, PipelineError> {
-    let source = opened
-        .source()
-        .ok_or_else(|| invalid("an .npz holds features already; embed the dataset it came from"))?;
+    let source = source_of(opened)?;
     let cameras = camera_keys(source, job.image_keys.as_deref())?;
     let infos = source.episodes();
     let mut ends = Vec::with_capacity(episodes.len());

@@ -343,7 +343,7 @@ fn the_self_trained_encoder_orders_frames_in_time() {
         &[(Skill::Better, 4), (Skill::Worse, 4)],
         3,
         false,
-        Some(32),
+        Some(&gsr_pipeline::builtin::ImageSpec::agentview(32)),
         &path,
     )
     .unwrap();
@@ -352,8 +352,8 @@ fn the_self_trained_encoder_orders_frames_in_time() {
         train.steps = 300;
     }
     let job = EmbedJob::new(&path, encoder);
-    let a = embed(&job, &Quiet).unwrap();
-    let b = embed(&job, &Quiet).unwrap();
+    let a = embed(&job, None, &Quiet).unwrap();
+    let b = embed(&job, None, &Quiet).unwrap();
     assert_eq!(a.features, b.features, "deterministic for a seed");
     assert_eq!(a.features.nrows() as i64, *a.episode_ends.last().unwrap());
     assert_eq!(a.provenance["encoder"]["kind"], "tcn");
@@ -410,6 +410,7 @@ fn the_self_trained_encoder_orders_frames_in_time() {
             image_keys: Some(vec!["pos".into()]),
             ..job.clone()
         },
+        None,
         &Quiet,
     )
     .unwrap_err()
@@ -428,7 +429,7 @@ fn a_pretrained_encoder_and_the_adapter_embed_from_a_weights_file() {
         &[(Skill::Better, 2), (Skill::Worse, 2)],
         4,
         false,
-        Some(16),
+        Some(&gsr_pipeline::builtin::ImageSpec::agentview(16)),
         &path,
     )
     .unwrap();
@@ -447,7 +448,7 @@ fn a_pretrained_encoder_and_the_adapter_embed_from_a_weights_file() {
         obs_keys: vec!["pos".into()],
         ..EmbedJob::new(&path, encoder)
     };
-    let out = embed(&job, &Quiet).unwrap();
+    let out = embed(&job, None, &Quiet).unwrap();
     assert_eq!(out.features.ncols(), 128 + 2, "adapter output, then pos");
     assert_eq!(out.provenance["encoder"]["layout"], "torchvision");
     assert_eq!(
@@ -457,5 +458,5 @@ fn a_pretrained_encoder_and_the_adapter_embed_from_a_weights_file() {
     let err = EncoderSpec::parse("resnet18").unwrap_err().to_string();
     assert!(err.contains("resnet18=PATH"), "{err}");
     let missing = EmbedJob::new(&path, EncoderSpec::parse("resnet=/no/such.pt").unwrap());
-    assert!(embed(&missing, &Quiet).is_err());
+    assert!(embed(&missing, None, &Quiet).is_err());
 }

@@ -374,13 +374,16 @@ fn plot_results(path: PathBuf, out: Option<PathBuf>) -> PyResult<Vec<PathBuf>> {
 /// or `"dinov2=PATH"` for a DINOv2 ViT checkpoint),
 /// as `gsr embed`. Returns a dict of numpy arrays (`features` float32,
 /// `episode_ends`, `success`, `episode_index`) and `provenance` (a dict);
-/// with `out`, also writes the `.npz` that `gsr weight` reads. Releases the
-/// GIL; Ctrl-C stops it within a second.
+/// with `out`, also writes the `.npz` that `gsr weight` reads. Embeddings
+/// are kept in the cache `gsr weight --encoder` uses (`cache_dir`, else its
+/// default place), so a second call with the same dataset files and
+/// settings reads them back; `cache=False` embeds again and keeps nothing.
+/// Releases the GIL; Ctrl-C stops it within a second.
 #[pyfunction]
 #[pyo3(signature = (
     dataset, encoder="tcn", *, image_keys=None, obs_keys=None, filter_key=None,
     adapter=false, adapter_steps=2000, tcn_steps=1000, seed=0, batch_size=64,
-    out=None, progress=true, threads=None
+    out=None, cache=true, cache_dir=None, progress=true, threads=None
 ))]
 #[allow(clippy::too_many_arguments)]
 fn embed<'py>(
@@ -396,11 +399,14 @@ fn embed<'py>(
     seed: u64,
     batch_size: usize,
     out: Option<PathBuf>,
+    cache: bool,
+    cache_dir: Option<PathBuf>,
     progress: bool,
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, PyDict>> {
     use gsr_learn::vision::contrastive::ContrastiveConfig;
     use gsr_pipeline::embed::{EmbedJob, EncoderSpec};
+    use gsr_pipeline::embed_cache::EmbedCache;
     use numpy::IntoPyArray;
     let mut encoder = EncoderSpec::parse(encoder).map_err(value_error)?;
     if let EncoderSpec::Tcn { train, .. } = &mut encoder {
@@ -423,6 +429,10 @@ fn embed<'py>(
         gsr_atomic::refuse_clashes(&[job.dataset.as_path()], &[path.as_path()])
             .map_err(value_error)?;
     }
+    let cache = cache
+        .then(|| cache_dir.or_else(EmbedCache::default_dir))
+        .flatten()
+        .map(EmbedCache::at);
     let observer: Box<dyn Observer> = if progress {
         Box::new(Bars::new())
     } else {
@@ -433,8 +443,10 @@ fn embed<'py>(
             inner: observer.as_ref(),
             stop,
         };
-        let embedded = on_threads(threads, || gsr_pipeline::embed::embed(&job, &observer))?
-            .map_err(value_error)?;
+        let embedded = on_threads(threads, || {
+            gsr_pipeline::embed::embed(&job, cache.as_ref(), &observer)
+        })?
+        .map_err(value_error)?;
         if let Some(path) = &out {
             embedded.write(path).map_err(value_error)?;
         }

@@ -115,13 +115,36 @@ def test_the_gsr_defaults_have_one_source():
         assert re.search(rf"\b{name}: [^=]+= {re.escape(shown)},", block), f"{name} in _gsr.pyi"
 
 
+def test_embed_keeps_its_embeddings_in_the_command_lines_cache(tmp_path):
+    path = tmp_path / "img.hdf5"
+    cache = tmp_path / "cache"
+    cli("gen", "--task", "maze", "--operators", "better=2,worse=1", "--images", "16", "--out", path)
+    first = gsr.embed(path, tcn_steps=10, progress=False, cache_dir=cache)
+    (entry,) = cache.iterdir()
+    # Read back, not made again: the stage timings are the stored ones.
+    again = gsr.embed(path, tcn_steps=10, progress=False, cache_dir=cache)
+    assert again["provenance"] == first["provenance"]
+    np.testing.assert_array_equal(again["features"], first["features"])
+    # The command line reads the same entry (it says so).
+    res = cli("embed", path, "--tcn-steps", "10", "--embed-cache", cache, "--out", tmp_path / "e.npz")
+    assert "embeddings read from the cache" in res.stdout + res.stderr
+    np.testing.assert_array_equal(np.load(tmp_path / "e.npz")["features"], first["features"])
+    # Other settings are another entry; cache=False keeps nothing.
+    gsr.embed(path, tcn_steps=11, progress=False, cache_dir=cache)
+    assert len(list(cache.iterdir())) == 2
+    fresh = gsr.embed(path, tcn_steps=10, progress=False, cache=False, cache_dir=cache)
+    assert fresh["provenance"]["seconds"] != first["provenance"]["seconds"]
+    assert len(list(cache.iterdir())) == 2
+    assert entry.exists()
+
+
 def test_embed_equals_the_command_line(tmp_path):
     import json
 
     path = tmp_path / "img.hdf5"
     cli("gen", "--task", "maze", "--operators", "better=2,worse=2", "--images", "16", "--out", path)
-    cli("embed", path, "--tcn-steps", "20", "--out", tmp_path / "cli.npz")
-    d = gsr.embed(path, tcn_steps=20, progress=False, out=tmp_path / "py.npz")
+    cli("embed", path, "--tcn-steps", "20", "--no-embed-cache", "--out", tmp_path / "cli.npz")
+    d = gsr.embed(path, tcn_steps=20, progress=False, cache=False, out=tmp_path / "py.npz")
     c = np.load(tmp_path / "cli.npz")
     np.testing.assert_array_equal(c["features"], d["features"])
     np.testing.assert_array_equal(c["episode_ends"], d["episode_ends"])

@@ -23,4 +23,4 @@ pub mod tasks;
 pub use crate::metrics::{EvalSummary, normalised_proficiency};
 pub use crate::rollout::{Episode, evaluate, rollout};
 pub use crate::tasks::{Task, TaskKind};
-pub use gsr_env::{Env, Observation, Policy, Skill, StepResult};
+pub use gsr_env::{Camera, Env, Observation, Policy, Skill, StepResult};

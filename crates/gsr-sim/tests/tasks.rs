@@ -2,7 +2,7 @@
 
 use gsr_sim::generate::{demo_seed, eval_seeds, filter_keys, generate};
 use gsr_sim::tasks::pick_place::{PickPlace, PickPlaceOperator};
-use gsr_sim::{Env, EvalSummary, Policy, Skill, Task, TaskKind, evaluate, rollout};
+use gsr_sim::{Camera, Env, EvalSummary, Policy, Skill, Task, TaskKind, evaluate, rollout};
 
 fn scores(kind: TaskKind, skill: Skill, n: usize) -> EvalSummary {
     let seeds = eval_seeds(7, n);
@@ -173,15 +173,70 @@ fn generation_keeps_successes_and_builds_filter_keys() {
 #[test]
 fn renders_are_images() {
     for kind in TaskKind::ALL {
-        let mut env = Task(kind).env();
-        env.reset(0);
-        let img = env.render(32);
-        assert_eq!(img.len(), 32 * 32 * 3);
-        let distinct: std::collections::HashSet<&[u8]> = img.chunks(3).collect();
-        assert!(
-            distinct.len() >= 3,
-            "{}: render shows the scene",
-            kind.name()
-        );
+        for camera in Camera::ALL {
+            let mut env = Task(kind).env();
+            env.reset(0);
+            let img = env.render(camera, 32);
+            assert_eq!(img.len(), 32 * 32 * 3);
+            let distinct: std::collections::HashSet<&[u8]> = img.chunks(3).collect();
+            assert!(
+                distinct.len() >= 3,
+                "{} {}: render shows the scene",
+                kind.name(),
+                camera.name()
+            );
+        }
     }
+}
+
+/// The share of pixels of colour `rgb` in a square RGB image, and the mean
+/// column of those pixels (in [0, 1]).
+fn colour_share_and_column(img: &[u8], size: usize, rgb: [u8; 3]) -> (f64, f64) {
+    let at: Vec<usize> = (0..size * size)
+        .filter(|i| img[i * 3..i * 3 + 3] == rgb)
+        .collect();
+    let column = at.iter().map(|i| (i % size) as f64).sum::<f64>() / at.len().max(1) as f64;
+    (at.len() as f64 / (size * size) as f64, column / size as f64)
+}
+
+#[test]
+fn the_eye_in_hand_camera_follows_the_gripper_close_up() {
+    let fingers = [50, 50, 60];
+    let mut env = Task(TaskKind::PickPlace).env();
+    let start = env.reset(3).get("gripper")[0];
+    let (eye, eye_col) = colour_share_and_column(&env.render(Camera::EyeInHand, 64), 64, fingers);
+    let (front, _) = colour_share_and_column(&env.render(Camera::Agentview, 64), 64, fingers);
+    assert!(
+        eye > 2.0 * front,
+        "close up: fingers {eye} vs {front} of the frame"
+    );
+    assert!(
+        (eye_col - 0.5).abs() < 0.05,
+        "centred on the gripper: {eye_col}"
+    );
+    // Moving the gripper sideways moves the fingers in the front view and
+    // leaves them in the middle of the close-up.
+    let (_, front_before) =
+        colour_share_and_column(&env.render(Camera::Agentview, 64), 64, fingers);
+    let towards_the_middle = -start.signum();
+    for _ in 0..20 {
+        env.step(&[towards_the_middle, 0.0, -1.0]);
+    }
+    let (_, front_after) = colour_share_and_column(&env.render(Camera::Agentview, 64), 64, fingers);
+    let (_, eye_after) = colour_share_and_column(&env.render(Camera::EyeInHand, 64), 64, fingers);
+    assert!(
+        (front_after - front_before) * towards_the_middle as f64 > 0.1,
+        "{front_before} -> {front_after}"
+    );
+    assert!((eye_after - 0.5).abs() < 0.05, "{eye_after}");
+    // In the maze the close-up is centred on the point.
+    let mut maze = Task(TaskKind::Maze).env();
+    maze.reset(0);
+    let (point, col) =
+        colour_share_and_column(&maze.render(Camera::EyeInHand, 33), 33, [230, 60, 40]);
+    let (far, _) = colour_share_and_column(&maze.render(Camera::Agentview, 33), 33, [230, 60, 40]);
+    assert!(
+        point > 3.0 * far && (col - 0.5).abs() < 0.05,
+        "{point} {far} {col}"
+    );
 }

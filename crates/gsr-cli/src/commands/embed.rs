@@ -48,7 +48,8 @@ pub fn run(args: &EmbedArgs) -> Result<()> {
         bail!("{}: no such directory for --out", parent.display());
     }
     let pool = thread_pool(args.threads)?;
-    let embedded = pool.install(|| embed(&job, &Bars::new()))?;
+    let cache = args.cache.cache();
+    let embedded = pool.install(|| embed(&job, cache.as_ref(), &Bars::new()))?;
     embedded.write(&args.out)?;
     let (frames, dim) = embedded.features.dim();
     let seconds = embedded.provenance["seconds"]

@@ -55,8 +55,10 @@ pub fn run(command: Command) -> Result<()> {
 /// ([`gsr_pipeline::embed::load_embedded`]).
 pub(crate) fn load(args: &crate::args::DatasetArgs) -> Result<gsr_data::open::Loaded> {
     use gsr_pipeline::embed::{EmbedJob, load_embedded};
-    use gsr_pipeline::embed_cache::EmbedCache;
     let Some(encoder) = args.frames.encoder_spec()? else {
+        if args.cache.given() {
+            anyhow::bail!("--embed-cache and --no-embed-cache are for --encoder");
+        }
         return Ok(gsr_data::open::load(&args.options())?);
     };
     let job = EmbedJob {
@@ -67,17 +69,9 @@ pub(crate) fn load(args: &crate::args::DatasetArgs) -> Result<gsr_data::open::Lo
         ..EmbedJob::new(&args.dataset, encoder)
     };
     gsr_learn::device::check_device_env()?;
-    let cache = if args.no_embed_cache {
-        None
-    } else {
-        args.embed_cache
-            .clone()
-            .or_else(EmbedCache::default_dir)
-            .map(EmbedCache::at)
-    };
     Ok(load_embedded(
         &job,
-        cache.as_ref(),
+        args.cache.cache().as_ref(),
         &gsr_pipeline::Bars::new(),
     )?)
 }

@@ -151,6 +151,8 @@ def embed(
     seed: int = 0,
     batch_size: int = 64,
     out: Optional[PathLike] = None,
+    cache: bool = True,
+    cache_dir: Optional[PathLike] = None,
     progress: bool = True,
     threads: Optional[int] = None,
 ) -> dict[str, Any]:
@@ -159,7 +161,11 @@ def embed(
     ``resnet50``, ``resnet``; torchvision or R3M checkpoints) or
     ``"dinov2=PATH"`` (a DINOv2 ViT checkpoint). Returns
     ``features``, ``episode_ends``, ``success``, ``episode_index`` (numpy)
-    and ``provenance`` (dict); ``out`` also writes the ``.npz``."""
+    and ``provenance`` (dict); ``out`` also writes the ``.npz``. Embeddings
+    are kept in the cache ``gsr weight --encoder`` reads (``cache_dir``, else
+    ``$GSR_CACHE_DIR/embeddings``, ``$XDG_CACHE_HOME/gsr/embeddings`` or
+    ``~/.cache/gsr/embeddings``); ``cache=False`` embeds again and keeps
+    nothing."""
 
 def evaluate(
     checkpoint: Optional[PathLike] = None,

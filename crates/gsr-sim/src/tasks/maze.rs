@@ -11,7 +11,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use gsr_env::{Env, Observation, Policy, Skill, StepResult};
+use gsr_env::{Camera, Env, Observation, Policy, Skill, StepResult};
 
 const LAYOUT: [&str; 9] = [
     "#########",
@@ -26,6 +26,9 @@ const LAYOUT: [&str; 9] = [
 ];
 const SIZE: usize = 9;
 const RADIUS: f32 = 0.2;
+/// Side of the square window (cells) the eye-in-hand camera sees, centred
+/// on the point: the cells around it.
+const EYE_WINDOW: f32 = 3.0;
 const MAX_STEP: f32 = 0.12;
 const GOAL_RADIUS: f32 = 0.35;
 /// Cells (row, col) that end nowhere, for the worse operator's detours.
@@ -177,19 +180,28 @@ impl Env for Maze {
         800
     }
 
-    fn render(&self, size: usize) -> Vec<u8> {
+    fn render(&self, camera: Camera, size: usize) -> Vec<u8> {
+        // The window of the maze the camera sees: left, top and side in cells.
+        let (left, top, side) = match camera {
+            Camera::Agentview => (0.0, 0.0, SIZE as f32),
+            Camera::EyeInHand => (
+                self.pos[0] - EYE_WINDOW / 2.0,
+                self.pos[1] - EYE_WINDOW / 2.0,
+                EYE_WINDOW,
+            ),
+        };
         let mut img = vec![0u8; size * size * 3];
         let (gr, gc) = find(b'G');
         for py in 0..size {
             for px in 0..size {
                 let (x, y) = (
-                    (px as f32 + 0.5) * SIZE as f32 / size as f32,
-                    (py as f32 + 0.5) * SIZE as f32 / size as f32,
+                    left + (px as f32 + 0.5) * side / size as f32,
+                    top + (py as f32 + 0.5) * side / size as f32,
                 );
                 let rgb = if (x - self.pos[0]).powi(2) + (y - self.pos[1]).powi(2) < RADIUS * RADIUS
                 {
                     [230, 60, 40]
-                } else if wall(y as i64, x as i64) {
+                } else if wall(y.floor() as i64, x.floor() as i64) {
                     [40, 40, 40]
                 } else if (y as usize, x as usize) == (gr, gc) {
                     [60, 200, 80]

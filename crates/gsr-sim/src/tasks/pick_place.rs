@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rapier2d::prelude::*;
 
-use gsr_env::{Env, Observation, Policy, Skill, StepResult};
+use gsr_env::{Camera, Env, Observation, Policy, Skill, StepResult};
 
 const HALF_BOX: f32 = 0.03;
 const FINGER_HALF: [f32; 2] = [0.008, 0.035];
@@ -28,6 +28,10 @@ const GAP_RATE: f32 = 0.004;
 const SQUEEZE: f32 = 0.006;
 const WALL_X: f32 = 0.6;
 const TARGET_TOL: f32 = 0.04;
+/// Side of the square window the eye-in-hand camera sees (metres), its top
+/// a quarter above the gripper: the fingers, the box between them and the
+/// table under them.
+const EYE_WINDOW: f32 = 0.4;
 
 /// The physics world and the gripper's commanded state.
 pub struct PickPlace {
@@ -293,11 +297,22 @@ impl Env for PickPlace {
         1000
     }
 
-    fn render(&self, size: usize) -> Vec<u8> {
+    fn render(&self, camera: Camera, size: usize) -> Vec<u8> {
+        // The window of the scene the camera sees: left and top edges, width
+        // and height in metres.
+        let (left, top, width, height) = match camera {
+            Camera::Agentview => (-WALL_X, 0.55, 2.0 * WALL_X, 0.6),
+            Camera::EyeInHand => (
+                self.gripper[0] - EYE_WINDOW / 2.0,
+                self.gripper[1] + EYE_WINDOW / 4.0,
+                EYE_WINDOW,
+                EYE_WINDOW,
+            ),
+        };
         let mut img = vec![235u8; size * size * 3];
         let to_px = |x: f32, y: f32| {
-            let px = ((x + WALL_X) / (2.0 * WALL_X) * size as f32) as i64;
-            let py = ((0.55 - y) / 0.6 * size as f32) as i64;
+            let px = ((x - left) / width * size as f32).floor() as i64;
+            let py = ((top - y) / height * size as f32).floor() as i64;
             (px, py)
         };
         let mut fill = |x0: f32, y0: f32, x1: f32, y1: f32, rgb: [u8; 3]| {
