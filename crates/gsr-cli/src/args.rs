@@ -224,8 +224,8 @@ pub struct EmbedArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub cache: EmbedCacheArgs,
-    /// Worker threads for reading frames (default: all cores; burn's CPU
-    /// convolutions run on one thread). The features do not depend on it.
+    /// Worker threads: a pretrained encoder embeds one batch per thread at a
+    /// time (default: all cores). The features do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
 }
@@ -516,6 +516,8 @@ pub struct WeightArgs {
     /// Also write the HTML report with its figures into this new directory (as `gsr report`).
     #[arg(long, value_name = "DIR")]
     pub report_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub pictures: ReportCameraArgs,
     /// Also write a copy of the dataset carrying the weights: a robomimic file with
     /// `data/<demo>/weights`, or a LeRobot directory with a `weight` column. The input
     /// is never modified.
@@ -549,9 +551,22 @@ pub struct ReportArgs {
     /// Directory to create: `report.html` (self-contained) and the figures as PNG.
     #[arg(long)]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub pictures: ReportCameraArgs,
     /// How the weights are computed.
     #[command(flatten)]
     pub run: RunArgs,
+}
+
+/// Which camera the report's pictures show.
+#[derive(Debug, Clone, Args)]
+pub struct ReportCameraArgs {
+    /// The camera whose frames the report shows: both ends of the most suspicious
+    /// augmented edges and keyframes along the weight strips. `none` for no
+    /// pictures [default: the first camera of --encoder, else the dataset's first
+    /// image key; none for a dataset without images].
+    #[arg(long, value_name = "KEY")]
+    pub report_camera: Option<String>,
 }
 
 /// Flags of `gsr plot-results`.

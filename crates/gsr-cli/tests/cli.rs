@@ -492,6 +492,56 @@ fn weight_report_dir_writes_the_page_and_figures() {
     assert!(html.contains("episode 5"), "episodes are listed");
 }
 
+/// A dataset with cameras gets pictures in its report: the frames of the
+/// suspicious edges and keyframes, from the camera asked for or the first.
+#[test]
+fn the_report_shows_camera_frames_of_the_chosen_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("two.hdf5");
+    let d = data.to_str().unwrap();
+    ok(&[
+        "gen",
+        "--task",
+        "maze",
+        "--operators",
+        "better=2,worse=2",
+        "--images",
+        "16",
+        "--cameras",
+        "agentview,eye_in_hand",
+        "--out",
+        d,
+    ]);
+    let page = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec!["report", d, "--out", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let res = gsr(&args);
+        (res, out)
+    };
+    let (res, out) = page("first", &[]);
+    assert!(res.status.success());
+    assert!(out.join("edge_frames.png").exists() && out.join("keyframes.png").exists());
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.contains("camera agentview_image"),
+        "the first camera by default"
+    );
+    let (_, out) = page("eye", &["--report-camera", "robot0_eye_in_hand_image"]);
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("camera robot0_eye_in_hand_image"));
+    let (_, out) = page("none", &["--report-camera", "none"]);
+    assert!(out.join("report.html").exists() && !out.join("keyframes.png").exists());
+    let (res, out) = page("bad", &["--report-camera", "pos"]);
+    assert_eq!(res.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(
+        err.contains("not an image key") && err.contains("robot0_eye_in_hand_image"),
+        "{err}"
+    );
+    assert!(!out.exists(), "nothing written");
+}
+
 /// Two maze demos with 16-pixel camera frames, in `dir/img.hdf5`.
 fn image_demos(dir: &Path) -> PathBuf {
     let data = dir.join("img.hdf5");

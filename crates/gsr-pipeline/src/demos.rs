@@ -37,9 +37,14 @@ pub struct TrainData {
 /// Opens `data` with the feature options `features` (for GSR and IQL): its
 /// low-dim keys, or with an encoder the embeddings of its camera frames
 /// (read back from the embedding cache where they were made before).
+///
+/// `vertex_stride` is the GSR stride the features are for, if they feed GSR
+/// weights only: a pretrained encoder then embeds the vertex frames alone
+/// ([`EmbedJob::vertex_stride`]).
 pub fn load_features(
     data: &DataSpec,
     features: &FeatureSpec,
+    vertex_stride: Option<usize>,
     observer: &dyn Observer,
 ) -> Result<Loaded, PipelineError> {
     if let Some(encoder) = &features.encoder {
@@ -48,6 +53,7 @@ pub fn load_features(
             filter_key: data.filter_key.clone(),
             image_keys: features.image_keys.clone(),
             obs_keys: features.obs_keys.clone().unwrap_or_default(),
+            vertex_stride,
             ..EmbedJob::new(&data.path, encoder.clone())
         };
         let cache = EmbedCache::default_dir().map(EmbedCache::at);
@@ -72,7 +78,7 @@ pub fn read_demos(data: &DataSpec) -> Result<TrainData, PipelineError> {
         keep_quat_sign: true,
         ..FeatureSpec::default()
     };
-    let loaded = load_features(data, &raw, &Quiet)?;
+    let loaded = load_features(data, &raw, None, &Quiet)?;
     let Some(source) = loaded.opened.source() else {
         return invalid(format!(
             "{}: training needs observations and actions; an .npz holds features only",

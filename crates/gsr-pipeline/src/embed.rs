@@ -162,6 +162,15 @@ pub struct EmbedJob {
     /// Frames per encoder batch.
     #[serde(default = "default_batch")]
     pub batch_size: usize,
+    /// When set, a pretrained encoder embeds only the frames that become
+    /// GSR vertices at this stride (every n-th frame of an episode and its
+    /// last, GSR_SPEC.md §1), and every other frame gets the embedding of
+    /// the vertex that owns it: the weights read vertex features only, so
+    /// they are the same for n times less encoder work. Ignored with the
+    /// adapter (it trains on every frame) and by `tcn` (which embeds every
+    /// frame from memory at little cost).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vertex_stride: Option<usize>,
 }
 
 fn default_batch() -> usize {
@@ -180,6 +189,7 @@ impl EmbedJob {
             encoder,
             adapter: None,
             batch_size: default_batch(),
+            vertex_stride: None,
         }
     }
 }
@@ -563,6 +573,105 @@ fn embed_opened(
     }
 }
 
+/// The frames a pretrained encoder embeds, per episode (local indices):
+/// every frame, or only the GSR vertices of [`EmbedJob::vertex_stride`].
+fn frames_to_embed(
+    source: &dyn DatasetSource,
+    episodes: &[usize],
+    ends: &[usize],
+    job: &EmbedJob,
+) -> Result<Vec<Vec<usize>>, PipelineError> {
+    let infos = source.episodes();
+    let Some(stride) = job.vertex_stride.filter(|_| job.adapter.is_none()) else {
+        return Ok(episodes
+            .iter()
+            .map(|&e| (0..infos[e].frames).collect())
+            .collect());
+    };
+    if stride == 0 {
+        return Err(invalid("vertex_stride must be at least 1"));
+    }
+    let ends: Vec<i64> = ends.iter().map(|&e| e as i64).collect();
+    let layout = gsr_core::Episodes::new(&ends, ends.last().map_or(0, |&e| e as usize), None)?;
+    let vertices = gsr_core::vertices::Vertices::new(&layout, stride);
+    Ok((0..episodes.len())
+        .map(|i| {
+            let start = layout.frame_range(i).start;
+            vertices.frame[vertices.first[i]..vertices.first[i + 1]]
+                .iter()
+                .map(|f| f - start)
+                .collect()
+        })
+        .collect())
+}
+
+/// Embeds the `wanted` frames of each episode by camera `key` with a
+/// pretrained encoder, batches in parallel over the worker threads (burn's
+/// CPU kernels use one thread each), and gives every frame the embedding of
+/// the last embedded frame at or before it (the vertex that owns it).
+/// Deterministic: the batches are the same whatever the thread count.
+#[allow(clippy::too_many_arguments)]
+fn embed_pretrained(
+    encoder: &Pretrained,
+    source: &dyn DatasetSource,
+    key: &str,
+    episodes: &[usize],
+    wanted: &[Vec<usize>],
+    job: &EmbedJob,
+    device: &Device,
+    progress: &dyn gsr_core::Progress,
+) -> Result<Array2<f32>, PipelineError> {
+    use rayon::prelude::*;
+    let infos = source.episodes();
+    let batches: Vec<(usize, &[usize])> = wanted
+        .iter()
+        .enumerate()
+        .flat_map(|(i, frames)| frames.chunks(job.batch_size).map(move |c| (i, c)))
+        .collect();
+    progress.begin(
+        "embed frames",
+        wanted.iter().map(Vec::len).sum::<usize>() as u64,
+    );
+    let embedded = batches
+        .par_iter()
+        .map(|&(i, chunk)| {
+            let e = episodes[i];
+            if progress.cancelled() {
+                return Err(gsr_core::GsrError::Cancelled.into());
+            }
+            let frames = source.read_images(key, e, chunk)?;
+            let z = encoder.embed(&frames, device).map_err(|m| {
+                invalid(format!(
+                    "{}: {key} of {}: {m}",
+                    source.path().display(),
+                    infos[e].name
+                ))
+            })?;
+            progress.advance(chunk.len() as u64);
+            Ok(z)
+        })
+        .collect::<Result<Vec<Array2<f32>>, PipelineError>>()?;
+    progress.end();
+    let dim = embedded.first().map_or(0, |z| z.ncols());
+    let total: usize = episodes.iter().map(|&e| infos[e].frames).sum();
+    let mut out = Array2::<f32>::zeros((total, dim));
+    let mut batch = embedded.iter().zip(&batches).peekable();
+    let mut row = 0;
+    for (i, frames) in wanted.iter().enumerate() {
+        // This episode's embeddings, in frame order.
+        let mut mine = Vec::with_capacity(frames.len());
+        while let Some((z, _)) = batch.next_if(|(_, (j, _))| *j == i) {
+            mine.extend(z.outer_iter());
+        }
+        for t in 0..infos[episodes[i]].frames {
+            let owner = frames.partition_point(|&f| f <= t) - 1;
+            out.row_mut(row + t).assign(&mine[owner]);
+        }
+        row += infos[episodes[i]].frames;
+    }
+    Ok(out)
+}
+
 /// The frames' dataset behind `opened` (an `.npz` has none).
 fn source_of(opened: &Opened) -> Result<&dyn DatasetSource, PipelineError> {
     opened
@@ -602,6 +711,7 @@ fn embed_selected(
         total += infos[e].frames;
         ends.push(total);
     }
+    let wanted = frames_to_embed(source, episodes, &ends, job)?;
     let device = gsr_learn::device::compute_device();
     let mut timings = serde_json::Map::new();
     let mut per_camera = Vec::new();
@@ -623,26 +733,9 @@ fn embed_selected(
         let mut rows = Vec::with_capacity(episodes.len());
         match (&job.encoder, &pretrained) {
             (_, Some((encoder, _))) => {
-                progress.begin("embed frames", total as u64);
-                for &e in episodes {
-                    let all: Vec<usize> = (0..infos[e].frames).collect();
-                    for chunk in all.chunks(job.batch_size) {
-                        let frames = source.read_images(key, e, chunk)?;
-                        let z = encoder.embed(&frames, &device).map_err(|m| {
-                            invalid(format!(
-                                "{}: {key} of {}: {m}",
-                                source.path().display(),
-                                infos[e].name
-                            ))
-                        })?;
-                        rows.push(z);
-                        progress.advance(chunk.len() as u64);
-                        if progress.cancelled() {
-                            return Err(gsr_core::GsrError::Cancelled.into());
-                        }
-                    }
-                }
-                progress.end();
+                rows.push(embed_pretrained(
+                    encoder, source, key, episodes, &wanted, job, &device, progress,
+                )?);
             }
             (EncoderSpec::Tcn { net, train }, None) => {
                 let frames = small_frames(source, key, episodes, net.image_size, observer)?;
@@ -715,6 +808,9 @@ fn embed_selected(
             "the encoder produced {v}; the frames or the weights are broken"
         )));
     }
+    let pretrained_frames = pretrained
+        .is_some()
+        .then(|| wanted.iter().map(Vec::len).sum::<usize>());
     let encoder_about = match (&job.encoder, pretrained) {
         (_, Some((_, about))) => about,
         (EncoderSpec::Tcn { net, train }, None) => serde_json::json!({
@@ -737,6 +833,10 @@ fn embed_selected(
             "dataset": job.dataset,
             "episodes": episodes.len(),
             "frames": total,
+            // Frames a pretrained encoder ran on, per camera: every frame, or
+            // the vertices of `vertex_stride` (the others copy their owner's).
+            "frames_embedded": pretrained_frames.unwrap_or(total),
+            "vertex_stride": job.vertex_stride.filter(|_| job.adapter.is_none() && pretrained_frames.is_some()),
             "encoder": encoder_about,
             "cameras": per_camera,
             "adapter": adapter_about,

@@ -41,7 +41,7 @@ pub fn frame_weights_shared(
             out[i] = Some(single_source(data, train, source, observer)?);
             continue;
         };
-        let loaded = load_features(data, features, observer)?;
+        let loaded = load_features(data, features, Some(params.stride), observer)?;
         let progress = observer.weights_progress();
         let search =
             NeighbourSearch::new(loaded.features.view(), &loaded.episodes, params, progress)?;
@@ -100,7 +100,7 @@ fn single_source(
         WeightSource::None => vec![1.0; frames],
         WeightSource::Gsr { .. } => unreachable!("GSR sources share a neighbour search"),
         WeightSource::Iql { params, features } => {
-            let loaded = load_features(data, features, observer)?;
+            let loaded = load_features(data, features, None, observer)?;
             let x = loaded.features.view();
             let act_norm = MinMax::fit(
                 train

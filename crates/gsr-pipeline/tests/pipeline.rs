@@ -460,3 +460,85 @@ fn a_pretrained_encoder_and_the_adapter_embed_from_a_weights_file() {
     let missing = EmbedJob::new(&path, EncoderSpec::parse("resnet=/no/such.pt").unwrap());
     assert!(embed(&missing, None, &Quiet).is_err());
 }
+
+/// With `vertex_stride`, a pretrained encoder embeds the GSR vertices only:
+/// the vertex rows are the full embedding's, every other frame copies the
+/// vertex that owns it, and the GSR weights at that stride are the same. The
+/// parallel batches give the same features on 1 and 2 threads.
+#[test]
+fn vertex_only_embedding_gives_the_same_weights_on_any_thread_count() {
+    use gsr_core::{Episodes, Features, GsrParams, NoProgress, Vertices, compute_weights};
+    use gsr_pipeline::embed::{EmbedJob, EncoderSpec, embed};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("maze.hdf5");
+    generate_dataset(
+        TaskKind::Maze,
+        &[(Skill::Better, 2), (Skill::Worse, 2)],
+        5,
+        false,
+        Some(&gsr_pipeline::builtin::ImageSpec::agentview(16)),
+        &path,
+    )
+    .unwrap();
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../gsr-learn/tests/fixtures/resnet18_w4.safetensors");
+    let mut encoder = EncoderSpec::parse(&format!("resnet18={}", weights.display())).unwrap();
+    if let EncoderSpec::Resnet { preprocess, .. } = &mut encoder {
+        preprocess.resize = Some(32);
+        preprocess.crop = Some(32);
+    }
+    let on = |threads: usize, job: &EmbedJob| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| embed(job, None, &Quiet).unwrap())
+    };
+    let every = EmbedJob {
+        batch_size: 7,
+        ..EmbedJob::new(&path, encoder)
+    };
+    let stride = 3;
+    let vertices_only = EmbedJob {
+        vertex_stride: Some(stride),
+        ..every.clone()
+    };
+    let full = on(2, &every);
+    assert_eq!(
+        full.features,
+        on(1, &every).features,
+        "threads change nothing"
+    );
+    let sparse = on(2, &vertices_only);
+    assert_eq!(sparse.features, on(1, &vertices_only).features);
+    let frames = full.features.nrows();
+    let episodes = Episodes::new(&full.episode_ends, frames, Some(&full.success)).unwrap();
+    let vertices = Vertices::new(&episodes, stride);
+    assert_eq!(
+        sparse.provenance["frames_embedded"].as_u64(),
+        Some(vertices.len() as u64)
+    );
+    assert!(vertices.len() * 2 < frames);
+    for (v, &f) in vertices.frame.iter().enumerate() {
+        assert_eq!(sparse.features.row(f), full.features.row(f), "vertex {v}");
+        let owned_until = vertices
+            .frame
+            .get(v + 1)
+            .copied()
+            .filter(|_| !vertices.is_last(v));
+        for t in f + 1..owned_until.unwrap_or(f + 1) {
+            assert_eq!(sparse.features.row(t), full.features.row(f), "frame {t}");
+        }
+    }
+    assert_ne!(sparse.features, full.features);
+    let params = GsrParams {
+        stride,
+        ..GsrParams::default()
+    };
+    let weigh = |x: &ndarray::Array2<f32>| {
+        compute_weights(Features::F32(x.view()), &episodes, &params, &NoProgress)
+            .unwrap()
+            .frame_weights
+    };
+    assert_eq!(weigh(&sparse.features), weigh(&full.features));
+}

@@ -11,9 +11,18 @@ use crate::figures::{
     weight_strips,
 };
 use crate::html::Page;
+use crate::pictures::{
+    EdgePictures, EpisodeKeyframes, FrameImages, edge_pictures, keyframe_pictures, keyframes,
+};
 
 /// Suspicious edges listed on the page.
 const SUSPICIOUS_SHOWN: usize = 20;
+/// Suspicious edges shown in pictures (the first of the listed ones).
+const EDGES_PICTURED: usize = 8;
+/// Episodes with keyframes: per group the highest and the lowest mean weight.
+const KEYFRAME_EPISODES: usize = 6;
+/// Keyframes per episode.
+const KEYFRAMES: usize = 6;
 
 /// What the page is about.
 pub struct GsrPageInput<'a> {
@@ -33,6 +42,9 @@ pub struct GsrPageInput<'a> {
     pub episode_names: &'a [String],
     /// A group per episode (operator or filter key), if the dataset has them.
     pub groups: Option<&'a [String]>,
+    /// A camera of the dataset, to show the frames of suspicious edges and
+    /// keyframes along the weight strips.
+    pub frames: Option<&'a dyn FrameImages>,
 }
 
 /// The page and its figures.
@@ -92,10 +104,26 @@ pub fn gsr_page(input: &GsrPageInput<'_>) -> Result<Rendered, ReportError> {
         .groups
         .map(|g| group_stats(&out.frame_weights, eps, g))
         .unwrap_or_default();
-    let figures = draw_figures(input, &graph, &groups)?;
+    let mut figures = draw_figures(input, &graph, &groups)?;
+    let pictures_failed = match input.frames {
+        Some(frames) => match picture_figures(input, frames, &graph) {
+            Ok(pictures) => {
+                figures.extend(pictures);
+                None
+            }
+            Err(reason) => Some(format!(
+                "The frames of camera {} are not shown: {reason}",
+                frames.camera()
+            )),
+        },
+        None => None,
+    };
     let by_name = |name: &str| figures.iter().find(|f| f.name == name);
     let mut page = Page::new(&format!("GSR report: {}", input.title));
     page.paragraph(&input.description);
+    if let Some(note) = &pictures_failed {
+        page.paragraph(note);
+    }
     weights_section(&mut page, &by_name, &groups);
     graph_section(&mut page, input, &graph, &by_name);
     episodes_section(&mut page, input);
@@ -168,6 +196,123 @@ fn draw_figures(
     Ok(figures)
 }
 
+/// The episodes whose keyframes are shown: in each group (or among all
+/// episodes) the highest and the lowest mean weight, up to
+/// [`KEYFRAME_EPISODES`].
+fn keyframe_episodes(input: &GsrPageInput<'_>) -> Vec<usize> {
+    let eps = input.episodes;
+    let w = &input.output.frame_weights;
+    let mean = |e: usize| {
+        let r = eps.frame_range(e);
+        w[r.clone()].iter().sum::<f64>() / r.len().max(1) as f64
+    };
+    let mut order: Vec<usize> = (0..eps.len()).collect();
+    order.sort_by(|&a, &b| mean(b).total_cmp(&mean(a)).then(a.cmp(&b)));
+    let group = |e: usize| input.groups.map_or("", |g| g[e].as_str());
+    let mut names: Vec<&str> = Vec::new();
+    for &e in &order {
+        if !names.contains(&group(e)) {
+            names.push(group(e));
+        }
+    }
+    // The extremes of each group; without groups, a few of each end.
+    let per_group = if input.groups.is_some() {
+        1
+    } else {
+        KEYFRAME_EPISODES / 2
+    };
+    let mut chosen = Vec::new();
+    for name in names {
+        let mine: Vec<usize> = order
+            .iter()
+            .copied()
+            .filter(|&e| group(e) == name)
+            .collect();
+        for &e in mine
+            .iter()
+            .take(per_group)
+            .chain(mine.iter().rev().take(per_group))
+        {
+            if !chosen.contains(&e) && chosen.len() < KEYFRAME_EPISODES {
+                chosen.push(e);
+            }
+        }
+    }
+    chosen
+}
+
+/// The pictures of camera `frames`: both ends of the first suspicious
+/// edges, and keyframes along the strips of [`keyframe_episodes`].
+fn picture_figures(
+    input: &GsrPageInput<'_>,
+    frames: &dyn FrameImages,
+    graph: &GraphStats,
+) -> Result<Vec<Figure>, String> {
+    let one = |(e, f): (usize, usize)| {
+        frames
+            .read(e, &[f])?
+            .pop()
+            .ok_or_else(|| format!("no frame {f} of {}", input.episode_names[e]))
+    };
+    let name = |(e, f): (usize, usize)| format!("{} frame {f}", input.episode_names[e]);
+    let mut figures = Vec::new();
+    let edges = graph
+        .suspicious
+        .iter()
+        .take(EDGES_PICTURED)
+        .map(|s| {
+            Ok(EdgePictures {
+                ends: [one(s.from)?, one(s.to)?],
+                labels: [name(s.from), name(s.to)],
+                note: format!(
+                    "dist / max |Tol_raw| {}, dist / min |Tol| {}, shortcut {} steps",
+                    fmt(s.step_ratio),
+                    fmt(s.tolerance_ratio),
+                    s.shortcut.map_or("-".into(), |d| d.to_string())
+                ),
+            })
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    if !edges.is_empty() {
+        figures.push(
+            edge_pictures("edge_frames.png", frames.camera(), &edges).map_err(|e| e.to_string())?,
+        );
+    }
+    let w = &input.output.frame_weights;
+    let episodes = keyframe_episodes(input)
+        .into_iter()
+        .map(|e| {
+            let weights = w[input.episodes.frame_range(e)].to_vec();
+            let at = keyframes(&weights, KEYFRAMES);
+            let pictures = frames.read(e, &at)?;
+            if pictures.len() != at.len() {
+                return Err(format!("{} frames read for {}", pictures.len(), at.len()));
+            }
+            let mean = weights.iter().sum::<f64>() / weights.len().max(1) as f64;
+            Ok(EpisodeKeyframes {
+                label: format!(
+                    "{}{} (mean weight {})",
+                    input.episode_names[e],
+                    input
+                        .groups
+                        .map_or(String::new(), |g| format!(", {}", g[e])),
+                    fmt(mean)
+                ),
+                weights,
+                frames: at.into_iter().zip(pictures).collect(),
+            })
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    if !episodes.is_empty() {
+        let max = crate::figures::strip_scale_max(&strips(input));
+        figures.push(
+            keyframe_pictures("keyframes.png", frames.camera(), &episodes, max)
+                .map_err(|e| e.to_string())?,
+        );
+    }
+    Ok(figures)
+}
+
 /// The weight strips, distribution and per-group means.
 fn weights_section<'f>(
     page: &mut Page,
@@ -175,7 +320,12 @@ fn weights_section<'f>(
     groups: &[GroupStat],
 ) {
     page.heading("Weights");
-    for name in ["weight_strips.png", "weight_cdf.png", "group_means.png"] {
+    for name in [
+        "weight_strips.png",
+        "keyframes.png",
+        "weight_cdf.png",
+        "group_means.png",
+    ] {
         if let Some(f) = by_name(name) {
             page.figure(f);
         }
@@ -296,6 +446,9 @@ fn graph_section<'f>(
             &rows,
             true,
         );
+    }
+    if let Some(f) = by_name("edge_frames.png") {
+        page.figure(f);
     }
 }
 

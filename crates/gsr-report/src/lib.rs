@@ -13,6 +13,7 @@
 //! * [`analysis`]: the numbers behind the graph views (edge lengths,
 //!   degrees, suspicious edges, per-group weights).
 //! * [`html`]: the page builder.
+//! * [`pictures`]: camera frames of suspicious edges and keyframes.
 //! * [`gsr_page`]: the report of one GSR run.
 
 pub mod analysis;
@@ -21,6 +22,8 @@ pub mod colors;
 pub mod figures;
 pub mod gsr_page;
 pub mod html;
+pub mod pictures;
 
 pub use crate::canvas::{Figure, ReportError};
 pub use crate::gsr_page::{GsrPageInput, Rendered, gsr_page};
+pub use crate::pictures::{FrameImage, FrameImages};

@@ -5,7 +5,7 @@ use std::collections::HashSet;
 
 use gsr_core::{Episodes, Features, GsrParams, NoProgress, compute_weights};
 use gsr_report::figures::{Bar, LossCurve, loss_curves, method_results, weight_cdf};
-use gsr_report::{Figure, GsrPageInput, gsr_page};
+use gsr_report::{Figure, FrameImage, FrameImages, GsrPageInput, gsr_page};
 
 /// Decodes a PNG and returns (width, height, distinct colours, RGB pixels).
 fn decode(f: &Figure) -> (u32, u32, usize, Vec<[u8; 3]>) {
@@ -79,6 +79,7 @@ fn the_gsr_page_has_every_figure_and_works_offline() {
         episodes: &episodes,
         episode_names: &names,
         groups: Some(&groups),
+        frames: None,
     })
     .unwrap();
     let names: Vec<&str> = page.figures.iter().map(|f| f.name.as_str()).collect();
@@ -114,6 +115,97 @@ fn the_gsr_page_has_every_figure_and_works_offline() {
     let better = page.groups.iter().find(|g| g.name == "better").unwrap();
     let worse = page.groups.iter().find(|g| g.name == "worse").unwrap();
     assert!(better.mean > worse.mean, "{better:?} vs {worse:?}");
+}
+
+/// Frames of one solid colour that spells their episode and frame.
+struct Coded {
+    fail: bool,
+}
+
+fn code(episode: usize, frame: usize) -> [u8; 3] {
+    [40 + 20 * episode as u8, (3 * frame) as u8, 201]
+}
+
+impl FrameImages for Coded {
+    fn camera(&self) -> &str {
+        "agentview_image"
+    }
+    fn read(&self, episode: usize, frames: &[usize]) -> Result<Vec<FrameImage>, String> {
+        if self.fail {
+            return Err(format!("demo_{episode}: no such video"));
+        }
+        Ok(frames
+            .iter()
+            .map(|&f| FrameImage {
+                width: 10,
+                height: 8,
+                rgb: code(episode, f).repeat(80),
+            })
+            .collect())
+    }
+}
+
+#[test]
+fn the_page_shows_the_frames_of_suspicious_edges_and_keyframes() {
+    let (x, episodes, names, groups) = dataset();
+    let params = GsrParams {
+        stride: 1,
+        alpha: gsr_core::Alpha::Value(2.0),
+        ..GsrParams::default()
+    };
+    let out = compute_weights(Features::F64(x.view()), &episodes, &params, &NoProgress).unwrap();
+    let frames = Coded { fail: false };
+    let input = GsrPageInput {
+        title: "t".into(),
+        description: "d".into(),
+        params: &params,
+        output: &out,
+        features: Features::F64(x.view()),
+        episodes: &episodes,
+        episode_names: &names,
+        groups: Some(&groups),
+        frames: Some(&frames),
+    };
+    let page = gsr_page(&input).unwrap();
+    let find = |name: &str| page.figures.iter().find(|f| f.name == name).unwrap();
+    let colours = |f: &Figure| decode(f).3.into_iter().collect::<HashSet<_>>();
+    // Both ends of the most suspicious edge, as their frames.
+    let graph = gsr_report::analysis::graph_stats(&out, input.features, &episodes, 20);
+    let first = &graph.suspicious[0];
+    let edges = colours(find("edge_frames.png"));
+    assert!(edges.contains(&code(first.from.0, first.from.1)));
+    assert!(edges.contains(&code(first.to.0, first.to.1)));
+    // Keyframes: the first and last frame of the best and worst episode of
+    // each group, and where the weight changes most.
+    let keys = colours(find("keyframes.png"));
+    let mean = |e: usize| {
+        let w = &out.frame_weights[episodes.frame_range(e)];
+        w.iter().sum::<f64>() / w.len() as f64
+    };
+    let best_better = (0..8)
+        .step_by(2)
+        .max_by(|&a, &b| mean(a).total_cmp(&mean(b)))
+        .unwrap();
+    let last = episodes.frame_range(best_better).len() - 1;
+    assert!(keys.contains(&code(best_better, 0)) && keys.contains(&code(best_better, last)));
+    let w = &out.frame_weights[episodes.frame_range(best_better)];
+    let at = gsr_report::pictures::keyframes(w, 6);
+    assert!(at.iter().all(|&t| keys.contains(&code(best_better, t))));
+    assert!(page.html.contains("<code>keyframes.png</code>"));
+    assert!(page.html.contains("<code>edge_frames.png</code>"));
+    // Frames that cannot be read: the page says so and shows the rest.
+    let broken = Coded { fail: true };
+    let page = gsr_page(&GsrPageInput {
+        frames: Some(&broken),
+        ..input
+    })
+    .unwrap();
+    assert!(
+        page.html.contains("are not shown: demo_"),
+        "the reason is given"
+    );
+    assert!(page.figures.iter().all(|f| f.name != "keyframes.png"));
+    assert!(page.figures.iter().any(|f| f.name == "weight_strips.png"));
 }
 
 #[test]

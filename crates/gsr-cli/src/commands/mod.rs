@@ -53,7 +53,14 @@ pub fn run(command: Command) -> Result<()> {
 /// Opens the dataset the flags name (see [`gsr_data::open::load`]), with
 /// embeddings of its camera frames as features under `--encoder`
 /// ([`gsr_pipeline::embed::load_embedded`]).
-pub(crate) fn load(args: &crate::args::DatasetArgs) -> Result<gsr_data::open::Loaded> {
+///
+/// `vertex_stride` is the GSR stride the features are for: a pretrained
+/// encoder then embeds the vertex frames only
+/// ([`gsr_pipeline::embed::EmbedJob::vertex_stride`]).
+pub(crate) fn load(
+    args: &crate::args::DatasetArgs,
+    vertex_stride: Option<usize>,
+) -> Result<gsr_data::open::Loaded> {
     use gsr_pipeline::embed::{EmbedJob, load_embedded};
     let Some(encoder) = args.frames.encoder_spec()? else {
         if args.cache.given() {
@@ -66,6 +73,7 @@ pub(crate) fn load(args: &crate::args::DatasetArgs) -> Result<gsr_data::open::Lo
         filter_key: args.filter_key.clone(),
         image_keys: args.frames.image_keys.clone(),
         obs_keys: args.obs_keys.clone().unwrap_or_default(),
+        vertex_stride,
         ..EmbedJob::new(&args.dataset, encoder)
     };
     gsr_learn::device::check_device_env()?;

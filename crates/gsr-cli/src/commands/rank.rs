@@ -41,7 +41,7 @@ pub fn run(args: &RankArgs) -> Result<()> {
     let params = args.gsr.params();
     params.validate()?;
     let pool = thread_pool(args.threads)?;
-    let data = load(&args.data)?;
+    let data = pool.install(|| load(&args.data, Some(params.stride)))?;
     say!("{}", data.description);
     let out = pool
         .install(|| compute_weights(data.features.view(), &data.episodes, &params, &Bars::new()))

@@ -4,7 +4,8 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use gsr_core::{GsrOutput, GsrParams, compute_weights};
-use gsr_report::{Figure, GsrPageInput, gsr_page};
+use gsr_data::DatasetSource;
+use gsr_report::{Figure, FrameImage, FrameImages, GsrPageInput, gsr_page};
 
 use gsr_data::open::{Loaded, Opened};
 
@@ -74,17 +75,102 @@ pub fn write_page_dir(dir: &Path, figures: &[Figure], files: &[(&str, &[u8])]) -
     Ok(())
 }
 
+/// The frames of one camera of the dataset a run was computed from, by the
+/// run's episode index.
+struct DatasetFrames<'a> {
+    source: &'a dyn DatasetSource,
+    episode_ids: &'a [usize],
+    key: String,
+}
+
+impl FrameImages for DatasetFrames<'_> {
+    fn camera(&self) -> &str {
+        &self.key
+    }
+
+    fn read(&self, episode: usize, frames: &[usize]) -> Result<Vec<FrameImage>, String> {
+        let images = self
+            .source
+            .read_images(&self.key, self.episode_ids[episode], frames)
+            .map_err(|e| e.to_string())?;
+        let (_, height, width, channels) = images.dim();
+        images
+            .outer_iter()
+            .map(|frame| {
+                let rgb = match channels {
+                    3 => frame.iter().copied().collect(),
+                    1 => frame.iter().flat_map(|&v| [v; 3]).collect(),
+                    c => return Err(format!("{}: {c} channels per pixel", self.key)),
+                };
+                Ok(FrameImage { width, height, rgb })
+            })
+            .collect()
+    }
+}
+
+/// The camera the report shows (`--report-camera`): the one named (`none`
+/// for none), else the first image key among the features' keys (the
+/// `--encoder` cameras), else the dataset's first image key.
+pub(crate) fn report_camera(data: &Loaded, wanted: Option<&str>) -> Result<Option<String>> {
+    if wanted == Some("none") {
+        return Ok(None);
+    }
+    let Some(source) = data.opened.source() else {
+        if let Some(key) = wanted {
+            bail!("--report-camera {key}: an .npz holds no camera frames");
+        }
+        return Ok(None);
+    };
+    let images: Vec<&str> = source
+        .meta()
+        .keys
+        .iter()
+        .filter(|k| k.is_image())
+        .map(|k| k.name.as_str())
+        .collect();
+    if let Some(key) = wanted {
+        if !images.contains(&key) {
+            bail!(
+                "--report-camera {key}: not an image key of {} (image keys: {})",
+                source.path().display(),
+                if images.is_empty() {
+                    "none".to_string()
+                } else {
+                    images.join(", ")
+                }
+            );
+        }
+        return Ok(Some(key.to_string()));
+    }
+    let embedded = data
+        .keys
+        .iter()
+        .map(|k| k.0.as_str())
+        .find(|k| images.contains(k));
+    Ok(embedded.or(images.first().copied()).map(String::from))
+}
+
 /// Renders the report of `out` (computed from `data`, read from `dataset`,
-/// with `params`) into `dir`.
+/// with `params`) into `dir`, with the frames of image key `camera`
+/// ([`report_camera`]) if any.
 pub fn write_report_dir(
     dir: &Path,
     dataset: &Path,
     data: &Loaded,
     params: &GsrParams,
     out: &GsrOutput,
+    camera: Option<&str>,
 ) -> Result<()> {
     let names = data.episode_names();
     let groups = episode_groups(data)?;
+    let frames = match (camera, data.opened.source()) {
+        (Some(key), Some(source)) => Some(DatasetFrames {
+            source,
+            episode_ids: &data.episode_ids,
+            key: key.to_string(),
+        }),
+        _ => None,
+    };
     let page = gsr_page(&GsrPageInput {
         title: dataset.display().to_string(),
         description: data.description.clone(),
@@ -94,6 +180,7 @@ pub fn write_report_dir(
         episodes: &data.episodes,
         episode_names: &names,
         groups: groups.as_deref(),
+        frames: frames.as_ref().map(|f| f as &dyn FrameImages),
     })?;
     write_page_dir(dir, &page.figures, &[("report.html", page.html.as_bytes())])?;
     say!(
@@ -116,12 +203,20 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     let params = args.run.gsr.params();
     params.validate()?;
     let pool = thread_pool(args.run.threads)?;
-    let data = load(&args.data)?;
+    let data = pool.install(|| load(&args.data, Some(params.stride)))?;
+    let camera = report_camera(&data, args.pictures.report_camera.as_deref())?;
     say!("{}", data.description);
     let mut out = pool
         .install(|| compute_weights(data.features.view(), &data.episodes, &params, &Bars::new()))
         .with_context(|| args.data.dataset.display().to_string())?;
     out.normalize(args.run.normalize.into());
     say!("{}", out.report.summary_text());
-    write_report_dir(&args.out, &args.data.dataset, &data, &params, &out)
+    write_report_dir(
+        &args.out,
+        &args.data.dataset,
+        &data,
+        &params,
+        &out,
+        camera.as_deref(),
+    )
 }

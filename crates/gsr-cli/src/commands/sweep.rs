@@ -57,7 +57,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         p.validate()?;
     }
     let pool = thread_pool(args.threads)?;
-    let data = load(&args.data)?;
+    let data = pool.install(|| load(&args.data, Some(args.search.stride)))?;
     say!("{}", data.description);
     let groups = episode_groups(&data)?;
     let at = || args.data.dataset.display().to_string();

@@ -10,7 +10,7 @@ use gsr_data::weights::{self, WeightsFormat};
 use gsr_data::open::Opened;
 
 use super::load;
-use super::report::write_report_dir;
+use super::report::{report_camera, write_report_dir};
 use super::{thread_pool, write_report};
 use crate::args::WeightArgs;
 use gsr_pipeline::Bars;
@@ -39,7 +39,11 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     params.validate()?;
     let pool = thread_pool(args.run.threads)?;
     let t = std::time::Instant::now();
-    let data = load(&args.data)?;
+    let data = pool.install(|| load(&args.data, Some(params.stride)))?;
+    let camera = match &args.report_dir {
+        Some(_) => report_camera(&data, args.pictures.report_camera.as_deref())?,
+        None => None,
+    };
     let read_s = t.elapsed().as_secs_f64();
     if args.write_copy.is_some()
         && !matches!(data.opened, Opened::Robomimic(_) | Opened::Lerobot(_))
@@ -93,6 +97,7 @@ pub fn run(args: &WeightArgs) -> Result<()> {
             &data,
             &params,
             &out,
+            camera.as_deref(),
         )?;
     }
     staging.commit()?;
