@@ -216,8 +216,8 @@ pub struct EmbedArgs {
     /// Only the demos of robomimic's mask/<KEY>.
     #[arg(long)]
     pub filter_key: Option<String>,
-    /// Frames per encoder batch.
-    #[arg(long, default_value_t = 64)]
+    /// Frames per encoder batch (one batch per thread at a time).
+    #[arg(long, default_value_t = gsr_pipeline::embed::DEFAULT_BATCH)]
     pub batch_size: usize,
     /// Output .npz (features, episode_ends, success, provenance).
     #[arg(long)]

@@ -382,7 +382,7 @@ fn plot_results(path: PathBuf, out: Option<PathBuf>) -> PyResult<Vec<PathBuf>> {
 #[pyfunction]
 #[pyo3(signature = (
     dataset, encoder="tcn", *, image_keys=None, obs_keys=None, filter_key=None,
-    adapter=false, adapter_steps=2000, tcn_steps=1000, seed=0, batch_size=64,
+    adapter=false, adapter_steps=2000, tcn_steps=1000, seed=0, batch_size=gsr_pipeline::embed::DEFAULT_BATCH,
     out=None, cache=true, cache_dir=None, progress=true, threads=None
 ))]
 #[allow(clippy::too_many_arguments)]

@@ -149,7 +149,7 @@ def embed(
     adapter_steps: int = 2000,
     tcn_steps: int = 1000,
     seed: int = 0,
-    batch_size: int = 64,
+    batch_size: int = 16,
     out: Optional[PathLike] = None,
     cache: bool = True,
     cache_dir: Optional[PathLike] = None,
