@@ -189,8 +189,9 @@ pub struct EmbedArgs {
     /// `resnet18=PATH`, `resnet34=PATH`, `resnet50=PATH`, `resnet=PATH` (a
     /// torchvision or R3M checkpoint, .safetensors or PyTorch .pt/.pth; frames
     /// resized to 256, centre-cropped to 224, ImageNet mean/std), or
-    /// `dinov2=PATH` (a DINOv2 ViT-S/B/L/14 checkpoint, official or timm layout,
-    /// with or without registers; the class token; bicubic resize to 256, crop 224).
+    /// `dinov2=PATH` (a DINOv2 ViT-S/B/L/14 checkpoint in the official, timm or
+    /// Hugging Face transformers layout, with or without registers; the class
+    /// token; bicubic resize to 256, crop 224).
     #[arg(long, default_value = "tcn")]
     pub encoder: String,
     /// Cameras to embed, comma-separated, concatenated in this order [default:
@@ -393,7 +394,7 @@ pub struct FrameFeatureArgs {
     /// Features from camera frames instead of low-dim keys, as `gsr embed`
     /// makes them: `tcn` (trained here on the frames), `resnet18=PATH`
     /// (`resnet34`, `resnet50`, `resnet`; torchvision or R3M checkpoints) or
-    /// `dinov2=PATH` (a DINOv2 ViT checkpoint, official or timm layout)
+    /// `dinov2=PATH` (a DINOv2 ViT checkpoint: official, timm or transformers layout)
     /// [default: low-dim keys].
     #[arg(long, value_name = "ENCODER")]
     pub encoder: Option<String>,

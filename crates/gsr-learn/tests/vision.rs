@@ -1,7 +1,8 @@
 //! The vision models against PyTorch: outputs of torchvision-layout ResNets
 //! and DINOv2-layout ViTs with random weights, and torchvision's frame
-//! preparation, computed once by `tests/fixtures/make_vision_fixtures.py`
-//! and `make_vit_fixtures.py` and committed.
+//! preparation, computed once by `tests/fixtures/make_vision_fixtures.py`,
+//! `make_vit_fixtures.py` and `make_hf_vit_fixtures.py` (Hugging Face
+//! transformers' own DINOv2 models) and committed.
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -135,19 +136,24 @@ fn frames_are_prepared_as_torchvision_prepares_them() {
     assert!(diff < 1e-4, "antialiased Resize(24): {diff}");
 }
 
-fn vit_reference<D: ndarray::Dimension>(key: &str) -> ndarray::Array<f32, D> {
-    let mut npz = NpzReader::new(File::open(fixture("vit_io.npz")).unwrap()).unwrap();
+fn array_of<D: ndarray::Dimension>(npz: &str, key: &str) -> ndarray::Array<f32, D> {
+    let mut npz = NpzReader::new(File::open(fixture(npz)).unwrap()).unwrap();
     let a: ArrayD<f32> = npz.by_name(key).unwrap();
     a.into_dimensionality().unwrap()
 }
 
-/// The class tokens of `file`'s ViT for the inputs of 42, 56 and 84 px
-/// (patch grids 3, 4, 6 against the learnt 4: position embeddings resampled
-/// down, kept as learnt, resampled up) against PyTorch's.
-fn vit_matches(file: &str, outputs: &str, registers: usize, prefix: &str) {
+fn vit_reference<D: ndarray::Dimension>(key: &str) -> ndarray::Array<f32, D> {
+    array_of("vit_io.npz", key)
+}
+
+/// The class tokens of `file`'s ViT for the inputs of 42, 56 and 84 px in
+/// `io` (patch grids 3, 4, 6 against the learnt 4: position embeddings
+/// resampled down, kept as learnt, resampled up) against PyTorch's.
+fn vit_matches(io: &str, file: &str, outputs: &str, registers: usize, prefix: &str) {
     let device = Device::flex();
     let loaded = load_vit(&fixture(file), Some(4), &device).unwrap();
     assert_eq!(loaded.prefix, prefix);
+    assert_eq!(loaded.hugging_face, io == "vit_hf_io.npz");
     assert_eq!(
         loaded.layout,
         VitLayout {
@@ -160,7 +166,7 @@ fn vit_matches(file: &str, outputs: &str, registers: usize, prefix: &str) {
         }
     );
     for side in [42, 56, 84] {
-        let x: Array4<f32> = vit_reference(&format!("x{side}"));
+        let x: Array4<f32> = array_of(io, &format!("x{side}"));
         let input = Tensor::<4>::from_data(
             TensorData::new(x.iter().copied().collect::<Vec<_>>(), [2, 3, side, side]),
             &device,
@@ -171,7 +177,7 @@ fn vit_matches(file: &str, outputs: &str, registers: usize, prefix: &str) {
             .into_data()
             .try_to_vec::<f32>()
             .unwrap();
-        let theirs: Array2<f32> = vit_reference(&format!("{outputs}{side}"));
+        let theirs: Array2<f32> = array_of(io, &format!("{outputs}{side}"));
         let diff = max_diff(ours, theirs.iter().copied());
         assert!(
             diff < 1e-4,
@@ -182,12 +188,45 @@ fn vit_matches(file: &str, outputs: &str, registers: usize, prefix: &str) {
 
 #[test]
 fn dinov2_with_registers_from_safetensors_matches_pytorch() {
-    vit_matches("dinov2_w32_reg.safetensors", "reg", 2, "");
+    vit_matches("vit_io.npz", "dinov2_w32_reg.safetensors", "reg", 2, "");
 }
 
 #[test]
 fn dinov2_from_a_training_checkpoint_pth_matches_pytorch() {
-    vit_matches("dinov2_w32.pth", "plain", 0, "backbone.");
+    vit_matches("vit_io.npz", "dinov2_w32.pth", "plain", 0, "backbone.");
+}
+
+/// Hugging Face `transformers` files: query / key / value joined, the
+/// position grid resampled as transformers does, against its own models.
+#[test]
+fn dinov2_in_hugging_face_layout_matches_transformers() {
+    // transformers 5 names, with registers.
+    vit_matches(
+        "vit_hf_io.npz",
+        "dinov2_hf_w32_reg.safetensors",
+        "reg",
+        2,
+        "",
+    );
+    // The hub's names, inside an image classifier (`dinov2.` prefix).
+    vit_matches("vit_hf_io.npz", "dinov2_hf_w32.bin", "plain", 0, "dinov2.");
+    let device = Device::flex();
+    let dir = tempfile::tempdir().unwrap();
+    for (tensor, named) in [
+        (
+            "encoder.layer.1.attention.k_proj.bias",
+            "has no tensor encoder.layer.1.attention.attention.key.bias (or encoder.layer.1.attention.k_proj.bias",
+        ),
+        (
+            "encoder.layer.0.layer_scale2.lambda1",
+            "has no tensor encoder.layer.0.layer_scale2.lambda1",
+        ),
+        ("layernorm.weight", "has no tensor layernorm.weight"),
+    ] {
+        let cut = renamed("dinov2_hf_w32_reg.safetensors", tensor, dir.path());
+        let err = load_vit(&cut, Some(4), &device).unwrap_err();
+        assert!(err.contains(named), "{tensor}: {err}");
+    }
 }
 
 #[test]

@@ -57,7 +57,7 @@ pub enum EncoderSpec {
         preprocess: Preprocess,
     },
     /// A DINOv2 ViT (S/B/L with 14 px patches, with or without registers)
-    /// from a weights file in the official / timm layout.
+    /// from a weights file in the official / timm or Hugging Face layout.
     Dinov2 {
         /// `.safetensors`, `.pt` or `.pth`.
         weights: PathBuf,
@@ -300,6 +300,7 @@ fn load_pretrained(
             let about = serde_json::json!({
                 "kind": "dinov2",
                 "layout": loaded.layout,
+                "naming": if loaded.hugging_face { "transformers" } else { "official" },
                 "prefix": loaded.prefix,
             });
             (

@@ -222,6 +222,19 @@ fn taps(input: usize, output: usize, filter: ResizeFilter) -> Vec<(usize, Vec<f3
         .collect()
 }
 
+/// The antialiased resize from `input` samples to `output` (as [`taps`])
+/// as a dense `output x input` row-major weight matrix, for resampling
+/// learnt grids.
+pub(super) fn antialiased_matrix(input: usize, output: usize, filter: ResizeFilter) -> Vec<f64> {
+    let mut m = vec![0.0; output * input];
+    for (o, (lo, weights)) in taps(input, output, filter).into_iter().enumerate() {
+        for (k, w) in weights.into_iter().enumerate() {
+            m[o * input + lo + k] = w as f64;
+        }
+    }
+    m
+}
+
 /// Resizes an `H x W x C` image to `height x width` with an antialiased
 /// filter, rows then columns (separable).
 fn resize_antialiased(

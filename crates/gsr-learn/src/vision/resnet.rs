@@ -249,6 +249,26 @@ impl Store {
         }
     }
 
+    /// The tensor `name` as stored (PyTorch's shape and values), if the
+    /// file has it.
+    pub(super) fn tensor(&mut self, name: &str) -> Result<Option<TensorData>, String> {
+        fn read<S: ModuleStore>(s: &mut S, name: &str) -> Result<Option<TensorData>, String>
+        where
+            S::Error: std::fmt::Display,
+        {
+            match s.get_tensor(name).map_err(|e| e.to_string())? {
+                Some(t) => burn::store::bridge::to_data(t)
+                    .map(Some)
+                    .map_err(|e| format!("tensor {name}: {e}")),
+                None => Ok(None),
+            }
+        }
+        match self {
+            Store::Safetensors(s) => read(s.as_mut(), name),
+            Store::Pytorch(s) => read(s.as_mut(), name),
+        }
+    }
+
     /// Loads the file's tensors into `module`, renaming them by the regex
     /// `remaps` (pattern, replacement) in order. Tensors the module lacks are
     /// ignored; what it needs but the file lacks is listed in the result.

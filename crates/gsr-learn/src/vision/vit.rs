@@ -8,12 +8,19 @@
 //! timm's `vit_*_patch14_dinov2` `.safetensors` (the same tensor names):
 //! `patch_embed.proj`, `cls_token`, `pos_embed`, `register_tokens`,
 //! `blocks.N.{norm1, attn.qkv, attn.proj, ls1.gamma, norm2, mlp.fc1,
-//! mlp.fc2, ls2.gamma}`, `norm`. Width, depth, patch size and registers are
-//! read from the file; heads are width / 64, as in every DINOv2 model.
+//! mlp.fc2, ls2.gamma}`, `norm`; or of Hugging Face `transformers`
+//! (`Dinov2Model`, `Dinov2WithRegistersModel`: `embeddings.*`,
+//! `encoder.layer.N.*` with separate query / key / value projections, which
+//! are joined on loading, `layernorm`). Width, depth, patch size and
+//! registers are read from the file; heads are width / 64, as in every
+//! DINOv2 model.
 //!
 //! The position embeddings, learnt on a square grid, are resampled to the
-//! input's grid as the official code does: bicubic (PyTorch's, A = -0.75,
-//! no antialiasing) with the scale factor `(grid + 0.1) / learnt grid`.
+//! input's grid as the file's own code does: bicubic (PyTorch's, A = -0.75,
+//! no antialiasing) with the scale factor `(grid + 0.1) / learnt grid` in the
+//! official code, `grid / learnt grid` in `transformers`' `Dinov2Model`, and
+//! antialiased bicubic (A = -0.5) to the grid's size in its
+//! `Dinov2WithRegistersModel`.
 
 use std::path::Path;
 
@@ -23,6 +30,7 @@ use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::{gelu, softmax};
 
+use super::preprocess::{ResizeFilter, antialiased_matrix};
 use super::resnet::{Store, locate, regex_escape};
 
 /// DINOv2's attention heads are this wide.
@@ -101,6 +109,8 @@ impl VitLayout {
             norm: norm(),
             heads: self.heads,
             grid: self.grid,
+            interpolate_offset: INTERPOLATE_OFFSET,
+            antialias: false,
         })
     }
 }
@@ -153,6 +163,12 @@ pub struct Vit {
     norm: LayerNorm,
     heads: usize,
     grid: usize,
+    /// Added to the input's grid side when resampling the position
+    /// embeddings: 0.1 in the official code, 0 in Hugging Face's.
+    interpolate_offset: f64,
+    /// Whether the position embeddings are resampled with the antialiased
+    /// bicubic filter (transformers' `Dinov2WithRegistersModel`).
+    antialias: bool,
 }
 
 impl LayerScale {
@@ -232,8 +248,14 @@ impl Vit {
         let [_, _, d] = pos.dims();
         let device = pos.device();
         let m = self.grid;
-        let rows = bicubic_matrix(m, gh, (gh as f64 + INTERPOLATE_OFFSET) / m as f64);
-        let cols = bicubic_matrix(m, gw, (gw as f64 + INTERPOLATE_OFFSET) / m as f64);
+        let resample = |out: usize| {
+            if self.antialias {
+                antialiased_matrix(m, out, ResizeFilter::Bicubic)
+            } else {
+                bicubic_matrix(m, out, (out as f64 + self.interpolate_offset) / m as f64)
+            }
+        };
+        let (rows, cols) = (resample(gh), resample(gw));
         // out[y, x] = sum_{i, j} rows[y, i] cols[x, j] grid[i, j]: one matrix
         // of (gh * gw) x (m * m) weights applied to the learnt grid.
         let mut weights = vec![0f32; gh * gw * m * m];
@@ -286,6 +308,8 @@ pub struct LoadedVit {
     /// The prefix stripped from the file's tensor names (`""`, or e.g.
     /// `backbone.` / `module.` for checkpoints that wrap the backbone).
     pub prefix: String,
+    /// Whether the file had Hugging Face `transformers` names.
+    pub hugging_face: bool,
 }
 
 /// Reads the layout from tensor names and shapes (prefix already stripped).
@@ -360,45 +384,247 @@ fn layout_of(shapes: &[(String, Vec<usize>)], heads: Option<usize>) -> Result<Vi
     })
 }
 
-/// Loads a DINOv2 ViT from `path` (`.safetensors`, `.pt` or `.pth`).
-/// `heads` overrides width / 64 (for small test networks). Every tensor the
-/// network needs must be in the file with its shape; `mask_token`, heads
-/// and anything else are ignored. Errors name the tensor.
-pub fn load_vit(path: &Path, heads: Option<usize>, device: &Device) -> Result<LoadedVit, String> {
-    let at = |e: String| format!("{}: {e}", path.display());
-    let (top, prefix, stripped) = locate(
+/// The tensor names of Hugging Face `transformers` checkpoints
+/// (`Dinov2Model`, `Dinov2WithRegistersModel`) beside the official ones,
+/// `{i}` standing for a block's number. The query, key and value
+/// projections ([`HF_QKV`]) have no official twin: they are joined into
+/// `attn.qkv` on loading.
+const HF_NAMES: [(&str, &str); 13] = [
+    ("cls_token", "embeddings.cls_token"),
+    ("pos_embed", "embeddings.position_embeddings"),
+    ("register_tokens", "embeddings.register_tokens"),
+    (
+        "patch_embed.proj.",
+        "embeddings.patch_embeddings.projection.",
+    ),
+    ("norm.", "layernorm."),
+    ("blocks.{i}.norm1.", "encoder.layer.{i}.norm1."),
+    // The hub's files (transformers 4), then transformers 5's own names.
+    (
+        "blocks.{i}.attn.proj.",
+        "encoder.layer.{i}.attention.output.dense.",
+    ),
+    (
+        "blocks.{i}.attn.proj.",
+        "encoder.layer.{i}.attention.o_proj.",
+    ),
+    (
+        "blocks.{i}.ls1.gamma",
+        "encoder.layer.{i}.layer_scale1.lambda1",
+    ),
+    ("blocks.{i}.norm2.", "encoder.layer.{i}.norm2."),
+    ("blocks.{i}.mlp.fc1.", "encoder.layer.{i}.mlp.fc1."),
+    ("blocks.{i}.mlp.fc2.", "encoder.layer.{i}.mlp.fc2."),
+    (
+        "blocks.{i}.ls2.gamma",
+        "encoder.layer.{i}.layer_scale2.lambda1",
+    ),
+];
+
+/// The query, key and value projections of block `{i}` in Hugging Face
+/// files: the hub's names (transformers 4), or transformers 5's.
+const HF_QKV: [[&str; 2]; 3] = [
+    [
+        "encoder.layer.{i}.attention.attention.query",
+        "encoder.layer.{i}.attention.q_proj",
+    ],
+    [
+        "encoder.layer.{i}.attention.attention.key",
+        "encoder.layer.{i}.attention.k_proj",
+    ],
+    [
+        "encoder.layer.{i}.attention.attention.value",
+        "encoder.layer.{i}.attention.v_proj",
+    ],
+];
+
+/// The tensor layout of a DINOv2 file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Naming {
+    /// The official checkpoints' and timm's names.
+    Official,
+    /// Hugging Face `transformers` names ([`HF_NAMES`]).
+    HuggingFace,
+}
+
+/// Regex renames between the two sides of [`HF_NAMES`], from the official
+/// names to Hugging Face's or back. A name beginning (ending in `.`) keeps
+/// what follows it; a whole name must match exactly.
+fn hf_renames(official_to_hf: bool) -> Vec<(String, String)> {
+    HF_NAMES
+        .iter()
+        .map(|&(official, hf)| {
+            let (from, to) = if official_to_hf {
+                (official, hf)
+            } else {
+                (hf, official)
+            };
+            let pattern = regex_escape(from).replace(r"\{i\}", r"(\d+)");
+            let replacement = to.replace("{i}", "${1}");
+            if from.ends_with('.') {
+                let rest = if from.contains("{i}") { "${2}" } else { "${1}" };
+                (format!("^{pattern}(.*)$"), format!("{replacement}{rest}"))
+            } else {
+                (format!("^{pattern}$"), replacement)
+            }
+        })
+        .collect()
+}
+
+/// Applies the first matching rename of `renames` to `name`.
+fn renamed(name: &str, renames: &[(regex::Regex, String)]) -> String {
+    renames
+        .iter()
+        .find(|(re, _)| re.is_match(name))
+        .map_or_else(
+            || name.to_string(),
+            |(re, to)| re.replace(name, to.as_str()).into_owned(),
+        )
+}
+
+/// Compiles rename patterns.
+fn compiled(renames: &[(String, String)]) -> Vec<(regex::Regex, String)> {
+    renames
+        .iter()
+        .map(|(p, r)| {
+            (
+                regex::Regex::new(p).expect("the rename patterns are valid"),
+                r.clone(),
+            )
+        })
+        .collect()
+}
+
+/// Finds the network's tensors in `path` in either naming.
+fn locate_vit(path: &Path) -> Result<(Naming, super::resnet::Located), String> {
+    let wrappers = [Some("model"), Some("state_dict"), Some("teacher")];
+    let official = locate(
         path,
-        &[Some("model"), Some("state_dict"), Some("teacher")],
+        &wrappers,
         &["", "backbone.", "module.", "module.backbone."],
         "pos_embed",
         "not a DINOv2 ViT",
-    )
-    .map_err(at)?;
+    );
+    let official_error = match official {
+        Ok(found) => return Ok((Naming::Official, found)),
+        Err(e) => e,
+    };
+    match locate(
+        path,
+        &wrappers,
+        &["", "dinov2.", "backbone.", "model."],
+        "embeddings.position_embeddings",
+        "not a DINOv2 ViT",
+    ) {
+        Ok((top, prefix, hf)) => {
+            let to_official = compiled(&hf_renames(false));
+            let names = hf
+                .into_iter()
+                .map(|(k, shape)| (renamed(&k, &to_official), shape))
+                .collect();
+            Ok((Naming::HuggingFace, (top, prefix, names)))
+        }
+        Err(_) => Err(official_error),
+    }
+}
+
+/// Joins the query, key and value projections of a Hugging Face file into
+/// each block's `attn.qkv` (the official layout's one projection, rows
+/// query then key then value).
+fn join_qkv(net: &mut Vit, store: &mut Store, prefix: &str, width: usize) -> Result<(), String> {
+    for (i, block) in net.blocks.iter_mut().enumerate() {
+        let device = block.attn.qkv.weight.device();
+        let mut part = |names: &[&str; 2], what: &str, shape: &[usize]| {
+            let [hub, newer] =
+                names.map(|n| format!("{prefix}{}.{what}", n.replace("{i}", &i.to_string())));
+            let (name, data) = match store.tensor(&hub)? {
+                Some(data) => (hub, data),
+                None => match store.tensor(&newer)? {
+                    Some(data) => (newer, data),
+                    None => {
+                        return Err(format!(
+                            "has no tensor {hub} (or {newer}; a DINOv2 ViT of width {width} needs it)"
+                        ));
+                    }
+                },
+            };
+            if data.shape().as_slice() != shape {
+                return Err(format!(
+                    "tensor {name} is {:?}, not {shape:?}",
+                    data.shape().as_slice()
+                ));
+            }
+            Ok(data.convert::<f32>())
+        };
+        let mut weights = Vec::new();
+        let mut biases = Vec::new();
+        for names in &HF_QKV {
+            // PyTorch stores [out, in]; burn's Linear holds [in, out].
+            let w = part(names, "weight", &[width, width])?;
+            weights.push(Tensor::<2>::from_data(w, &device).transpose());
+            biases.push(Tensor::<1>::from_data(
+                part(names, "bias", &[width])?,
+                &device,
+            ));
+        }
+        block.attn.qkv.weight = Param::from_tensor(Tensor::cat(weights, 1));
+        block.attn.qkv.bias = Some(Param::from_tensor(Tensor::cat(biases, 0)));
+    }
+    Ok(())
+}
+
+/// Loads a DINOv2 ViT from `path` (`.safetensors`, `.pt`, `.pth` or `.bin`)
+/// in the official / timm layout or Hugging Face's. `heads` overrides
+/// width / 64 (for small test networks). Every tensor the network needs
+/// must be in the file with its shape; `mask_token`, heads and anything else
+/// are ignored. Errors name the tensor as the file names it.
+pub fn load_vit(path: &Path, heads: Option<usize>, device: &Device) -> Result<LoadedVit, String> {
+    let at = |e: String| format!("{}: {e}", path.display());
+    let (naming, (top, prefix, stripped)) = locate_vit(path).map_err(at)?;
     let layout = layout_of(&stripped, heads).map_err(at)?;
     let mut net = layout.init(device).map_err(at)?;
-    let remap = (format!("^{}(.*)$", regex_escape(&prefix)), "$1".to_string());
+    let mut remaps = vec![(format!("^{}(.*)$", regex_escape(&prefix)), "$1".to_string())];
+    if naming == Naming::HuggingFace {
+        remaps.extend(hf_renames(false));
+    }
     let result = Store::open(path, top)
         .map_err(at)?
-        .load_into(&mut net, &[remap])
+        .load_into(&mut net, &remaps)
         .map_err(at)?;
     if let Some(e) = result.errors.first() {
         return Err(at(format!("tensor {e}")));
     }
-    if let Some((name, _)) = result.missing.first() {
+    let missing = result.missing.iter().map(|(name, _)| name).find(|name| {
+        naming == Naming::Official || !(name.contains(".attn.qkv.") && name.starts_with("blocks."))
+    });
+    if let Some(name) = missing {
+        let official = name
+            .replace(".gamma", ".weight")
+            .replace(".beta", ".bias")
+            .replace("ls1.weight", "ls1.gamma")
+            .replace("ls2.weight", "ls2.gamma");
+        let in_file = match naming {
+            Naming::Official => official,
+            Naming::HuggingFace => renamed(&official, &compiled(&hf_renames(true))),
+        };
         return Err(at(format!(
-            "has no tensor {prefix}{} (a DINOv2 ViT of width {} and depth {} needs it)",
-            name.replace(".gamma", ".weight")
-                .replace(".beta", ".bias")
-                .replace("ls1.weight", "ls1.gamma")
-                .replace("ls2.weight", "ls2.gamma"),
-            layout.width,
-            layout.depth
+            "has no tensor {prefix}{in_file} (a DINOv2 ViT of width {} and depth {} needs it)",
+            layout.width, layout.depth
         )));
+    }
+    if naming == Naming::HuggingFace {
+        let mut store = Store::open(path, top).map_err(at)?;
+        join_qkv(&mut net, &mut store, &prefix, layout.width).map_err(at)?;
+        // transformers resamples to the grid's size exactly (no offset),
+        // antialiased in its model with registers.
+        net.interpolate_offset = 0.0;
+        net.antialias = layout.registers > 0;
     }
     Ok(LoadedVit {
         net,
         layout,
         prefix,
+        hugging_face: naming == Naming::HuggingFace,
     })
 }
 
