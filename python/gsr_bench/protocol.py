@@ -31,16 +31,17 @@ SKILLS = ("better", "okay", "worse")
 EVAL_SEED0 = 1_000_000
 
 
-def generate(backend, task: str, per_skill: int, pool) -> list[dict]:
+def generate(backend, task: str, per_skill: int, pool, extra: tuple = ()) -> list[dict]:
     """`per_skill` successful demos for each skill (failed attempts are
-    dropped, as `gsr gen` does), recorded in batches across the workers."""
+    dropped, as `gsr gen` does), recorded in batches across the workers;
+    `extra` are more arguments of `backend.record` (the cameras)."""
     demos = []
     for k, skill in enumerate(SKILLS):
         kept, tried = [], 0
         while len(kept) < per_skill:
             if tried >= 3 * per_skill:
                 sys.exit(f"{skill} operator succeeded only {len(kept)} times in {tried} tries")
-            batch = [(task, skill, 100_000 * k + tried + i) for i in range(per_skill - len(kept) + 1)]
+            batch = [(task, skill, 100_000 * k + tried + i, *extra) for i in range(per_skill - len(kept) + 1)]
             tried += len(batch)
             kept += [d for d in pool.starmap(backend.record, batch) if d]
         kept = kept[:per_skill]
@@ -68,6 +69,21 @@ def parser(doc: str, tasks, default_task: str, default_keys: str) -> argparse.Ar
 
 #: The methods of Table I and the weights each trains with.
 METHODS = (("BC", "none"), ("IQL", "iql"), ("GSR", "gsr"))
+#: With cameras: GSR with weights from the camera frames (the self-trained
+#: `tcn` encoder, one embedding per camera, concatenated); the policy still
+#: sees the low-dim keys.
+IMAGE_METHOD = "GSR-img"
+
+
+def train_job(data: str, key: str, method: str, weights: str, steps: int, seed: int,
+              image_keys: list[str]) -> "gsr.TrainJob":
+    """The training job of `method` on subset `key`."""
+    if method != IMAGE_METHOD:
+        return gsr.TrainJob(data, filter_key=key, weights=weights, steps=steps, seed=seed)
+    job = gsr.TrainJob(data, filter_key=key, weights="gsr", steps=steps, seed=seed).to_dict()
+    job["weights"]["features"]["encoder"] = {"kind": "tcn"}
+    job["weights"]["features"]["image_keys"] = image_keys
+    return gsr.TrainJob.from_dict(job)
 
 
 def run(backend, title: str, a: argparse.Namespace) -> None:
@@ -80,9 +96,14 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
     os.makedirs(os.path.join(a.out, "checkpoints"))
     t0 = time.time()
     keys = a.filter_keys.split(",")
+    cameras = tuple(c for c in getattr(a, "cameras", "").split(",") if c)
+    image_keys = [f"{c}_image" for c in cameras]
+    methods = METHODS + (((IMAGE_METHOD, "gsr"),) if cameras else ())
     with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
-        print(f"recording {a.demos} demos per skill on {a.task}", flush=True)
-        demos = generate(backend, a.task, a.demos, pool)
+        print(f"recording {a.demos} demos per skill on {a.task}"
+              + (f" with cameras {', '.join(cameras)} at {a.image_size} px" if cameras else ""), flush=True)
+        extra = (cameras, a.image_size) if cameras else ()
+        demos = generate(backend, a.task, a.demos, pool, extra)
         data = os.path.join(a.out, "demos.hdf5")
         robomimic_file.write(data, demos, backend.env_args(a.task))
         length = {s: float(np.mean([len(d["actions"]) for d in demos if d["operator"] == s])) for s in SKILLS}
@@ -90,12 +111,12 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
         runs = []
         eval_seeds = [EVAL_SEED0 + i for i in range(a.rollouts)]
         for key in keys:
-            for method, weights in METHODS:
+            for method, weights in methods:
                 for seed in range(a.seeds):
                     name = f"{key}-{method.lower()}-{seed}"
                     ckpt = os.path.join(a.out, "checkpoints", name)
                     t = time.time()
-                    job = gsr.TrainJob(data, filter_key=key, weights=weights, steps=a.steps, seed=seed)
+                    job = train_job(data, key, method, weights, a.steps, seed, image_keys)
                     gsr.train(job, ckpt, progress=False)
                     train_s = time.time() - t
                     results = pool.starmap(backend.rollout, [(a.task, ckpt, s) for s in eval_seeds])
@@ -118,7 +139,8 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
         "reference_tts": {"worse": length["worse"], "better": length["better"]},
         "runs": runs,
         "notes": {"commit": commit, "date": str(datetime.date.today()), "lengths": length,
-                  "seconds": round(time.time() - t0), "record_seconds": round(record_s), "workers": a.workers},
+                  "seconds": round(time.time() - t0), "record_seconds": round(record_s), "workers": a.workers,
+                  "cameras": list(cameras), "image_size": a.image_size if cameras else None},
     }
     path = os.path.join(a.out, "results.json")
     gsr.write_results(path, results)

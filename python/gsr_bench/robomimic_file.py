@@ -1,5 +1,6 @@
 """Writing demonstrations as a robomimic HDF5 file, the layout `gsr gen`
 writes and `gsr` reads: `data/demo_<i>/{obs/<key>, actions, rewards, dones}`
+(low-dim keys float32, camera frames uint8 `N x H x W x C` chunked by frame)
 with attributes `num_samples`, `success`, `operator`, `seed`; `data`
 attributes `total` and `env_args` (JSON); `mask/<filter key>` lists.
 """
@@ -45,7 +46,12 @@ def write(path: str, demos: list[dict], env_args: dict) -> None:
                 g.create_dataset("dones", data=dones)
                 obs = g.create_group("obs")
                 for key, value in d["obs"].items():
-                    obs.create_dataset(key, data=np.asarray(value, dtype=np.float32))
+                    if np.asarray(value).dtype == np.uint8:
+                        # Camera frames: uint8 N x H x W x C, one chunk per frame.
+                        value = np.asarray(value)
+                        obs.create_dataset(key, data=value, chunks=(1, *value.shape[1:]))
+                    else:
+                        obs.create_dataset(key, data=np.asarray(value, dtype=np.float32))
             mask = f.create_group("mask")
             for key, ids in filter_keys([d["operator"] for d in demos]).items():
                 mask.create_dataset(key, data=np.array([f"demo_{i}".encode() for i in ids], dtype="S"))

@@ -5,6 +5,7 @@ initial states drawn from a per-episode seed."""
 from __future__ import annotations
 
 import logging
+import os
 
 import numpy as np
 
@@ -15,24 +16,39 @@ TASKS = {"lift": ("Lift", 400), "can": ("PickPlaceCan", 800), "square": ("NutAss
 OBS_KEYS = ("object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
 
 
-def make(task: str):
-    """One environment for `task` (reused across episodes; see `reset`)."""
+#: robomimic's image datasets: these two cameras at 84 x 84.
+CAMERAS = ("agentview", "robot0_eye_in_hand")
+
+
+def make(task: str, cameras: tuple[str, ...] = (), image_size: int = 84):
+    """One environment for `task` (reused across episodes; see `reset`);
+    with `cameras`, each step also renders them offscreen at `image_size`
+    pixels (MuJoCo's renderer on the CPU: `MUJOCO_GL=egl` with Mesa, or
+    `osmesa`), observation keys `<camera>_image`."""
     logging.getLogger("robosuite").setLevel(logging.ERROR)
+    if cameras:
+        os.environ.setdefault("MUJOCO_GL", "egl")
     import robosuite as suite
     from robosuite import load_composite_controller_config
 
     name, horizon = TASKS[task]
+    pictures = (
+        dict(camera_names=list(cameras), camera_heights=image_size, camera_widths=image_size)
+        if cameras
+        else {}
+    )
     env = suite.make(
         name,
         robots="Panda",
         controller_configs=load_composite_controller_config(controller="BASIC", robot="Panda"),
         has_renderer=False,
-        has_offscreen_renderer=False,
-        use_camera_obs=False,
+        has_offscreen_renderer=bool(cameras),
+        use_camera_obs=bool(cameras),
         control_freq=20,
         horizon=horizon,
         ignore_done=True,
         seed=0,
+        **pictures,
     )
     return env
 
@@ -44,14 +60,20 @@ def reset(env, seed: int) -> dict:
     return env.reset()
 
 
-def observation(obs: dict) -> dict:
-    """The recorded keys of a robosuite observation."""
-    return {
+def observation(obs: dict, cameras: tuple[str, ...] = ()) -> dict:
+    """The recorded keys of a robosuite observation: the low-dim keys, and
+    each camera's frame (uint8 H x W x 3, as robosuite renders it: rows
+    bottom-up, OpenGL's convention, which robomimic's image datasets keep)."""
+    out = {
         "object": np.asarray(obs["object-state"], dtype=np.float32),
         "robot0_eef_pos": np.asarray(obs["robot0_eef_pos"], dtype=np.float32),
         "robot0_eef_quat": np.asarray(obs["robot0_eef_quat"], dtype=np.float32),
         "robot0_gripper_qpos": np.asarray(obs["robot0_gripper_qpos"], dtype=np.float32),
     }
+    for camera in cameras:
+        # A copy: robosuite's frames are views of buffers it renders into again.
+        out[f"{camera}_image"] = np.array(obs[f"{camera}_image"], dtype=np.uint8, copy=True)
+    return out
 
 
 def env_args(task: str) -> dict:

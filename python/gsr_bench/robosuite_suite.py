@@ -18,28 +18,31 @@ env_args = robosuite_env.env_args
 _ENVS: dict = {}
 
 
-def _env(task: str):
-    """One environment per worker process and task."""
-    if task not in _ENVS:
-        _ENVS[task] = robosuite_env.make(task)
-    return _ENVS[task]
+def _env(task: str, cameras: tuple[str, ...] = (), image_size: int = 84):
+    """One environment per worker process, task and camera set."""
+    key = (task, cameras, image_size)
+    if key not in _ENVS:
+        _ENVS[key] = robosuite_env.make(task, cameras, image_size)
+    return _ENVS[key]
 
 
-def record(task: str, skill: str, seed: int) -> dict | None:
-    """One demo of `skill` from `seed`, or None when the operator failed."""
-    env = _env(task)
+def record(task: str, skill: str, seed: int, cameras: tuple[str, ...] = (), image_size: int = 84) -> dict | None:
+    """One demo of `skill` from `seed`, or None when the operator failed;
+    with `cameras`, their frames are recorded too."""
+    env = _env(task, cameras, image_size)
     obs = robosuite_env.reset(env, seed)
     op = Operator(TASKS[task][0], skill)
     op.reset(np.random.default_rng(seed))
     frames, actions = [], []
+    keys = robosuite_env.OBS_KEYS + tuple(f"{c}_image" for c in cameras)
     for _ in range(TASKS[task][1]):
-        frames.append(robosuite_env.observation(obs))
+        frames.append(robosuite_env.observation(obs, cameras))
         action = op.act(env, obs)
         actions.append(action)
         obs, _, _, _ = env.step(action)
         if env._check_success():
             return {
-                "obs": {k: np.stack([f[k] for f in frames]) for k in robosuite_env.OBS_KEYS},
+                "obs": {k: np.stack([f[k] for f in frames]) for k in keys},
                 "actions": np.stack(actions),
                 "rewards": np.r_[np.zeros(len(actions) - 1), 1.0],
                 "success": True,
@@ -66,7 +69,12 @@ def rollout(task: str, ckpt: str, seed: int) -> tuple[bool, int]:
 
 
 def main(argv=None) -> None:
-    a = protocol.parser(__doc__, TASKS, "can", "worse_better20,worse_okay").parse_args(argv)
+    p = protocol.parser(__doc__, TASKS, "can", "worse_better20,worse_okay")
+    p.add_argument("--cameras", default="",
+                   help="also record these cameras, comma-separated (robomimic's: agentview,robot0_eye_in_hand), "
+                        "and train a GSR policy with weights from their frames (default: none)")
+    p.add_argument("--image-size", type=int, default=84, help="camera frames' side in pixels (default: 84)")
+    a = p.parse_args(argv)
     # The backend by its package name, so the worker processes can import it.
     backend = importlib.import_module("gsr_bench.robosuite_suite")
     protocol.run(backend, f"robosuite {TASKS[a.task][0]}", a)

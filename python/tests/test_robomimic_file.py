@@ -43,3 +43,32 @@ def test_written_files_read_back_with_filter_keys(tmp_path):
     assert len(data["episode_ends"]) == 4
     assert data["features"].shape == (sum(len(demos[int(n[5:])]["actions"]) for n in masks["worse_better20"]), 6)
     assert data["episode_names"] == masks["worse_better20"]
+
+
+def test_camera_frames_are_stored_as_images_and_weight_the_image_method(tmp_path, monkeypatch):
+    from gsr_bench import protocol
+
+    monkeypatch.setenv("GSR_CACHE_DIR", str(tmp_path / "cache"))
+    rng = np.random.default_rng(0)
+    demos = [demo(op, 30, i) for i, op in enumerate(["better", "okay", "worse", "worse"])]
+    for d in demos:
+        d["obs"]["agentview_image"] = rng.integers(0, 256, size=(30, 16, 16, 3), dtype=np.uint8)
+    path = tmp_path / "demos.hdf5"
+    robomimic_file.write(str(path), demos, {"type": "test", "env_name": "none"})
+    with h5py.File(path) as f:
+        frames = f["data/demo_1/obs/agentview_image"]
+        assert frames.dtype == np.uint8 and frames.chunks == (1, 16, 16, 3)
+        np.testing.assert_array_equal(frames[()], demos[1]["obs"]["agentview_image"])
+    # The low-dim features leave the camera out; the image method's job
+    # weights from its frames (the policy still sees the low-dim keys).
+    assert gsr.load_dataset(path)["features"].shape[1] == 6
+    job = protocol.train_job(str(path), "worse_okay", protocol.IMAGE_METHOD, "gsr", 5, 0, ["agentview_image"])
+    spec = job.to_dict()
+    assert spec["weights"]["features"]["encoder"]["kind"] == "tcn"
+    assert spec["weights"]["features"]["image_keys"] == ["agentview_image"]
+    spec["weights"]["features"]["encoder"]["train"] = {"steps": 5}
+    spec["weights"]["params"]["stride"] = 2
+    ckpt = gsr.train(gsr.TrainJob.from_dict(spec), tmp_path / "ckpt", progress=False)
+    assert os.path.isdir(ckpt)
+    plain = protocol.train_job(str(path), "worse_okay", "GSR", "gsr", 5, 0, ["agentview_image"]).to_dict()
+    assert plain["weights"]["features"]["encoder"] is None
