@@ -4,7 +4,7 @@ ViT-S/14 (timm's `vit_small_patch14_dinov2`, when timm is installed) at the
 same input sizes, batch and thread counts, with random weights and inputs.
 
     cd python && python -m gsr_bench.embed_speed [--gsr ../target/release/gsr] [--sizes 84,224]
-        [--threads 1,2] [--batch 32] [--batches 2]
+        [--threads 1,2] [--batch 16] [--batches 4]
 
 Needs torch and torchvision (not needed by the tests or CI); gsr's side is
 `gsr bench embed`, run first with the same settings.
@@ -51,8 +51,8 @@ def main():
     ap.add_argument("--gsr", default=os.environ.get("GSR_BIN", "target/release/gsr"))
     ap.add_argument("--sizes", default="84,224")
     ap.add_argument("--threads", default="1,2")
-    ap.add_argument("--batch", type=int, default=32)
-    ap.add_argument("--batches", type=int, default=2)
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--batches", type=int, default=4)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         report = os.path.join(tmp, "bench.json")

@@ -744,11 +744,12 @@ pub struct BenchEmbedArgs {
     /// Thread counts to time, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     pub threads: Vec<usize>,
-    /// Frames per batch.
-    #[arg(long, default_value_t = 32)]
+    /// Frames per batch (`gsr embed`'s default).
+    #[arg(long, default_value_t = gsr_pipeline::embed::DEFAULT_BATCH)]
     pub batch: usize,
-    /// Batches timed per setting, after one untimed warm-up batch.
-    #[arg(long, default_value_t = 2)]
+    /// Batches timed per setting, one per thread at a time, after one untimed
+    /// warm-up batch.
+    #[arg(long, default_value_t = 4)]
     pub batches: usize,
     /// Write the results as JSON here.
     #[arg(long, value_name = "FILE.json")]

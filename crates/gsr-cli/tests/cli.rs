@@ -492,26 +492,32 @@ fn weight_report_dir_writes_the_page_and_figures() {
     assert!(html.contains("episode 5"), "episodes are listed");
 }
 
-/// A dataset with cameras gets pictures in its report: the frames of the
-/// suspicious edges and keyframes, from the camera asked for or the first.
-#[test]
-fn the_report_shows_camera_frames_of_the_chosen_camera() {
-    let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("two.hdf5");
-    let d = data.to_str().unwrap();
+/// Maze demos of `operators` with both cameras at 16 px, in `dir/two.hdf5`.
+fn two_camera_maze(dir: &Path, operators: &str) -> PathBuf {
+    let data = dir.join("two.hdf5");
     ok(&[
         "gen",
         "--task",
         "maze",
         "--operators",
-        "better=2,worse=2",
+        operators,
         "--images",
         "16",
         "--cameras",
         "agentview,eye_in_hand",
         "--out",
-        d,
+        data.to_str().unwrap(),
     ]);
+    data
+}
+
+/// A dataset with cameras gets pictures in its report: the frames of the
+/// suspicious edges and keyframes, from the camera asked for or the first.
+#[test]
+fn the_report_shows_camera_frames_of_the_chosen_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = two_camera_maze(dir.path(), "better=2,worse=2");
+    let d = data.to_str().unwrap();
     let page = |name: &str, extra: &[&str]| {
         let out = dir.path().join(name);
         let mut args = vec!["report", d, "--out", out.to_str().unwrap()];
@@ -805,21 +811,8 @@ fn embed_writes_features_gsr_weight_reads_and_refuses_bad_requests() {
 #[test]
 fn two_cameras_are_recorded_and_embedded_one_after_the_other() {
     let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("two.hdf5");
+    let data = two_camera_maze(dir.path(), "better=1,worse=1");
     let d = data.to_str().unwrap();
-    ok(&[
-        "gen",
-        "--task",
-        "maze",
-        "--operators",
-        "better=1,worse=1",
-        "--images",
-        "16",
-        "--cameras",
-        "agentview,eye_in_hand",
-        "--out",
-        d,
-    ]);
     let encoder = small_resnet();
     let embed = |name: &str, keys: &str| {
         let out = dir.path().join(name);

@@ -418,16 +418,18 @@ fn the_self_trained_encoder_orders_frames_in_time() {
     assert!(err.contains("'pos' is not an image key"), "{err}");
 }
 
-#[test]
-fn a_pretrained_encoder_and_the_adapter_embed_from_a_weights_file() {
-    use gsr_learn::vision::contrastive::ContrastiveConfig;
-    use gsr_pipeline::embed::{EmbedJob, EncoderSpec, embed};
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("maze.hdf5");
+/// Four maze demos (2 better, 2 worse) with 16 px frames from `seed` in
+/// `dir/maze.hdf5`, and the small ResNet-18 fixture as encoder at 32 px.
+fn maze_frames_and_small_resnet(
+    dir: &Path,
+    seed: u64,
+) -> (std::path::PathBuf, gsr_pipeline::embed::EncoderSpec) {
+    use gsr_pipeline::embed::EncoderSpec;
+    let path = dir.join("maze.hdf5");
     generate_dataset(
         TaskKind::Maze,
         &[(Skill::Better, 2), (Skill::Worse, 2)],
-        4,
+        seed,
         false,
         Some(&gsr_pipeline::builtin::ImageSpec::agentview(16)),
         &path,
@@ -440,6 +442,15 @@ fn a_pretrained_encoder_and_the_adapter_embed_from_a_weights_file() {
         preprocess.resize = Some(32);
         preprocess.crop = Some(32);
     }
+    (path, encoder)
+}
+
+#[test]
+fn a_pretrained_encoder_and_the_adapter_embed_from_a_weights_file() {
+    use gsr_learn::vision::contrastive::ContrastiveConfig;
+    use gsr_pipeline::embed::{EmbedJob, EncoderSpec, embed};
+    let dir = tempfile::tempdir().unwrap();
+    let (path, encoder) = maze_frames_and_small_resnet(dir.path(), 4);
     let job = EmbedJob {
         adapter: Some(ContrastiveConfig {
             steps: 20,
@@ -468,25 +479,9 @@ fn a_pretrained_encoder_and_the_adapter_embed_from_a_weights_file() {
 #[test]
 fn vertex_only_embedding_gives_the_same_weights_on_any_thread_count() {
     use gsr_core::{Episodes, Features, GsrParams, NoProgress, Vertices, compute_weights};
-    use gsr_pipeline::embed::{EmbedJob, EncoderSpec, embed};
+    use gsr_pipeline::embed::{EmbedJob, embed};
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("maze.hdf5");
-    generate_dataset(
-        TaskKind::Maze,
-        &[(Skill::Better, 2), (Skill::Worse, 2)],
-        5,
-        false,
-        Some(&gsr_pipeline::builtin::ImageSpec::agentview(16)),
-        &path,
-    )
-    .unwrap();
-    let weights = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../gsr-learn/tests/fixtures/resnet18_w4.safetensors");
-    let mut encoder = EncoderSpec::parse(&format!("resnet18={}", weights.display())).unwrap();
-    if let EncoderSpec::Resnet { preprocess, .. } = &mut encoder {
-        preprocess.resize = Some(32);
-        preprocess.crop = Some(32);
-    }
+    let (path, encoder) = maze_frames_and_small_resnet(dir.path(), 5);
     let on = |threads: usize, job: &EmbedJob| {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)

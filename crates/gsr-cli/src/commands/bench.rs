@@ -12,6 +12,7 @@ use faer::{Accum, Mat, MatRef, Par};
 use gsr_core::{Episodes, Features, Vertices, compute_weights};
 use gsr_env::synthetic::mixed_skill_demos;
 use gsr_pipeline::Bars;
+use rayon::prelude::*;
 
 use super::{thread_pool, write_report};
 use crate::args::{BenchEmbedArgs, BenchSimArgs, BenchTrainArgs, BenchWeightsArgs, EmbedModelArg};
@@ -253,7 +254,8 @@ struct EmbedTiming {
 }
 
 /// Times the pretrained encoders' networks at full size with fresh weights
-/// (the arithmetic does not depend on the values) on random inputs.
+/// (the arithmetic does not depend on the values) on random inputs, one
+/// batch per thread at a time as `gsr embed` runs them.
 pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
     use burn::prelude::*;
     use gsr_learn::vision::resnet::ResNetLayout;
@@ -277,7 +279,7 @@ pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
                             &device,
                         )
                     };
-                    let run: Box<dyn Fn() -> Tensor<2>> = match model {
+                    let run: Box<dyn Fn() -> Tensor<2> + Sync> = match model {
                         EmbedModelArg::Resnet18 => {
                             let net = ResNetLayout {
                                 depth: 18,
@@ -302,10 +304,11 @@ pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
                         }
                     };
                     std::hint::black_box(run().into_data());
+                    // One batch per thread at a time, as `gsr embed` runs them.
                     let t = Instant::now();
-                    for _ in 0..args.batches {
+                    (0..args.batches).into_par_iter().for_each(|_| {
                         std::hint::black_box(run().into_data());
-                    }
+                    });
                     Ok(t.elapsed().as_secs_f64())
                 })?;
                 let frames_per_s = (args.batch * args.batches) as f64 / seconds;
