@@ -271,13 +271,14 @@ impl Store {
 
     /// Loads the file's tensors into `module`, renaming them by the regex
     /// `remaps` (pattern, replacement) in order. Tensors the module lacks are
-    /// ignored; what it needs but the file lacks is listed in the result.
+    /// ignored; what it needs but the file lacks is listed in the result. A
+    /// tensor that cannot be applied (a wrong shape) is an error naming it.
     pub(super) fn load_into<M: ModuleSnapshot>(
         self,
         module: &mut M,
         remaps: &[(String, String)],
     ) -> Result<ApplyResult, String> {
-        match self {
+        let result = match self {
             Store::Safetensors(s) => {
                 let mut s = remaps
                     .iter()
@@ -292,6 +293,10 @@ impl Store {
                     .allow_partial(true);
                 module.load_from(&mut s).map_err(|e| e.to_string())
             }
+        }?;
+        match result.errors.first() {
+            Some(e) => Err(format!("tensor {e}")),
+            None => Ok(result),
         }
     }
 }
@@ -417,9 +422,6 @@ pub fn load_resnet(
         .map_err(at)?
         .load_into(&mut net, &remaps)
         .map_err(at)?;
-    if let Some(e) = result.errors.first() {
-        return Err(at(format!("tensor {e}")));
-    }
     if let Some((name, _)) = result
         .missing
         .iter()

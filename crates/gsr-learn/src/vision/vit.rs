@@ -591,9 +591,6 @@ pub fn load_vit(path: &Path, heads: Option<usize>, device: &Device) -> Result<Lo
         .map_err(at)?
         .load_into(&mut net, &remaps)
         .map_err(at)?;
-    if let Some(e) = result.errors.first() {
-        return Err(at(format!("tensor {e}")));
-    }
     let missing = result.missing.iter().map(|(name, _)| name).find(|name| {
         naming == Naming::Official || !(name.contains(".attn.qkv.") && name.starts_with("blocks."))
     });
