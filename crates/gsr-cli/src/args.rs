@@ -1007,6 +1007,14 @@ pub struct TrainArgs {
     // --encoder, --image-keys: the features of --weights gsr or iql.
     #[command(flatten)]
     pub frames: FrameFeatureArgs,
+    /// Cameras the policy sees, in this order (image keys such as agentview_image):
+    /// each goes through its own image encoder (--backbone), trained with the policy
+    /// [default: none, a low-dim policy].
+    #[arg(long, value_delimiter = ',', value_name = "KEY,KEY")]
+    pub policy_image_keys: Option<Vec<String>>,
+    /// Image encoders of --policy-image-keys.
+    #[command(flatten)]
+    pub vision: VisionArgs,
     /// Seed of initialisation and minibatches (and of the IQL critics).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -1025,11 +1033,16 @@ pub struct TrainArgs {
 }
 
 /// The flags of `gsr train` that a job file replaces.
-const JOB_FLAGS: [&str; 32] = [
+const JOB_FLAGS: [&str; 37] = [
     "dataset",
     "format",
     "filter_key",
     "obs_keys",
+    "policy_image_keys",
+    "backbone",
+    "crop",
+    "keypoints",
+    "image_features",
     "weights",
     "encoder",
     "image_keys",
@@ -1070,7 +1083,15 @@ impl TrainArgs {
         let Some(dataset) = &self.dataset else {
             anyhow::bail!("give a DATASET or --config");
         };
-        let policy = self.train.policy();
+        let mut policy = self.train.policy();
+        let cameras = self.policy_image_keys.clone().filter(|k| !k.is_empty());
+        if cameras.is_some() {
+            policy.vision = Some(self.vision.config());
+        } else if self.vision.given() {
+            anyhow::bail!(
+                "--backbone, --crop, --keypoints and --image-features need --policy-image-keys"
+            );
+        }
         let features = FeatureSpec {
             encoder: self.frames.encoder_spec()?,
             image_keys: self.frames.image_keys.clone(),
@@ -1098,11 +1119,81 @@ impl TrainArgs {
                 format: self.format.map(Into::into),
                 filter_key: self.filter_key.clone(),
                 obs_keys: self.obs_keys.clone(),
+                image_keys: cameras,
             },
             weights,
             train: self.train.config(&policy, self.seed),
             policy,
         })
+    }
+}
+
+/// The image encoders of an image policy (defaults from
+/// `gsr_learn::policies::images::VisionConfig`).
+#[derive(Debug, Clone, Args)]
+pub struct VisionArgs {
+    /// Each camera's network before the spatial softmax: `conv` (a 4x4 patch stem to 32
+    /// channels and a 3x3 stride-2 convolution to 64, with group norm; sized for CPUs) or
+    /// `resnet18` (ResNet-18 with group norm, the paper's) [default: conv].
+    #[arg(long, value_enum)]
+    pub backbone: Option<BackboneArg>,
+    /// Crop window HxW (random in training, centred when acting) [default: each side
+    /// round(side * 76 / 84) of the frames, 84 -> 76 as Diffusion Policy].
+    #[arg(long, value_name = "HxW", value_parser = parse_crop)]
+    pub crop: Option<[usize; 2]>,
+    /// Spatial-softmax keypoints per camera [default: 32].
+    #[arg(long)]
+    pub keypoints: Option<usize>,
+    /// Features per camera and step after the keypoints [default: 64].
+    #[arg(long)]
+    pub image_features: Option<usize>,
+}
+
+/// Image backbones, as flags.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum BackboneArg {
+    /// The small convolution stack.
+    Conv,
+    /// ResNet-18 with group norm.
+    Resnet18,
+}
+
+/// `H` or `HxW`.
+fn parse_crop(s: &str) -> Result<[usize; 2], String> {
+    let side = |v: &str| {
+        v.trim()
+            .parse::<usize>()
+            .map_err(|_| format!("'{s}' is not a crop HxW (e.g. 76x76)"))
+    };
+    match s.split_once(['x', 'X']) {
+        Some((h, w)) => Ok([side(h)?, side(w)?]),
+        None => side(s).map(|v| [v, v]),
+    }
+}
+
+impl VisionArgs {
+    /// Whether any flag was given.
+    pub fn given(&self) -> bool {
+        self.backbone.is_some()
+            || self.crop.is_some()
+            || self.keypoints.is_some()
+            || self.image_features.is_some()
+    }
+
+    /// The encoder settings: defaults, overridden by the flags given.
+    pub fn config(&self) -> gsr_learn::policies::images::VisionConfig {
+        use gsr_learn::policies::images::{Backbone, VisionConfig};
+        let defaults = VisionConfig::default();
+        VisionConfig {
+            backbone: match self.backbone {
+                Some(BackboneArg::Resnet18) => Backbone::resnet18(),
+                Some(BackboneArg::Conv) | None => Backbone::small(),
+            },
+            crop: self.crop,
+            keypoints: self.keypoints.unwrap_or(defaults.keypoints),
+            feature_dim: self.image_features.unwrap_or(defaults.feature_dim),
+            ..defaults
+        }
     }
 }
 
@@ -1158,6 +1249,15 @@ pub struct DemoArgs {
     /// Seed of the generated demos.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// From pixels: render the demos' front camera (agentview_image) at PX x PX; the
+    /// policies see it and the task's proprioception only (pick-place: gripper; maze:
+    /// vel), and GSR and IQL weigh by embeddings of its frames from the self-trained
+    /// encoder (tcn). The minibatch defaults to 64.
+    #[arg(long, value_name = "PX")]
+    pub images: Option<usize>,
+    /// Image encoders of the policies (with --images).
+    #[command(flatten)]
+    pub vision: VisionArgs,
     /// Training loop.
     #[command(flatten)]
     pub train: TrainLoopArgs,

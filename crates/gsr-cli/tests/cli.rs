@@ -859,3 +859,86 @@ fn two_cameras_are_recorded_and_embedded_one_after_the_other() {
     assert_eq!(res.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&res.stderr).contains("each camera once"));
 }
+
+/// `gsr train --policy-image-keys` trains an image policy from both cameras
+/// of a dataset, its job file repeats it, and `gsr eval` renders its frames.
+#[test]
+fn image_policies_train_and_are_scored_from_rendered_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = two_camera_maze(dir.path(), "better=2,worse=2");
+    let d = data.to_str().unwrap();
+    let ckpt = dir.path().join("ckpt");
+    let c = ckpt.to_str().unwrap();
+    let train = [
+        "train",
+        d,
+        "--obs-keys",
+        "vel",
+        "--policy-image-keys",
+        "agentview_image,robot0_eye_in_hand_image",
+        "--crop",
+        "12",
+        "--keypoints",
+        "4",
+        "--image-features",
+        "8",
+        "--hidden",
+        "16",
+        "--steps",
+        "10",
+        "--batch-size",
+        "8",
+    ];
+    let job = ok(&[&train[..], &["--print-config"]].concat());
+    let job = String::from_utf8_lossy(&job.stdout).to_string();
+    assert!(
+        job.contains("image_keys") && job.contains("[policy.vision]"),
+        "{job}"
+    );
+    ok(&[&train[..], &["--out", c]].concat());
+    let config = std::fs::read_to_string(ckpt.join("config.json")).unwrap();
+    let config: serde_json::Value = serde_json::from_str(&config).unwrap();
+    assert_eq!(config["image_keys"][1]["name"], "robot0_eye_in_hand_image");
+    assert_eq!(
+        config["policy"]["vision"]["crop"],
+        serde_json::json!([12, 12])
+    );
+    let out = ok(&["eval", "--checkpoint", c, "--rollouts", "2"]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("maze / checkpoint"));
+    // Settings that do not go together are refused by name.
+    for (extra, needle) in [
+        (&["--backbone", "resnet18"][..], "need --policy-image-keys"),
+        (
+            &["--policy-image-keys", "vel"][..],
+            "'vel' is not an image key",
+        ),
+        (
+            &["--policy-image-keys", "agentview_image", "--crop", "20x8"][..],
+            "larger than the 16x16 frames",
+        ),
+        (
+            &["--policy-image-keys", "agentview_image", "--crop", "1x"][..],
+            "is not a crop",
+        ),
+    ] {
+        let out = dir.path().join("refused");
+        let mut args = vec![
+            "train",
+            d,
+            "--obs-keys",
+            "vel",
+            "--steps",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let res = gsr(&args);
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert!(
+            !res.status.success() && err.contains(needle),
+            "{extra:?}: {err}"
+        );
+        assert!(!out.exists());
+    }
+}

@@ -1,11 +1,29 @@
 //! The environment and policy interfaces shared by tasks, operators and
 //! learned policies.
 
-/// Named per-step observation arrays (low-dim state), in a fixed key order.
+/// Named per-step observation arrays (low-dim state), in a fixed key order,
+/// and the camera frames a policy asked for.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Observation {
     /// `(key, values)` pairs; every step of a task has the same keys and widths.
     pub keys: Vec<(&'static str, Vec<f32>)>,
+    /// `(image key, frame)` pairs: filled by the rollout for policies that
+    /// see cameras ([`Policy::image_keys`]), empty otherwise.
+    pub images: Vec<(String, Image)>,
+}
+
+/// One camera frame: `height x width x channels` uint8, row-major (HWC, as
+/// robomimic stores frames).
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Image {
+    /// Rows.
+    pub height: usize,
+    /// Columns.
+    pub width: usize,
+    /// Values per pixel (3 for RGB).
+    pub channels: usize,
+    /// `height * width * channels` values.
+    pub pixels: Vec<u8>,
 }
 
 impl Observation {
@@ -25,6 +43,11 @@ impl Observation {
     pub fn get(&self, key: &str) -> &[f32] {
         self.try_get(key)
             .unwrap_or_else(|| panic!("observation has no key {key}"))
+    }
+
+    /// The frame of image key `key`, if the observation has it.
+    pub fn try_image(&self, key: &str) -> Option<&Image> {
+        self.images.iter().find(|(k, _)| k == key).map(|(_, v)| v)
     }
 
     /// All values concatenated in key order.
@@ -92,6 +115,11 @@ impl Camera {
             Camera::EyeInHand => "robot0_eye_in_hand_image",
         }
     }
+
+    /// The camera whose frames are stored under `key` ([`Camera::image_key`]).
+    pub fn from_image_key(key: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.image_key() == key)
+    }
 }
 
 /// Anything that acts: scripted operators and learned policies alike.
@@ -100,6 +128,11 @@ pub trait Policy: Send {
     fn reset(&mut self, seed: u64);
     /// The action for `obs`, one value per action component in [-1, 1].
     fn act(&mut self, obs: &Observation) -> Vec<f32>;
+    /// The camera frames the policy sees (none by default): a rollout
+    /// renders them into every observation it hands to [`Policy::act`].
+    fn image_keys(&self) -> Vec<crate::ImageKey> {
+        Vec::new()
+    }
 }
 
 /// Skill level of a scripted operator (robomimic's multi-human categories).
@@ -165,5 +198,8 @@ impl Policy for Box<dyn Policy> {
     }
     fn act(&mut self, obs: &Observation) -> Vec<f32> {
         (**self).act(obs)
+    }
+    fn image_keys(&self) -> Vec<crate::ImageKey> {
+        (**self).image_keys()
     }
 }

@@ -26,6 +26,63 @@ pub struct ObsLayout {
     pub keys: Vec<KeyWidth>,
 }
 
+/// A camera a policy sees: its image key and the size of its frames.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImageKey {
+    /// The image key (`agentview_image`, `observation.images.top`).
+    pub name: String,
+    /// Rows of a frame.
+    pub height: usize,
+    /// Columns of a frame.
+    pub width: usize,
+    /// Values per pixel.
+    pub channels: usize,
+}
+
+impl ImageKey {
+    /// Checks a frame of this key: its size must be the training frames'.
+    pub fn check(&self, image: &crate::Image) -> Result<(), LayoutError> {
+        let expected = (self.height, self.width, self.channels);
+        let got = (image.height, image.width, image.channels);
+        if got != expected || image.pixels.len() != image.height * image.width * image.channels {
+            return Err(LayoutError::ImageSize {
+                key: self.name.clone(),
+                expected: format!("{}x{}x{}", self.height, self.width, self.channels),
+                got: if image.pixels.len() == image.height * image.width * image.channels {
+                    format!("{}x{}x{}", image.height, image.width, image.channels)
+                } else {
+                    format!(
+                        "{}x{}x{} with {} values",
+                        image.height,
+                        image.width,
+                        image.channels,
+                        image.pixels.len()
+                    )
+                },
+            });
+        }
+        Ok(())
+    }
+
+    /// The frame of this key in `obs`, checked.
+    pub fn frame<'a>(&self, obs: &'a crate::Observation) -> Result<&'a crate::Image, LayoutError> {
+        let image = obs
+            .try_image(&self.name)
+            .ok_or_else(|| LayoutError::MissingImage {
+                key: self.name.clone(),
+                got: obs
+                    .images
+                    .iter()
+                    .map(|(k, _)| k.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })?;
+        self.check(image)?;
+        Ok(image)
+    }
+}
+
 /// An observation that does not fit a layout.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LayoutError {
@@ -60,6 +117,26 @@ pub enum LayoutError {
         got: usize,
         /// The keys and widths, in order.
         keys: String,
+    },
+    /// A camera frame the policy sees is absent.
+    #[error("observation has no image '{key}' (images given: {got})")]
+    MissingImage {
+        /// The absent image key.
+        key: String,
+        /// The image keys the observation has.
+        got: String,
+    },
+    /// A camera frame has another size than the training frames.
+    #[error(
+        "image '{key}' is {got}, the policy was trained on {expected} (height x width x channels)"
+    )]
+    ImageSize {
+        /// The image key.
+        key: String,
+        /// The training frames' size.
+        expected: String,
+        /// The given frame's size.
+        got: String,
     },
     /// A value is NaN or infinite.
     #[error("observation '{key}' value {index} is not finite ({value})")]
@@ -179,6 +256,7 @@ mod tests {
 
     fn obs() -> Observation {
         Observation {
+            images: Vec::new(),
             keys: vec![("pos", vec![1.0, 2.0]), ("grip", vec![3.0])],
         }
     }

@@ -7,7 +7,8 @@
 //!   per-step arrays), operator [`Skill`] levels and the built-in tasks'
 //!   [`Camera`]s.
 //! * [`layout`]: [`ObsLayout`], the observation keys and widths in the order
-//!   a policy concatenates them, checked on every observation it assembles.
+//!   a policy concatenates them, checked on every observation it assembles,
+//!   and [`ImageKey`], a camera a policy sees with its frame size.
 //! * [`subsets`]: the training subsets (`worse_better20`, `worse_okay`, ...)
 //!   of a mixed-skill dataset, defined once for `gsr gen`, the demo and the
 //!   simulator suites.
@@ -22,7 +23,7 @@ pub mod results;
 pub mod subsets;
 pub mod synthetic;
 
-pub use crate::env::{Camera, Env, Observation, Policy, Skill, StepResult, clip_action};
-pub use crate::layout::{KeyWidth, LayoutError, ObsLayout};
+pub use crate::env::{Camera, Env, Image, Observation, Policy, Skill, StepResult, clip_action};
+pub use crate::layout::{ImageKey, KeyWidth, LayoutError, ObsLayout};
 pub use crate::results::{MethodSummary, ReferenceTts, Results, RunResult, mean_std};
 pub use crate::subsets::{count_subset, count_subset_name, subsets};

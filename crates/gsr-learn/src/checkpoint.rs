@@ -9,7 +9,7 @@
 
 use std::path::Path;
 
-use gsr_env::ObsLayout;
+use gsr_env::{ImageKey, ObsLayout};
 use serde::{Deserialize, Serialize};
 
 use crate::data::{DemoSet, Samples};
@@ -19,7 +19,7 @@ use crate::policies::{PolicyConfig, PolicyNet};
 use crate::train::{TrainConfig, TrainLog, train};
 
 /// Format tag written into every `config.json`.
-pub const FORMAT: &str = "gsr-checkpoint/3";
+pub const FORMAT: &str = "gsr-checkpoint/4";
 
 /// Everything needed to rebuild and run a trained policy.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -32,6 +32,10 @@ pub struct CheckpointConfig {
     pub obs_layout: ObsLayout,
     /// Width of the concatenated observation (the layout's width).
     pub obs_dim: usize,
+    /// The cameras the policy sees, with their frame sizes (none for a
+    /// low-dim policy); the crop and scaling are in `policy.vision`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub image_keys: Vec<ImageKey>,
     /// Action width.
     pub action_dim: usize,
     /// Observation scaling.
@@ -62,9 +66,10 @@ impl CheckpointConfig {
                 self.obs_layout.describe()
             ));
         }
-        if self.obs_dim == 0 || self.action_dim == 0 {
-            return Err("obs_dim and action_dim must be at least 1".into());
+        if self.action_dim == 0 {
+            return Err("action_dim must be at least 1".into());
         }
+        self.policy.check_inputs(self.obs_dim, &self.image_keys)?;
         for (what, norm, dim) in [
             ("obs_norm", &self.obs_norm, self.obs_dim),
             ("action_norm", &self.action_norm, self.action_dim),
@@ -132,6 +137,15 @@ impl Checkpoint {
             rows().flat_map(|e| e.1.iter().map(Vec::as_slice)),
             action_dim,
         );
+        let image_keys = demos.image_keys();
+        // The crop is fixed now, so that the checkpoint acts as it was trained.
+        let crop = policy
+            .check_inputs(obs_dim, &image_keys)
+            .map_err(LearnError::Data)?;
+        let mut policy = policy.clone();
+        if let Some(vision) = &mut policy.vision {
+            vision.crop = crop;
+        }
         let samples = Samples::build(
             demos,
             policy.horizons.obs,
@@ -140,13 +154,14 @@ impl Checkpoint {
             &action_norm,
         );
         let (model, log) = train(
-            policy, &samples, weights, obs_dim, action_dim, config, on_step,
+            &policy, &samples, weights, obs_dim, action_dim, config, on_step,
         )?;
         let config = CheckpointConfig {
             format: FORMAT.into(),
-            policy: policy.clone(),
+            policy,
             obs_layout: about.obs_layout,
             obs_dim,
+            image_keys,
             action_dim,
             obs_norm,
             action_norm,
@@ -193,9 +208,12 @@ impl Checkpoint {
             .check()
             .map_err(|e| fail(dir, format!("config.json: {e}")))?;
         let device = crate::device::compute_device();
-        let mut model = config
-            .policy
-            .init(config.obs_dim, config.action_dim, &device);
+        let mut model = config.policy.init(
+            config.obs_dim,
+            &config.image_keys,
+            config.action_dim,
+            &device,
+        );
         model
             .load(&dir.join("model.safetensors"))
             .map_err(|e| fail(dir, format!("model.safetensors: {e}")))?;

@@ -33,7 +33,7 @@ pub mod vision;
 
 pub use crate::agent::Agent;
 pub use crate::checkpoint::{Checkpoint, Provenance};
-pub use crate::data::{DemoSet, Samples};
+pub use crate::data::{CameraFrames, DemoSet, Samples};
 pub use crate::error::LearnError;
 pub use crate::policies::diffusion::{DiffusionConfig, DiffusionPolicy};
 pub use crate::policies::mlp::{MlpConfig, MlpPolicy};

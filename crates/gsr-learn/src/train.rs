@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::data::Samples;
 use crate::ema::{ema_decay, soft_update};
 use crate::error::LearnError;
+use crate::policies::images::{Conditioned, FramePrep, ObsBatch, crop};
 use crate::policies::{Fit, Objective, PolicyConfig, PolicyNet};
 
 /// How sample weights enter training.
@@ -180,11 +181,21 @@ pub fn train(
     config.validate()?;
     check_weights(weights, samples.len())?;
     let device = crate::device::compute_device().autodiff();
-    let net = policy.init_seeded(obs_dim, action_dim, &device, config.seed);
+    let images: Vec<_> = samples.cameras.iter().map(|c| c.key.clone()).collect();
+    let net = policy
+        .init_seeded(obs_dim, &images, action_dim, &device, config.seed)
+        .map_err(LearnError::Data)?;
+    let prep = match &policy.vision {
+        Some(vision) if !images.is_empty() => {
+            Some(FramePrep::of(vision, &images).map_err(LearnError::Data)?)
+        }
+        _ => None,
+    };
     net.fit(&mut Loop {
         samples,
         weights,
         config,
+        prep,
         on_step,
     })
 }
@@ -194,16 +205,22 @@ struct Loop<'a, F> {
     samples: &'a Samples,
     weights: &'a [f32],
     config: &'a TrainConfig,
+    /// How the cameras' frames are cropped and scaled, for an image policy.
+    prep: Option<FramePrep>,
     on_step: F,
 }
 
 impl<F: FnMut(usize, f32) -> ControlFlow<()>> Fit for Loop<'_, F> {
-    fn fit<M: Objective>(&mut self, model: M) -> Result<(M, TrainLog), LearnError> {
+    fn fit<M: Objective>(
+        &mut self,
+        model: Conditioned<M>,
+    ) -> Result<(Conditioned<M>, TrainLog), LearnError> {
         fit(
             model,
             self.samples,
             self.weights,
             self.config,
+            self.prep,
             &mut self.on_step,
         )
     }
@@ -247,15 +264,45 @@ pub(crate) fn finite_loss(loss: &Tensor<1>, step: usize) -> Result<f32, LearnErr
     }
 }
 
-/// The loop: minibatches from [`Sampler`], [`weighted_mean`] of the model's
-/// per-sample losses, AdamW with [`TrainConfig::lr_at`], optional EMA.
+/// Fills `out` with the frames of the history of sample `i` of `samples`,
+/// for row `r` of a minibatch: per camera, `obs_horizon` prepared frames,
+/// each cropped at a window drawn from `rng`.
+fn write_frames(
+    samples: &Samples,
+    prep: &FramePrep,
+    i: usize,
+    r: usize,
+    rng: &mut ChaCha8Rng,
+    out: &mut [Vec<f32>],
+) {
+    let t = samples.obs_horizon();
+    for (camera, buffer) in samples.cameras.iter().zip(out.iter_mut()) {
+        let len = prep.len(&camera.key);
+        for h in 0..t {
+            let frame = samples.history[i * t + h] as usize;
+            let offset = crop::random(&camera.key, prep.crop, rng);
+            let at = (r * t + h) * len;
+            prep.write(
+                camera.frame(frame),
+                &camera.key,
+                offset,
+                &mut buffer[at..at + len],
+            );
+        }
+    }
+}
+
+/// The loop: minibatches from [`Sampler`] (frames randomly cropped),
+/// [`weighted_mean`] of the model's per-sample losses, AdamW with
+/// [`TrainConfig::lr_at`], optional EMA.
 fn fit<M: Objective>(
-    mut model: M,
+    mut model: Conditioned<M>,
     samples: &Samples,
     weights: &[f32],
     config: &TrainConfig,
+    prep: Option<FramePrep>,
     mut on_step: impl FnMut(usize, f32) -> ControlFlow<()>,
-) -> Result<(M, TrainLog), LearnError> {
+) -> Result<(Conditioned<M>, TrainLog), LearnError> {
     let t0 = std::time::Instant::now();
     let device = crate::device::compute_device().autodiff();
     let mut optim = AdamWConfig::new()
@@ -264,6 +311,7 @@ fn fit<M: Objective>(
     let mut average = config.ema.then(|| model.clone().no_grad());
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x0062_6174_6368);
     let mut noise_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x006e_6f69_7365);
+    let mut crop_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x0063_726f_70);
     let sampler = Sampler::new(weights, config.weighting);
     let (ow, aw) = (samples.obs_width, samples.action_width);
     let b = config.batch_size.min(samples.len()).max(1);
@@ -271,9 +319,22 @@ fn fit<M: Objective>(
     let mut obs = vec![0.0f32; b * ow];
     let mut act = vec![0.0f32; b * aw];
     let mut w = vec![0.0f32; b];
+    let t = samples.obs_horizon();
+    let frame_shape = |key: &gsr_env::ImageKey, p: &FramePrep| [key.channels, p.crop[0], p.crop[1]];
+    let mut frames: Vec<Vec<f32>> = match &prep {
+        Some(p) => samples
+            .cameras
+            .iter()
+            .map(|c| vec![0.0; b * t * p.len(&c.key)])
+            .collect(),
+        None => Vec::new(),
+    };
     for step in 0..config.steps {
         for r in 0..b {
             let i = sampler.draw(&mut rng);
+            if let Some(p) = &prep {
+                write_frames(samples, p, i, r, &mut crop_rng, &mut frames);
+            }
             obs[r * ow..(r + 1) * ow].copy_from_slice(&samples.obs[i * ow..(i + 1) * ow]);
             act[r * aw..(r + 1) * aw].copy_from_slice(&samples.actions[i * aw..(i + 1) * aw]);
             w[r] = if config.weighting == Weighting::Loss {
@@ -286,10 +347,30 @@ fn fit<M: Objective>(
             // A minibatch of zero-weight frames carries no gradient.
             continue;
         }
-        let x = Tensor::<2>::from_data(TensorData::new(obs.clone(), [b, ow]), &device);
+        let batch = ObsBatch {
+            low: (ow > 0)
+                .then(|| Tensor::<2>::from_data(TensorData::new(obs.clone(), [b, ow]), &device)),
+            images: match &prep {
+                Some(p) => samples
+                    .cameras
+                    .iter()
+                    .zip(&frames)
+                    .map(|(c, f)| {
+                        let [ch, h, w] = frame_shape(&c.key, p);
+                        Tensor::<4>::from_data(
+                            TensorData::new(f.clone(), [b * t, ch, h, w]),
+                            &device,
+                        )
+                    })
+                    .collect(),
+                None => Vec::new(),
+            },
+            batch: b,
+        };
         let y = Tensor::<2>::from_data(TensorData::new(act.clone(), [b, aw]), &device);
         let wt = Tensor::<1>::from_data(TensorData::new(w.clone(), [b]), &device);
-        let loss = weighted_mean(model.sample_losses(x, y, &mut noise_rng), wt);
+        let rows = model.condition(batch);
+        let loss = weighted_mean(model.head.sample_losses(rows, y, &mut noise_rng), wt);
         let value = finite_loss(&loss, step)?;
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(config.lr_at(step), model, grads);

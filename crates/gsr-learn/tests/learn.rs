@@ -94,6 +94,7 @@ fn worst_error(agent: &mut Agent, n: usize) -> f32 {
     for t in 0..n {
         let a = t as f32 * 0.37;
         let obs = Observation {
+            images: Vec::new(),
             keys: vec![("x", vec![a.sin(), a.cos()])],
         };
         agent.reset(t as u64);
@@ -115,6 +116,7 @@ fn assert_round_trip(ckpt: Checkpoint, log: &gsr_learn::TrainLog) {
     b.reset(3);
     for t in 0..10 {
         let obs = Observation {
+            images: Vec::new(),
             keys: vec![("x", vec![t as f32 * 0.1, 1.0 - t as f32 * 0.05])],
         };
         assert_eq!(a.act(&obs), b.act(&obs));
@@ -227,6 +229,7 @@ fn ddim_sampling_is_deterministic_given_a_seed() {
         (0..6)
             .map(|t| {
                 agent.act(&Observation {
+                    images: Vec::new(),
                     keys: vec![("x", vec![t as f32 * 0.1, 0.5])],
                 })
             })

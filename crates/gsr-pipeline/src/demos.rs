@@ -6,11 +6,14 @@
 use gsr_data::dataset::FrameIds;
 use gsr_data::open::{LoadOptions, Loaded, load};
 use gsr_data::{FeatureArray, FeatureNorm};
-use gsr_env::ObsLayout;
-use gsr_learn::DemoSet;
+use std::sync::Arc;
+
+use gsr_data::dataset::DatasetSource;
+use gsr_env::{ImageKey, ObsLayout};
+use gsr_learn::{CameraFrames, DemoSet};
 
 use crate::builtin::task_of;
-use crate::embed::{EmbedJob, load_embedded};
+use crate::embed::{EmbedJob, camera_keys, load_embedded};
 use crate::embed_cache::EmbedCache;
 use crate::error::{PipelineError, invalid};
 use crate::job::{DataSpec, FeatureSpec};
@@ -69,8 +72,52 @@ pub fn load_features(
     })?)
 }
 
+/// Every frame of camera `key` in `episodes`, uint8 HWC, all of one size.
+fn read_camera(
+    source: &dyn DatasetSource,
+    key: &str,
+    episodes: &[usize],
+) -> Result<CameraFrames, PipelineError> {
+    let mut pixels = Vec::new();
+    let mut shape = None;
+    for &e in episodes {
+        let info = &source.episodes()[e];
+        let frames = source.read_images(key, e, &(0..info.frames).collect::<Vec<_>>())?;
+        let (_, h, w, c) = frames.dim();
+        match shape {
+            None => shape = Some((h, w, c)),
+            Some(s) if s != (h, w, c) => {
+                return invalid(format!(
+                    "{}: '{key}' of episode {} has {h}x{w}x{c} frames, the episodes before {}x{}x{}",
+                    source.path().display(),
+                    info.name,
+                    s.0,
+                    s.1,
+                    s.2
+                ));
+            }
+            Some(_) => {}
+        }
+        pixels.extend(frames.iter().copied());
+    }
+    let (height, width, channels) = shape.unwrap_or_default();
+    tracing::info!(
+        "read {} frames of {key} ({height}x{width}x{channels})",
+        pixels.len() / (height * width * channels).max(1)
+    );
+    Ok(CameraFrames {
+        key: ImageKey {
+            name: key.to_string(),
+            height,
+            width,
+            channels,
+        },
+        pixels: Arc::new(pixels),
+    })
+}
+
 /// Reads the demos of `data`: raw observation values (the policy fits its
-/// own normaliser) and actions.
+/// own normaliser) and actions, and the frames of its cameras.
 pub fn read_demos(data: &DataSpec) -> Result<TrainData, PipelineError> {
     let raw = FeatureSpec {
         obs_keys: data.obs_keys.clone(),
@@ -112,6 +159,13 @@ pub fn read_demos(data: &DataSpec) -> Result<TrainData, PipelineError> {
             .collect();
         demos.episodes.push((obs, act));
         success.push(loaded.episodes.success(i));
+    }
+    if !data.cameras().is_empty() {
+        let keys = camera_keys(source, data.image_keys.as_deref())?;
+        demos.cameras = keys
+            .iter()
+            .map(|key| read_camera(source, key, &loaded.episode_ids))
+            .collect::<Result<_, _>>()?;
     }
     demos.validate()?;
     Ok(TrainData {

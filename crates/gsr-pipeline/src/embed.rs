@@ -355,7 +355,7 @@ fn sha256(path: &Path) -> Result<String, PipelineError> {
 }
 
 /// The cameras to embed: the ones asked for (each must be an image key) or all.
-fn camera_keys(
+pub(crate) fn camera_keys(
     source: &dyn DatasetSource,
     asked: Option<&[String]>,
 ) -> Result<Vec<String>, PipelineError> {

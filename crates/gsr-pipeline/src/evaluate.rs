@@ -5,7 +5,7 @@
 use gsr_env::{ReferenceTts, Skill};
 use gsr_learn::{Agent, Checkpoint};
 use gsr_sim::generate::eval_seeds;
-use gsr_sim::{EvalSummary, Policy, Task, TaskKind, evaluate, normalised_proficiency};
+use gsr_sim::{EvalSummary, Policy, Task, TaskKind, evaluate, normalised_proficiency, render_into};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{PipelineError, invalid};
@@ -103,13 +103,30 @@ impl Evaluation {
 /// Refuses a checkpoint whose observations or actions do not fit `kind`.
 fn check_fits(c: &Checkpoint, kind: TaskKind, seed: u64) -> Result<(), PipelineError> {
     let mut env = Task(kind).env();
-    let obs = env.reset(seed);
+    let mut obs = env.reset(seed);
     let trained_on = c
         .config
         .task
         .as_deref()
         .unwrap_or("a dataset of no built-in task");
     let agent = Agent::new(c.clone());
+    for key in agent.image_keys() {
+        let renders = gsr_env::Camera::from_image_key(&key.name).is_some()
+            && key.height == key.width
+            && key.channels == 3;
+        if !renders {
+            return invalid(format!(
+                "the checkpoint sees '{}' ({}x{}x{}); {} renders square RGB frames of {}",
+                key.name,
+                key.height,
+                key.width,
+                key.channels,
+                kind.name(),
+                gsr_env::Camera::ALL.map(|c| c.image_key()).join(" and ")
+            ));
+        }
+    }
+    render_into(&env, agent.image_keys(), &mut obs);
     agent.check(&obs).map_err(|e| {
         PipelineError::Invalid(format!(
             "the checkpoint (trained on {trained_on}) cannot act in {}: {e}",

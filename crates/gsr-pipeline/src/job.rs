@@ -31,6 +31,10 @@ pub struct DataSpec {
     /// non-image key, sorted by name as the readers list them).
     #[serde(default)]
     pub obs_keys: Option<Vec<String>>,
+    /// Cameras the policy sees, in this order (default: none, a low-dim
+    /// policy); the policy's `vision` settings say how.
+    #[serde(default)]
+    pub image_keys: Option<Vec<String>>,
 }
 
 impl DataSpec {
@@ -41,7 +45,13 @@ impl DataSpec {
             format: None,
             filter_key: None,
             obs_keys: None,
+            image_keys: None,
         }
+    }
+
+    /// The cameras the policy sees (none for a low-dim policy).
+    pub fn cameras(&self) -> &[String] {
+        self.image_keys.as_deref().unwrap_or_default()
     }
 
     /// The same data restricted to `mask/<key>`.
@@ -186,6 +196,17 @@ impl TrainJob {
     pub fn validate(&self) -> Result<(), PipelineError> {
         self.policy.validate().map_err(PipelineError::Invalid)?;
         self.train.validate()?;
+        match (self.data.cameras().is_empty(), &self.policy.vision) {
+            (false, None) => {
+                return invalid(
+                    "the policy sees cameras (data.image_keys) but has no policy.vision settings",
+                );
+            }
+            (true, Some(_)) => {
+                return invalid("policy.vision needs the cameras to see (data.image_keys)");
+            }
+            _ => {}
+        }
         match &self.weights {
             WeightSource::Gsr { params, features } => {
                 params.validate()?;

@@ -537,3 +537,75 @@ fn vertex_only_embedding_gives_the_same_weights_on_any_thread_count() {
     };
     assert_eq!(weigh(&sparse.features), weigh(&full.features));
 }
+
+#[test]
+fn an_image_policy_trains_from_a_dataset_and_acts_from_rendered_frames() {
+    use gsr_learn::Agent;
+    use gsr_learn::policies::images::{Backbone, VisionConfig};
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("maze16.hdf5");
+    generate_dataset(
+        TaskKind::Maze,
+        &[(Skill::Better, 3), (Skill::Worse, 3)],
+        1,
+        false,
+        Some(&gsr_pipeline::builtin::ImageSpec::agentview(16)),
+        &data,
+    )
+    .unwrap();
+    let mut job = small_job(&data, WeightSource::None);
+    job.data.obs_keys = Some(vec!["vel".into()]);
+    job.data.image_keys = Some(vec!["agentview_image".into()]);
+    // The cameras need encoder settings, and encoder settings need cameras.
+    assert!(
+        job.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("no policy.vision")
+    );
+    job.policy.vision = Some(VisionConfig {
+        backbone: Backbone::Conv {
+            patch: 2,
+            channels: vec![8, 8],
+        },
+        keypoints: 4,
+        feature_dim: 8,
+        ..VisionConfig::default()
+    });
+    let trained = job.run(None, &Quiet).unwrap();
+    let config = &trained.checkpoint.config;
+    assert_eq!(config.image_keys.len(), 1);
+    assert_eq!(config.image_keys[0].height, 16);
+    assert_eq!(config.policy.vision.as_ref().unwrap().crop, Some([14, 14]));
+    // Scored on the task, which renders the frames the policy sees.
+    let evaluation = Evaluation {
+        task: None,
+        rollouts: 2,
+        seed: 0,
+        reference: None,
+    };
+    let actor = Actor::Checkpoint(Box::new(trained.checkpoint.clone()));
+    assert_eq!(evaluation.run(&actor).unwrap().summary.rollouts, 2);
+    // A rollout's recorded observations, frames included, replayed through
+    // the flat entry point (the one the Python module uses) give the same actions.
+    let mut env = gsr_sim::Task(TaskKind::Maze).env();
+    let mut agent = Agent::new(trained.checkpoint.clone());
+    let episode = gsr_sim::rollout(&mut env, &mut agent, 5, true);
+    assert!(
+        episode.observations[0]
+            .try_image("agentview_image")
+            .is_some()
+    );
+    let mut replay = Agent::new(trained.checkpoint);
+    gsr_env::Policy::reset(&mut replay, 5);
+    for (obs, action) in episode.observations.iter().zip(&episode.actions) {
+        let x = obs.get("vel").to_vec();
+        let frame = obs.try_image("agentview_image").unwrap();
+        let act = replay.act_flat(x, &[frame]).unwrap();
+        assert_eq!(&gsr_env::clip_action(&act), action);
+    }
+    // Cameras the dataset does not have are refused by name.
+    job.data.image_keys = Some(vec!["wrist_image".into()]);
+    let err = job.run(None, &Quiet).unwrap_err().to_string();
+    assert!(err.contains("'wrist_image' is not an image key"), "{err}");
+}

@@ -72,17 +72,19 @@ impl PyTrainJob {
     /// (`{"net": {"kind": "mlp", "hidden": 128}}`); `gsr` and `iql` are dicts
     /// of GSR / IQL settings over their defaults; `steps`, `batch_size`, `lr`
     /// override the policy's default training settings; `train` is a dict of
-    /// any further training settings.
+    /// any further training settings. `image_keys` are the cameras the policy
+    /// sees (with the default image encoders unless `policy` has `vision`).
     #[new]
     #[pyo3(signature = (
-        dataset, *, filter_key=None, obs_keys=None, format=None, weights="none", policy=None,
-        seed=0, steps=None, batch_size=None, lr=None, gsr=None, iql=None, train=None
+        dataset, *, filter_key=None, obs_keys=None, image_keys=None, format=None, weights="none",
+        policy=None, seed=0, steps=None, batch_size=None, lr=None, gsr=None, iql=None, train=None
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         dataset: PathBuf,
         filter_key: Option<String>,
         obs_keys: Option<Vec<String>>,
+        image_keys: Option<Vec<String>>,
         format: Option<&Bound<'_, PyAny>>,
         weights: &str,
         policy: Option<&Bound<'_, PyAny>>,
@@ -94,7 +96,7 @@ impl PyTrainJob {
         iql: Option<&Bound<'_, PyAny>>,
         train: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
-        let policy = match policy {
+        let mut policy = match policy {
             None => PolicyConfig::named(MlpConfig::NAME).map_err(value_error)?,
             Some(p) => match p.extract::<String>() {
                 Ok(name) => PolicyConfig::named(&name).map_err(value_error)?,
@@ -109,6 +111,9 @@ impl PyTrainJob {
                 }
             },
         };
+        if image_keys.as_ref().is_some_and(|k| !k.is_empty()) && policy.vision.is_none() {
+            policy.vision = Some(gsr_learn::policies::images::VisionConfig::default());
+        }
         let weights = match weights {
             "none" => WeightSource::None,
             "gsr" => WeightSource::Gsr {
@@ -151,6 +156,7 @@ impl PyTrainJob {
                     .flatten(),
                 filter_key,
                 obs_keys,
+                image_keys,
             },
             weights,
             policy,

@@ -158,3 +158,40 @@ def test_embed_equals_the_command_line(tmp_path):
         gsr.embed(path, image_keys=["pos"], progress=False)
     with pytest.raises(ValueError, match="resnet18=PATH"):
         gsr.embed(path, encoder="resnet18", progress=False)
+
+
+def test_image_policies_act_on_frames_as_gsr_eval_scores_them(tmp_path):
+    import h5py
+
+    data = tmp_path / "maze16.hdf5"
+    cli("gen", "--task", "maze", "--operators", "better=2,worse=2", "--images", "16", "--out", data)
+    vision = {"backbone": {"kind": "conv", "patch": 2, "channels": [8, 8]},
+              "keypoints": 4, "feature_dim": 8}
+    job = gsr.TrainJob(data, obs_keys=["vel"], image_keys=["agentview_image"], steps=10,
+                       batch_size=8, policy={"net": {"kind": "mlp", "hidden": 16}, "vision": vision})
+    ckpt = gsr.train(job, tmp_path / "ckpt", progress=False)
+    policy = gsr.Policy.load(ckpt)
+    assert policy.image_keys == ["agentview_image"] and policy.obs_keys == ["vel"]
+    assert policy.config["policy"]["vision"]["crop"] == [14, 14]
+    with h5py.File(data) as f:
+        frames = f["data/demo_0/obs/agentview_image"][:12]
+        vel = f["data/demo_0/obs/vel"][:12]
+
+    def run():
+        policy.reset(3)
+        return np.stack([policy.act({"vel": v, "agentview_image": im}) for v, im in zip(vel, frames)])
+
+    first = run()
+    assert first.shape == (12, 2)
+    np.testing.assert_array_equal(first, run())
+    with pytest.raises(ValueError, match="no image 'agentview_image'"):
+        policy.act({"vel": vel[0]})
+    with pytest.raises(ValueError, match="give the observation as a dict"):
+        policy.act(vel[0])
+    with pytest.raises(ValueError, match="image 'agentview_image' must be a uint8 array"):
+        policy.act({"vel": vel[0], "agentview_image": frames[0].astype(np.float32)})
+    with pytest.raises(ValueError, match="is 8x16x3, the policy was trained on 16x16x3"):
+        policy.act({"vel": vel[0], "agentview_image": frames[0][:8]})
+    scores = gsr.evaluate(ckpt, rollouts=3)
+    out = cli("eval", "--checkpoint", ckpt, "--rollouts", "3").stdout
+    assert f"SR {scores['success_rate']:.3f}" in out

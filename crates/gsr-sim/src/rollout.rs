@@ -2,7 +2,7 @@
 
 use rayon::prelude::*;
 
-use gsr_env::{Env, Observation, Policy, clip_action};
+use gsr_env::{Camera, Env, Image, ImageKey, Observation, Policy, clip_action};
 
 /// One recorded episode.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -19,13 +19,17 @@ pub struct Episode {
 
 /// Runs `policy` in `env` from the state drawn from `seed` until success or
 /// the horizon. Observations are kept when `record` is set.
+/// The policy's camera frames are rendered into every observation it sees.
 pub fn rollout(env: &mut dyn Env, policy: &mut dyn Policy, seed: u64, record: bool) -> Episode {
+    let cameras = policy.image_keys();
     let mut obs = env.reset(seed);
+    render_into(env, &cameras, &mut obs);
     policy.reset(seed);
     let mut ep = Episode::default();
     for _ in 0..env.horizon() {
         let action = clip_action(&policy.act(&obs));
-        let step = env.step(&action);
+        let mut step = env.step(&action);
+        render_into(env, &cameras, &mut step.obs);
         if record {
             ep.observations.push(std::mem::replace(&mut obs, step.obs));
             ep.actions.push(action);
@@ -42,6 +46,27 @@ pub fn rollout(env: &mut dyn Env, policy: &mut dyn Policy, seed: u64, record: bo
         ep.observations.push(obs);
     }
     ep
+}
+
+/// Renders the frames of `keys` that the task's cameras can make (an RGB key
+/// of a built-in camera, square) into `obs`; any other key is left out, for
+/// the policy's own check to name.
+pub fn render_into(env: &dyn Env, keys: &[ImageKey], obs: &mut Observation) {
+    for key in keys {
+        let Some(camera) = Camera::from_image_key(&key.name) else {
+            continue;
+        };
+        if key.height != key.width || key.channels != 3 {
+            continue;
+        }
+        let image = Image {
+            height: key.height,
+            width: key.width,
+            channels: 3,
+            pixels: env.render(camera, key.height),
+        };
+        obs.images.push((key.name.clone(), image));
+    }
 }
 
 /// Runs one rollout per seed in parallel (rayon), each with its own env and

@@ -190,6 +190,7 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
                 )
             })
             .collect(),
+        cameras: Vec::new(),
     };
     let first = demos[0].episode.observations[0].clone();
     let about = Provenance {

@@ -5,9 +5,10 @@
 use std::fmt::Write as _;
 
 use anyhow::{Result, bail};
-use gsr_pipeline::builtin::{generate_dataset, reference_tts};
+use gsr_pipeline::builtin::{ImageSpec, generate_dataset, reference_tts};
+use gsr_pipeline::embed::EncoderSpec;
 use gsr_pipeline::protocol::SubsetRun;
-use gsr_pipeline::{Bars, DataSpec, Evaluation, Method, Protocol, WeightSource};
+use gsr_pipeline::{Bars, DataSpec, Evaluation, FeatureSpec, Method, Protocol, WeightSource};
 use gsr_report::analysis::method_bars;
 use gsr_report::figures::{LossCurve, loss_curves, method_results};
 use gsr_sim::{Skill, TaskKind};
@@ -40,23 +41,41 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     if args.quick {
         iql.steps = iql.steps.min(300);
     }
-    let policy = train.policy();
     let kind: TaskKind = args.task.into();
+    if args.vision.given() && args.images.is_none() {
+        bail!("--backbone, --crop, --keypoints and --image-features need --images");
+    }
+    let camera = args.images.map(ImageSpec::agentview);
+    let mut policy = train.policy();
+    let mut data_spec = DataSpec::new(args.out.join("demos.hdf5"));
+    // From pixels, the weights come from the camera frames too.
+    let mut features = FeatureSpec::default();
+    if let Some(spec) = &camera {
+        policy.vision = Some(args.vision.config());
+        let key = spec.cameras[0].image_key().to_string();
+        data_spec.obs_keys = Some(kind.proprio_keys().iter().map(|k| k.to_string()).collect());
+        data_spec.image_keys = Some(vec![key.clone()]);
+        features.encoder = Some(EncoderSpec::tcn());
+        features.image_keys = Some(vec![key]);
+        if train.batch_size.is_none() {
+            train.batch_size = Some(64);
+        }
+    }
     let t0 = std::time::Instant::now();
     std::fs::create_dir_all(args.out.join("checkpoints"))?;
     // 1. Demos: worse and better operators.
-    let dataset = args.out.join("demos.hdf5");
+    let dataset = data_spec.path.clone();
     generate_dataset(
         kind,
         &[(Skill::Better, demos), (Skill::Worse, demos)],
         args.seed,
         false,
-        None,
+        camera.as_ref(),
         &dataset,
     )?;
     // 2-3. Weights, training and evaluation of each method over the seeds.
     let protocol = Protocol {
-        data: DataSpec::new(&dataset),
+        data: data_spec,
         subsets: vec![SUBSET.into()],
         methods: vec![
             Method {
@@ -65,13 +84,16 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             },
             Method {
                 name: "IQL".into(),
-                weights: WeightSource::iql(iql),
+                weights: WeightSource::Iql {
+                    params: iql,
+                    features: features.clone(),
+                },
             },
             Method {
                 name: "GSR".into(),
                 weights: WeightSource::Gsr {
                     params: params.clone(),
-                    features: Default::default(),
+                    features,
                 },
             },
         ],
@@ -173,6 +195,23 @@ fn markdown(
         e.rollouts,
         protocol.seeds.len()
     )?;
+    if let (Some(cameras), Some(vision)) = (&protocol.data.image_keys, &protocol.policy.vision) {
+        writeln!(
+            md,
+            "From pixels: the policies see {} ({:?} backbone, crop {}) and {}; GSR and IQL weigh by the frames' self-trained (tcn) embeddings.\n",
+            cameras.join(", "),
+            vision.backbone,
+            vision
+                .crop
+                .map_or("side * 76 / 84".to_string(), |[h, w]| format!("{h}x{w}")),
+            protocol
+                .data
+                .obs_keys
+                .as_deref()
+                .unwrap_or_default()
+                .join(", ")
+        )?;
+    }
     writeln!(
         md,
         "Training data: `{SUBSET}` ({} frames: all {demos} worse demos and {} better).",

@@ -6,17 +6,24 @@
 //! [`NetConfig`] (serialised into jobs and checkpoints, tagged by the
 //! policy's name) and [`PolicyNet`], and every dispatch between them, so a
 //! new policy is a new folder and one line there.
+//!
+//! Every network sits behind [`images::Conditioned`], which runs the
+//! cameras' encoders of an image policy and hands the network rows of
+//! low-dim values and image features alike.
 
 pub mod diffusion;
+pub mod images;
 pub mod mlp;
 
 use burn::prelude::*;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
+use gsr_env::ImageKey;
 use rand_chacha::ChaCha8Rng;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::error::LearnError;
+use crate::policies::images::{CondDims, Conditioned, ObsBatch, VisionConfig};
 use crate::train::{TrainConfig, TrainLog};
 
 /// What a policy folder provides.
@@ -49,13 +56,16 @@ pub trait PolicyModel:
 /// the network type, is handed in by [`PolicyNet::fit`]'s caller).
 pub(crate) trait Fit {
     /// Trains `model` and returns it with its log.
-    fn fit<M: Objective>(&mut self, model: M) -> Result<(M, TrainLog), LearnError>;
+    fn fit<M: Objective>(
+        &mut self,
+        model: Conditioned<M>,
+    ) -> Result<(Conditioned<M>, TrainLog), LearnError>;
 }
 
 /// What a trainable policy network provides. Inputs are normalised to
 /// [-1, 1]: observation rows `[batch, obs_horizon * obs_dim]` (oldest
 /// first) and action chunks `[batch, pred_horizon * action_dim]`.
-pub trait Objective: Module {
+pub trait Objective: Module + burn::module::ModuleDisplay + Clone {
     /// The loss of each sample of a minibatch, `[batch]` (weighted and
     /// averaged by the training loop, paper Eq. 1). `rng` supplies any
     /// randomness the loss needs (diffusion timesteps and noise).
@@ -78,7 +88,7 @@ pub struct Horizons {
     pub action: usize,
 }
 
-/// A policy: horizons and network.
+/// A policy: horizons, network, and how it sees camera frames.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PolicyConfig {
@@ -86,6 +96,9 @@ pub struct PolicyConfig {
     pub horizons: Horizons,
     /// The network.
     pub net: NetConfig,
+    /// The image encoders, for a policy that sees cameras (none: low-dim keys only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vision: Option<VisionConfig>,
 }
 
 impl PolicyConfig {
@@ -94,6 +107,7 @@ impl PolicyConfig {
         Self {
             horizons: net.default_horizons(),
             net,
+            vision: None,
         }
     }
 
@@ -131,13 +145,64 @@ impl PolicyConfig {
                 h.obs, h.pred, h.action
             ));
         }
+        if let Some(vision) = &self.vision {
+            vision.validate()?;
+        }
         self.net.validate()
     }
 
-    /// Builds the network (random weights, not yet created: burn makes
-    /// parameters lazily).
-    pub fn init(&self, obs_dim: usize, action_dim: usize, device: &Device) -> PolicyNet {
-        self.net.init(&self.horizons, obs_dim, action_dim, device)
+    /// Checks that the policy can take observations of `obs_dim` low-dim
+    /// values and the frames of `images`, and returns the crop of its frames
+    /// (`None` without cameras).
+    pub fn check_inputs(
+        &self,
+        obs_dim: usize,
+        images: &[ImageKey],
+    ) -> Result<Option<[usize; 2]>, String> {
+        match (&self.vision, images.is_empty()) {
+            (None, true) if obs_dim == 0 => Err("the policy sees no observation key".into()),
+            (None, true) => Ok(None),
+            (None, false) => Err(format!(
+                "the policy sees cameras ({}) but has no image encoder settings",
+                image_names(images)
+            )),
+            (Some(_), true) => {
+                Err("the policy has image encoder settings but sees no camera".into())
+            }
+            (Some(vision), false) => vision.crop_for(images).map(Some),
+        }
+    }
+
+    /// Builds the network for `obs_dim` low-dim values and the cameras of
+    /// `images` (random weights, not yet created: burn makes parameters
+    /// lazily). The inputs must have passed [`PolicyConfig::check_inputs`].
+    pub fn init(
+        &self,
+        obs_dim: usize,
+        images: &[ImageKey],
+        action_dim: usize,
+        device: &Device,
+    ) -> PolicyNet {
+        let encoder = match (&self.vision, images.is_empty()) {
+            (Some(vision), false) => Some(vision.init(images, device)),
+            _ => None,
+        };
+        let features = match (&encoder, &self.vision) {
+            (Some(_), Some(v)) => images.len() * v.feature_dim,
+            _ => 0,
+        };
+        let dims = CondDims {
+            obs_horizon: self.horizons.obs,
+            obs_dim,
+        };
+        self.net.init(
+            &self.horizons,
+            obs_dim + features,
+            action_dim,
+            device,
+            encoder,
+            dims,
+        )
     }
 
     /// Builds the network with initial weights determined by `seed`, and
@@ -145,17 +210,40 @@ impl PolicyConfig {
     pub fn init_seeded(
         &self,
         obs_dim: usize,
+        images: &[ImageKey],
         action_dim: usize,
         device: &Device,
         seed: u64,
-    ) -> PolicyNet {
+    ) -> Result<PolicyNet, String> {
+        let crop = self.check_inputs(obs_dim, images)?;
         let _guard = init_lock();
         device.seed(seed);
-        let net = self.init(obs_dim, action_dim, device);
+        let net = self.init(obs_dim, images, action_dim, device);
         // Parameters are created lazily: touch them all while the seed holds.
-        net.touch(self.horizons.obs * obs_dim, device);
-        net
+        let mut rng = rand::SeedableRng::seed_from_u64(0);
+        let zeros = ObsBatch {
+            low: (obs_dim > 0).then(|| Tensor::zeros([1, self.horizons.obs * obs_dim], device)),
+            images: images
+                .iter()
+                .map(|k| {
+                    let [h, w] = crop.expect("cameras have a crop");
+                    Tensor::zeros([self.horizons.obs, k.channels, h, w], device)
+                })
+                .collect(),
+            batch: 1,
+        };
+        let _ = net.predict(zeros, &mut rng);
+        Ok(net)
     }
+}
+
+/// `a, b, c` of the image keys' names.
+fn image_names(images: &[ImageKey]) -> String {
+    images
+        .iter()
+        .map(|k| k.name.as_str())
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Serialises seeding and initialisation: burn's generator is process-wide,
@@ -182,12 +270,12 @@ macro_rules! registry {
             )+
         }
 
-        /// A policy network of any registered kind.
+        /// A policy network of any registered kind, behind its image encoders.
         #[derive(Debug, Clone)]
         pub enum PolicyNet {
             $(
                 #[doc = concat!("The `", stringify!($variant), "` network.")]
-                $variant(Box<<$config as PolicyModel>::Net>),
+                $variant(Box<Conditioned<<$config as PolicyModel>::Net>>),
             )+
         }
 
@@ -232,18 +320,31 @@ macro_rules! registry {
                 }
             }
 
-            fn init(&self, h: &Horizons, obs_dim: usize, action_dim: usize, device: &Device) -> PolicyNet {
+            /// The network for head rows of `obs_dim` values, behind `encoder`.
+            fn init(
+                &self,
+                h: &Horizons,
+                obs_dim: usize,
+                action_dim: usize,
+                device: &Device,
+                encoder: Option<images::ImageEncoder>,
+                dims: CondDims,
+            ) -> PolicyNet {
                 match self {
-                    $(Self::$variant(c) => PolicyNet::$variant(Box::new(c.init(h, obs_dim, action_dim, device))),)+
+                    $(Self::$variant(c) => PolicyNet::$variant(Box::new(Conditioned::new(
+                        encoder,
+                        c.init(h, obs_dim, action_dim, device),
+                        dims,
+                    ))),)+
                 }
             }
         }
 
         impl PolicyNet {
-            /// Action chunks for observation rows (see [`Objective::predict`]).
-            pub fn predict(&self, obs: Tensor<2>, rng: &mut ChaCha8Rng) -> Tensor<2> {
+            /// Action chunks for a batch of observations (see [`Objective::predict`]).
+            pub fn predict(&self, obs: ObsBatch, rng: &mut ChaCha8Rng) -> Tensor<2> {
                 match self {
-                    $(Self::$variant(m) => m.predict(obs, rng),)+
+                    $(Self::$variant(m) => m.head.predict(m.condition(obs), rng),)+
                 }
             }
 
@@ -286,14 +387,6 @@ macro_rules! registry {
 registry! {
     Mlp => mlp::MlpConfig,
     Diffusion => diffusion::DiffusionConfig,
-}
-
-impl PolicyNet {
-    /// Runs one prediction so that every lazily created parameter exists.
-    fn touch(&self, obs_width: usize, device: &Device) {
-        let mut rng = rand::SeedableRng::seed_from_u64(0);
-        let _ = self.predict(Tensor::zeros([1, obs_width], device), &mut rng);
-    }
 }
 
 #[cfg(test)]

@@ -11,7 +11,7 @@
 use std::path::Path;
 
 use burn::nn::conv::{Conv2d, Conv2dConfig};
-use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
+use burn::nn::{BatchNorm, BatchNormConfig, GroupNorm, GroupNormConfig, PaddingConfig2d};
 use burn::prelude::*;
 use burn::store::{
     ApplyResult, ModuleSnapshot, ModuleStore, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore,
@@ -52,6 +52,13 @@ impl ResNetLayout {
 
     /// A network of this layout with fresh (untrained) weights.
     pub fn init(&self, device: &Device) -> Result<ResNet, String> {
+        self.init_with(device)
+    }
+
+    /// A network of this layout whose normalisation layers are `N` (batch
+    /// norm for pretrained weights, group norm for policies trained from
+    /// scratch), with fresh weights.
+    pub fn init_with<N: Norm2d>(&self, device: &Device) -> Result<ResNetWith<N>, String> {
         let blocks = stages(self.depth)
             .ok_or_else(|| format!("ResNet-{} is not 18, 34 or 50", self.depth))?;
         if self.width == 0 {
@@ -59,7 +66,7 @@ impl ResNetLayout {
         }
         let expansion = if self.bottleneck() { 4 } else { 1 };
         let mut inputs = self.width;
-        let mut layers: Vec<Vec<Block>> = Vec::new();
+        let mut layers: Vec<Vec<Block<N>>> = Vec::new();
         for (stage, &count) in blocks.iter().enumerate() {
             let planes = self.width << stage;
             let mut layer = Vec::new();
@@ -70,11 +77,11 @@ impl ResNetLayout {
             }
             layers.push(layer);
         }
-        let [layer1, layer2, layer3, layer4]: [Vec<Block>; 4] =
+        let [layer1, layer2, layer3, layer4]: [Vec<Block<N>>; 4] =
             layers.try_into().expect("four stages");
-        Ok(ResNet {
+        Ok(ResNetWith {
             conv1: conv(3, self.width, 7, 2, device),
-            bn1: BatchNormConfig::new(self.width).init(device),
+            bn1: N::new(self.width, device),
             layer1,
             layer2,
             layer3,
@@ -96,39 +103,68 @@ fn conv(inputs: usize, outputs: usize, kernel: usize, stride: usize, device: &De
         .init(device)
 }
 
-/// The 1x1 convolution and batch norm that match a block's shortcut to its output.
+/// A normalisation layer of a ResNet: torchvision's batch norm, or group
+/// norm (Diffusion Policy's choice for encoders trained with the policy,
+/// whose small batches make batch statistics noisy).
+pub trait Norm2d: Module + std::fmt::Debug {
+    /// The layer for `channels` channels.
+    fn new(channels: usize, device: &Device) -> Self;
+    /// `[batch, channels, H, W]` normalised.
+    fn apply(&self, x: Tensor<4>) -> Tensor<4>;
+}
+
+impl Norm2d for BatchNorm {
+    fn new(channels: usize, device: &Device) -> Self {
+        BatchNormConfig::new(channels).init(device)
+    }
+    fn apply(&self, x: Tensor<4>) -> Tensor<4> {
+        self.forward(x)
+    }
+}
+
+impl Norm2d for GroupNorm {
+    /// One group per 16 channels, as Diffusion Policy replaces batch norm.
+    fn new(channels: usize, device: &Device) -> Self {
+        GroupNormConfig::new((channels / 16).max(1), channels).init(device)
+    }
+    fn apply(&self, x: Tensor<4>) -> Tensor<4> {
+        self.forward(x)
+    }
+}
+
+/// The 1x1 convolution and normalisation that match a block's shortcut to its output.
 #[derive(Module, Debug)]
-pub struct Downsample {
+pub struct Downsample<N: Norm2d> {
     conv: Conv2d,
-    bn: BatchNorm,
+    bn: N,
 }
 
 /// A basic block (two 3x3 convolutions) or, with `conv3`, a bottleneck
-/// (1x1, 3x3, 1x1), each convolution followed by batch norm, plus the shortcut.
+/// (1x1, 3x3, 1x1), each convolution followed by normalisation, plus the shortcut.
 #[derive(Module, Debug)]
-pub struct Block {
+pub struct Block<N: Norm2d> {
     conv1: Conv2d,
-    bn1: BatchNorm,
+    bn1: N,
     conv2: Conv2d,
-    bn2: BatchNorm,
+    bn2: N,
     conv3: Option<Conv2d>,
-    bn3: Option<BatchNorm>,
-    downsample: Option<Downsample>,
+    bn3: Option<N>,
+    downsample: Option<Downsample<N>>,
 }
 
-impl Block {
+impl<N: Norm2d> Block<N> {
     fn new(inputs: usize, planes: usize, expansion: usize, stride: usize, device: &Device) -> Self {
         let outputs = planes * expansion;
         let downsample = (stride != 1 || inputs != outputs).then(|| Downsample {
             conv: conv(inputs, outputs, 1, stride, device),
-            bn: BatchNormConfig::new(outputs).init(device),
+            bn: N::new(outputs, device),
         });
         if expansion == 1 {
             Self {
                 conv1: conv(inputs, planes, 3, stride, device),
-                bn1: BatchNormConfig::new(planes).init(device),
+                bn1: N::new(planes, device),
                 conv2: conv(planes, planes, 3, 1, device),
-                bn2: BatchNormConfig::new(planes).init(device),
+                bn2: N::new(planes, device),
                 conv3: None,
                 bn3: None,
                 downsample,
@@ -136,11 +172,11 @@ impl Block {
         } else {
             Self {
                 conv1: conv(inputs, planes, 1, 1, device),
-                bn1: BatchNormConfig::new(planes).init(device),
+                bn1: N::new(planes, device),
                 conv2: conv(planes, planes, 3, stride, device),
-                bn2: BatchNormConfig::new(planes).init(device),
+                bn2: N::new(planes, device),
                 conv3: Some(conv(planes, outputs, 1, 1, device)),
-                bn3: Some(BatchNormConfig::new(outputs).init(device)),
+                bn3: Some(N::new(outputs, device)),
                 downsample,
             }
         }
@@ -148,33 +184,46 @@ impl Block {
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let shortcut = match &self.downsample {
-            Some(d) => d.bn.forward(d.conv.forward(x.clone())),
+            Some(d) => d.bn.apply(d.conv.forward(x.clone())),
             None => x.clone(),
         };
-        let mut y = relu(self.bn1.forward(self.conv1.forward(x)));
-        y = self.bn2.forward(self.conv2.forward(y));
+        let mut y = relu(self.bn1.apply(self.conv1.forward(x)));
+        y = self.bn2.apply(self.conv2.forward(y));
         if let (Some(conv3), Some(bn3)) = (&self.conv3, &self.bn3) {
-            y = bn3.forward(conv3.forward(relu(y)));
+            y = bn3.apply(conv3.forward(relu(y)));
         }
         relu(y + shortcut)
     }
 }
 
-/// A ResNet without its classifier (see the module docs).
+/// A ResNet without its classifier (see the module docs), its
+/// normalisation layers of type `N`.
 #[derive(Module, Debug)]
-pub struct ResNet {
+pub struct ResNetWith<N: Norm2d> {
     conv1: Conv2d,
-    bn1: BatchNorm,
-    layer1: Vec<Block>,
-    layer2: Vec<Block>,
-    layer3: Vec<Block>,
-    layer4: Vec<Block>,
+    bn1: N,
+    layer1: Vec<Block<N>>,
+    layer2: Vec<Block<N>>,
+    layer3: Vec<Block<N>>,
+    layer4: Vec<Block<N>>,
 }
 
-impl ResNet {
-    /// `[batch, 3, H, W]` normalised frames to `[batch, embedding_dim]`.
+/// torchvision's ResNet (batch norm), as pretrained weights come.
+pub type ResNet = ResNetWith<BatchNorm>;
+
+impl<N: Norm2d> ResNetWith<N> {
+    /// `[batch, 3, H, W]` normalised frames to `[batch, embedding_dim]`:
+    /// the global average of [`ResNetWith::feature_map`].
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
-        let x = relu(self.bn1.forward(self.conv1.forward(x)));
+        let x = self.feature_map(x);
+        let [b, c, _, _] = x.dims();
+        x.mean_dim(3).mean_dim(2).reshape([b, c])
+    }
+
+    /// `[batch, 3, H, W]` normalised frames to the last stage's feature map
+    /// `[batch, embedding_dim, H / 32, W / 32]` (rounded up), before any pooling.
+    pub fn feature_map(&self, x: Tensor<4>) -> Tensor<4> {
+        let x = relu(self.bn1.apply(self.conv1.forward(x)));
         let mut x = max_pool2d(
             x,
             MaxPoolOptions::new([3, 3])
@@ -186,8 +235,7 @@ impl ResNet {
                 x = block.forward(x);
             }
         }
-        let [b, c, _, _] = x.dims();
-        x.mean_dim(3).mean_dim(2).reshape([b, c])
+        x
     }
 }
 

@@ -106,6 +106,7 @@ class TrainJob:
         *,
         filter_key: Optional[str] = None,
         obs_keys: Optional[Sequence[str]] = None,
+        image_keys: Optional[Sequence[str]] = None,
         format: Optional[str] = None,
         weights: str = "none",
         policy: Optional[Union[str, Mapping[str, Any]]] = None,
@@ -119,7 +120,9 @@ class TrainJob:
     ) -> None:
         """``weights``: ``"none"``, ``"gsr"``, ``"iql"`` or a ``.parquet``
         sidecar; ``policy``: ``"mlp"``, ``"diffusion"`` or a dict of policy
-        settings; ``gsr``/``iql``/``train``: dicts over the defaults."""
+        settings (``{"vision": {...}}`` for the image encoders);
+        ``image_keys``: the cameras the policy sees; ``gsr``/``iql``/``train``:
+        dicts over the defaults."""
     @staticmethod
     def from_dict(job: Mapping[str, Any]) -> "TrainJob": ...
     @staticmethod
@@ -204,10 +207,14 @@ class Policy:
     def act(
         self, obs: Union[Mapping[str, npt.ArrayLike], npt.ArrayLike]
     ) -> npt.NDArray[np.float32]:
-        """The next action for a dict of the policy's ``obs_keys`` or a flat
-        array, clipped to the range of the training actions."""
+        """The next action for a dict of the policy's ``obs_keys`` and
+        ``image_keys`` (uint8 frames, height x width x channels), or a flat
+        array for a policy without cameras; clipped to the range of the
+        training actions."""
     @property
     def obs_keys(self) -> list[str]: ...
+    @property
+    def image_keys(self) -> list[str]: ...
     @property
     def obs_dim(self) -> int: ...
     @property

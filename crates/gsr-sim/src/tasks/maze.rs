@@ -124,6 +124,7 @@ impl Maze {
 
     fn observation(&self) -> Observation {
         Observation {
+            images: Vec::new(),
             keys: vec![
                 (
                     "pos",

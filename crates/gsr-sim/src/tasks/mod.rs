@@ -31,6 +31,16 @@ impl TaskKind {
     pub fn from_name(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|t| t.name() == name)
     }
+
+    /// The observation keys a real robot would know without a camera (the
+    /// gripper's own state; the maze point's velocity): what an image
+    /// policy sees besides its cameras, which must show the rest.
+    pub fn proprio_keys(self) -> &'static [&'static str] {
+        match self {
+            TaskKind::Maze => &["vel"],
+            TaskKind::PickPlace => &["gripper"],
+        }
+    }
 }
 
 /// A task: how to make its environment and its scripted operators.

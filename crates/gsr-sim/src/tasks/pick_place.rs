@@ -213,6 +213,7 @@ impl PickPlace {
     fn observation(&self) -> Observation {
         let (p, angle, v) = self.object_state();
         Observation {
+            images: Vec::new(),
             keys: vec![
                 ("gripper", vec![self.gripper[0], self.gripper[1], self.gap]),
                 ("object", vec![p[0], p[1], angle.sin(), angle.cos()]),
