@@ -1132,9 +1132,9 @@ impl TrainArgs {
 /// `gsr_learn::policies::images::VisionConfig`).
 #[derive(Debug, Clone, Args)]
 pub struct VisionArgs {
-    /// Each camera's network before the spatial softmax: `conv` (a 4x4 patch stem to 32
-    /// channels and a 3x3 stride-2 convolution to 64, with group norm; sized for CPUs) or
-    /// `resnet18` (ResNet-18 with group norm, the paper's) [default: conv].
+    /// Each camera's network before the spatial softmax: `patches` (4x4 patches to 32
+    /// channels, then 2x2 to 64, with ReLU; sized for CPUs) or `resnet18` (ResNet-18 with
+    /// group norm, the paper's) [default: patches].
     #[arg(long, value_enum)]
     pub backbone: Option<BackboneArg>,
     /// Crop window HxW (random in training, centred when acting) [default: each side
@@ -1152,8 +1152,8 @@ pub struct VisionArgs {
 /// Image backbones, as flags.
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum BackboneArg {
-    /// The small convolution stack.
-    Conv,
+    /// The small patch stack.
+    Patches,
     /// ResNet-18 with group norm.
     Resnet18,
 }
@@ -1187,7 +1187,7 @@ impl VisionArgs {
         VisionConfig {
             backbone: match self.backbone {
                 Some(BackboneArg::Resnet18) => Backbone::resnet18(),
-                Some(BackboneArg::Conv) | None => Backbone::small(),
+                Some(BackboneArg::Patches) | None => Backbone::small(),
             },
             crop: self.crop,
             keypoints: self.keypoints.unwrap_or(defaults.keypoints),

@@ -311,7 +311,7 @@ fn fit<M: Objective>(
     let mut average = config.ema.then(|| model.clone().no_grad());
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x0062_6174_6368);
     let mut noise_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x006e_6f69_7365);
-    let mut crop_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x0063_726f_70);
+    let mut crop_rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x0000_6372_6f70);
     let sampler = Sampler::new(weights, config.weighting);
     let (ow, aw) = (samples.obs_width, samples.action_width);
     let b = config.batch_size.min(samples.len()).max(1);

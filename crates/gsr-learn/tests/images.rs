@@ -85,7 +85,7 @@ fn image_policy(crop: Option<[usize; 2]>) -> PolicyConfig {
             layers: 2,
         }),
         vision: Some(VisionConfig {
-            backbone: Backbone::Conv {
+            backbone: Backbone::Patches {
                 patch: 2,
                 channels: vec![8, 16],
             },

@@ -29,7 +29,10 @@ fn mapping_demos() -> DemoSet {
             (obs, act)
         })
         .collect();
-    DemoSet { episodes }
+    DemoSet {
+        episodes,
+        cameras: Vec::new(),
+    }
 }
 
 fn small_policy() -> PolicyConfig {
@@ -43,6 +46,7 @@ fn small_policy() -> PolicyConfig {
             hidden: 64,
             layers: 2,
         }),
+        vision: None,
     }
 }
 
@@ -59,6 +63,7 @@ fn small_diffusion() -> PolicyConfig {
             heads: 2,
             ..DiffusionConfig::default()
         }),
+        vision: None,
     }
 }
 
@@ -75,6 +80,7 @@ fn checkpoint(
             policy,
             obs_layout: ObsLayout::new([("x".to_string(), d.obs_dim())]),
             obs_dim: d.obs_dim(),
+            image_keys: Vec::new(),
             action_dim: d.action_dim(),
             obs_norm,
             action_norm,
@@ -201,7 +207,7 @@ fn diffusion_policy_learns_the_mapping_and_round_trips() {
 fn ddim_sampling_is_deterministic_given_a_seed() {
     let demos = mapping_demos();
     let policy = small_diffusion();
-    let model = policy.init_seeded(2, 1, &Device::flex(), 9);
+    let model = policy.init_seeded(2, &[], 1, &Device::flex(), 9).unwrap();
     let PolicyNet::Diffusion(net) = &model else {
         panic!("a diffusion policy")
     };
@@ -211,7 +217,8 @@ fn ddim_sampling_is_deterministic_given_a_seed() {
     );
     let draw = |seed: u64| {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        net.sample(obs.clone(), &mut rng)
+        net.head
+            .sample(obs.clone(), &mut rng)
             .into_data()
             .try_to_vec::<f32>()
             .unwrap()
@@ -247,10 +254,10 @@ fn zero_weight_frames_do_not_move_the_gradient() {
     let device = Device::flex().autodiff();
     let policy = small_policy();
     let step = |obs: Vec<f32>, act: Vec<f32>, w: Vec<f32>| {
-        let PolicyNet::Mlp(model) = policy.init_seeded(2, 1, &device, 5) else {
+        let PolicyNet::Mlp(model) = policy.init_seeded(2, &[], 1, &device, 5).unwrap() else {
             panic!("an MLP")
         };
-        let model = *model;
+        let model = model.head;
         let n = w.len();
         let x = Tensor::<2>::from_data(TensorData::new(obs, [n, 2]), &device);
         let y = Tensor::<2>::from_data(TensorData::new(act, [n, 1]), &device);
@@ -468,7 +475,7 @@ fn actions_stay_within_the_training_range() {
     // its training actions.
     let demos = mapping_demos();
     let policy = small_policy();
-    let model = policy.init_seeded(2, 1, &Device::flex(), 1);
+    let model = policy.init_seeded(2, &[], 1, &Device::flex(), 1).unwrap();
     let mut ckpt = checkpoint(policy, model, &demos, TrainConfig::default());
     // Squeeze the observation range so that inputs map far outside [-1, 1].
     ckpt.config.obs_norm = MinMax {
@@ -480,16 +487,16 @@ fn actions_stay_within_the_training_range() {
     for t in 0..20 {
         agent.reset(t);
         let a = agent
-            .act_flat(vec![t as f32 * 50.0, -(t as f32) * 70.0])
+            .act_flat(vec![t as f32 * 50.0, -(t as f32) * 70.0], &[])
             .unwrap()[0];
         assert!((lo..=hi).contains(&a), "{a} outside [{lo}, {hi}]");
     }
     assert!(
-        agent.act_flat(vec![1.0]).is_err(),
+        agent.act_flat(vec![1.0], &[]).is_err(),
         "a short observation is refused"
     );
     assert!(
-        agent.act_flat(vec![f32::NAN, 0.0]).is_err(),
+        agent.act_flat(vec![f32::NAN, 0.0], &[]).is_err(),
         "NaN is refused"
     );
 }

@@ -564,7 +564,7 @@ fn an_image_policy_trains_from_a_dataset_and_acts_from_rendered_frames() {
             .contains("no policy.vision")
     );
     job.policy.vision = Some(VisionConfig {
-        backbone: Backbone::Conv {
+        backbone: Backbone::Patches {
             patch: 2,
             channels: vec![8, 8],
         },

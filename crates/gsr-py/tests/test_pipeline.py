@@ -165,7 +165,7 @@ def test_image_policies_act_on_frames_as_gsr_eval_scores_them(tmp_path):
 
     data = tmp_path / "maze16.hdf5"
     cli("gen", "--task", "maze", "--operators", "better=2,worse=2", "--images", "16", "--out", data)
-    vision = {"backbone": {"kind": "conv", "patch": 2, "channels": [8, 8]},
+    vision = {"backbone": {"kind": "patches", "patch": 2, "channels": [8, 8]},
               "keypoints": 4, "feature_dim": 8}
     job = gsr.TrainJob(data, obs_keys=["vel"], image_keys=["agentview_image"], steps=10,
                        batch_size=8, policy={"net": {"kind": "mlp", "hidden": 16}, "vision": vision})

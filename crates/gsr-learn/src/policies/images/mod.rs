@@ -1,7 +1,7 @@
 //! Camera frames as policy inputs, as Diffusion Policy and robomimic build
 //! image policies: one encoder per camera, trained from scratch with the
 //! policy. Each is a backbone (ResNet-18 with group norm in place of batch
-//! norm, or a small convolution stack sized for CPUs), a [`SpatialSoftmax`]
+//! norm, or a small stack of patch layers sized for CPUs), a [`SpatialSoftmax`]
 //! in place of the average pool, and a linear map to `feature_dim` values.
 //! At every step of the observation history the cameras' features are
 //! appended to the low-dim keys, and the policy's network (MLP or
@@ -14,15 +14,14 @@
 pub mod crop;
 pub mod spatial_softmax;
 
-use burn::nn::conv::{Conv2d, Conv2dConfig};
-use burn::nn::{GroupNorm, Linear, LinearConfig, PaddingConfig2d};
+use burn::nn::{GroupNorm, Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 use gsr_env::ImageKey;
 use serde::{Deserialize, Serialize};
 
 pub use self::spatial_softmax::SpatialSoftmax;
-use crate::vision::resnet::{Norm2d, ResNetLayout, ResNetWith};
+use crate::vision::resnet::{ResNetLayout, ResNetWith};
 
 /// The network each camera's frames go through before the spatial softmax.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -35,27 +34,37 @@ pub enum Backbone {
         /// Channels of the stem and the first stage.
         width: usize,
     },
-    /// A patch stem (a `patch` x `patch` convolution of stride `patch` to
-    /// `channels[0]`), then 3x3 stride-2 convolutions to the other widths,
-    /// each followed by group norm and ReLU: about 2 million multiply-adds
-    /// per 56 px frame where ResNet-18 at 76 px takes about 200 million, so
-    /// it trains on a CPU. The stem is one matrix product over the frame's
-    /// patches (burn's CPU convolution of 3-channel frames ran at under 1
-    /// GFLOP/s here); rows and columns past the last whole patch are left out.
-    Conv {
+    /// Strided convolutions whose kernel is their stride (non-overlapping
+    /// patches), each followed by ReLU: a `patch` x `patch` stem to
+    /// `channels[0]`, then one 2 x 2 layer per further width; about 1.2
+    /// million multiply-adds per 56 px frame where ResNet-18 at 76 px takes
+    /// about 200 million, so it trains on a CPU. Each layer is one matrix
+    /// product over its input's patches: burn's CPU convolution of 3-channel
+    /// frames ran at under 1 GFLOP/s here, and its group norm took as long as
+    /// the rest of the stack, so this backbone has neither. Rows and columns
+    /// past a layer's last whole patch are left out.
+    Patches {
         /// Side of the stem's patches.
         patch: usize,
-        /// Output channels of the stem, then of each 3x3 convolution.
+        /// Output channels of the stem, then of each 2 x 2 layer.
         channels: Vec<usize>,
     },
 }
 
 impl Backbone {
-    /// The CPU-sized convolution stack.
+    /// The CPU-sized patch stack: 4 x 4 patches to 32 channels, then 2 x 2 to 64.
     pub fn small() -> Self {
-        Backbone::Conv {
+        Backbone::Patches {
             patch: 4,
             channels: vec![32, 64],
+        }
+    }
+
+    /// The smallest frame side it takes (one patch of every layer).
+    fn least_side(&self) -> usize {
+        match self {
+            Backbone::Patches { patch, channels } => patch << (channels.len() - 1),
+            Backbone::ResNet18 { .. } => 1,
         }
     }
 
@@ -111,11 +120,14 @@ impl VisionConfig {
             ));
         }
         match &self.backbone {
-            Backbone::Conv { patch, channels }
-                if *patch == 0 || channels.is_empty() || channels.contains(&0) =>
+            Backbone::Patches { patch, channels }
+                if *patch == 0
+                    || channels.is_empty()
+                    || channels.len() > 8
+                    || channels.contains(&0) =>
             {
                 Err(
-                    "the convolution backbone needs a patch >= 1 and layers of at least 1 channel"
+                    "the patch backbone needs a patch >= 1 and 1 to 8 layers of at least 1 channel"
                         .into(),
                 )
             }
@@ -135,13 +147,10 @@ impl VisionConfig {
                 shrink(smallest(|k| k.width)),
             ]
         });
-        let least = match self.backbone {
-            Backbone::Conv { patch, .. } => patch,
-            Backbone::ResNet18 { .. } => 1,
-        };
+        let least = self.backbone.least_side();
         if crop[0] < least || crop[1] < least {
             return Err(format!(
-                "the crop {}x{} is smaller than one {least}x{least} patch",
+                "the crop {}x{} is smaller than the backbone's least frame of {least}x{least}",
                 crop[0], crop[1]
             ));
         }
@@ -240,47 +249,37 @@ impl PatchStem {
     }
 }
 
-/// The convolution stack of [`Backbone::Conv`].
+/// The layers of [`Backbone::Patches`].
 #[derive(Module, Debug)]
-pub struct ConvStack {
-    stem: PatchStem,
-    convs: Vec<Conv2d>,
-    norms: Vec<GroupNorm>,
+pub struct PatchStack {
+    layers: Vec<PatchStem>,
 }
 
-impl ConvStack {
+impl PatchStack {
     fn new(input: usize, patch: usize, channels: &[usize], device: &Device) -> Self {
-        let stem = PatchStem::new(input, patch, channels[0], device);
-        let mut norms = vec![<GroupNorm as Norm2d>::new(channels[0], device)];
-        let mut convs = Vec::new();
+        let mut layers = vec![PatchStem::new(input, patch, channels[0], device)];
         for pair in channels.windows(2) {
-            convs.push(
-                Conv2dConfig::new([pair[0], pair[1]], [3, 3])
-                    .with_stride([2, 2])
-                    .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
-                    .init(device),
-            );
-            norms.push(<GroupNorm as Norm2d>::new(pair[1], device));
+            layers.push(PatchStem::new(pair[0], 2, pair[1], device));
         }
-        Self { stem, convs, norms }
+        Self { layers }
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let x = relu(self.norms[0].apply(self.stem.forward(x)));
-        self.convs
+        self.layers
             .iter()
-            .zip(&self.norms[1..])
-            .fold(x, |x, (conv, norm)| relu(norm.apply(conv.forward(x))))
+            .fold(x, |x, layer| relu(layer.forward(x)))
     }
 }
 
-/// A backbone network.
+/// A backbone network (one per camera, made once: the size of the variants
+/// does not matter, and burn's modules cannot be boxed).
+#[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum BackboneNet {
     /// ResNet-18 with group norm.
     ResNet(ResNetWith<GroupNorm>),
-    /// The small convolution stack.
-    Conv(ConvStack),
+    /// The small patch stack.
+    Patches(PatchStack),
 }
 
 impl BackboneNet {
@@ -288,7 +287,7 @@ impl BackboneNet {
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         match self {
             BackboneNet::ResNet(net) => net.feature_map(x),
-            BackboneNet::Conv(net) => net.forward(x),
+            BackboneNet::Patches(net) => net.forward(x),
         }
     }
 }
@@ -314,8 +313,8 @@ impl CameraEncoder {
                     .expect("ResNet-18 of a validated width");
                 (BackboneNet::ResNet(net), layout.embedding_dim())
             }
-            Backbone::Conv { patch, channels: c } => (
-                BackboneNet::Conv(ConvStack::new(channels, *patch, c, device)),
+            Backbone::Patches { patch, channels: c } => (
+                BackboneNet::Patches(PatchStack::new(channels, *patch, c, device)),
                 *c.last().expect("validated: at least one layer"),
             ),
         };
@@ -424,6 +423,7 @@ impl<M: Module> Conditioned<M> {
 mod tests {
     use super::*;
     use burn::module::Param;
+    use burn::nn::conv::Conv2dConfig;
 
     #[test]
     fn the_patch_stem_is_the_convolution_it_stands_for() {
@@ -476,10 +476,7 @@ mod tests {
             crop: Some([3, 3]),
             ..VisionConfig::default()
         };
-        assert!(
-            tiny.crop_for(&[key("a", 8, 8)])
-                .unwrap_err()
-                .contains("one 4x4 patch")
-        );
+        let err = tiny.crop_for(&[key("a", 8, 8)]).unwrap_err();
+        assert!(err.contains("backbone's least frame of 8x8"), "{err}");
     }
 }
