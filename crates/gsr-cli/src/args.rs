@@ -787,9 +787,15 @@ pub struct BenchTrainArgs {
     /// Inference calls to time per policy.
     #[arg(long, default_value_t = 200)]
     pub calls: usize,
-    /// Time only this policy [default: both].
+        /// Time only this policy [default: both].
     #[arg(long, value_enum)]
     pub policy: Option<PolicyArg>,
+    /// Also time the Diffusion Policy at the paper's size (256 wide, 8 layers, 4 heads).
+    #[arg(long)]
+    pub paper_size: bool,
+    /// Write the timings as JSON here (`python/gsr_bench/train_speed.py` reads them).
+    #[arg(long, value_name = "FILE.json")]
+    pub report: Option<PathBuf>,
 }
 
 /// Flags of `gsr bench sim`.

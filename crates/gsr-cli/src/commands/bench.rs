@@ -199,13 +199,24 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
         task: None,
         job: None,
     };
-    let weights = vec![1.0; set.frames()];
+        let weights = vec![1.0; set.frames()];
     say!("{} frames of pick-place demos, one process:", set.frames());
-    for &kind in NetConfig::NAMES {
-        if args.policy.is_some_and(|p| p.to_string() != kind) {
-            continue;
-        }
-        let policy = PolicyConfig::named(kind).map_err(anyhow::Error::msg)?;
+    let mut policies: Vec<PolicyConfig> = NetConfig::NAMES
+        .iter()
+        .filter(|&&kind| args.policy.is_none_or(|p| p.to_string() == kind))
+        .map(|kind| PolicyConfig::named(kind).map_err(anyhow::Error::msg))
+        .collect::<Result<_>>()?;
+    if args.paper_size && args.policy.is_none_or(|p| p.to_string() == "diffusion") {
+        policies.push(PolicyConfig::diffusion(gsr_learn::DiffusionConfig {
+            embed: 256,
+            layers: 8,
+            heads: 4,
+            ..gsr_learn::DiffusionConfig::default()
+        }));
+    }
+    let mut timings = Vec::new();
+    for policy in policies {
+        let kind = policy.kind();
         let config = TrainConfig {
             steps: args.steps,
             ..TrainConfig::for_policy(&policy)
@@ -235,11 +246,23 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
             args.steps as f64 / log.seconds,
             1e3 * log.seconds / args.steps as f64
         );
-        say!(
+                say!(
             "  inference: {:.2} ms per prediction, {:.3} ms per executed action",
             1e3 * per_call,
             1e3 * per_call / h.action as f64
         );
+        timings.push(serde_json::json!({
+            "policy": policy,
+            "batch_size": config.batch_size,
+            "obs_dim": set.obs_dim(),
+            "action_dim": set.action_dim(),
+            "ms_per_step": 1e3 * log.seconds / args.steps as f64,
+            "ms_per_prediction": 1e3 * per_call,
+        }));
+    }
+    if let Some(path) = &args.report {
+        let json = serde_json::to_string_pretty(&timings)?;
+        gsr_atomic::write_bytes(path, json.as_bytes())?;
     }
     Ok(())
 }
