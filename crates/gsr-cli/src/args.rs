@@ -787,7 +787,7 @@ pub struct BenchTrainArgs {
     /// Inference calls to time per policy.
     #[arg(long, default_value_t = 200)]
     pub calls: usize,
-        /// Time only this policy [default: both].
+    /// Time only this policy [default: both].
     #[arg(long, value_enum)]
     pub policy: Option<PolicyArg>,
     /// Also time the Diffusion Policy at the paper's size (256 wide, 8 layers, 4 heads).

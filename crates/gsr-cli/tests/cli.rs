@@ -382,13 +382,30 @@ fn bench_prints_stages_and_gemm_ratio() {
 
 #[test]
 fn bench_train_and_sim_print_rates() {
-    let res = ok(&["bench", "train", "--steps", "3", "--calls", "3"]);
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("train.json");
+    let res = ok(&[
+        "bench",
+        "train",
+        "--steps",
+        "3",
+        "--calls",
+        "3",
+        "--report",
+        report.to_str().unwrap(),
+    ]);
     let out = String::from_utf8_lossy(&res.stdout);
     assert!(
         out.contains("steps/s") && out.contains("ms per executed action"),
         "{out}"
     );
     assert!(out.contains("mlp:") && out.contains("diffusion:"), "{out}");
+    // The timings for train_speed.py: each policy with its sizes and batch.
+    let timings: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(timings[0]["policy"]["net"]["kind"], "mlp");
+    assert_eq!(timings[1]["batch_size"], 64);
+    assert!(timings[1]["ms_per_step"].as_f64().unwrap() > 0.0);
     let res = gsr(&["bench", "sim", "--steps", "2000"]);
     let out = String::from_utf8_lossy(&res.stdout);
     assert!(

@@ -199,7 +199,7 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
         task: None,
         job: None,
     };
-        let weights = vec![1.0; set.frames()];
+    let weights = vec![1.0; set.frames()];
     say!("{} frames of pick-place demos, one process:", set.frames());
     let mut policies: Vec<PolicyConfig> = NetConfig::NAMES
         .iter()
@@ -246,7 +246,7 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
             args.steps as f64 / log.seconds,
             1e3 * log.seconds / args.steps as f64
         );
-                say!(
+        say!(
             "  inference: {:.2} ms per prediction, {:.3} ms per executed action",
             1e3 * per_call,
             1e3 * per_call / h.action as f64
