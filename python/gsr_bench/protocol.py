@@ -76,11 +76,17 @@ IMAGE_METHOD = "GSR-img"
 
 
 def train_job(data: str, key: str, method: str, weights: str, steps: int, seed: int,
-              image_keys: list[str]) -> "gsr.TrainJob":
-    """The training job of `method` on subset `key`."""
-    if method != IMAGE_METHOD:
-        return gsr.TrainJob(data, filter_key=key, weights=weights, steps=steps, seed=seed)
-    job = gsr.TrainJob(data, filter_key=key, weights="gsr", steps=steps, seed=seed).to_dict()
+              image_keys: list[str], proprio: list[str] | None = None) -> "gsr.TrainJob":
+    """The training job of `method` on subset `key`. With `proprio` (a run
+    from pixels) the policy sees only those low-dim keys and the cameras of
+    `image_keys` (minibatch 64), and IQL and GSR weigh by the frames too."""
+    pixels = proprio is not None
+    policy_inputs = {"obs_keys": proprio, "image_keys": image_keys, "batch_size": 64} if pixels else {}
+    job = gsr.TrainJob(data, filter_key=key, weights="gsr" if method == IMAGE_METHOD else weights,
+                       steps=steps, seed=seed, **policy_inputs)
+    if not (method == IMAGE_METHOD or (pixels and weights in ("gsr", "iql"))):
+        return job
+    job = job.to_dict()
     job["weights"]["features"]["encoder"] = {"kind": "tcn"}
     job["weights"]["features"]["image_keys"] = image_keys
     return gsr.TrainJob.from_dict(job)
@@ -98,7 +104,12 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
     keys = a.filter_keys.split(",")
     cameras = tuple(c for c in getattr(a, "cameras", "").split(",") if c)
     image_keys = [f"{c}_image" for c in cameras]
-    methods = METHODS + (((IMAGE_METHOD, "gsr"),) if cameras else ())
+    pixels = getattr(a, "pixels", False)
+    if pixels and not cameras:
+        sys.exit("--pixels needs --cameras")
+    proprio = list(backend.PROPRIO_KEYS) if pixels else None
+    # From pixels every method weighs by the frames: GSR-img would repeat GSR.
+    methods = METHODS + (((IMAGE_METHOD, "gsr"),) if cameras and not pixels else ())
     with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
         print(f"recording {a.demos} demos per skill on {a.task}"
               + (f" with cameras {', '.join(cameras)} at {a.image_size} px" if cameras else ""), flush=True)
@@ -116,7 +127,7 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
                     name = f"{key}-{method.lower()}-{seed}"
                     ckpt = os.path.join(a.out, "checkpoints", name)
                     t = time.time()
-                    job = train_job(data, key, method, weights, a.steps, seed, image_keys)
+                    job = train_job(data, key, method, weights, a.steps, seed, image_keys, proprio)
                     gsr.train(job, ckpt, progress=False)
                     train_s = time.time() - t
                     results = pool.starmap(backend.rollout, [(a.task, ckpt, s) for s in eval_seeds])
@@ -135,12 +146,13 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
     results = {
         "schema": gsr.RESULTS_SCHEMA,
         "task": a.task,
-        "policy": "mlp",
+        "policy": "mlp from pixels" if pixels else "mlp",
         "reference_tts": {"worse": length["worse"], "better": length["better"]},
         "runs": runs,
         "notes": {"commit": commit, "date": str(datetime.date.today()), "lengths": length,
                   "seconds": round(time.time() - t0), "record_seconds": round(record_s), "workers": a.workers,
-                  "cameras": list(cameras), "image_size": a.image_size if cameras else None},
+                  "cameras": list(cameras), "image_size": a.image_size if cameras else None,
+                  "policy_sees": (proprio + image_keys) if pixels else "low-dim keys"},
     }
     path = os.path.join(a.out, "results.json")
     gsr.write_results(path, results)

@@ -14,6 +14,8 @@ TASKS = {"lift": ("Lift", 400), "can": ("PickPlaceCan", 800), "square": ("NutAss
 
 #: robomimic's low-dim keys: robosuite's `object-state` is robomimic's `object`.
 OBS_KEYS = ("object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+#: What the robot knows of itself: the low-dim keys of a policy from pixels.
+PROPRIO_KEYS = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
 
 
 #: robomimic's image datasets: these two cameras at 84 x 84.

@@ -12,6 +12,9 @@ import numpy as np
 from . import protocol, robosuite_env
 from .robosuite_ops import Operator
 
+#: The low-dim keys a policy from pixels sees (`--pixels`).
+PROPRIO_KEYS = robosuite_env.PROPRIO_KEYS
+
 TASKS = robosuite_env.TASKS
 env_args = robosuite_env.env_args
 
@@ -54,15 +57,18 @@ def record(task: str, skill: str, seed: int, cameras: tuple[str, ...] = (), imag
 
 
 def rollout(task: str, ckpt: str, seed: int) -> tuple[bool, int]:
-    """Runs the checkpoint `ckpt` from `seed`: (success, steps)."""
+    """Runs the checkpoint `ckpt` from `seed`: (success, steps). An image
+    policy's cameras are rendered offscreen at its training frames' size."""
     import gsr
 
-    env = _env(task)
     policy = gsr.Policy.load(ckpt)
+    cameras = tuple(k.removesuffix("_image") for k in policy.image_keys)
+    size = policy.config["image_keys"][0]["height"] if cameras else 84
+    env = _env(task, cameras, size)
     obs = robosuite_env.reset(env, seed)
     policy.reset(seed)
     for t in range(TASKS[task][1]):
-        obs, _, _, _ = env.step(policy.act(robosuite_env.observation(obs)))
+        obs, _, _, _ = env.step(policy.act(robosuite_env.observation(obs, cameras)))
         if env._check_success():
             return True, t + 1
     return False, TASKS[task][1]
@@ -74,6 +80,9 @@ def main(argv=None) -> None:
                    help="also record these cameras, comma-separated (robomimic's: agentview,robot0_eye_in_hand), "
                         "and train a GSR policy with weights from their frames (default: none)")
     p.add_argument("--image-size", type=int, default=84, help="camera frames' side in pixels (default: 84)")
+    p.add_argument("--pixels", action="store_true",
+                   help="policies see the --cameras and the robot's own state only (eef pose, gripper), "
+                        "and IQL and GSR weigh by the frames (default: policies see every low-dim key)")
     a = p.parse_args(argv)
     # The backend by its package name, so the worker processes can import it.
     backend = importlib.import_module("gsr_bench.robosuite_suite")

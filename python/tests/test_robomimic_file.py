@@ -72,3 +72,19 @@ def test_camera_frames_are_stored_as_images_and_weight_the_image_method(tmp_path
     assert os.path.isdir(ckpt)
     plain = protocol.train_job(str(path), "worse_okay", "GSR", "gsr", 5, 0, ["agentview_image"]).to_dict()
     assert plain["weights"]["features"]["encoder"] is None
+    # From pixels: every policy sees the camera and the proprioception only,
+    # and IQL and GSR weigh by the frames; BC has no features to weigh by.
+    for method, weights in protocol.METHODS:
+        spec = protocol.train_job(str(path), "worse_okay", method, weights, 5, 0, ["agentview_image"],
+                                  ["robot0_eef_pos"]).to_dict()
+        assert spec["data"]["obs_keys"] == ["robot0_eef_pos"]
+        assert spec["data"]["image_keys"] == ["agentview_image"]
+        assert spec["policy"]["vision"]["backbone"]["kind"] == "patches"
+        assert spec["train"]["batch_size"] == 64
+        if weights != "none":
+            assert spec["weights"]["features"]["encoder"]["kind"] == "tcn"
+    bc = protocol.train_job(str(path), "worse_okay", "BC", "none", 5, 0, ["agentview_image"], ["robot0_eef_pos"])
+    policy = gsr.Policy.load(gsr.train(bc, tmp_path / "pixels", progress=False))
+    assert policy.image_keys == ["agentview_image"] and policy.obs_keys == ["robot0_eef_pos"]
+    frame = demos[0]["obs"]["agentview_image"][0]
+    assert policy.act({"robot0_eef_pos": np.zeros(3), "agentview_image": frame}).shape == (2,)
