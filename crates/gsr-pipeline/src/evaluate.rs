@@ -5,7 +5,9 @@
 use gsr_env::{ReferenceTts, Skill};
 use gsr_learn::{Agent, Checkpoint};
 use gsr_sim::generate::eval_seeds;
-use gsr_sim::{EvalSummary, Policy, Task, TaskKind, evaluate, normalised_proficiency, render_into};
+use gsr_sim::{
+    EvalSummary, Policy, Task, TaskKind, evaluate, normalised_proficiency, render_into, renders,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{PipelineError, invalid};
@@ -111,10 +113,7 @@ fn check_fits(c: &Checkpoint, kind: TaskKind, seed: u64) -> Result<(), PipelineE
         .unwrap_or("a dataset of no built-in task");
     let agent = Agent::new(c.clone());
     for key in agent.image_keys() {
-        let renders = gsr_env::Camera::from_image_key(&key.name).is_some()
-            && key.height == key.width
-            && key.channels == 3;
-        if !renders {
+        if renders(key).is_none() {
             return invalid(format!(
                 "the checkpoint sees '{}' ({}x{}x{}); {} renders square RGB frames of {}",
                 key.name,

@@ -21,6 +21,6 @@ pub mod rollout;
 pub mod tasks;
 
 pub use crate::metrics::{EvalSummary, normalised_proficiency};
-pub use crate::rollout::{Episode, evaluate, render_into, rollout};
+pub use crate::rollout::{Episode, evaluate, render_into, renders, rollout};
 pub use crate::tasks::{Task, TaskKind};
 pub use gsr_env::{Camera, Env, Observation, Policy, Skill, StepResult};

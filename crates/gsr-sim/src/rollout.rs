@@ -53,12 +53,9 @@ pub fn rollout(env: &mut dyn Env, policy: &mut dyn Policy, seed: u64, record: bo
 /// the policy's own check to name.
 pub fn render_into(env: &dyn Env, keys: &[ImageKey], obs: &mut Observation) {
     for key in keys {
-        let Some(camera) = Camera::from_image_key(&key.name) else {
+        let Some(camera) = renders(key) else {
             continue;
         };
-        if key.height != key.width || key.channels != 3 {
-            continue;
-        }
         let image = Image {
             height: key.height,
             width: key.width,
@@ -67,6 +64,12 @@ pub fn render_into(env: &dyn Env, keys: &[ImageKey], obs: &mut Observation) {
         };
         obs.images.push((key.name.clone(), image));
     }
+}
+
+/// The built-in camera that renders frames of `key`, if one does (an RGB
+/// key of [`Camera::image_key`], square).
+pub fn renders(key: &ImageKey) -> Option<Camera> {
+    Camera::from_image_key(&key.name).filter(|_| key.height == key.width && key.channels == 3)
 }
 
 /// Runs one rollout per seed in parallel (rayon), each with its own env and
