@@ -818,6 +818,18 @@ pub struct BenchWeightsArgs {
     /// Seed of the synthetic data.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// How hesitant the synthetic operators are (>= 0): each step pauses with a
+    /// further probability of 0.03 x this, pauses last up to 12 x (1 + this)
+    /// frames, and the hand barely moves while paused (near-duplicate
+    /// vertices). 0 is the plain mix.
+    #[arg(long, default_value_t = 0.0)]
+    pub hesitation: f64,
+    /// Distinct object placements the episodes share (0: a fresh placement
+    /// per episode). Few placements make dense data: many episodes pass
+    /// through the same states, every goal state is repeated, and each vertex
+    /// gets hundreds of augmented edges (2 at 200k frames: about 390 each).
+    #[arg(long, default_value_t = 0)]
+    pub placements: usize,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,

@@ -21,7 +21,7 @@ struct Npz {
 
 impl Npz {
     fn demo() -> Self {
-        let d = mixed_skill_demos(1200, 6, 7).unwrap();
+        let d = mixed_skill_demos(1200, 6, 7, &Default::default()).unwrap();
         Self {
             features: Some(d.features),
             features_1d: None,

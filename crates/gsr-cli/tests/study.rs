@@ -211,7 +211,7 @@ fn rank_puts_better_demos_first_and_writes_the_mask_to_keep() {
     assert!(!dir.path().join("again.csv").exists());
     // Other formats get an episode list beside the ranking; parquet works.
     let npz = dir.path().join("f.npz");
-    let demos = gsr_env::synthetic::mixed_skill_demos(1200, 12, 7).unwrap();
+    let demos = gsr_env::synthetic::mixed_skill_demos(1200, 12, 7, &Default::default()).unwrap();
     let episodes = demos.episode_ends.len();
     let mut w = ndarray_npy::NpzWriter::new(std::fs::File::create(&npz).unwrap());
     w.add_array("features", &demos.features).unwrap();

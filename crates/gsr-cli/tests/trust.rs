@@ -15,7 +15,7 @@ use ndarray::Array1;
 use ndarray_npy::NpzWriter;
 
 fn npz(path: &Path) {
-    let d = mixed_skill_demos(600, 4, 1).unwrap();
+    let d = mixed_skill_demos(600, 4, 1, &Default::default()).unwrap();
     let mut w = NpzWriter::new(std::fs::File::create(path).unwrap());
     w.add_array("features", &d.features).unwrap();
     w.add_array("episode_ends", &Array1::from(d.episode_ends))

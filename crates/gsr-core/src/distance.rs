@@ -21,20 +21,26 @@ pub enum ExactRows {
     F64(Vec<f64>),
 }
 
-/// Sum of squared differences with a fixed, vectorisable order.
+/// Sum of squared differences with a fixed, vectorisable order: eight
+/// interleaved partial sums over whole chunks of eight (lane `l` sums the
+/// elements `8c + l`), reduced pairwise, plus the tail summed in order.
 fn exact_d2_slices<T: Copy + Into<f64>>(a: &[T], b: &[T]) -> f64 {
     const LANES: usize = 8;
     let mut acc = [0.0f64; LANES];
-    let chunks = a.len() / LANES;
-    for c in 0..chunks {
+    let (ca, cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let (ta, tb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        let mut d = [0.0f64; LANES];
         for l in 0..LANES {
-            let d = a[c * LANES + l].into() - b[c * LANES + l].into();
-            acc[l] += d * d;
+            d[l] = x[l].into() - y[l].into();
+        }
+        for l in 0..LANES {
+            acc[l] += d[l] * d[l];
         }
     }
     let mut tail = 0.0;
-    for k in chunks * LANES..a.len() {
-        let d = a[k].into() - b[k].into();
+    for (&x, &y) in ta.iter().zip(tb) {
+        let d = x.into() - y.into();
         tail += d * d;
     }
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail

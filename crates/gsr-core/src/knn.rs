@@ -5,7 +5,8 @@
 //! Pass 1 visits every unordered pair of vertices once: tiles `(I, J)` with
 //! `I <= J` of the Gram matrix are computed with faer's GEMM and turned into
 //! screening values ([`Screening`]), and each vertex keeps its `L` smallest
-//! screening values in a bounded heap (`L >= k`). No `V x V` matrix is held.
+//! screening values (`L >= k`; a buffer of `2L` cut back to `L` by selection
+//! when full). No `V x V` matrix is held.
 //! Resolution then computes exact f64 distances for the candidates that can
 //! matter and *proves* the result: every vertex outside the list has a screening
 //! value `>= a_L`, so its exact squared distance is at least `a_L - slack`; if
@@ -50,73 +51,59 @@ impl Cand {
     }
 }
 
-/// Bounded max-heap of the `cap` smallest candidates, kept in a slice.
-fn heap_push(heap: &mut [Cand], len: &mut usize, c: Cand) {
-    let cap = heap.len();
-    if *len < cap {
-        let mut i = *len;
-        heap[i] = c;
-        *len += 1;
-        while i > 0 {
-            let p = (i - 1) / 2;
-            if heap[p].cmp(&heap[i]) == Ordering::Less {
-                heap.swap(p, i);
-                i = p;
-            } else {
-                break;
-            }
-        }
-    } else if c.cmp(&heap[0]) == Ordering::Less {
-        heap[0] = c;
-        let mut i = 0;
-        loop {
-            let (l, r) = (2 * i + 1, 2 * i + 2);
-            let mut m = i;
-            if l < cap && heap[l].cmp(&heap[m]) == Ordering::Greater {
-                m = l;
-            }
-            if r < cap && heap[r].cmp(&heap[m]) == Ordering::Greater {
-                m = r;
-            }
-            if m == i {
-                break;
-            }
-            heap.swap(i, m);
-            i = m;
-        }
-    }
-}
-
-/// Per-vertex candidate lists of one block of rows.
-struct BlockHeaps {
-    heaps: Vec<Cand>,
+/// Per-vertex candidate buffers of one block of rows: each row collects up to
+/// `2 cap` candidates below its threshold; a full buffer is cut to its `cap`
+/// smallest (a linear-time selection) and the threshold drops to the largest
+/// kept value. Amortised O(1) per candidate, where a heap costs O(log cap)
+/// with a branchy sift; the kept set is the same `cap` smallest.
+struct BlockLists {
+    cap: usize,
+    /// `rows x 2 cap` candidates, row-major.
+    items: Vec<Cand>,
     lens: Vec<usize>,
-    /// Push threshold of each row: the heap maximum once full, else +inf.
+    /// Push threshold of each row: candidates with a value `>= thr` can never
+    /// be among the row's `cap` smallest (+inf until the first cut).
     thr: Vec<f32>,
 }
 
-impl BlockHeaps {
+impl BlockLists {
     fn new(rows: usize, cap: usize) -> Self {
         Self {
-            heaps: vec![
+            cap,
+            items: vec![
                 Cand {
                     key: f32::INFINITY,
                     idx: u32::MAX
                 };
-                rows * cap
+                rows * 2 * cap
             ],
             lens: vec![0; rows],
             thr: vec![f32::INFINITY; rows],
         }
     }
 
+    /// Adds a candidate whose value is below the row's threshold.
     #[inline]
-    fn push(&mut self, row: usize, cap: usize, c: Cand) {
-        let heap = &mut self.heaps[row * cap..(row + 1) * cap];
-        heap_push(heap, &mut self.lens[row], c);
-        if self.lens[row] == cap {
-            self.thr[row] = heap[0].key;
+    fn push(&mut self, row: usize, c: Cand) {
+        let width = 2 * self.cap;
+        let len = &mut self.lens[row];
+        self.items[row * width + *len] = c;
+        *len += 1;
+        if *len == width {
+            let list = &mut self.items[row * width..(row + 1) * width];
+            list.select_nth_unstable_by(self.cap - 1, Cand::cmp);
+            *len = self.cap;
+            self.thr[row] = list[self.cap - 1].key;
         }
+    }
+
+    /// The `cap` smallest candidates of `row` (fewer if it saw fewer), sorted.
+    fn sorted(&self, row: usize) -> Vec<Cand> {
+        let width = 2 * self.cap;
+        let mut list = self.items[row * width..row * width + self.lens[row]].to_vec();
+        list.sort_unstable_by(Cand::cmp);
+        list.truncate(self.cap);
+        list
     }
 }
 
@@ -301,7 +288,7 @@ pub(crate) fn scan_unordered_pairs<T: Send>(
         for j in 0..tile.cols.len() {
             let col_limit = limit[tile.cols.start + j];
             let col = tile.column(j);
-            if !col.iter().fold(false, |acc, &k| acc | (k < col_limit)) {
+            if min_key(col) >= col_limit {
                 continue;
             }
             let gj = view.global(tile.cols.start + j);
@@ -331,12 +318,36 @@ pub(crate) fn concat<T>(parts: Vec<Vec<T>>) -> Vec<T> {
     out
 }
 
-/// Whether any `keys[i] < thr[i]`, written so it vectorises.
+/// Whether any `keys[i] < thr[i]`, written so it vectorises (a count of
+/// comparison results; a short-circuiting or boolean fold does not).
 #[inline]
 fn any_below(keys: &[f32], thr: &[f32]) -> bool {
     keys.iter()
         .zip(thr)
-        .fold(false, |acc, (k, t)| acc | (k < t))
+        .map(|(k, t)| u32::from(k < t))
+        .sum::<u32>()
+        != 0
+}
+
+/// The smallest of `keys` (+inf when empty), written so it vectorises: sixteen
+/// lane-wise running minima (a float reduction in one chain stays scalar, as
+/// the compiler may not reorder it), then their minimum.
+#[inline]
+fn min_key(keys: &[f32]) -> f32 {
+    const LANES: usize = 16;
+    let mut lanes = [f32::INFINITY; LANES];
+    let chunks = keys.chunks_exact(LANES);
+    let tail = chunks.remainder();
+    for chunk in chunks {
+        for (m, &k) in lanes.iter_mut().zip(chunk) {
+            *m = if k < *m { k } else { *m };
+        }
+    }
+    let lanes_min = lanes
+        .iter()
+        .fold(f32::INFINITY, |m, &k| if k < m { k } else { m });
+    tail.iter()
+        .fold(lanes_min, |m, &k| if k < m { k } else { m })
 }
 
 /// Pass 1: the `cap` smallest screening values of every vertex, over all pairs,
@@ -348,9 +359,9 @@ pub(crate) fn screen_all_pairs(
     progress: &dyn Progress,
 ) -> (Vec<Cand>, Vec<usize>) {
     let v = screen.sq_norms.len();
-    let store: Vec<Mutex<BlockHeaps>> = (0..v)
+    let store: Vec<Mutex<BlockLists>> = (0..v)
         .step_by(BLOCK)
-        .map(|s| Mutex::new(BlockHeaps::new((v - s).min(BLOCK), cap)))
+        .map(|s| Mutex::new(BlockLists::new((v - s).min(BLOCK), cap)))
         .collect();
     map_upper_tiles(
         &all_rows(screen),
@@ -372,7 +383,7 @@ pub(crate) fn screen_all_pairs(
                         }
                         for (o, &key) in chunk.iter().enumerate() {
                             if key < rows.thr[base + o] {
-                                rows.push(base + o, cap, Cand { key, idx });
+                                rows.push(base + o, Cand { key, idx });
                             }
                         }
                     }
@@ -383,14 +394,18 @@ pub(crate) fn screen_all_pairs(
                 let mut cols = store[bj].lock().expect("no panics while locked");
                 for j in 0..tile.cols.len() {
                     let col = tile.column(j);
-                    let thr = cols.thr[j];
-                    if !col.iter().fold(false, |acc, &k| acc | (k < thr)) {
+                    if min_key(col) >= cols.thr[j] {
                         continue;
                     }
-                    for (i, &key) in col.iter().enumerate() {
-                        if key < cols.thr[j] {
-                            let idx = (tile.rows.start + i) as u32;
-                            cols.push(j, cap, Cand { key, idx });
+                    for (c0, chunk) in col.chunks(16).enumerate() {
+                        if min_key(chunk) >= cols.thr[j] {
+                            continue;
+                        }
+                        for (o, &key) in chunk.iter().enumerate() {
+                            if key < cols.thr[j] {
+                                let idx = (tile.rows.start + c0 * 16 + o) as u32;
+                                cols.push(j, Cand { key, idx });
+                            }
                         }
                     }
                 }
@@ -401,9 +416,9 @@ pub(crate) fn screen_all_pairs(
     let mut lens = Vec::with_capacity(v);
     for block in store {
         let block = block.into_inner().expect("no panics while locked");
-        for (r, &len) in block.lens.iter().enumerate() {
-            let mut list = block.heaps[r * cap..r * cap + len].to_vec();
-            list.sort_unstable_by(Cand::cmp);
+        for r in 0..block.lens.len() {
+            let mut list = block.sorted(r);
+            lens.push(list.len());
             list.resize(
                 cap,
                 Cand {
@@ -412,7 +427,6 @@ pub(crate) fn screen_all_pairs(
                 },
             );
             flat.extend_from_slice(&list);
-            lens.push(len);
         }
     }
     (flat, lens)
@@ -652,15 +666,28 @@ mod tests {
     use super::*;
 
     #[test]
-    fn heap_keeps_the_smallest() {
-        let mut heap = vec![Cand { key: 0.0, idx: 0 }; 3];
-        let mut len = 0;
-        for (i, key) in [5.0, 1.0, 4.0, 3.0, 2.0, 6.0, 1.0].into_iter().enumerate() {
-            heap_push(&mut heap, &mut len, Cand { key, idx: i as u32 });
+    fn candidate_lists_keep_the_smallest() {
+        let cap = 3;
+        let mut lists = BlockLists::new(1, cap);
+        let keys = [5.0, 1.0, 4.0, 3.0, 2.0, 6.0, 1.0, 0.5, 7.0, 2.5, 0.25];
+        for (i, &key) in keys.iter().enumerate() {
+            // The caller pushes only values below the threshold.
+            if key < lists.thr[0] {
+                lists.push(0, Cand { key, idx: i as u32 });
+            }
         }
-        let mut got: Vec<(f32, u32)> = heap.iter().map(|c| (c.key, c.idx)).collect();
-        got.sort_by(|a, b| a.partial_cmp(b).unwrap());
-        assert_eq!(got, vec![(1.0, 1), (1.0, 6), (2.0, 4)]);
+        let got: Vec<(f32, u32)> = lists.sorted(0).iter().map(|c| (c.key, c.idx)).collect();
+        assert_eq!(got, vec![(0.25, 10), (0.5, 7), (1.0, 1)]);
+        // Every value left out is at least the threshold.
+        assert!(
+            keys.iter()
+                .filter(|&&k| k > 1.0)
+                .all(|&k| k >= lists.thr[0])
+        );
+        // A row that saw fewer than `cap` keeps them all.
+        let mut short = BlockLists::new(1, cap);
+        short.push(0, Cand { key: 2.0, idx: 4 });
+        assert_eq!(short.sorted(0).len(), 1);
     }
 
     #[test]

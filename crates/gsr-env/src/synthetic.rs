@@ -30,16 +30,41 @@ pub struct SyntheticDemos {
     pub skill: Vec<Skill>,
 }
 
-/// Latent state per frame: `[x, y, grip, object_x, object_y]`.
-fn latent_episode(skill: Skill, rng: &mut ChaCha8Rng) -> Vec<[f64; LATENT]> {
+/// How hard a synthetic dataset is for the weighting engine: hesitant
+/// operators give near-duplicate vertices, few object placements put many
+/// episodes through the same states (large, overlapping tolerance balls).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DemoMix {
+    /// `>= 0`; 0 is the plain mix. Every step pauses with a further
+    /// probability `0.03 * hesitation`, pauses last up to `12 * (1 +
+    /// hesitation)` frames, and while paused the hand trembles by 5% of the
+    /// operator's jitter per frame (near-duplicates; at 0 pauses repeat exactly).
+    pub hesitation: f64,
+    /// Number of distinct object placements the episodes draw from (as a lab
+    /// resetting a scene to a few set-ups); 0 places the object afresh in
+    /// every episode.
+    pub placements: usize,
+}
+
+/// Latent state per frame: `[x, y, grip, object_x, object_y]`; `place` draws
+/// the object's placement after the start.
+fn latent_episode(
+    skill: Skill,
+    place: impl FnOnce(&mut ChaCha8Rng) -> [f64; 2],
+    hesitation: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<[f64; LATENT]> {
     let noise = Normal::new(0.0, 1.0).expect("valid normal");
     let (speed, jitter, pause_prob) = match skill {
         Skill::Better => (0.045, 0.002, 0.0),
         Skill::Okay => (0.028, 0.006, 0.02),
         Skill::Worse => (0.018, 0.012, 0.06),
     };
+    let pause_prob = pause_prob + 0.03 * hesitation;
+    let longest_pause = (12.0 * (1.0 + hesitation)).round() as usize;
+    let tremor = if hesitation > 0.0 { 0.05 * jitter } else { 0.0 };
     let mut p: [f64; 2] = [rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2)];
-    let object: [f64; 2] = [rng.random_range(0.5..1.5), rng.random_range(0.5..1.5)];
+    let object = place(rng);
     let mut waypoints = Vec::new();
     if skill == Skill::Worse {
         // A failed attempt: overshoot beside the object, then back out and retry.
@@ -59,7 +84,11 @@ fn latent_episode(skill: Skill, rng: &mut ChaCha8Rng) -> Vec<[f64; LATENT]> {
                 break;
             }
             if rng.random::<f64>() < pause_prob {
-                for _ in 0..rng.random_range(3..12) {
+                for _ in 0..rng.random_range(3..longest_pause) {
+                    if tremor > 0.0 {
+                        p[0] += tremor * noise.sample(rng);
+                        p[1] += tremor * noise.sample(rng);
+                    }
                     out.push([p[0], p[1], grip, object[0], object[1]]);
                 }
             }
@@ -75,24 +104,45 @@ fn latent_episode(skill: Skill, rng: &mut ChaCha8Rng) -> Vec<[f64; LATENT]> {
 
 /// Generates exactly `frames` frames of `dim`-D features, skills in rotation
 /// better, okay, worse (the last episode absorbs the remainder as a final pause).
+/// `mix` sets how dense the data is ([`DemoMix::default`] for the plain mix).
 /// Deterministic for a given `seed`.
 ///
 /// # Errors
-/// If `frames < 2` or `dim == 0`.
-pub fn mixed_skill_demos(frames: usize, dim: usize, seed: u64) -> Result<SyntheticDemos, String> {
+/// If `frames < 2`, `dim == 0` or the hesitation is negative or not finite.
+pub fn mixed_skill_demos(
+    frames: usize,
+    dim: usize,
+    seed: u64,
+    mix: &DemoMix,
+) -> Result<SyntheticDemos, String> {
+    let hesitation = mix.hesitation;
     if frames < 2 || dim == 0 {
         return Err(format!(
             "synthetic demos need at least 2 frames and 1 dimension (asked for {frames} x {dim})"
         ));
     }
+    if !(hesitation.is_finite() && hesitation >= 0.0) {
+        return Err(format!(
+            "hesitation must be a finite number >= 0 (got {hesitation})"
+        ));
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let place = |rng: &mut ChaCha8Rng| [rng.random_range(0.5..1.5), rng.random_range(0.5..1.5)];
+    let placements: Vec<[f64; 2]> = (0..mix.placements).map(|_| place(&mut rng)).collect();
+    let object = |rng: &mut ChaCha8Rng| {
+        if placements.is_empty() {
+            place(rng)
+        } else {
+            placements[rng.random_range(0..placements.len())]
+        }
+    };
     let skills = [Skill::Better, Skill::Okay, Skill::Worse];
     let mut latent: Vec<[f64; LATENT]> = Vec::with_capacity(frames);
     let mut ends = Vec::new();
     let mut skill = Vec::new();
     loop {
         let s = skills[skill.len() % 3];
-        let ep = latent_episode(s, &mut rng);
+        let ep = latent_episode(s, object, hesitation, &mut rng);
         if latent.len() + ep.len() > frames {
             break;
         }
@@ -103,7 +153,7 @@ pub fn mixed_skill_demos(frames: usize, dim: usize, seed: u64) -> Result<Synthet
     let pad = frames - latent.len();
     if ends.is_empty() {
         let s = Skill::Better;
-        let ep = latent_episode(s, &mut rng);
+        let ep = latent_episode(s, object, hesitation, &mut rng);
         latent.extend(ep.iter().cycle().take(frames));
         ends.push(frames as i64);
         skill.push(s);
@@ -137,13 +187,49 @@ mod tests {
 
     #[test]
     fn exact_frame_count_and_deterministic() {
-        let a = mixed_skill_demos(5000, 8, 3).unwrap();
-        let b = mixed_skill_demos(5000, 8, 3).unwrap();
+        let a = mixed_skill_demos(5000, 8, 3, &DemoMix::default()).unwrap();
+        let b = mixed_skill_demos(5000, 8, 3, &DemoMix::default()).unwrap();
         assert_eq!(a.features.nrows(), 5000);
         assert_eq!(*a.episode_ends.last().unwrap(), 5000);
         assert_eq!(a.features, b.features);
         assert!(a.skill.contains(&Skill::Worse));
-        assert!(mixed_skill_demos(1, 8, 0).is_err());
-        assert!(mixed_skill_demos(10, 0, 0).is_err());
+        assert!(mixed_skill_demos(1, 8, 0, &DemoMix::default()).is_err());
+        assert!(mixed_skill_demos(10, 0, 0, &DemoMix::default()).is_err());
+        assert!(
+            mixed_skill_demos(
+                10,
+                4,
+                0,
+                &DemoMix {
+                    hesitation: -1.0,
+                    placements: 0
+                }
+            )
+            .is_err()
+        );
+    }
+
+    #[test]
+    fn hesitation_lengthens_episodes() {
+        let calm = mixed_skill_demos(20_000, 4, 5, &DemoMix::default()).unwrap();
+        let mix = DemoMix {
+            hesitation: 2.0,
+            placements: 3,
+        };
+        let hesitant = mixed_skill_demos(20_000, 4, 5, &mix).unwrap();
+        // The same frame budget holds fewer, longer episodes.
+        assert!(hesitant.episode_ends.len() * 3 < calm.episode_ends.len() * 2);
+        // Every episode ends at one of the three placements.
+        let mut goals: Vec<Vec<u32>> = hesitant
+            .episode_ends
+            .iter()
+            .map(|&e| {
+                let row = hesitant.features.row(e as usize - 1);
+                row.iter().map(|x| x.to_bits()).collect()
+            })
+            .collect();
+        goals.sort();
+        goals.dedup();
+        assert!(goals.len() <= 3, "{} distinct goals", goals.len());
     }
 }

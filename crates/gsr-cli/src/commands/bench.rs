@@ -10,7 +10,7 @@ use anyhow::Result;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 use gsr_core::{Episodes, Features, Vertices, compute_weights};
-use gsr_env::synthetic::mixed_skill_demos;
+use gsr_env::synthetic::{DemoMix, mixed_skill_demos};
 use gsr_pipeline::Bars;
 use rayon::prelude::*;
 
@@ -28,14 +28,21 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
     params.validate()?;
     let pool = thread_pool(args.threads)?;
     let t = Instant::now();
-    let demos = mixed_skill_demos(args.frames, args.dim, args.seed).map_err(anyhow::Error::msg)?;
+    let mix = DemoMix {
+        hesitation: args.hesitation,
+        placements: args.placements,
+    };
+    let demos =
+        mixed_skill_demos(args.frames, args.dim, args.seed, &mix).map_err(anyhow::Error::msg)?;
     let gen_s = t.elapsed().as_secs_f64();
     let episodes = Episodes::new(&demos.episode_ends, args.frames, None)?;
     say!(
-        "synthetic demos: {} frames x {} dims, {} episodes (better/okay/worse), generated in {:.2}s",
+        "synthetic demos: {} frames x {} dims, {} episodes (better/okay/worse), hesitation {}, placements {}, generated in {:.2}s",
         args.frames,
         args.dim,
         episodes.len(),
+        args.hesitation,
+        args.placements,
         gen_s
     );
     let progress = Bars::new();
