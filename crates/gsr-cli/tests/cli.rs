@@ -378,6 +378,35 @@ fn bench_prints_stages_and_gemm_ratio() {
     ] {
         assert!(out.contains(needle), "{needle} missing in: {out}");
     }
+    // The dense mix: few placements and hesitant operators give far more
+    // augmented edges per vertex from the same frame budget.
+    let edges = |out: &str| -> f64 {
+        let graph = out.lines().find(|l| l.starts_with("graph:")).unwrap();
+        let words: Vec<&str> = graph.split_whitespace().collect();
+        let at = |word: &str| words.iter().position(|w| w.starts_with(word)).unwrap();
+        let vertices: f64 = words[at("vertices") - 1].parse().unwrap();
+        let augmented: f64 = words[at("augmented") - 1].parse().unwrap();
+        augmented / vertices
+    };
+    let dense = ok(&[
+        "bench",
+        "weights",
+        "--frames",
+        "3000",
+        "--dim",
+        "16",
+        "--no-gemm",
+        "--placements",
+        "2",
+        "--hesitation",
+        "1",
+    ]);
+    let dense = String::from_utf8_lossy(&dense.stdout);
+    assert!(dense.contains("hesitation 1, placements 2"), "{dense}");
+    assert!(edges(&dense) > 2.0 * edges(&out), "{dense}\n{out}");
+    let res = gsr(&["bench", "weights", "--hesitation=-1", "--frames", "100"]);
+    assert_eq!(res.status.code(), Some(1), "negative hesitation is refused");
+    assert!(String::from_utf8_lossy(&res.stderr).contains("hesitation"));
 }
 
 #[test]
