@@ -354,6 +354,8 @@ pub enum FormatArg {
     Zarr,
     /// .npz with a ready feature matrix.
     Npz,
+    /// RLDS episodes in TFDS TFRecord shards (a .tfrecord file, or a directory of them).
+    Rlds,
 }
 
 impl From<FormatArg> for Format {
@@ -363,6 +365,7 @@ impl From<FormatArg> for Format {
             FormatArg::Lerobot => Format::Lerobot,
             FormatArg::Zarr => Format::Zarr,
             FormatArg::Npz => Format::Npz,
+            FormatArg::Rlds => Format::Rlds,
         }
     }
 }

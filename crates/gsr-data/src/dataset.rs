@@ -74,12 +74,14 @@ pub enum Format {
     Zarr,
     /// `.npz` feature file (`features`, `episode_ends`, `success`).
     Npz,
+    /// RLDS episodes in TFDS TFRecord shards (Open X-Embodiment, DROID).
+    Rlds,
 }
 
 impl Format {
     /// Guesses the format from the path: `.hdf5`/`.h5` files, `.npz` files,
     /// `.zarr` directories (or any with `meta/episode_ends`), directories with
-    /// `meta/info.json`.
+    /// `meta/info.json`, TFRecord files and directories of TFRecord shards (RLDS).
     pub fn detect(path: &Path) -> Result<Self, DataError> {
         let ext = path
             .extension()
@@ -96,6 +98,9 @@ impl Format {
         }
         if path.join("meta").join("episode_ends").exists() {
             return Ok(Format::Zarr);
+        }
+        if crate::rlds::is_rlds(path) {
+            return Ok(Format::Rlds);
         }
         if !path.exists() {
             return Err(DataError::Io {

@@ -26,6 +26,7 @@ mod cache;
 mod contain;
 pub mod copy;
 pub mod dataset;
+mod encoded;
 pub mod error;
 pub mod features;
 pub mod lerobot;
@@ -33,6 +34,7 @@ pub mod memory;
 pub mod npz;
 pub mod open;
 pub mod ranking;
+pub mod rlds;
 pub mod robomimic;
 pub mod video;
 pub mod weights;
@@ -43,7 +45,7 @@ pub use crate::error::DataError;
 pub use crate::features::{BuiltFeatures, FeatureNorm, FeatureOptions, build_features};
 pub use crate::npz::{FeatureArray, NpzFeatures};
 
-/// Opens a robomimic, LeRobot or zarr dataset (`.npz` feature files are read
+/// Opens a robomimic, LeRobot, zarr or RLDS dataset (`.npz` feature files are read
 /// with [`npz::read_npz`] instead: they hold features, not observations).
 pub fn open_source(
     path: &std::path::Path,
@@ -53,6 +55,7 @@ pub fn open_source(
         Format::Robomimic => Box::new(robomimic::Robomimic::open(path)?),
         Format::Lerobot => Box::new(lerobot::Lerobot::open(path)?),
         Format::Zarr => Box::new(zarr::ZarrReplay::open(path)?),
+        Format::Rlds => Box::new(rlds::Rlds::open(path)?),
         Format::Npz => {
             return Err(DataError::Selection {
                 path: path.to_path_buf(),

@@ -10,6 +10,7 @@ use crate::error::DataError;
 use crate::features::FeatureNorm;
 use crate::lerobot::Lerobot;
 use crate::npz::read_npz;
+use crate::rlds::Rlds;
 use crate::robomimic::Robomimic;
 use crate::zarr::ZarrReplay;
 use crate::{DatasetSource, FeatureArray, FeatureOptions, Format, build_features};
@@ -60,6 +61,8 @@ pub enum Opened {
     Lerobot(Lerobot),
     /// zarr replay buffer.
     Zarr(ZarrReplay),
+    /// RLDS / TFDS TFRecord shards.
+    Rlds(Rlds),
 }
 
 impl Opened {
@@ -70,6 +73,7 @@ impl Opened {
             Opened::Robomimic(s) => Some(s),
             Opened::Lerobot(s) => Some(s),
             Opened::Zarr(s) => Some(s),
+            Opened::Rlds(s) => Some(s),
         }
     }
 }
@@ -119,6 +123,7 @@ pub fn select(
         Format::Robomimic => Opened::Robomimic(Robomimic::open(path)?),
         Format::Lerobot => Opened::Lerobot(Lerobot::open(path)?),
         Format::Zarr => Opened::Zarr(ZarrReplay::open(path)?),
+        Format::Rlds => Opened::Rlds(Rlds::open(path)?),
         Format::Npz => return Err(selection(path, "an .npz is read as features")),
     };
     let episode_ids = match (&opened, filter_key) {

@@ -433,6 +433,7 @@ proptest! {
             ("replay.zarr", "data/state/0.0"),
             ("replay.zarr", "meta/episode_ends/0"),
             ("replay.zarr", "data/state/.zarray"),
+            ("rlds", "toy-train.tfrecord-00000-of-00002"),
         ]),
         damage in damage(),
     ) {

@@ -1,5 +1,6 @@
 //! Every reader on the committed fixtures (`tests/fixtures`, written once by
-//! h5py, pyarrow and zarr with `make_fixtures.py`): the features built from
+//! h5py, pyarrow and zarr with `make_fixtures.py`, and by the `tfrecord`
+//! package with `make_rlds_fixture.py`): the features built from
 //! each format equal the `.npz` the script computed with numpy, and broken
 //! files are refused by name. No Python at test time.
 
@@ -36,12 +37,17 @@ fn npz(name: &str) -> (Array2<f64>, Vec<usize>) {
     (x, data.episode_ends.iter().map(|&e| e as usize).collect())
 }
 
-fn raw(dataset: &str) -> LoadOptions {
+/// Options that read `path` with its features as stored (no normalisation).
+fn raw_at(path: &Path) -> LoadOptions {
     LoadOptions {
-        dataset: fixture(dataset),
+        dataset: path.to_path_buf(),
         feature_norm: Some(FeatureNorm::None),
         ..LoadOptions::default()
     }
+}
+
+fn raw(dataset: &str) -> LoadOptions {
+    raw_at(&fixture(dataset))
 }
 
 #[test]
@@ -51,6 +57,7 @@ fn every_format_builds_the_features_numpy_built() {
         ("lerobot_v2.1", "lerobot_raw.npz"),
         ("lerobot_v3.0", "lerobot_raw.npz"),
         ("replay.zarr", "zarr_raw.npz"),
+        ("rlds", "rlds_raw.npz"),
     ] {
         assert_eq!(features(raw(dataset)), npz(want), "{dataset}");
     }
@@ -413,4 +420,134 @@ fn lerobot_png_frames_decode_in_frame_order() {
             .iter()
             .all(|(k, _)| k != "observation.images.cam")
     );
+}
+
+/// The arrays `make_rlds_fixture.py` wrote beside the RLDS shards.
+fn rlds_truth() -> (Array2<f64>, ndarray::Array4<u8>, Vec<bool>) {
+    let file = std::fs::File::open(fixture("rlds_raw.npz")).unwrap();
+    let mut npz = ndarray_npy::NpzReader::new(file).unwrap();
+    let actions: Array2<f64> = npz.by_name("actions").unwrap();
+    let images: ndarray::Array4<u8> = npz.by_name("images").unwrap();
+    let success: ndarray::Array1<bool> = npz.by_name("success").unwrap();
+    (actions, images, success.to_vec())
+}
+
+#[test]
+fn rlds_episodes_read_as_the_tfrecord_writer_wrote_them() {
+    use gsr_data::DatasetSource;
+    use gsr_data::rlds::Rlds;
+    let path = fixture("rlds");
+    assert_eq!(
+        gsr_data::Format::detect(&path).unwrap(),
+        gsr_data::Format::Rlds
+    );
+    let shard = path.join("toy-train.tfrecord-00001-of-00002");
+    assert_eq!(
+        gsr_data::Format::detect(&shard).unwrap(),
+        gsr_data::Format::Rlds
+    );
+    let rlds = Rlds::open(&path).unwrap();
+    let (actions, images, success) = rlds_truth();
+    // Numeric and image observation keys; the language instruction is text.
+    let keys: Vec<(&str, Vec<usize>)> = rlds
+        .obs_keys()
+        .iter()
+        .map(|k| (k.name.as_str(), k.frame_shape.clone()))
+        .collect();
+    assert_eq!(
+        keys,
+        vec![
+            ("gripper_closed", vec![]),
+            ("image", vec![6, 5, 3]),
+            ("state", vec![3])
+        ]
+    );
+    let frames: Vec<usize> = rlds.episodes().iter().map(|e| e.frames).collect();
+    assert_eq!(frames, vec![12, 30, 7, 21, 16]);
+    let flags: Vec<bool> = rlds.episodes().iter().map(|e| e.success.unwrap()).collect();
+    assert_eq!(flags, success);
+    let mut start = 0;
+    for (e, &n) in frames.iter().enumerate() {
+        let got = rlds.read_actions(e).unwrap();
+        assert_eq!(
+            got,
+            actions.slice(ndarray::s![start..start + n, ..]),
+            "actions of {e}"
+        );
+        let wanted = [n - 1, 0, n / 2];
+        let got = rlds.read_images("image", e, &wanted).unwrap();
+        for (i, &f) in wanted.iter().enumerate() {
+            assert_eq!(
+                got.index_axis(ndarray::Axis(0), i),
+                images.index_axis(ndarray::Axis(0), start + f),
+                "frame {f} of episode {e}"
+            );
+        }
+        start += n;
+    }
+    // The one-file form reads that shard's episodes only.
+    let one = Rlds::open(&shard).unwrap();
+    let frames: Vec<usize> = one.episodes().iter().map(|e| e.frames).collect();
+    assert_eq!(frames, vec![21, 16]);
+}
+
+#[test]
+fn damaged_rlds_shards_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("rlds");
+    std::fs::create_dir(&root).unwrap();
+    for entry in std::fs::read_dir(fixture("rlds")).unwrap() {
+        let entry = entry.unwrap();
+        std::fs::copy(entry.path(), root.join(entry.file_name())).unwrap();
+    }
+    let shard = root.join("toy-train.tfrecord-00001-of-00002");
+    let bytes = std::fs::read(&shard).unwrap();
+    let msg = |root: &Path| match load(&raw_at(root)) {
+        Ok(_) => panic!("{} loaded", root.display()),
+        Err(e) => e.to_string(),
+    };
+    let mut flipped = bytes.clone();
+    flipped[40] ^= 0x10;
+    std::fs::write(&shard, &flipped).unwrap();
+    let m = msg(&root);
+    assert!(
+        m.contains("toy-train.tfrecord-00001-of-00002") && m.contains("checksum"),
+        "{m}"
+    );
+    std::fs::write(&shard, &bytes[..bytes.len() / 2]).unwrap();
+    let m = msg(&root);
+    assert!(
+        m.contains("toy-train.tfrecord-00001-of-00002") && m.contains("byte"),
+        "{m}"
+    );
+    // A record that is no tf.train.Example, framed correctly.
+    let mut framed = Vec::new();
+    gsr_data::rlds::tfrecord::write_records(&mut framed, [&[0xffu8, 0xff, 0xff][..]]).unwrap();
+    std::fs::write(&shard, &framed).unwrap();
+    let m = msg(&root);
+    assert!(m.contains("not a tf.train.Example"), "{m}");
+    // An episode without steps.
+    let no_steps = gsr_data::rlds::Example {
+        features: Some(gsr_data::rlds::Features {
+            feature: [(
+                "steps/is_first".to_string(),
+                gsr_data::rlds::Feature {
+                    kind: Some(gsr_data::rlds::Kind::Int64(gsr_data::rlds::Int64List {
+                        value: vec![],
+                    })),
+                },
+            )]
+            .into(),
+        }),
+    };
+    let mut framed = Vec::new();
+    let data = prost::Message::encode_to_vec(&no_steps);
+    gsr_data::rlds::tfrecord::write_records(&mut framed, [data.as_slice()]).unwrap();
+    std::fs::write(&shard, &framed).unwrap();
+    let m = msg(&root);
+    assert!(m.contains("episode 3 has no steps"), "{m}");
+    // An empty directory is refused as no dataset.
+    let empty = dir.path().join("empty");
+    std::fs::create_dir(&empty).unwrap();
+    assert!(gsr_data::rlds::Rlds::open(&empty).is_err());
 }

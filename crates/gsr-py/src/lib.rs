@@ -335,8 +335,9 @@ fn load_dataset<'py>(
             "lerobot" => Ok(Format::Lerobot),
             "zarr" => Ok(Format::Zarr),
             "npz" => Ok(Format::Npz),
+            "rlds" => Ok(Format::Rlds),
             other => Err(value_error(format!(
-                "format '{other}' is not robomimic, lerobot, zarr or npz"
+                "format '{other}' is not robomimic, lerobot, zarr, npz or rlds"
             ))),
         })
         .transpose()?;

@@ -257,3 +257,28 @@ def test_rank_demos_puts_the_direct_demo_first_and_finds_its_pause():
     assert ranks[1]["stalls"] == [[3, 22]]
     with pytest.raises(ValueError, match="episode"):
         gsr.rank_demos(x, [11, len(x) + 5])
+
+
+def test_rlds_shards_written_by_the_tfrecord_package_load(tmp_path):
+    tfrecord = pytest.importorskip("tfrecord")
+    rng = np.random.default_rng(5)
+    lengths = [9, 14, 6]
+    states, ends = [], np.cumsum(lengths)
+    writer = tfrecord.TFRecordWriter(str(tmp_path / "demo-train.tfrecord-00000-of-00001"))
+    for e, n in enumerate(lengths):
+        state = rng.standard_normal((n, 4)).astype(np.float32)
+        states.append(state.astype(np.float64))
+        writer.write({
+            "steps/observation/state": (state.ravel().tolist(), "float"),
+            "steps/action": (rng.standard_normal(n * 2).tolist(), "float"),
+            "steps/is_first": ([1] + [0] * (n - 1), "int"),
+            "steps/language_instruction": ([b"open the drawer"] * n, "byte"),
+            "episode_metadata/success": ([int(e != 1)], "int"),
+        })
+    writer.close()
+    d = gsr.load_dataset(tmp_path, feature_norm="none")
+    np.testing.assert_array_equal(d["features"], np.concatenate(states))
+    np.testing.assert_array_equal(d["episode_ends"], ends)
+    np.testing.assert_array_equal(d["success"], [True, False, True])
+    w, _ = gsr.compute_weights(d["features"], d["episode_ends"], d["success"])
+    assert w.shape == (ends[-1],)

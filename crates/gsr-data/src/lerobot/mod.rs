@@ -27,6 +27,7 @@ use crate::cache::{Column, ColumnCache};
 use crate::dataset::{
     DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta, check_frame_indices,
 };
+use crate::encoded::decode_frames;
 use crate::error::DataError;
 use crate::video::{LEROBOT_TOLERANCE_S, VideoError, frames_at};
 use video_files::{VideoLayout, VideoSpan};
@@ -688,7 +689,7 @@ impl DatasetSource for Lerobot {
             return self.read_video(key, episode, frames);
         }
         let rows: Vec<usize> = frames.iter().map(|&f| self.order[episode][f]).collect();
-        let mut decoded: Vec<Option<image::DynamicImage>> = vec![None; rows.len()];
+        let mut encoded: Vec<Option<Vec<u8>>> = vec![None; rows.len()];
         let mut offset = 0usize;
         for (file, &count) in self.files.iter().zip(self.file_rows()?) {
             let here: Vec<(usize, usize)> = rows
@@ -703,49 +704,19 @@ impl DatasetSource for Lerobot {
                     image_bytes(file, key, named(&batch, key), &mut bytes)?;
                 }
                 for (i, r) in here {
-                    let data = bytes.get(r).and_then(|b| b.as_deref()).ok_or_else(|| {
+                    let data = bytes.get_mut(r).and_then(Option::take).ok_or_else(|| {
                         malformed(file, format!("'{key}' has no image bytes in row {r}"))
                     })?;
-                    decoded[i] = Some(image::load_from_memory(data).map_err(|e| {
-                        malformed(
-                            file,
-                            format!("'{key}' row {r}: not a PNG or JPEG image ({e})"),
-                        )
-                    })?);
+                    encoded[i] = Some(data);
                 }
             }
             offset += count;
         }
-        let images: Vec<image::RgbImage> = decoded
-            .into_iter()
-            .map(|d| d.expect("every row lies in one file").to_rgb8())
-            .collect();
-        let (w, h) = images.first().map_or((0, 0), |i| i.dimensions());
-        if let Some((i, img)) = images
+        let encoded: Vec<&[u8]> = encoded
             .iter()
-            .enumerate()
-            .find(|(_, i)| i.dimensions() != (w, h))
-        {
-            return Err(malformed(
-                &self.meta.path,
-                format!(
-                    "'{key}' of {}: frame {} is {:?}, frame {} is {w} x {h}",
-                    info.name,
-                    frames[i],
-                    img.dimensions(),
-                    frames[0]
-                ),
-            ));
-        }
-        let mut out = Array4::<u8>::zeros((images.len(), h as usize, w as usize, 3));
-        for (i, img) in images.iter().enumerate() {
-            for (x, y, p) in img.enumerate_pixels() {
-                for c in 0..3 {
-                    out[(i, y as usize, x as usize, c)] = p.0[c];
-                }
-            }
-        }
-        Ok(out)
+            .map(|d| d.as_deref().expect("every row lies in one file"))
+            .collect();
+        decode_frames(&self.meta.path, key, &info.name, frames, &encoded)
     }
 
     /// LeRobot's own `episode_index` and the `index` of the episode's first frame.
