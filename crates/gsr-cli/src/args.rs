@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use gsr_core::{Alpha, DEFAULT_ALPHA, GsrParams, Normalize};
+use gsr_core::{Alpha, DEFAULT_ALPHA, GsrParams, KnnMethod, Normalize};
 use gsr_data::{FeatureNorm, Format};
 
 /// GSR (Graph Search and Retrieval): weight imperfect robot demonstrations for
@@ -214,7 +214,7 @@ pub struct EmbedArgs {
     /// Seed of the `tcn` encoder's and the adapter's training.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Only the demos of robomimic's mask/<KEY>.
+    /// Only the demos of robomimic's mask/<KEY>, or the episodes of RLDS split KEY.
     #[arg(long)]
     pub filter_key: Option<String>,
     /// Frames per encoder batch (one batch per thread at a time).
@@ -280,6 +280,13 @@ pub struct SearchArgs {
     /// Keep only each vertex's N nearest augmented edges (default: no cap, exact all pairs).
     #[arg(long, value_name = "N")]
     pub max_aug_degree: Option<usize>,
+    /// Neighbour search: `exact` (the spec's weights), `approx` (candidates from
+    /// an HNSW index, every decision re-checked with exact distances; may miss
+    /// a neighbour or an edge, never adds one) or `auto` (approx only where
+    /// the measured cost model predicts exact to be long and several times
+    /// slower: hundreds of thousands of vertices and more).
+    #[arg(long, default_value_t = KnnMethod::Exact)]
+    pub knn: KnnMethod,
 }
 
 impl SearchArgs {
@@ -293,6 +300,7 @@ impl SearchArgs {
             beta1,
             beta2,
             max_aug_degree: self.max_aug_degree,
+            knn: self.knn,
         }
     }
 }
@@ -444,7 +452,8 @@ pub struct DatasetArgs {
     /// q and -q (the same rotation) into one hemisphere.
     #[arg(long, conflicts_with = "encoder")]
     pub keep_quat_sign: bool,
-    /// Use only the demos listed in `mask/<KEY>` (robomimic).
+    /// Use only the demos listed in `mask/<KEY>` (robomimic), or the episodes
+    /// of split KEY (RLDS: the shards named `<name>-<KEY>.tfrecord-*`).
     #[arg(long, value_name = "KEY")]
     pub filter_key: Option<String>,
     // --encoder, --image-keys: with them, --obs-keys are appended as stored.
@@ -839,6 +848,12 @@ pub struct BenchWeightsArgs {
     /// Skip the raw GEMM comparison.
     #[arg(long)]
     pub no_gemm: bool,
+    /// With `--knn approx` (or an `auto` that chose it): run the exact search
+    /// on the same data too and print how close the approximate run came
+    /// (neighbour recall, edge precision and recall, weight differences,
+    /// Spearman correlation, time ratio).
+    #[arg(long)]
+    pub versus_exact: bool,
     /// Write the report as JSON here.
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,
@@ -1014,7 +1029,8 @@ pub struct TrainArgs {
     /// Dataset format [default: detected from the path].
     #[arg(long, value_enum)]
     pub format: Option<FormatArg>,
-    /// Use only the demos listed in `mask/<KEY>` (robomimic).
+    /// Use only the demos listed in `mask/<KEY>` (robomimic), or the episodes
+    /// of split KEY (RLDS: the shards named `<name>-<KEY>.tfrecord-*`).
     #[arg(long, value_name = "KEY")]
     pub filter_key: Option<String>,
     /// Observation keys the policy sees, in this order [default: every non-image key].
@@ -1054,7 +1070,7 @@ pub struct TrainArgs {
 }
 
 /// The flags of `gsr train` that a job file replaces.
-const JOB_FLAGS: [&str; 37] = [
+const JOB_FLAGS: [&str; 38] = [
     "dataset",
     "format",
     "filter_key",
@@ -1086,6 +1102,7 @@ const JOB_FLAGS: [&str; 37] = [
     "tol_neighbors",
     "neighbors",
     "max_aug_degree",
+    "knn",
     "alpha",
     "beta1",
     "beta2",

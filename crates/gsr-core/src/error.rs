@@ -84,4 +84,12 @@ pub enum GsrError {
         /// What is wrong.
         reason: &'static str,
     },
+    /// The approximate neighbour index (`--knn approx`) failed.
+    #[error("approximate neighbour index: {what} failed: {reason}")]
+    Index {
+        /// The index operation (create, reserve, add, search).
+        what: &'static str,
+        /// The library's message.
+        reason: String,
+    },
 }

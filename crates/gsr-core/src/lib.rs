@@ -13,12 +13,12 @@
 //! | input checks | [`input`] |
 //! | §1 vertices, frame owners | [`vertices`] |
 //! | exact distances, screening | [`distance`] |
-//! | §3/§7 exact k-NN | [`knn`] |
+//! | §3/§7 exact k-NN | [`knn`] (approximate, opt-in: [`ann`]) |
 //! | §3 tolerance | [`tolerance`] |
 //! | §4 augmented edges | [`edges`] (alpha, automatic alpha: [`alpha`]) |
 //! | §5 graph search | [`search`] (on [`graph::Adjacency`]) |
 //! | §6-7 Q and retrieval | [`retrieval`] |
-//! | report | [`report`] |
+//! | report | [`report`] (two runs side by side: [`compare`]) |
 //!
 //! The neighbour search is exact (an f32 GEMM screens pairs, f64 re-checks
 //! every decision), uses `O(V (K + M) + edges)` memory and gives bit-identical
@@ -39,6 +39,8 @@
 //! ```
 
 pub mod alpha;
+pub mod ann;
+pub mod compare;
 pub mod distance;
 pub mod edges;
 pub mod error;
@@ -57,11 +59,12 @@ pub mod vertices;
 use std::time::Instant;
 
 pub use crate::alpha::{Alpha, AlphaChoice, AlphaPoint};
+pub use crate::compare::{RunComparison, compare_runs, spearman};
 pub use crate::edges::AugmentedEdges;
 pub use crate::error::GsrError;
 pub use crate::input::{Episodes, Features};
 pub use crate::knn::Knn;
-pub use crate::params::{DEFAULT_ALPHA, GsrParams, TOL_EPS};
+pub use crate::params::{DEFAULT_ALPHA, GsrParams, KnnMethod, TOL_EPS};
 pub use crate::progress::{NoProgress, Progress};
 pub use crate::rank::{DemoRank, rank_demos};
 pub use crate::report::{Report, StageTimes, Summary};
@@ -177,6 +180,8 @@ pub struct NeighbourSearch<'a> {
     screen: Screening,
     knn: Knn,
     candidates: knn::Candidates,
+    /// Which search ran (`Auto` resolved).
+    method: KnnMethod,
     raw_tolerance: Vec<f64>,
     tolerance: Vec<f64>,
     seconds: StageTimes,
@@ -217,7 +222,20 @@ impl<'a> NeighbourSearch<'a> {
 
         progress.stage_done("vertices");
         let t = Instant::now();
-        let (knn, candidates) = knn::exact_knn(&exact, &screen, dim, params.knn_size(), progress);
+        let method = match params.knn {
+            KnnMethod::Auto
+                if ann::prefer_approx(vertices.len(), dim, rayon::current_num_threads()) =>
+            {
+                KnnMethod::Approx
+            }
+            KnnMethod::Auto => KnnMethod::Exact,
+            chosen => chosen,
+        };
+        let (knn, candidates) = if method == KnnMethod::Approx {
+            ann::approx_search(&exact, &screen, dim, params.knn_size(), progress)?
+        } else {
+            knn::exact_knn(&exact, &screen, dim, params.knn_size(), progress)
+        };
         if progress.cancelled() {
             return Err(GsrError::Cancelled);
         }
@@ -239,6 +257,7 @@ impl<'a> NeighbourSearch<'a> {
             screen,
             knn,
             candidates,
+            method,
             raw_tolerance,
             tolerance: tol,
             seconds,
@@ -258,15 +277,26 @@ impl<'a> NeighbourSearch<'a> {
         cap: Option<usize>,
         progress: &dyn Progress,
     ) -> Result<AugmentedEdges, GsrError> {
-        let edges = edges::augmented_edges(
-            &self.exact,
-            &self.screen,
-            self.dim,
-            &self.candidates,
-            &self.tolerance,
-            alpha,
-            progress,
-        );
+        let edges = match self.method {
+            KnnMethod::Approx => ann::approx_edges(
+                &self.exact,
+                &self.screen,
+                self.dim,
+                &self.candidates,
+                &self.tolerance,
+                alpha,
+                progress,
+            )?,
+            _ => edges::augmented_edges(
+                &self.exact,
+                &self.screen,
+                self.dim,
+                &self.candidates,
+                &self.tolerance,
+                alpha,
+                progress,
+            ),
+        };
         if progress.cancelled() {
             return Err(GsrError::Cancelled);
         }
@@ -399,6 +429,7 @@ impl<'a> NeighbourSearch<'a> {
             frame_weight: Summary::default(),
             rejected_fraction: 0.0,
             normalize: Normalize::None.name().to_string(),
+            knn: self.method,
             knn_rescanned: self.knn.rescanned,
             edge_rescanned: edges.rescanned,
             threads: rayon::current_num_threads(),

@@ -11,6 +11,58 @@ pub const DEFAULT_ALPHA: f64 = 1.0;
 /// Floor on `|Tol(v)|` in the similarity normaliser (GSR_SPEC.md §3).
 pub const TOL_EPS: f64 = 1e-8;
 
+/// How the neighbour search finds each vertex's neighbours and edge partners.
+///
+/// GSR_SPEC.md defines the weights by exact neighbours; [`KnnMethod::Exact`]
+/// (the default) computes exactly those. [`KnnMethod::Approx`] takes the
+/// candidates from an approximate index ([`crate::ann`]) and re-checks every
+/// decision they lead to with exact f64 distances, so it may miss a
+/// neighbour or an edge but never invents one; reports say which ran.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum KnnMethod {
+    /// Exact neighbours and edges (blocked GEMM with exact re-checks).
+    #[default]
+    Exact,
+    /// Candidates from an HNSW index, decisions re-checked exactly.
+    Approx,
+    /// Exact, unless the measured cost model ([`crate::ann::prefer_approx`])
+    /// predicts the exact search to be long and several times slower.
+    Auto,
+}
+
+impl KnnMethod {
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            KnnMethod::Exact => "exact",
+            KnnMethod::Approx => "approx",
+            KnnMethod::Auto => "auto",
+        }
+    }
+}
+
+impl std::fmt::Display for KnnMethod {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for KnnMethod {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "exact" => Ok(KnnMethod::Exact),
+            "approx" => Ok(KnnMethod::Approx),
+            "auto" => Ok(KnnMethod::Auto),
+            other => Err(format!(
+                "unknown neighbour search '{other}' (exact, approx or auto)"
+            )),
+        }
+    }
+}
+
 /// Every parameter of the GSR weighting (GSR_SPEC.md; paper §IV, Algorithm 1).
 ///
 /// The defaults are those of the spec and of the paper's Can task (Table III).
@@ -41,6 +93,9 @@ pub struct GsrParams {
     /// `max_aug_degree` nearest qualifying partners, and an edge stays when either
     /// end keeps it. `None` (the default) keeps the exact all-pairs edge set.
     pub max_aug_degree: Option<usize>,
+    /// How neighbours and edge partners are found: exact (the default, the
+    /// spec's weights), approximate, or chosen by size ([`KnnMethod`]).
+    pub knn: KnnMethod,
 }
 
 impl Default for GsrParams {
@@ -53,6 +108,7 @@ impl Default for GsrParams {
             beta1: 2.0,
             beta2: 1.0,
             max_aug_degree: None,
+            knn: KnnMethod::Exact,
         }
     }
 }

@@ -116,9 +116,16 @@ pub struct Report {
     pub rejected_fraction: f64,
     /// Output normalisation applied to the frame weights.
     pub normalize: String,
-    /// Vertices whose neighbour list needed the exact exhaustive rescan.
+    /// The neighbour search that ran: `exact`, or `approx` (an HNSW index
+    /// with exact re-checks; `auto` resolves to one of them).
+    #[serde(default)]
+    pub knn: crate::KnnMethod,
+    /// Vertices whose neighbour list needed the exact exhaustive rescan
+    /// (approx: vertices the index returned too few candidates for, read
+    /// exactly).
     pub knn_rescanned: usize,
-    /// Vertices whose edge ball overflowed the candidate list (rescanned exactly).
+    /// Vertices whose edge ball overflowed the candidate list (exact: rescanned
+    /// exactly; approx: found by a wider index query or an exact scan).
     pub edge_rescanned: usize,
     /// Worker threads used.
     pub threads: usize,
@@ -135,7 +142,7 @@ impl Report {
             "frames {} in {} episodes ({} failed), D = {}\n\
              graph: {} vertices, {} dataset edges, {} augmented edges ({} across episodes) at alpha {}{}{}\n\
              reach goal: {} of {} vertices; dropped units: {}\n\
-             exact rescans: {} neighbour lists, {} edge balls beyond the candidate lists\n\
+             {} neighbour search: {} neighbour lists rescanned, {} edge balls beyond the candidate lists\n\
              Tol  min/median/max: {} / {} / {}\n\
              d    min/median/max: {} / {} / {}\n\
              weight min/median/max: {} / {} / {} ({}); rejected (< 0.1): {:.1}% of frames\n\
@@ -157,6 +164,7 @@ impl Report {
             self.reachable_vertices,
             self.vertices,
             self.dropped_units,
+            self.knn,
             self.knn_rescanned,
             self.edge_rescanned,
             f(self.tolerance.min),

@@ -1,7 +1,7 @@
 //! Small graphs worked out by hand from GSR_SPEC.md.
 
 use gsr_core::search::UNREACHABLE;
-use gsr_core::{Alpha, GsrParams};
+use gsr_core::{Alpha, GsrParams, KnnMethod};
 
 use crate::common::Data;
 
@@ -24,6 +24,7 @@ fn params() -> GsrParams {
         beta1: 2.0,
         beta2: 1.0,
         max_aug_degree: None,
+        knn: KnnMethod::Exact,
     }
 }
 

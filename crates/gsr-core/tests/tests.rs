@@ -1,6 +1,7 @@
 //! Integration tests of gsr-core against the spec: hand-worked graphs, a
 //! brute-force transcription, limits and invariances.
 
+mod approx;
 mod auto_alpha;
 mod brute;
 mod cancellation;

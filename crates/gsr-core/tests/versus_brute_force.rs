@@ -3,7 +3,7 @@
 //! complete), ties and duplicate frames, failed episodes, f32 and f64, caps.
 
 use gsr_core::search::UNREACHABLE;
-use gsr_core::{Alpha, Episodes, Features, GsrParams, NoProgress, compute_weights};
+use gsr_core::{Alpha, Episodes, Features, GsrParams, KnnMethod, NoProgress, compute_weights};
 
 use crate::brute::{BruteParams, brute};
 use crate::common::{Data, assert_close, random_walks};
@@ -63,6 +63,7 @@ fn small_datasets_all_parameters() {
                 beta1: 0.5 + seed as f64,
                 beta2: 0.25 * seed as f64,
                 max_aug_degree: None,
+                knn: KnnMethod::Exact,
             };
             check(&data, &params, &format!("small case {case}"));
             case += 1;

@@ -234,6 +234,15 @@ impl FrameIds {
     }
 }
 
+/// `names` joined for an error message, or `none` when there are none.
+pub(crate) fn listed(names: &[String], none: &str) -> String {
+    if names.is_empty() {
+        none.to_string()
+    } else {
+        names.join(", ")
+    }
+}
+
 /// Checks that a read array has the episode's frame count, naming the key and episode.
 pub(crate) fn check_frames(
     path: &Path,

@@ -112,8 +112,9 @@ impl Loaded {
     }
 }
 
-/// Opens an observation dataset (robomimic, LeRobot, zarr) and picks its
-/// episodes: those of robomimic's `mask/<filter_key>`, or all.
+/// Opens an observation dataset (robomimic, LeRobot, zarr, RLDS) and picks
+/// its episodes: those of robomimic's `mask/<filter_key>` or of the RLDS split
+/// `<filter_key>`, or all.
 pub fn select(
     path: &Path,
     format: Format,
@@ -128,7 +129,13 @@ pub fn select(
     };
     let episode_ids = match (&opened, filter_key) {
         (Opened::Robomimic(r), Some(key)) => r.filter(key)?,
-        (_, Some(_)) => return Err(selection(path, "filter keys apply to robomimic files only")),
+        (Opened::Rlds(r), Some(split)) => r.split(split)?,
+        (_, Some(_)) => {
+            return Err(selection(
+                path,
+                "filter keys apply to robomimic masks and RLDS splits only",
+            ));
+        }
         (o, None) => (0..o.source().map_or(0, |s| s.episodes().len())).collect(),
     };
     if episode_ids.is_empty() {

@@ -9,7 +9,7 @@ use ndarray::{Array2, Array4, ArrayD};
 
 use crate::dataset::{
     DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta, check_frame_indices,
-    check_frames, image_buffer, image_frames,
+    check_frames, image_buffer, image_frames, listed,
 };
 use crate::error::DataError;
 
@@ -230,11 +230,7 @@ impl Robomimic {
                 path: self.meta.path.clone(),
                 problem: format!(
                     "no filter key '{filter_key}' under mask/ (available: {})",
-                    if available.is_empty() {
-                        "none".to_string()
-                    } else {
-                        available.join(", ")
-                    }
+                    listed(&available, "none")
                 ),
             });
         }

@@ -485,6 +485,21 @@ fn rlds_episodes_read_as_the_tfrecord_writer_wrote_them() {
         }
         start += n;
     }
+    // A TFDS split through the filter key; a missing one names those there.
+    let train = LoadOptions {
+        filter_key: Some("train".into()),
+        ..raw("rlds")
+    };
+    assert_eq!(features(train), npz("rlds_raw.npz"));
+    let val = LoadOptions {
+        filter_key: Some("val".into()),
+        ..raw("rlds")
+    };
+    let m = load(&val).err().expect("no val split").to_string();
+    assert!(
+        m.contains("no shards of split 'val' (splits here: train)"),
+        "{m}"
+    );
     // The one-file form reads that shard's episodes only.
     let one = Rlds::open(&shard).unwrap();
     let frames: Vec<usize> = one.episodes().iter().map(|e| e.frames).collect();

@@ -311,28 +311,6 @@ fn a_protocol_with_a_runs_directory_continues_where_it_stopped() {
     );
 }
 
-/// Spearman rank correlation (no ties expected).
-fn spearman(a: &[f64], b: &[f64]) -> f64 {
-    let ranks = |v: &[f64]| {
-        let mut order: Vec<usize> = (0..v.len()).collect();
-        order.sort_by(|&i, &j| v[i].total_cmp(&v[j]));
-        let mut r = vec![0.0; v.len()];
-        for (rank, &i) in order.iter().enumerate() {
-            r[i] = rank as f64;
-        }
-        r
-    };
-    let (ra, rb) = (ranks(a), ranks(b));
-    let mean = (a.len() as f64 - 1.0) / 2.0;
-    let cov: f64 = ra
-        .iter()
-        .zip(&rb)
-        .map(|(x, y)| (x - mean) * (y - mean))
-        .sum();
-    let var: f64 = ra.iter().map(|x| (x - mean).powi(2)).sum();
-    cov / var
-}
-
 #[test]
 fn the_self_trained_encoder_orders_frames_in_time() {
     use gsr_pipeline::embed::{EmbedJob, EncoderSpec, embed};
@@ -374,7 +352,7 @@ fn the_self_trained_encoder_orders_frames_in_time() {
                 dist.push(d as f64);
             }
         }
-        spearman(&gap, &dist)
+        gsr_core::spearman(&gap, &dist)
     };
     let state = gsr_data::open::load(&gsr_data::open::LoadOptions {
         dataset: path.clone(),

@@ -163,6 +163,7 @@ impl AlphaArg {
 }
 
 /// The GSR parameters from the keywords `compute_weights` and `rank_demos` share.
+#[allow(clippy::too_many_arguments)]
 fn gsr_params(
     stride: usize,
     tol_neighbors: usize,
@@ -171,6 +172,7 @@ fn gsr_params(
     beta1: f64,
     beta2: f64,
     max_aug_degree: Option<usize>,
+    knn: &str,
 ) -> PyResult<GsrParams> {
     Ok(GsrParams {
         stride,
@@ -180,6 +182,9 @@ fn gsr_params(
         beta1,
         beta2,
         max_aug_degree,
+        knn: knn
+            .parse()
+            .map_err(|e: String| PyValueError::new_err(format!("knn: {e}")))?,
     })
 }
 
@@ -218,10 +223,12 @@ fn gsr_run(
 #[pyo3(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
-        alpha=AlphaArg::DEFAULT, beta1=2.0, beta2=1.0, max_aug_degree=None, threads=None
+        alpha=AlphaArg::DEFAULT, beta1=2.0, beta2=1.0, max_aug_degree=None, knn="exact",
+        threads=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
-        neighbors=16, alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, threads=None)"
+        neighbors=16, alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, knn='exact', \
+        threads=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 fn rank_demos<'py>(
@@ -236,6 +243,7 @@ fn rank_demos<'py>(
     beta1: f64,
     beta2: f64,
     max_aug_degree: Option<usize>,
+    knn: &str,
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let params = gsr_params(
@@ -246,6 +254,7 @@ fn rank_demos<'py>(
         beta1,
         beta2,
         max_aug_degree,
+        knn,
     )?;
     let (out, episodes) = gsr_run(py, features, episode_ends, success, &params, threads)?;
     let ranks = gsr_core::rank_demos(&out, &episodes);
@@ -262,12 +271,12 @@ fn rank_demos<'py>(
 #[pyo3(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
-        alpha=AlphaArg::DEFAULT, beta1=2.0, beta2=1.0, max_aug_degree=None, normalize="none",
-        threads=None
+        alpha=AlphaArg::DEFAULT, beta1=2.0, beta2=1.0, max_aug_degree=None, knn="exact",
+        normalize="none", threads=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
-        neighbors=16, alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, normalize='none', \
-        threads=None)"
+        neighbors=16, alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, knn='exact', \
+        normalize='none', threads=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 fn compute_weights_py<'py>(
@@ -282,6 +291,7 @@ fn compute_weights_py<'py>(
     beta1: f64,
     beta2: f64,
     max_aug_degree: Option<usize>,
+    knn: &str,
     normalize: &str,
     threads: Option<usize>,
 ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyAny>)> {
@@ -294,6 +304,7 @@ fn compute_weights_py<'py>(
         beta1,
         beta2,
         max_aug_degree,
+        knn,
     )?;
     let (mut out, _) = gsr_run(py, features, episode_ends, success, &params, threads)?;
     out.normalize(mode);

@@ -9,7 +9,9 @@ use std::time::Instant;
 use anyhow::Result;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
-use gsr_core::{Episodes, Features, Vertices, compute_weights};
+use gsr_core::{
+    Episodes, Features, GsrOutput, GsrParams, KnnMethod, Vertices, compare_runs, compute_weights,
+};
 use gsr_env::synthetic::{DemoMix, mixed_skill_demos};
 use gsr_pipeline::Bars;
 use rayon::prelude::*;
@@ -45,30 +47,36 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
         args.placements,
         gen_s
     );
-    let progress = Bars::new();
-    let out = pool.install(|| {
-        compute_weights(
-            Features::F32(demos.features.view()),
-            &episodes,
-            &params,
-            &progress,
-        )
-    })?;
-    let s = out.report.seconds;
-    let peaks = progress.stage_peaks();
-    let mib = |p: Option<f64>| p.map_or("-".to_string(), |m| format!("{m:.1}"));
-    say!(
-        "\n{:<12} {:>10} {:>16}",
-        "stage",
-        "seconds",
-        "peak RSS (MiB)"
-    );
-    for ((stage, peak), (_, secs)) in peaks.iter().zip(s.stages()) {
-        say!("{stage:<12} {secs:>10.3} {:>16}", mib(*peak));
-    }
-    let overall = peaks.iter().filter_map(|p| p.1).reduce(f64::max);
-    say!("{:<12} {:>10.3} {:>16}", "total", s.total, mib(overall));
+    let features = Features::F32(demos.features.view());
+    let out = timed_run(&pool, features, &episodes, &params)?;
     say!("\n{}", out.report.summary_text());
+    let s = out.report.seconds;
+    if args.versus_exact && out.report.knn != KnnMethod::Exact {
+        let exact_params = GsrParams {
+            knn: KnnMethod::Exact,
+            ..params.clone()
+        };
+        say!("\nthe exact search on the same data:");
+        let exact = timed_run(&pool, features, &episodes, &exact_params)?;
+        let c = compare_runs(&exact, &out, params.neighbors, params.tol_neighbors)?;
+        say!(
+            "\n{} vs exact: recall@K {:.4}, recall@M {:.4}; edges: precision {:.4}, recall {:.4} ({} vs {}); \
+             frame weights: max |dw| {:.3e}, mean |dw| {:.3e}, Spearman {:.5}; \
+             time: neighbour search {:.2}x, total {:.2}x less",
+            out.report.knn,
+            c.recall_k,
+            c.recall_m,
+            c.edge_precision,
+            c.edge_recall,
+            out.report.augmented_edges,
+            exact.report.augmented_edges,
+            c.max_abs_dw,
+            c.mean_abs_dw,
+            c.spearman,
+            exact.report.seconds.knn / s.knn,
+            exact.report.seconds.total / s.total,
+        );
+    }
     if !args.no_gemm {
         let gemm = pool.install(|| raw_gemm_seconds(&demos.features, &out.vertices, args.dim));
         say!(
@@ -85,6 +93,34 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
         write_report(path, &out.report)?;
     }
     Ok(())
+}
+
+/// One weighting run with a progress bar, then its stage table (seconds and
+/// peak memory after each stage).
+fn timed_run(
+    pool: &rayon::ThreadPool,
+    features: Features<'_>,
+    episodes: &Episodes,
+    params: &GsrParams,
+) -> Result<GsrOutput> {
+    let progress = Bars::new();
+    let out = pool.install(|| compute_weights(features, episodes, params, &progress))?;
+    let peaks = progress.stage_peaks();
+    let mib = |p: Option<f64>| p.map_or("-".to_string(), |m| format!("{m:.1}"));
+    say!(
+        "\n{:<12} {:>10} {:>16}   ({} neighbour search)",
+        "stage",
+        "seconds",
+        "peak RSS (MiB)",
+        out.report.knn
+    );
+    let s = out.report.seconds;
+    for ((stage, peak), (_, secs)) in peaks.iter().zip(s.stages()) {
+        say!("{stage:<12} {secs:>10.3} {:>16}", mib(*peak));
+    }
+    let overall = peaks.iter().filter_map(|p| p.1).reduce(f64::max);
+    say!("{:<12} {:>10.3} {:>16}", "total", s.total, mib(overall));
+    Ok(out)
 }
 
 /// Seconds for `X X^T` with `X` the `V x D` vertex rows, in row blocks.

@@ -10,7 +10,7 @@
 //! PNG or JPEG string per step.
 //!
 //! gsr reads every shard of the directory (or the one file given) in name
-//! order; the episode's steps are counted by `steps/is_first`. Observation
+//! order, or those of one split (`--filter-key train`, [`Rlds::split`]); the episode's steps are counted by `steps/is_first`. Observation
 //! keys are the numeric `steps/observation/...` features (width = values /
 //! steps) and the encoded-image ones (camera keys); text features (language
 //! instructions) are left out. Actions are `steps/action`, or its parts
@@ -28,7 +28,7 @@ use ndarray::{Array2, Array4};
 use prost::Message;
 
 use crate::dataset::{
-    DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta, check_frame_indices,
+    DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta, check_frame_indices, listed,
 };
 use crate::encoded::{decode_frames, looks_like_image};
 use crate::error::DataError;
@@ -71,6 +71,14 @@ fn shards(dir: &Path) -> Result<Vec<PathBuf>, DataError> {
         .collect();
     files.sort();
     Ok(files)
+}
+
+/// The split a TFDS shard belongs to: `<name>-<split>.tfrecord-NNNNN-of-MMMMM`
+/// (or `<name>-<split>.tfrecord`) gives `<split>`.
+fn split_of(path: &Path) -> Option<String> {
+    let name = path.file_name()?.to_str()?;
+    let stem = &name[..name.find(".tfrecord")?];
+    stem.rsplit_once('-').map(|(_, split)| split.to_string())
 }
 
 /// One episode's place: its shard and record.
@@ -259,6 +267,27 @@ impl Rlds {
             at,
             action_parts,
         })
+    }
+
+    /// The episodes of TFDS split `split` (`train`, `val`, ...: the shards
+    /// named `<name>-<split>.tfrecord-*`), in order; `gsr`'s `--filter-key`.
+    pub fn split(&self, split: &str) -> Result<Vec<usize>, DataError> {
+        let chosen: Vec<usize> = (0..self.at.len())
+            .filter(|&e| split_of(&self.files[self.at[e].file]).as_deref() == Some(split))
+            .collect();
+        if chosen.is_empty() {
+            let mut splits: Vec<String> = self.files.iter().filter_map(|f| split_of(f)).collect();
+            splits.sort();
+            splits.dedup();
+            return Err(DataError::Selection {
+                path: self.meta.path.clone(),
+                problem: format!(
+                    "no shards of split '{split}' (splits here: {})",
+                    listed(&splits, "none named")
+                ),
+            });
+        }
+        Ok(chosen)
     }
 
     /// The features of episode `episode`, read again from its shard.

@@ -23,6 +23,7 @@ def compute_weights(
     beta1: float = 2.0,
     beta2: float = 1.0,
     max_aug_degree: Optional[int] = None,
+    knn: Literal["exact", "approx", "auto"] = 'exact',
     normalize: str = "none",
     threads: Optional[int] = None,
 ) -> Tuple[npt.NDArray[np.float32], dict[str, Any]]:
@@ -33,7 +34,9 @@ def compute_weights(
     diffusion_policy's ``meta/episode_ends``); ``success`` flags each episode.
     ``alpha="auto"`` chooses alpha from the graph (``gsr weight --alpha
     auto``); ``report["alpha"]`` is the alpha used and
-    ``report["alpha_choice"]`` the curve it was chosen from.
+    ``report["alpha_choice"]`` the curve it was chosen from. ``knn="approx"``
+    takes neighbours from an approximate index (``gsr weight --knn approx``;
+    ``report["knn"]`` says which search ran).
     ``normalize="mean1"`` rescales the weights to mean 1. The GIL is released
     while the weights are computed; ``threads`` limits the worker threads.
     Raises ``ValueError`` with the command line's message on bad input.
@@ -51,6 +54,7 @@ def rank_demos(
     beta1: float = 2.0,
     beta2: float = 1.0,
     max_aug_degree: Optional[int] = None,
+    knn: Literal["exact", "approx", "auto"] = 'exact',
     threads: Optional[int] = None,
 ) -> list[dict[str, Any]]:
     """The episodes ranked by their GSR weights, best first (``gsr rank``).
