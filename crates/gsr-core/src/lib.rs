@@ -20,9 +20,10 @@
 //! | §6-7 Q and retrieval | [`retrieval`] |
 //! | report | [`report`] (two runs side by side: [`compare`]) |
 //!
-//! The neighbour search is exact (an f32 GEMM screens pairs, f64 re-checks
-//! every decision), uses `O(V (K + M) + edges)` memory and gives bit-identical
-//! results for any thread count.
+//! The neighbour search is exact by default (an f32 GEMM screens pairs, f64
+//! re-checks every decision), uses `O(V (K + M) + edges)` memory and gives
+//! bit-identical results for any thread count; [`KnnMethod::Approx`] trades
+//! exactness for `V log V` time on millions of vertices ([`ann`]).
 //!
 //! ```
 //! use gsr_core::{compute_weights, Episodes, Features, GsrParams, NoProgress};
