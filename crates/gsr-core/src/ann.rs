@@ -377,14 +377,15 @@ pub(crate) fn approx_edges(
                 return Ok((Vec::new(), false));
             }
             let (near, walked) = ball(exact, screen, dim, cands, v, radius[v], seen);
-            // Both ends report a pair (either may find it; the duplicates go
-            // below).
+            // A pair is reported by its end with the smaller radius (ties:
+            // the smaller index): the other end lies in that end's ball, and
+            // each pair is held once.
             let pairs: Vec<(u32, u32)> = near
                 .into_iter()
                 .filter_map(|(d2, u)| {
                     let u = u as usize;
-                    (u != v && d2.sqrt() < radius[v].min(radius[u]))
-                        .then(|| (v.min(u) as u32, v.max(u) as u32))
+                    let owner = (radius[v], v) < (radius[u], u);
+                    (owner && d2.sqrt() < radius[v]).then(|| (v.min(u) as u32, v.max(u) as u32))
                 })
                 .collect();
             Ok((pairs, walked))
@@ -393,6 +394,5 @@ pub(crate) fn approx_edges(
     let rescanned = balls.iter().filter(|b| b.1).count();
     let mut pairs = crate::knn::concat(balls.into_iter().map(|b| b.0).collect());
     pairs.sort_unstable();
-    pairs.dedup();
     Ok(AugmentedEdges { pairs, rescanned })
 }
