@@ -282,9 +282,9 @@ pub struct SearchArgs {
     pub max_aug_degree: Option<usize>,
     /// Neighbour search: `exact` (the spec's weights), `approx` (candidates from
     /// an HNSW index, every decision re-checked with exact distances; may miss
-    /// a neighbour or an edge, never adds one) or `auto` (approx only where
-    /// the measured cost model predicts exact to be long and several times
-    /// slower: hundreds of thousands of vertices and more).
+    /// a neighbour or an edge, so the weights differ slightly) or `auto`
+    /// (approx only where the measured cost model predicts exact to take over
+    /// a minute and 3x longer: about a million vertices and more).
     #[arg(long, default_value_t = KnnMethod::Exact)]
     pub knn: KnnMethod,
 }

@@ -16,8 +16,9 @@ pub const TOL_EPS: f64 = 1e-8;
 /// GSR_SPEC.md defines the weights by exact neighbours; [`KnnMethod::Exact`]
 /// (the default) computes exactly those. [`KnnMethod::Approx`] takes the
 /// candidates from an approximate index ([`crate::ann`]) and re-checks every
-/// decision they lead to with exact f64 distances, so it may miss a
-/// neighbour or an edge but never invents one; reports say which ran.
+/// decision they lead to with exact f64 distances: it may miss a neighbour
+/// or an edge (and a missed neighbour shifts a tolerance), but every edge it
+/// keeps holds for its own tolerances; reports say which ran.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum KnnMethod {

@@ -1,6 +1,6 @@
 //! The approximate neighbour search (`KnnMethod::Approx`) against the exact
-//! one: it may miss, never invents, is exact where its lists are complete,
-//! and is deterministic.
+//! one: it may miss, keeps only edges that hold for its own tolerances, is
+//! exact where its lists are complete, and is deterministic.
 
 use gsr_core::{Alpha, GsrParams, KnnMethod, ann::prefer_approx, compare_runs, compute_weights};
 
