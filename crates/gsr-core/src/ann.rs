@@ -21,9 +21,9 @@
 //! So an approximate run may miss a neighbour or an edge that the index and
 //! the walk did not reach (and a missed neighbour can shift a tolerance, so
 //! an edge), but every distance it uses is exact and every edge it keeps
-//! satisfies §4 for its own tolerances. The index is built by one thread, in vertex order, so its graph,
-//! and so every result, is the same on every run and for any thread count;
-//! queries run on all threads.
+//! satisfies §4 for its own tolerances. The index is built by one thread,
+//! in vertex order, so its graph, and so every result, is the same on every
+//! run and for any thread count; queries run on all threads.
 
 use rayon::prelude::*;
 use usearch::{Index, IndexOptions, MetricKind, ScalarKind};
@@ -75,19 +75,6 @@ pub fn prefer_approx(vertices: usize, dim: usize, threads: usize) -> bool {
 pub(crate) struct AnnIndex {
     index: Index,
     vertices: usize,
-}
-
-/// The approximate neighbours and candidate lists (the index is dropped
-/// after its queries: the edge search walks the lists).
-pub(crate) fn approx_search(
-    exact: &ExactRows,
-    screen: &Screening,
-    dim: usize,
-    k: usize,
-    progress: &dyn Progress,
-) -> Result<(Knn, Candidates), GsrError> {
-    let index = AnnIndex::build(screen, dim, progress)?;
-    approx_knn(&index, exact, screen, dim, k, progress)
 }
 
 fn index_error(what: &'static str, e: impl std::fmt::Display) -> GsrError {
@@ -193,15 +180,16 @@ fn map_vertices<S, T: Send>(
 /// The `k` nearest of every vertex (self included) and its candidate list,
 /// with exact distances: the index's candidates, then one refinement round
 /// (each list merged with the lists of its [`REFINE_FROM`] nearest), which
-/// recovers most neighbours the graph search missed.
-fn approx_knn(
-    index: &AnnIndex,
+/// recovers most neighbours the graph search missed. The index is dropped
+/// after its queries: the edge search walks the lists.
+pub(crate) fn approx_search(
     exact: &ExactRows,
     screen: &Screening,
     dim: usize,
     k: usize,
     progress: &dyn Progress,
 ) -> Result<(Knn, Candidates), GsrError> {
+    let index = AnnIndex::build(screen, dim, progress)?;
     let v = screen.sq_norms.len();
     let cap = CANDIDATES.max(k).min(v);
     let k = k.min(v);
@@ -213,22 +201,30 @@ fn approx_knn(
         |_, u| {
             let mut found = exact_sorted(exact, dim, u, &index.nearest(screen, dim, u, cap)?);
             found.truncate(cap);
-            Ok(found.into_iter().map(|(_, i)| i).collect::<Vec<u32>>())
+            Ok(found)
         },
     )?;
+    drop(index);
     let rows = map_vertices(
         v,
         "neighbour refinement",
         progress,
         || (),
         |_, u| {
-            let mut pool: Vec<u32> = first[u].clone();
-            for &w in first[u].iter().take(REFINE_FROM) {
-                pool.extend_from_slice(&first[w as usize]);
-            }
-            pool.sort_unstable();
-            pool.dedup();
-            let mut found = exact_sorted(exact, dim, u, &pool);
+            // The own list keeps its distances; only the lent vertices new
+            // to it are measured.
+            let own = &first[u];
+            let mut lent: Vec<u32> = own
+                .iter()
+                .take(REFINE_FROM)
+                .flat_map(|&(_, w)| first[w as usize].iter().map(|&(_, i)| i))
+                .filter(|i| !own.iter().any(|x| x.1 == *i))
+                .collect();
+            lent.sort_unstable();
+            lent.dedup();
+            let mut found = own.clone();
+            found.extend(lent.into_iter().map(|i| (exact.d2(dim, u, i as usize), i)));
+            found.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             found.truncate(cap);
             Ok(found)
         },
