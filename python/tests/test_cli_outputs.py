@@ -143,3 +143,30 @@ def test_python_errors_are_ordinary_exceptions(tmp_path):
     assert not (tmp_path / "ckpt").exists()
     with pytest.raises(ValueError, match="inside an input"):
         gsr.train(gsr.TrainJob(d / "lerobot_v3.0", steps=5), d / "lerobot_v3.0" / "ckpt", progress=False)
+
+
+def test_out_of_core_reads_what_numpy_writes(tmp_path):
+    # Features numpy writes in the forms large embedding files take: float16
+    # in np.savez_compressed, big-endian float32 in np.savez, and a memory
+    # map handed to the Python module. Each gives the weights of the same
+    # values in memory.
+    rng = np.random.default_rng(3)
+    x = np.cumsum(rng.normal(size=(300, 6)), axis=0).astype(np.float16)
+    ends = np.array([80, 150, 230, 300])
+    want, _ = gsr.compute_weights(x.astype(np.float32), ends)
+    half = tmp_path / "half.npz"
+    np.savez_compressed(half, features=x, episode_ends=ends)
+    big = tmp_path / "big.npz"
+    np.savez(big, features=x.astype(">f4"), episode_ends=ends)
+    for src in (half, big):
+        out = tmp_path / (src.stem + ".npy")
+        res = cli("weight", src, "--out", out, "--out-of-core")
+        assert "peak resident memory" in res.stdout, res.stdout
+        np.testing.assert_array_equal(np.load(out), want, err_msg=src.name)
+    # Read whole, float16 is refused with the way out.
+    res = subprocess.run([GSR_BIN, "weight", half, "--out", tmp_path / "w.npy"], capture_output=True, text=True)
+    assert res.returncode == 1 and "--out-of-core" in res.stderr, res.stderr
+    np.save(tmp_path / "f.npy", x.astype(np.float32))
+    mapped = np.load(tmp_path / "f.npy", mmap_mode="r")
+    got, _ = gsr.compute_weights(mapped, ends)
+    np.testing.assert_array_equal(got, want)

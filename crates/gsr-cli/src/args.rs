@@ -536,6 +536,14 @@ pub struct WeightArgs {
     /// is never modified.
     #[arg(long, value_name = "PATH")]
     pub write_copy: Option<PathBuf>,
+    /// Read the `features` of an .npz feature file in row blocks instead of whole
+    /// (float16, float32 or float64, C order; np.savez or np.savez_compressed), keeping
+    /// only the vertex rows (every --stride-th frame) in memory: for feature matrices
+    /// larger than memory. The weights are identical to a run that reads it whole.
+    /// Prints the peak resident memory. Not with --report-dir or --write-copy
+    /// [default: off].
+    #[arg(long, conflicts_with_all = ["report_dir", "write_copy"])]
+    pub out_of_core: bool,
     /// How the weights are computed.
     #[command(flatten)]
     pub run: RunArgs,
@@ -842,6 +850,23 @@ pub struct BenchWeightsArgs {
     /// gets hundreds of augmented edges (2 at 200k frames: about 390 each).
     #[arg(long, default_value_t = 0)]
     pub placements: usize,
+    /// Separate scenes the episodes rotate through (0 and 1: one scene), as data
+    /// pooled from many labs or tasks: scenes share no states, so each scene is as
+    /// dense as a dataset of frames / scenes frames. One scene of millions of frames
+    /// puts ever more episodes through the same states, and its augmented edges grow
+    /// with the square of the vertex count.
+    #[arg(long, default_value_t = 0)]
+    pub scenes: usize,
+    /// Write the synthetic features to this new .npz block by block (never whole in
+    /// memory) and compute the weights from it out of core, as `gsr weight
+    /// --out-of-core` does; the stage table's peak memory is then the engine's own.
+    /// The file is kept for further runs. Implies --no-gemm [default: in memory].
+    #[arg(long, value_name = "FILE.npz")]
+    pub out_of_core: Option<PathBuf>,
+    /// With --out-of-core: store the features as float16 (half the file; the
+    /// engine widens them to float32 exactly) [default: float32].
+    #[arg(long, requires = "out_of_core")]
+    pub half: bool,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,

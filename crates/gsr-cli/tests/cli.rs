@@ -410,6 +410,75 @@ fn bench_prints_stages_and_gemm_ratio() {
 }
 
 #[test]
+fn bench_and_weight_out_of_core_agree_with_a_whole_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let npz = dir.path().join("synthetic.npz");
+    let report = dir.path().join("bench.json");
+    let res = ok(&[
+        "bench",
+        "weights",
+        "--frames",
+        "4000",
+        "--dim",
+        "12",
+        "--scenes",
+        "3",
+        "--out-of-core",
+        s(&npz),
+        "--report",
+        s(&report),
+    ]);
+    let out = String::from_utf8_lossy(&res.stdout);
+    assert!(
+        out.contains("scenes 3") && out.contains("block by block") && out.contains("peak RSS"),
+        "{out}"
+    );
+    // The file is kept, and a second bench refuses to overwrite it.
+    let again = gsr(&["bench", "weights", "--frames", "100", "--out-of-core", s(&npz)]);
+    assert_eq!(again.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already exists"));
+    // `gsr weight` on the file, whole and out of core: the same bytes.
+    let (whole, streamed) = (dir.path().join("a.npy"), dir.path().join("b.npy"));
+    ok(&["weight", s(&npz), "--out", s(&whole)]);
+    let res = ok(&["weight", s(&npz), "--out", s(&streamed), "--out-of-core"]);
+    let out = String::from_utf8_lossy(&res.stdout);
+    assert!(
+        out.contains("read out of core") && out.contains("peak resident memory"),
+        "{out}"
+    );
+    assert_eq!(std::fs::read(&whole).unwrap(), std::fs::read(&streamed).unwrap());
+    // The bench weighed the same graph the file gives.
+    let weight_report = dir.path().join("weight.json");
+    ok(&[
+        "weight",
+        s(&npz),
+        "--out",
+        s(&dir.path().join("d.npy")),
+        "--out-of-core",
+        "--report",
+        s(&weight_report),
+    ]);
+    let read = |p: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+    };
+    let (bench, weighed) = (read(&report), read(&weight_report));
+    for key in ["vertices", "augmented_edges", "frame_weight"] {
+        assert_eq!(bench[key], weighed[key], "{key}");
+    }
+    // Out-of-core is for .npz feature files, and not with the dataset report.
+    let res = gsr(&[
+        "weight",
+        s(&npz),
+        "--out",
+        s(&dir.path().join("c.npy")),
+        "--out-of-core",
+        "--report-dir",
+        s(&dir.path().join("r")),
+    ]);
+    assert_eq!(res.status.code(), Some(2), "a usage error");
+}
+
+#[test]
 fn bench_train_and_sim_print_rates() {
     let dir = tempfile::tempdir().unwrap();
     let report = dir.path().join("train.json");

@@ -10,7 +10,8 @@
 //!   (exact). [`Screening::slack`] bounds how far it can be from the exact value;
 //!   the search uses it to prove which pairs can be skipped.
 
-use crate::input::Features;
+use crate::error::GsrError;
+use crate::input::{Features, FrameBlocks};
 
 /// Vertex rows in the caller's precision, used for exact distances.
 #[derive(Debug, Clone)]
@@ -47,18 +48,51 @@ fn exact_d2_slices<T: Copy + Into<f64>>(a: &[T], b: &[T]) -> f64 {
 }
 
 impl ExactRows {
-    /// Gathers the rows `frames` of `features`.
-    pub fn gather(features: &Features<'_>, frames: &[usize]) -> Self {
-        fn rows<T: Copy>(a: &ndarray::ArrayView2<'_, T>, frames: &[usize]) -> Vec<T> {
-            let mut out = Vec::with_capacity(frames.len() * a.ncols());
-            for &f in frames {
-                out.extend(a.row(f).iter().copied());
+    /// Reads `features` block by block and keeps the rows `frames` (ascending,
+    /// as [`crate::Vertices`] lists them), checking every value on the way,
+    /// so a matrix larger than memory costs only the kept rows.
+    ///
+    /// Errors: the first non-finite value (by global frame), a reading error
+    /// of the source, or blocks that do not tile `0..frames()` in one
+    /// precision and dimension.
+    pub fn gather(features: &dyn FrameBlocks, frames: &[usize]) -> Result<Self, GsrError> {
+        debug_assert!(frames.windows(2).all(|w| w[0] < w[1]));
+        let (dim, total) = (features.dim(), features.frames());
+        let bad = |what: String| GsrError::FeatureBlocks(format!("feature blocks: {what}"));
+        let mut out: Option<ExactRows> = None;
+        let (mut next, mut kept) = (0usize, 0usize);
+        features.for_each_block(&mut |first, block| {
+            let end = first + block.frames();
+            if first != next || block.dim() != dim || end > total {
+                return Err(bad(format!(
+                    "a block of frames {first}..{end} with {} columns does not continue frames 0..{next} of {total} with {dim} columns",
+                    block.dim()
+                )));
             }
-            out
-        }
-        match features {
-            Features::F32(a) => ExactRows::F32(rows(a, frames)),
-            Features::F64(a) => ExactRows::F64(rows(a, frames)),
+            block.check_finite_from(first)?;
+            let rows = out.get_or_insert_with(|| match block {
+                Features::F32(_) => ExactRows::F32(Vec::with_capacity(frames.len() * dim)),
+                Features::F64(_) => ExactRows::F64(Vec::with_capacity(frames.len() * dim)),
+            });
+            while kept < frames.len() && frames[kept] < end {
+                let r = frames[kept] - first;
+                match (&mut *rows, block) {
+                    (ExactRows::F32(v), Features::F32(a)) => v.extend(a.row(r).iter().copied()),
+                    (ExactRows::F64(v), Features::F64(a)) => v.extend(a.row(r).iter().copied()),
+                    _ => {
+                        return Err(bad(format!(
+                            "the block at frame {first} changes precision"
+                        )));
+                    }
+                }
+                kept += 1;
+            }
+            next = end;
+            Ok(())
+        })?;
+        match out {
+            Some(rows) if next == total => Ok(rows),
+            _ => Err(bad(format!("they end at frame {next} of {total}"))),
         }
     }
 

@@ -84,6 +84,10 @@ pub enum GsrError {
         /// What is wrong.
         reason: &'static str,
     },
+    /// Features read block by block ([`crate::FrameBlocks`]) could not be
+    /// read, or the blocks do not tile the declared frames.
+    #[error("{0}")]
+    FeatureBlocks(String),
     /// The approximate neighbour index (`--knn approx`) failed.
     #[error("approximate neighbour index: {what} failed: {reason}")]
     Index {

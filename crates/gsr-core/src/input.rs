@@ -65,8 +65,14 @@ impl Features<'_> {
 
     /// Rejects NaN or infinite values, naming the first one in frame order.
     pub fn check_finite(&self) -> Result<(), GsrError> {
-        fn scan<T: Copy + Into<f64>>(a: &ArrayView2<'_, T>) -> Result<(), GsrError> {
-            for (frame, row) in a.outer_iter().enumerate() {
+        self.check_finite_from(0)
+    }
+
+    /// [`Features::check_finite`] for rows that start at global frame `first`
+    /// (a block of a larger matrix), naming the global frame.
+    pub(crate) fn check_finite_from(&self, first: usize) -> Result<(), GsrError> {
+        fn scan<T: Copy + Into<f64>>(a: &ArrayView2<'_, T>, first: usize) -> Result<(), GsrError> {
+            for (row_index, row) in a.outer_iter().enumerate() {
                 if let Some((column, value)) = row
                     .iter()
                     .map(|&x| x.into())
@@ -74,7 +80,7 @@ impl Features<'_> {
                     .find(|(_, x): &(usize, f64)| !x.is_finite())
                 {
                     return Err(GsrError::NonFiniteFeature {
-                        frame,
+                        frame: first + row_index,
                         column,
                         value: value.to_string(),
                     });
@@ -83,9 +89,69 @@ impl Features<'_> {
             Ok(())
         }
         match self {
-            Features::F32(a) => scan(a),
-            Features::F64(a) => scan(a),
+            Features::F32(a) => scan(a, first),
+            Features::F64(a) => scan(a, first),
         }
+    }
+}
+
+/// A feature matrix that arrives as consecutive row blocks: one that lives
+/// in a file larger than memory and is read out of core.
+///
+/// The engine reads the blocks once, in order: it checks every value
+/// ([`Features::check_finite`]) and keeps only the vertex rows (every
+/// `stride`-th frame and each episode's last), so its memory is `O(V D)`
+/// however large the matrix is. An in-memory [`Features`] is one block; its
+/// results are identical to the same values read in blocks of any size.
+pub trait FrameBlocks {
+    /// Number of frames (rows) the blocks cover.
+    fn frames(&self) -> usize;
+
+    /// Feature dimension `D` of every block.
+    fn dim(&self) -> usize;
+
+    /// Calls `visit(first, block)` for consecutive blocks of rows, the first
+    /// starting at frame 0, each at the frame after the previous one, the
+    /// last ending at [`FrameBlocks::frames`], all in one precision. Returns
+    /// the first error of `visit` or of reading (as
+    /// [`GsrError::FeatureBlocks`], naming the file and the frame).
+    fn for_each_block(
+        &self,
+        visit: &mut dyn FnMut(usize, Features<'_>) -> Result<(), GsrError>,
+    ) -> Result<(), GsrError>;
+}
+
+impl FrameBlocks for Features<'_> {
+    fn frames(&self) -> usize {
+        Features::frames(self)
+    }
+
+    fn dim(&self) -> usize {
+        Features::dim(self)
+    }
+
+    fn for_each_block(
+        &self,
+        visit: &mut dyn FnMut(usize, Features<'_>) -> Result<(), GsrError>,
+    ) -> Result<(), GsrError> {
+        visit(0, *self)
+    }
+}
+
+impl<T: FrameBlocks + ?Sized> FrameBlocks for &T {
+    fn frames(&self) -> usize {
+        (**self).frames()
+    }
+
+    fn dim(&self) -> usize {
+        (**self).dim()
+    }
+
+    fn for_each_block(
+        &self,
+        visit: &mut dyn FnMut(usize, Features<'_>) -> Result<(), GsrError>,
+    ) -> Result<(), GsrError> {
+        (**self).for_each_block(visit)
     }
 }
 

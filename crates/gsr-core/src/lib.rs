@@ -63,7 +63,7 @@ pub use crate::alpha::{Alpha, AlphaChoice, AlphaPoint};
 pub use crate::compare::{RunComparison, compare_runs, spearman};
 pub use crate::edges::AugmentedEdges;
 pub use crate::error::GsrError;
-pub use crate::input::{Episodes, Features};
+pub use crate::input::{Episodes, Features, FrameBlocks};
 pub use crate::knn::Knn;
 pub use crate::params::{DEFAULT_ALPHA, GsrParams, KnnMethod, TOL_EPS};
 pub use crate::progress::{NoProgress, Progress};
@@ -147,7 +147,9 @@ fn summarise_frames(report: &mut Report, w: &[f64]) {
 /// Computes GSR weights (Algorithm 1, lines 2-9) exactly as GSR_SPEC.md defines them.
 ///
 /// # Arguments
-/// * `features`: `frames x D`, finite, f32 or f64, any layout.
+/// * `features`: `frames x D`, finite, f32 or f64, any layout: an in-memory
+///   [`Features`] view, or any [`FrameBlocks`] source read block by block
+///   (out of core; only the vertex rows are kept).
 /// * `episodes`: episode boundaries and success flags for the same frames.
 /// * `params`: the GSR parameters (defaults from the spec).
 /// * `progress`: receives progress of the neighbour search.
@@ -156,9 +158,10 @@ fn summarise_frames(report: &mut Report, w: &[f64]) {
 ///
 /// # Complexity
 /// `O(V^2 D)` GEMM flops (each vertex pair once), `O(V (K + M) D)` exact work,
-/// `O(V (K + M) + E)` memory beyond the input.
+/// `O(V (K + M) + E)` memory beyond the input, plus `O(V D)` for the vertex
+/// rows.
 pub fn compute_weights(
-    features: Features<'_>,
+    features: impl FrameBlocks,
     episodes: &Episodes,
     params: &GsrParams,
     progress: &dyn Progress,
@@ -192,7 +195,18 @@ impl<'a> NeighbourSearch<'a> {
     /// Checks the input and runs the neighbour search for `params`'s stride,
     /// `K` and `M` (the other parameters are not used here).
     pub fn new(
-        features: Features<'_>,
+        features: impl FrameBlocks,
+        episodes: &'a Episodes,
+        params: &GsrParams,
+        progress: &dyn Progress,
+    ) -> Result<Self, GsrError> {
+        Self::from_blocks(&features, episodes, params, progress)
+    }
+
+    /// [`NeighbourSearch::new`] on any block source (one code path for
+    /// in-memory and out-of-core features).
+    fn from_blocks(
+        features: &dyn FrameBlocks,
         episodes: &'a Episodes,
         params: &GsrParams,
         progress: &dyn Progress,
@@ -211,10 +225,9 @@ impl<'a> NeighbourSearch<'a> {
                 frames: features.frames(),
             });
         }
-        features.check_finite()?;
         let dim = features.dim();
         let vertices = Vertices::new(episodes, params.stride);
-        let exact = ExactRows::gather(&features, &vertices.frame);
+        let exact = ExactRows::gather(features, &vertices.frame)?;
         let screen = Screening::new(&exact, vertices.len(), dim);
         let mut seconds = StageTimes {
             vertices: t0.elapsed().as_secs_f64(),

@@ -3,6 +3,7 @@
 
 mod approx;
 mod auto_alpha;
+mod blocks;
 mod brute;
 mod cancellation;
 mod common;

@@ -11,6 +11,8 @@ use ndarray_npy::{NpzReader, ReadNpyError, ReadNpzError, ReadableElement};
 
 use crate::error::DataError;
 
+pub mod blocks;
+
 /// A feature matrix in the precision it was stored in.
 #[derive(Debug, Clone, PartialEq)]
 pub enum FeatureArray {
@@ -35,11 +37,12 @@ impl FeatureArray {
     }
 }
 
-/// The arrays of a feature `.npz`.
+/// The arrays of a feature `.npz`: the features held in memory
+/// ([`read_npz`]) or read block by block ([`read_npz_blocks`]).
 #[derive(Debug, Clone, PartialEq)]
-pub struct NpzFeatures {
+pub struct NpzFeatures<F = FeatureArray> {
     /// `frames x D` features, used exactly as given (no normalisation).
-    pub features: FeatureArray,
+    pub features: F,
     /// Cumulative episode ends.
     pub episode_ends: Vec<i64>,
     /// Success flag per episode, if the file has one.
@@ -103,6 +106,15 @@ impl Archive {
         })
     }
 
+    /// The zip entry of array `key` (numpy names it `key.npy`).
+    fn entry_name(&self, key: &str) -> String {
+        if self.zip.index_for_name(key).is_some() {
+            key.to_string()
+        } else {
+            format!("{key}.npy")
+        }
+    }
+
     fn has(&self, key: &str) -> bool {
         self.names.iter().any(|n| n == key)
     }
@@ -131,11 +143,7 @@ impl Archive {
     /// Refuses an entry whose header declares more data than the entry holds
     /// or than memory allows (numpy's `.npy` header: shape and dtype).
     fn check_declared(&mut self, key: &str) -> Result<(), DataError> {
-        let name = if self.zip.index_for_name(key).is_some() {
-            key.to_string()
-        } else {
-            format!("{key}.npy")
-        };
+        let name = self.entry_name(key);
         let mut entry = self
             .zip
             .by_name(&name)
@@ -168,7 +176,20 @@ impl Archive {
                 ),
             ));
         }
-        crate::memory::check_fits(&self.path, key, &header.shape, itemsize.max(8))
+        crate::memory::check_fits(&self.path, key, &header.shape, itemsize.max(8)).map_err(|e| {
+            match e {
+                DataError::BadArray { path, key, problem } if key == "features" => {
+                    DataError::BadArray {
+                        path,
+                        key,
+                        problem: format!(
+                            "{problem}; `gsr weight --out-of-core` reads it in row blocks"
+                        ),
+                    }
+                }
+                other => other,
+            }
+        })
     }
 
     fn read<T: ReadableElement>(&mut self, key: &str) -> Result<Typed<ArrayD<T>>, DataError> {
@@ -226,7 +247,6 @@ macro_rules! first_type {
 pub fn read_npz(path: &Path) -> Result<NpzFeatures, DataError> {
     let mut ar = Archive::open(path)?;
     ar.require("features")?;
-    ar.require("episode_ends")?;
     let features = match ar.read::<f32>("features")? {
         Typed::Got(a) => FeatureArray::F32(ar.rank::<_, Ix2>("features", a)?),
         Typed::OtherType => match ar.read::<f64>("features")? {
@@ -234,11 +254,34 @@ pub fn read_npz(path: &Path) -> Result<NpzFeatures, DataError> {
             Typed::OtherType => {
                 return Err(ar.bad(
                     "features",
-                    "has an unsupported element type (expected float32 or float64)".into(),
+                    "has an unsupported element type (expected float32 or float64; \
+                     float16 is read out of core, `--out-of-core`)"
+                        .into(),
                 ));
             }
         },
     };
+    read_layout(&mut ar, features)
+}
+
+/// Opens a feature `.npz` for reading out of core: its small arrays are
+/// read now, its `features` (float16, float32 or float64, C order, stored or
+/// deflated) later, streamed in row blocks by [`blocks::NpzRowBlocks`], so
+/// the matrix is never in memory whole.
+///
+/// Errors as [`read_npz`], plus a Fortran-order or non-float `features`.
+pub fn read_npz_blocks(path: &Path) -> Result<NpzFeatures<blocks::NpzRowBlocks>, DataError> {
+    let mut ar = Archive::open(path)?;
+    ar.require("features")?;
+    let entry = ar.entry_name("features");
+    let features = blocks::NpzRowBlocks::open(path, &mut ar.zip, &entry)?;
+    read_layout(&mut ar, features)
+}
+
+/// Reads the arrays beside `features`: `episode_ends`, `success`,
+/// `episode_index` and `provenance`.
+fn read_layout<F>(ar: &mut Archive, features: F) -> Result<NpzFeatures<F>, DataError> {
+    ar.require("episode_ends")?;
     let ends: ArrayD<i64> = first_type!(ar, "episode_ends", "an integer type",
         i64 => |x| x, i32 => i64::from, u32 => i64::from,
         u64 => |x| i64::try_from(x).unwrap_or(i64::MAX))?;

@@ -566,3 +566,130 @@ fn damaged_rlds_shards_are_named() {
     std::fs::create_dir(&empty).unwrap();
     assert!(gsr_data::rlds::Rlds::open(&empty).is_err());
 }
+
+/// The weights of a feature `.npz` read whole and read out of core in
+/// blocks of `rows` frames.
+fn weights_whole_and_in_blocks(path: &Path, rows: usize) -> (Vec<f64>, Vec<f64>) {
+    use gsr_core::{Episodes, GsrParams, NoProgress, compute_weights};
+    let params = GsrParams {
+        stride: 2,
+        ..GsrParams::default()
+    };
+    let whole = read_npz(path).unwrap();
+    let ep = Episodes::new(
+        &whole.episode_ends,
+        whole.features.frames(),
+        whole.success.as_deref(),
+    )
+    .unwrap();
+    let a = compute_weights(whole.features.view(), &ep, &params, &NoProgress).unwrap();
+    let blocks = gsr_data::npz::read_npz_blocks(path).unwrap();
+    assert_eq!(blocks.episode_ends, whole.episode_ends);
+    let source = blocks.features.with_block_rows(rows);
+    let b = compute_weights(&source, &ep, &params, &NoProgress).unwrap();
+    (a.frame_weights, b.frame_weights)
+}
+
+#[test]
+fn out_of_core_npz_gives_the_in_memory_weights() {
+    // Written by numpy's np.savez (stored entries, float64).
+    for name in ["robomimic_raw.npz", "lerobot_raw.npz", "zarr_raw.npz"] {
+        for rows in [1, 7, 1 << 20] {
+            let (a, b) = weights_whole_and_in_blocks(&fixture(name), rows);
+            assert_eq!(a, b, "{name}, blocks of {rows}");
+        }
+    }
+    // Deflated entries (np.savez_compressed), float32.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("compressed.npz");
+    let x = Array2::from_shape_fn((120, 3), |(i, j)| ((i * (j + 2)) as f32 * 0.37).sin());
+    let file = std::fs::File::create(&path).unwrap();
+    let mut npz = ndarray_npy::NpzWriter::new_compressed(file);
+    npz.add_array("features", &x).unwrap();
+    npz.add_array("episode_ends", &ndarray::arr1(&[40i64, 75, 120]))
+        .unwrap();
+    npz.finish().unwrap();
+    let (a, b) = weights_whole_and_in_blocks(&path, 11);
+    assert_eq!(a, b);
+}
+
+#[test]
+fn float16_features_are_streamed_and_widened_exactly() {
+    use gsr_core::{Episodes, Features, GsrParams, NoProgress, compute_weights};
+    use gsr_data::npz::blocks::write_npz_streamed;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("half.npz");
+    let x = Array2::from_shape_fn((90, 4), |(i, j)| ((i + 3 * j) as f32 * 0.11).cos());
+    let ends = [30i64, 61, 90];
+    let mut next = |start: usize| x.slice(ndarray::s![start..(start + 25).min(90), ..]).to_owned();
+    write_npz_streamed(&path, 90, 4, true, &mut next, &ends, &[true, false, true]).unwrap();
+    // Read whole, float16 is refused with the way out.
+    let err = read_npz(&path).unwrap_err().to_string();
+    assert!(err.contains("--out-of-core") && err.contains("half.npz"), "{err}");
+    let blocks = gsr_data::npz::read_npz_blocks(&path).unwrap();
+    assert_eq!(blocks.features.dtype(), "float16");
+    assert_eq!(blocks.success, Some(vec![true, false, true]));
+    let rounded = x.mapv(|v| half::f16::from_f32(v).to_f32());
+    let ep = Episodes::new(&ends, 90, blocks.success.as_deref()).unwrap();
+    let p = GsrParams::default();
+    let want = compute_weights(Features::F32(rounded.view()), &ep, &p, &NoProgress).unwrap();
+    let got = compute_weights(&blocks.features.with_block_rows(8), &ep, &p, &NoProgress).unwrap();
+    assert_eq!(want.frame_weights, got.frame_weights);
+}
+
+#[test]
+fn out_of_core_npz_faults_are_named() {
+    use gsr_core::{Episodes, GsrParams, NoProgress, compute_weights};
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, add: &dyn Fn(&mut ndarray_npy::NpzWriter<std::fs::File>)| {
+        let path = dir.path().join(name);
+        let mut npz = ndarray_npy::NpzWriter::new(std::fs::File::create(&path).unwrap());
+        add(&mut npz);
+        npz.add_array("episode_ends", &ndarray::arr1(&[5i64, 10])).unwrap();
+        npz.finish().unwrap();
+        path
+    };
+    let x = Array2::from_shape_fn((10, 2), |(i, j)| (i * 2 + j) as f32);
+    let fortran = write("fortran.npz", &|npz| {
+        let mut f = Array2::<f32>::zeros(ndarray::ShapeBuilder::f((10, 2)));
+        f.assign(&x);
+        npz.add_array("features", &f).unwrap();
+    });
+    let ints = write("ints.npz", &|npz| {
+        npz.add_array("features", &x.mapv(|v| v as i32)).unwrap();
+    });
+    let flat = write("flat.npz", &|npz| {
+        npz.add_array("features", &ndarray::Array1::<f32>::zeros(10)).unwrap();
+    });
+    for (path, want) in [
+        (&fortran, "Fortran order"),
+        (&ints, "element type"),
+        (&flat, "expected 2-D"),
+    ] {
+        let err = gsr_data::npz::read_npz_blocks(path).unwrap_err().to_string();
+        assert!(
+            err.contains(&*path.to_string_lossy()) && err.contains("'features'") && err.contains(want),
+            "{err}"
+        );
+    }
+    // A damaged byte inside the stored features: the archive's CRC check at
+    // the end of the entry names the file and the array.
+    let good = write("good.npz", &|npz| npz.add_array("features", &x).unwrap());
+    let mut bytes = std::fs::read(&good).unwrap();
+    let at = bytes
+        .windows(4)
+        .position(|w| w == 7.0f32.to_le_bytes())
+        .unwrap();
+    bytes[at + 1] ^= 0x10;
+    let damaged = dir.path().join("damaged.npz");
+    std::fs::write(&damaged, bytes).unwrap();
+    let blocks = gsr_data::npz::read_npz_blocks(&damaged).unwrap();
+    let ep = Episodes::new(&blocks.episode_ends, 10, None).unwrap();
+    let err = compute_weights(&blocks.features, &ep, &GsrParams::default(), &NoProgress)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("damaged.npz") && err.contains("'features'"),
+        "{err}"
+    );
+}

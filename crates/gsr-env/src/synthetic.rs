@@ -44,13 +44,29 @@ pub struct DemoMix {
     /// resetting a scene to a few set-ups); 0 places the object afresh in
     /// every episode.
     pub placements: usize,
+    /// Number of separate scenes the episodes rotate through (episode `e` in
+    /// scene `e % scenes`), as a dataset pooled from many labs or tasks
+    /// (Open X-Embodiment): each scene's workspace is shifted by
+    /// [`SCENE_SPACING`] in the latent space, so scenes share no states and
+    /// the density of any one scene stays that of a `frames / scenes` set
+    /// (from 64 feature dimensions no augmented edge joins two scenes; at 16
+    /// a few chance coincidences of the lift do, 9 of 8,087 at 20k frames).
+    /// 0 and 1 are one scene.
+    pub scenes: usize,
 }
 
+/// Latent distance between neighbouring scenes ([`DemoMix::scenes`]): far
+/// beyond any episode's extent, so the lifted features of two scenes are
+/// unrelated.
+pub const SCENE_SPACING: f64 = 3.0;
+
 /// Latent state per frame: `[x, y, grip, object_x, object_y]`; `place` draws
-/// the object's placement after the start.
+/// the object's placement after the start; `origin` shifts the episode's
+/// whole workspace (its scene).
 fn latent_episode(
     skill: Skill,
     place: impl FnOnce(&mut ChaCha8Rng) -> [f64; 2],
+    origin: f64,
     hesitation: f64,
     rng: &mut ChaCha8Rng,
 ) -> Vec<[f64; LATENT]> {
@@ -63,8 +79,9 @@ fn latent_episode(
     let pause_prob = pause_prob + 0.03 * hesitation;
     let longest_pause = (12.0 * (1.0 + hesitation)).round() as usize;
     let tremor = if hesitation > 0.0 { 0.05 * jitter } else { 0.0 };
-    let mut p: [f64; 2] = [rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2)];
+    let mut p: [f64; 2] = [origin + rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2)];
     let object = place(rng);
+    let object = [origin + object[0], object[1]];
     let mut waypoints = Vec::new();
     if skill == Skill::Worse {
         // A failed attempt: overshoot beside the object, then back out and retry.
@@ -102,82 +119,130 @@ fn latent_episode(
     out
 }
 
-/// Generates exactly `frames` frames of `dim`-D features, skills in rotation
-/// better, okay, worse (the last episode absorbs the remainder as a final pause).
-/// `mix` sets how dense the data is ([`DemoMix::default`] for the plain mix).
-/// Deterministic for a given `seed`.
+/// The episodes of a synthetic dataset, whose features are lifted on demand
+/// in row blocks ([`SyntheticPlan::features`]), so a dataset larger than
+/// memory can be written block by block.
+#[derive(Debug, Clone)]
+pub struct SyntheticPlan {
+    /// Latent state of every frame.
+    latent: Vec<[f64; LATENT]>,
+    /// Cumulative episode ends, as in diffusion_policy's `meta/episode_ends`.
+    pub episode_ends: Vec<i64>,
+    /// Operator of each episode.
+    pub skill: Vec<Skill>,
+    /// Random Fourier frequencies of each feature column.
+    freq: Vec<[f64; LATENT]>,
+    /// Phase of each feature column.
+    phase: Vec<f64>,
+}
+
+impl SyntheticPlan {
+    /// Plans exactly `frames` frames of `dim`-D features, skills in rotation
+    /// better, okay, worse (the last episode absorbs the remainder as a final
+    /// pause). `mix` sets how dense the data is ([`DemoMix::default`] for the
+    /// plain mix). Deterministic for a given `seed`.
+    ///
+    /// # Errors
+    /// If `frames < 2`, `dim == 0` or the hesitation is negative or not finite.
+    pub fn new(frames: usize, dim: usize, seed: u64, mix: &DemoMix) -> Result<Self, String> {
+        let hesitation = mix.hesitation;
+        if frames < 2 || dim == 0 {
+            return Err(format!(
+                "synthetic demos need at least 2 frames and 1 dimension (asked for {frames} x {dim})"
+            ));
+        }
+        if !(hesitation.is_finite() && hesitation >= 0.0) {
+            return Err(format!(
+                "hesitation must be a finite number >= 0 (got {hesitation})"
+            ));
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let place =
+            |rng: &mut ChaCha8Rng| [rng.random_range(0.5..1.5), rng.random_range(0.5..1.5)];
+        let placements: Vec<[f64; 2]> = (0..mix.placements).map(|_| place(&mut rng)).collect();
+        let object = |rng: &mut ChaCha8Rng| {
+            if placements.is_empty() {
+                place(rng)
+            } else {
+                placements[rng.random_range(0..placements.len())]
+            }
+        };
+        let origin = |episode: usize| SCENE_SPACING * (episode % mix.scenes.max(1)) as f64;
+        let skills = [Skill::Better, Skill::Okay, Skill::Worse];
+        let mut latent: Vec<[f64; LATENT]> = Vec::with_capacity(frames);
+        let mut ends = Vec::new();
+        let mut skill = Vec::new();
+        loop {
+            let s = skills[skill.len() % 3];
+            let ep = latent_episode(s, object, origin(skill.len()), hesitation, &mut rng);
+            if latent.len() + ep.len() > frames {
+                break;
+            }
+            latent.extend(ep);
+            ends.push(latent.len() as i64);
+            skill.push(s);
+        }
+        let pad = frames - latent.len();
+        if ends.is_empty() {
+            let s = Skill::Better;
+            let ep = latent_episode(s, object, origin(0), hesitation, &mut rng);
+            latent.extend(ep.iter().cycle().take(frames));
+            ends.push(frames as i64);
+            skill.push(s);
+        } else if pad > 0 {
+            let last = *latent.last().expect("non-empty");
+            latent.extend(std::iter::repeat_n(last, pad));
+            *ends.last_mut().expect("non-empty") = frames as i64;
+        }
+        let normal = Normal::new(0.0, 1.0).expect("valid normal");
+        let freq: Vec<[f64; LATENT]> = (0..dim)
+            .map(|_| [0.0; LATENT].map(|_: f64| 2.5 * normal.sample(&mut rng)))
+            .collect();
+        let phase: Vec<f64> = (0..dim)
+            .map(|_| rng.random_range(0.0..std::f64::consts::TAU))
+            .collect();
+        Ok(Self {
+            latent,
+            episode_ends: ends,
+            skill,
+            freq,
+            phase,
+        })
+    }
+
+    /// Number of frames.
+    pub fn frames(&self) -> usize {
+        self.latent.len()
+    }
+
+    /// The features of frames `rows` (`rows.len() x dim`), the same values
+    /// whatever blocks they are asked for in.
+    pub fn features(&self, rows: std::ops::Range<usize>) -> Array2<f32> {
+        let first = rows.start;
+        Array2::from_shape_fn((rows.len(), self.freq.len()), |(t, k)| {
+            let z = self.latent[first + t];
+            let a: f64 = self.freq[k].iter().zip(z).map(|(f, x)| f * x).sum();
+            (a + self.phase[k]).sin() as f32
+        })
+    }
+}
+
+/// A whole synthetic dataset in memory: [`SyntheticPlan::new`] with every
+/// frame's features.
 ///
 /// # Errors
-/// If `frames < 2`, `dim == 0` or the hesitation is negative or not finite.
+/// As [`SyntheticPlan::new`].
 pub fn mixed_skill_demos(
     frames: usize,
     dim: usize,
     seed: u64,
     mix: &DemoMix,
 ) -> Result<SyntheticDemos, String> {
-    let hesitation = mix.hesitation;
-    if frames < 2 || dim == 0 {
-        return Err(format!(
-            "synthetic demos need at least 2 frames and 1 dimension (asked for {frames} x {dim})"
-        ));
-    }
-    if !(hesitation.is_finite() && hesitation >= 0.0) {
-        return Err(format!(
-            "hesitation must be a finite number >= 0 (got {hesitation})"
-        ));
-    }
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let place = |rng: &mut ChaCha8Rng| [rng.random_range(0.5..1.5), rng.random_range(0.5..1.5)];
-    let placements: Vec<[f64; 2]> = (0..mix.placements).map(|_| place(&mut rng)).collect();
-    let object = |rng: &mut ChaCha8Rng| {
-        if placements.is_empty() {
-            place(rng)
-        } else {
-            placements[rng.random_range(0..placements.len())]
-        }
-    };
-    let skills = [Skill::Better, Skill::Okay, Skill::Worse];
-    let mut latent: Vec<[f64; LATENT]> = Vec::with_capacity(frames);
-    let mut ends = Vec::new();
-    let mut skill = Vec::new();
-    loop {
-        let s = skills[skill.len() % 3];
-        let ep = latent_episode(s, object, hesitation, &mut rng);
-        if latent.len() + ep.len() > frames {
-            break;
-        }
-        latent.extend(ep);
-        ends.push(latent.len() as i64);
-        skill.push(s);
-    }
-    let pad = frames - latent.len();
-    if ends.is_empty() {
-        let s = Skill::Better;
-        let ep = latent_episode(s, object, hesitation, &mut rng);
-        latent.extend(ep.iter().cycle().take(frames));
-        ends.push(frames as i64);
-        skill.push(s);
-    } else if pad > 0 {
-        let last = *latent.last().expect("non-empty");
-        latent.extend(std::iter::repeat_n(last, pad));
-        *ends.last_mut().expect("non-empty") = frames as i64;
-    }
-    let normal = Normal::new(0.0, 1.0).expect("valid normal");
-    let freq: Vec<[f64; LATENT]> = (0..dim)
-        .map(|_| [0.0; LATENT].map(|_: f64| 2.5 * normal.sample(&mut rng)))
-        .collect();
-    let phase: Vec<f64> = (0..dim)
-        .map(|_| rng.random_range(0.0..std::f64::consts::TAU))
-        .collect();
-    let features = Array2::from_shape_fn((frames, dim), |(t, k)| {
-        let z = latent[t];
-        let a: f64 = freq[k].iter().zip(z).map(|(f, x)| f * x).sum();
-        (a + phase[k]).sin() as f32
-    });
+    let plan = SyntheticPlan::new(frames, dim, seed, mix)?;
     Ok(SyntheticDemos {
-        features,
-        episode_ends: ends,
-        skill,
+        features: plan.features(0..frames),
+        episode_ends: plan.episode_ends,
+        skill: plan.skill,
     })
 }
 
@@ -202,7 +267,7 @@ mod tests {
                 0,
                 &DemoMix {
                     hesitation: -1.0,
-                    placements: 0
+                    ..DemoMix::default()
                 }
             )
             .is_err()
@@ -215,6 +280,7 @@ mod tests {
         let mix = DemoMix {
             hesitation: 2.0,
             placements: 3,
+            scenes: 0,
         };
         let hesitant = mixed_skill_demos(20_000, 4, 5, &mix).unwrap();
         // The same frame budget holds fewer, longer episodes.
@@ -231,5 +297,67 @@ mod tests {
         goals.sort();
         goals.dedup();
         assert!(goals.len() <= 3, "{} distinct goals", goals.len());
+    }
+
+    #[test]
+    fn blocks_of_a_plan_equal_the_whole() {
+        let mix = DemoMix {
+            scenes: 3,
+            ..DemoMix::default()
+        };
+        let plan = SyntheticPlan::new(3000, 6, 9, &mix).unwrap();
+        let whole = plan.features(0..3000);
+        let mut rows = Vec::new();
+        for start in (0..3000).step_by(700) {
+            let block = plan.features(start..(start + 700).min(3000));
+            rows.extend(block.iter().copied());
+        }
+        assert_eq!(rows, whole.iter().copied().collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn scenes_share_no_states() {
+        // No augmented edge of GSR's graph joins two scenes (episode e is in
+        // scene e % 3), while edges join the episodes within each scene.
+        use gsr_core::{Episodes, Features, GsrParams, NoProgress, compute_weights};
+        let mix = DemoMix {
+            scenes: 3,
+            ..DemoMix::default()
+        };
+        let d = mixed_skill_demos(20_000, 64, 2, &mix).unwrap();
+        let ep = Episodes::new(&d.episode_ends, 20_000, None).unwrap();
+        let out = compute_weights(
+            Features::F32(d.features.view()),
+            &ep,
+            &GsrParams::default(),
+            &NoProgress,
+        )
+        .unwrap();
+        let episode = |v: u32| out.vertices.episode[v as usize];
+        let cross = out.edges.pairs.iter().filter(|&&(u, v)| episode(u) != episode(v));
+        let (mut same_scene, mut other_scene) = (0, 0);
+        for &(u, v) in cross {
+            if episode(u) % 3 == episode(v) % 3 {
+                same_scene += 1;
+            } else {
+                other_scene += 1;
+            }
+        }
+        assert!(
+            same_scene > 1000 && other_scene == 0,
+            "{same_scene} edges within scenes, {other_scene} across"
+        );
+        let plain = mixed_skill_demos(20_000, 16, 2, &DemoMix::default()).unwrap();
+        let one = mixed_skill_demos(
+            20_000,
+            16,
+            2,
+            &DemoMix {
+                scenes: 1,
+                ..DemoMix::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(plain.features, one.features);
     }
 }

@@ -10,9 +10,12 @@ use anyhow::Result;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 use gsr_core::{
-    Episodes, Features, GsrOutput, GsrParams, KnnMethod, Vertices, compare_runs, compute_weights,
+    Episodes, Features, FrameBlocks, GsrOutput, GsrParams, KnnMethod, Vertices, compare_runs,
+    compute_weights,
 };
-use gsr_env::synthetic::{DemoMix, mixed_skill_demos};
+use gsr_data::npz::blocks::write_npz_streamed;
+use gsr_data::npz::read_npz_blocks;
+use gsr_env::synthetic::{DemoMix, SyntheticDemos, SyntheticPlan};
 use gsr_pipeline::Bars;
 use rayon::prelude::*;
 
@@ -33,22 +36,92 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
     let mix = DemoMix {
         hesitation: args.hesitation,
         placements: args.placements,
+        scenes: args.scenes,
     };
-    let demos =
-        mixed_skill_demos(args.frames, args.dim, args.seed, &mix).map_err(anyhow::Error::msg)?;
-    let gen_s = t.elapsed().as_secs_f64();
-    let episodes = Episodes::new(&demos.episode_ends, args.frames, None)?;
-    say!(
-        "synthetic demos: {} frames x {} dims, {} episodes (better/okay/worse), hesitation {}, placements {}, generated in {:.2}s",
+    let plan =
+        SyntheticPlan::new(args.frames, args.dim, args.seed, &mix).map_err(anyhow::Error::msg)?;
+    let episodes = Episodes::new(&plan.episode_ends, args.frames, None)?;
+    let about = format!(
+        "synthetic demos: {} frames x {} dims, {} episodes (better/okay/worse), hesitation {}, placements {}, scenes {}",
         args.frames,
         args.dim,
         episodes.len(),
         args.hesitation,
         args.placements,
-        gen_s
+        args.scenes.max(1),
     );
+    if let Some(path) = &args.out_of_core {
+        anyhow::ensure!(
+            !path.exists(),
+            "{}: already exists; choose a new file",
+            path.display()
+        );
+        let rows = GEMM_ROWS * 16;
+        let mut next = |start: usize| plan.features(start..(start + rows).min(args.frames));
+        let success = vec![true; episodes.len()];
+        pool.install(|| {
+            write_npz_streamed(
+                path,
+                args.frames,
+                args.dim,
+                args.half,
+                &mut next,
+                &plan.episode_ends,
+                &success,
+            )
+        })?;
+        say!(
+            "{about}, written block by block to {} ({}) in {:.2}s",
+            path.display(),
+            if args.half { "float16" } else { "float32" },
+            t.elapsed().as_secs_f64()
+        );
+        drop(plan);
+        let npz = read_npz_blocks(path)?;
+        let out = compare_with_exact(args, &pool, &npz.features, &episodes, &params)?;
+        if let Some(report) = &args.report {
+            write_report(report, &out.report)?;
+        }
+        return Ok(());
+    }
+    let demos = SyntheticDemos {
+        features: plan.features(0..args.frames),
+        episode_ends: plan.episode_ends,
+        skill: plan.skill,
+    };
+    say!("{about}, generated in {:.2}s", t.elapsed().as_secs_f64());
     let features = Features::F32(demos.features.view());
-    let out = timed_run(&pool, features, &episodes, &params)?;
+    let out = compare_with_exact(args, &pool, features, &episodes, &params)?;
+    let s = out.report.seconds;
+    if !args.no_gemm {
+        let gemm = pool.install(|| raw_gemm_seconds(&demos.features, &out.vertices, args.dim));
+        say!(
+            "\nraw f32 GEMM of the {} x {} vertex matrix with itself: {:.3}s\n\
+             GSR total / GEMM = {:.2}; neighbour search / GEMM = {:.2}",
+            out.vertices.len(),
+            args.dim,
+            gemm,
+            s.total / gemm,
+            s.knn / gemm
+        );
+    }
+    if let Some(path) = &args.report {
+        write_report(path, &out.report)?;
+    }
+    Ok(())
+}
+
+/// The timed run of `args`'s settings and, with `--versus-exact` after an
+/// approximate search, the exact run on the same features and how close the
+/// two came.
+fn compare_with_exact(
+    args: &BenchWeightsArgs,
+    pool: &rayon::ThreadPool,
+    features: impl FrameBlocks + Copy + Send,
+    episodes: &Episodes,
+    params: &GsrParams,
+) -> Result<GsrOutput> {
+    let out = timed_run(pool, features, episodes, params)?;
     say!("\n{}", out.report.summary_text());
     let s = out.report.seconds;
     if args.versus_exact && out.report.knn != KnnMethod::Exact {
@@ -57,7 +130,7 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
             ..params.clone()
         };
         say!("\nthe exact search on the same data:");
-        let exact = timed_run(&pool, features, &episodes, &exact_params)?;
+        let exact = timed_run(pool, features, episodes, &exact_params)?;
         let c = compare_runs(&exact, &out, params.neighbors, params.tol_neighbors)?;
         say!(
             "\n{} vs exact: recall@K {:.4}, recall@M {:.4}; edges: precision {:.4}, recall {:.4} ({} vs {}); \
@@ -77,29 +150,14 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
             exact.report.seconds.total / s.total,
         );
     }
-    if !args.no_gemm {
-        let gemm = pool.install(|| raw_gemm_seconds(&demos.features, &out.vertices, args.dim));
-        say!(
-            "\nraw f32 GEMM of the {} x {} vertex matrix with itself: {:.3}s\n\
-             GSR total / GEMM = {:.2}; neighbour search / GEMM = {:.2}",
-            out.vertices.len(),
-            args.dim,
-            gemm,
-            s.total / gemm,
-            s.knn / gemm
-        );
-    }
-    if let Some(path) = &args.report {
-        write_report(path, &out.report)?;
-    }
-    Ok(())
+    Ok(out)
 }
 
 /// One weighting run with a progress bar, then its stage table (seconds and
 /// peak memory after each stage).
 fn timed_run(
     pool: &rayon::ThreadPool,
-    features: Features<'_>,
+    features: impl FrameBlocks + Send,
     episodes: &Episodes,
     params: &GsrParams,
 ) -> Result<GsrOutput> {
