@@ -434,7 +434,14 @@ fn bench_and_weight_out_of_core_agree_with_a_whole_read() {
         "{out}"
     );
     // The file is kept, and a second bench refuses to overwrite it.
-    let again = gsr(&["bench", "weights", "--frames", "100", "--out-of-core", s(&npz)]);
+    let again = gsr(&[
+        "bench",
+        "weights",
+        "--frames",
+        "100",
+        "--out-of-core",
+        s(&npz),
+    ]);
     assert_eq!(again.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&again.stderr).contains("already exists"));
     // `gsr weight` on the file, whole and out of core: the same bytes.
@@ -446,7 +453,10 @@ fn bench_and_weight_out_of_core_agree_with_a_whole_read() {
         out.contains("read out of core") && out.contains("peak resident memory"),
         "{out}"
     );
-    assert_eq!(std::fs::read(&whole).unwrap(), std::fs::read(&streamed).unwrap());
+    assert_eq!(
+        std::fs::read(&whole).unwrap(),
+        std::fs::read(&streamed).unwrap()
+    );
     // The bench weighed the same graph the file gives.
     let weight_report = dir.path().join("weight.json");
     ok(&[

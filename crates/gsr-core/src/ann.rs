@@ -35,11 +35,11 @@ use crate::knn::{Cand, Candidates, Knn};
 use crate::progress::Progress;
 
 /// Links per vertex in the HNSW graph (usearch's `connectivity`).
-pub const CONNECTIVITY: usize = 8;
+pub const CONNECTIVITY: usize = 16;
 /// Breadth of the candidate search while the graph is built.
-pub const EXPANSION_ADD: usize = 64;
+pub const EXPANSION_ADD: usize = 96;
 /// Breadth of the candidate search of a query (at least the count asked for).
-pub const EXPANSION_SEARCH: usize = 48;
+pub const EXPANSION_SEARCH: usize = 64;
 /// Candidates asked of the index per vertex (at least `max(K + 1, M)`).
 pub const CANDIDATES: usize = 32;
 /// How many of a vertex's nearest candidates lend it their own candidate

@@ -1,9 +1,7 @@
 //! Features read block by block (out of core) give exactly the in-memory
 //! results, and sources that break the block contract are refused by name.
 
-use gsr_core::{
-    Episodes, Features, FrameBlocks, GsrError, GsrParams, NoProgress, compute_weights,
-};
+use gsr_core::{Episodes, Features, FrameBlocks, GsrError, GsrParams, NoProgress, compute_weights};
 use ndarray::{Array2, s};
 
 use crate::common::random_walks;
@@ -78,7 +76,10 @@ fn any_block_size_gives_the_in_memory_weights() {
         for rows in [1, 37, 10_000] {
             let blocked = Blocked { all: &x, rows };
             let out = compute_weights(&blocked, &ep, &p, &NoProgress).unwrap();
-            assert_eq!(out.frame_weights, whole.frame_weights, "stride {stride}, blocks of {rows}");
+            assert_eq!(
+                out.frame_weights, whole.frame_weights,
+                "stride {stride}, blocks of {rows}"
+            );
             assert_eq!(out.tolerance, whole.tolerance);
             assert_eq!(out.edges, whole.edges);
         }

@@ -232,7 +232,7 @@ fn npy_header() -> impl Strategy<Value = NpyHeader> {
     ];
     (
         prop::sample::select(vec![
-            "<f4", "<f8", ">f8", "|b1", "<i8", "<u2", "<U3", "|O", "<c16", "f4", "", "<f99",
+            "<f4", "<f8", ">f8", "<f2", "|b1", "<i8", "<u2", "<U3", "|O", "<c16", "f4", "", "<f99",
         ]),
         prop::sample::select(vec!["False", "True", "0", "None"]),
         prop::collection::vec(dim, 0..4),
@@ -370,6 +370,25 @@ proptest! {
         let outcome = catch_unwind(|| read_npz(&path));
         prop_assert!(outcome.is_ok(), "{header:?}: panicked");
         loads_or_refuses(&path)?;
+        // Out of core: opening, and weighting what opened, refuse or succeed.
+        let streamed = catch_unwind(|| {
+            let npz = gsr_data::npz::read_npz_blocks(&path).map_err(|e| e.to_string())?;
+            let episodes = gsr_core::Episodes::new(
+                &npz.episode_ends,
+                gsr_core::FrameBlocks::frames(&npz.features),
+                None,
+            )
+            .map_err(|e| e.to_string())?;
+            let params = gsr_core::GsrParams::default();
+            gsr_core::compute_weights(&npz.features, &episodes, &params, &gsr_core::NoProgress)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
+        });
+        match streamed {
+            Err(_) => prop_assert!(false, "{header:?}: out of core panicked"),
+            Ok(Err(text)) => prop_assert!(!text.contains('\n'), "a multi-line error: {text}"),
+            Ok(Ok(())) => {}
+        }
     }
 
     #[test]

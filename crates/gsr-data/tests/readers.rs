@@ -621,11 +621,17 @@ fn float16_features_are_streamed_and_widened_exactly() {
     let path = dir.path().join("half.npz");
     let x = Array2::from_shape_fn((90, 4), |(i, j)| ((i + 3 * j) as f32 * 0.11).cos());
     let ends = [30i64, 61, 90];
-    let mut next = |start: usize| x.slice(ndarray::s![start..(start + 25).min(90), ..]).to_owned();
+    let mut next = |start: usize| {
+        x.slice(ndarray::s![start..(start + 25).min(90), ..])
+            .to_owned()
+    };
     write_npz_streamed(&path, 90, 4, true, &mut next, &ends, &[true, false, true]).unwrap();
     // Read whole, float16 is refused with the way out.
     let err = read_npz(&path).unwrap_err().to_string();
-    assert!(err.contains("--out-of-core") && err.contains("half.npz"), "{err}");
+    assert!(
+        err.contains("--out-of-core") && err.contains("half.npz"),
+        "{err}"
+    );
     let blocks = gsr_data::npz::read_npz_blocks(&path).unwrap();
     assert_eq!(blocks.features.dtype(), "float16");
     assert_eq!(blocks.success, Some(vec![true, false, true]));
@@ -633,7 +639,7 @@ fn float16_features_are_streamed_and_widened_exactly() {
     let ep = Episodes::new(&ends, 90, blocks.success.as_deref()).unwrap();
     let p = GsrParams::default();
     let want = compute_weights(Features::F32(rounded.view()), &ep, &p, &NoProgress).unwrap();
-    let got = compute_weights(&blocks.features.with_block_rows(8), &ep, &p, &NoProgress).unwrap();
+    let got = compute_weights(blocks.features.with_block_rows(8), &ep, &p, &NoProgress).unwrap();
     assert_eq!(want.frame_weights, got.frame_weights);
 }
 
@@ -645,7 +651,8 @@ fn out_of_core_npz_faults_are_named() {
         let path = dir.path().join(name);
         let mut npz = ndarray_npy::NpzWriter::new(std::fs::File::create(&path).unwrap());
         add(&mut npz);
-        npz.add_array("episode_ends", &ndarray::arr1(&[5i64, 10])).unwrap();
+        npz.add_array("episode_ends", &ndarray::arr1(&[5i64, 10]))
+            .unwrap();
         npz.finish().unwrap();
         path
     };
@@ -659,16 +666,21 @@ fn out_of_core_npz_faults_are_named() {
         npz.add_array("features", &x.mapv(|v| v as i32)).unwrap();
     });
     let flat = write("flat.npz", &|npz| {
-        npz.add_array("features", &ndarray::Array1::<f32>::zeros(10)).unwrap();
+        npz.add_array("features", &ndarray::Array1::<f32>::zeros(10))
+            .unwrap();
     });
     for (path, want) in [
         (&fortran, "Fortran order"),
         (&ints, "element type"),
         (&flat, "expected 2-D"),
     ] {
-        let err = gsr_data::npz::read_npz_blocks(path).unwrap_err().to_string();
+        let err = gsr_data::npz::read_npz_blocks(path)
+            .unwrap_err()
+            .to_string();
         assert!(
-            err.contains(&*path.to_string_lossy()) && err.contains("'features'") && err.contains(want),
+            err.contains(&*path.to_string_lossy())
+                && err.contains("'features'")
+                && err.contains(want),
             "{err}"
         );
     }

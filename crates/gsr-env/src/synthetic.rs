@@ -79,7 +79,10 @@ fn latent_episode(
     let pause_prob = pause_prob + 0.03 * hesitation;
     let longest_pause = (12.0 * (1.0 + hesitation)).round() as usize;
     let tremor = if hesitation > 0.0 { 0.05 * jitter } else { 0.0 };
-    let mut p: [f64; 2] = [origin + rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2)];
+    let mut p: [f64; 2] = [
+        origin + rng.random_range(-0.2..0.2),
+        rng.random_range(-0.2..0.2),
+    ];
     let object = place(rng);
     let object = [origin + object[0], object[1]];
     let mut waypoints = Vec::new();
@@ -157,8 +160,7 @@ impl SyntheticPlan {
             ));
         }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let place =
-            |rng: &mut ChaCha8Rng| [rng.random_range(0.5..1.5), rng.random_range(0.5..1.5)];
+        let place = |rng: &mut ChaCha8Rng| [rng.random_range(0.5..1.5), rng.random_range(0.5..1.5)];
         let placements: Vec<[f64; 2]> = (0..mix.placements).map(|_| place(&mut rng)).collect();
         let object = |rng: &mut ChaCha8Rng| {
             if placements.is_empty() {
@@ -334,7 +336,11 @@ mod tests {
         )
         .unwrap();
         let episode = |v: u32| out.vertices.episode[v as usize];
-        let cross = out.edges.pairs.iter().filter(|&&(u, v)| episode(u) != episode(v));
+        let cross = out
+            .edges
+            .pairs
+            .iter()
+            .filter(|&&(u, v)| episode(u) != episode(v));
         let (mut same_scene, mut other_scene) = (0, 0);
         for &(u, v) in cross {
             if episode(u) % 3 == episode(v) % 3 {

@@ -298,8 +298,14 @@ pub fn write_npz_streamed(
         }
         let small = zip::write::SimpleFileOptions::default();
         for (name, array) in [
-            ("episode_ends.npy", npy_bytes(&ndarray::Array1::from(episode_ends.to_vec()))?),
-            ("success.npy", npy_bytes(&ndarray::Array1::from(success.to_vec()))?),
+            (
+                "episode_ends.npy",
+                npy_bytes(&ndarray::Array1::from(episode_ends.to_vec()))?,
+            ),
+            (
+                "success.npy",
+                npy_bytes(&ndarray::Array1::from(success.to_vec()))?,
+            ),
         ] {
             zip.start_file(name, small).map_err(|x| e(&x))?;
             zip.write_all(&array).map_err(|x| e(&x))?;
