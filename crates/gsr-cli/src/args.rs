@@ -665,8 +665,10 @@ pub struct StudyArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Training subsets, comma-separated: filter keys of the generated dataset
-    /// (worse_better20, worse_okay, worse_better, ...) or demo counts WORSE+BETTER
-    /// (50+10: the first 50 worse and 10 better demos, the paper's Table IV).
+    /// (worse_better20, worse_okay, worse_better, failed, ...) or demo counts
+    /// WORSE+BETTER (50+10: the first 50 worse and 10 better demos, the paper's
+    /// Table IV) or WORSE+BETTER+FAILED (50+10+20: with the first 20 failed attempts
+    /// mixed in, flagged as failures; the dataset then keeps failed attempts).
     #[arg(long, value_delimiter = ',', default_value = "worse_better20")]
     pub subsets: Vec<String>,
     /// beta1 values, comma-separated.

@@ -143,6 +143,56 @@ fn a_study_writes_results_and_figures_and_continues_where_it_stopped() {
 }
 
 #[test]
+fn a_count_subset_can_mix_in_failed_attempts() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("study");
+    let mut flags = study_flags(&out);
+    for (flag, value) in [
+        ("--task", "pick-place"),
+        ("--beta1", "2"),
+        ("--alpha", "1"),
+        ("--steps", "20"),
+        ("--subsets", "4+1+2"),
+    ] {
+        let at = flags.iter().position(|f| f == flag).unwrap();
+        flags[at + 1] = value.into();
+    }
+    flags.extend(["--design".into(), "grid".into()]);
+    run(&flags);
+    let text = std::fs::read_to_string(out.join("results.json")).unwrap();
+    let results = gsr_env::Results::from_json(&text).unwrap();
+    assert_eq!(results.runs.len(), 2);
+    assert_eq!(
+        results.runs[0].subset.as_deref(),
+        Some("worse4_better1_failed2")
+    );
+    // The subset is 4 successful worse demos, 1 better and 2 failed attempts.
+    let data = Robomimic::open(&out.join("demos.hdf5")).unwrap();
+    let picked = data.filter("worse4_better1_failed2").unwrap();
+    let failed = picked
+        .iter()
+        .filter(|&&e| data.episodes()[e].success == Some(false))
+        .count();
+    assert_eq!((picked.len(), failed), (7, 2));
+    drop(data);
+    // More failed attempts than the operators made are named.
+    let subsets = flags.iter().position(|f| f == "--subsets").unwrap() + 1;
+    let mut many = flags.clone();
+    many[4] = s(&dir.path().join("many")).to_string();
+    many[subsets] = "4+1+500".into();
+    let res = gsr(&many.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(res.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(err.contains("500 failed attempts"), "{err}");
+    let mut bad = flags;
+    bad[4] = s(&dir.path().join("bad")).to_string();
+    bad[subsets] = "4+1+2+3".into();
+    let res = gsr(&bad.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(res.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("WORSE+BETTER+FAILED"));
+}
+
+#[test]
 fn rank_puts_better_demos_first_and_writes_the_mask_to_keep() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("maze.hdf5");

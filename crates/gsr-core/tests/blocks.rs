@@ -7,10 +7,12 @@ use ndarray::{Array2, s};
 use crate::common::random_walks;
 
 /// An in-memory matrix handed out in blocks of `rows` frames (the last one
-/// shorter), as a file reader would.
+/// shorter), as a file reader would; `gap > 0` breaks the contract by
+/// skipping that many frames after the first block.
 struct Blocked<'a> {
     all: &'a Array2<f32>,
     rows: usize,
+    gap: usize,
 }
 
 impl FrameBlocks for Blocked<'_> {
@@ -26,37 +28,13 @@ impl FrameBlocks for Blocked<'_> {
         &self,
         visit: &mut dyn FnMut(usize, Features<'_>) -> Result<(), GsrError>,
     ) -> Result<(), GsrError> {
-        for first in (0..self.all.nrows()).step_by(self.rows) {
+        let mut first = 0;
+        while first < self.all.nrows() {
             let end = (first + self.rows).min(self.all.nrows());
             visit(first, Features::F32(self.all.slice(s![first..end, ..])))?;
+            first = if first == 0 { end + self.gap } else { end };
         }
         Ok(())
-    }
-}
-
-/// A source whose blocks skip `gap` frames after the first block.
-struct Gappy<'a> {
-    all: &'a Array2<f32>,
-    gap: usize,
-}
-
-impl FrameBlocks for Gappy<'_> {
-    fn frames(&self) -> usize {
-        self.all.nrows()
-    }
-
-    fn dim(&self) -> usize {
-        self.all.ncols()
-    }
-
-    fn for_each_block(
-        &self,
-        visit: &mut dyn FnMut(usize, Features<'_>) -> Result<(), GsrError>,
-    ) -> Result<(), GsrError> {
-        let half = self.all.nrows() / 2;
-        visit(0, Features::F32(self.all.slice(s![..half, ..])))?;
-        let rest = half + self.gap;
-        visit(rest, Features::F32(self.all.slice(s![rest.., ..])))
     }
 }
 
@@ -74,7 +52,11 @@ fn any_block_size_gives_the_in_memory_weights() {
         // Blocks of one frame, of a size that cuts episodes and vertices, and
         // larger than the matrix.
         for rows in [1, 37, 10_000] {
-            let blocked = Blocked { all: &x, rows };
+            let blocked = Blocked {
+                all: &x,
+                rows,
+                gap: 0,
+            };
             let out = compute_weights(&blocked, &ep, &p, &NoProgress).unwrap();
             assert_eq!(
                 out.frame_weights, whole.frame_weights,
@@ -98,7 +80,12 @@ fn a_non_finite_value_is_named_by_its_global_frame() {
         stride: 4,
         ..GsrParams::default()
     };
-    let err = compute_weights(&Blocked { all: &x, rows: 16 }, &ep, &p, &NoProgress).unwrap_err();
+    let blocked = Blocked {
+        all: &x,
+        rows: 16,
+        gap: 0,
+    };
+    let err = compute_weights(&blocked, &ep, &p, &NoProgress).unwrap_err();
     assert_eq!(
         err,
         GsrError::NonFiniteFeature {
@@ -114,15 +101,15 @@ fn blocks_that_skip_frames_are_refused() {
     let data = random_walks(23, 6, 20..30, 3, 0.0, 0);
     let x = data.array_f32();
     let ep = Episodes::new(&data.ends_i64(), data.x.len(), None).unwrap();
-    let err = compute_weights(
-        &Gappy { all: &x, gap: 3 },
-        &ep,
-        &GsrParams::default(),
-        &NoProgress,
-    )
-    .unwrap_err()
-    .to_string();
     let half = x.nrows() / 2;
+    let gappy = Blocked {
+        all: &x,
+        rows: half,
+        gap: 3,
+    };
+    let err = compute_weights(&gappy, &ep, &GsrParams::default(), &NoProgress)
+        .unwrap_err()
+        .to_string();
     assert!(
         err.contains(&format!("a block of frames {}..", half + 3))
             && err.contains(&format!("0..{half}")),

@@ -44,37 +44,54 @@ pub fn subsets(episodes: &[(Skill, bool)]) -> Vec<(String, Vec<usize>)> {
 }
 
 /// The name of the demo-count subset with `worse` worse and `better`
-/// better demos (the paper's Table IV): `worse50_better10`.
-pub fn count_subset_name(worse: usize, better: usize) -> String {
-    format!("worse{worse}_better{better}")
+/// better demos (the paper's Table IV), and `failed` failed attempts mixed
+/// in: `worse50_better10`, `worse50_better10_failed20`.
+pub fn count_subset_name(worse: usize, better: usize, failed: usize) -> String {
+    let mut name = format!("worse{worse}_better{better}");
+    if failed > 0 {
+        name.push_str(&format!("_failed{failed}"));
+    }
+    name
 }
 
 /// The demo-count subset of [`count_subset_name`]: the first `worse`
-/// successful worse demos and the first `better` successful better ones,
-/// in dataset order (so a smaller subset is part of a larger one); an
-/// error naming the operator when the dataset has fewer.
+/// successful worse demos, the first `better` successful better ones and the
+/// first `failed` unsuccessful attempts of any operator, in dataset order (so
+/// a smaller subset is part of a larger one); an error naming what is short
+/// when the dataset has fewer.
 pub fn count_subset(
     episodes: &[(Skill, bool)],
     worse: usize,
     better: usize,
+    failed: usize,
 ) -> Result<(String, Vec<usize>), String> {
-    let mut picked = Vec::with_capacity(worse + better);
-    for (skill, n) in [(Skill::Worse, worse), (Skill::Better, better)] {
+    let mut picked = Vec::with_capacity(worse + better + failed);
+    /// Whether an episode (operator, success) belongs to a group.
+    type Member = fn(&(Skill, bool)) -> bool;
+    let groups: [(&str, usize, Member); 3] = [
+        ("successful worse demos", worse, |e| {
+            *e == (Skill::Worse, true)
+        }),
+        ("successful better demos", better, |e| {
+            *e == (Skill::Better, true)
+        }),
+        ("failed attempts", failed, |e| !e.1),
+    ];
+    for (what, n, member) in groups {
         let of: Vec<usize> = (0..episodes.len())
-            .filter(|&i| episodes[i] == (skill, true))
+            .filter(|&i| member(&episodes[i]))
             .take(n)
             .collect();
         if of.len() < n {
             return Err(format!(
-                "{n} successful {} demos asked for, the dataset has {}",
-                skill.name(),
+                "{n} {what} asked for, the dataset has {}",
                 of.len()
             ));
         }
         picked.extend(of);
     }
     picked.sort_unstable();
-    Ok((count_subset_name(worse, better), picked))
+    Ok((count_subset_name(worse, better, failed), picked))
 }
 
 #[cfg(test)]
@@ -118,13 +135,22 @@ mod tests {
             (Worse, true),
         ];
         assert_eq!(
-            count_subset(&eps, 2, 1).unwrap(),
+            count_subset(&eps, 2, 1, 0).unwrap(),
             ("worse2_better1".to_string(), vec![1, 2, 3])
         );
-        assert_eq!(count_subset(&eps, 0, 2).unwrap().1, vec![1, 4]);
-        let err = count_subset(&eps, 1, 3).unwrap_err();
+        assert_eq!(count_subset(&eps, 0, 2, 0).unwrap().1, vec![1, 4]);
+        assert_eq!(
+            count_subset(&eps, 1, 1, 1).unwrap(),
+            ("worse1_better1_failed1".to_string(), vec![0, 1, 2])
+        );
+        let err = count_subset(&eps, 1, 3, 0).unwrap_err();
         assert!(
             err.contains("3 successful better") && err.contains("has 2"),
+            "{err}"
+        );
+        let err = count_subset(&eps, 1, 1, 2).unwrap_err();
+        assert!(
+            err.contains("2 failed attempts") && err.contains("has 1"),
             "{err}"
         );
     }

@@ -30,30 +30,59 @@ const DATASET: &str = "demos.hdf5";
 enum SubsetArg {
     /// A filter key of the generated dataset.
     Key(String),
-    /// The first `worse` worse and `better` better demos.
-    Counts { worse: usize, better: usize },
+    /// The first `worse` worse and `better` better demos and the first
+    /// `failed` failed attempts.
+    Counts {
+        worse: usize,
+        better: usize,
+        failed: usize,
+    },
 }
 
 impl SubsetArg {
     fn parse(s: &str) -> Result<Self> {
-        let Some((w, b)) = s.split_once('+') else {
+        if !s.contains('+') {
             return Ok(Self::Key(s.to_string()));
-        };
-        let count = |v: &str| {
-            v.trim()
-                .parse::<usize>()
-                .with_context(|| format!("--subsets {s}: {v:?} is not a number of demos"))
-        };
-        Ok(Self::Counts {
-            worse: count(w)?,
-            better: count(b)?,
-        })
+        }
+        let counts = s
+            .split('+')
+            .map(|v| {
+                v.trim()
+                    .parse::<usize>()
+                    .with_context(|| format!("--subsets {s}: {v:?} is not a number of demos"))
+            })
+            .collect::<Result<Vec<usize>>>()?;
+        match counts[..] {
+            [worse, better] => Ok(Self::Counts {
+                worse,
+                better,
+                failed: 0,
+            }),
+            [worse, better, failed] => Ok(Self::Counts {
+                worse,
+                better,
+                failed,
+            }),
+            _ => bail!("--subsets {s}: expected WORSE+BETTER or WORSE+BETTER+FAILED"),
+        }
     }
 
     fn name(&self) -> String {
         match self {
             Self::Key(k) => k.clone(),
-            Self::Counts { worse, better } => gsr_env::count_subset_name(*worse, *better),
+            Self::Counts {
+                worse,
+                better,
+                failed,
+            } => gsr_env::count_subset_name(*worse, *better, *failed),
+        }
+    }
+
+    /// Whether the subset needs failed attempts in the dataset.
+    fn needs_failed(&self) -> bool {
+        match self {
+            Self::Key(k) => k == "failed",
+            Self::Counts { failed, .. } => *failed > 0,
         }
     }
 }
@@ -71,6 +100,7 @@ pub fn run(args: &StudyArgs) -> Result<()> {
     }
     let kind: TaskKind = args.task.into();
     let with_okay = subsets.iter().any(|s| s.name().contains("okay"));
+    let keep_failed = subsets.iter().any(SubsetArg::needs_failed);
     let dataset = args.out.join(DATASET);
     let policy = args.train.policy();
     let mut study = Study {
@@ -98,10 +128,13 @@ pub fn run(args: &StudyArgs) -> Result<()> {
             "task": kind.name(), "demos": args.demos, "seed": args.seed, "okay": with_okay,
         }),
     };
+    if keep_failed {
+        study.origin["failed"] = serde_json::json!(true);
+    }
     study.validate()?;
     if !args.out.join("study.json").is_file() {
         study.check_dir(&args.out)?;
-        make_dataset(args, kind, with_okay, &subsets)?;
+        make_dataset(args, kind, with_okay, keep_failed, &subsets)?;
     }
     study.evaluation.reference = Some(reference_tts(&dataset)?);
     let run = study.run(&args.out, &Bars::new())?;
@@ -115,6 +148,7 @@ fn make_dataset(
     args: &StudyArgs,
     kind: TaskKind,
     with_okay: bool,
+    keep_failed: bool,
     subsets: &[SubsetArg],
 ) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| args.out.display().to_string())?;
@@ -123,17 +157,21 @@ fn make_dataset(
         operators.push((Skill::Okay, args.demos));
     }
     let dataset = args.out.join(DATASET);
-    let demos = generate_dataset(kind, &operators, args.seed, false, None, &dataset)?;
+    let demos = generate_dataset(kind, &operators, args.seed, keep_failed, None, &dataset)?;
     let episodes: Vec<(Skill, bool)> = demos.iter().map(|d| (d.skill, d.episode.success)).collect();
     let keys = subsets
         .iter()
         .filter_map(|s| match s {
-            SubsetArg::Counts { worse, better } => Some((*worse, *better)),
+            SubsetArg::Counts {
+                worse,
+                better,
+                failed,
+            } => Some((*worse, *better, *failed)),
             SubsetArg::Key(_) => None,
         })
-        .map(|(w, b)| {
-            let (name, members) = gsr_env::count_subset(&episodes, w, b)
-                .map_err(|e| anyhow::anyhow!("--subsets {w}+{b}: {e} (raise --demos)"))?;
+        .map(|(w, b, f)| {
+            let (name, members) = gsr_env::count_subset(&episodes, w, b, f)
+                .map_err(|e| anyhow::anyhow!("--subsets {w}+{b}+{f}: {e} (raise --demos)"))?;
             Ok((name, members.iter().map(|i| format!("demo_{i}")).collect()))
         })
         .collect::<Result<Vec<(String, Vec<String>)>>>()?;
