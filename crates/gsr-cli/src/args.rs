@@ -620,6 +620,10 @@ pub struct SweepArgs {
     /// beta2 values to try, comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = [GsrParams::default().beta2])]
     pub beta2: Vec<f64>,
+    /// Read the `features` of an .npz feature file in row blocks, keeping only the
+    /// vertex rows in memory, as `gsr weight --out-of-core` [default: off].
+    #[arg(long)]
+    pub out_of_core: bool,
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,

@@ -475,7 +475,45 @@ fn bench_and_weight_out_of_core_agree_with_a_whole_read() {
     for key in ["vertices", "augmented_edges", "frame_weight"] {
         assert_eq!(bench[key], weighed[key], "{key}");
     }
+    // `gsr sweep --out-of-core` gives every setting's numbers of a whole read.
+    let sweep = |dir_name: &str, extra: &[&str]| -> Vec<serde_json::Value> {
+        let out = dir.path().join(dir_name);
+        let mut args = vec!["sweep", s(&npz), "--out", s(&out), "--beta1", "1,2"];
+        args.extend_from_slice(extra);
+        ok(&args);
+        let json = read(&out.join("sweep.json"));
+        json["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| {
+                let mut r = r.clone();
+                r.as_object_mut().unwrap().remove("seconds");
+                r
+            })
+            .collect()
+    };
+    assert_eq!(
+        sweep("sweep-whole", &[]),
+        sweep("sweep-streamed", &["--out-of-core"])
+    );
     // Out-of-core is for .npz feature files, and not with the dataset report.
+    let res = gsr(&[
+        "weight",
+        s(&npz),
+        "--out",
+        s(&dir.path().join("e.npy")),
+        "--out-of-core",
+        "--format",
+        "zarr",
+    ]);
+    assert_eq!(res.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&res.stderr)
+            .contains("--out-of-core reads the `features` of an .npz"),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
     let res = gsr(&[
         "weight",
         s(&npz),

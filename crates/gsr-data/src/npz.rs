@@ -37,6 +37,24 @@ impl FeatureArray {
     }
 }
 
+/// A matrix in memory is one block.
+impl gsr_core::FrameBlocks for FeatureArray {
+    fn frames(&self) -> usize {
+        self.view().frames()
+    }
+
+    fn dim(&self) -> usize {
+        self.view().dim()
+    }
+
+    fn for_each_block(
+        &self,
+        visit: &mut dyn FnMut(usize, gsr_core::Features<'_>) -> Result<(), gsr_core::GsrError>,
+    ) -> Result<(), gsr_core::GsrError> {
+        visit(0, self.view())
+    }
+}
+
 /// The arrays of a feature `.npz`: the features held in memory
 /// ([`read_npz`]) or read block by block ([`read_npz_blocks`]).
 #[derive(Debug, Clone, PartialEq)]

@@ -84,6 +84,111 @@ pub(crate) fn load(
     )?)
 }
 
+/// The features a weighting command reads: the dataset loaded whole
+/// ([`load`]), or, with `--out-of-core`, the `features` of an `.npz` streamed
+/// in row blocks (only the vertex rows are ever held).
+pub(crate) enum WeightInput {
+    /// Read whole.
+    Loaded(Box<gsr_data::open::Loaded>),
+    /// Streamed.
+    Streamed(Box<Streamed>),
+}
+
+/// An `.npz` whose features are read in row blocks, with its episodes.
+pub(crate) struct Streamed {
+    npz: gsr_data::NpzFeatures<gsr_data::npz::blocks::NpzRowBlocks>,
+    episodes: gsr_core::Episodes,
+    description: String,
+}
+
+impl WeightInput {
+    /// Opens the dataset the flags name, streamed when `out_of_core` (an
+    /// `.npz` feature file only, without the flags that build features).
+    pub(crate) fn open(
+        args: &crate::args::DatasetArgs,
+        out_of_core: bool,
+        vertex_stride: usize,
+    ) -> Result<Self> {
+        if !out_of_core {
+            return Ok(Self::Loaded(Box::new(load(args, Some(vertex_stride))?)));
+        }
+        let path = &args.dataset;
+        let format = match args.format {
+            Some(f) => f.into(),
+            None => gsr_data::Format::detect(path)?,
+        };
+        if format != gsr_data::Format::Npz
+            || args.obs_keys.is_some()
+            || args.feature_norm.is_some()
+            || args.filter_key.is_some()
+            || args.frames.encoder_spec()?.is_some()
+        {
+            anyhow::bail!(
+                "{}: --out-of-core reads the `features` of an .npz feature file (as `gsr embed` \
+                 or np.savez write them), with no --obs-keys, --feature-norm, --filter-key or --encoder",
+                path.display()
+            );
+        }
+        let npz = gsr_data::npz::read_npz_blocks(path)?;
+        let frames = gsr_core::FrameBlocks::frames(&npz.features);
+        let episodes = gsr_core::Episodes::new(&npz.episode_ends, frames, npz.success.as_deref())
+            .with_context(|| path.display().to_string())?;
+        let description = format!(
+            "features: the npz array `features` ({frames} frames x {} columns, {}), as given, read out of core",
+            gsr_core::FrameBlocks::dim(&npz.features),
+            npz.features.dtype()
+        );
+        Ok(Self::Streamed(Box::new(Streamed {
+            npz,
+            episodes,
+            description,
+        })))
+    }
+
+    /// The features, in memory or streamed.
+    pub(crate) fn features(&self) -> &(dyn gsr_core::FrameBlocks + Sync) {
+        match self {
+            Self::Loaded(data) => &data.features,
+            Self::Streamed(s) => &s.npz.features,
+        }
+    }
+
+    /// The episode layout.
+    pub(crate) fn episodes(&self) -> &gsr_core::Episodes {
+        match self {
+            Self::Loaded(data) => &data.episodes,
+            Self::Streamed(s) => &s.episodes,
+        }
+    }
+
+    /// What the features are, for the output and the sidecar.
+    pub(crate) fn description(&self) -> &str {
+        match self {
+            Self::Loaded(data) => &data.description,
+            Self::Streamed(s) => &s.description,
+        }
+    }
+
+    /// The sidecar identities of the frames.
+    pub(crate) fn frame_ids(&self) -> gsr_data::dataset::FrameIds {
+        match self {
+            Self::Loaded(data) => data.frame_ids.clone(),
+            Self::Streamed(s) => gsr_data::dataset::FrameIds::numbered(
+                &s.npz.episode_ends,
+                s.npz.episode_index.as_deref(),
+            ),
+        }
+    }
+
+    /// The dataset read whole, where it was.
+    pub(crate) fn loaded(&self) -> Option<&gsr_data::open::Loaded> {
+        match self {
+            Self::Loaded(data) => Some(data),
+            Self::Streamed(_) => None,
+        }
+    }
+}
+
 /// A rayon pool of `threads` workers (all cores when `None`).
 pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
     if threads == Some(0) {

@@ -10,7 +10,7 @@ use gsr_report::figures::weight_cdf;
 use gsr_report::html::{Page, markdown_table};
 use serde::Serialize;
 
-use super::load;
+use super::WeightInput;
 use super::report::{episode_groups, write_page_dir};
 use super::thread_pool;
 use crate::args::SweepArgs;
@@ -57,14 +57,18 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         p.validate()?;
     }
     let pool = thread_pool(args.threads)?;
-    let data = pool.install(|| load(&args.data, Some(args.search.stride)))?;
-    say!("{}", data.description);
-    let groups = episode_groups(&data)?;
+    let input =
+        pool.install(|| WeightInput::open(&args.data, args.out_of_core, args.search.stride))?;
+    say!("{}", input.description());
+    let groups = match input.loaded() {
+        Some(data) => episode_groups(data)?,
+        None => None,
+    };
     let at = || args.data.dataset.display().to_string();
     let progress = Bars::new();
     let t = std::time::Instant::now();
     let search = pool
-        .install(|| NeighbourSearch::new(data.features.view(), &data.episodes, &grid[0], &progress))
+        .install(|| NeighbourSearch::new(input.features(), input.episodes(), &grid[0], &progress))
         .with_context(at)?;
     let search_s = t.elapsed().as_secs_f64();
     let mut rows = Vec::with_capacity(grid.len());
@@ -77,7 +81,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         rows.push(Row::of(
             params,
             &out,
-            &data.episodes,
+            input.episodes(),
             groups.as_deref(),
             t.elapsed().as_secs_f64(),
         ));
@@ -90,7 +94,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
     let mut md = format!(
         "# gsr sweep: {}\n\n{}\n\nOne neighbour search ({search_s:.2}s: stride {}, K {}, M {}) for {} settings.\n\n",
         at(),
-        data.description,
+        input.description(),
         args.search.stride,
         args.search.neighbors,
         args.search.tol_neighbors,
@@ -99,7 +103,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
     md.push_str(&markdown_table(&header, &cells));
     writeln!(md, "\n![weight CDF](weight_cdf.png)")?;
     let mut page = Page::new(&format!("GSR sweep: {}", at()));
-    page.paragraph(&data.description)
+    page.paragraph(input.description())
         .paragraph(&format!(
             "One neighbour search ({search_s:.2}s) reused for {} settings.",
             grid.len()

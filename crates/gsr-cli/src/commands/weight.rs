@@ -7,11 +7,9 @@ use gsr_core::compute_weights;
 use gsr_data::copy::{lerobot_copy, robomimic_copy};
 use gsr_data::weights::{self, WeightsFormat};
 
-use gsr_core::FrameBlocks;
-use gsr_data::dataset::FrameIds;
 use gsr_data::open::Opened;
 
-use super::load;
+use super::WeightInput;
 use super::report::{report_camera, write_report_dir};
 use super::{thread_pool, write_report};
 use crate::args::WeightArgs;
@@ -42,33 +40,30 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     let pool = thread_pool(args.run.threads)?;
     let t = std::time::Instant::now();
     let progress = Bars::new();
-    let (data, camera, mut out, frame_ids, description) = if args.out_of_core {
-        let (out, frame_ids, description) = out_of_core(args, &params, &pool, &progress)?;
-        (None, None, out, frame_ids, description)
-    } else {
-        let data = pool.install(|| load(&args.data, Some(params.stride)))?;
-        let camera = match &args.report_dir {
-            Some(_) => report_camera(&data, args.pictures.report_camera.as_deref())?,
-            None => None,
-        };
-        if args.write_copy.is_some()
-            && !matches!(data.opened, Opened::Robomimic(_) | Opened::Lerobot(_))
-        {
-            bail!(
-                "--write-copy writes robomimic and LeRobot datasets; for this input use the sidecar (--out)"
-            );
-        }
-        say!(
-            "{} (read in {:.3}s)",
-            data.description,
-            t.elapsed().as_secs_f64()
-        );
-        let out = pool
-            .install(|| compute_weights(data.features.view(), &data.episodes, &params, &progress))
-            .with_context(|| args.data.dataset.display().to_string())?;
-        let (frame_ids, description) = (data.frame_ids.clone(), data.description.clone());
-        (Some(data), camera, out, frame_ids, description)
+    let input = pool.install(|| WeightInput::open(&args.data, args.out_of_core, params.stride))?;
+    let data = input.loaded();
+    let camera = match (&args.report_dir, data) {
+        (Some(_), Some(data)) => report_camera(data, args.pictures.report_camera.as_deref())?,
+        _ => None,
     };
+    if args.write_copy.is_some()
+        && !matches!(
+            data.map(|d| &d.opened),
+            Some(Opened::Robomimic(_) | Opened::Lerobot(_))
+        )
+    {
+        bail!(
+            "--write-copy writes robomimic and LeRobot datasets; for this input use the sidecar (--out)"
+        );
+    }
+    say!(
+        "{} (read in {:.3}s)",
+        input.description(),
+        t.elapsed().as_secs_f64()
+    );
+    let mut out = pool
+        .install(|| compute_weights(input.features(), input.episodes(), &params, &progress))
+        .with_context(|| args.data.dataset.display().to_string())?;
     out.normalize(args.run.normalize.into());
     let w = out.frame_weights_f32();
     // Every output is staged and appears only when all are written.
@@ -86,12 +81,15 @@ pub fn run(args: &WeightArgs) -> Result<()> {
                     weights::REPORT_KEY.to_string(),
                     serde_json::to_string(&out.report)?,
                 ),
-                (weights::FEATURES_KEY.to_string(), description),
+                (
+                    weights::FEATURES_KEY.to_string(),
+                    input.description().to_string(),
+                ),
             ];
-            weights::write_parquet(&out_path, &w, &frame_ids, metadata)?
+            weights::write_parquet(&out_path, &w, &input.frame_ids(), metadata)?
         }
     }
-    if let (Some(dest), Some(data)) = (&args.write_copy, &data) {
+    if let (Some(dest), Some(data)) = (&args.write_copy, data) {
         let staged = staging.path_for(dest);
         match &data.opened {
             Opened::Robomimic(r) => robomimic_copy(r, &data.episode_ids, &w, &staged)?,
@@ -102,7 +100,7 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     if let Some(path) = &args.report {
         write_report(&staging.path_for(path), &out.report)?;
     }
-    if let (Some(dir), Some(data)) = (&args.report_dir, &data) {
+    if let (Some(dir), Some(data)) = (&args.report_dir, data) {
         write_report_dir(
             &staging.path_for(dir),
             &args.data.dataset,
@@ -133,52 +131,4 @@ pub fn run(args: &WeightArgs) -> Result<()> {
         t.elapsed().as_secs_f64()
     );
     Ok(())
-}
-
-/// `--out-of-core`: the weights of a feature `.npz` whose `features` are
-/// streamed in row blocks, with the frame identities and the description
-/// of the features.
-fn out_of_core(
-    args: &WeightArgs,
-    params: &gsr_core::GsrParams,
-    pool: &rayon::ThreadPool,
-    progress: &Bars,
-) -> Result<(gsr_core::GsrOutput, FrameIds, String)> {
-    let d = &args.data;
-    let path = &d.dataset;
-    let format = match d.format {
-        Some(f) => f.into(),
-        None => gsr_data::Format::detect(path)?,
-    };
-    if format != gsr_data::Format::Npz
-        || d.obs_keys.is_some()
-        || d.feature_norm.is_some()
-        || d.filter_key.is_some()
-        || d.frames.encoder_spec()?.is_some()
-    {
-        bail!(
-            "{}: --out-of-core reads the `features` of an .npz feature file (as `gsr embed` \
-             or np.savez write them), with no --obs-keys, --feature-norm, --filter-key or --encoder",
-            path.display()
-        );
-    }
-    let npz = gsr_data::npz::read_npz_blocks(path)?;
-    let episodes = gsr_core::Episodes::new(
-        &npz.episode_ends,
-        gsr_core::FrameBlocks::frames(&npz.features),
-        npz.success.as_deref(),
-    )
-    .with_context(|| path.display().to_string())?;
-    let description = format!(
-        "features: the npz array `features` ({} frames x {} columns, {}), as given, read out of core",
-        npz.features.frames(),
-        npz.features.dim(),
-        npz.features.dtype()
-    );
-    say!("{description}");
-    let out = pool
-        .install(|| compute_weights(&npz.features, &episodes, params, progress))
-        .with_context(|| path.display().to_string())?;
-    let frame_ids = FrameIds::numbered(&npz.episode_ends, npz.episode_index.as_deref());
-    Ok((out, frame_ids, description))
 }
