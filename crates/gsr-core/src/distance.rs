@@ -74,16 +74,20 @@ impl ExactRows {
                 Features::F32(_) => ExactRows::F32(Vec::with_capacity(frames.len() * dim)),
                 Features::F64(_) => ExactRows::F64(Vec::with_capacity(frames.len() * dim)),
             });
+            if matches!(
+                (&*rows, block),
+                (ExactRows::F32(_), Features::F64(_)) | (ExactRows::F64(_), Features::F32(_))
+            ) {
+                return Err(bad(format!(
+                    "the block at frame {first} changes precision"
+                )));
+            }
             while kept < frames.len() && frames[kept] < end {
                 let r = frames[kept] - first;
                 match (&mut *rows, block) {
                     (ExactRows::F32(v), Features::F32(a)) => v.extend(a.row(r).iter().copied()),
                     (ExactRows::F64(v), Features::F64(a)) => v.extend(a.row(r).iter().copied()),
-                    _ => {
-                        return Err(bad(format!(
-                            "the block at frame {first} changes precision"
-                        )));
-                    }
+                    _ => unreachable!("the precision was checked for this block"),
                 }
                 kept += 1;
             }

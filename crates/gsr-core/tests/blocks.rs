@@ -116,3 +116,39 @@ fn blocks_that_skip_frames_are_refused() {
         "{err}"
     );
 }
+
+/// A source whose second block is in double precision.
+struct Mixed<'a> {
+    all: &'a Array2<f32>,
+}
+
+impl FrameBlocks for Mixed<'_> {
+    fn frames(&self) -> usize {
+        self.all.nrows()
+    }
+
+    fn dim(&self) -> usize {
+        self.all.ncols()
+    }
+
+    fn for_each_block(
+        &self,
+        visit: &mut dyn FnMut(usize, Features<'_>) -> Result<(), GsrError>,
+    ) -> Result<(), GsrError> {
+        let n = self.all.nrows();
+        visit(0, Features::F32(self.all.slice(s![..n - 1, ..])))?;
+        let last = self.all.slice(s![n - 1.., ..]).mapv(f64::from);
+        visit(n - 1, Features::F64(last.view()))
+    }
+}
+
+#[test]
+fn a_block_in_another_precision_is_refused() {
+    let data = random_walks(24, 5, 20..30, 3, 0.0, 0);
+    let x = data.array_f32();
+    let ep = Episodes::new(&data.ends_i64(), data.x.len(), None).unwrap();
+    let err = compute_weights(&Mixed { all: &x }, &ep, &GsrParams::default(), &NoProgress)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("changes precision"), "{err}");
+}
