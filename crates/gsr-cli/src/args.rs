@@ -730,6 +730,10 @@ pub struct RankArgs {
     /// Share of the ranked demos the mask keeps, best first (0 < share <= 1).
     #[arg(long, default_value_t = 0.8)]
     pub keep: f64,
+    /// Read the `features` of an .npz feature file in row blocks, keeping only the
+    /// vertex rows in memory, as `gsr weight --out-of-core` [default: off].
+    #[arg(long)]
+    pub out_of_core: bool,
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,

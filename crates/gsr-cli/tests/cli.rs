@@ -497,6 +497,18 @@ fn bench_and_weight_out_of_core_agree_with_a_whole_read() {
         sweep("sweep-whole", &[]),
         sweep("sweep-streamed", &["--out-of-core"])
     );
+    // And `gsr rank --out-of-core` the same table.
+    let rank = |name: &str, extra: &[&str]| -> Vec<u8> {
+        let out = dir.path().join(name);
+        let mut args = vec!["rank", s(&npz), "--out", s(&out)];
+        args.extend_from_slice(extra);
+        ok(&args);
+        std::fs::read(&out).unwrap()
+    };
+    assert_eq!(
+        rank("whole.csv", &[]),
+        rank("streamed.csv", &["--out-of-core"])
+    );
     // Out-of-core is for .npz feature files, and not with the dataset report.
     let res = gsr(&[
         "weight",

@@ -105,11 +105,15 @@ impl Loaded {
                 .iter()
                 .map(|&e| s.episodes()[e].name.clone())
                 .collect(),
-            None => (0..self.episodes.len())
-                .map(|e| format!("episode {e}"))
-                .collect(),
+            None => numbered_episode_names(self.episodes.len()),
         }
     }
+}
+
+/// The names of `n` episodes that have none of their own (feature files):
+/// `episode 0`, `episode 1`, ...
+pub fn numbered_episode_names(n: usize) -> Vec<String> {
+    (0..n).map(|e| format!("episode {e}")).collect()
 }
 
 /// Opens an observation dataset (robomimic, LeRobot, zarr, RLDS) and picks

@@ -180,6 +180,14 @@ impl WeightInput {
         }
     }
 
+    /// The name of every episode, in order.
+    pub(crate) fn episode_names(&self) -> Vec<String> {
+        match self {
+            Self::Loaded(data) => data.episode_names(),
+            Self::Streamed(s) => gsr_data::open::numbered_episode_names(s.episodes.len()),
+        }
+    }
+
     /// The dataset read whole, where it was.
     pub(crate) fn loaded(&self) -> Option<&gsr_data::open::Loaded> {
         match self {

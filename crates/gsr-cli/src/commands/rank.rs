@@ -9,7 +9,7 @@ use gsr_core::{compute_weights, rank_demos};
 use gsr_data::open::Opened;
 use gsr_data::ranking::{RankedDemo, write_ranking};
 
-use super::{load, thread_pool};
+use super::{WeightInput, thread_pool};
 use crate::args::RankArgs;
 use crate::output::say;
 use gsr_pipeline::Bars;
@@ -41,24 +41,25 @@ pub fn run(args: &RankArgs) -> Result<()> {
     let params = args.gsr.params();
     params.validate()?;
     let pool = thread_pool(args.threads)?;
-    let data = pool.install(|| load(&args.data, Some(params.stride)))?;
-    say!("{}", data.description);
+    let input = pool.install(|| WeightInput::open(&args.data, args.out_of_core, params.stride))?;
+    say!("{}", input.description());
     let out = pool
-        .install(|| compute_weights(data.features.view(), &data.episodes, &params, &Bars::new()))
+        .install(|| compute_weights(input.features(), input.episodes(), &params, &Bars::new()))
         .with_context(|| args.data.dataset.display().to_string())?;
-    let names = data.episode_names();
+    let names = input.episode_names();
+    let data = input.loaded();
     let operator = |e: usize| {
-        data.opened
-            .source()
-            .and_then(|s| s.episodes()[data.episode_ids[e]].operator.clone())
+        data.and_then(|d| {
+            d.opened
+                .source()
+                .and_then(|s| s.episodes()[d.episode_ids[e]].operator.clone())
+        })
     };
-    let ranked: Vec<RankedDemo> = rank_demos(&out, &data.episodes)
+    let ranked: Vec<RankedDemo> = rank_demos(&out, input.episodes())
         .into_iter()
         .map(|rank| RankedDemo {
             episode_index: data
-                .episode_ids
-                .get(rank.episode)
-                .copied()
+                .and_then(|d| d.episode_ids.get(rank.episode).copied())
                 .unwrap_or(rank.episode),
             name: names[rank.episode].clone(),
             operator: operator(rank.episode),
@@ -66,8 +67,8 @@ pub fn run(args: &RankArgs) -> Result<()> {
         })
         .collect();
     print_table(&ranked);
-    let robomimic = matches!(data.opened, Opened::Robomimic(_));
-    drop(data);
+    let robomimic = matches!(data.map(|d| &d.opened), Some(Opened::Robomimic(_)));
+    drop(input);
     let mut staging = gsr_atomic::Staging::new();
     write_ranking(&staging.path_for(&args.out), &ranked)?;
     if let Some((name, path)) = args.write_mask.as_ref().zip(list.as_ref()) {
