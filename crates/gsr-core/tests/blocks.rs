@@ -6,13 +6,22 @@ use ndarray::{Array2, s};
 
 use crate::common::random_walks;
 
+/// How a test source breaks the block contract.
+#[derive(Clone, Copy)]
+enum Fault {
+    None,
+    /// Skips this many frames after the first block.
+    Gap(usize),
+    /// Hands the last block over in double precision.
+    LastInF64,
+}
+
 /// An in-memory matrix handed out in blocks of `rows` frames (the last one
-/// shorter), as a file reader would; `gap > 0` breaks the contract by
-/// skipping that many frames after the first block.
+/// shorter), as a file reader would, with an optional `fault`.
 struct Blocked<'a> {
     all: &'a Array2<f32>,
     rows: usize,
-    gap: usize,
+    fault: Fault,
 }
 
 impl FrameBlocks for Blocked<'_> {
@@ -28,11 +37,20 @@ impl FrameBlocks for Blocked<'_> {
         &self,
         visit: &mut dyn FnMut(usize, Features<'_>) -> Result<(), GsrError>,
     ) -> Result<(), GsrError> {
+        let n = self.all.nrows();
         let mut first = 0;
-        while first < self.all.nrows() {
-            let end = (first + self.rows).min(self.all.nrows());
-            visit(first, Features::F32(self.all.slice(s![first..end, ..])))?;
-            first = if first == 0 { end + self.gap } else { end };
+        while first < n {
+            let end = (first + self.rows).min(n);
+            let block = self.all.slice(s![first..end, ..]);
+            if end == n && matches!(self.fault, Fault::LastInF64) {
+                visit(first, Features::F64(block.mapv(f64::from).view()))?;
+            } else {
+                visit(first, Features::F32(block))?;
+            }
+            first = match self.fault {
+                Fault::Gap(gap) if first == 0 => end + gap,
+                _ => end,
+            };
         }
         Ok(())
     }
@@ -55,7 +73,7 @@ fn any_block_size_gives_the_in_memory_weights() {
             let blocked = Blocked {
                 all: &x,
                 rows,
-                gap: 0,
+                fault: Fault::None,
             };
             let out = compute_weights(&blocked, &ep, &p, &NoProgress).unwrap();
             assert_eq!(
@@ -83,7 +101,7 @@ fn a_non_finite_value_is_named_by_its_global_frame() {
     let blocked = Blocked {
         all: &x,
         rows: 16,
-        gap: 0,
+        fault: Fault::None,
     };
     let err = compute_weights(&blocked, &ep, &p, &NoProgress).unwrap_err();
     assert_eq!(
@@ -105,7 +123,7 @@ fn blocks_that_skip_frames_are_refused() {
     let gappy = Blocked {
         all: &x,
         rows: half,
-        gap: 3,
+        fault: Fault::Gap(3),
     };
     let err = compute_weights(&gappy, &ep, &GsrParams::default(), &NoProgress)
         .unwrap_err()
@@ -117,37 +135,17 @@ fn blocks_that_skip_frames_are_refused() {
     );
 }
 
-/// A source whose second block is in double precision.
-struct Mixed<'a> {
-    all: &'a Array2<f32>,
-}
-
-impl FrameBlocks for Mixed<'_> {
-    fn frames(&self) -> usize {
-        self.all.nrows()
-    }
-
-    fn dim(&self) -> usize {
-        self.all.ncols()
-    }
-
-    fn for_each_block(
-        &self,
-        visit: &mut dyn FnMut(usize, Features<'_>) -> Result<(), GsrError>,
-    ) -> Result<(), GsrError> {
-        let n = self.all.nrows();
-        visit(0, Features::F32(self.all.slice(s![..n - 1, ..])))?;
-        let last = self.all.slice(s![n - 1.., ..]).mapv(f64::from);
-        visit(n - 1, Features::F64(last.view()))
-    }
-}
-
 #[test]
 fn a_block_in_another_precision_is_refused() {
     let data = random_walks(24, 5, 20..30, 3, 0.0, 0);
     let x = data.array_f32();
     let ep = Episodes::new(&data.ends_i64(), data.x.len(), None).unwrap();
-    let err = compute_weights(&Mixed { all: &x }, &ep, &GsrParams::default(), &NoProgress)
+    let mixed = Blocked {
+        all: &x,
+        rows: x.nrows() - 1,
+        fault: Fault::LastInF64,
+    };
+    let err = compute_weights(&mixed, &ep, &GsrParams::default(), &NoProgress)
         .unwrap_err()
         .to_string();
     assert!(err.contains("changes precision"), "{err}");

@@ -7,6 +7,7 @@ use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
 use ndarray::{Array1, Array2, ArrayD, Ix1, Ix2};
+use ndarray_npy::npy::header::Header;
 use ndarray_npy::{NpzReader, ReadNpyError, ReadNpzError, ReadableElement};
 
 use crate::error::DataError;
@@ -157,17 +158,16 @@ impl Archive {
         }
     }
 
-    /// Reads `key` as element type `T` of any rank; `OtherType` if stored otherwise.
-    /// Refuses an entry whose header declares more data than the entry holds
-    /// or than memory allows (numpy's `.npy` header: shape and dtype).
-    fn check_declared(&mut self, key: &str) -> Result<(), DataError> {
+    /// The `.npy` header of array `key` and its item size, refusing a header
+    /// that declares more data than the entry holds (a damaged header).
+    fn header(&mut self, key: &str) -> Result<(Header, usize), DataError> {
         let name = self.entry_name(key);
         let mut entry = self
             .zip
             .by_name(&name)
             .map_err(|e| self_bad(&self.path, key, format!("cannot be read: {e}")))?;
         let stored = entry.size();
-        let header = ndarray_npy::npy::header::Header::from_reader(&mut entry).map_err(|e| {
+        let header = Header::from_reader(&mut entry).map_err(|e| {
             self_bad(
                 &self.path,
                 key,
@@ -194,6 +194,13 @@ impl Archive {
                 ),
             ));
         }
+        Ok((header, itemsize))
+    }
+
+    /// Refuses an entry whose header declares more data than the entry holds
+    /// or than memory allows (numpy's `.npy` header: shape and dtype).
+    fn check_declared(&mut self, key: &str) -> Result<(), DataError> {
+        let (header, itemsize) = self.header(key)?;
         crate::memory::check_fits(&self.path, key, &header.shape, itemsize.max(8)).map_err(|e| {
             match e {
                 DataError::BadArray { path, key, problem } if key == "features" => {
@@ -291,8 +298,8 @@ pub fn read_npz(path: &Path) -> Result<NpzFeatures, DataError> {
 pub fn read_npz_blocks(path: &Path) -> Result<NpzFeatures<blocks::NpzRowBlocks>, DataError> {
     let mut ar = Archive::open(path)?;
     ar.require("features")?;
-    let entry = ar.entry_name("features");
-    let features = blocks::NpzRowBlocks::open(path, &mut ar.zip, &entry)?;
+    let (header, _) = ar.header("features")?;
+    let features = blocks::NpzRowBlocks::new(path, &ar.entry_name("features"), &header)?;
     read_layout(&mut ar, features)
 }
 

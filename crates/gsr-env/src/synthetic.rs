@@ -217,6 +217,15 @@ impl SyntheticPlan {
         self.latent.len()
     }
 
+    /// The whole dataset in memory: every frame's features.
+    pub fn into_demos(self) -> SyntheticDemos {
+        SyntheticDemos {
+            features: self.features(0..self.frames()),
+            episode_ends: self.episode_ends,
+            skill: self.skill,
+        }
+    }
+
     /// The features of frames `rows` (`rows.len() x dim`), the same values
     /// whatever blocks they are asked for in.
     pub fn features(&self, rows: std::ops::Range<usize>) -> Array2<f32> {
@@ -240,12 +249,7 @@ pub fn mixed_skill_demos(
     seed: u64,
     mix: &DemoMix,
 ) -> Result<SyntheticDemos, String> {
-    let plan = SyntheticPlan::new(frames, dim, seed, mix)?;
-    Ok(SyntheticDemos {
-        features: plan.features(0..frames),
-        episode_ends: plan.episode_ends,
-        skill: plan.skill,
-    })
+    Ok(SyntheticPlan::new(frames, dim, seed, mix)?.into_demos())
 }
 
 #[cfg(test)]

@@ -41,6 +41,15 @@ impl Bars {
     pub fn stage_peaks(&self) -> Vec<(&'static str, Option<f64>)> {
         self.stage_peaks.lock().expect("not poisoned").clone()
     }
+
+    /// The largest of [`Bars::stage_peaks`]: the run's peak resident memory
+    /// (MiB), where it could be measured.
+    pub fn peak_mib(&self) -> Option<f64> {
+        self.stage_peaks()
+            .iter()
+            .filter_map(|p| p.1)
+            .reduce(f64::max)
+    }
 }
 
 impl Progress for Bars {

@@ -15,7 +15,7 @@ use gsr_core::{
 };
 use gsr_data::npz::blocks::write_npz_streamed;
 use gsr_data::npz::read_npz_blocks;
-use gsr_env::synthetic::{DemoMix, SyntheticDemos, SyntheticPlan};
+use gsr_env::synthetic::{DemoMix, SyntheticPlan};
 use gsr_pipeline::Bars;
 use rayon::prelude::*;
 
@@ -50,7 +50,7 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
         args.placements,
         args.scenes.max(1),
     );
-    if let Some(path) = &args.out_of_core {
+    let out = if let Some(path) = &args.out_of_core {
         anyhow::ensure!(
             !path.exists(),
             "{}: already exists; choose a new file",
@@ -78,33 +78,27 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
         );
         drop(plan);
         let npz = read_npz_blocks(path)?;
-        let out = compare_with_exact(args, &pool, &npz.features, &episodes, &params)?;
-        if let Some(report) = &args.report {
-            write_report(report, &out.report)?;
+        compare_with_exact(args, &pool, &npz.features, &episodes, &params)?
+    } else {
+        let demos = plan.into_demos();
+        say!("{about}, generated in {:.2}s", t.elapsed().as_secs_f64());
+        let features = Features::F32(demos.features.view());
+        let out = compare_with_exact(args, &pool, features, &episodes, &params)?;
+        if !args.no_gemm {
+            let s = out.report.seconds;
+            let gemm = pool.install(|| raw_gemm_seconds(&demos.features, &out.vertices, args.dim));
+            say!(
+                "\nraw f32 GEMM of the {} x {} vertex matrix with itself: {:.3}s\n\
+                 GSR total / GEMM = {:.2}; neighbour search / GEMM = {:.2}",
+                out.vertices.len(),
+                args.dim,
+                gemm,
+                s.total / gemm,
+                s.knn / gemm
+            );
         }
-        return Ok(());
-    }
-    let demos = SyntheticDemos {
-        features: plan.features(0..args.frames),
-        episode_ends: plan.episode_ends,
-        skill: plan.skill,
+        out
     };
-    say!("{about}, generated in {:.2}s", t.elapsed().as_secs_f64());
-    let features = Features::F32(demos.features.view());
-    let out = compare_with_exact(args, &pool, features, &episodes, &params)?;
-    let s = out.report.seconds;
-    if !args.no_gemm {
-        let gemm = pool.install(|| raw_gemm_seconds(&demos.features, &out.vertices, args.dim));
-        say!(
-            "\nraw f32 GEMM of the {} x {} vertex matrix with itself: {:.3}s\n\
-             GSR total / GEMM = {:.2}; neighbour search / GEMM = {:.2}",
-            out.vertices.len(),
-            args.dim,
-            gemm,
-            s.total / gemm,
-            s.knn / gemm
-        );
-    }
     if let Some(path) = &args.report {
         write_report(path, &out.report)?;
     }
@@ -176,8 +170,12 @@ fn timed_run(
     for ((stage, peak), (_, secs)) in peaks.iter().zip(s.stages()) {
         say!("{stage:<12} {secs:>10.3} {:>16}", mib(*peak));
     }
-    let overall = peaks.iter().filter_map(|p| p.1).reduce(f64::max);
-    say!("{:<12} {:>10.3} {:>16}", "total", s.total, mib(overall));
+    say!(
+        "{:<12} {:>10.3} {:>16}",
+        "total",
+        s.total,
+        mib(progress.peak_mib())
+    );
     Ok(out)
 }
 

@@ -116,11 +116,7 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     }
     say!("{}", out.report.summary_text());
     if args.out_of_core {
-        let peak = progress
-            .stage_peaks()
-            .iter()
-            .filter_map(|p| p.1)
-            .reduce(f64::max);
+        let peak = progress.peak_mib();
         if let Some(mib) = peak {
             say!("peak resident memory: {mib:.0} MiB");
         }

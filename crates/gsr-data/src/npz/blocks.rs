@@ -72,29 +72,15 @@ fn parse_descr(descr: &str) -> Option<(Float, bool)> {
 }
 
 impl NpzRowBlocks {
-    /// Reads the header of entry `entry` of the archive at `path` and checks
-    /// that it can be streamed: 2-D, C order, float16/32/64, and no larger
-    /// than the entry holds.
-    pub(super) fn open(
-        path: &Path,
-        zip: &mut zip::ZipArchive<BufReader<File>>,
-        entry: &str,
-    ) -> Result<Self, DataError> {
+    /// The features of entry `entry` of the archive at `path`, whose header
+    /// (already checked against the entry's size) is `header`, if they can be
+    /// streamed: 2-D, C order, float16/32/64.
+    pub(super) fn new(path: &Path, entry: &str, header: &Header) -> Result<Self, DataError> {
         let bad = |problem: String| DataError::BadArray {
             path: path.to_path_buf(),
             key: "features".into(),
             problem,
         };
-        let mut file = zip
-            .by_name(entry)
-            .map_err(|e| bad(format!("cannot be read: {e}")))?;
-        let stored = file.size();
-        let header = Header::from_reader(&mut file).map_err(|e| {
-            bad(format!(
-                "has no valid .npy header: {}",
-                gsr_core::error::one_line(&e.to_string())
-            ))
-        })?;
         let descr = header.type_descriptor.to_string();
         let (float, big_endian) = parse_descr(&descr).ok_or_else(|| {
             bad(format!(
@@ -114,13 +100,6 @@ impl NpzRowBlocks {
                  (save np.ascontiguousarray(features))"
                     .into(),
             ));
-        }
-        let declared = crate::memory::declared_bytes(&header.shape, float.size());
-        if declared.is_none_or(|b| b > stored) {
-            return Err(bad(format!(
-                "declares shape {:?} but its entry holds only {stored} bytes (a damaged header)",
-                header.shape
-            )));
         }
         let row_bytes = (dim * float.size()).max(1);
         Ok(Self {
