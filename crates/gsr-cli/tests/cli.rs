@@ -1117,3 +1117,115 @@ fn image_policies_train_and_are_scored_from_rendered_frames() {
         assert!(!out.exists());
     }
 }
+
+#[test]
+fn weight_updates_a_saved_search_to_the_weights_of_a_fresh_run() {
+    let dir = tmp();
+    let full = Npz::demo();
+    let ends = full.ends.clone().unwrap();
+    let episodes = ends.len();
+    assert!(episodes >= 4, "the demo has {episodes} episodes");
+    let head = episodes - 2;
+    let cut = ends[head - 1] as usize;
+    let prefix = Npz {
+        features: Some(
+            full.features
+                .as_ref()
+                .unwrap()
+                .slice(ndarray::s![..cut, ..])
+                .to_owned(),
+        ),
+        features_1d: None,
+        ends: Some(ends.slice(ndarray::s![..head]).to_owned()),
+        success: None,
+    };
+    let (full_npz, prefix_npz) = (path(&dir, "full.npz"), path(&dir, "prefix.npz"));
+    full.write(&full_npz);
+    prefix.write(&prefix_npz);
+    let state = path(&dir, "search.npz");
+    let res = ok(&[
+        "weight",
+        s(&prefix_npz),
+        "--out",
+        s(&path(&dir, "prefix.npy")),
+        "--save-search",
+        s(&state),
+    ]);
+    assert!(String::from_utf8_lossy(&res.stdout).contains("saved the neighbour search"));
+    // Fresh on all episodes, and updated from the prefix's search (saving the
+    // grown search over the old one): the same bytes.
+    let fresh = path(&dir, "fresh.npy");
+    ok(&["weight", s(&full_npz), "--out", s(&fresh)]);
+    let updated = path(&dir, "updated.npy");
+    let report = path(&dir, "updated.json");
+    let res = ok(&[
+        "weight",
+        s(&full_npz),
+        "--out",
+        s(&updated),
+        "--update-search",
+        s(&state),
+        "--save-search",
+        s(&state),
+        "--report",
+        s(&report),
+    ]);
+    assert!(
+        String::from_utf8_lossy(&res.stdout).contains("saved vertices reused"),
+        "{}",
+        String::from_utf8_lossy(&res.stdout)
+    );
+    assert_eq!(
+        std::fs::read(&fresh).unwrap(),
+        std::fs::read(&updated).unwrap()
+    );
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert!(json["reused_vertices"].as_u64().unwrap() > 0);
+    // The grown search serves the same dataset again, out of core too.
+    let again = path(&dir, "again.npy");
+    ok(&[
+        "weight",
+        s(&full_npz),
+        "--out",
+        s(&again),
+        "--update-search",
+        s(&state),
+        "--out-of-core",
+    ]);
+    assert_eq!(
+        std::fs::read(&fresh).unwrap(),
+        std::fs::read(&again).unwrap()
+    );
+    // ... but not the shorter dataset it grew from.
+    let res = gsr(&[
+        "weight",
+        s(&prefix_npz),
+        "--out",
+        s(&path(&dir, "x.npy")),
+        "--update-search",
+        s(&state),
+    ]);
+    assert_eq!(res.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(
+        err.contains("updated from") && err.contains(&format!("holds {episodes} episodes")),
+        "{err}"
+    );
+    assert!(!path(&dir, "x.npy").exists(), "nothing is written on error");
+    // The approximate search cannot be saved; a feature file is no search.
+    for (extra, expect) in [
+        (
+            vec!["--knn", "approx", "--save-search", s(&state)],
+            "need the exact",
+        ),
+        (vec!["--update-search", s(&full_npz)], "not a saved search"),
+    ] {
+        let y = path(&dir, "y.npy");
+        let mut args = vec!["weight", s(&full_npz), "--out", s(&y)];
+        args.extend(extra);
+        let res = gsr(&args);
+        assert_eq!(res.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert!(err.contains(expect), "{err}");
+    }
+}

@@ -139,12 +139,17 @@ pub struct Screening {
     pub max_norm: f64,
     /// Multiply an exact squared distance by this to get scaled units (a power of 2).
     pub scale2: f64,
+    /// The centre subtracted from every row (the vertex mean of a fresh search).
+    pub centre: Vec<f64>,
+    /// The power-of-two scale of the centred rows (`scale2 = scale^2`).
+    pub scale: f64,
     /// Relative error constant `tau` of [`Screening::slack`].
     tau: f64,
 }
 
 impl Screening {
-    /// Builds the screening rows from the exact rows (`V x dim`).
+    /// Builds the screening rows from the exact rows (`V x dim`), centred on
+    /// their mean and scaled so the largest centred value is near 1.
     pub fn new(exact: &ExactRows, vertices: usize, dim: usize) -> Self {
         let mut row = vec![0.0f64; dim];
         let mut mean = vec![0.0f64; dim];
@@ -166,6 +171,25 @@ impl Screening {
         } else {
             1.0
         };
+        Self::with_transform(exact, vertices, dim, mean, scale)
+    }
+
+    /// Builds the screening rows `(x - centre) * scale` for a given centre and
+    /// power-of-two scale. An updated search ([`crate::SavedSearch`]) reuses
+    /// the saved transform, so the saved screening values and the new ones
+    /// are in the same units and the same rows give the same f32 values. Any
+    /// centre is correct (distances do not depend on it); the error bound
+    /// holds for any rows.
+    pub fn with_transform(
+        exact: &ExactRows,
+        vertices: usize,
+        dim: usize,
+        centre: Vec<f64>,
+        scale: f64,
+    ) -> Self {
+        debug_assert_eq!(centre.len(), dim);
+        let mean = centre;
+        let mut row = vec![0.0f64; dim];
         let mut rows = Vec::with_capacity(vertices * dim);
         let mut sq_norms = Vec::with_capacity(vertices);
         let mut norms = Vec::with_capacity(vertices);
@@ -190,6 +214,8 @@ impl Screening {
             norms,
             max_norm,
             scale2: scale * scale,
+            centre: mean,
+            scale,
             tau,
         }
     }

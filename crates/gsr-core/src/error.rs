@@ -88,6 +88,10 @@ pub enum GsrError {
     /// read, or the blocks do not tile the declared frames.
     #[error("{0}")]
     FeatureBlocks(String),
+    /// A saved neighbour search does not fit the dataset it should update
+    /// (see [`crate::SavedSearch`]).
+    #[error("saved search: {0}")]
+    SavedSearch(String),
     /// The approximate neighbour index (`--knn approx`) failed.
     #[error("approximate neighbour index: {what} failed: {reason}")]
     Index {

@@ -188,18 +188,50 @@ fn screening_tile(
     }
 }
 
-/// Tiles `(I, J)` with `I <= J` of a `blocks x blocks` grid: each unordered
-/// pair of rows falls in exactly one.
-fn upper_tiles(blocks: usize) -> Vec<(usize, usize)> {
-    (0..blocks)
-        .flat_map(|i| (i..blocks).map(move |j| (i, j)))
-        .collect()
+/// The row spans of the tiles: blocks of [`BLOCK`] rows over `0..first_new`,
+/// then over `first_new..n`. A fresh search has `first_new = 0` (uniform
+/// blocks); an updated one screens only the pairs that touch a row at or
+/// after `first_new` (the rows the saved lists do not cover).
+pub(crate) struct Spans {
+    spans: Vec<std::ops::Range<usize>>,
+    /// Index of the first span at or after `first_new`.
+    first_new_span: usize,
+}
+
+impl Spans {
+    pub fn new(n: usize, first_new: usize) -> Self {
+        debug_assert!(first_new <= n);
+        let blocks = |range: std::ops::Range<usize>| {
+            range
+                .clone()
+                .step_by(BLOCK)
+                .map(move |s| s..(s + BLOCK).min(range.end))
+        };
+        let mut spans: Vec<_> = blocks(0..first_new).collect();
+        let first_new_span = spans.len();
+        spans.extend(blocks(first_new..n));
+        Self {
+            spans,
+            first_new_span,
+        }
+    }
+
+    /// Tiles `(I, J)` with `I <= J` and span `J` new: each unordered pair of
+    /// rows with at least one row at or after `first_new` falls in exactly one.
+    fn tiles(&self) -> Vec<(usize, usize)> {
+        (self.first_new_span..self.spans.len())
+            .flat_map(|j| (0..=j).map(move |i| (i, j)))
+            .collect()
+    }
 }
 
 /// One computed tile of screening values: rows `rows` of a view against its
 /// rows `cols`, column-major (`keys[j * rows.len() + i]`).
 struct Tile<'a> {
     diagonal: bool,
+    /// Index of the row span and of the column span in their [`Spans`].
+    row_span: usize,
+    col_span: usize,
     rows: std::ops::Range<usize>,
     cols: std::ops::Range<usize>,
     keys: &'a [f32],
@@ -220,20 +252,20 @@ impl Tile<'_> {
     }
 }
 
-/// Computes every tile `(I, J)`, `I <= J`, of the screening matrix of `view`
+/// Computes the tiles of [`Spans::tiles`] of the screening matrix of `view`
 /// with itself in parallel (each unordered pair of rows once) and returns
 /// `on_tile` of each, in tile order (`R::default()` for the tiles skipped once
 /// `progress` is cancelled). `stage` names the pass for the progress bar.
 fn map_upper_tiles<R: Send + Default>(
     view: &RowView<'_>,
     dim: usize,
+    spans: &Spans,
     stage: &'static str,
     progress: &dyn Progress,
     on_tile: impl Fn(&Tile<'_>) -> R + Sync,
 ) -> Vec<R> {
-    let n = view.len();
-    let span = |b: usize| b * BLOCK..((b + 1) * BLOCK).min(n);
-    let tiles = upper_tiles(n.div_ceil(BLOCK));
+    let span = |b: usize| spans.spans[b].clone();
+    let tiles = spans.tiles();
     progress.begin(stage, tiles.len() as u64);
     let out = tiles
         .into_par_iter()
@@ -256,6 +288,8 @@ fn map_upper_tiles<R: Send + Default>(
                 );
                 let r = on_tile(&Tile {
                     diagonal: bi == bj,
+                    row_span: bi,
+                    col_span: bj,
                     rows,
                     cols,
                     keys: &buf[..len],
@@ -282,7 +316,8 @@ pub(crate) fn scan_unordered_pairs<T: Send>(
     progress: &dyn Progress,
     visit: impl Fn(usize, usize, f32, &mut Vec<T>) + Sync,
 ) -> Vec<Vec<T>> {
-    map_upper_tiles(view, dim, stage, progress, |tile| {
+    let spans = Spans::new(view.len(), 0);
+    map_upper_tiles(view, dim, &spans, stage, progress, |tile| {
         let mut out = Vec::new();
         let row_limit = &limit[tile.rows.clone()];
         for j in 0..tile.cols.len() {
@@ -352,24 +387,43 @@ fn min_key(keys: &[f32]) -> f32 {
 
 /// Pass 1: the `cap` smallest screening values of every vertex, over all pairs,
 /// each unordered pair computed once. Returns row-sorted flat lists and lengths.
+///
+/// With `saved` lists (sorted, of vertices `0..V0`, each holding the smallest
+/// values of its vertex over the pairs among `0..V0`, at least `cap` of them
+/// or all), only the pairs that touch a vertex `>= V0` are computed; each list
+/// starts from its saved values, so it ends as the `cap` smallest over all
+/// pairs, as a fresh pass gives.
 pub(crate) fn screen_all_pairs(
     screen: &Screening,
     dim: usize,
     cap: usize,
+    saved: Option<&Candidates>,
     progress: &dyn Progress,
 ) -> (Vec<Cand>, Vec<usize>) {
     let v = screen.sq_norms.len();
-    let store: Vec<Mutex<BlockLists>> = (0..v)
-        .step_by(BLOCK)
-        .map(|s| Mutex::new(BlockLists::new((v - s).min(BLOCK), cap)))
+    let first_new = saved.map_or(0, |c| c.lens.len());
+    let spans = Spans::new(v, first_new);
+    let store: Vec<Mutex<BlockLists>> = spans
+        .spans
+        .iter()
+        .map(|span| {
+            let mut lists = BlockLists::new(span.len(), cap);
+            for (r, g) in span.clone().take_while(|&g| g < first_new).enumerate() {
+                let old = saved.expect("rows before first_new are saved").row(g);
+                // Fewer than `2 cap` pushes: nothing is cut yet.
+                old.iter().take(cap).for_each(|&c| lists.push(r, c));
+            }
+            Mutex::new(lists)
+        })
         .collect();
     map_upper_tiles(
         &all_rows(screen),
         dim,
+        &spans,
         "neighbour search",
         progress,
         |tile| {
-            let (bi, bj) = (tile.rows.start / BLOCK, tile.cols.start / BLOCK);
+            let (bi, bj) = (tile.row_span, tile.col_span);
             {
                 // Row side: rows of block I against the tile's columns (on a
                 // diagonal tile that is every pair of the block, self included).
@@ -559,19 +613,27 @@ impl Candidates {
     }
 }
 
+/// The length of the candidate lists pass 1 keeps for `v` vertices and `k`
+/// neighbours.
+pub(crate) fn candidate_cap(v: usize, k: usize) -> usize {
+    CANDIDATES.max(k).min(v)
+}
+
 /// Pass 1 plus resolution and rescans: the exact `k`-NN of every vertex, and the
-/// candidate lists for the edge search.
+/// candidate lists for the edge search. `saved`: the lists of an earlier
+/// search of the first vertices (see [`screen_all_pairs`]).
 pub(crate) fn exact_knn(
     exact: &ExactRows,
     screen: &Screening,
     dim: usize,
     k: usize,
+    saved: Option<&Candidates>,
     progress: &dyn Progress,
 ) -> (Knn, Candidates) {
     let v = screen.sq_norms.len();
-    let cap = CANDIDATES.max(k).min(v);
+    let cap = candidate_cap(v, k);
     let k = k.min(v);
-    let (lists, lens) = screen_all_pairs(screen, dim, cap, progress);
+    let (lists, lens) = screen_all_pairs(screen, dim, cap, saved, progress);
     let cands = Candidates {
         cap,
         lists,

@@ -19,6 +19,7 @@
 //! | §5 graph search | [`search`] (on [`graph::Adjacency`]) |
 //! | §6-7 Q and retrieval | [`retrieval`] |
 //! | report | [`report`] (two runs side by side: [`compare`]) |
+//! | updates after adding episodes | [`saved`] |
 //!
 //! The neighbour search is exact by default (an f32 GEMM screens pairs, f64
 //! re-checks every decision), uses `O(V (K + M) + edges)` memory and gives
@@ -53,6 +54,7 @@ pub mod progress;
 pub mod rank;
 pub mod report;
 pub mod retrieval;
+pub mod saved;
 pub mod search;
 pub mod tolerance;
 pub mod vertices;
@@ -69,6 +71,7 @@ pub use crate::params::{DEFAULT_ALPHA, GsrParams, KnnMethod, TOL_EPS};
 pub use crate::progress::{NoProgress, Progress};
 pub use crate::rank::{DemoRank, rank_demos};
 pub use crate::report::{Report, StageTimes, Summary};
+pub use crate::saved::SavedSearch;
 pub use crate::vertices::Vertices;
 
 use crate::distance::{ExactRows, Screening};
@@ -188,6 +191,8 @@ pub struct NeighbourSearch<'a> {
     method: KnnMethod,
     raw_tolerance: Vec<f64>,
     tolerance: Vec<f64>,
+    /// Vertices whose pass-1 lists came from a [`SavedSearch`].
+    reused: usize,
     seconds: StageTimes,
 }
 
@@ -200,15 +205,38 @@ impl<'a> NeighbourSearch<'a> {
         params: &GsrParams,
         progress: &dyn Progress,
     ) -> Result<Self, GsrError> {
-        Self::from_blocks(&features, episodes, params, progress)
+        Self::from_blocks(&features, episodes, params, None, progress)
     }
 
-    /// [`NeighbourSearch::new`] on any block source (one code path for
-    /// in-memory and out-of-core features).
+    /// [`NeighbourSearch::new`] for a dataset whose first episodes are those
+    /// of `saved` (same frame counts and vertex features; new episodes after
+    /// them): only the screening pairs that touch a new vertex are computed,
+    /// the rest comes from `saved` ([`saved`] module docs). The result, and
+    /// every weight computed from it, is exactly that of
+    /// [`NeighbourSearch::new`] on the whole dataset. An update is exact:
+    /// `KnnMethod::Auto` runs exact, `Approx` is refused.
+    ///
+    /// Errors: [`GsrError::SavedSearch`] naming the first mismatch (stride,
+    /// dimension, precision, an episode's length or features), besides the
+    /// errors of [`NeighbourSearch::new`].
+    pub fn update(
+        features: impl FrameBlocks,
+        episodes: &'a Episodes,
+        params: &GsrParams,
+        saved: &SavedSearch,
+        progress: &dyn Progress,
+    ) -> Result<Self, GsrError> {
+        Self::from_blocks(&features, episodes, params, Some(saved), progress)
+    }
+
+    /// [`NeighbourSearch::new`] and [`NeighbourSearch::update`] on any block
+    /// source (one code path for in-memory and out-of-core features, fresh
+    /// and updated searches).
     fn from_blocks(
         features: &dyn FrameBlocks,
         episodes: &'a Episodes,
         params: &GsrParams,
+        saved: Option<&SavedSearch>,
         progress: &dyn Progress,
     ) -> Result<Self, GsrError> {
         let t0 = Instant::now();
@@ -228,7 +256,12 @@ impl<'a> NeighbourSearch<'a> {
         let dim = features.dim();
         let vertices = Vertices::new(episodes, params.stride);
         let exact = ExactRows::gather(features, &vertices.frame)?;
-        let screen = Screening::new(&exact, vertices.len(), dim);
+        let screen = match saved {
+            None => Screening::new(&exact, vertices.len(), dim),
+            Some(saved) => {
+                Self::screening_for_update(saved, episodes, params, &exact, dim, &vertices)?
+            }
+        };
         let mut seconds = StageTimes {
             vertices: t0.elapsed().as_secs_f64(),
             ..StageTimes::default()
@@ -237,6 +270,7 @@ impl<'a> NeighbourSearch<'a> {
         progress.stage_done("vertices");
         let t = Instant::now();
         let method = match params.knn {
+            KnnMethod::Auto if saved.is_some() => KnnMethod::Exact,
             KnnMethod::Auto
                 if ann::prefer_approx(vertices.len(), dim, rayon::current_num_threads()) =>
             {
@@ -248,7 +282,15 @@ impl<'a> NeighbourSearch<'a> {
         let (knn, candidates) = if method == KnnMethod::Approx {
             ann::approx_search(&exact, &screen, dim, params.knn_size(), progress)?
         } else {
-            knn::exact_knn(&exact, &screen, dim, params.knn_size(), progress)
+            let saved_lists = saved.map(SavedSearch::candidates);
+            knn::exact_knn(
+                &exact,
+                &screen,
+                dim,
+                params.knn_size(),
+                saved_lists.as_ref(),
+                progress,
+            )
         };
         if progress.cancelled() {
             return Err(GsrError::Cancelled);
@@ -274,7 +316,71 @@ impl<'a> NeighbourSearch<'a> {
             method,
             raw_tolerance,
             tolerance: tol,
+            reused: saved.map_or(0, SavedSearch::vertices),
             seconds,
+        })
+    }
+
+    /// Checks `saved` against this run ([`SavedSearch::check_prefix`]) and
+    /// builds the screening rows in its units.
+    fn screening_for_update(
+        saved: &SavedSearch,
+        episodes: &Episodes,
+        params: &GsrParams,
+        exact: &ExactRows,
+        dim: usize,
+        vertices: &Vertices,
+    ) -> Result<Screening, GsrError> {
+        saved.validate().map_err(GsrError::SavedSearch)?;
+        if params.knn == KnnMethod::Approx {
+            return Err(GsrError::SavedSearch(
+                "an update runs the exact neighbour search; use --knn exact (or auto)".into(),
+            ));
+        }
+        saved.check_prefix(episodes, params.stride, exact, dim, vertices)?;
+        let v = vertices.len();
+        if !saved.serves_cap(knn::candidate_cap(v, params.knn_size())) {
+            return Err(GsrError::SavedSearch(format!(
+                "it keeps {} candidates per vertex, this search needs {} (K + 1 or M is larger than when it was saved)",
+                saved.cap,
+                knn::candidate_cap(v, params.knn_size())
+            )));
+        }
+        let screen = Screening::with_transform(exact, v, dim, saved.centre.clone(), saved.scale);
+        // Screening values are f32: rows far outside the saved range could overflow.
+        let worst = 4.0 * screen.max_norm * screen.max_norm;
+        if !worst.is_finite() || worst >= f32::MAX as f64 {
+            return Err(GsrError::SavedSearch(
+                "the new episodes' features are too far outside the saved ones' range to share its screening units; run a fresh search".into(),
+            ));
+        }
+        Ok(screen)
+    }
+
+    /// What [`NeighbourSearch::update`] needs to continue this search after
+    /// episodes are added ([`saved`] module docs). Exact searches only
+    /// ([`GsrError::SavedSearch`] for an approximate one).
+    pub fn saved(&self) -> Result<SavedSearch, GsrError> {
+        if self.method != KnnMethod::Exact {
+            return Err(GsrError::SavedSearch(
+                "only an exact neighbour search can be saved for updates; use --knn exact".into(),
+            ));
+        }
+        let c = &self.candidates;
+        Ok(SavedSearch {
+            stride: self.searched.stride,
+            dim: self.dim,
+            f64_rows: matches!(self.exact, ExactRows::F64(_)),
+            episode_frames: (0..self.episodes.len())
+                .map(|e| self.episodes.frame_range(e).len() as u64)
+                .collect(),
+            episode_digests: saved::episode_digests(&self.exact, self.dim, &self.vertices.first),
+            centre: self.screen.centre.clone(),
+            scale: self.screen.scale,
+            cap: c.cap,
+            lens: c.lens.iter().map(|&l| l as u32).collect(),
+            keys: c.lists.iter().map(|c| c.key).collect(),
+            idx: c.lists.iter().map(|c| c.idx).collect(),
         })
     }
 
@@ -446,6 +552,7 @@ impl<'a> NeighbourSearch<'a> {
             knn: self.method,
             knn_rescanned: self.knn.rescanned,
             edge_rescanned: edges.rescanned,
+            reused_vertices: self.reused,
             threads: rayon::current_num_threads(),
             seconds,
         };

@@ -127,6 +127,10 @@ pub struct Report {
     /// Vertices whose edge ball overflowed the candidate list (exact: rescanned
     /// exactly; approx: found by a wider index query or an exact scan).
     pub edge_rescanned: usize,
+    /// Vertices whose pairs among themselves were not screened again because
+    /// a saved search held them (an update, [`crate::SavedSearch`]; 0 fresh).
+    #[serde(default)]
+    pub reused_vertices: usize,
     /// Worker threads used.
     pub threads: usize,
     /// Time of each stage.
@@ -142,7 +146,7 @@ impl Report {
             "frames {} in {} episodes ({} failed), D = {}\n\
              graph: {} vertices, {} dataset edges, {} augmented edges ({} across episodes) at alpha {}{}{}\n\
              reach goal: {} of {} vertices; dropped units: {}\n\
-             {} neighbour search: {} neighbour lists rescanned, {} edge balls beyond the candidate lists\n\
+             {} neighbour search{}: {} neighbour lists rescanned, {} edge balls beyond the candidate lists\n\
              Tol  min/median/max: {} / {} / {}\n\
              d    min/median/max: {} / {} / {}\n\
              weight min/median/max: {} / {} / {} ({}); rejected (< 0.1): {:.1}% of frames\n\
@@ -165,6 +169,14 @@ impl Report {
             self.vertices,
             self.dropped_units,
             self.knn,
+            if self.reused_vertices > 0 {
+                format!(
+                    " (updated: pairs of {} saved vertices reused)",
+                    self.reused_vertices
+                )
+            } else {
+                String::new()
+            },
             self.knn_rescanned,
             self.edge_rescanned,
             f(self.tolerance.min),

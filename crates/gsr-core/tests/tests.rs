@@ -9,4 +9,5 @@ mod cancellation;
 mod common;
 mod hand_worked;
 mod invariance;
+mod updates;
 mod versus_brute_force;

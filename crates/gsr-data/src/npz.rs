@@ -13,6 +13,7 @@ use ndarray_npy::{NpzReader, ReadNpyError, ReadNpzError, ReadableElement};
 use crate::error::DataError;
 
 pub mod blocks;
+pub mod saved_search;
 
 /// A feature matrix in the precision it was stored in.
 #[derive(Debug, Clone, PartialEq)]

@@ -705,3 +705,98 @@ fn out_of_core_npz_faults_are_named() {
         "{err}"
     );
 }
+
+/// A search saved on the first episodes of a fixture, written and read back,
+/// updates to the weights of a fresh run on all of them; damaged files are
+/// named by array.
+#[test]
+fn saved_searches_round_trip_and_damaged_ones_are_named() {
+    use gsr_core::{Episodes, GsrParams, NeighbourSearch, NoProgress, compute_weights};
+    use gsr_data::npz::saved_search::{read_saved_search, write_saved_search};
+    let npz = read_npz(&fixture("robomimic_raw.npz")).unwrap();
+    let FeatureArray::F64(x) = &npz.features else {
+        panic!("the fixture is float64")
+    };
+    let ends = &npz.episode_ends;
+    let params = GsrParams {
+        stride: 2,
+        ..GsrParams::default()
+    };
+    let saved_eps = ends.len() - 1;
+    let cut = ends[saved_eps - 1] as usize;
+    let old = Episodes::new(&ends[..saved_eps], cut, None).unwrap();
+    let head = x.slice(ndarray::s![..cut, ..]);
+    let saved = NeighbourSearch::new(gsr_core::Features::F64(head), &old, &params, &NoProgress)
+        .unwrap()
+        .saved()
+        .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("search.npz");
+    write_saved_search(&path, &saved).unwrap();
+    let back = read_saved_search(&path).unwrap();
+    assert_eq!(back, saved);
+    let all = Episodes::new(ends, x.nrows(), None).unwrap();
+    let updated = NeighbourSearch::update(npz.features.view(), &all, &params, &back, &NoProgress)
+        .unwrap()
+        .weights(&params, &NoProgress)
+        .unwrap();
+    let fresh = compute_weights(npz.features.view(), &all, &params, &NoProgress).unwrap();
+    assert_eq!(updated.frame_weights, fresh.frame_weights);
+
+    let msg = |p: &Path| read_saved_search(p).unwrap_err().to_string();
+    // A feature file is not a saved search.
+    let m = msg(&fixture("robomimic_raw.npz"));
+    assert!(m.contains("not a saved search"), "{m}");
+    // Parts that contradict each other, written as they are.
+    let mut broken = saved.clone();
+    broken.idx[1] = 9_999;
+    write_saved_search(&path, &broken).unwrap();
+    let m = msg(&path);
+    assert!(
+        m.contains("search.npz") && m.contains("names vertex 9999"),
+        "{m}"
+    );
+    // A missing or mistyped array.
+    let rewrite = |drop: &str, retype: Option<&str>| {
+        let mut reader =
+            ndarray_npy::NpzReader::new(std::fs::File::open(dir.path().join("good.npz")).unwrap())
+                .unwrap();
+        let names = reader.names().unwrap();
+        let out = dir.path().join("edited.npz");
+        let mut w = ndarray_npy::NpzWriter::new(std::fs::File::create(&out).unwrap());
+        for name in names {
+            let key = name.trim_end_matches(".npy").to_string();
+            if key == drop {
+                continue;
+            }
+            macro_rules! copy {
+                ($($t:ty),+) => {{
+                    let mut done = false;
+                    $(
+                        if !done {
+                            if let Ok(a) = reader.by_name::<ndarray::OwnedRepr<$t>, ndarray::IxDyn>(&name) {
+                                if retype == Some(key.as_str()) {
+                                    w.add_array(key.as_str(), &a.mapv(|v| v as f64)).unwrap();
+                                } else {
+                                    w.add_array(key.as_str(), &a).unwrap();
+                                }
+                                done = true;
+                            }
+                        }
+                    )+
+                    assert!(done, "{key}");
+                }};
+            }
+            copy!(u8, i64, u64, f64, u32, f32);
+        }
+        w.finish().unwrap();
+        out
+    };
+    write_saved_search(&dir.path().join("good.npz"), &saved).unwrap();
+    let m = msg(&rewrite("keys", None));
+    assert!(m.contains("missing array 'keys'"), "{m}");
+    let m = msg(&rewrite("", Some("lens")));
+    assert!(m.contains("'lens' is not uint32"), "{m}");
+    let m = msg(&rewrite("", Some("keys")));
+    assert!(m.contains("'keys' is not float32"), "{m}");
+}

@@ -3,8 +3,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use gsr_core::compute_weights;
+use gsr_core::{KnnMethod, NeighbourSearch};
 use gsr_data::copy::{lerobot_copy, robomimic_copy};
+use gsr_data::npz::saved_search::{read_saved_search, write_saved_search};
 use gsr_data::weights::{self, WeightsFormat};
 
 use gsr_data::open::Opened;
@@ -29,14 +30,30 @@ pub fn run(args: &WeightArgs) -> Result<()> {
         args.report.as_ref(),
         args.report_dir.as_ref(),
         args.write_copy.as_ref(),
+        args.save_search.as_ref(),
     ]
     .into_iter()
     .flatten()
     .map(PathBuf::as_path)
     .collect();
     gsr_atomic::refuse_clashes(&[&args.data.dataset], &outputs)?;
-    let params = args.run.gsr.params();
+    let mut params = args.run.gsr.params();
     params.validate()?;
+    let keeps_search = args.save_search.is_some() || args.update_search.is_some();
+    if keeps_search {
+        match params.knn {
+            KnnMethod::Approx => bail!(
+                "--save-search and --update-search need the exact neighbour search; drop --knn approx"
+            ),
+            KnnMethod::Auto => params.knn = KnnMethod::Exact,
+            KnnMethod::Exact => {}
+        }
+    }
+    let saved = args
+        .update_search
+        .as_deref()
+        .map(read_saved_search)
+        .transpose()?;
     let pool = thread_pool(args.run.threads)?;
     let t = std::time::Instant::now();
     let progress = Bars::new();
@@ -61,9 +78,31 @@ pub fn run(args: &WeightArgs) -> Result<()> {
         input.description(),
         t.elapsed().as_secs_f64()
     );
-    let mut out = pool
-        .install(|| compute_weights(input.features(), input.episodes(), &params, &progress))
-        .with_context(|| args.data.dataset.display().to_string())?;
+    let (mut out, search) = pool
+        .install(|| {
+            let (features, episodes) = (input.features(), input.episodes());
+            let search = match &saved {
+                Some(saved) => {
+                    NeighbourSearch::update(features, episodes, &params, saved, &progress)?
+                }
+                None => NeighbourSearch::new(features, episodes, &params, &progress)?,
+            };
+            let out = search.weights(&params, &progress)?;
+            let kept = args
+                .save_search
+                .is_some()
+                .then(|| search.saved())
+                .transpose()?;
+            Ok::<_, gsr_core::GsrError>((out, kept))
+        })
+        .with_context(|| match &args.update_search {
+            Some(state) => format!(
+                "{} updated from {}",
+                args.data.dataset.display(),
+                state.display()
+            ),
+            None => args.data.dataset.display().to_string(),
+        })?;
     out.normalize(args.run.normalize.into());
     let w = out.frame_weights_f32();
     // Every output is staged and appears only when all are written.
@@ -100,6 +139,9 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     if let Some(path) = &args.report {
         write_report(&staging.path_for(path), &out.report)?;
     }
+    if let (Some(path), Some(search)) = (&args.save_search, &search) {
+        write_saved_search(&staging.path_for(path), search)?;
+    }
     if let (Some(dir), Some(data)) = (&args.report_dir, data) {
         write_report_dir(
             &staging.path_for(dir),
@@ -113,6 +155,13 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     staging.commit()?;
     if let Some(dest) = &args.write_copy {
         say!("wrote a copy with weights: {}", dest.display());
+    }
+    if let Some(path) = &args.save_search {
+        say!(
+            "saved the neighbour search of {} vertices: {}",
+            out.report.vertices,
+            path.display()
+        );
     }
     say!("{}", out.report.summary_text());
     if args.out_of_core {
