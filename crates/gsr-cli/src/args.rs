@@ -903,6 +903,12 @@ pub struct BenchWeightsArgs {
     /// Spearman correlation, time ratio).
     #[arg(long)]
     pub versus_exact: bool,
+    /// Also time an incremental update (as `gsr weight --save-search` then
+    /// `--update-search`): save the exact search of the episodes without the last
+    /// FRACTION of them, update it with those, check that the weights equal the fresh
+    /// run's and print both stage tables [default: off].
+    #[arg(long, value_name = "FRACTION", conflicts_with = "out_of_core")]
+    pub update_added: Option<f64>,
     /// Write the report as JSON here.
     #[arg(long, value_name = "FILE.json")]
     pub report: Option<PathBuf>,

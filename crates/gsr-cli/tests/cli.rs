@@ -1196,6 +1196,30 @@ fn weight_updates_a_saved_search_to_the_weights_of_a_fresh_run() {
         std::fs::read(&fresh).unwrap(),
         std::fs::read(&again).unwrap()
     );
+    // The benchmark times an update and checks it against the fresh run.
+    let res = ok(&[
+        "bench",
+        "weights",
+        "--frames",
+        "3000",
+        "--no-gemm",
+        "--update-added",
+        "0.2",
+    ]);
+    let out = String::from_utf8_lossy(&res.stdout);
+    assert!(
+        out.contains("update: the weights equal the fresh run's"),
+        "{out}"
+    );
+    let res = gsr(&[
+        "bench",
+        "weights",
+        "--frames",
+        "300",
+        "--update-added",
+        "1.5",
+    ]);
+    assert_eq!(res.status.code(), Some(1));
     // ... but not the shorter dataset it grew from.
     let res = gsr(&[
         "weight",

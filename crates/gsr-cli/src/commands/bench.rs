@@ -10,8 +10,8 @@ use anyhow::Result;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 use gsr_core::{
-    Episodes, Features, FrameBlocks, GsrOutput, GsrParams, KnnMethod, Vertices, compare_runs,
-    compute_weights,
+    Episodes, Features, FrameBlocks, GsrError, GsrOutput, GsrParams, KnnMethod, NeighbourSearch,
+    Progress, Vertices, compare_runs, compute_weights,
 };
 use gsr_data::npz::blocks::write_npz_streamed;
 use gsr_data::npz::read_npz_blocks;
@@ -31,6 +31,16 @@ const GEMM_ROWS: usize = 4096;
 pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
     let params = args.gsr.params();
     params.validate()?;
+    if let Some(f) = args.update_added {
+        anyhow::ensure!(
+            f > 0.0 && f < 1.0,
+            "--update-added {f}: give the share of episodes added, between 0 and 1"
+        );
+        anyhow::ensure!(
+            params.knn != KnnMethod::Approx,
+            "--update-added times the exact search; drop --knn approx"
+        );
+    }
     let pool = thread_pool(args.threads)?;
     let t = Instant::now();
     let mix = DemoMix {
@@ -97,6 +107,16 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
                 s.knn / gemm
             );
         }
+        if let Some(share) = args.update_added {
+            time_update(
+                &pool,
+                &demos.features,
+                &demos.episode_ends,
+                &params,
+                share,
+                &out,
+            )?;
+        }
         out
     };
     if let Some(path) = &args.report {
@@ -147,16 +167,79 @@ fn compare_with_exact(
     Ok(out)
 }
 
-/// One weighting run with a progress bar, then its stage table (seconds and
-/// peak memory after each stage).
+/// `--update-added`: saves the exact search of all but the last `share` of
+/// the episodes, updates it with them, checks the weights against the fresh
+/// run `fresh` and prints the update's stage table beside the fresh one's.
+fn time_update(
+    pool: &rayon::ThreadPool,
+    features: &ndarray::Array2<f32>,
+    ends: &[i64],
+    params: &GsrParams,
+    share: f64,
+    fresh: &GsrOutput,
+) -> Result<()> {
+    let params = GsrParams {
+        knn: KnnMethod::Exact,
+        ..params.clone()
+    };
+    let added = ((ends.len() as f64 * share).round() as usize).clamp(1, ends.len() - 1);
+    let kept = ends.len() - added;
+    let cut = ends[kept - 1] as usize;
+    let head = Episodes::new(&ends[..kept], cut, None)?;
+    let all = Episodes::new(ends, features.nrows(), None)?;
+    let t = Instant::now();
+    let saved = pool.install(|| {
+        let rows = Features::F32(features.slice(ndarray::s![..cut, ..]));
+        NeighbourSearch::new(rows, &head, &params, &gsr_pipeline::Bars::new())?.saved()
+    })?;
+    say!(
+        "\nsaved the exact search of the first {kept} episodes ({} vertices, {:.1} MiB of lists) \
+         in {:.3}s; updating it with the last {added}:",
+        saved.vertices(),
+        (saved.keys.len() * 8) as f64 / (1u64 << 20) as f64,
+        t.elapsed().as_secs_f64()
+    );
+    let update = timed(pool, |progress| {
+        let rows = Features::F32(features.view());
+        NeighbourSearch::update(rows, &all, &params, &saved, progress)?.weights(&params, progress)
+    })?;
+    anyhow::ensure!(
+        update.frame_weights == fresh.frame_weights && update.edges == fresh.edges,
+        "the updated weights differ from the fresh run's (a bug: please report it)"
+    );
+    let (u, f) = (update.report.seconds, fresh.report.seconds);
+    say!(
+        "update: the weights equal the fresh run's; neighbour search {:.3}s vs {:.3}s fresh ({:.2}x less), total {:.3}s vs {:.3}s ({:.2}x less)",
+        u.knn,
+        f.knn,
+        f.knn / u.knn,
+        u.total,
+        f.total,
+        f.total / u.total
+    );
+    Ok(())
+}
+
+/// One fresh weighting run with [`timed`].
 fn timed_run(
     pool: &rayon::ThreadPool,
     features: impl FrameBlocks + Send,
     episodes: &Episodes,
     params: &GsrParams,
 ) -> Result<GsrOutput> {
+    timed(pool, |progress| {
+        compute_weights(features, episodes, params, progress)
+    })
+}
+
+/// Runs `run` with a progress bar and prints its stage table (seconds and
+/// peak memory after each stage).
+fn timed(
+    pool: &rayon::ThreadPool,
+    run: impl FnOnce(&dyn Progress) -> Result<GsrOutput, GsrError> + Send,
+) -> Result<GsrOutput> {
     let progress = Bars::new();
-    let out = pool.install(|| compute_weights(features, episodes, params, &progress))?;
+    let out = pool.install(|| run(&progress))?;
     let peaks = progress.stage_peaks();
     let mib = |p: Option<f64>| p.map_or("-".to_string(), |m| format!("{m:.1}"));
     say!(
