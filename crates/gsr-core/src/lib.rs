@@ -332,11 +332,7 @@ impl<'a> NeighbourSearch<'a> {
         vertices: &Vertices,
     ) -> Result<Screening, GsrError> {
         saved.validate().map_err(GsrError::SavedSearch)?;
-        if params.knn == KnnMethod::Approx {
-            return Err(GsrError::SavedSearch(
-                "an update runs the exact neighbour search; use --knn exact (or auto)".into(),
-            ));
-        }
+        params.knn.for_saved_search()?;
         saved.check_prefix(episodes, params.stride, exact, dim, vertices)?;
         let v = vertices.len();
         if !saved.serves_cap(knn::candidate_cap(v, params.knn_size())) {
@@ -363,7 +359,8 @@ impl<'a> NeighbourSearch<'a> {
     pub fn saved(&self) -> Result<SavedSearch, GsrError> {
         if self.method != KnnMethod::Exact {
             return Err(GsrError::SavedSearch(
-                "only an exact neighbour search can be saved for updates; use --knn exact".into(),
+                "only an exact neighbour search can be saved for updates; this one was approx"
+                    .into(),
             ));
         }
         let c = &self.candidates;

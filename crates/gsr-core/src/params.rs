@@ -41,6 +41,19 @@ impl KnnMethod {
             KnnMethod::Auto => "auto",
         }
     }
+
+    /// The search a run that saves or updates a [`crate::SavedSearch`]
+    /// runs: the exact one (`Auto` gives `Exact`; `Approx` is refused, as
+    /// its candidate lists cannot be continued exactly).
+    pub fn for_saved_search(self) -> Result<Self, crate::GsrError> {
+        match self {
+            KnnMethod::Approx => Err(crate::GsrError::SavedSearch(
+                "saving or updating a search needs the exact neighbour search, not knn approx"
+                    .into(),
+            )),
+            KnnMethod::Exact | KnnMethod::Auto => Ok(KnnMethod::Exact),
+        }
+    }
 }
 
 impl std::fmt::Display for KnnMethod {

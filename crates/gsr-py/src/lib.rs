@@ -13,7 +13,7 @@ mod policy;
 
 use std::path::PathBuf;
 
-use gsr_core::{Alpha, Episodes, Features, GsrParams, Normalize, compute_weights};
+use gsr_core::{Alpha, Episodes, Features, GsrParams, NeighbourSearch, Normalize};
 use gsr_data::dataset::FrameIds;
 use gsr_data::open::{LoadOptions, load};
 use gsr_data::{FeatureArray, FeatureNorm, Format};
@@ -188,7 +188,16 @@ fn gsr_params(
     })
 }
 
-/// One GSR run on Python input, interruptible, with its episodes.
+/// The saved neighbour searches a run continues from and writes
+/// (`gsr weight --update-search` / `--save-search`).
+#[derive(Default)]
+struct SearchFiles {
+    update: Option<PathBuf>,
+    save: Option<PathBuf>,
+}
+
+/// One GSR run on Python input, interruptible, with its episodes; continues
+/// from and saves the searches `files` names.
 fn gsr_run(
     py: Python<'_>,
     features: &Bound<'_, PyAny>,
@@ -196,14 +205,38 @@ fn gsr_run(
     success: Option<Vec<bool>>,
     params: &GsrParams,
     threads: Option<usize>,
+    files: &SearchFiles,
 ) -> PyResult<(gsr_core::GsrOutput, Episodes)> {
+    use gsr_data::npz::saved_search::{read_saved_search, write_saved_search};
     let input = FeatureInput::extract(features)?;
     let ends = int_vector(episode_ends, "episode_ends")?;
     let view = input.view();
     let episodes = Episodes::new(&ends, view.frames(), success.as_deref()).map_err(value_error)?;
+    let mut params = params.clone();
+    if files.update.is_some() || files.save.is_some() {
+        params.knn = params.knn.for_saved_search().map_err(value_error)?;
+    }
+    let saved = files
+        .update
+        .as_deref()
+        .map(|p| py.detach(|| read_saved_search(p)))
+        .transpose()
+        .map_err(value_error)?;
     let out = interruptible(py, |progress| {
-        on_threads(threads, || {
-            compute_weights(view, &episodes, params, progress)
+        on_threads(threads, || -> Result<_, String> {
+            let e = |e: gsr_core::GsrError| e.to_string();
+            let search = match &saved {
+                Some(s) => {
+                    NeighbourSearch::update(view, &episodes, &params, s, progress).map_err(e)?
+                }
+                None => NeighbourSearch::new(view, &episodes, &params, progress).map_err(e)?,
+            };
+            let out = search.weights(&params, progress).map_err(e)?;
+            if let Some(path) = &files.save {
+                let kept = search.saved().map_err(e)?;
+                write_saved_search(path, &kept).map_err(|e| e.to_string())?;
+            }
+            Ok(out)
         })
     })?
     .map_err(value_error)?;
@@ -256,7 +289,16 @@ fn rank_demos<'py>(
         max_aug_degree,
         knn,
     )?;
-    let (out, episodes) = gsr_run(py, features, episode_ends, success, &params, threads)?;
+    let files = SearchFiles::default();
+    let (out, episodes) = gsr_run(
+        py,
+        features,
+        episode_ends,
+        success,
+        &params,
+        threads,
+        &files,
+    )?;
     let ranks = gsr_core::rank_demos(&out, &episodes);
     json_to_py(py, &serde_json::to_string(&ranks).map_err(value_error)?)
 }
@@ -267,16 +309,19 @@ fn rank_demos<'py>(
 /// report as a dict. `features` is `frames x D` (float32 or float64, C or
 /// Fortran order, used without copying); `episode_ends` are cumulative
 /// exclusive ends; `success` flags each episode (default: all succeeded).
+/// `save_search` writes the neighbour search to a file that a later call with
+/// more episodes continues from (`update_search`), as `gsr weight
+/// --save-search` / `--update-search`.
 #[pyfunction(name = "compute_weights")]
 #[pyo3(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=AlphaArg::DEFAULT, beta1=2.0, beta2=1.0, max_aug_degree=None, knn="exact",
-        normalize="none", threads=None
+        normalize="none", threads=None, save_search=None, update_search=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
         neighbors=16, alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, knn='exact', \
-        normalize='none', threads=None)"
+        normalize='none', threads=None, save_search=None, update_search=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 fn compute_weights_py<'py>(
@@ -294,6 +339,8 @@ fn compute_weights_py<'py>(
     knn: &str,
     normalize: &str,
     threads: Option<usize>,
+    save_search: Option<PathBuf>,
+    update_search: Option<PathBuf>,
 ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyAny>)> {
     let mode = normalize_mode(normalize)?;
     let params = gsr_params(
@@ -306,7 +353,19 @@ fn compute_weights_py<'py>(
         max_aug_degree,
         knn,
     )?;
-    let (mut out, _) = gsr_run(py, features, episode_ends, success, &params, threads)?;
+    let files = SearchFiles {
+        update: update_search,
+        save: save_search,
+    };
+    let (mut out, _) = gsr_run(
+        py,
+        features,
+        episode_ends,
+        success,
+        &params,
+        threads,
+        &files,
+    )?;
     out.normalize(mode);
     let report = serde_json::to_string(&out.report).map_err(value_error)?;
     Ok((

@@ -101,6 +101,28 @@ def test_options(npz, tmp_path):
     assert not np.array_equal(failed, gsr.compute_weights(x, ends)[0])
 
 
+def test_saved_searches_update_to_a_fresh_run_and_match_the_cli(npz, tmp_path):
+    path, x, ends = npz
+    cut = ends[3]
+    state = tmp_path / "search.npz"
+    gsr.compute_weights(x[:cut], ends[:4], save_search=state)
+    assert state.exists()
+    fresh, _ = gsr.compute_weights(x, ends)
+    w, report = gsr.compute_weights(x, ends, update_search=state)
+    np.testing.assert_array_equal(w, fresh)
+    assert report["reused_vertices"] > 0
+    # The command line continues the same file to the same weights.
+    cli("weight", path, "--out", tmp_path / "w.npy", "--update-search", state)
+    np.testing.assert_array_equal(np.load(tmp_path / "w.npy"), fresh)
+    changed = x.copy()
+    changed[0] += 1.0
+    with pytest.raises(ValueError, match="episode 0 differ"):
+        gsr.compute_weights(changed, ends, update_search=state)
+    with pytest.raises(ValueError, match="exact"):
+        gsr.compute_weights(x, ends, knn="approx", save_search=tmp_path / "s.npz")
+    assert not (tmp_path / "s.npz").exists()
+
+
 def test_alpha_auto_matches_the_command_line(npz, tmp_path):
     path, x, ends = npz
     out, report_path = tmp_path / "w.npy", tmp_path / "r.json"

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use gsr_core::{KnnMethod, NeighbourSearch};
+use gsr_core::NeighbourSearch;
 use gsr_data::copy::{lerobot_copy, robomimic_copy};
 use gsr_data::npz::saved_search::{read_saved_search, write_saved_search};
 use gsr_data::weights::{self, WeightsFormat};
@@ -41,13 +41,7 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     params.validate()?;
     let keeps_search = args.save_search.is_some() || args.update_search.is_some();
     if keeps_search {
-        match params.knn {
-            KnnMethod::Approx => bail!(
-                "--save-search and --update-search need the exact neighbour search; drop --knn approx"
-            ),
-            KnnMethod::Auto => params.knn = KnnMethod::Exact,
-            KnnMethod::Exact => {}
-        }
+        params.knn = params.knn.for_saved_search()?;
     }
     let saved = args
         .update_search

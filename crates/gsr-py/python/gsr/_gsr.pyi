@@ -26,6 +26,8 @@ def compute_weights(
     knn: Literal["exact", "approx", "auto"] = 'exact',
     normalize: str = "none",
     threads: Optional[int] = None,
+    save_search: Optional[PathLike] = None,
+    update_search: Optional[PathLike] = None,
 ) -> Tuple[npt.NDArray[np.float32], dict[str, Any]]:
     """GSR weights of every frame and the run report.
 
@@ -39,6 +41,11 @@ def compute_weights(
     ``report["knn"]`` says which search ran).
     ``normalize="mean1"`` rescales the weights to mean 1. The GIL is released
     while the weights are computed; ``threads`` limits the worker threads.
+    ``save_search`` writes the exact neighbour search to an ``.npz``; a later
+    call on the same episodes plus new ones after them passes it as
+    ``update_search`` and screens only the pairs that touch the new episodes,
+    with the weights of a fresh run (``gsr weight --save-search`` /
+    ``--update-search``; ``report["reused_vertices"]`` counts the reused ones).
     Raises ``ValueError`` with the command line's message on bad input.
     """
 
