@@ -56,27 +56,21 @@ impl Cand {
 /// smallest (a linear-time selection) and the threshold drops to the largest
 /// kept value. Amortised O(1) per candidate, where a heap costs O(log cap)
 /// with a branchy sift; the kept set is the same `cap` smallest.
-struct BlockLists {
+pub(crate) struct BlockLists {
     cap: usize,
     /// `rows x 2 cap` candidates, row-major.
     items: Vec<Cand>,
     lens: Vec<usize>,
     /// Push threshold of each row: candidates with a value `>= thr` can never
     /// be among the row's `cap` smallest (+inf until the first cut).
-    thr: Vec<f32>,
+    pub(crate) thr: Vec<f32>,
 }
 
 impl BlockLists {
-    fn new(rows: usize, cap: usize) -> Self {
+    pub(crate) fn new(rows: usize, cap: usize) -> Self {
         Self {
             cap,
-            items: vec![
-                Cand {
-                    key: f32::INFINITY,
-                    idx: u32::MAX
-                };
-                rows * 2 * cap
-            ],
+            items: vec![PAD; rows * 2 * cap],
             lens: vec![0; rows],
             thr: vec![f32::INFINITY; rows],
         }
@@ -84,7 +78,7 @@ impl BlockLists {
 
     /// Adds a candidate whose value is below the row's threshold.
     #[inline]
-    fn push(&mut self, row: usize, c: Cand) {
+    pub(crate) fn push(&mut self, row: usize, c: Cand) {
         let width = 2 * self.cap;
         let len = &mut self.lens[row];
         self.items[row * width + *len] = c;
@@ -105,7 +99,24 @@ impl BlockLists {
         list.truncate(self.cap);
         list
     }
+
+    /// Appends every row's sorted list to `flat`, padded to `cap` with
+    /// `(+inf, u32::MAX)`, and its length to `lens`.
+    pub(crate) fn append_sorted(&self, flat: &mut Vec<Cand>, lens: &mut Vec<usize>) {
+        for r in 0..self.lens.len() {
+            let mut list = self.sorted(r);
+            lens.push(list.len());
+            list.resize(self.cap, PAD);
+            flat.extend_from_slice(&list);
+        }
+    }
 }
+
+/// The padding of a list shorter than its capacity.
+pub(crate) const PAD: Cand = Cand {
+    key: f32::INFINITY,
+    idx: u32::MAX,
+};
 
 /// A read-only view of some screening rows: all vertices, or a gathered subset.
 pub(crate) struct RowView<'a> {
@@ -189,16 +200,21 @@ fn screening_tile(
 }
 
 /// The row spans of the tiles: blocks of [`BLOCK`] rows over `0..first_new`,
-/// then over `first_new..n`. A fresh search has `first_new = 0` (uniform
-/// blocks); an updated one screens only the pairs that touch a row at or
-/// after `first_new` (the rows the saved lists do not cover).
+/// then over `first_new..n`, and which pairs of spans are computed. A fresh
+/// search has `first_new = 0` (uniform blocks, every pair); an updated one
+/// screens only the pairs that touch a row at or after `first_new` (the rows
+/// the saved lists do not cover); a cluster task ([`crate::split`]) the pairs
+/// between the rows before `first_new` and those after it.
 pub(crate) struct Spans {
     spans: Vec<std::ops::Range<usize>>,
     /// Index of the first span at or after `first_new`.
     first_new_span: usize,
+    /// Whether pairs of two rows at or after `first_new` are left out.
+    between_only: bool,
 }
 
 impl Spans {
+    /// Every pair that touches a row at or after `first_new`.
     pub fn new(n: usize, first_new: usize) -> Self {
         debug_assert!(first_new <= n);
         let blocks = |range: std::ops::Range<usize>| {
@@ -213,14 +229,30 @@ impl Spans {
         Self {
             spans,
             first_new_span,
+            between_only: false,
         }
     }
 
-    /// Tiles `(I, J)` with `I <= J` and span `J` new: each unordered pair of
-    /// rows with at least one row at or after `first_new` falls in exactly one.
+    /// Only the pairs of a row before `split` with a row at or after it.
+    pub fn between(n: usize, split: usize) -> Self {
+        Self {
+            between_only: true,
+            ..Self::new(n, split)
+        }
+    }
+
+    /// Tiles `(I, J)` with `I <= J` and span `J` new (and `I` old when
+    /// between only): each pair of rows of the set falls in exactly one.
     fn tiles(&self) -> Vec<(usize, usize)> {
+        let last_row_span = |j: usize| {
+            if self.between_only {
+                self.first_new_span
+            } else {
+                j + 1
+            }
+        };
         (self.first_new_span..self.spans.len())
-            .flat_map(|j| (0..=j).map(move |i| (i, j)))
+            .flat_map(|j| (0..last_row_span(j)).map(move |i| (i, j)))
             .collect()
     }
 }
@@ -401,87 +433,85 @@ pub(crate) fn screen_all_pairs(
     progress: &dyn Progress,
 ) -> (Vec<Cand>, Vec<usize>) {
     let v = screen.sq_norms.len();
-    let first_new = saved.map_or(0, |c| c.lens.len());
-    let spans = Spans::new(v, first_new);
+    let spans = Spans::new(v, saved.map_or(0, |c| c.lens.len()));
+    screen_pairs(&all_rows(screen), dim, cap, &spans, saved, progress)
+}
+
+/// The `cap` smallest screening values of every row of `view` over the
+/// pairs of `spans` (indices global, through the view), each list seeded
+/// with the `seed` lists of the rows it covers (the first rows).
+pub(crate) fn screen_pairs(
+    view: &RowView<'_>,
+    dim: usize,
+    cap: usize,
+    spans: &Spans,
+    seed: Option<&Candidates>,
+    progress: &dyn Progress,
+) -> (Vec<Cand>, Vec<usize>) {
+    let seeded = seed.map_or(0, |c| c.lens.len());
     let store: Vec<Mutex<BlockLists>> = spans
         .spans
         .iter()
         .map(|span| {
             let mut lists = BlockLists::new(span.len(), cap);
-            for (r, g) in span.clone().take_while(|&g| g < first_new).enumerate() {
-                let old = saved.expect("rows before first_new are saved").row(g);
+            for (r, g) in span.clone().take_while(|&g| g < seeded).enumerate() {
+                let old = seed.expect("rows before `seeded` have lists").row(g);
                 // Fewer than `2 cap` pushes: nothing is cut yet.
                 old.iter().take(cap).for_each(|&c| lists.push(r, c));
             }
             Mutex::new(lists)
         })
         .collect();
-    map_upper_tiles(
-        &all_rows(screen),
-        dim,
-        &spans,
-        "neighbour search",
-        progress,
-        |tile| {
-            let (bi, bj) = (tile.row_span, tile.col_span);
-            {
-                // Row side: rows of block I against the tile's columns (on a
-                // diagonal tile that is every pair of the block, self included).
-                let mut rows = store[bi].lock().expect("no panics while locked");
-                for j in 0..tile.cols.len() {
-                    let idx = (tile.cols.start + j) as u32;
-                    for (c0, chunk) in tile.full_column(j).chunks(16).enumerate() {
-                        let base = c0 * 16;
-                        if !any_below(chunk, &rows.thr[base..base + chunk.len()]) {
-                            continue;
-                        }
-                        for (o, &key) in chunk.iter().enumerate() {
-                            if key < rows.thr[base + o] {
-                                rows.push(base + o, Cand { key, idx });
-                            }
-                        }
-                    }
-                }
-            }
-            if !tile.diagonal {
-                // Column side: the same values seen from the rows of block J.
-                let mut cols = store[bj].lock().expect("no panics while locked");
-                for j in 0..tile.cols.len() {
-                    let col = tile.column(j);
-                    if min_key(col) >= cols.thr[j] {
+    map_upper_tiles(view, dim, spans, "neighbour search", progress, |tile| {
+        let (bi, bj) = (tile.row_span, tile.col_span);
+        {
+            // Row side: rows of block I against the tile's columns (on a
+            // diagonal tile that is every pair of the block, self included).
+            let mut rows = store[bi].lock().expect("no panics while locked");
+            for j in 0..tile.cols.len() {
+                let idx = view.global(tile.cols.start + j) as u32;
+                for (c0, chunk) in tile.full_column(j).chunks(16).enumerate() {
+                    let base = c0 * 16;
+                    if !any_below(chunk, &rows.thr[base..base + chunk.len()]) {
                         continue;
                     }
-                    for (c0, chunk) in col.chunks(16).enumerate() {
-                        if min_key(chunk) >= cols.thr[j] {
-                            continue;
-                        }
-                        for (o, &key) in chunk.iter().enumerate() {
-                            if key < cols.thr[j] {
-                                let idx = (tile.rows.start + c0 * 16 + o) as u32;
-                                cols.push(j, Cand { key, idx });
-                            }
+                    for (o, &key) in chunk.iter().enumerate() {
+                        if key < rows.thr[base + o] {
+                            rows.push(base + o, Cand { key, idx });
                         }
                     }
                 }
             }
-        },
-    );
-    let mut flat = Vec::with_capacity(v * cap);
-    let mut lens = Vec::with_capacity(v);
-    for block in store {
-        let block = block.into_inner().expect("no panics while locked");
-        for r in 0..block.lens.len() {
-            let mut list = block.sorted(r);
-            lens.push(list.len());
-            list.resize(
-                cap,
-                Cand {
-                    key: f32::INFINITY,
-                    idx: u32::MAX,
-                },
-            );
-            flat.extend_from_slice(&list);
         }
+        if !tile.diagonal {
+            // Column side: the same values seen from the rows of block J.
+            let mut cols = store[bj].lock().expect("no panics while locked");
+            for j in 0..tile.cols.len() {
+                let col = tile.column(j);
+                if min_key(col) >= cols.thr[j] {
+                    continue;
+                }
+                for (c0, chunk) in col.chunks(16).enumerate() {
+                    if min_key(chunk) >= cols.thr[j] {
+                        continue;
+                    }
+                    for (o, &key) in chunk.iter().enumerate() {
+                        if key < cols.thr[j] {
+                            let idx = view.global(tile.rows.start + c0 * 16 + o) as u32;
+                            cols.push(j, Cand { key, idx });
+                        }
+                    }
+                }
+            }
+        }
+    });
+    let mut flat = Vec::with_capacity(view.len() * cap);
+    let mut lens = Vec::with_capacity(view.len());
+    for block in store {
+        block
+            .into_inner()
+            .expect("no panics while locked")
+            .append_sorted(&mut flat, &mut lens);
     }
     (flat, lens)
 }

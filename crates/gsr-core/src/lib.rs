@@ -20,6 +20,7 @@
 //! | §6-7 Q and retrieval | [`retrieval`] |
 //! | report | [`report`] (two runs side by side: [`compare`]) |
 //! | updates after adding episodes | [`saved`] |
+//! | pass 1 as tasks for a cluster | [`split`] |
 //!
 //! The neighbour search is exact by default (an f32 GEMM screens pairs, f64
 //! re-checks every decision), uses `O(V (K + M) + edges)` memory and gives
@@ -56,6 +57,7 @@ pub mod report;
 pub mod retrieval;
 pub mod saved;
 pub mod search;
+pub mod split;
 pub mod tolerance;
 pub mod vertices;
 
@@ -72,6 +74,7 @@ pub use crate::progress::{NoProgress, Progress};
 pub use crate::rank::{DemoRank, rank_demos};
 pub use crate::report::{Report, StageTimes, Summary};
 pub use crate::saved::SavedSearch;
+pub use crate::split::{ListBlock, ScreenBlock, SplitSearch, tile_lists};
 pub use crate::vertices::Vertices;
 
 use crate::distance::{ExactRows, Screening};
@@ -172,6 +175,24 @@ pub fn compute_weights(
     NeighbourSearch::new(features, episodes, params, progress)?.weights(params, progress)
 }
 
+/// The checks of a source's shape against its episodes that come before
+/// any reading.
+pub(crate) fn check_input(features: &dyn FrameBlocks, episodes: &Episodes) -> Result<(), GsrError> {
+    if features.frames() == 0 {
+        return Err(GsrError::NoFrames);
+    }
+    if features.dim() == 0 {
+        return Err(GsrError::NoFeatureColumns);
+    }
+    if episodes.frames() != features.frames() {
+        return Err(GsrError::EpisodeEndsMismatch {
+            last: episodes.frames() as i64,
+            frames: features.frames(),
+        });
+    }
+    Ok(())
+}
+
 /// The part of a GSR run that depends only on the vertices and the feature
 /// space (stride, `K`, `M`): vertices (§1), exact neighbours (§3, §7) and
 /// tolerances (§3). Several settings of `alpha`, `beta1`, `beta2` and the
@@ -241,18 +262,7 @@ impl<'a> NeighbourSearch<'a> {
     ) -> Result<Self, GsrError> {
         let t0 = Instant::now();
         params.validate()?;
-        if features.frames() == 0 {
-            return Err(GsrError::NoFrames);
-        }
-        if features.dim() == 0 {
-            return Err(GsrError::NoFeatureColumns);
-        }
-        if episodes.frames() != features.frames() {
-            return Err(GsrError::EpisodeEndsMismatch {
-                last: episodes.frames() as i64,
-                frames: features.frames(),
-            });
-        }
+        check_input(features, episodes)?;
         let dim = features.dim();
         let vertices = Vertices::new(episodes, params.stride);
         let exact = ExactRows::gather(features, &vertices.frame)?;

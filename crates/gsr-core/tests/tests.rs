@@ -9,5 +9,6 @@ mod cancellation;
 mod common;
 mod hand_worked;
 mod invariance;
+mod split;
 mod updates;
 mod versus_brute_force;
