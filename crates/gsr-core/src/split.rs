@@ -51,7 +51,7 @@ impl ScreenBlock<'_> {
     /// The dimension, checking that the rows and norms agree.
     fn dim(&self) -> Result<usize, GsrError> {
         let n = self.len();
-        if n == 0 || self.rows.len() % n != 0 || self.rows.len() == 0 {
+        if n == 0 || self.rows.is_empty() || !self.rows.len().is_multiple_of(n) {
             return Err(split_error(format!(
                 "a block of {} screening values with {n} norms",
                 self.rows.len()
