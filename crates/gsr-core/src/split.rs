@@ -168,22 +168,24 @@ pub struct SplitSearch {
 
 impl SplitSearch {
     /// Checks the input, picks the vertices, computes their screening rows
-    /// and cuts them into blocks of `block_rows` (`>= 1`). The features are
-    /// read once (any [`FrameBlocks`] source); only the vertex rows are kept.
+    /// and cuts them into `blocks` blocks of equal size (`>= 1`; fewer when
+    /// there are fewer vertices), so `blocks (blocks + 1) / 2` tasks. The
+    /// features are read once (any [`FrameBlocks`] source); only the vertex
+    /// rows are kept.
     pub fn new(
         features: impl FrameBlocks,
         episodes: &Episodes,
         params: &GsrParams,
-        block_rows: usize,
+        blocks: usize,
     ) -> Result<Self, GsrError> {
         params.validate()?;
         // A split search is exact: `approx` is refused.
         params.knn.for_saved_search()?;
-        if block_rows == 0 {
+        if blocks == 0 {
             return Err(GsrError::InvalidParameter {
-                name: "block_rows",
+                name: "blocks",
                 value: "0".into(),
-                reason: "a block needs at least one vertex",
+                reason: "the vertices need at least one block",
             });
         }
         crate::check_input(&features, episodes)?;
@@ -208,6 +210,7 @@ impl SplitSearch {
             keys: Vec::new(),
             idx: Vec::new(),
         };
+        let block_rows = v.div_ceil(blocks);
         let blocks: Vec<Range<usize>> = (0..v)
             .step_by(block_rows)
             .map(|s| s..(s + block_rows).min(v))

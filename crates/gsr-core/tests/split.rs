@@ -12,12 +12,12 @@ use crate::common::{Data, random_walks};
 fn split_run(
     data: &Data,
     params: &GsrParams,
-    block_rows: usize,
+    blocks: usize,
     order: u64,
 ) -> gsr_core::GsrOutput {
     let a = data.array_f64();
     let ep = Episodes::new(&data.ends_i64(), data.x.len(), Some(&data.success)).unwrap();
-    let mut split = SplitSearch::new(Features::F64(a.view()), &ep, params, block_rows).unwrap();
+    let mut split = SplitSearch::new(Features::F64(a.view()), &ep, params, blocks).unwrap();
     let mut tasks = split.tasks();
     // A fixed shuffle: tasks finish on a cluster in any order.
     let n = tasks.len();
@@ -60,7 +60,7 @@ fn split_tasks_give_the_single_machine_weights() {
         ..GsrParams::default()
     };
     assert_eq!(
-        split_run(&ties, &params, 90, 4).frame_weights,
+        split_run(&ties, &params, 7, 4).frame_weights,
         ties.run(&params).frame_weights
     );
 }
@@ -71,7 +71,7 @@ fn tasks_that_are_missing_repeated_or_foreign_are_refused() {
     let a = data.array_f64();
     let ep = Episodes::new(&data.ends_i64(), data.x.len(), None).unwrap();
     let params = GsrParams::default();
-    let mut split = SplitSearch::new(Features::F64(a.view()), &ep, &params, 40).unwrap();
+    let mut split = SplitSearch::new(Features::F64(a.view()), &ep, &params, 3).unwrap();
     assert!(split.blocks().len() >= 2);
     let cap = split.cap();
     let run = |split: &SplitSearch, i: usize, j: usize| {
@@ -94,7 +94,7 @@ fn tasks_that_are_missing_repeated_or_foreign_are_refused() {
     let msg = split.finish().unwrap_err().to_string();
     assert!(msg.contains("never added"), "{msg}");
     // Overlapping blocks are not a task.
-    let split = SplitSearch::new(Features::F64(a.view()), &ep, &params, 40).unwrap();
+    let split = SplitSearch::new(Features::F64(a.view()), &ep, &params, 3).unwrap();
     assert!(tile_lists(&split.block(0), Some(&split.block(0)), cap).is_err());
     assert!(SplitSearch::new(Features::F64(a.view()), &ep, &params, 0).is_err());
 }

@@ -8,6 +8,7 @@
 //! [`policy`] holds the checkpoint's Python face, [`pipeline`] the training
 //! jobs, evaluations, subsets and results shared with the command line.
 
+mod distributed;
 mod pipeline;
 mod policy;
 
@@ -41,13 +42,13 @@ pub(crate) fn json_to_py<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py
 }
 
 /// The features as a zero-copy view: float32 or float64, any memory order.
-enum FeatureInput<'py> {
+pub(crate) enum FeatureInput<'py> {
     F32(PyReadonlyArray2<'py, f32>),
     F64(PyReadonlyArray2<'py, f64>),
 }
 
 impl<'py> FeatureInput<'py> {
-    fn extract(obj: &Bound<'py, PyAny>) -> PyResult<Self> {
+    pub(crate) fn extract(obj: &Bound<'py, PyAny>) -> PyResult<Self> {
         if let Ok(a) = obj.extract::<PyReadonlyArray2<'py, f32>>() {
             return Ok(Self::F32(a));
         }
@@ -59,7 +60,7 @@ impl<'py> FeatureInput<'py> {
         ))
     }
 
-    fn view(&self) -> Features<'_> {
+    pub(crate) fn view(&self) -> Features<'_> {
         match self {
             Self::F32(a) => Features::F32(a.as_array()),
             Self::F64(a) => Features::F64(a.as_array()),
@@ -188,51 +189,38 @@ fn gsr_params(
     })
 }
 
-/// The saved neighbour searches a run continues from and writes
-/// (`gsr weight --update-search` / `--save-search`).
-#[derive(Default)]
-struct SearchFiles {
-    update: Option<PathBuf>,
-    save: Option<PathBuf>,
-}
-
-/// One GSR run on Python input, interruptible, with its episodes; continues
-/// from and saves the searches `files` names.
-fn gsr_run(
+/// One GSR run on Python input, interruptible, with its episodes: fresh, or
+/// continuing the search `start` (`gsr weight --update-search`, or a
+/// distributed pass 1); the search is saved to `save` when given.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn gsr_run(
     py: Python<'_>,
     features: &Bound<'_, PyAny>,
     episode_ends: &Bound<'_, PyAny>,
     success: Option<Vec<bool>>,
     params: &GsrParams,
     threads: Option<usize>,
-    files: &SearchFiles,
+    start: Option<&gsr_core::SavedSearch>,
+    save: Option<&std::path::Path>,
 ) -> PyResult<(gsr_core::GsrOutput, Episodes)> {
-    use gsr_data::npz::saved_search::{read_saved_search, write_saved_search};
+    use gsr_data::npz::saved_search::write_saved_search;
     let input = FeatureInput::extract(features)?;
     let ends = int_vector(episode_ends, "episode_ends")?;
     let view = input.view();
     let episodes = Episodes::new(&ends, view.frames(), success.as_deref()).map_err(value_error)?;
     let mut params = params.clone();
-    if files.update.is_some() || files.save.is_some() {
+    if start.is_some() || save.is_some() {
         params.knn = params.knn.for_saved_search().map_err(value_error)?;
     }
-    let saved = files
-        .update
-        .as_deref()
-        .map(|p| py.detach(|| read_saved_search(p)))
-        .transpose()
-        .map_err(value_error)?;
     let out = interruptible(py, |progress| {
         on_threads(threads, || -> Result<_, String> {
             let e = |e: gsr_core::GsrError| e.to_string();
-            let search = match &saved {
-                Some(s) => {
-                    NeighbourSearch::update(view, &episodes, &params, s, progress).map_err(e)?
-                }
+            let search = match start {
+                Some(s) => NeighbourSearch::update(view, &episodes, &params, s, progress).map_err(e)?,
                 None => NeighbourSearch::new(view, &episodes, &params, progress).map_err(e)?,
             };
             let out = search.weights(&params, progress).map_err(e)?;
-            if let Some(path) = &files.save {
+            if let Some(path) = save {
                 let kept = search.saved().map_err(e)?;
                 write_saved_search(path, &kept).map_err(|e| e.to_string())?;
             }
@@ -241,6 +229,20 @@ fn gsr_run(
     })?
     .map_err(value_error)?;
     Ok((out, episodes))
+}
+
+/// The run report as a dict, with the weights (after `normalize`) as f32.
+pub(crate) fn weights_and_report<'py>(
+    py: Python<'py>,
+    mut out: gsr_core::GsrOutput,
+    normalize: &str,
+) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyAny>)> {
+    out.normalize(normalize_mode(normalize)?);
+    let report = serde_json::to_string(&out.report).map_err(value_error)?;
+    Ok((
+        out.frame_weights_f32().into_pyarray(py),
+        json_to_py(py, &report)?,
+    ))
 }
 
 /// The episodes ranked by their GSR weights, best first (`gsr rank`): one
@@ -289,7 +291,6 @@ fn rank_demos<'py>(
         max_aug_degree,
         knn,
     )?;
-    let files = SearchFiles::default();
     let (out, episodes) = gsr_run(
         py,
         features,
@@ -297,7 +298,8 @@ fn rank_demos<'py>(
         success,
         &params,
         threads,
-        &files,
+        None,
+        None,
     )?;
     let ranks = gsr_core::rank_demos(&out, &episodes);
     json_to_py(py, &serde_json::to_string(&ranks).map_err(value_error)?)
@@ -342,7 +344,8 @@ fn compute_weights_py<'py>(
     save_search: Option<PathBuf>,
     update_search: Option<PathBuf>,
 ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyAny>)> {
-    let mode = normalize_mode(normalize)?;
+    // A bad name fails before the run, not after it.
+    normalize_mode(normalize)?;
     let params = gsr_params(
         stride,
         tol_neighbors,
@@ -353,25 +356,22 @@ fn compute_weights_py<'py>(
         max_aug_degree,
         knn,
     )?;
-    let files = SearchFiles {
-        update: update_search,
-        save: save_search,
-    };
-    let (mut out, _) = gsr_run(
+    let start = update_search
+        .as_deref()
+        .map(|p| py.detach(|| gsr_data::npz::saved_search::read_saved_search(p)))
+        .transpose()
+        .map_err(value_error)?;
+    let (out, _) = gsr_run(
         py,
         features,
         episode_ends,
         success,
         &params,
         threads,
-        &files,
+        start.as_ref(),
+        save_search.as_deref(),
     )?;
-    out.normalize(mode);
-    let report = serde_json::to_string(&out.report).map_err(value_error)?;
-    Ok((
-        out.frame_weights_f32().into_pyarray(py),
-        json_to_py(py, &report)?,
-    ))
+    weights_and_report(py, out, normalize)
 }
 
 /// Reads a dataset as `gsr weight` does and returns a dict: `features`
@@ -515,6 +515,7 @@ fn _gsr(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(default_params, m)?)?;
     m.add_class::<policy::Policy>()?;
     pipeline::register(m)?;
+    distributed::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,216 @@
+"""GSR weights with the exact neighbour search spread over a Ray cluster.
+
+The expensive part of an exact GSR run is pass 1 of the neighbour search:
+the screening GEMM over every pair of vertices. Here the vertices are cut
+into ``B`` blocks and each of the ``B (B + 1) / 2`` block pairs becomes a Ray
+task; the workers run gsr's Rust kernel (:func:`gsr._gsr.tile_lists`) on two
+blocks of screening rows taken from the object store and return each
+vertex's 64 smallest screening values. The driver merges them and runs the
+rest of the run (exact resolution, tolerances, edges, graph search,
+retrieval) itself: the weights are bit-identical to :func:`gsr.compute_weights`
+on one machine. A worker that dies mid-task is retried by Ray (``max_retries``)
+and the result does not change.
+
+Every node needs this ``gsr`` module installed in the Python that runs its
+Ray workers. From the command line::
+
+    ray start --head                      # on the head node
+    ray start --address HEAD:6379         # on every other node
+    python -m gsr.distributed DATASET --out weights.parquet --address HEAD:6379
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from typing import Any, Optional, Sequence, Tuple
+
+import numpy as np
+
+from . import _gsr
+
+#: Environment variable naming a file: the first task to start while the
+#: file does not exist creates it and kills its own worker process, so tests
+#: can check that Ray's retry gives the same weights.
+CRASH_ONCE_ENV = "GSR_DISTRIBUTED_CRASH_ONCE"
+
+
+def _crash_once() -> None:
+    marker = os.environ.get(CRASH_ONCE_ENV)
+    if not marker:
+        return
+    try:
+        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return
+    os.close(fd)
+    os._exit(1)
+
+
+def _tile(a, b, cap: int, threads: int):
+    """A task: the lists of block pair ``(a, b)`` and the seconds they took."""
+    _crash_once()
+    t = time.perf_counter()
+    lists = _gsr.tile_lists(a, b, cap, threads)
+    return lists, time.perf_counter() - t
+
+
+def _settings(params: dict) -> dict:
+    settings = _gsr.default_params()
+    unknown = sorted(set(params) - set(settings))
+    if unknown:
+        raise TypeError(
+            f"unknown GSR parameter(s) {', '.join(unknown)} (known: {', '.join(settings)})"
+        )
+    settings.update(params)
+    return settings
+
+
+def compute_weights(
+    features: np.ndarray,
+    episode_ends: Sequence[int],
+    success: Optional[Sequence[bool]] = None,
+    *,
+    address: Optional[str] = None,
+    blocks: Optional[int] = None,
+    task_cpus: int = 1,
+    max_retries: int = 3,
+    normalize: str = "none",
+    threads: Optional[int] = None,
+    **params: Any,
+) -> Tuple[np.ndarray, dict]:
+    """GSR weights of every frame, pass 1 of the exact search on Ray.
+
+    Takes what :func:`gsr.compute_weights` takes (``features`` frames x D,
+    ``episode_ends``, ``success``, the GSR keywords ``stride``,
+    ``tol_neighbors``, ``neighbors``, ``alpha``, ``beta1``, ``beta2``,
+    ``max_aug_degree``; the search is exact) and returns the same
+    ``(weights, report)``, with the same weights. ``address``: the cluster to
+    join (default: the one this process is connected to, else a local Ray
+    started for the call and stopped after it). ``blocks``: blocks of
+    vertices (default ``ceil(sqrt(8 x task slots))``, so about four tasks
+    per slot); each task uses ``task_cpus`` Ray CPUs and as many threads;
+    ``max_retries``: how often Ray reruns a task whose worker died.
+    ``threads`` limits the driver's threads. ``report["distributed"]`` holds
+    the blocks, tasks, cluster CPUs, the wall time of the distributed pass
+    and each task's compute seconds.
+    """
+    import ray
+
+    settings = _settings(params)
+    if settings.get("knn") == "approx":
+        raise ValueError("gsr.distributed runs the exact neighbour search, not knn='approx'")
+    started = not ray.is_initialized()
+    if started:
+        if address is None:
+            ray.init(include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    try:
+        cpus = ray.cluster_resources().get("CPU", 1.0)
+        slots = max(1, int(cpus // max(task_cpus, 1)))
+        if blocks is None:
+            blocks = max(1, math.ceil(math.sqrt(8 * slots)))
+        split = _gsr.SplitSearch(features, episode_ends, json.dumps(settings), blocks)
+        t0 = time.perf_counter()
+        refs = [ray.put(split.block(b)) for b in range(len(split.blocks))]
+        task = ray.remote(num_cpus=task_cpus, max_retries=max_retries)(_tile)
+        pending = {
+            task.remote(refs[i], refs[j] if i != j else None, split.cap, task_cpus): (i, j)
+            for i, j in split.tasks
+        }
+        seconds = []
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                lists, secs = ray.get(ref)
+                split.add(pending.pop(ref), lists)
+                seconds.append(secs)
+        pass1 = time.perf_counter() - t0
+        n_blocks, n_tasks = len(split.blocks), len(split.tasks)
+        weights, report = split.weights(
+            features, episode_ends, success, normalize=normalize, threads=threads
+        )
+    finally:
+        if started:
+            ray.shutdown()
+    report["distributed"] = {
+        "blocks": n_blocks,
+        "tasks": n_tasks,
+        "cluster_cpus": cpus,
+        "task_cpus": task_cpus,
+        "pass1_seconds": pass1,
+        "task_seconds": seconds,
+    }
+    return weights, report
+
+
+def _parser() -> argparse.ArgumentParser:
+    d = _gsr.default_params()
+    p = argparse.ArgumentParser(
+        prog="python -m gsr.distributed",
+        description="GSR weights of a dataset (as `gsr weight` reads it) with pass 1 of the "
+        "exact neighbour search on a Ray cluster; the weights equal `gsr weight`'s.",
+    )
+    p.add_argument("dataset", help="robomimic .hdf5, LeRobot directory, zarr, .npz or RLDS")
+    p.add_argument("--out", required=True, help="weights: .parquet sidecar or .npy")
+    p.add_argument("--address", help="Ray cluster address [default: a local Ray for this run]")
+    p.add_argument("--blocks", type=int, help="blocks of vertices [default: ceil(sqrt(8 x task slots))]")
+    p.add_argument("--task-cpus", type=int, default=1, help="Ray CPUs (and threads) per task [default: 1]")
+    p.add_argument("--obs-keys", help="comma-separated observation keys [default: the format's]")
+    p.add_argument("--filter-key", help="robomimic mask of the demos to read [default: all]")
+    p.add_argument("--feature-norm", choices=["zscore", "minmax", "none"], help="[default: the format's]")
+    p.add_argument("--stride", type=int, default=d["stride"], help=f"vertex stride [default: {d['stride']}]")
+    p.add_argument("--tol-neighbors", type=int, default=d["tol_neighbors"], help=f"M [default: {d['tol_neighbors']}]")
+    p.add_argument("--neighbors", type=int, default=d["neighbors"], help=f"K [default: {d['neighbors']}]")
+    p.add_argument("--alpha", default=d["alpha"], help=f"a number or auto [default: {d['alpha']}]")
+    p.add_argument("--beta1", type=float, default=d["beta1"], help=f"[default: {d['beta1']}]")
+    p.add_argument("--beta2", type=float, default=d["beta2"], help=f"[default: {d['beta2']}]")
+    p.add_argument("--max-aug-degree", type=int, help="cap on augmented edges per vertex [default: none]")
+    p.add_argument("--normalize", choices=["none", "mean1"], default="none", help="[default: none]")
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    """``python -m gsr.distributed``: weights a dataset and writes them."""
+    args = _parser().parse_args(argv)
+    data = _gsr.load_dataset(
+        args.dataset,
+        args.obs_keys.split(",") if args.obs_keys else None,
+        args.filter_key,
+        feature_norm=args.feature_norm,
+    )
+    alpha = args.alpha if args.alpha == "auto" else float(args.alpha)
+    params = dict(
+        stride=args.stride,
+        tol_neighbors=args.tol_neighbors,
+        neighbors=args.neighbors,
+        alpha=alpha,
+        beta1=args.beta1,
+        beta2=args.beta2,
+        max_aug_degree=args.max_aug_degree,
+    )
+    w, report = compute_weights(
+        data["features"],
+        data["episode_ends"],
+        data["success"],
+        address=args.address,
+        blocks=args.blocks,
+        task_cpus=args.task_cpus,
+        normalize=args.normalize,
+        **params,
+    )
+    _gsr.write_weights(args.out, w, data, report=report, params=_settings(params))
+    dist = report["distributed"]
+    print(
+        f"{report['frames']} frames, {report['vertices']} vertices; pass 1 in "
+        f"{dist['tasks']} tasks over {dist['cluster_cpus']:.0f} CPUs: {dist['pass1_seconds']:.2f}s; "
+        f"total {report['seconds']['total']:.2f}s on the driver; wrote {args.out}"
+    )
+
+
+if __name__ == "__main__":
+    main()

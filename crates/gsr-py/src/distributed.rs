@@ -1,0 +1,232 @@
+//! The Rust side of `gsr.distributed`: the driver's split search
+//! ([`gsr_core::SplitSearch`]) and the workers' kernel
+//! ([`gsr_core::tile_lists`]), with blocks and lists as numpy arrays so Ray
+//! can move them through its object store.
+
+use gsr_core::{GsrParams, ListBlock, ScreenBlock, SplitSearch};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::prelude::*;
+
+use crate::{FeatureInput, gsr_run, int_vector, on_threads, value_error, weights_and_report};
+
+/// A block of screening rows as a task receives it: `(first, rows, sq_norms)`.
+type PyBlock<'py> = (usize, PyReadonlyArray2<'py, f32>, PyReadonlyArray1<'py, f32>);
+
+/// Candidate lists as numpy: `(first, lens, keys, idx)`, `keys`/`idx` `n x cap`.
+type PyLists<'py> = (
+    usize,
+    Bound<'py, PyArray1<u32>>,
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray2<u32>>,
+);
+
+/// The same lists as the driver reads them back.
+type PyListsIn<'py> = (
+    usize,
+    PyReadonlyArray1<'py, u32>,
+    PyReadonlyArray2<'py, f32>,
+    PyReadonlyArray2<'py, u32>,
+);
+
+fn lists_to_py(py: Python<'_>, l: ListBlock) -> PyResult<PyLists<'_>> {
+    let n = l.lens.len();
+    let shape = |v: Vec<f32>| numpy::ndarray::Array2::from_shape_vec((n, l.cap), v);
+    let keys = shape(l.keys).map_err(value_error)?;
+    let idx = numpy::ndarray::Array2::from_shape_vec((n, l.cap), l.idx).map_err(value_error)?;
+    Ok((
+        l.first,
+        l.lens.into_pyarray(py),
+        keys.into_pyarray(py),
+        idx.into_pyarray(py),
+    ))
+}
+
+fn lists_from_py(l: &PyListsIn<'_>) -> PyResult<ListBlock> {
+    let (first, lens, keys, idx) = l;
+    let keys = keys.as_array();
+    if keys.dim() != idx.as_array().dim() {
+        return Err(value_error("lists: keys and idx have different shapes"));
+    }
+    Ok(ListBlock {
+        first: *first,
+        cap: keys.ncols(),
+        lens: lens.as_array().to_vec(),
+        keys: keys.iter().copied().collect(),
+        idx: idx.as_array().iter().copied().collect(),
+    })
+}
+
+fn block_view<'a>(b: &'a PyBlock<'_>) -> PyResult<ScreenBlock<'a>> {
+    let (first, rows, sq) = b;
+    Ok(ScreenBlock {
+        first: *first,
+        rows: rows
+            .as_slice()
+            .map_err(|_| value_error("a block's rows must be C-contiguous float32"))?,
+        sq_norms: sq
+            .as_slice()
+            .map_err(|_| value_error("a block's norms must be contiguous float32"))?,
+    })
+}
+
+/// A worker's task: the candidate lists of block `a` against block `b`
+/// (both ways; `b=None`: the pairs within `a`), `cap` per vertex, on
+/// `threads` threads (default 1, one task per Ray CPU). Returns the lists of
+/// `a` and those of `b` (None when `b` is None).
+#[pyfunction]
+#[pyo3(signature = (a, b, cap, threads=1))]
+fn tile_lists<'py>(
+    py: Python<'py>,
+    a: PyBlock<'py>,
+    b: Option<PyBlock<'py>>,
+    cap: usize,
+    threads: usize,
+) -> PyResult<(PyLists<'py>, Option<PyLists<'py>>)> {
+    let va = block_view(&a)?;
+    let vb = b.as_ref().map(block_view).transpose()?;
+    let (la, lb) = py
+        .detach(|| on_threads(Some(threads), || gsr_core::tile_lists(&va, vb.as_ref(), cap)))?
+        .map_err(value_error)?;
+    Ok((lists_to_py(py, la)?, lb.map(|l| lists_to_py(py, l)).transpose()?))
+}
+
+/// The driver's side of a distributed exact search (`gsr.distributed`): the
+/// vertices' screening rows in blocks, the tasks, the merged lists, and the
+/// weights once every task is in.
+#[pyclass(name = "SplitSearch", module = "gsr._gsr", unsendable)]
+struct PySplitSearch {
+    /// `None` once the weights were computed.
+    inner: Option<SplitSearch>,
+    params: GsrParams,
+}
+
+impl PySplitSearch {
+    fn split(&self) -> PyResult<&SplitSearch> {
+        self.inner
+            .as_ref()
+            .ok_or_else(|| value_error("this split search has already given its weights"))
+    }
+}
+
+#[pymethods]
+impl PySplitSearch {
+    /// Reads `features` (frames x D, float32 or float64), picks the vertices
+    /// for `params` (a JSON object of `default_params()` keys) and cuts them
+    /// into `blocks` blocks.
+    #[new]
+    fn new(
+        py: Python<'_>,
+        features: &Bound<'_, PyAny>,
+        episode_ends: &Bound<'_, PyAny>,
+        params: &str,
+        blocks: usize,
+    ) -> PyResult<Self> {
+        let params: GsrParams =
+            serde_json::from_str(params).map_err(|e| value_error(format!("params: {e}")))?;
+        let input = FeatureInput::extract(features)?;
+        let ends = int_vector(episode_ends, "episode_ends")?;
+        let view = input.view();
+        let episodes =
+            gsr_core::Episodes::new(&ends, view.frames(), None).map_err(value_error)?;
+        let split = py
+            .detach(|| SplitSearch::new(view, &episodes, &params, blocks))
+            .map_err(value_error)?;
+        Ok(Self {
+            inner: Some(split),
+            params,
+        })
+    }
+
+    /// Candidates kept per vertex (the `cap` of `tile_lists`).
+    #[getter]
+    fn cap(&self) -> PyResult<usize> {
+        Ok(self.split()?.cap())
+    }
+
+    /// Number of vertices.
+    #[getter]
+    fn vertices(&self) -> PyResult<usize> {
+        Ok(self.split()?.vertices())
+    }
+
+    /// The `(start, end)` vertex range of every block.
+    #[getter]
+    fn blocks(&self) -> PyResult<Vec<(usize, usize)>> {
+        Ok(self.split()?.blocks().iter().map(|r| (r.start, r.end)).collect())
+    }
+
+    /// The tasks `(i, j)`, `i <= j`.
+    #[getter]
+    fn tasks(&self) -> PyResult<Vec<(usize, usize)>> {
+        Ok(self.split()?.tasks())
+    }
+
+    /// Block `b` for a task: `(first, rows, sq_norms)`.
+    fn block<'py>(
+        &self,
+        py: Python<'py>,
+        b: usize,
+    ) -> PyResult<(usize, Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>)> {
+        let split = self.split()?;
+        if b >= split.blocks().len() {
+            return Err(value_error(format!(
+                "block {b} of {}",
+                split.blocks().len()
+            )));
+        }
+        let block = split.block(b);
+        let n = block.sq_norms.len();
+        let rows = numpy::ndarray::Array2::from_shape_vec((n, block.rows.len() / n), block.rows.to_vec())
+            .map_err(value_error)?;
+        Ok((block.first, rows.into_pyarray(py), block.sq_norms.to_vec().into_pyarray(py)))
+    }
+
+    /// Merges the result of task `(i, j)` as `tile_lists` returned it.
+    fn add(&mut self, task: (usize, usize), result: (PyListsIn<'_>, Option<PyListsIn<'_>>)) -> PyResult<()> {
+        let a = lists_from_py(&result.0)?;
+        let b = result.1.as_ref().map(lists_from_py).transpose()?;
+        self.inner
+            .as_mut()
+            .ok_or_else(|| value_error("this split search has already given its weights"))?
+            .add(task, (a, b))
+            .map_err(value_error)
+    }
+
+    /// Completes the run on these `features` (the ones the search was made
+    /// from; checked) once every task is in: `(weights, report)` as
+    /// `compute_weights` returns them.
+    #[pyo3(signature = (features, episode_ends, success=None, *, normalize="none", threads=None))]
+    fn weights<'py>(
+        &mut self,
+        py: Python<'py>,
+        features: &Bound<'py, PyAny>,
+        episode_ends: &Bound<'py, PyAny>,
+        success: Option<Vec<bool>>,
+        normalize: &str,
+        threads: Option<usize>,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyAny>)> {
+        let split = self
+            .inner
+            .take()
+            .ok_or_else(|| value_error("this split search has already given its weights"))?;
+        let saved = split.finish().map_err(value_error)?;
+        let (out, _) = gsr_run(
+            py,
+            features,
+            episode_ends,
+            success,
+            &self.params,
+            threads,
+            Some(&saved),
+            None,
+        )?;
+        weights_and_report(py, out, normalize)
+    }
+}
+
+/// Adds the distributed search's class and kernel to the module.
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(tile_lists, m)?)?;
+    m.add_class::<PySplitSearch>()?;
+    Ok(())
+}
