@@ -9,12 +9,7 @@ use crate::common::{Data, random_walks};
 
 /// Runs every task of a split search locally, in `order` (a permutation
 /// seed), and completes the run on the driver.
-fn split_run(
-    data: &Data,
-    params: &GsrParams,
-    blocks: usize,
-    order: u64,
-) -> gsr_core::GsrOutput {
+fn split_run(data: &Data, params: &GsrParams, blocks: usize, order: u64) -> gsr_core::GsrOutput {
     let a = data.array_f64();
     let ep = Episodes::new(&data.ends_i64(), data.x.len(), Some(&data.success)).unwrap();
     let mut split = SplitSearch::new(Features::F64(a.view()), &ep, params, blocks).unwrap();

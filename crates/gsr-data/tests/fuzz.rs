@@ -392,6 +392,38 @@ proptest! {
     }
 
     #[test]
+    fn damaged_saved_searches_never_panic(damage in damage()) {
+        use gsr_data::npz::saved_search::{read_saved_search, write_saved_search};
+        let npz = read_npz(&fixture("robomimic_raw.npz")).unwrap();
+        let frames = npz.features.frames();
+        let episodes = gsr_core::Episodes::new(&npz.episode_ends, frames, None).unwrap();
+        let params = gsr_core::GsrParams { stride: 2, ..gsr_core::GsrParams::default() };
+        let search = gsr_core::NeighbourSearch::new(
+            npz.features.view(), &episodes, &params, &gsr_core::NoProgress,
+        ).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("search.npz");
+        write_saved_search(&path, &search.saved().unwrap()).unwrap();
+        damage.apply(&path);
+        // Reading refuses or gives a consistent search; updating with what was
+        // read refuses or succeeds; nothing panics, every error is one line.
+        let outcome = catch_unwind(AssertUnwindSafe(|| {
+            let saved = read_saved_search(&path).map_err(|e| e.to_string())?;
+            gsr_core::NeighbourSearch::update(
+                npz.features.view(), &episodes, &params, &saved, &gsr_core::NoProgress,
+            )
+            .and_then(|s| s.weights(&params, &gsr_core::NoProgress))
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+        }));
+        match outcome {
+            Err(_) => prop_assert!(false, "{damage:?}: panicked"),
+            Ok(Err(text)) => prop_assert!(!text.contains('\n'), "a multi-line error: {text}"),
+            Ok(Ok(())) => {}
+        }
+    }
+
+    #[test]
     fn lerobot_info_edits_never_panic(
         version in prop::sample::select(vec!["lerobot_v2.1", "lerobot_v3.0"]),
         edits in json_edits(),

@@ -10,7 +10,11 @@ use pyo3::prelude::*;
 use crate::{FeatureInput, gsr_run, int_vector, on_threads, value_error, weights_and_report};
 
 /// A block of screening rows as a task receives it: `(first, rows, sq_norms)`.
-type PyBlock<'py> = (usize, PyReadonlyArray2<'py, f32>, PyReadonlyArray1<'py, f32>);
+type PyBlock<'py> = (
+    usize,
+    PyReadonlyArray2<'py, f32>,
+    PyReadonlyArray1<'py, f32>,
+);
 
 /// Candidate lists as numpy: `(first, lens, keys, idx)`, `keys`/`idx` `n x cap`.
 type PyLists<'py> = (
@@ -85,9 +89,16 @@ fn tile_lists<'py>(
     let va = block_view(&a)?;
     let vb = b.as_ref().map(block_view).transpose()?;
     let (la, lb) = py
-        .detach(|| on_threads(Some(threads), || gsr_core::tile_lists(&va, vb.as_ref(), cap)))?
+        .detach(|| {
+            on_threads(Some(threads), || {
+                gsr_core::tile_lists(&va, vb.as_ref(), cap)
+            })
+        })?
         .map_err(value_error)?;
-    Ok((lists_to_py(py, la)?, lb.map(|l| lists_to_py(py, l)).transpose()?))
+    Ok((
+        lists_to_py(py, la)?,
+        lb.map(|l| lists_to_py(py, l)).transpose()?,
+    ))
 }
 
 /// The driver's side of a distributed exact search (`gsr.distributed`): the
@@ -126,8 +137,7 @@ impl PySplitSearch {
         let input = FeatureInput::extract(features)?;
         let ends = int_vector(episode_ends, "episode_ends")?;
         let view = input.view();
-        let episodes =
-            gsr_core::Episodes::new(&ends, view.frames(), None).map_err(value_error)?;
+        let episodes = gsr_core::Episodes::new(&ends, view.frames(), None).map_err(value_error)?;
         let split = py
             .detach(|| SplitSearch::new(view, &episodes, &params, blocks))
             .map_err(value_error)?;
@@ -152,7 +162,12 @@ impl PySplitSearch {
     /// The `(start, end)` vertex range of every block.
     #[getter]
     fn blocks(&self) -> PyResult<Vec<(usize, usize)>> {
-        Ok(self.split()?.blocks().iter().map(|r| (r.start, r.end)).collect())
+        Ok(self
+            .split()?
+            .blocks()
+            .iter()
+            .map(|r| (r.start, r.end))
+            .collect())
     }
 
     /// The tasks `(i, j)`, `i <= j`.
@@ -176,13 +191,22 @@ impl PySplitSearch {
         }
         let block = split.block(b);
         let n = block.sq_norms.len();
-        let rows = numpy::ndarray::Array2::from_shape_vec((n, block.rows.len() / n), block.rows.to_vec())
-            .map_err(value_error)?;
-        Ok((block.first, rows.into_pyarray(py), block.sq_norms.to_vec().into_pyarray(py)))
+        let rows =
+            numpy::ndarray::Array2::from_shape_vec((n, block.rows.len() / n), block.rows.to_vec())
+                .map_err(value_error)?;
+        Ok((
+            block.first,
+            rows.into_pyarray(py),
+            block.sq_norms.to_vec().into_pyarray(py),
+        ))
     }
 
     /// Merges the result of task `(i, j)` as `tile_lists` returned it.
-    fn add(&mut self, task: (usize, usize), result: (PyListsIn<'_>, Option<PyListsIn<'_>>)) -> PyResult<()> {
+    fn add(
+        &mut self,
+        task: (usize, usize),
+        result: (PyListsIn<'_>, Option<PyListsIn<'_>>),
+    ) -> PyResult<()> {
         let a = lists_from_py(&result.0)?;
         let b = result.1.as_ref().map(lists_from_py).transpose()?;
         self.inner

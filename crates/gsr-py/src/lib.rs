@@ -216,7 +216,9 @@ pub(crate) fn gsr_run(
         on_threads(threads, || -> Result<_, String> {
             let e = |e: gsr_core::GsrError| e.to_string();
             let search = match start {
-                Some(s) => NeighbourSearch::update(view, &episodes, &params, s, progress).map_err(e)?,
+                Some(s) => {
+                    NeighbourSearch::update(view, &episodes, &params, s, progress).map_err(e)?
+                }
                 None => NeighbourSearch::new(view, &episodes, &params, progress).map_err(e)?,
             };
             let out = search.weights(&params, progress).map_err(e)?;

@@ -4,7 +4,8 @@ GSR weights every frame of a set of imperfect demonstrations so that weighted
 behaviour cloning, ``sum(w * loss) / sum(w)``, learns from the parts that reach
 the goal quickly and drops hesitations, failed grasps and detours.
 
-* :func:`compute_weights` -- weights from a feature matrix, in one call.
+* :func:`compute_weights` -- weights from a feature matrix, in one call
+  (:mod:`gsr.distributed`: the same weights with the neighbour search on Ray).
 * :func:`rank_demos` -- the episodes ranked by their weights (``gsr rank``).
 * :func:`load_dataset` -- robomimic HDF5, LeRobot, diffusion_policy zarr or
   ``.npz`` read exactly as the ``gsr`` command line reads them.

@@ -232,3 +232,44 @@ class Policy:
     def action_dim(self) -> int: ...
     @property
     def config(self) -> dict[str, Any]: ...
+
+# The Rust side of gsr.distributed (see gsr/distributed.py).
+_Block = Tuple[int, npt.NDArray[np.float32], npt.NDArray[np.float32]]
+_Lists = Tuple[int, npt.NDArray[np.uint32], npt.NDArray[np.float32], npt.NDArray[np.uint32]]
+
+def tile_lists(
+    a: _Block, b: Optional[_Block], cap: int, threads: int = 1
+) -> Tuple[_Lists, Optional[_Lists]]:
+    """A worker's task: each vertex's ``cap`` smallest screening values of
+    block ``a`` against block ``b`` and back (``b=None``: within ``a``)."""
+
+class SplitSearch:
+    """The driver's side of a distributed exact search: blocks, tasks, the
+    merged lists and, once every task is in, the weights."""
+
+    def __init__(
+        self,
+        features: Union[npt.NDArray[np.float32], npt.NDArray[np.float64]],
+        episode_ends: Union[npt.NDArray[np.int64], Sequence[int]],
+        params: str,
+        blocks: int,
+    ) -> None: ...
+    @property
+    def cap(self) -> int: ...
+    @property
+    def vertices(self) -> int: ...
+    @property
+    def blocks(self) -> list[Tuple[int, int]]: ...
+    @property
+    def tasks(self) -> list[Tuple[int, int]]: ...
+    def block(self, b: int) -> _Block: ...
+    def add(self, task: Tuple[int, int], result: Tuple[_Lists, Optional[_Lists]]) -> None: ...
+    def weights(
+        self,
+        features: Union[npt.NDArray[np.float32], npt.NDArray[np.float64]],
+        episode_ends: Union[npt.NDArray[np.int64], Sequence[int]],
+        success: Optional[Sequence[bool]] = None,
+        *,
+        normalize: str = "none",
+        threads: Optional[int] = None,
+    ) -> Tuple[npt.NDArray[np.float32], dict[str, Any]]: ...
