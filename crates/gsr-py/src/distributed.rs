@@ -16,6 +16,9 @@ type PyBlock<'py> = (
     PyReadonlyArray1<'py, f32>,
 );
 
+/// A block of screening rows as the driver hands it out.
+type PyBlockOut<'py> = (usize, Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>);
+
 /// Candidate lists as numpy: `(first, lens, keys, idx)`, `keys`/`idx` `n x cap`.
 type PyLists<'py> = (
     usize,
@@ -177,11 +180,7 @@ impl PySplitSearch {
     }
 
     /// Block `b` for a task: `(first, rows, sq_norms)`.
-    fn block<'py>(
-        &self,
-        py: Python<'py>,
-        b: usize,
-    ) -> PyResult<(usize, Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>)> {
+    fn block<'py>(&self, py: Python<'py>, b: usize) -> PyResult<PyBlockOut<'py>> {
         let split = self.split()?;
         if b >= split.blocks().len() {
             return Err(value_error(format!(
