@@ -506,6 +506,7 @@ impl DatasetArgs {
             feature_norm: self.feature_norm.map(Into::into),
             keep_quat_sign: self.keep_quat_sign,
             filter_key: self.filter_key.clone(),
+            feature_scaling: None,
         }
     }
 }

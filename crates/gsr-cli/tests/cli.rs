@@ -1240,7 +1240,7 @@ fn weight_updates_a_saved_search_to_the_weights_of_a_fresh_run() {
     for (extra, expect) in [
         (
             vec!["--knn", "approx", "--save-search", s(&state)],
-            "need the exact",
+            "needs the exact",
         ),
         (vec!["--update-search", s(&full_npz)], "not a saved search"),
     ] {
@@ -1252,4 +1252,92 @@ fn weight_updates_a_saved_search_to_the_weights_of_a_fresh_run() {
         let err = String::from_utf8_lossy(&res.stderr);
         assert!(err.contains(expect), "{err}");
     }
+}
+
+#[test]
+fn an_update_of_a_normalised_dataset_keeps_the_saved_statistics() {
+    use gsr_data::open::{LoadOptions, load};
+    use gsr_data::robomimic::{DemoRecord, write_robomimic};
+    let dir = tmp();
+    let d = mixed_skill_demos(1500, 6, 11, &Default::default()).unwrap();
+    // Columns in different units, so the z-scoring matters.
+    let x =
+        &d.features * &Array1::from_iter((0..d.features.ncols()).map(|j| 10f32.powi(j as i32 % 3)));
+    let mut start = 0usize;
+    let records: Vec<DemoRecord> = d
+        .episode_ends
+        .iter()
+        .map(|&end| {
+            let rows = x.slice(ndarray::s![start..end as usize, ..]).to_owned();
+            let n = rows.nrows();
+            start = end as usize;
+            DemoRecord {
+                obs: vec![("state".to_string(), rows)],
+                images: Vec::new(),
+                actions: Array2::zeros((n, 2)),
+                rewards: vec![0.0; n],
+                dones: vec![0; n],
+                success: true,
+                operator: "okay".into(),
+                seed: 0,
+            }
+        })
+        .collect();
+    let head_eps = records.len() - 2;
+    let (full, head) = (path(&dir, "full.hdf5"), path(&dir, "head.hdf5"));
+    write_robomimic(&full, &records, &[], "{}").unwrap();
+    write_robomimic(&head, &records[..head_eps], &[], "{}").unwrap();
+    let state = path(&dir, "search.npz");
+    ok(&[
+        "weight",
+        s(&head),
+        "--out",
+        s(&path(&dir, "h.npy")),
+        "--save-search",
+        s(&state),
+    ]);
+    let updated = path(&dir, "u.npy");
+    let res = ok(&[
+        "weight",
+        s(&full),
+        "--out",
+        s(&updated),
+        "--update-search",
+        s(&state),
+    ]);
+    let out = String::from_utf8_lossy(&res.stdout);
+    assert!(out.contains("with the saved search's statistics"), "{out}");
+    // The weights of a fresh run on all demos in the saved statistics' units.
+    let options = |p: &Path| LoadOptions {
+        dataset: p.to_path_buf(),
+        ..LoadOptions::default()
+    };
+    let saved_scaling = load(&options(&head)).unwrap().scaling.unwrap();
+    let loaded = load(&LoadOptions {
+        feature_scaling: Some(saved_scaling),
+        ..options(&full)
+    })
+    .unwrap();
+    let fresh = compute_weights(
+        loaded.features.view(),
+        &loaded.episodes,
+        &GsrParams::default(),
+        &NoProgress,
+    )
+    .unwrap();
+    let got = Array1::<f32>::read_npy(File::open(&updated).unwrap()).unwrap();
+    assert_eq!(got.to_vec(), fresh.frame_weights_f32());
+    // The normalisation is the saved one's.
+    let res = gsr(&[
+        "weight",
+        s(&full),
+        "--out",
+        s(&path(&dir, "m.npy")),
+        "--update-search",
+        s(&state),
+        "--feature-norm",
+        "minmax",
+    ]);
+    assert_eq!(res.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("keeps its normalisation"));
 }

@@ -280,7 +280,9 @@ impl SavedSearch {
         if let Some(e) = (0..saved).find(|&e| digests[e] != self.episode_digests[e]) {
             return bad(format!(
                 "the features of episode {e} differ from the saved ones \
-                 (an update keeps the saved episodes and adds new ones after them)"
+                 (an update keeps the saved episodes' feature rows as they were, so features \
+                 normalised over the whole dataset need the saved statistics, and adds new \
+                 episodes after them)"
             ));
         }
         Ok(())

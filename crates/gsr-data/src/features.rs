@@ -35,6 +35,68 @@ pub struct FeatureOptions {
     /// Leave quaternion keys (names ending in `quat`) as stored instead of
     /// flipping them into one hemisphere.
     pub keep_quat_sign: bool,
+    /// Normalise with these statistics instead of the selected episodes'
+    /// own (`norm` is then theirs): an updated search keeps the units its
+    /// saved episodes were weighted in.
+    pub scaling: Option<ColumnScaling>,
+}
+
+/// The statistics of a column normalisation: column `j` became
+/// `(x - shift[j]) / scale[j]`, and 0 where `scale[j]` is 0 (a constant
+/// column). Kept so data added later can be put in the same units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ColumnScaling {
+    /// The normalisation the statistics are of (never [`FeatureNorm::None`]).
+    pub norm: FeatureNorm,
+    /// Subtracted from each column.
+    pub shift: Vec<f64>,
+    /// Each column is divided by it.
+    pub scale: Vec<f64>,
+}
+
+impl ColumnScaling {
+    /// The statistics `norm` takes from the columns of `x` (`None` for
+    /// [`FeatureNorm::None`] or no rows).
+    pub fn of(x: &Array2<f64>, norm: FeatureNorm) -> Option<Self> {
+        if norm == FeatureNorm::None || x.nrows() == 0 {
+            return None;
+        }
+        let (shift, scale) = x
+            .axis_iter(Axis(1))
+            .map(|col| match norm {
+                FeatureNorm::Zscore => {
+                    let mean = col.mean().unwrap_or(0.0);
+                    let std = col
+                        .mapv(|v| (v - mean) * (v - mean))
+                        .mean()
+                        .unwrap_or(0.0)
+                        .sqrt();
+                    (mean, std)
+                }
+                FeatureNorm::Minmax => {
+                    let lo = col.iter().copied().fold(f64::INFINITY, f64::min);
+                    let hi = col.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                    (lo, hi - lo)
+                }
+                FeatureNorm::None => unreachable!("returned above"),
+            })
+            .unzip();
+        Some(Self { norm, shift, scale })
+    }
+
+    /// Normalises every column of `x` in place (as many columns as the
+    /// statistics; the caller checks).
+    pub fn apply(&self, x: &mut Array2<f64>) {
+        for ((mut col, &shift), &scale) in
+            x.axis_iter_mut(Axis(1)).zip(&self.shift).zip(&self.scale)
+        {
+            if scale > 0.0 {
+                col.mapv_inplace(|v| (v - shift) / scale);
+            } else {
+                col.fill(0.0);
+            }
+        }
+    }
 }
 
 /// A feature matrix for GSR, with the episode layout of the selected episodes.
@@ -51,6 +113,8 @@ pub struct BuiltFeatures {
     pub keys: Vec<(String, usize)>,
     /// Quaternion keys whose signs were canonicalised.
     pub quat_keys: Vec<String>,
+    /// The statistics the columns were normalised with (`None`: as stored).
+    pub scaling: Option<ColumnScaling>,
 }
 
 /// Picks the keys to use: the requested ones (checked) or every non-image key.
@@ -198,7 +262,23 @@ pub fn build_features(
         row += n;
         episode_ends.push(row as i64);
     }
-    normalise_columns(&mut features, options.norm);
+    let scaling = match &options.scaling {
+        Some(given) if given.shift.len() != features.ncols() => {
+            return Err(DataError::Selection {
+                path: source.path().to_path_buf(),
+                problem: format!(
+                    "the saved feature statistics have {} columns, these features {}",
+                    given.shift.len(),
+                    features.ncols()
+                ),
+            });
+        }
+        Some(given) => Some(given.clone()),
+        None => ColumnScaling::of(&features, options.norm),
+    };
+    if let Some(s) = &scaling {
+        s.apply(&mut features);
+    }
     let flags: Vec<Option<bool>> = episodes.iter().map(|&e| infos[e].success).collect();
     let success = flags
         .iter()
@@ -217,38 +297,8 @@ pub fn build_features(
                 .collect()
         },
         keys: keys.iter().map(|k| (k.name.clone(), k.width())).collect(),
+        scaling,
     })
-}
-
-/// Normalises every column in place; constant columns become 0.
-fn normalise_columns(x: &mut Array2<f64>, norm: FeatureNorm) {
-    if norm == FeatureNorm::None || x.nrows() == 0 {
-        return;
-    }
-    for mut col in x.axis_iter_mut(Axis(1)) {
-        let (shift, scale) = match norm {
-            FeatureNorm::Zscore => {
-                let mean = col.mean().unwrap_or(0.0);
-                let std = col
-                    .mapv(|v| (v - mean) * (v - mean))
-                    .mean()
-                    .unwrap_or(0.0)
-                    .sqrt();
-                (mean, std)
-            }
-            FeatureNorm::Minmax => {
-                let lo = col.iter().copied().fold(f64::INFINITY, f64::min);
-                let hi = col.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                (lo, hi - lo)
-            }
-            FeatureNorm::None => unreachable!("returned above"),
-        };
-        if scale > 0.0 {
-            col.mapv_inplace(|v| (v - shift) / scale);
-        } else {
-            col.fill(0.0);
-        }
-    }
 }
 
 #[cfg(test)]
@@ -258,10 +308,14 @@ mod tests {
     #[test]
     fn zscore_and_minmax_columns() {
         let mut x = ndarray::arr2(&[[1.0, 5.0], [3.0, 5.0]]);
-        normalise_columns(&mut x, FeatureNorm::Zscore);
+        ColumnScaling::of(&x, FeatureNorm::Zscore)
+            .unwrap()
+            .apply(&mut x);
         assert_eq!(x, ndarray::arr2(&[[-1.0, 0.0], [1.0, 0.0]]));
         let mut y = ndarray::arr2(&[[1.0], [3.0], [2.0]]);
-        normalise_columns(&mut y, FeatureNorm::Minmax);
+        ColumnScaling::of(&y, FeatureNorm::Minmax)
+            .unwrap()
+            .apply(&mut y);
         assert_eq!(y, ndarray::arr2(&[[0.0], [1.0], [0.5]]));
     }
 

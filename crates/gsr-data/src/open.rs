@@ -30,6 +30,9 @@ pub struct LoadOptions {
     pub keep_quat_sign: bool,
     /// Only the demos of robomimic's `mask/<key>`.
     pub filter_key: Option<String>,
+    /// Normalise with these statistics instead of the dataset's own (an
+    /// update of a saved search; see [`crate::features::ColumnScaling`]).
+    pub feature_scaling: Option<crate::features::ColumnScaling>,
 }
 
 fn selection(path: &Path, problem: impl Into<String>) -> DataError {
@@ -94,6 +97,9 @@ pub struct Loaded {
     pub keys: Vec<(String, usize)>,
     /// One line on where the features came from.
     pub description: String,
+    /// The statistics the feature columns were normalised with (`None`:
+    /// as stored, and for `.npz`).
+    pub scaling: Option<crate::features::ColumnScaling>,
 }
 
 impl Loaded {
@@ -156,7 +162,11 @@ pub fn load(args: &LoadOptions) -> Result<Loaded, DataError> {
         None => Format::detect(path)?,
     };
     if format == Format::Npz {
-        if args.obs_keys.is_some() || args.feature_norm.is_some() || args.filter_key.is_some() {
+        if args.obs_keys.is_some()
+            || args.feature_norm.is_some()
+            || args.filter_key.is_some()
+            || args.feature_scaling.is_some()
+        {
             return Err(selection(
                 path,
                 "obs keys, feature normalisation and filter keys do not apply to .npz input \
@@ -181,6 +191,7 @@ pub fn load(args: &LoadOptions) -> Result<Loaded, DataError> {
             ),
             features: data.features,
             episodes,
+            scaling: None,
         });
     }
     let (opened, episode_ids) = select(path, format, args.filter_key.as_deref())?;
@@ -189,8 +200,12 @@ pub fn load(args: &LoadOptions) -> Result<Loaded, DataError> {
     };
     let options = FeatureOptions {
         obs_keys: args.obs_keys.clone(),
-        norm: args.feature_norm.unwrap_or_default(),
+        norm: args
+            .feature_scaling
+            .as_ref()
+            .map_or(args.feature_norm.unwrap_or_default(), |s| s.norm),
         keep_quat_sign: args.keep_quat_sign,
+        scaling: args.feature_scaling.clone(),
     };
     let built = build_features(source, &episode_ids, &options)?;
     let episodes = episodes(
@@ -205,10 +220,15 @@ pub fn load(args: &LoadOptions) -> Result<Loaded, DataError> {
         .map(|(k, w)| format!("{k}[{w}]"))
         .collect();
     let description = format!(
-        "features: {} ({} columns, {:?} normalised{}) from {} of {} episodes",
+        "features: {} ({} columns, {:?} normalised{}{}) from {} of {} episodes",
         keys.join(", "),
         built.features.ncols(),
         options.norm,
+        if args.feature_scaling.is_some() {
+            " with the saved search's statistics"
+        } else {
+            ""
+        },
         if built.quat_keys.is_empty() {
             String::new()
         } else {
@@ -221,6 +241,7 @@ pub fn load(args: &LoadOptions) -> Result<Loaded, DataError> {
         source.episodes().len(),
     );
     Ok(Loaded {
+        scaling: built.scaling,
         keys: built.keys,
         frame_ids: FrameIds::of(source, &episode_ids),
         features: FeatureArray::F64(built.features),

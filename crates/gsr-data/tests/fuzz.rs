@@ -403,12 +403,12 @@ proptest! {
         ).unwrap();
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("search.npz");
-        write_saved_search(&path, &search.saved().unwrap()).unwrap();
+        write_saved_search(&path, &search.saved().unwrap(), None).unwrap();
         damage.apply(&path);
         // Reading refuses or gives a consistent search; updating with what was
         // read refuses or succeeds; nothing panics, every error is one line.
         let outcome = catch_unwind(AssertUnwindSafe(|| {
-            let saved = read_saved_search(&path).map_err(|e| e.to_string())?;
+            let saved = read_saved_search(&path).map_err(|e| e.to_string())?.search;
             gsr_core::NeighbourSearch::update(
                 npz.features.view(), &episodes, &params, &saved, &gsr_core::NoProgress,
             )

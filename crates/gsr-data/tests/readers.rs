@@ -732,8 +732,8 @@ fn saved_searches_round_trip_and_damaged_ones_are_named() {
         .unwrap();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("search.npz");
-    write_saved_search(&path, &saved).unwrap();
-    let back = read_saved_search(&path).unwrap();
+    write_saved_search(&path, &saved, None).unwrap();
+    let back = read_saved_search(&path).unwrap().search;
     assert_eq!(back, saved);
     let all = Episodes::new(ends, x.nrows(), None).unwrap();
     let updated = NeighbourSearch::update(npz.features.view(), &all, &params, &back, &NoProgress)
@@ -750,7 +750,7 @@ fn saved_searches_round_trip_and_damaged_ones_are_named() {
     // Parts that contradict each other, written as they are.
     let mut broken = saved.clone();
     broken.idx[1] = 9_999;
-    write_saved_search(&path, &broken).unwrap();
+    write_saved_search(&path, &broken, None).unwrap();
     let m = msg(&path);
     assert!(
         m.contains("search.npz") && m.contains("names vertex 9999"),
@@ -792,7 +792,7 @@ fn saved_searches_round_trip_and_damaged_ones_are_named() {
         w.finish().unwrap();
         out
     };
-    write_saved_search(&dir.path().join("good.npz"), &saved).unwrap();
+    write_saved_search(&dir.path().join("good.npz"), &saved, None).unwrap();
     let m = msg(&rewrite("keys", None));
     assert!(m.contains("missing array 'keys'"), "{m}");
     let m = msg(&rewrite("", Some("lens")));

@@ -69,6 +69,7 @@ pub fn load_features(
         feature_norm: features.norm,
         keep_quat_sign: features.keep_quat_sign,
         filter_key: data.filter_key.clone(),
+        feature_scaling: None,
     })?)
 }
 

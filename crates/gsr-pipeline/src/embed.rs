@@ -539,6 +539,7 @@ pub fn load_embedded(
         keys,
         description,
         opened,
+        scaling: None,
     })
 }
 
@@ -804,6 +805,7 @@ fn embed_selected(
                 obs_keys: Some(job.obs_keys.clone()),
                 norm: FeatureNorm::None,
                 keep_quat_sign: false,
+                scaling: None,
             },
         )?;
         let low = built.features.mapv(|v| v as f32);

@@ -224,7 +224,7 @@ pub(crate) fn gsr_run(
             let out = search.weights(&params, progress).map_err(e)?;
             if let Some(path) = save {
                 let kept = search.saved().map_err(e)?;
-                write_saved_search(path, &kept).map_err(|e| e.to_string())?;
+                write_saved_search(path, &kept, None).map_err(|e| e.to_string())?;
             }
             Ok(out)
         })
@@ -362,7 +362,8 @@ fn compute_weights_py<'py>(
         .as_deref()
         .map(|p| py.detach(|| gsr_data::npz::saved_search::read_saved_search(p)))
         .transpose()
-        .map_err(value_error)?;
+        .map_err(value_error)?
+        .map(|file| file.search);
     let (out, _) = gsr_run(
         py,
         features,
@@ -420,6 +421,7 @@ fn load_dataset<'py>(
         feature_norm,
         keep_quat_sign,
         filter_key,
+        feature_scaling: None,
     };
     let data = py.detach(|| load(&options)).map_err(value_error)?;
     let names = data.episode_names();

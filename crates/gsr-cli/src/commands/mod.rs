@@ -56,18 +56,37 @@ pub fn run(command: Command) -> Result<()> {
 ///
 /// `vertex_stride` is the GSR stride the features are for: a pretrained
 /// encoder then embeds the vertex frames only
-/// ([`gsr_pipeline::embed::EmbedJob::vertex_stride`]).
+/// ([`gsr_pipeline::embed::EmbedJob::vertex_stride`]). `scaling`: normalise
+/// the feature columns with these statistics (an updated saved search's)
+/// instead of the dataset's own.
 pub(crate) fn load(
     args: &crate::args::DatasetArgs,
     vertex_stride: Option<usize>,
+    scaling: Option<&gsr_data::features::ColumnScaling>,
 ) -> Result<gsr_data::open::Loaded> {
     use gsr_pipeline::embed::{EmbedJob, load_embedded};
     let Some(encoder) = args.frames.encoder_spec()? else {
         if args.cache.given() {
             anyhow::bail!("--embed-cache and --no-embed-cache are for --encoder");
         }
-        return Ok(gsr_data::open::load(&args.options())?);
+        if let (Some(saved), Some(asked)) = (scaling, args.feature_norm) {
+            let asked: gsr_data::FeatureNorm = asked.into();
+            anyhow::ensure!(
+                asked == saved.norm,
+                "--feature-norm {asked:?}: the saved search's features were {:?} normalised; \
+                 an update keeps its normalisation (drop --feature-norm)",
+                saved.norm
+            );
+        }
+        return Ok(gsr_data::open::load(&gsr_data::open::LoadOptions {
+            feature_scaling: scaling.cloned(),
+            ..args.options()
+        })?);
     };
+    anyhow::ensure!(
+        scaling.is_none(),
+        "the saved search was made from normalised dataset keys, not from --encoder embeddings"
+    );
     let job = EmbedJob {
         format: args.format.map(Into::into),
         filter_key: args.filter_key.clone(),
@@ -108,10 +127,19 @@ impl WeightInput {
         args: &crate::args::DatasetArgs,
         out_of_core: bool,
         vertex_stride: usize,
+        scaling: Option<&gsr_data::features::ColumnScaling>,
     ) -> Result<Self> {
         if !out_of_core {
-            return Ok(Self::Loaded(Box::new(load(args, Some(vertex_stride))?)));
+            return Ok(Self::Loaded(Box::new(load(
+                args,
+                Some(vertex_stride),
+                scaling,
+            )?)));
         }
+        anyhow::ensure!(
+            scaling.is_none(),
+            "the saved search was made from normalised dataset keys, not from an .npz read out of core"
+        );
         let path = &args.dataset;
         let format = match args.format {
             Some(f) => f.into(),
@@ -186,6 +214,11 @@ impl WeightInput {
             Self::Loaded(data) => data.episode_names(),
             Self::Streamed(s) => gsr_data::open::numbered_episode_names(s.episodes.len()),
         }
+    }
+
+    /// The column statistics the features were normalised with, if any.
+    pub(crate) fn scaling(&self) -> Option<&gsr_data::features::ColumnScaling> {
+        self.loaded().and_then(|d| d.scaling.as_ref())
     }
 
     /// The dataset read whole, where it was.

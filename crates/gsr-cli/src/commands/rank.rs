@@ -41,7 +41,8 @@ pub fn run(args: &RankArgs) -> Result<()> {
     let params = args.gsr.params();
     params.validate()?;
     let pool = thread_pool(args.threads)?;
-    let input = pool.install(|| WeightInput::open(&args.data, args.out_of_core, params.stride))?;
+    let input =
+        pool.install(|| WeightInput::open(&args.data, args.out_of_core, params.stride, None))?;
     say!("{}", input.description());
     let out = pool
         .install(|| compute_weights(input.features(), input.episodes(), &params, &Bars::new()))

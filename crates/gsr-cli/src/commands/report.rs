@@ -203,7 +203,7 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     let params = args.run.gsr.params();
     params.validate()?;
     let pool = thread_pool(args.run.threads)?;
-    let data = pool.install(|| load(&args.data, Some(params.stride)))?;
+    let data = pool.install(|| load(&args.data, Some(params.stride), None))?;
     let camera = report_camera(&data, args.pictures.report_camera.as_deref())?;
     say!("{}", data.description);
     let mut out = pool

@@ -58,7 +58,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
     }
     let pool = thread_pool(args.threads)?;
     let input =
-        pool.install(|| WeightInput::open(&args.data, args.out_of_core, args.search.stride))?;
+        pool.install(|| WeightInput::open(&args.data, args.out_of_core, args.search.stride, None))?;
     say!("{}", input.description());
     let groups = match input.loaded() {
         Some(data) => episode_groups(data)?,

@@ -51,7 +51,9 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     let pool = thread_pool(args.run.threads)?;
     let t = std::time::Instant::now();
     let progress = Bars::new();
-    let input = pool.install(|| WeightInput::open(&args.data, args.out_of_core, params.stride))?;
+    let scaling = saved.as_ref().and_then(|f| f.scaling.as_ref());
+    let input =
+        pool.install(|| WeightInput::open(&args.data, args.out_of_core, params.stride, scaling))?;
     let data = input.loaded();
     let camera = match (&args.report_dir, data) {
         (Some(_), Some(data)) => report_camera(data, args.pictures.report_camera.as_deref())?,
@@ -77,7 +79,7 @@ pub fn run(args: &WeightArgs) -> Result<()> {
             let (features, episodes) = (input.features(), input.episodes());
             let search = match &saved {
                 Some(saved) => {
-                    NeighbourSearch::update(features, episodes, &params, saved, &progress)?
+                    NeighbourSearch::update(features, episodes, &params, &saved.search, &progress)?
                 }
                 None => NeighbourSearch::new(features, episodes, &params, &progress)?,
             };
@@ -134,7 +136,7 @@ pub fn run(args: &WeightArgs) -> Result<()> {
         write_report(&staging.path_for(path), &out.report)?;
     }
     if let (Some(path), Some(search)) = (&args.save_search, &search) {
-        write_saved_search(&staging.path_for(path), search)?;
+        write_saved_search(&staging.path_for(path), search, input.scaling())?;
     }
     if let (Some(dir), Some(data)) = (&args.report_dir, data) {
         write_report_dir(

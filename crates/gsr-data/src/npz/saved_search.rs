@@ -12,10 +12,13 @@
 //! | `centre`, `scale` | float64 `[D]`, `[1]` | the screening transform |
 //! | `lens` | uint32 `[V]` | candidates in each vertex's list |
 //! | `keys`, `idx` | float32, uint32 `[V, L]` | the candidate lists |
+//! | `feature_norm`, `feature_shift`, `feature_scale` | uint8 text, float64 `[D]` each | optional: the column normalisation the features were built with (`zscore` or `minmax`) and its statistics |
 
 use std::path::Path;
 
 use gsr_core::SavedSearch;
+
+use crate::features::{ColumnScaling, FeatureNorm};
 use ndarray::{Array1, Array2, Ix1, Ix2};
 
 use super::{Archive, Typed};
@@ -24,8 +27,33 @@ use crate::error::DataError;
 /// The text of the `format` array; a file without it is not a saved search.
 const FORMAT: &str = "gsr saved search v1";
 
-/// Writes `saved` to `path` atomically (nothing is left behind on error).
-pub fn write_saved_search(path: &Path, saved: &SavedSearch) -> Result<(), DataError> {
+/// A saved search as its file holds it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SavedSearchFile {
+    /// The search.
+    pub search: SavedSearch,
+    /// The column normalisation the features were built with, when they
+    /// were built from a dataset's keys with one: an update normalises the
+    /// grown dataset with these statistics, so its saved episodes keep
+    /// their features.
+    pub scaling: Option<ColumnScaling>,
+}
+
+fn norm_name(norm: FeatureNorm) -> &'static str {
+    match norm {
+        FeatureNorm::Zscore => "zscore",
+        FeatureNorm::Minmax => "minmax",
+        FeatureNorm::None => "none",
+    }
+}
+
+/// Writes `saved` (and the feature statistics `scaling`, if any) to `path`
+/// atomically (nothing is left behind on error).
+pub fn write_saved_search(
+    path: &Path,
+    saved: &SavedSearch,
+    scaling: Option<&ColumnScaling>,
+) -> Result<(), DataError> {
     let v = saved.vertices();
     let lists = |what: &str| format!("{what} of {v} lists of {}", saved.cap);
     let keys = Array2::from_shape_vec((v, saved.cap), saved.keys.clone())
@@ -64,6 +92,17 @@ pub fn write_saved_search(path: &Path, saved: &SavedSearch) -> Result<(), DataEr
             .map_err(e)?;
         npz.add_array("keys", &keys).map_err(e)?;
         npz.add_array("idx", &idx).map_err(e)?;
+        if let Some(sc) = scaling {
+            npz.add_array(
+                "feature_norm",
+                &Array1::from(norm_name(sc.norm).as_bytes().to_vec()),
+            )
+            .map_err(e)?;
+            npz.add_array("feature_shift", &Array1::from(sc.shift.clone()))
+                .map_err(e)?;
+            npz.add_array("feature_scale", &Array1::from(sc.scale.clone()))
+                .map_err(e)?;
+        }
         npz.finish().map(|_| ()).map_err(e)
     })
     .map_err(DataError::from)
@@ -80,7 +119,7 @@ fn write_error(path: &Path, reason: String) -> DataError {
 /// ([`SavedSearch::validate`]). Errors name the file and the array: a file
 /// that is not a saved search, a missing array, a wrong type or shape, or
 /// parts that contradict each other.
-pub fn read_saved_search(path: &Path) -> Result<SavedSearch, DataError> {
+pub fn read_saved_search(path: &Path) -> Result<SavedSearchFile, DataError> {
     let mut ar = Archive::open(path)?;
     if !ar.has("format") {
         return Err(DataError::Malformed {
@@ -171,7 +210,46 @@ pub fn read_saved_search(path: &Path) -> Result<SavedSearch, DataError> {
         path: path.to_path_buf(),
         problem: format!("saved search: {problem}"),
     })?;
-    Ok(saved)
+    let scaling = read_scaling(&mut ar, dim)?;
+    Ok(SavedSearchFile {
+        search: saved,
+        scaling,
+    })
+}
+
+/// The optional feature statistics, `dim` columns.
+fn read_scaling(ar: &mut Archive, dim: usize) -> Result<Option<ColumnScaling>, DataError> {
+    if !ar.has("feature_norm") {
+        return Ok(None);
+    }
+    let name = one::<u8, Ix1>(ar, "feature_norm", "uint8")?;
+    let norm = match name.as_slice() {
+        Some(b"zscore") => FeatureNorm::Zscore,
+        Some(b"minmax") => FeatureNorm::Minmax,
+        _ => {
+            return Err(ar.bad(
+                "feature_norm",
+                format!(
+                    "is {:?} (expected zscore or minmax)",
+                    String::from_utf8_lossy(&name.to_vec())
+                ),
+            ));
+        }
+    };
+    let shift = one::<f64, Ix1>(ar, "feature_shift", "float64")?.to_vec();
+    let scale = one::<f64, Ix1>(ar, "feature_scale", "float64")?.to_vec();
+    for (key, v) in [("feature_shift", &shift), ("feature_scale", &scale)] {
+        if v.len() != dim {
+            return Err(ar.bad(key, format!("has {} values for {dim} columns", v.len())));
+        }
+        if let Some(j) = v.iter().position(|x| !x.is_finite()) {
+            return Err(ar.bad(key, format!("has {} at column {j}", v[j])));
+        }
+    }
+    if let Some(j) = scale.iter().position(|&x| x < 0.0) {
+        return Err(ar.bad("feature_scale", format!("is negative at column {j}")));
+    }
+    Ok(Some(ColumnScaling { norm, shift, scale }))
 }
 
 /// Array `key` of element type `T` (named `dtype` in errors) and rank `D`.
