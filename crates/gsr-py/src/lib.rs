@@ -16,6 +16,7 @@ use std::path::PathBuf;
 
 use gsr_core::{Alpha, Episodes, Features, GsrParams, NeighbourSearch, Normalize};
 use gsr_data::dataset::FrameIds;
+use gsr_data::features::ColumnScaling;
 use gsr_data::open::{LoadOptions, load};
 use gsr_data::{FeatureArray, FeatureNorm, Format};
 use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1, PyReadonlyArray2};
@@ -377,12 +378,47 @@ fn compute_weights_py<'py>(
     weights_and_report(py, out, normalize)
 }
 
+/// The column statistics of a `load_dataset` dict's `feature_statistics`.
+fn scaling_from_py(stats: &Bound<'_, PyDict>) -> PyResult<ColumnScaling> {
+    let item = |key: &str| {
+        stats.get_item(key)?.ok_or_else(|| {
+            value_error(format!(
+                "feature_statistics has no '{key}' (pass load_dataset's feature_statistics)"
+            ))
+        })
+    };
+    let norm = match item("norm")?.extract::<String>()?.as_str() {
+        "zscore" => FeatureNorm::Zscore,
+        "minmax" => FeatureNorm::Minmax,
+        other => {
+            return Err(value_error(format!(
+                "feature_statistics['norm'] '{other}' is not zscore or minmax"
+            )));
+        }
+    };
+    let shift: Vec<f64> = item("shift")?.extract()?;
+    let scale: Vec<f64> = item("scale")?.extract()?;
+    if shift.len() != scale.len() {
+        return Err(value_error(format!(
+            "feature_statistics: {} shifts and {} scales",
+            shift.len(),
+            scale.len()
+        )));
+    }
+    Ok(ColumnScaling { norm, shift, scale })
+}
+
 /// Reads a dataset as `gsr weight` does and returns a dict: `features`
 /// (frames x D), `episode_ends`, `success`, the frame identities `index`,
-/// `episode_index`, `frame_index` (for `write_weights`), `episode_names`
-/// and `description`.
+/// `episode_index`, `frame_index` (for `write_weights`), `episode_names`,
+/// `description` and `feature_statistics` (the column normalisation's
+/// `norm`, `shift` and `scale`; None when the features are as stored).
+/// `feature_statistics` given: normalise with them instead of the dataset's
+/// own, so episodes added later keep the earlier episodes' features (for
+/// `compute_weights(update_search=...)`).
 #[pyfunction]
-#[pyo3(signature = (path, obs_keys=None, filter_key=None, *, feature_norm=None, format=None, keep_quat_sign=false))]
+#[pyo3(signature = (path, obs_keys=None, filter_key=None, *, feature_norm=None, format=None, keep_quat_sign=false, feature_statistics=None))]
+#[allow(clippy::too_many_arguments)]
 fn load_dataset<'py>(
     py: Python<'py>,
     path: PathBuf,
@@ -391,7 +427,9 @@ fn load_dataset<'py>(
     feature_norm: Option<&str>,
     format: Option<&str>,
     keep_quat_sign: bool,
+    feature_statistics: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let feature_scaling = feature_statistics.map(scaling_from_py).transpose()?;
     let feature_norm = feature_norm
         .map(|n| match n {
             "zscore" => Ok(FeatureNorm::Zscore),
@@ -421,7 +459,7 @@ fn load_dataset<'py>(
         feature_norm,
         keep_quat_sign,
         filter_key,
-        feature_scaling: None,
+        feature_scaling,
     };
     let data = py.detach(|| load(&options)).map_err(value_error)?;
     let names = data.episode_names();
@@ -443,6 +481,24 @@ fn load_dataset<'py>(
     out.set_item("frame_index", ids.frame_index.into_pyarray(py))?;
     out.set_item("episode_names", PyList::new(py, names)?)?;
     out.set_item("description", data.description)?;
+    let stats = match data.scaling {
+        None => None,
+        Some(sc) => {
+            let d = PyDict::new(py);
+            d.set_item(
+                "norm",
+                if sc.norm == FeatureNorm::Minmax {
+                    "minmax"
+                } else {
+                    "zscore"
+                },
+            )?;
+            d.set_item("shift", sc.shift.into_pyarray(py))?;
+            d.set_item("scale", sc.scale.into_pyarray(py))?;
+            Some(d)
+        }
+    };
+    out.set_item("feature_statistics", stats)?;
     Ok(out)
 }
 

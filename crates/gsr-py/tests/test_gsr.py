@@ -123,6 +123,36 @@ def test_saved_searches_update_to_a_fresh_run_and_match_the_cli(npz, tmp_path):
     assert not (tmp_path / "s.npz").exists()
 
 
+def test_a_grown_dataset_keeps_its_normalisation_for_an_update(maze, tmp_path):
+    import shutil
+
+    import h5py
+
+    head = tmp_path / "head.hdf5"
+    shutil.copy(maze, head)
+    with h5py.File(head, "a") as f:
+        demos = sorted(f["data"], key=lambda k: int(k.split("_")[1]))
+        for name in demos[-2:]:
+            del f["data"][name]
+    first = gsr.load_dataset(head)
+    stats = first["feature_statistics"]
+    assert stats["norm"] == "zscore" and len(stats["shift"]) == first["features"].shape[1]
+    state = tmp_path / "search.npz"
+    gsr.compute_weights(first["features"], first["episode_ends"], save_search=state)
+    # The grown file in its own statistics changes the saved episodes' features.
+    grown = gsr.load_dataset(maze)
+    with pytest.raises(ValueError, match="statistics"):
+        gsr.compute_weights(grown["features"], grown["episode_ends"], update_search=state)
+    kept = gsr.load_dataset(maze, feature_statistics=stats)
+    n = len(first["features"])
+    np.testing.assert_array_equal(kept["features"][:n], first["features"])
+    w, report = gsr.compute_weights(kept["features"], kept["episode_ends"], update_search=state)
+    np.testing.assert_array_equal(w, gsr.compute_weights(kept["features"], kept["episode_ends"])[0])
+    assert report["reused_vertices"] > 0
+    with pytest.raises(ValueError, match="no 'scale'"):
+        gsr.load_dataset(maze, feature_statistics={"norm": "zscore", "shift": [0.0]})
+
+
 def test_alpha_auto_matches_the_command_line(npz, tmp_path):
     path, x, ends = npz
     out, report_path = tmp_path / "w.npy", tmp_path / "r.json"

@@ -82,12 +82,18 @@ def load_dataset(
     feature_norm: Optional[str] = None,
     format: Optional[str] = None,
     keep_quat_sign: bool = False,
+    feature_statistics: Optional[Mapping[str, Any]] = None,
 ) -> dict[str, Any]:
     """Reads a dataset as ``gsr weight`` does.
 
     Returns ``features``, ``episode_ends``, ``success``, the frame identities
-    ``index``, ``episode_index``, ``frame_index``, ``episode_names`` and a
-    ``description`` of the features.
+    ``index``, ``episode_index``, ``frame_index``, ``episode_names``, a
+    ``description`` of the features and ``feature_statistics`` (the column
+    normalisation's ``norm``, ``shift`` and ``scale``; None for features as
+    stored). Given ``feature_statistics`` (an earlier load's), the columns
+    are normalised with them instead of the dataset's own, so a grown
+    dataset keeps its earlier episodes' features and
+    ``compute_weights(update_search=...)`` can continue a saved search.
     """
 
 def write_weights(
