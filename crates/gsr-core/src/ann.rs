@@ -52,18 +52,22 @@ const CHUNK: usize = 1024;
 /// Relative margin on squared-distance comparisons made from f32 keys.
 const KEY_MARGIN: f64 = 1e-5;
 
-/// Cost-model constants measured on this project's 2-core x86-64 machine
-/// (docs/BENCHMARKS.md, "Approximate neighbours"; 215k vertices x 64, 237
-/// edges per vertex): seconds per multiply-add of the whole exact run on one
-/// thread; seconds per vertex per dimension of the index build (one thread)
-/// and of the queries, refinement and edge walks (per thread).
-const EXACT_SECONDS_PER_MAC: f64 = 1.04e-10;
-const APPROX_BUILD_SECONDS: f64 = 8.7e-7;
-const APPROX_QUERY_SECONDS: f64 = 1.45e-5;
+/// Cost-model constants fitted on this project's 2-core x86-64 machine to
+/// the runs of docs/BENCHMARKS.md ("Approximate neighbours", "Out of core";
+/// refitted 2026-12-18 for the connectivity-16 index): seconds per
+/// multiply-add of the whole exact run on one thread (2.7e-11 to 3.2e-11 on
+/// 43k-861k vertices of 128-512 dimensions, 5.4e-11 on the dense 64-D set);
+/// seconds per vertex per dimension of the index build (one thread) and of
+/// the queries, refinement and edge walks (per thread), split as before the
+/// refit and scaled to the measured 1.5e-6 to 2.9e-6 s per vertex and
+/// dimension on 2 threads (5.5e-6 on the dense set).
+const EXACT_SECONDS_PER_MAC: f64 = 3.0e-11;
+const APPROX_BUILD_SECONDS: f64 = 2.7e-7;
+const APPROX_QUERY_SECONDS: f64 = 4.5e-6;
 
 /// What `--knn auto` decides: approximate when the exact run is predicted to
 /// take over a minute and at least 3x longer than the approximate one (from
-/// about a million vertices at 64 dimensions on 2 threads).
+/// about a million vertices on 2 threads, at any dimension).
 pub fn prefer_approx(vertices: usize, dim: usize, threads: usize) -> bool {
     let (v, d, t) = (vertices as f64, dim as f64, threads.max(1) as f64);
     let exact = v * v * d / 2.0 * EXACT_SECONDS_PER_MAC / t;

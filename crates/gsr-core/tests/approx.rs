@@ -129,7 +129,10 @@ fn auto_runs_exact_until_the_exact_pass_is_long() {
     });
     assert_eq!(out.report.knn, KnnMethod::Exact);
     assert!(!prefer_approx(50_000, 64, 2));
-    assert!(prefer_approx(2_000_000, 128, 2));
+    // The measured runs: exact at 861k x 128 (2.15x slower than approx,
+    // under the 3x the rule asks), approx at 2.15M x 128 (about 5.6x).
+    assert!(!prefer_approx(861_000, 128, 2));
+    assert!(prefer_approx(2_152_982, 128, 2));
     // A run compared with itself agrees everywhere.
     let c = compare_runs(&out, &out, 16, 10).unwrap();
     assert_eq!(
