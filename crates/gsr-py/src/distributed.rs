@@ -217,8 +217,9 @@ impl PySplitSearch {
 
     /// Completes the run on these `features` (the ones the search was made
     /// from; checked) once every task is in: `(weights, report)` as
-    /// `compute_weights` returns them.
-    #[pyo3(signature = (features, episode_ends, success=None, *, normalize="none", threads=None))]
+    /// `compute_weights` returns them; `save_search` as there.
+    #[pyo3(signature = (features, episode_ends, success=None, *, normalize="none", threads=None, save_search=None))]
+    #[allow(clippy::too_many_arguments)]
     fn weights<'py>(
         &mut self,
         py: Python<'py>,
@@ -227,6 +228,7 @@ impl PySplitSearch {
         success: Option<Vec<bool>>,
         normalize: &str,
         threads: Option<usize>,
+        save_search: Option<std::path::PathBuf>,
     ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyAny>)> {
         let split = self
             .inner
@@ -241,7 +243,7 @@ impl PySplitSearch {
             &self.params,
             threads,
             Some(&saved),
-            None,
+            save_search.as_deref(),
         )?;
         weights_and_report(py, out, normalize)
     }

@@ -55,7 +55,7 @@ def test_a_worker_killed_mid_run_is_retried_and_the_weights_stay_exact(cluster):
     assert report["augmented_edges"] == fresh_report["augmented_edges"]
 
 
-def test_every_setting_matches_the_single_machine_run(cluster):
+def test_every_setting_matches_the_single_machine_run(cluster, tmp_path):
     address, _ = cluster
     x, ends = walks(frames=3000, episodes=20, dim=4, seed=4)
     success = [e % 7 != 3 for e in range(len(ends))]
@@ -70,6 +70,13 @@ def test_every_setting_matches_the_single_machine_run(cluster):
                 features, ends, success, address=address, blocks=blocks, normalize="mean1", **kw
             )
             np.testing.assert_array_equal(got, want, err_msg=f"{blocks} {kw} {features.dtype}")
+    # A distributed search saved is continued on one machine.
+    cut = ends[14]
+    state = tmp_path / "search.npz"
+    gd.compute_weights(x[:cut], ends[:15], address=address, save_search=state)
+    w, report = gsr.compute_weights(x, ends, update_search=state)
+    np.testing.assert_array_equal(w, gsr.compute_weights(x, ends)[0])
+    assert report["reused_vertices"] > 0
     with pytest.raises(TypeError, match="unknown GSR parameter"):
         gd.compute_weights(x, ends, address=address, beta3=1.0)
     with pytest.raises(ValueError, match="exact"):

@@ -278,4 +278,5 @@ class SplitSearch:
         *,
         normalize: str = "none",
         threads: Optional[int] = None,
+        save_search: Optional[PathLike] = None,
     ) -> Tuple[npt.NDArray[np.float32], dict[str, Any]]: ...

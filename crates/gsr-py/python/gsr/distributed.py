@@ -80,6 +80,7 @@ def compute_weights(
     max_retries: int = 3,
     normalize: str = "none",
     threads: Optional[int] = None,
+    save_search: Optional[str | os.PathLike] = None,
     **params: Any,
 ) -> Tuple[np.ndarray, dict]:
     """GSR weights of every frame, pass 1 of the exact search on Ray.
@@ -94,7 +95,9 @@ def compute_weights(
     vertices (default ``ceil(sqrt(8 x task slots))``, so about four tasks
     per slot); each task uses ``task_cpus`` Ray CPUs and as many threads;
     ``max_retries``: how often Ray reruns a task whose worker died.
-    ``threads`` limits the driver's threads. ``report["distributed"]`` holds
+    ``threads`` limits the driver's threads. ``save_search`` writes the
+    search as :func:`gsr.compute_weights` does, so a later run on the grown
+    dataset can ``update_search`` from it. ``report["distributed"]`` holds
     the blocks, tasks, cluster CPUs, the wall time of the distributed pass
     and each task's compute seconds.
     """
@@ -132,7 +135,12 @@ def compute_weights(
         pass1 = time.perf_counter() - t0
         n_blocks, n_tasks = len(split.blocks), len(split.tasks)
         weights, report = split.weights(
-            features, episode_ends, success, normalize=normalize, threads=threads
+            features,
+            episode_ends,
+            success,
+            normalize=normalize,
+            threads=threads,
+            save_search=save_search,
         )
     finally:
         if started:
