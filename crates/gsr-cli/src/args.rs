@@ -545,18 +545,19 @@ pub struct WeightArgs {
     /// [default: off].
     #[arg(long, conflicts_with_all = ["report_dir", "write_copy"])]
     pub out_of_core: bool,
-    /// Also save the neighbour search here (an .npz, about 512 bytes per vertex), so a
-    /// later run on this dataset with episodes added can continue from it with
-    /// --update-search. Needs the exact search (`--knn exact` or `auto`, which then runs
-    /// exact) [default: not saved].
+    /// Also save the neighbour search here (an .npz, about 512 bytes per vertex, with the
+    /// column statistics of --feature-norm), so a later run on this dataset with episodes
+    /// added can continue from it with --update-search. Needs the exact search (`--knn
+    /// exact` or `auto`, which then runs exact) [default: not saved].
     #[arg(long, value_name = "FILE.npz")]
     pub save_search: Option<PathBuf>,
     /// Continue from a search saved with --save-search on the first episodes of this
     /// dataset (same frame counts and vertex features; the new episodes come after them):
     /// only the vertex pairs that touch a new episode are screened, everything else of
-    /// the run is recomputed, and the weights equal a fresh run's. May name the same
-    /// file as --save-search, which is then replaced by the grown search. Exact search
-    /// only [default: a fresh search].
+    /// the run is recomputed, and the weights equal a fresh run's. The features are
+    /// normalised with the saved column statistics (so the saved episodes keep theirs).
+    /// May name the same file as --save-search, which is then replaced by the grown
+    /// search. Exact search only [default: a fresh search].
     #[arg(long, value_name = "FILE.npz")]
     pub update_search: Option<PathBuf>,
     /// How the weights are computed.
