@@ -12,8 +12,11 @@
 use rayon::prelude::*;
 
 use crate::distance::{ExactRows, Screening};
-use crate::knn::{Candidates, Gathered, concat, scan_unordered_pairs};
-use crate::progress::Progress;
+use crate::error::GsrError;
+use crate::knn::{
+    Candidates, Gathered, RowView, Spans, concat, scan_pairs_of, scan_unordered_pairs,
+};
+use crate::progress::{NoProgress, Progress};
 
 /// Relative margin that keeps squared-distance decisions made on bounds safe
 /// against the rounding of `sqrt` and of `r * r`.
@@ -28,10 +31,112 @@ pub struct AugmentedEdges {
     pub rescanned: usize,
 }
 
+/// The vertices whose edge ball overflowed their candidate lists, as the
+/// rescan sees them: global indices (ascending), f32 screening rows, squared
+/// norms and the largest screening value an edge at each can have.
+#[derive(Debug, Clone, Copy)]
+pub struct OverflowRows<'a> {
+    /// Global vertex index of each row, ascending.
+    pub ids: &'a [u32],
+    /// Row-major screening rows.
+    pub rows: &'a [f32],
+    /// `|row|^2` of each row.
+    pub sq_norms: &'a [f32],
+    /// Key limit of each row: a pair is a candidate when its screening value
+    /// is below both rows' limits.
+    pub limits: &'a [f32],
+}
+
+impl OverflowRows<'_> {
+    fn view(&self) -> RowView<'_> {
+        RowView {
+            ids: Some(self.ids),
+            rows: self.rows,
+            sq: self.sq_norms,
+        }
+    }
+
+    fn check(&self) -> Result<usize, GsrError> {
+        let n = self.ids.len();
+        let bad = |what: String| GsrError::SavedSearch(format!("split edge scan: {what}"));
+        if n == 0 || self.sq_norms.len() != n || self.limits.len() != n {
+            return Err(bad(format!(
+                "{n} ids, {} norms and {} limits",
+                self.sq_norms.len(),
+                self.limits.len()
+            )));
+        }
+        if self.rows.is_empty() || !self.rows.len().is_multiple_of(n) {
+            return Err(bad(format!(
+                "{} screening values for {n} rows",
+                self.rows.len()
+            )));
+        }
+        Ok(self.rows.len() / n)
+    }
+}
+
+/// Where the rescan of overflowing balls runs: here by default, or on a
+/// cluster (`gsr.distributed` hands it to Ray tasks running
+/// [`overflow_pairs`]).
+pub trait OverflowScan: Sync {
+    /// Every pair `(u, v)`, `u < v` (global indices), of `rows` whose
+    /// screening value is below both rows' limits, with that value, in any
+    /// order and each pair once.
+    fn candidate_pairs(&self, rows: &OverflowRows<'_>) -> Result<Vec<(u32, u32, f32)>, GsrError>;
+}
+
+/// The kernel of one overflow-scan task: the candidate pairs among the rows
+/// of `a` (`b = None`) or between the rows of `a` and those of `b` (blocks of
+/// one [`OverflowRows`], `a` before `b`). Runs on the current rayon pool.
+pub fn overflow_pairs(
+    a: &OverflowRows<'_>,
+    b: Option<&OverflowRows<'_>>,
+) -> Result<Vec<(u32, u32, f32)>, GsrError> {
+    let dim = a.check()?;
+    let visit = |u: usize, v: usize, key: f32, out: &mut Vec<(u32, u32, f32)>| {
+        out.push((u.min(v) as u32, u.max(v) as u32, key));
+    };
+    let Some(b) = b else {
+        let parts =
+            scan_unordered_pairs(&a.view(), a.limits, dim, "edge rescan", &NoProgress, visit);
+        return Ok(concat(parts));
+    };
+    if b.check()? != dim {
+        return Err(GsrError::SavedSearch(
+            "split edge scan: blocks of different dimensions".into(),
+        ));
+    }
+    let ids = [a.ids, b.ids].concat();
+    let (rows, sq, limits) = (
+        [a.rows, b.rows].concat(),
+        [a.sq_norms, b.sq_norms].concat(),
+        [a.limits, b.limits].concat(),
+    );
+    let all = OverflowRows {
+        ids: &ids,
+        rows: &rows,
+        sq_norms: &sq,
+        limits: &limits,
+    };
+    let spans = Spans::between(ids.len(), a.ids.len());
+    let parts = scan_pairs_of(
+        &all.view(),
+        &limits,
+        dim,
+        &spans,
+        "edge rescan",
+        &NoProgress,
+        visit,
+    );
+    Ok(concat(parts))
+}
+
 /// Finds every augmented edge for tolerances `tol` (all `<= 0`) and `alpha`.
-/// The exact scan of overflowing balls (the long part on dense data) stops
-/// early once `progress` is cancelled; the edge set is then incomplete and
-/// the caller must check.
+/// The exact scan of overflowing balls (the long part on dense data) runs
+/// here, or through `scan` when given; here it stops early once `progress`
+/// is cancelled; the edge set is then incomplete and the caller must check.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn augmented_edges(
     exact: &ExactRows,
     screen: &Screening,
@@ -39,8 +144,9 @@ pub(crate) fn augmented_edges(
     cands: &Candidates,
     tol: &[f64],
     alpha: f64,
+    scan: Option<&dyn OverflowScan>,
     progress: &dyn Progress,
-) -> AugmentedEdges {
+) -> Result<AugmentedEdges, GsrError> {
     let n = tol.len();
     let radius: Vec<f64> = tol.iter().map(|t| alpha * t.abs()).collect();
     let scale2 = screen.scale2;
@@ -109,24 +215,52 @@ pub(crate) fn augmented_edges(
             })
             .collect();
         let sub = Gathered::new(screen, dim, overflow);
-        parts.extend(scan_unordered_pairs(
-            &sub.view(),
-            &key_limit,
-            dim,
-            "edge rescan",
-            progress,
-            |u, v, key, out| {
-                if accept(u, v, key) {
-                    out.push((u as u32, v as u32));
+        match scan {
+            None => parts.extend(scan_unordered_pairs(
+                &sub.view(),
+                &key_limit,
+                dim,
+                "edge rescan",
+                progress,
+                |u, v, key, out| {
+                    if accept(u, v, key) {
+                        out.push((u as u32, v as u32));
+                    }
+                },
+            )),
+            Some(scan) => {
+                let view = sub.view();
+                let rows = OverflowRows {
+                    ids: &sub.ids,
+                    rows: view.rows,
+                    sq_norms: view.sq,
+                    limits: &key_limit,
+                };
+                let found = scan.candidate_pairs(&rows)?;
+                let n = tol.len();
+                if let Some(&(u, v, _)) = found.iter().find(|&&(u, v, _)| u >= v || v as usize >= n)
+                {
+                    return Err(GsrError::SavedSearch(format!(
+                        "split edge scan: a pair ({u}, {v}) that is not of two vertices u < v"
+                    )));
                 }
-            },
-        ));
+                parts.push(
+                    found
+                        .into_par_iter()
+                        .filter(|&(u, v, key)| accept(u as usize, v as usize, key))
+                        .map(|(u, v, _)| (u, v))
+                        .collect(),
+                );
+            }
+        }
     }
     // One allocation of the exact size: the pair list can be the largest
     // structure of a run.
     let mut pairs = concat(parts);
     pairs.sort_unstable();
-    AugmentedEdges { pairs, rescanned }
+    // A scan elsewhere may report a pair twice; the local paths never do.
+    pairs.dedup();
+    Ok(AugmentedEdges { pairs, rescanned })
 }
 
 impl AugmentedEdges {

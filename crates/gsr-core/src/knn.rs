@@ -349,7 +349,20 @@ pub(crate) fn scan_unordered_pairs<T: Send>(
     visit: impl Fn(usize, usize, f32, &mut Vec<T>) + Sync,
 ) -> Vec<Vec<T>> {
     let spans = Spans::new(view.len(), 0);
-    map_upper_tiles(view, dim, &spans, stage, progress, |tile| {
+    scan_pairs_of(view, limit, dim, &spans, stage, progress, visit)
+}
+
+/// [`scan_unordered_pairs`] over the pairs of `spans`.
+pub(crate) fn scan_pairs_of<T: Send>(
+    view: &RowView<'_>,
+    limit: &[f32],
+    dim: usize,
+    spans: &Spans,
+    stage: &'static str,
+    progress: &dyn Progress,
+    visit: impl Fn(usize, usize, f32, &mut Vec<T>) + Sync,
+) -> Vec<Vec<T>> {
+    map_upper_tiles(view, dim, spans, stage, progress, |tile| {
         let mut out = Vec::new();
         let row_limit = &limit[tile.rows.clone()];
         for j in 0..tile.cols.len() {

@@ -65,7 +65,7 @@ use std::time::Instant;
 
 pub use crate::alpha::{Alpha, AlphaChoice, AlphaPoint};
 pub use crate::compare::{RunComparison, compare_runs, spearman};
-pub use crate::edges::AugmentedEdges;
+pub use crate::edges::{AugmentedEdges, OverflowRows, OverflowScan, overflow_pairs};
 pub use crate::error::GsrError;
 pub use crate::input::{Episodes, Features, FrameBlocks};
 pub use crate::knn::Knn;
@@ -402,6 +402,7 @@ impl<'a> NeighbourSearch<'a> {
         &self,
         alpha: f64,
         cap: Option<usize>,
+        scan: Option<&dyn OverflowScan>,
         progress: &dyn Progress,
     ) -> Result<AugmentedEdges, GsrError> {
         let edges = match self.method {
@@ -421,8 +422,9 @@ impl<'a> NeighbourSearch<'a> {
                 &self.candidates,
                 &self.tolerance,
                 alpha,
+                scan,
                 progress,
-            ),
+            )?,
         };
         if progress.cancelled() {
             return Err(GsrError::Cancelled);
@@ -441,17 +443,18 @@ impl<'a> NeighbourSearch<'a> {
         cap: Option<usize>,
         progress: &dyn Progress,
     ) -> Result<AlphaChoice, GsrError> {
-        Ok(self.auto_alpha_edges(cap, progress)?.0)
+        Ok(self.auto_alpha_edges(cap, None, progress)?.0)
     }
 
     /// [`NeighbourSearch::auto_alpha`] and the edge set at the chosen alpha.
     fn auto_alpha_edges(
         &self,
         cap: Option<usize>,
+        scan: Option<&dyn OverflowScan>,
         progress: &dyn Progress,
     ) -> Result<(AlphaChoice, AugmentedEdges), GsrError> {
         let (choice, edges) = alpha::choose(alpha::OVER_REACH_LIMIT, |a| {
-            let edges = self.edges_at(a, cap, progress)?;
+            let edges = self.edges_at(a, cap, scan, progress)?;
             let point = alpha::over_reach(&edges, &self.exact, self.dim, &self.raw_tolerance, a);
             Ok((point, edges))
         })?;
@@ -469,6 +472,20 @@ impl<'a> NeighbourSearch<'a> {
     pub fn weights(
         &self,
         params: &GsrParams,
+        progress: &dyn Progress,
+    ) -> Result<GsrOutput, GsrError> {
+        self.weights_with_scan(params, None, progress)
+    }
+
+    /// [`NeighbourSearch::weights`] with the rescan of overflowing edge balls
+    /// run through `scan` (a cluster, see [`edges::OverflowScan`]) when
+    /// given; the exact search only (an approximate one ignores it). Gives
+    /// exactly what [`NeighbourSearch::weights`] gives when `scan` finds
+    /// every candidate pair.
+    pub fn weights_with_scan(
+        &self,
+        params: &GsrParams,
+        scan: Option<&dyn OverflowScan>,
         progress: &dyn Progress,
     ) -> Result<GsrOutput, GsrError> {
         params.validate()?;
@@ -493,9 +510,14 @@ impl<'a> NeighbourSearch<'a> {
         let t0 = Instant::now();
         let t = Instant::now();
         let (alpha, alpha_choice, edges) = match params.alpha {
-            Alpha::Value(a) => (a, None, self.edges_at(a, params.max_aug_degree, progress)?),
+            Alpha::Value(a) => (
+                a,
+                None,
+                self.edges_at(a, params.max_aug_degree, scan, progress)?,
+            ),
             Alpha::Auto => {
-                let (choice, edges) = self.auto_alpha_edges(params.max_aug_degree, progress)?;
+                let (choice, edges) =
+                    self.auto_alpha_edges(params.max_aug_degree, scan, progress)?;
                 (choice.alpha, Some(choice), edges)
             }
         };

@@ -2,7 +2,8 @@
 //! on the driver gives exactly the single-machine weights, in any task order.
 
 use gsr_core::{
-    Alpha, Episodes, Features, GsrParams, NeighbourSearch, NoProgress, SplitSearch, tile_lists,
+    Alpha, Episodes, Features, GsrParams, NeighbourSearch, NoProgress, OverflowRows, OverflowScan,
+    SplitSearch, overflow_pairs, tile_lists,
 };
 
 use crate::common::{Data, random_walks};
@@ -92,4 +93,92 @@ fn tasks_that_are_missing_repeated_or_foreign_are_refused() {
     let split = SplitSearch::new(Features::F64(a.view()), &ep, &params, 3).unwrap();
     assert!(tile_lists(&split.block(0), Some(&split.block(0)), cap).is_err());
     assert!(SplitSearch::new(Features::F64(a.view()), &ep, &params, 0).is_err());
+}
+
+/// A stand-in for a cluster: cuts the overflowing rows into `blocks` and
+/// runs [`overflow_pairs`] on every block pair, in reverse order.
+struct Blocked(usize);
+
+impl OverflowScan for Blocked {
+    fn candidate_pairs(
+        &self,
+        rows: &OverflowRows<'_>,
+    ) -> Result<Vec<(u32, u32, f32)>, gsr_core::GsrError> {
+        let n = rows.ids.len();
+        let dim = rows.rows.len() / n;
+        let size = n.div_ceil(self.0);
+        let block = |b: usize| {
+            let r = b * size..((b + 1) * size).min(n);
+            OverflowRows {
+                ids: &rows.ids[r.clone()],
+                rows: &rows.rows[r.start * dim..r.end * dim],
+                sq_norms: &rows.sq_norms[r.clone()],
+                limits: &rows.limits[r],
+            }
+        };
+        let count = n.div_ceil(size);
+        let mut out = Vec::new();
+        for i in (0..count).rev() {
+            for j in (i..count).rev() {
+                let (a, b) = (block(i), block(j));
+                out.extend(overflow_pairs(&a, (i != j).then_some(&b))?);
+            }
+        }
+        Ok(out)
+    }
+}
+
+#[test]
+fn the_edge_rescan_split_into_tasks_gives_the_same_edges() {
+    // Wide balls in 2-D overflow the candidate lists.
+    let data = random_walks(53, 30, 80..120, 2, 0.0, 0);
+    let a = data.array_f64();
+    let ep = Episodes::new(&data.ends_i64(), data.x.len(), None).unwrap();
+    for params in [
+        GsrParams {
+            stride: 2,
+            alpha: Alpha::Value(3.0),
+            ..GsrParams::default()
+        },
+        GsrParams {
+            stride: 2,
+            alpha: Alpha::Auto,
+            ..GsrParams::default()
+        },
+    ] {
+        let search =
+            NeighbourSearch::new(Features::F64(a.view()), &ep, &params, &NoProgress).unwrap();
+        let here = search.weights(&params, &NoProgress).unwrap();
+        assert!(
+            here.report.edge_rescanned > 0,
+            "the overflow path must be exercised"
+        );
+        for blocks in [1, 2, 5] {
+            let split = search
+                .weights_with_scan(&params, Some(&Blocked(blocks)), &NoProgress)
+                .unwrap();
+            assert_eq!(split.edges.pairs, here.edges.pairs, "{blocks} blocks");
+            assert_eq!(split.frame_weights, here.frame_weights);
+        }
+    }
+    // A scan that fails, or reports a pair that is not one, stops the run.
+    struct Broken;
+    impl OverflowScan for Broken {
+        fn candidate_pairs(
+            &self,
+            _: &OverflowRows<'_>,
+        ) -> Result<Vec<(u32, u32, f32)>, gsr_core::GsrError> {
+            Ok(vec![(5, 5, 0.0)])
+        }
+    }
+    let params = GsrParams {
+        stride: 2,
+        alpha: Alpha::Value(3.0),
+        ..GsrParams::default()
+    };
+    let search = NeighbourSearch::new(Features::F64(a.view()), &ep, &params, &NoProgress).unwrap();
+    let err = search
+        .weights_with_scan(&params, Some(&Broken), &NoProgress)
+        .unwrap_err();
+    assert!(err.to_string().contains("not of two vertices"), "{err}");
 }
