@@ -3,7 +3,9 @@
 //! ([`gsr_core::tile_lists`]), with blocks and lists as numpy arrays so Ray
 //! can move them through its object store.
 
-use gsr_core::{GsrParams, ListBlock, ScreenBlock, SplitSearch};
+use gsr_core::{
+    GsrError, GsrParams, ListBlock, OverflowRows, OverflowScan, ScreenBlock, SplitSearch,
+};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 
@@ -102,6 +104,110 @@ fn tile_lists<'py>(
         lists_to_py(py, la)?,
         lb.map(|l| lists_to_py(py, l)).transpose()?,
     ))
+}
+
+/// A block of overflowing rows as an edge task receives it:
+/// `(ids, rows, sq_norms, limits)`.
+type PyOverflow<'py> = (
+    PyReadonlyArray1<'py, u32>,
+    PyReadonlyArray2<'py, f32>,
+    PyReadonlyArray1<'py, f32>,
+    PyReadonlyArray1<'py, f32>,
+);
+
+/// Candidate pairs as numpy: `(u, v, key)`.
+type PyPairs<'py> = (
+    Bound<'py, PyArray1<u32>>,
+    Bound<'py, PyArray1<u32>>,
+    Bound<'py, PyArray1<f32>>,
+);
+
+fn overflow_view<'a>(b: &'a PyOverflow<'_>) -> PyResult<OverflowRows<'a>> {
+    let slice = |r: Result<&'a [f32], _>, what: &str| {
+        r.map_err(|_| value_error(format!("an edge block's {what} must be contiguous")))
+    };
+    Ok(OverflowRows {
+        ids: b
+            .0
+            .as_slice()
+            .map_err(|_| value_error("an edge block's ids must be contiguous uint32"))?,
+        rows: slice(b.1.as_slice(), "rows")?,
+        sq_norms: slice(b.2.as_slice(), "norms")?,
+        limits: slice(b.3.as_slice(), "limits")?,
+    })
+}
+
+fn pairs_to_py(py: Python<'_>, pairs: Vec<(u32, u32, f32)>) -> PyPairs<'_> {
+    let mut u = Vec::with_capacity(pairs.len());
+    let mut v = Vec::with_capacity(pairs.len());
+    let mut key = Vec::with_capacity(pairs.len());
+    for (a, b, k) in pairs {
+        u.push(a);
+        v.push(b);
+        key.push(k);
+    }
+    (u.into_pyarray(py), v.into_pyarray(py), key.into_pyarray(py))
+}
+
+/// An edge task: the candidate pairs `(u, v, key)` among the overflowing
+/// rows of block `a` (`b=None`) or between blocks `a` and `b`, on `threads`
+/// threads.
+#[pyfunction]
+#[pyo3(signature = (a, b, threads=1))]
+fn overflow_pairs<'py>(
+    py: Python<'py>,
+    a: PyOverflow<'py>,
+    b: Option<PyOverflow<'py>>,
+    threads: usize,
+) -> PyResult<PyPairs<'py>> {
+    let va = overflow_view(&a)?;
+    let vb = b.as_ref().map(overflow_view).transpose()?;
+    let pairs = py
+        .detach(|| on_threads(Some(threads), || gsr_core::overflow_pairs(&va, vb.as_ref())))?
+        .map_err(value_error)?;
+    Ok(pairs_to_py(py, pairs))
+}
+
+/// The rescan of overflowing edge balls through a Python callable
+/// `scan(ids, rows, sq_norms, limits) -> (u, v, key)` (gsr.distributed's
+/// Ray tasks).
+struct PyScan(Py<PyAny>);
+
+impl OverflowScan for PyScan {
+    fn candidate_pairs(&self, rows: &OverflowRows<'_>) -> Result<Vec<(u32, u32, f32)>, GsrError> {
+        let fail = |e: PyErr| GsrError::SavedSearch(format!("split edge scan: {e}"));
+        Python::attach(|py| {
+            let n = rows.ids.len();
+            let matrix = numpy::ndarray::Array2::from_shape_vec(
+                (n, rows.rows.len() / n.max(1)),
+                rows.rows.to_vec(),
+            )
+            .map_err(|e| GsrError::SavedSearch(format!("split edge scan: {e}")))?;
+            let args = (
+                rows.ids.to_vec().into_pyarray(py),
+                matrix.into_pyarray(py),
+                rows.sq_norms.to_vec().into_pyarray(py),
+                rows.limits.to_vec().into_pyarray(py),
+            );
+            let out = self.0.call1(py, args).map_err(fail)?;
+            let (u, v, key): (
+                PyReadonlyArray1<'_, u32>,
+                PyReadonlyArray1<'_, u32>,
+                PyReadonlyArray1<'_, f32>,
+            ) = out.extract(py).map_err(fail)?;
+            let (u, v, key) = (u.as_array(), v.as_array(), key.as_array());
+            if u.len() != v.len() || u.len() != key.len() {
+                return Err(GsrError::SavedSearch(
+                    "split edge scan: u, v and key differ in length".into(),
+                ));
+            }
+            Ok(u.iter()
+                .zip(v.iter())
+                .zip(key.iter())
+                .map(|((&a, &b), &k)| (a, b, k))
+                .collect())
+        })
+    }
 }
 
 /// The driver's side of a distributed exact search (`gsr.distributed`): the
@@ -217,8 +323,10 @@ impl PySplitSearch {
 
     /// Completes the run on these `features` (the ones the search was made
     /// from; checked) once every task is in: `(weights, report)` as
-    /// `compute_weights` returns them; `save_search` as there.
-    #[pyo3(signature = (features, episode_ends, success=None, *, normalize="none", threads=None, save_search=None))]
+    /// `compute_weights` returns them; `save_search` as there; `scan`: a
+    /// callable `(ids, rows, sq_norms, limits) -> (u, v, key)` that finds the
+    /// candidate pairs of the overflowing edge balls (default: here).
+    #[pyo3(signature = (features, episode_ends, success=None, *, normalize="none", threads=None, save_search=None, scan=None))]
     #[allow(clippy::too_many_arguments)]
     fn weights<'py>(
         &mut self,
@@ -229,6 +337,7 @@ impl PySplitSearch {
         normalize: &str,
         threads: Option<usize>,
         save_search: Option<std::path::PathBuf>,
+        scan: Option<Py<PyAny>>,
     ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyAny>)> {
         let split = self
             .inner
@@ -244,6 +353,7 @@ impl PySplitSearch {
             threads,
             Some(&saved),
             save_search.as_deref(),
+            scan.map(PyScan).as_ref().map(|s| s as &dyn OverflowScan),
         )?;
         weights_and_report(py, out, normalize)
     }
@@ -252,6 +362,7 @@ impl PySplitSearch {
 /// Adds the distributed search's class and kernel to the module.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(tile_lists, m)?)?;
+    m.add_function(wrap_pyfunction!(overflow_pairs, m)?)?;
     m.add_class::<PySplitSearch>()?;
     Ok(())
 }

@@ -192,7 +192,8 @@ fn gsr_params(
 
 /// One GSR run on Python input, interruptible, with its episodes: fresh, or
 /// continuing the search `start` (`gsr weight --update-search`, or a
-/// distributed pass 1); the search is saved to `save` when given.
+/// distributed pass 1); the search is saved to `save` when given, and the
+/// rescan of overflowing edge balls runs through `scan` when given.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn gsr_run(
     py: Python<'_>,
@@ -203,6 +204,7 @@ pub(crate) fn gsr_run(
     threads: Option<usize>,
     start: Option<&gsr_core::SavedSearch>,
     save: Option<&std::path::Path>,
+    scan: Option<&dyn gsr_core::OverflowScan>,
 ) -> PyResult<(gsr_core::GsrOutput, Episodes)> {
     use gsr_data::npz::saved_search::write_saved_search;
     let input = FeatureInput::extract(features)?;
@@ -222,7 +224,9 @@ pub(crate) fn gsr_run(
                 }
                 None => NeighbourSearch::new(view, &episodes, &params, progress).map_err(e)?,
             };
-            let out = search.weights(&params, progress).map_err(e)?;
+            let out = search
+                .weights_with_scan(&params, scan, progress)
+                .map_err(e)?;
             if let Some(path) = save {
                 let kept = search.saved().map_err(e)?;
                 write_saved_search(path, &kept, None).map_err(|e| e.to_string())?;
@@ -303,6 +307,7 @@ fn rank_demos<'py>(
         threads,
         None,
         None,
+        None,
     )?;
     let ranks = gsr_core::rank_demos(&out, &episodes);
     json_to_py(py, &serde_json::to_string(&ranks).map_err(value_error)?)
@@ -374,6 +379,7 @@ fn compute_weights_py<'py>(
         threads,
         start.as_ref(),
         save_search.as_deref(),
+        None,
     )?;
     weights_and_report(py, out, normalize)
 }

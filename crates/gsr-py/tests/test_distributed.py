@@ -53,6 +53,10 @@ def test_a_worker_killed_mid_run_is_retried_and_the_weights_stay_exact(cluster):
     assert dist["blocks"] == 4 and dist["tasks"] == 10
     assert len(dist["task_seconds"]) == 10 and dist["cluster_cpus"] == 2
     assert report["augmented_edges"] == fresh_report["augmented_edges"]
+    # The overflowing edge balls were rescanned by tasks too.
+    assert fresh_report["edge_rescanned"] > 0
+    assert dist["edge_rescan_rows"] == fresh_report["edge_rescanned"]
+    assert len(dist["edge_task_seconds"]) == 10
 
 
 def test_every_setting_matches_the_single_machine_run(cluster, tmp_path):

@@ -1,7 +1,7 @@
 """Type stubs of the compiled module (see ``gsr/__init__.py``)."""
 
 import os
-from typing import Any, Literal, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Literal, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -249,6 +249,16 @@ def tile_lists(
     """A worker's task: each vertex's ``cap`` smallest screening values of
     block ``a`` against block ``b`` and back (``b=None``: within ``a``)."""
 
+_Overflow = Tuple[
+    npt.NDArray[np.uint32], npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32]
+]
+_Pairs = Tuple[npt.NDArray[np.uint32], npt.NDArray[np.uint32], npt.NDArray[np.float32]]
+
+def overflow_pairs(a: _Overflow, b: Optional[_Overflow], threads: int = 1) -> _Pairs:
+    """An edge task: the candidate pairs ``(u, v, key)`` among the
+    overflowing rows ``(ids, rows, sq_norms, limits)`` of block ``a`` or
+    between blocks ``a`` and ``b``."""
+
 class SplitSearch:
     """The driver's side of a distributed exact search: blocks, tasks, the
     merged lists and, once every task is in, the weights."""
@@ -279,4 +289,5 @@ class SplitSearch:
         normalize: str = "none",
         threads: Optional[int] = None,
         save_search: Optional[PathLike] = None,
+        scan: Optional[Callable[..., _Pairs]] = None,
     ) -> Tuple[npt.NDArray[np.float32], dict[str, Any]]: ...

@@ -1,15 +1,19 @@
 """GSR weights with the exact neighbour search spread over a Ray cluster.
 
-The expensive part of an exact GSR run is pass 1 of the neighbour search:
-the screening GEMM over every pair of vertices. Here the vertices are cut
-into ``B`` blocks and each of the ``B (B + 1) / 2`` block pairs becomes a Ray
-task; the workers run gsr's Rust kernel (:func:`gsr._gsr.tile_lists`) on two
-blocks of screening rows taken from the object store and return each
-vertex's 64 smallest screening values. The driver merges them and runs the
-rest of the run (exact resolution, tolerances, edges, graph search,
-retrieval) itself: the weights are bit-identical to :func:`gsr.compute_weights`
-on one machine. A worker that dies mid-task is retried by Ray (``max_retries``)
-and the result does not change.
+The expensive parts of an exact GSR run are pass 1 of the neighbour search,
+the screening GEMM over every pair of vertices, and on dense data the
+rescan of the vertices whose edge ball overflows their candidate lists.
+Here the vertices are cut into ``B`` blocks and each of the ``B (B + 1) / 2``
+block pairs becomes a Ray task; the workers run gsr's Rust kernel
+(:func:`gsr._gsr.tile_lists`) on two blocks of screening rows taken from the
+object store and return each vertex's 64 smallest screening values. The
+driver merges them, runs the exact resolution and the tolerances, and hands
+the overflowing vertices to a second round of block-pair tasks
+(:func:`gsr._gsr.overflow_pairs`), which return the candidate pairs the
+driver then decides with exact distances; graph search and retrieval run on
+the driver. The weights are bit-identical to :func:`gsr.compute_weights` on
+one machine. A worker that dies mid-task is retried by Ray
+(``max_retries``) and the result does not change.
 
 Every node needs this ``gsr`` module installed in the Python that runs its
 Ray workers. From the command line::
@@ -58,6 +62,32 @@ def _tile(a, b, cap: int, threads: int):
     return lists, time.perf_counter() - t
 
 
+def _edge_tile(a, b, threads: int):
+    """An edge task: the candidate pairs of block pair ``(a, b)`` and its seconds."""
+    _crash_once()
+    t = time.perf_counter()
+    pairs = _gsr.overflow_pairs(a, b, threads)
+    return pairs, time.perf_counter() - t
+
+
+def _run_pairs(task, blocks, extra, seconds):
+    """Runs ``task`` on every block pair ``i <= j`` of ``blocks`` (object refs),
+    yields each result as it arrives and records its seconds."""
+    import ray
+
+    pending = {
+        task.remote(blocks[i], blocks[j] if i != j else None, *extra): (i, j)
+        for i in range(len(blocks))
+        for j in range(i, len(blocks))
+    }
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        for ref in done:
+            result, secs = ray.get(ref)
+            seconds.append(secs)
+            yield pending.pop(ref), result
+
+
 def _settings(params: dict) -> dict:
     settings = _gsr.default_params()
     unknown = sorted(set(params) - set(settings))
@@ -94,12 +124,14 @@ def compute_weights(
     started for the call and stopped after it). ``blocks``: blocks of
     vertices (default ``ceil(sqrt(8 x task slots))``, so about four tasks
     per slot); each task uses ``task_cpus`` Ray CPUs and as many threads;
-    ``max_retries``: how often Ray reruns a task whose worker died.
+    ``max_retries``: how often Ray reruns a task whose worker died. The
+    edge rescan uses as many blocks of the overflowing vertices.
     ``threads`` limits the driver's threads. ``save_search`` writes the
     search as :func:`gsr.compute_weights` does, so a later run on the grown
     dataset can ``update_search`` from it. ``report["distributed"]`` holds
     the blocks, tasks, cluster CPUs, the wall time of the distributed pass
-    and each task's compute seconds.
+    and each task's compute seconds, and the same of the edge rescan (the
+    overflowing rows, its wall seconds, each edge task's seconds).
     """
     import ray
 
@@ -121,19 +153,30 @@ def compute_weights(
         t0 = time.perf_counter()
         refs = [ray.put(split.block(b)) for b in range(len(split.blocks))]
         task = ray.remote(num_cpus=task_cpus, max_retries=max_retries)(_tile)
-        pending = {
-            task.remote(refs[i], refs[j] if i != j else None, split.cap, task_cpus): (i, j)
-            for i, j in split.tasks
-        }
         seconds = []
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            for ref in done:
-                lists, secs = ray.get(ref)
-                split.add(pending.pop(ref), lists)
-                seconds.append(secs)
+        for pair, lists in _run_pairs(task, refs, (split.cap, task_cpus), seconds):
+            split.add(pair, lists)
         pass1 = time.perf_counter() - t0
+        del refs
         n_blocks, n_tasks = len(split.blocks), len(split.tasks)
+        edge_task = ray.remote(num_cpus=task_cpus, max_retries=max_retries)(_edge_tile)
+        edge = {"seconds": [], "wall": 0.0, "rows": 0}
+
+        def scan(ids, rows, sq, limits):
+            t = time.perf_counter()
+            n = len(ids)
+            size = -(-n // min(blocks, n))
+            parts = [
+                ray.put((ids[s : s + size], rows[s : s + size], sq[s : s + size], limits[s : s + size]))
+                for s in range(0, n, size)
+            ]
+            found = [r for _, r in _run_pairs(edge_task, parts, (task_cpus,), edge["seconds"])]
+            edge["wall"] += time.perf_counter() - t
+            edge["rows"] = n
+            return tuple(
+                np.concatenate([f[k] for f in found]) for k in range(3)
+            )
+
         weights, report = split.weights(
             features,
             episode_ends,
@@ -141,6 +184,7 @@ def compute_weights(
             normalize=normalize,
             threads=threads,
             save_search=save_search,
+            scan=scan,
         )
     finally:
         if started:
@@ -152,6 +196,9 @@ def compute_weights(
         "task_cpus": task_cpus,
         "pass1_seconds": pass1,
         "task_seconds": seconds,
+        "edge_rescan_rows": edge["rows"],
+        "edge_rescan_seconds": edge["wall"],
+        "edge_task_seconds": edge["seconds"],
     }
     return weights, report
 
