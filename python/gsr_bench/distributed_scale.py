@@ -49,9 +49,9 @@ def main():
         v = report["vertices"]
         print(f"{args.frames} frames x {args.dim}, {v} vertices")
         print(f"single machine ({report['threads']} threads): {local:.2f}s "
-              f"(k-NN {report['seconds']['knn']:.2f}s)")
+              f"(k-NN {report['seconds']['knn']:.2f}s, edges {report['seconds']['edges']:.2f}s)")
         print(f"{'worker CPUs':>11} {'blocks':>6} {'tasks':>5} {'wall (s)':>9} {'pass 1 (s)':>10} "
-              f"{'task s: min/median/max':>24} {'ns per pair-core':>16}")
+              f"{'task s: min/median/max':>24} {'ns per pair-core':>16} {'edge rescan (s)':>15} {'rows':>7}")
         for cpus in [int(c) for c in args.cpus.split(",")]:
             port = "6391"
             env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
@@ -69,7 +69,8 @@ def main():
             ts = np.array(d["task_seconds"])
             per_pair = 1e9 * ts.sum() / (v * (v + 1) / 2)
             print(f"{cpus:>11} {d['blocks']:>6} {d['tasks']:>5} {wall:>9.2f} {d['pass1_seconds']:>10.2f} "
-                  f"{ts.min():>8.2f}/{np.median(ts):.2f}/{ts.max():.2f} {per_pair:>16.3f}")
+                  f"{ts.min():>8.2f}/{np.median(ts):.2f}/{ts.max():.2f} {per_pair:>16.3f} "
+                  f"{d['edge_rescan_seconds']:>15.2f} {d['edge_rescan_rows']:>7}")
         print("every distributed run gave the single-machine weights")
 
 
