@@ -92,6 +92,29 @@ def train_job(data: str, key: str, method: str, weights: str, steps: int, seed: 
     return gsr.TrainJob.from_dict(job)
 
 
+def train_and_evaluate(backend, task: str, out: str, job: "gsr.TrainJob", key: str, method: str,
+                       seed: int, pool, eval_seeds: list[int], length: dict) -> dict:
+    """Trains `job` into `out/checkpoints/`, rolls it out on `eval_seeds`
+    with the simulator processes of `pool` and returns its run record
+    (SR, time to success, NP from the demo `length`s, seconds)."""
+    name = f"{key}-{method.lower().replace(' ', '_')}-{seed}"
+    ckpt = os.path.join(out, "checkpoints", name)
+    t = time.time()
+    gsr.train(job, ckpt, progress=False)
+    train_s = time.time() - t
+    results = pool.starmap(backend.rollout, [(task, ckpt, s) for s in eval_seeds])
+    ok = [steps for success, steps in results if success]
+    sr = len(ok) / len(results)
+    tts = float(np.mean(ok)) if ok else None
+    np_ = (length["worse"] - tts) / (length["worse"] - length["better"]) if tts else None
+    print(f"  {key} {method} seed {seed}: SR {sr:.2f}, TTS {tts if tts else '-'}, "
+          f"NP {np_ if np_ is not None else '-'}", flush=True)
+    return {"subset": key, "method": method, "seed": seed, "success_rate": sr,
+            "time_to_success": tts, "normalised_proficiency": np_,
+            "rollouts": len(results), "train_seconds": train_s,
+            "checkpoint": f"checkpoints/{name}"}
+
+
 def run(backend, title: str, a: argparse.Namespace) -> None:
     """Runs the protocol with the parsed flags `a` and writes `results.md`,
     `results.json` and `results-<subset>.png`."""
@@ -124,23 +147,9 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
         for key in keys:
             for method, weights in methods:
                 for seed in range(a.seeds):
-                    name = f"{key}-{method.lower()}-{seed}"
-                    ckpt = os.path.join(a.out, "checkpoints", name)
-                    t = time.time()
                     job = train_job(data, key, method, weights, a.steps, seed, image_keys, proprio)
-                    gsr.train(job, ckpt, progress=False)
-                    train_s = time.time() - t
-                    results = pool.starmap(backend.rollout, [(a.task, ckpt, s) for s in eval_seeds])
-                    ok = [steps for success, steps in results if success]
-                    sr = len(ok) / len(results)
-                    tts = float(np.mean(ok)) if ok else None
-                    np_ = (length["worse"] - tts) / (length["worse"] - length["better"]) if tts else None
-                    runs.append({"subset": key, "method": method, "seed": seed, "success_rate": sr,
-                                 "time_to_success": tts, "normalised_proficiency": np_,
-                                 "rollouts": len(results), "train_seconds": train_s,
-                                 "checkpoint": f"checkpoints/{name}"})
-                    print(f"  {key} {method} seed {seed}: SR {sr:.2f}, TTS {tts if tts else '-'}, "
-                          f"NP {np_ if np_ is not None else '-'}", flush=True)
+                    runs.append(train_and_evaluate(backend, a.task, a.out, job, key, method, seed,
+                                                   pool, eval_seeds, length))
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                             cwd=os.path.dirname(__file__)).stdout.strip()
     results = {

@@ -1,0 +1,193 @@
+"""The paper's hyperparameter study (Figs 7-9) on a real simulator: BC and
+GSR-weighted policies for a grid of beta1 x beta2 x alpha, each with the
+Table I protocol (3 seeds x 50 rollouts, the same MLP and budget), on one
+recorded demo set:
+
+    cd python && python -m gsr_bench.study --task can --out ../results/can-study \\
+        [--demos-from ../results/can/demos.hdf5] [--filter-key worse_better20] \\
+        [--beta1 0.5,1,2,4,8] [--beta2 0.25,1,4] [--alpha 1] [--resume]
+
+`--alpha` takes numbers and `auto` (gsr's automatic alpha, so the study
+shows where it lands). Results go to `results.json` (the shared schema; one
+method per setting, named `GSR b1=.. b2=.. a=..`) after every run, so
+`--resume` continues a killed study without redoing finished runs, and to
+`results.md`: SR and NP per setting, the best setting's margins over BC and
+over the defaults (beta1 2, beta2 1, alpha 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import importlib
+import itertools
+import json
+import multiprocessing
+import os
+import subprocess
+import sys
+import time
+
+import gsr
+import h5py
+import numpy as np
+
+from . import protocol, robomimic_file
+
+#: The suites whose backend the study can drive.
+SUITES = {"robosuite": "gsr_bench.robosuite_suite", "metaworld": "gsr_bench.metaworld_suite"}
+DEFAULTS = {"beta1": 2.0, "beta2": 1.0, "alpha": 1.0}
+
+
+def _numbers(text: str) -> list[float]:
+    return [float(x) for x in text.split(",") if x]
+
+
+def _alphas(text: str) -> list[float | str]:
+    return [x if x == "auto" else float(x) for x in text.split(",") if x]
+
+
+def setting_name(beta1: float, beta2: float, alpha: float | str) -> str:
+    """The method name of a GSR setting in results.json."""
+    return f"GSR b1={beta1:g} b2={beta2:g} a={alpha if alpha == 'auto' else f'{alpha:g}'}"
+
+
+def demo_lengths(path: str) -> dict[str, float]:
+    """Mean length of each operator's demos in a robomimic file."""
+    by_op: dict[str, list[int]] = {}
+    with h5py.File(path, "r") as f:
+        for name in f["data"]:
+            demo = f["data"][name]
+            op = demo.attrs.get("operator", b"")
+            op = op.decode() if isinstance(op, bytes) else str(op)
+            by_op.setdefault(op, []).append(demo["actions"].shape[0])
+    missing = [s for s in ("better", "worse") if s not in by_op]
+    if missing:
+        sys.exit(f"{path}: no demos by operator(s) {', '.join(missing)} (needed for NP)")
+    return {op: float(np.mean(v)) for op, v in by_op.items()}
+
+
+def summary(runs: list[dict], method: str) -> tuple[float, float, float, float, int]:
+    """Mean and std of SR and NP over a method's seeds (NP 0 without success)."""
+    mine = [r for r in runs if r["method"] == method]
+    sr = np.array([r["success_rate"] for r in mine])
+    np_ = np.array([r["normalised_proficiency"] or 0.0 for r in mine])
+    return sr.mean(), sr.std(), np_.mean(), np_.std(), len(mine)
+
+
+def write(out: str, task: str, key: str, runs: list[dict], length: dict, notes: dict) -> dict:
+    """Writes results.json (checked by gsr.write_results) and returns it."""
+    results = {
+        "schema": gsr.RESULTS_SCHEMA,
+        "task": task,
+        "policy": "mlp",
+        "reference_tts": {"worse": length["worse"], "better": length["better"]},
+        "runs": runs,
+        "notes": notes,
+    }
+    gsr.write_results(os.path.join(out, "results.json"), results)
+    return results
+
+
+def report(out: str, key: str, runs: list[dict], methods: list[str], notes: dict) -> str:
+    """results.md: a table of the settings and the margins of the best one."""
+    lines = [f"# GSR study on {notes['task']} ({key})", "",
+             f"Commit {notes['commit'] or '?'}, {notes['date']}; {notes['seeds']} seeds x "
+             f"{notes['rollouts']} rollouts, MLP policy, {notes['steps']} steps; "
+             f"{notes['seconds']} s in all with {notes['workers']} workers; demos: {notes['demos']}.", "",
+             "| method | SR | NP | seeds |", "|---|---|---|---|"]
+    stats = {m: summary(runs, m) for m in methods}
+    for m in methods:
+        sr, srs, np_, nps, n = stats[m]
+        if n:
+            lines.append(f"| {m} | {sr:.2f} ± {srs:.2f} | {np_:.2f} ± {nps:.2f} | {n} |")
+    gsr_methods = [m for m in methods if m.startswith("GSR") and stats[m][4]]
+    if "BC" in stats and stats["BC"][4] and gsr_methods:
+        best = max(gsr_methods, key=lambda m: (stats[m][0], stats[m][2]))
+        bc = stats["BC"]
+        lines += ["", f"Best setting by SR (then NP): **{best}**: SR {stats[best][0] - bc[0]:+.2f} "
+                  f"and NP {stats[best][2] - bc[2]:+.2f} over BC"]
+        default = setting_name(DEFAULTS["beta1"], DEFAULTS["beta2"], DEFAULTS["alpha"])
+        if default in stats and stats[default][4] and best != default:
+            d = stats[default]
+            lines[-1] += f"; SR {stats[best][0] - d[0]:+.2f} and NP {stats[best][2] - d[2]:+.2f} over the defaults"
+        lines[-1] += "."
+    text = "\n".join(lines) + "\n"
+    with open(os.path.join(out, "results.md"), "w") as f:
+        f.write(text)
+    return text
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--suite", choices=sorted(SUITES), default="robosuite", help="simulator suite (default: robosuite)")
+    p.add_argument("--task", default="can", help="the suite's task (default: can)")
+    p.add_argument("--out", required=True, help="output directory (new, or an earlier study's with --resume)")
+    p.add_argument("--demos-from", help="an existing demos.hdf5 of the suite (default: record new demos)")
+    p.add_argument("--demos", type=int, default=50, help="successful demos per skill when recording (default: 50)")
+    p.add_argument("--filter-key", default="worse_better20", help="training subset (default: worse_better20)")
+    p.add_argument("--beta1", default="0.5,1,2,4,8", help="beta1 values (default: 0.5,1,2,4,8)")
+    p.add_argument("--beta2", default="0.25,1,4", help="beta2 values (default: 0.25,1,4)")
+    p.add_argument("--alpha", default="1", help="alpha values, numbers or auto (default: 1)")
+    p.add_argument("--no-bc", action="store_true", help="leave out the BC baseline")
+    p.add_argument("--seeds", type=int, default=3, help="training seeds per setting (default: 3)")
+    p.add_argument("--rollouts", type=int, default=50, help="evaluation rollouts per policy (default: 50)")
+    p.add_argument("--steps", type=int, default=4000, help="training steps per policy (default: 4000)")
+    p.add_argument("--workers", type=int, default=2, help="simulator processes (default: 2)")
+    p.add_argument("--resume", action="store_true", help="continue the study in --out, skipping finished runs")
+    a = p.parse_args()
+    backend = importlib.import_module(SUITES[a.suite])
+    if a.task not in backend.TASKS:
+        sys.exit(f"--task {a.task}: not a {a.suite} task ({', '.join(sorted(backend.TASKS))})")
+    settings = list(itertools.product(_numbers(a.beta1), _numbers(a.beta2), _alphas(a.alpha)))
+    methods = ([] if a.no_bc else ["BC"]) + [setting_name(*s) for s in settings]
+    runs: list[dict] = []
+    earlier_seconds = 0
+    if os.path.exists(a.out):
+        previous = os.path.join(a.out, "results.json")
+        if not a.resume:
+            sys.exit(f"{a.out}: already exists; choose a new directory or pass --resume")
+        if os.path.exists(previous):
+            with open(previous) as f:
+                earlier = json.load(f)
+            runs = earlier["runs"]
+            earlier_seconds = earlier.get("notes", {}).get("seconds", 0)
+    os.makedirs(os.path.join(a.out, "checkpoints"), exist_ok=True)
+    t0 = time.time()
+    done = {(r["method"], r["seed"]) for r in runs}
+    data = os.path.join(a.out, "demos.hdf5")
+    with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
+        if not os.path.exists(data):
+            if a.demos_from:
+                data = os.path.abspath(a.demos_from)
+            else:
+                print(f"recording {a.demos} demos per skill on {a.task}", flush=True)
+                demos = protocol.generate(backend, a.task, a.demos, pool)
+                robomimic_file.write(data, demos, backend.env_args(a.task))
+        length = demo_lengths(data)
+        eval_seeds = [protocol.EVAL_SEED0 + i for i in range(a.rollouts)]
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, cwd=os.path.dirname(__file__)).stdout.strip()
+        notes = {"commit": commit, "date": str(datetime.date.today()), "task": a.task, "lengths": length,
+                 "seeds": a.seeds, "rollouts": a.rollouts, "steps": a.steps, "workers": a.workers,
+                 "demos": data, "settings": [list(s) for s in settings]}
+        jobs = [("BC", None)] if not a.no_bc else []
+        jobs += [(setting_name(b1, b2, al), {"beta1": b1, "beta2": b2, "alpha": al}) for b1, b2, al in settings]
+        for method, params in jobs:
+            for seed in range(a.seeds):
+                if (method, seed) in done:
+                    continue
+                job = gsr.TrainJob(data, filter_key=a.filter_key, weights="gsr" if params else "none",
+                                   steps=a.steps, seed=seed, gsr=params)
+                runs.append(protocol.train_and_evaluate(backend, a.task, a.out, job, a.filter_key, method,
+                                                        seed, pool, eval_seeds, length))
+                notes["seconds"] = earlier_seconds + round(time.time() - t0)
+                write(a.out, a.task, a.filter_key, runs, length, notes)
+    notes["seconds"] = earlier_seconds + round(time.time() - t0)
+    write(a.out, a.task, a.filter_key, runs, length, notes)
+    print(report(a.out, a.filter_key, runs, methods, notes))
+
+
+if __name__ == "__main__":
+    main()

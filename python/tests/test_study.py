@@ -1,0 +1,39 @@
+"""The simulator study's bookkeeping: setting names, demo lengths from a
+recorded file, and the report's table and margins."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from gsr_bench import robomimic_file, study  # noqa: E402
+from test_robomimic_file import demo  # noqa: E402
+
+
+def test_setting_names_and_demo_lengths(tmp_path):
+    assert study.setting_name(0.5, 1.0, 1.0) == "GSR b1=0.5 b2=1 a=1"
+    assert study.setting_name(2.0, 0.25, "auto") == "GSR b1=2 b2=0.25 a=auto"
+    demos = [demo("better", 10, 0), demo("better", 20, 1), demo("worse", 40, 2)]
+    path = tmp_path / "demos.hdf5"
+    robomimic_file.write(str(path), demos, {"type": "test", "env_name": "none"})
+    assert study.demo_lengths(str(path)) == {"better": 15.0, "worse": 40.0}
+
+
+def run(method, seed, sr, np_):
+    return {"subset": "worse_better20", "method": method, "seed": seed, "success_rate": sr,
+            "time_to_success": 100.0 if sr else None, "normalised_proficiency": np_,
+            "rollouts": 50, "train_seconds": 1.0, "checkpoint": "c"}
+
+
+def test_the_report_names_the_best_setting_and_its_margins(tmp_path):
+    default = study.setting_name(2.0, 1.0, 1.0)
+    low = study.setting_name(0.5, 1.0, 1.0)
+    runs = [run("BC", s, 0.2, 0.1) for s in range(3)]
+    runs += [run(default, s, 0.4, 0.3) for s in range(3)]
+    runs += [run(low, s, 0.5 + 0.1 * s, None if s == 0 else 0.6) for s in range(3)]
+    notes = {"task": "can", "commit": "abc", "date": "today", "seeds": 3, "rollouts": 50,
+             "steps": 4000, "seconds": 10, "workers": 2, "demos": "d.hdf5"}
+    text = study.report(str(tmp_path), "worse_better20", runs, ["BC", default, low], notes)
+    assert "| GSR b1=0.5 b2=1 a=1 | 0.60 ± 0.08 | 0.40 ± 0.28 | 3 |" in text, text
+    assert f"**{low}**: SR +0.40 and NP +0.30 over BC; SR +0.20 and NP +0.10 over the defaults." in text
+    assert (tmp_path / "results.md").read_text() == text
