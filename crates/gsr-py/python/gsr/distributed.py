@@ -29,6 +29,7 @@ import argparse
 import json
 import math
 import os
+import sys
 import time
 from typing import Any, Optional, Sequence, Tuple
 
@@ -70,9 +71,10 @@ def _edge_tile(a, b, threads: int):
     return pairs, time.perf_counter() - t
 
 
-def _run_pairs(task, blocks, extra, seconds):
+def _run_pairs(task, blocks, extra, seconds, stage=None):
     """Runs ``task`` on every block pair ``i <= j`` of ``blocks`` (object refs),
-    yields each result as it arrives and records its seconds."""
+    yields each result as it arrives and records its seconds; with a
+    ``stage`` name, prints a progress line to stderr as tasks finish."""
     import ray
 
     pending = {
@@ -80,11 +82,16 @@ def _run_pairs(task, blocks, extra, seconds):
         for i in range(len(blocks))
         for j in range(i, len(blocks))
     }
+    total, t0 = len(pending), time.perf_counter()
     while pending:
         done, _ = ray.wait(list(pending), num_returns=1)
         for ref in done:
             result, secs = ray.get(ref)
             seconds.append(secs)
+            if stage:
+                finished = total - len(pending) + 1
+                print(f"\r{stage}: {finished}/{total} tasks, {time.perf_counter() - t0:.1f}s",
+                      end="\n" if finished == total else "", file=sys.stderr, flush=True)
             yield pending.pop(ref), result
 
 
@@ -111,6 +118,7 @@ def compute_weights(
     normalize: str = "none",
     threads: Optional[int] = None,
     save_search: Optional[str | os.PathLike] = None,
+    progress: bool = False,
     **params: Any,
 ) -> Tuple[np.ndarray, dict]:
     """GSR weights of every frame, pass 1 of the exact search on Ray.
@@ -126,7 +134,8 @@ def compute_weights(
     per slot); each task uses ``task_cpus`` Ray CPUs and as many threads;
     ``max_retries``: how often Ray reruns a task whose worker died. The
     edge rescan uses as many blocks of the overflowing vertices.
-    ``threads`` limits the driver's threads. ``save_search`` writes the
+    ``threads`` limits the driver's threads; ``progress`` prints the tasks
+    finished of each round to stderr. ``save_search`` writes the
     search as :func:`gsr.compute_weights` does, so a later run on the grown
     dataset can ``update_search`` from it. ``report["distributed"]`` holds
     the blocks, tasks, cluster CPUs, the wall time of the distributed pass
@@ -154,7 +163,8 @@ def compute_weights(
         refs = [ray.put(split.block(b)) for b in range(len(split.blocks))]
         task = ray.remote(num_cpus=task_cpus, max_retries=max_retries)(_tile)
         seconds = []
-        for pair, lists in _run_pairs(task, refs, (split.cap, task_cpus), seconds):
+        rounds = ("neighbour search", "edge rescan") if progress else (None, None)
+        for pair, lists in _run_pairs(task, refs, (split.cap, task_cpus), seconds, rounds[0]):
             split.add(pair, lists)
         pass1 = time.perf_counter() - t0
         del refs
@@ -170,7 +180,7 @@ def compute_weights(
                 ray.put((ids[s : s + size], rows[s : s + size], sq[s : s + size], limits[s : s + size]))
                 for s in range(0, n, size)
             ]
-            found = [r for _, r in _run_pairs(edge_task, parts, (task_cpus,), edge["seconds"])]
+            found = [r for _, r in _run_pairs(edge_task, parts, (task_cpus,), edge["seconds"], rounds[1])]
             edge["wall"] += time.perf_counter() - t
             edge["rows"] = n
             return tuple(
@@ -256,6 +266,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         blocks=args.blocks,
         task_cpus=args.task_cpus,
         normalize=args.normalize,
+        progress=True,
         **params,
     )
     _gsr.write_weights(args.out, w, data, report=report, params=_settings(params))
