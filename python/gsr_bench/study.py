@@ -186,7 +186,9 @@ def main() -> None:
                 write(a.out, a.task, a.filter_key, runs, length, notes)
     notes["seconds"] = earlier_seconds + round(time.time() - t0)
     write(a.out, a.task, a.filter_key, runs, length, notes)
-    print(report(a.out, a.filter_key, runs, methods, notes))
+    # A resumed study with another grid reports every setting it holds.
+    held = [m for m in dict.fromkeys(r["method"] for r in runs) if m not in methods]
+    print(report(a.out, a.filter_key, runs, methods + held, notes))
 
 
 if __name__ == "__main__":
