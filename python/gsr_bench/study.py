@@ -9,7 +9,8 @@ recorded demo set:
 
 `--alpha` takes numbers and `auto` (gsr's automatic alpha, so the study
 shows where it lands). Results go to `results.json` (the shared schema; one
-method per setting, named `GSR b1=.. b2=.. a=..`) after every run, so
+method per setting, named by what differs from the defaults: `GSR b1=0.5`,
+`GSR a=auto`, and `GSR` for the defaults) after every run, so
 `--resume` continues a killed study without redoing finished runs, and to
 `results.md`: SR and NP per setting, the best setting's margins over BC and
 over the defaults (beta1 2, beta2 1, alpha 1).
@@ -48,8 +49,14 @@ def _alphas(text: str) -> list[float | str]:
 
 
 def setting_name(beta1: float, beta2: float, alpha: float | str) -> str:
-    """The method name of a GSR setting in results.json."""
-    return f"GSR b1={beta1:g} b2={beta2:g} a={alpha if alpha == 'auto' else f'{alpha:g}'}"
+    """The method name of a GSR setting in results.json: `GSR` and the
+    parameters that differ from the defaults (`GSR` alone is the defaults,
+    as in the Table I runs)."""
+    parts = [f"{name}={value if value == 'auto' else f'{value:g}'}"
+             for name, value, default in (("b1", beta1, DEFAULTS["beta1"]), ("b2", beta2, DEFAULTS["beta2"]),
+                                          ("a", alpha, DEFAULTS["alpha"]))
+             if value != default]
+    return " ".join(["GSR"] + parts)
 
 
 def demo_lengths(path: str) -> dict[str, float]:
@@ -143,7 +150,7 @@ def main() -> None:
     settings = list(itertools.product(_numbers(a.beta1), _numbers(a.beta2), _alphas(a.alpha)))
     methods = ([] if a.no_bc else ["BC"]) + [setting_name(*s) for s in settings]
     runs: list[dict] = []
-    earlier_seconds = 0
+    earlier_seconds, earlier_commit = 0, ""
     if os.path.exists(a.out):
         previous = os.path.join(a.out, "results.json")
         if not a.resume:
@@ -153,6 +160,7 @@ def main() -> None:
                 earlier = json.load(f)
             runs = earlier["runs"]
             earlier_seconds = earlier.get("notes", {}).get("seconds", 0)
+            earlier_commit = earlier.get("notes", {}).get("commit", "")
     os.makedirs(os.path.join(a.out, "checkpoints"), exist_ok=True)
     t0 = time.time()
     done = {(r["method"], r["seed"]) for r in runs}
@@ -169,21 +177,24 @@ def main() -> None:
         eval_seeds = [protocol.EVAL_SEED0 + i for i in range(a.rollouts)]
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, cwd=os.path.dirname(__file__)).stdout.strip()
+        jobs = [("BC", None)] if not a.no_bc else []
+        jobs += [(setting_name(b1, b2, al), {"beta1": b1, "beta2": b2, "alpha": al}) for b1, b2, al in settings]
+        todo = [(m, p, seed) for m, p in jobs for seed in range(a.seeds) if (m, seed) not in done]
+        # A resumed study names the commits its runs came from.
+        if earlier_commit and (not todo or commit in earlier_commit.split(" then ")):
+            commit = earlier_commit
+        elif earlier_commit:
+            commit = f"{earlier_commit} then {commit}"
         notes = {"commit": commit, "date": str(datetime.date.today()), "task": a.task, "lengths": length,
                  "seeds": a.seeds, "rollouts": a.rollouts, "steps": a.steps, "workers": a.workers,
                  "demos": data, "settings": [list(s) for s in settings]}
-        jobs = [("BC", None)] if not a.no_bc else []
-        jobs += [(setting_name(b1, b2, al), {"beta1": b1, "beta2": b2, "alpha": al}) for b1, b2, al in settings]
-        for method, params in jobs:
-            for seed in range(a.seeds):
-                if (method, seed) in done:
-                    continue
-                job = gsr.TrainJob(data, filter_key=a.filter_key, weights="gsr" if params else "none",
-                                   steps=a.steps, seed=seed, gsr=params)
-                runs.append(protocol.train_and_evaluate(backend, a.task, a.out, job, a.filter_key, method,
-                                                        seed, pool, eval_seeds, length))
-                notes["seconds"] = earlier_seconds + round(time.time() - t0)
-                write(a.out, a.task, a.filter_key, runs, length, notes)
+        for method, params, seed in todo:
+            job = gsr.TrainJob(data, filter_key=a.filter_key, weights="gsr" if params else "none",
+                               steps=a.steps, seed=seed, gsr=params)
+            runs.append(protocol.train_and_evaluate(backend, a.task, a.out, job, a.filter_key, method,
+                                                    seed, pool, eval_seeds, length))
+            notes["seconds"] = earlier_seconds + round(time.time() - t0)
+            write(a.out, a.task, a.filter_key, runs, length, notes)
     notes["seconds"] = earlier_seconds + round(time.time() - t0)
     write(a.out, a.task, a.filter_key, runs, length, notes)
     # A resumed study with another grid reports every setting it holds.

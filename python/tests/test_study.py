@@ -11,8 +11,9 @@ from test_robomimic_file import demo  # noqa: E402
 
 
 def test_setting_names_and_demo_lengths(tmp_path):
-    assert study.setting_name(0.5, 1.0, 1.0) == "GSR b1=0.5 b2=1 a=1"
-    assert study.setting_name(2.0, 0.25, "auto") == "GSR b1=2 b2=0.25 a=auto"
+    assert study.setting_name(0.5, 1.0, 1.0) == "GSR b1=0.5"
+    assert study.setting_name(2.0, 0.25, "auto") == "GSR b2=0.25 a=auto"
+    assert study.setting_name(2.0, 1.0, 1.0) == "GSR"
     demos = [demo("better", 10, 0), demo("better", 20, 1), demo("worse", 40, 2)]
     path = tmp_path / "demos.hdf5"
     robomimic_file.write(str(path), demos, {"type": "test", "env_name": "none"})
@@ -34,6 +35,6 @@ def test_the_report_names_the_best_setting_and_its_margins(tmp_path):
     notes = {"task": "can", "commit": "abc", "date": "today", "seeds": 3, "rollouts": 50,
              "steps": 4000, "seconds": 10, "workers": 2, "demos": "d.hdf5"}
     text = study.report(str(tmp_path), "worse_better20", runs, ["BC", default, low], notes)
-    assert "| GSR b1=0.5 b2=1 a=1 | 0.60 ± 0.08 | 0.40 ± 0.28 | 3 |" in text, text
+    assert "| GSR b1=0.5 | 0.60 ± 0.08 | 0.40 ± 0.28 | 3 |" in text, text
     assert f"**{low}**: SR +0.40 and NP +0.30 over BC; SR +0.20 and NP +0.10 over the defaults." in text
     assert (tmp_path / "results.md").read_text() == text
