@@ -112,6 +112,16 @@ impl BlockLists {
     }
 }
 
+/// Flat candidate lists as the columns saved searches and cluster tasks
+/// carry: each list's length, the screening values, the vertex indices.
+pub(crate) fn list_columns(flat: &[Cand], lens: &[usize]) -> (Vec<u32>, Vec<f32>, Vec<u32>) {
+    (
+        lens.iter().map(|&l| l as u32).collect(),
+        flat.iter().map(|c| c.key).collect(),
+        flat.iter().map(|c| c.idx).collect(),
+    )
+}
+
 /// The padding of a list shorter than its capacity.
 pub(crate) const PAD: Cand = Cand {
     key: f32::INFINITY,

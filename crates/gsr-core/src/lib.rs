@@ -374,6 +374,7 @@ impl<'a> NeighbourSearch<'a> {
             ));
         }
         let c = &self.candidates;
+        let (lens, keys, idx) = knn::list_columns(&c.lists, &c.lens);
         Ok(SavedSearch {
             stride: self.searched.stride,
             dim: self.dim,
@@ -385,9 +386,9 @@ impl<'a> NeighbourSearch<'a> {
             centre: self.screen.centre.clone(),
             scale: self.screen.scale,
             cap: c.cap,
-            lens: c.lens.iter().map(|&l| l as u32).collect(),
-            keys: c.lists.iter().map(|c| c.key).collect(),
-            idx: c.lists.iter().map(|c| c.idx).collect(),
+            lens,
+            keys,
+            idx,
         })
     }
 

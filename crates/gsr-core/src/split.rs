@@ -24,7 +24,7 @@ use std::ops::Range;
 use crate::distance::{ExactRows, Screening};
 use crate::error::GsrError;
 use crate::input::{Episodes, FrameBlocks};
-use crate::knn::{BlockLists, Cand, RowView, Spans, candidate_cap, screen_pairs};
+use crate::knn::{BlockLists, Cand, RowView, Spans, candidate_cap, list_columns, screen_pairs};
 use crate::params::GsrParams;
 use crate::progress::NoProgress;
 use crate::saved::{SavedSearch, episode_digests};
@@ -79,12 +79,13 @@ pub struct ListBlock {
 
 impl ListBlock {
     fn from_flat(first: usize, cap: usize, flat: &[Cand], lens: &[usize]) -> Self {
+        let (lens, keys, idx) = list_columns(flat, lens);
         Self {
             first,
             cap,
-            lens: lens.iter().map(|&l| l as u32).collect(),
-            keys: flat.iter().map(|c| c.key).collect(),
-            idx: flat.iter().map(|c| c.idx).collect(),
+            lens,
+            keys,
+            idx,
         }
     }
 
@@ -355,10 +356,11 @@ impl SplitSearch {
         }
         let (mut flat, mut lens) = (Vec::new(), Vec::new());
         self.merged.append_sorted(&mut flat, &mut lens);
+        let (lens, keys, idx) = list_columns(&flat, &lens);
         Ok(SavedSearch {
-            lens: lens.iter().map(|&l| l as u32).collect(),
-            keys: flat.iter().map(|c| c.key).collect(),
-            idx: flat.iter().map(|c| c.idx).collect(),
+            lens,
+            keys,
+            idx,
             ..self.fingerprint
         })
     }

@@ -25,6 +25,31 @@ pub enum FeatureNorm {
     None,
 }
 
+impl FeatureNorm {
+    /// Every normalisation, in the order of their names.
+    pub const ALL: [FeatureNorm; 3] = [FeatureNorm::Zscore, FeatureNorm::Minmax, FeatureNorm::None];
+
+    /// The name used on the command line, in Python and in saved files.
+    pub fn name(self) -> &'static str {
+        match self {
+            FeatureNorm::Zscore => "zscore",
+            FeatureNorm::Minmax => "minmax",
+            FeatureNorm::None => "none",
+        }
+    }
+}
+
+impl std::str::FromStr for FeatureNorm {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|n| n.name() == s)
+            .ok_or_else(|| format!("'{s}' is not zscore, minmax or none"))
+    }
+}
+
 /// How to build features from a dataset.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct FeatureOptions {

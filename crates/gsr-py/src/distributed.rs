@@ -220,11 +220,14 @@ struct PySplitSearch {
     params: GsrParams,
 }
 
+/// The error of a split search used after its weights were computed.
+fn spent() -> PyErr {
+    value_error("this split search has already given its weights")
+}
+
 impl PySplitSearch {
     fn split(&self) -> PyResult<&SplitSearch> {
-        self.inner
-            .as_ref()
-            .ok_or_else(|| value_error("this split search has already given its weights"))
+        self.inner.as_ref().ok_or_else(spent)
     }
 }
 
@@ -316,7 +319,7 @@ impl PySplitSearch {
         let b = result.1.as_ref().map(lists_from_py).transpose()?;
         self.inner
             .as_mut()
-            .ok_or_else(|| value_error("this split search has already given its weights"))?
+            .ok_or_else(spent)?
             .add(task, (a, b))
             .map_err(value_error)
     }
@@ -339,10 +342,7 @@ impl PySplitSearch {
         save_search: Option<std::path::PathBuf>,
         scan: Option<Py<PyAny>>,
     ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyAny>)> {
-        let split = self
-            .inner
-            .take()
-            .ok_or_else(|| value_error("this split search has already given its weights"))?;
+        let split = self.inner.take().ok_or_else(spent)?;
         let saved = split.finish().map_err(value_error)?;
         let (out, _) = gsr_run(
             py,

@@ -393,13 +393,12 @@ fn scaling_from_py(stats: &Bound<'_, PyDict>) -> PyResult<ColumnScaling> {
             ))
         })
     };
-    let norm = match item("norm")?.extract::<String>()?.as_str() {
-        "zscore" => FeatureNorm::Zscore,
-        "minmax" => FeatureNorm::Minmax,
-        other => {
-            return Err(value_error(format!(
-                "feature_statistics['norm'] '{other}' is not zscore or minmax"
-            )));
+    let norm = match item("norm")?.extract::<String>()?.parse::<FeatureNorm>() {
+        Ok(norm) if norm != FeatureNorm::None => norm,
+        _ => {
+            return Err(value_error(
+                "feature_statistics['norm'] is not zscore or minmax",
+            ));
         }
     };
     let shift: Vec<f64> = item("shift")?.extract()?;
@@ -437,15 +436,9 @@ fn load_dataset<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let feature_scaling = feature_statistics.map(scaling_from_py).transpose()?;
     let feature_norm = feature_norm
-        .map(|n| match n {
-            "zscore" => Ok(FeatureNorm::Zscore),
-            "minmax" => Ok(FeatureNorm::Minmax),
-            "none" => Ok(FeatureNorm::None),
-            other => Err(value_error(format!(
-                "feature_norm '{other}' is not zscore, minmax or none"
-            ))),
-        })
-        .transpose()?;
+        .map(|n| n.parse::<FeatureNorm>())
+        .transpose()
+        .map_err(|e| value_error(format!("feature_norm {e}")))?;
     let format = format
         .map(|f| match f {
             "robomimic" => Ok(Format::Robomimic),
@@ -491,14 +484,7 @@ fn load_dataset<'py>(
         None => None,
         Some(sc) => {
             let d = PyDict::new(py);
-            d.set_item(
-                "norm",
-                if sc.norm == FeatureNorm::Minmax {
-                    "minmax"
-                } else {
-                    "zscore"
-                },
-            )?;
+            d.set_item("norm", sc.norm.name())?;
             d.set_item("shift", sc.shift.into_pyarray(py))?;
             d.set_item("scale", sc.scale.into_pyarray(py))?;
             Some(d)

@@ -39,14 +39,6 @@ pub struct SavedSearchFile {
     pub scaling: Option<ColumnScaling>,
 }
 
-fn norm_name(norm: FeatureNorm) -> &'static str {
-    match norm {
-        FeatureNorm::Zscore => "zscore",
-        FeatureNorm::Minmax => "minmax",
-        FeatureNorm::None => "none",
-    }
-}
-
 /// Writes `saved` (and the feature statistics `scaling`, if any) to `path`
 /// atomically (nothing is left behind on error).
 pub fn write_saved_search(
@@ -95,7 +87,7 @@ pub fn write_saved_search(
         if let Some(sc) = scaling {
             npz.add_array(
                 "feature_norm",
-                &Array1::from(norm_name(sc.norm).as_bytes().to_vec()),
+                &Array1::from(sc.norm.name().as_bytes().to_vec()),
             )
             .map_err(e)?;
             npz.add_array("feature_shift", &Array1::from(sc.shift.clone()))
@@ -223,16 +215,13 @@ fn read_scaling(ar: &mut Archive, dim: usize) -> Result<Option<ColumnScaling>, D
         return Ok(None);
     }
     let name = one::<u8, Ix1>(ar, "feature_norm", "uint8")?;
-    let norm = match name.as_slice() {
-        Some(b"zscore") => FeatureNorm::Zscore,
-        Some(b"minmax") => FeatureNorm::Minmax,
+    let text = String::from_utf8_lossy(&name.to_vec()).into_owned();
+    let norm = match text.parse::<FeatureNorm>() {
+        Ok(norm) if norm != FeatureNorm::None => norm,
         _ => {
             return Err(ar.bad(
                 "feature_norm",
-                format!(
-                    "is {:?} (expected zscore or minmax)",
-                    String::from_utf8_lossy(&name.to_vec())
-                ),
+                format!("is {text:?} (expected zscore or minmax)"),
             ));
         }
     };
