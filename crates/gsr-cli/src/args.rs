@@ -697,15 +697,17 @@ pub struct StudyArgs {
     /// beta2 values, comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = [0.25, 1.0, 4.0])]
     pub beta2: Vec<f64>,
-    /// alpha values, comma-separated.
-    #[arg(long, value_delimiter = ',', default_values_t = [0.5, 0.75, 1.0, 1.25, 1.5])]
-    pub alpha: Vec<f64>,
+    /// alpha values, comma-separated; `auto` adds a setting whose alpha GSR chooses from
+    /// each subset's graph (as `gsr weight --alpha auto`), drawn in the alpha figure at the
+    /// value it chose.
+    #[arg(long, value_delimiter = ',', default_values_t = [Alpha::Value(0.5), Alpha::Value(0.75), Alpha::Value(1.0), Alpha::Value(1.25), Alpha::Value(1.5)])]
+    pub alpha: Vec<Alpha>,
     /// How the values combine.
     #[arg(long, value_enum, default_value = "axes")]
     pub design: DesignArg,
-    /// alpha of the beta grid (axes design).
-    #[arg(long, default_value_t = DEFAULT_ALPHA)]
-    pub at_alpha: f64,
+    /// alpha of the beta grid (axes design); a number or `auto`.
+    #[arg(long, default_value_t = Alpha::Value(DEFAULT_ALPHA))]
+    pub at_alpha: Alpha,
     /// beta1 of the alpha axis (axes design).
     #[arg(long, default_value_t = GsrParams::default().beta1)]
     pub at_beta1: f64,

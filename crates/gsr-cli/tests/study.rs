@@ -143,6 +143,59 @@ fn a_study_writes_results_and_figures_and_continues_where_it_stopped() {
 }
 
 #[test]
+fn alpha_auto_is_a_study_setting_recorded_at_the_alpha_it_chose() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("study");
+    let mut flags = study_flags(&out);
+    for (flag, value) in [
+        ("--beta1", "2"),
+        ("--alpha", "1,auto"),
+        ("--subsets", "worse_better20"),
+    ] {
+        let at = flags.iter().position(|f| f == flag).unwrap();
+        flags[at + 1] = value.into();
+    }
+    run(&flags);
+    let text = std::fs::read_to_string(out.join("results.json")).unwrap();
+    let results = gsr_env::Results::from_json(&text).unwrap();
+    let methods: Vec<&str> = results.runs.iter().map(|r| r.method.as_str()).collect();
+    assert_eq!(methods, ["BC", "GSR a=1 b1=2 b2=1", "GSR a=auto b1=2 b2=1"]);
+    // The setting's alpha is what `gsr weight --alpha auto` chooses on the subset.
+    let report = dir.path().join("auto.json");
+    ok(&[
+        "weight",
+        s(&out.join("demos.hdf5")),
+        "--filter-key",
+        "worse_better20",
+        "--alpha",
+        "auto",
+        "--out",
+        s(&dir.path().join("auto.npy")),
+        "--report",
+        s(&report),
+    ]);
+    let weighed: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    let chosen = weighed["alpha_choice"]["alpha"].as_f64().unwrap();
+    let settings: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("settings.json")).unwrap()).unwrap();
+    let used: Vec<Option<f64>> = settings
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["alpha_used"].as_f64())
+        .collect();
+    assert_eq!(used, [None, Some(1.0), Some(chosen)]);
+    let md = std::fs::read_to_string(out.join("study.md")).unwrap();
+    assert!(md.contains(&format!("| auto ({chosen}) |")), "{md}");
+    assert!(out.join("alpha-worse_better20.png").is_file());
+    // Continued with the same flags, the study reads every run back.
+    let before = records(&out);
+    run(&flags);
+    assert_eq!(records(&out), before);
+}
+
+#[test]
 fn a_count_subset_can_mix_in_failed_attempts() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("study");

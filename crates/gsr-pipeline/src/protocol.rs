@@ -11,6 +11,7 @@
 
 use std::path::{Path, PathBuf};
 
+use gsr_core::AlphaChoice;
 use gsr_env::{Results, RunResult};
 use gsr_learn::{PolicyConfig, TrainConfig};
 use serde::{Deserialize, Serialize};
@@ -119,6 +120,8 @@ pub struct MethodWeights {
     pub method: String,
     /// One weight per training frame.
     pub weights: Vec<f32>,
+    /// What the automatic alpha chose, for a GSR method with `alpha: auto`.
+    pub alpha_choice: Option<AlphaChoice>,
 }
 
 /// The training data of one subset and every method's weights on it.
@@ -223,7 +226,8 @@ impl Protocol {
                         },
                     };
                     let name = run_slug(&format!("{subset}-{}-{seed}", method.name));
-                    let record = self.run_one(&job, &method.name, &name, &data, &w, observer)?;
+                    let record =
+                        self.run_one(&job, &method.name, &name, &data, &w.weights, observer)?;
                     let r = &record.result;
                     observer.line(&format!(
                         "{subset} {} seed {seed}: SR {:.2}, TTS {}, NP {} (trained in {:.1}s)",
@@ -243,7 +247,8 @@ impl Protocol {
                 }
                 weights.push(MethodWeights {
                     method: method.name.clone(),
-                    weights: w,
+                    weights: w.weights,
+                    alpha_choice: w.alpha_choice,
                 });
             }
             subsets.push(SubsetRun {

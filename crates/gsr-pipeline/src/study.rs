@@ -45,8 +45,9 @@ pub struct Study {
     pub beta1: Vec<f64>,
     /// beta2 values.
     pub beta2: Vec<f64>,
-    /// alpha values.
-    pub alpha: Vec<f64>,
+    /// alpha values (numbers, or `auto`: the alpha GSR chooses from each
+    /// subset's graph).
+    pub alpha: Vec<Alpha>,
     /// How the values combine.
     pub design: Design,
     /// Train plain BC beside the GSR settings (the baseline of every figure).
@@ -72,6 +73,9 @@ pub struct SettingResult {
     pub subset: String,
     /// The GSR setting (`None`: BC).
     pub params: Option<GsrParams>,
+    /// The alpha its weights were computed with: the setting's own, or what
+    /// `alpha: auto` chose on this subset (`None`: BC).
+    pub alpha_used: Option<f64>,
     /// Mean and std over the seeds.
     pub summary: MethodSummary,
 }
@@ -118,7 +122,7 @@ impl Study {
                 for &a in &self.alpha {
                     for &b1 in &self.beta1 {
                         for &b2 in &self.beta2 {
-                            push(with(Alpha::Value(a), b1, b2));
+                            push(with(a, b1, b2));
                         }
                     }
                 }
@@ -130,7 +134,7 @@ impl Study {
                     }
                 }
                 for &a in &self.alpha {
-                    push(with(Alpha::Value(a), b.beta1, b.beta2));
+                    push(with(a, b.beta1, b.beta2));
                 }
             }
         }
@@ -192,7 +196,7 @@ impl Study {
         let protocol = self.protocol(Some(dir));
         let run = protocol.run(observer)?;
         let mut settings = Vec::new();
-        for subset in &self.subsets {
+        for (subset, subset_run) in self.subsets.iter().zip(&run.subsets) {
             for summary in run.results.summary(Some(subset)) {
                 let params = protocol
                     .methods
@@ -202,9 +206,20 @@ impl Study {
                         WeightSource::Gsr { params, .. } => Some(params.clone()),
                         _ => None,
                     });
+                let alpha_used = params.as_ref().and_then(|p| {
+                    p.alpha.value().or_else(|| {
+                        subset_run
+                            .weights
+                            .iter()
+                            .find(|w| w.method == summary.method)
+                            .and_then(|w| w.alpha_choice.as_ref())
+                            .map(|c| c.alpha)
+                    })
+                });
                 settings.push(SettingResult {
                     subset: subset.clone(),
                     params,
+                    alpha_used,
                     summary,
                 });
             }
@@ -280,7 +295,7 @@ mod tests {
             features: FeatureSpec::default(),
             beta1: vec![0.5, 2.0],
             beta2: vec![1.0, 4.0],
-            alpha: vec![0.5, 1.0],
+            alpha: vec![Alpha::Value(0.5), Alpha::Value(1.0)],
             design,
             bc: true,
             seeds: vec![0],
@@ -317,6 +332,18 @@ mod tests {
         let p = study(Design::Axes).protocol(None);
         assert_eq!(p.methods.len(), 6);
         assert_eq!(p.methods[0].weights, WeightSource::None);
+    }
+
+    #[test]
+    fn alpha_auto_is_a_setting_of_its_own_and_numbers_stay_numbers_in_study_json() {
+        let mut s = study(Design::Axes);
+        s.alpha.push(Alpha::Auto);
+        let names: Vec<String> = s.settings().iter().map(setting_name).collect();
+        assert_eq!(names.last().unwrap(), "GSR a=auto b1=2 b2=1");
+        let json = serde_json::to_value(&s).unwrap();
+        assert_eq!(json["alpha"], serde_json::json!([0.5, 1.0, "auto"]));
+        let back: Study = serde_json::from_value(json).unwrap();
+        assert_eq!(back, s);
     }
 
     #[test]

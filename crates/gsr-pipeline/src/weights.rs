@@ -1,7 +1,7 @@
 //! Per-frame training weights from a [`WeightSource`], in the frame order
 //! of [`TrainData`].
 
-use gsr_core::{GsrParams, NeighbourSearch};
+use gsr_core::{AlphaChoice, GsrParams, NeighbourSearch};
 use gsr_learn::iql::{Transitions, iql_weights};
 use gsr_learn::normalize::MinMax;
 
@@ -18,10 +18,20 @@ pub fn frame_weights(
     observer: &dyn Observer,
 ) -> Result<Vec<f32>, PipelineError> {
     let mut all = frame_weights_shared(data, train, &[source], observer)?;
-    Ok(all.remove(0))
+    Ok(all.remove(0).weights)
 }
 
-/// One weight vector per source, in `sources` order. GSR sources with the
+/// One source's weights, and what the automatic alpha chose when the
+/// source asked for it (`alpha: auto`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SourceWeights {
+    /// One weight per training frame.
+    pub weights: Vec<f32>,
+    /// The automatic alpha's choice and the curve it chose from.
+    pub alpha_choice: Option<AlphaChoice>,
+}
+
+/// The weights of every source, in `sources` order. GSR sources with the
 /// same features, stride, `K` and `M` share one neighbour search (the
 /// expensive step; `gsr sweep` does the same), so a grid of alpha / beta
 /// settings costs one search; each result equals [`frame_weights`] of its
@@ -31,14 +41,17 @@ pub fn frame_weights_shared(
     train: &TrainData,
     sources: &[&WeightSource],
     observer: &dyn Observer,
-) -> Result<Vec<Vec<f32>>, PipelineError> {
-    let mut out: Vec<Option<Vec<f32>>> = vec![None; sources.len()];
+) -> Result<Vec<SourceWeights>, PipelineError> {
+    let mut out: Vec<Option<SourceWeights>> = vec![None; sources.len()];
     for (i, source) in sources.iter().enumerate() {
         if out[i].is_some() {
             continue;
         }
         let WeightSource::Gsr { params, features } = source else {
-            out[i] = Some(single_source(data, train, source, observer)?);
+            out[i] = Some(SourceWeights {
+                weights: single_source(data, train, source, observer)?,
+                alpha_choice: None,
+            });
             continue;
         };
         let loaded = load_features(data, features, Some(params.stride), observer)?;
@@ -51,7 +64,10 @@ pub fn frame_weights_shared(
                 if let Some(choice) = &weighed.report.alpha_choice {
                     observer.line(&choice.describe());
                 }
-                out[j] = Some(weighed.frame_weights_f32());
+                out[j] = Some(SourceWeights {
+                    weights: weighed.frame_weights_f32(),
+                    alpha_choice: weighed.report.alpha_choice.clone(),
+                });
             }
         }
     }
@@ -59,8 +75,11 @@ pub fn frame_weights_shared(
     out.into_iter()
         .map(|w| {
             let w = w.expect("every source was resolved");
-            if w.len() != frames {
-                return invalid(format!("{} weights for {frames} training frames", w.len()));
+            if w.weights.len() != frames {
+                return invalid(format!(
+                    "{} weights for {frames} training frames",
+                    w.weights.len()
+                ));
             }
             Ok(w)
         })

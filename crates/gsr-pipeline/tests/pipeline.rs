@@ -243,12 +243,43 @@ fn shared_neighbour_searches_give_each_sources_own_weights() {
     let refs: Vec<&WeightSource> = sources.iter().collect();
     let shared = frame_weights_shared(&spec, &train, &refs, &Quiet).unwrap();
     for (source, w) in sources.iter().zip(&shared) {
-        assert_eq!(*w, frame_weights(&spec, &train, source, &Quiet).unwrap());
+        assert_eq!(
+            w.weights,
+            frame_weights(&spec, &train, source, &Quiet).unwrap()
+        );
+        assert_eq!(w.alpha_choice, None, "no source asked for alpha auto");
     }
     assert_ne!(
-        shared[0], shared[2],
+        shared[0].weights, shared[2].weights,
         "different settings, different weights"
     );
+}
+
+#[test]
+fn an_automatic_alpha_in_a_shared_search_reports_its_choice_and_weighs_as_that_value() {
+    use gsr_pipeline::weights::frame_weights_shared;
+    let dir = tempfile::tempdir().unwrap();
+    let data = maze(dir.path());
+    let spec = DataSpec::new(&data).with_filter_key("worse_better20");
+    let train = gsr_pipeline::read_demos(&spec).unwrap();
+    let mut auto = gsr_with(1.0, 2.0, 1.0);
+    if let WeightSource::Gsr { params, .. } = &mut auto {
+        params.alpha = gsr_core::Alpha::Auto;
+    }
+    let shared = frame_weights_shared(&spec, &train, &[&auto], &Quiet).unwrap();
+    let choice = shared[0]
+        .alpha_choice
+        .clone()
+        .expect("alpha auto reports its choice");
+    assert!(choice.curve.iter().any(|p| p.alpha == choice.alpha));
+    let fixed = gsr_with(choice.alpha, 2.0, 1.0);
+    let again = frame_weights_shared(&spec, &train, &[&fixed, &auto], &Quiet).unwrap();
+    assert_eq!(
+        again[0].weights, shared[0].weights,
+        "auto weighs as the alpha it chose"
+    );
+    assert_eq!(again[1], shared[0]);
+    assert_eq!(again[0].alpha_choice, None);
 }
 
 #[test]

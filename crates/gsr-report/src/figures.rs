@@ -3,6 +3,7 @@
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::{CoordTranslate, Shift};
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::canvas::{Figure, ReportError, err, render, text};
 use crate::colors::weight_color;
@@ -265,6 +266,9 @@ pub struct Bar {
     pub error: f64,
 }
 
+/// About the width of one character of a 13 px axis label.
+const LABEL_CHAR_PX: u32 = 7;
+
 /// Bars with error bars on one panel; `reference` draws a dashed level (1
 /// for mean weights).
 fn bar_panel(
@@ -290,10 +294,22 @@ fn bar_panel(
         * 1.15;
     let bottom = bars.iter().map(low).fold(0.0f64, f64::min) * 1.15;
     let n = bars.len();
+    // Labels wider than their bar's slot are turned upright, below the axis.
+    let longest = bars
+        .iter()
+        .map(|b| b.label.chars().count())
+        .max()
+        .unwrap_or(0) as u32;
+    let slot = area.dim_in_pixel().0.saturating_sub(80) / n as u32;
+    let upright = longest * LABEL_CHAR_PX > slot;
     let mut chart = ChartBuilder::on(area)
         .caption(title, text(18))
         .margin(12)
-        .x_label_area_size(40)
+        .x_label_area_size(if upright {
+            16 + longest * LABEL_CHAR_PX
+        } else {
+            40
+        })
         .y_label_area_size(56)
         .build_cartesian_2d((0..n - 1).into_segmented(), bottom..top)
         .map_err(err)?;
@@ -303,13 +319,25 @@ fn bar_panel(
         .y_desc(y_desc)
         .y_label_formatter(&|y| short(*y))
         .x_label_formatter(&|v| match v {
-            SegmentValue::CenterOf(i) if *i < n => bars[*i].label.clone(),
+            SegmentValue::CenterOf(i) if *i < n && !upright => bars[*i].label.clone(),
             _ => String::new(),
         })
         .label_style(text(13))
         .axis_desc_style(text(14))
         .draw()
         .map_err(err)?;
+    if upright {
+        // The mesh centres its labels on the tick; upright ones hang from it.
+        let style = text(13)
+            .transform(FontTransform::Rotate90)
+            .pos(Pos::new(HPos::Left, VPos::Center));
+        let (base_x, base_y) = area.get_base_pixel();
+        for (i, b) in bars.iter().enumerate() {
+            let (x, y) = chart.backend_coord(&(SegmentValue::CenterOf(i), bottom));
+            area.draw_text(&b.label, &style, (x - base_x, y - base_y + 6))
+                .map_err(err)?;
+        }
+    }
     chart
         .draw_series(bars.iter().enumerate().map(|(i, b)| {
             let color = series_color(i);

@@ -9,8 +9,8 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use gsr_core::GsrParams;
 use gsr_core::rank::{REJECTED_BELOW, rejected_share};
+use gsr_core::{Alpha, GsrParams};
 use gsr_pipeline::builtin::{generate_dataset, reference_tts};
 use gsr_pipeline::protocol::SubsetRun;
 use gsr_pipeline::study::{BC, SettingResult, Study, StudyRun, setting_name};
@@ -108,7 +108,7 @@ pub fn run(args: &StudyArgs) -> Result<()> {
         subsets: subsets.iter().map(SubsetArg::name).collect(),
         base: args
             .search
-            .params(args.at_alpha.into(), args.at_beta1, args.at_beta2),
+            .params(args.at_alpha, args.at_beta1, args.at_beta2),
         features: Default::default(),
         beta1: args.beta1.clone(),
         beta2: args.beta2.clone(),
@@ -223,7 +223,7 @@ fn subset_table(rows: &[&SettingResult], subset: &SubsetRun) -> (Vec<String>, Ve
             let (sr, np) = (r.summary.success_rate, r.summary.normalised_proficiency);
             vec![
                 r.summary.method.clone(),
-                p(alpha_of),
+                alpha_cell(r),
                 p(|p| p.beta1),
                 p(|p| p.beta2),
                 format!("{:.2} ± {:.2}", sr.0, sr.1),
@@ -239,49 +239,57 @@ fn subset_table(rows: &[&SettingResult], subset: &SubsetRun) -> (Vec<String>, Ve
 /// One GSR parameter read from a setting.
 type Param = fn(&GsrParams) -> f64;
 
-/// A study setting's alpha (the settings are built from numbers).
-fn alpha_of(p: &GsrParams) -> f64 {
-    p.alpha.value().expect("study settings have numeric alphas")
+/// The alpha column of a setting: its value, or `auto (chosen)`.
+fn alpha_cell(r: &SettingResult) -> String {
+    match (r.params.as_ref().map(|p| p.alpha), r.alpha_used) {
+        (None, _) => "-".into(),
+        (Some(Alpha::Value(a)), _) => a.to_string(),
+        (Some(Alpha::Auto), Some(chosen)) => format!("auto ({chosen})"),
+        (Some(Alpha::Auto), None) => "auto".into(),
+    }
 }
 
-/// SR and NP curves of the settings that vary `x` with the others fixed:
-/// one curve per value of `by` (the beta figure), or one curve (alpha).
+/// SR and NP curves of the settings that `keep` selects, one curve per
+/// label that `label` gives a setting, against `x` (the alpha its weights
+/// used, or one of its betas). A label's curve is drawn from `min_points`
+/// settings up (a lone beta is no curve; a lone `alpha auto` is a point).
 fn curves(
     rows: &[&SettingResult],
     keep: impl Fn(&GsrParams) -> bool,
-    x: Param,
-    by: Option<(&str, Param)>,
+    x: impl Fn(&SettingResult) -> Option<f64>,
+    label: impl Fn(&GsrParams) -> String,
+    min_points: impl Fn(&GsrParams) -> usize,
 ) -> [Vec<Curve>; 2] {
-    let mut groups: Vec<(f64, Vec<&SettingResult>)> = Vec::new();
+    let mut groups: Vec<(String, usize, Vec<&SettingResult>)> = Vec::new();
     for r in rows {
         let Some(p) = r.params.as_ref().filter(|p| keep(p)) else {
             continue;
         };
-        let g = by.map_or(0.0, |(_, f)| f(p));
-        match groups.iter_mut().find(|(v, _)| *v == g) {
-            Some((_, members)) => members.push(r),
-            None => groups.push((g, vec![r])),
+        let g = label(p);
+        match groups.iter_mut().find(|(v, _, _)| *v == g) {
+            Some((_, _, members)) => members.push(r),
+            None => groups.push((g, min_points(p), vec![r])),
         }
     }
     let curve = |k: usize| -> Vec<Curve> {
         groups
             .iter()
-            .filter(|(_, m)| m.len() >= 2)
-            .map(|(g, members)| {
+            .filter(|(_, min, m)| m.len() >= *min)
+            .map(|(g, _, members)| {
                 let mut points: Vec<(f64, f64, f64)> = members
                     .iter()
-                    .map(|r| {
-                        let p = r.params.as_ref().expect("kept rows have params");
+                    .filter_map(|r| {
                         let (m, s) = [r.summary.success_rate, r.summary.normalised_proficiency][k];
-                        (x(p), m, s)
+                        Some((x(r)?, m, s))
                     })
                     .collect();
                 points.sort_by(|a, b| a.0.total_cmp(&b.0));
                 Curve {
-                    label: by.map_or("GSR".into(), |(name, _)| format!("{name} = {g}")),
+                    label: g.clone(),
                     points,
                 }
             })
+            .filter(|c| !c.points.is_empty())
             .collect()
     };
     [curve(0), curve(1)]
@@ -346,8 +354,9 @@ fn write_outputs(study: &Study, run: &StudyRun, dir: &Path, seconds: f64) -> Res
         let beta = curves(
             &rows,
             |p| p.alpha == b.alpha,
-            |p| p.beta1,
-            Some(("β2", |p| p.beta2)),
+            |r| r.params.as_ref().map(|p| p.beta1),
+            |p| format!("β2 = {}", p.beta2),
+            |_| 2,
         );
         if !beta[0].is_empty() {
             subset_figures.push(study_curves(
@@ -361,8 +370,12 @@ fn write_outputs(study: &Study, run: &StudyRun, dir: &Path, seconds: f64) -> Res
         let alpha = curves(
             &rows,
             |p| p.beta1 == b.beta1 && p.beta2 == b.beta2,
-            alpha_of,
-            None,
+            |r| r.alpha_used,
+            |p| match p.alpha {
+                Alpha::Value(_) => "GSR".into(),
+                Alpha::Auto => "α auto (at the α it chose)".into(),
+            },
+            |p| if p.alpha == Alpha::Auto { 1 } else { 2 },
         );
         if !alpha[0].is_empty() {
             subset_figures.push(study_curves(
