@@ -31,12 +31,21 @@ SKILLS = ("better", "okay", "worse")
 EVAL_SEED0 = 1_000_000
 
 
-def generate(backend, task: str, per_skill: int, pool, extra: tuple = ()) -> list[dict]:
-    """`per_skill` successful demos for each skill (failed attempts are
+def skills_for(keys: list[str]) -> tuple[str, ...]:
+    """The skills to record for training subsets `keys`: better and worse
+    (the references of NP), and okay when a subset uses it."""
+    return tuple(s for s in SKILLS if s != "okay" or any("okay" in k for k in keys))
+
+
+def generate(backend, task: str, per_skill: int, pool, extra: tuple = (),
+             skills: tuple[str, ...] = SKILLS) -> list[dict]:
+    """`per_skill` successful demos for each of `skills` (failed attempts are
     dropped, as `gsr gen` does), recorded in batches across the workers;
-    `extra` are more arguments of `backend.record` (the cameras)."""
+    `extra` are more arguments of `backend.record` (the cameras). A skill's
+    demo seeds do not depend on which other skills are recorded."""
     demos = []
-    for k, skill in enumerate(SKILLS):
+    for skill in skills:
+        k = SKILLS.index(skill)
         kept, tried = [], 0
         while len(kept) < per_skill:
             if tried >= 3 * per_skill:
@@ -137,10 +146,11 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
         print(f"recording {a.demos} demos per skill on {a.task}"
               + (f" with cameras {', '.join(cameras)} at {a.image_size} px" if cameras else ""), flush=True)
         extra = (cameras, a.image_size) if cameras else ()
-        demos = generate(backend, a.task, a.demos, pool, extra)
+        skills = skills_for(keys)
+        demos = generate(backend, a.task, a.demos, pool, extra, skills)
         data = os.path.join(a.out, "demos.hdf5")
         robomimic_file.write(data, demos, backend.env_args(a.task))
-        length = {s: float(np.mean([len(d["actions"]) for d in demos if d["operator"] == s])) for s in SKILLS}
+        length = {s: float(np.mean([len(d["actions"]) for d in demos if d["operator"] == s])) for s in skills}
         record_s = time.time() - t0
         runs = []
         eval_seeds = [EVAL_SEED0 + i for i in range(a.rollouts)]
@@ -170,7 +180,7 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
              f"Commit {commit or '?'}, {datetime.date.today()}; {a.demos} demos per skill, {a.seeds} seeds x "
              f"{a.rollouts} rollouts, MLP policy, {a.steps} steps; {time.time() - t0:.0f} s in all "
              f"(recording {record_s:.0f} s) with {a.workers} workers. Mean demo length: "
-             + ", ".join(f"{s} {length[s]:.0f}" for s in SKILLS) + " steps.", ""]
+             + ", ".join(f"{s} {length[s]:.0f}" for s in length) + " steps.", ""]
     for key in keys:
         lines += [f"## {key}", "", gsr.results_table(results, key).rstrip(), ""]
     lines += [f"![{key}](results-{key}.png)" for key in keys]

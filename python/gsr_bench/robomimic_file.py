@@ -15,10 +15,18 @@ import gsr
 import h5py
 import numpy as np
 
+#: The operators whose names the subsets are made of.
+OPERATORS = ("better", "okay", "worse")
+
+
 def filter_keys(operators: list[str]) -> dict[str, list[int]]:
     """The training subsets of demos by operator, as ``gsr gen`` defines
-    them (:func:`gsr.subsets`; all demos here are successful)."""
-    return dict(gsr.subsets(operators))
+    them (:func:`gsr.subsets`; all demos here are successful), leaving out
+    the mixes that name an operator with no demos (without okay demos,
+    ``worse_okay`` would hold the worse ones alone)."""
+    absent = [op for op in OPERATORS if op not in operators]
+    return {key: ids for key, ids in gsr.subsets(operators)
+            if not any(op in key.split("_") for op in absent) or key in absent}
 
 
 def write(path: str, demos: list[dict], env_args: dict) -> None:

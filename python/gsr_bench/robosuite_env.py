@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import logging
 import os
+from xml.etree import ElementTree
 
 import numpy as np
 
@@ -52,7 +53,26 @@ def make(task: str, cameras: tuple[str, ...] = (), image_size: int = 84):
         seed=0,
         **pictures,
     )
+    if cameras:
+        # Applied from the first reset on (each reset rebuilds the model).
+        env.set_xml_processor(without_multisampling)
     return env
+
+
+def without_multisampling(xml: str) -> str:
+    """The model with MuJoCo's offscreen multisample anti-aliasing off
+    (`visual/quality offsamples="0"`; robosuite's default is 4). On Mesa's
+    CPU renderer 4x multisampling costs about 2.5x the frame time at 84 px;
+    without it, edges are aliased (one pixel steps)."""
+    root = ElementTree.fromstring(xml)
+    visual = root.find("visual")
+    if visual is None:
+        visual = ElementTree.SubElement(root, "visual")
+    quality = visual.find("quality")
+    if quality is None:
+        quality = ElementTree.SubElement(visual, "quality")
+    quality.set("offsamples", "0")
+    return ElementTree.tostring(root, encoding="unicode")
 
 
 def reset(env, seed: int) -> dict:
