@@ -627,9 +627,10 @@ pub struct SweepArgs {
     /// Directory to create: `sweep.md`, `sweep.json`, `sweep.html` and `weight_cdf.png`.
     #[arg(long)]
     pub out: PathBuf,
-    /// alpha values to try, comma-separated.
-    #[arg(long, value_delimiter = ',', default_values_t = [DEFAULT_ALPHA])]
-    pub alpha: Vec<f64>,
+    /// alpha values to try, comma-separated; `auto` adds the alpha GSR chooses from the
+    /// graph (as `gsr weight --alpha auto`), listed as `auto (chosen)`.
+    #[arg(long, value_delimiter = ',', default_values_t = [Alpha::Value(DEFAULT_ALPHA)])]
+    pub alpha: Vec<Alpha>,
     /// beta1 values to try, comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = [0.5, 1.0, 2.0, 4.0, 8.0])]
     pub beta1: Vec<f64>,

@@ -596,6 +596,17 @@ fn sweep_reuses_one_search_and_matches_single_runs() {
     assert_eq!(runs.len(), 6);
     // The default setting's row equals what `gsr weight` reports for it.
     let report = path(&dir, "r.json");
+    let auto_out = path(&dir, "sweep-auto");
+    ok(&[
+        "sweep",
+        s(&npz),
+        "--alpha",
+        "1,auto",
+        "--beta1",
+        "2",
+        "--out",
+        s(&auto_out),
+    ]);
     ok(&[
         "weight",
         s(&npz),
@@ -615,6 +626,39 @@ fn sweep_reuses_one_search_and_matches_single_runs() {
     assert_ne!(
         runs[0]["augmented_edges"], row["augmented_edges"],
         "alpha matters"
+    );
+    // An `auto` row weighs as `gsr weight --alpha auto` does.
+    let auto_report = path(&dir, "auto.json");
+    ok(&[
+        "weight",
+        s(&npz),
+        "--out",
+        s(&path(&dir, "a.npy")),
+        "--report",
+        s(&auto_report),
+        "--alpha",
+        "auto",
+    ]);
+    let auto_single: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&auto_report).unwrap()).unwrap();
+    let auto_json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(auto_out.join("sweep.json")).unwrap())
+            .unwrap();
+    let auto_runs = auto_json["runs"].as_array().unwrap();
+    assert_eq!(auto_runs.len(), 2);
+    assert_eq!(auto_runs[0]["alpha_auto"], false);
+    let auto_row = &auto_runs[1];
+    assert_eq!(auto_row["alpha_auto"], true);
+    assert_eq!(auto_row["alpha"], auto_single["alpha"]);
+    assert_eq!(auto_row["augmented_edges"], auto_single["augmented_edges"]);
+    assert_eq!(
+        auto_row["weight_median"],
+        auto_single["frame_weight"]["median"]
+    );
+    let auto_md = std::fs::read_to_string(auto_out.join("sweep.md")).unwrap();
+    assert!(
+        auto_md.contains(&format!("| auto ({}) |", auto_single["alpha"])),
+        "{auto_md}"
     );
     let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();
     assert_eq!(

@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 
 use anyhow::{Context, Result, bail};
-use gsr_core::NeighbourSearch;
+use gsr_core::{Alpha, NeighbourSearch};
 use gsr_report::analysis::group_stats;
 use gsr_report::figures::weight_cdf;
 use gsr_report::html::{Page, markdown_table};
@@ -21,7 +21,10 @@ use crate::output::say;
 /// One setting's outcome.
 #[derive(Debug, Serialize)]
 struct Row {
+    /// The alpha the weights used (under `auto`, the one chosen).
     alpha: f64,
+    /// Whether `alpha` was chosen by `--alpha auto`.
+    alpha_auto: bool,
     beta1: f64,
     beta2: f64,
     augmented_edges: usize,
@@ -37,7 +40,16 @@ struct Row {
 }
 
 fn label(r: &Row) -> String {
-    format!("α {} β1 {} β2 {}", r.alpha, r.beta1, r.beta2)
+    format!("α {} β1 {} β2 {}", alpha_text(r), r.beta1, r.beta2)
+}
+
+/// The alpha of a row as the table shows it: `1`, or `auto (1.125)`.
+fn alpha_text(r: &Row) -> String {
+    if r.alpha_auto {
+        format!("auto ({})", r.alpha)
+    } else {
+        r.alpha.to_string()
+    }
 }
 
 /// Runs `gsr sweep`.
@@ -137,7 +149,7 @@ fn grid(args: &SweepArgs) -> Vec<gsr_core::GsrParams> {
             args.beta1.iter().flat_map(move |&b1| {
                 args.beta2
                     .iter()
-                    .map(move |&b2| args.search.params(a.into(), b1, b2))
+                    .map(move |&b2| args.search.params(a, b1, b2))
             })
         })
         .collect()
@@ -155,6 +167,7 @@ impl Row {
         let r = &out.report;
         Row {
             alpha: r.alpha,
+            alpha_auto: params.alpha == Alpha::Auto,
             beta1: params.beta1,
             beta2: params.beta2,
             augmented_edges: r.augmented_edges,
@@ -200,7 +213,7 @@ fn table(rows: &[Row]) -> (Vec<String>, Vec<Vec<String>>) {
         .iter()
         .map(|r| {
             let mut c = vec![
-                r.alpha.to_string(),
+                alpha_text(r),
                 r.beta1.to_string(),
                 r.beta2.to_string(),
                 r.augmented_edges.to_string(),
