@@ -774,7 +774,7 @@ pub enum BenchCommand {
     /// pick-place demos.
     Train(BenchTrainArgs),
     /// Frames per second of the pretrained encoders' networks (full size,
-    /// random weights) on 1 and 2 threads (`python/bench_embed.py` runs it
+    /// random weights) on 1 and 2 threads (`python -m gsr_bench.embed_speed` runs it
     /// beside PyTorch).
     Embed(BenchEmbedArgs),
 }
