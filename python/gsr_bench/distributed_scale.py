@@ -6,14 +6,12 @@ single-machine run, on the synthetic demos of `gsr bench weights`:
 
 Prints the wall time of each run, the distributed pass 1, the compute
 seconds per task and per vertex pair, and checks that every run gives the
-single-machine weights. Starts and stops its own clusters (`ray start
---head`); needs `ray` (python/requirements-test.txt).
+single-machine weights. Starts and stops its own clusters
+(`gsr.distributed.local_cluster`); needs `ray` (python/requirements-test.txt).
 """
 
 import argparse
-import os
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -22,8 +20,6 @@ import numpy as np
 
 import gsr
 import gsr.distributed as gd
-
-RAY = Path(sys.executable).with_name("ray")
 
 
 def main():
@@ -53,17 +49,10 @@ def main():
         print(f"{'worker CPUs':>11} {'blocks':>6} {'tasks':>5} {'wall (s)':>9} {'pass 1 (s)':>10} "
               f"{'task s: min/median/max':>24} {'ns per pair-core':>16} {'edge rescan (s)':>15} {'rows':>7}")
         for cpus in [int(c) for c in args.cpus.split(",")]:
-            port = "6391"
-            env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
-            subprocess.run([RAY, "start", "--head", f"--port={port}", f"--num-cpus={cpus}",
-                            "--include-dashboard=false", "--disable-usage-stats"],
-                           check=True, capture_output=True, env=env)
-            try:
+            with gd.local_cluster(cpus) as address:
                 t = time.perf_counter()
-                got, rep = gd.compute_weights(x, ends, address=f"127.0.0.1:{port}", blocks=args.blocks)
+                got, rep = gd.compute_weights(x, ends, address=address, blocks=args.blocks)
                 wall = time.perf_counter() - t
-            finally:
-                subprocess.run([RAY, "stop", "--force"], capture_output=True)
             assert np.array_equal(got, want), "distributed weights differ"
             d = rep["distributed"]
             ts = np.array(d["task_seconds"])

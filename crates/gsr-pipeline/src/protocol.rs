@@ -11,7 +11,6 @@
 
 use std::path::{Path, PathBuf};
 
-use gsr_core::AlphaChoice;
 use gsr_env::{Results, RunResult};
 use gsr_learn::{PolicyConfig, TrainConfig};
 use serde::{Deserialize, Serialize};
@@ -22,7 +21,7 @@ use crate::evaluate::{Actor, Evaluation};
 use crate::job::{DataSpec, TrainJob, WeightSource};
 use crate::observer::Observer;
 use crate::train::train_resolved;
-use crate::weights::frame_weights_shared;
+use crate::weights::{SourceWeights, frame_weights_shared};
 
 /// A named way of weighting the training frames.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -118,10 +117,9 @@ pub fn run_slug(name: &str) -> String {
 pub struct MethodWeights {
     /// The method's name.
     pub method: String,
-    /// One weight per training frame.
-    pub weights: Vec<f32>,
-    /// What the automatic alpha chose, for a GSR method with `alpha: auto`.
-    pub alpha_choice: Option<AlphaChoice>,
+    /// Its weights, and the automatic alpha's choice for a GSR method with
+    /// `alpha: auto`.
+    pub weighed: SourceWeights,
 }
 
 /// The training data of one subset and every method's weights on it.
@@ -145,6 +143,14 @@ impl SubsetRun {
             .zip(&self.data.operators)
             .flat_map(|(ep, op)| std::iter::repeat_n(op.as_deref(), ep.1.len()))
             .collect()
+    }
+
+    /// The weights `method` gave this subset, if it is one of the methods.
+    pub fn weights_of(&self, method: &str) -> Option<&SourceWeights> {
+        self.weights
+            .iter()
+            .find(|w| w.method == method)
+            .map(|w| &w.weighed)
     }
 }
 
@@ -247,8 +253,7 @@ impl Protocol {
                 }
                 weights.push(MethodWeights {
                     method: method.name.clone(),
-                    weights: w.weights,
-                    alpha_choice: w.alpha_choice,
+                    weighed: w,
                 });
             }
             subsets.push(SubsetRun {

@@ -209,9 +209,7 @@ impl Study {
                 let alpha_used = params.as_ref().and_then(|p| {
                     p.alpha.value().or_else(|| {
                         subset_run
-                            .weights
-                            .iter()
-                            .find(|w| w.method == summary.method)
+                            .weights_of(&summary.method)
                             .and_then(|w| w.alpha_choice.as_ref())
                             .map(|c| c.alpha)
                     })

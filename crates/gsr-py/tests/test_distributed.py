@@ -3,11 +3,8 @@ CPUs, started by the tests and stopped after them. The weights must be
 bit-identical to the single-machine run, also when a worker dies mid-run.
 """
 
-import os
-import socket
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,29 +14,12 @@ import gsr.distributed as gd
 
 from test_gsr import cli, walks
 
-RAY = Path(sys.executable).with_name("ray")
-
-
-def free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     """A local cluster whose first task kills its own worker once."""
     marker = tmp_path_factory.mktemp("ray") / "crashed-once"
-    env = {**os.environ, gd.CRASH_ONCE_ENV: str(marker), "RAY_USAGE_STATS_ENABLED": "0"}
-    port = free_port()
-    start = [RAY, "start", "--head", f"--port={port}", "--num-cpus=2",
-             "--include-dashboard=false", "--disable-usage-stats"]
-    res = subprocess.run(start, env=env, capture_output=True, text=True)
-    assert res.returncode == 0, res.stderr
-    try:
-        yield f"127.0.0.1:{port}", marker
-    finally:
-        subprocess.run([RAY, "stop", "--force"], capture_output=True)
+    with gd.local_cluster(2, env={gd.CRASH_ONCE_ENV: str(marker)}) as address:
+        yield address, marker
 
 
 def test_a_worker_killed_mid_run_is_retried_and_the_weights_stay_exact(cluster):

@@ -111,7 +111,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     };
     let mut run = protocol.run(&Bars::new())?;
     let subset = &run.subsets[0];
-    let gsr = &subset.weights[2].weights;
+    let gsr = &subset.weights[2].weighed.weights;
     gsr_data::weights::write_parquet(
         &args.out.join("gsr_weights.parquet"),
         gsr,
@@ -229,7 +229,7 @@ fn markdown(
         "\n![SR and NP per method](results.png)\n\n![training loss](loss.png)"
     )?;
     for (title, method) in [("GSR", "GSR"), ("IQL (exp(beta A), clipped at 100)", "IQL")] {
-        let Some(w) = subset.weights.iter().find(|w| w.method == method) else {
+        let Some(w) = subset.weights_of(method) else {
             continue;
         };
         writeln!(

@@ -213,9 +213,7 @@ fn subset_table(rows: &[&SettingResult], subset: &SubsetRun) -> (Vec<String>, Ve
         .iter()
         .map(|r| {
             let w = subset
-                .weights
-                .iter()
-                .find(|w| w.method == r.summary.method)
+                .weights_of(&r.summary.method)
                 .map(|w| w.weights.as_slice())
                 .unwrap_or_default();
             let low = rejected_share(w.iter().map(|&x| f64::from(x)));
@@ -394,10 +392,7 @@ fn write_outputs(study: &Study, run: &StudyRun, dir: &Path, seconds: f64) -> Res
                     .is_some_and(|p| p.alpha == b.alpha && p.beta2 == b.beta2)
             })
             .filter_map(|r| {
-                let w = subset
-                    .weights
-                    .iter()
-                    .find(|w| w.method == r.summary.method)?;
+                let w = subset.weights_of(&r.summary.method)?;
                 let p = r.params.as_ref()?;
                 Some((
                     format!("β1 {}", p.beta1),

@@ -18,6 +18,7 @@ one machine. A worker that dies mid-task is retried by Ray
 Every node needs this ``gsr`` module installed in the Python that runs its
 Ray workers. From the command line::
 
+    ray get-auth-token --generate         # Ray 2.61: copy ~/.ray/auth_token to every node
     ray start --head                      # on the head node
     ray start --address HEAD:6379         # on every other node
     python -m gsr.distributed DATASET --out weights.parquet --address HEAD:6379
@@ -26,12 +27,17 @@ Ray workers. From the command line::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
+import secrets
+import socket
+import subprocess
 import sys
 import time
-from typing import Any, Optional, Sequence, Tuple
+from pathlib import Path
+from typing import Any, Dict, Iterator, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -104,6 +110,37 @@ def _settings(params: dict) -> dict:
         )
     settings.update(params)
     return settings
+
+
+@contextlib.contextmanager
+def local_cluster(num_cpus: int, env: Optional[Dict[str, str]] = None) -> Iterator[str]:
+    """A throwaway Ray cluster on this machine, for trying
+    :func:`compute_weights` and for tests: ``ray start --head`` (the ``ray``
+    beside this Python) on a free localhost port with ``num_cpus`` worker
+    CPUs and ``env`` added to its environment; yields the address and runs
+    ``ray stop --force`` on exit (which stops every Ray process of this
+    user on the machine).
+
+    Ray from 2.5x on refuses to start a cluster without an authentication
+    token unless ``RAY_AUTH_MODE=disabled``. The cluster gets this process's
+    ``RAY_AUTH_TOKEN``, and when none is set a random one is made and set
+    here, so that this process (and the processes it starts) can join.
+    """
+    token = os.environ.setdefault("RAY_AUTH_TOKEN", secrets.token_hex(32))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ray = Path(sys.executable).with_name("ray")
+    cluster_env = {**os.environ, **(env or {}), "RAY_AUTH_TOKEN": token, "RAY_USAGE_STATS_ENABLED": "0"}
+    start = [str(ray), "start", "--head", f"--port={port}", f"--num-cpus={num_cpus}",
+             "--include-dashboard=false", "--disable-usage-stats"]
+    res = subprocess.run(start, env=cluster_env, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"ray start failed ({res.returncode}): {res.stderr.strip()}")
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        subprocess.run([str(ray), "stop", "--force"], capture_output=True)
 
 
 def compute_weights(
