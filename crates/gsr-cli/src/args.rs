@@ -139,21 +139,9 @@ fn parse_operators(s: &str) -> Result<Vec<(gsr_sim::Skill, usize)>, String> {
         .collect()
 }
 
-/// Flags of `gsr gen`.
-#[derive(Debug, Args)]
-pub struct GenArgs {
-    /// The task.
-    #[arg(long, value_enum, default_value = "pick-place")]
-    pub task: TaskArg,
-    /// Successful demonstrations per operator, NAME=COUNT,...
-    #[arg(long, default_value = "better=50,okay=50,worse=50", value_parser = parse_operators)]
-    pub operators: std::vec::Vec<(gsr_sim::Skill, usize)>,
-    /// Seed of the demonstrations' initial states and operator quirks.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Also keep failed attempts, flagged `success = false` (mask `failed`).
-    #[arg(long)]
-    pub keep_failed: bool,
+/// Camera frames recorded into generated demos.
+#[derive(Debug, Clone, Args)]
+pub struct RenderArgs {
     /// Also record camera frames: every frame rendered at SIZE x SIZE pixels
     /// (uint8 RGB, one HDF5 chunk per frame) by each of --cameras [default: no
     /// images; SIZE 84 when given without a value].
@@ -170,6 +158,35 @@ pub struct GenArgs {
         requires = "images"
     )]
     pub cameras: Vec<CameraArg>,
+}
+
+impl RenderArgs {
+    /// What to render, if --images was given.
+    pub fn spec(&self) -> Option<gsr_pipeline::builtin::ImageSpec> {
+        self.images.map(|size| gsr_pipeline::builtin::ImageSpec {
+            size,
+            cameras: self.cameras.iter().map(|&c| c.into()).collect(),
+        })
+    }
+}
+
+/// Flags of `gsr gen`.
+#[derive(Debug, Args)]
+pub struct GenArgs {
+    /// The task.
+    #[arg(long, value_enum, default_value = "pick-place")]
+    pub task: TaskArg,
+    /// Successful demonstrations per operator, NAME=COUNT,...
+    #[arg(long, default_value = "better=50,okay=50,worse=50", value_parser = parse_operators)]
+    pub operators: std::vec::Vec<(gsr_sim::Skill, usize)>,
+    /// Seed of the demonstrations' initial states and operator quirks.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Also keep failed attempts, flagged `success = false` (mask `failed`).
+    #[arg(long)]
+    pub keep_failed: bool,
+    #[command(flatten)]
+    pub render: RenderArgs,
     /// Output robomimic HDF5 file.
     #[arg(long)]
     pub out: PathBuf,
@@ -730,6 +747,14 @@ pub struct StudyArgs {
     /// Neighbour-search settings, shared by every setting.
     #[command(flatten)]
     pub search: SearchArgs,
+    /// Camera frames recorded into the study's demos (the frames of --encoder).
+    #[command(flatten)]
+    pub render: RenderArgs,
+    /// GSR features of every setting from those frames (--encoder tcn trains its
+    /// encoder once per subset and caches the embeddings); the policies still see
+    /// the low-dim keys.
+    #[command(flatten)]
+    pub frames: FrameFeatureArgs,
 }
 
 /// Flags of `gsr rank`.

@@ -9,6 +9,9 @@ use common::{gsr, ok};
 
 use std::path::Path;
 
+use ndarray::Array1;
+use ndarray_npy::ReadNpyExt;
+
 use gsr_data::DatasetSource;
 use gsr_data::robomimic::Robomimic;
 
@@ -195,6 +198,109 @@ fn alpha_auto_is_a_study_setting_recorded_at_the_alpha_it_chose() {
     assert_eq!(records(&out), before);
 }
 
+/// `--images` with `--encoder` weighs every setting by the camera frames'
+/// embeddings, exactly as `gsr weight --encoder` does on the study's demos,
+/// while the policies keep the low-dim keys.
+#[test]
+fn a_study_can_weigh_by_camera_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("study");
+    let encoder = format!(
+        "resnet18={}",
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../gsr-learn/tests/fixtures/resnet18_w4.safetensors")
+            .display()
+    );
+    let mut flags = study_flags(&out);
+    for (flag, value) in [
+        ("--beta1", "2"),
+        ("--alpha", "1"),
+        ("--subsets", "worse_better20"),
+    ] {
+        let at = flags.iter().position(|f| f == flag).unwrap();
+        flags[at + 1] = value.into();
+    }
+    flags.extend(["--images", "16", "--encoder", &encoder].map(String::from));
+    run(&flags);
+    // The GSR run's job weighs by the encoder; no policy sees a camera.
+    for (name, record) in records(&out) {
+        let record: serde_json::Value = serde_json::from_slice(&record).unwrap();
+        let job = &record["job"];
+        assert!(job["data"]["image_keys"].is_null(), "{name}: {job}");
+        if name.contains("gsr") {
+            let encoder = &job["weights"]["features"]["encoder"];
+            assert!(encoder.is_object(), "{name}: {job}");
+        }
+    }
+    // Its weights are those of `gsr weight --encoder` on the subset, not
+    // those of the low-dim keys: the table's better share tells them apart.
+    let data = out.join("demos.hdf5");
+    let subset = gsr_pipeline::read_demos(
+        &gsr_pipeline::DataSpec::new(&data).with_filter_key("worse_better20"),
+    )
+    .unwrap();
+    let share = |extra: &[&str]| {
+        let npy = dir.path().join("w.npy");
+        let mut args = vec![
+            "weight",
+            s(&data),
+            "--filter-key",
+            "worse_better20",
+            "--beta1",
+            "2",
+            "--out",
+            s(&npy),
+        ];
+        args.extend(extra);
+        ok(&args);
+        let w = Array1::<f32>::read_npy(std::fs::File::open(&npy).unwrap()).unwrap();
+        let mut at = 0;
+        let (mut better, mut total) = (0.0, 0.0);
+        for (episode, operator) in subset.demos.episodes.iter().zip(&subset.operators) {
+            let sum: f64 = w
+                .slice(ndarray::s![at..at + episode.1.len()])
+                .iter()
+                .map(|&x| f64::from(x))
+                .sum();
+            at += episode.1.len();
+            total += sum;
+            if operator.as_deref() == Some("better") {
+                better += sum;
+            }
+        }
+        assert_eq!(at, w.len());
+        format!("{:.1}%", 100.0 * better / total)
+    };
+    let (from_frames, from_state) = (share(&["--encoder", &encoder]), share(&[]));
+    assert_ne!(
+        from_frames, from_state,
+        "the check must tell the features apart"
+    );
+    let md = std::fs::read_to_string(out.join("study.md")).unwrap();
+    let row = md
+        .lines()
+        .find(|l| l.starts_with("| GSR a=1 b1=2 b2=1 |"))
+        .unwrap_or_else(|| panic!("{md}"));
+    assert!(
+        row.contains(&format!("| {from_frames} |")),
+        "{row} vs {from_frames}"
+    );
+    // The encoder needs frames to embed.
+    let res = gsr(&[
+        "study",
+        "--task",
+        "maze",
+        "--out",
+        s(&dir.path().join("none")),
+        "--encoder",
+        "tcn",
+    ]);
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert_eq!(res.status.code(), Some(1), "{err}");
+    assert!(err.contains("--encoder needs --images"), "{err}");
+    assert!(!dir.path().join("none").exists());
+}
+
 #[test]
 fn a_count_subset_can_mix_in_failed_attempts() {
     let dir = tempfile::tempdir().unwrap();
@@ -352,6 +458,9 @@ fn study_and_rank_help_name_every_option_with_its_default() {
         "[default: axes]",
         "--no-bc",
         "[default: gsr-study]",
+        "--images",
+        "--encoder",
+        "[default: agentview]",
     ] {
         assert!(help.contains(text), "{text} missing from gsr study --help");
     }

@@ -1,7 +1,7 @@
 //! `gsr gen`: demonstrations of a built-in task by scripted operators.
 
 use anyhow::{Result, bail};
-use gsr_pipeline::builtin::{ImageSpec, generate_dataset};
+use gsr_pipeline::builtin::generate_dataset;
 use gsr_sim::TaskKind;
 use gsr_sim::generate::Demo;
 
@@ -18,10 +18,7 @@ pub fn run(args: &GenArgs) -> Result<()> {
     let kind: TaskKind = args.task.into();
     let pool = thread_pool(args.threads)?;
     let t = std::time::Instant::now();
-    let images = args.images.map(|size| ImageSpec {
-        size,
-        cameras: args.cameras.iter().map(|&c| c.into()).collect(),
-    });
+    let images = args.render.spec();
     let demos = pool.install(|| {
         generate_dataset(
             kind,

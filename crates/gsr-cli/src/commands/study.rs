@@ -11,10 +11,10 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use gsr_core::rank::{REJECTED_BELOW, rejected_share};
 use gsr_core::{Alpha, GsrParams};
-use gsr_pipeline::builtin::{generate_dataset, reference_tts};
+use gsr_pipeline::builtin::{ImageSpec, generate_dataset, reference_tts};
 use gsr_pipeline::protocol::SubsetRun;
 use gsr_pipeline::study::{BC, SettingResult, Study, StudyRun, setting_name};
-use gsr_pipeline::{Bars, DataSpec, Evaluation};
+use gsr_pipeline::{Bars, DataSpec, Evaluation, FeatureSpec};
 use gsr_report::Figure;
 use gsr_report::figures::{Curve, XScale, study_curves, weight_cdf};
 use gsr_report::html::{Page, markdown_table};
@@ -103,13 +103,22 @@ pub fn run(args: &StudyArgs) -> Result<()> {
     let keep_failed = subsets.iter().any(SubsetArg::needs_failed);
     let dataset = args.out.join(DATASET);
     let policy = args.train.policy();
+    let images = args.render.spec();
+    if args.frames.encoder.is_some() && images.is_none() {
+        bail!("--encoder needs --images: without them the study's demos hold no camera frames");
+    }
+    let features = FeatureSpec {
+        encoder: args.frames.encoder_spec()?,
+        image_keys: args.frames.image_keys.clone(),
+        ..Default::default()
+    };
     let mut study = Study {
         data: DataSpec::new(&dataset),
         subsets: subsets.iter().map(SubsetArg::name).collect(),
         base: args
             .search
             .params(args.at_alpha, args.at_beta1, args.at_beta2),
-        features: Default::default(),
+        features,
         beta1: args.beta1.clone(),
         beta2: args.beta2.clone(),
         alpha: args.alpha.clone(),
@@ -131,10 +140,21 @@ pub fn run(args: &StudyArgs) -> Result<()> {
     if keep_failed {
         study.origin["failed"] = serde_json::json!(true);
     }
+    if let Some(spec) = &images {
+        let cameras: Vec<&str> = spec.cameras.iter().map(|c| c.image_key()).collect();
+        study.origin["images"] = serde_json::json!({"size": spec.size, "cameras": cameras});
+    }
     study.validate()?;
     if !args.out.join("study.json").is_file() {
         study.check_dir(&args.out)?;
-        make_dataset(args, kind, with_okay, keep_failed, &subsets)?;
+        make_dataset(
+            args,
+            kind,
+            with_okay,
+            keep_failed,
+            images.as_ref(),
+            &subsets,
+        )?;
     }
     study.evaluation.reference = Some(reference_tts(&dataset)?);
     let run = study.run(&args.out, &Bars::new())?;
@@ -149,6 +169,7 @@ fn make_dataset(
     kind: TaskKind,
     with_okay: bool,
     keep_failed: bool,
+    images: Option<&ImageSpec>,
     subsets: &[SubsetArg],
 ) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| args.out.display().to_string())?;
@@ -157,7 +178,7 @@ fn make_dataset(
         operators.push((Skill::Okay, args.demos));
     }
     let dataset = args.out.join(DATASET);
-    let demos = generate_dataset(kind, &operators, args.seed, keep_failed, None, &dataset)?;
+    let demos = generate_dataset(kind, &operators, args.seed, keep_failed, images, &dataset)?;
     let episodes: Vec<(Skill, bool)> = demos.iter().map(|d| (d.skill, d.episode.success)).collect();
     let keys = subsets
         .iter()
