@@ -634,3 +634,46 @@ fn train_eval_and_quick_demo_run_end_to_end() {
     }
     assert!(table.contains("| IQL |"), "{table}");
 }
+
+/// The low-dim keys of a robomimic file are listed, and so concatenated, by
+/// name: HDF5's own listing order changes with how a group is stored (the
+/// `obs` group of a file with a camera lists `object` after `target`), and
+/// the same demos with and without a camera must give a policy the same
+/// columns.
+#[test]
+fn robomimic_keys_are_listed_by_name_whatever_the_file_stores() {
+    use gsr_data::DatasetSource;
+    let dir = tempfile::tempdir().unwrap();
+    let keys = |extra: &[&str]| {
+        let out = dir.path().join(format!("d{}.hdf5", extra.len()));
+        let mut args = vec![
+            "gen",
+            "--task",
+            "pick-place",
+            "--operators",
+            "better=1",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        ok(&args);
+        let file = gsr_data::robomimic::Robomimic::open(&out).unwrap();
+        file.meta()
+            .keys
+            .iter()
+            .map(|k| k.name.clone())
+            .collect::<Vec<_>>()
+    };
+    let with_camera = keys(&["--images", "16"]);
+    assert_eq!(
+        with_camera,
+        [
+            "agentview_image",
+            "gripper",
+            "object",
+            "object_vel",
+            "target"
+        ]
+    );
+    assert_eq!(keys(&[]), with_camera[1..]);
+}

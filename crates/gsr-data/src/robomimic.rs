@@ -61,6 +61,14 @@ fn demo_numbers(demos: &[String]) -> Option<Vec<i64>> {
 }
 
 /// Reads a string attribute written by h5py (variable-length or fixed).
+/// The names in `group`, sorted by name. HDF5's own listing order
+/// (`member_names`) depends on how the group is stored (it changed with the
+/// number of members in files gsr wrote), and the observation keys are
+/// concatenated in this order, so it must not.
+fn sorted_members(group: &hdf5::Group) -> hdf5::Result<Vec<String>> {
+    group.member_names_by(hdf5::IndexType::Name, hdf5::IterationOrder::Increasing)
+}
+
 fn string_attr(loc: &hdf5::Location, name: &str) -> Option<String> {
     let attr = loc.attr(name).ok()?;
     if let Ok(s) = attr.read_scalar::<VarLenUnicode>() {
@@ -185,7 +193,7 @@ impl Robomimic {
             .group(&format!("{}/obs", demos[0]))
             .map_err(|e| bad(format!("data/{}/obs: {e}", demos[0])))?;
         let mut keys = Vec::new();
-        for key in obs.member_names().map_err(|e| bad(e.to_string()))? {
+        for key in sorted_members(&obs).map_err(|e| bad(e.to_string()))? {
             let ds = obs
                 .dataset(&key)
                 .map_err(|_| bad(format!("data/{}/obs/{key} is not a dataset", demos[0])))?;
@@ -218,7 +226,7 @@ impl Robomimic {
     pub fn filter_keys(&self) -> Vec<String> {
         self.file
             .group("mask")
-            .and_then(|m| m.member_names())
+            .and_then(|m| sorted_members(&m))
             .unwrap_or_default()
     }
 
