@@ -47,6 +47,21 @@ fn study_flags(out: &Path) -> Vec<String> {
     .to_vec()
 }
 
+/// The flags of [`study_flags`] cut to beta1 2 and the given alphas on
+/// `worse_better20` alone.
+fn one_setting(out: &Path, alpha: &str) -> Vec<String> {
+    let mut flags = study_flags(out);
+    for (flag, value) in [
+        ("--beta1", "2"),
+        ("--alpha", alpha),
+        ("--subsets", "worse_better20"),
+    ] {
+        let at = flags.iter().position(|f| f == flag).unwrap();
+        flags[at + 1] = value.into();
+    }
+    flags
+}
+
 fn run(flags: &[String]) -> std::process::Output {
     ok(&flags.iter().map(String::as_str).collect::<Vec<_>>())
 }
@@ -149,15 +164,7 @@ fn a_study_writes_results_and_figures_and_continues_where_it_stopped() {
 fn alpha_auto_is_a_study_setting_recorded_at_the_alpha_it_chose() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("study");
-    let mut flags = study_flags(&out);
-    for (flag, value) in [
-        ("--beta1", "2"),
-        ("--alpha", "1,auto"),
-        ("--subsets", "worse_better20"),
-    ] {
-        let at = flags.iter().position(|f| f == flag).unwrap();
-        flags[at + 1] = value.into();
-    }
+    let flags = one_setting(&out, "1,auto");
     run(&flags);
     let text = std::fs::read_to_string(out.join("results.json")).unwrap();
     let results = gsr_env::Results::from_json(&text).unwrap();
@@ -211,15 +218,7 @@ fn a_study_can_weigh_by_camera_frames() {
             .join("../gsr-learn/tests/fixtures/resnet18_w4.safetensors")
             .display()
     );
-    let mut flags = study_flags(&out);
-    for (flag, value) in [
-        ("--beta1", "2"),
-        ("--alpha", "1"),
-        ("--subsets", "worse_better20"),
-    ] {
-        let at = flags.iter().position(|f| f == flag).unwrap();
-        flags[at + 1] = value.into();
-    }
+    let mut flags = one_setting(&out, "1");
     flags.extend(["--images", "16", "--encoder", &encoder].map(String::from));
     run(&flags);
     // The GSR run's job weighs by the encoder; no policy sees a camera.
