@@ -60,7 +60,6 @@ fn demo_numbers(demos: &[String]) -> Option<Vec<i64>> {
     (unique.len() == numbers.len()).then_some(numbers)
 }
 
-/// Reads a string attribute written by h5py (variable-length or fixed).
 /// The names in `group`, sorted by name. HDF5's own listing order
 /// (`member_names`) depends on how the group is stored (it changed with the
 /// number of members in files gsr wrote), and the observation keys are
@@ -69,6 +68,7 @@ fn sorted_members(group: &hdf5::Group) -> hdf5::Result<Vec<String>> {
     group.member_names_by(hdf5::IndexType::Name, hdf5::IterationOrder::Increasing)
 }
 
+/// Reads a string attribute written by h5py (variable-length or fixed).
 fn string_attr(loc: &hdf5::Location, name: &str) -> Option<String> {
     let attr = loc.attr(name).ok()?;
     if let Ok(s) = attr.read_scalar::<VarLenUnicode>() {

@@ -4,7 +4,7 @@
 
 use std::fmt::Write as _;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use gsr_pipeline::builtin::{ImageSpec, generate_dataset, reference_tts};
 use gsr_pipeline::embed::EncoderSpec;
 use gsr_pipeline::protocol::SubsetRun;
@@ -111,7 +111,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     };
     let mut run = protocol.run(&Bars::new())?;
     let subset = &run.subsets[0];
-    let gsr = &subset.weights[2].weighed.weights;
+    let gsr = &subset
+        .weights_of("GSR")
+        .context("the demo's protocol has a GSR method")?
+        .weights;
     gsr_data::weights::write_parquet(
         &args.out.join("gsr_weights.parquet"),
         gsr,

@@ -121,17 +121,17 @@ def local_cluster(num_cpus: int, env: Optional[Dict[str, str]] = None) -> Iterat
     ``ray stop --force`` on exit (which stops every Ray process of this
     user on the machine).
 
-    Ray from 2.5x on refuses to start a cluster without an authentication
-    token unless ``RAY_AUTH_MODE=disabled``. The cluster gets this process's
+    Ray 2.61 (the version tested) refuses to start a cluster without an
+    authentication token unless ``RAY_AUTH_MODE=disabled``. The cluster gets this process's
     ``RAY_AUTH_TOKEN``, and when none is set a random one is made and set
     here, so that this process (and the processes it starts) can join.
     """
-    token = os.environ.setdefault("RAY_AUTH_TOKEN", secrets.token_hex(32))
+    os.environ.setdefault("RAY_AUTH_TOKEN", secrets.token_hex(32))
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     ray = Path(sys.executable).with_name("ray")
-    cluster_env = {**os.environ, **(env or {}), "RAY_AUTH_TOKEN": token, "RAY_USAGE_STATS_ENABLED": "0"}
+    cluster_env = {**os.environ, **(env or {}), "RAY_USAGE_STATS_ENABLED": "0"}
     start = [str(ray), "start", "--head", f"--port={port}", f"--num-cpus={num_cpus}",
              "--include-dashboard=false", "--disable-usage-stats"]
     res = subprocess.run(start, env=cluster_env, capture_output=True, text=True)
