@@ -577,9 +577,43 @@ pub struct WeightArgs {
     /// search. Exact search only [default: a fresh search].
     #[arg(long, value_name = "FILE.npz")]
     pub update_search: Option<PathBuf>,
+    /// Pass 1 of the neighbour search on a Ray cluster.
+    #[command(flatten)]
+    pub ray: RayArgs,
     /// How the weights are computed.
     #[command(flatten)]
     pub run: RunArgs,
+}
+
+/// `gsr weight --ray`: pass 1 of the exact neighbour search (the all-pairs
+/// screening) on a Ray cluster through the Python module `gsr.distributed`.
+#[derive(Debug, Args)]
+pub struct RayArgs {
+    /// Run pass 1 of the exact neighbour search, the all-pairs screening, as tasks on the
+    /// Ray cluster at this address (`HOST:PORT` of its head, or `auto` for the cluster this
+    /// machine belongs to), through `python -m gsr.distributed --search-only`; the features
+    /// are built here and handed over in a temporary .npz beside --out, and everything
+    /// after pass 1 (edges, search, retrieval, the outputs) runs here. The weights equal a
+    /// run without --ray. Exact search only; not with --out-of-core or --update-search
+    /// [default: everything here].
+    #[arg(long, value_name = "ADDRESS", conflicts_with_all = ["out_of_core", "update_search"])]
+    pub ray: Option<String>,
+    /// The Python that runs the Ray driver for --ray: it needs the `gsr` module (this
+    /// version) and `ray` installed, as every node of the cluster does [default: python3].
+    #[arg(
+        long,
+        value_name = "PYTHON",
+        default_value = "python3",
+        requires = "ray"
+    )]
+    pub ray_python: PathBuf,
+    /// Blocks of vertices for --ray; each pair of blocks is one task [default:
+    /// ceil(sqrt(8 x task slots)), about four tasks per slot].
+    #[arg(long, value_name = "N", requires = "ray")]
+    pub ray_blocks: Option<usize>,
+    /// Ray CPUs (and threads) of each task, for --ray [default: 1].
+    #[arg(long, value_name = "N", default_value_t = 1, requires = "ray")]
+    pub ray_task_cpus: usize,
 }
 
 /// How a run computes weights: threads, output normalisation, GSR parameters.

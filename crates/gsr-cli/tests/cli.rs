@@ -322,6 +322,42 @@ fn bad_parameters_and_outputs_are_refused() {
     assert!(!out.exists());
 }
 
+/// `--ray` itself runs on a local Ray cluster in the Python tests
+/// (test_distributed.py); here, what is refused before any cluster is asked.
+#[test]
+fn ray_settings_are_checked_before_any_work() {
+    let dir = tmp();
+    let input = path(&dir, "d.npz");
+    Npz::demo().write(&input);
+    let out = path(&dir, "w.npy");
+    let weight = |extra: &[&str]| {
+        let mut args = vec!["weight", s(&input), "--out", s(&out)];
+        args.extend_from_slice(extra);
+        gsr(&args)
+    };
+    let res = weight(&["--ray-blocks", "3"]);
+    assert_eq!(res.status.code(), Some(2), "--ray-blocks needs --ray");
+    let res = weight(&["--ray", "127.0.0.1:1", "--out-of-core"]);
+    assert_eq!(res.status.code(), Some(2), "--ray reads the features whole");
+    let res = weight(&["--ray", "127.0.0.1:1", "--knn", "approx"]);
+    assert_eq!(res.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("does not take --knn approx"));
+    let missing = path(&dir, "no-python");
+    let res = weight(&["--ray", "127.0.0.1:1", "--ray-python", s(&missing)]);
+    assert_eq!(res.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(err.contains("--ray-python names a Python"), "{err}");
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(
+        left,
+        vec![std::ffi::OsString::from("d.npz")],
+        "nothing written, no temporary left"
+    );
+}
+
 #[test]
 fn alpha_auto_reports_its_choice_and_equals_the_chosen_value() {
     let dir = tmp();

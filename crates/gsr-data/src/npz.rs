@@ -364,10 +364,11 @@ fn read_layout<F>(ar: &mut Archive, features: F) -> Result<NpzFeatures<F>, DataE
 /// `episode_ends`, `success`, `episode_index` (the dataset's index of each
 /// episode) and `provenance`, a uint8 array holding UTF-8 JSON that says
 /// how the features were made (read it in numpy with
-/// `bytes(np.load(path)["provenance"]).decode()`).
-pub fn write_npz(
+/// `bytes(np.load(path)["provenance"]).decode()`). The features keep their
+/// element type (float32 from the encoders, float64 as the keys are read).
+pub fn write_npz<A: ndarray_npy::WritableElement>(
     path: &Path,
-    features: &Array2<f32>,
+    features: &Array2<A>,
     episode_ends: &[i64],
     success: &[bool],
     episode_index: &[i64],

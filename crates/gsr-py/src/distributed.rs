@@ -324,6 +324,20 @@ impl PySplitSearch {
             .map_err(value_error)
     }
 
+    /// Once every task is in, writes the finished search to `path` (an
+    /// `.npz` as `gsr weight --save-search` writes it, without column
+    /// statistics), for a run elsewhere to continue (`gsr weight --ray`
+    /// reads it and computes everything after pass 1 itself).
+    fn save(&mut self, py: Python<'_>, path: std::path::PathBuf) -> PyResult<()> {
+        let split = self.inner.take().ok_or_else(spent)?;
+        py.detach(|| {
+            let saved = split.finish().map_err(|e| e.to_string())?;
+            gsr_data::npz::saved_search::write_saved_search(&path, &saved, None)
+                .map_err(|e| e.to_string())
+        })
+        .map_err(value_error)
+    }
+
     /// Completes the run on these `features` (the ones the search was made
     /// from; checked) once every task is in: `(weights, report)` as
     /// `compute_weights` returns them; `save_search` as there; `scan`: a

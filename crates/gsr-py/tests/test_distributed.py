@@ -83,3 +83,29 @@ def test_the_module_command_writes_the_weights_gsr_weight_writes(cluster, tmp_pa
     assert res.returncode == 0, res.stderr
     assert "tasks over 2 CPUs" in res.stdout, res.stdout
     assert (tmp_path / "ray.npy").read_bytes() == (tmp_path / "cli.npy").read_bytes()
+
+
+def test_gsr_weight_with_ray_writes_what_a_local_run_writes(cluster, tmp_path):
+    address, _ = cluster
+    x, ends = walks(frames=2500, episodes=15, dim=4, seed=6)
+    success = np.array([e % 5 != 2 for e in range(len(ends))])
+    path = tmp_path / "walks.npz"
+    np.savez(path, features=x, episode_ends=ends, success=success)
+    settings = ["--stride", "2", "--alpha", "auto", "--beta2", "4", "--normalize", "mean1"]
+    out = tmp_path / "out"
+    out.mkdir()
+    cli("weight", path, "--out", out / "local.npy", "--save-search", out / "local-search.npz", *settings)
+    res = cli("weight", path, "--out", out / "ray.npy", "--save-search", out / "ray-search.npz",
+              "--ray", address, "--ray-python", sys.executable, "--ray-blocks", "3", *settings)
+    assert f"Ray cluster at {address}" in res.stdout, res.stdout
+    assert "6 tasks over 2 CPUs" in res.stderr, res.stderr
+    assert (out / "ray.npy").read_bytes() == (out / "local.npy").read_bytes()
+    # The search it saves continues as the local one does.
+    assert (out / "ray-search.npz").read_bytes() == (out / "local-search.npz").read_bytes()
+    # The temporary features and search beside the output are gone.
+    assert sorted(p.name for p in out.iterdir()) == ["local-search.npz", "local.npy", "ray-search.npz", "ray.npy"]
+    # A Python without the module fails in one message and writes nothing.
+    res = cli("weight", path, "--out", out / "none.npy", "--ray", address,
+              "--ray-python", tmp_path / "no-python", check=False)
+    assert res.returncode == 1 and "--ray-python names a Python" in res.stderr, res.stderr
+    assert not (out / "none.npy").exists()

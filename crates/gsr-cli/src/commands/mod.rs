@@ -7,6 +7,7 @@ mod eval;
 mod generate;
 mod plot;
 mod rank;
+mod ray;
 mod report;
 mod study;
 mod sweep;

@@ -11,6 +11,7 @@ use gsr_data::weights::{self, WeightsFormat};
 use gsr_data::open::Opened;
 
 use super::WeightInput;
+use super::ray;
 use super::report::{report_camera, write_report_dir};
 use super::{thread_pool, write_report};
 use crate::args::WeightArgs;
@@ -39,7 +40,11 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     gsr_atomic::refuse_clashes(&[&args.data.dataset], &outputs)?;
     let mut params = args.run.gsr.params();
     params.validate()?;
-    let keeps_search = args.save_search.is_some() || args.update_search.is_some();
+    if args.ray.ray.is_some() && params.knn == gsr_core::KnnMethod::Approx {
+        bail!("--ray runs the exact neighbour search; it does not take --knn approx");
+    }
+    let keeps_search =
+        args.save_search.is_some() || args.update_search.is_some() || args.ray.ray.is_some();
     if keeps_search {
         params.knn = params.knn.for_saved_search()?;
     }
@@ -74,12 +79,19 @@ pub fn run(args: &WeightArgs) -> Result<()> {
         input.description(),
         t.elapsed().as_secs_f64()
     );
+    let from_cluster = match (&args.ray.ray, data) {
+        (Some(address), Some(data)) => Some(ray::search_on_cluster(
+            &args.ray, address, data, &params, &args.out,
+        )?),
+        _ => None,
+    };
     let (mut out, search) = pool
         .install(|| {
             let (features, episodes) = (input.features(), input.episodes());
-            let search = match &saved {
+            let continued = saved.as_ref().map(|f| &f.search).or(from_cluster.as_ref());
+            let search = match continued {
                 Some(saved) => {
-                    NeighbourSearch::update(features, episodes, &params, &saved.search, &progress)?
+                    NeighbourSearch::update(features, episodes, &params, saved, &progress)?
                 }
                 None => NeighbourSearch::new(features, episodes, &params, &progress)?,
             };

@@ -22,6 +22,13 @@ Ray workers. From the command line::
     ray start --head                      # on the head node
     ray start --address HEAD:6379         # on every other node
     python -m gsr.distributed DATASET --out weights.parquet --address HEAD:6379
+    gsr weight DATASET --out weights.parquet --ray HEAD:6379   # the same, from gsr itself
+
+``gsr weight --ray`` builds the features as ``gsr weight`` does (keys,
+encoders, normalisation), hands them to ``python -m gsr.distributed
+--search-only`` for pass 1 and computes the rest on its own machine, the edge
+rescan included; :func:`compute_weights` sends that rescan to the cluster as
+well.
 """
 
 from __future__ import annotations
@@ -143,6 +150,86 @@ def local_cluster(num_cpus: int, env: Optional[Dict[str, str]] = None) -> Iterat
         subprocess.run([str(ray), "stop", "--force"], capture_output=True)
 
 
+@contextlib.contextmanager
+def _connected(address: Optional[str]) -> Iterator[float]:
+    """Joins the cluster at ``address`` (default: the one this process is
+    connected to, else a local Ray started here and stopped on exit) and
+    yields its CPUs."""
+    import ray
+
+    started = not ray.is_initialized()
+    if started:
+        if address is None:
+            ray.init(include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    try:
+        yield ray.cluster_resources().get("CPU", 1.0)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _split(features, episode_ends, settings: dict, blocks: Optional[int], cpus: float, task_cpus: int):
+    """The driver's split search, with ``blocks`` defaulting to
+    ``ceil(sqrt(8 x task slots))`` (about four tasks per slot)."""
+    if settings.get("knn") == "approx":
+        raise ValueError("gsr.distributed runs the exact neighbour search, not knn='approx'")
+    slots = max(1, int(cpus // max(task_cpus, 1)))
+    if blocks is None:
+        blocks = max(1, math.ceil(math.sqrt(8 * slots)))
+    return _gsr.SplitSearch(features, episode_ends, json.dumps(settings), blocks)
+
+
+def _search_pass(split, task_cpus: int, max_retries: int, stage: Optional[str]) -> dict:
+    """Pass 1 on the cluster: every block pair a task, merged into ``split``
+    as results arrive; returns the pass's statistics."""
+    import ray
+
+    t0 = time.perf_counter()
+    refs = [ray.put(split.block(b)) for b in range(len(split.blocks))]
+    task = ray.remote(num_cpus=task_cpus, max_retries=max_retries)(_tile)
+    seconds = []
+    for pair, lists in _run_pairs(task, refs, (split.cap, task_cpus), seconds, stage):
+        split.add(pair, lists)
+    return {
+        "blocks": len(split.blocks),
+        "tasks": len(split.tasks),
+        "task_cpus": task_cpus,
+        "pass1_seconds": time.perf_counter() - t0,
+        "task_seconds": seconds,
+    }
+
+
+def search_to_file(
+    features: np.ndarray,
+    episode_ends: Sequence[int],
+    path: str | os.PathLike,
+    *,
+    address: Optional[str] = None,
+    blocks: Optional[int] = None,
+    task_cpus: int = 1,
+    max_retries: int = 3,
+    progress: bool = False,
+    **params: Any,
+) -> dict:
+    """Pass 1 of the exact neighbour search on Ray, written to ``path`` as a
+    saved search (the ``.npz`` of ``gsr weight --save-search``, without
+    column statistics) for a run elsewhere to finish: ``gsr weight --ray``
+    calls this through ``python -m gsr.distributed --search-only`` and
+    computes the rest itself. Takes :func:`compute_weights`'s arguments
+    (only ``stride``, ``tol_neighbors`` and ``neighbors`` of the GSR
+    keywords matter here) and returns the statistics of
+    ``report["distributed"]`` for pass 1.
+    """
+    settings = _settings(params)
+    with _connected(address) as cpus:
+        split = _split(features, episode_ends, settings, blocks, cpus, task_cpus)
+        stats = _search_pass(split, task_cpus, max_retries, "neighbour search" if progress else None)
+        split.save(path)
+    return {"cluster_cpus": cpus, **stats}
+
+
 def compute_weights(
     features: np.ndarray,
     episode_ends: Sequence[int],
@@ -182,37 +269,17 @@ def compute_weights(
     import ray
 
     settings = _settings(params)
-    if settings.get("knn") == "approx":
-        raise ValueError("gsr.distributed runs the exact neighbour search, not knn='approx'")
-    started = not ray.is_initialized()
-    if started:
-        if address is None:
-            ray.init(include_dashboard=False, log_to_driver=False)
-        else:
-            ray.init(address=address, log_to_driver=False)
-    try:
-        cpus = ray.cluster_resources().get("CPU", 1.0)
-        slots = max(1, int(cpus // max(task_cpus, 1)))
-        if blocks is None:
-            blocks = max(1, math.ceil(math.sqrt(8 * slots)))
-        split = _gsr.SplitSearch(features, episode_ends, json.dumps(settings), blocks)
-        t0 = time.perf_counter()
-        refs = [ray.put(split.block(b)) for b in range(len(split.blocks))]
-        task = ray.remote(num_cpus=task_cpus, max_retries=max_retries)(_tile)
-        seconds = []
-        rounds = ("neighbour search", "edge rescan") if progress else (None, None)
-        for pair, lists in _run_pairs(task, refs, (split.cap, task_cpus), seconds, rounds[0]):
-            split.add(pair, lists)
-        pass1 = time.perf_counter() - t0
-        del refs
-        n_blocks, n_tasks = len(split.blocks), len(split.tasks)
+    rounds = ("neighbour search", "edge rescan") if progress else (None, None)
+    with _connected(address) as cpus:
+        split = _split(features, episode_ends, settings, blocks, cpus, task_cpus)
+        stats = _search_pass(split, task_cpus, max_retries, rounds[0])
         edge_task = ray.remote(num_cpus=task_cpus, max_retries=max_retries)(_edge_tile)
         edge = {"seconds": [], "wall": 0.0, "rows": 0}
 
         def scan(ids, rows, sq, limits):
             t = time.perf_counter()
             n = len(ids)
-            size = -(-n // min(blocks, n))
+            size = -(-n // min(stats["blocks"], n))
             parts = [
                 ray.put((ids[s : s + size], rows[s : s + size], sq[s : s + size], limits[s : s + size]))
                 for s in range(0, n, size)
@@ -233,16 +300,9 @@ def compute_weights(
             save_search=save_search,
             scan=scan,
         )
-    finally:
-        if started:
-            ray.shutdown()
     report["distributed"] = {
-        "blocks": n_blocks,
-        "tasks": n_tasks,
+        **stats,
         "cluster_cpus": cpus,
-        "task_cpus": task_cpus,
-        "pass1_seconds": pass1,
-        "task_seconds": seconds,
         "edge_rescan_rows": edge["rows"],
         "edge_rescan_seconds": edge["wall"],
         "edge_task_seconds": edge["seconds"],
@@ -258,7 +318,11 @@ def _parser() -> argparse.ArgumentParser:
         "exact neighbour search on a Ray cluster; the weights equal `gsr weight`'s.",
     )
     p.add_argument("dataset", help="robomimic .hdf5, LeRobot directory, zarr, .npz or RLDS")
-    p.add_argument("--out", required=True, help="weights: .parquet sidecar or .npy")
+    out = p.add_mutually_exclusive_group(required=True)
+    out.add_argument("--out", help="weights: .parquet sidecar or .npy")
+    out.add_argument("--search-only", metavar="FILE.npz",
+                     help="run pass 1 only and write the search there (as gsr weight --ray does); "
+                     "of the GSR settings only --stride, --tol-neighbors and --neighbors apply")
     p.add_argument("--address", help="Ray cluster address [default: a local Ray for this run]")
     p.add_argument("--blocks", type=int, help="blocks of vertices [default: ceil(sqrt(8 x task slots))]")
     p.add_argument("--task-cpus", type=int, default=1, help="Ray CPUs (and threads) per task [default: 1]")
@@ -285,6 +349,25 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         args.filter_key,
         feature_norm=args.feature_norm,
     )
+    if args.search_only:
+        stats = search_to_file(
+            data["features"],
+            data["episode_ends"],
+            args.search_only,
+            address=args.address,
+            blocks=args.blocks,
+            task_cpus=args.task_cpus,
+            progress=True,
+            stride=args.stride,
+            tol_neighbors=args.tol_neighbors,
+            neighbors=args.neighbors,
+        )
+        print(
+            f"pass 1 in {stats['tasks']} tasks over {stats['cluster_cpus']:.0f} CPUs: "
+            f"{stats['pass1_seconds']:.2f}s; wrote {args.search_only}",
+            file=sys.stderr,
+        )
+        return
     alpha = args.alpha if args.alpha == "auto" else float(args.alpha)
     params = dict(
         stride=args.stride,
