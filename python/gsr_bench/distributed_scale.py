@@ -6,12 +6,16 @@ single-machine run, on the synthetic demos of `gsr bench weights`:
 
 Prints the wall time of each run, the distributed pass 1, the compute
 seconds per task and per vertex pair, and checks that every run gives the
-single-machine weights. Starts and stops its own clusters
+single-machine weights. `--cli` also times the command line on each
+cluster, `gsr weight FEATURES --ray ADDRESS` beside a plain `gsr weight`
+(the features' temporary copy, the Python process and the local rest of
+the run included), and checks that both write the same bytes. Starts and stops its own clusters
 (`gsr.distributed.local_cluster`); needs `ray` (python/requirements-test.txt).
 """
 
 import argparse
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -29,6 +33,7 @@ def main():
     p.add_argument("--dim", type=int, default=64, help="feature dimension [default: 64]")
     p.add_argument("--cpus", default="1,2", help="worker CPUs of each cluster [default: 1,2]")
     p.add_argument("--blocks", type=int, help="blocks [default: gsr.distributed's]")
+    p.add_argument("--cli", action="store_true", help="also time `gsr weight --ray` [default: off]")
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "features.npz"
@@ -48,11 +53,27 @@ def main():
               f"(k-NN {report['seconds']['knn']:.2f}s, edges {report['seconds']['edges']:.2f}s)")
         print(f"{'worker CPUs':>11} {'blocks':>6} {'tasks':>5} {'wall (s)':>9} {'pass 1 (s)':>10} "
               f"{'task s: min/median/max':>24} {'ns per pair-core':>16} {'edge rescan (s)':>15} {'rows':>7}")
+        def gsr_weight(out, *extra):
+            t = time.perf_counter()
+            subprocess.run([args.gsr, "weight", str(path), "--out", str(out), *extra],
+                           check=True, capture_output=True)
+            return time.perf_counter() - t
+
+        cli = {}
+        if args.cli:
+            cli["local"] = gsr_weight(Path(tmp) / "local.npy")
+            print(f"gsr weight, single machine: {cli['local']:.2f}s")
         for cpus in [int(c) for c in args.cpus.split(",")]:
             with gd.local_cluster(cpus) as address:
                 t = time.perf_counter()
                 got, rep = gd.compute_weights(x, ends, address=address, blocks=args.blocks)
                 wall = time.perf_counter() - t
+                if args.cli:
+                    out = Path(tmp) / f"ray{cpus}.npy"
+                    blocks = ["--ray-blocks", str(args.blocks)] if args.blocks else []
+                    cli[cpus] = gsr_weight(out, "--ray", address, "--ray-python", sys.executable, *blocks)
+                    same = out.read_bytes() == (Path(tmp) / "local.npy").read_bytes()
+                    assert same, "gsr weight --ray wrote other weights"
             assert np.array_equal(got, want), "distributed weights differ"
             d = rep["distributed"]
             ts = np.array(d["task_seconds"])
@@ -60,6 +81,10 @@ def main():
             print(f"{cpus:>11} {d['blocks']:>6} {d['tasks']:>5} {wall:>9.2f} {d['pass1_seconds']:>10.2f} "
                   f"{ts.min():>8.2f}/{np.median(ts):.2f}/{ts.max():.2f} {per_pair:>16.3f} "
                   f"{d['edge_rescan_seconds']:>15.2f} {d['edge_rescan_rows']:>7}")
+        for cpus, seconds in cli.items():
+            if cpus != "local":
+                print(f"gsr weight --ray, {cpus} worker CPUs: {seconds:.2f}s "
+                      f"({seconds / cli['local']:.2f}x the single machine)")
         print("every distributed run gave the single-machine weights")
 
 

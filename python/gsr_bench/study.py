@@ -13,7 +13,9 @@ method per setting, named by what differs from the defaults: `GSR b1=0.5`,
 `GSR a=auto`, and `GSR` for the defaults) after every run, so
 `--resume` continues a killed study without redoing finished runs, and to
 `results.md`: SR and NP per setting, the best setting's margins over BC and
-over the defaults (beta1 2, beta2 1, alpha 1).
+over the defaults (beta1 2, beta2 1, alpha 1); `beta-<subset>.png` and
+`alpha-<subset>.png` draw SR and NP against beta1 (one line per beta2) and
+against alpha, as the paper's Figs 7-9 and `gsr study` do.
 """
 
 from __future__ import annotations
@@ -38,6 +40,22 @@ from . import protocol, robomimic_file
 #: The suites whose backend the study can drive.
 SUITES = {"robosuite": "gsr_bench.robosuite_suite", "metaworld": "gsr_bench.metaworld_suite"}
 DEFAULTS = {"beta1": 2.0, "beta2": 1.0, "alpha": 1.0}
+
+
+def setting_of(method: str) -> dict | None:
+    """The GSR parameters of a method that `setting_name` named (`None` for
+    BC and other methods)."""
+    words = method.split()
+    if not words or words[0] != "GSR":
+        return None
+    params = dict(DEFAULTS)
+    keys = {"b1": "beta1", "b2": "beta2", "a": "alpha"}
+    for word in words[1:]:
+        name, _, value = word.partition("=")
+        if name not in keys:
+            return None
+        params[keys[name]] = value if value == "auto" else float(value)
+    return params
 
 
 def _numbers(text: str) -> list[float]:
@@ -92,8 +110,23 @@ def write(out: str, task: str, key: str, runs: list[dict], length: dict, notes: 
         "runs": runs,
         "notes": notes,
     }
-    gsr.write_results(os.path.join(out, "results.json"), results)
+    path = os.path.join(out, "results.json")
+    gsr.write_results(path, results)
+    chosen = notes.get("alpha_used", {})
+    settings = {m: p | ({"alpha_used": chosen[m]} if m in chosen else {})
+                for m in dict.fromkeys(r["method"] for r in runs) if (p := setting_of(m))}
+    gsr.plot_study(path, settings)
     return results
+
+
+def auto_alpha(data: str, key: str, params: dict) -> float:
+    """The alpha that `alpha: auto` chooses for `params` on the subset `key`
+    of `data`: the same features and graph as the training's weights
+    (`gsr.load_dataset` reads as `gsr weight` does), so the study's alpha
+    figure can place the setting at the alpha it used."""
+    d = gsr.load_dataset(data, filter_key=key)
+    _, rep = gsr.compute_weights(d["features"], d["episode_ends"], d["success"], **params)
+    return float(rep["alpha"])
 
 
 def report(out: str, key: str, runs: list[dict], methods: list[str], notes: dict) -> str:
@@ -151,6 +184,7 @@ def main() -> None:
     methods = ([] if a.no_bc else ["BC"]) + [setting_name(*s) for s in settings]
     runs: list[dict] = []
     earlier_seconds, earlier_commit = 0, ""
+    alpha_used: dict[str, float] = {}
     if os.path.exists(a.out):
         previous = os.path.join(a.out, "results.json")
         if not a.resume:
@@ -161,6 +195,7 @@ def main() -> None:
             runs = earlier["runs"]
             earlier_seconds = earlier.get("notes", {}).get("seconds", 0)
             earlier_commit = earlier.get("notes", {}).get("commit", "")
+            alpha_used = earlier.get("notes", {}).get("alpha_used", {})
     os.makedirs(os.path.join(a.out, "checkpoints"), exist_ok=True)
     t0 = time.time()
     done = {(r["method"], r["seed"]) for r in runs}
@@ -187,7 +222,10 @@ def main() -> None:
             commit = f"{earlier_commit} then {commit}"
         notes = {"commit": commit, "date": str(datetime.date.today()), "task": a.task, "lengths": length,
                  "seeds": a.seeds, "rollouts": a.rollouts, "steps": a.steps, "workers": a.workers,
-                 "demos": data, "settings": [list(s) for s in settings]}
+                 "demos": data, "settings": [list(s) for s in settings], "alpha_used": alpha_used}
+        for method, params in jobs:
+            if params and params["alpha"] == "auto" and method not in alpha_used:
+                alpha_used[method] = auto_alpha(data, a.filter_key, params)
         for method, params, seed in todo:
             job = gsr.TrainJob(data, filter_key=a.filter_key, weights="gsr" if params else "none",
                                steps=a.steps, seed=seed, gsr=params)

@@ -1,6 +1,6 @@
 //! Training, evaluation, subsets and results from Python, through the same
 //! `gsr-pipeline` code as the command line: `gsr.TrainJob`, `gsr.train`,
-//! `gsr.evaluate`, `gsr.subsets`, `gsr.write_results`, `gsr.results_table`, `gsr.plot_results`.
+//! `gsr.evaluate`, `gsr.subsets`, `gsr.write_results`, `gsr.results_table`, `gsr.plot_results`, `gsr.plot_study`.
 
 use std::path::PathBuf;
 
@@ -374,6 +374,76 @@ fn plot_results(path: PathBuf, out: Option<PathBuf>) -> PyResult<Vec<PathBuf>> {
         .collect()
 }
 
+/// Draws the study figures of each training subset of the results file
+/// `path` into `out` (default: beside it), as `gsr study` draws its own
+/// (the paper's Figs 7-9): SR and NP against beta1, one line per beta2 at
+/// the default alpha, as `beta-<subset>.png`, and against alpha at the
+/// default betas, as `alpha-<subset>.png`; the method `BC` is the dashed
+/// baseline. `settings` maps each GSR method of the file to its
+/// parameters (a dict of `default_params()` keys, missing ones at their
+/// defaults, plus `alpha_used`: the alpha an `alpha="auto"` setting chose,
+/// where known); methods it does not name are left out. Returns the files
+/// written.
+#[pyfunction]
+#[pyo3(signature = (path, settings, out=None))]
+fn plot_study(
+    path: PathBuf,
+    settings: &Bound<'_, PyDict>,
+    out: Option<PathBuf>,
+) -> PyResult<Vec<PathBuf>> {
+    use gsr_report::study_figures::{StudySetting, study_figures};
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| value_error(format!("{}: {e}", path.display())))?;
+    let results =
+        Results::from_json(&text).map_err(|e| value_error(format!("{}: {e}", path.display())))?;
+    let mut params = std::collections::HashMap::new();
+    for (method, value) in settings.iter() {
+        let method: String = method.extract()?;
+        let mut value = py_to_json(&value)?;
+        let alpha_used = value
+            .as_object_mut()
+            .and_then(|o| o.remove("alpha_used"))
+            .and_then(|a| a.as_f64());
+        let p: GsrParams = serde_json::from_value(value)
+            .map_err(|e| value_error(format!("settings of {method}: {e}")))?;
+        p.validate()
+            .map_err(|e| value_error(format!("settings of {method}: {e}")))?;
+        let alpha_used = alpha_used.or(match p.alpha {
+            gsr_core::Alpha::Value(a) => Some(a),
+            gsr_core::Alpha::Auto => None,
+        });
+        params.insert(method, (p, alpha_used));
+    }
+    let dir = out.unwrap_or_else(|| path.parent().map(PathBuf::from).unwrap_or_default());
+    let base = GsrParams::default();
+    let mut written = Vec::new();
+    for subset in results.subsets() {
+        let summaries = results.summary(subset.as_deref());
+        let rows: Vec<StudySetting<'_>> = summaries
+            .iter()
+            .filter_map(|s| match params.get(&s.method) {
+                Some((p, alpha_used)) => Some(StudySetting {
+                    params: Some(p),
+                    alpha_used: *alpha_used,
+                    summary: s,
+                }),
+                None => (s.method == "BC").then_some(StudySetting {
+                    params: None,
+                    alpha_used: None,
+                    summary: s,
+                }),
+            })
+            .collect();
+        let name = subset.as_deref().unwrap_or("all");
+        for figure in study_figures(name, &rows, &base).map_err(value_error)? {
+            let file = dir.join(&figure.name);
+            gsr_atomic::write_bytes(&file, &figure.png).map_err(value_error)?;
+            written.push(file);
+        }
+    }
+    Ok(written)
+}
+
 /// Embeds the camera frames of `dataset` with `encoder` (`"tcn"`, trained
 /// here on the frames; `"resnet18=PATH"`, `"resnet34=PATH"`,
 /// `"resnet50=PATH"`, `"resnet=PATH"` for a torchvision or R3M checkpoint;
@@ -477,6 +547,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(write_results, m)?)?;
     m.add_function(wrap_pyfunction!(results_table, m)?)?;
     m.add_function(wrap_pyfunction!(plot_results, m)?)?;
+    m.add_function(wrap_pyfunction!(plot_study, m)?)?;
     m.add_function(wrap_pyfunction!(embed, m)?)?;
     m.add("RESULTS_SCHEMA", gsr_env::results::RESULTS_SCHEMA)?;
     Ok(())

@@ -23,6 +23,7 @@ pub mod figures;
 pub mod gsr_page;
 pub mod html;
 pub mod pictures;
+pub mod study_figures;
 
 pub use crate::canvas::{Figure, ReportError};
 pub use crate::gsr_page::{GsrPageInput, Rendered, gsr_page};

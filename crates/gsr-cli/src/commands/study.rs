@@ -16,8 +16,9 @@ use gsr_pipeline::protocol::SubsetRun;
 use gsr_pipeline::study::{BC, SettingResult, Study, StudyRun, setting_name};
 use gsr_pipeline::{Bars, DataSpec, Evaluation, FeatureSpec};
 use gsr_report::Figure;
-use gsr_report::figures::{Curve, XScale, study_curves, weight_cdf};
+use gsr_report::figures::weight_cdf;
 use gsr_report::html::{Page, markdown_table};
+use gsr_report::study_figures::{StudySetting, study_figures};
 use gsr_sim::{Skill, TaskKind};
 
 use crate::args::StudyArgs;
@@ -268,52 +269,6 @@ fn alpha_cell(r: &SettingResult) -> String {
     }
 }
 
-/// SR and NP curves of the settings that `keep` selects, one curve per
-/// label that `label` gives a setting, against `x` (the alpha its weights
-/// used, or one of its betas). A label's curve is drawn from `min_points`
-/// settings up (a lone beta is no curve; a lone `alpha auto` is a point).
-fn curves(
-    rows: &[&SettingResult],
-    keep: impl Fn(&GsrParams) -> bool,
-    x: impl Fn(&SettingResult) -> Option<f64>,
-    label: impl Fn(&GsrParams) -> String,
-    min_points: impl Fn(&GsrParams) -> usize,
-) -> [Vec<Curve>; 2] {
-    let mut groups: Vec<(String, usize, Vec<&SettingResult>)> = Vec::new();
-    for r in rows {
-        let Some(p) = r.params.as_ref().filter(|p| keep(p)) else {
-            continue;
-        };
-        let g = label(p);
-        match groups.iter_mut().find(|(v, _, _)| *v == g) {
-            Some((_, _, members)) => members.push(r),
-            None => groups.push((g, min_points(p), vec![r])),
-        }
-    }
-    let curve = |k: usize| -> Vec<Curve> {
-        groups
-            .iter()
-            .filter(|(_, min, m)| m.len() >= *min)
-            .map(|(g, _, members)| {
-                let mut points: Vec<(f64, f64, f64)> = members
-                    .iter()
-                    .filter_map(|r| {
-                        let (m, s) = [r.summary.success_rate, r.summary.normalised_proficiency][k];
-                        Some((x(r)?, m, s))
-                    })
-                    .collect();
-                points.sort_by(|a, b| a.0.total_cmp(&b.0));
-                Curve {
-                    label: g.clone(),
-                    points,
-                }
-            })
-            .filter(|c| !c.points.is_empty())
-            .collect()
-    };
-    [curve(0), curve(1)]
-}
-
 /// Writes results.json, settings.json, study.md, study.html and the figures.
 fn write_outputs(study: &Study, run: &StudyRun, dir: &Path, seconds: f64) -> Result<()> {
     let mut results = run.run.results.clone();
@@ -354,10 +309,6 @@ fn write_outputs(study: &Study, run: &StudyRun, dir: &Path, seconds: f64) -> Res
             .iter()
             .filter(|r| r.subset == subset.subset)
             .collect();
-        let bc = rows
-            .iter()
-            .find(|r| r.params.is_none())
-            .map(|r| [r.summary.success_rate.0, r.summary.normalised_proficiency.0]);
         let name = &subset.subset;
         let frames = subset.data.demos.frames();
         writeln!(
@@ -369,42 +320,15 @@ fn write_outputs(study: &Study, run: &StudyRun, dir: &Path, seconds: f64) -> Res
         let (header, cells) = subset_table(&rows, subset);
         md.push_str(&markdown_table(&header, &cells));
         let header_refs: Vec<&str> = header.iter().map(String::as_str).collect();
-        let mut subset_figures = Vec::new();
-        let beta = curves(
-            &rows,
-            |p| p.alpha == b.alpha,
-            |r| r.params.as_ref().map(|p| p.beta1),
-            |p| format!("β2 = {}", p.beta2),
-            |_| 2,
-        );
-        if !beta[0].is_empty() {
-            subset_figures.push(study_curves(
-                &format!("beta-{name}.png"),
-                "β1",
-                XScale::Log2,
-                [&beta[0], &beta[1]],
-                bc,
-            )?);
-        }
-        let alpha = curves(
-            &rows,
-            |p| p.beta1 == b.beta1 && p.beta2 == b.beta2,
-            |r| r.alpha_used,
-            |p| match p.alpha {
-                Alpha::Value(_) => "GSR".into(),
-                Alpha::Auto => "α auto (at the α it chose)".into(),
-            },
-            |p| if p.alpha == Alpha::Auto { 1 } else { 2 },
-        );
-        if !alpha[0].is_empty() {
-            subset_figures.push(study_curves(
-                &format!("alpha-{name}.png"),
-                "α",
-                XScale::Linear,
-                [&alpha[0], &alpha[1]],
-                bc,
-            )?);
-        }
+        let settings: Vec<StudySetting<'_>> = rows
+            .iter()
+            .map(|r| StudySetting {
+                params: r.params.as_ref(),
+                alpha_used: r.alpha_used,
+                summary: &r.summary,
+            })
+            .collect();
+        let mut subset_figures = study_figures(name, &settings, b)?;
         let series: Vec<(String, Vec<f64>)> = rows
             .iter()
             .filter(|r| {

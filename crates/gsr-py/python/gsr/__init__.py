@@ -17,7 +17,7 @@ the goal quickly and drops hesitations, failed grasps and detours.
 * :class:`Policy` -- a checkpoint acting in any simulator;
   :func:`evaluate` -- its scores on a built-in task, as ``gsr eval``.
 * :func:`subsets`, :func:`write_results`, :func:`results_table`,
-  :func:`plot_results` -- the
+  :func:`plot_results`, :func:`plot_study` -- the
   training subsets and the ``results.json`` schema shared with ``gsr demo``.
 """
 
@@ -32,6 +32,7 @@ from ._gsr import (
     evaluate,
     load_dataset,
     plot_results,
+    plot_study,
     rank_demos,
     results_table,
     subsets,
@@ -51,6 +52,7 @@ __all__ = [
     "evaluate",
     "load_dataset",
     "plot_results",
+    "plot_study",
     "rank_demos",
     "results_table",
     "subsets",

@@ -213,6 +213,14 @@ def results_table(results: Mapping[str, Any], subset: Optional[str] = None) -> s
 def plot_results(path: PathLike, out: Optional[PathLike] = None) -> list[os.PathLike[str]]:
     """The SR / NP figure per training subset of a results file, as ``gsr plot-results``."""
 
+def plot_study(
+    path: PathLike,
+    settings: Mapping[str, Mapping[str, Any]],
+    out: Optional[PathLike] = None,
+) -> list[os.PathLike[str]]:
+    """A study's figures per training subset (SR and NP against beta1 per beta2, and
+    against alpha), as ``gsr study`` draws them; ``settings``: method -> GSR parameters."""
+
 class Policy:
     """A ``gsr train`` checkpoint acting as ``gsr eval`` runs it."""
 
