@@ -1,8 +1,11 @@
 """The simulator study's bookkeeping: setting names, demo lengths from a
-recorded file, and the report's table and margins."""
+recorded file, the report's table and margins, and its figures."""
 
 import os
 import sys
+
+import gsr
+import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
@@ -62,7 +65,5 @@ def test_setting_names_read_back_and_the_figures_of_the_paper_are_drawn(tmp_path
     runs += [run(study.setting_name(2.0, 1.0, 0.5), s, 0.3, 0.3) for s in range(2)]
     study.write(str(tmp_path), "can", "worse_better20", runs, {"worse": 400, "better": 100}, {})
     assert (tmp_path / "alpha-worse_better20.png").exists()
-    import gsr
-    import pytest
     with pytest.raises(ValueError, match="settings of GSR b1=0.5"):
         gsr.plot_study(tmp_path / "results.json", {"GSR b1=0.5": {"beta3": 1.0}})
