@@ -199,7 +199,7 @@ pub struct GenArgs {
 #[derive(Debug, Args)]
 pub struct EmbedArgs {
     /// The dataset: a robomimic .hdf5 file, a LeRobot directory (image or video features)
-    /// or a diffusion_policy .zarr replay buffer.
+    /// or a diffusion_policy .zarr replay buffer (a directory, or zipped as .zarr.zip).
     pub dataset: PathBuf,
     /// The encoder: `tcn` (a small convolutional encoder trained here on the
     /// dataset's frames with the time-contrastive objective; no weights needed),
@@ -375,7 +375,7 @@ pub enum FormatArg {
     Robomimic,
     /// LeRobot v2.1 / v3.0 directory (meta/info.json).
     Lerobot,
-    /// diffusion_policy zarr replay buffer directory.
+    /// diffusion_policy zarr replay buffer: a directory, or a zip of one (.zarr.zip).
     Zarr,
     /// .npz with a ready feature matrix.
     Npz,
@@ -451,7 +451,7 @@ impl FrameFeatureArgs {
 #[derive(Debug, Clone, Args)]
 pub struct DatasetArgs {
     /// The dataset: robomimic .hdf5, a LeRobot directory, a diffusion_policy .zarr
-    /// directory, or an .npz with `features` (frames x D), `episode_ends` and optional `success`.
+    /// directory (or its .zarr.zip), or an .npz with `features` (frames x D), `episode_ends` and optional `success`.
     pub dataset: PathBuf,
     /// Dataset format [default: detected from the path].
     #[arg(long, value_enum)]
@@ -1135,7 +1135,7 @@ impl TrainLoopArgs {
 #[derive(Debug, Args)]
 pub struct TrainArgs {
     /// Training demos: a robomimic HDF5 file (e.g. from `gsr gen`), a LeRobot
-    /// directory or a diffusion_policy .zarr (not with --config).
+    /// directory or a diffusion_policy .zarr / .zarr.zip (not with --config).
     #[arg(required_unless_present = "config")]
     pub dataset: Option<PathBuf>,
     /// A job file (.toml, or .json) as `--print-config` writes it: every setting

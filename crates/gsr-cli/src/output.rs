@@ -34,3 +34,17 @@ macro_rules! say_raw {
 }
 
 pub(crate) use {say, say_raw};
+
+/// A run's summary on standard output, then what it says is wrong with the
+/// input ([`gsr_core::Report::warnings`]) as warnings on standard error.
+pub fn run_summary(report: &gsr_core::Report) {
+    say!("{}", report.summary_text());
+    input_warnings(report);
+}
+
+/// [`gsr_core::Report::warnings`] on standard error, each as `warning: ...`.
+pub fn input_warnings(report: &gsr_core::Report) {
+    for warning in report.warnings() {
+        eprintln!("warning: {warning}");
+    }
+}

@@ -199,6 +199,22 @@ impl Report {
             self.threads,
         )
     }
+
+    /// What the run's numbers say is wrong with the input, one sentence each
+    /// (empty for a sound run): the command line logs them as warnings and
+    /// the Python module raises them as `UserWarning`s.
+    pub fn warnings(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        if self.vertices > 0 && self.failed_episodes == self.episodes {
+            out.push(
+                "every episode is marked failed, so no vertex reaches the goal and every \
+                 frame's weight is 0; GSR needs successful demos (check the dataset's \
+                 success flags)"
+                    .to_string(),
+            );
+        }
+        out
+    }
 }
 
 #[cfg(test)]

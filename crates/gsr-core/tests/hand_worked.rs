@@ -113,6 +113,27 @@ fn unreachable_episode_gets_zero_weight_and_drops_units() {
 }
 
 #[test]
+fn all_failed_episodes_give_zero_weights_and_a_warning() {
+    let mut data = two_speeds(false);
+    data.success = vec![false, false];
+    let out = data.run(&params());
+    assert_eq!(out.report.reachable_vertices, 0);
+    assert!(out.vertex_weights.iter().all(|&w| w == 0.0));
+    assert_eq!(out.report.dropped_units, 8);
+    let warnings = out.report.warnings();
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(warnings[0].contains("every episode is marked failed"));
+    // One failed episode beside a successful one is an ordinary run.
+    assert!(
+        two_speeds(false)
+            .run(&params())
+            .report
+            .warnings()
+            .is_empty()
+    );
+}
+
+#[test]
 fn stride_owner_frames_share_their_vertex_weight() {
     // Episode of 7 frames with stride 3: vertices at 0, 3, 6.
     let data = Data {

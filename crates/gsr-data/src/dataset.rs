@@ -70,7 +70,8 @@ pub enum Format {
     Robomimic,
     /// LeRobot v2.1 / v3.0 directory (`meta/info.json`, `data/chunk-*/*.parquet`).
     Lerobot,
-    /// diffusion_policy zarr replay buffer (`data/<key>`, `meta/episode_ends`).
+    /// diffusion_policy zarr replay buffer (`data/<key>`, `meta/episode_ends`),
+    /// a directory or a zip file of one (`.zarr.zip`).
     Zarr,
     /// `.npz` feature file (`features`, `episode_ends`, `success`).
     Npz,
@@ -80,7 +81,8 @@ pub enum Format {
 
 impl Format {
     /// Guesses the format from the path: `.hdf5`/`.h5` files, `.npz` files,
-    /// `.zarr` directories (or any with `meta/episode_ends`), directories with
+    /// `.zarr` directories (or any with `meta/episode_ends`), `.zip` files (a
+    /// zipped replay buffer, as diffusion_policy's `.zarr.zip`), directories with
     /// `meta/info.json`, TFRecord files and directories of TFRecord shards (RLDS).
     pub fn detect(path: &Path) -> Result<Self, DataError> {
         let ext = path
@@ -90,7 +92,7 @@ impl Format {
         match ext.as_deref() {
             Some("hdf5" | "h5") => return Ok(Format::Robomimic),
             Some("npz") => return Ok(Format::Npz),
-            Some("zarr") => return Ok(Format::Zarr),
+            Some("zarr" | "zip") => return Ok(Format::Zarr),
             _ => {}
         }
         if path.join("meta").join("info.json").is_file() {
@@ -286,7 +288,9 @@ pub(crate) fn whole_numbers(path: &Path, key: &str, values: &[f64]) -> Result<()
 /// Checks image frames as read (`N x A x B x C`) and returns them as
 /// `N x H x W x C`: channel-last frames stay, channel-first ones (`C` of 1,
 /// 3 or 4 first, not last) are transposed; float frames must hold whole or
-/// fractional values in 0..=255 (diffusion_policy stores float 0-255).
+/// fractional values in 0..=255 (diffusion_policy stores float 0-255), and
+/// frames whose values are fractions no larger than 1 are refused as a 0..1
+/// scale.
 pub(crate) fn image_frames(
     path: &Path,
     key: &str,
@@ -318,6 +322,16 @@ pub(crate) fn image_frames(
         return Err(bad(format!(
             "holds pixel value {v} (frames must be uint8, or floats in 0..=255)"
         )));
+    }
+    // Fractions with nothing above 1: floats on the 0..1 scale, which read
+    // as 0..255 would be black frames.
+    if hwc.iter().all(|&v| v <= 1.0) && hwc.iter().any(|v| v.fract() != 0.0) {
+        return Err(bad(
+            "holds float frames whose values all lie in 0..=1 (a 0..1 scale?); gsr reads \
+             float frames on the 0..255 scale, as diffusion_policy stores them: multiply \
+             them by 255"
+                .into(),
+        ));
     }
     Ok(hwc.mapv(|v| v.round() as u8))
 }
@@ -359,5 +373,31 @@ pub(crate) fn check_frame_indices(
             ),
         }),
         None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frames(values: &[f32]) -> ndarray::Array4<f32> {
+        ndarray::Array4::from_shape_vec((1, 1, values.len(), 1), values.to_vec()).unwrap()
+    }
+
+    #[test]
+    fn float_frames_on_a_0_to_1_scale_are_refused_and_0_to_255_ones_read() {
+        let path = Path::new("buffer.zarr");
+        let err = image_frames(path, "img", frames(&[0.0, 0.25, 1.0]).view())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("buffer.zarr") && err.contains("'img'") && err.contains("by 255"),
+            "{err}"
+        );
+        let read = image_frames(path, "img", frames(&[0.0, 0.25, 254.6]).view()).unwrap();
+        assert_eq!(read.iter().copied().collect::<Vec<u8>>(), vec![0, 0, 255]);
+        // Whole values up to 1 are uint8 frames (nearly black), not a scale.
+        let dark = image_frames(path, "img", frames(&[0.0, 1.0, 1.0]).view()).unwrap();
+        assert_eq!(dark.iter().copied().collect::<Vec<u8>>(), vec![0, 1, 1]);
     }
 }

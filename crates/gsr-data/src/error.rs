@@ -46,7 +46,7 @@ pub enum DataError {
     },
     /// The path is none of the formats gsr reads.
     #[error(
-        "{path}: cannot tell the dataset format (expected .hdf5, .npz, a .zarr directory, a LeRobot directory with meta/info.json or RLDS TFRecord shards); name it with --format"
+        "{path}: cannot tell the dataset format (expected .hdf5, .npz, a .zarr directory or .zarr.zip, a LeRobot directory with meta/info.json or RLDS TFRecord shards); name it with --format"
     )]
     Unrecognised {
         /// The path.

@@ -266,7 +266,8 @@ macro_rules! first_type {
 /// Reads a feature `.npz`.
 ///
 /// Errors name the file and the array: missing `features` or `episode_ends`,
-/// a feature array that is not 2-D or not float32/float64, non-integer or
+/// a feature array that is not 2-D or not float16/32/64 (float16 is widened
+/// to float32 exactly), non-integer or
 /// non-1-D `episode_ends`, a `success` that is not 1-D bool (or 0/1 integers),
 /// or a file that is not an `.npz` at all. Values are checked later by
 /// [`gsr_core::Episodes::new`] and [`gsr_core::Features::check_finite`].
@@ -278,12 +279,17 @@ pub fn read_npz(path: &Path) -> Result<NpzFeatures, DataError> {
         Typed::OtherType => match ar.read::<f64>("features")? {
             Typed::Got(a) => FeatureArray::F64(ar.rank::<_, Ix2>("features", a)?),
             Typed::OtherType => {
-                return Err(ar.bad(
-                    "features",
-                    "has an unsupported element type (expected float32 or float64; \
-                     float16 is read out of core, `--out-of-core`)"
-                        .into(),
-                ));
+                let (header, _) = ar.header("features")?;
+                let blocks = blocks::NpzRowBlocks::new(path, &ar.entry_name("features"), &header)?;
+                match blocks.read_f16_whole() {
+                    Some(whole) => FeatureArray::F32(whole?),
+                    None => {
+                        return Err(ar.bad(
+                            "features",
+                            format!("has element type {} that cannot be read", blocks.dtype()),
+                        ));
+                    }
+                }
             }
         },
     };
@@ -304,13 +310,20 @@ pub fn read_npz_blocks(path: &Path) -> Result<NpzFeatures<blocks::NpzRowBlocks>,
     read_layout(&mut ar, features)
 }
 
+/// Array `key` of any integer type, as i64 (a u64 past `i64::MAX` saturates,
+/// which the later range checks refuse).
+fn read_integers(ar: &mut Archive, key: &str) -> Result<ArrayD<i64>, DataError> {
+    first_type!(ar, key, "an integer type",
+        i64 => |x| x, i32 => i64::from, u32 => i64::from,
+        u64 => |x| i64::try_from(x).unwrap_or(i64::MAX),
+        i16 => i64::from, u16 => i64::from, i8 => i64::from, u8 => i64::from)
+}
+
 /// Reads the arrays beside `features`: `episode_ends`, `success`,
 /// `episode_index` and `provenance`.
 fn read_layout<F>(ar: &mut Archive, features: F) -> Result<NpzFeatures<F>, DataError> {
     ar.require("episode_ends")?;
-    let ends: ArrayD<i64> = first_type!(ar, "episode_ends", "an integer type",
-        i64 => |x| x, i32 => i64::from, u32 => i64::from,
-        u64 => |x| i64::try_from(x).unwrap_or(i64::MAX))?;
+    let ends = read_integers(ar, "episode_ends")?;
     let ends: Array1<i64> = ar.rank::<_, Ix1>("episode_ends", ends)?;
     let success = if ar.has("success") {
         let s: ArrayD<i64> = first_type!(ar, "success", "bool or 0/1 integers",
@@ -327,8 +340,7 @@ fn read_layout<F>(ar: &mut Archive, features: F) -> Result<NpzFeatures<F>, DataE
         None
     };
     let episode_index = if ar.has("episode_index") {
-        let i: ArrayD<i64> = first_type!(ar, "episode_index", "an integer type",
-            i64 => |x| x, i32 => i64::from, u32 => i64::from)?;
+        let i = read_integers(ar, "episode_index")?;
         let i: Array1<i64> = ar.rank::<_, Ix1>("episode_index", i)?;
         if i.len() != ends.len() {
             return Err(ar.bad(

@@ -1,6 +1,8 @@
-//! diffusion_policy zarr replay buffers (zarr v2 or v3 directory stores):
-//! `data/<key>` arrays of shape `(frames, ...)`, `data/action`, and
-//! `meta/episode_ends` (cumulative exclusive ends).
+//! diffusion_policy zarr replay buffers (zarr v2 or v3): `data/<key>`
+//! arrays of shape `(frames, ...)`, `data/action`, and `meta/episode_ends`
+//! (cumulative exclusive ends); in a directory store, or in a zip file of
+//! one (diffusion_policy caches its replay buffers as `.zarr.zip`, written by
+//! `zarr.ZipStore`; a zip of the directory made by an archiver works too).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -8,6 +10,10 @@ use std::sync::Arc;
 use ndarray::{Array2, Array4, ArrayD};
 use zarrs::array::{Array, ArraySubset};
 use zarrs::filesystem::FilesystemStore;
+use zarrs::storage::{
+    ListableStorageTraits, ReadableListableStorage, ReadableStorageTraits, StoreKey, StorePrefix,
+};
+use zarrs_zip::ZipStorageAdapter;
 
 use crate::cache::{Column, ColumnCache};
 use crate::dataset::{
@@ -19,7 +25,7 @@ use crate::error::DataError;
 /// An open replay buffer.
 pub struct ZarrReplay {
     meta: SourceMeta,
-    store: Arc<FilesystemStore>,
+    store: ReadableListableStorage,
     /// First frame of each episode.
     starts: Vec<usize>,
     action_key: Option<String>,
@@ -34,11 +40,7 @@ fn malformed(path: &Path, problem: String) -> DataError {
 }
 
 /// Reads a whole array as f64, whatever numeric type it stores.
-fn read_f64(
-    array: &Array<FilesystemStore>,
-    path: &Path,
-    name: &str,
-) -> Result<ArrayD<f64>, DataError> {
+fn read_f64(array: &ZarrArray, path: &Path, name: &str) -> Result<ArrayD<f64>, DataError> {
     let shape: Vec<usize> = array.shape().iter().map(|&d| d as usize).collect();
     crate::memory::check_fits(path, name, &shape, 16)?;
     read_subset(array, &array.subset_all(), path, name)
@@ -46,7 +48,7 @@ fn read_f64(
 
 /// Reads `subset` of an array as f64, whatever numeric type it stores.
 fn read_subset(
-    array: &Array<FilesystemStore>,
+    array: &ZarrArray,
     subset: &ArraySubset,
     path: &Path,
     name: &str,
@@ -67,6 +69,12 @@ fn read_subset(
             )+};
         }
         attempt!(f32, f64, i64, i32, i16, u32, u16, u8, i8);
+        if let Ok(a) = array.retrieve_array_subset::<ArrayD<half::f16>>(subset) {
+            return Ok(a.mapv(f64::from));
+        }
+        if let Ok(a) = array.retrieve_array_subset::<ArrayD<half::bf16>>(subset) {
+            return Ok(a.mapv(f64::from));
+        }
         if let Ok(a) = array.retrieve_array_subset::<ArrayD<bool>>(subset) {
             return Ok(a.mapv(|x| f64::from(u8::from(x))));
         }
@@ -80,24 +88,98 @@ fn read_subset(
         .map_err(|problem| malformed(path, format!("{name}: {problem}")))
 }
 
-/// Whether `dir` is a zarr array (v2 `.zarray` or v3 `zarr.json` of an array).
-fn is_array_dir(dir: &Path) -> bool {
-    dir.join(".zarray").is_file()
-        || std::fs::read_to_string(dir.join("zarr.json"))
-            .is_ok_and(|t| t.contains("\"node_type\"") && t.contains("\"array\""))
+type ZarrArray = Array<dyn zarrs::storage::ReadableListableStorageTraits>;
+
+/// Whether the node at `prefix` (ending in `/`) is an array: a v2
+/// `.zarray`, or a v3 `zarr.json` whose node type is array.
+fn is_array(store: &ReadableListableStorage, prefix: &str) -> bool {
+    let read = |name: &str| {
+        StoreKey::new(format!("{prefix}{name}"))
+            .ok()
+            .and_then(|key| store.get(&key).ok().flatten())
+    };
+    read(".zarray").is_some()
+        || read("zarr.json").is_some_and(|bytes| {
+            serde_json::from_slice::<serde_json::Value>(&bytes)
+                .is_ok_and(|v| v.get("node_type").and_then(|t| t.as_str()) == Some("array"))
+        })
+}
+
+/// The store of a replay buffer: the directory, or the zip file at `root`.
+fn open_store(root: &Path) -> Result<ReadableListableStorage, DataError> {
+    if root.is_dir() {
+        let store = FilesystemStore::new(root).map_err(|e| malformed(root, e.to_string()))?;
+        return Ok(Arc::new(store));
+    }
+    if !root.is_file() {
+        return Err(DataError::Io {
+            path: root.to_path_buf(),
+            source: std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                "no such zarr directory or zip file",
+            ),
+        });
+    }
+    let not_zip = |e: String| malformed(root, format!("cannot read it as a zip file: {e}"));
+    let dir = match root.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let name = root
+        .file_name()
+        .and_then(|n| n.to_str())
+        .ok_or_else(|| not_zip("the file name is not UTF-8".into()))?;
+    let parent = Arc::new(FilesystemStore::new(dir).map_err(|e| not_zip(e.to_string()))?);
+    let key = StoreKey::new(name).map_err(|e| not_zip(e.to_string()))?;
+    let whole =
+        ZipStorageAdapter::new(parent.clone(), key.clone()).map_err(|e| not_zip(e.to_string()))?;
+    // The buffer's root inside the zip: the top (zarr.ZipStore), or the one
+    // folder holding `meta/episode_ends` (an archive of the directory).
+    let mut roots: Vec<String> = whole
+        .list()
+        .map_err(|e| not_zip(e.to_string()))?
+        .iter()
+        .filter_map(|k| {
+            let k = k.as_str();
+            [".zarray", "zarr.json"]
+                .iter()
+                .find_map(|m| k.strip_suffix(&format!("meta/episode_ends/{m}")))
+                .filter(|r| r.is_empty() || r.ends_with('/'))
+                .map(str::to_string)
+        })
+        .collect();
+    roots.sort();
+    roots.dedup();
+    match roots.as_slice() {
+        [top] if top.is_empty() => Ok(Arc::new(whole)),
+        [inner] => Ok(Arc::new(
+            ZipStorageAdapter::new_with_path(parent, key, inner.as_str())
+                .map_err(|e| not_zip(e.to_string()))?,
+        )),
+        [] => Err(malformed(
+            root,
+            "the zip file holds no zarr replay buffer (no meta/episode_ends array)".into(),
+        )),
+        several => Err(malformed(
+            root,
+            format!(
+                "the zip file holds {} replay buffers (under {}); unpack the one to read",
+                several.len(),
+                several
+                    .iter()
+                    .map(|r| format!("'{}'", if r.is_empty() { "/" } else { r }))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        )),
+    }
 }
 
 impl ZarrReplay {
-    /// Opens a replay buffer and reads `meta/episode_ends`.
+    /// Opens a replay buffer (a directory or a zip file) and reads
+    /// `meta/episode_ends`.
     pub fn open(root: &Path) -> Result<Self, DataError> {
-        if !root.is_dir() {
-            return Err(DataError::Io {
-                path: root.to_path_buf(),
-                source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such zarr directory"),
-            });
-        }
-        let store =
-            Arc::new(FilesystemStore::new(root).map_err(|e| malformed(root, e.to_string()))?);
+        let store = open_store(root)?;
         let open = |p: &str| {
             Array::open(store.clone(), p)
                 .map_err(|e| malformed(root, format!("cannot open array {p}: {e}")))
@@ -113,16 +195,23 @@ impl ZarrReplay {
                 ),
             ));
         }
-        let mut entries: Vec<String> = std::fs::read_dir(root.join("data"))
-            .map_err(|source| DataError::Io {
-                path: root.join("data"),
-                source,
-            })?
-            .filter_map(|e| e.ok())
-            .filter(|e| is_array_dir(&e.path()))
-            .map(|e| e.file_name().to_string_lossy().into_owned())
+        let data = StorePrefix::new("data/").expect("a valid prefix");
+        let mut entries: Vec<String> = store
+            .list_dir(&data)
+            .map_err(|e| malformed(root, format!("cannot list data/: {e}")))?
+            .prefixes()
+            .iter()
+            .filter(|p| is_array(&store, p.as_str()))
+            .filter_map(|p| {
+                let name = p.as_str().strip_prefix("data/")?.strip_suffix('/')?;
+                Some(name.to_string())
+            })
             .collect();
+        if entries.is_empty() {
+            return Err(malformed(root, "holds no arrays under data/".into()));
+        }
         entries.sort();
+        entries.dedup();
         let total = ends.iter().last().copied().unwrap_or(0.0) as usize;
         let mut keys = Vec::new();
         let mut action_key = None;

@@ -57,7 +57,11 @@ fn every_format_builds_the_features_numpy_built() {
         ("lerobot_v2.1", "lerobot_raw.npz"),
         ("lerobot_v3.0", "lerobot_raw.npz"),
         ("replay.zarr", "zarr_raw.npz"),
+        ("replay.zarr.zip", "zarr_raw.npz"),
+        ("replay_folder.zip", "zarr_raw.npz"),
         ("rlds", "rlds_raw.npz"),
+        ("replay_f16.zarr", "f16_raw.npz"),
+        ("robomimic_f16.hdf5", "f16_raw.npz"),
     ] {
         assert_eq!(features(raw(dataset)), npz(want), "{dataset}");
     }
@@ -305,6 +309,165 @@ fn camera_frames_read_alike_from_hdf5_and_zarr() {
         .to_string();
     assert!(
         err.contains("video feature") && err.contains("observation.images.front"),
+        "{err}"
+    );
+}
+
+#[test]
+fn zipped_replay_buffers_read_as_their_directory() {
+    // make_fixtures.py zipped replay.zarr twice: with zarr.ZipStore (the
+    // buffer at the zip's top) and with an archiver (inside a folder).
+    use gsr_data::DatasetSource;
+    use gsr_data::zarr::ZarrReplay;
+    let dir = ZarrReplay::open(&fixture("replay.zarr")).unwrap();
+    for zipped in ["replay.zarr.zip", "replay_folder.zip"] {
+        let zip = ZarrReplay::open(&fixture(zipped)).unwrap();
+        assert_eq!(zip.episodes(), dir.episodes(), "{zipped}");
+        assert_eq!(zip.meta().keys, dir.meta().keys, "{zipped}");
+        for e in 0..dir.episodes().len() {
+            let all: Vec<usize> = (0..dir.episodes()[e].frames).collect();
+            assert_eq!(
+                zip.read_images("img", e, &all).unwrap(),
+                dir.read_images("img", e, &all).unwrap(),
+                "{zipped} episode {e}"
+            );
+            assert_eq!(
+                zip.read_actions(e).unwrap(),
+                dir.read_actions(e).unwrap(),
+                "{zipped} episode {e}"
+            );
+        }
+    }
+}
+
+#[test]
+fn zip_files_without_one_replay_buffer_are_named() {
+    use std::io::Write;
+    let dir = tempfile::tempdir().unwrap();
+    let open_err = |path: &Path| match gsr_data::zarr::ZarrReplay::open(path) {
+        Ok(_) => panic!("{} opened", path.display()),
+        Err(e) => e.to_string(),
+    };
+    let not_zip = dir.path().join("not.zarr.zip");
+    std::fs::write(&not_zip, b"these bytes are no zip archive").unwrap();
+    let err = open_err(&not_zip);
+    assert!(
+        err.contains("not.zarr.zip") && err.contains("cannot read it as a zip file"),
+        "{err}"
+    );
+    // A zip of the buffer's arrays twice over, under two folders, and one
+    // holding anything but a buffer.
+    let source = std::fs::read(fixture("replay.zarr/meta/episode_ends/.zarray")).unwrap();
+    let write_zip = |name: &str, entries: &[&str]| {
+        let path = dir.path().join(name);
+        let mut zip = zip::ZipWriter::new(std::fs::File::create(&path).unwrap());
+        for entry in entries {
+            zip.start_file(*entry, zip::write::SimpleFileOptions::default())
+                .unwrap();
+            zip.write_all(&source).unwrap();
+        }
+        zip.finish().unwrap();
+        path
+    };
+    let two = write_zip(
+        "two.zip",
+        &["a/meta/episode_ends/.zarray", "b/meta/episode_ends/.zarray"],
+    );
+    let err = open_err(&two);
+    assert!(
+        err.contains("2 replay buffers") && err.contains("'a/'") && err.contains("'b/'"),
+        "{err}"
+    );
+    let none = write_zip("none.zip", &["data/state/.zarray"]);
+    let err = open_err(&none);
+    assert!(err.contains("holds no zarr replay buffer"), "{err}");
+    let err = gsr_data::open::load(&raw_at(&dir.path().join("missing.zarr.zip")))
+        .err()
+        .expect("a missing file is refused")
+        .to_string();
+    assert!(err.contains("missing.zarr.zip"), "{err}");
+}
+
+#[test]
+fn lerobot_nulls_inside_lists_are_named() {
+    // pyarrow writes `[None, 0.1, ...]` as a list with a null element, not a
+    // null row; its slot holds an arbitrary number that must not be read.
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::Float32Type;
+    use arrow_array::{Array, ArrayRef, ListArray, RecordBatch};
+    use std::sync::Arc;
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("lerobot");
+    for rel in ["meta", "data/chunk-000"] {
+        std::fs::create_dir_all(root.join(rel)).unwrap();
+    }
+    for rel in ["meta/info.json", "meta/episodes.jsonl"] {
+        std::fs::copy(fixture("lerobot_v2.1").join(rel), root.join(rel)).unwrap();
+    }
+    for entry in std::fs::read_dir(fixture("lerobot_v2.1/data/chunk-000")).unwrap() {
+        let src = entry.unwrap().path();
+        std::fs::copy(
+            &src,
+            root.join("data/chunk-000").join(src.file_name().unwrap()),
+        )
+        .unwrap();
+    }
+    let file = root.join("data/chunk-000/episode_000002.parquet");
+    let batches: Vec<RecordBatch> =
+        parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(
+            std::fs::File::open(&file).unwrap(),
+        )
+        .unwrap()
+        .build()
+        .unwrap()
+        .map(Result::unwrap)
+        .collect();
+    assert_eq!(batches.len(), 1, "the fixture's files are one batch each");
+    let batch = &batches[0];
+    let state = batch
+        .column_by_name("observation.state")
+        .unwrap()
+        .as_list::<i32>();
+    let rows: Vec<Option<Vec<Option<f32>>>> = (0..state.len())
+        .map(|r| {
+            let row = state.value(r);
+            let values = row.as_primitive::<Float32Type>();
+            Some(
+                (0..values.len())
+                    .map(|i| (r != 3 || i != 1).then(|| values.value(i)))
+                    .collect(),
+            )
+        })
+        .collect();
+    let holed: ArrayRef = Arc::new(ListArray::from_iter_primitive::<Float32Type, _, _>(rows));
+    let at = batch.schema().index_of("observation.state").unwrap();
+    let mut fields: Vec<_> = batch.schema().fields().iter().cloned().collect();
+    fields[at] = Arc::new(arrow_schema::Field::new(
+        "observation.state",
+        holed.data_type().clone(),
+        true,
+    ));
+    let mut columns = batch.columns().to_vec();
+    columns[at] = holed;
+    let schema = Arc::new(arrow_schema::Schema::new(fields));
+    let mut writer = parquet::arrow::ArrowWriter::try_new(
+        std::fs::File::create(&file).unwrap(),
+        schema.clone(),
+        None,
+    )
+    .unwrap();
+    writer
+        .write(&RecordBatch::try_new(schema, columns).unwrap())
+        .unwrap();
+    writer.close().unwrap();
+    let err = load(&raw_at(&root))
+        .err()
+        .expect("a null is refused")
+        .to_string();
+    assert!(
+        err.contains("episode_000002.parquet")
+            && err.contains("observation.state")
+            && err.contains("missing value in row 3, at position 1"),
         "{err}"
     );
 }
@@ -626,21 +789,53 @@ fn float16_features_are_streamed_and_widened_exactly() {
             .to_owned()
     };
     write_npz_streamed(&path, 90, 4, true, &mut next, &ends, &[true, false, true]).unwrap();
-    // Read whole, float16 is refused with the way out.
-    let err = read_npz(&path).unwrap_err().to_string();
-    assert!(
-        err.contains("--out-of-core") && err.contains("half.npz"),
-        "{err}"
-    );
+    let rounded = x.mapv(|v| half::f16::from_f32(v).to_f32());
+    // Read whole, float16 is widened to float32 as the blocks are.
+    let whole = read_npz(&path).unwrap();
+    let FeatureArray::F32(widened) = whole.features else {
+        panic!("float16 is read as float32")
+    };
+    assert_eq!(widened, rounded);
     let blocks = gsr_data::npz::read_npz_blocks(&path).unwrap();
     assert_eq!(blocks.features.dtype(), "float16");
     assert_eq!(blocks.success, Some(vec![true, false, true]));
-    let rounded = x.mapv(|v| half::f16::from_f32(v).to_f32());
     let ep = Episodes::new(&ends, 90, blocks.success.as_deref()).unwrap();
     let p = GsrParams::default();
     let want = compute_weights(Features::F32(rounded.view()), &ep, &p, &NoProgress).unwrap();
     let got = compute_weights(blocks.features.with_block_rows(8), &ep, &p, &NoProgress).unwrap();
     assert_eq!(want.frame_weights, got.frame_weights);
+}
+
+/// An `.npz` of 20 frames x 2 features with `episode_ends` as given.
+fn npz_with_ends<T: ndarray_npy::WritableElement>(dir: &Path, name: &str, ends: Vec<T>) -> PathBuf {
+    let path = dir.join(name);
+    let mut npz = ndarray_npy::NpzWriter::new(std::fs::File::create(&path).unwrap());
+    let x = Array2::from_shape_fn((20, 2), |(i, j)| (i * 2 + j) as f32);
+    npz.add_array("features", &x).unwrap();
+    npz.add_array("episode_ends", &ndarray::Array1::from(ends))
+        .unwrap();
+    npz.finish().unwrap();
+    path
+}
+
+#[test]
+fn npz_episode_ends_of_every_integer_type_are_read() {
+    let dir = tempfile::tempdir().unwrap();
+    for path in [
+        npz_with_ends(dir.path(), "u8.npz", vec![8u8, 20]),
+        npz_with_ends(dir.path(), "i8.npz", vec![8i8, 20]),
+        npz_with_ends(dir.path(), "u16.npz", vec![8u16, 20]),
+        npz_with_ends(dir.path(), "i16.npz", vec![8i16, 20]),
+    ] {
+        let read = read_npz(&path).unwrap();
+        assert_eq!(read.episode_ends, vec![8, 20], "{}", path.display());
+    }
+    let float = npz_with_ends(dir.path(), "float.npz", vec![8.0f64, 20.0]);
+    let err = read_npz(&float).unwrap_err().to_string();
+    assert!(
+        err.contains("episode_ends") && err.contains("an integer type"),
+        "{err}"
+    );
 }
 
 #[test]

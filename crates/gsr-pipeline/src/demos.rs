@@ -117,6 +117,40 @@ fn read_camera(
     })
 }
 
+/// Refuses actions that training could not use, naming the file, the
+/// episode, the frame and the value: a width other than the first
+/// episode's, or a value that is not finite as float32 (NaN, infinite, or
+/// beyond float32's range, which training would turn into infinity).
+fn check_actions<'a>(
+    path: &std::path::Path,
+    episode: &'a str,
+    actions: &ndarray::Array2<f64>,
+    first_width: &mut Option<(usize, &'a str)>,
+) -> Result<(), PipelineError> {
+    let (width, first) = *first_width.get_or_insert((actions.ncols(), episode));
+    if actions.ncols() != width {
+        return invalid(format!(
+            "{}: episode {episode} has actions of {} values, episode {first} of {width}",
+            path.display(),
+            actions.ncols()
+        ));
+    }
+    for (t, row) in actions.rows().into_iter().enumerate() {
+        if let Some((j, v)) = row
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !(**v as f32).is_finite())
+        {
+            return invalid(format!(
+                "{}: episode {episode} frame {t}: action value {j} is {v} (actions must be \
+                 finite float32 values)",
+                path.display()
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Reads the demos of `data`: raw observation values (the policy fits its
 /// own normaliser) and actions, and the frames of its cameras.
 pub fn read_demos(data: &DataSpec) -> Result<TrainData, PipelineError> {
@@ -138,18 +172,20 @@ pub fn read_demos(data: &DataSpec) -> Result<TrainData, PipelineError> {
     };
     let mut demos = DemoSet::default();
     let mut success = Vec::with_capacity(loaded.episode_ids.len());
+    let mut first_width: Option<(usize, &str)> = None;
     for (i, &e) in loaded.episode_ids.iter().enumerate() {
         let actions = source.read_actions(e)?;
         let frames = loaded.episodes.frame_range(i);
+        let name = source.episodes()[e].name.as_str();
         if actions.nrows() != frames.len() {
             return invalid(format!(
-                "{}: episode {} has {} actions for {} frames",
+                "{}: episode {name} has {} actions for {} frames",
                 data.path.display(),
-                source.episodes()[e].name,
                 actions.nrows(),
                 frames.len()
             ));
         }
+        check_actions(&data.path, name, &actions, &mut first_width)?;
         let obs = frames
             .map(|f| x.row(f).iter().map(|&v| v as f32).collect())
             .collect();

@@ -618,3 +618,42 @@ fn an_image_policy_trains_from_a_dataset_and_acts_from_rendered_frames() {
     let err = job.run(None, &Quiet).unwrap_err().to_string();
     assert!(err.contains("'wrist_image' is not an image key"), "{err}");
 }
+
+#[test]
+fn actions_training_cannot_use_are_named_by_file_episode_frame_and_value() {
+    use gsr_data::robomimic::{DemoRecord, write_robomimic};
+    use ndarray::Array2;
+    let dir = tempfile::tempdir().unwrap();
+    let demo = |actions: Array2<f32>| DemoRecord {
+        obs: vec![(
+            "robot0_eef_pos".into(),
+            Array2::from_shape_fn((6, 3), |(t, j)| (t + j) as f32),
+        )],
+        images: vec![],
+        rewards: vec![0.0; 6],
+        dones: vec![0; 6],
+        actions,
+        success: true,
+        operator: "better".into(),
+        seed: 0,
+    };
+    let fine = || Array2::from_elem((6, 2), 0.5f32);
+    let mut nan = fine();
+    nan[[3, 1]] = f32::NAN;
+    for (name, second, needle) in [
+        ("nan.hdf5", nan, "demo_1 frame 3: action value 1 is NaN"),
+        (
+            "narrow.hdf5",
+            Array2::from_elem((6, 1), 0.5f32),
+            "demo_1 has actions of 1 values, episode demo_0 of 2",
+        ),
+    ] {
+        let path = dir.path().join(name);
+        write_robomimic(&path, &[demo(fine()), demo(second)], &[], "{}").unwrap();
+        let err = match gsr_pipeline::read_demos(&DataSpec::new(&path)) {
+            Ok(_) => panic!("{name} was read"),
+            Err(e) => e.to_string(),
+        };
+        assert!(err.contains(name) && err.contains(needle), "{err}");
+    }
+}

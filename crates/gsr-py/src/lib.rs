@@ -235,6 +235,15 @@ pub(crate) fn gsr_run(
         })
     })?
     .map_err(value_error)?;
+    for warning in out.report.warnings() {
+        let text = std::ffi::CString::new(warning).map_err(value_error)?;
+        PyErr::warn(
+            py,
+            &py.get_type::<pyo3::exceptions::PyUserWarning>(),
+            &text,
+            1,
+        )?;
+    }
     Ok((out, episodes))
 }
 

@@ -101,6 +101,21 @@ def test_options(npz, tmp_path):
     assert not np.array_equal(failed, gsr.compute_weights(x, ends)[0])
 
 
+def test_all_failed_episodes_warn_in_python_and_on_the_command_line(npz, tmp_path):
+    _, x, ends = npz
+    success = [False] * len(ends)
+    with pytest.warns(UserWarning, match="every episode is marked failed"):
+        w, report = gsr.compute_weights(x, ends, success=success)
+    assert report["reachable_vertices"] == 0 and not w.any()
+    path = tmp_path / "all_failed.npz"
+    np.savez(path, features=x, episode_ends=ends, success=np.array(success))
+    res = cli("weight", path, "--out", tmp_path / "w.npy")
+    # A warning on standard error; the results on standard output stay as they are.
+    assert "every episode is marked failed" in res.stderr
+    assert "every episode is marked failed" not in res.stdout
+    np.testing.assert_array_equal(np.load(tmp_path / "w.npy"), w)
+
+
 def test_saved_searches_update_to_a_fresh_run_and_match_the_cli(npz, tmp_path):
     path, x, ends = npz
     cut = ends[3]

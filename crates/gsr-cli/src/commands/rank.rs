@@ -47,6 +47,7 @@ pub fn run(args: &RankArgs) -> Result<()> {
     let out = pool
         .install(|| compute_weights(input.features(), input.episodes(), &params, &Bars::new()))
         .with_context(|| args.data.dataset.display().to_string())?;
+    crate::output::input_warnings(&out.report);
     let names = input.episode_names();
     let data = input.loaded();
     let operator = |e: usize| {

@@ -210,7 +210,7 @@ pub fn run(args: &ReportArgs) -> Result<()> {
         .install(|| compute_weights(data.features.view(), &data.episodes, &params, &Bars::new()))
         .with_context(|| args.data.dataset.display().to_string())?;
     out.normalize(args.run.normalize.into());
-    say!("{}", out.report.summary_text());
+    crate::output::run_summary(&out.report);
     write_report_dir(
         &args.out,
         &args.data.dataset,

@@ -171,7 +171,7 @@ pub fn run(args: &WeightArgs) -> Result<()> {
             path.display()
         );
     }
-    say!("{}", out.report.summary_text());
+    crate::output::run_summary(&out.report);
     if args.out_of_core {
         let peak = progress.peak_mib();
         if let Some(mib) = peak {

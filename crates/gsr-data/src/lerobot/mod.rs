@@ -260,18 +260,22 @@ fn numeric_rows(
     if col.null_count() > 0 {
         return Err(bad("has missing values".into()));
     }
-    let (values, widths): (&dyn Array, Vec<usize>) = match col.data_type() {
+    // The list values, each row's count, and where the first row's values start.
+    let (values, widths, first): (&dyn Array, Vec<usize>, usize) = match col.data_type() {
         DataType::FixedSizeList(_, n) => {
             let l = col.as_fixed_size_list();
-            (l.values().as_ref(), vec![*n as usize; l.len()])
+            let first = l.value_offset_at(0);
+            (l.values().as_ref(), vec![*n as usize; l.len()], first)
         }
         DataType::List(_) => {
             let l = col.as_list::<i32>();
-            (l.values().as_ref(), row_lengths(l.offsets()))
+            let first = l.offsets()[0] as usize;
+            (l.values().as_ref(), row_lengths(l.offsets()), first)
         }
         DataType::LargeList(_) => {
             let l = col.as_list::<i64>();
-            (l.values().as_ref(), row_lengths(l.offsets()))
+            let first = l.offsets()[0] as usize;
+            (l.values().as_ref(), row_lengths(l.offsets()), first)
         }
         _ => {
             scalars(col, out)
@@ -286,6 +290,17 @@ fn numeric_rows(
             widths[row]
         )));
     }
+    // A null inside a row's list would read as whatever its slot holds.
+    let expected = width * widths.len();
+    if values.null_count() > 0
+        && let Some(i) = (first..first + expected).find(|&i| values.is_null(i))
+    {
+        return Err(bad(format!(
+            "has a missing value in row {}, at position {} of its list",
+            (i - first) / width,
+            (i - first) % width
+        )));
+    }
     let start = out.len();
     scalars(values, out).ok_or_else(|| {
         bad(format!(
@@ -294,7 +309,6 @@ fn numeric_rows(
         ))
     })?;
     // Sliced list arrays may carry values outside the rows; keep the rows' values.
-    let expected = width * widths.len();
     if out.len() - start != expected {
         return Err(bad("has list values that do not match its rows".into()));
     }

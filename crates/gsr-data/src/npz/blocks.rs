@@ -122,6 +122,33 @@ impl NpzRowBlocks {
         }
     }
 
+    /// The whole float16 matrix, widened to float32 exactly (an in-memory
+    /// read of a half-precision `.npz`; `None` for float32 and float64,
+    /// which the `.npy` reader reads as they are).
+    pub(super) fn read_f16_whole(&self) -> Option<Result<Array2<f32>, DataError>> {
+        if !matches!(self.float, Float::F16) {
+            return None;
+        }
+        let mut values = Vec::with_capacity(self.frames * self.dim);
+        let read = self.for_each_block(&mut |_, block| {
+            if let Features::F32(rows) = block {
+                values.extend(rows.iter());
+            }
+            Ok(())
+        });
+        Some(
+            read.map_err(|e| DataError::BadArray {
+                path: self.path.clone(),
+                key: "features".into(),
+                problem: e.to_string(),
+            })
+            .map(|()| {
+                Array2::from_shape_vec((self.frames, self.dim), values)
+                    .expect("the blocks cover frames x dim values")
+            }),
+        )
+    }
+
     /// Reads with blocks of `rows` frames instead of the default size (tests).
     #[doc(hidden)]
     pub fn with_block_rows(mut self, rows: usize) -> Self {
