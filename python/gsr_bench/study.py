@@ -119,14 +119,13 @@ def write(out: str, task: str, key: str, runs: list[dict], length: dict, notes: 
     return results
 
 
-def auto_alpha(data: str, key: str, params: dict) -> float:
-    """The alpha that `alpha: auto` chooses for `params` on the subset `key`
-    of `data`: the same features and graph as the training's weights
-    (`gsr.load_dataset` reads as `gsr weight` does), so the study's alpha
-    figure can place the setting at the alpha it used."""
-    d = gsr.load_dataset(data, filter_key=key)
-    _, rep = gsr.compute_weights(d["features"], d["episode_ends"], d["success"], **params)
-    return float(rep["alpha"])
+def chosen_alpha(checkpoint: str) -> float | None:
+    """The alpha that `alpha: auto` chose for the run whose checkpoint
+    directory is `checkpoint` (its `config.json` records it; None for a
+    fixed alpha), so the study's alpha figure can place the setting at the
+    alpha it used."""
+    with open(os.path.join(checkpoint, "config.json")) as f:
+        return json.load(f).get("alpha_used")
 
 
 def report(out: str, key: str, runs: list[dict], methods: list[str], notes: dict) -> str:
@@ -223,14 +222,14 @@ def main() -> None:
         notes = {"commit": commit, "date": str(datetime.date.today()), "task": a.task, "lengths": length,
                  "seeds": a.seeds, "rollouts": a.rollouts, "steps": a.steps, "workers": a.workers,
                  "demos": data, "settings": [list(s) for s in settings], "alpha_used": alpha_used}
-        for method, params in jobs:
-            if params and params["alpha"] == "auto" and method not in alpha_used:
-                alpha_used[method] = auto_alpha(data, a.filter_key, params)
         for method, params, seed in todo:
             job = gsr.TrainJob(data, filter_key=a.filter_key, weights="gsr" if params else "none",
                                steps=a.steps, seed=seed, gsr=params)
             runs.append(protocol.train_and_evaluate(backend, a.task, a.out, job, a.filter_key, method,
                                                     seed, pool, eval_seeds, length))
+            chosen = chosen_alpha(os.path.join(a.out, runs[-1]["checkpoint"]))
+            if chosen is not None:
+                alpha_used.setdefault(method, chosen)
             notes["seconds"] = earlier_seconds + round(time.time() - t0)
             write(a.out, a.task, a.filter_key, runs, length, notes)
     notes["seconds"] = earlier_seconds + round(time.time() - t0)

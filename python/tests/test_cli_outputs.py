@@ -163,9 +163,9 @@ def test_out_of_core_reads_what_numpy_writes(tmp_path):
         res = cli("weight", src, "--out", out, "--out-of-core")
         assert "peak resident memory" in res.stdout, res.stdout
         np.testing.assert_array_equal(np.load(out), want, err_msg=src.name)
-    # Read whole, float16 is refused with the way out.
-    res = subprocess.run([GSR_BIN, "weight", half, "--out", tmp_path / "w.npy"], capture_output=True, text=True)
-    assert res.returncode == 1 and "--out-of-core" in res.stderr, res.stderr
+        # Read whole, the same weights.
+        cli("weight", src, "--out", tmp_path / "whole.npy")
+        np.testing.assert_array_equal(np.load(tmp_path / "whole.npy"), want, err_msg=src.name)
     np.save(tmp_path / "f.npy", x.astype(np.float32))
     mapped = np.load(tmp_path / "f.npy", mmap_mode="r")
     got, _ = gsr.compute_weights(mapped, ends)

@@ -1,5 +1,6 @@
 """The simulator study's bookkeeping: setting names, demo lengths from a
-recorded file, the report's table and margins, and its figures."""
+recorded file, the report's table and margins, its figures, and the alpha
+an automatic choice settled on, read from the checkpoint."""
 
 import os
 import sys
@@ -10,6 +11,7 @@ import pytest
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from gsr_bench import robomimic_file, study  # noqa: E402
+from test_cli_outputs import cli  # noqa: E402
 from test_robomimic_file import demo  # noqa: E402
 
 
@@ -67,3 +69,17 @@ def test_setting_names_read_back_and_the_figures_of_the_paper_are_drawn(tmp_path
     assert (tmp_path / "alpha-worse_better20.png").exists()
     with pytest.raises(ValueError, match="settings of GSR b1=0.5"):
         gsr.plot_study(tmp_path / "results.json", {"GSR b1=0.5": {"beta3": 1.0}})
+
+
+def test_the_alpha_auto_chose_is_read_from_the_checkpoint(tmp_path):
+    data = tmp_path / "maze.hdf5"
+    cli("gen", "--task", "maze", "--operators", "better=4,worse=4", "--out", data)
+    chosen = {}
+    for alpha in ("auto", 1.0):
+        job = gsr.TrainJob(str(data), weights="gsr", steps=5, gsr={"alpha": alpha})
+        ckpt = tmp_path / f"alpha-{alpha}"
+        gsr.train(job, str(ckpt), progress=False)
+        chosen[alpha] = study.chosen_alpha(str(ckpt))
+    d = gsr.load_dataset(str(data))
+    _, report = gsr.compute_weights(d["features"], d["episode_ends"], d["success"], alpha="auto")
+    assert chosen == {"auto": report["alpha"], 1.0: None}

@@ -47,6 +47,10 @@ pub struct CheckpointConfig {
     pub train: TrainConfig,
     /// Which weights it was trained with (`none`, `gsr`, `iql` or a file).
     pub weights: String,
+    /// The alpha GSR's automatic choice settled on, when the weights asked
+    /// for `alpha: auto` (the job keeps `auto`, so that it repeats the choice).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alpha_used: Option<f64>,
     /// The built-in task it was trained for, if any.
     pub task: Option<String>,
     /// The job that made it (`gsr train --config` repeats it), when known.
@@ -96,6 +100,8 @@ pub struct Provenance {
     pub obs_layout: ObsLayout,
     /// Which weights (`none`, `gsr`, `iql` or a file).
     pub weights: String,
+    /// The alpha that `alpha: auto` chose for GSR weights.
+    pub alpha_used: Option<f64>,
     /// The built-in task, if any.
     pub task: Option<String>,
     /// The job that made it, as JSON.
@@ -167,6 +173,7 @@ impl Checkpoint {
             action_norm,
             train: config.clone(),
             weights: about.weights,
+            alpha_used: about.alpha_used,
             task: about.task,
             job: about.job,
         };

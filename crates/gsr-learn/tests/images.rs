@@ -101,6 +101,7 @@ fn about() -> Provenance {
     Provenance {
         obs_layout: ObsLayout::new([("constant".to_string(), 1)]),
         weights: "none".into(),
+        alpha_used: None,
         task: None,
         job: None,
     }

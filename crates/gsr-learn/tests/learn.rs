@@ -86,6 +86,7 @@ fn checkpoint(
             action_norm,
             train,
             weights: "none".into(),
+            alpha_used: None,
             task: None,
             job: None,
         },
@@ -397,6 +398,7 @@ fn the_same_training_writes_the_same_bytes_with_plain_permissions() {
     let about = || Provenance {
         obs_layout: ObsLayout::new([("x".to_string(), 2)]),
         weights: "none".into(),
+        alpha_used: None,
         task: None,
         job: None,
     };

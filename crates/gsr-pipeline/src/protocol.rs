@@ -232,8 +232,7 @@ impl Protocol {
                         },
                     };
                     let name = run_slug(&format!("{subset}-{}-{seed}", method.name));
-                    let record =
-                        self.run_one(&job, &method.name, &name, &data, &w.weights, observer)?;
+                    let record = self.run_one(&job, &method.name, &name, &data, &w, observer)?;
                     let r = &record.result;
                     observer.line(&format!(
                         "{subset} {} seed {seed}: SR {:.2}, TTS {}, NP {} (trained in {:.1}s)",
@@ -277,7 +276,7 @@ impl Protocol {
         method: &str,
         name: &str,
         data: &TrainData,
-        weights: &[f32],
+        weights: &SourceWeights,
         observer: &dyn Observer,
     ) -> Result<RunRecord, PipelineError> {
         let record_path = self.runs.as_ref().map(|d| d.join(format!("{name}.json")));

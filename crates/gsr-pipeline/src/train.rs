@@ -10,7 +10,7 @@ use crate::demos::{TrainData, read_demos};
 use crate::error::{PipelineError, invalid};
 use crate::job::TrainJob;
 use crate::observer::Observer;
-use crate::weights::frame_weights;
+use crate::weights::{SourceWeights, frame_weights_shared};
 
 /// A trained policy and its loss curve.
 #[derive(Debug, Clone)]
@@ -64,16 +64,18 @@ fn can_create_in(dir: &Path) -> std::io::Result<()> {
 }
 
 /// Trains `job` on demos and weights already resolved from it (see
-/// [`TrainJob::run`]); the protocol reuses one resolution across seeds.
+/// [`TrainJob::run`]); the protocol reuses one resolution across seeds. The
+/// alpha an automatic choice settled on is recorded in the checkpoint.
 pub fn train_resolved(
     job: &TrainJob,
     data: &TrainData,
-    weights: &[f32],
+    weights: &SourceWeights,
     observer: &dyn Observer,
 ) -> Result<Trained, PipelineError> {
     let about = Provenance {
         obs_layout: data.layout.clone(),
         weights: job.weights.label(),
+        alpha_used: weights.alpha_choice.as_ref().map(|c| c.alpha),
         task: data.task.clone(),
         job: Some(job.to_json()),
     };
@@ -83,7 +85,7 @@ pub fn train_resolved(
     );
     let result = Checkpoint::train(
         &data.demos,
-        weights,
+        &weights.weights,
         &job.policy,
         &job.train,
         about,
@@ -117,8 +119,8 @@ impl TrainJob {
             gsr_atomic::refuse_clashes(&inputs, &[out])?;
         }
         let data = read_demos(&self.data)?;
-        let weights = frame_weights(&self.data, &data, &self.weights, observer)?;
-        let trained = train_resolved(self, &data, &weights, observer)?;
+        let weights = frame_weights_shared(&self.data, &data, &[&self.weights], observer)?;
+        let trained = train_resolved(self, &data, &weights[0], observer)?;
         if let Some(out) = out {
             trained.checkpoint.save(out, &trained.log)?;
         }

@@ -280,6 +280,14 @@ fn an_automatic_alpha_in_a_shared_search_reports_its_choice_and_weighs_as_that_v
     );
     assert_eq!(again[1], shared[0]);
     assert_eq!(again[0].alpha_choice, None);
+    // A trained checkpoint records the alpha the choice settled on.
+    let ckpt = dir.path().join("auto");
+    let trained = small_job(&data, auto).run(Some(&ckpt), &Quiet).unwrap();
+    assert_eq!(trained.checkpoint.config.alpha_used, Some(choice.alpha));
+    let saved = Checkpoint::load(&ckpt).unwrap();
+    assert_eq!(saved.config.alpha_used, Some(choice.alpha));
+    let plain = small_job(&data, fixed).run(None, &Quiet).unwrap();
+    assert_eq!(plain.checkpoint.config.alpha_used, None);
 }
 
 #[test]

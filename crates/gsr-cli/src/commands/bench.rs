@@ -378,6 +378,7 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
     let about = Provenance {
         obs_layout: gsr_env::ObsLayout::of(&first),
         weights: "none".into(),
+        alpha_used: None,
         task: None,
         job: None,
     };

@@ -378,7 +378,7 @@ macro_rules! registry {
                 match self {
                     $(Self::$variant(m) => m.load_from(&mut store).map(|_| ()),)+
                 }
-                .map_err(|e| format!("{e:?}"))
+                .map_err(|e| e.to_string())
             }
         }
     };
