@@ -350,12 +350,13 @@ impl PySplitSearch {
         py: Python<'py>,
         features: &Bound<'py, PyAny>,
         episode_ends: &Bound<'py, PyAny>,
-        success: Option<Vec<bool>>,
+        success: Option<&Bound<'py, PyAny>>,
         normalize: &str,
         threads: Option<usize>,
         save_search: Option<std::path::PathBuf>,
         scan: Option<Py<PyAny>>,
     ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyAny>)> {
+        let success = crate::success_flags(success)?;
         let split = self.inner.take().ok_or_else(spent)?;
         let saved = split.finish().map_err(value_error)?;
         let (out, _) = gsr_run(

@@ -49,6 +49,8 @@ pub(crate) enum FeatureInput<'py> {
 }
 
 impl<'py> FeatureInput<'py> {
+    /// float32 and float64 arrays are used in place; a float16 one is
+    /// widened to a float32 copy (exactly, as `gsr weight` reads float16).
     pub(crate) fn extract(obj: &Bound<'py, PyAny>) -> PyResult<Self> {
         if let Ok(a) = obj.extract::<PyReadonlyArray2<'py, f32>>() {
             return Ok(Self::F32(a));
@@ -56,8 +58,12 @@ impl<'py> FeatureInput<'py> {
         if let Ok(a) = obj.extract::<PyReadonlyArray2<'py, f64>>() {
             return Ok(Self::F64(a));
         }
+        if obj.extract::<PyReadonlyArray2<'py, half::f16>>().is_ok() {
+            let widened = obj.call_method1("astype", ("float32",))?;
+            return Ok(Self::F32(widened.extract()?));
+        }
         Err(PyTypeError::new_err(
-            "features must be a 2-D numpy array of float32 or float64 (frames x D)",
+            "features must be a 2-D numpy array of float16, float32 or float64 (frames x D)",
         ))
     }
 
@@ -67,6 +73,30 @@ impl<'py> FeatureInput<'py> {
             Self::F64(a) => Features::F64(a.as_array()),
         }
     }
+}
+
+/// Per-episode success flags as Python gives them: None (all succeeded),
+/// or a list or 1-D array of booleans or of 0/1 integers, as `.npz` files
+/// store them.
+pub(crate) fn success_flags(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<bool>>> {
+    let Some(obj) = obj.filter(|o| !o.is_none()) else {
+        return Ok(None);
+    };
+    if let Ok(flags) = obj.extract::<Vec<bool>>() {
+        return Ok(Some(flags));
+    }
+    let refused = || {
+        PyTypeError::new_err(
+            "success must be a list or 1-D array of booleans (or 0/1), one per episode",
+        )
+    };
+    let values = int_vector(obj, "success").map_err(|_| refused())?;
+    if let Some((e, v)) = values.iter().enumerate().find(|(_, v)| !matches!(v, 0 | 1)) {
+        return Err(value_error(format!(
+            "success has value {v} at episode {e} (expected 0 or 1)"
+        )));
+    }
+    Ok(Some(values.iter().map(|&v| v == 1).collect()))
 }
 
 /// A 1-D int64 array or any sequence of ints (`what` names it in errors).
@@ -286,7 +316,7 @@ fn rank_demos<'py>(
     py: Python<'py>,
     features: &Bound<'py, PyAny>,
     episode_ends: &Bound<'py, PyAny>,
-    success: Option<Vec<bool>>,
+    success: Option<&Bound<'py, PyAny>>,
     stride: usize,
     tol_neighbors: usize,
     neighbors: usize,
@@ -311,7 +341,7 @@ fn rank_demos<'py>(
         py,
         features,
         episode_ends,
-        success,
+        success_flags(success)?,
         &params,
         threads,
         None,
@@ -347,7 +377,7 @@ fn compute_weights_py<'py>(
     py: Python<'py>,
     features: &Bound<'py, PyAny>,
     episode_ends: &Bound<'py, PyAny>,
-    success: Option<Vec<bool>>,
+    success: Option<&Bound<'py, PyAny>>,
     stride: usize,
     tol_neighbors: usize,
     neighbors: usize,
@@ -383,7 +413,7 @@ fn compute_weights_py<'py>(
         py,
         features,
         episode_ends,
-        success,
+        success_flags(success)?,
         &params,
         threads,
         start.as_ref(),

@@ -309,9 +309,9 @@ fn evaluate<'py>(
 #[pyo3(signature = (operators, success=None))]
 fn subsets(
     operators: Vec<String>,
-    success: Option<Vec<bool>>,
+    success: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Vec<(String, Vec<usize>)>> {
-    let success = success.unwrap_or_else(|| vec![true; operators.len()]);
+    let success = crate::success_flags(success)?.unwrap_or_else(|| vec![true; operators.len()]);
     if success.len() != operators.len() {
         return Err(value_error(format!(
             "{} success flags for {} operators",

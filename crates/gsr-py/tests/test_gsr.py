@@ -101,6 +101,23 @@ def test_options(npz, tmp_path):
     assert not np.array_equal(failed, gsr.compute_weights(x, ends)[0])
 
 
+def test_float16_features_and_0_1_success_flags_are_taken(npz):
+    _, x, ends = npz
+    half = x.astype(np.float16)
+    np.testing.assert_array_equal(gsr.compute_weights(half, ends)[0],
+                                  gsr.compute_weights(half.astype(np.float32), ends)[0])
+    flags = [True, False, True, True, True, False]
+    want = gsr.compute_weights(x, ends, success=flags)[0]
+    for given in ([int(f) for f in flags], np.array(flags), np.array(flags, dtype=np.int8)):
+        np.testing.assert_array_equal(gsr.compute_weights(x, ends, success=given)[0], want)
+    with pytest.raises(ValueError, match="value 2 at episode 1"):
+        gsr.compute_weights(x, ends, success=[1, 2, 1, 1, 1, 1])
+    with pytest.raises(TypeError, match="success must be"):
+        gsr.compute_weights(x, ends, success=[0.5] * 6)
+    with pytest.raises(TypeError, match="float16, float32 or float64"):
+        gsr.compute_weights(x.astype(np.int32), ends)
+
+
 def test_all_failed_episodes_warn_in_python_and_on_the_command_line(npz, tmp_path):
     _, x, ends = npz
     success = [False] * len(ends)

@@ -14,7 +14,7 @@ PathLike = Union[str, os.PathLike[str]]
 def compute_weights(
     features: Union[npt.NDArray[np.float32], npt.NDArray[np.float64]],
     episode_ends: Union[npt.NDArray[np.int64], Sequence[int]],
-    success: Optional[Sequence[bool]] = None,
+    success: Optional[Sequence[bool | int]] = None,
     *,
     stride: int = 5,
     tol_neighbors: int = 10,
@@ -32,8 +32,9 @@ def compute_weights(
     """GSR weights of every frame and the run report.
 
     ``features`` is ``frames x D`` (float32 or float64, C or Fortran order,
-    not copied); ``episode_ends`` are cumulative exclusive ends (as
-    diffusion_policy's ``meta/episode_ends``); ``success`` flags each episode.
+    not copied; float16 is widened to a float32 copy); ``episode_ends`` are
+    cumulative exclusive ends (as diffusion_policy's ``meta/episode_ends``);
+    ``success`` flags each episode (booleans or 0/1).
     ``alpha="auto"`` chooses alpha from the graph (``gsr weight --alpha
     auto``); ``report["alpha"]`` is the alpha used and
     ``report["alpha_choice"]`` the curve it was chosen from. ``knn="approx"``
@@ -52,7 +53,7 @@ def compute_weights(
 def rank_demos(
     features: Union[npt.NDArray[np.float32], npt.NDArray[np.float64]],
     episode_ends: Union[npt.NDArray[np.int64], Sequence[int]],
-    success: Optional[Sequence[bool]] = None,
+    success: Optional[Sequence[bool | int]] = None,
     *,
     stride: int = 5,
     tol_neighbors: int = 10,
@@ -200,7 +201,7 @@ def evaluate(
     """SR, TTS and (with ``dataset``) NP on a built-in task, as ``gsr eval``."""
 
 def subsets(
-    operators: Sequence[str], success: Optional[Sequence[bool]] = None
+    operators: Sequence[str], success: Optional[Sequence[bool | int]] = None
 ) -> list[Tuple[str, list[int]]]:
     """The training subsets (filter keys) of episodes by operator, as ``gsr gen``."""
 
@@ -293,7 +294,7 @@ class SplitSearch:
         self,
         features: Union[npt.NDArray[np.float32], npt.NDArray[np.float64]],
         episode_ends: Union[npt.NDArray[np.int64], Sequence[int]],
-        success: Optional[Sequence[bool]] = None,
+        success: Optional[Sequence[bool | int]] = None,
         *,
         normalize: str = "none",
         threads: Optional[int] = None,
