@@ -388,16 +388,9 @@ fn zip_files_without_one_replay_buffer_are_named() {
     assert!(err.contains("missing.zarr.zip"), "{err}");
 }
 
-#[test]
-fn lerobot_nulls_inside_lists_are_named() {
-    // pyarrow writes `[None, 0.1, ...]` as a list with a null element, not a
-    // null row; its slot holds an arbitrary number that must not be read.
-    use arrow_array::cast::AsArray;
-    use arrow_array::types::Float32Type;
-    use arrow_array::{Array, ArrayRef, ListArray, RecordBatch};
-    use std::sync::Arc;
-    let dir = tempfile::tempdir().unwrap();
-    let root = dir.path().join("lerobot");
+/// A copy of the LeRobot v2.1 fixture under `dir`, to damage.
+fn lerobot_v21_copy(dir: &Path) -> PathBuf {
+    let root = dir.join("lerobot");
     for rel in ["meta", "data/chunk-000"] {
         std::fs::create_dir_all(root.join(rel)).unwrap();
     }
@@ -412,6 +405,34 @@ fn lerobot_nulls_inside_lists_are_named() {
         )
         .unwrap();
     }
+    root
+}
+
+#[test]
+fn lerobot_episodes_without_a_data_file_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = lerobot_v21_copy(dir.path());
+    std::fs::remove_file(root.join("data/chunk-000/episode_000002.parquet")).unwrap();
+    let err = load(&raw_at(&root))
+        .err()
+        .expect("a partial dataset is refused")
+        .to_string();
+    assert!(
+        err.contains("total_frames") && err.contains("no data file holds episode 2 "),
+        "{err}"
+    );
+}
+
+#[test]
+fn lerobot_nulls_inside_lists_are_named() {
+    // pyarrow writes `[None, 0.1, ...]` as a list with a null element, not a
+    // null row; its slot holds an arbitrary number that must not be read.
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::Float32Type;
+    use arrow_array::{Array, ArrayRef, ListArray, RecordBatch};
+    use std::sync::Arc;
+    let dir = tempfile::tempdir().unwrap();
+    let root = lerobot_v21_copy(dir.path());
     let file = root.join("data/chunk-000/episode_000002.parquet");
     let batches: Vec<RecordBatch> =
         parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(

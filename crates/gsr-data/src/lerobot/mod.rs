@@ -315,6 +315,15 @@ fn numeric_rows(
     Ok(width)
 }
 
+/// The first ten of `values`, comma-separated, and how many more there are.
+fn first_few(values: &[i64]) -> String {
+    let shown: Vec<String> = values.iter().take(10).map(i64::to_string).collect();
+    match values.len().saturating_sub(10) {
+        0 => shown.join(", "),
+        more => format!("{} and {more} more", shown.join(", ")),
+    }
+}
+
 impl Lerobot {
     /// Opens a LeRobot dataset directory: reads `meta/info.json` and the
     /// bookkeeping columns, and checks them against each other.
@@ -345,15 +354,33 @@ impl Lerobot {
             return Err(malformed(root, "no parquet files under data/".into()));
         }
         let rows = FrameRows::scan(&files, features.contains_key("next.success"))?;
+        let frames = rows.rows.len();
+        let grouped = rows.into_episodes(root)?;
+        // Episodes 0..total_episodes that no data file holds: a partial
+        // download or a deleted file, named so the user can fetch them again.
+        let held: std::collections::HashSet<i64> = grouped.episode_index.iter().copied().collect();
+        let absent: Vec<i64> = info["total_episodes"]
+            .as_u64()
+            .map(|n| (0..n as i64).filter(|e| !held.contains(e)).collect())
+            .unwrap_or_default();
         let total = |key: &str, found: usize, what: &str| match info[key].as_u64() {
             Some(t) if t as usize != found => Err(malformed(
                 &info_path,
-                format!("says {key} = {t}, but the data files hold {found} {what}"),
+                format!(
+                    "says {key} = {t}, but the data files hold {found} {what}{}",
+                    if absent.is_empty() {
+                        String::new()
+                    } else {
+                        format!(
+                            "; no data file holds episode {} (a missing or partly downloaded file?)",
+                            first_few(&absent)
+                        )
+                    }
+                ),
             )),
             _ => Ok(()),
         };
-        total("total_frames", rows.rows.len(), "frames")?;
-        let grouped = rows.into_episodes(root)?;
+        total("total_frames", frames, "frames")?;
         total("total_episodes", grouped.episodes.len(), "episodes")?;
         let video = VideoLayout::from_info(&info, &version);
         Ok(Self {
