@@ -285,6 +285,15 @@ pub(crate) fn whole_numbers(path: &Path, key: &str, values: &[f64]) -> Result<()
     }
 }
 
+/// Success flags stored as integers (`.npz` files, Python lists): each must
+/// be 0 or 1; the error names the first that is not.
+pub fn zero_one_flags(values: &[i64]) -> Result<Vec<bool>, String> {
+    match values.iter().enumerate().find(|(_, v)| !matches!(v, 0 | 1)) {
+        Some((e, v)) => Err(format!("has value {v} at episode {e} (expected 0 or 1)")),
+        None => Ok(values.iter().map(|&v| v == 1).collect()),
+    }
+}
+
 /// Checks image frames as read (`N x A x B x C`) and returns them as
 /// `N x H x W x C`: channel-last frames stay, channel-first ones (`C` of 1,
 /// 3 or 4 first, not last) are transposed; float frames must hold whole or

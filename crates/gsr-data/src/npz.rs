@@ -279,17 +279,10 @@ pub fn read_npz(path: &Path) -> Result<NpzFeatures, DataError> {
         Typed::OtherType => match ar.read::<f64>("features")? {
             Typed::Got(a) => FeatureArray::F64(ar.rank::<_, Ix2>("features", a)?),
             Typed::OtherType => {
+                // float16, which the `.npy` reader has no type for.
                 let (header, _) = ar.header("features")?;
-                let blocks = blocks::NpzRowBlocks::new(path, &ar.entry_name("features"), &header)?;
-                match blocks.read_f16_whole() {
-                    Some(whole) => FeatureArray::F32(whole?),
-                    None => {
-                        return Err(ar.bad(
-                            "features",
-                            format!("has element type {} that cannot be read", blocks.dtype()),
-                        ));
-                    }
-                }
+                blocks::NpzRowBlocks::new(path, &ar.entry_name("features"), &header)?
+                    .read_whole()?
             }
         },
     };
@@ -329,13 +322,7 @@ fn read_layout<F>(ar: &mut Archive, features: F) -> Result<NpzFeatures<F>, DataE
         let s: ArrayD<i64> = first_type!(ar, "success", "bool or 0/1 integers",
             bool => i64::from, u8 => i64::from, i64 => |x| x, i32 => i64::from)?;
         let s: Array1<i64> = ar.rank::<_, Ix1>("success", s)?;
-        if let Some((e, v)) = s.iter().enumerate().find(|(_, v)| **v != 0 && **v != 1) {
-            return Err(ar.bad(
-                "success",
-                format!("has value {v} at episode {e} (expected 0 or 1)"),
-            ));
-        }
-        Some(s.iter().map(|&v| v == 1).collect())
+        Some(crate::dataset::zero_one_flags(&s.to_vec()).map_err(|e| ar.bad("success", e))?)
     } else {
         None
     };

@@ -91,12 +91,9 @@ pub(crate) fn success_flags(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<V
         )
     };
     let values = int_vector(obj, "success").map_err(|_| refused())?;
-    if let Some((e, v)) = values.iter().enumerate().find(|(_, v)| !matches!(v, 0 | 1)) {
-        return Err(value_error(format!(
-            "success has value {v} at episode {e} (expected 0 or 1)"
-        )));
-    }
-    Ok(Some(values.iter().map(|&v| v == 1).collect()))
+    gsr_data::dataset::zero_one_flags(&values)
+        .map(Some)
+        .map_err(|e| value_error(format!("success {e}")))
 }
 
 /// A 1-D int64 array or any sequence of ints (`what` names it in errors).

@@ -356,26 +356,30 @@ impl Lerobot {
         let rows = FrameRows::scan(&files, features.contains_key("next.success"))?;
         let frames = rows.rows.len();
         let grouped = rows.into_episodes(root)?;
-        // Episodes 0..total_episodes that no data file holds: a partial
-        // download or a deleted file, named so the user can fetch them again.
-        let held: std::collections::HashSet<i64> = grouped.episode_index.iter().copied().collect();
-        let absent: Vec<i64> = info["total_episodes"]
-            .as_u64()
-            .map(|n| (0..n as i64).filter(|e| !held.contains(e)).collect())
-            .unwrap_or_default();
+        // Episodes 0..total_episodes that no data file holds (a partial
+        // download or a deleted file), named on a mismatch of the totals so
+        // the user can fetch them again.
+        let absent = || {
+            let held: std::collections::HashSet<i64> =
+                grouped.episode_index.iter().copied().collect();
+            let absent: Vec<i64> = (0..info["total_episodes"].as_u64().unwrap_or(0) as i64)
+                .filter(|e| !held.contains(e))
+                .collect();
+            if absent.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "; no data file holds episode {} (a missing or partly downloaded file?)",
+                    first_few(&absent)
+                )
+            }
+        };
         let total = |key: &str, found: usize, what: &str| match info[key].as_u64() {
             Some(t) if t as usize != found => Err(malformed(
                 &info_path,
                 format!(
                     "says {key} = {t}, but the data files hold {found} {what}{}",
-                    if absent.is_empty() {
-                        String::new()
-                    } else {
-                        format!(
-                            "; no data file holds episode {} (a missing or partly downloaded file?)",
-                            first_few(&absent)
-                        )
-                    }
+                    absent()
                 ),
             )),
             _ => Ok(()),

@@ -16,6 +16,7 @@ use ndarray::{Array2, ArrayView2};
 use ndarray_npy::npy::header::Header;
 
 use crate::error::DataError;
+use crate::npz::FeatureArray;
 
 /// File bytes read per block.
 const BLOCK_BYTES: usize = 64 << 20;
@@ -122,31 +123,30 @@ impl NpzRowBlocks {
         }
     }
 
-    /// The whole float16 matrix, widened to float32 exactly (an in-memory
-    /// read of a half-precision `.npz`; `None` for float32 and float64,
-    /// which the `.npy` reader reads as they are).
-    pub(super) fn read_f16_whole(&self) -> Option<Result<Array2<f32>, DataError>> {
-        if !matches!(self.float, Float::F16) {
-            return None;
-        }
-        let mut values = Vec::with_capacity(self.frames * self.dim);
-        let read = self.for_each_block(&mut |_, block| {
-            if let Features::F32(rows) = block {
-                values.extend(rows.iter());
+    /// The whole matrix in memory, read through the blocks: float16 widened
+    /// to float32 exactly, float32 and float64 as stored.
+    pub(super) fn read_whole(&self) -> Result<FeatureArray, DataError> {
+        let (mut f32s, mut f64s) = (Vec::new(), Vec::new());
+        self.for_each_block(&mut |_, block| {
+            match block {
+                Features::F32(rows) => f32s.extend(rows.iter()),
+                Features::F64(rows) => f64s.extend(rows.iter()),
             }
             Ok(())
-        });
-        Some(
-            read.map_err(|e| DataError::BadArray {
-                path: self.path.clone(),
-                key: "features".into(),
-                problem: e.to_string(),
-            })
-            .map(|()| {
-                Array2::from_shape_vec((self.frames, self.dim), values)
-                    .expect("the blocks cover frames x dim values")
-            }),
-        )
+        })
+        .map_err(|e| DataError::BadArray {
+            path: self.path.clone(),
+            key: "features".into(),
+            problem: e.to_string(),
+        })?;
+        let shape = (self.frames, self.dim);
+        let whole = "the blocks cover frames x dim values";
+        Ok(match self.float {
+            Float::F64 => FeatureArray::F64(Array2::from_shape_vec(shape, f64s).expect(whole)),
+            Float::F16 | Float::F32 => {
+                FeatureArray::F32(Array2::from_shape_vec(shape, f32s).expect(whole))
+            }
+        })
     }
 
     /// Reads with blocks of `rows` frames instead of the default size (tests).
