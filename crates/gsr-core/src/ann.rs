@@ -394,5 +394,9 @@ pub(crate) fn approx_edges(
     let rescanned = balls.iter().filter(|b| b.1).count();
     let mut pairs = crate::knn::concat(balls.into_iter().map(|b| b.0).collect());
     pairs.sort_unstable();
-    Ok(AugmentedEdges { pairs, rescanned })
+    Ok(AugmentedEdges {
+        pairs,
+        rescanned,
+        rescan_share: None,
+    })
 }

@@ -6,13 +6,15 @@
 //! whole ball of radius `alpha |Tol(v)|` (every vertex outside the list is
 //! farther, by the screening bound), its edges are read from the list. Pairs of
 //! vertices whose balls both overflow their lists are found by an exact scan of
-//! those vertices against each other. Every accepted pair is checked with the
+//! those vertices against each other, skipping groups of them proven farther
+//! apart than their radii ([`crate::groups`]). Every accepted pair is checked with the
 //! exact distance, so the edge set is exactly the spec's.
 
 use rayon::prelude::*;
 
 use crate::distance::{ExactRows, Screening};
 use crate::error::GsrError;
+use crate::groups::scan_close_pairs;
 use crate::knn::{
     Candidates, Gathered, RowView, Spans, concat, scan_pairs_of, scan_unordered_pairs,
 };
@@ -29,6 +31,10 @@ pub struct AugmentedEdges {
     pub pairs: Vec<(u32, u32)>,
     /// Vertices whose ball overflowed their candidate list (rescanned exactly).
     pub rescanned: usize,
+    /// Share of the pairs of the rescanned vertices whose screening values
+    /// were computed (below 1 where groups of them were proven far apart);
+    /// `None` when no local rescan ran.
+    pub rescan_share: Option<f64>,
 }
 
 /// The vertices whose edge ball overflowed their candidate lists, as the
@@ -200,6 +206,7 @@ pub(crate) fn augmented_edges(
     let mut parts = from_lists;
     let overflow: Vec<u32> = (0..n as u32).filter(|&v| !covered[v as usize]).collect();
     let rescanned = overflow.len();
+    let mut rescan_share = None;
     if rescanned > 1 {
         tracing::debug!(
             rescanned,
@@ -214,21 +221,26 @@ pub(crate) fn augmented_edges(
                 (t as f32).next_up()
             })
             .collect();
-        let sub = Gathered::new(screen, dim, overflow);
         match scan {
-            None => parts.extend(scan_unordered_pairs(
-                &sub.view(),
-                &key_limit,
-                dim,
-                "edge rescan",
-                progress,
-                |u, v, key, out| {
-                    if accept(u, v, key) {
-                        out.push((u as u32, v as u32));
-                    }
-                },
-            )),
+            None => {
+                let found = scan_close_pairs(
+                    screen,
+                    dim,
+                    &overflow,
+                    &key_limit,
+                    "edge rescan",
+                    progress,
+                    |u, v, key, out| {
+                        if accept(u, v, key) {
+                            out.push((u as u32, v as u32));
+                        }
+                    },
+                );
+                rescan_share = Some(found.computed_share);
+                parts.extend(found.parts);
+            }
             Some(scan) => {
+                let sub = Gathered::new(screen, dim, overflow);
                 let view = sub.view();
                 let rows = OverflowRows {
                     ids: &sub.ids,
@@ -260,7 +272,11 @@ pub(crate) fn augmented_edges(
     pairs.sort_unstable();
     // A scan elsewhere may report a pair twice; the local paths never do.
     pairs.dedup();
-    Ok(AugmentedEdges { pairs, rescanned })
+    Ok(AugmentedEdges {
+        pairs,
+        rescanned,
+        rescan_share,
+    })
 }
 
 impl AugmentedEdges {
@@ -294,6 +310,7 @@ impl AugmentedEdges {
         Self {
             pairs,
             rescanned: self.rescanned,
+            rescan_share: self.rescan_share,
         }
     }
 }

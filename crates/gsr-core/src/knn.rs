@@ -6,7 +6,9 @@
 //! `I <= J` of the Gram matrix are computed with faer's GEMM and turned into
 //! screening values ([`Screening`]), and each vertex keeps its `L` smallest
 //! screening values (`L >= k`; a buffer of `2L` cut back to `L` by selection
-//! when full). No `V x V` matrix is held.
+//! when full). No `V x V` matrix is held. A fresh search first groups the
+//! vertices and skips the tiles of groups proven too far apart to hold any
+//! list's value ([`crate::groups`]); the lists are the same.
 //! Resolution then computes exact f64 distances for the candidates that can
 //! matter and *proves* the result: every vertex outside the list has a screening
 //! value `>= a_L`, so its exact squared distance is at least `a_L - slack`; if
@@ -146,7 +148,7 @@ impl RowView<'_> {
         self.ids.map_or(local, |ids| ids[local] as usize)
     }
 
-    fn block(&self, start: usize, end: usize, dim: usize) -> MatRef<'_, f32> {
+    pub(crate) fn block(&self, start: usize, end: usize, dim: usize) -> MatRef<'_, f32> {
         MatRef::from_row_major_slice(&self.rows[start * dim..end * dim], end - start, dim)
     }
 }
@@ -190,7 +192,7 @@ pub(crate) fn all_rows(screen: &Screening) -> RowView<'_> {
 
 /// Fills `tile` (column-major, `a.nrows() x b.nrows()`) with screening values
 /// `|a_i|^2 + |b_j|^2 - 2 a_i . b_j`.
-fn screening_tile(
+pub(crate) fn screening_tile(
     a: MatRef<'_, f32>,
     a_sq: &[f32],
     b: MatRef<'_, f32>,
@@ -209,23 +211,42 @@ fn screening_tile(
     }
 }
 
-/// The row spans of the tiles: blocks of [`BLOCK`] rows over `0..first_new`,
-/// then over `first_new..n`, and which pairs of spans are computed. A fresh
-/// search has `first_new = 0` (uniform blocks, every pair); an updated one
-/// screens only the pairs that touch a row at or after `first_new` (the rows
-/// the saved lists do not cover); a cluster task ([`crate::split`]) the pairs
-/// between the rows before `first_new` and those after it.
+/// The row spans of the tiles and which pairs of spans are computed. A fresh
+/// search has uniform blocks of [`BLOCK`] rows and every pair of them; an
+/// updated one screens only the pairs that touch a row at or after
+/// `first_new` (the rows the saved lists do not cover); a cluster task
+/// ([`crate::split`]) the pairs between the rows before `first_new` and those
+/// after it; a pruned scan ([`crate::groups`]) the pairs of groups that may
+/// hold close rows.
 pub(crate) struct Spans {
     spans: Vec<std::ops::Range<usize>>,
-    /// Index of the first span at or after `first_new`.
-    first_new_span: usize,
-    /// Whether pairs of two rows at or after `first_new` are left out.
-    between_only: bool,
+    /// Span pairs `(I, J)`, `I <= J`, whose tiles are computed.
+    tiles: Vec<(usize, usize)>,
 }
 
 impl Spans {
     /// Every pair that touches a row at or after `first_new`.
     pub fn new(n: usize, first_new: usize) -> Self {
+        Self::blocked(n, first_new, false)
+    }
+
+    /// Only the pairs of a row before `split` with a row at or after it.
+    pub fn between(n: usize, split: usize) -> Self {
+        Self::blocked(n, split, true)
+    }
+
+    /// Given spans (disjoint row ranges) and the pairs of them to compute
+    /// (`I <= J`; `(I, I)` covers the pairs inside span `I`).
+    pub fn listed(spans: Vec<std::ops::Range<usize>>, tiles: Vec<(usize, usize)>) -> Self {
+        debug_assert!(tiles.iter().all(|&(i, j)| i <= j && j < spans.len()));
+        Self { spans, tiles }
+    }
+
+    /// Blocks of [`BLOCK`] rows over `0..first_new`, then over
+    /// `first_new..n`; tiles `(I, J)` with `I <= J` and span `J` new (and `I`
+    /// old when `between_only`): each pair of rows of the set falls in
+    /// exactly one.
+    fn blocked(n: usize, first_new: usize, between_only: bool) -> Self {
         debug_assert!(first_new <= n);
         let blocks = |range: std::ops::Range<usize>| {
             range
@@ -236,34 +257,11 @@ impl Spans {
         let mut spans: Vec<_> = blocks(0..first_new).collect();
         let first_new_span = spans.len();
         spans.extend(blocks(first_new..n));
-        Self {
-            spans,
-            first_new_span,
-            between_only: false,
-        }
-    }
-
-    /// Only the pairs of a row before `split` with a row at or after it.
-    pub fn between(n: usize, split: usize) -> Self {
-        Self {
-            between_only: true,
-            ..Self::new(n, split)
-        }
-    }
-
-    /// Tiles `(I, J)` with `I <= J` and span `J` new (and `I` old when
-    /// between only): each pair of rows of the set falls in exactly one.
-    fn tiles(&self) -> Vec<(usize, usize)> {
-        let last_row_span = |j: usize| {
-            if self.between_only {
-                self.first_new_span
-            } else {
-                j + 1
-            }
-        };
-        (self.first_new_span..self.spans.len())
+        let last_row_span = |j: usize| if between_only { first_new_span } else { j + 1 };
+        let tiles = (first_new_span..spans.len())
             .flat_map(|j| (0..last_row_span(j)).map(move |i| (i, j)))
-            .collect()
+            .collect();
+        Self { spans, tiles }
     }
 }
 
@@ -307,13 +305,13 @@ fn map_upper_tiles<R: Send + Default>(
     on_tile: impl Fn(&Tile<'_>) -> R + Sync,
 ) -> Vec<R> {
     let span = |b: usize| spans.spans[b].clone();
-    let tiles = spans.tiles();
+    let tiles = &spans.tiles;
     progress.begin(stage, tiles.len() as u64);
     let out = tiles
-        .into_par_iter()
+        .par_iter()
         .map_init(
             || vec![0.0f32; BLOCK * BLOCK],
-            |buf, (bi, bj)| {
+            |buf, &(bi, bj)| {
                 // A cancelled run skips the remaining tiles; the caller
                 // returns `Cancelled` and never reads their results.
                 if progress.cancelled() {
@@ -455,6 +453,11 @@ pub(crate) fn screen_all_pairs(
     saved: Option<&Candidates>,
     progress: &dyn Progress,
 ) -> (Vec<Cand>, Vec<usize>) {
+    if saved.is_none()
+        && let Some(lists) = crate::groups::nearest_lists(screen, dim, cap, progress)
+    {
+        return lists;
+    }
     let v = screen.sq_norms.len();
     let spans = Spans::new(v, saved.map_or(0, |c| c.lens.len()));
     screen_pairs(&all_rows(screen), dim, cap, &spans, saved, progress)

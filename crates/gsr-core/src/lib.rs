@@ -48,6 +48,7 @@ pub mod distance;
 pub mod edges;
 pub mod error;
 pub mod graph;
+mod groups;
 pub mod input;
 pub mod knn;
 pub mod params;
@@ -582,6 +583,7 @@ impl<'a> NeighbourSearch<'a> {
             knn: self.method,
             knn_rescanned: self.knn.rescanned,
             edge_rescanned: edges.rescanned,
+            edge_rescan_share: edges.rescan_share,
             reused_vertices: self.reused,
             threads: rayon::current_num_threads(),
             seconds,

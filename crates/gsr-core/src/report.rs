@@ -127,6 +127,11 @@ pub struct Report {
     /// Vertices whose edge ball overflowed the candidate list (exact: rescanned
     /// exactly; approx: found by a wider index query or an exact scan).
     pub edge_rescanned: usize,
+    /// Share of the pairs among those vertices that the exact rescan
+    /// computed: below 1 where groups of them were proven far apart by the
+    /// triangle inequality (`None`: no local rescan, as with `approx`).
+    #[serde(default)]
+    pub edge_rescan_share: Option<f64>,
     /// Vertices whose pairs among themselves were not screened again because
     /// a saved search held them (an update, [`crate::SavedSearch`]; 0 fresh).
     #[serde(default)]
@@ -146,7 +151,7 @@ impl Report {
             "frames {} in {} episodes ({} failed), D = {}\n\
              graph: {} vertices, {} dataset edges, {} augmented edges ({} across episodes) at alpha {}{}{}\n\
              reach goal: {} of {} vertices; dropped units: {}\n\
-             {} neighbour search{}: {} neighbour lists rescanned, {} edge balls beyond the candidate lists\n\
+             {} neighbour search{}: {} neighbour lists rescanned, {} edge balls beyond the candidate lists{}\n\
              Tol  min/median/max: {} / {} / {}\n\
              d    min/median/max: {} / {} / {}\n\
              weight min/median/max: {} / {} / {} ({}); rejected (< 0.1): {:.1}% of frames\n\
@@ -179,6 +184,12 @@ impl Report {
             },
             self.knn_rescanned,
             self.edge_rescanned,
+            self.edge_rescan_share
+                .filter(|&s| s < 1.0)
+                .map_or(String::new(), |s| format!(
+                    " ({:.1}% of their pairs scanned)",
+                    100.0 * s
+                )),
             f(self.tolerance.min),
             f(self.tolerance.median),
             f(self.tolerance.max),

@@ -98,6 +98,27 @@ fn dense_balls_overflow_candidate_lists() {
 }
 
 #[test]
+fn grouped_edge_rescan_of_many_overflowing_balls() {
+    // Thousands of overflowing balls along long walks: the rescan groups
+    // them and skips groups proven far apart, and must still find every edge.
+    let data = random_walks(21, 36, 110..150, 2, 0.0, 0);
+    let params = GsrParams {
+        stride: 1,
+        alpha: Alpha::Value(3.0),
+        ..GsrParams::default()
+    };
+    let out = data.run(&params);
+    assert!(
+        out.report.edge_rescanned >= 2000,
+        "too few overflowing balls: {}",
+        out.report.edge_rescanned
+    );
+    let share = out.report.edge_rescan_share.expect("a local rescan");
+    assert!(share < 0.5, "the groups should separate: {share}");
+    check(&data, &params, "grouped rescan");
+}
+
+#[test]
 fn exact_ties_and_duplicate_frames() {
     // Coordinates on a coarse grid: many equal distances and identical vertices,
     // so neighbour ranks hinge on the index tie rule and the exact rescans.
