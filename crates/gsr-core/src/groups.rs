@@ -82,7 +82,7 @@ pub(crate) fn scan_close_pairs<T: Send>(
     };
     let rows = Gathered::new(screen, dim, ids.to_vec());
     let plan = (ids.len() >= MIN_ROWS)
-        .then(|| GroupPlan::new(screen, dim, &rows.view(), Reach::Within(limit)))
+        .then(|| GroupPlan::new(screen, dim, &rows.view(), Reach::Within(limit), progress))
         .flatten();
     let Some(plan) = plan else {
         let spans = Spans::new(ids.len(), 0);
@@ -125,7 +125,13 @@ pub(crate) fn nearest_lists(
     if n < MIN_ROWS {
         return None;
     }
-    let plan = GroupPlan::new(screen, dim, &all_rows(screen), Reach::Nearest(cap))?;
+    let plan = GroupPlan::new(
+        screen,
+        dim,
+        &all_rows(screen),
+        Reach::Nearest(cap),
+        progress,
+    )?;
     let spans = Spans::listed(plan.spans, plan.tiles);
     let (mut lists, mut lens) =
         screen_pairs(&plan.grouped.view(), dim, cap, &spans, None, progress);
@@ -178,8 +184,15 @@ struct GroupPlan {
 impl GroupPlan {
     /// Groups the rows of `rows` (ascending global indices) and finds the
     /// tiles that `reach` needs; `None` when they would hold more than
-    /// [`MAX_KEPT_SHARE`] of the pairs.
-    fn new(screen: &Screening, dim: usize, rows: &RowView<'_>, reach: Reach<'_>) -> Option<Self> {
+    /// [`MAX_KEPT_SHARE`] of the pairs, or once `progress` is cancelled (the
+    /// whole scan the caller then runs stops at its first tile).
+    fn new(
+        screen: &Screening,
+        dim: usize,
+        rows: &RowView<'_>,
+        reach: Reach<'_>,
+        progress: &dyn Progress,
+    ) -> Option<Self> {
         let n = rows.len();
         let seeds_n = n.div_ceil(ROWS_PER_SEED);
         let seed_ids: Vec<u32> = (0..seeds_n)
@@ -194,24 +207,28 @@ impl GroupPlan {
         let norm = |local: usize| screen.norms[rows.global(local)];
 
         // Nearest seed of every row and an upper bound on its exact distance.
-        let nearest: Vec<(usize, f64)> = map_seed_keys(rows, &seeds.view(), dim, &|start, keys| {
-            let m = keys.len() / seeds_n;
-            let mut best = vec![(0usize, f32::INFINITY); m];
-            for (j, col) in keys.chunks_exact(m).enumerate() {
-                for (b, &key) in best.iter_mut().zip(col) {
-                    if key < b.1 {
-                        *b = (j, key);
+        let nearest: Vec<(usize, f64)> =
+            map_seed_keys(rows, &seeds.view(), dim, progress, &|start, keys| {
+                let m = keys.len() / seeds_n;
+                let mut best = vec![(0usize, f32::INFINITY); m];
+                for (j, col) in keys.chunks_exact(m).enumerate() {
+                    for (b, &key) in best.iter_mut().zip(col) {
+                        if key < b.1 {
+                            *b = (j, key);
+                        }
                     }
                 }
-            }
-            best.iter()
-                .enumerate()
-                .map(|(i, &(j, key))| {
-                    let up = key as f64 + screen.slack(norm(start + i), seed_norms[j]);
-                    (j, up.max(0.0).sqrt() * (1.0 + MARGIN))
-                })
-                .collect()
-        });
+                best.iter()
+                    .enumerate()
+                    .map(|(i, &(j, key))| {
+                        let up = key as f64 + screen.slack(norm(start + i), seed_norms[j]);
+                        (j, up.max(0.0).sqrt() * (1.0 + MARGIN))
+                    })
+                    .collect()
+            });
+        if progress.cancelled() {
+            return None;
+        }
         let mut ball = vec![0.0f64; seeds_n];
         let mut members = vec![0usize; seeds_n];
         for &(j, up) in &nearest {
@@ -251,6 +268,9 @@ impl GroupPlan {
         let words = seeds_n.div_ceil(64);
         let near_bits = |span: &Range<usize>, buf: &mut Vec<f32>| -> Vec<u64> {
             let m = span.len();
+            if progress.cancelled() {
+                return vec![0; words];
+            }
             buf.resize(m * seeds_n, 0.0f32);
             let view = grouped.view();
             screening_tile(
@@ -301,6 +321,9 @@ impl GroupPlan {
             .step_by(SAMPLE_EVERY)
             .map_init(Vec::new, |buf, span| near_bits(span, buf))
             .collect();
+        if progress.cancelled() {
+            return None;
+        }
         if matches!(reach, Reach::Nearest(_)) {
             let (mut needed, mut all) = (0.0, 0.0);
             for (s, bits) in sampled.iter().enumerate() {
@@ -326,6 +349,9 @@ impl GroupPlan {
                 known.unwrap_or_else(|| near_bits(span, buf))
             })
             .collect();
+        if progress.cancelled() {
+            return None;
+        }
         let tiles: Vec<(usize, usize)> = (0..spans.len())
             .flat_map(|g| (g..spans.len()).map(move |h| (g, h)))
             .filter(|&(g, h)| {
@@ -395,11 +421,13 @@ fn covering_radius(balls: &mut [(f64, usize)], count: usize) -> f64 {
 
 /// Runs `per_block(first_row, keys)` on the screening values of every block
 /// of [`BLOCK`] rows of `rows` against all `seeds` (column-major, one column
-/// per seed) in parallel and concatenates the results in row order.
+/// per seed) in parallel and concatenates the results in row order (blocks
+/// after a cancellation of `progress` give nothing).
 fn map_seed_keys<R: Send>(
     rows: &RowView<'_>,
     seeds: &RowView<'_>,
     dim: usize,
+    progress: &dyn Progress,
     per_block: &(dyn Fn(usize, &[f32]) -> Vec<R> + Sync),
 ) -> Vec<R> {
     let (n, k) = (rows.len(), seeds.len());
@@ -407,6 +435,9 @@ fn map_seed_keys<R: Send>(
     let parts: Vec<Vec<R>> = starts
         .par_iter()
         .map_init(Vec::new, |buf, &start| {
+            if progress.cancelled() {
+                return Vec::new();
+            }
             let end = (start + BLOCK).min(n);
             buf.resize((end - start) * k, 0.0f32);
             screening_tile(
