@@ -81,9 +81,7 @@ pub(crate) fn scan_close_pairs<T: Send>(
         visit(u.min(v), u.max(v), key, out);
     };
     let rows = Gathered::new(screen, dim, ids.to_vec());
-    let plan = (ids.len() >= MIN_ROWS)
-        .then(|| GroupPlan::new(screen, dim, &rows.view(), Reach::Within(limit), progress))
-        .flatten();
+    let plan = GroupPlan::new(screen, dim, &rows.view(), Reach::Within(limit), progress);
     let Some(plan) = plan else {
         let spans = Spans::new(ids.len(), 0);
         return CloseScan {
@@ -122,9 +120,6 @@ pub(crate) fn nearest_lists(
     progress: &dyn Progress,
 ) -> Option<(Vec<Cand>, Vec<usize>)> {
     let n = screen.sq_norms.len();
-    if n < MIN_ROWS {
-        return None;
-    }
     let plan = GroupPlan::new(
         screen,
         dim,
@@ -184,7 +179,8 @@ struct GroupPlan {
 impl GroupPlan {
     /// Groups the rows of `rows` (ascending global indices) and finds the
     /// tiles that `reach` needs; `None` when they would hold more than
-    /// [`MAX_KEPT_SHARE`] of the pairs, or once `progress` is cancelled (the
+    /// [`MAX_KEPT_SHARE`] of the pairs, for fewer than [`MIN_ROWS`] rows, or
+    /// once `progress` is cancelled (the
     /// whole scan the caller then runs stops at its first tile).
     fn new(
         screen: &Screening,
@@ -194,6 +190,9 @@ impl GroupPlan {
         progress: &dyn Progress,
     ) -> Option<Self> {
         let n = rows.len();
+        if n < MIN_ROWS {
+            return None;
+        }
         let seeds_n = n.div_ceil(ROWS_PER_SEED);
         let seed_ids: Vec<u32> = (0..seeds_n)
             .map(|j| rows.global(j * n / seeds_n) as u32)
