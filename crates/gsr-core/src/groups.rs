@@ -26,7 +26,7 @@
 //!
 //! Cost: two GEMMs of the rows against the seeds (`n^2 D / 64` each, about
 //! 1/16 of the whole scan's `n^2 D / 2`), then the kept tiles. Where the
-//! groups do not separate (more than half of the pairs kept) the whole scan
+//! groups do not separate (more than 60% of the pairs kept) the whole scan
 //! runs; for pass 1 a sample of one group in eight decides that before the
 //! second seed pass.
 
@@ -48,8 +48,11 @@ const ROWS_PER_SEED: usize = 64;
 const MIN_ROWS: usize = 4 * BLOCK;
 
 /// Above this share of the pairs in computed tiles, grouping costs more than
-/// it saves (smaller tiles, the seed passes) and the whole scan runs.
-const MAX_KEPT_SHARE: f64 = 0.5;
+/// it saves (smaller tiles, the seed passes) and the whole scan runs. A pair
+/// of a grouped tile costs about 1.5 times one of the whole scan on 64- and
+/// 512-D data, so grouping breaks even near 0.65; at 0.515 of the pairs it was
+/// measured 20% faster than the whole pass (docs/BENCHMARKS.md).
+const MAX_KEPT_SHARE: f64 = 0.6;
 
 /// Relative margin on the squared bounds against the rounding of `sqrt`.
 const MARGIN: f64 = 1e-9;
