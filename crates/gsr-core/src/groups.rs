@@ -49,9 +49,9 @@ const MIN_ROWS: usize = 4 * BLOCK;
 
 /// Above this share of the pairs in computed tiles, grouping costs more than
 /// it saves (smaller tiles, the seed passes) and the whole scan runs. A pair
-/// of a grouped tile costs about 1.5 times one of the whole scan on 64- and
-/// 512-D data, so grouping breaks even near 0.65; at 0.515 of the pairs it was
-/// measured 20% faster than the whole pass (docs/BENCHMARKS.md).
+/// of a grouped tile costs 1.5-1.6 times one of the whole scan (measured on
+/// 64- and 512-D data), so grouping breaks even near 0.6-0.65; keeping 0.515
+/// of the pairs, pass 1 ran 20% faster grouped (docs/BENCHMARKS.md).
 const MAX_KEPT_SHARE: f64 = 0.6;
 
 /// Relative margin on the squared bounds against the rounding of `sqrt`.
