@@ -80,15 +80,21 @@ fn many_vertices_cross_tiles_and_candidate_lists() {
     }
 }
 
+/// Parameters whose edge balls (alpha 3 in low dimension) hold far more
+/// vertices than the 64 candidates each vertex keeps.
+fn wide_balls(stride: usize) -> GsrParams {
+    GsrParams {
+        stride,
+        alpha: Alpha::Value(3.0),
+        ..GsrParams::default()
+    }
+}
+
 #[test]
 fn dense_balls_overflow_candidate_lists() {
     // Wide tolerance in low dimension: each ball holds far more than 64 vertices.
     let data = random_walks(20, 30, 80..120, 2, 0.0, 0);
-    let params = GsrParams {
-        stride: 2,
-        alpha: Alpha::Value(3.0),
-        ..GsrParams::default()
-    };
+    let params = wide_balls(2);
     let out = data.run(&params);
     assert!(
         out.report.edge_rescanned > 0,
@@ -102,11 +108,7 @@ fn grouped_edge_rescan_of_many_overflowing_balls() {
     // Thousands of overflowing balls along long walks: the rescan groups
     // them and skips groups proven far apart, and must still find every edge.
     let data = random_walks(21, 36, 110..150, 2, 0.0, 0);
-    let params = GsrParams {
-        stride: 1,
-        alpha: Alpha::Value(3.0),
-        ..GsrParams::default()
-    };
+    let params = wide_balls(1);
     let out = data.run(&params);
     assert!(
         out.report.edge_rescanned >= 2000,
