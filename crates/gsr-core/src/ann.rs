@@ -239,6 +239,7 @@ pub(crate) fn approx_search(
         idx: Vec::with_capacity(v * k),
         d2: Vec::with_capacity(v * k),
         rescanned: 0,
+        screen: crate::knn::PairScreen::Whole,
     };
     let mut lists = Vec::with_capacity(v * cap);
     let mut lens = Vec::with_capacity(v);

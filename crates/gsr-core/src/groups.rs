@@ -36,7 +36,8 @@ use rayon::prelude::*;
 
 use crate::distance::Screening;
 use crate::knn::{
-    BLOCK, Cand, Gathered, RowView, Spans, all_rows, scan_pairs_of, screen_pairs, screening_tile,
+    BLOCK, Cand, Gathered, PairScreen, RowView, Spans, all_rows, scan_pairs_of, screen_pairs,
+    screening_tile,
 };
 use crate::progress::Progress;
 
@@ -121,7 +122,7 @@ pub(crate) fn nearest_lists(
     dim: usize,
     cap: usize,
     progress: &dyn Progress,
-) -> Option<(Vec<Cand>, Vec<usize>)> {
+) -> Option<(Vec<Cand>, Vec<usize>, PairScreen)> {
     let n = screen.sq_norms.len();
     let plan = GroupPlan::new(
         screen,
@@ -130,6 +131,7 @@ pub(crate) fn nearest_lists(
         Reach::Nearest(cap),
         progress,
     )?;
+    let how = PairScreen::Grouped { share: plan.share };
     let spans = Spans::listed(plan.spans, plan.tiles);
     let (mut lists, mut lens) =
         screen_pairs(&plan.grouped.view(), dim, cap, &spans, None, progress);
@@ -144,7 +146,7 @@ pub(crate) fn nearest_lists(
             dest.swap(p, to);
         }
     }
-    Some((lists, lens))
+    Some((lists, lens, how))
 }
 
 /// Swaps rows `a` and `b` of the row-major `lists` of width `cap`.
@@ -539,7 +541,7 @@ mod tests {
         let (n, dim, cap) = (3000, 3, 64);
         let (exact, _) = walks(n, n, dim, 11);
         let screen = Screening::new(&exact, n, dim);
-        let (lists, lens) =
+        let (lists, lens, _) =
             nearest_lists(&screen, dim, cap, &NoProgress).expect("the walks' groups separate");
         let (whole, whole_lens) = screen_pairs(
             &all_rows(&screen),

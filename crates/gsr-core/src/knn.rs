@@ -45,8 +45,9 @@ pub(crate) struct Cand {
 }
 
 impl Cand {
+    /// By value, then by index.
     #[inline]
-    fn cmp(&self, other: &Self) -> Ordering {
+    pub(crate) fn cmp(&self, other: &Self) -> Ordering {
         self.key
             .total_cmp(&other.key)
             .then(self.idx.cmp(&other.idx))
@@ -162,12 +163,18 @@ pub(crate) struct Gathered {
 
 impl Gathered {
     pub fn new(screen: &Screening, dim: usize, ids: Vec<u32>) -> Self {
+        Self::of(&all_rows(screen), dim, ids)
+    }
+
+    /// The rows `ids` of `all`, a view of every vertex (local == global).
+    pub fn of(all: &RowView<'_>, dim: usize, ids: Vec<u32>) -> Self {
+        debug_assert!(all.ids.is_none());
         let mut rows = Vec::with_capacity(ids.len() * dim);
         let mut sq = Vec::with_capacity(ids.len());
         for &v in &ids {
             let v = v as usize;
-            rows.extend_from_slice(&screen.rows[v * dim..(v + 1) * dim]);
-            sq.push(screen.sq_norms[v]);
+            rows.extend_from_slice(&all.rows[v * dim..(v + 1) * dim]);
+            sq.push(all.sq[v]);
         }
         Self { ids, rows, sq }
     }
@@ -439,7 +446,8 @@ fn min_key(keys: &[f32]) -> f32 {
 }
 
 /// Pass 1: the `cap` smallest screening values of every vertex, over all pairs,
-/// each unordered pair computed once. Returns row-sorted flat lists and lengths.
+/// each unordered pair computed once. Returns row-sorted flat lists, their
+/// lengths and how the pairs were screened.
 ///
 /// With `saved` lists (sorted, of vertices `0..V0`, each holding the smallest
 /// values of its vertex over the pairs among `0..V0`, at least `cap` of them
@@ -452,15 +460,19 @@ pub(crate) fn screen_all_pairs(
     cap: usize,
     saved: Option<&Candidates>,
     progress: &dyn Progress,
-) -> (Vec<Cand>, Vec<usize>) {
-    if saved.is_none()
-        && let Some(lists) = crate::groups::nearest_lists(screen, dim, cap, progress)
-    {
-        return lists;
+) -> (Vec<Cand>, Vec<usize>, PairScreen) {
+    if saved.is_none() {
+        if let Some(found) = crate::groups::nearest_lists(screen, dim, cap, progress) {
+            return found;
+        }
+        if let Some(found) = crate::project::nearest_lists(screen, dim, cap, progress) {
+            return found;
+        }
     }
     let v = screen.sq_norms.len();
     let spans = Spans::new(v, saved.map_or(0, |c| c.lens.len()));
-    screen_pairs(&all_rows(screen), dim, cap, &spans, saved, progress)
+    let (lists, lens) = screen_pairs(&all_rows(screen), dim, cap, &spans, saved, progress);
+    (lists, lens, PairScreen::Whole)
 }
 
 /// The `cap` smallest screening values of every row of `view` over the
@@ -577,6 +589,45 @@ pub(crate) fn scan_pairs<S: Send>(
     );
 }
 
+/// How pass 1 of the exact search screened the pairs (reported).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum PairScreen {
+    /// Every pair on the full rows (also an update and the approximate
+    /// search, whose lists come from elsewhere).
+    #[default]
+    Whole,
+    /// Only the tiles of groups that may hold close pairs
+    /// ([`crate::groups`]); `share` of the pairs computed.
+    Grouped {
+        /// Share of the pairs in computed tiles.
+        share: f64,
+    },
+    /// On `columns` bounding columns from the leading principal directions,
+    /// the values of candidates computed alone ([`crate::project`]).
+    Projected {
+        /// Columns of the bounding rows (`p + 1`).
+        columns: usize,
+        /// Rows scanned again for more bounds than they kept.
+        rescanned: usize,
+    },
+}
+
+impl std::fmt::Display for PairScreen {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PairScreen::Whole => write!(f, "all pairs"),
+            PairScreen::Grouped { share } => {
+                write!(f, "grouped, {:.1}% of the pairs", 100.0 * share)
+            }
+            PairScreen::Projected { columns, rescanned } => write!(
+                f,
+                "bounds on {columns} principal columns, {rescanned} rows scanned again"
+            ),
+        }
+    }
+}
+
 /// Exact nearest neighbours of every vertex, `k` per row (fewer only when
 /// there are fewer than `k` vertices), self included, ordered by exact
 /// distance with ties broken by the smaller index.
@@ -590,6 +641,8 @@ pub struct Knn {
     pub d2: Vec<f64>,
     /// Vertices whose list needed the exhaustive rescan (reported).
     pub rescanned: usize,
+    /// How pass 1 screened the pairs (reported).
+    pub screen: PairScreen,
 }
 
 impl Knn {
@@ -689,7 +742,7 @@ pub(crate) fn exact_knn(
     let v = screen.sq_norms.len();
     let cap = candidate_cap(v, k);
     let k = k.min(v);
-    let (lists, lens) = screen_all_pairs(screen, dim, cap, saved, progress);
+    let (lists, lens, how) = screen_all_pairs(screen, dim, cap, saved, progress);
     let cands = Candidates {
         cap,
         lists,
@@ -703,6 +756,7 @@ pub(crate) fn exact_knn(
             idx: Vec::new(),
             d2: Vec::new(),
             rescanned: 0,
+            screen: how,
         };
         return (empty, cands);
     }
@@ -774,6 +828,7 @@ pub(crate) fn exact_knn(
             idx,
             d2,
             rescanned,
+            screen: how,
         },
         cands,
     )

@@ -53,6 +53,7 @@ pub mod input;
 pub mod knn;
 pub mod params;
 pub mod progress;
+mod project;
 pub mod rank;
 pub mod report;
 pub mod retrieval;
@@ -582,6 +583,7 @@ impl<'a> NeighbourSearch<'a> {
             normalize: Normalize::None.name().to_string(),
             knn: self.method,
             knn_rescanned: self.knn.rescanned,
+            knn_screen: self.knn.screen,
             edge_rescanned: edges.rescanned,
             edge_rescan_share: edges.rescan_share,
             reused_vertices: self.reused,

@@ -124,6 +124,10 @@ pub struct Report {
     /// (approx: vertices the index returned too few candidates for, read
     /// exactly).
     pub knn_rescanned: usize,
+    /// How pass 1 of the exact search screened the pairs (`whole` for an
+    /// update and for `approx`).
+    #[serde(default)]
+    pub knn_screen: crate::knn::PairScreen,
     /// Vertices whose edge ball overflowed the candidate list (exact: rescanned
     /// exactly; approx: found by a wider index query or an exact scan).
     pub edge_rescanned: usize,
@@ -179,6 +183,8 @@ impl Report {
                     " (updated: pairs of {} saved vertices reused)",
                     self.reused_vertices
                 )
+            } else if self.knn_screen != crate::knn::PairScreen::Whole {
+                format!(" ({})", self.knn_screen)
             } else {
                 String::new()
             },

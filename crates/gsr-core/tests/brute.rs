@@ -45,10 +45,17 @@ pub fn dist(a: &[f64], b: &[f64]) -> f64 {
         .sqrt()
 }
 
-/// Vertices sorted by (distance to `v`, index).
-fn ranked(x: &[Vec<f64>], v: usize) -> Vec<(f64, usize)> {
+/// The first `count` vertices by (distance to `v`, index).
+fn ranked(x: &[Vec<f64>], v: usize, count: usize) -> Vec<(f64, usize)> {
     let mut r: Vec<(f64, usize)> = (0..x.len()).map(|u| (dist(&x[v], &x[u]), u)).collect();
-    r.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap().then(a.1.cmp(&b.1)));
+    let order =
+        |a: &(f64, usize), b: &(f64, usize)| a.0.partial_cmp(&b.0).unwrap().then(a.1.cmp(&b.1));
+    let count = count.min(r.len());
+    if count < r.len() {
+        r.select_nth_unstable_by(count, order);
+        r.truncate(count);
+    }
+    r.sort_by(order);
     r
 }
 
@@ -90,8 +97,7 @@ pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteP
         .collect();
     let tol: Vec<f64> = (0..n)
         .map(|v| {
-            let r = ranked(&x, v);
-            let take = &r[..p.m.min(n)];
+            let take = ranked(&x, v, p.m);
             take.iter().map(|&(_, u)| raw[u]).sum::<f64>() / take.len() as f64
         })
         .collect();
@@ -186,7 +192,7 @@ pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteP
     let mut dropped = 0;
     let abs_tol = |v: usize| tol[v].abs().max(1e-8);
     for v in 0..n {
-        let r = ranked(&x, v);
+        let r = ranked(&x, v, p.k + 1);
         let mut set = vec![(0.0, v)];
         set.extend(r.into_iter().filter(|&(_, u)| u != v).take(p.k));
         let logit: Vec<f64> = set

@@ -78,3 +78,38 @@ pub fn assert_close(a: &[f64], b: &[f64], tol: f64, what: &str) {
         assert!(ok, "{what}[{i}]: {x} vs {y}");
     }
 }
+
+/// Random walks in a 5-D latent space lifted to `dim` columns by random
+/// Fourier features (`sin(f . z + phase)`, as the benchmark's synthetic
+/// demonstrations): features of a low-dimensional state, whose variance lies
+/// in a few dozen directions and whose distances between far states all look
+/// alike (groups of rows do not separate).
+pub fn lifted_walks(seed: u64, episodes: usize, len: usize, dim: usize) -> Data {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let lift: Vec<([f64; 5], f64)> = (0..dim)
+        .map(|_| {
+            let f = [0.0; 5].map(|_: f64| rng.random_range(-3.0..3.0));
+            (f, rng.random_range(0.0..std::f64::consts::TAU))
+        })
+        .collect();
+    let mut x = Vec::with_capacity(episodes * len);
+    let mut ends = Vec::with_capacity(episodes);
+    for _ in 0..episodes {
+        let mut at: [f64; 5] = [0.0; 5].map(|_: f64| rng.random_range(-0.5..0.5));
+        for _ in 0..len {
+            x.push(
+                lift.iter()
+                    .map(|(f, phase)| {
+                        let a: f64 = f.iter().zip(&at).map(|(a, b)| a * b).sum();
+                        (a + phase).sin()
+                    })
+                    .collect(),
+            );
+            at.iter_mut()
+                .for_each(|a| *a = (*a + rng.random_range(-0.03..0.03)).clamp(-0.5, 0.5));
+        }
+        ends.push(x.len());
+    }
+    let success = vec![true; episodes];
+    Data { x, ends, success }
+}

@@ -2,11 +2,12 @@
 //! shapes: small and large (several GEMM tiles, candidate lists that are not
 //! complete), ties and duplicate frames, failed episodes, f32 and f64, caps.
 
+use gsr_core::knn::PairScreen;
 use gsr_core::search::UNREACHABLE;
 use gsr_core::{Alpha, Episodes, Features, GsrParams, KnnMethod, NoProgress, compute_weights};
 
 use crate::brute::{BruteParams, brute};
-use crate::common::{Data, assert_close, random_walks};
+use crate::common::{Data, assert_close, lifted_walks, random_walks};
 
 fn check(data: &Data, params: &GsrParams, label: &str) {
     let out = data.run(params);
@@ -118,6 +119,24 @@ fn grouped_edge_rescan_of_many_overflowing_balls() {
     let share = out.report.edge_rescan_share.expect("a local rescan");
     assert!(share < 0.5, "the groups should separate: {share}");
     check(&data, &params, "grouped rescan");
+}
+
+#[test]
+fn pass_one_on_principal_columns() {
+    // Many columns whose variance lies in three directions, episodes that
+    // overlap (groups do not separate): pass 1 runs on bounding rows.
+    let data = lifted_walks(40, 120, 100, 256);
+    let params = GsrParams {
+        stride: 1,
+        ..GsrParams::default()
+    };
+    let out = data.run(&params);
+    assert!(
+        matches!(out.report.knn_screen, PairScreen::Projected { .. }),
+        "pass 1 should project: {:?}",
+        out.report.knn_screen
+    );
+    check(&data, &params, "projected pass 1");
 }
 
 #[test]
