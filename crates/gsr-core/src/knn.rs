@@ -8,7 +8,9 @@
 //! screening values (`L >= k`; a buffer of `2L` cut back to `L` by selection
 //! when full). No `V x V` matrix is held. A fresh search first groups the
 //! vertices and skips the tiles of groups proven too far apart to hold any
-//! list's value ([`crate::groups`]); the lists are the same.
+//! list's value ([`crate::groups`]), or, where groups do not separate, runs
+//! on lower bounds from a few principal directions ([`crate::project`]); the
+//! lists are the same.
 //! Resolution then computes exact f64 distances for the candidates that can
 //! matter and *proves* the result: every vertex outside the list has a screening
 //! value `>= a_L`, so its exact squared distance is at least `a_L - slack`; if

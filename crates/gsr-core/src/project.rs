@@ -651,7 +651,11 @@ mod tests {
                     300.0 + lifted + rng.random_range(-0.003..0.003)
                 })
                 .collect();
-            let copies = if (x.len() / dim).is_multiple_of(repeat) { 40 } else { 1 };
+            let copies = if (x.len() / dim).is_multiple_of(repeat) {
+                40
+            } else {
+                1
+            };
             for _ in 0..copies {
                 x.extend_from_slice(&row);
             }
