@@ -96,6 +96,10 @@ const MAX_COST_SHARE: f64 = 0.8;
 /// two, at most four (memory: `2 L'` candidates of 8 bytes per row).
 const DEPTHS: [usize; 3] = [2, 3, 4];
 
+/// Lists of depth 2 take twice the memory of the full pass's lists (`16 L`
+/// bytes a row); deeper ones are tried only while they take at most this.
+const DEEP_LIST_BYTES: usize = 1 << 30;
+
 /// The bounding rows `z = [a, rho]` of every vertex.
 struct Projection {
     /// `V x cols` rows in f32, in vertex order.
@@ -405,11 +409,15 @@ fn choose(screen: &Screening, dim: usize, cap: usize, q: MatRef<'_, f64>) -> Opt
     // Pushes into lists of `kept`: records of a stream, `kept ln(n / kept)` a row.
     let pushes = |kept: f64| n * kept * (n / kept).ln().max(1.0) * PUSH_COST;
     let full = pairs * (dim as f64 + SCAN_COST) + pushes(cap as f64);
+    let fits = |depth: usize| {
+        let bytes = n as usize * 2 * cap * depth * std::mem::size_of::<Cand>();
+        depth <= 2 || bytes <= DEEP_LIST_BYTES
+    };
     let mut best: Option<(Plan, f64)> = None;
     for (c, &p) in choices.iter().enumerate() {
         let through: Vec<usize> = counts.iter().map(|probe| probe[c]).collect();
         let mean = through.iter().sum::<usize>() as f64 / through.len() as f64;
-        for depth in DEPTHS {
+        for depth in DEPTHS.into_iter().filter(|&d| fits(d)) {
             let kept = cap * depth;
             let beyond =
                 through.iter().filter(|&&t| t > kept).count() as f64 / through.len() as f64;
