@@ -27,9 +27,10 @@
 //! # Why it stays exact
 //! The bound holds for exactly orthonormal `Q` in exact arithmetic. Here `Q`
 //! comes from an f64 eigendecomposition (checked orthonormal to `1e-12`),
-//! `y` and `w` are computed in f64, and `rho` from sums of squares, never a
-//! difference, so every error is relative to `(|s_u| + |s_v|)^2` and far
-//! below `2^-24` of it; the `z` rows are rounded to f32 (`2^-24` each) and
+//! `a` and the residual `s - Q_p a` (whose norm is `rho`) are computed in
+//! f64, never `rho` as a difference of squared norms, so every error is
+//! relative to `(|s_u| + |s_v|)^2` and far below `2^-24` of it; the `z`
+//! rows are rounded to f32 (`2^-24` each) and
 //! their tile values carry the GEMM error of `p + 1` columns. Together these
 //! stay within the screening slack of `D` columns ([`Screening::slack`],
 //! `2 (D + 24) 2^-24`) for any `p <= D - 4` (here at most `D / 2`); with the
@@ -64,7 +65,7 @@ const SAMPLE_ROWS: usize = 4096;
 /// Rows whose bounds choose `p` (evenly spaced).
 const PROBES: usize = 32;
 
-/// Sets smaller than this run pass 1 on the full rows.
+/// Sets smaller than this (or than `16 D`) run pass 1 on the full rows.
 const MIN_ROWS: usize = 4 * BLOCK;
 
 /// Rows of fewer columns run pass 1 on themselves.
@@ -141,7 +142,9 @@ pub(crate) fn nearest_lists(
     progress: &dyn Progress,
 ) -> Option<(Vec<Cand>, Vec<usize>, PairScreen)> {
     let n = screen.sq_norms.len();
-    if n < MIN_ROWS || dim < MIN_DIM || cap * DEPTHS[0] >= n {
+    // The eigendecomposition costs `O(D^3)`: a few percent of the pass
+    // (`V^2 D / 2`) from `V = 16 D`.
+    if n < MIN_ROWS.max(16 * dim) || dim < MIN_DIM || cap * DEPTHS[0] >= n {
         return None;
     }
     let q = principal_directions(screen, dim, (dim / 2).min(MOST_COLUMNS))?;
@@ -733,7 +736,6 @@ mod tests {
                 assert!(rescanned > n / 2, "depth 1 should rescan: {rescanned}");
             }
             assert_eq!(lens, whole_lens);
-            let mut differ = 0;
             for u in 0..n {
                 let got = &lists[u * cap..(u + 1) * cap];
                 let want = &whole[u * cap..(u + 1) * cap];
@@ -756,18 +758,17 @@ mod tests {
                         assert!(truth >= last - slack_any, "p = {p}: {v} left out of {u}");
                     }
                 }
-                // The full pass's lists, but for values tied within rounding.
+                // The full pass's lists, but for values tied within rounding
+                // (its GEMM orders the repeated rows by their rounding).
                 let want_ids: std::collections::BTreeSet<u32> =
                     want.iter().map(|c| c.idx).collect();
                 if held != want_ids {
-                    differ += 1;
                     for &v in held.symmetric_difference(&want_ids) {
                         let truth = exact.d2(dim, u, v as usize) * screen.scale2;
                         assert!((truth - last).abs() <= 4.0 * slack_any, "{u}: {v}");
                     }
                 }
             }
-            assert!(differ <= n / 50, "p = {p}: {differ} lists differ");
         }
     }
 
