@@ -1,5 +1,7 @@
 //! A direct O(V^2) transcription of GSR_SPEC.md, sharing no code with the
-//! library, to compare against.
+//! library, to compare against (the per-vertex loops run on rayon's threads).
+
+use rayon::prelude::*;
 
 pub struct Brute {
     pub vertex_frames: Vec<usize>,
@@ -96,23 +98,26 @@ pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteP
         })
         .collect();
     let tol: Vec<f64> = (0..n)
+        .into_par_iter()
         .map(|v| {
             let take = ranked(&x, v, p.m);
             take.iter().map(|&(_, u)| raw[u]).sum::<f64>() / take.len() as f64
         })
         .collect();
     // §4 edges.
-    let mut edges = Vec::new();
-    let mut edge_d = Vec::new();
-    for u in 0..n {
-        for v in u + 1..n {
-            let d = dist(&x[u], &x[v]);
-            if -d > p.alpha * tol[u].max(tol[v]) {
-                edges.push((u as u32, v as u32));
-                edge_d.push(d);
-            }
-        }
-    }
+    // Every pair `u < v` in order (rows in parallel).
+    let found: Vec<(u32, u32, f64)> = (0..n)
+        .into_par_iter()
+        .flat_map_iter(|u| {
+            let (x, tol) = (&x, &tol);
+            (u + 1..n).filter_map(move |v| {
+                let d = dist(&x[u], &x[v]);
+                (-d > p.alpha * tol[u].max(tol[v])).then_some((u as u32, v as u32, d))
+            })
+        })
+        .collect();
+    let mut edges: Vec<(u32, u32)> = found.iter().map(|&(u, v, _)| (u, v)).collect();
+    let edge_d: Vec<f64> = found.iter().map(|&(_, _, d)| d).collect();
     if let Some(cap) = p.cap {
         let mut keep = vec![false; edges.len()];
         for v in 0..n as u32 {
@@ -191,8 +196,11 @@ pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteP
     let mut w = vec![0.0; n];
     let mut dropped = 0;
     let abs_tol = |v: usize| tol[v].abs().max(1e-8);
-    for v in 0..n {
-        let r = ranked(&x, v, p.k + 1);
+    let nearest: Vec<Vec<(f64, usize)>> = (0..n)
+        .into_par_iter()
+        .map(|v| ranked(&x, v, p.k + 1))
+        .collect();
+    for (v, r) in nearest.into_iter().enumerate() {
         let mut set = vec![(0.0, v)];
         set.extend(r.into_iter().filter(|&(_, u)| u != v).take(p.k));
         let logit: Vec<f64> = set
