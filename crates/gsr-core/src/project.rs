@@ -228,8 +228,10 @@ fn lists_on(
     (flat, out_lens, how(unresolved.len()))
 }
 
-/// Scans the rows `ids` against every row for all bounds below each one's
-/// mark and computes their values again in order of the bounds.
+/// Scans the rows `ids` against every row and computes the value of each
+/// pair whose bound is below the row's mark (the earlier mark, then the
+/// mark of the values found, whichever is lower): memory stays `O(cap)` a
+/// row however many bounds lie below it.
 fn rescan(
     screen: &Screening,
     dim: usize,
@@ -239,36 +241,39 @@ fn rescan(
     arch: pulp::Arch,
     margin: &(dyn Fn(usize) -> f64 + Sync),
 ) {
-    let marks: Vec<f64> = ids
+    let mut state: Vec<(f64, Nearest)> = ids
         .iter()
-        .map(|&u| lists[u as usize].mark(margin(u as usize)))
+        .map(|&u| {
+            let old = &lists[u as usize];
+            (old.mark(margin(u as usize)), Nearest::new(old.cap))
+        })
         .collect();
     let sub = Gathered::of(&proj.view(), proj.cols, ids.to_vec());
-    let mut state: Vec<(f64, Vec<Cand>)> = marks.iter().map(|&m| (m, Vec::new())).collect();
+    let full = all_rows(screen);
     scan_pairs(
         &sub.view(),
         &proj.view(),
         proj.cols,
         &mut state,
-        |(mark, below), _u, v, key| {
-            if (key as f64) < *mark {
-                below.push(Cand { key, idx: v as u32 });
+        |(mark, top), u, v, key| {
+            let key = key as f64;
+            if key < *mark && key < top.mark(margin(u)) {
+                let mut value = Vec::with_capacity(1);
+                arch.dispatch(Values {
+                    view: &full,
+                    dim,
+                    col: u,
+                    rows: &[v],
+                    out: &mut value,
+                });
+                top.offer(Cand {
+                    key: value[0],
+                    idx: v as u32,
+                });
             }
         },
     );
-    let full = all_rows(screen);
-    let fresh: Vec<Nearest> = ids
-        .par_iter()
-        .zip(state)
-        .map(|(&u, (_, mut below))| {
-            let u = u as usize;
-            below.sort_unstable_by(Cand::cmp);
-            let mut top = Nearest::new(lists[u].cap);
-            top.take(&full, dim, arch, u, &below, margin(u));
-            top
-        })
-        .collect();
-    for (&u, top) in ids.iter().zip(fresh) {
+    for (&u, (_, top)) in ids.iter().zip(state) {
         lists[u as usize] = top;
     }
 }
