@@ -427,7 +427,7 @@ fn covering_radius(balls: &mut [(f64, usize)], count: usize) -> f64 {
 /// of [`BLOCK`] rows of `rows` against all `seeds` (column-major, one column
 /// per seed) in parallel and concatenates the results in row order (blocks
 /// after a cancellation of `progress` give nothing).
-fn map_seed_keys<R: Send>(
+pub(crate) fn map_seed_keys<R: Send>(
     rows: &RowView<'_>,
     seeds: &RowView<'_>,
     dim: usize,

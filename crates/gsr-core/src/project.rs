@@ -53,11 +53,11 @@ use faer::{Accum, Mat, MatMut, MatRef, Par, Side};
 use rayon::prelude::*;
 
 use crate::distance::Screening;
+use crate::groups::map_seed_keys;
 use crate::knn::{
     BLOCK, Cand, Gathered, PAD, PairScreen, RowView, Spans, all_rows, scan_pairs, screen_pairs,
-    screening_tile,
 };
-use crate::progress::Progress;
+use crate::progress::{NoProgress, Progress};
 
 /// Rows the principal directions are estimated from (evenly spaced).
 const SAMPLE_ROWS: usize = 4096;
@@ -583,23 +583,11 @@ fn probe_counts(
     let k = PROBES.min(n);
     let probes: Vec<u32> = (0..k).map(|i| (i * n / k) as u32).collect();
     let probe_rows = Gathered::of(&all, dim, probes.clone());
-    let probe_view = probe_rows.view();
     // The probes' screening values against every row: per block of rows,
     // one column of the block's values per probe.
-    let mut keys = vec![0.0f32; k * n];
-    keys.par_chunks_mut(BLOCK * k)
-        .enumerate()
-        .for_each(|(b, out)| {
-            let start = b * BLOCK;
-            let m = out.len() / k;
-            screening_tile(
-                all.block(start, start + m, dim),
-                &all.sq[start..start + m],
-                probe_view.block(0, k, dim),
-                probe_view.sq,
-                out,
-            );
-        });
+    let keys = map_seed_keys(&all, &probe_rows.view(), dim, &NoProgress, &|_, block| {
+        block.to_vec()
+    });
     let width = choices.len();
     (0..k)
         .into_par_iter()
@@ -644,7 +632,7 @@ fn probe_counts(
 mod tests {
     use super::*;
     use crate::distance::ExactRows;
-    use crate::progress::NoProgress;
+    use crate::knn::screening_tile;
     use rand::{Rng, SeedableRng};
 
     /// Rows of a 3-D walk lifted linearly to `dim` columns, with a small
