@@ -39,6 +39,12 @@ pub fn compute_device() -> Device {
     Device::default()
 }
 
+/// Whether `device` is burn's CPU backend, where some inference runs on
+/// gsr's own CPU path instead (`vision::resnet::FrozenResNet`).
+pub fn is_cpu(device: &Device) -> bool {
+    *device == Device::flex()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -46,5 +52,6 @@ mod tests {
     #[test]
     fn the_cpu_backend_is_always_there() {
         assert_eq!(compiled_backends().last(), Some(&"flex"));
+        assert!(is_cpu(&Device::flex()));
     }
 }

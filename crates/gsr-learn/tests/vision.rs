@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
 use gsr_learn::vision::preprocess::{Preprocess, ResizeFilter};
-use gsr_learn::vision::resnet::load_resnet;
+use gsr_learn::vision::resnet::{FrozenResNet, load_resnet};
 use gsr_learn::vision::vit::{VitLayout, load_vit};
 use ndarray::{Array2, Array3, Array4, ArrayD};
 use ndarray_npy::NpzReader;
@@ -33,10 +33,23 @@ fn max_diff(a: impl IntoIterator<Item = f32>, b: impl IntoIterator<Item = f32>) 
         .fold(0.0, f32::max)
 }
 
-fn run(file: &str, depth: usize) -> (Array2<f32>, String) {
+/// The embeddings of the fixture's frames by the ResNet in `file`, through
+/// burn and through the folded CPU path, and the prefix found.
+fn run(file: &str, depth: usize) -> (Array2<f32>, Array2<f32>, String) {
     let device = Device::flex();
     let loaded = load_resnet(&fixture(file), Some(depth), &device).unwrap();
     let x: Array4<f32> = reference("x");
+    let (burn, folded) = both_paths(&loaded.net, &x);
+    assert_eq!(burn.dim().1, loaded.layout.embedding_dim());
+    (burn, folded, loaded.prefix)
+}
+
+/// `net`'s embeddings of `x` through burn and through [`FrozenResNet`].
+fn both_paths(
+    net: &gsr_learn::vision::resnet::ResNet,
+    x: &Array4<f32>,
+) -> (Array2<f32>, Array2<f32>) {
+    let device = Device::flex();
     let shape = x.shape().to_vec();
     let input = Tensor::<4>::from_data(
         TensorData::new(
@@ -45,14 +58,12 @@ fn run(file: &str, depth: usize) -> (Array2<f32>, String) {
         ),
         &device,
     );
-    let y = loaded.net.forward(input);
+    let y = net.forward(input);
     let [b, d] = y.dims();
-    assert_eq!(d, loaded.layout.embedding_dim());
     let values = y.into_data().try_to_vec::<f32>().unwrap();
-    (
-        Array2::from_shape_vec((b, d), values).unwrap(),
-        loaded.prefix,
-    )
+    let burn = Array2::from_shape_vec((b, d), values).unwrap();
+    let folded = FrozenResNet::fold(net).unwrap().forward(x.view());
+    (burn, folded)
 }
 
 /// A copy of the `.safetensors` fixture `file` in `dir` whose tensor `name`
@@ -75,8 +86,10 @@ fn renamed(file: &str, name: &str, dir: &Path) -> PathBuf {
 
 #[test]
 fn resnet18_from_safetensors_matches_torchvision() {
-    let (ours, prefix) = run("resnet18_w4.safetensors", 18);
+    let (ours, folded, prefix) = run("resnet18_w4.safetensors", 18);
     let theirs: Array2<f32> = reference("resnet18");
+    let diff = max_diff(folded.iter().copied(), theirs.iter().copied());
+    assert!(diff < 1e-4, "folded for the CPU: max abs difference {diff}");
     assert_eq!(prefix, "");
     let diff = max_diff(ours.iter().copied(), theirs.iter().copied());
     assert!(diff < 1e-4, "max abs difference {diff}");
@@ -84,11 +97,37 @@ fn resnet18_from_safetensors_matches_torchvision() {
 
 #[test]
 fn resnet50_from_an_r3m_pt_file_matches_torchvision() {
-    let (ours, prefix) = run("r3m50_w2.pt", 50);
+    let (ours, folded, prefix) = run("r3m50_w2.pt", 50);
     let theirs: Array2<f32> = reference("resnet50");
+    let diff = max_diff(folded.iter().copied(), theirs.iter().copied());
+    assert!(diff < 1e-4, "folded for the CPU: max abs difference {diff}");
     assert_eq!(prefix, "module.convnet.");
     let diff = max_diff(ours.iter().copied(), theirs.iter().copied());
     assert!(diff < 1e-4, "max abs difference {diff}");
+}
+
+/// The folded path against burn's on frame sizes whose convolutions and
+/// pools meet the padding unevenly (odd sizes, a 33-pixel side that halves
+/// to 17, 9, 5, 3), with the fixtures' non-trivial batch-norm statistics.
+#[test]
+fn folded_resnets_match_burn_at_odd_frame_sizes() {
+    use rand::{Rng, SeedableRng};
+    let device = Device::flex();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    for (file, depth) in [("resnet18_w4.safetensors", 18), ("r3m50_w2.pt", 50)] {
+        let loaded = load_resnet(&fixture(file), Some(depth), &device).unwrap();
+        for (h, w) in [(33, 47), (32, 32), (41, 20)] {
+            let x = Array4::from_shape_simple_fn((2, 3, h, w), || rng.random_range(-2.0f32..2.0));
+            let (burn, folded) = both_paths(&loaded.net, &x);
+            let diff = max_diff(burn.iter().copied(), folded.iter().copied());
+            let scale = burn.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            assert!(scale > 0.1, "{file} {h}x{w}: embeddings all near zero");
+            assert!(
+                diff < 1e-4 * scale.max(1.0),
+                "{file} {h}x{w}: max abs difference {diff}"
+            );
+        }
+    }
 }
 
 #[test]

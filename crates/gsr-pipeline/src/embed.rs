@@ -13,12 +13,13 @@ use gsr_data::FeatureArray;
 use gsr_data::dataset::{DatasetSource, Format, FrameIds};
 use gsr_data::features::{FeatureNorm, FeatureOptions, build_features};
 use gsr_data::open::{Loaded, Opened};
+use gsr_learn::device::is_cpu;
 use gsr_learn::vision::contrastive::{
     ContrastiveConfig, Embed, LossPoints, adapter_seeded, train_contrastive,
 };
 use gsr_learn::vision::conv::{ConvEncoder, ConvEncoderConfig};
 use gsr_learn::vision::preprocess::{Preprocess, ResizeFilter};
-use gsr_learn::vision::resnet::{LoadedResNet, load_resnet};
+use gsr_learn::vision::resnet::{FrozenResNet, LoadedResNet, load_resnet};
 use gsr_learn::vision::vit::{LoadedVit, load_vit};
 use ndarray::{Array2, Array4, Axis, s};
 use serde::{Deserialize, Serialize};
@@ -234,7 +235,10 @@ impl Embedded {
 
 /// A pretrained network.
 enum PretrainedNet {
+    /// On a GPU device, through burn.
     Resnet(Box<LoadedResNet>),
+    /// On the CPU, folded for inference (faster than burn's CPU convolution).
+    FrozenResnet(Box<FrozenResNet>),
     Vit(Box<LoadedVit>),
 }
 
@@ -255,11 +259,12 @@ impl Pretrained {
             )
             .expect("same shapes");
         }
-        let input = tensor4(&prepared, device);
-        to_array(match &self.net {
-            PretrainedNet::Resnet(loaded) => loaded.net.forward(input),
-            PretrainedNet::Vit(loaded) => loaded.net.forward(input),
-        })
+        let input = || tensor4(&prepared, device);
+        match &self.net {
+            PretrainedNet::FrozenResnet(net) => Ok(net.forward(prepared.view())),
+            PretrainedNet::Resnet(loaded) => to_array(loaded.net.forward(input())),
+            PretrainedNet::Vit(loaded) => to_array(loaded.net.forward(input())),
+        }
     }
 }
 
@@ -285,12 +290,14 @@ fn load_pretrained(
                 "layout": if loaded.prefix.is_empty() { "torchvision" } else { "r3m" },
                 "prefix": loaded.prefix,
             });
-            (
-                PretrainedNet::Resnet(Box::new(loaded)),
-                about,
-                weights,
-                preprocess,
-            )
+            let net = if is_cpu(device) {
+                PretrainedNet::FrozenResnet(Box::new(
+                    FrozenResNet::fold(&loaded.net).map_err(invalid)?,
+                ))
+            } else {
+                PretrainedNet::Resnet(Box::new(loaded))
+            };
+            (net, about, weights, preprocess)
         }
         EncoderSpec::Dinov2 {
             weights,

@@ -465,8 +465,10 @@ struct EmbedTiming {
 /// batch per thread at a time as `gsr embed` runs them.
 pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
     use burn::prelude::*;
-    use gsr_learn::vision::resnet::ResNetLayout;
+    use gsr_learn::device::is_cpu;
+    use gsr_learn::vision::resnet::{FrozenResNet, ResNetLayout};
     use gsr_learn::vision::vit::VitLayout;
+    use ndarray::Array4;
     anyhow::ensure!(
         args.batch > 0 && args.batches > 0,
         "--batch and --batches must be at least 1"
@@ -479,14 +481,12 @@ pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
             for &threads in &args.threads {
                 let pool = thread_pool(Some(threads))?;
                 let seconds = pool.install(|| -> Result<f64> {
-                    let input = || {
-                        Tensor::<4>::random(
-                            [args.batch, 3, size, size],
-                            burn::tensor::Distribution::Normal(0.0, 1.0),
-                            &device,
-                        )
-                    };
-                    let run: Box<dyn Fn() -> Tensor<2> + Sync> = match model {
+                    let frames = Tensor::<4>::random(
+                        [args.batch, 3, size, size],
+                        burn::tensor::Distribution::Normal(0.0, 1.0),
+                        &device,
+                    );
+                    let run: Box<dyn Fn() + Sync> = match model {
                         EmbedModelArg::Resnet18 => {
                             let net = ResNetLayout {
                                 depth: 18,
@@ -494,7 +494,24 @@ pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
                             }
                             .init(&device)
                             .map_err(anyhow::Error::msg)?;
-                            Box::new(move || net.forward(input()))
+                            if is_cpu(&device) {
+                                // As `gsr embed` runs it on the CPU.
+                                let net = FrozenResNet::fold(&net).map_err(anyhow::Error::msg)?;
+                                let frames = Array4::from_shape_vec(
+                                    (args.batch, 3, size, size),
+                                    frames
+                                        .into_data()
+                                        .try_to_vec::<f32>()
+                                        .map_err(|e| anyhow::anyhow!("random frames: {e:?}"))?,
+                                )?;
+                                Box::new(move || {
+                                    std::hint::black_box(net.forward(frames.view()));
+                                })
+                            } else {
+                                Box::new(move || {
+                                    std::hint::black_box(net.forward(frames.clone()).into_data());
+                                })
+                            }
                         }
                         EmbedModelArg::VitS14 => {
                             let net = VitLayout {
@@ -507,15 +524,15 @@ pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
                             }
                             .init(&device)
                             .map_err(anyhow::Error::msg)?;
-                            Box::new(move || net.forward(input()))
+                            Box::new(move || {
+                                std::hint::black_box(net.forward(frames.clone()).into_data());
+                            })
                         }
                     };
-                    std::hint::black_box(run().into_data());
+                    run();
                     // One batch per thread at a time, as `gsr embed` runs them.
                     let t = Instant::now();
-                    (0..args.batches).into_par_iter().for_each(|_| {
-                        std::hint::black_box(run().into_data());
-                    });
+                    (0..args.batches).into_par_iter().for_each(|_| run());
                     Ok(t.elapsed().as_secs_f64())
                 })?;
                 let frames_per_s = (args.batch * args.batches) as f64 / seconds;

@@ -20,6 +20,9 @@ use burn::tensor::activation::relu;
 use burn::tensor::module::max_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 
+mod frozen;
+pub use frozen::FrozenResNet;
+
 /// Blocks per stage of each depth torchvision builds.
 fn stages(depth: usize) -> Option<[usize; 4]> {
     match depth {
