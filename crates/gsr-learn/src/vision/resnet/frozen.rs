@@ -217,15 +217,27 @@ impl FoldedConv {
             let pixel = start + r;
             let (b, rest) = (pixel / (height * width), pixel % (height * width));
             let (oy, ox) = (rest / width, rest % width);
+            let left = (ox * self.stride) as isize - self.pad as isize;
             for ky in 0..k {
                 let iy = (oy * self.stride + ky) as isize - self.pad as isize;
-                for kx in 0..k {
-                    let ix = (ox * self.stride + kx) as isize - self.pad as isize;
-                    let tap = &mut row[(ky * k + kx) * c..(ky * k + kx + 1) * c];
-                    if iy < 0 || ix < 0 || iy as usize >= x.height || ix as usize >= x.width {
+                let taps = &mut row[ky * k * c..(ky + 1) * k * c];
+                if iy < 0 || iy as usize >= x.height {
+                    taps.fill(0.0);
+                    continue;
+                }
+                let line = (b * x.height + iy as usize) * x.width;
+                if left >= 0 && left as usize + k <= x.width {
+                    // The row's taps are adjacent pixels: one run of k C values.
+                    let at = (line + left as usize) * c;
+                    taps.copy_from_slice(&x.data[at..at + k * c]);
+                    continue;
+                }
+                for (kx, tap) in taps.chunks_exact_mut(c).enumerate() {
+                    let ix = left + kx as isize;
+                    if ix < 0 || ix as usize >= x.width {
                         tap.fill(0.0);
                     } else {
-                        let at = ((b * x.height + iy as usize) * x.width + ix as usize) * c;
+                        let at = (line + ix as usize) * c;
                         tap.copy_from_slice(&x.data[at..at + c]);
                     }
                 }
