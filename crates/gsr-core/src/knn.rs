@@ -212,6 +212,7 @@ pub(crate) fn screening_tile(
     let dst = MatMut::from_column_major_slice_mut(&mut tile[..m * n], m, n);
     // Sequential inside a tile: tiles are the unit of parallelism.
     matmul(dst, Accum::Replace, a, b.transpose(), -2.0f32, Par::Seq);
+    crate::avx::clear_upper_halves();
     for (j, col) in tile[..m * n].chunks_exact_mut(m).enumerate() {
         let bj = b_sq[j];
         for (x, &ai) in col.iter_mut().zip(a_sq) {

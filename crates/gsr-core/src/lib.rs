@@ -43,6 +43,7 @@
 
 pub mod alpha;
 pub mod ann;
+pub mod avx;
 pub mod compare;
 pub mod distance;
 pub mod edges;

@@ -473,6 +473,7 @@ fn principal_directions(screen: &Screening, dim: usize, count: usize) -> Option<
         1.0f32,
         Par::rayon(0),
     );
+    crate::avx::clear_upper_halves_everywhere();
     let scatter = Mat::<f64>::from_fn(dim, dim, |i, j| scatter[(i, j)] as f64);
     let eigen = scatter.self_adjoint_eigen(Side::Lower).ok()?;
     // Eigenvalues ascend: the last columns lead.
@@ -487,6 +488,8 @@ fn principal_directions(screen: &Screening, dim: usize, count: usize) -> Option<
         1.0,
         Par::Seq,
     );
+    // Also after the eigendecomposition's own products.
+    crate::avx::clear_upper_halves_everywhere();
     let defect = (0..count)
         .flat_map(|i| (0..count).map(move |j| (i, j)))
         .map(|(i, j)| (gram[(i, j)] - f64::from(u8::from(i == j))).abs())
@@ -518,6 +521,7 @@ fn project(screen: &Screening, dim: usize, q: MatRef<'_, f64>) -> Projection {
                 -1.0,
                 Par::Seq,
             );
+            crate::avx::clear_upper_halves();
             for (i, z) in out.chunks_exact_mut(cols).enumerate() {
                 for (j, x) in z[..p].iter_mut().enumerate() {
                     *x = a[(i, j)] as f32;
@@ -563,6 +567,7 @@ fn probe_counts(
                 1.0,
                 Par::Seq,
             );
+            crate::avx::clear_upper_halves();
         });
     // Each row's `rho` for each choice, `choices.len()` a row.
     let rho: Vec<f32> = (0..n)

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use burn::prelude::*;
 use gsr_learn::vision::preprocess::{Preprocess, ResizeFilter};
 use gsr_learn::vision::resnet::{FrozenResNet, load_resnet};
-use gsr_learn::vision::vit::{VitLayout, load_vit};
+use gsr_learn::vision::vit::{FrozenVit, VitLayout, load_vit};
 use ndarray::{Array2, Array3, Array4, ArrayD};
 use ndarray_npy::NpzReader;
 
@@ -204,6 +204,7 @@ fn vit_matches(io: &str, file: &str, outputs: &str, registers: usize, prefix: &s
             registers
         }
     );
+    let frozen = FrozenVit::read(&loaded.net).unwrap();
     for side in [42, 56, 84] {
         let x: Array4<f32> = array_of(io, &format!("x{side}"));
         let input = Tensor::<4>::from_data(
@@ -222,7 +223,37 @@ fn vit_matches(io: &str, file: &str, outputs: &str, registers: usize, prefix: &s
             diff < 1e-4,
             "{file} at {side} px: max abs difference {diff}"
         );
+        let folded = frozen.forward(x.view()).unwrap();
+        let diff = max_diff(folded.iter().copied(), theirs.iter().copied());
+        assert!(
+            diff < 1e-4,
+            "{file} at {side} px on the CPU path: max abs difference {diff}"
+        );
     }
+    // Frames cut down to whole patches, as burn's convolution cuts them.
+    let x = Array4::from_shape_fn((3, 3, 45, 31), |(b, c, y, x)| {
+        ((b * 7 + c * 3 + y * 5 + x) % 11) as f32 / 5.0 - 1.0
+    });
+    let burn = loaded
+        .net
+        .forward(Tensor::<4>::from_data(
+            TensorData::new(x.iter().copied().collect::<Vec<_>>(), [3, 3, 45, 31]),
+            &device,
+        ))
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    let folded = frozen.forward(x.view()).unwrap();
+    let diff = max_diff(folded.iter().copied(), burn);
+    assert!(
+        diff < 1e-4,
+        "{file} at 45 x 31 px: max abs difference {diff}"
+    );
+    assert!(
+        frozen
+            .forward(Array4::zeros((1, 3, 13, 28)).view())
+            .is_err()
+    );
 }
 
 #[test]

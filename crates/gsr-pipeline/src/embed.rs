@@ -20,7 +20,7 @@ use gsr_learn::vision::contrastive::{
 use gsr_learn::vision::conv::{ConvEncoder, ConvEncoderConfig};
 use gsr_learn::vision::preprocess::{Preprocess, ResizeFilter};
 use gsr_learn::vision::resnet::{FrozenResNet, LoadedResNet, load_resnet};
-use gsr_learn::vision::vit::{LoadedVit, load_vit};
+use gsr_learn::vision::vit::{FrozenVit, LoadedVit, load_vit};
 use ndarray::{Array2, Array4, Axis, s};
 use serde::{Deserialize, Serialize};
 
@@ -239,7 +239,10 @@ enum PretrainedNet {
     Resnet(Box<LoadedResNet>),
     /// On the CPU, folded for inference (faster than burn's CPU convolution).
     FrozenResnet(Box<FrozenResNet>),
+    /// On a GPU device, through burn.
     Vit(Box<LoadedVit>),
+    /// On the CPU, read out for inference (faster than burn's CPU tensors).
+    FrozenVit(Box<FrozenVit>),
 }
 
 /// A pretrained encoder with its frame preparation.
@@ -264,6 +267,7 @@ impl Pretrained {
             PretrainedNet::FrozenResnet(net) => Ok(net.forward(prepared.view())),
             PretrainedNet::Resnet(loaded) => to_array(loaded.net.forward(input())),
             PretrainedNet::Vit(loaded) => to_array(loaded.net.forward(input())),
+            PretrainedNet::FrozenVit(net) => net.forward(prepared.view()),
         }
     }
 }
@@ -310,12 +314,12 @@ fn load_pretrained(
                 "naming": if loaded.hugging_face { "transformers" } else { "official" },
                 "prefix": loaded.prefix,
             });
-            (
-                PretrainedNet::Vit(Box::new(loaded)),
-                about,
-                weights,
-                preprocess,
-            )
+            let net = if is_cpu(device) {
+                PretrainedNet::FrozenVit(Box::new(FrozenVit::read(&loaded.net).map_err(invalid)?))
+            } else {
+                PretrainedNet::Vit(Box::new(loaded))
+            };
+            (net, about, weights, preprocess)
         }
     };
     about["weights"] = serde_json::json!(weights);

@@ -467,7 +467,7 @@ pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
     use burn::prelude::*;
     use gsr_learn::device::is_cpu;
     use gsr_learn::vision::resnet::{FrozenResNet, ResNetLayout};
-    use gsr_learn::vision::vit::VitLayout;
+    use gsr_learn::vision::vit::{FrozenVit, VitLayout};
     use ndarray::Array4;
     anyhow::ensure!(
         args.batch > 0 && args.batches > 0,
@@ -486,6 +486,17 @@ pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
                         burn::tensor::Distribution::Normal(0.0, 1.0),
                         &device,
                     );
+                    // The CPU runs the networks as `gsr embed` runs them there.
+                    let cpu_frames = || -> Result<Array4<f32>> {
+                        Ok(Array4::from_shape_vec(
+                            (args.batch, 3, size, size),
+                            frames
+                                .clone()
+                                .into_data()
+                                .try_to_vec::<f32>()
+                                .map_err(|e| anyhow::anyhow!("random frames: {e:?}"))?,
+                        )?)
+                    };
                     let run: Box<dyn Fn() + Sync> = match model {
                         EmbedModelArg::Resnet18 => {
                             let net = ResNetLayout {
@@ -495,15 +506,8 @@ pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
                             .init(&device)
                             .map_err(anyhow::Error::msg)?;
                             if is_cpu(&device) {
-                                // As `gsr embed` runs it on the CPU.
                                 let net = FrozenResNet::fold(&net).map_err(anyhow::Error::msg)?;
-                                let frames = Array4::from_shape_vec(
-                                    (args.batch, 3, size, size),
-                                    frames
-                                        .into_data()
-                                        .try_to_vec::<f32>()
-                                        .map_err(|e| anyhow::anyhow!("random frames: {e:?}"))?,
-                                )?;
+                                let frames = cpu_frames()?;
                                 Box::new(move || {
                                     std::hint::black_box(net.forward(frames.view()));
                                 })
@@ -524,9 +528,17 @@ pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
                             }
                             .init(&device)
                             .map_err(anyhow::Error::msg)?;
-                            Box::new(move || {
-                                std::hint::black_box(net.forward(frames.clone()).into_data());
-                            })
+                            if is_cpu(&device) {
+                                let net = FrozenVit::read(&net).map_err(anyhow::Error::msg)?;
+                                let frames = cpu_frames()?;
+                                Box::new(move || {
+                                    std::hint::black_box(net.forward(frames.view()).ok());
+                                })
+                            } else {
+                                Box::new(move || {
+                                    std::hint::black_box(net.forward(frames.clone()).into_data());
+                                })
+                            }
                         }
                     };
                     run();

@@ -1,13 +1,15 @@
 //! Vision models for camera frames, written once for the weights (frames ->
 //! features -> GSR) and for image policies: frame preparation
 //! ([`preprocess`]), pretrained ResNets and DINOv2 ViTs read from weight
-//! files ([`resnet`], [`vit`]),
+//! files ([`resnet`], [`vit`]; on the CPU they embed through their own
+//! inference paths, which share [`inference`]'s pieces),
 //! a small convolutional encoder trained on the dataset itself
 //! ([`conv`]), and the time-contrastive objective that trains it and the
 //! paper's adapter ([`contrastive`]).
 
 pub mod contrastive;
 pub mod conv;
+mod inference;
 pub mod preprocess;
 pub mod resnet;
 pub mod vit;

@@ -33,6 +33,9 @@ use burn::tensor::activation::{gelu, softmax};
 use super::preprocess::{ResizeFilter, antialiased_matrix};
 use super::resnet::{Store, locate, regex_escape};
 
+mod frozen;
+pub use frozen::FrozenVit;
+
 /// DINOv2's attention heads are this wide.
 const HEAD_DIM: usize = 64;
 /// DINOv2's layer-norm epsilon.
@@ -238,10 +241,36 @@ impl Vit {
         self.norm.forward(x.slice(s![.., 0..1])).reshape([b, d])
     }
 
-    /// The position embeddings for a `gh x gw` patch grid: the learnt ones
-    /// when the grid is the learnt one, else resampled (module docs).
+    /// The position embeddings for a `gh x gw` patch grid (module docs).
     fn positions(&self, gh: usize, gw: usize) -> Tensor<3> {
-        let pos = self.pos_embed.val();
+        self.learnt_positions().on_grid(gh, gw)
+    }
+
+    /// The learnt position embeddings and how this network resamples them.
+    fn learnt_positions(&self) -> LearntPositions {
+        LearntPositions {
+            pos_embed: self.pos_embed.val(),
+            grid: self.grid,
+            interpolate_offset: self.interpolate_offset,
+            antialias: self.antialias,
+        }
+    }
+}
+
+/// Position embeddings learnt on a square grid, with the resampling rule of
+/// the network's own code (module docs).
+struct LearntPositions {
+    pos_embed: Tensor<3>,
+    grid: usize,
+    interpolate_offset: f64,
+    antialias: bool,
+}
+
+impl LearntPositions {
+    /// The embeddings for a `gh x gw` patch grid, the class token's first:
+    /// the learnt ones when the grid is the learnt one, else resampled.
+    fn on_grid(&self, gh: usize, gw: usize) -> Tensor<3> {
+        let pos = self.pos_embed.clone();
         if gh == self.grid && gw == self.grid {
             return pos;
         }

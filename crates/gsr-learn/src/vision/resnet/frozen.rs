@@ -18,19 +18,18 @@
 //! - **The bias, the shortcut and the ReLU in one pass** over each block of
 //!   output rows while it is in cache.
 //!
-//! The products run on faer's kernels on the calling thread; callers run one
-//! batch per thread, as `gsr embed` does. Policies' encoders train through
-//! burn and do not use this.
+//! The products run on faer's kernels on the calling thread
+//! ([`crate::vision::inference`]); callers run one batch per thread, as
+//! `gsr embed` does. Policies' encoders train through burn and do not use
+//! this.
 
 use burn::nn::BatchNorm;
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
-use burn::prelude::*;
-use faer::linalg::matmul::matmul;
-use faer::{Accum, MatMut, MatRef, Par};
 use ndarray::{Array2, ArrayView4};
 
 use super::{Block, ResNet};
+use crate::vision::inference::{Buffers, product, values};
 
 /// At most this many patch values are gathered at a time (64 MiB of f32),
 /// so memory stays bounded at any input size while each product is large
@@ -46,35 +45,6 @@ struct Maps {
     data: Vec<f32>,
 }
 
-/// Buffers of earlier layers and batches, reused for later layers' outputs
-/// and patches: a fresh allocation of this size would be mapped anew and
-/// fault in every page, and zeroing it would be another pass (together a
-/// fifth of the time at 224 px before they were reused).
-#[derive(Default)]
-struct Buffers(Vec<Vec<f32>>);
-
-impl Buffers {
-    /// A buffer of `len` values, holding whatever it held before: callers
-    /// overwrite every value. The smallest spare that holds them, else the
-    /// largest, grown.
-    fn take(&mut self, len: usize) -> Vec<f32> {
-        let fits = (0..self.0.len())
-            .filter(|&i| self.0[i].len() >= len)
-            .min_by_key(|&i| self.0[i].len());
-        let pick = fits.or_else(|| (0..self.0.len()).max_by_key(|&i| self.0[i].len()));
-        let mut buffer = pick.map(|i| self.0.swap_remove(i)).unwrap_or_default();
-        if buffer.len() < len {
-            buffer.resize(len, 0.0);
-        }
-        buffer.truncate(len);
-        buffer
-    }
-
-    fn give(&mut self, buffer: Vec<f32>) {
-        self.0.push(buffer);
-    }
-}
-
 /// A convolution with its batch norm folded in (see the module docs).
 struct FoldedConv {
     kernel: usize,
@@ -86,14 +56,6 @@ struct FoldedConv {
     /// as the patches are gathered.
     weight: Vec<f32>,
     bias: Vec<f32>,
-}
-
-/// A parameter's values as f32.
-fn values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, String> {
-    t.into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .map_err(|e| format!("{e:?}"))
 }
 
 impl FoldedConv {
@@ -163,7 +125,6 @@ impl FoldedConv {
         let direct = self.kernel == 1 && self.stride == 1 && self.pad == 0;
         let rows_per_block = (MAX_PATCH_VALUES / depth).clamp(1, pixels.max(1));
         let mut patches = buffers.take(if direct { 0 } else { rows_per_block * depth });
-        let rhs = MatRef::from_row_major_slice(&self.weight, depth, n);
         for start in (0..pixels).step_by(rows_per_block) {
             let rows = rows_per_block.min(pixels - start);
             let lhs = if direct {
@@ -173,14 +134,7 @@ impl FoldedConv {
                 &patches[..rows * depth]
             };
             let block = &mut out[start * n..(start + rows) * n];
-            matmul(
-                MatMut::from_row_major_slice_mut(block, rows, n),
-                Accum::Replace,
-                MatRef::from_row_major_slice(lhs, rows, depth),
-                rhs,
-                1.0f32,
-                Par::Seq,
-            );
+            product(block, lhs, &self.weight, depth, n);
             let added = shortcut.map(|s| &s.data[start * n..(start + rows) * n]);
             for (r, row) in block.chunks_exact_mut(n).enumerate() {
                 for (v, b) in row.iter_mut().zip(&self.bias) {
