@@ -37,6 +37,29 @@ impl Buffers {
     }
 }
 
+/// One set of [`Buffers`] per batch in flight, kept for the next batch.
+#[derive(Default)]
+pub(crate) struct Spares(std::sync::Mutex<Vec<Buffers>>);
+
+impl Spares {
+    /// A set left by an earlier batch, or a new one.
+    pub(crate) fn lend(&self) -> Buffers {
+        self.0
+            .lock()
+            .map(|mut s| s.pop())
+            .ok()
+            .flatten()
+            .unwrap_or_default()
+    }
+
+    /// Keeps `buffers` for a later batch.
+    pub(crate) fn keep(&self, buffers: Buffers) {
+        if let Ok(mut spare) = self.0.lock() {
+            spare.push(buffers);
+        }
+    }
+}
+
 /// `out[rows, n] = lhs[rows, depth] weight[depth, n]`, all row-major, on
 /// the calling thread (callers run one batch per thread).
 pub(crate) fn product(out: &mut [f32], lhs: &[f32], weight: &[f32], depth: usize, n: usize) {

@@ -29,7 +29,7 @@ use burn::nn::conv::Conv2d;
 use ndarray::{Array2, ArrayView4};
 
 use super::{Block, ResNet};
-use crate::vision::inference::{Buffers, product, values};
+use crate::vision::inference::{Buffers, Spares, product, values};
 
 /// At most this many patch values are gathered at a time (64 MiB of f32),
 /// so memory stays bounded at any input size while each product is large
@@ -253,7 +253,7 @@ pub struct FrozenResNet {
     stem: FoldedConv,
     blocks: Vec<FrozenBlock>,
     /// One set of buffers per batch in flight, kept for the next batch.
-    spare: std::sync::Mutex<Vec<Buffers>>,
+    spare: Spares,
 }
 
 impl FrozenResNet {
@@ -276,13 +276,7 @@ impl FrozenResNet {
     /// [`ResNet::forward`] computes them (to rounding).
     pub fn forward(&self, frames: ArrayView4<f32>) -> Array2<f32> {
         let (batch, channels, height, width) = frames.dim();
-        let mut buffers = self
-            .spare
-            .lock()
-            .map(|mut s| s.pop())
-            .ok()
-            .flatten()
-            .unwrap_or_default();
+        let mut buffers = self.spare.lend();
         let mut data = buffers.take(frames.len());
         for (d, &v) in data
             .iter_mut()
@@ -306,9 +300,7 @@ impl FrozenResNet {
         let embeddings = global_mean(&x);
         buffers.give(x.data);
         buffers.give(input.data);
-        if let Ok(mut spare) = self.spare.lock() {
-            spare.push(buffers);
-        }
+        self.spare.keep(buffers);
         embeddings
     }
 }

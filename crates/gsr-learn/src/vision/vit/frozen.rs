@@ -26,7 +26,7 @@ use gsr_core::avx::clear_upper_halves;
 use ndarray::{Array2, ArrayView4};
 
 use super::{EPSILON, LearntPositions, Vit, VitBlock};
-use crate::vision::inference::{Buffers, product, values};
+use crate::vision::inference::{Buffers, Spares, product, values};
 
 /// A linear layer: `[inputs, outputs]` row-major weights and a bias.
 struct Dense {
@@ -255,7 +255,7 @@ pub struct FrozenVit {
     /// Position embeddings by patch grid, `(1 + grid) x width`.
     positions: Mutex<HashMap<Grid, Arc<Vec<f32>>>>,
     /// One set of buffers per batch in flight, kept for the next batch.
-    spare: Mutex<Vec<Buffers>>,
+    spare: Spares,
 }
 
 /// The patch convolution as a dense layer over gathered patches.
@@ -313,7 +313,7 @@ impl FrozenVit {
             width: net.cls_token.dims()[2],
             learnt: net.learnt_positions(),
             positions: Mutex::default(),
-            spare: Mutex::default(),
+            spare: Spares::default(),
         })
     }
 
@@ -347,13 +347,7 @@ impl FrozenVit {
         let d = self.width;
         let r = self.registers.len() / d;
         let tokens = 1 + r + gh * gw;
-        let mut buffers = self
-            .spare
-            .lock()
-            .map(|mut s| s.pop())
-            .ok()
-            .flatten()
-            .unwrap_or_default();
+        let mut buffers = self.spare.lend();
         // Gather the patches, project them, and lay out each frame's tokens:
         // class token, registers, patches (positions on all but the registers).
         let frames = frames.as_standard_layout();
@@ -406,9 +400,7 @@ impl FrozenVit {
                 .apply(cls, row.as_slice_mut().expect("a standard-layout row"));
         }
         buffers.give(x);
-        if let Ok(mut spare) = self.spare.lock() {
-            spare.push(buffers);
-        }
+        self.spare.keep(buffers);
         Ok(out)
     }
 }
