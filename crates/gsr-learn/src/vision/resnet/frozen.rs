@@ -31,10 +31,11 @@ use ndarray::{Array2, ArrayView4};
 use super::{Block, ResNet};
 use crate::vision::inference::{Buffers, Spares, product, values};
 
-/// At most this many patch values are gathered at a time (64 MiB of f32),
+/// At most this many patch values are gathered at a time (16 MiB of f32),
 /// so memory stays bounded at any input size while each product is large
-/// enough that packing the weights once per product costs little.
-const MAX_PATCH_VALUES: usize = 1 << 24;
+/// enough (at least 900 rows in ResNet-18) that packing the weights once per
+/// product costs little.
+const MAX_PATCH_VALUES: usize = 1 << 22;
 
 /// Feature maps of a batch, channels last: `data[((b H + y) W + x) C + c]`.
 struct Maps {
