@@ -473,7 +473,6 @@ fn principal_directions(screen: &Screening, dim: usize, count: usize) -> Option<
         1.0f32,
         Par::rayon(0),
     );
-    crate::avx::clear_upper_halves_everywhere();
     let scatter = Mat::<f64>::from_fn(dim, dim, |i, j| scatter[(i, j)] as f64);
     let eigen = scatter.self_adjoint_eigen(Side::Lower).ok()?;
     // Eigenvalues ascend: the last columns lead.
@@ -488,7 +487,8 @@ fn principal_directions(screen: &Screening, dim: usize, count: usize) -> Option<
         1.0,
         Par::Seq,
     );
-    // Also after the eigendecomposition's own products.
+    // After the scatter matrix's products on the pool, the
+    // eigendecomposition's and the Gram matrix's.
     crate::avx::clear_upper_halves_everywhere();
     let defect = (0..count)
         .flat_map(|i| (0..count).map(move |j| (i, j)))

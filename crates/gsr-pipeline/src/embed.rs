@@ -13,14 +13,14 @@ use gsr_data::FeatureArray;
 use gsr_data::dataset::{DatasetSource, Format, FrameIds};
 use gsr_data::features::{FeatureNorm, FeatureOptions, build_features};
 use gsr_data::open::{Loaded, Opened};
-use gsr_learn::device::is_cpu;
 use gsr_learn::vision::contrastive::{
     ContrastiveConfig, Embed, LossPoints, adapter_seeded, train_contrastive,
 };
 use gsr_learn::vision::conv::{ConvEncoder, ConvEncoderConfig};
 use gsr_learn::vision::preprocess::{Preprocess, ResizeFilter};
-use gsr_learn::vision::resnet::{FrozenResNet, LoadedResNet, load_resnet};
-use gsr_learn::vision::vit::{FrozenVit, LoadedVit, load_vit};
+use gsr_learn::vision::pretrained::{PretrainedNet, rows_of};
+use gsr_learn::vision::resnet::load_resnet;
+use gsr_learn::vision::vit::load_vit;
 use ndarray::{Array2, Array4, Axis, s};
 use serde::{Deserialize, Serialize};
 
@@ -233,18 +233,6 @@ impl Embedded {
     }
 }
 
-/// A pretrained network.
-enum PretrainedNet {
-    /// On a GPU device, through burn.
-    Resnet(Box<LoadedResNet>),
-    /// On the CPU, folded for inference (faster than burn's CPU convolution).
-    FrozenResnet(Box<FrozenResNet>),
-    /// On a GPU device, through burn.
-    Vit(Box<LoadedVit>),
-    /// On the CPU, read out for inference (faster than burn's CPU tensors).
-    FrozenVit(Box<FrozenVit>),
-}
-
 /// A pretrained encoder with its frame preparation.
 struct Pretrained {
     net: PretrainedNet,
@@ -262,13 +250,7 @@ impl Pretrained {
             )
             .expect("same shapes");
         }
-        let input = || tensor4(&prepared, device);
-        match &self.net {
-            PretrainedNet::FrozenResnet(net) => Ok(net.forward(prepared.view())),
-            PretrainedNet::Resnet(loaded) => to_array(loaded.net.forward(input())),
-            PretrainedNet::Vit(loaded) => to_array(loaded.net.forward(input())),
-            PretrainedNet::FrozenVit(net) => net.forward(prepared.view()),
-        }
+        self.net.forward(prepared.view(), device)
     }
 }
 
@@ -294,13 +276,7 @@ fn load_pretrained(
                 "layout": if loaded.prefix.is_empty() { "torchvision" } else { "r3m" },
                 "prefix": loaded.prefix,
             });
-            let net = if is_cpu(device) {
-                PretrainedNet::FrozenResnet(Box::new(
-                    FrozenResNet::fold(&loaded.net).map_err(invalid)?,
-                ))
-            } else {
-                PretrainedNet::Resnet(Box::new(loaded))
-            };
+            let net = PretrainedNet::resnet(loaded.net, device).map_err(invalid)?;
             (net, about, weights, preprocess)
         }
         EncoderSpec::Dinov2 {
@@ -314,11 +290,7 @@ fn load_pretrained(
                 "naming": if loaded.hugging_face { "transformers" } else { "official" },
                 "prefix": loaded.prefix,
             });
-            let net = if is_cpu(device) {
-                PretrainedNet::FrozenVit(Box::new(FrozenVit::read(&loaded.net).map_err(invalid)?))
-            } else {
-                PretrainedNet::Vit(Box::new(loaded))
-            };
+            let net = PretrainedNet::vit(loaded.net, device).map_err(invalid)?;
             (net, about, weights, preprocess)
         }
     };
@@ -332,21 +304,6 @@ fn load_pretrained(
         },
         about,
     )))
-}
-
-fn tensor4(a: &Array4<f32>, device: &Device) -> Tensor<4> {
-    let (n, c, h, w) = a.dim();
-    let values: Vec<f32> = a.as_standard_layout().iter().copied().collect();
-    Tensor::from_data(TensorData::new(values, [n, c, h, w]), device)
-}
-
-fn to_array(z: Tensor<2>) -> Result<Array2<f32>, String> {
-    let [b, d] = z.dims();
-    let values = z
-        .into_data()
-        .try_to_vec::<f32>()
-        .map_err(|e| format!("{e:?}"))?;
-    Ok(Array2::from_shape_vec((b, d), values).expect("b x d values"))
 }
 
 /// The dataset's index of each chosen episode (the sidecar's `episode_index`).
@@ -781,7 +738,7 @@ fn embed_selected(
                 let all: Vec<usize> = (0..total).collect();
                 for chunk in all.chunks(job.batch_size) {
                     rows.push(
-                        to_array(model.embed(tcn_batch(&frames, chunk, &device)))
+                        rows_of(model.embed(tcn_batch(&frames, chunk, &device)))
                             .map_err(invalid)?,
                     );
                 }
@@ -895,7 +852,7 @@ pub fn adapt(
     let mut parts = Vec::new();
     for start in (0..features.nrows()).step_by(4096) {
         let rows: Vec<usize> = (start..(start + 4096).min(features.nrows())).collect();
-        parts.push(to_array(net.forward(input(&rows, &device))).map_err(invalid)?);
+        parts.push(rows_of(net.forward(input(&rows, &device))).map_err(invalid)?);
     }
     let views: Vec<_> = parts.iter().map(|p| p.view()).collect();
     let adapted = ndarray::concatenate(Axis(0), &views).map_err(|e| invalid(e.to_string()))?;

@@ -465,9 +465,9 @@ struct EmbedTiming {
 /// batch per thread at a time as `gsr embed` runs them.
 pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
     use burn::prelude::*;
-    use gsr_learn::device::is_cpu;
-    use gsr_learn::vision::resnet::{FrozenResNet, ResNetLayout};
-    use gsr_learn::vision::vit::{FrozenVit, VitLayout};
+    use gsr_learn::vision::pretrained::PretrainedNet;
+    use gsr_learn::vision::resnet::ResNetLayout;
+    use gsr_learn::vision::vit::VitLayout;
     use ndarray::Array4;
     anyhow::ensure!(
         args.batch > 0 && args.batches > 0,
@@ -481,44 +481,30 @@ pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
             for &threads in &args.threads {
                 let pool = thread_pool(Some(threads))?;
                 let seconds = pool.install(|| -> Result<f64> {
-                    let frames = Tensor::<4>::random(
-                        [args.batch, 3, size, size],
-                        burn::tensor::Distribution::Normal(0.0, 1.0),
-                        &device,
-                    );
-                    // The CPU runs the networks as `gsr embed` runs them there.
-                    let cpu_frames = || -> Result<Array4<f32>> {
-                        Ok(Array4::from_shape_vec(
-                            (args.batch, 3, size, size),
-                            frames
-                                .clone()
-                                .into_data()
-                                .try_to_vec::<f32>()
-                                .map_err(|e| anyhow::anyhow!("random frames: {e:?}"))?,
-                        )?)
-                    };
-                    let run: Box<dyn Fn() + Sync> = match model {
-                        EmbedModelArg::Resnet18 => {
-                            let net = ResNetLayout {
+                    let frames = Array4::from_shape_vec(
+                        (args.batch, 3, size, size),
+                        Tensor::<4>::random(
+                            [args.batch, 3, size, size],
+                            burn::tensor::Distribution::Normal(0.0, 1.0),
+                            &device,
+                        )
+                        .into_data()
+                        .try_to_vec::<f32>()
+                        .map_err(|e| anyhow::anyhow!("random frames: {e:?}"))?,
+                    )?;
+                    // As `gsr embed` runs them (on the CPU, their own paths).
+                    let net = match model {
+                        EmbedModelArg::Resnet18 => PretrainedNet::resnet(
+                            ResNetLayout {
                                 depth: 18,
                                 width: 64,
                             }
                             .init(&device)
-                            .map_err(anyhow::Error::msg)?;
-                            if is_cpu(&device) {
-                                let net = FrozenResNet::fold(&net).map_err(anyhow::Error::msg)?;
-                                let frames = cpu_frames()?;
-                                Box::new(move || {
-                                    std::hint::black_box(net.forward(frames.view()));
-                                })
-                            } else {
-                                Box::new(move || {
-                                    std::hint::black_box(net.forward(frames.clone()).into_data());
-                                })
-                            }
-                        }
-                        EmbedModelArg::VitS14 => {
-                            let net = VitLayout {
+                            .map_err(anyhow::Error::msg)?,
+                            &device,
+                        ),
+                        EmbedModelArg::VitS14 => PretrainedNet::vit(
+                            VitLayout {
                                 width: 384,
                                 depth: 12,
                                 heads: 6,
@@ -527,19 +513,13 @@ pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
                                 registers: 0,
                             }
                             .init(&device)
-                            .map_err(anyhow::Error::msg)?;
-                            if is_cpu(&device) {
-                                let net = FrozenVit::read(&net).map_err(anyhow::Error::msg)?;
-                                let frames = cpu_frames()?;
-                                Box::new(move || {
-                                    std::hint::black_box(net.forward(frames.view()).ok());
-                                })
-                            } else {
-                                Box::new(move || {
-                                    std::hint::black_box(net.forward(frames.clone()).into_data());
-                                })
-                            }
-                        }
+                            .map_err(anyhow::Error::msg)?,
+                            &device,
+                        ),
+                    }
+                    .map_err(anyhow::Error::msg)?;
+                    let run = || {
+                        std::hint::black_box(net.forward(frames.view(), &device).ok());
                     };
                     run();
                     // One batch per thread at a time, as `gsr embed` runs them.

@@ -11,5 +11,6 @@ pub mod contrastive;
 pub mod conv;
 mod inference;
 pub mod preprocess;
+pub mod pretrained;
 pub mod resnet;
 pub mod vit;

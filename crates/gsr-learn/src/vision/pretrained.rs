@@ -1,0 +1,68 @@
+//! A pretrained network ready to embed frames, run where it runs fastest:
+//! on the CPU through its own inference path ([`FrozenResNet`],
+//! [`FrozenVit`]), on a GPU device through burn. `gsr embed` and `gsr bench
+//! embed` both embed through it.
+
+use burn::prelude::*;
+use ndarray::{Array2, ArrayView4};
+
+use super::resnet::{FrozenResNet, ResNet};
+use super::vit::{FrozenVit, Vit};
+use crate::device::is_cpu;
+
+/// A pretrained ResNet or DINOv2 ViT on the device it was made for.
+pub enum PretrainedNet {
+    /// A ResNet through burn (GPU devices).
+    ResNet(Box<ResNet>),
+    /// A ResNet folded for the CPU.
+    FrozenResNet(Box<FrozenResNet>),
+    /// A ViT through burn (GPU devices).
+    Vit(Box<Vit>),
+    /// A ViT read out for the CPU.
+    FrozenVit(Box<FrozenVit>),
+}
+
+impl PretrainedNet {
+    /// `net` for embedding on `device`.
+    pub fn resnet(net: ResNet, device: &Device) -> Result<Self, String> {
+        Ok(if is_cpu(device) {
+            Self::FrozenResNet(Box::new(FrozenResNet::fold(&net)?))
+        } else {
+            Self::ResNet(Box::new(net))
+        })
+    }
+
+    /// `net` for embedding on `device`.
+    pub fn vit(net: Vit, device: &Device) -> Result<Self, String> {
+        Ok(if is_cpu(device) {
+            Self::FrozenVit(Box::new(FrozenVit::read(&net)?))
+        } else {
+            Self::Vit(Box::new(net))
+        })
+    }
+
+    /// `[batch, 3, H, W]` prepared frames to `[batch, embedding]`.
+    pub fn forward(&self, frames: ArrayView4<f32>, device: &Device) -> Result<Array2<f32>, String> {
+        let input = || {
+            let (n, c, h, w) = frames.dim();
+            let values: Vec<f32> = frames.iter().copied().collect();
+            Tensor::<4>::from_data(TensorData::new(values, [n, c, h, w]), device)
+        };
+        match self {
+            Self::FrozenResNet(net) => Ok(net.forward(frames)),
+            Self::FrozenVit(net) => net.forward(frames),
+            Self::ResNet(net) => rows_of(net.forward(input())),
+            Self::Vit(net) => rows_of(net.forward(input())),
+        }
+    }
+}
+
+/// A `[rows, columns]` tensor's values as an array.
+pub fn rows_of(z: Tensor<2>) -> Result<Array2<f32>, String> {
+    let [b, d] = z.dims();
+    let values = z
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| format!("{e:?}"))?;
+    Ok(Array2::from_shape_vec((b, d), values).expect("b x d values"))
+}
