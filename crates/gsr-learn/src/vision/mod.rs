@@ -9,6 +9,7 @@
 
 pub mod contrastive;
 pub mod conv;
+mod elementwise;
 mod inference;
 pub mod preprocess;
 pub mod pretrained;

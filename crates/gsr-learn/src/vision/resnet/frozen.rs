@@ -29,6 +29,7 @@ use burn::nn::conv::Conv2d;
 use ndarray::{Array2, ArrayView4};
 
 use super::{Block, ResNet};
+use crate::vision::elementwise::finish_rows;
 use crate::vision::inference::{Buffers, Spares, product, values};
 
 /// At most this many patch values are gathered at a time (16 MiB of f32),
@@ -137,21 +138,7 @@ impl FoldedConv {
             let block = &mut out[start * n..(start + rows) * n];
             product(block, lhs, &self.weight, depth, n);
             let added = shortcut.map(|s| &s.data[start * n..(start + rows) * n]);
-            for (r, row) in block.chunks_exact_mut(n).enumerate() {
-                for (v, b) in row.iter_mut().zip(&self.bias) {
-                    *v += b;
-                }
-                if let Some(added) = added {
-                    for (v, a) in row.iter_mut().zip(&added[r * n..(r + 1) * n]) {
-                        *v += a;
-                    }
-                }
-                if relu {
-                    for v in row.iter_mut() {
-                        *v = v.max(0.0);
-                    }
-                }
-            }
+            finish_rows(block, &self.bias, added, relu);
         }
         buffers.give(patches);
         Maps {

@@ -9,8 +9,9 @@
 //!   fused projection (strided views, no copies), scores one frame and head
 //!   at a time (`tokens x tokens`, in cache), takes the softmax in place and
 //!   writes the weighted values straight into the head's columns.
-//! - Layer norm, GELU (exact, `erf`, as the model was trained) and the
-//!   layer-scaled residuals are single passes over rows.
+//! - Layer norm, GELU (exact, `erf`, as the model was trained), the softmax
+//!   and the layer-scaled residuals are single vectorised passes over rows
+//!   ([`crate::vision::elementwise`]).
 //!
 //! The position embeddings are the network's own, resampled as it resamples
 //! them, once per patch grid.
@@ -26,6 +27,9 @@ use gsr_core::avx::clear_upper_halves;
 use ndarray::{Array2, ArrayView4};
 
 use super::{EPSILON, LearntPositions, Vit, VitBlock};
+use crate::vision::elementwise::{
+    add_scaled_rows, finish_rows, gelu_in_place, layer_norm_rows, softmax_rows,
+};
 use crate::vision::inference::{Buffers, Spares, product, values};
 
 /// A linear layer: `[inputs, outputs]` row-major weights and a bias.
@@ -55,11 +59,7 @@ impl Dense {
     fn apply(&self, x: &[f32], buffers: &mut Buffers) -> Vec<f32> {
         let mut out = buffers.take(x.len() / self.inputs * self.outputs);
         product(&mut out, x, &self.weight, self.inputs, self.outputs);
-        for row in out.chunks_exact_mut(self.outputs) {
-            for (v, b) in row.iter_mut().zip(&self.bias) {
-                *v += b;
-            }
-        }
+        finish_rows(&mut out, &self.bias, None, false);
         out
     }
 }
@@ -82,15 +82,7 @@ impl Norm {
 
     /// Each row of `x` normalised into the same row of `out`.
     fn apply(&self, x: &[f32], out: &mut [f32]) {
-        let d = self.gamma.len();
-        for (row, dst) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
-            let mean = row.iter().sum::<f32>() / d as f32;
-            let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d as f32;
-            let inv = 1.0 / (var + EPSILON as f32).sqrt();
-            for (((o, &v), g), b) in dst.iter_mut().zip(row).zip(&self.gamma).zip(&self.beta) {
-                *o = (v - mean) * inv * g + b;
-            }
-        }
+        layer_norm_rows(x, out, &self.gamma, &self.beta, EPSILON as f32);
     }
 }
 
@@ -130,28 +122,16 @@ impl FrozenBlock {
         attend(&qkv, &mut mixed, tokens, heads, d, buffers);
         buffers.give(qkv);
         let attended = self.proj.apply(&mixed, buffers);
-        scaled_add(x, &attended, &self.ls1);
+        add_scaled_rows(x, &attended, &self.ls1);
         buffers.give(attended);
         self.norm2.apply(x, &mut mixed);
         let mut hidden = self.fc1.apply(&mixed, buffers);
         buffers.give(mixed);
-        for v in hidden.iter_mut() {
-            *v = 0.5 * *v * (1.0 + libm::erff(*v * std::f32::consts::FRAC_1_SQRT_2));
-        }
+        gelu_in_place(&mut hidden);
         let out = self.fc2.apply(&hidden, buffers);
         buffers.give(hidden);
-        scaled_add(x, &out, &self.ls2);
+        add_scaled_rows(x, &out, &self.ls2);
         buffers.give(out);
-    }
-}
-
-/// `x += scale * y`, row by row (the layer-scaled residual).
-fn scaled_add(x: &mut [f32], y: &[f32], scale: &[f32]) {
-    let d = scale.len();
-    for (row, add) in x.chunks_exact_mut(d).zip(y.chunks_exact(d)) {
-        for ((v, a), s) in row.iter_mut().zip(add).zip(scale) {
-            *v += a * s;
-        }
     }
 }
 
@@ -219,24 +199,6 @@ fn attend(
 
 /// A patch grid's rows and columns.
 type Grid = (usize, usize);
-
-/// The softmax of each `width`-long row of `scores`, in place. Weights
-/// below f32's normal range are zero: `e^-87` and less would be subnormal,
-/// and subnormal arithmetic costs tens of cycles per value.
-fn softmax_rows(scores: &mut [f32], width: usize) {
-    for row in scores.chunks_exact_mut(width) {
-        let peak = row.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
-        let mut total = 0.0;
-        for v in row.iter_mut() {
-            let z = *v - peak;
-            *v = if z < -87.0 { 0.0 } else { z.exp() };
-            total += *v;
-        }
-        for v in row.iter_mut() {
-            *v /= total;
-        }
-    }
-}
 
 /// A DINOv2 ViT read out for CPU inference (see the module docs).
 pub struct FrozenVit {
