@@ -215,9 +215,16 @@ pub struct EmbedArgs {
     /// every image key].
     #[arg(long, value_delimiter = ',')]
     pub image_keys: Option<Vec<String>>,
-    /// Low-dim keys appended after the embeddings, as stored [default: none].
+    /// Low-dim keys appended after the embeddings, comma-separated (e.g. the
+    /// robot's proprioception) [default: none].
     #[arg(long, value_delimiter = ',')]
     pub obs_keys: Vec<String>,
+    /// Normalisation of the --obs-keys before they are appended; normalised
+    /// columns are then scaled to the embeddings' mean column standard
+    /// deviation, so each weighs like an average embedding column (`none`:
+    /// as stored).
+    #[arg(long, value_enum, default_value = "zscore", requires = "obs_keys")]
+    pub feature_norm: FeatureNormArg,
     /// Train the paper's adapter (MLP [512, 256] to 128, time-contrastive, tau
     /// 0.1, batch 128, lr 3e-4) on the embeddings and write its outputs.
     #[arg(long)]
@@ -458,12 +465,14 @@ pub struct DatasetArgs {
     pub format: Option<FormatArg>,
     /// Observation keys to concatenate into features, comma-separated
     /// [default: every non-image key]. Not for .npz (its features are used as given).
-    /// With --encoder, appended after the embeddings as stored [default: none].
+    /// With --encoder, appended after the embeddings [default: none].
     #[arg(long, value_delimiter = ',', value_name = "KEY,KEY")]
     pub obs_keys: Option<Vec<String>>,
     /// Per-column feature normalisation [default: zscore, so keys in different
-    /// units weigh alike]. Not for .npz.
-    #[arg(long, value_enum, conflicts_with = "encoder")]
+    /// units weigh alike]. Not for .npz. With --encoder, of the --obs-keys
+    /// appended, which are then scaled to the embeddings' mean column standard
+    /// deviation (`none`: as stored).
+    #[arg(long, value_enum)]
     pub feature_norm: Option<FeatureNormArg>,
     /// Keep quaternion keys (names ending in `quat`) as stored instead of flipping
     /// q and -q (the same rotation) into one hemisphere.
@@ -473,7 +482,7 @@ pub struct DatasetArgs {
     /// of split KEY (RLDS: the shards named `<name>-<KEY>.tfrecord-*`).
     #[arg(long, value_name = "KEY")]
     pub filter_key: Option<String>,
-    // --encoder, --image-keys: with them, --obs-keys are appended as stored.
+    // --encoder, --image-keys: with them, --obs-keys are appended.
     #[command(flatten)]
     pub frames: FrameFeatureArgs,
     #[command(flatten)]

@@ -56,6 +56,7 @@ pub fn load_features(
             filter_key: data.filter_key.clone(),
             image_keys: features.image_keys.clone(),
             obs_keys: features.obs_keys.clone().unwrap_or_default(),
+            obs_norm: features.norm.unwrap_or_default(),
             vertex_stride,
             ..EmbedJob::new(&data.path, encoder.clone())
         };

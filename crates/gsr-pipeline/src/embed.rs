@@ -151,9 +151,17 @@ pub struct EmbedJob {
     /// Cameras to embed, concatenated in this order (default: every image key).
     #[serde(default)]
     pub image_keys: Option<Vec<String>>,
-    /// Low-dim keys appended after the embeddings, as stored (default: none).
+    /// Low-dim keys appended after the embeddings (default: none), e.g. the
+    /// robot's proprioception beside the cameras' view of the objects.
     #[serde(default)]
     pub obs_keys: Vec<String>,
+    /// How the `obs_keys` are normalised before they are appended (default:
+    /// z-score). Normalised columns are then multiplied by the embeddings'
+    /// mean column standard deviation, so each spreads like an average
+    /// embedding column and the graph's distances hear them in proportion
+    /// to their count; `none` appends them as stored.
+    #[serde(default)]
+    pub obs_norm: FeatureNorm,
     /// The encoder.
     pub encoder: EncoderSpec,
     /// The paper's adapter on the concatenated embeddings (MLP [512, 256]
@@ -193,6 +201,7 @@ impl EmbedJob {
             filter_key: None,
             image_keys: None,
             obs_keys: Vec::new(),
+            obs_norm: FeatureNorm::default(),
             encoder,
             adapter: None,
             batch_size: default_batch(),
@@ -765,18 +774,24 @@ fn embed_selected(
         adapter_about =
             serde_json::json!({"widths": [512, 256, 128], "config": config, "loss": curve});
     }
+    let mut obs_scale = serde_json::Value::Null;
     if !job.obs_keys.is_empty() {
         let built = build_features(
             source,
             episodes,
             &FeatureOptions {
                 obs_keys: Some(job.obs_keys.clone()),
-                norm: FeatureNorm::None,
+                norm: job.obs_norm,
                 keep_quat_sign: false,
                 scaling: None,
             },
         )?;
-        let low = built.features.mapv(|v| v as f32);
+        let mut low = built.features.mapv(|v| v as f32);
+        if job.obs_norm != FeatureNorm::None {
+            let spread = embedding_spread(&features);
+            low *= spread;
+            obs_scale = spread.into();
+        }
         features = ndarray::concatenate(Axis(1), &[features.view(), low.view()])
             .map_err(|e| invalid(e.to_string()))?;
     }
@@ -818,6 +833,8 @@ fn embed_selected(
             "cameras": per_camera,
             "adapter": adapter_about,
             "obs_keys": job.obs_keys,
+            "obs_norm": job.obs_norm.name(),
+            "obs_scale": obs_scale,
             "seconds": timings,
         }),
         features,
@@ -825,6 +842,17 @@ fn embed_selected(
         episode_index: episode_origins(source, episodes),
         success,
     })
+}
+
+/// The mean of the columns' standard deviations over the frames: the scale
+/// normalised low-dim keys take beside the embeddings
+/// ([`EmbedJob::obs_norm`]).
+fn embedding_spread(features: &Array2<f32>) -> f32 {
+    if features.nrows() == 0 {
+        return 1.0;
+    }
+    let columns = features.std_axis(Axis(0), 0.0);
+    columns.mean().unwrap_or(1.0)
 }
 
 /// The paper's adapter: an MLP `[D, 512, 256, 128]` on frozen features,

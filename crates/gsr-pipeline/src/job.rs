@@ -70,13 +70,15 @@ impl DataSpec {
 pub struct FeatureSpec {
     /// Keys to concatenate (default: every non-image key).
     pub obs_keys: Option<Vec<String>>,
-    /// Column normalisation (default: z-score).
+    /// Column normalisation (default: z-score); with an encoder, of the
+    /// `obs_keys` appended (see [`crate::embed::EmbedJob::obs_norm`]).
     pub norm: Option<FeatureNorm>,
     /// Keep quaternion signs as stored.
     pub keep_quat_sign: bool,
     /// Features from camera frames, embedded as `gsr embed` does with this
     /// encoder (through the embedding cache in its default place), instead
-    /// of low-dim keys; `obs_keys` are then appended as stored.
+    /// of low-dim keys; `obs_keys` are then appended, normalised by `norm`
+    /// and scaled to the embeddings' spread.
     pub encoder: Option<EncoderSpec>,
     /// Cameras for `encoder`, concatenated in this order (default: every image key).
     pub image_keys: Option<Vec<String>>,
@@ -85,9 +87,13 @@ pub struct FeatureSpec {
 impl FeatureSpec {
     /// Refuses settings that do not go together, naming them.
     pub fn validate(&self) -> Result<(), PipelineError> {
-        if self.encoder.is_some() && (self.norm.is_some() || self.keep_quat_sign) {
+        if self.encoder.is_some() && self.keep_quat_sign {
+            return invalid("keep_quat_sign applies to low-dim keys, not to encoder features");
+        }
+        let appended = self.obs_keys.as_ref().is_some_and(|k| !k.is_empty());
+        if self.encoder.is_some() && self.norm.is_some() && !appended {
             return invalid(
-                "norm and keep_quat_sign apply to low-dim keys, not to encoder features",
+                "with an encoder, norm applies to the obs_keys appended to the embeddings, and none are given",
             );
         }
         if self.encoder.is_none() && self.image_keys.is_some() {

@@ -478,6 +478,43 @@ fn a_pretrained_encoder_and_the_adapter_embed_from_a_weights_file() {
     };
     let out = embed(&job, None, &Quiet).unwrap();
     assert_eq!(out.features.ncols(), 128 + 2, "adapter output, then pos");
+    // The appended key is z-scored, then spread like an average embedding
+    // column; with no normalisation it is as stored.
+    let column_std = |c: usize| out.features.column(c).std(0.0);
+    let spread = (0..128).map(column_std).sum::<f32>() / 128.0;
+    for c in 128..130 {
+        assert!(out.features.column(c).mean().unwrap().abs() < 1e-4);
+        assert!((column_std(c) - spread).abs() < 1e-3 * spread, "{c}");
+    }
+    assert!((out.provenance["obs_scale"].as_f64().unwrap() as f32 - spread).abs() < 1e-5);
+    let stored = embed(
+        &EmbedJob {
+            obs_norm: gsr_data::FeatureNorm::None,
+            ..job.clone()
+        },
+        None,
+        &Quiet,
+    )
+    .unwrap();
+    assert_eq!(
+        stored.features.slice(ndarray::s![.., ..128]),
+        out.features.slice(ndarray::s![.., ..128])
+    );
+    let pos = gsr_data::open::load(&gsr_data::open::LoadOptions {
+        dataset: path.clone(),
+        obs_keys: Some(vec!["pos".into()]),
+        feature_norm: Some(gsr_data::FeatureNorm::None),
+        ..Default::default()
+    })
+    .unwrap();
+    let gsr_data::FeatureArray::F64(pos) = pos.features else {
+        panic!("float64 features")
+    };
+    assert_eq!(
+        stored.features.slice(ndarray::s![.., 128..]),
+        pos.mapv(|v| v as f32)
+    );
+    assert!(stored.provenance["obs_scale"].is_null());
     assert_eq!(out.provenance["encoder"]["layout"], "torchvision");
     assert_eq!(
         out.provenance["encoder"]["sha256"].as_str().unwrap().len(),

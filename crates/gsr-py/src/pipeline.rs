@@ -448,7 +448,9 @@ fn plot_study(
 /// here on the frames; `"resnet18=PATH"`, `"resnet34=PATH"`,
 /// `"resnet50=PATH"`, `"resnet=PATH"` for a torchvision or R3M checkpoint;
 /// or `"dinov2=PATH"` for a DINOv2 ViT checkpoint),
-/// as `gsr embed`. Returns a dict of numpy arrays (`features` float32,
+/// as `gsr embed`. `obs_keys` are appended after the embeddings,
+/// normalised by `feature_norm` and scaled to the embeddings' mean column
+/// standard deviation (`"none"`: as stored). Returns a dict of numpy arrays (`features` float32,
 /// `episode_ends`, `success`, `episode_index`) and `provenance` (a dict);
 /// with `out`, also writes the `.npz` that `gsr weight` reads. Embeddings
 /// are kept in the cache `gsr weight --encoder` uses (`cache_dir`, else its
@@ -457,7 +459,7 @@ fn plot_study(
 /// Releases the GIL; Ctrl-C stops it within a second.
 #[pyfunction]
 #[pyo3(signature = (
-    dataset, encoder="tcn", *, image_keys=None, obs_keys=None, filter_key=None,
+    dataset, encoder="tcn", *, image_keys=None, obs_keys=None, feature_norm="zscore", filter_key=None,
     adapter=false, adapter_steps=2000, tcn_steps=1000, seed=0, batch_size=gsr_pipeline::embed::DEFAULT_BATCH,
     out=None, cache=true, cache_dir=None, progress=true, threads=None
 ))]
@@ -468,6 +470,7 @@ fn embed<'py>(
     encoder: &str,
     image_keys: Option<Vec<String>>,
     obs_keys: Option<Vec<String>>,
+    feature_norm: &str,
     filter_key: Option<String>,
     adapter: bool,
     adapter_steps: usize,
@@ -489,9 +492,13 @@ fn embed<'py>(
         train.steps = tcn_steps;
         train.seed = seed;
     }
+    let obs_norm = feature_norm
+        .parse::<gsr_data::FeatureNorm>()
+        .map_err(|e| value_error(format!("feature_norm {e}")))?;
     let job = EmbedJob {
         image_keys,
         obs_keys: obs_keys.unwrap_or_default(),
+        obs_norm,
         filter_key,
         adapter: adapter.then(|| ContrastiveConfig {
             steps: adapter_steps,

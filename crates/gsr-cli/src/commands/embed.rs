@@ -20,6 +20,7 @@ fn job(args: &EmbedArgs) -> Result<EmbedJob> {
         filter_key: args.filter_key.clone(),
         image_keys: args.image_keys.clone(),
         obs_keys: args.obs_keys.clone(),
+        obs_norm: args.feature_norm.into(),
         adapter: args.adapter.then(|| ContrastiveConfig {
             steps: args.adapter_steps,
             seed: args.seed,

@@ -88,11 +88,17 @@ pub(crate) fn load(
         scaling.is_none(),
         "the saved search was made from normalised dataset keys, not from --encoder embeddings"
     );
+    anyhow::ensure!(
+        args.feature_norm.is_none() || args.obs_keys.is_some(),
+        "--feature-norm: with --encoder it normalises the --obs-keys appended to the \
+         embeddings, and none are given"
+    );
     let job = EmbedJob {
         format: args.format.map(Into::into),
         filter_key: args.filter_key.clone(),
         image_keys: args.frames.image_keys.clone(),
         obs_keys: args.obs_keys.clone().unwrap_or_default(),
+        obs_norm: args.feature_norm.map(Into::into).unwrap_or_default(),
         vertex_stride,
         ..EmbedJob::new(&args.dataset, encoder)
     };
