@@ -73,6 +73,9 @@ def parser(doc: str, tasks, default_task: str, default_keys: str) -> argparse.Ar
     p.add_argument("--filter-keys", default=default_keys, help=f"training subsets (default: {default_keys})")
     p.add_argument("--workers", type=int, default=2, help="simulator processes (default: 2)")
     p.add_argument("--quick", action="store_true", help="smoke run: 6 demos per skill, 2 seeds, 6 rollouts, 300 steps")
+    p.add_argument("--methods", default="",
+                   help="only these methods, comma-separated (BC, IQL, GSR; with cameras also "
+                        f"{IMAGE_METHOD}, {IMAGE_ROBOT_METHOD}) (default: all of them)")
     return p
 
 
@@ -82,22 +85,34 @@ METHODS = (("BC", "none"), ("IQL", "iql"), ("GSR", "gsr"))
 #: `tcn` encoder, one embedding per camera, concatenated); the policy still
 #: sees the low-dim keys.
 IMAGE_METHOD = "GSR-img"
+#: With cameras: as `IMAGE_METHOD`, with the robot's own state (the
+#: backend's `PROPRIO_KEYS`) appended to the embeddings, as a real robot has
+#: it beside its cameras.
+IMAGE_ROBOT_METHOD = "GSR-img+robot"
 
 
 def train_job(data: str, key: str, method: str, weights: str, steps: int, seed: int,
-              image_keys: list[str], proprio: list[str] | None = None) -> "gsr.TrainJob":
+              image_keys: list[str], proprio: list[str] | None = None,
+              robot_keys: tuple[str, ...] = (), image_alpha: float | None = None) -> "gsr.TrainJob":
     """The training job of `method` on subset `key`. With `proprio` (a run
     from pixels) the policy sees only those low-dim keys and the cameras of
-    `image_keys` (minibatch 64), and IQL and GSR weigh by the frames too."""
+    `image_keys` (minibatch 64), and IQL and GSR weigh by the frames too.
+    `IMAGE_ROBOT_METHOD` appends `robot_keys` to the embeddings; GSR weights
+    from frames use `image_alpha` where given."""
     pixels = proprio is not None
+    image_method = method in (IMAGE_METHOD, IMAGE_ROBOT_METHOD)
     policy_inputs = {"obs_keys": proprio, "image_keys": image_keys, "batch_size": 64} if pixels else {}
-    job = gsr.TrainJob(data, filter_key=key, weights="gsr" if method == IMAGE_METHOD else weights,
+    job = gsr.TrainJob(data, filter_key=key, weights="gsr" if image_method else weights,
                        steps=steps, seed=seed, **policy_inputs)
-    if not (method == IMAGE_METHOD or (pixels and weights in ("gsr", "iql"))):
+    if not (image_method or (pixels and weights in ("gsr", "iql"))):
         return job
     job = job.to_dict()
     job["weights"]["features"]["encoder"] = {"kind": "tcn"}
     job["weights"]["features"]["image_keys"] = image_keys
+    if method == IMAGE_ROBOT_METHOD:
+        job["weights"]["features"]["obs_keys"] = list(robot_keys)
+    if image_alpha is not None and job["weights"]["kind"] == "gsr":
+        job["weights"]["params"]["alpha"] = image_alpha
     return gsr.TrainJob.from_dict(job)
 
 
@@ -141,7 +156,16 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
         sys.exit("--pixels needs --cameras")
     proprio = list(backend.PROPRIO_KEYS) if pixels else None
     # From pixels every method weighs by the frames: GSR-img would repeat GSR.
-    methods = METHODS + (((IMAGE_METHOD, "gsr"),) if cameras and not pixels else ())
+    image_methods = ((IMAGE_METHOD, "gsr"), (IMAGE_ROBOT_METHOD, "gsr"))
+    methods = METHODS + (image_methods if cameras and not pixels else ())
+    if a.methods:
+        asked = a.methods.split(",")
+        unknown = [m for m in asked if m not in dict(methods)]
+        if unknown:
+            sys.exit(f"--methods {','.join(unknown)}: this run has {', '.join(dict(methods))}")
+        methods = tuple(m for m in methods if m[0] in asked)
+    image_alpha = getattr(a, "image_alpha", None)
+    robot_keys = tuple(getattr(backend, "PROPRIO_KEYS", ()))
     with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
         print(f"recording {a.demos} demos per skill on {a.task}"
               + (f" with cameras {', '.join(cameras)} at {a.image_size} px" if cameras else ""), flush=True)
@@ -157,7 +181,8 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
         for key in keys:
             for method, weights in methods:
                 for seed in range(a.seeds):
-                    job = train_job(data, key, method, weights, a.steps, seed, image_keys, proprio)
+                    job = train_job(data, key, method, weights, a.steps, seed, image_keys, proprio,
+                                    robot_keys, image_alpha)
                     runs.append(train_and_evaluate(backend, a.task, a.out, job, key, method, seed,
                                                    pool, eval_seeds, length))
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
@@ -171,6 +196,7 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
         "notes": {"commit": commit, "date": str(datetime.date.today()), "lengths": length,
                   "seconds": round(time.time() - t0), "record_seconds": round(record_s), "workers": a.workers,
                   "cameras": list(cameras), "image_size": a.image_size if cameras else None,
+                  "image_alpha": image_alpha, "robot_keys": list(robot_keys) if cameras else None,
                   "policy_sees": (proprio + image_keys) if pixels else "low-dim keys"},
     }
     path = os.path.join(a.out, "results.json")

@@ -78,8 +78,11 @@ def main(argv=None) -> None:
     p = protocol.parser(__doc__, TASKS, "can", "worse_better20,worse_okay")
     p.add_argument("--cameras", default="",
                    help="also record these cameras, comma-separated (robomimic's: agentview,robot0_eye_in_hand), "
-                        "and train a GSR policy with weights from their frames (default: none)")
+                        "and train GSR policies with weights from their frames, alone (GSR-img) and with the "
+                        "robot's eef pose and gripper appended (GSR-img+robot) (default: none)")
     p.add_argument("--image-size", type=int, default=84, help="camera frames' side in pixels (default: 84)")
+    p.add_argument("--image-alpha", type=float, default=None,
+                   help="alpha of the GSR weights from camera frames (default: GSR's, 1)")
     p.add_argument("--pixels", action="store_true",
                    help="policies see the --cameras and the robot's own state only (eef pose, gripper), "
                         "and IQL and GSR weigh by the frames (default: policies see every low-dim key)")

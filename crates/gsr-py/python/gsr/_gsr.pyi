@@ -165,6 +165,7 @@ def embed(
     *,
     image_keys: Optional[Sequence[str]] = None,
     obs_keys: Optional[Sequence[str]] = None,
+    feature_norm: str = "zscore",
     filter_key: Optional[str] = None,
     adapter: bool = False,
     adapter_steps: int = 2000,
@@ -180,7 +181,9 @@ def embed(
     """Embeds the camera frames of ``dataset`` as ``gsr embed``: ``encoder``
     is ``"tcn"`` (trained here), ``"resnet18=PATH"`` (``resnet34``,
     ``resnet50``, ``resnet``; torchvision or R3M checkpoints) or
-    ``"dinov2=PATH"`` (a DINOv2 ViT checkpoint). Returns
+    ``"dinov2=PATH"`` (a DINOv2 ViT checkpoint). ``obs_keys`` are appended
+    after the embeddings, normalised by ``feature_norm`` and scaled to the
+    embeddings' mean column standard deviation (``"none"``: as stored). Returns
     ``features``, ``episode_ends``, ``success``, ``episode_index`` (numpy)
     and ``provenance`` (dict); ``out`` also writes the ``.npz``. Embeddings
     are kept in the cache ``gsr weight --encoder`` reads (``cache_dir``, else
