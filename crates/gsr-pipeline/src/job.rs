@@ -310,4 +310,28 @@ mod tests {
         };
         assert!(job.validate().unwrap_err().to_string().contains("beta1"));
     }
+
+    #[test]
+    fn with_an_encoder_norm_is_for_the_appended_keys() {
+        let features = |obs_keys: Option<Vec<String>>, keep_quat_sign| FeatureSpec {
+            obs_keys,
+            norm: Some(FeatureNorm::Minmax),
+            keep_quat_sign,
+            encoder: Some(crate::embed::EncoderSpec::tcn()),
+            image_keys: None,
+        };
+        assert!(
+            features(Some(vec!["gripper".into()]), false)
+                .validate()
+                .is_ok()
+        );
+        let none = features(None, false).validate().unwrap_err().to_string();
+        assert!(none.contains("obs_keys appended"), "{none}");
+        assert!(features(Some(Vec::new()), false).validate().is_err());
+        let quat = features(Some(vec!["q".into()]), true)
+            .validate()
+            .unwrap_err()
+            .to_string();
+        assert!(quat.contains("keep_quat_sign"), "{quat}");
+    }
 }
