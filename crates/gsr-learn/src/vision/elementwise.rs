@@ -32,9 +32,10 @@ fn vectorised<R>(pass: impl FnOnce() -> R) -> R {
     pulp::Arch::new().dispatch(pass)
 }
 
-/// `e^x`, for `x` clamped to `[EXP_MIN, EXP_MAX]`, within 2 ulp: `x = n ln 2
-/// + r` with `|r| <= ln 2 / 2`, `e^r` by its Taylor polynomial of degree 7
-/// (relative remainder below 5e-9), `2^n` written into the exponent bits.
+/// `e^x`, for `x` clamped to `[EXP_MIN, EXP_MAX]`, to a relative error
+/// below 2.5e-7 (tested over the whole range): `x = n ln 2 + r` with
+/// `|r| <= ln 2 / 2`, `e^r` by its Taylor polynomial of degree 7 (relative
+/// remainder below 5e-9), `2^n` written into the exponent bits.
 #[inline(always)]
 fn exp(x: f32) -> f32 {
     let x = x.clamp(EXP_MIN, EXP_MAX);
@@ -243,7 +244,7 @@ mod tests {
     }
 
     #[test]
-    fn exp_is_within_two_ulp_over_the_normal_range() {
+    fn exp_is_within_its_error_bound_over_the_normal_range() {
         for x in grid(EXP_MIN, EXP_MAX, 400_000) {
             let want = (x as f64).exp();
             let got = exp(x) as f64;
