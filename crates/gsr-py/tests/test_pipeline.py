@@ -154,6 +154,17 @@ def test_embed_equals_the_command_line(tmp_path):
     w, _ = gsr.compute_weights(d["features"], d["episode_ends"], d["success"])
     assert len(w) == d["features"].shape[0]
     assert list(d["episode_index"]) == [0, 1, 2, 3]
+    # Appended keys: normalised the same way on both sides, and scaled to the
+    # embedding's spread.
+    cli("embed", path, "--tcn-steps", "20", "--no-embed-cache", "--obs-keys", "pos",
+        "--feature-norm", "minmax", "--out", tmp_path / "cli_pos.npz")
+    p = gsr.embed(path, tcn_steps=20, progress=False, cache=False, obs_keys=["pos"], feature_norm="minmax")
+    np.testing.assert_array_equal(np.load(tmp_path / "cli_pos.npz")["features"], p["features"])
+    np.testing.assert_array_equal(p["features"][:, :-2], d["features"])
+    appended = p["features"][:, -2:]
+    assert appended.min() == 0.0 and abs(appended.max() - p["provenance"]["obs_scale"]) < 1e-6
+    with pytest.raises(ValueError, match="feature_norm"):
+        gsr.embed(path, obs_keys=["pos"], feature_norm="unit", progress=False)
     with pytest.raises(ValueError, match="not an image key"):
         gsr.embed(path, image_keys=["pos"], progress=False)
     with pytest.raises(ValueError, match="resnet18=PATH"):
