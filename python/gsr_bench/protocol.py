@@ -22,6 +22,7 @@ import sys
 import time
 
 import gsr
+import h5py
 import numpy as np
 
 from . import robomimic_file
@@ -67,6 +68,9 @@ def parser(doc: str, tasks, default_task: str, default_keys: str) -> argparse.Ar
     p.add_argument("--task", choices=sorted(tasks), default=default_task, help=f"task (default: {default_task})")
     p.add_argument("--out", required=True, help="new output directory")
     p.add_argument("--demos", type=int, default=50, help="successful demos per skill level (default: 50)")
+    p.add_argument("--demos-from",
+                   help="train on this demos.hdf5 of an earlier run of the suite instead of recording "
+                        "(its cameras must include --cameras; default: record new demos)")
     p.add_argument("--seeds", type=int, default=3, help="training seeds per method (default: 3)")
     p.add_argument("--rollouts", type=int, default=50, help="evaluation rollouts per policy (default: 50)")
     p.add_argument("--steps", type=int, default=4000, help="training steps per policy (default: 4000)")
@@ -77,6 +81,22 @@ def parser(doc: str, tasks, default_task: str, default_keys: str) -> argparse.Ar
                    help="only these methods, comma-separated (BC, IQL, GSR; with cameras also "
                         f"{IMAGE_METHOD}, {IMAGE_ROBOT_METHOD}) (default: all of them)")
     return p
+
+
+def demo_lengths(path: str) -> dict[str, float]:
+    """Mean length of each operator's demos in a robomimic file."""
+    by_op: dict[str, list[int]] = {}
+    with h5py.File(path, "r") as f:
+        for name in f["data"]:
+            demo = f["data"][name]
+            op = demo.attrs.get("operator", b"")
+            op = op.decode() if isinstance(op, bytes) else str(op)
+            by_op.setdefault(op, []).append(demo["actions"].shape[0])
+    missing = [s for s in ("better", "worse") if s not in by_op]
+    if missing:
+        sys.exit(f"{path}: no demos by operator(s) {', '.join(missing)} (needed for NP)")
+    return {op: float(np.mean(v)) for op, v in by_op.items()}
+
 
 
 #: The methods of Table I and the weights each trains with.
@@ -167,14 +187,17 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
     image_alpha = getattr(a, "image_alpha", None)
     robot_keys = tuple(getattr(backend, "PROPRIO_KEYS", ()))
     with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
-        print(f"recording {a.demos} demos per skill on {a.task}"
-              + (f" with cameras {', '.join(cameras)} at {a.image_size} px" if cameras else ""), flush=True)
-        extra = (cameras, a.image_size) if cameras else ()
-        skills = skills_for(keys)
-        demos = generate(backend, a.task, a.demos, pool, extra, skills)
-        data = os.path.join(a.out, "demos.hdf5")
-        robomimic_file.write(data, demos, backend.env_args(a.task))
-        length = {s: float(np.mean([len(d["actions"]) for d in demos if d["operator"] == s])) for s in skills}
+        if a.demos_from:
+            data = os.path.abspath(a.demos_from)
+            print(f"training on the demos of {data}", flush=True)
+        else:
+            print(f"recording {a.demos} demos per skill on {a.task}"
+                  + (f" with cameras {', '.join(cameras)} at {a.image_size} px" if cameras else ""), flush=True)
+            extra = (cameras, a.image_size) if cameras else ()
+            demos = generate(backend, a.task, a.demos, pool, extra, skills_for(keys))
+            data = os.path.join(a.out, "demos.hdf5")
+            robomimic_file.write(data, demos, backend.env_args(a.task))
+        length = demo_lengths(data)
         record_s = time.time() - t0
         runs = []
         eval_seeds = [EVAL_SEED0 + i for i in range(a.rollouts)]
@@ -195,6 +218,7 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
         "runs": runs,
         "notes": {"commit": commit, "date": str(datetime.date.today()), "lengths": length,
                   "seconds": round(time.time() - t0), "record_seconds": round(record_s), "workers": a.workers,
+                  "demos_from": data if a.demos_from else None,
                   "cameras": list(cameras), "image_size": a.image_size if cameras else None,
                   "image_alpha": image_alpha, "robot_keys": list(robot_keys) if cameras else None,
                   "policy_sees": (proprio + image_keys) if pixels else "low-dim keys"},
@@ -203,8 +227,10 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
     gsr.write_results(path, results)
     gsr.plot_results(path)
     lines = [f"# {title}: BC vs IQL- vs GSR-weighted BC", "",
-             f"Commit {commit or '?'}, {datetime.date.today()}; {a.demos} demos per skill, {a.seeds} seeds x "
-             f"{a.rollouts} rollouts, MLP policy, {a.steps} steps; {time.time() - t0:.0f} s in all "
+             f"Commit {commit or '?'}, {datetime.date.today()}; "
+             + (f"the demos of {data}" if a.demos_from else f"{a.demos} demos per skill")
+             + f", {a.seeds} seeds x "
+             f"{a.rollouts} rollouts, policy: {results['policy']}, {a.steps} steps; {time.time() - t0:.0f} s in all "
              f"(recording {record_s:.0f} s) with {a.workers} workers. Mean demo length: "
              + ", ".join(f"{s} {length[s]:.0f}" for s in length) + " steps.", ""]
     for key in keys:

@@ -32,7 +32,6 @@ import sys
 import time
 
 import gsr
-import h5py
 import numpy as np
 
 from . import protocol, robomimic_file
@@ -75,21 +74,6 @@ def setting_name(beta1: float, beta2: float, alpha: float | str) -> str:
                                           ("a", alpha, DEFAULTS["alpha"]))
              if value != default]
     return " ".join(["GSR"] + parts)
-
-
-def demo_lengths(path: str) -> dict[str, float]:
-    """Mean length of each operator's demos in a robomimic file."""
-    by_op: dict[str, list[int]] = {}
-    with h5py.File(path, "r") as f:
-        for name in f["data"]:
-            demo = f["data"][name]
-            op = demo.attrs.get("operator", b"")
-            op = op.decode() if isinstance(op, bytes) else str(op)
-            by_op.setdefault(op, []).append(demo["actions"].shape[0])
-    missing = [s for s in ("better", "worse") if s not in by_op]
-    if missing:
-        sys.exit(f"{path}: no demos by operator(s) {', '.join(missing)} (needed for NP)")
-    return {op: float(np.mean(v)) for op, v in by_op.items()}
 
 
 def summary(runs: list[dict], method: str) -> tuple[float, float, float, float, int]:
@@ -207,7 +191,7 @@ def main() -> None:
                 print(f"recording {a.demos} demos per skill on {a.task}", flush=True)
                 demos = protocol.generate(backend, a.task, a.demos, pool)
                 robomimic_file.write(data, demos, backend.env_args(a.task))
-        length = demo_lengths(data)
+        length = protocol.demo_lengths(data)
         eval_seeds = [protocol.EVAL_SEED0 + i for i in range(a.rollouts)]
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, cwd=os.path.dirname(__file__)).stdout.strip()

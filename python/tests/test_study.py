@@ -10,7 +10,7 @@ import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from gsr_bench import robomimic_file, study  # noqa: E402
+from gsr_bench import protocol, robomimic_file, study  # noqa: E402
 from test_cli_outputs import cli  # noqa: E402
 from test_robomimic_file import demo  # noqa: E402
 
@@ -22,7 +22,7 @@ def test_setting_names_and_demo_lengths(tmp_path):
     demos = [demo("better", 10, 0), demo("better", 20, 1), demo("worse", 40, 2)]
     path = tmp_path / "demos.hdf5"
     robomimic_file.write(str(path), demos, {"type": "test", "env_name": "none"})
-    assert study.demo_lengths(str(path)) == {"better": 15.0, "worse": 40.0}
+    assert protocol.demo_lengths(str(path)) == {"better": 15.0, "worse": 40.0}
 
 
 def run(method, seed, sr, np_):
