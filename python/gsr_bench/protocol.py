@@ -201,6 +201,17 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
         record_s = time.time() - t0
         runs = []
         eval_seeds = [EVAL_SEED0 + i for i in range(a.rollouts)]
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=os.path.dirname(__file__)).stdout.strip()
+        base = {"schema": gsr.RESULTS_SCHEMA, "task": a.task, "policy": "mlp from pixels" if pixels else "mlp",
+                "reference_tts": {"worse": length["worse"], "better": length["better"]}}
+        notes = {"commit": commit, "date": str(datetime.date.today()), "lengths": length,
+                 "record_seconds": round(record_s), "workers": a.workers,
+                 "demos_from": data if a.demos_from else None,
+                 "cameras": list(cameras), "image_size": a.image_size if cameras else None,
+                 "image_alpha": image_alpha, "robot_keys": list(robot_keys) if cameras else None,
+                 "policy_sees": (proprio + image_keys) if pixels else "low-dim keys"}
+        source = f"the demos of {data}" if a.demos_from else f"{a.demos} demos per skill"
         for key in keys:
             for method, weights in methods:
                 for seed in range(a.seeds):
@@ -208,34 +219,29 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
                                     robot_keys, image_alpha)
                     runs.append(train_and_evaluate(backend, a.task, a.out, job, key, method, seed,
                                                    pool, eval_seeds, length))
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                            cwd=os.path.dirname(__file__)).stdout.strip()
-    results = {
-        "schema": gsr.RESULTS_SCHEMA,
-        "task": a.task,
-        "policy": "mlp from pixels" if pixels else "mlp",
-        "reference_tts": {"worse": length["worse"], "better": length["better"]},
-        "runs": runs,
-        "notes": {"commit": commit, "date": str(datetime.date.today()), "lengths": length,
-                  "seconds": round(time.time() - t0), "record_seconds": round(record_s), "workers": a.workers,
-                  "demos_from": data if a.demos_from else None,
-                  "cameras": list(cameras), "image_size": a.image_size if cameras else None,
-                  "image_alpha": image_alpha, "robot_keys": list(robot_keys) if cameras else None,
-                  "policy_sees": (proprio + image_keys) if pixels else "low-dim keys"},
-    }
+                    # After every run, so that a stopped run keeps the finished ones.
+                    lines = publish(a, title, {**base, "runs": runs, "notes": notes}, source, t0)
+    print("\n".join(lines))
+
+
+def publish(a: argparse.Namespace, title: str, results: dict, source: str, t0: float) -> list[str]:
+    """Writes the `results` of the runs finished so far (their `notes`
+    without the time) as `results.json`, `results.md` and
+    `results-<subset>.png` in `a.out`; returns the lines of `results.md`."""
+    notes = results["notes"] = {**results["notes"], "seconds": round(time.time() - t0)}
+    runs = results["runs"]
+    keys = [k for k in a.filter_keys.split(",") if any(r["subset"] == k for r in runs)]
     path = os.path.join(a.out, "results.json")
     gsr.write_results(path, results)
     gsr.plot_results(path)
     lines = [f"# {title}: BC vs IQL- vs GSR-weighted BC", "",
-             f"Commit {commit or '?'}, {datetime.date.today()}; "
-             + (f"the demos of {data}" if a.demos_from else f"{a.demos} demos per skill")
-             + f", {a.seeds} seeds x "
-             f"{a.rollouts} rollouts, policy: {results['policy']}, {a.steps} steps; {time.time() - t0:.0f} s in all "
-             f"(recording {record_s:.0f} s) with {a.workers} workers. Mean demo length: "
-             + ", ".join(f"{s} {length[s]:.0f}" for s in length) + " steps.", ""]
+             f"Commit {notes['commit'] or '?'}, {notes['date']}; {source}, {len(runs)} runs of {a.seeds} "
+             f"seeds x {a.rollouts} rollouts, policy: {results['policy']}, {a.steps} steps; "
+             f"{notes['seconds']} s in all (recording {notes['record_seconds']} s) with {a.workers} workers. "
+             "Mean demo length: " + ", ".join(f"{s} {v:.0f}" for s, v in notes["lengths"].items()) + " steps.", ""]
     for key in keys:
         lines += [f"## {key}", "", gsr.results_table(results, key).rstrip(), ""]
     lines += [f"![{key}](results-{key}.png)" for key in keys]
     with open(os.path.join(a.out, "results.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    return lines

@@ -2,6 +2,7 @@
 recorded file, the report's table and margins, its figures, and the alpha
 an automatic choice settled on, read from the checkpoint."""
 
+import json
 import os
 import sys
 
@@ -83,3 +84,25 @@ def test_the_alpha_auto_chose_is_read_from_the_checkpoint(tmp_path):
     d = gsr.load_dataset(str(data))
     _, report = gsr.compute_weights(d["features"], d["episode_ends"], d["success"], alpha="auto")
     assert chosen == {"auto": report["alpha"], 1.0: None}
+
+
+def test_the_protocol_trains_on_earlier_demos_and_keeps_each_finished_run(tmp_path):
+    import fake_suite
+
+    demos = [demo(op, 30 + 5 * i, i) for i, op in enumerate(["better", "better", "worse", "worse"])]
+    path = tmp_path / "demos.hdf5"
+    robomimic_file.write(str(path), demos, {"type": "test", "env_name": "none"})
+    out = tmp_path / "run"
+    p = protocol.parser("test", {"fake": None}, "fake", "worse_better20")
+    a = p.parse_args(["--out", str(out), "--demos-from", str(path), "--seeds", "2", "--rollouts", "4",
+                      "--steps", "20", "--workers", "1", "--methods", "BC"])
+    protocol.run(fake_suite, "fake", a)
+    assert not (out / "demos.hdf5").exists(), "the demos are read where they are, not copied"
+    with open(out / "results.json") as f:
+        results = json.load(f)
+    assert [(r["method"], r["seed"]) for r in results["runs"]] == [("BC", 0), ("BC", 1)]
+    # Of the evaluation seeds 1,000,000 ... 1,000,003 the even ones succeed in 10 steps.
+    assert all(r["success_rate"] == 0.5 and r["time_to_success"] == 10.0 for r in results["runs"])
+    assert results["reference_tts"] == {"worse": 42.5, "better": 32.5}
+    assert results["notes"]["demos_from"] == str(path)
+    assert "2 runs of 2 seeds x 4 rollouts" in (out / "results.md").read_text()
