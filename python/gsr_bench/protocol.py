@@ -14,6 +14,7 @@ A backend module provides `TASKS` (name -> (simulator name, horizon)),
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import multiprocessing
 import os
@@ -77,6 +78,17 @@ def parser(doc: str, tasks, default_task: str, default_keys: str) -> argparse.Ar
     p.add_argument("--filter-keys", default=default_keys, help=f"training subsets (default: {default_keys})")
     p.add_argument("--workers", type=int, default=2, help="simulator processes (default: 2)")
     p.add_argument("--quick", action="store_true", help="smoke run: 6 demos per skill, 2 seeds, 6 rollouts, 300 steps")
+    p.add_argument("--policy", choices=("mlp", "diffusion"), default="mlp",
+                   help="the policy every method trains (default: mlp)")
+    p.add_argument("--backbone", choices=("patches", "resnet18"), default="patches",
+                   help="with --pixels: each camera's encoder before the spatial softmax, the small patch "
+                        "stack sized for CPUs or the paper's ResNet-18 with group norm (default: patches)")
+    p.add_argument("--paper-size", action="store_true",
+                   help="the paper's policy: the Diffusion Policy with the 256-wide, 8-layer, 4-head "
+                        "denoiser and, with --pixels, ResNet-18 per camera (implies --policy diffusion "
+                        "--backbone resnet18; meant for a GPU build, docs/learning.md) (default: off)")
+    p.add_argument("--batch-size", type=int, default=None,
+                   help="minibatch of every training (default: the policy's, 64 from pixels)")
     p.add_argument("--methods", default="",
                    help="only these methods, comma-separated (BC, IQL, GSR; with cameras also "
                         f"{IMAGE_METHOD}, {IMAGE_ROBOT_METHOD}) (default: all of them)")
@@ -111,22 +123,60 @@ IMAGE_METHOD = "GSR-img"
 IMAGE_ROBOT_METHOD = "GSR-img+robot"
 
 
+#: The paper's denoiser (appendix): 256 wide, 8 layers, 4 heads.
+PAPER_DENOISER = {"embed": 256, "layers": 8, "heads": 4}
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyChoice:
+    """The policy every method of a run trains: `kind` (mlp or diffusion),
+    the cameras' `backbone` (with pixels), the paper's denoiser size
+    (`paper_size`) and the minibatch (`batch_size`; None: the policy's, 64
+    from pixels)."""
+
+    kind: str = "mlp"
+    backbone: str = "patches"
+    paper_size: bool = False
+    batch_size: int | None = None
+
+    @staticmethod
+    def of(a: argparse.Namespace, pixels: bool) -> "PolicyChoice":
+        """The choice of the parsed flags `a` for a run from pixels or not."""
+        paper, backbone = getattr(a, "paper_size", False), getattr(a, "backbone", "patches")
+        if backbone != "patches" and not pixels:
+            sys.exit("--backbone is for --pixels (the policies see no camera otherwise)")
+        return PolicyChoice(kind="diffusion" if paper else getattr(a, "policy", "mlp"),
+                            backbone="resnet18" if paper and pixels else backbone,
+                            paper_size=paper, batch_size=getattr(a, "batch_size", None))
+
+    def describe(self, pixels: bool) -> str:
+        size = " (the paper's size)" if self.paper_size else ""
+        return f"{self.kind}{size} from pixels ({self.backbone})" if pixels else f"{self.kind}{size}"
+
+
 def train_job(data: str, key: str, method: str, weights: str, steps: int, seed: int,
               image_keys: list[str], proprio: list[str] | None = None,
-              robot_keys: tuple[str, ...] = (), image_alpha: float | None = None) -> "gsr.TrainJob":
-    """The training job of `method` on subset `key`. With `proprio` (a run
-    from pixels) the policy sees only those low-dim keys and the cameras of
-    `image_keys` (minibatch 64), and IQL and GSR weigh by the frames too.
-    `IMAGE_ROBOT_METHOD` appends `robot_keys` to the embeddings; GSR weights
-    from frames use `image_alpha` where given."""
+              robot_keys: tuple[str, ...] = (), image_alpha: float | None = None,
+              policy: PolicyChoice = PolicyChoice()) -> "gsr.TrainJob":
+    """The training job of `method` on subset `key`, training `policy`. With
+    `proprio` (a run from pixels) the policy sees only those low-dim keys
+    and the cameras of `image_keys` (minibatch 64 unless `policy` sets
+    one), and IQL and GSR weigh by the frames too. `IMAGE_ROBOT_METHOD`
+    appends `robot_keys` to the embeddings; GSR weights from frames use
+    `image_alpha` where given."""
     pixels = proprio is not None
     image_method = method in (IMAGE_METHOD, IMAGE_ROBOT_METHOD)
     policy_inputs = {"obs_keys": proprio, "image_keys": image_keys, "batch_size": 64} if pixels else {}
+    if policy.batch_size is not None:
+        policy_inputs["batch_size"] = policy.batch_size
     job = gsr.TrainJob(data, filter_key=key, weights="gsr" if image_method else weights,
-                       steps=steps, seed=seed, **policy_inputs)
+                       steps=steps, seed=seed, policy=policy.kind, **policy_inputs).to_dict()
+    if policy.paper_size:
+        job["policy"]["net"].update(PAPER_DENOISER)
+    if pixels and policy.backbone == "resnet18":
+        job["policy"]["vision"]["backbone"] = {"kind": "resnet18", "width": 64}
     if not (image_method or (pixels and weights in ("gsr", "iql"))):
-        return job
-    job = job.to_dict()
+        return gsr.TrainJob.from_dict(job)
     job["weights"]["features"]["encoder"] = {"kind": "tcn"}
     job["weights"]["features"]["image_keys"] = image_keys
     if method == IMAGE_ROBOT_METHOD:
@@ -185,6 +235,7 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
             sys.exit(f"--methods {','.join(unknown)}: this run has {', '.join(dict(methods))}")
         methods = tuple(m for m in methods if m[0] in asked)
     image_alpha = getattr(a, "image_alpha", None)
+    policy = PolicyChoice.of(a, pixels)
     robot_keys = tuple(getattr(backend, "PROPRIO_KEYS", ()))
     with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
         if a.demos_from:
@@ -203,7 +254,7 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
         eval_seeds = [EVAL_SEED0 + i for i in range(a.rollouts)]
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                                 cwd=os.path.dirname(__file__)).stdout.strip()
-        base = {"schema": gsr.RESULTS_SCHEMA, "task": a.task, "policy": "mlp from pixels" if pixels else "mlp",
+        base = {"schema": gsr.RESULTS_SCHEMA, "task": a.task, "policy": policy.describe(pixels),
                 "reference_tts": {"worse": length["worse"], "better": length["better"]}}
         notes = {"commit": commit, "date": str(datetime.date.today()), "lengths": length,
                  "record_seconds": round(record_s), "workers": a.workers,
@@ -216,7 +267,7 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
             for method, weights in methods:
                 for seed in range(a.seeds):
                     job = train_job(data, key, method, weights, a.steps, seed, image_keys, proprio,
-                                    robot_keys, image_alpha)
+                                    robot_keys, image_alpha, policy)
                     runs.append(train_and_evaluate(backend, a.task, a.out, job, key, method, seed,
                                                    pool, eval_seeds, length))
                     # After every run, so that a stopped run keeps the finished ones.

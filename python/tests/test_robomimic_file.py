@@ -5,6 +5,7 @@ import sys
 
 import h5py
 import numpy as np
+import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
@@ -96,3 +97,44 @@ def test_camera_frames_are_stored_as_images_and_weight_the_image_method(tmp_path
     assert policy.image_keys == ["agentview_image"] and policy.obs_keys == ["robot0_eef_pos"]
     frame = demos[0]["obs"]["agentview_image"][0]
     assert policy.act({"robot0_eef_pos": np.zeros(3), "agentview_image": frame}).shape == (2,)
+
+
+def test_the_protocol_trains_the_policy_it_is_asked_for(tmp_path, monkeypatch):
+    from gsr_bench import protocol
+
+    monkeypatch.setenv("GSR_CACHE_DIR", str(tmp_path / "cache"))
+    rng = np.random.default_rng(1)
+    demos = [demo(op, 24, i) for i, op in enumerate(["better", "worse", "worse"])]
+    for d in demos:
+        d["obs"]["agentview_image"] = rng.integers(0, 256, size=(24, 16, 16, 3), dtype=np.uint8)
+    path = str(tmp_path / "demos.hdf5")
+    robomimic_file.write(path, demos, {"type": "test", "env_name": "none"})
+
+    def flags(*argv, pixels=True):
+        p = protocol.parser("test", {"fake": None}, "fake", "worse_better20")
+        return protocol.PolicyChoice.of(p.parse_args(["--out", "x", *argv]), pixels)
+
+    # The paper's policy: the 256 / 8 / 4 denoiser behind ResNet-18 per camera.
+    paper = flags("--paper-size")
+    assert paper == protocol.PolicyChoice("diffusion", "resnet18", True, None)
+    spec = protocol.train_job(path, "worse_better20", "BC", "none", 5, 0, ["agentview_image"], ["robot0_eef_pos"],
+                              policy=paper).to_dict()
+    assert spec["policy"]["net"]["kind"] == "diffusion"
+    assert {k: spec["policy"]["net"][k] for k in ("embed", "layers", "heads")} == protocol.PAPER_DENOISER
+    assert spec["policy"]["vision"]["backbone"] == {"kind": "resnet18", "width": 64}
+    assert spec["train"]["batch_size"] == 64
+    # From the state the paper's size keeps the low-dim inputs; a backbone there is refused.
+    assert flags("--paper-size", pixels=False).backbone == "patches"
+    with pytest.raises(SystemExit, match="--backbone is for --pixels"):
+        flags("--backbone", "resnet18", pixels=False)
+    # A small Diffusion Policy from pixels trains and acts on a frame.
+    small = flags("--policy", "diffusion", "--batch-size", "8")
+    job = protocol.train_job(path, "worse_better20", "BC", "none", 3, 0, ["agentview_image"], ["robot0_eef_pos"],
+                             policy=small)
+    assert job.to_dict()["train"]["batch_size"] == 8
+    policy = gsr.Policy.load(gsr.train(job, tmp_path / "dp", progress=False))
+    assert policy.config["policy"]["net"]["kind"] == "diffusion"
+    frame = demos[0]["obs"]["agentview_image"][0]
+    assert policy.act({"robot0_eef_pos": np.zeros(3), "agentview_image": frame}).shape == (2,)
+    assert small.describe(True) == "diffusion from pixels (patches)"
+    assert paper.describe(False) == "diffusion (the paper's size)"
