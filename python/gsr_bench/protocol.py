@@ -110,7 +110,6 @@ def demo_lengths(path: str) -> dict[str, float]:
     return {op: float(np.mean(v)) for op, v in by_op.items()}
 
 
-
 #: The methods of Table I and the weights each trains with.
 METHODS = (("BC", "none"), ("IQL", "iql"), ("GSR", "gsr"))
 #: With cameras: GSR with weights from the camera frames (the self-trained
