@@ -140,15 +140,15 @@ class PolicyChoice:
 
     @staticmethod
     def of(a: argparse.Namespace, pixels: bool) -> "PolicyChoice":
-        """The choice of the parsed flags `a` for a run from pixels or not."""
-        paper, backbone = getattr(a, "paper_size", False), getattr(a, "backbone", "patches")
-        if backbone != "patches" and not pixels:
+        """The choice of the flags of `parser` in `a`, for a run from pixels or not."""
+        if a.backbone != "patches" and not pixels:
             sys.exit("--backbone is for --pixels (the policies see no camera otherwise)")
-        return PolicyChoice(kind="diffusion" if paper else getattr(a, "policy", "mlp"),
-                            backbone="resnet18" if paper and pixels else backbone,
-                            paper_size=paper, batch_size=getattr(a, "batch_size", None))
+        return PolicyChoice(kind="diffusion" if a.paper_size else a.policy,
+                            backbone="resnet18" if a.paper_size and pixels else a.backbone,
+                            paper_size=a.paper_size, batch_size=a.batch_size)
 
     def describe(self, pixels: bool) -> str:
+        """How results name the policy, e.g. `mlp from pixels (patches)`."""
         size = " (the paper's size)" if self.paper_size else ""
         return f"{self.kind}{size} from pixels ({self.backbone})" if pixels else f"{self.kind}{size}"
 

@@ -25,6 +25,15 @@ def demo(operator, frames, seed):
     }
 
 
+def camera_demos(operators, frames, seed):
+    """`demo`s of `operators` with random 16 px `agentview_image` frames."""
+    rng = np.random.default_rng(seed)
+    demos = [demo(op, frames, i) for i, op in enumerate(operators)]
+    for d in demos:
+        d["obs"]["agentview_image"] = rng.integers(0, 256, size=(frames, 16, 16, 3), dtype=np.uint8)
+    return demos
+
+
 def test_written_files_read_back_with_filter_keys(tmp_path):
     skills = ["better"] * 5 + ["okay"] * 2 + ["worse"] * 3
     demos = [demo(op, 20 + 3 * i, i) for i, op in enumerate(skills)]
@@ -50,10 +59,7 @@ def test_camera_frames_are_stored_as_images_and_weight_the_image_method(tmp_path
     from gsr_bench import protocol
 
     monkeypatch.setenv("GSR_CACHE_DIR", str(tmp_path / "cache"))
-    rng = np.random.default_rng(0)
-    demos = [demo(op, 30, i) for i, op in enumerate(["better", "okay", "worse", "worse"])]
-    for d in demos:
-        d["obs"]["agentview_image"] = rng.integers(0, 256, size=(30, 16, 16, 3), dtype=np.uint8)
+    demos = camera_demos(["better", "okay", "worse", "worse"], 30, 0)
     path = tmp_path / "demos.hdf5"
     robomimic_file.write(str(path), demos, {"type": "test", "env_name": "none"})
     with h5py.File(path) as f:
@@ -103,10 +109,7 @@ def test_the_protocol_trains_the_policy_it_is_asked_for(tmp_path, monkeypatch):
     from gsr_bench import protocol
 
     monkeypatch.setenv("GSR_CACHE_DIR", str(tmp_path / "cache"))
-    rng = np.random.default_rng(1)
-    demos = [demo(op, 24, i) for i, op in enumerate(["better", "worse", "worse"])]
-    for d in demos:
-        d["obs"]["agentview_image"] = rng.integers(0, 256, size=(24, 16, 16, 3), dtype=np.uint8)
+    demos = camera_demos(["better", "worse", "worse"], 24, 1)
     path = str(tmp_path / "demos.hdf5")
     robomimic_file.write(path, demos, {"type": "test", "env_name": "none"})
 
