@@ -1173,10 +1173,18 @@ pub struct TrainArgs {
     #[command(flatten)]
     pub frames: FrameFeatureArgs,
     /// Cameras the policy sees, in this order (image keys such as agentview_image):
-    /// each goes through its own image encoder (--backbone), trained with the policy
-    /// [default: none, a low-dim policy].
+    /// each goes through its own image encoder (--backbone), trained with the policy,
+    /// or through --policy-encoder [default: none, a low-dim policy].
     #[arg(long, value_delimiter = ',', value_name = "KEY,KEY")]
     pub policy_image_keys: Option<Vec<String>>,
+    /// See the cameras of --policy-image-keys through this encoder, frozen, instead of
+    /// training one with the policy: `tcn` (trained on the demos' frames first),
+    /// `resnet18=PATH` (`resnet34`, `resnet50`, `resnet`; torchvision or R3M) or
+    /// `dinov2=PATH`. Every frame is embedded once and training costs what a low-dim
+    /// policy's does; the checkpoint keeps the encoder [default: none, encoders trained
+    /// with the policy (--backbone)].
+    #[arg(long, value_name = "ENCODER", requires = "policy_image_keys")]
+    pub policy_encoder: Option<String>,
     /// Image encoders of --policy-image-keys.
     #[command(flatten)]
     pub vision: VisionArgs,
@@ -1198,12 +1206,13 @@ pub struct TrainArgs {
 }
 
 /// The flags of `gsr train` that a job file replaces.
-const JOB_FLAGS: [&str; 38] = [
+const JOB_FLAGS: [&str; 39] = [
     "dataset",
     "format",
     "filter_key",
     "obs_keys",
     "policy_image_keys",
+    "policy_encoder",
     "backbone",
     "crop",
     "keypoints",
@@ -1251,7 +1260,18 @@ impl TrainArgs {
         };
         let mut policy = self.train.policy();
         let cameras = self.policy_image_keys.clone().filter(|k| !k.is_empty());
-        if cameras.is_some() {
+        let frozen_encoder = self
+            .policy_encoder
+            .as_deref()
+            .map(gsr_pipeline::embed::EncoderSpec::parse)
+            .transpose()?;
+        if frozen_encoder.is_some() && self.vision.given() {
+            anyhow::bail!(
+                "--backbone, --crop, --keypoints and --image-features set up encoders trained \
+                 with the policy, not --policy-encoder"
+            );
+        }
+        if cameras.is_some() && frozen_encoder.is_none() {
             policy.vision = Some(self.vision.config());
         } else if self.vision.given() {
             anyhow::bail!(
@@ -1286,6 +1306,7 @@ impl TrainArgs {
                 filter_key: self.filter_key.clone(),
                 obs_keys: self.obs_keys.clone(),
                 image_keys: cameras,
+                frozen_encoder,
             },
             weights,
             train: self.train.config(&policy, self.seed),
@@ -1418,9 +1439,14 @@ pub struct DemoArgs {
     /// From pixels: render the demos' front camera (agentview_image) at PX x PX; the
     /// policies see it and the task's proprioception only (pick-place: gripper; maze:
     /// vel), and GSR and IQL weigh by embeddings of its frames from the self-trained
-    /// encoder (tcn). The minibatch defaults to 64.
+    /// encoder (tcn). The minibatch defaults to 64 (256 with --policy-encoder).
     #[arg(long, value_name = "PX")]
     pub images: Option<usize>,
+    /// With --images, the policies see the camera through this frozen encoder, as
+    /// `gsr train --policy-encoder` (`tcn`, `resnet18=PATH`, `dinov2=PATH`) [default:
+    /// none, encoders trained with the policy].
+    #[arg(long, value_name = "ENCODER", requires = "images")]
+    pub policy_encoder: Option<String>,
     /// Image encoders of the policies (with --images).
     #[command(flatten)]
     pub vision: VisionArgs,

@@ -766,6 +766,102 @@ fn two_camera_maze(dir: &Path, operators: &str) -> PathBuf {
     data
 }
 
+/// `gsr train --policy-encoder tcn` sees both cameras through the
+/// self-trained encoder, frozen: its job file says so, the checkpoint keeps
+/// the encoder, and `gsr eval` embeds the rendered frames with it.
+#[test]
+fn frozen_encoder_policies_train_from_a_job_and_are_scored_from_rendered_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = two_camera_maze(dir.path(), "better=2,worse=2");
+    let d = data.to_str().unwrap();
+    let train = [
+        "train",
+        d,
+        "--obs-keys",
+        "vel",
+        "--policy-image-keys",
+        "agentview_image,robot0_eye_in_hand_image",
+        "--policy-encoder",
+        "tcn",
+        "--hidden",
+        "16",
+        "--steps",
+        "10",
+    ];
+    let job = ok(&[&train[..], &["--print-config"]].concat());
+    let job = String::from_utf8_lossy(&job.stdout).to_string();
+    assert!(
+        job.contains("[data.frozen_encoder]") && !job.contains("[policy.vision]"),
+        "{job}"
+    );
+    // A shorter encoder training, through the job file.
+    assert_eq!(job.matches("steps = 1000").count(), 1, "{job}");
+    let path = dir.path().join("job.toml");
+    std::fs::write(&path, job.replace("steps = 1000", "steps = 20")).unwrap();
+    let ckpt = dir.path().join("ckpt");
+    let c = ckpt.to_str().unwrap();
+    ok(&["train", "--config", path.to_str().unwrap(), "--out", c]);
+    let config = std::fs::read_to_string(ckpt.join("config.json")).unwrap();
+    let config: serde_json::Value = serde_json::from_str(&config).unwrap();
+    let frozen = config["frozen"].as_array().unwrap();
+    assert_eq!(frozen[1]["key"], "robot0_eye_in_hand_image");
+    let dim = frozen[0]["dim"].as_u64().unwrap();
+    assert_eq!(config["obs_dim"].as_u64().unwrap(), 2 + 2 * dim);
+    assert_eq!(frozen[0]["encoder"]["kind"], "tcn");
+    // Each camera's encoder is trained on its own frames and kept.
+    for (i, camera) in frozen.iter().enumerate() {
+        let file = format!("frozen-encoder-{i}.safetensors");
+        assert_eq!(camera["encoder"]["file"], file.as_str());
+        assert!(ckpt.join(file).is_file());
+    }
+    let out = ok(&["eval", "--checkpoint", c, "--rollouts", "2"]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("maze / checkpoint"));
+    for (extra, needle) in [
+        (
+            &["--policy-encoder", "tcn"][..],
+            "--policy-image-keys <KEY,KEY>",
+        ),
+        (
+            &[
+                "--policy-image-keys",
+                "agentview_image",
+                "--policy-encoder",
+                "tcn",
+                "--backbone",
+                "resnet18",
+            ][..],
+            "not --policy-encoder",
+        ),
+        (
+            &[
+                "--policy-image-keys",
+                "agentview_image",
+                "--policy-encoder",
+                "vgg",
+            ][..],
+            "encoder 'vgg' is not",
+        ),
+    ] {
+        let out = dir.path().join("refused");
+        let mut args = vec![
+            "train",
+            d,
+            "--obs-keys",
+            "vel",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let res = gsr(&args);
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert!(
+            !res.status.success() && err.contains(needle),
+            "{extra:?}: {err}"
+        );
+        assert!(!out.exists());
+    }
+}
+
 /// A dataset with cameras gets pictures in its report: the frames of the
 /// suspicious edges and keyframes, from the camera asked for or the first.
 #[test]

@@ -2,7 +2,8 @@
 //! observations, predicts `pred_horizon` actions and executes the first
 //! `action_horizon` of them before predicting again (receding horizon).
 //! An image policy keeps its cameras' frames the same way, each cropped at
-//! the centre as its training frames were cropped at random.
+//! the centre as its training frames were cropped at random; a policy with
+//! frozen encoders embeds each frame as it arrives and keeps the embedding.
 
 use std::collections::VecDeque;
 
@@ -83,7 +84,7 @@ impl Agent {
     }
 
     /// The next action for one observation given as the checkpoint's keys
-    /// concatenated in its order (`obs_dim` raw values, checked) and one
+    /// concatenated in its order (the layout's raw values, checked) and one
     /// frame per camera of [`Agent::image_keys`], in that order (checked):
     /// keeps the history (the first observation after a reset fills it), and
     /// predicts a new chunk whenever the executed part of the last one is
@@ -107,6 +108,13 @@ impl Agent {
     }
 
     fn act_checked(&mut self, mut x: Vec<f32>, images: &[&Image]) -> Vec<f32> {
+        if let Some(frozen) = &self.checkpoint.frozen {
+            let frames: Vec<&[u8]> = images.iter().map(|i| i.pixels.as_slice()).collect();
+            let embedded = frozen
+                .embed_one(&frames, &self.device)
+                .unwrap_or_else(|e| panic!("frames checked against their keys: {e}"));
+            x.extend(embedded);
+        }
         self.checkpoint.config.obs_norm.apply(&mut x);
         let horizon = self.checkpoint.config.policy.horizons.obs;
         let frames: Vec<Vec<f32>> = match &self.prep {

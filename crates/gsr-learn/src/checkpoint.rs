@@ -17,6 +17,7 @@ use crate::error::LearnError;
 use crate::normalize::MinMax;
 use crate::policies::{PolicyConfig, PolicyNet};
 use crate::train::{TrainConfig, TrainLog, train};
+use crate::vision::frozen::{FrozenCamera, FrozenCameras};
 
 /// Format tag written into every `config.json`.
 pub const FORMAT: &str = "gsr-checkpoint/4";
@@ -30,12 +31,18 @@ pub struct CheckpointConfig {
     pub policy: PolicyConfig,
     /// Observation keys and widths, in the order they are concatenated.
     pub obs_layout: ObsLayout,
-    /// Width of the concatenated observation (the layout's width).
+    /// Width of the observation the network sees: the layout's width, then
+    /// the embeddings of the `frozen` cameras.
     pub obs_dim: usize,
     /// The cameras the policy sees, with their frame sizes (none for a
-    /// low-dim policy); the crop and scaling are in `policy.vision`.
+    /// low-dim policy); the crop and scaling are in `policy.vision`, or
+    /// `frozen` says which encoder embeds each.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub image_keys: Vec<ImageKey>,
+    /// Cameras seen through frozen encoders (all of `image_keys`, in order,
+    /// or none): each frame's embedding follows the layout's values.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub frozen: Vec<FrozenCamera>,
     /// Action width.
     pub action_dim: usize,
     /// Observation scaling.
@@ -62,18 +69,36 @@ impl CheckpointConfig {
     /// Checks that the sizes agree with each other, so that a hand-edited or
     /// damaged `config.json` is refused by name instead of failing later.
     pub fn check(&self) -> Result<(), String> {
-        if self.obs_layout.width() != self.obs_dim {
+        let embedded: usize = self.frozen.iter().map(|c| c.dim).sum();
+        if self.obs_layout.width() + embedded != self.obs_dim {
             return Err(format!(
-                "obs_dim {} is not the width {} of obs_layout ({})",
+                "obs_dim {} is not the width {} of obs_layout ({}){}",
                 self.obs_dim,
                 self.obs_layout.width(),
-                self.obs_layout.describe()
+                self.obs_layout.describe(),
+                if embedded > 0 {
+                    format!(" plus the {embedded} values of the frozen cameras")
+                } else {
+                    String::new()
+                }
             ));
         }
         if self.action_dim == 0 {
             return Err("action_dim must be at least 1".into());
         }
-        self.policy.check_inputs(self.obs_dim, &self.image_keys)?;
+        if !self.frozen.is_empty() {
+            let frozen: Vec<&str> = self.frozen.iter().map(|c| c.key.as_str()).collect();
+            let keys: Vec<&str> = self.image_keys.iter().map(|k| k.name.as_str()).collect();
+            if frozen != keys {
+                return Err(format!(
+                    "the frozen cameras ({}) are not the image_keys ({})",
+                    frozen.join(", "),
+                    keys.join(", ")
+                ));
+            }
+        }
+        self.policy
+            .check_inputs(self.obs_dim, self.network_cameras())?;
         for (what, norm, dim) in [
             ("obs_norm", &self.obs_norm, self.obs_dim),
             ("action_norm", &self.action_norm, self.action_dim),
@@ -81,6 +106,16 @@ impl CheckpointConfig {
             norm.check(dim).map_err(|e| format!("{what}: {e}"))?;
         }
         Ok(())
+    }
+
+    /// The cameras the network itself encodes: none when frozen encoders
+    /// embed them before it.
+    pub fn network_cameras(&self) -> &[ImageKey] {
+        if self.frozen.is_empty() {
+            &self.image_keys
+        } else {
+            &[]
+        }
     }
 }
 
@@ -91,10 +126,12 @@ pub struct Checkpoint {
     pub config: CheckpointConfig,
     /// The network (on the inference device).
     pub model: PolicyNet,
+    /// The encoders of the frozen cameras, if any.
+    pub frozen: Option<FrozenCameras>,
 }
 
 /// Where a policy's training data came from, recorded in its checkpoint.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct Provenance {
     /// Observation keys and widths, in the order they are concatenated.
     pub obs_layout: ObsLayout,
@@ -106,6 +143,8 @@ pub struct Provenance {
     pub task: Option<String>,
     /// The job that made it, as JSON.
     pub job: Option<serde_json::Value>,
+    /// The frozen encoders whose embeddings end each observation row.
+    pub frozen: Option<FrozenCameras>,
 }
 
 fn fail(path: &Path, reason: impl ToString) -> LearnError {
@@ -131,22 +170,33 @@ impl Checkpoint {
         config.validate()?;
         let rows = || demos.episodes.iter();
         let (obs_dim, action_dim) = (demos.obs_dim(), demos.action_dim());
-        if about.obs_layout.width() != obs_dim {
+        let embedded = about.frozen.as_ref().map_or(0, FrozenCameras::width);
+        if about.obs_layout.width() + embedded != obs_dim {
             return Err(LearnError::Data(format!(
-                "observations have {obs_dim} values but the layout {} has {}",
+                "observations have {obs_dim} values but the layout {} has {} and the frozen \
+                 cameras {embedded}",
                 about.obs_layout.describe(),
                 about.obs_layout.width()
             )));
+        }
+        if about.frozen.is_some() && !demos.cameras.is_empty() {
+            return Err(LearnError::Data(
+                "cameras seen through frozen encoders are not also given as frames".into(),
+            ));
         }
         let obs_norm = MinMax::fit(rows().flat_map(|e| e.0.iter().map(Vec::as_slice)), obs_dim);
         let action_norm = MinMax::fit(
             rows().flat_map(|e| e.1.iter().map(Vec::as_slice)),
             action_dim,
         );
-        let image_keys = demos.image_keys();
+        let frozen = about.frozen;
+        let image_keys = match &frozen {
+            Some(f) => f.keys.clone(),
+            None => demos.image_keys(),
+        };
         // The crop is fixed now, so that the checkpoint acts as it was trained.
         let crop = policy
-            .check_inputs(obs_dim, &image_keys)
+            .check_inputs(obs_dim, &demos.image_keys())
             .map_err(LearnError::Data)?;
         let mut policy = policy.clone();
         if let Some(vision) = &mut policy.vision {
@@ -168,6 +218,10 @@ impl Checkpoint {
             obs_layout: about.obs_layout,
             obs_dim,
             image_keys,
+            frozen: frozen
+                .as_ref()
+                .map(|f| f.cameras.clone())
+                .unwrap_or_default(),
             action_dim,
             obs_norm,
             action_norm,
@@ -177,7 +231,14 @@ impl Checkpoint {
             task: about.task,
             job: about.job,
         };
-        Ok((Self { config, model }, log))
+        Ok((
+            Self {
+                config,
+                model,
+                frozen,
+            },
+            log,
+        ))
     }
 
     /// Writes the checkpoint directory `dir` (atomically; `dir` must not exist).
@@ -187,6 +248,9 @@ impl Checkpoint {
                 std::fs::write(tmp.join(name), bytes).map_err(|e| format!("{name}: {e}"))
             };
             write("model.safetensors", &self.model.to_safetensors()?)?;
+            if let Some(frozen) = &self.frozen {
+                frozen.save(tmp)?;
+            }
             let config = serde_json::to_string_pretty(&self.config).map_err(|e| e.to_string())?;
             write("config.json", config.as_bytes())?;
             let log = serde_json::to_string(log).map_err(|e| e.to_string())?;
@@ -217,13 +281,21 @@ impl Checkpoint {
         let device = crate::device::compute_device();
         let mut model = config.policy.init(
             config.obs_dim,
-            &config.image_keys,
+            config.network_cameras(),
             config.action_dim,
             &device,
         );
         model
             .load(&dir.join("model.safetensors"))
             .map_err(|e| fail(dir, format!("model.safetensors: {e}")))?;
-        Ok(Self { config, model })
+        let frozen = (!config.frozen.is_empty())
+            .then(|| FrozenCameras::load(dir, &config.frozen, &config.image_keys, &device))
+            .transpose()
+            .map_err(|e| fail(dir, e))?;
+        Ok(Self {
+            config,
+            model,
+            frozen,
+        })
     }
 }

@@ -8,6 +8,8 @@ use burn::nn::GroupNorm;
 use burn::prelude::*;
 use gsr_env::{Image, ImageKey, ObsLayout, Observation, Policy};
 use gsr_learn::policies::images::{Backbone, VisionConfig};
+use gsr_learn::vision::conv::ConvEncoderConfig;
+use gsr_learn::vision::frozen::FrozenNet;
 use gsr_learn::vision::resnet::ResNetLayout;
 use gsr_learn::{
     Agent, CameraFrames, Checkpoint, DemoSet, Horizons, MlpConfig, NetConfig, PolicyConfig,
@@ -104,6 +106,7 @@ fn about() -> Provenance {
         alpha_used: None,
         task: None,
         job: None,
+        frozen: None,
     }
 }
 
@@ -280,4 +283,196 @@ fn group_norm_resnet18_keeps_samples_apart_and_ends_in_keypoint_features() {
     let encoder = vision.init(&[key(), key()], &device);
     let out = encoder.forward(vec![x.clone(), x]);
     assert_eq!(out.dims(), [2, 2 * vision.feature_dim]);
+}
+
+/// The square demos seen through a frozen encoder: each frame's embedding
+/// follows the constant low-dim key, and no frames are left in the set.
+fn frozen_demos(
+    episodes: usize,
+    seed: u64,
+    net: FrozenNet,
+) -> (DemoSet, gsr_learn::vision::frozen::FrozenCameras) {
+    let device = gsr_learn::device::compute_device();
+    let (mut demos, _) = square_demos(episodes, seed);
+    let camera = demos.cameras.remove(0);
+    let frames =
+        ndarray::ArrayView4::from_shape((demos.frames(), SIDE, SIDE, 3), camera.pixels.as_slice())
+            .unwrap();
+    let z = net.embed(frames, &device).unwrap();
+    let mut rows = z.rows().into_iter();
+    for (obs, _) in &mut demos.episodes {
+        for row in obs.iter_mut() {
+            row.extend(rows.next().unwrap().iter());
+        }
+    }
+    let cameras =
+        gsr_learn::vision::frozen::FrozenCameras::new(&[key()], vec![Arc::new(net)], &[z.ncols()])
+            .unwrap();
+    (demos, cameras)
+}
+
+fn low_dim_policy() -> PolicyConfig {
+    PolicyConfig {
+        vision: None,
+        ..image_policy(None)
+    }
+}
+
+fn train_frozen(
+    demos: &DemoSet,
+    frozen: gsr_learn::vision::frozen::FrozenCameras,
+    steps: usize,
+) -> Result<Checkpoint, gsr_learn::LearnError> {
+    let config = TrainConfig {
+        steps,
+        batch_size: 32,
+        lr: 3e-3,
+        warmup: 20,
+        seed: 4,
+        ..TrainConfig::default()
+    };
+    let about = Provenance {
+        frozen: Some(frozen),
+        ..about()
+    };
+    let weights = vec![1.0; demos.frames()];
+    Checkpoint::train(
+        demos,
+        &weights,
+        &low_dim_policy(),
+        &config,
+        about,
+        |_, _| ControlFlow::Continue(()),
+    )
+    .map(|(checkpoint, _)| checkpoint)
+}
+
+fn small_tcn() -> FrozenNet {
+    let config = ConvEncoderConfig {
+        channels: vec![8, 16],
+        embedding_dim: 16,
+        image_size: SIDE,
+    };
+    let device = gsr_learn::device::compute_device();
+    FrozenNet::Tcn {
+        net: config.init_seeded((3, SIDE, SIDE), &device, 3),
+        config,
+    }
+}
+
+/// A policy behind a frozen encoder learns from the embeddings, embeds
+/// acting frames exactly as its training frames were embedded, and acts
+/// identically once written and read back.
+#[test]
+fn a_frozen_encoder_policy_acts_from_frames_and_identically_when_read_back() {
+    let (demos, frozen) = frozen_demos(8, 1, small_tcn());
+    // Acting embeds a frame as training did: the embedding of one frame is
+    // its row in the training set.
+    let device = gsr_learn::device::compute_device();
+    let (_, positions) = square_demos(8, 1);
+    let (r, c) = positions[37];
+    let one = frozen.embed_one(&[&frame(r, c)], &device).unwrap();
+    assert_eq!(one, demos.episodes[1].0[7][1..]);
+    let checkpoint = train_frozen(&demos, frozen, 600).unwrap();
+    assert_eq!(checkpoint.config.obs_dim, 1 + 16);
+    assert_eq!(checkpoint.config.image_keys, vec![key()]);
+    assert_eq!(checkpoint.config.frozen[0].dim, 16);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ckpt");
+    checkpoint
+        .save(&path, &gsr_learn::TrainLog::default())
+        .unwrap();
+    assert!(path.join("frozen-encoder-0.safetensors").is_file());
+    let loaded = Checkpoint::load(&path).unwrap();
+    assert_eq!(loaded.config, checkpoint.config);
+    let (mut a, mut b) = (Agent::new(checkpoint), Agent::new(loaded));
+    let (mut error, mut spread) = (0.0, 0.0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    for _ in 0..60 {
+        let (r, c) = (
+            rng.random_range(0..=SIDE - 4),
+            rng.random_range(0..=SIDE - 4),
+        );
+        let got = act(&mut a, frame(r, c));
+        assert_eq!(got, act(&mut b, frame(r, c)));
+        let want = target(r, c);
+        error += (got[0] - want[0]).powi(2) + (got[1] - want[1]).powi(2);
+        spread += want[0].powi(2) + want[1].powi(2);
+    }
+    eprintln!("squared error {error:.3}, blind {spread:.3}");
+    assert!(
+        error < 0.1 * spread,
+        "squared error {error:.2} vs {spread:.2} for a blind policy"
+    );
+    // A hand-edited config.json naming another camera is refused by name.
+    let config = std::fs::read_to_string(path.join("config.json")).unwrap();
+    let edited = path.with_file_name("edited");
+    std::fs::create_dir(&edited).unwrap();
+    for f in [
+        "model.safetensors",
+        "frozen-encoder-0.safetensors",
+        "train_log.json",
+    ] {
+        std::fs::copy(path.join(f), edited.join(f)).unwrap();
+    }
+    let mut value: serde_json::Value = serde_json::from_str(&config).unwrap();
+    value["frozen"][0]["key"] = "wrist".into();
+    std::fs::write(edited.join("config.json"), value.to_string()).unwrap();
+    let err = Checkpoint::load(&edited).err().unwrap().to_string();
+    assert!(
+        err.contains("frozen cameras (wrist) are not the image_keys (agentview_image)"),
+        "{err}"
+    );
+    // Frames given beside frozen embeddings are refused.
+    let (mut both, frozen) = frozen_demos(1, 2, small_tcn());
+    both.cameras = square_demos(1, 2).0.cameras;
+    let err = train_frozen(&both, frozen, 5).err().unwrap().to_string();
+    assert!(err.contains("not also given as frames"), "{err}");
+}
+
+/// A pretrained encoder's file is copied into the checkpoint with its
+/// SHA-256; a changed copy is refused when the checkpoint is read.
+#[test]
+fn a_frozen_pretrained_encoder_travels_with_the_checkpoint_and_is_checked() {
+    use gsr_learn::vision::frozen::{PretrainedKind, load_pretrained};
+    use gsr_learn::vision::preprocess::Preprocess;
+    let device = gsr_learn::device::compute_device();
+    let weights = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/resnet18_w4.safetensors");
+    let kind = PretrainedKind::Resnet { depth: Some(18) };
+    let mut preprocess = Preprocess::imagenet();
+    preprocess.resize = Some(32);
+    preprocess.crop = Some(32);
+    let net = FrozenNet::Pretrained {
+        net: load_pretrained(&kind, &weights, &device).unwrap().net,
+        kind,
+        preprocess,
+        weights: weights.clone(),
+    };
+    let (demos, frozen) = frozen_demos(2, 5, net);
+    let checkpoint = train_frozen(&demos, frozen, 20).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ckpt");
+    checkpoint
+        .save(&path, &gsr_learn::TrainLog::default())
+        .unwrap();
+    let copy = path.join("frozen-encoder-0.safetensors");
+    assert_eq!(
+        std::fs::read(&copy).unwrap(),
+        std::fs::read(&weights).unwrap()
+    );
+    let loaded = Checkpoint::load(&path).unwrap();
+    let (mut a, mut b) = (Agent::new(checkpoint), Agent::new(loaded));
+    for (r, c) in [(0, 0), (6, 3), (12, 12)] {
+        assert_eq!(act(&mut a, frame(r, c)), act(&mut b, frame(r, c)));
+    }
+    assert_ne!(act(&mut a, frame(0, 0)), act(&mut a, frame(12, 12)));
+    let mut bytes = std::fs::read(&copy).unwrap();
+    bytes.push(0);
+    std::fs::write(&copy, bytes).unwrap();
+    let err = Checkpoint::load(&path).err().unwrap().to_string();
+    assert!(
+        err.contains("frozen-encoder-0.safetensors: SHA-256") && err.contains("was changed"),
+        "{err}"
+    );
 }

@@ -81,6 +81,7 @@ fn checkpoint(
             obs_layout: ObsLayout::new([("x".to_string(), d.obs_dim())]),
             obs_dim: d.obs_dim(),
             image_keys: Vec::new(),
+            frozen: Vec::new(),
             action_dim: d.action_dim(),
             obs_norm,
             action_norm,
@@ -91,6 +92,7 @@ fn checkpoint(
             job: None,
         },
         model,
+        frozen: None,
     }
 }
 
@@ -401,6 +403,7 @@ fn the_same_training_writes_the_same_bytes_with_plain_permissions() {
         alpha_used: None,
         task: None,
         job: None,
+        frozen: None,
     };
     let weights = vec![1.0; demos.frames()];
     let dir = tempfile::tempdir().unwrap();

@@ -10,10 +10,11 @@ use std::sync::Arc;
 
 use gsr_data::dataset::DatasetSource;
 use gsr_env::{ImageKey, ObsLayout};
+use gsr_learn::vision::frozen::FrozenCameras;
 use gsr_learn::{CameraFrames, DemoSet};
 
 use crate::builtin::task_of;
-use crate::embed::{EmbedJob, camera_keys, load_embedded};
+use crate::embed::{EmbedJob, EncoderSpec, camera_keys, embed_selected, load_embedded};
 use crate::embed_cache::EmbedCache;
 use crate::error::{PipelineError, invalid};
 use crate::job::{DataSpec, FeatureSpec};
@@ -35,6 +36,9 @@ pub struct TrainData {
     pub operators: Vec<Option<String>>,
     /// Whether each episode succeeded.
     pub success: Vec<bool>,
+    /// The encoders of cameras seen frozen ([`DataSpec::frozen_encoder`]),
+    /// whose embeddings end every observation of `demos`.
+    pub frozen: Option<FrozenCameras>,
 }
 
 /// Opens `data` with the feature options `features` (for GSR and IQL): its
@@ -118,6 +122,49 @@ fn read_camera(
     })
 }
 
+/// Every frame of `cameras` in `episodes` embedded by `encoder` (a `tcn`
+/// encoder is trained on those frames first, as for the weights): one row
+/// per frame, the cameras' embeddings side by side, and the encoders.
+fn embed_frozen(
+    loaded: &Loaded,
+    source: &dyn DatasetSource,
+    data: &DataSpec,
+    cameras: &[String],
+    encoder: &EncoderSpec,
+) -> Result<(ndarray::Array2<f32>, FrozenCameras), PipelineError> {
+    let job = EmbedJob {
+        format: data.format,
+        filter_key: data.filter_key.clone(),
+        image_keys: Some(cameras.to_vec()),
+        ..EmbedJob::new(&data.path, encoder.clone())
+    };
+    tracing::info!(
+        "embedding the policy's cameras ({}) once",
+        cameras.join(", ")
+    );
+    let (embedded, nets) = embed_selected(&loaded.opened, &loaded.episode_ids, &job, &Quiet)?;
+    let first = loaded.episode_ids.first().copied().unwrap_or_default();
+    let mut keys = Vec::with_capacity(cameras.len());
+    for key in cameras {
+        let frame = source.read_images(key, first, &[0])?;
+        let (_, height, width, channels) = frame.dim();
+        keys.push(ImageKey {
+            name: key.clone(),
+            height,
+            width,
+            channels,
+        });
+    }
+    let dims: Vec<usize> = embedded.provenance["cameras"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|c| c["dim"].as_u64().unwrap_or(0) as usize)
+        .collect();
+    let frozen = FrozenCameras::new(&keys, nets, &dims).map_err(PipelineError::Invalid)?;
+    Ok((embedded.features, frozen))
+}
+
 /// Refuses actions that training could not use, naming the file, the
 /// episode, the frame and the value: a width other than the first
 /// episode's, or a value that is not finite as float32 (NaN, infinite, or
@@ -171,6 +218,15 @@ pub fn read_demos(data: &DataSpec) -> Result<TrainData, PipelineError> {
     let FeatureArray::F64(x) = &loaded.features else {
         return invalid("observations are read as float64");
     };
+    let cameras = if data.cameras().is_empty() {
+        Vec::new()
+    } else {
+        camera_keys(source, data.image_keys.as_deref())?
+    };
+    let frozen = match &data.frozen_encoder {
+        Some(encoder) => Some(embed_frozen(&loaded, source, data, &cameras, encoder)?),
+        None => None,
+    };
     let mut demos = DemoSet::default();
     let mut success = Vec::with_capacity(loaded.episode_ids.len());
     let mut first_width: Option<(usize, &str)> = None;
@@ -188,7 +244,13 @@ pub fn read_demos(data: &DataSpec) -> Result<TrainData, PipelineError> {
         }
         check_actions(&data.path, name, &actions, &mut first_width)?;
         let obs = frames
-            .map(|f| x.row(f).iter().map(|&v| v as f32).collect())
+            .map(|f| {
+                let mut row: Vec<f32> = x.row(f).iter().map(|&v| v as f32).collect();
+                if let Some((z, _)) = &frozen {
+                    row.extend(z.row(f).iter().copied());
+                }
+                row
+            })
             .collect();
         let act = actions
             .rows()
@@ -198,9 +260,8 @@ pub fn read_demos(data: &DataSpec) -> Result<TrainData, PipelineError> {
         demos.episodes.push((obs, act));
         success.push(loaded.episodes.success(i));
     }
-    if !data.cameras().is_empty() {
-        let keys = camera_keys(source, data.image_keys.as_deref())?;
-        demos.cameras = keys
+    if frozen.is_none() {
+        demos.cameras = cameras
             .iter()
             .map(|key| read_camera(source, key, &loaded.episode_ids))
             .collect::<Result<_, _>>()?;
@@ -218,5 +279,6 @@ pub fn read_demos(data: &DataSpec) -> Result<TrainData, PipelineError> {
         success,
         demos,
         ids: loaded.frame_ids,
+        frozen: frozen.map(|(_, encoders)| encoders),
     })
 }

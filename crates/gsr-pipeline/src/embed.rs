@@ -17,12 +17,14 @@ use gsr_learn::vision::contrastive::{
     ContrastiveConfig, Embed, LossPoints, adapter_seeded, train_contrastive,
 };
 use gsr_learn::vision::conv::{ConvEncoder, ConvEncoderConfig};
-use gsr_learn::vision::preprocess::{Preprocess, ResizeFilter};
-use gsr_learn::vision::pretrained::{PretrainedNet, rows_of};
-use gsr_learn::vision::resnet::load_resnet;
-use gsr_learn::vision::vit::load_vit;
-use ndarray::{Array2, Array4, Axis, s};
+use gsr_learn::vision::frozen::{
+    FrozenNet, PretrainedKind, load_pretrained as load_network, sha256, tcn_frames, tcn_input,
+};
+use gsr_learn::vision::preprocess::Preprocess;
+use gsr_learn::vision::pretrained::rows_of;
+use ndarray::{Array2, Array4, Axis};
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 use crate::embed_cache::EmbedCache;
 use crate::error::PipelineError;
@@ -125,6 +127,15 @@ impl EncoderSpec {
 }
 
 impl EncoderSpec {
+    /// Its short name: `tcn`, `resnet` or `dinov2`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            EncoderSpec::Tcn { .. } => "tcn",
+            EncoderSpec::Resnet { .. } => "resnet",
+            EncoderSpec::Dinov2 { .. } => "dinov2",
+        }
+    }
+
     /// The weights file of a pretrained encoder (none for `tcn`).
     pub fn weights_file(&self) -> Option<&Path> {
         match self {
@@ -242,93 +253,46 @@ impl Embedded {
     }
 }
 
-/// A pretrained encoder with its frame preparation.
-struct Pretrained {
-    net: PretrainedNet,
-    preprocess: Preprocess,
-}
-
-impl Pretrained {
-    fn embed(&self, frames: &Array4<u8>, device: &Device) -> Result<Array2<f32>, String> {
-        let mut prepared = self.preprocess.apply(frames.view())?;
-        if prepared.dim().1 == 1 {
-            // Grey frames feed all three input channels of a pretrained network.
-            prepared = ndarray::concatenate(
-                Axis(1),
-                &[prepared.view(), prepared.view(), prepared.view()],
-            )
-            .expect("same shapes");
-        }
-        self.net.forward(prepared.view(), device)
-    }
-}
-
 /// Loads the pretrained encoder of `encoder` (none for `tcn`) with what the
 /// provenance records of it: kind, layout, weights file and its SHA-256,
 /// frame preparation.
 fn load_pretrained(
     encoder: &EncoderSpec,
     device: &Device,
-) -> Result<Option<(Pretrained, serde_json::Value)>, PipelineError> {
-    let (net, mut about, weights, preprocess) = match encoder {
+) -> Result<Option<(Arc<FrozenNet>, serde_json::Value)>, PipelineError> {
+    let (kind, weights, preprocess) = match encoder {
         EncoderSpec::Tcn { .. } => return Ok(None),
         EncoderSpec::Resnet {
             weights,
             depth,
             preprocess,
-        } => {
-            let loaded = load_resnet(weights, *depth, device).map_err(invalid)?;
-            let about = serde_json::json!({
-                "kind": "resnet",
-                "depth": loaded.layout.depth,
-                "width": loaded.layout.width,
-                "layout": if loaded.prefix.is_empty() { "torchvision" } else { "r3m" },
-                "prefix": loaded.prefix,
-            });
-            let net = PretrainedNet::resnet(loaded.net, device).map_err(invalid)?;
-            (net, about, weights, preprocess)
-        }
+        } => (
+            PretrainedKind::Resnet { depth: *depth },
+            weights,
+            preprocess,
+        ),
         EncoderSpec::Dinov2 {
             weights,
             preprocess,
-        } => {
-            let loaded = load_vit(weights, None, device).map_err(invalid)?;
-            let about = serde_json::json!({
-                "kind": "dinov2",
-                "layout": loaded.layout,
-                "naming": if loaded.hugging_face { "transformers" } else { "official" },
-                "prefix": loaded.prefix,
-            });
-            let net = PretrainedNet::vit(loaded.net, device).map_err(invalid)?;
-            (net, about, weights, preprocess)
-        }
+        } => (PretrainedKind::Dinov2, weights, preprocess),
     };
+    let loaded = load_network(&kind, weights, device).map_err(invalid)?;
+    let mut about = loaded.about;
     about["weights"] = serde_json::json!(weights);
-    about["sha256"] = sha256(weights)?.into();
+    about["sha256"] = sha256(weights).map_err(invalid)?.into();
     about["preprocess"] = serde_json::json!(preprocess);
-    Ok(Some((
-        Pretrained {
-            net,
-            preprocess: preprocess.clone(),
-        },
-        about,
-    )))
+    let net = FrozenNet::Pretrained {
+        net: loaded.net,
+        kind,
+        preprocess: preprocess.clone(),
+        weights: weights.clone(),
+    };
+    Ok(Some((Arc::new(net), about)))
 }
 
 /// The dataset's index of each chosen episode (the sidecar's `episode_index`).
 fn episode_origins(source: &dyn DatasetSource, episodes: &[usize]) -> Vec<i64> {
     episodes.iter().map(|&e| source.frame_origin(e).0).collect()
-}
-
-/// SHA-256 of a file, hex.
-fn sha256(path: &Path) -> Result<String, PipelineError> {
-    use sha2::Digest;
-    let mut file =
-        std::fs::File::open(path).map_err(|e| invalid(format!("{}: {e}", path.display())))?;
-    let mut hasher = sha2::Sha256::new();
-    std::io::copy(&mut file, &mut hasher)
-        .map_err(|e| invalid(format!("{}: {e}", path.display())))?;
-    Ok(format!("{:x}", hasher.finalize()))
 }
 
 /// The cameras to embed: the ones asked for (each must be an image key) or all.
@@ -382,13 +346,6 @@ fn small_frames(
     size: usize,
     observer: &dyn Observer,
 ) -> Result<Array4<u8>, PipelineError> {
-    let store = Preprocess {
-        resize: Some(size),
-        filter: ResizeFilter::Bilinear,
-        crop: None,
-        mean: vec![0.0],
-        std: vec![1.0 / 255.0],
-    };
     let progress = observer.weights_progress();
     let total: usize = episodes.iter().map(|&e| source.episodes()[e].frames).sum();
     progress.begin("read frames", total as u64);
@@ -396,10 +353,7 @@ fn small_frames(
     for &e in episodes {
         let n = source.episodes()[e].frames;
         let frames = source.read_images(key, e, &(0..n).collect::<Vec<_>>())?;
-        let prepared = store
-            .apply(frames.view())
-            .map_err(|m| invalid(format!("{key}: {m}")))?;
-        parts.push(prepared.mapv(|v| v.round().clamp(0.0, 255.0) as u8));
+        parts.push(tcn_frames(size, frames.view()).map_err(|m| invalid(format!("{key}: {m}")))?);
         progress.advance(n as u64);
         if progress.cancelled() {
             return Err(gsr_core::GsrError::Cancelled.into());
@@ -408,24 +362,6 @@ fn small_frames(
     progress.end();
     let views: Vec<_> = parts.iter().map(|p| p.view()).collect();
     ndarray::concatenate(Axis(0), &views).map_err(|e| invalid(e.to_string()))
-}
-
-/// Rows of the stored small frames as the self-trained encoder's input
-/// (centred on 0.5, [`Preprocess::centred`]), for training and embedding alike.
-fn tcn_batch(frames: &Array4<u8>, rows: &[usize], device: &Device) -> Tensor<4> {
-    let prep = Preprocess::centred(None);
-    let (mean, std) = (prep.mean[0], prep.std[0]);
-    let (_, c, h, w) = frames.dim();
-    let mut values = Vec::with_capacity(rows.len() * c * h * w);
-    for &r in rows {
-        values.extend(
-            frames
-                .slice(s![r, .., .., ..])
-                .iter()
-                .map(|&v| (f32::from(v) / 255.0 - mean) / std),
-        );
-    }
-    Tensor::<4>::from_data(TensorData::new(values, [rows.len(), c, h, w]), device)
 }
 
 /// Trains the self-trained encoder on one camera's frames.
@@ -440,7 +376,7 @@ fn train_tcn(
     let device = gsr_learn::device::compute_device();
     let (_, c, h, w) = frames.dim();
     let model = net.init_seeded((c, h, w), &device.autodiff(), train.seed);
-    let input = |rows: &[usize], device: &Device| tcn_batch(frames, rows, device);
+    let input = |rows: &[usize], device: &Device| tcn_input(frames, rows, device);
     observer.training(label, train.steps);
     let out = train_contrastive(model, ends, input, train, observer.step_hook());
     observer.trained();
@@ -531,7 +467,7 @@ fn embed_opened(
     observer: &dyn Observer,
 ) -> Result<Embedded, PipelineError> {
     let Some(cache) = cache else {
-        return embed_selected(opened, episode_ids, job, observer);
+        return Ok(embed_selected(opened, episode_ids, job, observer)?.0);
     };
     let source = source_of(opened)?;
     let key = EmbedCache::key(job)?;
@@ -548,7 +484,7 @@ fn embed_opened(
             cache.entry(&key).display()
         ))),
         None => {
-            let made = embed_selected(opened, episode_ids, job, observer)?;
+            let made = embed_selected(opened, episode_ids, job, observer)?.0;
             match cache.write(&key, &made) {
                 Ok(path) => observer.line(&format!("embeddings cached: {}", path.display())),
                 Err(e) => tracing::warn!(error = %e, "the embedding cache was not written"),
@@ -597,7 +533,7 @@ fn frames_to_embed(
 /// Deterministic: the batches are the same whatever the thread count.
 #[allow(clippy::too_many_arguments)]
 fn embed_pretrained(
-    encoder: &Pretrained,
+    encoder: &FrozenNet,
     source: &dyn DatasetSource,
     key: &str,
     episodes: &[usize],
@@ -625,7 +561,7 @@ fn embed_pretrained(
                 return Err(gsr_core::GsrError::Cancelled.into());
             }
             let frames = source.read_images(key, e, chunk)?;
-            let z = encoder.embed(&frames, device).map_err(|m| {
+            let z = encoder.embed(frames.view(), device).map_err(|m| {
                 invalid(format!(
                     "{}: {key} of {}: {m}",
                     source.path().display(),
@@ -680,13 +616,15 @@ fn open_job(job: &EmbedJob) -> Result<(Opened, Vec<usize>), PipelineError> {
     )?)
 }
 
-/// [`embed`] on an opened dataset's episodes `episodes`.
-fn embed_selected(
+/// [`embed`] on an opened dataset's episodes `episodes`, with each camera's
+/// encoder (one network shared by every camera for a pretrained one; a
+/// self-trained one per camera).
+pub(crate) fn embed_selected(
     opened: &Opened,
     episodes: &[usize],
     job: &EmbedJob,
     observer: &dyn Observer,
-) -> Result<Embedded, PipelineError> {
+) -> Result<(Embedded, Vec<Arc<FrozenNet>>), PipelineError> {
     let source = source_of(opened)?;
     let cameras = camera_keys(source, job.image_keys.as_deref())?;
     let infos = source.episodes();
@@ -701,6 +639,7 @@ fn embed_selected(
     let mut timings = serde_json::Map::new();
     let mut per_camera = Vec::new();
     let mut blocks: Vec<Array2<f32>> = Vec::new();
+    let mut nets = Vec::with_capacity(cameras.len());
     let t0 = Instant::now();
     let pretrained = load_pretrained(&job.encoder, &device)?;
     match &job.encoder {
@@ -721,6 +660,7 @@ fn embed_selected(
                 rows.push(embed_pretrained(
                     encoder, source, key, episodes, &wanted, job, &device, progress,
                 )?);
+                nets.push(encoder.clone());
             }
             (EncoderSpec::Tcn { net, train }, None) => {
                 let frames = small_frames(source, key, episodes, net.image_size, observer)?;
@@ -747,10 +687,14 @@ fn embed_selected(
                 let all: Vec<usize> = (0..total).collect();
                 for chunk in all.chunks(job.batch_size) {
                     rows.push(
-                        rows_of(model.embed(tcn_batch(&frames, chunk, &device)))
+                        rows_of(model.embed(tcn_input(&frames, chunk, &device)))
                             .map_err(invalid)?,
                     );
                 }
+                nets.push(Arc::new(FrozenNet::Tcn {
+                    net: model,
+                    config: net.clone(),
+                }));
             }
             (EncoderSpec::Resnet { .. } | EncoderSpec::Dinov2 { .. }, None) => {
                 unreachable!("loaded above")
@@ -819,7 +763,7 @@ fn embed_selected(
         .iter()
         .map(|&e| infos[e].success.unwrap_or(true))
         .collect();
-    Ok(Embedded {
+    let embedded = Embedded {
         provenance: serde_json::json!({
             "format": "gsr-embedding/1",
             "dataset": job.dataset,
@@ -841,7 +785,8 @@ fn embed_selected(
         episode_ends: ends.iter().map(|&e| e as i64).collect(),
         episode_index: episode_origins(source, episodes),
         success,
-    })
+    };
+    Ok((embedded, nets))
 }
 
 /// The mean of the columns' standard deviations over the frames: the scale

@@ -32,9 +32,16 @@ pub struct DataSpec {
     #[serde(default)]
     pub obs_keys: Option<Vec<String>>,
     /// Cameras the policy sees, in this order (default: none, a low-dim
-    /// policy); the policy's `vision` settings say how.
+    /// policy); the policy's `vision` settings say how, or `frozen_encoder`.
     #[serde(default)]
     pub image_keys: Option<Vec<String>>,
+    /// When set, the policy sees its cameras through this encoder, frozen:
+    /// every frame is embedded once before training (`tcn` is trained on the
+    /// demos' frames first, as for the weights) and the embeddings follow the
+    /// low-dim keys; the checkpoint keeps the encoder and embeds each new
+    /// frame with it. Training then costs what a low-dim policy costs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frozen_encoder: Option<EncoderSpec>,
 }
 
 impl DataSpec {
@@ -46,6 +53,7 @@ impl DataSpec {
             filter_key: None,
             obs_keys: None,
             image_keys: None,
+            frozen_encoder: None,
         }
     }
 
@@ -202,16 +210,31 @@ impl TrainJob {
     pub fn validate(&self) -> Result<(), PipelineError> {
         self.policy.validate().map_err(PipelineError::Invalid)?;
         self.train.validate()?;
+        let frozen = self.data.frozen_encoder.is_some();
         match (self.data.cameras().is_empty(), &self.policy.vision) {
-            (false, None) => {
+            (false, None) if !frozen => {
                 return invalid(
-                    "the policy sees cameras (data.image_keys) but has no policy.vision settings",
+                    "the policy sees cameras (data.image_keys) but has no policy.vision settings \
+                     and no data.frozen_encoder",
                 );
             }
             (true, Some(_)) => {
                 return invalid("policy.vision needs the cameras to see (data.image_keys)");
             }
+            (true, None) if frozen => {
+                return invalid("data.frozen_encoder needs the cameras to embed (data.image_keys)");
+            }
+            (false, Some(_)) if frozen => {
+                return invalid(
+                    "the policy sees its cameras through data.frozen_encoder or through \
+                     policy.vision, not both",
+                );
+            }
             _ => {}
+        }
+        if let Some(crate::embed::EncoderSpec::Tcn { net, train }) = &self.data.frozen_encoder {
+            net.validate().map_err(PipelineError::Invalid)?;
+            train.validate()?;
         }
         match &self.weights {
             WeightSource::Gsr { params, features } => {

@@ -78,6 +78,7 @@ pub fn train_resolved(
         alpha_used: weights.alpha_choice.as_ref().map(|c| c.alpha),
         task: data.task.clone(),
         job: Some(job.to_json()),
+        frozen: data.frozen.clone(),
     };
     observer.training(
         &format!("{} ({})", job.weights.label(), job.policy.kind()),

@@ -702,3 +702,68 @@ fn actions_training_cannot_use_are_named_by_file_episode_frame_and_value() {
         assert!(err.contains(name) && err.contains(needle), "{err}");
     }
 }
+
+/// A policy behind a frozen encoder: every frame is embedded once, exactly
+/// as `gsr embed` embeds it, after the low-dim keys; the checkpoint acts
+/// from rendered frames; settings that do not go together are refused.
+#[test]
+fn a_frozen_encoder_policy_sees_what_gsr_embed_sees_and_acts_from_renders() {
+    use gsr_pipeline::embed::{EmbedJob, embed};
+    let dir = tempfile::tempdir().unwrap();
+    let (path, encoder) = maze_frames_and_small_resnet(dir.path(), 6);
+    let mut spec = DataSpec::new(&path);
+    spec.obs_keys = Some(vec!["vel".into()]);
+    spec.image_keys = Some(vec!["agentview_image".into()]);
+    spec.frozen_encoder = Some(encoder.clone());
+    let data = gsr_pipeline::read_demos(&spec).unwrap();
+    assert!(data.demos.cameras.is_empty(), "no frames are kept");
+    let embedded = embed(
+        &EmbedJob {
+            image_keys: spec.image_keys.clone(),
+            ..EmbedJob::new(&path, encoder.clone())
+        },
+        None,
+        &Quiet,
+    )
+    .unwrap();
+    let dim = embedded.features.ncols();
+    let rows: Vec<&Vec<f32>> = data.demos.episodes.iter().flat_map(|e| &e.0).collect();
+    assert_eq!(rows.len(), embedded.features.nrows());
+    for (row, want) in rows.iter().zip(embedded.features.rows()) {
+        assert_eq!(row.len(), 2 + dim);
+        assert_eq!(row[2..], want.to_vec()[..]);
+    }
+    let mut job = TrainJob::new(
+        spec.clone(),
+        WeightSource::None,
+        PolicyConfig::mlp(MlpConfig {
+            hidden: 16,
+            layers: 1,
+        }),
+    );
+    job.train.steps = 20;
+    job.train.batch_size = 16;
+    let out = dir.path().join("ckpt");
+    job.run(Some(&out), &Quiet).unwrap();
+    let checkpoint = Checkpoint::load(&out).unwrap();
+    assert_eq!(checkpoint.config.obs_dim, 2 + dim);
+    assert_eq!(checkpoint.config.frozen[0].key, "agentview_image");
+    let scores = Evaluation {
+        task: None,
+        rollouts: 2,
+        seed: 0,
+        reference: None,
+    }
+    .run(&Actor::Checkpoint(Box::new(checkpoint)))
+    .unwrap();
+    assert_eq!((scores.task, scores.summary.rollouts), ("maze", 2));
+    // The encoder needs cameras, and the policy sees them one way.
+    let mut blind = job.clone();
+    blind.data.image_keys = None;
+    let err = blind.validate().unwrap_err().to_string();
+    assert!(err.contains("needs the cameras to embed"), "{err}");
+    let mut both = job.clone();
+    both.policy.vision = Some(Default::default());
+    let err = both.validate().unwrap_err().to_string();
+    assert!(err.contains("not both"), "{err}");
+}

@@ -73,11 +73,13 @@ impl PyTrainJob {
     /// of GSR / IQL settings over their defaults; `steps`, `batch_size`, `lr`
     /// override the policy's default training settings; `train` is a dict of
     /// any further training settings. `image_keys` are the cameras the policy
-    /// sees (with the default image encoders unless `policy` has `vision`).
+    /// sees (with the default image encoders unless `policy` has `vision`);
+    /// `policy_encoder` sees them through a frozen encoder instead, as
+    /// `gsr train --policy-encoder` (`"tcn"`, `"resnet18=PATH"`, `"dinov2=PATH"`).
     #[new]
     #[pyo3(signature = (
-        dataset, *, filter_key=None, obs_keys=None, image_keys=None, format=None, weights="none",
-        policy=None, seed=0, steps=None, batch_size=None, lr=None, gsr=None, iql=None, train=None
+        dataset, *, filter_key=None, obs_keys=None, image_keys=None, policy_encoder=None,
+        format=None, weights="none", policy=None, seed=0, steps=None, batch_size=None, lr=None, gsr=None, iql=None, train=None
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -85,6 +87,7 @@ impl PyTrainJob {
         filter_key: Option<String>,
         obs_keys: Option<Vec<String>>,
         image_keys: Option<Vec<String>>,
+        policy_encoder: Option<&str>,
         format: Option<&Bound<'_, PyAny>>,
         weights: &str,
         policy: Option<&Bound<'_, PyAny>>,
@@ -111,7 +114,14 @@ impl PyTrainJob {
                 }
             },
         };
-        if image_keys.as_ref().is_some_and(|k| !k.is_empty()) && policy.vision.is_none() {
+        let frozen_encoder = policy_encoder
+            .map(gsr_pipeline::embed::EncoderSpec::parse)
+            .transpose()
+            .map_err(value_error)?;
+        if image_keys.as_ref().is_some_and(|k| !k.is_empty())
+            && policy.vision.is_none()
+            && frozen_encoder.is_none()
+        {
             policy.vision = Some(gsr_learn::policies::images::VisionConfig::default());
         }
         let weights = match weights {
@@ -157,6 +167,7 @@ impl PyTrainJob {
                 filter_key,
                 obs_keys,
                 image_keys,
+                frozen_encoder,
             },
             weights,
             policy,

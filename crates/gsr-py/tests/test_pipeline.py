@@ -206,3 +206,38 @@ def test_image_policies_act_on_frames_as_gsr_eval_scores_them(tmp_path):
     scores = gsr.evaluate(ckpt, rollouts=3)
     out = cli("eval", "--checkpoint", ckpt, "--rollouts", "3").stdout
     assert f"SR {scores['success_rate']:.3f}" in out
+
+
+def test_frozen_encoder_policies_train_from_python_and_act_on_frames(tmp_path):
+    import h5py
+
+    data = tmp_path / "maze16.hdf5"
+    cli("gen", "--task", "maze", "--operators", "better=2,worse=2", "--images", "16", "--out", data)
+    job = gsr.TrainJob(data, obs_keys=["vel"], image_keys=["agentview_image"], policy_encoder="tcn",
+                       steps=10, batch_size=8, policy={"net": {"kind": "mlp", "hidden": 16}})
+    spec = job.to_dict()
+    assert spec["data"]["frozen_encoder"]["kind"] == "tcn"
+    assert spec["policy"].get("vision") is None
+    spec["data"]["frozen_encoder"]["train"]["steps"] = 20
+    ckpt = gsr.train(gsr.TrainJob.from_dict(spec), tmp_path / "ckpt", progress=False)
+    policy = gsr.Policy.load(ckpt)
+    assert policy.image_keys == ["agentview_image"] and policy.obs_keys == ["vel"]
+    assert policy.config["frozen"][0]["encoder"]["kind"] == "tcn"
+    with h5py.File(data) as f:
+        frames = f["data/demo_0/obs/agentview_image"][:12]
+        vel = f["data/demo_0/obs/vel"][:12]
+
+    def run(images):
+        policy.reset(3)
+        return np.stack([policy.act({"vel": v, "agentview_image": im}) for v, im in zip(vel, images)])
+
+    first = run(frames)
+    np.testing.assert_array_equal(first, run(frames))
+    assert not np.array_equal(first, run(255 - frames)), "the actions depend on the frames"
+    with pytest.raises(ValueError, match="encoder 'vgg' is not"):
+        gsr.TrainJob(data, image_keys=["agentview_image"], policy_encoder="vgg")
+    with pytest.raises(ValueError, match="needs the cameras to embed"):
+        gsr.TrainJob(data, policy_encoder="tcn")
+    scores = gsr.evaluate(ckpt, rollouts=3)
+    out = cli("eval", "--checkpoint", ckpt, "--rollouts", "3").stdout
+    assert f"SR {scores['success_rate']:.3f}" in out

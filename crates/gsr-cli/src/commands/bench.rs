@@ -381,6 +381,7 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
         alpha_used: None,
         task: None,
         job: None,
+        frozen: None,
     };
     let weights = vec![1.0; set.frames()];
     say!("{} frames of pick-place demos, one process:", set.frames());

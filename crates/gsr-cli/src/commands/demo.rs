@@ -45,21 +45,34 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     if args.vision.given() && args.images.is_none() {
         bail!("--backbone, --crop, --keypoints and --image-features need --images");
     }
+    let frozen_encoder = args
+        .policy_encoder
+        .as_deref()
+        .map(EncoderSpec::parse)
+        .transpose()?;
+    if frozen_encoder.is_some() && args.vision.given() {
+        bail!(
+            "--backbone, --crop, --keypoints and --image-features do not apply to --policy-encoder"
+        );
+    }
     let camera = args.images.map(ImageSpec::agentview);
     let mut policy = train.policy();
     let mut data_spec = DataSpec::new(args.out.join("demos.hdf5"));
     // From pixels, the weights come from the camera frames too.
     let mut features = FeatureSpec::default();
     if let Some(spec) = &camera {
-        policy.vision = Some(args.vision.config());
         let key = spec.cameras[0].image_key().to_string();
         data_spec.obs_keys = Some(kind.proprio_keys().iter().map(|k| k.to_string()).collect());
         data_spec.image_keys = Some(vec![key.clone()]);
         features.encoder = Some(EncoderSpec::tcn());
         features.image_keys = Some(vec![key]);
-        if train.batch_size.is_none() {
-            train.batch_size = Some(64);
+        if frozen_encoder.is_none() {
+            policy.vision = Some(args.vision.config());
+            if train.batch_size.is_none() {
+                train.batch_size = Some(64);
+            }
         }
+        data_spec.frozen_encoder = frozen_encoder;
     }
     let t0 = std::time::Instant::now();
     std::fs::create_dir_all(args.out.join("checkpoints"))?;
@@ -198,15 +211,22 @@ fn markdown(
         e.rollouts,
         protocol.seeds.len()
     )?;
-    if let (Some(cameras), Some(vision)) = (&protocol.data.image_keys, &protocol.policy.vision) {
+    if let Some(cameras) = &protocol.data.image_keys {
+        let seen = match (&protocol.data.frozen_encoder, &protocol.policy.vision) {
+            (Some(encoder), _) => format!("a frozen {} encoder", encoder.name()),
+            (None, Some(vision)) => format!(
+                "a {:?} backbone trained with the policy, crop {}",
+                vision.backbone,
+                vision
+                    .crop
+                    .map_or("side * 76 / 84".to_string(), |[h, w]| format!("{h}x{w}"))
+            ),
+            (None, None) => "no encoder".to_string(),
+        };
         writeln!(
             md,
-            "From pixels: the policies see {} ({:?} backbone, crop {}) and {}; GSR and IQL weigh by the frames' self-trained (tcn) embeddings.\n",
+            "From pixels: the policies see {} (through {seen}) and {}; GSR and IQL weigh by the frames' self-trained (tcn) embeddings.\n",
             cameras.join(", "),
-            vision.backbone,
-            vision
-                .crop
-                .map_or("side * 76 / 84".to_string(), |[h, w]| format!("{h}x{w}")),
             protocol
                 .data
                 .obs_keys
