@@ -746,6 +746,31 @@ fn weight_report_dir_writes_the_page_and_figures() {
     assert_eq!(html.matches("data:image/png;base64,").count(), 5);
     assert!(html.contains("episode 5"), "episodes are listed");
 }
+/// `gsr train DATA --obs-keys vel` with each case's extra flags fails with
+/// its message and writes nothing.
+fn refuse_train(dir: &Path, data: &str, cases: &[(&[&str], &str)]) {
+    let out = dir.join("refused");
+    for (extra, needle) in cases {
+        let mut args = vec![
+            "train",
+            data,
+            "--obs-keys",
+            "vel",
+            "--steps",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let res = gsr(&args);
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert!(
+            !res.status.success() && err.contains(needle),
+            "{extra:?}: {err}"
+        );
+        assert!(!out.exists());
+    }
+}
 
 /// Maze demos of `operators` with both cameras at 16 px, in `dir/two.hdf5`.
 fn two_camera_maze(dir: &Path, operators: &str) -> PathBuf {
@@ -816,7 +841,7 @@ fn frozen_encoder_policies_train_from_a_job_and_are_scored_from_rendered_frames(
     }
     let out = ok(&["eval", "--checkpoint", c, "--rollouts", "2"]);
     assert!(String::from_utf8_lossy(&out.stdout).contains("maze / checkpoint"));
-    for (extra, needle) in [
+    let refused = [
         (
             &["--policy-encoder", "tcn"][..],
             "--policy-image-keys <KEY,KEY>",
@@ -841,25 +866,8 @@ fn frozen_encoder_policies_train_from_a_job_and_are_scored_from_rendered_frames(
             ][..],
             "encoder 'vgg' is not",
         ),
-    ] {
-        let out = dir.path().join("refused");
-        let mut args = vec![
-            "train",
-            d,
-            "--obs-keys",
-            "vel",
-            "--out",
-            out.to_str().unwrap(),
-        ];
-        args.extend_from_slice(extra);
-        let res = gsr(&args);
-        let err = String::from_utf8_lossy(&res.stderr);
-        assert!(
-            !res.status.success() && err.contains(needle),
-            "{extra:?}: {err}"
-        );
-        assert!(!out.exists());
-    }
+    ];
+    refuse_train(dir.path(), d, &refused);
 }
 
 /// A dataset with cameras gets pictures in its report: the frames of the
@@ -1257,7 +1265,7 @@ fn image_policies_train_and_are_scored_from_rendered_frames() {
     let out = ok(&["eval", "--checkpoint", c, "--rollouts", "2"]);
     assert!(String::from_utf8_lossy(&out.stdout).contains("maze / checkpoint"));
     // Settings that do not go together are refused by name.
-    for (extra, needle) in [
+    let refused = [
         (&["--backbone", "resnet18"][..], "need --policy-image-keys"),
         (
             &["--policy-image-keys", "vel"][..],
@@ -1271,27 +1279,8 @@ fn image_policies_train_and_are_scored_from_rendered_frames() {
             &["--policy-image-keys", "agentview_image", "--crop", "1x"][..],
             "is not a crop",
         ),
-    ] {
-        let out = dir.path().join("refused");
-        let mut args = vec![
-            "train",
-            d,
-            "--obs-keys",
-            "vel",
-            "--steps",
-            "2",
-            "--out",
-            out.to_str().unwrap(),
-        ];
-        args.extend_from_slice(extra);
-        let res = gsr(&args);
-        let err = String::from_utf8_lossy(&res.stderr);
-        assert!(
-            !res.status.success() && err.contains(needle),
-            "{extra:?}: {err}"
-        );
-        assert!(!out.exists());
-    }
+    ];
+    refuse_train(dir.path(), d, &refused);
 }
 
 #[test]

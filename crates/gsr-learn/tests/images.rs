@@ -147,6 +147,28 @@ fn act(agent: &mut Agent, pixels: Vec<u8>) -> Vec<f32> {
     agent.act(&observation(pixels))
 }
 
+/// The squared error of `agent`'s actions on 60 random squares, and that
+/// of a policy blind to the frame (the mean action); `twin`, when given,
+/// must act identically on each.
+fn located_error(agent: &mut Agent, mut twin: Option<&mut Agent>) -> (f32, f32) {
+    let (mut error, mut spread) = (0.0, 0.0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    for _ in 0..60 {
+        let (r, c) = (
+            rng.random_range(0..=SIDE - 4),
+            rng.random_range(0..=SIDE - 4),
+        );
+        let got = act(agent, frame(r, c));
+        if let Some(twin) = twin.as_deref_mut() {
+            assert_eq!(got, act(twin, frame(r, c)));
+        }
+        let want = target(r, c);
+        error += (got[0] - want[0]).powi(2) + (got[1] - want[1]).powi(2);
+        spread += want[0].powi(2) + want[1].powi(2);
+    }
+    (error, spread)
+}
+
 #[test]
 fn an_image_policy_learns_where_the_square_is() {
     let (demos, _) = square_demos(8, 1);
@@ -155,19 +177,7 @@ fn an_image_policy_learns_where_the_square_is() {
     let vision = checkpoint.config.policy.vision.as_ref().unwrap();
     assert_eq!(vision.crop, Some([14, 14]));
     assert_eq!(checkpoint.config.image_keys, vec![key()]);
-    let mut agent = Agent::new(checkpoint);
-    let (mut error, mut spread) = (0.0, 0.0);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    for _ in 0..60 {
-        let (r, c) = (
-            rng.random_range(0..=SIDE - 4),
-            rng.random_range(0..=SIDE - 4),
-        );
-        let got = act(&mut agent, frame(r, c));
-        let want = target(r, c);
-        error += (got[0] - want[0]).powi(2) + (got[1] - want[1]).powi(2);
-        spread += want[0].powi(2) + want[1].powi(2);
-    }
+    let (error, spread) = located_error(&mut Agent::new(checkpoint), None);
     eprintln!("squared error {error:.3}, blind {spread:.3}");
     // A policy blind to the frame could do no better than the mean (spread).
     assert!(
@@ -386,19 +396,7 @@ fn a_frozen_encoder_policy_acts_from_frames_and_identically_when_read_back() {
     let loaded = Checkpoint::load(&path).unwrap();
     assert_eq!(loaded.config, checkpoint.config);
     let (mut a, mut b) = (Agent::new(checkpoint), Agent::new(loaded));
-    let (mut error, mut spread) = (0.0, 0.0);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    for _ in 0..60 {
-        let (r, c) = (
-            rng.random_range(0..=SIDE - 4),
-            rng.random_range(0..=SIDE - 4),
-        );
-        let got = act(&mut a, frame(r, c));
-        assert_eq!(got, act(&mut b, frame(r, c)));
-        let want = target(r, c);
-        error += (got[0] - want[0]).powi(2) + (got[1] - want[1]).powi(2);
-        spread += want[0].powi(2) + want[1].powi(2);
-    }
+    let (error, spread) = located_error(&mut a, Some(&mut b));
     eprintln!("squared error {error:.3}, blind {spread:.3}");
     assert!(
         error < 0.1 * spread,
