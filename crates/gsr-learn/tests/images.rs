@@ -110,15 +110,20 @@ fn about() -> Provenance {
     }
 }
 
-fn train(demos: &DemoSet, policy: &PolicyConfig, steps: usize) -> Checkpoint {
-    let config = TrainConfig {
+/// The tests' training settings, for `steps` steps.
+fn training(steps: usize) -> TrainConfig {
+    TrainConfig {
         steps,
         batch_size: 32,
         lr: 3e-3,
         warmup: 20,
         seed: 4,
         ..TrainConfig::default()
-    };
+    }
+}
+
+fn train(demos: &DemoSet, policy: &PolicyConfig, steps: usize) -> Checkpoint {
+    let config = training(steps);
     let weights = vec![1.0; demos.frames()];
     Checkpoint::train(demos, &weights, policy, &config, about(), |_, _| {
         ControlFlow::Continue(())
@@ -333,14 +338,7 @@ fn train_frozen(
     frozen: gsr_learn::vision::frozen::FrozenCameras,
     steps: usize,
 ) -> Result<Checkpoint, gsr_learn::LearnError> {
-    let config = TrainConfig {
-        steps,
-        batch_size: 32,
-        lr: 3e-3,
-        warmup: 20,
-        seed: 4,
-        ..TrainConfig::default()
-    };
+    let config = training(steps);
     let about = Provenance {
         frozen: Some(frozen),
         ..about()
