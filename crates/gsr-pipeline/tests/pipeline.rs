@@ -757,6 +757,29 @@ fn a_frozen_encoder_policy_sees_what_gsr_embed_sees_and_acts_from_renders() {
     .run(&Actor::Checkpoint(Box::new(checkpoint)))
     .unwrap();
     assert_eq!((scores.task, scores.summary.rollouts), ("maze", 2));
+    // A self-trained encoder, trained on the frames first, embeds a frame
+    // alone as it embedded it among the training batches.
+    spec.frozen_encoder = Some(gsr_pipeline::embed::EncoderSpec::Tcn {
+        net: Default::default(),
+        train: gsr_learn::vision::contrastive::ContrastiveConfig {
+            steps: 10,
+            batch_size: 8,
+            ..Default::default()
+        },
+    });
+    let tcn = gsr_pipeline::read_demos(&spec).unwrap();
+    let frozen = tcn.frozen.as_ref().unwrap();
+    let source = gsr_data::robomimic::Robomimic::open(&path).unwrap();
+    let frames =
+        gsr_data::DatasetSource::read_images(&source, "agentview_image", 1, &[0, 5, 9]).unwrap();
+    let device = gsr_learn::device::compute_device();
+    for (i, f) in [0, 5, 9].into_iter().enumerate() {
+        let frame = frames.slice(ndarray::s![i, .., .., ..]);
+        let one = frozen
+            .embed_one(&[frame.as_slice().unwrap()], &device)
+            .unwrap();
+        assert_eq!(one[..], tcn.demos.episodes[1].0[f][2..]);
+    }
     // The encoder needs cameras, and the policy sees them one way.
     let mut blind = job.clone();
     blind.data.image_keys = None;
