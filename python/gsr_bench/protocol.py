@@ -83,6 +83,10 @@ def parser(doc: str, tasks, default_task: str, default_keys: str) -> argparse.Ar
     p.add_argument("--backbone", choices=("patches", "resnet18"), default="patches",
                    help="with --pixels: each camera's encoder before the spatial softmax, the small patch "
                         "stack sized for CPUs or the paper's ResNet-18 with group norm (default: patches)")
+    p.add_argument("--policy-encoder", default=None, metavar="ENCODER",
+                   help="with --pixels: see each camera through this frozen encoder instead of one trained "
+                        "with the policy, as `gsr train --policy-encoder` (tcn, resnet18=PATH, dinov2=PATH); "
+                        "the minibatch is then the policy's own (default: none)")
     p.add_argument("--paper-size", action="store_true",
                    help="the paper's policy: the Diffusion Policy with the 256-wide, 8-layer, 4-head "
                         "denoiser and, with --pixels, ResNet-18 per camera (implies --policy diffusion "
@@ -130,27 +134,35 @@ PAPER_DENOISER = {"embed": 256, "layers": 8, "heads": 4}
 class PolicyChoice:
     """The policy every method of a run trains: `kind` (mlp or diffusion),
     the cameras' `backbone` (with pixels), the paper's denoiser size
-    (`paper_size`) and the minibatch (`batch_size`; None: the policy's, 64
-    from pixels)."""
+    (`paper_size`), the minibatch (`batch_size`; None: the policy's, 64
+    from pixels through trained encoders) and a frozen `encoder` of the
+    cameras in place of the trained ones (`gsr train --policy-encoder`)."""
 
     kind: str = "mlp"
     backbone: str = "patches"
     paper_size: bool = False
     batch_size: int | None = None
+    encoder: str | None = None
 
     @staticmethod
     def of(a: argparse.Namespace, pixels: bool) -> "PolicyChoice":
         """The choice of the flags of `parser` in `a`, for a run from pixels or not."""
-        if a.backbone != "patches" and not pixels:
-            sys.exit("--backbone is for --pixels (the policies see no camera otherwise)")
+        for flag, given in (("--backbone", a.backbone != "patches"), ("--policy-encoder", a.policy_encoder)):
+            if given and not pixels:
+                sys.exit(f"{flag} is for --pixels (the policies see no camera otherwise)")
+        if a.policy_encoder and a.backbone != "patches":
+            sys.exit("--policy-encoder replaces the trained encoders of --backbone: give one of them")
         return PolicyChoice(kind="diffusion" if a.paper_size else a.policy,
-                            backbone="resnet18" if a.paper_size and pixels else a.backbone,
-                            paper_size=a.paper_size, batch_size=a.batch_size)
+                            backbone="resnet18" if a.paper_size and pixels and not a.policy_encoder
+                            else a.backbone,
+                            paper_size=a.paper_size, batch_size=a.batch_size, encoder=a.policy_encoder)
 
     def describe(self, pixels: bool) -> str:
-        """How results name the policy, e.g. `mlp from pixels (patches)`."""
+        """How results name the policy, e.g. `mlp from pixels (patches)` or
+        `mlp from pixels (frozen tcn)`."""
         size = " (the paper's size)" if self.paper_size else ""
-        return f"{self.kind}{size} from pixels ({self.backbone})" if pixels else f"{self.kind}{size}"
+        seen = f"frozen {self.encoder.split('=')[0]}" if self.encoder else self.backbone
+        return f"{self.kind}{size} from pixels ({seen})" if pixels else f"{self.kind}{size}"
 
 
 def train_job(data: str, key: str, method: str, weights: str, steps: int, seed: int,
@@ -160,19 +172,24 @@ def train_job(data: str, key: str, method: str, weights: str, steps: int, seed: 
     """The training job of `method` on subset `key`, training `policy`. With
     `proprio` (a run from pixels) the policy sees only those low-dim keys
     and the cameras of `image_keys` (minibatch 64 unless `policy` sets
-    one), and IQL and GSR weigh by the frames too. `IMAGE_ROBOT_METHOD`
+    one or sees them through a frozen encoder), and IQL and GSR weigh by
+    the frames too. `IMAGE_ROBOT_METHOD`
     appends `robot_keys` to the embeddings; GSR weights from frames use
     `image_alpha` where given."""
     pixels = proprio is not None
     image_method = method in (IMAGE_METHOD, IMAGE_ROBOT_METHOD)
-    policy_inputs = {"obs_keys": proprio, "image_keys": image_keys, "batch_size": 64} if pixels else {}
+    policy_inputs = {"obs_keys": proprio, "image_keys": image_keys} if pixels else {}
+    if pixels and policy.encoder:
+        policy_inputs["policy_encoder"] = policy.encoder
+    elif pixels:
+        policy_inputs["batch_size"] = 64
     if policy.batch_size is not None:
         policy_inputs["batch_size"] = policy.batch_size
     job = gsr.TrainJob(data, filter_key=key, weights="gsr" if image_method else weights,
                        steps=steps, seed=seed, policy=policy.kind, **policy_inputs).to_dict()
     if policy.paper_size:
         job["policy"]["net"].update(PAPER_DENOISER)
-    if pixels and policy.backbone == "resnet18":
+    if pixels and not policy.encoder and policy.backbone == "resnet18":
         job["policy"]["vision"]["backbone"] = {"kind": "resnet18", "width": 64}
     if not (image_method or (pixels and weights in ("gsr", "iql"))):
         return gsr.TrainJob.from_dict(job)

@@ -141,3 +141,18 @@ def test_the_protocol_trains_the_policy_it_is_asked_for(tmp_path, monkeypatch):
     assert policy.act({"robot0_eef_pos": np.zeros(3), "agentview_image": frame}).shape == (2,)
     assert small.describe(True) == "diffusion from pixels (patches)"
     assert paper.describe(False) == "diffusion (the paper's size)"
+    # A frozen encoder in place of the trained ones: the policy's own minibatch.
+    frozen = flags("--policy-encoder", "tcn")
+    assert frozen.describe(True) == "mlp from pixels (frozen tcn)"
+    spec = protocol.train_job(path, "worse_better20", "BC", "none", 3, 0, ["agentview_image"], ["robot0_eef_pos"],
+                              policy=frozen).to_dict()
+    assert spec["data"]["frozen_encoder"]["kind"] == "tcn" and spec["policy"].get("vision") is None
+    assert spec["train"]["batch_size"] == 256
+    spec["data"]["frozen_encoder"]["train"]["steps"] = 5
+    policy = gsr.Policy.load(gsr.train(gsr.TrainJob.from_dict(spec), tmp_path / "frozen", progress=False))
+    assert policy.config["frozen"][0]["key"] == "agentview_image"
+    assert policy.act({"robot0_eef_pos": np.zeros(3), "agentview_image": frame}).shape == (2,)
+    for argv, pixels, message in ((("--policy-encoder", "tcn"), False, "--policy-encoder is for --pixels"),
+                                  (("--policy-encoder", "tcn", "--backbone", "resnet18"), True, "give one")):
+        with pytest.raises(SystemExit, match=message):
+            flags(*argv, pixels=pixels)
