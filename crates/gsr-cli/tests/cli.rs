@@ -825,7 +825,66 @@ fn frozen_encoder_policies_train_from_a_job_and_are_scored_from_rendered_frames(
     std::fs::write(&path, job.replace("steps = 1000", "steps = 20")).unwrap();
     let ckpt = dir.path().join("ckpt");
     let c = ckpt.to_str().unwrap();
-    ok(&["train", "--config", path.to_str().unwrap(), "--out", c]);
+    let first = ok(&["train", "--config", path.to_str().unwrap(), "--out", c]);
+    let said = |out: &std::process::Output| {
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr)
+    };
+    assert!(
+        said(&first).contains("embeddings cached"),
+        "{}",
+        said(&first)
+    );
+    // The same job again reads the encoders and their embeddings back from
+    // the cache instead of training them, and writes the same checkpoint.
+    let again = dir.path().join("again");
+    let second = ok(&[
+        "train",
+        "--config",
+        path.to_str().unwrap(),
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    assert!(
+        said(&second).contains("embeddings read from the cache"),
+        "{}",
+        said(&second)
+    );
+    let same = |other: &Path| {
+        for file in [
+            "config.json",
+            "model.safetensors",
+            "frozen-encoder-0.safetensors",
+            "frozen-encoder-1.safetensors",
+        ] {
+            assert_eq!(
+                std::fs::read(ckpt.join(file)).unwrap(),
+                std::fs::read(other.join(file)).unwrap(),
+                "{file}"
+            );
+        }
+    };
+    same(&again);
+    // An entry without its encoders (as the weights of an earlier version
+    // cached it) is embedded again, to the same checkpoint.
+    let text = said(&first);
+    let entry = text
+        .split("embeddings cached: ")
+        .nth(1)
+        .and_then(|rest| rest.split(".npz").next())
+        .unwrap();
+    for camera in 0..2 {
+        std::fs::remove_file(format!("{entry}.encoder-{camera}.safetensors")).unwrap();
+    }
+    let third = dir.path().join("third");
+    let res = ok(&[
+        "train",
+        "--config",
+        path.to_str().unwrap(),
+        "--out",
+        third.to_str().unwrap(),
+    ]);
+    assert!(said(&res).contains("embeddings cached"), "{}", said(&res));
+    same(&third);
     let config = std::fs::read_to_string(ckpt.join("config.json")).unwrap();
     let config: serde_json::Value = serde_json::from_str(&config).unwrap();
     let frozen = config["frozen"].as_array().unwrap();

@@ -14,7 +14,7 @@ use gsr_learn::vision::frozen::FrozenCameras;
 use gsr_learn::{CameraFrames, DemoSet};
 
 use crate::builtin::task_of;
-use crate::embed::{EmbedJob, EncoderSpec, camera_keys, embed_selected, load_embedded};
+use crate::embed::{EmbedJob, EncoderSpec, camera_keys, embed_cached, image_key, load_embedded};
 use crate::embed_cache::EmbedCache;
 use crate::error::{PipelineError, invalid};
 use crate::job::{DataSpec, FeatureSpec};
@@ -61,7 +61,9 @@ pub fn load_features(
             image_keys: features.image_keys.clone(),
             obs_keys: features.obs_keys.clone().unwrap_or_default(),
             obs_norm: features.norm.unwrap_or_default(),
-            vertex_stride,
+            // Only a pretrained encoder embeds by vertices: for `tcn` the
+            // stride would only split one cache entry into several.
+            vertex_stride: vertex_stride.filter(|_| encoder.weights_file().is_some()),
             ..EmbedJob::new(&data.path, encoder.clone())
         };
         let cache = EmbedCache::default_dir().map(EmbedCache::at);
@@ -123,14 +125,16 @@ fn read_camera(
 }
 
 /// Every frame of `cameras` in `episodes` embedded by `encoder` (a `tcn`
-/// encoder is trained on those frames first, as for the weights): one row
-/// per frame, the cameras' embeddings side by side, and the encoders.
+/// encoder is trained on those frames first, as for the weights, and both
+/// go through the embedding cache): one row per frame, the cameras'
+/// embeddings side by side, and the encoders.
 fn embed_frozen(
     loaded: &Loaded,
     source: &dyn DatasetSource,
     data: &DataSpec,
     cameras: &[String],
     encoder: &EncoderSpec,
+    observer: &dyn Observer,
 ) -> Result<(ndarray::Array2<f32>, FrozenCameras), PipelineError> {
     let job = EmbedJob {
         format: data.format,
@@ -142,19 +146,19 @@ fn embed_frozen(
         "embedding the policy's cameras ({}) once",
         cameras.join(", ")
     );
-    let (embedded, nets) = embed_selected(&loaded.opened, &loaded.episode_ids, &job, &Quiet)?;
-    let first = loaded.episode_ids.first().copied().unwrap_or_default();
-    let mut keys = Vec::with_capacity(cameras.len());
-    for key in cameras {
-        let frame = source.read_images(key, first, &[0])?;
-        let (_, height, width, channels) = frame.dim();
-        keys.push(ImageKey {
-            name: key.clone(),
-            height,
-            width,
-            channels,
-        });
-    }
+    let cache = EmbedCache::default_dir().map(EmbedCache::at);
+    let (embedded, nets) = embed_cached(
+        &loaded.opened,
+        &loaded.episode_ids,
+        &job,
+        cache.as_ref(),
+        true,
+        observer,
+    )?;
+    let keys = cameras
+        .iter()
+        .map(|key| image_key(source, key, &loaded.episode_ids))
+        .collect::<Result<Vec<_>, _>>()?;
     let dims: Vec<usize> = embedded.provenance["cameras"]
         .as_array()
         .into_iter()
@@ -200,8 +204,18 @@ fn check_actions<'a>(
 }
 
 /// Reads the demos of `data`: raw observation values (the policy fits its
-/// own normaliser) and actions, and the frames of its cameras.
+/// own normaliser) and actions, and the frames of its cameras (or their
+/// embeddings, [`DataSpec::frozen_encoder`]).
 pub fn read_demos(data: &DataSpec) -> Result<TrainData, PipelineError> {
+    read_demos_observed(data, &Quiet)
+}
+
+/// [`read_demos`], showing the training of a frozen encoder and the
+/// embedding cache's hits and writes to `observer`.
+pub fn read_demos_observed(
+    data: &DataSpec,
+    observer: &dyn Observer,
+) -> Result<TrainData, PipelineError> {
     let raw = FeatureSpec {
         obs_keys: data.obs_keys.clone(),
         norm: Some(FeatureNorm::None),
@@ -224,7 +238,9 @@ pub fn read_demos(data: &DataSpec) -> Result<TrainData, PipelineError> {
         camera_keys(source, data.image_keys.as_deref())?
     };
     let frozen = match &data.frozen_encoder {
-        Some(encoder) => Some(embed_frozen(&loaded, source, data, &cameras, encoder)?),
+        Some(encoder) => Some(embed_frozen(
+            &loaded, source, data, &cameras, encoder, observer,
+        )?),
         None => None,
     };
     let mut demos = DemoSet::default();

@@ -6,6 +6,7 @@
 //! `gsr weight` reads, with a record of how it was made.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use burn::prelude::*;
@@ -13,6 +14,7 @@ use gsr_data::FeatureArray;
 use gsr_data::dataset::{DatasetSource, Format, FrameIds};
 use gsr_data::features::{FeatureNorm, FeatureOptions, build_features};
 use gsr_data::open::{Loaded, Opened};
+use gsr_env::ImageKey;
 use gsr_learn::vision::contrastive::{
     ContrastiveConfig, Embed, LossPoints, adapter_seeded, train_contrastive,
 };
@@ -24,7 +26,6 @@ use gsr_learn::vision::preprocess::Preprocess;
 use gsr_learn::vision::pretrained::rows_of;
 use ndarray::{Array2, Array4, Axis};
 use serde::{Deserialize, Serialize};
-use std::sync::Arc;
 
 use crate::embed_cache::EmbedCache;
 use crate::error::PipelineError;
@@ -466,32 +467,102 @@ fn embed_opened(
     cache: Option<&EmbedCache>,
     observer: &dyn Observer,
 ) -> Result<Embedded, PipelineError> {
+    Ok(embed_cached(opened, episode_ids, job, cache, false, observer)?.0)
+}
+
+/// [`embed_opened`], and with `encoders` the encoder of each camera too: a
+/// pretrained one read from its file again, a self-trained one from the
+/// cache beside its embeddings (an entry without them is embedded again).
+pub(crate) fn embed_cached(
+    opened: &Opened,
+    episode_ids: &[usize],
+    job: &EmbedJob,
+    cache: Option<&EmbedCache>,
+    encoders: bool,
+    observer: &dyn Observer,
+) -> Result<(Embedded, Vec<Arc<FrozenNet>>), PipelineError> {
     let Some(cache) = cache else {
-        return Ok(embed_selected(opened, episode_ids, job, observer)?.0);
+        return embed_selected(opened, episode_ids, job, observer);
     };
     let source = source_of(opened)?;
     let key = EmbedCache::key(job)?;
     match cache.read(&key)? {
         Some(hit) if hit.episode_index == episode_origins(source, episode_ids) => {
-            observer.line(&format!(
-                "embeddings read from the cache: {}",
-                cache.entry(&key).display()
-            ));
-            Ok(hit)
-        }
-        Some(_) => Err(invalid(format!(
-            "{}: a cache entry for other episodes; delete it to embed again",
-            cache.entry(&key).display()
-        ))),
-        None => {
-            let made = embed_selected(opened, episode_ids, job, observer)?.0;
-            match cache.write(&key, &made) {
-                Ok(path) => observer.line(&format!("embeddings cached: {}", path.display())),
-                Err(e) => tracing::warn!(error = %e, "the embedding cache was not written"),
+            let nets = if encoders {
+                cached_encoders(source, episode_ids, job, cache, &key)?
+            } else {
+                Some(Vec::new())
+            };
+            if let Some(nets) = nets {
+                observer.line(&format!(
+                    "embeddings read from the cache: {}",
+                    cache.entry(&key).display()
+                ));
+                return Ok((hit, nets));
             }
-            Ok(made)
         }
+        Some(_) => {
+            return Err(invalid(format!(
+                "{}: a cache entry for other episodes; delete it to embed again",
+                cache.entry(&key).display()
+            )));
+        }
+        None => {}
     }
+    let (made, nets) = embed_selected(opened, episode_ids, job, observer)?;
+    match cache.write(&key, &made, &nets) {
+        Ok(path) => observer.line(&format!("embeddings cached: {}", path.display())),
+        Err(e) => tracing::warn!(error = %e, "the embedding cache was not written"),
+    }
+    Ok((made, nets))
+}
+
+/// The encoders of the cache entry `key` of `job`, one per camera; none
+/// when a self-trained one is not in the cache.
+fn cached_encoders(
+    source: &dyn DatasetSource,
+    episode_ids: &[usize],
+    job: &EmbedJob,
+    cache: &EmbedCache,
+    key: &str,
+) -> Result<Option<Vec<Arc<FrozenNet>>>, PipelineError> {
+    let cameras = camera_keys(source, job.image_keys.as_deref())?;
+    let device = gsr_learn::device::compute_device();
+    if let Some((net, _)) = load_pretrained(&job.encoder, &device)? {
+        return Ok(Some(vec![net; cameras.len()]));
+    }
+    let EncoderSpec::Tcn { net: config, .. } = &job.encoder else {
+        unreachable!("a pretrained encoder is loaded above")
+    };
+    let mut nets = Vec::with_capacity(cameras.len());
+    for (i, camera) in cameras.iter().enumerate() {
+        let file = cache.encoder_file(key, i);
+        if !file.is_file() {
+            return Ok(None);
+        }
+        let frame = image_key(source, camera, episode_ids)?;
+        let net = FrozenNet::load_tcn(config, &frame, &file, &device)
+            .map_err(|e| invalid(format!("{}: {e}; delete it to embed again", file.display())))?;
+        nets.push(Arc::new(net));
+    }
+    Ok(Some(nets))
+}
+
+/// Camera `name`'s frame size, read off the first frame of the first of
+/// `episode_ids`.
+pub(crate) fn image_key(
+    source: &dyn DatasetSource,
+    name: &str,
+    episode_ids: &[usize],
+) -> Result<ImageKey, PipelineError> {
+    let first = episode_ids.first().copied().unwrap_or_default();
+    let (_, height, width, channels) = source.read_images(name, first, &[0])?.dim();
+    Ok(ImageKey {
+        name: name.to_string(),
+        height,
+        width,
+        channels,
+    })
 }
 
 /// The frames a pretrained encoder embeds, per episode (local indices):

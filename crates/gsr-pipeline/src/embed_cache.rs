@@ -12,12 +12,17 @@
 //! again gives another key, so a stale entry is never read; nothing is
 //! hashed whole, so a hit costs no pass over the data.
 //! Entries are written atomically; an entry that cannot be read is an error
-//! naming it (delete it to embed again).
+//! naming it (delete it to embed again). Beside an entry of the self-trained
+//! (`tcn`) encoder lie its networks, one file per camera, so that a policy
+//! seeing the cameras through that encoder (`--policy-encoder`) reads them
+//! back with the embeddings instead of training them again.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::UNIX_EPOCH;
 
 use gsr_data::FeatureArray;
+use gsr_learn::vision::frozen::FrozenNet;
 use serde_json::json;
 
 use crate::embed::{EmbedJob, Embedded};
@@ -57,6 +62,12 @@ impl EmbedCache {
     /// Where the entry for `key` lives.
     pub fn entry(&self, key: &str) -> PathBuf {
         self.dir.join(format!("{key}.npz"))
+    }
+
+    /// Where the self-trained encoder of camera `camera` (in the entry's
+    /// order) of the entry for `key` lives.
+    pub fn encoder_file(&self, key: &str, camera: usize) -> PathBuf {
+        self.dir.join(format!("{key}.encoder-{camera}.safetensors"))
     }
 
     /// The key of `job`'s embeddings (module docs).
@@ -111,10 +122,23 @@ impl EmbedCache {
         }))
     }
 
-    /// Stores `embedded` as the entry for `key` (atomically).
-    pub fn write(&self, key: &str, embedded: &Embedded) -> Result<PathBuf, PipelineError> {
+    /// Stores `embedded` as the entry for `key`, with the networks of the
+    /// self-trained encoders among `nets` (each file atomically; the
+    /// embeddings last, so an entry is never without its networks).
+    pub fn write(
+        &self,
+        key: &str,
+        embedded: &Embedded,
+        nets: &[Arc<FrozenNet>],
+    ) -> Result<PathBuf, PipelineError> {
         std::fs::create_dir_all(&self.dir)
             .map_err(|e| invalid(format!("{}: {e}", self.dir.display())))?;
+        for (camera, net) in nets.iter().enumerate() {
+            if matches!(**net, FrozenNet::Tcn { .. }) {
+                let bytes = net.network_bytes().map_err(invalid)?;
+                gsr_atomic::write_bytes(&self.encoder_file(key, camera), &bytes)?;
+            }
+        }
         let path = self.entry(key);
         embedded.write(&path)?;
         Ok(path)

@@ -34,7 +34,7 @@ pub mod study;
 pub mod train;
 pub mod weights;
 
-pub use crate::demos::{TrainData, read_demos};
+pub use crate::demos::{TrainData, read_demos, read_demos_observed};
 pub use crate::error::PipelineError;
 pub use crate::evaluate::{Actor, Evaluation, Scores};
 pub use crate::job::{DataSpec, FeatureSpec, TrainJob, WeightSource};

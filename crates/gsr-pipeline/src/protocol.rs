@@ -15,7 +15,7 @@ use gsr_env::{Results, RunResult};
 use gsr_learn::{PolicyConfig, TrainConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::demos::{TrainData, read_demos};
+use crate::demos::{TrainData, read_demos_observed};
 use crate::error::{PipelineError, invalid};
 use crate::evaluate::{Actor, Evaluation};
 use crate::job::{DataSpec, TrainJob, WeightSource};
@@ -216,7 +216,7 @@ impl Protocol {
         let (mut subsets, mut curves) = (Vec::new(), Vec::new());
         for subset in &self.subsets {
             let data_spec = self.data.with_filter_key(subset);
-            let data = read_demos(&data_spec)?;
+            let data = read_demos_observed(&data_spec, observer)?;
             let sources: Vec<&WeightSource> = self.methods.iter().map(|m| &m.weights).collect();
             let resolved = frame_weights_shared(&data_spec, &data, &sources, observer)?;
             let mut weights = Vec::new();

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use gsr_learn::{Checkpoint, Provenance, TrainLog};
 
-use crate::demos::{TrainData, read_demos};
+use crate::demos::{TrainData, read_demos_observed};
 use crate::error::{PipelineError, invalid};
 use crate::job::TrainJob;
 use crate::observer::Observer;
@@ -119,7 +119,7 @@ impl TrainJob {
             }
             gsr_atomic::refuse_clashes(&inputs, &[out])?;
         }
-        let data = read_demos(&self.data)?;
+        let data = read_demos_observed(&self.data, observer)?;
         let weights = frame_weights_shared(&self.data, &data, &[&self.weights], observer)?;
         let trained = train_resolved(self, &data, &weights[0], observer)?;
         if let Some(out) = out {

@@ -189,6 +189,44 @@ impl FrozenNet {
         }
     }
 
+    /// The bytes of its network's file: the self-trained encoder's
+    /// parameters as safetensors, or the pretrained weights file as it is.
+    pub fn network_bytes(&self) -> Result<Vec<u8>, String> {
+        match self {
+            Self::Tcn { net, .. } => {
+                let mut store = SafetensorsStore::from_bytes(None)
+                    .clear_metadata()
+                    .metadata("format", "safetensors");
+                net.save_into(&mut store).map_err(|e| format!("{e:?}"))?;
+                store.get_bytes().map_err(|e| format!("{e:?}"))
+            }
+            Self::Pretrained { weights, .. } => {
+                std::fs::read(weights).map_err(|e| format!("{}: {e}", weights.display()))
+            }
+        }
+    }
+
+    /// The self-trained encoder `config` for frames of `key`'s size, its
+    /// parameters read from the safetensors file `path` (as
+    /// [`FrozenNet::network_bytes`] writes them), on `device`.
+    pub fn load_tcn(
+        config: &ConvEncoderConfig,
+        key: &ImageKey,
+        path: &Path,
+        device: &Device,
+    ) -> Result<Self, String> {
+        config.validate()?;
+        let (h, w) =
+            Preprocess::centred(Some(config.image_size)).output_size(key.height, key.width);
+        let mut net = config.init_seeded((key.channels, h, w), device, 0);
+        let mut store = SafetensorsStore::from_file(path);
+        net.load_from(&mut store).map_err(|e| e.to_string())?;
+        Ok(Self::Tcn {
+            net,
+            config: config.clone(),
+        })
+    }
+
     /// The record a checkpoint keeps of it, with the file its network is in.
     fn record(&self, file: String) -> Result<FrozenRecord, String> {
         Ok(match self {
@@ -342,22 +380,8 @@ impl FrozenCameras {
             if path.exists() {
                 continue;
             }
-            match &**net {
-                FrozenNet::Tcn { net, .. } => {
-                    let mut store = SafetensorsStore::from_bytes(None)
-                        .clear_metadata()
-                        .metadata("format", "safetensors");
-                    net.save_into(&mut store).map_err(|e| format!("{e:?}"))?;
-                    let bytes = store.get_bytes().map_err(|e| format!("{e:?}"))?;
-                    std::fs::write(&path, bytes)
-                }
-                // Read and written rather than copied: the copy gets a
-                // plain file's permissions, whatever the original's.
-                FrozenNet::Pretrained { weights, .. } => {
-                    std::fs::read(weights).and_then(|bytes| std::fs::write(&path, bytes))
-                }
-            }
-            .map_err(|e| format!("{}: {e}", camera.encoder.file()))?;
+            std::fs::write(&path, net.network_bytes()?)
+                .map_err(|e| format!("{}: {e}", camera.encoder.file()))?;
         }
         Ok(())
     }
@@ -385,20 +409,8 @@ impl FrozenCameras {
             }
             let path = dir.join(file);
             let net = match &camera.encoder {
-                FrozenRecord::Tcn { net, .. } => {
-                    net.validate()?;
-                    let (h, w) = Preprocess::centred(Some(net.image_size))
-                        .output_size(key.height, key.width);
-                    let mut model = net.init_seeded((key.channels, h, w), device, 0);
-                    let mut store = SafetensorsStore::from_file(&path);
-                    model
-                        .load_from(&mut store)
-                        .map_err(|e| format!("{file}: {e}"))?;
-                    FrozenNet::Tcn {
-                        net: model,
-                        config: net.clone(),
-                    }
-                }
+                FrozenRecord::Tcn { net, .. } => FrozenNet::load_tcn(net, key, &path, device)
+                    .map_err(|e| format!("{file}: {e}"))?,
                 FrozenRecord::Pretrained {
                     network,
                     preprocess,
