@@ -120,7 +120,9 @@ def test_embed_keeps_its_embeddings_in_the_command_lines_cache(tmp_path):
     cache = tmp_path / "cache"
     cli("gen", "--task", "maze", "--operators", "better=2,worse=1", "--images", "16", "--out", path)
     first = gsr.embed(path, tcn_steps=10, progress=False, cache_dir=cache)
-    (entry,) = cache.iterdir()
+    (entry,) = cache.glob("*.npz")
+    # The self-trained encoder's network lies beside its embeddings.
+    assert {f.name for f in cache.iterdir()} == {entry.name, entry.stem + ".encoder-0.safetensors"}
     # Read back, not made again: the stage timings are the stored ones.
     again = gsr.embed(path, tcn_steps=10, progress=False, cache_dir=cache)
     assert again["provenance"] == first["provenance"]
@@ -131,10 +133,10 @@ def test_embed_keeps_its_embeddings_in_the_command_lines_cache(tmp_path):
     np.testing.assert_array_equal(np.load(tmp_path / "e.npz")["features"], first["features"])
     # Other settings are another entry; cache=False keeps nothing.
     gsr.embed(path, tcn_steps=11, progress=False, cache_dir=cache)
-    assert len(list(cache.iterdir())) == 2
+    assert len(list(cache.glob("*.npz"))) == 2
     fresh = gsr.embed(path, tcn_steps=10, progress=False, cache=False, cache_dir=cache)
     assert fresh["provenance"]["seconds"] != first["provenance"]["seconds"]
-    assert len(list(cache.iterdir())) == 2
+    assert len(list(cache.glob("*.npz"))) == 2
     assert entry.exists()
 
 
