@@ -444,6 +444,7 @@ fn a_frozen_pretrained_encoder_travels_with_the_checkpoint_and_is_checked() {
         kind,
         preprocess,
         weights: weights.clone(),
+        sha256: gsr_learn::vision::frozen::sha256(&weights).unwrap(),
     };
     let (demos, frozen) = frozen_demos(2, 5, net);
     let checkpoint = train_frozen(&demos, frozen, 20).unwrap();

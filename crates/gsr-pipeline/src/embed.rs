@@ -280,13 +280,15 @@ fn load_pretrained(
     let loaded = load_network(&kind, weights, device).map_err(invalid)?;
     let mut about = loaded.about;
     about["weights"] = serde_json::json!(weights);
-    about["sha256"] = sha256(weights).map_err(invalid)?.into();
+    let digest = sha256(weights).map_err(invalid)?;
+    about["sha256"] = digest.clone().into();
     about["preprocess"] = serde_json::json!(preprocess);
     let net = FrozenNet::Pretrained {
         net: loaded.net,
         kind,
         preprocess: preprocess.clone(),
         weights: weights.clone(),
+        sha256: digest,
     };
     Ok(Some((Arc::new(net), about)))
 }

@@ -137,6 +137,9 @@ pub enum FrozenNet {
         preprocess: Preprocess,
         /// The weights file it was read from (copied into checkpoints).
         weights: PathBuf,
+        /// SHA-256 of that file, hex ([`sha256`]), taken once when it was
+        /// read and recorded in checkpoints.
+        sha256: String,
     },
 }
 
@@ -228,8 +231,8 @@ impl FrozenNet {
     }
 
     /// The record a checkpoint keeps of it, with the file its network is in.
-    fn record(&self, file: String) -> Result<FrozenRecord, String> {
-        Ok(match self {
+    fn record(&self, file: String) -> FrozenRecord {
+        match self {
             Self::Tcn { config, .. } => FrozenRecord::Tcn {
                 net: config.clone(),
                 file,
@@ -237,15 +240,15 @@ impl FrozenNet {
             Self::Pretrained {
                 kind,
                 preprocess,
-                weights,
+                sha256,
                 ..
             } => FrozenRecord::Pretrained {
                 network: kind.clone(),
                 preprocess: preprocess.clone(),
                 file,
-                sha256: sha256(weights)?,
+                sha256: sha256.clone(),
             },
-        })
+        }
     }
 }
 
@@ -336,7 +339,7 @@ impl FrozenCameras {
             cameras.push(FrozenCamera {
                 key: key.name.clone(),
                 dim,
-                encoder: net.record(file_name(&nets, i, net))?,
+                encoder: net.record(file_name(&nets, i, net)),
             });
         }
         Ok(Self {
@@ -430,6 +433,7 @@ impl FrozenCameras {
                         kind: network.clone(),
                         preprocess: preprocess.clone(),
                         weights: path,
+                        sha256: got,
                     }
                 }
             };
