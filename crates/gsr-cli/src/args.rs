@@ -30,7 +30,7 @@ pub enum Command {
     /// Train a policy by weighted behaviour cloning (BC, or BC with GSR weights).
     Train(TrainArgs),
     /// Score a scripted operator or a trained checkpoint on a built-in task: success
-    /// rate, time to success and (with --dataset) normalised proficiency, over
+    /// rate, time to success and (given a `gsr gen` DATASET) normalised proficiency, over
     /// fixed evaluation seeds.
     Eval(EvalArgs),
     /// The main job: on a built-in task, generate mixed-quality demos, train BC and
