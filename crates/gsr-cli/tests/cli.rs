@@ -825,7 +825,16 @@ fn frozen_encoder_policies_train_from_a_job_and_are_scored_from_rendered_frames(
     std::fs::write(&path, job.replace("steps = 1000", "steps = 20")).unwrap();
     let ckpt = dir.path().join("ckpt");
     let c = ckpt.to_str().unwrap();
-    let first = ok(&["train", "--config", path.to_str().unwrap(), "--out", c]);
+    let train_into = |out: &Path| {
+        ok(&[
+            "train",
+            "--config",
+            path.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let first = train_into(&ckpt);
     let said = |out: &std::process::Output| {
         String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr)
     };
@@ -837,13 +846,7 @@ fn frozen_encoder_policies_train_from_a_job_and_are_scored_from_rendered_frames(
     // The same job again reads the encoders and their embeddings back from
     // the cache instead of training them, and writes the same checkpoint.
     let again = dir.path().join("again");
-    let second = ok(&[
-        "train",
-        "--config",
-        path.to_str().unwrap(),
-        "--out",
-        again.to_str().unwrap(),
-    ]);
+    let second = train_into(&again);
     assert!(
         said(&second).contains("embeddings read from the cache"),
         "{}",
@@ -876,13 +879,7 @@ fn frozen_encoder_policies_train_from_a_job_and_are_scored_from_rendered_frames(
         std::fs::remove_file(format!("{entry}.encoder-{camera}.safetensors")).unwrap();
     }
     let third = dir.path().join("third");
-    let res = ok(&[
-        "train",
-        "--config",
-        path.to_str().unwrap(),
-        "--out",
-        third.to_str().unwrap(),
-    ]);
+    let res = train_into(&third);
     assert!(said(&res).contains("embeddings cached"), "{}", said(&res));
     same(&third);
     let config = std::fs::read_to_string(ckpt.join("config.json")).unwrap();

@@ -61,9 +61,7 @@ pub fn load_features(
             image_keys: features.image_keys.clone(),
             obs_keys: features.obs_keys.clone().unwrap_or_default(),
             obs_norm: features.norm.unwrap_or_default(),
-            // Only a pretrained encoder embeds by vertices: for `tcn` the
-            // stride would only split one cache entry into several.
-            vertex_stride: vertex_stride.filter(|_| encoder.weights_file().is_some()),
+            vertex_stride,
             ..EmbedJob::new(&data.path, encoder.clone())
         };
         let cache = EmbedCache::default_dir().map(EmbedCache::at);

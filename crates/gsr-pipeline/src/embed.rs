@@ -220,6 +220,14 @@ impl EmbedJob {
             vertex_stride: None,
         }
     }
+
+    /// [`EmbedJob::vertex_stride`] where it changes what is embedded: for a
+    /// pretrained encoder without the adapter. The cache key and the
+    /// provenance record this, so jobs that embed alike share an entry.
+    pub fn vertex_stride_in_use(&self) -> Option<usize> {
+        self.vertex_stride
+            .filter(|_| self.adapter.is_none() && self.encoder.weights_file().is_some())
+    }
 }
 
 /// Embedded frames, in the layout of an `.npz` feature file.
@@ -576,7 +584,7 @@ fn frames_to_embed(
     job: &EmbedJob,
 ) -> Result<Vec<Vec<usize>>, PipelineError> {
     let infos = source.episodes();
-    let Some(stride) = job.vertex_stride.filter(|_| job.adapter.is_none()) else {
+    let Some(stride) = job.vertex_stride_in_use() else {
         return Ok(episodes
             .iter()
             .map(|&e| (0..infos[e].frames).collect())
@@ -845,7 +853,7 @@ pub(crate) fn embed_selected(
             // Frames a pretrained encoder ran on, per camera: every frame, or
             // the vertices of `vertex_stride` (the others copy their owner's).
             "frames_embedded": pretrained_frames.unwrap_or(total),
-            "vertex_stride": job.vertex_stride.filter(|_| job.adapter.is_none() && pretrained_frames.is_some()),
+            "vertex_stride": job.vertex_stride_in_use(),
             "encoder": encoder_about,
             "cameras": per_camera,
             "adapter": adapter_about,

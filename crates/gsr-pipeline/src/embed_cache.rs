@@ -80,6 +80,7 @@ impl EmbedCache {
             "version": CACHE_VERSION,
             "job": EmbedJob {
                 dataset: dataset.clone(),
+                vertex_stride: job.vertex_stride_in_use(),
                 ..job.clone()
             },
             "weights_files": weights,
