@@ -58,6 +58,16 @@ def test_enormous_declared_sizes_are_errors_not_aborts(tmp_path):
         z.writestr("episode_ends.npy", npy_bytes("(1,)", "<i8", struct.pack("<q", 4)))
     with pytest.raises(ValueError, match="features"):
         gsr.load_dataset(path)
+
+
+def test_arrays_too_large_for_memory_are_refused_before_allocating():
+    # A zero-stride view declares 2^40 rows over 12 bytes: the run would need
+    # terabytes, which is an error naming the size, not an aborted interpreter.
+    frames = 1 << 40
+    view = np.broadcast_to(np.zeros((1, 3), np.float32), (frames, 3))
+    for run in (gsr.compute_weights, gsr.rank_demos):
+        with pytest.raises(ValueError, match=f"{frames} frames x 3 columns need"):
+            run(view, np.array([frames // 2, frames]))
     # The interpreter is alive and gsr still works.
     w, _ = gsr.compute_weights(np.zeros((4, 2)), [2, 4])
     assert len(w) == 4

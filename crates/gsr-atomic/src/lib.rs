@@ -5,10 +5,17 @@
 //! or killed run leaves no partial output and never replaces anything of the
 //! user's by accident. Outputs get the permissions a plainly created file or
 //! directory would have (the umask applies), not the private 0600 / 0700 of
-//! temporary files.
+//! temporary files. A signal that ends the process removes every temporary
+//! and staged path first ([`remove_on_termination`]).
+
+mod pending;
+mod staging;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
+
+pub use pending::{Pending, remove_on_termination, remove_pending};
+pub use staging::Staging;
 
 /// A write that failed, naming the output.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -77,6 +84,7 @@ pub fn write_atomically_at(
             ))
         })?
         .into_temp_path();
+    let _pending = Pending::track(&tmp);
     fill(&tmp).map_err(&fail)?;
     tmp.persist(path).map_err(|e| fail(e.error.to_string()))?;
     Ok(())
@@ -100,75 +108,12 @@ pub fn create_dir_atomically(
             dir.display()
         ))
     })?;
+    let _pending = Pending::track(tmp.path());
     fill(tmp.path()).map_err(&fail)?;
     std::fs::rename(tmp.path(), path).map_err(|e| fail(e.to_string()))?;
     // The directory now lives at `path`; nothing is left for the guard to remove.
     let _ = tmp.keep();
     Ok(())
-}
-
-/// Several outputs of one command that appear together or not at all: each
-/// is written (by any atomic writer) to a staged name beside its target, and
-/// [`Staging::commit`] renames them all into place once every one is
-/// complete. Dropped without a commit, the staged files and directories are
-/// removed, so a command that fails halfway leaves none of its outputs.
-#[derive(Debug, Default)]
-pub struct Staging {
-    staged: Vec<(PathBuf, PathBuf)>,
-}
-
-impl Staging {
-    /// Nothing staged yet.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// The name to write `target` under until the commit.
-    pub fn path_for(&mut self, target: &Path) -> PathBuf {
-        let name = target
-            .file_name()
-            .map_or_else(|| "output".into(), |n| n.to_string_lossy().into_owned());
-        let staged = parent_dir(target).join(format!(
-            ".gsr-staged-{}-{}-{name}",
-            std::process::id(),
-            self.staged.len()
-        ));
-        self.staged.push((staged.clone(), target.to_path_buf()));
-        staged
-    }
-
-    /// Renames every staged output to its target. A directory target must
-    /// not exist (nothing of the user's is replaced); a file target is
-    /// replaced, as a single atomic write would.
-    pub fn commit(mut self) -> Result<(), WriteError> {
-        for (staged, target) in &self.staged {
-            if staged.is_dir() && target.exists() {
-                return Err(WriteError {
-                    path: target.clone(),
-                    reason: "it already exists; choose a new directory".into(),
-                });
-            }
-        }
-        for (staged, target) in std::mem::take(&mut self.staged) {
-            std::fs::rename(&staged, &target).map_err(|e| WriteError {
-                path: target.clone(),
-                reason: e.to_string(),
-            })?;
-        }
-        Ok(())
-    }
-}
-
-impl Drop for Staging {
-    fn drop(&mut self) {
-        for (staged, _) in &self.staged {
-            let _ = if staged.is_dir() {
-                std::fs::remove_dir_all(staged)
-            } else {
-                std::fs::remove_file(staged)
-            };
-        }
-    }
 }
 
 /// Where `path` leads: the canonical path if it exists, else its existing
@@ -197,10 +142,16 @@ fn same_file(a: &Path, b: &Path) -> bool {
 /// other: an output that is an input (through symlinks, `..` or hard
 /// links), lies inside an input directory, or holds an input; and two
 /// outputs on one path.
-pub fn refuse_clashes(inputs: &[&Path], outputs: &[&Path]) -> Result<(), WriteError> {
-    let ins: Vec<(&Path, Option<PathBuf>)> = inputs.iter().map(|p| (*p, resolved(p))).collect();
+pub fn refuse_clashes(
+    inputs: &[impl AsRef<Path>],
+    outputs: &[impl AsRef<Path>],
+) -> Result<(), WriteError> {
+    let ins: Vec<(&Path, Option<PathBuf>)> = inputs
+        .iter()
+        .map(|p| (p.as_ref(), resolved(p.as_ref())))
+        .collect();
     let mut seen: Vec<(PathBuf, &Path)> = Vec::new();
-    for &out in outputs {
+    for out in outputs.iter().map(AsRef::as_ref) {
         let Some(target) = resolved(out) else {
             continue;
         };
@@ -240,7 +191,7 @@ pub fn refuse_clashes(inputs: &[&Path], outputs: &[&Path]) -> Result<(), WriteEr
     Ok(())
 }
 
-fn parent_dir(path: &Path) -> &Path {
+pub(crate) fn parent_dir(path: &Path) -> &Path {
     match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
@@ -250,37 +201,6 @@ fn parent_dir(path: &Path) -> &Path {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn staged_outputs_appear_together_or_not_at_all() {
-        let dir = tempfile::tempdir().unwrap();
-        let (a, b) = (dir.path().join("a.npy"), dir.path().join("report"));
-        {
-            let mut staging = Staging::new();
-            write_atomically(&staging.path_for(&a), |f| {
-                f.write_all(b"a").map_err(|e| e.to_string())
-            })
-            .unwrap();
-            // The second output fails: the first must not appear.
-            let failed = create_dir_atomically(&staging.path_for(&b), |_| Err("boom".into()));
-            assert!(failed.is_err());
-        }
-        assert_eq!(
-            std::fs::read_dir(dir.path()).unwrap().count(),
-            0,
-            "nothing left"
-        );
-        let mut staging = Staging::new();
-        write_atomically(&staging.path_for(&a), |f| {
-            f.write_all(b"a").map_err(|e| e.to_string())
-        })
-        .unwrap();
-        create_dir_atomically(&staging.path_for(&b), |_| Ok(())).unwrap();
-        assert!(!a.exists());
-        staging.commit().unwrap();
-        assert!(a.exists() && b.is_dir());
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
-    }
 
     #[test]
     fn outputs_that_would_destroy_inputs_are_refused() {

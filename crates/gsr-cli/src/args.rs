@@ -1,6 +1,10 @@
 //! Command-line flags. Defaults come from the library types (never restated).
 
+mod results;
+
 use std::path::PathBuf;
+
+pub use results::{BenchmarkArgs, DocsArgs, ResultsCommand, TableArgs};
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use gsr_core::{Alpha, DEFAULT_ALPHA, GsrParams, KnnMethod, Normalize};
@@ -55,6 +59,10 @@ pub enum Command {
     /// Draw the success rate and normalised proficiency per method (mean ± std over
     /// seeds) of a `results.json` from `gsr demo` or the simulator benchmarks.
     PlotResults(PlotArgs),
+    /// Tables of results files, with their uncertainty, and the check that the tables
+    /// in the docs match the committed results files.
+    #[command(subcommand)]
+    Results(ResultsCommand),
     /// Embed the camera frames of a dataset with an image encoder and write the
     /// features as the .npz that `gsr weight` reads (weights from pixels).
     Embed(EmbedArgs),
@@ -289,7 +297,7 @@ pub struct EvalArgs {
     pub threads: Option<usize>,
 }
 
-/// The GSR parameters that fix the neighbour search (GSR_SPEC.md §1, §3, §7).
+/// The GSR parameters that fix the neighbour search (docs/definition.md §1, §3, §7).
 #[derive(Debug, Clone, Args)]
 pub struct SearchArgs {
     /// Vertex stride n: every n-th frame of an episode (and its last) is a graph vertex.
@@ -329,7 +337,7 @@ impl SearchArgs {
     }
 }
 
-/// The GSR parameters (GSR_SPEC.md), as flags.
+/// The GSR parameters (docs/definition.md), as flags.
 #[derive(Debug, Clone, Args)]
 pub struct GsrArgs {
     /// Neighbour-search settings.
@@ -523,6 +531,16 @@ impl EmbedCacheArgs {
 }
 
 impl DatasetArgs {
+    /// Every file the flags read: the dataset and an --encoder's weights
+    /// file (no output may be one of them).
+    pub fn input_files(&self) -> anyhow::Result<Vec<PathBuf>> {
+        let mut files = vec![self.dataset.clone()];
+        if let Some(spec) = self.frames.encoder_spec()? {
+            files.extend(spec.weights_file().map(PathBuf::from));
+        }
+        Ok(files)
+    }
+
     /// The reader's options.
     pub fn options(&self) -> gsr_data::open::LoadOptions {
         gsr_data::open::LoadOptions {

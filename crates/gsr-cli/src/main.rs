@@ -8,10 +8,22 @@ mod output;
 
 use std::process::ExitCode;
 
-use clap::Parser;
+use clap::{CommandFactory, FromArgMatches};
 
 fn main() -> ExitCode {
-    let cli = args::Cli::parse();
+    let build = gsr_env::provenance::Build::from_compile_time(
+        env!("CARGO_PKG_VERSION"),
+        option_env!("GSR_GIT_COMMIT"),
+        option_env!("GSR_GIT_DIRTY"),
+    );
+    // `gsr --version` names the commit too (a leaked string: once per run).
+    let version: &'static str = Box::leak(build.describe().into_boxed_str());
+    gsr_env::provenance::set_build(build);
+    let matches = args::Cli::command().version(version).get_matches();
+    let cli = match args::Cli::from_arg_matches(&matches) {
+        Ok(cli) => cli,
+        Err(e) => e.exit(),
+    };
     let filter = match cli.verbose {
         0 => "warn",
         1 => "info",
@@ -24,6 +36,10 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
+    // Ctrl-C or a kill while outputs are staged removes them before exiting.
+    if let Err(e) = gsr_atomic::remove_on_termination() {
+        eprintln!("warning: {e}");
+    }
     match commands::run(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {

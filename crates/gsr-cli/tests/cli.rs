@@ -1040,6 +1040,40 @@ fn train_weights_gsr_from_camera_frames_in_one_command() {
     assert!(err.contains("--weights gsr or iql"), "{err}");
 }
 
+/// How [`edit_cache_entry`] damages an entry.
+enum EntryEdit {
+    /// One frame fewer in the last episode (a consistent entry of another dataset).
+    DropLastFrame,
+    /// A NaN in frame 3.
+    Nan,
+}
+
+/// Rewrites the embedding cache entry at `path` with `edit` applied.
+fn edit_cache_entry(path: &Path, edit: EntryEdit) {
+    use ndarray::s;
+    let mut npz = ndarray_npy::NpzReader::new(std::fs::File::open(path).unwrap()).unwrap();
+    let mut features: Array2<f32> = npz.by_name("features").unwrap();
+    let mut ends: Array1<i64> = npz.by_name("episode_ends").unwrap();
+    let success: Array1<bool> = npz.by_name("success").unwrap();
+    let index: Array1<i64> = npz.by_name("episode_index").unwrap();
+    let provenance: Array1<u8> = npz.by_name("provenance").unwrap();
+    match edit {
+        EntryEdit::DropLastFrame => {
+            let rows = features.nrows() - 1;
+            features = features.slice(s![..rows, ..]).to_owned();
+            *ends.last_mut().unwrap() -= 1;
+        }
+        EntryEdit::Nan => features[[3, 0]] = f32::NAN,
+    }
+    let mut w = ndarray_npy::NpzWriter::new(std::fs::File::create(path).unwrap());
+    w.add_array("features", &features).unwrap();
+    w.add_array("episode_ends", &ends).unwrap();
+    w.add_array("success", &success).unwrap();
+    w.add_array("episode_index", &index).unwrap();
+    w.add_array("provenance", &provenance).unwrap();
+    w.finish().unwrap();
+}
+
 #[test]
 fn encoder_embeddings_are_cached_until_the_dataset_changes() {
     let dir = tempfile::tempdir().unwrap();
@@ -1072,6 +1106,31 @@ fn encoder_embeddings_are_cached_until_the_dataset_changes() {
     assert_eq!(code, Some(0), "{text}");
     assert!(text.contains("embeddings cached"), "{text}");
     assert_eq!(entries(), 1);
+    // An entry that does not fit the dataset, or holds a non-finite value,
+    // is named as the cache's fault and never used.
+    let entry = std::fs::read_dir(&cache)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let original = std::fs::read(&entry).unwrap();
+    for (edit, needle) in [
+        (EntryEdit::DropLastFrame, "other episodes or frame counts"),
+        (
+            EntryEdit::Nan,
+            "damaged embedding cache entry (NaN at frame 3",
+        ),
+    ] {
+        edit_cache_entry(&entry, edit);
+        let (code, text, _) = weigh("bad.npy", &["--embed-cache", c]);
+        assert_eq!(code, Some(1), "{text}");
+        assert!(
+            text.contains(needle) && !text.contains("panicked"),
+            "{text}"
+        );
+        std::fs::write(&entry, &original).unwrap();
+    }
     let (_, text, again) = weigh("b.npy", &["--embed-cache", c]);
     assert!(text.contains("embeddings read from the cache"), "{text}");
     assert_eq!(first, again, "the cached embeddings give the same weights");
@@ -1501,6 +1560,7 @@ fn an_update_of_a_normalised_dataset_keeps_the_saved_statistics() {
                 success: true,
                 operator: "okay".into(),
                 seed: 0,
+                step_labels: None,
             }
         })
         .collect();

@@ -180,3 +180,213 @@ fn a_closed_pipe_ends_the_command_quietly() {
     );
     assert_eq!(res.status.code(), Some(0), "{err}");
 }
+
+/// Every `.gsr-*` temporary, staged or backup file left in `dir`.
+fn leftovers(dir: &Path) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(".gsr-"))
+        .collect()
+}
+
+#[test]
+fn a_search_read_by_update_search_is_an_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.npz");
+    npz(&input);
+    // A saved search under an .npy name, so that --out may name it.
+    let (i, search) = (input.to_str().unwrap(), dir.path().join("search.npy"));
+    let s = search.to_str().unwrap();
+    let w = dir.path().join("w.npy");
+    let w = w.to_str().unwrap();
+    common::ok(&["weight", i, "--out", w, "--save-search", s]);
+    let saved = std::fs::read(&search).unwrap();
+    for args in [
+        vec!["weight", i, "--update-search", s, "--out", s],
+        vec!["weight", i, "--update-search", s, "--out", w, "--report", s],
+    ] {
+        refused(&args, "is an input of this command");
+    }
+    assert_eq!(
+        std::fs::read(&search).unwrap(),
+        saved,
+        "the search is intact"
+    );
+    // Updating a search in place is what --save-search on its path asks for.
+    common::ok(&[
+        "weight",
+        i,
+        "--update-search",
+        s,
+        "--save-search",
+        s,
+        "--out",
+        w,
+    ]);
+}
+
+/// A small robomimic file of the built-in maze.
+fn robomimic_demos(dir: &Path) -> std::path::PathBuf {
+    let data = dir.join("demos.hdf5");
+    common::ok(&[
+        "gen",
+        "--task",
+        "maze",
+        "--operators",
+        "better=4,worse=4",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    data
+}
+
+#[test]
+fn a_dataset_gets_its_mask_last_and_only_when_every_output_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = robomimic_demos(dir.path());
+    let d = data.to_str().unwrap();
+    let before = std::fs::read(&data).unwrap();
+    // The ranking cannot be written (no such directory, or a directory is
+    // in its place): the command fails and the dataset has no new key.
+    let occupied = dir.path().join("occupied.csv");
+    std::fs::create_dir(&occupied).unwrap();
+    for out in [dir.path().join("no/such/dir/rank.csv"), occupied.clone()] {
+        let res = common::gsr(&[
+            "rank",
+            d,
+            "--out",
+            out.to_str().unwrap(),
+            "--write-mask",
+            "keep",
+        ]);
+        assert_eq!(
+            res.status.code(),
+            Some(1),
+            "{}",
+            String::from_utf8_lossy(&res.stderr)
+        );
+        assert_eq!(
+            std::fs::read(&data).unwrap(),
+            before,
+            "the dataset is unchanged"
+        );
+        assert!(
+            leftovers(dir.path()).is_empty(),
+            "{:?}",
+            leftovers(dir.path())
+        );
+    }
+}
+
+#[test]
+fn concurrent_masks_on_one_dataset_are_all_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = robomimic_demos(dir.path());
+    let d = data.to_str().unwrap();
+    let names = ["one", "two", "three"];
+    let children: Vec<_> = names
+        .iter()
+        .map(|name| {
+            let out = dir.path().join(format!("{name}.csv"));
+            Command::new(env!("CARGO_BIN_EXE_gsr"))
+                .args([
+                    "rank",
+                    d,
+                    "--out",
+                    out.to_str().unwrap(),
+                    "--write-mask",
+                    name,
+                ])
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for child in children {
+        let res = child.wait_with_output().unwrap();
+        assert!(
+            res.status.success(),
+            "{}",
+            String::from_utf8_lossy(&res.stderr)
+        );
+    }
+    for name in names {
+        let w = dir.path().join(format!("{name}.npy"));
+        common::ok(&[
+            "weight",
+            d,
+            "--filter-key",
+            name,
+            "--out",
+            w.to_str().unwrap(),
+        ]);
+    }
+    assert!(
+        leftovers(dir.path()).is_empty(),
+        "{:?}",
+        leftovers(dir.path())
+    );
+}
+
+#[test]
+fn a_signal_removes_staged_and_temporary_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.npz");
+    npz(&input);
+    // The signal comes while the run has a staged or temporary file (the
+    // weights staged while the report pages are drawn): the run ends with
+    // status 130 and leaves nothing behind.
+    for signal in ["-INT", "-TERM"] {
+        let out = dir.path().join("w.npy");
+        let pages = dir.path().join("report");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_gsr"))
+            .args([
+                "weight",
+                input.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--report-dir",
+                pages.to_str().unwrap(),
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let t0 = std::time::Instant::now();
+        while leftovers(dir.path()).is_empty() {
+            assert!(
+                child.try_wait().unwrap().is_none(),
+                "ended before staging anything"
+            );
+            assert!(
+                t0.elapsed().as_secs() < 60,
+                "nothing staged within a minute"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+        Command::new("kill")
+            .args([signal, &child.id().to_string()])
+            .status()
+            .unwrap();
+        let res = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert_eq!(
+            res.status.code(),
+            Some(130),
+            "{signal}: {:?} {err}",
+            res.status
+        );
+        assert!(
+            err.contains("interrupted") && !err.contains("panicked"),
+            "{err}"
+        );
+        assert!(
+            leftovers(dir.path()).is_empty(),
+            "{:?}",
+            leftovers(dir.path())
+        );
+        assert!(!out.exists() && !pages.exists(), "no partial outputs");
+    }
+}

@@ -1,4 +1,4 @@
-//! How alpha is set (GSR_SPEC.md §4), and the automatic choice.
+//! How alpha is set (docs/definition.md §4), and the automatic choice.
 //!
 //! The paper tunes alpha by eye: it draws the augmented edges for several
 //! alphas, looks for edges that join clearly different states, and takes
@@ -40,7 +40,7 @@ pub const AUTO_ALPHA_GRID: [f64; 15] = [
 /// accepts.
 pub const OVER_REACH_LIMIT: f64 = 0.1;
 
-/// alpha of GSR_SPEC.md §4: a value, or chosen from the graph.
+/// alpha of docs/definition.md §4: a value, or chosen from the graph.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Alpha {
     /// This value (finite, `>= 0`).

@@ -1,4 +1,4 @@
-//! Augmented edges over all pairs of vertices (GSR_SPEC.md §4; paper Eq. 4).
+//! Augmented edges over all pairs of vertices (docs/definition.md §4; paper Eq. 4).
 //!
 //! `u != v` are joined (both directions) iff
 //! `dist(u, v) < alpha * min(|Tol(u)|, |Tol(v)|)`. The search reuses the
@@ -280,7 +280,7 @@ pub(crate) fn augmented_edges(
 }
 
 impl AugmentedEdges {
-    /// Applies the optional degree cap (GSR_SPEC.md §4): every vertex keeps its
+    /// Applies the optional degree cap (docs/definition.md §4): every vertex keeps its
     /// `cap` nearest qualifying partners by exact distance (ties by smaller
     /// index), and an edge stays when either of its ends keeps it.
     pub(crate) fn capped(self, exact: &ExactRows, dim: usize, vertices: usize, cap: usize) -> Self {

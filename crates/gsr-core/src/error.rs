@@ -16,6 +16,20 @@ pub enum GsrError {
     /// The caller stopped the run (see [`crate::Progress::cancelled`]).
     #[error("interrupted")]
     Cancelled,
+    /// The run would need more memory than the machine has.
+    #[error(
+        "{frames} frames x {dim} columns need at least {needed_gb:.1} GB for the GSR run, more than the {available_gb:.1} GB of memory available"
+    )]
+    TooLarge {
+        /// Rows of the feature matrix.
+        frames: usize,
+        /// Its columns.
+        dim: usize,
+        /// The run's floor on memory (infinite: more bytes than can be counted).
+        needed_gb: f64,
+        /// Memory available.
+        available_gb: f64,
+    },
     /// The feature matrix has no frames.
     #[error("the dataset has no frames")]
     NoFrames,

@@ -1,4 +1,4 @@
-//! Validated input: the feature matrix and the episode layout (GSR_SPEC.md "Input").
+//! Validated input: the feature matrix and the episode layout (docs/definition.md "Input").
 
 use ndarray::ArrayView2;
 

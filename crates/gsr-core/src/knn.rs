@@ -1,5 +1,5 @@
 //! Exact k-nearest-neighbour search by blocked f32 GEMM with exact f64 re-check
-//! (the `N_M` of GSR_SPEC.md §3 and the `N_K` of §7).
+//! (the `N_M` of docs/definition.md §3 and the `N_K` of §7).
 //!
 //! # How it stays exact
 //! Pass 1 visits every unordered pair of vertices once: tiles `(I, J)` with

@@ -5,7 +5,7 @@
 //! (paper Eq. 1). It picks every `n`-th frame as a graph vertex, joins vertices
 //! of similar features with augmented edges, measures each vertex's graph
 //! distance to the goal, and lets every vertex pass its unit of weight to the
-//! nearest vertices that reach the goal faster. `GSR_SPEC.md` (shared docs)
+//! nearest vertices that reach the goal faster. `docs/definition.md`
 //! defines every step exactly; each module here implements one step:
 //!
 //! | step | module |
@@ -52,6 +52,7 @@ pub mod graph;
 mod groups;
 pub mod input;
 pub mod knn;
+pub mod memory;
 pub mod params;
 pub mod progress;
 mod project;
@@ -72,7 +73,7 @@ pub use crate::edges::{AugmentedEdges, OverflowRows, OverflowScan, overflow_pair
 pub use crate::error::GsrError;
 pub use crate::input::{Episodes, Features, FrameBlocks};
 pub use crate::knn::Knn;
-pub use crate::params::{DEFAULT_ALPHA, GsrParams, KnnMethod, TOL_EPS};
+pub use crate::params::{DEFAULT_ALPHA, GsrParams, KnnMethod, SearchKey, TOL_EPS};
 pub use crate::progress::{NoProgress, Progress};
 pub use crate::rank::{DemoRank, rank_demos};
 pub use crate::report::{Report, StageTimes, Summary};
@@ -84,7 +85,7 @@ use crate::distance::{ExactRows, Screening};
 use crate::graph::Adjacency;
 use crate::search::UNREACHABLE;
 
-/// Output normalisation of the per-frame weights (GSR_SPEC.md §8).
+/// Output normalisation of the per-frame weights (docs/definition.md §8).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Normalize {
     /// The raw weights (default).
@@ -153,7 +154,7 @@ fn summarise_frames(report: &mut Report, w: &[f64]) {
     report.rejected_fraction = rank::rejected_share(w.iter().copied());
 }
 
-/// Computes GSR weights (Algorithm 1, lines 2-9) exactly as GSR_SPEC.md defines them.
+/// Computes GSR weights (Algorithm 1, lines 2-9) exactly as docs/definition.md defines them.
 ///
 /// # Arguments
 /// * `features`: `frames x D`, finite, f32 or f64, any layout: an in-memory
@@ -267,6 +268,11 @@ impl<'a> NeighbourSearch<'a> {
         params.validate()?;
         check_input(features, episodes)?;
         let dim = features.dim();
+        memory::check_run_fits(
+            features.frames(),
+            dim,
+            Vertices::count(episodes, params.stride),
+        )?;
         let vertices = Vertices::new(episodes, params.stride);
         let exact = ExactRows::gather(features, &vertices.frame)?;
         let screen = match saved {
@@ -493,15 +499,12 @@ impl<'a> NeighbourSearch<'a> {
         progress: &dyn Progress,
     ) -> Result<GsrOutput, GsrError> {
         params.validate()?;
-        let s = &self.searched;
-        if (params.stride, params.neighbors, params.tol_neighbors)
-            != (s.stride, s.neighbors, s.tol_neighbors)
-        {
+        if params.search_key() != self.searched.search_key() {
             return Err(GsrError::InvalidParameter {
-                name: "stride/neighbors/tol_neighbors",
+                name: "stride/neighbors/tol_neighbors/knn",
                 value: format!(
-                    "{}/{}/{}",
-                    params.stride, params.neighbors, params.tol_neighbors
+                    "{}/{}/{}/{}",
+                    params.stride, params.neighbors, params.tol_neighbors, params.knn
                 ),
                 reason: "a reused neighbour search fixes them",
             });

@@ -1,19 +1,19 @@
-//! The parameters of a GSR run, with the defaults of `GSR_SPEC.md`.
+//! The parameters of a GSR run, with the defaults of `docs/definition.md`.
 
 use serde::{Deserialize, Serialize};
 
 use crate::alpha::Alpha;
 use crate::error::GsrError;
 
-/// The default alpha (GSR_SPEC.md §4).
+/// The default alpha (docs/definition.md §4).
 pub const DEFAULT_ALPHA: f64 = 1.0;
 
-/// Floor on `|Tol(v)|` in the similarity normaliser (GSR_SPEC.md §3).
+/// Floor on `|Tol(v)|` in the similarity normaliser (docs/definition.md §3).
 pub const TOL_EPS: f64 = 1e-8;
 
 /// How the neighbour search finds each vertex's neighbours and edge partners.
 ///
-/// GSR_SPEC.md defines the weights by exact neighbours; [`KnnMethod::Exact`]
+/// docs/definition.md defines the weights by exact neighbours; [`KnnMethod::Exact`]
 /// (the default) computes exactly those. [`KnnMethod::Approx`] takes the
 /// candidates from an approximate index ([`crate::ann`]) and re-checks every
 /// decision they lead to with exact f64 distances: it may miss a neighbour
@@ -77,7 +77,7 @@ impl std::str::FromStr for KnnMethod {
     }
 }
 
-/// Every parameter of the GSR weighting (GSR_SPEC.md; paper §IV, Algorithm 1).
+/// Every parameter of the GSR weighting (docs/definition.md; paper §IV, Algorithm 1).
 ///
 /// The defaults are those of the spec and of the paper's Can task (Table III).
 /// They are written once, here: the CLI, the weights sidecar and the report
@@ -127,7 +127,33 @@ impl Default for GsrParams {
     }
 }
 
+/// The parameters that decide a neighbour search: stride, `K`, `M` and the
+/// search method. Two settings share a search only when their keys are
+/// equal ([`GsrParams::search_key`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SearchKey {
+    /// Vertex stride `n`.
+    pub stride: usize,
+    /// Retrieval neighbours `K`.
+    pub neighbors: usize,
+    /// Tolerance neighbours `M`.
+    pub tol_neighbors: usize,
+    /// Exact, approximate or automatic.
+    pub knn: KnnMethod,
+}
+
 impl GsrParams {
+    /// What decides the neighbour search of these parameters: settings with
+    /// equal keys give the same search, others must not share one.
+    pub fn search_key(&self) -> SearchKey {
+        SearchKey {
+            stride: self.stride,
+            neighbors: self.neighbors,
+            tol_neighbors: self.tol_neighbors,
+            knn: self.knn,
+        }
+    }
+
     /// Checks every parameter, naming the first one out of range.
     pub fn validate(&self) -> Result<(), GsrError> {
         let bad = |name: &'static str, value: String, reason: &'static str| {

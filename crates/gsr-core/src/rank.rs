@@ -1,6 +1,6 @@
 //! Per-demo ranking of a GSR run: how much weight each demo keeps, how many
 //! of its frames are rejected, and where it lost time against the best
-//! route to the goal the graph found (GSR_SPEC.md §5: `d(v)`), so a
+//! route to the goal the graph found (docs/definition.md §5: `d(v)`), so a
 //! collector knows which demos to redo.
 
 use serde::Serialize;

@@ -1,4 +1,4 @@
-//! What a run reports (GSR_SPEC.md, "What a run reports").
+//! What a run reports (docs/definition.md, "What a run reports").
 
 use serde::{Deserialize, Serialize};
 

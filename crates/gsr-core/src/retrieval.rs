@@ -1,4 +1,4 @@
-//! Transition values and retrieval reweighting (GSR_SPEC.md §6-7; paper
+//! Transition values and retrieval reweighting (docs/definition.md §6-7; paper
 //! §IV-C, `Q~(v_i) = -1 - d(v_{i+1})` and Eq. 5-6).
 
 use rayon::prelude::*;

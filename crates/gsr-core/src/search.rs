@@ -1,5 +1,5 @@
 //! Graph search: shortest path length from every vertex to the goal
-//! (GSR_SPEC.md §5; paper §IV-C, `d(v, g)`).
+//! (docs/definition.md §5; paper §IV-C, `d(v, g)`).
 
 use std::collections::VecDeque;
 

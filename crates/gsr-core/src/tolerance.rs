@@ -1,4 +1,4 @@
-//! Neighbourhood tolerance (GSR_SPEC.md §3; paper §IV-B, Tol_raw and Tol).
+//! Neighbourhood tolerance (docs/definition.md §3; paper §IV-B, Tol_raw and Tol).
 
 use crate::distance::ExactRows;
 use crate::knn::Knn;

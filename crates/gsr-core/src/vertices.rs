@@ -1,4 +1,4 @@
-//! Vertex set and frame ownership (GSR_SPEC.md §1; paper §IV-B "Building Vertex Set").
+//! Vertex set and frame ownership (docs/definition.md §1; paper §IV-B "Building Vertex Set").
 
 use crate::input::Episodes;
 
@@ -39,6 +39,16 @@ impl Vertices {
             episode,
             first,
         }
+    }
+
+    /// How many vertices [`Vertices::new`] picks, without picking them.
+    pub fn count(episodes: &Episodes, n: usize) -> usize {
+        (0..episodes.len())
+            .map(|e| {
+                let frames = episodes.frame_range(e).len();
+                (frames - 1) / n + 1 + usize::from((frames - 1) % n != 0)
+            })
+            .sum()
     }
 
     /// Number of vertices (the goal vertex excluded).
@@ -103,5 +113,17 @@ mod tests {
         let v = Vertices::new(&ep, 1);
         assert_eq!(v.frame, vec![0, 1, 2, 3, 4]);
         assert_eq!(v.owner_of_frames(5), vec![0, 1, 2, 3, 4]);
+    }
+
+    #[test]
+    fn the_count_is_the_number_picked() {
+        let ep = Episodes::new(&[2, 9, 10 + 9, 30, 61], 61, None).unwrap();
+        for n in 1..12 {
+            assert_eq!(
+                Vertices::count(&ep, n),
+                Vertices::new(&ep, n).len(),
+                "n = {n}"
+            );
+        }
     }
 }

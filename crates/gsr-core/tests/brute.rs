@@ -1,4 +1,5 @@
-//! A direct O(V^2) transcription of GSR_SPEC.md, sharing no code with the
+//! A direct O(V^2) transcription of docs/definition.md, section by section
+//! (§1 vertices ... §8 frame weights), sharing no code with the
 //! library, to compare against (the per-vertex loops run on rayon's threads).
 
 use rayon::prelude::*;

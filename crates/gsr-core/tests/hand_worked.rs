@@ -1,4 +1,4 @@
-//! Small graphs worked out by hand from GSR_SPEC.md.
+//! Small graphs worked out by hand from docs/definition.md.
 
 use gsr_core::search::UNREACHABLE;
 use gsr_core::{Alpha, GsrParams, KnnMethod};

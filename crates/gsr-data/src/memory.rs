@@ -6,19 +6,6 @@ use std::path::Path;
 
 use crate::error::DataError;
 
-/// Memory the process may still use: Linux's `MemAvailable`, or 1 TiB where
-/// it is not known.
-fn available_bytes() -> u64 {
-    std::fs::read_to_string("/proc/meminfo")
-        .ok()
-        .and_then(|text| {
-            let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-            let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-            Some(kib.saturating_mul(1024))
-        })
-        .unwrap_or(1 << 40)
-}
-
 /// `shape`'s element count times `bytes_per_value`, if it does not overflow.
 pub fn declared_bytes(shape: &[usize], bytes_per_value: usize) -> Option<u64> {
     shape
@@ -34,7 +21,7 @@ pub fn check_fits(
     shape: &[usize],
     bytes_per_value: usize,
 ) -> Result<(), DataError> {
-    let available = available_bytes();
+    let available = gsr_core::memory::available_bytes();
     match declared_bytes(shape, bytes_per_value) {
         Some(bytes) if bytes <= available => Ok(()),
         bytes => Err(DataError::BadArray {

@@ -338,6 +338,34 @@ impl Robomimic {
     pub fn demo_names(&self) -> &[String] {
         &self.demos
     }
+
+    /// The per-frame `step_labels` of `episode` (`gsr gen`'s record of what
+    /// each action was, as `gsr_env::StepLabel` codes), or `None` when the
+    /// demo has none. A label array of the wrong length, or a value that is
+    /// no byte, is an error naming the demo.
+    pub fn step_labels(&self, episode: usize) -> Result<Option<Vec<u8>>, DataError> {
+        let info = &self.meta.episodes[episode];
+        if self
+            .file
+            .dataset(&format!("data/{}/step_labels", info.name))
+            .is_err()
+        {
+            return Ok(None);
+        }
+        let codes = self.read_2d(episode, "step_labels", "step_labels")?;
+        codes
+            .iter()
+            .map(|&c| {
+                (c.fract() == 0.0 && (0.0..=255.0).contains(&c))
+                    .then_some(c as u8)
+                    .ok_or_else(|| DataError::Malformed {
+                        path: self.meta.path.clone(),
+                        problem: format!("{}/step_labels holds {c}, not a label code", info.name),
+                    })
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map(Some)
+    }
 }
 
 impl DatasetSource for Robomimic {
@@ -428,10 +456,13 @@ pub struct DemoRecord {
     pub operator: String,
     /// The seed of its initial state (attribute `seed`).
     pub seed: u64,
+    /// What each action was (`step_labels`, `gsr_env::StepLabel` codes),
+    /// when the operator recorded it.
+    pub step_labels: Option<Vec<u8>>,
 }
 
 /// Writes a robomimic HDF5 file atomically: `data/demo_<i>` for each record
-/// (`obs/<key>`, `actions`, `rewards`, `dones`, attributes `num_samples`,
+/// (`obs/<key>`, `actions`, `rewards`, `dones`, `step_labels` when given, attributes `num_samples`,
 /// `success`, `operator`, `seed`), `data` attributes `total` and `env_args`,
 /// and `mask/<name>` lists of demo names as fixed-length byte strings, as
 /// robomimic's own scripts write them.
@@ -477,6 +508,12 @@ pub fn write_robomimic(
                 .with_data(&demo.dones)
                 .create("dones")
                 .map_err(e)?;
+            if let Some(labels) = &demo.step_labels {
+                g.new_dataset_builder()
+                    .with_data(labels)
+                    .create("step_labels")
+                    .map_err(e)?;
+            }
             write_attr(&g, "num_samples", &(demo.actions.nrows() as i64))?;
             write_attr(&g, "success", &demo.success)?;
             write_attr(&g, "seed", &demo.seed)?;
@@ -506,12 +543,20 @@ fn write_mask(mask: &hdf5::Group, name: &str, demos: &[String]) -> Result<(), St
         .map_err(|e| format!("mask/{name}: {e}"))
 }
 
-/// Adds filter keys `mask/<name>` listing demos by name to the robomimic
-/// file at `path`, without risking it: the keys are written into a copy,
-/// which replaces the file only when all are written. A key that exists
+/// Stages filter keys `mask/<name>` listing demos by name for the robomimic
+/// file at `path` (the file a link names): the keys are written into a copy
+/// under `staging`'s replacement of the file, which replaces it only when
+/// the staging commits, after every other output of the command. The
+/// staging's lock is taken before the file is read, so two commands adding
+/// keys to one file take turns and neither key is lost. A key that exists
 /// already, or a demo the file does not have, is refused before anything
 /// is written.
-pub fn add_filter_keys(path: &Path, keys: &[(String, Vec<String>)]) -> Result<(), DataError> {
+pub fn add_filter_keys(
+    path: &Path,
+    keys: &[(String, Vec<String>)],
+    staging: &mut gsr_atomic::Staging,
+) -> Result<(), DataError> {
+    let out = staging.replacement_for(path)?;
     let existing = Robomimic::open(path)?;
     let refuse = |problem: String| DataError::Selection {
         path: path.to_path_buf(),
@@ -533,14 +578,9 @@ pub fn add_filter_keys(path: &Path, keys: &[(String, Vec<String>)]) -> Result<()
         }
     }
     drop(existing);
-    // A link is followed: the file it names gets the keys.
-    let path = &std::fs::canonicalize(path).map_err(|source| DataError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    gsr_atomic::write_atomically_at(path, |tmp| {
-        std::fs::copy(path, tmp).map_err(|e| format!("copying the file: {e}"))?;
-        let file = hdf5::File::open_rw(tmp).map_err(|e| e.to_string())?;
+    let written = (|| {
+        std::fs::copy(path, &out).map_err(|e| format!("copying the file: {e}"))?;
+        let file = hdf5::File::open_rw(&out).map_err(|e| e.to_string())?;
         let mask = match file.group("mask") {
             Ok(m) => m,
             Err(_) => file.create_group("mask").map_err(|e| e.to_string())?,
@@ -549,6 +589,11 @@ pub fn add_filter_keys(path: &Path, keys: &[(String, Vec<String>)]) -> Result<()
             write_mask(&mask, name, demos)?;
         }
         file.close().map_err(|e| e.to_string())
+    })();
+    written.map_err(|reason| {
+        DataError::from(gsr_atomic::WriteError {
+            path: path.to_path_buf(),
+            reason,
+        })
     })
-    .map_err(DataError::from)
 }

@@ -68,7 +68,16 @@ pub fn write_parquet(
     ids: &FrameIds,
     metadata: Vec<(String, String)>,
 ) -> Result<(), DataError> {
-    assert_eq!(ids.index.len(), weights.len(), "one identity per weight");
+    if ids.index.len() != weights.len() {
+        return Err(DataError::Write {
+            path: path.to_path_buf(),
+            reason: format!(
+                "{} weights for the {} frames of the dataset; the features were not made from this dataset",
+                weights.len(),
+                ids.index.len()
+            ),
+        });
+    }
     let schema = Arc::new(Schema::new(vec![
         Field::new("index", DataType::Int64, false),
         Field::new("episode_index", DataType::Int64, false),

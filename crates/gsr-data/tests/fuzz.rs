@@ -349,6 +349,7 @@ fn robomimic_file(path: &Path) {
         success,
         operator: "worse".into(),
         seed: 1,
+        step_labels: None,
     };
     write_robomimic(
         path,

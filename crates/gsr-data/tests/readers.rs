@@ -129,6 +129,7 @@ fn record(obs: Vec<(&str, Array2<f32>)>) -> DemoRecord {
         success: true,
         operator: "worse".into(),
         seed: 0,
+        step_labels: None,
     }
 }
 

@@ -133,6 +133,49 @@ pub trait Policy: Send {
     fn image_keys(&self) -> Vec<crate::ImageKey> {
         Vec::new()
     }
+    /// What each action of the episode so far was, judged in hindsight
+    /// (a failed grasp is known as one only when it fails): the ground
+    /// truth a scripted operator keeps of its own waste, against which
+    /// weights are measured. `None` for policies that do not know.
+    fn step_labels(&self) -> Option<Vec<StepLabel>> {
+        None
+    }
+}
+
+/// What a scripted operator's action was for: progress, or one of the
+/// kinds of waste that GSR should weigh down. Stored per frame in the
+/// datasets `gsr gen` writes (`data/demo_<i>/step_labels`, these codes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[repr(u8)]
+pub enum StepLabel {
+    /// A step of the route the demo took to success.
+    Progress = 0,
+    /// Standing still while deciding (a hesitation).
+    Pause = 1,
+    /// Part of an attempt that failed and was abandoned (a grasp that
+    /// missed or slipped, a box put down off target), retried after.
+    FailedAttempt = 2,
+    /// A detour the task did not need (a dead end entered and left).
+    Detour = 3,
+}
+
+impl StepLabel {
+    /// The label stored as `code`.
+    pub fn from_code(code: u8) -> Option<Self> {
+        [
+            Self::Progress,
+            Self::Pause,
+            Self::FailedAttempt,
+            Self::Detour,
+        ]
+        .into_iter()
+        .find(|l| *l as u8 == code)
+    }
+
+    /// Whether the step was waste (anything but progress).
+    pub fn is_waste(self) -> bool {
+        self != Self::Progress
+    }
 }
 
 /// Skill level of a scripted operator (robomimic's multi-human categories).
@@ -201,5 +244,8 @@ impl Policy for Box<dyn Policy> {
     }
     fn image_keys(&self) -> Vec<crate::ImageKey> {
         (**self).image_keys()
+    }
+    fn step_labels(&self) -> Option<Vec<StepLabel>> {
+        (**self).step_labels()
     }
 }

@@ -6,6 +6,9 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use crate::provenance::Provenance;
+use crate::stats::{PairedDifference, mean_sd, wilson_95};
+
 /// The schema tag every results file carries.
 pub const RESULTS_SCHEMA: &str = "gsr-results/1";
 
@@ -64,31 +67,48 @@ pub struct Results {
     pub reference_tts: Option<ReferenceTts>,
     /// Every run.
     pub runs: Vec<RunResult>,
-    /// Anything else worth keeping (commit, date, demo lengths, timings).
+    /// Anything else worth keeping (demo lengths, timings).
     #[serde(default)]
     pub notes: BTreeMap<String, serde_json::Value>,
+    /// Where the results came from (absent in files written before 0.2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<Provenance>,
 }
 
-/// SR and NP of one method on one subset: mean and standard deviation over
-/// its runs (training seeds).
+/// SR and NP of one method on one subset over its runs (training seeds):
+/// means, sample standard deviations, and the Wilson interval of SR over
+/// every rollout of every run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct MethodSummary {
     /// The method.
     pub method: String,
     /// Runs (seeds).
     pub runs: usize,
-    /// Success rate: (mean, std).
+    /// Success rate: (mean, sample std) over the runs.
     pub success_rate: (f64, f64),
-    /// Normalised proficiency (mean, std); a run without success counts as 0.
+    /// Normalised proficiency (mean, sample std); a run without success counts as 0.
     pub normalised_proficiency: (f64, f64),
+    /// Rollouts of all runs together.
+    pub rollouts: usize,
+    /// Successful rollouts of all runs together.
+    pub successes: usize,
+    /// The 95% Wilson interval of the success rate over those rollouts (it
+    /// treats rollouts as independent, so it does not hold the spread
+    /// between training seeds; the paired differences do).
+    pub success_interval: (f64, f64),
 }
 
-/// Mean and (population) standard deviation; `(0, 0)` for no values.
-pub fn mean_std(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len().max(1) as f64;
-    let m = xs.iter().sum::<f64>() / n;
-    let v = xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n;
-    (m, v.sqrt())
+/// A method against a baseline on one subset, paired by training seed.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PairedComparison {
+    /// The method.
+    pub method: String,
+    /// The baseline.
+    pub baseline: String,
+    /// SR of the method minus SR of the baseline, per seed.
+    pub success_rate: PairedDifference,
+    /// NP likewise (no success counts as 0).
+    pub normalised_proficiency: PairedDifference,
 }
 
 impl Results {
@@ -101,6 +121,7 @@ impl Results {
             reference_tts,
             runs: Vec::new(),
             notes: BTreeMap::new(),
+            provenance: None,
         }
     }
 
@@ -177,27 +198,106 @@ impl Results {
                     .iter()
                     .map(|r| r.normalised_proficiency.unwrap_or(0.0))
                     .collect();
+                let rollouts = mine.iter().map(|r| r.rollouts).sum();
+                let successes = mine.iter().map(|r| r.successes()).sum();
                 MethodSummary {
                     method: m.to_string(),
                     runs: mine.len(),
-                    success_rate: mean_std(&sr),
-                    normalised_proficiency: mean_std(&np),
+                    success_rate: mean_sd(&sr),
+                    normalised_proficiency: mean_sd(&np),
+                    rollouts,
+                    successes,
+                    success_interval: wilson_95(successes, rollouts),
                 }
             })
             .collect()
     }
 
-    /// The markdown table of [`Results::summary`] for `subset`.
+    /// `method` against `baseline` on `subset`, paired on the seeds both
+    /// ran (`None` when they share none).
+    pub fn paired(
+        &self,
+        subset: Option<&str>,
+        method: &str,
+        baseline: &str,
+    ) -> Option<PairedComparison> {
+        let runs = |m: &str| -> Vec<&RunResult> {
+            self.runs
+                .iter()
+                .filter(|r| r.subset.as_deref() == subset && r.method == m)
+                .collect()
+        };
+        let base = runs(baseline);
+        let pairs: Vec<(&RunResult, &RunResult)> = runs(method)
+            .into_iter()
+            .filter_map(|r| base.iter().find(|b| b.seed == r.seed).map(|b| (r, *b)))
+            .collect();
+        let of = |f: fn(&RunResult) -> f64| {
+            PairedDifference::of(&pairs.iter().map(|(a, b)| (f(a), f(b))).collect::<Vec<_>>())
+        };
+        Some(PairedComparison {
+            method: method.to_string(),
+            baseline: baseline.to_string(),
+            success_rate: of(|r| r.success_rate)?,
+            normalised_proficiency: of(|r| r.normalised_proficiency.unwrap_or(0.0))?,
+        })
+    }
+
+    /// The baseline the tables compare against: `BC` when a run has that
+    /// method, else the first method on `subset`.
+    pub fn baseline(&self, subset: Option<&str>) -> Option<String> {
+        let methods: Vec<String> = self.summary(subset).into_iter().map(|s| s.method).collect();
+        methods
+            .iter()
+            .find(|m| *m == "BC")
+            .or(methods.first())
+            .cloned()
+    }
+
+    /// The markdown table of `subset`: per method the runs `n`, SR and NP as
+    /// mean ± sample std over the runs, the Wilson 95% interval of SR over
+    /// all rollouts, and the paired difference from the baseline
+    /// ([`Results::baseline`]) with its 95% t interval over the seeds.
     pub fn table(&self, subset: Option<&str>) -> String {
-        let mut md = String::from("| method | SR | NP |\n|---|---|---|\n");
-        for s in self.summary(subset) {
-            let ((sm, ss), (nm, ns)) = (s.success_rate, s.normalised_proficiency);
+        let methods: Vec<String> = self.summary(subset).into_iter().map(|s| s.method).collect();
+        let baseline = self.baseline(subset).unwrap_or_default();
+        self.table_of(subset, &methods, &baseline)
+    }
+
+    /// [`Results::table`] of the rows `methods` (in that order) against
+    /// `baseline`.
+    pub fn table_of(&self, subset: Option<&str>, methods: &[String], baseline: &str) -> String {
+        let base = baseline;
+        let mut md = format!(
+            "| method | n | SR | SR 95% CI | NP | SR - {base} | NP - {base} |\n|---|---|---|---|---|---|---|\n"
+        );
+        let summary = self.summary(subset);
+        for s in methods
+            .iter()
+            .filter_map(|m| summary.iter().find(|s| &s.method == m))
+        {
+            let ((sm, ss), (nm, ns), (lo, hi)) =
+                (s.success_rate, s.normalised_proficiency, s.success_interval);
+            let (dsr, dnp) = match self.paired(subset, &s.method, base) {
+                Some(p) if s.method != base => (
+                    p.success_rate.describe(),
+                    p.normalised_proficiency.describe(),
+                ),
+                _ => ("".into(), "".into()),
+            };
             md.push_str(&format!(
-                "| {} | {sm:.2} ± {ss:.2} | {nm:.2} ± {ns:.2} |\n",
-                s.method
+                "| {} | {} | {sm:.2} ± {ss:.2} | [{lo:.2}, {hi:.2}] | {nm:.2} ± {ns:.2} | {dsr} | {dnp} |\n",
+                s.method, s.runs
             ));
         }
         md
+    }
+}
+
+impl RunResult {
+    /// Successful rollouts (the success rate times the rollouts, rounded).
+    pub fn successes(&self) -> usize {
+        (self.success_rate * self.rollouts as f64).round() as usize
     }
 }
 
@@ -237,15 +337,25 @@ mod tests {
         ];
         let s = r.summary(Some("worse_better20"));
         assert_eq!(s[0].method, "BC");
+        // Sample std: sqrt(((0.4 - 0.5)^2 + (0.6 - 0.5)^2) / 1).
+        let sd = 0.02f64.sqrt();
         assert!(
-            (s[0].success_rate.0 - 0.5).abs() < 1e-12 && (s[0].success_rate.1 - 0.1).abs() < 1e-12
+            (s[0].success_rate.0 - 0.5).abs() < 1e-12 && (s[0].success_rate.1 - sd).abs() < 1e-12
         );
         assert!((s[0].normalised_proficiency.0 - 0.3).abs() < 1e-12);
+        assert_eq!((s[0].rollouts, s[0].successes), (100, 50));
         // No success counts as NP 0.
         assert_eq!(s[1].normalised_proficiency, (0.0, 0.0));
+        let table = r.table(Some("worse_better20"));
         assert!(
-            r.table(Some("worse_better20"))
-                .contains("| BC | 0.50 ± 0.10 | 0.30 ± 0.10 |")
+            table.contains("| BC | 2 | 0.50 ± 0.14 | [0.40, 0.60] | 0.30 ± 0.14 |  |  |"),
+            "{table}"
+        );
+        // GSR ran seed 0 only: one pair, no interval.
+        assert!(
+            table
+                .contains("| GSR | 1 | 0.80 ± 0.00 | [0.67, 0.89] | 0.00 ± 0.00 | +0.40 | -0.20 |"),
+            "{table}"
         );
         assert_eq!(Results::from_json(&r.to_json()).unwrap(), r);
         assert_eq!(r.subsets(), vec![Some("worse_better20".to_string())]);

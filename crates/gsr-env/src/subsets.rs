@@ -54,6 +54,13 @@ pub fn count_subset_name(worse: usize, better: usize, failed: usize) -> String {
     name
 }
 
+/// Whether the subset `name` holds no worse demos (`better`, or a count
+/// subset `worse0_better<B>`): the better-only ceiling of a benchmark, what
+/// a perfect weighting would reach with the same trainer.
+pub fn is_ceiling(name: &str) -> bool {
+    name == "better" || name.starts_with("worse0_")
+}
+
 /// The demo-count subset of [`count_subset_name`]: the first `worse`
 /// successful worse demos, the first `better` successful better ones and the
 /// first `failed` unsuccessful attempts of any operator, in dataset order (so

@@ -125,6 +125,10 @@ pub fn record(demo: &Demo) -> DemoRecord {
         success: ep.success,
         operator: demo.skill.name().to_string(),
         seed: demo.seed,
+        step_labels: ep
+            .labels
+            .as_ref()
+            .map(|labels| labels.iter().map(|&l| l as u8).collect()),
     }
 }
 

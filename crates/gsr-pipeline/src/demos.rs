@@ -36,6 +36,9 @@ pub struct TrainData {
     pub operators: Vec<Option<String>>,
     /// Whether each episode succeeded.
     pub success: Vec<bool>,
+    /// What each frame's action was, where the scripted operators recorded
+    /// it (`gsr gen` files; [`crate::labels`]).
+    pub labels: Option<Vec<gsr_env::StepLabel>>,
     /// The encoders of cameras seen frozen ([`DataSpec::frozen_encoder`]),
     /// whose embeddings end every observation of `demos`.
     pub frozen: Option<FrozenCameras>,
@@ -291,6 +294,7 @@ pub fn read_demos_observed(
             .map(|&e| source.episodes()[e].operator.clone())
             .collect(),
         success,
+        labels: crate::labels::frame_labels(&loaded.opened, &loaded.episode_ids)?,
         demos,
         ids: loaded.frame_ids,
         frozen: frozen.map(|(_, encoders)| encoders),

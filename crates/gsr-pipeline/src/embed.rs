@@ -185,7 +185,7 @@ pub struct EmbedJob {
     pub batch_size: usize,
     /// When set, a pretrained encoder embeds only the frames that become
     /// GSR vertices at this stride (every n-th frame of an episode and its
-    /// last, GSR_SPEC.md §1), and every other frame gets the embedding of
+    /// last, docs/definition.md §1), and every other frame gets the embedding of
     /// the vertex that owns it: the weights read vertex features only, so
     /// they are the same for n times less encoder work. Ignored with the
     /// adapter (it trains on every frame) and by `tcn` (which embeds every
@@ -496,8 +496,13 @@ pub(crate) fn embed_cached(
     };
     let source = source_of(opened)?;
     let key = EmbedCache::key(job)?;
+    // An entry is used only for exactly these episodes and frame counts.
+    let ends = episode_ends_of(source, episode_ids);
     match cache.read(&key)? {
-        Some(hit) if hit.episode_index == episode_origins(source, episode_ids) => {
+        Some(hit)
+            if hit.episode_index == episode_origins(source, episode_ids)
+                && hit.episode_ends == ends =>
+        {
             let nets = if encoders {
                 cached_encoders(source, episode_ids, job, cache, &key)?
             } else {
@@ -513,7 +518,7 @@ pub(crate) fn embed_cached(
         }
         Some(_) => {
             return Err(invalid(format!(
-                "{}: a cache entry for other episodes; delete it to embed again",
+                "{}: a cache entry for other episodes or frame counts than the dataset's; delete it to embed again",
                 cache.entry(&key).display()
             )));
         }
@@ -525,6 +530,18 @@ pub(crate) fn embed_cached(
         Err(e) => tracing::warn!(error = %e, "the embedding cache was not written"),
     }
     Ok((made, nets))
+}
+
+/// The cumulative frame counts (exclusive ends) of `episodes` of `source`.
+fn episode_ends_of(source: &dyn DatasetSource, episodes: &[usize]) -> Vec<i64> {
+    let infos = source.episodes();
+    episodes
+        .iter()
+        .scan(0i64, |total, &e| {
+            *total += infos[e].frames as i64;
+            Some(*total)
+        })
+        .collect()
 }
 
 /// The encoders of the cache entry `key` of `job`, one per camera; none
@@ -709,12 +726,11 @@ pub(crate) fn embed_selected(
     let source = source_of(opened)?;
     let cameras = camera_keys(source, job.image_keys.as_deref())?;
     let infos = source.episodes();
-    let mut ends = Vec::with_capacity(episodes.len());
-    let mut total = 0usize;
-    for &e in episodes {
-        total += infos[e].frames;
-        ends.push(total);
-    }
+    let ends: Vec<usize> = episode_ends_of(source, episodes)
+        .into_iter()
+        .map(|e| e as usize)
+        .collect();
+    let total = ends.last().copied().unwrap_or(0);
     let wanted = frames_to_embed(source, episodes, &ends, job)?;
     let device = gsr_learn::device::compute_device();
     let mut timings = serde_json::Map::new();

@@ -112,12 +112,31 @@ impl EmbedCache {
             .and_then(|p| serde_json::from_str(p).ok())
             .ok_or_else(|| damaged("no provenance"))?;
         let episodes = npz.episode_ends.len();
+        let success = npz.success.unwrap_or_else(|| vec![true; episodes]);
+        // The entry is checked as any input is, and its faults are its own,
+        // not the dataset's.
+        gsr_core::Episodes::new(&npz.episode_ends, features.nrows(), Some(&success))
+            .map_err(|e| damaged(&e.to_string()))?;
+        if let Some(i) = features.iter().position(|v| !v.is_finite()) {
+            let (row, column) = (i / features.ncols().max(1), i % features.ncols().max(1));
+            return Err(damaged(&format!(
+                "{} at frame {row}, column {column}",
+                features[[row, column]]
+            )));
+        }
+        let episode_index = npz
+            .episode_index
+            .ok_or_else(|| damaged("no episode_index"))?;
+        if episode_index.len() != episodes {
+            return Err(damaged(&format!(
+                "{} episode_index values for {episodes} episodes",
+                episode_index.len()
+            )));
+        }
         Ok(Some(Embedded {
             features,
-            success: npz.success.unwrap_or_else(|| vec![true; episodes]),
-            episode_index: npz
-                .episode_index
-                .ok_or_else(|| damaged("no episode_index"))?,
+            success,
+            episode_index,
             episode_ends: npz.episode_ends,
             provenance,
         }))

@@ -118,7 +118,7 @@ pub enum WeightSource {
     /// Plain behaviour cloning: every weight 1.
     #[default]
     None,
-    /// GSR weights of the training demos (GSR_SPEC.md).
+    /// GSR weights of the training demos (docs/definition.md).
     Gsr {
         /// The GSR parameters.
         #[serde(default)]

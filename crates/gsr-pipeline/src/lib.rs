@@ -15,6 +15,9 @@
 //!   rollouts) producing the shared [`gsr_env::Results`].
 //! * [`study`]: the paper's hyperparameter and demo-count studies (GSR
 //!   settings x subsets x seeds beside BC), resumable.
+//! * [`labels`]: the scripted operators' record of their own waste, and
+//!   how well weights rank it (the waste AUC).
+//! * [`fingerprint`]: what a results file records of each dataset it read.
 //! * [`builtin`]: datasets of the built-in tasks (`gsr gen`) and their NP
 //!   reference times.
 //! * [`observer`] and [`progress`]: what a long run reports, and the
@@ -26,7 +29,9 @@ pub mod embed;
 pub mod embed_cache;
 pub mod error;
 pub mod evaluate;
+pub mod fingerprint;
 pub mod job;
+pub mod labels;
 pub mod observer;
 pub mod progress;
 pub mod protocol;
@@ -37,6 +42,7 @@ pub mod weights;
 pub use crate::demos::{TrainData, read_demos, read_demos_observed};
 pub use crate::error::PipelineError;
 pub use crate::evaluate::{Actor, Evaluation, Scores};
+pub use crate::fingerprint::fingerprint;
 pub use crate::job::{DataSpec, FeatureSpec, TrainJob, WeightSource};
 pub use crate::observer::{Observer, Quiet, Stoppable};
 pub use crate::progress::Bars;

@@ -11,6 +11,7 @@
 
 use std::path::{Path, PathBuf};
 
+use gsr_env::provenance::{self, Build, Provenance};
 use gsr_env::{Results, RunResult};
 use gsr_learn::{PolicyConfig, TrainConfig};
 use serde::{Deserialize, Serialize};
@@ -18,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::demos::{TrainData, read_demos_observed};
 use crate::error::{PipelineError, invalid};
 use crate::evaluate::{Actor, Evaluation};
+use crate::fingerprint::fingerprint;
 use crate::job::{DataSpec, TrainJob, WeightSource};
 use crate::observer::Observer;
 use crate::train::train_resolved;
@@ -58,6 +60,11 @@ pub struct Protocol {
     /// read back instead of trained again. None: nothing is recorded.
     #[serde(default)]
     pub runs: Option<PathBuf>,
+    /// Subsets on which only the methods without weights (BC) train: the
+    /// better-demos-only ceilings of a benchmark, where weighting has
+    /// nothing to tell apart.
+    #[serde(default)]
+    pub baseline_only: Vec<String>,
 }
 
 /// A finished run as the runs directory keeps it: what made it and what it
@@ -73,6 +80,9 @@ struct RunRecord {
     result: RunResult,
     /// Its loss curve.
     loss: Vec<(usize, f32)>,
+    /// The build that trained and scored it (absent in records before 0.2).
+    #[serde(default)]
+    build: Option<Build>,
 }
 
 impl RunRecord {
@@ -214,13 +224,33 @@ impl Protocol {
             self.evaluation.reference,
         );
         let (mut subsets, mut curves) = (Vec::new(), Vec::new());
+        let (mut datasets, mut builds) = (Vec::new(), vec![provenance::build()]);
+        let mut waste_auc = serde_json::Map::new();
         for subset in &self.subsets {
             let data_spec = self.data.with_filter_key(subset);
+            datasets.push(fingerprint(&data_spec)?);
             let data = read_demos_observed(&data_spec, observer)?;
-            let sources: Vec<&WeightSource> = self.methods.iter().map(|m| &m.weights).collect();
+            let methods: Vec<&Method> = self
+                .methods
+                .iter()
+                .filter(|m| !self.baseline_only.contains(subset) || m.weights == WeightSource::None)
+                .collect();
+            let sources: Vec<&WeightSource> = methods.iter().map(|m| &m.weights).collect();
             let resolved = frame_weights_shared(&data_spec, &data, &sources, observer)?;
+            // How well each weighting ranks the operators' recorded waste.
+            if let Some(labels) = &data.labels {
+                let mut per_method = serde_json::Map::new();
+                for (method, w) in methods.iter().zip(&resolved) {
+                    if method.weights != WeightSource::None
+                        && let Some(auc) = crate::labels::waste_auc(&w.weights, labels)
+                    {
+                        per_method.insert(method.name.clone(), auc.into());
+                    }
+                }
+                waste_auc.insert(subset.clone(), per_method.into());
+            }
             let mut weights = Vec::new();
-            for (method, w) in self.methods.iter().zip(resolved) {
+            for (method, w) in methods.into_iter().zip(resolved) {
                 for &seed in &self.seeds {
                     let job = TrainJob {
                         data: data_spec.clone(),
@@ -243,6 +273,19 @@ impl Protocol {
                             .map_or("-".into(), |v| format!("{v:.2}")),
                         r.train_seconds.unwrap_or(0.0)
                     ));
+                    let build = record.build.unwrap_or_else(|| Build {
+                        version: "before 0.2".into(),
+                        commit: None,
+                        dirty: None,
+                    });
+                    if !builds.contains(&build) {
+                        observer.line(&format!(
+                            "{subset} {} seed {seed} was recorded by gsr {}, not by this build",
+                            method.name,
+                            build.describe()
+                        ));
+                        builds.push(build);
+                    }
                     results.runs.push(record.result);
                     curves.push(LossCurve {
                         subset: subset.clone(),
@@ -261,6 +304,22 @@ impl Protocol {
                 weights,
             });
         }
+        if !waste_auc.is_empty() {
+            results.notes.insert("waste_auc".into(), waste_auc.into());
+        }
+        if builds.len() > 1 {
+            // A continued run whose records come from other code states: the
+            // file says so instead of passing them off as one code state's.
+            results.notes.insert(
+                "mixed_builds".into(),
+                serde_json::to_value(&builds).unwrap_or_default(),
+            );
+        }
+        results.provenance = Some(Provenance::now(
+            Provenance::command_line(),
+            datasets,
+            rayon::current_num_threads(),
+        ));
         Ok(ProtocolRun {
             results,
             subsets,
@@ -322,6 +381,7 @@ impl Protocol {
                 checkpoint,
             },
             loss: trained.log.loss,
+            build: Some(provenance::build()),
         };
         if let Some(path) = &record_path {
             let text = serde_json::to_string_pretty(&record)

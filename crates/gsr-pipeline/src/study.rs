@@ -184,6 +184,12 @@ impl Study {
             evaluation: self.evaluation.clone(),
             checkpoints: None,
             runs: dir.map(|d| d.join("runs")),
+            baseline_only: self
+                .subsets
+                .iter()
+                .filter(|s| gsr_env::subsets::is_ceiling(s))
+                .cloned()
+                .collect(),
         }
     }
 

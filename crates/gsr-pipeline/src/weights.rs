@@ -97,12 +97,7 @@ fn same_search<'a>(
         WeightSource::Gsr {
             params: p,
             features: f,
-        } if f == features
-            && (p.stride, p.neighbors, p.tol_neighbors)
-                == (params.stride, params.neighbors, params.tol_neighbors) =>
-        {
-            Some(p)
-        }
+        } if f == features && p.search_key() == params.search_key() => Some(p),
         _ => None,
     }
 }

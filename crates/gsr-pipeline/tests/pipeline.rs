@@ -176,6 +176,7 @@ fn bc_and(data: &Path, name: &str, weights: WeightSource) -> Protocol {
         },
         checkpoints: None,
         runs: None,
+        baseline_only: Vec::new(),
     }
 }
 
@@ -681,6 +682,7 @@ fn actions_training_cannot_use_are_named_by_file_episode_frame_and_value() {
         success: true,
         operator: "better".into(),
         seed: 0,
+        step_labels: None,
     };
     let fine = || Array2::from_elem((6, 2), 0.5f32);
     let mut nan = fine();

@@ -349,7 +349,7 @@ fn rank_demos<'py>(
     json_to_py(py, &serde_json::to_string(&ranks).map_err(value_error)?)
 }
 
-/// GSR weights of every frame (GSR_SPEC.md; paper Algorithm 1).
+/// GSR weights of every frame (docs/definition.md; paper Algorithm 1).
 ///
 /// Returns `(weights, report)`: float32 weights in frame order and the run
 /// report as a dict. `features` is `frames x D` (float32 or float64, C or
@@ -604,6 +604,14 @@ fn _gsr(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<policy::Policy>()?;
     pipeline::register(m)?;
     distributed::register(m)?;
+    let build = gsr_env::provenance::Build::from_compile_time(
+        env!("CARGO_PKG_VERSION"),
+        option_env!("GSR_GIT_COMMIT"),
+        option_env!("GSR_GIT_DIRTY"),
+    );
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // The build as `gsr --version` describes it, and as a dict.
+    m.add("build_info", build.describe())?;
+    gsr_env::provenance::set_build(build);
     Ok(())
 }

@@ -181,7 +181,7 @@ pub fn group_stats(weights: &[f64], episodes: &Episodes, group: &[String]) -> Ve
                 .iter()
                 .flat_map(|&e| weights[episodes.frame_range(e)].iter().copied())
                 .collect();
-            let (mean, std) = gsr_env::mean_std(&w);
+            let (mean, std) = gsr_env::mean_population_sd(&w);
             GroupStat {
                 name: name.clone(),
                 episodes: members.len(),
@@ -252,6 +252,9 @@ mod tests {
             runs: 3,
             success_rate: (0.8, 0.1),
             normalised_proficiency: (0.3, 0.05),
+            rollouts: 150,
+            successes: 120,
+            success_interval: (0.73, 0.86),
         }];
         let (sr, np) = method_bars(&summary);
         assert_eq!(

@@ -2,7 +2,7 @@
 
 use rayon::prelude::*;
 
-use gsr_env::{Camera, Env, Image, ImageKey, Observation, Policy, clip_action};
+use gsr_env::{Camera, Env, Image, ImageKey, Observation, Policy, StepLabel, clip_action};
 
 /// One recorded episode.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -15,6 +15,9 @@ pub struct Episode {
     pub success: bool,
     /// Steps taken (to success, or the horizon).
     pub steps: usize,
+    /// What each action was, for scripted operators that know
+    /// ([`Policy::step_labels`]; recorded episodes only).
+    pub labels: Option<Vec<StepLabel>>,
 }
 
 /// Runs `policy` in `env` from the state drawn from `seed` until success or
@@ -44,6 +47,7 @@ pub fn rollout(env: &mut dyn Env, policy: &mut dyn Policy, seed: u64, record: bo
     }
     if record {
         ep.observations.push(obs);
+        ep.labels = policy.step_labels();
     }
     ep
 }

@@ -121,6 +121,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         },
         checkpoints: Some(args.out.join("checkpoints")),
         runs: None,
+        baseline_only: Vec::new(),
     };
     let mut run = protocol.run(&Bars::new())?;
     let subset = &run.subsets[0];
@@ -186,7 +187,7 @@ fn weight_by_operator(subset: &SubsetRun, weights: &[f32]) -> Vec<(String, f64, 
             .collect();
         if !ws.is_empty() {
             let low = ws.iter().filter(|&&w| w < 0.1).count() as f64 / ws.len() as f64;
-            rows.push((skill.name().to_string(), gsr_env::mean_std(&ws).0, low));
+            rows.push((skill.name().to_string(), gsr_env::mean_sd(&ws).0, low));
         }
     }
     rows

@@ -9,6 +9,7 @@ mod plot;
 mod rank;
 mod ray;
 mod report;
+mod results;
 mod study;
 mod sweep;
 mod train;
@@ -16,7 +17,7 @@ mod weight;
 
 use anyhow::{Context, Result};
 
-use crate::args::{BenchCommand, Command};
+use crate::args::{BenchCommand, Command, ResultsCommand};
 
 /// Runs a parsed command.
 pub fn run(command: Command) -> Result<()> {
@@ -43,6 +44,9 @@ pub fn run(command: Command) -> Result<()> {
         Command::Study(args) => study::run(&args),
         Command::Rank(args) => rank::run(&args),
         Command::PlotResults(args) => plot::run(&args),
+        Command::Results(ResultsCommand::Table(args)) => results::table(&args),
+        Command::Results(ResultsCommand::Benchmark(args)) => results::benchmark(&args),
+        Command::Results(ResultsCommand::Docs(args)) => results::docs(&args),
         Command::Embed(args) => embed::run(&args),
         Command::Bench(BenchCommand::Weights(args)) => bench::weights(&args),
         Command::Bench(BenchCommand::Sim(args)) => bench::sim(&args),

@@ -37,7 +37,7 @@ pub fn run(args: &RankArgs) -> Result<()> {
     let outputs: Vec<&Path> = std::iter::once(args.out.as_path())
         .chain(list.as_deref())
         .collect();
-    gsr_atomic::refuse_clashes(&[&args.data.dataset], &outputs)?;
+    gsr_atomic::refuse_clashes(&args.data.input_files()?, &outputs)?;
     let params = args.gsr.params();
     params.validate()?;
     let pool = thread_pool(args.threads)?;
@@ -72,18 +72,23 @@ pub fn run(args: &RankArgs) -> Result<()> {
     let robomimic = matches!(data.map(|d| &d.opened), Some(Opened::Robomimic(_)));
     drop(input);
     let mut staging = gsr_atomic::Staging::new();
+    let mut written = Vec::new();
     write_ranking(&staging.path_for(&args.out), &ranked)?;
     if let Some((name, path)) = args.write_mask.as_ref().zip(list.as_ref()) {
         let keep = ((args.keep * ranked.len() as f64).ceil() as usize).clamp(1, ranked.len());
         let kept = &ranked[..keep];
         if robomimic {
             let demos = kept.iter().map(|d| d.name.clone()).collect();
-            gsr_data::robomimic::add_filter_keys(&args.data.dataset, &[(name.clone(), demos)])?;
-            say!(
-                "wrote filter key mask/{name} ({keep} of {} demos) into {}",
+            gsr_data::robomimic::add_filter_keys(
+                &args.data.dataset,
+                &[(name.clone(), demos)],
+                &mut staging,
+            )?;
+            written.push(format!(
+                "filter key mask/{name} ({keep} of {} demos) into {}",
                 ranked.len(),
                 args.data.dataset.display()
-            );
+            ));
         } else {
             let mut episodes: Vec<usize> = kept.iter().map(|d| d.episode_index).collect();
             episodes.sort_unstable();
@@ -98,15 +103,19 @@ pub fn run(args: &RankArgs) -> Result<()> {
                 &staging.path_for(path),
                 serde_json::to_string_pretty(&json)?.as_bytes(),
             )?;
-            say!(
+            written.push(format!(
                 "episode list {name} ({keep} of {} demos): {}",
                 ranked.len(),
                 path.display()
-            );
+            ));
         }
     }
+    // The dataset, when it gets a filter key, is replaced last.
     staging.commit()?;
     say!("wrote {}", args.out.display());
+    for line in written {
+        say!("wrote {line}");
+    }
     Ok(())
 }
 

@@ -199,7 +199,7 @@ pub fn run(args: &ReportArgs) -> Result<()> {
             args.out.display()
         );
     }
-    gsr_atomic::refuse_clashes(&[&args.data.dataset], &[&args.out])?;
+    gsr_atomic::refuse_clashes(&args.data.input_files()?, &[&args.out])?;
     let params = args.run.gsr.params();
     params.validate()?;
     let pool = thread_pool(args.run.threads)?;

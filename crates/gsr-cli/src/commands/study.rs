@@ -198,7 +198,9 @@ fn make_dataset(
         })
         .collect::<Result<Vec<(String, Vec<String>)>>>()?;
     if !keys.is_empty() {
-        gsr_data::robomimic::add_filter_keys(&dataset, &keys)?;
+        let mut staging = gsr_atomic::Staging::new();
+        gsr_data::robomimic::add_filter_keys(&dataset, &keys, &mut staging)?;
+        staging.commit()?;
     }
     Ok(())
 }

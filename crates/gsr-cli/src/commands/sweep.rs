@@ -36,6 +36,8 @@ struct Row {
     rejected_fraction: f64,
     /// Mean frame weight per group (operator or skill filter key), in group order.
     group_means: Vec<(String, f64)>,
+    /// The waste AUC against the operators' step labels, when the dataset has them.
+    waste_auc: Option<f64>,
     seconds: f64,
 }
 
@@ -60,7 +62,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
             args.out.display()
         );
     }
-    gsr_atomic::refuse_clashes(&[&args.data.dataset], &[&args.out])?;
+    gsr_atomic::refuse_clashes(&args.data.input_files()?, &[&args.out])?;
     if args.alpha.is_empty() || args.beta1.is_empty() || args.beta2.is_empty() {
         bail!("--alpha, --beta1 and --beta2 need at least one value each");
     }
@@ -74,6 +76,10 @@ pub fn run(args: &SweepArgs) -> Result<()> {
     say!("{}", input.description());
     let groups = match input.loaded() {
         Some(data) => episode_groups(data)?,
+        None => None,
+    };
+    let labels = match input.loaded() {
+        Some(data) => gsr_pipeline::labels::frame_labels(&data.opened, &data.episode_ids)?,
         None => None,
     };
     let at = || args.data.dataset.display().to_string();
@@ -90,13 +96,17 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         let out = pool
             .install(|| search.weights(params, &gsr_core::NoProgress))
             .with_context(at)?;
-        rows.push(Row::of(
+        let mut row = Row::of(
             params,
             &out,
             input.episodes(),
             groups.as_deref(),
             t.elapsed().as_secs_f64(),
-        ));
+        );
+        row.waste_auc = labels
+            .as_ref()
+            .and_then(|l| gsr_pipeline::labels::waste_auc(&out.frame_weights_f32(), l));
+        rows.push(row);
         weights.push(out.frame_weights);
     }
     let series: Vec<(String, Vec<f64>)> = rows.iter().map(label).zip(weights).collect();
@@ -186,6 +196,7 @@ impl Row {
                         .collect()
                 })
                 .unwrap_or_default(),
+            waste_auc: None,
             seconds,
         }
     }
@@ -207,6 +218,10 @@ fn table(rows: &[Row]) -> (Vec<String>, Vec<Vec<String>>) {
     .map(String::from)
     .to_vec();
     header.extend(group_names.iter().map(|g| format!("mean {g}")));
+    let labelled = rows.iter().any(|r| r.waste_auc.is_some());
+    if labelled {
+        header.push("waste AUC".into());
+    }
     header.push("seconds".into());
     let f = |x: Option<f64>| x.map_or("-".into(), |v| format!("{v:.3}"));
     let cells: Vec<Vec<String>> = rows
@@ -228,6 +243,9 @@ fn table(rows: &[Row]) -> (Vec<String>, Vec<Vec<String>>) {
                 format!("{:.1}%", 100.0 * r.rejected_fraction),
             ];
             c.extend(r.group_means.iter().map(|g| format!("{:.3}", g.1)));
+            if labelled {
+                c.push(f(r.waste_auc));
+            }
             c.push(format!("{:.3}", r.seconds));
             c
         })

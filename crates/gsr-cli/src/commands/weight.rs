@@ -31,13 +31,22 @@ pub fn run(args: &WeightArgs) -> Result<()> {
         args.report.as_ref(),
         args.report_dir.as_ref(),
         args.write_copy.as_ref(),
-        args.save_search.as_ref(),
     ]
     .into_iter()
     .flatten()
     .map(PathBuf::as_path)
     .collect();
-    gsr_atomic::refuse_clashes(&[&args.data.dataset], &outputs)?;
+    // The search read by --update-search is an input too, which only
+    // --save-search may replace (a search updated in place).
+    let every_output: Vec<&Path> = outputs
+        .iter()
+        .copied()
+        .chain(args.save_search.as_deref())
+        .collect();
+    let mut inputs = args.data.input_files()?;
+    gsr_atomic::refuse_clashes(&inputs, &every_output)?;
+    inputs.extend(args.update_search.clone());
+    gsr_atomic::refuse_clashes(&inputs, &outputs)?;
     let mut params = args.run.gsr.params();
     params.validate()?;
     if args.ray.ray.is_some() && params.knn == gsr_core::KnnMethod::Approx {

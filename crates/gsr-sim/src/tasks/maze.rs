@@ -11,7 +11,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use gsr_env::{Camera, Env, Observation, Policy, Skill, StepResult};
+use gsr_env::{Camera, Env, Observation, Policy, Skill, StepLabel, StepResult};
 
 const LAYOUT: [&str; 9] = [
     "#########",
@@ -227,6 +227,10 @@ pub struct MazeOperator {
     waypoints: Vec<(usize, usize)>,
     next: usize,
     pause: usize,
+    /// The waypoints (indices) of the dead end entered and left, if any.
+    detour: std::ops::Range<usize>,
+    /// What each step of the episode was ([`Policy::step_labels`]).
+    labels: Vec<StepLabel>,
 }
 
 impl MazeOperator {
@@ -238,6 +242,8 @@ impl MazeOperator {
             waypoints: Vec::new(),
             next: 0,
             pause: 0,
+            detour: 0..0,
+            labels: Vec::new(),
         }
     }
 
@@ -255,12 +261,27 @@ impl MazeOperator {
         stops.push(goal);
         let mut at = from;
         self.waypoints = vec![from];
-        for stop in stops {
+        for &stop in &stops {
             self.waypoints
                 .extend(cell_path(at, stop).into_iter().skip(1));
             at = stop;
         }
         self.next = 0;
+        // The detour: from the first waypoint off the direct route to the
+        // operator's chosen way (its stop after the dead end) until the
+        // route is rejoined.
+        self.detour = 0..0;
+        if self.skill == Skill::Worse {
+            let direct = cell_path(from, stops[1]);
+            let off = |c: &(usize, usize)| !direct.contains(c);
+            if let Some(start) = self.waypoints.iter().position(off) {
+                let end = self.waypoints[start..]
+                    .iter()
+                    .position(|c| !off(c))
+                    .map_or(self.waypoints.len(), |k| start + k);
+                self.detour = start..end;
+            }
+        }
     }
 }
 
@@ -270,6 +291,11 @@ impl Policy for MazeOperator {
         self.rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6d61_7a65_6f70);
         self.waypoints.clear();
         self.pause = 0;
+        self.labels.clear();
+    }
+
+    fn step_labels(&self) -> Option<Vec<StepLabel>> {
+        Some(self.labels.clone())
     }
 
     fn act(&mut self, obs: &Observation) -> Vec<f32> {
@@ -285,6 +311,7 @@ impl Policy for MazeOperator {
         };
         if self.pause > 0 {
             self.pause -= 1;
+            self.labels.push(StepLabel::Pause);
             return vec![0.0, 0.0];
         }
         if self.rng.random::<f32>() < pause_prob {
@@ -300,6 +327,11 @@ impl Policy for MazeOperator {
                 break t;
             }
         };
+        self.labels.push(if self.detour.contains(&self.next) {
+            StepLabel::Detour
+        } else {
+            StepLabel::Progress
+        });
         let n = Normal::new(0.0f32, noise).expect("valid");
         let gain = |d: f32| (d / MAX_STEP).clamp(-1.0, 1.0) * speed;
         vec![

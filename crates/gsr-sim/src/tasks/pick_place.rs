@@ -17,7 +17,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rapier2d::prelude::*;
 
-use gsr_env::{Camera, Env, Observation, Policy, Skill, StepResult};
+use gsr_env::{Camera, Env, Observation, Policy, Skill, StepLabel, StepResult};
 
 const HALF_BOX: f32 = 0.03;
 const FINGER_HALF: [f32; 2] = [0.008, 0.035];
@@ -387,6 +387,10 @@ pub struct PickPlaceOperator {
     pause: usize,
     /// Failed grasps so far in this episode (for tests and reports).
     pub failed_grasps: usize,
+    /// What each step of the episode was ([`Policy::step_labels`]).
+    labels: Vec<StepLabel>,
+    /// Where in `labels` the current attempt began.
+    attempt_start: usize,
 }
 
 const CLEAR_Y: f32 = 0.2;
@@ -405,7 +409,20 @@ impl PickPlaceOperator {
             attempts: 0,
             pause: 0,
             failed_grasps: 0,
+            labels: Vec::new(),
+            attempt_start: 0,
         }
+    }
+
+    /// Marks the steps of the attempt now abandoned as a failed attempt
+    /// (its pauses stay pauses); the next step begins a new one.
+    fn abandon_attempt(&mut self) {
+        for label in &mut self.labels[self.attempt_start..] {
+            if *label == StepLabel::Progress {
+                *label = StepLabel::FailedAttempt;
+            }
+        }
+        self.attempt_start = self.labels.len();
     }
 
     /// Draws where the next attempt aims (offset from the box centre) and how high it grasps.
@@ -438,6 +455,7 @@ impl PickPlaceOperator {
     /// Counts a failed grasp and starts a new attempt from above the box.
     fn retry_after_failed_grasp(&mut self) {
         self.failed_grasps += 1;
+        self.abandon_attempt();
         self.phase = Phase::Approach;
         self.plan_attempt();
     }
@@ -464,7 +482,13 @@ impl Policy for PickPlaceOperator {
         self.attempts = 0;
         self.pause = 0;
         self.failed_grasps = 0;
+        self.labels.clear();
+        self.attempt_start = 0;
         self.plan_attempt();
+    }
+
+    fn step_labels(&self) -> Option<Vec<StepLabel>> {
+        Some(self.labels.clone())
     }
 
     fn act(&mut self, obs: &Observation) -> Vec<f32> {
@@ -489,6 +513,7 @@ impl Policy for PickPlaceOperator {
             } else {
                 -1.0
             };
+            self.labels.push(StepLabel::Pause);
             return vec![0.0, 0.0, hold];
         }
         if self.rng.random::<f32>() < pause_prob {
@@ -580,12 +605,14 @@ impl Policy for PickPlaceOperator {
             Phase::Retreat => {
                 if (ox - target).abs() > TARGET_TOL && oy < 0.05 {
                     // Put down off target: pick it up again.
+                    self.abandon_attempt();
                     self.phase = Phase::Approach;
                     self.plan_attempt();
                 }
                 [0.0, toward(gy, CLEAR_Y, speed), open]
             }
         };
+        self.labels.push(StepLabel::Progress);
         let n = Normal::new(0.0f32, noise).expect("valid");
         act[0] += n.sample(&mut self.rng);
         act[1] += n.sample(&mut self.rng);

@@ -1,0 +1,109 @@
+//! Every temporary or staged path that exists while gsr runs, so that a
+//! signal (Ctrl-C, `kill`) that ends the process can remove them first: a
+//! killed run leaves no `.gsr-tmp-*` or `.gsr-staged-*` file behind.
+//!
+//! Drop handlers do not run when a signal ends a process, so each writer
+//! registers the paths it creates here ([`Pending::track`]) and the guard
+//! forgets them once they are renamed into place or removed. A binary
+//! installs [`remove_on_termination`] once at start.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// The registered paths (a path may be registered by several guards).
+static PENDING: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+fn registry() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    // A panic while the lock was held leaves a list that is still valid.
+    PENDING.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A registered temporary path; dropping the guard forgets it (the owner
+/// removes or renames the path itself).
+#[derive(Debug)]
+pub struct Pending {
+    path: PathBuf,
+}
+
+impl Pending {
+    /// Registers `path` until the guard is dropped.
+    pub fn track(path: &Path) -> Self {
+        registry().push(path.to_path_buf());
+        Self {
+            path: path.to_path_buf(),
+        }
+    }
+}
+
+impl Drop for Pending {
+    fn drop(&mut self) {
+        let mut list = registry();
+        if let Some(i) = list.iter().rposition(|p| *p == self.path) {
+            list.swap_remove(i);
+        }
+    }
+}
+
+/// Removes every registered path (files, and directories with their
+/// contents). What cannot be removed is left; this runs on the way out.
+pub fn remove_pending() {
+    remove_all(std::mem::take(&mut *registry()));
+}
+
+fn remove_all(list: Vec<PathBuf>) {
+    for path in list {
+        let _ = match std::fs::symlink_metadata(&path) {
+            Ok(m) if m.is_dir() => std::fs::remove_dir_all(&path),
+            Ok(_) => std::fs::remove_file(&path),
+            Err(_) => Ok(()),
+        };
+    }
+}
+
+/// Installs a handler for SIGINT, SIGTERM and SIGHUP that removes every
+/// registered path and ends the process with exit status 130 (the shell's
+/// code for an interrupted command). Call once, at the start of a binary.
+pub fn remove_on_termination() -> Result<(), String> {
+    ctrlc::set_handler(|| {
+        remove_pending();
+        eprintln!("interrupted: temporary outputs removed, nothing written");
+        std::process::exit(130);
+    })
+    .map_err(|e| format!("cannot install the signal handler: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn registered_paths_are_removed_and_dropped_guards_forgotten() {
+        let dir = tempfile::tempdir().unwrap();
+        let (file, sub, kept) = (
+            dir.path().join("a"),
+            dir.path().join("d"),
+            dir.path().join("kept"),
+        );
+        std::fs::write(&file, b"x").unwrap();
+        std::fs::create_dir(&sub).unwrap();
+        std::fs::write(sub.join("inner"), b"y").unwrap();
+        std::fs::write(&kept, b"z").unwrap();
+        let _a = Pending::track(&file);
+        let _d = Pending::track(&sub);
+        drop(Pending::track(&kept));
+        // Other tests of this process register paths of their own: take ours.
+        let ours: Vec<PathBuf> = registry()
+            .iter()
+            .filter(|p| p.starts_with(dir.path()))
+            .cloned()
+            .collect();
+        assert_eq!(
+            ours,
+            vec![file.clone(), sub.clone()],
+            "the dropped guard is forgotten"
+        );
+        remove_all(ours);
+        assert!(!file.exists() && !sub.exists());
+        assert!(kept.exists());
+    }
+}

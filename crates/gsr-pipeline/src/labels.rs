@@ -1,0 +1,46 @@
+//! Ground truth for the weights: the scripted operators' own record of what
+//! each action was ([`StepLabel`], stored by `gsr gen` beside every demo),
+//! and how well a weighting ranks the waste below the rest
+//! ([`gsr_env::stats::waste_auc`]), measured without training a policy.
+
+use gsr_data::DatasetSource;
+use gsr_data::open::Opened;
+use gsr_env::StepLabel;
+
+use crate::error::PipelineError;
+
+/// The step labels of `episodes` of `opened`, frame after frame in reading
+/// order; `None` unless the dataset is a robomimic file whose every chosen
+/// demo carries `step_labels`. An unknown label code is an error naming
+/// the demo.
+pub fn frame_labels(
+    opened: &Opened,
+    episodes: &[usize],
+) -> Result<Option<Vec<StepLabel>>, PipelineError> {
+    let Opened::Robomimic(file) = opened else {
+        return Ok(None);
+    };
+    let mut out = Vec::new();
+    for &e in episodes {
+        let Some(codes) = file.step_labels(e)? else {
+            return Ok(None);
+        };
+        for code in codes {
+            out.push(StepLabel::from_code(code).ok_or_else(|| {
+                PipelineError::Invalid(format!(
+                    "{}: {} has the unknown step label code {code}",
+                    file.path().display(),
+                    file.demo_names()[e]
+                ))
+            })?);
+        }
+    }
+    Ok(Some(out))
+}
+
+/// The waste AUC of `weights` against `labels` (same frames), `None`
+/// without both wasted and useful frames.
+pub fn waste_auc(weights: &[f32], labels: &[StepLabel]) -> Option<f64> {
+    let waste: Vec<bool> = labels.iter().map(|l| l.is_waste()).collect();
+    gsr_env::stats::waste_auc(weights, &waste)
+}
