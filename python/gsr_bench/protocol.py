@@ -287,19 +287,21 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
                     runs.append(train_and_evaluate(backend, a.task, a.out, job, key, method, seed,
                                                    pool, eval_seeds, length))
                     # After every run, so that a stopped run keeps the finished ones.
-                    lines = publish(a, title, {**base, "runs": runs, "notes": notes}, source, t0)
+                    lines = publish(a, title, {**base, "runs": runs, "notes": notes}, source, t0, data)
     print("\n".join(lines))
 
 
-def publish(a: argparse.Namespace, title: str, results: dict, source: str, t0: float) -> list[str]:
+def publish(a: argparse.Namespace, title: str, results: dict, source: str, t0: float,
+            data: str) -> list[str]:
     """Writes the `results` of the runs finished so far (their `notes`
-    without the time) as `results.json`, `results.md` and
+    without the time, their provenance with the fingerprint of each subset
+    of the demos file `data`) as `results.json`, `results.md` and
     `results-<subset>.png` in `a.out`; returns the lines of `results.md`."""
     notes = results["notes"] = {**results["notes"], "seconds": round(time.time() - t0)}
     runs = results["runs"]
     keys = [k for k in a.filter_keys.split(",") if any(r["subset"] == k for r in runs)]
     path = os.path.join(a.out, "results.json")
-    gsr.write_results(path, results)
+    gsr.write_results(path, results, datasets=[(data, k) for k in keys])
     gsr.plot_results(path)
     lines = [f"# {title}: BC vs IQL- vs GSR-weighted BC", "",
              f"Commit {notes['commit'] or '?'}, {notes['date']}; {source}, {len(runs)} runs of {a.seeds} "

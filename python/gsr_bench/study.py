@@ -84,8 +84,10 @@ def summary(runs: list[dict], method: str) -> tuple[float, float, float, float, 
     return sr.mean(), sr.std(), np_.mean(), np_.std(), len(mine)
 
 
-def write(out: str, task: str, key: str, runs: list[dict], length: dict, notes: dict) -> dict:
-    """Writes results.json (checked by gsr.write_results) and returns it."""
+def write(out: str, task: str, key: str, runs: list[dict], length: dict, notes: dict,
+          data: str | None = None) -> dict:
+    """Writes results.json (checked by gsr.write_results, with the
+    fingerprint of subset `key` of the demos file `data`) and returns it."""
     results = {
         "schema": gsr.RESULTS_SCHEMA,
         "task": task,
@@ -95,7 +97,7 @@ def write(out: str, task: str, key: str, runs: list[dict], length: dict, notes: 
         "notes": notes,
     }
     path = os.path.join(out, "results.json")
-    gsr.write_results(path, results)
+    gsr.write_results(path, results, datasets=[(data, key)] if data else None)
     chosen = notes.get("alpha_used", {})
     settings = {m: p | ({"alpha_used": chosen[m]} if m in chosen else {})
                 for m in dict.fromkeys(r["method"] for r in runs) if (p := setting_of(m))}
@@ -215,9 +217,9 @@ def main() -> None:
             if chosen is not None:
                 alpha_used.setdefault(method, chosen)
             notes["seconds"] = earlier_seconds + round(time.time() - t0)
-            write(a.out, a.task, a.filter_key, runs, length, notes)
+            write(a.out, a.task, a.filter_key, runs, length, notes, data)
     notes["seconds"] = earlier_seconds + round(time.time() - t0)
-    write(a.out, a.task, a.filter_key, runs, length, notes)
+    write(a.out, a.task, a.filter_key, runs, length, notes, data)
     # A resumed study with another grid reports every setting it holds.
     held = [m for m in dict.fromkeys(r["method"] for r in runs) if m not in methods]
     print(report(a.out, a.filter_key, runs, methods + held, notes))

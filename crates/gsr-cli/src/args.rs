@@ -7,7 +7,7 @@ use std::path::PathBuf;
 pub use results::{BenchmarkArgs, DocsArgs, ResultsCommand, TableArgs};
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use gsr_core::{Alpha, DEFAULT_ALPHA, GsrParams, KnnMethod, Normalize};
+use gsr_core::{Alpha, DEFAULT_ALPHA, FailedEpisodes, GsrParams, KnnMethod, Normalize};
 use gsr_data::{FeatureNorm, Format};
 
 /// GSR (Graph Search and Retrieval): weight imperfect robot demonstrations for
@@ -297,7 +297,8 @@ pub struct EvalArgs {
     pub threads: Option<usize>,
 }
 
-/// The GSR parameters that fix the neighbour search (docs/definition.md §1, §3, §7).
+/// The GSR parameters besides alpha and the betas: those that fix the neighbour
+/// search (docs/definition.md §1, §3, §7), and the worth of failed episodes.
 #[derive(Debug, Clone, Args)]
 pub struct SearchArgs {
     /// Vertex stride n: every n-th frame of an episode (and its last) is a graph vertex.
@@ -319,6 +320,12 @@ pub struct SearchArgs {
     /// a minute and 3x longer: about a million vertices and more).
     #[arg(long, default_value_t = KnnMethod::Exact)]
     pub knn: KnnMethod,
+    /// What failed episodes (success = false) are worth: `reach` (valued by the graph
+    /// like any other; only their last vertex has no value) or `exclude` (none of their
+    /// transitions has a value: they weigh 0 and hand their unit to successful
+    /// neighbours). The same on data without failed episodes.
+    #[arg(long, default_value_t = GsrParams::default().failed)]
+    pub failed: FailedEpisodes,
 }
 
 impl SearchArgs {
@@ -333,6 +340,7 @@ impl SearchArgs {
             beta2,
             max_aug_degree: self.max_aug_degree,
             knn: self.knn,
+            failed: self.failed,
         }
     }
 }

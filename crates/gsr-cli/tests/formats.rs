@@ -7,6 +7,7 @@
 mod common;
 use common::{gsr, ok};
 
+use std::fs::File;
 use std::path::{Path, PathBuf};
 
 /// The committed fixtures.
@@ -123,7 +124,7 @@ fn filter_key_selects_demos_and_sidecar_keeps_their_identities() {
             "--filter-key",
             "best",
             "--out",
-            "/tmp/never.npy",
+            "no-such-dir/never.npy",
         ],
         "no filter key 'best' under mask/ (available: first_half, odd)",
     );
@@ -159,7 +160,7 @@ fn image_keys_are_refused_by_name() {
             "--obs-keys",
             "agentview_image",
             "--out",
-            "/tmp/never.npy",
+            "no-such-dir/never.npy",
         ],
         "key 'agentview_image' holds camera images",
     );
@@ -170,7 +171,7 @@ fn image_keys_are_refused_by_name() {
             "--obs-keys",
             "img,state",
             "--out",
-            "/tmp/never.npy",
+            "no-such-dir/never.npy",
         ],
         "key 'img' holds camera images",
     );
@@ -181,7 +182,7 @@ fn image_keys_are_refused_by_name() {
             "--obs-keys",
             "nope",
             "--out",
-            "/tmp/never.npy",
+            "no-such-dir/never.npy",
         ],
         "no observation key 'nope' (available: agentview_image, object_quat",
     );
@@ -225,41 +226,86 @@ fn robomimic_copy_carries_weights_and_input_is_untouched() {
     );
 }
 
+/// The column names of every data file of the LeRobot directory `root`.
+fn lerobot_columns(root: &Path) -> Vec<Vec<String>> {
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    let mut files = Vec::new();
+    let mut pending = vec![root.join("data")];
+    while let Some(dir) = pending.pop() {
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                pending.push(path);
+            } else if path.extension().is_some_and(|e| e == "parquet") {
+                files.push(path);
+            }
+        }
+    }
+    files
+        .iter()
+        .map(|f| {
+            let reader = SerializedFileReader::new(File::open(f).unwrap()).unwrap();
+            let schema = reader.metadata().file_metadata().schema_descr();
+            schema
+                .columns()
+                .iter()
+                .map(|c| c.name().to_string())
+                .collect()
+        })
+        .collect()
+}
+
 #[test]
-fn lerobot_copy_has_a_weight_column() {
+fn a_lerobot_copy_has_one_weight_column_that_never_feeds_back() {
     let dir = tempfile::tempdir().unwrap();
-    let copy = dir.path().join("copy");
+    let (copy, again) = (dir.path().join("copy"), dir.path().join("again"));
     let side = dir.path().join("w.parquet");
+    let original = ds("lerobot_v3.0");
     ok(&[
         "weight",
-        &ds("lerobot_v3.0"),
+        &original,
         "--out",
         side.to_str().unwrap(),
         "--write-copy",
         copy.to_str().unwrap(),
     ]);
-    // The copy is a LeRobot dataset with the same frames; its `weight` column
-    // is a float feature, so it becomes a key of its own.
-    let res = gsr(&[
+    // The copy weighs as the original: its `weight` column is no feature.
+    assert_eq!(
+        weights(copy.to_str().unwrap(), &[]),
+        weights(&original, &[])
+    );
+    fails(
+        &[
+            "weight",
+            copy.to_str().unwrap(),
+            "--obs-keys",
+            "weight",
+            "--out",
+            dir.path().join("w2.npy").to_str().unwrap(),
+        ],
+        "weight",
+    );
+    // A copy of the copy replaces the column instead of adding a second one.
+    ok(&[
         "weight",
         copy.to_str().unwrap(),
-        "--obs-keys",
-        "weight",
-        "--feature-norm",
-        "none",
         "--out",
-        dir.path().join("w2.npy").to_str().unwrap(),
+        dir.path().join("w3.parquet").to_str().unwrap(),
+        "--write-copy",
+        again.to_str().unwrap(),
     ]);
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
-    );
+    for columns in lerobot_columns(&again) {
+        assert_eq!(
+            columns.iter().filter(|c| *c == "weight").count(),
+            1,
+            "{columns:?}"
+        );
+    }
 }
 
 #[test]
 fn broken_datasets_are_named() {
-    let out = "/tmp/gsr-never-written.npy";
+    let out = "no-such-dir/gsr-never-written.npy";
     fails(
         &["weight", &ds("bad_frames.hdf5"), "--out", out],
         "key 'robot0_eef_pos' of demo_0 has 22 frames, expected 23",
@@ -497,7 +543,7 @@ fn train_eval_and_quick_demo_run_end_to_end() {
         "--steps",
         "5",
         "--out",
-        "/tmp/never",
+        "no-such-dir/never",
     ]);
     assert_eq!(
         res.status.code(),
@@ -507,7 +553,10 @@ fn train_eval_and_quick_demo_run_end_to_end() {
     // Destinations and numbers are checked before training.
     for (extra, needle) in [
         (vec!["--out", bc.to_str().unwrap()], "already exists"),
-        (vec!["--lr", "nan", "--out", "/tmp/never"], "learning rate"),
+        (
+            vec!["--lr", "nan", "--out", "no-such-dir/never"],
+            "learning rate",
+        ),
     ] {
         let mut args = vec!["train", d];
         args.extend(extra);
@@ -585,7 +634,14 @@ fn train_eval_and_quick_demo_run_end_to_end() {
         String::from_utf8_lossy(&res.stderr)
     );
     assert!(!bad.exists());
-    let res = gsr(&["train", d, "--weights", "bogus", "--out", "/tmp/never"]);
+    let res = gsr(&[
+        "train",
+        d,
+        "--weights",
+        "bogus",
+        "--out",
+        "no-such-dir/never",
+    ]);
     assert_eq!(res.status.code(), Some(2), "a usage error");
     assert!(
         String::from_utf8_lossy(&res.stderr).contains("is not none, gsr, iql or a .parquet file")

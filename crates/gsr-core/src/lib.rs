@@ -73,7 +73,7 @@ pub use crate::edges::{AugmentedEdges, OverflowRows, OverflowScan, overflow_pair
 pub use crate::error::GsrError;
 pub use crate::input::{Episodes, Features, FrameBlocks};
 pub use crate::knn::Knn;
-pub use crate::params::{DEFAULT_ALPHA, GsrParams, KnnMethod, SearchKey, TOL_EPS};
+pub use crate::params::{DEFAULT_ALPHA, FailedEpisodes, GsrParams, KnnMethod, SearchKey, TOL_EPS};
 pub use crate::progress::{NoProgress, Progress};
 pub use crate::rank::{DemoRank, rank_demos};
 pub use crate::report::{Report, StageTimes, Summary};
@@ -538,7 +538,7 @@ impl<'a> NeighbourSearch<'a> {
 
         progress.stage_done("search");
         let t = Instant::now();
-        let q = retrieval::transition_values(vertices, episodes, &distance_to_goal);
+        let q = retrieval::transition_values(vertices, episodes, &distance_to_goal, params.failed);
         let vw = retrieval::retrieval_weights(&self.knn, &self.tolerance, &q, params);
         let frame_weights: Vec<f64> = vertices
             .owner_of_frames(self.frames)

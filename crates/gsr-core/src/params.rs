@@ -77,6 +77,58 @@ impl std::str::FromStr for KnnMethod {
     }
 }
 
+/// What the transitions of a failed episode (`success = false`) are worth
+/// (docs/definition.md, "Failed episodes").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FailedEpisodes {
+    /// Valued by the graph like any other (§6): only the last vertex, which
+    /// leads nowhere, has no value. Where the failed attempt passes through
+    /// states of successful demos, augmented edges give its vertices short
+    /// paths to the goal, so its frames keep most of their weight.
+    #[default]
+    Reach,
+    /// No transition of a failed episode has a value: its vertices receive
+    /// no weight and hand their unit to the successful neighbours in their
+    /// retrieval sets (or drop it when there are none). The graph and the
+    /// search are those of `reach`; only §6 changes.
+    Exclude,
+}
+
+impl FailedEpisodes {
+    /// The name used on the command line and in job files.
+    pub fn name(self) -> &'static str {
+        match self {
+            FailedEpisodes::Reach => "reach",
+            FailedEpisodes::Exclude => "exclude",
+        }
+    }
+
+    fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
+impl std::fmt::Display for FailedEpisodes {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for FailedEpisodes {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "reach" => Ok(FailedEpisodes::Reach),
+            "exclude" => Ok(FailedEpisodes::Exclude),
+            other => Err(format!(
+                "unknown treatment of failed episodes '{other}' (reach or exclude)"
+            )),
+        }
+    }
+}
+
 /// Every parameter of the GSR weighting (docs/definition.md; paper §IV, Algorithm 1).
 ///
 /// The defaults are those of the spec and of the paper's Can task (Table III).
@@ -110,6 +162,11 @@ pub struct GsrParams {
     /// How neighbours and edge partners are found: exact (the default, the
     /// spec's weights), approximate, or chosen by size ([`KnnMethod`]).
     pub knn: KnnMethod,
+    /// What the transitions of failed episodes are worth ([`FailedEpisodes`];
+    /// default `reach`, the definition's). Left out of serialised
+    /// parameters at its default, so files written before it read the same.
+    #[serde(skip_serializing_if = "FailedEpisodes::is_default")]
+    pub failed: FailedEpisodes,
 }
 
 impl Default for GsrParams {
@@ -123,6 +180,7 @@ impl Default for GsrParams {
             beta2: 1.0,
             max_aug_degree: None,
             knn: KnnMethod::Exact,
+            failed: FailedEpisodes::Reach,
         }
     }
 }

@@ -5,22 +5,27 @@ use rayon::prelude::*;
 
 use crate::input::Episodes;
 use crate::knn::Knn;
-use crate::params::{GsrParams, TOL_EPS};
+use crate::params::{FailedEpisodes, GsrParams, TOL_EPS};
 use crate::search::UNREACHABLE;
 use crate::vertices::Vertices;
 
 /// `Q(v_i) = -1 - d(v_{i+1})`; `-1` for the final vertex of a successful
 /// episode (its next is `g`), `-inf` for the final vertex of a failed one and
-/// wherever `d(v_{i+1})` is infinite.
-pub fn transition_values(vertices: &Vertices, episodes: &Episodes, d: &[u32]) -> Vec<f64> {
+/// wherever `d(v_{i+1})` is infinite; with [`FailedEpisodes::Exclude`],
+/// `-inf` for every vertex of a failed episode.
+pub fn transition_values(
+    vertices: &Vertices,
+    episodes: &Episodes,
+    d: &[u32],
+    failed: FailedEpisodes,
+) -> Vec<f64> {
     (0..vertices.len())
         .map(|v| {
-            if vertices.is_last(v) {
-                if episodes.success(vertices.episode[v] as usize) {
-                    -1.0
-                } else {
-                    f64::NEG_INFINITY
-                }
+            let succeeded = episodes.success(vertices.episode[v] as usize);
+            if !succeeded && failed == FailedEpisodes::Exclude {
+                f64::NEG_INFINITY
+            } else if vertices.is_last(v) {
+                if succeeded { -1.0 } else { f64::NEG_INFINITY }
             } else if d[v + 1] == UNREACHABLE {
                 f64::NEG_INFINITY
             } else {

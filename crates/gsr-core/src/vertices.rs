@@ -46,7 +46,7 @@ impl Vertices {
         (0..episodes.len())
             .map(|e| {
                 let frames = episodes.frame_range(e).len();
-                (frames - 1) / n + 1 + usize::from((frames - 1) % n != 0)
+                (frames - 1) / n + 1 + usize::from(!(frames - 1).is_multiple_of(n))
             })
             .sum()
     }

@@ -23,6 +23,7 @@ pub struct BruteParams {
     pub beta1: f64,
     pub beta2: f64,
     pub cap: Option<usize>,
+    pub exclude_failed: bool,
 }
 
 impl BruteParams {
@@ -36,6 +37,7 @@ impl BruteParams {
             beta1: p.beta1,
             beta2: p.beta2,
             cap: p.max_aug_degree,
+            exclude_failed: p.failed == gsr_core::FailedEpisodes::Exclude,
         }
     }
 }
@@ -179,10 +181,12 @@ pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteP
             break;
         }
     }
-    // §6 Q.
+    // §6 Q ("Failed episodes": with `exclude`, no vertex of one has a value).
     let q: Vec<f64> = (0..n)
         .map(|v| {
-            if is_last(v) {
+            if p.exclude_failed && !success[ep[v]] {
+                f64::NEG_INFINITY
+            } else if is_last(v) {
                 if success[ep[v]] {
                     -1.0
                 } else {

@@ -25,6 +25,7 @@ fn params() -> GsrParams {
         beta2: 1.0,
         max_aug_degree: None,
         knn: KnnMethod::Exact,
+        failed: gsr_core::FailedEpisodes::Reach,
     }
 }
 
@@ -88,6 +89,42 @@ fn failed_episode_reaches_goal_only_through_augmented_edges() {
     assert_eq!(out.report.dataset_edges, 7);
     // Vertex 7's retrieval set {7, 2}: 7 gets nothing, 2 gets the whole unit.
     assert_eq!(out.report.dropped_units, 0);
+}
+
+#[test]
+fn excluded_failed_episodes_hand_their_weight_to_successful_neighbours() {
+    use gsr_core::FailedEpisodes;
+    let reach = two_speeds(false).run(&params());
+    let exclude = two_speeds(false).run(&GsrParams {
+        failed: FailedEpisodes::Exclude,
+        ..params()
+    });
+    // The graph and the search are the same; only the failed episode's
+    // values go: every one of its vertices (3..8) has none and weighs 0.
+    assert_eq!(exclude.distance_to_goal, reach.distance_to_goal);
+    assert_eq!(&reach.q[3..7], &[-4.0, -4.0, -3.0, -3.0]);
+    assert!(exclude.q[3..].iter().all(|&q| q == f64::NEG_INFINITY));
+    assert_eq!(&exclude.q[..3], &reach.q[..3]);
+    assert!(exclude.vertex_weights[3..].iter().all(|&w| w == 0.0));
+    // With K = 1, each failed vertex's one neighbour takes its whole unit
+    // where it is a successful vertex, and the unit is dropped where it is
+    // another failed one; nothing else is lost.
+    let total: f64 = exclude.vertex_weights.iter().sum();
+    assert!((total - (8 - exclude.report.dropped_units) as f64).abs() < 1e-12);
+    assert!(
+        exclude.vertex_weights[..3].iter().sum::<f64>()
+            > reach.vertex_weights[..3].iter().sum::<f64>()
+    );
+    // On successful episodes alone, the two are the same run.
+    let ok = two_speeds(true);
+    assert_eq!(
+        ok.run(&GsrParams {
+            failed: FailedEpisodes::Exclude,
+            ..params()
+        })
+        .frame_weights,
+        ok.run(&params()).frame_weights
+    );
 }
 
 #[test]

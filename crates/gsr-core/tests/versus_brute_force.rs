@@ -65,6 +65,7 @@ fn small_datasets_all_parameters() {
                 beta2: 0.25 * seed as f64,
                 max_aug_degree: None,
                 knn: KnnMethod::Exact,
+                failed: gsr_core::FailedEpisodes::Reach,
             };
             check(&data, &params, &format!("small case {case}"));
             case += 1;
@@ -160,14 +161,20 @@ fn failed_episodes() {
     for seed in [40u64, 41] {
         let data = random_walks(seed, 12, 10..40, 3, 0.0, 3);
         assert!(data.success.contains(&false));
-        check(
-            &data,
-            &GsrParams {
-                stride: 2,
-                ..GsrParams::default()
-            },
-            "failed",
-        );
+        for failed in [
+            gsr_core::FailedEpisodes::Reach,
+            gsr_core::FailedEpisodes::Exclude,
+        ] {
+            check(
+                &data,
+                &GsrParams {
+                    stride: 2,
+                    failed,
+                    ..GsrParams::default()
+                },
+                &format!("failed, {failed}"),
+            );
+        }
     }
 }
 

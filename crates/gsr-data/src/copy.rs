@@ -157,7 +157,14 @@ fn rewrite_with_weights(
         .map_err(|e| format!("{}: {e}", src.display()))?;
     let in_schema = reader.schema();
     let mut fields: Vec<Arc<Field>> = in_schema.fields().iter().cloned().collect();
-    fields.push(Arc::new(Field::new("weight", DataType::Float32, false)));
+    // A copy of a copy replaces the weights it carries instead of adding a
+    // second `weight` column.
+    let weight_field = Arc::new(Field::new("weight", DataType::Float32, false));
+    let existing = fields.iter().position(|f| f.name() == "weight");
+    match existing {
+        Some(i) => fields[i] = weight_field,
+        None => fields.push(weight_field),
+    }
     let schema = Arc::new(Schema::new_with_metadata(
         fields,
         in_schema.metadata().clone(),
@@ -185,7 +192,11 @@ fn rewrite_with_weights(
             })
             .collect::<Result<_, _>>()?;
         let mut columns: Vec<ArrayRef> = batch.columns().to_vec();
-        columns.push(Arc::new(Float32Array::from(w)));
+        let w: ArrayRef = Arc::new(Float32Array::from(w));
+        match existing {
+            Some(i) => columns[i] = w,
+            None => columns.push(w),
+        }
         let out = RecordBatch::try_new(schema.clone(), columns).map_err(|e| e.to_string())?;
         writer.write(&out).map_err(|e| e.to_string())?;
     }

@@ -198,6 +198,19 @@ pub struct FrameIds {
     pub frame_index: Vec<i64>,
 }
 
+/// The first value of `values` seen before, as `(its position, the
+/// position where it first appeared)`; `None` when all differ.
+pub fn first_repeat(values: impl IntoIterator<Item = i64>) -> Option<(usize, usize)> {
+    let mut seen = std::collections::HashMap::new();
+    for (i, v) in values.into_iter().enumerate() {
+        if let Some(&first) = seen.get(&v) {
+            return Some((i, first));
+        }
+        seen.insert(v, i);
+    }
+    None
+}
+
 impl FrameIds {
     /// The identities of every frame of `episodes` of `source`, in order.
     pub fn of(source: &dyn DatasetSource, episodes: &[usize]) -> Self {
@@ -282,6 +295,22 @@ pub(crate) fn whole_numbers(path: &Path, key: &str, values: &[f64]) -> Result<()
             ),
         }),
         None => Ok(()),
+    }
+}
+
+/// A success flag written as a number: 1 (success) or 0 (failure); any
+/// other value (0.5, 2, NaN) is no flag.
+pub(crate) fn success_number(x: f64) -> Option<bool> {
+    (x == 0.0 || x == 1.0).then_some(x == 1.0)
+}
+
+/// A success flag written as text: `true` / `false` or `1` / `0` (any
+/// case, surrounding spaces ignored); anything else is no flag.
+pub(crate) fn success_text(text: &str) -> Option<bool> {
+    match text.trim().to_ascii_lowercase().as_str() {
+        "true" | "1" => Some(true),
+        "false" | "0" => Some(false),
+        _ => None,
     }
 }
 

@@ -338,6 +338,17 @@ fn read_layout<F>(ar: &mut Archive, features: F) -> Result<NpzFeatures<F>, DataE
         if let Some((e, v)) = i.iter().enumerate().find(|(_, v)| **v < 0) {
             return Err(ar.bad("episode_index", format!("has value {v} at episode {e}")));
         }
+        // The sidecar keys frames by (episode_index, frame_index): a repeat
+        // would give two episodes' frames one key.
+        if let Some((e, first)) = crate::dataset::first_repeat(i.iter().copied()) {
+            return Err(ar.bad(
+                "episode_index",
+                format!(
+                    "repeats {} (episodes {first} and {e}); each episode needs its own index",
+                    i[e]
+                ),
+            ));
+        }
         Some(i.to_vec())
     } else {
         None
@@ -359,6 +370,57 @@ fn read_layout<F>(ar: &mut Archive, features: F) -> Result<NpzFeatures<F>, DataE
     })
 }
 
+/// A file an archive is written to that, after its first write error,
+/// takes every further write without complaint: the error has been
+/// returned to the caller (whose temporary file is removed), and the zip
+/// writer's drop, which finalises the archive once more, stays quiet
+/// instead of printing its debug dump on stderr beside the one-line error.
+pub(crate) struct QuietAfterError<W> {
+    inner: W,
+    failed: bool,
+}
+
+impl<W> QuietAfterError<W> {
+    /// Wraps `inner`.
+    pub(crate) fn new(inner: W) -> Self {
+        Self {
+            inner,
+            failed: false,
+        }
+    }
+
+    fn guard<T>(&mut self, result: std::io::Result<T>) -> std::io::Result<T> {
+        self.failed |= result.is_err();
+        result
+    }
+}
+
+impl<W: std::io::Write> std::io::Write for QuietAfterError<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if self.failed {
+            return Ok(buf.len());
+        }
+        let r = self.inner.write(buf);
+        self.guard(r)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        if self.failed {
+            return Ok(());
+        }
+        let r = self.inner.flush();
+        self.guard(r)
+    }
+}
+
+/// Seeks go through after an error too (a full disk still seeks), so the
+/// positions the zip writer reads stay those of the file.
+impl<W: std::io::Seek> std::io::Seek for QuietAfterError<W> {
+    fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.inner.seek(to)
+    }
+}
+
 /// Writes a feature file `gsr weight` reads (atomically): `features`,
 /// `episode_ends`, `success`, `episode_index` (the dataset's index of each
 /// episode) and `provenance`, a uint8 array holding UTF-8 JSON that says
@@ -374,7 +436,7 @@ pub fn write_npz<A: ndarray_npy::WritableElement>(
     provenance: &str,
 ) -> Result<(), DataError> {
     gsr_atomic::write_atomically(path, |file| {
-        let mut npz = ndarray_npy::NpzWriter::new(file);
+        let mut npz = ndarray_npy::NpzWriter::new(QuietAfterError::new(file));
         let e = |err: ndarray_npy::WriteNpzError| err.to_string();
         npz.add_array("features", features).map_err(e)?;
         npz.add_array("episode_ends", &Array1::from(episode_ends.to_vec()))
@@ -388,4 +450,49 @@ pub fn write_npz<A: ndarray_npy::WritableElement>(
         npz.finish().map(|_| ()).map_err(e)
     })
     .map_err(DataError::from)
+}
+
+#[cfg(test)]
+mod quiet_tests {
+    use super::*;
+    use std::io::{Cursor, Write};
+
+    /// A file that fills up after `room` bytes.
+    struct Full {
+        inner: Cursor<Vec<u8>>,
+        room: usize,
+    }
+
+    impl Write for Full {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            if self.inner.get_ref().len() + buf.len() > self.room {
+                return Err(std::io::Error::other("no space left on device"));
+            }
+            self.inner.write(buf)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl std::io::Seek for Full {
+        fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
+            self.inner.seek(to)
+        }
+    }
+
+    #[test]
+    fn a_full_disk_is_one_error_and_a_quiet_drop() {
+        let full = Full {
+            inner: Cursor::new(Vec::new()),
+            room: 100,
+        };
+        let mut npz = ndarray_npy::NpzWriter::new(QuietAfterError::new(full));
+        let big = Array1::from(vec![0.0f64; 1000]);
+        assert!(npz.add_array("features", &big).is_err());
+        // What the zip writer's drop does next, finalising: no error to print.
+        if let Err(e) = npz.finish() {
+            panic!("{e:?}");
+        }
+    }
 }

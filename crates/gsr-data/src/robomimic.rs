@@ -47,17 +47,13 @@ fn demo_order(name: &str) -> (u64, String) {
     (n, name.to_string())
 }
 
-/// The numbers `N` of demos named `demo_N`, if every demo is named so and
-/// no two share a number.
+/// The numbers `N` of demos named `demo_N`, if every demo is named so
+/// (no two share a number: [`Robomimic::open`] refuses that).
 fn demo_numbers(demos: &[String]) -> Option<Vec<i64>> {
-    let numbers: Vec<i64> = demos
+    demos
         .iter()
         .map(|n| n.strip_prefix("demo_").and_then(|d| d.parse::<i64>().ok()))
-        .collect::<Option<_>>()?;
-    let mut unique = numbers.clone();
-    unique.sort_unstable();
-    unique.dedup();
-    (unique.len() == numbers.len()).then_some(numbers)
+        .collect()
 }
 
 /// The names in `group`, sorted by name. HDF5's own listing order
@@ -91,28 +87,23 @@ fn success_attr(demo: &hdf5::Group) -> Result<Option<bool>, String> {
             "attribute success = {v} is not a boolean (true/false, 1/0)"
         ))
     };
-    if let Ok(b) = attr.read_scalar::<bool>() {
-        return Ok(Some(b));
+    // One flag: a scalar or a single value (never the first of several).
+    let values = attr.shape().iter().product::<usize>();
+    if values != 1 {
+        return unknown(format!("an array of {values} values"));
     }
-    if let Ok(i) = attr.read_scalar::<i64>() {
-        return match i {
-            0 | 1 => Ok(Some(i == 1)),
-            other => unknown(other.to_string()),
-        };
+    if let Ok(b) = attr.read_raw::<bool>() {
+        return Ok(b.first().copied());
     }
-    if let Ok(x) = attr.read_scalar::<f64>() {
-        return if x == 0.0 || x == 1.0 {
-            Ok(Some(x == 1.0))
-        } else {
-            unknown(x.to_string())
-        };
+    // Read as f64, so that 0.5 is not truncated to 0 on the way.
+    if let Ok(x) = attr.read_raw::<f64>() {
+        let x = x.first().copied().unwrap_or(f64::NAN);
+        return crate::dataset::success_number(x)
+            .map_or_else(|| unknown(x.to_string()), |b| Ok(Some(b)));
     }
     match string_attr(demo, "success") {
-        Some(text) => match text.trim().to_ascii_lowercase().as_str() {
-            "true" | "1" => Ok(Some(true)),
-            "false" | "0" => Ok(Some(false)),
-            _ => unknown(format!("'{text}'")),
-        },
+        Some(text) => crate::dataset::success_text(&text)
+            .map_or_else(|| unknown(format!("'{text}'")), |b| Ok(Some(b))),
         None => unknown("of an unreadable type".into()),
     }
 }
@@ -159,6 +150,17 @@ impl Robomimic {
         demos.sort_by_key(|n| demo_order(n));
         if demos.is_empty() {
             return Err(bad("group 'data' has no demos".into()));
+        }
+        // The sidecar keys a demo by its number: two names of one number
+        // (`demo_1`, `demo_01`) would make the keys ambiguous.
+        if let Some(pair) = demos.windows(2).find(|p| {
+            let number = |n: &str| n.strip_prefix("demo_").and_then(|d| d.parse::<i64>().ok());
+            number(&p[0]).is_some() && number(&p[0]) == number(&p[1])
+        }) {
+            return Err(bad(format!(
+                "data/{} and data/{} have the same demo number; the weights key demos by number, so rename one",
+                pair[0], pair[1]
+            )));
         }
         let mut episodes = Vec::with_capacity(demos.len());
         for name in &demos {

@@ -7,7 +7,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use arrow_array::{ArrayRef, Float32Array, Int64Array, RecordBatch};
+use arrow_array::{Array, ArrayRef, Float32Array, Int64Array, RecordBatch};
 use arrow_schema::{DataType, Field, Schema};
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
@@ -171,7 +171,24 @@ fn read_sidecar(path: &Path) -> Result<std::collections::HashMap<(i64, i64), f32
             ));
         };
         for i in 0..w.len() {
-            out.insert((ep.value(i), fr.value(i)), w.value(i));
+            let key = (ep.value(i), fr.value(i));
+            if !(w.value(i).is_finite() && w.value(i) >= 0.0) {
+                return Err(bad(format!(
+                    "episode {} frame {} has weight {}; weights are finite and not negative",
+                    key.0,
+                    key.1,
+                    w.value(i)
+                )));
+            }
+            if w.is_null(i) || ep.is_null(i) || fr.is_null(i) {
+                return Err(bad(format!("row {i} has a missing value")));
+            }
+            if out.insert(key, w.value(i)).is_some() {
+                return Err(bad(format!(
+                    "episode {} frame {} has more than one row; a sidecar holds one weight per frame",
+                    key.0, key.1
+                )));
+            }
         }
     }
     Ok(out)

@@ -8,28 +8,29 @@ use serde::Serialize;
 /// Mean and sample standard deviation (`n - 1` in the denominator); the
 /// standard deviation is 0 for fewer than two values, the mean 0 for none.
 pub fn mean_sd(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len();
-    if n == 0 {
-        return (0.0, 0.0);
-    }
-    let mean = xs.iter().sum::<f64>() / n as f64;
-    if n < 2 {
-        return (mean, 0.0);
-    }
-    let var = xs.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1) as f64;
-    (mean, var.sqrt())
+    mean_and_sd(xs, 1)
 }
 
 /// Mean and population standard deviation (`n` in the denominator): the
 /// spread of a whole set (every frame weight of a group), not an estimate
 /// from a sample; `(0, 0)` for no values.
 pub fn mean_population_sd(xs: &[f64]) -> (f64, f64) {
-    let (mean, sd) = mean_sd(xs);
-    let n = xs.len() as f64;
-    if xs.len() < 2 {
+    mean_and_sd(xs, 0)
+}
+
+/// Mean and standard deviation with `n - ddof` in the denominator (0 when
+/// that is not positive).
+fn mean_and_sd(xs: &[f64], ddof: usize) -> (f64, f64) {
+    let n = xs.len();
+    if n == 0 {
+        return (0.0, 0.0);
+    }
+    let mean = xs.iter().sum::<f64>() / n as f64;
+    if n <= ddof {
         return (mean, 0.0);
     }
-    (mean, sd * ((n - 1.0) / n).sqrt())
+    let var = xs.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - ddof) as f64;
+    (mean, var.sqrt())
 }
 
 /// The 95% Wilson score interval of `successes` out of `trials` (`(0, 1)`

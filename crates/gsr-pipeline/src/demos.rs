@@ -82,6 +82,35 @@ pub fn load_features(
 }
 
 /// Every frame of camera `key` in `episodes`, uint8 HWC, all of one size.
+/// Checks that camera `key`'s frames of episode `episode` (`dim`: frames x
+/// H x W x C) have the size of the episodes read before (`first`, set by
+/// the first call): a camera whose frames change size between episodes is
+/// refused by name, whatever reads it (policies, encoders).
+pub(crate) fn same_frame_size(
+    source: &dyn DatasetSource,
+    key: &str,
+    episode: usize,
+    dim: (usize, usize, usize, usize),
+    first: &mut Option<(usize, usize, usize)>,
+) -> Result<(), PipelineError> {
+    let (_, h, w, c) = dim;
+    match *first {
+        None => *first = Some((h, w, c)),
+        Some(s) if s != (h, w, c) => {
+            return invalid(format!(
+                "{}: '{key}' of episode {} has {h}x{w}x{c} frames, the episodes before {}x{}x{}",
+                source.path().display(),
+                source.episodes()[episode].name,
+                s.0,
+                s.1,
+                s.2
+            ));
+        }
+        Some(_) => {}
+    }
+    Ok(())
+}
+
 fn read_camera(
     source: &dyn DatasetSource,
     key: &str,
@@ -92,21 +121,7 @@ fn read_camera(
     for &e in episodes {
         let info = &source.episodes()[e];
         let frames = source.read_images(key, e, &(0..info.frames).collect::<Vec<_>>())?;
-        let (_, h, w, c) = frames.dim();
-        match shape {
-            None => shape = Some((h, w, c)),
-            Some(s) if s != (h, w, c) => {
-                return invalid(format!(
-                    "{}: '{key}' of episode {} has {h}x{w}x{c} frames, the episodes before {}x{}x{}",
-                    source.path().display(),
-                    info.name,
-                    s.0,
-                    s.1,
-                    s.2
-                ));
-            }
-            Some(_) => {}
-        }
+        same_frame_size(source, key, e, frames.dim(), &mut shape)?;
         pixels.extend(frames.iter().copied());
     }
     let (height, width, channels) = shape.unwrap_or_default();

@@ -361,9 +361,11 @@ fn small_frames(
     let total: usize = episodes.iter().map(|&e| source.episodes()[e].frames).sum();
     progress.begin("read frames", total as u64);
     let mut parts = Vec::new();
+    let mut shape = None;
     for &e in episodes {
         let n = source.episodes()[e].frames;
         let frames = source.read_images(key, e, &(0..n).collect::<Vec<_>>())?;
+        crate::demos::same_frame_size(source, key, e, frames.dim(), &mut shape)?;
         parts.push(tcn_frames(size, frames.view()).map_err(|m| invalid(format!("{key}: {m}")))?);
         progress.advance(n as u64);
         if progress.cancelled() {
@@ -667,10 +669,15 @@ fn embed_pretrained(
                 ))
             })?;
             progress.advance(chunk.len() as u64);
-            Ok(z)
+            Ok((z, frames.dim()))
         })
-        .collect::<Result<Vec<Array2<f32>>, PipelineError>>()?;
+        .collect::<Result<Vec<_>, PipelineError>>()?;
     progress.end();
+    let mut shape = None;
+    for ((_, dim), &(i, _)) in embedded.iter().zip(&batches) {
+        crate::demos::same_frame_size(source, key, episodes[i], *dim, &mut shape)?;
+    }
+    let embedded: Vec<Array2<f32>> = embedded.into_iter().map(|(z, _)| z).collect();
     let dim = embedded.first().map_or(0, |z| z.ncols());
     let total: usize = episodes.iter().map(|&e| infos[e].frames).sum();
     let mut out = Array2::<f32>::zeros((total, dim));

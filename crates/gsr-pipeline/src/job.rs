@@ -258,23 +258,38 @@ impl TrainJob {
         Ok(())
     }
 
-    /// Reads a job file: TOML (`.toml`) or JSON (anything else).
+    /// Reads a job file: TOML (`.toml`) or JSON (`.json`), by its extension
+    /// in any case; another extension is refused rather than guessed. Every
+    /// setting in the file is used or refused: unknown keys, and settings
+    /// beside `[weights] kind = "none"` (which has none), are errors.
     pub fn from_file(path: &Path) -> Result<Self, PipelineError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| PipelineError::Invalid(format!("{}: {e}", path.display())))?;
-        let job: Self = if path.extension().and_then(|e| e.to_str()) == Some("toml") {
-            toml::from_str(&text).map_err(|e| {
-                PipelineError::Invalid(format!(
-                    "{}: {}",
-                    path.display(),
-                    gsr_core::error::one_line(&e.to_string())
-                ))
-            })?
-        } else {
-            serde_json::from_str(&text)
-                .map_err(|e| PipelineError::Invalid(format!("{}: {e}", path.display())))?
+        let at = |e: String| PipelineError::Invalid(format!("{}: {e}", path.display()));
+        let text = std::fs::read_to_string(path).map_err(|e| at(e.to_string()))?;
+        let extension = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
+        let value: serde_json::Value = match extension.as_deref() {
+            Some("toml") => {
+                toml::from_str(&text).map_err(|e| at(gsr_core::error::one_line(&e.to_string())))?
+            }
+            Some("json") => serde_json::from_str(&text).map_err(|e| at(e.to_string()))?,
+            _ => {
+                return Err(at(
+                    "a job file is TOML (.toml) or JSON (.json); name it so".into()
+                ));
+            }
         };
-        job.validate()?;
+        if let Some(weights) = value.get("weights").and_then(|w| w.as_object())
+            && weights.get("kind").and_then(|k| k.as_str()) == Some("none")
+            && let Some(extra) = weights.keys().find(|k| *k != "kind")
+        {
+            return Err(at(format!(
+                "[weights] kind = \"none\" (plain BC) takes no '{extra}'; remove it, or choose kind = \"gsr\" or \"iql\""
+            )));
+        }
+        let job: Self = serde_json::from_value(value).map_err(|e| at(e.to_string()))?;
+        job.validate().map_err(|e| at(e.to_string()))?;
         Ok(job)
     }
 

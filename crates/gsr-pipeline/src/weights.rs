@@ -171,3 +171,54 @@ fn single_source(
         }
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use gsr_core::KnnMethod;
+
+    #[test]
+    fn sources_share_a_search_only_when_every_search_setting_matches() {
+        let exact = GsrParams::default();
+        let features = FeatureSpec::default();
+        let source = |params: GsrParams| WeightSource::Gsr {
+            params,
+            features: FeatureSpec::default(),
+        };
+        // Settings of the weights alone share the search.
+        let other_betas = source(GsrParams {
+            beta1: 8.0,
+            beta2: 4.0,
+            ..exact.clone()
+        });
+        assert!(same_search(&other_betas, &exact, &features).is_some());
+        // The search method, stride, K or M each make a search of their own.
+        for params in [
+            GsrParams {
+                knn: KnnMethod::Approx,
+                ..exact.clone()
+            },
+            GsrParams {
+                knn: KnnMethod::Auto,
+                ..exact.clone()
+            },
+            GsrParams {
+                stride: 3,
+                ..exact.clone()
+            },
+            GsrParams {
+                neighbors: 8,
+                ..exact.clone()
+            },
+            GsrParams {
+                tol_neighbors: 4,
+                ..exact.clone()
+            },
+        ] {
+            assert!(
+                same_search(&source(params.clone()), &exact, &features).is_none(),
+                "{params:?}"
+            );
+        }
+    }
+}

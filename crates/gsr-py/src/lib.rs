@@ -202,8 +202,12 @@ fn gsr_params(
     beta2: f64,
     max_aug_degree: Option<usize>,
     knn: &str,
+    failed: &str,
 ) -> PyResult<GsrParams> {
     Ok(GsrParams {
+        failed: failed
+            .parse()
+            .map_err(|e: String| PyValueError::new_err(format!("failed: {e}")))?,
         stride,
         tol_neighbors,
         neighbors,
@@ -302,11 +306,11 @@ pub(crate) fn weights_and_report<'py>(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=AlphaArg::DEFAULT, beta1=2.0, beta2=1.0, max_aug_degree=None, knn="exact",
-        threads=None
+        failed="reach", threads=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
         neighbors=16, alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, knn='exact', \
-        threads=None)"
+        failed='reach', threads=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 fn rank_demos<'py>(
@@ -322,6 +326,7 @@ fn rank_demos<'py>(
     beta2: f64,
     max_aug_degree: Option<usize>,
     knn: &str,
+    failed: &str,
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let params = gsr_params(
@@ -333,6 +338,7 @@ fn rank_demos<'py>(
         beta2,
         max_aug_degree,
         knn,
+        failed,
     )?;
     let (out, episodes) = gsr_run(
         py,
@@ -363,11 +369,11 @@ fn rank_demos<'py>(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=AlphaArg::DEFAULT, beta1=2.0, beta2=1.0, max_aug_degree=None, knn="exact",
-        normalize="none", threads=None, save_search=None, update_search=None
+        failed="reach", normalize="none", threads=None, save_search=None, update_search=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
         neighbors=16, alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, knn='exact', \
-        normalize='none', threads=None, save_search=None, update_search=None)"
+        failed='reach', normalize='none', threads=None, save_search=None, update_search=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 fn compute_weights_py<'py>(
@@ -383,6 +389,7 @@ fn compute_weights_py<'py>(
     beta2: f64,
     max_aug_degree: Option<usize>,
     knn: &str,
+    failed: &str,
     normalize: &str,
     threads: Option<usize>,
     save_search: Option<PathBuf>,
@@ -399,6 +406,7 @@ fn compute_weights_py<'py>(
         beta2,
         max_aug_degree,
         knn,
+        failed,
     )?;
     let start = update_search
         .as_deref()

@@ -124,6 +124,15 @@ impl PyTrainJob {
         {
             policy.vision = Some(gsr_learn::policies::images::VisionConfig::default());
         }
+        // A settings dict for another weight source would be dropped unread.
+        for (given, name, used_by) in [(gsr, "gsr", "gsr"), (iql, "iql", "iql")] {
+            let settings = given.is_some_and(|g| !g.is_none() && g.len().map_or(true, |n| n > 0));
+            if settings && weights != used_by {
+                return Err(value_error(format!(
+                    "{name}= sets the {used_by} weights, but weights is '{weights}'; pass weights=\"{used_by}\" or leave {name}= out"
+                )));
+            }
+        }
         let weights = match weights {
             "none" => WeightSource::None,
             "gsr" => WeightSource::Gsr {
@@ -348,11 +357,48 @@ fn results_of(results: &Bound<'_, PyAny>) -> PyResult<Results> {
 }
 
 /// Writes a results dict (the `gsr-results/1` schema of `gsr demo`, which
-/// `gsr plot-results` reads) atomically after checking it.
+/// `gsr plot-results` reads) atomically after checking it. A dict without
+/// `provenance` gets one: this build, the date, the CPU, the Python
+/// command line, and the fingerprint of each of `datasets` (paths, or
+/// `(path, filter_key)` pairs) the results were trained on.
 #[pyfunction]
-fn write_results(path: PathBuf, results: &Bound<'_, PyAny>) -> PyResult<()> {
-    let results = results_of(results)?;
+#[pyo3(signature = (path, results, datasets=None))]
+fn write_results(
+    path: PathBuf,
+    results: &Bound<'_, PyAny>,
+    datasets: Option<Vec<DatasetArg>>,
+) -> PyResult<()> {
+    let mut results = results_of(results)?;
+    if results.provenance.is_none() {
+        let prints = datasets
+            .unwrap_or_default()
+            .into_iter()
+            .map(|d| {
+                let (path, filter_key) = match d {
+                    DatasetArg::Path(p) => (p, None),
+                    DatasetArg::Keyed(p, k) => (p, Some(k)),
+                };
+                gsr_pipeline::fingerprint(&DataSpec {
+                    filter_key,
+                    ..DataSpec::new(path)
+                })
+                .map_err(value_error)
+            })
+            .collect::<PyResult<Vec<_>>>()?;
+        results.provenance = Some(gsr_env::Provenance::now(
+            gsr_env::Provenance::command_line(),
+            prints,
+            rayon::current_num_threads(),
+        ));
+    }
     gsr_atomic::write_bytes(&path, results.to_json().as_bytes()).map_err(value_error)
+}
+
+/// A dataset as `write_results` takes it: a path, or a path and filter key.
+#[derive(FromPyObject)]
+enum DatasetArg {
+    Keyed(PathBuf, String),
+    Path(PathBuf),
 }
 
 /// The markdown table (SR and NP, mean ± std over seeds, per method) of a

@@ -16,7 +16,7 @@ import pytest
 
 import gsr
 
-GSR_BIN = os.environ.get("GSR_BIN", "/var/tmp/gsr-target/release/gsr")
+GSR_BIN = os.environ.get("GSR_BIN", "target/release/gsr")
 
 
 def cli(*args, check=True):

@@ -3,6 +3,7 @@ as the command line (the same job gives the same checkpoint bytes), and one
 source of the GSR defaults."""
 
 import inspect
+import json
 import os
 import re
 
@@ -31,8 +32,10 @@ def test_the_same_job_gives_the_same_checkpoint_through_both_doors(maze, tmp_pat
     flags = ["--weights", weights, "--steps", "30", "--seed", "3", "--filter-key", "worse_better20",
              "--iql-steps", "20", "--hidden", "32", "--layers", "1"]
     cli("train", maze, *flags, "--out", tmp_path / "cli")
+    # The IQL settings go with IQL weights only (elsewhere they would be dropped).
+    iql = {"steps": 20} if weights == "iql" else None
     job = gsr.TrainJob(maze, weights=weights, steps=30, seed=3, filter_key="worse_better20",
-                       iql={"steps": 20}, policy={"net": {"kind": "mlp", "hidden": 32, "layers": 1}})
+                       iql=iql, policy={"net": {"kind": "mlp", "hidden": 32, "layers": 1}})
     out = gsr.train(job, tmp_path / "py", progress=False)
     assert os.path.isdir(out)
     assert files(tmp_path / "cli") == files(tmp_path / "py")
@@ -96,7 +99,12 @@ def test_subsets_and_results_are_the_shared_ones(tmp_path):
     cli("plot-results", tmp_path / "results.json")
     assert (tmp_path / "results-worse_better20.png").exists()
     assert gsr.plot_results(tmp_path / "results.json") == [tmp_path / "results-worse_better20.png"]
-    assert "| BC | 0.50 ± 0.00 | 0.25 ± 0.00 |" in gsr.results_table(results, "worse_better20")
+    # n, mean ± sample std, the Wilson interval over the 20 rollouts, NP.
+    assert "| BC | 2 | 0.50 ± 0.00 | [0.30, 0.70] | 0.25 ± 0.00 |" in gsr.results_table(results, "worse_better20")
+    # The file carries where it came from.
+    written = json.load(open(tmp_path / "results.json"))
+    assert set(written["provenance"]) == {"build", "date", "cpu", "threads", "command", "datasets"}
+    assert written["provenance"]["build"]["version"] == gsr.__version__
     with pytest.raises(ValueError, match="success_rate"):
         gsr.write_results(tmp_path / "bad.json", {**results, "runs": [{**run, "success_rate": 2.0}]})
     with pytest.raises(ValueError, match="gsr-results/1"):

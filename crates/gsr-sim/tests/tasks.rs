@@ -101,6 +101,62 @@ fn worse_operator_fails_grasps_and_retries() {
     );
 }
 
+/// The operators' record of their own waste: one label per action; a
+/// worse demo that failed a grasp has the failed attempt labelled, its
+/// pauses are pauses (the gripper stands still), the better operator
+/// wastes nothing; the worse maze operator's dead end is a detour.
+#[test]
+fn operators_label_their_own_waste() {
+    use gsr_env::StepLabel;
+    use gsr_sim::tasks::maze::{Maze, MazeOperator};
+    let mut recovered = 0;
+    for seed in 0..20 {
+        let mut env = PickPlace::new();
+        let mut op = PickPlaceOperator::new(Skill::Worse);
+        let ep = rollout(&mut env, &mut op, seed, true);
+        let labels = ep.labels.clone().expect("operators label their steps");
+        assert_eq!(labels.len(), ep.actions.len(), "seed {seed}");
+        let count = |l: StepLabel| labels.iter().filter(|&&x| x == l).count();
+        if op.failed_grasps > 0 && ep.success {
+            recovered += 1;
+            assert!(count(StepLabel::FailedAttempt) > 0, "seed {seed}");
+            // The attempt that succeeded ends the demo: its last step is progress.
+            assert_eq!(labels.last(), Some(&StepLabel::Progress));
+        }
+        for (t, l) in labels.iter().enumerate() {
+            if *l == StepLabel::Pause {
+                assert_eq!(&ep.actions[t][..2], &[0.0, 0.0], "seed {seed} step {t}");
+            }
+        }
+        let mut env = PickPlace::new();
+        let mut good = PickPlaceOperator::new(Skill::Better);
+        let ep = rollout(&mut env, &mut good, seed, true);
+        if good.failed_grasps == 0 {
+            assert!(
+                ep.labels.unwrap().iter().all(|l| !l.is_waste()),
+                "seed {seed}"
+            );
+        }
+    }
+    assert!(recovered >= 5, "{recovered}");
+    let mut detours = 0;
+    for seed in 0..10 {
+        let mut env = Maze::new();
+        let mut op = MazeOperator::new(Skill::Worse);
+        let ep = rollout(&mut env, &mut op, seed, true);
+        let labels = ep.labels.unwrap();
+        detours += usize::from(labels.contains(&StepLabel::Detour));
+        let mut env = Maze::new();
+        let mut good = MazeOperator::new(Skill::Better);
+        let ep = rollout(&mut env, &mut good, seed, true);
+        assert!(ep.labels.unwrap().iter().all(|l| !l.is_waste()));
+    }
+    assert!(
+        detours >= 8,
+        "{detours} of 10 worse maze demos show their dead end"
+    );
+}
+
 #[test]
 fn physics_keeps_the_box_on_the_table_and_inside_the_walls() {
     for seed in 0..40 {

@@ -19,7 +19,7 @@ use gsr_env::synthetic::{DemoMix, SyntheticPlan};
 use gsr_pipeline::Bars;
 use rayon::prelude::*;
 
-use super::{thread_pool, write_report};
+use super::{thread_pool, write_result};
 use crate::args::{BenchEmbedArgs, BenchSimArgs, BenchTrainArgs, BenchWeightsArgs, EmbedModelArg};
 
 use crate::output::say;
@@ -120,7 +120,7 @@ pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
         out
     };
     if let Some(path) = &args.report {
-        write_report(path, &out.report)?;
+        write_result(path, &out.report, Vec::new())?;
     }
     Ok(())
 }
@@ -445,8 +445,7 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
         }));
     }
     if let Some(path) = &args.report {
-        let json = serde_json::to_string_pretty(&timings)?;
-        gsr_atomic::write_bytes(path, json.as_bytes())?;
+        write_result(path, &timings, Vec::new())?;
     }
     Ok(())
 }
@@ -544,7 +543,7 @@ pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
         }
     }
     if let Some(path) = &args.report {
-        write_report(path, &results)?;
+        write_result(path, &results, Vec::new())?;
     }
     Ok(())
 }

@@ -5,7 +5,7 @@ use gsr_learn::Checkpoint;
 use gsr_pipeline::builtin::reference_tts;
 use gsr_pipeline::{Actor, Evaluation};
 
-use super::{thread_pool, write_report};
+use super::{thread_pool, write_result};
 use crate::args::EvalArgs;
 
 use crate::output::say;
@@ -60,12 +60,18 @@ pub fn run(args: &EvalArgs) -> Result<()> {
             #[serde(flatten)]
             scores: &'a gsr_pipeline::Scores,
         }
-        write_report(
+        let datasets = args
+            .dataset
+            .iter()
+            .map(|d| gsr_pipeline::fingerprint(&gsr_pipeline::DataSpec::new(d)))
+            .collect::<Result<Vec<_>, _>>()?;
+        write_result(
             path,
             &Report {
                 policy: &label,
                 scores: &scores,
             },
+            datasets,
         )?;
     }
     Ok(())

@@ -253,6 +253,30 @@ pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
 }
 
 /// Writes a report as JSON, atomically.
+/// Writes a results file (`gsr eval --report`, `gsr bench ... --report`):
+/// `value` with the `provenance` of the run beside it (a key of the object,
+/// or `{"results": value, "provenance": ...}` for a list), naming the
+/// `datasets` it read.
+pub(crate) fn write_result(
+    path: &std::path::Path,
+    value: &impl serde::Serialize,
+    datasets: Vec<gsr_env::DatasetFingerprint>,
+) -> Result<()> {
+    let provenance = serde_json::to_value(gsr_env::Provenance::now(
+        gsr_env::Provenance::command_line(),
+        datasets,
+        rayon::current_num_threads(),
+    ))?;
+    let json = match serde_json::to_value(value).context("serialising the results")? {
+        serde_json::Value::Object(mut map) => {
+            map.insert("provenance".into(), provenance);
+            serde_json::Value::Object(map)
+        }
+        other => serde_json::json!({"results": other, "provenance": provenance}),
+    };
+    write_report(path, &json)
+}
+
 pub(crate) fn write_report(path: &std::path::Path, report: &impl serde::Serialize) -> Result<()> {
     let json = serde_json::to_string_pretty(report).context("serialising the report")?;
     gsr_atomic::write_bytes(path, json.as_bytes())?;

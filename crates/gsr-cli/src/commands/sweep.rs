@@ -38,6 +38,9 @@ struct Row {
     group_means: Vec<(String, f64)>,
     /// The waste AUC against the operators' step labels, when the dataset has them.
     waste_auc: Option<f64>,
+    /// The effective share of the frames, `(sum w)^2 / (frames * sum w^2)`:
+    /// 1 for equal weights, small when a few frames hold the weight.
+    effective_share: f64,
     seconds: f64,
 }
 
@@ -197,9 +200,19 @@ impl Row {
                 })
                 .unwrap_or_default(),
             waste_auc: None,
+            effective_share: effective_share(&out.frame_weights),
             seconds,
         }
     }
+}
+
+/// `(sum w)^2 / (n sum w^2)` of the weights `w` (0 for none or all zero).
+fn effective_share(w: &[f64]) -> f64 {
+    let (sum, squares) = w.iter().fold((0.0, 0.0), |(s, q), &x| (s + x, q + x * x));
+    if squares == 0.0 {
+        return 0.0;
+    }
+    sum * sum / (w.len() as f64 * squares)
 }
 
 /// The table's header and cells.
@@ -214,6 +227,7 @@ fn table(rows: &[Row]) -> (Vec<String>, Vec<Vec<String>>) {
         "reach goal",
         "weight min / median / max",
         "frames < 0.1",
+        "effective share",
     ]
     .map(String::from)
     .to_vec();
@@ -241,6 +255,7 @@ fn table(rows: &[Row]) -> (Vec<String>, Vec<Vec<String>>) {
                     f(r.weight_max)
                 ),
                 format!("{:.1}%", 100.0 * r.rejected_fraction),
+                format!("{:.1}%", 100.0 * r.effective_share),
             ];
             c.extend(r.group_means.iter().map(|g| format!("{:.3}", g.1)));
             if labelled {

@@ -32,13 +32,15 @@ use crate::error::DataError;
 use crate::video::{LEROBOT_TOLERANCE_S, VideoError, frames_at};
 use video_files::{VideoLayout, VideoSpan};
 
-/// Columns that describe frames rather than observe the world.
+/// Columns that describe frames rather than observe the world (`weight`:
+/// the column a `gsr weight --write-copy` adds, never an observation).
 const BOOKKEEPING: &[&str] = &[
     "timestamp",
     "frame_index",
     "episode_index",
     "index",
     "task_index",
+    "weight",
 ];
 
 /// An open LeRobot dataset directory.
@@ -691,10 +693,37 @@ impl FrameRows {
             order[k].push(row);
             episodes[k].frames += 1;
         }
-        let indices = order
+        let indices: Vec<Vec<i64>> = order
             .iter()
             .map(|rows| rows.iter().map(|&r| global[r]).collect())
             .collect();
+        // The sidecar's `index` keys a frame across the dataset, as LeRobot's.
+        if let Some((at, first)) = crate::dataset::first_repeat(indices.iter().flatten().copied()) {
+            let of = |k: usize| {
+                let mut k = k;
+                for (e, frames) in indices.iter().enumerate() {
+                    if k < frames.len() {
+                        return format!("episode {} frame {k}", episode_index[e]);
+                    }
+                    k -= frames.len();
+                }
+                String::new()
+            };
+            return Err(malformed(
+                root,
+                format!(
+                    "'index' repeats {} ({} and {}); every frame needs its own index",
+                    indices
+                        .iter()
+                        .flatten()
+                        .nth(at)
+                        .copied()
+                        .unwrap_or_default(),
+                    of(first),
+                    of(at)
+                ),
+            ));
+        }
         Ok(Grouped {
             order,
             episode_index,

@@ -268,7 +268,7 @@ pub fn write_npz_streamed(
     use std::io::Write;
     gsr_atomic::write_atomically(path, |file| {
         let e = |err: &dyn std::fmt::Display| err.to_string();
-        let mut zip = zip::ZipWriter::new(file);
+        let mut zip = zip::ZipWriter::new(crate::npz::QuietAfterError::new(file));
         let options = zip::write::SimpleFileOptions::default()
             .compression_method(zip::CompressionMethod::Stored)
             .large_file(true);

@@ -58,7 +58,7 @@ pub fn write_saved_search(
     )
     .expect("32 bytes per digest");
     gsr_atomic::write_atomically(path, |file| {
-        let mut npz = ndarray_npy::NpzWriter::new(file);
+        let mut npz = ndarray_npy::NpzWriter::new(crate::npz::QuietAfterError::new(file));
         let e = |err: ndarray_npy::WriteNpzError| err.to_string();
         npz.add_array("format", &Array1::from(FORMAT.as_bytes().to_vec()))
             .map_err(e)?;

@@ -82,6 +82,14 @@ impl Feature {
         self.len() == 0
     }
 
+    /// The values, for byte lists.
+    pub fn bytes(&self) -> Option<&[Vec<u8>]> {
+        match &self.kind {
+            Some(Kind::Bytes(b)) => Some(&b.value),
+            _ => None,
+        }
+    }
+
     /// The values as f64, for numeric lists.
     pub fn numbers(&self) -> Option<Vec<f64>> {
         match &self.kind {

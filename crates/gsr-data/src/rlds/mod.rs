@@ -238,8 +238,11 @@ impl Rlds {
                 }
                 let success = features
                     .get(SUCCESS)
-                    .and_then(Feature::numbers)
-                    .and_then(|v| v.first().map(|&s| s != 0.0));
+                    .map(|f| {
+                        success_flag(f)
+                            .map_err(|e| malformed(file, format!("{name}: {SUCCESS} {e}")))
+                    })
+                    .transpose()?;
                 episodes.push(EpisodeInfo {
                     name,
                     frames: steps,
@@ -401,4 +404,21 @@ impl DatasetSource for Rlds {
         let encoded: Vec<&[u8]> = frames.iter().map(|&f| list.value[f].as_slice()).collect();
         decode_frames(file, key, &info.name, frames, &encoded)
     }
+}
+
+/// An episode's success feature: one value, 0 / 1 (or a boolean), or the
+/// text `true` / `false`; anything else is an error (never read as success).
+fn success_flag(feature: &Feature) -> Result<bool, String> {
+    if feature.len() != 1 {
+        return Err(format!("has {} values, not one flag", feature.len()));
+    }
+    let flag = match feature.numbers() {
+        Some(n) => crate::dataset::success_number(n[0]),
+        None => feature.bytes().and_then(|b| {
+            std::str::from_utf8(&b[0])
+                .ok()
+                .and_then(crate::dataset::success_text)
+        }),
+    };
+    flag.ok_or_else(|| "is not 0 / 1 or true / false".to_string())
 }

@@ -24,6 +24,7 @@ def compute_weights(
     beta2: float = 1.0,
     max_aug_degree: Optional[int] = None,
     knn: Literal["exact", "approx", "auto"] = 'exact',
+    failed: Literal["reach", "exclude"] = 'reach',
     normalize: str = "none",
     threads: Optional[int] = None,
     save_search: Optional[PathLike] = None,
@@ -39,7 +40,8 @@ def compute_weights(
     auto``); ``report["alpha"]`` is the alpha used and
     ``report["alpha_choice"]`` the curve it was chosen from. ``knn="approx"``
     takes neighbours from an approximate index (``gsr weight --knn approx``;
-    ``report["knn"]`` says which search ran).
+    ``report["knn"]`` says which search ran). ``failed="exclude"`` gives the
+    transitions of failed episodes no value (``gsr weight --failed exclude``).
     ``normalize="mean1"`` rescales the weights to mean 1. The GIL is released
     while the weights are computed; ``threads`` limits the worker threads.
     ``save_search`` writes the exact neighbour search to an ``.npz``; a later
@@ -63,6 +65,7 @@ def rank_demos(
     beta2: float = 1.0,
     max_aug_degree: Optional[int] = None,
     knn: Literal["exact", "approx", "auto"] = 'exact',
+    failed: Literal["reach", "exclude"] = 'reach',
     threads: Optional[int] = None,
 ) -> list[dict[str, Any]]:
     """The episodes ranked by their GSR weights, best first (``gsr rank``).
@@ -208,8 +211,14 @@ def subsets(
 ) -> list[Tuple[str, list[int]]]:
     """The training subsets (filter keys) of episodes by operator, as ``gsr gen``."""
 
-def write_results(path: PathLike, results: Mapping[str, Any]) -> None:
-    """Checks a results dict against the shared schema and writes it atomically."""
+def write_results(
+    path: PathLike,
+    results: Mapping[str, Any],
+    datasets: Optional[Sequence[PathLike | Tuple[PathLike, str]]] = None,
+) -> None:
+    """Checks a results dict against the shared schema and writes it
+    atomically; one without ``provenance`` gets this build's, with the
+    fingerprint of each of ``datasets`` (paths or ``(path, filter_key)``)."""
 
 def results_table(results: Mapping[str, Any], subset: Optional[str] = None) -> str:
     """The markdown SR / NP table of a results dict."""
