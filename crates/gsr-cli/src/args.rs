@@ -4,7 +4,7 @@ mod results;
 
 use std::path::PathBuf;
 
-pub use results::{BenchmarkArgs, DocsArgs, ResultsCommand, TableArgs};
+pub use results::{BenchmarkArgs, DocsArgs, MergeArgs, ResultsCommand, TableArgs};
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use gsr_core::{Alpha, DEFAULT_ALPHA, FailedEpisodes, GsrParams, KnnMethod, Normalize};

@@ -127,3 +127,54 @@ fn relative_links_and_images_resolve() {
     }
     assert!(broken.is_empty(), "broken links:\n{}", broken.join("\n"));
 }
+
+#[test]
+fn results_of_one_recording_merge_and_others_are_refused() {
+    use gsr_env::{DatasetFingerprint, Provenance};
+    let dir = tempfile::tempdir().unwrap();
+    let file = |name: &str, method: &str, lengths: &[usize]| {
+        let mut r = Results::new("maze", "mlp", None);
+        r.runs = vec![run(method, 0, 0.5), run(method, 1, 0.6)];
+        let mut print = DatasetFingerprint::new(Path::new("demos.hdf5"), lengths);
+        print.filter_key = None;
+        r.provenance = Some(Provenance::now(vec!["test".into()], vec![print], 1));
+        let path = dir.path().join(name);
+        std::fs::write(&path, r.to_json()).unwrap();
+        path.to_str().unwrap().to_string()
+    };
+    let (a, b, c) = (
+        file("a.json", "BC", &[10, 20]),
+        file("b.json", "GSR", &[10, 20]),
+        file("c.json", "GSR", &[10, 21]),
+    );
+    let out = dir.path().join("ab.json");
+    common::ok(&["results", "merge", &a, &b, "--out", out.to_str().unwrap()]);
+    let merged = Results::from_json(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(merged.runs.len(), 4);
+    assert!(merged.paired(None, "GSR", "BC").is_some());
+    // Another recording (other demo lengths) or a run twice: refused.
+    let res = gsr(&[
+        "results",
+        "merge",
+        &a,
+        &c,
+        "--out",
+        dir.path().join("x.json").to_str().unwrap(),
+    ]);
+    assert!(
+        String::from_utf8_lossy(&res.stderr).contains("other demos"),
+        "{res:?}"
+    );
+    let res = gsr(&[
+        "results",
+        "merge",
+        &a,
+        &a,
+        "--out",
+        dir.path().join("y.json").to_str().unwrap(),
+    ]);
+    assert!(
+        String::from_utf8_lossy(&res.stderr).contains("in another file too"),
+        "{res:?}"
+    );
+}

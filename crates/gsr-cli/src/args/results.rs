@@ -18,6 +18,11 @@ pub enum ResultsCommand {
     /// file has it, and the weights' waste AUC; then the win / tie / loss count
     /// (by interval) and the mean gains with their 95% intervals over the datasets.
     Benchmark(BenchmarkArgs),
+    /// Join results files of one recording (other methods trained on the same
+    /// demos, e.g. two studies of one dataset) into one, so their runs can be
+    /// paired: refused unless task, policy, reference times and the fingerprints
+    /// of the datasets of every shared subset agree, and no run repeats.
+    Merge(MergeArgs),
     /// Check (or, with --write, regenerate) every table of markdown files that is
     /// marked as generated from a results file. A marked table is an HTML comment
     /// `<!-- gsr results table PATH [flags of gsr results table] -->` or `<!-- gsr
@@ -74,4 +79,15 @@ pub struct BenchmarkArgs {
     /// ceilings `worse0_better*`].
     #[arg(long, value_delimiter = ',', value_name = "SUBSET,SUBSET")]
     pub subsets: Option<Vec<String>>,
+}
+
+/// Flags of `gsr results merge`.
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// Results files of one recording, each with its provenance.
+    #[arg(required = true, num_args = 2..)]
+    pub results: Vec<PathBuf>,
+    /// The merged file.
+    #[arg(long)]
+    pub out: PathBuf,
 }

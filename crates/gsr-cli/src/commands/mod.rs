@@ -47,6 +47,7 @@ pub fn run(command: Command) -> Result<()> {
         Command::Results(ResultsCommand::Table(args)) => results::table(&args),
         Command::Results(ResultsCommand::Benchmark(args)) => results::benchmark(&args),
         Command::Results(ResultsCommand::Docs(args)) => results::docs(&args),
+        Command::Results(ResultsCommand::Merge(args)) => results::merge(&args),
         Command::Embed(args) => embed::run(&args),
         Command::Bench(BenchCommand::Weights(args)) => bench::weights(&args),
         Command::Bench(BenchCommand::Sim(args)) => bench::sim(&args),

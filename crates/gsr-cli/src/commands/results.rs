@@ -2,13 +2,13 @@
 //! and the check that every table the docs mark as generated is exactly
 //! what its committed results file gives.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use gsr_env::{PairedDifference, Results};
 
-use crate::args::{BenchmarkArgs, DocsArgs, TableArgs};
+use crate::args::{BenchmarkArgs, DocsArgs, MergeArgs, TableArgs};
 
 /// What opens a generated table in a markdown file (then `table` or
 /// `benchmark` and the command's flags).
@@ -25,6 +25,86 @@ pub fn table(args: &TableArgs) -> Result<()> {
 /// Runs `gsr results benchmark`.
 pub fn benchmark(args: &BenchmarkArgs) -> Result<()> {
     print!("{}", render_benchmark(args, Path::new(""))?);
+    Ok(())
+}
+
+/// Runs `gsr results merge`.
+pub fn merge(args: &MergeArgs) -> Result<()> {
+    let inputs: Vec<&Path> = args.results.iter().map(PathBuf::as_path).collect();
+    gsr_atomic::refuse_clashes(&inputs, &[args.out.as_path()])?;
+    let mut files = Vec::new();
+    for path in &args.results {
+        files.push((path, read(path)?));
+    }
+    let (first_path, first) = &files[0];
+    let mut merged = first.clone();
+    let Some(base) = first.provenance.clone() else {
+        bail!(
+            "{}: no provenance, so its demos cannot be checked",
+            first_path.display()
+        );
+    };
+    let mut sources =
+        vec![serde_json::json!({"file": first_path.display().to_string(), "provenance": base})];
+    for (path, other) in &files[1..] {
+        let at = || path.display().to_string();
+        if (&other.task, &other.policy, other.reference_tts)
+            != (&first.task, &first.policy, first.reference_tts)
+        {
+            bail!(
+                "{}: another task, policy or reference time than {}",
+                at(),
+                first_path.display()
+            );
+        }
+        let Some(p) = &other.provenance else {
+            bail!("{}: no provenance, so its demos cannot be checked", at());
+        };
+        for d in &p.datasets {
+            if let Some(mine) = merged
+                .provenance
+                .as_ref()
+                .and_then(|m| m.datasets.iter().find(|x| x.filter_key == d.filter_key))
+                && !mine.same_demos(d)
+            {
+                bail!(
+                    "{}: subset {} holds other demos than in {} (fingerprints differ)",
+                    at(),
+                    d.filter_key.as_deref().unwrap_or("-"),
+                    first_path.display()
+                );
+            }
+        }
+        for r in &other.runs {
+            if merged
+                .runs
+                .iter()
+                .any(|m| (&m.subset, &m.method, m.seed) == (&r.subset, &r.method, r.seed))
+            {
+                bail!(
+                    "{}: {} seed {} is in another file too",
+                    at(),
+                    r.method,
+                    r.seed
+                );
+            }
+            merged.runs.push(r.clone());
+        }
+        if let Some(mine) = merged.provenance.as_mut() {
+            for d in &p.datasets {
+                if !mine.datasets.iter().any(|x| x.filter_key == d.filter_key) {
+                    mine.datasets.push(d.clone());
+                }
+            }
+        }
+        if p.build != base.build {
+            merged.notes.insert("mixed_builds".into(), true.into());
+        }
+        sources.push(serde_json::json!({"file": at(), "provenance": p}));
+    }
+    merged.notes.insert("merged_from".into(), sources.into());
+    gsr_atomic::write_bytes(&args.out, merged.to_json().as_bytes())?;
+    crate::output::say!("wrote {} ({} runs)", args.out.display(), merged.runs.len());
     Ok(())
 }
 
@@ -93,11 +173,16 @@ fn origin(results: &Results) -> String {
         (Some(a), Some(b)) => format!("{a}-{b} rollouts per run"),
         _ => "no runs".into(),
     };
-    let mixed = if results.notes.contains_key("mixed_builds") {
-        "; runs of several builds (see the file's notes)"
-    } else {
-        ""
-    };
+    let mut mixed = String::new();
+    if let Some(files) = results.notes.get("merged_from").and_then(|m| m.as_array()) {
+        mixed.push_str(&format!(
+            "; merged from {} files of the same demos",
+            files.len()
+        ));
+    }
+    if results.notes.contains_key("mixed_builds") {
+        mixed.push_str("; runs of several builds (see the file's notes)");
+    }
     match &results.provenance {
         Some(p) => format!(
             "{per_run}; gsr {}, {}, {} on {} threads of {}{mixed}",
