@@ -178,3 +178,48 @@ fn results_of_one_recording_merge_and_others_are_refused() {
         "{res:?}"
     );
 }
+
+#[test]
+fn eval_and_bench_reports_carry_their_provenance() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("maze.hdf5");
+    common::ok(&[
+        "gen",
+        "--task",
+        "maze",
+        "--operators",
+        "better=2,worse=2",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    let eval = dir.path().join("eval.json");
+    common::ok(&[
+        "eval",
+        data.to_str().unwrap(),
+        "--task",
+        "maze",
+        "--operator",
+        "worse",
+        "--rollouts",
+        "2",
+        "--report",
+        eval.to_str().unwrap(),
+    ]);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&eval).unwrap()).unwrap();
+    common::assert_provenance(&json["provenance"], "eval", 1);
+    let bench = dir.path().join("bench.json");
+    common::ok(&[
+        "bench",
+        "weights",
+        "--frames",
+        "2000",
+        "--dim",
+        "8",
+        "--report",
+        bench.to_str().unwrap(),
+    ]);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&bench).unwrap()).unwrap();
+    common::assert_provenance(&json["provenance"], "bench", 0);
+}

@@ -665,6 +665,7 @@ fn train_eval_and_quick_demo_run_end_to_end() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(demo.join("results.json")).unwrap()).unwrap();
     assert_eq!(json["runs"].as_array().unwrap().len(), 6);
+    common::assert_provenance(&json["provenance"], "demo", 1);
     let plots = dir.path().join("plots");
     std::fs::create_dir(&plots).unwrap();
     ok(&[

@@ -92,6 +92,9 @@ fn a_study_writes_results_and_figures_and_continues_where_it_stopped() {
     let text = std::fs::read_to_string(out.join("results.json")).unwrap();
     let results = gsr_env::Results::from_json(&text).unwrap();
     assert_eq!(results.runs.len(), 2 * 4);
+    // Where the runs came from: one fingerprint per subset.
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    common::assert_provenance(&json["provenance"], "study", 2);
     let methods: Vec<&str> = results.runs[..4]
         .iter()
         .map(|r| r.method.as_str())
