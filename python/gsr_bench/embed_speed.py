@@ -60,7 +60,7 @@ def main():
                         "--batch", str(args.batch), "--batches", str(args.batches), "--report", report],
                        check=True)
         with open(report) as f:
-            ours = json.load(f)
+            ours = json.load(f)["results"]  # beside its "provenance"
     nets = torch_networks()
     print(f"\n| network | input | threads | gsr frames/s | PyTorch {torch.__version__} frames/s | gsr / PyTorch |")
     print("|---|---|---|---|---|---|")

@@ -142,7 +142,7 @@ def main():
         subprocess.run([args.gsr, "bench", "train", "--paper-size", "--steps", str(args.steps),
                         "--calls", "20", "--report", report], check=True, capture_output=True)
         with open(report) as f:
-            ours = json.load(f)
+            ours = json.load(f)["results"]  # beside its "provenance"
     threads = [int(t) for t in args.threads.split(",")]
     print(f"torch {torch.__version__}; ms per training step (batch as shown), {args.steps} steps timed")
     print("| model | batch | gsr | " + " | ".join(f"PyTorch, {t} thread{'s' * (t > 1)}" for t in threads)

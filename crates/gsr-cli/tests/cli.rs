@@ -594,9 +594,12 @@ fn bench_train_and_sim_print_rates() {
         "{out}"
     );
     assert!(out.contains("mlp:") && out.contains("diffusion:"), "{out}");
-    // The timings for train_speed.py: each policy with its sizes and batch.
-    let timings: serde_json::Value =
+    // The timings for train_speed.py: each policy with its sizes and batch,
+    // beside the run's provenance.
+    let file: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    common::assert_provenance(&file["provenance"], "bench", 0);
+    let timings = &file["results"];
     assert_eq!(timings[0]["policy"]["net"]["kind"], "mlp");
     assert_eq!(timings[1]["batch_size"], 64);
     assert!(timings[1]["ms_per_step"].as_f64().unwrap() > 0.0);
