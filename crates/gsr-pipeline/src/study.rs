@@ -88,9 +88,14 @@ pub struct StudyRun {
     pub settings: Vec<SettingResult>,
 }
 
-/// The table name of a GSR setting: `GSR a=1 b1=2 b2=1`.
+/// The table name of a GSR setting: `GSR a=1 b1=2 b2=1`, with `failed=exclude`
+/// after it when failed episodes are excluded (so the two never share a name).
 pub fn setting_name(p: &GsrParams) -> String {
-    format!("GSR a={} b1={} b2={}", p.alpha, p.beta1, p.beta2)
+    let failed = match p.failed {
+        gsr_core::FailedEpisodes::Reach => String::new(),
+        other => format!(" failed={other}"),
+    };
+    format!("GSR a={} b1={} b2={}{failed}", p.alpha, p.beta1, p.beta2)
 }
 
 /// An I/O error naming its path.
@@ -336,6 +341,16 @@ mod tests {
         let p = study(Design::Axes).protocol(None);
         assert_eq!(p.methods.len(), 6);
         assert_eq!(p.methods[0].weights, WeightSource::None);
+    }
+
+    #[test]
+    fn excluded_failures_name_their_settings() {
+        let p = GsrParams {
+            failed: gsr_core::FailedEpisodes::Exclude,
+            ..GsrParams::default()
+        };
+        assert_eq!(setting_name(&p), "GSR a=1 b1=2 b2=1 failed=exclude");
+        assert_eq!(setting_name(&GsrParams::default()), "GSR a=1 b1=2 b2=1");
     }
 
     #[test]
