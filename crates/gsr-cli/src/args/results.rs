@@ -69,9 +69,13 @@ pub struct BenchmarkArgs {
     /// Results files (gsr study's results.json), one recording each.
     #[arg(required = true)]
     pub results: Vec<PathBuf>,
-    /// The GSR method to compare (a method name of the files, e.g. `GSR a=1 b1=2 b2=1`).
-    #[arg(long)]
-    pub method: String,
+    /// The GSR method to compare (a method name of the files, e.g. `GSR a=1 b1=2
+    /// b2=1`). Give it more than once for a setting whose runs carry another name
+    /// on some datasets: each dataset takes the first of them it has, and its row
+    /// says which (e.g. `... failed=exclude`, then the same setting without it,
+    /// for datasets without failed episodes, where the two are one run).
+    #[arg(long, required = true)]
+    pub method: Vec<String>,
     /// The baseline [default: BC].
     #[arg(long, default_value = "BC")]
     pub baseline: String,

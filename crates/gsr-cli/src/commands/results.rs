@@ -323,17 +323,17 @@ fn render_benchmark(args: &BenchmarkArgs, base: &Path) -> Result<String> {
             .collect();
         for subset in subsets {
             let at = || format!("{}, subset {subset}", path.display());
-            let paired = results
-                .paired(Some(&subset), &args.method, &args.baseline)
-                .with_context(|| {
-                    format!(
-                        "{}: no runs of both {} and {}",
-                        at(),
-                        args.method,
-                        args.baseline
-                    )
-                })?;
             let summary = results.summary(Some(&subset));
+            let method = args
+                .method
+                .iter()
+                .find(|m| summary.iter().any(|s| &s.method == *m))
+                .with_context(|| format!("{}: no runs of {}", at(), args.method.join(" or ")))?;
+            let paired = results
+                .paired(Some(&subset), method, &args.baseline)
+                .with_context(|| {
+                    format!("{}: no runs of both {method} and {}", at(), args.baseline)
+                })?;
             let mean = |m: &str| {
                 summary
                     .iter()
@@ -352,13 +352,18 @@ fn render_benchmark(args: &BenchmarkArgs, base: &Path) -> Result<String> {
             let auc = results
                 .notes
                 .get("waste_auc")
-                .and_then(|a| a[subset.as_str()][args.method.as_str()].as_f64());
+                .and_then(|a| a[subset.as_str()][method.as_str()].as_f64());
+            let named = if *method == args.method[0] {
+                String::new()
+            } else {
+                format!(" ({method})")
+            };
             rows.push(BenchRow {
-                label: format!("{label} {subset}"),
+                label: format!("{label} {subset}{named}"),
                 sr: paired.success_rate,
                 np: paired.normalised_proficiency,
                 baseline: mean(&args.baseline),
-                method: mean(&args.method),
+                method: mean(method),
                 ceiling,
                 auc,
             });
@@ -401,7 +406,7 @@ fn render_benchmark(args: &BenchmarkArgs, base: &Path) -> Result<String> {
     let (np, nw, nt, nl) = over(|r| &r.np);
     md.push_str(&format!(
         "\n_{} over {b} on {} datasets ({}): SR {} (above / within / below its interval: {sw} / {st} / {sl}), NP {} ({nw} / {nt} / {nl}); per-dataset differences are paired by training seed, the means' intervals are over the datasets._\n",
-        args.method,
+        args.method.join(" / "),
         rows.len(),
         args.results.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "),
         sr.describe(),
