@@ -184,11 +184,27 @@ impl Checkpoint {
                 "cameras seen through frozen encoders are not also given as frames".into(),
             ));
         }
-        let obs_norm = MinMax::fit(rows().flat_map(|e| e.0.iter().map(Vec::as_slice)), obs_dim);
-        let action_norm = MinMax::fit(
-            rows().flat_map(|e| e.1.iter().map(Vec::as_slice)),
-            action_dim,
-        );
+        // The ranges are those of the frames the policy learns from: a frame
+        // weighted 0 (a failed attempt excluded, a frame that cannot reach
+        // the goal) takes no part in training, so its values (a gripper a
+        // glitch launched, say) do not stretch them. With every weight
+        // positive these are the ranges of every frame.
+        if weights.len() != demos.frames() {
+            return Err(LearnError::Data(format!(
+                "{} weights for {} frames",
+                weights.len(),
+                demos.frames()
+            )));
+        }
+        let learned = || {
+            rows()
+                .flat_map(|e| e.0.iter().zip(&e.1))
+                .zip(weights)
+                .filter(|(_, w)| **w > 0.0)
+                .map(|(frame, _)| frame)
+        };
+        let obs_norm = MinMax::fit(learned().map(|(o, _)| o.as_slice()), obs_dim);
+        let action_norm = MinMax::fit(learned().map(|(_, a)| a.as_slice()), action_dim);
         let frozen = about.frozen;
         let image_keys = match &frozen {
             Some(f) => f.keys.clone(),

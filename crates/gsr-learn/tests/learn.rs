@@ -505,3 +505,48 @@ fn actions_stay_within_the_training_range() {
         "NaN is refused"
     );
 }
+
+#[test]
+fn frames_weighted_zero_do_not_stretch_the_ranges() {
+    // An episode far outside the others (a glitch that launched the gripper),
+    // weighted 0: the ranges the policy normalises by are those of the frames
+    // it learns from; with every weight positive, those of every frame.
+    let mut demos = mapping_demos();
+    let n = demos.episodes[0].0.len();
+    demos
+        .episodes
+        .push((vec![vec![40.0, -40.0]; n], vec![vec![0.9]; n]));
+    let about = || Provenance {
+        obs_layout: ObsLayout::new([("x".to_string(), 2)]),
+        weights: "none".into(),
+        alpha_used: None,
+        task: None,
+        job: None,
+        frozen: None,
+    };
+    let config = TrainConfig {
+        steps: 5,
+        ..TrainConfig::default()
+    };
+    let train_with = |weights: &[f32]| {
+        Checkpoint::train(
+            &demos,
+            weights,
+            &small_policy(),
+            &config,
+            about(),
+            |_, _| ControlFlow::Continue(()),
+        )
+        .unwrap()
+        .0
+        .config
+    };
+    let mut weights = vec![1.0; demos.frames()];
+    let all = train_with(&weights);
+    assert_eq!((all.obs_norm, all.action_norm), norms(&demos));
+    let last = weights.len() - n;
+    weights[last..].fill(0.0);
+    let learned = train_with(&weights);
+    demos.episodes.pop();
+    assert_eq!((learned.obs_norm, learned.action_norm), norms(&demos));
+}
