@@ -100,6 +100,25 @@ pub fn merge(args: &MergeArgs) -> Result<()> {
         if p.build != base.build {
             merged.notes.insert("mixed_builds".into(), true.into());
         }
+        // The weights' waste AUC, per subset and method, of every file.
+        if let Some(theirs) = other.notes.get("waste_auc").and_then(|a| a.as_object()) {
+            let mine = merged
+                .notes
+                .entry("waste_auc".to_string())
+                .or_insert_with(|| serde_json::json!({}));
+            for (subset, methods) in theirs {
+                if let (Some(into), Some(from)) = (
+                    mine.as_object_mut().map(|m| {
+                        m.entry(subset.clone())
+                            .or_insert_with(|| serde_json::json!({}))
+                    }),
+                    methods.as_object(),
+                ) && let Some(into) = into.as_object_mut()
+                {
+                    into.extend(from.clone());
+                }
+            }
+        }
         sources.push(serde_json::json!({"file": at(), "provenance": p}));
     }
     merged.notes.insert("merged_from".into(), sources.into());
