@@ -75,18 +75,22 @@ pub fn write_atomically_at(
     // permissions a plainly created file would (0666 less the umask).
     #[cfg(unix)]
     builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666));
-    let tmp = builder
-        .tempfile_in(dir)
-        .map_err(|e| {
-            fail(format!(
-                "cannot create a temporary file in {}: {e}",
-                dir.display()
-            ))
-        })?
-        .into_temp_path();
-    let _pending = Pending::track(&tmp);
+    let (tmp, _pending) = Pending::create(
+        || {
+            builder
+                .tempfile_in(dir)
+                .map(tempfile::NamedTempFile::into_temp_path)
+        },
+        |t| t.to_path_buf(),
+    )
+    .map_err(|e| {
+        fail(format!(
+            "cannot create a temporary file in {}: {e}",
+            dir.display()
+        ))
+    })?;
     fill(&tmp).map_err(&fail)?;
-    tmp.persist(path).map_err(|e| fail(e.error.to_string()))?;
+    pending::locked(|_| tmp.persist(path)).map_err(|e| fail(e.error.to_string()))?;
     Ok(())
 }
 
@@ -102,15 +106,18 @@ pub fn create_dir_atomically(
         return Err(fail("it already exists; choose a new directory".into()));
     }
     let dir = parent_dir(path);
-    let tmp = temp_builder().tempdir_in(dir).map_err(|e| {
+    let (tmp, _pending) = Pending::create(
+        || temp_builder().tempdir_in(dir),
+        |t| t.path().to_path_buf(),
+    )
+    .map_err(|e| {
         fail(format!(
             "cannot create a temporary directory in {}: {e}",
             dir.display()
         ))
     })?;
-    let _pending = Pending::track(tmp.path());
     fill(tmp.path()).map_err(&fail)?;
-    std::fs::rename(tmp.path(), path).map_err(|e| fail(e.to_string()))?;
+    pending::locked(|_| std::fs::rename(tmp.path(), path)).map_err(|e| fail(e.to_string()))?;
     // The directory now lives at `path`; nothing is left for the guard to remove.
     let _ = tmp.keep();
     Ok(())

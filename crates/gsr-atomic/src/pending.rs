@@ -6,6 +6,13 @@
 //! registers the paths it creates here ([`Pending::track`]) and the guard
 //! forgets them once they are renamed into place or removed. A binary
 //! installs [`remove_on_termination`] once at start.
+//!
+//! The handler runs on a thread of its own while the others go on, so the
+//! steps that make a path appear (creating a temporary file, renaming one
+//! into a staged or final name) happen under the registry's lock
+//! ([`locked`]), which the handler takes and keeps until the process ends:
+//! either a step finishes before it and its path is removed, or it never
+//! starts.
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -18,6 +25,13 @@ fn registry() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
     PENDING.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// Runs `step` under the registry's lock, with the registered paths: a
+/// step that creates or renames a registered path runs whole before a
+/// signal's cleanup, or not at all.
+pub(crate) fn locked<T>(step: impl FnOnce(&mut Vec<PathBuf>) -> T) -> T {
+    step(&mut registry())
+}
+
 /// A registered temporary path; dropping the guard forgets it (the owner
 /// removes or renames the path itself).
 #[derive(Debug)]
@@ -28,10 +42,28 @@ pub struct Pending {
 impl Pending {
     /// Registers `path` until the guard is dropped.
     pub fn track(path: &Path) -> Self {
-        registry().push(path.to_path_buf());
+        locked(|list| Self::register(list, path))
+    }
+
+    /// Registers `path` in `list` (the registry, whose lock the caller holds).
+    pub(crate) fn register(list: &mut Vec<PathBuf>, path: &Path) -> Self {
+        list.push(path.to_path_buf());
         Self {
             path: path.to_path_buf(),
         }
+    }
+
+    /// Makes a temporary file or directory with `make` and registers the
+    /// path `path_of` gives it, as one step under the lock.
+    pub(crate) fn create<T, E>(
+        make: impl FnOnce() -> Result<T, E>,
+        path_of: impl FnOnce(&T) -> PathBuf,
+    ) -> Result<(T, Self), E> {
+        locked(|list| {
+            let made = make()?;
+            let path = path_of(&made);
+            Ok((made, Self::register(list, &path)))
+        })
     }
 }
 
@@ -62,11 +94,17 @@ fn remove_all(list: Vec<PathBuf>) {
 
 /// Installs a handler for SIGINT, SIGTERM and SIGHUP that removes every
 /// registered path and ends the process with exit status 130 (the shell's
-/// code for an interrupted command). Call once, at the start of a binary.
+/// code for an interrupted command). It waits for a step under way (a
+/// commit of staged outputs finishes whole) and keeps the registry's lock
+/// until the process ends, so no path appears after the cleanup. Call once,
+/// at the start of a binary.
 pub fn remove_on_termination() -> Result<(), String> {
     ctrlc::set_handler(|| {
-        remove_pending();
+        let mut list = registry();
+        remove_all(std::mem::take(&mut *list));
         eprintln!("interrupted: temporary outputs removed, nothing written");
+        // Never released: other threads stop at their next step.
+        std::mem::forget(list);
         std::process::exit(130);
     })
     .map_err(|e| format!("cannot install the signal handler: {e}"))

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::pending::Pending;
+use crate::pending::{self, Pending};
 use crate::{WriteError, parent_dir};
 
 /// One staged output: the name it is written under, and its target.
@@ -123,70 +123,71 @@ impl Staging {
                 });
             }
         }
-        let mut done: Vec<(&Path, Option<Backup>)> = Vec::new();
-        for (i, s) in order.iter().enumerate() {
-            let renamed = Backup::of(&s.target, i).and_then(|backup| {
-                std::fs::rename(&s.staged, &s.target)
-                    .map(|()| backup)
-                    .map_err(|e| e.to_string())
-            });
-            match renamed {
-                Ok(backup) => done.push((&s.target, backup)),
-                Err(reason) => {
-                    for (target, backup) in done.into_iter().rev() {
-                        match backup {
-                            Some(b) => b.restore(target),
-                            None => remove_any(target),
+        // The renames are one step for a signal's cleanup: it waits until
+        // they are all done (or put back), so a commit is never cut in half.
+        let renamed = pending::locked(|list| {
+            let mut done: Vec<(&Path, Option<PathBuf>)> = Vec::new();
+            for (i, s) in order.iter().enumerate() {
+                let renamed = backup_of(&s.target, i, list).and_then(|backup| {
+                    std::fs::rename(&s.staged, &s.target)
+                        .map(|()| backup)
+                        .map_err(|e| e.to_string())
+                });
+                match renamed {
+                    Ok(backup) => done.push((&s.target, backup)),
+                    Err(reason) => {
+                        for (target, backup) in done.into_iter().rev() {
+                            match backup {
+                                Some(b) => {
+                                    let _ = std::fs::rename(&b, target);
+                                }
+                                None => remove_any(target),
+                            }
                         }
+                        return Err(WriteError {
+                            path: s.target.clone(),
+                            reason,
+                        });
                     }
-                    discard(&order);
-                    return Err(WriteError {
-                        path: s.target.clone(),
-                        reason,
-                    });
                 }
             }
-        }
-        for (_, backup) in done {
-            if let Some(b) = backup {
-                let _ = std::fs::remove_file(&b.path);
+            for (_, backup) in done {
+                if let Some(b) = backup {
+                    let _ = std::fs::remove_file(&b);
+                    if let Some(i) = list.iter().rposition(|p| *p == b) {
+                        list.swap_remove(i);
+                    }
+                }
             }
+            Ok(())
+        });
+        if let Err(e) = renamed {
+            discard(&order);
+            return Err(e);
         }
         drop(lock);
         Ok(())
     }
 }
 
-/// A hard link to a file a commit replaces, kept until the commit ends so
-/// that a failed commit can put the file back.
-struct Backup {
-    path: PathBuf,
-    _pending: Pending,
-}
-
-impl Backup {
-    /// A backup of `target` if it exists (`i` tells backups apart).
-    fn of(target: &Path, i: usize) -> Result<Option<Self>, String> {
-        if std::fs::symlink_metadata(target).is_err() {
-            return Ok(None);
-        }
-        let name = target
-            .file_name()
-            .map_or_else(|| "output".into(), |n| n.to_string_lossy().into_owned());
-        let path =
-            parent_dir(target).join(format!(".gsr-backup-{}-{i}-{name}", std::process::id()));
-        let pending = Pending::track(&path);
-        std::fs::hard_link(target, &path)
-            .map_err(|e| format!("cannot keep the file it replaces: {e}"))?;
-        Ok(Some(Self {
-            path,
-            _pending: pending,
-        }))
+/// A hard link to the file `target` a commit replaces (none when there is
+/// no such file), kept until the commit ends so that a failed commit can
+/// put the file back; registered in `list` (the registry, locked by the
+/// commit) until then.
+fn backup_of(target: &Path, i: usize, list: &mut Vec<PathBuf>) -> Result<Option<PathBuf>, String> {
+    if std::fs::symlink_metadata(target).is_err() {
+        return Ok(None);
     }
-
-    fn restore(self, target: &Path) {
-        let _ = std::fs::rename(&self.path, target);
-    }
+    let name = target
+        .file_name()
+        .map_or_else(|| "output".into(), |n| n.to_string_lossy().into_owned());
+    let path = parent_dir(target).join(format!(".gsr-backup-{}-{i}-{name}", std::process::id()));
+    list.push(path.clone());
+    std::fs::hard_link(target, &path).map_err(|e| {
+        list.pop();
+        format!("cannot keep the file it replaces: {e}")
+    })?;
+    Ok(Some(path))
 }
 
 /// Removes the staged files and directories of `order` that are still there.
