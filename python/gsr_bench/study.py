@@ -38,6 +38,8 @@ from . import protocol, robomimic_file
 
 #: The suites whose backend the study can drive.
 SUITES = {"robosuite": "gsr_bench.robosuite_suite", "metaworld": "gsr_bench.metaworld_suite"}
+#: The base of setting names: the paper's settings (its Can task), fixed so
+#: that a name in a results file keeps its meaning when gsr's defaults move.
 DEFAULTS = {"beta1": 2.0, "beta2": 1.0, "alpha": 1.0}
 
 
@@ -67,8 +69,8 @@ def _alphas(text: str) -> list[float | str]:
 
 def setting_name(beta1: float, beta2: float, alpha: float | str) -> str:
     """The method name of a GSR setting in results.json: `GSR` and the
-    parameters that differ from the defaults (`GSR` alone is the defaults,
-    as in the Table I runs)."""
+    parameters that differ from the paper's (`GSR` alone is the paper's
+    settings, as in the Table I runs)."""
     parts = [f"{name}={value if value == 'auto' else f'{value:g}'}"
              for name, value, default in (("b1", beta1, DEFAULTS["beta1"]), ("b2", beta2, DEFAULTS["beta2"]),
                                           ("a", alpha, DEFAULTS["alpha"]))
@@ -101,7 +103,7 @@ def write(out: str, task: str, key: str, runs: list[dict], length: dict, notes: 
     chosen = notes.get("alpha_used", {})
     settings = {m: p | ({"alpha_used": chosen[m]} if m in chosen else {})
                 for m in dict.fromkeys(r["method"] for r in runs) if (p := setting_of(m))}
-    gsr.plot_study(path, settings)
+    gsr.plot_study(path, settings, base=DEFAULTS)
     return results
 
 

@@ -81,12 +81,14 @@ def test_camera_frames_are_stored_as_images_and_weight_the_image_method(tmp_path
     assert plain["weights"]["features"]["encoder"] is None
     # With the robot's state appended, and an alpha for frame weights only.
     robot = protocol.train_job(str(path), "worse_okay", protocol.IMAGE_ROBOT_METHOD, "gsr", 5, 0,
-                               ["agentview_image"], None, ("robot0_eef_pos",), 0.5).to_dict()
+                               ["agentview_image"], None, ("robot0_eef_pos",), 0.75).to_dict()
     assert robot["weights"]["features"]["obs_keys"] == ["robot0_eef_pos"]
-    assert robot["weights"]["params"]["alpha"] == 0.5
+    assert robot["weights"]["params"]["alpha"] == 0.75
     state = protocol.train_job(str(path), "worse_okay", "GSR", "gsr", 5, 0, ["agentview_image"], None,
-                               ("robot0_eef_pos",), 0.5).to_dict()
-    assert state["weights"]["params"]["alpha"] == 1.0 and state["weights"]["features"]["obs_keys"] is None
+                               ("robot0_eef_pos",), 0.75).to_dict()
+    # State weights keep the default alpha.
+    assert state["weights"]["params"]["alpha"] == gsr.default_params()["alpha"]
+    assert state["weights"]["features"]["obs_keys"] is None
     # From pixels: every policy sees the camera and the proprioception only,
     # and IQL and GSR weigh by the frames; BC has no features to weigh by.
     for method, weights in protocol.METHODS:

@@ -320,10 +320,11 @@ pub struct SearchArgs {
     /// a minute and 3x longer: about a million vertices and more).
     #[arg(long, default_value_t = KnnMethod::Exact)]
     pub knn: KnnMethod,
-    /// What failed episodes (success = false) are worth: `reach` (valued by the graph
-    /// like any other; only their last vertex has no value) or `exclude` (none of their
+    /// What failed episodes (success = false) are worth: `exclude` (none of their
     /// transitions has a value: they weigh 0 and hand their unit to successful
-    /// neighbours). The same on data without failed episodes.
+    /// neighbours) or `reach` (valued by the graph like any other, only their last
+    /// vertex has no value: the definition's, with alpha 1 the paper's settings). The
+    /// same on data without failed episodes.
     #[arg(long, default_value_t = GsrParams::default().failed)]
     pub failed: FailedEpisodes,
 }
@@ -351,7 +352,8 @@ pub struct GsrArgs {
     /// Neighbour-search settings.
     #[command(flatten)]
     pub search: SearchArgs,
-    /// alpha: join u, v when dist(u, v) < alpha * min(|Tol(u)|, |Tol(v)|). Or `auto`: the
+    /// alpha: join u, v when dist(u, v) < alpha * min(|Tol(u)|, |Tol(v)|); the default 0.5
+    /// is what the held-out benchmark preferred (docs/studies.md), the paper's is 1. Or `auto`: the
     /// largest alpha of 0.25, 0.375, ..., 2 before more than 10% of the augmented edges
     /// over-reach (are longer than the one-step motion of both their ends); the report
     /// records the choice and the curve.

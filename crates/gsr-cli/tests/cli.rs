@@ -649,6 +649,8 @@ fn sweep_reuses_one_search_and_matches_single_runs() {
     ok(&[
         "weight",
         s(&npz),
+        "--alpha",
+        "1",
         "--out",
         s(&path(&dir, "w.npy")),
         "--report",

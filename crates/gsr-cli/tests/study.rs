@@ -42,6 +42,11 @@ fn study_flags(out: &Path) -> Vec<String> {
         "1,1.5",
         "--subsets",
         "worse_better20,4+1",
+        // The paper's settings, independent of the defaults.
+        "--at-alpha",
+        "1",
+        "--failed",
+        "reach",
     ]
     .map(String::from)
     .to_vec()
@@ -250,6 +255,10 @@ fn a_study_can_weigh_by_camera_frames() {
             "worse_better20",
             "--beta1",
             "2",
+            "--alpha",
+            "1",
+            "--failed",
+            "reach",
             "--out",
             s(&npy),
         ];

@@ -73,7 +73,9 @@ pub use crate::edges::{AugmentedEdges, OverflowRows, OverflowScan, overflow_pair
 pub use crate::error::GsrError;
 pub use crate::input::{Episodes, Features, FrameBlocks};
 pub use crate::knn::Knn;
-pub use crate::params::{DEFAULT_ALPHA, FailedEpisodes, GsrParams, KnnMethod, SearchKey, TOL_EPS};
+pub use crate::params::{
+    DEFAULT_ALPHA, FailedEpisodes, GsrParams, KnnMethod, PAPER_ALPHA, SearchKey, TOL_EPS,
+};
 pub use crate::progress::{NoProgress, Progress};
 pub use crate::rank::{DemoRank, rank_demos};
 pub use crate::report::{Report, StageTimes, Summary};

@@ -1,12 +1,18 @@
-//! The parameters of a GSR run, with the defaults of `docs/definition.md`.
+//! The parameters of a GSR run. The defaults are gsr's (alpha 0.5, failed
+//! episodes excluded, the betas of the paper), chosen by the many-dataset
+//! benchmark (docs/studies.md); [`GsrParams::paper`] gives the paper's.
 
 use serde::{Deserialize, Serialize};
 
 use crate::alpha::Alpha;
 use crate::error::GsrError;
 
-/// The default alpha (docs/definition.md §4).
-pub const DEFAULT_ALPHA: f64 = 1.0;
+/// The default alpha (docs/definition.md §4): 0.5, which the benchmark's
+/// held-out half preferred to the paper's 1 (docs/studies.md).
+pub const DEFAULT_ALPHA: f64 = 0.5;
+
+/// The paper's alpha (its Can setting, Table III).
+pub const PAPER_ALPHA: f64 = 1.0;
 
 /// Floor on `|Tol(v)|` in the similarity normaliser (docs/definition.md §3).
 pub const TOL_EPS: f64 = 1e-8;
@@ -85,13 +91,14 @@ pub enum FailedEpisodes {
     /// Valued by the graph like any other (§6): only the last vertex, which
     /// leads nowhere, has no value. Where the failed attempt passes through
     /// states of successful demos, augmented edges give its vertices short
-    /// paths to the goal, so its frames keep most of their weight.
-    #[default]
+    /// paths to the goal, so its frames keep most of their weight. The
+    /// definition's treatment (and the one of parameters written before 0.2).
     Reach,
     /// No transition of a failed episode has a value: its vertices receive
     /// no weight and hand their unit to the successful neighbours in their
     /// retrieval sets (or drop it when there are none). The graph and the
-    /// search are those of `reach`; only §6 changes.
+    /// search are those of `reach`; only §6 changes. The default.
+    #[default]
     Exclude,
 }
 
@@ -104,8 +111,9 @@ impl FailedEpisodes {
         }
     }
 
-    fn is_default(&self) -> bool {
-        *self == Self::default()
+    /// What parameters written before 0.2, which do not name it, meant.
+    fn before_0_2() -> Self {
+        Self::Reach
     }
 }
 
@@ -131,7 +139,9 @@ impl std::str::FromStr for FailedEpisodes {
 
 /// Every parameter of the GSR weighting (docs/definition.md; paper §IV, Algorithm 1).
 ///
-/// The defaults are those of the spec and of the paper's Can task (Table III).
+/// The defaults are gsr's: the paper's Can settings (Table III) but for
+/// alpha 0.5 and failed episodes excluded, chosen on the many-dataset
+/// benchmark (docs/studies.md); [`GsrParams::paper`] gives the paper's own.
 /// They are written once, here: the CLI, the weights sidecar and the report
 /// all take them from [`GsrParams::default`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -148,7 +158,8 @@ pub struct GsrParams {
     pub neighbors: usize,
     /// `alpha`: augmented edges join `u, v` iff
     /// `dist(u, v) < alpha * min(|Tol(u)|, |Tol(v)|)` (§4, paper Eq. 4); or
-    /// [`Alpha::Auto`], chosen from the graph ([`crate::alpha`]). Default 1.0.
+    /// [`Alpha::Auto`], chosen from the graph ([`crate::alpha`]). Default 0.5
+    /// ([`DEFAULT_ALPHA`]; the paper's is 1).
     pub alpha: Alpha,
     /// `beta1`: temperature of the similarity term `S(u, v)` (§7, paper Eq. 5).
     /// Large values keep each vertex's weight on itself (the BC limit). Default 2.0.
@@ -163,9 +174,9 @@ pub struct GsrParams {
     /// spec's weights), approximate, or chosen by size ([`KnnMethod`]).
     pub knn: KnnMethod,
     /// What the transitions of failed episodes are worth ([`FailedEpisodes`];
-    /// default `reach`, the definition's). Left out of serialised
-    /// parameters at its default, so files written before it read the same.
-    #[serde(skip_serializing_if = "FailedEpisodes::is_default")]
+    /// default `exclude`). Written in every file; a file written before 0.2
+    /// does not name it and reads as `reach`, what it meant then.
+    #[serde(default = "FailedEpisodes::before_0_2")]
     pub failed: FailedEpisodes,
 }
 
@@ -180,7 +191,20 @@ impl Default for GsrParams {
             beta2: 1.0,
             max_aug_degree: None,
             knn: KnnMethod::Exact,
+            failed: FailedEpisodes::Exclude,
+        }
+    }
+}
+
+impl GsrParams {
+    /// The paper's settings (its Can task, Table III), the definition's
+    /// exact weights: alpha 1, beta1 2, beta2 1, failed episodes valued by
+    /// the graph (`reach`); the rest as [`GsrParams::default`].
+    pub fn paper() -> Self {
+        Self {
+            alpha: Alpha::Value(PAPER_ALPHA),
             failed: FailedEpisodes::Reach,
+            ..Self::default()
         }
     }
 }

@@ -335,7 +335,7 @@ mod tests {
         let out = compute_weights(
             Features::F32(d.features.view()),
             &ep,
-            &GsrParams::default(),
+            &GsrParams::paper(),
             &NoProgress,
         )
         .unwrap();

@@ -300,7 +300,7 @@ mod tests {
         Study {
             data: DataSpec::new("pp.hdf5"),
             subsets: vec!["worse_better20".into()],
-            base: GsrParams::default(),
+            base: GsrParams::paper(),
             features: FeatureSpec::default(),
             beta1: vec![0.5, 2.0],
             beta2: vec![1.0, 4.0],
@@ -349,8 +349,8 @@ mod tests {
             failed: gsr_core::FailedEpisodes::Exclude,
             ..GsrParams::default()
         };
-        assert_eq!(setting_name(&p), "GSR a=1 b1=2 b2=1 failed=exclude");
-        assert_eq!(setting_name(&GsrParams::default()), "GSR a=1 b1=2 b2=1");
+        assert_eq!(setting_name(&p), "GSR a=0.5 b1=2 b2=1 failed=exclude");
+        assert_eq!(setting_name(&GsrParams::paper()), "GSR a=1 b1=2 b2=1");
     }
 
     #[test]

@@ -306,11 +306,11 @@ pub(crate) fn weights_and_report<'py>(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=AlphaArg::DEFAULT, beta1=2.0, beta2=1.0, max_aug_degree=None, knn="exact",
-        failed="reach", threads=None
+        failed="exclude", threads=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
-        neighbors=16, alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, knn='exact', \
-        failed='reach', threads=None)"
+        neighbors=16, alpha=0.5, beta1=2.0, beta2=1.0, max_aug_degree=None, knn='exact', \
+        failed='exclude', threads=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 fn rank_demos<'py>(
@@ -369,11 +369,11 @@ fn rank_demos<'py>(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=AlphaArg::DEFAULT, beta1=2.0, beta2=1.0, max_aug_degree=None, knn="exact",
-        failed="reach", normalize="none", threads=None, save_search=None, update_search=None
+        failed="exclude", normalize="none", threads=None, save_search=None, update_search=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
-        neighbors=16, alpha=1.0, beta1=2.0, beta2=1.0, max_aug_degree=None, knn='exact', \
-        failed='reach', normalize='none', threads=None, save_search=None, update_search=None)"
+        neighbors=16, alpha=0.5, beta1=2.0, beta2=1.0, max_aug_degree=None, knn='exact', \
+        failed='exclude', normalize='none', threads=None, save_search=None, update_search=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 fn compute_weights_py<'py>(

@@ -434,37 +434,42 @@ fn plot_results(path: PathBuf, out: Option<PathBuf>) -> PyResult<Vec<PathBuf>> {
 /// Draws the study figures of each training subset of the results file
 /// `path` into `out` (default: beside it), as `gsr study` draws its own
 /// (the paper's Figs 7-9): SR and NP against beta1, one line per beta2 at
-/// the default alpha, as `beta-<subset>.png`, and against alpha at the
-/// default betas, as `alpha-<subset>.png`; the method `BC` is the dashed
+/// the alpha of `base`, as `beta-<subset>.png`, and against alpha at the
+/// betas of `base`, as `alpha-<subset>.png`; the method `BC` is the dashed
 /// baseline. `settings` maps each GSR method of the file to its
 /// parameters (a dict of `default_params()` keys, missing ones at their
 /// defaults, plus `alpha_used`: the alpha an `alpha="auto"` setting chose,
-/// where known); methods it does not name are left out. Returns the files
-/// written.
+/// where known); methods it does not name are left out. `base` (same
+/// keys; default: `default_params()`) is the setting the study's axes run
+/// through. Returns the files written.
 #[pyfunction]
-#[pyo3(signature = (path, settings, out=None))]
+#[pyo3(signature = (path, settings, out=None, base=None))]
 fn plot_study(
     path: PathBuf,
     settings: &Bound<'_, PyDict>,
     out: Option<PathBuf>,
+    base: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<Vec<PathBuf>> {
     use gsr_report::study_figures::{StudySetting, study_figures};
     let text = std::fs::read_to_string(&path)
         .map_err(|e| value_error(format!("{}: {e}", path.display())))?;
     let results =
         Results::from_json(&text).map_err(|e| value_error(format!("{}: {e}", path.display())))?;
-    let mut params = std::collections::HashMap::new();
-    for (method, value) in settings.iter() {
-        let method: String = method.extract()?;
-        let mut value = py_to_json(&value)?;
+    let study_params = |what: &str, mut value: serde_json::Value| -> PyResult<_> {
         let alpha_used = value
             .as_object_mut()
             .and_then(|o| o.remove("alpha_used"))
             .and_then(|a| a.as_f64());
-        let p: GsrParams = serde_json::from_value(value)
-            .map_err(|e| value_error(format!("settings of {method}: {e}")))?;
+        let p: GsrParams =
+            serde_json::from_value(value).map_err(|e| value_error(format!("{what}: {e}")))?;
         p.validate()
-            .map_err(|e| value_error(format!("settings of {method}: {e}")))?;
+            .map_err(|e| value_error(format!("{what}: {e}")))?;
+        Ok((p, alpha_used))
+    };
+    let mut params = std::collections::HashMap::new();
+    for (method, value) in settings.iter() {
+        let method: String = method.extract()?;
+        let (p, alpha_used) = study_params(&format!("settings of {method}"), py_to_json(&value)?)?;
         let alpha_used = alpha_used.or(match p.alpha {
             gsr_core::Alpha::Value(a) => Some(a),
             gsr_core::Alpha::Auto => None,
@@ -472,7 +477,10 @@ fn plot_study(
         params.insert(method, (p, alpha_used));
     }
     let dir = out.unwrap_or_else(|| path.parent().map(PathBuf::from).unwrap_or_default());
-    let base = GsrParams::default();
+    let base = match base {
+        Some(b) => study_params("base", py_to_json(b.as_any())?)?.0,
+        None => GsrParams::default(),
+    };
     let mut written = Vec::new();
     for subset in results.subsets() {
         let summaries = results.summary(subset.as_deref());

@@ -120,8 +120,9 @@ fn operators_label_their_own_waste() {
         if op.failed_grasps > 0 && ep.success {
             recovered += 1;
             assert!(count(StepLabel::FailedAttempt) > 0, "seed {seed}");
-            // The attempt that succeeded ends the demo: its last step is progress.
-            assert_eq!(labels.last(), Some(&StepLabel::Progress));
+            // The attempt that succeeded ends the demo: its steps are never
+            // a failed attempt (a pause may come last, while the box settles).
+            assert_ne!(labels.last(), Some(&StepLabel::FailedAttempt));
         }
         for (t, l) in labels.iter().enumerate() {
             if *l == StepLabel::Pause {

@@ -19,12 +19,12 @@ def compute_weights(
     stride: int = 5,
     tol_neighbors: int = 10,
     neighbors: int = 16,
-    alpha: Union[float, Literal["auto"]] = 1.0,
+    alpha: Union[float, Literal["auto"]] = 0.5,
     beta1: float = 2.0,
     beta2: float = 1.0,
     max_aug_degree: Optional[int] = None,
     knn: Literal["exact", "approx", "auto"] = 'exact',
-    failed: Literal["reach", "exclude"] = 'reach',
+    failed: Literal["reach", "exclude"] = 'exclude',
     normalize: str = "none",
     threads: Optional[int] = None,
     save_search: Optional[PathLike] = None,
@@ -40,8 +40,10 @@ def compute_weights(
     auto``); ``report["alpha"]`` is the alpha used and
     ``report["alpha_choice"]`` the curve it was chosen from. ``knn="approx"``
     takes neighbours from an approximate index (``gsr weight --knn approx``;
-    ``report["knn"]`` says which search ran). ``failed="exclude"`` gives the
-    transitions of failed episodes no value (``gsr weight --failed exclude``).
+    ``report["knn"]`` says which search ran). ``failed="exclude"`` (the default)
+    gives the transitions of failed episodes no value; ``failed="reach"``
+    values them by the graph, as the definition does (``gsr weight
+    --failed``). The paper's settings are ``alpha=1.0, failed="reach"``.
     ``normalize="mean1"`` rescales the weights to mean 1. The GIL is released
     while the weights are computed; ``threads`` limits the worker threads.
     ``save_search`` writes the exact neighbour search to an ``.npz``; a later
@@ -60,12 +62,12 @@ def rank_demos(
     stride: int = 5,
     tol_neighbors: int = 10,
     neighbors: int = 16,
-    alpha: Union[float, Literal["auto"]] = 1.0,
+    alpha: Union[float, Literal["auto"]] = 0.5,
     beta1: float = 2.0,
     beta2: float = 1.0,
     max_aug_degree: Optional[int] = None,
     knn: Literal["exact", "approx", "auto"] = 'exact',
-    failed: Literal["reach", "exclude"] = 'reach',
+    failed: Literal["reach", "exclude"] = 'exclude',
     threads: Optional[int] = None,
 ) -> list[dict[str, Any]]:
     """The episodes ranked by their GSR weights, best first (``gsr rank``).
@@ -230,9 +232,11 @@ def plot_study(
     path: PathLike,
     settings: Mapping[str, Mapping[str, Any]],
     out: Optional[PathLike] = None,
+    base: Optional[Mapping[str, Any]] = None,
 ) -> list[os.PathLike[str]]:
     """A study's figures per training subset (SR and NP against beta1 per beta2, and
-    against alpha), as ``gsr study`` draws them; ``settings``: method -> GSR parameters."""
+    against alpha), as ``gsr study`` draws them; ``settings``: method -> GSR parameters;
+    ``base``: the setting the axes run through (default: ``default_params()``)."""
 
 class Policy:
     """A ``gsr train`` checkpoint acting as ``gsr eval`` runs it."""

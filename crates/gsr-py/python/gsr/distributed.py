@@ -250,7 +250,7 @@ def compute_weights(
     Takes what :func:`gsr.compute_weights` takes (``features`` frames x D,
     ``episode_ends``, ``success``, the GSR keywords ``stride``,
     ``tol_neighbors``, ``neighbors``, ``alpha``, ``beta1``, ``beta2``,
-    ``max_aug_degree``; the search is exact) and returns the same
+    ``max_aug_degree``, ``failed``; the search is exact) and returns the same
     ``(weights, report)``, with the same weights. ``address``: the cluster to
     join (default: the one this process is connected to, else a local Ray
     started for the call and stopped after it). ``blocks``: blocks of
@@ -336,6 +336,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--beta1", type=float, default=d["beta1"], help=f"[default: {d['beta1']}]")
     p.add_argument("--beta2", type=float, default=d["beta2"], help=f"[default: {d['beta2']}]")
     p.add_argument("--max-aug-degree", type=int, help="cap on augmented edges per vertex [default: none]")
+    p.add_argument("--failed", choices=["reach", "exclude"], default=d["failed"],
+                   help=f"what failed episodes' transitions are worth [default: {d['failed']}]")
     p.add_argument("--normalize", choices=["none", "mean1"], default="none", help="[default: none]")
     return p
 
@@ -377,6 +379,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         beta1=args.beta1,
         beta2=args.beta2,
         max_aug_degree=args.max_aug_degree,
+        failed=args.failed,
     )
     w, report = compute_weights(
         data["features"],
