@@ -550,19 +550,6 @@ impl DatasetArgs {
         }
         Ok(files)
     }
-
-    /// The reader's options.
-    pub fn options(&self) -> gsr_data::open::LoadOptions {
-        gsr_data::open::LoadOptions {
-            dataset: self.dataset.clone(),
-            format: self.format.map(Into::into),
-            obs_keys: self.obs_keys.clone(),
-            feature_norm: self.feature_norm.map(Into::into),
-            keep_quat_sign: self.keep_quat_sign,
-            filter_key: self.filter_key.clone(),
-            feature_scaling: None,
-        }
-    }
 }
 
 /// Flags of `gsr weight`.

@@ -1045,6 +1045,60 @@ fn train_weights_gsr_from_camera_frames_in_one_command() {
     assert!(err.contains("--weights gsr or iql"), "{err}");
 }
 
+/// Every weighting door builds features the same way (one builder, one
+/// set of rules): `gsr weight` flags and a training job refuse the same
+/// settings with the same words, and none is dropped without a word.
+#[test]
+fn weighting_doors_refuse_feature_settings_alike() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = image_demos(dir.path());
+    let d = data.to_str().unwrap();
+    let out = dir.path().join("w.npy");
+    let refused = |args: &[&str], words: &str| {
+        let res = gsr(args);
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert_eq!(res.status.code(), Some(1), "{args:?}: {err}");
+        assert!(err.contains(words), "{args:?}: {err}");
+    };
+    let no_keys = "appended to the embeddings (--obs-keys, obs_keys), and none are given";
+    let w = out.to_str().unwrap();
+    refused(
+        &[
+            "weight",
+            d,
+            "--encoder",
+            "tcn",
+            "--feature-norm",
+            "zscore",
+            "--out",
+            w,
+        ],
+        no_keys,
+    );
+    // The same features in a job file, and with an empty key list.
+    let printed = ok(&[
+        "train",
+        d,
+        "--weights",
+        "gsr",
+        "--encoder",
+        "tcn",
+        "--print-config",
+    ]);
+    let job = String::from_utf8_lossy(&printed.stdout).into_owned();
+    let features = "[weights.features]\n";
+    assert!(job.contains(features), "{job}");
+    for extra in ["norm = \"zscore\"\n", "norm = \"zscore\"\nobs_keys = []\n"] {
+        let file = dir.path().join("job.toml");
+        std::fs::write(&file, job.replace(features, &format!("{features}{extra}"))).unwrap();
+        let trained = dir.path().join("trained");
+        let (f, t) = (file.to_str().unwrap(), trained.to_str().unwrap());
+        refused(&["train", "--config", f, "--out", t], no_keys);
+        assert!(!trained.exists());
+    }
+    assert!(!out.exists());
+}
+
 /// How [`edit_cache_entry`] damages an entry.
 enum EntryEdit {
     /// One frame fewer in the last episode (a consistent entry of another dataset).

@@ -2,7 +2,8 @@
 //! `.npy` (float32, frame order) or as a parquet table with columns `index`
 //! (global frame index, like LeRobot's `index`), `episode_index`,
 //! `frame_index` and `weight` (float32), the run's parameters and report
-//! stored as JSON in the file's key-value metadata (`gsr.params`, `gsr.report`).
+//! stored as JSON in the file's key-value metadata ([`SidecarMeta`]:
+//! `gsr.params`, `gsr.report`, `gsr.features`).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -60,13 +61,51 @@ pub fn write_npy(path: &Path, weights: &[f32]) -> Result<(), DataError> {
     .map_err(DataError::from)
 }
 
+/// What a sidecar records of how its weights were made, as JSON in its
+/// footer: one schema for every writer (`gsr weight`, `gsr demo`,
+/// `gsr.write_weights`), each field where the writer knows it.
+#[derive(Debug, Clone, Default)]
+pub struct SidecarMeta {
+    /// The GSR parameters, every one of them ([`PARAMS_KEY`]).
+    pub params: Option<gsr_core::GsrParams>,
+    /// The run's report ([`REPORT_KEY`]): a [`gsr_core::Report`] as JSON,
+    /// with whatever its writer added (the Ray run's `distributed`).
+    pub report: Option<serde_json::Value>,
+    /// The features the weights were computed from: the dataset's keys and
+    /// their normalisation, or an encoder ([`FEATURES_KEY`]).
+    pub features: Option<String>,
+}
+
+impl SidecarMeta {
+    /// The footer's key-value pairs.
+    fn pairs(&self, path: &Path) -> Result<Vec<(String, String)>, DataError> {
+        let json = |value: Result<String, serde_json::Error>| {
+            value.map_err(|e| DataError::Write {
+                path: path.to_path_buf(),
+                reason: e.to_string(),
+            })
+        };
+        let mut pairs = Vec::new();
+        if let Some(p) = &self.params {
+            pairs.push((PARAMS_KEY.to_string(), json(serde_json::to_string(p))?));
+        }
+        if let Some(r) = &self.report {
+            pairs.push((REPORT_KEY.to_string(), json(serde_json::to_string(r))?));
+        }
+        if let Some(f) = &self.features {
+            pairs.push((FEATURES_KEY.to_string(), f.clone()));
+        }
+        Ok(pairs)
+    }
+}
+
 /// Writes the sidecar parquet table, atomically: one row per weighted frame
-/// with its identities `ids`; `metadata` pairs go into the file footer.
+/// with its identities `ids`, and `meta` in the file footer.
 pub fn write_parquet(
     path: &Path,
     weights: &[f32],
     ids: &FrameIds,
-    metadata: Vec<(String, String)>,
+    meta: &SidecarMeta,
 ) -> Result<(), DataError> {
     if ids.index.len() != weights.len() {
         return Err(DataError::Write {
@@ -90,7 +129,7 @@ pub fn write_parquet(
         Arc::new(Int64Array::from(ids.frame_index.clone())),
         Arc::new(Float32Array::from(weights.to_vec())),
     ];
-    write_table_parquet(path, schema, columns, metadata)
+    write_table_parquet(path, schema, columns, meta.pairs(path)?)
 }
 
 /// Writes one record batch of `columns` as a zstd-compressed parquet file,

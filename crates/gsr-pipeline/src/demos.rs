@@ -4,6 +4,7 @@
 //! assembled when the policy acts.
 
 use gsr_data::dataset::FrameIds;
+use gsr_data::features::ColumnScaling;
 use gsr_data::open::{LoadOptions, Loaded, load};
 use gsr_data::{FeatureArray, FeatureNorm};
 use std::sync::Arc;
@@ -46,18 +47,52 @@ pub struct TrainData {
 
 /// Opens `data` with the feature options `features` (for GSR and IQL): its
 /// low-dim keys, or with an encoder the embeddings of its camera frames
-/// (read back from the embedding cache where they were made before).
-///
-/// `vertex_stride` is the GSR stride the features are for, if they feed GSR
-/// weights only: a pretrained encoder then embeds the vertex frames alone
-/// ([`EmbedJob::vertex_stride`]).
+/// (read back from the embedding cache in its default place where they
+/// were made before). [`load_features_with`] with the default cache and the
+/// dataset's own column statistics.
 pub fn load_features(
     data: &DataSpec,
     features: &FeatureSpec,
     vertex_stride: Option<usize>,
     observer: &dyn Observer,
 ) -> Result<Loaded, PipelineError> {
+    let cache = EmbedCache::default_dir().map(EmbedCache::at);
+    load_features_with(
+        data,
+        features,
+        vertex_stride,
+        cache.as_ref(),
+        None,
+        observer,
+    )
+}
+
+/// The one feature builder of every weighting door (the command line, job
+/// files, Python): `features` checked ([`FeatureSpec::validate`]), then the
+/// dataset's low-dim keys read and normalised, or with an encoder its
+/// camera frames embedded, through `cache` when one is given.
+///
+/// `vertex_stride` is the GSR stride the features are for, if they feed GSR
+/// weights only: a pretrained encoder then embeds the vertex frames alone
+/// ([`EmbedJob::vertex_stride`]). `scaling`: normalise the low-dim columns
+/// with these statistics (an updated saved search's) instead of the
+/// dataset's own; a `norm` that differs from theirs is refused, and so are
+/// statistics with an encoder, whose embeddings they do not describe.
+pub fn load_features_with(
+    data: &DataSpec,
+    features: &FeatureSpec,
+    vertex_stride: Option<usize>,
+    cache: Option<&EmbedCache>,
+    scaling: Option<&ColumnScaling>,
+    observer: &dyn Observer,
+) -> Result<Loaded, PipelineError> {
+    features.validate()?;
     if let Some(encoder) = &features.encoder {
+        if scaling.is_some() {
+            return invalid(
+                "the saved search was made from normalised dataset keys, not from encoder embeddings",
+            );
+        }
         let job = EmbedJob {
             format: data.format,
             filter_key: data.filter_key.clone(),
@@ -67,8 +102,16 @@ pub fn load_features(
             vertex_stride,
             ..EmbedJob::new(&data.path, encoder.clone())
         };
-        let cache = EmbedCache::default_dir().map(EmbedCache::at);
-        return load_embedded(&job, cache.as_ref(), observer);
+        return load_embedded(&job, cache, observer);
+    }
+    if let (Some(saved), Some(asked)) = (scaling, features.norm)
+        && asked != saved.norm
+    {
+        return invalid(format!(
+            "feature norm {asked:?}: the saved search's features were {:?} normalised; \
+             an update keeps its normalisation (leave the norm out)",
+            saved.norm
+        ));
     }
     Ok(load(&LoadOptions {
         dataset: data.path.clone(),
@@ -77,7 +120,7 @@ pub fn load_features(
         feature_norm: features.norm,
         keep_quat_sign: features.keep_quat_sign,
         filter_key: data.filter_key.clone(),
-        feature_scaling: None,
+        feature_scaling: scaling.cloned(),
     })?)
 }
 

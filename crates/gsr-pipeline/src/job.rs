@@ -96,16 +96,20 @@ impl FeatureSpec {
     /// Refuses settings that do not go together, naming them.
     pub fn validate(&self) -> Result<(), PipelineError> {
         if self.encoder.is_some() && self.keep_quat_sign {
-            return invalid("keep_quat_sign applies to low-dim keys, not to encoder features");
+            return invalid(
+                "keeping quaternion signs (--keep-quat-sign, keep_quat_sign) applies to low-dim \
+                 keys, not to encoder features",
+            );
         }
         let appended = self.obs_keys.as_ref().is_some_and(|k| !k.is_empty());
         if self.encoder.is_some() && self.norm.is_some() && !appended {
             return invalid(
-                "with an encoder, norm applies to the obs_keys appended to the embeddings, and none are given",
+                "with an encoder, the feature norm (--feature-norm, norm) applies to the obs keys \
+                 appended to the embeddings (--obs-keys, obs_keys), and none are given",
             );
         }
         if self.encoder.is_none() && self.image_keys.is_some() {
-            return invalid("image_keys need an encoder");
+            return invalid("camera keys (--image-keys, image_keys) need an encoder");
         }
         Ok(())
     }
@@ -364,7 +368,7 @@ mod tests {
                 .is_ok()
         );
         let none = features(None, false).validate().unwrap_err().to_string();
-        assert!(none.contains("obs_keys appended"), "{none}");
+        assert!(none.contains("appended to the embeddings"), "{none}");
         assert!(features(Some(Vec::new()), false).validate().is_err());
         let quat = features(Some(vec!["q".into()]), true)
             .validate()

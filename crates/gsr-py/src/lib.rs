@@ -549,8 +549,11 @@ fn id_column(dataset: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<i64>> {
 /// Writes weights atomically: `.npy` (float32, frame order) or the
 /// `.parquet` sidecar (`index, episode_index, frame_index, weight`). The
 /// parquet form needs the frames' identities: `dataset` (the dict from
-/// `load_dataset`) or `episode_ends` (consecutive frames). `report` and
-/// `params` (dicts) are stored in the parquet metadata as `gsr weight` does.
+/// `load_dataset`) or `episode_ends` (consecutive frames). The footer
+/// holds what `gsr weight` writes there: `params` (a dict of GSR
+/// parameters, completed with the defaults and checked), `report` (the
+/// report `compute_weights` returned) and the dataset's feature
+/// description.
 #[pyfunction]
 #[pyo3(signature = (path, weights, dataset=None, *, episode_ends=None, report=None, params=None))]
 fn write_weights(
@@ -590,14 +593,42 @@ fn write_weights(
         )));
     }
     let json = py.import("json")?;
-    let mut metadata = Vec::new();
-    for (key, value) in [(weights::PARAMS_KEY, params), (weights::REPORT_KEY, report)] {
-        if let Some(v) = value {
-            let text: String = json.call_method1("dumps", (v,))?.extract()?;
-            metadata.push((key.to_string(), text));
-        }
-    }
-    py.detach(|| weights::write_parquet(&path, &weights, &ids, metadata))
+    let text =
+        |v: &Bound<'_, PyAny>| -> PyResult<String> { json.call_method1("dumps", (v,))?.extract() };
+    let meta = weights::SidecarMeta {
+        params: params
+            .map(|p| -> PyResult<GsrParams> {
+                let mut full = serde_json::to_value(GsrParams::default()).map_err(value_error)?;
+                let given: serde_json::Value =
+                    serde_json::from_str(&text(p)?).map_err(value_error)?;
+                let serde_json::Value::Object(given) = given else {
+                    return Err(value_error("params: a dict of GSR parameters"));
+                };
+                full.as_object_mut()
+                    .expect("parameters serialise to an object")
+                    .extend(given);
+                let p: GsrParams = serde_json::from_value(full)
+                    .map_err(|e| value_error(format!("params: {e}")))?;
+                p.validate()
+                    .map_err(|e| value_error(format!("params: {e}")))?;
+                Ok(p)
+            })
+            .transpose()?,
+        report: report
+            .map(|r| -> PyResult<serde_json::Value> {
+                let value: serde_json::Value =
+                    serde_json::from_str(&text(r)?).map_err(value_error)?;
+                serde_json::from_value::<gsr_core::Report>(value.clone())
+                    .map_err(|e| value_error(format!("report: not a GSR report ({e})")))?;
+                Ok(value)
+            })
+            .transpose()?,
+        features: dataset
+            .and_then(|d| d.get_item("description").ok().flatten())
+            .map(|d| d.extract::<String>())
+            .transpose()?,
+    };
+    py.detach(|| weights::write_parquet(&path, &weights, &ids, &meta))
         .map_err(value_error)
 }
 

@@ -261,7 +261,17 @@ def test_load_dataset_and_sidecars_match_the_cli(maze, tmp_path):
         np.testing.assert_array_equal(a[column].to_numpy(), b[column].to_numpy())
     meta = pq.ParquetFile(ours).metadata.metadata
     assert json.loads(meta[b"gsr.report"])["frames"] == len(w)
-    assert json.loads(meta[b"gsr.params"]) == {"beta1": 2.0}
+    # The parameters are written whole, as gsr weight writes them.
+    assert json.loads(meta[b"gsr.params"]) == {**gsr.default_params(), "beta1": 2.0}
+    assert json.loads(meta[b"gsr.params"]) == json.loads(pq.ParquetFile(side).metadata.metadata[b"gsr.params"])
+    assert meta[b"gsr.features"] == pq.ParquetFile(side).metadata.metadata[b"gsr.features"]
+    with pytest.raises(ValueError, match="params"):
+        gsr.write_weights(tmp_path / "x.parquet", w, d, params={"beta1": -1.0})
+    # A report is checked, and kept whole with what its writer added.
+    gsr.write_weights(ours, w, d, report={**report, "distributed": {"tasks": 3}})
+    assert json.loads(pq.ParquetFile(ours).metadata.metadata[b"gsr.report"])["distributed"] == {"tasks": 3}
+    with pytest.raises(ValueError, match="report"):
+        gsr.write_weights(tmp_path / "x.parquet", w, d, report={"frames": "many"})
     gsr.write_weights(tmp_path / "w.npy", w)
     np.testing.assert_array_equal(np.load(tmp_path / "w.npy"), w)
     with pytest.raises(ValueError, match="identities"):

@@ -133,10 +133,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         &args.out.join("gsr_weights.parquet"),
         gsr,
         &subset.data.ids,
-        vec![(
-            gsr_data::weights::PARAMS_KEY.into(),
-            serde_json::to_string(&params)?,
-        )],
+        &gsr_data::weights::SidecarMeta {
+            params: Some(params.clone()),
+            ..Default::default()
+        },
     )?;
     // 4. The table, figures and results.
     run.results

@@ -56,9 +56,9 @@ pub fn run(command: Command) -> Result<()> {
     }
 }
 
-/// Opens the dataset the flags name (see [`gsr_data::open::load`]), with
-/// embeddings of its camera frames as features under `--encoder`
-/// ([`gsr_pipeline::embed::load_embedded`]).
+/// Opens the dataset the flags name through the library's one feature
+/// builder ([`gsr_pipeline::demos::load_features_with`]): its low-dim keys,
+/// or under `--encoder` the embeddings of its camera frames.
 ///
 /// `vertex_stride` is the GSR stride the features are for: a pretrained
 /// encoder then embeds the vertex frames only
@@ -70,47 +70,34 @@ pub(crate) fn load(
     vertex_stride: Option<usize>,
     scaling: Option<&gsr_data::features::ColumnScaling>,
 ) -> Result<gsr_data::open::Loaded> {
-    use gsr_pipeline::embed::{EmbedJob, load_embedded};
-    let Some(encoder) = args.frames.encoder_spec()? else {
-        if args.cache.given() {
-            anyhow::bail!("--embed-cache and --no-embed-cache are for --encoder");
-        }
-        if let (Some(saved), Some(asked)) = (scaling, args.feature_norm) {
-            let asked: gsr_data::FeatureNorm = asked.into();
-            anyhow::ensure!(
-                asked == saved.norm,
-                "--feature-norm {asked:?}: the saved search's features were {:?} normalised; \
-                 an update keeps its normalisation (drop --feature-norm)",
-                saved.norm
-            );
-        }
-        return Ok(gsr_data::open::load(&gsr_data::open::LoadOptions {
-            feature_scaling: scaling.cloned(),
-            ..args.options()
-        })?);
-    };
-    anyhow::ensure!(
-        scaling.is_none(),
-        "the saved search was made from normalised dataset keys, not from --encoder embeddings"
-    );
-    anyhow::ensure!(
-        args.feature_norm.is_none() || args.obs_keys.is_some(),
-        "--feature-norm: with --encoder it normalises the --obs-keys appended to the \
-         embeddings, and none are given"
-    );
-    let job = EmbedJob {
+    let encoder = args.frames.encoder_spec()?;
+    if encoder.is_none() && args.cache.given() {
+        anyhow::bail!("--embed-cache and --no-embed-cache are for --encoder");
+    }
+    if encoder.is_some() {
+        gsr_learn::device::check_device_env()?;
+    }
+    let data = gsr_pipeline::DataSpec {
+        path: args.dataset.clone(),
         format: args.format.map(Into::into),
         filter_key: args.filter_key.clone(),
-        image_keys: args.frames.image_keys.clone(),
-        obs_keys: args.obs_keys.clone().unwrap_or_default(),
-        obs_norm: args.feature_norm.map(Into::into).unwrap_or_default(),
-        vertex_stride,
-        ..EmbedJob::new(&args.dataset, encoder)
+        obs_keys: None,
+        image_keys: None,
+        frozen_encoder: None,
     };
-    gsr_learn::device::check_device_env()?;
-    Ok(load_embedded(
-        &job,
+    let features = gsr_pipeline::FeatureSpec {
+        obs_keys: args.obs_keys.clone(),
+        norm: args.feature_norm.map(Into::into),
+        keep_quat_sign: args.keep_quat_sign,
+        encoder,
+        image_keys: args.frames.image_keys.clone(),
+    };
+    Ok(gsr_pipeline::demos::load_features_with(
+        &data,
+        &features,
+        vertex_stride,
         args.cache.cache().as_ref(),
+        scaling,
         &gsr_pipeline::Bars::new(),
     )?)
 }

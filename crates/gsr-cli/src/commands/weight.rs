@@ -128,21 +128,12 @@ pub fn run(args: &WeightArgs) -> Result<()> {
     match format {
         WeightsFormat::Npy => weights::write_npy(&out_path, &w)?,
         WeightsFormat::Parquet => {
-            let metadata = vec![
-                (
-                    weights::PARAMS_KEY.to_string(),
-                    serde_json::to_string(&params)?,
-                ),
-                (
-                    weights::REPORT_KEY.to_string(),
-                    serde_json::to_string(&out.report)?,
-                ),
-                (
-                    weights::FEATURES_KEY.to_string(),
-                    input.description().to_string(),
-                ),
-            ];
-            weights::write_parquet(&out_path, &w, &input.frame_ids(), metadata)?
+            let meta = weights::SidecarMeta {
+                params: Some(params.clone()),
+                report: Some(serde_json::to_value(&out.report)?),
+                features: Some(input.description().to_string()),
+            };
+            weights::write_parquet(&out_path, &w, &input.frame_ids(), &meta)?
         }
     }
     if let (Some(dest), Some(data)) = (&args.write_copy, data) {

@@ -114,7 +114,9 @@ def write_weights(
     """Writes ``.npy`` (float32) or the ``.parquet`` sidecar atomically.
 
     The sidecar needs frame identities: ``dataset`` (from :func:`load_dataset`)
-    or ``episode_ends``.
+    or ``episode_ends``. Its footer holds what ``gsr weight`` writes there:
+    ``params`` completed with the defaults and checked, ``report`` (as
+    :func:`compute_weights` returned it) and the dataset's feature description.
     """
 
 def default_params() -> dict[str, Any]:
