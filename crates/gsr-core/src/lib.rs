@@ -256,6 +256,40 @@ impl<'a> NeighbourSearch<'a> {
         Self::from_blocks(&features, episodes, params, Some(saved), progress)
     }
 
+    /// The weights of a run that may continue a saved search and may keep
+    /// its own (`gsr weight --update-search / --save-search`,
+    /// `gsr.compute_weights(update_search=, save_search=)`): the search is
+    /// continued from `start` ([`NeighbourSearch::update`]) or made afresh
+    /// ([`NeighbourSearch::new`]), weighed with `scan` for the overflow rows
+    /// ([`NeighbourSearch::weights_with_scan`]), and returned for saving
+    /// when `keep` ([`NeighbourSearch::saved`]). A search continued or kept
+    /// is exact ([`KnnMethod::for_saved_search`]: `auto` runs exact,
+    /// `approx` is refused).
+    pub fn weigh(
+        features: impl FrameBlocks,
+        episodes: &'a Episodes,
+        params: &GsrParams,
+        start: Option<&SavedSearch>,
+        keep: bool,
+        scan: Option<&dyn OverflowScan>,
+        progress: &dyn Progress,
+    ) -> Result<(GsrOutput, Option<SavedSearch>), GsrError> {
+        let exact;
+        let params = if start.is_some() || keep {
+            exact = GsrParams {
+                knn: params.knn.for_saved_search()?,
+                ..params.clone()
+            };
+            &exact
+        } else {
+            params
+        };
+        let search = Self::from_blocks(&features, episodes, params, start, progress)?;
+        let out = search.weights_with_scan(params, scan, progress)?;
+        let kept = keep.then(|| search.saved()).transpose()?;
+        Ok((out, kept))
+    }
+
     /// [`NeighbourSearch::new`] and [`NeighbourSearch::update`] on any block
     /// source (one code path for in-memory and out-of-core features, fresh
     /// and updated searches).

@@ -24,24 +24,36 @@ fn episodes_of(data: &Data) -> Episodes {
     Episodes::new(&data.ends_i64(), data.x.len(), Some(&data.success)).unwrap()
 }
 
-/// The saved search of `data` (f64 features).
+/// The saved search of `data` (f64 features), as a run that saves it keeps it.
 fn save(data: &Data, params: &GsrParams) -> SavedSearch {
     let (a, ep) = (data.array_f64(), episodes_of(data));
-    NeighbourSearch::new(Features::F64(a.view()), &ep, params, &NoProgress)
-        .unwrap()
-        .saved()
-        .unwrap()
+    let (_, kept) = NeighbourSearch::weigh(
+        Features::F64(a.view()),
+        &ep,
+        params,
+        None,
+        true,
+        None,
+        &NoProgress,
+    )
+    .unwrap();
+    kept.expect("a kept search")
 }
 
 /// `data` updated from `saved`: the search (to save again) and the weights.
 fn update(data: &Data, params: &GsrParams, saved: &SavedSearch) -> (SavedSearch, GsrOutput) {
     let (a, ep) = (data.array_f64(), episodes_of(data));
-    let search =
-        NeighbourSearch::update(Features::F64(a.view()), &ep, params, saved, &NoProgress).unwrap();
-    (
-        search.saved().unwrap(),
-        search.weights(params, &NoProgress).unwrap(),
+    let (out, kept) = NeighbourSearch::weigh(
+        Features::F64(a.view()),
+        &ep,
+        params,
+        Some(saved),
+        true,
+        None,
+        &NoProgress,
     )
+    .unwrap();
+    (kept.expect("a kept search"), out)
 }
 
 fn update_error(data: &Data, params: &GsrParams, saved: &SavedSearch) -> String {
@@ -98,6 +110,40 @@ fn added_episodes_give_the_fresh_run_across_tiles() {
         let data = random_walks(seed, 25, 60..140, dim, 0.0, 0);
         check(&data, saved, &GsrParams::default(), &format!("seed {seed}"));
     }
+}
+
+/// A run that keeps or continues a search runs the exact one: `auto` is
+/// exact there (the same weights as `exact`), `approx` is refused; a run
+/// that keeps nothing returns nothing to save.
+#[test]
+fn kept_searches_are_exact() {
+    let data = random_walks(21, 12, 40..80, 3, 0.0, 0);
+    let (a, ep) = (data.array_f64(), episodes_of(&data));
+    let weigh = |knn, keep| {
+        let params = GsrParams {
+            knn,
+            ..GsrParams::default()
+        };
+        NeighbourSearch::weigh(
+            Features::F64(a.view()),
+            &ep,
+            &params,
+            None,
+            keep,
+            None,
+            &NoProgress,
+        )
+    };
+    let (auto, kept) = weigh(KnnMethod::Auto, true).unwrap();
+    assert!(kept.is_some());
+    assert_eq!(auto.report.knn, KnnMethod::Exact);
+    let (exact, none) = weigh(KnnMethod::Exact, false).unwrap();
+    assert!(none.is_none());
+    assert_same(&exact, &auto, "auto kept");
+    let Err(refused) = weigh(KnnMethod::Approx, true) else {
+        panic!("a kept approximate search should be refused");
+    };
+    assert!(matches!(refused, GsrError::SavedSearch(_)), "{refused}");
 }
 
 #[test]

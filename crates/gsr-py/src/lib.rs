@@ -242,24 +242,19 @@ pub(crate) fn gsr_run(
     let ends = int_vector(episode_ends, "episode_ends")?;
     let view = input.view();
     let episodes = Episodes::new(&ends, view.frames(), success.as_deref()).map_err(value_error)?;
-    let mut params = params.clone();
-    if start.is_some() || save.is_some() {
-        params.knn = params.knn.for_saved_search().map_err(value_error)?;
-    }
     let out = interruptible(py, |progress| {
         on_threads(threads, || -> Result<_, String> {
-            let e = |e: gsr_core::GsrError| e.to_string();
-            let search = match start {
-                Some(s) => {
-                    NeighbourSearch::update(view, &episodes, &params, s, progress).map_err(e)?
-                }
-                None => NeighbourSearch::new(view, &episodes, &params, progress).map_err(e)?,
-            };
-            let out = search
-                .weights_with_scan(&params, scan, progress)
-                .map_err(e)?;
-            if let Some(path) = save {
-                let kept = search.saved().map_err(e)?;
+            let (out, kept) = NeighbourSearch::weigh(
+                view,
+                &episodes,
+                params,
+                start,
+                save.is_some(),
+                scan,
+                progress,
+            )
+            .map_err(|e| e.to_string())?;
+            if let (Some(path), Some(kept)) = (save, kept) {
                 write_saved_search(path, &kept, None).map_err(|e| e.to_string())?;
             }
             Ok(out)

@@ -98,19 +98,15 @@ pub fn run(args: &WeightArgs) -> Result<()> {
         .install(|| {
             let (features, episodes) = (input.features(), input.episodes());
             let continued = saved.as_ref().map(|f| &f.search).or(from_cluster.as_ref());
-            let search = match continued {
-                Some(saved) => {
-                    NeighbourSearch::update(features, episodes, &params, saved, &progress)?
-                }
-                None => NeighbourSearch::new(features, episodes, &params, &progress)?,
-            };
-            let out = search.weights(&params, &progress)?;
-            let kept = args
-                .save_search
-                .is_some()
-                .then(|| search.saved())
-                .transpose()?;
-            Ok::<_, gsr_core::GsrError>((out, kept))
+            NeighbourSearch::weigh(
+                features,
+                episodes,
+                &params,
+                continued,
+                args.save_search.is_some(),
+                None,
+                &progress,
+            )
         })
         .with_context(|| match &args.update_search {
             Some(state) => format!(
