@@ -216,7 +216,7 @@ def train_and_evaluate(backend, task: str, out: str, job: "gsr.TrainJob", key: s
     ok = [steps for success, steps in results if success]
     sr = len(ok) / len(results)
     tts = float(np.mean(ok)) if ok else None
-    np_ = (length["worse"] - tts) / (length["worse"] - length["better"]) if tts else None
+    np_ = gsr.normalised_proficiency(tts, length["worse"], length["better"])
     print(f"  {key} {method} seed {seed}: SR {sr:.2f}, TTS {tts if tts else '-'}, "
           f"NP {np_ if np_ is not None else '-'}", flush=True)
     return {"subset": key, "method": method, "seed": seed, "success_rate": sr,

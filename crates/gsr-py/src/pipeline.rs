@@ -321,6 +321,17 @@ fn evaluate<'py>(
     json_to_py(py, &serde_json::to_string(&scores).map_err(value_error)?)
 }
 
+/// Normalised proficiency (paper §V), as `gsr eval` and `gsr demo` score it:
+/// `(worse - tts) / (worse - better)` from the mean time to success `tts`
+/// of a policy's successful rollouts and the worse and better operators'
+/// mean demo lengths; 1 is as quick as the better operator, 0 as slow as the
+/// worse. `None` when nothing succeeded (`tts` None) or the two operators
+/// are equally quick.
+#[pyfunction]
+fn normalised_proficiency(tts: Option<f64>, worse: f64, better: f64) -> Option<f64> {
+    gsr_sim::metrics::normalised_proficiency(tts, worse, better)
+}
+
 /// The training subsets (`better`, `okay`, `worse`, `worse_okay`,
 /// `worse_better`, `worse_better20`, `failed`) of episodes recorded by
 /// `operators` (skill names) that succeeded where `success` says so
@@ -616,6 +627,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(subsets, m)?)?;
+    m.add_function(wrap_pyfunction!(normalised_proficiency, m)?)?;
     m.add_function(wrap_pyfunction!(write_results, m)?)?;
     m.add_function(wrap_pyfunction!(results_table, m)?)?;
     m.add_function(wrap_pyfunction!(plot_results, m)?)?;

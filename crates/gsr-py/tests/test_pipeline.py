@@ -251,3 +251,14 @@ def test_frozen_encoder_policies_train_from_python_and_act_on_frames(tmp_path):
     scores = gsr.evaluate(ckpt, rollouts=3)
     out = cli("eval", "--checkpoint", ckpt, "--rollouts", "3").stdout
     assert f"SR {scores['success_rate']:.3f}" in out
+
+
+def test_normalised_proficiency_is_the_one_gsr_eval_scores():
+    # As quick as the better operator: 1; as slow as the worse: 0; quicker: above 1.
+    assert gsr.normalised_proficiency(200.0, 700.0, 200.0) == 1.0
+    assert gsr.normalised_proficiency(700.0, 700.0, 200.0) == 0.0
+    assert gsr.normalised_proficiency(450.0, 700.0, 200.0) == 0.5
+    assert gsr.normalised_proficiency(100.0, 700.0, 200.0) == 1.2
+    # No success, or operators that cannot be told apart: no NP.
+    assert gsr.normalised_proficiency(None, 700.0, 200.0) is None
+    assert gsr.normalised_proficiency(300.0, 300.0, 300.0) is None

@@ -210,6 +210,10 @@ def evaluate(
 ) -> dict[str, Any]:
     """SR, TTS and (with ``dataset``) NP on a built-in task, as ``gsr eval``."""
 
+def normalised_proficiency(tts: Optional[float], worse: float, better: float) -> Optional[float]:
+    """NP = (worse - tts) / (worse - better), as ``gsr eval`` scores it; ``None`` without
+    successes or when the two operators are equally quick."""
+
 def subsets(
     operators: Sequence[str], success: Optional[Sequence[bool | int]] = None
 ) -> list[Tuple[str, list[int]]]:
