@@ -67,8 +67,9 @@ pub fn load_features(
     )
 }
 
-/// The one feature builder of every weighting door (the command line, job
-/// files, Python): `features` checked ([`FeatureSpec::validate`]), then the
+/// The one feature builder of the weighting doors (the command line's
+/// weighting commands and the weights of training jobs, from the command
+/// line or Python): `features` checked ([`FeatureSpec::validate`]), then the
 /// dataset's low-dim keys read and normalised, or with an encoder its
 /// camera frames embedded, through `cache` when one is given.
 ///
