@@ -47,13 +47,15 @@ fn demo_order(name: &str) -> (u64, String) {
     (n, name.to_string())
 }
 
+/// The number `N` of a demo named `demo_N`.
+fn demo_number(name: &str) -> Option<i64> {
+    name.strip_prefix("demo_").and_then(|d| d.parse().ok())
+}
+
 /// The numbers `N` of demos named `demo_N`, if every demo is named so
 /// (no two share a number: [`Robomimic::open`] refuses that).
 fn demo_numbers(demos: &[String]) -> Option<Vec<i64>> {
-    demos
-        .iter()
-        .map(|n| n.strip_prefix("demo_").and_then(|d| d.parse::<i64>().ok()))
-        .collect()
+    demos.iter().map(|n| demo_number(n)).collect()
 }
 
 /// The names in `group`, sorted by name. HDF5's own listing order
@@ -152,11 +154,12 @@ impl Robomimic {
             return Err(bad("group 'data' has no demos".into()));
         }
         // The sidecar keys a demo by its number: two names of one number
-        // (`demo_1`, `demo_01`) would make the keys ambiguous.
-        if let Some(pair) = demos.windows(2).find(|p| {
-            let number = |n: &str| n.strip_prefix("demo_").and_then(|d| d.parse::<i64>().ok());
-            number(&p[0]).is_some() && number(&p[0]) == number(&p[1])
-        }) {
+        // (`demo_1`, `demo_01`) would make the keys ambiguous. Sorted by
+        // number, such names are neighbours.
+        if let Some(pair) = demos
+            .windows(2)
+            .find(|p| demo_number(&p[0]).is_some() && demo_number(&p[0]) == demo_number(&p[1]))
+        {
             return Err(bad(format!(
                 "data/{} and data/{} have the same demo number; the weights key demos by number, so rename one",
                 pair[0], pair[1]

@@ -133,6 +133,96 @@ impl Results {
         Ok(results)
     }
 
+    /// Joins results files of one recording (`files`: each file's name and
+    /// contents; at least one), so that studies of one dataset pair by seed:
+    /// the task, policy and reference times must agree, every subset must
+    /// hold the same demos (by provenance fingerprint), and no run (subset,
+    /// method, seed) may be in two files. The merge keeps every file's runs,
+    /// datasets and weights' waste AUC (`notes.waste_auc`), names its
+    /// sources (`notes.merged_from`) and says when their builds differ
+    /// (`notes.mixed_builds`). Errors name the file at fault.
+    pub fn merge(files: &[(String, Results)]) -> Result<Results, String> {
+        let ((first_name, first), rest) = files.split_first().ok_or("nothing to merge")?;
+        let unchecked =
+            |name: &str| format!("{name}: no provenance, so its demos cannot be checked");
+        let base = first
+            .provenance
+            .clone()
+            .ok_or_else(|| unchecked(first_name))?;
+        let mut merged = first.clone();
+        let mut sources = vec![serde_json::json!({"file": first_name, "provenance": base})];
+        for (name, other) in rest {
+            if (&other.task, &other.policy, other.reference_tts)
+                != (&first.task, &first.policy, first.reference_tts)
+            {
+                return Err(format!(
+                    "{name}: another task, policy or reference time than {first_name}"
+                ));
+            }
+            let p = other.provenance.as_ref().ok_or_else(|| unchecked(name))?;
+            let datasets = &mut merged
+                .provenance
+                .as_mut()
+                .expect("the first file's")
+                .datasets;
+            for d in &p.datasets {
+                match datasets.iter().find(|x| x.filter_key == d.filter_key) {
+                    Some(mine) if !mine.same_demos(d) => {
+                        return Err(format!(
+                            "{name}: subset {} holds other demos than in {first_name} (fingerprints differ)",
+                            d.filter_key.as_deref().unwrap_or("-")
+                        ));
+                    }
+                    Some(_) => {}
+                    None => datasets.push(d.clone()),
+                }
+            }
+            for r in &other.runs {
+                let key = (&r.subset, &r.method, r.seed);
+                if merged
+                    .runs
+                    .iter()
+                    .any(|m| (&m.subset, &m.method, m.seed) == key)
+                {
+                    return Err(format!(
+                        "{name}: {} seed {} is in another file too",
+                        r.method, r.seed
+                    ));
+                }
+                merged.runs.push(r.clone());
+            }
+            if p.build != base.build {
+                merged.notes.insert("mixed_builds".into(), true.into());
+            }
+            merged.merge_waste_auc(other);
+            sources.push(serde_json::json!({"file": name, "provenance": p}));
+        }
+        merged.notes.insert("merged_from".into(), sources.into());
+        Ok(merged)
+    }
+
+    /// Adds `other`'s waste AUC per subset and method to this file's.
+    fn merge_waste_auc(&mut self, other: &Results) {
+        let Some(theirs) = other.notes.get("waste_auc").and_then(|a| a.as_object()) else {
+            return;
+        };
+        let mine = self
+            .notes
+            .entry("waste_auc".to_string())
+            .or_insert_with(|| serde_json::json!({}));
+        let Some(mine) = mine.as_object_mut() else {
+            return;
+        };
+        for (subset, methods) in theirs {
+            let into = mine
+                .entry(subset.clone())
+                .or_insert_with(|| serde_json::json!({}));
+            if let (Some(into), Some(from)) = (into.as_object_mut(), methods.as_object()) {
+                into.extend(from.clone());
+            }
+        }
+    }
+
     /// The file's text (pretty JSON).
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("results serialise")

@@ -388,6 +388,17 @@ fn iql_prefers_the_direct_action_on_a_tiny_mdp() {
     assert_eq!(asked.load(std::sync::atomic::Ordering::SeqCst), 6);
 }
 
+/// The provenance of a policy trained on the two-wide `x` of [`mapping_demos`] with no weights.
+fn about_x() -> Provenance {
+    Provenance {
+        obs_layout: ObsLayout::new([("x".to_string(), 2)]),
+        weights: "none".into(),
+        alpha_used: None,
+        task: None,
+        job: None,
+        frozen: None,
+    }
+}
 #[test]
 fn the_same_training_writes_the_same_bytes_with_plain_permissions() {
     let demos = mapping_demos();
@@ -397,18 +408,10 @@ fn the_same_training_writes_the_same_bytes_with_plain_permissions() {
         batch_size: 16,
         ..TrainConfig::default()
     };
-    let about = || Provenance {
-        obs_layout: ObsLayout::new([("x".to_string(), 2)]),
-        weights: "none".into(),
-        alpha_used: None,
-        task: None,
-        job: None,
-        frozen: None,
-    };
     let weights = vec![1.0; demos.frames()];
     let dir = tempfile::tempdir().unwrap();
     for name in ["a", "b"] {
-        let (c, log) = Checkpoint::train(&demos, &weights, &policy, &config, about(), |_, _| {
+        let (c, log) = Checkpoint::train(&demos, &weights, &policy, &config, about_x(), |_, _| {
             ControlFlow::Continue(())
         })
         .unwrap();
@@ -455,7 +458,7 @@ fn the_same_training_writes_the_same_bytes_with_plain_permissions() {
             "batch size",
         ),
     ] {
-        let err = Checkpoint::train(&demos, &weights, &policy, &bad, about(), |_, _| {
+        let err = Checkpoint::train(&demos, &weights, &policy, &bad, about_x(), |_, _| {
             ControlFlow::Continue(())
         })
         .unwrap_err()
@@ -516,14 +519,6 @@ fn frames_weighted_zero_do_not_stretch_the_ranges() {
     demos
         .episodes
         .push((vec![vec![40.0, -40.0]; n], vec![vec![0.9]; n]));
-    let about = || Provenance {
-        obs_layout: ObsLayout::new([("x".to_string(), 2)]),
-        weights: "none".into(),
-        alpha_used: None,
-        task: None,
-        job: None,
-        frozen: None,
-    };
     let config = TrainConfig {
         steps: 5,
         ..TrainConfig::default()
@@ -534,7 +529,7 @@ fn frames_weighted_zero_do_not_stretch_the_ranges() {
             weights,
             &small_policy(),
             &config,
-            about(),
+            about_x(),
             |_, _| ControlFlow::Continue(()),
         )
         .unwrap()

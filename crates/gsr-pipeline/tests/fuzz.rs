@@ -14,9 +14,7 @@
 //! ```
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
-use arrow_array::{ArrayRef, Float32Array, Int64Array, RecordBatch};
 use gsr_core::{GsrParams, NeighbourSearch, NoProgress};
 use gsr_env::Skill;
 use gsr_pipeline::builtin::{ImageSpec, generate_dataset};
@@ -331,32 +329,16 @@ proptest! {
     }
 }
 
-/// Writes a sidecar of `(episode_index, frame_index, weight)` rows.
+/// Writes a sidecar of `(episode_index, frame_index, weight)` rows, as
+/// `gsr weight` writes one (`index` counts the rows).
 fn write_sidecar(path: &Path, rows: &[(i64, i64, f32)]) {
-    use arrow_schema::{DataType, Field, Schema};
-    let schema = Arc::new(Schema::new(vec![
-        Field::new("index", DataType::Int64, false),
-        Field::new("episode_index", DataType::Int64, false),
-        Field::new("frame_index", DataType::Int64, false),
-        Field::new("weight", DataType::Float32, false),
-    ]));
-    let columns: Vec<ArrayRef> = vec![
-        Arc::new(Int64Array::from((0..rows.len() as i64).collect::<Vec<_>>())),
-        Arc::new(Int64Array::from(
-            rows.iter().map(|r| r.0).collect::<Vec<_>>(),
-        )),
-        Arc::new(Int64Array::from(
-            rows.iter().map(|r| r.1).collect::<Vec<_>>(),
-        )),
-        Arc::new(Float32Array::from(
-            rows.iter().map(|r| r.2).collect::<Vec<_>>(),
-        )),
-    ];
-    let batch = RecordBatch::try_new(schema.clone(), columns).unwrap();
-    let file = std::fs::File::create(path).unwrap();
-    let mut writer = parquet::arrow::ArrowWriter::try_new(file, schema, None).unwrap();
-    writer.write(&batch).unwrap();
-    writer.close().unwrap();
+    let ids = gsr_data::dataset::FrameIds {
+        index: (0..rows.len() as i64).collect(),
+        episode_index: rows.iter().map(|r| r.0).collect(),
+        frame_index: rows.iter().map(|r| r.1).collect(),
+    };
+    let weights: Vec<f32> = rows.iter().map(|r| r.2).collect();
+    gsr_data::weights::write_parquet(path, &weights, &ids, &Default::default()).unwrap();
 }
 
 /// The cache, job and entry of the small ResNet's embeddings of the frame

@@ -28,100 +28,16 @@ pub fn benchmark(args: &BenchmarkArgs) -> Result<()> {
     Ok(())
 }
 
-/// Runs `gsr results merge`.
+/// Runs `gsr results merge` ([`Results::merge`]).
 pub fn merge(args: &MergeArgs) -> Result<()> {
     let inputs: Vec<&Path> = args.results.iter().map(PathBuf::as_path).collect();
     gsr_atomic::refuse_clashes(&inputs, &[args.out.as_path()])?;
-    let mut files = Vec::new();
-    for path in &args.results {
-        files.push((path, read(path)?));
-    }
-    let (first_path, first) = &files[0];
-    let mut merged = first.clone();
-    let Some(base) = first.provenance.clone() else {
-        bail!(
-            "{}: no provenance, so its demos cannot be checked",
-            first_path.display()
-        );
-    };
-    let mut sources =
-        vec![serde_json::json!({"file": first_path.display().to_string(), "provenance": base})];
-    for (path, other) in &files[1..] {
-        let at = || path.display().to_string();
-        if (&other.task, &other.policy, other.reference_tts)
-            != (&first.task, &first.policy, first.reference_tts)
-        {
-            bail!(
-                "{}: another task, policy or reference time than {}",
-                at(),
-                first_path.display()
-            );
-        }
-        let Some(p) = &other.provenance else {
-            bail!("{}: no provenance, so its demos cannot be checked", at());
-        };
-        for d in &p.datasets {
-            if let Some(mine) = merged
-                .provenance
-                .as_ref()
-                .and_then(|m| m.datasets.iter().find(|x| x.filter_key == d.filter_key))
-                && !mine.same_demos(d)
-            {
-                bail!(
-                    "{}: subset {} holds other demos than in {} (fingerprints differ)",
-                    at(),
-                    d.filter_key.as_deref().unwrap_or("-"),
-                    first_path.display()
-                );
-            }
-        }
-        for r in &other.runs {
-            if merged
-                .runs
-                .iter()
-                .any(|m| (&m.subset, &m.method, m.seed) == (&r.subset, &r.method, r.seed))
-            {
-                bail!(
-                    "{}: {} seed {} is in another file too",
-                    at(),
-                    r.method,
-                    r.seed
-                );
-            }
-            merged.runs.push(r.clone());
-        }
-        if let Some(mine) = merged.provenance.as_mut() {
-            for d in &p.datasets {
-                if !mine.datasets.iter().any(|x| x.filter_key == d.filter_key) {
-                    mine.datasets.push(d.clone());
-                }
-            }
-        }
-        if p.build != base.build {
-            merged.notes.insert("mixed_builds".into(), true.into());
-        }
-        // The weights' waste AUC, per subset and method, of every file.
-        if let Some(theirs) = other.notes.get("waste_auc").and_then(|a| a.as_object()) {
-            let mine = merged
-                .notes
-                .entry("waste_auc".to_string())
-                .or_insert_with(|| serde_json::json!({}));
-            for (subset, methods) in theirs {
-                if let (Some(into), Some(from)) = (
-                    mine.as_object_mut().map(|m| {
-                        m.entry(subset.clone())
-                            .or_insert_with(|| serde_json::json!({}))
-                    }),
-                    methods.as_object(),
-                ) && let Some(into) = into.as_object_mut()
-                {
-                    into.extend(from.clone());
-                }
-            }
-        }
-        sources.push(serde_json::json!({"file": at(), "provenance": p}));
-    }
-    merged.notes.insert("merged_from".into(), sources.into());
+    let files = args
+        .results
+        .iter()
+        .map(|path| Ok((path.display().to_string(), read(path)?)))
+        .collect::<Result<Vec<_>>>()?;
+    let merged = Results::merge(&files).map_err(anyhow::Error::msg)?;
     gsr_atomic::write_bytes(&args.out, merged.to_json().as_bytes())?;
     crate::output::say!("wrote {} ({} runs)", args.out.display(), merged.runs.len());
     Ok(())
