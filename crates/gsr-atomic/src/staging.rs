@@ -140,6 +140,7 @@ impl Staging {
                             match backup {
                                 Some(b) => {
                                     let _ = std::fs::rename(&b, target);
+                                    unregister(list, &b);
                                 }
                                 None => remove_any(target),
                             }
@@ -154,9 +155,7 @@ impl Staging {
             for (_, backup) in done {
                 if let Some(b) = backup {
                     let _ = std::fs::remove_file(&b);
-                    if let Some(i) = list.iter().rposition(|p| *p == b) {
-                        list.swap_remove(i);
-                    }
+                    unregister(list, &b);
                 }
             }
             Ok(())
@@ -167,6 +166,13 @@ impl Staging {
         }
         drop(lock);
         Ok(())
+    }
+}
+
+/// Takes a backup that is gone (put back or removed) off `list`.
+fn unregister(list: &mut Vec<PathBuf>, backup: &Path) {
+    if let Some(i) = list.iter().rposition(|p| p == backup) {
+        list.swap_remove(i);
     }
 }
 
