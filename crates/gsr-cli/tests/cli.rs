@@ -1681,3 +1681,110 @@ fn an_update_of_a_normalised_dataset_keeps_the_saved_statistics() {
     assert_eq!(res.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&res.stderr).contains("keeps its normalisation"));
 }
+
+/// A run report with its timings (which differ run to run) taken out.
+fn report_without_times(path: &Path) -> serde_json::Value {
+    let mut report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    report.as_object_mut().unwrap().remove("seconds");
+    report
+}
+
+#[test]
+fn a_weighing_job_gives_the_same_outputs_from_its_flags_and_from_its_file() {
+    let dir = tmp();
+    let d = path(&dir, "demos.hdf5");
+    ok(&[
+        "gen",
+        "--operators",
+        "better=2,worse=3",
+        "--seed",
+        "4",
+        "--out",
+        s(&d),
+    ]);
+    for run in ["flags", "file"] {
+        std::fs::create_dir(path(&dir, run)).unwrap();
+    }
+    let out = |run: &str, name: &str| path(&dir, &format!("{run}/{name}"));
+    let flags = |run: &str| -> Vec<String> {
+        [
+            "weight",
+            s(&d),
+            "--filter-key",
+            "worse_better",
+            "--alpha",
+            "0.75",
+            "--beta2",
+            "2",
+            "--normalize",
+            "mean1",
+            "--out",
+            s(&out(run, "w.npy")),
+            "--report",
+            s(&out(run, "report.json")),
+            "--save-search",
+            s(&out(run, "search.npz")),
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    let args = flags("flags");
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let printed = ok(&[&args[..], &["--print-config"]].concat());
+    assert!(
+        !out("flags", "w.npy").exists(),
+        "--print-config writes nothing"
+    );
+    // The job names its outputs; the file's run writes beside the flags'.
+    let job = String::from_utf8(printed.stdout)
+        .unwrap()
+        .replace(s(&path(&dir, "flags")), s(&path(&dir, "file")));
+    for needle in [
+        "alpha = 0.75",
+        "beta2 = 2.0",
+        "filter_key = \"worse_better\"",
+        "normalize = \"mean1\"",
+    ] {
+        assert!(job.contains(needle), "{needle}: {job}");
+    }
+    let job_file = path(&dir, "job.toml");
+    std::fs::write(&job_file, &job).unwrap();
+    ok(&args);
+    ok(&["weight", "--config", s(&job_file)]);
+    assert_eq!(
+        std::fs::read(out("flags", "w.npy")).unwrap(),
+        std::fs::read(out("file", "w.npy")).unwrap()
+    );
+    assert_eq!(
+        report_without_times(&out("flags", "report.json")),
+        report_without_times(&out("file", "report.json"))
+    );
+    let search = |run: &str| {
+        gsr_data::npz::saved_search::read_saved_search(&out(run, "search.npz")).unwrap()
+    };
+    assert_eq!(search("flags").search, search("file").search);
+    // A job flag beside --config is refused by clap; an unknown key in the
+    // file, or a job that writes nothing, names the file.
+    let res = gsr(&["weight", "--config", s(&job_file), "--beta1", "3"]);
+    assert_eq!(res.status.code(), Some(2));
+    for (text, needle) in [
+        (
+            job.replace("[outputs]", "[outputs]\nweigths = \"x.npy\""),
+            "weigths",
+        ),
+        (
+            job.split("[outputs]").next().unwrap().to_string() + "[outputs]\n",
+            "writes nothing",
+        ),
+    ] {
+        let bad = path(&dir, "bad.toml");
+        std::fs::write(&bad, text).unwrap();
+        let res = gsr(&["weight", "--config", s(&bad)]);
+        let stderr = String::from_utf8_lossy(&res.stderr);
+        assert!(
+            !res.status.success() && stderr.contains("bad.toml") && stderr.contains(needle),
+            "{stderr}"
+        );
+    }
+}

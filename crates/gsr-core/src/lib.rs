@@ -86,9 +86,11 @@ pub use crate::vertices::Vertices;
 use crate::distance::{ExactRows, Screening};
 use crate::graph::Adjacency;
 use crate::search::UNREACHABLE;
+use serde::{Deserialize, Serialize};
 
 /// Output normalisation of the per-frame weights (docs/definition.md §8).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Normalize {
     /// The raw weights (default).
     #[default]

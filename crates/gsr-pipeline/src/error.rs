@@ -19,9 +19,36 @@ pub enum PipelineError {
     /// An output could not be written.
     #[error(transparent)]
     Write(#[from] gsr_atomic::WriteError),
+    /// A report page could not be drawn.
+    #[error(transparent)]
+    Report(#[from] gsr_report::ReportError),
     /// A job, evaluation or protocol setting is invalid.
     #[error("{0}")]
     Invalid(String),
+    /// An error with what it happened to (a dataset, a file) in front; the
+    /// message holds both, so every door shows the whole story.
+    #[error("{context}: {cause}")]
+    Context {
+        /// What was being read or computed.
+        context: String,
+        /// What went wrong.
+        cause: Box<PipelineError>,
+    },
+}
+
+/// Puts what an error happened to in front of it ([`PipelineError::Context`]).
+pub(crate) trait WithContext<T> {
+    /// The error of `self`, if any, under `context()`.
+    fn within(self, context: impl FnOnce() -> String) -> Result<T, PipelineError>;
+}
+
+impl<T, E: Into<PipelineError>> WithContext<T> for Result<T, E> {
+    fn within(self, context: impl FnOnce() -> String) -> Result<T, PipelineError> {
+        self.map_err(|e| PipelineError::Context {
+            context: context(),
+            cause: Box::new(e.into()),
+        })
+    }
 }
 
 /// Shorthand for an [`PipelineError::Invalid`] result.

@@ -268,22 +268,7 @@ impl TrainJob {
     /// beside `[weights] kind = "none"` (which has none), are errors.
     pub fn from_file(path: &Path) -> Result<Self, PipelineError> {
         let at = |e: String| PipelineError::Invalid(format!("{}: {e}", path.display()));
-        let text = std::fs::read_to_string(path).map_err(|e| at(e.to_string()))?;
-        let extension = path
-            .extension()
-            .and_then(|e| e.to_str())
-            .map(str::to_ascii_lowercase);
-        let value: serde_json::Value = match extension.as_deref() {
-            Some("toml") => {
-                toml::from_str(&text).map_err(|e| at(gsr_core::error::one_line(&e.to_string())))?
-            }
-            Some("json") => serde_json::from_str(&text).map_err(|e| at(e.to_string()))?,
-            _ => {
-                return Err(at(
-                    "a job file is TOML (.toml) or JSON (.json); name it so".into()
-                ));
-            }
-        };
+        let value = read_job_value(path)?;
         if let Some(weights) = value.get("weights").and_then(|w| w.as_object())
             && weights.get("kind").and_then(|k| k.as_str()) == Some("none")
             && let Some(extra) = weights.keys().find(|k| *k != "kind")
@@ -299,13 +284,39 @@ impl TrainJob {
 
     /// The job as TOML (what `--print-config` prints and `--config` reads).
     pub fn to_toml(&self) -> Result<String, PipelineError> {
-        toml::to_string(self).map_err(|e| PipelineError::Invalid(format!("job as TOML: {e}")))
+        job_toml(self)
     }
 
     /// The job as JSON (what checkpoints store).
     pub fn to_json(&self) -> serde_json::Value {
         serde_json::to_value(self).expect("a job serialises")
     }
+}
+
+/// The settings of a job file (a [`TrainJob`] or a [`crate::WeighJob`]):
+/// TOML (`.toml`) or JSON (`.json`), by its extension in any case; another
+/// extension is refused rather than guessed. Errors name the file.
+pub(crate) fn read_job_value(path: &Path) -> Result<serde_json::Value, PipelineError> {
+    let at = |e: String| PipelineError::Invalid(format!("{}: {e}", path.display()));
+    let text = std::fs::read_to_string(path).map_err(|e| at(e.to_string()))?;
+    let extension = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match extension.as_deref() {
+        Some("toml") => {
+            toml::from_str(&text).map_err(|e| at(gsr_core::error::one_line(&e.to_string())))
+        }
+        Some("json") => serde_json::from_str(&text).map_err(|e| at(e.to_string())),
+        _ => Err(at(
+            "a job file is TOML (.toml) or JSON (.json); name it so".into()
+        )),
+    }
+}
+
+/// A job as TOML (what `--print-config` prints and `--config` reads).
+pub(crate) fn job_toml(job: &impl Serialize) -> Result<String, PipelineError> {
+    toml::to_string(job).map_err(|e| PipelineError::Invalid(format!("job as TOML: {e}")))
 }
 
 #[cfg(test)]

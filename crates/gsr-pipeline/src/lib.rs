@@ -5,6 +5,9 @@
 //! * [`job`]: [`TrainJob`], a serde value holding everything that decides a
 //!   checkpoint (data, [`WeightSource`], policy, optimisation and seed),
 //!   read from and printed as TOML or JSON; [`TrainJob::run`] trains it.
+//! * [`weigh`]: [`WeighJob`], the same for a weighting run (dataset,
+//!   features, GSR parameters, search, outputs); [`WeighJob::run`] is what
+//!   `gsr weight`, `gsr report` and `gsr.weigh` run.
 //! * [`demos`]: training demonstrations read through the one feature
 //!   builder, with the [`gsr_env::ObsLayout`] the checkpoint keeps.
 //! * [`weights`]: per-frame weights from a [`WeightSource`] (none, GSR,
@@ -37,6 +40,7 @@ pub mod progress;
 pub mod protocol;
 pub mod study;
 pub mod train;
+pub mod weigh;
 pub mod weights;
 
 pub use crate::demos::{TrainData, read_demos, read_demos_observed};
@@ -48,3 +52,4 @@ pub use crate::observer::{Observer, Quiet, Stoppable};
 pub use crate::progress::Bars;
 pub use crate::protocol::{Method, Protocol, ProtocolRun};
 pub use crate::train::{Trained, check_new_dir, train_resolved};
+pub use crate::weigh::{WeighJob, Weighed};

@@ -11,6 +11,7 @@
 mod distributed;
 mod pipeline;
 mod policy;
+mod weigh;
 
 use std::path::PathBuf;
 
@@ -638,6 +639,7 @@ fn _gsr(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<policy::Policy>()?;
     pipeline::register(m)?;
     distributed::register(m)?;
+    weigh::register(m)?;
     let build = gsr_env::provenance::Build::from_compile_time(
         env!("CARGO_PKG_VERSION"),
         option_env!("GSR_GIT_COMMIT"),

@@ -21,13 +21,35 @@ use serde::de::DeserializeOwned;
 use crate::{interruptible, json_to_py, on_threads, value_error};
 
 /// A Python value (dict, list, number, string) as JSON.
-fn py_to_json(v: &Bound<'_, PyAny>) -> PyResult<serde_json::Value> {
+pub(crate) fn py_to_json(v: &Bound<'_, PyAny>) -> PyResult<serde_json::Value> {
     let text: String = v
         .py()
         .import("json")?
         .call_method1("dumps", (v,))?
         .extract()?;
     serde_json::from_str(&text).map_err(value_error)
+}
+
+/// The embedding cache of a call: `cache_dir`, else the default place
+/// `gsr weight --encoder` uses; none when `cache` is false.
+pub(crate) fn embed_cache(
+    cache: bool,
+    cache_dir: Option<PathBuf>,
+) -> Option<gsr_pipeline::embed_cache::EmbedCache> {
+    use gsr_pipeline::embed_cache::EmbedCache;
+    cache
+        .then(|| cache_dir.or_else(EmbedCache::default_dir))
+        .flatten()
+        .map(EmbedCache::at)
+}
+
+/// What a long call shows: indicatif bars when `progress`, else nothing.
+pub(crate) fn observer(progress: bool) -> Box<dyn Observer> {
+    if progress {
+        Box::new(Bars::new())
+    } else {
+        Box::new(Quiet)
+    }
 }
 
 /// Copies every field of `over` onto `base`, recursing into objects.
@@ -258,14 +280,10 @@ fn train(
     threads: Option<usize>,
 ) -> PyResult<PathBuf> {
     let job = job_of(job)?;
-    let observer: Box<dyn Observer> = if progress {
-        Box::new(Bars::new())
-    } else {
-        Box::new(Quiet)
-    };
+    let shown = observer(progress);
     interruptible(py, |stop| {
         let observer = Stoppable {
-            inner: observer.as_ref(),
+            inner: shown.as_ref(),
             stop,
         };
         on_threads(threads, || job.run(Some(&out), &observer))?.map_err(value_error)
@@ -561,7 +579,6 @@ fn embed<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     use gsr_learn::vision::contrastive::ContrastiveConfig;
     use gsr_pipeline::embed::{EmbedJob, EncoderSpec};
-    use gsr_pipeline::embed_cache::EmbedCache;
     use numpy::IntoPyArray;
     let mut encoder = EncoderSpec::parse(encoder).map_err(value_error)?;
     if let EncoderSpec::Tcn { train, .. } = &mut encoder {
@@ -588,18 +605,11 @@ fn embed<'py>(
         gsr_atomic::refuse_clashes(&[job.dataset.as_path()], &[path.as_path()])
             .map_err(value_error)?;
     }
-    let cache = cache
-        .then(|| cache_dir.or_else(EmbedCache::default_dir))
-        .flatten()
-        .map(EmbedCache::at);
-    let observer: Box<dyn Observer> = if progress {
-        Box::new(Bars::new())
-    } else {
-        Box::new(Quiet)
-    };
+    let cache = embed_cache(cache, cache_dir);
+    let shown = observer(progress);
     let embedded = interruptible(py, |stop| {
         let observer = Stoppable {
-            inner: observer.as_ref(),
+            inner: shown.as_ref(),
             stop,
         };
         let embedded = on_threads(threads, || {

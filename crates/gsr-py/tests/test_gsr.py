@@ -68,6 +68,40 @@ def test_weights_equal_the_command_line(npz, tmp_path):
     assert report["vertices"] > 0 and "seconds" in report
 
 
+def test_a_weighing_job_gives_the_cli_bytes(maze, tmp_path):
+    """gsr.weigh runs the job `gsr weight --print-config` prints, with the
+    same outputs as the command line; a dict and a job file alike."""
+    (tmp_path / "cli").mkdir()
+    flags = [
+        "weight", maze, "--alpha", "0.75", "--beta1", "4", "--normalize", "mean1",
+        "--out", tmp_path / "cli" / "w.parquet", "--report", tmp_path / "cli" / "r.json",
+    ]
+    import tomllib
+
+    job_text = cli(*flags, "--print-config").stdout
+    cli(*flags)
+    job = tomllib.loads(job_text.replace(str(tmp_path / "cli"), str(tmp_path / "py")))
+    (tmp_path / "py").mkdir()
+    out = gsr.weigh(job, progress=False)
+    assert out["params"]["alpha"] == 0.75 and out["params"]["beta1"] == 4.0
+    assert out["report"]["vertices"] > 0
+    a = pq.read_table(tmp_path / "cli" / "w.parquet")
+    b = pq.read_table(tmp_path / "py" / "w.parquet")
+    assert a.equals(b)
+    reports = [json.loads((tmp_path / run / "r.json").read_text()) for run in ("cli", "py")]
+    for r in reports:
+        r.pop("seconds")
+    assert reports[0] == reports[1]
+    # A job file too; a job that writes nothing is refused before any work.
+    path = tmp_path / "job.toml"
+    path.write_text(job_text.replace(str(tmp_path / "cli"), str(tmp_path / "file")))
+    (tmp_path / "file").mkdir()
+    gsr.weigh(str(path), progress=False)
+    assert pq.read_table(tmp_path / "file" / "w.parquet").equals(a)
+    with pytest.raises(ValueError, match="writes nothing"):
+        gsr.weigh({"data": {"path": str(maze)}, "outputs": {}}, progress=False)
+
+
 def test_layouts_and_precisions(npz):
     _, x, ends = npz
     w64, _ = gsr.compute_weights(x, ends)

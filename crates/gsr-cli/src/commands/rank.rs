@@ -9,7 +9,7 @@ use gsr_core::{compute_weights, rank_demos};
 use gsr_data::open::Opened;
 use gsr_data::ranking::{RankedDemo, write_ranking};
 
-use super::{WeightInput, thread_pool};
+use super::{open_input, thread_pool};
 use crate::args::RankArgs;
 use crate::output::say;
 use gsr_pipeline::Bars;
@@ -41,8 +41,7 @@ pub fn run(args: &RankArgs) -> Result<()> {
     let params = args.gsr.params();
     params.validate()?;
     let pool = thread_pool(args.threads)?;
-    let input =
-        pool.install(|| WeightInput::open(&args.data, args.out_of_core, params.stride, None))?;
+    let input = pool.install(|| open_input(&args.data, args.out_of_core, params.stride))?;
     say!("{}", input.description());
     let out = pool
         .install(|| compute_weights(input.features(), input.episodes(), &params, &Bars::new()))

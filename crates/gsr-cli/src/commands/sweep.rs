@@ -10,11 +10,10 @@ use gsr_report::figures::weight_cdf;
 use gsr_report::html::{Page, markdown_table};
 use serde::Serialize;
 
-use super::WeightInput;
-use super::report::{episode_groups, write_page_dir};
-use super::thread_pool;
+use super::{open_input, thread_pool};
 use crate::args::SweepArgs;
 use gsr_pipeline::Bars;
+use gsr_pipeline::weigh::{episode_groups, write_page_dir};
 
 use crate::output::say;
 
@@ -74,8 +73,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
         p.validate()?;
     }
     let pool = thread_pool(args.threads)?;
-    let input =
-        pool.install(|| WeightInput::open(&args.data, args.out_of_core, args.search.stride, None))?;
+    let input = pool.install(|| open_input(&args.data, args.out_of_core, args.search.stride))?;
     say!("{}", input.description());
     let groups = match input.loaded() {
         Some(data) => episode_groups(data)?,

@@ -6,6 +6,8 @@ the goal quickly and drops hesitations, failed grasps and detours.
 
 * :func:`compute_weights` -- weights from a feature matrix, in one call
   (:mod:`gsr.distributed`: the same weights with the neighbour search on Ray).
+* :func:`weigh` -- a weighting job (dataset, features, parameters, search,
+  outputs) run as ``gsr weight`` runs it, with the same output bytes.
 * :func:`rank_demos` -- the episodes ranked by their weights (``gsr rank``).
 * :func:`load_dataset` -- robomimic HDF5, LeRobot, diffusion_policy zarr or
   ``.npz`` read exactly as the ``gsr`` command line reads them.
@@ -38,6 +40,7 @@ from ._gsr import (
     results_table,
     subsets,
     train,
+    weigh,
     write_results,
     write_weights,
 )
@@ -59,6 +62,7 @@ __all__ = [
     "results_table",
     "subsets",
     "train",
+    "weigh",
     "write_results",
     "write_weights",
 ]

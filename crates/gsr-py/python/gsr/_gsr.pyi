@@ -166,6 +166,20 @@ def train(
     """Trains ``job`` and writes the checkpoint directory ``out`` (new).
     Ctrl-C stops it within a second (``KeyboardInterrupt``, nothing written)."""
 
+def weigh(
+    job: Union[Mapping[str, Any], PathLike],
+    *,
+    cache: bool = True,
+    cache_dir: Optional[PathLike] = None,
+    progress: bool = True,
+    threads: Optional[int] = None,
+) -> dict[str, Any]:
+    """Runs a weighting job (a dict with ``data``, ``features``, ``params``,
+    ``search`` and ``outputs`` as ``gsr weight --print-config`` prints it, or
+    a job file) and writes every output or none; the same job gives the same
+    bytes as ``gsr weight --config``. Returns ``report``, ``params`` (as run)
+    and ``features``. Ctrl-C stops it within a second (nothing written)."""
+
 def embed(
     dataset: PathLike,
     encoder: str = "tcn",

@@ -1,0 +1,385 @@
+//! A weighting job: everything that decides a run of GSR weights on a
+//! dataset, as one serde value, the weighting's counterpart of
+//! [`crate::TrainJob`]. `gsr weight` builds one from its flags or reads it
+//! from a file (`--config job.toml`, `--print-config` prints it), `gsr
+//! report` builds one with only a report page to write, and `gsr.weigh`
+//! takes one from Python; [`WeighJob::validate`] holds every rule once and
+//! [`WeighJob::run`] does the rest, so the doors give the same bytes.
+
+mod input;
+mod page;
+mod ray;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use gsr_core::{GsrOutput, GsrParams, KnnMethod, NeighbourSearch, Normalize};
+use gsr_data::copy::{lerobot_copy, robomimic_copy};
+use gsr_data::npz::saved_search::{read_saved_search, write_saved_search};
+use gsr_data::open::Opened;
+use gsr_data::weights::{self, SidecarMeta, WeightsFormat};
+use serde::{Deserialize, Serialize};
+
+pub use self::input::{Streamed, WeighInput};
+pub use self::page::{episode_groups, report_camera, write_page_dir, write_report_dir};
+pub use self::ray::RaySpec;
+use crate::embed_cache::EmbedCache;
+use crate::error::{PipelineError, WithContext, invalid};
+use crate::job::{DataSpec, FeatureSpec, job_toml, read_job_value};
+use crate::observer::Observer;
+
+/// Everything that decides a weighting run and what it writes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WeighJob {
+    /// The dataset (its path, format and filter key; the keys GSR sees are
+    /// the `features`' business, so `obs_keys`, `image_keys` and
+    /// `frozen_encoder`, which are a policy's, are refused here).
+    pub data: DataSpec,
+    /// What GSR sees of each frame.
+    #[serde(default)]
+    pub features: FeatureSpec,
+    /// The GSR parameters (docs/definition.md); default [`GsrParams::default`].
+    #[serde(default)]
+    pub params: GsrParams,
+    /// How the neighbour search is read, kept or spread.
+    #[serde(default)]
+    pub search: SearchSpec,
+    /// What the run writes; at least one output.
+    pub outputs: Outputs,
+}
+
+/// How the neighbour search of a [`WeighJob`] runs, beside its parameters
+/// (which are [`GsrParams`]' `stride`, `tol_neighbors`, `neighbors`,
+/// `max_aug_degree` and `knn`).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SearchSpec {
+    /// Read the `features` of an `.npz` in row blocks, keeping only the
+    /// vertex rows in memory (the weights equal a whole read's).
+    pub out_of_core: bool,
+    /// Also save the neighbour search here (`.npz`), for a later
+    /// `update` with episodes added. Exact search only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub save: Option<PathBuf>,
+    /// Continue from a search saved on the first episodes of this dataset;
+    /// may name the same file as `save`. Exact search only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub update: Option<PathBuf>,
+    /// Pass 1 of the exact search on a Ray cluster.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ray: Option<RaySpec>,
+}
+
+/// What a [`WeighJob`] writes. Every output is staged and appears only when
+/// all are written; an existing file is replaced, a report directory must
+/// be new.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Outputs {
+    /// The weights: `.parquet` (a sidecar keyed by the dataset's own frame
+    /// identities, with the parameters and report in its footer) or `.npy`
+    /// (bare float32 in gsr's frame order).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub weights: Option<PathBuf>,
+    /// Output normalisation of the frame weights (docs/definition.md §8).
+    pub normalize: Normalize,
+    /// The run report as JSON.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub report: Option<PathBuf>,
+    /// A new directory for the HTML report and its figures.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub report_dir: Option<PathBuf>,
+    /// The camera the report's pictures show (`none` for none; default: the
+    /// first camera of the encoder, else the dataset's first image key).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub report_camera: Option<String>,
+    /// A copy of the dataset carrying the weights (robomimic
+    /// `data/<demo>/weights`, or a LeRobot `weight` column).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub copy: Option<PathBuf>,
+}
+
+impl Outputs {
+    /// The files and directories the run writes (the saved search apart).
+    fn paths(&self) -> Vec<&Path> {
+        [&self.weights, &self.report, &self.report_dir, &self.copy]
+            .into_iter()
+            .flatten()
+            .map(PathBuf::as_path)
+            .collect()
+    }
+}
+
+/// What a [`WeighJob`] computed; its outputs are written.
+pub struct Weighed {
+    /// The weights, the graph and the report (normalised as asked).
+    pub output: GsrOutput,
+    /// The parameters the run used (an automatic `knn` resolved to exact
+    /// where a search is kept or continued).
+    pub params: GsrParams,
+    /// What the features are.
+    pub description: String,
+    /// The figures of the report page, when one was written.
+    pub figures: Option<usize>,
+    /// Seconds from the start of the run to its outputs written.
+    pub seconds: f64,
+}
+
+impl WeighJob {
+    /// A job on `data` with the default features and parameters, writing
+    /// nothing yet.
+    pub fn new(data: DataSpec) -> Self {
+        Self {
+            data,
+            features: FeatureSpec::default(),
+            params: GsrParams::default(),
+            search: SearchSpec::default(),
+            outputs: Outputs::default(),
+        }
+    }
+
+    /// Refuses settings that are invalid or do not go together, naming them
+    /// by their flag and their job-file key.
+    pub fn validate(&self) -> Result<(), PipelineError> {
+        self.params.validate()?;
+        self.features.validate()?;
+        let data = &self.data;
+        if data.obs_keys.is_some() || data.image_keys.is_some() || data.frozen_encoder.is_some() {
+            return invalid(
+                "a weighting job's keys are its features' (features.obs_keys, features.image_keys, \
+                 features.encoder), not data.obs_keys, data.image_keys or data.frozen_encoder",
+            );
+        }
+        let out = &self.outputs;
+        if out.paths().is_empty() {
+            return invalid(
+                "the job writes nothing: give outputs.weights (--out), report, report_dir or copy",
+            );
+        }
+        if let Some(path) = &out.weights {
+            WeightsFormat::from_path(path)?;
+        }
+        if out.report_camera.is_some() && out.report_dir.is_none() {
+            return invalid(
+                "--report-camera (outputs.report_camera) is for a report page (--report-dir, outputs.report_dir)",
+            );
+        }
+        let search = &self.search;
+        if search.out_of_core && (out.report_dir.is_some() || out.copy.is_some()) {
+            return invalid(
+                "--out-of-core (search.out_of_core) writes no report page or dataset copy \
+                 (--report-dir, --write-copy)",
+            );
+        }
+        if let Some(ray) = &search.ray {
+            ray.validate()?;
+            if search.out_of_core || search.update.is_some() {
+                return invalid(
+                    "--ray (search.ray) takes no --out-of-core or --update-search (search.out_of_core, search.update)",
+                );
+            }
+            if self.params.knn == KnnMethod::Approx {
+                return invalid(
+                    "--ray runs the exact neighbour search; it does not take --knn approx",
+                );
+            }
+        }
+        if self.keeps_search() {
+            self.params.knn.for_saved_search()?;
+        }
+        Ok(())
+    }
+
+    /// Whether the search is saved, continued or made on a cluster (and is
+    /// then exact).
+    fn keeps_search(&self) -> bool {
+        let s = &self.search;
+        s.save.is_some() || s.update.is_some() || s.ray.is_some()
+    }
+
+    /// Every file the job reads: the dataset, an encoder's weights file and
+    /// a search to update (no output may be one of them).
+    pub fn input_files(&self) -> Vec<PathBuf> {
+        let mut files = vec![self.data.path.clone()];
+        files.extend(
+            self.features
+                .encoder
+                .as_ref()
+                .and_then(|e| e.weights_file())
+                .map(PathBuf::from),
+        );
+        files
+    }
+
+    /// Reads a job file (TOML or JSON, as [`WeighJob::to_toml`] writes it):
+    /// every setting in it is used or refused.
+    pub fn from_file(path: &Path) -> Result<Self, PipelineError> {
+        let job: Self = serde_json::from_value(read_job_value(path)?)
+            .map_err(|e| PipelineError::Invalid(e.to_string()))
+            .within(|| path.display().to_string())?;
+        job.validate().within(|| path.display().to_string())?;
+        Ok(job)
+    }
+
+    /// The job as TOML (what `--print-config` prints and `--config` reads).
+    pub fn to_toml(&self) -> Result<String, PipelineError> {
+        job_toml(self)
+    }
+
+    /// Runs the job on the current rayon pool: reads the features (through
+    /// `cache` for an encoder's embeddings), runs the neighbour search
+    /// (continued, saved or spread as [`SearchSpec`] says), computes the
+    /// weights, and writes every output ([`Outputs`]) or none.
+    pub fn run(
+        &self,
+        cache: Option<&EmbedCache>,
+        observer: &dyn Observer,
+    ) -> Result<Weighed, PipelineError> {
+        self.validate()?;
+        let out = &self.outputs;
+        if let Some(dir) = out.report_dir.as_ref().filter(|d| d.exists()) {
+            return invalid(format!(
+                "{}: already exists; choose a new directory",
+                dir.display()
+            ));
+        }
+        // The search read by `update` is an input too, which only `save`
+        // may replace (a search updated in place).
+        let outputs = out.paths();
+        let every_output: Vec<&Path> = outputs
+            .iter()
+            .copied()
+            .chain(self.search.save.as_deref())
+            .collect();
+        let mut inputs = self.input_files();
+        gsr_atomic::refuse_clashes(&inputs, &every_output)?;
+        inputs.extend(self.search.update.clone());
+        gsr_atomic::refuse_clashes(&inputs, &outputs)?;
+        let mut params = self.params.clone();
+        if self.keeps_search() {
+            params.knn = params.knn.for_saved_search()?;
+        }
+        let saved = self
+            .search
+            .update
+            .as_deref()
+            .map(read_saved_search)
+            .transpose()?;
+        let started = Instant::now();
+        let scaling = saved.as_ref().and_then(|f| f.scaling.as_ref());
+        let input = WeighInput::open(
+            &self.data,
+            &self.features,
+            self.search.out_of_core,
+            params.stride,
+            cache,
+            scaling,
+            observer,
+        )?;
+        let data = input.loaded();
+        let camera = match (&out.report_dir, data) {
+            (Some(_), Some(data)) => report_camera(data, out.report_camera.as_deref())?,
+            _ => None,
+        };
+        if out.copy.is_some()
+            && !matches!(
+                data.map(|d| &d.opened),
+                Some(Opened::Robomimic(_) | Opened::Lerobot(_))
+            )
+        {
+            return invalid(
+                "--write-copy (outputs.copy) writes robomimic and LeRobot datasets; for this input use the sidecar (--out)",
+            );
+        }
+        observer.line(&format!(
+            "{} (read in {:.3}s)",
+            input.description(),
+            started.elapsed().as_secs_f64()
+        ));
+        let from_cluster = match (&self.search.ray, data) {
+            (Some(ray), Some(data)) => {
+                let beside = outputs.first().copied().unwrap_or(Path::new("."));
+                Some(ray.search(data, &params, beside, observer)?)
+            }
+            _ => None,
+        };
+        let continued = saved.as_ref().map(|f| &f.search).or(from_cluster.as_ref());
+        let (mut output, search) = NeighbourSearch::weigh(
+            input.features(),
+            input.episodes(),
+            &params,
+            continued,
+            self.search.save.is_some(),
+            None,
+            observer.weights_progress(),
+        )
+        .within(|| match &self.search.update {
+            Some(state) => format!(
+                "{} updated from {}",
+                self.data.path.display(),
+                state.display()
+            ),
+            None => self.data.path.display().to_string(),
+        })?;
+        output.normalize(out.normalize);
+        let w = output.frame_weights_f32();
+        let mut staging = gsr_atomic::Staging::new();
+        if let Some(path) = &out.weights {
+            let staged = staging.path_for(path);
+            match WeightsFormat::from_path(path)? {
+                WeightsFormat::Npy => weights::write_npy(&staged, &w)?,
+                WeightsFormat::Parquet => {
+                    let meta = SidecarMeta {
+                        params: Some(params.clone()),
+                        report: Some(
+                            serde_json::to_value(&output.report).expect("a report serialises"),
+                        ),
+                        features: Some(input.description().to_string()),
+                    };
+                    weights::write_parquet(&staged, &w, &input.frame_ids(), &meta)?
+                }
+            }
+        }
+        if let (Some(dest), Some(data)) = (&out.copy, data) {
+            let staged = staging.path_for(dest);
+            match &data.opened {
+                Opened::Robomimic(r) => robomimic_copy(r, &data.episode_ids, &w, &staged)?,
+                Opened::Lerobot(l) => lerobot_copy(l, &data.frame_ids, &w, &staged)?,
+                _ => unreachable!("the copy's format was checked above"),
+            }
+        }
+        if let Some(path) = &out.report {
+            write_json(&staging.path_for(path), &output.report)?;
+        }
+        if let (Some(path), Some(search)) = (&self.search.save, &search) {
+            write_saved_search(&staging.path_for(path), search, input.scaling())?;
+        }
+        let figures = match (&out.report_dir, data) {
+            (Some(dir), Some(data)) => Some(write_report_dir(
+                &staging.path_for(dir),
+                &self.data.path,
+                data,
+                &params,
+                &output,
+                camera.as_deref(),
+            )?),
+            _ => None,
+        };
+        staging.commit()?;
+        Ok(Weighed {
+            output,
+            params,
+            description: input.description().to_string(),
+            figures,
+            seconds: started.elapsed().as_secs_f64(),
+        })
+    }
+}
+
+/// Writes `value` as pretty-printed JSON to `path`, atomically.
+pub fn write_json(path: &Path, value: &impl Serialize) -> Result<(), PipelineError> {
+    let json = serde_json::to_string_pretty(value)
+        .map_err(|e| PipelineError::Invalid(format!("{}: {e}", path.display())))?;
+    Ok(gsr_atomic::write_bytes(path, json.as_bytes())?)
+}
