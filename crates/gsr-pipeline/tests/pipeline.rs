@@ -257,6 +257,37 @@ fn shared_neighbour_searches_give_each_sources_own_weights() {
 }
 
 #[test]
+fn a_training_jobs_gsr_weights_are_the_weighing_jobs() {
+    use gsr_pipeline::weigh::{Outputs, WeighJob};
+    use gsr_pipeline::weights::frame_weights;
+    let dir = tempfile::tempdir().unwrap();
+    let data = maze(dir.path());
+    let spec = DataSpec::new(&data).with_filter_key("worse_better20");
+    let train = gsr_pipeline::read_demos(&spec).unwrap();
+    for source in [gsr_with(0.5, 2.0, 1.0), gsr_with(1.0, 4.0, 2.0)] {
+        let WeightSource::Gsr { params, features } = &source else {
+            unreachable!()
+        };
+        let out = dir.path().join("w.npy");
+        let job = WeighJob {
+            features: features.clone(),
+            params: params.clone(),
+            outputs: Outputs {
+                weights: Some(out.clone()),
+                ..Outputs::default()
+            },
+            ..WeighJob::new(spec.clone())
+        };
+        let weighed = job.run(None, &Quiet).unwrap();
+        let written: ndarray::Array1<f32> =
+            ndarray_npy::ReadNpyExt::read_npy(std::fs::File::open(&out).unwrap()).unwrap();
+        let trained = frame_weights(&spec, &train, &source, &Quiet).unwrap();
+        assert_eq!(written.to_vec(), trained, "{params:?}");
+        assert_eq!(weighed.output.frame_weights_f32(), trained);
+    }
+}
+
+#[test]
 fn an_automatic_alpha_in_a_shared_search_reports_its_choice_and_weighs_as_that_value() {
     use gsr_pipeline::weights::frame_weights_shared;
     let dir = tempfile::tempdir().unwrap();
