@@ -9,6 +9,7 @@
 //! jobs, evaluations, subsets and results shared with the command line.
 
 mod distributed;
+mod envs;
 mod pipeline;
 mod policy;
 mod weigh;
@@ -640,6 +641,7 @@ fn _gsr(m: &Bound<'_, PyModule>) -> PyResult<()> {
     pipeline::register(m)?;
     distributed::register(m)?;
     weigh::register(m)?;
+    envs::register(m)?;
     let build = gsr_env::provenance::Build::from_compile_time(
         env!("CARGO_PKG_VERSION"),
         option_env!("GSR_GIT_COMMIT"),

@@ -20,7 +20,11 @@ pub struct Policy {
 }
 
 /// A numpy-convertible value as flat float32 values.
-fn flat_f32<'py>(py: Python<'py>, v: &Bound<'py, PyAny>, what: &str) -> PyResult<Vec<f32>> {
+pub(crate) fn flat_f32<'py>(
+    py: Python<'py>,
+    v: &Bound<'py, PyAny>,
+    what: &str,
+) -> PyResult<Vec<f32>> {
     let arr = py
         .import("numpy")?
         .call_method1("asarray", (v, "float32"))

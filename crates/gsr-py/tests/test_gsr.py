@@ -349,6 +349,57 @@ def test_policy_acts_like_gsr_eval(maze, tmp_path):
         gsr.Policy.load(tmp_path)
 
 
+def test_any_policy_scores_in_the_python_envs_as_gsr_eval(maze, tmp_path):
+    import gsr.envs
+
+    ckpt = tmp_path / "ckpt"
+    cli("train", maze, "--steps", "2000", "--out", ckpt)
+    policy = gsr.Policy.load(ckpt)
+    ours = gsr.envs.evaluate(policy, "maze", rollouts=6, seed=3, dataset=maze)
+    theirs = gsr.evaluate(ckpt, rollouts=6, seed=3, dataset=maze)
+    assert ours == theirs
+    assert ours["success_rate"] > 0 and ours["normalised_proficiency"] is not None, ours
+    assert ours["rollouts"] == 6 and ours["reference_tts"] is not None
+    # A plain callable: standing still never reaches the goal.
+    still = gsr.envs.evaluate(lambda obs: np.zeros(2), "maze", rollouts=2)
+    assert still["success_rate"] == 0.0 and still["time_to_success"] is None
+    env = gsr.TaskEnv("pick-place", image_size=16, cameras=["agentview", "eye_in_hand"])
+    obs = env.reset(7)
+    assert obs["agentview_image"].shape == (16, 16, 3) and obs["agentview_image"].dtype == np.uint8
+    assert env.image_keys == ["agentview_image", "robot0_eye_in_hand_image"]
+    again = gsr.TaskEnv("pick-place").reset(7)
+    for key, value in again.items():
+        np.testing.assert_array_equal(value, obs[key])
+    with pytest.raises(ValueError, match="takes"):
+        env.step(np.zeros(env.action_dim + 1))
+    with pytest.raises(ValueError, match="not maze or pick-place"):
+        gsr.TaskEnv("lift")
+    with pytest.raises(ValueError, match="image_size"):
+        gsr.TaskEnv("maze", cameras=["agentview"])
+    with pytest.raises(ValueError, match="one of each"):
+        gsr.score_rollouts("maze", [True], [3, 4])
+
+
+def test_the_tasks_are_gymnasium_environments():
+    gymnasium = pytest.importorskip("gymnasium")
+    import gsr.envs
+    from gymnasium.utils.env_checker import check_env
+
+    gsr.envs.register()
+    gsr.envs.register()  # again: a no-op
+    for env_id in gsr.envs.TASKS:
+        env = gymnasium.make(env_id, image_size=16, render_mode="rgb_array")
+        check_env(env.unwrapped, skip_render_check=False)
+        obs, info = env.reset(seed=gsr.eval_seeds(1)[0])
+        assert not info["is_success"] and env.observation_space.contains(obs)
+        assert env.render().shape == (84, 84, 3)
+        steps, done = 0, False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+            steps, done = steps + 1, terminated or truncated
+        assert steps <= env.unwrapped.horizon and info["is_success"] == terminated
+
+
 def test_ctrl_c_interrupts_the_weighting_within_a_second():
     import signal
 

@@ -18,6 +18,10 @@ the goal quickly and drops hesitations, failed grasps and detours.
   the same code path (and the same checkpoint bytes) as ``gsr train``.
 * :class:`Policy` -- a checkpoint acting in any simulator;
   :func:`evaluate` -- its scores on a built-in task, as ``gsr eval``.
+* :class:`TaskEnv`, :func:`eval_seeds`, :func:`score_rollouts` -- the
+  built-in tasks stepped from Python; :mod:`gsr.envs` makes them Gymnasium
+  environments (``gsr/PickPlace-v0``, ``gsr/Maze-v0``) and scores any
+  policy on them as ``gsr eval`` does.
 * :func:`subsets`, :func:`write_results`, :func:`results_table`,
   :func:`plot_results`, :func:`plot_study` -- the
   training subsets and the ``results.json`` schema shared with ``gsr demo``.
@@ -26,11 +30,13 @@ the goal quickly and drops hesitations, failed grasps and detours.
 from ._gsr import (
     RESULTS_SCHEMA,
     Policy,
+    TaskEnv,
     TrainJob,
     __version__,
     compute_weights,
     default_params,
     embed,
+    eval_seeds,
     evaluate,
     load_dataset,
     normalised_proficiency,
@@ -38,6 +44,7 @@ from ._gsr import (
     plot_study,
     rank_demos,
     results_table,
+    score_rollouts,
     subsets,
     train,
     weigh,
@@ -48,11 +55,13 @@ from ._gsr import (
 __all__ = [
     "RESULTS_SCHEMA",
     "Policy",
+    "TaskEnv",
     "TrainJob",
     "__version__",
     "compute_weights",
     "default_params",
     "embed",
+    "eval_seeds",
     "evaluate",
     "load_dataset",
     "normalised_proficiency",
@@ -60,6 +69,7 @@ __all__ = [
     "plot_study",
     "rank_demos",
     "results_table",
+    "score_rollouts",
     "subsets",
     "train",
     "weigh",

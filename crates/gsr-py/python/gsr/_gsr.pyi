@@ -166,6 +166,37 @@ def train(
     """Trains ``job`` and writes the checkpoint directory ``out`` (new).
     Ctrl-C stops it within a second (``KeyboardInterrupt``, nothing written)."""
 
+class TaskEnv:
+    """One built-in task (``"pick-place"`` or ``"maze"``) stepped from Python;
+    observations are dicts of float32 arrays under the dataset's keys, with
+    the ``cameras`` rendered as uint8 frames when ``image_size`` is given."""
+    def __init__(
+        self, task: str, *, image_size: Optional[int] = None,
+        cameras: Optional[Sequence[str]] = None,
+    ) -> None: ...
+    def reset(self, seed: int) -> dict[str, np.ndarray]: ...
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], bool]: ...
+    def render(self, camera: str = "agentview", size: int = 84) -> np.ndarray: ...
+    @property
+    def task(self) -> str: ...
+    @property
+    def action_dim(self) -> int: ...
+    @property
+    def horizon(self) -> int: ...
+    @property
+    def image_keys(self) -> list[str]: ...
+    @property
+    def image_size(self) -> Optional[int]: ...
+
+def eval_seeds(n: int, base: int = 0) -> list[int]:
+    """The ``n`` evaluation seeds ``gsr eval --seed base`` rolls out on."""
+
+def score_rollouts(
+    task: str, success: Sequence[bool], steps: Sequence[int], *,
+    dataset: Optional[PathLike] = None,
+) -> dict[str, Any]:
+    """SR, TTS and NP of rollouts run in Python, as ``gsr eval`` scores its own."""
+
 def weigh(
     job: Union[Mapping[str, Any], PathLike],
     *,
