@@ -161,10 +161,42 @@ pub(crate) fn write_table_parquet(
     .map_err(DataError::from)
 }
 
+/// A weights sidecar as read back: one row per frame, and the footer.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Sidecar {
+    /// Global frame index of each row (LeRobot's `index`); `None` for a
+    /// table without the column (one made by hand for `gsr train --weights`).
+    pub index: Option<Vec<i64>>,
+    /// Episode of each row (robomimic: N of `demo_N`).
+    pub episode_index: Vec<i64>,
+    /// Frame of each row within its episode.
+    pub frame_index: Vec<i64>,
+    /// Weight of each row: finite, not negative.
+    pub weight: Vec<f32>,
+    /// The footer's key-value pairs ([`PARAMS_KEY`], [`REPORT_KEY`],
+    /// [`FEATURES_KEY`] and any other but Arrow's own `ARROW:` keys).
+    pub footer: Vec<(String, String)>,
+}
+
 /// Reads a weights sidecar written by [`write_parquet`]: `(episode_index,
 /// frame_index) -> weight`.
 pub fn read_parquet(path: &Path) -> Result<std::collections::HashMap<(i64, i64), f32>, DataError> {
-    crate::contain::contained(|| read_sidecar(path)).unwrap_or_else(|panic| {
+    let table = read_sidecar(path)?;
+    Ok(table
+        .episode_index
+        .iter()
+        .zip(&table.frame_index)
+        .map(|(&e, &f)| (e, f))
+        .zip(table.weight)
+        .collect())
+}
+
+/// Reads a weights sidecar written by [`write_parquet`] whole, checked:
+/// the columns present (`index` may be missing) and typed, no missing
+/// value, weights finite and not negative, one row per `(episode_index,
+/// frame_index)` and per `index`.
+pub fn read_sidecar(path: &Path) -> Result<Sidecar, DataError> {
+    crate::contain::contained(|| read_sidecar_table(path)).unwrap_or_else(|panic| {
         Err(DataError::Corrupt {
             path: path.to_path_buf(),
             reason: format!("the parquet decoder failed: {panic}"),
@@ -172,7 +204,7 @@ pub fn read_parquet(path: &Path) -> Result<std::collections::HashMap<(i64, i64),
     })
 }
 
-fn read_sidecar(path: &Path) -> Result<std::collections::HashMap<(i64, i64), f32>, DataError> {
+fn read_sidecar_table(path: &Path) -> Result<Sidecar, DataError> {
     use arrow_array::cast::AsArray;
     use arrow_array::types::{Float32Type, Int64Type};
     let bad = |problem: String| DataError::Malformed {
@@ -183,13 +215,33 @@ fn read_sidecar(path: &Path) -> Result<std::collections::HashMap<(i64, i64), f32
         path: path.to_path_buf(),
         source,
     })?;
-    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
-        .and_then(|b| b.build())
+    let builder = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
         .map_err(|e| DataError::Corrupt {
             path: path.to_path_buf(),
             reason: format!("not a readable parquet file ({e})"),
         })?;
-    let mut out = std::collections::HashMap::new();
+    let footer = builder
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .map(|pairs| {
+            pairs
+                .iter()
+                .filter(|kv| !kv.key.starts_with("ARROW:"))
+                .filter_map(|kv| Some((kv.key.clone(), kv.value.clone()?)))
+                .collect()
+        })
+        .unwrap_or_default();
+    let reader = builder.build().map_err(|e| DataError::Corrupt {
+        path: path.to_path_buf(),
+        reason: format!("not a readable parquet file ({e})"),
+    })?;
+    let mut out = Sidecar {
+        footer,
+        ..Sidecar::default()
+    };
+    let mut frames = std::collections::HashSet::new();
+    let mut indices = std::collections::HashSet::new();
     for batch in reader {
         let batch = batch.map_err(|e| bad(e.to_string()))?;
         let col = |name: &str| {
@@ -200,6 +252,16 @@ fn read_sidecar(path: &Path) -> Result<std::collections::HashMap<(i64, i64), f32
             })
         };
         let (ep, fr, w) = (col("episode_index")?, col("frame_index")?, col("weight")?);
+        let ix = match batch.column_by_name("index") {
+            Some(ix) => Some(
+                ix.as_primitive_opt::<Int64Type>()
+                    .ok_or_else(|| bad("index must be int64".into()))?,
+            ),
+            None => None,
+        };
+        if ix.is_some() && out.index.is_none() {
+            out.index = Some(Vec::new());
+        }
         let (Some(ep), Some(fr), Some(w)) = (
             ep.as_primitive_opt::<Int64Type>(),
             fr.as_primitive_opt::<Int64Type>(),
@@ -210,6 +272,10 @@ fn read_sidecar(path: &Path) -> Result<std::collections::HashMap<(i64, i64), f32
             ));
         };
         for i in 0..w.len() {
+            if w.is_null(i) || ep.is_null(i) || fr.is_null(i) || ix.is_some_and(|ix| ix.is_null(i))
+            {
+                return Err(bad(format!("row {i} has a missing value")));
+            }
             let key = (ep.value(i), fr.value(i));
             if !(w.value(i).is_finite() && w.value(i) >= 0.0) {
                 return Err(bad(format!(
@@ -219,16 +285,60 @@ fn read_sidecar(path: &Path) -> Result<std::collections::HashMap<(i64, i64), f32
                     w.value(i)
                 )));
             }
-            if w.is_null(i) || ep.is_null(i) || fr.is_null(i) {
-                return Err(bad(format!("row {i} has a missing value")));
-            }
-            if out.insert(key, w.value(i)).is_some() {
+            if !frames.insert(key) {
                 return Err(bad(format!(
                     "episode {} frame {} has more than one row; a sidecar holds one weight per frame",
                     key.0, key.1
                 )));
             }
+            if let (Some(ix), Some(index)) = (ix, out.index.as_mut()) {
+                if !indices.insert(ix.value(i)) {
+                    return Err(bad(format!(
+                        "index {} has more than one row; a sidecar holds one weight per frame",
+                        ix.value(i)
+                    )));
+                }
+                index.push(ix.value(i));
+            }
+            out.episode_index.push(key.0);
+            out.frame_index.push(key.1);
+            out.weight.push(w.value(i));
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_sidecar_reads_back_whole_and_a_repeated_index_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("w.parquet");
+        let ids = FrameIds::numbered(&[3, 5], Some(&[4, 9]));
+        let meta = SidecarMeta {
+            features: Some("keys a, b".into()),
+            ..SidecarMeta::default()
+        };
+        write_parquet(&path, &[0.5, 1.0, 0.0, 2.0, 3.0], &ids, &meta).unwrap();
+        let table = read_sidecar(&path).unwrap();
+        assert_eq!(table.index, Some(vec![0, 1, 2, 3, 4]));
+        assert_eq!(table.episode_index, vec![4, 4, 4, 9, 9]);
+        assert_eq!(table.frame_index, vec![0, 1, 2, 0, 1]);
+        assert_eq!(table.weight, vec![0.5, 1.0, 0.0, 2.0, 3.0]);
+        assert_eq!(
+            table.footer,
+            vec![(FEATURES_KEY.to_string(), "keys a, b".to_string())]
+        );
+        assert_eq!(read_parquet(&path).unwrap()[&(9, 1)], 3.0);
+        let repeated = FrameIds {
+            index: vec![0, 0],
+            episode_index: vec![0, 0],
+            frame_index: vec![0, 1],
+        };
+        write_parquet(&path, &[1.0, 1.0], &repeated, &meta).unwrap();
+        let err = read_sidecar(&path).unwrap_err().to_string();
+        assert!(err.contains("index 0 has more than one row"), "{err}");
+    }
 }

@@ -12,6 +12,7 @@ mod distributed;
 mod envs;
 mod pipeline;
 mod policy;
+mod sidecar;
 mod weigh;
 
 use std::path::PathBuf;
@@ -642,6 +643,7 @@ fn _gsr(m: &Bound<'_, PyModule>) -> PyResult<()> {
     distributed::register(m)?;
     weigh::register(m)?;
     envs::register(m)?;
+    sidecar::register(m)?;
     let build = gsr_env::provenance::Build::from_compile_time(
         env!("CARGO_PKG_VERSION"),
         option_env!("GSR_GIT_COMMIT"),

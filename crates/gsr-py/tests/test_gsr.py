@@ -400,6 +400,57 @@ def test_the_tasks_are_gymnasium_environments():
         assert steps <= env.unwrapped.horizon and info["is_success"] == terminated
 
 
+def test_frame_weights_look_up_by_identity_and_refuse_other_recordings(maze, tmp_path):
+    from gsr.torch import FrameWeights
+
+    w = tmp_path / "w.parquet"
+    cli("weight", maze, "--filter-key", "worse_better20", "--out", w)
+    table = pq.read_table(w).to_pydict()
+    weight = np.asarray(table["weight"], dtype=np.float32)
+    fw = FrameWeights.load(w, maze, filter_key="worse_better20")
+    assert len(fw) == len(weight) and fw.params["alpha"] == gsr.default_params()["alpha"]
+    data = gsr.load_dataset(maze, filter_key="worse_better20")
+    np.testing.assert_array_equal(fw.by_frame(data["episode_index"], data["frame_index"]), weight)
+    perm = np.random.default_rng(0).permutation(len(weight))
+    np.testing.assert_array_equal(fw.by_index(np.asarray(table["index"])[perm]), weight[perm])
+    e, f = int(table["episode_index"][7]), int(table["frame_index"][7])
+    assert fw.by_demo(f"demo_{e}", f) == weight[7]
+    np.testing.assert_array_equal(fw.by_demo([f"demo_{e}", e], [f, f]), weight[[7, 7]])
+    with pytest.raises(ValueError, match="not a robomimic demo name"):
+        fw.by_demo("episode_3", 0)
+    # The whole file holds demos the weights never saw: named, or a fallback.
+    with pytest.raises(KeyError, match="no weight for episode"):
+        FrameWeights.load(w, maze)
+    loose = FrameWeights.load(w, maze, fallback=0.0)
+    whole = gsr.load_dataset(maze)
+    looked = loose.by_frame(whole["episode_index"], whole["frame_index"])
+    assert (looked == 0).sum() == len(whole["episode_index"]) - len(weight)
+    with pytest.raises(KeyError, match=r"index 999999"):
+        fw.by_index([999999])
+    other = tmp_path / "other.hdf5"
+    cli("gen", "--task", "maze", "--operators", "better=5,worse=5", "--seed", "9", "--out", other)
+    with pytest.raises(ValueError, match="another recording"):
+        FrameWeights.load(w, other, filter_key="worse_better20")
+
+
+def test_the_weighted_sampler_draws_frames_as_often_as_their_weight():
+    torch = pytest.importorskip("torch")
+    from gsr.torch import weighted_loss, weighted_sampler
+
+    w = np.array([0.0, 1.0, 2.0, 5.0])
+    draws = list(weighted_sampler(w, 80000, torch.Generator().manual_seed(3)))
+    assert draws == list(weighted_sampler(w, 80000, torch.Generator().manual_seed(3)))
+    counts = np.bincount(draws, minlength=4)
+    expected = 80000 * w / w.sum()
+    assert counts[0] == 0
+    chi2 = (((counts - expected) ** 2)[1:] / expected[1:]).sum()
+    assert chi2 < 13.8  # chi-square, 2 degrees of freedom, p = 0.001
+    loss = weighted_loss(torch.tensor([1.0, 2.0, 3.0]), [0.0, 1.0, 3.0])
+    assert abs(loss.item() - 11.0 / 4.0) < 1e-6
+    with pytest.raises(ValueError, match="not all 0"):
+        weighted_sampler([0.0, 0.0])
+
+
 def test_ctrl_c_interrupts_the_weighting_within_a_second():
     import signal
 

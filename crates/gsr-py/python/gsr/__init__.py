@@ -11,7 +11,9 @@ the goal quickly and drops hesitations, failed grasps and detours.
 * :func:`rank_demos` -- the episodes ranked by their weights (``gsr rank``).
 * :func:`load_dataset` -- robomimic HDF5, LeRobot, diffusion_policy zarr or
   ``.npz`` read exactly as the ``gsr`` command line reads them.
-* :func:`write_weights` -- ``.npy`` or the ``.parquet`` sidecar, atomically.
+* :func:`write_weights` -- ``.npy`` or the ``.parquet`` sidecar, atomically;
+  :func:`read_weights` reads a sidecar back, and :mod:`gsr.torch` looks its
+  weights up by frame identity for a PyTorch trainer (sampler, loss).
 * :func:`embed` -- features from camera frames (self-trained encoder, or a
   ResNet / R3M checkpoint), as ``gsr embed``.
 * :class:`TrainJob`, :func:`train` -- weighted behaviour cloning in process,
@@ -43,6 +45,7 @@ from ._gsr import (
     plot_results,
     plot_study,
     rank_demos,
+    read_weights,
     results_table,
     score_rollouts,
     subsets,
@@ -68,6 +71,7 @@ __all__ = [
     "plot_results",
     "plot_study",
     "rank_demos",
+    "read_weights",
     "results_table",
     "score_rollouts",
     "subsets",

@@ -166,6 +166,11 @@ def train(
     """Trains ``job`` and writes the checkpoint directory ``out`` (new).
     Ctrl-C stops it within a second (``KeyboardInterrupt``, nothing written)."""
 
+def read_weights(path: PathLike) -> dict[str, Any]:
+    """A ``.parquet`` weights sidecar, checked: ``episode_index``,
+    ``frame_index``, ``weight`` and ``index`` (None when absent) as numpy
+    arrays, and the footer's ``params``, ``report`` and ``features``."""
+
 class TaskEnv:
     """One built-in task (``"pick-place"`` or ``"maze"``) stepped from Python;
     observations are dicts of float32 arrays under the dataset's keys, with
