@@ -433,6 +433,37 @@ def test_frame_weights_look_up_by_identity_and_refuse_other_recordings(maze, tmp
         FrameWeights.load(w, other, filter_key="worse_better20")
 
 
+def test_lerobot_batch_weights_sum_to_the_batch_size(maze, tmp_path):
+    from gsr.lerobot import batch_weights
+    from gsr.torch import FrameWeights
+
+    w = tmp_path / "w.parquet"
+    cli("weight", maze, "--out", w)
+    fw = FrameWeights.load(w)
+    index = np.asarray(pq.read_table(w).column("index"))[[3, 40, 41, 200, 7]]
+    got = batch_weights(fw, index)
+    assert got.dtype == np.float32 and abs(got.sum() - 5) < 1e-4
+    np.testing.assert_allclose(got, fw.by_index(index) * 5 / fw.by_index(index).sum(), rtol=1e-6)
+    zero = FrameWeights({"weight": np.zeros(2, np.float32), "episode_index": [0, 0],
+                         "frame_index": [0, 1], "index": [0, 1]})
+    np.testing.assert_array_equal(batch_weights(zero, [0, 1]), [1.0, 1.0])
+
+
+def test_the_lerobot_weighter_gives_the_batch_weights_as_a_tensor(maze, tmp_path):
+    torch = pytest.importorskip("torch")
+    from gsr.lerobot import GsrWeighter, batch_weights
+    from gsr.torch import FrameWeights
+
+    w = tmp_path / "w.parquet"
+    cli("weight", maze, "--out", w)
+    index = np.asarray(pq.read_table(w).column("index"))[[3, 40, 41, 200, 7]]
+    got = batch_weights(FrameWeights.load(w), index)
+    weighter = GsrWeighter(w, maze)
+    weights, stats = weighter.compute_batch_weights({"index": torch.from_numpy(index)})
+    np.testing.assert_allclose(weights.numpy(), got)
+    assert stats["type"] == "gsr" and weighter.get_stats()["batches"] == 1
+
+
 def test_the_weighted_sampler_draws_frames_as_often_as_their_weight():
     torch = pytest.importorskip("torch")
     from gsr.torch import weighted_loss, weighted_sampler

@@ -1,0 +1,73 @@
+"""GSR weights in LeRobot's own training loop.
+
+LeRobot (0.4.x) weighs a batch's per-sample losses through a *sample
+weighter*: ``compute_batch_weights(batch) -> (weights, stats)``, keyed on the
+batch's global frame ``index``, with the weights normalised to sum to the
+batch size, and ``get_stats()``. :class:`GsrWeighter` is one, reading a
+``gsr weight --out W.parquet`` sidecar (LeRobot uses it for policies whose
+``forward(..., reduction="none")`` returns per-sample losses). For the
+policies that return one loss (Diffusion, ACT), sample frames by weight
+instead: :func:`gsr.torch.weighted_sampler` over
+``FrameWeights.by_index(dataset.hf_dataset["index"])``.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Optional, Union
+
+import numpy as np
+
+from .torch import FrameWeights
+
+
+def batch_weights(weights: FrameWeights, index: Any) -> np.ndarray:
+    """The weights of the frames ``index`` of one batch, rescaled to sum to
+    the batch size (LeRobot's convention; all 1 when every weight is 0)."""
+    w = weights.by_index(np.asarray(index).reshape(-1)).astype(np.float64)
+    total = w.sum()
+    if total <= 0:
+        return np.ones_like(w, dtype=np.float32)
+    return (w * (len(w) / total)).astype(np.float32)
+
+
+class GsrWeighter:
+    """LeRobot's sample-weighter interface (``compute_batch_weights``,
+    ``get_stats``; duck-typed, so no LeRobot import) over a GSR sidecar."""
+
+    def __init__(
+        self,
+        sidecar: Union[str, os.PathLike],
+        dataset: Union[str, os.PathLike, None] = None,
+        *,
+        fallback: Optional[float] = None,
+        device: Any = "cpu",
+    ):
+        self.weights = FrameWeights.load(sidecar, dataset, fallback=fallback)
+        self.device = device
+        self._batches = 0
+        self._zero = 0
+        self._samples = 0
+
+    def compute_batch_weights(self, batch: dict) -> tuple[Any, dict]:
+        import torch
+
+        index = batch["index"]
+        if isinstance(index, torch.Tensor):
+            index = index.detach().cpu().numpy()
+        w = batch_weights(self.weights, index)
+        raw = self.weights.by_index(np.asarray(index).reshape(-1))
+        self._batches += 1
+        self._samples += len(raw)
+        self._zero += int((raw == 0).sum())
+        stats = {"mean_weight": float(raw.mean()), "zero_share": float((raw == 0).mean()),
+                 "type": "gsr"}
+        return torch.as_tensor(w, device=self.device), stats
+
+    def get_stats(self) -> dict:
+        return {
+            "type": "gsr",
+            "batches": self._batches,
+            "zero_share": self._zero / self._samples if self._samples else 0.0,
+            "frames": len(self.weights),
+        }
