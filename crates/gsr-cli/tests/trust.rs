@@ -160,7 +160,7 @@ fn a_closed_pipe_ends_the_command_quietly() {
     let input = dir.path().join("in.npz");
     npz(&input);
     let out = dir.path().join("w.npy");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gsr"))
+    let mut child = common::command()
         .args([
             "weight",
             input.to_str().unwrap(),
@@ -289,7 +289,7 @@ fn concurrent_masks_on_one_dataset_are_all_kept() {
         .iter()
         .map(|name| {
             let out = dir.path().join(format!("{name}.csv"));
-            Command::new(env!("CARGO_BIN_EXE_gsr"))
+            common::command()
                 .args([
                     "rank",
                     d,
@@ -341,7 +341,7 @@ fn a_signal_removes_staged_and_temporary_outputs() {
     for signal in ["-INT", "-TERM"] {
         let out = dir.path().join("w.npy");
         let pages = dir.path().join("report");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_gsr"))
+        let mut child = common::command()
             .args([
                 "weight",
                 input.to_str().unwrap(),

@@ -10,13 +10,24 @@ fn cache_dir() -> &'static std::path::Path {
         .path()
 }
 
+/// The `gsr` binary, with the test process's own cache directory and
+/// HDF5's file locks off. The tests write HDF5 files in this process while
+/// other test threads start `gsr` children; a child forked while a file is
+/// open for writing inherits its descriptor (HDF5 opens without
+/// close-on-exec) and with it the file's lock, for as long as it runs, so a
+/// later `gsr` reading that file would find it locked. Nothing in the tests
+/// writes one file from two processes.
+pub fn command() -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_gsr"));
+    command
+        .env("GSR_CACHE_DIR", cache_dir())
+        .env("HDF5_USE_FILE_LOCKING", "FALSE");
+    command
+}
+
 /// Runs `gsr` with `args`.
 pub fn gsr(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_gsr"))
-        .args(args)
-        .env("GSR_CACHE_DIR", cache_dir())
-        .output()
-        .expect("run gsr")
+    command().args(args).output().expect("run gsr")
 }
 
 /// Runs `gsr` and asserts that it succeeded, showing its stderr otherwise.
