@@ -198,8 +198,9 @@ impl WeighJob {
         s.save.is_some() || s.update.is_some() || s.ray.is_some()
     }
 
-    /// Every file the job reads: the dataset, an encoder's weights file and
-    /// a search to update (no output may be one of them).
+    /// The files the job reads besides a search to update: the dataset and
+    /// an encoder's weights file (no output may be one of them; the search
+    /// to update may be replaced by `search.save` alone, [`WeighJob::run`]).
     pub fn input_files(&self) -> Vec<PathBuf> {
         let mut files = vec![self.data.path.clone()];
         files.extend(
@@ -382,4 +383,88 @@ pub fn write_json(path: &Path, value: &impl Serialize) -> Result<(), PipelineErr
     let json = serde_json::to_string_pretty(value)
         .map_err(|e| PipelineError::Invalid(format!("{}: {e}", path.display())))?;
     Ok(gsr_atomic::write_bytes(path, json.as_bytes())?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn job() -> WeighJob {
+        WeighJob {
+            outputs: Outputs {
+                weights: Some("w.parquet".into()),
+                ..Outputs::default()
+            },
+            ..WeighJob::new(DataSpec::new("d.hdf5"))
+        }
+    }
+
+    /// A change that makes a valid job invalid.
+    type Spoil = Box<dyn Fn(&mut WeighJob)>;
+
+    #[test]
+    fn settings_that_do_not_go_together_are_refused_by_name() {
+        job().validate().unwrap();
+        let cases: Vec<(Spoil, &str)> = vec![
+            (
+                Box::new(|j| j.data.obs_keys = Some(vec!["a".into()])),
+                "data.obs_keys",
+            ),
+            (Box::new(|j| j.outputs.weights = None), "writes nothing"),
+            (
+                Box::new(|j| j.outputs.weights = Some("w.csv".into())),
+                ".npy or .parquet",
+            ),
+            (
+                Box::new(|j| j.outputs.report_camera = Some("agentview_image".into())),
+                "outputs.report_dir",
+            ),
+            (
+                Box::new(|j| {
+                    j.search.out_of_core = true;
+                    j.outputs.copy = Some("c.hdf5".into());
+                }),
+                "search.out_of_core",
+            ),
+            (
+                Box::new(|j| {
+                    j.search.ray = Some(RaySpec {
+                        address: "auto".into(),
+                        python: "python3".into(),
+                        blocks: None,
+                        task_cpus: 1,
+                    });
+                    j.params.knn = KnnMethod::Approx;
+                }),
+                "--knn approx",
+            ),
+            (
+                Box::new(|j| {
+                    j.search.save = Some("s.npz".into());
+                    j.params.knn = KnnMethod::Approx;
+                }),
+                "exact",
+            ),
+            (Box::new(|j| j.params.beta2 = f64::NAN), "beta2"),
+        ];
+        for (change, needle) in cases {
+            let mut bad = job();
+            change(&mut bad);
+            let err = bad.validate().unwrap_err().to_string();
+            assert!(err.contains(needle), "{needle}: {err}");
+        }
+    }
+
+    #[test]
+    fn a_job_round_trips_through_toml_and_unknown_keys_are_refused() {
+        let mut j = job();
+        j.params.beta1 = 4.0;
+        j.search.save = Some("s.npz".into());
+        let text = j.to_toml().unwrap();
+        let back: WeighJob = toml::from_str(&text).unwrap();
+        assert_eq!(back, j);
+        assert!(
+            toml::from_str::<WeighJob>(&text.replace("[search]", "[search]\nsaev = 1")).is_err()
+        );
+    }
 }
