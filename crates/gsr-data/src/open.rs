@@ -9,7 +9,7 @@ use crate::dataset::FrameIds;
 use crate::error::DataError;
 use crate::features::FeatureNorm;
 use crate::lerobot::Lerobot;
-use crate::npz::read_npz;
+use crate::npz::{read_npz, read_npz_blocks};
 use crate::rlds::Rlds;
 use crate::robomimic::Robomimic;
 use crate::zarr::ZarrReplay;
@@ -152,6 +152,35 @@ pub fn select(
         return Err(selection(path, "the selection has no episodes"));
     }
     Ok((opened, episode_ids))
+}
+
+/// The identities of the frames [`load`] reads from `path` (robomimic's
+/// `mask/<filter_key>` or an RLDS split when given), without reading any
+/// feature: the episode layout only, for matching weights to a dataset.
+pub fn frame_ids(
+    path: &Path,
+    format: Option<Format>,
+    filter_key: Option<&str>,
+) -> Result<FrameIds, DataError> {
+    let format = match format {
+        Some(f) => f,
+        None => Format::detect(path)?,
+    };
+    if format == Format::Npz {
+        if filter_key.is_some() {
+            return Err(selection(path, "filter keys do not apply to .npz input"));
+        }
+        let npz = read_npz_blocks(path)?;
+        return Ok(FrameIds::numbered(
+            &npz.episode_ends,
+            npz.episode_index.as_deref(),
+        ));
+    }
+    let (opened, episode_ids) = select(path, format, filter_key)?;
+    let source = opened
+        .source()
+        .ok_or_else(|| selection(path, "an .npz is read as features"))?;
+    Ok(FrameIds::of(source, &episode_ids))
 }
 
 /// Reads the dataset named by `args` and builds its features.

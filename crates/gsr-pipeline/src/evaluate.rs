@@ -6,7 +6,8 @@ use gsr_env::{ReferenceTts, Skill};
 use gsr_learn::{Agent, Checkpoint};
 use gsr_sim::generate::eval_seeds;
 use gsr_sim::{
-    EvalSummary, Policy, Task, TaskKind, evaluate, normalised_proficiency, render_into, renders,
+    Episode, EvalSummary, Policy, Task, TaskKind, evaluate, normalised_proficiency, render_into,
+    renders,
 };
 use serde::{Deserialize, Serialize};
 
@@ -89,16 +90,23 @@ impl Evaluation {
             Actor::Operator(skill) => Box::new(move || Task(kind).operator(*skill)),
         };
         let episodes = evaluate(&seeds, || Task(kind).env(), &make, false);
-        let summary = EvalSummary::of(&episodes);
-        let np = self
-            .reference
-            .and_then(|r| normalised_proficiency(summary.time_to_success, r.worse, r.better));
-        Ok(Scores {
+        Ok(Scores::of(kind, &episodes, self.reference))
+    }
+}
+
+impl Scores {
+    /// The scores of `episodes` on `kind`: SR and TTS, and NP against
+    /// `reference` when there is one (paper §V). Every scorer of rollouts
+    /// (`gsr eval`, `gsr.score_rollouts`) comes here.
+    pub fn of(kind: TaskKind, episodes: &[Episode], reference: Option<ReferenceTts>) -> Self {
+        let summary = EvalSummary::of(episodes);
+        Self {
             task: kind.name(),
+            normalised_proficiency: reference
+                .and_then(|r| normalised_proficiency(summary.time_to_success, r.worse, r.better)),
             summary,
-            normalised_proficiency: np,
-            reference_tts: self.reference,
-        })
+            reference_tts: reference,
+        }
     }
 }
 

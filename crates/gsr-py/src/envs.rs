@@ -9,7 +9,6 @@ use std::sync::{Mutex, MutexGuard};
 use gsr_env::{Camera, Env, Observation, clip_action};
 use gsr_pipeline::builtin::reference_tts;
 use gsr_pipeline::evaluate::Scores;
-use gsr_sim::metrics::{EvalSummary, normalised_proficiency};
 use gsr_sim::rollout::Episode;
 use gsr_sim::{Task, TaskKind};
 use numpy::ndarray::Array3;
@@ -225,19 +224,12 @@ fn score_rollouts<'py>(
             ..Episode::default()
         })
         .collect();
-    let summary = EvalSummary::of(&episodes);
     let reference = dataset
         .as_deref()
         .map(reference_tts)
         .transpose()
         .map_err(value_error)?;
-    let scores = Scores {
-        task: kind.name(),
-        normalised_proficiency: reference
-            .and_then(|r| normalised_proficiency(summary.time_to_success, r.worse, r.better)),
-        summary,
-        reference_tts: reference,
-    };
+    let scores = Scores::of(kind, &episodes, reference);
     json_to_py(py, &serde_json::to_string(&scores).map_err(value_error)?)
 }
 

@@ -481,18 +481,7 @@ fn load_dataset<'py>(
         .map(|n| n.parse::<FeatureNorm>())
         .transpose()
         .map_err(|e| value_error(format!("feature_norm {e}")))?;
-    let format = format
-        .map(|f| match f {
-            "robomimic" => Ok(Format::Robomimic),
-            "lerobot" => Ok(Format::Lerobot),
-            "zarr" => Ok(Format::Zarr),
-            "npz" => Ok(Format::Npz),
-            "rlds" => Ok(Format::Rlds),
-            other => Err(value_error(format!(
-                "format '{other}' is not robomimic, lerobot, zarr, npz or rlds"
-            ))),
-        })
-        .transpose()?;
+    let format = format_arg(format)?;
     let options = LoadOptions {
         dataset: path,
         format,
@@ -516,10 +505,7 @@ fn load_dataset<'py>(
     out.set_item("episode_ends", ends.into_pyarray(py))?;
     let success: Vec<bool> = (0..eps.len()).map(|e| eps.success(e)).collect();
     out.set_item("success", success.into_pyarray(py))?;
-    let ids = data.frame_ids;
-    out.set_item("index", ids.index.into_pyarray(py))?;
-    out.set_item("episode_index", ids.episode_index.into_pyarray(py))?;
-    out.set_item("frame_index", ids.frame_index.into_pyarray(py))?;
+    set_frame_ids(&out, data.frame_ids)?;
     out.set_item("episode_names", PyList::new(py, names)?)?;
     out.set_item("description", data.description)?;
     let stats = match data.scaling {
@@ -534,6 +520,51 @@ fn load_dataset<'py>(
     };
     out.set_item("feature_statistics", stats)?;
     Ok(out)
+}
+
+/// A dataset format by its name (`None`: detected from the path).
+fn format_arg(format: Option<&str>) -> PyResult<Option<Format>> {
+    format
+        .map(|f| match f {
+            "robomimic" => Ok(Format::Robomimic),
+            "lerobot" => Ok(Format::Lerobot),
+            "zarr" => Ok(Format::Zarr),
+            "npz" => Ok(Format::Npz),
+            "rlds" => Ok(Format::Rlds),
+            other => Err(value_error(format!(
+                "format '{other}' is not robomimic, lerobot, zarr, npz or rlds"
+            ))),
+        })
+        .transpose()
+}
+
+/// The frame identities `load_dataset` gives (`index`, `episode_index`,
+/// `frame_index`, int64 arrays), from the episode layout alone: no feature
+/// is read, so it is quick on datasets of any size and works for
+/// camera-only ones.
+#[pyfunction]
+#[pyo3(signature = (path, filter_key=None, *, format=None))]
+fn frame_ids<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    filter_key: Option<String>,
+    format: Option<&str>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let format = format_arg(format)?;
+    let ids = py
+        .detach(|| gsr_data::open::frame_ids(&path, format, filter_key.as_deref()))
+        .map_err(value_error)?;
+    let out = PyDict::new(py);
+    set_frame_ids(&out, ids)?;
+    Ok(out)
+}
+
+/// `index`, `episode_index` and `frame_index` of `ids` into `out`.
+fn set_frame_ids(out: &Bound<'_, PyDict>, ids: gsr_data::dataset::FrameIds) -> PyResult<()> {
+    let py = out.py();
+    out.set_item("index", ids.index.into_pyarray(py))?;
+    out.set_item("episode_index", ids.episode_index.into_pyarray(py))?;
+    out.set_item("frame_index", ids.frame_index.into_pyarray(py))
 }
 
 /// A 1-D int64 entry of a `load_dataset` dict.
@@ -636,6 +667,7 @@ fn _gsr(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(compute_weights_py, m)?)?;
     m.add_function(wrap_pyfunction!(rank_demos, m)?)?;
     m.add_function(wrap_pyfunction!(load_dataset, m)?)?;
+    m.add_function(wrap_pyfunction!(frame_ids, m)?)?;
     m.add_function(wrap_pyfunction!(write_weights, m)?)?;
     m.add_function(wrap_pyfunction!(default_params, m)?)?;
     m.add_class::<policy::Policy>()?;

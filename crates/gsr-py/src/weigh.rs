@@ -14,10 +14,9 @@ use crate::{interruptible, json_to_py, on_threads, value_error};
 /// A job given as a dict of its fields or as a job file's path.
 fn job_of(job: &Bound<'_, PyAny>) -> PyResult<WeighJob> {
     if job.cast::<PyDict>().is_ok() {
-        let job: WeighJob = serde_json::from_value(py_to_json(job)?)
-            .map_err(|e| value_error(format!("job: {e}")))?;
-        job.validate().map_err(value_error)?;
-        return Ok(job);
+        // `WeighJob::run` validates it before any work.
+        return serde_json::from_value(py_to_json(job)?)
+            .map_err(|e| value_error(format!("job: {e}")));
     }
     let path: PathBuf = job
         .extract()

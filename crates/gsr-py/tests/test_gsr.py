@@ -400,7 +400,7 @@ def test_the_tasks_are_gymnasium_environments():
         assert steps <= env.unwrapped.horizon and info["is_success"] == terminated
 
 
-def test_frame_weights_look_up_by_identity_and_refuse_other_recordings(maze, tmp_path):
+def test_frame_weights_look_up_by_identity_and_refuse_other_recordings(maze, npz, tmp_path):
     from gsr.torch import FrameWeights
 
     w = tmp_path / "w.parquet"
@@ -410,6 +410,13 @@ def test_frame_weights_look_up_by_identity_and_refuse_other_recordings(maze, tmp
     fw = FrameWeights.load(w, maze, filter_key="worse_better20")
     assert len(fw) == len(weight) and fw.params["alpha"] == gsr.default_params()["alpha"]
     data = gsr.load_dataset(maze, filter_key="worse_better20")
+    ids = gsr.frame_ids(maze, "worse_better20")
+    flat = gsr.load_dataset(npz[0])
+    for key in ("index", "episode_index", "frame_index"):
+        np.testing.assert_array_equal(ids[key], data[key])
+        np.testing.assert_array_equal(gsr.frame_ids(npz[0])[key], flat[key])
+    with pytest.raises(ValueError, match="do not apply to .npz"):
+        gsr.frame_ids(npz[0], "worse")
     np.testing.assert_array_equal(fw.by_frame(data["episode_index"], data["frame_index"]), weight)
     perm = np.random.default_rng(0).permutation(len(weight))
     np.testing.assert_array_equal(fw.by_index(np.asarray(table["index"])[perm]), weight[perm])

@@ -10,7 +10,8 @@ the goal quickly and drops hesitations, failed grasps and detours.
   outputs) run as ``gsr weight`` runs it, with the same output bytes.
 * :func:`rank_demos` -- the episodes ranked by their weights (``gsr rank``).
 * :func:`load_dataset` -- robomimic HDF5, LeRobot, diffusion_policy zarr or
-  ``.npz`` read exactly as the ``gsr`` command line reads them.
+  ``.npz`` read exactly as the ``gsr`` command line reads them;
+  :func:`frame_ids` gives their frame identities without reading features.
 * :func:`write_weights` -- ``.npy`` or the ``.parquet`` sidecar, atomically;
   :func:`read_weights` reads a sidecar back, and :mod:`gsr.torch` looks its
   weights up by frame identity for a PyTorch trainer (sampler, loss).
@@ -40,6 +41,7 @@ from ._gsr import (
     embed,
     eval_seeds,
     evaluate,
+    frame_ids,
     load_dataset,
     normalised_proficiency,
     plot_results,
@@ -66,6 +68,7 @@ __all__ = [
     "embed",
     "eval_seeds",
     "evaluate",
+    "frame_ids",
     "load_dataset",
     "normalised_proficiency",
     "plot_results",

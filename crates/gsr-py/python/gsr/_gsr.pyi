@@ -166,6 +166,13 @@ def train(
     """Trains ``job`` and writes the checkpoint directory ``out`` (new).
     Ctrl-C stops it within a second (``KeyboardInterrupt``, nothing written)."""
 
+def frame_ids(
+    path: PathLike, filter_key: Optional[str] = None, *, format: Optional[str] = None,
+) -> dict[str, np.ndarray]:
+    """The frame identities ``load_dataset`` gives (``index``,
+    ``episode_index``, ``frame_index``) from the episode layout alone, no
+    feature read."""
+
 def read_weights(path: PathLike) -> dict[str, Any]:
     """A ``.parquet`` weights sidecar, checked: ``episode_index``,
     ``frame_index``, ``weight`` and ``index`` (None when absent) as numpy

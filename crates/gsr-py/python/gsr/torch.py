@@ -22,7 +22,7 @@ from typing import Any, Optional, Sequence, Union
 
 import numpy as np
 
-from ._gsr import load_dataset, read_weights
+from ._gsr import frame_ids, read_weights
 
 PathLike = Union[str, os.PathLike]
 
@@ -43,7 +43,6 @@ class FrameWeights:
         order = np.argsort(self._key(episode, frame), kind="stable")
         self._frame_keys = self._key(episode, frame)[order]
         self._frame_order = order
-        self.episode_index, self.frame_index = episode, frame
         index = table.get("index")
         if index is not None:
             index = np.asarray(index, dtype=np.int64)
@@ -83,7 +82,7 @@ class FrameWeights:
 
     def check(self, dataset: PathLike, *, filter_key: Optional[str] = None) -> None:
         """Refuses the weights for ``dataset`` (see :meth:`load`)."""
-        data = load_dataset(dataset, filter_key=filter_key)
+        data = frame_ids(dataset, filter_key)
         episode = np.asarray(data["episode_index"], dtype=np.int64)
         episodes, counts = np.unique(episode, return_counts=True)
         for e, n in zip(episodes.tolist(), counts.tolist()):
@@ -136,18 +135,18 @@ class FrameWeights:
     def by_demo(self, demo: Union[str, int, Sequence[Union[str, int]]], t) -> np.ndarray:
         """The weights of robomimic frames: ``demo`` names (``"demo_7"``) or
         numbers, and the time step ``t`` within each."""
-        def number(d):
-            if isinstance(d, (int, np.integer)):
-                return int(d)
-            name = str(d.decode() if isinstance(d, bytes) else d)
-            if not name.startswith("demo_") or not name[5:].isdigit():
-                raise ValueError(f"{name!r} is not a robomimic demo name (demo_N)")
-            return int(name[5:])
-        demos = [demo] if isinstance(demo, (str, bytes, int, np.integer)) else list(demo)
-        numbers = np.array([number(d) for d in demos], dtype=np.int64)
-        if isinstance(demo, (str, bytes, int, np.integer)):
-            numbers = numbers[0]
+        numbers = np.vectorize(_demo_number, otypes=[np.int64])(np.asarray(demo, dtype=object))
         return self.by_frame(numbers, t)
+
+
+def _demo_number(demo: Union[str, bytes, int]) -> int:
+    """N of a robomimic demo named ``demo_N`` (or N itself)."""
+    if isinstance(demo, (int, np.integer)):
+        return int(demo)
+    name = demo.decode() if isinstance(demo, bytes) else str(demo)
+    if not name.startswith("demo_") or not name[5:].isdigit():
+        raise ValueError(f"{name!r} is not a robomimic demo name (demo_N)")
+    return int(name[5:])
 
 
 def weighted_sampler(weights: Any, num_samples: Optional[int] = None, generator: Any = None):
