@@ -9,7 +9,7 @@ pub use results::{BenchmarkArgs, DocsArgs, MergeArgs, ResultsCommand, TableArgs}
 pub use weigh::{DatasetArgs, EmbedCacheArgs, FrameFeatureArgs, ReportArgs, WeightArgs};
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use gsr_core::{Alpha, DEFAULT_ALPHA, FailedEpisodes, GsrParams, KnnMethod, Normalize};
+use gsr_core::{Alpha, Beta2, DEFAULT_ALPHA, FailedEpisodes, GsrParams, KnnMethod, Normalize};
 use gsr_data::{FeatureNorm, Format};
 
 /// GSR (Graph Search and Retrieval): weight imperfect robot demonstrations for
@@ -333,7 +333,7 @@ pub struct SearchArgs {
 
 impl SearchArgs {
     /// The library parameters with these search settings and the given alpha and betas.
-    pub fn params(&self, alpha: Alpha, beta1: f64, beta2: f64) -> GsrParams {
+    pub fn params(&self, alpha: Alpha, beta1: f64, beta2: Beta2) -> GsrParams {
         GsrParams {
             stride: self.stride,
             tol_neighbors: self.tol_neighbors,
@@ -364,9 +364,12 @@ pub struct GsrArgs {
     /// beta1: similarity temperature; large values approach plain BC.
     #[arg(long, default_value_t = GsrParams::default().beta1)]
     pub beta1: f64,
-    /// beta2: value temperature; larger values favour vertices closer to the goal.
+    /// beta2: value temperature; larger values favour vertices closer to the goal. Or
+    /// `auto`: the beta2 whose frame weights have an effective share, (sum w)^2 / (frames x
+    /// sum w^2), of 40%, found by bisection over 0..64 on the retrieval step (rounded to
+    /// three digits; the report records the choice and the curve).
     #[arg(long, default_value_t = GsrParams::default().beta2)]
-    pub beta2: f64,
+    pub beta2: Beta2,
 }
 
 impl GsrArgs {
@@ -471,9 +474,10 @@ pub struct SweepArgs {
     /// beta1 values to try, comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = [0.5, 1.0, 2.0, 4.0, 8.0])]
     pub beta1: Vec<f64>,
-    /// beta2 values to try, comma-separated.
+    /// beta2 values to try, comma-separated; `auto` adds the beta2 GSR chooses for a 40%
+    /// effective share (as `gsr weight --beta2 auto`), listed as `auto (chosen)`.
     #[arg(long, value_delimiter = ',', default_values_t = [GsrParams::default().beta2])]
-    pub beta2: Vec<f64>,
+    pub beta2: Vec<Beta2>,
     /// Read the `features` of an .npz feature file in row blocks, keeping only the
     /// vertex rows in memory, as `gsr weight --out-of-core` [default: off].
     #[arg(long)]
@@ -532,9 +536,10 @@ pub struct StudyArgs {
     /// beta1 values, comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = [0.5, 1.0, 2.0, 4.0, 8.0])]
     pub beta1: Vec<f64>,
-    /// beta2 values, comma-separated.
-    #[arg(long, value_delimiter = ',', default_values_t = [0.25, 1.0, 4.0])]
-    pub beta2: Vec<f64>,
+    /// beta2 values, comma-separated; `auto` adds a setting whose beta2 GSR chooses on each
+    /// subset for a 40% effective share (as `gsr weight --beta2 auto`).
+    #[arg(long, value_delimiter = ',', default_values_t = [Beta2::Value(0.25), Beta2::Value(1.0), Beta2::Value(4.0)])]
+    pub beta2: Vec<Beta2>,
     /// alpha values, comma-separated; `auto` adds a setting whose alpha GSR chooses from
     /// each subset's graph (as `gsr weight --alpha auto`), drawn in the alpha figure at the
     /// value it chose.
@@ -549,9 +554,9 @@ pub struct StudyArgs {
     /// beta1 of the alpha axis (axes design).
     #[arg(long, default_value_t = GsrParams::default().beta1)]
     pub at_beta1: f64,
-    /// beta2 of the alpha axis (axes design).
+    /// beta2 of the alpha axis (axes design); a number or `auto`.
     #[arg(long, default_value_t = GsrParams::default().beta2)]
-    pub at_beta2: f64,
+    pub at_beta2: Beta2,
     /// Leave out the plain-BC baseline.
     #[arg(long)]
     pub no_bc: bool,

@@ -120,7 +120,7 @@ fn parquet_sidecar_has_columns_and_metadata() {
         .clone();
     let params = kv.iter().find(|k| k.key == "gsr.params").unwrap();
     let params: GsrParams = serde_json::from_str(params.value.as_ref().unwrap()).unwrap();
-    assert_eq!(params.beta2, 0.5);
+    assert_eq!(params.beta2, gsr_core::Beta2::Value(0.5));
     assert!(kv.iter().any(|k| k.key == "gsr.report"));
     let batch = builder
         .with_batch_size(1 << 20)

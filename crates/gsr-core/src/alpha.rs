@@ -22,14 +22,12 @@
 //! whole curve is reported ([`AlphaChoice`]). docs/studies.md shows how the
 //! choice compares with the policy-side alpha studies.
 
-use std::fmt;
-use std::str::FromStr;
-
 use rayon::prelude::*;
-use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use serde::{Deserialize, Serialize};
 
 use crate::distance::ExactRows;
 use crate::edges::AugmentedEdges;
+use crate::setting::Setting;
 
 /// The alphas the automatic choice tries, in increasing order.
 pub const AUTO_ALPHA_GRID: [f64; 15] = [
@@ -40,78 +38,9 @@ pub const AUTO_ALPHA_GRID: [f64; 15] = [
 /// accepts.
 pub const OVER_REACH_LIMIT: f64 = 0.1;
 
-/// alpha of docs/definition.md §4: a value, or chosen from the graph.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Alpha {
-    /// This value (finite, `>= 0`).
-    Value(f64),
-    /// The largest alpha whose edges over-reach rarely (module docs).
-    Auto,
-}
-
-impl Alpha {
-    /// The value, when one was given.
-    pub fn value(self) -> Option<f64> {
-        match self {
-            Alpha::Value(a) => Some(a),
-            Alpha::Auto => None,
-        }
-    }
-}
-
-impl From<f64> for Alpha {
-    fn from(a: f64) -> Self {
-        Alpha::Value(a)
-    }
-}
-
-impl fmt::Display for Alpha {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Alpha::Value(a) => write!(f, "{a}"),
-            Alpha::Auto => f.write_str("auto"),
-        }
-    }
-}
-
-impl FromStr for Alpha {
-    type Err = String;
-
-    /// `auto`, or a number.
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        if s.trim().eq_ignore_ascii_case("auto") {
-            return Ok(Alpha::Auto);
-        }
-        s.trim()
-            .parse::<f64>()
-            .map(Alpha::Value)
-            .map_err(|_| format!("{s:?} is neither a number nor \"auto\""))
-    }
-}
-
-impl Serialize for Alpha {
-    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-        match self {
-            Alpha::Value(a) => serializer.serialize_f64(*a),
-            Alpha::Auto => serializer.serialize_str("auto"),
-        }
-    }
-}
-
-impl<'de> Deserialize<'de> for Alpha {
-    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        #[derive(Deserialize)]
-        #[serde(untagged)]
-        enum Stored {
-            Number(f64),
-            Word(String),
-        }
-        match Stored::deserialize(deserializer)? {
-            Stored::Number(a) => Ok(Alpha::Value(a)),
-            Stored::Word(w) => w.parse().map_err(serde::de::Error::custom),
-        }
-    }
-}
+/// alpha of docs/definition.md §4: a value, or [`Setting::Auto`], the
+/// largest alpha whose edges over-reach rarely (module docs).
+pub type Alpha = Setting;
 
 /// The over-reach of the augmented edges at one alpha.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -237,27 +166,6 @@ pub(crate) fn choose<T, E>(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn alpha_reads_and_writes_numbers_and_auto() {
-        assert_eq!("auto".parse::<Alpha>(), Ok(Alpha::Auto));
-        assert_eq!(" AUTO ".parse::<Alpha>(), Ok(Alpha::Auto));
-        assert_eq!("0.75".parse::<Alpha>(), Ok(Alpha::Value(0.75)));
-        assert!("fast".parse::<Alpha>().unwrap_err().contains("\"fast\""));
-        assert_eq!(serde_json::to_string(&Alpha::Auto).unwrap(), "\"auto\"");
-        assert_eq!(serde_json::to_string(&Alpha::Value(1.5)).unwrap(), "1.5");
-        assert_eq!(
-            serde_json::from_str::<Alpha>("1").unwrap(),
-            Alpha::Value(1.0)
-        );
-        assert_eq!(
-            serde_json::from_str::<Alpha>("\"auto\"").unwrap(),
-            Alpha::Auto
-        );
-        assert!(serde_json::from_str::<Alpha>("\"x\"").is_err());
-        assert_eq!(Alpha::Auto.to_string(), "auto");
-        assert_eq!(Alpha::Value(0.5).to_string(), "0.5");
-    }
 
     /// The choice for the given shares along the grid; checks that what
     /// comes back was built for the chosen alpha.

@@ -44,6 +44,7 @@
 pub mod alpha;
 pub mod ann;
 pub mod avx;
+pub mod beta2;
 pub mod compare;
 pub mod distance;
 pub mod edges;
@@ -61,6 +62,7 @@ pub mod report;
 pub mod retrieval;
 pub mod saved;
 pub mod search;
+pub mod setting;
 pub mod split;
 pub mod tolerance;
 pub mod vertices;
@@ -68,18 +70,21 @@ pub mod vertices;
 use std::time::Instant;
 
 pub use crate::alpha::{Alpha, AlphaChoice, AlphaPoint};
+pub use crate::beta2::{Beta2, Beta2Choice, Beta2Point, effective_share};
 pub use crate::compare::{RunComparison, compare_runs, spearman};
 pub use crate::edges::{AugmentedEdges, OverflowRows, OverflowScan, overflow_pairs};
 pub use crate::error::GsrError;
 pub use crate::input::{Episodes, Features, FrameBlocks};
 pub use crate::knn::Knn;
 pub use crate::params::{
-    DEFAULT_ALPHA, FailedEpisodes, GsrParams, KnnMethod, PAPER_ALPHA, SearchKey, TOL_EPS,
+    DEFAULT_ALPHA, DEFAULT_BETA2, FailedEpisodes, GsrParams, KnnMethod, PAPER_ALPHA, SearchKey,
+    TOL_EPS,
 };
 pub use crate::progress::{NoProgress, Progress};
 pub use crate::rank::{DemoRank, rank_demos};
 pub use crate::report::{Report, StageTimes, Summary};
 pub use crate::saved::SavedSearch;
+pub use crate::setting::Setting;
 pub use crate::split::{ListBlock, ScreenBlock, SplitSearch, tile_lists};
 pub use crate::vertices::Vertices;
 
@@ -577,12 +582,26 @@ impl<'a> NeighbourSearch<'a> {
         progress.stage_done("search");
         let t = Instant::now();
         let q = retrieval::transition_values(vertices, episodes, &distance_to_goal, params.failed);
-        let vw = retrieval::retrieval_weights(&self.knn, &self.tolerance, &q, params);
-        let frame_weights: Vec<f64> = vertices
-            .owner_of_frames(self.frames)
-            .into_iter()
-            .map(|v| vw.weights[v as usize])
-            .collect();
+        let owners = vertices.owner_of_frames(self.frames);
+        let weigh = |beta2: f64| {
+            let vw = retrieval::retrieval_weights(&self.knn, &self.tolerance, &q, params, beta2);
+            let frames: Vec<f64> = owners.iter().map(|&v| vw.weights[v as usize]).collect();
+            (frames, vw)
+        };
+        let (beta2, beta2_choice, (frame_weights, vw)) = match params.beta2 {
+            Beta2::Value(b) => (b, None, weigh(b)),
+            Beta2::Auto => {
+                let (choice, built) =
+                    beta2::choose(beta2::AUTO_SHARE_TARGET, weigh, |(frames, _)| frames);
+                tracing::info!(
+                    beta2 = choice.beta2,
+                    share = choice.share,
+                    reached = choice.reached,
+                    "automatic beta2 chosen"
+                );
+                (choice.beta2, Some(choice), built)
+            }
+        };
         seconds.retrieval = t.elapsed().as_secs_f64();
         seconds.total =
             seconds.vertices + seconds.knn + seconds.tolerance + t0.elapsed().as_secs_f64();
@@ -608,6 +627,8 @@ impl<'a> NeighbourSearch<'a> {
             augmented_degree_cap: params.max_aug_degree,
             alpha,
             alpha_choice,
+            beta2: Some(beta2),
+            beta2_choice,
             reachable_vertices: distance_to_goal
                 .iter()
                 .filter(|&&d| d != UNREACHABLE)

@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::alpha::Alpha;
+use crate::beta2::Beta2;
 use crate::error::GsrError;
 
 /// The default alpha (docs/definition.md §4): 0.5, which the benchmark's
@@ -13,6 +14,9 @@ pub const DEFAULT_ALPHA: f64 = 0.5;
 
 /// The paper's alpha (its Can setting, Table III).
 pub const PAPER_ALPHA: f64 = 1.0;
+
+/// The default beta2 (docs/definition.md §7), the paper's: 1.
+pub const DEFAULT_BETA2: f64 = 1.0;
 
 /// Floor on `|Tol(v)|` in the similarity normaliser (docs/definition.md §3).
 pub const TOL_EPS: f64 = 1e-8;
@@ -164,8 +168,10 @@ pub struct GsrParams {
     /// `beta1`: temperature of the similarity term `S(u, v)` (§7, paper Eq. 5).
     /// Large values keep each vertex's weight on itself (the BC limit). Default 2.0.
     pub beta1: f64,
-    /// `beta2`: temperature of the value term `Q(u)` (§7, paper Eq. 5). Default 1.0.
-    pub beta2: f64,
+    /// `beta2`: temperature of the value term `Q(u)` (§7, paper Eq. 5); or
+    /// [`Beta2::Auto`], the value whose weights have a target effective
+    /// share ([`crate::beta2`]). Default 1.0.
+    pub beta2: Beta2,
     /// Optional cap on augmented edges per vertex (§4): each vertex keeps only its
     /// `max_aug_degree` nearest qualifying partners, and an edge stays when either
     /// end keeps it. `None` (the default) keeps the exact all-pairs edge set.
@@ -188,7 +194,7 @@ impl Default for GsrParams {
             neighbors: 16,
             alpha: Alpha::Value(DEFAULT_ALPHA),
             beta1: 2.0,
-            beta2: 1.0,
+            beta2: Beta2::Value(DEFAULT_BETA2),
             max_aug_degree: None,
             knn: KnnMethod::Exact,
             failed: FailedEpisodes::Exclude,
@@ -258,7 +264,7 @@ impl GsrParams {
         for (name, value) in [
             ("alpha", self.alpha.value().unwrap_or(0.0)),
             ("beta1", self.beta1),
-            ("beta2", self.beta2),
+            ("beta2", self.beta2.value().unwrap_or(0.0)),
         ] {
             if !value.is_finite() || value < 0.0 {
                 return bad(name, value.to_string(), "must be a finite number >= 0");

@@ -102,6 +102,13 @@ pub struct Report {
     /// What the automatic alpha chose, and the curve it chose from.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub alpha_choice: Option<crate::AlphaChoice>,
+    /// The beta2 the retrieval used (the chosen one under `auto`; absent
+    /// from reports written before 0.3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub beta2: Option<f64>,
+    /// What the automatic beta2 chose, and the curve it chose from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub beta2_choice: Option<crate::Beta2Choice>,
     /// Vertices with a path to the goal.
     pub reachable_vertices: usize,
     /// Vertices whose retrieval set had `Q = -inf` everywhere (weight lost).
@@ -154,7 +161,7 @@ impl Report {
         format!(
             "frames {} in {} episodes ({} failed), D = {}\n\
              graph: {} vertices, {} dataset edges, {} augmented edges ({} across episodes) at alpha {}{}{}\n\
-             reach goal: {} of {} vertices; dropped units: {}\n\
+             reach goal: {} of {} vertices; dropped units: {}{}\n\
              {} neighbour search{}: {} neighbour lists rescanned, {} edge balls beyond the candidate lists{}\n\
              Tol  min/median/max: {} / {} / {}\n\
              d    min/median/max: {} / {} / {}\n\
@@ -177,6 +184,9 @@ impl Report {
             self.reachable_vertices,
             self.vertices,
             self.dropped_units,
+            self.beta2_choice
+                .as_ref()
+                .map_or(String::new(), |c| format!("; {}", c.describe())),
             self.knn,
             if self.reused_vertices > 0 {
                 format!(

@@ -83,9 +83,19 @@ pub struct VertexWeights {
 /// with `S(u, v) = -0.5 (1/|Tol(u)| + 1/|Tol(v)|) dist(u, v)` (floored at
 /// [`TOL_EPS`]), by log-sum-exp; terms with `Q = -inf` get nothing.
 ///
+/// `K` is `params.neighbors`, beta1 `params.beta1`; beta2 is given
+/// (`params.beta2` may be `auto`, which [`crate::beta2`] resolves by
+/// calling this at several values).
+///
 /// The shares are computed in parallel and summed in vertex order, so the
 /// result does not depend on the thread count. Complexity: O(V K).
-pub fn retrieval_weights(knn: &Knn, tol: &[f64], q: &[f64], params: &GsrParams) -> VertexWeights {
+pub fn retrieval_weights(
+    knn: &Knn,
+    tol: &[f64],
+    q: &[f64],
+    params: &GsrParams,
+    beta2: f64,
+) -> VertexWeights {
     let n = tol.len();
     let inv_tol: Vec<f64> = tol.iter().map(|t| 1.0 / t.abs().max(TOL_EPS)).collect();
     let k = params.neighbors;
@@ -107,7 +117,7 @@ pub fn retrieval_weights(knn: &Knn, tol: &[f64], q: &[f64], params: &GsrParams) 
                     (u, s, q[u as usize])
                 })
                 .collect();
-            shares_of(&terms, params.beta1, params.beta2)
+            shares_of(&terms, params.beta1, beta2)
         })
         .collect();
     let mut weights = vec![0.0; n];

@@ -35,7 +35,7 @@ impl BruteParams {
             k: p.neighbors,
             alpha,
             beta1: p.beta1,
-            beta2: p.beta2,
+            beta2: p.beta2.value().expect("the oracle takes beta2 as a number"),
             cap: p.max_aug_degree,
             exclude_failed: p.failed == gsr_core::FailedEpisodes::Exclude,
         }

@@ -22,7 +22,7 @@ fn params() -> GsrParams {
         neighbors: 1,
         alpha: Alpha::Value(1.0),
         beta1: 2.0,
-        beta2: 1.0,
+        beta2: 1.0.into(),
         max_aug_degree: None,
         knn: KnnMethod::Exact,
         failed: gsr_core::FailedEpisodes::Reach,

@@ -9,7 +9,7 @@ fn bc_limit_gives_every_frame_weight_one() {
     let data = random_walks(1, 15, 20..60, 4, 0.0, 0);
     let out = data.run(&GsrParams {
         beta1: 1e9,
-        beta2: 0.0,
+        beta2: 0.0.into(),
         ..GsrParams::default()
     });
     for (f, w) in out.frame_weights.iter().enumerate() {
@@ -26,7 +26,7 @@ fn temperatures_that_overflow_keep_the_exact_limits() {
     // beta1 so large that every other neighbour's logit overflows: the BC limit.
     let bc = data.run(&GsrParams {
         beta1: 1e308,
-        beta2: 0.0,
+        beta2: 0.0.into(),
         ..GsrParams::default()
     });
     assert!(bc.frame_weights.iter().all(|&w| w == 1.0));
@@ -35,7 +35,7 @@ fn temperatures_that_overflow_keep_the_exact_limits() {
     let failing = random_walks(3, 12, 20..50, 4, 0.0, 3);
     let sharp = failing.run(&GsrParams {
         beta1: 1e308,
-        beta2: 1e308,
+        beta2: 1e308.into(),
         ..GsrParams::default()
     });
     assert!(
@@ -154,7 +154,7 @@ fn a_reused_neighbour_search_gives_the_weights_of_fresh_runs() {
         let params = GsrParams {
             alpha: Alpha::Value(alpha),
             beta1,
-            beta2,
+            beta2: beta2.into(),
             max_aug_degree: cap,
             ..base.clone()
         };

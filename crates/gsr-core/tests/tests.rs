@@ -3,6 +3,7 @@
 
 mod approx;
 mod auto_alpha;
+mod auto_beta2;
 mod blocks;
 mod brute;
 mod cancellation;

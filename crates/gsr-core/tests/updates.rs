@@ -247,7 +247,7 @@ fn float32_features_and_other_settings() {
     );
     let other = GsrParams {
         beta1: 0.5,
-        beta2: 4.0,
+        beta2: 4.0.into(),
         alpha: Alpha::Value(1.5),
         max_aug_degree: Some(3),
         ..params.clone()

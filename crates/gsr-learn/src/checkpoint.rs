@@ -58,6 +58,10 @@ pub struct CheckpointConfig {
     /// for `alpha: auto` (the job keeps `auto`, so that it repeats the choice).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub alpha_used: Option<f64>,
+    /// The beta2 GSR's automatic choice settled on, when the weights asked
+    /// for `beta2: auto`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub beta2_used: Option<f64>,
     /// The built-in task it was trained for, if any.
     pub task: Option<String>,
     /// The job that made it (`gsr train --config` repeats it), when known.
@@ -139,6 +143,8 @@ pub struct Provenance {
     pub weights: String,
     /// The alpha that `alpha: auto` chose for GSR weights.
     pub alpha_used: Option<f64>,
+    /// The beta2 that `beta2: auto` chose for GSR weights.
+    pub beta2_used: Option<f64>,
     /// The built-in task, if any.
     pub task: Option<String>,
     /// The job that made it, as JSON.
@@ -244,6 +250,7 @@ impl Checkpoint {
             train: config.clone(),
             weights: about.weights,
             alpha_used: about.alpha_used,
+            beta2_used: about.beta2_used,
             task: about.task,
             job: about.job,
         };

@@ -104,6 +104,7 @@ fn about() -> Provenance {
         obs_layout: ObsLayout::new([("constant".to_string(), 1)]),
         weights: "none".into(),
         alpha_used: None,
+        beta2_used: None,
         task: None,
         job: None,
         frozen: None,

@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use gsr_core::{Alpha, GsrParams};
+use gsr_core::{Alpha, Beta2, GsrParams};
 use gsr_env::MethodSummary;
 use gsr_learn::{PolicyConfig, TrainConfig};
 use serde::{Deserialize, Serialize};
@@ -43,8 +43,9 @@ pub struct Study {
     pub features: FeatureSpec,
     /// beta1 values.
     pub beta1: Vec<f64>,
-    /// beta2 values.
-    pub beta2: Vec<f64>,
+    /// beta2 values (numbers, or `auto`: the beta2 whose weights have the
+    /// target effective share on each subset).
+    pub beta2: Vec<Beta2>,
     /// alpha values (numbers, or `auto`: the alpha GSR chooses from each
     /// subset's graph).
     pub alpha: Vec<Alpha>,
@@ -76,6 +77,9 @@ pub struct SettingResult {
     /// The alpha its weights were computed with: the setting's own, or what
     /// `alpha: auto` chose on this subset (`None`: BC).
     pub alpha_used: Option<f64>,
+    /// The beta2 its weights were computed with, likewise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub beta2_used: Option<f64>,
     /// Mean and std over the seeds.
     pub summary: MethodSummary,
 }
@@ -109,7 +113,7 @@ pub const BC: &str = "BC";
 impl Study {
     /// The GSR settings in the order they are trained, without repeats.
     pub fn settings(&self) -> Vec<GsrParams> {
-        let with = |alpha: Alpha, beta1: f64, beta2: f64| GsrParams {
+        let with = |alpha: Alpha, beta1: f64, beta2: Beta2| GsrParams {
             alpha,
             beta1,
             beta2,
@@ -217,18 +221,22 @@ impl Study {
                         WeightSource::Gsr { params, .. } => Some(params.clone()),
                         _ => None,
                     });
+                let weights = subset_run.weights_of(&summary.method);
                 let alpha_used = params.as_ref().and_then(|p| {
-                    p.alpha.value().or_else(|| {
-                        subset_run
-                            .weights_of(&summary.method)
-                            .and_then(|w| w.alpha_choice.as_ref())
-                            .map(|c| c.alpha)
-                    })
+                    p.alpha
+                        .value()
+                        .or_else(|| weights?.alpha_choice.as_ref().map(|c| c.alpha))
+                });
+                let beta2_used = params.as_ref().and_then(|p| {
+                    p.beta2
+                        .value()
+                        .or_else(|| weights?.beta2_choice.as_ref().map(|c| c.beta2))
                 });
                 settings.push(SettingResult {
                     subset: subset.clone(),
                     params,
                     alpha_used,
+                    beta2_used,
                     summary,
                 });
             }
@@ -303,7 +311,7 @@ mod tests {
             base: GsrParams::paper(),
             features: FeatureSpec::default(),
             beta1: vec![0.5, 2.0],
-            beta2: vec![1.0, 4.0],
+            beta2: vec![Beta2::Value(1.0), Beta2::Value(4.0)],
             alpha: vec![Alpha::Value(0.5), Alpha::Value(1.0)],
             design,
             bc: true,

@@ -65,7 +65,8 @@ fn can_create_in(dir: &Path) -> std::io::Result<()> {
 
 /// Trains `job` on demos and weights already resolved from it (see
 /// [`TrainJob::run`]); the protocol reuses one resolution across seeds. The
-/// alpha an automatic choice settled on is recorded in the checkpoint.
+/// alpha and beta2 an automatic choice settled on are recorded in the
+/// checkpoint.
 pub fn train_resolved(
     job: &TrainJob,
     data: &TrainData,
@@ -76,6 +77,7 @@ pub fn train_resolved(
         obs_layout: data.layout.clone(),
         weights: job.weights.label(),
         alpha_used: weights.alpha_choice.as_ref().map(|c| c.alpha),
+        beta2_used: weights.beta2_choice.as_ref().map(|c| c.beta2),
         task: data.task.clone(),
         job: Some(job.to_json()),
         frozen: data.frozen.clone(),

@@ -445,7 +445,7 @@ mod tests {
                 }),
                 "exact",
             ),
-            (Box::new(|j| j.params.beta2 = f64::NAN), "beta2"),
+            (Box::new(|j| j.params.beta2 = f64::NAN.into()), "beta2"),
         ];
         for (change, needle) in cases {
             let mut bad = job();

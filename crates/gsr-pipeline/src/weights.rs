@@ -1,7 +1,7 @@
 //! Per-frame training weights from a [`WeightSource`], in the frame order
 //! of [`TrainData`].
 
-use gsr_core::{AlphaChoice, GsrParams, NeighbourSearch};
+use gsr_core::{AlphaChoice, Beta2Choice, GsrParams, NeighbourSearch};
 use gsr_learn::iql::{Transitions, iql_weights};
 use gsr_learn::normalize::MinMax;
 
@@ -21,14 +21,16 @@ pub fn frame_weights(
     Ok(all.remove(0).weights)
 }
 
-/// One source's weights, and what the automatic alpha chose when the
-/// source asked for it (`alpha: auto`).
+/// One source's weights, and what the automatic alpha and beta2 chose when
+/// the source asked for them (`auto`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SourceWeights {
     /// One weight per training frame.
     pub weights: Vec<f32>,
     /// The automatic alpha's choice and the curve it chose from.
     pub alpha_choice: Option<AlphaChoice>,
+    /// The automatic beta2's choice and the curve it chose from.
+    pub beta2_choice: Option<Beta2Choice>,
 }
 
 /// The weights of every source, in `sources` order. GSR sources with the
@@ -51,6 +53,7 @@ pub fn frame_weights_shared(
             out[i] = Some(SourceWeights {
                 weights: single_source(data, train, source, observer)?,
                 alpha_choice: None,
+                beta2_choice: None,
             });
             continue;
         };
@@ -64,9 +67,13 @@ pub fn frame_weights_shared(
                 if let Some(choice) = &weighed.report.alpha_choice {
                     observer.line(&choice.describe());
                 }
+                if let Some(choice) = &weighed.report.beta2_choice {
+                    observer.line(&choice.describe());
+                }
                 out[j] = Some(SourceWeights {
                     weights: weighed.frame_weights_f32(),
                     alpha_choice: weighed.report.alpha_choice.clone(),
+                    beta2_choice: weighed.report.beta2_choice.clone(),
                 });
             }
         }
@@ -188,7 +195,7 @@ mod tests {
         // Settings of the weights alone share the search.
         let other_betas = source(GsrParams {
             beta1: 8.0,
-            beta2: 4.0,
+            beta2: 4.0.into(),
             ..exact.clone()
         });
         assert!(same_search(&other_betas, &exact, &features).is_some());

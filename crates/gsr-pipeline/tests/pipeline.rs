@@ -216,7 +216,7 @@ fn gsr_with(alpha: f64, beta1: f64, beta2: f64) -> WeightSource {
         params: gsr_core::GsrParams {
             alpha: gsr_core::Alpha::Value(alpha),
             beta1,
-            beta2,
+            beta2: beta2.into(),
             ..Default::default()
         },
         features: Default::default(),

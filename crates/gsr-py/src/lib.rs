@@ -17,7 +17,7 @@ mod weigh;
 
 use std::path::PathBuf;
 
-use gsr_core::{Alpha, Episodes, Features, GsrParams, NeighbourSearch, Normalize};
+use gsr_core::{Episodes, Features, GsrParams, NeighbourSearch, Normalize, Setting};
 use gsr_data::dataset::FrameIds;
 use gsr_data::features::ColumnScaling;
 use gsr_data::open::{LoadOptions, load};
@@ -174,22 +174,24 @@ pub(crate) fn on_threads<T: Send>(
     }
 }
 
-/// `alpha` as Python gives it: a number, or the string `"auto"`.
+/// `alpha` or `beta2` as Python gives it: a number, or the string `"auto"`.
 #[derive(FromPyObject)]
-enum AlphaArg {
+enum SettingArg {
     Number(f64),
     Word(String),
 }
 
-impl AlphaArg {
-    const DEFAULT: AlphaArg = AlphaArg::Number(gsr_core::DEFAULT_ALPHA);
+impl SettingArg {
+    const ALPHA: SettingArg = SettingArg::Number(gsr_core::DEFAULT_ALPHA);
+    const BETA2: SettingArg = SettingArg::Number(gsr_core::DEFAULT_BETA2);
 
-    fn alpha(&self) -> PyResult<Alpha> {
+    /// The setting, or a `ValueError` naming the keyword `name`.
+    fn setting(&self, name: &str) -> PyResult<Setting> {
         match self {
-            AlphaArg::Number(a) => Ok(Alpha::Value(*a)),
-            AlphaArg::Word(w) => w
+            SettingArg::Number(a) => Ok(Setting::Value(*a)),
+            SettingArg::Word(w) => w
                 .parse()
-                .map_err(|e: String| PyValueError::new_err(format!("alpha: {e}"))),
+                .map_err(|e: String| PyValueError::new_err(format!("{name}: {e}"))),
         }
     }
 }
@@ -200,9 +202,9 @@ fn gsr_params(
     stride: usize,
     tol_neighbors: usize,
     neighbors: usize,
-    alpha: &AlphaArg,
+    alpha: &SettingArg,
     beta1: f64,
-    beta2: f64,
+    beta2: &SettingArg,
     max_aug_degree: Option<usize>,
     knn: &str,
     failed: &str,
@@ -214,9 +216,9 @@ fn gsr_params(
         stride,
         tol_neighbors,
         neighbors,
-        alpha: alpha.alpha()?,
+        alpha: alpha.setting("alpha")?,
         beta1,
-        beta2,
+        beta2: beta2.setting("beta2")?,
         max_aug_degree,
         knn: knn
             .parse()
@@ -297,13 +299,13 @@ pub(crate) fn weights_and_report<'py>(
 /// unreachable), `lag_share`, `stalled_share` and `stalls` (frame ranges
 /// within the episode where it made no progress toward the goal).
 #[pyfunction]
-// The text signature spells alpha's default (a number or "auto" takes an
-// enum, whose default Python would show as `...`); a test checks it against
-// `default_params()`.
+// The text signature spells alpha's and beta2's defaults (a number or
+// "auto" takes an enum, whose default Python would show as `...`); a test
+// checks it against `default_params()`.
 #[pyo3(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
-        alpha=AlphaArg::DEFAULT, beta1=2.0, beta2=1.0, max_aug_degree=None, knn="exact",
+        alpha=SettingArg::ALPHA, beta1=2.0, beta2=SettingArg::BETA2, max_aug_degree=None, knn="exact",
         failed="exclude", threads=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
@@ -319,9 +321,9 @@ fn rank_demos<'py>(
     stride: usize,
     tol_neighbors: usize,
     neighbors: usize,
-    alpha: AlphaArg,
+    alpha: SettingArg,
     beta1: f64,
-    beta2: f64,
+    beta2: SettingArg,
     max_aug_degree: Option<usize>,
     knn: &str,
     failed: &str,
@@ -333,7 +335,7 @@ fn rank_demos<'py>(
         neighbors,
         &alpha,
         beta1,
-        beta2,
+        &beta2,
         max_aug_degree,
         knn,
         failed,
@@ -366,7 +368,7 @@ fn rank_demos<'py>(
 #[pyo3(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
-        alpha=AlphaArg::DEFAULT, beta1=2.0, beta2=1.0, max_aug_degree=None, knn="exact",
+        alpha=SettingArg::ALPHA, beta1=2.0, beta2=SettingArg::BETA2, max_aug_degree=None, knn="exact",
         failed="exclude", normalize="none", threads=None, save_search=None, update_search=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
@@ -382,9 +384,9 @@ fn compute_weights_py<'py>(
     stride: usize,
     tol_neighbors: usize,
     neighbors: usize,
-    alpha: AlphaArg,
+    alpha: SettingArg,
     beta1: f64,
-    beta2: f64,
+    beta2: SettingArg,
     max_aug_degree: Option<usize>,
     knn: &str,
     failed: &str,
@@ -401,7 +403,7 @@ fn compute_weights_py<'py>(
         neighbors,
         &alpha,
         beta1,
-        beta2,
+        &beta2,
         max_aug_degree,
         knn,
         failed,

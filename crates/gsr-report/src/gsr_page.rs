@@ -147,7 +147,13 @@ fn draw_figures(
         weight_cdf(
             "weight_cdf.png",
             &[(
-                format!("beta1 {} beta2 {}", input.params.beta1, input.params.beta2),
+                format!(
+                    "beta1 {} beta2 {}",
+                    input.params.beta1,
+                    out.report
+                        .beta2
+                        .map_or(input.params.beta2.to_string(), |b| b.to_string())
+                ),
                 out.frame_weights.clone(),
             )],
         )?,
@@ -408,6 +414,14 @@ fn graph_section<'f>(
             &rows,
             false,
         );
+    }
+    if let Some(choice) = &r.beta2_choice {
+        page.paragraph(&format!(
+            "{}. beta2 was chosen automatically (--beta2 auto): the value whose frame weights have an effective share, (Σw)² / (frames · Σw²), of {:.0}%, found by bisection on the retrieval step ({} weighings).",
+            choice.describe(),
+            100.0 * choice.target,
+            choice.curve.len()
+        ));
     }
     for name in ["edge_lengths.png", "degrees.png", "distance_to_goal.png"] {
         if let Some(f) = by_name(name) {

@@ -379,6 +379,7 @@ pub fn train(args: &BenchTrainArgs) -> Result<()> {
         obs_layout: gsr_env::ObsLayout::of(&first),
         weights: "none".into(),
         alpha_used: None,
+        beta2_used: None,
         task: None,
         job: None,
         frozen: None,

@@ -10,7 +10,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use gsr_core::rank::{REJECTED_BELOW, rejected_share};
-use gsr_core::{Alpha, GsrParams};
+use gsr_core::{GsrParams, Setting};
 use gsr_pipeline::builtin::{ImageSpec, generate_dataset, reference_tts};
 use gsr_pipeline::protocol::SubsetRun;
 use gsr_pipeline::study::{BC, SettingResult, Study, StudyRun, setting_name};
@@ -241,13 +241,13 @@ fn subset_table(rows: &[&SettingResult], subset: &SubsetRun) -> (Vec<String>, Ve
                 .map(|w| w.weights.as_slice())
                 .unwrap_or_default();
             let low = rejected_share(w.iter().map(|&x| f64::from(x)));
-            let p = |f: Param| r.params.as_ref().map_or("-".into(), |p| f(p).to_string());
             let (sr, np) = (r.summary.success_rate, r.summary.normalised_proficiency);
+            let params = r.params.as_ref();
             vec![
                 r.summary.method.clone(),
-                alpha_cell(r),
-                p(|p| p.beta1),
-                p(|p| p.beta2),
+                setting_cell(params.map(|p| p.alpha), r.alpha_used),
+                params.map_or("-".into(), |p| p.beta1.to_string()),
+                setting_cell(params.map(|p| p.beta2), r.beta2_used),
                 format!("{:.2} ± {:.2}", sr.0, sr.1),
                 format!("{:.2} ± {:.2}", np.0, np.1),
                 better_share(subset, w).map_or("-".into(), |s| format!("{:.1}%", 100.0 * s)),
@@ -258,16 +258,14 @@ fn subset_table(rows: &[&SettingResult], subset: &SubsetRun) -> (Vec<String>, Ve
     (header, cells)
 }
 
-/// One GSR parameter read from a setting.
-type Param = fn(&GsrParams) -> f64;
-
-/// The alpha column of a setting: its value, or `auto (chosen)`.
-fn alpha_cell(r: &SettingResult) -> String {
-    match (r.params.as_ref().map(|p| p.alpha), r.alpha_used) {
+/// The alpha or beta2 column of a setting (`None`: BC): its value, or
+/// `auto (chosen)`.
+fn setting_cell(setting: Option<Setting>, used: Option<f64>) -> String {
+    match (setting, used) {
         (None, _) => "-".into(),
-        (Some(Alpha::Value(a)), _) => a.to_string(),
-        (Some(Alpha::Auto), Some(chosen)) => format!("auto ({chosen})"),
-        (Some(Alpha::Auto), None) => "auto".into(),
+        (Some(Setting::Value(a)), _) => a.to_string(),
+        (Some(Setting::Auto), Some(chosen)) => format!("auto ({chosen})"),
+        (Some(Setting::Auto), None) => "auto".into(),
     }
 }
 

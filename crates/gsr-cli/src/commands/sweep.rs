@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 
 use anyhow::{Context, Result, bail};
-use gsr_core::{Alpha, NeighbourSearch};
+use gsr_core::{Alpha, Beta2, NeighbourSearch, effective_share};
 use gsr_report::analysis::group_stats;
 use gsr_report::figures::weight_cdf;
 use gsr_report::html::{Page, markdown_table};
@@ -25,7 +25,10 @@ struct Row {
     /// Whether `alpha` was chosen by `--alpha auto`.
     alpha_auto: bool,
     beta1: f64,
+    /// The beta2 the weights used (under `auto`, the one chosen).
     beta2: f64,
+    /// Whether `beta2` was chosen by `--beta2 auto`.
+    beta2_auto: bool,
     augmented_edges: usize,
     cross_episode_share: f64,
     reachable_share: f64,
@@ -44,15 +47,21 @@ struct Row {
 }
 
 fn label(r: &Row) -> String {
-    format!("α {} β1 {} β2 {}", alpha_text(r), r.beta1, r.beta2)
+    format!(
+        "α {} β1 {} β2 {}",
+        chosen_text(r.alpha, r.alpha_auto),
+        r.beta1,
+        chosen_text(r.beta2, r.beta2_auto)
+    )
 }
 
-/// The alpha of a row as the table shows it: `1`, or `auto (1.125)`.
-fn alpha_text(r: &Row) -> String {
-    if r.alpha_auto {
-        format!("auto ({})", r.alpha)
+/// A parameter of a row as the table shows it: `1`, or `auto (1.125)`
+/// when it was chosen.
+fn chosen_text(value: f64, auto: bool) -> String {
+    if auto {
+        format!("auto ({value})")
     } else {
-        r.alpha.to_string()
+        value.to_string()
     }
 }
 
@@ -180,7 +189,8 @@ impl Row {
             alpha: r.alpha,
             alpha_auto: params.alpha == Alpha::Auto,
             beta1: params.beta1,
-            beta2: params.beta2,
+            beta2: r.beta2.unwrap_or_default(),
+            beta2_auto: params.beta2 == Beta2::Auto,
             augmented_edges: r.augmented_edges,
             cross_episode_share: r.augmented_edges_cross_episode as f64
                 / r.augmented_edges.max(1) as f64,
@@ -202,15 +212,6 @@ impl Row {
             seconds,
         }
     }
-}
-
-/// `(sum w)^2 / (n sum w^2)` of the weights `w` (0 for none or all zero).
-fn effective_share(w: &[f64]) -> f64 {
-    let (sum, squares) = w.iter().fold((0.0, 0.0), |(s, q), &x| (s + x, q + x * x));
-    if squares == 0.0 {
-        return 0.0;
-    }
-    sum * sum / (w.len() as f64 * squares)
 }
 
 /// The table's header and cells.
@@ -240,9 +241,9 @@ fn table(rows: &[Row]) -> (Vec<String>, Vec<Vec<String>>) {
         .iter()
         .map(|r| {
             let mut c = vec![
-                alpha_text(r),
+                chosen_text(r.alpha, r.alpha_auto),
                 r.beta1.to_string(),
-                r.beta2.to_string(),
+                chosen_text(r.beta2, r.beta2_auto),
                 r.augmented_edges.to_string(),
                 format!("{:.1}%", 100.0 * r.cross_episode_share),
                 format!("{:.1}%", 100.0 * r.reachable_share),

@@ -21,7 +21,7 @@ def compute_weights(
     neighbors: int = 16,
     alpha: Union[float, Literal["auto"]] = 0.5,
     beta1: float = 2.0,
-    beta2: float = 1.0,
+    beta2: Union[float, Literal["auto"]] = 1.0,
     max_aug_degree: Optional[int] = None,
     knn: Literal["exact", "approx", "auto"] = 'exact',
     failed: Literal["reach", "exclude"] = 'exclude',
@@ -38,7 +38,10 @@ def compute_weights(
     ``success`` flags each episode (booleans or 0/1).
     ``alpha="auto"`` chooses alpha from the graph (``gsr weight --alpha
     auto``); ``report["alpha"]`` is the alpha used and
-    ``report["alpha_choice"]`` the curve it was chosen from. ``knn="approx"``
+    ``report["alpha_choice"]`` the curve it was chosen from. ``beta2="auto"``
+    chooses the beta2 whose weights have a 40% effective share (``gsr weight
+    --beta2 auto``); ``report["beta2"]`` is the beta2 used and
+    ``report["beta2_choice"]`` the curve. ``knn="approx"``
     takes neighbours from an approximate index (``gsr weight --knn approx``;
     ``report["knn"]`` says which search ran). ``failed="exclude"`` (the default)
     gives the transitions of failed episodes no value; ``failed="reach"``
@@ -64,7 +67,7 @@ def rank_demos(
     neighbors: int = 16,
     alpha: Union[float, Literal["auto"]] = 0.5,
     beta1: float = 2.0,
-    beta2: float = 1.0,
+    beta2: Union[float, Literal["auto"]] = 1.0,
     max_aug_degree: Optional[int] = None,
     knn: Literal["exact", "approx", "auto"] = 'exact',
     failed: Literal["reach", "exclude"] = 'exclude',

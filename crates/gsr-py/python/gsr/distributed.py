@@ -334,7 +334,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--neighbors", type=int, default=d["neighbors"], help=f"K [default: {d['neighbors']}]")
     p.add_argument("--alpha", default=d["alpha"], help=f"a number or auto [default: {d['alpha']}]")
     p.add_argument("--beta1", type=float, default=d["beta1"], help=f"[default: {d['beta1']}]")
-    p.add_argument("--beta2", type=float, default=d["beta2"], help=f"[default: {d['beta2']}]")
+    p.add_argument("--beta2", default=d["beta2"], help=f"a number or auto [default: {d['beta2']}]")
     p.add_argument("--max-aug-degree", type=int, help="cap on augmented edges per vertex [default: none]")
     p.add_argument("--failed", choices=["reach", "exclude"], default=d["failed"],
                    help=f"what failed episodes' transitions are worth [default: {d['failed']}]")
@@ -370,14 +370,14 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
             file=sys.stderr,
         )
         return
-    alpha = args.alpha if args.alpha == "auto" else float(args.alpha)
+    alpha, beta2 = (v if v == "auto" else float(v) for v in (args.alpha, args.beta2))
     params = dict(
         stride=args.stride,
         tol_neighbors=args.tol_neighbors,
         neighbors=args.neighbors,
         alpha=alpha,
         beta1=args.beta1,
-        beta2=args.beta2,
+        beta2=beta2,
         max_aug_degree=args.max_aug_degree,
         failed=args.failed,
     )
