@@ -359,45 +359,51 @@ fn ray_settings_are_checked_before_any_work() {
 }
 
 #[test]
-fn alpha_auto_reports_its_choice_and_equals_the_chosen_value() {
+fn alpha_and_beta2_auto_report_their_choice_and_equal_the_chosen_value() {
     let dir = tmp();
     let data = Npz::demo();
     let input = path(&dir, "d.npz");
     data.write(&input);
-    let (auto, report) = (path(&dir, "auto.npy"), path(&dir, "auto.json"));
-    let res = ok(&[
-        "weight",
-        s(&input),
-        "--out",
-        s(&auto),
-        "--report",
-        s(&report),
-        "--alpha",
-        "auto",
-    ]);
-    let stdout = String::from_utf8_lossy(&res.stdout);
-    assert!(stdout.contains("alpha auto chose"), "{stdout}");
-    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
-    let chosen = json["alpha"].as_f64().unwrap();
-    assert_eq!(json["alpha_choice"]["alpha"].as_f64(), Some(chosen));
-    let curve = json["alpha_choice"]["curve"].as_array().unwrap();
-    assert!(curve.iter().any(|p| p["alpha"].as_f64() == Some(chosen)));
-    let fixed = path(&dir, "fixed.npy");
-    ok(&[
-        "weight",
-        s(&input),
-        "--out",
-        s(&fixed),
-        "--alpha",
-        &chosen.to_string(),
-    ]);
-    assert_eq!(
-        std::fs::read(&auto).unwrap(),
-        std::fs::read(&fixed).unwrap()
-    );
-    let res = gsr(&["weight", s(&input), "--out", s(&fixed), "--alpha", "fast"]);
-    assert_eq!(res.status.code(), Some(2), "a bad alpha is a usage error");
-    assert!(String::from_utf8_lossy(&res.stderr).contains("neither a number nor \"auto\""));
+    for name in ["alpha", "beta2"] {
+        let flag = format!("--{name}");
+        let (auto, report) = (path(&dir, "auto.npy"), path(&dir, "auto.json"));
+        let res = ok(&[
+            "weight",
+            s(&input),
+            "--out",
+            s(&auto),
+            "--report",
+            s(&report),
+            &flag,
+            "auto",
+        ]);
+        let stdout = String::from_utf8_lossy(&res.stdout);
+        assert!(stdout.contains(&format!("{name} auto chose")), "{stdout}");
+        let json: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+        let chosen = json[name].as_f64().unwrap();
+        let choice = &json[format!("{name}_choice")];
+        assert_eq!(choice[name].as_f64(), Some(chosen), "{name}");
+        let curve = choice["curve"].as_array().unwrap();
+        assert!(curve.iter().any(|p| p[name].as_f64() == Some(chosen)));
+        let fixed = path(&dir, "fixed.npy");
+        ok(&[
+            "weight",
+            s(&input),
+            "--out",
+            s(&fixed),
+            &flag,
+            &chosen.to_string(),
+        ]);
+        assert_eq!(
+            std::fs::read(&auto).unwrap(),
+            std::fs::read(&fixed).unwrap(),
+            "{name}"
+        );
+        let res = gsr(&["weight", s(&input), "--out", s(&fixed), &flag, "fast"]);
+        assert_eq!(res.status.code(), Some(2), "a bad {name} is a usage error");
+        assert!(String::from_utf8_lossy(&res.stderr).contains("neither a number nor \"auto\""));
+    }
 }
 
 #[test]

@@ -169,48 +169,69 @@ fn a_study_writes_results_and_figures_and_continues_where_it_stopped() {
 }
 
 #[test]
-fn alpha_auto_is_a_study_setting_recorded_at_the_alpha_it_chose() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("study");
-    let flags = one_setting(&out, "1,auto");
-    run(&flags);
-    let text = std::fs::read_to_string(out.join("results.json")).unwrap();
-    let results = gsr_env::Results::from_json(&text).unwrap();
-    let methods: Vec<&str> = results.runs.iter().map(|r| r.method.as_str()).collect();
-    assert_eq!(methods, ["BC", "GSR a=1 b1=2 b2=1", "GSR a=auto b1=2 b2=1"]);
-    // The setting's alpha is what `gsr weight --alpha auto` chooses on the subset.
-    let report = dir.path().join("auto.json");
-    ok(&[
-        "weight",
-        s(&out.join("demos.hdf5")),
-        "--filter-key",
-        "worse_better20",
-        "--alpha",
-        "auto",
-        "--out",
-        s(&dir.path().join("auto.npy")),
-        "--report",
-        s(&report),
-    ]);
-    let weighed: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
-    let chosen = weighed["alpha_choice"]["alpha"].as_f64().unwrap();
-    let settings: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("settings.json")).unwrap()).unwrap();
-    let used: Vec<Option<f64>> = settings
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|r| r["alpha_used"].as_f64())
-        .collect();
-    assert_eq!(used, [None, Some(1.0), Some(chosen)]);
-    let md = std::fs::read_to_string(out.join("study.md")).unwrap();
-    assert!(md.contains(&format!("| auto ({chosen}) |")), "{md}");
-    assert!(out.join("alpha-worse_better20.png").is_file());
-    // Continued with the same flags, the study reads every run back.
-    let before = records(&out);
-    run(&flags);
-    assert_eq!(records(&out), before);
+fn auto_settings_are_study_settings_recorded_at_the_value_they_chose() {
+    for (name, auto_method) in [
+        ("alpha", "GSR a=auto b1=2 b2=1"),
+        ("beta2", "GSR a=1 b1=2 b2=auto"),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("study");
+        let mut flags = one_setting(&out, if name == "alpha" { "1,auto" } else { "1" });
+        if name == "beta2" {
+            let at = flags.iter().position(|f| f == "--beta2").unwrap();
+            flags[at + 1] = "1,auto".into();
+        }
+        run(&flags);
+        let text = std::fs::read_to_string(out.join("results.json")).unwrap();
+        let results = gsr_env::Results::from_json(&text).unwrap();
+        let methods: Vec<&str> = results.runs.iter().map(|r| r.method.as_str()).collect();
+        assert_eq!(methods, ["BC", "GSR a=1 b1=2 b2=1", auto_method]);
+        // The setting's value is what `gsr weight --NAME auto` chooses on the
+        // subset at the study's other settings.
+        let report = dir.path().join("auto.json");
+        let (alpha, beta2) = if name == "alpha" {
+            ("auto", "1")
+        } else {
+            ("1", "auto")
+        };
+        ok(&[
+            "weight",
+            s(&out.join("demos.hdf5")),
+            "--filter-key",
+            "worse_better20",
+            "--alpha",
+            alpha,
+            "--beta2",
+            beta2,
+            "--failed",
+            "reach",
+            "--out",
+            s(&dir.path().join("auto.npy")),
+            "--report",
+            s(&report),
+        ]);
+        let weighed: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+        let chosen = weighed[format!("{name}_choice")][name].as_f64().unwrap();
+        let settings: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("settings.json")).unwrap()).unwrap();
+        let used: Vec<Option<f64>> = settings
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r[format!("{name}_used")].as_f64())
+            .collect();
+        assert_eq!(used, [None, Some(1.0), Some(chosen)], "{name}");
+        let md = std::fs::read_to_string(out.join("study.md")).unwrap();
+        assert!(md.contains(&format!("| auto ({chosen}) |")), "{md}");
+        if name == "alpha" {
+            assert!(out.join("alpha-worse_better20.png").is_file());
+        }
+        // Continued with the same flags, the study reads every run back.
+        let before = records(&out);
+        run(&flags);
+        assert_eq!(records(&out), before, "{name}");
+    }
 }
 
 /// `--images` with `--encoder` weighs every setting by the camera frames'

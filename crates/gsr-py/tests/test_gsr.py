@@ -219,19 +219,21 @@ def test_a_grown_dataset_keeps_its_normalisation_for_an_update(maze, tmp_path):
         gsr.load_dataset(maze, feature_statistics={"norm": "zscore", "shift": [0.0]})
 
 
-def test_alpha_auto_matches_the_command_line(npz, tmp_path):
+@pytest.mark.parametrize("name", ["alpha", "beta2"])
+def test_auto_settings_match_the_command_line(npz, tmp_path, name):
     path, x, ends = npz
     out, report_path = tmp_path / "w.npy", tmp_path / "r.json"
-    cli("weight", path, "--out", out, "--alpha", "auto", "--report", report_path)
-    w, report = gsr.compute_weights(x, ends, alpha="auto")
+    cli("weight", path, "--out", out, f"--{name}", "auto", "--report", report_path)
+    w, report = gsr.compute_weights(x, ends, **{name: "auto"})
     np.testing.assert_array_equal(w, np.load(out))
-    assert report["alpha_choice"] == json.loads(report_path.read_text())["alpha_choice"]
-    chosen = report["alpha"]
-    assert report["alpha_choice"]["alpha"] == chosen
-    np.testing.assert_array_equal(w, gsr.compute_weights(x, ends, alpha=chosen)[0])
-    assert "alpha_choice" not in gsr.compute_weights(x, ends, alpha=1)[1]
-    with pytest.raises(ValueError, match="auto"):
-        gsr.compute_weights(x, ends, alpha="largest")
+    choice = f"{name}_choice"
+    assert report[choice] == json.loads(report_path.read_text())[choice]
+    chosen = report[name]
+    assert report[choice][name] == chosen
+    np.testing.assert_array_equal(w, gsr.compute_weights(x, ends, **{name: chosen})[0])
+    assert choice not in gsr.compute_weights(x, ends, **{name: 1.0})[1]
+    with pytest.raises(ValueError, match=f"{name}: .*auto"):
+        gsr.compute_weights(x, ends, **{name: "largest"})
 
 
 def test_errors_are_value_errors_with_the_cli_message(npz, tmp_path):
