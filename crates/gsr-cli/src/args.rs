@@ -14,7 +14,7 @@ pub use bench::{
 };
 pub use results::{BenchmarkArgs, DocsArgs, MergeArgs, ResultsCommand, TableArgs};
 pub use study::StudyArgs;
-pub use tasks::{DemoArgs, EvalArgs, GenArgs, PlotArgs, RenderArgs, TaskArg};
+pub use tasks::{DemoArgs, EvalArgs, GenArgs, GenFormatArg, PlotArgs, RenderArgs, TaskArg};
 pub use train::{IqlArgs, PolicyArg, TrainArgs, TrainLoopArgs, VisionArgs};
 pub use weigh::{DatasetArgs, EmbedCacheArgs, FrameFeatureArgs, ReportArgs, WeightArgs};
 

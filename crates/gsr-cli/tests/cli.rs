@@ -783,6 +783,88 @@ fn refuse_train(dir: &Path, data: &str, cases: &[(&[&str], &str)]) {
     }
 }
 
+/// `gsr gen --format lerobot` writes the demos `gsr gen` writes as robomimic
+/// as a LeRobot v3.0 directory: read back, the same episodes, success flags,
+/// observations and actions; weighed, the same bytes; its subsets listed by
+/// `episode_index`. What it cannot write is refused before anything is.
+#[test]
+fn a_lerobot_recording_holds_the_robomimic_recordings_demos() {
+    let dir = tmp();
+    let (rm, lr) = (path(&dir, "rm.hdf5"), path(&dir, "lr"));
+    let recording = [
+        "gen",
+        "--task",
+        "pick-place",
+        "--operators",
+        "better=5,worse=5",
+        "--seed",
+        "3",
+        "--keep-failed",
+    ];
+    ok(&[&recording[..], &["--out", s(&rm)]].concat());
+    ok(&[&recording[..], &["--format", "lerobot", "--out", s(&lr)]].concat());
+    let a = gsr_data::open_source(&rm, gsr_data::Format::Robomimic).unwrap();
+    let b = gsr_data::open_source(&lr, gsr_data::Format::Lerobot).unwrap();
+    let shape = |d: &dyn gsr_data::DatasetSource| -> Vec<(usize, Option<bool>)> {
+        d.episodes().iter().map(|e| (e.frames, e.success)).collect()
+    };
+    assert_eq!(shape(a.as_ref()), shape(b.as_ref()));
+    assert!(
+        shape(b.as_ref()).iter().any(|e| e.1 == Some(false)),
+        "a failed attempt"
+    );
+    for e in 0..a.episodes().len() {
+        assert_eq!(
+            a.read_actions(e).unwrap(),
+            b.read_actions(e).unwrap(),
+            "episode {e}"
+        );
+        let state = b.read_obs("observation.state", e).unwrap();
+        let keys: Vec<ndarray::Array2<f64>> = a
+            .obs_keys()
+            .iter()
+            .map(|k| a.read_obs(&k.name, e).unwrap())
+            .collect();
+        let views: Vec<_> = keys.iter().map(|k| k.view()).collect();
+        assert_eq!(
+            state,
+            ndarray::concatenate(ndarray::Axis(1), &views).unwrap()
+        );
+    }
+    let (wa, wb) = (path(&dir, "a.npy"), path(&dir, "b.npy"));
+    ok(&["weight", s(&rm), "--out", s(&wa)]);
+    ok(&["weight", s(&lr), "--out", s(&wb)]);
+    assert_eq!(std::fs::read(&wa).unwrap(), std::fs::read(&wb).unwrap());
+    let subsets: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(lr.join("meta/gsr_subsets.json")).unwrap()).unwrap();
+    assert_eq!(
+        subsets["failed"].as_array().map(Vec::len),
+        Some(
+            shape(b.as_ref())
+                .iter()
+                .filter(|e| e.1 == Some(false))
+                .count()
+        )
+    );
+    // An existing directory, an .hdf5 name and cameras are refused.
+    for (extra, out, says) in [
+        (&[][..], s(&lr), "already exists"),
+        (&[][..], s(&rm), "is a directory"),
+        (&["--images", "16"][..], "new-dir", "videos"),
+    ] {
+        let res = gsr(&[
+            &recording[..],
+            &["--format", "lerobot", "--out", out],
+            extra,
+        ]
+        .concat());
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert_eq!(res.status.code(), Some(1), "{err}");
+        assert!(err.contains(says), "{err}");
+    }
+    assert!(!Path::new("new-dir").exists());
+}
+
 /// Maze demos of `operators` with both cameras at 16 px, in `dir/two.hdf5`.
 fn two_camera_maze(dir: &Path, operators: &str) -> PathBuf {
     let data = dir.join("two.hdf5");

@@ -6,6 +6,7 @@
 use std::path::Path;
 
 use gsr_data::DatasetSource;
+use gsr_data::lerobot::{LeRobotInfo, write_lerobot};
 use gsr_data::open::Opened;
 use gsr_data::robomimic::{DemoRecord, Robomimic, write_robomimic};
 use gsr_env::{Camera, ReferenceTts, Skill};
@@ -145,6 +146,43 @@ pub fn generate_dataset(
     images: Option<&ImageSpec>,
     out: &Path,
 ) -> Result<Vec<Demo>, PipelineError> {
+    let (demos, records) = recorded(kind, operators, seed, keep_failed, images)?;
+    write_robomimic(out, &records, &filter_keys(&demos), &env_args(kind, seed))?;
+    Ok(demos)
+}
+
+/// The frame rate written for the built-in tasks, which have no clock of
+/// their own: LeRobot's `timestamp` is `frame_index / BUILTIN_FPS`.
+pub const BUILTIN_FPS: u32 = 10;
+
+/// [`generate_dataset`] as a LeRobot v3.0 directory `out` (created
+/// atomically), low-dim only: the observation keys as `observation.state`,
+/// the subsets in `meta/gsr_subsets.json` ([`gsr_data::lerobot::write_lerobot`]).
+pub fn generate_lerobot(
+    kind: TaskKind,
+    operators: &[(Skill, usize)],
+    seed: u64,
+    keep_failed: bool,
+    out: &Path,
+) -> Result<Vec<Demo>, PipelineError> {
+    let (demos, records) = recorded(kind, operators, seed, keep_failed, None)?;
+    let info = LeRobotInfo {
+        fps: BUILTIN_FPS,
+        task: format!("gsr built-in task {}", kind.name()),
+        robot_type: Some(format!("gsr-{}", kind.name())),
+    };
+    write_lerobot(out, &records, &filter_keys(&demos), &info)?;
+    Ok(demos)
+}
+
+/// The demos of [`generate_dataset`] and their records, checked and rendered.
+fn recorded(
+    kind: TaskKind,
+    operators: &[(Skill, usize)],
+    seed: u64,
+    keep_failed: bool,
+    images: Option<&ImageSpec>,
+) -> Result<(Vec<Demo>, Vec<DemoRecord>), PipelineError> {
     if operators.iter().all(|&(_, n)| n == 0) {
         return invalid("the operators are asked for no demonstrations");
     }
@@ -175,8 +213,7 @@ pub fn generate_dataset(
             Ok(r)
         })
         .collect::<Result<Vec<DemoRecord>, PipelineError>>()?;
-    write_robomimic(out, &records, &filter_keys(&demos), &env_args(kind, seed))?;
-    Ok(demos)
+    Ok((demos, records))
 }
 
 /// Mean length of the successful demos of `skill` in a robomimic file

@@ -130,12 +130,29 @@ pub struct GenArgs {
     pub keep_failed: bool,
     #[command(flatten)]
     pub render: RenderArgs,
-    /// Output robomimic HDF5 file.
+    /// Output: a robomimic HDF5 file (.hdf5), or with `--format lerobot` a new LeRobot
+    /// v3.0 directory.
     #[arg(long)]
     pub out: PathBuf,
+    /// What to write: `robomimic` (one .hdf5 with the subsets as filter keys, the step
+    /// labels and, with --images, the cameras) or `lerobot` (a LeRobot v3.0 directory that
+    /// `LeRobotDataset` loads: the observation keys as `observation.state`, success as
+    /// `next.success`, a nominal 10 fps, the subsets in `meta/gsr_subsets.json`; low-dim
+    /// only, no --images).
+    #[arg(long, value_enum, default_value = "robomimic")]
+    pub format: GenFormatArg,
     /// Worker threads (default: all cores). The file does not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
+}
+
+/// What `gsr gen` writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum GenFormatArg {
+    /// robomimic HDF5.
+    Robomimic,
+    /// LeRobot v3.0 directory (low-dim).
+    Lerobot,
 }
 
 /// Flags of `gsr eval`.

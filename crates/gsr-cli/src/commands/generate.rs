@@ -1,33 +1,51 @@
 //! `gsr gen`: demonstrations of a built-in task by scripted operators.
 
 use anyhow::{Result, bail};
-use gsr_pipeline::builtin::generate_dataset;
+use gsr_pipeline::builtin::{generate_dataset, generate_lerobot};
 use gsr_sim::TaskKind;
 use gsr_sim::generate::Demo;
 
 use super::thread_pool;
-use crate::args::GenArgs;
+use crate::args::{GenArgs, GenFormatArg};
 
 use crate::output::say;
 
 /// Generates the demos and writes the file.
 pub fn run(args: &GenArgs) -> Result<()> {
-    if args.out.extension().and_then(|e| e.to_str()) != Some("hdf5") {
-        bail!("{}: the output must be an .hdf5 file", args.out.display());
+    let hdf5 = args.out.extension().and_then(|e| e.to_str()) == Some("hdf5");
+    let images = args.render.spec();
+    match args.format {
+        GenFormatArg::Robomimic if !hdf5 => {
+            bail!("{}: the output must be an .hdf5 file", args.out.display())
+        }
+        GenFormatArg::Lerobot if hdf5 => bail!(
+            "{}: a LeRobot dataset is a directory; name one without .hdf5",
+            args.out.display()
+        ),
+        GenFormatArg::Lerobot if images.is_some() => bail!(
+            "--images with --format lerobot: LeRobot keeps cameras as videos, which gsr does not encode; write robomimic for cameras"
+        ),
+        _ => {}
     }
     let kind: TaskKind = args.task.into();
     let pool = thread_pool(args.threads)?;
     let t = std::time::Instant::now();
-    let images = args.render.spec();
-    let demos = pool.install(|| {
-        generate_dataset(
+    let demos = pool.install(|| match args.format {
+        GenFormatArg::Robomimic => generate_dataset(
             kind,
             &args.operators,
             args.seed,
             args.keep_failed,
             images.as_ref(),
             &args.out,
-        )
+        ),
+        GenFormatArg::Lerobot => generate_lerobot(
+            kind,
+            &args.operators,
+            args.seed,
+            args.keep_failed,
+            &args.out,
+        ),
     })?;
     let secs = t.elapsed().as_secs_f64();
     say!(
@@ -54,10 +72,14 @@ pub fn run(args: &GenArgs) -> Result<()> {
     }
     let frames: usize = demos.iter().map(|d| d.episode.actions.len()).sum();
     say!(
-        "wrote {} ({} demos, {frames} frames, task {}) in {secs:.2}s; filter keys: {}",
+        "wrote {} ({} demos, {frames} frames, task {}) in {secs:.2}s; {}: {}",
         args.out.display(),
         demos.len(),
         kind.name(),
+        match args.format {
+            GenFormatArg::Robomimic => "filter keys",
+            GenFormatArg::Lerobot => "subsets (meta/gsr_subsets.json)",
+        },
         gsr_env::subsets(&[])
             .iter()
             .map(|m| m.0.as_str())

@@ -9,6 +9,9 @@
 //! [`crate::video`] decoder reads them).
 
 mod video_files;
+mod write;
+
+pub use write::{LeRobotInfo, write_lerobot};
 
 use std::collections::BTreeMap;
 use std::fs::File;
