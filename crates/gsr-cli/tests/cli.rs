@@ -819,7 +819,14 @@ fn a_lerobot_recording_holds_the_robomimic_recordings_demos() {
             b.read_actions(e).unwrap(),
             "episode {e}"
         );
-        let state = b.read_obs("observation.state", e).unwrap();
+        // The gripper is the robot's state, the rest its environment.
+        let (state, environment) = (
+            b.read_obs("observation.state", e).unwrap(),
+            b.read_obs("observation.environment_state", e).unwrap(),
+        );
+        assert_eq!(state, a.read_obs("gripper", e).unwrap());
+        let state =
+            ndarray::concatenate(ndarray::Axis(1), &[state.view(), environment.view()]).unwrap();
         let keys: Vec<ndarray::Array2<f64>> = a
             .obs_keys()
             .iter()

@@ -156,8 +156,9 @@ pub fn generate_dataset(
 pub const BUILTIN_FPS: u32 = 10;
 
 /// [`generate_dataset`] as a LeRobot v3.0 directory `out` (created
-/// atomically), low-dim only: the observation keys as `observation.state`,
-/// the subsets in `meta/gsr_subsets.json` ([`gsr_data::lerobot::write_lerobot`]).
+/// atomically), low-dim only: the task's proprioceptive keys as
+/// `observation.state`, the others as `observation.environment_state`, the
+/// subsets in `meta/gsr_subsets.json` ([`gsr_data::lerobot::write_lerobot`]).
 pub fn generate_lerobot(
     kind: TaskKind,
     operators: &[(Skill, usize)],
@@ -170,6 +171,7 @@ pub fn generate_lerobot(
         fps: BUILTIN_FPS,
         task: format!("gsr built-in task {}", kind.name()),
         robot_type: Some(format!("gsr-{}", kind.name())),
+        proprio_keys: kind.proprio_keys().iter().map(|k| k.to_string()).collect(),
     };
     write_lerobot(out, &records, &filter_keys(&demos), &info)?;
     Ok(demos)

@@ -470,7 +470,11 @@ def test_the_lerobot_weighter_gives_the_batch_weights_as_a_tensor(maze, tmp_path
     weighter = GsrWeighter(w, maze)
     weights, stats = weighter.compute_batch_weights({"index": torch.from_numpy(index)})
     np.testing.assert_allclose(weights.numpy(), got)
-    assert stats["type"] == "gsr" and weighter.get_stats()["batches"] == 1
+    raw = FrameWeights.load(w).by_index(index)
+    # The keys LeRobot's update_policy reads from a weighter's stats.
+    assert stats == {"raw_mean_weight": pytest.approx(float(raw.mean())),
+                     "num_zero_weight": int((raw == 0).sum()), "num_full_weight": int((raw >= 1).sum())}
+    assert weighter.get_stats()["batches"] == 1
 
 
 def test_the_weighted_sampler_draws_frames_as_often_as_their_weight():

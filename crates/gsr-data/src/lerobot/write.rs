@@ -3,21 +3,24 @@
 //! `meta/tasks.parquet`, `meta/episodes/chunk-000/file-000.parquet` and
 //! `data/chunk-000/file-000.parquet` with every frame.
 //!
-//! The observation keys are concatenated into `observation.state` (its
-//! `names` say which key each column came from), as LeRobot's policies
-//! expect one state vector; `next.reward`, `next.done` and `next.success`
-//! are per frame, `next.success` true on the last frame of a successful
-//! demo (how LeRobot's simulated datasets mark success, and what
-//! [`super::LeRobot`] reads back as the episode's flag). LeRobot has no
+//! The robot's own observation keys are concatenated into
+//! `observation.state` and the rest (what a camera would show: objects,
+//! targets) into `observation.environment_state`, the two vectors LeRobot's
+//! policies take (Diffusion and ACT need the second, or a camera); their
+//! `names` say which key each column came from. `next.reward`, `next.done`
+//! and `next.success` are per frame, `next.success` true on the last frame
+//! of a successful demo (how LeRobot's simulated datasets mark success, and
+//! what [`super::Lerobot`] reads back as the episode's flag). LeRobot has no
 //! filter keys: the subsets go to `meta/gsr_subsets.json` (subset name to
 //! `episode_index` list, for `LeRobotDataset(..., episodes=...)`), and each
 //! demo's operator to `meta/gsr_episodes.json`.
 
+use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Arc;
 
 use arrow_array::builder::{FixedSizeListBuilder, Float32Builder, ListBuilder, StringBuilder};
-use arrow_array::{ArrayRef, BooleanArray, Float32Array, Int64Array};
+use arrow_array::{ArrayRef, BooleanArray, Float32Array, Int64Array, StringArray};
 use arrow_schema::{DataType, Field, Schema};
 use serde_json::{Value, json};
 
@@ -34,6 +37,10 @@ pub struct LeRobotInfo {
     pub task: String,
     /// `robot_type` of `info.json`.
     pub robot_type: Option<String>,
+    /// The observation keys that are the robot's own state
+    /// (`observation.state`); the others go to
+    /// `observation.environment_state`. Empty: every key is state.
+    pub proprio_keys: Vec<String>,
 }
 
 /// Writes `demos` as a LeRobot v3.0 dataset at `dir` (created atomically;
@@ -57,72 +64,87 @@ pub fn write_lerobot(
     let Some(first) = demos.first() else {
         return Err(fail("no demos to write".into()));
     };
-    let names: Vec<String> = first
-        .obs
+    let layout = |d: &DemoRecord| -> Vec<(String, usize)> {
+        d.obs.iter().map(|(k, v)| (k.clone(), v.ncols())).collect()
+    };
+    if let Some(i) = demos
         .iter()
-        .flat_map(|(key, values)| (0..values.ncols()).map(move |j| format!("{key}_{j}")))
-        .collect();
-    for (i, demo) in demos.iter().enumerate() {
-        let layout: Vec<(&str, usize)> = demo
-            .obs
-            .iter()
-            .map(|(k, v)| (k.as_str(), v.ncols()))
-            .collect();
-        let expected: Vec<(&str, usize)> = first
-            .obs
-            .iter()
-            .map(|(k, v)| (k.as_str(), v.ncols()))
-            .collect();
-        if layout != expected || demo.actions.ncols() != first.actions.ncols() {
-            return Err(fail(format!(
-                "demo {i} has other observation keys or action width than demo 0"
-            )));
-        }
+        .position(|d| layout(d) != layout(first) || d.actions.ncols() != first.actions.ncols())
+    {
+        return Err(fail(format!(
+            "demo {i} has other observation keys or action width than demo 0"
+        )));
     }
-    let frames = Frames::of(demos, info.fps);
+    let frames = Frames::of(demos, info);
     gsr_atomic::create_dir_atomically(dir, |tmp| {
         let text = |e: DataError| e.to_string();
-        std::fs::create_dir_all(tmp.join("data/chunk-000")).map_err(|e| e.to_string())?;
-        std::fs::create_dir_all(tmp.join("meta/episodes/chunk-000")).map_err(|e| e.to_string())?;
+        for sub in ["data/chunk-000", "meta/episodes/chunk-000"] {
+            std::fs::create_dir_all(tmp.join(sub)).map_err(|e| format!("{sub}: {e}"))?;
+        }
         frames
             .write_data(&tmp.join("data/chunk-000/file-000.parquet"))
             .map_err(text)?;
-        write_episodes(&tmp.join("meta/episodes/chunk-000/file-000.parquet"), demos, &info.task)
-            .map_err(text)?;
+        write_episodes(
+            &tmp.join("meta/episodes/chunk-000/file-000.parquet"),
+            demos,
+            &info.task,
+        )
+        .map_err(text)?;
         write_tasks(&tmp.join("meta/tasks.parquet"), &info.task).map_err(text)?;
         let json_file = |name: &str, value: &Value| {
             let bytes = serde_json::to_vec_pretty(value).map_err(|e| e.to_string())?;
-            std::fs::write(tmp.join("meta").join(name), bytes).map_err(|e| format!("meta/{name}: {e}"))
+            std::fs::write(tmp.join("meta").join(name), bytes)
+                .map_err(|e| format!("meta/{name}: {e}"))
         };
-        json_file("info.json", &info_json(info, demos, &names, first.actions.ncols()))?;
+        json_file("info.json", &frames.info_json(info, demos.len()))?;
         json_file("stats.json", &frames.stats())?;
-        json_file(
-            "gsr_subsets.json",
-            &Value::Object(
-                subsets
-                    .iter()
-                    .map(|(name, members)| (name.clone(), json!(members)))
-                    .collect(),
-            ),
-        )?;
-        json_file(
-            "gsr_episodes.json",
-            &json!(
-                demos
-                    .iter()
-                    .enumerate()
-                    .map(|(i, d)| json!({"episode_index": i, "operator": d.operator, "seed": d.seed, "success": d.success}))
-                    .collect::<Vec<_>>()
-            ),
-        )
+        let subsets: serde_json::Map<String, Value> = subsets
+            .iter()
+            .map(|(name, members)| (name.clone(), json!(members)))
+            .collect();
+        json_file("gsr_subsets.json", &Value::Object(subsets))?;
+        let episodes: Vec<Value> = demos
+            .iter()
+            .enumerate()
+            .map(|(i, d)| {
+                json!({"episode_index": i, "operator": d.operator, "seed": d.seed, "success": d.success})
+            })
+            .collect();
+        json_file("gsr_episodes.json", &json!(episodes))
     })
     .map_err(DataError::from)
 }
 
-/// Every frame of the demos, column by column.
+/// A float32 vector feature: its name, column names and one row per frame.
+struct Vectors {
+    name: &'static str,
+    names: Vec<String>,
+    rows: Vec<Vec<f32>>,
+}
+
+impl Vectors {
+    fn column(&self) -> ArrayRef {
+        let mut b = FixedSizeListBuilder::new(Float32Builder::new(), self.names.len() as i32)
+            .with_field(Arc::new(Field::new("element", DataType::Float32, true)));
+        for row in &self.rows {
+            b.values().append_slice(row);
+            b.append(true);
+        }
+        Arc::new(b.finish())
+    }
+
+    fn rows_f64(&self) -> Vec<Vec<f64>> {
+        self.rows
+            .iter()
+            .map(|r| r.iter().map(|&x| f64::from(x)).collect())
+            .collect()
+    }
+}
+
+/// Every frame of the demos: the vector features, then the per-frame
+/// scalars.
 struct Frames {
-    state: Vec<Vec<f32>>,
-    action: Vec<Vec<f32>>,
+    vectors: Vec<Vectors>,
     reward: Vec<f32>,
     done: Vec<bool>,
     success: Vec<bool>,
@@ -132,10 +154,47 @@ struct Frames {
 }
 
 impl Frames {
-    fn of(demos: &[DemoRecord], fps: u32) -> Self {
+    fn of(demos: &[DemoRecord], info: &LeRobotInfo) -> Self {
+        let first = &demos[0];
+        let is_state =
+            |key: &str| info.proprio_keys.is_empty() || info.proprio_keys.iter().any(|p| p == key);
+        let (state, environment): (Vec<usize>, Vec<usize>) =
+            (0..first.obs.len()).partition(|&i| is_state(&first.obs[i].0));
+        let of_keys = |name: &'static str, keys: &[usize]| Vectors {
+            name,
+            names: keys
+                .iter()
+                .flat_map(|&i| {
+                    let (key, values) = &first.obs[i];
+                    (0..values.ncols()).map(move |j| format!("{key}_{j}"))
+                })
+                .collect(),
+            rows: demos
+                .iter()
+                .flat_map(|d| {
+                    (0..d.actions.nrows()).map(move |t| {
+                        keys.iter()
+                            .flat_map(|&i| d.obs[i].1.row(t).to_vec())
+                            .collect()
+                    })
+                })
+                .collect(),
+        };
+        let mut vectors = vec![of_keys("observation.state", &state)];
+        if !environment.is_empty() {
+            vectors.push(of_keys("observation.environment_state", &environment));
+        }
+        let action_dim = first.actions.ncols();
+        vectors.push(Vectors {
+            name: "action",
+            names: (0..action_dim).map(|j| format!("action_{j}")).collect(),
+            rows: demos
+                .iter()
+                .flat_map(|d| d.actions.rows().into_iter().map(|r| r.to_vec()))
+                .collect(),
+        });
         let mut f = Frames {
-            state: Vec::new(),
-            action: Vec::new(),
+            vectors,
             reward: Vec::new(),
             done: Vec::new(),
             success: Vec::new(),
@@ -146,17 +205,10 @@ impl Frames {
         for (e, demo) in demos.iter().enumerate() {
             let n = demo.actions.nrows();
             for t in 0..n {
-                f.state.push(
-                    demo.obs
-                        .iter()
-                        .flat_map(|(_, values)| values.row(t).to_vec())
-                        .collect(),
-                );
-                f.action.push(demo.actions.row(t).to_vec());
                 f.reward.push(demo.rewards.get(t).copied().unwrap_or(0.0));
                 f.done.push(t + 1 == n);
                 f.success.push(demo.success && t + 1 == n);
-                f.timestamp.push(t as f32 / fps as f32);
+                f.timestamp.push(t as f32 / info.fps as f32);
                 f.frame_index.push(t as i64);
                 f.episode_index.push(e as i64);
             }
@@ -172,94 +224,113 @@ impl Frames {
         (0..self.len() as i64).collect()
     }
 
+    /// The scalar columns with their LeRobot dtype, after the vectors.
+    fn scalars(&self) -> Vec<(&'static str, &'static str, ArrayRef)> {
+        let f32s = |v: &[f32]| -> ArrayRef { Arc::new(Float32Array::from(v.to_vec())) };
+        let bools = |v: &[bool]| -> ArrayRef { Arc::new(BooleanArray::from(v.to_vec())) };
+        let ints = |v: Vec<i64>| -> ArrayRef { Arc::new(Int64Array::from(v)) };
+        vec![
+            ("next.reward", "float32", f32s(&self.reward)),
+            ("next.done", "bool", bools(&self.done)),
+            ("next.success", "bool", bools(&self.success)),
+            ("timestamp", "float32", f32s(&self.timestamp)),
+            ("frame_index", "int64", ints(self.frame_index.clone())),
+            ("episode_index", "int64", ints(self.episode_index.clone())),
+            ("index", "int64", ints(self.index())),
+            ("task_index", "int64", ints(vec![0; self.len()])),
+        ]
+    }
+
     fn write_data(&self, path: &Path) -> Result<(), DataError> {
-        let vectors = |rows: &[Vec<f32>]| -> ArrayRef {
-            let width = rows.first().map_or(0, Vec::len) as i32;
-            let mut b = FixedSizeListBuilder::new(Float32Builder::new(), width)
-                .with_field(Arc::new(Field::new("element", DataType::Float32, true)));
-            for row in rows {
-                b.values().append_slice(row);
-                b.append(true);
-            }
-            Arc::new(b.finish())
-        };
-        let columns: Vec<(&str, ArrayRef)> = vec![
-            ("observation.state", vectors(&self.state)),
-            ("action", vectors(&self.action)),
-            (
-                "next.reward",
-                Arc::new(Float32Array::from(self.reward.clone())),
-            ),
-            ("next.done", Arc::new(BooleanArray::from(self.done.clone()))),
-            (
-                "next.success",
-                Arc::new(BooleanArray::from(self.success.clone())),
-            ),
-            (
-                "timestamp",
-                Arc::new(Float32Array::from(self.timestamp.clone())),
-            ),
-            (
-                "frame_index",
-                Arc::new(Int64Array::from(self.frame_index.clone())),
-            ),
-            (
-                "episode_index",
-                Arc::new(Int64Array::from(self.episode_index.clone())),
-            ),
-            ("index", Arc::new(Int64Array::from(self.index()))),
-            (
-                "task_index",
-                Arc::new(Int64Array::from(vec![0i64; self.len()])),
-            ),
-        ];
-        let schema = Arc::new(Schema::new(
-            columns
-                .iter()
-                .map(|(name, col)| Field::new(*name, col.data_type().clone(), false))
-                .collect::<Vec<_>>(),
-        ));
-        write_table_parquet(
-            path,
-            schema,
-            columns.into_iter().map(|c| c.1).collect(),
-            Vec::new(),
-        )
+        let columns: Vec<(&str, ArrayRef)> = self
+            .vectors
+            .iter()
+            .map(|v| (v.name, v.column()))
+            .chain(self.scalars().into_iter().map(|(name, _, col)| (name, col)))
+            .collect();
+        write_table(path, columns, HashMap::new())
+    }
+
+    /// `meta/info.json`.
+    fn info_json(&self, info: &LeRobotInfo, episodes: usize) -> Value {
+        let mut features = serde_json::Map::new();
+        for v in &self.vectors {
+            features.insert(
+                v.name.into(),
+                json!({"dtype": "float32", "shape": [v.names.len()], "names": v.names}),
+            );
+        }
+        for (name, dtype, _) in self.scalars() {
+            features.insert(
+                name.into(),
+                json!({"dtype": dtype, "shape": [1], "names": null}),
+            );
+        }
+        json!({
+            "codebase_version": "v3.0",
+            "robot_type": info.robot_type,
+            "total_episodes": episodes,
+            "total_frames": self.len(),
+            "total_tasks": 1,
+            "chunks_size": 1000,
+            "data_files_size_in_mb": 100,
+            "video_files_size_in_mb": 200,
+            "fps": info.fps,
+            "splits": {"train": format!("0:{episodes}")},
+            "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+            "video_path": null,
+            "features": features,
+        })
     }
 
     /// `meta/stats.json`: per feature and column, LeRobot's statistics.
     fn stats(&self) -> Value {
-        let as_f64 = |rows: &[Vec<f32>]| -> Vec<Vec<f64>> {
-            rows.iter()
-                .map(|r| r.iter().map(|&x| f64::from(x)).collect())
-                .collect()
-        };
-        let scalar = |v: Vec<f64>| -> Vec<Vec<f64>> { v.into_iter().map(|x| vec![x]).collect() };
-        let b = |v: &[bool]| scalar(v.iter().map(|&x| f64::from(u8::from(x))).collect());
-        let i = |v: &[i64]| scalar(v.iter().map(|&x| x as f64).collect());
         let mut out = serde_json::Map::new();
-        for (name, rows) in [
-            ("observation.state", as_f64(&self.state)),
-            ("action", as_f64(&self.action)),
-            (
-                "next.reward",
-                scalar(self.reward.iter().map(|&x| f64::from(x)).collect()),
-            ),
-            ("next.done", b(&self.done)),
-            ("next.success", b(&self.success)),
-            (
-                "timestamp",
-                scalar(self.timestamp.iter().map(|&x| f64::from(x)).collect()),
-            ),
-            ("frame_index", i(&self.frame_index)),
-            ("episode_index", i(&self.episode_index)),
-            ("index", i(&self.index())),
-            ("task_index", i(&vec![0; self.len()])),
-        ] {
+        for v in &self.vectors {
+            out.insert(v.name.into(), column_stats(&v.rows_f64()));
+        }
+        for (name, _, col) in self.scalars() {
+            let rows: Vec<Vec<f64>> = (0..col.len())
+                .map(|i| vec![scalar_at(col.as_ref(), i)])
+                .collect();
             out.insert(name.into(), column_stats(&rows));
         }
         Value::Object(out)
     }
+}
+
+/// Row `i` of a scalar column of [`Frames::scalars`] as f64.
+fn scalar_at(col: &dyn arrow_array::Array, i: usize) -> f64 {
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::{Float32Type, Int64Type};
+    match col.data_type() {
+        DataType::Float32 => f64::from(col.as_primitive::<Float32Type>().value(i)),
+        DataType::Int64 => col.as_primitive::<Int64Type>().value(i) as f64,
+        DataType::Boolean => f64::from(u8::from(col.as_boolean().value(i))),
+        other => unreachable!("no scalar column is {other}"),
+    }
+}
+
+/// Writes `columns` (name, array) as one parquet table, with `metadata` on
+/// its Arrow schema.
+fn write_table(
+    path: &Path,
+    columns: Vec<(&str, ArrayRef)>,
+    metadata: HashMap<String, String>,
+) -> Result<(), DataError> {
+    let schema = Arc::new(Schema::new_with_metadata(
+        columns
+            .iter()
+            .map(|(name, col)| Field::new(*name, col.data_type().clone(), false))
+            .collect::<Vec<_>>(),
+        metadata,
+    ));
+    write_table_parquet(
+        path,
+        schema,
+        columns.into_iter().map(|c| c.1).collect(),
+        Vec::new(),
+    )
 }
 
 /// min, max, mean, std (population), count and the 1/10/50/90/99%
@@ -300,47 +371,6 @@ fn column_stats(rows: &[Vec<f64>]) -> Value {
     })
 }
 
-/// `meta/info.json`.
-fn info_json(
-    info: &LeRobotInfo,
-    demos: &[DemoRecord],
-    state_names: &[String],
-    action_dim: usize,
-) -> Value {
-    let frames: usize = demos.iter().map(|d| d.actions.nrows()).sum();
-    let one = |dtype: &str| json!({"dtype": dtype, "shape": [1], "names": null});
-    json!({
-        "codebase_version": "v3.0",
-        "robot_type": info.robot_type,
-        "total_episodes": demos.len(),
-        "total_frames": frames,
-        "total_tasks": 1,
-        "chunks_size": 1000,
-        "data_files_size_in_mb": 100,
-        "video_files_size_in_mb": 200,
-        "fps": info.fps,
-        "splits": {"train": format!("0:{}", demos.len())},
-        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
-        "video_path": null,
-        "features": {
-            "observation.state": {"dtype": "float32", "shape": [state_names.len()], "names": state_names},
-            "action": {
-                "dtype": "float32",
-                "shape": [action_dim],
-                "names": (0..action_dim).map(|j| format!("action_{j}")).collect::<Vec<_>>()
-            },
-            "next.reward": one("float32"),
-            "next.done": one("bool"),
-            "next.success": one("bool"),
-            "timestamp": one("float32"),
-            "frame_index": one("int64"),
-            "episode_index": one("int64"),
-            "index": one("int64"),
-            "task_index": one("int64"),
-        }
-    })
-}
-
 /// `meta/episodes/chunk-000/file-000.parquet`: where each episode's rows lie.
 fn write_episodes(path: &Path, demos: &[DemoRecord], task: &str) -> Result<(), DataError> {
     let lengths: Vec<i64> = demos.iter().map(|d| d.actions.nrows() as i64).collect();
@@ -374,18 +404,7 @@ fn write_episodes(path: &Path, demos: &[DemoRecord], task: &str) -> Result<(), D
         ("meta/episodes/chunk_index", zeros()),
         ("meta/episodes/file_index", zeros()),
     ];
-    let schema = Arc::new(Schema::new(
-        columns
-            .iter()
-            .map(|(name, col)| Field::new(*name, col.data_type().clone(), false))
-            .collect::<Vec<_>>(),
-    ));
-    write_table_parquet(
-        path,
-        schema,
-        columns.into_iter().map(|c| c.1).collect(),
-        Vec::new(),
-    )
+    write_table(path, columns, HashMap::new())
 }
 
 /// `meta/tasks.parquet`: the task strings as the pandas index of a frame
@@ -401,22 +420,14 @@ fn write_tasks(path: &Path, task: &str) -> Result<(), DataError> {
         "creator": {"library": "gsr", "version": env!("CARGO_PKG_VERSION")},
         "pandas_version": "2.0.0"
     });
-    // In the Arrow schema, where pyarrow looks for it.
-    let schema = Arc::new(Schema::new_with_metadata(
-        vec![
-            Field::new("task_index", DataType::Int64, false),
-            Field::new("__index_level_0__", DataType::Utf8, false),
-        ],
-        std::collections::HashMap::from([("pandas".to_string(), pandas.to_string())]),
-    ));
-    write_table_parquet(
+    // On the Arrow schema, where pyarrow looks for it.
+    write_table(
         path,
-        schema,
         vec![
-            Arc::new(Int64Array::from(vec![0i64])),
-            Arc::new(arrow_array::StringArray::from(vec![task])),
+            ("task_index", Arc::new(Int64Array::from(vec![0i64]))),
+            ("__index_level_0__", Arc::new(StringArray::from(vec![task]))),
         ],
-        Vec::new(),
+        HashMap::from([("pandas".to_string(), pandas.to_string())]),
     )
 }
 

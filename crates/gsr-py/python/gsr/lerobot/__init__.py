@@ -8,7 +8,9 @@ batch size, and ``get_stats()``. :class:`GsrWeighter` is one, reading a
 ``forward(..., reduction="none")`` returns per-sample losses). For the
 policies that return one loss (Diffusion, ACT), sample frames by weight
 instead: :func:`gsr.torch.weighted_sampler` over
-``FrameWeights.by_index(dataset.hf_dataset["index"])``.
+``FrameWeights.by_index(dataset.hf_dataset["index"])``, which
+``python -m gsr.lerobot.train`` (:mod:`gsr.lerobot.train`) puts into
+``lerobot-train``'s own loop.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from typing import Any, Optional, Union
 
 import numpy as np
 
-from .torch import FrameWeights
+from ..torch import FrameWeights
 
 
 def batch_weights(weights: FrameWeights, index: Any) -> np.ndarray:
@@ -60,14 +62,17 @@ class GsrWeighter:
         self._batches += 1
         self._samples += len(raw)
         self._zero += int((raw == 0).sum())
-        stats = {"mean_weight": float(raw.mean()), "zero_share": float((raw == 0).mean()),
-                 "type": "gsr"}
+        # The keys LeRobot's update_policy logs (its RA-BC weighter's): the
+        # raw mean weight, and how many frames weigh 0 and at least 1 (a
+        # GSR weight of 1 is the frame's own unit).
+        stats = {"raw_mean_weight": float(raw.mean()), "num_zero_weight": int((raw == 0).sum()),
+                 "num_full_weight": int((raw >= 1).sum())}
         return torch.as_tensor(w, device=self.device), stats
 
     def get_stats(self) -> dict:
         return {
             "type": "gsr",
+            "num_frames": len(self.weights),
             "batches": self._batches,
             "zero_share": self._zero / self._samples if self._samples else 0.0,
-            "frames": len(self.weights),
         }

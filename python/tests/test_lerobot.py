@@ -1,0 +1,116 @@
+"""gsr with LeRobot itself: `LeRobotDataset` loads `gsr gen --format
+lerobot` with the episodes, frames, task and statistics of the recording
+(and with `delta_timestamps` as Diffusion Policy asks for them), and
+`python -m gsr.lerobot.train` runs lerobot-train's own loop drawing frames
+by their GSR weight. Skipped where lerobot is not installed (the ecosystem
+venv has it; CI does not)."""
+
+import json
+import os
+import subprocess
+
+import numpy as np
+import pytest
+
+lerobot_dataset = pytest.importorskip("lerobot.datasets.lerobot_dataset")
+
+import gsr
+
+GSR_BIN = os.environ.get("GSR_BIN", "target/release/gsr")
+
+
+RECORDING = ["gen", "--task", "pick-place", "--operators", "better=4,worse=4", "--seed", "2"]
+
+
+def lerobot_recording(tmp_path):
+    root = tmp_path / "lr"
+    subprocess.run([GSR_BIN, *RECORDING, "--format", "lerobot", "--out", str(root)], check=True)
+    weights = tmp_path / "w.parquet"
+    subprocess.run([GSR_BIN, "weight", str(root), "--out", str(weights)], check=True)
+    return root, weights
+
+
+def test_lerobot_loads_a_gsr_recording(tmp_path):
+    root, _ = lerobot_recording(tmp_path)
+    robomimic = tmp_path / "rm.hdf5"
+    subprocess.run([GSR_BIN, *RECORDING, "--out", str(robomimic)], check=True)
+    ds = lerobot_dataset.LeRobotDataset("gsr/pick-place", root=root)
+    ours = gsr.load_dataset(robomimic, feature_norm="none")
+    ends = ours["episode_ends"]
+    assert ds.num_episodes == len(ends) and ds.num_frames == ends[-1]
+    # The gripper (3 columns, first in the robomimic order) is the robot's
+    # state, the object and target its environment.
+    for i in (0, int(ends[0]), int(ends[-1]) - 1):
+        item = ds[i]
+        row = np.concatenate([item["observation.state"].numpy(), item["observation.environment_state"].numpy()])
+        np.testing.assert_allclose(row, ours["features"][i], rtol=1e-6)
+        assert item["task"] == "gsr built-in task pick-place"
+    stats = ds.meta.stats
+    means = np.concatenate([stats["observation.state"]["mean"], stats["observation.environment_state"]["mean"]])
+    np.testing.assert_allclose(means, ours["features"].mean(0), rtol=1e-5)
+    last = ds[int(ends[0]) - 1]
+    assert bool(last["next.success"]) and bool(last["next.done"])
+    # Diffusion Policy's windows: two observations back, eight actions ahead.
+    fps = ds.fps
+    windows = lerobot_dataset.LeRobotDataset(
+        "gsr/pick-place",
+        root=root,
+        delta_timestamps={"observation.state": [-1 / fps, 0.0], "action": [t / fps for t in range(8)]},
+    )
+    item = windows[int(ends[0]) + 1]
+    assert tuple(item["observation.state"].shape) == (2, 3) and tuple(item["action"].shape) == (8, 3)
+    assert not bool(item["action_is_pad"].any())
+    subsets = json.loads((root / "meta" / "gsr_subsets.json").read_text())
+    assert sorted(subsets["better"] + subsets["worse"]) == list(range(ds.num_episodes))
+
+
+def test_the_launchers_loader_draws_frames_as_often_as_their_weight(tmp_path):
+    import torch
+    from gsr.lerobot.train import position_weights, weighted_training_loader
+    from gsr.torch import FrameWeights
+
+    root, sidecar = lerobot_recording(tmp_path)
+    ds = lerobot_dataset.LeRobotDataset("gsr/pick-place", root=root)
+    weights = FrameWeights.load(sidecar, root)
+    w = position_weights(weights, ds)
+    np.testing.assert_array_equal(w, weights.by_index(np.arange(ds.num_frames)))
+    with weighted_training_loader(weights, seed=3) as made:
+        loader = torch.utils.data.DataLoader(ds, batch_size=4, shuffle=True)
+        # Where LeRobot would skip episode ends, they stay skipped.
+        allowed = list(range(0, ds.num_frames, 2))
+        skipping = torch.utils.data.DataLoader(ds, batch_size=4, sampler=type("S", (), {"indices": allowed})())
+    assert torch.utils.data.DataLoader is not type(loader), "the patch is undone"
+    assert len(made) == 2 and loader.sampler is made[0]
+    first = np.array(list(made[0]))
+    draws = np.bincount(first, minlength=len(w))
+    draws += sum(np.bincount(list(made[0]), minlength=len(w)) for _ in range(19))
+    expected = w / w.sum() * draws.sum()
+    keep = expected > 5
+    chi2 = (((draws - expected) ** 2)[keep] / expected[keep]).sum()
+    # Chi-square with about keep.sum() degrees of freedom: far below 2x.
+    assert chi2 < 1.3 * keep.sum(), (chi2, keep.sum())
+    assert draws[w == 0].sum() == 0
+    odd = np.fromiter(iter(made[1]), int, count=len(w))
+    assert (odd % 2 == 0).all() and len(set(odd.tolist())) > 100
+    # The same seed draws the same frames.
+    with weighted_training_loader(weights, seed=3) as again:
+        torch.utils.data.DataLoader(ds, batch_size=4, shuffle=True)
+    np.testing.assert_array_equal(list(again[0]), first)
+
+
+def test_lerobot_train_runs_with_gsr_weights(tmp_path):
+    from gsr.lerobot import train
+
+    root, sidecar = lerobot_recording(tmp_path)
+    out = tmp_path / "out"
+    train.main([
+        "--gsr.weights", str(sidecar), "--policy.type=diffusion", "--policy.down_dims=[16,32]",
+        "--policy.diffusion_step_embed_dim=16", "--policy.horizon=8", "--policy.n_action_steps=4",
+        "--policy.num_inference_steps=2", "--dataset.repo_id=gsr/pick-place", f"--dataset.root={root}",
+        "--steps=2", "--batch_size=4", f"--output_dir={out}", "--policy.device=cpu",
+        "--policy.push_to_hub=false", "--wandb.enable=false", "--save_freq=2", "--num_workers=0",
+        "--eval_freq=0",
+    ])
+    assert list(out.glob("checkpoints/*/pretrained_model/model.safetensors"))
+    with pytest.raises(SystemExit):
+        train.split_arguments(["--policy.type=diffusion"])  # no --gsr.weights
