@@ -111,6 +111,14 @@ def test_lerobot_train_runs_with_gsr_weights(tmp_path):
         "--policy.push_to_hub=false", "--wandb.enable=false", "--save_freq=2", "--num_workers=0",
         "--eval_freq=0",
     ])
-    assert list(out.glob("checkpoints/*/pretrained_model/model.safetensors"))
+    (model,) = out.glob("checkpoints/last/pretrained_model")
+    assert (model / "model.safetensors").is_file()
+    # The checkpoint acts in the built-in task, scored as gsr eval scores.
+    import gsr.envs
+    from gsr.lerobot import LeRobotPolicy
+
+    policy = LeRobotPolicy(model, root)
+    scores = gsr.envs.evaluate(policy, "pick-place", rollouts=1)
+    assert 0.0 <= scores["success_rate"] <= 1.0 and scores["rollouts"] == 1
     with pytest.raises(SystemExit):
         train.split_arguments(["--policy.type=diffusion"])  # no --gsr.weights

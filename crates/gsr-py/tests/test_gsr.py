@@ -556,3 +556,12 @@ def test_rlds_shards_written_by_the_tfrecord_package_load(tmp_path):
     np.testing.assert_array_equal(d["success"], [True, False, True])
     w, _ = gsr.compute_weights(d["features"], d["episode_ends"], d["success"])
     assert w.shape == (ends[-1],)
+
+
+def test_a_lerobot_columns_keys_come_from_their_names():
+    from gsr.lerobot import _key_layout
+
+    names = ["gripper_0", "gripper_1", "gripper_2", "object_vel_0", "object_vel_1", "target_0"]
+    assert _key_layout(names) == [("gripper", 3), ("object_vel", 2), ("target", 1)]
+    with pytest.raises(ValueError, match="'x' is not named"):
+        _key_layout(["x"])

@@ -16,7 +16,7 @@ instead: :func:`gsr.torch.weighted_sampler` over
 from __future__ import annotations
 
 import os
-from typing import Any, Optional, Union
+from typing import Any, Optional, Sequence, Union
 
 import numpy as np
 
@@ -76,3 +76,71 @@ class GsrWeighter:
             "batches": self._batches,
             "zero_share": self._zero / self._samples if self._samples else 0.0,
         }
+
+
+def _key_layout(names: Sequence[str]) -> list[tuple[str, int]]:
+    """``[(key, width)]`` from the column names ``gsr gen --format lerobot``
+    writes (``<key>_<j>``), in order."""
+    layout: list[tuple[str, int]] = []
+    for name in names:
+        key, _, j = name.rpartition("_")
+        if not key or not j.isdigit():
+            raise ValueError(f"column {name!r} is not named <key>_<j>, as gsr gen --format lerobot names them")
+        if layout and layout[-1][0] == key:
+            layout[-1] = (key, layout[-1][1] + 1)
+        else:
+            layout.append((key, 1))
+    return layout
+
+
+class LeRobotPolicy:
+    """A LeRobot checkpoint (``.../checkpoints/<step>/pretrained_model``) as
+    a policy for :func:`gsr.envs.evaluate` and ``gsr/PickPlace-v0``: each
+    observation dict of a built-in task becomes LeRobot's
+    ``observation.state`` and ``observation.environment_state`` in the
+    layout of ``dataset`` (the ``gsr gen --format lerobot`` directory it
+    was trained on, whose ``info.json`` names each column's key), goes
+    through the checkpoint's own pre-processor, ``select_action`` and
+    post-processor, and comes back as the action array. ``reset`` clears the
+    policy's action and observation queues between rollouts."""
+
+    def __init__(self, checkpoint: Union[str, os.PathLike], dataset: Union[str, os.PathLike], *,
+                 device: str = "cpu"):
+        import json
+        from pathlib import Path
+
+        from lerobot.configs.policies import PreTrainedConfig
+        from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+        features = json.loads((Path(dataset) / "meta" / "info.json").read_text())["features"]
+        self.layout = {
+            name: _key_layout(features[name]["names"])
+            for name in ("observation.state", "observation.environment_state")
+            if name in features
+        }
+        config = PreTrainedConfig.from_pretrained(checkpoint)
+        config.device = device
+        self.policy = get_policy_class(config.type).from_pretrained(checkpoint, config=config)
+        self.policy.eval()
+        self.preprocess, self.postprocess = make_pre_post_processors(
+            config, pretrained_path=str(checkpoint),
+            preprocessor_overrides={"device_processor": {"device": device}})
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        self.policy.reset()
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        import torch
+
+        batch = {}
+        for name, layout in self.layout.items():
+            parts = []
+            for key, width in layout:
+                value = np.asarray(obs[key], dtype=np.float32).reshape(-1)
+                if len(value) != width:
+                    raise ValueError(f"observation {key!r} has {len(value)} values, the dataset {width}")
+                parts.append(value)
+            batch[name] = torch.from_numpy(np.concatenate(parts))[None]
+        with torch.inference_mode():
+            action = self.postprocess(self.policy.select_action(self.preprocess(batch)))
+        return action[0].detach().cpu().numpy().astype(np.float64)
