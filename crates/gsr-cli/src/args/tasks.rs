@@ -136,9 +136,9 @@ pub struct GenArgs {
     pub out: PathBuf,
     /// What to write: `robomimic` (one .hdf5 with the subsets as filter keys, the step
     /// labels and, with --images, the cameras) or `lerobot` (a LeRobot v3.0 directory that
-    /// `LeRobotDataset` loads: the observation keys as `observation.state`, success as
-    /// `next.success`, a nominal 10 fps, the subsets in `meta/gsr_subsets.json`; low-dim
-    /// only, no --images).
+    /// `LeRobotDataset` loads: the robot's own keys as `observation.state`, the others as
+    /// `observation.environment_state`, success as `next.success`, a nominal 10 fps, the
+    /// subsets in `meta/gsr_subsets.json`; low-dim only, no --images).
     #[arg(long, value_enum, default_value = "robomimic")]
     pub format: GenFormatArg,
     /// Worker threads (default: all cores). The file does not depend on it.
