@@ -117,10 +117,10 @@ fn three_digits(x: f64) -> f64 {
     if x == 0.0 {
         return 0.0;
     }
+    // One correctly rounded division: the double nearest the decimal, so
+    // the value reads back from its printed digits.
     let scale = 10f64.powi(2 - x.abs().log10().floor() as i32);
-    let rounded = (x * scale).round() / scale;
-    // Printed and parsed back, so the value is the one its text names.
-    format!("{rounded}").parse().unwrap_or(rounded)
+    (x * scale).round() / scale
 }
 
 /// The automatic choice (module docs): `weigh(beta2)` weighs at a beta2,
