@@ -19,7 +19,9 @@ pub use train::{IqlArgs, PolicyArg, TrainArgs, TrainLoopArgs, VisionArgs};
 pub use weigh::{DatasetArgs, EmbedCacheArgs, FrameFeatureArgs, ReportArgs, WeightArgs};
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use gsr_core::{Alpha, Beta2, DEFAULT_ALPHA, FailedEpisodes, GsrParams, KnnMethod, Normalize};
+use gsr_core::{
+    Alpha, Beta2, DEFAULT_ALPHA, EdgeSearch, FailedEpisodes, GsrParams, KnnMethod, Normalize,
+};
 use gsr_data::{FeatureNorm, Format};
 
 /// GSR (Graph Search and Retrieval): weight imperfect robot demonstrations for
@@ -173,6 +175,16 @@ pub struct SearchArgs {
     /// same on data without failed episodes.
     #[arg(long, default_value_t = GsrParams::default().failed)]
     pub failed: FailedEpisodes,
+    /// How the augmented edges reach the graph search; the weights are the same
+    /// bit for bit. `listed`: every edge is found and kept (8 bytes per edge,
+    /// twice while the graph is built; what the report page, the degree cap and
+    /// `--alpha auto` need). `layered`: the edges are tested as the
+    /// breadth-first search reaches them and only counted, so a dense graph
+    /// (thousands of edges per vertex) needs no memory for them; exact search,
+    /// fixed alpha, no degree cap. `auto`: layered where it applies, listed
+    /// otherwise and for a report page.
+    #[arg(long, default_value_t = GsrParams::default().edges)]
+    pub edges: EdgeSearch,
 }
 
 impl SearchArgs {
@@ -188,6 +200,7 @@ impl SearchArgs {
             max_aug_degree: self.max_aug_degree,
             knn: self.knn,
             failed: self.failed,
+            edges: self.edges,
         }
     }
 }

@@ -131,7 +131,14 @@ pub fn compare_runs(
             reason: "runs compared must share their frames and vertices",
         });
     }
-    let shared = common(&reference.edges.pairs, &run.edges.pairs) as f64;
+    let (Some(ref_edges), Some(run_edges)) = (&reference.edges, &run.edges) else {
+        return Err(GsrError::InvalidParameter {
+            name: "edges",
+            value: "layered".into(),
+            reason: "runs compared must list their edges (edges = listed)",
+        });
+    };
+    let shared = common(&ref_edges.pairs, &run_edges.pairs) as f64;
     let share = |part: f64, whole: usize| {
         if whole == 0 { 1.0 } else { part / whole as f64 }
     };
@@ -144,8 +151,8 @@ pub fn compare_runs(
     Ok(RunComparison {
         recall_k: neighbour_recall(reference, run, 1, neighbors),
         recall_m: neighbour_recall(reference, run, 0, tol_neighbors),
-        edge_precision: share(shared, run.edges.pairs.len()),
-        edge_recall: share(shared, reference.edges.pairs.len()),
+        edge_precision: share(shared, run_edges.pairs.len()),
+        edge_recall: share(shared, ref_edges.pairs.len()),
         max_abs_dw: dw.iter().copied().fold(0.0, f64::max),
         mean_abs_dw: dw.iter().sum::<f64>() / dw.len().max(1) as f64,
         spearman: spearman(&reference.frame_weights, &run.frame_weights),

@@ -37,6 +37,20 @@ pub struct AugmentedEdges {
     pub rescan_share: Option<f64>,
 }
 
+/// How many augmented edges a search found, and how it found them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct EdgeCounts {
+    /// Augmented edges (unordered pairs).
+    pub edges: usize,
+    /// Of those, the ones joining two episodes.
+    pub cross_episode: usize,
+    /// Vertices whose ball overflowed their candidate list.
+    pub rescanned: usize,
+    /// Share of the pairs of those vertices inside computed tiles (`None`
+    /// with fewer than two of them).
+    pub rescan_share: Option<f64>,
+}
+
 /// The vertices whose edge ball overflowed their candidate lists, as the
 /// rescan sees them: global indices (ascending), f32 screening rows, squared
 /// norms and the largest screening value an edge at each can have.
@@ -138,73 +152,150 @@ pub fn overflow_pairs(
     Ok(concat(parts))
 }
 
-/// Finds every augmented edge for tolerances `tol` (all `<= 0`) and `alpha`.
-/// The exact scan of overflowing balls (the long part on dense data) runs
-/// here, or through `scan` when given; here it stops early once `progress`
-/// is cancelled; the edge set is then incomplete and the caller must check.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn augmented_edges(
-    exact: &ExactRows,
-    screen: &Screening,
+/// The edge test of one alpha over a finished neighbour search: each
+/// vertex's radius `alpha |Tol(v)|`, whether its candidate list holds its
+/// whole ball ("covered"), and the decision for a screened pair. The listed
+/// search ([`augmented_edges`]) and the layered one ([`crate::layered`])
+/// both decide every pair here.
+pub(crate) struct EdgeTest<'a> {
+    exact: &'a ExactRows,
+    screen: &'a Screening,
     dim: usize,
-    cands: &Candidates,
-    tol: &[f64],
-    alpha: f64,
-    scan: Option<&dyn OverflowScan>,
-    progress: &dyn Progress,
-) -> Result<AugmentedEdges, GsrError> {
-    let n = tol.len();
-    let radius: Vec<f64> = tol.iter().map(|t| alpha * t.abs()).collect();
-    let scale2 = screen.scale2;
-    // Pruning threshold in screening units for a pair with radius `r`.
-    let limit = |r: f64| r * r * scale2 * (1.0 + SQ_MARGIN);
-    let covered: Vec<bool> = (0..n)
-        .into_par_iter()
-        .map(|v| radius[v] == 0.0 || cands.excluded_bound(screen, v) > limit(radius[v]))
-        .collect();
-    // The edge test: decided by the screening bounds when they are conclusive,
-    // by the exact distance otherwise.
-    let accept = |u: usize, v: usize, key: f32| -> bool {
-        let r = radius[u].min(radius[v]);
+    cands: &'a Candidates,
+    radius: Vec<f64>,
+    covered: Vec<bool>,
+}
+
+impl<'a> EdgeTest<'a> {
+    /// The test for tolerances `tol` (all `<= 0`) and `alpha`.
+    pub fn new(
+        exact: &'a ExactRows,
+        screen: &'a Screening,
+        dim: usize,
+        cands: &'a Candidates,
+        tol: &[f64],
+        alpha: f64,
+    ) -> Self {
+        let radius: Vec<f64> = tol.iter().map(|t| alpha * t.abs()).collect();
+        let mut test = Self {
+            exact,
+            screen,
+            dim,
+            cands,
+            radius,
+            covered: Vec::new(),
+        };
+        test.covered = (0..tol.len())
+            .into_par_iter()
+            .map(|v| {
+                let r = test.radius[v];
+                r == 0.0 || cands.excluded_bound(screen, v) > test.limit(r)
+            })
+            .collect();
+        test
+    }
+
+    /// Vertices.
+    pub fn len(&self) -> usize {
+        self.radius.len()
+    }
+
+    /// The screening the keys of [`EdgeTest::accept`] come from.
+    pub fn screen(&self) -> &'a Screening {
+        self.screen
+    }
+
+    /// Feature columns.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Pruning threshold in screening units for a pair with radius `r`.
+    fn limit(&self, r: f64) -> f64 {
+        r * r * self.screen.scale2 * (1.0 + SQ_MARGIN)
+    }
+
+    /// Whether `u` and `v`, whose screening value is `key`, are joined:
+    /// decided by the screening bounds when they are conclusive, by the
+    /// exact distance otherwise. Symmetric in `u` and `v`.
+    pub fn accept(&self, u: usize, v: usize, key: f32) -> bool {
+        let r = self.radius[u].min(self.radius[v]);
         if r == 0.0 {
             return false;
         }
+        let screen = self.screen;
         let slack = screen.slack(screen.norms[u], screen.norms[v]);
-        let r2 = r * r * scale2;
+        let r2 = r * r * screen.scale2;
         if key as f64 - slack > r2 * (1.0 + SQ_MARGIN) {
             false
         } else if key as f64 + slack < r2 * (1.0 - SQ_MARGIN) {
             true
         } else {
-            exact.d2(dim, u, v).sqrt() < r
+            self.exact.d2(self.dim, u, v).sqrt() < r
         }
-    };
-    let from_lists: Vec<Vec<(u32, u32)>> = (0..n)
-        .into_par_iter()
-        .map(|v| {
-            let mut out = Vec::new();
-            if !covered[v] || radius[v] == 0.0 {
-                return out;
-            }
-            let stop = limit(radius[v]) + screen.slack_any(v);
-            for c in cands.row(v) {
-                if c.key as f64 > stop {
-                    break;
+    }
+
+    /// Every edge with a covered end, read from the covered ends' candidate
+    /// lists (an edge needs `dist < alpha |Tol|` at both ends, so a covered
+    /// end's list holds it): unordered pairs `u < v`, in parts.
+    pub fn listed_pairs(&self) -> Vec<Vec<(u32, u32)>> {
+        (0..self.len())
+            .into_par_iter()
+            .map(|v| {
+                let mut out = Vec::new();
+                if !self.covered[v] || self.radius[v] == 0.0 {
+                    return out;
                 }
-                let u = c.idx as usize;
-                // A covered partner with the smaller index reports the pair.
-                if u == v || (covered[u] && u < v) {
-                    continue;
+                let stop = self.limit(self.radius[v]) + self.screen.slack_any(v);
+                for c in self.cands.row(v) {
+                    if c.key as f64 > stop {
+                        break;
+                    }
+                    let u = c.idx as usize;
+                    // A covered partner with the smaller index reports the pair.
+                    if u == v || (self.covered[u] && u < v) {
+                        continue;
+                    }
+                    if self.accept(v, u, c.key) {
+                        out.push((v.min(u) as u32, v.max(u) as u32));
+                    }
                 }
-                if accept(v, u, c.key) {
-                    out.push((v.min(u) as u32, v.max(u) as u32));
-                }
-            }
-            out
-        })
-        .collect();
-    let mut parts = from_lists;
-    let overflow: Vec<u32> = (0..n as u32).filter(|&v| !covered[v as usize]).collect();
+                out
+            })
+            .collect()
+    }
+
+    /// The vertices whose ball overflowed their candidate lists (ascending),
+    /// whose edges among themselves only an exact scan finds, and the
+    /// largest screening value an edge at each can have (rounded up to f32).
+    pub fn overflow(&self) -> (Vec<u32>, Vec<f32>) {
+        let ids: Vec<u32> = (0..self.len() as u32)
+            .filter(|&v| !self.covered[v as usize])
+            .collect();
+        let limits = ids
+            .iter()
+            .map(|&v| {
+                let v = v as usize;
+                let t = self.limit(self.radius[v]) + self.screen.slack_any(v);
+                (t as f32).next_up()
+            })
+            .collect();
+        (ids, limits)
+    }
+}
+
+/// Finds every augmented edge of `test` and lists it. The exact scan of
+/// overflowing balls (the long part on dense data) runs here, or through
+/// `scan` when given; here it stops early once `progress` is cancelled; the
+/// edge set is then incomplete and the caller must check.
+pub(crate) fn augmented_edges(
+    test: &EdgeTest<'_>,
+    scan: Option<&dyn OverflowScan>,
+    progress: &dyn Progress,
+) -> Result<AugmentedEdges, GsrError> {
+    let (screen, dim, n) = (test.screen, test.dim, test.len());
+    let mut parts = test.listed_pairs();
+    let (overflow, key_limit) = test.overflow();
     let rescanned = overflow.len();
     let mut rescan_share = None;
     if rescanned > 1 {
@@ -212,15 +303,6 @@ pub(crate) fn augmented_edges(
             rescanned,
             "exact edge scan of vertices whose ball overflowed"
         );
-        // Largest screening value an edge at `v` can have, rounded up to f32.
-        let key_limit: Vec<f32> = overflow
-            .iter()
-            .map(|&v| {
-                let v = v as usize;
-                let t = limit(radius[v]) + screen.slack_any(v);
-                (t as f32).next_up()
-            })
-            .collect();
         match scan {
             None => {
                 let found = scan_close_pairs(
@@ -231,7 +313,7 @@ pub(crate) fn augmented_edges(
                     "edge rescan",
                     progress,
                     |u, v, key, out| {
-                        if accept(u, v, key) {
+                        if test.accept(u, v, key) {
                             out.push((u as u32, v as u32));
                         }
                     },
@@ -249,7 +331,6 @@ pub(crate) fn augmented_edges(
                     limits: &key_limit,
                 };
                 let found = scan.candidate_pairs(&rows)?;
-                let n = tol.len();
                 if let Some(&(u, v, _)) = found.iter().find(|&&(u, v, _)| u >= v || v as usize >= n)
                 {
                     return Err(GsrError::SavedSearch(format!(
@@ -259,7 +340,7 @@ pub(crate) fn augmented_edges(
                 parts.push(
                     found
                         .into_par_iter()
-                        .filter(|&(u, v, key)| accept(u as usize, v as usize, key))
+                        .filter(|&(u, v, key)| test.accept(u as usize, v as usize, key))
                         .map(|(u, v, _)| (u, v))
                         .collect(),
                 );
@@ -269,7 +350,7 @@ pub(crate) fn augmented_edges(
     // One allocation of the exact size: the pair list can be the largest
     // structure of a run.
     let mut pairs = concat(parts);
-    pairs.sort_unstable();
+    pairs.par_sort_unstable();
     // A scan elsewhere may report a pair twice; the local paths never do.
     pairs.dedup();
     Ok(AugmentedEdges {
@@ -280,6 +361,21 @@ pub(crate) fn augmented_edges(
 }
 
 impl AugmentedEdges {
+    /// The counts of this edge set, for `vertices`.
+    pub(crate) fn counts(&self, vertices: &crate::Vertices) -> EdgeCounts {
+        let episode = |v: u32| vertices.episode[v as usize];
+        EdgeCounts {
+            edges: self.pairs.len(),
+            cross_episode: self
+                .pairs
+                .par_iter()
+                .filter(|&&(u, v)| episode(u) != episode(v))
+                .count(),
+            rescanned: self.rescanned,
+            rescan_share: self.rescan_share,
+        }
+    }
+
     /// Applies the optional degree cap (docs/definition.md §4): every vertex keeps its
     /// `cap` nearest qualifying partners by exact distance (ties by smaller
     /// index), and an edge stays when either of its ends keeps it.

@@ -66,11 +66,55 @@ pub(crate) struct CloseScan<T> {
     pub computed_share: f64,
 }
 
+/// The rows of a close-pair scan in the order it scans them, and which
+/// pairs of their spans it computes.
+pub(crate) struct PairPlan {
+    /// The rows (global indices ascending inside each span).
+    pub rows: Gathered,
+    /// Each row's limit, in the order of `rows`.
+    pub limits: Vec<f32>,
+    /// Row spans of at most [`crate::knn::BLOCK`] rows and the span pairs to compute.
+    pub spans: Spans,
+    /// Share of the row pairs inside the computed tiles (1 for a whole scan).
+    pub share: f64,
+}
+
+/// Plans the scan of every pair of the rows `ids` (global vertex indices,
+/// ascending) whose screening value is below both rows' `limit` (indexed
+/// like `ids`, in screening units): grouped, skipping pairs whose exact
+/// distance is proven to be at least one of the two limits, or the whole
+/// scan where groups would not pay.
+pub(crate) fn close_pair_plan(
+    screen: &Screening,
+    dim: usize,
+    ids: &[u32],
+    limit: &[f32],
+    progress: &dyn Progress,
+) -> PairPlan {
+    debug_assert_eq!(ids.len(), limit.len());
+    let rows = Gathered::new(screen, dim, ids.to_vec());
+    match GroupPlan::new(screen, dim, &rows.view(), Reach::Within(limit), progress) {
+        None => PairPlan {
+            rows,
+            limits: limit.to_vec(),
+            spans: Spans::new(ids.len(), 0),
+            share: 1.0,
+        },
+        Some(plan) => PairPlan {
+            rows: plan.grouped,
+            limits: plan.order.iter().map(|&l| limit[l]).collect(),
+            spans: Spans::listed(plan.spans, plan.tiles),
+            share: plan.share,
+        },
+    }
+}
+
 /// Visits every pair of the rows `ids` (global vertex indices, ascending)
 /// whose screening value is below both rows' `limit` (indexed like `ids`, in
 /// screening units), except pairs whose exact distance is proven to be at
-/// least one of the two limits; `visit(u, v, key, out)` gets `u < v` (global).
-/// Incomplete once `progress` is cancelled (the caller must check).
+/// least one of the two limits ([`close_pair_plan`]); `visit(u, v, key, out)`
+/// gets `u < v` (global). Incomplete once `progress` is cancelled (the
+/// caller must check).
 pub(crate) fn scan_close_pairs<T: Send>(
     screen: &Screening,
     dim: usize,
@@ -80,28 +124,16 @@ pub(crate) fn scan_close_pairs<T: Send>(
     progress: &dyn Progress,
     visit: impl Fn(usize, usize, f32, &mut Vec<T>) + Sync,
 ) -> CloseScan<T> {
-    debug_assert_eq!(ids.len(), limit.len());
     let ordered = |u: usize, v: usize, key: f32, out: &mut Vec<T>| {
         visit(u.min(v), u.max(v), key, out);
     };
-    let rows = Gathered::new(screen, dim, ids.to_vec());
-    let plan = GroupPlan::new(screen, dim, &rows.view(), Reach::Within(limit), progress);
-    let Some(plan) = plan else {
-        let spans = Spans::new(ids.len(), 0);
-        return CloseScan {
-            parts: scan_pairs_of(&rows.view(), limit, dim, &spans, stage, progress, ordered),
-            computed_share: 1.0,
-        };
-    };
-    drop(rows);
-    let limits: Vec<f32> = plan.order.iter().map(|&l| limit[l]).collect();
-    let spans = Spans::listed(plan.spans, plan.tiles);
+    let plan = close_pair_plan(screen, dim, ids, limit, progress);
     CloseScan {
         parts: scan_pairs_of(
-            &plan.grouped.view(),
-            &limits,
+            &plan.rows.view(),
+            &plan.limits,
             dim,
-            &spans,
+            &plan.spans,
             stage,
             progress,
             ordered,

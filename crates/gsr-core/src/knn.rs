@@ -181,6 +181,11 @@ impl Gathered {
         Self { ids, rows, sq }
     }
 
+    /// The global indices, row-major rows and squared norms, in row order.
+    pub fn into_parts(self) -> (Vec<u32>, Vec<f32>, Vec<f32>) {
+        (self.ids, self.rows, self.sq)
+    }
+
     pub fn view(&self) -> RowView<'_> {
         RowView {
             ids: Some(&self.ids),
@@ -229,9 +234,10 @@ pub(crate) fn screening_tile(
 /// after it; a pruned scan ([`crate::groups`]) the pairs of groups that may
 /// hold close rows.
 pub(crate) struct Spans {
-    spans: Vec<std::ops::Range<usize>>,
+    /// Disjoint row ranges.
+    pub spans: Vec<std::ops::Range<usize>>,
     /// Span pairs `(I, J)`, `I <= J`, whose tiles are computed.
-    tiles: Vec<(usize, usize)>,
+    pub tiles: Vec<(usize, usize)>,
 }
 
 impl Spans {
@@ -380,8 +386,22 @@ pub(crate) fn scan_pairs_of<T: Send>(
     progress: &dyn Progress,
     visit: impl Fn(usize, usize, f32, &mut Vec<T>) + Sync,
 ) -> Vec<Vec<T>> {
+    fold_pairs_of(view, limit, dim, spans, stage, progress, visit)
+}
+
+/// [`scan_pairs_of`] folding each tile's pairs into an accumulator of any
+/// kind (a count, a few hits) instead of a list: returns one per tile.
+pub(crate) fn fold_pairs_of<A: Send + Default>(
+    view: &RowView<'_>,
+    limit: &[f32],
+    dim: usize,
+    spans: &Spans,
+    stage: &'static str,
+    progress: &dyn Progress,
+    visit: impl Fn(usize, usize, f32, &mut A) + Sync,
+) -> Vec<A> {
     map_upper_tiles(view, dim, spans, stage, progress, |tile| {
-        let mut out = Vec::new();
+        let mut out = A::default();
         let row_limit = &limit[tile.rows.clone()];
         for j in 0..tile.cols.len() {
             let col_limit = limit[tile.cols.start + j];

@@ -16,7 +16,7 @@
 //! | §3/§7 exact k-NN | [`knn`] (approximate, opt-in: [`ann`]) |
 //! | §3 tolerance | [`tolerance`] |
 //! | §4 augmented edges | [`edges`] (alpha, automatic alpha: [`alpha`]) |
-//! | §5 graph search | [`search`] (on [`graph::Adjacency`]) |
+//! | §5 graph search | [`search`] (on [`graph::Adjacency`]; without the edge list: `layered`) |
 //! | §6-7 Q and retrieval | [`retrieval`] |
 //! | report | [`report`] (two runs side by side: [`compare`]) |
 //! | updates after adding episodes | [`saved`] |
@@ -53,6 +53,7 @@ pub mod graph;
 mod groups;
 pub mod input;
 pub mod knn;
+mod layered;
 pub mod memory;
 pub mod params;
 pub mod progress;
@@ -77,8 +78,8 @@ pub use crate::error::GsrError;
 pub use crate::input::{Episodes, Features, FrameBlocks};
 pub use crate::knn::Knn;
 pub use crate::params::{
-    DEFAULT_ALPHA, DEFAULT_BETA2, FailedEpisodes, GsrParams, KnnMethod, PAPER_ALPHA, SearchKey,
-    TOL_EPS,
+    DEFAULT_ALPHA, DEFAULT_BETA2, EdgeSearch, FailedEpisodes, GsrParams, KnnMethod, PAPER_ALPHA,
+    SearchKey, TOL_EPS,
 };
 pub use crate::progress::{NoProgress, Progress};
 pub use crate::rank::{DemoRank, rank_demos};
@@ -129,8 +130,10 @@ pub struct GsrOutput {
     pub tolerance: Vec<f64>,
     /// Exact neighbours of every vertex, self included (§3, §7).
     pub knn: Knn,
-    /// The augmented edges (§4).
-    pub edges: AugmentedEdges,
+    /// The augmented edges (§4), when they were listed
+    /// ([`EdgeSearch::Listed`]); `None` after the layered search, which only
+    /// counts them (the report has the counts).
+    pub edges: Option<AugmentedEdges>,
     /// `d(v)`, [`search::UNREACHABLE`] for `+inf` (§5).
     pub distance_to_goal: Vec<u32>,
     /// `Q(v)` (§6), `-inf` where the transition leads nowhere.
@@ -468,16 +471,7 @@ impl<'a> NeighbourSearch<'a> {
                 alpha,
                 progress,
             )?,
-            _ => edges::augmented_edges(
-                &self.exact,
-                &self.screen,
-                self.dim,
-                &self.candidates,
-                &self.tolerance,
-                alpha,
-                scan,
-                progress,
-            )?,
+            _ => edges::augmented_edges(&self.edge_test(alpha), scan, progress)?,
         };
         if progress.cancelled() {
             return Err(GsrError::Cancelled);
@@ -486,6 +480,48 @@ impl<'a> NeighbourSearch<'a> {
             Some(cap) => edges.capped(&self.exact, self.dim, self.vertices.len(), cap),
             None => edges,
         })
+    }
+
+    /// The edge test at `alpha` over this search's lists and tolerances.
+    fn edge_test(&self, alpha: f64) -> edges::EdgeTest<'_> {
+        edges::EdgeTest::new(
+            &self.exact,
+            &self.screen,
+            self.dim,
+            &self.candidates,
+            &self.tolerance,
+            alpha,
+        )
+    }
+
+    /// Whether `params` run the layered search ([`EdgeSearch`]): `auto`
+    /// does where it applies, `layered` is refused where it does not.
+    fn layered(
+        &self,
+        params: &GsrParams,
+        scan: Option<&dyn OverflowScan>,
+    ) -> Result<bool, GsrError> {
+        let unfit = if self.method != KnnMethod::Exact {
+            Some("it needs the exact neighbour search")
+        } else if params.alpha == Alpha::Auto {
+            Some("the automatic alpha measures the listed edges")
+        } else if params.max_aug_degree.is_some() {
+            Some("the degree cap needs the listed edges")
+        } else if scan.is_some() {
+            Some("a cluster rescan lists the edges")
+        } else {
+            None
+        };
+        match (params.edges, unfit) {
+            (EdgeSearch::Listed, _) => Ok(false),
+            (EdgeSearch::Auto, unfit) => Ok(unfit.is_none()),
+            (EdgeSearch::Layered, None) => Ok(true),
+            (EdgeSearch::Layered, Some(reason)) => Err(GsrError::InvalidParameter {
+                name: "edges",
+                value: "layered".into(),
+                reason,
+            }),
+        }
     }
 
     /// The over-reach curve of the edges along [`alpha::AUTO_ALPHA_GRID`]
@@ -558,25 +594,35 @@ impl<'a> NeighbourSearch<'a> {
         let (vertices, episodes, dim) = (&self.vertices, self.episodes, self.dim);
         let mut seconds = self.seconds;
         let t0 = Instant::now();
+        let layered = self.layered(params, scan)?;
         let t = Instant::now();
         let (alpha, alpha_choice, edges) = match params.alpha {
+            Alpha::Value(a) if layered => (a, None, None),
             Alpha::Value(a) => (
                 a,
                 None,
-                self.edges_at(a, params.max_aug_degree, scan, progress)?,
+                Some(self.edges_at(a, params.max_aug_degree, scan, progress)?),
             ),
             Alpha::Auto => {
                 let (choice, edges) =
                     self.auto_alpha_edges(params.max_aug_degree, scan, progress)?;
-                (choice.alpha, Some(choice), edges)
+                (choice.alpha, Some(choice), Some(edges))
             }
         };
         seconds.edges = t.elapsed().as_secs_f64();
 
         progress.stage_done("edges");
         let t = Instant::now();
-        let adjacency = Adjacency::from_pairs(vertices.len(), &edges.pairs);
-        let distance_to_goal = search::distances_to_goal(vertices, episodes, &adjacency);
+        let (distance_to_goal, counts) = match &edges {
+            Some(edges) => {
+                let adjacency = Adjacency::from_pairs(vertices.len(), &edges.pairs);
+                let d = search::distances_to_goal(vertices, episodes, &adjacency);
+                (d, edges.counts(vertices))
+            }
+            None => {
+                layered::distances_to_goal(&self.edge_test(alpha), vertices, episodes, progress)?
+            }
+        };
         seconds.search = t.elapsed().as_secs_f64();
 
         progress.stage_done("search");
@@ -607,11 +653,6 @@ impl<'a> NeighbourSearch<'a> {
             seconds.vertices + seconds.knn + seconds.tolerance + t0.elapsed().as_secs_f64();
         progress.stage_done("retrieval");
 
-        let cross = edges
-            .pairs
-            .iter()
-            .filter(|&&(u, v)| vertices.episode[u as usize] != vertices.episode[v as usize])
-            .count();
         let failed = (0..episodes.len())
             .filter(|&e| !episodes.success(e))
             .count();
@@ -622,8 +663,8 @@ impl<'a> NeighbourSearch<'a> {
             feature_dim: dim,
             vertices: vertices.len(),
             dataset_edges: vertices.len() - episodes.len() + (episodes.len() - failed),
-            augmented_edges: edges.pairs.len(),
-            augmented_edges_cross_episode: cross,
+            augmented_edges: counts.edges,
+            augmented_edges_cross_episode: counts.cross_episode,
             augmented_degree_cap: params.max_aug_degree,
             alpha,
             alpha_choice,
@@ -647,8 +688,13 @@ impl<'a> NeighbourSearch<'a> {
             knn: self.method,
             knn_rescanned: self.knn.rescanned,
             knn_screen: self.knn.screen,
-            edge_rescanned: edges.rescanned,
-            edge_rescan_share: edges.rescan_share,
+            edge_search: if layered {
+                EdgeSearch::Layered
+            } else {
+                EdgeSearch::Listed
+            },
+            edge_rescanned: counts.rescanned,
+            edge_rescan_share: counts.rescan_share,
             reused_vertices: self.reused,
             threads: rayon::current_num_threads(),
             seconds,

@@ -87,6 +87,68 @@ impl std::str::FromStr for KnnMethod {
     }
 }
 
+/// How the augmented edges reach the graph search (docs/definition.md §4-5).
+/// Both give the same distances, values and weights, bit for bit; they
+/// differ in what they hold and what a run can show.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EdgeSearch {
+    /// `layered` where it applies (the exact neighbour search, a fixed
+    /// alpha, no degree cap, no cluster rescan), `listed` otherwise.
+    #[default]
+    Auto,
+    /// Every edge is found and kept (`GsrOutput::edges`): what the report
+    /// page's edge figures, run comparisons, the degree cap and the
+    /// automatic alpha need. Holds 8 bytes per edge, twice while the graph
+    /// is built.
+    Listed,
+    /// Edges are tested as the breadth-first search reaches them and only
+    /// counted ([`crate::layered`]): memory stays `O(V (K + M))` however
+    /// dense the graph. Exact neighbour search, fixed alpha, no degree cap.
+    Layered,
+}
+
+impl EdgeSearch {
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            EdgeSearch::Auto => "auto",
+            EdgeSearch::Listed => "listed",
+            EdgeSearch::Layered => "layered",
+        }
+    }
+
+    fn is_auto(&self) -> bool {
+        *self == EdgeSearch::Auto
+    }
+
+    /// What a report written before the layered search ran: the listed one.
+    pub(crate) fn before_layered() -> Self {
+        EdgeSearch::Listed
+    }
+}
+
+impl std::str::FromStr for EdgeSearch {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "auto" => Ok(EdgeSearch::Auto),
+            "listed" => Ok(EdgeSearch::Listed),
+            "layered" => Ok(EdgeSearch::Layered),
+            other => Err(format!(
+                "unknown edge search '{other}' (auto, listed or layered)"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for EdgeSearch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// What the transitions of a failed episode (`success = false`) are worth
 /// (docs/definition.md, "Failed episodes").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -184,6 +246,11 @@ pub struct GsrParams {
     /// does not name it and reads as `reach`, what it meant then.
     #[serde(default = "FailedEpisodes::before_0_2")]
     pub failed: FailedEpisodes,
+    /// Whether the edges are listed or only tested as the search reaches
+    /// them ([`EdgeSearch`]; default `auto`). Changes what a run holds and
+    /// shows, never its weights; not written when `auto`.
+    #[serde(skip_serializing_if = "EdgeSearch::is_auto")]
+    pub edges: EdgeSearch,
 }
 
 impl Default for GsrParams {
@@ -198,6 +265,7 @@ impl Default for GsrParams {
             max_aug_degree: None,
             knn: KnnMethod::Exact,
             failed: FailedEpisodes::Exclude,
+            edges: EdgeSearch::Auto,
         }
     }
 }

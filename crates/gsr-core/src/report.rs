@@ -50,9 +50,10 @@ pub struct StageTimes {
     pub knn: f64,
     /// `Tol_raw` and `Tol`.
     pub tolerance: f64,
-    /// Augmented edge search.
+    /// Augmented edge search (0 for the layered search, which tests the
+    /// edges inside the graph search).
     pub edges: f64,
-    /// Breadth-first search to the goal.
+    /// Breadth-first search to the goal (the layered search: with its edge tests).
     pub search: f64,
     /// `Q`, retrieval reweighting and per-frame weights.
     pub retrieval: f64,
@@ -135,6 +136,10 @@ pub struct Report {
     /// update and for `approx`).
     #[serde(default)]
     pub knn_screen: crate::knn::PairScreen,
+    /// How the edges reached the graph search: `listed` (found and kept)
+    /// or `layered` (tested as the search reached them, only counted).
+    #[serde(default = "crate::EdgeSearch::before_layered")]
+    pub edge_search: crate::EdgeSearch,
     /// Vertices whose edge ball overflowed the candidate list (exact: rescanned
     /// exactly; approx: found by a wider index query or an exact scan).
     pub edge_rescanned: usize,

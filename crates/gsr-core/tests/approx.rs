@@ -10,7 +10,7 @@ use crate::common::random_walks;
 /// Every edge of `out` satisfies §4 for the run's own tolerances, by the
 /// exact distance.
 fn assert_own_edges_hold(x: &[Vec<f64>], out: &gsr_core::GsrOutput, alpha: f64) {
-    for &(u, v) in &out.edges.pairs {
+    for &(u, v) in &out.edges.as_ref().unwrap().pairs {
         let (u, v) = (u as usize, v as usize);
         let d = dist(&x[out.vertices.frame[u]], &x[out.vertices.frame[v]]);
         let r = alpha * out.tolerance[u].abs().min(out.tolerance[v].abs());
@@ -68,7 +68,11 @@ fn approximate_equals_exact_when_the_lists_hold_every_vertex() {
         assert!(exact.vertices.len() <= gsr_core::ann::CANDIDATES);
         let out = data.run(&approx(params));
         assert_eq!(out.frame_weights, exact.frame_weights, "alpha {alpha}");
-        assert_eq!(out.edges.pairs, exact.edges.pairs, "alpha {alpha}");
+        assert_eq!(
+            out.edges.as_ref().unwrap().pairs,
+            exact.edges.as_ref().unwrap().pairs,
+            "alpha {alpha}"
+        );
     }
 }
 
@@ -115,7 +119,10 @@ fn approximate_runs_repeat_for_any_thread_count() {
         .collect();
     for r in &runs[1..] {
         assert_eq!(r.frame_weights, runs[0].frame_weights);
-        assert_eq!(r.edges.pairs, runs[0].edges.pairs);
+        assert_eq!(
+            r.edges.as_ref().unwrap().pairs,
+            runs[0].edges.as_ref().unwrap().pairs
+        );
         assert_eq!(r.knn.idx, runs[0].knn.idx);
     }
 }

@@ -61,6 +61,7 @@ fn two_interleaved_lines_choose_the_alpha_before_the_long_edges() {
     assert_eq!(out.report.alpha, 1.5);
     let fixed = GsrParams {
         alpha: Alpha::Value(1.5),
+        edges: gsr_core::EdgeSearch::Listed,
         ..params
     };
     let at_chosen = compute_weights(

@@ -3,7 +3,9 @@
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use gsr_core::{Alpha, Episodes, Features, GsrError, GsrParams, Progress, compute_weights};
+use gsr_core::{
+    Alpha, EdgeSearch, Episodes, Features, GsrError, GsrParams, Progress, compute_weights,
+};
 
 use crate::common::random_walks;
 
@@ -36,14 +38,16 @@ fn the_neighbour_search_and_the_edge_rescan_stop_when_asked() {
     let x = data.array_f64();
     let episodes = Episodes::new(&data.ends_i64(), data.x.len(), None).unwrap();
     let cases = [
-        (Alpha::Value(3.0), "neighbour search"),
-        (Alpha::Value(3.0), "edge rescan"),
-        (Alpha::Auto, "neighbour search"),
+        (Alpha::Value(3.0), EdgeSearch::Auto, "neighbour search"),
+        (Alpha::Value(3.0), EdgeSearch::Listed, "edge rescan"),
+        (Alpha::Value(3.0), EdgeSearch::Layered, "edge search"),
+        (Alpha::Auto, EdgeSearch::Auto, "neighbour search"),
     ];
-    for (alpha, stage) in cases {
+    for (alpha, edges, stage) in cases {
         let params = GsrParams {
             stride: 2,
             alpha,
+            edges,
             ..GsrParams::default()
         };
         let progress = StopAt {

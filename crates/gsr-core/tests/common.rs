@@ -1,6 +1,6 @@
 //! Shared helpers: random trajectory-like datasets and a run wrapper.
 
-use gsr_core::{Episodes, Features, GsrOutput, GsrParams, NoProgress, compute_weights};
+use gsr_core::{EdgeSearch, Episodes, Features, GsrOutput, GsrParams, NoProgress, compute_weights};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -28,11 +28,44 @@ impl Data {
         self.ends.iter().map(|&e| e as i64).collect()
     }
 
-    /// Runs the library on f64 features.
+    /// Runs the library on f64 features with the edges listed, and, unless
+    /// `params` ask for the listed search, as they ask (the layered search
+    /// where it applies), checking that both give the same run.
     pub fn run(&self, params: &GsrParams) -> GsrOutput {
         let a = self.array_f64();
         let ep = Episodes::new(&self.ends_i64(), self.x.len(), Some(&self.success)).unwrap();
-        compute_weights(Features::F64(a.view()), &ep, params, &NoProgress).unwrap()
+        let run = |p: &GsrParams| compute_weights(Features::F64(a.view()), &ep, p, &NoProgress);
+        let listed = run(&GsrParams {
+            edges: EdgeSearch::Listed,
+            ..params.clone()
+        })
+        .unwrap();
+        if params.edges != EdgeSearch::Listed {
+            assert_same_run(&listed, &run(params).unwrap());
+        }
+        listed
+    }
+}
+
+/// Asserts that a run with the edges listed and one as `other` ran (the
+/// layered search, say) agree bit for bit on everything but the edge list
+/// and the timings.
+pub fn assert_same_run(listed: &GsrOutput, other: &GsrOutput) {
+    assert_eq!(listed.distance_to_goal, other.distance_to_goal, "d");
+    assert_eq!(listed.q, other.q, "Q");
+    assert_eq!(listed.vertex_weights, other.vertex_weights, "w");
+    assert_eq!(listed.frame_weights, other.frame_weights, "frame weights");
+    let comparable = |out: &GsrOutput| {
+        let mut r = out.report.clone();
+        r.seconds = Default::default();
+        r.edge_search = EdgeSearch::Auto;
+        r
+    };
+    assert_eq!(comparable(listed), comparable(other), "report");
+    if other.report.edge_search == EdgeSearch::Layered {
+        assert!(other.edges.is_none());
+    } else {
+        assert_eq!(listed.edges, other.edges);
     }
 }
 

@@ -26,6 +26,7 @@ fn params() -> GsrParams {
         max_aug_degree: None,
         knn: KnnMethod::Exact,
         failed: gsr_core::FailedEpisodes::Reach,
+        edges: gsr_core::EdgeSearch::Auto,
     }
 }
 
@@ -45,7 +46,7 @@ fn tolerance_edges_distances_q_and_weights() {
     // Edges need dist < min(|Tol|): < 1 across episodes, none inside
     // (inside distances equal the tolerance; the inequality is strict).
     assert_eq!(
-        out.edges.pairs,
+        out.edges.as_ref().unwrap().pairs,
         vec![(0, 3), (1, 4), (1, 5), (2, 6), (2, 7)]
     );
     assert_eq!(out.report.augmented_edges_cross_episode, 5);
@@ -139,7 +140,7 @@ fn unreachable_episode_gets_zero_weight_and_drops_units() {
         success: vec![true, false],
     };
     let out = data.run(&params());
-    assert!(out.edges.pairs.is_empty());
+    assert!(out.edges.as_ref().unwrap().pairs.is_empty());
     assert_eq!(&out.distance_to_goal[3..], &[UNREACHABLE; 3]);
     assert_eq!(&out.vertex_weights[3..], &[0.0; 3]);
     // Each of the failed vertices retrieves only failed vertices: 3 units lost.
@@ -221,7 +222,7 @@ fn stationary_frames_have_zero_tolerance_and_no_edges() {
     };
     let out = data.run(&GsrParams::default());
     assert!(out.tolerance.iter().all(|&t| t == 0.0));
-    assert!(out.edges.pairs.is_empty());
+    assert!(out.edges.as_ref().unwrap().pairs.is_empty());
     let total: f64 = out.vertex_weights.iter().sum();
     assert!((total - out.vertices.len() as f64).abs() < 1e-9);
     assert!(out.vertex_weights.iter().all(|w| w.is_finite()));

@@ -131,7 +131,10 @@ fn translation_and_large_offsets_do_not_change_weights() {
     };
     let a = data.run(&GsrParams::default());
     let b = shifted.run(&GsrParams::default());
-    assert_eq!(a.edges.pairs, b.edges.pairs);
+    assert_eq!(
+        a.edges.as_ref().unwrap().pairs,
+        b.edges.as_ref().unwrap().pairs
+    );
     assert_close(&a.frame_weights, &b.frame_weights, 1e-6, "shifted");
     shifted.x.clear();
 }
@@ -156,6 +159,7 @@ fn a_reused_neighbour_search_gives_the_weights_of_fresh_runs() {
             beta1,
             beta2: beta2.into(),
             max_aug_degree: cap,
+            edges: gsr_core::EdgeSearch::Listed,
             ..base.clone()
         };
         let reused = search.weights(&params, &NoProgress).unwrap();

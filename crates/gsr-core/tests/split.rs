@@ -36,7 +36,10 @@ fn split_run(data: &Data, params: &GsrParams, blocks: usize, order: u64) -> gsr_
 #[test]
 fn split_tasks_give_the_single_machine_weights() {
     let data = random_walks(50, 25, 60..140, 7, 0.0, 5);
-    let params = GsrParams::default();
+    let params = GsrParams {
+        edges: gsr_core::EdgeSearch::Listed,
+        ..GsrParams::default()
+    };
     let fresh = data.run(&params);
     for (block_rows, order) in [(37usize, 0u64), (256, 1), (300, 2), (100_000, 3)] {
         let out = split_run(&data, &params, block_rows, order);
@@ -45,7 +48,10 @@ fn split_tasks_give_the_single_machine_weights() {
             "blocks of {block_rows}"
         );
         assert_eq!(out.knn.idx, fresh.knn.idx);
-        assert_eq!(out.edges.pairs, fresh.edges.pairs);
+        assert_eq!(
+            out.edges.as_ref().unwrap().pairs,
+            fresh.edges.as_ref().unwrap().pairs
+        );
         assert_eq!(out.tolerance, fresh.tolerance);
     }
     // Ties and duplicates, and wide balls.
@@ -138,6 +144,7 @@ fn the_edge_rescan_split_into_tasks_gives_the_same_edges() {
         GsrParams {
             stride: 2,
             alpha: Alpha::Value(3.0),
+            edges: gsr_core::EdgeSearch::Listed,
             ..GsrParams::default()
         },
         GsrParams {
@@ -157,7 +164,11 @@ fn the_edge_rescan_split_into_tasks_gives_the_same_edges() {
             let split = search
                 .weights_with_scan(&params, Some(&Blocked(blocks)), &NoProgress)
                 .unwrap();
-            assert_eq!(split.edges.pairs, here.edges.pairs, "{blocks} blocks");
+            assert_eq!(
+                split.edges.as_ref().unwrap().pairs,
+                here.edges.as_ref().unwrap().pairs,
+                "{blocks} blocks"
+            );
             assert_eq!(split.frame_weights, here.frame_weights);
         }
     }

@@ -10,6 +10,7 @@ mod cancellation;
 mod common;
 mod hand_worked;
 mod invariance;
+mod layered;
 mod split;
 mod updates;
 mod versus_brute_force;

@@ -46,7 +46,10 @@ fn update(data: &Data, params: &GsrParams, saved: &SavedSearch) -> (SavedSearch,
     let (out, kept) = NeighbourSearch::weigh(
         Features::F64(a.view()),
         &ep,
-        params,
+        &GsrParams {
+            edges: gsr_core::EdgeSearch::Listed,
+            ..params.clone()
+        },
         Some(saved),
         true,
         None,
@@ -81,7 +84,14 @@ fn assert_same(fresh: &GsrOutput, updated: &GsrOutput, what: &str) {
     assert_eq!(fresh.tolerance, updated.tolerance, "{what}: Tol");
     assert_eq!(fresh.knn.idx, updated.knn.idx, "{what}: neighbours");
     assert_eq!(fresh.knn.d2, updated.knn.d2, "{what}: neighbour distances");
-    assert_eq!(fresh.edges.pairs, updated.edges.pairs, "{what}: edges");
+    // Runs that list their edges list the same; the counts agree always.
+    if let (Some(a), Some(b)) = (&fresh.edges, &updated.edges) {
+        assert_eq!(a.pairs, b.pairs, "{what}: edges");
+    }
+    assert_eq!(
+        fresh.report.augmented_edges_cross_episode,
+        updated.report.augmented_edges_cross_episode
+    );
     assert_eq!(
         fresh.distance_to_goal, updated.distance_to_goal,
         "{what}: d"

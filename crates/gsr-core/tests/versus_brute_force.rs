@@ -19,7 +19,7 @@ fn check(data: &Data, params: &GsrParams, label: &str) {
     );
     assert_eq!(out.vertices.frame, b.vertex_frames, "{label}: vertices");
     assert_close(&out.tolerance, &b.tol, 1e-12, &format!("{label}: Tol"));
-    assert_eq!(out.edges.pairs, b.edges, "{label}: edges");
+    assert_eq!(out.edges.as_ref().unwrap().pairs, b.edges, "{label}: edges");
     let d: Vec<Option<u32>> = out
         .distance_to_goal
         .iter()
@@ -66,6 +66,7 @@ fn small_datasets_all_parameters() {
                 max_aug_degree: None,
                 knn: KnnMethod::Exact,
                 failed: gsr_core::FailedEpisodes::Reach,
+                edges: gsr_core::EdgeSearch::Auto,
             };
             check(&data, &params, &format!("small case {case}"));
             case += 1;

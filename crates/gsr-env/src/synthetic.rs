@@ -325,7 +325,7 @@ mod tests {
     fn scenes_share_no_states() {
         // No augmented edge of GSR's graph joins two scenes (episode e is in
         // scene e % 3), while edges join the episodes within each scene.
-        use gsr_core::{Episodes, Features, GsrParams, NoProgress, compute_weights};
+        use gsr_core::{EdgeSearch, Episodes, Features, GsrParams, NoProgress, compute_weights};
         let mix = DemoMix {
             scenes: 3,
             ..DemoMix::default()
@@ -335,13 +335,18 @@ mod tests {
         let out = compute_weights(
             Features::F32(d.features.view()),
             &ep,
-            &GsrParams::paper(),
+            &GsrParams {
+                edges: EdgeSearch::Listed,
+                ..GsrParams::paper()
+            },
             &NoProgress,
         )
         .unwrap();
         let episode = |v: u32| out.vertices.episode[v as usize];
         let cross = out
             .edges
+            .as_ref()
+            .unwrap()
             .pairs
             .iter()
             .filter(|&&(u, v)| episode(u) != episode(v));

@@ -13,7 +13,7 @@ mod ray;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use gsr_core::{GsrOutput, GsrParams, KnnMethod, NeighbourSearch, Normalize};
+use gsr_core::{EdgeSearch, GsrOutput, GsrParams, KnnMethod, NeighbourSearch, Normalize};
 use gsr_data::copy::{lerobot_copy, robomimic_copy};
 use gsr_data::npz::saved_search::{read_saved_search, write_saved_search};
 use gsr_data::open::Opened;
@@ -165,6 +165,12 @@ impl WeighJob {
                 "--report-camera (outputs.report_camera) is for a report page (--report-dir, outputs.report_dir)",
             );
         }
+        if out.report_dir.is_some() && self.params.edges == EdgeSearch::Layered {
+            return invalid(
+                "--edges layered (params.edges) lists no edges, and the report page \
+                 (--report-dir, outputs.report_dir) draws them; use auto or listed",
+            );
+        }
         let search = &self.search;
         if search.out_of_core && (out.report_dir.is_some() || out.copy.is_some()) {
             return invalid(
@@ -260,6 +266,10 @@ impl WeighJob {
         let mut params = self.params.clone();
         if self.keeps_search() {
             params.knn = params.knn.for_saved_search()?;
+        }
+        if self.outputs.report_dir.is_some() {
+            // The page draws the edges.
+            params.edges = EdgeSearch::Listed;
         }
         let saved = self
             .search

@@ -223,6 +223,7 @@ fn gsr_params(
         knn: knn
             .parse()
             .map_err(|e: String| PyValueError::new_err(format!("knn: {e}")))?,
+        ..GsrParams::default()
     })
 }
 

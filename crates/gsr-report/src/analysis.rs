@@ -9,6 +9,7 @@ use gsr_core::{Episodes, Features, GsrOutput};
 use gsr_env::MethodSummary;
 use serde::Serialize;
 
+use crate::canvas::ReportError;
 use crate::figures::Bar;
 
 /// An augmented edge worth a look when choosing alpha.
@@ -55,15 +56,23 @@ pub struct GraphStats {
 }
 
 /// Measures the graph of `out` on the `features` it was computed from,
-/// keeping the `top` most suspicious edges.
+/// keeping the `top` most suspicious edges; an error for a run that did not
+/// list its edges (`edges = layered`).
 pub fn graph_stats(
     out: &GsrOutput,
     features: Features<'_>,
     episodes: &Episodes,
     top: usize,
-) -> GraphStats {
+) -> Result<GraphStats, ReportError> {
     let v = &out.vertices;
-    let pairs = &out.edges.pairs;
+    let Some(edges) = &out.edges else {
+        return Err(ReportError::Input(
+            "the run did not list its edges (edges = layered), and the graph figures draw them; \
+             weigh with edges = listed or auto"
+                .into(),
+        ));
+    };
+    let pairs = &edges.pairs;
     let edge_lengths: Vec<f64> = pairs
         .iter()
         .map(|&(a, b)| features.distance(v.frame[a as usize], v.frame[b as usize]))
@@ -109,7 +118,7 @@ pub fn graph_stats(
             .then(y.shortcut.cmp(&x.shortcut))
     });
     suspicious.truncate(top);
-    GraphStats {
+    Ok(GraphStats {
         edge_lengths,
         step_lengths,
         degrees,
@@ -125,7 +134,7 @@ pub fn graph_stats(
             .collect(),
         unreachable: d.iter().filter(|&&x| x == UNREACHABLE).count(),
         suspicious,
-    }
+    })
 }
 
 /// The SR and NP bars (mean ± std over seeds) of per-method summaries
@@ -218,14 +227,17 @@ mod tests {
         };
         let out =
             compute_weights(Features::F64(x.view()), &episodes, &params, &NoProgress).unwrap();
-        let s = graph_stats(&out, Features::F64(x.view()), &episodes, 5);
-        assert_eq!(s.edge_lengths.len(), out.edges.pairs.len());
+        let s = graph_stats(&out, Features::F64(x.view()), &episodes, 5).unwrap();
+        assert_eq!(
+            s.edge_lengths.len(),
+            out.edges.as_ref().unwrap().pairs.len()
+        );
         assert_eq!(s.step_lengths.len(), 10 + 20);
         assert!((s.step_lengths[0] - 0.1).abs() < 1e-12);
         assert!((s.step_lengths[10] - 0.05).abs() < 1e-12);
         assert_eq!(
             s.degrees.iter().sum::<u64>(),
-            2 * out.edges.pairs.len() as u64
+            2 * out.edges.as_ref().unwrap().pairs.len() as u64
         );
         assert!(s.cross_episode_share > 0.0 && s.cross_episode_share <= 1.0);
         assert_eq!(s.unreachable, 0);

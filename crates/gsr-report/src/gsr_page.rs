@@ -99,7 +99,7 @@ pub fn gsr_page(input: &GsrPageInput<'_>) -> Result<Rendered, ReportError> {
             "one episode name (and group) per episode is needed".into(),
         ));
     }
-    let graph = graph_stats(out, input.features, eps, SUSPICIOUS_SHOWN);
+    let graph = graph_stats(out, input.features, eps, SUSPICIOUS_SHOWN)?;
     let groups = input
         .groups
         .map(|g| group_stats(&out.frame_weights, eps, g))

@@ -170,7 +170,7 @@ fn the_page_shows_the_frames_of_suspicious_edges_and_keyframes() {
     let find = |name: &str| page.figures.iter().find(|f| f.name == name).unwrap();
     let colours = |f: &Figure| decode(f).3.into_iter().collect::<HashSet<_>>();
     // Both ends of the most suspicious edge, as their frames.
-    let graph = gsr_report::analysis::graph_stats(&out, input.features, &episodes, 20);
+    let graph = gsr_report::analysis::graph_stats(&out, input.features, &episodes, 20).unwrap();
     let first = &graph.suspicious[0];
     let edges = colours(find("edge_frames.png"));
     assert!(edges.contains(&code(first.from.0, first.from.1)));
