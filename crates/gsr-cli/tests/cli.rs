@@ -757,6 +757,60 @@ fn weight_report_dir_writes_the_page_and_figures() {
     assert_eq!(html.matches("data:image/png;base64,").count(), 5);
     assert!(html.contains("episode 5"), "episodes are listed");
 }
+#[test]
+fn edge_searches_give_the_same_bytes_and_the_page_needs_the_list() {
+    let dir = tmp();
+    let npz = path(&dir, "d.npz");
+    Npz::demo().write(&npz);
+    let weigh = |edges: &str| {
+        let (w, r) = (
+            path(&dir, &format!("w-{edges}.npy")),
+            path(&dir, &format!("r-{edges}.json")),
+        );
+        ok(&[
+            "weight",
+            s(&npz),
+            "--out",
+            s(&w),
+            "--report",
+            s(&r),
+            "--edges",
+            edges,
+        ]);
+        let report: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(&r).unwrap()).unwrap();
+        (std::fs::read(&w).unwrap(), report)
+    };
+    let (auto, auto_report) = weigh("auto");
+    let (listed, listed_report) = weigh("listed");
+    let (layered, _) = weigh("layered");
+    assert_eq!(auto, listed);
+    assert_eq!(auto, layered);
+    assert_eq!(auto_report["edge_search"], "layered");
+    assert_eq!(listed_report["edge_search"], "listed");
+    assert_eq!(
+        auto_report["augmented_edges"],
+        listed_report["augmented_edges"]
+    );
+    let refused = gsr(&[
+        "weight",
+        s(&npz),
+        "--out",
+        s(&path(&dir, "w.npy")),
+        "--report-dir",
+        s(&path(&dir, "pages")),
+        "--edges",
+        "layered",
+    ]);
+    assert_eq!(refused.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        err.contains("--edges layered") && err.contains("report page"),
+        "{err}"
+    );
+    assert!(!path(&dir, "w.npy").exists() && !path(&dir, "pages").exists());
+}
+
 /// `gsr train DATA --obs-keys vel` with each case's extra flags fails with
 /// its message and writes nothing.
 fn refuse_train(dir: &Path, data: &str, cases: &[(&[&str], &str)]) {

@@ -32,6 +32,7 @@ use crate::distance::{ExactRows, Screening};
 use crate::edges::AugmentedEdges;
 use crate::error::GsrError;
 use crate::knn::{Cand, Candidates, Knn};
+use crate::params::KnnMethod;
 use crate::progress::Progress;
 
 /// Links per vertex in the HNSW graph (usearch's `connectivity`).
@@ -65,14 +66,93 @@ const EXACT_SECONDS_PER_MAC: f64 = 3.0e-11;
 const APPROX_BUILD_SECONDS: f64 = 2.7e-7;
 const APPROX_QUERY_SECONDS: f64 = 4.5e-6;
 
-/// What `--knn auto` decides: approximate when the exact run is predicted to
-/// take over a minute and at least 3x longer than the approximate one (from
-/// about a million vertices on 2 threads, at any dimension).
+/// The size model of `--knn auto` ([`auto_method`]): approximate when the
+/// exact run is predicted to take over a minute and at least 3x longer than
+/// the approximate one (from about a million vertices on 2 threads, at any
+/// dimension).
 pub fn prefer_approx(vertices: usize, dim: usize, threads: usize) -> bool {
     let (v, d, t) = (vertices as f64, dim as f64, threads.max(1) as f64);
     let exact = v * v * d / 2.0 * EXACT_SECONDS_PER_MAC / t;
     let approx = v * d * (APPROX_BUILD_SECONDS + APPROX_QUERY_SECONDS / t);
     exact > 60.0 && exact > 3.0 * approx
+}
+
+/// Vertices whose edge balls [`estimated_edges`] measures.
+const BALL_SAMPLES: usize = 64;
+
+/// An estimate of the augmented edges at `alpha`, before any neighbour
+/// search, from [`BALL_SAMPLES`] vertices spread evenly through the set: for
+/// each, its exact distances to every vertex give its `M` nearest, hence
+/// its `Tol`, and the count of vertices inside its ball `alpha |Tol|`; the
+/// mean count (less the vertex itself) times `V / 2`. A ball counted at one
+/// end's radius holds at least that end's edges, so each sampled count errs
+/// high; the mean of a sample is an estimate (within 4% on the dense 10M x
+/// 64 set, docs/BENCHMARKS.md), good for the orders of magnitude
+/// [`auto_method`] compares. Costs `BALL_SAMPLES x V` exact distances.
+pub fn estimated_edges(
+    exact: &ExactRows,
+    dim: usize,
+    raw_tolerance: &[f64],
+    tol_neighbors: usize,
+    alpha: f64,
+) -> f64 {
+    let n = raw_tolerance.len();
+    let samples = BALL_SAMPLES.min(n);
+    let mean_ball: f64 = (0..samples)
+        .into_par_iter()
+        .map(|i| {
+            let v = i * n / samples;
+            let mut d: Vec<(f64, usize)> = (0..n).map(|u| (exact.d2(dim, v, u), u)).collect();
+            let m = tol_neighbors.min(n);
+            d.select_nth_unstable_by(m - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            let tol = d[..m].iter().map(|&(_, u)| raw_tolerance[u]).sum::<f64>() / m as f64;
+            let r2 = (alpha * tol).powi(2);
+            d.iter().filter(|&&(d2, u)| u != v && d2 < r2).count() as f64
+        })
+        .sum::<f64>()
+        / samples.max(1) as f64;
+    mean_ball * n as f64 / 2.0
+}
+
+/// Bytes an approximate run's edge stage holds per augmented edge: the pair
+/// list and the adjacency built from it (8 bytes each).
+pub const LISTED_BYTES_PER_EDGE: f64 = 16.0;
+
+/// What `--knn auto` runs: approximate when [`prefer_approx`] says so by
+/// size and the edge list that the approximate run must hold (it has no
+/// layered search; [`estimated_edges`] of them at [`LISTED_BYTES_PER_EDGE`])
+/// fits in half the `available` bytes; exact otherwise. Dense data (many
+/// demos through the same states) grows its edges as `V^2`, so at millions
+/// of vertices only the exact run, searching layer by layer, can finish.
+pub fn auto_method(
+    vertices: usize,
+    dim: usize,
+    threads: usize,
+    edges: impl FnOnce() -> f64,
+    available: u64,
+) -> KnnMethod {
+    if !prefer_approx(vertices, dim, threads) {
+        return KnnMethod::Exact;
+    }
+    let edges = edges();
+    let needed = edges * LISTED_BYTES_PER_EDGE;
+    let fits = needed <= available as f64 / 2.0;
+    tracing::info!(
+        estimated_edges = edges,
+        needed_gb = needed / 1e9,
+        available_gb = available as f64 / 1e9,
+        "knn auto: the size model prefers approx; {}",
+        if fits {
+            "its edge list fits"
+        } else {
+            "its edge list would not fit, exact runs"
+        }
+    );
+    if fits {
+        KnnMethod::Approx
+    } else {
+        KnnMethod::Exact
+    }
 }
 
 /// An HNSW index over the screening rows of all vertices.
@@ -400,4 +480,67 @@ pub(crate) fn approx_edges(
         rescanned,
         rescan_share: None,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{
+        EdgeSearch, Episodes, Features, GsrParams, NoProgress, Setting, compute_weights,
+        distance::ExactRows, tolerance::raw_tolerances,
+    };
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn auto_runs_exact_where_the_approximate_edge_list_would_not_fit() {
+        // 2.15M vertices of 128: approx by size. The 10M set of 50 scenes had
+        // 83.7M edges (it fits); one dense scene of that size about 2e10.
+        let (v, d, memory) = (2_152_982, 128, 24_000_000_000);
+        assert_eq!(auto_method(v, d, 2, || 8.4e7, memory), KnnMethod::Approx);
+        assert_eq!(auto_method(v, d, 2, || 2.0e10, memory), KnnMethod::Exact);
+        // Below the size switch the edges are not even estimated.
+        let unasked = || -> f64 { panic!("estimated below the size switch") };
+        assert_eq!(auto_method(50_000, 64, 2, unasked, 1), KnnMethod::Exact);
+    }
+
+    #[test]
+    fn the_edge_estimate_errs_high_within_a_small_factor() {
+        // Walks through one 2-D region: dense balls, most beyond the lists.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let (mut x, mut ends) = (Vec::new(), Vec::new());
+        for _ in 0..30 {
+            let mut p = [rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1)];
+            for _ in 0..rng.random_range(80..120) {
+                x.extend(p);
+                p = p.map(|c| c + 0.05 * rng.random_range(0.0..2.0));
+            }
+            ends.push(x.len() as i64 / 2);
+        }
+        let features = ndarray::Array2::from_shape_vec((x.len() / 2, 2), x).unwrap();
+        let episodes = Episodes::new(&ends, features.nrows(), None).unwrap();
+        for alpha in [0.5, 1.0, 3.0] {
+            let params = GsrParams {
+                stride: 2,
+                alpha: Setting::Value(alpha),
+                edges: EdgeSearch::Listed,
+                ..GsrParams::default()
+            };
+            let out = compute_weights(
+                Features::F32(features.view()),
+                &episodes,
+                &params,
+                &NoProgress,
+            )
+            .unwrap();
+            let rows =
+                ExactRows::gather(&Features::F32(features.view()), &out.vertices.frame).unwrap();
+            let raw = raw_tolerances(&out.vertices, &rows, 2);
+            let estimate = estimated_edges(&rows, 2, &raw, params.tol_neighbors, alpha);
+            let edges = out.report.augmented_edges as f64;
+            assert!(
+                estimate >= 0.8 * edges && estimate <= 4.0 * edges,
+                "alpha {alpha}: estimated {estimate}, listed {edges}"
+            );
+        }
+    }
 }

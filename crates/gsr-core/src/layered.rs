@@ -35,6 +35,7 @@ use crate::search::UNREACHABLE;
 use crate::vertices::Vertices;
 use rayon::prelude::*;
 use std::ops::Range;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// `d(v)` for every vertex ([`crate::search::distances_to_goal`] on the
 /// edges of `test`) and the counts of those edges, without listing them.
@@ -66,6 +67,8 @@ pub(crate) fn distances_to_goal(
     drop((overflow, limits));
     counts.rescan_share = rows.as_ref().map(|r| r.share);
 
+    // Set once a layer's scan reports a vertex, so each is reported once.
+    let claimed: Vec<AtomicBool> = (0..n).map(|_| AtomicBool::new(false)).collect();
     let mut d = vec![UNREACHABLE; n];
     let mut frontier: Vec<usize> = (0..episodes.len())
         .filter(|&e| episodes.success(e))
@@ -76,7 +79,7 @@ pub(crate) fn distances_to_goal(
     while !frontier.is_empty() {
         let reached = match rows.as_mut() {
             Some(rows) => {
-                let hits = rows.scan(test, &d, Some(layer), &cross, progress);
+                let hits = rows.scan(test, &d, Some((layer, &claimed)), &cross, progress);
                 if progress.cancelled() {
                     return Err(GsrError::Cancelled);
                 }
@@ -200,18 +203,19 @@ impl OverflowRows {
         self.limits = perm.iter().map(|&p| self.limits[p]).collect();
     }
 
-    /// Layer `Some(L)`: the edges of the pairs that touch a frontier row
-    /// and the open rows they reach. `None`: the edges among the open rows
-    /// (after the search, the vertices that never reach the goal).
+    /// Layer `Some((L, claimed))`: the edges of the pairs that touch a
+    /// frontier row and the open rows they reach, each reported once (the
+    /// first report sets its `claimed` flag). `None`: the edges among the
+    /// open rows (after the search, the vertices that never reach the goal).
     fn scan(
         &mut self,
         test: &EdgeTest<'_>,
         d: &[u32],
-        layer: Option<u32>,
+        layer: Option<(u32, &[AtomicBool])>,
         cross: &(dyn Fn(usize, usize) -> bool + Sync),
         progress: &dyn Progress,
     ) -> LayerHits {
-        self.sort_groups(d, layer);
+        self.sort_groups(d, layer.map(|(l, _)| l));
         // Span 2g is group g's frontier rows, span 2g + 1 its open rows.
         let mut spans = Vec::with_capacity(2 * self.front.len());
         for (g, group) in self.groups.spans.iter().enumerate() {
@@ -255,9 +259,10 @@ impl OverflowRows {
                 }
                 hits.edges += 1;
                 hits.cross_episode += usize::from(cross(u, v));
-                if layer.is_some() {
+                if let Some((_, claimed)) = layer {
                     for y in [u, v] {
-                        if d[y] == UNREACHABLE {
+                        let first = || !claimed[y].swap(true, Ordering::Relaxed);
+                        if d[y] == UNREACHABLE && !claimed[y].load(Ordering::Relaxed) && first() {
                             hits.reached.push(y as u32);
                         }
                     }

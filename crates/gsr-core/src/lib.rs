@@ -334,14 +334,26 @@ impl<'a> NeighbourSearch<'a> {
 
         progress.stage_done("vertices");
         let t = Instant::now();
+        let raw_tolerance = tolerance::raw_tolerances(&vertices, &exact, dim);
         let method = match params.knn {
             KnnMethod::Auto if saved.is_some() => KnnMethod::Exact,
-            KnnMethod::Auto
-                if ann::prefer_approx(vertices.len(), dim, rayon::current_num_threads()) =>
-            {
-                KnnMethod::Approx
+            KnnMethod::Auto => {
+                // An automatic alpha may build edges up to the grid's last.
+                let alpha = params
+                    .alpha
+                    .value()
+                    .unwrap_or(alpha::AUTO_ALPHA_GRID[alpha::AUTO_ALPHA_GRID.len() - 1]);
+                let edges = || {
+                    ann::estimated_edges(&exact, dim, &raw_tolerance, params.tol_neighbors, alpha)
+                };
+                ann::auto_method(
+                    vertices.len(),
+                    dim,
+                    rayon::current_num_threads(),
+                    edges,
+                    memory::available_bytes(),
+                )
             }
-            KnnMethod::Auto => KnnMethod::Exact,
             chosen => chosen,
         };
         let (knn, candidates) = if method == KnnMethod::Approx {
@@ -364,7 +376,6 @@ impl<'a> NeighbourSearch<'a> {
 
         progress.stage_done("knn");
         let t = Instant::now();
-        let raw_tolerance = tolerance::raw_tolerances(&vertices, &exact, dim);
         let tol = tolerance::tolerances(&raw_tolerance, &knn, params.tol_neighbors);
         seconds.tolerance = t.elapsed().as_secs_f64();
         progress.stage_done("tolerance");

@@ -37,8 +37,10 @@ pub enum KnnMethod {
     Exact,
     /// Candidates from an HNSW index, decisions re-checked exactly.
     Approx,
-    /// Exact, unless the measured cost model ([`crate::ann::prefer_approx`])
-    /// predicts the exact search to be long and several times slower.
+    /// Exact, unless the measured cost model ([`crate::ann::auto_method`])
+    /// predicts the exact search to be long and several times slower and
+    /// the approximate run's edge list, estimated from sampled balls, fits
+    /// in memory (dense data runs exact).
     Auto,
 }
 

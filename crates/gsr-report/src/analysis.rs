@@ -68,7 +68,7 @@ pub fn graph_stats(
     let Some(edges) = &out.edges else {
         return Err(ReportError::Input(
             "the run did not list its edges (edges = layered), and the graph figures draw them; \
-             weigh with edges = listed or auto"
+             weigh with edges = listed"
                 .into(),
         ));
     };
@@ -223,10 +223,19 @@ mod tests {
         let (x, episodes) = two_speeds();
         let params = GsrParams {
             stride: 1,
+            edges: gsr_core::EdgeSearch::Listed,
             ..GsrParams::default()
         };
-        let out =
-            compute_weights(Features::F64(x.view()), &episodes, &params, &NoProgress).unwrap();
+        let run = |p: &GsrParams| {
+            compute_weights(Features::F64(x.view()), &episodes, p, &NoProgress).unwrap()
+        };
+        let layered = run(&GsrParams {
+            edges: gsr_core::EdgeSearch::Layered,
+            ..params.clone()
+        });
+        let err = graph_stats(&layered, Features::F64(x.view()), &episodes, 5).unwrap_err();
+        assert!(err.to_string().contains("did not list its edges"), "{err}");
+        let out = run(&params);
         let s = graph_stats(&out, Features::F64(x.view()), &episodes, 5).unwrap();
         assert_eq!(
             s.edge_lengths.len(),

@@ -67,6 +67,7 @@ fn the_gsr_page_has_every_figure_and_works_offline() {
     let (x, episodes, names, groups) = dataset();
     let params = GsrParams {
         stride: 1,
+        edges: gsr_core::EdgeSearch::Listed,
         ..GsrParams::default()
     };
     let out = compute_weights(Features::F64(x.view()), &episodes, &params, &NoProgress).unwrap();
@@ -151,6 +152,7 @@ fn the_page_shows_the_frames_of_suspicious_edges_and_keyframes() {
     let params = GsrParams {
         stride: 1,
         alpha: gsr_core::Alpha::Value(2.0),
+        edges: gsr_core::EdgeSearch::Listed,
         ..GsrParams::default()
     };
     let out = compute_weights(Features::F64(x.view()), &episodes, &params, &NoProgress).unwrap();

@@ -10,8 +10,8 @@ use anyhow::Result;
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 use gsr_core::{
-    Episodes, Features, FrameBlocks, GsrError, GsrOutput, GsrParams, KnnMethod, NeighbourSearch,
-    Progress, Vertices, compare_runs, compute_weights,
+    EdgeSearch, Episodes, Features, FrameBlocks, GsrError, GsrOutput, GsrParams, KnnMethod,
+    NeighbourSearch, Progress, Vertices, compare_runs, compute_weights,
 };
 use gsr_data::npz::blocks::write_npz_streamed;
 use gsr_data::npz::read_npz_blocks;
@@ -139,8 +139,10 @@ fn compare_with_exact(
     say!("\n{}", out.report.summary_text());
     let s = out.report.seconds;
     if args.versus_exact && out.report.knn != KnnMethod::Exact {
+        // The comparison reads both edge lists.
         let exact_params = GsrParams {
             knn: KnnMethod::Exact,
+            edges: EdgeSearch::Listed,
             ..params.clone()
         };
         say!("\nthe exact search on the same data:");
@@ -204,7 +206,10 @@ fn time_update(
         NeighbourSearch::update(rows, &all, &params, &saved, progress)?.weights(&params, progress)
     })?;
     anyhow::ensure!(
-        update.frame_weights == fresh.frame_weights && update.edges == fresh.edges,
+        update.frame_weights == fresh.frame_weights
+            && update.distance_to_goal == fresh.distance_to_goal
+            && update.edges == fresh.edges
+            && update.report.augmented_edges == fresh.report.augmented_edges,
         "the updated weights differ from the fresh run's (a bug: please report it)"
     );
     let (u, f) = (update.report.seconds, fresh.report.seconds);
