@@ -165,7 +165,9 @@ pub struct SearchArgs {
     /// an HNSW index, every decision re-checked with exact distances; may miss
     /// a neighbour or an edge, so the weights differ slightly) or `auto`
     /// (approx only where the measured cost model predicts exact to take over
-    /// a minute and 3x longer: about a million vertices and more).
+    /// a minute and 3x longer, about a million vertices and more, and the
+    /// approximate run's edge list, estimated from sampled balls, fits in half
+    /// the memory; dense data runs exact).
     #[arg(long, default_value_t = KnnMethod::Exact)]
     pub knn: KnnMethod,
     /// What failed episodes (success = false) are worth: `exclude` (none of their

@@ -376,22 +376,10 @@ pub(crate) fn scan_unordered_pairs<T: Send>(
     scan_pairs_of(view, limit, dim, &spans, stage, progress, visit)
 }
 
-/// [`scan_unordered_pairs`] over the pairs of `spans`.
-pub(crate) fn scan_pairs_of<T: Send>(
-    view: &RowView<'_>,
-    limit: &[f32],
-    dim: usize,
-    spans: &Spans,
-    stage: &'static str,
-    progress: &dyn Progress,
-    visit: impl Fn(usize, usize, f32, &mut Vec<T>) + Sync,
-) -> Vec<Vec<T>> {
-    fold_pairs_of(view, limit, dim, spans, stage, progress, visit)
-}
-
-/// [`scan_pairs_of`] folding each tile's pairs into an accumulator of any
-/// kind (a count, a few hits) instead of a list: returns one per tile.
-pub(crate) fn fold_pairs_of<A: Send + Default>(
+/// [`scan_unordered_pairs`] over the pairs of `spans`, each tile's pairs
+/// folded into an accumulator of any kind (a list, a count, a few hits):
+/// returns one per tile.
+pub(crate) fn scan_pairs_of<A: Send + Default>(
     view: &RowView<'_>,
     limit: &[f32],
     dim: usize,

@@ -29,7 +29,7 @@ use crate::error::GsrError;
 use crate::graph::Adjacency;
 use crate::groups::close_pair_plan;
 use crate::input::Episodes;
-use crate::knn::{RowView, Spans, concat, fold_pairs_of};
+use crate::knn::{RowView, Spans, concat, scan_pairs_of};
 use crate::progress::Progress;
 use crate::search::UNREACHABLE;
 use crate::vertices::Vertices;
@@ -246,7 +246,7 @@ impl OverflowRows {
             rows: &self.rows,
             sq: &self.sq,
         };
-        let parts = fold_pairs_of(
+        let parts = scan_pairs_of(
             &view,
             &self.limits,
             self.dim,
