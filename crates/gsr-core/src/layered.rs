@@ -12,10 +12,10 @@
 //! Breadth-first from the goal, layer `L` holds the vertices at distance
 //! `L`. Before the layer expands, the overflow rows (grouped as the listed
 //! search groups them, [`crate::groups::close_pair_plan`]) are sorted inside
-//! each group into the frontier (`d = L`), the open rows (not reached yet)
-//! and the done rows (`d < L`). The layer computes the tiles of its group
-//! pairs that touch a frontier row: frontier with frontier, frontier with
-//! open, never a done row. Every accepted pair is an edge (counted); its
+//! each group into the frontier (`d = L`) and the open rows (not reached
+//! yet); the done rows (`d < L`) are dropped. The layer computes the tiles
+//! of its group pairs that touch a frontier row: frontier with frontier,
+//! frontier with open. Every accepted pair is an edge (counted); its
 //! open end is reached at `L + 1`, as it is by a dataset edge or a listed
 //! edge of the frontier. A pair is therefore computed once in the whole
 //! search, in the layer of its nearer end; the pairs of two vertices that
@@ -130,8 +130,8 @@ struct LayerHits {
     reached: Vec<u32>,
 }
 
-/// The overflow rows in scan order, each group kept sorted into its
-/// frontier, open and done rows (module docs).
+/// The overflow rows not yet done, in scan order, each group kept sorted
+/// into its frontier and open rows (module docs).
 struct OverflowRows {
     dim: usize,
     ids: Vec<u32>,
@@ -141,7 +141,8 @@ struct OverflowRows {
     /// The groups (row ranges) and the group pairs that may hold edges.
     groups: Spans,
     share: f64,
-    /// Per group: how many frontier rows lead it, then how many open rows.
+    /// Per group: how many frontier rows lead it, then how many open rows
+    /// (its span holds both).
     front: Vec<usize>,
     open: Vec<usize>,
 }
@@ -165,8 +166,9 @@ impl OverflowRows {
         }
     }
 
-    /// Sorts every group into frontier (`d = layer`), open (unreached) and
-    /// done rows, keeping index order inside each part.
+    /// Sorts every group into its frontier (`d = layer`) and open
+    /// (unreached) rows, keeping index order inside each part, and drops
+    /// the done rows: no later layer computes them again.
     fn sort_groups(&mut self, d: &[u32], layer: Option<u32>) {
         let class = |v: u32| match d[v as usize] {
             x if Some(x) == layer => 0u8,
@@ -174,26 +176,30 @@ impl OverflowRows {
             _ => 2,
         };
         let ids = &self.ids;
-        let order: Vec<(Vec<usize>, usize, usize)> = self
+        let kept: Vec<(Vec<usize>, usize)> = self
             .groups
             .spans
             .par_iter()
             .map(|span| {
-                let mut rows: Vec<usize> = span.clone().collect();
-                rows.sort_by_key(|&r| class(ids[r]));
-                let front = rows.iter().filter(|&&r| class(ids[r]) == 0).count();
-                let open = rows.iter().filter(|&&r| class(ids[r]) == 1).count();
-                (rows, front, open)
+                let mut rows: Vec<(u8, usize)> = span
+                    .clone()
+                    .map(|r| (class(ids[r]), r))
+                    .filter(|&(c, _)| c < 2)
+                    .collect();
+                rows.sort_by_key(|&(c, _)| c);
+                let front = rows.iter().take_while(|&&(c, _)| c == 0).count();
+                (rows.into_iter().map(|(_, r)| r).collect(), front)
             })
             .collect();
         let mut perm = Vec::with_capacity(self.ids.len());
-        for (g, (rows, front, open)) in order.into_iter().enumerate() {
-            perm.extend(rows);
+        for (g, (rows, front)) in kept.into_iter().enumerate() {
+            self.groups.spans[g] = perm.len()..perm.len() + rows.len();
             self.front[g] = front;
-            self.open[g] = open;
+            self.open[g] = rows.len() - front;
+            perm.extend(rows);
         }
         let dim = self.dim;
-        let mut rows = vec![0.0f32; self.rows.len()];
+        let mut rows = vec![0.0f32; perm.len() * dim];
         rows.par_chunks_mut(dim)
             .zip(perm.par_iter())
             .for_each(|(dst, &p)| dst.copy_from_slice(&self.rows[p * dim..(p + 1) * dim]));
@@ -269,12 +275,13 @@ impl OverflowRows {
                 }
             },
         );
-        let mut total = LayerHits {
-            edges: parts.iter().map(|h| h.edges).sum(),
-            cross_episode: parts.iter().map(|h| h.cross_episode).sum(),
-            reached: Vec::new(),
-        };
-        total.reached = concat(parts.into_iter().map(|h| h.reached).collect());
-        total
+        let (edges, cross_episode) = parts
+            .iter()
+            .fold((0, 0), |(e, c), h| (e + h.edges, c + h.cross_episode));
+        LayerHits {
+            edges,
+            cross_episode,
+            reached: concat(parts.into_iter().map(|h| h.reached).collect()),
+        }
     }
 }
