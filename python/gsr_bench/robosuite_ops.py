@@ -10,7 +10,11 @@ carry, release. Skill levels follow robomimic's multi-human data:
   (it descends beside the object), notices, lifts and retries.
 
 The operators read the simulator state (object poses), as a teleoperator sees
-the scene; the recorded observations are robosuite's low-dim keys.
+the scene; the recorded observations are robosuite's low-dim keys. Each
+operator also records what every action was for (``labels``, the codes of
+``gsr gen``'s ``step_labels``: 0 progress, 1 a pause, 2 part of the grasp
+attempt that missed, its retreat included), the ground truth of the waste
+AUC that ``gsr sweep`` reports.
 """
 
 from __future__ import annotations
@@ -20,6 +24,9 @@ import dataclasses
 import numpy as np
 
 from .protocol import SKILLS
+
+#: Step label codes, as `gsr_env::StepLabel` stores them.
+PROGRESS, PAUSE, FAILED_ATTEMPT = 0, 1, 2
 
 
 @dataclasses.dataclass
@@ -56,7 +63,8 @@ class Operator:
     """A scripted teleoperator for one task and skill level.
 
     ``act(env, obs)`` returns the next 7-D action (dx, dy, dz, droll, dpitch,
-    dyaw, gripper); the state machine restarts with ``reset(rng)``.
+    dyaw, gripper) and appends its step label to ``labels``; the state
+    machine restarts with ``reset(rng)``.
     """
 
     def __init__(self, task: str, skill: str):
@@ -72,6 +80,7 @@ class Operator:
         self.pause = 0
         self.timer = 0
         self.retries = 0
+        self.labels: list[int] = []
         if self.misses_left:
             angle = rng.uniform(0, 2 * np.pi)
             self.offset = self.style.miss_offset * np.array([np.cos(angle), np.sin(angle), 0.0])
@@ -100,6 +109,19 @@ class Operator:
         return np.concatenate([np.clip(delta, -1, 1), rotation, [grip]])
 
     def act(self, env, obs: dict) -> np.ndarray:
+        self.labels.append(self._label())
+        return self._act(env, obs)
+
+    def _label(self) -> int:
+        """What the next action is for: a pause, the attempt aimed beside the
+        object (it will miss) or its retreat, or progress."""
+        if self.pause > 0:
+            return PAUSE
+        if self.phase == "retry" or (self.misses_left and self.offset.any()):
+            return FAILED_ATTEMPT
+        return PROGRESS
+
+    def _act(self, env, obs: dict) -> np.ndarray:
         if self.pause > 0:
             self.pause -= 1
             grip = 1.0 if self.phase in ("lift", "carry", "lower") else -1.0

@@ -52,6 +52,7 @@ def record(task: str, skill: str, seed: int, cameras: tuple[str, ...] = (), imag
                 "operator": skill,
                 "seed": seed,
                 "retries": op.retries,
+                "step_labels": np.asarray(op.labels, dtype=np.uint8),
             }
     return None
 

@@ -5,7 +5,7 @@ recorded demo set:
 
     cd python && python -m gsr_bench.study --task can --out ../results/can-study \\
         [--demos-from ../results/can/demos.hdf5] [--filter-key worse_better20] \\
-        [--beta1 0.5,1,2,4,8] [--beta2 0.25,1,4] [--alpha 1] [--resume]
+        [--beta1 0.5,1,2,4,8] [--beta2 0.25,1,4] [--alpha 1] [--ceiling] [--resume]
 
 `--alpha` takes numbers and `auto` (gsr's automatic alpha, so the study
 shows where it lands). Results go to `results.json` (the shared schema; one
@@ -15,7 +15,11 @@ method per setting, named by what differs from the defaults: `GSR b1=0.5`,
 `results.md`: SR and NP per setting, the best setting's margins over BC and
 over the defaults (beta1 2, beta2 1, alpha 1); `beta-<subset>.png` and
 `alpha-<subset>.png` draw SR and NP against beta1 (one line per beta2) and
-against alpha, as the paper's Figs 7-9 and `gsr study` do.
+against alpha, as the paper's Figs 7-9 and `gsr study` do. With
+`--ceiling` and a count subset (`--filter-key worse50_better10`, which new
+recordings hold beside the paper's `worse_better20`), BC is also trained on
+its better demos alone (`worse0_better10`), so `gsr results benchmark`
+prints the ceiling a perfect weighting would reach with the same trainer.
 """
 
 from __future__ import annotations
@@ -78,18 +82,30 @@ def setting_name(beta1: float, beta2: float, alpha: float | str) -> str:
     return " ".join(["GSR"] + parts)
 
 
-def summary(runs: list[dict], method: str) -> tuple[float, float, float, float, int]:
-    """Mean and std of SR and NP over a method's seeds (NP 0 without success)."""
-    mine = [r for r in runs if r["method"] == method]
+def summary(runs: list[dict], key: str, method: str) -> tuple[float, float, float, float, int]:
+    """Mean and std of SR and NP over a method's seeds on subset `key` (NP 0
+    without success)."""
+    mine = [r for r in runs if r["method"] == method and r["subset"] == key]
     sr = np.array([r["success_rate"] for r in mine])
     np_ = np.array([r["normalised_proficiency"] or 0.0 for r in mine])
     return sr.mean(), sr.std(), np_.mean(), np_.std(), len(mine)
 
 
-def write(out: str, task: str, key: str, runs: list[dict], length: dict, notes: dict,
+def ceiling_of(key: str) -> str:
+    """The better-only subset of the count subset `key`
+    (`worse50_better10` -> `worse0_better10`); an error for other keys."""
+    worse, _, better = key.partition("_")
+    if not (worse.startswith("worse") and worse[5:].isdigit() and better.startswith("better")
+            and better[6:].isdigit()):
+        raise ValueError(f"--ceiling needs a count subset worse<W>_better<B> as --filter-key, not {key}")
+    return f"worse0_{better}"
+
+
+def write(out: str, task: str, runs: list[dict], length: dict, notes: dict,
           data: str | None = None) -> dict:
     """Writes results.json (checked by gsr.write_results, with the
-    fingerprint of subset `key` of the demos file `data`) and returns it."""
+    fingerprint of each subset of the demos file `data` that `runs` train
+    on) and returns it."""
     results = {
         "schema": gsr.RESULTS_SCHEMA,
         "task": task,
@@ -99,7 +115,8 @@ def write(out: str, task: str, key: str, runs: list[dict], length: dict, notes: 
         "notes": notes,
     }
     path = os.path.join(out, "results.json")
-    gsr.write_results(path, results, datasets=[(data, key)] if data else None)
+    keys = dict.fromkeys(r["subset"] for r in runs)
+    gsr.write_results(path, results, datasets=[(data, key) for key in keys] if data else None)
     chosen = notes.get("alpha_used", {})
     settings = {m: p | ({"alpha_used": chosen[m]} if m in chosen else {})
                 for m in dict.fromkeys(r["method"] for r in runs) if (p := setting_of(m))}
@@ -123,7 +140,7 @@ def report(out: str, key: str, runs: list[dict], methods: list[str], notes: dict
              f"{notes['rollouts']} rollouts, MLP policy, {notes['steps']} steps; "
              f"{notes['seconds']} s in all with {notes['workers']} workers; demos: {notes['demos']}.", "",
              "| method | SR | NP | seeds |", "|---|---|---|---|"]
-    stats = {m: summary(runs, m) for m in methods}
+    stats = {m: summary(runs, key, m) for m in methods}
     for m in methods:
         sr, srs, np_, nps, n = stats[m]
         if n:
@@ -139,6 +156,11 @@ def report(out: str, key: str, runs: list[dict], methods: list[str], notes: dict
             d = stats[default]
             lines[-1] += f"; SR {stats[best][0] - d[0]:+.2f} and NP {stats[best][2] - d[2]:+.2f} over the defaults"
         lines[-1] += "."
+    if notes.get("ceiling"):
+        sr, srs, np_, nps, n = summary(runs, notes["ceiling"], "BC")
+        if n:
+            lines += ["", f"BC on the better demos alone ({notes['ceiling']}, {n} seeds): "
+                      f"SR {sr:.2f} ± {srs:.2f}, NP {np_:.2f} ± {nps:.2f}."]
     text = "\n".join(lines) + "\n"
     with open(os.path.join(out, "results.md"), "w") as f:
         f.write(text)
@@ -158,12 +180,19 @@ def main() -> None:
     p.add_argument("--beta2", default="0.25,1,4", help="beta2 values (default: 0.25,1,4)")
     p.add_argument("--alpha", default="1", help="alpha values, numbers or auto (default: 1)")
     p.add_argument("--no-bc", action="store_true", help="leave out the BC baseline")
+    p.add_argument("--ceiling", action="store_true",
+                   help="also train BC on the better demos of --filter-key alone, the better-only ceiling "
+                        "(needs a count subset such as worse50_better10; default: off)")
     p.add_argument("--seeds", type=int, default=3, help="training seeds per setting (default: 3)")
     p.add_argument("--rollouts", type=int, default=50, help="evaluation rollouts per policy (default: 50)")
     p.add_argument("--steps", type=int, default=4000, help="training steps per policy (default: 4000)")
     p.add_argument("--workers", type=int, default=2, help="simulator processes (default: 2)")
     p.add_argument("--resume", action="store_true", help="continue the study in --out, skipping finished runs")
     a = p.parse_args()
+    try:
+        ceiling = ceiling_of(a.filter_key) if a.ceiling else None
+    except ValueError as e:
+        sys.exit(str(e))
     backend = importlib.import_module(SUITES[a.suite])
     if a.task not in backend.TASKS:
         sys.exit(f"--task {a.task}: not a {a.suite} task ({', '.join(sorted(backend.TASKS))})")
@@ -185,7 +214,7 @@ def main() -> None:
             alpha_used = earlier.get("notes", {}).get("alpha_used", {})
     os.makedirs(os.path.join(a.out, "checkpoints"), exist_ok=True)
     t0 = time.time()
-    done = {(r["method"], r["seed"]) for r in runs}
+    done = {(r["subset"], r["method"], r["seed"]) for r in runs}
     data = os.path.join(a.out, "demos.hdf5")
     with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
         if not os.path.exists(data):
@@ -199,9 +228,11 @@ def main() -> None:
         eval_seeds = [protocol.EVAL_SEED0 + i for i in range(a.rollouts)]
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, cwd=os.path.dirname(__file__)).stdout.strip()
-        jobs = [("BC", None)] if not a.no_bc else []
-        jobs += [(setting_name(b1, b2, al), {"beta1": b1, "beta2": b2, "alpha": al}) for b1, b2, al in settings]
-        todo = [(m, p, seed) for m, p in jobs for seed in range(a.seeds) if (m, seed) not in done]
+        jobs = [(a.filter_key, "BC", None)] if not a.no_bc else []
+        jobs += [(a.filter_key, setting_name(b1, b2, al), {"beta1": b1, "beta2": b2, "alpha": al})
+                 for b1, b2, al in settings]
+        jobs += [(ceiling, "BC", None)] if ceiling else []
+        todo = [(k, m, p, seed) for k, m, p in jobs for seed in range(a.seeds) if (k, m, seed) not in done]
         # A resumed study names the commits its runs came from.
         if earlier_commit and (not todo or commit in earlier_commit.split(" then ")):
             commit = earlier_commit
@@ -209,21 +240,23 @@ def main() -> None:
             commit = f"{earlier_commit} then {commit}"
         notes = {"commit": commit, "date": str(datetime.date.today()), "task": a.task, "lengths": length,
                  "seeds": a.seeds, "rollouts": a.rollouts, "steps": a.steps, "workers": a.workers,
-                 "demos": data, "settings": [list(s) for s in settings], "alpha_used": alpha_used}
-        for method, params, seed in todo:
-            job = gsr.TrainJob(data, filter_key=a.filter_key, weights="gsr" if params else "none",
+                 "demos": data, "settings": [list(s) for s in settings], "alpha_used": alpha_used,
+                 "ceiling": ceiling}
+        for key, method, params, seed in todo:
+            job = gsr.TrainJob(data, filter_key=key, weights="gsr" if params else "none",
                                steps=a.steps, seed=seed, gsr=params)
-            runs.append(protocol.train_and_evaluate(backend, a.task, a.out, job, a.filter_key, method,
+            runs.append(protocol.train_and_evaluate(backend, a.task, a.out, job, key, method,
                                                     seed, pool, eval_seeds, length))
             chosen = chosen_alpha(os.path.join(a.out, runs[-1]["checkpoint"]))
             if chosen is not None:
                 alpha_used.setdefault(method, chosen)
             notes["seconds"] = earlier_seconds + round(time.time() - t0)
-            write(a.out, a.task, a.filter_key, runs, length, notes, data)
+            write(a.out, a.task, runs, length, notes, data)
     notes["seconds"] = earlier_seconds + round(time.time() - t0)
-    write(a.out, a.task, a.filter_key, runs, length, notes, data)
+    write(a.out, a.task, runs, length, notes, data)
     # A resumed study with another grid reports every setting it holds.
-    held = [m for m in dict.fromkeys(r["method"] for r in runs) if m not in methods]
+    held = [m for m in dict.fromkeys(r["method"] for r in runs if r["subset"] == a.filter_key)
+            if m not in methods]
     print(report(a.out, a.filter_key, runs, methods + held, notes))
 
 

@@ -49,10 +49,29 @@ def test_written_files_read_back_with_filter_keys(tmp_path):
     # All worse demos and the first 20% of the better ones, as `gsr gen` picks them.
     assert masks["worse_better20"] == ["demo_0", "demo_7", "demo_8", "demo_9"]
     assert dict(gsr.subsets(skills))["worse_better20"] == [0, 7, 8, 9]
+    # The same mix as a count subset, and its better-only ceiling.
+    assert masks["worse3_better1"] == masks["worse_better20"]
+    assert masks["worse0_better1"] == ["demo_0"]
     data = gsr.load_dataset(path, filter_key="worse_better20")
     assert len(data["episode_ends"]) == 4
     assert data["features"].shape == (sum(len(demos[int(n[5:])]["actions"]) for n in masks["worse_better20"]), 6)
     assert data["episode_names"] == masks["worse_better20"]
+
+
+def test_step_labels_are_stored_and_give_the_sweep_its_waste_auc(tmp_path):
+    from test_cli_outputs import cli
+
+    demos = [demo(op, 20 + 3 * i, i) for i, op in enumerate(["better"] * 3 + ["worse"] * 3)]
+    for d in demos:
+        n = len(d["actions"])
+        d["step_labels"] = np.r_[np.full(5, 2), np.zeros(n - 5)] if d["operator"] == "worse" else np.zeros(n)
+    path = tmp_path / "demos.hdf5"
+    robomimic_file.write(str(path), demos, {"type": "test", "env_name": "none"})
+    with h5py.File(path) as f:
+        labels = f["data/demo_4/step_labels"]
+        assert labels.dtype == np.uint8 and list(labels[()]) == [2] * 5 + [0] * 27
+    cli("sweep", path, "--out", tmp_path / "sweep", "--alpha", "1", "--beta1", "2", "--beta2", "1")
+    assert "waste AUC" in (tmp_path / "sweep" / "sweep.md").read_text()
 
 
 def test_camera_frames_are_stored_as_images_and_weight_the_image_method(tmp_path, monkeypatch):

@@ -44,6 +44,15 @@ def test_the_report_names_the_best_setting_and_its_margins(tmp_path):
     assert "| GSR b1=0.5 | 0.60 ± 0.08 | 0.40 ± 0.28 | 3 |" in text, text
     assert f"**{low}**: SR +0.40 and NP +0.30 over BC; SR +0.20 and NP +0.10 over the defaults." in text
     assert (tmp_path / "results.md").read_text() == text
+    # The better-only ceiling, trained beside the mix, is reported apart.
+    runs = [dict(r, subset="worse50_better10") for r in runs]
+    runs += [dict(run("BC", s, 0.8, 0.9), subset="worse0_better10") for s in range(3)]
+    text = study.report(str(tmp_path), "worse50_better10", runs, ["BC", default, low],
+                        dict(notes, ceiling=study.ceiling_of("worse50_better10")))
+    assert "| BC | 0.20 ± 0.00 | 0.10 ± 0.00 | 3 |" in text, text
+    assert "BC on the better demos alone (worse0_better10, 3 seeds): SR 0.80 ± 0.00, NP 0.90 ± 0.00." in text
+    with pytest.raises(ValueError, match="count subset worse<W>_better<B> as --filter-key, not worse_better20"):
+        study.ceiling_of("worse_better20")
 
 
 def test_setting_names_read_back_and_the_figures_of_the_paper_are_drawn(tmp_path):
@@ -55,18 +64,18 @@ def test_setting_names_read_back_and_the_figures_of_the_paper_are_drawn(tmp_path
         for b2 in (1.0, 4.0):
             runs += [run(study.setting_name(b1, b2, 1.0), s, 0.1 * b1, 0.1 * b2) for s in range(2)]
     runs += [run(study.setting_name(2.0, 1.0, "auto"), s, 0.5, 0.5) for s in range(2)]
-    study.write(str(tmp_path), "can", "worse_better20", runs, {"worse": 400, "better": 100}, {})
+    study.write(str(tmp_path), "can", runs, {"worse": 400, "better": 100}, {})
     # Two beta2 lines of three beta1 points each; the default alpha alone is
     # no line, and the auto setting has no place without the alpha it chose.
     assert sorted(p.name for p in tmp_path.glob("*.png")) == ["beta-worse_better20.png"]
     assert (tmp_path / "beta-worse_better20.png").read_bytes()[:4] == b"\x89PNG"
     # With the alpha it chose (which the driver records in the notes) the
     # auto setting is a point of the alpha figure.
-    study.write(str(tmp_path), "can", "worse_better20", runs, {"worse": 400, "better": 100},
+    study.write(str(tmp_path), "can", runs, {"worse": 400, "better": 100},
                 {"alpha_used": {study.setting_name(2.0, 1.0, "auto"): 1.125}})
     assert sorted(p.name for p in tmp_path.glob("*.png")) == ["alpha-worse_better20.png", "beta-worse_better20.png"]
     runs += [run(study.setting_name(2.0, 1.0, 0.5), s, 0.3, 0.3) for s in range(2)]
-    study.write(str(tmp_path), "can", "worse_better20", runs, {"worse": 400, "better": 100}, {})
+    study.write(str(tmp_path), "can", runs, {"worse": 400, "better": 100}, {})
     assert (tmp_path / "alpha-worse_better20.png").exists()
     with pytest.raises(ValueError, match="settings of GSR b1=0.5"):
         gsr.plot_study(tmp_path / "results.json", {"GSR b1=0.5": {"beta3": 1.0}})

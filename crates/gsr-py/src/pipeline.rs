@@ -360,6 +360,34 @@ fn subsets(
     operators: Vec<String>,
     success: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Vec<(String, Vec<usize>)>> {
+    Ok(gsr_env::subsets(&episodes_of(&operators, success)?))
+}
+
+/// The demo-count subset `worse<W>_better<B>[_failed<F>]` (the paper's
+/// Table IV, and `worse0_better<B>`, the better-only ceiling of a
+/// benchmark) of episodes as in [`subsets`]: the first `worse` successful
+/// worse demos, the first `better` better ones and the first `failed`
+/// unsuccessful attempts, as `gsr study --subsets` writes them; a
+/// `ValueError` naming what is short when there are fewer.
+#[pyfunction]
+#[pyo3(signature = (operators, worse, better, failed=0, success=None))]
+fn count_subset(
+    operators: Vec<String>,
+    worse: usize,
+    better: usize,
+    failed: usize,
+    success: Option<&Bound<'_, PyAny>>,
+) -> PyResult<(String, Vec<usize>)> {
+    gsr_env::count_subset(&episodes_of(&operators, success)?, worse, better, failed)
+        .map_err(value_error)
+}
+
+/// Episodes (operator, success) from skill names and optional success flags
+/// (default: all successful).
+fn episodes_of(
+    operators: &[String],
+    success: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Vec<(Skill, bool)>> {
     let success = crate::success_flags(success)?.unwrap_or_else(|| vec![true; operators.len()]);
     if success.len() != operators.len() {
         return Err(value_error(format!(
@@ -368,7 +396,7 @@ fn subsets(
             operators.len()
         )));
     }
-    let episodes = operators
+    operators
         .iter()
         .zip(success)
         .map(|(name, ok)| {
@@ -376,8 +404,7 @@ fn subsets(
                 value_error(format!("operator '{name}' is not better, okay or worse"))
             })
         })
-        .collect::<PyResult<Vec<_>>>()?;
-    Ok(gsr_env::subsets(&episodes))
+        .collect()
 }
 
 /// A results dict checked against the shared schema.
@@ -637,6 +664,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(train, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(subsets, m)?)?;
+    m.add_function(wrap_pyfunction!(count_subset, m)?)?;
     m.add_function(wrap_pyfunction!(normalised_proficiency, m)?)?;
     m.add_function(wrap_pyfunction!(write_results, m)?)?;
     m.add_function(wrap_pyfunction!(results_table, m)?)?;

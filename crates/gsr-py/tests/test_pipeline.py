@@ -91,6 +91,14 @@ def test_policy_actions_stay_in_the_training_range(maze, tmp_path):
 def test_subsets_and_results_are_the_shared_ones(tmp_path):
     keys = dict(gsr.subsets(["better"] * 5 + ["worse"] * 2, [True] * 6 + [False]))
     assert keys["worse_better20"] == [0, 5] and keys["failed"] == [6]
+    # Count subsets take the first demos of each kind, in dataset order.
+    operators = ["worse", "better", "better", "worse", "better"]
+    assert gsr.count_subset(operators, 2, 1) == ("worse2_better1", [0, 1, 3])
+    assert gsr.count_subset(operators, 0, 2) == ("worse0_better2", [1, 2])
+    assert gsr.count_subset(operators, 1, 1, 1, success=[True] * 4 + [False]) == (
+        "worse1_better1_failed1", [0, 1, 4])
+    with pytest.raises(ValueError, match="3 successful worse demos asked for, the dataset has 2"):
+        gsr.count_subset(operators, 3, 1)
     run = {"subset": "worse_better20", "method": "BC", "seed": 0, "success_rate": 0.5,
            "time_to_success": 100.0, "normalised_proficiency": 0.25, "rollouts": 10}
     results = {"schema": gsr.RESULTS_SCHEMA, "task": "can", "policy": "mlp",

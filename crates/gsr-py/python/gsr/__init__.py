@@ -25,7 +25,7 @@ the goal quickly and drops hesitations, failed grasps and detours.
   built-in tasks stepped from Python; :mod:`gsr.envs` makes them Gymnasium
   environments (``gsr/PickPlace-v0``, ``gsr/Maze-v0``) and scores any
   policy on them as ``gsr eval`` does.
-* :func:`subsets`, :func:`write_results`, :func:`results_table`,
+* :func:`subsets`, :func:`count_subset`, :func:`write_results`, :func:`results_table`,
   :func:`plot_results`, :func:`plot_study` -- the
   training subsets and the ``results.json`` schema shared with ``gsr demo``.
 """
@@ -37,6 +37,7 @@ from ._gsr import (
     TrainJob,
     __version__,
     compute_weights,
+    count_subset,
     default_params,
     embed,
     eval_seeds,
@@ -64,6 +65,7 @@ __all__ = [
     "TrainJob",
     "__version__",
     "compute_weights",
+    "count_subset",
     "default_params",
     "embed",
     "eval_seeds",

@@ -279,6 +279,16 @@ def subsets(
 ) -> list[Tuple[str, list[int]]]:
     """The training subsets (filter keys) of episodes by operator, as ``gsr gen``."""
 
+def count_subset(
+    operators: Sequence[str],
+    worse: int,
+    better: int,
+    failed: int = 0,
+    success: Optional[Sequence[bool | int]] = None,
+) -> Tuple[str, list[int]]:
+    """The demo-count subset ``worse<W>_better<B>[_failed<F>]`` (``worse0_better<B>``:
+    the better-only ceiling), as ``gsr study --subsets``; ``ValueError`` when short."""
+
 def write_results(
     path: PathLike,
     results: Mapping[str, Any],
