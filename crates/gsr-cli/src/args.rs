@@ -16,7 +16,9 @@ pub use results::{BenchmarkArgs, DocsArgs, MergeArgs, ResultsCommand, TableArgs}
 pub use study::StudyArgs;
 pub use tasks::{DemoArgs, EvalArgs, GenArgs, GenFormatArg, PlotArgs, RenderArgs, TaskArg};
 pub use train::{IqlArgs, PolicyArg, TrainArgs, TrainLoopArgs, VisionArgs};
-pub use weigh::{DatasetArgs, EmbedCacheArgs, FrameFeatureArgs, ReportArgs, WeightArgs};
+pub use weigh::{
+    DatasetArgs, EmbedCacheArgs, FrameFeatureArgs, ReportArgs, WeightArgs, WorkerArgs,
+};
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use gsr_core::{
@@ -329,9 +331,9 @@ pub struct SweepArgs {
     /// vertex rows in memory, as `gsr weight --out-of-core` [default: off].
     #[arg(long)]
     pub out_of_core: bool,
-    /// Worker threads (default: all cores). Results do not depend on it.
-    #[arg(long)]
-    pub threads: Option<usize>,
+    /// Worker threads and the memory budget.
+    #[command(flatten)]
+    pub workers: WorkerArgs,
     /// Neighbour-search settings, shared by every setting of the sweep.
     #[command(flatten)]
     pub search: SearchArgs,
@@ -358,9 +360,9 @@ pub struct RankArgs {
     /// vertex rows in memory, as `gsr weight --out-of-core` [default: off].
     #[arg(long)]
     pub out_of_core: bool,
-    /// Worker threads (default: all cores). Results do not depend on it.
-    #[arg(long)]
-    pub threads: Option<usize>,
+    /// Worker threads and the memory budget.
+    #[command(flatten)]
+    pub workers: WorkerArgs,
     /// GSR parameters.
     #[command(flatten)]
     pub gsr: GsrArgs,

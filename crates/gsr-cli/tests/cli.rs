@@ -60,6 +60,11 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// A JSON file.
+fn read(p: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+}
+
 #[test]
 fn npy_output_matches_the_library() {
     let dir = tmp();
@@ -510,9 +515,6 @@ fn bench_and_weight_out_of_core_agree_with_a_whole_read() {
         "--report",
         s(&weight_report),
     ]);
-    let read = |p: &Path| -> serde_json::Value {
-        serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
-    };
     let (bench, weighed) = (read(&report), read(&weight_report));
     for key in ["vertices", "augmented_edges", "frame_weight"] {
         assert_eq!(bench[key], weighed[key], "{key}");
@@ -757,6 +759,121 @@ fn weight_report_dir_writes_the_page_and_figures() {
     assert_eq!(html.matches("data:image/png;base64,").count(), 5);
     assert!(html.contains("episode 5"), "episodes are listed");
 }
+#[test]
+fn a_memory_budget_bounds_the_run_and_says_what_it_needs() {
+    // 30 episodes through the same states: wide balls, 2.6e5 edges (4.2 MB
+    // listed) over 3,000 vertices (a floor of 3.2 MB).
+    let (episodes, len) = (30usize, 100usize);
+    let features = Array2::from_shape_fn((episodes * len, 2), |(i, c)| {
+        let (e, t) = ((i / len) as f32, (i % len) as f32 / len as f32);
+        if c == 0 {
+            t + 0.01 * (7.0 * e + 40.0 * t).sin()
+        } else {
+            0.01 * (3.0 * e + 25.0 * t).cos()
+        }
+    });
+    let ends: Vec<i64> = (1..=episodes as i64).map(|e| e * len as i64).collect();
+    let dir = tmp();
+    let npz = path(&dir, "dense.npz");
+    Npz {
+        features: Some(features),
+        features_1d: None,
+        ends: Some(Array1::from(ends)),
+        success: None,
+    }
+    .write(&npz);
+    let run = |extra: &[&str]| {
+        let out = path(&dir, "w.npy");
+        let report = path(&dir, "r.json");
+        let mut args = vec!["weight", s(&npz), "--out", s(&out), "--report", s(&report)];
+        args.extend(["--stride", "1"]);
+        args.extend(extra);
+        if !extra.contains(&"--alpha") {
+            args.extend(["--alpha", "3"]);
+        }
+        (gsr(&args), out, report)
+    };
+    let (full, _, report) = run(&[]);
+    assert!(
+        full.status.success(),
+        "{}",
+        String::from_utf8_lossy(&full.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&full.stdout);
+    assert!(
+        stdout.contains("memory: peak") && stdout.contains("of memory available"),
+        "{stdout}"
+    );
+    let edges = read(&report)["augmented_edges"].as_u64().unwrap();
+    assert!(edges > 200_000, "the set must be dense: {edges} edges");
+    // 5 MB: the floor (3.2 MB) fits, with the listed edges (16 bytes each) it does not.
+    let (layered, out, report) = run(&["--memory", "0.005"]);
+    assert!(
+        layered.status.success(),
+        "{}",
+        String::from_utf8_lossy(&layered.stderr)
+    );
+    assert!(out.exists());
+    let memory = &read(&report)["memory"];
+    assert_eq!(memory["budget_gb"], 0.005);
+    assert_eq!(memory["budget_set"], true);
+    let stages: Vec<&str> = memory["peak_after"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p[0].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        stages,
+        [
+            "vertices",
+            "knn",
+            "tolerance",
+            "edges",
+            "search",
+            "retrieval"
+        ]
+    );
+    std::fs::remove_file(&out).unwrap();
+    for (extra, says) in [
+        (
+            &["--edges", "listed"][..],
+            "the layered search (`edges = layered`, `--edges layered`) needs no edge list",
+        ),
+        (
+            &["--alpha", "auto"][..],
+            "cannot run here: the automatic alpha measures the listed edges",
+        ),
+    ] {
+        let mut args = vec!["--memory", "0.005"];
+        args.extend(extra);
+        let (refused, out, _) = run(&args);
+        assert_eq!(refused.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&refused.stderr);
+        assert!(
+            err.contains("augmented edges listed at alpha")
+                && err.contains("listed edges")
+                && err.contains("vertex rows")
+                && err.contains("the 5.0 MB memory budget")
+                && err.contains(says),
+            "{err}"
+        );
+        assert!(!out.exists(), "nothing is written");
+    }
+    // Below the floor: refused before the search, with its parts.
+    let (refused, _, _) = run(&["--memory", "0.001"]);
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        err.contains("3000 frames x 2 columns need at least")
+            && err.contains("candidate lists")
+            && err.contains("the 1.0 MB memory budget"),
+        "{err}"
+    );
+    let (bad, _, _) = run(&["--memory", "0"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("'0' is not a number of GB above 0"));
+}
+
 #[test]
 fn edge_searches_give_the_same_bytes_and_the_page_needs_the_list() {
     let dir = tmp();
@@ -1831,11 +1948,13 @@ fn an_update_of_a_normalised_dataset_keeps_the_saved_statistics() {
     assert!(String::from_utf8_lossy(&res.stderr).contains("keeps its normalisation"));
 }
 
-/// A run report with its timings (which differ run to run) taken out.
+/// A run report with its timings and memory peaks (which differ run to
+/// run) taken out.
 fn report_without_times(path: &Path) -> serde_json::Value {
     let mut report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     report.as_object_mut().unwrap().remove("seconds");
+    report.as_object_mut().unwrap().remove("memory");
     report
 }
 

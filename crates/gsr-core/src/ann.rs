@@ -121,7 +121,7 @@ pub const LISTED_BYTES_PER_EDGE: f64 = 16.0;
 /// What `--knn auto` runs: approximate when [`prefer_approx`] says so by
 /// size and the edge list that the approximate run must hold (it has no
 /// layered search; [`estimated_edges`] of them at [`LISTED_BYTES_PER_EDGE`])
-/// fits in half the `available` bytes; exact otherwise. Dense data (many
+/// fits in half the `budget` bytes ([`crate::memory::Budget`]); exact otherwise. Dense data (many
 /// demos through the same states) grows its edges as `V^2`, so at millions
 /// of vertices only the exact run, searching layer by layer, can finish.
 pub fn auto_method(
@@ -129,18 +129,18 @@ pub fn auto_method(
     dim: usize,
     threads: usize,
     edges: impl FnOnce() -> f64,
-    available: u64,
+    budget: u64,
 ) -> KnnMethod {
     if !prefer_approx(vertices, dim, threads) {
         return KnnMethod::Exact;
     }
     let edges = edges();
     let needed = edges * LISTED_BYTES_PER_EDGE;
-    let fits = needed <= available as f64 / 2.0;
+    let fits = needed <= budget as f64 / 2.0;
     tracing::info!(
         estimated_edges = edges,
         needed_gb = needed / 1e9,
-        available_gb = available as f64 / 1e9,
+        budget_gb = budget as f64 / 1e9,
         "knn auto: the size model prefers approx; {}",
         if fits {
             "its edge list fits"

@@ -152,6 +152,9 @@ pub fn overflow_pairs(
     Ok(concat(parts))
 }
 
+/// Overflowing vertices whose degrees [`EdgeTest::estimated_edges`] counts.
+const OVERFLOW_SAMPLES: usize = 64;
+
 /// The edge test of one alpha over a finished neighbour search: each
 /// vertex's radius `alpha |Tol(v)|`, whether its candidate list holds its
 /// whole ball ("covered"), and the decision for a screened pair. The listed
@@ -243,26 +246,68 @@ impl<'a> EdgeTest<'a> {
             .into_par_iter()
             .map(|v| {
                 let mut out = Vec::new();
-                if !self.covered[v] || self.radius[v] == 0.0 {
-                    return out;
-                }
-                let stop = self.limit(self.radius[v]) + self.screen.slack_any(v);
-                for c in self.cands.row(v) {
-                    if c.key as f64 > stop {
-                        break;
-                    }
-                    let u = c.idx as usize;
-                    // A covered partner with the smaller index reports the pair.
-                    if u == v || (self.covered[u] && u < v) {
-                        continue;
-                    }
-                    if self.accept(v, u, c.key) {
-                        out.push((v.min(u) as u32, v.max(u) as u32));
-                    }
-                }
+                self.covered_edges_of(v, |u| out.push((v.min(u) as u32, v.max(u) as u32)));
                 out
             })
             .collect()
+    }
+
+    /// The partners `u` of the edges that covered vertex `v` reports (none
+    /// unless `v` is covered; a pair of two covered ends is reported by the
+    /// end with the larger index), each given to `edge`.
+    fn covered_edges_of(&self, v: usize, mut edge: impl FnMut(usize)) {
+        if !self.covered[v] || self.radius[v] == 0.0 {
+            return;
+        }
+        let stop = self.limit(self.radius[v]) + self.screen.slack_any(v);
+        for c in self.cands.row(v) {
+            if c.key as f64 > stop {
+                break;
+            }
+            let u = c.idx as usize;
+            // A covered partner with the smaller index reports the pair.
+            if u == v || (self.covered[u] && u < v) {
+                continue;
+            }
+            if self.accept(v, u, c.key) {
+                edge(u);
+            }
+        }
+    }
+
+    /// An estimate of the augmented edges, before any is listed: the edges
+    /// with a covered end, counted exactly from the lists, and those among
+    /// the overflowing vertices from [`OVERFLOW_SAMPLES`] of them spread
+    /// evenly: each one's exact count of overflowing partners, averaged,
+    /// times half their number. Costs `OVERFLOW_SAMPLES` exact distances
+    /// per overflowing vertex (nothing on sparse data, where none overflow).
+    pub fn estimated_edges(&self) -> f64 {
+        let covered: usize = (0..self.len())
+            .into_par_iter()
+            .map(|v| {
+                let mut n = 0;
+                self.covered_edges_of(v, |_| n += 1);
+                n
+            })
+            .sum();
+        let (overflow, _) = self.overflow();
+        let samples = OVERFLOW_SAMPLES.min(overflow.len());
+        let mean_degree = (0..samples)
+            .into_par_iter()
+            .map(|i| {
+                let u = overflow[i * overflow.len() / samples] as usize;
+                overflow
+                    .iter()
+                    .filter(|&&v| {
+                        let v = v as usize;
+                        let r = self.radius[u].min(self.radius[v]);
+                        v != u && self.exact.d2(self.dim, u, v) < r * r
+                    })
+                    .count() as f64
+            })
+            .sum::<f64>()
+            / samples.max(1) as f64;
+        covered as f64 + mean_degree * overflow.len() as f64 / 2.0
     }
 
     /// The vertices whose ball overflowed their candidate lists (ascending),

@@ -16,19 +16,24 @@ pub enum GsrError {
     /// The caller stopped the run (see [`crate::Progress::cancelled`]).
     #[error("interrupted")]
     Cancelled,
-    /// The run would need more memory than the machine has.
+    /// The run would need more memory than its budget
+    /// ([`crate::memory::Budget`]): what it needs, by part, and how to fit.
     #[error(
-        "{frames} frames x {dim} columns need at least {needed_gb:.1} GB for the GSR run, more than the {available_gb:.1} GB of memory available"
+        "{what} need at least {} for the GSR run ({parts}), more than {limit}{hint}",
+        crate::memory::format_bytes(if needed_gb.is_finite() { (needed_gb * 1e9) as u64 } else { u64::MAX })
     )]
     TooLarge {
-        /// Rows of the feature matrix.
-        frames: usize,
-        /// Its columns.
-        dim: usize,
-        /// The run's floor on memory (infinite: more bytes than can be counted).
+        /// What needs the memory: `1000000 frames x 64 columns`, or the
+        /// listed edges.
+        what: String,
+        /// The need (infinite: more bytes than can be counted).
         needed_gb: f64,
-        /// Memory available.
-        available_gb: f64,
+        /// The need by part, in words.
+        parts: String,
+        /// The budget in words ([`crate::memory::Budget::describe`]).
+        limit: String,
+        /// How the run could fit (`; ...`), or empty.
+        hint: String,
     },
     /// The feature matrix has no frames.
     #[error("the dataset has no frames")]

@@ -77,6 +77,7 @@ pub use crate::edges::{AugmentedEdges, OverflowRows, OverflowScan, overflow_pair
 pub use crate::error::GsrError;
 pub use crate::input::{Episodes, Features, FrameBlocks};
 pub use crate::knn::Knn;
+pub use crate::memory::MemoryUse;
 pub use crate::params::{
     DEFAULT_ALPHA, DEFAULT_BETA2, EdgeSearch, FailedEpisodes, GsrParams, KnnMethod, PAPER_ALPHA,
     SearchKey, TOL_EPS,
@@ -231,6 +232,10 @@ pub struct NeighbourSearch<'a> {
     /// Vertices whose pass-1 lists came from a [`SavedSearch`].
     reused: usize,
     seconds: StageTimes,
+    /// The memory budget of the run.
+    budget: memory::Budget,
+    /// The budget and the peaks after the search's stages.
+    usage: MemoryUse,
 }
 
 impl<'a> NeighbourSearch<'a> {
@@ -319,6 +324,8 @@ impl<'a> NeighbourSearch<'a> {
             dim,
             Vertices::count(episodes, params.stride),
         )?;
+        let budget = memory::Budget::current();
+        let mut usage = MemoryUse::new(budget);
         let vertices = Vertices::new(episodes, params.stride);
         let exact = ExactRows::gather(features, &vertices.frame)?;
         let screen = match saved {
@@ -333,6 +340,7 @@ impl<'a> NeighbourSearch<'a> {
         };
 
         progress.stage_done("vertices");
+        usage.stage_done("vertices");
         let t = Instant::now();
         let raw_tolerance = tolerance::raw_tolerances(&vertices, &exact, dim);
         let method = match params.knn {
@@ -351,7 +359,7 @@ impl<'a> NeighbourSearch<'a> {
                     dim,
                     rayon::current_num_threads(),
                     edges,
-                    memory::available_bytes(),
+                    budget.bytes,
                 )
             }
             chosen => chosen,
@@ -375,10 +383,12 @@ impl<'a> NeighbourSearch<'a> {
         seconds.knn = t.elapsed().as_secs_f64();
 
         progress.stage_done("knn");
+        usage.stage_done("knn");
         let t = Instant::now();
         let tol = tolerance::tolerances(&raw_tolerance, &knn, params.tol_neighbors);
         seconds.tolerance = t.elapsed().as_secs_f64();
         progress.stage_done("tolerance");
+        usage.stage_done("tolerance");
         Ok(Self {
             episodes,
             frames: features.frames(),
@@ -394,6 +404,8 @@ impl<'a> NeighbourSearch<'a> {
             tolerance: tol,
             reused: saved.map_or(0, SavedSearch::vertices),
             seconds,
+            budget,
+            usage,
         })
     }
 
@@ -493,6 +505,60 @@ impl<'a> NeighbourSearch<'a> {
         })
     }
 
+    /// An estimate of the augmented edges at `alpha` (§4) before any is
+    /// found: exact where every ball fits its candidate list (sparse data),
+    /// sampled among the vertices whose balls overflow
+    /// ([`edges::EdgeTest::estimated_edges`]). What listing them would
+    /// hold is [`ann::LISTED_BYTES_PER_EDGE`] bytes per edge.
+    pub fn estimated_edges(&self, alpha: f64) -> f64 {
+        self.edge_test(alpha).estimated_edges()
+    }
+
+    /// Refuses to list the edges at `alpha` when, with the run's floor,
+    /// their pairs and adjacency ([`ann::LISTED_BYTES_PER_EDGE`] per edge,
+    /// [`edges::EdgeTest::estimated_edges`] of them) would pass the budget
+    /// of the run; the error says that the layered search needs no list,
+    /// or why it cannot run here (`unfit`).
+    fn check_listed_edges_fit(
+        &self,
+        alpha: f64,
+        unfit: Option<&'static str>,
+    ) -> Result<(), GsrError> {
+        let budget = self.budget.bytes;
+        let floor = memory::run_parts(self.frames, self.dim, self.vertices.len())
+            .expect("counted when the search began");
+        let floor_bytes: u64 = floor.iter().map(|p| p.1).sum();
+        // Every pair listed would still fit: nothing to estimate.
+        let v = self.vertices.len() as f64;
+        let most = v * (v - 1.0) / 2.0 * ann::LISTED_BYTES_PER_EDGE;
+        if floor_bytes as f64 + most <= budget as f64 {
+            return Ok(());
+        }
+        let edges = self.estimated_edges(alpha);
+        let edge_bytes = (edges * ann::LISTED_BYTES_PER_EDGE) as u64;
+        if floor_bytes.saturating_add(edge_bytes) <= budget {
+            return Ok(());
+        }
+        let mut parts = vec![("listed edges", edge_bytes)];
+        parts.extend(floor);
+        let hint = match unfit {
+            None => {
+                "; the layered search (`edges = layered`, `--edges layered`) needs no edge list"
+                    .to_string()
+            }
+            Some(reason) => {
+                format!("; the layered search, which needs no edge list, cannot run here: {reason}")
+            }
+        };
+        Err(GsrError::TooLarge {
+            what: format!("about {edges:.0} augmented edges listed at alpha {alpha}"),
+            needed_gb: (floor_bytes + edge_bytes) as f64 / 1e9,
+            parts: memory::describe_parts(&parts),
+            limit: self.budget.describe(),
+            hint,
+        })
+    }
+
     /// The edge test at `alpha` over this search's lists and tolerances.
     fn edge_test(&self, alpha: f64) -> edges::EdgeTest<'_> {
         edges::EdgeTest::new(
@@ -506,12 +572,13 @@ impl<'a> NeighbourSearch<'a> {
     }
 
     /// Whether `params` run the layered search ([`EdgeSearch`]): `auto`
-    /// does where it applies, `layered` is refused where it does not.
+    /// does where it applies, `layered` is refused where it does not; with
+    /// the reason it does not apply, if any.
     fn layered(
         &self,
         params: &GsrParams,
         scan: Option<&dyn OverflowScan>,
-    ) -> Result<bool, GsrError> {
+    ) -> Result<(bool, Option<&'static str>), GsrError> {
         let unfit = if self.method != KnnMethod::Exact {
             Some("it needs the exact neighbour search")
         } else if params.alpha == Alpha::Auto {
@@ -524,9 +591,9 @@ impl<'a> NeighbourSearch<'a> {
             None
         };
         match (params.edges, unfit) {
-            (EdgeSearch::Listed, _) => Ok(false),
-            (EdgeSearch::Auto, unfit) => Ok(unfit.is_none()),
-            (EdgeSearch::Layered, None) => Ok(true),
+            (EdgeSearch::Listed, _) => Ok((false, unfit)),
+            (EdgeSearch::Auto, unfit) => Ok((unfit.is_none(), unfit)),
+            (EdgeSearch::Layered, None) => Ok((true, None)),
             (EdgeSearch::Layered, Some(reason)) => Err(GsrError::InvalidParameter {
                 name: "edges",
                 value: "layered".into(),
@@ -605,7 +672,16 @@ impl<'a> NeighbourSearch<'a> {
         let (vertices, episodes, dim) = (&self.vertices, self.episodes, self.dim);
         let mut seconds = self.seconds;
         let t0 = Instant::now();
-        let layered = self.layered(params, scan)?;
+        let (layered, unfit) = self.layered(params, scan)?;
+        let mut usage = self.usage.clone();
+        if !layered && self.method == KnnMethod::Exact {
+            let alphas = match params.alpha {
+                Alpha::Value(a) => a,
+                // The automatic alpha lists the edges up to the grid's last.
+                Alpha::Auto => alpha::AUTO_ALPHA_GRID[alpha::AUTO_ALPHA_GRID.len() - 1],
+            };
+            self.check_listed_edges_fit(alphas, unfit)?;
+        }
         let t = Instant::now();
         let (alpha, alpha_choice, edges) = match params.alpha {
             Alpha::Value(a) if layered => (a, None, None),
@@ -623,6 +699,7 @@ impl<'a> NeighbourSearch<'a> {
         seconds.edges = t.elapsed().as_secs_f64();
 
         progress.stage_done("edges");
+        usage.stage_done("edges");
         let t = Instant::now();
         let (distance_to_goal, counts) = match &edges {
             Some(edges) => {
@@ -637,6 +714,7 @@ impl<'a> NeighbourSearch<'a> {
         seconds.search = t.elapsed().as_secs_f64();
 
         progress.stage_done("search");
+        usage.stage_done("search");
         let t = Instant::now();
         let q = retrieval::transition_values(vertices, episodes, &distance_to_goal, params.failed);
         let owners = vertices.owner_of_frames(self.frames);
@@ -663,6 +741,17 @@ impl<'a> NeighbourSearch<'a> {
         seconds.total =
             seconds.vertices + seconds.knn + seconds.tolerance + t0.elapsed().as_secs_f64();
         progress.stage_done("retrieval");
+        usage.stage_done("retrieval");
+        if let Some(peak) = usage.peak_gb()
+            && peak > usage.budget_gb
+        {
+            tracing::warn!(
+                peak_gb = peak,
+                budget_gb = usage.budget_gb,
+                stage = usage.peak_stage(),
+                "the run's peak resident memory passed its budget"
+            );
+        }
 
         let failed = (0..episodes.len())
             .filter(|&e| !episodes.success(e))
@@ -709,6 +798,7 @@ impl<'a> NeighbourSearch<'a> {
             reused_vertices: self.reused,
             threads: rayon::current_num_threads(),
             seconds,
+            memory: usage,
         };
         summarise_frames(&mut report, &frame_weights);
         tracing::info!(

@@ -156,6 +156,10 @@ pub struct Report {
     pub threads: usize,
     /// Time of each stage.
     pub seconds: StageTimes,
+    /// The memory budget and the peak resident memory after each stage
+    /// (absent from reports written before 0.3).
+    #[serde(default)]
+    pub memory: crate::MemoryUse,
 }
 
 impl Report {
@@ -171,7 +175,7 @@ impl Report {
              Tol  min/median/max: {} / {} / {}\n\
              d    min/median/max: {} / {} / {}\n\
              weight min/median/max: {} / {} / {} ({}); rejected (< 0.1): {:.1}% of frames\n\
-             time: total {:.3}s = {} ({} threads)",
+             time: total {:.3}s = {} ({} threads){}",
             self.frames,
             self.episodes,
             self.failed_episodes,
@@ -229,6 +233,9 @@ impl Report {
                 .collect::<Vec<_>>()
                 .join(" + "),
             self.threads,
+            self.memory
+                .describe()
+                .map_or(String::new(), |m| format!("\nmemory: {m}")),
         )
     }
 

@@ -58,6 +58,7 @@ pub fn assert_same_run(listed: &GsrOutput, other: &GsrOutput) {
     let comparable = |out: &GsrOutput| {
         let mut r = out.report.clone();
         r.seconds = Default::default();
+        r.memory = Default::default();
         r.edge_search = EdgeSearch::Auto;
         r
     };

@@ -160,3 +160,43 @@ fn auto_runs_layered_where_it_applies_and_listed_elsewhere() {
     .unwrap();
     assert_same_run(&listed, &auto);
 }
+
+#[test]
+fn the_edge_estimate_is_exact_without_overflow_and_close_with_it() {
+    use gsr_core::NeighbourSearch;
+    let estimate = |data: &Data, alpha: f64| {
+        let a = data.array_f64();
+        let ep = Episodes::new(&data.ends_i64(), data.x.len(), Some(&data.success)).unwrap();
+        let params = GsrParams {
+            alpha: Alpha::Value(alpha),
+            stride: 1,
+            ..GsrParams::default()
+        };
+        let search =
+            NeighbourSearch::new(Features::F64(a.view()), &ep, &params, &NoProgress).unwrap();
+        let out = search.weights(&params, &NoProgress).unwrap();
+        (search.estimated_edges(alpha), out.report)
+    };
+    // Narrow balls: every one fits its candidate list, and the count is exact.
+    let sparse = random_walks(70, 12, 40..60, 3, 0.0, 0);
+    let (guess, report) = estimate(&sparse, 0.5);
+    assert_eq!(report.edge_rescanned, 0);
+    assert!(report.augmented_edges > 0);
+    assert_eq!(guess, report.augmented_edges as f64);
+    // Wide balls: most overflow, and 64 sampled degrees give the rest.
+    for seed in 0..3 {
+        let dense = random_walks(71 + seed, 30, 80..140, 2, 0.0, 4);
+        let (guess, report) = estimate(&dense, 3.0);
+        assert!(
+            report.edge_rescanned > 500,
+            "seed {seed}: {}",
+            report.edge_rescanned
+        );
+        let ratio = guess / report.augmented_edges as f64;
+        assert!(
+            (0.75..1.33).contains(&ratio),
+            "seed {seed}: {guess} against {}",
+            report.augmented_edges
+        );
+    }
+}

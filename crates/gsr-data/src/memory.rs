@@ -14,26 +14,32 @@ pub fn declared_bytes(shape: &[usize], bytes_per_value: usize) -> Option<u64> {
 }
 
 /// Refuses to read `key` of `path`, declared with `shape`, when holding it
-/// (as `bytes_per_value` per value) would not fit in the memory available.
+/// (as `bytes_per_value` per value) would not fit in the run's memory budget
+/// ([`gsr_core::memory::Budget`]: `--memory`, else what is available).
 pub fn check_fits(
     path: &Path,
     key: &str,
     shape: &[usize],
     bytes_per_value: usize,
 ) -> Result<(), DataError> {
-    let available = gsr_core::memory::available_bytes();
+    let budget = gsr_core::memory::Budget::current();
     match declared_bytes(shape, bytes_per_value) {
-        Some(bytes) if bytes <= available => Ok(()),
+        Some(bytes) if bytes <= budget.bytes => Ok(()),
         bytes => Err(DataError::BadArray {
             path: path.to_path_buf(),
             key: key.to_string(),
             problem: format!(
-                "declares shape {shape:?} ({}), more than the {:.1} GB of memory available; the file is damaged or too large to read whole",
-                bytes.map_or("more bytes than can be counted".to_string(), |b| format!(
-                    "{:.1} GB",
-                    b as f64 / 1e9
-                )),
-                available as f64 / 1e9
+                "declares shape {shape:?} ({}), more than {}; {}",
+                bytes.map_or(
+                    "more bytes than can be counted".to_string(),
+                    gsr_core::memory::format_bytes
+                ),
+                budget.describe(),
+                if budget.set {
+                    "raise the budget (--memory), or read the features in blocks (--out-of-core, .npz)"
+                } else {
+                    "the file is damaged or too large to read whole"
+                }
             ),
         }),
     }

@@ -145,16 +145,10 @@ impl Observer for Bars {
     }
 }
 
-/// The process's peak resident set size (`VmHWM`) in MiB, where Linux reports it.
-///
-/// Resident memory, not allocated bytes: the GEMM library reserves large
-/// per-thread packing buffers that are never touched, and counting them would
-/// overstate what the run really uses.
+/// The process's peak resident set size (`VmHWM`) in MiB, where Linux
+/// reports it ([`gsr_core::memory::peak_resident_bytes`]).
 pub fn peak_rss_mib() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib / 1024.0)
+    gsr_core::memory::peak_resident_bytes().map(|b| b as f64 / (1024.0 * 1024.0))
 }
 
 /// Resets `VmHWM` to the current resident size (Linux `clear_refs` code 5).

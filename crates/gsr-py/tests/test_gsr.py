@@ -91,6 +91,7 @@ def test_a_weighing_job_gives_the_cli_bytes(maze, tmp_path):
     reports = [json.loads((tmp_path / run / "r.json").read_text()) for run in ("cli", "py")]
     for r in reports:
         r.pop("seconds")
+        r.pop("memory")
     assert reports[0] == reports[1]
     # A job file too; a job that writes nothing is refused before any work.
     path = tmp_path / "job.toml"

@@ -261,18 +261,44 @@ pub struct RayArgs {
     pub ray_task_cpus: usize,
 }
 
-/// How a run computes weights: threads, output normalisation, GSR parameters.
+/// How a run computes weights: workers, output normalisation, GSR parameters.
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// Worker threads (default: all cores). Results do not depend on it.
-    #[arg(long)]
-    pub threads: Option<usize>,
+    /// Worker threads and the memory budget.
+    #[command(flatten)]
+    pub workers: WorkerArgs,
     /// Output normalisation of the frame weights.
     #[arg(long, value_enum, default_value_t = NormalizeArg::default())]
     pub normalize: NormalizeArg,
     /// GSR parameters.
     #[command(flatten)]
     pub gsr: GsrArgs,
+}
+
+/// The machine a weighting run may use: its threads and its memory.
+#[derive(Debug, Args)]
+pub struct WorkerArgs {
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Memory budget in GB (1 GB = 1e9 bytes). Before allocating, the run checks against
+    /// it what it must hold: its floor (vertex rows, candidate lists, weights), the arrays a
+    /// file declares when read whole, and the augmented edges where they are listed (an
+    /// estimate; the layered search holds no list), and refuses with what it needs, by part,
+    /// instead of running out of memory; `--knn auto` chooses within it. It bounds what the
+    /// run plans for, not the allocator: the report's `memory` gives the peak resident memory
+    /// after each stage, and a run whose peak passed the budget warns [default: the memory
+    /// available when the run starts].
+    #[arg(long, value_name = "GB", value_parser = positive_gb)]
+    pub memory: Option<f64>,
+}
+
+/// A `--memory` value: a finite number of GB above 0.
+fn positive_gb(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(gb) if gb.is_finite() && gb > 0.0 => Ok(gb),
+        _ => Err(format!("'{text}' is not a number of GB above 0")),
+    }
 }
 
 /// Flags of `gsr report`.

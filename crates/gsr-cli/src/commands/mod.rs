@@ -79,6 +79,13 @@ pub(crate) fn open_input(
 }
 
 /// A rayon pool of `threads` workers (all cores when `None`).
+/// The worker pool of a weighting run, with its memory budget set for the
+/// process ([`gsr_core::memory::set_budget`]).
+pub(crate) fn workers(args: &crate::args::WorkerArgs) -> Result<rayon::ThreadPool> {
+    gsr_core::memory::set_budget(args.memory.map(|gb| (gb * 1e9) as u64));
+    thread_pool(args.threads)
+}
+
 pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
     if threads == Some(0) {
         anyhow::bail!("--threads must be at least 1");

@@ -9,7 +9,7 @@ use gsr_core::{compute_weights, rank_demos};
 use gsr_data::open::Opened;
 use gsr_data::ranking::{RankedDemo, write_ranking};
 
-use super::{open_input, thread_pool};
+use super::{open_input, workers};
 use crate::args::RankArgs;
 use crate::output::say;
 use gsr_pipeline::Bars;
@@ -40,7 +40,7 @@ pub fn run(args: &RankArgs) -> Result<()> {
     gsr_atomic::refuse_clashes(&args.data.input_files()?, &outputs)?;
     let params = args.gsr.params();
     params.validate()?;
-    let pool = thread_pool(args.threads)?;
+    let pool = workers(&args.workers)?;
     let input = pool.install(|| open_input(&args.data, args.out_of_core, params.stride))?;
     say!("{}", input.description());
     let out = pool

@@ -9,5 +9,5 @@ use crate::args::ReportArgs;
 pub fn run(args: &ReportArgs) -> Result<()> {
     let job = args.job()?;
     let cache = args.data.read.cache_for(job.features.encoder.is_some())?;
-    super::weight::run_job(&job, cache.as_ref(), args.run.threads)
+    super::weight::run_job(&job, cache.as_ref(), &args.run.workers)
 }

@@ -10,7 +10,7 @@ use gsr_report::figures::weight_cdf;
 use gsr_report::html::{Page, markdown_table};
 use serde::Serialize;
 
-use super::{open_input, thread_pool};
+use super::{open_input, workers};
 use crate::args::SweepArgs;
 use gsr_pipeline::Bars;
 use gsr_pipeline::weigh::{episode_groups, write_page_dir};
@@ -81,7 +81,7 @@ pub fn run(args: &SweepArgs) -> Result<()> {
     for p in &grid {
         p.validate()?;
     }
-    let pool = thread_pool(args.threads)?;
+    let pool = workers(&args.workers)?;
     let input = pool.install(|| open_input(&args.data, args.out_of_core, args.search.stride))?;
     say!("{}", input.description());
     let groups = match input.loaded() {

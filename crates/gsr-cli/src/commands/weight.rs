@@ -4,7 +4,7 @@
 use anyhow::Result;
 use gsr_pipeline::{Bars, WeighJob, Weighed};
 
-use super::thread_pool;
+use super::workers;
 use crate::args::WeightArgs;
 use crate::output::{say, say_raw};
 
@@ -17,19 +17,19 @@ pub fn run(args: &WeightArgs) -> Result<()> {
         return Ok(());
     }
     let cache = args.read.cache_for(job.features.encoder.is_some())?;
-    run_job(&job, cache.as_ref(), args.run.threads)
+    run_job(&job, cache.as_ref(), &args.run.workers)
 }
 
-/// Runs a weighting job on `threads` workers and says what it wrote: the
+/// Runs a weighting job on `pool`'s workers and budget and says what it wrote: the
 /// copy, the saved search, the run's summary and warnings, the report page,
 /// the peak memory of a run out of core, and the weights.
 pub(crate) fn run_job(
     job: &WeighJob,
     cache: Option<&gsr_pipeline::embed_cache::EmbedCache>,
-    threads: Option<usize>,
+    pool: &crate::args::WorkerArgs,
 ) -> Result<()> {
     let bars = Bars::new();
-    let weighed: Weighed = thread_pool(threads)?.install(|| job.run(cache, &bars))?;
+    let weighed: Weighed = workers(pool)?.install(|| job.run(cache, &bars))?;
     let out = &job.outputs;
     if let Some(dest) = &out.copy {
         say!("wrote a copy with weights: {}", dest.display());
