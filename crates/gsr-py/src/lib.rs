@@ -364,17 +364,22 @@ fn rank_demos<'py>(
 /// exclusive ends; `success` flags each episode (default: all succeeded).
 /// `save_search` writes the neighbour search to a file that a later call with
 /// more episodes continues from (`update_search`), as `gsr weight
-/// --save-search` / `--update-search`.
+/// --save-search` / `--update-search`. `edges` is `gsr weight --edges`
+/// (`auto`, `listed`, `layered`: the same weights); `memory` a budget in GB
+/// as `gsr weight --memory` (default: what is available), set for the
+/// process while the call runs.
 #[pyfunction(name = "compute_weights")]
 #[pyo3(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=SettingArg::ALPHA, beta1=2.0, beta2=SettingArg::BETA2, max_aug_degree=None, knn="exact",
-        failed="exclude", normalize="none", threads=None, save_search=None, update_search=None
+        failed="exclude", normalize="none", threads=None, save_search=None, update_search=None,
+        edges="auto", memory=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
         neighbors=16, alpha=0.5, beta1=2.0, beta2=1.0, max_aug_degree=None, knn='exact', \
-        failed='exclude', normalize='none', threads=None, save_search=None, update_search=None)"
+        failed='exclude', normalize='none', threads=None, save_search=None, update_search=None, \
+        edges='auto', memory=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 fn compute_weights_py<'py>(
@@ -395,10 +400,18 @@ fn compute_weights_py<'py>(
     threads: Option<usize>,
     save_search: Option<PathBuf>,
     update_search: Option<PathBuf>,
+    edges: &str,
+    memory: Option<f64>,
 ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyAny>)> {
     // A bad name fails before the run, not after it.
     normalize_mode(normalize)?;
-    let params = gsr_params(
+    if memory.is_some_and(|gb| !(gb.is_finite() && gb > 0.0)) {
+        return Err(value_error(format!(
+            "memory: {} is not a number of GB above 0",
+            memory.unwrap_or_default()
+        )));
+    }
+    let mut params = gsr_params(
         stride,
         tol_neighbors,
         neighbors,
@@ -409,13 +422,17 @@ fn compute_weights_py<'py>(
         knn,
         failed,
     )?;
+    params.edges = edges
+        .parse()
+        .map_err(|e: String| PyValueError::new_err(format!("edges: {e}")))?;
     let start = update_search
         .as_deref()
         .map(|p| py.detach(|| gsr_data::npz::saved_search::read_saved_search(p)))
         .transpose()
         .map_err(value_error)?
         .map(|file| file.search);
-    let (out, _) = gsr_run(
+    gsr_core::memory::set_budget(memory.map(|gb| (gb * 1e9) as u64));
+    let run = gsr_run(
         py,
         features,
         episode_ends,
@@ -425,8 +442,9 @@ fn compute_weights_py<'py>(
         start.as_ref(),
         save_search.as_deref(),
         None,
-    )?;
-    weights_and_report(py, out, normalize)
+    );
+    gsr_core::memory::set_budget(None);
+    weights_and_report(py, run?.0, normalize)
 }
 
 /// The column statistics of a `load_dataset` dict's `feature_statistics`.

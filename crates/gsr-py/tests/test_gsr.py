@@ -134,6 +134,19 @@ def test_options(npz, tmp_path):
     cli("weight", path, "--out", tmp_path / "f.npy")
     np.testing.assert_array_equal(failed, np.load(tmp_path / "f.npy"))
     assert not np.array_equal(failed, gsr.compute_weights(x, ends)[0])
+    # Either edge search gives the same weights; a budget is kept to.
+    listed, r_listed = gsr.compute_weights(x, ends, edges="listed")
+    layered, r_layered = gsr.compute_weights(x, ends, edges="layered", memory=8.0)
+    np.testing.assert_array_equal(listed, layered)
+    assert (r_listed["edge_search"], r_layered["edge_search"]) == ("listed", "layered")
+    assert r_layered["memory"]["budget_gb"] == 8.0 and r_layered["memory"]["budget_set"]
+    assert not gsr.compute_weights(x, ends)[1]["memory"]["budget_set"], "the budget ends with the call"
+    with pytest.raises(ValueError, match="more than the 1 kB memory budget"):
+        gsr.compute_weights(x, ends, memory=1e-6)
+    with pytest.raises(ValueError, match="memory: -1 is not a number of GB above 0"):
+        gsr.compute_weights(x, ends, memory=-1)
+    with pytest.raises(ValueError, match="edges"):
+        gsr.compute_weights(x, ends, edges="sometimes")
 
 
 def test_float16_features_and_0_1_success_flags_are_taken(npz):

@@ -29,6 +29,8 @@ def compute_weights(
     threads: Optional[int] = None,
     save_search: Optional[PathLike] = None,
     update_search: Optional[PathLike] = None,
+    edges: Literal["auto", "listed", "layered"] = "auto",
+    memory: Optional[float] = None,
 ) -> Tuple[npt.NDArray[np.float32], dict[str, Any]]:
     """GSR weights of every frame and the run report.
 
@@ -54,6 +56,12 @@ def compute_weights(
     ``update_search`` and screens only the pairs that touch the new episodes,
     with the weights of a fresh run (``gsr weight --save-search`` /
     ``--update-search``; ``report["reused_vertices"]`` counts the reused ones).
+    ``edges`` is ``gsr weight --edges`` (the same weights either way;
+    ``report["edge_search"]`` says which ran). ``memory`` is a budget in GB,
+    as ``gsr weight --memory`` (default: the memory available): a run that
+    would not fit raises ``ValueError`` saying what it needs;
+    ``report["memory"]`` gives the budget and the process's peak resident
+    memory after each stage.
     Raises ``ValueError`` with the command line's message on bad input.
     """
 
