@@ -152,8 +152,25 @@ pub fn overflow_pairs(
     Ok(concat(parts))
 }
 
+/// The `i`-th of [`OVERFLOW_SAMPLES`] distinct indices below `n`: a walk
+/// with a stride near `n` times the golden ratio's fraction, made prime to
+/// `n`, so the samples spread over the whole range without following a
+/// period of the data.
+fn sample_index(i: usize, n: usize) -> usize {
+    let mut stride = ((n as f64 * 0.618_033_988_75) as usize).max(1);
+    while gcd(stride, n) != 1 {
+        stride += 1;
+    }
+    ((i as u128 * stride as u128) % n as u128) as usize
+}
+
+/// Greatest common divisor.
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 { a } else { gcd(b, a % b) }
+}
+
 /// Overflowing vertices whose degrees [`EdgeTest::estimated_edges`] counts.
-const OVERFLOW_SAMPLES: usize = 64;
+const OVERFLOW_SAMPLES: usize = 256;
 
 /// The edge test of one alpha over a finished neighbour search: each
 /// vertex's radius `alpha |Tol(v)|`, whether its candidate list holds its
@@ -277,8 +294,9 @@ impl<'a> EdgeTest<'a> {
 
     /// An estimate of the augmented edges, before any is listed: the edges
     /// with a covered end, counted exactly from the lists, and those among
-    /// the overflowing vertices from [`OVERFLOW_SAMPLES`] of them spread
-    /// evenly: each one's exact count of overflowing partners, averaged,
+    /// the overflowing vertices from [`OVERFLOW_SAMPLES`] of them (taken
+    /// with a stride prime to their number, so they do not follow the
+    /// episodes' period): each one's exact count of overflowing partners, averaged,
     /// times half their number. Costs `OVERFLOW_SAMPLES` exact distances
     /// per overflowing vertex (nothing on sparse data, where none overflow).
     pub fn estimated_edges(&self) -> f64 {
@@ -295,7 +313,7 @@ impl<'a> EdgeTest<'a> {
         let mean_degree = (0..samples)
             .into_par_iter()
             .map(|i| {
-                let u = overflow[i * overflow.len() / samples] as usize;
+                let u = overflow[sample_index(i, overflow.len())] as usize;
                 overflow
                     .iter()
                     .filter(|&&v| {
