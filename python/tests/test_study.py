@@ -115,3 +115,30 @@ def test_the_protocol_trains_on_earlier_demos_and_keeps_each_finished_run(tmp_pa
     assert results["reference_tts"] == {"worse": 42.5, "better": 32.5}
     assert results["notes"]["demos_from"] == str(path)
     assert "2 runs of 2 seeds x 4 rollouts" in (out / "results.md").read_text()
+
+
+def test_a_study_with_its_ceiling_gives_a_benchmark_row(tmp_path, monkeypatch):
+    import fake_suite
+
+    monkeypatch.setattr(fake_suite, "TASKS", {"fake": None}, raising=False)
+    monkeypatch.setitem(study.SUITES, "fake", "fake_suite")
+    skills = ["better"] * 5 + ["worse"] * 3
+    demos = [demo(op, 30 + 5 * i, i) for i, op in enumerate(skills)]
+    path = tmp_path / "demos.hdf5"
+    robomimic_file.write(str(path), demos, {"type": "test", "env_name": "none"})
+    out = tmp_path / "study"
+    monkeypatch.setattr(sys, "argv", [
+        "study", "--suite", "fake", "--task", "fake", "--out", str(out), "--demos-from", str(path),
+        "--filter-key", "worse3_better1", "--beta1", "2", "--beta2", "1", "--alpha", "0.5",
+        "--seeds", "2", "--rollouts", "4", "--steps", "20", "--workers", "1", "--ceiling"])
+    study.main()
+    with open(out / "results.json") as f:
+        runs = json.load(f)["runs"]
+    assert [(r["subset"], r["method"], r["seed"]) for r in runs] == [
+        ("worse3_better1", "BC", 0), ("worse3_better1", "BC", 1),
+        ("worse3_better1", "GSR a=0.5", 0), ("worse3_better1", "GSR a=0.5", 1),
+        ("worse0_better1", "BC", 0), ("worse0_better1", "BC", 1)]
+    assert "BC on the better demos alone (worse0_better1, 2 seeds)" in (out / "results.md").read_text()
+    table = cli("results", "benchmark", out / "results.json", "--method", "GSR a=0.5").stdout
+    # Half the evaluation seeds succeed for every policy: SR 0.50 everywhere, the ceiling's too.
+    assert "| study worse3_better1 | 0.50 | 0.50 | +0.00" in table and "0.50 / " in table, table
