@@ -64,6 +64,27 @@ def test_lerobot_loads_a_gsr_recording(tmp_path):
     assert sorted(subsets["better"] + subsets["worse"]) == list(range(ds.num_episodes))
 
 
+def test_lerobot_loads_the_cameras_of_a_gsr_recording(tmp_path):
+    import h5py
+
+    cameras = [*RECORDING[:4], "better=1,worse=1", "--images", "24", "--cameras", "agentview,eye_in_hand"]
+    root, robomimic = tmp_path / "lr", tmp_path / "rm.hdf5"
+    subprocess.run([GSR_BIN, *cameras, "--format", "lerobot", "--out", str(root)], check=True)
+    subprocess.run([GSR_BIN, *cameras, "--out", str(robomimic)], check=True)
+    ds = lerobot_dataset.LeRobotDataset("gsr/pick-place", root=root)
+    assert sorted(ds.meta.camera_keys) == ["observation.images.agentview", "observation.images.robot0_eye_in_hand"]
+    with h5py.File(robomimic) as f:
+        frames = np.concatenate([f[f"data/demo_{i}/obs/agentview_image"][()] for i in range(2)])
+    assert len(ds) == len(frames)
+    for i in (0, len(frames) // 2, len(frames) - 1):
+        # LeRobot gives channels first, on [0, 1].
+        image = ds[i]["observation.images.agentview"].numpy()
+        np.testing.assert_allclose(image.transpose(1, 2, 0) * 255, frames[i], atol=1e-3)
+    stats = ds.meta.stats["observation.images.agentview"]
+    assert stats["mean"].shape == (3, 1, 1)
+    np.testing.assert_allclose(stats["mean"].ravel(), frames.reshape(-1, 3).mean(0) / 255, rtol=1e-6)
+
+
 def test_the_launchers_loader_draws_frames_as_often_as_their_weight(tmp_path):
     import torch
     from gsr.lerobot.train import position_weights, weighted_training_loader

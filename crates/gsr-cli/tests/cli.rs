@@ -1024,23 +1024,92 @@ fn a_lerobot_recording_holds_the_robomimic_recordings_demos() {
                 .count()
         )
     );
-    // An existing directory, an .hdf5 name and cameras are refused.
-    for (extra, out, says) in [
-        (&[][..], s(&lr), "already exists"),
-        (&[][..], s(&rm), "is a directory"),
-        (&["--images", "16"][..], "new-dir", "videos"),
-    ] {
-        let res = gsr(&[
-            &recording[..],
-            &["--format", "lerobot", "--out", out],
-            extra,
-        ]
-        .concat());
+    // An existing directory and an .hdf5 name are refused.
+    for (out, says) in [(s(&lr), "already exists"), (s(&rm), "is a directory")] {
+        let res = gsr(&[&recording[..], &["--format", "lerobot", "--out", out]].concat());
         let err = String::from_utf8_lossy(&res.stderr);
         assert_eq!(res.status.code(), Some(1), "{err}");
         assert!(err.contains(says), "{err}");
     }
-    assert!(!Path::new("new-dir").exists());
+}
+
+/// With cameras, a LeRobot recording holds every frame of the robomimic
+/// one as a PNG `image` feature, with LeRobot's per-channel statistics.
+#[test]
+fn a_lerobot_recording_keeps_the_cameras_as_png_frames() {
+    let dir = tmp();
+    let (rm, lr) = (path(&dir, "rm.hdf5"), path(&dir, "lr"));
+    let recording = [
+        "gen",
+        "--task",
+        "maze",
+        "--operators",
+        "better=2,worse=2",
+        "--images",
+        "16",
+        "--cameras",
+        "agentview,eye_in_hand",
+    ];
+    ok(&[&recording[..], &["--out", s(&rm)]].concat());
+    ok(&[&recording[..], &["--format", "lerobot", "--out", s(&lr)]].concat());
+    let a = gsr_data::open_source(&rm, gsr_data::Format::Robomimic).unwrap();
+    let b = gsr_data::open_source(&lr, gsr_data::Format::Lerobot).unwrap();
+    for (robomimic, lerobot) in [
+        ("agentview_image", "observation.images.agentview"),
+        (
+            "robot0_eye_in_hand_image",
+            "observation.images.robot0_eye_in_hand",
+        ),
+    ] {
+        for e in 0..a.episodes().len() {
+            let frames: Vec<usize> = (0..a.episodes()[e].frames).collect();
+            assert_eq!(
+                a.read_images(robomimic, e, &frames).unwrap(),
+                b.read_images(lerobot, e, &frames).unwrap(),
+                "{lerobot}, episode {e}"
+            );
+        }
+    }
+    let info = read(&lr.join("meta/info.json"));
+    let camera = &info["features"]["observation.images.agentview"];
+    assert_eq!(camera["dtype"], "image");
+    assert_eq!(camera["shape"], serde_json::json!([16, 16, 3]));
+    let stats = &read(&lr.join("meta/stats.json"))["observation.images.agentview"];
+    let frames: usize = a.episodes().iter().map(|e| e.frames).sum();
+    assert_eq!(stats["count"], serde_json::json!([frames]));
+    // Per channel, on [0, 1], as C x 1 x 1; the mean by brute force.
+    let pixels: Vec<ndarray::Array4<u8>> = (0..a.episodes().len())
+        .map(|e| {
+            let all: Vec<usize> = (0..a.episodes()[e].frames).collect();
+            a.read_images("agentview_image", e, &all).unwrap()
+        })
+        .collect();
+    for c in 0..3 {
+        let values: Vec<f64> = pixels
+            .iter()
+            .flat_map(|p| {
+                p.slice(ndarray::s![.., .., .., c])
+                    .iter()
+                    .map(|&v| v as f64 / 255.0)
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let mean = values.iter().sum::<f64>() / values.len() as f64;
+        let written = stats["mean"][c][0][0].as_f64().unwrap();
+        assert!(
+            (written - mean).abs() < 1e-9,
+            "channel {c}: {written} against {mean}"
+        );
+        let (lo, hi) = (
+            stats["min"][c][0][0].as_f64().unwrap(),
+            stats["max"][c][0][0].as_f64().unwrap(),
+        );
+        assert!(
+            lo <= stats["q50"][c][0][0].as_f64().unwrap()
+                && stats["q50"][c][0][0].as_f64().unwrap() <= hi
+        );
+        assert!(hi <= 1.0);
+    }
 }
 
 /// Maze demos of `operators` with both cameras at 16 px, in `dir/two.hdf5`.

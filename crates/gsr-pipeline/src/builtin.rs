@@ -156,17 +156,19 @@ pub fn generate_dataset(
 pub const BUILTIN_FPS: u32 = 10;
 
 /// [`generate_dataset`] as a LeRobot v3.0 directory `out` (created
-/// atomically), low-dim only: the task's proprioceptive keys as
-/// `observation.state`, the others as `observation.environment_state`, the
-/// subsets in `meta/gsr_subsets.json` ([`gsr_data::lerobot::write_lerobot`]).
+/// atomically): the task's proprioceptive keys as `observation.state`, the
+/// others as `observation.environment_state`, the `images` cameras as PNG
+/// `image` features `observation.images.<camera>`, the subsets in
+/// `meta/gsr_subsets.json` ([`gsr_data::lerobot::write_lerobot`]).
 pub fn generate_lerobot(
     kind: TaskKind,
     operators: &[(Skill, usize)],
     seed: u64,
     keep_failed: bool,
+    images: Option<&ImageSpec>,
     out: &Path,
 ) -> Result<Vec<Demo>, PipelineError> {
-    let (demos, records) = recorded(kind, operators, seed, keep_failed, None)?;
+    let (demos, records) = recorded(kind, operators, seed, keep_failed, images)?;
     let info = LeRobotInfo {
         fps: BUILTIN_FPS,
         task: format!("gsr built-in task {}", kind.name()),

@@ -137,8 +137,9 @@ pub struct GenArgs {
     /// What to write: `robomimic` (one .hdf5 with the subsets as filter keys, the step
     /// labels and, with --images, the cameras) or `lerobot` (a LeRobot v3.0 directory that
     /// `LeRobotDataset` loads: the robot's own keys as `observation.state`, the others as
-    /// `observation.environment_state`, success as `next.success`, a nominal 10 fps, the
-    /// subsets in `meta/gsr_subsets.json`; low-dim only, no --images).
+    /// `observation.environment_state`, with --images the cameras as PNG `image` features
+    /// `observation.images.<camera>`, success as `next.success`, a nominal 10 fps, the
+    /// subsets in `meta/gsr_subsets.json`).
     #[arg(long, value_enum, default_value = "robomimic")]
     pub format: GenFormatArg,
     /// Worker threads (default: all cores). The file does not depend on it.

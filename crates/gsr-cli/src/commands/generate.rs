@@ -22,9 +22,6 @@ pub fn run(args: &GenArgs) -> Result<()> {
             "{}: a LeRobot dataset is a directory; name one without .hdf5",
             args.out.display()
         ),
-        GenFormatArg::Lerobot if images.is_some() => bail!(
-            "--images with --format lerobot: LeRobot keeps cameras as videos, which gsr does not encode; write robomimic for cameras"
-        ),
         _ => {}
     }
     let kind: TaskKind = args.task.into();
@@ -44,6 +41,7 @@ pub fn run(args: &GenArgs) -> Result<()> {
             &args.operators,
             args.seed,
             args.keep_failed,
+            images.as_ref(),
             &args.out,
         ),
     })?;

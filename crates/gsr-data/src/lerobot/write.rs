@@ -1,7 +1,14 @@
-//! Writes demos as a LeRobot v3.0 dataset directory (low-dim observations),
-//! the layout `LeRobotDataset` loads: `meta/info.json`, `meta/stats.json`,
+//! Writes demos as a LeRobot v3.0 dataset directory, the layout
+//! `LeRobotDataset` loads: `meta/info.json`, `meta/stats.json`,
 //! `meta/tasks.parquet`, `meta/episodes/chunk-000/file-000.parquet` and
 //! `data/chunk-000/file-000.parquet` with every frame.
+//!
+//! Cameras become `image` features, `observation.images.<camera>` (the
+//! robomimic key without its `_image` suffix): each frame a PNG in the data
+//! file, as the struct `{bytes, path}` Hugging Face `datasets` stores images
+//! in, with LeRobot's per-channel statistics (shape `3 x 1 x 1`, on `[0, 1]`).
+//! LeRobot's own recorder writes mp4 videos instead; PNG frames are
+//! lossless, and LeRobot reads either.
 //!
 //! The robot's own observation keys are concatenated into
 //! `observation.state` and the rest (what a camera would show: objects,
@@ -20,8 +27,12 @@ use std::path::Path;
 use std::sync::Arc;
 
 use arrow_array::builder::{FixedSizeListBuilder, Float32Builder, ListBuilder, StringBuilder};
-use arrow_array::{ArrayRef, BooleanArray, Float32Array, Int64Array, StringArray};
+use arrow_array::{
+    ArrayRef, BinaryArray, BooleanArray, Float32Array, Int64Array, StringArray, StructArray,
+};
 use arrow_schema::{DataType, Field, Schema};
+use ndarray::Array4;
+use rayon::prelude::*;
 use serde_json::{Value, json};
 
 use crate::error::DataError;
@@ -44,8 +55,7 @@ pub struct LeRobotInfo {
 }
 
 /// Writes `demos` as a LeRobot v3.0 dataset at `dir` (created atomically;
-/// an existing `dir` is refused). Demos with camera frames are refused:
-/// LeRobot keeps cameras as video files, which this writer does not encode.
+/// an existing `dir` is refused), their cameras as PNG `image` features.
 pub fn write_lerobot(
     dir: &Path,
     demos: &[DemoRecord],
@@ -56,33 +66,43 @@ pub fn write_lerobot(
         path: dir.to_path_buf(),
         reason,
     };
-    if demos.iter().any(|d| !d.images.is_empty()) {
-        return Err(fail(
-            "camera frames in LeRobot output need video encoding, which gsr does not do; write robomimic (.hdf5) for cameras".into(),
-        ));
-    }
     let Some(first) = demos.first() else {
         return Err(fail("no demos to write".into()));
     };
-    let layout = |d: &DemoRecord| -> Vec<(String, usize)> {
-        d.obs.iter().map(|(k, v)| (k.clone(), v.ncols())).collect()
+    let layout = |d: &DemoRecord| -> Vec<(String, Vec<usize>)> {
+        d.obs
+            .iter()
+            .map(|(k, v)| (k.clone(), vec![v.ncols()]))
+            .chain(
+                d.images
+                    .iter()
+                    .map(|(k, v)| (k.clone(), v.shape()[1..].to_vec())),
+            )
+            .collect()
     };
     if let Some(i) = demos
         .iter()
         .position(|d| layout(d) != layout(first) || d.actions.ncols() != first.actions.ncols())
     {
         return Err(fail(format!(
-            "demo {i} has other observation keys or action width than demo 0"
+            "demo {i} has other observation keys, camera sizes or action width than demo 0"
         )));
     }
     let frames = Frames::of(demos, info);
+    let cameras = first
+        .images
+        .iter()
+        .enumerate()
+        .map(|(c, (key, _))| Camera::of(key, demos.iter().map(|d| &d.images[c].1)))
+        .collect::<Result<Vec<_>, String>>()
+        .map_err(fail)?;
     gsr_atomic::create_dir_atomically(dir, |tmp| {
         let text = |e: DataError| e.to_string();
         for sub in ["data/chunk-000", "meta/episodes/chunk-000"] {
             std::fs::create_dir_all(tmp.join(sub)).map_err(|e| format!("{sub}: {e}"))?;
         }
         frames
-            .write_data(&tmp.join("data/chunk-000/file-000.parquet"))
+            .write_data(&tmp.join("data/chunk-000/file-000.parquet"), &cameras)
             .map_err(text)?;
         write_episodes(
             &tmp.join("meta/episodes/chunk-000/file-000.parquet"),
@@ -96,8 +116,8 @@ pub fn write_lerobot(
             std::fs::write(tmp.join("meta").join(name), bytes)
                 .map_err(|e| format!("meta/{name}: {e}"))
         };
-        json_file("info.json", &frames.info_json(info, demos.len()))?;
-        json_file("stats.json", &frames.stats())?;
+        json_file("info.json", &frames.info_json(info, demos.len(), &cameras))?;
+        json_file("stats.json", &frames.stats(&cameras))?;
         let subsets: serde_json::Map<String, Value> = subsets
             .iter()
             .map(|(name, members)| (name.clone(), json!(members)))
@@ -113,6 +133,169 @@ pub fn write_lerobot(
         json_file("gsr_episodes.json", &json!(episodes))
     })
     .map_err(DataError::from)
+}
+
+/// A camera as an `image` feature: its name, the frame shape `H x W x C`,
+/// every frame (in frame order) as PNG bytes, and a histogram of each
+/// channel's values for the statistics.
+struct Camera {
+    name: String,
+    shape: [usize; 3],
+    png: Vec<Vec<u8>>,
+    histogram: Vec<[u64; 256]>,
+}
+
+impl Camera {
+    /// The camera `key` from each demo's `frames x H x W x C` frames.
+    fn of<'a>(key: &str, demos: impl Iterator<Item = &'a Array4<u8>>) -> Result<Self, String> {
+        let demos: Vec<&Array4<u8>> = demos.collect();
+        let shape = demos[0].shape();
+        let (h, w, c) = (shape[1], shape[2], shape[3]);
+        let color = match c {
+            1 => image::ExtendedColorType::L8,
+            3 => image::ExtendedColorType::Rgb8,
+            4 => image::ExtendedColorType::Rgba8,
+            other => {
+                return Err(format!(
+                    "camera {key} has {other} channels (1, 3 or 4 can be PNG)"
+                ));
+            }
+        };
+        let frames: Vec<ndarray::ArrayView3<u8>> =
+            demos.iter().flat_map(|d| d.outer_iter()).collect();
+        let png = frames
+            .par_iter()
+            .map(|frame| {
+                let pixels = frame.as_standard_layout();
+                let mut bytes = Vec::new();
+                image::ImageEncoder::write_image(
+                    image::codecs::png::PngEncoder::new(&mut bytes),
+                    pixels.as_slice().expect("standard layout"),
+                    w as u32,
+                    h as u32,
+                    color,
+                )
+                .map(|()| bytes)
+                .map_err(|e| format!("camera {key}: {e}"))
+            })
+            .collect::<Result<Vec<_>, String>>()?;
+        let mut histogram = vec![[0u64; 256]; c];
+        for frame in &frames {
+            for (i, &v) in frame.iter().enumerate() {
+                histogram[i % c][v as usize] += 1;
+            }
+        }
+        Ok(Self {
+            name: format!(
+                "observation.images.{}",
+                key.strip_suffix("_image").unwrap_or(key)
+            ),
+            shape: [h, w, c],
+            png,
+            histogram,
+        })
+    }
+
+    /// The data file's column: `{bytes, path}` per frame, no path.
+    fn column(&self) -> ArrayRef {
+        let bytes: ArrayRef = Arc::new(BinaryArray::from_iter_values(self.png.iter()));
+        let path: ArrayRef = Arc::new(StringArray::new_null(self.png.len()));
+        Arc::new(StructArray::from(vec![
+            (Arc::new(Field::new("bytes", DataType::Binary, true)), bytes),
+            (Arc::new(Field::new("path", DataType::Utf8, true)), path),
+        ]))
+    }
+
+    /// `info.json`'s entry.
+    fn feature(&self) -> Value {
+        json!({"dtype": "image", "shape": self.shape, "names": ["height", "width", "channels"]})
+    }
+
+    /// LeRobot's image statistics: per channel, on `[0, 1]`, each of shape
+    /// `C x 1 x 1`; the quantiles (q01 ... q99) by linear interpolation
+    /// between order statistics, read off the histogram; `count` the frames.
+    fn stats(&self) -> Value {
+        let per_channel = |f: &dyn Fn(&[u64; 256]) -> f64| -> Value {
+            json!(
+                self.histogram
+                    .iter()
+                    .map(|h| vec![vec![f(h)]])
+                    .collect::<Vec<_>>()
+            )
+        };
+        let values = |h: &[u64; 256]| h.iter().sum::<u64>();
+        let mean = |h: &[u64; 256]| {
+            h.iter()
+                .enumerate()
+                .map(|(v, &n)| v as f64 * n as f64)
+                .sum::<f64>()
+                / values(h) as f64
+        };
+        let mut out = serde_json::Map::new();
+        out.insert(
+            "min".into(),
+            per_channel(&|h| h.iter().position(|&n| n > 0).unwrap_or(0) as f64 / 255.0),
+        );
+        out.insert(
+            "max".into(),
+            per_channel(&|h| h.iter().rposition(|&n| n > 0).unwrap_or(0) as f64 / 255.0),
+        );
+        out.insert("mean".into(), per_channel(&|h| mean(h) / 255.0));
+        out.insert(
+            "std".into(),
+            per_channel(&|h| {
+                let m = mean(h);
+                let var = h
+                    .iter()
+                    .enumerate()
+                    .map(|(v, &n)| (v as f64 - m).powi(2) * n as f64)
+                    .sum::<f64>()
+                    / values(h) as f64;
+                var.sqrt() / 255.0
+            }),
+        );
+        for q in QUANTILES {
+            out.insert(
+                quantile_key(q),
+                per_channel(&|h| histogram_quantile(h, q) / 255.0),
+            );
+        }
+        out.insert("count".into(), json!([self.png.len()]));
+        Value::Object(out)
+    }
+}
+
+/// The quantiles LeRobot's statistics hold (`q01` ... `q99`).
+const QUANTILES: [f64; 5] = [0.01, 0.10, 0.50, 0.90, 0.99];
+
+/// The quantile `q` of `n` sorted values, `value(i)` the `i`-th: linear
+/// interpolation between the order statistics at `q (n - 1)`, as NumPy's
+/// default.
+fn quantile_of(n: usize, q: f64, value: impl Fn(usize) -> f64) -> f64 {
+    let at = q * n.saturating_sub(1) as f64;
+    let (lo, hi) = (at.floor() as usize, at.ceil() as usize);
+    let (a, b) = (value(lo), value(hi));
+    a + (b - a) * (at - lo as f64)
+}
+
+/// The statistics key of quantile `q`: `q01` for 0.01.
+fn quantile_key(q: f64) -> String {
+    format!("q{:02}", (q * 100.0).round() as u32)
+}
+
+/// The quantile `q` of the byte values counted in `histogram`.
+fn histogram_quantile(histogram: &[u64; 256], q: f64) -> f64 {
+    let n: u64 = histogram.iter().sum();
+    quantile_of(n as usize, q, |rank| {
+        let mut seen = 0;
+        for (v, &count) in histogram.iter().enumerate() {
+            seen += count;
+            if seen > rank as u64 {
+                return v as f64;
+            }
+        }
+        255.0
+    })
 }
 
 /// A float32 vector feature: its name, column names and one row per frame.
@@ -241,24 +424,28 @@ impl Frames {
         ]
     }
 
-    fn write_data(&self, path: &Path) -> Result<(), DataError> {
+    fn write_data(&self, path: &Path, cameras: &[Camera]) -> Result<(), DataError> {
         let columns: Vec<(&str, ArrayRef)> = self
             .vectors
             .iter()
             .map(|v| (v.name, v.column()))
+            .chain(cameras.iter().map(|c| (c.name.as_str(), c.column())))
             .chain(self.scalars().into_iter().map(|(name, _, col)| (name, col)))
             .collect();
         write_table(path, columns, HashMap::new())
     }
 
     /// `meta/info.json`.
-    fn info_json(&self, info: &LeRobotInfo, episodes: usize) -> Value {
+    fn info_json(&self, info: &LeRobotInfo, episodes: usize, cameras: &[Camera]) -> Value {
         let mut features = serde_json::Map::new();
         for v in &self.vectors {
             features.insert(
                 v.name.into(),
                 json!({"dtype": "float32", "shape": [v.names.len()], "names": v.names}),
             );
+        }
+        for c in cameras {
+            features.insert(c.name.clone(), c.feature());
         }
         for (name, dtype, _) in self.scalars() {
             features.insert(
@@ -284,10 +471,13 @@ impl Frames {
     }
 
     /// `meta/stats.json`: per feature and column, LeRobot's statistics.
-    fn stats(&self) -> Value {
+    fn stats(&self, cameras: &[Camera]) -> Value {
         let mut out = serde_json::Map::new();
         for v in &self.vectors {
             out.insert(v.name.into(), column_stats(&v.rows_f64()));
+        }
+        for c in cameras {
+            out.insert(c.name.clone(), c.stats());
         }
         for (name, _, col) in self.scalars() {
             let rows: Vec<Vec<f64>> = (0..col.len())
@@ -347,14 +537,7 @@ fn column_stats(rows: &[Vec<f64>]) -> Value {
         .collect();
     let per = |f: &dyn Fn(&[f64]) -> f64| -> Vec<f64> { columns.iter().map(|c| f(c)).collect() };
     let mean = |c: &[f64]| c.iter().sum::<f64>() / c.len() as f64;
-    let quantile = |q: f64| {
-        move |c: &[f64]| {
-            let at = q * (c.len() - 1) as f64;
-            let (lo, hi) = (at.floor() as usize, at.ceil() as usize);
-            c[lo] + (c[hi] - c[lo]) * (at - lo as f64)
-        }
-    };
-    json!({
+    let mut out = json!({
         "min": per(&|c| c[0]),
         "max": per(&|c| c[c.len() - 1]),
         "mean": per(&mean),
@@ -363,12 +546,11 @@ fn column_stats(rows: &[Vec<f64>]) -> Value {
             (c.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / c.len() as f64).sqrt()
         }),
         "count": [n],
-        "q01": per(&quantile(0.01)),
-        "q10": per(&quantile(0.10)),
-        "q50": per(&quantile(0.50)),
-        "q90": per(&quantile(0.90)),
-        "q99": per(&quantile(0.99)),
-    })
+    });
+    for q in QUANTILES {
+        out[quantile_key(q)] = json!(per(&|c| quantile_of(c.len(), q, |i| c[i])));
+    }
+    out
 }
 
 /// `meta/episodes/chunk-000/file-000.parquet`: where each episode's rows lie.
@@ -451,5 +633,23 @@ mod tests {
         // q10 at position 0.4 between the two smallest; q99 at 3.96.
         assert_eq!(s["q10"][0], json!(0.4));
         assert!((s["q99"][1].as_f64().unwrap() - 19.6).abs() < 1e-12);
+    }
+
+    #[test]
+    fn image_quantiles_from_the_histogram_equal_the_sorted_values() {
+        let values: Vec<u8> = (0..1000u32).map(|i| ((i * 7919) % 251) as u8).collect();
+        let mut histogram = [0u64; 256];
+        for &v in &values {
+            histogram[v as usize] += 1;
+        }
+        let mut sorted: Vec<f64> = values.iter().map(|&v| v as f64).collect();
+        sorted.sort_by(f64::total_cmp);
+        for q in QUANTILES.into_iter().chain([0.0, 0.333, 1.0]) {
+            assert_eq!(
+                histogram_quantile(&histogram, q),
+                quantile_of(sorted.len(), q, |i| sorted[i]),
+                "q {q}"
+            );
+        }
     }
 }
