@@ -91,6 +91,22 @@ def summary(runs: list[dict], key: str, method: str) -> tuple[float, float, floa
     return sr.mean(), sr.std(), np_.mean(), np_.std(), len(mine)
 
 
+def waste_auc(data: str, key: str, params: dict) -> float | None:
+    """The waste AUC of the GSR weights of `params` on subset `key` of the
+    demos file `data` against its operators' step labels, as `gsr sweep`
+    reports it (`None` where a demo has no labels)."""
+    import h5py
+
+    d = gsr.load_dataset(data, filter_key=key)
+    with h5py.File(data) as f:
+        labels = [f[f"data/{name}"].get("step_labels") for name in d["episode_names"]]
+        if any(label is None for label in labels):
+            return None
+        waste = np.concatenate([label[()] for label in labels]) != 0
+    weights, _ = gsr.compute_weights(d["features"], d["episode_ends"], d["success"], **params)
+    return gsr.waste_auc(weights, waste)
+
+
 def ceiling_of(key: str) -> str:
     """The better-only subset of the count subset `key`
     (`worse50_better10` -> `worse0_better10`); an error for other keys."""
@@ -252,6 +268,13 @@ def main() -> None:
                 alpha_used.setdefault(method, chosen)
             notes["seconds"] = earlier_seconds + round(time.time() - t0)
             write(a.out, a.task, runs, length, notes, data)
+    # The weights' ranking of the operators' waste, per setting (the
+    # benchmark table's last column).
+    auc = {m: waste_auc(data, a.filter_key, p) for m, p in
+           ((m, setting_of(m)) for m in dict.fromkeys(r["method"] for r in runs if r["subset"] == a.filter_key))
+           if p}
+    if any(v is not None for v in auc.values()):
+        notes["waste_auc"] = {a.filter_key: auc}
     notes["seconds"] = earlier_seconds + round(time.time() - t0)
     write(a.out, a.task, runs, length, notes, data)
     # A resumed study with another grid reports every setting it holds.

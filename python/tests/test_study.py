@@ -7,6 +7,7 @@ import os
 import sys
 
 import gsr
+import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
@@ -124,6 +125,10 @@ def test_a_study_with_its_ceiling_gives_a_benchmark_row(tmp_path, monkeypatch):
     monkeypatch.setitem(study.SUITES, "fake", "fake_suite")
     skills = ["better"] * 5 + ["worse"] * 3
     demos = [demo(op, 30 + 5 * i, i) for i, op in enumerate(skills)]
+    for d in demos:
+        # The worse operator's first 10 steps are waste.
+        n = len(d["actions"])
+        d["step_labels"] = np.r_[np.full(10, 1), np.zeros(n - 10)] if d["operator"] == "worse" else np.zeros(n)
     path = tmp_path / "demos.hdf5"
     robomimic_file.write(str(path), demos, {"type": "test", "env_name": "none"})
     out = tmp_path / "study"
@@ -133,7 +138,8 @@ def test_a_study_with_its_ceiling_gives_a_benchmark_row(tmp_path, monkeypatch):
         "--seeds", "2", "--rollouts", "4", "--steps", "20", "--workers", "1", "--ceiling"])
     study.main()
     with open(out / "results.json") as f:
-        runs = json.load(f)["runs"]
+        results = json.load(f)
+    runs = results["runs"]
     assert [(r["subset"], r["method"], r["seed"]) for r in runs] == [
         ("worse3_better1", "BC", 0), ("worse3_better1", "BC", 1),
         ("worse3_better1", "GSR a=0.5", 0), ("worse3_better1", "GSR a=0.5", 1),
@@ -142,3 +148,10 @@ def test_a_study_with_its_ceiling_gives_a_benchmark_row(tmp_path, monkeypatch):
     table = cli("results", "benchmark", out / "results.json", "--method", "GSR a=0.5").stdout
     # Half the evaluation seeds succeed for every policy: SR 0.50 everywhere, the ceiling's too.
     assert "| study worse3_better1 | 0.50 | 0.50 | +0.00" in table and "0.50 / " in table, table
+    # The waste AUC is the sweep's for the same setting.
+    cli("sweep", path, "--filter-key", "worse3_better1", "--alpha", "0.5", "--beta1", "2", "--beta2", "1",
+        "--out", tmp_path / "sweep")
+    with open(tmp_path / "sweep" / "sweep.json") as f:
+        swept = json.load(f)["runs"][0]["waste_auc"]
+    auc = results["notes"]["waste_auc"]["worse3_better1"]["GSR a=0.5"]
+    assert auc == pytest.approx(swept, abs=1e-12) and f"| {auc:.2f} |" in table, table

@@ -271,7 +271,7 @@ impl<'a> EdgeTest<'a> {
 
     /// The partners `u` of the edges that covered vertex `v` reports (none
     /// unless `v` is covered; a pair of two covered ends is reported by the
-    /// end with the larger index), each given to `edge`.
+    /// end with the smaller index), each given to `edge`.
     fn covered_edges_of(&self, v: usize, mut edge: impl FnMut(usize)) {
         if !self.covered[v] || self.radius[v] == 0.0 {
             return;

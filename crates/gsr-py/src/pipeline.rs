@@ -350,6 +350,23 @@ fn normalised_proficiency(tts: Option<f64>, worse: f64, better: f64) -> Option<f
     gsr_sim::metrics::normalised_proficiency(tts, worse, better)
 }
 
+/// The waste AUC of frame `weights` against `waste` (one flag per frame:
+/// a pause, a failed attempt or a detour, from the operators' step labels),
+/// as `gsr sweep` and `gsr study` report it: the chance that a wasted frame
+/// weighs less than a useful one, ties half (0.5 is chance). `None` without
+/// frames of both kinds.
+#[pyfunction]
+fn waste_auc(weights: Vec<f32>, waste: Vec<bool>) -> PyResult<Option<f64>> {
+    if weights.len() != waste.len() {
+        return Err(value_error(format!(
+            "{} weights for {} waste flags",
+            weights.len(),
+            waste.len()
+        )));
+    }
+    Ok(gsr_env::stats::waste_auc(&weights, &waste))
+}
+
 /// The training subsets (`better`, `okay`, `worse`, `worse_okay`,
 /// `worse_better`, `worse_better20`, `failed`) of episodes recorded by
 /// `operators` (skill names) that succeeded where `success` says so
@@ -666,6 +683,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(subsets, m)?)?;
     m.add_function(wrap_pyfunction!(count_subset, m)?)?;
     m.add_function(wrap_pyfunction!(normalised_proficiency, m)?)?;
+    m.add_function(wrap_pyfunction!(waste_auc, m)?)?;
     m.add_function(wrap_pyfunction!(write_results, m)?)?;
     m.add_function(wrap_pyfunction!(results_table, m)?)?;
     m.add_function(wrap_pyfunction!(plot_results, m)?)?;

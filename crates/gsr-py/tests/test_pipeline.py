@@ -99,6 +99,12 @@ def test_subsets_and_results_are_the_shared_ones(tmp_path):
         "worse1_better1_failed1", [0, 1, 4])
     with pytest.raises(ValueError, match="3 successful worse demos asked for, the dataset has 2"):
         gsr.count_subset(operators, 3, 1)
+    # The waste AUC: wasted frames below useful ones is 1, ties count half.
+    assert gsr.waste_auc([0.1, 0.2, 0.9, 1.0], [True, True, False, False]) == 1.0
+    assert gsr.waste_auc([0.5, 0.5], [True, False]) == 0.5
+    assert gsr.waste_auc([0.5, 0.5], [False, False]) is None
+    with pytest.raises(ValueError, match="2 weights for 1 waste flags"):
+        gsr.waste_auc([0.5, 0.5], [True])
     run = {"subset": "worse_better20", "method": "BC", "seed": 0, "success_rate": 0.5,
            "time_to_success": 100.0, "normalised_proficiency": 0.25, "rollouts": 10}
     results = {"schema": gsr.RESULTS_SCHEMA, "task": "can", "policy": "mlp",

@@ -25,9 +25,10 @@ the goal quickly and drops hesitations, failed grasps and detours.
   built-in tasks stepped from Python; :mod:`gsr.envs` makes them Gymnasium
   environments (``gsr/PickPlace-v0``, ``gsr/Maze-v0``) and scores any
   policy on them as ``gsr eval`` does.
-* :func:`subsets`, :func:`count_subset`, :func:`write_results`, :func:`results_table`,
-  :func:`plot_results`, :func:`plot_study` -- the
-  training subsets and the ``results.json`` schema shared with ``gsr demo``.
+* :func:`subsets`, :func:`count_subset`, :func:`write_results`,
+  :func:`results_table`, :func:`plot_results`, :func:`plot_study` -- the
+  training subsets and the ``results.json`` schema shared with ``gsr demo``;
+  :func:`waste_auc` -- the weights' ranking of the operators' waste.
 """
 
 from ._gsr import (
@@ -53,6 +54,7 @@ from ._gsr import (
     score_rollouts,
     subsets,
     train,
+    waste_auc,
     weigh,
     write_results,
     write_weights,
@@ -81,6 +83,7 @@ __all__ = [
     "score_rollouts",
     "subsets",
     "train",
+    "waste_auc",
     "weigh",
     "write_results",
     "write_weights",

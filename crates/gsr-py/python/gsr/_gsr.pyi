@@ -282,6 +282,10 @@ def normalised_proficiency(tts: Optional[float], worse: float, better: float) ->
     """NP = (worse - tts) / (worse - better), as ``gsr eval`` scores it; ``None`` without
     successes or when the two operators are equally quick."""
 
+def waste_auc(weights: Sequence[float], waste: Sequence[bool]) -> Optional[float]:
+    """The chance that a wasted frame weighs less than a useful one (ties half), as
+    ``gsr sweep`` reports it; ``None`` without frames of both kinds."""
+
 def subsets(
     operators: Sequence[str], success: Optional[Sequence[bool | int]] = None
 ) -> list[Tuple[str, list[int]]]:
