@@ -114,13 +114,10 @@ pub fn estimated_edges(
     mean_ball * n as f64 / 2.0
 }
 
-/// Bytes an approximate run's edge stage holds per augmented edge: the pair
-/// list and the adjacency built from it (8 bytes each).
-pub const LISTED_BYTES_PER_EDGE: f64 = 16.0;
-
 /// What `--knn auto` runs: approximate when [`prefer_approx`] says so by
 /// size and the edge list that the approximate run must hold (it has no
-/// layered search; [`estimated_edges`] of them at [`LISTED_BYTES_PER_EDGE`])
+/// layered search; [`estimated_edges`] of them at
+/// [`crate::memory::LISTED_BYTES_PER_EDGE`])
 /// fits in half the `budget` bytes ([`crate::memory::Budget`]); exact otherwise. Dense data (many
 /// demos through the same states) grows its edges as `V^2`, so at millions
 /// of vertices only the exact run, searching layer by layer, can finish.
@@ -135,7 +132,7 @@ pub fn auto_method(
         return KnnMethod::Exact;
     }
     let edges = edges();
-    let needed = edges * LISTED_BYTES_PER_EDGE;
+    let needed = edges * crate::memory::LISTED_BYTES_PER_EDGE;
     let fits = needed <= budget as f64 / 2.0;
     tracing::info!(
         estimated_edges = edges,

@@ -20,14 +20,14 @@ pub enum GsrError {
     /// ([`crate::memory::Budget`]): what it needs, by part, and how to fit.
     #[error(
         "{what} need at least {} for the GSR run ({parts}), more than {limit}{hint}",
-        crate::memory::format_bytes(if needed_gb.is_finite() { (needed_gb * 1e9) as u64 } else { u64::MAX })
+        needed.map_or("more bytes than can be counted".into(), crate::memory::format_bytes)
     )]
     TooLarge {
         /// What needs the memory: `1000000 frames x 64 columns`, or the
         /// listed edges.
         what: String,
-        /// The need (infinite: more bytes than can be counted).
-        needed_gb: f64,
+        /// The need in bytes (`None`: more than can be counted).
+        needed: Option<u64>,
         /// The need by part, in words.
         parts: String,
         /// The budget in words ([`crate::memory::Budget::describe`]).

@@ -232,9 +232,7 @@ pub struct NeighbourSearch<'a> {
     /// Vertices whose pass-1 lists came from a [`SavedSearch`].
     reused: usize,
     seconds: StageTimes,
-    /// The memory budget of the run.
-    budget: memory::Budget,
-    /// The budget and the peaks after the search's stages.
+    /// The memory budget and the peaks after the search's stages.
     usage: MemoryUse,
 }
 
@@ -404,7 +402,6 @@ impl<'a> NeighbourSearch<'a> {
             tolerance: tol,
             reused: saved.map_or(0, SavedSearch::vertices),
             seconds,
-            budget,
             usage,
         })
     }
@@ -509,13 +506,13 @@ impl<'a> NeighbourSearch<'a> {
     /// found: exact where every ball fits its candidate list (sparse data),
     /// sampled among the vertices whose balls overflow
     /// ([`edges::EdgeTest::estimated_edges`]). What listing them would
-    /// hold is [`ann::LISTED_BYTES_PER_EDGE`] bytes per edge.
+    /// hold is [`memory::LISTED_BYTES_PER_EDGE`] bytes per edge.
     pub fn estimated_edges(&self, alpha: f64) -> f64 {
         self.edge_test(alpha).estimated_edges()
     }
 
     /// Refuses to list the edges at `alpha` when, with the run's floor,
-    /// their pairs and adjacency ([`ann::LISTED_BYTES_PER_EDGE`] per edge,
+    /// their pairs and adjacency ([`memory::LISTED_BYTES_PER_EDGE`] per edge,
     /// [`edges::EdgeTest::estimated_edges`] of them) would pass the budget
     /// of the run; the error says that the layered search needs no list,
     /// or why it cannot run here (`unfit`).
@@ -524,19 +521,19 @@ impl<'a> NeighbourSearch<'a> {
         alpha: f64,
         unfit: Option<&'static str>,
     ) -> Result<(), GsrError> {
-        let budget = self.budget.bytes;
+        let budget = self.usage.budget();
         let floor = memory::run_parts(self.frames, self.dim, self.vertices.len())
             .expect("counted when the search began");
         let floor_bytes: u64 = floor.iter().map(|p| p.1).sum();
         // Every pair listed would still fit: nothing to estimate.
         let v = self.vertices.len() as f64;
-        let most = v * (v - 1.0) / 2.0 * ann::LISTED_BYTES_PER_EDGE;
-        if floor_bytes as f64 + most <= budget as f64 {
+        let most = v * (v - 1.0) / 2.0 * memory::LISTED_BYTES_PER_EDGE;
+        if floor_bytes as f64 + most <= budget.bytes as f64 {
             return Ok(());
         }
         let edges = self.estimated_edges(alpha);
-        let edge_bytes = (edges * ann::LISTED_BYTES_PER_EDGE) as u64;
-        if floor_bytes.saturating_add(edge_bytes) <= budget {
+        let edge_bytes = (edges * memory::LISTED_BYTES_PER_EDGE) as u64;
+        if floor_bytes.saturating_add(edge_bytes) <= budget.bytes {
             return Ok(());
         }
         let mut parts = vec![("listed edges", edge_bytes)];
@@ -552,9 +549,9 @@ impl<'a> NeighbourSearch<'a> {
         };
         Err(GsrError::TooLarge {
             what: format!("about {edges:.0} augmented edges listed at alpha {alpha}"),
-            needed_gb: (floor_bytes + edge_bytes) as f64 / 1e9,
+            needed: floor_bytes.checked_add(edge_bytes),
             parts: memory::describe_parts(&parts),
-            limit: self.budget.describe(),
+            limit: budget.describe(),
             hint,
         })
     }

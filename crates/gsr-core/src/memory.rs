@@ -29,6 +29,11 @@ pub fn available_bytes() -> u64 {
         .unwrap_or(1 << 40)
 }
 
+/// Bytes a listed edge stage holds per augmented edge (exact or
+/// approximate): the pair list and the adjacency built from it, 8 bytes
+/// each.
+pub const LISTED_BYTES_PER_EDGE: f64 = 16.0;
+
 /// The budget set for this process, in bytes (0: none set).
 static BUDGET: AtomicU64 = AtomicU64::new(0);
 
@@ -121,6 +126,14 @@ impl MemoryUse {
         }
     }
 
+    /// The budget this record was made for.
+    pub fn budget(&self) -> Budget {
+        Budget {
+            bytes: (self.budget_gb * 1e9).round() as u64,
+            set: self.budget_set,
+        }
+    }
+
     /// Reads the peak after `stage`.
     pub fn stage_done(&mut self, stage: &str) {
         if let Some(bytes) = peak_resident_bytes() {
@@ -145,14 +158,10 @@ impl MemoryUse {
             .map(|(stage, gb)| format!("{stage} {gb:.2}"))
             .collect::<Vec<_>>()
             .join(", ");
-        let budget = Budget {
-            bytes: (self.budget_gb * 1e9) as u64,
-            set: self.budget_set,
-        };
         Some(format!(
             "peak {peak:.2} GB, reached in {} (peak after each stage: {stages}), of {}",
             self.peak_stage().unwrap_or("-"),
-            budget.describe()
+            self.budget().describe()
         ))
     }
 
@@ -215,7 +224,7 @@ fn check_run_fits_in(
         Some(b) if b <= budget.bytes => Ok(()),
         _ => Err(GsrError::TooLarge {
             what: format!("{frames} frames x {dim} columns"),
-            needed_gb: bytes.map_or(f64::INFINITY, |b| b as f64 / 1e9),
+            needed: bytes,
             parts: parts.map_or_else(
                 || "more bytes than can be counted".into(),
                 |p| describe_parts(&p),
