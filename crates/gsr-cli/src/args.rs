@@ -148,7 +148,8 @@ pub struct EmbedArgs {
 }
 
 /// The GSR parameters besides alpha and the betas: those that fix the neighbour
-/// search (docs/definition.md §1, §3, §7), and the worth of failed episodes.
+/// search (docs/definition.md §1, §3, §7), the worth of failed episodes and
+/// the hindsight of the values (§6).
 #[derive(Debug, Clone, Args)]
 pub struct SearchArgs {
     /// Vertex stride n: every n-th frame of an episode (and its last) is a graph vertex.
@@ -179,6 +180,12 @@ pub struct SearchArgs {
     /// same on data without failed episodes.
     #[arg(long, default_value_t = GsrParams::default().failed)]
     pub failed: FailedEpisodes,
+    /// h, from 0 to 1: how much of the waste a demo's own continuation shows is
+    /// charged to its transitions' values, Q = -1 - d(next) - h (R(next) - d(next)),
+    /// with R the hops along the demo to its end (and on from there). 0 is the
+    /// definition's value, the best continuation the graph finds (docs/definition.md §6).
+    #[arg(long, default_value_t = GsrParams::default().hindsight)]
+    pub hindsight: f64,
     /// How the augmented edges reach the graph search; the weights are the same
     /// bit for bit. `listed`: every edge is found and kept (8 bytes per edge,
     /// twice while the graph is built; what the report page, the degree cap and
@@ -204,6 +211,7 @@ impl SearchArgs {
             max_aug_degree: self.max_aug_degree,
             knn: self.knn,
             failed: self.failed,
+            hindsight: self.hindsight,
             edges: self.edges,
         }
     }

@@ -713,7 +713,13 @@ impl<'a> NeighbourSearch<'a> {
         progress.stage_done("search");
         usage.stage_done("search");
         let t = Instant::now();
-        let q = retrieval::transition_values(vertices, episodes, &distance_to_goal, params.failed);
+        let q = retrieval::transition_values(
+            vertices,
+            episodes,
+            &distance_to_goal,
+            params.failed,
+            params.hindsight,
+        );
         let owners = vertices.owner_of_frames(self.frames);
         let weigh = |beta2: f64| {
             let vw = retrieval::retrieval_weights(&self.knn, &self.tolerance, &q, params, beta2);

@@ -248,6 +248,14 @@ pub struct GsrParams {
     /// does not name it and reads as `reach`, what it meant then.
     #[serde(default = "FailedEpisodes::before_0_2")]
     pub failed: FailedEpisodes,
+    /// `h`, how much of the waste its own episode's continuation shows is
+    /// charged to a transition (docs/definition.md §6, "Hindsight"): `Q(v) =
+    /// -1 - d(next) - h * (R(next) - d(next))`, where `R` follows the episode
+    /// to its end. 0 (the default) is the definition's value, the best
+    /// continuation the graph finds; 1 is the episode's own. In `[0, 1]`.
+    /// A file written before it existed does not name it and means 0.
+    #[serde(default = "no_hindsight")]
+    pub hindsight: f64,
     /// Whether the edges are listed or only tested as the search reaches
     /// them ([`EdgeSearch`]; default `auto`). Changes what a run holds and
     /// shows, never its weights; not written when `auto`.
@@ -267,9 +275,15 @@ impl Default for GsrParams {
             max_aug_degree: None,
             knn: KnnMethod::Exact,
             failed: FailedEpisodes::Exclude,
+            hindsight: 0.0,
             edges: EdgeSearch::Auto,
         }
     }
+}
+
+/// What a file that does not name `hindsight` means: the definition's value.
+fn no_hindsight() -> f64 {
+    0.0
 }
 
 impl GsrParams {
@@ -339,6 +353,13 @@ impl GsrParams {
             if !value.is_finite() || value < 0.0 {
                 return bad(name, value.to_string(), "must be a finite number >= 0");
             }
+        }
+        if !(0.0..=1.0).contains(&self.hindsight) {
+            return bad(
+                "hindsight",
+                self.hindsight.to_string(),
+                "must be a number from 0 (the graph's best continuation) to 1 (the episode's own)",
+            );
         }
         if self.max_aug_degree == Some(0) {
             return bad(

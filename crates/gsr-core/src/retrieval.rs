@@ -13,15 +13,24 @@ use crate::vertices::Vertices;
 /// episode (its next is `g`), `-inf` for the final vertex of a failed one and
 /// wherever `d(v_{i+1})` is infinite; with [`FailedEpisodes::Exclude`],
 /// `-inf` for every vertex of a failed episode.
+///
+/// With `hindsight = h > 0` (docs/definition.md §6, "Hindsight") the value
+/// also pays `h` times the waste the episode's own continuation shows from
+/// `v_{i+1}`: `Q = -1 - d(v_{i+1}) - h (R(v_{i+1}) - d(v_{i+1}))`, where
+/// `R(u) = (last - u) + d(last)` follows the episode from `u` to its last
+/// vertex and then the shortest path (`d(last) = 1` for a successful
+/// episode; an infinite `d(last)` makes `R` and, for `h > 0`, `Q` infinite).
 pub fn transition_values(
     vertices: &Vertices,
     episodes: &Episodes,
     d: &[u32],
     failed: FailedEpisodes,
+    hindsight: f64,
 ) -> Vec<f64> {
     (0..vertices.len())
         .map(|v| {
-            let succeeded = episodes.success(vertices.episode[v] as usize);
+            let episode = vertices.episode[v] as usize;
+            let succeeded = episodes.success(episode);
             if !succeeded && failed == FailedEpisodes::Exclude {
                 f64::NEG_INFINITY
             } else if vertices.is_last(v) {
@@ -29,7 +38,16 @@ pub fn transition_values(
             } else if d[v + 1] == UNREACHABLE {
                 f64::NEG_INFINITY
             } else {
-                -1.0 - d[v + 1] as f64
+                let best = d[v + 1] as f64;
+                if hindsight == 0.0 {
+                    return -1.0 - best;
+                }
+                let last = vertices.first[episode + 1] - 1;
+                if d[last] == UNREACHABLE {
+                    return f64::NEG_INFINITY;
+                }
+                let own = (last - (v + 1)) as f64 + d[last] as f64;
+                -1.0 - best - hindsight * (own - best)
             }
         })
         .collect()

@@ -24,6 +24,7 @@ pub struct BruteParams {
     pub beta2: f64,
     pub cap: Option<usize>,
     pub exclude_failed: bool,
+    pub hindsight: f64,
 }
 
 impl BruteParams {
@@ -38,6 +39,7 @@ impl BruteParams {
             beta2: p.beta2.value().expect("the oracle takes beta2 as a number"),
             cap: p.max_aug_degree,
             exclude_failed: p.failed == gsr_core::FailedEpisodes::Exclude,
+            hindsight: p.hindsight,
         }
     }
 }
@@ -192,8 +194,19 @@ pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteP
                 } else {
                     f64::NEG_INFINITY
                 }
-            } else {
+            } else if p.hindsight == 0.0 {
                 d[v + 1].map_or(f64::NEG_INFINITY, |dd| -1.0 - dd as f64)
+            } else {
+                // "Hindsight": the waste of the own continuation, the path
+                // along the episode to its last vertex and on from there.
+                let last = (v..n).take_while(|&u| ep[u] == ep[v]).last().unwrap();
+                match (d[v + 1], d[last]) {
+                    (Some(best), Some(end)) => {
+                        let own = (last - v - 1) as f64 + end as f64;
+                        -1.0 - best as f64 - p.hindsight * (own - best as f64)
+                    }
+                    _ => f64::NEG_INFINITY,
+                }
             }
         })
         .collect();

@@ -26,6 +26,7 @@ fn params() -> GsrParams {
         max_aug_degree: None,
         knn: KnnMethod::Exact,
         failed: gsr_core::FailedEpisodes::Reach,
+        hindsight: 0.0,
         edges: gsr_core::EdgeSearch::Auto,
     }
 }
@@ -126,6 +127,36 @@ fn excluded_failed_episodes_hand_their_weight_to_successful_neighbours() {
         .frame_weights,
         ok.run(&params()).frame_weights
     );
+}
+
+#[test]
+fn hindsight_charges_the_waste_of_the_own_continuation() {
+    let with = |h: f64| GsrParams {
+        hindsight: h,
+        ..params()
+    };
+    // Successful slow episode: d = [3, 2, 1, 4, 3, 3, 2, 1]. Its own path
+    // from u runs (7 - u) hops to vertex 7, then 1 to g: R(4) = 4 where
+    // d(4) = 3 (4 -> 1 shortcuts), and R = d from vertex 5 on. So only
+    // vertex 3's move (into 4) pays: Q(3) = -1 - 3 - h (4 - 3).
+    let plain = two_speeds(true).run(&params());
+    let half = two_speeds(true).run(&with(0.5));
+    assert_eq!(half.distance_to_goal, plain.distance_to_goal);
+    assert_eq!(half.q, vec![-3.0, -2.0, -1.0, -4.5, -4.0, -3.0, -2.0, -1.0]);
+    assert!(half.vertex_weights[3] < plain.vertex_weights[3]);
+    // Failed slow episode (valued by the graph): d = [.., 4, 3, 3, 2, 2];
+    // its own path ends at 7 and goes on from there (d(7) = 2), so R(u) =
+    // (7 - u) + 2: R(4) = 5, R(5) = 4, R(6) = 3, R(7) = 2.
+    let failed = two_speeds(false).run(&with(1.0));
+    assert_eq!(&failed.q[3..], &[-6.0, -5.0, -4.0, -3.0, f64::NEG_INFINITY]);
+    // 0 is the definition's value, bit for bit.
+    assert_eq!(
+        two_speeds(true).run(&with(0.0)).frame_weights,
+        plain.frame_weights
+    );
+    for bad in [-0.1, 1.5, f64::NAN] {
+        assert!(with(bad).validate().is_err(), "hindsight {bad}");
+    }
 }
 
 #[test]

@@ -66,6 +66,7 @@ fn small_datasets_all_parameters() {
                 max_aug_degree: None,
                 knn: KnnMethod::Exact,
                 failed: gsr_core::FailedEpisodes::Reach,
+                hindsight: [0.0, 0.5, 1.0][seed as usize % 3],
                 edges: gsr_core::EdgeSearch::Auto,
             };
             check(&data, &params, &format!("small case {case}"));
@@ -166,15 +167,18 @@ fn failed_episodes() {
             gsr_core::FailedEpisodes::Reach,
             gsr_core::FailedEpisodes::Exclude,
         ] {
-            check(
-                &data,
-                &GsrParams {
-                    stride: 2,
-                    failed,
-                    ..GsrParams::default()
-                },
-                &format!("failed, {failed}"),
-            );
+            for hindsight in [0.0, 0.3, 1.0] {
+                check(
+                    &data,
+                    &GsrParams {
+                        stride: 2,
+                        failed,
+                        hindsight,
+                        ..GsrParams::default()
+                    },
+                    &format!("failed, {failed}, hindsight {hindsight}"),
+                );
+            }
         }
     }
 }

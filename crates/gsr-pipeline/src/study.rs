@@ -92,14 +92,23 @@ pub struct StudyRun {
     pub settings: Vec<SettingResult>,
 }
 
-/// The table name of a GSR setting: `GSR a=1 b1=2 b2=1`, with `failed=exclude`
-/// after it when failed episodes are excluded (so the two never share a name).
+/// The table name of a GSR setting: `GSR a=1 b1=2 b2=1`, with `h=0.5` after
+/// it when the values have hindsight and `failed=exclude` when failed
+/// episodes are excluded (so no two settings share a name).
 pub fn setting_name(p: &GsrParams) -> String {
+    let hindsight = if p.hindsight == 0.0 {
+        String::new()
+    } else {
+        format!(" h={}", p.hindsight)
+    };
     let failed = match p.failed {
         gsr_core::FailedEpisodes::Reach => String::new(),
         other => format!(" failed={other}"),
     };
-    format!("GSR a={} b1={} b2={}{failed}", p.alpha, p.beta1, p.beta2)
+    format!(
+        "GSR a={} b1={} b2={}{hindsight}{failed}",
+        p.alpha, p.beta1, p.beta2
+    )
 }
 
 /// An I/O error naming its path.
@@ -359,6 +368,11 @@ mod tests {
         };
         assert_eq!(setting_name(&p), "GSR a=0.5 b1=2 b2=1 failed=exclude");
         assert_eq!(setting_name(&GsrParams::paper()), "GSR a=1 b1=2 b2=1");
+        let p = GsrParams {
+            hindsight: 0.5,
+            ..p
+        };
+        assert_eq!(setting_name(&p), "GSR a=0.5 b1=2 b2=1 h=0.5 failed=exclude");
     }
 
     #[test]

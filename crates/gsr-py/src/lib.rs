@@ -208,8 +208,10 @@ fn gsr_params(
     max_aug_degree: Option<usize>,
     knn: &str,
     failed: &str,
+    hindsight: f64,
 ) -> PyResult<GsrParams> {
     Ok(GsrParams {
+        hindsight,
         failed: failed
             .parse()
             .map_err(|e: String| PyValueError::new_err(format!("failed: {e}")))?,
@@ -307,11 +309,11 @@ pub(crate) fn weights_and_report<'py>(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=SettingArg::ALPHA, beta1=2.0, beta2=SettingArg::BETA2, max_aug_degree=None, knn="exact",
-        failed="exclude", threads=None
+        failed="exclude", hindsight=0.0, threads=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
         neighbors=16, alpha=0.5, beta1=2.0, beta2=1.0, max_aug_degree=None, knn='exact', \
-        failed='exclude', threads=None)"
+        failed='exclude', hindsight=0.0, threads=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 fn rank_demos<'py>(
@@ -328,6 +330,7 @@ fn rank_demos<'py>(
     max_aug_degree: Option<usize>,
     knn: &str,
     failed: &str,
+    hindsight: f64,
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let params = gsr_params(
@@ -340,6 +343,7 @@ fn rank_demos<'py>(
         max_aug_degree,
         knn,
         failed,
+        hindsight,
     )?;
     let (out, episodes) = gsr_run(
         py,
@@ -373,12 +377,12 @@ fn rank_demos<'py>(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=SettingArg::ALPHA, beta1=2.0, beta2=SettingArg::BETA2, max_aug_degree=None, knn="exact",
-        failed="exclude", normalize="none", threads=None, save_search=None, update_search=None,
+        failed="exclude", hindsight=0.0, normalize="none", threads=None, save_search=None, update_search=None,
         edges="auto", memory=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
         neighbors=16, alpha=0.5, beta1=2.0, beta2=1.0, max_aug_degree=None, knn='exact', \
-        failed='exclude', normalize='none', threads=None, save_search=None, update_search=None, \
+        failed='exclude', hindsight=0.0, normalize='none', threads=None, save_search=None, update_search=None, \
         edges='auto', memory=None)"
 )]
 #[allow(clippy::too_many_arguments)]
@@ -396,6 +400,7 @@ fn compute_weights_py<'py>(
     max_aug_degree: Option<usize>,
     knn: &str,
     failed: &str,
+    hindsight: f64,
     normalize: &str,
     threads: Option<usize>,
     save_search: Option<PathBuf>,
@@ -421,6 +426,7 @@ fn compute_weights_py<'py>(
         max_aug_degree,
         knn,
         failed,
+        hindsight,
     )?;
     params.edges = edges
         .parse()

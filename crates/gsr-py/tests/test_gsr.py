@@ -68,6 +68,22 @@ def test_weights_equal_the_command_line(npz, tmp_path):
     assert report["vertices"] > 0 and "seconds" in report
 
 
+def test_hindsight_equals_the_command_line_and_is_checked(maze, tmp_path):
+    """hindsight= is `gsr weight --hindsight`; 0 is the default's weights;
+    out of [0, 1] it is refused by name."""
+    data = gsr.load_dataset(maze)
+    x, ends = data["features"], data["episode_ends"]
+    out = tmp_path / "w.npy"
+    cli("weight", maze, "--hindsight", "0.5", "--out", out)
+    w, _ = gsr.compute_weights(x, ends, hindsight=0.5)
+    np.testing.assert_array_equal(w, np.load(out))
+    plain, _ = gsr.compute_weights(x, ends)
+    np.testing.assert_array_equal(gsr.compute_weights(x, ends, hindsight=0.0)[0], plain)
+    assert not np.array_equal(w, plain)
+    with pytest.raises(ValueError, match="hindsight"):
+        gsr.compute_weights(x, ends, hindsight=1.5)
+
+
 def test_a_weighing_job_gives_the_cli_bytes(maze, tmp_path):
     """gsr.weigh runs the job `gsr weight --print-config` prints, with the
     same outputs as the command line; a dict and a job file alike."""

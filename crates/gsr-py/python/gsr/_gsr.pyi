@@ -25,6 +25,7 @@ def compute_weights(
     max_aug_degree: Optional[int] = None,
     knn: Literal["exact", "approx", "auto"] = 'exact',
     failed: Literal["reach", "exclude"] = 'exclude',
+    hindsight: float = 0.0,
     normalize: str = "none",
     threads: Optional[int] = None,
     save_search: Optional[PathLike] = None,
@@ -49,6 +50,9 @@ def compute_weights(
     gives the transitions of failed episodes no value; ``failed="reach"``
     values them by the graph, as the definition does (``gsr weight
     --failed``). The paper's settings are ``alpha=1.0, failed="reach"``.
+    ``hindsight`` (0 to 1, default 0, the definition's value) charges a
+    transition ``hindsight`` times the waste its own episode's continuation
+    shows beyond the graph's shortest path (``gsr weight --hindsight``).
     ``normalize="mean1"`` rescales the weights to mean 1. The GIL is released
     while the weights are computed; ``threads`` limits the worker threads.
     ``save_search`` writes the exact neighbour search to an ``.npz``; a later
@@ -79,6 +83,7 @@ def rank_demos(
     max_aug_degree: Optional[int] = None,
     knn: Literal["exact", "approx", "auto"] = 'exact',
     failed: Literal["reach", "exclude"] = 'exclude',
+    hindsight: float = 0.0,
     threads: Optional[int] = None,
 ) -> list[dict[str, Any]]:
     """The episodes ranked by their GSR weights, best first (``gsr rank``).

@@ -250,7 +250,7 @@ def compute_weights(
     Takes what :func:`gsr.compute_weights` takes (``features`` frames x D,
     ``episode_ends``, ``success``, the GSR keywords ``stride``,
     ``tol_neighbors``, ``neighbors``, ``alpha``, ``beta1``, ``beta2``,
-    ``max_aug_degree``, ``failed``; the search is exact) and returns the same
+    ``max_aug_degree``, ``failed``, ``hindsight``; the search is exact) and returns the same
     ``(weights, report)``, with the same weights. ``address``: the cluster to
     join (default: the one this process is connected to, else a local Ray
     started for the call and stopped after it). ``blocks``: blocks of
@@ -338,6 +338,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-aug-degree", type=int, help="cap on augmented edges per vertex [default: none]")
     p.add_argument("--failed", choices=["reach", "exclude"], default=d["failed"],
                    help=f"what failed episodes' transitions are worth [default: {d['failed']}]")
+    p.add_argument("--hindsight", type=float, default=d["hindsight"],
+                   help=f"share of the own continuation's waste charged to a value, 0 to 1 [default: {d['hindsight']}]")
     p.add_argument("--normalize", choices=["none", "mean1"], default="none", help="[default: none]")
     return p
 
@@ -380,6 +382,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         beta2=beta2,
         max_aug_degree=args.max_aug_degree,
         failed=args.failed,
+        hindsight=args.hindsight,
     )
     w, report = compute_weights(
         data["features"],
