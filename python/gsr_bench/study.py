@@ -54,7 +54,7 @@ def setting_of(method: str) -> dict | None:
     if not words or words[0] != "GSR":
         return None
     params = dict(DEFAULTS)
-    keys = {"b1": "beta1", "b2": "beta2", "a": "alpha"}
+    keys = {"b1": "beta1", "b2": "beta2", "a": "alpha", "h": "hindsight"}
     for word in words[1:]:
         name, _, value = word.partition("=")
         if name not in keys:
@@ -67,17 +67,19 @@ def _numbers(text: str) -> list[float]:
     return [float(x) for x in text.split(",") if x]
 
 
-def _alphas(text: str) -> list[float | str]:
+def _settings(text: str) -> list[float | str]:
+    """Comma-separated numbers or `auto` (alpha and beta2 take both)."""
     return [x if x == "auto" else float(x) for x in text.split(",") if x]
 
 
-def setting_name(beta1: float, beta2: float, alpha: float | str) -> str:
+def setting_name(beta1: float, beta2: float | str, alpha: float | str, hindsight: float = 0.0) -> str:
     """The method name of a GSR setting in results.json: `GSR` and the
     parameters that differ from the paper's (`GSR` alone is the paper's
-    settings, as in the Table I runs)."""
+    settings, as in the Table I runs; `h=` is the hindsight of the values,
+    0 in the paper)."""
     parts = [f"{name}={value if value == 'auto' else f'{value:g}'}"
              for name, value, default in (("b1", beta1, DEFAULTS["beta1"]), ("b2", beta2, DEFAULTS["beta2"]),
-                                          ("a", alpha, DEFAULTS["alpha"]))
+                                          ("a", alpha, DEFAULTS["alpha"]), ("h", hindsight, 0.0))
              if value != default]
     return " ".join(["GSR"] + parts)
 
@@ -193,8 +195,10 @@ def main() -> None:
     p.add_argument("--demos", type=int, default=50, help="successful demos per skill when recording (default: 50)")
     p.add_argument("--filter-key", default="worse_better20", help="training subset (default: worse_better20)")
     p.add_argument("--beta1", default="0.5,1,2,4,8", help="beta1 values (default: 0.5,1,2,4,8)")
-    p.add_argument("--beta2", default="0.25,1,4", help="beta2 values (default: 0.25,1,4)")
+    p.add_argument("--beta2", default="0.25,1,4", help="beta2 values, numbers or auto (default: 0.25,1,4)")
     p.add_argument("--alpha", default="1", help="alpha values, numbers or auto (default: 1)")
+    p.add_argument("--hindsight", type=float, default=0.0,
+                   help="hindsight of every GSR setting's values, 0 to 1 (gsr weight --hindsight; default: 0)")
     p.add_argument("--no-bc", action="store_true", help="leave out the BC baseline")
     p.add_argument("--ceiling", action="store_true",
                    help="also train BC on the better demos of --filter-key alone, the better-only ceiling "
@@ -212,7 +216,7 @@ def main() -> None:
     backend = importlib.import_module(SUITES[a.suite])
     if a.task not in backend.TASKS:
         sys.exit(f"--task {a.task}: not a {a.suite} task ({', '.join(sorted(backend.TASKS))})")
-    settings = list(itertools.product(_numbers(a.beta1), _numbers(a.beta2), _alphas(a.alpha)))
+    settings = list(itertools.product(_numbers(a.beta1), _settings(a.beta2), _settings(a.alpha), [a.hindsight]))
     methods = ([] if a.no_bc else ["BC"]) + [setting_name(*s) for s in settings]
     runs: list[dict] = []
     earlier_seconds, earlier_commit = 0, ""
@@ -245,8 +249,9 @@ def main() -> None:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, cwd=os.path.dirname(__file__)).stdout.strip()
         jobs = [(a.filter_key, "BC", None)] if not a.no_bc else []
-        jobs += [(a.filter_key, setting_name(b1, b2, al), {"beta1": b1, "beta2": b2, "alpha": al})
-                 for b1, b2, al in settings]
+        jobs += [(a.filter_key, setting_name(b1, b2, al, h),
+                  {"beta1": b1, "beta2": b2, "alpha": al} | ({"hindsight": h} if h else {}))
+                 for b1, b2, al, h in settings]
         jobs += [(ceiling, "BC", None)] if ceiling else []
         todo = [(k, m, p, seed) for k, m, p in jobs for seed in range(a.seeds) if (k, m, seed) not in done]
         # A resumed study names the commits its runs came from.
