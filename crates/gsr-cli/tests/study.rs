@@ -45,8 +45,12 @@ fn study_flags(out: &Path) -> Vec<String> {
         // The paper's settings, independent of the defaults.
         "--at-alpha",
         "1",
+        "--at-beta2",
+        "1",
         "--failed",
         "reach",
+        "--hindsight",
+        "0",
     ]
     .map(String::from)
     .to_vec()
@@ -205,6 +209,8 @@ fn auto_settings_are_study_settings_recorded_at_the_value_they_chose() {
             beta2,
             "--failed",
             "reach",
+            "--hindsight",
+            "0",
             "--out",
             s(&dir.path().join("auto.npy")),
             "--report",
@@ -278,8 +284,12 @@ fn a_study_can_weigh_by_camera_frames() {
             "2",
             "--alpha",
             "1",
+            "--beta2",
+            "1",
             "--failed",
             "reach",
+            "--hindsight",
+            "0",
             "--out",
             s(&npy),
         ];

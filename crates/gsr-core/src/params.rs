@@ -1,6 +1,7 @@
 //! The parameters of a GSR run. The defaults are gsr's (alpha 0.5, failed
-//! episodes excluded, the betas of the paper), chosen by the many-dataset
-//! benchmark (docs/studies.md); [`GsrParams::paper`] gives the paper's.
+//! episodes excluded, hindsight 0.5 with beta2 chosen for a 40% effective
+//! share, beta1 the paper's), chosen by the many-dataset benchmark
+//! (docs/studies.md); [`GsrParams::paper`] gives the paper's.
 
 use serde::{Deserialize, Serialize};
 
@@ -15,8 +16,13 @@ pub const DEFAULT_ALPHA: f64 = 0.5;
 /// The paper's alpha (its Can setting, Table III).
 pub const PAPER_ALPHA: f64 = 1.0;
 
-/// The default beta2 (docs/definition.md §7), the paper's: 1.
-pub const DEFAULT_BETA2: f64 = 1.0;
+/// The paper's beta2 (docs/definition.md §7): 1. gsr's default is `auto`
+/// ([`Beta2::Auto`]).
+pub const PAPER_BETA2: f64 = 1.0;
+
+/// The default hindsight of the values (docs/definition.md §6): 0.5, which
+/// won the benchmark's held-out half (docs/studies.md); the paper's is 0.
+pub const DEFAULT_HINDSIGHT: f64 = 0.5;
 
 /// Floor on `|Tol(v)|` in the similarity normaliser (docs/definition.md §3).
 pub const TOL_EPS: f64 = 1e-8;
@@ -234,7 +240,7 @@ pub struct GsrParams {
     pub beta1: f64,
     /// `beta2`: temperature of the value term `Q(u)` (§7, paper Eq. 5); or
     /// [`Beta2::Auto`], the value whose weights have a target effective
-    /// share ([`crate::beta2`]). Default 1.0.
+    /// share ([`crate::beta2`]). Default `auto` (the paper's is 1).
     pub beta2: Beta2,
     /// Optional cap on augmented edges per vertex (§4): each vertex keeps only its
     /// `max_aug_degree` nearest qualifying partners, and an edge stays when either
@@ -251,8 +257,9 @@ pub struct GsrParams {
     /// `h`, how much of the waste its own episode's continuation shows is
     /// charged to a transition (docs/definition.md §6, "Hindsight"): `Q(v) =
     /// -1 - d(next) - h * (R(next) - d(next))`, where `R` follows the episode
-    /// to its end. 0 (the default) is the definition's value, the best
-    /// continuation the graph finds; 1 is the episode's own. In `[0, 1]`.
+    /// to its end. 0 is the definition's value, the best continuation the
+    /// graph finds; 1 is the episode's own. In `[0, 1]`; default
+    /// [`DEFAULT_HINDSIGHT`].
     /// A file written before it existed does not name it and means 0.
     #[serde(default = "no_hindsight")]
     pub hindsight: f64,
@@ -271,11 +278,11 @@ impl Default for GsrParams {
             neighbors: 16,
             alpha: Alpha::Value(DEFAULT_ALPHA),
             beta1: 2.0,
-            beta2: Beta2::Value(DEFAULT_BETA2),
+            beta2: Beta2::Auto,
             max_aug_degree: None,
             knn: KnnMethod::Exact,
             failed: FailedEpisodes::Exclude,
-            hindsight: 0.0,
+            hindsight: DEFAULT_HINDSIGHT,
             edges: EdgeSearch::Auto,
         }
     }
@@ -289,11 +296,13 @@ fn no_hindsight() -> f64 {
 impl GsrParams {
     /// The paper's settings (its Can task, Table III), the definition's
     /// exact weights: alpha 1, beta1 2, beta2 1, failed episodes valued by
-    /// the graph (`reach`); the rest as [`GsrParams::default`].
+    /// the graph (`reach`), no hindsight; the rest as [`GsrParams::default`].
     pub fn paper() -> Self {
         Self {
             alpha: Alpha::Value(PAPER_ALPHA),
+            beta2: Beta2::Value(PAPER_BETA2),
             failed: FailedEpisodes::Reach,
+            hindsight: 0.0,
             ..Self::default()
         }
     }

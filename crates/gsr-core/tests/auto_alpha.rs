@@ -111,7 +111,7 @@ fn every_curve_point_matches_brute_force_edges() {
                 &data.x,
                 &data.ends,
                 &data.success,
-                &BruteParams::of(&params, p.alpha),
+                &BruteParams::of(&params, p.alpha, out.report.beta2.unwrap()),
             );
             let over = b
                 .edges

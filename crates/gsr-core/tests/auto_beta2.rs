@@ -45,7 +45,7 @@ fn every_curve_point_matches_brute_force_and_the_choice_meets_the_target() {
                 &data.x,
                 &data.ends,
                 &data.success,
-                &BruteParams::of(&at, 1.5),
+                &BruteParams::of(&at, 1.5, p.beta2),
             );
             let share = effective_share(&b.frame_weights);
             assert!(

@@ -28,15 +28,16 @@ pub struct BruteParams {
 }
 
 impl BruteParams {
-    /// The library's parameters, with `alpha` as a number.
-    pub fn of(p: &gsr_core::GsrParams, alpha: f64) -> Self {
+    /// The library's parameters, with `alpha` and `beta2` as the numbers a
+    /// run used (the chosen ones where the parameters say `auto`).
+    pub fn of(p: &gsr_core::GsrParams, alpha: f64, beta2: f64) -> Self {
         Self {
             stride: p.stride,
             m: p.tol_neighbors,
             k: p.neighbors,
             alpha,
             beta1: p.beta1,
-            beta2: p.beta2.value().expect("the oracle takes beta2 as a number"),
+            beta2,
             cap: p.max_aug_degree,
             exclude_failed: p.failed == gsr_core::FailedEpisodes::Exclude,
             hindsight: p.hindsight,

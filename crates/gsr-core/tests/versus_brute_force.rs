@@ -15,7 +15,11 @@ fn check(data: &Data, params: &GsrParams, label: &str) {
         &data.x,
         &data.ends,
         &data.success,
-        &BruteParams::of(params, params.alpha.value().expect("a fixed alpha")),
+        &BruteParams::of(
+            params,
+            params.alpha.value().expect("a fixed alpha"),
+            out.report.beta2.expect("the beta2 used"),
+        ),
     );
     assert_eq!(out.vertices.frame, b.vertex_frames, "{label}: vertices");
     assert_close(&out.tolerance, &b.tol, 1e-12, &format!("{label}: Tol"));

@@ -364,15 +364,14 @@ mod tests {
     fn excluded_failures_name_their_settings() {
         let p = GsrParams {
             failed: gsr_core::FailedEpisodes::Exclude,
-            ..GsrParams::default()
+            ..GsrParams::paper()
         };
-        assert_eq!(setting_name(&p), "GSR a=0.5 b1=2 b2=1 failed=exclude");
+        assert_eq!(setting_name(&p), "GSR a=1 b1=2 b2=1 failed=exclude");
         assert_eq!(setting_name(&GsrParams::paper()), "GSR a=1 b1=2 b2=1");
-        let p = GsrParams {
-            hindsight: 0.5,
-            ..p
-        };
-        assert_eq!(setting_name(&p), "GSR a=0.5 b1=2 b2=1 h=0.5 failed=exclude");
+        assert_eq!(
+            setting_name(&GsrParams::default()),
+            "GSR a=0.5 b1=2 b2=auto h=0.5 failed=exclude"
+        );
     }
 
     #[test]

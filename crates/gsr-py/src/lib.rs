@@ -182,8 +182,22 @@ enum SettingArg {
 }
 
 impl SettingArg {
-    const ALPHA: SettingArg = SettingArg::Number(gsr_core::DEFAULT_ALPHA);
-    const BETA2: SettingArg = SettingArg::Number(gsr_core::DEFAULT_BETA2);
+    /// The default of `alpha=`, `GsrParams::default()`'s.
+    fn alpha() -> Self {
+        Self::of(GsrParams::default().alpha)
+    }
+
+    /// The default of `beta2=`, `GsrParams::default()`'s.
+    fn beta2() -> Self {
+        Self::of(GsrParams::default().beta2)
+    }
+
+    fn of(setting: Setting) -> Self {
+        match setting {
+            Setting::Value(v) => Self::Number(v),
+            Setting::Auto => Self::Word("auto".to_string()),
+        }
+    }
 
     /// The setting, or a `ValueError` naming the keyword `name`.
     fn setting(&self, name: &str) -> PyResult<Setting> {
@@ -308,12 +322,12 @@ pub(crate) fn weights_and_report<'py>(
 #[pyo3(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
-        alpha=SettingArg::ALPHA, beta1=2.0, beta2=SettingArg::BETA2, max_aug_degree=None, knn="exact",
-        failed="exclude", hindsight=0.0, threads=None
+        alpha=SettingArg::alpha(), beta1=2.0, beta2=SettingArg::beta2(), max_aug_degree=None, knn="exact",
+        failed="exclude", hindsight=0.5, threads=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
-        neighbors=16, alpha=0.5, beta1=2.0, beta2=1.0, max_aug_degree=None, knn='exact', \
-        failed='exclude', hindsight=0.0, threads=None)"
+        neighbors=16, alpha=0.5, beta1=2.0, beta2='auto', max_aug_degree=None, knn='exact', \
+        failed='exclude', hindsight=0.5, threads=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 fn rank_demos<'py>(
@@ -376,13 +390,13 @@ fn rank_demos<'py>(
 #[pyo3(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
-        alpha=SettingArg::ALPHA, beta1=2.0, beta2=SettingArg::BETA2, max_aug_degree=None, knn="exact",
-        failed="exclude", hindsight=0.0, normalize="none", threads=None, save_search=None, update_search=None,
+        alpha=SettingArg::alpha(), beta1=2.0, beta2=SettingArg::beta2(), max_aug_degree=None, knn="exact",
+        failed="exclude", hindsight=0.5, normalize="none", threads=None, save_search=None, update_search=None,
         edges="auto", memory=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
-        neighbors=16, alpha=0.5, beta1=2.0, beta2=1.0, max_aug_degree=None, knn='exact', \
-        failed='exclude', hindsight=0.0, normalize='none', threads=None, save_search=None, update_search=None, \
+        neighbors=16, alpha=0.5, beta1=2.0, beta2='auto', max_aug_degree=None, knn='exact', \
+        failed='exclude', hindsight=0.5, normalize='none', threads=None, save_search=None, update_search=None, \
         edges='auto', memory=None)"
 )]
 #[allow(clippy::too_many_arguments)]

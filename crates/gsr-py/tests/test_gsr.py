@@ -69,16 +69,19 @@ def test_weights_equal_the_command_line(npz, tmp_path):
 
 
 def test_hindsight_equals_the_command_line_and_is_checked(maze, tmp_path):
-    """hindsight= is `gsr weight --hindsight`; 0 is the default's weights;
-    out of [0, 1] it is refused by name."""
+    """hindsight= is `gsr weight --hindsight`; the default is
+    default_params()'s; 0 (the definition's value) gives other weights; out
+    of [0, 1] it is refused by name."""
     data = gsr.load_dataset(maze)
     x, ends = data["features"], data["episode_ends"]
     out = tmp_path / "w.npy"
-    cli("weight", maze, "--hindsight", "0.5", "--out", out)
-    w, _ = gsr.compute_weights(x, ends, hindsight=0.5)
+    cli("weight", maze, "--hindsight", "0", "--out", out)
+    w, _ = gsr.compute_weights(x, ends, hindsight=0.0)
     np.testing.assert_array_equal(w, np.load(out))
+    default = gsr.default_params()["hindsight"]
+    assert default == 0.5
     plain, _ = gsr.compute_weights(x, ends)
-    np.testing.assert_array_equal(gsr.compute_weights(x, ends, hindsight=0.0)[0], plain)
+    np.testing.assert_array_equal(gsr.compute_weights(x, ends, hindsight=default)[0], plain)
     assert not np.array_equal(w, plain)
     with pytest.raises(ValueError, match="hindsight"):
         gsr.compute_weights(x, ends, hindsight=1.5)

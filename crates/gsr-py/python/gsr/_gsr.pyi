@@ -21,11 +21,11 @@ def compute_weights(
     neighbors: int = 16,
     alpha: Union[float, Literal["auto"]] = 0.5,
     beta1: float = 2.0,
-    beta2: Union[float, Literal["auto"]] = 1.0,
+    beta2: Union[float, Literal["auto"]] = 'auto',
     max_aug_degree: Optional[int] = None,
     knn: Literal["exact", "approx", "auto"] = 'exact',
     failed: Literal["reach", "exclude"] = 'exclude',
-    hindsight: float = 0.0,
+    hindsight: float = 0.5,
     normalize: str = "none",
     threads: Optional[int] = None,
     save_search: Optional[PathLike] = None,
@@ -49,10 +49,11 @@ def compute_weights(
     ``report["knn"]`` says which search ran). ``failed="exclude"`` (the default)
     gives the transitions of failed episodes no value; ``failed="reach"``
     values them by the graph, as the definition does (``gsr weight
-    --failed``). The paper's settings are ``alpha=1.0, failed="reach"``.
-    ``hindsight`` (0 to 1, default 0, the definition's value) charges a
-    transition ``hindsight`` times the waste its own episode's continuation
-    shows beyond the graph's shortest path (``gsr weight --hindsight``).
+    --failed``).
+    ``hindsight`` (0 to 1; default 0.5, the paper's 0) charges a transition
+    ``hindsight`` times the waste its own episode's continuation shows beyond
+    the graph's shortest path (``gsr weight --hindsight``). The paper's
+    settings are ``alpha=1.0, beta2=1.0, failed="reach", hindsight=0.0``.
     ``normalize="mean1"`` rescales the weights to mean 1. The GIL is released
     while the weights are computed; ``threads`` limits the worker threads.
     ``save_search`` writes the exact neighbour search to an ``.npz``; a later
@@ -79,11 +80,11 @@ def rank_demos(
     neighbors: int = 16,
     alpha: Union[float, Literal["auto"]] = 0.5,
     beta1: float = 2.0,
-    beta2: Union[float, Literal["auto"]] = 1.0,
+    beta2: Union[float, Literal["auto"]] = 'auto',
     max_aug_degree: Optional[int] = None,
     knn: Literal["exact", "approx", "auto"] = 'exact',
     failed: Literal["reach", "exclude"] = 'exclude',
-    hindsight: float = 0.0,
+    hindsight: float = 0.5,
     threads: Optional[int] = None,
 ) -> list[dict[str, Any]]:
     """The episodes ranked by their GSR weights, best first (``gsr rank``).
