@@ -183,7 +183,9 @@ pub struct SearchArgs {
     /// h, from 0 to 1: how much of the waste a demo's own continuation shows is
     /// charged to its transitions' values, Q = -1 - d(next) - h (R(next) - d(next)),
     /// with R the hops along the demo to its end (and on from there). 0 is the
-    /// definition's value, the best continuation the graph finds (docs/definition.md §6).
+    /// definition's and the paper's value, the best continuation the graph finds
+    /// (docs/definition.md §6); the default 0.5, with `--beta2 auto`, is what the
+    /// held-out benchmark preferred (docs/studies.md).
     #[arg(long, default_value_t = GsrParams::default().hindsight)]
     pub hindsight: f64,
     /// How the augmented edges reach the graph search; the weights are the same
@@ -233,10 +235,11 @@ pub struct GsrArgs {
     /// beta1: similarity temperature; large values approach plain BC.
     #[arg(long, default_value_t = GsrParams::default().beta1)]
     pub beta1: f64,
-    /// beta2: value temperature; larger values favour vertices closer to the goal. Or
-    /// `auto`: the beta2 whose frame weights have an effective share, (sum w)^2 / (frames x
-    /// sum w^2), of 40%, found by bisection over 0..64 on the retrieval step (rounded to
-    /// three digits; the report records the choice and the curve).
+    /// beta2: value temperature; larger values favour vertices closer to the goal (the
+    /// paper's is 1). Or `auto`, the default: the beta2 whose frame weights have an
+    /// effective share, (sum w)^2 / (frames x sum w^2), of 40%, found by bisection over
+    /// 0..64 on the retrieval step (rounded to three digits; the report records the
+    /// choice and the curve).
     #[arg(long, default_value_t = GsrParams::default().beta2)]
     pub beta2: Beta2,
 }
