@@ -44,7 +44,7 @@ from . import protocol, robomimic_file
 SUITES = {"robosuite": "gsr_bench.robosuite_suite", "metaworld": "gsr_bench.metaworld_suite"}
 #: The base of setting names: the paper's settings (its Can task), fixed so
 #: that a name in a results file keeps its meaning when gsr's defaults move.
-DEFAULTS = {"beta1": 2.0, "beta2": 1.0, "alpha": 1.0}
+DEFAULTS = {"beta1": 2.0, "beta2": 1.0, "alpha": 1.0, "hindsight": 0.0}
 
 
 def setting_of(method: str) -> dict | None:
@@ -72,14 +72,15 @@ def _settings(text: str) -> list[float | str]:
     return [x if x == "auto" else float(x) for x in text.split(",") if x]
 
 
-def setting_name(beta1: float, beta2: float | str, alpha: float | str, hindsight: float = 0.0) -> str:
+def setting_name(beta1: float, beta2: float | str, alpha: float | str,
+                 hindsight: float = DEFAULTS["hindsight"]) -> str:
     """The method name of a GSR setting in results.json: `GSR` and the
     parameters that differ from the paper's (`GSR` alone is the paper's
     settings, as in the Table I runs; `h=` is the hindsight of the values,
     0 in the paper)."""
     parts = [f"{name}={value if value == 'auto' else f'{value:g}'}"
              for name, value, default in (("b1", beta1, DEFAULTS["beta1"]), ("b2", beta2, DEFAULTS["beta2"]),
-                                          ("a", alpha, DEFAULTS["alpha"]), ("h", hindsight, 0.0))
+                                          ("a", alpha, DEFAULTS["alpha"]), ("h", hindsight, DEFAULTS["hindsight"]))
              if value != default]
     return " ".join(["GSR"] + parts)
 
@@ -250,7 +251,7 @@ def main() -> None:
                                 text=True, cwd=os.path.dirname(__file__)).stdout.strip()
         jobs = [(a.filter_key, "BC", None)] if not a.no_bc else []
         jobs += [(a.filter_key, setting_name(b1, b2, al, h),
-                  {"beta1": b1, "beta2": b2, "alpha": al} | ({"hindsight": h} if h else {}))
+                  {"beta1": b1, "beta2": b2, "alpha": al, "hindsight": h})
                  for b1, b2, al, h in settings]
         jobs += [(ceiling, "BC", None)] if ceiling else []
         todo = [(k, m, p, seed) for k, m, p in jobs for seed in range(a.seeds) if (k, m, seed) not in done]

@@ -58,7 +58,7 @@ def test_the_report_names_the_best_setting_and_its_margins(tmp_path):
 
 def test_setting_names_read_back_and_the_figures_of_the_paper_are_drawn(tmp_path):
     for b1, b2, a in [(0.5, 1.0, 1.0), (2.0, 0.25, "auto"), (2.0, 1.0, 1.0), (8.0, 4.0, 0.75)]:
-        assert study.setting_of(study.setting_name(b1, b2, a)) == {"beta1": b1, "beta2": b2, "alpha": a}
+        assert study.setting_of(study.setting_name(b1, b2, a)) == {"beta1": b1, "beta2": b2, "alpha": a, "hindsight": 0.0}
     assert study.setting_of("BC") is None and study.setting_of("GSR x=1") is None
     hindsight = study.setting_name(2.0, "auto", 0.5, 0.5)
     assert hindsight == "GSR b2=auto a=0.5 h=0.5"
@@ -153,7 +153,7 @@ def test_a_study_with_its_ceiling_gives_a_benchmark_row(tmp_path, monkeypatch):
     assert "| study worse3_better1 | 0.50 | 0.50 | +0.00" in table and "0.50 / " in table, table
     # The waste AUC is the sweep's for the same setting.
     cli("sweep", path, "--filter-key", "worse3_better1", "--alpha", "0.5", "--beta1", "2", "--beta2", "1",
-        "--out", tmp_path / "sweep")
+        "--hindsight", "0", "--out", tmp_path / "sweep")
     with open(tmp_path / "sweep" / "sweep.json") as f:
         swept = json.load(f)["runs"][0]["waste_auc"]
     auc = results["notes"]["waste_auc"]["worse3_better1"]["GSR a=0.5"]
