@@ -1,6 +1,5 @@
 //! Command-line flags. Defaults come from the library types (never restated).
 
-mod bench;
 mod results;
 mod study;
 mod tasks;
@@ -9,9 +8,6 @@ mod weigh;
 
 use std::path::PathBuf;
 
-pub use bench::{
-    BenchCommand, BenchEmbedArgs, BenchSimArgs, BenchTrainArgs, BenchWeightsArgs, EmbedModelArg,
-};
 pub use results::{BenchmarkArgs, DocsArgs, MergeArgs, ResultsCommand, TableArgs};
 pub use study::StudyArgs;
 pub use tasks::{DemoArgs, EvalArgs, GenArgs, GenFormatArg, PlotArgs, RenderArgs, TaskArg};
@@ -82,9 +78,15 @@ pub enum Command {
     /// Embed the camera frames of a dataset with an image encoder and write the
     /// features as the .npz that `gsr weight` reads (weights from pixels).
     Embed(EmbedArgs),
-    /// Benchmarks on synthetic data the command makes itself.
-    #[command(subcommand)]
-    Bench(BenchCommand),
+    /// Developer benchmarks on data they make themselves: runs the `gsr-bench`
+    /// binary (beside `gsr` once built with `cargo build --release -p gsr-bench`, or
+    /// named by GSR_BENCH) with the arguments; `gsr bench --help` lists them.
+    #[command(disable_help_flag = true)]
+    Bench {
+        /// The benchmark and its flags, handed to `gsr-bench` as they are.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
+    },
 }
 
 /// Flags of `gsr embed`.
@@ -139,6 +141,7 @@ pub struct EmbedArgs {
     /// Output .npz (features, episode_ends, success, provenance).
     #[arg(long)]
     pub out: PathBuf,
+    /// Where embeddings are cached.
     #[command(flatten)]
     pub cache: EmbedCacheArgs,
     /// Worker threads: a pretrained encoder embeds one batch per thread at a

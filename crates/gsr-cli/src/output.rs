@@ -17,6 +17,7 @@ pub fn write(text: std::fmt::Arguments<'_>) {
 }
 
 /// `println!` for results: see [`write`].
+#[macro_export]
 macro_rules! say {
     () => {
         $crate::output::write(format_args!("\n"))
@@ -27,13 +28,14 @@ macro_rules! say {
 }
 
 /// `print!` for results: see [`write`].
+#[macro_export]
 macro_rules! say_raw {
     ($($arg:tt)*) => {
         $crate::output::write(format_args!($($arg)*))
     };
 }
 
-pub(crate) use {say, say_raw};
+pub use crate::{say, say_raw};
 
 /// A run's summary on standard output, then what it says is wrong with the
 /// input ([`gsr_core::Report::warnings`]) as warnings on standard error.

@@ -412,85 +412,27 @@ fn alpha_and_beta2_auto_report_their_choice_and_equal_the_chosen_value() {
 }
 
 #[test]
-fn bench_prints_stages_and_gemm_ratio() {
-    let res = ok(&["bench", "weights", "--frames", "3000", "--dim", "16"]);
-    let out = String::from_utf8_lossy(&res.stdout);
-    for needle in [
-        "knn",
-        "edges",
-        "retrieval",
-        "peak RSS",
-        "raw f32 GEMM",
-        "GSR total / GEMM",
-    ] {
-        assert!(out.contains(needle), "{needle} missing in: {out}");
-    }
-    // The dense mix: few placements and hesitant operators give far more
-    // augmented edges per vertex from the same frame budget.
-    let edges = |out: &str| -> f64 {
-        let graph = out.lines().find(|l| l.starts_with("graph:")).unwrap();
-        let words: Vec<&str> = graph.split_whitespace().collect();
-        let at = |word: &str| words.iter().position(|w| w.starts_with(word)).unwrap();
-        let vertices: f64 = words[at("vertices") - 1].parse().unwrap();
-        let augmented: f64 = words[at("augmented") - 1].parse().unwrap();
-        augmented / vertices
-    };
-    let dense = ok(&[
-        "bench",
-        "weights",
-        "--frames",
-        "3000",
-        "--dim",
-        "16",
-        "--no-gemm",
-        "--placements",
-        "2",
-        "--hesitation",
-        "1",
-    ]);
-    let dense = String::from_utf8_lossy(&dense.stdout);
-    assert!(dense.contains("hesitation 1, placements 2"), "{dense}");
-    assert!(edges(&dense) > 2.0 * edges(&out), "{dense}\n{out}");
-    let res = gsr(&["bench", "weights", "--hesitation=-1", "--frames", "100"]);
-    assert_eq!(res.status.code(), Some(1), "negative hesitation is refused");
-    assert!(String::from_utf8_lossy(&res.stderr).contains("hesitation"));
-}
-
-#[test]
-fn bench_and_weight_out_of_core_agree_with_a_whole_read() {
+fn weight_out_of_core_agrees_with_a_whole_read() {
     let dir = tempfile::tempdir().unwrap();
     let npz = dir.path().join("synthetic.npz");
-    let report = dir.path().join("bench.json");
-    let res = ok(&[
-        "bench",
-        "weights",
-        "--frames",
-        "4000",
-        "--dim",
-        "12",
-        "--scenes",
-        "3",
-        "--out-of-core",
-        s(&npz),
-        "--report",
-        s(&report),
-    ]);
-    let out = String::from_utf8_lossy(&res.stdout);
-    assert!(
-        out.contains("scenes 3") && out.contains("block by block") && out.contains("peak RSS"),
-        "{out}"
-    );
-    // The file is kept, and a second bench refuses to overwrite it.
-    let again = gsr(&[
-        "bench",
-        "weights",
-        "--frames",
-        "100",
-        "--out-of-core",
-        s(&npz),
-    ]);
-    assert_eq!(again.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&again.stderr).contains("already exists"));
+    // Synthetic demos of three scenes, written block by block (as `gsr bench
+    // weights --out-of-core` writes them).
+    let mix = gsr_env::synthetic::DemoMix {
+        scenes: 3,
+        ..Default::default()
+    };
+    let plan = gsr_env::synthetic::SyntheticPlan::new(4000, 12, 0, &mix).unwrap();
+    let success = vec![true; plan.episode_ends.len()];
+    gsr_data::npz::blocks::write_npz_streamed(
+        &npz,
+        4000,
+        12,
+        false,
+        &mut |start| plan.features(start..(start + 1500).min(4000)),
+        &plan.episode_ends,
+        &success,
+    )
+    .unwrap();
     // `gsr weight` on the file, whole and out of core: the same bytes.
     let (whole, streamed) = (dir.path().join("a.npy"), dir.path().join("b.npy"));
     ok(&["weight", s(&npz), "--out", s(&whole)]);
@@ -504,21 +446,6 @@ fn bench_and_weight_out_of_core_agree_with_a_whole_read() {
         std::fs::read(&whole).unwrap(),
         std::fs::read(&streamed).unwrap()
     );
-    // The bench weighed the same graph the file gives.
-    let weight_report = dir.path().join("weight.json");
-    ok(&[
-        "weight",
-        s(&npz),
-        "--out",
-        s(&dir.path().join("d.npy")),
-        "--out-of-core",
-        "--report",
-        s(&weight_report),
-    ]);
-    let (bench, weighed) = (read(&report), read(&weight_report));
-    for key in ["vertices", "augmented_edges", "frame_weight"] {
-        assert_eq!(bench[key], weighed[key], "{key}");
-    }
     // `gsr sweep --out-of-core` gives every setting's numbers of a whole read.
     let sweep = |dir_name: &str, extra: &[&str]| -> Vec<serde_json::Value> {
         let out = dir.path().join(dir_name);
@@ -580,43 +507,6 @@ fn bench_and_weight_out_of_core_agree_with_a_whole_read() {
         s(&dir.path().join("r")),
     ]);
     assert_eq!(res.status.code(), Some(2), "a usage error");
-}
-
-#[test]
-fn bench_train_and_sim_print_rates() {
-    let dir = tempfile::tempdir().unwrap();
-    let report = dir.path().join("train.json");
-    let res = ok(&[
-        "bench",
-        "train",
-        "--steps",
-        "3",
-        "--calls",
-        "3",
-        "--report",
-        report.to_str().unwrap(),
-    ]);
-    let out = String::from_utf8_lossy(&res.stdout);
-    assert!(
-        out.contains("steps/s") && out.contains("ms per executed action"),
-        "{out}"
-    );
-    assert!(out.contains("mlp:") && out.contains("diffusion:"), "{out}");
-    // The timings for train_speed.py: each policy with its sizes and batch,
-    // beside the run's provenance.
-    let file: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
-    common::assert_provenance(&file["provenance"], "bench", 0);
-    let timings = &file["results"];
-    assert_eq!(timings[0]["policy"]["net"]["kind"], "mlp");
-    assert_eq!(timings[1]["batch_size"], 64);
-    assert!(timings[1]["ms_per_step"].as_f64().unwrap() > 0.0);
-    let res = gsr(&["bench", "sim", "--steps", "2000"]);
-    let out = String::from_utf8_lossy(&res.stdout);
-    assert!(
-        res.status.success() && out.contains("pick-place") && out.contains("maze"),
-        "{out}"
-    );
 }
 
 #[test]
@@ -1870,30 +1760,6 @@ fn weight_updates_a_saved_search_to_the_weights_of_a_fresh_run() {
         std::fs::read(&fresh).unwrap(),
         std::fs::read(&again).unwrap()
     );
-    // The benchmark times an update and checks it against the fresh run.
-    let res = ok(&[
-        "bench",
-        "weights",
-        "--frames",
-        "3000",
-        "--no-gemm",
-        "--update-added",
-        "0.2",
-    ]);
-    let out = String::from_utf8_lossy(&res.stdout);
-    assert!(
-        out.contains("update: the weights equal the fresh run's"),
-        "{out}"
-    );
-    let res = gsr(&[
-        "bench",
-        "weights",
-        "--frames",
-        "300",
-        "--update-added",
-        "1.5",
-    ]);
-    assert_eq!(res.status.code(), Some(1));
     // ... but not the shorter dataset it grew from.
     let res = gsr(&[
         "weight",
@@ -2124,4 +1990,50 @@ fn a_weighing_job_gives_the_same_outputs_from_its_flags_and_from_its_file() {
             "{stderr}"
         );
     }
+}
+
+#[test]
+fn bench_runs_the_benchmark_binary_with_its_arguments() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tmp();
+    // A stand-in for gsr-bench that shows what it was given.
+    let fake = path(&dir, "fake-bench");
+    std::fs::write(&fake, "#!/bin/sh\necho \"args: $*\"\nexit 3\n").unwrap();
+    std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let res = common::command()
+        .env("GSR_BENCH", &fake)
+        .args(["bench", "weights", "--frames", "5", "--help", "-v"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        String::from_utf8_lossy(&res.stdout),
+        "args: weights --frames 5 --help -v\n"
+    );
+    assert_eq!(res.status.code(), Some(3), "its exit status is gsr's");
+    // A GSR_BENCH naming nothing is refused by name.
+    let missing = path(&dir, "nowhere");
+    let res = common::command()
+        .env("GSR_BENCH", &missing)
+        .args(["bench", "sim"])
+        .output()
+        .unwrap();
+    assert_eq!(res.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&res.stderr).contains(&format!("GSR_BENCH={}", missing.display())),
+        "{res:?}"
+    );
+    // A gsr with no gsr-bench beside it or on PATH says how to build one.
+    let alone = path(&dir, "gsr");
+    std::fs::copy(env!("CARGO_BIN_EXE_gsr"), &alone).unwrap();
+    let res = std::process::Command::new(&alone)
+        .env_remove("GSR_BENCH")
+        .env("PATH", "")
+        .args(["bench", "sim"])
+        .output()
+        .unwrap();
+    assert_eq!(res.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&res.stderr).contains("cargo build --release -p gsr-bench"),
+        "{res:?}"
+    );
 }

@@ -180,7 +180,7 @@ fn results_of_one_recording_merge_and_others_are_refused() {
 }
 
 #[test]
-fn eval_and_bench_reports_carry_their_provenance() {
+fn eval_reports_carry_their_provenance() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("maze.hdf5");
     common::ok(&[
@@ -208,18 +208,4 @@ fn eval_and_bench_reports_carry_their_provenance() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&eval).unwrap()).unwrap();
     common::assert_provenance(&json["provenance"], "eval", 1);
-    let bench = dir.path().join("bench.json");
-    common::ok(&[
-        "bench",
-        "weights",
-        "--frames",
-        "2000",
-        "--dim",
-        "8",
-        "--report",
-        bench.to_str().unwrap(),
-    ]);
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&bench).unwrap()).unwrap();
-    common::assert_provenance(&json["provenance"], "bench", 0);
 }

@@ -128,6 +128,7 @@ pub struct GenArgs {
     /// Also keep failed attempts, flagged `success = false` (mask `failed`).
     #[arg(long)]
     pub keep_failed: bool,
+    /// Camera rendering.
     #[command(flatten)]
     pub render: RenderArgs,
     /// Output: a robomimic HDF5 file (.hdf5), or with `--format lerobot` a new LeRobot

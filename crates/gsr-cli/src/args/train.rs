@@ -185,7 +185,7 @@ pub struct TrainArgs {
     /// embedding cache); the policy still sees --obs-keys.
     #[arg(long, default_value = "none", value_parser = parse_weights)]
     pub weights: WeightsArg,
-    // --encoder, --image-keys: the features of --weights gsr or iql.
+    /// --encoder, --image-keys: the features of --weights gsr or iql.
     #[command(flatten)]
     pub frames: FrameFeatureArgs,
     /// Cameras the policy sees, in this order (image keys such as agentview_image):

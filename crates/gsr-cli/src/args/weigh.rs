@@ -192,6 +192,7 @@ pub struct WeightArgs {
     /// Also write the HTML report with its figures into this new directory (as `gsr report`).
     #[arg(long, value_name = "DIR")]
     pub report_dir: Option<PathBuf>,
+    /// The camera of the report's pictures.
     #[command(flatten)]
     pub pictures: ReportCameraArgs,
     /// Also write a copy of the dataset carrying the weights: a robomimic file with
@@ -310,6 +311,7 @@ pub struct ReportArgs {
     /// Directory to create: `report.html` (self-contained) and the figures as PNG.
     #[arg(long)]
     pub out: PathBuf,
+    /// The camera of the report's pictures.
     #[command(flatten)]
     pub pictures: ReportCameraArgs,
     /// How the weights are computed.

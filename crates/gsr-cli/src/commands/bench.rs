@@ -1,555 +1,64 @@
-//! `gsr bench weights`: stage times and peak memory on synthetic demos, next
-//! to one raw f32 GEMM of the vertex matrix with itself; `gsr bench sim`,
-//! `train` and `embed`: the simulators, the policies and the pretrained
-//! encoders' networks.
+//! `gsr bench ...`: the developer benchmarks live in their own binary
+//! (crates/gsr-bench), so the product carries none of their code or of
+//! their dependencies; this runs that binary with the arguments as given.
 
-use std::ops::ControlFlow;
-use std::time::Instant;
+use std::ffi::OsString;
+use std::path::PathBuf;
+use std::process::Command;
 
-use anyhow::Result;
-use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, MatRef, Par};
-use gsr_core::{
-    EdgeSearch, Episodes, Features, FrameBlocks, GsrError, GsrOutput, GsrParams, KnnMethod,
-    NeighbourSearch, Progress, Vertices, compare_runs, compute_weights,
-};
-use gsr_data::npz::blocks::write_npz_streamed;
-use gsr_data::npz::read_npz_blocks;
-use gsr_env::synthetic::{DemoMix, SyntheticPlan};
-use gsr_pipeline::Bars;
-use rayon::prelude::*;
+use anyhow::{Context, Result, bail};
 
-use super::{thread_pool, write_result};
-use crate::args::{BenchEmbedArgs, BenchSimArgs, BenchTrainArgs, BenchWeightsArgs, EmbedModelArg};
+/// The environment variable that names the benchmark binary to run.
+pub const BENCH_BINARY_ENV: &str = "GSR_BENCH";
 
-use crate::output::say;
+/// The benchmark binary's file name on this platform.
+fn file_name() -> String {
+    format!("gsr-bench{}", std::env::consts::EXE_SUFFIX)
+}
 
-/// Rows of the output computed per GEMM call, so the `V x V` result is never held.
-const GEMM_ROWS: usize = 4096;
-
-/// Runs the weighting benchmark and prints a table.
-pub fn weights(args: &BenchWeightsArgs) -> Result<()> {
-    let params = args.gsr.params();
-    params.validate()?;
-    if let Some(f) = args.update_added {
-        anyhow::ensure!(
-            f > 0.0 && f < 1.0,
-            "--update-added {f}: give the share of episodes added, between 0 and 1"
-        );
-        anyhow::ensure!(
-            params.knn != KnnMethod::Approx,
-            "--update-added times the exact search; drop --knn approx"
-        );
-    }
-    let pool = thread_pool(args.threads)?;
-    let t = Instant::now();
-    let mix = DemoMix {
-        hesitation: args.hesitation,
-        placements: args.placements,
-        scenes: args.scenes,
-    };
-    let plan =
-        SyntheticPlan::new(args.frames, args.dim, args.seed, &mix).map_err(anyhow::Error::msg)?;
-    let episodes = Episodes::new(&plan.episode_ends, args.frames, None)?;
-    let about = format!(
-        "synthetic demos: {} frames x {} dims, {} episodes (better/okay/worse), hesitation {}, placements {}, scenes {}",
-        args.frames,
-        args.dim,
-        episodes.len(),
-        args.hesitation,
-        args.placements,
-        args.scenes.max(1),
-    );
-    let out = if let Some(path) = &args.out_of_core {
-        anyhow::ensure!(
-            !path.exists(),
-            "{}: already exists; choose a new file",
-            path.display()
-        );
-        let rows = GEMM_ROWS * 16;
-        let mut next = |start: usize| plan.features(start..(start + rows).min(args.frames));
-        let success = vec![true; episodes.len()];
-        pool.install(|| {
-            write_npz_streamed(
-                path,
-                args.frames,
-                args.dim,
-                args.half,
-                &mut next,
-                &plan.episode_ends,
-                &success,
-            )
-        })?;
-        say!(
-            "{about}, written block by block to {} ({}) in {:.2}s",
-            path.display(),
-            if args.half { "float16" } else { "float32" },
-            t.elapsed().as_secs_f64()
-        );
-        drop(plan);
-        let npz = read_npz_blocks(path)?;
-        compare_with_exact(args, &pool, &npz.features, &episodes, &params)?
-    } else {
-        let demos = plan.into_demos();
-        say!("{about}, generated in {:.2}s", t.elapsed().as_secs_f64());
-        let features = Features::F32(demos.features.view());
-        let out = compare_with_exact(args, &pool, features, &episodes, &params)?;
-        if !args.no_gemm {
-            let s = out.report.seconds;
-            let gemm = pool.install(|| raw_gemm_seconds(&demos.features, &out.vertices, args.dim));
-            say!(
-                "\nraw f32 GEMM of the {} x {} vertex matrix with itself: {:.3}s\n\
-                 GSR total / GEMM = {:.2}; neighbour search / GEMM = {:.2}",
-                out.vertices.len(),
-                args.dim,
-                gemm,
-                s.total / gemm,
-                s.knn / gemm
+/// Where `gsr-bench` is: the file GSR_BENCH names, else the one beside this
+/// `gsr` (where cargo builds both), else the first on PATH.
+fn locate() -> Result<PathBuf> {
+    if let Some(named) = std::env::var_os(BENCH_BINARY_ENV).filter(|v| !v.is_empty()) {
+        let path = PathBuf::from(named);
+        if !path.is_file() {
+            bail!(
+                "{BENCH_BINARY_ENV}={}: no such file (it names the gsr-bench binary)",
+                path.display()
             );
         }
-        if let Some(share) = args.update_added {
-            time_update(
-                &pool,
-                &demos.features,
-                &demos.episode_ends,
-                &params,
-                share,
-                &out,
-            )?;
-        }
-        out
-    };
-    if let Some(path) = &args.report {
-        write_result(path, &out.report, Vec::new())?;
+        return Ok(path);
     }
-    Ok(())
-}
-
-/// The timed run of `args`'s settings and, with `--versus-exact` after an
-/// approximate search, the exact run on the same features and how close the
-/// two came.
-fn compare_with_exact(
-    args: &BenchWeightsArgs,
-    pool: &rayon::ThreadPool,
-    features: impl FrameBlocks + Copy + Send,
-    episodes: &Episodes,
-    params: &GsrParams,
-) -> Result<GsrOutput> {
-    let out = timed_run(pool, features, episodes, params)?;
-    say!("\n{}", out.report.summary_text());
-    let s = out.report.seconds;
-    if args.versus_exact && out.report.knn != KnnMethod::Exact {
-        // The comparison reads both edge lists.
-        let exact_params = GsrParams {
-            knn: KnnMethod::Exact,
-            edges: EdgeSearch::Listed,
-            ..params.clone()
-        };
-        say!("\nthe exact search on the same data:");
-        let exact = timed_run(pool, features, episodes, &exact_params)?;
-        let c = compare_runs(&exact, &out, params.neighbors, params.tol_neighbors)?;
-        say!(
-            "\n{} vs exact: recall@K {:.4}, recall@M {:.4}; edges: precision {:.4}, recall {:.4} ({} vs {}); \
-             frame weights: max |dw| {:.3e}, mean |dw| {:.3e}, Spearman {:.5}; \
-             time: neighbour search {:.2}x, total {:.2}x less",
-            out.report.knn,
-            c.recall_k,
-            c.recall_m,
-            c.edge_precision,
-            c.edge_recall,
-            out.report.augmented_edges,
-            exact.report.augmented_edges,
-            c.max_abs_dw,
-            c.mean_abs_dw,
-            c.spearman,
-            exact.report.seconds.knn / s.knn,
-            exact.report.seconds.total / s.total,
-        );
+    let exe = std::env::current_exe().context("cannot find the gsr binary's own path")?;
+    let beside = exe.with_file_name(file_name());
+    if beside.is_file() {
+        return Ok(beside);
     }
-    Ok(out)
-}
-
-/// `--update-added`: saves the exact search of all but the last `share` of
-/// the episodes, updates it with them, checks the weights against the fresh
-/// run `fresh` and prints the update's stage table beside the fresh one's.
-fn time_update(
-    pool: &rayon::ThreadPool,
-    features: &ndarray::Array2<f32>,
-    ends: &[i64],
-    params: &GsrParams,
-    share: f64,
-    fresh: &GsrOutput,
-) -> Result<()> {
-    let params = GsrParams {
-        knn: KnnMethod::Exact,
-        ..params.clone()
-    };
-    let added = ((ends.len() as f64 * share).round() as usize).clamp(1, ends.len() - 1);
-    let kept = ends.len() - added;
-    let cut = ends[kept - 1] as usize;
-    let head = Episodes::new(&ends[..kept], cut, None)?;
-    let all = Episodes::new(ends, features.nrows(), None)?;
-    let t = Instant::now();
-    let saved = pool.install(|| {
-        let rows = Features::F32(features.slice(ndarray::s![..cut, ..]));
-        NeighbourSearch::new(rows, &head, &params, &gsr_pipeline::Bars::new())?.saved()
-    })?;
-    say!(
-        "\nsaved the exact search of the first {kept} episodes ({} vertices, {:.1} MiB of lists) \
-         in {:.3}s; updating it with the last {added}:",
-        saved.vertices(),
-        (saved.keys.len() * 8) as f64 / (1u64 << 20) as f64,
-        t.elapsed().as_secs_f64()
-    );
-    let update = timed(pool, |progress| {
-        let rows = Features::F32(features.view());
-        NeighbourSearch::update(rows, &all, &params, &saved, progress)?.weights(&params, progress)
-    })?;
-    anyhow::ensure!(
-        update.frame_weights == fresh.frame_weights
-            && update.distance_to_goal == fresh.distance_to_goal
-            && update.edges == fresh.edges
-            && update.report.augmented_edges == fresh.report.augmented_edges,
-        "the updated weights differ from the fresh run's (a bug: please report it)"
-    );
-    let (u, f) = (update.report.seconds, fresh.report.seconds);
-    say!(
-        "update: the weights equal the fresh run's; neighbour search {:.3}s vs {:.3}s fresh ({:.2}x less), total {:.3}s vs {:.3}s ({:.2}x less)",
-        u.knn,
-        f.knn,
-        f.knn / u.knn,
-        u.total,
-        f.total,
-        f.total / u.total
-    );
-    Ok(())
-}
-
-/// One fresh weighting run with [`timed`].
-fn timed_run(
-    pool: &rayon::ThreadPool,
-    features: impl FrameBlocks + Send,
-    episodes: &Episodes,
-    params: &GsrParams,
-) -> Result<GsrOutput> {
-    timed(pool, |progress| {
-        compute_weights(features, episodes, params, progress)
+    let on_path = std::env::var_os("PATH")
+        .into_iter()
+        .flat_map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
+        .map(|dir| dir.join(file_name()))
+        .find(|p| p.is_file());
+    on_path.with_context(|| {
+        format!(
+            "`gsr bench` runs the developer benchmarks of the gsr-bench binary, which is \
+             neither beside {} nor on PATH: build it with `cargo build --release -p gsr-bench` \
+             (or name it with {BENCH_BINARY_ENV})",
+            exe.display()
+        )
     })
 }
 
-/// Runs `run` with a progress bar and prints its stage table (seconds and
-/// peak memory after each stage).
-fn timed(
-    pool: &rayon::ThreadPool,
-    run: impl FnOnce(&dyn Progress) -> Result<GsrOutput, GsrError> + Send,
-) -> Result<GsrOutput> {
-    let progress = Bars::new();
-    let out = pool.install(|| run(&progress))?;
-    let peaks = progress.stage_peaks();
-    let mib = |p: Option<f64>| p.map_or("-".to_string(), |m| format!("{m:.1}"));
-    say!(
-        "\n{:<12} {:>10} {:>16}   ({} neighbour search)",
-        "stage",
-        "seconds",
-        "peak RSS (MiB)",
-        out.report.knn
-    );
-    let s = out.report.seconds;
-    for ((stage, peak), (_, secs)) in peaks.iter().zip(s.stages()) {
-        say!("{stage:<12} {secs:>10.3} {:>16}", mib(*peak));
-    }
-    say!(
-        "{:<12} {:>10.3} {:>16}",
-        "total",
-        s.total,
-        mib(progress.peak_mib())
-    );
-    Ok(out)
-}
-
-/// Seconds for `X X^T` with `X` the `V x D` vertex rows, in row blocks.
-fn raw_gemm_seconds(features: &ndarray::Array2<f32>, vertices: &Vertices, dim: usize) -> f64 {
-    let v = vertices.len();
-    let mut x = Vec::with_capacity(v * dim);
-    for &f in &vertices.frame {
-        x.extend(features.row(f).iter().copied());
-    }
-    let all = MatRef::from_row_major_slice(&x, v, dim);
-    let mut dst = Mat::<f32>::zeros(GEMM_ROWS.min(v), v);
-    let par = Par::rayon(rayon::current_num_threads());
-    let t = Instant::now();
-    for start in (0..v).step_by(GEMM_ROWS) {
-        let end = (start + GEMM_ROWS).min(v);
-        let rows = all.subrows(start, end - start);
-        matmul(
-            dst.as_mut().subrows_mut(0, end - start),
-            Accum::Replace,
-            rows,
-            all.transpose(),
-            1.0f32,
-            par,
-        );
-    }
-    std::hint::black_box(&dst);
-    t.elapsed().as_secs_f64()
-}
-
-/// Times the built-in tasks: raw stepping on one thread, then generating 150
-/// demos and evaluating 50 rollouts per operator on all threads.
-pub fn sim(args: &BenchSimArgs) -> Result<()> {
-    use gsr_sim::generate::{eval_seeds, generate};
-    use gsr_sim::{Env, Skill, Task, TaskKind, evaluate};
-    anyhow::ensure!(args.steps > 0, "--steps must be at least 1");
-    say!(
-        "{:<11} {:>14} {:>18} {:>22}",
-        "task",
-        "steps/s (1 thr)",
-        "gen 150 demos (s)",
-        "eval 3x50 rollouts (s)"
-    );
-    for kind in TaskKind::ALL {
-        let mut env = Task(kind).env();
-        env.reset(0);
-        let dim = env.action_dim();
-        let t = Instant::now();
-        for i in 0..args.steps {
-            let a: Vec<f32> = (0..dim)
-                .map(|k| ((i + 7 * k) as f32 * 0.01).sin())
-                .collect();
-            if env.step(&a).success || i % env.horizon() == 0 {
-                env.reset(i as u64);
-            }
-        }
-        let rate = args.steps as f64 / t.elapsed().as_secs_f64();
-        let ops = [(Skill::Better, 50), (Skill::Okay, 50), (Skill::Worse, 50)];
-        let t = Instant::now();
-        generate(Task(kind), &ops, 0, false).map_err(anyhow::Error::msg)?;
-        let gen_s = t.elapsed().as_secs_f64();
-        let seeds = eval_seeds(0, 50);
-        let t = Instant::now();
-        for skill in Skill::ALL {
-            evaluate(
-                &seeds,
-                || Task(kind).env(),
-                || Task(kind).operator(skill),
-                false,
-            );
-        }
-        say!(
-            "{:<11} {:>14.0} {:>18.2} {:>22.2}",
-            kind.name(),
-            rate,
-            gen_s,
-            t.elapsed().as_secs_f64()
-        );
-    }
-    Ok(())
-}
-
-/// Times training and inference of the default MLP and Diffusion policies
-/// on pick-place demos (20 better and 20 worse, recorded in memory).
-pub fn train(args: &BenchTrainArgs) -> Result<()> {
-    use gsr_learn::{Agent, Checkpoint, DemoSet, NetConfig, PolicyConfig, Provenance, TrainConfig};
-    use gsr_sim::generate::generate;
-    use gsr_sim::{Policy, Skill, Task, TaskKind};
-    anyhow::ensure!(
-        args.steps > 0 && args.calls > 0,
-        "--steps and --calls must be at least 1"
-    );
-    let demos = generate(
-        Task(TaskKind::PickPlace),
-        &[(Skill::Better, 20), (Skill::Worse, 20)],
-        0,
-        false,
-    )
-    .map_err(anyhow::Error::msg)?;
-    let set = DemoSet {
-        episodes: demos
-            .iter()
-            .map(|d| {
-                let n = d.episode.actions.len();
-                (
-                    d.episode.observations[..n]
-                        .iter()
-                        .map(|o| o.flat())
-                        .collect(),
-                    d.episode.actions.clone(),
-                )
-            })
-            .collect(),
-        cameras: Vec::new(),
-    };
-    let first = demos[0].episode.observations[0].clone();
-    let about = Provenance {
-        obs_layout: gsr_env::ObsLayout::of(&first),
-        weights: "none".into(),
-        alpha_used: None,
-        beta2_used: None,
-        task: None,
-        job: None,
-        frozen: None,
-    };
-    let weights = vec![1.0; set.frames()];
-    say!("{} frames of pick-place demos, one process:", set.frames());
-    let mut policies: Vec<PolicyConfig> = NetConfig::NAMES
-        .iter()
-        .filter(|&&kind| args.policy.is_none_or(|p| p.to_string() == kind))
-        .map(|kind| PolicyConfig::named(kind).map_err(anyhow::Error::msg))
-        .collect::<Result<_>>()?;
-    if args.paper_size && args.policy.is_none_or(|p| p.to_string() == "diffusion") {
-        policies.push(PolicyConfig::diffusion(gsr_learn::DiffusionConfig {
-            embed: 256,
-            layers: 8,
-            heads: 4,
-            ..gsr_learn::DiffusionConfig::default()
-        }));
-    }
-    let mut timings = Vec::new();
-    for policy in policies {
-        let kind = policy.kind();
-        let config = TrainConfig {
-            steps: args.steps,
-            ..TrainConfig::for_policy(&policy)
-        };
-        let (ckpt, log) =
-            Checkpoint::train(&set, &weights, &policy, &config, about.clone(), |_, _| {
-                ControlFlow::Continue(())
-            })?;
-        let mut agent = Agent::new(ckpt);
-        agent.act(&first);
-        let t = Instant::now();
-        for _ in 0..args.calls {
-            std::hint::black_box(agent.predict());
-        }
-        let per_call = t.elapsed().as_secs_f64() / args.calls as f64;
-        let h = policy.horizons;
-        say!(
-            "{kind}: {:?} (sees {} observations, predicts {} actions, executes {}), batch {}",
-            policy.net,
-            h.obs,
-            h.pred,
-            h.action,
-            config.batch_size
-        );
-        say!(
-            "  training: {:.1} steps/s ({:.1} ms/step)",
-            args.steps as f64 / log.seconds,
-            1e3 * log.seconds / args.steps as f64
-        );
-        say!(
-            "  inference: {:.2} ms per prediction, {:.3} ms per executed action",
-            1e3 * per_call,
-            1e3 * per_call / h.action as f64
-        );
-        timings.push(serde_json::json!({
-            "policy": policy,
-            "batch_size": config.batch_size,
-            "obs_dim": set.obs_dim(),
-            "action_dim": set.action_dim(),
-            "ms_per_step": 1e3 * log.seconds / args.steps as f64,
-            "ms_per_prediction": 1e3 * per_call,
-        }));
-    }
-    if let Some(path) = &args.report {
-        write_result(path, &timings, Vec::new())?;
-    }
-    Ok(())
-}
-
-/// One timed setting of `gsr bench embed`.
-#[derive(serde::Serialize)]
-struct EmbedTiming {
-    model: EmbedModelArg,
-    size: usize,
-    threads: usize,
-    batch: usize,
-    frames_per_s: f64,
-}
-
-/// Times the pretrained encoders' networks at full size with fresh weights
-/// (the arithmetic does not depend on the values) on random inputs, one
-/// batch per thread at a time as `gsr embed` runs them.
-pub fn embed(args: &BenchEmbedArgs) -> Result<()> {
-    use burn::prelude::*;
-    use gsr_learn::vision::pretrained::PretrainedNet;
-    use gsr_learn::vision::resnet::ResNetLayout;
-    use gsr_learn::vision::vit::VitLayout;
-    use ndarray::Array4;
-    anyhow::ensure!(
-        args.batch > 0 && args.batches > 0,
-        "--batch and --batches must be at least 1"
-    );
-    let device = gsr_learn::device::compute_device();
-    let mut results = Vec::new();
-    for &model in &args.models {
-        for &size in &args.sizes {
-            anyhow::ensure!(size >= 32, "--sizes: {size} px is too small for {model}");
-            for &threads in &args.threads {
-                let pool = thread_pool(Some(threads))?;
-                let seconds = pool.install(|| -> Result<f64> {
-                    let frames = Array4::from_shape_vec(
-                        (args.batch, 3, size, size),
-                        Tensor::<4>::random(
-                            [args.batch, 3, size, size],
-                            burn::tensor::Distribution::Normal(0.0, 1.0),
-                            &device,
-                        )
-                        .into_data()
-                        .try_to_vec::<f32>()
-                        .map_err(|e| anyhow::anyhow!("random frames: {e:?}"))?,
-                    )?;
-                    // As `gsr embed` runs them (on the CPU, their own paths).
-                    let net = match model {
-                        EmbedModelArg::Resnet18 => PretrainedNet::resnet(
-                            ResNetLayout {
-                                depth: 18,
-                                width: 64,
-                            }
-                            .init(&device)
-                            .map_err(anyhow::Error::msg)?,
-                            &device,
-                        ),
-                        EmbedModelArg::VitS14 => PretrainedNet::vit(
-                            VitLayout {
-                                width: 384,
-                                depth: 12,
-                                heads: 6,
-                                patch: 14,
-                                grid: 37,
-                                registers: 0,
-                            }
-                            .init(&device)
-                            .map_err(anyhow::Error::msg)?,
-                            &device,
-                        ),
-                    }
-                    .map_err(anyhow::Error::msg)?;
-                    let run = || {
-                        std::hint::black_box(net.forward(frames.view(), &device).ok());
-                    };
-                    run();
-                    // One batch per thread at a time, as `gsr embed` runs them.
-                    let t = Instant::now();
-                    (0..args.batches).into_par_iter().for_each(|_| run());
-                    Ok(t.elapsed().as_secs_f64())
-                })?;
-                let frames_per_s = (args.batch * args.batches) as f64 / seconds;
-                say!(
-                    "{model} {size} px, {threads} thread(s), batch {}: {frames_per_s:.1} frames/s",
-                    args.batch
-                );
-                results.push(EmbedTiming {
-                    model,
-                    size,
-                    threads,
-                    batch: args.batch,
-                    frames_per_s,
-                });
-            }
-        }
-    }
-    if let Some(path) = &args.report {
-        write_result(path, &results, Vec::new())?;
+/// Runs `gsr-bench` with `args` and exits with its status (it prints its
+/// own results and errors).
+pub fn run(args: &[OsString]) -> Result<()> {
+    let program = locate()?;
+    let status = Command::new(&program)
+        .args(args)
+        .status()
+        .with_context(|| format!("cannot run {}", program.display()))?;
+    if !status.success() {
+        std::process::exit(status.code().unwrap_or(1));
     }
     Ok(())
 }

@@ -17,9 +17,9 @@ mod weight;
 use anyhow::{Context, Result};
 use gsr_pipeline::weigh::WeighInput;
 
-use crate::args::{BenchCommand, Command, ResultsCommand};
+use crate::args::{Command, ResultsCommand};
 
-/// Runs a parsed command.
+/// Runs a parsed `gsr` command.
 pub fn run(command: Command) -> Result<()> {
     // Only the commands that run burn read its device setting.
     if matches!(
@@ -29,7 +29,6 @@ pub fn run(command: Command) -> Result<()> {
             | Command::Demo(_)
             | Command::Study(_)
             | Command::Embed(_)
-            | Command::Bench(BenchCommand::Train(_) | BenchCommand::Embed(_))
     ) {
         gsr_learn::device::check_device_env()?;
     }
@@ -49,10 +48,7 @@ pub fn run(command: Command) -> Result<()> {
         Command::Results(ResultsCommand::Docs(args)) => results::docs(&args),
         Command::Results(ResultsCommand::Merge(args)) => results::merge(&args),
         Command::Embed(args) => embed::run(&args),
-        Command::Bench(BenchCommand::Weights(args)) => bench::weights(&args),
-        Command::Bench(BenchCommand::Sim(args)) => bench::sim(&args),
-        Command::Bench(BenchCommand::Train(args)) => bench::train(&args),
-        Command::Bench(BenchCommand::Embed(args)) => bench::embed(&args),
+        Command::Bench { args } => bench::run(&args),
     }
 }
 
@@ -78,7 +74,6 @@ pub(crate) fn open_input(
     )?)
 }
 
-/// A rayon pool of `threads` workers (all cores when `None`).
 /// The worker pool of a weighting run, with its memory budget set for the
 /// process ([`gsr_core::memory::set_budget`]).
 pub(crate) fn workers(args: &crate::args::WorkerArgs) -> Result<rayon::ThreadPool> {
@@ -86,7 +81,8 @@ pub(crate) fn workers(args: &crate::args::WorkerArgs) -> Result<rayon::ThreadPoo
     thread_pool(args.threads)
 }
 
-pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
+/// A rayon pool of `threads` workers (all cores when `None`; 0 is refused).
+pub fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
     if threads == Some(0) {
         anyhow::bail!("--threads must be at least 1");
     }
@@ -100,7 +96,7 @@ pub(crate) fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
 /// `value` with the `provenance` of the run beside it (a key of the object,
 /// or `{"results": value, "provenance": ...}` for a list), naming the
 /// `datasets` it read.
-pub(crate) fn write_result(
+pub fn write_result(
     path: &std::path::Path,
     value: &impl serde::Serialize,
     datasets: Vec<gsr_env::DatasetFingerprint>,

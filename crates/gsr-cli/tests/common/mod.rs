@@ -42,33 +42,7 @@ pub fn ok(args: &[&str]) -> Output {
     res
 }
 
-/// Checks the provenance a results file carries: this build (version,
-/// commit when built from git), a UTC date, the CPU, the threads, the
-/// command (holding `subcommand`) and `datasets` dataset fingerprints.
-#[allow(dead_code)] // each test file compiles this module; not all use it
-pub fn assert_provenance(p: &serde_json::Value, subcommand: &str, datasets: usize) {
-    assert_eq!(p["build"]["version"], env!("CARGO_PKG_VERSION"), "{p}");
-    if let Some(commit) = p["build"]["commit"].as_str() {
-        assert_eq!(commit.len(), 40, "{p}");
-    }
-    let date = p["date"].as_str().unwrap();
-    assert!(date.len() == 20 && date.ends_with('Z'), "{p}");
-    assert!(!p["cpu"].as_str().unwrap().is_empty(), "{p}");
-    assert!(p["threads"].as_u64().unwrap() >= 1, "{p}");
-    let command: Vec<&str> = p["command"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|c| c.as_str().unwrap())
-        .collect();
-    assert!(command.contains(&subcommand), "{p}");
-    let prints = p["datasets"].as_array().unwrap();
-    assert_eq!(prints.len(), datasets, "{p}");
-    for d in prints {
-        assert_eq!(d["lengths_sha256"].as_str().unwrap().len(), 64, "{p}");
-        assert!(
-            d["frames"].as_u64().unwrap() > 0 && d["bytes"].as_u64().unwrap() > 0,
-            "{p}"
-        );
-    }
-}
+#[allow(unused_imports)] // each test file compiles this module; not all use it
+pub use provenance::assert_provenance;
+
+mod provenance;

@@ -1,12 +1,26 @@
-//! Flags of `gsr bench`.
+//! Flags of `gsr-bench` (run as `gsr bench` too). The GSR parameter flags
+//! and the policy names are `gsr`'s own ([`gsr_cli::args`]).
 
 use std::path::PathBuf;
 
-use clap::{Args, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use gsr_cli::args::{GsrArgs, PolicyArg};
 
-use super::{GsrArgs, PolicyArg};
+/// gsr's developer benchmarks, on data they make themselves (`gsr bench ...`
+/// runs this binary): the weighting's stages, the simulators, the policies
+/// and the encoders' networks.
+#[derive(Debug, Parser)]
+#[command(name = "gsr-bench", version, about, long_about = None)]
+pub struct Cli {
+    /// More log output on stderr (-v info, -vv debug); RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    /// Which benchmark.
+    #[command(subcommand)]
+    pub command: BenchCommand,
+}
 
-/// `gsr bench ...`
+/// The benchmarks.
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
     /// Time each stage of the weighting, with peak resident memory, on synthetic
