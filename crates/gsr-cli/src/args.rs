@@ -1,15 +1,19 @@
 //! Command-line flags. Defaults come from the library types (never restated).
 
+mod rank;
 mod results;
 mod study;
+mod sweep;
 mod tasks;
 mod train;
 mod weigh;
 
 use std::path::PathBuf;
 
+pub use rank::RankArgs;
 pub use results::{BenchmarkArgs, DocsArgs, MergeArgs, ResultsCommand, TableArgs};
 pub use study::StudyArgs;
+pub use sweep::SweepArgs;
 pub use tasks::{DemoArgs, EvalArgs, GenArgs, GenFormatArg, PlotArgs, RenderArgs, TaskArg};
 pub use train::{IqlArgs, PolicyArg, TrainArgs, TrainLoopArgs, VisionArgs};
 pub use weigh::{
@@ -17,9 +21,7 @@ pub use weigh::{
 };
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use gsr_core::{
-    Alpha, Beta2, DEFAULT_ALPHA, EdgeSearch, FailedEpisodes, GsrParams, KnnMethod, Normalize,
-};
+use gsr_core::{Alpha, Beta2, EdgeSearch, FailedEpisodes, GsrParams, KnnMethod, Normalize};
 use gsr_data::{FeatureNorm, Format};
 
 /// GSR (Graph Search and Retrieval): weight imperfect robot demonstrations for
@@ -319,65 +321,4 @@ impl From<FeatureNormArg> for FeatureNorm {
             FeatureNormArg::None => FeatureNorm::None,
         }
     }
-}
-
-/// Flags of `gsr sweep`.
-#[derive(Debug, Args)]
-pub struct SweepArgs {
-    /// Dataset and features.
-    #[command(flatten)]
-    pub data: DatasetArgs,
-    /// Directory to create: `sweep.md`, `sweep.json`, `sweep.html` and `weight_cdf.png`.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// alpha values to try, comma-separated; `auto` adds the alpha GSR chooses from the
-    /// graph (as `gsr weight --alpha auto`), listed as `auto (chosen)`.
-    #[arg(long, value_delimiter = ',', default_values_t = [Alpha::Value(DEFAULT_ALPHA)])]
-    pub alpha: Vec<Alpha>,
-    /// beta1 values to try, comma-separated.
-    #[arg(long, value_delimiter = ',', default_values_t = [0.5, 1.0, 2.0, 4.0, 8.0])]
-    pub beta1: Vec<f64>,
-    /// beta2 values to try, comma-separated; `auto` adds the beta2 GSR chooses for a 40%
-    /// effective share (as `gsr weight --beta2 auto`), listed as `auto (chosen)`.
-    #[arg(long, value_delimiter = ',', default_values_t = [GsrParams::default().beta2])]
-    pub beta2: Vec<Beta2>,
-    /// Read the `features` of an .npz feature file in row blocks, keeping only the
-    /// vertex rows in memory, as `gsr weight --out-of-core` [default: off].
-    #[arg(long)]
-    pub out_of_core: bool,
-    /// Worker threads and the memory budget.
-    #[command(flatten)]
-    pub workers: WorkerArgs,
-    /// Neighbour-search settings, shared by every setting of the sweep.
-    #[command(flatten)]
-    pub search: SearchArgs,
-}
-
-/// Flags of `gsr rank`.
-#[derive(Debug, Args)]
-pub struct RankArgs {
-    /// Dataset and features.
-    #[command(flatten)]
-    pub data: DatasetArgs,
-    /// The ranking to write: `.csv` or `.parquet`, one row per demo, best first.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Write the demos to keep: into the robomimic file as filter key mask/NAME
-    /// (the file is rewritten through a copy; an existing key is refused), or for
-    /// other formats as NAME.json (episode indices) beside --out.
-    #[arg(long, value_name = "NAME")]
-    pub write_mask: Option<String>,
-    /// Share of the ranked demos the mask keeps, best first (0 < share <= 1).
-    #[arg(long, default_value_t = 0.8)]
-    pub keep: f64,
-    /// Read the `features` of an .npz feature file in row blocks, keeping only the
-    /// vertex rows in memory, as `gsr weight --out-of-core` [default: off].
-    #[arg(long)]
-    pub out_of_core: bool,
-    /// Worker threads and the memory budget.
-    #[command(flatten)]
-    pub workers: WorkerArgs,
-    /// GSR parameters.
-    #[command(flatten)]
-    pub gsr: GsrArgs,
 }

@@ -2037,3 +2037,55 @@ fn bench_runs_the_benchmark_binary_with_its_arguments() {
         "{res:?}"
     );
 }
+
+#[test]
+fn a_ranking_job_file_writes_what_rank_writes() {
+    let dir = tmp();
+    let npz = path(&dir, "d.npz");
+    Npz::demo().write(&npz);
+    let by_flags = path(&dir, "flags.csv");
+    let res = ok(&[
+        "rank",
+        s(&npz),
+        "--out",
+        s(&by_flags),
+        "--beta1",
+        "4",
+        "--write-mask",
+        "best",
+        "--keep",
+        "0.5",
+    ]);
+    assert!(
+        String::from_utf8_lossy(&res.stdout).contains("episode list best ("),
+        "{res:?}"
+    );
+    // The same run as a job file: the weights output swapped for a ranking.
+    let by_job = path(&dir, "job.csv");
+    let toml = ok(&[
+        "weight",
+        s(&npz),
+        "--out",
+        s(&path(&dir, "unused.npy")),
+        "--beta1",
+        "4",
+        "--print-config",
+    ]);
+    let toml = String::from_utf8_lossy(&toml.stdout).replace(
+        &format!("weights = \"{}\"", s(&path(&dir, "unused.npy"))),
+        &format!("ranking = \"{}\"", s(&by_job)),
+    ) + "\n[outputs.keep]\nname = \"kept\"\nshare = 0.5\n";
+    let job = path(&dir, "rank.toml");
+    std::fs::write(&job, toml).unwrap();
+    ok(&["weight", "--config", s(&job)]);
+    assert_eq!(
+        std::fs::read(&by_flags).unwrap(),
+        std::fs::read(&by_job).unwrap()
+    );
+    let list = |name: &str| read(&path(&dir, &format!("{name}.json")))["episodes"].clone();
+    assert_eq!(list("best"), list("kept"));
+    assert!(!path(&dir, "unused.npy").exists());
+    // A flag beside a job file would be ignored, so it is refused.
+    let res = gsr(&["weight", "--config", s(&job), "--hindsight", "0.3"]);
+    assert_eq!(res.status.code(), Some(2), "{res:?}");
+}

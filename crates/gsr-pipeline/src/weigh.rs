@@ -8,7 +8,9 @@
 
 mod input;
 mod page;
+mod ranking;
 mod ray;
+mod sweep;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -22,7 +24,9 @@ use serde::{Deserialize, Serialize};
 
 pub use self::input::{Streamed, WeighInput};
 pub use self::page::{episode_groups, report_camera, write_page_dir, write_report_dir};
+pub use self::ranking::{KeepSpec, Kept, KeptInto, Ranking};
 pub use self::ray::RaySpec;
+pub use self::sweep::{Grid, Swept};
 use crate::embed_cache::EmbedCache;
 use crate::error::{PipelineError, WithContext, invalid};
 use crate::job::{DataSpec, FeatureSpec, job_toml, read_job_value};
@@ -98,16 +102,36 @@ pub struct Outputs {
     /// `data/<demo>/weights`, or a LeRobot `weight` column).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub copy: Option<PathBuf>,
+    /// The demos ranked by their weights, best first (`.csv` or
+    /// `.parquet`, one row per demo: `gsr rank`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ranking: Option<PathBuf>,
+    /// With a ranking: the best demos recorded as worth keeping.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub keep: Option<KeepSpec>,
 }
 
 impl Outputs {
-    /// The files and directories the run writes (the saved search apart).
-    fn paths(&self) -> Vec<&Path> {
-        [&self.weights, &self.report, &self.report_dir, &self.copy]
-            .into_iter()
-            .flatten()
-            .map(PathBuf::as_path)
-            .collect()
+    /// The files and directories the run writes (the saved search and a
+    /// dataset's filter key apart).
+    fn paths(&self) -> Vec<PathBuf> {
+        let list = self
+            .ranking
+            .as_deref()
+            .zip(self.keep.as_ref())
+            .map(|(ranking, keep)| keep.episode_list(ranking));
+        [
+            &self.weights,
+            &self.report,
+            &self.report_dir,
+            &self.copy,
+            &self.ranking,
+        ]
+        .into_iter()
+        .flatten()
+        .cloned()
+        .chain(list)
+        .collect()
     }
 }
 
@@ -122,6 +146,8 @@ pub struct Weighed {
     pub description: String,
     /// The figures of the report page, when one was written.
     pub figures: Option<usize>,
+    /// The ranking of the demos, when one was written.
+    pub ranking: Option<Ranking>,
     /// Seconds from the start of the run to its outputs written.
     pub seconds: f64,
 }
@@ -142,20 +168,30 @@ impl WeighJob {
     /// Refuses settings that are invalid or do not go together, naming them
     /// by their flag and their job-file key.
     pub fn validate(&self) -> Result<(), PipelineError> {
-        self.params.validate()?;
-        self.features.validate()?;
-        let data = &self.data;
-        if data.obs_keys.is_some() || data.image_keys.is_some() || data.frozen_encoder.is_some() {
-            return invalid(
-                "a weighting job's keys are its features' (features.obs_keys, features.image_keys, \
-                 features.encoder), not data.obs_keys, data.image_keys or data.frozen_encoder",
-            );
-        }
+        self.validate_reading()?;
         let out = &self.outputs;
         if out.paths().is_empty() {
             return invalid(
-                "the job writes nothing: give outputs.weights (--out), report, report_dir or copy",
+                "the job writes nothing: give outputs.weights (--out), report, report_dir, copy or ranking",
             );
+        }
+        if let Some(keep) = &out.keep {
+            keep.validate()?;
+            if out.ranking.is_none() {
+                return invalid(
+                    "outputs.keep (--write-mask) keeps the best of a ranking: give outputs.ranking",
+                );
+            }
+        }
+        if let Some(path) = &out.ranking
+            && !path
+                .extension()
+                .is_some_and(|e| e == "csv" || e == "parquet")
+        {
+            return invalid(format!(
+                "{}: a ranking (outputs.ranking) is written as .csv or .parquet",
+                path.display()
+            ));
         }
         if let Some(path) = &out.weights {
             WeightsFormat::from_path(path)?;
@@ -171,13 +207,29 @@ impl WeighJob {
                  (--report-dir, outputs.report_dir) draws them; use auto or listed",
             );
         }
-        let search = &self.search;
-        if search.out_of_core && (out.report_dir.is_some() || out.copy.is_some()) {
+        if self.search.out_of_core && (out.report_dir.is_some() || out.copy.is_some()) {
             return invalid(
                 "--out-of-core (search.out_of_core) writes no report page or dataset copy \
                  (--report-dir, --write-copy)",
             );
         }
+        Ok(())
+    }
+
+    /// The rules of what a job reads and how it searches (its data,
+    /// features, parameters and search), outputs apart: [`WeighJob::validate`]
+    /// and a sweep's.
+    fn validate_reading(&self) -> Result<(), PipelineError> {
+        self.params.validate()?;
+        self.features.validate()?;
+        let data = &self.data;
+        if data.obs_keys.is_some() || data.image_keys.is_some() || data.frozen_encoder.is_some() {
+            return invalid(
+                "a weighting job's keys are its features' (features.obs_keys, features.image_keys, \
+                 features.encoder), not data.obs_keys, data.image_keys or data.frozen_encoder",
+            );
+        }
+        let search = &self.search;
         if let Some(ray) = &search.ray {
             ray.validate()?;
             if search.out_of_core || search.update.is_some() {
@@ -253,7 +305,8 @@ impl WeighJob {
         }
         // The search read by `update` is an input too, which only `save`
         // may replace (a search updated in place).
-        let outputs = out.paths();
+        let output_paths = out.paths();
+        let outputs: Vec<&Path> = output_paths.iter().map(PathBuf::as_path).collect();
         let every_output: Vec<&Path> = outputs
             .iter()
             .copied()
@@ -279,15 +332,7 @@ impl WeighJob {
             .transpose()?;
         let started = Instant::now();
         let scaling = saved.as_ref().and_then(|f| f.scaling.as_ref());
-        let input = WeighInput::open(
-            &self.data,
-            &self.features,
-            self.search.out_of_core,
-            params.stride,
-            cache,
-            scaling,
-            observer,
-        )?;
+        let input = self.read_input(&params, cache, scaling, observer)?;
         let data = input.loaded();
         let camera = match (&out.report_dir, data) {
             (Some(_), Some(data)) => report_camera(data, out.report_camera.as_deref())?,
@@ -303,11 +348,6 @@ impl WeighJob {
                 "--write-copy (outputs.copy) writes robomimic and LeRobot datasets; for this input use the sidecar (--out)",
             );
         }
-        observer.line(&format!(
-            "{} (read in {:.3}s)",
-            input.description(),
-            started.elapsed().as_secs_f64()
-        ));
         let from_cluster = match (&self.search.ray, data) {
             (Some(ray), Some(data)) => {
                 let beside = outputs.first().copied().unwrap_or(Path::new("."));
@@ -377,14 +417,66 @@ impl WeighJob {
             )?),
             _ => None,
         };
+        let ranked = out
+            .ranking
+            .as_ref()
+            .map(|_| ranking::ranked_demos(&output, &input));
+        let filter_key = ranking::takes_filter_key(&input);
+        let description = input.description().to_string();
+        // A dataset given a filter key is replaced when the staging commits:
+        // the run lets go of it first.
+        drop(input);
+        let ranking = match (&out.ranking, ranked) {
+            (Some(path), Some(demos)) => Some(ranking::stage(
+                &mut staging,
+                path,
+                out.keep.as_ref(),
+                demos,
+                &self.data.path,
+                filter_key,
+                &params,
+            )?),
+            _ => None,
+        };
         staging.commit()?;
         Ok(Weighed {
             output,
             params,
-            description: input.description().to_string(),
+            description,
             figures,
+            ranking,
             seconds: started.elapsed().as_secs_f64(),
         })
+    }
+}
+
+impl WeighJob {
+    /// Reads the job's features for `params`' stride (through `cache` for an
+    /// encoder's embeddings; with `scaling`, a saved search's column
+    /// statistics) and says what they are.
+    fn read_input(
+        &self,
+        params: &GsrParams,
+        cache: Option<&EmbedCache>,
+        scaling: Option<&gsr_data::features::ColumnScaling>,
+        observer: &dyn Observer,
+    ) -> Result<WeighInput, PipelineError> {
+        let started = Instant::now();
+        let input = WeighInput::open(
+            &self.data,
+            &self.features,
+            self.search.out_of_core,
+            params.stride,
+            cache,
+            scaling,
+            observer,
+        )?;
+        observer.line(&format!(
+            "{} (read in {:.3}s)",
+            input.description(),
+            started.elapsed().as_secs_f64()
+        ));
+        Ok(input)
     }
 }
 
@@ -406,6 +498,13 @@ mod tests {
                 ..Outputs::default()
             },
             ..WeighJob::new(DataSpec::new("d.hdf5"))
+        }
+    }
+
+    fn keep(name: &str, share: f64) -> KeepSpec {
+        KeepSpec {
+            name: name.into(),
+            share,
         }
     }
 
@@ -456,6 +555,28 @@ mod tests {
                 "exact",
             ),
             (Box::new(|j| j.params.beta2 = f64::NAN.into()), "beta2"),
+            (
+                Box::new(|j| j.outputs.keep = Some(keep("best", 0.5))),
+                "give outputs.ranking",
+            ),
+            (
+                Box::new(|j| {
+                    j.outputs.ranking = Some("r.csv".into());
+                    j.outputs.keep = Some(keep("best", 0.0));
+                }),
+                "outputs.keep.share",
+            ),
+            (
+                Box::new(|j| {
+                    j.outputs.ranking = Some("r.csv".into());
+                    j.outputs.keep = Some(keep("../best", 0.5));
+                }),
+                "outputs.keep.name",
+            ),
+            (
+                Box::new(|j| j.outputs.ranking = Some("r.txt".into())),
+                ".csv or .parquet",
+            ),
         ];
         for (change, needle) in cases {
             let mut bad = job();
@@ -466,10 +587,52 @@ mod tests {
     }
 
     #[test]
+    fn a_sweep_writes_its_directory_only_and_weighs_every_combination() {
+        use gsr_core::{Alpha, Beta2};
+        let grid = Grid {
+            alpha: vec![Alpha::Value(0.5), Alpha::Auto],
+            beta1: vec![1.0, 4.0],
+            beta2: vec![Beta2::Value(1.0)],
+        };
+        let sweep = |j: &WeighJob, g: &Grid| {
+            j.sweep(g, Path::new("no-such-sweep"), None, &crate::Quiet)
+                .err()
+                .expect("refused")
+                .to_string()
+        };
+        assert!(sweep(&job(), &grid).contains("directory only"));
+        let mut kept = WeighJob::new(DataSpec::new("d.hdf5"));
+        kept.search.save = Some("s.npz".into());
+        assert!(sweep(&kept, &grid).contains("directory only"));
+        let bare = WeighJob::new(DataSpec::new("d.hdf5"));
+        let empty = Grid {
+            beta1: Vec::new(),
+            ..grid.clone()
+        };
+        assert!(sweep(&bare, &empty).contains("at least one value"));
+        let settings: Vec<(Alpha, f64)> = grid
+            .settings(&bare.params)
+            .iter()
+            .map(|p| (p.alpha, p.beta1))
+            .collect();
+        assert_eq!(
+            settings,
+            [
+                (Alpha::Value(0.5), 1.0),
+                (Alpha::Value(0.5), 4.0),
+                (Alpha::Auto, 1.0),
+                (Alpha::Auto, 4.0)
+            ]
+        );
+    }
+
+    #[test]
     fn a_job_round_trips_through_toml_and_unknown_keys_are_refused() {
         let mut j = job();
         j.params.beta1 = 4.0;
         j.search.save = Some("s.npz".into());
+        j.outputs.ranking = Some("r.parquet".into());
+        j.outputs.keep = Some(keep("best", 0.5));
         let text = j.to_toml().unwrap();
         let back: WeighJob = toml::from_str(&text).unwrap();
         assert_eq!(back, j);

@@ -122,6 +122,20 @@ def test_a_weighing_job_gives_the_cli_bytes(maze, tmp_path):
         gsr.weigh({"data": {"path": str(maze)}, "outputs": {}}, progress=False)
 
 
+def test_a_ranking_job_gives_the_bytes_of_gsr_rank(maze, tmp_path):
+    """gsr.weigh with a ranking output writes what `gsr rank` writes (a
+    params table without hindsight means 0, as old files do, so the default
+    is named)."""
+    cli("rank", maze, "--out", tmp_path / "cli.csv", "--beta1", "4")
+    out = gsr.weigh({
+        "data": {"path": str(maze)},
+        "params": {"beta1": 4.0, "hindsight": gsr.default_params()["hindsight"]},
+        "outputs": {"ranking": str(tmp_path / "py.csv")},
+    }, progress=False)
+    assert out["report"]["episodes"] > 0
+    assert (tmp_path / "py.csv").read_bytes() == (tmp_path / "cli.csv").read_bytes()
+
+
 def test_layouts_and_precisions(npz):
     _, x, ends = npz
     w64, _ = gsr.compute_weights(x, ends)

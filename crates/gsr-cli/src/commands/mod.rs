@@ -15,7 +15,6 @@ mod train;
 mod weight;
 
 use anyhow::{Context, Result};
-use gsr_pipeline::weigh::WeighInput;
 
 use crate::args::{Command, ResultsCommand};
 
@@ -50,28 +49,6 @@ pub fn run(command: Command) -> Result<()> {
         Command::Embed(args) => embed::run(&args),
         Command::Bench { args } => bench::run(&args),
     }
-}
-
-/// Opens the dataset the flags name as a weighting run reads it
-/// ([`WeighInput::open`]): its low-dim keys or an encoder's embeddings of
-/// its camera frames, or with `out_of_core` an `.npz`'s features streamed.
-/// `vertex_stride` is the GSR stride the features are for.
-pub(crate) fn open_input(
-    args: &crate::args::DatasetArgs,
-    out_of_core: bool,
-    vertex_stride: usize,
-) -> Result<WeighInput> {
-    let (data, features) = args.read.specs(&args.dataset)?;
-    let cache = args.read.cache_for(features.encoder.is_some())?;
-    Ok(WeighInput::open(
-        &data,
-        &features,
-        out_of_core,
-        vertex_stride,
-        cache.as_ref(),
-        None,
-        &gsr_pipeline::Bars::new(),
-    )?)
 }
 
 /// The worker pool of a weighting run, with its memory budget set for the

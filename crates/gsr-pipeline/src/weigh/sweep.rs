@@ -1,0 +1,309 @@
+//! A sweep (`gsr sweep`): the weights of a grid of alpha, beta1 and beta2
+//! from one neighbour search, as a table (markdown, JSON, HTML) and the
+//! overlaid weight distributions, in a new directory.
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+use gsr_core::{Alpha, Beta2, Episodes, GsrOutput, GsrParams, NeighbourSearch, effective_share};
+use gsr_report::analysis::group_stats;
+use gsr_report::figures::weight_cdf;
+use gsr_report::html::{Page, markdown_table};
+use serde::Serialize;
+
+use super::{WeighJob, episode_groups, write_page_dir};
+use crate::embed_cache::EmbedCache;
+use crate::error::{PipelineError, WithContext, invalid};
+use crate::observer::Observer;
+
+/// The settings of a sweep: every combination of the listed values, with
+/// the job's other parameters (the neighbour search's among them).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Grid {
+    /// alpha values (`auto` adds the alpha GSR chooses).
+    pub alpha: Vec<Alpha>,
+    /// beta1 values.
+    pub beta1: Vec<f64>,
+    /// beta2 values (`auto` adds the beta2 GSR chooses).
+    pub beta2: Vec<Beta2>,
+}
+
+impl Grid {
+    /// Every combination, alpha slowest and beta2 fastest, on `base`'s other
+    /// parameters.
+    pub fn settings(&self, base: &GsrParams) -> Vec<GsrParams> {
+        self.alpha
+            .iter()
+            .flat_map(|&alpha| {
+                self.beta1.iter().flat_map(move |&beta1| {
+                    self.beta2.iter().map(move |&beta2| GsrParams {
+                        alpha,
+                        beta1,
+                        beta2,
+                        ..base.clone()
+                    })
+                })
+            })
+            .collect()
+    }
+}
+
+/// What a sweep wrote.
+pub struct Swept {
+    /// The table as markdown (`sweep.md`).
+    pub markdown: String,
+}
+
+/// One setting's outcome.
+#[derive(Debug, Serialize)]
+struct Row {
+    /// The alpha the weights used (under `auto`, the one chosen).
+    alpha: f64,
+    /// Whether `alpha` was chosen by `--alpha auto`.
+    alpha_auto: bool,
+    beta1: f64,
+    /// The beta2 the weights used (under `auto`, the one chosen).
+    beta2: f64,
+    /// Whether `beta2` was chosen by `--beta2 auto`.
+    beta2_auto: bool,
+    augmented_edges: usize,
+    cross_episode_share: f64,
+    reachable_share: f64,
+    weight_min: Option<f64>,
+    weight_median: Option<f64>,
+    weight_max: Option<f64>,
+    rejected_fraction: f64,
+    /// Mean frame weight per group (operator or skill filter key), in group order.
+    group_means: Vec<(String, f64)>,
+    /// The waste AUC against the operators' step labels, when the dataset has them.
+    waste_auc: Option<f64>,
+    /// The effective share of the frames, `(sum w)^2 / (frames * sum w^2)`:
+    /// 1 for equal weights, small when a few frames hold the weight.
+    effective_share: f64,
+    seconds: f64,
+}
+
+impl WeighJob {
+    /// Runs a sweep of this job's data, features and parameters over
+    /// `grid` into the new directory `dir`, on the current rayon pool: one
+    /// neighbour search, then each setting's weights. The job writes
+    /// nothing else (no `outputs`) and keeps no search (`search.save`,
+    /// `update`, `ray`); `search.out_of_core` streams an `.npz`.
+    pub fn sweep(
+        &self,
+        grid: &Grid,
+        dir: &Path,
+        cache: Option<&EmbedCache>,
+        observer: &dyn Observer,
+    ) -> Result<Swept, PipelineError> {
+        self.validate_reading()?;
+        if self.outputs.paths().len() + usize::from(self.keeps_search()) > 0 {
+            return invalid(
+                "a sweep writes its directory only: no outputs, saved, updated or cluster search",
+            );
+        }
+        if grid.alpha.is_empty() || grid.beta1.is_empty() || grid.beta2.is_empty() {
+            return invalid("--alpha, --beta1 and --beta2 need at least one value each");
+        }
+        let settings = grid.settings(&self.params);
+        for p in &settings {
+            p.validate()?;
+        }
+        if dir.exists() {
+            return invalid(format!(
+                "{}: already exists; choose a new directory",
+                dir.display()
+            ));
+        }
+        gsr_atomic::refuse_clashes(&self.input_files(), &[dir])?;
+        let input = self.read_input(&self.params, cache, None, observer)?;
+        let (groups, labels) = match input.loaded() {
+            Some(data) => (
+                episode_groups(data)?,
+                crate::labels::frame_labels(&data.opened, &data.episode_ids)?,
+            ),
+            None => (None, None),
+        };
+        let at = || self.data.path.display().to_string();
+        let t = Instant::now();
+        let search = NeighbourSearch::new(
+            input.features(),
+            input.episodes(),
+            &settings[0],
+            observer.weights_progress(),
+        )
+        .within(at)?;
+        let search_s = t.elapsed().as_secs_f64();
+        let mut rows = Vec::with_capacity(settings.len());
+        let mut weights = Vec::with_capacity(settings.len());
+        for params in &settings {
+            let t = Instant::now();
+            let out = search.weights(params, &gsr_core::NoProgress).within(at)?;
+            let mut row = Row::of(
+                params,
+                &out,
+                input.episodes(),
+                groups.as_deref(),
+                t.elapsed().as_secs_f64(),
+            );
+            row.waste_auc = labels
+                .as_ref()
+                .and_then(|l| crate::labels::waste_auc(&out.frame_weights_f32(), l));
+            rows.push(row);
+            weights.push(out.frame_weights);
+        }
+        let series: Vec<(String, Vec<f64>)> = rows.iter().map(Row::label).zip(weights).collect();
+        let cdf = weight_cdf("weight_cdf.png", &series)?;
+
+        let (header, cells) = table(&rows);
+        let p = &self.params;
+        let mut markdown = format!(
+            "# gsr sweep: {}\n\n{}\n\nOne neighbour search ({search_s:.2}s: stride {}, K {}, M {}) for {} settings.\n\n",
+            at(),
+            input.description(),
+            p.stride,
+            p.neighbors,
+            p.tol_neighbors,
+            settings.len()
+        );
+        markdown.push_str(&markdown_table(&header, &cells));
+        writeln!(markdown, "\n![weight CDF](weight_cdf.png)").expect("a String takes text");
+        let mut page = Page::new(&format!("GSR sweep: {}", at()));
+        page.paragraph(input.description())
+            .paragraph(&format!(
+                "One neighbour search ({search_s:.2}s) reused for {} settings.",
+                settings.len()
+            ))
+            .figure(&cdf);
+        let header_refs: Vec<&str> = header.iter().map(String::as_str).collect();
+        page.table(&header_refs, &cells, true);
+        let json = serde_json::to_string_pretty(&serde_json::json!({
+            "dataset": at(), "search_seconds": search_s, "search": search.params(), "runs": rows,
+        }))
+        .expect("a sweep's rows serialise");
+        let html = page.finish();
+        write_page_dir(
+            dir,
+            &[cdf],
+            &[
+                ("sweep.md", markdown.as_bytes()),
+                ("sweep.json", json.as_bytes()),
+                ("sweep.html", html.as_bytes()),
+            ],
+        )?;
+        Ok(Swept { markdown })
+    }
+}
+
+impl Row {
+    /// The row of one setting's weights.
+    fn of(
+        params: &GsrParams,
+        out: &GsrOutput,
+        episodes: &Episodes,
+        groups: Option<&[String]>,
+        seconds: f64,
+    ) -> Self {
+        let r = &out.report;
+        Row {
+            alpha: r.alpha,
+            alpha_auto: params.alpha == Alpha::Auto,
+            beta1: params.beta1,
+            beta2: r.beta2.unwrap_or_default(),
+            beta2_auto: params.beta2 == Beta2::Auto,
+            augmented_edges: r.augmented_edges,
+            cross_episode_share: r.augmented_edges_cross_episode as f64
+                / r.augmented_edges.max(1) as f64,
+            reachable_share: r.reachable_vertices as f64 / r.vertices as f64,
+            weight_min: r.frame_weight.min,
+            weight_median: r.frame_weight.median,
+            weight_max: r.frame_weight.max,
+            rejected_fraction: r.rejected_fraction,
+            group_means: groups
+                .map(|g| {
+                    group_stats(&out.frame_weights, episodes, g)
+                        .into_iter()
+                        .map(|s| (s.name, s.mean))
+                        .collect()
+                })
+                .unwrap_or_default(),
+            waste_auc: None,
+            effective_share: effective_share(&out.frame_weights),
+            seconds,
+        }
+    }
+
+    /// The setting as the figure's legend names it.
+    fn label(&self) -> String {
+        format!(
+            "α {} β1 {} β2 {}",
+            chosen_text(self.alpha, self.alpha_auto),
+            self.beta1,
+            chosen_text(self.beta2, self.beta2_auto)
+        )
+    }
+}
+
+/// A parameter of a row as the table shows it: `1`, or `auto (1.125)`
+/// when it was chosen.
+fn chosen_text(value: f64, auto: bool) -> String {
+    if auto {
+        format!("auto ({value})")
+    } else {
+        value.to_string()
+    }
+}
+
+/// The table's header and cells.
+fn table(rows: &[Row]) -> (Vec<String>, Vec<Vec<String>>) {
+    let group_names: Vec<String> = rows[0].group_means.iter().map(|g| g.0.clone()).collect();
+    let mut header: Vec<String> = [
+        "alpha",
+        "beta1",
+        "beta2",
+        "aug. edges",
+        "cross-episode",
+        "reach goal",
+        "weight min / median / max",
+        "frames < 0.1",
+        "effective share",
+    ]
+    .map(String::from)
+    .to_vec();
+    header.extend(group_names.iter().map(|g| format!("mean {g}")));
+    let labelled = rows.iter().any(|r| r.waste_auc.is_some());
+    if labelled {
+        header.push("waste AUC".into());
+    }
+    header.push("seconds".into());
+    let f = |x: Option<f64>| x.map_or("-".into(), |v| format!("{v:.3}"));
+    let cells: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            let mut c = vec![
+                chosen_text(r.alpha, r.alpha_auto),
+                r.beta1.to_string(),
+                chosen_text(r.beta2, r.beta2_auto),
+                r.augmented_edges.to_string(),
+                format!("{:.1}%", 100.0 * r.cross_episode_share),
+                format!("{:.1}%", 100.0 * r.reachable_share),
+                format!(
+                    "{} / {} / {}",
+                    f(r.weight_min),
+                    f(r.weight_median),
+                    f(r.weight_max)
+                ),
+                format!("{:.1}%", 100.0 * r.rejected_fraction),
+                format!("{:.1}%", 100.0 * r.effective_share),
+            ];
+            c.extend(r.group_means.iter().map(|g| format!("{:.3}", g.1)));
+            if labelled {
+                c.push(f(r.waste_auc));
+            }
+            c.push(format!("{:.3}", r.seconds));
+            c
+        })
+        .collect();
+    (header, cells)
+}
