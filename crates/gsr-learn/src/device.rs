@@ -40,7 +40,7 @@ pub fn compute_device() -> Device {
 }
 
 /// Whether `device` is burn's CPU backend, where some inference runs on
-/// gsr's own CPU path instead (`vision::resnet::FrozenResNet`).
+/// gsr's own CPU path instead (`vision::resnet::CpuResNet`).
 pub fn is_cpu(device: &Device) -> bool {
     *device == Device::flex()
 }

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::ema::soft_update;
 use crate::error::LearnError;
-use crate::policies::mlp::Mlp;
+use crate::nn::Mlp;
 
 /// IQL settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -229,7 +229,7 @@ pub fn iql_weights(
     let device = crate::device::compute_device().autodiff();
     let (od, ad) = (t.obs_dim, t.action_dim);
     let (mut v, mut q) = {
-        let _guard = crate::policies::init_lock();
+        let _guard = crate::nn::init_lock();
         device.seed(cfg.seed);
         let v = critic(od, cfg, &device);
         let q = TwinQ {

@@ -15,6 +15,8 @@
 //!   [`ema`] the parameter averages it and IQL use.
 //! * [`checkpoint`]: weights (safetensors) + JSON config + normalisers.
 //! * [`iql`]: the IQL baseline's advantage weights.
+//! * [`nn`]: what the policies and the vision encoders both build on (the
+//!   MLP, seeded initialisation, the loss check), so neither imports the other.
 //! * [`device`]: the CPU backend, or a GPU one with `--features cuda|wgpu`.
 //! * [`agent`]: a trained policy as a [`gsr_env::Policy`], keeping the
 //!   observation history and executing action chunks.
@@ -26,6 +28,7 @@ pub mod device;
 pub mod ema;
 pub mod error;
 pub mod iql;
+pub mod nn;
 pub mod normalize;
 pub mod policies;
 pub mod train;

@@ -247,23 +247,6 @@ fn check_weights(weights: &[f32], samples: usize) -> Result<(), LearnError> {
     Ok(())
 }
 
-/// The value of a step's loss; a non-finite one stops the training with an
-/// error instead of writing a network nothing can use.
-pub(crate) fn finite_loss(loss: &Tensor<1>, step: usize) -> Result<f32, LearnError> {
-    let value = loss
-        .clone()
-        .into_data()
-        .try_to_vec::<f32>()
-        .map_err(|e| LearnError::Data(format!("{e:?}")))?[0];
-    if value.is_finite() {
-        Ok(value)
-    } else {
-        Err(LearnError::Data(format!(
-            "training diverged: the loss is {value} at step {step} (try a lower learning rate)"
-        )))
-    }
-}
-
 /// Fills `out` with the frames of the history of sample `i` of `samples`,
 /// for row `r` of a minibatch: per camera, `obs_horizon` prepared frames,
 /// each cropped at a window drawn from `rng`.
@@ -371,7 +354,7 @@ fn fit<M: Objective>(
         let wt = Tensor::<1>::from_data(TensorData::new(w.clone(), [b]), &device);
         let rows = model.condition(batch);
         let loss = weighted_mean(model.head.sample_losses(rows, y, &mut noise_rng), wt);
-        let value = finite_loss(&loss, step)?;
+        let value = crate::nn::finite_loss(&loss, step)?;
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(config.lr_at(step), model, grads);
         if let Some(avg) = average.take() {

@@ -9,8 +9,8 @@ use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
 use gsr_learn::vision::preprocess::{Preprocess, ResizeFilter};
-use gsr_learn::vision::resnet::{FrozenResNet, load_resnet};
-use gsr_learn::vision::vit::{FrozenVit, VitLayout, load_vit};
+use gsr_learn::vision::resnet::{CpuResNet, load_resnet};
+use gsr_learn::vision::vit::{CpuVit, VitLayout, load_vit};
 use ndarray::{Array2, Array3, Array4, ArrayD};
 use ndarray_npy::NpzReader;
 
@@ -44,7 +44,7 @@ fn run(file: &str, depth: usize) -> (Array2<f32>, Array2<f32>, String) {
     (burn, folded, loaded.prefix)
 }
 
-/// `net`'s embeddings of `x` through burn and through [`FrozenResNet`].
+/// `net`'s embeddings of `x` through burn and through [`CpuResNet`].
 fn both_paths(
     net: &gsr_learn::vision::resnet::ResNet,
     x: &Array4<f32>,
@@ -62,7 +62,7 @@ fn both_paths(
     let [b, d] = y.dims();
     let values = y.into_data().try_to_vec::<f32>().unwrap();
     let burn = Array2::from_shape_vec((b, d), values).unwrap();
-    let folded = FrozenResNet::fold(net).unwrap().forward(x.view());
+    let folded = CpuResNet::fold(net).unwrap().forward(x.view());
     (burn, folded)
 }
 
@@ -204,7 +204,7 @@ fn vit_matches(io: &str, file: &str, outputs: &str, registers: usize, prefix: &s
             registers
         }
     );
-    let frozen = FrozenVit::read(&loaded.net).unwrap();
+    let frozen = CpuVit::read(&loaded.net).unwrap();
     for side in [42, 56, 84] {
         let x: Array4<f32> = array_of(io, &format!("x{side}"));
         let input = Tensor::<4>::from_data(

@@ -20,7 +20,7 @@ use gsr_learn::vision::contrastive::{
 };
 use gsr_learn::vision::conv::{ConvEncoder, ConvEncoderConfig};
 use gsr_learn::vision::frozen::{
-    FrozenNet, PretrainedKind, load_pretrained as load_network, sha256, tcn_frames, tcn_input,
+    FrozenNet, PretrainedKind, load_pretrained, sha256, tcn_frames, tcn_input,
 };
 use gsr_learn::vision::preprocess::Preprocess;
 use gsr_learn::vision::pretrained::rows_of;
@@ -265,7 +265,7 @@ impl Embedded {
 /// Loads the pretrained encoder of `encoder` (none for `tcn`) with what the
 /// provenance records of it: kind, layout, weights file and its SHA-256,
 /// frame preparation.
-fn load_pretrained(
+fn open_encoder(
     encoder: &EncoderSpec,
     device: &Device,
 ) -> Result<Option<(Arc<FrozenNet>, serde_json::Value)>, PipelineError> {
@@ -285,7 +285,7 @@ fn load_pretrained(
             preprocess,
         } => (PretrainedKind::Dinov2, weights, preprocess),
     };
-    let loaded = load_network(&kind, weights, device).map_err(invalid)?;
+    let loaded = load_pretrained(&kind, weights, device).map_err(invalid)?;
     let mut about = loaded.about;
     about["weights"] = serde_json::json!(weights);
     let digest = sha256(weights).map_err(invalid)?;
@@ -557,7 +557,7 @@ fn cached_encoders(
 ) -> Result<Option<Vec<Arc<FrozenNet>>>, PipelineError> {
     let cameras = camera_keys(source, job.image_keys.as_deref())?;
     let device = gsr_learn::device::compute_device();
-    if let Some((net, _)) = load_pretrained(&job.encoder, &device)? {
+    if let Some((net, _)) = open_encoder(&job.encoder, &device)? {
         return Ok(Some(vec![net; cameras.len()]));
     }
     let EncoderSpec::Tcn { net: config, .. } = &job.encoder else {
@@ -745,7 +745,7 @@ pub(crate) fn embed_selected(
     let mut blocks: Vec<Array2<f32>> = Vec::new();
     let mut nets = Vec::with_capacity(cameras.len());
     let t0 = Instant::now();
-    let pretrained = load_pretrained(&job.encoder, &device)?;
+    let pretrained = open_encoder(&job.encoder, &device)?;
     match &job.encoder {
         EncoderSpec::Tcn { net, .. } => net.validate().map_err(invalid)?,
         _ => {

@@ -216,7 +216,7 @@ impl PolicyConfig {
         seed: u64,
     ) -> Result<PolicyNet, String> {
         let crop = self.check_inputs(obs_dim, images)?;
-        let _guard = init_lock();
+        let _guard = crate::nn::init_lock();
         device.seed(seed);
         let net = self.init(obs_dim, images, action_dim, device);
         // Parameters are created lazily: touch them all while the seed holds.
@@ -244,15 +244,6 @@ fn image_names(images: &[ImageKey]) -> String {
         .map(|k| k.name.as_str())
         .collect::<Vec<_>>()
         .join(", ")
-}
-
-/// Serialises seeding and initialisation: burn's generator is process-wide,
-/// so two initialisations must not interleave.
-static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// Holds the initialisation lock (see [`PolicyConfig::init_seeded`]).
-pub(crate) fn init_lock() -> std::sync::MutexGuard<'static, ()> {
-    INIT.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// Lists the policy folders: `Variant => config type`. Generates

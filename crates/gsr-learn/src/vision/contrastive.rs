@@ -81,17 +81,17 @@ pub trait Embed<const N: usize>: Module + Clone {
     fn embed(&self, input: Tensor<N>) -> Tensor<2>;
 }
 
-impl Embed<2> for crate::policies::mlp::Mlp {
+impl Embed<2> for crate::nn::Mlp {
     fn embed(&self, input: Tensor<2>) -> Tensor<2> {
         self.forward(input)
     }
 }
 
 /// The paper's adapter head: an MLP `[input, 512, 256, 128]`, seeded.
-pub fn adapter_seeded(input: usize, device: &Device, seed: u64) -> crate::policies::mlp::Mlp {
-    let _guard = crate::policies::init_lock();
+pub fn adapter_seeded(input: usize, device: &Device, seed: u64) -> crate::nn::Mlp {
+    let _guard = crate::nn::init_lock();
     device.seed(seed);
-    let net = crate::policies::mlp::Mlp::with_widths(&[input, 512, 256, 128], device);
+    let net = crate::nn::Mlp::with_widths(&[input, 512, 256, 128], device);
     // Parameters are created lazily: touch them all while the seed holds.
     let _ = net.forward(Tensor::zeros([1, input], device));
     net
@@ -200,7 +200,7 @@ pub fn train_contrastive<M: Embed<N>, const N: usize>(
             z.slice(2 * n..3 * n),
             config.tau,
         );
-        let value = crate::train::finite_loss(&loss, step)?;
+        let value = crate::nn::finite_loss(&loss, step)?;
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(config.lr, model, grads);
         if step % 50 == 0 || step + 1 == config.steps {

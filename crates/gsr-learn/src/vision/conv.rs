@@ -52,7 +52,7 @@ impl ConvEncoderConfig {
         device: &Device,
         seed: u64,
     ) -> ConvEncoder {
-        let _guard = crate::policies::init_lock();
+        let _guard = crate::nn::init_lock();
         device.seed(seed);
         let mut inputs = input_channels;
         let (mut h, mut w) = (height, width);

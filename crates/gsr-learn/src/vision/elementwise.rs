@@ -1,5 +1,5 @@
 //! The per-value passes of the CPU inference paths
-//! ([`super::vit::FrozenVit`], [`super::resnet::FrozenResNet`]): the exact
+//! ([`super::vit::CpuVit`], [`super::resnet::CpuResNet`]): the exact
 //! GELU, the attention softmax, layer norm, the layer-scaled residuals and
 //! the layers' epilogues (bias, shortcut, ReLU), each compiled for the
 //! widest vector instructions the CPU has (through [`pulp::Arch::dispatch`];

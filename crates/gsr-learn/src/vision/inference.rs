@@ -1,5 +1,5 @@
 //! What the CPU inference paths of pretrained encoders share
-//! ([`super::resnet::FrozenResNet`], [`super::vit::FrozenVit`]): buffers
+//! ([`super::resnet::CpuResNet`], [`super::vit::CpuVit`]): buffers
 //! reused from layer to layer and batch to batch, matrix products on faer's
 //! kernels on the calling thread, and parameters read out of burn modules.
 

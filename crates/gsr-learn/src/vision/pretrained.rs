@@ -1,13 +1,13 @@
 //! A pretrained network ready to embed frames, run where it runs fastest:
-//! on the CPU through its own inference path ([`FrozenResNet`],
-//! [`FrozenVit`]), on a GPU device through burn. `gsr embed` and `gsr bench
+//! on the CPU through its own inference path ([`CpuResNet`],
+//! [`CpuVit`]), on a GPU device through burn. `gsr embed` and `gsr bench
 //! embed` both embed through it.
 
 use burn::prelude::*;
 use ndarray::{Array2, ArrayView4};
 
-use super::resnet::{FrozenResNet, ResNet};
-use super::vit::{FrozenVit, Vit};
+use super::resnet::{CpuResNet, ResNet};
+use super::vit::{CpuVit, Vit};
 use crate::device::is_cpu;
 
 /// A pretrained ResNet or DINOv2 ViT on the device it was made for.
@@ -15,18 +15,18 @@ pub enum PretrainedNet {
     /// A ResNet through burn (GPU devices).
     ResNet(Box<ResNet>),
     /// A ResNet folded for the CPU.
-    FrozenResNet(Box<FrozenResNet>),
+    CpuResNet(Box<CpuResNet>),
     /// A ViT through burn (GPU devices).
     Vit(Box<Vit>),
     /// A ViT read out for the CPU.
-    FrozenVit(Box<FrozenVit>),
+    CpuVit(Box<CpuVit>),
 }
 
 impl PretrainedNet {
     /// `net` for embedding on `device`.
     pub fn resnet(net: ResNet, device: &Device) -> Result<Self, String> {
         Ok(if is_cpu(device) {
-            Self::FrozenResNet(Box::new(FrozenResNet::fold(&net)?))
+            Self::CpuResNet(Box::new(CpuResNet::fold(&net)?))
         } else {
             Self::ResNet(Box::new(net))
         })
@@ -35,7 +35,7 @@ impl PretrainedNet {
     /// `net` for embedding on `device`.
     pub fn vit(net: Vit, device: &Device) -> Result<Self, String> {
         Ok(if is_cpu(device) {
-            Self::FrozenVit(Box::new(FrozenVit::read(&net)?))
+            Self::CpuVit(Box::new(CpuVit::read(&net)?))
         } else {
             Self::Vit(Box::new(net))
         })
@@ -49,8 +49,8 @@ impl PretrainedNet {
             Tensor::<4>::from_data(TensorData::new(values, [n, c, h, w]), device)
         };
         match self {
-            Self::FrozenResNet(net) => Ok(net.forward(frames)),
-            Self::FrozenVit(net) => net.forward(frames),
+            Self::CpuResNet(net) => Ok(net.forward(frames)),
+            Self::CpuVit(net) => net.forward(frames),
             Self::ResNet(net) => rows_of(net.forward(input())),
             Self::Vit(net) => rows_of(net.forward(input())),
         }

@@ -20,8 +20,8 @@ use burn::tensor::activation::relu;
 use burn::tensor::module::max_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 
-mod frozen;
-pub use frozen::FrozenResNet;
+mod cpu;
+pub use cpu::CpuResNet;
 
 /// Blocks per stage of each depth torchvision builds.
 fn stages(depth: usize) -> Option<[usize; 4]> {

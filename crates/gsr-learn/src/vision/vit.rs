@@ -33,8 +33,8 @@ use burn::tensor::activation::{gelu, softmax};
 use super::preprocess::{ResizeFilter, antialiased_matrix};
 use super::resnet::{Store, locate, regex_escape};
 
-mod frozen;
-pub use frozen::FrozenVit;
+mod cpu;
+pub use cpu::CpuVit;
 
 /// DINOv2's attention heads are this wide.
 const HEAD_DIM: usize = 64;

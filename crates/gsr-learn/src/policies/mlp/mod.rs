@@ -1,7 +1,6 @@
 //! An MLP on the flattened observation history that regresses an action chunk
 //! (MSE), the plain BC policy.
 
-use burn::nn::{Linear, LinearConfig, Relu};
 use burn::prelude::*;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -69,49 +68,7 @@ impl PolicyModel for MlpConfig {
 /// [-1, 1]) to `[batch, pred_horizon * action_dim]` normalised action chunks.
 pub type MlpPolicy = Mlp;
 
-/// A ReLU multilayer perceptron: `layers` hidden layers of width `hidden`, then
-/// a linear output layer. Shared by the policy and the IQL critics.
-#[derive(Module, Debug)]
-pub struct Mlp {
-    layers: Vec<Linear>,
-    activation: Relu,
-}
-
-impl Mlp {
-    /// A network from `input` to `output` values.
-    pub fn new(input: usize, hidden: usize, layers: usize, output: usize, device: &Device) -> Self {
-        let mut widths = vec![input];
-        widths.extend(std::iter::repeat_n(hidden, layers));
-        widths.push(output);
-        Self::with_widths(&widths, device)
-    }
-
-    /// A network through layers of `widths` (input first, output last; the
-    /// paper's adapter is `[D, 512, 256, 128]`).
-    pub fn with_widths(widths: &[usize], device: &Device) -> Self {
-        Self {
-            layers: widths
-                .windows(2)
-                .map(|w| LinearConfig::new(w[0], w[1]).init(device))
-                .collect(),
-            activation: Relu::new(),
-        }
-    }
-
-    /// # Shapes
-    /// `[batch, input] -> [batch, output]`
-    pub fn forward(&self, obs: Tensor<2>) -> Tensor<2> {
-        let last = self.layers.len() - 1;
-        let mut x = obs;
-        for (i, layer) in self.layers.iter().enumerate() {
-            x = layer.forward(x);
-            if i < last {
-                x = self.activation.forward(x);
-            }
-        }
-        x
-    }
-}
+pub use crate::nn::Mlp;
 
 impl Objective for Mlp {
     /// Mean squared error of the predicted chunk.

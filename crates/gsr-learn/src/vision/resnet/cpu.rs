@@ -237,14 +237,14 @@ impl FrozenBlock {
 }
 
 /// A pretrained ResNet folded for inference (see the module docs).
-pub struct FrozenResNet {
+pub struct CpuResNet {
     stem: FoldedConv,
     blocks: Vec<FrozenBlock>,
     /// One set of buffers per batch in flight, kept for the next batch.
     spare: Spares,
 }
 
-impl FrozenResNet {
+impl CpuResNet {
     /// Folds `net`'s batch norms (with their running statistics) into its
     /// convolutions.
     pub fn fold(net: &ResNet) -> Result<Self, String> {

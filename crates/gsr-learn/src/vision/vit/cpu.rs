@@ -201,7 +201,7 @@ fn attend(
 type Grid = (usize, usize);
 
 /// A DINOv2 ViT read out for CPU inference (see the module docs).
-pub struct FrozenVit {
+pub struct CpuVit {
     /// The patch projection as `[3 patch^2, width]` (rows ordered channel,
     /// row, column, as a patch is gathered) and its bias.
     patch_embed: Dense,
@@ -252,7 +252,7 @@ fn patch_dense(conv: &Conv2d) -> Result<(Dense, usize), String> {
     ))
 }
 
-impl FrozenVit {
+impl CpuVit {
     /// Reads `net`'s parameters out for CPU inference.
     pub fn read(net: &Vit) -> Result<Self, String> {
         let (patch_embed, patch) = patch_dense(&net.patch_embed.proj)?;
