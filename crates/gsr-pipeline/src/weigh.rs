@@ -296,34 +296,9 @@ impl WeighJob {
         observer: &dyn Observer,
     ) -> Result<Weighed, PipelineError> {
         self.validate()?;
+        self.refuse_clashing_outputs()?;
         let out = &self.outputs;
-        if let Some(dir) = out.report_dir.as_ref().filter(|d| d.exists()) {
-            return invalid(format!(
-                "{}: already exists; choose a new directory",
-                dir.display()
-            ));
-        }
-        // The search read by `update` is an input too, which only `save`
-        // may replace (a search updated in place).
-        let output_paths = out.paths();
-        let outputs: Vec<&Path> = output_paths.iter().map(PathBuf::as_path).collect();
-        let every_output: Vec<&Path> = outputs
-            .iter()
-            .copied()
-            .chain(self.search.save.as_deref())
-            .collect();
-        let mut inputs = self.input_files();
-        gsr_atomic::refuse_clashes(&inputs, &every_output)?;
-        inputs.extend(self.search.update.clone());
-        gsr_atomic::refuse_clashes(&inputs, &outputs)?;
-        let mut params = self.params.clone();
-        if self.keeps_search() {
-            params.knn = params.knn.for_saved_search()?;
-        }
-        if self.outputs.report_dir.is_some() {
-            // The page draws the edges.
-            params.edges = EdgeSearch::Listed;
-        }
+        let params = self.run_params()?;
         let saved = self
             .search
             .update
@@ -350,7 +325,8 @@ impl WeighJob {
         }
         let from_cluster = match (&self.search.ray, data) {
             (Some(ray), Some(data)) => {
-                let beside = outputs.first().copied().unwrap_or(Path::new("."));
+                let outputs = out.paths();
+                let beside = outputs.first().map_or(Path::new("."), PathBuf::as_path);
                 Some(ray.search(data, &params, beside, observer)?)
             }
             _ => None,
@@ -374,49 +350,15 @@ impl WeighJob {
             None => self.data.path.display().to_string(),
         })?;
         output.normalize(out.normalize);
-        let w = output.frame_weights_f32();
         let mut staging = gsr_atomic::Staging::new();
-        if let Some(path) = &out.weights {
-            let staged = staging.path_for(path);
-            match WeightsFormat::from_path(path)? {
-                WeightsFormat::Npy => weights::write_npy(&staged, &w)?,
-                WeightsFormat::Parquet => {
-                    let meta = SidecarMeta {
-                        params: Some(params.clone()),
-                        report: Some(
-                            serde_json::to_value(&output.report).expect("a report serialises"),
-                        ),
-                        features: Some(input.description().to_string()),
-                    };
-                    weights::write_parquet(&staged, &w, &input.frame_ids(), &meta)?
-                }
-            }
-        }
-        if let (Some(dest), Some(data)) = (&out.copy, data) {
-            let staged = staging.path_for(dest);
-            match &data.opened {
-                Opened::Robomimic(r) => robomimic_copy(r, &data.episode_ids, &w, &staged)?,
-                Opened::Lerobot(l) => lerobot_copy(l, &data.frame_ids, &w, &staged)?,
-                _ => unreachable!("the copy's format was checked above"),
-            }
-        }
-        if let Some(path) = &out.report {
-            write_json(&staging.path_for(path), &output.report)?;
-        }
-        if let (Some(path), Some(search)) = (&self.search.save, &search) {
-            write_saved_search(&staging.path_for(path), search, input.scaling())?;
-        }
-        let figures = match (&out.report_dir, data) {
-            (Some(dir), Some(data)) => Some(write_report_dir(
-                &staging.path_for(dir),
-                &self.data.path,
-                data,
-                &params,
-                &output,
-                camera.as_deref(),
-            )?),
-            _ => None,
-        };
+        let figures = self.stage_outputs(
+            &mut staging,
+            &input,
+            &params,
+            &output,
+            search.as_ref(),
+            camera.as_deref(),
+        )?;
         let ranked = out
             .ranking
             .as_ref()
@@ -451,6 +393,102 @@ impl WeighJob {
 }
 
 impl WeighJob {
+    /// Refuses a report directory that exists and an output that is one of
+    /// the job's inputs (the search `update` reads is an input too, which
+    /// only `save` may replace: a search updated in place).
+    fn refuse_clashing_outputs(&self) -> Result<(), PipelineError> {
+        let out = &self.outputs;
+        if let Some(dir) = out.report_dir.as_ref().filter(|d| d.exists()) {
+            return invalid(format!(
+                "{}: already exists; choose a new directory",
+                dir.display()
+            ));
+        }
+        let output_paths = out.paths();
+        let outputs: Vec<&Path> = output_paths.iter().map(PathBuf::as_path).collect();
+        let every_output: Vec<&Path> = outputs
+            .iter()
+            .copied()
+            .chain(self.search.save.as_deref())
+            .collect();
+        let mut inputs = self.input_files();
+        gsr_atomic::refuse_clashes(&inputs, &every_output)?;
+        inputs.extend(self.search.update.clone());
+        Ok(gsr_atomic::refuse_clashes(&inputs, &outputs)?)
+    }
+
+    /// The parameters the run uses: an automatic `knn` resolved to exact
+    /// where the search is kept or continued, the edges listed for a
+    /// report page (which draws them).
+    fn run_params(&self) -> Result<GsrParams, PipelineError> {
+        let mut params = self.params.clone();
+        if self.keeps_search() {
+            params.knn = params.knn.for_saved_search()?;
+        }
+        if self.outputs.report_dir.is_some() {
+            params.edges = EdgeSearch::Listed;
+        }
+        Ok(params)
+    }
+
+    /// Stages the weights (`.npy`, or a sidecar with the parameters and
+    /// report in its footer), the dataset copy, the report JSON, the saved
+    /// `search` and the report page; the number of the page's figures.
+    fn stage_outputs(
+        &self,
+        staging: &mut gsr_atomic::Staging,
+        input: &WeighInput,
+        params: &GsrParams,
+        output: &GsrOutput,
+        search: Option<&gsr_core::SavedSearch>,
+        camera: Option<&str>,
+    ) -> Result<Option<usize>, PipelineError> {
+        let out = &self.outputs;
+        let data = input.loaded();
+        let w = output.frame_weights_f32();
+        if let Some(path) = &out.weights {
+            let staged = staging.path_for(path);
+            match WeightsFormat::from_path(path)? {
+                WeightsFormat::Npy => weights::write_npy(&staged, &w)?,
+                WeightsFormat::Parquet => {
+                    let meta = SidecarMeta {
+                        params: Some(params.clone()),
+                        report: Some(
+                            serde_json::to_value(&output.report).expect("a report serialises"),
+                        ),
+                        features: Some(input.description().to_string()),
+                    };
+                    weights::write_parquet(&staged, &w, &input.frame_ids(), &meta)?
+                }
+            }
+        }
+        if let (Some(dest), Some(data)) = (&out.copy, data) {
+            let staged = staging.path_for(dest);
+            match &data.opened {
+                Opened::Robomimic(r) => robomimic_copy(r, &data.episode_ids, &w, &staged)?,
+                Opened::Lerobot(l) => lerobot_copy(l, &data.frame_ids, &w, &staged)?,
+                _ => unreachable!("the copy's format was checked above"),
+            }
+        }
+        if let Some(path) = &out.report {
+            write_json(&staging.path_for(path), &output.report)?;
+        }
+        if let (Some(path), Some(search)) = (&self.search.save, search) {
+            write_saved_search(&staging.path_for(path), search, input.scaling())?;
+        }
+        Ok(match (&out.report_dir, data) {
+            (Some(dir), Some(data)) => Some(write_report_dir(
+                &staging.path_for(dir),
+                &self.data.path,
+                data,
+                params,
+                output,
+                camera,
+            )?),
+            _ => None,
+        })
+    }
+
     /// Reads the job's features for `params`' stride (through `cache` for an
     /// encoder's embeddings; with `scaling`, a saved search's column
     /// statistics) and says what they are.

@@ -153,33 +153,53 @@ impl WeighJob {
             rows.push(row);
             weights.push(out.frame_weights);
         }
+        let about = SearchRun {
+            description: input.description(),
+            seconds: search_s,
+            params: search.params(),
+        };
+        let markdown = self.write_sweep(dir, &about, &rows, weights)?;
+        Ok(Swept { markdown })
+    }
+
+    /// Writes the sweep's directory: the table as markdown, JSON and HTML
+    /// and the weight CDF of every setting; the markdown.
+    fn write_sweep(
+        &self,
+        dir: &Path,
+        about: &SearchRun<'_>,
+        rows: &[Row],
+        weights: Vec<Vec<f64>>,
+    ) -> Result<String, PipelineError> {
+        let at = || self.data.path.display().to_string();
+        let search_s = about.seconds;
         let series: Vec<(String, Vec<f64>)> = rows.iter().map(Row::label).zip(weights).collect();
         let cdf = weight_cdf("weight_cdf.png", &series)?;
 
-        let (header, cells) = table(&rows);
+        let (header, cells) = table(rows);
         let p = &self.params;
         let mut markdown = format!(
             "# gsr sweep: {}\n\n{}\n\nOne neighbour search ({search_s:.2}s: stride {}, K {}, M {}) for {} settings.\n\n",
             at(),
-            input.description(),
+            about.description,
             p.stride,
             p.neighbors,
             p.tol_neighbors,
-            settings.len()
+            rows.len()
         );
         markdown.push_str(&markdown_table(&header, &cells));
         writeln!(markdown, "\n![weight CDF](weight_cdf.png)").expect("a String takes text");
         let mut page = Page::new(&format!("GSR sweep: {}", at()));
-        page.paragraph(input.description())
+        page.paragraph(about.description)
             .paragraph(&format!(
                 "One neighbour search ({search_s:.2}s) reused for {} settings.",
-                settings.len()
+                rows.len()
             ))
             .figure(&cdf);
         let header_refs: Vec<&str> = header.iter().map(String::as_str).collect();
         page.table(&header_refs, &cells, true);
         let json = serde_json::to_string_pretty(&serde_json::json!({
-            "dataset": at(), "search_seconds": search_s, "search": search.params(), "runs": rows,
+            "dataset": at(), "about.secondseconds": about.seconds, "search": about.params, "runs": rows,
         }))
         .expect("a sweep's rows serialise");
         let html = page.finish();
@@ -192,8 +212,18 @@ impl WeighJob {
                 ("sweep.html", html.as_bytes()),
             ],
         )?;
-        Ok(Swept { markdown })
+        Ok(markdown)
     }
+}
+
+/// The one neighbour search of a sweep, as its outputs describe it.
+struct SearchRun<'a> {
+    /// What the features are.
+    description: &'a str,
+    /// Seconds it took.
+    seconds: f64,
+    /// Its parameters.
+    params: &'a GsrParams,
 }
 
 impl Row {
