@@ -28,20 +28,138 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             args.out.display()
         );
     }
-    let params = args.gsr.params();
-    params.validate()?;
-    let mut train = args.train.clone();
-    let (demos, seeds, rollouts) = if args.quick {
-        train.steps = train.steps.min(400);
-        (args.demos.min(20), args.seeds.min(2), args.rollouts.min(20))
-    } else {
-        (args.demos, args.seeds, args.rollouts)
-    };
-    let mut iql = args.iql.config(args.seed);
-    if args.quick {
-        iql.steps = iql.steps.min(300);
+    let plan = DemoPlan::of(args)?;
+    let t0 = std::time::Instant::now();
+    std::fs::create_dir_all(args.out.join("checkpoints"))?;
+    // 1. Demos: worse and better operators.
+    let dataset = plan.protocol.data.path.clone();
+    generate_dataset(
+        plan.task,
+        &[(Skill::Better, plan.demos), (Skill::Worse, plan.demos)],
+        args.seed,
+        false,
+        plan.camera.as_ref(),
+        &dataset,
+    )?;
+    // 2-3. Weights, training and evaluation of each method over the seeds.
+    let mut protocol = plan.protocol;
+    protocol.evaluation.reference = Some(reference_tts(&dataset)?);
+    let mut run = protocol.run(&Bars::new())?;
+    let subset = &run.subsets[0];
+    let gsr = &subset
+        .weights_of("GSR")
+        .context("the demo's protocol has a GSR method")?
+        .weights;
+    gsr_data::weights::write_parquet(
+        &args.out.join("gsr_weights.parquet"),
+        gsr,
+        &subset.data.ids,
+        &gsr_data::weights::SidecarMeta {
+            params: Some(plan.params),
+            ..Default::default()
+        },
+    )?;
+    // 4. The table, figures and results.
+    run.results
+        .notes
+        .insert("seconds".into(), t0.elapsed().as_secs_f64().round().into());
+    let md = markdown(&protocol, &run, plan.demos, t0.elapsed().as_secs_f64())?;
+    write_results(&args.out, &protocol, &run, &md)?;
+    say!("\n{md}");
+    say!("wrote {}", args.out.display());
+    Ok(())
+}
+
+/// What the demo's flags make: the task, the demos per operator, the
+/// camera, the GSR parameters and the protocol (BC, IQL, GSR on
+/// [`SUBSET`]; its evaluation's reference times are the dataset's, once
+/// recorded).
+struct DemoPlan {
+    task: TaskKind,
+    demos: usize,
+    camera: Option<ImageSpec>,
+    params: gsr_core::GsrParams,
+    protocol: Protocol,
+}
+
+impl DemoPlan {
+    /// The plan of the flags (`--quick` caps the sizes), checked.
+    fn of(args: &DemoArgs) -> Result<Self> {
+        let params = args.gsr.params();
+        params.validate()?;
+        let mut train = args.train.clone();
+        let (demos, seeds, rollouts) = if args.quick {
+            train.steps = train.steps.min(400);
+            (args.demos.min(20), args.seeds.min(2), args.rollouts.min(20))
+        } else {
+            (args.demos, args.seeds, args.rollouts)
+        };
+        let mut iql = args.iql.config(args.seed);
+        if args.quick {
+            iql.steps = iql.steps.min(300);
+        }
+        let task: TaskKind = args.task.into();
+        let (data, features, policy, camera) = inputs(args, task, &mut train)?;
+        let protocol = Protocol {
+            data,
+            subsets: vec![SUBSET.into()],
+            methods: vec![
+                Method {
+                    name: "BC".into(),
+                    weights: WeightSource::None,
+                },
+                Method {
+                    name: "IQL".into(),
+                    weights: WeightSource::Iql {
+                        params: iql,
+                        features: features.clone(),
+                    },
+                },
+                Method {
+                    name: "GSR".into(),
+                    weights: WeightSource::Gsr {
+                        params: params.clone(),
+                        features,
+                    },
+                },
+            ],
+            seeds: (0..seeds).collect(),
+            train: train.config(&policy, 0),
+            policy,
+            evaluation: Evaluation {
+                task: Some(task),
+                rollouts,
+                seed: 1_000 + args.seed,
+                reference: None,
+            },
+            checkpoints: Some(args.out.join("checkpoints")),
+            runs: None,
+            baseline_only: Vec::new(),
+        };
+        Ok(Self {
+            task,
+            demos,
+            camera,
+            params,
+            protocol,
+        })
     }
-    let kind: TaskKind = args.task.into();
+}
+
+/// The dataset, the features the weights see, the policy and the camera:
+/// low-dim keys, or with --images the camera through the self-trained
+/// encoder for the weights and the policy's vision (or --policy-encoder)
+/// for the policy, whose default batch is then 64.
+fn inputs(
+    args: &DemoArgs,
+    task: TaskKind,
+    train: &mut crate::args::TrainLoopArgs,
+) -> Result<(
+    DataSpec,
+    FeatureSpec,
+    gsr_learn::PolicyConfig,
+    Option<ImageSpec>,
+)> {
     if args.vision.given() && args.images.is_none() {
         bail!("--backbone, --crop, --keypoints and --image-features need --images");
     }
@@ -57,13 +175,12 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     }
     let camera = args.images.map(ImageSpec::agentview);
     let mut policy = train.policy();
-    let mut data_spec = DataSpec::new(args.out.join("demos.hdf5"));
-    // From pixels, the weights come from the camera frames too.
+    let mut data = DataSpec::new(args.out.join("demos.hdf5"));
     let mut features = FeatureSpec::default();
     if let Some(spec) = &camera {
         let key = spec.cameras[0].image_key().to_string();
-        data_spec.obs_keys = Some(kind.proprio_keys().iter().map(|k| k.to_string()).collect());
-        data_spec.image_keys = Some(vec![key.clone()]);
+        data.obs_keys = Some(task.proprio_keys().iter().map(|k| k.to_string()).collect());
+        data.image_keys = Some(vec![key.clone()]);
         features.encoder = Some(EncoderSpec::tcn());
         features.image_keys = Some(vec![key]);
         if frozen_encoder.is_none() {
@@ -72,77 +189,19 @@ pub fn run(args: &DemoArgs) -> Result<()> {
                 train.batch_size = Some(64);
             }
         }
-        data_spec.frozen_encoder = frozen_encoder;
+        data.frozen_encoder = frozen_encoder;
     }
-    let t0 = std::time::Instant::now();
-    std::fs::create_dir_all(args.out.join("checkpoints"))?;
-    // 1. Demos: worse and better operators.
-    let dataset = data_spec.path.clone();
-    generate_dataset(
-        kind,
-        &[(Skill::Better, demos), (Skill::Worse, demos)],
-        args.seed,
-        false,
-        camera.as_ref(),
-        &dataset,
-    )?;
-    // 2-3. Weights, training and evaluation of each method over the seeds.
-    let protocol = Protocol {
-        data: data_spec,
-        subsets: vec![SUBSET.into()],
-        methods: vec![
-            Method {
-                name: "BC".into(),
-                weights: WeightSource::None,
-            },
-            Method {
-                name: "IQL".into(),
-                weights: WeightSource::Iql {
-                    params: iql,
-                    features: features.clone(),
-                },
-            },
-            Method {
-                name: "GSR".into(),
-                weights: WeightSource::Gsr {
-                    params: params.clone(),
-                    features,
-                },
-            },
-        ],
-        seeds: (0..seeds).collect(),
-        train: train.config(&policy, 0),
-        policy,
-        evaluation: Evaluation {
-            task: Some(kind),
-            rollouts,
-            seed: 1_000 + args.seed,
-            reference: Some(reference_tts(&dataset)?),
-        },
-        checkpoints: Some(args.out.join("checkpoints")),
-        runs: None,
-        baseline_only: Vec::new(),
-    };
-    let mut run = protocol.run(&Bars::new())?;
-    let subset = &run.subsets[0];
-    let gsr = &subset
-        .weights_of("GSR")
-        .context("the demo's protocol has a GSR method")?
-        .weights;
-    gsr_data::weights::write_parquet(
-        &args.out.join("gsr_weights.parquet"),
-        gsr,
-        &subset.data.ids,
-        &gsr_data::weights::SidecarMeta {
-            params: Some(params.clone()),
-            ..Default::default()
-        },
-    )?;
-    // 4. The table, figures and results.
-    run.results
-        .notes
-        .insert("seconds".into(), t0.elapsed().as_secs_f64().round().into());
-    let md = markdown(&protocol, &run, demos, t0.elapsed().as_secs_f64())?;
+    Ok((data, features, policy, camera))
+}
+
+/// Writes the figures (SR / NP per method, the loss curves), `results.md`
+/// and `results.json` into `out`.
+fn write_results(
+    out: &std::path::Path,
+    protocol: &Protocol,
+    run: &gsr_pipeline::protocol::ProtocolRun,
+    md: &str,
+) -> Result<()> {
     let summary = run.results.summary(Some(SUBSET));
     let (sr_bars, np_bars) = method_bars(&summary);
     let curves: Vec<LossCurve> = run
@@ -162,15 +221,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         method_results("results.png", None, &sr_bars, &np_bars)?,
         loss_curves("loss.png", &curves)?,
     ] {
-        gsr_atomic::write_bytes(&args.out.join(&f.name), &f.png)?;
+        gsr_atomic::write_bytes(&out.join(&f.name), &f.png)?;
     }
-    gsr_atomic::write_bytes(&args.out.join("results.md"), md.as_bytes())?;
-    gsr_atomic::write_bytes(
-        &args.out.join("results.json"),
-        run.results.to_json().as_bytes(),
-    )?;
-    say!("\n{md}");
-    say!("wrote {}", args.out.display());
+    gsr_atomic::write_bytes(&out.join("results.md"), md.as_bytes())?;
+    gsr_atomic::write_bytes(&out.join("results.json"), run.results.to_json().as_bytes())?;
     Ok(())
 }
 
