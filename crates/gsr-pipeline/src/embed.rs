@@ -754,62 +754,23 @@ pub(crate) fn embed_selected(
     }
 
     for key in &cameras {
-        let mut about = serde_json::Map::new();
-        about.insert("key".into(), key.clone().into());
-        let mut t0 = Instant::now();
-        let progress = observer.weights_progress();
-        let mut rows = Vec::with_capacity(episodes.len());
-        match (&job.encoder, &pretrained) {
-            (_, Some((encoder, _))) => {
-                rows.push(embed_pretrained(
-                    encoder, source, key, episodes, &wanted, job, &device, progress,
-                )?);
-                nets.push(encoder.clone());
-            }
-            (EncoderSpec::Tcn { net, train }, None) => {
-                let frames = small_frames(source, key, episodes, net.image_size, observer)?;
-                timings.insert(format!("read {key}"), t0.elapsed().as_secs_f64().into());
-                let t1 = Instant::now();
-                let (model, curve) = train_tcn(
-                    &frames,
-                    &ends,
-                    net,
-                    train,
-                    observer,
-                    &format!("tcn encoder ({key})"),
-                )?;
-                timings.insert(
-                    format!("train encoder {key}"),
-                    t1.elapsed().as_secs_f64().into(),
-                );
-                about.insert(
-                    "loss".into(),
-                    serde_json::to_value(&curve).unwrap_or_default(),
-                );
-                // The frames the encoder trained on, already in memory.
-                t0 = Instant::now();
-                let all: Vec<usize> = (0..total).collect();
-                for chunk in all.chunks(job.batch_size) {
-                    rows.push(
-                        rows_of(model.embed(tcn_input(&frames, chunk, &device)))
-                            .map_err(invalid)?,
-                    );
-                }
-                nets.push(Arc::new(FrozenNet::Tcn {
-                    net: model,
-                    config: net.clone(),
-                }));
-            }
-            (EncoderSpec::Resnet { .. } | EncoderSpec::Dinov2 { .. }, None) => {
-                unreachable!("loaded above")
-            }
-        }
-        let views: Vec<_> = rows.iter().map(|r| r.view()).collect();
-        let block = ndarray::concatenate(Axis(0), &views).map_err(|e| invalid(e.to_string()))?;
-        timings.insert(format!("embed {key}"), t0.elapsed().as_secs_f64().into());
-        about.insert("dim".into(), block.ncols().into());
-        per_camera.push(serde_json::Value::Object(about));
+        let scope = EmbedScope {
+            source,
+            episodes,
+            ends: &ends,
+            wanted: &wanted,
+            job,
+            device: &device,
+        };
+        let (block, about, net) = scope.camera(
+            key,
+            pretrained.as_ref().map(|(net, _)| net),
+            &mut timings,
+            observer,
+        )?;
+        per_camera.push(about);
         blocks.push(block);
+        nets.push(net);
     }
     let views: Vec<_> = blocks.iter().map(|b| b.view()).collect();
     let mut features = ndarray::concatenate(Axis(1), &views).map_err(|e| invalid(e.to_string()))?;
@@ -822,27 +783,7 @@ pub(crate) fn embed_selected(
         adapter_about =
             serde_json::json!({"widths": [512, 256, 128], "config": config, "loss": curve});
     }
-    let mut obs_scale = serde_json::Value::Null;
-    if !job.obs_keys.is_empty() {
-        let built = build_features(
-            source,
-            episodes,
-            &FeatureOptions {
-                obs_keys: Some(job.obs_keys.clone()),
-                norm: job.obs_norm,
-                keep_quat_sign: false,
-                scaling: None,
-            },
-        )?;
-        let mut low = built.features.mapv(|v| v as f32);
-        if job.obs_norm != FeatureNorm::None {
-            let spread = embedding_spread(&features);
-            low *= spread;
-            obs_scale = spread.into();
-        }
-        features = ndarray::concatenate(Axis(1), &[features.view(), low.view()])
-            .map_err(|e| invalid(e.to_string()))?;
-    }
+    let (features, obs_scale) = append_obs_keys(features, source, episodes, job)?;
     if let Some(v) = features.iter().find(|v| !v.is_finite()) {
         return Err(invalid(format!(
             "the encoder produced {v}; the frames or the weights are broken"
@@ -891,6 +832,128 @@ pub(crate) fn embed_selected(
         success,
     };
     Ok((embedded, nets))
+}
+
+/// What every camera of an embedding run shares: the dataset, its
+/// episodes (cumulative frame `ends`), the frames a pretrained encoder runs
+/// on (`wanted`, per episode), the job and the device.
+struct EmbedScope<'a> {
+    source: &'a dyn DatasetSource,
+    episodes: &'a [usize],
+    ends: &'a [usize],
+    wanted: &'a [Vec<usize>],
+    job: &'a EmbedJob,
+    device: &'a Device,
+}
+
+impl EmbedScope<'_> {
+    /// One camera's embeddings: through the `pretrained` network at the
+    /// wanted frames, or through a self-trained encoder trained here on the
+    /// camera's frames; what the provenance records of it, its timings into
+    /// `timings`, and the network.
+    fn camera(
+        &self,
+        key: &str,
+        pretrained: Option<&Arc<FrozenNet>>,
+        timings: &mut serde_json::Map<String, serde_json::Value>,
+        observer: &dyn Observer,
+    ) -> Result<(Array2<f32>, serde_json::Value, Arc<FrozenNet>), PipelineError> {
+        let EmbedScope {
+            source,
+            episodes,
+            ends,
+            wanted,
+            job,
+            device,
+        } = *self;
+        let mut about = serde_json::Map::new();
+        about.insert("key".into(), key.into());
+        let mut t0 = Instant::now();
+        let progress = observer.weights_progress();
+        let mut rows = Vec::with_capacity(episodes.len());
+        let net = match (&job.encoder, pretrained) {
+            (_, Some(encoder)) => {
+                rows.push(embed_pretrained(
+                    encoder, source, key, episodes, wanted, job, device, progress,
+                )?);
+                encoder.clone()
+            }
+            (EncoderSpec::Tcn { net, train }, None) => {
+                let frames = small_frames(source, key, episodes, net.image_size, observer)?;
+                timings.insert(format!("read {key}"), t0.elapsed().as_secs_f64().into());
+                let t1 = Instant::now();
+                let (model, curve) = train_tcn(
+                    &frames,
+                    ends,
+                    net,
+                    train,
+                    observer,
+                    &format!("tcn encoder ({key})"),
+                )?;
+                timings.insert(
+                    format!("train encoder {key}"),
+                    t1.elapsed().as_secs_f64().into(),
+                );
+                about.insert(
+                    "loss".into(),
+                    serde_json::to_value(&curve).unwrap_or_default(),
+                );
+                // The frames the encoder trained on, already in memory.
+                t0 = Instant::now();
+                let all: Vec<usize> = (0..ends.last().copied().unwrap_or(0)).collect();
+                for chunk in all.chunks(job.batch_size) {
+                    rows.push(
+                        rows_of(model.embed(tcn_input(&frames, chunk, device))).map_err(invalid)?,
+                    );
+                }
+                Arc::new(FrozenNet::Tcn {
+                    net: model,
+                    config: net.clone(),
+                })
+            }
+            (EncoderSpec::Resnet { .. } | EncoderSpec::Dinov2 { .. }, None) => {
+                unreachable!("loaded above")
+            }
+        };
+        let views: Vec<_> = rows.iter().map(|r| r.view()).collect();
+        let block = ndarray::concatenate(Axis(0), &views).map_err(|e| invalid(e.to_string()))?;
+        timings.insert(format!("embed {key}"), t0.elapsed().as_secs_f64().into());
+        about.insert("dim".into(), block.ncols().into());
+        Ok((block, serde_json::Value::Object(about), net))
+    }
+}
+
+/// `features` with the job's low-dim keys appended (normalised, then scaled
+/// to the embeddings' spread unless `obs_norm` is none), and the scale used.
+fn append_obs_keys(
+    features: Array2<f32>,
+    source: &dyn DatasetSource,
+    episodes: &[usize],
+    job: &EmbedJob,
+) -> Result<(Array2<f32>, serde_json::Value), PipelineError> {
+    if job.obs_keys.is_empty() {
+        return Ok((features, serde_json::Value::Null));
+    }
+    let built = build_features(
+        source,
+        episodes,
+        &FeatureOptions {
+            obs_keys: Some(job.obs_keys.clone()),
+            norm: job.obs_norm,
+            keep_quat_sign: false,
+            scaling: None,
+        },
+    )?;
+    let mut low = built.features.mapv(|v| v as f32);
+    let mut obs_scale = serde_json::Value::Null;
+    if job.obs_norm != FeatureNorm::None {
+        let spread = embedding_spread(&features);
+        low *= spread;
+        obs_scale = spread.into();
+    }
+    let joined = ndarray::concatenate(Axis(1), &[features.view(), low.view()])
+        .map_err(|e| invalid(e.to_string()))?;
+    Ok((joined, obs_scale))
 }
 
 /// The mean of the columns' standard deviations over the frames: the scale
