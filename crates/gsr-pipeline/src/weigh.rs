@@ -390,9 +390,7 @@ impl WeighJob {
             seconds: started.elapsed().as_secs_f64(),
         })
     }
-}
 
-impl WeighJob {
     /// Refuses a report directory that exists and an output that is one of
     /// the job's inputs (the search `update` reads is an input too, which
     /// only `save` may replace: a search updated in place).
