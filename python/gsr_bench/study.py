@@ -44,7 +44,7 @@ from . import protocol, robomimic_file
 SUITES = {"robosuite": "gsr_bench.robosuite_suite", "metaworld": "gsr_bench.metaworld_suite"}
 #: The base of setting names: the paper's settings (its Can task), fixed so
 #: that a name in a results file keeps its meaning when gsr's defaults move.
-DEFAULTS = {"beta1": 2.0, "beta2": 1.0, "alpha": 1.0, "hindsight": 0.0}
+DEFAULTS = {key: gsr.paper_params()[key] for key in ("beta1", "beta2", "alpha", "hindsight")}
 
 
 def setting_of(method: str) -> dict | None:

@@ -35,6 +35,15 @@ fn default_params(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
     json_to_py(py, &text)
 }
 
+/// The paper-exact parameters (`GsrParams::paper()`: alpha 1, beta2 1,
+/// failed episodes valued by the graph, no hindsight), as a dict: the
+/// definition's weights, and the base the simulator suites name settings by.
+#[pyfunction]
+fn paper_params(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
+    let text = serde_json::to_string(&GsrParams::paper()).map_err(value_error)?;
+    json_to_py(py, &text)
+}
+
 /// Turns any displayable error into a Python `ValueError`.
 pub(crate) fn value_error(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(gsr_core::error::one_line(&e.to_string()))
@@ -711,6 +720,7 @@ fn _gsr(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(frame_ids, m)?)?;
     m.add_function(wrap_pyfunction!(write_weights, m)?)?;
     m.add_function(wrap_pyfunction!(default_params, m)?)?;
+    m.add_function(wrap_pyfunction!(paper_params, m)?)?;
     m.add_class::<policy::Policy>()?;
     pipeline::register(m)?;
     distributed::register(m)?;

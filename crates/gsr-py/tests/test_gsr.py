@@ -87,6 +87,21 @@ def test_hindsight_equals_the_command_line_and_is_checked(maze, tmp_path):
         gsr.compute_weights(x, ends, hindsight=1.5)
 
 
+def test_paper_params_are_the_definitions_and_give_its_weights(npz, tmp_path):
+    """paper_params() is the definition's setting (alpha 1, beta2 1, failed
+    episodes valued, no hindsight), the other keys the defaults', and its
+    weights are what `gsr weight` gives with the paper's flags."""
+    paper, default = gsr.paper_params(), gsr.default_params()
+    assert (paper["alpha"], paper["beta1"], paper["beta2"]) == (1.0, 2.0, 1.0)
+    assert (paper["failed"], paper["hindsight"]) == ("reach", 0.0)
+    assert {k: v for k, v in paper.items() if k not in ("alpha", "beta2", "failed", "hindsight")} == {
+        k: v for k, v in default.items() if k not in ("alpha", "beta2", "failed", "hindsight")}
+    path, x, ends = npz
+    out = tmp_path / "w.npy"
+    cli("weight", path, "--out", out, "--alpha", "1", "--beta2", "1", "--failed", "reach", "--hindsight", "0")
+    np.testing.assert_array_equal(gsr.compute_weights(x, ends, **paper)[0], np.load(out))
+
+
 def test_a_weighing_job_gives_the_cli_bytes(maze, tmp_path):
     """gsr.weigh runs the job `gsr weight --print-config` prints, with the
     same outputs as the command line; a dict and a job file alike."""

@@ -139,6 +139,10 @@ def write_weights(
 def default_params() -> dict[str, Any]:
     """The GSR parameters' defaults (the single source of the defaults above)."""
 
+def paper_params() -> dict[str, Any]:
+    """The paper-exact parameters: alpha 1, beta1 2, beta2 1, failed episodes
+    valued by the graph (``reach``), hindsight 0; the rest as the defaults."""
+
 class TrainJob:
     """A training job, exactly as ``gsr train`` takes it."""
 
