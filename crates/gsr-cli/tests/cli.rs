@@ -531,6 +531,8 @@ fn sweep_reuses_one_search_and_matches_single_runs() {
         serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
     let runs = json["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 6);
+    assert!(json["search_seconds"].as_f64().unwrap() >= 0.0, "{json}");
+    assert_eq!(json["search"]["stride"], GsrParams::default().stride);
     // The default setting's row equals what `gsr weight` reports for it.
     let report = path(&dir, "r.json");
     let auto_out = path(&dir, "sweep-auto");

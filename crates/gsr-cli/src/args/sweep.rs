@@ -51,12 +51,12 @@ impl SweepArgs {
             beta1: self.beta1.clone(),
             beta2: self.beta2.clone(),
         };
-        let first = GsrParams::default();
-        let params = self.search.params(
-            grid.alpha.first().copied().unwrap_or(first.alpha),
-            grid.beta1.first().copied().unwrap_or(first.beta1),
-            grid.beta2.first().copied().unwrap_or(first.beta2),
-        );
+        // The grid sets alpha and the betas of every setting; the job holds
+        // the rest (the search's parameters among them).
+        let defaults = GsrParams::default();
+        let params = self
+            .search
+            .params(defaults.alpha, defaults.beta1, defaults.beta2);
         let job = WeighJob {
             features,
             params,

@@ -199,7 +199,7 @@ impl WeighJob {
         let header_refs: Vec<&str> = header.iter().map(String::as_str).collect();
         page.table(&header_refs, &cells, true);
         let json = serde_json::to_string_pretty(&serde_json::json!({
-            "dataset": at(), "about.secondseconds": about.seconds, "search": about.params, "runs": rows,
+            "dataset": at(), "search_seconds": search_s, "search": about.params, "runs": rows,
         }))
         .expect("a sweep's rows serialise");
         let html = page.finish();
