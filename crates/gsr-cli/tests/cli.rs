@@ -2062,21 +2062,27 @@ fn a_ranking_job_file_writes_what_rank_writes() {
         String::from_utf8_lossy(&res.stdout).contains("episode list best ("),
         "{res:?}"
     );
-    // The same run as a job file: the weights output swapped for a ranking.
+    // The same run as a job file (`gsr rank --print-config`), run by `gsr weight`.
     let by_job = path(&dir, "job.csv");
     let toml = ok(&[
-        "weight",
+        "rank",
         s(&npz),
         "--out",
-        s(&path(&dir, "unused.npy")),
+        s(&by_job),
         "--beta1",
         "4",
+        "--write-mask",
+        "kept",
+        "--keep",
+        "0.5",
         "--print-config",
     ]);
-    let toml = String::from_utf8_lossy(&toml.stdout).replace(
-        &format!("weights = \"{}\"", s(&path(&dir, "unused.npy"))),
-        &format!("ranking = \"{}\"", s(&by_job)),
-    ) + "\n[outputs.keep]\nname = \"kept\"\nshare = 0.5\n";
+    let toml = String::from_utf8_lossy(&toml.stdout).into_owned();
+    assert!(
+        toml.contains("ranking = ") && toml.contains("[outputs.keep]"),
+        "{toml}"
+    );
+    assert!(!by_job.exists(), "printing the job runs nothing");
     let job = path(&dir, "rank.toml");
     std::fs::write(&job, toml).unwrap();
     ok(&["weight", "--config", s(&job)]);
@@ -2086,7 +2092,6 @@ fn a_ranking_job_file_writes_what_rank_writes() {
     );
     let list = |name: &str| read(&path(&dir, &format!("{name}.json")))["episodes"].clone();
     assert_eq!(list("best"), list("kept"));
-    assert!(!path(&dir, "unused.npy").exists());
     // A flag beside a job file would be ignored, so it is refused.
     let res = gsr(&["weight", "--config", s(&job), "--hindsight", "0.3"]);
     assert_eq!(res.status.code(), Some(2), "{res:?}");

@@ -29,6 +29,10 @@ pub struct RankArgs {
     /// vertex rows in memory, as `gsr weight --out-of-core` [default: off].
     #[arg(long)]
     pub out_of_core: bool,
+    /// Print the job (TOML) that these flags make and exit without ranking; `gsr
+    /// weight --config` runs it.
+    #[arg(long)]
+    pub print_config: bool,
     /// Worker threads and the memory budget.
     #[command(flatten)]
     pub workers: WorkerArgs,

@@ -9,12 +9,16 @@ use gsr_pipeline::Bars;
 
 use super::workers;
 use crate::args::RankArgs;
-use crate::output::say;
+use crate::output::{say, say_raw};
 
 /// Runs `gsr rank`.
 pub fn run(args: &RankArgs) -> Result<()> {
     let job = args.job()?;
     job.validate()?;
+    if args.print_config {
+        say_raw!("{}", job.to_toml()?);
+        return Ok(());
+    }
     let cache = args.data.read.cache_for(job.features.encoder.is_some())?;
     let weighed = workers(&args.workers)?.install(|| job.run(cache.as_ref(), &Bars::new()))?;
     crate::output::input_warnings(&weighed.output.report);
