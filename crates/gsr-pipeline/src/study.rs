@@ -137,13 +137,12 @@ impl Study {
         };
         match self.design {
             Design::Grid => {
-                for &a in &self.alpha {
-                    for &b1 in &self.beta1 {
-                        for &b2 in &self.beta2 {
-                            push(with(a, b1, b2));
-                        }
-                    }
-                }
+                let grid = crate::weigh::Grid {
+                    alpha: self.alpha.clone(),
+                    beta1: self.beta1.clone(),
+                    beta2: self.beta2.clone(),
+                };
+                grid.settings(&self.base).into_iter().for_each(&mut push);
             }
             Design::Axes => {
                 for &b1 in &self.beta1 {

@@ -362,24 +362,25 @@ impl WeighJob {
         let ranked = out
             .ranking
             .as_ref()
-            .map(|_| ranking::ranked_demos(&output, &input));
+            .map(|path| (path, ranking::ranked_demos(&output, &input)));
         let filter_key = ranking::takes_filter_key(&input);
         let description = input.description().to_string();
         // A dataset given a filter key is replaced when the staging commits:
         // the run lets go of it first.
         drop(input);
-        let ranking = match (&out.ranking, ranked) {
-            (Some(path), Some(demos)) => Some(ranking::stage(
-                &mut staging,
-                path,
-                out.keep.as_ref(),
-                demos,
-                &self.data.path,
-                filter_key,
-                &params,
-            )?),
-            _ => None,
-        };
+        let ranking = ranked
+            .map(|(path, demos)| {
+                ranking::stage(
+                    &mut staging,
+                    path,
+                    out.keep.as_ref(),
+                    demos,
+                    &self.data.path,
+                    filter_key,
+                    &params,
+                )
+            })
+            .transpose()?;
         staging.commit()?;
         Ok(Weighed {
             output,

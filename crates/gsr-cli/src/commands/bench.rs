@@ -34,11 +34,11 @@ fn locate() -> Result<PathBuf> {
     if beside.is_file() {
         return Ok(beside);
     }
-    let on_path = std::env::var_os("PATH")
-        .into_iter()
-        .flat_map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
-        .map(|dir| dir.join(file_name()))
-        .find(|p| p.is_file());
+    let on_path = std::env::var_os("PATH").and_then(|p| {
+        std::env::split_paths(&p)
+            .map(|dir| dir.join(file_name()))
+            .find(|p| p.is_file())
+    });
     on_path.with_context(|| {
         format!(
             "`gsr bench` runs the developer benchmarks of the gsr-bench binary, which is \

@@ -98,7 +98,7 @@ impl WeighJob {
         observer: &dyn Observer,
     ) -> Result<Swept, PipelineError> {
         self.validate_reading()?;
-        if self.outputs.paths().len() + usize::from(self.keeps_search()) > 0 {
+        if !self.outputs.paths().is_empty() || self.keeps_search() {
             return invalid(
                 "a sweep writes its directory only: no outputs, saved, updated or cluster search",
             );
