@@ -94,6 +94,30 @@ def test_generated_demos_are_robomimic_files(tmp_path):
         assert masks[key] == [f"demo_{i}" for i in ids], key
 
 
+def test_generated_demos_have_robomimics_next_obs(tmp_path):
+    # What each action led to, as robomimic's trainer loads it: frame t + 1's
+    # observation, and after the last action the state the task reaches
+    # when the demo is replayed from its seed (cameras rendered there too).
+    from gsr._gsr import TaskEnv
+
+    f = tmp_path / "pp.hdf5"
+    cli("gen", "--task", "pick-place", "--operators", "better=2,worse=1", "--seed", "4", "--images", "16",
+        "--out", f)
+    with h5py.File(f, "r") as h:
+        for name in h["data"]:
+            demo = h["data"][name]
+            assert sorted(demo["next_obs"]) == sorted(demo["obs"]), name
+            env = TaskEnv("pick-place", image_size=16, cameras=["agentview_image"])
+            obs = env.reset(int(demo.attrs["seed"]))
+            for action in demo["actions"][()]:
+                obs, _ = env.step(action)
+            for key in demo["obs"]:
+                now, after = demo["obs"][key][()], demo["next_obs"][key][()]
+                assert after.shape == now.shape and after.dtype == now.dtype, key
+                np.testing.assert_array_equal(after[:-1], now[1:], err_msg=key)
+                np.testing.assert_array_equal(after[-1], np.asarray(obs[key]).astype(after.dtype), err_msg=key)
+
+
 def test_lerobot_sidecar_keeps_each_frames_own_index(tmp_path):
     d = fixtures(tmp_path)
     root = d / "lerobot_v2.1"

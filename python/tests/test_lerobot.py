@@ -85,6 +85,29 @@ def test_lerobot_loads_the_cameras_of_a_gsr_recording(tmp_path):
     np.testing.assert_allclose(stats["mean"].ravel(), frames.reshape(-1, 3).mean(0) / 255, rtol=1e-6)
 
 
+@pytest.mark.parametrize("codec", ["av1", "h264"])
+def test_lerobot_decodes_the_video_cameras_of_a_gsr_recording(tmp_path, codec):
+    import h5py
+
+    cameras = [*RECORDING[:4], "better=1,worse=1", "--images", "64"]
+    root, robomimic = tmp_path / "lr", tmp_path / "rm.hdf5"
+    subprocess.run([GSR_BIN, *cameras, "--format", "lerobot", "--video", codec, "--out", str(root)], check=True)
+    subprocess.run([GSR_BIN, *cameras, "--out", str(robomimic)], check=True)
+    with h5py.File(robomimic) as f:
+        frames = np.concatenate([f[f"data/demo_{i}/obs/agentview_image"][()] for i in range(2)])
+        first = len(f["data/demo_0/actions"])
+    for backend in ("torchcodec", "pyav"):
+        ds = lerobot_dataset.LeRobotDataset("gsr/pick-place", root=root, video_backend=backend)
+        assert ds.meta.video_keys == ["observation.images.agentview"] and len(ds) == len(frames)
+        for i in (0, 1, first - 1, first, first + 1, len(frames) - 1):
+            image = ds[i]["observation.images.agentview"].numpy().transpose(1, 2, 0) * 255
+            error = np.abs(image - frames[i]).mean()
+            # Lossy (yuv420p, quality 30), but this frame and not the next.
+            assert error < 12, (backend, i, error)
+            if i + 1 < len(frames) and np.abs(frames[i + 1].astype(float) - frames[i]).mean() > 2 * error:
+                assert np.abs(image - frames[i + 1]).mean() > error, (backend, i)
+
+
 def test_the_launchers_loader_draws_frames_as_often_as_their_weight(tmp_path):
     import torch
     from gsr.lerobot.train import position_weights, weighted_training_loader
@@ -143,3 +166,38 @@ def test_lerobot_train_runs_with_gsr_weights(tmp_path):
     assert 0.0 <= scores["success_rate"] <= 1.0 and scores["rollouts"] == 1
     with pytest.raises(SystemExit):
         train.split_arguments(["--policy.type=diffusion"])  # no --gsr.weights
+
+
+# Small ACT on the state vectors, and a small Diffusion Policy seeing the
+# camera of a video recording (its ResNet from scratch: nothing downloads).
+SMALL_POLICIES = {
+    "act": [
+        "--policy.type=act", "--policy.dim_model=16", "--policy.n_heads=2", "--policy.dim_feedforward=32",
+        "--policy.n_encoder_layers=1", "--policy.n_decoder_layers=1", "--policy.chunk_size=8",
+        "--policy.n_action_steps=4", "--policy.use_vae=false",
+    ],
+    "diffusion-video": [
+        "--policy.type=diffusion", "--policy.down_dims=[16,32]", "--policy.diffusion_step_embed_dim=16",
+        "--policy.horizon=8", "--policy.n_action_steps=4", "--policy.num_inference_steps=2",
+        "--policy.crop_shape=[56,56]", "--policy.pretrained_backbone_weights=null",
+    ],
+}
+
+
+@pytest.mark.parametrize("policy", sorted(SMALL_POLICIES))
+def test_lerobot_trains_act_and_a_camera_policy_with_gsr_weights(tmp_path, policy):
+    from gsr.lerobot import train
+
+    root = tmp_path / "lr"
+    video = ["--images", "64", "--video", "h264"] if policy == "diffusion-video" else []
+    subprocess.run([GSR_BIN, *RECORDING, *video, "--format", "lerobot", "--out", str(root)], check=True)
+    sidecar = tmp_path / "w.parquet"
+    subprocess.run([GSR_BIN, "weight", str(root), "--out", str(sidecar)], check=True)
+    out = tmp_path / "out"
+    train.main([
+        "--gsr.weights", str(sidecar), *SMALL_POLICIES[policy], "--dataset.repo_id=gsr/pick-place",
+        f"--dataset.root={root}", "--steps=2", "--batch_size=4", f"--output_dir={out}", "--policy.device=cpu",
+        "--policy.push_to_hub=false", "--wandb.enable=false", "--save_freq=2", "--num_workers=0", "--eval_freq=0",
+    ])
+    (model,) = out.glob("checkpoints/last/pretrained_model")
+    assert (model / "model.safetensors").is_file()

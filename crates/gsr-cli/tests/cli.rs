@@ -1004,6 +1004,144 @@ fn a_lerobot_recording_keeps_the_cameras_as_png_frames() {
     }
 }
 
+/// With `--video`, a LeRobot recording keeps each camera as one mp4 file in
+/// LeRobot's v3.0 layout: read back by timestamp through the episodes
+/// metadata, every frame is the robomimic recording's frame up to the
+/// codec's loss (closer to it than to its neighbours), with the statistics
+/// of the frames as recorded (those of the PNG recording, exactly); the
+/// same command writes the same bytes; what cannot be a video is refused.
+#[test]
+fn a_lerobot_recording_keeps_the_cameras_as_mp4_videos() {
+    let dir = tmp();
+    let (rm, png) = (path(&dir, "rm.hdf5"), path(&dir, "png"));
+    let recording = [
+        "gen",
+        "--task",
+        "maze",
+        "--operators",
+        "better=2,worse=2",
+        "--images",
+        "64",
+        "--cameras",
+        "agentview,eye_in_hand",
+    ];
+    ok(&[&recording[..], &["--out", s(&rm)]].concat());
+    ok(&[&recording[..], &["--format", "lerobot", "--out", s(&png)]].concat());
+    let a = gsr_data::open_source(&rm, gsr_data::Format::Robomimic).unwrap();
+    let mean_error = |x: &ndarray::Array4<u8>, y: ndarray::ArrayView3<u8>, i: usize| -> f64 {
+        let x = x.index_axis(ndarray::Axis(0), i);
+        x.iter()
+            .zip(y.iter())
+            .map(|(&p, &q)| (f64::from(p) - f64::from(q)).abs())
+            .sum::<f64>()
+            / x.len() as f64
+    };
+    for codec in ["av1", "h264"] {
+        let lr = path(&dir, codec);
+        let args = [&recording[..], &["--format", "lerobot", "--video", codec]].concat();
+        ok(&[&args[..], &["--out", s(&lr)]].concat());
+        let b = gsr_data::open_source(&lr, gsr_data::Format::Lerobot).unwrap();
+        for (robomimic, lerobot) in [
+            ("agentview_image", "observation.images.agentview"),
+            (
+                "robot0_eye_in_hand_image",
+                "observation.images.robot0_eye_in_hand",
+            ),
+        ] {
+            let file = lr.join(format!("videos/{lerobot}/chunk-000/file-000.mp4"));
+            assert!(file.is_file(), "{}", file.display());
+            for e in 0..a.episodes().len() {
+                let frames: Vec<usize> = (0..a.episodes()[e].frames).collect();
+                let (want, got) = (
+                    a.read_images(robomimic, e, &frames).unwrap(),
+                    b.read_images(lerobot, e, &frames).unwrap(),
+                );
+                assert_eq!(want.shape(), got.shape());
+                for (i, frame) in want.outer_iter().enumerate() {
+                    let own = mean_error(&got, frame, i);
+                    // LeRobot's settings on 64 px renders: at most ~8 of 255.
+                    assert!(own < 12.0, "{codec} {lerobot} episode {e} frame {i}: {own}");
+                    // Where the frame differs from the next, the decoded
+                    // frame is its own, not a neighbour.
+                    if i + 1 < frames.len() {
+                        let next = want.index_axis(ndarray::Axis(0), i + 1);
+                        let apart = mean_error(&want, next, i);
+                        if apart > 2.0 * own {
+                            assert!(mean_error(&got, next, i) > own, "{codec} frame {i}");
+                        }
+                    }
+                }
+            }
+            let info = read(&lr.join("meta/info.json"));
+            let feature = &info["features"][lerobot];
+            assert_eq!(feature["dtype"], "video");
+            assert_eq!(feature["info"]["video.codec"], codec);
+            assert_eq!(feature["info"]["video.fps"], 10);
+            let png_stats = &read(&png.join("meta/stats.json"))[lerobot];
+            assert_eq!(&read(&lr.join("meta/stats.json"))[lerobot], png_stats);
+        }
+        // The data file holds no camera column; the same command, the same bytes.
+        let again = path(&dir, &format!("{codec}-again"));
+        ok(&[&args[..], &["--out", s(&again)]].concat());
+        for file in [
+            "videos/observation.images.agentview/chunk-000/file-000.mp4",
+            "data/chunk-000/file-000.parquet",
+            "meta/episodes/chunk-000/file-000.parquet",
+        ] {
+            assert_eq!(
+                std::fs::read(lr.join(file)).unwrap(),
+                std::fs::read(again.join(file)).unwrap(),
+                "{codec}: {file}"
+            );
+        }
+    }
+    // Sizes SVT-AV1 cannot take, a robomimic file, and no cameras are refused.
+    let small = [
+        "gen",
+        "--task",
+        "maze",
+        "--operators",
+        "better=1",
+        "--images",
+        "16",
+        "--format",
+        "lerobot",
+        "--video",
+    ];
+    for (args, says) in [
+        (
+            [&small[..], &["--out", s(&path(&dir, "small"))]].concat(),
+            "libsvtav1 refused 16 x 16",
+        ),
+        (
+            [
+                &recording[..],
+                &["--video", "h264", "--out", s(&path(&dir, "v.hdf5"))],
+            ]
+            .concat(),
+            "--video is for --format lerobot",
+        ),
+        (
+            vec![
+                "gen",
+                "--format",
+                "lerobot",
+                "--video",
+                "h264",
+                "--out",
+                s(&path(&dir, "n")),
+            ],
+            "--images",
+        ),
+    ] {
+        let res = gsr(&args);
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert_ne!(res.status.code(), Some(0), "{err}");
+        assert!(err.contains(says), "{err}");
+    }
+    assert!(!path(&dir, "small").exists());
+}
+
 /// Maze demos of `operators` with both cameras at 16 px, in `dir/two.hdf5`.
 fn two_camera_maze(dir: &Path, operators: &str) -> PathBuf {
     let data = dir.join("two.hdf5");
@@ -1823,6 +1961,7 @@ fn an_update_of_a_normalised_dataset_keeps_the_saved_statistics() {
                 operator: "okay".into(),
                 seed: 0,
                 step_labels: None,
+                final_obs: None,
             }
         })
         .collect();

@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use hdf5::types::{FixedAscii, TypeDescriptor, VarLenUnicode};
-use ndarray::{Array2, Array4, ArrayD};
+use ndarray::{Array2, Array3, Array4, ArrayD};
 
 use crate::dataset::{
     DType, DatasetSource, EpisodeInfo, Format, KeyInfo, SourceMeta, check_frame_indices,
@@ -464,10 +464,35 @@ pub struct DemoRecord {
     /// What each action was (`step_labels`, `gsr_env::StepLabel` codes),
     /// when the operator recorded it.
     pub step_labels: Option<Vec<u8>>,
+    /// The observation the last action led to. With it,
+    /// [`write_robomimic`] also writes robomimic's `next_obs` (what each
+    /// action led to: frame `t + 1`'s observation, this one after the
+    /// last), which robomimic's trainer loads by default.
+    pub final_obs: Option<FinalObs>,
+}
+
+/// One observation of every key and camera of a [`DemoRecord`], by name.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FinalObs {
+    /// Each observation key's values.
+    pub obs: Vec<(String, Vec<f32>)>,
+    /// Each camera's `H x W x 3` frame.
+    pub images: Vec<(String, Array3<u8>)>,
+}
+
+/// Rows `1..` of `rows` (`frames x ...`) followed by `last` (`1 x ...`):
+/// what each frame's action led to.
+fn shifted<A: Clone, D: ndarray::RemoveAxis>(
+    rows: &ndarray::Array<A, D>,
+    last: ndarray::ArrayView<A, D>,
+) -> Result<ndarray::Array<A, D>, String> {
+    let tail = rows.slice_axis(ndarray::Axis(0), ndarray::Slice::from(1..));
+    ndarray::concatenate(ndarray::Axis(0), &[tail, last])
+        .map_err(|e| format!("the final observation's shape: {e}"))
 }
 
 /// Writes a robomimic HDF5 file atomically: `data/demo_<i>` for each record
-/// (`obs/<key>`, `actions`, `rewards`, `dones`, `step_labels` when given, attributes `num_samples`,
+/// (`obs/<key>`, `next_obs/<key>` where the record has its final observation, `actions`, `rewards`, `dones`, `step_labels` when given, attributes `num_samples`,
 /// `success`, `operator`, `seed`), `data` attributes `total` and `env_args`,
 /// and `mask/<name>` lists of demo names as fixed-length byte strings, as
 /// robomimic's own scripts write them.
@@ -501,6 +526,9 @@ pub fn write_robomimic(
                     .create(key.as_str())
                     .map_err(e)?;
             }
+            if let Some(last) = &demo.final_obs {
+                write_next_obs(&g, demo, last).map_err(|why| format!("demo_{i}: {why}"))?;
+            }
             g.new_dataset_builder()
                 .with_data(&demo.actions)
                 .create("actions")
@@ -532,6 +560,42 @@ pub fn write_robomimic(
         file.close().map_err(e)
     })
     .map_err(DataError::from)
+}
+
+/// Writes demo group `g`'s `next_obs`: each key and camera of `demo`
+/// shifted by one frame, ending with `last`'s.
+fn write_next_obs(g: &hdf5::Group, demo: &DemoRecord, last: &FinalObs) -> Result<(), String> {
+    let e = |err: hdf5::Error| err.to_string();
+    let next = g.create_group("next_obs").map_err(e)?;
+    let find = |key: &str, have: Vec<&str>| {
+        have.iter()
+            .position(|k| *k == key)
+            .ok_or_else(|| format!("the final observation has no '{key}'"))
+    };
+    for (key, values) in &demo.obs {
+        let j = find(key, last.obs.iter().map(|(k, _)| k.as_str()).collect())?;
+        let row = ndarray::ArrayView1::from(&last.obs[j].1).insert_axis(ndarray::Axis(0));
+        next.new_dataset_builder()
+            .with_data(&shifted(values, row).map_err(|why| format!("'{key}': {why}"))?)
+            .create(key.as_str())
+            .map_err(e)?;
+    }
+    for (key, frames) in &demo.images {
+        let j = find(key, last.images.iter().map(|(k, _)| k.as_str()).collect())?;
+        let (_, h, w, c) = frames.dim();
+        next.new_dataset_builder()
+            .chunk((1, h.max(1), w.max(1), c.max(1)))
+            .with_data(
+                &shifted(
+                    frames,
+                    last.images[j].1.view().insert_axis(ndarray::Axis(0)),
+                )
+                .map_err(|why| format!("'{key}': {why}"))?,
+            )
+            .create(key.as_str())
+            .map_err(e)?;
+    }
+    Ok(())
 }
 
 /// Writes `mask/<name>`: demo names as fixed-length byte strings, as

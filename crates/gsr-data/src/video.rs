@@ -16,6 +16,8 @@ use ffmpeg::util::frame::Video as VideoFrame;
 use ffmpeg_next as ffmpeg;
 use ndarray::Array4;
 
+pub mod encode;
+
 /// LeRobot's default `tolerance_s`: a decoded frame answers a wanted time
 /// only when their presentation times differ by at most this many seconds.
 pub const LEROBOT_TOLERANCE_S: f64 = 1e-4;

@@ -350,6 +350,7 @@ fn robomimic_file(path: &Path) {
         operator: "worse".into(),
         seed: 1,
         step_labels: None,
+        final_obs: None,
     };
     write_robomimic(
         path,

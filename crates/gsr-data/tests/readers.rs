@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use gsr_data::npz::read_npz;
 use gsr_data::open::{LoadOptions, load};
-use gsr_data::robomimic::{DemoRecord, write_robomimic};
+use gsr_data::robomimic::{DemoRecord, FinalObs, write_robomimic};
 use gsr_data::{FeatureArray, FeatureNorm};
 use ndarray::Array2;
 
@@ -130,6 +130,53 @@ fn record(obs: Vec<(&str, Array2<f32>)>) -> DemoRecord {
         operator: "worse".into(),
         seed: 0,
         step_labels: None,
+        final_obs: None,
+    }
+}
+
+/// A record with its final observation gets robomimic's `next_obs`: every
+/// key shifted by one frame, the final observation last; one whose final
+/// observation lacks a key or has another width is refused by demo and key.
+#[test]
+fn next_obs_is_each_actions_outcome_and_a_bad_final_observation_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("next.hdf5");
+    let pos = Array2::from_shape_fn((5, 2), |(t, j)| (t * 2 + j) as f32);
+    let mut demo = record(vec![("pos", pos.clone())]);
+    demo.final_obs = Some(FinalObs {
+        obs: vec![("pos".into(), vec![10.0, 11.0])],
+        images: Vec::new(),
+    });
+    write_robomimic(&path, &[demo.clone()], &[], "{}").unwrap();
+    let file = hdf5::File::open(&path).unwrap();
+    let next: Array2<f32> = file
+        .dataset("data/demo_0/next_obs/pos")
+        .unwrap()
+        .read_2d()
+        .unwrap();
+    let mut want = Array2::zeros((5, 2));
+    want.slice_mut(ndarray::s![..4, ..])
+        .assign(&pos.slice(ndarray::s![1.., ..]));
+    want.row_mut(4).assign(&ndarray::arr1(&[10.0, 11.0]));
+    assert_eq!(next, want);
+    drop(file);
+    for (last, says) in [
+        (
+            vec![("other".to_string(), vec![1.0, 2.0])],
+            "demo_0: the final observation has no 'pos'",
+        ),
+        (vec![("pos".to_string(), vec![1.0])], "demo_0: 'pos'"),
+    ] {
+        let mut bad = demo.clone();
+        bad.final_obs = Some(FinalObs {
+            obs: last,
+            images: Vec::new(),
+        });
+        let err = write_robomimic(&dir.path().join("bad.hdf5"), &[bad], &[], "{}")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(says), "{err}");
+        assert!(!dir.path().join("bad.hdf5").exists());
     }
 }
 

@@ -8,7 +8,9 @@ use std::path::Path;
 use gsr_data::DatasetSource;
 use gsr_data::lerobot::{LeRobotInfo, write_lerobot};
 use gsr_data::open::Opened;
+use gsr_data::robomimic::FinalObs;
 use gsr_data::robomimic::{DemoRecord, Robomimic, write_robomimic};
+use gsr_data::video::encode::VideoCodec;
 use gsr_env::{Camera, ReferenceTts, Skill};
 use gsr_sim::generate::{Demo, filter_keys, generate};
 use gsr_sim::{Task, TaskKind};
@@ -60,11 +62,12 @@ impl ImageSpec {
     }
 }
 
-/// Renders each frame of a recorded demo by every camera of `images` (one
-/// `frames x size x size x 3` array per camera) by replaying its actions
-/// from its seed; the replay must reproduce the recorded observations
-/// exactly (the tasks are deterministic), so the frames show the states the
-/// low-dim keys describe.
+/// Renders each state of a recorded demo by every camera of `images` (one
+/// `frames + 1 x size x size x 3` array per camera: the state before each
+/// action, then the one after the last) by replaying its actions from its
+/// seed; the replay must reproduce the recorded observations exactly (the
+/// tasks are deterministic), so the frames show the states the low-dim keys
+/// describe.
 pub fn render_demo(
     kind: TaskKind,
     demo: &Demo,
@@ -74,10 +77,11 @@ pub fn render_demo(
     let mut env = Task(kind).env();
     let mut obs = env.reset(demo.seed);
     let ep = &demo.episode;
+    let steps = ep.actions.len();
     let mut frames =
-        vec![ndarray::Array4::<u8>::zeros((ep.actions.len(), size, size, 3)); images.cameras.len()];
-    for (t, action) in ep.actions.iter().enumerate() {
-        if obs != ep.observations[t] {
+        vec![ndarray::Array4::<u8>::zeros((steps + 1, size, size, 3)); images.cameras.len()];
+    for t in 0..=steps {
+        if ep.observations.get(t) != Some(&obs) {
             return invalid(format!(
                 "replaying the {} demo of seed {} left its recording at frame {t}",
                 demo.skill.name(),
@@ -90,7 +94,9 @@ pub fn render_demo(
                 &ndarray::ArrayView3::from_shape((size, size, 3), &image).expect("size x size x 3"),
             );
         }
-        obs = env.step(action).obs;
+        if let Some(action) = ep.actions.get(t) {
+            obs = env.step(action).obs;
+        }
     }
     Ok(frames)
 }
@@ -110,6 +116,14 @@ pub fn record(demo: &Demo) -> DemoRecord {
             (name.to_string(), values)
         })
         .collect();
+    let final_obs = ep.observations.get(frames).map(|last| FinalObs {
+        obs: last
+            .keys
+            .iter()
+            .map(|(name, values)| (name.to_string(), values.clone()))
+            .collect(),
+        images: Vec::new(),
+    });
     let dim = ep.actions[0].len();
     let mut rewards = vec![0.0; frames];
     let mut dones = vec![0; frames];
@@ -130,6 +144,7 @@ pub fn record(demo: &Demo) -> DemoRecord {
             .labels
             .as_ref()
             .map(|labels| labels.iter().map(|&l| l as u8).collect()),
+        final_obs,
     }
 }
 
@@ -157,8 +172,9 @@ pub const BUILTIN_FPS: u32 = 10;
 
 /// [`generate_dataset`] as a LeRobot v3.0 directory `out` (created
 /// atomically): the task's proprioceptive keys as `observation.state`, the
-/// others as `observation.environment_state`, the `images` cameras as PNG
-/// `image` features `observation.images.<camera>`, the subsets in
+/// others as `observation.environment_state`, the `images` cameras as
+/// features `observation.images.<camera>` (mp4 `video` features in the
+/// codec `video`, else PNG `image` features), the subsets in
 /// `meta/gsr_subsets.json` ([`gsr_data::lerobot::write_lerobot`]).
 pub fn generate_lerobot(
     kind: TaskKind,
@@ -166,6 +182,7 @@ pub fn generate_lerobot(
     seed: u64,
     keep_failed: bool,
     images: Option<&ImageSpec>,
+    video: Option<VideoCodec>,
     out: &Path,
 ) -> Result<Vec<Demo>, PipelineError> {
     let (demos, records) = recorded(kind, operators, seed, keep_failed, images)?;
@@ -174,6 +191,7 @@ pub fn generate_lerobot(
         task: format!("gsr built-in task {}", kind.name()),
         robot_type: Some(format!("gsr-{}", kind.name())),
         proprio_keys: kind.proprio_keys().iter().map(|k| k.to_string()).collect(),
+        video,
     };
     write_lerobot(out, &records, &filter_keys(&demos), &info)?;
     Ok(demos)
@@ -207,12 +225,16 @@ fn recorded(
             let mut r = record(demo);
             if let Some(images) = images {
                 let frames = render_demo(kind, demo, images)?;
-                r.images = images
-                    .cameras
-                    .iter()
-                    .map(|c| c.image_key().to_string())
-                    .zip(frames)
-                    .collect();
+                let steps = r.actions.nrows();
+                for (camera, frames) in images.cameras.iter().zip(frames) {
+                    let key = camera.image_key().to_string();
+                    if let Some(last) = r.final_obs.as_mut() {
+                        let after = frames.index_axis(ndarray::Axis(0), steps).to_owned();
+                        last.images.push((key.clone(), after));
+                    }
+                    let before = frames.slice(ndarray::s![..steps, .., .., ..]).to_owned();
+                    r.images.push((key, before));
+                }
             }
             Ok(r)
         })

@@ -714,6 +714,7 @@ fn actions_training_cannot_use_are_named_by_file_episode_frame_and_value() {
         operator: "better".into(),
         seed: 0,
         step_labels: None,
+        final_obs: None,
     };
     let fine = || Array2::from_elem((6, 2), 0.5f32);
     let mut nan = fine();

@@ -138,14 +138,41 @@ pub struct GenArgs {
     /// What to write: `robomimic` (one .hdf5 with the subsets as filter keys, the step
     /// labels and, with --images, the cameras) or `lerobot` (a LeRobot v3.0 directory that
     /// `LeRobotDataset` loads: the robot's own keys as `observation.state`, the others as
-    /// `observation.environment_state`, with --images the cameras as PNG `image` features
-    /// `observation.images.<camera>`, success as `next.success`, a nominal 10 fps, the
-    /// subsets in `meta/gsr_subsets.json`).
+    /// `observation.environment_state`, with --images the cameras as features
+    /// `observation.images.<camera>` (PNG `image` features, or mp4 videos with --video),
+    /// success as `next.success`, a nominal 10 fps, the subsets in
+    /// `meta/gsr_subsets.json`).
     #[arg(long, value_enum, default_value = "robomimic")]
     pub format: GenFormatArg,
+    /// With `--format lerobot --images`: the cameras as mp4 `video` features, as LeRobot's
+    /// recorder writes them (`videos/<feature>/chunk-000/file-000.mp4`, every episode one
+    /// after the other; yuv420p, a key frame every 2 frames, quality 30; lossy), in this
+    /// codec: `av1` (SVT-AV1, LeRobot's default; frames of at
+    /// least 64 x 64; it prints its settings to stderr, `SVT_LOG=2` quiets it) or `h264`
+    /// (x264, any even size) [default: PNG frames; `av1` when given without a value].
+    #[arg(long, value_enum, value_name = "CODEC", num_args = 0..=1, default_missing_value = "av1", requires = "images")]
+    pub video: Option<VideoCodecArg>,
     /// Worker threads (default: all cores). The file does not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
+}
+
+/// The codec of `gsr gen --video`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum VideoCodecArg {
+    /// AV1 (SVT-AV1).
+    Av1,
+    /// H.264 (x264).
+    H264,
+}
+
+impl From<VideoCodecArg> for gsr_data::video::encode::VideoCodec {
+    fn from(codec: VideoCodecArg) -> Self {
+        match codec {
+            VideoCodecArg::Av1 => Self::Av1,
+            VideoCodecArg::H264 => Self::H264,
+        }
+    }
 }
 
 /// What `gsr gen` writes.

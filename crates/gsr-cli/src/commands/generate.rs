@@ -22,6 +22,9 @@ pub fn run(args: &GenArgs) -> Result<()> {
             "{}: a LeRobot dataset is a directory; name one without .hdf5",
             args.out.display()
         ),
+        GenFormatArg::Robomimic if args.video.is_some() => {
+            bail!("--video is for --format lerobot (robomimic keeps frames as arrays)")
+        }
         _ => {}
     }
     let kind: TaskKind = args.task.into();
@@ -42,6 +45,7 @@ pub fn run(args: &GenArgs) -> Result<()> {
             args.seed,
             args.keep_failed,
             images.as_ref(),
+            args.video.map(Into::into),
             &args.out,
         ),
     })?;

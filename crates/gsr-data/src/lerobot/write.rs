@@ -3,12 +3,17 @@
 //! `meta/tasks.parquet`, `meta/episodes/chunk-000/file-000.parquet` and
 //! `data/chunk-000/file-000.parquet` with every frame.
 //!
-//! Cameras become `image` features, `observation.images.<camera>` (the
-//! robomimic key without its `_image` suffix): each frame a PNG in the data
-//! file, as the struct `{bytes, path}` Hugging Face `datasets` stores images
-//! in, with LeRobot's per-channel statistics (shape `3 x 1 x 1`, on `[0, 1]`).
-//! LeRobot's own recorder writes mp4 videos instead; PNG frames are
-//! lossless, and LeRobot reads either.
+//! Cameras become features `observation.images.<camera>` (the robomimic
+//! key without its `_image` suffix), with LeRobot's per-channel statistics
+//! (shape `3 x 1 x 1`, on `[0, 1]`, of the frames as recorded), stored one
+//! of two ways:
+//! * `image` features: each frame a PNG in the data file, as the struct
+//!   `{bytes, path}` Hugging Face `datasets` stores images in; lossless.
+//! * `video` features, as LeRobot's own recorder writes them: each camera's
+//!   frames, every episode one after the other, in one mp4 file
+//!   `videos/<feature>/chunk-000/file-000.mp4` ([`crate::video::encode`],
+//!   LeRobot's codec settings; lossy), the episodes
+//!   metadata giving each episode's `from_timestamp` / `to_timestamp` in it.
 //!
 //! The robot's own observation keys are concatenated into
 //! `observation.state` and the rest (what a camera would show: objects,
@@ -28,15 +33,16 @@ use std::sync::Arc;
 
 use arrow_array::builder::{FixedSizeListBuilder, Float32Builder, ListBuilder, StringBuilder};
 use arrow_array::{
-    ArrayRef, BinaryArray, BooleanArray, Float32Array, Int64Array, StringArray, StructArray,
+    ArrayRef, BinaryArray, BooleanArray, Float32Array, Float64Array, Int64Array, StringArray,
+    StructArray,
 };
 use arrow_schema::{DataType, Field, Schema};
-use ndarray::Array4;
 use rayon::prelude::*;
 use serde_json::{Value, json};
 
 use crate::error::DataError;
 use crate::robomimic::DemoRecord;
+use crate::video::encode::{PIXEL_FORMAT_NAME, VideoCodec, write_mp4};
 use crate::weights::write_table_parquet;
 
 /// What a LeRobot dataset says about itself beyond the demos.
@@ -52,10 +58,13 @@ pub struct LeRobotInfo {
     /// (`observation.state`); the others go to
     /// `observation.environment_state`. Empty: every key is state.
     pub proprio_keys: Vec<String>,
+    /// The cameras as mp4 `video` features in this codec; `None`: as PNG
+    /// `image` features.
+    pub video: Option<VideoCodec>,
 }
 
 /// Writes `demos` as a LeRobot v3.0 dataset at `dir` (created atomically;
-/// an existing `dir` is refused), their cameras as PNG `image` features.
+/// an existing `dir` is refused), their cameras as `info.video` says.
 pub fn write_lerobot(
     dir: &Path,
     demos: &[DemoRecord],
@@ -93,7 +102,7 @@ pub fn write_lerobot(
         .images
         .iter()
         .enumerate()
-        .map(|(c, (key, _))| Camera::of(key, demos.iter().map(|d| &d.images[c].1)))
+        .map(|(c, (key, _))| Camera::of(c, key, demos, info.video))
         .collect::<Result<Vec<_>, String>>()
         .map_err(fail)?;
     gsr_atomic::create_dir_atomically(dir, |tmp| {
@@ -104,10 +113,14 @@ pub fn write_lerobot(
         frames
             .write_data(&tmp.join("data/chunk-000/file-000.parquet"), &cameras)
             .map_err(text)?;
+        for camera in &cameras {
+            camera.write_video(tmp, demos, info.fps)?;
+        }
         write_episodes(
             &tmp.join("meta/episodes/chunk-000/file-000.parquet"),
             demos,
-            &info.task,
+            info,
+            &cameras,
         )
         .map_err(text)?;
         write_tasks(&tmp.join("meta/tasks.parquet"), &info.task).map_err(text)?;
@@ -135,50 +148,49 @@ pub fn write_lerobot(
     .map_err(DataError::from)
 }
 
-/// A camera as an `image` feature: its name, the frame shape `H x W x C`,
-/// every frame (in frame order) as PNG bytes, and a histogram of each
-/// channel's values for the statistics.
+/// A camera as a feature: its name, the frame shape `H x W x C`, a
+/// histogram of each channel's values for the statistics, and its frames
+/// as PNG bytes (in frame order) or, for a video, the codec.
 struct Camera {
+    /// Its index in each demo's `images`.
+    slot: usize,
     name: String,
     shape: [usize; 3],
-    png: Vec<Vec<u8>>,
+    frames: usize,
+    storage: Storage,
     histogram: Vec<[u64; 256]>,
 }
 
+/// How a camera's frames are kept.
+enum Storage {
+    Png(Vec<Vec<u8>>),
+    Video(VideoCodec),
+}
+
+/// The mp4 file of video feature `name`, relative to the dataset root.
+fn video_file(name: &str) -> String {
+    format!("videos/{name}/chunk-000/file-000.mp4")
+}
+
 impl Camera {
-    /// The camera `key` from each demo's `frames x H x W x C` frames.
-    fn of<'a>(key: &str, demos: impl Iterator<Item = &'a Array4<u8>>) -> Result<Self, String> {
-        let demos: Vec<&Array4<u8>> = demos.collect();
-        let shape = demos[0].shape();
+    /// The camera `key` (number `slot` of each demo's `images`, each
+    /// `frames x H x W x C`), stored as `video` says.
+    fn of(
+        slot: usize,
+        key: &str,
+        demos: &[DemoRecord],
+        video: Option<VideoCodec>,
+    ) -> Result<Self, String> {
+        let frames: Vec<ndarray::ArrayView3<u8>> = demos
+            .iter()
+            .flat_map(|d| d.images[slot].1.outer_iter())
+            .collect();
+        let shape = demos[0].images[slot].1.shape();
         let (h, w, c) = (shape[1], shape[2], shape[3]);
-        let color = match c {
-            1 => image::ExtendedColorType::L8,
-            3 => image::ExtendedColorType::Rgb8,
-            4 => image::ExtendedColorType::Rgba8,
-            other => {
-                return Err(format!(
-                    "camera {key} has {other} channels (1, 3 or 4 can be PNG)"
-                ));
-            }
+        let storage = match video {
+            Some(codec) => Storage::Video(codec),
+            None => Storage::Png(png_frames(key, &frames, [h, w, c])?),
         };
-        let frames: Vec<ndarray::ArrayView3<u8>> =
-            demos.iter().flat_map(|d| d.outer_iter()).collect();
-        let png = frames
-            .par_iter()
-            .map(|frame| {
-                let pixels = frame.as_standard_layout();
-                let mut bytes = Vec::new();
-                image::ImageEncoder::write_image(
-                    image::codecs::png::PngEncoder::new(&mut bytes),
-                    pixels.as_slice().expect("standard layout"),
-                    w as u32,
-                    h as u32,
-                    color,
-                )
-                .map(|()| bytes)
-                .map_err(|e| format!("camera {key}: {e}"))
-            })
-            .collect::<Result<Vec<_>, String>>()?;
         let mut histogram = vec![[0u64; 256]; c];
         for frame in &frames {
             for (i, &v) in frame.iter().enumerate() {
@@ -186,29 +198,78 @@ impl Camera {
             }
         }
         Ok(Self {
+            slot,
             name: format!(
                 "observation.images.{}",
                 key.strip_suffix("_image").unwrap_or(key)
             ),
             shape: [h, w, c],
-            png,
+            frames: frames.len(),
+            storage,
             histogram,
         })
     }
 
-    /// The data file's column: `{bytes, path}` per frame, no path.
-    fn column(&self) -> ArrayRef {
-        let bytes: ArrayRef = Arc::new(BinaryArray::from_iter_values(self.png.iter()));
-        let path: ArrayRef = Arc::new(StringArray::new_null(self.png.len()));
-        Arc::new(StructArray::from(vec![
+    /// The data file's column, for an `image` feature: `{bytes, path}` per
+    /// frame, no path.
+    fn column(&self) -> Option<ArrayRef> {
+        let Storage::Png(png) = &self.storage else {
+            return None;
+        };
+        let bytes: ArrayRef = Arc::new(BinaryArray::from_iter_values(png.iter()));
+        let path: ArrayRef = Arc::new(StringArray::new_null(png.len()));
+        Some(Arc::new(StructArray::from(vec![
             (Arc::new(Field::new("bytes", DataType::Binary, true)), bytes),
             (Arc::new(Field::new("path", DataType::Utf8, true)), path),
-        ]))
+        ])))
+    }
+
+    /// The codec, for a `video` feature.
+    fn video(&self) -> Option<VideoCodec> {
+        match self.storage {
+            Storage::Video(codec) => Some(codec),
+            Storage::Png(_) => None,
+        }
+    }
+
+    /// Writes a `video` feature's mp4 file under the dataset root `root`.
+    fn write_video(&self, root: &Path, demos: &[DemoRecord], fps: u32) -> Result<(), String> {
+        let Some(codec) = self.video() else {
+            return Ok(());
+        };
+        let file = root.join(video_file(&self.name));
+        let dir = file.parent().expect("a file in a directory");
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let frames = demos
+            .iter()
+            .flat_map(|d| d.images[self.slot].1.outer_iter());
+        write_mp4(&file, codec, fps, frames)
+            .map(|_| ())
+            .map_err(|e| format!("camera {}: {e}", self.name))
     }
 
     /// `info.json`'s entry.
-    fn feature(&self) -> Value {
-        json!({"dtype": "image", "shape": self.shape, "names": ["height", "width", "channels"]})
+    fn feature(&self, fps: u32) -> Value {
+        let [h, w, c] = self.shape;
+        let names = ["height", "width", "channels"];
+        match self.video() {
+            None => json!({"dtype": "image", "shape": self.shape, "names": names}),
+            Some(codec) => json!({
+                "dtype": "video",
+                "shape": self.shape,
+                "names": names,
+                "info": {
+                    "video.height": h,
+                    "video.width": w,
+                    "video.codec": codec.name(),
+                    "video.pix_fmt": PIXEL_FORMAT_NAME,
+                    "video.is_depth_map": false,
+                    "video.fps": fps,
+                    "video.channels": c,
+                    "has_audio": false,
+                },
+            }),
+        }
     }
 
     /// LeRobot's image statistics: per channel, on `[0, 1]`, each of shape
@@ -260,9 +321,43 @@ impl Camera {
                 per_channel(&|h| histogram_quantile(h, q) / 255.0),
             );
         }
-        out.insert("count".into(), json!([self.png.len()]));
+        out.insert("count".into(), json!([self.frames]));
         Value::Object(out)
     }
+}
+
+/// Each of `frames` (`H x W x C`, `shape`) as PNG bytes, in parallel.
+fn png_frames(
+    key: &str,
+    frames: &[ndarray::ArrayView3<u8>],
+    [h, w, c]: [usize; 3],
+) -> Result<Vec<Vec<u8>>, String> {
+    let color = match c {
+        1 => image::ExtendedColorType::L8,
+        3 => image::ExtendedColorType::Rgb8,
+        4 => image::ExtendedColorType::Rgba8,
+        other => {
+            return Err(format!(
+                "camera {key} has {other} channels (1, 3 or 4 can be PNG)"
+            ));
+        }
+    };
+    frames
+        .par_iter()
+        .map(|frame| {
+            let pixels = frame.as_standard_layout();
+            let mut bytes = Vec::new();
+            image::ImageEncoder::write_image(
+                image::codecs::png::PngEncoder::new(&mut bytes),
+                pixels.as_slice().expect("standard layout"),
+                w as u32,
+                h as u32,
+                color,
+            )
+            .map(|()| bytes)
+            .map_err(|e| format!("camera {key}: {e}"))
+        })
+        .collect()
 }
 
 /// The quantiles LeRobot's statistics hold (`q01` ... `q99`).
@@ -429,7 +524,11 @@ impl Frames {
             .vectors
             .iter()
             .map(|v| (v.name, v.column()))
-            .chain(cameras.iter().map(|c| (c.name.as_str(), c.column())))
+            .chain(
+                cameras
+                    .iter()
+                    .filter_map(|c| Some((c.name.as_str(), c.column()?))),
+            )
             .chain(self.scalars().into_iter().map(|(name, _, col)| (name, col)))
             .collect();
         write_table(path, columns, HashMap::new())
@@ -445,7 +544,7 @@ impl Frames {
             );
         }
         for c in cameras {
-            features.insert(c.name.clone(), c.feature());
+            features.insert(c.name.clone(), c.feature(info.fps));
         }
         for (name, dtype, _) in self.scalars() {
             features.insert(
@@ -465,7 +564,9 @@ impl Frames {
             "fps": info.fps,
             "splits": {"train": format!("0:{episodes}")},
             "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
-            "video_path": null,
+            "video_path": cameras.iter().any(|c| c.video().is_some()).then_some(
+                "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+            ),
             "features": features,
         })
     }
@@ -553,8 +654,15 @@ fn column_stats(rows: &[Vec<f64>]) -> Value {
     out
 }
 
-/// `meta/episodes/chunk-000/file-000.parquet`: where each episode's rows lie.
-fn write_episodes(path: &Path, demos: &[DemoRecord], task: &str) -> Result<(), DataError> {
+/// `meta/episodes/chunk-000/file-000.parquet`: where each episode's rows
+/// lie, and for each video feature where its frames lie in the mp4 file
+/// (episode after episode, frame `k` of the file at `k / fps`).
+fn write_episodes(
+    path: &Path,
+    demos: &[DemoRecord],
+    info: &LeRobotInfo,
+    cameras: &[Camera],
+) -> Result<(), DataError> {
     let lengths: Vec<i64> = demos.iter().map(|d| d.actions.nrows() as i64).collect();
     let ends: Vec<i64> = lengths
         .iter()
@@ -566,27 +674,52 @@ fn write_episodes(path: &Path, demos: &[DemoRecord], task: &str) -> Result<(), D
     let starts: Vec<i64> = ends.iter().zip(&lengths).map(|(e, n)| e - n).collect();
     let mut tasks = ListBuilder::new(StringBuilder::new());
     for _ in demos {
-        tasks.values().append_value(task);
+        tasks.values().append_value(&info.task);
         tasks.append(true);
     }
     let zeros = || -> ArrayRef { Arc::new(Int64Array::from(vec![0i64; demos.len()])) };
-    let columns: Vec<(&str, ArrayRef)> = vec![
+    let seconds = |frames: &[i64]| -> ArrayRef {
+        Arc::new(Float64Array::from_iter_values(
+            frames.iter().map(|&f| f as f64 / f64::from(info.fps)),
+        ))
+    };
+    let mut columns: Vec<(String, ArrayRef)> = vec![
         (
-            "episode_index",
+            "episode_index".into(),
             Arc::new(Int64Array::from(
                 (0..demos.len() as i64).collect::<Vec<_>>(),
             )),
         ),
-        ("tasks", Arc::new(tasks.finish())),
-        ("length", Arc::new(Int64Array::from(lengths))),
-        ("data/chunk_index", zeros()),
-        ("data/file_index", zeros()),
-        ("dataset_from_index", Arc::new(Int64Array::from(starts))),
-        ("dataset_to_index", Arc::new(Int64Array::from(ends))),
-        ("meta/episodes/chunk_index", zeros()),
-        ("meta/episodes/file_index", zeros()),
+        ("tasks".into(), Arc::new(tasks.finish())),
+        ("length".into(), Arc::new(Int64Array::from(lengths))),
+        ("data/chunk_index".into(), zeros()),
+        ("data/file_index".into(), zeros()),
+        (
+            "dataset_from_index".into(),
+            Arc::new(Int64Array::from(starts.clone())),
+        ),
+        (
+            "dataset_to_index".into(),
+            Arc::new(Int64Array::from(ends.clone())),
+        ),
+        ("meta/episodes/chunk_index".into(), zeros()),
+        ("meta/episodes/file_index".into(), zeros()),
     ];
-    write_table(path, columns, HashMap::new())
+    for camera in cameras.iter().filter(|c| c.video().is_some()) {
+        let key = |field: &str| format!("videos/{}/{field}", camera.name);
+        columns.push((key("chunk_index"), zeros()));
+        columns.push((key("file_index"), zeros()));
+        columns.push((key("from_timestamp"), seconds(&starts)));
+        columns.push((key("to_timestamp"), seconds(&ends)));
+    }
+    write_table(
+        path,
+        columns
+            .iter()
+            .map(|(n, c)| (n.as_str(), c.clone()))
+            .collect(),
+        HashMap::new(),
+    )
 }
 
 /// `meta/tasks.parquet`: the task strings as the pandas index of a frame
