@@ -4,7 +4,7 @@ docs/ecosystem.md.
 
     cd python && python -m gsr_bench.lerobot_dp --out ../results/lerobot-dp \\
         [--operators better=10,worse=50] [--demos-seed 0] [--steps 3000] \\
-        [--checkpoints 1] [--seeds 3] [--rollouts 50] [--down-dims 64,128,256] [--device cuda]
+        [--checkpoints 1] [--seeds 3] [--rollouts 50] [--down-dims 64,128,256] [--device cuda] [--policies dp,mlp]
 
 Records the demos twice with one seed (`gsr gen --format lerobot`, which
 LeRobot trains on, and the robomimic file, whose operators give NP its
@@ -17,8 +17,9 @@ Every saved checkpoint (`--checkpoints` of them, evenly spaced, the last at
 final checkpoints are the runs of the table, and the notes hold each run's
 learning curve (its training loss every 100 steps, and the scores of its
 checkpoints). Needs an environment with lerobot 0.4.x (the ecosystem venv).
-Results go to `results.json` (the shared schema: `gsr results show`, `gsr
-results docs`), rewritten after every run.
+Results go to `results.json` (the shared schema: `gsr results table`, `gsr
+results docs`), rewritten after every run; with `--policies dp,mlp`, gsr's own MLP
+on the same demos goes to `mlp/results.json` first, for reference.
 """
 
 from __future__ import annotations
@@ -59,6 +60,10 @@ def arguments(argv=None) -> argparse.Namespace:
     p.add_argument("--inference-steps", type=int, default=10,
                    help="DDIM denoising steps per action chunk [default: 10]")
     p.add_argument("--device", default="cpu", help="torch device of training and scoring [default: cpu]")
+    p.add_argument("--policies", default="dp",
+                   help="what to train, comma-separated: `dp` (LeRobot's Diffusion Policy, results.json) and "
+                        "`mlp` (gsr's own MLP at its defaults, BC and GSR on the same demos, seeds and "
+                        "rollouts, mlp/results.json) [default: dp]")
     return p.parse_args(argv)
 
 
@@ -117,11 +122,44 @@ def score(a: argparse.Namespace, checkpoint: str, lerobot: str, robomimic: str) 
     return gsr.envs.evaluate(policy, "pick-place", rollouts=a.rollouts, seed=EVAL_SEED, dataset=robomimic)
 
 
+def mlp_reference(a: argparse.Namespace, robomimic: str) -> None:
+    """gsr's own trainer on the robomimic twin of the recording: BC and GSR
+    (the same default weights), the same seeds and rollouts."""
+    out = os.path.join(a.out, "mlp")
+    os.makedirs(out, exist_ok=True)
+    runs = []
+    for seed in range(a.seeds):
+        for method, weights in (("BC", "none"), ("GSR", "gsr")):
+            t0 = time.time()
+            checkpoint = gsr.train(gsr.TrainJob(robomimic, weights=weights, seed=seed),
+                                   os.path.join(out, f"{method.lower()}-{seed}"))
+            seconds = time.time() - t0
+            scores = gsr.evaluate(checkpoint, rollouts=a.rollouts, dataset=robomimic)
+            runs.append({"subset": "all", "method": method, "seed": seed, "success_rate": scores["success_rate"],
+                         "time_to_success": scores["time_to_success"],
+                         "normalised_proficiency": scores["normalised_proficiency"], "rollouts": a.rollouts,
+                         "train_seconds": seconds, "final_loss": None,
+                         "checkpoint": os.path.relpath(os.fspath(checkpoint), a.out)})
+            results = {"schema": gsr.RESULTS_SCHEMA, "task": "pick-place", "policy": "mlp",
+                       "reference_tts": scores["reference_tts"], "runs": runs,
+                       "notes": {"operators": a.operators, "demos_seed": a.demos_seed, "seeds": a.seeds,
+                                 "rollouts": a.rollouts}}
+            gsr.write_results(os.path.join(out, "results.json"), results, datasets=[robomimic])
+    subprocess.run([a.gsr, "results", "table", os.path.join(out, "results.json")], check=True)
+
+
 def main(argv=None) -> None:
     a = arguments(argv)
     os.makedirs(a.out, exist_ok=True)
     t0 = time.time()
     lerobot, robomimic, weights = record(a)
+    policies = set(a.policies.split(","))
+    if policies - {"dp", "mlp"}:
+        sys.exit(f"--policies {a.policies}: choose from dp, mlp")
+    if "mlp" in policies:
+        mlp_reference(a, robomimic)
+    if "dp" not in policies:
+        return
     subset = "all"
     runs, curves = [], []
     base = {"schema": gsr.RESULTS_SCHEMA, "task": "pick-place",

@@ -492,8 +492,10 @@ fn shifted<A: Clone, D: ndarray::RemoveAxis>(
 }
 
 /// Writes a robomimic HDF5 file atomically: `data/demo_<i>` for each record
-/// (`obs/<key>`, `next_obs/<key>` where the record has its final observation, `actions`, `rewards`, `dones`, `step_labels` when given, attributes `num_samples`,
-/// `success`, `operator`, `seed`), `data` attributes `total` and `env_args`,
+/// (`obs/<key>`, `next_obs/<key>` where the record has its final
+/// observation, `actions`, `rewards`, `dones`, `step_labels` when given,
+/// attributes `num_samples`, `success`, `operator`, `seed`), `data`
+/// attributes `total` and `env_args`,
 /// and `mask/<name>` lists of demo names as fixed-length byte strings, as
 /// robomimic's own scripts write them.
 pub fn write_robomimic(
@@ -566,32 +568,31 @@ pub fn write_robomimic(
 /// shifted by one frame, ending with `last`'s.
 fn write_next_obs(g: &hdf5::Group, demo: &DemoRecord, last: &FinalObs) -> Result<(), String> {
     let e = |err: hdf5::Error| err.to_string();
-    let next = g.create_group("next_obs").map_err(e)?;
-    let find = |key: &str, have: Vec<&str>| {
-        have.iter()
-            .position(|k| *k == key)
+    fn named<'a, T>(items: &'a [(String, T)], key: &str) -> Result<&'a T, String> {
+        items
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v)
             .ok_or_else(|| format!("the final observation has no '{key}'"))
-    };
+    }
+    let next = g.create_group("next_obs").map_err(e)?;
     for (key, values) in &demo.obs {
-        let j = find(key, last.obs.iter().map(|(k, _)| k.as_str()).collect())?;
-        let row = ndarray::ArrayView1::from(&last.obs[j].1).insert_axis(ndarray::Axis(0));
+        let row = ndarray::ArrayView1::from(named(&last.obs, key)?);
+        let rows = shifted(values, row.insert_axis(ndarray::Axis(0)))
+            .map_err(|why| format!("'{key}': {why}"))?;
         next.new_dataset_builder()
-            .with_data(&shifted(values, row).map_err(|why| format!("'{key}': {why}"))?)
+            .with_data(&rows)
             .create(key.as_str())
             .map_err(e)?;
     }
     for (key, frames) in &demo.images {
-        let j = find(key, last.images.iter().map(|(k, _)| k.as_str()).collect())?;
+        let frame = named(&last.images, key)?.view();
+        let rows = shifted(frames, frame.insert_axis(ndarray::Axis(0)))
+            .map_err(|why| format!("'{key}': {why}"))?;
         let (_, h, w, c) = frames.dim();
         next.new_dataset_builder()
             .chunk((1, h.max(1), w.max(1), c.max(1)))
-            .with_data(
-                &shifted(
-                    frames,
-                    last.images[j].1.view().insert_axis(ndarray::Axis(0)),
-                )
-                .map_err(|why| format!("'{key}': {why}"))?,
-            )
+            .with_data(&rows)
             .create(key.as_str())
             .map_err(e)?;
     }

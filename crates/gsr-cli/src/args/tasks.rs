@@ -136,8 +136,9 @@ pub struct GenArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// What to write: `robomimic` (one .hdf5 with the subsets as filter keys, the step
-    /// labels and, with --images, the cameras) or `lerobot` (a LeRobot v3.0 directory that
-    /// `LeRobotDataset` loads: the robot's own keys as `observation.state`, the others as
+    /// labels, `next_obs` as robomimic's trainer loads it and, with --images, the
+    /// cameras) or `lerobot` (a LeRobot v3.0 directory that `LeRobotDataset` loads: the
+    /// robot's own keys as `observation.state`, the others as
     /// `observation.environment_state`, with --images the cameras as features
     /// `observation.images.<camera>` (PNG `image` features, or mp4 videos with --video),
     /// success as `next.success`, a nominal 10 fps, the subsets in
@@ -180,7 +181,7 @@ impl From<VideoCodecArg> for gsr_data::video::encode::VideoCodec {
 pub enum GenFormatArg {
     /// robomimic HDF5.
     Robomimic,
-    /// LeRobot v3.0 directory (low-dim).
+    /// LeRobot v3.0 directory.
     Lerobot,
 }
 

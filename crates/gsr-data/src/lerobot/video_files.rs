@@ -20,6 +20,24 @@ use std::path::{Path, PathBuf};
 use super::{has_column, malformed, named, numeric_rows, parquet_files, read_columns};
 use crate::error::DataError;
 
+/// LeRobot v3.0's `video_path` template, which `gsr gen` writes.
+pub(super) const V30_VIDEO_PATH: &str =
+    "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4";
+
+/// The file of video feature `key`'s chunk `chunk`, file `file`, under
+/// [`V30_VIDEO_PATH`] (relative to the dataset root).
+pub(super) fn v30_video_file(key: &str, chunk: i64, file: i64) -> String {
+    fill_template(
+        V30_VIDEO_PATH,
+        &[
+            ("video_key", Slot::Text(key)),
+            ("chunk_index", Slot::Number(chunk)),
+            ("file_index", Slot::Number(file)),
+        ],
+    )
+    .expect("the template's fields are all given")
+}
+
 /// LeRobot's default `chunks_size` (episodes per chunk directory).
 const DEFAULT_CHUNKS_SIZE: i64 = 1000;
 

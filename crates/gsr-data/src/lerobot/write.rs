@@ -40,6 +40,7 @@ use arrow_schema::{DataType, Field, Schema};
 use rayon::prelude::*;
 use serde_json::{Value, json};
 
+use super::video_files::{V30_VIDEO_PATH, v30_video_file};
 use crate::error::DataError;
 use crate::robomimic::DemoRecord;
 use crate::video::encode::{PIXEL_FORMAT_NAME, VideoCodec, write_mp4};
@@ -167,11 +168,6 @@ enum Storage {
     Video(VideoCodec),
 }
 
-/// The mp4 file of video feature `name`, relative to the dataset root.
-fn video_file(name: &str) -> String {
-    format!("videos/{name}/chunk-000/file-000.mp4")
-}
-
 impl Camera {
     /// The camera `key` (number `slot` of each demo's `images`, each
     /// `frames x H x W x C`), stored as `video` says.
@@ -237,7 +233,7 @@ impl Camera {
         let Some(codec) = self.video() else {
             return Ok(());
         };
-        let file = root.join(video_file(&self.name));
+        let file = root.join(v30_video_file(&self.name, 0, 0));
         let dir = file.parent().expect("a file in a directory");
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         let frames = demos
@@ -564,9 +560,7 @@ impl Frames {
             "fps": info.fps,
             "splits": {"train": format!("0:{episodes}")},
             "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
-            "video_path": cameras.iter().any(|c| c.video().is_some()).then_some(
-                "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
-            ),
+            "video_path": cameras.iter().any(|c| c.video().is_some()).then_some(V30_VIDEO_PATH),
             "features": features,
         })
     }
