@@ -230,18 +230,119 @@ impl GroupPlan {
         if n < MIN_ROWS {
             return None;
         }
+        let (seeds, seed_of) = SeedBalls::around(screen, dim, rows, progress)?;
+        let groups = Grouping::by_seed(&seed_of, &seeds.members);
+        let grouped = Gathered::new(
+            screen,
+            dim,
+            groups
+                .order
+                .iter()
+                .map(|&l| rows.global(l) as u32)
+                .collect(),
+        );
+        let reaching = Reaching {
+            screen,
+            dim,
+            rows,
+            seeds: &seeds,
+            grouped: &grouped,
+            order: &groups.order,
+            reach,
+            progress,
+        };
+
+        // Where either row's need computes a tile, the share is at least
+        // what a sample of groups needs: stop early when that is too much.
+        const SAMPLE_EVERY: usize = 8;
+        let sampled: Vec<Vec<u64>> = groups
+            .spans
+            .par_iter()
+            .step_by(SAMPLE_EVERY)
+            .map_init(Vec::new, |buf, span| reaching.near_bits(span, buf))
+            .collect();
+        if progress.cancelled() {
+            return None;
+        }
+        if matches!(reach, Reach::Nearest(_)) {
+            let (mut needed, mut all) = (0.0, 0.0);
+            for (s, bits) in sampled.iter().enumerate() {
+                let g = s * SAMPLE_EVERY;
+                all += groups.len(g) * n as f64;
+                needed += (0..groups.spans.len())
+                    .filter(|&h| has(bits, groups.seed[h]))
+                    .map(|h| groups.len(g) * groups.len(h))
+                    .sum::<f64>();
+            }
+            if needed > MAX_KEPT_SHARE * all {
+                tracing::debug!(rows = n, sample = needed / all, "groups do not separate");
+                return None;
+            }
+        }
+        let mut sampled = sampled.into_iter();
+        let near: Vec<Vec<u64>> = (0..groups.spans.len())
+            .map(|g| (g % SAMPLE_EVERY == 0).then(|| sampled.next().expect("one per sample")))
+            .collect::<Vec<_>>()
+            .into_par_iter()
+            .zip(groups.spans.par_iter())
+            .map_init(Vec::new, |buf, (known, span)| {
+                known.unwrap_or_else(|| reaching.near_bits(span, buf))
+            })
+            .collect();
+        if progress.cancelled() {
+            return None;
+        }
+        let tiles = groups.tiles(&near, reach);
+        let share = groups.pair_share(&tiles, n);
+        tracing::debug!(
+            rows = n,
+            groups = groups.spans.len(),
+            tiles = tiles.len(),
+            share,
+            "grouped pairs"
+        );
+        (share <= MAX_KEPT_SHARE).then_some(Self {
+            order: groups.order,
+            grouped,
+            spans: groups.spans,
+            tiles,
+            share,
+        })
+    }
+}
+
+/// The seeds rows are grouped around (every [`ROWS_PER_SEED`]-th row), and
+/// for each the radius of the ball holding its rows and how many they are.
+struct SeedBalls {
+    seeds: Gathered,
+    /// Each seed's norm (screening units).
+    norms: Vec<f64>,
+    /// An upper bound on the exact distance from the seed to any of its rows.
+    ball: Vec<f64>,
+    members: Vec<usize>,
+}
+
+impl SeedBalls {
+    /// Picks the seeds of `rows` and gives every row the seed nearest it;
+    /// returns them with each row's seed, or `None` once `progress` is
+    /// cancelled.
+    fn around(
+        screen: &Screening,
+        dim: usize,
+        rows: &RowView<'_>,
+        progress: &dyn Progress,
+    ) -> Option<(Self, Vec<usize>)> {
+        let n = rows.len();
         let seeds_n = n.div_ceil(ROWS_PER_SEED);
         let seed_ids: Vec<u32> = (0..seeds_n)
             .map(|j| rows.global(j * n / seeds_n) as u32)
             .collect();
         let seeds = Gathered::new(screen, dim, seed_ids);
-        let seed_norms: Vec<f64> = seeds
+        let norms: Vec<f64> = seeds
             .ids
             .iter()
             .map(|&s| screen.norms[s as usize])
             .collect();
-        let norm = |local: usize| screen.norms[rows.global(local)];
-
         // Nearest seed of every row and an upper bound on its exact distance.
         let nearest: Vec<(usize, f64)> =
             map_seed_keys(rows, &seeds.view(), dim, progress, &|start, keys| {
@@ -257,7 +358,8 @@ impl GroupPlan {
                 best.iter()
                     .enumerate()
                     .map(|(i, &(j, key))| {
-                        let up = key as f64 + screen.slack(norm(start + i), seed_norms[j]);
+                        let row_norm = screen.norms[rows.global(start + i)];
+                        let up = key as f64 + screen.slack(row_norm, norms[j]);
                         (j, up.max(0.0).sqrt() * (1.0 + MARGIN))
                     })
                     .collect()
@@ -271,158 +373,168 @@ impl GroupPlan {
             ball[j] = ball[j].max(up);
             members[j] += 1;
         }
+        let seed_of = nearest.into_iter().map(|(j, _)| j).collect();
+        Some((
+            Self {
+                seeds,
+                norms,
+                ball,
+                members,
+            },
+            seed_of,
+        ))
+    }
 
-        // Rows ordered by seed (a counting sort keeps index order inside),
-        // each seed's rows cut into groups of at most BLOCK.
+    fn len(&self) -> usize {
+        self.members.len()
+    }
+}
+
+/// Rows in group order: ordered by seed (a counting sort keeps index order
+/// inside), each seed's rows cut into groups of at most [`BLOCK`].
+struct Grouping {
+    /// Local row indices in group order.
+    order: Vec<usize>,
+    /// Each group's range in `order`.
+    spans: Vec<Range<usize>>,
+    /// Each group's seed.
+    seed: Vec<usize>,
+}
+
+impl Grouping {
+    /// The groups of rows whose seeds are `seed_of`, `members[j]` of them
+    /// with seed `j`.
+    fn by_seed(seed_of: &[usize], members: &[usize]) -> Self {
+        let seeds_n = members.len();
         let mut start_of = vec![0usize; seeds_n + 1];
         for j in 0..seeds_n {
             start_of[j + 1] = start_of[j] + members[j];
         }
-        let mut order = vec![0usize; n];
+        let mut order = vec![0usize; seed_of.len()];
         let mut next = start_of.clone();
-        for (local, &(j, _)) in nearest.iter().enumerate() {
+        for (local, &j) in seed_of.iter().enumerate() {
             order[next[j]] = local;
             next[j] += 1;
         }
         let mut spans = Vec::new();
-        let mut group_seed = Vec::new();
+        let mut seed = Vec::new();
         for j in 0..seeds_n {
             for s in (start_of[j]..start_of[j + 1]).step_by(BLOCK) {
                 spans.push(s..(s + BLOCK).min(start_of[j + 1]));
-                group_seed.push(j);
+                seed.push(j);
             }
         }
-        let grouped = Gathered::new(
-            screen,
-            dim,
-            order.iter().map(|&l| rows.global(l) as u32).collect(),
-        );
+        Self { order, spans, seed }
+    }
 
-        // The seeds a group may have a close pair with: those whose ball
-        // some row u of the group is not proven far from, for the squared
-        // exact distance that matters to u.
-        let words = seeds_n.div_ceil(64);
-        let near_bits = |span: &Range<usize>, buf: &mut Vec<f32>| -> Vec<u64> {
-            let m = span.len();
-            if progress.cancelled() {
-                return vec![0; words];
-            }
-            buf.resize(m * seeds_n, 0.0f32);
-            let view = grouped.view();
-            screening_tile(
-                view.block(span.start, span.end, dim),
-                &view.sq[span.clone()],
-                seeds.view().block(0, seeds_n, dim),
-                &seeds.view().sq[..seeds_n],
-                buf,
-            );
-            let mut bits = vec![0u64; words];
-            let mut reaching = Vec::with_capacity(seeds_n);
-            for i in 0..m {
-                let local = order[span.start + i];
-                let key = |j: usize| buf[j * m + i] as f64;
-                let slack = |j: usize| screen.slack(norm(local), seed_norms[j]);
-                let needed = match reach {
-                    Reach::Within(limit) => limit[local] as f64,
-                    Reach::Nearest(count) => {
-                        // Every row of seed j is within this of u.
-                        reaching.clear();
-                        reaching.extend((0..seeds_n).filter(|&j| members[j] > 0).map(|j| {
-                            let r = (key(j) + slack(j)).max(0.0).sqrt() + ball[j];
-                            (r * (1.0 + MARGIN), members[j])
-                        }));
-                        let rho = covering_radius(&mut reaching, count);
-                        // A pair's screening value may fall below the exact
-                        // value by its slack, and the list's by as much.
-                        rho * rho + 2.0 * screen.slack_any(local)
-                    }
-                };
-                for j in 0..seeds_n {
-                    let gap = (key(j) - slack(j)).max(0.0).sqrt() - ball[j];
-                    if !(gap > 0.0 && gap * gap > needed * (1.0 + MARGIN)) {
-                        bits[j / 64] |= 1 << (j % 64);
-                    }
-                }
-            }
-            bits
-        };
-        let has = |bits: &[u64], seed: usize| bits[seed / 64] >> (seed % 64) & 1 == 1;
-        let len = |g: usize| spans[g].len() as f64;
+    /// Rows in group `g`.
+    fn len(&self, g: usize) -> f64 {
+        self.spans[g].len() as f64
+    }
 
-        // Where either row's need computes a tile, the share is at least
-        // what a sample of groups needs: stop early when that is too much.
-        const SAMPLE_EVERY: usize = 8;
-        let sampled: Vec<Vec<u64>> = spans
-            .par_iter()
-            .step_by(SAMPLE_EVERY)
-            .map_init(Vec::new, |buf, span| near_bits(span, buf))
-            .collect();
-        if progress.cancelled() {
-            return None;
-        }
-        if matches!(reach, Reach::Nearest(_)) {
-            let (mut needed, mut all) = (0.0, 0.0);
-            for (s, bits) in sampled.iter().enumerate() {
-                let g = s * SAMPLE_EVERY;
-                all += len(g) * n as f64;
-                needed += (0..spans.len())
-                    .filter(|&h| has(bits, group_seed[h]))
-                    .map(|h| len(g) * len(h))
-                    .sum::<f64>();
-            }
-            if needed > MAX_KEPT_SHARE * all {
-                tracing::debug!(rows = n, sample = needed / all, "groups do not separate");
-                return None;
-            }
-        }
-        let mut sampled = sampled.into_iter();
-        let near: Vec<Vec<u64>> = (0..spans.len())
-            .map(|g| (g % SAMPLE_EVERY == 0).then(|| sampled.next().expect("one per sample")))
-            .collect::<Vec<_>>()
-            .into_par_iter()
-            .zip(spans.par_iter())
-            .map_init(Vec::new, |buf, (known, span)| {
-                known.unwrap_or_else(|| near_bits(span, buf))
-            })
-            .collect();
-        if progress.cancelled() {
-            return None;
-        }
-        let tiles: Vec<(usize, usize)> = (0..spans.len())
-            .flat_map(|g| (g..spans.len()).map(move |h| (g, h)))
+    /// The group pairs `(g, h)`, `g <= h`, `reach` must compute, from each
+    /// group's `near` seeds: both groups near the other's seed for pairs
+    /// within limits, either one for nearest lists.
+    fn tiles(&self, near: &[Vec<u64>], reach: Reach<'_>) -> Vec<(usize, usize)> {
+        let groups = self.spans.len();
+        (0..groups)
+            .flat_map(|g| (g..groups).map(move |h| (g, h)))
             .filter(|&(g, h)| {
-                let (gh, hg) = (has(&near[g], group_seed[h]), has(&near[h], group_seed[g]));
+                let (gh, hg) = (has(&near[g], self.seed[h]), has(&near[h], self.seed[g]));
                 match reach {
                     Reach::Within(_) => gh && hg,
                     Reach::Nearest(_) => gh || hg,
                 }
             })
-            .collect();
+            .collect()
+    }
+
+    /// Share of the unordered pairs of the `n` rows inside `tiles`.
+    fn pair_share(&self, tiles: &[(usize, usize)], n: usize) -> f64 {
         let pairs: f64 = tiles
             .iter()
             .map(|&(g, h)| {
                 if g == h {
-                    len(g) * (len(g) - 1.0) / 2.0
+                    self.len(g) * (self.len(g) - 1.0) / 2.0
                 } else {
-                    len(g) * len(h)
+                    self.len(g) * self.len(h)
                 }
             })
             .sum();
-        let share = pairs / (n as f64 * (n as f64 - 1.0) / 2.0);
-        tracing::debug!(
-            rows = n,
-            groups = spans.len(),
-            tiles = tiles.len(),
-            share,
-            "grouped pairs"
+        pairs / (n as f64 * (n as f64 - 1.0) / 2.0)
+    }
+}
+
+/// Whether seed `seed` is set in the bit set `bits`.
+fn has(bits: &[u64], seed: usize) -> bool {
+    bits[seed / 64] >> (seed % 64) & 1 == 1
+}
+
+/// What deciding which seeds a group may have a close pair with needs.
+struct Reaching<'a> {
+    screen: &'a Screening,
+    dim: usize,
+    rows: &'a RowView<'a>,
+    seeds: &'a SeedBalls,
+    /// The rows in group order.
+    grouped: &'a Gathered,
+    order: &'a [usize],
+    reach: Reach<'a>,
+    progress: &'a dyn Progress,
+}
+
+impl Reaching<'_> {
+    /// The seeds (a bit set) the group `span` of `order` may have a close
+    /// pair with: those whose ball some row u of the group is not proven
+    /// far from, for the squared exact distance that matters to u. `buf`
+    /// is scratch space.
+    fn near_bits(&self, span: &Range<usize>, buf: &mut Vec<f32>) -> Vec<u64> {
+        let (screen, seeds) = (self.screen, self.seeds);
+        let seeds_n = seeds.len();
+        let words = seeds_n.div_ceil(64);
+        let m = span.len();
+        if self.progress.cancelled() {
+            return vec![0; words];
+        }
+        buf.resize(m * seeds_n, 0.0f32);
+        let view = self.grouped.view();
+        screening_tile(
+            view.block(span.start, span.end, self.dim),
+            &view.sq[span.clone()],
+            seeds.seeds.view().block(0, seeds_n, self.dim),
+            &seeds.seeds.view().sq[..seeds_n],
+            buf,
         );
-        (share <= MAX_KEPT_SHARE).then_some(Self {
-            order,
-            grouped,
-            spans,
-            tiles,
-            share,
-        })
+        let mut bits = vec![0u64; words];
+        let mut reaching = Vec::with_capacity(seeds_n);
+        for i in 0..m {
+            let local = self.order[span.start + i];
+            let row_norm = screen.norms[self.rows.global(local)];
+            let key = |j: usize| buf[j * m + i] as f64;
+            let slack = |j: usize| screen.slack(row_norm, seeds.norms[j]);
+            let needed = match self.reach {
+                Reach::Within(limit) => limit[local] as f64,
+                Reach::Nearest(count) => {
+                    // Every row of seed j is within this of u.
+                    reaching.clear();
+                    reaching.extend((0..seeds_n).filter(|&j| seeds.members[j] > 0).map(|j| {
+                        let r = (key(j) + slack(j)).max(0.0).sqrt() + seeds.ball[j];
+                        (r * (1.0 + MARGIN), seeds.members[j])
+                    }));
+                    let rho = covering_radius(&mut reaching, count);
+                    // A pair's screening value may fall below the exact
+                    // value by its slack, and the list's by as much.
+                    rho * rho + 2.0 * screen.slack_any(local)
+                }
+            };
+            for j in 0..seeds_n {
+                let gap = (key(j) - slack(j)).max(0.0).sqrt() - seeds.ball[j];
+                if !(gap > 0.0 && gap * gap > needed * (1.0 + MARGIN)) {
+                    bits[j / 64] |= 1 << (j % 64);
+                }
+            }
+        }
+        bits
     }
 }
 
