@@ -652,21 +652,11 @@ impl<'a> NeighbourSearch<'a> {
         scan: Option<&dyn OverflowScan>,
         progress: &dyn Progress,
     ) -> Result<GsrOutput, GsrError> {
-        params.validate()?;
-        if params.search_key() != self.searched.search_key() {
-            return Err(GsrError::InvalidParameter {
-                name: "stride/neighbors/tol_neighbors/knn",
-                value: format!(
-                    "{}/{}/{}/{}",
-                    params.stride, params.neighbors, params.tol_neighbors, params.knn
-                ),
-                reason: "a reused neighbour search fixes them",
-            });
-        }
+        self.check_reusable_for(params)?;
         if progress.cancelled() {
             return Err(GsrError::Cancelled);
         }
-        let (vertices, episodes, dim) = (&self.vertices, self.episodes, self.dim);
+        let (vertices, episodes) = (&self.vertices, self.episodes);
         let mut seconds = self.seconds;
         let t0 = Instant::now();
         let (layered, unfit) = self.layered(params, scan)?;
@@ -720,26 +710,7 @@ impl<'a> NeighbourSearch<'a> {
             params.failed,
             params.hindsight,
         );
-        let owners = vertices.owner_of_frames(self.frames);
-        let weigh = |beta2: f64| {
-            let vw = retrieval::retrieval_weights(&self.knn, &self.tolerance, &q, params, beta2);
-            let frames: Vec<f64> = owners.iter().map(|&v| vw.weights[v as usize]).collect();
-            (frames, vw)
-        };
-        let (beta2, beta2_choice, (frame_weights, vw)) = match params.beta2 {
-            Beta2::Value(b) => (b, None, weigh(b)),
-            Beta2::Auto => {
-                let (choice, built) =
-                    beta2::choose(beta2::AUTO_SHARE_TARGET, weigh, |(frames, _)| frames);
-                tracing::info!(
-                    beta2 = choice.beta2,
-                    share = choice.share,
-                    reached = choice.reached,
-                    "automatic beta2 chosen"
-                );
-                (choice.beta2, Some(choice), built)
-            }
-        };
+        let retrieved = self.retrieve(params, &q);
         seconds.retrieval = t.elapsed().as_secs_f64();
         seconds.total =
             seconds.vertices + seconds.knn + seconds.tolerance + t0.elapsed().as_secs_f64();
@@ -755,7 +726,93 @@ impl<'a> NeighbourSearch<'a> {
                 "the run's peak resident memory passed its budget"
             );
         }
+        let stages = Stages {
+            alpha,
+            alpha_choice,
+            layered,
+            counts,
+            seconds,
+            usage,
+        };
+        let report = self.report(params, &stages, &distance_to_goal, &retrieved);
+        tracing::info!(
+            vertices = report.vertices,
+            augmented_edges = report.augmented_edges,
+            seconds = seconds.total,
+            "GSR weights computed"
+        );
+        Ok(GsrOutput {
+            frame_weights: retrieved.frame_weights,
+            vertex_weights: retrieved.vertex.weights,
+            vertices: vertices.clone(),
+            raw_tolerance: self.raw_tolerance.clone(),
+            tolerance: self.tolerance.clone(),
+            knn: self.knn.clone(),
+            edges,
+            distance_to_goal,
+            q,
+            report,
+        })
+    }
 
+    /// Refuses `params` that are invalid or ask for another neighbour
+    /// search than the one made (stride, `K`, `M`, exact or approximate).
+    fn check_reusable_for(&self, params: &GsrParams) -> Result<(), GsrError> {
+        params.validate()?;
+        if params.search_key() != self.searched.search_key() {
+            return Err(GsrError::InvalidParameter {
+                name: "stride/neighbors/tol_neighbors/knn",
+                value: format!(
+                    "{}/{}/{}/{}",
+                    params.stride, params.neighbors, params.tol_neighbors, params.knn
+                ),
+                reason: "a reused neighbour search fixes them",
+            });
+        }
+        Ok(())
+    }
+
+    /// The retrieval weights (Eq. 4) of the transition values `q`, at
+    /// `params.beta2` or the one chosen for the target share of
+    /// `--beta2 auto`, spread to the frames their vertices own.
+    fn retrieve(&self, params: &GsrParams, q: &[f64]) -> Retrieved {
+        let owners = self.vertices.owner_of_frames(self.frames);
+        let weigh = |beta2: f64| {
+            let vw = retrieval::retrieval_weights(&self.knn, &self.tolerance, q, params, beta2);
+            let frames: Vec<f64> = owners.iter().map(|&v| vw.weights[v as usize]).collect();
+            (frames, vw)
+        };
+        let (beta2, beta2_choice, (frame_weights, vertex)) = match params.beta2 {
+            Beta2::Value(b) => (b, None, weigh(b)),
+            Beta2::Auto => {
+                let (choice, built) =
+                    beta2::choose(beta2::AUTO_SHARE_TARGET, weigh, |(frames, _)| frames);
+                tracing::info!(
+                    beta2 = choice.beta2,
+                    share = choice.share,
+                    reached = choice.reached,
+                    "automatic beta2 chosen"
+                );
+                (choice.beta2, Some(choice), built)
+            }
+        };
+        Retrieved {
+            beta2,
+            beta2_choice,
+            frame_weights,
+            vertex,
+        }
+    }
+
+    /// The run's report from what its stages found.
+    fn report(
+        &self,
+        params: &GsrParams,
+        stages: &Stages,
+        distance_to_goal: &[u32],
+        retrieved: &Retrieved,
+    ) -> Report {
+        let (vertices, episodes) = (&self.vertices, self.episodes);
         let failed = (0..episodes.len())
             .filter(|&e| !episodes.success(e))
             .count();
@@ -763,21 +820,21 @@ impl<'a> NeighbourSearch<'a> {
             frames: self.frames,
             episodes: episodes.len(),
             failed_episodes: failed,
-            feature_dim: dim,
+            feature_dim: self.dim,
             vertices: vertices.len(),
             dataset_edges: vertices.len() - episodes.len() + (episodes.len() - failed),
-            augmented_edges: counts.edges,
-            augmented_edges_cross_episode: counts.cross_episode,
+            augmented_edges: stages.counts.edges,
+            augmented_edges_cross_episode: stages.counts.cross_episode,
             augmented_degree_cap: params.max_aug_degree,
-            alpha,
-            alpha_choice,
-            beta2: Some(beta2),
-            beta2_choice,
+            alpha: stages.alpha,
+            alpha_choice: stages.alpha_choice.clone(),
+            beta2: Some(retrieved.beta2),
+            beta2_choice: retrieved.beta2_choice.clone(),
             reachable_vertices: distance_to_goal
                 .iter()
                 .filter(|&&d| d != UNREACHABLE)
                 .count(),
-            dropped_units: vw.dropped,
+            dropped_units: retrieved.vertex.dropped,
             tolerance: Summary::of(self.tolerance.iter().copied()),
             distance_to_goal: Summary::of(
                 distance_to_goal
@@ -791,36 +848,38 @@ impl<'a> NeighbourSearch<'a> {
             knn: self.method,
             knn_rescanned: self.knn.rescanned,
             knn_screen: self.knn.screen,
-            edge_search: if layered {
+            edge_search: if stages.layered {
                 EdgeSearch::Layered
             } else {
                 EdgeSearch::Listed
             },
-            edge_rescanned: counts.rescanned,
-            edge_rescan_share: counts.rescan_share,
+            edge_rescanned: stages.counts.rescanned,
+            edge_rescan_share: stages.counts.rescan_share,
             reused_vertices: self.reused,
             threads: rayon::current_num_threads(),
-            seconds,
-            memory: usage,
+            seconds: stages.seconds,
+            memory: stages.usage.clone(),
         };
-        summarise_frames(&mut report, &frame_weights);
-        tracing::info!(
-            vertices = report.vertices,
-            augmented_edges = report.augmented_edges,
-            seconds = seconds.total,
-            "GSR weights computed"
-        );
-        Ok(GsrOutput {
-            frame_weights,
-            vertex_weights: vw.weights,
-            vertices: vertices.clone(),
-            raw_tolerance: self.raw_tolerance.clone(),
-            tolerance: self.tolerance.clone(),
-            knn: self.knn.clone(),
-            edges,
-            distance_to_goal,
-            q,
-            report,
-        })
+        summarise_frames(&mut report, &retrieved.frame_weights);
+        report
     }
+}
+
+/// What a weighting run's graph stages found, for its report.
+struct Stages {
+    alpha: f64,
+    alpha_choice: Option<AlphaChoice>,
+    /// Whether the edges were tested layer by layer instead of listed.
+    layered: bool,
+    counts: edges::EdgeCounts,
+    seconds: StageTimes,
+    usage: MemoryUse,
+}
+
+/// The retrieval stage's weights and the `beta2` they were made with.
+struct Retrieved {
+    beta2: f64,
+    beta2_choice: Option<Beta2Choice>,
+    frame_weights: Vec<f64>,
+    vertex: retrieval::VertexWeights,
 }
