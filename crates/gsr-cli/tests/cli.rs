@@ -931,28 +931,12 @@ fn a_lerobot_recording_holds_the_robomimic_recordings_demos() {
 fn a_lerobot_recording_keeps_the_cameras_as_png_frames() {
     let dir = tmp();
     let (rm, lr) = (path(&dir, "rm.hdf5"), path(&dir, "lr"));
-    let recording = [
-        "gen",
-        "--task",
-        "maze",
-        "--operators",
-        "better=2,worse=2",
-        "--images",
-        "16",
-        "--cameras",
-        "agentview,eye_in_hand",
-    ];
+    let recording = two_camera_gen("better=2,worse=2", "16");
     ok(&[&recording[..], &["--out", s(&rm)]].concat());
     ok(&[&recording[..], &["--format", "lerobot", "--out", s(&lr)]].concat());
     let a = gsr_data::open_source(&rm, gsr_data::Format::Robomimic).unwrap();
     let b = gsr_data::open_source(&lr, gsr_data::Format::Lerobot).unwrap();
-    for (robomimic, lerobot) in [
-        ("agentview_image", "observation.images.agentview"),
-        (
-            "robot0_eye_in_hand_image",
-            "observation.images.robot0_eye_in_hand",
-        ),
-    ] {
+    for (robomimic, lerobot) in TWO_CAMERAS {
         for e in 0..a.episodes().len() {
             let frames: Vec<usize> = (0..a.episodes()[e].frames).collect();
             assert_eq!(
@@ -1014,17 +998,7 @@ fn a_lerobot_recording_keeps_the_cameras_as_png_frames() {
 fn a_lerobot_recording_keeps_the_cameras_as_mp4_videos() {
     let dir = tmp();
     let (rm, png) = (path(&dir, "rm.hdf5"), path(&dir, "png"));
-    let recording = [
-        "gen",
-        "--task",
-        "maze",
-        "--operators",
-        "better=2,worse=2",
-        "--images",
-        "64",
-        "--cameras",
-        "agentview,eye_in_hand",
-    ];
+    let recording = two_camera_gen("better=2,worse=2", "64");
     ok(&[&recording[..], &["--out", s(&rm)]].concat());
     ok(&[&recording[..], &["--format", "lerobot", "--out", s(&png)]].concat());
     let a = gsr_data::open_source(&rm, gsr_data::Format::Robomimic).unwrap();
@@ -1041,13 +1015,7 @@ fn a_lerobot_recording_keeps_the_cameras_as_mp4_videos() {
         let args = [&recording[..], &["--format", "lerobot", "--video", codec]].concat();
         ok(&[&args[..], &["--out", s(&lr)]].concat());
         let b = gsr_data::open_source(&lr, gsr_data::Format::Lerobot).unwrap();
-        for (robomimic, lerobot) in [
-            ("agentview_image", "observation.images.agentview"),
-            (
-                "robot0_eye_in_hand_image",
-                "observation.images.robot0_eye_in_hand",
-            ),
-        ] {
+        for (robomimic, lerobot) in TWO_CAMERAS {
             let file = lr.join(format!("videos/{lerobot}/chunk-000/file-000.mp4"));
             assert!(file.is_file(), "{}", file.display());
             for e in 0..a.episodes().len() {
@@ -1142,22 +1110,39 @@ fn a_lerobot_recording_keeps_the_cameras_as_mp4_videos() {
     assert!(!path(&dir, "small").exists());
 }
 
-/// Maze demos of `operators` with both cameras at 16 px, in `dir/two.hdf5`.
-fn two_camera_maze(dir: &Path, operators: &str) -> PathBuf {
-    let data = dir.join("two.hdf5");
-    ok(&[
+/// `gsr gen` of maze demos of `operators` with both cameras at `size` px
+/// (add `--out` and the format).
+fn two_camera_gen<'a>(operators: &'a str, size: &'a str) -> [&'a str; 9] {
+    [
         "gen",
         "--task",
         "maze",
         "--operators",
         operators,
         "--images",
-        "16",
+        size,
         "--cameras",
         "agentview,eye_in_hand",
-        "--out",
-        data.to_str().unwrap(),
-    ]);
+    ]
+}
+
+/// The two cameras' robomimic keys and LeRobot features.
+const TWO_CAMERAS: [(&str, &str); 2] = [
+    ("agentview_image", "observation.images.agentview"),
+    (
+        "robot0_eye_in_hand_image",
+        "observation.images.robot0_eye_in_hand",
+    ),
+];
+
+/// Maze demos of `operators` with both cameras at 16 px, in `dir/two.hdf5`.
+fn two_camera_maze(dir: &Path, operators: &str) -> PathBuf {
+    let data = dir.join("two.hdf5");
+    ok(&[
+        &two_camera_gen(operators, "16")[..],
+        &["--out", data.to_str().unwrap()],
+    ]
+    .concat());
     data
 }
 
