@@ -3,11 +3,12 @@
 robomimic's trainer asks its training ``SequenceDataset`` for a sampler
 (``get_dataset_sampler()``, ``None`` by default: uniform shuffling) and builds
 its ``DataLoader`` with it. :func:`sample_weights` gives each of the dataset's
-sample positions the weight of its current frame, looked up by
-``(demo, t)`` in a ``gsr weight`` sidecar (the frame it predicts the action of); :func:`weighted_sampler_for` turns
-that into the sampler, and ``python -m gsr.robomimic.train`` (:mod:`.train`)
-puts it into ``robomimic/scripts/train.py`` unchanged. :class:`RobomimicPolicy`
-is a robomimic checkpoint as a policy for :func:`gsr.envs.evaluate`.
+sample positions the weight of its current frame (the one whose action it
+predicts first), looked up by ``(demo, t)`` in a ``gsr weight`` sidecar;
+:func:`weighted_sampler_for` turns that into the sampler, and ``python -m
+gsr.robomimic.train`` (:mod:`.train`) puts it into
+``robomimic/scripts/train.py`` unchanged. :class:`RobomimicPolicy` is a
+robomimic checkpoint as a policy for :func:`gsr.envs.evaluate`.
 """
 
 from __future__ import annotations
