@@ -201,3 +201,18 @@ def test_lerobot_trains_act_and_a_camera_policy_with_gsr_weights(tmp_path, polic
     ])
     (model,) = out.glob("checkpoints/last/pretrained_model")
     assert (model / "model.safetensors").is_file()
+    # It acts in the built-in task, the camera policy on rendered frames (a
+    # few steps: a whole rollout of an untrained policy runs to the limit).
+    from gsr._gsr import TaskEnv
+    from gsr.lerobot import LeRobotPolicy
+
+    acting = LeRobotPolicy(model, root)
+    if policy == "diffusion-video":
+        assert acting.image_keys == ["agentview_image"] and acting.image_size == 64
+    env = TaskEnv("pick-place", image_size=acting.image_size, cameras=acting.image_keys or None)
+    obs = env.reset(0)
+    acting.reset(0)
+    for _ in range(6):
+        action = acting(obs)
+        assert action.shape == (3,) and np.isfinite(action).all()
+        obs, _ = env.step(action.astype(np.float32))

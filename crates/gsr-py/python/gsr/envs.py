@@ -138,8 +138,9 @@ def evaluate(
     ``gsr eval --seed seed``: each rollout resets the task from its seed, then
     the policy (``reset(seed)`` when it has one), and acts until success or
     the step limit. ``image_size`` / ``cameras`` render frames into the
-    observations for a policy that sees them (a :class:`gsr.Policy` asks for
-    its own when ``image_size`` is left out). Returns the dict
+    observations for a policy that sees them (a :class:`gsr.Policy` or a
+    :class:`gsr.lerobot.LeRobotPolicy` asks for its own when ``image_size`` is
+    left out). Returns the dict
     :func:`gsr.evaluate` returns (``success_rate``, ``time_to_success``, and
     ``normalised_proficiency`` against the operators of ``dataset``)."""
     if rollouts < 1:
@@ -147,7 +148,9 @@ def evaluate(
     act, reset = _actor(policy)
     keys = list(getattr(policy, "image_keys", []) or [])
     if image_size is None and keys:
-        image_size = int(policy.config["image_keys"][0]["height"])
+        # The policy's own frame size (a gsr.Policy keeps it in its config).
+        own = getattr(policy, "image_size", None)
+        image_size = int(own if own is not None else policy.config["image_keys"][0]["height"])
         cameras = keys
     env = TaskEnv(task, image_size=image_size,
                   cameras=list(cameras) if cameras is not None else None)

@@ -99,10 +99,14 @@ class LeRobotPolicy:
     observation dict of a built-in task becomes LeRobot's
     ``observation.state`` and ``observation.environment_state`` in the
     layout of ``dataset`` (the ``gsr gen --format lerobot`` directory it
-    was trained on, whose ``info.json`` names each column's key), goes
-    through the checkpoint's own pre-processor, ``select_action`` and
-    post-processor, and comes back as the action array. ``reset`` clears the
-    policy's action and observation queues between rollouts."""
+    was trained on, whose ``info.json`` names each column's key) and, for
+    each camera the checkpoint sees (``observation.images.<camera>``), the
+    task's ``<camera>_image`` frame as LeRobot gives frames (``3 x H x W``
+    on ``[0, 1]``); goes through the checkpoint's own pre-processor,
+    ``select_action`` and post-processor, and comes back as the action
+    array. ``image_keys`` and ``image_size`` tell :func:`gsr.envs.evaluate`
+    which frames to render. ``reset`` clears the policy's action and
+    observation queues between rollouts."""
 
     def __init__(self, checkpoint: Union[str, os.PathLike], dataset: Union[str, os.PathLike], *,
                  device: str = "cpu"):
@@ -122,6 +126,16 @@ class LeRobotPolicy:
         config.device = device
         self.policy = get_policy_class(config.type).from_pretrained(checkpoint, config=config)
         self.policy.eval()
+        # Camera `observation.images.<camera>` is the task's `<camera>_image`
+        # (gsr gen --format lerobot names them so).
+        self.cameras = {name: name.removeprefix("observation.images.") + "_image"
+                        for name in config.image_features}
+        self.image_keys = list(self.cameras.values())
+        sizes = {tuple(f.shape[1:]) for f in config.image_features.values()}
+        if len(sizes) > 1 or any(h != w for h, w in sizes):
+            raise ValueError(f"{checkpoint}: the built-in tasks render square frames of one size, "
+                             f"the checkpoint's cameras are {sorted(sizes)}")
+        self.image_size = next(iter(sizes))[0] if sizes else None
         self.preprocess, self.postprocess = make_pre_post_processors(
             config, pretrained_path=str(checkpoint),
             preprocessor_overrides={"device_processor": {"device": device}})
@@ -141,6 +155,9 @@ class LeRobotPolicy:
                     raise ValueError(f"observation {key!r} has {len(value)} values, the dataset {width}")
                 parts.append(value)
             batch[name] = torch.from_numpy(np.concatenate(parts))[None]
+        for name, key in self.cameras.items():
+            frame = np.asarray(obs[key], dtype=np.uint8)
+            batch[name] = torch.from_numpy(frame).permute(2, 0, 1).float().div(255.0)[None]
         with torch.inference_mode():
             action = self.postprocess(self.policy.select_action(self.preprocess(batch)))
         return action[0].detach().cpu().numpy().astype(np.float64)
