@@ -231,8 +231,9 @@ fn recorded(
                         let after = frames.index_axis(ndarray::Axis(0), steps).to_owned();
                         last.images.push((key.clone(), after));
                     }
-                    let before = frames.slice(ndarray::s![..steps, .., .., ..]).to_owned();
-                    r.images.push((key, before));
+                    // The states before each action, in place (no copy).
+                    r.images
+                        .push((key, frames.slice_move(ndarray::s![..steps, .., .., ..])));
                 }
             }
             Ok(r)
