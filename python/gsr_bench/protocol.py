@@ -1,10 +1,13 @@
 """The paper's Table I protocol, shared by the simulator suites: record
-scripted demos of three skill levels, train BC, IQL-weighted and
-GSR-weighted policies in process with :func:`gsr.train` (the same code path
-as ``gsr train`` and ``gsr demo``; same policy and budget), evaluate each
-with :class:`gsr.Policy` on fixed evaluation seeds, and write
-``results.json`` in the schema ``gsr demo`` writes (checked by
-:func:`gsr.write_results`), a markdown table and the SR / NP figures.
+scripted demos of three skill levels, then train BC, IQL-weighted and
+GSR-weighted policies and score them through :func:`gsr.run_protocol`, the
+protocol ``gsr demo`` runs (same policy and budget; each subset's weights
+computed once, the GSR methods sharing one neighbour search; every finished
+run recorded under ``runs/``), with the suite's simulator as its evaluator:
+each saved checkpoint acts through :class:`gsr.Policy` on fixed evaluation
+seeds in the suite's processes. Writes ``results.json`` in the schema
+``gsr demo`` writes (checked by :func:`gsr.write_results`), a markdown table
+and the SR / NP figures.
 
 A backend module provides `TASKS` (name -> (simulator name, horizon)),
 `record(task, skill, seed)` (a demo dict or None when the operator failed),
@@ -202,27 +205,25 @@ def train_job(data: str, key: str, method: str, weights: str, steps: int, seed: 
     return gsr.TrainJob.from_dict(job)
 
 
-def train_and_evaluate(backend, task: str, out: str, job: "gsr.TrainJob", key: str, method: str,
-                       seed: int, pool, eval_seeds: list[int], length: dict) -> dict:
-    """Trains `job` into `out/checkpoints/`, rolls it out on `eval_seeds`
-    with the simulator processes of `pool` and returns its run record
-    (SR, time to success, NP from the demo `length`s, seconds)."""
-    name = f"{key}-{method.lower().replace(' ', '_')}-{seed}"
-    ckpt = os.path.join(out, "checkpoints", name)
-    t = time.time()
-    gsr.train(job, ckpt, progress=False)
-    train_s = time.time() - t
-    results = pool.starmap(backend.rollout, [(task, ckpt, s) for s in eval_seeds])
-    ok = [steps for success, steps in results if success]
-    sr = len(ok) / len(results)
-    tts = float(np.mean(ok)) if ok else None
-    np_ = gsr.normalised_proficiency(tts, length["worse"], length["better"])
-    print(f"  {key} {method} seed {seed}: SR {sr:.2f}, TTS {tts if tts else '-'}, "
-          f"NP {np_ if np_ is not None else '-'}", flush=True)
-    return {"subset": key, "method": method, "seed": seed, "success_rate": sr,
-            "time_to_success": tts, "normalised_proficiency": np_,
-            "rollouts": len(results), "train_seconds": train_s,
-            "checkpoint": f"checkpoints/{name}"}
+def evaluator(backend, task: str, pool, eval_seeds: list[int]):
+    """The evaluator :func:`gsr.run_protocol` calls with each saved
+    checkpoint: its rollouts on `eval_seeds` in the simulator processes of
+    `pool`, one `(success, steps)` pair each."""
+    def evaluate(checkpoint: str) -> list[tuple[bool, int]]:
+        return pool.starmap(backend.rollout, [(task, checkpoint, seed) for seed in eval_seeds])
+    return evaluate
+
+
+def run_methods(backend, task: str, out: str, jobs: dict, pool, eval_seeds: list[int], length: dict,
+                seeds: int, subsets: list[str], baseline_only: tuple[str, ...] = ()) -> dict:
+    """Trains and scores every subset x method x seed of `jobs` (method name
+    -> `gsr.TrainJob`) with :func:`gsr.run_protocol` into `out` (checkpoints
+    and run records; a run recorded there before is read back), NP against
+    the demo `length`s; returns the results dict."""
+    return gsr.run_protocol(jobs, subsets=subsets, baseline_only=list(baseline_only), seeds=seeds,
+                            rollouts=len(eval_seeds), task=task,
+                            evaluate=evaluator(backend, task, pool, eval_seeds),
+                            reference={"worse": length["worse"], "better": length["better"]}, out=out)
 
 
 def run(backend, title: str, a: argparse.Namespace) -> None:
@@ -232,7 +233,7 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
         a.demos, a.seeds, a.rollouts, a.steps = 6, 2, 6, 300
     if os.path.exists(a.out):
         sys.exit(f"{a.out}: already exists; choose a new directory")
-    os.makedirs(os.path.join(a.out, "checkpoints"))
+    os.makedirs(a.out)
     t0 = time.time()
     keys = a.filter_keys.split(",")
     cameras = tuple(c for c in getattr(a, "cameras", "").split(",") if c)
@@ -266,12 +267,9 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
             robomimic_file.write(data, demos, backend.env_args(a.task))
         length = demo_lengths(data)
         record_s = time.time() - t0
-        runs = []
         eval_seeds = [EVAL_SEED0 + i for i in range(a.rollouts)]
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                                 cwd=os.path.dirname(__file__)).stdout.strip()
-        base = {"schema": gsr.RESULTS_SCHEMA, "task": a.task, "policy": policy.describe(pixels),
-                "reference_tts": {"worse": length["worse"], "better": length["better"]}}
         notes = {"commit": commit, "date": str(datetime.date.today()), "lengths": length,
                  "record_seconds": round(record_s), "workers": a.workers,
                  "demos_from": data if a.demos_from else None,
@@ -279,29 +277,26 @@ def run(backend, title: str, a: argparse.Namespace) -> None:
                  "image_alpha": image_alpha, "robot_keys": list(robot_keys) if cameras else None,
                  "policy_sees": (proprio + image_keys) if pixels else "low-dim keys"}
         source = f"the demos of {data}" if a.demos_from else f"{a.demos} demos per skill"
-        for key in keys:
-            for method, weights in methods:
-                for seed in range(a.seeds):
-                    job = train_job(data, key, method, weights, a.steps, seed, image_keys, proprio,
-                                    robot_keys, image_alpha, policy)
-                    runs.append(train_and_evaluate(backend, a.task, a.out, job, key, method, seed,
-                                                   pool, eval_seeds, length))
-                    # After every run, so that a stopped run keeps the finished ones.
-                    lines = publish(a, title, {**base, "runs": runs, "notes": notes}, source, t0, data)
+        jobs = {method: train_job(data, keys[0], method, weights, a.steps, 0, image_keys, proprio,
+                                  robot_keys, image_alpha, policy)
+                for method, weights in methods}
+        results = run_methods(backend, a.task, a.out, jobs, pool, eval_seeds, length, a.seeds, keys)
+        results["policy"] = policy.describe(pixels)
+        results["notes"] = {**results.get("notes", {}), **notes}
+        lines = publish(a, title, results, source, t0)
     print("\n".join(lines))
 
 
-def publish(a: argparse.Namespace, title: str, results: dict, source: str, t0: float,
-            data: str) -> list[str]:
-    """Writes the `results` of the runs finished so far (their `notes`
-    without the time, their provenance with the fingerprint of each subset
-    of the demos file `data`) as `results.json`, `results.md` and
-    `results-<subset>.png` in `a.out`; returns the lines of `results.md`."""
+def publish(a: argparse.Namespace, title: str, results: dict, source: str, t0: float) -> list[str]:
+    """Writes the protocol's `results` (their `notes` with the time; their
+    provenance, the fingerprint of each subset among it, as the protocol
+    recorded it) as `results.json`, `results.md` and `results-<subset>.png`
+    in `a.out`; returns the lines of `results.md`."""
     notes = results["notes"] = {**results["notes"], "seconds": round(time.time() - t0)}
     runs = results["runs"]
     keys = [k for k in a.filter_keys.split(",") if any(r["subset"] == k for r in runs)]
     path = os.path.join(a.out, "results.json")
-    gsr.write_results(path, results, datasets=[(data, k) for k in keys])
+    gsr.write_results(path, results)
     gsr.plot_results(path)
     lines = [f"# {title}: BC vs IQL- vs GSR-weighted BC", "",
              f"Commit {notes['commit'] or '?'}, {notes['date']}; {source}, {len(runs)} runs of {a.seeds} "

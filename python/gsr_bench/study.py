@@ -10,9 +10,10 @@ recorded demo set:
 `--alpha` takes numbers and `auto` (gsr's automatic alpha, so the study
 shows where it lands). Results go to `results.json` (the shared schema; one
 method per setting, named by what differs from the defaults: `GSR b1=0.5`,
-`GSR a=auto`, and `GSR` for the defaults) after every run, so
-`--resume` continues a killed study without redoing finished runs, and to
-`results.md`: SR and NP per setting, the best setting's margins over BC and
+`GSR a=auto`, and `GSR` for the paper's settings) through
+:func:`gsr.run_protocol`, which records every finished run under `runs/`,
+so `--resume` continues a killed study without redoing finished runs; and
+to `results.md`: SR and NP per setting, the best setting's margins over BC and
 over the defaults (beta1 2, beta2 1, alpha 1); `beta-<subset>.png` and
 `alpha-<subset>.png` draw SR and NP against beta1 (one line per beta2) and
 against alpha, as the paper's Figs 7-9 and `gsr study` do. With
@@ -94,22 +95,6 @@ def summary(runs: list[dict], key: str, method: str) -> tuple[float, float, floa
     return sr.mean(), sr.std(), np_.mean(), np_.std(), len(mine)
 
 
-def waste_auc(data: str, key: str, params: dict) -> float | None:
-    """The waste AUC of the GSR weights of `params` on subset `key` of the
-    demos file `data` against its operators' step labels, as `gsr sweep`
-    reports it (`None` where a demo has no labels)."""
-    import h5py
-
-    d = gsr.load_dataset(data, filter_key=key)
-    with h5py.File(data) as f:
-        labels = [f[f"data/{name}"].get("step_labels") for name in d["episode_names"]]
-        if any(label is None for label in labels):
-            return None
-        waste = np.concatenate([label[()] for label in labels]) != 0
-    weights, _ = gsr.compute_weights(d["features"], d["episode_ends"], d["success"], **params)
-    return gsr.waste_auc(weights, waste)
-
-
 def ceiling_of(key: str) -> str:
     """The better-only subset of the count subset `key`
     (`worse50_better10` -> `worse0_better10`); an error for other keys."""
@@ -121,10 +106,10 @@ def ceiling_of(key: str) -> str:
 
 
 def write(out: str, task: str, runs: list[dict], length: dict, notes: dict,
-          data: str | None = None) -> dict:
+          provenance: dict | None = None) -> dict:
     """Writes results.json (checked by gsr.write_results, with the
-    fingerprint of each subset of the demos file `data` that `runs` train
-    on) and returns it."""
+    protocol's `provenance` when given) and the study figures; returns the
+    results."""
     results = {
         "schema": gsr.RESULTS_SCHEMA,
         "task": task,
@@ -133,9 +118,10 @@ def write(out: str, task: str, runs: list[dict], length: dict, notes: dict,
         "runs": runs,
         "notes": notes,
     }
+    if provenance is not None:
+        results["provenance"] = provenance
     path = os.path.join(out, "results.json")
-    keys = dict.fromkeys(r["subset"] for r in runs)
-    gsr.write_results(path, results, datasets=[(data, key) for key in keys] if data else None)
+    gsr.write_results(path, results)
     chosen = notes.get("alpha_used", {})
     settings = {m: p | ({"alpha_used": chosen[m]} if m in chosen else {})
                 for m in dict.fromkeys(r["method"] for r in runs) if (p := setting_of(m))}
@@ -217,25 +203,20 @@ def main() -> None:
     backend = importlib.import_module(SUITES[a.suite])
     if a.task not in backend.TASKS:
         sys.exit(f"--task {a.task}: not a {a.suite} task ({', '.join(sorted(backend.TASKS))})")
+    if a.no_bc and ceiling:
+        sys.exit("--ceiling trains BC on the better demos: leave --no-bc out")
     settings = list(itertools.product(_numbers(a.beta1), _settings(a.beta2), _settings(a.alpha), [a.hindsight]))
     methods = ([] if a.no_bc else ["BC"]) + [setting_name(*s) for s in settings]
-    runs: list[dict] = []
-    earlier_seconds, earlier_commit = 0, ""
-    alpha_used: dict[str, float] = {}
+    earlier: dict = {}
     if os.path.exists(a.out):
-        previous = os.path.join(a.out, "results.json")
         if not a.resume:
             sys.exit(f"{a.out}: already exists; choose a new directory or pass --resume")
+        previous = os.path.join(a.out, "results.json")
         if os.path.exists(previous):
             with open(previous) as f:
                 earlier = json.load(f)
-            runs = earlier["runs"]
-            earlier_seconds = earlier.get("notes", {}).get("seconds", 0)
-            earlier_commit = earlier.get("notes", {}).get("commit", "")
-            alpha_used = earlier.get("notes", {}).get("alpha_used", {})
-    os.makedirs(os.path.join(a.out, "checkpoints"), exist_ok=True)
+    os.makedirs(a.out, exist_ok=True)
     t0 = time.time()
-    done = {(r["subset"], r["method"], r["seed"]) for r in runs}
     data = os.path.join(a.out, "demos.hdf5")
     with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
         if not os.path.exists(data):
@@ -249,41 +230,32 @@ def main() -> None:
         eval_seeds = [protocol.EVAL_SEED0 + i for i in range(a.rollouts)]
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, cwd=os.path.dirname(__file__)).stdout.strip()
-        jobs = [(a.filter_key, "BC", None)] if not a.no_bc else []
-        jobs += [(a.filter_key, setting_name(b1, b2, al, h),
-                  {"beta1": b1, "beta2": b2, "alpha": al, "hindsight": h})
-                 for b1, b2, al, h in settings]
-        jobs += [(ceiling, "BC", None)] if ceiling else []
-        todo = [(k, m, p, seed) for k, m, p in jobs for seed in range(a.seeds) if (k, m, seed) not in done]
-        # A resumed study names the commits its runs came from.
-        if earlier_commit and (not todo or commit in earlier_commit.split(" then ")):
-            commit = earlier_commit
-        elif earlier_commit:
-            commit = f"{earlier_commit} then {commit}"
-        notes = {"commit": commit, "date": str(datetime.date.today()), "task": a.task, "lengths": length,
-                 "seeds": a.seeds, "rollouts": a.rollouts, "steps": a.steps, "workers": a.workers,
-                 "demos": data, "settings": [list(s) for s in settings], "alpha_used": alpha_used,
-                 "ceiling": ceiling}
-        for key, method, params, seed in todo:
-            job = gsr.TrainJob(data, filter_key=key, weights="gsr" if params else "none",
-                               steps=a.steps, seed=seed, gsr=params)
-            runs.append(protocol.train_and_evaluate(backend, a.task, a.out, job, key, method,
-                                                    seed, pool, eval_seeds, length))
-            chosen = chosen_alpha(os.path.join(a.out, runs[-1]["checkpoint"]))
-            if chosen is not None:
-                alpha_used.setdefault(method, chosen)
-            notes["seconds"] = earlier_seconds + round(time.time() - t0)
-            write(a.out, a.task, runs, length, notes, data)
-    # The weights' ranking of the operators' waste, per setting (the
-    # benchmark table's last column).
-    auc = {m: waste_auc(data, a.filter_key, p) for m, p in
-           ((m, setting_of(m)) for m in dict.fromkeys(r["method"] for r in runs if r["subset"] == a.filter_key))
-           if p}
-    if any(v is not None for v in auc.values()):
-        notes["waste_auc"] = {a.filter_key: auc}
-    notes["seconds"] = earlier_seconds + round(time.time() - t0)
-    write(a.out, a.task, runs, length, notes, data)
-    # A resumed study with another grid reports every setting it holds.
+        jobs = {} if a.no_bc else {"BC": gsr.TrainJob(data, filter_key=a.filter_key, steps=a.steps)}
+        for b1, b2, al, h in settings:
+            jobs[setting_name(b1, b2, al, h)] = gsr.TrainJob(
+                data, filter_key=a.filter_key, weights="gsr", steps=a.steps,
+                gsr={"beta1": b1, "beta2": b2, "alpha": al, "hindsight": h})
+        # A resumed study reads the runs recorded under runs/ back.
+        ran = protocol.run_methods(backend, a.task, a.out, jobs, pool, eval_seeds, length, a.seeds,
+                                   [a.filter_key] + ([ceiling] if ceiling else []),
+                                   (ceiling,) if ceiling else ())
+    # A resumed study with another grid keeps the settings it held before.
+    ran_now = {(r["subset"], r["method"], r["seed"]) for r in ran["runs"]}
+    runs = ran["runs"] + [r for r in earlier.get("runs", [])
+                          if (r["subset"], r["method"], r["seed"]) not in ran_now]
+    alpha_used: dict[str, float] = {}
+    for r in runs:
+        chosen = chosen_alpha(os.path.join(a.out, r["checkpoint"]))
+        if chosen is not None:
+            alpha_used.setdefault(r["method"], chosen)
+    # The protocol's notes: the weights' ranking of the operators' waste per
+    # setting (the benchmark table's last column) and any mixed builds.
+    notes = {**ran.get("notes", {}), "commit": commit, "date": str(datetime.date.today()), "task": a.task,
+             "lengths": length, "seeds": a.seeds, "rollouts": a.rollouts, "steps": a.steps,
+             "workers": a.workers, "demos": data, "settings": [list(s) for s in settings],
+             "alpha_used": alpha_used, "ceiling": ceiling,
+             "seconds": earlier.get("notes", {}).get("seconds", 0) + round(time.time() - t0)}
+    write(a.out, a.task, runs, length, notes, ran.get("provenance"))
     held = [m for m in dict.fromkeys(r["method"] for r in runs if r["subset"] == a.filter_key)
             if m not in methods]
     print(report(a.out, a.filter_key, runs, methods + held, notes))

@@ -2,6 +2,8 @@
 //! and NP over fixed evaluation seeds (paper §V), with every mismatch
 //! between checkpoint and task refused before the first step.
 
+use std::path::Path;
+
 use gsr_env::{ReferenceTts, Skill};
 use gsr_learn::{Agent, Checkpoint};
 use gsr_sim::generate::eval_seeds;
@@ -94,20 +96,90 @@ impl Evaluation {
     }
 }
 
+/// What scores the policies a [`crate::Protocol`] trains: the built-in
+/// tasks ([`Evaluation`] itself), or an outside simulator
+/// (`gsr.run_protocol(..., evaluate=...)`: a Python callable rolling a saved
+/// checkpoint out in robosuite, Meta-World or the user's own). The protocol
+/// computes NP from the rollouts' summary with the evaluation's reference,
+/// so every scorer's runs read alike.
+pub trait Scorer: Sync {
+    /// The task the results name, for demos of `data_task` (the built-in
+    /// task a `gsr gen` dataset records).
+    fn task_name(&self, evaluation: &Evaluation, data_task: Option<&str>) -> String;
+
+    /// Whether it rolls out the checkpoint saved on disk (the protocol then
+    /// needs a checkpoints directory).
+    fn needs_saved_checkpoint(&self) -> bool;
+
+    /// SR and TTS of `checkpoint` (saved at `saved` when the protocol keeps
+    /// checkpoints) over `evaluation`'s rollouts.
+    fn summary(
+        &self,
+        evaluation: &Evaluation,
+        checkpoint: &Checkpoint,
+        saved: Option<&Path>,
+    ) -> Result<EvalSummary, PipelineError>;
+}
+
+/// The built-in tasks' scorer: [`Evaluation::run`] on the evaluation's task
+/// (else the checkpoint's, which is the demos').
+pub struct BuiltIn;
+
+impl Scorer for BuiltIn {
+    fn task_name(&self, evaluation: &Evaluation, data_task: Option<&str>) -> String {
+        evaluation
+            .task
+            .map(|t| t.name())
+            .or(data_task)
+            .unwrap_or("?")
+            .to_string()
+    }
+
+    fn needs_saved_checkpoint(&self) -> bool {
+        false
+    }
+
+    fn summary(
+        &self,
+        evaluation: &Evaluation,
+        checkpoint: &Checkpoint,
+        _saved: Option<&Path>,
+    ) -> Result<EvalSummary, PipelineError> {
+        Ok(evaluation
+            .run(&Actor::Checkpoint(Box::new(checkpoint.clone())))?
+            .summary)
+    }
+}
+
 impl Scores {
     /// The scores of `episodes` on `kind`: SR and TTS, and NP against
     /// `reference` when there is one (paper §V). Every scorer of rollouts
     /// (`gsr eval`, `gsr.score_rollouts`) comes here.
     pub fn of(kind: TaskKind, episodes: &[Episode], reference: Option<ReferenceTts>) -> Self {
-        let summary = EvalSummary::of(episodes);
+        Self::summarised(kind, EvalSummary::of(episodes), reference)
+    }
+
+    /// The scores of rollouts summarised as `summary` on `kind`, NP against
+    /// `reference` when there is one.
+    pub fn summarised(
+        kind: TaskKind,
+        summary: EvalSummary,
+        reference: Option<ReferenceTts>,
+    ) -> Self {
         Self {
             task: kind.name(),
-            normalised_proficiency: reference
-                .and_then(|r| normalised_proficiency(summary.time_to_success, r.worse, r.better)),
+            normalised_proficiency: proficiency(&summary, reference),
             summary,
             reference_tts: reference,
         }
     }
+}
+
+/// NP of rollouts summarised as `summary` against `reference` (paper §V;
+/// none without a reference or a success): the one place scores and
+/// protocol runs take it from.
+pub fn proficiency(summary: &EvalSummary, reference: Option<ReferenceTts>) -> Option<f64> {
+    reference.and_then(|r| normalised_proficiency(summary.time_to_success, r.worse, r.better))
 }
 
 /// Refuses a checkpoint whose observations or actions do not fit `kind`.

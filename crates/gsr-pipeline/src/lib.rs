@@ -45,7 +45,7 @@ pub mod weights;
 
 pub use crate::demos::{TrainData, read_demos, read_demos_observed};
 pub use crate::error::PipelineError;
-pub use crate::evaluate::{Actor, Evaluation, Scores};
+pub use crate::evaluate::{Actor, BuiltIn, Evaluation, Scorer, Scores, proficiency};
 pub use crate::fingerprint::fingerprint;
 pub use crate::job::{DataSpec, FeatureSpec, TrainJob, WeightSource};
 pub use crate::observer::{Observer, Quiet, Stoppable};

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::demos::{TrainData, read_demos_observed};
 use crate::error::{PipelineError, invalid};
-use crate::evaluate::{Actor, Evaluation};
+use crate::evaluate::{BuiltIn, Evaluation, Scorer, proficiency};
 use crate::fingerprint::fingerprint;
 use crate::job::{DataSpec, TrainJob, WeightSource};
 use crate::observer::Observer;
@@ -215,14 +215,25 @@ impl Protocol {
         Ok(())
     }
 
-    /// Runs every subset x method x seed.
+    /// Runs every subset x method x seed, scoring on the built-in tasks.
     pub fn run(&self, observer: &dyn Observer) -> Result<ProtocolRun, PipelineError> {
+        self.run_scored(&BuiltIn, observer)
+    }
+
+    /// Runs every subset x method x seed, each trained policy scored by
+    /// `scorer` (an outside simulator's needs the checkpoints directory).
+    pub fn run_scored(
+        &self,
+        scorer: &dyn Scorer,
+        observer: &dyn Observer,
+    ) -> Result<ProtocolRun, PipelineError> {
         self.validate()?;
-        let mut results = Results::new(
-            self.evaluation.task.map_or("?", |t| t.name()),
-            self.policy.kind(),
-            self.evaluation.reference,
-        );
+        if scorer.needs_saved_checkpoint() && self.checkpoints.is_none() {
+            return invalid(
+                "this evaluator rolls out saved checkpoints: give the protocol a checkpoints directory",
+            );
+        }
+        let mut results = Results::new("?", self.policy.kind(), self.evaluation.reference);
         let (mut subsets, mut curves) = (Vec::new(), Vec::new());
         let (mut datasets, mut builds) = (Vec::new(), vec![provenance::build()]);
         let mut waste_auc = serde_json::Map::new();
@@ -230,6 +241,9 @@ impl Protocol {
             let data_spec = self.data.with_filter_key(subset);
             datasets.push(fingerprint(&data_spec)?);
             let data = read_demos_observed(&data_spec, observer)?;
+            if subsets.is_empty() {
+                results.task = scorer.task_name(&self.evaluation, data.task.as_deref());
+            }
             let methods: Vec<&Method> = self
                 .methods
                 .iter()
@@ -262,7 +276,8 @@ impl Protocol {
                         },
                     };
                     let name = run_slug(&format!("{subset}-{}-{seed}", method.name));
-                    let record = self.run_one(&job, &method.name, &name, &data, &w, observer)?;
+                    let record =
+                        self.run_one(&job, &method.name, &name, &data, &w, scorer, observer)?;
                     let r = &record.result;
                     observer.line(&format!(
                         "{subset} {} seed {seed}: SR {:.2}, TTS {}, NP {} (trained in {:.1}s)",
@@ -329,6 +344,7 @@ impl Protocol {
 
     /// Trains and scores one run, or reads it back from the runs directory
     /// when it was recorded there before.
+    #[allow(clippy::too_many_arguments)]
     fn run_one(
         &self,
         job: &TrainJob,
@@ -336,6 +352,7 @@ impl Protocol {
         name: &str,
         data: &TrainData,
         weights: &SourceWeights,
+        scorer: &dyn Scorer,
         observer: &dyn Observer,
     ) -> Result<RunRecord, PipelineError> {
         let record_path = self.runs.as_ref().map(|d| d.join(format!("{name}.json")));
@@ -347,24 +364,27 @@ impl Protocol {
             return Ok(record);
         }
         let trained = train_resolved(job, data, weights, observer)?;
-        let checkpoint = match &self.checkpoints {
-            Some(dir) => {
-                let at = dir.join(name);
+        let saved = self.checkpoints.as_ref().map(|dir| dir.join(name));
+        let checkpoint = match &saved {
+            Some(at) => {
                 if record_path.is_some() && at.is_dir() {
                     // Left by a run killed before its record was written:
                     // the same job writes the same bytes again.
-                    std::fs::remove_dir_all(&at)
+                    std::fs::remove_dir_all(at)
                         .map_err(|e| PipelineError::Invalid(format!("{}: {e}", at.display())))?;
                 }
-                trained.checkpoint.save(&at, &trained.log)?;
+                trained.checkpoint.save(at, &trained.log)?;
                 Some(format!("checkpoints/{name}"))
             }
             None => None,
         };
-        let scores = self
-            .evaluation
-            .run(&Actor::Checkpoint(Box::new(trained.checkpoint)))?;
-        let s = &scores.summary;
+        let s = &scorer.summary(&self.evaluation, &trained.checkpoint, saved.as_deref())?;
+        if s.rollouts != self.evaluation.rollouts {
+            return invalid(format!(
+                "{name}: the evaluator scored {} rollouts; the protocol asks for {}",
+                s.rollouts, self.evaluation.rollouts
+            ));
+        }
         let record = RunRecord {
             job: job.clone(),
             evaluation: self.evaluation.clone(),
@@ -374,7 +394,7 @@ impl Protocol {
                 seed: job.train.seed,
                 success_rate: s.success_rate,
                 time_to_success: s.time_to_success,
-                normalised_proficiency: scores.normalised_proficiency,
+                normalised_proficiency: proficiency(s, self.evaluation.reference),
                 rollouts: s.rollouts,
                 train_seconds: Some(trained.log.seconds),
                 final_loss: trained.log.loss.last().map(|l| l.1 as f64),

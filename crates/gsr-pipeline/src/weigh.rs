@@ -10,6 +10,7 @@ mod input;
 mod page;
 mod ranking;
 mod ray;
+mod settings;
 mod sweep;
 
 use std::path::{Path, PathBuf};
@@ -26,6 +27,7 @@ pub use self::input::{Streamed, WeighInput};
 pub use self::page::{episode_groups, report_camera, write_page_dir, write_report_dir};
 pub use self::ranking::{KeepSpec, Kept, KeptInto, Ranking};
 pub use self::ray::RaySpec;
+pub use self::settings::Settled;
 pub use self::sweep::{Grid, Swept};
 use crate::embed_cache::EmbedCache;
 use crate::error::{PipelineError, WithContext, invalid};

@@ -1,14 +1,16 @@
 //! Per-frame training weights from a [`WeightSource`], in the frame order
 //! of [`TrainData`].
 
-use gsr_core::{AlphaChoice, Beta2Choice, GsrParams, NeighbourSearch};
+use gsr_core::{AlphaChoice, Beta2Choice, GsrParams};
 use gsr_learn::iql::{Transitions, iql_weights};
 use gsr_learn::normalize::MinMax;
 
 use crate::demos::{TrainData, load_features};
+use crate::embed_cache::EmbedCache;
 use crate::error::{PipelineError, invalid};
 use crate::job::{DataSpec, FeatureSpec, WeightSource};
 use crate::observer::Observer;
+use crate::weigh::WeighJob;
 
 /// One weight per training frame of `train` (read from `data`).
 pub fn frame_weights(
@@ -34,10 +36,11 @@ pub struct SourceWeights {
 }
 
 /// The weights of every source, in `sources` order. GSR sources with the
-/// same features, stride, `K` and `M` share one neighbour search (the
-/// expensive step; `gsr sweep` does the same), so a grid of alpha / beta
+/// same features and search ([`GsrParams::search_key`]) are weighed by one
+/// [`WeighJob`] from one neighbour search (the expensive step;
+/// [`WeighJob::weigh_each`], as `gsr sweep` does), so a grid of alpha / beta
 /// settings costs one search; each result equals [`frame_weights`] of its
-/// source alone.
+/// source alone, and `gsr weight`'s weights for the same job.
 pub fn frame_weights_shared(
     data: &DataSpec,
     train: &TrainData,
@@ -45,6 +48,7 @@ pub fn frame_weights_shared(
     observer: &dyn Observer,
 ) -> Result<Vec<SourceWeights>, PipelineError> {
     let mut out: Vec<Option<SourceWeights>> = vec![None; sources.len()];
+    let cache = EmbedCache::default_dir().map(EmbedCache::at);
     for (i, source) in sources.iter().enumerate() {
         if out[i].is_some() {
             continue;
@@ -57,25 +61,33 @@ pub fn frame_weights_shared(
             });
             continue;
         };
-        let loaded = load_features(data, features, Some(params.stride), observer)?;
-        let progress = observer.weights_progress();
-        let search =
-            NeighbourSearch::new(loaded.features.view(), &loaded.episodes, params, progress)?;
-        for (j, other) in sources.iter().enumerate().skip(i) {
-            if let Some(p) = same_search(other, params, features) {
-                let weighed = search.weights(p, progress)?;
-                if let Some(choice) = &weighed.report.alpha_choice {
-                    observer.line(&choice.describe());
-                }
-                if let Some(choice) = &weighed.report.beta2_choice {
-                    observer.line(&choice.describe());
-                }
-                out[j] = Some(SourceWeights {
-                    weights: weighed.frame_weights_f32(),
-                    alpha_choice: weighed.report.alpha_choice.clone(),
-                    beta2_choice: weighed.report.beta2_choice.clone(),
-                });
+        let (sharing, settings): (Vec<usize>, Vec<GsrParams>) = sources
+            .iter()
+            .enumerate()
+            .skip(i)
+            .filter_map(|(j, other)| same_search(other, params, features).map(|p| (j, p.clone())))
+            .unzip();
+        let job = WeighJob::for_training(data, features, params);
+        let settled = job.weigh_each(&settings, cache.as_ref(), observer, |_, weighed, _| {
+            let weights = weighed.frame_weights_f32();
+            let report = weighed.report;
+            for line in [
+                report.alpha_choice.as_ref().map(AlphaChoice::describe),
+                report.beta2_choice.as_ref().map(Beta2Choice::describe),
+            ]
+            .into_iter()
+            .flatten()
+            {
+                observer.line(&line);
             }
+            SourceWeights {
+                weights,
+                alpha_choice: report.alpha_choice,
+                beta2_choice: report.beta2_choice,
+            }
+        })?;
+        for (j, weights) in sharing.into_iter().zip(settled.results) {
+            out[j] = Some(weights);
         }
     }
     let frames = train.demos.frames();

@@ -9,7 +9,7 @@ use std::sync::{Mutex, MutexGuard};
 use gsr_env::{Camera, Env, Observation, clip_action};
 use gsr_pipeline::builtin::reference_tts;
 use gsr_pipeline::evaluate::Scores;
-use gsr_sim::rollout::Episode;
+use gsr_sim::EvalSummary;
 use gsr_sim::{Task, TaskKind};
 use numpy::ndarray::Array3;
 use numpy::{IntoPyArray, PyArray3};
@@ -215,21 +215,13 @@ fn score_rollouts<'py>(
             steps.len()
         )));
     }
-    let episodes: Vec<Episode> = success
-        .iter()
-        .zip(&steps)
-        .map(|(&success, &steps)| Episode {
-            success,
-            steps,
-            ..Episode::default()
-        })
-        .collect();
     let reference = dataset
         .as_deref()
         .map(reference_tts)
         .transpose()
         .map_err(value_error)?;
-    let scores = Scores::of(kind, &episodes, reference);
+    let summary = EvalSummary::of_outcomes(success.into_iter().zip(steps));
+    let scores = Scores::summarised(kind, summary, reference);
     json_to_py(py, &serde_json::to_string(&scores).map_err(value_error)?)
 }
 

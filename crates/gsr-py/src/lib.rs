@@ -12,6 +12,7 @@ mod distributed;
 mod envs;
 mod pipeline;
 mod policy;
+mod protocol;
 mod sidecar;
 mod weigh;
 
@@ -723,6 +724,7 @@ fn _gsr(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(paper_params, m)?)?;
     m.add_class::<policy::Policy>()?;
     pipeline::register(m)?;
+    protocol::register(m)?;
     distributed::register(m)?;
     weigh::register(m)?;
     envs::register(m)?;

@@ -251,7 +251,7 @@ impl PyTrainJob {
 }
 
 /// A `TrainJob`, a dict of one, or a job file's path.
-fn job_of(job: &Bound<'_, PyAny>) -> PyResult<gsr_pipeline::TrainJob> {
+pub(crate) fn job_of(job: &Bound<'_, PyAny>) -> PyResult<gsr_pipeline::TrainJob> {
     if let Ok(j) = job.cast::<PyTrainJob>() {
         return Ok(j.borrow().job.clone());
     }

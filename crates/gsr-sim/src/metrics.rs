@@ -18,17 +18,26 @@ pub struct EvalSummary {
 impl EvalSummary {
     /// Scores `episodes`.
     pub fn of(episodes: &[Episode]) -> Self {
-        let wins: Vec<f64> = episodes
-            .iter()
-            .filter(|e| e.success)
-            .map(|e| e.steps as f64)
-            .collect();
+        Self::of_outcomes(episodes.iter().map(|e| (e.success, e.steps)))
+    }
+
+    /// Scores rollouts given as `(success, steps)`, steps to success or to
+    /// the horizon (rollouts run elsewhere: Python, another simulator).
+    pub fn of_outcomes(outcomes: impl IntoIterator<Item = (bool, usize)>) -> Self {
+        let mut rollouts = 0;
+        let mut wins: Vec<f64> = Vec::new();
+        for (success, steps) in outcomes {
+            rollouts += 1;
+            if success {
+                wins.push(steps as f64);
+            }
+        }
         Self {
-            rollouts: episodes.len(),
-            success_rate: if episodes.is_empty() {
+            rollouts,
+            success_rate: if rollouts == 0 {
                 0.0
             } else {
-                wins.len() as f64 / episodes.len() as f64
+                wins.len() as f64 / rollouts as f64
             },
             time_to_success: (!wins.is_empty())
                 .then(|| wins.iter().sum::<f64>() / wins.len() as f64),

@@ -4,9 +4,8 @@
 
 use std::fmt::Write as _;
 use std::path::Path;
-use std::time::Instant;
 
-use gsr_core::{Alpha, Beta2, Episodes, GsrOutput, GsrParams, NeighbourSearch, effective_share};
+use gsr_core::{Alpha, Beta2, Episodes, GsrParams, Report, effective_share};
 use gsr_report::analysis::group_stats;
 use gsr_report::figures::weight_cdf;
 use gsr_report::html::{Page, markdown_table};
@@ -14,7 +13,7 @@ use serde::Serialize;
 
 use super::{WeighJob, episode_groups, write_page_dir};
 use crate::embed_cache::EmbedCache;
-use crate::error::{PipelineError, WithContext, invalid};
+use crate::error::{PipelineError, invalid};
 use crate::observer::Observer;
 
 /// The settings of a sweep: every combination of the listed values, with
@@ -107,9 +106,6 @@ impl WeighJob {
             return invalid("--alpha, --beta1 and --beta2 need at least one value each");
         }
         let settings = grid.settings(&self.params);
-        for p in &settings {
-            p.validate()?;
-        }
         if dir.exists() {
             return invalid(format!(
                 "{}: already exists; choose a new directory",
@@ -117,7 +113,10 @@ impl WeighJob {
             ));
         }
         gsr_atomic::refuse_clashes(&self.input_files(), &[dir])?;
-        let input = self.read_input(&self.params, cache, None, observer)?;
+        let settled = self.weigh_each(&settings, cache, observer, |params, out, seconds| {
+            (params.clone(), out.frame_weights, out.report, seconds)
+        })?;
+        let input = &settled.input;
         let (groups, labels) = match input.loaded() {
             Some(data) => (
                 episode_groups(data)?,
@@ -125,38 +124,28 @@ impl WeighJob {
             ),
             None => (None, None),
         };
-        let at = || self.data.path.display().to_string();
-        let t = Instant::now();
-        let search = NeighbourSearch::new(
-            input.features(),
-            input.episodes(),
-            &settings[0],
-            observer.weights_progress(),
-        )
-        .within(at)?;
-        let search_s = t.elapsed().as_secs_f64();
         let mut rows = Vec::with_capacity(settings.len());
         let mut weights = Vec::with_capacity(settings.len());
-        for params in &settings {
-            let t = Instant::now();
-            let out = search.weights(params, &gsr_core::NoProgress).within(at)?;
+        for (params, frame_weights, report, seconds) in settled.results {
             let mut row = Row::of(
-                params,
-                &out,
+                &params,
+                &report,
+                &frame_weights,
                 input.episodes(),
                 groups.as_deref(),
-                t.elapsed().as_secs_f64(),
+                seconds,
             );
-            row.waste_auc = labels
-                .as_ref()
-                .and_then(|l| crate::labels::waste_auc(&out.frame_weights_f32(), l));
+            row.waste_auc = labels.as_ref().and_then(|l| {
+                let w: Vec<f32> = frame_weights.iter().map(|&w| w as f32).collect();
+                crate::labels::waste_auc(&w, l)
+            });
             rows.push(row);
-            weights.push(out.frame_weights);
+            weights.push(frame_weights);
         }
         let about = SearchRun {
             description: input.description(),
-            seconds: search_s,
-            params: search.params(),
+            seconds: settled.search_seconds,
+            params: &settled.search_params,
         };
         let markdown = self.write_sweep(dir, &about, &rows, weights)?;
         Ok(Swept { markdown })
@@ -230,12 +219,12 @@ impl Row {
     /// The row of one setting's weights.
     fn of(
         params: &GsrParams,
-        out: &GsrOutput,
+        r: &Report,
+        frame_weights: &[f64],
         episodes: &Episodes,
         groups: Option<&[String]>,
         seconds: f64,
     ) -> Self {
-        let r = &out.report;
         Row {
             alpha: r.alpha,
             alpha_auto: params.alpha == Alpha::Auto,
@@ -252,14 +241,14 @@ impl Row {
             rejected_fraction: r.rejected_fraction,
             group_means: groups
                 .map(|g| {
-                    group_stats(&out.frame_weights, episodes, g)
+                    group_stats(frame_weights, episodes, g)
                         .into_iter()
                         .map(|s| (s.name, s.mean))
                         .collect()
                 })
                 .unwrap_or_default(),
             waste_auc: None,
-            effective_share: effective_share(&out.frame_weights),
+            effective_share: effective_share(frame_weights),
             seconds,
         }
     }

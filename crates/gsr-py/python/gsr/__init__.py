@@ -18,7 +18,10 @@ the goal quickly and drops hesitations, failed grasps and detours.
 * :func:`embed` -- features from camera frames (self-trained encoder, or a
   ResNet / R3M checkpoint), as ``gsr embed``.
 * :class:`TrainJob`, :func:`train` -- weighted behaviour cloning in process,
-  the same code path (and the same checkpoint bytes) as ``gsr train``.
+  the same code path (and the same checkpoint bytes) as ``gsr train``;
+  :func:`run_protocol` -- the Table I protocol of ``gsr demo`` (every subset x
+  method x seed), scored on a built-in task or by a callable rolling each
+  checkpoint out in another simulator.
 * :class:`Policy` -- a checkpoint acting in any simulator;
   :func:`evaluate` -- its scores on a built-in task, as ``gsr eval``.
 * :class:`TaskEnv`, :func:`eval_seeds`, :func:`score_rollouts` -- the
@@ -52,6 +55,7 @@ from ._gsr import (
     rank_demos,
     read_weights,
     results_table,
+    run_protocol,
     score_rollouts,
     subsets,
     train,
@@ -82,6 +86,7 @@ __all__ = [
     "rank_demos",
     "read_weights",
     "results_table",
+    "run_protocol",
     "score_rollouts",
     "subsets",
     "train",

@@ -187,6 +187,25 @@ def train(
     """Trains ``job`` and writes the checkpoint directory ``out`` (new).
     Ctrl-C stops it within a second (``KeyboardInterrupt``, nothing written)."""
 
+def run_protocol(
+    methods: Mapping[str, Union[TrainJob, Mapping[str, Any], PathLike]],
+    *,
+    subsets: Optional[Sequence[str]] = None,
+    baseline_only: Optional[Sequence[str]] = None,
+    seeds: Union[int, Sequence[int]] = 3,
+    rollouts: int = 50,
+    eval_seed: int = 0,
+    task: Optional[str] = None,
+    evaluate: Optional[Callable[[str], Sequence[tuple[bool, int]]]] = None,
+    reference: Union[str, Mapping[str, float], None] = None,
+    out: Optional[PathLike] = None,
+    progress: bool = True,
+    threads: Optional[int] = None,
+) -> dict[str, Any]:
+    """The Table I protocol (every subset x method x seed trained and scored),
+    as ``gsr demo`` runs it; ``evaluate(checkpoint_dir)`` scores in another
+    simulator. Returns the results dict (``write_results`` takes it)."""
+
 def frame_ids(
     path: PathLike, filter_key: Optional[str] = None, *, format: Optional[str] = None,
 ) -> dict[str, np.ndarray]:
