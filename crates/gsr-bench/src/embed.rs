@@ -58,8 +58,7 @@ pub fn run(args: &BenchEmbedArgs) -> Result<()> {
                                 depth: 18,
                                 width: 64,
                             }
-                            .init(&device)
-                            .map_err(anyhow::Error::msg)?,
+                            .init(&device)?,
                             &device,
                         ),
                         EmbedModelArg::VitS14 => PretrainedNet::vit(
@@ -71,12 +70,10 @@ pub fn run(args: &BenchEmbedArgs) -> Result<()> {
                                 grid: 37,
                                 registers: 0,
                             }
-                            .init(&device)
-                            .map_err(anyhow::Error::msg)?,
+                            .init(&device)?,
                             &device,
                         ),
-                    }
-                    .map_err(anyhow::Error::msg)?;
+                    }?;
                     let run = || {
                         std::hint::black_box(net.forward(frames.view(), &device).ok());
                     };

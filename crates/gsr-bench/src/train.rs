@@ -58,7 +58,7 @@ pub fn run(args: &BenchTrainArgs) -> Result<()> {
     let mut policies: Vec<PolicyConfig> = NetConfig::NAMES
         .iter()
         .filter(|&&kind| args.policy.is_none_or(|p| p.to_string() == kind))
-        .map(|kind| PolicyConfig::named(kind).map_err(anyhow::Error::msg))
+        .map(|kind| Ok(PolicyConfig::named(kind)?))
         .collect::<Result<_>>()?;
     if args.paper_size && args.policy.is_none_or(|p| p.to_string() == "diffusion") {
         policies.push(PolicyConfig::diffusion(gsr_learn::DiffusionConfig {

@@ -34,6 +34,8 @@ pub use crate::env::{
 };
 pub use crate::layout::{ImageKey, KeyWidth, LayoutError, ObsLayout};
 pub use crate::provenance::{DatasetFingerprint, Provenance};
-pub use crate::results::{MethodSummary, PairedComparison, ReferenceTts, Results, RunResult};
+pub use crate::results::{
+    MethodSummary, PairedComparison, ReferenceTts, Results, ResultsError, RunResult,
+};
 pub use crate::stats::{PairedDifference, mean_population_sd, mean_sd};
 pub use crate::subsets::{count_subset, count_subset_name, subsets};

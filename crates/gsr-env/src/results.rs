@@ -111,6 +111,19 @@ pub struct PairedComparison {
     pub normalised_proficiency: PairedDifference,
 }
 
+/// Why a results file was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ResultsError {
+    /// Not the shared schema, or a run's numbers out of range (the message
+    /// names the run and field).
+    #[error("{0}")]
+    Invalid(String),
+    /// Files that cannot be merged (the message names the file at fault).
+    #[error("{0}")]
+    Unmergeable(String),
+}
+
 impl Results {
     /// An empty results file for `task` and `policy`.
     pub fn new(task: &str, policy: &str, reference_tts: Option<ReferenceTts>) -> Self {
@@ -126,9 +139,10 @@ impl Results {
     }
 
     /// Parses and checks a results file's text.
-    pub fn from_json(text: &str) -> Result<Self, String> {
-        let results: Self = serde_json::from_str(text)
-            .map_err(|e| format!("not a {RESULTS_SCHEMA} results file: {e}"))?;
+    pub fn from_json(text: &str) -> Result<Self, ResultsError> {
+        let results: Self = serde_json::from_str(text).map_err(|e| {
+            ResultsError::Invalid(format!("not a {RESULTS_SCHEMA} results file: {e}"))
+        })?;
         results.check()?;
         Ok(results)
     }
@@ -141,10 +155,15 @@ impl Results {
     /// datasets and weights' waste AUC (`notes.waste_auc`), names its
     /// sources (`notes.merged_from`) and says when their builds differ
     /// (`notes.mixed_builds`). Errors name the file at fault.
-    pub fn merge(files: &[(String, Results)]) -> Result<Results, String> {
-        let ((first_name, first), rest) = files.split_first().ok_or("nothing to merge")?;
-        let unchecked =
-            |name: &str| format!("{name}: no provenance, so its demos cannot be checked");
+    pub fn merge(files: &[(String, Results)]) -> Result<Results, ResultsError> {
+        let ((first_name, first), rest) = files
+            .split_first()
+            .ok_or_else(|| ResultsError::Unmergeable("nothing to merge".into()))?;
+        let unchecked = |name: &str| {
+            ResultsError::Unmergeable(format!(
+                "{name}: no provenance, so its demos cannot be checked"
+            ))
+        };
         let base = first
             .provenance
             .clone()
@@ -155,9 +174,9 @@ impl Results {
             if (&other.task, &other.policy, other.reference_tts)
                 != (&first.task, &first.policy, first.reference_tts)
             {
-                return Err(format!(
+                return Err(ResultsError::Unmergeable(format!(
                     "{name}: another task, policy or reference time than {first_name}"
-                ));
+                )));
             }
             let p = other.provenance.as_ref().ok_or_else(|| unchecked(name))?;
             let datasets = &mut merged
@@ -168,10 +187,10 @@ impl Results {
             for d in &p.datasets {
                 match datasets.iter().find(|x| x.filter_key == d.filter_key) {
                     Some(mine) if !mine.same_demos(d) => {
-                        return Err(format!(
+                        return Err(ResultsError::Unmergeable(format!(
                             "{name}: subset {} holds other demos than in {first_name} (fingerprints differ)",
                             d.filter_key.as_deref().unwrap_or("-")
-                        ));
+                        )));
                     }
                     Some(_) => {}
                     None => datasets.push(d.clone()),
@@ -184,10 +203,10 @@ impl Results {
                     .iter()
                     .any(|m| (&m.subset, &m.method, m.seed) == key)
                 {
-                    return Err(format!(
+                    return Err(ResultsError::Unmergeable(format!(
                         "{name}: {} seed {} is in another file too",
                         r.method, r.seed
-                    ));
+                    )));
                 }
                 merged.runs.push(r.clone());
             }
@@ -229,14 +248,15 @@ impl Results {
     }
 
     /// Checks the schema tag and every run's numbers.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), ResultsError> {
+        let bad = |text: String| Err(ResultsError::Invalid(text));
         if self.schema != RESULTS_SCHEMA {
-            return Err(format!("schema '{}' is not {RESULTS_SCHEMA}", self.schema));
+            return bad(format!("schema '{}' is not {RESULTS_SCHEMA}", self.schema));
         }
         for (i, r) in self.runs.iter().enumerate() {
             let at = || format!("run {i} ({} seed {})", r.method, r.seed);
             if !(0.0..=1.0).contains(&r.success_rate) {
-                return Err(format!(
+                return bad(format!(
                     "{}: success_rate {} is not in [0, 1]",
                     at(),
                     r.success_rate
@@ -248,7 +268,7 @@ impl Results {
                 ("train_seconds", r.train_seconds),
             ] {
                 if v.is_some_and(|v| !v.is_finite()) {
-                    return Err(format!("{}: {what} is not finite", at()));
+                    return bad(format!("{}: {what} is not finite", at()));
                 }
             }
         }
@@ -458,12 +478,14 @@ mod tests {
         assert!(
             Results::from_json(&r.to_json())
                 .unwrap_err()
+                .to_string()
                 .contains("success_rate")
         );
         let old = r#"{"task": "can", "runs": []}"#;
         assert!(
             Results::from_json(old)
                 .unwrap_err()
+                .to_string()
                 .contains(RESULTS_SCHEMA)
         );
     }

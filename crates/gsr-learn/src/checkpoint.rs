@@ -272,7 +272,7 @@ impl Checkpoint {
             };
             write("model.safetensors", &self.model.to_safetensors()?)?;
             if let Some(frozen) = &self.frozen {
-                frozen.save(tmp)?;
+                frozen.save(tmp).map_err(|e| e.to_string())?;
             }
             let config = serde_json::to_string_pretty(&self.config).map_err(|e| e.to_string())?;
             write("config.json", config.as_bytes())?;
@@ -314,7 +314,7 @@ impl Checkpoint {
         let frozen = (!config.frozen.is_empty())
             .then(|| FrozenCameras::load(dir, &config.frozen, &config.image_keys, &device))
             .transpose()
-            .map_err(|e| fail(dir, e))?;
+            .map_err(|e| fail(dir, e.to_string()))?;
         Ok(Self {
             config,
             model,

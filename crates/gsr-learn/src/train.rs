@@ -177,7 +177,7 @@ pub fn train(
     config: &TrainConfig,
     on_step: impl FnMut(usize, f32) -> ControlFlow<()>,
 ) -> Result<(PolicyNet, TrainLog), LearnError> {
-    policy.validate().map_err(LearnError::Data)?;
+    policy.validate()?;
     config.validate()?;
     check_weights(weights, samples.len())?;
     let device = crate::device::compute_device().autodiff();

@@ -225,7 +225,7 @@ fn embed_frozen(
         .flatten()
         .map(|c| c["dim"].as_u64().unwrap_or(0) as usize)
         .collect();
-    let frozen = FrozenCameras::new(&keys, nets, &dims).map_err(PipelineError::Invalid)?;
+    let frozen = FrozenCameras::new(&keys, nets, &dims)?;
     Ok((embedded.features, frozen))
 }
 

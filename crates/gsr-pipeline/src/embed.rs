@@ -285,10 +285,10 @@ fn open_encoder(
             preprocess,
         } => (PretrainedKind::Dinov2, weights, preprocess),
     };
-    let loaded = load_pretrained(&kind, weights, device).map_err(invalid)?;
+    let loaded = load_pretrained(&kind, weights, device)?;
     let mut about = loaded.about;
     about["weights"] = serde_json::json!(weights);
-    let digest = sha256(weights).map_err(invalid)?;
+    let digest = sha256(weights)?;
     about["sha256"] = digest.clone().into();
     about["preprocess"] = serde_json::json!(preprocess);
     let net = FrozenNet::Pretrained {
@@ -902,9 +902,7 @@ impl EmbedScope<'_> {
                 t0 = Instant::now();
                 let all: Vec<usize> = (0..ends.last().copied().unwrap_or(0)).collect();
                 for chunk in all.chunks(job.batch_size) {
-                    rows.push(
-                        rows_of(model.embed(tcn_input(&frames, chunk, device))).map_err(invalid)?,
-                    );
+                    rows.push(rows_of(model.embed(tcn_input(&frames, chunk, device)))?);
                 }
                 Arc::new(FrozenNet::Tcn {
                     net: model,
@@ -992,7 +990,7 @@ pub fn adapt(
     let mut parts = Vec::new();
     for start in (0..features.nrows()).step_by(4096) {
         let rows: Vec<usize> = (start..(start + 4096).min(features.nrows())).collect();
-        parts.push(rows_of(net.forward(input(&rows, &device))).map_err(invalid)?);
+        parts.push(rows_of(net.forward(input(&rows, &device)))?);
     }
     let views: Vec<_> = parts.iter().map(|p| p.view()).collect();
     let adapted = ndarray::concatenate(Axis(0), &views).map_err(|e| invalid(e.to_string()))?;

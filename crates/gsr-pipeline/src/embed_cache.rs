@@ -155,7 +155,7 @@ impl EmbedCache {
             .map_err(|e| invalid(format!("{}: {e}", self.dir.display())))?;
         for (camera, net) in nets.iter().enumerate() {
             if matches!(**net, FrozenNet::Tcn { .. }) {
-                let bytes = net.network_bytes().map_err(invalid)?;
+                let bytes = net.network_bytes()?;
                 gsr_atomic::write_bytes(&self.encoder_file(key, camera), &bytes)?;
             }
         }

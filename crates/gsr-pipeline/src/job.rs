@@ -212,7 +212,7 @@ impl TrainJob {
     /// Checks every setting before any work (numbers finite and in range,
     /// sizes consistent), naming the field at fault.
     pub fn validate(&self) -> Result<(), PipelineError> {
-        self.policy.validate().map_err(PipelineError::Invalid)?;
+        self.policy.validate()?;
         self.train.validate()?;
         let frozen = self.data.frozen_encoder.is_some();
         match (self.data.cameras().is_empty(), &self.policy.vision) {

@@ -37,7 +37,7 @@ pub fn merge(args: &MergeArgs) -> Result<()> {
         .iter()
         .map(|path| Ok((path.display().to_string(), read(path)?)))
         .collect::<Result<Vec<_>>>()?;
-    let merged = Results::merge(&files).map_err(anyhow::Error::msg)?;
+    let merged = Results::merge(&files)?;
     gsr_atomic::write_bytes(&args.out, merged.to_json().as_bytes())?;
     crate::output::say!("wrote {} ({} runs)", args.out.display(), merged.runs.len());
     Ok(())

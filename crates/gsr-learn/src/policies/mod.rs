@@ -122,12 +122,12 @@ impl PolicyConfig {
     }
 
     /// The default policy of the registered name `name`.
-    pub fn named(name: &str) -> Result<Self, String> {
+    pub fn named(name: &str) -> Result<Self, LearnError> {
         NetConfig::named(name).map(Self::of).ok_or_else(|| {
-            format!(
+            LearnError::Config(format!(
                 "'{name}' is not a policy (known: {})",
                 NetConfig::NAMES.join(", ")
-            )
+            ))
         })
     }
 
@@ -137,18 +137,18 @@ impl PolicyConfig {
     }
 
     /// Checks sizes that would otherwise fail deep inside the network.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), LearnError> {
         let h = &self.horizons;
         if h.obs == 0 || h.pred == 0 || h.action == 0 || h.action > h.pred {
-            return Err(format!(
+            return Err(LearnError::Config(format!(
                 "horizons must satisfy obs >= 1 and 1 <= action <= pred (got obs {}, pred {}, action {})",
                 h.obs, h.pred, h.action
-            ));
+            )));
         }
         if let Some(vision) = &self.vision {
-            vision.validate()?;
+            vision.validate().map_err(LearnError::Config)?;
         }
-        self.net.validate()
+        self.net.validate().map_err(LearnError::Config)
     }
 
     /// Checks that the policy can take observations of `obs_dim` low-dim
@@ -396,6 +396,7 @@ mod tests {
         assert!(
             PolicyConfig::named("transformer")
                 .unwrap_err()
+                .to_string()
                 .contains("mlp, diffusion")
         );
     }

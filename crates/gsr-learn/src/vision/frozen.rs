@@ -23,6 +23,7 @@ use super::preprocess::{Preprocess, ResizeFilter};
 use super::pretrained::{PretrainedNet, rows_of};
 use super::resnet::load_resnet;
 use super::vit::load_vit;
+use crate::error::LearnError;
 
 /// Which pretrained network a weights file holds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -51,10 +52,10 @@ pub fn load_pretrained(
     kind: &PretrainedKind,
     weights: &Path,
     device: &Device,
-) -> Result<LoadedPretrained, String> {
+) -> Result<LoadedPretrained, LearnError> {
     match kind {
         PretrainedKind::Resnet { depth } => {
-            let loaded = load_resnet(weights, *depth, device)?;
+            let loaded = load_resnet(weights, *depth, device).map_err(LearnError::Encoder)?;
             let about = serde_json::json!({
                 "kind": "resnet",
                 "depth": loaded.layout.depth,
@@ -68,7 +69,7 @@ pub fn load_pretrained(
             })
         }
         PretrainedKind::Dinov2 => {
-            let loaded = load_vit(weights, None, device)?;
+            let loaded = load_vit(weights, None, device).map_err(LearnError::Encoder)?;
             let about = serde_json::json!({
                 "kind": "dinov2",
                 "layout": loaded.layout,
@@ -86,7 +87,7 @@ pub fn load_pretrained(
 /// Frames as the self-trained encoder keeps them: resized (bilinear,
 /// antialiased) so that the shorter side has `size` pixels, channel-first,
 /// rounded to uint8. `frames` are `N x H x W x C` uint8.
-pub fn tcn_frames(size: usize, frames: ArrayView4<'_, u8>) -> Result<Array4<u8>, String> {
+pub fn tcn_frames(size: usize, frames: ArrayView4<'_, u8>) -> Result<Array4<u8>, LearnError> {
     let store = Preprocess {
         resize: Some(size),
         filter: ResizeFilter::Bilinear,
@@ -95,7 +96,8 @@ pub fn tcn_frames(size: usize, frames: ArrayView4<'_, u8>) -> Result<Array4<u8>,
         std: vec![1.0 / 255.0],
     };
     Ok(store
-        .apply(frames)?
+        .apply(frames)
+        .map_err(LearnError::Frames)?
         .mapv(|v| v.round().clamp(0.0, 255.0) as u8))
 }
 
@@ -163,7 +165,7 @@ impl FrozenNet {
         &self,
         frames: ArrayView4<'_, u8>,
         device: &Device,
-    ) -> Result<Array2<f32>, String> {
+    ) -> Result<Array2<f32>, LearnError> {
         match self {
             Self::Tcn { net, config } => {
                 let small = tcn_frames(config.image_size, frames)?;
@@ -173,12 +175,12 @@ impl FrozenNet {
                     .map(|chunk| rows_of(net.embed(tcn_input(&small, chunk, device))))
                     .collect::<Result<Vec<_>, _>>()?;
                 let views: Vec<_> = parts.iter().map(|p| p.view()).collect();
-                ndarray::concatenate(Axis(0), &views).map_err(|e| e.to_string())
+                Ok(ndarray::concatenate(Axis(0), &views).expect("rows of one width"))
             }
             Self::Pretrained {
                 net, preprocess, ..
             } => {
-                let mut prepared = preprocess.apply(frames)?;
+                let mut prepared = preprocess.apply(frames).map_err(LearnError::Frames)?;
                 if prepared.dim().1 == 1 {
                     // Grey frames feed all three input channels of a pretrained network.
                     prepared = ndarray::concatenate(
@@ -194,17 +196,19 @@ impl FrozenNet {
 
     /// The bytes of its network's file: the self-trained encoder's
     /// parameters as safetensors, or the pretrained weights file as it is.
-    pub fn network_bytes(&self) -> Result<Vec<u8>, String> {
+    pub fn network_bytes(&self) -> Result<Vec<u8>, LearnError> {
+        let failed = |e: String| LearnError::Encoder(e);
         match self {
             Self::Tcn { net, .. } => {
                 let mut store = SafetensorsStore::from_bytes(None)
                     .clear_metadata()
                     .metadata("format", "safetensors");
-                net.save_into(&mut store).map_err(|e| format!("{e:?}"))?;
-                store.get_bytes().map_err(|e| format!("{e:?}"))
+                net.save_into(&mut store)
+                    .map_err(|e| failed(format!("{e:?}")))?;
+                store.get_bytes().map_err(|e| failed(format!("{e:?}")))
             }
             Self::Pretrained { weights, .. } => {
-                std::fs::read(weights).map_err(|e| format!("{}: {e}", weights.display()))
+                std::fs::read(weights).map_err(|e| failed(format!("{}: {e}", weights.display())))
             }
         }
     }
@@ -253,11 +257,12 @@ impl FrozenNet {
 }
 
 /// SHA-256 of a file, hex.
-pub fn sha256(path: &Path) -> Result<String, String> {
+pub fn sha256(path: &Path) -> Result<String, LearnError> {
     use sha2::Digest;
-    let mut file = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let failed = |e: std::io::Error| LearnError::Encoder(format!("{}: {e}", path.display()));
+    let mut file = std::fs::File::open(path).map_err(failed)?;
     let mut hasher = sha2::Sha256::new();
-    std::io::copy(&mut file, &mut hasher).map_err(|e| format!("{}: {e}", path.display()))?;
+    std::io::copy(&mut file, &mut hasher).map_err(failed)?;
     Ok(format!("{:x}", hasher.finalize()))
 }
 
@@ -325,14 +330,14 @@ impl FrozenCameras {
         keys: &[ImageKey],
         nets: Vec<Arc<FrozenNet>>,
         dims: &[usize],
-    ) -> Result<Self, String> {
+    ) -> Result<Self, LearnError> {
         if keys.len() != nets.len() || keys.len() != dims.len() {
-            return Err(format!(
+            return Err(LearnError::Config(format!(
                 "{} cameras, {} encoders and {} widths",
                 keys.len(),
                 nets.len(),
                 dims.len()
-            ));
+            )));
         }
         let mut cameras = Vec::with_capacity(keys.len());
         for (i, ((key, net), &dim)) in keys.iter().zip(&nets).zip(dims).enumerate() {
@@ -356,20 +361,20 @@ impl FrozenCameras {
 
     /// The embeddings of one frame per camera (in order, each of its
     /// key's size, `height x width x channels` uint8), concatenated.
-    pub fn embed_one(&self, frames: &[&[u8]], device: &Device) -> Result<Vec<f32>, String> {
+    pub fn embed_one(&self, frames: &[&[u8]], device: &Device) -> Result<Vec<f32>, LearnError> {
         let mut out = Vec::with_capacity(self.width());
         let cameras = self.cameras.iter().zip(&self.keys).zip(&self.nets);
         for (((camera, key), net), pixels) in cameras.zip(frames) {
             let frame = ArrayView4::from_shape((1, key.height, key.width, key.channels), pixels)
-                .map_err(|e| format!("{}: {e}", camera.key))?;
+                .map_err(|e| LearnError::Frames(format!("{}: {e}", camera.key)))?;
             let z = net.embed(frame, device)?;
             if z.ncols() != camera.dim {
-                return Err(format!(
+                return Err(LearnError::Encoder(format!(
                     "the encoder of '{}' gave {} values, not {}",
                     camera.key,
                     z.ncols(),
                     camera.dim
-                ));
+                )));
             }
             out.extend(z.iter().copied());
         }
@@ -377,14 +382,14 @@ impl FrozenCameras {
     }
 
     /// Writes the networks into the checkpoint directory `dir` (each file once).
-    pub fn save(&self, dir: &Path) -> Result<(), String> {
+    pub fn save(&self, dir: &Path) -> Result<(), LearnError> {
         for (camera, net) in self.cameras.iter().zip(&self.nets) {
             let path = dir.join(camera.encoder.file());
             if path.exists() {
                 continue;
             }
             std::fs::write(&path, net.network_bytes()?)
-                .map_err(|e| format!("{}: {e}", camera.encoder.file()))?;
+                .map_err(|e| LearnError::Encoder(format!("{}: {e}", camera.encoder.file())))?;
         }
         Ok(())
     }
@@ -396,14 +401,17 @@ impl FrozenCameras {
         cameras: &[FrozenCamera],
         keys: &[ImageKey],
         device: &Device,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, LearnError> {
+        let failed = |e: String| LearnError::Encoder(e);
         let mut nets: Vec<Arc<FrozenNet>> = Vec::with_capacity(cameras.len());
         let mut frames = Vec::with_capacity(cameras.len());
         for (i, camera) in cameras.iter().enumerate() {
-            let key = keys
-                .iter()
-                .find(|k| k.name == camera.key)
-                .ok_or_else(|| format!("frozen camera '{}' is not among image_keys", camera.key))?;
+            let key = keys.iter().find(|k| k.name == camera.key).ok_or_else(|| {
+                LearnError::Config(format!(
+                    "frozen camera '{}' is not among image_keys",
+                    camera.key
+                ))
+            })?;
             frames.push(key.clone());
             let file = camera.encoder.file();
             if let Some(j) = cameras[..i].iter().position(|c| c.encoder.file() == file) {
@@ -413,7 +421,7 @@ impl FrozenCameras {
             let path = dir.join(file);
             let net = match &camera.encoder {
                 FrozenRecord::Tcn { net, .. } => FrozenNet::load_tcn(net, key, &path, device)
-                    .map_err(|e| format!("{file}: {e}"))?,
+                    .map_err(|e| failed(format!("{file}: {e}")))?,
                 FrozenRecord::Pretrained {
                     network,
                     preprocess,
@@ -422,13 +430,13 @@ impl FrozenCameras {
                 } => {
                     let got = sha256(&path)?;
                     if &got != want {
-                        return Err(format!(
+                        return Err(failed(format!(
                             "{file}: SHA-256 {got} is not the recorded {want}; the file was changed"
-                        ));
+                        )));
                     }
                     FrozenNet::Pretrained {
                         net: load_pretrained(network, &path, device)
-                            .map_err(|e| format!("{file}: {e}"))?
+                            .map_err(|e| failed(format!("{file}: {e}")))?
                             .net,
                         kind: network.clone(),
                         preprocess: preprocess.clone(),

@@ -9,6 +9,7 @@ use ndarray::{Array2, ArrayView4};
 use super::resnet::{CpuResNet, ResNet};
 use super::vit::{CpuVit, Vit};
 use crate::device::is_cpu;
+use crate::error::LearnError;
 
 /// A pretrained ResNet or DINOv2 ViT on the device it was made for.
 pub enum PretrainedNet {
@@ -24,25 +25,31 @@ pub enum PretrainedNet {
 
 impl PretrainedNet {
     /// `net` for embedding on `device`.
-    pub fn resnet(net: ResNet, device: &Device) -> Result<Self, String> {
+    pub fn resnet(net: ResNet, device: &Device) -> Result<Self, LearnError> {
         Ok(if is_cpu(device) {
-            Self::CpuResNet(Box::new(CpuResNet::fold(&net)?))
+            Self::CpuResNet(Box::new(
+                CpuResNet::fold(&net).map_err(LearnError::Encoder)?,
+            ))
         } else {
             Self::ResNet(Box::new(net))
         })
     }
 
     /// `net` for embedding on `device`.
-    pub fn vit(net: Vit, device: &Device) -> Result<Self, String> {
+    pub fn vit(net: Vit, device: &Device) -> Result<Self, LearnError> {
         Ok(if is_cpu(device) {
-            Self::CpuVit(Box::new(CpuVit::read(&net)?))
+            Self::CpuVit(Box::new(CpuVit::read(&net).map_err(LearnError::Encoder)?))
         } else {
             Self::Vit(Box::new(net))
         })
     }
 
     /// `[batch, 3, H, W]` prepared frames to `[batch, embedding]`.
-    pub fn forward(&self, frames: ArrayView4<f32>, device: &Device) -> Result<Array2<f32>, String> {
+    pub fn forward(
+        &self,
+        frames: ArrayView4<f32>,
+        device: &Device,
+    ) -> Result<Array2<f32>, LearnError> {
         let input = || {
             let (n, c, h, w) = frames.dim();
             let values: Vec<f32> = frames.iter().copied().collect();
@@ -50,7 +57,7 @@ impl PretrainedNet {
         };
         match self {
             Self::CpuResNet(net) => Ok(net.forward(frames)),
-            Self::CpuVit(net) => net.forward(frames),
+            Self::CpuVit(net) => net.forward(frames).map_err(LearnError::Frames),
             Self::ResNet(net) => rows_of(net.forward(input())),
             Self::Vit(net) => rows_of(net.forward(input())),
         }
@@ -58,11 +65,11 @@ impl PretrainedNet {
 }
 
 /// A `[rows, columns]` tensor's values as an array.
-pub fn rows_of(z: Tensor<2>) -> Result<Array2<f32>, String> {
+pub fn rows_of(z: Tensor<2>) -> Result<Array2<f32>, LearnError> {
     let [b, d] = z.dims();
     let values = z
         .into_data()
         .try_to_vec::<f32>()
-        .map_err(|e| format!("{e:?}"))?;
+        .map_err(|e| LearnError::Encoder(format!("{e:?}")))?;
     Ok(Array2::from_shape_vec((b, d), values).expect("b x d values"))
 }

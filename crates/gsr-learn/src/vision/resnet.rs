@@ -20,6 +20,8 @@ use burn::tensor::activation::relu;
 use burn::tensor::module::max_pool2d;
 use burn::tensor::ops::MaxPoolOptions;
 
+use crate::error::LearnError;
+
 mod cpu;
 pub use cpu::CpuResNet;
 
@@ -54,8 +56,8 @@ impl ResNetLayout {
     }
 
     /// A network of this layout with fresh (untrained) weights.
-    pub fn init(&self, device: &Device) -> Result<ResNet, String> {
-        self.init_with(device)
+    pub fn init(&self, device: &Device) -> Result<ResNet, LearnError> {
+        self.init_with(device).map_err(LearnError::Config)
     }
 
     /// A network of this layout whose normalisation layers are `N` (batch
@@ -456,7 +458,7 @@ pub fn load_resnet(
             layout.depth
         )));
     }
-    let mut net = layout.init(device).map_err(at)?;
+    let mut net = layout.init(device).map_err(|e| at(e.to_string()))?;
     let escaped = regex_escape(&prefix);
     let remaps = [
         (

@@ -32,6 +32,7 @@ use burn::tensor::activation::{gelu, softmax};
 
 use super::preprocess::{ResizeFilter, antialiased_matrix};
 use super::resnet::{Store, locate, regex_escape};
+use crate::error::LearnError;
 
 mod cpu;
 pub use cpu::CpuVit;
@@ -67,15 +68,17 @@ impl VitLayout {
     }
 
     /// A network of this layout with fresh (untrained) weights.
-    pub fn init(&self, device: &Device) -> Result<Vit, String> {
+    pub fn init(&self, device: &Device) -> Result<Vit, LearnError> {
         if self.width == 0 || self.heads == 0 || !self.width.is_multiple_of(self.heads) {
-            return Err(format!(
+            return Err(LearnError::Config(format!(
                 "a width of {} does not split into {} heads",
                 self.width, self.heads
-            ));
+            )));
         }
         if self.patch == 0 || self.grid == 0 {
-            return Err("patch and grid sizes must be at least 1".into());
+            return Err(LearnError::Config(
+                "patch and grid sizes must be at least 1".into(),
+            ));
         }
         let d = self.width;
         let linear = |i: usize, o: usize| LinearConfig::new(i, o).init(device);
@@ -611,7 +614,7 @@ pub fn load_vit(path: &Path, heads: Option<usize>, device: &Device) -> Result<Lo
     let at = |e: String| format!("{}: {e}", path.display());
     let (naming, (top, prefix, stripped)) = locate_vit(path).map_err(at)?;
     let layout = layout_of(&stripped, heads).map_err(at)?;
-    let mut net = layout.init(device).map_err(at)?;
+    let mut net = layout.init(device).map_err(|e| at(e.to_string()))?;
     let mut remaps = vec![(format!("^{}(.*)$", regex_escape(&prefix)), "$1".to_string())];
     if naming == Naming::HuggingFace {
         remaps.extend(hf_renames(false));
