@@ -28,12 +28,8 @@ use ndarray::{Array2, Array4, Axis};
 use serde::{Deserialize, Serialize};
 
 use crate::embed_cache::EmbedCache;
-use crate::error::PipelineError;
+use crate::error::{PipelineError, refused};
 use crate::observer::Observer;
-
-fn invalid(message: impl Into<String>) -> PipelineError {
-    PipelineError::Invalid(message.into())
-}
 
 /// Which encoder turns frames into embeddings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -98,7 +94,7 @@ impl EncoderSpec {
             return Ok(Self::tcn());
         }
         let (name, path) = text.split_once('=').ok_or_else(|| {
-            invalid(format!(
+            refused(format!(
                 "encoder '{text}' is not 'tcn', 'resnet18=PATH' (resnet34, resnet50, resnet) or 'dinov2=PATH'"
             ))
         })?;
@@ -114,7 +110,7 @@ impl EncoderSpec {
             "resnet34" | "r3m34" => Some(34),
             "resnet50" | "r3m50" => Some(50),
             other => {
-                return Err(invalid(format!(
+                return Err(refused(format!(
                     "encoder '{other}' is not tcn, resnet18, resnet34, resnet50, resnet or dinov2"
                 )));
             }
@@ -249,7 +245,7 @@ pub struct Embedded {
 impl Embedded {
     /// Writes the `.npz` that `gsr weight` reads (atomically).
     pub fn write(&self, path: &Path) -> Result<(), PipelineError> {
-        let text = serde_json::to_string(&self.provenance).map_err(|e| invalid(e.to_string()))?;
+        let text = serde_json::to_string(&self.provenance).map_err(|e| refused(e.to_string()))?;
         gsr_data::npz::write_npz(
             path,
             &self.features,
@@ -322,7 +318,7 @@ pub(crate) fn camera_keys(
         None => images.iter().map(|k| k.to_string()).collect(),
     };
     if keys.is_empty() {
-        return Err(invalid(format!(
+        return Err(refused(format!(
             "{}: no image keys to embed (keys: {})",
             source.path().display(),
             source
@@ -334,7 +330,7 @@ pub(crate) fn camera_keys(
         )));
     }
     if let Some(k) = keys.iter().find(|k| !images.contains(&k.as_str())) {
-        return Err(invalid(format!(
+        return Err(refused(format!(
             "{}: '{k}' is not an image key (image keys: {})",
             source.path().display(),
             if images.is_empty() {
@@ -366,7 +362,7 @@ fn small_frames(
         let n = source.episodes()[e].frames;
         let frames = source.read_images(key, e, &(0..n).collect::<Vec<_>>())?;
         crate::demos::same_frame_size(source, key, e, frames.dim(), &mut shape)?;
-        parts.push(tcn_frames(size, frames.view()).map_err(|m| invalid(format!("{key}: {m}")))?);
+        parts.push(tcn_frames(size, frames.view()).map_err(|m| refused(format!("{key}: {m}")))?);
         progress.advance(n as u64);
         if progress.cancelled() {
             return Err(gsr_core::GsrError::Cancelled.into());
@@ -374,7 +370,7 @@ fn small_frames(
     }
     progress.end();
     let views: Vec<_> = parts.iter().map(|p| p.view()).collect();
-    ndarray::concatenate(Axis(0), &views).map_err(|e| invalid(e.to_string()))
+    ndarray::concatenate(Axis(0), &views).map_err(|e| refused(e.to_string()))
 }
 
 /// Trains the self-trained encoder on one camera's frames.
@@ -519,7 +515,7 @@ pub(crate) fn embed_cached(
             }
         }
         Some(_) => {
-            return Err(invalid(format!(
+            return Err(refused(format!(
                 "{}: a cache entry for other episodes or frame counts than the dataset's; delete it to embed again",
                 cache.entry(&key).display()
             )));
@@ -571,7 +567,7 @@ fn cached_encoders(
         }
         let frame = image_key(source, camera, episode_ids)?;
         let net = FrozenNet::load_tcn(config, &frame, &file, &device)
-            .map_err(|e| invalid(format!("{}: {e}; delete it to embed again", file.display())))?;
+            .map_err(|e| refused(format!("{}: {e}; delete it to embed again", file.display())))?;
         nets.push(Arc::new(net));
     }
     Ok(Some(nets))
@@ -610,7 +606,7 @@ fn frames_to_embed(
             .collect());
     };
     if stride == 0 {
-        return Err(invalid("vertex_stride must be at least 1"));
+        return Err(refused("vertex_stride must be at least 1"));
     }
     let ends: Vec<i64> = ends.iter().map(|&e| e as i64).collect();
     let layout = gsr_core::Episodes::new(&ends, ends.last().map_or(0, |&e| e as usize), None)?;
@@ -662,7 +658,7 @@ fn embed_pretrained(
             }
             let frames = source.read_images(key, e, chunk)?;
             let z = encoder.embed(frames.view(), device).map_err(|m| {
-                invalid(format!(
+                refused(format!(
                     "{}: {key} of {}: {m}",
                     source.path().display(),
                     infos[e].name
@@ -702,13 +698,13 @@ fn embed_pretrained(
 fn source_of(opened: &Opened) -> Result<&dyn DatasetSource, PipelineError> {
     opened
         .source()
-        .ok_or_else(|| invalid("an .npz holds features already; embed the dataset it came from"))
+        .ok_or_else(|| refused("an .npz holds features already; embed the dataset it came from"))
 }
 
 /// Opens the job's dataset and picks its episodes.
 fn open_job(job: &EmbedJob) -> Result<(Opened, Vec<usize>), PipelineError> {
     if job.batch_size == 0 {
-        return Err(invalid("batch_size must be at least 1"));
+        return Err(refused("batch_size must be at least 1"));
     }
     let format = match job.format {
         Some(f) => f,
@@ -747,7 +743,7 @@ pub(crate) fn embed_selected(
     let t0 = Instant::now();
     let pretrained = open_encoder(&job.encoder, &device)?;
     match &job.encoder {
-        EncoderSpec::Tcn { net, .. } => net.validate().map_err(invalid)?,
+        EncoderSpec::Tcn { net, .. } => net.validate().map_err(refused)?,
         _ => {
             timings.insert("load encoder".into(), t0.elapsed().as_secs_f64().into());
         }
@@ -773,7 +769,7 @@ pub(crate) fn embed_selected(
         nets.push(net);
     }
     let views: Vec<_> = blocks.iter().map(|b| b.view()).collect();
-    let mut features = ndarray::concatenate(Axis(1), &views).map_err(|e| invalid(e.to_string()))?;
+    let mut features = ndarray::concatenate(Axis(1), &views).map_err(|e| refused(e.to_string()))?;
     let mut adapter_about = serde_json::Value::Null;
     if let Some(config) = &job.adapter {
         let t0 = Instant::now();
@@ -785,7 +781,7 @@ pub(crate) fn embed_selected(
     }
     let (features, obs_scale) = append_obs_keys(features, source, episodes, job)?;
     if let Some(v) = features.iter().find(|v| !v.is_finite()) {
-        return Err(invalid(format!(
+        return Err(refused(format!(
             "the encoder produced {v}; the frames or the weights are broken"
         )));
     }
@@ -914,7 +910,7 @@ impl EmbedScope<'_> {
             }
         };
         let views: Vec<_> = rows.iter().map(|r| r.view()).collect();
-        let block = ndarray::concatenate(Axis(0), &views).map_err(|e| invalid(e.to_string()))?;
+        let block = ndarray::concatenate(Axis(0), &views).map_err(|e| refused(e.to_string()))?;
         timings.insert(format!("embed {key}"), t0.elapsed().as_secs_f64().into());
         about.insert("dim".into(), block.ncols().into());
         Ok((block, serde_json::Value::Object(about), net))
@@ -950,7 +946,7 @@ fn append_obs_keys(
         obs_scale = spread.into();
     }
     let joined = ndarray::concatenate(Axis(1), &[features.view(), low.view()])
-        .map_err(|e| invalid(e.to_string()))?;
+        .map_err(|e| refused(e.to_string()))?;
     Ok((joined, obs_scale))
 }
 
@@ -993,6 +989,6 @@ pub fn adapt(
         parts.push(rows_of(net.forward(input(&rows, &device)))?);
     }
     let views: Vec<_> = parts.iter().map(|p| p.view()).collect();
-    let adapted = ndarray::concatenate(Axis(0), &views).map_err(|e| invalid(e.to_string()))?;
+    let adapted = ndarray::concatenate(Axis(0), &views).map_err(|e| refused(e.to_string()))?;
     Ok((adapted, curve))
 }

@@ -26,11 +26,7 @@ use gsr_learn::vision::frozen::FrozenNet;
 use serde_json::json;
 
 use crate::embed::{EmbedJob, Embedded};
-use crate::error::PipelineError;
-
-fn invalid(message: impl Into<String>) -> PipelineError {
-    PipelineError::Invalid(message.into())
-}
+use crate::error::{PipelineError, refused};
 
 /// Bumped when the entries' meaning changes, so old entries are not read.
 const CACHE_VERSION: u32 = 2;
@@ -74,7 +70,7 @@ impl EmbedCache {
     pub fn key(job: &EmbedJob) -> Result<String, PipelineError> {
         use sha2::Digest;
         let dataset = std::fs::canonicalize(&job.dataset)
-            .map_err(|e| invalid(format!("{}: {e}", job.dataset.display())))?;
+            .map_err(|e| refused(format!("{}: {e}", job.dataset.display())))?;
         let weights = job.encoder.weights_file().map(fingerprint).transpose()?;
         let material = json!({
             "version": CACHE_VERSION,
@@ -86,7 +82,7 @@ impl EmbedCache {
             "weights_files": weights,
             "files": fingerprint(&dataset)?,
         });
-        let text = serde_json::to_string(&material).map_err(|e| invalid(e.to_string()))?;
+        let text = serde_json::to_string(&material).map_err(|e| refused(e.to_string()))?;
         Ok(format!("{:x}", sha2::Sha256::digest(text.as_bytes())))
     }
 
@@ -97,7 +93,7 @@ impl EmbedCache {
             return Ok(None);
         }
         let damaged = |what: &str| {
-            invalid(format!(
+            refused(format!(
                 "{}: a damaged embedding cache entry ({what}); delete it to embed again",
                 path.display()
             ))
@@ -152,7 +148,7 @@ impl EmbedCache {
         nets: &[Arc<FrozenNet>],
     ) -> Result<PathBuf, PipelineError> {
         std::fs::create_dir_all(&self.dir)
-            .map_err(|e| invalid(format!("{}: {e}", self.dir.display())))?;
+            .map_err(|e| refused(format!("{}: {e}", self.dir.display())))?;
         for (camera, net) in nets.iter().enumerate() {
             if matches!(**net, FrozenNet::Tcn { .. }) {
                 let bytes = net.network_bytes()?;
@@ -171,7 +167,7 @@ fn fingerprint(path: &Path) -> Result<Vec<(String, u64, u128)>, PipelineError> {
     let mut out = Vec::new();
     let mut pending = vec![path.to_path_buf()];
     while let Some(p) = pending.pop() {
-        let io = |e: std::io::Error| invalid(format!("{}: {e}", p.display()));
+        let io = |e: std::io::Error| refused(format!("{}: {e}", p.display()));
         let meta = std::fs::metadata(&p).map_err(io)?;
         if meta.is_dir() {
             for entry in std::fs::read_dir(&p).map_err(io)? {

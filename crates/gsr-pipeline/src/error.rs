@@ -53,5 +53,10 @@ impl<T, E: Into<PipelineError>> WithContext<T> for Result<T, E> {
 
 /// Shorthand for an [`PipelineError::Invalid`] result.
 pub(crate) fn invalid<T>(message: impl Into<String>) -> Result<T, PipelineError> {
-    Err(PipelineError::Invalid(message.into()))
+    Err(refused(message))
+}
+
+/// Shorthand for an [`PipelineError::Invalid`] error (for `map_err`).
+pub(crate) fn refused(message: impl Into<String>) -> PipelineError {
+    PipelineError::Invalid(message.into())
 }
