@@ -107,9 +107,11 @@ pub trait Scorer: Sync {
     /// task a `gsr gen` dataset records).
     fn task_name(&self, evaluation: &Evaluation, data_task: Option<&str>) -> String;
 
-    /// Whether it rolls out the checkpoint saved on disk (the protocol then
-    /// needs a checkpoints directory).
-    fn needs_saved_checkpoint(&self) -> bool;
+    /// The outside simulator that scores, by name (none: the built-in
+    /// tasks). An outside scorer rolls out the checkpoint saved on disk, so
+    /// the protocol needs a checkpoints directory; each run records who
+    /// scored it, and a run another scorer recorded is not read back.
+    fn outside(&self) -> Option<String>;
 
     /// SR and TTS of `checkpoint` (saved at `saved` when the protocol keeps
     /// checkpoints) over `evaluation`'s rollouts.
@@ -135,8 +137,8 @@ impl Scorer for BuiltIn {
             .to_string()
     }
 
-    fn needs_saved_checkpoint(&self) -> bool {
-        false
+    fn outside(&self) -> Option<String> {
+        None
     }
 
     fn summary(

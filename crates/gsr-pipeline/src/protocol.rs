@@ -83,6 +83,10 @@ struct RunRecord {
     /// The build that trained and scored it (absent in records before 0.2).
     #[serde(default)]
     build: Option<Build>,
+    /// The outside simulator that scored it ([`Scorer::outside`]); absent:
+    /// the built-in tasks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    scored_by: Option<String>,
 }
 
 impl RunRecord {
@@ -92,6 +96,7 @@ impl RunRecord {
         path: &Path,
         job: &TrainJob,
         evaluation: &Evaluation,
+        scored_by: Option<&str>,
     ) -> Result<Option<Self>, PipelineError> {
         let text = match std::fs::read_to_string(path) {
             Ok(t) => t,
@@ -101,7 +106,10 @@ impl RunRecord {
         let record: Self = serde_json::from_str(&text).map_err(|e| {
             PipelineError::Invalid(format!("{}: not a run record: {e}", path.display()))
         })?;
-        if record.job != *job || record.evaluation != *evaluation {
+        if record.job != *job
+            || record.evaluation != *evaluation
+            || record.scored_by.as_deref() != scored_by
+        {
             return invalid(format!(
                 "{}: recorded with other settings than this run's; use a new directory",
                 path.display()
@@ -228,7 +236,7 @@ impl Protocol {
         observer: &dyn Observer,
     ) -> Result<ProtocolRun, PipelineError> {
         self.validate()?;
-        if scorer.needs_saved_checkpoint() && self.checkpoints.is_none() {
+        if scorer.outside().is_some() && self.checkpoints.is_none() {
             return invalid(
                 "this evaluator rolls out saved checkpoints: give the protocol a checkpoints directory",
             );
@@ -357,7 +365,8 @@ impl Protocol {
     ) -> Result<RunRecord, PipelineError> {
         let record_path = self.runs.as_ref().map(|d| d.join(format!("{name}.json")));
         if let Some(path) = &record_path
-            && let Some(mut record) = RunRecord::read(path, job, &self.evaluation)?
+            && let Some(mut record) =
+                RunRecord::read(path, job, &self.evaluation, scorer.outside().as_deref())?
         {
             // Records of earlier versions carry the weight source's label.
             record.result.method = method.to_string();
@@ -402,6 +411,7 @@ impl Protocol {
             },
             loss: trained.log.loss,
             build: Some(provenance::build()),
+            scored_by: scorer.outside(),
         };
         if let Some(path) = &record_path {
             let text = serde_json::to_string_pretty(&record)

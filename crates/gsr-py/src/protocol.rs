@@ -35,8 +35,8 @@ impl Scorer for PythonScorer {
         self.task.clone()
     }
 
-    fn needs_saved_checkpoint(&self) -> bool {
-        true
+    fn outside(&self) -> Option<String> {
+        Some(format!("evaluate= on {}", self.task))
     }
 
     fn summary(

@@ -101,3 +101,12 @@ def test_the_evaluators_mistakes_and_bad_settings_are_named(maze, tmp_path):
         gsr.run_protocol({"BC": gsr.TrainJob(maze, steps=5)}, seeds=1, progress=False)
     with pytest.raises(ValueError, match="reference 'operators'"):
         gsr.run_protocol(methods(maze), seeds=1, reference="operators", progress=False)
+
+
+def test_runs_another_scorer_recorded_are_not_read_back(maze, tmp_path):
+    out = tmp_path / "p"
+    first = gsr.run_protocol(methods(maze), seeds=1, rollouts=2, out=out, progress=False)
+    assert first["task"] == "maze"
+    with pytest.raises(ValueError, match="recorded with other settings"):
+        gsr.run_protocol(methods(maze), seeds=1, rollouts=2, task="maze", out=out, progress=False,
+                         evaluate=lambda checkpoint: [(True, 5), (True, 5)])
