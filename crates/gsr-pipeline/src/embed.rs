@@ -743,7 +743,7 @@ pub(crate) fn embed_selected(
     let t0 = Instant::now();
     let pretrained = open_encoder(&job.encoder, &device)?;
     match &job.encoder {
-        EncoderSpec::Tcn { net, .. } => net.validate().map_err(refused)?,
+        EncoderSpec::Tcn { net, .. } => net.validate()?,
         _ => {
             timings.insert("load encoder".into(), t0.elapsed().as_secs_f64().into());
         }

@@ -237,7 +237,7 @@ impl TrainJob {
             _ => {}
         }
         if let Some(crate::embed::EncoderSpec::Tcn { net, train }) = &self.data.frozen_encoder {
-            net.validate().map_err(PipelineError::Invalid)?;
+            net.validate()?;
             train.validate()?;
         }
         match &self.weights {

@@ -9,6 +9,7 @@ use burn::tensor::activation::relu;
 use serde::{Deserialize, Serialize};
 
 use super::contrastive::Embed;
+use crate::error::LearnError;
 
 /// Sizes of [`ConvEncoder`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,12 +35,13 @@ impl Default for ConvEncoderConfig {
 
 impl ConvEncoderConfig {
     /// Checks the sizes.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), LearnError> {
+        let bad = |text: &str| Err(LearnError::Config(text.into()));
         if self.channels.is_empty() || self.channels.contains(&0) {
-            return Err("the convolutional encoder needs layers of at least 1 channel".into());
+            return bad("the convolutional encoder needs layers of at least 1 channel");
         }
         if self.embedding_dim == 0 || self.image_size < 8 {
-            return Err("embedding_dim must be >= 1 and image_size >= 8".into());
+            return bad("embedding_dim must be >= 1 and image_size >= 8");
         }
         Ok(())
     }

@@ -221,13 +221,14 @@ impl FrozenNet {
         key: &ImageKey,
         path: &Path,
         device: &Device,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, LearnError> {
         config.validate()?;
         let (h, w) =
             Preprocess::centred(Some(config.image_size)).output_size(key.height, key.width);
         let mut net = config.init_seeded((key.channels, h, w), device, 0);
         let mut store = SafetensorsStore::from_file(path);
-        net.load_from(&mut store).map_err(|e| e.to_string())?;
+        net.load_from(&mut store)
+            .map_err(|e| LearnError::Encoder(e.to_string()))?;
         Ok(Self::Tcn {
             net,
             config: config.clone(),
