@@ -118,7 +118,7 @@ pub trait Scorer: Sync {
     fn summary(
         &self,
         evaluation: &Evaluation,
-        checkpoint: &Checkpoint,
+        checkpoint: Checkpoint,
         saved: Option<&Path>,
     ) -> Result<EvalSummary, PipelineError>;
 }
@@ -144,11 +144,11 @@ impl Scorer for BuiltIn {
     fn summary(
         &self,
         evaluation: &Evaluation,
-        checkpoint: &Checkpoint,
+        checkpoint: Checkpoint,
         _saved: Option<&Path>,
     ) -> Result<EvalSummary, PipelineError> {
         Ok(evaluation
-            .run(&Actor::Checkpoint(Box::new(checkpoint.clone())))?
+            .run(&Actor::Checkpoint(Box::new(checkpoint)))?
             .summary)
     }
 }

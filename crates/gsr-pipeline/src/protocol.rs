@@ -387,7 +387,7 @@ impl Protocol {
             }
             None => None,
         };
-        let s = &scorer.summary(&self.evaluation, &trained.checkpoint, saved.as_deref())?;
+        let s = &scorer.summary(&self.evaluation, trained.checkpoint, saved.as_deref())?;
         if s.rollouts != self.evaluation.rollouts {
             return invalid(format!(
                 "{name}: the evaluator scored {} rollouts; the protocol asks for {}",

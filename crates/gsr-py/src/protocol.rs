@@ -11,7 +11,10 @@ use std::sync::Mutex;
 use gsr_env::ReferenceTts;
 use gsr_learn::Checkpoint;
 use gsr_pipeline::builtin::reference_tts;
-use gsr_pipeline::{Evaluation, Method, PipelineError, Protocol, Scorer, Stoppable, TrainJob};
+use gsr_pipeline::{
+    DataSpec, Evaluation, Method, PipelineError, Protocol, Scorer, Stoppable, TrainJob,
+    WeightSource,
+};
 use gsr_sim::{EvalSummary, TaskKind};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -42,7 +45,7 @@ impl Scorer for PythonScorer {
     fn summary(
         &self,
         _evaluation: &Evaluation,
-        _checkpoint: &Checkpoint,
+        _checkpoint: Checkpoint,
         saved: Option<&Path>,
     ) -> Result<EvalSummary, PipelineError> {
         let dir = saved.ok_or_else(|| {
@@ -90,10 +93,12 @@ enum ReferenceArg {
     },
 }
 
-/// The protocol of `methods` (name -> `TrainJob`, in order): their data,
-/// policy and optimisation must agree (the seed and filter key apart),
-/// since every method of a table trains the same policy on the same demos.
-fn protocol_of(methods: &Bound<'_, PyDict>) -> PyResult<(Protocol, Vec<String>)> {
+/// The methods of `methods` (name -> `TrainJob`, in order) and the job
+/// they share: their data, policy and optimisation must agree (the seed and
+/// filter key apart), since every method of a table trains the same policy
+/// on the same demos. The shared job keeps the first job's filter key (the
+/// default subset) and seed 0.
+fn methods_of(methods: &Bound<'_, PyDict>) -> PyResult<(TrainJob, Vec<Method>)> {
     let mut jobs: Vec<(String, TrainJob)> = Vec::new();
     for (name, job) in methods.iter() {
         jobs.push((name.extract()?, job_of(&job)?));
@@ -103,44 +108,44 @@ fn protocol_of(methods: &Bound<'_, PyDict>) -> PyResult<(Protocol, Vec<String>)>
     };
     let shared = |j: &TrainJob| {
         let mut j = j.clone();
-        j.data.filter_key = None;
+        j.data.filter_key = first.data.filter_key.clone();
         j.train.seed = 0;
-        (j.data, j.policy, j.train)
+        j.weights = WeightSource::None;
+        j
     };
-    for (name, job) in &jobs[1..] {
-        if shared(job) != shared(first) {
-            return Err(value_error(format!(
-                "methods: '{name}' trains another policy or on other data than '{first_name}'; \
-                 the methods of one protocol differ only in their weights"
-            )));
-        }
+    let common = shared(first);
+    if let Some((name, _)) = jobs[1..].iter().find(|(_, job)| shared(job) != common) {
+        return Err(value_error(format!(
+            "methods: '{name}' trains another policy or on other data than '{first_name}';              the methods of one protocol differ only in their weights"
+        )));
     }
-    let subsets = first.data.filter_key.clone().into_iter().collect();
-    let (data, policy, train) = shared(first);
-    let protocol = Protocol {
-        data,
-        subsets: Vec::new(),
-        methods: jobs
-            .into_iter()
-            .map(|(name, job)| Method {
-                name,
-                weights: job.weights,
-            })
-            .collect(),
-        seeds: Vec::new(),
-        policy,
-        train,
-        evaluation: Evaluation {
-            task: None,
-            rollouts: 0,
-            seed: 0,
-            reference: None,
-        },
-        checkpoints: None,
-        runs: None,
-        baseline_only: Vec::new(),
-    };
-    Ok((protocol, subsets))
+    let methods = jobs
+        .into_iter()
+        .map(|(name, job)| Method {
+            name,
+            weights: job.weights,
+        })
+        .collect();
+    Ok((common, methods))
+}
+
+/// `reference=` resolved against the dataset at `data`.
+fn reference_of(
+    py: Python<'_>,
+    reference: Option<ReferenceArg>,
+    data: &Path,
+) -> PyResult<Option<ReferenceTts>> {
+    match reference {
+        None => Ok(None),
+        Some(ReferenceArg::Given { worse, better }) => Ok(Some(ReferenceTts { worse, better })),
+        Some(ReferenceArg::Named(name)) if name == "dataset" => py
+            .detach(|| reference_tts(data))
+            .map(Some)
+            .map_err(value_error),
+        Some(ReferenceArg::Named(other)) => Err(value_error(format!(
+            "reference '{other}' is not \"dataset\", a dict of worse and better or None"
+        ))),
+    }
 }
 
 /// Runs the paper's Table I protocol: for every subset, method and seed,
@@ -193,48 +198,46 @@ fn run_protocol<'py>(
     progress: bool,
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let (mut protocol, job_subsets) = protocol_of(methods)?;
-    protocol.subsets = subsets.unwrap_or(job_subsets);
-    if protocol.subsets.is_empty() {
+    let (shared, methods) = methods_of(methods)?;
+    let subsets = subsets.unwrap_or_else(|| shared.data.filter_key.iter().cloned().collect());
+    if subsets.is_empty() {
         return Err(value_error(
             "subsets: give the training subsets (filter keys), or jobs with a filter key",
         ));
     }
-    protocol.baseline_only = baseline_only.unwrap_or_default();
-    protocol.seeds = match seeds {
-        SeedsArg::Count(n) => (0..n).collect(),
-        SeedsArg::Listed(seeds) => seeds,
+    let builtin_task = match (&evaluate, &task) {
+        (None, Some(name)) => Some(TaskKind::from_name(name).ok_or_else(|| {
+            value_error(format!(
+                "task '{name}' is not a built-in task (maze or pick-place); \
+                 another simulator's policies are scored by evaluate="
+            ))
+        })?),
+        _ => None,
     };
-    protocol.evaluation = Evaluation {
-        task: match (&evaluate, &task) {
-            (None, Some(name)) => Some(TaskKind::from_name(name).ok_or_else(|| {
-                value_error(format!(
-                    "task '{name}' is not a built-in task (maze or pick-place); \
-                     another simulator's policies are scored by evaluate="
-                ))
-            })?),
-            _ => None,
-        },
+    let evaluation = Evaluation {
+        task: builtin_task,
         rollouts,
         seed: eval_seed,
-        reference: match reference {
-            None => None,
-            Some(ReferenceArg::Given { worse, better }) => Some(ReferenceTts { worse, better }),
-            Some(ReferenceArg::Named(name)) if name == "dataset" => Some(
-                py.detach(|| reference_tts(&protocol.data.path))
-                    .map_err(value_error)?,
-            ),
-            Some(ReferenceArg::Named(other)) => {
-                return Err(value_error(format!(
-                    "reference '{other}' is not \"dataset\", a dict of worse and better or None"
-                )));
-            }
-        },
+        reference: reference_of(py, reference, &shared.data.path)?,
     };
-    if let Some(dir) = &out {
-        protocol.checkpoints = Some(dir.join("checkpoints"));
-        protocol.runs = Some(dir.join("runs"));
-    }
+    let protocol = Protocol {
+        data: DataSpec {
+            filter_key: None,
+            ..shared.data
+        },
+        subsets,
+        methods,
+        seeds: match seeds {
+            SeedsArg::Count(n) => (0..n).collect(),
+            SeedsArg::Listed(seeds) => seeds,
+        },
+        policy: shared.policy,
+        train: shared.train,
+        evaluation,
+        checkpoints: out.as_ref().map(|dir| dir.join("checkpoints")),
+        runs: out.as_ref().map(|dir| dir.join("runs")),
+        baseline_only: baseline_only.unwrap_or_default(),
+    };
     let scorer = match evaluate {
         Some(evaluate) => Some(PythonScorer {
             evaluate,

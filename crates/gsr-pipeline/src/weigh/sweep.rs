@@ -114,7 +114,13 @@ impl WeighJob {
         }
         gsr_atomic::refuse_clashes(&self.input_files(), &[dir])?;
         let settled = self.weigh_each(&settings, cache, observer, |params, out, seconds| {
-            (params.clone(), out.frame_weights, out.report, seconds)
+            SettingRun {
+                params: params.clone(),
+                weights_f32: out.frame_weights_f32(),
+                frame_weights: out.frame_weights,
+                report: out.report,
+                seconds,
+            }
         })?;
         let input = &settled.input;
         let (groups, labels) = match input.loaded() {
@@ -126,21 +132,13 @@ impl WeighJob {
         };
         let mut rows = Vec::with_capacity(settings.len());
         let mut weights = Vec::with_capacity(settings.len());
-        for (params, frame_weights, report, seconds) in settled.results {
-            let mut row = Row::of(
-                &params,
-                &report,
-                &frame_weights,
-                input.episodes(),
-                groups.as_deref(),
-                seconds,
-            );
-            row.waste_auc = labels.as_ref().and_then(|l| {
-                let w: Vec<f32> = frame_weights.iter().map(|&w| w as f32).collect();
-                crate::labels::waste_auc(&w, l)
-            });
+        for run in settled.results {
+            let mut row = Row::of(&run, input.episodes(), groups.as_deref());
+            row.waste_auc = labels
+                .as_ref()
+                .and_then(|l| crate::labels::waste_auc(&run.weights_f32, l));
             rows.push(row);
-            weights.push(frame_weights);
+            weights.push(run.frame_weights);
         }
         let about = SearchRun {
             description: input.description(),
@@ -205,6 +203,20 @@ impl WeighJob {
     }
 }
 
+/// What a sweep keeps of one setting's weights (not the graph).
+struct SettingRun {
+    /// The setting.
+    params: GsrParams,
+    /// The frame weights.
+    frame_weights: Vec<f64>,
+    /// The same as float32, which the waste AUC ranks (as a protocol does).
+    weights_f32: Vec<f32>,
+    /// The run's report.
+    report: Report,
+    /// Seconds the weights took.
+    seconds: f64,
+}
+
 /// The one neighbour search of a sweep, as its outputs describe it.
 struct SearchRun<'a> {
     /// What the features are.
@@ -217,14 +229,8 @@ struct SearchRun<'a> {
 
 impl Row {
     /// The row of one setting's weights.
-    fn of(
-        params: &GsrParams,
-        r: &Report,
-        frame_weights: &[f64],
-        episodes: &Episodes,
-        groups: Option<&[String]>,
-        seconds: f64,
-    ) -> Self {
+    fn of(run: &SettingRun, episodes: &Episodes, groups: Option<&[String]>) -> Self {
+        let (params, r, frame_weights) = (&run.params, &run.report, &run.frame_weights);
         Row {
             alpha: r.alpha,
             alpha_auto: params.alpha == Alpha::Auto,
@@ -249,7 +255,7 @@ impl Row {
                 .unwrap_or_default(),
             waste_auc: None,
             effective_share: effective_share(frame_weights),
-            seconds,
+            seconds: run.seconds,
         }
     }
 
