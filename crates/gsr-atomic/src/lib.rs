@@ -14,7 +14,7 @@ mod staging;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-pub use pending::{Pending, remove_on_termination, remove_pending};
+pub use pending::{Pending, SignalHandlerError, remove_on_termination, remove_pending};
 pub use staging::Staging;
 
 /// A write that failed, naming the output.
@@ -43,14 +43,15 @@ fn temp_builder() -> tempfile::Builder<'static, 'static> {
 }
 
 /// Writes `path` through `fill`, atomically: on any error nothing is left
-/// behind and an existing file at `path` is untouched.
-pub fn write_atomically(
+/// behind and an existing file at `path` is untouched. `fill`'s error, of
+/// whatever type the writer has, becomes the [`WriteError`]'s reason.
+pub fn write_atomically<E: std::fmt::Display>(
     path: &Path,
-    fill: impl FnOnce(&mut std::fs::File) -> Result<(), String>,
+    fill: impl FnOnce(&mut std::fs::File) -> Result<(), E>,
 ) -> Result<(), WriteError> {
     write_atomically_at(path, |tmp| {
         let mut file = std::fs::File::create(tmp).map_err(|e| e.to_string())?;
-        fill(&mut file)?;
+        fill(&mut file).map_err(|e| e.to_string())?;
         file.flush()
             .and_then(|()| file.sync_all())
             .map_err(|e| e.to_string())
@@ -59,14 +60,14 @@ pub fn write_atomically(
 
 /// Writes `bytes` to `path` atomically (see [`write_atomically`]).
 pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
-    write_atomically(path, |f| f.write_all(bytes).map_err(|e| e.to_string()))
+    write_atomically(path, |f| f.write_all(bytes))
 }
 
 /// Like [`write_atomically`] for writers that need a path (HDF5): `fill` gets
 /// a temporary path beside `path`, which becomes `path` only if `fill` succeeds.
-pub fn write_atomically_at(
+pub fn write_atomically_at<E: std::fmt::Display>(
     path: &Path,
-    fill: impl FnOnce(&Path) -> Result<(), String>,
+    fill: impl FnOnce(&Path) -> Result<(), E>,
 ) -> Result<(), WriteError> {
     let fail = write_error(path);
     let dir = parent_dir(path);
@@ -89,7 +90,7 @@ pub fn write_atomically_at(
             dir.display()
         ))
     })?;
-    fill(&tmp).map_err(&fail)?;
+    fill(&tmp).map_err(|e| fail(e.to_string()))?;
     pending::locked(|_| tmp.persist(path)).map_err(|e| fail(e.error.to_string()))?;
     Ok(())
 }
@@ -97,9 +98,9 @@ pub fn write_atomically_at(
 /// Creates the directory `path` atomically: `fill` populates a temporary
 /// directory beside it, which is renamed to `path` only if `fill` succeeds.
 /// Refuses an existing `path`, so nothing of the user's is replaced.
-pub fn create_dir_atomically(
+pub fn create_dir_atomically<E: std::fmt::Display>(
     path: &Path,
-    fill: impl FnOnce(&Path) -> Result<(), String>,
+    fill: impl FnOnce(&Path) -> Result<(), E>,
 ) -> Result<(), WriteError> {
     let fail = write_error(path);
     if path.exists() {
@@ -116,7 +117,7 @@ pub fn create_dir_atomically(
             dir.display()
         ))
     })?;
-    fill(tmp.path()).map_err(&fail)?;
+    fill(tmp.path()).map_err(|e| fail(e.to_string()))?;
     pending::locked(|_| std::fs::rename(tmp.path(), path)).map_err(|e| fail(e.to_string()))?;
     // The directory now lives at `path`; nothing is left for the guard to remove.
     let _ = tmp.keep();
@@ -253,12 +254,12 @@ mod tests {
         std::fs::write(&path, b"old").unwrap();
         let err = write_atomically(&path, |f| {
             f.write_all(b"partial").unwrap();
-            Err("boom".into())
+            Err("boom")
         });
         assert!(err.is_err());
         assert_eq!(std::fs::read(&path).unwrap(), b"old");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
-        write_atomically(&path, |f| f.write_all(b"new").map_err(|e| e.to_string())).unwrap();
+        write_atomically(&path, |f| f.write_all(b"new")).unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), b"new");
         #[cfg(unix)]
         {
@@ -268,12 +269,12 @@ mod tests {
             std::fs::File::create(&plain).unwrap();
             let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
             let fresh = dir.path().join("fresh.bin");
-            write_atomically(&fresh, |f| f.write_all(b"x").map_err(|e| e.to_string())).unwrap();
+            write_atomically(&fresh, |f| f.write_all(b"x")).unwrap();
             assert_eq!(mode(&fresh), mode(&plain));
             let plain_dir = dir.path().join("plain-dir");
             std::fs::create_dir(&plain_dir).unwrap();
             let fresh_dir = dir.path().join("fresh-dir");
-            create_dir_atomically(&fresh_dir, |_| Ok(())).unwrap();
+            create_dir_atomically(&fresh_dir, |_| Ok::<_, String>(())).unwrap();
             assert_eq!(mode(&fresh_dir), mode(&plain_dir));
         }
     }

@@ -98,7 +98,7 @@ fn remove_all(list: Vec<PathBuf>) {
 /// commit of staged outputs finishes whole) and keeps the registry's lock
 /// until the process ends, so no path appears after the cleanup. Call once,
 /// at the start of a binary.
-pub fn remove_on_termination() -> Result<(), String> {
+pub fn remove_on_termination() -> Result<(), SignalHandlerError> {
     ctrlc::set_handler(|| {
         let mut list = registry();
         remove_all(std::mem::take(&mut *list));
@@ -107,8 +107,14 @@ pub fn remove_on_termination() -> Result<(), String> {
         std::mem::forget(list);
         std::process::exit(130);
     })
-    .map_err(|e| format!("cannot install the signal handler: {e}"))
+    .map_err(SignalHandlerError)
 }
+
+/// The signal handler of [`remove_on_termination`] could not be installed
+/// (one is already set, or the system refused).
+#[derive(Debug, thiserror::Error)]
+#[error("cannot install the signal handler: {0}")]
+pub struct SignalHandlerError(#[source] ctrlc::Error);
 
 #[cfg(test)]
 mod tests {

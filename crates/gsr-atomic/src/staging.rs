@@ -241,18 +241,15 @@ mod tests {
         let (a, b) = (dir.path().join("a.npy"), dir.path().join("report"));
         {
             let mut staging = Staging::new();
-            write_atomically(&staging.path_for(&a), |f| {
-                f.write_all(b"a").map_err(|e| e.to_string())
-            })
-            .unwrap();
+            write_atomically(&staging.path_for(&a), |f| f.write_all(b"a")).unwrap();
             // The second output fails: the first must not appear.
-            let failed = create_dir_atomically(&staging.path_for(&b), |_| Err("boom".into()));
+            let failed = create_dir_atomically(&staging.path_for(&b), |_| Err("boom"));
             assert!(failed.is_err());
         }
         assert!(names(dir.path()).is_empty(), "nothing left");
         let mut staging = Staging::new();
         write_bytes(&staging.path_for(&a), b"a").unwrap();
-        create_dir_atomically(&staging.path_for(&b), |_| Ok(())).unwrap();
+        create_dir_atomically(&staging.path_for(&b), |_| Ok::<_, String>(())).unwrap();
         assert!(!a.exists());
         staging.commit().unwrap();
         assert!(a.exists() && b.is_dir());

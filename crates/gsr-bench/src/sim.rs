@@ -36,7 +36,7 @@ pub fn run(args: &BenchSimArgs) -> Result<()> {
         let rate = args.steps as f64 / t.elapsed().as_secs_f64();
         let ops = [(Skill::Better, 50), (Skill::Okay, 50), (Skill::Worse, 50)];
         let t = Instant::now();
-        generate(Task(kind), &ops, 0, false).map_err(anyhow::Error::msg)?;
+        generate(Task(kind), &ops, 0, false)?;
         let gen_s = t.elapsed().as_secs_f64();
         let seeds = eval_seeds(0, 50);
         let t = Instant::now();

@@ -25,8 +25,7 @@ pub fn run(args: &BenchTrainArgs) -> Result<()> {
         &[(Skill::Better, 20), (Skill::Worse, 20)],
         0,
         false,
-    )
-    .map_err(anyhow::Error::msg)?;
+    )?;
     let set = DemoSet {
         episodes: demos
             .iter()

@@ -44,8 +44,7 @@ pub fn run(args: &BenchWeightsArgs) -> Result<()> {
         placements: args.placements,
         scenes: args.scenes,
     };
-    let plan =
-        SyntheticPlan::new(args.frames, args.dim, args.seed, &mix).map_err(anyhow::Error::msg)?;
+    let plan = SyntheticPlan::new(args.frames, args.dim, args.seed, &mix)?;
     let episodes = Episodes::new(&plan.episode_ends, args.frames, None)?;
     let about = format!(
         "synthetic demos: {} frames x {} dims, {} episodes (better/okay/worse), hesitation {}, placements {}, scenes {}",

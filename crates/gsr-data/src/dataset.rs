@@ -316,11 +316,22 @@ pub(crate) fn success_text(text: &str) -> Option<bool> {
 
 /// Success flags stored as integers (`.npz` files, Python lists): each must
 /// be 0 or 1; the error names the first that is not.
-pub fn zero_one_flags(values: &[i64]) -> Result<Vec<bool>, String> {
+pub fn zero_one_flags(values: &[i64]) -> Result<Vec<bool>, NotAFlag> {
     match values.iter().enumerate().find(|(_, v)| !matches!(v, 0 | 1)) {
-        Some((e, v)) => Err(format!("has value {v} at episode {e} (expected 0 or 1)")),
+        Some((episode, &value)) => Err(NotAFlag { episode, value }),
         None => Ok(values.iter().map(|&v| v == 1).collect()),
     }
+}
+
+/// An integer success flag that is neither 0 nor 1 ([`zero_one_flags`]);
+/// the message is written to follow the name of what holds the flags.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("has value {value} at episode {episode} (expected 0 or 1)")]
+pub struct NotAFlag {
+    /// The episode whose flag it is.
+    pub episode: usize,
+    /// The value found.
+    pub value: i64,
 }
 
 /// Checks image frames as read (`N x A x B x C`) and returns them as

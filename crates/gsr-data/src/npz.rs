@@ -322,7 +322,10 @@ fn read_layout<F>(ar: &mut Archive, features: F) -> Result<NpzFeatures<F>, DataE
         let s: ArrayD<i64> = first_type!(ar, "success", "bool or 0/1 integers",
             bool => i64::from, u8 => i64::from, i64 => |x| x, i32 => i64::from)?;
         let s: Array1<i64> = ar.rank::<_, Ix1>("success", s)?;
-        Some(crate::dataset::zero_one_flags(&s.to_vec()).map_err(|e| ar.bad("success", e))?)
+        Some(
+            crate::dataset::zero_one_flags(&s.to_vec())
+                .map_err(|e| ar.bad("success", e.to_string()))?,
+        )
     } else {
         None
     };
@@ -437,17 +440,12 @@ pub fn write_npz<A: ndarray_npy::WritableElement>(
 ) -> Result<(), DataError> {
     gsr_atomic::write_atomically(path, |file| {
         let mut npz = ndarray_npy::NpzWriter::new(QuietAfterError::new(file));
-        let e = |err: ndarray_npy::WriteNpzError| err.to_string();
-        npz.add_array("features", features).map_err(e)?;
-        npz.add_array("episode_ends", &Array1::from(episode_ends.to_vec()))
-            .map_err(e)?;
-        npz.add_array("success", &Array1::from(success.to_vec()))
-            .map_err(e)?;
-        npz.add_array("episode_index", &Array1::from(episode_index.to_vec()))
-            .map_err(e)?;
-        npz.add_array("provenance", &Array1::from(provenance.as_bytes().to_vec()))
-            .map_err(e)?;
-        npz.finish().map(|_| ()).map_err(e)
+        npz.add_array("features", features)?;
+        npz.add_array("episode_ends", &Array1::from(episode_ends.to_vec()))?;
+        npz.add_array("success", &Array1::from(success.to_vec()))?;
+        npz.add_array("episode_index", &Array1::from(episode_index.to_vec()))?;
+        npz.add_array("provenance", &Array1::from(provenance.as_bytes().to_vec()))?;
+        npz.finish().map(|_| ())
     })
     .map_err(DataError::from)
 }

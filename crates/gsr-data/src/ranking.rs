@@ -105,7 +105,7 @@ pub fn write_ranking(path: &Path, demos: &[RankedDemo]) -> Result<(), DataError>
     })?;
     gsr_atomic::write_atomically(path, |f| {
         let mut writer = arrow_csv::WriterBuilder::new().with_header(true).build(f);
-        writer.write(&batch).map_err(|e| e.to_string())
+        writer.write(&batch)
     })
     .map_err(DataError::from)
 }

@@ -53,12 +53,7 @@ impl WeightsFormat {
 pub fn write_npy(path: &Path, weights: &[f32]) -> Result<(), DataError> {
     use ndarray_npy::WriteNpyExt;
     let array = ndarray::ArrayView1::from(weights);
-    write_atomically(path, |f| {
-        array
-            .write_npy(std::io::BufWriter::new(f))
-            .map_err(|e| e.to_string())
-    })
-    .map_err(DataError::from)
+    write_atomically(path, |f| array.write_npy(std::io::BufWriter::new(f))).map_err(DataError::from)
 }
 
 /// What a sidecar records of how its weights were made, as JSON in its
@@ -154,9 +149,9 @@ pub(crate) fn write_table_parquet(
         ))
         .build();
     write_atomically(path, |f| {
-        let mut writer = ArrowWriter::try_new(f, schema, Some(props)).map_err(|e| e.to_string())?;
-        writer.write(&batch).map_err(|e| e.to_string())?;
-        writer.close().map(|_| ()).map_err(|e| e.to_string())
+        let mut writer = ArrowWriter::try_new(f, schema, Some(props))?;
+        writer.write(&batch)?;
+        writer.close().map(|_| ())
     })
     .map_err(DataError::from)
 }

@@ -38,4 +38,4 @@ pub use crate::results::{
     MethodSummary, PairedComparison, ReferenceTts, Results, ResultsError, RunResult,
 };
 pub use crate::stats::{PairedDifference, mean_population_sd, mean_sd};
-pub use crate::subsets::{count_subset, count_subset_name, subsets};
+pub use crate::subsets::{ShortSubset, count_subset, count_subset_name, subsets};

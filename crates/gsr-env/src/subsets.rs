@@ -61,6 +61,19 @@ pub fn is_ceiling(name: &str) -> bool {
     name == "better" || name.starts_with("worse0_")
 }
 
+/// A demo-count subset ([`count_subset`]) the dataset has too few demos for.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{asked} {what} asked for, the dataset has {has}")]
+pub struct ShortSubset {
+    /// How many were asked for.
+    pub asked: usize,
+    /// Which demos: `successful worse demos`, `successful better demos` or
+    /// `failed attempts`.
+    pub what: &'static str,
+    /// How many the dataset has.
+    pub has: usize,
+}
+
 /// The demo-count subset of [`count_subset_name`]: the first `worse`
 /// successful worse demos, the first `better` successful better ones and the
 /// first `failed` unsuccessful attempts of any operator, in dataset order (so
@@ -71,7 +84,7 @@ pub fn count_subset(
     worse: usize,
     better: usize,
     failed: usize,
-) -> Result<(String, Vec<usize>), String> {
+) -> Result<(String, Vec<usize>), ShortSubset> {
     let mut picked = Vec::with_capacity(worse + better + failed);
     /// Whether an episode (operator, success) belongs to a group.
     type Member = fn(&(Skill, bool)) -> bool;
@@ -90,10 +103,11 @@ pub fn count_subset(
             .take(n)
             .collect();
         if of.len() < n {
-            return Err(format!(
-                "{n} {what} asked for, the dataset has {}",
-                of.len()
-            ));
+            return Err(ShortSubset {
+                asked: n,
+                what,
+                has: of.len(),
+            });
         }
         picked.extend(of);
     }
@@ -150,12 +164,12 @@ mod tests {
             count_subset(&eps, 1, 1, 1).unwrap(),
             ("worse1_better1_failed1".to_string(), vec![0, 1, 2])
         );
-        let err = count_subset(&eps, 1, 3, 0).unwrap_err();
+        let err = count_subset(&eps, 1, 3, 0).unwrap_err().to_string();
         assert!(
             err.contains("3 successful better") && err.contains("has 2"),
             "{err}"
         );
-        let err = count_subset(&eps, 1, 1, 2).unwrap_err();
+        let err = count_subset(&eps, 1, 1, 2).unwrap_err().to_string();
         assert!(
             err.contains("2 failed attempts") && err.contains("has 1"),
             "{err}"

@@ -147,17 +147,13 @@ impl SyntheticPlan {
     ///
     /// # Errors
     /// If `frames < 2`, `dim == 0` or the hesitation is negative or not finite.
-    pub fn new(frames: usize, dim: usize, seed: u64, mix: &DemoMix) -> Result<Self, String> {
+    pub fn new(frames: usize, dim: usize, seed: u64, mix: &DemoMix) -> Result<Self, PlanError> {
         let hesitation = mix.hesitation;
         if frames < 2 || dim == 0 {
-            return Err(format!(
-                "synthetic demos need at least 2 frames and 1 dimension (asked for {frames} x {dim})"
-            ));
+            return Err(PlanError::TooSmall { frames, dim });
         }
         if !(hesitation.is_finite() && hesitation >= 0.0) {
-            return Err(format!(
-                "hesitation must be a finite number >= 0 (got {hesitation})"
-            ));
+            return Err(PlanError::Hesitation(hesitation));
         }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let place = |rng: &mut ChaCha8Rng| [rng.random_range(0.5..1.5), rng.random_range(0.5..1.5)];
@@ -238,6 +234,22 @@ impl SyntheticPlan {
     }
 }
 
+/// A synthetic dataset [`SyntheticPlan::new`] cannot plan.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlanError {
+    /// Fewer than 2 frames or no feature column.
+    #[error("synthetic demos need at least 2 frames and 1 dimension (asked for {frames} x {dim})")]
+    TooSmall {
+        /// The frames asked for.
+        frames: usize,
+        /// The feature columns asked for.
+        dim: usize,
+    },
+    /// A hesitation that is negative or not finite.
+    #[error("hesitation must be a finite number >= 0 (got {0})")]
+    Hesitation(f64),
+}
+
 /// A whole synthetic dataset in memory: [`SyntheticPlan::new`] with every
 /// frame's features.
 ///
@@ -248,7 +260,7 @@ pub fn mixed_skill_demos(
     dim: usize,
     seed: u64,
     mix: &DemoMix,
-) -> Result<SyntheticDemos, String> {
+) -> Result<SyntheticDemos, PlanError> {
     Ok(SyntheticPlan::new(frames, dim, seed, mix)?.into_demos())
 }
 

@@ -216,8 +216,7 @@ fn recorded(
             return invalid("name each camera once, and at least one");
         }
     }
-    let demos =
-        generate(Task(kind), operators, seed, keep_failed).map_err(PipelineError::Invalid)?;
+    let demos = generate(Task(kind), operators, seed, keep_failed)?;
     let records = demos
         .par_iter()
         .map(|demo| {

@@ -19,6 +19,9 @@ pub enum PipelineError {
     /// An output could not be written.
     #[error(transparent)]
     Write(#[from] gsr_atomic::WriteError),
+    /// A built-in task's operators could not record the demos asked for.
+    #[error(transparent)]
+    Generate(#[from] gsr_sim::generate::TooFewSuccesses),
     /// A report page could not be drawn.
     #[error(transparent)]
     Report(#[from] gsr_report::ReportError),

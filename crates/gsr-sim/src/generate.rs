@@ -39,6 +39,23 @@ pub struct Demo {
     pub episode: Episode,
 }
 
+/// An operator that did not succeed as often as [`generate`] was asked to.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the {} operator succeeded {successes} times in {attempts} attempts, fewer than the {asked} asked for",
+    operator.name()
+)]
+pub struct TooFewSuccesses {
+    /// The operator.
+    pub operator: Skill,
+    /// Its successful rollouts.
+    pub successes: usize,
+    /// The attempts it was given.
+    pub attempts: u64,
+    /// The successes asked for.
+    pub asked: usize,
+}
+
 /// Records demonstrations of `task`: for each `(skill, count)`, rollouts from
 /// successive [`demo_seed`]s until `count` succeed (attempts run in parallel;
 /// the result depends only on the seeds). Failed attempts are kept too, after
@@ -51,7 +68,7 @@ pub fn generate(
     operators: &[(Skill, usize)],
     base_seed: u64,
     keep_failed: bool,
-) -> Result<Vec<Demo>, String> {
+) -> Result<Vec<Demo>, TooFewSuccesses> {
     let mut demos = Vec::new();
     for &(skill, count) in operators {
         let mut wins = Vec::new();
@@ -85,11 +102,12 @@ pub fn generate(
             }
         }
         if wins.len() < count {
-            return Err(format!(
-                "the {} operator succeeded {} times in {limit} attempts, fewer than the {count} asked for",
-                skill.name(),
-                wins.len()
-            ));
+            return Err(TooFewSuccesses {
+                operator: skill,
+                successes: wins.len(),
+                attempts: limit,
+                asked: count,
+            });
         }
         demos.extend(wins);
         if keep_failed {

@@ -59,43 +59,33 @@ pub fn write_saved_search(
     .expect("32 bytes per digest");
     gsr_atomic::write_atomically(path, |file| {
         let mut npz = ndarray_npy::NpzWriter::new(crate::npz::QuietAfterError::new(file));
-        let e = |err: ndarray_npy::WriteNpzError| err.to_string();
-        npz.add_array("format", &Array1::from(FORMAT.as_bytes().to_vec()))
-            .map_err(e)?;
+        npz.add_array("format", &Array1::from(FORMAT.as_bytes().to_vec()))?;
         let params = [
             saved.stride as i64,
             saved.dim as i64,
             saved.cap as i64,
             i64::from(saved.f64_rows),
         ];
-        npz.add_array("params", &Array1::from(params.to_vec()))
-            .map_err(e)?;
+        npz.add_array("params", &Array1::from(params.to_vec()))?;
         npz.add_array(
             "episode_frames",
             &Array1::from(saved.episode_frames.clone()),
-        )
-        .map_err(e)?;
-        npz.add_array("episode_digests", &digests).map_err(e)?;
-        npz.add_array("centre", &Array1::from(saved.centre.clone()))
-            .map_err(e)?;
-        npz.add_array("scale", &Array1::from(vec![saved.scale]))
-            .map_err(e)?;
-        npz.add_array("lens", &Array1::from(saved.lens.clone()))
-            .map_err(e)?;
-        npz.add_array("keys", &keys).map_err(e)?;
-        npz.add_array("idx", &idx).map_err(e)?;
+        )?;
+        npz.add_array("episode_digests", &digests)?;
+        npz.add_array("centre", &Array1::from(saved.centre.clone()))?;
+        npz.add_array("scale", &Array1::from(vec![saved.scale]))?;
+        npz.add_array("lens", &Array1::from(saved.lens.clone()))?;
+        npz.add_array("keys", &keys)?;
+        npz.add_array("idx", &idx)?;
         if let Some(sc) = scaling {
             npz.add_array(
                 "feature_norm",
                 &Array1::from(sc.norm.name().as_bytes().to_vec()),
-            )
-            .map_err(e)?;
-            npz.add_array("feature_shift", &Array1::from(sc.shift.clone()))
-                .map_err(e)?;
-            npz.add_array("feature_scale", &Array1::from(sc.scale.clone()))
-                .map_err(e)?;
+            )?;
+            npz.add_array("feature_shift", &Array1::from(sc.shift.clone()))?;
+            npz.add_array("feature_scale", &Array1::from(sc.scale.clone()))?;
         }
-        npz.finish().map(|_| ()).map_err(e)
+        npz.finish().map(|_| ())
     })
     .map_err(DataError::from)
 }
