@@ -5,7 +5,7 @@ recorded demo set:
 
     cd python && python -m gsr_bench.study --task can --out ../results/can-study \\
         [--demos-from ../results/can/demos.hdf5] [--filter-key worse_better20] \\
-        [--beta1 0.5,1,2,4,8] [--beta2 0.25,1,4] [--alpha 1] [--ceiling] [--resume]
+        [--beta1 0.5,1,2,4,8] [--beta2 0.25,1,4] [--alpha 1] [--ceiling] [--labels] [--resume]
 
 `--alpha` takes numbers and `auto` (gsr's automatic alpha, so the study
 shows where it lands). Results go to `results.json` (the shared schema; one
@@ -21,6 +21,9 @@ against alpha, as the paper's Figs 7-9 and `gsr study` do. With
 recordings hold beside the paper's `worse_better20`), BC is also trained on
 its better demos alone (`worse0_better10`), so `gsr results benchmark`
 prints the ceiling a perfect weighting would reach with the same trainer.
+With `--labels`, BC is also trained with the operators' step labels as
+weights (method `labels`: every wasted step weighs 0), what a perfect
+ranking of the recorded waste reaches (`gsr train --weights labels`).
 """
 
 from __future__ import annotations
@@ -190,6 +193,9 @@ def main() -> None:
     p.add_argument("--ceiling", action="store_true",
                    help="also train BC on the better demos of --filter-key alone, the better-only ceiling "
                         "(needs a count subset such as worse50_better10; default: off)")
+    p.add_argument("--labels", action="store_true",
+                   help="also train BC weighted by the operators' step labels (method labels: wasted steps "
+                        "weigh 0), what a perfect ranking of the recorded waste reaches (default: off)")
     p.add_argument("--seeds", type=int, default=3, help="training seeds per setting (default: 3)")
     p.add_argument("--rollouts", type=int, default=50, help="evaluation rollouts per policy (default: 50)")
     p.add_argument("--steps", type=int, default=4000, help="training steps per policy (default: 4000)")
@@ -206,7 +212,7 @@ def main() -> None:
     if a.no_bc and ceiling:
         sys.exit("--ceiling trains BC on the better demos: leave --no-bc out")
     settings = list(itertools.product(_numbers(a.beta1), _settings(a.beta2), _settings(a.alpha), [a.hindsight]))
-    methods = ([] if a.no_bc else ["BC"]) + [setting_name(*s) for s in settings]
+    methods = ([] if a.no_bc else ["BC"]) + (["labels"] if a.labels else []) + [setting_name(*s) for s in settings]
     earlier: dict = {}
     if os.path.exists(a.out):
         if not a.resume:
@@ -231,6 +237,8 @@ def main() -> None:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, cwd=os.path.dirname(__file__)).stdout.strip()
         jobs = {} if a.no_bc else {"BC": gsr.TrainJob(data, filter_key=a.filter_key, steps=a.steps)}
+        if a.labels:
+            jobs["labels"] = gsr.TrainJob(data, filter_key=a.filter_key, weights="labels", steps=a.steps)
         for b1, b2, al, h in settings:
             jobs[setting_name(b1, b2, al, h)] = gsr.TrainJob(
                 data, filter_key=a.filter_key, weights="gsr", steps=a.steps,

@@ -146,6 +146,18 @@ pub enum WeightSource {
         /// The sidecar file.
         path: PathBuf,
     },
+    /// The scripted operators' own step labels (`gsr gen` files and the
+    /// simulator suites' recordings store them): a wasted step (a
+    /// hesitation, pause, failed grasp, retry or detour) weighs `waste`,
+    /// every other step 1. A reference, not a method (recorded human demos
+    /// carry no labels): what a weighting that ranks the recorded waste
+    /// perfectly reaches with the same trainer, beside the better-only
+    /// ceiling, which drops whole demos instead.
+    Labels {
+        /// The weight of a wasted step, 0 to 1 (default 0: left out).
+        #[serde(default)]
+        waste: f32,
+    },
 }
 
 impl WeightSource {
@@ -165,12 +177,13 @@ impl WeightSource {
         }
     }
 
-    /// A short label: `none`, `gsr`, `iql` or the sidecar's path.
+    /// A short label: `none`, `gsr`, `iql`, `labels` or the sidecar's path.
     pub fn label(&self) -> String {
         match self {
             Self::None => "none".into(),
             Self::Gsr { .. } => "gsr".into(),
             Self::Iql { .. } => "iql".into(),
+            Self::Labels { .. } => "labels".into(),
             Self::Sidecar { path } => path.display().to_string(),
         }
     }
@@ -254,6 +267,13 @@ impl TrainJob {
                     return invalid(format!(
                         "{}: a weights sidecar must be a .parquet file from `gsr weight`",
                         path.display()
+                    ));
+                }
+            }
+            WeightSource::Labels { waste } => {
+                if !(0.0..=1.0).contains(waste) {
+                    return invalid(format!(
+                        "weights.waste: {waste} is not a weight from 0 to 1 (the weight of a wasted step)"
                     ));
                 }
             }

@@ -53,6 +53,11 @@ pub struct Study {
     pub design: Design,
     /// Train plain BC beside the GSR settings (the baseline of every figure).
     pub bc: bool,
+    /// Also train BC weighted by the scripted operators' step labels
+    /// ([`LABELS`], [`WeightSource::Labels`]): what a perfect ranking of the
+    /// recorded waste reaches with the same trainer.
+    #[serde(default)]
+    pub labels: bool,
     /// Training seeds.
     pub seeds: Vec<u64>,
     /// The policy every run trains.
@@ -119,6 +124,9 @@ fn io(path: &Path, e: std::io::Error) -> PipelineError {
 /// The name of the BC baseline in a study.
 pub const BC: &str = "BC";
 
+/// The name of the step-label reference in a study ([`Study::labels`]).
+pub const LABELS: &str = "labels";
+
 impl Study {
     /// The GSR settings in the order they are trained, without repeats.
     pub fn settings(&self) -> Vec<GsrParams> {
@@ -182,6 +190,12 @@ impl Study {
             methods.push(Method {
                 name: BC.into(),
                 weights: WeightSource::None,
+            });
+        }
+        if self.labels {
+            methods.push(Method {
+                name: LABELS.into(),
+                weights: WeightSource::Labels { waste: 0.0 },
             });
         }
         methods.extend(self.settings().into_iter().map(|params| Method {
@@ -323,6 +337,7 @@ mod tests {
             alpha: vec![Alpha::Value(0.5), Alpha::Value(1.0)],
             design,
             bc: true,
+            labels: false,
             seeds: vec![0],
             policy: PolicyConfig::mlp(Default::default()),
             train: TrainConfig::default(),

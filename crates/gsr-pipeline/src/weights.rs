@@ -171,6 +171,20 @@ fn single_source(
             tracing::info!(v_loss, q_loss, "IQL critics trained");
             w
         }
+        WeightSource::Labels { waste } => match &train.labels {
+            Some(labels) => labels
+                .iter()
+                .map(|l| if l.is_waste() { *waste } else { 1.0 })
+                .collect(),
+            None => {
+                return invalid(format!(
+                    "{}: weights from labels need the scripted operators' step labels \
+                     (data/<demo>/step_labels, as `gsr gen` and the simulator suites record \
+                     them), and this dataset has none",
+                    data.path.display()
+                ));
+            }
+        },
         WeightSource::Sidecar { path } => {
             let table = gsr_data::weights::read_parquet(path)?;
             let ids = &train.ids;

@@ -737,6 +737,87 @@ fn actions_training_cannot_use_are_named_by_file_episode_frame_and_value() {
     }
 }
 
+/// Weights from the operators' step labels: 0 (or the `waste` weight) on
+/// exactly the steps the operators recorded as waste, 1 on every other, in
+/// training-frame order; a waste weight outside 0..=1 and a dataset without
+/// labels are refused by name.
+#[test]
+fn label_weights_take_out_exactly_the_recorded_waste() {
+    use gsr_data::robomimic::{DemoRecord, write_robomimic};
+    use gsr_pipeline::weights::frame_weights;
+    let dir = tempfile::tempdir().unwrap();
+    let data = maze(dir.path());
+    let spec = DataSpec::new(&data).with_filter_key("worse_better20");
+    let train = gsr_pipeline::read_demos(&spec).unwrap();
+    let labels = train.labels.clone().expect("gsr gen records step labels");
+    let wasted = labels.iter().filter(|l| l.is_waste()).count();
+    assert!(
+        wasted > 0 && wasted < labels.len(),
+        "{wasted} of {}",
+        labels.len()
+    );
+    for waste in [0.0f32, 0.25] {
+        let w = frame_weights(&spec, &train, &WeightSource::Labels { waste }, &Quiet).unwrap();
+        assert_eq!(w.len(), train.demos.frames());
+        for (i, (w, l)) in w.iter().zip(&labels).enumerate() {
+            assert_eq!(
+                *w,
+                if l.is_waste() { waste } else { 1.0 },
+                "frame {i}: {l:?}"
+            );
+        }
+    }
+    // The worse operator's demos hold the waste: their mean weight is lower.
+    let w = frame_weights(&spec, &train, &WeightSource::Labels { waste: 0.0 }, &Quiet).unwrap();
+    let mean_of = |skill: &str| {
+        let (mut sum, mut n, mut at) = (0.0f64, 0usize, 0usize);
+        for (e, (obs, _)) in train.demos.episodes.iter().enumerate() {
+            if train.operators[e].as_deref() == Some(skill) {
+                sum += w[at..at + obs.len()]
+                    .iter()
+                    .map(|&x| f64::from(x))
+                    .sum::<f64>();
+                n += obs.len();
+            }
+            at += obs.len();
+        }
+        sum / n as f64
+    };
+    assert!(mean_of("worse") < mean_of("better"));
+    let err = small_job(&data, WeightSource::Labels { waste: 1.5 })
+        .run(None, &Quiet)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("weights.waste") && err.contains("1.5"),
+        "{err}"
+    );
+    let unlabelled = dir.path().join("unlabelled.hdf5");
+    let demo = |t0: usize| DemoRecord {
+        obs: vec![(
+            "robot0_eef_pos".into(),
+            ndarray::Array2::from_shape_fn((6, 3), |(t, j)| (t + t0 + j) as f32),
+        )],
+        images: vec![],
+        rewards: vec![0.0; 6],
+        dones: vec![0; 6],
+        actions: ndarray::Array2::from_elem((6, 2), 0.5f32),
+        success: true,
+        operator: "better".into(),
+        seed: 0,
+        step_labels: None,
+        final_obs: None,
+    };
+    write_robomimic(&unlabelled, &[demo(0), demo(3)], &[], "{}").unwrap();
+    let mut job = small_job(&unlabelled, WeightSource::Labels { waste: 0.0 });
+    job.data.filter_key = None;
+    let err = job.run(None, &Quiet).unwrap_err().to_string();
+    assert!(
+        err.contains("unlabelled.hdf5") && err.contains("step labels"),
+        "{err}"
+    );
+}
+
 /// A policy behind a frozen encoder: every frame is embedded once, exactly
 /// as `gsr embed` embeds it, after the low-dim keys; the checkpoint acts
 /// from rendered frames; settings that do not go together are refused.

@@ -89,7 +89,9 @@ pub struct PyTrainJob {
 
 #[pymethods]
 impl PyTrainJob {
-    /// `weights` is `"none"`, `"gsr"`, `"iql"` or a `.parquet` sidecar;
+    /// `weights` is `"none"`, `"gsr"`, `"iql"`, a `.parquet` sidecar or
+    /// `"labels"` (the scripted operators' step labels: wasted steps weigh
+    /// 0, a reference for a perfect ranking of the recorded waste);
     /// `policy` is `"mlp"`, `"diffusion"` or a dict of policy settings
     /// (`{"net": {"kind": "mlp", "hidden": 128}}`); `gsr` and `iql` are dicts
     /// of GSR / IQL settings over their defaults; `steps`, `batch_size`, `lr`
@@ -169,10 +171,11 @@ impl PyTrainJob {
                 iql,
                 "iql",
             )?),
+            "labels" => WeightSource::Labels { waste: 0.0 },
             f if f.ends_with(".parquet") => WeightSource::Sidecar { path: f.into() },
             other => {
                 return Err(value_error(format!(
-                    "weights '{other}' is not none, gsr, iql or a .parquet file"
+                    "weights '{other}' is not none, gsr, iql, labels or a .parquet file"
                 )));
             }
         };

@@ -27,7 +27,7 @@ def files(d):
     return {f: open(os.path.join(d, f), "rb").read() for f in ("model.safetensors", "config.json", "train_log.json")}
 
 
-@pytest.mark.parametrize("weights", ["none", "gsr", "iql"])
+@pytest.mark.parametrize("weights", ["none", "gsr", "iql", "labels"])
 def test_the_same_job_gives_the_same_checkpoint_through_both_doors(maze, tmp_path, weights):
     flags = ["--weights", weights, "--steps", "30", "--seed", "3", "--filter-key", "worse_better20",
              "--iql-steps", "20", "--hidden", "32", "--layers", "1"]

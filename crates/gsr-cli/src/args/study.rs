@@ -77,6 +77,11 @@ pub struct StudyArgs {
     /// Leave out the plain-BC baseline.
     #[arg(long)]
     pub no_bc: bool,
+    /// Also train BC weighted by the scripted operators' step labels (method `labels`:
+    /// every wasted step weighs 0), what a perfect ranking of the recorded waste reaches
+    /// with the same trainer [default: off].
+    #[arg(long)]
+    pub labels: bool,
     /// Training seeds per setting.
     #[arg(long, default_value_t = 3)]
     pub seeds: u64,

@@ -17,6 +17,8 @@ pub enum WeightsArg {
     Iql,
     /// A weights sidecar (.parquet) written by `gsr weight`.
     File(PathBuf),
+    /// The scripted operators' step labels: wasted steps weigh 0 (a reference).
+    Labels,
 }
 
 fn parse_weights(s: &str) -> Result<WeightsArg, String> {
@@ -24,9 +26,10 @@ fn parse_weights(s: &str) -> Result<WeightsArg, String> {
         "none" => Ok(WeightsArg::None),
         "gsr" => Ok(WeightsArg::Gsr),
         "iql" => Ok(WeightsArg::Iql),
+        "labels" => Ok(WeightsArg::Labels),
         f if f.ends_with(".parquet") => Ok(WeightsArg::File(PathBuf::from(f))),
         other => Err(format!(
-            "'{other}' is not none, gsr, iql or a .parquet file"
+            "'{other}' is not none, gsr, iql, labels or a .parquet file"
         )),
     }
 }
@@ -180,9 +183,11 @@ pub struct TrainArgs {
     /// Observation keys the policy sees, in this order [default: every non-image key].
     #[arg(long, value_delimiter = ',', value_name = "KEY,KEY")]
     pub obs_keys: Option<Vec<String>>,
-    /// Frame weights: `none` (BC), `gsr`, `iql`, or a `.parquet` sidecar from `gsr weight`.
-    /// With --encoder, `gsr` and `iql` weigh by camera-frame embeddings (through the
-    /// embedding cache); the policy still sees --obs-keys.
+    /// Frame weights: `none` (BC), `gsr`, `iql`, a `.parquet` sidecar from `gsr weight`, or
+    /// `labels` (the scripted operators' step labels of `gsr gen` and the simulator suites'
+    /// recordings: every wasted step weighs 0; a reference for what a perfect ranking of the
+    /// recorded waste reaches). With --encoder, `gsr` and `iql` weigh by camera-frame
+    /// embeddings (through the embedding cache); the policy still sees --obs-keys.
     #[arg(long, default_value = "none", value_parser = parse_weights)]
     pub weights: WeightsArg,
     /// --encoder, --image-keys: the features of --weights gsr or iql.
@@ -314,6 +319,7 @@ impl TrainArgs {
                 features,
             },
             WeightsArg::File(path) => WeightSource::Sidecar { path: path.clone() },
+            WeightsArg::Labels => WeightSource::Labels { waste: 0.0 },
         };
         Ok(TrainJob {
             data: DataSpec {

@@ -125,6 +125,7 @@ pub fn run(args: &StudyArgs) -> Result<()> {
         alpha: args.alpha.clone(),
         design: args.design.into(),
         bc: !args.no_bc,
+        labels: args.labels,
         seeds: (0..args.seeds).collect(),
         train: args.train.config(&policy, 0),
         policy,
@@ -320,8 +321,11 @@ fn write_outputs(study: &Study, run: &StudyRun, dir: &Path, seconds: f64) -> Res
         let (header, cells) = subset_table(&rows, subset);
         md.push_str(&markdown_table(&header, &cells));
         let header_refs: Vec<&str> = header.iter().map(String::as_str).collect();
+        // The figures draw the settings against BC's dashed line; the
+        // step-label reference is in the table only.
         let settings: Vec<StudySetting<'_>> = rows
             .iter()
+            .filter(|r| r.params.is_some() || r.summary.method == BC)
             .map(|r| StudySetting {
                 params: r.params.as_ref(),
                 alpha_used: r.alpha_used,

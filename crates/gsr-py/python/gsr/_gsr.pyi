@@ -164,8 +164,9 @@ class TrainJob:
         iql: Optional[Mapping[str, Any]] = None,
         train: Optional[Mapping[str, Any]] = None,
     ) -> None:
-        """``weights``: ``"none"``, ``"gsr"``, ``"iql"`` or a ``.parquet``
-        sidecar; ``policy``: ``"mlp"``, ``"diffusion"`` or a dict of policy
+        """``weights``: ``"none"``, ``"gsr"``, ``"iql"``, a ``.parquet``
+        sidecar or ``"labels"`` (the scripted operators' step labels: wasted
+        steps weigh 0, a reference); ``policy``: ``"mlp"``, ``"diffusion"`` or a dict of policy
         settings (``{"vision": {...}}`` for the image encoders);
         ``image_keys``: the cameras the policy sees; ``gsr``/``iql``/``train``:
         dicts over the defaults."""
