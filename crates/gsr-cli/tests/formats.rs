@@ -644,7 +644,8 @@ fn train_eval_and_quick_demo_run_end_to_end() {
     ]);
     assert_eq!(res.status.code(), Some(2), "a usage error");
     assert!(
-        String::from_utf8_lossy(&res.stderr).contains("is not none, gsr, iql or a .parquet file")
+        String::from_utf8_lossy(&res.stderr)
+            .contains("is not none, gsr, iql, labels or a .parquet file")
     );
     let demo = dir.path().join("demo");
     ok(&[
