@@ -71,7 +71,10 @@ def test_step_labels_are_stored_and_give_the_sweep_its_waste_auc(tmp_path):
         labels = f["data/demo_4/step_labels"]
         assert labels.dtype == np.uint8 and list(labels[()]) == [2] * 5 + [0] * 27
     cli("sweep", path, "--out", tmp_path / "sweep", "--alpha", "1", "--beta1", "2", "--beta2", "1")
-    assert "waste AUC" in (tmp_path / "sweep" / "sweep.md").read_text()
+    table = (tmp_path / "sweep" / "sweep.md").read_text()
+    assert "waste AUC" in table
+    # The mean weight of each kind of step the demos hold, nothing of the others.
+    assert "mean progress" in table and "mean failed attempt" in table and "mean pause" not in table
 
 
 def test_camera_frames_are_stored_as_images_and_weight_the_image_method(tmp_path, monkeypatch):

@@ -160,16 +160,28 @@ pub enum StepLabel {
 }
 
 impl StepLabel {
+    /// Every label, in code order.
+    pub const ALL: [StepLabel; 4] = [
+        Self::Progress,
+        Self::Pause,
+        Self::FailedAttempt,
+        Self::Detour,
+    ];
+
     /// The label stored as `code`.
     pub fn from_code(code: u8) -> Option<Self> {
-        [
-            Self::Progress,
-            Self::Pause,
-            Self::FailedAttempt,
-            Self::Detour,
-        ]
-        .into_iter()
-        .find(|l| *l as u8 == code)
+        Self::ALL.into_iter().find(|l| *l as u8 == code)
+    }
+
+    /// The label as tables name it: `progress`, `pause`, `failed attempt`,
+    /// `detour`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Progress => "progress",
+            Self::Pause => "pause",
+            Self::FailedAttempt => "failed attempt",
+            Self::Detour => "detour",
+        }
     }
 
     /// Whether the step was waste (anything but progress).

@@ -1,7 +1,8 @@
 //! Ground truth for the weights: the scripted operators' own record of what
 //! each action was ([`StepLabel`], stored by `gsr gen` beside every demo),
 //! and how well a weighting ranks the waste below the rest
-//! ([`gsr_env::stats::waste_auc`]), measured without training a policy.
+//! ([`gsr_env::stats::waste_auc`]) and what it gives each kind of step
+//! ([`label_means`]), measured without training a policy.
 
 use gsr_data::DatasetSource;
 use gsr_data::open::Opened;
@@ -38,9 +39,43 @@ pub fn frame_labels(
     Ok(Some(out))
 }
 
+/// The mean weight of the frames of each label that `labels` holds, in
+/// label order: where a weighting goes wrong (a kind of waste it weighs
+/// like progress), which the waste AUC alone does not say.
+pub fn label_means(weights: &[f64], labels: &[StepLabel]) -> Vec<(StepLabel, f64)> {
+    StepLabel::ALL
+        .into_iter()
+        .filter_map(|label| {
+            let (sum, n) = weights
+                .iter()
+                .zip(labels)
+                .filter(|(_, l)| **l == label)
+                .fold((0.0, 0usize), |(s, n), (w, _)| (s + w, n + 1));
+            (n > 0).then(|| (label, sum / n as f64))
+        })
+        .collect()
+}
+
 /// The waste AUC of `weights` against `labels` (same frames), `None`
 /// without both wasted and useful frames.
 pub fn waste_auc(weights: &[f32], labels: &[StepLabel]) -> Option<f64> {
     let waste: Vec<bool> = labels.iter().map(|l| l.is_waste()).collect();
     gsr_env::stats::waste_auc(weights, &waste)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn label_means_by_hand() {
+        use StepLabel::*;
+        let labels = [Progress, Pause, Progress, FailedAttempt, Pause, Progress];
+        let weights = [1.0, 0.5, 2.0, 0.25, 0.0, 3.0];
+        assert_eq!(
+            label_means(&weights, &labels),
+            vec![(Progress, 2.0), (Pause, 0.25), (FailedAttempt, 0.25)]
+        );
+        assert!(label_means(&[], &[]).is_empty());
+    }
 }

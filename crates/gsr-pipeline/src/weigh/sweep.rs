@@ -77,6 +77,9 @@ struct Row {
     group_means: Vec<(String, f64)>,
     /// The waste AUC against the operators' step labels, when the dataset has them.
     waste_auc: Option<f64>,
+    /// The mean frame weight of each step label the dataset holds
+    /// (`progress`, `pause`, `failed attempt`, `detour`), in label order.
+    label_means: Vec<(String, f64)>,
     /// The effective share of the frames, `(sum w)^2 / (frames * sum w^2)`:
     /// 1 for equal weights, small when a few frames hold the weight.
     effective_share: f64,
@@ -134,9 +137,13 @@ impl WeighJob {
         let mut weights = Vec::with_capacity(settings.len());
         for run in settled.results {
             let mut row = Row::of(&run, input.episodes(), groups.as_deref());
-            row.waste_auc = labels
-                .as_ref()
-                .and_then(|l| crate::labels::waste_auc(&run.weights_f32, l));
+            if let Some(labels) = &labels {
+                row.waste_auc = crate::labels::waste_auc(&run.weights_f32, labels);
+                row.label_means = crate::labels::label_means(&run.frame_weights, labels)
+                    .into_iter()
+                    .map(|(label, mean)| (label.name().to_string(), mean))
+                    .collect();
+            }
             rows.push(row);
             weights.push(run.frame_weights);
         }
@@ -254,6 +261,7 @@ impl Row {
                 })
                 .unwrap_or_default(),
             waste_auc: None,
+            label_means: Vec::new(),
             effective_share: effective_share(frame_weights),
             seconds: run.seconds,
         }
@@ -301,6 +309,7 @@ fn table(rows: &[Row]) -> (Vec<String>, Vec<Vec<String>>) {
     if labelled {
         header.push("waste AUC".into());
     }
+    header.extend(rows[0].label_means.iter().map(|l| format!("mean {}", l.0)));
     header.push("seconds".into());
     let f = |x: Option<f64>| x.map_or("-".into(), |v| format!("{v:.3}"));
     let cells: Vec<Vec<String>> = rows
@@ -326,6 +335,7 @@ fn table(rows: &[Row]) -> (Vec<String>, Vec<Vec<String>>) {
             if labelled {
                 c.push(f(r.waste_auc));
             }
+            c.extend(r.label_means.iter().map(|l| format!("{:.3}", l.1)));
             c.push(format!("{:.3}", r.seconds));
             c
         })
