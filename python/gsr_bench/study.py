@@ -22,7 +22,7 @@ recordings hold beside the paper's `worse_better20`), BC is also trained on
 its better demos alone (`worse0_better10`), so `gsr results benchmark`
 prints the ceiling a perfect weighting would reach with the same trainer.
 With `--labels`, BC is also trained with the operators' step labels as
-weights (method `labels`: every wasted step weighs 0), what a perfect
+weights (method `labels`: every wasted step and failed episode weighs 0), what a perfect
 ranking of the recorded waste reaches (`gsr train --weights labels`).
 """
 
@@ -195,7 +195,7 @@ def main() -> None:
                         "(needs a count subset such as worse50_better10; default: off)")
     p.add_argument("--labels", action="store_true",
                    help="also train BC weighted by the operators' step labels (method labels: wasted steps "
-                        "weigh 0), what a perfect ranking of the recorded waste reaches (default: off)")
+                        "and failed episodes weigh 0), what a perfect ranking of the recorded waste reaches (default: off)")
     p.add_argument("--seeds", type=int, default=3, help="training seeds per setting (default: 3)")
     p.add_argument("--rollouts", type=int, default=50, help="evaluation rollouts per policy (default: 50)")
     p.add_argument("--steps", type=int, default=4000, help="training steps per policy (default: 4000)")

@@ -148,13 +148,14 @@ pub enum WeightSource {
     },
     /// The scripted operators' own step labels (`gsr gen` files and the
     /// simulator suites' recordings store them): a wasted step (a
-    /// hesitation, pause, failed grasp, retry or detour) weighs `waste`,
-    /// every other step 1. A reference, not a method (recorded human demos
+    /// hesitation, pause, failed grasp, retry or detour) and every frame of
+    /// a failed episode weigh `waste`, every other step 1. A reference, not a method (recorded human demos
     /// carry no labels): what a weighting that ranks the recorded waste
     /// perfectly reaches with the same trainer, beside the better-only
     /// ceiling, which drops whole demos instead.
     Labels {
-        /// The weight of a wasted step, 0 to 1 (default 0: left out).
+        /// The weight of a wasted step or failed episode's frame, 0 to 1
+        /// (default 0: left out).
         #[serde(default)]
         waste: f32,
     },

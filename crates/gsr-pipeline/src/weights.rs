@@ -171,20 +171,31 @@ fn single_source(
             tracing::info!(v_loss, q_loss, "IQL critics trained");
             w
         }
-        WeightSource::Labels { waste } => match &train.labels {
-            Some(labels) => labels
-                .iter()
-                .map(|l| if l.is_waste() { *waste } else { 1.0 })
-                .collect(),
-            None => {
-                return invalid(format!(
-                    "{}: weights from labels need the scripted operators' step labels \
+        WeightSource::Labels { waste } => {
+            match &train.labels {
+                Some(labels) => {
+                    // Every frame of a failed episode is waste too: it never
+                    // reaches the goal, whatever its steps were for.
+                    let failed =
+                        train.demos.episodes.iter().zip(&train.success).flat_map(
+                            |((obs, _), &success)| std::iter::repeat_n(!success, obs.len()),
+                        );
+                    labels
+                        .iter()
+                        .zip(failed)
+                        .map(|(l, failed)| if failed || l.is_waste() { *waste } else { 1.0 })
+                        .collect()
+                }
+                None => {
+                    return invalid(format!(
+                        "{}: weights from labels need the scripted operators' step labels \
                      (data/<demo>/step_labels, as `gsr gen` and the simulator suites record \
                      them), and this dataset has none",
-                    data.path.display()
-                ));
+                        data.path.display()
+                    ));
+                }
             }
-        },
+        }
         WeightSource::Sidecar { path } => {
             let table = gsr_data::weights::read_parquet(path)?;
             let ids = &train.ids;

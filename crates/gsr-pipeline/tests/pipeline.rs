@@ -738,9 +738,9 @@ fn actions_training_cannot_use_are_named_by_file_episode_frame_and_value() {
 }
 
 /// Weights from the operators' step labels: 0 (or the `waste` weight) on
-/// exactly the steps the operators recorded as waste, 1 on every other, in
-/// training-frame order; a waste weight outside 0..=1 and a dataset without
-/// labels are refused by name.
+/// exactly the steps the operators recorded as waste and on every frame of a
+/// failed episode, 1 on every other, in training-frame order; a waste weight
+/// outside 0..=1 and a dataset without labels are refused by name.
 #[test]
 fn label_weights_take_out_exactly_the_recorded_waste() {
     use gsr_data::robomimic::{DemoRecord, write_robomimic};
@@ -784,6 +784,37 @@ fn label_weights_take_out_exactly_the_recorded_waste() {
         sum / n as f64
     };
     assert!(mean_of("worse") < mean_of("better"));
+    // A failed episode never reaches the goal: every frame of it is waste.
+    let failing = dir.path().join("pp.hdf5");
+    generate_dataset(
+        TaskKind::PickPlace,
+        &[(Skill::Better, 3), (Skill::Worse, 8)],
+        2,
+        true,
+        None,
+        &failing,
+    )
+    .unwrap();
+    let spec = DataSpec::new(&failing);
+    let train = gsr_pipeline::read_demos(&spec).unwrap();
+    assert!(
+        train.success.contains(&false),
+        "the worse operator failed once"
+    );
+    let labels = train.labels.clone().unwrap();
+    let w = frame_weights(&spec, &train, &WeightSource::Labels { waste: 0.0 }, &Quiet).unwrap();
+    let mut at = 0;
+    for ((obs, _), &success) in train.demos.episodes.iter().zip(&train.success) {
+        for f in at..at + obs.len() {
+            let expected = if success && !labels[f].is_waste() {
+                1.0
+            } else {
+                0.0
+            };
+            assert_eq!(w[f], expected, "frame {f}, success {success}");
+        }
+        at += obs.len();
+    }
     let err = small_job(&data, WeightSource::Labels { waste: 1.5 })
         .run(None, &Quiet)
         .unwrap_err()

@@ -90,8 +90,8 @@ pub struct PyTrainJob {
 #[pymethods]
 impl PyTrainJob {
     /// `weights` is `"none"`, `"gsr"`, `"iql"`, a `.parquet` sidecar or
-    /// `"labels"` (the scripted operators' step labels: wasted steps weigh
-    /// 0, a reference for a perfect ranking of the recorded waste);
+    /// `"labels"` (the scripted operators' step labels: wasted steps and failed
+    /// episodes weigh 0, a reference for a perfect ranking of the recorded waste);
     /// `policy` is `"mlp"`, `"diffusion"` or a dict of policy settings
     /// (`{"net": {"kind": "mlp", "hidden": 128}}`); `gsr` and `iql` are dicts
     /// of GSR / IQL settings over their defaults; `steps`, `batch_size`, `lr`

@@ -166,7 +166,7 @@ class TrainJob:
     ) -> None:
         """``weights``: ``"none"``, ``"gsr"``, ``"iql"``, a ``.parquet``
         sidecar or ``"labels"`` (the scripted operators' step labels: wasted
-        steps weigh 0, a reference); ``policy``: ``"mlp"``, ``"diffusion"`` or a dict of policy
+        steps and failed episodes weigh 0, a reference); ``policy``: ``"mlp"``, ``"diffusion"`` or a dict of policy
         settings (``{"vision": {...}}`` for the image encoders);
         ``image_keys``: the cameras the policy sees; ``gsr``/``iql``/``train``:
         dicts over the defaults."""
