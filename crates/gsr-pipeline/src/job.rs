@@ -149,10 +149,10 @@ pub enum WeightSource {
     /// The scripted operators' own step labels (`gsr gen` files and the
     /// simulator suites' recordings store them): a wasted step (a
     /// hesitation, pause, failed grasp, retry or detour) and every frame of
-    /// a failed episode weigh `waste`, every other step 1. A reference, not a method (recorded human demos
-    /// carry no labels): what a weighting that ranks the recorded waste
-    /// perfectly reaches with the same trainer, beside the better-only
-    /// ceiling, which drops whole demos instead.
+    /// a failed episode weigh `waste`, every other step 1. A reference, not
+    /// a method (recorded human demos carry no labels): what a weighting
+    /// that ranks the recorded waste perfectly reaches with the same
+    /// trainer, beside the better-only ceiling, which drops whole demos.
     Labels {
         /// The weight of a wasted step or failed episode's frame, 0 to 1
         /// (default 0: left out).
@@ -274,7 +274,8 @@ impl TrainJob {
             WeightSource::Labels { waste } => {
                 if !(0.0..=1.0).contains(waste) {
                     return invalid(format!(
-                        "weights.waste: {waste} is not a weight from 0 to 1 (the weight of a wasted step)"
+                        "weights.waste: {waste} is not a weight from 0 to 1 (the weight of a wasted step \
+                         or a failed episode's frame)"
                     ));
                 }
             }

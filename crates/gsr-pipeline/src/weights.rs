@@ -171,31 +171,7 @@ fn single_source(
             tracing::info!(v_loss, q_loss, "IQL critics trained");
             w
         }
-        WeightSource::Labels { waste } => {
-            match &train.labels {
-                Some(labels) => {
-                    // Every frame of a failed episode is waste too: it never
-                    // reaches the goal, whatever its steps were for.
-                    let failed =
-                        train.demos.episodes.iter().zip(&train.success).flat_map(
-                            |((obs, _), &success)| std::iter::repeat_n(!success, obs.len()),
-                        );
-                    labels
-                        .iter()
-                        .zip(failed)
-                        .map(|(l, failed)| if failed || l.is_waste() { *waste } else { 1.0 })
-                        .collect()
-                }
-                None => {
-                    return invalid(format!(
-                        "{}: weights from labels need the scripted operators' step labels \
-                     (data/<demo>/step_labels, as `gsr gen` and the simulator suites record \
-                     them), and this dataset has none",
-                        data.path.display()
-                    ));
-                }
-            }
-        }
+        WeightSource::Labels { waste } => label_weights(data, train, *waste)?,
         WeightSource::Sidecar { path } => {
             let table = gsr_data::weights::read_parquet(path)?;
             let ids = &train.ids;
@@ -214,6 +190,35 @@ fn single_source(
                 .collect::<Result<_, _>>()?
         }
     })
+}
+
+/// The weights of [`WeightSource::Labels`]: `waste` for a step the
+/// operators recorded as waste and for every frame of a failed episode
+/// (it never reaches the goal, whatever its steps were for), 1 for the rest.
+fn label_weights(
+    data: &DataSpec,
+    train: &TrainData,
+    waste: f32,
+) -> Result<Vec<f32>, PipelineError> {
+    let Some(labels) = &train.labels else {
+        return invalid(format!(
+            "{}: weights from labels need the scripted operators' step labels \
+             (data/<demo>/step_labels, as `gsr gen` and the simulator suites record them), \
+             and this dataset has none",
+            data.path.display()
+        ));
+    };
+    let failed = train
+        .demos
+        .episodes
+        .iter()
+        .zip(&train.success)
+        .flat_map(|((obs, _), &success)| std::iter::repeat_n(!success, obs.len()));
+    Ok(labels
+        .iter()
+        .zip(failed)
+        .map(|(l, failed)| if failed || l.is_waste() { waste } else { 1.0 })
+        .collect())
 }
 
 #[cfg(test)]

@@ -78,8 +78,8 @@ pub struct StudyArgs {
     #[arg(long)]
     pub no_bc: bool,
     /// Also train BC weighted by the scripted operators' step labels (method `labels`:
-    /// every wasted step and failed episode weighs 0), what a perfect ranking of the recorded waste reaches
-    /// with the same trainer [default: off].
+    /// every wasted step and failed episode weighs 0), what a perfect ranking of the
+    /// recorded waste reaches with the same trainer [default: off].
     #[arg(long)]
     pub labels: bool,
     /// Training seeds per setting.

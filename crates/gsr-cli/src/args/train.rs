@@ -17,7 +17,8 @@ pub enum WeightsArg {
     Iql,
     /// A weights sidecar (.parquet) written by `gsr weight`.
     File(PathBuf),
-    /// The scripted operators' step labels: wasted steps and failed episodes weigh 0 (a reference).
+    /// The scripted operators' step labels: wasted steps and failed episodes weigh 0
+    /// (a reference).
     Labels,
 }
 
@@ -186,8 +187,9 @@ pub struct TrainArgs {
     /// Frame weights: `none` (BC), `gsr`, `iql`, a `.parquet` sidecar from `gsr weight`, or
     /// `labels` (the scripted operators' step labels of `gsr gen` and the simulator suites'
     /// recordings: every wasted step and every frame of a failed episode weighs 0; a reference
-    /// for what a perfect ranking of the recorded waste reaches). With --encoder, `gsr` and `iql` weigh by camera-frame
-    /// embeddings (through the embedding cache); the policy still sees --obs-keys.
+    /// for what a perfect ranking of the recorded waste reaches). With --encoder, `gsr` and
+    /// `iql` weigh by camera-frame embeddings (through the embedding cache); the policy still
+    /// sees --obs-keys.
     #[arg(long, default_value = "none", value_parser = parse_weights)]
     pub weights: WeightsArg,
     /// --encoder, --image-keys: the features of --weights gsr or iql.
