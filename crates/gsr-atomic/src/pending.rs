@@ -114,7 +114,7 @@ pub fn remove_on_termination() -> Result<(), SignalHandlerError> {
 /// (one is already set, or the system refused).
 #[derive(Debug, thiserror::Error)]
 #[error("cannot install the signal handler: {0}")]
-pub struct SignalHandlerError(#[source] ctrlc::Error);
+pub struct SignalHandlerError(ctrlc::Error);
 
 #[cfg(test)]
 mod tests {

@@ -43,16 +43,17 @@ pub fn frame_labels(
 /// label order: where a weighting goes wrong (a kind of waste it weighs
 /// like progress), which the waste AUC alone does not say.
 pub fn label_means(weights: &[f64], labels: &[StepLabel]) -> Vec<(StepLabel, f64)> {
+    let mut sums = [(0.0, 0usize); StepLabel::ALL.len()];
+    for (w, &label) in weights.iter().zip(labels) {
+        let (sum, n) = &mut sums[label as usize];
+        *sum += w;
+        *n += 1;
+    }
     StepLabel::ALL
         .into_iter()
-        .filter_map(|label| {
-            let (sum, n) = weights
-                .iter()
-                .zip(labels)
-                .filter(|(_, l)| **l == label)
-                .fold((0.0, 0usize), |(s, n), (w, _)| (s + w, n + 1));
-            (n > 0).then(|| (label, sum / n as f64))
-        })
+        .zip(sums)
+        .filter(|(_, (_, n))| *n > 0)
+        .map(|(label, (sum, n))| (label, sum / n as f64))
         .collect()
 }
 

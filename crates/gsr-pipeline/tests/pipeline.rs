@@ -696,15 +696,13 @@ fn an_image_policy_trains_from_a_dataset_and_acts_from_rendered_frames() {
     assert!(err.contains("'wrist_image' is not an image key"), "{err}");
 }
 
-#[test]
-fn actions_training_cannot_use_are_named_by_file_episode_frame_and_value() {
-    use gsr_data::robomimic::{DemoRecord, write_robomimic};
-    use ndarray::Array2;
-    let dir = tempfile::tempdir().unwrap();
-    let demo = |actions: Array2<f32>| DemoRecord {
+/// A successful six-frame demo of one low-dim key (`robot0_eef_pos`, frame
+/// `t` at `t + shift + column`) with `actions` and no step labels.
+fn six_frame_demo(actions: ndarray::Array2<f32>, shift: usize) -> gsr_data::robomimic::DemoRecord {
+    gsr_data::robomimic::DemoRecord {
         obs: vec![(
             "robot0_eef_pos".into(),
-            Array2::from_shape_fn((6, 3), |(t, j)| (t + j) as f32),
+            ndarray::Array2::from_shape_fn((6, 3), |(t, j)| (t + shift + j) as f32),
         )],
         images: vec![],
         rewards: vec![0.0; 6],
@@ -715,7 +713,15 @@ fn actions_training_cannot_use_are_named_by_file_episode_frame_and_value() {
         seed: 0,
         step_labels: None,
         final_obs: None,
-    };
+    }
+}
+
+#[test]
+fn actions_training_cannot_use_are_named_by_file_episode_frame_and_value() {
+    use gsr_data::robomimic::write_robomimic;
+    use ndarray::Array2;
+    let dir = tempfile::tempdir().unwrap();
+    let demo = |actions: Array2<f32>| six_frame_demo(actions, 0);
     let fine = || Array2::from_elem((6, 2), 0.5f32);
     let mut nan = fine();
     nan[[3, 1]] = f32::NAN;
@@ -743,7 +749,7 @@ fn actions_training_cannot_use_are_named_by_file_episode_frame_and_value() {
 /// outside 0..=1 and a dataset without labels are refused by name.
 #[test]
 fn label_weights_take_out_exactly_the_recorded_waste() {
-    use gsr_data::robomimic::{DemoRecord, write_robomimic};
+    use gsr_data::robomimic::write_robomimic;
     use gsr_pipeline::weights::frame_weights;
     let dir = tempfile::tempdir().unwrap();
     let data = maze(dir.path());
@@ -824,21 +830,7 @@ fn label_weights_take_out_exactly_the_recorded_waste() {
         "{err}"
     );
     let unlabelled = dir.path().join("unlabelled.hdf5");
-    let demo = |t0: usize| DemoRecord {
-        obs: vec![(
-            "robot0_eef_pos".into(),
-            ndarray::Array2::from_shape_fn((6, 3), |(t, j)| (t + t0 + j) as f32),
-        )],
-        images: vec![],
-        rewards: vec![0.0; 6],
-        dones: vec![0; 6],
-        actions: ndarray::Array2::from_elem((6, 2), 0.5f32),
-        success: true,
-        operator: "better".into(),
-        seed: 0,
-        step_labels: None,
-        final_obs: None,
-    };
+    let demo = |shift| six_frame_demo(ndarray::Array2::from_elem((6, 2), 0.5f32), shift);
     write_robomimic(&unlabelled, &[demo(0), demo(3)], &[], "{}").unwrap();
     let mut job = small_job(&unlabelled, WeightSource::Labels { waste: 0.0 });
     job.data.filter_key = None;
