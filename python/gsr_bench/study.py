@@ -58,7 +58,7 @@ def setting_of(method: str) -> dict | None:
     if not words or words[0] != "GSR":
         return None
     params = dict(DEFAULTS)
-    keys = {"b1": "beta1", "b2": "beta2", "a": "alpha", "h": "hindsight"}
+    keys = {"b1": "beta1", "b2": "beta2", "share": "auto_share", "a": "alpha", "h": "hindsight"}
     for word in words[1:]:
         name, _, value = word.partition("=")
         if name not in keys:
@@ -77,13 +77,15 @@ def _settings(text: str) -> list[float | str]:
 
 
 def setting_name(beta1: float, beta2: float | str, alpha: float | str,
-                 hindsight: float = DEFAULTS["hindsight"]) -> str:
+                 hindsight: float = DEFAULTS["hindsight"], auto_share: float | None = None) -> str:
     """The method name of a GSR setting in results.json: `GSR` and the
     parameters that differ from the paper's (`GSR` alone is the paper's
     settings, as in the Table I runs; `h=` is the hindsight of the values,
-    0 in the paper)."""
+    0 in the paper; `share=` the effective share of `b2=auto` where it is
+    not the default 40%)."""
     parts = [f"{name}={value if value == 'auto' else f'{value:g}'}"
              for name, value, default in (("b1", beta1, DEFAULTS["beta1"]), ("b2", beta2, DEFAULTS["beta2"]),
+                                          ("share", auto_share, None),
                                           ("a", alpha, DEFAULTS["alpha"]), ("h", hindsight, DEFAULTS["hindsight"]))
              if value != default]
     return " ".join(["GSR"] + parts)
@@ -189,6 +191,9 @@ def main() -> None:
     p.add_argument("--alpha", default="1", help="alpha values, numbers or auto (default: 1)")
     p.add_argument("--hindsight", type=float, default=0.0,
                    help="hindsight of every GSR setting's values, 0 to 1 (gsr weight --hindsight; default: 0)")
+    p.add_argument("--auto-share", type=float,
+                   help="effective share the settings with beta2 auto aim at, above 0 and at most 1 "
+                        "(gsr weight --auto-share; default: 0.4)")
     p.add_argument("--no-bc", action="store_true", help="leave out the BC baseline")
     p.add_argument("--ceiling", action="store_true",
                    help="also train BC on the better demos of --filter-key alone, the better-only ceiling "
@@ -211,7 +216,10 @@ def main() -> None:
         sys.exit(f"--task {a.task}: not a {a.suite} task ({', '.join(sorted(backend.TASKS))})")
     if a.no_bc and ceiling:
         sys.exit("--ceiling trains BC on the better demos: leave --no-bc out")
-    settings = list(itertools.product(_numbers(a.beta1), _settings(a.beta2), _settings(a.alpha), [a.hindsight]))
+    settings = [(b1, b2, al, h, a.auto_share if b2 == "auto" else None) for b1, b2, al, h in
+                itertools.product(_numbers(a.beta1), _settings(a.beta2), _settings(a.alpha), [a.hindsight])]
+    if a.auto_share is not None and all(s[4] is None for s in settings):
+        sys.exit(f"--auto-share {a.auto_share} is the target of --beta2 auto, and no setting's beta2 is auto")
     methods = ([] if a.no_bc else ["BC"]) + (["labels"] if a.labels else []) + [setting_name(*s) for s in settings]
     earlier: dict = {}
     if os.path.exists(a.out):
@@ -239,10 +247,10 @@ def main() -> None:
         jobs = {} if a.no_bc else {"BC": gsr.TrainJob(data, filter_key=a.filter_key, steps=a.steps)}
         if a.labels:
             jobs["labels"] = gsr.TrainJob(data, filter_key=a.filter_key, weights="labels", steps=a.steps)
-        for b1, b2, al, h in settings:
-            jobs[setting_name(b1, b2, al, h)] = gsr.TrainJob(
+        for b1, b2, al, h, share in settings:
+            jobs[setting_name(b1, b2, al, h, share)] = gsr.TrainJob(
                 data, filter_key=a.filter_key, weights="gsr", steps=a.steps,
-                gsr={"beta1": b1, "beta2": b2, "alpha": al, "hindsight": h})
+                gsr={"beta1": b1, "beta2": b2, "alpha": al, "hindsight": h, "auto_share": share})
         # A resumed study reads the runs recorded under runs/ back.
         ran = protocol.run_methods(backend, a.task, a.out, jobs, pool, eval_seeds, length, a.seeds,
                                    [a.filter_key] + ([ceiling] if ceiling else []),

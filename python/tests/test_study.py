@@ -60,6 +60,10 @@ def test_setting_names_read_back_and_the_figures_of_the_paper_are_drawn(tmp_path
     for b1, b2, a in [(0.5, 1.0, 1.0), (2.0, 0.25, "auto"), (2.0, 1.0, 1.0), (8.0, 4.0, 0.75)]:
         assert study.setting_of(study.setting_name(b1, b2, a)) == {"beta1": b1, "beta2": b2, "alpha": a, "hindsight": 0.0}
     assert study.setting_of("BC") is None and study.setting_of("GSR x=1") is None
+    share = study.setting_name(2.0, "auto", 0.5, 0.5, 0.3)
+    assert share == "GSR b2=auto share=0.3 a=0.5 h=0.5"
+    assert study.setting_of(share) == {"beta1": 2.0, "beta2": "auto", "auto_share": 0.3, "alpha": 0.5,
+                                       "hindsight": 0.5}
     hindsight = study.setting_name(2.0, "auto", 0.5, 0.5)
     assert hindsight == "GSR b2=auto a=0.5 h=0.5"
     assert study.setting_of(hindsight) == {"beta1": 2.0, "beta2": "auto", "alpha": 0.5, "hindsight": 0.5}

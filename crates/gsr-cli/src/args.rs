@@ -132,6 +132,12 @@ pub struct SearchArgs {
     /// held-out benchmark preferred (docs/studies.md).
     #[arg(long, default_value_t = GsrParams::default().hindsight)]
     pub hindsight: f64,
+    /// The effective share `--beta2 auto` aims at, above 0 and at most 1 [default:
+    /// 0.4]. Lower shares put the weight on fewer frames: on robosuite Can 0.3 gave
+    /// more successes and slower ones than 0.4; on the benchmark's pick-place 0.35
+    /// and below cost successes (docs/studies.md). Only for `--beta2 auto` settings.
+    #[arg(long, value_name = "SHARE")]
+    pub auto_share: Option<f64>,
     /// How the augmented edges reach the graph search; the weights are the same
     /// bit for bit. `listed`: every edge is found and kept (8 bytes per edge,
     /// twice while the graph is built; what the report page, the degree cap and
@@ -145,9 +151,14 @@ pub struct SearchArgs {
 }
 
 impl SearchArgs {
-    /// The library parameters with these search settings and the given alpha and betas.
+    /// The library parameters with these search settings and the given alpha and
+    /// betas. `--auto-share` is kept whatever beta2 is: a grid's settings take it
+    /// where their beta2 is `auto` ([`GsrParams::at`]; [`SearchArgs::check_auto_share`]
+    /// refuses a grid where none is), and a single run with a fixed beta2 is
+    /// refused by [`GsrParams::validate`].
     pub fn params(&self, alpha: Alpha, beta1: f64, beta2: Beta2) -> GsrParams {
         GsrParams {
+            auto_share: self.auto_share,
             stride: self.stride,
             tol_neighbors: self.tol_neighbors,
             neighbors: self.neighbors,
@@ -160,6 +171,19 @@ impl SearchArgs {
             hindsight: self.hindsight,
             edges: self.edges,
         }
+    }
+
+    /// Refuses `--auto-share` where none of a grid's `settings` takes it (none
+    /// has beta2 `auto`), so the flag is never silently unused.
+    pub fn check_auto_share(&self, settings: &[GsrParams]) -> anyhow::Result<()> {
+        if let Some(share) = self.auto_share
+            && settings.iter().all(|p| p.auto_share.is_none())
+        {
+            anyhow::bail!(
+                "--auto-share {share} is the target of --beta2 auto, and no setting's beta2 is auto"
+            );
+        }
+        Ok(())
     }
 }
 
@@ -183,7 +207,7 @@ pub struct GsrArgs {
     /// paper's is 1). Or `auto`, the default: the beta2 whose frame weights have an
     /// effective share, (sum w)^2 / (frames x sum w^2), of 40%, found by bisection over
     /// 0..64 on the retrieval step (rounded to three digits; the report records the
-    /// choice and the curve).
+    /// choice and the curve; `--auto-share` sets another share).
     #[arg(long, default_value_t = GsrParams::default().beta2)]
     pub beta2: Beta2,
 }
@@ -259,5 +283,63 @@ impl From<FeatureNormArg> for FeatureNorm {
             FeatureNormArg::Minmax => FeatureNorm::Minmax,
             FeatureNormArg::None => FeatureNorm::None,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// Every flag of `command` that changes its job conflicts with
+    /// `--config` (else a flag beside a job file would be ignored); the
+    /// others, `runs_the_job`, say how the job runs or what the command does.
+    fn every_job_flag_conflicts_with_a_job_file(
+        command: &str,
+        job_flags: &[&str],
+        runs_the_job: &[&str],
+    ) {
+        let cli = super::Cli::command();
+        let sub = cli.find_subcommand(command).expect(command);
+        for arg in sub.get_arguments() {
+            let id = arg.get_id().as_str();
+            assert!(
+                job_flags.contains(&id) || runs_the_job.contains(&id),
+                "gsr {command} --{id} is neither a job flag nor a run flag"
+            );
+        }
+    }
+
+    #[test]
+    fn every_job_flag_of_weight_conflicts_with_a_job_file() {
+        every_job_flag_conflicts_with_a_job_file(
+            "weight",
+            &super::weigh::WEIGH_JOB_FLAGS,
+            &[
+                "config",
+                "print_config",
+                "threads",
+                "memory",
+                "embed_cache",
+                "no_embed_cache",
+                "verbose",
+                "help",
+            ],
+        );
+    }
+
+    #[test]
+    fn every_job_flag_of_train_conflicts_with_a_job_file() {
+        every_job_flag_conflicts_with_a_job_file(
+            "train",
+            &super::train::JOB_FLAGS,
+            &[
+                "config",
+                "print_config",
+                "out",
+                "threads",
+                "verbose",
+                "help",
+            ],
+        );
     }
 }

@@ -101,6 +101,19 @@ fn npy_output_matches_the_library() {
     assert!(json["seconds"]["total"].as_f64().unwrap() > 0.0);
 }
 
+/// The parameters a weights sidecar's footer records.
+fn sidecar_params(sidecar: &Path) -> GsrParams {
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(File::open(sidecar).unwrap()).unwrap();
+    let kv = builder
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .unwrap();
+    let params = kv.iter().find(|k| k.key == "gsr.params").unwrap();
+    serde_json::from_str(params.value.as_ref().unwrap()).unwrap()
+}
+
 #[test]
 fn parquet_sidecar_has_columns_and_metadata() {
     use arrow_array::{Float32Array, Int64Array};
@@ -117,15 +130,12 @@ fn parquet_sidecar_has_columns_and_metadata() {
             .success()
     );
     let builder = ParquetRecordBatchReaderBuilder::try_new(File::open(&out).unwrap()).unwrap();
+    assert_eq!(sidecar_params(&out).beta2, gsr_core::Beta2::Value(0.5));
     let kv = builder
         .metadata()
         .file_metadata()
         .key_value_metadata()
-        .unwrap()
-        .clone();
-    let params = kv.iter().find(|k| k.key == "gsr.params").unwrap();
-    let params: GsrParams = serde_json::from_str(params.value.as_ref().unwrap()).unwrap();
-    assert_eq!(params.beta2, gsr_core::Beta2::Value(0.5));
+        .unwrap();
     assert!(kv.iter().any(|k| k.key == "gsr.report"));
     let batch = builder
         .with_batch_size(1 << 20)
@@ -325,6 +335,93 @@ fn bad_parameters_and_outputs_are_refused() {
     let res = gsr(&["weight", s(&input)]);
     assert_eq!(res.status.code(), Some(2), "usage errors exit 2");
     assert!(!out.exists());
+}
+
+/// `--auto-share` moves beta2 auto's target: the report and the sidecar say
+/// so, the chosen beta2 given back gives the same weights, and the flag is
+/// refused where nothing would use it.
+#[test]
+fn auto_share_sets_the_target_of_beta2_auto_and_is_refused_where_unused() {
+    let dir = tmp();
+    let input = path(&dir, "d.npz");
+    Npz::demo().write(&input);
+    let (auto, report) = (path(&dir, "auto.parquet"), path(&dir, "auto.json"));
+    let res = ok(&[
+        "weight",
+        s(&input),
+        "--out",
+        s(&auto),
+        "--report",
+        s(&report),
+        "--auto-share",
+        "0.3",
+    ]);
+    let stdout = String::from_utf8_lossy(&res.stdout);
+    assert!(stdout.contains("(target 30%)"), "{stdout}");
+    let json = read(&report);
+    assert_eq!(json["beta2_choice"]["target"].as_f64(), Some(0.3));
+    let default_report = path(&dir, "default.json");
+    ok(&[
+        "weight",
+        s(&input),
+        "--out",
+        s(&path(&dir, "d.npy")),
+        "--report",
+        s(&default_report),
+    ]);
+    assert!(
+        json["beta2"].as_f64() > read(&default_report)["beta2"].as_f64(),
+        "a lower share takes a larger beta2"
+    );
+    assert_eq!(sidecar_params(&auto).auto_share, Some(0.3));
+    let chosen = json["beta2"].as_f64().unwrap().to_string();
+    let (by_auto, fixed) = (path(&dir, "auto.npy"), path(&dir, "fixed.npy"));
+    ok(&[
+        "weight",
+        s(&input),
+        "--out",
+        s(&by_auto),
+        "--auto-share",
+        "0.3",
+    ]);
+    ok(&["weight", s(&input), "--out", s(&fixed), "--beta2", &chosen]);
+    assert_eq!(
+        std::fs::read(&by_auto).unwrap(),
+        std::fs::read(&fixed).unwrap()
+    );
+    let out = path(&dir, "refused.npy");
+    for args in [
+        vec![
+            "weight",
+            s(&input),
+            "--out",
+            s(&out),
+            "--auto-share",
+            "0.3",
+            "--beta2",
+            "1",
+        ],
+        vec!["weight", s(&input), "--out", s(&out), "--auto-share", "0"],
+        vec![
+            "sweep",
+            s(&input),
+            "--out",
+            s(&path(&dir, "sweep")),
+            "--beta2",
+            "1,2",
+            "--auto-share",
+            "0.3",
+        ],
+    ] {
+        let res = gsr(&args);
+        assert_eq!(res.status.code(), Some(1), "{args:?}");
+        let stderr = String::from_utf8_lossy(&res.stderr);
+        assert!(
+            stderr.contains("auto_share") || stderr.contains("--auto-share"),
+            "{stderr}"
+        );
+    }
+    assert!(!out.exists() && !path(&dir, "sweep").exists());
 }
 
 /// `--ray` itself runs on a local Ray cluster in the Python tests

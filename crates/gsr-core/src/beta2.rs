@@ -12,7 +12,8 @@
 //! [`Beta2::Auto`] fixes what the weighting does to the data instead of the
 //! temperature: it picks the beta2 whose frame weights have an *effective
 //! share* ([`effective_share`], Kish's effective sample size over the frame
-//! count) of [`AUTO_SHARE_TARGET`], so the policy learns from about that
+//! count) of [`AUTO_SHARE_TARGET`] (or the `auto_share` a run sets,
+//! [`crate::GsrParams::share_target`]), so the policy learns from about that
 //! share of the frames' worth whatever the graph's scale. Frames that weigh
 //! 0 whatever beta2 is (failed episodes under `failed = exclude`, dropped
 //! units) count as frames, so the rest is kept broader.
@@ -83,7 +84,8 @@ pub struct Beta2Choice {
     pub beta2: f64,
     /// The effective share at the chosen beta2.
     pub share: f64,
-    /// The share aimed at ([`AUTO_SHARE_TARGET`]).
+    /// The share aimed at ([`AUTO_SHARE_TARGET`] unless the run set
+    /// `auto_share`).
     pub target: f64,
     /// Whether the target lies within the range searched (false when the
     /// share is below it at beta2 0, or above it at [`AUTO_BETA2_MAX`]:
@@ -97,10 +99,10 @@ impl Beta2Choice {
     /// One line for logs and summaries.
     pub fn describe(&self) -> String {
         format!(
-            "beta2 auto chose {}: effective share {:.1}% (target {:.0}%){}",
+            "beta2 auto chose {}: effective share {:.1}% (target {}%){}",
             self.beta2,
             100.0 * self.share,
-            100.0 * self.target,
+            three_digits(100.0 * self.target),
             if self.reached {
                 ""
             } else if self.beta2 == 0.0 {

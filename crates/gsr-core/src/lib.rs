@@ -774,7 +774,7 @@ impl<'a> NeighbourSearch<'a> {
 
     /// The retrieval weights (Eq. 4) of the transition values `q`, at
     /// `params.beta2` or the one chosen for the target share of
-    /// `--beta2 auto`, spread to the frames their vertices own.
+    /// `--beta2 auto` (`params.share_target()`), spread to the frames their vertices own.
     fn retrieve(&self, params: &GsrParams, q: &[f64]) -> Retrieved {
         let owners = self.vertices.owner_of_frames(self.frames);
         let weigh = |beta2: f64| {
@@ -786,7 +786,7 @@ impl<'a> NeighbourSearch<'a> {
             Beta2::Value(b) => (b, None, weigh(b)),
             Beta2::Auto => {
                 let (choice, built) =
-                    beta2::choose(beta2::AUTO_SHARE_TARGET, weigh, |(frames, _)| frames);
+                    beta2::choose(params.share_target(), weigh, |(frames, _)| frames);
                 tracing::info!(
                     beta2 = choice.beta2,
                     share = choice.share,

@@ -6,7 +6,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::alpha::Alpha;
-use crate::beta2::Beta2;
+use crate::beta2::{AUTO_SHARE_TARGET, Beta2};
 use crate::error::GsrError;
 
 /// The default alpha (docs/definition.md §4): 0.5, which the benchmark's
@@ -242,6 +242,14 @@ pub struct GsrParams {
     /// [`Beta2::Auto`], the value whose weights have a target effective
     /// share ([`crate::beta2`]). Default `auto` (the paper's is 1).
     pub beta2: Beta2,
+    /// The effective share `beta2 = auto` aims at, above 0 and at most 1;
+    /// `None` (the default) is [`AUTO_SHARE_TARGET`], 40%. A lower share
+    /// concentrates the weights on fewer frames: on robosuite Can a 30%
+    /// share gave more successes and slower ones than 40%, on the tuning
+    /// half's pick-place shares of 35% and below cost successes
+    /// (docs/studies.md). Only with `beta2 = auto`; not written when unset.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub auto_share: Option<f64>,
     /// Optional cap on augmented edges per vertex (§4): each vertex keeps only its
     /// `max_aug_degree` nearest qualifying partners, and an edge stays when either
     /// end keeps it. `None` (the default) keeps the exact all-pairs edge set.
@@ -279,6 +287,7 @@ impl Default for GsrParams {
             alpha: Alpha::Value(DEFAULT_ALPHA),
             beta1: 2.0,
             beta2: Beta2::Auto,
+            auto_share: None,
             max_aug_degree: None,
             knn: KnnMethod::Exact,
             failed: FailedEpisodes::Exclude,
@@ -335,6 +344,25 @@ impl GsrParams {
         }
     }
 
+    /// These parameters at another alpha and betas (a setting of a grid):
+    /// `auto_share` is kept where `beta2` is `auto` and dropped where it is a
+    /// number, which does not use it.
+    pub fn at(&self, alpha: Alpha, beta1: f64, beta2: Beta2) -> Self {
+        Self {
+            alpha,
+            beta1,
+            beta2,
+            auto_share: self.auto_share.filter(|_| beta2 == Beta2::Auto),
+            ..self.clone()
+        }
+    }
+
+    /// The effective share `beta2 = auto` aims at: `auto_share`, else
+    /// [`AUTO_SHARE_TARGET`].
+    pub fn share_target(&self) -> f64 {
+        self.auto_share.unwrap_or(AUTO_SHARE_TARGET)
+    }
+
     /// Checks every parameter, naming the first one out of range.
     pub fn validate(&self) -> Result<(), GsrError> {
         let bad = |name: &'static str, value: String, reason: &'static str| {
@@ -369,6 +397,22 @@ impl GsrParams {
                 self.hindsight.to_string(),
                 "must be a number from 0 (the graph's best continuation) to 1 (the episode's own)",
             );
+        }
+        if let Some(share) = self.auto_share {
+            if !(share > 0.0 && share <= 1.0) {
+                return bad(
+                    "auto_share",
+                    share.to_string(),
+                    "must be a share of the frames above 0 and at most 1",
+                );
+            }
+            if self.beta2 != Beta2::Auto {
+                return bad(
+                    "auto_share",
+                    share.to_string(),
+                    "is the target of beta2 auto; a fixed beta2 does not use it",
+                );
+            }
         }
         if self.max_aug_degree == Some(0) {
             return bad(

@@ -96,3 +96,70 @@ fn equal_weights_at_every_beta2_use_the_largest_and_say_so() {
     assert_eq!((choice.beta2, choice.reached), (AUTO_BETA2_MAX, false));
     assert!(choice.describe().contains("largest beta2"));
 }
+
+#[test]
+fn another_share_target_is_met_and_the_default_is_forty_percent() {
+    let data = random_walks(44, 14, 20..70, 3, 0.0, 5);
+    let base = GsrParams {
+        stride: 2,
+        alpha: 1.5.into(),
+        beta2: Beta2::Auto,
+        ..GsrParams::default()
+    };
+    let default = data.run(&base);
+    let forty = data.run(&GsrParams {
+        auto_share: Some(AUTO_SHARE_TARGET),
+        ..base.clone()
+    });
+    assert_eq!(default.frame_weights, forty.frame_weights);
+    let mut last = None;
+    for target in [0.3, 0.5] {
+        let out = data.run(&GsrParams {
+            auto_share: Some(target),
+            ..base.clone()
+        });
+        let choice = out.report.beta2_choice.clone().unwrap();
+        assert_eq!(choice.target, target);
+        assert!(choice.reached, "target {target}");
+        assert!(
+            (effective_share(&out.frame_weights) - target).abs() < 0.01,
+            "target {target}: share {}",
+            choice.share
+        );
+        assert!(
+            choice
+                .describe()
+                .contains(&format!("(target {}%)", 100.0 * target))
+        );
+        // A lower share needs a larger beta2.
+        if let Some(lower_target_beta2) = last {
+            assert!(choice.beta2 < lower_target_beta2, "target {target}");
+        }
+        last = Some(choice.beta2);
+    }
+}
+
+#[test]
+fn a_share_target_out_of_range_or_beside_a_fixed_beta2_is_refused_by_name() {
+    for (share, beta2) in [
+        (0.0, Beta2::Auto),
+        (1.5, Beta2::Auto),
+        (f64::NAN, Beta2::Auto),
+        (0.3, Beta2::Value(1.0)),
+    ] {
+        let params = GsrParams {
+            auto_share: Some(share),
+            beta2,
+            ..GsrParams::default()
+        };
+        let error = params.validate().unwrap_err().to_string();
+        assert!(error.contains("auto_share"), "{share}, {beta2}: {error}");
+    }
+    let at_a_number = GsrParams {
+        auto_share: Some(0.3),
+        ..GsrParams::default()
+    }
+    .at(0.5.into(), 2.0, Beta2::Value(1.0));
+    assert_eq!(at_a_number.auto_share, None);
+    assert!(at_a_number.validate().is_ok());
+}

@@ -23,6 +23,7 @@ fn params() -> GsrParams {
         alpha: Alpha::Value(1.0),
         beta1: 2.0,
         beta2: 1.0.into(),
+        auto_share: None,
         max_aug_degree: None,
         knn: KnnMethod::Exact,
         failed: gsr_core::FailedEpisodes::Reach,

@@ -67,6 +67,7 @@ fn small_datasets_all_parameters() {
                 alpha: Alpha::Value(alpha),
                 beta1: 0.5 + seed as f64,
                 beta2: (0.25 * seed as f64).into(),
+                auto_share: None,
                 max_aug_degree: None,
                 knn: KnnMethod::Exact,
                 failed: gsr_core::FailedEpisodes::Reach,

@@ -97,10 +97,14 @@ pub struct StudyRun {
     pub settings: Vec<SettingResult>,
 }
 
-/// The table name of a GSR setting: `GSR a=1 b1=2 b2=1`, with `h=0.5` after
-/// it when the values have hindsight and `failed=exclude` when failed
+/// The table name of a GSR setting: `GSR a=1 b1=2 b2=1`, with `share=0.3`
+/// after `b2=auto` when it aims at another share than the default,
+/// `h=0.5` when the values have hindsight and `failed=exclude` when failed
 /// episodes are excluded (so no two settings share a name).
 pub fn setting_name(p: &GsrParams) -> String {
+    let share = p
+        .auto_share
+        .map_or(String::new(), |share| format!(" share={share}"));
     let hindsight = if p.hindsight == 0.0 {
         String::new()
     } else {
@@ -111,7 +115,7 @@ pub fn setting_name(p: &GsrParams) -> String {
         other => format!(" failed={other}"),
     };
     format!(
-        "GSR a={} b1={} b2={}{hindsight}{failed}",
+        "GSR a={} b1={} b2={}{share}{hindsight}{failed}",
         p.alpha, p.beta1, p.beta2
     )
 }
@@ -130,12 +134,7 @@ pub const LABELS: &str = "labels";
 impl Study {
     /// The GSR settings in the order they are trained, without repeats.
     pub fn settings(&self) -> Vec<GsrParams> {
-        let with = |alpha: Alpha, beta1: f64, beta2: Beta2| GsrParams {
-            alpha,
-            beta1,
-            beta2,
-            ..self.base.clone()
-        };
+        let with = |alpha: Alpha, beta1: f64, beta2: Beta2| self.base.at(alpha, beta1, beta2);
         let b = &self.base;
         let mut out: Vec<GsrParams> = Vec::new();
         let mut push = |p: GsrParams| {

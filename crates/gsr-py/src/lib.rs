@@ -233,9 +233,11 @@ fn gsr_params(
     knn: &str,
     failed: &str,
     hindsight: f64,
+    auto_share: Option<f64>,
 ) -> PyResult<GsrParams> {
     Ok(GsrParams {
         hindsight,
+        auto_share,
         failed: failed
             .parse()
             .map_err(|e: String| PyValueError::new_err(format!("failed: {e}")))?,
@@ -333,11 +335,11 @@ pub(crate) fn weights_and_report<'py>(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=SettingArg::alpha(), beta1=2.0, beta2=SettingArg::beta2(), max_aug_degree=None, knn="exact",
-        failed="exclude", hindsight=0.5, threads=None
+        failed="exclude", hindsight=0.5, auto_share=None, threads=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
         neighbors=16, alpha=0.5, beta1=2.0, beta2='auto', max_aug_degree=None, knn='exact', \
-        failed='exclude', hindsight=0.5, threads=None)"
+        failed='exclude', hindsight=0.5, auto_share=None, threads=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 fn rank_demos<'py>(
@@ -355,6 +357,7 @@ fn rank_demos<'py>(
     knn: &str,
     failed: &str,
     hindsight: f64,
+    auto_share: Option<f64>,
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let params = gsr_params(
@@ -368,6 +371,7 @@ fn rank_demos<'py>(
         knn,
         failed,
         hindsight,
+        auto_share,
     )?;
     let (out, episodes) = gsr_run(
         py,
@@ -401,12 +405,14 @@ fn rank_demos<'py>(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=SettingArg::alpha(), beta1=2.0, beta2=SettingArg::beta2(), max_aug_degree=None, knn="exact",
-        failed="exclude", hindsight=0.5, normalize="none", threads=None, save_search=None, update_search=None,
+        failed="exclude", hindsight=0.5, auto_share=None, normalize="none", threads=None, save_search=None,
+        update_search=None,
         edges="auto", memory=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
         neighbors=16, alpha=0.5, beta1=2.0, beta2='auto', max_aug_degree=None, knn='exact', \
-        failed='exclude', hindsight=0.5, normalize='none', threads=None, save_search=None, update_search=None, \
+        failed='exclude', hindsight=0.5, auto_share=None, normalize='none', threads=None, save_search=None, \
+        update_search=None, \
         edges='auto', memory=None)"
 )]
 #[allow(clippy::too_many_arguments)]
@@ -425,6 +431,7 @@ fn compute_weights_py<'py>(
     knn: &str,
     failed: &str,
     hindsight: f64,
+    auto_share: Option<f64>,
     normalize: &str,
     threads: Option<usize>,
     save_search: Option<PathBuf>,
@@ -451,6 +458,7 @@ fn compute_weights_py<'py>(
         knn,
         failed,
         hindsight,
+        auto_share,
     )?;
     params.edges = edges
         .parse()

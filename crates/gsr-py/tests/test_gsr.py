@@ -87,6 +87,25 @@ def test_hindsight_equals_the_command_line_and_is_checked(maze, tmp_path):
         gsr.compute_weights(x, ends, hindsight=1.5)
 
 
+def test_auto_share_equals_the_command_line_and_is_checked(maze, tmp_path):
+    """auto_share= is `gsr weight --auto-share`: the report's target, the
+    command line's weights; a fixed beta2 or a share out of (0, 1] is refused
+    by name, in compute_weights and in rank_demos alike."""
+    data = gsr.load_dataset(maze)
+    x, ends = data["features"], data["episode_ends"]
+    out = tmp_path / "w.npy"
+    cli("weight", maze, "--auto-share", "0.3", "--out", out)
+    w, report = gsr.compute_weights(x, ends, auto_share=0.3)
+    np.testing.assert_array_equal(w, np.load(out))
+    assert report["beta2_choice"]["target"] == 0.3
+    plain, plain_report = gsr.compute_weights(x, ends)
+    assert plain_report["beta2_choice"]["target"] == 0.4 and report["beta2"] > plain_report["beta2"]
+    for call in (gsr.compute_weights, gsr.rank_demos):
+        for kwargs in ({"auto_share": 0.3, "beta2": 1.0}, {"auto_share": 0.0}, {"auto_share": 1.5}):
+            with pytest.raises(ValueError, match="auto_share"):
+                call(x, ends, **kwargs)
+
+
 def test_paper_params_are_the_definitions_and_give_its_weights(npz, tmp_path):
     """paper_params() is the definition's setting (alpha 1, beta2 1, failed
     episodes valued, no hindsight), the other keys the defaults', and its

@@ -229,7 +229,7 @@ pub struct TrainArgs {
 }
 
 /// The flags of `gsr train` that a job file replaces.
-const JOB_FLAGS: [&str; 39] = [
+pub(crate) const JOB_FLAGS: [&str; 43] = [
     "dataset",
     "format",
     "filter_key",
@@ -263,6 +263,10 @@ const JOB_FLAGS: [&str; 39] = [
     "neighbors",
     "max_aug_degree",
     "knn",
+    "failed",
+    "hindsight",
+    "auto_share",
+    "edges",
     "alpha",
     "beta1",
     "beta2",

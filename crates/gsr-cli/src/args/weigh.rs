@@ -332,7 +332,7 @@ pub struct ReportCameraArgs {
 
 /// The flags of `gsr weight` that make its job: none may be given with
 /// `--config` (the job file holds them all).
-const WEIGH_JOB_FLAGS: [&str; 32] = [
+pub(crate) const WEIGH_JOB_FLAGS: [&str; 33] = [
     "dataset",
     "format",
     "obs_keys",
@@ -361,6 +361,7 @@ const WEIGH_JOB_FLAGS: [&str; 32] = [
     "knn",
     "failed",
     "hindsight",
+    "auto_share",
     "edges",
     "alpha",
     "beta1",
@@ -427,38 +428,5 @@ impl ReportArgs {
             },
             ..WeighJob::new(data)
         })
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use clap::CommandFactory;
-
-    use super::WEIGH_JOB_FLAGS;
-
-    /// Every flag of `gsr weight` that changes the job conflicts with
-    /// `--config` (else a flag beside a job file would be ignored); the
-    /// others say how the job runs or what the command does.
-    #[test]
-    fn every_job_flag_of_weight_conflicts_with_a_job_file() {
-        let runs_the_job = [
-            "config",
-            "print_config",
-            "threads",
-            "memory",
-            "embed_cache",
-            "no_embed_cache",
-            "verbose",
-            "help",
-        ];
-        let cli = crate::args::Cli::command();
-        let weight = cli.find_subcommand("weight").expect("gsr weight");
-        for arg in weight.get_arguments() {
-            let id = arg.get_id().as_str();
-            assert!(
-                WEIGH_JOB_FLAGS.contains(&id) || runs_the_job.contains(&id),
-                "--{id} is neither a job flag nor a run flag"
-            );
-        }
     }
 }

@@ -30,18 +30,16 @@ pub struct Grid {
 
 impl Grid {
     /// Every combination, alpha slowest and beta2 fastest, on `base`'s other
-    /// parameters.
+    /// parameters ([`GsrParams::at`]: its `auto_share` goes to the `auto`
+    /// beta2 settings).
     pub fn settings(&self, base: &GsrParams) -> Vec<GsrParams> {
         self.alpha
             .iter()
             .flat_map(|&alpha| {
                 self.beta1.iter().flat_map(move |&beta1| {
-                    self.beta2.iter().map(move |&beta2| GsrParams {
-                        alpha,
-                        beta1,
-                        beta2,
-                        ..base.clone()
-                    })
+                    self.beta2
+                        .iter()
+                        .map(move |&beta2| base.at(alpha, beta1, beta2))
                 })
             })
             .collect()

@@ -26,6 +26,7 @@ def compute_weights(
     knn: Literal["exact", "approx", "auto"] = 'exact',
     failed: Literal["reach", "exclude"] = 'exclude',
     hindsight: float = 0.5,
+    auto_share: Optional[float] = None,
     normalize: str = "none",
     threads: Optional[int] = None,
     save_search: Optional[PathLike] = None,
@@ -52,7 +53,10 @@ def compute_weights(
     --failed``).
     ``hindsight`` (0 to 1; default 0.5, the paper's 0) charges a transition
     ``hindsight`` times the waste its own episode's continuation shows beyond
-    the graph's shortest path (``gsr weight --hindsight``). The paper's
+    the graph's shortest path (``gsr weight --hindsight``). ``auto_share``
+    (above 0, at most 1; default None, 40%) is the effective share
+    ``beta2="auto"`` aims at (``gsr weight --auto-share``); a fixed beta2
+    refuses it. The paper's
     settings are ``alpha=1.0, beta2=1.0, failed="reach", hindsight=0.0``.
     ``normalize="mean1"`` rescales the weights to mean 1. The GIL is released
     while the weights are computed; ``threads`` limits the worker threads.
@@ -85,6 +89,7 @@ def rank_demos(
     knn: Literal["exact", "approx", "auto"] = 'exact',
     failed: Literal["reach", "exclude"] = 'exclude',
     hindsight: float = 0.5,
+    auto_share: Optional[float] = None,
     threads: Optional[int] = None,
 ) -> list[dict[str, Any]]:
     """The episodes ranked by their GSR weights, best first (``gsr rank``).

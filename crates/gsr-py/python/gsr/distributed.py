@@ -108,9 +108,14 @@ def _run_pairs(task, blocks, extra, seconds, stage=None):
             yield pending.pop(ref), result
 
 
+# Parameters that are unset by default, so :func:`gsr.default_params` leaves
+# them out.
+_UNSET_BY_DEFAULT = ("auto_share",)
+
+
 def _settings(params: dict) -> dict:
     settings = _gsr.default_params()
-    unknown = sorted(set(params) - set(settings))
+    unknown = sorted(set(params) - set(settings) - set(_UNSET_BY_DEFAULT))
     if unknown:
         raise TypeError(
             f"unknown GSR parameter(s) {', '.join(unknown)} (known: {', '.join(settings)})"
@@ -250,7 +255,7 @@ def compute_weights(
     Takes what :func:`gsr.compute_weights` takes (``features`` frames x D,
     ``episode_ends``, ``success``, the GSR keywords ``stride``,
     ``tol_neighbors``, ``neighbors``, ``alpha``, ``beta1``, ``beta2``,
-    ``max_aug_degree``, ``failed``, ``hindsight``; the search is exact) and returns the same
+    ``max_aug_degree``, ``failed``, ``hindsight``, ``auto_share``; the search is exact) and returns the same
     ``(weights, report)``, with the same weights. ``address``: the cluster to
     join (default: the one this process is connected to, else a local Ray
     started for the call and stopped after it). ``blocks``: blocks of
@@ -340,6 +345,8 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"what failed episodes' transitions are worth [default: {d['failed']}]")
     p.add_argument("--hindsight", type=float, default=d["hindsight"],
                    help=f"share of the own continuation's waste charged to a value, 0 to 1 [default: {d['hindsight']}]")
+    p.add_argument("--auto-share", type=float,
+                   help="the effective share --beta2 auto aims at, above 0 and at most 1 [default: 0.4]")
     p.add_argument("--normalize", choices=["none", "mean1"], default="none", help="[default: none]")
     return p
 
@@ -383,6 +390,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         max_aug_degree=args.max_aug_degree,
         failed=args.failed,
         hindsight=args.hindsight,
+        auto_share=args.auto_share,
     )
     w, report = compute_weights(
         data["features"],
