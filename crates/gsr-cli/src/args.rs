@@ -133,9 +133,9 @@ pub struct SearchArgs {
     #[arg(long, default_value_t = GsrParams::default().hindsight)]
     pub hindsight: f64,
     /// The effective share `--beta2 auto` aims at, above 0 and at most 1 [default:
-    /// 0.4]. Lower shares put the weight on fewer frames: on robosuite Can 0.3 gave
-    /// more successes and slower ones than 0.4; on the benchmark's pick-place 0.35
-    /// and below cost successes (docs/studies.md). Only for `--beta2 auto` settings.
+    /// 0.4]. Lower shares put the weight on fewer frames: at the default hindsight 0.3
+    /// gained more than 0.4 on the benchmark's tuning half, and on robosuite Can it gave
+    /// more successes and slower ones (docs/studies.md). Only for `--beta2 auto` settings.
     #[arg(long, value_name = "SHARE")]
     pub auto_share: Option<f64>,
     /// How the augmented edges reach the graph search; the weights are the same

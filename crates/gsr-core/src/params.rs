@@ -244,10 +244,10 @@ pub struct GsrParams {
     pub beta2: Beta2,
     /// The effective share `beta2 = auto` aims at, above 0 and at most 1;
     /// `None` (the default) is [`AUTO_SHARE_TARGET`], 40%. A lower share
-    /// concentrates the weights on fewer frames: on robosuite Can a 30%
-    /// share gave more successes and slower ones than 40%, on the tuning
-    /// half's pick-place shares of 35% and below cost successes
-    /// (docs/studies.md). Only with `beta2 = auto`; not written when unset.
+    /// concentrates the weights on fewer frames: at the default hindsight a
+    /// 30% share gained more than 40% on the benchmark's tuning half, and on
+    /// robosuite Can it gave more successes and slower ones (docs/studies.md).
+    /// Only with `beta2 = auto`; not written when unset.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub auto_share: Option<f64>,
     /// Optional cap on augmented edges per vertex (§4): each vertex keeps only its
