@@ -134,8 +134,9 @@ pub struct SearchArgs {
     pub hindsight: f64,
     /// The effective share `--beta2 auto` aims at, above 0 and at most 1 [default:
     /// 0.4]. Lower shares put the weight on fewer frames: at the default hindsight 0.3
-    /// gained more than 0.4 on the benchmark's tuning half, and on robosuite Can it gave
-    /// more successes and slower ones (docs/studies.md). Only for `--beta2 auto` settings.
+    /// gained more than 0.4 on all three halves of the built-in benchmark, and on
+    /// robosuite it cost successes where the better demos alone do not cover the task
+    /// (Square) and speed on Can (docs/studies.md). Only for `--beta2 auto` settings.
     #[arg(long, value_name = "SHARE")]
     pub auto_share: Option<f64>,
     /// How the augmented edges reach the graph search; the weights are the same

@@ -245,8 +245,9 @@ pub struct GsrParams {
     /// The effective share `beta2 = auto` aims at, above 0 and at most 1;
     /// `None` (the default) is [`AUTO_SHARE_TARGET`], 40%. A lower share
     /// concentrates the weights on fewer frames: at the default hindsight a
-    /// 30% share gained more than 40% on the benchmark's tuning half, and on
-    /// robosuite Can it gave more successes and slower ones (docs/studies.md).
+    /// 30% share gained more than 40% on the built-in benchmark's three
+    /// halves, and on robosuite it cost successes on Square and speed on Can
+    /// (docs/studies.md), so 40% stays the default.
     /// Only with `beta2 = auto`; not written when unset.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub auto_share: Option<f64>,
