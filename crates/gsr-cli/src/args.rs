@@ -154,7 +154,7 @@ pub struct SearchArgs {
 impl SearchArgs {
     /// The library parameters with these search settings and the given alpha and
     /// betas. `--auto-share` is kept whatever beta2 is: a grid's settings take it
-    /// where their beta2 is `auto` ([`GsrParams::at`]; [`SearchArgs::check_auto_share`]
+    /// where their beta2 is `auto` ([`GsrParams::at`]; [`GsrParams::validate_grid`]
     /// refuses a grid where none is), and a single run with a fixed beta2 is
     /// refused by [`GsrParams::validate`].
     pub fn params(&self, alpha: Alpha, beta1: f64, beta2: Beta2) -> GsrParams {
@@ -172,19 +172,6 @@ impl SearchArgs {
             hindsight: self.hindsight,
             edges: self.edges,
         }
-    }
-
-    /// Refuses `--auto-share` where none of a grid's `settings` takes it (none
-    /// has beta2 `auto`), so the flag is never silently unused.
-    pub fn check_auto_share(&self, settings: &[GsrParams]) -> anyhow::Result<()> {
-        if let Some(share) = self.auto_share
-            && settings.iter().all(|p| p.auto_share.is_none())
-        {
-            anyhow::bail!(
-                "--auto-share {share} is the target of --beta2 auto, and no setting's beta2 is auto"
-            );
-        }
-        Ok(())
     }
 }
 

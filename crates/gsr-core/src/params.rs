@@ -358,6 +358,22 @@ impl GsrParams {
         }
     }
 
+    /// Refuses these parameters as the base of a grid whose `settings`
+    /// ([`GsrParams::at`] of each) none takes `auto_share` (none has beta2
+    /// `auto`), so a share target is never silently unused.
+    pub fn validate_grid(&self, settings: &[GsrParams]) -> Result<(), GsrError> {
+        match self.auto_share {
+            Some(share) if settings.iter().all(|p| p.auto_share.is_none()) => {
+                Err(GsrError::InvalidParameter {
+                    name: "auto_share",
+                    value: share.to_string(),
+                    reason: "is the target of beta2 auto, and no setting's beta2 is auto",
+                })
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// The effective share `beta2 = auto` aims at: `auto_share`, else
     /// [`AUTO_SHARE_TARGET`].
     pub fn share_target(&self) -> f64 {

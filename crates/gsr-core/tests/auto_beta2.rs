@@ -163,3 +163,20 @@ fn a_share_target_out_of_range_or_beside_a_fixed_beta2_is_refused_by_name() {
     assert_eq!(at_a_number.auto_share, None);
     assert!(at_a_number.validate().is_ok());
 }
+
+#[test]
+fn a_grid_where_no_setting_takes_the_share_target_is_refused() {
+    let base = GsrParams {
+        auto_share: Some(0.3),
+        ..GsrParams::default()
+    };
+    let fixed: Vec<GsrParams> = [1.0, 2.0]
+        .map(|b| base.at(0.5.into(), 2.0, Beta2::Value(b)))
+        .to_vec();
+    let error = base.validate_grid(&fixed).unwrap_err().to_string();
+    assert!(error.contains("auto_share"), "{error}");
+    let mut with_auto = fixed.clone();
+    with_auto.push(base.at(0.5.into(), 2.0, Beta2::Auto));
+    assert!(base.validate_grid(&with_auto).is_ok());
+    assert!(GsrParams::default().validate_grid(&fixed).is_ok());
+}

@@ -175,7 +175,9 @@ impl Study {
         {
             return invalid("a grid study needs at least one alpha, beta1 and beta2 value");
         }
-        for p in self.settings() {
+        let settings = self.settings();
+        self.base.validate_grid(&settings)?;
+        for p in settings {
             p.validate()?;
         }
         self.protocol(None).validate()

@@ -57,7 +57,6 @@ impl SweepArgs {
         let params = self
             .search
             .params(defaults.alpha, defaults.beta1, defaults.beta2);
-        self.search.check_auto_share(&grid.settings(&params))?;
         let job = WeighJob {
             features,
             params,

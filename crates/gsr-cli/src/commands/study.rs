@@ -139,7 +139,6 @@ pub fn run(args: &StudyArgs) -> Result<()> {
             "task": kind.name(), "demos": args.demos, "seed": args.seed, "okay": with_okay,
         }),
     };
-    args.search.check_auto_share(&study.settings())?;
     if keep_failed {
         study.origin["failed"] = serde_json::json!(true);
     }

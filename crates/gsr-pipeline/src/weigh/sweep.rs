@@ -107,6 +107,7 @@ impl WeighJob {
             return invalid("--alpha, --beta1 and --beta2 need at least one value each");
         }
         let settings = grid.settings(&self.params);
+        self.params.validate_grid(&settings)?;
         if dir.exists() {
             return invalid(format!(
                 "{}: already exists; choose a new directory",
