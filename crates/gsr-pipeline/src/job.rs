@@ -124,8 +124,9 @@ pub enum WeightSource {
     None,
     /// GSR weights of the training demos (docs/definition.md).
     Gsr {
-        /// The GSR parameters.
-        #[serde(default)]
+        /// The GSR parameters: the defaults, but for the keys given (which
+        /// include `failed` and `hindsight`, [`params_over_defaults`]).
+        #[serde(default, deserialize_with = "params_over_defaults")]
         params: GsrParams,
         /// The features of the graph.
         #[serde(default)]
@@ -315,6 +316,54 @@ impl TrainJob {
     }
 }
 
+/// The parameters whose meaning when left out depends on the file: a record
+/// written before they existed (a sidecar, a report, a study, a job file of
+/// an earlier version) means the definition's `reach` and 0, gsr's defaults
+/// are `exclude` and 0.5.
+const NAMED_IN_A_JOB: [&str; 2] = ["failed", "hindsight"];
+
+/// Reads the GSR parameters of a job (a file, or Python's dict): a key left
+/// out takes [`GsrParams::default`]'s value and an unknown key is refused,
+/// but a table that is given must name `failed` and `hindsight`
+/// ([`NAMED_IN_A_JOB`]), which a job of an earlier version left out meaning
+/// the definition's values: the two readings of a table without them
+/// differ, so it is refused with both instead of read either way. A job
+/// without a `params` table has every default.
+pub(crate) fn params_over_defaults<'de, D>(deserializer: D) -> Result<GsrParams, D::Error>
+where
+    D: serde::Deserializer<'de>,
+{
+    use serde::de::Error;
+    let given = serde_json::Value::deserialize(deserializer)?;
+    let serde_json::Value::Object(given) = given else {
+        return Err(D::Error::custom(format!(
+            "the GSR parameters are a table of keys, not {given}"
+        )));
+    };
+    let missing: Vec<&str> = NAMED_IN_A_JOB
+        .into_iter()
+        .filter(|key| !given.contains_key(*key))
+        .collect();
+    if !missing.is_empty() {
+        let defaults = GsrParams::default();
+        return Err(D::Error::custom(format!(
+            "the GSR parameters leave out {}: name failed and hindsight in a job's parameters \
+             (gsr's defaults: failed = \"{}\", hindsight = {}; a job file of gsr 0.2 or earlier \
+             that leaves them out meant failed = \"reach\", hindsight = 0, the definition's), \
+             or leave out the whole table for every default",
+            missing.join(" and "),
+            defaults.failed,
+            defaults.hindsight
+        )));
+    }
+    let mut params = serde_json::to_value(GsrParams::default()).map_err(D::Error::custom)?;
+    let defaults = params
+        .as_object_mut()
+        .expect("the parameters serialise as a table");
+    defaults.extend(given);
+    serde_json::from_value(params).map_err(D::Error::custom)
+}
+
 /// The settings of a job file (a [`TrainJob`] or a [`crate::WeighJob`]):
 /// TOML (`.toml`) or JSON (`.json`), by its extension in any case; another
 /// extension is refused rather than guessed. Errors name the file.
@@ -356,6 +405,58 @@ mod tests {
         assert_eq!(back, job);
         let json: TrainJob = serde_json::from_value(job.to_json()).unwrap();
         assert_eq!(json, job);
+    }
+
+    #[test]
+    fn a_params_table_names_failed_and_hindsight_and_keeps_the_other_defaults() {
+        let table = |params: &str| {
+            format!(
+                "[data]\npath = \"pp.hdf5\"\n[weights]\nkind = \"gsr\"\nparams = {{ {params} }}\n"
+            )
+        };
+        let text = table("beta1 = 4.0, failed = \"exclude\", hindsight = 0.5");
+        let job: TrainJob = toml::from_str(&text).unwrap();
+        let WeightSource::Gsr { params, .. } = &job.weights else {
+            panic!("{:?}", job.weights)
+        };
+        let expected = GsrParams {
+            beta1: 4.0,
+            ..GsrParams::default()
+        };
+        assert_eq!(params, &expected);
+        let json: TrainJob = serde_json::from_value(serde_json::json!({
+            "data": {"path": "pp.hdf5"},
+            "weights": {"kind": "gsr", "params": {"beta1": 4.0, "failed": "exclude", "hindsight": 0.5}},
+        }))
+        .unwrap();
+        assert_eq!(json.weights, job.weights);
+        // A table without them is refused with both readings; a bare record
+        // (a sidecar's parameters) still reads them as files before them meant.
+        for (params, missing) in [
+            ("beta1 = 4.0", "leave out failed and hindsight"),
+            ("beta1 = 4.0, hindsight = 0.5", "leave out failed:"),
+            ("failed = \"reach\"", "leave out hindsight:"),
+        ] {
+            let err = toml::from_str::<TrainJob>(&table(params))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(missing), "{err}");
+            assert!(
+                err.contains("hindsight = 0.5") && err.contains("hindsight = 0,"),
+                "{err}"
+            );
+        }
+        let bare: GsrParams = toml::from_str("beta1 = 4.0").unwrap();
+        assert_eq!(bare.failed, gsr_core::FailedEpisodes::Reach);
+        assert_eq!(bare.hindsight, 0.0);
+        let typo = table("beta_1 = 4.0, failed = \"exclude\", hindsight = 0.5");
+        let err = toml::from_str::<TrainJob>(&typo).unwrap_err().to_string();
+        assert!(err.contains("beta_1"), "{err}");
+        let not_a_table = "[data]\npath = \"pp.hdf5\"\n[weights]\nkind = \"gsr\"\nparams = 4\n";
+        let err = toml::from_str::<TrainJob>(not_a_table)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("table of keys"), "{err}");
     }
 
     #[test]

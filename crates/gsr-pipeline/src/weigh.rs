@@ -45,8 +45,10 @@ pub struct WeighJob {
     /// What GSR sees of each frame.
     #[serde(default)]
     pub features: FeatureSpec,
-    /// The GSR parameters (docs/definition.md); default [`GsrParams::default`].
-    #[serde(default)]
+    /// The GSR parameters (docs/definition.md): [`GsrParams::default`], but
+    /// for the keys given, which name `failed` and `hindsight`
+    /// (`params_over_defaults` in the job module).
+    #[serde(default, deserialize_with = "crate::job::params_over_defaults")]
     pub params: GsrParams,
     /// How the neighbour search is read, kept or spread.
     #[serde(default)]
@@ -545,6 +547,21 @@ mod tests {
             name: name.into(),
             share,
         }
+    }
+
+    #[test]
+    fn a_job_file_s_params_table_keeps_the_defaults_of_the_keys_it_leaves_out() {
+        let text = "[data]\npath = \"d.hdf5\"\n[params]\nbeta1 = 2.0\nfailed = \"exclude\"\n\
+                    hindsight = 0.5\n[outputs]\nweights = \"w.parquet\"\n";
+        let from_file: WeighJob = toml::from_str(text).unwrap();
+        assert_eq!(from_file, job());
+        let without: WeighJob =
+            toml::from_str("[data]\npath = \"d.hdf5\"\n[outputs]\nweights = \"w.parquet\"\n")
+                .unwrap();
+        assert_eq!(without, job());
+        let partial = "[data]\npath = \"d.hdf5\"\n[params]\nbeta1 = 2.0\n[outputs]\nweights = \"w.parquet\"\n";
+        let err = toml::from_str::<WeighJob>(partial).unwrap_err().to_string();
+        assert!(err.contains("leave out failed and hindsight"), "{err}");
     }
 
     /// A change that makes a valid job invalid.

@@ -158,16 +158,23 @@ def test_a_weighing_job_gives_the_cli_bytes(maze, tmp_path):
 
 def test_a_ranking_job_gives_the_bytes_of_gsr_rank(maze, tmp_path):
     """gsr.weigh with a ranking output writes what `gsr rank` writes (a
-    params table without hindsight means 0, as old files do, so the default
-    is named)."""
+    params table names failed and hindsight, which old job files left out
+    meaning the definition's values; without them it is refused)."""
     cli("rank", maze, "--out", tmp_path / "cli.csv", "--beta1", "4")
-    out = gsr.weigh({
+    defaults = gsr.default_params()
+    job = {
         "data": {"path": str(maze)},
-        "params": {"beta1": 4.0, "hindsight": gsr.default_params()["hindsight"]},
+        "params": {"beta1": 4.0, "failed": defaults["failed"], "hindsight": defaults["hindsight"]},
         "outputs": {"ranking": str(tmp_path / "py.csv")},
-    }, progress=False)
+    }
+    out = gsr.weigh(job, progress=False)
     assert out["report"]["episodes"] > 0
     assert (tmp_path / "py.csv").read_bytes() == (tmp_path / "cli.csv").read_bytes()
+    job["params"] = {"beta1": 4.0}
+    job["outputs"] = {"ranking": str(tmp_path / "partial.csv")}
+    with pytest.raises(ValueError, match="leave out failed and hindsight"):
+        gsr.weigh(job, progress=False)
+    assert not (tmp_path / "partial.csv").exists()
 
 
 def test_layouts_and_precisions(npz):
