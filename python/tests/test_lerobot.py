@@ -108,6 +108,84 @@ def test_lerobot_decodes_the_video_cameras_of_a_gsr_recording(tmp_path, codec):
                 assert np.abs(image - frames[i + 1]).mean() > error, (backend, i)
 
 
+def record_with_lerobot(root, camera_dtype, episodes):
+    """Writes `episodes` (states, actions, 64 x 64 camera frames) through
+    LeRobot's own recorder (`LeRobotDataset.create`, `add_frame`,
+    `save_episode`, `finalize`), the camera as `camera_dtype` (`video`:
+    LeRobot's mp4 encoding; `image`: PNG in the parquet), with files of at
+    most 1 MB and two files per chunk, so LeRobot splits the data or the
+    videos over several files and chunks as it does a large dataset's."""
+    features = {
+        "observation.state": {"dtype": "float32", "shape": (4,), "names": ["x", "y", "z", "gripper"]},
+        "action": {"dtype": "float32", "shape": (2,), "names": ["dx", "dy"]},
+        "observation.images.front": {"dtype": camera_dtype, "shape": (64, 64, 3),
+                                     "names": ["height", "width", "channels"]},
+    }
+    ds = lerobot_dataset.LeRobotDataset.create("test/recorded", fps=10, features=features, root=root,
+                                               use_videos=camera_dtype == "video")
+    ds.meta.update_chunk_settings(chunks_size=2, data_files_size_in_mb=1, video_files_size_in_mb=1)
+    for states, actions, frames in episodes:
+        for state, action, frame in zip(states, actions, frames):
+            ds.add_frame({"observation.state": state, "action": action, "observation.images.front": frame,
+                          "task": "push the block"})
+        ds.save_episode()
+    ds.finalize()
+
+
+def test_gsr_reads_a_dataset_lerobots_recorder_split_over_files(tmp_path):
+    """Not only gsr's own LeRobot writer: a dataset recorded through LeRobot's
+    API, its videos split over several mp4 files (and, recorded again as PNG
+    images, its data over several parquet files in two chunks), reads with
+    its states, episodes and frame identities; its weights key on LeRobot's
+    `index`; and gsr decodes each camera frame as LeRobot's own loader does
+    (the video recording's embeddings equal those of a PNG recording of
+    LeRobot's decoded frames)."""
+    import torch
+    import torchvision
+    from safetensors.torch import save_file
+    from gsr.torch import FrameWeights
+
+    rng = np.random.default_rng(0)
+    # Noise frames: large enough files for LeRobot to split at 1 MB.
+    episodes = [(rng.normal(size=(n, 4)).astype(np.float32), rng.normal(size=(n, 2)).astype(np.float32),
+                 rng.integers(0, 256, (n, 64, 64, 3), dtype=np.uint8)) for n in (120, 90, 130, 110)]
+    ends = np.cumsum([len(e[0]) for e in episodes])
+    record_with_lerobot(tmp_path / "video", "video", episodes)
+    ds = lerobot_dataset.LeRobotDataset("test/recorded", root=tmp_path / "video")
+    decoded = (ds[i]["observation.images.front"].numpy().transpose(1, 2, 0) * 255 for i in range(len(ds)))
+    decoded = np.round(np.stack(list(decoded))).astype(np.uint8)
+    record_with_lerobot(tmp_path / "image", "image",
+                        [(s, a, f) for (s, a, _), f in zip(episodes, np.split(decoded, ends[:-1]))])
+    assert len(list((tmp_path / "video" / "videos").rglob("*.mp4"))) > 1
+    assert len(list((tmp_path / "image" / "data").glob("chunk-*"))) > 1
+    states = np.concatenate([e[0] for e in episodes])
+    for kind in ("video", "image"):
+        root = tmp_path / kind
+        data = gsr.load_dataset(root, feature_norm="none")
+        np.testing.assert_array_equal(data["episode_ends"], ends)
+        np.testing.assert_array_equal(data["features"], states)
+        subprocess.run([GSR_BIN, "weight", str(root), "--out", str(tmp_path / f"{kind}.parquet")], check=True)
+    video, image = (gsr.read_weights(tmp_path / f"{kind}.parquet") for kind in ("video", "image"))
+    for column in ("index", "episode_index", "frame_index"):
+        np.testing.assert_array_equal(video[column], np.asarray(ds.hf_dataset[column]))
+    # The camera is not a low-dim key: both recordings weigh alike.
+    np.testing.assert_array_equal(video["weight"], image["weight"])
+    weights = FrameWeights.load(tmp_path / "video.parquet", tmp_path / "video")
+    np.testing.assert_array_equal(weights.by_index(np.asarray(ds.hf_dataset["index"])), video["weight"])
+    torch.manual_seed(0)
+    save_file(torchvision.models.resnet18(weights=None).state_dict(), tmp_path / "r18.safetensors")
+    embedded = {}
+    for kind in ("video", "image"):
+        out = tmp_path / f"{kind}.npz"
+        subprocess.run([GSR_BIN, "embed", str(tmp_path / kind), "--encoder", f"resnet18={tmp_path / 'r18.safetensors'}",
+                        "--no-embed-cache", "--out", str(out)], check=True)
+        embedded[kind] = np.load(out)["features"]
+    assert embedded["video"].shape == (len(states), 512)
+    # Equal here (the same decoder); a decoder that converts colour otherwise
+    # may round a pixel differently, hence the tolerance.
+    np.testing.assert_allclose(embedded["video"], embedded["image"], rtol=1e-3, atol=1e-3)
+
+
 def test_the_launchers_loader_draws_frames_as_often_as_their_weight(tmp_path):
     import torch
     from gsr.lerobot.train import position_weights, weighted_training_loader
