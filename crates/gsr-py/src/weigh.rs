@@ -26,7 +26,10 @@ fn job_of(job: &Bound<'_, PyAny>) -> PyResult<WeighJob> {
 
 /// Runs a weighting job (a dict with `data`, `features`, `params`, `search`
 /// and `outputs`, as `gsr weight --print-config` prints it, or a job file)
-/// and writes its outputs, every one or none. Embeddings of an encoder are
+/// and writes its outputs, every one or none. A `params` table takes gsr's
+/// default for each key it leaves out but must name `failed` and
+/// `hindsight` (a job of gsr 0.2 that left them out meant other values).
+/// Embeddings of an encoder are
 /// kept in the cache `gsr weight --encoder` uses (`cache_dir`, else its
 /// default place); `cache=False` embeds again and keeps nothing. Releases
 /// the GIL; Ctrl-C stops it within a second (nothing written). Returns a

@@ -266,7 +266,9 @@ def weigh(
     """Runs a weighting job (a dict with ``data``, ``features``, ``params``,
     ``search`` and ``outputs`` as ``gsr weight --print-config`` prints it, or
     a job file) and writes every output or none; the same job gives the same
-    bytes as ``gsr weight --config``. Returns ``report``, ``params`` (as run)
+    bytes as ``gsr weight --config``. A ``params`` table takes gsr's default
+    for each key it leaves out but must name ``failed`` and ``hindsight``.
+    Returns ``report``, ``params`` (as run)
     and ``features``. Ctrl-C stops it within a second (nothing written)."""
 
 def embed(
