@@ -58,7 +58,8 @@ def setting_of(method: str) -> dict | None:
     if not words or words[0] != "GSR":
         return None
     params = dict(DEFAULTS)
-    keys = {"b1": "beta1", "b2": "beta2", "share": "auto_share", "a": "alpha", "h": "hindsight"}
+    keys = {"b1": "beta1", "b2": "beta2", "share": "auto_share", "a": "alpha", "h": "hindsight",
+            "still": "still"}
     for word in words[1:]:
         name, _, value = word.partition("=")
         if name not in keys:
@@ -77,16 +78,19 @@ def _settings(text: str) -> list[float | str]:
 
 
 def setting_name(beta1: float, beta2: float | str, alpha: float | str,
-                 hindsight: float = DEFAULTS["hindsight"], auto_share: float | None = None) -> str:
+                 hindsight: float = DEFAULTS["hindsight"], auto_share: float | None = None,
+                 still: float | None = None) -> str:
     """The method name of a GSR setting in results.json: `GSR` and the
     parameters that differ from the paper's (`GSR` alone is the paper's
     settings, as in the Table I runs; `h=` is the hindsight of the values,
     0 in the paper; `share=` the effective share of `b2=auto` where it is
-    not the default 40%)."""
+    not the default 40%; `still=` the threshold of the still frames, which
+    weigh 0, where they are asked for)."""
     parts = [f"{name}={value if value == 'auto' else f'{value:g}'}"
              for name, value, default in (("b1", beta1, DEFAULTS["beta1"]), ("b2", beta2, DEFAULTS["beta2"]),
                                           ("share", auto_share, None),
-                                          ("a", alpha, DEFAULTS["alpha"]), ("h", hindsight, DEFAULTS["hindsight"]))
+                                          ("a", alpha, DEFAULTS["alpha"]), ("h", hindsight, DEFAULTS["hindsight"]),
+                                          ("still", still, None))
              if value != default]
     return " ".join(["GSR"] + parts)
 
@@ -194,6 +198,9 @@ def main() -> None:
     p.add_argument("--auto-share", type=float,
                    help="effective share the settings with beta2 auto aim at, above 0 and at most 1 "
                         "(gsr weight --auto-share; default: 0.4)")
+    p.add_argument("--still", type=float,
+                   help="still frames weigh 0 in every GSR setting: a step to the next frame below this multiple "
+                        "of the median step, above 0 and at most 1 (gsr weight --still; default: off)")
     p.add_argument("--no-bc", action="store_true", help="leave out the BC baseline")
     p.add_argument("--ceiling", action="store_true",
                    help="also train BC on the better demos of --filter-key alone, the better-only ceiling "
@@ -220,7 +227,7 @@ def main() -> None:
                 itertools.product(_numbers(a.beta1), _settings(a.beta2), _settings(a.alpha), [a.hindsight])]
     if a.auto_share is not None and all(s[4] is None for s in settings):
         sys.exit(f"--auto-share {a.auto_share} is the target of --beta2 auto, and no setting's beta2 is auto")
-    methods = ([] if a.no_bc else ["BC"]) + (["labels"] if a.labels else []) + [setting_name(*s) for s in settings]
+    methods = ([] if a.no_bc else ["BC"]) + (["labels"] if a.labels else []) + [setting_name(*s, a.still) for s in settings]
     earlier: dict = {}
     if os.path.exists(a.out):
         if not a.resume:
@@ -248,9 +255,10 @@ def main() -> None:
         if a.labels:
             jobs["labels"] = gsr.TrainJob(data, filter_key=a.filter_key, weights="labels", steps=a.steps)
         for b1, b2, al, h, share in settings:
-            jobs[setting_name(b1, b2, al, h, share)] = gsr.TrainJob(
+            jobs[setting_name(b1, b2, al, h, share, a.still)] = gsr.TrainJob(
                 data, filter_key=a.filter_key, weights="gsr", steps=a.steps,
-                gsr={"beta1": b1, "beta2": b2, "alpha": al, "hindsight": h, "auto_share": share})
+                gsr={"beta1": b1, "beta2": b2, "alpha": al, "hindsight": h, "auto_share": share,
+                     "still": a.still})
         # A resumed study reads the runs recorded under runs/ back.
         ran = protocol.run_methods(backend, a.task, a.out, jobs, pool, eval_seeds, length, a.seeds,
                                    [a.filter_key] + ([ceiling] if ceiling else []),

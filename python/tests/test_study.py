@@ -21,6 +21,9 @@ def test_setting_names_and_demo_lengths(tmp_path):
     assert study.setting_name(0.5, 1.0, 1.0) == "GSR b1=0.5"
     assert study.setting_name(2.0, 0.25, "auto") == "GSR b2=0.25 a=auto"
     assert study.setting_name(2.0, 1.0, 1.0) == "GSR"
+    named = study.setting_name(2.0, "auto", 0.5, 0.5, None, 0.25)
+    assert named == "GSR b2=auto a=0.5 h=0.5 still=0.25"
+    assert study.setting_of(named)["still"] == 0.25
     demos = [demo("better", 10, 0), demo("better", 20, 1), demo("worse", 40, 2)]
     path = tmp_path / "demos.hdf5"
     robomimic_file.write(str(path), demos, {"type": "test", "env_name": "none"})

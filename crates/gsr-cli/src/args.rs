@@ -149,6 +149,13 @@ pub struct SearchArgs {
     /// otherwise and for a report page.
     #[arg(long, default_value_t = GsrParams::default().edges)]
     pub edges: EdgeSearch,
+    /// Still frames weigh 0, an option beyond the paper [default: off, every frame
+    /// weighs what the graph gives it]: a frame whose step to the next frame of its
+    /// demo, in the features, is below Q times the median step (Q above 0, at most
+    /// 1). Pauses are such frames; retries and failed attempts move and keep their
+    /// weight (docs/definition.md, "Still frames"; measured in docs/studies.md).
+    #[arg(long, value_name = "Q")]
+    pub still: Option<f64>,
 }
 
 impl SearchArgs {
@@ -171,6 +178,7 @@ impl SearchArgs {
             failed: self.failed,
             hindsight: self.hindsight,
             edges: self.edges,
+            still: self.still,
         }
     }
 }

@@ -424,6 +424,55 @@ fn auto_share_sets_the_target_of_beta2_auto_and_is_refused_where_unused() {
     assert!(!out.exists() && !path(&dir, "sweep").exists());
 }
 
+/// `--still` weighs the still frames 0 and keeps every other weight of the
+/// run without it; the report counts them, the sidecar records the
+/// threshold, and a threshold out of range is refused with nothing written.
+#[test]
+fn still_frames_weigh_zero_and_the_files_say_so() {
+    let dir = tmp();
+    let input = path(&dir, "d.npz");
+    Npz::demo().write(&input);
+    let (plain, still) = (path(&dir, "plain.npy"), path(&dir, "still.npy"));
+    let (sidecar, report) = (path(&dir, "still.parquet"), path(&dir, "still.json"));
+    ok(&["weight", s(&input), "--out", s(&plain)]);
+    ok(&["weight", s(&input), "--still", "1", "--out", s(&still)]);
+    let res = ok(&[
+        "weight",
+        s(&input),
+        "--still",
+        "1",
+        "--out",
+        s(&sidecar),
+        "--report",
+        s(&report),
+    ]);
+    let stdout = String::from_utf8_lossy(&res.stdout);
+    assert!(stdout.contains("still frames weigh 0"), "{stdout}");
+    let read_npy = |p: &Path| Array1::<f32>::read_npy(File::open(p).unwrap()).unwrap();
+    let (plain, still) = (read_npy(&plain), read_npy(&still));
+    let zeroed = plain
+        .iter()
+        .zip(&still)
+        .filter(|&(p, s)| p != s)
+        .inspect(|&(_, &s)| assert_eq!(s, 0.0, "a changed weight is a still frame's"))
+        .count();
+    let json = read(&report);
+    let counted = json["still"]["frames"].as_u64().unwrap() as usize;
+    assert!(zeroed > 0 && zeroed <= counted, "{zeroed} of {counted}");
+    assert_eq!(json["still"]["still"].as_f64(), Some(1.0));
+    assert_eq!(sidecar_params(&sidecar).still, Some(1.0));
+    let out = path(&dir, "refused.npy");
+    for bad in ["0", "1.5", "NaN"] {
+        let res = gsr(&["weight", s(&input), "--out", s(&out), "--still", bad]);
+        assert_eq!(res.status.code(), Some(1), "{bad}");
+        assert!(
+            String::from_utf8_lossy(&res.stderr).contains("still"),
+            "{bad}"
+        );
+    }
+    assert!(!out.exists());
+}
+
 /// `--ray` itself runs on a local Ray cluster in the Python tests
 /// (test_distributed.py); here, what is refused before any cluster is asked.
 #[test]

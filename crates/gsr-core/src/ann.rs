@@ -529,8 +529,12 @@ mod tests {
                 &NoProgress,
             )
             .unwrap();
-            let rows =
-                ExactRows::gather(&Features::F32(features.view()), &out.vertices.frame).unwrap();
+            let rows = ExactRows::gather(
+                &Features::F32(features.view()),
+                &out.vertices.frame,
+                &mut |_| {},
+            )
+            .unwrap();
             let raw = raw_tolerances(&out.vertices, &rows, 2);
             let estimate = estimated_edges(&rows, 2, &raw, params.tol_neighbors, alpha);
             let edges = out.report.augmented_edges as f64;

@@ -50,12 +50,18 @@ fn exact_d2_slices<T: Copy + Into<f64>>(a: &[T], b: &[T]) -> f64 {
 impl ExactRows {
     /// Reads `features` block by block and keeps the rows `frames` (ascending,
     /// as [`crate::Vertices`] lists them), checking every value on the way,
-    /// so a matrix larger than memory costs only the kept rows.
+    /// so a matrix larger than memory costs only the kept rows. `observe`
+    /// sees every block after its checks, in frame order (the one reading
+    /// serves what else needs every row, such as [`crate::stillness`]).
     ///
     /// Errors: the first non-finite value (by global frame), a reading error
     /// of the source, or blocks that do not tile `0..frames()` in one
     /// precision and dimension.
-    pub fn gather(features: &dyn FrameBlocks, frames: &[usize]) -> Result<Self, GsrError> {
+    pub fn gather(
+        features: &dyn FrameBlocks,
+        frames: &[usize],
+        observe: &mut dyn FnMut(Features<'_>),
+    ) -> Result<Self, GsrError> {
         debug_assert!(frames.windows(2).all(|w| w[0] < w[1]));
         let (dim, total) = (features.dim(), features.frames());
         let bad = |what: String| GsrError::FeatureBlocks(format!("feature blocks: {what}"));
@@ -82,6 +88,7 @@ impl ExactRows {
                     "the block at frame {first} changes precision"
                 )));
             }
+            observe(block);
             while kept < frames.len() && frames[kept] < end {
                 let r = frames[kept] - first;
                 match (&mut *rows, block) {

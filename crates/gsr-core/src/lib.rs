@@ -65,6 +65,7 @@ pub mod saved;
 pub mod search;
 pub mod setting;
 pub mod split;
+pub mod stillness;
 pub mod tolerance;
 pub mod vertices;
 
@@ -88,6 +89,7 @@ pub use crate::report::{Report, StageTimes, Summary};
 pub use crate::saved::SavedSearch;
 pub use crate::setting::Setting;
 pub use crate::split::{ListBlock, ScreenBlock, SplitSearch, tile_lists};
+pub use crate::stillness::{FrameSteps, StillFrames, StillSummary};
 pub use crate::vertices::Vertices;
 
 use crate::distance::{ExactRows, Screening};
@@ -229,6 +231,8 @@ pub struct NeighbourSearch<'a> {
     method: KnnMethod,
     raw_tolerance: Vec<f64>,
     tolerance: Vec<f64>,
+    /// Every frame's step to the next, for [`GsrParams::still`].
+    steps: FrameSteps,
     /// Vertices whose pass-1 lists came from a [`SavedSearch`].
     reused: usize,
     seconds: StageTimes,
@@ -325,7 +329,9 @@ impl<'a> NeighbourSearch<'a> {
         let budget = memory::Budget::current();
         let mut usage = MemoryUse::new(budget);
         let vertices = Vertices::new(episodes, params.stride);
-        let exact = ExactRows::gather(features, &vertices.frame)?;
+        let mut steps = FrameSteps::new(features.frames());
+        let exact =
+            ExactRows::gather(features, &vertices.frame, &mut |block| steps.observe(block))?;
         let screen = match saved {
             None => Screening::new(&exact, vertices.len(), dim),
             Some(saved) => {
@@ -400,6 +406,7 @@ impl<'a> NeighbourSearch<'a> {
             method,
             raw_tolerance,
             tolerance: tol,
+            steps,
             reused: saved.map_or(0, SavedSearch::vertices),
             seconds,
             usage,
@@ -710,7 +717,13 @@ impl<'a> NeighbourSearch<'a> {
             params.failed,
             params.hindsight,
         );
-        let retrieved = self.retrieve(params, &q);
+        let mut retrieved = self.retrieve(params, &q);
+        let still = params
+            .still
+            .map(|still| self.steps.still_frames(episodes, still));
+        if let Some(still) = &still {
+            still.zero(&mut retrieved.frame_weights);
+        }
         seconds.retrieval = t.elapsed().as_secs_f64();
         seconds.total =
             seconds.vertices + seconds.knn + seconds.tolerance + t0.elapsed().as_secs_f64();
@@ -734,7 +747,8 @@ impl<'a> NeighbourSearch<'a> {
             seconds,
             usage,
         };
-        let report = self.report(params, &stages, &distance_to_goal, &retrieved);
+        let mut report = self.report(params, &stages, &distance_to_goal, &retrieved);
+        report.still = still.map(|s| s.summary);
         tracing::info!(
             vertices = report.vertices,
             augmented_edges = report.augmented_edges,
@@ -859,6 +873,7 @@ impl<'a> NeighbourSearch<'a> {
             threads: rayon::current_num_threads(),
             seconds: stages.seconds,
             memory: stages.usage.clone(),
+            still: None,
         };
         summarise_frames(&mut report, &retrieved.frame_weights);
         report

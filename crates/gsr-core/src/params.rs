@@ -277,6 +277,15 @@ pub struct GsrParams {
     /// shows, never its weights; not written when `auto`.
     #[serde(skip_serializing_if = "EdgeSearch::is_auto")]
     pub edges: EdgeSearch,
+    /// Still frames weigh 0 (an option beyond the paper; docs/definition.md,
+    /// "Still frames"; [`crate::stillness`]): a frame whose step to the next
+    /// frame of its episode, in the features, is below `still` times the
+    /// median step. Applied to the frame weights after the retrieval (and
+    /// after `beta2 = auto` chose on them). Above 0 and at most 1; `None`
+    /// (the default) weighs every frame as the graph does. Not written when
+    /// unset.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub still: Option<f64>,
 }
 
 impl Default for GsrParams {
@@ -294,6 +303,7 @@ impl Default for GsrParams {
             failed: FailedEpisodes::Exclude,
             hindsight: DEFAULT_HINDSIGHT,
             edges: EdgeSearch::Auto,
+            still: None,
         }
     }
 }
@@ -430,6 +440,15 @@ impl GsrParams {
                     "is the target of beta2 auto; a fixed beta2 does not use it",
                 );
             }
+        }
+        if let Some(still) = self.still
+            && !(still > 0.0 && still <= 1.0)
+        {
+            return bad(
+                "still",
+                still.to_string(),
+                "must be a multiple of the median step above 0 and at most 1",
+            );
         }
         if self.max_aug_degree == Some(0) {
             return bad(

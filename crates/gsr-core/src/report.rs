@@ -160,6 +160,10 @@ pub struct Report {
     /// (absent from reports written before 0.3).
     #[serde(default)]
     pub memory: crate::MemoryUse,
+    /// The still frames that weigh 0, when the run asked for them
+    /// ([`crate::GsrParams::still`]; absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub still: Option<crate::StillSummary>,
 }
 
 impl Report {
@@ -170,7 +174,7 @@ impl Report {
         format!(
             "frames {} in {} episodes ({} failed), D = {}\n\
              graph: {} vertices, {} dataset edges, {} augmented edges ({} across episodes) at alpha {}{}{}\n\
-             reach goal: {} of {} vertices; dropped units: {}{}\n\
+             reach goal: {} of {} vertices; dropped units: {}{}{}\n\
              {} neighbour search{}: {} neighbour lists rescanned, {} edge balls beyond the candidate lists{}\n\
              Tol  min/median/max: {} / {} / {}\n\
              d    min/median/max: {} / {} / {}\n\
@@ -196,6 +200,9 @@ impl Report {
             self.beta2_choice
                 .as_ref()
                 .map_or(String::new(), |c| format!("; {}", c.describe())),
+            self.still
+                .as_ref()
+                .map_or(String::new(), |s| format!("; {}", s.describe())),
             self.knn,
             if self.reused_vertices > 0 {
                 format!(

@@ -192,7 +192,7 @@ impl SplitSearch {
         crate::check_input(&features, episodes)?;
         let dim = features.dim();
         let vertices = Vertices::new(episodes, params.stride);
-        let exact = ExactRows::gather(&features, &vertices.frame)?;
+        let exact = ExactRows::gather(&features, &vertices.frame, &mut |_| {})?;
         let v = vertices.len();
         let screen = Screening::new(&exact, v, dim);
         let cap = candidate_cap(v, params.knn_size());

@@ -29,6 +29,7 @@ fn params() -> GsrParams {
         failed: gsr_core::FailedEpisodes::Reach,
         hindsight: 0.0,
         edges: gsr_core::EdgeSearch::Auto,
+        still: None,
     }
 }
 

@@ -12,5 +12,6 @@ mod hand_worked;
 mod invariance;
 mod layered;
 mod split;
+mod still;
 mod updates;
 mod versus_brute_force;

@@ -73,6 +73,7 @@ fn small_datasets_all_parameters() {
                 failed: gsr_core::FailedEpisodes::Reach,
                 hindsight: [0.0, 0.5, 1.0][seed as usize % 3],
                 edges: gsr_core::EdgeSearch::Auto,
+                still: None,
             };
             check(&data, &params, &format!("small case {case}"));
             case += 1;

@@ -99,8 +99,9 @@ pub struct StudyRun {
 
 /// The table name of a GSR setting: `GSR a=1 b1=2 b2=1`, with `share=0.3`
 /// after `b2=auto` when it aims at another share than the default,
-/// `h=0.5` when the values have hindsight and `failed=exclude` when failed
-/// episodes are excluded (so no two settings share a name).
+/// `h=0.5` when the values have hindsight, `failed=exclude` when failed
+/// episodes are excluded and `still=0.25` when still frames weigh 0 (so no
+/// two settings share a name).
 pub fn setting_name(p: &GsrParams) -> String {
     let share = p
         .auto_share
@@ -114,8 +115,11 @@ pub fn setting_name(p: &GsrParams) -> String {
         gsr_core::FailedEpisodes::Reach => String::new(),
         other => format!(" failed={other}"),
     };
+    let still = p
+        .still
+        .map_or(String::new(), |still| format!(" still={still}"));
     format!(
-        "GSR a={} b1={} b2={}{share}{hindsight}{failed}",
+        "GSR a={} b1={} b2={}{share}{hindsight}{failed}{still}",
         p.alpha, p.beta1, p.beta2
     )
 }
@@ -386,6 +390,14 @@ mod tests {
         assert_eq!(
             setting_name(&GsrParams::default()),
             "GSR a=0.5 b1=2 b2=auto h=0.5 failed=exclude"
+        );
+        let still = GsrParams {
+            still: Some(0.25),
+            ..GsrParams::default()
+        };
+        assert_eq!(
+            setting_name(&still),
+            "GSR a=0.5 b1=2 b2=auto h=0.5 failed=exclude still=0.25"
         );
     }
 

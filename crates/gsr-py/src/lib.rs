@@ -234,10 +234,12 @@ fn gsr_params(
     failed: &str,
     hindsight: f64,
     auto_share: Option<f64>,
+    still: Option<f64>,
 ) -> PyResult<GsrParams> {
     Ok(GsrParams {
         hindsight,
         auto_share,
+        still,
         failed: failed
             .parse()
             .map_err(|e: String| PyValueError::new_err(format!("failed: {e}")))?,
@@ -335,11 +337,11 @@ pub(crate) fn weights_and_report<'py>(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=SettingArg::alpha(), beta1=2.0, beta2=SettingArg::beta2(), max_aug_degree=None, knn="exact",
-        failed="exclude", hindsight=0.5, auto_share=None, threads=None
+        failed="exclude", hindsight=0.5, auto_share=None, still=None, threads=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
         neighbors=16, alpha=0.5, beta1=2.0, beta2='auto', max_aug_degree=None, knn='exact', \
-        failed='exclude', hindsight=0.5, auto_share=None, threads=None)"
+        failed='exclude', hindsight=0.5, auto_share=None, still=None, threads=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 fn rank_demos<'py>(
@@ -358,6 +360,7 @@ fn rank_demos<'py>(
     failed: &str,
     hindsight: f64,
     auto_share: Option<f64>,
+    still: Option<f64>,
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let params = gsr_params(
@@ -372,6 +375,7 @@ fn rank_demos<'py>(
         failed,
         hindsight,
         auto_share,
+        still,
     )?;
     let (out, episodes) = gsr_run(
         py,
@@ -405,13 +409,13 @@ fn rank_demos<'py>(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=SettingArg::alpha(), beta1=2.0, beta2=SettingArg::beta2(), max_aug_degree=None, knn="exact",
-        failed="exclude", hindsight=0.5, auto_share=None, normalize="none", threads=None, save_search=None,
+        failed="exclude", hindsight=0.5, auto_share=None, still=None, normalize="none", threads=None, save_search=None,
         update_search=None,
         edges="auto", memory=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
         neighbors=16, alpha=0.5, beta1=2.0, beta2='auto', max_aug_degree=None, knn='exact', \
-        failed='exclude', hindsight=0.5, auto_share=None, normalize='none', threads=None, save_search=None, \
+        failed='exclude', hindsight=0.5, auto_share=None, still=None, normalize='none', threads=None, save_search=None, \
         update_search=None, \
         edges='auto', memory=None)"
 )]
@@ -432,6 +436,7 @@ fn compute_weights_py<'py>(
     failed: &str,
     hindsight: f64,
     auto_share: Option<f64>,
+    still: Option<f64>,
     normalize: &str,
     threads: Option<usize>,
     save_search: Option<PathBuf>,
@@ -459,6 +464,7 @@ fn compute_weights_py<'py>(
         failed,
         hindsight,
         auto_share,
+        still,
     )?;
     params.edges = edges
         .parse()

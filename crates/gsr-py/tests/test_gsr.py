@@ -106,6 +106,31 @@ def test_auto_share_equals_the_command_line_and_is_checked(maze, tmp_path):
                 call(x, ends, **kwargs)
 
 
+def test_still_equals_the_command_line_and_zeroes_only_still_frames(maze, tmp_path):
+    """still= is `gsr weight --still`: the command line's weights; the
+    frames whose step is below the threshold (computed here from the
+    features) weigh 0 and every other frame keeps the plain run's weight; a
+    threshold out of (0, 1] is refused by name."""
+    data = gsr.load_dataset(maze)
+    x, ends = data["features"], np.asarray(data["episode_ends"])
+    out = tmp_path / "w.npy"
+    cli("weight", maze, "--still", "0.25", "--out", out)
+    w, report = gsr.compute_weights(x, ends, still=0.25)
+    np.testing.assert_array_equal(w, np.load(out))
+    plain, plain_report = gsr.compute_weights(x, ends)
+    step = np.r_[np.linalg.norm(np.diff(np.asarray(x, float), axis=0), axis=1), np.inf]
+    has_next = np.ones(len(x), bool)
+    has_next[ends - 1] = False
+    still = has_next & (step < 0.25 * np.median(step[has_next]))
+    assert report["still"]["frames"] == still.sum() > 0 and "still" not in plain_report
+    np.testing.assert_array_equal(w[still], 0)
+    np.testing.assert_array_equal(w[~still], plain[~still])
+    for call in (gsr.compute_weights, gsr.rank_demos):
+        for bad in (0.0, 1.5):
+            with pytest.raises(ValueError, match="still"):
+                call(x, ends, still=bad)
+
+
 def test_paper_params_are_the_definitions_and_give_its_weights(npz, tmp_path):
     """paper_params() is the definition's setting (alpha 1, beta2 1, failed
     episodes valued, no hindsight), the other keys the defaults', and its

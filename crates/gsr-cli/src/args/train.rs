@@ -229,7 +229,7 @@ pub struct TrainArgs {
 }
 
 /// The flags of `gsr train` that a job file replaces.
-pub(crate) const JOB_FLAGS: [&str; 43] = [
+pub(crate) const JOB_FLAGS: [&str; 44] = [
     "dataset",
     "format",
     "filter_key",
@@ -267,6 +267,7 @@ pub(crate) const JOB_FLAGS: [&str; 43] = [
     "hindsight",
     "auto_share",
     "edges",
+    "still",
     "alpha",
     "beta1",
     "beta2",

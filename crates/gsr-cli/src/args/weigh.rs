@@ -332,7 +332,7 @@ pub struct ReportCameraArgs {
 
 /// The flags of `gsr weight` that make its job: none may be given with
 /// `--config` (the job file holds them all).
-pub(crate) const WEIGH_JOB_FLAGS: [&str; 33] = [
+pub(crate) const WEIGH_JOB_FLAGS: [&str; 34] = [
     "dataset",
     "format",
     "obs_keys",
@@ -363,6 +363,7 @@ pub(crate) const WEIGH_JOB_FLAGS: [&str; 33] = [
     "hindsight",
     "auto_share",
     "edges",
+    "still",
     "alpha",
     "beta1",
     "beta2",

@@ -27,6 +27,7 @@ def compute_weights(
     failed: Literal["reach", "exclude"] = 'exclude',
     hindsight: float = 0.5,
     auto_share: Optional[float] = None,
+    still: Optional[float] = None,
     normalize: str = "none",
     threads: Optional[int] = None,
     save_search: Optional[PathLike] = None,
@@ -56,7 +57,10 @@ def compute_weights(
     the graph's shortest path (``gsr weight --hindsight``). ``auto_share``
     (above 0, at most 1; default None, 40%) is the effective share
     ``beta2="auto"`` aims at (``gsr weight --auto-share``); a fixed beta2
-    refuses it. The paper's
+    refuses it. ``still`` (above 0, at most 1; default None, off) weighs 0
+    the frames whose step to the next frame is below ``still`` times the
+    median step (``gsr weight --still``; ``report["still"]`` counts them).
+    The paper's
     settings are ``alpha=1.0, beta2=1.0, failed="reach", hindsight=0.0``.
     ``normalize="mean1"`` rescales the weights to mean 1. The GIL is released
     while the weights are computed; ``threads`` limits the worker threads.
@@ -90,6 +94,7 @@ def rank_demos(
     failed: Literal["reach", "exclude"] = 'exclude',
     hindsight: float = 0.5,
     auto_share: Optional[float] = None,
+    still: Optional[float] = None,
     threads: Optional[int] = None,
 ) -> list[dict[str, Any]]:
     """The episodes ranked by their GSR weights, best first (``gsr rank``).

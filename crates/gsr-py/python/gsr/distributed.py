@@ -110,7 +110,7 @@ def _run_pairs(task, blocks, extra, seconds, stage=None):
 
 # Parameters that are unset by default, so :func:`gsr.default_params` leaves
 # them out.
-_UNSET_BY_DEFAULT = ("auto_share",)
+_UNSET_BY_DEFAULT = ("auto_share", "still")
 
 
 def _settings(params: dict) -> dict:
@@ -255,7 +255,7 @@ def compute_weights(
     Takes what :func:`gsr.compute_weights` takes (``features`` frames x D,
     ``episode_ends``, ``success``, the GSR keywords ``stride``,
     ``tol_neighbors``, ``neighbors``, ``alpha``, ``beta1``, ``beta2``,
-    ``max_aug_degree``, ``failed``, ``hindsight``, ``auto_share``; the search is exact) and returns the same
+    ``max_aug_degree``, ``failed``, ``hindsight``, ``auto_share``, ``still``; the search is exact) and returns the same
     ``(weights, report)``, with the same weights. ``address``: the cluster to
     join (default: the one this process is connected to, else a local Ray
     started for the call and stopped after it). ``blocks``: blocks of
@@ -347,6 +347,9 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"share of the own continuation's waste charged to a value, 0 to 1 [default: {d['hindsight']}]")
     p.add_argument("--auto-share", type=float,
                    help="the effective share --beta2 auto aims at, above 0 and at most 1 [default: 0.4]")
+    p.add_argument("--still", type=float,
+                   help="still frames (step to the next below this multiple of the median step, "
+                        "above 0 and at most 1) weigh 0 [default: off]")
     p.add_argument("--normalize", choices=["none", "mean1"], default="none", help="[default: none]")
     return p
 
@@ -391,6 +394,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         failed=args.failed,
         hindsight=args.hindsight,
         auto_share=args.auto_share,
+        still=args.still,
     )
     w, report = compute_weights(
         data["features"],

@@ -1,0 +1,143 @@
+//! Still frames (`GsrParams::still`): the frames whose step is below the
+//! threshold, found here by a plain transcription of the definition, weigh
+//! 0 and every other weight is the run's without the option.
+
+use gsr_core::GsrParams;
+
+use crate::common::{Data, random_walks};
+
+/// Walks in which every third episode stands still for four frames at a
+/// third of its length (a pause: the same row repeated).
+fn walks_with_pauses(seed: u64) -> Data {
+    let walks = random_walks(seed, 9, 20..40, 3, 0.0, 4);
+    let mut data = Data {
+        x: Vec::new(),
+        ends: Vec::new(),
+        success: walks.success.clone(),
+    };
+    let mut start = 0;
+    for (e, &end) in walks.ends.iter().enumerate() {
+        let rows = &walks.x[start..end];
+        for (t, row) in rows.iter().enumerate() {
+            data.x.push(row.clone());
+            if e % 3 == 0 && t == rows.len() / 3 {
+                data.x.extend(std::iter::repeat_n(row.clone(), 4));
+            }
+        }
+        data.ends.push(data.x.len());
+        start = end;
+    }
+    data
+}
+
+/// The still frames by the definition: a frame with a next frame in its
+/// episode whose step is below `still` times the median of those steps.
+fn still_by_definition(data: &Data, still: f64) -> Vec<bool> {
+    let last: Vec<bool> = (0..data.x.len())
+        .map(|f| data.ends.contains(&(f + 1)))
+        .collect();
+    let step = |f: usize| {
+        data.x[f]
+            .iter()
+            .zip(&data.x[f + 1])
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let mut steps: Vec<f64> = (0..data.x.len()).filter(|&f| !last[f]).map(step).collect();
+    steps.sort_by(f64::total_cmp);
+    let n = steps.len();
+    let median = if n % 2 == 1 {
+        steps[n / 2]
+    } else {
+        0.5 * (steps[n / 2 - 1] + steps[n / 2])
+    };
+    (0..data.x.len())
+        .map(|f| !last[f] && step(f) < still * median)
+        .collect()
+}
+
+#[test]
+fn still_frames_weigh_zero_and_every_other_weight_is_kept() {
+    for seed in 0..4 {
+        let data = walks_with_pauses(seed);
+        for params in [GsrParams::default(), GsrParams::paper()] {
+            let plain = data.run(&params);
+            for still in [0.25, 1.0] {
+                let run = data.run(&GsrParams {
+                    still: Some(still),
+                    ..params.clone()
+                });
+                let expected = still_by_definition(&data, still);
+                let count = expected.iter().filter(|&&s| s).count();
+                assert!(count > 0, "seed {seed}: the pauses are still");
+                for (f, &is_still) in expected.iter().enumerate() {
+                    let want = if is_still {
+                        0.0
+                    } else {
+                        plain.frame_weights[f]
+                    };
+                    assert_eq!(
+                        run.frame_weights[f], want,
+                        "seed {seed}, still {still}, frame {f}"
+                    );
+                }
+                assert_eq!(run.vertex_weights, plain.vertex_weights, "seed {seed}");
+                assert_eq!(
+                    run.report.beta2, plain.report.beta2,
+                    "chosen before the still frames"
+                );
+                let summary = run.report.still.expect("the report says what was still");
+                assert_eq!(summary.frames, count);
+                assert_eq!(summary.still, still);
+                assert_eq!(plain.report.still, None);
+            }
+        }
+    }
+}
+
+#[test]
+fn the_pauses_are_found_at_a_quarter_of_the_median() {
+    let data = walks_with_pauses(7);
+    let still = still_by_definition(&data, 0.25);
+    // The four repeated rows of each pause and the row they repeat step 0.
+    let mut start = 0;
+    for (e, &end) in data.ends.iter().enumerate() {
+        if e % 3 == 0 {
+            let at = start + (end - start - 4) / 3;
+            assert!(still[at..at + 4].iter().all(|&s| s), "episode {e}");
+        }
+        start = end;
+    }
+}
+
+#[test]
+fn a_threshold_out_of_range_is_refused_by_name() {
+    for bad in [0.0, -0.5, 1.5, f64::NAN, f64::INFINITY] {
+        let error = GsrParams {
+            still: Some(bad),
+            ..GsrParams::default()
+        }
+        .validate()
+        .unwrap_err()
+        .to_string();
+        assert!(error.contains("still"), "{bad}: {error}");
+    }
+    let at_one = GsrParams {
+        still: Some(1.0),
+        ..GsrParams::default()
+    };
+    assert!(at_one.validate().is_ok());
+}
+
+#[test]
+fn unset_it_is_not_written_and_set_it_reads_back() {
+    let plain = serde_json::to_string(&GsrParams::default()).unwrap();
+    assert!(!plain.contains("still"), "{plain}");
+    let set = GsrParams {
+        still: Some(0.25),
+        ..GsrParams::default()
+    };
+    let text = serde_json::to_string(&set).unwrap();
+    assert_eq!(serde_json::from_str::<GsrParams>(&text).unwrap(), set);
+}
