@@ -200,7 +200,7 @@ def main() -> None:
                         "(gsr weight --auto-share; default: 0.4)")
     p.add_argument("--still", type=float,
                    help="still frames weigh 0 in every GSR setting: a step to the next frame below this multiple "
-                        "of the median step, above 0 and at most 1 (gsr weight --still; default: off)")
+                        "of the neighbours' median step, above 0 and at most 1 (gsr weight --still; default: off)")
     p.add_argument("--no-bc", action="store_true", help="leave out the BC baseline")
     p.add_argument("--ceiling", action="store_true",
                    help="also train BC on the better demos of --filter-key alone, the better-only ceiling "

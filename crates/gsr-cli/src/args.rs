@@ -151,8 +151,9 @@ pub struct SearchArgs {
     pub edges: EdgeSearch,
     /// Still frames weigh 0, an option beyond the paper [default: off, every frame
     /// weighs what the graph gives it]: a frame whose step to the next frame of its
-    /// demo, in the features, is below Q times the median step (Q above 0, at most
-    /// 1). Pauses are such frames; retries and failed attempts move and keep their
+    /// demo, in the features, is below Q times the median step of the frames of its
+    /// vertex's K retrieval neighbours, the pace of the states near it (Q above 0, at
+    /// most 1). Pauses are such frames; retries and failed attempts move and keep their
     /// weight (docs/definition.md, "Still frames"; measured in docs/studies.md).
     #[arg(long, value_name = "Q")]
     pub still: Option<f64>,

@@ -718,9 +718,11 @@ impl<'a> NeighbourSearch<'a> {
             params.hindsight,
         );
         let mut retrieved = self.retrieve(params, &q);
-        let still = params
-            .still
-            .map(|still| self.steps.still_frames(episodes, still));
+        let still = params.still.map(|still| {
+            let (vertices, knn) = (&self.vertices, &self.knn);
+            self.steps
+                .still_frames(episodes, vertices, knn, params.neighbors, still)
+        });
         if let Some(still) = &still {
             still.zero(&mut retrieved.frame_weights);
         }

@@ -280,7 +280,8 @@ pub struct GsrParams {
     /// Still frames weigh 0 (an option beyond the paper; docs/definition.md,
     /// "Still frames"; [`crate::stillness`]): a frame whose step to the next
     /// frame of its episode, in the features, is below `still` times the
-    /// median step. Applied to the frame weights after the retrieval (and
+    /// median step of the frames of its vertex's retrieval neighbours (§7).
+    /// Applied to the frame weights after the retrieval (and
     /// after `beta2 = auto` chose on them). Above 0 and at most 1; `None`
     /// (the default) weighs every frame as the graph does. Not written when
     /// unset.

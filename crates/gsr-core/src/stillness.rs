@@ -1,19 +1,25 @@
 //! Still frames, an option beyond the paper (docs/definition.md, "Still
 //! frames"): a frame whose step to the next frame of its episode, in the
 //! features the graph is built on, is below `still` times the median step
-//! weighs 0 ([`GsrParams::still`](crate::GsrParams::still)).
+//! of the states near it (the frames of its vertex's retrieval neighbours)
+//! weighs 0
+//! ([`GsrParams::still`](crate::GsrParams::still)).
 //!
 //! Why: the values charge a pause only the few steps it lasts, so its
 //! frames keep most of a useful frame's weight, and a policy that learns
-//! them learns to stand still. The labelled pauses of the scripted
-//! operators are the frames of smallest step (docs/studies.md), which this
-//! finds without labels. Retries and failed attempts move, so they keep the
-//! weight the graph gives them.
+//! them learns to stand still. The reference is local because how fast a
+//! demo moves depends on where it is: a slow approach, where only the
+//! gripper moves, is the task's pace there, not a pause, and a median over
+//! the whole dataset would call it still. Retries and failed attempts move,
+//! so they keep the weight the graph gives them.
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::input::{Episodes, Features};
+use crate::knn::Knn;
 use crate::report::Summary;
+use crate::vertices::Vertices;
 
 /// The Euclidean step `|x(f+1) - x(f)|` from every frame to the next row of
 /// the feature matrix, gathered block by block as the features are read
@@ -62,17 +68,58 @@ impl FrameSteps {
         }
     }
 
-    /// The still frames at threshold `still` (a multiple of the median step
-    /// over every frame that has a next frame in its episode): a frame is
-    /// still when its step is below `still * median`. An episode's last
-    /// frame is never still; a zero median (most frames repeat the one
-    /// before) finds none.
-    pub fn still_frames(&self, episodes: &Episodes, still: f64) -> StillFrames {
+    /// The still frames at threshold `still`: frame `f`, owned by vertex
+    /// `v` (§1), is still when its step is below `still` times the median
+    /// step of the frames owned by `v`'s `neighbors` nearest other vertices
+    /// (§7's retrieval set, of any episode). Only frames with a next frame
+    /// in their episode have a step: an episode's last frame is never
+    /// still, nor is a frame whose neighbours own no frame with a step, and
+    /// a zero median finds none (a pause longer than about half the
+    /// neighbourhood, whose own vertices then make up most of it).
+    pub fn still_frames(
+        &self,
+        episodes: &Episodes,
+        vertices: &Vertices,
+        knn: &Knn,
+        neighbors: usize,
+        still: f64,
+    ) -> StillFrames {
         let mut has_next = vec![true; episodes.frames()];
         for e in 0..episodes.len() {
             has_next[episodes.frame_range(e).end - 1] = false;
         }
-        let median = Summary::of(
+        let owned = |u: usize| {
+            let end = if vertices.is_last(u) {
+                vertices.frame[u] + 1
+            } else {
+                vertices.frame[u + 1]
+            };
+            vertices.frame[u]..end
+        };
+        let reference: Vec<Option<f64>> = (0..vertices.len())
+            .into_par_iter()
+            .map(|v| {
+                let steps = knn
+                    .row(v)
+                    .0
+                    .iter()
+                    .map(|&u| u as usize)
+                    .filter(|&u| u != v)
+                    .take(neighbors)
+                    .flat_map(owned)
+                    .filter(|&f| has_next[f])
+                    .map(|f| self.steps[f]);
+                Summary::of(steps).median
+            })
+            .collect();
+        let owner = vertices.owner_of_frames(episodes.frames());
+        let frames: Vec<bool> = (0..episodes.frames())
+            .map(|f| {
+                has_next[f]
+                    && reference[owner[f] as usize].is_some_and(|r| self.steps[f] < still * r)
+            })
+            .collect();
+        let median_step = Summary::of(
             self.steps
                 .iter()
                 .zip(&has_next)
@@ -81,17 +128,11 @@ impl FrameSteps {
         )
         .median
         .unwrap_or(0.0);
-        let threshold = still * median;
-        let frames: Vec<bool> = has_next
-            .iter()
-            .enumerate()
-            .map(|(f, &n)| n && self.steps[f] < threshold)
-            .collect();
         StillFrames {
             summary: StillSummary {
                 still,
-                median_step: median,
-                threshold,
+                median_step,
+                unreferenced_vertices: reference.iter().filter(|r| r.is_none()).count(),
                 frames: frames.iter().filter(|&&s| s).count(),
             },
             frames,
@@ -122,12 +163,16 @@ impl StillFrames {
 /// What a run with still frames reports of them.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct StillSummary {
-    /// The threshold as a multiple of the median step ([`crate::GsrParams::still`]).
+    /// The threshold as a multiple of the neighbours' median step
+    /// ([`crate::GsrParams::still`]).
     pub still: f64,
-    /// The median step between consecutive frames of an episode.
+    /// The median step between consecutive frames of an episode over the
+    /// whole dataset (for scale; the threshold of each frame is its
+    /// neighbours').
     pub median_step: f64,
-    /// `still * median_step`: frames whose step is below it weigh 0.
-    pub threshold: f64,
+    /// Vertices whose retrieval set owns no frame with a step: their
+    /// frames are never still.
+    pub unreferenced_vertices: usize,
     /// How many frames are still.
     pub frames: usize,
 }
@@ -136,8 +181,8 @@ impl StillSummary {
     /// One line for the printed summary.
     pub fn describe(&self) -> String {
         format!(
-            "{} still frames weigh 0 (step below {} x the median step {:.4})",
-            self.frames, self.still, self.median_step
+            "{} still frames weigh 0 (step below {} x their neighbours' median step)",
+            self.frames, self.still
         )
     }
 }
@@ -159,44 +204,12 @@ mod tests {
     }
 
     #[test]
-    fn a_pause_is_still_and_an_episode_end_never_is() {
-        // Episode 0 moves by 1 per frame but stands still at frames 2-3;
-        // episode 1 moves by 1 but stops at its end (frame 9 repeats 8).
-        let x = [0., 1., 2., 2., 2., 3., 10., 11., 12., 12.];
-        let episodes = Episodes::new(&[6, 10], 10, None).unwrap();
-        let still = steps_of(&x, &[10]).still_frames(&episodes, 0.25);
-        // Steps with a next frame: 1 1 0 0 1 | 1 1 0 (frame 5 and 9 are last).
-        assert_eq!(still.summary.median_step, 1.0);
-        assert_eq!(still.summary.threshold, 0.25);
-        let expected = [
-            false, false, true, true, false, false, false, false, true, false,
-        ];
-        assert_eq!(still.frames, expected);
-        assert_eq!(still.summary.frames, 3);
-        let mut w = vec![1.0; 10];
-        still.zero(&mut w);
-        assert_eq!(w, [1., 1., 0., 0., 1., 1., 1., 1., 0., 1.]);
-    }
-
-    #[test]
     fn blocks_give_the_steps_of_the_whole_matrix() {
         let x: Vec<f32> = (0..50).map(|t| ((t * 7) % 11) as f32 * 0.3).collect();
-        let episodes = Episodes::new(&[20, 50], 50, None).unwrap();
         let whole = steps_of(&x, &[50]);
         let split = steps_of(&x, &[1, 7, 20, 21, 50]);
         assert_eq!(whole.steps, split.steps);
-        assert_eq!(
-            whole.still_frames(&episodes, 0.5),
-            split.still_frames(&episodes, 0.5)
-        );
-    }
-
-    #[test]
-    fn a_zero_median_finds_no_still_frame() {
-        let x = [1., 1., 1., 1., 2.];
-        let episodes = Episodes::new(&[5], 5, None).unwrap();
-        let still = steps_of(&x, &[5]).still_frames(&episodes, 1.0);
-        assert_eq!(still.summary.median_step, 0.0);
-        assert_eq!(still.summary.frames, 0);
+        assert_eq!(whole.steps.len(), 49);
+        assert_eq!(whole.steps[0], (0.0f64 - 2.1f32 as f64).abs());
     }
 }

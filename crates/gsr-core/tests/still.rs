@@ -2,7 +2,7 @@
 //! threshold, found here by a plain transcription of the definition, weigh
 //! 0 and every other weight is the run's without the option.
 
-use gsr_core::GsrParams;
+use gsr_core::{GsrOutput, GsrParams};
 
 use crate::common::{Data, random_walks};
 
@@ -30,12 +30,13 @@ fn walks_with_pauses(seed: u64) -> Data {
     data
 }
 
-/// The still frames by the definition: a frame with a next frame in its
-/// episode whose step is below `still` times the median of those steps.
-fn still_by_definition(data: &Data, still: f64) -> Vec<bool> {
-    let last: Vec<bool> = (0..data.x.len())
-        .map(|f| data.ends.contains(&(f + 1)))
-        .collect();
+/// The still frames by the definition, given the run's neighbour lists
+/// (checked against brute force elsewhere) and vertices: a frame with a
+/// next frame in its episode whose step is below `still` times the median
+/// step of the frames owned by its vertex's `K` nearest other vertices.
+fn still_by_definition(data: &Data, run: &GsrOutput, neighbors: usize, still: f64) -> Vec<bool> {
+    let frames = data.x.len();
+    let has_next: Vec<bool> = (0..frames).map(|f| !data.ends.contains(&(f + 1))).collect();
     let step = |f: usize| {
         data.x[f]
             .iter()
@@ -44,16 +45,38 @@ fn still_by_definition(data: &Data, still: f64) -> Vec<bool> {
             .sum::<f64>()
             .sqrt()
     };
-    let mut steps: Vec<f64> = (0..data.x.len()).filter(|&f| !last[f]).map(step).collect();
-    steps.sort_by(f64::total_cmp);
-    let n = steps.len();
-    let median = if n % 2 == 1 {
-        steps[n / 2]
-    } else {
-        0.5 * (steps[n / 2 - 1] + steps[n / 2])
+    let vertices = &run.vertices;
+    let owner = vertices.owner_of_frames(frames);
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        (n > 0).then(|| {
+            if n % 2 == 1 {
+                v[n / 2]
+            } else {
+                0.5 * (v[n / 2 - 1] + v[n / 2])
+            }
+        })
     };
-    (0..data.x.len())
-        .map(|f| !last[f] && step(f) < still * median)
+    let reference: Vec<Option<f64>> = (0..vertices.len())
+        .map(|v| {
+            let (idx, _) = run.knn.row(v);
+            let others: Vec<usize> = idx
+                .iter()
+                .map(|&u| u as usize)
+                .filter(|&u| u != v)
+                .take(neighbors)
+                .collect();
+            median(
+                (0..frames)
+                    .filter(|&f| has_next[f] && others.contains(&(owner[f] as usize)))
+                    .map(step)
+                    .collect(),
+            )
+        })
+        .collect();
+    (0..frames)
+        .map(|f| has_next[f] && reference[owner[f] as usize].is_some_and(|r| step(f) < still * r))
         .collect()
 }
 
@@ -68,7 +91,7 @@ fn still_frames_weigh_zero_and_every_other_weight_is_kept() {
                     still: Some(still),
                     ..params.clone()
                 });
-                let expected = still_by_definition(&data, still);
+                let expected = still_by_definition(&data, &run, params.neighbors, still);
                 let count = expected.iter().filter(|&&s| s).count();
                 assert!(count > 0, "seed {seed}: the pauses are still");
                 for (f, &is_still) in expected.iter().enumerate() {
@@ -97,18 +120,43 @@ fn still_frames_weigh_zero_and_every_other_weight_is_kept() {
 }
 
 #[test]
-fn the_pauses_are_found_at_a_quarter_of_the_median() {
-    let data = walks_with_pauses(7);
-    let still = still_by_definition(&data, 0.25);
-    // The four repeated rows of each pause and the row they repeat step 0.
+fn the_pauses_are_still_and_a_slow_stretch_that_every_demo_shares_is_not() {
+    // Walks that all move at a tenth of their speed over their first fifth
+    // (the task's pace there, as in an approach), then as before, and
+    // pause as above (the pauses lie beyond the slow stretch).
+    let mut data = walks_with_pauses(7);
+    let mut start = 0;
+    for &end in &data.ends.clone() {
+        let slow = (end - start) / 5;
+        let original: Vec<Vec<f64>> = data.x[start..end].to_vec();
+        for t in 1..(end - start) {
+            let scale = if t <= slow { 0.1 } else { 1.0 };
+            let row: Vec<f64> = (0..original[t].len())
+                .map(|k| data.x[start + t - 1][k] + scale * (original[t][k] - original[t - 1][k]))
+                .collect();
+            data.x[start + t] = row;
+        }
+        start = end;
+    }
+    let params = GsrParams {
+        still: Some(0.25),
+        ..GsrParams::default()
+    };
+    let run = data.run(&params);
+    let still = still_by_definition(&data, &run, params.neighbors, 0.25);
     let mut start = 0;
     for (e, &end) in data.ends.iter().enumerate() {
         if e % 3 == 0 {
             let at = start + (end - start - 4) / 3;
-            assert!(still[at..at + 4].iter().all(|&s| s), "episode {e}");
+            assert!(
+                still[at..at + 4].iter().all(|&s| s),
+                "episode {e}: the pause"
+            );
         }
         start = end;
     }
+    let share = still.iter().filter(|&&s| s).count() as f64 / still.len() as f64;
+    assert!(share < 0.1, "the slow stretch is not still: {share}");
 }
 
 #[test]

@@ -107,24 +107,23 @@ def test_auto_share_equals_the_command_line_and_is_checked(maze, tmp_path):
 
 
 def test_still_equals_the_command_line_and_zeroes_only_still_frames(maze, tmp_path):
-    """still= is `gsr weight --still`: the command line's weights; the
-    frames whose step is below the threshold (computed here from the
-    features) weigh 0 and every other frame keeps the plain run's weight; a
-    threshold out of (0, 1] is refused by name."""
+    """still= is `gsr weight --still`: the command line's weights; the only
+    weights it changes become 0, and they are frames that move less than
+    the frame before the next (crates/gsr-core/tests/still.rs checks the
+    definition itself); a threshold out of (0, 1] is refused by name."""
     data = gsr.load_dataset(maze)
     x, ends = data["features"], np.asarray(data["episode_ends"])
     out = tmp_path / "w.npy"
-    cli("weight", maze, "--still", "0.25", "--out", out)
-    w, report = gsr.compute_weights(x, ends, still=0.25)
+    cli("weight", maze, "--still", "1", "--out", out)
+    w, report = gsr.compute_weights(x, ends, still=1.0)
     np.testing.assert_array_equal(w, np.load(out))
     plain, plain_report = gsr.compute_weights(x, ends)
+    changed = w != plain
+    assert 0 < changed.sum() <= report["still"]["frames"] and "still" not in plain_report
+    np.testing.assert_array_equal(w[changed], 0)
     step = np.r_[np.linalg.norm(np.diff(np.asarray(x, float), axis=0), axis=1), np.inf]
-    has_next = np.ones(len(x), bool)
-    has_next[ends - 1] = False
-    still = has_next & (step < 0.25 * np.median(step[has_next]))
-    assert report["still"]["frames"] == still.sum() > 0 and "still" not in plain_report
-    np.testing.assert_array_equal(w[still], 0)
-    np.testing.assert_array_equal(w[~still], plain[~still])
+    step[ends - 1] = np.inf
+    assert np.median(step[changed]) < np.median(step[np.isfinite(step)])
     for call in (gsr.compute_weights, gsr.rank_demos):
         for bad in (0.0, 1.5):
             with pytest.raises(ValueError, match="still"):

@@ -59,7 +59,8 @@ def compute_weights(
     ``beta2="auto"`` aims at (``gsr weight --auto-share``); a fixed beta2
     refuses it. ``still`` (above 0, at most 1; default None, off) weighs 0
     the frames whose step to the next frame is below ``still`` times the
-    median step (``gsr weight --still``; ``report["still"]`` counts them).
+    median step of their vertex's retrieval neighbours' frames (``gsr weight
+    --still``; ``report["still"]`` counts them).
     The paper's
     settings are ``alpha=1.0, beta2=1.0, failed="reach", hindsight=0.0``.
     ``normalize="mean1"`` rescales the weights to mean 1. The GIL is released

@@ -348,8 +348,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--auto-share", type=float,
                    help="the effective share --beta2 auto aims at, above 0 and at most 1 [default: 0.4]")
     p.add_argument("--still", type=float,
-                   help="still frames (step to the next below this multiple of the median step, "
-                        "above 0 and at most 1) weigh 0 [default: off]")
+                   help="still frames (step to the next below this multiple of the neighbours' "
+                        "median step, above 0 and at most 1) weigh 0 [default: off]")
     p.add_argument("--normalize", choices=["none", "mean1"], default="none", help="[default: none]")
     return p
 
