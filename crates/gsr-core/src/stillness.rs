@@ -210,6 +210,6 @@ mod tests {
         let split = steps_of(&x, &[1, 7, 20, 21, 50]);
         assert_eq!(whole.steps, split.steps);
         assert_eq!(whole.steps.len(), 49);
-        assert_eq!(whole.steps[0], (0.0f64 - 2.1f32 as f64).abs());
+        assert_eq!(whole.steps[0], (x[1] as f64 - x[0] as f64).abs());
     }
 }
