@@ -88,14 +88,6 @@ impl FrameSteps {
         for e in 0..episodes.len() {
             has_next[episodes.frame_range(e).end - 1] = false;
         }
-        let owned = |u: usize| {
-            let end = if vertices.is_last(u) {
-                vertices.frame[u] + 1
-            } else {
-                vertices.frame[u + 1]
-            };
-            vertices.frame[u]..end
-        };
         let reference: Vec<Option<f64>> = (0..vertices.len())
             .into_par_iter()
             .map(|v| {
@@ -106,7 +98,7 @@ impl FrameSteps {
                     .map(|&u| u as usize)
                     .filter(|&u| u != v)
                     .take(neighbors)
-                    .flat_map(owned)
+                    .flat_map(|u| vertices.owned_frames(u))
                     .filter(|&f| has_next[f])
                     .map(|f| self.steps[f]);
                 Summary::of(steps).median

@@ -71,17 +71,22 @@ impl Vertices {
         self.first[self.episode[v] as usize] == v
     }
 
-    /// The vertex owning every frame (§1): a vertex owns the frames from its
-    /// own up to the next vertex's frame; the final vertex owns only the final frame.
+    /// The frames vertex `v` owns (§1): from its own up to the next
+    /// vertex's frame; the final vertex of an episode owns only the final frame.
+    pub fn owned_frames(&self, v: usize) -> std::ops::Range<usize> {
+        let end = if self.is_last(v) {
+            self.frame[v] + 1
+        } else {
+            self.frame[v + 1]
+        };
+        self.frame[v]..end
+    }
+
+    /// The vertex owning every frame ([`Vertices::owned_frames`]).
     pub fn owner_of_frames(&self, frames: usize) -> Vec<u32> {
         let mut owner = Vec::with_capacity(frames);
         for v in 0..self.len() {
-            let end = if self.is_last(v) {
-                self.frame[v] + 1
-            } else {
-                self.frame[v + 1]
-            };
-            owner.resize(end, v as u32);
+            owner.resize(self.owned_frames(v).end, v as u32);
         }
         debug_assert_eq!(owner.len(), frames);
         owner
