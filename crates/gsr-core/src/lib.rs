@@ -231,8 +231,9 @@ pub struct NeighbourSearch<'a> {
     method: KnnMethod,
     raw_tolerance: Vec<f64>,
     tolerance: Vec<f64>,
-    /// Every frame's step to the next, for [`GsrParams::still`].
-    steps: FrameSteps,
+    /// Every frame's step to the next, kept when the search's parameters
+    /// ask for [`GsrParams::still`] ([`SearchKey::frame_steps`]).
+    steps: Option<FrameSteps>,
     /// Vertices whose pass-1 lists came from a [`SavedSearch`].
     reused: usize,
     seconds: StageTimes,
@@ -321,17 +322,25 @@ impl<'a> NeighbourSearch<'a> {
         params.validate()?;
         check_input(features, episodes)?;
         let dim = features.dim();
+        let key = params.search_key();
         memory::check_run_fits(
             features.frames(),
             dim,
             Vertices::count(episodes, params.stride),
+            key.frame_steps,
         )?;
         let budget = memory::Budget::current();
         let mut usage = MemoryUse::new(budget);
         let vertices = Vertices::new(episodes, params.stride);
-        let mut steps = FrameSteps::new(features.frames());
-        let exact =
-            ExactRows::gather(features, &vertices.frame, &mut |block| steps.observe(block))?;
+        let mut steps = key.frame_steps.then(|| FrameSteps::new(features.frames()));
+        let exact = ExactRows::gather(features, &vertices.frame, &mut |block| {
+            if let Some(steps) = &mut steps {
+                steps.observe(block);
+            }
+        })?;
+        if let Some(steps) = &mut steps {
+            steps.finish(episodes);
+        }
         let screen = match saved {
             None => Screening::new(&exact, vertices.len(), dim),
             Some(saved) => {
@@ -529,8 +538,13 @@ impl<'a> NeighbourSearch<'a> {
         unfit: Option<&'static str>,
     ) -> Result<(), GsrError> {
         let budget = self.usage.budget();
-        let floor = memory::run_parts(self.frames, self.dim, self.vertices.len())
-            .expect("counted when the search began");
+        let floor = memory::run_parts(
+            self.frames,
+            self.dim,
+            self.vertices.len(),
+            self.steps.is_some(),
+        )
+        .expect("counted when the search began");
         let floor_bytes: u64 = floor.iter().map(|p| p.1).sum();
         // Every pair listed would still fit: nothing to estimate.
         let v = self.vertices.len() as f64;
@@ -719,9 +733,10 @@ impl<'a> NeighbourSearch<'a> {
         );
         let mut retrieved = self.retrieve(params, &q);
         let still = params.still.map(|still| {
-            let (vertices, knn) = (&self.vertices, &self.knn);
             self.steps
-                .still_frames(episodes, vertices, knn, params.neighbors, still)
+                .as_ref()
+                .expect("the search key asks for the steps of a still setting")
+                .still_frames(vertices, &self.knn, params.neighbors, still)
         });
         if let Some(still) = &still {
             still.zero(&mut retrieved.frame_weights);
@@ -772,17 +787,22 @@ impl<'a> NeighbourSearch<'a> {
     }
 
     /// Refuses `params` that are invalid or ask for another neighbour
-    /// search than the one made (stride, `K`, `M`, exact or approximate).
+    /// search than the one made (stride, `K`, `M`, exact or approximate,
+    /// with or without the frames' steps: [`GsrParams::search_key`]).
     fn check_reusable_for(&self, params: &GsrParams) -> Result<(), GsrError> {
         params.validate()?;
         if params.search_key() != self.searched.search_key() {
             return Err(GsrError::InvalidParameter {
-                name: "stride/neighbors/tol_neighbors/knn",
+                name: "stride/neighbors/tol_neighbors/knn/still",
                 value: format!(
-                    "{}/{}/{}/{}",
-                    params.stride, params.neighbors, params.tol_neighbors, params.knn
+                    "{}/{}/{}/{}/{}",
+                    params.stride,
+                    params.neighbors,
+                    params.tol_neighbors,
+                    params.knn,
+                    params.still.map_or("off".into(), |q| q.to_string())
                 ),
-                reason: "a reused neighbour search fixes them",
+                reason: "a reused neighbour search fixes them (still: on or off, whether it kept the frames' steps)",
             });
         }
         Ok(())

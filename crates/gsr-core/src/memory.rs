@@ -179,20 +179,32 @@ impl MemoryUse {
 /// columns with `vertices` vertices, by part: the vertex rows (at least f32)
 /// and their f32 screening rows, the pass-1 candidate lists (64 values and
 /// indices, twice while merging), and the per-frame weights (f64 and the f32
-/// copy). The stages' other structures come on top; this only has to catch
-/// sizes that cannot fit. `None` when the count overflows.
-pub fn run_parts(frames: usize, dim: usize, vertices: usize) -> Option<[(&'static str, u64); 3]> {
+/// copy), with `frame_steps` also every frame's step to the next and whether
+/// it has one ([`crate::FrameSteps`], for [`crate::GsrParams::still`]). The
+/// stages' other structures come on top; this only has to catch sizes that
+/// cannot fit. `None` when the count overflows.
+pub fn run_parts(
+    frames: usize,
+    dim: usize,
+    vertices: usize,
+    frame_steps: bool,
+) -> Option<[(&'static str, u64); 3]> {
     let v = vertices as u64;
+    let (per_frame, name) = if frame_steps {
+        (12 + 9, "frame weights and steps")
+    } else {
+        (12, "frame weights")
+    };
     Some([
         ("vertex rows", v.checked_mul((dim as u64).checked_mul(8)?)?),
         ("candidate lists", v.checked_mul(2 * 64 * 8)?),
-        ("frame weights", (frames as u64).checked_mul(12)?),
+        (name, (frames as u64).checked_mul(per_frame)?),
     ])
 }
 
 /// The sum of [`run_parts`].
-pub fn run_bytes(frames: usize, dim: usize, vertices: usize) -> Option<u64> {
-    run_parts(frames, dim, vertices)?
+pub fn run_bytes(frames: usize, dim: usize, vertices: usize, frame_steps: bool) -> Option<u64> {
+    run_parts(frames, dim, vertices, frame_steps)?
         .iter()
         .try_fold(0u64, |acc, p| acc.checked_add(p.1))
 }
@@ -207,8 +219,13 @@ pub fn describe_parts(parts: &[(&str, u64)]) -> String {
 }
 
 /// Refuses a run whose [`run_bytes`] exceed the [`Budget::current`].
-pub fn check_run_fits(frames: usize, dim: usize, vertices: usize) -> Result<(), GsrError> {
-    check_run_fits_in(Budget::current(), frames, dim, vertices)
+pub fn check_run_fits(
+    frames: usize,
+    dim: usize,
+    vertices: usize,
+    frame_steps: bool,
+) -> Result<(), GsrError> {
+    check_run_fits_in(Budget::current(), frames, dim, vertices, frame_steps)
 }
 
 /// [`check_run_fits`] against `budget`.
@@ -217,9 +234,10 @@ fn check_run_fits_in(
     frames: usize,
     dim: usize,
     vertices: usize,
+    frame_steps: bool,
 ) -> Result<(), GsrError> {
-    let parts = run_parts(frames, dim, vertices);
-    let bytes = run_bytes(frames, dim, vertices);
+    let parts = run_parts(frames, dim, vertices, frame_steps);
+    let bytes = run_bytes(frames, dim, vertices, frame_steps);
     match bytes {
         Some(b) if b <= budget.bytes => Ok(()),
         _ => Err(GsrError::TooLarge {
@@ -241,22 +259,24 @@ mod tests {
 
     #[test]
     fn impossible_sizes_are_refused_and_ordinary_ones_pass() {
-        assert!(check_run_fits(1_000, 8, 200).is_ok());
-        let err = check_run_fits(1 << 40, 3, (1 << 40) / 5).unwrap_err();
+        assert!(check_run_fits(1_000, 8, 200, true).is_ok());
+        let err = check_run_fits(1 << 40, 3, (1 << 40) / 5, false).unwrap_err();
         assert!(err.to_string().contains("1099511627776 frames"), "{err}");
-        assert_eq!(run_bytes(usize::MAX, 2, usize::MAX), None);
+        assert_eq!(run_bytes(usize::MAX, 2, usize::MAX, false), None);
     }
 
     #[test]
     fn a_budget_bounds_the_run_and_the_error_says_what_it_needs() {
         // 100k vertices of 64 columns: 51.2 MB of rows, 102.4 MB of lists.
         let (frames, dim, vertices) = (1_000_000, 64, 100_000);
-        assert_eq!(run_bytes(frames, dim, vertices), Some(165_600_000));
+        assert_eq!(run_bytes(frames, dim, vertices, false), Some(165_600_000));
+        // The still frames' steps: 9 more bytes a frame.
+        assert_eq!(run_bytes(frames, dim, vertices, true), Some(174_600_000));
         let budget = Budget {
             bytes: 100_000_000,
             set: true,
         };
-        let err = check_run_fits_in(budget, frames, dim, vertices)
+        let err = check_run_fits_in(budget, frames, dim, vertices, false)
             .unwrap_err()
             .to_string();
         assert!(
@@ -273,7 +293,7 @@ mod tests {
             bytes: 200_000_000,
             ..budget
         };
-        assert!(check_run_fits_in(roomy, frames, dim, vertices).is_ok());
+        assert!(check_run_fits_in(roomy, frames, dim, vertices, true).is_ok());
     }
 
     #[test]

@@ -329,9 +329,10 @@ impl GsrParams {
     }
 }
 
-/// The parameters that decide a neighbour search: stride, `K`, `M` and the
-/// search method. Two settings share a search only when their keys are
-/// equal ([`GsrParams::search_key`]).
+/// The parameters that decide a neighbour search: stride, `K`, `M`, the
+/// search method, and whether it keeps every frame's step for the still
+/// frames. Two settings share a search only when their keys are equal
+/// ([`GsrParams::search_key`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SearchKey {
     /// Vertex stride `n`.
@@ -342,6 +343,10 @@ pub struct SearchKey {
     pub tol_neighbors: usize,
     /// Exact, approximate or automatic.
     pub knn: KnnMethod,
+    /// Whether the search keeps every frame's step to the next
+    /// ([`crate::FrameSteps`]): settings with [`GsrParams::still`] need it,
+    /// the others do not pay for it.
+    pub frame_steps: bool,
 }
 
 impl GsrParams {
@@ -353,6 +358,7 @@ impl GsrParams {
             neighbors: self.neighbors,
             tol_neighbors: self.tol_neighbors,
             knn: self.knn,
+            frame_steps: self.still.is_some(),
         }
     }
 

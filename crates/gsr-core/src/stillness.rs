@@ -23,8 +23,9 @@ use crate::vertices::Vertices;
 
 /// The Euclidean step `|x(f+1) - x(f)|` from every frame to the next row of
 /// the feature matrix, gathered block by block as the features are read
-/// once ([`crate::distance::ExactRows::gather`]). The step from an
-/// episode's last frame crosses into the next episode and is never used.
+/// once ([`crate::distance::ExactRows::gather`]), then closed on the
+/// episodes ([`FrameSteps::finish`]): the step from an episode's last frame
+/// crosses into the next episode and is never used.
 #[derive(Debug, Clone, Default)]
 pub struct FrameSteps {
     /// `steps[f]` for `f < frames - 1`.
@@ -33,6 +34,12 @@ pub struct FrameSteps {
     last: Vec<f64>,
     /// The row being read, in f64 (kept to reuse its allocation).
     row: Vec<f64>,
+    /// Whether frame `f` has a next frame in its episode (so a step);
+    /// filled by [`FrameSteps::finish`].
+    has_next: Vec<bool>,
+    /// The median of the steps within episodes, 0 without any; filled by
+    /// [`FrameSteps::finish`].
+    median: f64,
 }
 
 impl FrameSteps {
@@ -68,6 +75,28 @@ impl FrameSteps {
         }
     }
 
+    /// Closes the reading on the dataset's `episodes`: marks the frames
+    /// that have a step and takes the median step once, for every setting
+    /// that asks for still frames.
+    pub fn finish(&mut self, episodes: &Episodes) {
+        self.last = Vec::new();
+        self.row = Vec::new();
+        self.has_next = vec![true; episodes.frames()];
+        for e in 0..episodes.len() {
+            self.has_next[episodes.frame_range(e).end - 1] = false;
+        }
+        self.median = Summary::of(self.within_episodes()).median.unwrap_or(0.0);
+    }
+
+    /// The steps of the frames with a next frame in their episode.
+    fn within_episodes(&self) -> impl Iterator<Item = f64> + '_ {
+        self.steps
+            .iter()
+            .zip(&self.has_next)
+            .filter(|&(_, &n)| n)
+            .map(|(&s, _)| s)
+    }
+
     /// The still frames at threshold `still`: frame `f`, owned by vertex
     /// `v` (§1), is still when its step is below `still` times the median
     /// step of the frames owned by `v`'s `neighbors` nearest other vertices
@@ -75,19 +104,16 @@ impl FrameSteps {
     /// in their episode have a step: an episode's last frame is never
     /// still, nor is a frame whose neighbours own no frame with a step, and
     /// a zero median finds none (a pause longer than about half the
-    /// neighbourhood, whose own vertices then make up most of it).
+    /// neighbourhood, whose own vertices then make up most of it). Needs
+    /// [`FrameSteps::finish`] first.
     pub fn still_frames(
         &self,
-        episodes: &Episodes,
         vertices: &Vertices,
         knn: &Knn,
         neighbors: usize,
         still: f64,
     ) -> StillFrames {
-        let mut has_next = vec![true; episodes.frames()];
-        for e in 0..episodes.len() {
-            has_next[episodes.frame_range(e).end - 1] = false;
-        }
+        let has_next = &self.has_next;
         let reference: Vec<Option<f64>> = (0..vertices.len())
             .into_par_iter()
             .map(|v| {
@@ -104,26 +130,17 @@ impl FrameSteps {
                 Summary::of(steps).median
             })
             .collect();
-        let owner = vertices.owner_of_frames(episodes.frames());
-        let frames: Vec<bool> = (0..episodes.frames())
+        let owner = vertices.owner_of_frames(has_next.len());
+        let frames: Vec<bool> = (0..has_next.len())
             .map(|f| {
                 has_next[f]
                     && reference[owner[f] as usize].is_some_and(|r| self.steps[f] < still * r)
             })
             .collect();
-        let median_step = Summary::of(
-            self.steps
-                .iter()
-                .zip(&has_next)
-                .filter(|&(_, &n)| n)
-                .map(|(&s, _)| s),
-        )
-        .median
-        .unwrap_or(0.0);
         StillFrames {
             summary: StillSummary {
                 still,
-                median_step,
+                median_step: self.median,
                 unreferenced_vertices: reference.iter().filter(|r| r.is_none()).count(),
                 frames: frames.iter().filter(|&&s| s).count(),
             },

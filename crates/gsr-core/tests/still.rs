@@ -2,7 +2,7 @@
 //! threshold, found here by a plain transcription of the definition, weigh
 //! 0 and every other weight is the run's without the option.
 
-use gsr_core::{GsrOutput, GsrParams};
+use gsr_core::{Episodes, Features, GsrOutput, GsrParams, NeighbourSearch, NoProgress};
 
 use crate::common::{Data, random_walks};
 
@@ -157,6 +157,34 @@ fn the_pauses_are_still_and_a_slow_stretch_that_every_demo_shares_is_not() {
     }
     let share = still.iter().filter(|&&s| s).count() as f64 / still.len() as f64;
     assert!(share < 0.1, "the slow stretch is not still: {share}");
+}
+
+#[test]
+fn a_search_keeps_the_steps_only_for_still_settings() {
+    let data = walks_with_pauses(3);
+    let a = data.array_f64();
+    let ep = Episodes::new(&data.ends_i64(), data.x.len(), Some(&data.success)).unwrap();
+    let at = |still| GsrParams {
+        still,
+        ..GsrParams::default()
+    };
+    assert_ne!(at(None).search_key(), at(Some(0.25)).search_key());
+    assert_eq!(at(Some(0.25)).search_key(), at(Some(1.0)).search_key());
+    // A search made for one threshold serves another, exactly.
+    let with_steps =
+        NeighbourSearch::new(Features::F64(a.view()), &ep, &at(Some(0.25)), &NoProgress).unwrap();
+    let other = with_steps.weights(&at(Some(1.0)), &NoProgress).unwrap();
+    assert_eq!(other.frame_weights, data.run(&at(Some(1.0))).frame_weights);
+    // One made without them refuses a still setting, and the reverse, by name.
+    let without =
+        NeighbourSearch::new(Features::F64(a.view()), &ep, &at(None), &NoProgress).unwrap();
+    for (search, params) in [(&without, at(Some(0.25))), (&with_steps, at(None))] {
+        let err = search
+            .weights(&params, &NoProgress)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("still"), "{err}");
+    }
 }
 
 #[test]

@@ -234,11 +234,22 @@ fn shared_neighbour_searches_give_each_sources_own_weights() {
     if let WeightSource::Gsr { params, .. } = &mut other_stride {
         params.stride = 3;
     }
+    // Still frames need the frames' steps: their own search, shared by
+    // both thresholds.
+    let with_still = |still| {
+        let mut source = gsr_with(1.0, 2.0, 1.0);
+        if let WeightSource::Gsr { params, .. } = &mut source {
+            params.still = Some(still);
+        }
+        source
+    };
     let sources = [
         gsr_with(1.0, 2.0, 1.0),
+        with_still(0.25),
         WeightSource::None,
         gsr_with(0.5, 0.5, 4.0),
         other_stride,
+        with_still(1.0),
         gsr_with(1.5, 8.0, 0.25),
     ];
     let refs: Vec<&WeightSource> = sources.iter().collect();
@@ -251,9 +262,10 @@ fn shared_neighbour_searches_give_each_sources_own_weights() {
         assert_eq!(w.alpha_choice, None, "no source asked for alpha auto");
     }
     assert_ne!(
-        shared[0].weights, shared[2].weights,
+        shared[0].weights, shared[3].weights,
         "different settings, different weights"
     );
+    assert_ne!(shared[0].weights, shared[1].weights, "still frames weigh 0");
 }
 
 #[test]
