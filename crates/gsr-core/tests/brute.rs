@@ -25,6 +25,7 @@ pub struct BruteParams {
     pub cap: Option<usize>,
     pub exclude_failed: bool,
     pub hindsight: f64,
+    pub still: Option<f64>,
 }
 
 impl BruteParams {
@@ -41,6 +42,7 @@ impl BruteParams {
             cap: p.max_aug_degree,
             exclude_failed: p.failed == gsr_core::FailedEpisodes::Exclude,
             hindsight: p.hindsight,
+            still: p.still,
         }
     }
 }
@@ -67,8 +69,8 @@ fn ranked(x: &[Vec<f64>], v: usize, count: usize) -> Vec<(f64, usize)> {
     r
 }
 
-pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteParams) -> Brute {
-    // §1 vertices.
+/// §1: every vertex's frame and episode.
+fn vertices(ends: &[usize], stride: usize) -> (Vec<usize>, Vec<usize>) {
     let mut vf = Vec::new();
     let mut ep = Vec::new();
     let mut start = 0;
@@ -78,7 +80,7 @@ pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteP
         while t <= last {
             vf.push(t);
             ep.push(e);
-            t += p.stride;
+            t += stride;
         }
         if *vf.last().unwrap() != last {
             vf.push(last);
@@ -86,6 +88,64 @@ pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteP
         }
         start = end;
     }
+    (vf, ep)
+}
+
+/// "Still frames" of docs/definition.md: a frame with a next frame in its
+/// episode whose step to it is below `still` times the median step of the
+/// frames (with a next frame) owned by its vertex's `k` nearest other
+/// vertices.
+pub fn still_frames(
+    features: &[Vec<f64>],
+    ends: &[usize],
+    stride: usize,
+    k: usize,
+    still: f64,
+) -> Vec<bool> {
+    let (vf, _) = vertices(ends, stride);
+    let frames = features.len();
+    let x: Vec<Vec<f64>> = vf.iter().map(|&f| features[f].clone()).collect();
+    let owner: Vec<usize> = (0..frames)
+        .map(|f| vf.iter().rposition(|&t| t <= f).unwrap())
+        .collect();
+    let has_next: Vec<bool> = (0..frames).map(|f| !ends.contains(&(f + 1))).collect();
+    let step = |f: usize| dist(&features[f], &features[f + 1]);
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        (n > 0).then(|| {
+            if n % 2 == 1 {
+                v[n / 2]
+            } else {
+                0.5 * (v[n / 2 - 1] + v[n / 2])
+            }
+        })
+    };
+    let reference: Vec<Option<f64>> = (0..vf.len())
+        .into_par_iter()
+        .map(|v| {
+            let others: Vec<usize> = ranked(&x, v, k + 1)
+                .into_iter()
+                .map(|(_, u)| u)
+                .filter(|&u| u != v)
+                .take(k)
+                .collect();
+            median(
+                (0..frames)
+                    .filter(|&f| has_next[f] && others.contains(&owner[f]))
+                    .map(step)
+                    .collect(),
+            )
+        })
+        .collect();
+    (0..frames)
+        .map(|f| has_next[f] && reference[owner[f]].is_some_and(|r| step(f) < still * r))
+        .collect()
+}
+
+pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteParams) -> Brute {
+    // §1 vertices.
+    let (vf, ep) = vertices(ends, p.stride);
     let n = vf.len();
     let x: Vec<Vec<f64>> = vf.iter().map(|&f| features[f].clone()).collect();
     let is_last = |v: usize| v + 1 == n || ep[v + 1] != ep[v];
@@ -249,6 +309,16 @@ pub fn brute(features: &[Vec<f64>], ends: &[usize], success: &[bool], p: &BruteP
     for v in 0..n {
         let end = if is_last(v) { vf[v] + 1 } else { vf[v + 1] };
         fw[vf[v]..end].fill(w[v]);
+    }
+    if let Some(still) = p.still {
+        for (w, is_still) in fw
+            .iter_mut()
+            .zip(still_frames(features, ends, p.stride, p.k, still))
+        {
+            if is_still {
+                *w = 0.0;
+            }
+        }
     }
     Brute {
         vertex_frames: vf,

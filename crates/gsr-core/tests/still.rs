@@ -1,9 +1,10 @@
 //! Still frames (`GsrParams::still`): the frames whose step is below the
-//! threshold, found here by a plain transcription of the definition, weigh
-//! 0 and every other weight is the run's without the option.
+//! threshold, found by the brute-force transcription of the definition,
+//! weigh 0 and every other weight is the run's without the option.
 
-use gsr_core::{Episodes, Features, GsrOutput, GsrParams, NeighbourSearch, NoProgress};
+use gsr_core::{Episodes, Features, GsrParams, NeighbourSearch, NoProgress};
 
+use crate::brute;
 use crate::common::{Data, random_walks};
 
 /// Walks in which every third episode stands still for four frames at a
@@ -30,54 +31,9 @@ fn walks_with_pauses(seed: u64) -> Data {
     data
 }
 
-/// The still frames by the definition, given the run's neighbour lists
-/// (checked against brute force elsewhere) and vertices: a frame with a
-/// next frame in its episode whose step is below `still` times the median
-/// step of the frames owned by its vertex's `K` nearest other vertices.
-fn still_by_definition(data: &Data, run: &GsrOutput, neighbors: usize, still: f64) -> Vec<bool> {
-    let frames = data.x.len();
-    let has_next: Vec<bool> = (0..frames).map(|f| !data.ends.contains(&(f + 1))).collect();
-    let step = |f: usize| {
-        data.x[f]
-            .iter()
-            .zip(&data.x[f + 1])
-            .map(|(a, b)| (a - b) * (a - b))
-            .sum::<f64>()
-            .sqrt()
-    };
-    let vertices = &run.vertices;
-    let owner = vertices.owner_of_frames(frames);
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        (n > 0).then(|| {
-            if n % 2 == 1 {
-                v[n / 2]
-            } else {
-                0.5 * (v[n / 2 - 1] + v[n / 2])
-            }
-        })
-    };
-    let reference: Vec<Option<f64>> = (0..vertices.len())
-        .map(|v| {
-            let (idx, _) = run.knn.row(v);
-            let others: Vec<usize> = idx
-                .iter()
-                .map(|&u| u as usize)
-                .filter(|&u| u != v)
-                .take(neighbors)
-                .collect();
-            median(
-                (0..frames)
-                    .filter(|&f| has_next[f] && others.contains(&(owner[f] as usize)))
-                    .map(step)
-                    .collect(),
-            )
-        })
-        .collect();
-    (0..frames)
-        .map(|f| has_next[f] && reference[owner[f] as usize].is_some_and(|r| step(f) < still * r))
-        .collect()
+/// The still frames by the brute-force transcription of the definition.
+fn still_by_definition(data: &Data, params: &GsrParams, still: f64) -> Vec<bool> {
+    brute::still_frames(&data.x, &data.ends, params.stride, params.neighbors, still)
 }
 
 #[test]
@@ -91,7 +47,7 @@ fn still_frames_weigh_zero_and_every_other_weight_is_kept() {
                     still: Some(still),
                     ..params.clone()
                 });
-                let expected = still_by_definition(&data, &run, params.neighbors, still);
+                let expected = still_by_definition(&data, &params, still);
                 let count = expected.iter().filter(|&&s| s).count();
                 assert!(count > 0, "seed {seed}: the pauses are still");
                 for (f, &is_still) in expected.iter().enumerate() {
@@ -143,7 +99,11 @@ fn the_pauses_are_still_and_a_slow_stretch_that_every_demo_shares_is_not() {
         ..GsrParams::default()
     };
     let run = data.run(&params);
-    let still = still_by_definition(&data, &run, params.neighbors, 0.25);
+    let still = still_by_definition(&data, &params, 0.25);
+    assert_eq!(
+        run.report.still.unwrap().frames,
+        still.iter().filter(|&&s| s).count()
+    );
     let mut start = 0;
     for (e, &end) in data.ends.iter().enumerate() {
         if e % 3 == 0 {

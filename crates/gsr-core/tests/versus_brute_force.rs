@@ -1,6 +1,7 @@
 //! The library against the brute-force transcription on random data of many
 //! shapes: small and large (several GEMM tiles, candidate lists that are not
-//! complete), ties and duplicate frames, failed episodes, f32 and f64, caps.
+//! complete), ties and duplicate frames, failed episodes, f32 and f64, caps,
+//! still frames.
 
 use gsr_core::knn::PairScreen;
 use gsr_core::search::UNREACHABLE;
@@ -73,7 +74,7 @@ fn small_datasets_all_parameters() {
                 failed: gsr_core::FailedEpisodes::Reach,
                 hindsight: [0.0, 0.5, 1.0][seed as usize % 3],
                 edges: gsr_core::EdgeSearch::Auto,
-                still: None,
+                still: [None, Some(0.25), Some(1.0)][(seed as usize / 3 + case) % 3],
             };
             check(&data, &params, &format!("small case {case}"));
             case += 1;
