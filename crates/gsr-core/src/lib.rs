@@ -338,9 +338,6 @@ impl<'a> NeighbourSearch<'a> {
                 steps.observe(block);
             }
         })?;
-        if let Some(steps) = &mut steps {
-            steps.finish(episodes);
-        }
         let screen = match saved {
             None => Screening::new(&exact, vertices.len(), dim),
             Some(saved) => {
@@ -392,6 +389,10 @@ impl<'a> NeighbourSearch<'a> {
         };
         if progress.cancelled() {
             return Err(GsrError::Cancelled);
+        }
+        // The still frames' references come from the retrieval sets.
+        if let Some(steps) = &mut steps {
+            steps.finish(episodes, &vertices, &knn, params.neighbors);
         }
         seconds.knn = t.elapsed().as_secs_f64();
 
@@ -736,7 +737,7 @@ impl<'a> NeighbourSearch<'a> {
             self.steps
                 .as_ref()
                 .expect("the search key asks for the steps of a still setting")
-                .still_frames(vertices, &self.knn, params.neighbors, still)
+                .still_frames(vertices, still)
         });
         if let Some(still) = &still {
             still.zero(&mut retrieved.frame_weights);

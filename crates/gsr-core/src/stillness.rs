@@ -24,8 +24,8 @@ use crate::vertices::Vertices;
 /// The Euclidean step `|x(f+1) - x(f)|` from every frame to the next row of
 /// the feature matrix, gathered block by block as the features are read
 /// once ([`crate::distance::ExactRows::gather`]), then closed on the
-/// episodes ([`FrameSteps::finish`]): the step from an episode's last frame
-/// crosses into the next episode and is never used.
+/// search's vertices and neighbours ([`FrameSteps::finish`]): the step from
+/// an episode's last frame crosses into the next episode and is never used.
 #[derive(Debug, Clone, Default)]
 pub struct FrameSteps {
     /// `steps[f]` for `f < frames - 1`.
@@ -40,6 +40,9 @@ pub struct FrameSteps {
     /// The median of the steps within episodes, 0 without any; filled by
     /// [`FrameSteps::finish`].
     median: f64,
+    /// Each vertex's reference step, `None` without one; filled by
+    /// [`FrameSteps::finish`].
+    reference: Vec<Option<f64>>,
 }
 
 impl FrameSteps {
@@ -75,49 +78,40 @@ impl FrameSteps {
         }
     }
 
-    /// Closes the reading on the dataset's `episodes`: marks the frames
-    /// that have a step and takes the median step once, for every setting
-    /// that asks for still frames.
-    pub fn finish(&mut self, episodes: &Episodes) {
-        self.last = Vec::new();
-        self.row = Vec::new();
-        self.has_next = vec![true; episodes.frames()];
-        for e in 0..episodes.len() {
-            self.has_next[episodes.frame_range(e).end - 1] = false;
-        }
-        self.median = Summary::of(self.within_episodes()).median.unwrap_or(0.0);
-    }
-
-    /// The steps of the frames with a next frame in their episode.
-    fn within_episodes(&self) -> impl Iterator<Item = f64> + '_ {
-        self.steps
-            .iter()
-            .zip(&self.has_next)
-            .filter(|&(_, &n)| n)
-            .map(|(&s, _)| s)
-    }
-
-    /// The still frames at threshold `still`: frame `f`, owned by vertex
-    /// `v` (§1), is still when its step is below `still` times the median
-    /// step of the frames owned by `v`'s `neighbors` nearest other vertices
-    /// (§7's retrieval set, of any episode). Only frames with a next frame
-    /// in their episode have a step: an episode's last frame is never
-    /// still, nor is a frame whose neighbours own no frame with a step, and
-    /// a zero median finds none (a pause longer than about half the
-    /// neighbourhood, whose own vertices then make up most of it). Needs
-    /// [`FrameSteps::finish`] first.
-    pub fn still_frames(
-        &self,
+    /// Closes the reading on the search's vertices and neighbour lists,
+    /// once for every setting that asks for still frames: marks the frames
+    /// that have a step, takes the dataset's median step, and each vertex's
+    /// reference, the median step of the frames owned by its `neighbors`
+    /// nearest other vertices (§7's retrieval set, of any episode). Only
+    /// frames with a next frame in their episode have a step; a vertex whose
+    /// neighbours own none has no reference.
+    pub fn finish(
+        &mut self,
+        episodes: &Episodes,
         vertices: &Vertices,
         knn: &Knn,
         neighbors: usize,
-        still: f64,
-    ) -> StillFrames {
-        let has_next = &self.has_next;
-        let reference: Vec<Option<f64>> = (0..vertices.len())
+    ) {
+        self.last = Vec::new();
+        self.row = Vec::new();
+        let mut has_next = vec![true; episodes.frames()];
+        for e in 0..episodes.len() {
+            has_next[episodes.frame_range(e).end - 1] = false;
+        }
+        let steps = &self.steps;
+        self.median = Summary::of(
+            steps
+                .iter()
+                .zip(&has_next)
+                .filter(|&(_, &n)| n)
+                .map(|(&s, _)| s),
+        )
+        .median
+        .unwrap_or(0.0);
+        self.reference = (0..vertices.len())
             .into_par_iter()
             .map(|v| {
-                let steps = knn
+                let near = knn
                     .row(v)
                     .0
                     .iter()
@@ -126,22 +120,34 @@ impl FrameSteps {
                     .take(neighbors)
                     .flat_map(|u| vertices.owned_frames(u))
                     .filter(|&f| has_next[f])
-                    .map(|f| self.steps[f]);
-                Summary::of(steps).median
+                    .map(|f| steps[f]);
+                Summary::of(near).median
             })
             .collect();
-        let owner = vertices.owner_of_frames(has_next.len());
-        let frames: Vec<bool> = (0..has_next.len())
-            .map(|f| {
-                has_next[f]
-                    && reference[owner[f] as usize].is_some_and(|r| self.steps[f] < still * r)
-            })
-            .collect();
+        self.has_next = has_next;
+    }
+
+    /// The still frames at threshold `still`: frame `f`, owned by vertex
+    /// `v` (§1), is still when its step is below `still` times `v`'s
+    /// reference ([`FrameSteps::finish`], which must come first). An
+    /// episode's last frame is never still, nor is a frame whose vertex has
+    /// no reference, and a zero reference finds none (a pause longer than
+    /// about half the neighbourhood, whose own vertices then make up most
+    /// of it).
+    pub fn still_frames(&self, vertices: &Vertices, still: f64) -> StillFrames {
+        let mut frames = vec![false; self.has_next.len()];
+        for (v, reference) in self.reference.iter().enumerate() {
+            if let Some(r) = reference {
+                for f in vertices.owned_frames(v) {
+                    frames[f] = self.has_next[f] && self.steps[f] < still * r;
+                }
+            }
+        }
         StillFrames {
             summary: StillSummary {
                 still,
                 median_step: self.median,
-                unreferenced_vertices: reference.iter().filter(|r| r.is_none()).count(),
+                unreferenced_vertices: self.reference.iter().filter(|r| r.is_none()).count(),
                 frames: frames.iter().filter(|&&s| s).count(),
             },
             frames,
