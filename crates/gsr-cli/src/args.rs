@@ -149,14 +149,43 @@ pub struct SearchArgs {
     /// otherwise and for a report page.
     #[arg(long, default_value_t = GsrParams::default().edges)]
     pub edges: EdgeSearch,
-    /// Still frames weigh 0, an option beyond the paper [default: off, every frame
-    /// weighs what the graph gives it]: a frame whose step to the next frame of its
-    /// demo, in the features, is below Q times the median step of the frames of its
+    /// Still frames weigh 0, beyond the paper: a frame whose step to the next frame of
+    /// its demo, in the features, is below Q times the median step of the frames of its
     /// vertex's K retrieval neighbours, the pace of the states near it (Q above 0, at
     /// most 1). Pauses are such frames; retries and failed attempts move and keep their
-    /// weight (docs/definition.md, "Still frames"; measured in docs/studies.md).
-    #[arg(long, value_name = "Q")]
-    pub still: Option<f64>,
+    /// weight (docs/definition.md, "Still frames"). The default 0.25 passed the
+    /// benchmark's held-out half and its robosuite recordings (docs/studies.md); `off`
+    /// weighs every frame as the graph does (the paper's weights).
+    #[arg(long, value_name = "Q|off", default_value_t = StillArg(GsrParams::default().still))]
+    pub still: StillArg,
+}
+
+/// `--still`: a threshold, or `off` for none.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StillArg(pub Option<f64>);
+
+impl std::fmt::Display for StillArg {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0 {
+            Some(q) => write!(f, "{q}"),
+            None => f.write_str("off"),
+        }
+    }
+}
+
+impl std::str::FromStr for StillArg {
+    type Err = String;
+
+    /// `off`, or a number (checked in range by [`GsrParams::validate`]).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s.trim().eq_ignore_ascii_case("off") {
+            return Ok(StillArg(None));
+        }
+        s.trim()
+            .parse::<f64>()
+            .map(|q| StillArg(Some(q)))
+            .map_err(|_| format!("{s:?} is neither a number nor \"off\""))
+    }
 }
 
 impl SearchArgs {
@@ -179,7 +208,7 @@ impl SearchArgs {
             failed: self.failed,
             hindsight: self.hindsight,
             edges: self.edges,
-            still: self.still,
+            still: self.still.0,
         }
     }
 }

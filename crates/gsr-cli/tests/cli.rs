@@ -2192,6 +2192,8 @@ fn a_weighing_job_gives_the_same_outputs_from_its_flags_and_from_its_file() {
             "0.75",
             "--beta2",
             "2",
+            "--still",
+            "off",
             "--normalize",
             "mean1",
             "--out",
@@ -2218,6 +2220,7 @@ fn a_weighing_job_gives_the_same_outputs_from_its_flags_and_from_its_file() {
     for needle in [
         "alpha = 0.75",
         "beta2 = 2.0",
+        "still = \"off\"",
         "filter_key = \"worse_better\"",
         "normalize = \"mean1\"",
     ] {

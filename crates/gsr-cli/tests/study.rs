@@ -112,9 +112,9 @@ fn a_study_writes_results_and_figures_and_continues_where_it_stopped() {
         methods,
         [
             "BC",
-            "GSR a=1 b1=0.5 b2=1",
-            "GSR a=1 b1=2 b2=1",
-            "GSR a=1.5 b1=2 b2=1"
+            "GSR a=1 b1=0.5 b2=1 still=0.25",
+            "GSR a=1 b1=2 b2=1 still=0.25",
+            "GSR a=1.5 b1=2 b2=1 still=0.25"
         ]
     );
     assert_eq!(results.runs[4].subset.as_deref(), Some("worse4_better1"));
@@ -175,8 +175,8 @@ fn a_study_writes_results_and_figures_and_continues_where_it_stopped() {
 #[test]
 fn auto_settings_are_study_settings_recorded_at_the_value_they_chose() {
     for (name, auto_method) in [
-        ("alpha", "GSR a=auto b1=2 b2=1"),
-        ("beta2", "GSR a=1 b1=2 b2=auto"),
+        ("alpha", "GSR a=auto b1=2 b2=1 still=0.25"),
+        ("beta2", "GSR a=1 b1=2 b2=auto still=0.25"),
     ] {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("study");
@@ -189,7 +189,7 @@ fn auto_settings_are_study_settings_recorded_at_the_value_they_chose() {
         let text = std::fs::read_to_string(out.join("results.json")).unwrap();
         let results = gsr_env::Results::from_json(&text).unwrap();
         let methods: Vec<&str> = results.runs.iter().map(|r| r.method.as_str()).collect();
-        assert_eq!(methods, ["BC", "GSR a=1 b1=2 b2=1", auto_method]);
+        assert_eq!(methods, ["BC", "GSR a=1 b1=2 b2=1 still=0.25", auto_method]);
         // The setting's value is what `gsr weight --NAME auto` chooses on the
         // subset at the study's other settings.
         let report = dir.path().join("auto.json");
@@ -321,7 +321,7 @@ fn a_study_can_weigh_by_camera_frames() {
     let md = std::fs::read_to_string(out.join("study.md")).unwrap();
     let row = md
         .lines()
-        .find(|l| l.starts_with("| GSR a=1 b1=2 b2=1 |"))
+        .find(|l| l.starts_with("| GSR a=1 b1=2 b2=1 still=0.25 |"))
         .unwrap_or_else(|| panic!("{md}"));
     assert!(
         row.contains(&format!("| {from_frames} |")),

@@ -80,8 +80,8 @@ pub use crate::input::{Episodes, Features, FrameBlocks};
 pub use crate::knn::Knn;
 pub use crate::memory::MemoryUse;
 pub use crate::params::{
-    DEFAULT_ALPHA, DEFAULT_HINDSIGHT, EdgeSearch, FailedEpisodes, GsrParams, KnnMethod,
-    PAPER_ALPHA, PAPER_BETA2, SearchKey, TOL_EPS,
+    DEFAULT_ALPHA, DEFAULT_HINDSIGHT, DEFAULT_STILL, EdgeSearch, FailedEpisodes, GsrParams,
+    KnnMethod, PAPER_ALPHA, PAPER_BETA2, SearchKey, TOL_EPS,
 };
 pub use crate::progress::{NoProgress, Progress};
 pub use crate::rank::{DemoRank, rank_demos};

@@ -1,6 +1,7 @@
 //! The parameters of a GSR run. The defaults are gsr's (alpha 0.5, failed
 //! episodes excluded, hindsight 0.5 with beta2 chosen for a 40% effective
-//! share, beta1 the paper's), chosen by the many-dataset benchmark
+//! share, still frames at 0.25, beta1 the paper's), chosen by the
+//! many-dataset benchmark
 //! (docs/studies.md); [`GsrParams::paper`] gives the paper's.
 
 use serde::{Deserialize, Serialize};
@@ -23,6 +24,12 @@ pub const PAPER_BETA2: f64 = 1.0;
 /// The default hindsight of the values (docs/definition.md §6): 0.5, which
 /// won the benchmark's held-out half (docs/studies.md); the paper's is 0.
 pub const DEFAULT_HINDSIGHT: f64 = 0.5;
+
+/// The default threshold of the still frames ([`GsrParams::still`]): 0.25,
+/// fixed before any run and not tuned, which passed the benchmark's tuning
+/// and held-out halves and its robosuite recordings under a rule written
+/// before the runs (docs/studies.md); the paper has no still frames.
+pub const DEFAULT_STILL: f64 = 0.25;
 
 /// Floor on `|Tol(v)|` in the similarity normaliser (docs/definition.md §3).
 pub const TOL_EPS: f64 = 1e-8;
@@ -214,8 +221,9 @@ impl std::str::FromStr for FailedEpisodes {
 /// Every parameter of the GSR weighting (docs/definition.md; paper §IV, Algorithm 1).
 ///
 /// The defaults are gsr's: the paper's Can settings (Table III) but for
-/// alpha 0.5 and failed episodes excluded, chosen on the many-dataset
-/// benchmark (docs/studies.md); [`GsrParams::paper`] gives the paper's own.
+/// alpha 0.5, failed episodes excluded, `beta2 = auto`, hindsight 0.5 and
+/// still frames at 0.25, chosen on the many-dataset benchmark
+/// (docs/studies.md); [`GsrParams::paper`] gives the paper's own.
 /// They are written once, here: the CLI, the weights sidecar and the report
 /// all take them from [`GsrParams::default`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -282,10 +290,12 @@ pub struct GsrParams {
     /// frame of its episode, in the features, is below `still` times the
     /// median step of the frames of its vertex's retrieval neighbours (§7).
     /// Applied to the frame weights after the retrieval (and
-    /// after `beta2 = auto` chose on them). Above 0 and at most 1; `None`
-    /// (the default) weighs every frame as the graph does. Not written when
-    /// unset.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    /// after `beta2 = auto` chose on them). Above 0 and at most 1; default
+    /// [`DEFAULT_STILL`]; `None` weighs every frame as the graph does (the
+    /// paper's weights). Written as the number, or `"off"` for `None` (also
+    /// read from a JSON `null`); a record that does not name it (one written
+    /// before it existed) means `None`.
+    #[serde(default = "no_still", with = "still_field")]
     pub still: Option<f64>,
 }
 
@@ -304,7 +314,7 @@ impl Default for GsrParams {
             failed: FailedEpisodes::Exclude,
             hindsight: DEFAULT_HINDSIGHT,
             edges: EdgeSearch::Auto,
-            still: None,
+            still: Some(DEFAULT_STILL),
         }
     }
 }
@@ -314,16 +324,57 @@ fn no_hindsight() -> f64 {
     0.0
 }
 
+/// What a file that does not name `still` means: no still frames, the
+/// definition's weights.
+fn no_still() -> Option<f64> {
+    None
+}
+
+/// `still` in a file: the threshold, or `"off"` for none, the words of
+/// `--still` (TOML has no null; JSON's `null`, Python's `None`, is read as
+/// `"off"` too).
+mod still_field {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    /// The number, or `"off"`.
+    pub fn serialize<S: Serializer>(still: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+        match still {
+            Some(q) => s.serialize_f64(*q),
+            None => s.serialize_str("off"),
+        }
+    }
+
+    /// A number, `"off"` (any case) or `null`.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Still {
+            Threshold(f64),
+            Word(String),
+        }
+        match Option::<Still>::deserialize(d)? {
+            None => Ok(None),
+            Some(Still::Threshold(q)) => Ok(Some(q)),
+            Some(Still::Word(w)) if w.trim().eq_ignore_ascii_case("off") => Ok(None),
+            Some(Still::Word(w)) => Err(serde::de::Error::custom(format!(
+                "still = {w:?}: a threshold above 0 and at most 1, or \"off\""
+            ))),
+        }
+    }
+}
+
 impl GsrParams {
     /// The paper's settings (its Can task, Table III), the definition's
     /// exact weights: alpha 1, beta1 2, beta2 1, failed episodes valued by
-    /// the graph (`reach`), no hindsight; the rest as [`GsrParams::default`].
+    /// the graph (`reach`), no hindsight, no still frames; the rest as
+    /// [`GsrParams::default`].
     pub fn paper() -> Self {
         Self {
             alpha: Alpha::Value(PAPER_ALPHA),
             beta2: Beta2::Value(PAPER_BETA2),
             failed: FailedEpisodes::Reach,
             hindsight: 0.0,
+            still: None,
             ..Self::default()
         }
     }

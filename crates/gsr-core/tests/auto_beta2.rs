@@ -21,6 +21,8 @@ fn every_curve_point_matches_brute_force_and_the_choice_meets_the_target() {
             alpha: 1.5.into(),
             beta2: Beta2::Auto,
             failed,
+            // The curve is of the weights before still frames are zeroed.
+            still: None,
             ..GsrParams::default()
         };
         let out = data.run(&params);
@@ -100,10 +102,12 @@ fn equal_weights_at_every_beta2_use_the_largest_and_say_so() {
 #[test]
 fn another_share_target_is_met_and_the_default_is_forty_percent() {
     let data = random_walks(44, 14, 20..70, 3, 0.0, 5);
+    // The share is that of the weights before still frames are zeroed.
     let base = GsrParams {
         stride: 2,
         alpha: 1.5.into(),
         beta2: Beta2::Auto,
+        still: None,
         ..GsrParams::default()
     };
     let default = data.run(&base);

@@ -7,14 +7,29 @@ use crate::common::{Data, assert_close, random_walks};
 #[test]
 fn bc_limit_gives_every_frame_weight_one() {
     let data = random_walks(1, 15, 20..60, 4, 0.0, 0);
-    let out = data.run(&GsrParams {
+    let bc_limit = GsrParams {
         beta1: 1e9,
         beta2: 0.0.into(),
         ..GsrParams::default()
+    };
+    let out = data.run(&GsrParams {
+        still: None,
+        ..bc_limit.clone()
     });
     for (f, w) in out.frame_weights.iter().enumerate() {
         assert!((w - 1.0).abs() < 1e-12, "frame {f}: {w}");
     }
+    // With still frames: BC on the frames that move.
+    let moving = data.run(&bc_limit);
+    let still = moving.report.still.expect("the default has still frames");
+    let zeros = moving.frame_weights.iter().filter(|&&w| w == 0.0).count();
+    assert_eq!(zeros, still.frames);
+    assert!(
+        moving
+            .frame_weights
+            .iter()
+            .all(|&w| w == 0.0 || (w - 1.0).abs() < 1e-12)
+    );
     // And the weights do move away from 1 at the default temperatures.
     let gsr = data.run(&GsrParams::default());
     assert!(gsr.frame_weights.iter().any(|w| (w - 1.0).abs() > 0.1));
@@ -27,6 +42,7 @@ fn temperatures_that_overflow_keep_the_exact_limits() {
     let bc = data.run(&GsrParams {
         beta1: 1e308,
         beta2: 0.0.into(),
+        still: None,
         ..GsrParams::default()
     });
     assert!(bc.frame_weights.iter().all(|&w| w == 1.0));

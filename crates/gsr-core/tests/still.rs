@@ -41,7 +41,10 @@ fn still_frames_weigh_zero_and_every_other_weight_is_kept() {
     for seed in 0..4 {
         let data = walks_with_pauses(seed);
         for params in [GsrParams::default(), GsrParams::paper()] {
-            let plain = data.run(&params);
+            let plain = data.run(&GsrParams {
+                still: None,
+                ..params.clone()
+            });
             for still in [0.25, 1.0] {
                 let run = data.run(&GsrParams {
                     still: Some(still),
@@ -167,13 +170,35 @@ fn a_threshold_out_of_range_is_refused_by_name() {
 }
 
 #[test]
-fn unset_it_is_not_written_and_set_it_reads_back() {
-    let plain = serde_json::to_string(&GsrParams::default()).unwrap();
-    assert!(!plain.contains("still"), "{plain}");
-    let set = GsrParams {
-        still: Some(0.25),
-        ..GsrParams::default()
+fn off_is_written_as_off_and_a_record_without_it_means_off() {
+    let defaults = GsrParams::default();
+    assert_eq!(defaults.still, Some(gsr_core::DEFAULT_STILL));
+    assert_eq!(GsrParams::paper().still, None);
+    let text = serde_json::to_string(&defaults).unwrap();
+    assert!(text.contains("\"still\":0.25"), "{text}");
+    assert_eq!(serde_json::from_str::<GsrParams>(&text).unwrap(), defaults);
+    let off = GsrParams {
+        still: None,
+        ..defaults
     };
-    let text = serde_json::to_string(&set).unwrap();
-    assert_eq!(serde_json::from_str::<GsrParams>(&text).unwrap(), set);
+    let text = serde_json::to_string(&off).unwrap();
+    assert!(text.contains("\"still\":\"off\""), "{text}");
+    assert_eq!(serde_json::from_str::<GsrParams>(&text).unwrap(), off);
+    let toml_text = toml::to_string(&off).unwrap();
+    assert!(toml_text.contains("still = \"off\""), "{toml_text}");
+    assert_eq!(toml::from_str::<GsrParams>(&toml_text).unwrap(), off);
+    for (given, read) in [
+        (r#"{"still": null}"#, None),
+        (r#"{"still": "OFF"}"#, None),
+        (r#"{"still": 1}"#, Some(1.0)),
+        // A record written before still frames existed means none.
+        (r#"{"beta1": 2.0}"#, None),
+    ] {
+        let params: GsrParams = serde_json::from_str(given).unwrap();
+        assert_eq!(params.still, read, "{given}");
+    }
+    let err = serde_json::from_str::<GsrParams>(r#"{"still": "auto"}"#)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("still = \"auto\"") && err.contains("off"), "{err}");
 }

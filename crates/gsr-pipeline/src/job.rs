@@ -318,13 +318,13 @@ impl TrainJob {
 
 /// The parameters whose meaning when left out depends on the file: a record
 /// written before they existed (a sidecar, a report, a study, a job file of
-/// an earlier version) means the definition's `reach` and 0, gsr's defaults
-/// are `exclude` and 0.5.
-const NAMED_IN_A_JOB: [&str; 2] = ["failed", "hindsight"];
+/// an earlier version) means the definition's `reach`, 0 and no still
+/// frames, gsr's defaults are `exclude`, 0.5 and 0.25.
+const NAMED_IN_A_JOB: [&str; 3] = ["failed", "hindsight", "still"];
 
 /// Reads the GSR parameters of a job (a file, or Python's dict): a key left
 /// out takes [`GsrParams::default`]'s value and an unknown key is refused,
-/// but a table that is given must name `failed` and `hindsight`
+/// but a table that is given must name `failed`, `hindsight` and `still`
 /// ([`NAMED_IN_A_JOB`]), which a job of an earlier version left out meaning
 /// the definition's values: the two readings of a table without them
 /// differ, so it is refused with both instead of read either way. A job
@@ -346,12 +346,16 @@ where
         .collect();
     if !missing.is_empty() {
         let defaults = GsrParams::default();
+        let still = defaults
+            .still
+            .map_or_else(|| "\"off\"".to_string(), |q| q.to_string());
         return Err(D::Error::custom(format!(
-            "the GSR parameters leave out {}: name failed and hindsight in a job's parameters \
-             (gsr's defaults: failed = \"{}\", hindsight = {}; a job file of gsr 0.2 or earlier \
-             that leaves them out meant failed = \"reach\", hindsight = 0, the definition's), \
-             or leave out the whole table for every default",
-            missing.join(" and "),
+            "the GSR parameters leave out {}: name failed, hindsight and still in a job's \
+             parameters (gsr's defaults: failed = \"{}\", hindsight = {}, still = {still}; a job \
+             file of gsr 0.2 or earlier that leaves them out meant failed = \"reach\", \
+             hindsight = 0, still = \"off\", the definition's), or leave out the whole table \
+             for every default",
+            missing.join(", "),
             defaults.failed,
             defaults.hindsight
         )));
@@ -414,7 +418,7 @@ mod tests {
                 "[data]\npath = \"pp.hdf5\"\n[weights]\nkind = \"gsr\"\nparams = {{ {params} }}\n"
             )
         };
-        let text = table("beta1 = 4.0, failed = \"exclude\", hindsight = 0.5");
+        let text = table("beta1 = 4.0, failed = \"exclude\", hindsight = 0.5, still = 0.25");
         let job: TrainJob = toml::from_str(&text).unwrap();
         let WeightSource::Gsr { params, .. } = &job.weights else {
             panic!("{:?}", job.weights)
@@ -426,16 +430,17 @@ mod tests {
         assert_eq!(params, &expected);
         let json: TrainJob = serde_json::from_value(serde_json::json!({
             "data": {"path": "pp.hdf5"},
-            "weights": {"kind": "gsr", "params": {"beta1": 4.0, "failed": "exclude", "hindsight": 0.5}},
+            "weights": {"kind": "gsr", "params": {"beta1": 4.0, "failed": "exclude", "hindsight": 0.5, "still": 0.25}},
         }))
         .unwrap();
         assert_eq!(json.weights, job.weights);
         // A table without them is refused with both readings; a bare record
         // (a sidecar's parameters) still reads them as files before them meant.
         for (params, missing) in [
-            ("beta1 = 4.0", "leave out failed and hindsight"),
-            ("beta1 = 4.0, hindsight = 0.5", "leave out failed:"),
-            ("failed = \"reach\"", "leave out hindsight:"),
+            ("beta1 = 4.0", "leave out failed, hindsight, still:"),
+            ("beta1 = 4.0, hindsight = 0.5, still = 0.25", "leave out failed:"),
+            ("failed = \"reach\", still = \"off\"", "leave out hindsight:"),
+            ("failed = \"reach\", hindsight = 0", "leave out still:"),
         ] {
             let err = toml::from_str::<TrainJob>(&table(params))
                 .unwrap_err()
@@ -445,11 +450,24 @@ mod tests {
                 err.contains("hindsight = 0.5") && err.contains("hindsight = 0,"),
                 "{err}"
             );
+            assert!(
+                err.contains("still = 0.25") && err.contains("still = \"off\""),
+                "{err}"
+            );
         }
         let bare: GsrParams = toml::from_str("beta1 = 4.0").unwrap();
         assert_eq!(bare.failed, gsr_core::FailedEpisodes::Reach);
         assert_eq!(bare.hindsight, 0.0);
-        let typo = table("beta_1 = 4.0, failed = \"exclude\", hindsight = 0.5");
+        assert_eq!(bare.still, None);
+        // Off is a word in a job, and a job printed with it reads back off.
+        let off = table("failed = \"exclude\", hindsight = 0.5, still = \"off\"");
+        let job: TrainJob = toml::from_str(&off).unwrap();
+        let WeightSource::Gsr { params, .. } = &job.weights else {
+            panic!("{:?}", job.weights)
+        };
+        assert_eq!(params.still, None);
+        assert_eq!(toml::from_str::<TrainJob>(&job.to_toml().unwrap()).unwrap(), job);
+        let typo = table("beta_1 = 4.0, failed = \"exclude\", hindsight = 0.5, still = 0.25");
         let err = toml::from_str::<TrainJob>(&typo).unwrap_err().to_string();
         assert!(err.contains("beta_1"), "{err}");
         let not_a_table = "[data]\npath = \"pp.hdf5\"\n[weights]\nkind = \"gsr\"\nparams = 4\n";

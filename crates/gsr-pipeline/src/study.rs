@@ -389,15 +389,15 @@ mod tests {
         assert_eq!(setting_name(&GsrParams::paper()), "GSR a=1 b1=2 b2=1");
         assert_eq!(
             setting_name(&GsrParams::default()),
-            "GSR a=0.5 b1=2 b2=auto h=0.5 failed=exclude"
+            "GSR a=0.5 b1=2 b2=auto h=0.5 failed=exclude still=0.25"
         );
-        let still = GsrParams {
-            still: Some(0.25),
+        let off = GsrParams {
+            still: None,
             ..GsrParams::default()
         };
         assert_eq!(
-            setting_name(&still),
-            "GSR a=0.5 b1=2 b2=auto h=0.5 failed=exclude still=0.25"
+            setting_name(&off),
+            "GSR a=0.5 b1=2 b2=auto h=0.5 failed=exclude"
         );
     }
 

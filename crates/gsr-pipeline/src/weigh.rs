@@ -552,7 +552,7 @@ mod tests {
     #[test]
     fn a_job_file_s_params_table_keeps_the_defaults_of_the_keys_it_leaves_out() {
         let text = "[data]\npath = \"d.hdf5\"\n[params]\nbeta1 = 2.0\nfailed = \"exclude\"\n\
-                    hindsight = 0.5\n[outputs]\nweights = \"w.parquet\"\n";
+                    hindsight = 0.5\nstill = 0.25\n[outputs]\nweights = \"w.parquet\"\n";
         let from_file: WeighJob = toml::from_str(text).unwrap();
         assert_eq!(from_file, job());
         let without: WeighJob =
@@ -561,7 +561,7 @@ mod tests {
         assert_eq!(without, job());
         let partial = "[data]\npath = \"d.hdf5\"\n[params]\nbeta1 = 2.0\n[outputs]\nweights = \"w.parquet\"\n";
         let err = toml::from_str::<WeighJob>(partial).unwrap_err().to_string();
-        assert!(err.contains("leave out failed and hindsight"), "{err}");
+        assert!(err.contains("leave out failed, hindsight, still:"), "{err}");
     }
 
     /// A change that makes a valid job invalid.

@@ -234,22 +234,22 @@ fn shared_neighbour_searches_give_each_sources_own_weights() {
     if let WeightSource::Gsr { params, .. } = &mut other_stride {
         params.stride = 3;
     }
-    // Still frames need the frames' steps: their own search, shared by
-    // both thresholds.
+    // Still frames need the frames' steps: sources without them have
+    // their own search, and the thresholds share one.
     let with_still = |still| {
         let mut source = gsr_with(1.0, 2.0, 1.0);
         if let WeightSource::Gsr { params, .. } = &mut source {
-            params.still = Some(still);
+            params.still = still;
         }
         source
     };
     let sources = [
         gsr_with(1.0, 2.0, 1.0),
-        with_still(0.25),
+        with_still(None),
         WeightSource::None,
         gsr_with(0.5, 0.5, 4.0),
         other_stride,
-        with_still(1.0),
+        with_still(Some(1.0)),
         gsr_with(1.5, 8.0, 0.25),
     ];
     let refs: Vec<&WeightSource> = sources.iter().collect();

@@ -37,12 +37,16 @@ fn default_params(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
 }
 
 /// The paper-exact parameters (`GsrParams::paper()`: alpha 1, beta2 1,
-/// failed episodes valued by the graph, no hindsight), as a dict: the
-/// definition's weights, and the base the simulator suites name settings by.
+/// failed episodes valued by the graph, no hindsight, no still frames), as a
+/// dict: the definition's weights, and the base the simulator suites name
+/// settings by. `still` is there as `None`, so `compute_weights(**it)` does
+/// not take the default threshold.
 #[pyfunction]
 fn paper_params(py: Python<'_>) -> PyResult<Bound<'_, PyAny>> {
     let text = serde_json::to_string(&GsrParams::paper()).map_err(value_error)?;
-    json_to_py(py, &text)
+    let params = json_to_py(py, &text)?;
+    params.set_item("still", py.None())?;
+    Ok(params)
 }
 
 /// Turns any displayable error into a Python `ValueError`.
@@ -337,11 +341,11 @@ pub(crate) fn weights_and_report<'py>(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=SettingArg::alpha(), beta1=2.0, beta2=SettingArg::beta2(), max_aug_degree=None, knn="exact",
-        failed="exclude", hindsight=0.5, auto_share=None, still=None, threads=None
+        failed="exclude", hindsight=0.5, auto_share=None, still=Some(gsr_core::DEFAULT_STILL), threads=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
         neighbors=16, alpha=0.5, beta1=2.0, beta2='auto', max_aug_degree=None, knn='exact', \
-        failed='exclude', hindsight=0.5, auto_share=None, still=None, threads=None)"
+        failed='exclude', hindsight=0.5, auto_share=None, still=0.25, threads=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 fn rank_demos<'py>(
@@ -409,13 +413,13 @@ fn rank_demos<'py>(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=SettingArg::alpha(), beta1=2.0, beta2=SettingArg::beta2(), max_aug_degree=None, knn="exact",
-        failed="exclude", hindsight=0.5, auto_share=None, still=None, normalize="none", threads=None, save_search=None,
+        failed="exclude", hindsight=0.5, auto_share=None, still=Some(gsr_core::DEFAULT_STILL), normalize="none", threads=None, save_search=None,
         update_search=None,
         edges="auto", memory=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
         neighbors=16, alpha=0.5, beta1=2.0, beta2='auto', max_aug_degree=None, knn='exact', \
-        failed='exclude', hindsight=0.5, auto_share=None, still=None, normalize='none', threads=None, save_search=None, \
+        failed='exclude', hindsight=0.5, auto_share=None, still=0.25, normalize='none', threads=None, save_search=None, \
         update_search=None, \
         edges='auto', memory=None)"
 )]

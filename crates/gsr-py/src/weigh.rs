@@ -27,8 +27,8 @@ fn job_of(job: &Bound<'_, PyAny>) -> PyResult<WeighJob> {
 /// Runs a weighting job (a dict with `data`, `features`, `params`, `search`
 /// and `outputs`, as `gsr weight --print-config` prints it, or a job file)
 /// and writes its outputs, every one or none. A `params` table takes gsr's
-/// default for each key it leaves out but must name `failed` and
-/// `hindsight` (a job of gsr 0.2 that left them out meant other values).
+/// default for each key it leaves out but must name `failed`, `hindsight`
+/// and `still` (a job of gsr 0.2 that left them out meant other values).
 /// Embeddings of an encoder are
 /// kept in the cache `gsr weight --encoder` uses (`cache_dir`, else its
 /// default place); `cache=False` embeds again and keeps nothing. Releases

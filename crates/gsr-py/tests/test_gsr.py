@@ -117,7 +117,7 @@ def test_still_equals_the_command_line_and_zeroes_only_still_frames(maze, tmp_pa
     cli("weight", maze, "--still", "1", "--out", out)
     w, report = gsr.compute_weights(x, ends, still=1.0)
     np.testing.assert_array_equal(w, np.load(out))
-    plain, plain_report = gsr.compute_weights(x, ends)
+    plain, plain_report = gsr.compute_weights(x, ends, still=None)
     changed = w != plain
     assert 0 < changed.sum() <= report["still"]["frames"] and "still" not in plain_report
     np.testing.assert_array_equal(w[changed], 0)
@@ -132,16 +132,20 @@ def test_still_equals_the_command_line_and_zeroes_only_still_frames(maze, tmp_pa
 
 def test_paper_params_are_the_definitions_and_give_its_weights(npz, tmp_path):
     """paper_params() is the definition's setting (alpha 1, beta2 1, failed
-    episodes valued, no hindsight), the other keys the defaults', and its
-    weights are what `gsr weight` gives with the paper's flags."""
+    episodes valued, no hindsight, no still frames), the other keys the
+    defaults', and its weights are what `gsr weight` gives with the paper's
+    flags."""
     paper, default = gsr.paper_params(), gsr.default_params()
     assert (paper["alpha"], paper["beta1"], paper["beta2"]) == (1.0, 2.0, 1.0)
-    assert (paper["failed"], paper["hindsight"]) == ("reach", 0.0)
-    assert {k: v for k, v in paper.items() if k not in ("alpha", "beta2", "failed", "hindsight")} == {
-        k: v for k, v in default.items() if k not in ("alpha", "beta2", "failed", "hindsight")}
+    assert (paper["failed"], paper["hindsight"], paper["still"]) == ("reach", 0.0, None)
+    assert default["still"] == 0.25
+    ours = ("alpha", "beta2", "failed", "hindsight", "still")
+    assert {k: v for k, v in paper.items() if k not in ours} == {
+        k: v for k, v in default.items() if k not in ours}
     path, x, ends = npz
     out = tmp_path / "w.npy"
-    cli("weight", path, "--out", out, "--alpha", "1", "--beta2", "1", "--failed", "reach", "--hindsight", "0")
+    cli("weight", path, "--out", out, "--alpha", "1", "--beta2", "1", "--failed", "reach", "--hindsight", "0",
+        "--still", "off")
     np.testing.assert_array_equal(gsr.compute_weights(x, ends, **paper)[0], np.load(out))
 
 
@@ -182,13 +186,14 @@ def test_a_weighing_job_gives_the_cli_bytes(maze, tmp_path):
 
 def test_a_ranking_job_gives_the_bytes_of_gsr_rank(maze, tmp_path):
     """gsr.weigh with a ranking output writes what `gsr rank` writes (a
-    params table names failed and hindsight, which old job files left out
-    meaning the definition's values; without them it is refused)."""
+    params table names failed, hindsight and still, which old job files
+    left out meaning the definition's values; without them it is refused)."""
     cli("rank", maze, "--out", tmp_path / "cli.csv", "--beta1", "4")
     defaults = gsr.default_params()
     job = {
         "data": {"path": str(maze)},
-        "params": {"beta1": 4.0, "failed": defaults["failed"], "hindsight": defaults["hindsight"]},
+        "params": {"beta1": 4.0, "failed": defaults["failed"], "hindsight": defaults["hindsight"],
+                   "still": defaults["still"]},
         "outputs": {"ranking": str(tmp_path / "py.csv")},
     }
     out = gsr.weigh(job, progress=False)
@@ -196,7 +201,7 @@ def test_a_ranking_job_gives_the_bytes_of_gsr_rank(maze, tmp_path):
     assert (tmp_path / "py.csv").read_bytes() == (tmp_path / "cli.csv").read_bytes()
     job["params"] = {"beta1": 4.0}
     job["outputs"] = {"ranking": str(tmp_path / "partial.csv")}
-    with pytest.raises(ValueError, match="leave out failed and hindsight"):
+    with pytest.raises(ValueError, match="leave out failed, hindsight, still:"):
         gsr.weigh(job, progress=False)
     assert not (tmp_path / "partial.csv").exists()
 
@@ -222,8 +227,14 @@ def test_options(npz, tmp_path):
     a, _ = gsr.compute_weights(x, ends, threads=1)
     b, _ = gsr.compute_weights(x, ends, threads=2)
     np.testing.assert_array_equal(a, b)
-    bc, _ = gsr.compute_weights(x, ends, beta1=1e9)
+    # beta1 -> inf is BC: every frame 1, or, with the default still frames,
+    # every frame that moves 1 and the still ones 0.
+    bc, _ = gsr.compute_weights(x, ends, beta1=1e9, still=None)
     np.testing.assert_allclose(bc, 1.0, atol=1e-6)
+    bc_moving, report = gsr.compute_weights(x, ends, beta1=1e9)
+    still = bc_moving == 0
+    assert still.sum() == report["still"]["frames"]
+    np.testing.assert_allclose(bc_moving[~still], 1.0, atol=1e-6)
     success = [True] * 5 + [False]
     failed, report = gsr.compute_weights(x, ends, success=success)
     assert report["failed_episodes"] == 1
@@ -542,10 +553,10 @@ def test_frame_weights_look_up_by_identity_and_refuse_other_recordings(maze, npz
     # The whole file holds demos the weights never saw: named, or a fallback.
     with pytest.raises(KeyError, match="no weight for episode"):
         FrameWeights.load(w, maze)
-    loose = FrameWeights.load(w, maze, fallback=0.0)
+    loose = FrameWeights.load(w, maze, fallback=-1.0)
     whole = gsr.load_dataset(maze)
     looked = loose.by_frame(whole["episode_index"], whole["frame_index"])
-    assert (looked == 0).sum() == len(whole["episode_index"]) - len(weight)
+    assert (looked == -1).sum() == len(whole["episode_index"]) - len(weight)
     with pytest.raises(KeyError, match=r"index 999999"):
         fw.by_index([999999])
     other = tmp_path / "other.hdf5"

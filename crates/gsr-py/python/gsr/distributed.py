@@ -108,8 +108,8 @@ def _run_pairs(task, blocks, extra, seconds, stage=None):
             yield pending.pop(ref), result
 
 
-# Parameters that are unset by default, so :func:`gsr.default_params` leaves
-# them out.
+# Parameters that may be unset (``None``), which :func:`gsr.default_params`
+# then leaves out: ``auto_share`` by default, ``still`` when off.
 _UNSET_BY_DEFAULT = ("auto_share", "still")
 
 
@@ -347,11 +347,16 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"share of the own continuation's waste charged to a value, 0 to 1 [default: {d['hindsight']}]")
     p.add_argument("--auto-share", type=float,
                    help="the effective share --beta2 auto aims at, above 0 and at most 1 [default: 0.4]")
-    p.add_argument("--still", type=float,
+    p.add_argument("--still", type=_still, default=d["still"],
                    help="still frames (step to the next below this multiple of the neighbours' "
-                        "median step, above 0 and at most 1) weigh 0 [default: off]")
+                        f"median step, above 0 and at most 1) weigh 0, or off [default: {d['still']}]")
     p.add_argument("--normalize", choices=["none", "mean1"], default="none", help="[default: none]")
     return p
+
+
+def _still(text: str) -> Optional[float]:
+    """``--still``: a threshold, or ``off`` for none."""
+    return None if text.strip().lower() == "off" else float(text)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> None:
