@@ -200,5 +200,8 @@ fn off_is_written_as_off_and_a_record_without_it_means_off() {
     let err = serde_json::from_str::<GsrParams>(r#"{"still": "auto"}"#)
         .unwrap_err()
         .to_string();
-    assert!(err.contains("still = \"auto\"") && err.contains("off"), "{err}");
+    assert!(
+        err.contains("still = \"auto\"") && err.contains("off"),
+        "{err}"
+    );
 }

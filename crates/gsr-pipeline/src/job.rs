@@ -438,8 +438,14 @@ mod tests {
         // (a sidecar's parameters) still reads them as files before them meant.
         for (params, missing) in [
             ("beta1 = 4.0", "leave out failed, hindsight, still:"),
-            ("beta1 = 4.0, hindsight = 0.5, still = 0.25", "leave out failed:"),
-            ("failed = \"reach\", still = \"off\"", "leave out hindsight:"),
+            (
+                "beta1 = 4.0, hindsight = 0.5, still = 0.25",
+                "leave out failed:",
+            ),
+            (
+                "failed = \"reach\", still = \"off\"",
+                "leave out hindsight:",
+            ),
             ("failed = \"reach\", hindsight = 0", "leave out still:"),
         ] {
             let err = toml::from_str::<TrainJob>(&table(params))
@@ -466,7 +472,10 @@ mod tests {
             panic!("{:?}", job.weights)
         };
         assert_eq!(params.still, None);
-        assert_eq!(toml::from_str::<TrainJob>(&job.to_toml().unwrap()).unwrap(), job);
+        assert_eq!(
+            toml::from_str::<TrainJob>(&job.to_toml().unwrap()).unwrap(),
+            job
+        );
         let typo = table("beta_1 = 4.0, failed = \"exclude\", hindsight = 0.5, still = 0.25");
         let err = toml::from_str::<TrainJob>(&typo).unwrap_err().to_string();
         assert!(err.contains("beta_1"), "{err}");
