@@ -108,9 +108,9 @@ def _run_pairs(task, blocks, extra, seconds, stage=None):
             yield pending.pop(ref), result
 
 
-# Parameters that may be unset (``None``), which :func:`gsr.default_params`
-# then leaves out: ``auto_share`` by default, ``still`` when off.
-_UNSET_BY_DEFAULT = ("auto_share", "still")
+# Parameters unset (``None``) by default, which :func:`gsr.default_params`
+# leaves out.
+_UNSET_BY_DEFAULT = ("auto_share",)
 
 
 def _settings(params: dict) -> dict:
