@@ -188,7 +188,8 @@ pub(crate) fn on_threads<T: Send>(
     }
 }
 
-/// `alpha` or `beta2` as Python gives it: a number, or the string `"auto"`.
+/// `alpha` or `beta2` as Python gives it: a number, or the string `"auto"`;
+/// `still`: a number, or `"off"` (the word a sidecar's parameters use).
 #[derive(FromPyObject)]
 enum SettingArg {
     Number(f64),
@@ -210,6 +211,17 @@ impl SettingArg {
         match setting {
             Setting::Value(v) => Self::Number(v),
             Setting::Auto => Self::Word("auto".to_string()),
+        }
+    }
+
+    /// The threshold of `still=`, `None` for `"off"`, or a `ValueError`.
+    fn still(&self) -> PyResult<Option<f64>> {
+        match self {
+            SettingArg::Number(q) => Ok(Some(*q)),
+            SettingArg::Word(w) if w.trim().eq_ignore_ascii_case("off") => Ok(None),
+            SettingArg::Word(w) => Err(PyValueError::new_err(format!(
+                "still: {w:?} is neither a number nor \"off\""
+            ))),
         }
     }
 
@@ -238,12 +250,12 @@ fn gsr_params(
     failed: &str,
     hindsight: f64,
     auto_share: Option<f64>,
-    still: Option<f64>,
+    still: Option<&SettingArg>,
 ) -> PyResult<GsrParams> {
     Ok(GsrParams {
         hindsight,
         auto_share,
-        still,
+        still: still.map(SettingArg::still).transpose()?.flatten(),
         failed: failed
             .parse()
             .map_err(|e: String| PyValueError::new_err(format!("failed: {e}")))?,
@@ -341,7 +353,7 @@ pub(crate) fn weights_and_report<'py>(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=SettingArg::alpha(), beta1=2.0, beta2=SettingArg::beta2(), max_aug_degree=None, knn="exact",
-        failed="exclude", hindsight=0.5, auto_share=None, still=Some(gsr_core::DEFAULT_STILL), threads=None
+        failed="exclude", hindsight=0.5, auto_share=None, still=Some(SettingArg::Number(gsr_core::DEFAULT_STILL)), threads=None
     ),
     text_signature = "(features, episode_ends, success=None, *, stride=5, tol_neighbors=10, \
         neighbors=16, alpha=0.5, beta1=2.0, beta2='auto', max_aug_degree=None, knn='exact', \
@@ -364,7 +376,7 @@ fn rank_demos<'py>(
     failed: &str,
     hindsight: f64,
     auto_share: Option<f64>,
-    still: Option<f64>,
+    still: Option<SettingArg>,
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let params = gsr_params(
@@ -379,7 +391,7 @@ fn rank_demos<'py>(
         failed,
         hindsight,
         auto_share,
-        still,
+        still.as_ref(),
     )?;
     let (out, episodes) = gsr_run(
         py,
@@ -413,7 +425,7 @@ fn rank_demos<'py>(
     signature = (
         features, episode_ends, success=None, *, stride=5, tol_neighbors=10, neighbors=16,
         alpha=SettingArg::alpha(), beta1=2.0, beta2=SettingArg::beta2(), max_aug_degree=None, knn="exact",
-        failed="exclude", hindsight=0.5, auto_share=None, still=Some(gsr_core::DEFAULT_STILL), normalize="none", threads=None, save_search=None,
+        failed="exclude", hindsight=0.5, auto_share=None, still=Some(SettingArg::Number(gsr_core::DEFAULT_STILL)), normalize="none", threads=None, save_search=None,
         update_search=None,
         edges="auto", memory=None
     ),
@@ -440,7 +452,7 @@ fn compute_weights_py<'py>(
     failed: &str,
     hindsight: f64,
     auto_share: Option<f64>,
-    still: Option<f64>,
+    still: Option<SettingArg>,
     normalize: &str,
     threads: Option<usize>,
     save_search: Option<PathBuf>,
@@ -468,7 +480,7 @@ fn compute_weights_py<'py>(
         failed,
         hindsight,
         auto_share,
-        still,
+        still.as_ref(),
     )?;
     params.edges = edges
         .parse()

@@ -124,8 +124,14 @@ def test_still_equals_the_command_line_and_zeroes_only_still_frames(maze, tmp_pa
     step = np.r_[np.linalg.norm(np.diff(np.asarray(x, float), axis=0), axis=1), np.inf]
     step[ends - 1] = np.inf
     assert np.median(step[changed]) < np.median(step[np.isfinite(step)])
+    # "off" is None, as a sidecar's parameters write it; the default is 0.25.
+    cli("weight", maze, "--still", "off", "--out", tmp_path / "off.parquet")
+    written = gsr.read_weights(tmp_path / "off.parquet")["params"]
+    assert written["still"] == "off"
+    np.testing.assert_array_equal(gsr.compute_weights(x, ends, **written)[0], plain)
+    np.testing.assert_array_equal(gsr.compute_weights(x, ends)[0], gsr.compute_weights(x, ends, still=0.25)[0])
     for call in (gsr.compute_weights, gsr.rank_demos):
-        for bad in (0.0, 1.5):
+        for bad in (0.0, 1.5, "auto"):
             with pytest.raises(ValueError, match="still"):
                 call(x, ends, still=bad)
 

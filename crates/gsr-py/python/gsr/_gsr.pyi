@@ -27,7 +27,7 @@ def compute_weights(
     failed: Literal["reach", "exclude"] = 'exclude',
     hindsight: float = 0.5,
     auto_share: Optional[float] = None,
-    still: Optional[float] = 0.25,
+    still: Optional[Union[float, Literal["off"]]] = 0.25,
     normalize: str = "none",
     threads: Optional[int] = None,
     save_search: Optional[PathLike] = None,
@@ -57,7 +57,7 @@ def compute_weights(
     the graph's shortest path (``gsr weight --hindsight``). ``auto_share``
     (above 0, at most 1; default None, 40%) is the effective share
     ``beta2="auto"`` aims at (``gsr weight --auto-share``); a fixed beta2
-    refuses it. ``still`` (above 0, at most 1; default 0.25; None for none)
+    refuses it. ``still`` (above 0, at most 1; default 0.25; None or "off" for none)
     weighs 0 the frames whose step to the next frame is below ``still`` times
     the median step of their vertex's retrieval neighbours' frames (``gsr
     weight --still``; ``report["still"]`` counts them).
@@ -95,7 +95,7 @@ def rank_demos(
     failed: Literal["reach", "exclude"] = 'exclude',
     hindsight: float = 0.5,
     auto_share: Optional[float] = None,
-    still: Optional[float] = 0.25,
+    still: Optional[Union[float, Literal["off"]]] = 0.25,
     threads: Optional[int] = None,
 ) -> list[dict[str, Any]]:
     """The episodes ranked by their GSR weights, best first (``gsr rank``).
