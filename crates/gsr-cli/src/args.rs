@@ -176,15 +176,9 @@ impl std::fmt::Display for StillArg {
 impl std::str::FromStr for StillArg {
     type Err = String;
 
-    /// `off`, or a number (checked in range by [`GsrParams::validate`]).
+    /// `off`, or a number ([`gsr_core::parse_still`]).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        if s.trim().eq_ignore_ascii_case("off") {
-            return Ok(StillArg(None));
-        }
-        s.trim()
-            .parse::<f64>()
-            .map(|q| StillArg(Some(q)))
-            .map_err(|_| format!("{s:?} is neither a number nor \"off\""))
+        gsr_core::parse_still(s).map(StillArg)
     }
 }
 

@@ -81,7 +81,7 @@ pub use crate::knn::Knn;
 pub use crate::memory::MemoryUse;
 pub use crate::params::{
     DEFAULT_ALPHA, DEFAULT_HINDSIGHT, DEFAULT_STILL, EdgeSearch, FailedEpisodes, GsrParams,
-    KnnMethod, PAPER_ALPHA, PAPER_BETA2, SearchKey, TOL_EPS,
+    KnnMethod, PAPER_ALPHA, PAPER_BETA2, SearchKey, TOL_EPS, parse_still,
 };
 pub use crate::progress::{NoProgress, Progress};
 pub use crate::rank::{DemoRank, rank_demos};

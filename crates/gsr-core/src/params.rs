@@ -330,6 +330,19 @@ fn no_still() -> Option<f64> {
     None
 }
 
+/// `still` as a word (`--still`, a file's `"off"`, Python's `still="off"`):
+/// a threshold (checked in range by [`GsrParams::validate`]), or `off` in
+/// any case for none. The one reading of the word for every door.
+pub fn parse_still(word: &str) -> Result<Option<f64>, String> {
+    if word.trim().eq_ignore_ascii_case("off") {
+        return Ok(None);
+    }
+    word.trim()
+        .parse::<f64>()
+        .map(Some)
+        .map_err(|_| format!("{word:?} is neither a number nor \"off\""))
+}
+
 /// `still` in a file: the threshold, or `"off"` for none, the words of
 /// `--still` (TOML has no null; JSON's `null`, Python's `None`, is read as
 /// `"off"` too).
@@ -355,10 +368,9 @@ mod still_field {
         match Option::<Still>::deserialize(d)? {
             None => Ok(None),
             Some(Still::Threshold(q)) => Ok(Some(q)),
-            Some(Still::Word(w)) if w.trim().eq_ignore_ascii_case("off") => Ok(None),
-            Some(Still::Word(w)) => Err(serde::de::Error::custom(format!(
-                "still = {w:?}: a threshold above 0 and at most 1, or \"off\""
-            ))),
+            Some(Still::Word(w)) => {
+                super::parse_still(&w).map_err(|e| serde::de::Error::custom(format!("still = {e}")))
+            }
         }
     }
 }

@@ -218,10 +218,9 @@ impl SettingArg {
     fn still(&self) -> PyResult<Option<f64>> {
         match self {
             SettingArg::Number(q) => Ok(Some(*q)),
-            SettingArg::Word(w) if w.trim().eq_ignore_ascii_case("off") => Ok(None),
-            SettingArg::Word(w) => Err(PyValueError::new_err(format!(
-                "still: {w:?} is neither a number nor \"off\""
-            ))),
+            SettingArg::Word(w) => {
+                gsr_core::parse_still(w).map_err(|e| PyValueError::new_err(format!("still: {e}")))
+            }
         }
     }
 
